@@ -1,0 +1,7 @@
+# Planar arm of the paper: 2 muscles, 50.8 mm wide (muscle centres at y = +-25.4 mm).
+# Bends in the base x-y plane (about z); wz is its bending angle.
+name: planar_50mm
+muscle: ../muscle.yaml
+actuators:
+  - {name: m1, radius: 0.0254, angle: 0.0}                  # at y = +d
+  - {name: m2, radius: 0.0254, angle: 3.141592653589793}   # at y = -d

@@ -1,0 +1,241 @@
+"""Arm and muscle descriptions: YAML files -> validated, immutable dataclasses.
+
+An arm file lists its actuators (each one's constant transform g_oi from the base curve)
+and references one shared muscle characterization, so that every arm design uses the same
+contraction model and stiffness ("one characterization for all designs").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from .contraction import ContractionModel, NotMonotonicError
+from .lie import axis_angle_to_matrix, rpy_to_matrix
+
+__all__ = ["ConfigError", "Stiffness", "MuscleSpec", "ActuatorSpec", "ArmSpec", "load_arm", "arm_from_dict", "load_muscle"]
+
+
+class ConfigError(ValueError):
+    """A config file is malformed; the message names the file, the field and the problem."""
+
+    def __init__(self, source: str, field: str, problem: str):
+        self.source, self.field, self.problem = source, field, problem
+        super().__init__(f"{source}: {field}: {problem}")
+
+
+@dataclass(frozen=True)
+class Stiffness:
+    """Muscle stiffness normalised by K_eps: K = diag(axial, shear, shear, torsion, bending, bending).
+
+    axial, shear: per K_eps (dimensionless ratio); torsion, bending: [m^2] (K_kappa / K_eps).
+    """
+
+    axial: float = 1.0
+    shear: float = 10.0
+    torsion: float = 0.0
+    bending: float = 1.0e-4
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return np.diag([self.axial, self.shear, self.shear, self.torsion, self.bending, self.bending])
+
+
+@dataclass(frozen=True)
+class MuscleSpec:
+    """One muscle characterization: contraction model l(p) and stiffness K."""
+
+    name: str
+    contraction: ContractionModel
+    stiffness: Stiffness
+    source: str = ""  # where the file came from (path or "<inline>")
+
+
+@dataclass(frozen=True)
+class ActuatorSpec:
+    """One actuator: its name and g_oi (4x4), the base-curve -> actuator-frame transform."""
+
+    name: str
+    transform: np.ndarray
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.transform[:3, 3]
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    name: str
+    muscle: MuscleSpec
+    actuators: tuple[ActuatorSpec, ...]
+    source: str = ""
+
+
+# --- parsing helpers -------------------------------------------------------------------
+
+
+def _number(value: Any, source: str, field: str, *, minimum: float | None = None, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(source, field, f"must be a number, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ConfigError(source, field, f"must be finite, got {value!r}")
+    if positive and x <= 0:
+        raise ConfigError(source, field, f"must be > 0, got {value!r}")
+    if minimum is not None and x < minimum:
+        raise ConfigError(source, field, f"must be >= {minimum}, got {value!r}")
+    return x
+
+
+def _vector(value: Any, n: int, source: str, field: str) -> list[float]:
+    if not isinstance(value, (list, tuple)) or len(value) != n:
+        raise ConfigError(source, field, f"must be a list of {n} numbers, got {value!r}")
+    return [_number(v, source, f"{field}[{i}]") for i, v in enumerate(value)]
+
+
+def _mapping(value: Any, source: str, field: str) -> Mapping:
+    if not isinstance(value, Mapping):
+        raise ConfigError(source, field, f"must be a mapping, got {type(value).__name__}")
+    return value
+
+
+def _check_keys(d: Mapping, allowed: set[str], required: set[str], source: str, field: str):
+    unknown = set(d) - allowed
+    if unknown:
+        raise ConfigError(source, f"{field}.{sorted(unknown)[0]}" if field else sorted(unknown)[0], f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    for key in sorted(required):
+        if key not in d:
+            raise ConfigError(source, f"{field}.{key}" if field else key, "required key is missing")
+
+
+def _read_yaml(path: Path) -> Any:
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(str(path), "<file>", f"cannot be read: {e.strerror or e}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ConfigError(str(path), "<file>", f"is not valid YAML: {e}") from None
+    return data
+
+
+# --- muscle ----------------------------------------------------------------------------
+
+
+def muscle_from_dict(d: Any, source: str = "<inline>") -> MuscleSpec:
+    d = _mapping(d, source, "muscle")
+    _check_keys(d, {"name", "stiffness", "contraction", "source", "description"}, {"stiffness", "contraction"}, source, "")
+    st = _mapping(d["stiffness"], source, "stiffness")
+    _check_keys(st, {"axial", "shear", "torsion", "bending"}, {"axial", "shear", "torsion", "bending"}, source, "stiffness")
+    stiffness = Stiffness(
+        axial=_number(st["axial"], source, "stiffness.axial", positive=True),
+        shear=_number(st["shear"], source, "stiffness.shear", minimum=0.0),
+        torsion=_number(st["torsion"], source, "stiffness.torsion", minimum=0.0),
+        bending=_number(st["bending"], source, "stiffness.bending", minimum=0.0),
+    )
+    c = _mapping(d["contraction"], source, "contraction")
+    _check_keys(c, {"model", "coefficients", "pressure_range", "pressure_scale", "source"}, {"coefficients", "pressure_range"}, source, "contraction")
+    if c.get("model", "polynomial") != "polynomial":
+        raise ConfigError(source, "contraction.model", f"unknown model {c.get('model')!r} (supported: polynomial)")
+    coeffs = c["coefficients"]
+    if not isinstance(coeffs, (list, tuple)) or not coeffs:
+        raise ConfigError(source, "contraction.coefficients", f"must be a non-empty list of numbers, got {coeffs!r}")
+    coeffs = [_number(v, source, f"contraction.coefficients[{i}]") for i, v in enumerate(coeffs)]
+    p_range = _vector(c["pressure_range"], 2, source, "contraction.pressure_range")
+    if p_range[1] <= p_range[0]:
+        raise ConfigError(source, "contraction.pressure_range", f"must be [p_min, p_max] with p_max > p_min, got {p_range}")
+    scale = _number(c.get("pressure_scale", 1.0), source, "contraction.pressure_scale", positive=True)
+    try:
+        contraction = ContractionModel(tuple(coeffs), tuple(p_range), scale, str(c.get("source", "")))
+    except NotMonotonicError as e:
+        raise ConfigError(source, "contraction.coefficients", str(e)) from None
+    lo, _ = contraction.length_range
+    if lo <= 0:
+        raise ConfigError(source, "contraction.coefficients", f"free length must stay > 0 m on the pressure range (minimum {lo:.6g} m)")
+    return MuscleSpec(str(d.get("name", "muscle")), contraction, stiffness, source)
+
+
+def load_muscle(path: str | Path) -> MuscleSpec:
+    path = Path(path)
+    return muscle_from_dict(_read_yaml(path), str(path))
+
+
+# --- actuators and arm -----------------------------------------------------------------
+
+
+def actuator_transform(a: Mapping, source: str, field: str) -> np.ndarray:
+    """g_oi from either the polar form (radius, angle, helix_angle) or the URDF form (xyz, rpy)."""
+    polar = {"radius", "angle", "helix_angle"} & set(a)
+    general = {"xyz", "rpy"} & set(a)
+    if polar and general:
+        raise ConfigError(source, field, "give either radius/angle[/helix_angle] or xyz[/rpy], not both")
+    g = np.eye(4)
+    if polar:
+        _check_keys(a, {"name", "radius", "angle", "helix_angle"}, {"name", "radius", "angle"}, source, field)
+        r = _number(a["radius"], source, f"{field}.radius", minimum=0.0)
+        th = _number(a["angle"], source, f"{field}.angle")
+        if abs(th) > 4 * math.pi:
+            raise ConfigError(source, f"{field}.angle", f"must be in radians (|angle| <= 4 pi), got {th!r}: degrees?")
+        radial = np.array([0.0, math.cos(th), math.sin(th)])
+        g[:3, 3] = r * radial
+        helix = _number(a.get("helix_angle", 0.0), source, f"{field}.helix_angle")
+        if abs(helix) >= math.pi / 2:
+            raise ConfigError(source, f"{field}.helix_angle", f"must be in radians with |helix_angle| < pi/2, got {helix!r}")
+        if helix:
+            g[:3, :3] = axis_angle_to_matrix(radial, helix)
+    elif general:
+        _check_keys(a, {"name", "xyz", "rpy"}, {"name", "xyz"}, source, field)
+        g[:3, 3] = _vector(a["xyz"], 3, source, f"{field}.xyz")
+        rpy = _vector(a.get("rpy", [0.0, 0.0, 0.0]), 3, source, f"{field}.rpy")
+        g[:3, :3] = rpy_to_matrix(rpy)
+    else:
+        raise ConfigError(source, field, "needs a position: radius and angle, or xyz")
+    return g
+
+
+def arm_from_dict(d: Any, source: str = "<dict>", base_dir: str | Path | None = None) -> ArmSpec:
+    """Validate an arm mapping (schema of config/arms/*.yaml). ``muscle`` may be a path
+    (relative to ``base_dir``) or an inline mapping with the schema of muscle.yaml."""
+    d = _mapping(d, source, "arm")
+    _check_keys(d, {"name", "muscle", "actuators", "description"}, {"name", "muscle", "actuators"}, source, "")
+    name = d["name"]
+    if not isinstance(name, str) or not name:
+        raise ConfigError(source, "name", f"must be a non-empty string, got {name!r}")
+    m = d["muscle"]
+    if isinstance(m, str):
+        path = Path(m)
+        if not path.is_absolute():
+            path = Path(base_dir or ".") / path
+        if not path.exists():
+            raise ConfigError(source, "muscle", f"file {str(path)!r} does not exist")
+        muscle = load_muscle(path)
+    elif isinstance(m, Mapping):
+        muscle = muscle_from_dict(m, f"{source} (muscle)")
+    else:
+        raise ConfigError(source, "muscle", f"must be a path or a mapping, got {m!r}")
+    acts = d["actuators"]
+    if not isinstance(acts, list) or not acts:
+        raise ConfigError(source, "actuators", "must be a non-empty list")
+    actuators, names = [], set()
+    for i, a in enumerate(acts):
+        field = f"actuators[{i}]"
+        a = _mapping(a, source, field)
+        nm = a.get("name")
+        if not isinstance(nm, str) or not nm or not nm.replace("_", "a").isalnum() or nm[0].isdigit():
+            raise ConfigError(source, f"{field}.name", f"must be an identifier usable in a ROS topic name, got {nm!r}")
+        if nm in names:
+            raise ConfigError(source, f"{field}.name", f"duplicate actuator name {nm!r}")
+        names.add(nm)
+        actuators.append(ActuatorSpec(nm, actuator_transform(a, source, field)))
+    return ArmSpec(name, muscle, tuple(actuators), source)
+
+
+def load_arm(path: str | Path) -> ArmSpec:
+    path = Path(path)
+    return arm_from_dict(_read_yaml(path), str(path), path.parent)

@@ -1,0 +1,271 @@
+"""SE(3) and SE(2) Lie-group math in closed form.
+
+Twists are ordered ``[vx, vy, vz, wx, wy, wz]`` (linear first), as in ``model-notes.md``.
+Every function accepts a single element or a batch (leading axes) and never loops in Python.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "skew",
+    "unskew",
+    "hat",
+    "vee",
+    "so3_exp",
+    "so3_log",
+    "se3_exp",
+    "se3_log",
+    "se3_inverse",
+    "adjoint",
+    "adjoint_inverse",
+    "rpy_to_matrix",
+    "axis_angle_to_matrix",
+    "matrix_to_quaternion",
+    "se2_exp",
+    "se2_adjoint",
+    "se2_to_se3",
+]
+
+# Below this rotation angle [rad] the exp/log coefficients switch to their Taylor series,
+# where the closed forms lose precision to cancellation.
+_SMALL_ANGLE = 1e-4
+
+
+def skew(w: np.ndarray) -> np.ndarray:
+    """(..., 3) vectors -> (..., 3, 3) skew-symmetric matrices with skew(a) @ b = a x b."""
+    w = np.asarray(w, dtype=float)
+    out = np.zeros(w.shape[:-1] + (3, 3))
+    out[..., 0, 1] = -w[..., 2]
+    out[..., 0, 2] = w[..., 1]
+    out[..., 1, 0] = w[..., 2]
+    out[..., 1, 2] = -w[..., 0]
+    out[..., 2, 0] = -w[..., 1]
+    out[..., 2, 1] = w[..., 0]
+    return out
+
+
+def unskew(m: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`skew` (uses the antisymmetric part)."""
+    m = np.asarray(m, dtype=float)
+    return 0.5 * np.stack(
+        [m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]],
+        axis=-1,
+    )
+
+
+def hat(xi: np.ndarray) -> np.ndarray:
+    """(..., 6) twists -> (..., 4, 4) matrices of se(3)."""
+    xi = np.asarray(xi, dtype=float)
+    out = np.zeros(xi.shape[:-1] + (4, 4))
+    out[..., :3, :3] = skew(xi[..., 3:])
+    out[..., :3, 3] = xi[..., :3]
+    return out
+
+
+def vee(m: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) se(3) matrices -> (..., 6) twists."""
+    m = np.asarray(m, dtype=float)
+    return np.concatenate([m[..., :3, 3], unskew(m[..., :3, :3])], axis=-1)
+
+
+def _exp_coefficients(theta: np.ndarray):
+    """a = sin t / t, b = (1 - cos t) / t^2, c = (t - sin t) / t^3, exact to double precision."""
+    small = theta < _SMALL_ANGLE
+    t = np.where(small, 1.0, theta)  # placeholder avoids 0/0 in the branch not taken
+    t2 = theta * theta
+    a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(t) / t)
+    b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - np.cos(t)) / (t * t))
+    c = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0, (t - np.sin(t)) / (t * t * t))
+    return a, b, c
+
+
+def so3_exp(w: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula: (..., 3) rotation vectors [rad] -> (..., 3, 3) rotation matrices."""
+    w = np.asarray(w, dtype=float)
+    theta = np.linalg.norm(w, axis=-1)
+    a, b, _ = _exp_coefficients(theta)
+    W = skew(w)
+    return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 3) rotation vectors with angle in [0, pi]."""
+    R = np.asarray(R, dtype=float)
+    cos_t = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.arccos(cos_t)
+    axis_scaled = unskew(R)  # = sin(theta) * axis
+    small = theta < _SMALL_ANGLE
+    near_pi = theta > np.pi - 1e-3
+    safe = np.where(small | near_pi, 1.0, theta)
+    w = np.where(
+        small[..., None],
+        axis_scaled * (1.0 + theta[..., None] ** 2 / 6.0),
+        axis_scaled * (safe / np.sin(safe))[..., None],
+    )
+    if np.any(near_pi):
+        # sin(theta) ~ 0 here: recover the axis from the symmetric part R = 2 u u^T - I + O(eps).
+        B = (R + np.swapaxes(R, -1, -2)) / 2.0 - cos_t[..., None, None] * np.eye(3)
+        diag = np.diagonal(B, axis1=-2, axis2=-1)
+        k = np.argmax(diag, axis=-1)
+        col = np.take_along_axis(B, k[..., None, None], axis=-1)[..., 0]
+        u = col / np.linalg.norm(col, axis=-1, keepdims=True)
+        # fix the sign of the axis with the (small but informative) antisymmetric part
+        sign = np.sign(np.sum(u * axis_scaled, axis=-1))
+        sign = np.where(sign == 0, 1.0, sign)
+        w = np.where(near_pi[..., None], u * (sign * theta)[..., None], w)
+    return w
+
+
+def se3_exp(xi: np.ndarray) -> np.ndarray:
+    """Closed-form exponential: (..., 6) twists -> (..., 4, 4) homogeneous transforms."""
+    xi = np.asarray(xi, dtype=float)
+    v, w = xi[..., :3], xi[..., 3:]
+    theta = np.linalg.norm(w, axis=-1)
+    a, b, c = _exp_coefficients(theta)
+    W = skew(w)
+    W2 = W @ W
+    eye = np.eye(3)
+    R = eye + a[..., None, None] * W + b[..., None, None] * W2
+    V = eye + b[..., None, None] * W + c[..., None, None] * W2
+    out = np.zeros(xi.shape[:-1] + (4, 4))
+    out[..., :3, :3] = R
+    out[..., :3, 3] = np.einsum("...ij,...j->...i", V, v)
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def se3_log(g: np.ndarray) -> np.ndarray:
+    """Closed-form logarithm: (..., 4, 4) transforms -> (..., 6) twists (rotation angle <= pi)."""
+    g = np.asarray(g, dtype=float)
+    w = so3_log(g[..., :3, :3])
+    theta = np.linalg.norm(w, axis=-1)
+    small = theta < _SMALL_ANGLE
+    t = np.where(small, 1.0, theta)
+    # V^-1 = I - W/2 + e W^2, e = (1 - t sin t / (2 (1 - cos t))) / t^2
+    e = np.where(
+        small,
+        1.0 / 12.0 + theta**2 / 720.0,
+        (1.0 - t * np.sin(t) / (2.0 * (1.0 - np.cos(t)))) / (t * t),
+    )
+    W = skew(w)
+    V_inv = np.eye(3) - 0.5 * W + e[..., None, None] * (W @ W)
+    v = np.einsum("...ij,...j->...i", V_inv, g[..., :3, 3])
+    return np.concatenate([v, w], axis=-1)
+
+
+def se3_inverse(g: np.ndarray) -> np.ndarray:
+    """Inverse of (..., 4, 4) rigid transforms."""
+    g = np.asarray(g, dtype=float)
+    Rt = np.swapaxes(g[..., :3, :3], -1, -2)
+    out = np.zeros_like(g)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, g[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def adjoint(g: np.ndarray) -> np.ndarray:
+    """Ad_g (..., 6, 6) for twists [v, w]: Ad_g = [[R, p^ R], [0, R]]."""
+    g = np.asarray(g, dtype=float)
+    R, p = g[..., :3, :3], g[..., :3, 3]
+    out = np.zeros(g.shape[:-2] + (6, 6))
+    out[..., :3, :3] = R
+    out[..., :3, 3:] = skew(p) @ R
+    out[..., 3:, 3:] = R
+    return out
+
+
+def adjoint_inverse(g: np.ndarray) -> np.ndarray:
+    """Ad_g^-1 = Ad_{g^-1} = [[R^T, -R^T p^], [0, R^T]], without a matrix inverse."""
+    g = np.asarray(g, dtype=float)
+    Rt = np.swapaxes(g[..., :3, :3], -1, -2)
+    p = g[..., :3, 3]
+    out = np.zeros(g.shape[:-2] + (6, 6))
+    out[..., :3, :3] = Rt
+    out[..., :3, 3:] = -Rt @ skew(p)
+    out[..., 3:, 3:] = Rt
+    return out
+
+
+def axis_angle_to_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation by ``angle`` [rad] about the unit vector ``axis``."""
+    axis = np.asarray(axis, dtype=float)
+    return so3_exp(axis / np.linalg.norm(axis) * angle)
+
+
+def rpy_to_matrix(rpy) -> np.ndarray:
+    """URDF roll-pitch-yaw [rad] -> rotation matrix R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = (float(x) for x in rpy)
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions [x, y, z, w], w >= 0."""
+    R = np.asarray(R, dtype=float)
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    # Four candidate formulas; each is well conditioned where its component is largest.
+    q = np.stack(
+        [
+            np.stack([1 + m00 - m11 - m22, R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 2, 1] - R[..., 1, 2]], -1),
+            np.stack([R[..., 0, 1] + R[..., 1, 0], 1 - m00 + m11 - m22, R[..., 1, 2] + R[..., 2, 1], R[..., 0, 2] - R[..., 2, 0]], -1),
+            np.stack([R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1], 1 - m00 - m11 + m22, R[..., 1, 0] - R[..., 0, 1]], -1),
+            np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1], 1 + m00 + m11 + m22], -1),
+        ],
+        axis=-2,
+    )
+    diag = np.stack([m00, m11, m22, m00 + m11 + m22], -1)
+    best = np.argmax(diag, axis=-1)
+    quat = np.take_along_axis(q, best[..., None, None], axis=-2)[..., 0, :]
+    quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+    return np.where(quat[..., 3:4] < 0, -quat, quat)
+
+
+# --- SE(2): the planar case of the paper's worked example -------------------------------
+
+
+def se2_exp(xi: np.ndarray) -> np.ndarray:
+    """(..., 3) planar twists [vx, vy, w] -> (..., 3, 3) homogeneous transforms."""
+    xi = np.asarray(xi, dtype=float)
+    vx, vy, w = xi[..., 0], xi[..., 1], xi[..., 2]
+    small = np.abs(w) < _SMALL_ANGLE
+    ws = np.where(small, 1.0, w)
+    a = np.where(small, 1.0 - w**2 / 6.0, np.sin(ws) / ws)  # sin w / w
+    b = np.where(small, w / 2.0 - w**3 / 24.0, (1.0 - np.cos(ws)) / ws)  # (1 - cos w) / w
+    out = np.zeros(xi.shape[:-1] + (3, 3))
+    c, s = np.cos(w), np.sin(w)
+    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = c, -s, s, c
+    out[..., 0, 2] = a * vx - b * vy
+    out[..., 1, 2] = b * vx + a * vy
+    out[..., 2, 2] = 1.0
+    return out
+
+
+def se2_adjoint(g: np.ndarray) -> np.ndarray:
+    """Ad_g of SE(2) for twists [vx, vy, w]: [[R, (y, -x)^T], [0, 1]]."""
+    g = np.asarray(g, dtype=float)
+    out = np.zeros(g.shape[:-2] + (3, 3))
+    out[..., :2, :2] = g[..., :2, :2]
+    out[..., 0, 2] = g[..., 1, 2]
+    out[..., 1, 2] = -g[..., 0, 2]
+    out[..., 2, 2] = 1.0
+    return out
+
+
+def se2_to_se3(g: np.ndarray) -> np.ndarray:
+    """Embed (..., 3, 3) planar transforms (x-y plane) into (..., 4, 4) SE(3)."""
+    g = np.asarray(g, dtype=float)
+    out = np.zeros(g.shape[:-2] + (4, 4))
+    out[..., :2, :2] = g[..., :2, :2]
+    out[..., :2, 3] = g[..., :2, 2]
+    out[..., 2, 2] = 1.0
+    out[..., 3, 3] = 1.0
+    return out

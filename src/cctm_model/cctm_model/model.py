@@ -1,0 +1,217 @@
+"""The unloaded equilibrium model of the paper: xi* = A^+ D l (eq. ``model_final``).
+
+A = sum_i Ad(g_oi)^-T K Ad(g_oi)^-1 and D[:, i] = Ad(g_oi)^-T K e1 depend on the arm's
+geometry and muscle stiffness only, so A^+ D is computed once per arm and a forward solve is
+one (6 x n) matrix product, batched over any number of configurations.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import ArmSpec, arm_from_dict, load_arm
+from .geometry import BackboneShape, backbone_poses, backbone_shape
+from .lie import adjoint_inverse
+
+__all__ = ["ArmModel", "RankDeficiencyWarning", "TWIST_COMPONENTS"]
+
+TWIST_COMPONENTS = ("vx", "vy", "vz", "wx", "wy", "wz")
+
+# Eigenvalues of A below this fraction of the largest count as zero (unconstrained directions).
+_RANK_TOLERANCE = 1e-10
+
+
+class RankDeficiencyWarning(UserWarning):
+    """A is singular: some twist directions carry no stiffness and are set to zero by A^+."""
+
+
+def _describe_direction(vec: np.ndarray) -> str:
+    vec = vec / vec[np.argmax(np.abs(vec))]
+    terms = [(c, n) for c, n in zip(vec, TWIST_COMPONENTS) if abs(c) > 1e-9]
+    if len(terms) == 1:
+        return terms[0][1]
+    return " ".join(f"{'+' if c >= 0 else '-'} {abs(c):.4g} {n}" for c, n in terms).lstrip("+ ")
+
+
+class ArmModel:
+    """A continuum arm of parallel muscles at unloaded equilibrium.
+
+    Lengths in metres, gauge pressures in pascals, twists [vx, vy, vz, wx, wy, wz] per unit s.
+    """
+
+    def __init__(self, spec: ArmSpec):
+        self.spec = spec
+        K = spec.muscle.stiffness.matrix
+        e1 = np.zeros(6)
+        e1[0] = 1.0
+        ad_inv = adjoint_inverse(np.stack([a.transform for a in spec.actuators]))  # (n, 6, 6)
+        ad_inv_t = np.swapaxes(ad_inv, -1, -2)
+        self._A = np.einsum("nij,jk,nkl->il", ad_inv_t, K, ad_inv)
+        self._A = 0.5 * (self._A + self._A.T)  # exact symmetry, removes rounding asymmetry
+        self._D = np.einsum("nij,j->in", ad_inv_t, K @ e1)
+        eigval, eigvec = np.linalg.eigh(self._A)
+        null = eigval <= _RANK_TOLERANCE * max(eigval.max(), 0.0)
+        self.unconstrained_directions: list[str] = [_describe_direction(eigvec[:, k]) for k in np.flatnonzero(null)]
+        # Pseudo-inverse from the eigendecomposition, with the same cut-off as the rank test.
+        inv = np.where(null, 0.0, 1.0 / np.where(null, 1.0, eigval))
+        self._A_pinv = (eigvec * inv) @ eigvec.T
+        self._twist_map = self._A_pinv @ self._D
+        for arr in (self._A, self._D, self._A_pinv, self._twist_map):
+            arr.setflags(write=False)
+        if self.unconstrained_directions:
+            warnings.warn(
+                f"arm {spec.name!r}: A is rank deficient (rank {6 - int(null.sum())} of 6); "
+                f"unconstrained direction(s) {', '.join(self.unconstrained_directions)} "
+                "are set to zero by the pseudo-inverse",
+                RankDeficiencyWarning,
+                stacklevel=3,
+            )
+
+    # --- construction ------------------------------------------------------------------
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "ArmModel":
+        """Load config/arms/<arm>.yaml (raises ConfigError naming file, field and problem)."""
+        return cls(load_arm(path))
+
+    @classmethod
+    def from_dict(cls, d: Any, base_dir: str | Path | None = None) -> "ArmModel":
+        """Same schema as the YAML file; ``muscle`` may be inline or a path relative to base_dir."""
+        return cls(arm_from_dict(d, "<dict>", base_dir))
+
+    # --- description -------------------------------------------------------------------
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def actuator_names(self) -> list[str]:
+        return [a.name for a in self.spec.actuators]
+
+    @property
+    def n_actuators(self) -> int:
+        return len(self.spec.actuators)
+
+    @property
+    def actuator_transforms(self) -> np.ndarray:
+        """(n, 4, 4) g_oi, base curve -> actuator frame."""
+        return np.stack([a.transform for a in self.spec.actuators])
+
+    @property
+    def contraction(self):
+        return self.spec.muscle.contraction
+
+    @property
+    def pressure_limits(self) -> tuple[float, float]:
+        """(p_min, p_max) gauge pressure [Pa] of every actuator."""
+        return self.contraction.pressure_range
+
+    @property
+    def A(self) -> np.ndarray:
+        """(6, 6) sum_i Ad_oi^-T K Ad_oi^-1 (stiffness normalised by K_eps)."""
+        return self._A
+
+    @property
+    def D(self) -> np.ndarray:
+        """(6, n) columns Ad_oi^-T K e1."""
+        return self._D
+
+    @property
+    def twist_map(self) -> np.ndarray:
+        """(6, n) A^+ D: free lengths [m] -> equilibrium twist."""
+        return self._twist_map
+
+    # --- forward model -----------------------------------------------------------------
+
+    def _check_last_axis(self, x, what: str) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.ndim not in (1, 2) or x.shape[-1] != self.n_actuators:
+            raise ValueError(f"{what} must have shape ({self.n_actuators},) or (N, {self.n_actuators}), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            bad = sorted({self.actuator_names[j] for j in np.argwhere(~np.isfinite(x))[:, -1]})
+            raise ValueError(f"{what} not finite for actuator(s) {', '.join(bad)}")
+        return x
+
+    def pressure_problems(self, p, tolerance: float = 0.0) -> list[str]:
+        """Reasons why gauge pressures p (n,) [Pa] are unusable; empty when all are fine.
+        Values within ``tolerance`` [Pa] outside the limits are accepted (sensor noise)."""
+        p = np.asarray(p, dtype=float).reshape(-1)
+        if p.shape != (self.n_actuators,):
+            return [f"expected {self.n_actuators} pressures, got {p.size}"]
+        lo, hi = self.pressure_limits
+        problems = []
+        for name, x in zip(self.actuator_names, p):
+            if not np.isfinite(x):
+                problems.append(f"{name}: pressure is {x}")
+            elif x < lo - tolerance or x > hi + tolerance:
+                problems.append(f"{name}: pressure {x:.6g} Pa outside [{lo:.6g}, {hi:.6g}] Pa")
+        return problems
+
+    def neutral_lengths(self, p) -> np.ndarray:
+        """Gauge pressures [Pa] -> free-contraction lengths [m]; (n,) or (N, n).
+        Non-finite or out-of-range pressures raise ValueError."""
+        p = self._check_last_axis(p, "pressures")
+        lo, hi = self.pressure_limits
+        if np.any(p < lo) or np.any(p > hi):
+            bad = sorted({self.actuator_names[j] for j in np.argwhere((p < lo) | (p > hi))[:, -1]})
+            raise ValueError(f"pressures outside [{lo:.6g}, {hi:.6g}] Pa for actuator(s) {', '.join(bad)}")
+        return self.contraction.length(p)
+
+    def twist_from_lengths(self, lengths) -> np.ndarray:
+        """Free lengths [m] (n,) or (N, n) -> equilibrium twist (6,) or (N, 6)."""
+        lengths = self._check_last_axis(lengths, "lengths")
+        return lengths @ self._twist_map.T
+
+    def equilibrium_twist(self, p) -> np.ndarray:
+        """Gauge pressures [Pa] (n,) or (N, n) -> equilibrium twist (6,) or (N, 6)."""
+        return self.twist_from_lengths(self.neutral_lengths(p))
+
+    def actuator_twists(self, xi) -> np.ndarray:
+        """Each actuator's own twist Ad_oi^-1 xi: (6,) -> (n, 6), (N, 6) -> (N, n, 6)."""
+        ad_inv = adjoint_inverse(self.actuator_transforms)
+        return np.einsum("nij,...j->...ni", ad_inv, np.asarray(xi, dtype=float))
+
+    # --- poses -------------------------------------------------------------------------
+
+    @staticmethod
+    def arc_samples(num: int) -> np.ndarray:
+        if int(num) < 2:
+            raise ValueError(f"num must be >= 2, got {num}")
+        return np.linspace(0.0, 1.0, int(num))
+
+    def backbone_poses(self, xi, num: int = 20, s=None) -> np.ndarray:
+        """Poses along the base curve, in the arm's base frame: (num, 4, 4), or (N, num, 4, 4)
+        for (N, 6) twists; s defaults to linspace(0, 1, num)."""
+        s = self.arc_samples(num) if s is None else np.asarray(s, dtype=float)
+        return backbone_poses(xi, s)
+
+    def tip_pose(self, xi) -> np.ndarray:
+        """Pose at s = 1: (4, 4), or (N, 4, 4)."""
+        return backbone_poses(xi, np.ones(1))[..., 0, :, :]
+
+    def actuator_centerlines(self, xi, num: int = 20, s=None) -> np.ndarray:
+        """Positions [m] of each actuator's centre-line g(s) g_oi: (n, num, 3), or (N, n, num, 3)."""
+        g = self.backbone_poses(xi, num, s)  # (..., num, 4, 4)
+        offsets = np.concatenate([self.actuator_transforms[:, :3, 3], np.ones((self.n_actuators, 1))], axis=1)
+        pts = np.einsum("...sij,nj->...nsi", g, offsets)
+        return pts[..., :3]
+
+    def shape(self, xi) -> BackboneShape:
+        """Length-scaled curvature, bending-plane angle, torsion, helix radius and pitch."""
+        return backbone_shape(xi)
+
+    # --- inverse -----------------------------------------------------------------------
+
+    def solve_pressures(self, xi_desired, weights=None, tolerance: float = 1e-6):
+        """Pressures inside the limits whose equilibrium best matches xi_desired; see inverse.py."""
+        from .inverse import solve_pressures
+
+        return solve_pressures(self, xi_desired, weights=weights, tolerance=tolerance)
+
+    def __repr__(self) -> str:
+        return f"ArmModel({self.name!r}, actuators={self.actuator_names})"

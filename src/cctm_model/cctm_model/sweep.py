@@ -1,0 +1,120 @@
+"""Offline pressure sweeps: one muscle at a time from 0 to p_max, as in the paper's experiments.
+
+    python -m cctm_model.sweep config/arms/helical_50mm.yaml --steps 5 --plot out/helical.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .model import ArmModel
+
+__all__ = ["one_at_a_time", "sweep_table", "plot_backbones"]
+
+
+def one_at_a_time(arm: ArmModel, steps: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """-> (muscle index (M,), gauge pressures (M, n) [Pa]): each muscle 0..p_max in ``steps``
+    equal steps with the others at p_min."""
+    p_min, p_max = arm.pressure_limits
+    levels = np.linspace(p_min, p_max, steps + 1)
+    n = arm.n_actuators
+    index = np.repeat(np.arange(n), levels.size)
+    pressures = np.full((index.size, n), p_min)
+    pressures[np.arange(index.size), index] = np.tile(levels, n)
+    return index, pressures
+
+
+def sweep_table(arm: ArmModel, steps: int = 5) -> list[dict]:
+    """One row per configuration of :func:`one_at_a_time`, model quantities in SI units."""
+    index, pressures = one_at_a_time(arm, steps)
+    xi = arm.equilibrium_twist(pressures)  # batched: one matrix product for the whole sweep
+    shape = arm.shape(xi)
+    tips = arm.tip_pose(xi)[:, :3, 3]
+    return [
+        {
+            "muscle": arm.actuator_names[i],
+            "pressure": float(pressures[k, i]),
+            "stretch": float(shape.arc_length[k]),
+            "curvature": float(shape.curvature[k]),
+            "bending_plane_angle": float(shape.bending_plane_angle[k]),
+            "torsion": float(shape.torsion[k]),
+            "tip": tips[k],
+            "twist": xi[k],
+        }
+        for k, i in enumerate(index)
+    ]
+
+
+def format_table(arm: ArmModel, rows: list[dict]) -> str:
+    head = f"{'muscle':>6} {'p [kPa]':>8} {'length [m]':>10} {'bend [rad]':>10} {'plane [rad]':>11} {'torsion [rad]':>13}   tip [m]"
+    lines = [f"arm {arm.name} ({arm.n_actuators} muscles)", head]
+    for r in rows:
+        tip = " ".join(f"{x:+.4f}" for x in r["tip"])
+        lines.append(
+            f"{r['muscle']:>6} {r['pressure'] / 1e3:8.1f} {r['stretch']:10.4f} {r['curvature']:10.4f} "
+            f"{r['bending_plane_angle']:11.4f} {r['torsion']:13.4f}   {tip}"
+        )
+    return "\n".join(lines)
+
+
+def plot_backbones(arms: list[ArmModel], path: str | Path, steps: int = 4, num: int = 40) -> Path:
+    """PNG of each arm's backbone (solid) and muscle centre-lines (thin) over the sweep."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ncols = min(3, len(arms))
+    nrows = -(-len(arms) // ncols)
+    fig = plt.figure(figsize=(4.6 * ncols, 4.4 * nrows))
+    for j, arm in enumerate(arms):
+        ax = fig.add_subplot(nrows, ncols, j + 1, projection="3d")
+        index, pressures = one_at_a_time(arm, steps)
+        xi = arm.equilibrium_twist(pressures)
+        pts = arm.backbone_poses(xi, num)[..., :3, 3]
+        lines = arm.actuator_centerlines(xi, num)
+        cmap = plt.get_cmap("viridis")
+        p_max = arm.pressure_limits[1]
+        for k in range(len(index)):
+            c = cmap(pressures[k].max() / p_max)
+            ax.plot(pts[k, :, 0], pts[k, :, 1], pts[k, :, 2], color=c, lw=1.8)
+            for m in range(arm.n_actuators):
+                ax.plot(*lines[k, m].T, color=c, lw=0.4, alpha=0.5)
+        ax.set_title(f"{arm.name}\none muscle at a time, 0-{p_max / 1e3:.0f} kPa", fontsize=9)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        lim = 0.3
+        ax.set_xlim(0, 0.46)
+        ax.set_ylim(-lim, lim)
+        ax.set_zlim(-lim, lim)
+        ax.view_init(elev=25, azim=-60)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="cctm-sweep", description="Offline one-muscle-at-a-time pressure sweep.")
+    ap.add_argument("arms", nargs="+", help="arm YAML files")
+    ap.add_argument("--steps", type=int, default=5, help="pressure steps per muscle")
+    ap.add_argument("--plot", help="write a PNG of the backbones here")
+    args = ap.parse_args(argv)
+    models = [ArmModel.from_yaml(a) for a in args.arms]
+    for arm in models:
+        print(format_table(arm, sweep_table(arm, args.steps)))
+        print()
+    if args.plot:
+        print(f"wrote {plot_backbones(models, args.plot)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

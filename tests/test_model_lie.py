@@ -1,0 +1,95 @@
+"""Lie-group math against scipy's general matrix exponential and group identities."""
+
+import numpy as np
+import pytest
+from scipy.linalg import expm, logm
+
+from cctm_model import lie
+
+rng = np.random.default_rng(1)
+
+
+def random_twists(n, scale=1.0):
+    xi = rng.normal(size=(n, 6)) * scale
+    return xi
+
+
+@pytest.mark.parametrize("scale", [1e-9, 1e-5, 1e-3, 0.3, 1.0, 2.5])
+def test_exp_matches_expm(scale):
+    for xi in random_twists(50, scale):
+        np.testing.assert_allclose(lie.se3_exp(xi), expm(lie.hat(xi)), rtol=0, atol=1e-12)
+
+
+def test_exp_batched_equals_looped():
+    xis = random_twists(40).reshape(4, 10, 6)
+    batched = lie.se3_exp(xis)
+    assert batched.shape == (4, 10, 4, 4)
+    for idx in np.ndindex(4, 10):
+        np.testing.assert_allclose(batched[idx], lie.se3_exp(xis[idx]), atol=1e-15)
+
+
+@pytest.mark.parametrize("scale", [1e-9, 1e-5, 1e-3, 0.5, 1.0])
+def test_log_of_exp_is_identity(scale):
+    xi = random_twists(200, scale)
+    # keep rotation angles below pi, where log is the unique inverse
+    ang = np.linalg.norm(xi[:, 3:], axis=1)
+    xi = xi[ang < 3.0]
+    np.testing.assert_allclose(lie.se3_log(lie.se3_exp(xi)), xi, rtol=0, atol=1e-9 * max(scale, 1e-3))
+
+
+def test_log_near_pi_matches_logm():
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    for theta in [np.pi - 1e-4, np.pi - 1e-7]:
+        xi = np.concatenate([[0.1, 0.2, -0.3], axis * theta])
+        np.testing.assert_allclose(lie.se3_log(lie.se3_exp(xi)), xi, atol=1e-6)
+        np.testing.assert_allclose(lie.hat(lie.se3_log(lie.se3_exp(xi))), np.real(logm(expm(lie.hat(xi)))), atol=1e-5)
+
+
+def test_adjoint_definition_and_identities():
+    g = lie.se3_exp(random_twists(30))
+    h = lie.se3_exp(random_twists(30))
+    for gi, hi, xi in zip(g, h, random_twists(30)):
+        # definition: hat(Ad_g xi) = g hat(xi) g^-1
+        np.testing.assert_allclose(lie.hat(lie.adjoint(gi) @ xi), gi @ lie.hat(xi) @ np.linalg.inv(gi), atol=1e-12)
+        np.testing.assert_allclose(lie.adjoint(gi @ hi), lie.adjoint(gi) @ lie.adjoint(hi), atol=1e-12)
+        np.testing.assert_allclose(lie.adjoint(np.linalg.inv(gi)), np.linalg.inv(lie.adjoint(gi)), atol=1e-12)
+        np.testing.assert_allclose(lie.adjoint_inverse(gi), np.linalg.inv(lie.adjoint(gi)), atol=1e-12)
+        np.testing.assert_allclose(lie.se3_inverse(gi), np.linalg.inv(gi), atol=1e-13)
+
+
+def test_exp_of_adjoint_is_conjugation():
+    for gi, xi in zip(lie.se3_exp(random_twists(10)), random_twists(10)):
+        np.testing.assert_allclose(lie.se3_exp(lie.adjoint(gi) @ xi), gi @ lie.se3_exp(xi) @ np.linalg.inv(gi), atol=1e-12)
+
+
+def test_rpy_is_urdf_convention():
+    r, p, y = 0.3, -0.7, 1.9
+    Rx = expm(lie.skew([r, 0, 0]))
+    Ry = expm(lie.skew([0, p, 0]))
+    Rz = expm(lie.skew([0, 0, y]))
+    np.testing.assert_allclose(lie.rpy_to_matrix([r, p, y]), Rz @ Ry @ Rx, atol=1e-14)
+
+
+def test_quaternion_of_matrix():
+    for w in rng.normal(size=(50, 3)) * 2:
+        R = lie.so3_exp(w)
+        x, y, z, qw = lie.matrix_to_quaternion(R)
+        # rebuild R from the quaternion with the textbook formula
+        Rq = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * qw), 2 * (x * z + y * qw)],
+                [2 * (x * y + z * qw), 1 - 2 * (x * x + z * z), 2 * (y * z - x * qw)],
+                [2 * (x * z - y * qw), 2 * (y * z + x * qw), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+        np.testing.assert_allclose(Rq, R, atol=1e-12)
+
+
+def test_se2_matches_se3_in_plane():
+    for vx, vy, w in rng.normal(size=(30, 3)):
+        g2 = lie.se2_exp([vx, vy, w])
+        g3 = lie.se3_exp([vx, vy, 0, 0, 0, w])
+        np.testing.assert_allclose(lie.se2_to_se3(g2), g3, atol=1e-13)
+        # SE(2) adjoint against the SE(3) one restricted to (vx, vy, wz)
+        sel = [0, 1, 5]
+        np.testing.assert_allclose(lie.se2_adjoint(g2), lie.adjoint(g3)[np.ix_(sel, sel)], atol=1e-13)

@@ -82,3 +82,21 @@ def test_bad_requests_are_errors(xi, weights, match):
     arm = ArmModel.from_yaml(ARM_FILES[0])
     with pytest.raises(ValueError, match=match):
         arm.solve_pressures(xi, weights=weights)
+
+
+def test_narrower_limits_are_respected():
+    arm = ArmModel.from_yaml([p for p in ARM_FILES if p.stem == "spatial_50mm"][0])
+    for xi in list(rng.normal(size=(10, 6))) + [arm.equilibrium_twist([380e3, 0, 0])]:
+        sol = arm.solve_pressures(xi, limits=(20e3, 300e3))
+        assert np.all(sol.pressures >= 20e3) and np.all(sol.pressures <= 300e3)
+    with pytest.raises(ValueError, match="limits"):
+        arm.solve_pressures(np.zeros(6), limits=(0, 500e3))
+
+
+def test_with_stiffness_changes_only_the_stiffness():
+    arm = ArmModel.from_yaml([p for p in ARM_FILES if p.stem == "planar_50mm"][0])
+    stiff = arm.with_stiffness(bending=5e-4)
+    d = 0.0254
+    xi = stiff.twist_from_lengths([0.40, 0.43])
+    assert xi[5] == pytest.approx(d * 0.03 / (2 * 5e-4 + 2 * d * d), rel=1e-12)
+    assert arm.spec.muscle.stiffness.bending != 5e-4

@@ -48,9 +48,22 @@ def _weights(weights) -> np.ndarray:
     return w
 
 
-def solve_pressures(arm: "ArmModel", xi_desired, weights=None, tolerance: float = 1e-6) -> PressureSolution:
+def _limits(arm: "ArmModel", limits) -> tuple[float, float]:
+    full = arm.pressure_limits
+    if limits is None:
+        return full
+    p_min, p_max = (float(x) for x in limits)
+    if not (np.isfinite(p_min) and np.isfinite(p_max)) or p_min >= p_max or p_min < full[0] or p_max > full[1]:
+        raise ValueError(f"limits must satisfy {full[0]:.6g} <= p_min < p_max <= {full[1]:.6g} Pa, got {limits}")
+    return p_min, p_max
+
+
+def solve_pressures(
+    arm: "ArmModel", xi_desired, weights=None, tolerance: float = 1e-6, limits: tuple[float, float] | None = None
+) -> PressureSolution:
     """Bounded least squares min ||W (A^+ D l - xi_desired)|| over reachable lengths.
 
+    ``limits`` (p_min, p_max) [Pa] narrows the muscle's pressure range (default: all of it).
     Raises ValueError for a non-finite or mis-shaped request (nothing is solved then).
     """
     xi_d = np.asarray(xi_desired, dtype=float)
@@ -59,13 +72,14 @@ def solve_pressures(arm: "ArmModel", xi_desired, weights=None, tolerance: float 
     if not np.all(np.isfinite(xi_d)):
         raise ValueError(f"desired twist must be finite, got {xi_d.tolist()}")
     w = _weights(weights)
-    lo, hi = arm.contraction.length_range
+    p_min, p_max = _limits(arm, limits)
+    ends = arm.contraction.length(np.array([p_min, p_max]))
+    lo, hi = float(ends.min()), float(ends.max())
     M = arm.twist_map
     bounds = (np.full(arm.n_actuators, lo), np.full(arm.n_actuators, hi))
     with np.errstate(over="ignore", invalid="ignore"):  # absurd requests (1e300) overflow the cost only
         res = lsq_linear(w[:, None] * M, w * xi_d, bounds=bounds, method="bvls", tol=1e-14)
     lengths = np.clip(np.nan_to_num(res.x, nan=hi), lo, hi)
-    p_min, p_max = arm.pressure_limits
     # The clip guards the guarantee against rounding in q(l); q already maps into the range.
     pressures = np.clip(arm.contraction.pressure(lengths), p_min, p_max)
     lengths = arm.neutral_lengths(pressures)

@@ -7,6 +7,7 @@ one (6 x n) matrix product, batched over any number of configurations.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from pathlib import Path
 from typing import Any
@@ -59,7 +60,8 @@ class ArmModel:
         # Pseudo-inverse from the eigendecomposition, with the same cut-off as the rank test.
         inv = np.where(null, 0.0, 1.0 / np.where(null, 1.0, eigval))
         self._A_pinv = (eigvec * inv) @ eigvec.T
-        self._twist_map = self._A_pinv @ self._D
+        # Full rank: a direct solve is more accurate than multiplying by the pseudo-inverse.
+        self._twist_map = self._A_pinv @ self._D if null.any() else np.linalg.solve(self._A, self._D)
         for arr in (self._A, self._D, self._A_pinv, self._twist_map):
             arr.setflags(write=False)
         if self.unconstrained_directions:
@@ -207,11 +209,18 @@ class ArmModel:
 
     # --- inverse -----------------------------------------------------------------------
 
-    def solve_pressures(self, xi_desired, weights=None, tolerance: float = 1e-6):
+    def solve_pressures(self, xi_desired, weights=None, tolerance: float = 1e-6, limits=None):
         """Pressures inside the limits whose equilibrium best matches xi_desired; see inverse.py."""
         from .inverse import solve_pressures
 
-        return solve_pressures(self, xi_desired, weights=weights, tolerance=tolerance)
+        return solve_pressures(self, xi_desired, weights=weights, tolerance=tolerance, limits=limits)
+
+    def with_stiffness(self, **changes) -> "ArmModel":
+        """The same arm with some muscle stiffness entries replaced (axial, shear, torsion,
+        bending), e.g. a "truth" model that differs from the nominal one."""
+        stiffness = dataclasses.replace(self.spec.muscle.stiffness, **changes)
+        muscle = dataclasses.replace(self.spec.muscle, stiffness=stiffness)
+        return ArmModel(dataclasses.replace(self.spec, muscle=muscle))
 
     def __repr__(self) -> str:
         return f"ArmModel({self.name!r}, actuators={self.actuator_names})"

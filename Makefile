@@ -1,0 +1,56 @@
+# cctm workspace. `make test` from a fresh clone installs everything it needs:
+#   venv   .venv from requirements.lock.txt (skipped when its stamp matches)
+#   build  colcon build of src/ into install/
+#   test   pytest tests/ with the install overlay sourced, ROS discovery on loopback,
+#          a random ROS_DOMAIN_ID in 1..101 (unless ROS_DOMAIN_ID is set)
+#   demo   python -m cctm_model.demo [--arm $(ARM)]
+#   clean  remove build/ install/ log/;  distclean  also .venv
+# Variables: VERBOSE=1 (full colcon output), COLCON_ARGS=..., PYTEST_ARGS=..., ARM=...
+
+SHELL := /bin/bash
+.SHELLFLAGS := -eu -o pipefail -c
+.DEFAULT_GOAL := build
+
+ROOT := $(patsubst %/,%,$(dir $(abspath $(lastword $(MAKEFILE_LIST)))))
+VENV := $(ROOT)/.venv
+RUN  := $(ROOT)/tools/run_in_env.sh
+
+COLCON_ARGS ?=
+PYTEST_ARGS ?=
+ARM ?=
+ifeq ($(VERBOSE),)
+COLCON_EVENTS := --event-handlers status- desktop_notification- terminal_title-
+else
+COLCON_EVENTS := --event-handlers console_cohesion+ status- desktop_notification- terminal_title-
+endif
+
+.PHONY: all venv build test demo clean distclean
+
+all: build
+
+# Always run the script: it compares the sha256 stamp and returns at once when it matches.
+venv:
+	@"$(ROOT)/tools/setup_venv.sh"
+
+# Built against the venv only (never against this workspace's own install/ overlay, even
+# when the caller has sourced env.sh). colcon reads ./colcon.meta from the cwd.
+build: venv
+	@cd "$(ROOT)" && . "$(VENV)/bin/activate" && \
+	  env -u COLCON_PREFIX_PATH CMAKE_PREFIX_PATH="$(VENV)" AMENT_PREFIX_PATH="$(VENV)" \
+	  colcon build --base-paths src --metas ./colcon.meta $(COLCON_EVENTS) $(COLCON_ARGS)
+
+test: venv build
+	@cd "$(ROOT)" && \
+	  export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST && \
+	  export ROS_DOMAIN_ID="$${ROS_DOMAIN_ID:-$$(( RANDOM % 101 + 1 ))}" && \
+	  echo "make test: ROS_DOMAIN_ID=$$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$$ROS_AUTOMATIC_DISCOVERY_RANGE" && \
+	  "$(RUN)" python -m pytest tests $(PYTEST_ARGS)
+
+demo: venv build
+	@cd "$(ROOT)" && "$(RUN)" python -m cctm_model.demo $(if $(ARM),--arm $(ARM))
+
+clean:
+	rm -rf "$(ROOT)/build" "$(ROOT)/install" "$(ROOT)/log"
+
+distclean: clean
+	rm -rf "$(VENV)"

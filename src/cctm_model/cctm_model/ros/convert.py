@@ -1,0 +1,52 @@
+"""Conversions between numpy arrays of the core and ROS messages; SI units throughout."""
+
+from __future__ import annotations
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3
+
+from ..lie import matrix_to_quaternion
+
+#: Standard atmosphere [Pa]: FluidPressure carries absolute pressure, the muscle model gauge.
+STANDARD_ATMOSPHERE = 101325.0
+
+
+def pose_from_matrix(T: np.ndarray) -> Pose:
+    """4x4 homogeneous transform [m] -> geometry_msgs/Pose."""
+    x, y, z, w = matrix_to_quaternion(T[:3, :3])
+    p = T[:3, 3]
+    return Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])), orientation=Quaternion(x=float(x), y=float(y), z=float(z), w=float(w)))
+
+
+def matrix_from_pose(pose: Pose) -> np.ndarray:
+    """geometry_msgs/Pose -> 4x4 homogeneous transform (quaternion normalised)."""
+    q = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w], dtype=float)
+    n = np.linalg.norm(q)
+    x, y, z, w = q / n if n > 0 else (0.0, 0.0, 0.0, 1.0)
+    T = np.eye(4)
+    T[:3, :3] = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
+    T[:3, 3] = [pose.position.x, pose.position.y, pose.position.z]
+    return T
+
+
+def twist_to_msg(xi: np.ndarray) -> Twist:
+    """[vx, vy, vz, wx, wy, wz] (body-frame strain per unit s) -> geometry_msgs/Twist."""
+    xi = [float(x) for x in xi]
+    return Twist(linear=Vector3(x=xi[0], y=xi[1], z=xi[2]), angular=Vector3(x=xi[3], y=xi[4], z=xi[5]))
+
+
+def twist_from_msg(t: Twist) -> np.ndarray:
+    return np.array([t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z], dtype=float)
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int) -> Time:
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))

@@ -1,0 +1,16 @@
+# Unloaded equilibrium of a constant-curvature-and-torsion continuum arm (cctm model).
+# The twist is NOT a velocity: it is the backbone's body-frame strain per unit of the
+# normalised arc parameter s in [0, 1], twist = [vx, vy, vz, wx, wy, wz], so that the
+# pose at s is g(s) = g(0) exp(s * twist). linear in [m], angular in [rad].
+std_msgs/Header header          # stamp = newest input stamp used; frame_id = arm base frame
+geometry_msgs/Twist twist       # linear [m], angular [rad] (see above)
+string[] actuator_names
+float64[] pressures             # gauge pressure of each actuator [Pa] (absolute - atmospheric)
+float64[] free_lengths          # free-contraction length l(p) of each actuator [m]
+float64 arc_length              # backbone length |v| [m]
+float64 curvature               # length-scaled curvature (total bending angle) [rad]
+float64 bending_plane_angle     # direction of bending in the base y-z plane, from +y towards +z [rad]
+float64 torsion                 # length-scaled torsion (total twist about the tangent) [rad]
+float64 helix_radius            # winding radius of the backbone helix [m]; NaN when undefined (straight)
+float64 helix_pitch             # axial advance per full turn of the helix [m]; NaN when undefined
+geometry_msgs/Pose tip_pose     # pose at s = 1 in header.frame_id [m]

@@ -1,0 +1,1 @@
+"""Simulated hardware (pressure regulator, fiducial camera) for the cctm continuum arm."""

@@ -1,0 +1,207 @@
+"""Integration-test harness: nodes in separate processes, a probe node in the test process,
+each test on its own ROS_DOMAIN_ID with discovery on loopback, and nothing left behind."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import pytest
+
+LOG_DIR = Path(__file__).resolve().parents[1] / "log" / "tests"
+
+# Valid Fast DDS domain ids on one host are 0..101 (and 215..232); start at a random place so
+# that two test runs on the same machine are unlikely to share one.
+_base = int(os.environ.get("ROS_DOMAIN_ID", random.randint(1, 101)))
+_domains = itertools.cycle([1 + (_base - 1 + k) % 101 for k in range(101)])
+
+
+def next_domain_id() -> int:
+    return next(_domains)
+
+
+def ros_env(domain_id: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONUNBUFFERED"] = "1"
+    env.pop("ROS_STATIC_PEERS", None)
+    return env
+
+
+def executable(package: str, name: str) -> str:
+    """Installed node executable, where `ros2 run <package> <name>` looks (lib/<package>/<name>)."""
+    from ament_index_python.packages import get_package_prefix
+
+    path = Path(get_package_prefix(package)) / "lib" / package / name
+    if not path.exists():
+        raise FileNotFoundError(f"{path} is not installed: run colcon build (make build)")
+    return str(path)
+
+
+def param_args(params: dict[str, Any]) -> list[str]:
+    """--ros-args -p name:=value ... (lists and strings in YAML flow style)."""
+    import yaml
+
+    out = []
+    for k, v in params.items():
+        text = yaml.safe_dump(v, default_flow_style=True, width=10_000).strip()
+        if text.endswith("\n..."):
+            text = text[: -len("\n...")]
+        text = text.removesuffix("...").strip()
+        out += ["-p", f"{k}:={text}"]
+    return out
+
+
+class Processes:
+    """Starts node processes in their own process groups and stops them all at teardown."""
+
+    def __init__(self, domain_id: int, test_name: str):
+        self.domain_id = domain_id
+        self.env = ros_env(domain_id)
+        self.procs: list[tuple[str, subprocess.Popen, Path]] = []
+        self.test_name = test_name.replace("/", "_").replace("[", "_").replace("]", "")
+        LOG_DIR.mkdir(parents=True, exist_ok=True)
+
+    def start(self, package: str, name: str, params: dict | None = None, ros_args: list[str] | None = None, args: list[str] | None = None) -> subprocess.Popen:
+        cmd = [executable(package, name), *(args or [])]
+        if params or ros_args:
+            cmd += ["--ros-args", *param_args(params or {}), *(ros_args or [])]
+        return self.run(cmd, name)
+
+    def run(self, cmd: list[str], label: str) -> subprocess.Popen:
+        log = LOG_DIR / f"{self.test_name}.{label}.{len(self.procs)}.log"
+        fh = open(log, "w")
+        proc = subprocess.Popen(cmd, env=self.env, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+        fh.close()
+        self.procs.append((label, proc, log))
+        return proc
+
+    def log_of(self, proc: subprocess.Popen) -> str:
+        for _, p, log in self.procs:
+            if p is proc:
+                return log.read_text()
+        return ""
+
+    def stop(self, proc: subprocess.Popen, timeout: float = 10.0) -> int:
+        if proc.poll() is None:
+            try:
+                os.killpg(proc.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(5)
+        return proc.returncode
+
+    def stop_all(self):
+        for _, proc, _ in reversed(self.procs):
+            self.stop(proc)
+        for _, proc, _ in self.procs:  # whole process groups, children included
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+
+
+class Probe:
+    """An rclpy node in the test process, on the test's domain, spun in a background thread."""
+
+    def __init__(self, domain_id: int, name: str = "test_probe"):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.lock = threading.Lock()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # context shut down while spinning
+                if self.context.ok():
+                    raise
+
+    def collect(self, msg_type, topic: str, qos: int = 50) -> list:
+        """Subscribe and return the (growing) list of received messages."""
+        received: list = []
+
+        def cb(msg):
+            with self.lock:
+                received.append(msg)
+
+        self.node.create_subscription(msg_type, topic, cb, qos)
+        return received
+
+    def publisher(self, msg_type, topic: str, qos: int = 10):
+        return self.node.create_publisher(msg_type, topic, qos)
+
+    def call(self, srv_type, name: str, request, timeout: float = 10.0):
+        client = self.node.create_client(srv_type, name)
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {name} not available")
+        future = client.call_async(request)
+        wait_until(future.done, timeout, f"response from {name}")
+        return future.result()
+
+    def set_parameters(self, node_name: str, params: dict[str, Any], timeout: float = 10.0):
+        """Set parameters on a remote node; returns the list of SetParametersResult."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        req = SetParameters.Request()
+        req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in params.items()]
+        return self.call(SetParameters, f"{node_name}/set_parameters", req, timeout).results
+
+    def close(self):
+        import rclpy
+
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+        self._thread.join(timeout=2.0)
+
+
+def wait_until(predicate: Callable[[], Any], timeout: float, what: str = "condition", interval: float = 0.02):
+    """Poll ``predicate`` until truthy; fail the test with ``what`` after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {timeout:.1f} s waiting for {what}")
+        time.sleep(interval)
+
+
+@pytest.fixture
+def ros(request):
+    """(processes, probe) on a fresh ROS_DOMAIN_ID; everything is stopped at teardown."""
+    domain = next_domain_id()
+    procs = Processes(domain, request.node.name)
+    probe = Probe(domain)
+    try:
+        yield procs, probe
+    finally:
+        probe.close()
+        procs.stop_all()
+
+
+__all__ = ["Processes", "Probe", "ros", "wait_until", "next_domain_id", "executable", "ros_env", "sys"]

@@ -37,7 +37,7 @@ venv:
 build: venv
 	@cd "$(ROOT)" && . "$(VENV)/bin/activate" && \
 	  env -u COLCON_PREFIX_PATH CMAKE_PREFIX_PATH="$(VENV)" AMENT_PREFIX_PATH="$(VENV)" \
-	  colcon build --base-paths src --metas ./colcon.meta $(COLCON_EVENTS) $(COLCON_ARGS)
+	  flock "$(ROOT)/.build.lock" colcon build --base-paths src --metas ./colcon.meta $(COLCON_EVENTS) $(COLCON_ARGS)
 
 test: venv build
 	@cd "$(ROOT)" && \

@@ -24,7 +24,7 @@ else
 COLCON_EVENTS := --event-handlers console_cohesion+ status- desktop_notification- terminal_title-
 endif
 
-.PHONY: all venv build test demo clean distclean
+.PHONY: all venv build test demo demo-offline clean distclean
 
 all: build
 
@@ -47,7 +47,11 @@ test: venv build
 	  "$(RUN)" python -m pytest tests $(PYTEST_ARGS)
 
 demo: venv build
-	@cd "$(ROOT)" && "$(RUN)" python -m cctm_model.demo $(if $(ARM),--arm $(ARM))
+	@cd "$(ROOT)" && export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST && export ROS_DOMAIN_ID="$${ROS_DOMAIN_ID:-$$(( RANDOM % 101 + 1 ))}" && "$(RUN)" python -m cctm_sim_driver.demo $(if $(ARM),--arm $(ARM))
+
+# The offline part only (no ROS graph): every arm swept, a table and a PNG of the backbones.
+demo-offline: venv build
+	@cd "$(ROOT)" && "$(RUN)" python -m cctm_model.demo
 
 clean:
 	rm -rf "$(ROOT)/build" "$(ROOT)/install" "$(ROOT)/log"

@@ -1,0 +1,338 @@
+"""Bring up the simulated suite for one arm, without `launch` (no wheel exists for it).
+
+    bringup --arm config/arms/helical_50mm.yaml [--scenario config/scenarios/sweep.yaml]
+            [--namespace /arm1] [--params-file config/sim.yaml] [--record out/run/bag]
+
+Starts regulator_sim, camera_sim, model_node and inverse_node as child processes (as on a
+real deployment), waits until they are all on the graph, optionally runs a pressure scenario
+(printing one line per step), and stops everything cleanly on Ctrl-C or when the scenario ends.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cctm_model import ArmModel, ConfigError
+
+from .scenario import Scenario, load_scenario
+
+NODES = (
+    ("cctm_sim_driver", "regulator_sim"),
+    ("cctm_sim_driver", "camera_sim"),
+    ("cctm_model", "model_node"),
+    ("cctm_model", "inverse_node"),
+)
+
+
+def executable(package: str, name: str) -> str:
+    """lib/<package>/<name> under the package's install prefix (where `ros2 run` looks)."""
+    from ament_index_python.packages import get_package_prefix
+
+    return str(Path(get_package_prefix(package)) / "lib" / package / name)
+
+
+@dataclass
+class Child:
+    name: str
+    cmd: list[str]
+    log: Path | None
+    proc: subprocess.Popen | None = None
+
+    def start(self, env):
+        out = open(self.log, "w") if self.log else None
+        # Own session: a terminal Ctrl-C reaches bringup only, which then stops children in order.
+        self.proc = subprocess.Popen(self.cmd, env=env, stdout=out, stderr=subprocess.STDOUT if out else None, start_new_session=True)
+        if out:
+            out.close()
+
+    def running(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def tail(self, lines: int = 15) -> str:
+        if not self.log or not self.log.exists():
+            return ""
+        return "\n".join(self.log.read_text(errors="replace").splitlines()[-lines:])
+
+
+@dataclass
+class StepResult:
+    label: str
+    commanded: np.ndarray  # gauge Pa
+    measured: np.ndarray | None  # gauge Pa, as the model node used them
+    curvature: float = float("nan")
+    torsion: float = float("nan")
+    model_tip: np.ndarray | None = None
+    tag_tip: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def tip_error(self) -> float:
+        if self.model_tip is None or self.tag_tip is None:
+            return float("nan")
+        return float(np.linalg.norm(self.model_tip - self.tag_tip))
+
+
+class Suite:
+    """The child processes of one arm, plus an in-process rclpy node that drives scenarios."""
+
+    def __init__(self, arm_config: Path, namespace: str = "", params_file: Path | None = None, log_dir: Path | None = None, extra_nodes: list[tuple[str, list[str]]] | None = None):
+        self.arm_config = arm_config.resolve()
+        self.arm = ArmModel.from_yaml(self.arm_config)
+        self.namespace = namespace
+        ros_args = ["--ros-args", "-p", f"arm_config:={self.arm_config}"]
+        if namespace:
+            ros_args += ["-r", f"__ns:={namespace}"]
+        if params_file:
+            ros_args += ["--params-file", str(params_file.resolve())]
+        self.log_dir = log_dir
+        if log_dir:
+            log_dir.mkdir(parents=True, exist_ok=True)
+        self.children = [
+            Child(name, [executable(pkg, name), *ros_args], log_dir / f"{name}.log" if log_dir else None) for pkg, name in NODES
+        ]
+        for name, cmd in extra_nodes or []:
+            self.children.append(Child(name, cmd, log_dir / f"{name}.log" if log_dir else None))
+        self.env = dict(os.environ)
+        self.env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        self.env["PYTHONUNBUFFERED"] = "1"
+        self.node = None
+        self._latest_state = None
+        self._latest_tags = None
+        self._lock = threading.Lock()
+
+    # --- processes ---------------------------------------------------------------------
+
+    def start(self):
+        for child in self.children:
+            child.start(self.env)
+
+    def dead_children(self) -> list[Child]:
+        return [c for c in self.children if not c.running()]
+
+    def stop(self, timeout: float = 10.0) -> dict[str, int]:
+        """SIGINT every child, wait, then SIGKILL what is left; returns exit codes by name."""
+        for child in reversed(self.children):
+            if child.running():
+                try:
+                    os.killpg(child.proc.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + timeout
+        codes = {}
+        for child in self.children:
+            if child.proc is None:
+                continue
+            try:
+                child.proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(child.proc.pid, signal.SIGKILL)
+                child.proc.wait(5)
+            try:  # anything the child left in its process group
+                os.killpg(child.proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            codes[child.name] = child.proc.returncode
+        return codes
+
+    # --- the driver node ---------------------------------------------------------------
+
+    def _topic(self, name: str) -> str:
+        return f"{self.namespace.rstrip('/')}/{name}" if self.namespace else name
+
+    def create_node(self, context):
+        import rclpy
+        from sensor_msgs.msg import FluidPressure
+
+        from cctm_msgs.msg import EquilibriumState, TagObservations
+
+        self.node = rclpy.create_node("bringup", context=context)
+        self.setpoint_pubs = [self.node.create_publisher(FluidPressure, self._topic(f"regulators/{a}/setpoint"), 10) for a in self.arm.actuator_names]
+        self.node.create_subscription(EquilibriumState, self._topic("equilibrium/state"), self._on_state, 10)
+        self.node.create_subscription(TagObservations, self._topic("camera/tags"), self._on_tags, 10)
+        return self.node
+
+    def _on_state(self, msg):
+        with self._lock:
+            self._latest_state = msg
+
+    def _on_tags(self, msg):
+        with self._lock:
+            self._latest_tags = msg
+
+    def latest(self):
+        with self._lock:
+            return self._latest_state, self._latest_tags
+
+    def graph_ready(self) -> list[str]:
+        """Names of the suite's nodes not yet visible on the graph (empty when all are up)."""
+        ns = self.namespace.rstrip("/") or "/"
+        present = {(n, s) for n, s in self.node.get_node_names_and_namespaces()}
+        return [name for _, name in NODES if (name, ns) not in present]
+
+    def command(self, gauge: np.ndarray, atmospheric: float = 101325.0):
+        from sensor_msgs.msg import FluidPressure
+
+        stamp = self.node.get_clock().now().to_msg()
+        for name, pub, p in zip(self.arm.actuator_names, self.setpoint_pubs, gauge):
+            msg = FluidPressure(fluid_pressure=float(p) + atmospheric, variance=0.0)
+            msg.header.stamp = stamp
+            msg.header.frame_id = name
+            pub.publish(msg)
+
+    def measure(self, label: str, commanded: np.ndarray) -> StepResult:
+        from cctm_model.ros.convert import matrix_from_pose, twist_from_msg
+
+        state, tags = self.latest()
+        result = StepResult(label, commanded, None)
+        if state is not None:
+            result.measured = np.array(state.pressures)
+            result.curvature, result.torsion = state.curvature, state.torsion
+            xi = twist_from_msg(state.twist)
+            if tags is not None and len(tags.arc_positions):
+                k = int(np.argmax(tags.arc_positions))
+                s = float(tags.arc_positions[k])
+                result.model_tip = self.arm.backbone_poses(xi, s=np.array([s]))[0, :3, 3]
+                result.tag_tip = matrix_from_pose(tags.poses[k])[:3, 3]
+                result.extra["tag_s"] = s
+            else:
+                result.model_tip = matrix_from_pose(state.tip_pose)[:3, 3]
+        return result
+
+
+def format_step(r: StepResult) -> str:
+    measured = "  ---  " if r.measured is None else " ".join(f"{p / 1e3:6.1f}" for p in r.measured)
+    fmt = lambda v: "   ---   " if v is None else "(" + ",".join(f"{x:+.3f}" for x in v) + ")"  # noqa: E731
+    err = "" if np.isnan(r.tip_error) else f" err {r.tip_error * 1e3:5.1f} mm"
+    return (
+        f"{r.label:<14} p [kPa] {measured} | bend {r.curvature:6.3f} rad torsion {r.torsion:+7.3f} rad | "
+        f"tip model {fmt(r.model_tip)} tags {fmt(r.tag_tip)}{err}"
+    )
+
+
+def run_scenario(suite: Suite, scenario: Scenario, stop: threading.Event, rate_hz: float = 10.0, on_step=print) -> list[StepResult]:
+    """Command each step for its hold time (re-publishing at rate_hz), then measure it."""
+    results = []
+    for step in scenario.steps:
+        end = time.monotonic() + step.hold
+        while time.monotonic() < end and not stop.is_set():
+            suite.command(step.pressures)
+            if suite.dead_children():
+                return results
+            stop.wait(min(1.0 / rate_hz, max(0.0, end - time.monotonic())))
+        if stop.is_set():
+            break
+        r = suite.measure(step.label, step.pressures)
+        results.append(r)
+        on_step(r)
+    return results
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="bringup", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--arm", default="config/arms/helical_50mm.yaml", help="arm YAML (default: %(default)s)")
+    ap.add_argument("--scenario", help="scenario YAML to run, then stop (default: run until Ctrl-C)")
+    ap.add_argument("--namespace", default="", help="ROS namespace of the arm, e.g. /arm1")
+    ap.add_argument("--params-file", help="ROS 2 parameters YAML passed to every node")
+    ap.add_argument("--log-dir", default="log/bringup", help="child process logs (default: %(default)s)")
+    ap.add_argument("--startup-timeout", type=float, default=30.0, help="s to wait for the nodes")
+    ap.add_argument("--duration", type=float, help="without a scenario: stop after this many s")
+    return ap
+
+
+def main(argv=None) -> int:
+    return run(parser().parse_args(argv))[0]
+
+
+def run(args: argparse.Namespace) -> tuple[int, list[StepResult]]:
+    """Bring the suite up, run the scenario (if any), stop; -> (exit status, step results)."""
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    try:
+        suite = Suite(Path(args.arm), args.namespace, Path(args.params_file) if args.params_file else None, Path(args.log_dir))
+        scenario = load_scenario(args.scenario, suite.arm) if args.scenario else None
+    except ConfigError as e:
+        print(f"bringup: {e}", file=sys.stderr)
+        return 2, []
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = suite.create_node(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=lambda: _spin(executor, context), daemon=True)
+    spinner.start()
+    status = 0
+    results: list[StepResult] = []
+    suite.start()
+    print(f"bringup: {suite.arm.name}: started {', '.join(c.name for c in suite.children)} (logs in {args.log_dir})", flush=True)
+    try:
+        deadline = time.monotonic() + args.startup_timeout
+        while (missing := suite.graph_ready()) and not stop.is_set():
+            if suite.dead_children() or time.monotonic() > deadline:
+                break
+            time.sleep(0.1)
+        dead = suite.dead_children()
+        if dead or (missing and not stop.is_set()):
+            for c in dead:
+                print(f"bringup: {c.name} exited with code {c.proc.returncode}:\n{c.tail()}", file=sys.stderr)
+            if missing and not dead:
+                print(f"bringup: nodes not on the graph after {args.startup_timeout:.0f} s: {', '.join(missing)}", file=sys.stderr)
+            status = 1
+        elif not stop.is_set():
+            print("bringup: all nodes up", flush=True)
+            if scenario is not None:
+                print(f"bringup: scenario {scenario.name}: {len(scenario.steps)} steps, {scenario.duration:.0f} s", flush=True)
+                results = run_scenario(suite, scenario, stop, on_step=lambda r: print(format_step(r), flush=True))
+                if len(results) < len(scenario.steps) and not stop.is_set():
+                    status = 1
+                suite.command(np.full(suite.arm.n_actuators, suite.arm.pressure_limits[0]))  # vent before stopping
+                time.sleep(0.2)
+            else:
+                end = time.monotonic() + args.duration if args.duration else float("inf")
+                while not stop.is_set() and time.monotonic() < end and not suite.dead_children():
+                    stop.wait(0.2)
+            for c in suite.dead_children():
+                print(f"bringup: {c.name} died with code {c.proc.returncode}:\n{c.tail()}", file=sys.stderr)
+                status = 1
+    finally:
+        codes = suite.stop()
+        bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
+        if bad and status == 0:
+            print(f"bringup: unclean exit of {bad}", file=sys.stderr)
+            status = 1
+        print(f"bringup: stopped ({', '.join(f'{n}={c}' for n, c in codes.items())})", flush=True)
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return status, results
+
+
+def _spin(executor, context):
+    while context.ok():
+        try:
+            executor.spin_once(timeout_sec=0.05)
+        except Exception:
+            if context.ok():
+                raise
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,61 @@
+"""`make demo`: the whole simulated suite for one arm, running the paper's sweep.
+
+    python -m cctm_sim_driver.demo [--arm config/arms/helical_50mm.yaml] [--scenario ...] [--out out/demo]
+
+Brings up regulator_sim, camera_sim, model_node and inverse_node, commands one muscle at a
+time from 0 to p_max, prints a line per step (measured pressures, predicted bending angle and
+torsion, predicted vs tag-measured tip) and leaves its logs and a step table in the output folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import bringup
+
+
+def write_steps_csv(path: Path, arm_names: list[str], results) -> Path:
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["step", *[f"{a}_commanded_Pa" for a in arm_names], *[f"{a}_measured_Pa" for a in arm_names],
+                    "curvature_rad", "torsion_rad", "model_tip_x_m", "model_tip_y_m", "model_tip_z_m",
+                    "tag_tip_x_m", "tag_tip_y_m", "tag_tip_z_m", "tip_error_m"])
+        for r in results:
+            nan3 = [float("nan")] * 3
+            meas = list(r.measured) if r.measured is not None else [float("nan")] * len(arm_names)
+            w.writerow([r.label, *r.commanded, *meas, r.curvature, r.torsion,
+                        *(r.model_tip if r.model_tip is not None else nan3),
+                        *(r.tag_tip if r.tag_tip is not None else nan3), r.tip_error])
+    return path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="cctm-demo", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--arm", default="config/arms/helical_50mm.yaml")
+    ap.add_argument("--scenario", default="config/scenarios/sweep.yaml")
+    ap.add_argument("--out", default=None, help="output folder (default: out/demo-<arm>-<time>)")
+    args = ap.parse_args(argv)
+    arm_name = Path(args.arm).stem
+    out = Path(args.out or f"out/demo-{arm_name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    out.mkdir(parents=True, exist_ok=True)
+    b_args = bringup.parser().parse_args(["--arm", args.arm, "--scenario", args.scenario, "--log-dir", str(out / "logs")])
+    status, results = bringup.run(b_args)
+    if results:
+        names = [n for n in bringup.ArmModel.from_yaml(args.arm).actuator_names]
+        table = write_steps_csv(out / "steps.csv", names, results)
+        errors = np.array([r.tip_error for r in results])
+        if np.any(np.isfinite(errors)):
+            print(f"demo: tip model vs tags: median {np.nanmedian(errors) * 1e3:.1f} mm, max {np.nanmax(errors) * 1e3:.1f} mm over {len(results)} steps")
+        print(f"demo: step table {table}")
+    print(f"demo: output folder {out}")
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

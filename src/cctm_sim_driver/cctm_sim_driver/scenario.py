@@ -1,0 +1,117 @@
+"""Pressure scenarios: sequences of held gauge-pressure steps (pure Python, no rclpy).
+
+Two forms of config/scenarios/*.yaml:
+
+    name: sweep                # the paper's experiment: one muscle at a time, 0 -> p_max
+    one_at_a_time: {steps: 5, hold: 2.0, muscles: [m1, m2]}   # muscles optional (default all)
+
+    name: custom
+    sequence:                  # gauge Pa; actuators not named stay at 0
+      - {hold: 2.0, pressures: {m1: 100000.0}}
+      - {hold: 2.0, pressures: {m1: 200000.0, m2: 50000.0}}
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from cctm_model import ArmModel, ConfigError
+
+__all__ = ["Step", "Scenario", "load_scenario", "scenario_from_dict"]
+
+
+@dataclass(frozen=True)
+class Step:
+    pressures: np.ndarray  # (n,) gauge [Pa], one per actuator of the arm
+    hold: float  # [s]
+    label: str  # e.g. "m1 228 kPa"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    steps: tuple[Step, ...]
+
+    @property
+    def duration(self) -> float:
+        """Total commanded time [s]."""
+        return float(sum(s.hold for s in self.steps))
+
+
+def _hold(value, source, field) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ConfigError(source, field, f"must be a positive number of seconds, got {value!r}")
+    return float(value)
+
+
+def scenario_from_dict(d, arm: ArmModel, source: str = "<dict>") -> Scenario:
+    """Validate a scenario mapping against ``arm`` (actuator names, pressure limits)."""
+    if not isinstance(d, dict):
+        raise ConfigError(source, "scenario", "must be a mapping")
+    unknown = set(d) - {"name", "description", "one_at_a_time", "sequence"}
+    if unknown:
+        raise ConfigError(source, sorted(unknown)[0], "unknown key (allowed: name, description, one_at_a_time, sequence)")
+    if ("one_at_a_time" in d) == ("sequence" in d):
+        raise ConfigError(source, "scenario", "give exactly one of one_at_a_time or sequence")
+    name = str(d.get("name", Path(source).stem))
+    names = arm.actuator_names
+    p_min, p_max = arm.pressure_limits
+    steps: list[Step] = []
+    if "one_at_a_time" in d:
+        spec = d["one_at_a_time"]
+        if not isinstance(spec, dict):
+            raise ConfigError(source, "one_at_a_time", "must be a mapping {steps, hold[, muscles]}")
+        unknown = set(spec) - {"steps", "hold", "muscles"}
+        if unknown:
+            raise ConfigError(source, f"one_at_a_time.{sorted(unknown)[0]}", "unknown key (allowed: steps, hold, muscles)")
+        n_steps = spec.get("steps", 5)
+        if isinstance(n_steps, bool) or not isinstance(n_steps, int) or not 1 <= n_steps <= 1000:
+            raise ConfigError(source, "one_at_a_time.steps", f"must be an integer in 1..1000, got {n_steps!r}")
+        hold = _hold(spec.get("hold", 2.0), source, "one_at_a_time.hold")
+        muscles = spec.get("muscles", names)
+        if not isinstance(muscles, list) or not muscles or any(m not in names for m in muscles):
+            raise ConfigError(source, "one_at_a_time.muscles", f"must be a non-empty list of actuators of {arm.name} ({', '.join(names)}), got {muscles!r}")
+        for m in muscles:
+            i = names.index(m)
+            for level in np.linspace(p_min, p_max, n_steps + 1):
+                p = np.full(len(names), p_min)
+                p[i] = level
+                steps.append(Step(p, hold, f"{m} {level / 1e3:.0f} kPa"))
+    else:
+        seq = d["sequence"]
+        if not isinstance(seq, list) or not seq:
+            raise ConfigError(source, "sequence", "must be a non-empty list of {hold, pressures}")
+        for k, item in enumerate(seq):
+            field = f"sequence[{k}]"
+            if not isinstance(item, dict) or set(item) - {"hold", "pressures"} or "pressures" not in item:
+                raise ConfigError(source, field, "must be a mapping {hold: s, pressures: {actuator: Pa}}")
+            hold = _hold(item.get("hold", 2.0), source, f"{field}.hold")
+            pressures = item["pressures"]
+            if not isinstance(pressures, dict):
+                raise ConfigError(source, f"{field}.pressures", "must map actuator names to gauge pressures [Pa]")
+            p = np.full(len(names), p_min)
+            for a, value in pressures.items():
+                if a not in names:
+                    raise ConfigError(source, f"{field}.pressures.{a}", f"unknown actuator (arm {arm.name} has {', '.join(names)})")
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not (p_min <= value <= p_max):
+                    raise ConfigError(source, f"{field}.pressures.{a}", f"must be a gauge pressure in [{p_min:.6g}, {p_max:.6g}] Pa, got {value!r}")
+                p[names.index(a)] = float(value)
+            label = " ".join(f"{a} {p[names.index(a)] / 1e3:.0f} kPa" for a in pressures) or "all 0 kPa"
+            steps.append(Step(p, hold, label))
+    return Scenario(name, tuple(steps))
+
+
+def load_scenario(path: str | Path, arm: ArmModel) -> Scenario:
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as e:
+        raise ConfigError(str(path), "<file>", f"cannot be read: {e.strerror or e}") from None
+    except yaml.YAMLError as e:
+        raise ConfigError(str(path), "<file>", f"is not valid YAML: {e}") from None
+    return scenario_from_dict(data, arm, str(path))

@@ -1,0 +1,90 @@
+"""bringup starts and stops the whole suite; scenarios run; nothing is left behind."""
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from helpers import ARMS, CONFIG
+from ros_harness import executable, next_domain_id, ros_env
+
+
+def processes_on_domain(domain_id: int) -> list[str]:
+    """Command lines of live processes started with ROS_DOMAIN_ID=domain_id."""
+    found = []
+    needle = f"ROS_DOMAIN_ID={domain_id}".encode()
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            env = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+            if needle in env:
+                found.append(Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace"))
+        except (OSError, PermissionError):
+            continue
+    return found
+
+
+def bringup(tmp_path, *args, domain=None):
+    domain = domain or next_domain_id()
+    cmd = [executable("cctm_sim_driver", "bringup"), "--log-dir", str(tmp_path / "logs"), *args]
+    proc = subprocess.Popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    return proc, domain
+
+
+def finish(proc, timeout):
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, _ = proc.communicate()
+        pytest.fail(f"bringup did not finish in {timeout} s:\n{out}")
+    return out
+
+
+def test_scenario_runs_and_everything_stops(tmp_path):
+    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--scenario", str(CONFIG / "scenarios" / "quick.yaml"))
+    out = finish(proc, 120)
+    assert proc.returncode == 0, out
+    assert "all nodes up" in out
+    step_lines = [line for line in out.splitlines() if " kPa " in line and "bend" in line]
+    assert len(step_lines) == 6, out  # 2 muscles x (0, p/2, p_max)
+    # the last step of m1 (p_max) bends the arm: the printed bending angle is far from 0
+    assert "bend  0.000" not in step_lines[2] and "err" in step_lines[2], out
+    assert "stopped (" in out and "=0" in out
+    assert processes_on_domain(domain) == []
+    for name in ("regulator_sim", "camera_sim", "model_node", "inverse_node"):
+        assert (tmp_path / "logs" / f"{name}.log").exists()
+
+
+def test_ctrl_c_stops_the_suite_cleanly(tmp_path):
+    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "helical_50mm.yaml"), "--namespace", "/arm1")
+    deadline = time.monotonic() + 60
+    # wait until the children exist, then interrupt bringup as a terminal Ctrl-C would
+    while time.monotonic() < deadline and len(processes_on_domain(domain)) < 5:
+        time.sleep(0.2)
+    time.sleep(3.0)
+    assert len(processes_on_domain(domain)) >= 5
+    os.killpg(proc.pid, signal.SIGINT)
+    out = finish(proc, 60)
+    assert proc.returncode == 0, out
+    assert "all nodes up" in out
+    assert processes_on_domain(domain) == [], out
+
+
+def test_a_failing_node_stops_the_rest(tmp_path):
+    params = tmp_path / "bad.yaml"
+    params.write_text("model_node:\n  ros__parameters:\n    num_samples: 1\n")  # outside 2..1000
+    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--params-file", str(params), "--startup-timeout", "20")
+    out = finish(proc, 90)
+    assert proc.returncode == 1, out
+    assert "model_node exited" in out
+    assert processes_on_domain(domain) == []
+
+
+def test_bad_arm_config_is_a_clear_error(tmp_path):
+    proc, _ = bringup(tmp_path, "--arm", str(tmp_path / "nope.yaml"))
+    out = finish(proc, 30)
+    assert proc.returncode == 2 and "nope.yaml" in out and "cannot be read" in out

@@ -18,10 +18,11 @@ import pytest
 
 LOG_DIR = Path(__file__).resolve().parents[1] / "log" / "tests"
 
-# Valid Fast DDS domain ids on one host are 0..101 (and 215..232); start at a random place so
-# that two test runs on the same machine are unlikely to share one.
+# Valid Fast DDS domain ids on one host are 0..101 (and 215..232); start just after the run's
+# own ROS_DOMAIN_ID (random if unset) so that two test runs on one machine rarely share one,
+# and so that a test's domain is never the one the test runner itself was started with.
 _base = int(os.environ.get("ROS_DOMAIN_ID", random.randint(1, 101)))
-_domains = itertools.cycle([1 + (_base - 1 + k) % 101 for k in range(101)])
+_domains = itertools.cycle([1 + (_base + k) % 101 for k in range(100)])
 
 
 def next_domain_id() -> int:

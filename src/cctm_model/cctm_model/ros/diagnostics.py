@@ -1,0 +1,65 @@
+"""diagnostic_msgs helpers shared by the cctm nodes: statuses, arrays and a publisher on
+``/diagnostics`` that sends every ``period`` seconds and at once when a level changes."""
+
+from __future__ import annotations
+
+from typing import Callable, Iterable, Mapping
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+
+# Levels as ints (DiagnosticStatus.level is a one-byte field: b'\x00' ...).
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
+
+#: The aggregated topic every node publishes on (absolute by convention, unlike our topics).
+TOPIC = "/diagnostics"
+
+
+def status(name: str, level: int, message: str, hardware_id: str = "", values: Mapping[str, object] | None = None) -> DiagnosticStatus:
+    """One DiagnosticStatus; ``values`` become KeyValue pairs (str() of each value)."""
+    return DiagnosticStatus(
+        level=bytes([int(level)]),
+        name=name,
+        message=message,
+        hardware_id=hardware_id,
+        values=[KeyValue(key=str(k), value=str(v)) for k, v in (values or {}).items()],
+    )
+
+
+def level_of(st: DiagnosticStatus) -> int:
+    """The int level of a DiagnosticStatus (its field is a byte)."""
+    lv = st.level
+    return lv[0] if isinstance(lv, (bytes, bytearray)) else int(lv)
+
+
+def array(stamp, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:
+    msg = DiagnosticArray(status=list(statuses))
+    msg.header.stamp = stamp
+    return msg
+
+
+class DiagnosticsPublisher:
+    """Publishes ``collect()`` on /diagnostics every ``period`` [s] and, through
+    :meth:`update`, at once whenever the caller's cheap summary of levels changes."""
+
+    def __init__(self, node: Node, period: float, collect: Callable[[], list[DiagnosticStatus]]):
+        self._node = node
+        self._collect = collect
+        self._pub = node.create_publisher(DiagnosticArray, TOPIC, 10)
+        self._timer = node.create_timer(float(period), self.publish)
+        self._last_key = None
+
+    def set_period(self, period: float) -> None:
+        self._node.destroy_timer(self._timer)
+        self._timer = self._node.create_timer(float(period), self.publish)
+
+    def publish(self) -> None:
+        statuses = self._collect()
+        self._pub.publish(array(self._node.get_clock().now().to_msg(), statuses))
+
+    def update(self, key) -> None:
+        """Publish now if ``key`` (e.g. a tuple of levels) differs from the last one sent."""
+        if key != self._last_key:
+            self.publish()
+            self._last_key = key

@@ -1,0 +1,248 @@
+"""inverse_node: desired twist -> regulator setpoints inside the pressure limits.
+
+Service ``solve_pressures`` (cctm_msgs/srv/SolvePressures) answers a query and commands
+nothing. Topic ``desired_twist`` (TwistStamped) sets the target: the node solves it and
+publishes ``regulators/<actuator>/setpoint`` (FluidPressure, ABSOLUTE Pa = gauge +
+atmospheric_pressure) every 1/setpoint_rate s, moving towards the target no faster than
+max_slew_rate, and keeps publishing the held target so regulators that start later get it.
+Every setpoint is inside [pressure_min, pressure_max] (gauge), also after a limit changes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import TwistStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import FluidPressure
+from std_msgs.msg import Header
+
+from cctm_msgs.srv import SolvePressures
+
+from . import diagnostics as diag
+from . import params
+from .convert import STANDARD_ATMOSPHERE, twist_from_msg, twist_to_msg
+
+NODE_NAME = "inverse_node"
+
+
+def _weights_problem(w) -> str | None:
+    w = list(w)
+    if len(w) != 6:
+        return f"needs 6 weights [vx vy vz wx wy wz], got {len(w)}"
+    if not all(math.isfinite(x) and x >= 0 for x in w):
+        return f"weights must be finite and >= 0, got {w}"
+    if not any(x > 0 for x in w):
+        return "at least one weight must be > 0"
+    return None
+
+
+class InverseNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self._arm = arm = params.declare_arm(self)
+        lo, hi = arm.pressure_limits
+        self._range = (lo, hi)
+        self._atm = params.declare(self, "atmospheric_pressure", STANDARD_ATMOSPHERE,
+                                   "Ambient pressure [Pa] added to the gauge solution (setpoints are absolute).",
+                                   range_=(50e3, 120e3))
+        self._p_min = params.declare(self, "pressure_min", float(lo),
+                                     f"Lowest gauge setpoint [Pa], inside the muscle's range [{lo:.0f}, {hi:.0f}] Pa, < pressure_max.",
+                                     range_=(lo, hi))
+        self._p_max = params.declare(self, "pressure_max", float(hi),
+                                     f"Highest gauge setpoint [Pa], inside the muscle's range [{lo:.0f}, {hi:.0f}] Pa, > pressure_min.",
+                                     range_=(lo, hi))
+        self._slew = params.declare(self, "max_slew_rate", 0.0, "Fastest setpoint change [Pa/s]; 0 = jump to the target.",
+                                    range_=(0.0, 1e9))
+        self._rate = params.declare(self, "setpoint_rate", 50.0, "Setpoint publication rate [Hz] (held target included).",
+                                    range_=(0.1, 1000.0))
+        self._tolerance = params.declare(self, "feasibility_tolerance", 1e-6,
+                                         "Weighted twist residual up to which a request counts as reached [m, rad].",
+                                         range_=(0.0, 1e6))
+        self._weights = params.declare(self, "default_weights", [1.0] * 6,
+                                       "Weights of [vx vy vz wx wy wz] in the fit when a request gives none (each >= 0, not all 0).",
+                                       array_of=float, constraints="6 entries, each >= 0, not all 0")
+        topics = params.declare(self, "setpoint_topics", [],
+                                f"Setpoint topic of each actuator ({', '.join(arm.actuator_names)}); empty = regulators/<actuator>/setpoint.",
+                                array_of=str, read_only=True)
+        self._diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
+                                           range_=(0.05, 60.0))
+        inside = self._inside_range
+        validators = {"pressure_min": inside, "pressure_max": inside, "default_weights": _weights_problem}
+        params.check_values(self, validators)
+        reason = self._limits_problem(self._p_min, self._p_max)
+        if reason:
+            raise params.StartupError(reason)
+        if topics and len(topics) != arm.n_actuators:
+            raise params.StartupError(
+                f"setpoint_topics has {len(topics)} entries but arm {arm.name!r} has {arm.n_actuators} actuators")
+        if not topics:
+            topics = [f"regulators/{a}/setpoint" for a in arm.actuator_names]
+
+        self._target = None  # gauge [Pa] (n,), the solution being held
+        self._current = None  # gauge [Pa] (n,), the last published setpoints
+        self._outcome = (diag.OK, "no request yet", {})
+        self._pubs = [self.create_publisher(FluidPressure, t, 10) for t in topics]
+        self._sub = self.create_subscription(TwistStamped, "desired_twist", self._on_desired, 10)
+        self._srv = self.create_service(SolvePressures, "solve_pressures", self._on_solve)
+        self._timer = self.create_timer(1.0 / self._rate, self._on_timer)
+        self._diag = diag.DiagnosticsPublisher(self, self._diag_period, self._statuses)
+        params.install_validators(self, validators, self._on_params)
+        self.add_on_set_parameters_callback(self._check_limit_pair)
+        self._diag.update(self._outcome[0])
+        self.get_logger().info(
+            f"setpoints on {', '.join(p.topic_name for p in self._pubs)} in [{self._p_min:.0f}, {self._p_max:.0f}] Pa gauge")
+
+    # --- parameters ----------------------------------------------------------------------
+
+    def _inside_range(self, v) -> str | None:
+        lo, hi = self._range
+        # rclpy's own range check accepts values within a relative 1e-6 beyond the ends.
+        if not (math.isfinite(v) and lo <= v <= hi):
+            return f"{v} Pa is outside the muscle's pressure range [{lo:.0f}, {hi:.0f}] Pa"
+        return None
+
+    @staticmethod
+    def _limits_problem(p_min: float, p_max: float) -> str | None:
+        if not p_min < p_max:
+            return f"pressure_min ({p_min:.0f} Pa) must be below pressure_max ({p_max:.0f} Pa)"
+        return None
+
+    def _check_limit_pair(self, changes) -> SetParametersResult:
+        # Both limits may come in one atomic set: compare the new values with each other.
+        new = {p.name: p.value for p in changes}
+        if "pressure_min" in new or "pressure_max" in new:
+            reason = self._limits_problem(new.get("pressure_min", self._p_min), new.get("pressure_max", self._p_max))
+            if reason:
+                self.get_logger().warning(f"refused limits: {reason}")
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def _on_params(self, changed: dict) -> None:
+        for name, attr in (("atmospheric_pressure", "_atm"), ("max_slew_rate", "_slew"),
+                           ("feasibility_tolerance", "_tolerance"), ("default_weights", "_weights")):
+            if name in changed:
+                setattr(self, attr, changed[name])
+        if "pressure_min" in changed or "pressure_max" in changed:
+            self._p_min = changed.get("pressure_min", self._p_min)
+            self._p_max = changed.get("pressure_max", self._p_max)
+            self.get_logger().info(f"pressure limits now [{self._p_min:.0f}, {self._p_max:.0f}] Pa gauge")
+            # The held target and the current setpoints obey the new limits at once (safety
+            # before the slew limit), and the regulators hear it now, not at the next tick.
+            if self._target is not None:
+                self._target = self._clip(self._target)
+                self._current = self._clip(self._current)
+                self._publish(self._current)
+        if "setpoint_rate" in changed:
+            self._rate = changed["setpoint_rate"]
+            self.destroy_timer(self._timer)
+            self._timer = self.create_timer(1.0 / self._rate, self._on_timer)
+        if "diagnostics_period" in changed:
+            self._diag.set_period(changed["diagnostics_period"])
+
+    # --- solving -------------------------------------------------------------------------
+
+    def _clip(self, p: np.ndarray) -> np.ndarray:
+        return np.clip(p, self._p_min, self._p_max)
+
+    def _solve(self, xi, weights):
+        """Core solve inside the current limits; ValueError for a bad request."""
+        reason = _weights_problem(weights)
+        if reason:
+            raise ValueError(reason)
+        if not np.all(np.isfinite(xi)):
+            raise ValueError(f"desired twist is not finite: {[float(x) for x in xi]}")
+        return self._arm.solve_pressures(xi, weights=weights, tolerance=self._tolerance, limits=(self._p_min, self._p_max))
+
+    def _record(self, level: int, message: str, values: dict) -> None:
+        self._outcome = (level, message, values)
+        self._diag.update(level)
+
+    def _on_solve(self, request, response):
+        response.actuator_names = list(self._arm.actuator_names)
+        xi = twist_from_msg(request.desired_twist)
+        weights = list(request.weights) if len(request.weights) else list(self._weights)
+        try:
+            sol = self._solve(xi, weights)
+        except ValueError as exc:
+            response.feasible = False
+            response.pressures = []
+            response.residual = math.nan
+            response.message = f"refused: {exc}"
+            self.get_logger().warning(f"solve_pressures request refused: {exc}")
+            self._record(diag.ERROR, f"refused request: {exc}", {"source": "service"})
+            return response
+        response.pressures = [float(p) for p in sol.pressures]
+        response.achieved_twist = twist_to_msg(sol.twist)
+        response.residual = float(sol.residual)
+        response.feasible = bool(sol.feasible)
+        response.message = sol.message
+        self._record_solution(sol, "service")
+        return response
+
+    def _record_solution(self, sol, source: str) -> None:
+        values = {"source": source, "residual": f"{sol.residual:.6g}",
+                  "pressures [Pa]": ", ".join(f"{p:.0f}" for p in sol.pressures)}
+        if sol.feasible:
+            self._record(diag.OK, f"feasible: {sol.message}", values)
+        else:
+            self._record(diag.WARN, f"infeasible: {sol.message}", values)
+
+    def _on_desired(self, msg: TwistStamped) -> None:
+        xi = twist_from_msg(msg.twist)
+        try:
+            sol = self._solve(xi, list(self._weights))
+        except ValueError as exc:
+            # The previous target stays held: a bad request changes nothing.
+            self.get_logger().warning(f"desired_twist refused, keeping the previous target: {exc}")
+            self._record(diag.ERROR, f"refused request: {exc}", {"source": "desired_twist"})
+            return
+        if not sol.feasible:
+            self.get_logger().warning(f"desired_twist infeasible (residual {sol.residual:.3g}): {sol.message}")
+        self._record_solution(sol, "desired_twist")
+        self._target = self._clip(np.asarray(sol.pressures, dtype=float))
+        if self._slew <= 0:
+            self._current = self._target.copy()
+            self._publish(self._current)
+        elif self._current is None:
+            # No setpoint sent yet: ramp up from the lowest allowed pressure (vented muscles).
+            self._current = np.full(self._arm.n_actuators, float(self._p_min))
+
+    # --- setpoints -----------------------------------------------------------------------
+
+    def _on_timer(self) -> None:
+        if self._target is None:
+            return  # nothing commanded yet
+        if self._slew > 0:
+            step = self._slew / self._rate  # per tick, so successive setpoints differ by <= step
+            self._current = self._current + np.clip(self._target - self._current, -step, step)
+        else:
+            self._current = self._target.copy()
+        self._current = self._clip(self._current)
+        self._publish(self._current)
+
+    def _publish(self, gauge: np.ndarray) -> None:
+        stamp = self.get_clock().now().to_msg()
+        for name, pub, g in zip(self._arm.actuator_names, self._pubs, gauge):
+            pub.publish(FluidPressure(header=Header(stamp=stamp, frame_id=name), fluid_pressure=float(g) + self._atm, variance=0.0))
+
+    # --- diagnostics ---------------------------------------------------------------------
+
+    def _statuses(self) -> list:
+        level, message, values = self._outcome
+        values = dict(values)
+        values["limits [Pa]"] = f"[{self._p_min:.0f}, {self._p_max:.0f}]"
+        if self._target is not None:
+            values["target [Pa]"] = ", ".join(f"{p:.0f}" for p in self._target)
+            values["setpoint [Pa]"] = ", ".join(f"{p:.0f}" for p in self._current)
+        return [diag.status(f"{self.get_name()}: solver", level, message, self._arm.name, values)]
+
+
+def main(args=None) -> int:
+    return params.run_node(InverseNode, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

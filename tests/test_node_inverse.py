@@ -1,0 +1,330 @@
+"""inverse_node over real DDS: the probe asks the solve_pressures service, sends desired
+twists, plays the regulators (listens to the setpoint topics) and sets parameters."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TwistStamped
+from helpers import ARMS
+from ros_harness import ros, wait_until  # noqa: F401
+from sensor_msgs.msg import FluidPressure
+
+from cctm_model import ArmModel
+from cctm_model.ros.convert import STANDARD_ATMOSPHERE, stamp_to_ns, twist_from_msg, twist_to_msg
+from cctm_msgs.srv import SolvePressures
+
+ARM_FILE = ARMS / "helical_50mm.yaml"
+ARM = ArmModel.from_yaml(ARM_FILE)
+NAMES = ARM.actuator_names
+LO, HI = ARM.pressure_limits
+ATM = STANDARD_ATMOSPHERE
+OK, WARN, ERROR = 0, 1, 2
+STARTUP = 20.0
+WAIT = 10.0
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def start_inverse(procs, params=None):
+    p = {"arm_config": str(ARM_FILE)}
+    p.update(params or {})
+    return procs.start("cctm_model", "inverse_node", p)
+
+
+def assert_clean_stop(procs, proc):
+    assert procs.stop(proc) == 0, procs.log_of(proc)
+    assert "Traceback" not in procs.log_of(proc)
+
+
+def level(st) -> int:
+    return st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
+
+
+def solver_status(diags, after=0):
+    for arr in reversed(diags[after:]):
+        for st in arr.status:
+            if st.name == "inverse_node: solver":
+                return st
+    return None
+
+
+def wait_solver(diags, lvl, *words, after=0):
+    deadline = time.monotonic() + WAIT
+    while True:
+        st = solver_status(diags, after)
+        if st is not None and level(st) == lvl and all(w in st.message for w in words):
+            return st
+        if time.monotonic() > deadline:
+            pytest.fail(f"solver status never reached {lvl} {words}; last: {None if st is None else (level(st), st.message)}")
+        time.sleep(0.02)
+
+
+def request(xi, weights=()):
+    req = SolvePressures.Request()
+    req.desired_twist = twist_to_msg(np.asarray(xi, dtype=float))
+    req.weights = [float(w) for w in weights]
+    return req
+
+
+def desired(xi) -> TwistStamped:
+    msg = TwistStamped(twist=twist_to_msg(np.asarray(xi, dtype=float)))
+    msg.header.stamp.sec = 1
+    return msg
+
+
+class Setpoints:
+    """The regulators' side: every setpoint message per actuator, in arrival order."""
+
+    def __init__(self, probe):
+        self.msgs = {a: probe.collect(FluidPressure, f"regulators/{a}/setpoint", qos=1000) for a in NAMES}
+        self.probe = probe
+
+    def wait_connected(self):
+        wait_until(lambda: all(self.probe.node.count_publishers(f"regulators/{a}/setpoint") > 0 for a in NAMES), STARTUP,
+                   "inverse_node setpoint publishers")
+
+    def count(self) -> int:
+        return min(len(m) for m in self.msgs.values())
+
+    def gauge(self, start=0) -> np.ndarray:
+        """(k, n) gauge pressures of the messages from index ``start`` on (absolute - ATM)."""
+        k = self.count()
+        return np.array([[m.fluid_pressure - ATM for m in self.msgs[a][start:k]] for a in NAMES]).T.reshape(-1, len(NAMES))
+
+    def latest(self) -> np.ndarray:
+        return np.array([self.msgs[a][-1].fluid_pressure - ATM for a in NAMES])
+
+    def all_messages(self):
+        return [(a, m) for a in NAMES for m in list(self.msgs[a])]
+
+
+def settled_on(sp: Setpoints, gauge, atol=1.0):
+    """Wait for the newest setpoints to equal ``gauge`` [Pa]."""
+    gauge = np.asarray(gauge, dtype=float)
+    return wait_until(lambda: sp.count() > 0 and np.allclose(sp.latest(), gauge, rtol=0, atol=atol), WAIT,
+                      f"setpoints at {gauge}")
+
+
+def check_limits(sp: Setpoints, p_min, p_max, since_ns=0):
+    """Every setpoint stamped after since_ns is inside [p_min, p_max] gauge (absolute on the wire)."""
+    n = 0
+    for a, m in sp.all_messages():
+        if stamp_to_ns(m.header.stamp) <= since_ns:
+            continue
+        n += 1
+        assert m.header.frame_id == a and m.variance == 0.0
+        assert p_min + ATM - 1e-6 <= m.fluid_pressure <= p_max + ATM + 1e-6, (a, m.fluid_pressure - ATM)
+    return n
+
+
+# ----------------------------------------------------------------------------- tests
+
+
+def test_service_round_trip_for_reachable_twists(ros):
+    procs, probe = ros
+    proc = start_inverse(procs)
+    sp = Setpoints(probe)
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    rng = np.random.default_rng(3)
+    for p_true in rng.uniform(LO, HI, size=(6, 3)):
+        xi = ARM.equilibrium_twist(p_true)
+        res = probe.call(SolvePressures, "solve_pressures", request(xi), timeout=STARTUP)
+        assert res.feasible, res.message
+        assert list(res.actuator_names) == NAMES
+        np.testing.assert_allclose(res.pressures, p_true, rtol=0, atol=1.0)
+        np.testing.assert_allclose(twist_from_msg(res.achieved_twist), xi, rtol=0, atol=1e-9)
+        assert res.residual < 1e-9
+    # Weighted request: the weights reach the solver (a reachable twist stays exact).
+    res = probe.call(SolvePressures, "solve_pressures", request(xi, [1, 1, 1, 0.5, 2, 2]))
+    assert res.feasible and np.allclose(res.pressures, p_true, atol=1.0)
+    wait_solver(diags, OK, "feasible")
+    # A query commands nothing.
+    time.sleep(0.5)
+    assert sp.count() == 0
+    assert_clean_stop(procs, proc)
+
+
+def test_service_unreachable_absurd_and_bad_requests(ros):
+    procs, probe = ros
+    proc = start_inverse(procs)
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    rng = np.random.default_rng(4)
+    absurd = [np.full(6, 1e12), np.full(6, -1e12), np.array([0, 0, 0, 0, 0, 50.0]), np.array([2.0, 0, 0, 0, 0, 0]),
+              np.array([0.01, 0, 0, 0, 0, 0])] + list(rng.normal(size=(5, 6)) * 10.0 ** rng.uniform(-1, 12, (5, 1)))
+    for xi in absurd:
+        res = probe.call(SolvePressures, "solve_pressures", request(xi), timeout=STARTUP)
+        assert not res.feasible, (xi, res.message)
+        p = np.asarray(res.pressures)
+        assert p.shape == (3,) and np.all((p >= LO) & (p <= HI)), p
+        achieved = twist_from_msg(res.achieved_twist)
+        np.testing.assert_allclose(achieved, ARM.equilibrium_twist(p), atol=1e-9)
+        # The closest reachable twist: what the core finds, with its residual.
+        core = ARM.solve_pressures(xi)
+        np.testing.assert_allclose(p, core.pressures, atol=1.0)
+        assert res.residual == pytest.approx(np.linalg.norm(achieved - xi), rel=1e-9)
+        assert res.residual > 1e-6 and "not reachable" in res.message
+    wait_solver(diags, WARN, "infeasible", "residual")
+
+    bad = [
+        (request([math.nan, 0, 0, 0, 0, 0]), "finite"),
+        (request([0.4, 0, 0, math.inf, 0, 0]), "finite"),
+        (request([0.4, 0, 0, 0, 0, 0], [1, 1, 1]), "6 weights"),
+        (request([0.4, 0, 0, 0, 0, 0], [1, 1, 1, 1, -1, 1]), ">= 0"),
+        (request([0.4, 0, 0, 0, 0, 0], [0] * 6), "at least one weight"),
+    ]
+    for req, words in bad:
+        res = probe.call(SolvePressures, "solve_pressures", req)
+        assert not res.feasible and list(res.pressures) == [], res
+        assert "refused" in res.message and words in res.message, res.message
+    wait_solver(diags, ERROR, "refused request")
+    assert "request refused" in procs.log_of(proc)
+    assert_clean_stop(procs, proc)
+
+
+def test_topic_requests_drive_setpoints_inside_the_limits(ros):
+    procs, probe = ros
+    p_min, p_max = 40e3, 300e3
+    rate = 50.0
+    proc = start_inverse(procs, {"pressure_min": p_min, "pressure_max": p_max, "setpoint_rate": rate})
+    sp = Setpoints(probe)
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    pub = probe.publisher(TwistStamped, "desired_twist")
+    sp.wait_connected()
+    wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
+    time.sleep(0.3)
+    assert sp.count() == 0  # nothing commanded before a request
+
+    # A reachable request: absolute = gauge + atmospheric, on every actuator's topic.
+    p_true = np.array([250e3, 60e3, 180e3])
+    pub.publish(desired(ARM.equilibrium_twist(p_true)))
+    settled_on(sp, p_true)
+    wait_solver(diags, OK, "feasible")
+    for a in NAMES:
+        m = sp.msgs[a][-1]
+        assert m.header.frame_id == a and m.variance == 0.0
+        assert abs(stamp_to_ns(m.header.stamp) - time.time_ns()) < 5e9  # stamped now, not copied
+    # The held target keeps coming at the setpoint rate (late regulators get it).
+    n = sp.count()
+    time.sleep(0.6)
+    assert sp.count() >= n + 5
+
+    # A batch of random absurd requests: never outside [p_min, p_max].
+    rng = np.random.default_rng(8)
+    for xi in list(rng.normal(size=(15, 6)) * 10.0 ** rng.uniform(-2, 12, (15, 1))) + [np.full(6, 1e12), np.full(6, -1e12)]:
+        pub.publish(desired(xi))
+        time.sleep(0.03)
+    last = rng.normal(size=6) * 1e6
+    pub.publish(desired(last))
+    settled_on(sp, ARM.solve_pressures(last, limits=(p_min, p_max)).pressures)
+    wait_solver(diags, WARN, "infeasible")
+    assert check_limits(sp, p_min, p_max) > 100
+    assert "infeasible (residual" in procs.log_of(proc)
+
+    # NaN: refused, nothing new published; the previous target stays held.
+    held = sp.latest()
+    mark = sp.count()
+    pub.publish(desired([0.4, math.nan, 0, 0, 0, 0]))
+    wait_solver(diags, ERROR, "refused request")
+    time.sleep(0.5)
+    assert sp.count() > mark
+    np.testing.assert_allclose(sp.gauge(mark), np.broadcast_to(held, (sp.count() - mark, 3)), rtol=0, atol=1e-6)
+    assert "desired_twist refused" in procs.log_of(proc)
+    assert_clean_stop(procs, proc)
+
+
+def test_slew_rate_limits_every_setpoint_step(ros):
+    procs, probe = ros
+    slew, rate = 400e3, 40.0  # at most 10 kPa per message
+    proc = start_inverse(procs, {"max_slew_rate": slew, "setpoint_rate": rate})
+    sp = Setpoints(probe)
+    pub = probe.publisher(TwistStamped, "desired_twist")
+    sp.wait_connected()
+    wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
+    time.sleep(0.3)
+
+    first = np.array([350e3, 0.0, 200e3])
+    second = np.array([0.0, 380e3, 20e3])
+    pub.publish(desired(ARM.equilibrium_twist(first)))
+    settled_on(sp, first)
+    pub.publish(desired(ARM.equilibrium_twist(second)))
+    settled_on(sp, second)
+    g = sp.gauge()
+    assert len(g) > 2 * 35  # ramps of 350 and 380 kPa at 10 kPa per step
+    steps = np.abs(np.diff(g, axis=0))
+    assert steps.max() <= slew / rate + 1e-6, steps.max()
+    # Ramps up from the lowest allowed pressure, not a jump to the first target.
+    assert np.all(g[0] <= slew / rate + 1e-6)
+    assert np.all((g >= LO) & (g <= HI))
+    assert_clean_stop(procs, proc)
+
+
+def test_lowering_pressure_max_at_runtime_clamps_setpoints(ros):
+    procs, probe = ros
+    proc = start_inverse(procs, {"setpoint_rate": 50.0})
+    sp = Setpoints(probe)
+    pub = probe.publisher(TwistStamped, "desired_twist")
+    sp.wait_connected()
+    wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
+    time.sleep(0.3)
+
+    high = np.array([370e3, 300e3, 360e3])
+    pub.publish(desired(ARM.equilibrium_twist(high)))
+    settled_on(sp, high)
+
+    (res,) = probe.set_parameters("inverse_node", {"pressure_max": 200e3})
+    assert res.successful, res.reason
+    t_set = time.time_ns()
+    settled_on(sp, np.minimum(high, 200e3))
+    time.sleep(0.3)
+    assert check_limits(sp, LO, 200e3, since_ns=t_set) > 10
+    # New requests are solved inside the new limits, by the service too.
+    res = probe.call(SolvePressures, "solve_pressures", request(ARM.equilibrium_twist(high)))
+    assert not res.feasible and max(res.pressures) <= 200e3 + 1e-6
+
+    refused = [
+        ({"pressure_max": 400e3}, "pressure_max"),  # above the muscle's range (rclpy's range check)
+        ({"pressure_max": HI * (1 + 1e-7)}, "outside the muscle's pressure range"),  # inside rclpy's 1e-6 edge tolerance
+        ({"pressure_min": -1.0}, "pressure_min"),
+        ({"pressure_min": 250e3}, "must be below pressure_max"),
+        ({"pressure_max": math.nan}, "pressure_max"),
+        ({"default_weights": [1.0, 1.0]}, "6 weights"),
+        ({"default_weights": [0.0] * 6}, "at least one weight"),
+        ({"setpoint_rate": 0.0}, "setpoint_rate"),
+        ({"max_slew_rate": -1.0}, "max_slew_rate"),
+    ]
+    for change, words in refused:
+        (res,) = probe.set_parameters("inverse_node", change)
+        assert not res.successful, change
+        assert words in res.reason, (change, res.reason)
+
+    (res,) = probe.set_parameters("inverse_node", {"pressure_min": 100e3})
+    assert res.successful, res.reason
+    (res,) = probe.set_parameters("inverse_node", {"pressure_max": 50e3})  # below pressure_min now
+    assert not res.successful and "must be below" in res.reason
+    t_set = time.time_ns()
+    settled_on(sp, np.clip(high, 100e3, 200e3))
+    time.sleep(0.2)
+    assert check_limits(sp, 100e3, 200e3, since_ns=t_set) > 5
+    assert_clean_stop(procs, proc)
+
+
+def test_bad_start_up_parameters_exit_with_code_2(ros, tmp_path):
+    procs, _ = ros
+    cases = [
+        ({"arm_config": str(tmp_path / "missing.yaml")}, str(tmp_path / "missing.yaml")),
+        ({"pressure_min": 300e3, "pressure_max": 200e3}, "must be below pressure_max"),
+        ({"pressure_max": 500e3}, "pressure_max"),
+        ({"default_weights": [1.0, -1.0, 1.0, 1.0, 1.0, 1.0]}, "default_weights"),
+        ({"setpoint_topics": ["a", "b"]}, "setpoint_topics"),
+    ]
+    for params, words in cases:
+        proc = start_inverse(procs, params)
+        assert proc.wait(STARTUP) == 2, params
+        log = procs.log_of(proc)
+        assert words in log and "Traceback" not in log, log

@@ -1,0 +1,395 @@
+"""model_node over real DDS: the probe plays the pressure regulators of the helical arm and
+listens to the equilibrium outputs and /diagnostics; the node runs in its own process."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray, TwistStamped
+from helpers import ARMS
+from ros_harness import ros, wait_until  # noqa: F401
+from sensor_msgs.msg import FluidPressure
+from visualization_msgs.msg import Marker, MarkerArray
+
+from cctm_model import ArmModel
+from cctm_model.ros.convert import STANDARD_ATMOSPHERE, matrix_from_pose, ns_to_stamp, stamp_to_ns, twist_from_msg
+from cctm_msgs.msg import EquilibriumState
+
+ARM_FILE = ARMS / "helical_50mm.yaml"
+ARM = ArmModel.from_yaml(ARM_FILE)
+NAMES = ARM.actuator_names
+LO, HI = ARM.pressure_limits
+ATM = STANDARD_ATMOSPHERE
+OK, WARN, ERROR = 0, 1, 2
+# Generous: the machine is loaded (2 cores, other test runs); these bound waiting only.
+STARTUP = 20.0
+WAIT = 10.0
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def start_model(procs, params=None, ros_args=None):
+    p = {"arm_config": str(ARM_FILE)}
+    p.update(params or {})
+    return procs.start("cctm_model", "model_node", p, ros_args=ros_args)
+
+
+def level(st) -> int:
+    return st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
+
+
+def latest_status(diags: list, name: str, after: int = 0):
+    """The newest DiagnosticStatus called ``name`` among diags[after:], or None."""
+    for arr in reversed(diags[after:]):
+        for st in arr.status:
+            if st.name == name:
+                return st
+    return None
+
+
+def wait_status(diags, name, lvl, *words, after=0, timeout=WAIT):
+    """Wait for the newest status ``name`` to have level ``lvl`` and contain ``words``."""
+
+    deadline = time.monotonic() + timeout
+    while True:
+        st = latest_status(diags, name, after)
+        if st is not None and level(st) == lvl and all(w in st.message for w in words):
+            return st
+        if time.monotonic() > deadline:
+            last = None if st is None else (level(st), st.message)
+            pytest.fail(f"timed out after {timeout:.1f} s waiting for {name} at level {lvl} with {words}; last: {last}")
+        time.sleep(0.02)
+
+
+class Regulators:
+    """Publishes each actuator's pressure (absolute Pa) at ``rate`` Hz from a thread;
+    ``values[name]`` sets the value, None pauses that actuator."""
+
+    def __init__(self, probe, prefix="", rate=20.0, gauge=None):
+        self.pubs = {a: probe.publisher(FluidPressure, f"{prefix}regulators/{a}/pressure") for a in NAMES}
+        g = gauge if gauge is not None else [100e3, 200e3, 50e3]
+        self.values = {a: ATM + x for a, x in zip(NAMES, g)}
+        self.sent = {a: 0 for a in NAMES}
+        self.period = 1.0 / rate
+        self._stop = threading.Event()
+        self._thread = None
+
+    def wait_matched(self):
+        wait_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values()), STARTUP, "model_node subscriptions")
+
+    def start(self):
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self):
+        while not self._stop.is_set():
+            stamp = ns_to_stamp(time.time_ns())
+            for a, pub in self.pubs.items():
+                v = self.values[a]
+                if v is not None:
+                    msg = FluidPressure(fluid_pressure=float(v), variance=0.0)
+                    msg.header.stamp = stamp
+                    pub.publish(msg)
+                    self.sent[a] += 1
+            time.sleep(self.period)
+
+    def stop(self):
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+
+
+def assert_clean_stop(procs, proc):
+    assert procs.stop(proc) == 0, procs.log_of(proc)
+    assert "Traceback" not in procs.log_of(proc)
+
+
+def listen(probe, prefix=""):
+    return (
+        probe.collect(TwistStamped, f"{prefix}equilibrium/twist"),
+        probe.collect(EquilibriumState, f"{prefix}equilibrium/state"),
+        probe.collect(PoseArray, f"{prefix}equilibrium/backbone"),
+        probe.collect(MarkerArray, f"{prefix}equilibrium/markers"),
+    )
+
+
+def by_stamp(msgs, stamp_ns):
+    return next((m for m in list(msgs) if stamp_to_ns(m.header.stamp) == stamp_ns), None)
+
+
+def assert_pose_close(pose, T, atol=1e-9):
+    M = matrix_from_pose(pose)
+    np.testing.assert_allclose(M[:3, 3], T[:3, 3], atol=atol)
+    np.testing.assert_allclose(M[:3, :3], T[:3, :3], atol=1e-7)
+
+
+# ----------------------------------------------------------------------------- tests
+
+
+def test_outputs_match_the_core_for_random_pressure_sets(ros):
+    procs, probe = ros
+    num = 15
+    proc = start_model(procs, {"num_samples": num, "stale_timeout": 5.0, "frame_id": "helix_base"})
+    twists, states, backbones, markers = listen(probe)
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
+    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
+    wait_until(lambda: probe.node.count_publishers("equilibrium/markers") > 0, STARTUP, "model_node publishers")
+    time.sleep(0.5)  # let the node's publishers see the probe's subscriptions too
+
+    rng = np.random.default_rng(5)
+    sets = [rng.uniform(LO, HI, 3) for _ in range(5)] + [np.array([LO, HI, 0.5 * HI])]
+    for k, gauge in enumerate(sets):
+        # Distinct stamps per actuator; the newest is not always the last one sent.
+        stamps = [1_700_000_000_000_000_000 + k * 10**9 + off for off in rng.permutation([10, 20_000, 3_000_000])]
+        for pub, g, st in zip(pubs, gauge, stamps):
+            msg = FluidPressure(fluid_pressure=float(g + ATM), variance=0.0)
+            msg.header.stamp = ns_to_stamp(int(st))
+            pub.publish(msg)
+        newest = int(max(stamps))
+        tw = wait_until(lambda: by_stamp(twists, newest), WAIT, f"twist of set {k}")
+        st = wait_until(lambda: by_stamp(states, newest), WAIT, f"state of set {k}")
+        bb = wait_until(lambda: by_stamp(backbones, newest), WAIT, f"backbone of set {k}")
+        mk = wait_until(lambda: next((m for m in list(markers) if m.markers and stamp_to_ns(m.markers[0].header.stamp) == newest), None),
+                        WAIT, f"markers of set {k}")
+
+        p = np.asarray(gauge) + ATM - ATM  # the node's own arithmetic: absolute - atmospheric
+        xi = ARM.equilibrium_twist(p)
+        np.testing.assert_allclose(twist_from_msg(tw.twist), xi, rtol=0, atol=1e-9)
+        assert tw.header.frame_id == "helix_base"
+
+        # equilibrium/state
+        assert list(st.actuator_names) == NAMES
+        np.testing.assert_allclose(st.pressures, p, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(st.free_lengths, ARM.neutral_lengths(p), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(twist_from_msg(st.twist), xi, rtol=0, atol=1e-9)
+        shape = ARM.shape(xi)
+        for field in ("arc_length", "curvature", "bending_plane_angle", "torsion", "helix_radius", "helix_pitch"):
+            want, got = getattr(shape, field), getattr(st, field)
+            assert (math.isnan(want) and math.isnan(got)) or got == pytest.approx(want, abs=1e-9), field
+        assert_pose_close(st.tip_pose, ARM.tip_pose(xi))
+
+        # equilibrium/backbone: num poses from s=0 to s=1, the last one is the tip
+        assert len(bb.poses) == num and bb.header.frame_id == "helix_base"
+        expected = ARM.backbone_poses(xi, num)
+        for pose, T in zip(bb.poses, expected):
+            assert_pose_close(pose, T)
+        assert bb.poses[-1] == st.tip_pose
+        assert_pose_close(bb.poses[0], np.eye(4))
+
+        # equilibrium/markers: a backbone strip and one strip per muscle centre-line
+        strips = {(m.ns, m.id): m for m in mk.markers}
+        assert set(strips) == {("backbone", 0)} | {("muscles", i) for i in range(3)}
+        lines = ARM.actuator_centerlines(xi, num)
+        for (ns, i), m in strips.items():
+            assert m.type == Marker.LINE_STRIP and m.action == Marker.ADD
+            assert m.header.frame_id == "helix_base" and not m.frame_locked
+            assert 0 < m.scale.x < 0.05 and m.color.a > 0 and m.pose.orientation.w == 1.0
+            pts = np.array([[q.x, q.y, q.z] for q in m.points])
+            want = expected[:, :3, 3] if ns == "backbone" else lines[i]
+            np.testing.assert_allclose(pts, want, atol=1e-9)
+
+    # One output per complete set: nothing was published from a half-new set.
+    assert len(twists) == len(sets)
+    assert_clean_stop(procs, proc)
+
+
+def test_stale_regulator_stops_the_twist_until_it_returns(ros):
+    procs, probe = ros
+    proc = start_model(procs, {"stale_timeout": 0.5, "diagnostics_period": 0.5})
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    twists = probe.collect(TwistStamped, "equilibrium/twist", qos=500)
+    regs = Regulators(probe)
+    regs.wait_matched()
+
+    # Before any data: WARN "no data yet", not publishing.
+    st = wait_status(diags, "model_node: m1", WARN, "no data yet", timeout=STARTUP)
+    assert st.hardware_id == "helical_50mm"
+    wait_status(diags, "model_node: equilibrium", WARN, "not publishing")
+
+    regs.start()
+    try:
+        wait_until(lambda: len(twists) >= 5, WAIT, "twists from good data")
+        wait_status(diags, "model_node: equilibrium", OK, "publishing")
+        for a in NAMES:
+            wait_status(diags, f"model_node: {a}", OK)
+
+        mark = len(diags)
+        regs.values["m2"] = None  # the m2 regulator drops out
+        st = wait_status(diags, "model_node: m2", ERROR, "stale", after=mark)
+        assert "no pressure for" in st.message
+        overall = wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "m2", "stale", after=mark)
+        assert "m1" not in overall.message and "m3" not in overall.message
+        assert level(latest_status(diags, "model_node: m1", mark)) == OK
+        n_stale = len(twists)
+        time.sleep(1.5)  # m1 and m3 keep coming: still no twist
+        assert len(twists) == n_stale, "twist published while m2 was stale"
+        # The level is held (re-sent every diagnostics_period), not a one-off.
+        assert level(latest_status(diags, "model_node: m2")) == ERROR
+
+        mark = len(diags)
+        regs.values["m2"] = ATM + 150e3  # back
+        wait_until(lambda: len(twists) >= n_stale + 5, WAIT, "twists after m2 returned")
+        wait_status(diags, "model_node: m2", OK, after=mark)
+        wait_status(diags, "model_node: equilibrium", OK, "publishing", after=mark)
+        xi = twist_from_msg(twists[-1].twist)
+        np.testing.assert_allclose(xi, ARM.equilibrium_twist([100e3, 150e3, 50e3]), atol=1e-9)
+    finally:
+        regs.stop()
+    assert_clean_stop(procs, proc)
+
+
+def test_nan_and_out_of_range_pressures_are_errors_and_never_used(ros):
+    procs, probe = ros
+    proc = start_model(procs, {"stale_timeout": 2.0, "diagnostics_period": 0.5})
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    states = probe.collect(EquilibriumState, "equilibrium/state", qos=500)
+    regs = Regulators(probe)
+    regs.wait_matched()
+    regs.start()
+    good = [100e3, 200e3, 50e3]
+    try:
+        wait_until(lambda: len(states) >= 3, STARTUP, "states from good data")
+        cases = [
+            (math.nan, "pressure is nan"),
+            (math.inf, "pressure is inf"),
+            (ATM + 512e3, "pressure 512000 Pa outside [0, 380000] Pa"),
+            (ATM - 10e3, "pressure -10000 Pa outside [0, 380000] Pa"),
+        ]
+        for value, words in cases:
+            mark = len(diags)
+            regs.values["m3"] = value
+            wait_status(diags, "model_node: m3", ERROR, words, after=mark)
+            wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "m3", after=mark)
+            n_bad = len(states)
+            time.sleep(0.8)
+            assert len(states) == n_bad, f"published while m3 was {value}"
+            mark = len(diags)
+            regs.values["m3"] = ATM + good[2]
+            wait_until(lambda: len(states) >= n_bad + 3, WAIT, f"recovery after {value}")
+            wait_status(diags, "model_node: m3", OK, after=mark)
+            wait_status(diags, "model_node: equilibrium", OK, after=mark)
+
+        # Within pressure_tolerance (2000 Pa) of the range: clipped into it, not an error.
+        for value, clipped in ((ATM - 1500.0, LO), (ATM + HI + 1500.0, HI)):
+            n = len(states)
+            regs.values["m3"] = value
+            wait_until(lambda: len(states) > n + 2 and states[-1].pressures[2] == clipped, WAIT, f"clipped {value - ATM} Pa")
+            np.testing.assert_allclose(twist_from_msg(states[-1].twist), ARM.equilibrium_twist([*good[:2], clipped]), atol=1e-9)
+    finally:
+        regs.stop()
+
+    # Nothing computed from bad data was ever published.
+    for s in list(states):
+        p = np.asarray(s.pressures)
+        assert np.all(np.isfinite(p)) and np.all((p >= LO) & (p <= HI)), p
+        np.testing.assert_allclose(twist_from_msg(s.twist), ARM.equilibrium_twist(p), atol=1e-9)
+    assert_clean_stop(procs, proc)
+
+
+def test_invalid_parameter_sets_are_refused_and_valid_ones_apply(ros):
+    procs, probe = ros
+    proc = start_model(procs, {"stale_timeout": 2.0})
+    backbones = probe.collect(PoseArray, "equilibrium/backbone", qos=500)
+    regs = Regulators(probe)
+    regs.wait_matched()
+    wait_until(lambda: probe.node.count_publishers("equilibrium/backbone") > 0, STARTUP, "model_node publishers")
+
+    refused = [
+        ({"num_samples": 1}, "num_samples"),
+        ({"num_samples": 5000}, "num_samples"),
+        ({"stale_timeout": -1.0}, "stale_timeout"),
+        ({"frame_id": ""}, "non-empty"),
+        ({"atmospheric_pressure": 1.0}, "atmospheric_pressure"),
+        ({"publish_rate": -5.0}, "publish_rate"),
+        ({"num_samples": 7.5}, "type"),
+        ({"arm_config": "/tmp/other.yaml"}, "read-only"),
+    ]
+    for change, words in refused:
+        (res,) = probe.set_parameters("model_node", change)
+        assert not res.successful, change
+        assert words in res.reason, (change, res.reason)
+
+    regs.start()
+    try:
+        wait_until(lambda: len(backbones) >= 2, WAIT, "backbones")
+        assert len(backbones[-1].poses) == 20 and backbones[-1].header.frame_id == "arm_base"
+        (res,) = probe.set_parameters("model_node", {"num_samples": 7})
+        assert res.successful, res.reason
+        (res,) = probe.set_parameters("model_node", {"frame_id": "base_link"})
+        assert res.successful, res.reason
+        wait_until(lambda: len(backbones[-1].poses) == 7 and backbones[-1].header.frame_id == "base_link", WAIT, "7 poses in base_link")
+    finally:
+        regs.stop()
+    assert_clean_stop(procs, proc)
+
+
+def test_bad_arm_config_exits_with_code_2_naming_the_file(ros, tmp_path):
+    procs, _ = ros
+    missing = tmp_path / "no_such_arm.yaml"
+    broken = tmp_path / "broken_arm.yaml"
+    broken.write_text(f"name: broken\nmuscle: {ARMS.parent / 'muscle.yaml'}\nactuators: []\n")
+    for path in (missing, broken):
+        proc = start_model(procs, {"arm_config": str(path)})
+        assert proc.wait(STARTUP) == 2
+        log = procs.log_of(proc)
+        assert str(path) in log, log
+        assert "Traceback" not in log, log
+    # And a pressure_topics list of the wrong length is refused at start too.
+    proc = start_model(procs, {"pressure_topics": ["a/pressure", "b/pressure"]})
+    assert proc.wait(STARTUP) == 2
+    assert "pressure_topics" in procs.log_of(proc)
+
+
+def test_namespace_remap_moves_every_topic_but_diagnostics(ros):
+    procs, probe = ros
+    proc = start_model(procs, {"stale_timeout": 2.0}, ros_args=["-r", "__ns:=/arm1"])
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    twists = probe.collect(TwistStamped, "/arm1/equilibrium/twist", qos=500)
+    backbones = probe.collect(PoseArray, "/arm1/equilibrium/backbone", qos=500)
+    stray = probe.collect(TwistStamped, "/equilibrium/twist")
+    regs = Regulators(probe, prefix="/arm1/")
+    regs.wait_matched()
+    assert all(probe.node.count_subscribers(f"/regulators/{a}/pressure") == 0 for a in NAMES)
+    regs.start()
+    try:
+        wait_until(lambda: len(twists) >= 3 and len(backbones) >= 3, WAIT, "twists on /arm1/equilibrium/twist")
+        wait_status(diags, "model_node: equilibrium", OK, "publishing")
+        st = latest_status(diags, "model_node: m1")
+        assert any(kv.value == "/arm1/regulators/m1/pressure" for kv in st.values), st.values
+    finally:
+        regs.stop()
+    np.testing.assert_allclose(twist_from_msg(twists[-1].twist), ARM.equilibrium_twist([100e3, 200e3, 50e3]), atol=1e-9)
+    assert stray == []
+    assert_clean_stop(procs, proc)
+
+
+def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
+    procs, probe = ros
+    proc = start_model(procs, {"publish_rate": 20.0, "stale_timeout": 1.0})
+    twists = probe.collect(TwistStamped, "equilibrium/twist", qos=500)
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
+    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
+    wait_until(lambda: probe.node.count_publishers("equilibrium/twist") > 0, STARTUP, "model_node publishers")
+    time.sleep(0.5)
+    stamp = time.time_ns()
+    for pub, g in zip(pubs, [300e3, 10e3, 120e3]):
+        msg = FluidPressure(fluid_pressure=g + ATM)
+        msg.header.stamp = ns_to_stamp(stamp)
+        pub.publish(msg)  # once only
+    # Several publications of the one set at the timer's rate...
+    wait_until(lambda: len(twists) >= 4, WAIT, "repeated twists")
+    assert all(stamp_to_ns(t.header.stamp) == stamp for t in twists)
+    np.testing.assert_allclose(twist_from_msg(twists[0].twist), ARM.equilibrium_twist([300e3, 10e3, 120e3]), atol=1e-9)
+    # ...until the set goes stale (1 s): then silence.
+    time.sleep(2.0)
+    n = len(twists)
+    time.sleep(1.0)
+    assert len(twists) == n
+    assert_clean_stop(procs, proc)

@@ -3,6 +3,7 @@
 import os
 import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -61,16 +62,22 @@ def test_scenario_runs_and_everything_stops(tmp_path):
 
 def test_ctrl_c_stops_the_suite_cleanly(tmp_path):
     proc, domain = bringup(tmp_path, "--arm", str(ARMS / "helical_50mm.yaml"), "--namespace", "/arm1")
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+    reader.start()
     deadline = time.monotonic() + 60
-    # wait until the children exist, then interrupt bringup as a terminal Ctrl-C would
-    while time.monotonic() < deadline and len(processes_on_domain(domain)) < 5:
-        time.sleep(0.2)
-    time.sleep(3.0)
+    # wait until the suite is up, then interrupt bringup as a terminal Ctrl-C would
+    while time.monotonic() < deadline and not any("all nodes up" in line for line in lines) and proc.poll() is None:
+        time.sleep(0.1)
+    assert any("all nodes up" in line for line in lines), "".join(lines)
     assert len(processes_on_domain(domain)) >= 5
+    time.sleep(1.0)
     os.killpg(proc.pid, signal.SIGINT)
-    out = finish(proc, 60)
+    proc.wait(60)
+    reader.join(5)
+    out = "".join(lines)
     assert proc.returncode == 0, out
-    assert "all nodes up" in out
+    assert "stopped (" in out
     assert processes_on_domain(domain) == [], out
 
 

@@ -277,7 +277,9 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepResult]]:
     node = suite.create_node(context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    spinner = threading.Thread(target=lambda: _spin(executor, context), daemon=True)
+    spinning = threading.Event()
+    spinning.set()
+    spinner = threading.Thread(target=lambda: _spin(executor, context, spinning), daemon=True)
     spinner.start()
     status = 0
     results: list[StepResult] = []
@@ -319,14 +321,18 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepResult]]:
             print(f"bringup: unclean exit of {bad}", file=sys.stderr)
             status = 1
         print(f"bringup: stopped ({', '.join(f'{n}={c}' for n, c in codes.items())})", flush=True)
+        # Join the spinner before tearing rclpy down: a thread left inside a wait set when the
+        # interpreter exits aborts the process (std::terminate).
+        spinning.clear()
+        spinner.join(timeout=5.0)
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown(context=context)
     return status, results
 
 
-def _spin(executor, context):
-    while context.ok():
+def _spin(executor, context, spinning: threading.Event):
+    while spinning.is_set() and context.ok():
         try:
             executor.spin_once(timeout_sec=0.05)
         except Exception:

@@ -1,0 +1,235 @@
+"""camera_sim: a camera locating fiducial tags on the simulated arm (truth model in truth.py).
+
+Subscribes  regulators/<a>/pressure  sensor_msgs/FluidPressure  measured, absolute Pa
+Publishes   camera/tags              cctm_msgs/TagObservations  at `rate`, once every actuator
+                                     has a finite measured pressure
+            /diagnostics             "<node>: tags"
+The backbone comes from the truth model (the nominal arm unless truth_* parameters say
+otherwise), evaluated at the measured pressures clipped into the muscle's range.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import FluidPressure
+
+from cctm_model.ros import params
+from cctm_model.ros.convert import STANDARD_ATMOSPHERE, pose_from_matrix
+from cctm_model.ros.params import StartupError
+from cctm_msgs.msg import TagObservations
+
+from .regulator_sim import declare_array, run
+from .truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, sample_tags
+
+NODE_NAME = "camera_sim"
+DIAGNOSTICS_PERIOD = 1.0  # [s]
+INT32_MAX = 2**31 - 1
+
+
+class CameraSim(Node):
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self.arm = params.declare_arm(self)
+        self.names = self.arm.actuator_names
+
+        rate = params.declare(self, "rate", 30.0, "Camera frame rate [Hz]", range_=(1.0, 1000.0))
+        arc = params.declare(self, "tag_arc_positions", list(DEFAULT_TAG_ARC_POSITIONS), "Normalised arc position s in [0, 1] of each tag", array_of=float, read_only=True)
+        ids = declare_array(self, "tag_ids", int, "Tag id of each tag (int32, unique), one per tag_arc_positions entry; empty = 0 .. k-1")
+        params.declare(self, "position_noise", 0.01, "Tag localisation error, 1 sigma per axis [m]", range_=(0.0, 1.0))
+        params.declare(self, "orientation_noise", 0.02, "Tag orientation error, 1 sigma angle about a random axis [rad]", range_=(0.0, math.pi))
+        params.declare(self, "frame_id", "arm_base", "frame_id of camera/tags (the arm's base frame)")
+        params.declare(
+            self, "truth_bending_stiffness", -1.0, "Kbar_kappa of the truth arm [m^2]; -1 = the nominal muscle's", range_=(-1.0, 1.0), constraints="-1 or >= 0"
+        )
+        params.declare(self, "truth_torsion_stiffness", 0.0, "Torsion stiffness of the truth arm [m^2] (paper: 0)", range_=(0.0, 1.0))
+        declare_array(self, "truth_length_scatter", float, "Relative scatter of each muscle's free length, l_true = l(p) (1 + s_i); empty or one per actuator")
+        seed = params.declare(self, "seed", 0, "Seed of the localisation noise; 0 = a random seed", range_=(0, INT32_MAX), read_only=True)
+        self.atmosphere = params.declare(
+            self, "atmospheric_pressure", STANDARD_ATMOSPHERE, "Ambient pressure [Pa]: FluidPressure is absolute, the model gauge", range_=(1.0, 1.0e6)
+        )
+
+        self.rng = np.random.default_rng(seed if seed else None)
+        reason = _check_arc_positions(arc)
+        if reason:
+            raise StartupError(f"parameter tag_arc_positions: {reason}")
+        self.arc_positions = np.asarray(arc, dtype=float)
+        reason = self._check_ids(ids)
+        if reason:
+            raise StartupError(f"parameter tag_ids: {reason}")
+        self.tag_ids = list(ids) or list(range(len(arc)))
+        truth = self._build_truth({n: self.get_parameter(n).value for n in _TRUTH_PARAMETERS})
+        if isinstance(truth, str):
+            raise StartupError(truth)
+        self.truth = truth
+
+        self.pressures: dict[str, float | None] = {a: None for a in self.names}
+        self.invalid_count = 0
+        self.published = 0
+        for a in self.names:
+            self.create_subscription(FluidPressure, f"regulators/{a}/pressure", lambda msg, a=a: self._on_pressure(a, msg), 10)
+        self.tags_pub = self.create_publisher(TagObservations, "camera/tags", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._timer = self.create_timer(1.0 / rate, self._tick)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+        self._was_publishing = False
+
+        # Each parameter alone, then the truth model they make together.
+        params.install_validators(
+            self,
+            {
+                "tag_ids": self._check_ids,
+                "truth_bending_stiffness": _check_bending,
+                "truth_length_scatter": self._check_scatter,
+            },
+            self._on_parameters,
+        )
+        self.add_on_set_parameters_callback(self._check_combination)
+        self.get_logger().info(
+            f"camera on arm {self.arm.name!r}: {len(self.arc_positions)} tags at s = {self.arc_positions.tolist()}, rate {rate:g} Hz, "
+            f"truth {'= nominal model' if self.truth.is_nominal else 'differs from the nominal model'}"
+        )
+
+    # --- parameters -----------------------------------------------------------------------
+
+    def _build_truth(self, values: dict) -> TruthModel | str:
+        """The truth model of these truth_* parameter values, or the reason they are invalid."""
+        for name, check in (("truth_bending_stiffness", _check_bending), ("truth_length_scatter", self._check_scatter)):
+            reason = check(values[name])
+            if reason:
+                return f"parameter {name}: {reason}"
+        bending = values["truth_bending_stiffness"]
+        try:
+            return TruthModel(
+                self.arm,
+                bending=None if bending == -1.0 else bending,
+                torsion=values["truth_torsion_stiffness"],
+                length_scatter=list(values["truth_length_scatter"]),
+            )
+        except ValueError as e:
+            return f"truth model: {e}"
+
+    def _check_ids(self, ids) -> str | None:
+        k = self.arc_positions.size
+        if len(ids) not in (0, k):
+            return f"needs 0 or {k} ids (one per tag_arc_positions entry), got {len(ids)}"
+        if not all(-INT32_MAX - 1 <= i <= INT32_MAX for i in ids):
+            return "ids must fit in int32"
+        if len(set(ids)) != len(ids):
+            return f"ids must be unique, got {list(ids)}"
+        return None
+
+    def _check_scatter(self, scatter) -> str | None:
+        n = len(self.names)
+        if len(scatter) not in (0, n):
+            return f"needs 0 or {n} values (one per actuator: {', '.join(self.names)}), got {len(scatter)}"
+        if not all(math.isfinite(s) and s > -1.0 for s in scatter):
+            return "values must be finite and > -1 (relative scatter)"
+        return None
+
+    def _check_combination(self, parameters) -> SetParametersResult:
+        pending = {p.name: p.value for p in parameters if p.name in _TRUTH_PARAMETERS}
+        if pending:
+            values = {n: pending.get(n, self.get_parameter(n).value) for n in _TRUTH_PARAMETERS}
+            reason = self._build_truth(values)
+            if isinstance(reason, str):
+                self.get_logger().warning(f"refused parameter change: {reason}")
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def _on_parameters(self, changes: dict) -> None:
+        if any(n in changes for n in _TRUTH_PARAMETERS):
+            self.truth = self._build_truth({n: self.get_parameter(n).value for n in _TRUTH_PARAMETERS})
+            self.get_logger().info(f"truth model now {'= nominal' if self.truth.is_nominal else 'differs from the nominal model'}")
+        if "tag_ids" in changes:
+            self.tag_ids = list(changes["tag_ids"]) or list(range(self.arc_positions.size))
+        if "atmospheric_pressure" in changes:
+            self.atmosphere = changes["atmospheric_pressure"]
+        if "rate" in changes:
+            self.destroy_timer(self._timer)
+            self._timer = self.create_timer(1.0 / changes["rate"], self._tick)
+
+    # --- data -----------------------------------------------------------------------------
+
+    def _on_pressure(self, a: str, msg: FluidPressure) -> None:
+        gauge = msg.fluid_pressure - self.atmosphere
+        if not math.isfinite(gauge):
+            self.invalid_count += 1
+            self.get_logger().warning(f"{a}: ignored measured pressure {msg.fluid_pressure!r} Pa (not finite)", throttle_duration_sec=2.0)
+            return
+        self.pressures[a] = gauge
+
+    def _missing(self) -> list[str]:
+        return [a for a, p in self.pressures.items() if p is None]
+
+    def _tick(self) -> None:
+        if self._missing():
+            return
+        p = self.truth.clip_pressures([self.pressures[a] for a in self.names])
+        twist = self.truth.twist(p)
+        pos_sigma = self.get_parameter("position_noise").value
+        rot_sigma = self.get_parameter("orientation_noise").value
+        measured, _ = sample_tags(twist, self.arc_positions, self.rng, pos_sigma, rot_sigma)
+        msg = TagObservations()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self.get_parameter("frame_id").value
+        msg.tag_ids = [int(i) for i in self.tag_ids]
+        msg.arc_positions = [float(s) for s in self.arc_positions]
+        msg.poses = [pose_from_matrix(T) for T in measured]
+        msg.position_stddev = [float(pos_sigma)] * len(measured)
+        msg.orientation_stddev = [float(rot_sigma)] * len(measured)
+        self.tags_pub.publish(msg)
+        self.published += 1
+        if not self._was_publishing:
+            self._was_publishing = True
+            self._publish_diagnostics()
+
+    # --- diagnostics ----------------------------------------------------------------------
+
+    def _publish_diagnostics(self) -> None:
+        missing = self._missing()
+        if missing:
+            level, message = DiagnosticStatus.WARN, f"waiting for pressures of {', '.join(missing)}"
+        else:
+            level, message = DiagnosticStatus.OK, f"publishing {len(self.arc_positions)} tags"
+        values = [
+            KeyValue(key="published", value=str(self.published)),
+            KeyValue(key="tag_ids", value=str(self.tag_ids)),
+            KeyValue(key="arc_positions", value=str(self.arc_positions.tolist())),
+            KeyValue(key="truth", value="nominal" if self.truth.is_nominal else "differs from nominal"),
+            KeyValue(key="ignored_pressures", value=str(self.invalid_count)),
+        ]
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [DiagnosticStatus(level=level, name=f"{self.get_name()}: tags", message=message, hardware_id=self.arm.name, values=values)]
+        self.diag_pub.publish(msg)
+
+
+_TRUTH_PARAMETERS = ("truth_bending_stiffness", "truth_torsion_stiffness", "truth_length_scatter")
+
+
+def _check_arc_positions(s) -> str | None:
+    if len(s) == 0:
+        return "needs at least one tag"
+    if not all(math.isfinite(x) and 0.0 <= x <= 1.0 for x in s):
+        return f"each arc position must be in [0, 1], got {list(s)}"
+    return None
+
+
+def _check_bending(x) -> str | None:
+    if x != -1.0 and not (math.isfinite(x) and x >= 0.0):
+        return f"must be -1 (nominal) or >= 0 m^2, got {x!r}"
+    return None
+
+
+def main(args=None) -> int:
+    return run(CameraSim, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

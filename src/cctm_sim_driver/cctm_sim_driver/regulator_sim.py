@@ -1,0 +1,259 @@
+"""regulator_sim: every pressure regulator of an arm, simulated (dynamics in regulator.py).
+
+Subscribes  regulators/<a>/setpoint  sensor_msgs/FluidPressure  commanded, absolute Pa
+Publishes   regulators/<a>/pressure  sensor_msgs/FluidPressure  measured, absolute Pa, at `rate`
+            /diagnostics             one status per regulator, "<node>: <a>"
+Fault injection for tests (settable at runtime): fault_drop, fault_freeze, fault_bias.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import FluidPressure
+
+from cctm_model import ConfigError
+from cctm_model.ros import params
+from cctm_model.ros.convert import STANDARD_ATMOSPHERE
+from cctm_model.ros.params import StartupError
+
+from .regulator import Regulator
+
+NODE_NAME = "regulator_sim"
+DIAGNOSTICS_PERIOD = 1.0  # [s]
+
+
+def declare_array(node: Node, name: str, element: type, description: str, read_only: bool = False) -> list:
+    """Declare an array parameter with an empty default and make it readable.
+
+    rclpy takes an empty-list default for a byte array, so params.declare declares empty
+    arrays by type, which leaves them uninitialised until set: initialise them with a typed
+    empty value here so get_parameter and remote get_parameters always work.
+    """
+    value = params.declare(node, name, [], description, array_of=element, read_only=read_only)
+    try:
+        node.get_parameter(name)
+    except ParameterUninitializedException:
+        ptype = {str: Parameter.Type.STRING_ARRAY, float: Parameter.Type.DOUBLE_ARRAY, int: Parameter.Type.INTEGER_ARRAY}[element]
+        node.set_parameters([Parameter(name, ptype, [])])
+    return list(value or [])
+
+
+class RegulatorSim(Node):
+    """One node, one simulated regulator per actuator of ``arm_config``."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self.arm = params.declare_arm(self)
+        self.names = self.arm.actuator_names
+        p_max = self.arm.pressure_limits[1]
+
+        rate = params.declare(self, "rate", 100.0, "Publishing and simulation rate [Hz]", range_=(1.0, 1000.0))
+        tau = params.declare(self, "time_constant", 0.15, "First-order lag time constant of every regulator [s]", range_=(0.001, 10.0))
+        slew = params.declare(self, "max_slew_rate", 1.0e6, "Largest pressure rate of change [Pa/s]; 0 = no limit", range_=(0.0, 1.0e9))
+        noise = params.declare(self, "noise_stddev", 300.0, "Pressure sensor noise, 1 sigma [Pa]", range_=(0.0, 1.0e5))
+        seed = params.declare(self, "seed", 0, "Seed of the sensor noise; 0 = a random seed", range_=(0, 2**31 - 1), read_only=True)
+        self.atmosphere = params.declare(
+            self, "atmospheric_pressure", STANDARD_ATMOSPHERE, "Ambient pressure [Pa]: FluidPressure is absolute, the regulators work in gauge", range_=(1.0, 1.0e6)
+        )
+        drop = declare_array(self, "fault_drop", str, "Fault injection: these regulators stop publishing")
+        freeze = declare_array(self, "fault_freeze", str, "Fault injection: these regulators publish their reading frozen at the moment of freezing")
+        bias = declare_array(self, "fault_bias", float, "Fault injection: [Pa] added to each regulator's reading; empty or one per actuator")
+
+        validators = {
+            "fault_drop": self._check_names,
+            "fault_freeze": self._check_names,
+            "fault_bias": self._check_bias,
+            "max_slew_rate": _finite,
+        }
+        params.check_values(self, validators)  # start-up overrides
+
+        # Independent noise stream per regulator, reproducible for seed != 0.
+        seeds = np.random.SeedSequence(seed if seed else None).spawn(len(self.names))
+        self.regulators = {
+            a: Regulator(p_max, time_constant=tau, max_slew_rate=slew, noise_stddev=noise, rng=np.random.default_rng(s)) for a, s in zip(self.names, seeds)
+        }
+        self.dropped: set[str] = set()
+        self._apply_faults({"fault_drop": drop, "fault_freeze": freeze, "fault_bias": bias})
+
+        self.pubs = {a: self.create_publisher(FluidPressure, f"regulators/{a}/pressure", 10) for a in self.names}
+        for a in self.names:
+            self.create_subscription(FluidPressure, f"regulators/{a}/setpoint", lambda msg, a=a: self._on_setpoint(a, msg), 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+
+        self._last_tick = self.get_clock().now()
+        self._timer = self.create_timer(1.0 / rate, self._tick)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+        params.install_validators(self, validators, self._on_parameters)
+        self.get_logger().info(
+            f"simulating {len(self.names)} regulators of arm {self.arm.name!r} ({', '.join(self.names)}): "
+            f"rate {rate:g} Hz, tau {tau:g} s, slew {slew:g} Pa/s, noise {noise:g} Pa, range [0, {p_max:g}] Pa gauge"
+        )
+
+    # --- parameters -----------------------------------------------------------------------
+
+    def _check_names(self, names) -> str | None:
+        unknown = [n for n in names if n not in self.names]
+        if unknown:
+            return f"unknown actuator(s) {', '.join(map(repr, unknown))} (actuators of arm {self.arm.name!r}: {', '.join(self.names)})"
+        return None
+
+    def _check_bias(self, bias) -> str | None:
+        if len(bias) not in (0, len(self.names)):
+            return f"needs 0 or {len(self.names)} values (one per actuator: {', '.join(self.names)}), got {len(bias)}"
+        if not all(math.isfinite(b) for b in bias):
+            return "values must be finite [Pa]"
+        return None
+
+    def _apply_faults(self, changes: dict) -> None:
+        if "fault_drop" in changes:
+            self.dropped = set(changes["fault_drop"])
+        if "fault_freeze" in changes:
+            frozen = set(changes["fault_freeze"])
+            for a, reg in self.regulators.items():
+                reg.freeze(a in frozen)
+        if "fault_bias" in changes:
+            bias = list(changes["fault_bias"]) or [0.0] * len(self.names)
+            for reg, b in zip(self.regulators.values(), bias):
+                reg.bias = float(b)
+
+    def _on_parameters(self, changes: dict) -> None:
+        for reg in self.regulators.values():
+            if "time_constant" in changes:
+                reg.time_constant = changes["time_constant"]
+            if "max_slew_rate" in changes:
+                reg.max_slew_rate = changes["max_slew_rate"]
+            if "noise_stddev" in changes:
+                reg.noise_stddev = changes["noise_stddev"]
+        if "atmospheric_pressure" in changes:
+            self.atmosphere = changes["atmospheric_pressure"]
+        if "rate" in changes:
+            self.destroy_timer(self._timer)
+            self._timer = self.create_timer(1.0 / changes["rate"], self._tick)
+        self._apply_faults(changes)
+        if any(k.startswith("fault_") for k in changes):
+            self.get_logger().warning(f"faults now: {self._fault_summary() or 'none'}")
+            self._publish_diagnostics()
+
+    def _fault_summary(self) -> str:
+        faults = [f"{a}: {', '.join(f)}" for a in self.names if (f := self._faults_of(a))]
+        return "; ".join(faults)
+
+    def _faults_of(self, a: str) -> list[str]:
+        reg = self.regulators[a]
+        faults = []
+        if a in self.dropped:
+            faults.append("fault_drop (not publishing)")
+        if reg.frozen:
+            faults.append(f"fault_freeze (reading frozen at {reg.frozen_value + self.atmosphere:.1f} Pa)")
+        if reg.bias:
+            faults.append(f"fault_bias ({reg.bias:+.1f} Pa)")
+        return faults
+
+    # --- data -----------------------------------------------------------------------------
+
+    def _on_setpoint(self, a: str, msg: FluidPressure) -> None:
+        reg = self.regulators[a]
+        gauge = msg.fluid_pressure - self.atmosphere
+        result = reg.set_setpoint(gauge)
+        if not result.accepted:
+            self.get_logger().warning(
+                f"{a}: ignored setpoint {msg.fluid_pressure!r} Pa (not finite); keeping {result.target + self.atmosphere:.1f} Pa", throttle_duration_sec=2.0
+            )
+        elif result.saturated:
+            self.get_logger().warning(
+                f"{a}: setpoint {msg.fluid_pressure:.1f} Pa saturated to {result.target + self.atmosphere:.1f} Pa "
+                f"(range [0, {reg.p_max:g}] Pa gauge)",
+                throttle_duration_sec=2.0,
+            )
+
+    def _tick(self) -> None:
+        now = self.get_clock().now()
+        dt = (now - self._last_tick).nanoseconds * 1e-9
+        self._last_tick = now
+        stamp = now.to_msg()
+        for a, reg in self.regulators.items():
+            reg.step(dt)
+            if a in self.dropped:
+                continue
+            msg = FluidPressure()
+            msg.header.stamp = stamp
+            msg.header.frame_id = a
+            msg.fluid_pressure = reg.read() + self.atmosphere
+            msg.variance = reg.noise_stddev**2
+            self.pubs[a].publish(msg)
+
+    # --- diagnostics ----------------------------------------------------------------------
+
+    def _status(self, a: str) -> DiagnosticStatus:
+        reg = self.regulators[a]
+        problems = self._faults_of(a)
+        if reg.saturated:
+            problems.append(f"setpoint {reg.requested + self.atmosphere:.1f} Pa saturated to {reg.target + self.atmosphere:.1f} Pa")
+        if reg.last_invalid is not None:
+            problems.append(f"ignored invalid setpoint {reg.last_invalid!r} (keeping {reg.target + self.atmosphere:.1f} Pa)")
+        level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        message = "; ".join(problems) if problems else "tracking setpoint"
+        values = [
+            KeyValue(key="setpoint_pa", value=f"{reg.target + self.atmosphere:.1f}"),
+            KeyValue(key="pressure_pa", value=f"{reg.state + self.atmosphere:.1f}"),
+            KeyValue(key="ignored_setpoints", value=str(reg.ignored_count)),
+            KeyValue(key="dropped", value=str(a in self.dropped).lower()),
+            KeyValue(key="frozen", value=str(reg.frozen).lower()),
+            KeyValue(key="bias_pa", value=f"{reg.bias:.1f}"),
+        ]
+        return DiagnosticStatus(level=level, name=f"{self.get_name()}: {a}", message=message, hardware_id=a, values=values)
+
+    def _publish_diagnostics(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [self._status(a) for a in self.names]
+        self.diag_pub.publish(msg)
+
+
+def _finite(x) -> str | None:
+    return None if math.isfinite(x) else "must be finite"
+
+
+def run(factory, name: str, args=None) -> int:
+    """params.run_node, plus one rclpy race: a SIGINT that shuts the context down while the
+    executor takes a message surfaces from spin as a RuntimeError ("Unable to convert call
+    argument '0' to Python object"). With the context already shut down that is a normal stop."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ConfigError, StartupError, ParameterException) as e:
+        rclpy.logging.get_logger(name).fatal(f"cannot start: {e}")
+        code = 2
+    except RuntimeError:
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            try:
+                node.destroy_node()
+            except Exception:  # already torn down by the shutdown
+                pass
+        rclpy.try_shutdown()
+    return code
+
+
+def main(args=None) -> int:
+    return run(RegulatorSim, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

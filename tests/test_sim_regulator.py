@@ -1,0 +1,422 @@
+"""regulator_sim: the regulator dynamics (regulator.py) against closed forms, and the node
+against its topic/parameter contract (setpoint step response, fault injection, refusals,
+diagnostics, clean exit)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from helpers import ARMS
+from ros_harness import ros, wait_until  # noqa: F401
+
+from cctm_model import ArmModel
+from cctm_sim_driver.regulator import Regulator
+
+HELICAL = ARMS / "helical_50mm.yaml"
+P_MAX = ArmModel.from_yaml(HELICAL).pressure_limits[1]
+ATM = 101325.0
+
+# ------------------------------------------------------------------------------- unit tests
+
+
+def test_step_response_is_exact_first_order_at_sample_times():
+    tau, target = 0.15, 200e3
+    reg = Regulator(P_MAX, time_constant=tau, max_slew_rate=0.0, noise_stddev=0.0)
+    assert reg.state == 0.0
+    reg.set_setpoint(target)
+    t, dt = 0.0, 0.01
+    for _ in range(200):
+        t += dt
+        x = reg.step(dt)
+        assert x == pytest.approx(target * (1.0 - math.exp(-t / tau)), rel=1e-12, abs=1e-7)
+    # Irregular steps too: the discretisation is exact for any dt, so the sum of the steps counts.
+    rng = np.random.default_rng(3)
+    reg.set_setpoint(50e3)
+    x0, t = reg.state, 0.0
+    for dt in rng.uniform(0.0005, 0.05, size=100):
+        t += dt
+        x = reg.step(dt)
+        assert x == pytest.approx(50e3 + (x0 - 50e3) * math.exp(-t / tau), rel=1e-12, abs=1e-7)
+
+
+def test_zero_or_negative_dt_changes_nothing():
+    reg = Regulator(P_MAX, noise_stddev=0.0)
+    reg.set_setpoint(100e3)
+    reg.step(0.02)
+    x = reg.state
+    assert reg.step(0.0) == x and reg.step(-1.0) == x and reg.step(float("nan")) == x
+
+
+def test_slew_limit():
+    rate, dt = 1e5, 0.01  # 1000 Pa per step
+    reg = Regulator(P_MAX, time_constant=0.001, max_slew_rate=rate, noise_stddev=0.0)
+    # The lag alone would jump (1 - e^-10) of the way each step: the limit holds it to 1000 Pa
+    # until the last step (where the lag's own step is just below the limit).
+    reg.set_setpoint(20e3)
+    for k in range(1, 30):
+        x = reg.step(dt)
+        assert x == pytest.approx(1000.0 * k, abs=1e-6) if k < 20 else x == pytest.approx(20e3, abs=0.1)
+    reg.set_setpoint(5e3)
+    for k in range(1, 30):
+        x = reg.step(dt)
+        assert x == pytest.approx(20e3 - 1000.0 * k, abs=0.1) if k < 15 else x == pytest.approx(5e3, abs=0.1)
+    # With a slower lag the limit only bites while the lag would be faster than the limit.
+    tau, rate = 0.15, 5e5
+    reg = Regulator(P_MAX, time_constant=tau, max_slew_rate=rate, noise_stddev=0.0)
+    free = Regulator(P_MAX, time_constant=tau, max_slew_rate=0.0, noise_stddev=0.0)
+    reg.set_setpoint(300e3)
+    free.set_setpoint(300e3)
+    clamped_steps = 0
+    for _ in range(300):
+        before = reg.state
+        x = reg.step(dt)
+        free.step(dt)
+        assert abs(x - before) <= rate * dt * (1 + 1e-12)
+        lag_step = -math.expm1(-dt / tau) * (300e3 - before)
+        if lag_step > rate * dt:
+            clamped_steps += 1
+            assert x - before == pytest.approx(rate * dt)
+        else:
+            assert x - before == pytest.approx(lag_step)
+    assert clamped_steps > 5
+    assert reg.state == pytest.approx(300e3, abs=1.0) and free.state == pytest.approx(300e3, abs=1.0)
+
+
+def test_setpoint_and_state_saturate_to_range():
+    reg = Regulator(P_MAX, time_constant=0.05, max_slew_rate=0.0, noise_stddev=0.0)
+    r = reg.set_setpoint(P_MAX + 120e3)
+    assert r.accepted and r.saturated and r.target == P_MAX
+    states = [reg.step(0.01) for _ in range(200)]
+    assert max(states) <= P_MAX and states[-1] == pytest.approx(P_MAX, rel=1e-9)
+    r = reg.set_setpoint(-20e3)
+    assert r.accepted and r.saturated and r.target == 0.0
+    states = [reg.step(0.01) for _ in range(300)]
+    assert min(states) >= 0.0 and states[-1] == pytest.approx(0.0, abs=1e-6)
+    r = reg.set_setpoint(100e3)
+    assert r.accepted and not r.saturated and r.target == 100e3 and not reg.saturated
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
+def test_non_finite_setpoints_are_ignored(bad):
+    reg = Regulator(P_MAX, noise_stddev=0.0)
+    reg.set_setpoint(120e3)
+    r = reg.set_setpoint(bad)
+    assert not r.accepted and r.target == 120e3 and reg.target == 120e3
+    assert reg.ignored_count == 1 and (reg.last_invalid == bad or math.isnan(reg.last_invalid))
+    for _ in range(100):
+        reg.step(0.01)
+    assert math.isfinite(reg.state) and reg.state == pytest.approx(120e3, rel=1e-2)
+    reg.set_setpoint(80e3)
+    assert reg.last_invalid is None and reg.ignored_count == 1 and reg.target == 80e3
+
+
+def test_noise_is_on_the_reading_only_and_seeded():
+    sigma = 300.0
+    reg = Regulator(P_MAX, noise_stddev=sigma, rng=np.random.default_rng(11))
+    reg.set_setpoint(150e3)
+    for _ in range(200):
+        reg.step(0.01)
+    state = reg.state
+    readings = np.array([reg.read() for _ in range(20000)])
+    assert reg.state == state  # reading never disturbs the state
+    assert abs(readings.mean() - state) < 5 * sigma / math.sqrt(readings.size)
+    assert readings.std() == pytest.approx(sigma, rel=0.05)
+    twin = Regulator(P_MAX, noise_stddev=sigma, rng=np.random.default_rng(11))
+    twin.state = state
+    np.testing.assert_array_equal([twin.read() for _ in range(50)], readings[:50])
+    quiet = Regulator(P_MAX, noise_stddev=0.0)
+    quiet.set_setpoint(10e3)
+    quiet.step(0.1)
+    assert quiet.read() == quiet.state
+
+
+def test_bias_and_freeze_act_on_the_reading():
+    reg = Regulator(P_MAX, time_constant=0.1, max_slew_rate=0.0, noise_stddev=0.0)
+    reg.bias = 2500.0
+    reg.freeze()  # before any reading: the current state plus bias
+    assert reg.frozen and reg.read() == 2500.0
+    reg.freeze(False)
+    reg.set_setpoint(100e3)
+    reg.step(0.5)
+    assert reg.read() == reg.state + 2500.0
+    last = reg.read()
+    reg.freeze()
+    reg.set_setpoint(20e3)
+    for _ in range(50):
+        reg.step(0.01)
+        assert reg.read() == last
+    reg.freeze()  # freezing again keeps the first value
+    assert reg.read() == last
+    reg.freeze(False)
+    assert reg.read() == reg.state + 2500.0 and reg.state < 30e3
+
+
+def test_invalid_construction_and_settings():
+    with pytest.raises(ValueError):
+        Regulator(0.0)
+    with pytest.raises(ValueError):
+        Regulator(P_MAX, time_constant=0.0)
+    with pytest.raises(ValueError):
+        Regulator(P_MAX, noise_stddev=-1.0)
+    reg = Regulator(P_MAX)
+    with pytest.raises(ValueError):
+        reg.max_slew_rate = -5.0
+    with pytest.raises(ValueError):
+        reg.time_constant = float("nan")
+
+
+# ------------------------------------------------------------------------ integration tests
+
+
+def start_regulators(procs, **params):
+    return procs.start("cctm_sim_driver", "regulator_sim", {"arm_config": str(HELICAL), **params})
+
+
+def fluid(pressure: float):
+    from sensor_msgs.msg import FluidPressure
+
+    return FluidPressure(fluid_pressure=float(pressure))
+
+
+def typed_set(probe, node: str, name: str, ptype: str, value):
+    """Set one parameter with an explicit type (an empty list would otherwise go as a byte array)."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    req = SetParameters.Request()
+    req.parameters = [Parameter(name, getattr(Parameter.Type, ptype), value).to_parameter_msg()]
+    return probe.call(SetParameters, f"{node}/set_parameters", req).results[0]
+
+
+def statuses(diags: list, name: str) -> list:
+    return [s for msg in list(diags) for s in msg.status if s.name == name]
+
+
+def latest_status(diags: list, name: str):
+    found = statuses(diags, name)
+    return found[-1] if found else None
+
+
+def wait_status(diags, name, level: bytes, contains: str = "", timeout: float = 10.0):
+    def ok():
+        s = latest_status(diags, name)
+        return s is not None and s.level == level and contains in s.message and s
+
+    return wait_until(ok, timeout, f"{name} diagnostics level {level!r} with {contains!r}")
+
+
+def stop_cleanly(procs, proc):
+    assert procs.stop(proc) == 0, procs.log_of(proc)
+    assert "Traceback" not in procs.log_of(proc)
+
+
+def wait_service(probe, name: str, timeout: float = 20.0):
+    from rcl_interfaces.srv import SetParameters
+
+    client = probe.node.create_client(SetParameters, name)
+    assert client.wait_for_service(timeout_sec=timeout), f"service {name} not available"
+
+
+def wait_subscribed(pub, timeout=15.0):
+    wait_until(lambda: pub.get_subscription_count() > 0, timeout, f"a subscriber on {pub.topic_name}")
+
+
+def test_step_response_node(ros):
+    from sensor_msgs.msg import FluidPressure
+
+    procs, probe = ros
+    tau, sigma, atm, target = 0.2, 300.0, 95000.0, 200e3
+    proc = start_regulators(procs, time_constant=tau, max_slew_rate=0.0, noise_stddev=sigma, atmospheric_pressure=atm, rate=100.0, seed=5)
+    m1 = probe.collect(FluidPressure, "regulators/m1/pressure", qos=200)
+    m2 = probe.collect(FluidPressure, "regulators/m2/pressure", qos=200)
+    setpoint = probe.publisher(FluidPressure, "regulators/m1/setpoint")
+    wait_until(lambda: len(m1) >= 30 and len(m2) >= 30, 20, "pressure readings before the step")
+    wait_subscribed(setpoint)
+    before = list(m1)
+    for msg in before:
+        assert msg.header.frame_id == "m1" and msg.variance == sigma**2
+        assert abs(msg.fluid_pressure - atm) < 5 * sigma  # at rest: atmospheric, absolute
+    setpoint.publish(fluid(atm + target))
+
+    def t(msg):
+        return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+    def risen():
+        msgs = list(m1)
+        rise = next((i for i, m in enumerate(msgs) if m.fluid_pressure - atm > 10 * sigma), None)
+        return rise is not None and t(msgs[-1]) > t(msgs[rise]) + 20 * tau and (msgs, rise)
+
+    msgs, rise = wait_until(risen, 20, "m1 to rise and settle")
+    assert rise > 0
+    # The step happened between the last reading at rest and the first risen one; the
+    # trajectory afterwards must lie between the two first-order responses from those times.
+    t_prev, t_rise = t(msgs[rise - 1]), t(msgs[rise])
+    assert 0 < t_rise - t_prev < 0.5
+    slack = 5 * sigma
+    at_3tau = None
+    for m in msgs[rise:]:
+        x = m.fluid_pressure - atm
+        lo = target * (1 - math.exp(-(t(m) - t_rise) / tau))
+        hi = target * (1 - math.exp(-(t(m) - t_prev) / tau))
+        assert lo - slack <= x <= hi + slack, f"{x:.0f} Pa at {t(m) - t_prev:.3f} s outside [{lo:.0f}, {hi:.0f}]"
+        if at_3tau is None and t(m) - t_prev >= 3 * tau:
+            at_3tau = x
+    assert at_3tau == pytest.approx(target * (1 - math.exp(-3)), abs=target * 0.02 + slack)
+    settled = np.array([m.fluid_pressure - atm for m in msgs if t(m) > t_prev + 8 * tau])
+    assert settled.size >= 100  # enough samples for the noise level to show (12 tau at 100 Hz)
+    assert abs(settled.mean() - target) < 100 + 5 * sigma / math.sqrt(settled.size)
+    assert settled.std() == pytest.approx(sigma, rel=0.3)
+    # The other regulators got no setpoint: still at atmospheric.
+    rest = np.array([m.fluid_pressure - atm for m in list(m2)])
+    assert abs(rest.mean()) < 5 * sigma / math.sqrt(rest.size) + 1.0 and rest.std() == pytest.approx(sigma, rel=0.3)
+    assert all(m.header.frame_id == "m2" and m.variance == sigma**2 for m in list(m2))
+    stop_cleanly(procs, proc)
+
+
+def test_fault_drop_stops_one_regulator_and_clearing_resumes(ros):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from sensor_msgs.msg import FluidPressure
+
+    procs, probe = ros
+    proc = start_regulators(procs, rate=50.0)
+    topics = {a: probe.collect(FluidPressure, f"regulators/{a}/pressure", qos=200) for a in ("m1", "m2", "m3")}
+    diags = probe.collect(DiagnosticArray, "/diagnostics")
+    wait_until(lambda: all(len(v) >= 10 for v in topics.values()), 20, "readings of every regulator")
+    wait_status(diags, "regulator_sim: m2", DiagnosticStatus.OK)
+
+    result = probe.set_parameters("regulator_sim", {"fault_drop": ["m2"]})[0]
+    assert result.successful, result.reason
+    time.sleep(0.5)  # readings already in flight
+    counts = {a: len(v) for a, v in topics.items()}
+    time.sleep(1.5)
+    assert len(topics["m2"]) == counts["m2"], "m2 still publishing although dropped"
+    assert len(topics["m1"]) >= counts["m1"] + 20 and len(topics["m3"]) >= counts["m3"] + 20
+    s = wait_status(diags, "regulator_sim: m2", DiagnosticStatus.WARN, "fault_drop")
+    assert latest_status(diags, "regulator_sim: m1").level == DiagnosticStatus.OK
+    assert "m2" == s.hardware_id
+
+    result = typed_set(probe, "regulator_sim", "fault_drop", "STRING_ARRAY", [])
+    assert result.successful, result.reason
+    n = len(topics["m2"])
+    wait_until(lambda: len(topics["m2"]) >= n + 20, 10, "m2 to publish again")
+    wait_status(diags, "regulator_sim: m2", DiagnosticStatus.OK)
+    stop_cleanly(procs, proc)
+
+
+def test_fault_freeze_holds_and_fault_bias_shifts(ros):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from sensor_msgs.msg import FluidPressure
+
+    procs, probe = ros
+    sigma = 300.0
+    proc = start_regulators(procs, rate=50.0, time_constant=0.05, noise_stddev=sigma)
+    topics = {a: probe.collect(FluidPressure, f"regulators/{a}/pressure", qos=200) for a in ("m1", "m2", "m3")}
+    diags = probe.collect(DiagnosticArray, "/diagnostics")
+    sp1 = probe.publisher(FluidPressure, "regulators/m1/setpoint")
+    wait_until(lambda: all(len(v) >= 5 for v in topics.values()), 20, "readings of every regulator")
+    wait_subscribed(sp1)
+    sp1.publish(fluid(ATM + 100e3))
+    wait_until(lambda: topics["m1"] and topics["m1"][-1].fluid_pressure > ATM + 98e3, 10, "m1 at 100 kPa")
+    time.sleep(0.3)
+
+    assert probe.set_parameters("regulator_sim", {"fault_freeze": ["m1"]})[0].successful
+    assert probe.set_parameters("regulator_sim", {"fault_bias": [0.0, 5000.0, 0.0]})[0].successful
+    time.sleep(0.3)
+    start = {a: len(v) for a, v in topics.items()}
+    sp1.publish(fluid(ATM + 20e3))  # the state moves, the frozen reading must not
+    time.sleep(1.5)
+    frozen = [m.fluid_pressure for m in list(topics["m1"])[start["m1"]:]]
+    assert len(frozen) >= 20 and len(set(frozen)) == 1, "frozen reading changed"
+    assert frozen[0] > ATM + 95e3
+    biased = np.array([m.fluid_pressure - ATM for m in list(topics["m2"])[start["m2"]:]])
+    plain = np.array([m.fluid_pressure - ATM for m in list(topics["m3"])[start["m3"]:]])
+    assert len(biased) >= 20 and len(plain) >= 20
+    assert abs(biased.mean() - 5000.0) < 6 * sigma / math.sqrt(biased.size) + 1.0
+    assert abs(plain.mean()) < 6 * sigma / math.sqrt(plain.size) + 1.0
+    assert biased.std() > 0.5 * sigma  # bias only shifts; the noise is still there
+    wait_status(diags, "regulator_sim: m1", DiagnosticStatus.WARN, "fault_freeze")
+    wait_status(diags, "regulator_sim: m2", DiagnosticStatus.WARN, "fault_bias")
+    assert latest_status(diags, "regulator_sim: m3").level == DiagnosticStatus.OK
+
+    assert typed_set(probe, "regulator_sim", "fault_freeze", "STRING_ARRAY", []).successful
+    n = len(topics["m1"])
+    wait_until(lambda: len(topics["m1"]) > n + 5 and abs(topics["m1"][-1].fluid_pressure - ATM - 20e3) < 5 * sigma, 10, "m1 live again at 20 kPa")
+    wait_status(diags, "regulator_sim: m1", DiagnosticStatus.OK)
+    stop_cleanly(procs, proc)
+
+
+def test_invalid_parameters_are_refused_with_a_reason(ros):
+    from rcl_interfaces.srv import GetParameters
+
+    procs, probe = ros
+    proc = start_regulators(procs)
+    wait_service(probe, "regulator_sim/set_parameters")
+    cases = [
+        ({"fault_drop": ["m1", "m9"]}, "m9"),
+        ({"fault_freeze": ["muscle_x"]}, "muscle_x"),
+        ({"fault_bias": [100.0, 200.0]}, "3"),
+        ({"fault_bias": [0.0, float("nan"), 0.0]}, "finite"),
+        ({"noise_stddev": -1.0}, "noise_stddev"),
+        ({"time_constant": 0.0}, "time_constant"),
+        ({"rate": 5000.0}, "rate"),
+        ({"fault_drop": [1.0]}, "type"),  # wrong type
+    ]
+    for change, word in cases:
+        result = probe.set_parameters("regulator_sim", change)[0]
+        assert not result.successful, f"{change} was accepted"
+        assert result.reason and word in result.reason, f"{change}: reason {result.reason!r}"
+    req = GetParameters.Request(names=["fault_drop", "fault_freeze", "fault_bias", "noise_stddev", "time_constant"])
+    values = probe.call(GetParameters, "regulator_sim/get_parameters", req).values
+    assert [list(values[0].string_array_value), list(values[1].string_array_value), list(values[2].double_array_value)] == [[], [], []]
+    assert values[3].double_value == 300.0 and values[4].double_value == 0.15  # the defaults
+    # Valid values are accepted.
+    for change in ({"fault_bias": [1.0, -2.0, 3.0]}, {"fault_drop": ["m3"]}, {"noise_stddev": 0.0}, {"time_constant": 2.0}):
+        result = probe.set_parameters("regulator_sim", change)[0]
+        assert result.successful, f"{change}: {result.reason}"
+    stop_cleanly(procs, proc)
+
+
+def test_saturated_and_invalid_setpoints_warn(ros):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from sensor_msgs.msg import FluidPressure
+
+    procs, probe = ros
+    sigma = 300.0
+    proc = start_regulators(procs, rate=50.0, time_constant=0.05, noise_stddev=sigma)
+    m1 = probe.collect(FluidPressure, "regulators/m1/pressure", qos=200)
+    m2 = probe.collect(FluidPressure, "regulators/m2/pressure", qos=200)
+    diags = probe.collect(DiagnosticArray, "/diagnostics")
+    sp1 = probe.publisher(FluidPressure, "regulators/m1/setpoint")
+    sp2 = probe.publisher(FluidPressure, "regulators/m2/setpoint")
+    wait_subscribed(sp1)
+    wait_subscribed(sp2)
+    sp1.publish(fluid(ATM + P_MAX + 150e3))
+    sp2.publish(fluid(ATM + 100e3))
+    wait_until(lambda: m1 and m1[-1].fluid_pressure > ATM + P_MAX - 5e3, 10, "m1 at its maximum")
+    wait_until(lambda: m2 and abs(m2[-1].fluid_pressure - ATM - 100e3) < 5 * sigma, 10, "m2 at 100 kPa")
+    wait_status(diags, "regulator_sim: m1", DiagnosticStatus.WARN, "saturated")
+    wait_status(diags, "regulator_sim: m2", DiagnosticStatus.OK)
+    n1 = len(m1)
+    sp2.publish(fluid(float("nan")))
+    wait_status(diags, "regulator_sim: m2", DiagnosticStatus.WARN, "invalid setpoint")
+    time.sleep(0.5)
+    assert all(abs(m.fluid_pressure - ATM - 100e3) < 5 * sigma for m in list(m2)[-20:]), "NaN setpoint was not ignored"
+    assert all(m.fluid_pressure < ATM + P_MAX + 5 * sigma for m in list(m1)[n1:])
+    assert all(math.isfinite(m.fluid_pressure) for m in list(m2))
+    sp2.publish(fluid(ATM + 50e3))  # a valid setpoint clears the warning
+    wait_status(diags, "regulator_sim: m2", DiagnosticStatus.OK)
+    stop_cleanly(procs, proc)
+
+
+def test_bad_config_exits_2(ros):
+    procs, _ = ros
+    proc = procs.start("cctm_sim_driver", "regulator_sim", {"arm_config": "/nonexistent/arm.yaml"})
+    assert proc.wait(20) == 2
+    log = procs.log_of(proc)
+    assert "/nonexistent/arm.yaml" in log and "Traceback" not in log
+    proc = start_regulators(procs, fault_drop=["nope"])
+    assert proc.wait(20) == 2
+    assert "nope" in procs.log_of(proc) and "Traceback" not in procs.log_of(proc)

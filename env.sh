@@ -2,7 +2,8 @@
 # Source this from bash, from any directory:   . /path/to/repo/env.sh
 # - activates <repo>/.venv (made by `make venv`),
 # - puts the venv on CMAKE_PREFIX_PATH / AMENT_PREFIX_PATH so `colcon build` works by hand,
-# - sources <repo>/install/setup.bash when the workspace has been built,
+# - sources <repo>/install/setup.bash when the workspace has been built, and puts the
+#   installed node executables (install/<pkg>/lib/<pkg>) on PATH,
 # - keeps ROS 2 discovery on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless set.
 # It changes no shell options of the calling shell.
 
@@ -44,6 +45,16 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST
 if [ -f "$CCTM_ROOT/install/setup.bash" ]; then
     # shellcheck disable=SC1091
     . "$CCTM_ROOT/install/setup.bash"
+    # No ros2cli here: put the installed executables (lib/<pkg>/, where `ros2 run` looks on
+    # a full ROS install) on PATH, so `model_node`, `bringup`, `cctm-bag` ... are commands.
+    for _cctm_pkg in cctm_model cctm_sim_driver; do
+        case ":$PATH:" in
+            *":$CCTM_ROOT/install/$_cctm_pkg/lib/$_cctm_pkg:"*) ;;
+            *) PATH="$CCTM_ROOT/install/$_cctm_pkg/lib/$_cctm_pkg:$PATH" ;;
+        esac
+    done
+    export PATH
+    unset _cctm_pkg
 fi
 
 if [ "$_cctm_nounset" = 1 ]; then set -u; fi

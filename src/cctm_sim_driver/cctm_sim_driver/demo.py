@@ -39,12 +39,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="cctm-demo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--arm", default="config/arms/helical_50mm.yaml")
     ap.add_argument("--scenario", default="config/scenarios/sweep.yaml")
+    ap.add_argument("--params-file", default="config/sim_realistic.yaml", help="node parameters (default: %(default)s; '' for none)")
     ap.add_argument("--out", default=None, help="output folder (default: out/demo-<arm>-<time>)")
     args = ap.parse_args(argv)
     arm_name = Path(args.arm).stem
     out = Path(args.out or f"out/demo-{arm_name}-{time.strftime('%Y%m%d-%H%M%S')}")
     out.mkdir(parents=True, exist_ok=True)
-    b_args = bringup.parser().parse_args(["--arm", args.arm, "--scenario", args.scenario, "--log-dir", str(out / "logs")])
+    b_argv = ["--arm", args.arm, "--scenario", args.scenario, "--log-dir", str(out / "logs")]
+    if args.params_file:
+        b_argv += ["--params-file", args.params_file]
+    b_args = bringup.parser().parse_args(b_argv)
     status, results = bringup.run(b_args)
     if results:
         names = [n for n in bringup.ArmModel.from_yaml(args.arm).actuator_names]

@@ -162,13 +162,31 @@ class Probe:
         wait_until(future.done, timeout, f"response from {name}")
         return future.result()
 
-    def set_parameters(self, node_name: str, params: dict[str, Any], timeout: float = 10.0):
-        """Set parameters on a remote node; returns the list of SetParametersResult."""
+    def set_parameters(self, node_name: str, params: dict[str, Any], timeout: float = 10.0, types: dict[str, str] | None = None):
+        """Set parameters on a remote node; returns the list of SetParametersResult.
+
+        Each value goes with the type rclpy infers from it, or with ``types[name]`` (a
+        Parameter.Type name such as "STRING_ARRAY") when given. An empty list needs its type
+        given: inferred, [] would go as a BYTE_ARRAY, which an array parameter refuses.
+        """
         from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter
 
+        types = types or {}
+        unknown = set(types) - set(params)
+        if unknown:
+            raise ValueError(f"types given for parameters not being set: {sorted(unknown)}")
+        msgs = []
+        for k, v in params.items():
+            if k in types:
+                ptype = Parameter.Type[types[k]]
+            elif isinstance(v, (list, tuple)) and len(v) == 0:
+                raise ValueError(f"{k}: an empty list needs its array type, e.g. types={{{k!r}: 'STRING_ARRAY'}}")
+            else:
+                ptype = None  # inferred from the value
+            msgs.append(Parameter(k, ptype, v).to_parameter_msg())
         req = SetParameters.Request()
-        req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in params.items()]
+        req.parameters = msgs
         return self.call(SetParameters, f"{node_name}/set_parameters", req, timeout).results
 
     def close(self):

@@ -181,16 +181,6 @@ def fluid(pressure: float):
     return FluidPressure(fluid_pressure=float(pressure))
 
 
-def typed_set(probe, node: str, name: str, ptype: str, value):
-    """Set one parameter with an explicit type (an empty list would otherwise go as a byte array)."""
-    from rcl_interfaces.srv import SetParameters
-    from rclpy.parameter import Parameter
-
-    req = SetParameters.Request()
-    req.parameters = [Parameter(name, getattr(Parameter.Type, ptype), value).to_parameter_msg()]
-    return probe.call(SetParameters, f"{node}/set_parameters", req).results[0]
-
-
 def statuses(diags: list, name: str) -> list:
     return [s for msg in list(diags) for s in msg.status if s.name == name]
 
@@ -298,7 +288,7 @@ def test_fault_drop_stops_one_regulator_and_clearing_resumes(ros):
     assert latest_status(diags, "regulator_sim: m1").level == DiagnosticStatus.OK
     assert "m2" == s.hardware_id
 
-    result = typed_set(probe, "regulator_sim", "fault_drop", "STRING_ARRAY", [])
+    result = probe.set_parameters("regulator_sim", {"fault_drop": []}, types={"fault_drop": "STRING_ARRAY"})[0]
     assert result.successful, result.reason
     n = len(topics["m2"])
     wait_until(lambda: len(topics["m2"]) >= n + 20, 10, "m2 to publish again")
@@ -341,7 +331,7 @@ def test_fault_freeze_holds_and_fault_bias_shifts(ros):
     wait_status(diags, "regulator_sim: m2", DiagnosticStatus.WARN, "fault_bias")
     assert latest_status(diags, "regulator_sim: m3").level == DiagnosticStatus.OK
 
-    assert typed_set(probe, "regulator_sim", "fault_freeze", "STRING_ARRAY", []).successful
+    assert probe.set_parameters("regulator_sim", {"fault_freeze": []}, types={"fault_freeze": "STRING_ARRAY"})[0].successful
     n = len(topics["m1"])
     wait_until(lambda: len(topics["m1"]) > n + 5 and abs(topics["m1"][-1].fluid_pressure - ATM - 20e3) < 5 * sigma, 10, "m1 live again at 20 kPa")
     wait_status(diags, "regulator_sim: m1", DiagnosticStatus.OK)

@@ -14,17 +14,16 @@ import math
 import sys
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import SetParametersResult
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 
+from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
-from cctm_model.ros.convert import STANDARD_ATMOSPHERE, pose_from_matrix
+from cctm_model.ros.convert import STANDARD_ATMOSPHERE, gauge_from_absolute, pose_from_matrix
 from cctm_model.ros.params import StartupError
 from cctm_msgs.msg import TagObservations
 
-from .regulator_sim import declare_array, run
 from .truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, sample_tags
 
 NODE_NAME = "camera_sim"
@@ -40,7 +39,7 @@ class CameraSim(Node):
 
         rate = params.declare(self, "rate", 30.0, "Camera frame rate [Hz]", range_=(1.0, 1000.0))
         arc = params.declare(self, "tag_arc_positions", list(DEFAULT_TAG_ARC_POSITIONS), "Normalised arc position s in [0, 1] of each tag", array_of=float, read_only=True)
-        ids = declare_array(self, "tag_ids", int, "Tag id of each tag (int32, unique), one per tag_arc_positions entry; empty = 0 .. k-1")
+        ids = params.declare(self, "tag_ids", [], "Tag id of each tag (int32, unique), one per tag_arc_positions entry; empty = 0 .. k-1", array_of=int)
         params.declare(self, "position_noise", 0.01, "Tag localisation error, 1 sigma per axis [m]", range_=(0.0, 1.0))
         params.declare(self, "orientation_noise", 0.02, "Tag orientation error, 1 sigma angle about a random axis [rad]", range_=(0.0, math.pi))
         params.declare(self, "frame_id", "arm_base", "frame_id of camera/tags (the arm's base frame)")
@@ -48,7 +47,7 @@ class CameraSim(Node):
             self, "truth_bending_stiffness", -1.0, "Kbar_kappa of the truth arm [m^2]; -1 = the nominal muscle's", range_=(-1.0, 1.0), constraints="-1 or >= 0"
         )
         params.declare(self, "truth_torsion_stiffness", 0.0, "Torsion stiffness of the truth arm [m^2] (paper: 0)", range_=(0.0, 1.0))
-        declare_array(self, "truth_length_scatter", float, "Relative scatter of each muscle's free length, l_true = l(p) (1 + s_i); empty or one per actuator")
+        params.declare(self, "truth_length_scatter", [], "Relative scatter of each muscle's free length, l_true = l(p) (1 + s_i); empty or one per actuator", array_of=float)
         seed = params.declare(self, "seed", 0, "Seed of the localisation noise; 0 = a random seed", range_=(0, INT32_MAX), read_only=True)
         self.atmosphere = params.declare(
             self, "atmospheric_pressure", STANDARD_ATMOSPHERE, "Ambient pressure [Pa]: FluidPressure is absolute, the model gauge", range_=(1.0, 1.0e6)
@@ -71,13 +70,11 @@ class CameraSim(Node):
         self.pressures: dict[str, float | None] = {a: None for a in self.names}
         self.invalid_count = 0
         self.published = 0
-        for a in self.names:
-            self.create_subscription(FluidPressure, f"regulators/{a}/pressure", lambda msg, a=a: self._on_pressure(a, msg), 10)
+        for a, topic in zip(self.names, params.regulator_topics(self.arm, "pressure")):
+            self.create_subscription(FluidPressure, topic, lambda msg, a=a: self._on_pressure(a, msg), 10)
         self.tags_pub = self.create_publisher(TagObservations, "camera/tags", 10)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._timer = self.create_timer(1.0 / rate, self._tick)
-        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
-        self._was_publishing = False
+        self._diag = diag.DiagnosticsPublisher(self, DIAGNOSTICS_PERIOD, self._statuses)
 
         # Each parameter alone, then the truth model they make together.
         params.install_validators(
@@ -89,7 +86,7 @@ class CameraSim(Node):
             },
             self._on_parameters,
         )
-        self.add_on_set_parameters_callback(self._check_combination)
+        params.install_joint_check(self, _TRUTH_PARAMETERS, self._truth_problem)
         self.get_logger().info(
             f"camera on arm {self.arm.name!r}: {len(self.arc_positions)} tags at s = {self.arc_positions.tolist()}, rate {rate:g} Hz, "
             f"truth {'= nominal model' if self.truth.is_nominal else 'differs from the nominal model'}"
@@ -115,9 +112,9 @@ class CameraSim(Node):
             return f"truth model: {e}"
 
     def _check_ids(self, ids) -> str | None:
-        k = self.arc_positions.size
-        if len(ids) not in (0, k):
-            return f"needs 0 or {k} ids (one per tag_arc_positions entry), got {len(ids)}"
+        reason = params.count_problem(ids, self.arc_positions.size, "ids", "tag_arc_positions entry")
+        if reason:
+            return reason
         if not all(-INT32_MAX - 1 <= i <= INT32_MAX for i in ids):
             return "ids must fit in int32"
         if len(set(ids)) != len(ids):
@@ -125,22 +122,12 @@ class CameraSim(Node):
         return None
 
     def _check_scatter(self, scatter) -> str | None:
-        n = len(self.names)
-        if len(scatter) not in (0, n):
-            return f"needs 0 or {n} values (one per actuator: {', '.join(self.names)}), got {len(scatter)}"
-        if not all(math.isfinite(s) and s > -1.0 for s in scatter):
-            return "values must be finite and > -1 (relative scatter)"
-        return None
+        return params.per_actuator_problem(scatter, self.names, lambda s: math.isfinite(s) and s > -1.0, "finite and > -1 (relative scatter)")
 
-    def _check_combination(self, parameters) -> SetParametersResult:
-        pending = {p.name: p.value for p in parameters if p.name in _TRUTH_PARAMETERS}
-        if pending:
-            values = {n: pending.get(n, self.get_parameter(n).value) for n in _TRUTH_PARAMETERS}
-            reason = self._build_truth(values)
-            if isinstance(reason, str):
-                self.get_logger().warning(f"refused parameter change: {reason}")
-                return SetParametersResult(successful=False, reason=reason)
-        return SetParametersResult(successful=True)
+    def _truth_problem(self, values: dict) -> str | None:
+        """The reason these truth_* values make no truth model, or None."""
+        truth = self._build_truth(values)
+        return truth if isinstance(truth, str) else None
 
     def _on_parameters(self, changes: dict) -> None:
         if any(n in changes for n in _TRUTH_PARAMETERS):
@@ -157,7 +144,7 @@ class CameraSim(Node):
     # --- data -----------------------------------------------------------------------------
 
     def _on_pressure(self, a: str, msg: FluidPressure) -> None:
-        gauge = msg.fluid_pressure - self.atmosphere
+        gauge = gauge_from_absolute(msg.fluid_pressure, self.atmosphere)
         if not math.isfinite(gauge):
             self.invalid_count += 1
             self.get_logger().warning(f"{a}: ignored measured pressure {msg.fluid_pressure!r} Pa (not finite)", throttle_duration_sec=2.0)
@@ -185,29 +172,25 @@ class CameraSim(Node):
         msg.orientation_stddev = [float(rot_sigma)] * len(measured)
         self.tags_pub.publish(msg)
         self.published += 1
-        if not self._was_publishing:
-            self._was_publishing = True
-            self._publish_diagnostics()
+        # Every pressure is known from now on (they are never forgotten): say so at once.
+        self._diag.update("publishing")
 
     # --- diagnostics ----------------------------------------------------------------------
 
-    def _publish_diagnostics(self) -> None:
+    def _statuses(self) -> list[DiagnosticStatus]:
         missing = self._missing()
         if missing:
-            level, message = DiagnosticStatus.WARN, f"waiting for pressures of {', '.join(missing)}"
+            level, message = diag.WARN, f"waiting for pressures of {', '.join(missing)}"
         else:
-            level, message = DiagnosticStatus.OK, f"publishing {len(self.arc_positions)} tags"
-        values = [
-            KeyValue(key="published", value=str(self.published)),
-            KeyValue(key="tag_ids", value=str(self.tag_ids)),
-            KeyValue(key="arc_positions", value=str(self.arc_positions.tolist())),
-            KeyValue(key="truth", value="nominal" if self.truth.is_nominal else "differs from nominal"),
-            KeyValue(key="ignored_pressures", value=str(self.invalid_count)),
-        ]
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [DiagnosticStatus(level=level, name=f"{self.get_name()}: tags", message=message, hardware_id=self.arm.name, values=values)]
-        self.diag_pub.publish(msg)
+            level, message = diag.OK, f"publishing {len(self.arc_positions)} tags"
+        values = {
+            "published": self.published,
+            "tag_ids": self.tag_ids,
+            "arc_positions": self.arc_positions.tolist(),
+            "truth": "nominal" if self.truth.is_nominal else "differs from nominal",
+            "ignored_pressures": self.invalid_count,
+        }
+        return [diag.status(f"{self.get_name()}: tags", level, message, self.arm.name, values)]
 
 
 _TRUTH_PARAMETERS = ("truth_bending_stiffness", "truth_torsion_stiffness", "truth_length_scatter")
@@ -228,7 +211,7 @@ def _check_bending(x) -> str | None:
 
 
 def main(args=None) -> int:
-    return run(CameraSim, NODE_NAME, args)
+    return params.run_node(CameraSim, NODE_NAME, args)
 
 
 if __name__ == "__main__":

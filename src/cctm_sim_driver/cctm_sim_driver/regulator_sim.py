@@ -12,39 +12,18 @@ import math
 import sys
 
 import numpy as np
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.exceptions import ParameterException, ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import FluidPressure
 
-from cctm_model import ConfigError
+from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
-from cctm_model.ros.convert import STANDARD_ATMOSPHERE
-from cctm_model.ros.params import StartupError
+from cctm_model.ros.convert import STANDARD_ATMOSPHERE, fluid_pressure, gauge_from_absolute
 
 from .regulator import Regulator
 
 NODE_NAME = "regulator_sim"
 DIAGNOSTICS_PERIOD = 1.0  # [s]
-
-
-def declare_array(node: Node, name: str, element: type, description: str, read_only: bool = False) -> list:
-    """Declare an array parameter with an empty default and make it readable.
-
-    rclpy takes an empty-list default for a byte array, so params.declare declares empty
-    arrays by type, which leaves them uninitialised until set: initialise them with a typed
-    empty value here so get_parameter and remote get_parameters always work.
-    """
-    value = params.declare(node, name, [], description, array_of=element, read_only=read_only)
-    try:
-        node.get_parameter(name)
-    except ParameterUninitializedException:
-        ptype = {str: Parameter.Type.STRING_ARRAY, float: Parameter.Type.DOUBLE_ARRAY, int: Parameter.Type.INTEGER_ARRAY}[element]
-        node.set_parameters([Parameter(name, ptype, [])])
-    return list(value or [])
 
 
 class RegulatorSim(Node):
@@ -64,9 +43,9 @@ class RegulatorSim(Node):
         self.atmosphere = params.declare(
             self, "atmospheric_pressure", STANDARD_ATMOSPHERE, "Ambient pressure [Pa]: FluidPressure is absolute, the regulators work in gauge", range_=(1.0, 1.0e6)
         )
-        drop = declare_array(self, "fault_drop", str, "Fault injection: these regulators stop publishing")
-        freeze = declare_array(self, "fault_freeze", str, "Fault injection: these regulators publish their reading frozen at the moment of freezing")
-        bias = declare_array(self, "fault_bias", float, "Fault injection: [Pa] added to each regulator's reading; empty or one per actuator")
+        drop = params.declare(self, "fault_drop", [], "Fault injection: these regulators stop publishing", array_of=str)
+        freeze = params.declare(self, "fault_freeze", [], "Fault injection: these regulators publish their reading frozen at the moment of freezing", array_of=str)
+        bias = params.declare(self, "fault_bias", [], "Fault injection: [Pa] added to each regulator's reading; empty or one per actuator", array_of=float)
 
         validators = {
             "fault_drop": self._check_names,
@@ -84,14 +63,15 @@ class RegulatorSim(Node):
         self.dropped: set[str] = set()
         self._apply_faults({"fault_drop": drop, "fault_freeze": freeze, "fault_bias": bias})
 
-        self.pubs = {a: self.create_publisher(FluidPressure, f"regulators/{a}/pressure", 10) for a in self.names}
-        for a in self.names:
-            self.create_subscription(FluidPressure, f"regulators/{a}/setpoint", lambda msg, a=a: self._on_setpoint(a, msg), 10)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        pressure_topics = params.regulator_topics(self.arm, "pressure")
+        setpoint_topics = params.regulator_topics(self.arm, "setpoint")
+        self.pubs = {a: self.create_publisher(FluidPressure, t, 10) for a, t in zip(self.names, pressure_topics)}
+        for a, t in zip(self.names, setpoint_topics):
+            self.create_subscription(FluidPressure, t, lambda msg, a=a: self._on_setpoint(a, msg), 10)
 
         self._last_tick = self.get_clock().now()
         self._timer = self.create_timer(1.0 / rate, self._tick)
-        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+        self._diag = diag.DiagnosticsPublisher(self, DIAGNOSTICS_PERIOD, self._statuses)
         params.install_validators(self, validators, self._on_parameters)
         self.get_logger().info(
             f"simulating {len(self.names)} regulators of arm {self.arm.name!r} ({', '.join(self.names)}): "
@@ -107,11 +87,7 @@ class RegulatorSim(Node):
         return None
 
     def _check_bias(self, bias) -> str | None:
-        if len(bias) not in (0, len(self.names)):
-            return f"needs 0 or {len(self.names)} values (one per actuator: {', '.join(self.names)}), got {len(bias)}"
-        if not all(math.isfinite(b) for b in bias):
-            return "values must be finite [Pa]"
-        return None
+        return params.per_actuator_problem(bias, self.names, requirement="finite [Pa]")
 
     def _apply_faults(self, changes: dict) -> None:
         if "fault_drop" in changes:
@@ -141,7 +117,7 @@ class RegulatorSim(Node):
         self._apply_faults(changes)
         if any(k.startswith("fault_") for k in changes):
             self.get_logger().warning(f"faults now: {self._fault_summary() or 'none'}")
-            self._publish_diagnostics()
+            self._diag.publish()  # at once, not at the next period
 
     def _fault_summary(self) -> str:
         faults = [f"{a}: {', '.join(f)}" for a in self.names if (f := self._faults_of(a))]
@@ -162,8 +138,7 @@ class RegulatorSim(Node):
 
     def _on_setpoint(self, a: str, msg: FluidPressure) -> None:
         reg = self.regulators[a]
-        gauge = msg.fluid_pressure - self.atmosphere
-        result = reg.set_setpoint(gauge)
+        result = reg.set_setpoint(gauge_from_absolute(msg.fluid_pressure, self.atmosphere))
         if not result.accepted:
             self.get_logger().warning(
                 f"{a}: ignored setpoint {msg.fluid_pressure!r} Pa (not finite); keeping {result.target + self.atmosphere:.1f} Pa", throttle_duration_sec=2.0
@@ -184,12 +159,7 @@ class RegulatorSim(Node):
             reg.step(dt)
             if a in self.dropped:
                 continue
-            msg = FluidPressure()
-            msg.header.stamp = stamp
-            msg.header.frame_id = a
-            msg.fluid_pressure = reg.read() + self.atmosphere
-            msg.variance = reg.noise_stddev**2
-            self.pubs[a].publish(msg)
+            self.pubs[a].publish(fluid_pressure(reg.read(), self.atmosphere, stamp, a, reg.noise_stddev**2))
 
     # --- diagnostics ----------------------------------------------------------------------
 
@@ -200,59 +170,28 @@ class RegulatorSim(Node):
             problems.append(f"setpoint {reg.requested + self.atmosphere:.1f} Pa saturated to {reg.target + self.atmosphere:.1f} Pa")
         if reg.last_invalid is not None:
             problems.append(f"ignored invalid setpoint {reg.last_invalid!r} (keeping {reg.target + self.atmosphere:.1f} Pa)")
-        level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        level = diag.WARN if problems else diag.OK
         message = "; ".join(problems) if problems else "tracking setpoint"
-        values = [
-            KeyValue(key="setpoint_pa", value=f"{reg.target + self.atmosphere:.1f}"),
-            KeyValue(key="pressure_pa", value=f"{reg.state + self.atmosphere:.1f}"),
-            KeyValue(key="ignored_setpoints", value=str(reg.ignored_count)),
-            KeyValue(key="dropped", value=str(a in self.dropped).lower()),
-            KeyValue(key="frozen", value=str(reg.frozen).lower()),
-            KeyValue(key="bias_pa", value=f"{reg.bias:.1f}"),
-        ]
-        return DiagnosticStatus(level=level, name=f"{self.get_name()}: {a}", message=message, hardware_id=a, values=values)
+        values = {
+            "setpoint_pa": f"{reg.target + self.atmosphere:.1f}",
+            "pressure_pa": f"{reg.state + self.atmosphere:.1f}",
+            "ignored_setpoints": reg.ignored_count,
+            "dropped": str(a in self.dropped).lower(),
+            "frozen": str(reg.frozen).lower(),
+            "bias_pa": f"{reg.bias:.1f}",
+        }
+        return diag.status(f"{self.get_name()}: {a}", level, message, a, values)
 
-    def _publish_diagnostics(self) -> None:
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [self._status(a) for a in self.names]
-        self.diag_pub.publish(msg)
+    def _statuses(self) -> list[DiagnosticStatus]:
+        return [self._status(a) for a in self.names]
 
 
 def _finite(x) -> str | None:
     return None if math.isfinite(x) else "must be finite"
 
 
-def run(factory, name: str, args=None) -> int:
-    """params.run_node, plus one rclpy race: a SIGINT that shuts the context down while the
-    executor takes a message surfaces from spin as a RuntimeError ("Unable to convert call
-    argument '0' to Python object"). With the context already shut down that is a normal stop."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = factory()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, StartupError, ParameterException) as e:
-        rclpy.logging.get_logger(name).fatal(f"cannot start: {e}")
-        code = 2
-    except RuntimeError:
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            try:
-                node.destroy_node()
-            except Exception:  # already torn down by the shutdown
-                pass
-        rclpy.try_shutdown()
-    return code
-
-
 def main(args=None) -> int:
-    return run(RegulatorSim, NODE_NAME, args)
+    return params.run_node(RegulatorSim, NODE_NAME, args)
 
 
 if __name__ == "__main__":

@@ -5,11 +5,24 @@ from __future__ import annotations
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3
+from sensor_msgs.msg import FluidPressure
+from std_msgs.msg import Header
 
 from ..lie import matrix_to_quaternion
 
 #: Standard atmosphere [Pa]: FluidPressure carries absolute pressure, the muscle model gauge.
 STANDARD_ATMOSPHERE = 101325.0
+
+
+def gauge_from_absolute(absolute: float, atmosphere: float) -> float:
+    """Absolute pressure [Pa] (FluidPressure.fluid_pressure) -> gauge pressure [Pa] (the core's)."""
+    return absolute - atmosphere
+
+
+def fluid_pressure(gauge: float, atmosphere: float, stamp: Time, frame_id: str, variance: float = 0.0) -> FluidPressure:
+    """Gauge pressure [Pa] -> FluidPressure carrying the absolute pressure (gauge + atmosphere) [Pa];
+    ``variance`` [Pa^2] of the absolute reading (0 = unknown, as the message defines)."""
+    return FluidPressure(header=Header(stamp=stamp, frame_id=frame_id), fluid_pressure=float(gauge) + atmosphere, variance=float(variance))
 
 
 def pose_from_matrix(T: np.ndarray) -> Pose:

@@ -14,16 +14,14 @@ import math
 
 import numpy as np
 from geometry_msgs.msg import TwistStamped
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
-from std_msgs.msg import Header
 
 from cctm_msgs.srv import SolvePressures
 
 from . import diagnostics as diag
 from . import params
-from .convert import STANDARD_ATMOSPHERE, twist_from_msg, twist_to_msg
+from .convert import STANDARD_ATMOSPHERE, fluid_pressure, twist_from_msg, twist_to_msg
 
 NODE_NAME = "inverse_node"
 
@@ -75,11 +73,7 @@ class InverseNode(Node):
         reason = self._limits_problem(self._p_min, self._p_max)
         if reason:
             raise params.StartupError(reason)
-        if topics and len(topics) != arm.n_actuators:
-            raise params.StartupError(
-                f"setpoint_topics has {len(topics)} entries but arm {arm.name!r} has {arm.n_actuators} actuators")
-        if not topics:
-            topics = [f"regulators/{a}/setpoint" for a in arm.actuator_names]
+        topics = params.regulator_topics(arm, "setpoint", topics, "setpoint_topics")
 
         self._target = None  # gauge [Pa] (n,), the solution being held
         self._current = None  # gauge [Pa] (n,), the last published setpoints
@@ -90,7 +84,9 @@ class InverseNode(Node):
         self._timer = self.create_timer(1.0 / self._rate, self._on_timer)
         self._diag = diag.DiagnosticsPublisher(self, self._diag_period, self._statuses)
         params.install_validators(self, validators, self._on_params)
-        self.add_on_set_parameters_callback(self._check_limit_pair)
+        # Both limits may come in one atomic set: compare the new values with each other.
+        params.install_joint_check(self, ("pressure_min", "pressure_max"),
+                                   lambda v: self._limits_problem(v["pressure_min"], v["pressure_max"]), "limits")
         self._diag.update(self._outcome[0])
         self.get_logger().info(
             f"setpoints on {', '.join(p.topic_name for p in self._pubs)} in [{self._p_min:.0f}, {self._p_max:.0f}] Pa gauge")
@@ -109,16 +105,6 @@ class InverseNode(Node):
         if not p_min < p_max:
             return f"pressure_min ({p_min:.0f} Pa) must be below pressure_max ({p_max:.0f} Pa)"
         return None
-
-    def _check_limit_pair(self, changes) -> SetParametersResult:
-        # Both limits may come in one atomic set: compare the new values with each other.
-        new = {p.name: p.value for p in changes}
-        if "pressure_min" in new or "pressure_max" in new:
-            reason = self._limits_problem(new.get("pressure_min", self._p_min), new.get("pressure_max", self._p_max))
-            if reason:
-                self.get_logger().warning(f"refused limits: {reason}")
-                return SetParametersResult(successful=False, reason=reason)
-        return SetParametersResult(successful=True)
 
     def _on_params(self, changed: dict) -> None:
         for name, attr in (("atmospheric_pressure", "_atm"), ("max_slew_rate", "_slew"),
@@ -226,7 +212,7 @@ class InverseNode(Node):
     def _publish(self, gauge: np.ndarray) -> None:
         stamp = self.get_clock().now().to_msg()
         for name, pub, g in zip(self._arm.actuator_names, self._pubs, gauge):
-            pub.publish(FluidPressure(header=Header(stamp=stamp, frame_id=name), fluid_pressure=float(g) + self._atm, variance=0.0))
+            pub.publish(fluid_pressure(g, self._atm, stamp, name))
 
     # --- diagnostics ---------------------------------------------------------------------
 

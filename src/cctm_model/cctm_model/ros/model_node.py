@@ -26,7 +26,7 @@ from cctm_msgs.msg import EquilibriumState
 
 from . import diagnostics as diag
 from . import params
-from .convert import STANDARD_ATMOSPHERE, ns_to_stamp, pose_from_matrix, stamp_to_ns, twist_to_msg
+from .convert import STANDARD_ATMOSPHERE, gauge_from_absolute, ns_to_stamp, pose_from_matrix, stamp_to_ns, twist_to_msg
 from .markers import arm_markers
 
 NODE_NAME = "model_node"
@@ -88,11 +88,7 @@ class ModelNode(Node):
                                            range_=(0.05, 60.0))
         validators = {"frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name"}
         params.check_values(self, validators)
-        if topics and len(topics) != n:
-            raise params.StartupError(
-                f"pressure_topics has {len(topics)} entries but arm {arm.name!r} has {n} actuators ({', '.join(arm.actuator_names)})")
-        if not topics:
-            topics = [f"regulators/{a}/pressure" for a in arm.actuator_names]
+        topics = params.regulator_topics(arm, "pressure", topics, "pressure_topics")
 
         self._inputs = [_Input(a) for a in arm.actuator_names]
         self._levels = [None] * n  # last level logged per actuator
@@ -184,7 +180,7 @@ class ModelNode(Node):
         if not math.isfinite(x):
             return _Check(diag.ERROR, f"pressure is {x}", f"pressure is {x}", age=age)
         lo, hi = self._limits
-        gauge = x - self._atm
+        gauge = gauge_from_absolute(x, self._atm)
         if gauge < lo - self._tolerance or gauge > hi + self._tolerance:
             return _Check(diag.ERROR, "out of range",
                           f"gauge pressure {gauge:.0f} Pa outside [{lo:.0f}, {hi:.0f}] Pa (absolute {x:.0f} Pa)", age=age)

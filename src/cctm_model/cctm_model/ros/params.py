@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import copy
+import math
+import signal
+import sys
+import threading
 from typing import Any, Callable
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
@@ -53,11 +58,32 @@ def declare(
         else:
             desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=float(step[0]) if step else 0.0)]
     if isinstance(default, (list, tuple)) and len(default) == 0:
-        # rclpy infers the type from the default value and takes [] for a BYTE_ARRAY, which then
-        # refuses a string-array override; declare by type instead (value None when not given).
-        value = node.declare_parameter(name, Parameter.Type(ptype), desc).value
-        return [] if value is None else value
+        return _declare_empty_array(node, name, Parameter.Type(ptype), desc)
     return node.declare_parameter(name, default, desc).value
+
+
+def _declare_empty_array(node: Node, name: str, ptype: Parameter.Type, desc: ParameterDescriptor) -> list:
+    """Declare an array parameter whose default is [] so that it always reads back typed.
+
+    rclpy infers a type from the default value and takes [] for a BYTE_ARRAY (which then
+    refuses a string-array override), so declare by type instead. Declared by type and not
+    overridden, the parameter stays unset (get_parameter raises, a remote get_parameters
+    answers nothing): give it a typed [] at once. rclpy refuses every set of a read-only
+    parameter, that first one included, so it becomes read-only only after it has its value.
+    """
+    read_only = desc.read_only
+    desc.read_only = False
+    value = node.declare_parameter(name, ptype, desc).value
+    if value is None:
+        result = node.set_parameters([Parameter(name, ptype, [])])[0]
+        if not result.successful:  # only a callback installed before the declaration could refuse
+            raise StartupError(f"cannot initialise {name} to []: {result.reason}")
+        value = []
+    if read_only:
+        final = copy.deepcopy(desc)
+        final.read_only = True
+        node.set_descriptor(name, final)
+    return value
 
 
 def install_validators(node: Node, validators: dict[str, Validator], on_change: Callable[[dict], None] | None = None) -> None:
@@ -77,6 +103,44 @@ def install_validators(node: Node, validators: dict[str, Validator], on_change: 
     node.add_on_set_parameters_callback(check)
     if on_change is not None:
         node.add_post_set_parameters_callback(lambda params: on_change({p.name: p.value for p in params}))
+
+
+def install_joint_check(node: Node, names: tuple[str, ...], check: Validator, what: str = "parameter change") -> None:
+    """Refuse a set that leaves the parameters ``names`` inconsistent with each other.
+
+    When a set touches any of them, ``check`` gets {name: value} of all of them, the pending
+    values over the current ones (several may come in one atomic set), and returns the
+    reason to refuse or None; a refusal is logged as "refused <what>: <reason>".
+    """
+
+    def joint(params) -> SetParametersResult:
+        pending = {p.name: p.value for p in params if p.name in names}
+        if pending:
+            reason = check({n: pending[n] if n in pending else node.get_parameter(n).value for n in names})
+            if reason:
+                node.get_logger().warning(f"refused {what}: {reason}")
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(joint)
+
+
+def count_problem(values, n: int, what: str, each: str) -> str | None:
+    """The reason a list that must be empty or hold ``n`` entries (one per ``each``) is not, or None."""
+    if len(values) not in (0, n):
+        return f"needs 0 or {n} {what} (one per {each}), got {len(values)}"
+    return None
+
+
+def per_actuator_problem(values, actuator_names, valid: Callable[[float], bool] = math.isfinite, requirement: str = "finite") -> str | None:
+    """The reason a list of values that must be empty or hold one per actuator, each
+    ``valid``, is not ("values must be <requirement>"), or None."""
+    reason = count_problem(values, len(actuator_names), "values", f"actuator: {', '.join(actuator_names)}")
+    if reason:
+        return reason
+    if not all(valid(x) for x in values):
+        return f"values must be {requirement}"
+    return None
 
 
 # --- node start-up (shared by every cctm node) ------------------------------------------
@@ -120,11 +184,27 @@ def declare_arm(node: Node):
     return arm
 
 
+def regulator_topics(arm, kind: str, topics=(), parameter: str = "") -> list[str]:
+    """The per-actuator topics of the shared contract, in the arm's actuator order.
+
+    ``kind`` is "pressure" (measured) or "setpoint" (commanded): regulators/<actuator>/<kind>.
+    Non-empty ``topics`` (the value of the string-array ``parameter``) replace them and need
+    one entry per actuator, else StartupError.
+    """
+    if not topics:
+        return [f"regulators/{a}/{kind}" for a in arm.actuator_names]
+    if len(topics) != arm.n_actuators:
+        raise StartupError(
+            f"{parameter} has {len(topics)} entries but arm {arm.name!r} has {arm.n_actuators} actuators ({', '.join(arm.actuator_names)})")
+    return list(topics)
+
+
 def run_node(factory: Callable[[], Node], name: str, args=None) -> int:
     """init, build the node, spin until Ctrl-C / shutdown, clean up; return the exit code.
 
-    0 on a normal stop (SIGINT included, no traceback); 2 when the node cannot start
-    (ConfigError, StartupError, or a parameter override rclpy refuses), after logging why.
+    0 on a normal stop (SIGINT included, also one racing with a message being taken; no
+    traceback); 2 when the node cannot start (ConfigError, StartupError, or a parameter
+    override rclpy refuses), after logging why.
     """
     import rclpy
     from rclpy.exceptions import ParameterException
@@ -132,6 +212,17 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> int:
 
     from ..config import ConfigError
 
+    interrupted = []  # SIGINTs seen, noted before their KeyboardInterrupt is raised
+
+    def on_sigint(signum, frame):
+        interrupted.append(signum)
+        raise KeyboardInterrupt
+
+    # Installed before rclpy.init, whose own SIGINT handler (it shuts the context down) then
+    # chains to this one; put back afterwards.
+    previous_sigint = signal.signal(signal.SIGINT, on_sigint) if threading.current_thread() is threading.main_thread() else None
+    default_unraisable = sys.unraisablehook
+    sys.unraisablehook = _quiet_interrupt_hook(default_unraisable)
     rclpy.init(args=args)
     node = None
     code = 0
@@ -144,6 +235,14 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> int:
         logger = node.get_logger() if node is not None else rclpy.logging.get_logger(name)
         logger.fatal(f"cannot start: {exc}")
         code = 2
+    except RuntimeError:
+        # An rclpy race: the KeyboardInterrupt of a SIGINT that arrives while the executor
+        # takes a message is raised inside rclpy's C++ conversion of it and comes out of spin
+        # as RuntimeError("Unable to convert call argument '0' to Python object"), sometimes
+        # before rclpy has shut the context down. After a SIGINT, or with the context already
+        # shut down, that is a normal stop.
+        if rclpy.ok() and not interrupted:
+            raise
     finally:
         if node is not None:
             try:
@@ -151,4 +250,24 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> int:
             except Exception:  # already torn down by a shutdown racing with us
                 pass
         rclpy.try_shutdown()
+        sys.unraisablehook = default_unraisable
+        if previous_sigint is not None:
+            signal.signal(signal.SIGINT, previous_sigint)
     return code
+
+
+def _quiet_interrupt_hook(default):
+    """sys.unraisablehook that drops a KeyboardInterrupt raised inside a finaliser.
+
+    The SIGINT that stops a node raises KeyboardInterrupt wherever Python happens to be,
+    sometimes in an rclpy object's __del__ (Future.__del__), where Python cannot propagate
+    it and prints "Exception ignored ... Traceback" instead. rclpy's own SIGINT handler has
+    shut the context down by then, so spin stops normally anyway: the print is only noise.
+    """
+
+    def hook(unraisable) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            return
+        default(unraisable)
+
+    return hook

@@ -1,0 +1,121 @@
+"""`cctm-bag`: record, play and inspect rosbag2 mcap bags (no `ros2 bag` needed).
+
+    cctm-bag record -o BAG [--topics T ...] [--all] [--duration S] [--namespace NS]
+    cctm-bag play BAG [--rate R] [--loop] [--topics T ...] [--start-offset S]
+                      [--remap FROM:=TO ...] [--clock [HZ]] [--namespace NS]
+    cctm-bag info BAG
+
+Exit codes: 0 success (also after Ctrl-C), 2 a bad bag or bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from datetime import datetime, timezone
+
+from .io import BagError, BagReader, BagWarning
+
+
+def _positive(text: str) -> float:
+    x = float(text)
+    if not x > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return x
+
+
+def _non_negative(text: str) -> float:
+    x = float(text)
+    if not x >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return x
+
+
+def format_info(reader: BagReader) -> str:
+    """The `cctm-bag info` text: duration, times, per-topic types and counts, problems."""
+    lines = [f"bag:       {reader.path}"]
+    if reader.start_time is not None:
+        start = datetime.fromtimestamp(reader.start_time * 1e-9, tz=timezone.utc)
+        lines.append(f"duration:  {reader.duration:.3f} s")
+        lines.append(f"start:     {start.isoformat()} ({reader.start_time} ns)")
+    else:
+        lines.append("duration:  0 s (no messages)")
+    lines.append(f"messages:  {reader.message_count}")
+    lines.append(f"read by:   {reader.report.mode}")
+    if reader.custom_data:
+        lines.append("custom data: " + ", ".join(f"{k}={v}" for k, v in sorted(reader.custom_data.items())))
+    width = max([len(t) for t in reader.topics] + [5])
+    lines.append("topics:")
+    for name in sorted(reader.topics):
+        t = reader.topics[name]
+        embedded = "" if t.msgdef else "  (no embedded definition)"
+        lines.append(f"  {name:<{width}}  {t.count:>7}  {t.msgtype}{embedded}")
+    r = reader.report
+    if r.clean:
+        lines.append("integrity: ok")
+    else:
+        lines.append(f"integrity: PROBLEMS: {r.summary()}")
+        lines += [f"  - {p}" for p in r.problems]
+    return "\n".join(lines)
+
+
+def main_info(args) -> int:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagWarning)  # the report below lists them
+        with BagReader(args.bag) as reader:
+            print(format_info(reader))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="cctm-bag", description="Record, play and inspect rosbag2 mcap bags.")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    rec = sub.add_parser("record", help="record live topics into a new bag")
+    rec.add_argument("-o", "--output", required=True, help="bag directory to create (must not exist)")
+    rec.add_argument("--topics", nargs="+", metavar="T", help="topic names or patterns ('*' one name component); default: the suite's topics")
+    rec.add_argument("-a", "--all", action="store_true", help="every topic on the graph (but /rosout, /parameter_events)")
+    rec.add_argument("-d", "--duration", type=_positive, metavar="S", help="stop after S seconds (default: on Ctrl-C)")
+    rec.add_argument("--namespace", default="/", metavar="NS", help="namespace relative topic names resolve in (default /)")
+    rec.add_argument("--arm-config", metavar="YAML", help="arm config to name in the bag's metadata (cctm-eval's default --arm)")
+    rec.add_argument("--qos-depth", type=int, default=100, help="subscription queue depth (default 100)")
+
+    play = sub.add_parser("play", help="republish a bag with its recorded timing")
+    play.add_argument("bag")
+    play.add_argument("-r", "--rate", type=_positive, default=1.0, help="rate factor (2 = twice as fast)")
+    play.add_argument("-l", "--loop", action="store_true", help="start over at the end until Ctrl-C")
+    play.add_argument("--topics", nargs="+", metavar="T", help="play only these recorded topics")
+    play.add_argument("--start-offset", type=_non_negative, default=0.0, metavar="S", help="skip the first S seconds of the bag")
+    play.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO", help="publish a recorded topic under another name")
+    play.add_argument("--clock", type=_positive, nargs="?", const=100.0, metavar="HZ", help="publish /clock with the bag time at HZ (default 100)")
+    play.add_argument("--namespace", metavar="NS", help="prepend NS to every topic but the global ones (/diagnostics, /clock, ...)")
+    play.add_argument("--wait-for-subscribers", type=_non_negative, default=1.0, metavar="S", help="wait up to S s for subscribers first (default 1)")
+    play.add_argument("--qos-depth", type=int, default=100, help="publisher queue depth (default 100)")
+
+    info = sub.add_parser("info", help="duration, topics, counts and integrity of a bag")
+    info.add_argument("bag")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "info":
+            return main_info(args)
+        if args.command == "record":
+            from .record import main_record
+
+            return main_record(args)
+        from .play import main_play
+
+        return main_play(args)
+    except (BagError, ValueError) as exc:
+        print(f"cctm-bag {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # Ctrl-C before the signal handlers are in place
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,153 @@
+"""PNG plots of an :class:`~cctm_model.bag.evaluate.Evaluation`, in the style of the paper
+(matplotlib, Agg backend: no display needed).
+
+- curvature.png: length-scaled curvature over the inflated muscle's pressure, model dashed,
+  measured solid with markers, one colour per inflated muscle;
+- tip_error.png: tip error normalised by the arm length over pressure;
+- backbones.png: model (dashed) and measured (solid, tags as markers) backbones at a few
+  pressures, in the two projections x-y and x-z of the arm's base frame.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["plot_curvature", "plot_tip_error", "plot_backbones"]
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _series(ev):
+    """{label: [(pressure of that muscle [Pa], step), ...]} sorted by pressure; a step at rest
+    starts every single-muscle series (the paper's curves start at 0 kPa)."""
+    names = ev.arm.actuator_names
+    rest = [s for s in ev.steps if s.inflated == "none"]
+    out: dict[str, list] = {}
+    for s in ev.steps:
+        if s.inflated == "none":
+            continue
+        members = s.inflated.split("+")
+        x = max(s.pressures[names.index(m)] for m in members)
+        out.setdefault(s.inflated, []).append((x, s))
+    for label, items in out.items():
+        if "+" not in label and rest:
+            # the rest step just before this muscle's sweep (else the nearest one)
+            first = min(st.t_start for _, st in items)
+            before = [r for r in rest if r.t_end <= first]
+            r = before[-1] if before else min(rest, key=lambda r: abs(r.t_start - first))
+            items.append((r.pressures[names.index(label)], r))
+        items.sort(key=lambda t: t[0])
+    if not out and rest:
+        out["none"] = [(float(np.max(r.pressures)), r) for r in rest]
+    return out
+
+
+def _title(ev, what: str) -> str:
+    return f"{ev.arm.name}: {what}" + ("" if ev.has_tags else " (model only: no tag observations)")
+
+
+def plot_curvature(ev, path: str | Path) -> Path:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    colors = plt.get_cmap("tab10")
+    for j, (label, items) in enumerate(sorted(_series(ev).items())):
+        x = np.array([p for p, _ in items]) / 1e3
+        c = colors(j % 10)
+        ax.plot(x, [s.model_curvature for _, s in items], "--", color=c, label=f"{label} model")
+        if ev.has_tags:
+            ax.plot(x, [s.measured_curvature for _, s in items], "-o", color=c, ms=4, label=f"{label} measured")
+    ax.set_xlabel("pressure of the inflated muscle [kPa]")
+    ax.set_ylabel("length-scaled curvature [rad]")
+    ax.set_title(_title(ev, "curvature"))
+    ax.grid(True, alpha=0.3)
+    if ax.lines:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_tip_error(ev, path: str | Path) -> Path:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    colors = plt.get_cmap("tab10")
+    if ev.has_tags:
+        for j, (label, items) in enumerate(sorted(_series(ev).items())):
+            x = np.array([p for p, _ in items]) / 1e3
+            ax.plot(x, [100 * s.normalized_tip_error for _, s in items], "-o", color=colors(j % 10), ms=4, label=label)
+        ax.axhline(10.0, color="0.5", lw=0.8, ls=":", label="10 % (paper's bound)")
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no tag observations in the bag:\nno measured tip", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("pressure of the inflated muscle [kPa]")
+    ax.set_ylabel("tip error / arm length [%]")
+    ax.set_title(_title(ev, "normalised tip error"))
+    ax.set_ylim(bottom=0)
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _pick_steps(ev, per_series: int = 2, limit: int = 8):
+    """A few steps: the rest step, and per muscle the highest and a middle pressure."""
+    chosen = [s for s in ev.steps if s.inflated == "none"][:1]
+    for _, items in sorted(_series(ev).items()):
+        steps = [s for _, s in items if s.inflated != "none"]
+        picks = [steps[-1], steps[len(steps) // 2]] if steps else []
+        for s in picks[:per_series]:
+            if s not in chosen:
+                chosen.append(s)
+    return chosen[:limit]
+
+
+def plot_backbones(ev, path: str | Path, num: int = 40) -> Path:
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.6))
+    colors = plt.get_cmap("viridis")
+    picks = _pick_steps(ev)
+    handles = []
+    for j, s in enumerate(picks):
+        c = colors(j / max(1, len(picks) - 1))
+        model = ev.arm.backbone_poses(s.model_twist, num)[:, :3, 3]
+        label = f"{s.inflated}: " + "/".join(f"{p / 1e3:.0f}" for p in s.pressures) + " kPa"
+        measured = None
+        if ev.has_tags and np.all(np.isfinite(s.measured_twist)):
+            measured = ev.arm.backbone_poses(s.measured_twist, num)[:, :3, 3]
+        for k, (ax, (a, b)) in enumerate(zip(axes, ((0, 1), (0, 2)))):
+            (line,) = ax.plot(model[:, a], model[:, b], "--", color=c, lw=1.3)
+            if measured is not None:
+                (line,) = ax.plot(measured[:, a], measured[:, b], "-", color=c, lw=1.6)
+                if s.measured_tags is not None:
+                    ax.plot(s.measured_tags[:, a], s.measured_tags[:, b], "o", color=c, ms=4)
+            if k == 0:
+                line.set_label(label)
+                handles.append(line)
+    for ax, ylabel, title in zip(axes, ("y [m]", "z [m]"), ("top (x-y)", "side (x-z)")):
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+    style = "model dashed, measured solid, tags o" if ev.has_tags else "model"
+    fig.suptitle(_title(ev, f"backbones ({style})"))
+    fig.tight_layout(rect=(0, 0.12 if handles else 0, 1, 1))
+    if handles:
+        fig.legend(handles=handles, loc="lower center", ncol=min(4, len(handles)), fontsize=7, frameon=False)
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

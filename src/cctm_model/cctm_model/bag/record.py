@@ -1,0 +1,314 @@
+"""Recording live topics into a rosbag2 mcap bag, each message stored as received.
+
+rclpy raw subscriptions hand over the serialized CDR bytes, which go into the bag unchanged
+(no decode) with the receive time as log time. Topic types come from the ROS graph, which
+is polled for topics that appear later. The suite's default topic set, resolved in the
+namespace of one arm:
+
+    regulators/*/pressure  regulators/*/setpoint  equilibrium/*  camera/tags  desired_twist
+    /diagnostics
+
+(``*`` matches one name component, ``**`` any number). Recording stops on SIGINT/SIGTERM or
+after ``duration``; the bag is closed (metadata.yaml written) either way.
+
+QoS: reliable, keep-last 100, volatile; a topic whose publishers offer only best-effort
+(or all offer transient-local) is subscribed to with that policy instead, as ``ros2 bag``
+does, since a reliable subscription never matches a best-effort publisher.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import re
+import signal
+import sys
+import threading
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+from .io import BagError, BagWarning, BagWriter, make_typestore
+
+__all__ = ["DEFAULT_TOPICS", "RecordResult", "record", "resolve_name", "topic_matcher", "message_class"]
+
+DEFAULT_TOPICS = (
+    "regulators/*/pressure",
+    "regulators/*/setpoint",
+    "equilibrium/*",
+    "camera/tags",
+    "desired_twist",
+    "/diagnostics",
+)
+#: With --all these are left out unless named explicitly (every node has them).
+HIDDEN_TOPICS = ("/rosout", "/parameter_events")
+
+
+@dataclass
+class RecordResult:
+    path: Path
+    topics: dict[str, str] = field(default_factory=dict)  # name -> type
+    counts: dict[str, int] = field(default_factory=dict)
+    duration: float = 0.0  # [s] wall time recorded
+    stopped_by: str = ""  # 'duration', 'signal', 'stop_event', 'max_messages'
+
+    @property
+    def message_count(self) -> int:
+        return sum(self.counts.values())
+
+
+def resolve_name(name: str, namespace: str = "/") -> str:
+    """Relative topic name -> fully qualified name in ``namespace``."""
+    if not name:
+        raise ValueError("empty topic name")
+    if name.startswith("/"):
+        return name
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return f"{ns}/{name}"
+
+
+def topic_matcher(patterns: Iterable[str], namespace: str = "/") -> Callable[[str], bool]:
+    """Predicate on fully qualified topic names; '*' = one name component, '**' = any."""
+    regexes = []
+    for pat in patterns:
+        full = resolve_name(pat, namespace)
+        rx = "".join(".*" if tok == "**" else "[^/]+" if tok == "*" else re.escape(tok) for tok in re.split(r"(\*\*|\*)", full))
+        regexes.append(re.compile(rx + r"\Z"))
+    return lambda name: any(rx.match(name) for rx in regexes)
+
+
+def message_class(msgtype: str):
+    """The Python class of 'pkg/msg/Name' (None when that package is not installed)."""
+    try:
+        pkg, kind, name = msgtype.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ValueError, ImportError, AttributeError):
+        return None
+
+
+def _qos_to_rosbags(profile):
+    """rclpy QoSProfile -> rosbags Qos (for metadata offered_qos_profiles)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    def t(duration):
+        ns = duration.nanoseconds
+        if ns >= 2**63 - 1 or ns < 0:  # infinite, as rosbag2 writes it
+            return QosTime(2147483647, 4294967295)
+        return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+
+    def enum(cls, value):
+        try:
+            return cls(int(value))
+        except ValueError:
+            return cls.UNKNOWN
+
+    return Qos(
+        history=enum(QosHistory, profile.history),
+        depth=int(profile.depth),
+        reliability=enum(QosReliability, profile.reliability),
+        durability=enum(QosDurability, profile.durability),
+        deadline=t(profile.deadline),
+        lifespan=t(profile.lifespan),
+        liveliness=enum(QosLiveliness, profile.liveliness),
+        liveliness_lease_duration=t(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+    )
+
+
+class _Recorder:
+    def __init__(self, node, writer: BagWriter, select, *, qos_depth: int, log: Callable[[str], None]):
+        self.node, self.writer, self.select, self.qos_depth, self.log = node, writer, select, qos_depth, log
+        self.subs: dict[str, tuple[object, object]] = {}  # topic -> (subscription, reliability)
+        self.types: dict[str, str] = {}
+        self.refused: set[str] = set()
+        self.counts: dict[str, int] = {}
+
+    def _qos(self, topic: str):
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        infos = self.node.get_publishers_info_by_topic(topic)
+        reliability = ReliabilityPolicy.RELIABLE
+        durability = DurabilityPolicy.VOLATILE
+        if infos and any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos):
+            reliability = ReliabilityPolicy.BEST_EFFORT
+        if infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos):
+            durability = DurabilityPolicy.TRANSIENT_LOCAL
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.qos_depth, reliability=reliability, durability=durability)
+        return qos, [_qos_to_rosbags(i.qos_profile) for i in infos]
+
+    def discover(self) -> None:
+        for topic, types in self.node.get_topic_names_and_types():
+            if topic in self.refused or not self.select(topic):
+                continue
+            if topic in self.subs:
+                self._check_reliability(topic)
+                continue
+            msgtype = types[0]
+            if len(types) > 1:
+                self.log(f"warning: {topic} is published with several types {types}: recording {msgtype}")
+            cls = message_class(msgtype)
+            if cls is None:
+                self._refuse(topic, f"message type {msgtype} is not installed (no Python module)")
+                continue
+            qos, offered = self._qos(topic)
+            if not self.writer.has_topic(topic):
+                try:
+                    self.writer.add_topic(topic, msgtype, offered)
+                except BagError as exc:
+                    self._refuse(topic, str(exc))
+                    continue
+            self.types[topic] = msgtype
+            self.counts.setdefault(topic, 0)
+            self._subscribe(topic, cls, qos)
+            self.log(f"recording {topic} [{msgtype}]")
+
+    def _subscribe(self, topic, cls, qos) -> None:
+        def callback(data, info=None, topic=topic):
+            stamp = None
+            if isinstance(info, dict):
+                stamp = info.get("received_timestamp")
+            self.writer.write(topic, int(stamp) if stamp else time.time_ns(), data)
+            self.counts[topic] += 1
+
+        sub = self.node.create_subscription(cls, topic, callback, qos, raw=True)
+        self.subs[topic] = (sub, qos.reliability)
+
+    def _check_reliability(self, topic: str) -> None:
+        from rclpy.qos import ReliabilityPolicy
+
+        sub, reliability = self.subs[topic]
+        if reliability == ReliabilityPolicy.RELIABLE:
+            qos, _ = self._qos(topic)
+            if qos.reliability == ReliabilityPolicy.BEST_EFFORT:
+                self.node.destroy_subscription(sub)
+                self._subscribe(topic, message_class(self.types[topic]), qos)
+                self.log(f"{topic}: a best-effort publisher appeared, subscription now best-effort")
+
+    def _refuse(self, topic: str, reason: str) -> None:
+        self.refused.add(topic)
+        text = f"not recording {topic}: {reason}"
+        self.log(f"warning: {text}")
+        warnings.warn(text, BagWarning, stacklevel=2)
+
+
+def record(
+    topics: Iterable[str] | None,
+    output: str | Path,
+    duration: float | None = None,
+    *,
+    all_topics: bool = False,
+    namespace: str = "/",
+    stop_event: threading.Event | None = None,
+    max_messages: int | None = None,
+    domain_id: int | None = None,
+    custom_data: dict[str, str] | None = None,
+    qos_depth: int = 100,
+    discovery_period: float = 0.5,
+    flush_period: float = 1.0,
+    install_signal_handlers: bool = True,
+    ros_args: list[str] | None = None,
+    log: Callable[[str], None] | None = None,
+) -> RecordResult:
+    """Record ``topics`` (names or patterns, relative ones resolved in ``namespace``; None =
+    the suite's default set; ``all_topics`` = every topic but /rosout, /parameter_events)
+    into a new bag at ``output`` until ``duration`` [s] elapses, ``stop_event`` is set,
+    ``max_messages`` have been written, or SIGINT/SIGTERM arrive (when called from the main
+    thread with ``install_signal_handlers``). Returns what was recorded; the bag is valid."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    if duration is not None and not duration > 0:
+        raise ValueError(f"duration must be > 0 s, got {duration!r}")
+    log = log or (lambda text: print(text, flush=True))
+    patterns = list(topics) if topics else []
+    if all_topics:
+        explicit = topic_matcher(patterns, namespace) if patterns else (lambda _: False)
+        select = lambda name: name not in HIDDEN_TOPICS or explicit(name)  # noqa: E731
+    else:
+        select = topic_matcher(patterns or DEFAULT_TOPICS, namespace)
+
+    output = Path(output)
+    writer = BagWriter(output, typestore=make_typestore(), custom_data=custom_data)
+    stop = stop_event or threading.Event()
+    reason = {"why": ""}
+
+    def on_signal(signum, _frame):
+        reason["why"] = "signal"
+        stop.set()
+
+    previous = {}
+    if install_signal_handlers and threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, on_signal)
+
+    context = Context()
+    rclpy.init(args=ros_args, context=context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    node = executor = None
+    result = RecordResult(output)
+    t0 = time.monotonic()
+    try:
+        node = rclpy.create_node(f"cctm_bag_recorder_{os.getpid()}", context=context, start_parameter_services=False)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        rec = _Recorder(node, writer, select, qos_depth=qos_depth, log=log)
+        next_discovery = next_flush = t0
+        while not stop.is_set():
+            now = time.monotonic()
+            if now >= next_flush:  # a killed recorder loses at most the last flush_period
+                writer.flush()
+                next_flush = now + flush_period
+            if duration is not None and now - t0 >= duration:
+                reason["why"] = "duration"
+                break
+            if max_messages is not None and sum(rec.counts.values()) >= max_messages:
+                reason["why"] = "max_messages"
+                break
+            if now >= next_discovery:
+                rec.discover()
+                next_discovery = now + discovery_period
+            executor.spin_once(timeout_sec=0.02)
+        # Take what has already arrived before closing.
+        for _ in range(10_000):
+            before = sum(rec.counts.values())
+            executor.spin_once(timeout_sec=0.0)
+            if sum(rec.counts.values()) == before:
+                break
+        result.topics = dict(rec.types)
+        result.counts = dict(rec.counts)
+    finally:
+        result.duration = time.monotonic() - t0
+        result.stopped_by = reason["why"] or "stop_event"
+        writer.close()
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return result
+
+
+def main_record(args) -> int:
+    """`cctm-bag record` (argparse namespace from cli.py)."""
+    custom = {}
+    if args.arm_config:
+        custom["cctm.arm_config"] = str(args.arm_config)  # as given: cctm-eval resolves it
+    result = record(
+        args.topics,
+        args.output,
+        args.duration,
+        all_topics=args.all,
+        namespace=args.namespace,
+        custom_data=custom,
+        qos_depth=args.qos_depth,
+    )
+    counts = ", ".join(f"{t}: {n}" for t, n in sorted(result.counts.items())) or "none"
+    print(f"wrote {result.path}: {result.message_count} messages in {result.duration:.1f} s ({counts})", flush=True)
+    if not result.counts:
+        print("warning: no matching topic was seen on the graph; the bag is empty", file=sys.stderr, flush=True)
+    return 0

@@ -1,0 +1,321 @@
+"""cctm-bag record / play on a live graph: the probe publishes known sequences at known
+times; the recorder stores them as received; the player republishes them with the recorded
+timing (rate, topic selection, remap, start offset, /clock, loop); SIGINT leaves valid bags."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ros_harness import executable, ros, wait_until  # noqa: F401
+
+from cctm_model.bag.io import BagReader, BagWriter, make_typestore
+
+GAPS = [0.03, 0.08, 0.15, 0.05, 0.11]  # [s] between consecutive published messages
+
+
+def cctm_bag() -> str:
+    return executable("cctm_model", "cctm-bag")
+
+
+def start(procs, *args, label="cctm-bag"):
+    return procs.run([cctm_bag(), *map(str, args)], label)
+
+
+def stop_cleanly(procs, proc) -> str:
+    rc = procs.stop(proc)
+    log = procs.log_of(proc)
+    assert rc == 0, log
+    assert "Traceback" not in log, log
+    return log
+
+
+def wait_exit(procs, proc, timeout=30.0) -> str:
+    proc.wait(timeout)
+    log = procs.log_of(proc)
+    assert proc.returncode == 0, log
+    assert "Traceback" not in log, log
+    return log
+
+
+def subscribed(*pubs) -> bool:
+    return all(p.get_subscription_count() > 0 for p in pubs)
+
+
+def timed_collector(probe, msg_type, topic, qos=50) -> list:
+    """[(monotonic receive time, msg)] appended by the probe's spin thread."""
+    got: list = []
+    probe.node.create_subscription(msg_type, topic, lambda m: got.append((time.monotonic(), m)), qos)
+    return got
+
+
+def read(path: Path) -> list:
+    with BagReader(path) as r:
+        assert r.report.clean, r.report.problems
+        return sorted(r.messages(), key=lambda m: m.timestamp)
+
+
+def gaps_match(expected_ns, got_ns, what=""):
+    """Inter-message gaps equal within scheduling noise. On this loaded 2-core machine the
+    loopback transport itself delays a few % of messages by up to ~50 ms (measured: median
+    latency 0.2 ms, 3 of 100 above 15 ms), and one late message spoils two gaps, so: the
+    median gap within 5 ms, three quarters within 20 ms, none off by more than 150 ms (a
+    wrong rate, a lost message or a one-second wait is far more)."""
+    e = np.asarray(expected_ns, dtype=float) * 1e-9
+    g = np.asarray(got_ns, dtype=float) * 1e-9
+    d = np.abs(np.diff(g) - np.diff(e))
+    info = (what, np.round(np.diff(e), 4).tolist(), np.round(np.diff(g), 4).tolist())
+    assert np.median(d) <= 0.005, info
+    assert np.quantile(d, 0.75) <= 0.020, info
+    assert d.max() <= 0.15, info
+
+
+@pytest.fixture
+def two_topic_bag(tmp_path):
+    """/a and /b (std_msgs/String), 11 messages each over 1.0 s, written offline."""
+    ts = make_typestore()
+    String = ts.types["std_msgs/msg/String"]
+    t0 = 1_700_000_000 * 10**9
+    with BagWriter(tmp_path / "ab", typestore=ts) as w:
+        w.add_topic("/a", "std_msgs/msg/String")
+        w.add_topic("/b", "std_msgs/msg/String")
+        for k in range(11):
+            w.write_message("/a", t0 + k * 100_000_000, String(data=f"a{k}"))
+            w.write_message("/b", t0 + k * 100_000_000 + 50_000_000, String(data=f"b{k}"))
+    return tmp_path / "ab", t0
+
+
+# ----------------------------------------------------------------------------- tests
+
+
+def test_record_play_record_gives_the_same_messages_and_timing(ros, tmp_path):
+    from cctm_msgs.msg import TagObservations
+    from geometry_msgs.msg import Pose
+    from sensor_msgs.msg import FluidPressure
+    from std_msgs.msg import String
+
+    procs, probe = ros
+    topics = ["/regulators/m1/pressure", "/camera/tags", "/chatter"]
+    pubs = [probe.publisher(FluidPressure, topics[0]), probe.publisher(TagObservations, topics[1]), probe.publisher(String, topics[2])]
+    rec1 = start(procs, "record", "-o", tmp_path / "rec1", "--topics", *topics, label="record1")
+    wait_until(lambda: subscribed(*pubs), 20, "the recorder's subscriptions")
+
+    published = []  # (monotonic time, topic index, value)
+    for k in range(30):
+        i = k % 3
+        if i == 0:
+            msg = FluidPressure(fluid_pressure=101325.0 + 1000.0 * k, variance=0.5)
+        elif i == 1:
+            pose = Pose()
+            pose.position.x = 0.01 * k
+            msg = TagObservations(tag_ids=[k], arc_positions=[1.0], poses=[pose], position_stddev=[0.0], orientation_stddev=[0.0])
+        else:
+            msg = String(data=f"message {k}")
+        published.append((time.monotonic_ns(), i, k))
+        pubs[i].publish(msg)
+        time.sleep(GAPS[k % len(GAPS)])
+    time.sleep(0.5)
+    stop_cleanly(procs, rec1)
+
+    first = read(tmp_path / "rec1")
+    assert [topics.index(m.topic) for m in first] == [i for _, i, _ in published]
+    with BagReader(tmp_path / "rec1") as r:
+        values = {m.topic: [] for m in first}
+        for m, obj in r.decoded():
+            values[m.topic].append(obj)
+    assert [p.fluid_pressure for p in values[topics[0]]] == [101325.0 + 1000.0 * k for k in range(0, 30, 3)]
+    assert [t.poses[0].position.x for t in values[topics[1]]] == [0.01 * k for k in range(1, 30, 3)]
+    assert [s.data for s in values[topics[2]]] == [f"message {k}" for k in range(2, 30, 3)]
+    gaps_match([t for t, _, _ in published], [m.timestamp for m in first], what="published -> recorded")  # receive times as log times
+    # the recorder's bag (flushed chunk by chunk) decodes with the independent mcap reader too
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    (mcap,) = (tmp_path / "rec1").glob("*.mcap")
+    with open(mcap, "rb") as fh:
+        decoded = list(make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(log_time_order=True))
+    assert [(ch.topic, msg.log_time, msg.data) for _, ch, msg, _ in decoded] == [(m.topic, m.timestamp, m.data) for m in first]
+    assert [ros.poses[0].position.x for _, ch, _, ros in decoded if ch.topic == topics[1]] == [0.01 * k for k in range(1, 30, 3)]
+
+    wait_until(lambda: not any(p.get_subscription_count() for p in pubs), 10, "the first recorder to leave")
+    rec2 = start(procs, "record", "-o", tmp_path / "rec2", "--topics", *topics, label="record2")
+    wait_until(lambda: subscribed(*pubs), 20, "the second recorder's subscriptions")
+    wait_exit(procs, start(procs, "play", tmp_path / "rec1", "--wait-for-subscribers", 10, label="play"))
+    time.sleep(0.5)
+    stop_cleanly(procs, rec2)
+
+    second = read(tmp_path / "rec2")
+    assert [(m.topic, m.data) for m in second] == [(m.topic, m.data) for m in first]  # bytes equal
+    gaps_match([m.timestamp for m in first], [m.timestamp for m in second], what="recorded -> replayed")
+
+
+def test_rate_topic_selection_and_remap(ros, two_topic_bag):
+    from std_msgs.msg import String
+
+    procs, probe = ros
+    bag, _ = two_topic_bag
+    renamed = timed_collector(probe, String, "/renamed")
+    plain_a = timed_collector(probe, String, "/a")
+    plain_b = timed_collector(probe, String, "/b")
+    spans = {}
+    for rate in (1, 2):
+        renamed.clear()
+        wait_exit(procs, start(procs, "play", bag, "--rate", rate, "--topics", "/a", "--remap", "/a:=/renamed", "--wait-for-subscribers", 10, label=f"play{rate}"))
+        wait_until(lambda: len(renamed) == 11, 10, "all of /a on /renamed")
+        assert [m.data for _, m in renamed] == [f"a{k}" for k in range(11)]
+        spans[rate] = renamed[-1][0] - renamed[0][0]
+    time.sleep(0.3)
+    assert plain_a == [] and plain_b == []  # /a was renamed, /b not selected
+    assert spans[1] == pytest.approx(1.0, abs=0.1)
+    assert spans[2] == pytest.approx(0.5, abs=0.1)  # rate 2 halves the duration
+
+
+def test_clock_and_start_offset(ros, two_topic_bag):
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String
+
+    procs, probe = ros
+    bag, t0 = two_topic_bag
+    clock = timed_collector(probe, Clock, "/clock", qos=200)
+    got_a = timed_collector(probe, String, "/a")
+    wait_exit(procs, start(procs, "play", bag, "--topics", "/a", "--start-offset", 0.45, "--clock", 50, "--wait-for-subscribers", 10, label="play"))
+    wait_until(lambda: len(got_a) == 6, 10, "the messages after the offset")
+    assert [m.data for _, m in got_a] == [f"a{k}" for k in range(5, 11)]
+    stamps = np.array([c.clock.sec * 10**9 + c.clock.nanosec for _, c in clock])
+    assert len(stamps) >= 15  # ~0.55 s of playback at 50 Hz
+    assert np.all(np.diff(stamps) >= 0)
+    assert stamps[0] >= t0 + 450_000_000 and stamps[-1] <= t0 + 1_100_000_000  # bag time, not wall time
+    rate = (len(stamps) - 1) / (clock[-1][0] - clock[0][0])
+    assert rate == pytest.approx(50, rel=0.3)
+
+
+def test_loop_until_sigint(ros, two_topic_bag):
+    from std_msgs.msg import String
+
+    procs, probe = ros
+    bag, _ = two_topic_bag
+    got = timed_collector(probe, String, "/b")
+    player = start(procs, "play", bag, "--loop", "--rate", 4, "--topics", "/b", "--wait-for-subscribers", 10, label="play")
+    wait_until(lambda: len(got) >= 25, 20, "more than two passes")
+    log = stop_cleanly(procs, player)
+    assert "interrupted" in log
+    assert [m.data for _, m in got[:22]] == [f"b{k}" for k in range(11)] * 2
+
+
+def test_sigint_and_duration_leave_valid_bags(ros, tmp_path):
+    from std_msgs.msg import String
+
+    procs, probe = ros
+    pub = probe.publisher(String, "/chatter")
+    stop = threading.Event()
+
+    def chatter():
+        k = 0
+        while not stop.is_set():
+            pub.publish(String(data=f"c{k}"))
+            k += 1
+            time.sleep(0.02)
+
+    talker = threading.Thread(target=chatter, daemon=True)
+    talker.start()
+    try:
+        # --duration: stops by itself (every topic but the hidden ones, with --all)
+        log = wait_exit(procs, start(procs, "record", "-o", tmp_path / "timed", "--all", "--duration", 3, label="record_timed"), 30)
+        assert "wrote" in log
+        # SIGINT while messages keep arriving
+        wait_until(lambda: pub.get_subscription_count() == 0, 10, "the first recorder to leave")
+        until_sigint = start(procs, "record", "-o", tmp_path / "sigint", "--topics", "/chatter", label="record_sigint")
+        wait_until(lambda: pub.get_subscription_count() > 0, 20, "the recorder's subscription")
+        time.sleep(1.0)
+        stop_cleanly(procs, until_sigint)
+    finally:
+        stop.set()
+        talker.join()
+    for name in ("sigint", "timed"):
+        assert (tmp_path / name / "metadata.yaml").is_file()
+        with BagReader(tmp_path / name) as r:
+            assert r.report.mode == "rosbags" and r.report.clean
+            assert r.topics["/chatter"].count >= 20
+            data = [m.data for m in r.messages(["/chatter"])]
+            assert len(set(data)) == len(data)
+    with BagReader(tmp_path / "timed") as r:
+        assert "/rosout" not in r.topics and "/parameter_events" not in r.topics  # --all hides them
+
+
+def test_default_topics_of_an_arm_namespace_with_the_python_api(ros, tmp_path):
+    from cctm_msgs.msg import TagObservations
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import FluidPressure
+
+    from cctm_model.bag.record import record
+
+    procs, probe = ros
+    wanted = {
+        "/arm1/regulators/m1/pressure": FluidPressure,
+        "/arm1/regulators/m2/setpoint": FluidPressure,
+        "/arm1/equilibrium/twist": TwistStamped,
+        "/arm1/camera/tags": TagObservations,
+        "/arm1/desired_twist": TwistStamped,
+    }
+    others = {
+        "/regulators/m1/pressure": FluidPressure,  # another namespace
+        "/arm1/regulators/m1/extra": FluidPressure,
+        "/arm1/other": TwistStamped,
+    }
+    pubs = {t: probe.publisher(c, t) for t, c in {**wanted, **others}.items()}
+    # /diagnostics published best-effort: a reliable subscription would never match it
+    pubs["/diagnostics"] = probe.node.create_publisher(DiagnosticArray, "/diagnostics", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    stop = threading.Event()
+    out: dict = {}
+    lines: list = []
+    worker = threading.Thread(
+        target=lambda: out.setdefault(
+            "result", record(None, tmp_path / "arm1", namespace="/arm1", domain_id=procs.domain_id, stop_event=stop, install_signal_handlers=False, log=lines.append)
+        ),
+        daemon=True,
+    )
+    worker.start()
+    recorded = [*wanted, "/diagnostics"]
+    wait_until(lambda: subscribed(*(pubs[t] for t in recorded)), 20, "the recorder's subscriptions")
+    for k in range(3):
+        for topic, pub in pubs.items():
+            pub.publish((wanted | others).get(topic, DiagnosticArray)())
+        time.sleep(0.05)
+    time.sleep(0.5)
+    stop.set()
+    worker.join(20)
+    result = out["result"]
+    assert set(result.topics) == set(recorded), lines
+    assert result.counts == {t: 3 for t in recorded}
+    assert result.stopped_by == "stop_event"
+    with BagReader(tmp_path / "arm1") as r:
+        assert {t: i.count for t, i in r.topics.items()} == {t: 3 for t in recorded}
+        assert r.topics["/diagnostics"].msgtype == "diagnostic_msgs/msg/DiagnosticArray"
+        assert all(i.msgdef for i in r.topics.values())  # definitions embedded
+
+
+def test_bad_arguments_are_clear_errors(tmp_path, two_topic_bag):
+    """No graph needed: each refused before any ROS traffic, exit code 2, no traceback."""
+    import subprocess
+
+    bag, _ = two_topic_bag
+    (tmp_path / "taken").mkdir()
+    cases = [
+        (["play", tmp_path / "nothing"], "no such bag"),
+        (["play", bag, "--topics", "/nope"], "no topic /nope in the bag"),
+        (["play", bag, "--remap", "/a=/b"], "FROM:=TO"),
+        (["play", bag, "--start-offset", "5"], "no messages after the start offset"),
+        (["play", bag, "--rate", "0"], "must be > 0"),
+        (["record", "-o", tmp_path / "taken", "--duration", "1"], "exists already"),
+        (["info", tmp_path / "nothing"], "no such bag"),
+    ]
+    for args, message in cases:
+        res = subprocess.run([cctm_bag(), *map(str, args)], capture_output=True, text=True, timeout=60)
+        assert res.returncode == 2, (args, res.stdout, res.stderr)
+        assert message in res.stderr, (args, res.stderr)
+        assert "Traceback" not in res.stderr

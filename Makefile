@@ -24,7 +24,7 @@ else
 COLCON_EVENTS := --event-handlers console_cohesion+ status- desktop_notification- terminal_title-
 endif
 
-.PHONY: all venv build test demo demo-offline clean distclean
+.PHONY: all venv build test demo demo-offline sample-bags clean distclean
 
 all: build
 
@@ -52,6 +52,10 @@ demo: venv build
 # The offline part only (no ROS graph): every arm swept, a table and a PNG of the backbones.
 demo-offline: venv build
 	@cd "$(ROOT)" && "$(RUN)" python -m cctm_model.demo
+
+# Regenerate bags/ (the sample bags) by recording simulated sweeps through the live suite.
+sample-bags: venv build
+	@cd "$(ROOT)" && export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST && export ROS_DOMAIN_ID="$${ROS_DOMAIN_ID:-$$(( RANDOM % 101 + 1 ))}" && "$(RUN)" python -m cctm_sim_driver.sample_bags --out bags
 
 clean:
 	rm -rf "$(ROOT)/build" "$(ROOT)/install" "$(ROOT)/log"

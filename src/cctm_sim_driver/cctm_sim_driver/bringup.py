@@ -1,7 +1,7 @@
 """Bring up the simulated suite for one arm, without `launch` (no wheel exists for it).
 
     bringup --arm config/arms/helical_50mm.yaml [--scenario config/scenarios/sweep.yaml]
-            [--namespace /arm1] [--params-file config/sim.yaml] [--record out/run/bag]
+            [--namespace /arm1] [--params-file config/sim_realistic.yaml] [--record out/run/bag]
 
 Starts regulator_sim, camera_sim, model_node and inverse_node as child processes (as on a
 real deployment), waits until they are all on the graph, optionally runs a pressure scenario
@@ -174,10 +174,16 @@ class Suite:
             return self._latest_state, self._latest_tags
 
     def graph_ready(self) -> list[str]:
-        """Names of the suite's nodes not yet visible on the graph (empty when all are up)."""
+        """What is not up yet (empty when all is): suite nodes not on the graph, and with a
+        recorder, the topics it has not subscribed to yet."""
         ns = self.namespace.rstrip("/") or "/"
         present = {(n, s) for n, s in self.node.get_node_names_and_namespaces()}
-        return [name for _, name in NODES if (name, ns) not in present]
+        missing = [name for _, name in NODES if (name, ns) not in present]
+        if not missing and any(c.name == "recorder" for c in self.children):
+            # regulator_sim + recorder on each setpoint; bringup + recorder on camera/tags
+            wanted = [self._topic(f"regulators/{a}/setpoint") for a in self.arm.actuator_names] + [self._topic("camera/tags")]
+            missing = [f"recorder on {t}" for t in wanted if self.node.count_subscribers(t) < 2]
+        return missing
 
     def command(self, gauge: np.ndarray, atmospheric: float = 101325.0):
         from sensor_msgs.msg import FluidPressure
@@ -246,6 +252,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--log-dir", default="log/bringup", help="child process logs (default: %(default)s)")
     ap.add_argument("--startup-timeout", type=float, default=30.0, help="s to wait for the nodes")
     ap.add_argument("--duration", type=float, help="without a scenario: stop after this many s")
+    ap.add_argument("--record", metavar="BAG", help="record the suite's topics into this rosbag2 mcap bag (cctm-bag record)")
+    ap.add_argument("--record-topics", nargs="+", metavar="T", help="with --record: only these topics or patterns (default: the suite's)")
     return ap
 
 
@@ -262,7 +270,12 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepResult]]:
     from rclpy.signals import SignalHandlerOptions
 
     try:
-        suite = Suite(Path(args.arm), args.namespace, Path(args.params_file) if args.params_file else None, Path(args.log_dir))
+        extra = []
+        if args.record:
+            extra.append(("recorder", [executable("cctm_model", "cctm-bag"), "record", "-o", str(args.record),
+                                       "--arm-config", str(args.arm), "--namespace", args.namespace or "/",
+                                       *(["--topics", *args.record_topics] if args.record_topics else [])]))
+        suite = Suite(Path(args.arm), args.namespace, Path(args.params_file) if args.params_file else None, Path(args.log_dir), extra)
         scenario = load_scenario(args.scenario, suite.arm) if args.scenario else None
     except ConfigError as e:
         print(f"bringup: {e}", file=sys.stderr)

@@ -4,7 +4,8 @@
 
 Brings up regulator_sim, camera_sim, model_node and inverse_node, commands one muscle at a
 time from 0 to p_max, prints a line per step (measured pressures, predicted bending angle and
-torsion, predicted vs tag-measured tip) and leaves its logs and a step table in the output folder.
+torsion, predicted vs tag-measured tip), records everything into a bag, evaluates the bag
+offline and leaves logs, step table, bag and report (CSV + PNG plots) in the output folder.
 """
 
 from __future__ import annotations
@@ -45,7 +46,8 @@ def main(argv=None) -> int:
     arm_name = Path(args.arm).stem
     out = Path(args.out or f"out/demo-{arm_name}-{time.strftime('%Y%m%d-%H%M%S')}")
     out.mkdir(parents=True, exist_ok=True)
-    b_argv = ["--arm", args.arm, "--scenario", args.scenario, "--log-dir", str(out / "logs")]
+    bag = out / "bag"
+    b_argv = ["--arm", args.arm, "--scenario", args.scenario, "--log-dir", str(out / "logs"), "--record", str(bag)]
     if args.params_file:
         b_argv += ["--params-file", args.params_file]
     b_args = bringup.parser().parse_args(b_argv)
@@ -57,6 +59,13 @@ def main(argv=None) -> int:
         if np.any(np.isfinite(errors)):
             print(f"demo: tip model vs tags: median {np.nanmedian(errors) * 1e3:.1f} mm, max {np.nanmax(errors) * 1e3:.1f} mm over {len(results)} steps")
         print(f"demo: step table {table}")
+    if status == 0 and bag.exists():
+        from cctm_model.bag.evaluate import evaluate_bag
+
+        print("demo: offline evaluation of the recorded bag (median tags per step, twist fitted to them):")
+        ev = evaluate_bag(bag, args.arm, report_dir=out / "report")
+        print(ev.table())
+        print(f"demo: bag {bag}, report {out / 'report'} ({', '.join(p.name for p in ev.files)})")
     print(f"demo: output folder {out}")
     return status
 

@@ -91,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument("--clock", type=_positive, nargs="?", const=100.0, metavar="HZ", help="publish /clock with the bag time at HZ (default 100)")
     play.add_argument("--namespace", metavar="NS", help="prepend NS to every topic but the global ones (/diagnostics, /clock, ...)")
     play.add_argument("--wait-for-subscribers", type=_non_negative, default=1.0, metavar="S", help="wait up to S s for subscribers first (default 1)")
+    play.add_argument("--delay", type=_non_negative, default=0.5, metavar="S", help="then wait S s more before playing (default 0.5): lets discovery finish on the subscribers' side")
     play.add_argument("--qos-depth", type=int, default=100, help="publisher queue depth (default 100)")
 
     info = sub.add_parser("info", help="duration, topics, counts and integrity of a bag")

@@ -6,14 +6,13 @@ topic selection, start offset [s] into the bag, remapping FROM:=TO, a namespace 
 every topic but the global ones (/diagnostics, /clock, /rosout, /tf, /tf_static), and
 /clock (rosgraph_msgs/Clock at a wall-clock rate, carrying the bag time, for nodes with
 use_sim_time). Publishers are reliable, keep-last 100; playback waits up to
-``wait_for_subscribers`` seconds for every topic to have a subscriber so that the first
-messages are not lost.
+``wait_for_subscribers`` seconds for every topic to have a subscriber, then ``delay`` seconds
+more, so that the first messages are neither lost nor bunched: DDS discovery is asymmetric,
+and a writer that sees its reader may still be unseen by it for a moment.
 """
 
 from __future__ import annotations
 
-import os
-import signal
 import threading
 import time
 from dataclasses import dataclass, field
@@ -22,6 +21,7 @@ from typing import Callable, Iterable
 
 from .io import BagError, BagReader
 from .record import message_class, resolve_name
+from .session import ros_session
 
 __all__ = ["PlayResult", "play", "parse_remaps", "GLOBAL_TOPICS"]
 
@@ -76,6 +76,7 @@ def play(
     clock_hz: float | None = None,
     namespace: str | None = None,
     wait_for_subscribers: float = 1.0,
+    delay: float = 0.5,
     stop_event: threading.Event | None = None,
     domain_id: int | None = None,
     qos_depth: int = 100,
@@ -85,11 +86,8 @@ def play(
 ) -> PlayResult:
     """Publish the bag's messages with their recorded timing / ``rate``; see module doc.
     ``topics`` are recorded names (relative ones taken as absolute). Returns counts."""
-    import rclpy
-    from rclpy.context import Context
     from rclpy.duration import Duration
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.signals import SignalHandlerOptions
 
     if not rate > 0:
         raise ValueError(f"rate must be > 0, got {rate!r}")
@@ -121,19 +119,7 @@ def play(
     stop = stop_event or threading.Event()
     result = PlayResult()
 
-    def on_signal(signum, _frame):
-        stop.set()
-
-    previous = {}
-    if install_signal_handlers and threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, on_signal)
-
-    context = Context()
-    rclpy.init(args=ros_args, context=context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    try:
-        node = rclpy.create_node(f"cctm_bag_player_{os.getpid()}", context=context, start_parameter_services=False)
+    with ros_session("player", ros_args, domain_id, install_signal_handlers, stop) as (_context, node):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=qos_depth, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         pubs = {}
         for topic, msgtype in sorted(types.items()):
@@ -158,6 +144,7 @@ def play(
             if all(p.get_subscription_count() > 0 for _, p in pubs.values()):
                 break
             time.sleep(0.01)
+        stop.wait(max(0.0, delay))
 
         def publish_clock(bag_ns: int) -> None:
             from builtin_interfaces.msg import Time
@@ -199,12 +186,6 @@ def play(
         # Let reliable subscribers acknowledge the last messages before the publishers go.
         for _, pub in pubs.values():
             pub.wait_for_all_acked(Duration(seconds=2.0))
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     return result
 
 
@@ -220,6 +201,7 @@ def main_play(args) -> int:
         clock_hz=args.clock,
         namespace=args.namespace,
         wait_for_subscribers=args.wait_for_subscribers,
+        delay=args.delay,
         qos_depth=args.qos_depth,
     )
     state = "interrupted" if result.stopped else "done"

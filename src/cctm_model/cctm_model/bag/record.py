@@ -19,9 +19,7 @@ does, since a reliable subscription never matches a best-effort publisher.
 from __future__ import annotations
 
 import importlib
-import os
 import re
-import signal
 import sys
 import threading
 import time
@@ -31,6 +29,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from .io import BagError, BagWarning, BagWriter, make_typestore
+from .session import ros_session
 
 __all__ = ["DEFAULT_TOPICS", "RecordResult", "record", "resolve_name", "topic_matcher", "message_class"]
 
@@ -216,10 +215,7 @@ def record(
     into a new bag at ``output`` until ``duration`` [s] elapses, ``stop_event`` is set,
     ``max_messages`` have been written, or SIGINT/SIGTERM arrive (when called from the main
     thread with ``install_signal_handlers``). Returns what was recorded; the bag is valid."""
-    import rclpy
-    from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
 
     if duration is not None and not duration > 0:
         raise ValueError(f"duration must be > 0 s, got {duration!r}")
@@ -236,60 +232,50 @@ def record(
     stop = stop_event or threading.Event()
     reason = {"why": ""}
 
-    def on_signal(signum, _frame):
+    def on_signal(_signum):
         reason["why"] = "signal"
-        stop.set()
 
-    previous = {}
-    if install_signal_handlers and threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, on_signal)
-
-    context = Context()
-    rclpy.init(args=ros_args, context=context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-    node = executor = None
     result = RecordResult(output)
+    executor = None
     t0 = time.monotonic()
     try:
-        node = rclpy.create_node(f"cctm_bag_recorder_{os.getpid()}", context=context, start_parameter_services=False)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        rec = _Recorder(node, writer, select, qos_depth=qos_depth, log=log)
-        next_discovery = next_flush = t0
-        while not stop.is_set():
-            now = time.monotonic()
-            if now >= next_flush:  # a killed recorder loses at most the last flush_period
-                writer.flush()
-                next_flush = now + flush_period
-            if duration is not None and now - t0 >= duration:
-                reason["why"] = "duration"
-                break
-            if max_messages is not None and sum(rec.counts.values()) >= max_messages:
-                reason["why"] = "max_messages"
-                break
-            if now >= next_discovery:
-                rec.discover()
-                next_discovery = now + discovery_period
-            executor.spin_once(timeout_sec=0.02)
-        # Take what has already arrived before closing.
-        for _ in range(10_000):
-            before = sum(rec.counts.values())
-            executor.spin_once(timeout_sec=0.0)
-            if sum(rec.counts.values()) == before:
-                break
-        result.topics = dict(rec.types)
-        result.counts = dict(rec.counts)
+        with ros_session("recorder", ros_args, domain_id, install_signal_handlers, stop, on_signal) as (context, node):
+            try:
+                executor = SingleThreadedExecutor(context=context)
+                executor.add_node(node)
+                rec = _Recorder(node, writer, select, qos_depth=qos_depth, log=log)
+                next_discovery = next_flush = t0
+                while not stop.is_set():
+                    now = time.monotonic()
+                    if now >= next_flush:  # a killed recorder loses at most the last flush_period
+                        writer.flush()
+                        next_flush = now + flush_period
+                    if duration is not None and now - t0 >= duration:
+                        reason["why"] = "duration"
+                        break
+                    if max_messages is not None and sum(rec.counts.values()) >= max_messages:
+                        reason["why"] = "max_messages"
+                        break
+                    if now >= next_discovery:
+                        rec.discover()
+                        next_discovery = now + discovery_period
+                    executor.spin_once(timeout_sec=0.02)
+                # Take what has already arrived before closing.
+                for _ in range(10_000):
+                    before = sum(rec.counts.values())
+                    executor.spin_once(timeout_sec=0.0)
+                    if sum(rec.counts.values()) == before:
+                        break
+                result.topics = dict(rec.types)
+                result.counts = dict(rec.counts)
+            finally:
+                result.duration = time.monotonic() - t0
+                result.stopped_by = reason["why"] or "stop_event"
+                writer.close()
+                if executor is not None:
+                    executor.shutdown(timeout_sec=1.0)
     finally:
-        result.duration = time.monotonic() - t0
-        result.stopped_by = reason["why"] or "stop_event"
-        writer.close()
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        writer.close()  # no-op when closed above; covers a session that failed to start
     return result
 
 

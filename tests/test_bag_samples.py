@@ -1,7 +1,6 @@
 """The sample bags in bags/: two independent readers, offline evaluation, and live replay into
 a running model_node whose output equals the offline model on the same recorded pressures."""
 
-import subprocess
 from collections import defaultdict
 from pathlib import Path
 

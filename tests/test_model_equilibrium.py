@@ -9,7 +9,6 @@ import pytest
 from helpers import ARM_FILES, ARMS, linear_muscle
 
 from cctm_model import ArmModel, RankDeficiencyWarning, backbone_shape
-from cctm_model.lie import skew
 
 rng = np.random.default_rng(7)
 

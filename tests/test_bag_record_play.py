@@ -15,6 +15,9 @@ from ros_harness import executable, ros, wait_until  # noqa: F401
 from cctm_model.bag.io import BagReader, BagWriter, make_typestore
 
 GAPS = [0.03, 0.08, 0.15, 0.05, 0.11]  # [s] between consecutive published messages
+# [s] after our publishers see the recorder: DDS discovery is asymmetric, and the recorder may
+# not see them yet for a moment (early messages would then arrive late and bunched).
+DISCOVERY_SETTLE = 0.5
 
 
 def cctm_bag() -> str:
@@ -61,16 +64,17 @@ def read(path: Path) -> list:
 def gaps_match(expected_ns, got_ns, what=""):
     """Inter-message gaps equal within scheduling noise. On this loaded 2-core machine the
     loopback transport itself delays a few % of messages by up to ~50 ms (measured: median
-    latency 0.2 ms, 3 of 100 above 15 ms), and one late message spoils two gaps, so: the
-    median gap within 5 ms, three quarters within 20 ms, none off by more than 150 ms (a
-    wrong rate, a lost message or a one-second wait is far more)."""
+    latency 0.2 ms, 3 of 100 above 15 ms; once, a single message 290 ms late, as a reliable
+    writer's repair of a dropped datagram would be), and one late message spoils two gaps,
+    so: the median gap within 5 ms, three quarters within 20 ms, none off by more than
+    400 ms (a wrong rate shows in the median; a lost message or a one-second wait is more)."""
     e = np.asarray(expected_ns, dtype=float) * 1e-9
     g = np.asarray(got_ns, dtype=float) * 1e-9
     d = np.abs(np.diff(g) - np.diff(e))
     info = (what, np.round(np.diff(e), 4).tolist(), np.round(np.diff(g), 4).tolist())
     assert np.median(d) <= 0.005, info
     assert np.quantile(d, 0.75) <= 0.020, info
-    assert d.max() <= 0.15, info
+    assert d.max() <= 0.40, info
 
 
 @pytest.fixture
@@ -102,6 +106,7 @@ def test_record_play_record_gives_the_same_messages_and_timing(ros, tmp_path):
     pubs = [probe.publisher(FluidPressure, topics[0]), probe.publisher(TagObservations, topics[1]), probe.publisher(String, topics[2])]
     rec1 = start(procs, "record", "-o", tmp_path / "rec1", "--topics", *topics, label="record1")
     wait_until(lambda: subscribed(*pubs), 20, "the recorder's subscriptions")
+    time.sleep(DISCOVERY_SETTLE)
 
     published = []  # (monotonic time, topic index, value)
     for k in range(30):
@@ -121,7 +126,9 @@ def test_record_play_record_gives_the_same_messages_and_timing(ros, tmp_path):
     stop_cleanly(procs, rec1)
 
     first = read(tmp_path / "rec1")
-    assert [topics.index(m.topic) for m in first] == [i for _, i, _ in published]
+    # every message once (order per topic is checked by the values below; DDS does not order
+    # across topics)
+    assert sorted(topics.index(m.topic) for m in first) == sorted(i for _, i, _ in published)
     with BagReader(tmp_path / "rec1") as r:
         values = {m.topic: [] for m in first}
         for m, obj in r.decoded():
@@ -143,12 +150,17 @@ def test_record_play_record_gives_the_same_messages_and_timing(ros, tmp_path):
     wait_until(lambda: not any(p.get_subscription_count() for p in pubs), 10, "the first recorder to leave")
     rec2 = start(procs, "record", "-o", tmp_path / "rec2", "--topics", *topics, label="record2")
     wait_until(lambda: subscribed(*pubs), 20, "the second recorder's subscriptions")
+    time.sleep(DISCOVERY_SETTLE)
     wait_exit(procs, start(procs, "play", tmp_path / "rec1", "--wait-for-subscribers", 10, label="play"))
     time.sleep(0.5)
     stop_cleanly(procs, rec2)
 
     second = read(tmp_path / "rec2")
-    assert [(m.topic, m.data) for m in second] == [(m.topic, m.data) for m in first]  # bytes equal
+    # bytes equal, in order on each topic (DDS orders per writer, not across topics: on this
+    # loaded machine one late datagram repair can let a later message of another topic pass)
+    for topic in topics:
+        assert [m.data for m in second if m.topic == topic] == [m.data for m in first if m.topic == topic], topic
+    assert len(second) == len(first)
     gaps_match([m.timestamp for m in first], [m.timestamp for m in second], what="recorded -> replayed")
 
 
@@ -282,6 +294,7 @@ def test_default_topics_of_an_arm_namespace_with_the_python_api(ros, tmp_path):
     worker.start()
     recorded = [*wanted, "/diagnostics"]
     wait_until(lambda: subscribed(*(pubs[t] for t in recorded)), 20, "the recorder's subscriptions")
+    time.sleep(DISCOVERY_SETTLE)
     for k in range(3):
         for topic, pub in pubs.items():
             pub.publish((wanted | others).get(topic, DiagnosticArray)())

@@ -93,3 +93,10 @@ def test_se2_matches_se3_in_plane():
         # SE(2) adjoint against the SE(3) one restricted to (vx, vy, wz)
         sel = [0, 1, 5]
         np.testing.assert_allclose(lie.se2_adjoint(g2), lie.adjoint(g3)[np.ix_(sel, sel)], atol=1e-13)
+
+
+def test_quaternion_to_matrix_inverts_matrix_to_quaternion():
+    R = lie.so3_exp(rng.normal(size=(50, 3)) * 2)
+    np.testing.assert_allclose(lie.quaternion_to_matrix(lie.matrix_to_quaternion(R)), R, atol=1e-12)
+    np.testing.assert_allclose(lie.quaternion_to_matrix(3.0 * lie.matrix_to_quaternion(R[0])), R[0], atol=1e-12)
+    assert np.all(np.isnan(lie.quaternion_to_matrix(np.zeros(4))))

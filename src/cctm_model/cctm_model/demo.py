@@ -1,4 +1,4 @@
-"""`make demo`, offline part: every shipped arm swept one muscle at a time, table and PNG.
+"""`make demo-offline`: every shipped arm swept one muscle at a time, table and PNG (no ROS).
 
     python -m cctm_model.demo [--arm config/arms/helical_50mm.yaml] [--out out/demo]
 """
@@ -9,8 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .model import ArmModel
-from .sweep import format_table, plot_backbones, sweep_table
+from .sweep import main as sweep_main
 
 
 def main(argv=None) -> int:
@@ -24,13 +23,7 @@ def main(argv=None) -> int:
     if not paths:
         print(f"no arm files found under {args.config_dir}/arms", file=sys.stderr)
         return 2
-    arms = [ArmModel.from_yaml(p) for p in paths]
-    for arm in arms:
-        print(format_table(arm, sweep_table(arm, args.steps)))
-        print()
-    png = plot_backbones(arms, Path(args.out) / "backbones.png")
-    print(f"backbone plot: {png}")
-    return 0
+    return sweep_main([*paths, "--steps", str(args.steps), "--plot", str(Path(args.out) / "backbones.png")])
 
 
 if __name__ == "__main__":

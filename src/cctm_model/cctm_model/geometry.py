@@ -70,4 +70,4 @@ def backbone_poses(xi, s) -> np.ndarray:
     (N, 6) x (num,) -> (N, num, 4, 4)."""
     xi = np.asarray(xi, dtype=float)
     s = np.asarray(s, dtype=float)
-    return se3_exp(s[..., :, None] * xi[..., None, :]) if xi.ndim > 1 else se3_exp(s[:, None] * xi)
+    return se3_exp(s[:, None] * xi[..., None, :])

@@ -23,6 +23,7 @@ __all__ = [
     "rpy_to_matrix",
     "axis_angle_to_matrix",
     "matrix_to_quaternion",
+    "quaternion_to_matrix",
     "se2_exp",
     "se2_adjoint",
     "se2_to_se3",
@@ -227,6 +228,22 @@ def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     quat = np.take_along_axis(q, best[..., None, None], axis=-2)[..., 0, :]
     quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
     return np.where(quat[..., 3:4] < 0, -quat, quat)
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(..., 4) quaternions [x, y, z, w] (normalised here) -> (..., 3, 3) rotation matrices;
+    a zero quaternion gives NaN."""
+    q = np.asarray(q, dtype=float)
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    x, y, z, w = np.moveaxis(q / np.where(n > 0, n, np.nan), -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+        ],
+        axis=-2,
+    )
 
 
 # --- SE(2): the planar case of the paper's worked example -------------------------------

@@ -44,6 +44,7 @@ import numpy as np
 
 from ..config import ConfigError, load_muscle
 from ..fitting import FitError, fit_twist_to_positions
+from ..lie import quaternion_to_matrix
 from ..model import ArmModel
 from .io import BagError, BagReader, BagWarning, ReadReport
 
@@ -294,20 +295,6 @@ def _settled_runs(p: np.ndarray, tolerance: float) -> list[np.ndarray]:
     return groups[::-1]
 
 
-def _quaternions_to_matrices(q: np.ndarray) -> np.ndarray:
-    """(K, 4) [x, y, z, w] -> (K, 3, 3); zero quaternions give NaN."""
-    n = np.linalg.norm(q, axis=1, keepdims=True)
-    x, y, z, w = (q / np.where(n > 0, n, np.nan)).T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
-        ],
-        axis=-2,
-    )
-
-
 def _median_tags(captures: list):
     """Medians over captures [(s, positions, rotations, weight)] with the same tags (the most
     common arc-position set): (s (K,), positions (K, 3), rotations (K, 3, 3), weight), the
@@ -427,7 +414,7 @@ def evaluate_bag(
                     rot = weight = None
                     if use_orientations:
                         q = np.array([[a.orientation.x, a.orientation.y, a.orientation.z, a.orientation.w] for a in msg.poses], dtype=float).reshape(-1, 4)
-                        rot = _quaternions_to_matrices(q)
+                        rot = quaternion_to_matrix(q)
                         sp, so = np.asarray(msg.position_stddev, dtype=float), np.asarray(msg.orientation_stddev, dtype=float)
                         ok = sp.size == so.size == s.size and np.all(sp > 0) and np.all(so > 0)
                         weight = float(np.median(sp / so)) if ok else DEFAULT_ROTATION_WEIGHT

@@ -8,7 +8,7 @@ from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
-from ..lie import matrix_to_quaternion
+from ..lie import matrix_to_quaternion, quaternion_to_matrix
 
 #: Standard atmosphere [Pa]: FluidPressure carries absolute pressure, the muscle model gauge.
 STANDARD_ATMOSPHERE = 101325.0
@@ -33,16 +33,11 @@ def pose_from_matrix(T: np.ndarray) -> Pose:
 
 
 def matrix_from_pose(pose: Pose) -> np.ndarray:
-    """geometry_msgs/Pose -> 4x4 homogeneous transform (quaternion normalised)."""
+    """geometry_msgs/Pose -> 4x4 homogeneous transform (quaternion normalised; zero = identity)."""
     q = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w], dtype=float)
-    n = np.linalg.norm(q)
-    x, y, z, w = q / n if n > 0 else (0.0, 0.0, 0.0, 1.0)
     T = np.eye(4)
-    T[:3, :3] = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
+    if np.any(q):
+        T[:3, :3] = quaternion_to_matrix(q)
     T[:3, 3] = [pose.position.x, pose.position.y, pose.position.z]
     return T
 

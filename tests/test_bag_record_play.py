@@ -234,9 +234,15 @@ def test_sigint_and_duration_leave_valid_bags(ros, tmp_path):
     talker = threading.Thread(target=chatter, daemon=True)
     talker.start()
     try:
-        # --duration: stops by itself (every topic but the hidden ones, with --all)
-        log = wait_exit(procs, start(procs, "record", "-o", tmp_path / "timed", "--all", "--duration", 3, label="record_timed"), 30)
-        assert "wrote" in log
+        # --duration: stops by itself (every topic but the hidden ones, with --all). The
+        # duration counts from start-up, discovery included; on a loaded machine DDS can miss
+        # the first participant announcements and find /chatter only at the next periodic one
+        # (seen: 3.5 s), so the duration leaves room for that and the check is that the
+        # recorder subscribed well inside it.
+        timed = start(procs, "record", "-o", tmp_path / "timed", "--all", "--duration", 10, label="record_timed")
+        wait_until(lambda: pub.get_subscription_count() > 0, 8, "the timed recorder's subscription")
+        log = wait_exit(procs, timed, 30)
+        assert "recording /chatter" in log and "wrote" in log, log
         # SIGINT while messages keep arriving
         wait_until(lambda: pub.get_subscription_count() == 0, 10, "the first recorder to leave")
         until_sigint = start(procs, "record", "-o", tmp_path / "sigint", "--topics", "/chatter", label="record_sigint")

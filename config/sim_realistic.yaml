@@ -13,3 +13,6 @@ regulator_sim:
   ros__parameters:
     noise_stddev: 300.0               # Pa
     time_constant: 0.15               # s
+model_node:
+  ros__parameters:
+    sync_tolerance: 0.001             # s; regulator_sim stamps all regulators of a tick alike

@@ -75,6 +75,7 @@ class Regulators:
         self.pubs = {a: probe.publisher(FluidPressure, f"{prefix}regulators/{a}/pressure") for a in NAMES}
         g = gauge if gauge is not None else [100e3, 200e3, 50e3]
         self.values = {a: ATM + x for a, x in zip(NAMES, g)}
+        self.stamp_offsets = {a: 0 for a in NAMES}  # [ns] added to that actuator's stamp
         self.sent = {a: 0 for a in NAMES}
         self.period = 1.0 / rate
         self._stop = threading.Event()
@@ -90,12 +91,12 @@ class Regulators:
 
     def _run(self):
         while not self._stop.is_set():
-            stamp = ns_to_stamp(time.time_ns())
+            now = time.time_ns()
             for a, pub in self.pubs.items():
                 v = self.values[a]
                 if v is not None:
                     msg = FluidPressure(fluid_pressure=float(v), variance=0.0)
-                    msg.header.stamp = stamp
+                    msg.header.stamp = ns_to_stamp(now + self.stamp_offsets[a])
                     pub.publish(msg)
                     self.sent[a] += 1
             time.sleep(self.period)
@@ -392,4 +393,71 @@ def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
     n = len(twists)
     time.sleep(1.0)
     assert len(twists) == n
+    assert_clean_stop(procs, proc)
+
+
+def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
+    procs, probe = ros
+    proc = start_model(procs, {"sync_tolerance": 0.001, "stale_timeout": 0.5, "diagnostics_period": 0.2})
+    twists, states, _, _ = listen(probe)
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    pubs = dict(zip(NAMES, [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]))
+    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), STARTUP, "model_node subscriptions")
+    wait_until(lambda: probe.node.count_publishers("equilibrium/state") > 0, STARTUP, "model_node publishers")
+    time.sleep(0.5)
+
+    def send(names, gauges, stamp_ns):
+        for a, g in zip(names, gauges):
+            msg = FluidPressure(fluid_pressure=float(g + ATM))
+            msg.header.stamp = ns_to_stamp(stamp_ns)
+            pubs[a].publish(msg)
+
+    t0 = time.time_ns()
+    send(NAMES, [100e3, 200e3, 50e3], t0)
+    wait_until(lambda: by_stamp(states, t0), WAIT, "the state of the first set")
+    # m1 of the next sample arrives before m2, m3 of this one: a complete but mixed set.
+    t1 = t0 + 10_000_000
+    send(["m1"], [300e3], t1)
+    send(["m2", "m3"], [210e3, 60e3], t0 + 500_000)  # within 1 ms of t0, 9.5 ms from t1
+    time.sleep(0.3)
+    assert len(states) == 1, "a set spread over 9.5 ms was published with sync_tolerance 1 ms"
+    send(["m2", "m3"], [220e3, 70e3], t1)
+    st = wait_until(lambda: by_stamp(states, t1), WAIT, "the state of the second sample")
+    np.testing.assert_allclose(st.pressures, [300e3, 220e3, 70e3], atol=1e-6)
+    np.testing.assert_allclose(twist_from_msg(st.twist), ARM.equilibrium_twist([300e3, 220e3, 70e3]), atol=1e-9)
+    assert len(states) == 2
+
+    # Regulators that keep sampling 5 ms apart: WARN after stale_timeout, nothing published.
+    regs = Regulators(probe, rate=50.0)
+    regs.stamp_offsets["m3"] = 5_000_000
+    mark = len(diags)
+    regs.start()
+    try:
+        st = wait_status(diags, "model_node: equilibrium", WARN, "inputs not synchronized", after=mark)
+        values = {kv.key: kv.value for kv in st.values}
+        assert 0.001 < float(values["stamp spread [s]"]) < 0.1  # 5 ms, plus a tick when caught between two
+        assert int(values["unsynchronized sets skipped"]) > 0
+        for a in NAMES:
+            assert level(latest_status(diags, f"model_node: {a}", mark)) == OK  # the data itself is fine
+        assert len(states) == 2
+        # Sampled together again: publishing resumes by itself.
+        mark = len(diags)
+        regs.stamp_offsets["m3"] = 0
+        wait_until(lambda: len(states) >= 5, WAIT, "states once the stamps line up")
+        wait_status(diags, "model_node: equilibrium", OK, "publishing", after=mark)
+        newest = states[-1]
+        np.testing.assert_allclose(newest.pressures, [100e3, 200e3, 50e3], atol=1e-6)
+    finally:
+        regs.stop()
+
+    # 0 switches it off: the latest sample of each actuator, whatever the stamps.
+    (res,) = probe.set_parameters("model_node", {"sync_tolerance": 0.0})
+    assert res.successful, res.reason
+    t2 = time.time_ns()
+    send(NAMES, [10e3, 20e3, 30e3], t2)
+    wait_until(lambda: by_stamp(states, t2), WAIT, "the set after sync was switched off")  # DDS orders per topic only
+    send(["m2"], [40e3], t2 + 50_000_000)
+    send(["m1", "m3"], [50e3, 60e3], t2 - 50_000_000)
+    st = wait_until(lambda: by_stamp(states, t2 + 50_000_000), WAIT, "the mixed set, with sync off")
+    np.testing.assert_allclose(st.pressures, [50e3, 40e3, 60e3], atol=1e-6)
     assert_clean_stop(procs, proc)

@@ -7,8 +7,10 @@ publishes, for every consistent set of pressures, ``equilibrium/twist`` (TwistSt
 all stamped with the newest input stamp used. A set is consistent when every actuator's
 latest pressure is finite, inside the muscle's range (within ``pressure_tolerance``) and not
 older than ``stale_timeout``; with ``publish_rate`` 0 each actuator must also have sent a new
-message since the last publication. Anything else is reported on /diagnostics and nothing is
-published until good data returns.
+message since the last publication. With ``sync_tolerance`` > 0 the header stamps of the set
+must also lie within that window (regulators sampled together, as regulator_sim stamps them);
+0 takes the latest sample of each actuator whatever its stamp. Anything else is reported on
+/diagnostics and nothing is published until good data returns.
 """
 
 from __future__ import annotations
@@ -84,6 +86,10 @@ class ModelNode(Node):
         self._tolerance = params.declare(self, "pressure_tolerance", 2000.0,
                                          f"[Pa] gauge values this close outside the muscle's range [{lo:.0f}, {hi:.0f}] Pa are "
                                          "clipped into it (regulator noise); farther out they are errors.", range_=(0.0, 100e3))
+        self._sync_tolerance = params.declare(
+            self, "sync_tolerance", 0.0,
+            "[s] > 0: a set is consistent only when its header stamps lie within this window (samples taken "
+            "together); 0 = the latest sample of each actuator, whatever its stamp.", range_=(0.0, 10.0))
         self._diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
                                            range_=(0.05, 60.0))
         validators = {"frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name"}
@@ -93,6 +99,8 @@ class ModelNode(Node):
         self._inputs = [_Input(a) for a in arm.actuator_names]
         self._levels = [None] * n  # last level logged per actuator
         self._published = 0
+        self._unsynchronized = 0  # completed sets refused for their stamp spread
+        self._last_publish_ns = None  # node clock [ns] of the last publication of a new set
         self._cached = None  # messages of the last computed set (publish_rate > 0)
         self._pub_twist = self.create_publisher(TwistStamped, "equilibrium/twist", 10)
         self._pub_backbone = self.create_publisher(PoseArray, "equilibrium/backbone", 10)
@@ -117,7 +125,7 @@ class ModelNode(Node):
 
     def _on_params(self, changed: dict) -> None:
         for name, attr in (("atmospheric_pressure", "_atm"), ("num_samples", "_num_samples"), ("frame_id", "_frame_id"),
-                           ("pressure_tolerance", "_tolerance")):
+                           ("pressure_tolerance", "_tolerance"), ("sync_tolerance", "_sync_tolerance")):
             if name in changed:
                 setattr(self, attr, changed[name])
                 self._cached = None  # outputs depend on it: recompute
@@ -158,7 +166,10 @@ class ModelNode(Node):
         inp.fresh = True
         checks = self._evaluate()
         if self._publish_rate == 0 and all(c.level == diag.OK for c in checks) and all(x.fresh for x in self._inputs):
-            self._publish(checks)
+            if self._synchronized():
+                self._publish(checks)
+            else:
+                self._unsynchronized += 1
         self._diag.update(self._level_key(checks))
 
     def _on_check_timer(self) -> None:
@@ -167,8 +178,32 @@ class ModelNode(Node):
     def _on_rate_timer(self) -> None:
         checks = self._evaluate()
         if all(c.level == diag.OK for c in checks):
-            self._publish(checks)
+            if self._synchronized():
+                self._publish(checks)
+            elif self._cached is not None:  # the last consistent set, until the stamps line up again
+                self._unsynchronized += 1
+                self._publish_cached()
         self._diag.update(self._level_key(checks))
+
+    def _stamp_spread(self) -> float:
+        """[s] newest minus oldest header stamp of the actuators' latest samples."""
+        stamps = [inp.stamp_ns for inp in self._inputs]
+        return (max(stamps) - min(stamps)) * 1e-9
+
+    def _synchronized(self) -> bool:
+        return self._sync_tolerance <= 0 or self._stamp_spread() <= self._sync_tolerance
+
+    def _sync_check(self, checks: list[_Check]) -> _Check:
+        """WARN when good inputs have not formed a synchronized set for stale_timeout."""
+        if self._sync_tolerance <= 0 or not all(c.level == diag.OK for c in checks):
+            return _Check(diag.OK, "ok", "")
+        since = self._last_publish_ns if self._last_publish_ns is not None else min(inp.received_ns for inp in self._inputs)
+        waited = (self._now_ns() - since) * 1e-9
+        if waited <= self._stale_timeout:
+            return _Check(diag.OK, "ok", "")
+        return _Check(diag.WARN, "unsynchronized",
+                      f"inputs not synchronized: stamps spread {self._stamp_spread():.4f} s > sync_tolerance "
+                      f"{self._sync_tolerance:g} s (no consistent set for {waited:.2f} s)")
 
     def _check(self, inp: _Input, now_ns: int) -> _Check:
         if inp.count == 0:
@@ -205,9 +240,9 @@ class ModelNode(Node):
                 self._levels[k] = c.level
         return checks
 
-    @staticmethod
-    def _level_key(checks: list[_Check]) -> tuple:
-        return tuple((c.level, c.short) for c in checks)
+    def _level_key(self, checks: list[_Check]) -> tuple:
+        sync = self._sync_check(checks)
+        return tuple((c.level, c.short) for c in checks) + ((sync.level, sync.short),)
 
     # --- outputs -------------------------------------------------------------------------
 
@@ -225,6 +260,10 @@ class ModelNode(Node):
                 return
             for inp in self._inputs:
                 inp.fresh = False
+            self._last_publish_ns = self._now_ns()
+        self._publish_cached()
+
+    def _publish_cached(self) -> None:
         twist, backbone, state, markers = self._cached
         self._pub_twist.publish(twist)
         self._pub_backbone.publish(backbone)
@@ -274,10 +313,14 @@ class ModelNode(Node):
                 values["age [s]"] = f"{c.age:.3f}"
             out.append(diag.status(f"{name}: {inp.name}", c.level, c.message, self._arm.name, values))
         bad = [f"{inp.name} {c.short}" for inp, c in zip(self._inputs, checks) if c.level != diag.OK]
-        level = max(c.level for c in checks)
-        message = "publishing" if not bad else "not publishing: " + ", ".join(bad)
-        out.append(diag.status(f"{name}: equilibrium", level, message, self._arm.name,
-                               {"published": self._published, "frame_id": self._frame_id}))
+        sync = self._sync_check(checks)
+        level = max([c.level for c in checks] + [sync.level])
+        message = "not publishing: " + ", ".join(bad) if bad else sync.message or "publishing"
+        values = {"published": self._published, "frame_id": self._frame_id}
+        if self._sync_tolerance > 0:
+            values.update({"stamp spread [s]": f"{self._stamp_spread():.4f}", "sync_tolerance [s]": f"{self._sync_tolerance:g}",
+                           "unsynchronized sets skipped": self._unsynchronized})
+        out.append(diag.status(f"{name}: equilibrium", level, message, self._arm.name, values))
         return out
 
 

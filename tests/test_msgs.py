@@ -60,8 +60,12 @@ def round_trip(msg):
     data = serialize_message(msg)
     assert isinstance(data, bytes) and len(data) > 0
     back = deserialize_message(data, type(msg))
-    # Serializing the decoded message again gives the same bytes.
-    assert serialize_message(back) == data
+    # Serializing the decoded message again gives the same values in as many bytes. Not the
+    # same bytes: the rmw serializer leaves CDR alignment padding uninitialised (seen once in
+    # CI-like runs: 4 padding bytes before a float64[] differed).
+    again = serialize_message(back)
+    assert len(again) == len(data)
+    assert_msg_equal(deserialize_message(again, type(msg)), back)
     return back
 
 

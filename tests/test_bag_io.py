@@ -281,6 +281,34 @@ def test_killed_writer_leaves_flushed_messages_readable(tmp_path):
     assert any("no metadata.yaml" in p for p in report.problems)
 
 
+def test_messages_in_order_streams_in_log_time_order_and_sorts_after_recovery(tmp_path, typestore):
+    """Written out of time order (receive times of two callbacks can interleave): playback
+    order is log-time order, from an intact bag (streamed) and from a damaged one (scan)."""
+    import inspect
+
+    String = typestore.types["std_msgs/msg/String"]
+    stamps = [10**9 + k * 10**6 for k in (5, 1, 4, 2, 3, 9, 0, 8, 6, 7)]
+    with BagWriter(tmp_path / "shuffled", typestore=typestore) as w:
+        w.add_topic("/a", "std_msgs/msg/String")
+        w.add_topic("/b", "std_msgs/msg/String")
+        for k, ts in enumerate(stamps):
+            w.write_message("/a" if k % 2 else "/b", ts, String(data=str(ts)))
+    want = sorted(stamps)
+    with BagReader(tmp_path / "shuffled") as r:
+        stream = r.messages_in_order()
+        assert inspect.isgenerator(stream)  # lazy: nothing read before it is iterated
+        assert [m.timestamp for m in stream] == want
+        assert [m.timestamp for m in r.messages_in_order(["/a"], start=want[4])] == sorted(t for k, t in enumerate(stamps) if k % 2 and t >= want[4])
+    # Without its summary, the bag is read by the recovery scan, in file (= write) order.
+    cut = damaged_copy(tmp_path / "shuffled", tmp_path / "cut", lambda b: b[: _summary_start(b)])
+    with pytest.warns(BagWarning):
+        with BagReader(cut) as r:
+            assert r.report.mode == "recovery scan"
+            assert [m.timestamp for m in r.messages()] == stamps
+            assert [m.timestamp for m in r.messages_in_order()] == want
+            assert [m.data for m in r.messages_in_order(start=want[-1])] == [m.data for m in r.messages() if m.timestamp == want[-1]]
+
+
 # --------------------------------------------------------------------- unknown types
 
 

@@ -4,15 +4,17 @@ timing (rate, topic selection, remap, start offset, /clock, loop); SIGINT leaves
 
 from __future__ import annotations
 
+import shutil
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 from ros_harness import executable, ros, wait_until  # noqa: F401
 
-from cctm_model.bag.io import BagReader, BagWriter, make_typestore
+from cctm_model.bag.io import BagReader, BagWarning, BagWriter, make_typestore
 
 GAPS = [0.03, 0.08, 0.15, 0.05, 0.11]  # [s] between consecutive published messages
 # [s] after our publishers see the recorder: DDS discovery is asymmetric, and the recorder may
@@ -316,6 +318,38 @@ def test_default_topics_of_an_arm_namespace_with_the_python_api(ros, tmp_path):
         assert {t: i.count for t, i in r.topics.items()} == {t: 3 for t in recorded}
         assert r.topics["/diagnostics"].msgtype == "diagnostic_msgs/msg/DiagnosticArray"
         assert all(i.msgdef for i in r.topics.values())  # definitions embedded
+
+
+def test_truncated_bag_plays_what_is_readable_in_time_order(ros, two_topic_bag, tmp_path):
+    from std_msgs.msg import String
+
+    procs, probe = ros
+    bag, _ = two_topic_bag
+    cut = tmp_path / "cut"
+    shutil.copytree(bag, cut)
+    (mcap,) = cut.glob("*.mcap")
+    data = mcap.read_bytes()
+    pos = 8  # after the magic: walk the records (op, u64 length) to the first chunk (op 0x06)
+    while data[pos] != 0x06:
+        pos += 9 + int.from_bytes(data[pos + 1 : pos + 9], "little")
+    end = pos + 9 + int.from_bytes(data[pos + 1 : pos + 9], "little")
+    mcap.write_bytes(data[: (pos + end) // 2])  # cut in the middle of the chunk: a prefix survives
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagWarning)
+        with BagReader(cut) as r:
+            assert r.report.mode == "recovery scan"
+            readable = [(m.timestamp, obj.data) for m, obj in r.decoded()]
+    assert 0 < len(readable) < 22
+    expected = [data for _, data in sorted(readable)]
+    assert expected[:3] == ["a0", "b0", "a1"]
+    got = []
+    for topic in ("/a", "/b"):
+        probe.node.create_subscription(String, topic, lambda m: got.append(m.data), 50)
+    log = wait_exit(procs, start(procs, "play", cut, "--wait-for-subscribers", 10, label="play"))
+    assert "warning" in log and "cut off" in log, log
+    wait_until(lambda: len(got) == len(readable), 10, "every readable message")
+    time.sleep(0.3)
+    assert got == expected  # a0 b0 a1 b1 ...: time order across the two topics
 
 
 def test_bad_arguments_are_clear_errors(tmp_path, two_topic_bag):

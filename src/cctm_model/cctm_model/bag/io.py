@@ -649,8 +649,22 @@ class BagReader:
         """Messages available for reading (exact after a recovery scan)."""
         return sum(t.count for t in self.topics.values())
 
+    def messages_in_order(self, topics: Iterable[str] | None = None, start: int | None = None) -> Iterator[BagMessage]:
+        """Raw messages in log-time order from ``start`` [ns] on (inclusive), streamed: an
+        indexed bag is read chunk by chunk (rosbags merges the chunks by time), so memory
+        does not grow with the bag. After a recovery scan the bag is in memory anyway and is
+        sorted there; if damage turns up mid-stream, the rest comes in file order."""
+        keep = (lambda m: True) if start is None else (lambda m: m.timestamp >= start)  # noqa: E731
+        if self._scanned is not None:
+            yield from sorted((m for m in self.messages(topics) if keep(m)), key=lambda m: m.timestamp)
+            return
+        for m in self.messages(topics):
+            if keep(m):
+                yield m
+
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
-        """Raw messages, restricted to ``topics`` (names as recorded) when given."""
+        """Raw messages, restricted to ``topics`` (names as recorded) when given, in storage
+        order (time order within each chunk); see messages_in_order for playback."""
         wanted = None if topics is None else set(topics)
         if self._scanned is not None:
             for m in self._scanned:

@@ -86,9 +86,6 @@ def play(
 ) -> PlayResult:
     """Publish the bag's messages with their recorded timing / ``rate``; see module doc.
     ``topics`` are recorded names (relative ones taken as absolute). Returns counts."""
-    from rclpy.duration import Duration
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
     if not rate > 0:
         raise ValueError(f"rate must be > 0, got {rate!r}")
     if not start_offset >= 0:
@@ -98,6 +95,7 @@ def play(
     log = log or (lambda text: print(text, flush=True))
     remaps = remap if isinstance(remap, dict) else parse_remaps(remap)
 
+    # The reader stays open through playback: messages are streamed, never all in memory.
     with BagReader(bag) as reader:
         for problem in reader.report.problems:
             log(f"warning: {problem}")
@@ -111,14 +109,22 @@ def play(
         if reader.start_time is None:
             raise BagError(f"{bag}: the bag holds no messages")
         t0 = reader.start_time + int(round(start_offset * 1e9))
-        messages = sorted((m for m in reader.messages(wanted) if m.timestamp >= t0), key=lambda m: m.timestamp)
-        if not messages:
+        if next(reader.messages_in_order(wanted, t0), None) is None:
             raise BagError(f"{bag}: no messages after the start offset of {start_offset} s (bag lasts {reader.duration:.3f} s)")
-        types = {m.topic: m.msgtype for m in messages}
+        types = {name: info.msgtype for name, info in recorded.items() if info.count and (wanted is None or name in wanted)}
+        return _play_open(reader, t0, types, wanted, rate=rate, loop=loop, remaps=remaps, clock_hz=clock_hz, namespace=namespace,
+                          wait_for_subscribers=wait_for_subscribers, delay=delay, stop=stop_event or threading.Event(),
+                          domain_id=domain_id, qos_depth=qos_depth, install_signal_handlers=install_signal_handlers,
+                          ros_args=ros_args, log=log)
 
-    stop = stop_event or threading.Event()
+
+def _play_open(reader: BagReader, t0: int, types: dict[str, str], wanted: set[str] | None, *, rate, loop, remaps, clock_hz,
+               namespace, wait_for_subscribers, delay, stop, domain_id, qos_depth, install_signal_handlers, ros_args, log) -> PlayResult:
+    """Playback from the open ``reader``: recorded time ``t0`` [ns] <-> the start of each pass."""
+    from rclpy.duration import Duration
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
     result = PlayResult()
-
     with ros_session("player", ros_args, domain_id, install_signal_handlers, stop) as (_context, node):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=qos_depth, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         pubs = {}
@@ -132,7 +138,7 @@ def play(
             result.published.setdefault(out, 0)
             log(f"playing {topic} [{msgtype}]" + (f" as {out}" if out != topic else ""))
         if not pubs:
-            raise BagError(f"{bag}: none of the selected topics can be published")
+            raise BagError(f"{reader.path}: none of the selected topics can be published")
         clock_pub = None
         if clock_hz is not None:
             from rosgraph_msgs.msg import Clock
@@ -153,14 +159,16 @@ def play(
             clock_pub.publish(Clock(clock=Time(sec=bag_ns // 1_000_000_000, nanosec=bag_ns % 1_000_000_000)))
             result.clock_messages += 1
 
-        items = [(m.timestamp, pubs[m.topic], m.data) for m in messages if m.topic in pubs]
         period = 1.0 / clock_hz if clock_hz else None
         first_wall = last_wall = None
         while not stop.is_set():
             wall0 = time.monotonic()  # each pass starts at the offset: t0 <-> wall0
             next_clock = wall0
-            for ts, (out, pub), data in items:
-                target = wall0 + (ts - t0) * 1e-9 / rate
+            for m in reader.messages_in_order(wanted, t0):
+                if m.topic not in pubs:
+                    continue
+                out, pub = pubs[m.topic]
+                target = wall0 + (m.timestamp - t0) * 1e-9 / rate
                 while not stop.is_set():
                     now = time.monotonic()
                     if clock_pub is not None and now >= next_clock:
@@ -172,7 +180,7 @@ def play(
                     time.sleep(max(0.0, min(wake - now, 0.05)))
                 if stop.is_set():
                     break
-                pub.publish(data)
+                pub.publish(m.data)
                 last_wall = time.monotonic()
                 first_wall = first_wall if first_wall is not None else last_wall
                 result.published[out] += 1

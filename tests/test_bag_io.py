@@ -309,6 +309,26 @@ def test_messages_in_order_streams_in_log_time_order_and_sorts_after_recovery(tm
             assert [m.data for m in r.messages_in_order(start=want[-1])] == [m.data for m in r.messages() if m.timestamp == want[-1]]
 
 
+def test_streamed_reading_does_not_hold_the_bag_in_memory(tmp_path, typestore):
+    import tracemalloc
+
+    String = typestore.types["std_msgs/msg/String"]
+    payload = "x" * 100_000
+    with BagWriter(tmp_path / "big", typestore=typestore) as w:
+        w.add_topic("/a", "std_msgs/msg/String")
+        for k in range(300):  # 30 MB in chunks of about 1 MB
+            w.write_message("/a", 10**9 + k * 10**6, String(data=payload))
+    with BagReader(tmp_path / "big") as r:
+        tracemalloc.start()
+        try:
+            total = sum(len(m.data) for m in r.messages_in_order())
+            _, peak = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
+    assert total > 30e6
+    assert peak < 8e6, f"peak {peak / 1e6:.1f} MB of Python allocations while streaming a {total / 1e6:.0f} MB bag"
+
+
 # --------------------------------------------------------------------- unknown types
 
 

@@ -61,6 +61,11 @@ class BagWarning(UserWarning):
     """Something in a bag was skipped (unknown type, undecodable message, damaged bytes)."""
 
 
+def _fingerprint(m: "BagMessage") -> tuple[str, int, int, int]:
+    """Identifies a message well enough to skip what was handed out before a rescan."""
+    return m.topic, m.timestamp, len(m.data), hash(m.data)
+
+
 class BagMessage(NamedTuple):
     """One recorded message: the raw CDR bytes as received, and the log (receive) time [ns]."""
 
@@ -680,7 +685,7 @@ class BagReader:
         try:
             for conn, ts, data in self._reader.messages(conns) if conns else ():
                 m = BagMessage(conn.topic, conn.msgtype, ts, bytes(data))
-                yielded[m] += 1
+                yielded[_fingerprint(m)] += 1  # not the message: memory must not grow with the bag
                 yield m
         except Exception as exc:  # noqa: BLE001 - damage inside an indexed file
             failure = f"rosbags failed while reading ({type(exc).__name__}: {exc})"
@@ -696,8 +701,9 @@ class BagReader:
         self._open_scan()
         # The scan starts over: leave out what rosbags already handed out.
         for m in self._scanned:
-            if yielded[m]:
-                yielded[m] -= 1
+            key = _fingerprint(m)
+            if yielded[key]:
+                yielded[key] -= 1
             elif wanted is None or m.topic in wanted:
                 yield m
 

@@ -20,7 +20,7 @@ from sensor_msgs.msg import FluidPressure
 
 from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
-from cctm_model.ros.convert import STANDARD_ATMOSPHERE, gauge_from_absolute, pose_from_matrix
+from cctm_model.ros.convert import STANDARD_ATMOSPHERE, gauge_from_absolute, poses_from_matrices
 from cctm_model.ros.params import StartupError
 from cctm_msgs.msg import TagObservations
 
@@ -167,7 +167,7 @@ class CameraSim(Node):
         msg.header.frame_id = self.get_parameter("frame_id").value
         msg.tag_ids = [int(i) for i in self.tag_ids]
         msg.arc_positions = [float(s) for s in self.arc_positions]
-        msg.poses = [pose_from_matrix(T) for T in measured]
+        msg.poses = poses_from_matrices(measured)
         msg.position_stddev = [float(pos_sigma)] * len(measured)
         msg.orientation_stddev = [float(rot_sigma)] * len(measured)
         self.tags_pub.publish(msg)

@@ -27,9 +27,16 @@ def fluid_pressure(gauge: float, atmosphere: float, stamp: Time, frame_id: str, 
 
 def pose_from_matrix(T: np.ndarray) -> Pose:
     """4x4 homogeneous transform [m] -> geometry_msgs/Pose."""
-    x, y, z, w = matrix_to_quaternion(T[:3, :3])
-    p = T[:3, 3]
-    return Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])), orientation=Quaternion(x=float(x), y=float(y), z=float(z), w=float(w)))
+    return poses_from_matrices(np.asarray(T)[None])[0]
+
+
+def poses_from_matrices(Ts: np.ndarray) -> list[Pose]:
+    """(N, 4, 4) homogeneous transforms [m] -> N geometry_msgs/Pose. One batched quaternion
+    conversion: a per-pose numpy call costs ~50 us, which made most of model_node's latency."""
+    Ts = np.asarray(Ts, dtype=float)
+    rows = np.concatenate([Ts[:, :3, 3], matrix_to_quaternion(Ts[:, :3, :3])], axis=1).tolist()
+    return [Pose(position=Point(x=px, y=py, z=pz), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+            for px, py, pz, qx, qy, qz, qw in rows]
 
 
 def matrix_from_pose(pose: Pose) -> np.ndarray:

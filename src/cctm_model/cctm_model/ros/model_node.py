@@ -28,7 +28,7 @@ from cctm_msgs.msg import EquilibriumState
 
 from . import diagnostics as diag
 from . import params
-from .convert import STANDARD_ATMOSPHERE, gauge_from_absolute, ns_to_stamp, pose_from_matrix, stamp_to_ns, twist_to_msg
+from .convert import STANDARD_ATMOSPHERE, gauge_from_absolute, ns_to_stamp, poses_from_matrices, stamp_to_ns, twist_to_msg
 from .markers import arm_markers
 
 NODE_NAME = "model_node"
@@ -282,7 +282,7 @@ class ModelNode(Node):
         lines = arm.actuator_centerlines(xi, self._num_samples)
         header = Header(stamp=ns_to_stamp(stamp_ns), frame_id=self._frame_id)
         twist = TwistStamped(header=header, twist=twist_to_msg(xi))
-        backbone = PoseArray(header=header, poses=[pose_from_matrix(T) for T in poses])
+        backbone = PoseArray(header=header, poses=poses_from_matrices(poses))
         state = EquilibriumState(
             header=header,
             twist=twist.twist,

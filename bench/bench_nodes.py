@@ -1,7 +1,7 @@
 """Benchmark of model_node over DDS on loopback (not a test): figures, no pass/fail.
 
     source env.sh && python bench/bench_nodes.py [--rate 100] [--seconds 10] [--domain 97]
-                                                 [--arm config/arms/helical_50mm.yaml]
+                                                 [--arm config/arms/helical_50mm.yaml] [--sync-tolerance 0.001]
 
 Starts the installed ``model_node`` (``-p arm_config:=<arm>``) in its own process on its own
 ROS_DOMAIN_ID with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, then publishes, at ``--rate`` Hz
@@ -13,7 +13,9 @@ copies from the newest input it used: normally the set's last message, so the fi
 from the last pressure of a set being sent to the state being delivered (after a message is
 overtaken by the next set's message on another topic, model_node completes its sets one
 message early; the bench counts those states and times them from that newer message).
-Same clock (CLOCK_REALTIME), same machine. Ctrl-C (or SIGTERM) stops the run early;
+With ``--sync-tolerance S`` every message of a set carries the set's one stamp and
+model_node runs with ``sync_tolerance`` S, so it publishes only unmixed sets; the run then
+shows how many sets that costs. Same clock (CLOCK_REALTIME), same machine. Ctrl-C (or SIGTERM) stops the run early;
 model_node and the relay are always stopped (SIGINT, then SIGKILL after 5 s).
 
 Baselines measured in the same run, to split the node's latency into transport, compute and
@@ -194,7 +196,10 @@ def run(args) -> int:
     rclpy.init(context=context, domain_id=args.domain)
     node = executor = None
     try:
-        model = subprocess.Popen([str(node_exe), "--ros-args", "-p", f"arm_config:={arm_path}"],
+        node_params = ["-p", f"arm_config:={arm_path}"]
+        if args.sync_tolerance is not None:
+            node_params += ["-p", f"sync_tolerance:={args.sync_tolerance!r}"]
+        model = subprocess.Popen([str(node_exe), "--ros-args", *node_params],
                                  env=env, stdout=node_log, stderr=subprocess.STDOUT)
         procs.append(("model_node", model))
         relay = subprocess.Popen([sys.executable, __file__, "--relay", str(relay_out)],
@@ -252,9 +257,14 @@ def run(args) -> int:
             if k == warmup:
                 count_from[0] = time.time_ns()
                 t_first = now
+            t_set = time.time_ns()  # --sync-tolerance: one stamp for the whole set, as regulator_sim does
             for j, (pub, msg, p) in enumerate(zip(pubs, msgs, gauges[k])):
                 msg.fluid_pressure = float(p) + ATM
-                t = stamp_now(msg.header)
+                if args.sync_tolerance is None:
+                    t = stamp_now(msg.header)
+                else:
+                    t = t_set
+                    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t, 1_000_000_000)
                 if count_from[0] is not None:
                     sent[t] = j
                 pub.publish(msg)
@@ -291,13 +301,17 @@ def run(args) -> int:
     print(f"model_node end-to-end latency over DDS, loopback ({rmw}), {arm.name}, {arm.n_actuators} actuators")
     print(f"sets sent: {total} after {warmup} warm-up, {args.rate:g} Hz requested, {sent_rate:.1f} Hz achieved; "
           f"equilibrium/state received: {len(node_lat)} ({total - len(node_lat)} missing); model_node exit code {rc}")
+    if args.sync_tolerance is not None:
+        print(f"  sync_tolerance {args.sync_tolerance:g} s, one stamp per set: a missing state is a set that model_node "
+              "refused as mixed (one of its messages overtaken by the next set's), or a lost one; latency runs from "
+              "the set's stamp, taken just before its first message is sent")
     if len(node_lat) > in_phase[0]:
         # A message of one actuator overtaken by the next set's message of another: from then on
         # model_node completes its sets one message early (a mix of two sets) until the next slip.
         print(f"  {len(node_lat) - in_phase[0]} states were stamped by a set's first messages, not its last "
               "(inputs reordered across topics): their latency runs from that newer message")
     rows = [
-        ("model_node: last pressure sent -> state received", node_lat),
+        ("model_node: " + ("last pressure sent" if args.sync_tolerance is None else "set stamped") + " -> state received", node_lat),
         ("core compute per set (in-process, no messages)", compute_ns),
         ("one hop bench -> bench (same process)", local_lat),
         ("one hop bench -> relay process", relay_lat),
@@ -330,6 +344,8 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="measured duration [s]")
     ap.add_argument("--warmup", type=float, default=1.0, help="sets sent first and not counted [s]")
     ap.add_argument("--domain", type=int, default=97, help="ROS_DOMAIN_ID of the run")
+    ap.add_argument("--sync-tolerance", type=float, metavar="S",
+                    help="stamp each set once and run model_node with sync_tolerance S [s] (default: per-message stamps, sync off)")
     ap.add_argument("--arm", default=str(ROOT / "config" / "arms" / "helical_50mm.yaml"), help="arm YAML")
     ap.add_argument("--relay", metavar="OUT", help=argparse.SUPPRESS)  # child mode
     args = ap.parse_args()

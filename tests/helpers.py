@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -17,3 +18,19 @@ def linear_muscle(bending=1e-4, shear=10.0, torsion=0.0, p_max=380e3):
         "stiffness": {"axial": 1.0, "shear": shear, "torsion": torsion, "bending": bending},
         "contraction": {"coefficients": [0.45, -0.1], "pressure_scale": p_max, "pressure_range": [0.0, p_max]},
     }
+
+
+# mcap layout, for tests that damage bags on purpose
+
+
+def summary_start(mcap: bytes) -> int:
+    """Offset of the mcap summary section (from the footer): the data ends there."""
+    return struct.unpack_from("<Q", mcap, len(mcap) - 37 + 9)[0]
+
+
+def first_chunk(mcap: bytes) -> tuple[int, int]:
+    """(start, end) offsets of the first chunk record (rosbags writes the messages there)."""
+    pos = 8
+    while mcap[pos] != 0x06:
+        pos += 9 + struct.unpack_from("<Q", mcap, pos + 1)[0]
+    return pos, pos + 9 + struct.unpack_from("<Q", mcap, pos + 1)[0]

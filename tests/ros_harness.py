@@ -101,6 +101,11 @@ class Processes:
             try:
                 proc.wait(timeout)
             except subprocess.TimeoutExpired:
+                try:
+                    os.kill(proc.pid, signal.SIGUSR1)  # our nodes print their stacks: the log shows where it hung
+                    proc.wait(1.0)
+                except (ProcessLookupError, subprocess.TimeoutExpired):
+                    pass
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(5)
         return proc.returncode

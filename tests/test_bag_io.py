@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from helpers import ARMS
+from helpers import ARMS, first_chunk, summary_start
 
 from cctm_model import ArmModel
 from cctm_model.bag.io import BagError, BagReader, BagReadError, BagWarning, BagWriter, find_msg_file, make_typestore
@@ -142,29 +142,12 @@ def test_writer_refuses_existing_path_and_unknown_type(tmp_path, typestore):
 # ---------------------------------------------------------------------- damaged bags
 
 
-def _summary_start(mcap: bytes) -> int:
-    """Offset of the mcap summary section (from the footer): the data ends there."""
-    import struct
-
-    return struct.unpack_from("<Q", mcap, len(mcap) - 37 + 9)[0]
-
-
-def _first_chunk(mcap: bytes) -> tuple[int, int]:
-    """(start, end) offsets of the first chunk record (rosbags writes the messages there)."""
-    import struct
-
-    pos = 8
-    while mcap[pos] != 0x06:
-        pos += 9 + struct.unpack_from("<Q", mcap, pos + 1)[0]
-    return pos, pos + 9 + struct.unpack_from("<Q", mcap, pos + 1)[0]
-
-
 @pytest.mark.parametrize("fraction", [0.2, 0.5, 0.9])
 def test_truncated_bag_yields_every_complete_message(sweep, tmp_path, fraction):
     _, bag = sweep
     original = raw_messages(bag.path)
     (mcap,) = bag.path.glob("*.mcap")
-    start, end = _first_chunk(mcap.read_bytes())
+    start, end = first_chunk(mcap.read_bytes())
     at = start + int((end - start) * fraction)
     cut = damaged_copy(bag.path, tmp_path / "cut", lambda b: b[:at])
     with pytest.warns(BagWarning):
@@ -187,7 +170,7 @@ def test_truncated_bag_yields_every_complete_message(sweep, tmp_path, fraction):
 def test_bag_cut_in_its_summary_loses_no_message(sweep, tmp_path):
     _, bag = sweep
     original = raw_messages(bag.path)
-    cut = damaged_copy(bag.path, tmp_path / "cut", lambda b: b[: (_summary_start(b) + len(b)) // 2])
+    cut = damaged_copy(bag.path, tmp_path / "cut", lambda b: b[: (summary_start(b) + len(b)) // 2])
     with pytest.warns(BagWarning):
         with BagReader(cut) as r:
             got = list(r.messages())
@@ -300,7 +283,7 @@ def test_messages_in_order_streams_in_log_time_order_and_sorts_after_recovery(tm
         assert [m.timestamp for m in stream] == want
         assert [m.timestamp for m in r.messages_in_order(["/a"], start=want[4])] == sorted(t for k, t in enumerate(stamps) if k % 2 and t >= want[4])
     # Without its summary, the bag is read by the recovery scan, in file (= write) order.
-    cut = damaged_copy(tmp_path / "shuffled", tmp_path / "cut", lambda b: b[: _summary_start(b)])
+    cut = damaged_copy(tmp_path / "shuffled", tmp_path / "cut", lambda b: b[: summary_start(b)])
     with pytest.warns(BagWarning):
         with BagReader(cut) as r:
             assert r.report.mode == "recovery scan"

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import first_chunk
 from ros_harness import executable, ros, wait_until  # noqa: F401
 
 from cctm_model.bag.io import BagReader, BagWarning, BagWriter, make_typestore
@@ -329,10 +330,7 @@ def test_truncated_bag_plays_what_is_readable_in_time_order(ros, two_topic_bag, 
     shutil.copytree(bag, cut)
     (mcap,) = cut.glob("*.mcap")
     data = mcap.read_bytes()
-    pos = 8  # after the magic: walk the records (op, u64 length) to the first chunk (op 0x06)
-    while data[pos] != 0x06:
-        pos += 9 + int.from_bytes(data[pos + 1 : pos + 9], "little")
-    end = pos + 9 + int.from_bytes(data[pos + 1 : pos + 9], "little")
+    pos, end = first_chunk(data)
     mcap.write_bytes(data[: (pos + end) // 2])  # cut in the middle of the chunk: a prefix survives
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BagWarning)

@@ -461,3 +461,17 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     st = wait_until(lambda: by_stamp(states, t2 + 50_000_000), WAIT, "the mixed set, with sync off")
     np.testing.assert_allclose(st.pressures, [50e3, 40e3, 60e3], atol=1e-6)
     assert_clean_stop(procs, proc)
+
+
+def test_sigusr1_prints_the_stacks_and_the_node_keeps_running(ros):
+    import os
+    import signal
+
+    procs, probe = ros
+    proc = start_model(procs)
+    wait_until(lambda: probe.node.count_publishers("equilibrium/twist") > 0, STARTUP, "model_node on the graph")
+    os.kill(proc.pid, signal.SIGUSR1)  # what bringup sends a child that does not stop
+    wait_until(lambda: "most recent call first" in procs.log_of(proc), WAIT, "the stack dump in the log")
+    assert proc.poll() is None  # only a report: the node runs on
+    assert "rclpy" in procs.log_of(proc)  # the main thread's stack (spinning)
+    assert_clean_stop(procs, proc)

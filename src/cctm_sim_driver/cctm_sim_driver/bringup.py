@@ -135,6 +135,13 @@ class Suite:
             try:
                 child.proc.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
+                print(f"bringup: {child.name} still running {timeout:g} s after SIGINT: its stacks (SIGUSR1) are in its log; "
+                      "killing it", file=sys.stderr, flush=True)
+                try:
+                    os.kill(child.proc.pid, signal.SIGUSR1)  # the nodes' faulthandler: where is it stuck?
+                    child.proc.wait(1.0)
+                except (ProcessLookupError, subprocess.TimeoutExpired):
+                    pass
                 os.killpg(child.proc.pid, signal.SIGKILL)
                 child.proc.wait(5)
             try:  # anything the child left in its process group

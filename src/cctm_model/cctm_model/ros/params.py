@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import faulthandler
 import math
 import signal
 import sys
@@ -199,6 +200,12 @@ def regulator_topics(arm, kind: str, topics=(), parameter: str = "") -> list[str
     return list(topics)
 
 
+#: [s] after a SIGINT, a node that has not exited yet dumps its threads' stacks to stderr.
+SHUTDOWN_REPORT_AFTER = 4.0
+#: The signal on which a node dumps its threads' stacks to stderr, whatever it is doing.
+STACK_DUMP_SIGNAL = signal.SIGUSR1
+
+
 def run_node(factory: Callable[[], Node], name: str, args=None) -> int:
     """init, build the node, spin until Ctrl-C / shutdown, clean up; return the exit code.
 
@@ -215,12 +222,18 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> int:
     interrupted = []  # SIGINTs seen, noted before their KeyboardInterrupt is raised
 
     def on_sigint(signum, frame):
+        if not interrupted:
+            # A node still alive this long after Ctrl-C prints every thread's stack (from a C
+            # thread: works even if the hang holds the GIL), so a stuck shutdown says where.
+            faulthandler.dump_traceback_later(SHUTDOWN_REPORT_AFTER, exit=False)
         interrupted.append(signum)
         raise KeyboardInterrupt
 
     # Installed before rclpy.init, whose own SIGINT handler (it shuts the context down) then
     # chains to this one; put back afterwards.
     previous_sigint = signal.signal(signal.SIGINT, on_sigint) if threading.current_thread() is threading.main_thread() else None
+    # `kill -USR1 <pid>` prints every thread's stack (bringup does before it SIGKILLs a child).
+    faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True, chain=False)
     default_unraisable = sys.unraisablehook
     sys.unraisablehook = _quiet_interrupt_hook(default_unraisable)
     rclpy.init(args=args)

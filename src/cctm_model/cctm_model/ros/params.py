@@ -8,6 +8,7 @@ import math
 import signal
 import sys
 import threading
+import time
 from typing import Any, Callable
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
@@ -257,6 +258,14 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> int:
         if rclpy.ok() and not interrupted:
             raise
     finally:
+        if interrupted:
+            # rclpy's own SIGINT handler shuts the context down from another thread, and may
+            # still be at it when the KeyboardInterrupt gets here (measured: up to ~1 ms
+            # later). Destroying the node concurrently with that shutdown races in rclpy, so
+            # let it finish first. (Suspected cause of one inverse_node that hung on SIGINT.)
+            deadline = time.monotonic() + 2.0
+            while rclpy.ok() and time.monotonic() < deadline:
+                time.sleep(0.001)
         if node is not None:
             try:
                 node.destroy_node()

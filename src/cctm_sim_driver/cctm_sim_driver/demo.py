@@ -1,11 +1,13 @@
 """`make demo`: the whole simulated suite for one arm, running the paper's sweep.
 
     python -m cctm_sim_driver.demo [--arm config/arms/helical_50mm.yaml] [--scenario ...] [--out out/demo]
+                                   [--positions-only]
 
 Brings up regulator_sim, camera_sim, model_node and inverse_node, commands one muscle at a
 time from 0 to p_max, prints a line per step (measured pressures, predicted bending angle and
 torsion, predicted vs tag-measured tip), records everything into a bag, evaluates the bag
-offline and leaves logs, step table, bag and report (CSV + PNG plots) in the output folder.
+offline (the twist fitted to the tags' positions and orientations; ``--positions-only`` for the
+paper's fit) and leaves logs, step table, bag and report (CSV + PNG plots) in the output folder.
 """
 
 from __future__ import annotations
@@ -42,6 +44,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", default="config/scenarios/sweep.yaml")
     ap.add_argument("--params-file", default="config/sim_realistic.yaml", help="node parameters (default: %(default)s; '' for none)")
     ap.add_argument("--out", default=None, help="output folder (default: out/demo-<arm>-<time>)")
+    ap.add_argument("--positions-only", action="store_true",
+                    help="fit the twist to the tag positions only, as the paper does (default: positions and orientations)")
     args = ap.parse_args(argv)
     arm_name = Path(args.arm).stem
     out = Path(args.out or f"out/demo-{arm_name}-{time.strftime('%Y%m%d-%H%M%S')}")
@@ -62,8 +66,12 @@ def main(argv=None) -> int:
     if status == 0 and bag.exists():
         from cctm_model.bag.evaluate import evaluate_bag
 
-        print("demo: offline evaluation of the recorded bag (median tags per step, twist fitted to them):")
-        ev = evaluate_bag(bag, args.arm, report_dir=out / "report")
+        # camera_sim reports tag orientations, and the fit uses them by default: with the
+        # helical arm's large rest torsion a slightly bent backbone is a helix a few mm wide,
+        # so from positions alone (1 cm tag noise) its curvature is poorly observable.
+        fit = "positions" if args.positions_only else "positions and orientations"
+        print(f"demo: offline evaluation of the recorded bag (median tags per step, twist fitted to their {fit}):")
+        ev = evaluate_bag(bag, args.arm, report_dir=out / "report", use_orientations=not args.positions_only)
         print(ev.table())
         print(f"demo: bag {bag}, report {out / 'report'} ({', '.join(p.name for p in ev.files)})")
     print(f"demo: output folder {out}")

@@ -101,13 +101,9 @@ class Processes:
             try:
                 proc.wait(timeout)
             except subprocess.TimeoutExpired:
-                try:
-                    os.kill(proc.pid, signal.SIGUSR1)  # our nodes print their stacks: the log shows where it hung
-                    proc.wait(1.0)
-                except (ProcessLookupError, subprocess.TimeoutExpired):
-                    pass
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(5)
+                from cctm_model.ros.params import kill_after_stack_dump
+
+                kill_after_stack_dump(proc)  # the log then shows where it hung
         return proc.returncode
 
     def stop_all(self):

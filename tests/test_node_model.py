@@ -401,8 +401,8 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     proc = start_model(procs, {"sync_tolerance": 0.001, "stale_timeout": 0.5, "diagnostics_period": 0.2})
     twists, states, _, _ = listen(probe)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
-    pubs = dict(zip(NAMES, [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]))
-    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), STARTUP, "model_node subscriptions")
+    regs = Regulators(probe, rate=50.0)  # started below; until then, `send` plays them by hand
+    regs.wait_matched()
     wait_until(lambda: probe.node.count_publishers("equilibrium/state") > 0, STARTUP, "model_node publishers")
     time.sleep(0.5)
 
@@ -410,7 +410,7 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
         for a, g in zip(names, gauges):
             msg = FluidPressure(fluid_pressure=float(g + ATM))
             msg.header.stamp = ns_to_stamp(stamp_ns)
-            pubs[a].publish(msg)
+            regs.pubs[a].publish(msg)
 
     t0 = time.time_ns()
     send(NAMES, [100e3, 200e3, 50e3], t0)
@@ -428,7 +428,6 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     assert len(states) == 2
 
     # Regulators that keep sampling 5 ms apart: WARN after stale_timeout, nothing published.
-    regs = Regulators(probe, rate=50.0)
     regs.stamp_offsets["m3"] = 5_000_000
     mark = len(diags)
     regs.start()
@@ -475,3 +474,14 @@ def test_sigusr1_prints_the_stacks_and_the_node_keeps_running(ros):
     assert proc.poll() is None  # only a report: the node runs on
     assert "rclpy" in procs.log_of(proc)  # the main thread's stack (spinning)
     assert_clean_stop(procs, proc)
+
+
+def test_kill_after_stack_dump_leaves_the_stacks_in_the_log(ros):
+    from cctm_model.ros.params import kill_after_stack_dump
+
+    procs, probe = ros
+    proc = start_model(procs)
+    wait_until(lambda: probe.node.count_publishers("equilibrium/twist") > 0, STARTUP, "model_node on the graph")
+    kill_after_stack_dump(proc)  # what bringup does to a child that does not stop
+    assert proc.returncode == -9
+    assert "most recent call first" in procs.log_of(proc)

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from cctm_model import ArmModel, ConfigError
+from cctm_model.ros.params import kill_after_stack_dump
 
 from .scenario import Scenario, load_scenario
 
@@ -137,13 +138,7 @@ class Suite:
             except subprocess.TimeoutExpired:
                 print(f"bringup: {child.name} still running {timeout:g} s after SIGINT: its stacks (SIGUSR1) are in its log; "
                       "killing it", file=sys.stderr, flush=True)
-                try:
-                    os.kill(child.proc.pid, signal.SIGUSR1)  # the nodes' faulthandler: where is it stuck?
-                    child.proc.wait(1.0)
-                except (ProcessLookupError, subprocess.TimeoutExpired):
-                    pass
-                os.killpg(child.proc.pid, signal.SIGKILL)
-                child.proc.wait(5)
+                kill_after_stack_dump(child.proc)
             try:  # anything the child left in its process group
                 os.killpg(child.proc.pid, signal.SIGKILL)
             except (ProcessLookupError, PermissionError):

@@ -86,6 +86,9 @@ def play(
 ) -> PlayResult:
     """Publish the bag's messages with their recorded timing / ``rate``; see module doc.
     ``topics`` are recorded names (relative ones taken as absolute). Returns counts."""
+    from rclpy.duration import Duration
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
     if not rate > 0:
         raise ValueError(f"rate must be > 0, got {rate!r}")
     if not start_offset >= 0:
@@ -112,89 +115,78 @@ def play(
         if next(reader.messages_in_order(wanted, t0), None) is None:
             raise BagError(f"{bag}: no messages after the start offset of {start_offset} s (bag lasts {reader.duration:.3f} s)")
         types = {name: info.msgtype for name, info in recorded.items() if info.count and (wanted is None or name in wanted)}
-        return _play_open(reader, t0, types, wanted, rate=rate, loop=loop, remaps=remaps, clock_hz=clock_hz, namespace=namespace,
-                          wait_for_subscribers=wait_for_subscribers, delay=delay, stop=stop_event or threading.Event(),
-                          domain_id=domain_id, qos_depth=qos_depth, install_signal_handlers=install_signal_handlers,
-                          ros_args=ros_args, log=log)
-
-
-def _play_open(reader: BagReader, t0: int, types: dict[str, str], wanted: set[str] | None, *, rate, loop, remaps, clock_hz,
-               namespace, wait_for_subscribers, delay, stop, domain_id, qos_depth, install_signal_handlers, ros_args, log) -> PlayResult:
-    """Playback from the open ``reader``: recorded time ``t0`` [ns] <-> the start of each pass."""
-    from rclpy.duration import Duration
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    result = PlayResult()
-    with ros_session("player", ros_args, domain_id, install_signal_handlers, stop) as (_context, node):
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=qos_depth, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-        pubs = {}
-        for topic, msgtype in sorted(types.items()):
-            cls = message_class(msgtype)
-            if cls is None:
-                log(f"warning: not playing {topic}: message type {msgtype} is not installed (no Python module)")
-                continue
-            out = output_name(topic, remaps, namespace)
-            pubs[topic] = (out, node.create_publisher(cls, out, qos))
-            result.published.setdefault(out, 0)
-            log(f"playing {topic} [{msgtype}]" + (f" as {out}" if out != topic else ""))
-        if not pubs:
-            raise BagError(f"{reader.path}: none of the selected topics can be published")
-        clock_pub = None
-        if clock_hz is not None:
-            from rosgraph_msgs.msg import Clock
-
-            clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-
-        deadline = time.monotonic() + max(0.0, wait_for_subscribers)
-        while time.monotonic() < deadline and not stop.is_set():
-            if all(p.get_subscription_count() > 0 for _, p in pubs.values()):
-                break
-            time.sleep(0.01)
-        stop.wait(max(0.0, delay))
-
-        def publish_clock(bag_ns: int) -> None:
-            from builtin_interfaces.msg import Time
-            from rosgraph_msgs.msg import Clock
-
-            clock_pub.publish(Clock(clock=Time(sec=bag_ns // 1_000_000_000, nanosec=bag_ns % 1_000_000_000)))
-            result.clock_messages += 1
-
-        period = 1.0 / clock_hz if clock_hz else None
-        first_wall = last_wall = None
-        while not stop.is_set():
-            wall0 = time.monotonic()  # each pass starts at the offset: t0 <-> wall0
-            next_clock = wall0
-            for m in reader.messages_in_order(wanted, t0):
-                if m.topic not in pubs:
+        stop = stop_event or threading.Event()
+        result = PlayResult()
+        with ros_session("player", ros_args, domain_id, install_signal_handlers, stop) as (_context, node):
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=qos_depth, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+            pubs = {}
+            for topic, msgtype in sorted(types.items()):
+                cls = message_class(msgtype)
+                if cls is None:
+                    log(f"warning: not playing {topic}: message type {msgtype} is not installed (no Python module)")
                     continue
-                out, pub = pubs[m.topic]
-                target = wall0 + (m.timestamp - t0) * 1e-9 / rate
-                while not stop.is_set():
-                    now = time.monotonic()
-                    if clock_pub is not None and now >= next_clock:
-                        publish_clock(t0 + int((now - wall0) * rate * 1e9))
-                        next_clock = max(next_clock + period, now)
-                    if now >= target:
+                out = output_name(topic, remaps, namespace)
+                pubs[topic] = (out, node.create_publisher(cls, out, qos))
+                result.published.setdefault(out, 0)
+                log(f"playing {topic} [{msgtype}]" + (f" as {out}" if out != topic else ""))
+            if not pubs:
+                raise BagError(f"{bag}: none of the selected topics can be published")
+            clock_pub = None
+            if clock_hz is not None:
+                from rosgraph_msgs.msg import Clock
+
+                clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+
+            deadline = time.monotonic() + max(0.0, wait_for_subscribers)
+            while time.monotonic() < deadline and not stop.is_set():
+                if all(p.get_subscription_count() > 0 for _, p in pubs.values()):
+                    break
+                time.sleep(0.01)
+            stop.wait(max(0.0, delay))
+
+            def publish_clock(bag_ns: int) -> None:
+                from builtin_interfaces.msg import Time
+                from rosgraph_msgs.msg import Clock
+
+                clock_pub.publish(Clock(clock=Time(sec=bag_ns // 1_000_000_000, nanosec=bag_ns % 1_000_000_000)))
+                result.clock_messages += 1
+
+            period = 1.0 / clock_hz if clock_hz else None
+            first_wall = last_wall = None
+            while not stop.is_set():
+                wall0 = time.monotonic()  # each pass starts at the offset: t0 <-> wall0
+                next_clock = wall0
+                for m in reader.messages_in_order(wanted, t0):
+                    if m.topic not in pubs:
+                        continue
+                    out, pub = pubs[m.topic]
+                    target = wall0 + (m.timestamp - t0) * 1e-9 / rate
+                    while not stop.is_set():
+                        now = time.monotonic()
+                        if clock_pub is not None and now >= next_clock:
+                            publish_clock(t0 + int((now - wall0) * rate * 1e9))
+                            next_clock = max(next_clock + period, now)
+                        if now >= target:
+                            break
+                        wake = min(target, next_clock) if clock_pub is not None else target
+                        time.sleep(max(0.0, min(wake - now, 0.05)))
+                    if stop.is_set():
                         break
-                    wake = min(target, next_clock) if clock_pub is not None else target
-                    time.sleep(max(0.0, min(wake - now, 0.05)))
+                    pub.publish(m.data)
+                    last_wall = time.monotonic()
+                    first_wall = first_wall if first_wall is not None else last_wall
+                    result.published[out] += 1
                 if stop.is_set():
                     break
-                pub.publish(m.data)
-                last_wall = time.monotonic()
-                first_wall = first_wall if first_wall is not None else last_wall
-                result.published[out] += 1
-            if stop.is_set():
-                break
-            result.loops += 1
-            if not loop:
-                break
-        result.stopped = stop.is_set()
-        result.duration = (last_wall - first_wall) if first_wall is not None else 0.0
-        # Let reliable subscribers acknowledge the last messages before the publishers go.
-        for _, pub in pubs.values():
-            pub.wait_for_all_acked(Duration(seconds=2.0))
-    return result
+                result.loops += 1
+                if not loop:
+                    break
+            result.stopped = stop.is_set()
+            result.duration = (last_wall - first_wall) if first_wall is not None else 0.0
+            # Let reliable subscribers acknowledge the last messages before the publishers go.
+            for _, pub in pubs.values():
+                pub.wait_for_all_acked(Duration(seconds=2.0))
+        return result
 
 
 def main_play(args) -> int:

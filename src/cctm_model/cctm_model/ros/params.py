@@ -5,7 +5,9 @@ from __future__ import annotations
 import copy
 import faulthandler
 import math
+import os
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -205,6 +207,21 @@ def regulator_topics(arm, kind: str, topics=(), parameter: str = "") -> list[str
 SHUTDOWN_REPORT_AFTER = 4.0
 #: The signal on which a node dumps its threads' stacks to stderr, whatever it is doing.
 STACK_DUMP_SIGNAL = signal.SIGUSR1
+
+
+def kill_after_stack_dump(proc: subprocess.Popen, wait: float = 1.0) -> None:
+    """SIGKILL the process group of a node process that did not stop, after asking it
+    (STACK_DUMP_SIGNAL) to print its threads' stacks, so that its log shows where it hung."""
+    try:
+        os.kill(proc.pid, STACK_DUMP_SIGNAL)
+        proc.wait(wait)
+    except (ProcessLookupError, subprocess.TimeoutExpired):
+        pass
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    proc.wait(5)
 
 
 def run_node(factory: Callable[[], Node], name: str, args=None) -> int:

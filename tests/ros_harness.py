@@ -106,6 +106,12 @@ class Processes:
                 kill_after_stack_dump(proc)  # the log then shows where it hung
         return proc.returncode
 
+    def print_log_tails(self, lines: int = 40) -> None:
+        for label, proc, log in self.procs:
+            tail = log.read_text(errors="replace").splitlines()[-lines:] if log.exists() else []
+            print(f"----- {label} (pid {proc.pid}, exit {proc.returncode}), last {len(tail)} lines of {log.name}")
+            print("\n".join(tail))
+
     def stop_all(self):
         for _, proc, _ in reversed(self.procs):
             self.stop(proc)
@@ -130,6 +136,7 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.lock = threading.Lock()
+        self._clients: dict[tuple, Any] = {}
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
@@ -156,7 +163,12 @@ class Probe:
         return self.node.create_publisher(msg_type, topic, qos)
 
     def call(self, srv_type, name: str, request, timeout: float = 10.0):
-        client = self.node.create_client(srv_type, name)
+        # One client per service: each new client is one more discovery for the server to
+        # finish before it can answer.
+        key = (srv_type, name)
+        if key not in self._clients:
+            self._clients[key] = self.node.create_client(srv_type, name)
+        client = self._clients[key]
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f"service {name} not available")
         future = client.call_async(request)
@@ -222,6 +234,9 @@ def ros(request):
     finally:
         probe.close()
         procs.stop_all()
+        report = getattr(request.node, "rep_call", None)
+        if report is not None and report.failed:
+            procs.print_log_tails()  # shown with the failure, where a CI log has no log/ folder
 
 
 __all__ = ["Processes", "Probe", "ros", "wait_until", "next_domain_id", "executable", "ros_env", "sys"]

@@ -150,6 +150,37 @@ def test_service_round_trip_for_reachable_twists(ros):
     assert_clean_stop(procs, proc)
 
 
+def test_a_response_the_middleware_drops_is_held_resent_then_given_up(ros):
+    """Fast DDS drops a response when the server has not discovered the caller's response
+    reader within 100 ms (what a loaded machine does to a just-created client). A caller whose
+    reader can never match (it asks TRANSIENT_LOCAL of the VOLATILE response writer) makes
+    that drop happen on every attempt: the node holds the response, retries, gives up after
+    GIVE_UP_AFTER with an error in its log, and serves other callers meanwhile."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from cctm_model.ros.services import GIVE_UP_AFTER
+
+    procs, probe = ros
+    proc = start_inverse(procs)
+    xi = ARM.equilibrium_twist([0.5 * HI, 0.0, 0.2 * HI])
+    assert probe.call(SolvePressures, "solve_pressures", request(xi), timeout=STARTUP).feasible
+    unmatched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    deaf = probe.node.create_client(SolvePressures, "solve_pressures", qos_profile=unmatched)
+    sent = time.monotonic()
+    never = deaf.call_async(request(xi))
+    wait_until(lambda: "holding the response" in procs.log_of(proc), WAIT, "the dropped response held")
+    # Retrying does not stall the node: another caller is answered while the response is held.
+    res = probe.call(SolvePressures, "solve_pressures", request(xi), timeout=WAIT)
+    assert res.feasible and time.monotonic() - sent < GIVE_UP_AFTER
+    wait_until(lambda: "response dropped after" in procs.log_of(proc), GIVE_UP_AFTER + WAIT, "giving up")
+    assert time.monotonic() - sent >= GIVE_UP_AFTER
+    log = procs.log_of(proc)
+    assert "response reader was never discovered" in log and "failed to send response" not in log
+    assert not never.done()
+    assert probe.call(SolvePressures, "solve_pressures", request(xi), timeout=WAIT).feasible
+    assert_clean_stop(procs, proc)
+
+
 def test_service_unreachable_absurd_and_bad_requests(ros):
     procs, probe = ros
     proc = start_inverse(procs)

@@ -17,6 +17,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from .services import ResponseResender
+
 _TYPES = {
     bool: ParameterType.PARAMETER_BOOL,
     int: ParameterType.PARAMETER_INTEGER,
@@ -259,6 +261,7 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> int:
     code = 0
     try:
         node = factory()
+        ResponseResender(node)  # its services, parameter services included, re-send dropped responses
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

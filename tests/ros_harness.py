@@ -162,13 +162,16 @@ class Probe:
     def publisher(self, msg_type, topic: str, qos: int = 10):
         return self.node.create_publisher(msg_type, topic, qos)
 
-    def call(self, srv_type, name: str, request, timeout: float = 10.0):
-        # One client per service: each new client is one more discovery for the server to
-        # finish before it can answer.
+    def client(self, srv_type, name: str):
+        """The probe's one client of ``name``: each new client is one more discovery for the
+        server to finish before it can answer."""
         key = (srv_type, name)
         if key not in self._clients:
             self._clients[key] = self.node.create_client(srv_type, name)
-        client = self._clients[key]
+        return self._clients[key]
+
+    def call(self, srv_type, name: str, request, timeout: float = 10.0):
+        client = self.client(srv_type, name)
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f"service {name} not available")
         future = client.call_async(request)

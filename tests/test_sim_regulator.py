@@ -206,7 +206,7 @@ def stop_cleanly(procs, proc):
 def wait_service(probe, name: str, timeout: float = 20.0):
     from rcl_interfaces.srv import SetParameters
 
-    client = probe.node.create_client(SetParameters, name)
+    client = probe.client(SetParameters, name)
     assert client.wait_for_service(timeout_sec=timeout), f"service {name} not available"
 
 

@@ -137,11 +137,12 @@ class Probe:
         self.executor.add_node(self.node)
         self.lock = threading.Lock()
         self._clients: dict[tuple, Any] = {}
+        self._closing = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
     def _spin(self):
-        while self.context.ok():
+        while self.context.ok() and not self._closing.is_set():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
             except Exception:  # context shut down while spinning
@@ -208,10 +209,12 @@ class Probe:
     def close(self):
         import rclpy
 
+        # Stop spinning before destroying: a callback still running would find its node gone.
+        self._closing.set()
+        self._thread.join(timeout=5.0)
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
-        self._thread.join(timeout=2.0)
 
 
 def wait_until(predicate: Callable[[], Any], timeout: float, what: str = "condition", interval: float = 0.02):

@@ -76,8 +76,9 @@ def recorded_pressures(bag: Path, arm: ArmModel) -> dict[str, dict[int, float]]:
     return out
 
 
+@pytest.mark.parametrize("sync_tolerance", [0.0, 0.001], ids=["latest", "synced"])
 @pytest.mark.parametrize("bag", BAGS, ids=lambda b: b.name)
-def test_replay_into_model_node_equals_the_offline_model(ros, bag):  # noqa: F811
+def test_replay_into_model_node_equals_the_offline_model(ros, bag, sync_tolerance):  # noqa: F811
     from cctm_msgs.msg import EquilibriumState
 
     procs, probe = ros
@@ -85,7 +86,8 @@ def test_replay_into_model_node_equals_the_offline_model(ros, bag):  # noqa: F81
     arm = ev.arm
     recorded = recorded_pressures(bag, arm)
     states = probe.collect(EquilibriumState, "equilibrium/state", qos=1000)
-    node = procs.start("cctm_model", "model_node", {"arm_config": str(REPO / "config" / "arms" / f"{arm.name}.yaml"), "stale_timeout": 2.0})
+    node = procs.start("cctm_model", "model_node", {"arm_config": str(REPO / "config" / "arms" / f"{arm.name}.yaml"), "stale_timeout": 2.0,
+                                                  "sync_tolerance": sync_tolerance})
     wait_until(lambda: probe.node.count_publishers("equilibrium/state") >= 1, 30, "model_node")
     topics = [f"/regulators/{a}/pressure" for a in arm.actuator_names]
     play = procs.run([executable("cctm_model", "cctm-bag"), "play", str(bag), "--topics", *topics, "--wait-for-subscribers", "10"], "play")
@@ -112,6 +114,9 @@ def test_replay_into_model_node_equals_the_offline_model(ros, bag):  # noqa: F81
         np.testing.assert_allclose(live, xi, rtol=0, atol=1e-9)
         stamp = st.header.stamp.sec * 10**9 + st.header.stamp.nanosec
         assert any(stamp in s for s in used_stamps)  # stamped with one of its inputs
+        if sync_tolerance > 0:
+            # the recorded regulators stamp each tick alike: a synced set is one tick
+            assert all(any(abs(t - stamp) <= sync_tolerance * 1e9 for t in s) for s in used_stamps), used_stamps
     # and step by step: the live outputs at each step's pressures (within 2 kPa) agree with the
     # offline evaluation's model prediction for that step (from its median pressures)
     live_p = np.array([s.pressures for s in states])

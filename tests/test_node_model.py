@@ -121,6 +121,42 @@ def listen(probe, prefix=""):
     )
 
 
+def stamp_of(msg) -> int:
+    """[ns] of a message's header (of its first marker, for a MarkerArray)."""
+    header = msg.header if hasattr(msg, "header") else msg.markers[0].header
+    return stamp_to_ns(header.stamp)
+
+
+def wait_flowing(pubs, *outputs, gauge=(50e3, 50e3, 50e3)) -> list[int]:
+    """Send a set (one stamp for every actuator) every 0.5 s until each of ``outputs`` (lists
+    from probe.collect) holds a reply; return the stamps sent [ns].
+
+    The node's publishers being on the probe's graph does not mean they have matched the
+    probe's subscriptions yet (discovery runs both ways, and on a loaded machine takes
+    seconds), and what they publish before that is lost to the probe.
+    """
+    sent: list[int] = []
+
+    def replied() -> bool:
+        return all(any(m_stamp in sent for m_stamp in map(stamp_of, list(out))) for out in outputs)
+
+    deadline = time.monotonic() + STARTUP
+    while True:
+        stamp = time.time_ns()
+        sent.append(stamp)
+        for pub, g in zip(pubs, gauge):
+            msg = FluidPressure(fluid_pressure=float(g + ATM))
+            msg.header.stamp = ns_to_stamp(stamp)
+            pub.publish(msg)
+        resend = time.monotonic() + 0.5
+        while time.monotonic() < resend:
+            if replied():
+                return sent
+            time.sleep(0.02)
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {STARTUP:.1f} s waiting for the node's outputs to reach the probe")
+
+
 def by_stamp(msgs, stamp_ns):
     return next((m for m in list(msgs) if stamp_to_ns(m.header.stamp) == stamp_ns), None)
 
@@ -141,8 +177,7 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
     twists, states, backbones, markers = listen(probe)
     pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
-    wait_until(lambda: probe.node.count_publishers("equilibrium/markers") > 0, STARTUP, "model_node publishers")
-    time.sleep(0.5)  # let the node's publishers see the probe's subscriptions too
+    warm_up = wait_flowing(pubs, twists, states, backbones, markers)
 
     rng = np.random.default_rng(5)
     sets = [rng.uniform(LO, HI, 3) for _ in range(5)] + [np.array([LO, HI, 0.5 * HI])]
@@ -197,7 +232,7 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
             np.testing.assert_allclose(pts, want, atol=1e-9)
 
     # One output per complete set: nothing was published from a half-new set.
-    assert len(twists) == len(sets)
+    assert len([t for t in list(twists) if stamp_of(t) not in warm_up]) == len(sets)
     assert_clean_stop(procs, proc)
 
 
@@ -377,17 +412,19 @@ def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
     twists = probe.collect(TwistStamped, "equilibrium/twist", qos=500)
     pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
-    wait_until(lambda: probe.node.count_publishers("equilibrium/twist") > 0, STARTUP, "model_node publishers")
-    time.sleep(0.5)
+    warm_up = wait_flowing(pubs, twists)
     stamp = time.time_ns()
     for pub, g in zip(pubs, [300e3, 10e3, 120e3]):
         msg = FluidPressure(fluid_pressure=g + ATM)
         msg.header.stamp = ns_to_stamp(stamp)
         pub.publish(msg)  # once only
     # Several publications of the one set at the timer's rate...
-    wait_until(lambda: len(twists) >= 4, WAIT, "repeated twists")
-    assert all(stamp_to_ns(t.header.stamp) == stamp for t in twists)
-    np.testing.assert_allclose(twist_from_msg(twists[0].twist), ARM.equilibrium_twist([300e3, 10e3, 120e3]), atol=1e-9)
+    wait_until(lambda: sum(stamp_of(t) == stamp for t in list(twists)) >= 4, WAIT, "repeated twists")
+    mine = [t for t in list(twists) if stamp_of(t) == stamp]
+    first = twists.index(mine[0])
+    assert all(stamp_of(t) == stamp for t in twists[first:])  # the timer repeats the latest set only
+    assert all(stamp_of(t) in warm_up for t in twists[:first])
+    np.testing.assert_allclose(twist_from_msg(mine[0].twist), ARM.equilibrium_twist([300e3, 10e3, 120e3]), atol=1e-9)
     # ...until the set goes stale (1 s): then silence.
     time.sleep(2.0)
     n = len(twists)
@@ -403,8 +440,10 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     regs = Regulators(probe, rate=50.0)  # started below; until then, `send` plays them by hand
     regs.wait_matched()
-    wait_until(lambda: probe.node.count_publishers("equilibrium/state") > 0, STARTUP, "model_node publishers")
-    time.sleep(0.5)
+    warm_up = wait_flowing([regs.pubs[a] for a in NAMES], states)
+
+    def n_states() -> int:
+        return sum(stamp_of(m) not in warm_up for m in list(states))
 
     def send(names, gauges, stamp_ns):
         for a, g in zip(names, gauges):
@@ -420,12 +459,12 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     send(["m1"], [300e3], t1)
     send(["m2", "m3"], [210e3, 60e3], t0 + 500_000)  # within 1 ms of t0, 9.5 ms from t1
     time.sleep(0.3)
-    assert len(states) == 1, "a set spread over 9.5 ms was published with sync_tolerance 1 ms"
+    assert n_states() == 1, "a set spread over 9.5 ms was published with sync_tolerance 1 ms"
     send(["m2", "m3"], [220e3, 70e3], t1)
     st = wait_until(lambda: by_stamp(states, t1), WAIT, "the state of the second sample")
     np.testing.assert_allclose(st.pressures, [300e3, 220e3, 70e3], atol=1e-6)
     np.testing.assert_allclose(twist_from_msg(st.twist), ARM.equilibrium_twist([300e3, 220e3, 70e3]), atol=1e-9)
-    assert len(states) == 2
+    assert n_states() == 2
 
     # Regulators that keep sampling 5 ms apart: WARN after stale_timeout, nothing published.
     regs.stamp_offsets["m3"] = 5_000_000
@@ -438,11 +477,11 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
         assert int(values["unsynchronized sets skipped"]) > 0
         for a in NAMES:
             assert level(latest_status(diags, f"model_node: {a}", mark)) == OK  # the data itself is fine
-        assert len(states) == 2
+        assert n_states() == 2
         # Sampled together again: publishing resumes by itself.
         mark = len(diags)
         regs.stamp_offsets["m3"] = 0
-        wait_until(lambda: len(states) >= 5, WAIT, "states once the stamps line up")
+        wait_until(lambda: n_states() >= 5, WAIT, "states once the stamps line up")
         wait_status(diags, "model_node: equilibrium", OK, "publishing", after=mark)
         newest = states[-1]
         np.testing.assert_allclose(newest.pressures, [100e3, 200e3, 50e3], atol=1e-6)

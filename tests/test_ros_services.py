@@ -17,15 +17,19 @@ from cctm_model.ros.services import ResponseResender
 def in_executor(probe, fn) -> None:
     """Run ``fn`` once on the probe's executor thread, where a node's service sends happen."""
     done = threading.Event()
-    timer = None
 
     def once():
-        timer.cancel()
-        fn()
-        done.set()
+        # The timer may fire again before it is destroyed below (or before create_timer has
+        # even returned here): run fn once only.
+        if not done.is_set():
+            fn()
+            done.set()
 
     timer = probe.node.create_timer(0.001, once)
-    assert done.wait(10), "the probe's executor did not run the call"
+    try:
+        assert done.wait(10), "the probe's executor did not run the call"
+    finally:
+        probe.node.destroy_timer(timer)
 
 
 class ScriptedService:

@@ -292,6 +292,7 @@ def run_node(factory: Callable[[], Node], name: str, args=None) -> int:
             except Exception:  # already torn down by a shutdown racing with us
                 pass
         rclpy.try_shutdown()
+        faulthandler.cancel_dump_traceback_later()  # stopped in time: no report (run_node may run in-process)
         sys.unraisablehook = default_unraisable
         if previous_sigint is not None:
             signal.signal(signal.SIGINT, previous_sigint)

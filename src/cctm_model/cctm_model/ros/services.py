@@ -96,7 +96,7 @@ class ResponseResender:
 
     def _retry(self) -> None:
         now = time.monotonic()
-        keep = []
+        keep, resent, lost = [], 0, 0
         for h in self._held:
             if now < h.next_try:
                 keep.append(h)
@@ -104,10 +104,10 @@ class ResponseResender:
             h.attempts += 1
             late = now - h.first_sent
             if self._send_once(h.srv, h.response, h.header):
-                self.resent += 1
+                resent += 1
                 self._node.get_logger().info(f"{h.srv.srv_name}: response delivered on attempt {h.attempts}, {late:.2f} s late")
             elif late >= self._give_up_after:
-                self.lost += 1
+                lost += 1
                 self._node.get_logger().error(
                     f"{h.srv.srv_name}: response dropped after {h.attempts} attempts over {late:.1f} s: the caller's "
                     "response reader was never discovered (incompatible QoS, or the caller has gone)"
@@ -115,6 +115,9 @@ class ResponseResender:
             else:
                 h.next_try = min(now + self._first_retry * 2 ** (h.attempts - 1), h.first_sent + self._give_up_after)
                 keep.append(h)
+        # held first, counters after: a reader on another thread never sees a response counted twice
         self._held = keep
+        self.resent += resent
+        self.lost += lost
         if not keep:
             self._timer.cancel()

@@ -1,0 +1,65 @@
+"""params.run_node's stop: a node still alive SHUTDOWN_REPORT_AFTER s after Ctrl-C prints
+its threads' stacks by itself, and one that stops in time prints nothing.
+
+The node here is a plain rclpy node whose destroy_node takes as long as the test says: the
+hang is real, made on purpose, and run_node is the one every cctm node runs under."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+from ros_harness import next_domain_id, ros_env, wait_until
+
+from cctm_model.ros.params import SHUTDOWN_REPORT_AFTER
+
+NODE = """
+import sys, time
+from rclpy.node import Node
+from cctm_model.ros import params
+
+class SlowToStop(Node):
+    def __init__(self):
+        super().__init__("slow_to_stop")
+        print("spinning", flush=True)
+
+    def destroy_node(self):
+        time.sleep(float(sys.argv[1]))
+        super().destroy_node()
+
+sys.exit(params.run_node(SlowToStop, "slow_to_stop"))
+"""
+
+
+def run_and_interrupt(tmp_path, destroy_takes: float) -> tuple[int, str]:
+    out = tmp_path / "node.log"
+    with open(out, "w") as fh:
+        proc = subprocess.Popen([sys.executable, "-c", NODE, str(destroy_takes)], env=ros_env(next_domain_id()),
+                                stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        wait_until(lambda: "spinning" in out.read_text(), 30, "the node to spin")
+        os.killpg(proc.pid, signal.SIGINT)
+        code = proc.wait(destroy_takes + 30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+    return code, out.read_text()
+
+
+def test_a_node_hanging_after_ctrl_c_prints_its_stacks_by_itself(tmp_path):
+    code, log = run_and_interrupt(tmp_path, SHUTDOWN_REPORT_AFTER + 2.0)
+    assert code == 0, log
+    assert "most recent call first" in log, log
+    assert "destroy_node" in log  # where it hung
+    assert "Traceback" not in log
+
+
+@pytest.mark.parametrize("destroy_takes", [0.0, 1.0])
+def test_a_node_stopping_in_time_prints_no_stacks(tmp_path, destroy_takes):
+    code, log = run_and_interrupt(tmp_path, destroy_takes)
+    assert code == 0, log
+    assert "most recent call first" not in log and "Traceback" not in log, log

@@ -115,7 +115,7 @@ class ResponseResender:
             else:
                 h.next_try = min(now + self._first_retry * 2 ** (h.attempts - 1), h.first_sent + self._give_up_after)
                 keep.append(h)
-        # held first, counters after: a reader on another thread never sees a response counted twice
+        # held first, counters after: whoever reads a count from another thread finds that response gone from held
         self._held = keep
         self.resent += resent
         self.lost += lost

@@ -158,7 +158,7 @@ def wait_flowing(pubs, *outputs, gauge=(50e3, 50e3, 50e3)) -> list[int]:
 
 
 def by_stamp(msgs, stamp_ns):
-    return next((m for m in list(msgs) if stamp_to_ns(m.header.stamp) == stamp_ns), None)
+    return next((m for m in list(msgs) if stamp_of(m) == stamp_ns), None)
 
 
 def assert_pose_close(pose, T, atol=1e-9):

@@ -64,20 +64,32 @@ def read(path: Path) -> list:
         return sorted(r.messages(), key=lambda m: m.timestamp)
 
 
-def gaps_match(expected_ns, got_ns, what=""):
-    """Inter-message gaps equal within scheduling noise. On this loaded 2-core machine the
-    loopback transport itself delays a few % of messages by up to ~50 ms (measured: median
-    latency 0.2 ms, 3 of 100 above 15 ms; once, a single message 290 ms late, as a reliable
-    writer's repair of a dropped datagram would be), and one late message spoils two gaps,
-    so: the median gap within 5 ms, three quarters within 20 ms, none off by more than
-    400 ms (a wrong rate shows in the median; a lost message or a one-second wait is more)."""
-    e = np.asarray(expected_ns, dtype=float) * 1e-9
-    g = np.asarray(got_ns, dtype=float) * 1e-9
-    d = np.abs(np.diff(g) - np.diff(e))
-    info = (what, np.round(np.diff(e), 4).tolist(), np.round(np.diff(g), 4).tolist())
-    assert np.median(d) <= 0.005, info
-    assert np.quantile(d, 0.75) <= 0.020, info
-    assert d.max() <= 0.40, info
+def timing_matches(expected, got, what=""):
+    """Each message's time, against the run's median offset, equal within scheduling noise.
+
+    ``expected`` and ``got`` are (topic, time [ns]) of the same messages; they are paired per
+    topic in order, as DDS keeps one writer's order but not the order across topics (so a
+    message that is late lets a later one of another topic pass, and pairing by position
+    across topics would count every message in between as off). On this loaded 2-core
+    machine the loopback transport itself delays a few % of messages by up to ~50 ms
+    (measured: median latency 0.2 ms, 3 of 100 above 15 ms; once, a single message 290 ms
+    late, as a reliable writer's repair of a dropped datagram would be), so: the median within
+    5 ms, three quarters within 20 ms, none off by more than 400 ms (a wrong rate shows in
+    the median; a lost message or a one-second wait is more).
+    """
+    pairs = []
+    for topic in sorted({t for t, _ in expected}):
+        e = [ns for t, ns in expected if t == topic]
+        g = [ns for t, ns in got if t == topic]
+        assert len(e) == len(g), (what, topic, len(e), len(g))
+        pairs += zip(e, g)
+    e, g = (np.array(pairs, dtype=float) * 1e-9).T
+    offset = g - e
+    dev = np.abs(offset - np.median(offset))
+    info = (what, np.round(np.sort(dev), 4).tolist())
+    assert np.median(dev) <= 0.005, info
+    assert np.quantile(dev, 0.75) <= 0.020, info
+    assert dev.max() <= 0.40, info
 
 
 @pytest.fixture
@@ -139,7 +151,8 @@ def test_record_play_record_gives_the_same_messages_and_timing(ros, tmp_path):
     assert [p.fluid_pressure for p in values[topics[0]]] == [101325.0 + 1000.0 * k for k in range(0, 30, 3)]
     assert [t.poses[0].position.x for t in values[topics[1]]] == [0.01 * k for k in range(1, 30, 3)]
     assert [s.data for s in values[topics[2]]] == [f"message {k}" for k in range(2, 30, 3)]
-    gaps_match([t for t, _, _ in published], [m.timestamp for m in first], what="published -> recorded")  # receive times as log times
+    timing_matches([(topics[i], t) for t, i, _ in published], [(m.topic, m.timestamp) for m in first],
+                   what="published -> recorded")  # receive times as log times
     # the recorder's bag (flushed chunk by chunk) decodes with the independent mcap reader too
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
@@ -164,7 +177,7 @@ def test_record_play_record_gives_the_same_messages_and_timing(ros, tmp_path):
     for topic in topics:
         assert [m.data for m in second if m.topic == topic] == [m.data for m in first if m.topic == topic], topic
     assert len(second) == len(first)
-    gaps_match([m.timestamp for m in first], [m.timestamp for m in second], what="recorded -> replayed")
+    timing_matches([(m.topic, m.timestamp) for m in first], [(m.topic, m.timestamp) for m in second], what="recorded -> replayed")
 
 
 def test_rate_topic_selection_and_remap(ros, two_topic_bag):

@@ -3,7 +3,8 @@
 #   build  colcon build of src/ into install/
 #   test   pytest tests/ with the install overlay sourced, ROS discovery on loopback,
 #          a random ROS_DOMAIN_ID in 1..101 (unless ROS_DOMAIN_ID is set)
-#   demo   python -m cctm_model.demo [--arm $(ARM)]
+#   demo   python -m cctm_sim_driver.demo [--arm $(ARM)]: the live suite, recorded and evaluated
+#   demo-offline  python -m cctm_model.sweep: every arm swept, table and PNG, no ROS graph
 #   clean  remove build/ install/ log/;  distclean  also .venv
 # Variables: VERBOSE=1 (full colcon output), COLCON_ARGS=..., PYTEST_ARGS=..., ARM=...
 
@@ -51,7 +52,7 @@ demo: venv build
 
 # The offline part only (no ROS graph): every arm swept, a table and a PNG of the backbones.
 demo-offline: venv build
-	@cd "$(ROOT)" && "$(RUN)" python -m cctm_model.demo
+	@cd "$(ROOT)" && "$(RUN)" python -m cctm_model.sweep --plot out/demo/backbones.png
 
 # Regenerate bags/ (the sample bags) by recording simulated sweeps through the live suite.
 sample-bags: venv build

@@ -51,7 +51,7 @@ def main():
     arm = ArmModel.from_yaml(args.arm)
     rng = np.random.default_rng(0)
     p = rng.uniform(*arm.pressure_limits, size=(args.n, arm.n_actuators))
-    l = arm.neutral_lengths(p)
+    l = arm.free_lengths(p)
     rows = []
 
     t_naive = best_of(lambda: naive_twist(arm, l[0]), number=200)

@@ -22,7 +22,7 @@ Baselines measured in the same run, to split the node's latency into transport, 
 rclpy overhead:
 
 - core compute per set, in this process: what model_node calls for each set
-  (``neutral_lengths``, ``twist_from_lengths``, ``backbone_poses(num=20)``, ``shape``,
+  (``free_lengths``, ``twist_from_lengths``, ``backbone_poses(num=20)``, ``shape``,
   ``actuator_centerlines``), without building or publishing messages;
 - one DDS hop of FluidPressure, bench -> bench (a second subscriber in this process on its own
   topic; Fast DDS may hand same-process samples over without the network stack);
@@ -125,7 +125,7 @@ def time_compute(arm, gauges: np.ndarray) -> list[int]:
     out = []
     for p in gauges:
         t0 = time.perf_counter_ns()
-        lengths = arm.neutral_lengths(p)
+        lengths = arm.free_lengths(p)
         xi = arm.twist_from_lengths(lengths)
         arm.backbone_poses(xi, NUM_SAMPLES)
         arm.shape(xi)

@@ -53,7 +53,7 @@ def test_lengths_shapes_batched_equals_looped():
         assert batched.shape == (25, 6)
         looped = np.array([arm.equilibrium_twist(row) for row in p])
         np.testing.assert_allclose(batched, looped, atol=1e-15)
-        assert arm.neutral_lengths(p).shape == (25, arm.n_actuators)
+        assert arm.free_lengths(p).shape == (25, arm.n_actuators)
         poses = arm.backbone_poses(batched, num=7)
         assert poses.shape == (25, 7, 4, 4)
         for k in range(25):
@@ -241,5 +241,13 @@ def test_pressure_checks():
 
 
 def test_core_does_not_import_rclpy():
-    code = "import sys, cctm_model, cctm_model.sweep, cctm_model.demo; assert 'rclpy' not in sys.modules, 'rclpy imported'"
+    """Every module of cctm_model outside ros/ imports without rclpy (the one-way import graph)."""
+    code = (
+        "import importlib, pkgutil, sys, cctm_model\n"
+        "names = [m.name for m in pkgutil.walk_packages(cctm_model.__path__, 'cctm_model.') if not m.name.startswith('cctm_model.ros')]\n"
+        "assert len(names) > 10, names\n"
+        "for n in names: importlib.import_module(n)\n"
+        "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py', 'cctm_model.ros'))\n"
+        "assert not bad, f'imported: {bad}'\n"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)

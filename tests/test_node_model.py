@@ -203,7 +203,7 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
         # equilibrium/state
         assert list(st.actuator_names) == NAMES
         np.testing.assert_allclose(st.pressures, p, rtol=0, atol=1e-6)
-        np.testing.assert_allclose(st.free_lengths, ARM.neutral_lengths(p), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(st.free_lengths, ARM.free_lengths(p), rtol=0, atol=1e-12)
         np.testing.assert_allclose(twist_from_msg(st.twist), xi, rtol=0, atol=1e-9)
         shape = ARM.shape(xi)
         for field in ("arc_length", "curvature", "bending_plane_angle", "torsion", "helix_radius", "helix_pitch"):

@@ -53,8 +53,8 @@ def test_length_scatter_scales_each_muscle_free_length():
     scatter = np.array([0.03, -0.02, 0.0])
     truth = TruthModel(arm, length_scatter=scatter)
     assert not truth.is_nominal
-    np.testing.assert_allclose(truth.free_lengths(p), arm.neutral_lengths(p) * (1 + scatter), rtol=1e-15)
-    np.testing.assert_allclose(truth.twist(p), arm.twist_from_lengths(arm.neutral_lengths(p) * (1 + scatter)), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(truth.free_lengths(p), arm.free_lengths(p) * (1 + scatter), rtol=1e-15)
+    np.testing.assert_allclose(truth.twist(p), arm.twist_from_lengths(arm.free_lengths(p) * (1 + scatter)), rtol=1e-12, atol=1e-15)
     assert np.max(np.abs(truth.twist(p) - arm.equilibrium_twist(p))) > 1e-3
     # The model is linear in the lengths: a uniform scatter scales the whole twist.
     uniform = TruthModel(arm, length_scatter=[0.05] * 3)
@@ -68,7 +68,7 @@ def test_truth_bending_stiffness_follows_the_planar_closed_form():
     p = random_pressures(arm, np.random.default_rng(3))
     for kb in (0.5 * nominal_kb, 2 * nominal_kb, 1.5e-4):
         xi = TruthModel(arm, bending=kb).twist(p)
-        l1, l2 = arm.neutral_lengths(p).T
+        l1, l2 = arm.free_lengths(p).T
         np.testing.assert_allclose(xi[:, 0], (l1 + l2) / 2, rtol=1e-12)
         np.testing.assert_allclose(xi[:, 5], d * (l2 - l1) / (2 * kb + 2 * d * d), rtol=1e-9, atol=1e-14)
     # Stiffer in bending: the same pressures bend the arm less.

@@ -82,7 +82,7 @@ def solve_pressures(
     lengths = np.clip(np.nan_to_num(res.x, nan=hi), lo, hi)
     # The clip guards the guarantee against rounding in q(l); q already maps into the range.
     pressures = np.clip(arm.contraction.pressure(lengths), p_min, p_max)
-    lengths = arm.neutral_lengths(pressures)
+    lengths = arm.free_lengths(pressures)
     twist = arm.twist_from_lengths(lengths)
     with np.errstate(over="ignore"):
         residual = float(np.linalg.norm(w * (twist - xi_d)))

@@ -154,7 +154,7 @@ class ArmModel:
                 problems.append(f"{name}: pressure {x:.6g} Pa outside [{lo:.6g}, {hi:.6g}] Pa")
         return problems
 
-    def neutral_lengths(self, p) -> np.ndarray:
+    def free_lengths(self, p) -> np.ndarray:
         """Gauge pressures [Pa] -> free-contraction lengths [m]; (n,) or (N, n).
         Non-finite or out-of-range pressures raise ValueError."""
         p = self._check_last_axis(p, "pressures")
@@ -171,7 +171,7 @@ class ArmModel:
 
     def equilibrium_twist(self, p) -> np.ndarray:
         """Gauge pressures [Pa] (n,) or (N, n) -> equilibrium twist (6,) or (N, 6)."""
-        return self.twist_from_lengths(self.neutral_lengths(p))
+        return self.twist_from_lengths(self.free_lengths(p))
 
     def actuator_twists(self, xi) -> np.ndarray:
         """Each actuator's own twist Ad_oi^-1 xi: (6,) -> (n, 6), (N, 6) -> (N, n, 6)."""
@@ -221,6 +221,14 @@ class ArmModel:
         stiffness = dataclasses.replace(self.spec.muscle.stiffness, **changes)
         muscle = dataclasses.replace(self.spec.muscle, stiffness=stiffness)
         return ArmModel(dataclasses.replace(self.spec, muscle=muscle))
+
+    def with_muscle(self, muscle) -> "ArmModel":
+        """The same arm geometry with another muscle characterization: a MuscleSpec, or the
+        path of a muscle YAML (e.g. to compare characterizations on one recording)."""
+        from .config import MuscleSpec, load_muscle
+
+        spec = muscle if isinstance(muscle, MuscleSpec) else load_muscle(muscle)
+        return ArmModel(dataclasses.replace(self.spec, muscle=spec))
 
     def __repr__(self) -> str:
         return f"ArmModel({self.name!r}, actuators={self.actuator_names})"

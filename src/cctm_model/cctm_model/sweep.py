@@ -38,7 +38,7 @@ def sweep_table(arm: ArmModel, steps: int = 5) -> list[dict]:
         {
             "muscle": arm.actuator_names[i],
             "pressure": float(pressures[k, i]),
-            "stretch": float(shape.arc_length[k]),
+            "arc_length": float(shape.arc_length[k]),
             "curvature": float(shape.curvature[k]),
             "bending_plane_angle": float(shape.bending_plane_angle[k]),
             "torsion": float(shape.torsion[k]),
@@ -55,7 +55,7 @@ def format_table(arm: ArmModel, rows: list[dict]) -> str:
     for r in rows:
         tip = " ".join(f"{x:+.4f}" for x in r["tip"])
         lines.append(
-            f"{r['muscle']:>6} {r['pressure'] / 1e3:8.1f} {r['stretch']:10.4f} {r['curvature']:10.4f} "
+            f"{r['muscle']:>6} {r['pressure'] / 1e3:8.1f} {r['arc_length']:10.4f} {r['curvature']:10.4f} "
             f"{r['bending_plane_angle']:11.4f} {r['torsion']:13.4f}   {tip}"
         )
     return "\n".join(lines)
@@ -102,12 +102,17 @@ def plot_backbones(arms: list[ArmModel], path: str | Path, steps: int = 4, num: 
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="cctm-sweep", description="Offline one-muscle-at-a-time pressure sweep.")
-    ap.add_argument("arms", nargs="+", help="arm YAML files")
+    ap = argparse.ArgumentParser(prog="cctm-sweep", description="Offline one-muscle-at-a-time pressure sweep: table and PNG (no ROS).")
+    ap.add_argument("arms", nargs="*", help="arm YAML files (default: every arm in <config-dir>/arms/)")
+    ap.add_argument("--config-dir", default="config", help="folder holding arms/ (default: ./config)")
     ap.add_argument("--steps", type=int, default=5, help="pressure steps per muscle")
     ap.add_argument("--plot", help="write a PNG of the backbones here")
     args = ap.parse_args(argv)
-    models = [ArmModel.from_yaml(a) for a in args.arms]
+    paths = args.arms or sorted(str(p) for p in Path(args.config_dir, "arms").glob("*.yaml"))
+    if not paths:
+        print(f"no arm files found under {args.config_dir}/arms", file=sys.stderr)
+        return 2
+    models = [ArmModel.from_yaml(a) for a in paths]
     for arm in models:
         print(format_table(arm, sweep_table(arm, args.steps)))
         print()

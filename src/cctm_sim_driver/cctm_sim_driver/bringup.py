@@ -66,7 +66,7 @@ class Child:
 
 
 @dataclass
-class StepResult:
+class StepMeasurement:
     label: str
     commanded: np.ndarray  # gauge Pa
     measured: np.ndarray | None  # gauge Pa, as the model node used them
@@ -197,11 +197,11 @@ class Suite:
             msg.header.frame_id = name
             pub.publish(msg)
 
-    def measure(self, label: str, commanded: np.ndarray) -> StepResult:
+    def measure(self, label: str, commanded: np.ndarray) -> StepMeasurement:
         from cctm_model.ros.convert import matrix_from_pose, twist_from_msg
 
         state, tags = self.latest()
-        result = StepResult(label, commanded, None)
+        result = StepMeasurement(label, commanded, None)
         if state is not None:
             result.measured = np.array(state.pressures)
             result.curvature, result.torsion = state.curvature, state.torsion
@@ -217,7 +217,7 @@ class Suite:
         return result
 
 
-def format_step(r: StepResult) -> str:
+def format_step(r: StepMeasurement) -> str:
     measured = "  ---  " if r.measured is None else " ".join(f"{p / 1e3:6.1f}" for p in r.measured)
     fmt = lambda v: "   ---   " if v is None else "(" + ",".join(f"{x:+.3f}" for x in v) + ")"  # noqa: E731
     err = "" if np.isnan(r.tip_error) else f" err {r.tip_error * 1e3:5.1f} mm"
@@ -227,7 +227,7 @@ def format_step(r: StepResult) -> str:
     )
 
 
-def run_scenario(suite: Suite, scenario: Scenario, stop: threading.Event, rate_hz: float = 10.0, on_step=print) -> list[StepResult]:
+def run_scenario(suite: Suite, scenario: Scenario, stop: threading.Event, rate_hz: float = 10.0, on_step=print) -> list[StepMeasurement]:
     """Command each step for its hold time (re-publishing at rate_hz), then measure it."""
     results = []
     for step in scenario.steps:
@@ -263,7 +263,7 @@ def main(argv=None) -> int:
     return run(parser().parse_args(argv))[0]
 
 
-def run(args: argparse.Namespace) -> tuple[int, list[StepResult]]:
+def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
     """Bring the suite up, run the scenario (if any), stop; -> (exit status, step results)."""
 
     import rclpy
@@ -297,7 +297,7 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepResult]]:
     spinner = threading.Thread(target=lambda: _spin(executor, context, spinning), daemon=True)
     spinner.start()
     status = 0
-    results: list[StepResult] = []
+    results: list[StepMeasurement] = []
     suite.start()
     print(f"bringup: {suite.arm.name}: started {', '.join(c.name for c in suite.children)} (logs in {args.log_dir})", flush=True)
     try:

@@ -64,7 +64,7 @@ class TruthModel:
 
     def free_lengths(self, gauge_pressures) -> np.ndarray:
         """True free lengths [m], (n,) or (N, n); pressures outside the range raise ValueError."""
-        return self.arm.neutral_lengths(gauge_pressures) * (1.0 + self.length_scatter)
+        return self.arm.free_lengths(gauge_pressures) * (1.0 + self.length_scatter)
 
     def twist(self, gauge_pressures) -> np.ndarray:
         """True equilibrium twist (6,) or (N, 6) at gauge pressures [Pa] (n,) or (N, n)."""

@@ -50,7 +50,7 @@ from .io import BagError, BagReader, BagWarning, ReadReport
 
 __all__ = [
     "Evaluation",
-    "StepResult",
+    "StepComparison",
     "MissingTopicError",
     "ActuatorMismatchError",
     "evaluate_bag",
@@ -76,7 +76,7 @@ class ActuatorMismatchError(BagError):
 
 
 @dataclass
-class StepResult:
+class StepComparison:
     """One steady pressure step, from the medians over the captures used (its last half).
 
     pressures [Pa] gauge (n,); curvature/torsion [rad] length-scaled; tips [m] (3,);
@@ -116,7 +116,7 @@ class Evaluation:
     bag: Path
     arm: ArmModel
     namespace: str
-    steps: list[StepResult]
+    steps: list[StepComparison]
     has_tags: bool
     messages_used: int
     report: ReadReport
@@ -478,7 +478,7 @@ def evaluate_bag(
     short = [g for g in groups if not steady(g)]
     if short:
         skipped["in transients (steps shorter than min_captures / min_step_duration)"] += int(sum(len(g) for g in short))
-    steps: list[StepResult] = []
+    steps: list[StepComparison] = []
     for g in (g for g in groups if steady(g)):
         use = g[len(g) // 2 :]  # the last half: the arm has settled
         p_step = np.median(p_cap[use], axis=0)
@@ -517,7 +517,7 @@ def evaluate_bag(
             model_tags = arm.backbone_poses(xi_m, s=s)[:, :3, 3]
             rms = float(np.sqrt(np.mean(np.sum((model_tags - measured_tags) ** 2, axis=1))))
         steps.append(
-            StepResult(
+            StepComparison(
                 index=len(steps),
                 inflated=_inflated(arm, p_step, step_tolerance),
                 pressures=p_step,

@@ -10,7 +10,6 @@ from rclpy.node import Node
 
 # Levels as ints (DiagnosticStatus.level is a one-byte field: b'\x00' ...).
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
-LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
 
 #: The aggregated topic every node publishes on (absolute by convention, unlike our topics).
 TOPIC = "/diagnostics"
@@ -25,12 +24,6 @@ def status(name: str, level: int, message: str, hardware_id: str = "", values: M
         hardware_id=hardware_id,
         values=[KeyValue(key=str(k), value=str(v)) for k, v in (values or {}).items()],
     )
-
-
-def level_of(st: DiagnosticStatus) -> int:
-    """The int level of a DiagnosticStatus (its field is a byte)."""
-    lv = st.level
-    return lv[0] if isinstance(lv, (bytes, bytearray)) else int(lv)
 
 
 def array(stamp, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:

@@ -273,7 +273,7 @@ class ModelNode(Node):
 
     def _compute(self, gauges: np.ndarray, stamp_ns: int):
         arm = self._arm
-        lengths = arm.neutral_lengths(gauges)
+        lengths = arm.free_lengths(gauges)
         xi = arm.twist_from_lengths(lengths)
         if not np.all(np.isfinite(xi)):
             raise ValueError(f"non-finite twist {xi.tolist()}")

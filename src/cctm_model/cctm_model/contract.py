@@ -1,0 +1,142 @@
+"""The suite's shared contract: topic names, namespaces, pressure units and stamps (no rclpy).
+
+Every node, the bag tools, the simulator and the benchmarks take these from here, so a topic
+name or the atmosphere is written once. Topic names are relative (one namespace per arm)
+except the global ones; a pressure topic carries ABSOLUTE Pa (sensor_msgs/FluidPressure is
+defined so) while the muscle model works in gauge Pa.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Iterable
+
+__all__ = [
+    "STANDARD_ATMOSPHERE",
+    "PRESSURE", "SETPOINT",
+    "EQUILIBRIUM_TWIST", "EQUILIBRIUM_BACKBONE", "EQUILIBRIUM_STATE", "EQUILIBRIUM_MARKERS",
+    "CAMERA_TAGS", "DESIRED_TWIST", "SOLVE_PRESSURES", "DIAGNOSTICS", "GLOBAL_TOPICS", "SUITE_TOPICS",
+    "FLUID_PRESSURE_TYPE", "TAG_OBSERVATIONS_TYPE", "EQUILIBRIUM_STATE_TYPE", "CCTM_TYPES",
+    "regulator_topic", "regulator_topics", "parse_regulator_topic",
+    "normalize_namespace", "resolve_name",
+    "gauge_from_absolute", "absolute_from_gauge",
+    "stamp_to_ns", "ns_to_sec_nanosec", "ns_to_seconds", "seconds_to_ns",
+]
+
+#: Standard atmosphere [Pa], the default of every node's ``atmospheric_pressure``.
+STANDARD_ATMOSPHERE = 101325.0
+
+# --- topic names ------------------------------------------------------------------------
+
+#: The two kinds of per-actuator regulator topic: ``regulators/<actuator>/<kind>``.
+PRESSURE = "pressure"  # measured, published by the regulators
+SETPOINT = "setpoint"  # commanded, subscribed by the regulators
+
+EQUILIBRIUM_TWIST = "equilibrium/twist"
+EQUILIBRIUM_BACKBONE = "equilibrium/backbone"
+EQUILIBRIUM_STATE = "equilibrium/state"
+EQUILIBRIUM_MARKERS = "equilibrium/markers"
+CAMERA_TAGS = "camera/tags"
+DESIRED_TWIST = "desired_twist"
+SOLVE_PRESSURES = "solve_pressures"
+#: Aggregated by convention: every node publishes here, whatever its namespace.
+DIAGNOSTICS = "/diagnostics"
+
+#: Topics that stay where they are when a bag is played into a namespace.
+GLOBAL_TOPICS = (DIAGNOSTICS, "/clock", "/rosout", "/tf", "/tf_static", "/parameter_events")
+
+#: The suite's topics as record patterns ('*' matches one name component).
+SUITE_TOPICS = (
+    f"regulators/*/{PRESSURE}",
+    f"regulators/*/{SETPOINT}",
+    "equilibrium/*",
+    CAMERA_TAGS,
+    DESIRED_TWIST,
+    DIAGNOSTICS,
+)
+
+FLUID_PRESSURE_TYPE = "sensor_msgs/msg/FluidPressure"
+TAG_OBSERVATIONS_TYPE = "cctm_msgs/msg/TagObservations"
+EQUILIBRIUM_STATE_TYPE = "cctm_msgs/msg/EquilibriumState"
+#: The suite's own message types (their definitions are embedded in every bag it writes).
+CCTM_TYPES = (EQUILIBRIUM_STATE_TYPE, TAG_OBSERVATIONS_TYPE)
+
+_KINDS = (PRESSURE, SETPOINT)
+_REGULATOR_TOPIC = re.compile(r"^(?P<ns>(/[^/]+)*?)/?regulators/(?P<actuator>[^/]+)/(?P<kind>pressure|setpoint)$")
+
+
+def regulator_topic(actuator: str, kind: str) -> str:
+    """``regulators/<actuator>/<kind>`` (relative), kind PRESSURE or SETPOINT."""
+    if kind not in _KINDS:
+        raise ValueError(f"regulator topic kind must be one of {_KINDS}, got {kind!r}")
+    return f"regulators/{actuator}/{kind}"
+
+
+def regulator_topics(actuators: Iterable[str], kind: str) -> list[str]:
+    """One :func:`regulator_topic` per actuator, in the given order."""
+    return [regulator_topic(a, kind) for a in actuators]
+
+
+def parse_regulator_topic(topic: str) -> tuple[str, str, str] | None:
+    """``/<ns>/regulators/<a>/<kind>`` -> (namespace '' or '/ns', actuator, kind); None otherwise."""
+    m = _REGULATOR_TOPIC.match(topic)
+    if m is None:
+        return None
+    return m["ns"], m["actuator"], m["kind"]
+
+
+# --- namespaces -------------------------------------------------------------------------
+
+
+def normalize_namespace(namespace: str | None) -> str:
+    """'' or None or '/' -> '' ; 'arm1', '/arm1/' -> '/arm1'."""
+    ns = (namespace or "").strip("/")
+    return f"/{ns}" if ns else ""
+
+
+def resolve_name(name: str, namespace: str | None = "/") -> str:
+    """A topic name resolved in ``namespace``: absolute names unchanged, relative ones prefixed."""
+    if not name:
+        raise ValueError("empty topic name")
+    if name.startswith("/"):
+        return name
+    return f"{normalize_namespace(namespace)}/{name}"
+
+
+# --- pressure ---------------------------------------------------------------------------
+
+
+def gauge_from_absolute(absolute, atmosphere: float = STANDARD_ATMOSPHERE):
+    """Absolute pressure [Pa] (FluidPressure.fluid_pressure) -> gauge [Pa] (the model's); scalars or arrays."""
+    return absolute - atmosphere
+
+
+def absolute_from_gauge(gauge, atmosphere: float = STANDARD_ATMOSPHERE):
+    """Gauge pressure [Pa] -> absolute [Pa] (what a FluidPressure carries); scalars or arrays."""
+    return gauge + atmosphere
+
+
+# --- stamps -----------------------------------------------------------------------------
+
+_NS = 1_000_000_000
+
+
+def stamp_to_ns(stamp) -> int:
+    """builtin_interfaces/Time (rclpy's or a decoded rosbags one: anything with sec, nanosec) -> ns."""
+    return int(stamp.sec) * _NS + int(stamp.nanosec)
+
+
+def ns_to_sec_nanosec(ns: int) -> tuple[int, int]:
+    """ns -> (sec, nanosec) of a builtin_interfaces/Time (nanosec in [0, 1e9) also for ns < 0)."""
+    sec, nanosec = divmod(int(ns), _NS)
+    return sec, nanosec
+
+
+def ns_to_seconds(ns) -> float:
+    """Nanoseconds (int or array) -> seconds."""
+    return ns * 1e-9
+
+
+def seconds_to_ns(seconds: float) -> int:
+    """Seconds -> nanoseconds, rounded to the nearest."""
+    return int(round(seconds * 1e9))

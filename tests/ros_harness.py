@@ -101,7 +101,7 @@ class Processes:
             try:
                 proc.wait(timeout)
             except subprocess.TimeoutExpired:
-                from cctm_model.ros.params import kill_after_stack_dump
+                from cctm_sim_driver.bringup import kill_after_stack_dump
 
                 kill_after_stack_dump(proc)  # the log then shows where it hung
         return proc.returncode

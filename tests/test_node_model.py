@@ -17,7 +17,8 @@ from sensor_msgs.msg import FluidPressure
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cctm_model import ArmModel
-from cctm_model.ros.convert import STANDARD_ATMOSPHERE, matrix_from_pose, ns_to_stamp, stamp_to_ns, twist_from_msg
+from cctm_model.contract import STANDARD_ATMOSPHERE, stamp_to_ns
+from cctm_model.ros.convert import matrix_from_pose, ns_to_stamp, twist_from_msg
 from cctm_msgs.msg import EquilibriumState
 
 ARM_FILE = ARMS / "helical_50mm.yaml"
@@ -516,7 +517,7 @@ def test_sigusr1_prints_the_stacks_and_the_node_keeps_running(ros):
 
 
 def test_kill_after_stack_dump_leaves_the_stacks_in_the_log(ros):
-    from cctm_model.ros.params import kill_after_stack_dump
+    from cctm_sim_driver.bringup import kill_after_stack_dump
 
     procs, probe = ros
     proc = start_model(procs)

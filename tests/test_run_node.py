@@ -1,4 +1,4 @@
-"""params.run_node's stop: a node still alive SHUTDOWN_REPORT_AFTER s after Ctrl-C prints
+"""runtime.run_node's stop: a node still alive SHUTDOWN_REPORT_AFTER s after Ctrl-C prints
 its threads' stacks by itself, and one that stops in time prints nothing.
 
 The node here is a plain rclpy node whose destroy_node takes as long as the test says: the
@@ -14,12 +14,12 @@ import sys
 import pytest
 from ros_harness import next_domain_id, ros_env, wait_until
 
-from cctm_model.ros.params import SHUTDOWN_REPORT_AFTER
+from cctm_model.ros.runtime import SHUTDOWN_REPORT_AFTER
 
 NODE = """
 import sys, time
 from rclpy.node import Node
-from cctm_model.ros import params
+from cctm_model.ros.runtime import run_node
 
 class SlowToStop(Node):
     def __init__(self):
@@ -30,7 +30,7 @@ class SlowToStop(Node):
         time.sleep(float(sys.argv[1]))
         super().destroy_node()
 
-sys.exit(params.run_node(SlowToStop, "slow_to_stop"))
+sys.exit(run_node(SlowToStop))
 """
 
 

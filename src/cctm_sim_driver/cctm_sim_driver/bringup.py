@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from cctm_model import ArmModel, ConfigError
-from cctm_model.ros.params import kill_after_stack_dump
+from cctm_model.contract import CAMERA_TAGS, EQUILIBRIUM_STATE, SETPOINT, STANDARD_ATMOSPHERE, regulator_topics, resolve_name
+from cctm_model.ros.runtime import STACK_DUMP_SIGNAL
 
 from .scenario import Scenario, load_scenario
 
@@ -40,6 +41,21 @@ def executable(package: str, name: str) -> str:
     from ament_index_python.packages import get_package_prefix
 
     return str(Path(get_package_prefix(package)) / "lib" / package / name)
+
+
+def kill_after_stack_dump(proc: subprocess.Popen, wait: float = 1.0) -> None:
+    """SIGKILL the process group of a node that did not stop, after asking it
+    (STACK_DUMP_SIGNAL) to print its threads' stacks, so that its log shows where it hung."""
+    try:
+        os.kill(proc.pid, STACK_DUMP_SIGNAL)
+        proc.wait(wait)
+    except (ProcessLookupError, subprocess.TimeoutExpired):
+        pass
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    proc.wait(5)
 
 
 @dataclass
@@ -149,7 +165,7 @@ class Suite:
     # --- the driver node ---------------------------------------------------------------
 
     def _topic(self, name: str) -> str:
-        return f"{self.namespace.rstrip('/')}/{name}" if self.namespace else name
+        return resolve_name(name, self.namespace)
 
     def create_node(self, context):
         import rclpy
@@ -158,9 +174,9 @@ class Suite:
         from cctm_msgs.msg import EquilibriumState, TagObservations
 
         self.node = rclpy.create_node("bringup", context=context)
-        self.setpoint_pubs = [self.node.create_publisher(FluidPressure, self._topic(f"regulators/{a}/setpoint"), 10) for a in self.arm.actuator_names]
-        self.node.create_subscription(EquilibriumState, self._topic("equilibrium/state"), self._on_state, 10)
-        self.node.create_subscription(TagObservations, self._topic("camera/tags"), self._on_tags, 10)
+        self.setpoint_pubs = [self.node.create_publisher(FluidPressure, self._topic(t), 10) for t in regulator_topics(self.arm.actuator_names, SETPOINT)]
+        self.node.create_subscription(EquilibriumState, self._topic(EQUILIBRIUM_STATE), self._on_state, 10)
+        self.node.create_subscription(TagObservations, self._topic(CAMERA_TAGS), self._on_tags, 10)
         return self.node
 
     def _on_state(self, msg):
@@ -183,19 +199,17 @@ class Suite:
         missing = [name for _, name in NODES if (name, ns) not in present]
         if not missing and any(c.name == "recorder" for c in self.children):
             # regulator_sim + recorder on each setpoint; bringup + recorder on camera/tags
-            wanted = [self._topic(f"regulators/{a}/setpoint") for a in self.arm.actuator_names] + [self._topic("camera/tags")]
+            wanted = [self._topic(t) for t in regulator_topics(self.arm.actuator_names, SETPOINT)] + [self._topic(CAMERA_TAGS)]
             missing = [f"recorder on {t}" for t in wanted if self.node.count_subscribers(t) < 2]
         return missing
 
-    def command(self, gauge: np.ndarray, atmospheric: float = 101325.0):
-        from sensor_msgs.msg import FluidPressure
+    def command(self, gauge: np.ndarray, atmospheric: float = STANDARD_ATMOSPHERE):
+        """Publish gauge setpoints [Pa] (as absolute FluidPressure) to every regulator."""
+        from cctm_model.ros.convert import fluid_pressure
 
         stamp = self.node.get_clock().now().to_msg()
         for name, pub, p in zip(self.arm.actuator_names, self.setpoint_pubs, gauge):
-            msg = FluidPressure(fluid_pressure=float(p) + atmospheric, variance=0.0)
-            msg.header.stamp = stamp
-            msg.header.frame_id = name
-            pub.publish(msg)
+            pub.publish(fluid_pressure(p, atmospheric, stamp, name))
 
     def measure(self, label: str, commanded: np.ndarray) -> StepMeasurement:
         from cctm_model.ros.convert import matrix_from_pose, twist_from_msg

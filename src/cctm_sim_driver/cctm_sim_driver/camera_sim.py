@@ -20,20 +20,22 @@ from sensor_msgs.msg import FluidPressure
 
 from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
-from cctm_model.ros.convert import STANDARD_ATMOSPHERE, gauge_from_absolute, poses_from_matrices
-from cctm_model.ros.params import StartupError
+from cctm_model.contract import CAMERA_TAGS, PRESSURE, STANDARD_ATMOSPHERE, gauge_from_absolute
+from cctm_model.ros.convert import poses_from_matrices
+from cctm_model.ros.runtime import StartupError, run_node, set_timer_rate
 from cctm_msgs.msg import TagObservations
 
 from .truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, sample_tags
 
-NODE_NAME = "camera_sim"
 DIAGNOSTICS_PERIOD = 1.0  # [s]
 INT32_MAX = 2**31 - 1
 
 
 class CameraSim(Node):
+    NODE_NAME = "camera_sim"
+
     def __init__(self, **kwargs):
-        super().__init__(NODE_NAME, **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         self.arm = params.declare_arm(self)
         self.names = self.arm.actuator_names
 
@@ -70,9 +72,9 @@ class CameraSim(Node):
         self.pressures: dict[str, float | None] = {a: None for a in self.names}
         self.invalid_count = 0
         self.published = 0
-        for a, topic in zip(self.names, params.regulator_topics(self.arm, "pressure")):
+        for a, topic in zip(self.names, params.regulator_topics(self.arm, PRESSURE)):
             self.create_subscription(FluidPressure, topic, lambda msg, a=a: self._on_pressure(a, msg), 10)
-        self.tags_pub = self.create_publisher(TagObservations, "camera/tags", 10)
+        self.tags_pub = self.create_publisher(TagObservations, CAMERA_TAGS, 10)
         self._timer = self.create_timer(1.0 / rate, self._tick)
         self._diag = diag.DiagnosticsPublisher(self, DIAGNOSTICS_PERIOD, self._statuses)
 
@@ -138,8 +140,7 @@ class CameraSim(Node):
         if "atmospheric_pressure" in changes:
             self.atmosphere = changes["atmospheric_pressure"]
         if "rate" in changes:
-            self.destroy_timer(self._timer)
-            self._timer = self.create_timer(1.0 / changes["rate"], self._tick)
+            set_timer_rate(self._timer, changes["rate"])
 
     # --- data -----------------------------------------------------------------------------
 
@@ -211,7 +212,7 @@ def _check_bending(x) -> str | None:
 
 
 def main(args=None) -> int:
-    return params.run_node(CameraSim, NODE_NAME, args)
+    return run_node(CameraSim, args)
 
 
 if __name__ == "__main__":

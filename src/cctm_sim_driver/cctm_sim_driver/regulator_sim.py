@@ -18,19 +18,22 @@ from sensor_msgs.msg import FluidPressure
 
 from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
-from cctm_model.ros.convert import STANDARD_ATMOSPHERE, fluid_pressure, gauge_from_absolute
+from cctm_model.contract import PRESSURE, SETPOINT, STANDARD_ATMOSPHERE, gauge_from_absolute
+from cctm_model.ros.convert import fluid_pressure
+from cctm_model.ros.runtime import run_node, set_timer_rate
 
 from .regulator import Regulator
 
-NODE_NAME = "regulator_sim"
 DIAGNOSTICS_PERIOD = 1.0  # [s]
 
 
 class RegulatorSim(Node):
     """One node, one simulated regulator per actuator of ``arm_config``."""
 
+    NODE_NAME = "regulator_sim"
+
     def __init__(self, **kwargs):
-        super().__init__(NODE_NAME, **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         self.arm = params.declare_arm(self)
         self.names = self.arm.actuator_names
         p_max = self.arm.pressure_limits[1]
@@ -63,8 +66,8 @@ class RegulatorSim(Node):
         self.dropped: set[str] = set()
         self._apply_faults({"fault_drop": drop, "fault_freeze": freeze, "fault_bias": bias})
 
-        pressure_topics = params.regulator_topics(self.arm, "pressure")
-        setpoint_topics = params.regulator_topics(self.arm, "setpoint")
+        pressure_topics = params.regulator_topics(self.arm, PRESSURE)
+        setpoint_topics = params.regulator_topics(self.arm, SETPOINT)
         self.pubs = {a: self.create_publisher(FluidPressure, t, 10) for a, t in zip(self.names, pressure_topics)}
         for a, t in zip(self.names, setpoint_topics):
             self.create_subscription(FluidPressure, t, lambda msg, a=a: self._on_setpoint(a, msg), 10)
@@ -112,8 +115,7 @@ class RegulatorSim(Node):
         if "atmospheric_pressure" in changes:
             self.atmosphere = changes["atmospheric_pressure"]
         if "rate" in changes:
-            self.destroy_timer(self._timer)
-            self._timer = self.create_timer(1.0 / changes["rate"], self._tick)
+            set_timer_rate(self._timer, changes["rate"])
         self._apply_faults(changes)
         if any(k.startswith("fault_") for k in changes):
             self.get_logger().warning(f"faults now: {self._fault_summary() or 'none'}")
@@ -191,7 +193,7 @@ def _finite(x) -> str | None:
 
 
 def main(args=None) -> int:
-    return params.run_node(RegulatorSim, NODE_NAME, args)
+    return run_node(RegulatorSim, args)
 
 
 if __name__ == "__main__":

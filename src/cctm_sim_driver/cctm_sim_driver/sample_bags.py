@@ -11,12 +11,14 @@ import shutil
 import sys
 from pathlib import Path
 
+from cctm_model.contract import CAMERA_TAGS, DIAGNOSTICS, EQUILIBRIUM_STATE, EQUILIBRIUM_TWIST, PRESSURE, SETPOINT
+
 from . import bringup
 
 ARMS = ("planar_50mm", "spatial_50mm", "helical_50mm")
 # What the evaluation and replay need; the model node's bulky outputs (backbone, markers) are
 # left out to keep the bags small, and its twist and state are kept to compare with replays.
-TOPICS = ("regulators/*/pressure", "regulators/*/setpoint", "camera/tags", "equilibrium/twist", "equilibrium/state", "/diagnostics")
+TOPICS = (f"regulators/*/{PRESSURE}", f"regulators/*/{SETPOINT}", CAMERA_TAGS, EQUILIBRIUM_TWIST, EQUILIBRIUM_STATE, DIAGNOSTICS)
 
 
 def main(argv=None) -> int:

@@ -8,21 +8,14 @@ from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
+from ..contract import absolute_from_gauge, ns_to_sec_nanosec
 from ..lie import matrix_to_quaternion, quaternion_to_matrix
-
-#: Standard atmosphere [Pa]: FluidPressure carries absolute pressure, the muscle model gauge.
-STANDARD_ATMOSPHERE = 101325.0
-
-
-def gauge_from_absolute(absolute: float, atmosphere: float) -> float:
-    """Absolute pressure [Pa] (FluidPressure.fluid_pressure) -> gauge pressure [Pa] (the core's)."""
-    return absolute - atmosphere
 
 
 def fluid_pressure(gauge: float, atmosphere: float, stamp: Time, frame_id: str, variance: float = 0.0) -> FluidPressure:
     """Gauge pressure [Pa] -> FluidPressure carrying the absolute pressure (gauge + atmosphere) [Pa];
     ``variance`` [Pa^2] of the absolute reading (0 = unknown, as the message defines)."""
-    return FluidPressure(header=Header(stamp=stamp, frame_id=frame_id), fluid_pressure=float(gauge) + atmosphere, variance=float(variance))
+    return FluidPressure(header=Header(stamp=stamp, frame_id=frame_id), fluid_pressure=absolute_from_gauge(float(gauge), atmosphere), variance=float(variance))
 
 
 def pose_from_matrix(T: np.ndarray) -> Pose:
@@ -59,9 +52,7 @@ def twist_from_msg(t: Twist) -> np.ndarray:
     return np.array([t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z], dtype=float)
 
 
-def stamp_to_ns(stamp: Time) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 def ns_to_stamp(ns: int) -> Time:
-    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+    """[ns] -> builtin_interfaces/Time."""
+    sec, nanosec = ns_to_sec_nanosec(ns)
+    return Time(sec=sec, nanosec=nanosec)

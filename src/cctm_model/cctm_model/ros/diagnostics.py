@@ -8,11 +8,11 @@ from typing import Callable, Iterable, Mapping
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
+from ..contract import DIAGNOSTICS
+from .runtime import set_timer_rate
+
 # Levels as ints (DiagnosticStatus.level is a one-byte field: b'\x00' ...).
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
-
-#: The aggregated topic every node publishes on (absolute by convention, unlike our topics).
-TOPIC = "/diagnostics"
 
 
 def status(name: str, level: int, message: str, hardware_id: str = "", values: Mapping[str, object] | None = None) -> DiagnosticStatus:
@@ -39,13 +39,12 @@ class DiagnosticsPublisher:
     def __init__(self, node: Node, period: float, collect: Callable[[], list[DiagnosticStatus]]):
         self._node = node
         self._collect = collect
-        self._pub = node.create_publisher(DiagnosticArray, TOPIC, 10)
+        self._pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
         self._timer = node.create_timer(float(period), self.publish)
         self._last_key = None
 
     def set_period(self, period: float) -> None:
-        self._node.destroy_timer(self._timer)
-        self._timer = self._node.create_timer(float(period), self.publish)
+        set_timer_rate(self._timer, 1.0 / period)
 
     def publish(self) -> None:
         statuses = self._collect()

@@ -21,7 +21,9 @@ from cctm_msgs.srv import SolvePressures
 
 from . import diagnostics as diag
 from . import params
-from .convert import STANDARD_ATMOSPHERE, fluid_pressure, twist_from_msg, twist_to_msg
+from ..contract import STANDARD_ATMOSPHERE
+from .convert import fluid_pressure, twist_from_msg, twist_to_msg
+from .runtime import StartupError, run_node
 
 NODE_NAME = "inverse_node"
 
@@ -38,6 +40,8 @@ def _weights_problem(w) -> str | None:
 
 
 class InverseNode(Node):
+    NODE_NAME = NODE_NAME
+
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self._arm = arm = params.declare_arm(self)
@@ -72,7 +76,7 @@ class InverseNode(Node):
         params.check_values(self, validators)
         reason = self._limits_problem(self._p_min, self._p_max)
         if reason:
-            raise params.StartupError(reason)
+            raise StartupError(reason)
         topics = params.regulator_topics(arm, "setpoint", topics, "setpoint_topics")
 
         self._target = None  # gauge [Pa] (n,), the solution being held
@@ -227,7 +231,7 @@ class InverseNode(Node):
 
 
 def main(args=None) -> int:
-    return params.run_node(InverseNode, NODE_NAME, args)
+    return run_node(InverseNode, args)
 
 
 if __name__ == "__main__":

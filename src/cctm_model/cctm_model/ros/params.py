@@ -1,23 +1,20 @@
-"""Parameter declaration with descriptors (type, range, description) and validation on set."""
+"""ROS parameters of the cctm nodes: declaration with a descriptor (type, range, description),
+validation at start-up and on set, and the two every node shares (arm_config, regulator topics)."""
 
 from __future__ import annotations
 
 import copy
-import faulthandler
 import math
-import os
-import signal
-import subprocess
-import sys
-import threading
-import time
+import warnings
 from typing import Any, Callable
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from .services import ResponseResender
+from .. import contract
+from ..model import ArmModel
+from .runtime import StartupError
 
 _TYPES = {
     bool: ParameterType.PARAMETER_BOOL,
@@ -149,11 +146,7 @@ def per_actuator_problem(values, actuator_names, valid: Callable[[float], bool] 
     return None
 
 
-# --- node start-up (shared by every cctm node) ------------------------------------------
-
-
-class StartupError(Exception):
-    """A node cannot start with the parameters it was given (logged, exit code 2)."""
+# --- start-up ---------------------------------------------------------------------------
 
 
 def check_values(node: Node, validators: dict[str, Validator]) -> None:
@@ -174,10 +167,6 @@ def declare_arm(node: Node):
     Raises StartupError when it is empty and ConfigError (naming the file) when it is bad.
     The core's RankDeficiencyWarning (planar arms) goes to the node's log.
     """
-    import warnings
-
-    from ..model import ArmModel
-
     path = declare(node, "arm_config", "", "Path to the arm YAML (config/arms/<arm>.yaml).", read_only=True)
     if not path:
         raise StartupError("parameter arm_config is required (path to an arm YAML such as config/arms/helical_50mm.yaml)")
@@ -191,126 +180,12 @@ def declare_arm(node: Node):
 
 
 def regulator_topics(arm, kind: str, topics=(), parameter: str = "") -> list[str]:
-    """The per-actuator topics of the shared contract, in the arm's actuator order.
-
-    ``kind`` is "pressure" (measured) or "setpoint" (commanded): regulators/<actuator>/<kind>.
-    Non-empty ``topics`` (the value of the string-array ``parameter``) replace them and need
-    one entry per actuator, else StartupError.
-    """
+    """The per-actuator topics, in the arm's actuator order: contract.regulator_topics, or
+    the non-empty value ``topics`` of the string-array ``parameter`` (one per actuator, else
+    StartupError)."""
     if not topics:
-        return [f"regulators/{a}/{kind}" for a in arm.actuator_names]
+        return contract.regulator_topics(arm.actuator_names, kind)
     if len(topics) != arm.n_actuators:
         raise StartupError(
             f"{parameter} has {len(topics)} entries but arm {arm.name!r} has {arm.n_actuators} actuators ({', '.join(arm.actuator_names)})")
     return list(topics)
-
-
-#: [s] after a SIGINT, a node that has not exited yet dumps its threads' stacks to stderr.
-SHUTDOWN_REPORT_AFTER = 4.0
-#: The signal on which a node dumps its threads' stacks to stderr, whatever it is doing.
-STACK_DUMP_SIGNAL = signal.SIGUSR1
-
-
-def kill_after_stack_dump(proc: subprocess.Popen, wait: float = 1.0) -> None:
-    """SIGKILL the process group of a node process that did not stop, after asking it
-    (STACK_DUMP_SIGNAL) to print its threads' stacks, so that its log shows where it hung."""
-    try:
-        os.kill(proc.pid, STACK_DUMP_SIGNAL)
-        proc.wait(wait)
-    except (ProcessLookupError, subprocess.TimeoutExpired):
-        pass
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
-    proc.wait(5)
-
-
-def run_node(factory: Callable[[], Node], name: str, args=None) -> int:
-    """init, build the node, spin until Ctrl-C / shutdown, clean up; return the exit code.
-
-    0 on a normal stop (SIGINT included, also one racing with a message being taken; no
-    traceback); 2 when the node cannot start (ConfigError, StartupError, or a parameter
-    override rclpy refuses), after logging why.
-    """
-    import rclpy
-    from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException
-
-    from ..config import ConfigError
-
-    interrupted = []  # SIGINTs seen, noted before their KeyboardInterrupt is raised
-
-    def on_sigint(signum, frame):
-        if not interrupted:
-            # A node still alive this long after Ctrl-C prints every thread's stack (from a C
-            # thread: works even if the hang holds the GIL), so a stuck shutdown says where.
-            faulthandler.dump_traceback_later(SHUTDOWN_REPORT_AFTER, exit=False)
-        interrupted.append(signum)
-        raise KeyboardInterrupt
-
-    # Installed before rclpy.init, whose own SIGINT handler (it shuts the context down) then
-    # chains to this one; put back afterwards.
-    previous_sigint = signal.signal(signal.SIGINT, on_sigint) if threading.current_thread() is threading.main_thread() else None
-    # `kill -USR1 <pid>` prints every thread's stack (bringup does before it SIGKILLs a child).
-    faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True, chain=False)
-    default_unraisable = sys.unraisablehook
-    sys.unraisablehook = _quiet_interrupt_hook(default_unraisable)
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = factory()
-        ResponseResender(node)  # its services, parameter services included, re-send dropped responses
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, StartupError, ParameterException) as exc:
-        logger = node.get_logger() if node is not None else rclpy.logging.get_logger(name)
-        logger.fatal(f"cannot start: {exc}")
-        code = 2
-    except RuntimeError:
-        # An rclpy race: the KeyboardInterrupt of a SIGINT that arrives while the executor
-        # takes a message is raised inside rclpy's C++ conversion of it and comes out of spin
-        # as RuntimeError("Unable to convert call argument '0' to Python object"), sometimes
-        # before rclpy has shut the context down. After a SIGINT, or with the context already
-        # shut down, that is a normal stop.
-        if rclpy.ok() and not interrupted:
-            raise
-    finally:
-        if interrupted:
-            # rclpy's own SIGINT handler shuts the context down from another thread, and may
-            # still be at it when the KeyboardInterrupt gets here (measured: up to ~1 ms
-            # later). Destroying the node concurrently with that shutdown races in rclpy, so
-            # let it finish first. (Suspected cause of one inverse_node that hung on SIGINT.)
-            deadline = time.monotonic() + 2.0
-            while rclpy.ok() and time.monotonic() < deadline:
-                time.sleep(0.001)
-        if node is not None:
-            try:
-                node.destroy_node()
-            except Exception:  # already torn down by a shutdown racing with us
-                pass
-        rclpy.try_shutdown()
-        faulthandler.cancel_dump_traceback_later()  # stopped in time: no report (run_node may run in-process)
-        sys.unraisablehook = default_unraisable
-        if previous_sigint is not None:
-            signal.signal(signal.SIGINT, previous_sigint)
-    return code
-
-
-def _quiet_interrupt_hook(default):
-    """sys.unraisablehook that drops a KeyboardInterrupt raised inside a finaliser.
-
-    The SIGINT that stops a node raises KeyboardInterrupt wherever Python happens to be,
-    sometimes in an rclpy object's __del__ (Future.__del__), where Python cannot propagate
-    it and prints "Exception ignored ... Traceback" instead. rclpy's own SIGINT handler has
-    shut the context down by then, so spin stops normally anyway: the print is only noise.
-    """
-
-    def hook(unraisable) -> None:
-        if isinstance(unraisable.exc_value, KeyboardInterrupt):
-            return
-        default(unraisable)
-
-    return hook

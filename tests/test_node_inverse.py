@@ -205,7 +205,7 @@ def test_service_unreachable_absurd_and_bad_requests(ros):
     bad = [
         (request([math.nan, 0, 0, 0, 0, 0]), "finite"),
         (request([0.4, 0, 0, math.inf, 0, 0]), "finite"),
-        (request([0.4, 0, 0, 0, 0, 0], [1, 1, 1]), "6 weights"),
+        (request([0.4, 0, 0, 0, 0, 0], [1, 1, 1]), "6 entries"),
         (request([0.4, 0, 0, 0, 0, 0], [1, 1, 1, 1, -1, 1]), ">= 0"),
         (request([0.4, 0, 0, 0, 0, 0], [0] * 6), "at least one weight"),
     ]
@@ -295,6 +295,40 @@ def test_slew_rate_limits_every_setpoint_step(ros):
     assert_clean_stop(procs, proc)
 
 
+def test_setpoint_rate_and_slew_changes_at_runtime_reach_the_ramp(ros):
+    """A new setpoint_rate runs at once (a slow old rate does not hold the new timer back);
+    a new max_slew_rate bounds the steps by slew / rate from the next target on."""
+    procs, probe = ros
+    proc = start_inverse(procs, {"setpoint_rate": 0.2})  # the held target once every 5 s
+    sp = Setpoints(probe)
+    pub = probe.publisher(TwistStamped, "desired_twist")
+    sp.wait_connected()
+    wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
+    time.sleep(0.3)
+
+    first = np.array([300e3, 100e3, 200e3])
+    pub.publish(desired(ARM.equilibrium_twist(first)))
+    settled_on(sp, first)  # slew 0: sent at once, without waiting for a tick
+    (res,) = probe.set_parameters("inverse_node", {"setpoint_rate": 50.0})
+    assert res.successful, res.reason
+    mark = sp.count()
+    # At the old rate, 20 more setpoints would take 100 s.
+    wait_until(lambda: sp.count() >= mark + 20, WAIT, "setpoints at the new rate")
+
+    slew, rate = 400e3, 50.0  # at most 8 kPa per message
+    (res,) = probe.set_parameters("inverse_node", {"max_slew_rate": slew})
+    assert res.successful, res.reason
+    mark = sp.count()
+    second = np.array([20e3, 350e3, 200e3])
+    pub.publish(desired(ARM.equilibrium_twist(second)))
+    settled_on(sp, second)
+    g = np.vstack([first, sp.gauge(mark)])
+    steps = np.abs(np.diff(g, axis=0))
+    assert steps.max() <= slew / rate + 1e-6, steps.max()
+    assert len(g) - 1 >= 280e3 / (slew / rate)  # 280 kPa down at 8 kPa per message
+    assert_clean_stop(procs, proc)
+
+
 def test_lowering_pressure_max_at_runtime_clamps_setpoints(ros):
     procs, probe = ros
     proc = start_inverse(procs, {"setpoint_rate": 50.0})
@@ -324,7 +358,7 @@ def test_lowering_pressure_max_at_runtime_clamps_setpoints(ros):
         ({"pressure_min": -1.0}, "pressure_min"),
         ({"pressure_min": 250e3}, "must be below pressure_max"),
         ({"pressure_max": math.nan}, "pressure_max"),
-        ({"default_weights": [1.0, 1.0]}, "6 weights"),
+        ({"default_weights": [1.0, 1.0]}, "6 entries"),
         ({"default_weights": [0.0] * 6}, "at least one weight"),
         ({"setpoint_rate": 0.0}, "setpoint_rate"),
         ({"max_slew_rate": -1.0}, "max_slew_rate"),

@@ -6,6 +6,9 @@ publishes ``regulators/<actuator>/setpoint`` (FluidPressure, ABSOLUTE Pa = gauge
 atmospheric_pressure) every 1/setpoint_rate s, moving towards the target no faster than
 max_slew_rate, and keeps publishing the held target so regulators that start later get it.
 Every setpoint is inside [pressure_min, pressure_max] (gauge), also after a limit changes.
+
+The node is wiring: the ramp policy is cctm_model.setpoint_ramp.SetpointRamp, the request
+checks are the core's (solve_pressures and cctm_model.request_checks).
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ from sensor_msgs.msg import FluidPressure
 
 from cctm_msgs.srv import SolvePressures
 
+from ..request_checks import check_weights
+from ..setpoint_ramp import SetpointRamp, check_limits
 from . import diagnostics as diag
 from . import params
 from .convert import STANDARD_ATMOSPHERE, fluid_pressure, twist_from_msg, twist_to_msg
@@ -26,15 +31,24 @@ from .convert import STANDARD_ATMOSPHERE, fluid_pressure, twist_from_msg, twist_
 NODE_NAME = "inverse_node"
 
 
-def _weights_problem(w) -> str | None:
-    w = list(w)
-    if len(w) != 6:
-        return f"needs 6 weights [vx vy vz wx wy wz], got {len(w)}"
-    if not all(math.isfinite(x) and x >= 0 for x in w):
-        return f"weights must be finite and >= 0, got {w}"
-    if not any(x > 0 for x in w):
-        return "at least one weight must be > 0"
+def _reason(check, *args) -> str | None:
+    """The message of the ValueError that ``check(*args)`` raises, or None: a core check as a
+    parameter validator."""
+    try:
+        check(*args)
+    except ValueError as exc:
+        return str(exc)
     return None
+
+
+def _periodic(node: Node, timer, period: float, callback):
+    """A timer calling ``callback`` every ``period`` [s] from now, replacing ``timer`` (or
+    None). A period changed in place (Timer.timer_period_ns) leaves the next call where the
+    old period scheduled it (rcl_timer_exchange_period swaps the period only), so a slow old
+    rate would hold back the new one; a new timer starts the new rate now."""
+    if timer is not None:
+        node.destroy_timer(timer)
+    return node.create_timer(period, callback)
 
 
 class InverseNode(Node):
@@ -46,14 +60,14 @@ class InverseNode(Node):
         self._atm = params.declare(self, "atmospheric_pressure", STANDARD_ATMOSPHERE,
                                    "Ambient pressure [Pa] added to the gauge solution (setpoints are absolute).",
                                    range_=(50e3, 120e3))
-        self._p_min = params.declare(self, "pressure_min", float(lo),
-                                     f"Lowest gauge setpoint [Pa], inside the muscle's range [{lo:.0f}, {hi:.0f}] Pa, < pressure_max.",
-                                     range_=(lo, hi))
-        self._p_max = params.declare(self, "pressure_max", float(hi),
-                                     f"Highest gauge setpoint [Pa], inside the muscle's range [{lo:.0f}, {hi:.0f}] Pa, > pressure_min.",
-                                     range_=(lo, hi))
-        self._slew = params.declare(self, "max_slew_rate", 0.0, "Fastest setpoint change [Pa/s]; 0 = jump to the target.",
-                                    range_=(0.0, 1e9))
+        p_min = params.declare(self, "pressure_min", float(lo),
+                               f"Lowest gauge setpoint [Pa], inside the muscle's range [{lo:.0f}, {hi:.0f}] Pa, < pressure_max.",
+                               range_=(lo, hi))
+        p_max = params.declare(self, "pressure_max", float(hi),
+                               f"Highest gauge setpoint [Pa], inside the muscle's range [{lo:.0f}, {hi:.0f}] Pa, > pressure_min.",
+                               range_=(lo, hi))
+        slew = params.declare(self, "max_slew_rate", 0.0, "Fastest setpoint change [Pa/s]; 0 = jump to the target.",
+                              range_=(0.0, 1e9))
         self._rate = params.declare(self, "setpoint_rate", 50.0, "Setpoint publication rate [Hz] (held target included).",
                                     range_=(0.1, 1000.0))
         self._tolerance = params.declare(self, "feasibility_tolerance", 1e-6,
@@ -68,28 +82,30 @@ class InverseNode(Node):
         self._diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
                                            range_=(0.05, 60.0))
         inside = self._inside_range
-        validators = {"pressure_min": inside, "pressure_max": inside, "default_weights": _weights_problem}
+        validators = {"pressure_min": inside, "pressure_max": inside,
+                      "default_weights": lambda w: _reason(check_weights, w)}
         params.check_values(self, validators)
-        reason = self._limits_problem(self._p_min, self._p_max)
-        if reason:
-            raise params.StartupError(reason)
+        try:
+            # The held target and the setpoints in force [Pa gauge]: the ramp keeps every
+            # setpoint inside the limits.
+            self._ramp = SetpointRamp(arm.n_actuators, (p_min, p_max), slew)
+        except ValueError as exc:
+            raise params.StartupError(str(exc)) from None
         topics = params.regulator_topics(arm, "setpoint", topics, "setpoint_topics")
 
-        self._target = None  # gauge [Pa] (n,), the solution being held
-        self._current = None  # gauge [Pa] (n,), the last published setpoints
         self._outcome = (diag.OK, "no request yet", {})
         self._pubs = [self.create_publisher(FluidPressure, t, 10) for t in topics]
         self._sub = self.create_subscription(TwistStamped, "desired_twist", self._on_desired, 10)
         self._srv = self.create_service(SolvePressures, "solve_pressures", self._on_solve)
-        self._timer = self.create_timer(1.0 / self._rate, self._on_timer)
+        self._timer = _periodic(self, None, 1.0 / self._rate, self._on_timer)
         self._diag = diag.DiagnosticsPublisher(self, self._diag_period, self._statuses)
         params.install_validators(self, validators, self._on_params)
         # Both limits may come in one atomic set: compare the new values with each other.
         params.install_joint_check(self, ("pressure_min", "pressure_max"),
-                                   lambda v: self._limits_problem(v["pressure_min"], v["pressure_max"]), "limits")
+                                   lambda v: _reason(check_limits, v["pressure_min"], v["pressure_max"]), "limits")
         self._diag.update(self._outcome[0])
         self.get_logger().info(
-            f"setpoints on {', '.join(p.topic_name for p in self._pubs)} in [{self._p_min:.0f}, {self._p_max:.0f}] Pa gauge")
+            f"setpoints on {', '.join(p.topic_name for p in self._pubs)} in [{p_min:.0f}, {p_max:.0f}] Pa gauge")
 
     # --- parameters ----------------------------------------------------------------------
 
@@ -100,47 +116,36 @@ class InverseNode(Node):
             return f"{v} Pa is outside the muscle's pressure range [{lo:.0f}, {hi:.0f}] Pa"
         return None
 
-    @staticmethod
-    def _limits_problem(p_min: float, p_max: float) -> str | None:
-        if not p_min < p_max:
-            return f"pressure_min ({p_min:.0f} Pa) must be below pressure_max ({p_max:.0f} Pa)"
-        return None
-
     def _on_params(self, changed: dict) -> None:
-        for name, attr in (("atmospheric_pressure", "_atm"), ("max_slew_rate", "_slew"),
-                           ("feasibility_tolerance", "_tolerance"), ("default_weights", "_weights")):
+        # Called after the set passed rclpy's ranges, the validators and the joint limits
+        # check (the ramp's own check_limits), so the ramp's checks pass here too.
+        for name, attr in (("atmospheric_pressure", "_atm"), ("feasibility_tolerance", "_tolerance"),
+                           ("default_weights", "_weights")):
             if name in changed:
                 setattr(self, attr, changed[name])
+        if "max_slew_rate" in changed:
+            self._ramp.max_slew_rate = changed["max_slew_rate"]
         if "pressure_min" in changed or "pressure_max" in changed:
-            self._p_min = changed.get("pressure_min", self._p_min)
-            self._p_max = changed.get("pressure_max", self._p_max)
-            self.get_logger().info(f"pressure limits now [{self._p_min:.0f}, {self._p_max:.0f}] Pa gauge")
-            # The held target and the current setpoints obey the new limits at once (safety
+            p_min, p_max = self._ramp.limits
+            # The ramp clamps the held target and the current setpoints at once (safety
             # before the slew limit), and the regulators hear it now, not at the next tick.
-            if self._target is not None:
-                self._target = self._clip(self._target)
-                self._current = self._clip(self._current)
-                self._publish(self._current)
+            self._ramp.limits = (changed.get("pressure_min", p_min), changed.get("pressure_max", p_max))
+            p_min, p_max = self._ramp.limits
+            self.get_logger().info(f"pressure limits now [{p_min:.0f}, {p_max:.0f}] Pa gauge")
+            current = self._ramp.current
+            if current is not None:
+                self._publish(current)
         if "setpoint_rate" in changed:
             self._rate = changed["setpoint_rate"]
-            self.destroy_timer(self._timer)
-            self._timer = self.create_timer(1.0 / self._rate, self._on_timer)
+            self._timer = _periodic(self, self._timer, 1.0 / self._rate, self._on_timer)
         if "diagnostics_period" in changed:
             self._diag.set_period(changed["diagnostics_period"])
 
     # --- solving -------------------------------------------------------------------------
 
-    def _clip(self, p: np.ndarray) -> np.ndarray:
-        return np.clip(p, self._p_min, self._p_max)
-
     def _solve(self, xi, weights):
-        """Core solve inside the current limits; ValueError for a bad request."""
-        reason = _weights_problem(weights)
-        if reason:
-            raise ValueError(reason)
-        if not np.all(np.isfinite(xi)):
-            raise ValueError(f"desired twist is not finite: {[float(x) for x in xi]}")
-        return self._arm.solve_pressures(xi, weights=weights, tolerance=self._tolerance, limits=(self._p_min, self._p_max))
+        """Core solve inside the current limits; the core's ValueError for a bad request."""
+        return self._arm.solve_pressures(xi, weights=weights, tolerance=self._tolerance, limits=self._ramp.limits)
 
     def _record(self, level: int, message: str, values: dict) -> None:
         self._outcome = (level, message, values)
@@ -188,26 +193,23 @@ class InverseNode(Node):
         if not sol.feasible:
             self.get_logger().warning(f"desired_twist infeasible (residual {sol.residual:.3g}): {sol.message}")
         self._record_solution(sol, "desired_twist")
-        self._target = self._clip(np.asarray(sol.pressures, dtype=float))
-        if self._slew <= 0:
-            self._current = self._target.copy()
-            self._publish(self._current)
-        elif self._current is None:
-            # No setpoint sent yet: ramp up from the lowest allowed pressure (vented muscles).
-            self._current = np.full(self._arm.n_actuators, float(self._p_min))
+        # The first target ramps up from pressure_min (vented muscles), see SetpointRamp.
+        self._ramp.set_target(sol.pressures)
+        if self._ramp.max_slew_rate == 0:
+            self._on_timer()  # a jump needs no tick: the regulators get the target now
 
     # --- setpoints -----------------------------------------------------------------------
 
     def _on_timer(self) -> None:
-        if self._target is None:
-            return  # nothing commanded yet
-        if self._slew > 0:
-            step = self._slew / self._rate  # per tick, so successive setpoints differ by <= step
-            self._current = self._current + np.clip(self._target - self._current, -step, step)
-        else:
-            self._current = self._target.copy()
-        self._current = self._clip(self._current)
-        self._publish(self._current)
+        # The nominal period, not the measured time since the last tick: successive setpoints
+        # then differ by at most max_slew_rate / setpoint_rate, however late a tick comes.
+        # A measured dt would turn a late tick into a larger pressure step, the shock the
+        # slew limit is there to prevent. rcl schedules ticks on the period grid and skips
+        # missed ones, so on average the ramp is no faster than max_slew_rate; late ticks
+        # only delay it.
+        current = self._ramp.step(1.0 / self._rate)
+        if current is not None:  # None: nothing commanded yet
+            self._publish(current)
 
     def _publish(self, gauge: np.ndarray) -> None:
         stamp = self.get_clock().now().to_msg()
@@ -219,10 +221,12 @@ class InverseNode(Node):
     def _statuses(self) -> list:
         level, message, values = self._outcome
         values = dict(values)
-        values["limits [Pa]"] = f"[{self._p_min:.0f}, {self._p_max:.0f}]"
-        if self._target is not None:
-            values["target [Pa]"] = ", ".join(f"{p:.0f}" for p in self._target)
-            values["setpoint [Pa]"] = ", ".join(f"{p:.0f}" for p in self._current)
+        p_min, p_max = self._ramp.limits
+        values["limits [Pa]"] = f"[{p_min:.0f}, {p_max:.0f}]"
+        target, current = self._ramp.target, self._ramp.current
+        if target is not None:
+            values["target [Pa]"] = ", ".join(f"{p:.0f}" for p in target)
+            values["setpoint [Pa]"] = ", ".join(f"{p:.0f}" for p in current)
         return [diag.status(f"{self.get_name()}: solver", level, message, self._arm.name, values)]
 
 

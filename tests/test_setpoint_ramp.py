@@ -55,6 +55,15 @@ def test_every_step_moves_at_most_slew_times_dt_then_holds_the_target():
     np.testing.assert_allclose(target - ramp.step(dt / 2), [5e3] * 3, rtol=1e-12)
 
 
+def test_rounding_never_pushes_a_setpoint_past_a_limit():
+    # Found by search: in floating point 41465.58493556708 + (p_max - 41465.58493556708) > p_max.
+    p_min, p_max = 41465.58493556708, 320345.0715366188
+    assert p_min + (p_max - p_min) > p_max
+    ramp = SetpointRamp(1, (p_min, p_max), 1e9)
+    ramp.set_target([p_max])  # starts at p_min
+    assert ramp.step(1.0)[0] == p_max
+
+
 def test_a_new_target_mid_ramp_turns_the_ramp_around():
     ramp = SetpointRamp(1, LIMITS, 1e5)
     ramp.set_target([300e3])

@@ -116,6 +116,7 @@ class SetpointRamp:
             return None
         if self._slew > 0:
             limit = self._slew * dt  # may be inf for absurd dt: then the target is reached
+            # current + (target - current) can round one ulp past a target at a limit: clip.
             self._current = self._clip(self._current + np.clip(self._target - self._current, -limit, limit))
         else:
             self._current = self._clip(self._target)

@@ -54,7 +54,10 @@ def run_node(node_class: Callable[[], Node], args=None, executor_class=SingleThr
         ResponseResender(node)
         executor = executor_class()
         executor.add_node(node)
-        executor.spin()
+        # spin_once in a loop, not spin(): rclpy 7.1's EventsExecutor.spin() holds the GIL
+        # while it waits, so neither Ctrl-C nor another thread would get through.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, StartupError, ParameterException) as exc:

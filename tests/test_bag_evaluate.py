@@ -17,8 +17,9 @@ import yaml
 from helpers import ARMS, CONFIG
 
 from cctm_model import ArmModel
-from cctm_model.bag.evaluate import ActuatorMismatchError, MissingTopicError, evaluate_bag
-from cctm_model.bag.io import BagError, BagReadError, BagWarning, BagWriter, make_typestore
+from cctm_model.bag import ActuatorMismatchError, BagError, BagReader, BagReadError, BagWarning, BagWriter, MissingTopicError, make_typestore
+from cctm_model.bag.evaluate import evaluate_bag
+from cctm_model.bag.report import summary_line
 from cctm_model.bag.synthetic import write_sweep_bag
 from cctm_model.fitting import FitError, fit_twist_to_positions
 from cctm_model.geometry import backbone_poses
@@ -225,13 +226,18 @@ def test_namespace_is_found(tmp_path, typestore):
 
 
 def test_core_evaluation_never_imports_rclpy(exact_bag, tmp_path):
+    """Evaluating runs without rclpy, and so does `cctm-bag info` (its CLI module)."""
     code = (
         "import sys\n"
         "from cctm_model.bag.evaluate import evaluate_bag\n"
-        "from cctm_model.bag import io, plots, cli, synthetic\n"
+        "from cctm_model.bag import compare, errors, plots, reader, recovery, report, steps, synthetic, twist_fit, typestore, writer\n"
         f"ev = evaluate_bag({str(exact_bag.path)!r}, {str(HELICAL)!r}, report_dir={str(tmp_path / 'r')!r})\n"
         "assert ev.steps\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py') or m.startswith('cctm_model.ros'))\n"
+        "assert not bad, bad\n"
+        "from cctm_model.ros.bag import cli\n"
+        f"assert cli.main(['info', {str(exact_bag.path)!r}]) == 0\n"
+        "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py'))\n"
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
@@ -247,7 +253,7 @@ def test_missing_tags_gives_a_model_only_evaluation(tmp_path, arm, typestore):
     assert any("/camera/tags" in n and "model only" in n for n in ev.notes)
     assert ev.steps and np.all(np.isnan(ev.measured_curvature)) and np.all(np.isnan(ev.tip_error))
     assert np.all(np.isfinite(ev.model_curvature))
-    assert "model only" in ev.summary_line()
+    assert "model only" in summary_line(ev)
     for name in REPORT_FILES:
         assert (tmp_path / "report" / name).is_file()
 
@@ -318,7 +324,6 @@ def test_unknown_type_in_the_bag_is_skipped_with_a_warning(tmp_path, arm, typest
     write_sweep_bag(path, arm, steps=1, hold=0.5, typestore=typestore)
     # append a topic of a type nobody knows, with no definition, into a second bag copy
     mixed = tmp_path / "mixed"
-    from cctm_model.bag.io import BagReader
 
     with BagReader(path) as r, BagWriter(mixed, typestore=typestore) as w:
         for t in r.topics.values():
@@ -337,7 +342,6 @@ def test_unknown_type_in_the_bag_is_skipped_with_a_warning(tmp_path, arm, typest
 def test_wrong_type_on_the_tags_topic(tmp_path, arm, typestore):
     path = tmp_path / "wrongtags"
     src = write_sweep_bag(tmp_path / "src", arm, steps=1, hold=0.5, include_tags=False, typestore=typestore)
-    from cctm_model.bag.io import BagReader
 
     with BagReader(src.path) as r, BagWriter(path, typestore=typestore) as w:
         for t in r.topics.values():

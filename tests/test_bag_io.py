@@ -1,5 +1,5 @@
-"""Bag I/O (cctm_model.bag.io): rosbag2 mcap bags written through rosbags and read back with
-two independent readers (rosbags; mcap + mcap_ros2 decoding from the embedded definitions),
+"""Bag I/O (cctm_model.bag reader, writer, recovery, typestore): rosbag2 mcap bags written
+through rosbags and read back with two independent readers (rosbags; mcap + mcap_ros2 decoding from the embedded definitions),
 and the damaged-bag cases: truncated, garbage bytes, no metadata.yaml, unknown types."""
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ import yaml
 from helpers import ARMS, first_chunk, summary_start
 
 from cctm_model import ArmModel
-from cctm_model.bag.io import BagError, BagReader, BagReadError, BagWarning, BagWriter, find_msg_file, make_typestore
+from cctm_model.bag import BagError, BagReader, BagReadError, BagWarning, BagWriter, make_typestore
+from cctm_model.bag.typestore import find_msg_file
 from cctm_model.bag.synthetic import write_sweep_bag
 
 HELICAL = ARMS / "helical_50mm.yaml"
@@ -240,7 +241,7 @@ def test_killed_writer_leaves_flushed_messages_readable(tmp_path):
     script = textwrap.dedent(
         f"""
         import os
-        from cctm_model.bag.io import BagWriter, make_typestore
+        from cctm_model.bag import BagWriter, make_typestore
         ts = make_typestore()
         String = ts.types["std_msgs/msg/String"]
         w = BagWriter({str(tmp_path / "killed")!r}, typestore=ts)

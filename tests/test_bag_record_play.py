@@ -15,7 +15,7 @@ import pytest
 from helpers import first_chunk
 from ros_harness import executable, ros, wait_until  # noqa: F401
 
-from cctm_model.bag.io import BagReader, BagWarning, BagWriter, make_typestore
+from cctm_model.bag import BagReader, BagWarning, BagWriter, make_typestore
 
 GAPS = [0.03, 0.08, 0.15, 0.05, 0.11]  # [s] between consecutive published messages
 # [s] after our publishers see the recorder: DDS discovery is asymmetric, and the recorder may
@@ -286,7 +286,7 @@ def test_default_topics_of_an_arm_namespace_with_the_python_api(ros, tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import FluidPressure
 
-    from cctm_model.bag.record import record
+    from cctm_model.ros.bag.record import record
 
     procs, probe = ros
     wanted = {

@@ -11,7 +11,7 @@ from ros_harness import executable, ros, wait_until  # noqa: F401
 
 from cctm_model import ArmModel
 from cctm_model.bag.evaluate import evaluate_bag
-from cctm_model.bag.io import BagReader
+from cctm_model.bag import BagReader
 
 BAGS = sorted((REPO / "bags").glob("*_sweep"))
 ATM = 101325.0

@@ -65,6 +65,7 @@ def main(argv=None) -> int:
         print(f"demo: step table {table}")
     if status == 0 and bag.exists():
         from cctm_model.bag.evaluate import evaluate_bag
+        from cctm_model.bag.report import format_table
 
         # camera_sim reports tag orientations, and the fit uses them by default: with the
         # helical arm's large rest torsion a slightly bent backbone is a helix a few mm wide,
@@ -72,7 +73,7 @@ def main(argv=None) -> int:
         fit = "positions" if args.positions_only else "positions and orientations"
         print(f"demo: offline evaluation of the recorded bag (median tags per step, twist fitted to their {fit}):")
         ev = evaluate_bag(bag, args.arm, report_dir=out / "report", use_orientations=not args.positions_only)
-        print(ev.table())
+        print(format_table(ev))
         print(f"demo: bag {bag}, report {out / 'report'} ({', '.join(p.name for p in ev.files)})")
     print(f"demo: output folder {out}")
     return status

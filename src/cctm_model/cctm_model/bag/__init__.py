@@ -1,9 +1,14 @@
-"""Bag tools: record, replay and evaluate rosbag2 bags (mcap storage).
+"""Bag tools without ROS: read, write and evaluate rosbag2 bags (mcap storage).
 
-``io`` (reading and writing bags through ``rosbags``, tolerant of truncated or corrupt
-files), ``evaluate`` (offline comparison of the model with the recorded measurements) and
-``plots`` never import rclpy: evaluation runs with no ROS graph. ``record`` and ``play``
-move raw CDR bytes between a bag and a live ROS graph and need rclpy.
+- errors: BagError and its kinds, BagWarning, ReadReport (what reading skipped);
+- typestore: the ``rosbags`` typestore (Jazzy + cctm_msgs from the ament index);
+- reader, recovery: BagReader, tolerant of truncated or corrupt files (recovery scan);
+- writer: BagWriter;
+- steps -> twist_fit -> compare -> report: the offline evaluation, run by ``evaluate``
+  (``cctm-eval``); plots for its PNGs; synthetic: sweep bags computed without a simulator.
+
+None of these imports rclpy: evaluation runs with no ROS graph. Recording and playing on a
+live graph (``cctm-bag``) are in ``cctm_model.ros.bag``.
 
     from cctm_model.bag import BagReader, evaluate_bag
     with BagReader("bags/helical_sweep") as bag:
@@ -11,15 +16,20 @@ move raw CDR bytes between a bag and a live ROS graph and need rclpy.
     ev = evaluate_bag("bags/helical_sweep", "config/arms/helical_50mm.yaml", report_dir="out/report")
 """
 
-from .io import BagError, BagMessage, BagReader, BagReadError, BagWarning, BagWriter, ReadReport, TopicInfo, make_typestore
+from .errors import ActuatorMismatchError, BagError, BagReadError, BagWarning, MissingTopicError, ReadReport
+from .reader import BagMessage, BagReader, TopicInfo
+from .typestore import make_typestore
+from .writer import BagWriter
 
 __all__ = [
+    "ActuatorMismatchError",
     "BagError",
     "BagMessage",
     "BagReadError",
     "BagReader",
     "BagWarning",
     "BagWriter",
+    "MissingTopicError",
     "ReadReport",
     "TopicInfo",
     "evaluate_bag",

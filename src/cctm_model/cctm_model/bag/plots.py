@@ -1,4 +1,4 @@
-"""PNG plots of an :class:`~cctm_model.bag.evaluate.Evaluation`, in the style of the paper
+"""PNG plots of an :class:`~cctm_model.bag.compare.Evaluation`, in the style of the paper
 (matplotlib, Agg backend: no display needed).
 
 - curvature.png: length-scaled curvature over the inflated muscle's pressure, model dashed,

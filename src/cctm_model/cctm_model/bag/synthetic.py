@@ -18,10 +18,25 @@ from pathlib import Path
 
 import numpy as np
 
+from ..contract import (
+    CAMERA_TAGS,
+    FLUID_PRESSURE_TYPE,
+    PRESSURE,
+    SETPOINT,
+    STANDARD_ATMOSPHERE,
+    TAG_OBSERVATIONS_TYPE,
+    absolute_from_gauge,
+    ns_to_sec_nanosec,
+    ns_to_seconds,
+    regulator_topic,
+    resolve_name,
+    seconds_to_ns,
+)
 from ..lie import matrix_to_quaternion
 from ..model import ArmModel
 from ..sweep import one_at_a_time
-from .io import BagWriter, make_typestore
+from .typestore import make_typestore
+from .writer import BagWriter
 
 __all__ = ["SyntheticBag", "write_sweep_bag", "DEFAULT_ARC_POSITIONS"]
 
@@ -38,11 +53,6 @@ class SyntheticBag:
     @property
     def message_count(self) -> int:
         return sum(self.counts.values())
-
-
-def _ns_topic(namespace: str, name: str) -> str:
-    ns = namespace.strip("/")
-    return f"/{ns}/{name}" if ns else f"/{name}"
 
 
 def write_sweep_bag(
@@ -64,8 +74,8 @@ def write_sweep_bag(
     actuator_names=None,
     include_tags: bool = True,
     omit_pressure_of=(),
-    start_time: int = 1_700_000_000 * 10**9,
-    atmospheric_pressure: float = 101325.0,
+    start_time: int = seconds_to_ns(1_700_000_000),
+    atmospheric_pressure: float = STANDARD_ATMOSPHERE,
     custom_data: dict | None = None,
     seed: int = 0,
     typestore=None,
@@ -84,7 +94,7 @@ def write_sweep_bag(
     ts = typestore or make_typestore()
     T = ts.types
     Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
-    FluidPressure, Tags = T["sensor_msgs/msg/FluidPressure"], T["cctm_msgs/msg/TagObservations"]
+    FluidPressure, Tags = T[FLUID_PRESSURE_TYPE], T[TAG_OBSERVATIONS_TYPE]
     Pose, Point, Quaternion = T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
     names = list(actuator_names or arm.actuator_names)
     levels = one_at_a_time(arm, steps)[1] if levels is None else np.asarray(levels, dtype=float)
@@ -92,7 +102,8 @@ def write_sweep_bag(
     rng = np.random.default_rng(seed)
 
     def stamp(ns: int):
-        return Time(sec=int(ns // 10**9), nanosec=int(ns % 10**9))
+        sec, nanosec = ns_to_sec_nanosec(ns)
+        return Time(sec=sec, nanosec=nanosec)
 
     def pressure_at(t: float) -> np.ndarray:
         k = min(int(t // hold), len(levels) - 1)
@@ -104,38 +115,39 @@ def write_sweep_bag(
             return target + (prev - target) * np.exp(-into / time_constant)
         return target
 
-    p_topics = {a: _ns_topic(namespace, f"regulators/{a}/pressure") for a in names if a not in omit_pressure_of}
-    tag_topic = _ns_topic(namespace, "camera/tags")
-    sp_topics = {a: _ns_topic(namespace, f"regulators/{a}/setpoint") for a in names} if setpoints else {}
+    p_topics = {a: resolve_name(regulator_topic(a, PRESSURE), namespace) for a in names if a not in omit_pressure_of}
+    tag_topic = resolve_name(CAMERA_TAGS, namespace)
+    sp_topics = {a: resolve_name(regulator_topic(a, SETPOINT), namespace) for a in names} if setpoints else {}
     total = hold * len(levels)
-    events = [(round(k / pressure_rate * 1e9), 0) for k in range(int(round(total * pressure_rate)))]
-    events += [(round(k * hold * 1e9), 2) for k in range(len(levels))] if setpoints else []
+    # event kinds: 0 pressure sample, 1 tag observation, 2 setpoint step
+    events = [(seconds_to_ns(k / pressure_rate), 0) for k in range(int(round(total * pressure_rate)))]
+    events += [(seconds_to_ns(k * hold), 2) for k in range(len(levels))] if setpoints else []
     if include_tags:
         # Tags a little after a pressure sample, as a camera frame would be.
-        events += [(round((k / tag_rate + 0.3 / pressure_rate) * 1e9), 1) for k in range(int(round(total * tag_rate)))]
+        events += [(seconds_to_ns(k / tag_rate + 0.3 / pressure_rate), 1) for k in range(int(round(total * tag_rate)))]
     events.sort()
     path = Path(path)
     with BagWriter(path, typestore=ts, custom_data=custom_data) as w:
         for a, topic in p_topics.items():
-            w.add_topic(topic, "sensor_msgs/msg/FluidPressure")
+            w.add_topic(topic, FLUID_PRESSURE_TYPE)
         for topic in sp_topics.values():
-            w.add_topic(topic, "sensor_msgs/msg/FluidPressure")
+            w.add_topic(topic, FLUID_PRESSURE_TYPE)
         if include_tags:
-            w.add_topic(tag_topic, "cctm_msgs/msg/TagObservations")
+            w.add_topic(tag_topic, TAG_OBSERVATIONS_TYPE)
         latest = levels[0]
         for offset, kind in events:
             t_ns = start_time + offset
             if kind == 2:
-                level = levels[min(int(round(offset * 1e-9 / hold)), len(levels) - 1)]
+                level = levels[min(int(round(ns_to_seconds(offset) / hold)), len(levels) - 1)]
                 for a, x in zip(names, level):
-                    msg = FluidPressure(header=Header(stamp=stamp(t_ns), frame_id=""), fluid_pressure=float(x) + atmospheric_pressure, variance=0.0)
+                    msg = FluidPressure(header=Header(stamp=stamp(t_ns), frame_id=""), fluid_pressure=absolute_from_gauge(float(x), atmospheric_pressure), variance=0.0)
                     w.write_message(sp_topics[a], t_ns, msg)
             elif kind == 0:
-                latest = pressure_at(offset * 1e-9)
+                latest = pressure_at(ns_to_seconds(offset))
                 for (a, topic), x in zip(((a, p_topics.get(a)) for a in names), latest):
                     if topic is None:
                         continue
-                    msg = FluidPressure(header=Header(stamp=stamp(t_ns), frame_id=""), fluid_pressure=float(x) + atmospheric_pressure, variance=0.0)
+                    msg = FluidPressure(header=Header(stamp=stamp(t_ns), frame_id=""), fluid_pressure=absolute_from_gauge(float(x), atmospheric_pressure), variance=0.0)
                     w.write_message(topic, t_ns, msg)
             else:
                 lo, hi = truth.pressure_limits

@@ -19,13 +19,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
 
-from .io import BagError, BagReader
-from .record import message_class, resolve_name
+from ...bag import BagError, BagReader
+from ...contract import GLOBAL_TOPICS, normalize_namespace, ns_to_sec_nanosec, ns_to_seconds, resolve_name, seconds_to_ns
+from .record import message_class
 from .session import ros_session
 
-__all__ = ["PlayResult", "play", "parse_remaps", "GLOBAL_TOPICS"]
-
-GLOBAL_TOPICS = ("/diagnostics", "/clock", "/rosout", "/tf", "/tf_static", "/parameter_events")
+__all__ = ["PlayResult", "play", "parse_remaps", "output_name"]
 
 
 @dataclass
@@ -57,11 +56,10 @@ def parse_remaps(items: Iterable[str] | None) -> dict[str, str]:
 def output_name(topic: str, remaps: dict[str, str], namespace: str | None) -> str:
     """Where a recorded topic is published: remapped (relative targets resolved in the
     namespace), else moved into the namespace unless it is a global topic."""
-    ns = namespace or "/"
     if topic in remaps:
-        return resolve_name(remaps[topic], ns)
-    if namespace and namespace.strip("/") and topic not in GLOBAL_TOPICS:
-        return resolve_name(topic.lstrip("/"), ns)
+        return resolve_name(remaps[topic], namespace)
+    if normalize_namespace(namespace) and topic not in GLOBAL_TOPICS:
+        return resolve_name(topic.lstrip("/"), namespace)
     return topic
 
 
@@ -111,7 +109,7 @@ def play(
                 raise BagError(f"{bag}: no topic {', '.join(unknown)} in the bag (it has {', '.join(sorted(recorded))})")
         if reader.start_time is None:
             raise BagError(f"{bag}: the bag holds no messages")
-        t0 = reader.start_time + int(round(start_offset * 1e9))
+        t0 = reader.start_time + seconds_to_ns(start_offset)
         if next(reader.messages_in_order(wanted, t0), None) is None:
             raise BagError(f"{bag}: no messages after the start offset of {start_offset} s (bag lasts {reader.duration:.3f} s)")
         types = {name: info.msgtype for name, info in recorded.items() if info.count and (wanted is None or name in wanted)}
@@ -148,7 +146,8 @@ def play(
                 from builtin_interfaces.msg import Time
                 from rosgraph_msgs.msg import Clock
 
-                clock_pub.publish(Clock(clock=Time(sec=bag_ns // 1_000_000_000, nanosec=bag_ns % 1_000_000_000)))
+                sec, nanosec = ns_to_sec_nanosec(bag_ns)
+                clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
                 result.clock_messages += 1
 
             period = 1.0 / clock_hz if clock_hz else None
@@ -160,11 +159,11 @@ def play(
                     if m.topic not in pubs:
                         continue
                     out, pub = pubs[m.topic]
-                    target = wall0 + (m.timestamp - t0) * 1e-9 / rate
+                    target = wall0 + ns_to_seconds(m.timestamp - t0) / rate
                     while not stop.is_set():
                         now = time.monotonic()
                         if clock_pub is not None and now >= next_clock:
-                            publish_clock(t0 + int((now - wall0) * rate * 1e9))
+                            publish_clock(t0 + seconds_to_ns((now - wall0) * rate))
                             next_clock = max(next_clock + period, now)
                         if now >= target:
                             break

@@ -6,8 +6,7 @@ SIGTERM only set a stop event (when asked, and only from the main thread), so th
 can finish cleanly (close the bag, let reliable subscribers acknowledge) instead of taking
 a KeyboardInterrupt in the middle. The previous handlers are put back on exit.
 
-Only ``record`` and ``play`` import this; rclpy is imported when a session starts, so the
-bag core (io, evaluate, plots) stays free of it.
+rclpy is imported when a session starts, so that ``cctm-bag info`` (cli.py) runs without it.
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 
 rclpy raw subscriptions hand over the serialized CDR bytes, which go into the bag unchanged
 (no decode) with the receive time as log time. Topic types come from the ROS graph, which
-is polled for topics that appear later. The suite's default topic set, resolved in the
-namespace of one arm:
+is polled for topics that appear later. The default topic set is the suite's
+(``contract.SUITE_TOPICS``), resolved in the namespace of one arm:
 
     regulators/*/pressure  regulators/*/setpoint  equilibrium/*  camera/tags  desired_twist
     /diagnostics
@@ -28,19 +28,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
 
-from .io import BagError, BagWarning, BagWriter, make_typestore
+from ...bag import BagError, BagWarning, BagWriter, make_typestore
+from ...contract import SUITE_TOPICS, ns_to_sec_nanosec, resolve_name
 from .session import ros_session
 
-__all__ = ["DEFAULT_TOPICS", "RecordResult", "record", "resolve_name", "topic_matcher", "message_class"]
+__all__ = ["RecordResult", "record", "topic_matcher", "message_class"]
 
-DEFAULT_TOPICS = (
-    "regulators/*/pressure",
-    "regulators/*/setpoint",
-    "equilibrium/*",
-    "camera/tags",
-    "desired_twist",
-    "/diagnostics",
-)
 #: With --all these are left out unless named explicitly (every node has them).
 HIDDEN_TOPICS = ("/rosout", "/parameter_events")
 
@@ -56,16 +49,6 @@ class RecordResult:
     @property
     def message_count(self) -> int:
         return sum(self.counts.values())
-
-
-def resolve_name(name: str, namespace: str = "/") -> str:
-    """Relative topic name -> fully qualified name in ``namespace``."""
-    if not name:
-        raise ValueError("empty topic name")
-    if name.startswith("/"):
-        return name
-    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    return f"{ns}/{name}"
 
 
 def topic_matcher(patterns: Iterable[str], namespace: str = "/") -> Callable[[str], bool]:
@@ -95,7 +78,7 @@ def _qos_to_rosbags(profile):
         ns = duration.nanoseconds
         if ns >= 2**63 - 1 or ns < 0:  # infinite, as rosbag2 writes it
             return QosTime(2147483647, 4294967295)
-        return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+        return QosTime(*ns_to_sec_nanosec(ns))
 
     def enum(cls, value):
         try:
@@ -225,7 +208,7 @@ def record(
         explicit = topic_matcher(patterns, namespace) if patterns else (lambda _: False)
         select = lambda name: name not in HIDDEN_TOPICS or explicit(name)  # noqa: E731
     else:
-        select = topic_matcher(patterns or DEFAULT_TOPICS, namespace)
+        select = topic_matcher(patterns or SUITE_TOPICS, namespace)
 
     output = Path(output)
     writer = BagWriter(output, typestore=make_typestore(), custom_data=custom_data)

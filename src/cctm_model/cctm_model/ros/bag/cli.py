@@ -5,7 +5,8 @@
                       [--remap FROM:=TO ...] [--clock [HZ]] [--namespace NS]
     cctm-bag info BAG
 
-Exit codes: 0 success (also after Ctrl-C), 2 a bad bag or bad arguments.
+Exit codes: 0 success (also after Ctrl-C), 2 a bad bag or bad arguments. ``info`` needs no
+rclpy; ``record`` and ``play`` import it when they start.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ import sys
 import warnings
 from datetime import datetime, timezone
 
-from .io import BagError, BagReader, BagWarning
+from ...bag import BagError, BagReader, BagWarning
+from ...contract import ns_to_seconds
 
 
 def _positive(text: str) -> float:
@@ -36,7 +38,7 @@ def format_info(reader: BagReader) -> str:
     """The `cctm-bag info` text: duration, times, per-topic types and counts, problems."""
     lines = [f"bag:       {reader.path}"]
     if reader.start_time is not None:
-        start = datetime.fromtimestamp(reader.start_time * 1e-9, tz=timezone.utc)
+        start = datetime.fromtimestamp(ns_to_seconds(reader.start_time), tz=timezone.utc)
         lines.append(f"duration:  {reader.duration:.3f} s")
         lines.append(f"start:     {start.isoformat()} ({reader.start_time} ns)")
     else:

@@ -1,0 +1,176 @@
+"""The model against the measurement, per pressure step: StepComparison and Evaluation.
+
+Per step the model is evaluated at the step's median pressures and compared with the twist
+fitted to its median tags (twist_fit.py): length-scaled curvature and torsion, and the tip
+error, the model tip against the measured tip (the median tag at s = 1 when there is one,
+else the fitted backbone's tip), normalised by the arm length (the measured arc length).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..model import ArmModel
+from .errors import ReadReport
+from .steps import PressureStep, TagCapture
+from .twist_fit import fit_step_twist, median_tags
+
+__all__ = ["StepComparison", "Evaluation", "compare_step"]
+
+
+@dataclass
+class StepComparison:
+    """One steady pressure step, from the medians over the captures used (its last half).
+
+    pressures [Pa] gauge (n,); curvature/torsion [rad] length-scaled; tips [m] (3,);
+    measured values are NaN when the bag has no tag observations.
+    """
+
+    index: int
+    inflated: str  # actuator(s) above p_min, '+'-joined; 'none' at rest
+    pressures: np.ndarray
+    captures: int
+    used: int
+    t_start: float  # [s] from the bag start
+    t_end: float
+    model_twist: np.ndarray
+    model_curvature: float
+    model_torsion: float
+    model_tip: np.ndarray
+    measured_twist: np.ndarray
+    measured_curvature: float
+    measured_torsion: float
+    measured_tip: np.ndarray
+    tip_error: float  # [m]
+    arm_length: float  # [m]
+    tag_rms_error: float  # [m] model vs median measured tag positions, RMS over the tags
+    model_tags: np.ndarray | None = None  # (K, 3) [m] the model's tag positions
+    measured_tags: np.ndarray | None = None  # (K, 3) [m] the median measured tag positions
+
+    @property
+    def normalized_tip_error(self) -> float:
+        return self.tip_error / self.arm_length if self.arm_length > 0 else float("nan")
+
+
+@dataclass
+class Evaluation:
+    """The result of ``evaluate_bag``: the per-step comparisons and what was used or skipped."""
+
+    bag: Path
+    arm: ArmModel
+    namespace: str
+    steps: list[StepComparison]
+    has_tags: bool
+    messages_used: int
+    report: ReadReport
+    captures_total: int = 0
+    captures_skipped: Counter = field(default_factory=Counter)  # reason -> count
+    notes: list[str] = field(default_factory=list)
+    files: list[Path] = field(default_factory=list)  # the report's files, once written
+
+    @property
+    def messages_skipped(self) -> int:
+        return self.report.messages_skipped
+
+    @property
+    def bytes_skipped(self) -> int:
+        return self.report.bytes_skipped
+
+    def _col(self, name) -> np.ndarray:
+        return np.array([getattr(s, name) for s in self.steps], dtype=float)
+
+    @property
+    def pressures(self) -> np.ndarray:
+        """(S, n) gauge [Pa]."""
+        return np.array([s.pressures for s in self.steps]).reshape(len(self.steps), self.arm.n_actuators)
+
+    @property
+    def model_curvature(self) -> np.ndarray:
+        return self._col("model_curvature")
+
+    @property
+    def measured_curvature(self) -> np.ndarray:
+        return self._col("measured_curvature")
+
+    @property
+    def model_torsion(self) -> np.ndarray:
+        return self._col("model_torsion")
+
+    @property
+    def measured_torsion(self) -> np.ndarray:
+        return self._col("measured_torsion")
+
+    @property
+    def tip_error(self) -> np.ndarray:
+        return self._col("tip_error")
+
+    @property
+    def normalized_tip_error(self) -> np.ndarray:
+        return self._col("normalized_tip_error")
+
+
+def _inflated(arm: ArmModel, p: np.ndarray, tolerance: float) -> str:
+    """The actuators more than ``tolerance`` [Pa] above the minimum pressure, '+'-joined."""
+    lo = arm.pressure_limits[0]
+    names = [a for a, x in zip(arm.actuator_names, p) if x > lo + tolerance]
+    return "+".join(names) if names else "none"
+
+
+def compare_step(
+    arm: ArmModel,
+    step: PressureStep,
+    index: int,
+    tags: list[TagCapture] | None,
+    *,
+    use_orientations: bool,
+    step_tolerance: float,
+) -> StepComparison:
+    """The model at the step's median pressures against the twist fitted to the median of
+    ``tags`` (the tag captures the step uses; None for a model-only comparison, whose
+    measured values are NaN). ``step_tolerance`` [Pa] decides which actuators count as
+    inflated. Raises fitting.FitError when the twist fit fails."""
+    xi_m = arm.equilibrium_twist(step.pressures)
+    shape_m = arm.shape(xi_m)
+    model_tip = arm.tip_pose(xi_m)[:3, 3]
+    xi_f = np.full(6, np.nan)
+    meas_tip = np.full(3, np.nan)
+    tip_err = meas_curv = meas_tors = rms = float("nan")
+    length = float(shape_m.arc_length)
+    model_tags = measured_tags = None
+    medians = median_tags(tags, use_orientations) if tags is not None else None
+    if medians is not None:
+        xi_f = fit_step_twist(medians, xi_m)
+        shape_f = arm.shape(xi_f)
+        meas_curv, meas_tors, length = shape_f.curvature, shape_f.torsion, shape_f.arc_length
+        s, measured_tags = medians.arc_positions, medians.positions
+        at_tip = np.flatnonzero(np.abs(s - 1.0) < 1e-9)
+        meas_tip = measured_tags[at_tip[0]] if at_tip.size else arm.tip_pose(xi_f)[:3, 3]
+        tip_err = float(np.linalg.norm(model_tip - meas_tip))
+        model_tags = arm.backbone_poses(xi_m, s=s)[:, :3, 3]
+        rms = float(np.sqrt(np.mean(np.sum((model_tags - measured_tags) ** 2, axis=1))))
+    return StepComparison(
+        index=index,
+        inflated=_inflated(arm, step.pressures, step_tolerance),
+        pressures=step.pressures,
+        captures=len(step.captures),
+        used=len(step.used),
+        t_start=step.t_start,
+        t_end=step.t_end,
+        model_twist=xi_m,
+        model_curvature=float(shape_m.curvature),
+        model_torsion=float(shape_m.torsion),
+        model_tip=model_tip,
+        measured_twist=xi_f,
+        measured_curvature=float(meas_curv),
+        measured_torsion=float(meas_tors),
+        measured_tip=meas_tip,
+        tip_error=tip_err,
+        arm_length=float(length),
+        tag_rms_error=rms,
+        model_tags=model_tags,
+        measured_tags=measured_tags,
+    )

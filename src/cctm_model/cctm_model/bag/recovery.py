@@ -1,0 +1,308 @@
+"""Recovery scan of a damaged .mcap file: every record that can be parsed, in file order.
+
+Used for what ``rosbags`` refuses: a file cut short (recorder killed, disk full), garbage
+bytes, a damaged chunk. The scan walks the records, decompresses chunks (as far as their
+bytes go when cut off), resynchronises after damage on the next plausible record, and counts
+the bytes it had to skip. Only Schema, Channel and Message records are needed to recover
+messages; the rosbag2 metadata record gives the message count the bag should have.
+"""
+
+from __future__ import annotations
+
+import struct
+from binascii import crc32
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, NamedTuple
+
+__all__ = ["MAGIC", "McapScan", "Schema", "Channel", "scan_mcap"]
+
+MAGIC = b"\x89MCAP0\r\n"
+
+_u16 = struct.Struct("<H").unpack_from
+_u32 = struct.Struct("<I").unpack_from
+_u64 = struct.Struct("<Q").unpack_from
+_msg_head = struct.Struct("<HIQQ").unpack_from  # channel, sequence, log time, publish time
+_chunk_head = struct.Struct("<QQQI").unpack_from  # start, end, uncompressed size, crc
+
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+OP_METADATA, OP_DATA_END = 0x0C, 0x0F
+_TOP_OPS = frozenset(range(0x01, 0x11))
+_CHUNK_OPS = frozenset({OP_SCHEMA, OP_CHANNEL, OP_MESSAGE})
+_COMPRESSIONS = ("", "zstd", "lz4")
+
+
+class Schema(NamedTuple):
+    """An mcap Schema record: the message type, its definition's encoding and text."""
+
+    name: str
+    encoding: str  # 'ros2msg', 'ros2idl', ...
+    data: str
+
+
+class Channel(NamedTuple):
+    """An mcap Channel record: a topic and the id of its schema."""
+
+    topic: str
+    schema_id: int
+    message_encoding: str
+
+
+@dataclass
+class McapScan:
+    """What the recovery scan of one .mcap file found.
+
+    messages: (channel id, log time [ns], raw CDR) in file order, only on channels defined
+    in the file; schemas, channels: by id; orphans: messages on channels never defined;
+    problems: human-readable notes on what was damaged, in file order.
+    """
+
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    messages: list[tuple[int, int, bytes]] = field(default_factory=list)
+    bytes_skipped: int = 0
+    orphans: int = 0
+    problems: list[str] = field(default_factory=list)
+    rosbag2_metadata: str | None = None  # the serialized metadata.yaml rosbag2 stores in the file
+
+
+class _Damage(Exception):
+    """A record that cannot be parsed."""
+
+
+def _string(buf, pos: int, end: int) -> tuple[str, int]:
+    if pos + 4 > end:
+        raise _Damage("string length past record end")
+    (n,) = _u32(buf, pos)
+    if pos + 4 + n > end:
+        raise _Damage("string past record end")
+    return bytes(buf[pos + 4 : pos + 4 + n]).decode("utf-8"), pos + 4 + n
+
+
+def _decompress(data: bytes, compression: str, complete: bool) -> bytes:
+    """A chunk's records; of a cut-off chunk, as much as its bytes allow."""
+    if compression == "":
+        return data
+    if compression == "zstd":
+        try:
+            from compression import zstd  # Python >= 3.14
+        except ImportError:
+            from backports import zstd
+        if complete:
+            try:
+                return zstd.decompress(data)
+            except Exception:  # noqa: BLE001 - damaged: fall back to the streaming decoder
+                pass
+        return zstd.ZstdDecompressor().decompress(data)
+    if compression == "lz4":
+        import lz4.frame
+
+        if complete:
+            try:
+                return lz4.frame.decompress(data)
+            except Exception:  # noqa: BLE001 - damaged: fall back to the streaming decoder
+                pass
+        return lz4.frame.LZ4FrameDecompressor().decompress(data)
+    raise _Damage(f"unknown chunk compression {compression!r}")
+
+
+def _plausible(buf, pos: int, end: int, scan: McapScan, in_chunk: bool, chain: bool = True) -> bool:
+    """Could a record start at ``pos``? Used to resynchronise after damaged bytes; with
+    ``chain``, the record after it must be plausible too."""
+    if end - pos < 9:
+        return False
+    op = buf[pos]
+    if op not in (_CHUNK_OPS if in_chunk else _TOP_OPS):
+        return False
+    (length,) = _u64(buf, pos + 1)
+    body, body_end = pos + 9, pos + 9 + length
+    try:
+        if op == OP_MESSAGE:
+            if length < 22 or body_end > end:
+                return False
+            (channel,) = _u16(buf, body)
+            if channel not in scan.channels:
+                return False
+        elif op == OP_CHUNK:
+            if length < 40 or body + 40 > end:
+                return False
+            start, stop, _, _ = _chunk_head(buf, body)
+            compression, p = _string(buf, body + 28, min(end, body_end))
+            if compression not in _COMPRESSIONS or start > stop or p + 8 > end:
+                return False
+            (records_len,) = _u64(buf, p)
+            if p + 8 + records_len != body_end:
+                return False
+            return True  # a chunk may run past a truncated end: accept without chaining
+        elif op == OP_SCHEMA:
+            if body_end > end or length < 14:
+                return False
+            p = body + 2
+            _, p = _string(buf, p, body_end)
+            encoding, p = _string(buf, p, body_end)
+            if encoding not in ("ros2msg", "ros2idl", "omgidl", ""):
+                return False
+        elif op == OP_CHANNEL:
+            if body_end > end or length < 16:
+                return False
+            topic, p = _string(buf, body + 4, body_end)
+            if not topic:
+                return False
+        elif body_end > end or length > 1 << 32:
+            return False
+    except (_Damage, UnicodeDecodeError, struct.error):
+        return False
+    if chain and body_end < end:
+        return _plausible(buf, body_end, end, scan, in_chunk, chain=False)
+    return True
+
+
+def _resync(buf, pos: int, end: int, scan: McapScan, in_chunk: bool) -> int:
+    """The offset of the next plausible record after ``pos`` (``end`` when there is none)."""
+    ops = _CHUNK_OPS if in_chunk else _TOP_OPS
+    for q in range(pos + 1, end):
+        if buf[q] in ops and _plausible(buf, q, end, scan, in_chunk):
+            return q
+    return end
+
+
+def _scan_records(buf, start: int, end: int, scan: McapScan, where: str, in_chunk: bool) -> Iterator[tuple[int, int, bytes]]:
+    """Yield (channel id, log time, data) of the Message records in buf[start:end]."""
+    pos = start
+    while pos < end:
+        if end - pos < 9:
+            scan.bytes_skipped += end - pos
+            scan.problems.append(f"{where}: {end - pos} bytes of a cut-off record at offset {pos} skipped")
+            return
+        op = buf[pos]
+        (length,) = _u64(buf, pos + 1)
+        body, body_end = pos + 9, pos + 9 + length
+        try:
+            if op not in (_CHUNK_OPS if in_chunk else _TOP_OPS):
+                raise _Damage(f"invalid record opcode 0x{op:02x}")
+            if op == OP_CHUNK:
+                yield from _scan_chunk(buf, pos, end, scan, where)
+                if body_end > end:
+                    return  # the file ends inside this chunk
+                pos = body_end
+                continue
+            if body_end > end:
+                # Cut-off record, or a damaged length field: look for a later record.
+                nxt = _resync(buf, pos, end, scan, in_chunk)
+                kind = "cut-off" if nxt == end else "damaged"
+                scan.bytes_skipped += nxt - pos
+                scan.problems.append(f"{where}: {kind} record at offset {pos}: {nxt - pos} bytes skipped")
+                pos = nxt
+                continue
+            if op == OP_MESSAGE:
+                if length < 22:
+                    raise _Damage("message record too short")
+                channel, _, log_time, _ = _msg_head(buf, body)
+                if channel in scan.channels:
+                    yield channel, log_time, bytes(buf[body + 22 : body_end])
+                else:
+                    scan.orphans += 1
+            elif op == OP_SCHEMA:
+                (sid,) = _u16(buf, body)
+                name, p = _string(buf, body + 2, body_end)
+                encoding, p = _string(buf, p, body_end)
+                if p + 4 > body_end:
+                    raise _Damage("schema data past record end")
+                (n,) = _u32(buf, p)
+                if p + 4 + n > body_end:
+                    raise _Damage("schema data past record end")
+                scan.schemas[sid] = Schema(name, encoding, bytes(buf[p + 4 : p + 4 + n]).decode("utf-8"))
+            elif op == OP_CHANNEL:
+                cid, sid = _u16(buf, body)[0], _u16(buf, body + 2)[0]
+                topic, p = _string(buf, body + 4, body_end)
+                encoding, p = _string(buf, p, body_end)
+                scan.channels[cid] = Channel(topic, sid, encoding)
+            elif op == OP_METADATA:
+                name, p = _string(buf, body, body_end)
+                if name == "rosbag2":
+                    p += 4  # byte length of the key/value map
+                    while p < body_end:
+                        key, p = _string(buf, p, body_end)
+                        value, p = _string(buf, p, body_end)
+                        if key == "serialized_metadata":
+                            scan.rosbag2_metadata = value
+            elif op == OP_DATA_END:
+                _scan_summary(buf, body_end, end, scan, where)
+                return
+            pos = body_end
+        except (_Damage, UnicodeDecodeError, struct.error) as exc:
+            nxt = _resync(buf, pos, end, scan, in_chunk)
+            scan.bytes_skipped += nxt - pos
+            scan.problems.append(f"{where}: damaged record at offset {pos} ({exc}): {nxt - pos} bytes skipped")
+            pos = nxt
+
+
+def _scan_chunk(buf, pos: int, end: int, scan: McapScan, where: str) -> Iterator[tuple[int, int, bytes]]:
+    """The Message records of the Chunk record at ``pos`` (which may run past ``end``)."""
+    body = pos + 9
+    (length,) = _u64(buf, pos + 1)
+    if body + 40 > end:
+        scan.bytes_skipped += end - pos
+        scan.problems.append(f"{where}: cut-off chunk header at offset {pos}: {end - pos} bytes skipped")
+        return
+    _, _, usize, crc = _chunk_head(buf, body)
+    compression, p = _string(buf, body + 28, end)
+    if compression not in _COMPRESSIONS:
+        raise _Damage(f"unknown chunk compression {compression!r}")
+    (records_len,) = _u64(buf, p)
+    data_start = p + 8
+    data_end = data_start + records_len
+    complete = data_end <= end and data_end == body + length
+    if data_end > body + length:
+        raise _Damage("chunk data past record end")
+    try:
+        raw = _decompress(bytes(buf[data_start : min(data_end, end)]), compression, complete)
+    except _Damage:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a decompressor's own error type
+        raise _Damage(f"{compression} chunk cannot be decompressed: {exc}") from None
+    label = f"{where}, chunk at offset {pos}"
+    if not complete:
+        scan.problems.append(f"{label}: cut off after {len(raw)} of {usize} bytes")
+    elif crc and crc32(raw) != crc:
+        scan.problems.append(f"{label}: CRC mismatch (contents damaged)")
+    elif len(raw) != usize:
+        scan.problems.append(f"{label}: {len(raw)} bytes, header says {usize}")
+    yield from _scan_records(raw, 0, len(raw), scan, label, in_chunk=True)
+
+
+def _scan_summary(buf, pos: int, end: int, scan: McapScan, where: str) -> None:
+    """Walk the summary section to the footer and closing magic; count what does not fit."""
+    while pos < end:
+        if end - pos >= 9 and buf[pos] in _TOP_OPS:
+            op = buf[pos]
+            (length,) = _u64(buf, pos + 1)
+            if pos + 9 + length <= end:
+                pos += 9 + length
+                if op == OP_FOOTER:
+                    if bytes(buf[pos : pos + 8]) == MAGIC:
+                        pos += 8
+                    if pos < end:
+                        scan.bytes_skipped += end - pos
+                        scan.problems.append(f"{where}: {end - pos} bytes after the end of the mcap data skipped")
+                    return
+                continue
+        scan.bytes_skipped += end - pos
+        scan.problems.append(f"{where}: summary section damaged or cut off at offset {pos}: {end - pos} bytes skipped")
+        return
+
+
+def scan_mcap(path: str | Path) -> McapScan:
+    """Recovery scan of one .mcap file (read whole into memory); see the module doc."""
+    path = Path(path)
+    scan = McapScan()
+    buf = path.read_bytes()
+    where = path.name
+    if buf[:8] == MAGIC:
+        start = 8
+    else:
+        start = _resync(buf, -1, len(buf), scan, False) if buf else 0
+        scan.bytes_skipped += start
+        scan.problems.append(f"{where}: does not start with the mcap magic: {start} bytes skipped")
+    scan.messages = list(_scan_records(buf, start, len(buf), scan, where, in_chunk=False))
+    return scan

@@ -1,0 +1,92 @@
+"""The report of an evaluation: the printed table, summary.csv and the report folder.
+
+The folder holds summary.csv (one row per step, SI units), summary.txt (the table) and, with
+plots, curvature.png, tip_error.png and backbones.png (plots.py).
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from .compare import Evaluation
+
+__all__ = ["SUMMARY_HEADER", "format_table", "summary_line", "write_csv", "write_report"]
+
+SUMMARY_HEADER = f"{'arm':<16} {'steps':>5} {'mean tip err/L':>15} {'max tip err/L':>14}"
+
+
+def summary_line(ev: Evaluation) -> str:
+    """arm, steps, mean and max normalised tip error (the row under SUMMARY_HEADER)."""
+    e = ev.normalized_tip_error
+    if ev.has_tags and e.size and np.any(np.isfinite(e)):
+        mean, worst = f"{100 * np.nanmean(e):.2f} %", f"{100 * np.nanmax(e):.2f} %"
+    else:
+        mean = worst = "n/a (model only)" if not ev.has_tags else "n/a"
+    return f"{ev.arm.name:<16} {len(ev.steps):>5} {mean:>15} {worst:>14}"
+
+
+def format_table(ev: Evaluation) -> str:
+    """Per-step table (kPa, rad, mm, %), then what was skipped, the notes and the summary line."""
+    names = ev.arm.actuator_names
+    head = f"{'step':>4} {'inflated':>9} " + " ".join(f"{'p_' + a + ' kPa':>10}" for a in names)
+    head += f" {'kappa mod':>9} {'kappa meas':>10} {'tau mod':>8} {'tau meas':>8} {'tip err mm':>10} {'err/L %':>8}"
+    lines = [f"arm {ev.arm.name} ({ev.arm.spec.source or 'inline'}), namespace {ev.namespace or '/'}, bag {ev.bag}", head]
+    for s in ev.steps:
+        lines.append(
+            f"{s.index:>4} {s.inflated:>9} "
+            + " ".join(f"{p / 1e3:10.1f}" for p in s.pressures)
+            + f" {s.model_curvature:9.4f} {s.measured_curvature:10.4f} {s.model_torsion:8.4f} {s.measured_torsion:8.4f}"
+            + f" {1e3 * s.tip_error:10.2f} {100 * s.normalized_tip_error:8.2f}"
+        )
+    lines.append(
+        f"messages used {ev.messages_used}, skipped {ev.messages_skipped}"
+        + (f", {ev.bytes_skipped} damaged bytes skipped" if ev.bytes_skipped else "")
+        + f"; captures {ev.captures_total}"
+        + (", skipped: " + ", ".join(f"{n} {why}" for why, n in sorted(ev.captures_skipped.items())) if ev.captures_skipped else "")
+    )
+    lines += [f"note: {n}" for n in ev.notes]
+    lines += ["", SUMMARY_HEADER, summary_line(ev)]
+    return "\n".join(lines)
+
+
+def write_csv(ev: Evaluation, path: str | Path) -> Path:
+    """summary.csv: one row per step, SI units (Pa, rad, m, s)."""
+    path = Path(path)
+    names = ev.arm.actuator_names
+    header = (
+        ["arm", "step", "inflated", "captures", "used", "t_start_s", "t_end_s"]
+        + [f"p_{a}_pa" for a in names]
+        + ["model_curvature_rad", "model_torsion_rad", "model_tip_x_m", "model_tip_y_m", "model_tip_z_m"]
+        + ["measured_curvature_rad", "measured_torsion_rad", "measured_tip_x_m", "measured_tip_y_m", "measured_tip_z_m"]
+        + ["tip_error_m", "arm_length_m", "normalized_tip_error", "tag_rms_error_m"]
+    )
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for s in ev.steps:
+            w.writerow(
+                [ev.arm.name, s.index, s.inflated, s.captures, s.used, f"{s.t_start:.6f}", f"{s.t_end:.6f}"]
+                + [repr(float(p)) for p in s.pressures]
+                + [repr(float(x)) for x in (s.model_curvature, s.model_torsion, *s.model_tip)]
+                + [repr(float(x)) for x in (s.measured_curvature, s.measured_torsion, *s.measured_tip)]
+                + [repr(float(x)) for x in (s.tip_error, s.arm_length, s.normalized_tip_error, s.tag_rms_error)]
+            )
+    return path
+
+
+def write_report(ev: Evaluation, report_dir: str | Path, plots: bool = True) -> list[Path]:
+    """Write the report folder (see the module doc); its files go into ``ev.files`` too."""
+    out = Path(report_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = [write_csv(ev, out / "summary.csv")]
+    (out / "summary.txt").write_text(format_table(ev) + "\n")
+    files.append(out / "summary.txt")
+    if plots:
+        from .plots import plot_backbones, plot_curvature, plot_tip_error
+
+        files += [plot_curvature(ev, out / "curvature.png"), plot_tip_error(ev, out / "tip_error.png"), plot_backbones(ev, out / "backbones.png")]
+    ev.files = files
+    return files

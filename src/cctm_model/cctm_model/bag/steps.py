@@ -1,0 +1,384 @@
+"""One arm's recorded series, and their grouping into steady pressure steps.
+
+Reads, in one pass over a bag, the measured pressures (``regulators/<a>/pressure``,
+sensor_msgs/FluidPressure: absolute Pa, turned into gauge Pa), the commanded setpoints
+(``regulators/<a>/setpoint``, when every actuator has them) and the tag observations
+(``camera/tags``, cctm_msgs/TagObservations) of one arm namespace. Each tag observation is a
+capture, taken with the latest pressure of each actuator at its stamp (without tags: each
+pressure sample is one). Captures are grouped into steps: runs with the same commanded
+setpoints, else runs whose measured pressures stay within a tolerance of the run's settled
+last capture; runs too short to be steady are transients and dropped.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from ..contract import (
+    CAMERA_TAGS,
+    FLUID_PRESSURE_TYPE,
+    PRESSURE,
+    SETPOINT,
+    TAG_OBSERVATIONS_TYPE,
+    gauge_from_absolute,
+    normalize_namespace,
+    ns_to_seconds,
+    parse_regulator_topic,
+    regulator_topic,
+    resolve_name,
+    stamp_to_ns,
+)
+from ..lie import quaternion_to_matrix
+from ..model import ArmModel
+from .errors import ActuatorMismatchError, BagError, MissingTopicError
+from .reader import BagReader
+from .twist_fit import rotation_weight
+
+__all__ = [
+    "Series",
+    "TagCapture",
+    "ArmRecording",
+    "Captures",
+    "PressureStep",
+    "pressure_topics_by_namespace",
+    "read_arm_recording",
+    "take_captures",
+    "group_steps",
+]
+
+
+class Series(NamedTuple):
+    """A pressure time series: stamps (N,) [ns] ascending, gauge values (N,) [Pa]."""
+
+    stamps: np.ndarray
+    values: np.ndarray
+
+    @classmethod
+    def from_samples(cls, samples: list[tuple[int, float]]) -> "Series":
+        arr = np.array(sorted(samples))
+        return cls(arr[:, 0].astype(np.int64), arr[:, 1])
+
+    def latest(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The latest value at or before each stamp of ``t`` [ns]: (values, available mask)."""
+        idx = np.searchsorted(self.stamps, t, side="right") - 1
+        ok = idx >= 0
+        return np.where(ok, self.values[np.clip(idx, 0, None)] if self.values.size else 0.0, np.nan), ok
+
+
+class TagCapture(NamedTuple):
+    """One tag observation: stamp [ns], arc positions s (K,), positions (K, 3) [m]; with
+    orientations, rotations (K, 3, 3) and the rotation weight [m/rad], else None."""
+
+    stamp: int
+    arc_positions: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray | None
+    rotation_weight: float | None
+
+
+@dataclass
+class ArmRecording:
+    """What a bag recorded of one arm (see the module doc).
+
+    pressures, setpoints: actuator -> Series (setpoints None unless every actuator has some);
+    tags: sorted by stamp, [] without usable tag observations; start_time [ns] of the bag;
+    skipped: messages left out, reason -> count; notes: what the evaluation should say.
+    """
+
+    namespace: str
+    tags_topic: str
+    pressures: dict[str, Series]
+    setpoints: dict[str, Series] | None
+    tags: list[TagCapture]
+    messages_used: int
+    start_time: int
+    skipped: Counter = field(default_factory=Counter)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def has_tags(self) -> bool:
+        return bool(self.tags)
+
+
+@dataclass
+class Captures:
+    """The captures kept for evaluation: stamps (M,) [ns], pressures (M, n) gauge [Pa]
+    clipped into the muscle's range, tags (M,) when the bag has them (else None); total
+    counts the captures before any was skipped, skipped says why (reason -> count)."""
+
+    stamps: np.ndarray
+    pressures: np.ndarray
+    tags: list[TagCapture] | None
+    total: int
+    skipped: Counter = field(default_factory=Counter)
+
+
+@dataclass
+class PressureStep:
+    """A steady step: the indices (into Captures) of its captures, the last half of them
+    (used: the arm has settled), their median gauge pressures (n,) [Pa], and its first and
+    last capture [s] from the bag start."""
+
+    captures: np.ndarray
+    used: np.ndarray
+    pressures: np.ndarray
+    t_start: float
+    t_end: float
+
+
+# ----------------------------------------------------------------------------- topics
+
+
+def pressure_topics_by_namespace(topics) -> dict[str, dict[str, str]]:
+    """{namespace ('' or '/ns'): {actuator: pressure topic}} from a bag's topic names."""
+    out: dict[str, dict[str, str]] = {}
+    for t in topics:
+        parsed = parse_regulator_topic(t)
+        if parsed is not None and parsed[2] == PRESSURE:
+            ns, actuator, _ = parsed
+            out.setdefault(ns, {})[actuator] = t
+    return out
+
+
+def _choose_namespace(reader: BagReader, namespace: str | None) -> tuple[str, dict[str, str]]:
+    groups = pressure_topics_by_namespace(reader.topics)
+    if namespace is not None:
+        ns = normalize_namespace(namespace)
+        if ns not in groups:
+            raise MissingTopicError(
+                f"{reader.path}: no pressure topic {ns}/regulators/<actuator>/pressure in the bag "
+                f"(namespaces with pressure topics: {', '.join(k or '/' for k in sorted(groups)) or 'none'})"
+            )
+        return ns, groups[ns]
+    if not groups:
+        raise MissingTopicError(
+            f"{reader.path}: no pressure topics (regulators/<actuator>/pressure) in the bag; "
+            f"its topics: {', '.join(sorted(reader.topics)) or 'none'}"
+        )
+    if len(groups) > 1:
+        raise BagError(f"{reader.path}: the bag holds several arms (namespaces {', '.join(k or '/' for k in sorted(groups))}): choose one with --namespace")
+    return next(iter(groups.items()))
+
+
+def _check_actuators(reader: BagReader, arm: ArmModel, ns: str, topics: dict[str, str]) -> None:
+    arm_names, bag_names = arm.actuator_names, sorted(topics)
+    if set(arm_names) == set(bag_names):
+        return
+    missing = [a for a in arm_names if a not in topics]
+    extra = [a for a in bag_names if a not in arm_names]
+    lists = f"arm {arm.name} has actuators [{', '.join(arm_names)}], the bag has pressure topics for [{', '.join(bag_names)}]"
+    if missing and not extra:
+        raise MissingTopicError(
+            f"{reader.path}: missing topic(s) {', '.join(resolve_name(regulator_topic(a, PRESSURE), ns) for a in missing)}: {lists}"
+        )
+    raise ActuatorMismatchError(
+        f"{reader.path}: the arm config does not match the bag: {lists}"
+        + (f"; no pressure topic for {', '.join(missing)}" if missing else "")
+        + (f"; no actuator in the arm for {', '.join(extra)}" if extra else "")
+    )
+
+
+def _check_type(reader: BagReader, topic: str, msgtype: str) -> None:
+    if reader.topics[topic].msgtype != msgtype:
+        raise BagError(f"{reader.path}: topic {topic} has type {reader.topics[topic].msgtype}, expected {msgtype}")
+
+
+# ---------------------------------------------------------------------------- reading
+
+
+def _stamp(header, log_time: int) -> int:
+    """The header stamp [ns]; the log time when the stamp is unset (0)."""
+    ns = stamp_to_ns(header.stamp)
+    return ns if ns > 0 else int(log_time)
+
+
+def _tag_capture(msg, stamp: int, use_orientations: bool) -> TagCapture | str:
+    """A TagObservations message as a capture, or the reason it cannot be used."""
+    s = np.asarray(msg.arc_positions, dtype=float)
+    pos = np.array([[q.position.x, q.position.y, q.position.z] for q in msg.poses], dtype=float).reshape(-1, 3)
+    if s.size != len(pos) or s.size == 0 or not (np.all(np.isfinite(s)) and np.all(np.isfinite(pos))):
+        return "malformed tag observations"
+    if not use_orientations:
+        return TagCapture(stamp, s, pos, None, None)
+    q = np.array([[a.orientation.x, a.orientation.y, a.orientation.z, a.orientation.w] for a in msg.poses], dtype=float).reshape(-1, 4)
+    rot = quaternion_to_matrix(q)
+    weight = rotation_weight(np.asarray(msg.position_stddev, dtype=float), np.asarray(msg.orientation_stddev, dtype=float), s.size)
+    if not np.all(np.isfinite(rot)):
+        return "tag observations without orientations"
+    return TagCapture(stamp, s, pos, rot, weight)
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, file=sys.stderr, unit="msg", desc="reading bag", disable=not enabled or total < 2000, leave=False)
+
+
+def read_arm_recording(
+    reader: BagReader,
+    arm: ArmModel,
+    namespace: str | None,
+    *,
+    atmospheric_pressure: float,
+    use_orientations: bool,
+    progress: bool,
+) -> ArmRecording:
+    """The series of ``arm`` in ``namespace`` (None: the bag's only arm), in one pass.
+
+    atmospheric_pressure [Pa] turns the recorded absolute pressures into gauge ones. Raises
+    MissingTopicError / ActuatorMismatchError when the bag's pressure topics do not fit the
+    arm, BagError on a topic of the wrong type."""
+    ns, pressure_topics = _choose_namespace(reader, namespace)
+    _check_actuators(reader, arm, ns, pressure_topics)
+    notes: list[str] = []
+    for topic in pressure_topics.values():
+        _check_type(reader, topic, FLUID_PRESSURE_TYPE)
+    tags_topic = resolve_name(CAMERA_TAGS, ns)
+    has_tags = tags_topic in reader.topics
+    if has_tags:
+        _check_type(reader, tags_topic, TAG_OBSERVATIONS_TYPE)
+    else:
+        notes.append(f"no {tags_topic} in the bag: evaluation of the model only, no measured values")
+
+    setpoint_topics = {a: resolve_name(regulator_topic(a, SETPOINT), ns) for a in arm.actuator_names}
+    use_setpoints = all(reader.topics.get(t) and reader.topics[t].msgtype == FLUID_PRESSURE_TYPE for t in setpoint_topics.values())
+    wanted = list(pressure_topics.values()) + ([tags_topic] if has_tags else []) + (list(setpoint_topics.values()) if use_setpoints else [])
+    total = sum(reader.topics[t].count for t in wanted)
+    series_of = {t: (PRESSURE, a) for a, t in pressure_topics.items()}
+    series_of.update({t: (SETPOINT, a) for a, t in setpoint_topics.items()} if use_setpoints else {})
+    samples = {kind: {a: [] for a in arm.actuator_names} for kind in (PRESSURE, SETPOINT)}
+    tags: list[TagCapture] = []
+    used = 0
+    skipped: Counter = Counter()
+    with _progress(total, progress) as bar:
+        for m, msg in reader.decoded(wanted):
+            bar.update(1)
+            if m.topic in series_of:
+                kind, a = series_of[m.topic]
+                samples[kind][a].append((_stamp(msg.header, m.timestamp), gauge_from_absolute(float(msg.fluid_pressure), atmospheric_pressure)))
+                used += 1
+                continue
+            capture = _tag_capture(msg, _stamp(msg.header, m.timestamp), use_orientations)
+            if isinstance(capture, str):
+                skipped[capture] += 1
+                continue
+            tags.append(capture)
+            used += 1
+
+    pressures = {}
+    for a, series in samples[PRESSURE].items():
+        if not series:
+            raise MissingTopicError(f"{reader.path}: no readable message on {pressure_topics[a]}")
+        pressures[a] = Series.from_samples(series)
+    setpoints = None
+    if use_setpoints and all(samples[SETPOINT].values()):
+        setpoints = {a: Series.from_samples(series) for a, series in samples[SETPOINT].items()}
+    if has_tags and not tags:
+        notes.append(f"no usable message on {tags_topic}: evaluation of the model only")
+    tags.sort(key=lambda c: c.stamp)
+    return ArmRecording(ns, tags_topic, pressures, setpoints, tags, used, reader.start_time or 0, skipped, notes)
+
+
+# --------------------------------------------------------------------------- captures
+
+
+def take_captures(recording: ArmRecording, arm: ArmModel, pressure_tolerance: float) -> Captures:
+    """The pressures of every actuator at each tag observation (without tags: at each
+    pressure sample). Captures before the first pressure of some actuator are skipped;
+    pressures up to ``pressure_tolerance`` [Pa] outside the muscle's range are clipped into
+    it (sensor noise), farther out the capture is skipped."""
+    skipped: Counter = Counter()
+    if recording.has_tags:
+        stamps = np.array([c.stamp for c in recording.tags], dtype=np.int64)
+    else:
+        stamps = np.unique(np.concatenate([s.stamps for s in recording.pressures.values()]))
+    cols, ok = zip(*(recording.pressures[a].latest(stamps) for a in arm.actuator_names))
+    p_all = np.stack(cols, axis=1)
+    available = np.all(np.stack(ok, axis=1), axis=1)
+    if np.any(~available):
+        skipped["before the first pressure of every actuator"] += int(np.count_nonzero(~available))
+    lo, hi = arm.pressure_limits
+    in_range = available & np.all((p_all >= lo - pressure_tolerance) & (p_all <= hi + pressure_tolerance), axis=1)
+    if np.any(available & ~in_range):
+        skipped[f"pressure outside [{lo / 1e3:.0f}, {hi / 1e3:.0f}] kPa"] += int(np.count_nonzero(available & ~in_range))
+    keep = np.flatnonzero(in_range)
+    tags = [recording.tags[k] for k in keep] if recording.has_tags else None
+    return Captures(stamps[keep], np.clip(p_all[keep], lo, hi), tags, len(stamps), skipped)
+
+
+# ------------------------------------------------------------------------------ steps
+
+
+def _runs(values: np.ndarray, tolerance: float) -> list[np.ndarray]:
+    """Runs of consecutive rows of ``values`` (N, n) equal within ``tolerance`` (for
+    setpoints, which are exact step functions)."""
+    if len(values) == 0:
+        return []
+    jumps = np.flatnonzero(np.max(np.abs(np.diff(values, axis=0)), axis=1) > tolerance) + 1
+    return np.split(np.arange(len(values)), jumps)
+
+
+def _settled_runs(p: np.ndarray, tolerance: float) -> list[np.ndarray]:
+    """Runs of measured pressures p (N, n) [Pa] that hold a level: scanned backwards in time,
+    a run holds the captures within ``tolerance`` of its last (settled) capture, so that the
+    settling transient before it falls out however slowly it converges."""
+    groups, current = [], []
+    for k in range(len(p) - 1, -1, -1):
+        if current and np.max(np.abs(p[k] - p[current[0]])) > tolerance:
+            groups.append(np.array(current[::-1]))
+            current = []
+        current.append(k)
+    if current:
+        groups.append(np.array(current[::-1]))
+    return groups[::-1]
+
+
+def group_steps(
+    recording: ArmRecording,
+    captures: Captures,
+    *,
+    step_tolerance: float,
+    min_captures: int,
+    min_step_duration: float,
+) -> tuple[list[PressureStep], Counter, str]:
+    """The steady steps among the captures, the captures skipped in transients, and a note
+    saying what the steps were found from.
+
+    step_tolerance [Pa]: a step's captures stay this close to its setpoint (when recorded)
+    or to its settled last capture; steps with fewer than ``min_captures`` captures or
+    shorter than ``min_step_duration`` [s] are transients."""
+    if recording.setpoints is not None:
+        # NaN (before the first command) compares as a level of its own
+        sp = np.stack([series.latest(captures.stamps)[0] for series in recording.setpoints.values()], axis=1)
+        groups = _runs(np.nan_to_num(sp, nan=-1e12), step_tolerance)
+        note = "steps from the commanded setpoints (regulators/<actuator>/setpoint)"
+    else:
+        groups = _settled_runs(captures.pressures, step_tolerance)
+        note = "steps from the measured pressures (no setpoint topics)"
+    t = ns_to_seconds(captures.stamps)
+
+    def steady(g) -> bool:
+        return len(g) >= min_captures and t[g[-1]] - t[g[0]] >= min_step_duration
+
+    skipped: Counter = Counter()
+    short = [g for g in groups if not steady(g)]
+    if short:
+        skipped["in transients (steps shorter than min_captures / min_step_duration)"] += int(sum(len(g) for g in short))
+    steps = []
+    for g in (g for g in groups if steady(g)):
+        used = g[len(g) // 2 :]  # the last half: the arm has settled
+        steps.append(
+            PressureStep(
+                captures=g,
+                used=used,
+                pressures=np.median(captures.pressures[used], axis=0),
+                t_start=ns_to_seconds(captures.stamps[g[0]] - recording.start_time),
+                t_end=ns_to_seconds(captures.stamps[g[-1]] - recording.start_time),
+            )
+        )
+    return steps, skipped, note

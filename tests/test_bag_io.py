@@ -1,6 +1,7 @@
 """Bag I/O (cctm_model.bag reader, writer, recovery, typestore): rosbag2 mcap bags written
-through rosbags and read back with two independent readers (rosbags; mcap + mcap_ros2 decoding from the embedded definitions),
-and the damaged-bag cases: truncated, garbage bytes, no metadata.yaml, unknown types."""
+through rosbags and read back with two independent readers (rosbags; mcap + mcap_ros2
+decoding from the embedded definitions), and the damaged-bag cases: truncated, garbage
+bytes, no metadata.yaml, unknown types."""
 
 from __future__ import annotations
 
@@ -73,7 +74,11 @@ def test_bag_layout_is_rosbag2_mcap_version_8(sweep):
 
 def test_cctm_types_registered_from_installed_msg_files(typestore):
     path = find_msg_file("cctm_msgs/msg/TagObservations")
-    assert path is not None and path.parts[-3:] == ("cctm_msgs", "msg", "TagObservations.msg")
+    assert path is not None and path.parts[-4:] == ("share", "cctm_msgs", "msg", "TagObservations.msg")
+    # found through the ament index, i.e. under a prefix on AMENT_PREFIX_PATH
+    prefixes = [Path(p).resolve() for p in os.environ["AMENT_PREFIX_PATH"].split(os.pathsep) if p]
+    assert path.resolve().parents[3] in prefixes
+    assert find_msg_file("nosuch_msgs/msg/Thing") is None and find_msg_file("cctm_msgs/srv/SolvePressures") is None
     assert "cctm_msgs/msg/EquilibriumState" in typestore.fielddefs
     # Same definition as rosidl generated: rosidl's type hash equals the one rosbags computes.
     import json
@@ -81,6 +86,18 @@ def test_cctm_types_registered_from_installed_msg_files(typestore):
     generated = json.loads(path.with_suffix(".json").read_text())["type_hashes"]
     rosidl_hash = next(h["hash_string"] for h in generated if h["type_name"] == "cctm_msgs/msg/TagObservations")
     assert typestore.hash_rihs01("cctm_msgs/msg/TagObservations") == rosidl_hash
+
+
+def test_missing_cctm_definitions_are_a_clear_error():
+    """Without the workspace's install on AMENT_PREFIX_PATH (env.sh not sourced) the
+    typestore says what is missing and what to do."""
+    code = "from cctm_model.bag import make_typestore\nmake_typestore()\n"
+    for prefixes in (os.environ["VIRTUAL_ENV"], ""):  # only the venv's ROS packages; unset
+        env = dict(os.environ, AMENT_PREFIX_PATH=prefixes)
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+        assert out.returncode != 0
+        assert "BagError: cannot find the message definitions of cctm_msgs/msg/EquilibriumState, cctm_msgs/msg/TagObservations" in out.stderr
+        assert "make build" in out.stderr and "source env.sh" in out.stderr
 
 
 def test_two_independent_readers_decode_the_same_values(sweep):

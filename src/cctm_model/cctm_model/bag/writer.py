@@ -1,6 +1,5 @@
 """Writing rosbag2 bags through ``rosbags.rosbag2.Writer`` (mcap storage, metadata version 8).
 
-Version 8 is the one ROS 2 Jazzy's ``ros2 bag`` reads (9 is newer and Jazzy refuses it).
 Each topic's message definition is embedded in the mcap schema, so the bag describes itself.
 """
 

@@ -62,7 +62,7 @@ EQUILIBRIUM_STATE_TYPE = "cctm_msgs/msg/EquilibriumState"
 CCTM_TYPES = (EQUILIBRIUM_STATE_TYPE, TAG_OBSERVATIONS_TYPE)
 
 _KINDS = (PRESSURE, SETPOINT)
-_REGULATOR_TOPIC = re.compile(r"^(?P<ns>(/[^/]+)*?)/?regulators/(?P<actuator>[^/]+)/(?P<kind>pressure|setpoint)$")
+_REGULATOR_TOPIC = re.compile(r"^(?:(?P<ns>(?:/[^/]+)*)/)?regulators/(?P<actuator>[^/]+)/(?P<kind>pressure|setpoint)$")
 
 
 def regulator_topic(actuator: str, kind: str) -> str:
@@ -82,7 +82,7 @@ def parse_regulator_topic(topic: str) -> tuple[str, str, str] | None:
     m = _REGULATOR_TOPIC.match(topic)
     if m is None:
         return None
-    return m["ns"], m["actuator"], m["kind"]
+    return m["ns"] or "", m["actuator"], m["kind"]
 
 
 # --- namespaces -------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""ROS 2 nodes of cctm (thin: messages and parameters in, cctm_model core calls, messages out).
+"""The ROS 2 side of cctm: the nodes, their runtime and parameters, message conversions,
+and the bag tools that talk to a live graph (``ros.bag``).
 
-Importing this subpackage imports rclpy; the core ``cctm_model`` never does.
+Only this subpackage uses rclpy; the core ``cctm_model`` (and ``cctm_model.bag``) never does.
 """

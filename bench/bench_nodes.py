@@ -101,8 +101,10 @@ def relay_main(actuators: list[str]) -> int:
         out.header.stamp = msg.header.stamp
         pub.publish(out)
 
-    for a in actuators:
-        node.create_subscription(FluidPressure, f"regulators/{a}/pressure", on_pressure, 10)
+    from cctm_model.contract import PRESSURE, regulator_topics
+
+    for topic in regulator_topics(actuators, PRESSURE):
+        node.create_subscription(FluidPressure, topic, on_pressure, 10)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:

@@ -147,8 +147,7 @@ class ModelNode(Node):
         return self._clock.now().nanoseconds
 
     def _on_pressure(self, i: int, msg: FluidPressure) -> None:
-        stamp = msg.header.stamp
-        ready = self._inputs.add(i, msg.fluid_pressure, stamp.sec * 1_000_000_000 + stamp.nanosec, self._now_ns())
+        ready = self._inputs.add(i, msg.fluid_pressure, contract.stamp_to_ns(msg.header.stamp), self._now_ns())
         if ready is not None:
             self._publish(ready)
         if self._inputs.pending_transitions:

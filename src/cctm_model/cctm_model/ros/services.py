@@ -1,11 +1,14 @@
 """Service responses the middleware dropped, sent again.
 
-Fast DDS (rmw_fastrtps, the Jazzy default) sends a response only once the server has
-discovered the calling client's response reader, and waits at most 100 ms for that. When
-discovery lags (a client that has just been created, on a loaded machine), rclpy only warns
-"failed to send response (timeout)" and the response is gone: the caller waits forever,
-although its request was served. Every service of a cctm node keeps such a response and sends
-it again, backing off, until the client's reader turns up or ``GIVE_UP_AFTER`` s have passed.
+Fast DDS (rmw_fastrtps, the Jazzy default) sends a response only once the server's response
+writer has matched the calling client's response reader, and waits at most 100 ms for that;
+request and response are separate DDS endpoints, so a request can arrive before the response
+path has matched (a client created just before its call, a loaded machine). Then
+rmw_send_response returns RMW_RET_TIMEOUT, rclpy only warns "failed to send response
+(timeout)", and the caller waits forever although its request was served. Upstream:
+ros2/rmw_fastrtps#842 (open), the race explained in ros2/ros2#1253, the 100 ms wait from
+ros2/rmw_fastrtps#467. Every service of a cctm node keeps such a response and sends it again,
+backing off, until the reader turns up or ``GIVE_UP_AFTER`` s have passed.
 """
 
 from __future__ import annotations

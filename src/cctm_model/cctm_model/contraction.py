@@ -7,6 +7,8 @@ coefficients are plain metres and well conditioned.
 
 from __future__ import annotations
 
+import math
+from bisect import bisect_left
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -14,9 +16,27 @@ from scipy import optimize
 
 __all__ = ["ContractionModel", "fit_contraction", "NotMonotonicError"]
 
+# Inputs of q(l) up to this many values are inverted one by one in Python floats: for the few
+# lengths of one configuration that is several times faster than the vectorised iteration,
+# and it performs the same IEEE operations, so both give identical results.
+_SCALAR_INVERSE_MAX = 16
+_NEWTON_ITERATIONS = 30
+
 
 class NotMonotonicError(ValueError):
     """The contraction polynomial is not strictly monotonic on its pressure range."""
+
+
+def _horner(coef_high_first, x):
+    """Polynomial value by Horner's rule for a float or an array x, highest coefficient first.
+
+    The same operations in the same order as numpy.polynomial.polynomial.polyval, so floats
+    and arrays give bit-identical values.
+    """
+    y = x * 0.0 + coef_high_first[0]
+    for c in coef_high_first[1:]:
+        y = y * x + c
+    return y
 
 
 @dataclass(frozen=True)
@@ -30,6 +50,9 @@ class ContractionModel:
     pressure_range: tuple[float, float]
     pressure_scale: float = 1.0
     source: str = ""
+    _length_coefs: tuple = field(init=False, repr=False, compare=False)
+    _slope_coefs: tuple = field(init=False, repr=False, compare=False)
+    _length_range: tuple = field(init=False, repr=False, compare=False)
     _table: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -44,10 +67,15 @@ class ContractionModel:
             raise ValueError(f"pressure_range must be [p_min, p_max] with p_max > p_min, got {self.pressure_range}")
         if not (np.isfinite(self.pressure_scale) and self.pressure_scale > 0):
             raise ValueError(f"pressure_scale must be > 0, got {self.pressure_scale}")
+        _set_polynomials(self)
         self._check_monotonic()
-        # Lookup table for the inverse: a good initial guess for Newton's method.
-        p_grid = np.linspace(p_min, p_max, 513)
-        object.__setattr__(self, "_table", (p_grid, self.length(p_grid)))
+        # Lookup table for the inverse, sorted by length: an initial guess close enough that
+        # Newton's method has converged after its second step.
+        p_grid = np.linspace(p_min, p_max, 4097)
+        l_grid = self.length(p_grid)
+        order = np.argsort(l_grid)
+        l_sorted, p_sorted = l_grid[order], p_grid[order]
+        object.__setattr__(self, "_table", (l_sorted, p_sorted, l_sorted.tolist(), p_sorted.tolist()))
 
     @property
     def _poly(self) -> np.polynomial.Polynomial:
@@ -61,8 +89,7 @@ class ContractionModel:
     @property
     def length_range(self) -> tuple[float, float]:
         """(shortest, longest) reachable free length [m] on the pressure range."""
-        ends = self.length(np.array(self.pressure_range))
-        return float(ends.min()), float(ends.max())
+        return self._length_range
 
     def _check_monotonic(self):
         p_min, p_max = self.pressure_range
@@ -88,11 +115,16 @@ class ContractionModel:
 
     def length(self, p) -> np.ndarray:
         """Free-contraction length [m] at gauge pressure p [Pa]; any shape, no range check."""
-        return self._poly(np.asarray(p, dtype=float) / self.pressure_scale)
+        return _horner(self._length_coefs, np.asarray(p, dtype=float) / self.pressure_scale)
+
+    def length_at(self, p: float) -> float:
+        """Free-contraction length [m] at one gauge pressure p [Pa] given as a Python float:
+        the fast path for a single value, bit-identical to :meth:`length`."""
+        return _horner(self._length_coefs, p / self.pressure_scale)
 
     def slope(self, p) -> np.ndarray:
         """dl/dp [m/Pa] at gauge pressure p [Pa]."""
-        return self._poly.deriv()(np.asarray(p, dtype=float) / self.pressure_scale) / self.pressure_scale
+        return _horner(self._slope_coefs, np.asarray(p, dtype=float) / self.pressure_scale) / self.pressure_scale
 
     def pressure(self, length) -> np.ndarray:
         """Inverse q(l): gauge pressure [Pa] whose free length is ``length`` [m].
@@ -101,31 +133,69 @@ class ContractionModel:
         table lookup, bracketed by the table cell, to machine precision.
         """
         length = np.asarray(length, dtype=float)
+        if length.size <= _SCALAR_INVERSE_MAX:
+            values = [self._pressure_at(x) for x in length.ravel().tolist()]
+            out = np.array(values).reshape(length.shape)
+            return out[()] if out.ndim == 0 else out
         if not np.all(np.isfinite(length)):
             raise ValueError("lengths must be finite")
         lo, hi = self.length_range
-        tol = 1e-12 * max(abs(lo), abs(hi), 1.0)
+        tol = self._length_tolerance()
         if np.any(length < lo - tol) or np.any(length > hi + tol):
             raise ValueError(f"length outside the reachable range [{lo:.9g}, {hi:.9g}] m")
         length = np.clip(length, lo, hi)
-        p_grid, l_grid = self._table
-        order = np.argsort(l_grid)
-        l_sorted, p_sorted = l_grid[order], p_grid[order]
+        l_sorted, p_sorted, _, _ = self._table
         idx = np.clip(np.searchsorted(l_sorted, length), 1, len(l_sorted) - 1)
         pa, pb = p_sorted[idx - 1], p_sorted[idx]
         lo_p, hi_p = np.minimum(pa, pb), np.maximum(pa, pb)
         la, lb = l_sorted[idx - 1], l_sorted[idx]
         frac = np.where(lb != la, (length - la) / np.where(lb != la, lb - la, 1.0), 0.0)
         p = pa + frac * (pb - pa)
-        for _ in range(30):
+        # Each value stops at its own first converged step, exactly as in _pressure_at.
+        done = np.zeros(p.shape, dtype=bool)
+        for _ in range(_NEWTON_ITERATIONS):
             f = self.length(p) - length
             s = self.slope(p)
             step = np.where(s != 0, f / np.where(s != 0, s, 1.0), 0.0)
             p_new = np.clip(p - step, lo_p, hi_p)
-            if np.all(np.abs(p_new - p) <= 1e-13 * self.pressure_scale):
-                p = p_new
+            converged = np.abs(p_new - p) <= 1e-13 * self.pressure_scale
+            p = np.where(done, p, p_new)
+            done |= converged
+            if done.all():
                 break
+        return p
+
+    def _length_tolerance(self) -> float:
+        """Rounding slack [m] accepted outside length_range by the inverse."""
+        lo, hi = self.length_range
+        return 1e-12 * max(abs(lo), abs(hi), 1.0)
+
+    def _pressure_at(self, length: float) -> float:
+        """q(l) of one Python float: the vectorised iteration of :meth:`pressure`, value by value."""
+        if not math.isfinite(length):
+            raise ValueError("lengths must be finite")
+        lo, hi = self.length_range
+        tol = self._length_tolerance()
+        if length < lo - tol or length > hi + tol:
+            raise ValueError(f"length outside the reachable range [{lo:.9g}, {hi:.9g}] m")
+        length = min(max(length, lo), hi)
+        _, _, l_sorted, p_sorted = self._table
+        idx = min(max(bisect_left(l_sorted, length), 1), len(l_sorted) - 1)
+        pa, pb = p_sorted[idx - 1], p_sorted[idx]
+        lo_p, hi_p = min(pa, pb), max(pa, pb)
+        la, lb = l_sorted[idx - 1], l_sorted[idx]
+        frac = (length - la) / (lb - la) if lb != la else 0.0
+        p = pa + frac * (pb - pa)
+        scale = self.pressure_scale
+        for _ in range(_NEWTON_ITERATIONS):
+            f = _horner(self._length_coefs, p / scale) - length
+            s = _horner(self._slope_coefs, p / scale) / scale
+            step = f / s if s != 0 else 0.0
+            p_new = min(max(p - step, lo_p), hi_p)
+            converged = abs(p_new - p) <= 1e-13 * scale
             p = p_new
+            if converged:
+                break
         return p
 
     def to_dict(self) -> dict:
@@ -199,6 +269,16 @@ def fit_contraction(
     return build(res.x)
 
 
+def _set_polynomials(model: ContractionModel) -> None:
+    """Derived coefficients of l and dl/dx for Horner's rule, and the reachable length range."""
+    coeffs = model.coefficients
+    slope = np.polynomial.polynomial.polyder(np.array(coeffs))  # the coefficients Polynomial.deriv uses
+    object.__setattr__(model, "_length_coefs", coeffs[::-1])
+    object.__setattr__(model, "_slope_coefs", tuple(float(c) for c in slope[::-1]))
+    ends = model.length(np.array(model.pressure_range))
+    object.__setattr__(model, "_length_range", (float(ends.min()), float(ends.max())))
+
+
 def _unchecked(coefficients, pressure_range, scale, source) -> ContractionModel:
     """A ContractionModel that skips the monotonicity check (for reporting an unconstrained fit)."""
     obj = object.__new__(ContractionModel)
@@ -207,4 +287,5 @@ def _unchecked(coefficients, pressure_range, scale, source) -> ContractionModel:
     object.__setattr__(obj, "pressure_scale", float(scale))
     object.__setattr__(obj, "source", source)
     object.__setattr__(obj, "_table", None)
+    _set_polynomials(obj)
     return obj

@@ -2,12 +2,16 @@
 
 The forward model is linear in the free lengths, xi = (A^+ D) l, and each length is confined
 to the interval the pressure range reaches, so the best pressures solve a bounded linear
-least-squares problem in l (scipy's BVLS), followed by the contraction inverse p = q(l).
+least-squares problem in l (:func:`bounded_lstsq`), followed by the contraction inverse
+p = q(l).
 """
 
 from __future__ import annotations
 
+import itertools
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -16,7 +20,14 @@ from scipy.optimize import lsq_linear
 if TYPE_CHECKING:
     from .model import ArmModel
 
-__all__ = ["PressureSolution", "solve_pressures"]
+__all__ = ["PressureSolution", "bounded_lstsq", "solve_pressures"]
+
+# Up to this many variables the bounded problem is solved by enumerating its 3^n active sets
+# (729 candidates and 64 pseudo-inverses at n = 6); beyond, scipy's BVLS is faster.
+_MAX_ENUMERATED = 6
+
+_UNIT_WEIGHTS = np.ones(6)
+_UNIT_WEIGHTS.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -35,10 +46,10 @@ class PressureSolution:
 
 def _weights(weights) -> np.ndarray:
     if weights is None:
-        return np.ones(6)
+        return _UNIT_WEIGHTS
     w = np.asarray(weights, dtype=float).reshape(-1)
     if w.size == 0:
-        return np.ones(6)
+        return _UNIT_WEIGHTS
     if w.size != 6:
         raise ValueError(f"weights must have 6 entries [vx vy vz wx wy wz], got {w.size}")
     if not np.all(np.isfinite(w)) or np.any(w < 0):
@@ -69,29 +80,115 @@ def solve_pressures(
     xi_d = np.asarray(xi_desired, dtype=float)
     if xi_d.shape != (6,):
         raise ValueError(f"desired twist must have shape (6,), got {xi_d.shape}")
-    if not np.all(np.isfinite(xi_d)):
+    if not all(map(math.isfinite, xi_d.tolist())):
         raise ValueError(f"desired twist must be finite, got {xi_d.tolist()}")
     w = _weights(weights)
     p_min, p_max = _limits(arm, limits)
-    ends = arm.contraction.length(np.array([p_min, p_max]))
-    lo, hi = float(ends.min()), float(ends.max())
+    contraction = arm.contraction
+    ends = (contraction.length_at(p_min), contraction.length_at(p_max))
+    lo, hi = min(ends), max(ends)
     M = arm.twist_map
-    bounds = (np.full(arm.n_actuators, lo), np.full(arm.n_actuators, hi))
-    with np.errstate(over="ignore", invalid="ignore"):  # absurd requests (1e300) overflow the cost only
-        res = lsq_linear(w[:, None] * M, w * xi_d, bounds=bounds, method="bvls", tol=1e-14)
-    lengths = np.clip(np.nan_to_num(res.x, nan=hi), lo, hi)
+    lengths = bounded_lstsq(w[:, None] * M, w * xi_d, lo, hi)
     # The clip guards the guarantee against rounding in q(l); q already maps into the range.
-    pressures = np.clip(arm.contraction.pressure(lengths), p_min, p_max)
+    pressures = np.array([min(max(q, p_min), p_max) for q in contraction.pressure(lengths).tolist()])
     lengths = arm.free_lengths(pressures)
     twist = arm.twist_from_lengths(lengths)
-    with np.errstate(over="ignore"):
-        residual = float(np.linalg.norm(w * (twist - xi_d)))
+    with np.errstate(over="ignore"):  # absurd requests (1e300) overflow the residual only
+        residual = math.hypot(*(w * (twist - xi_d)).tolist())
     feasible = bool(residual <= tolerance)
-    at_limit = [n for n, p in zip(arm.actuator_names, pressures) if p <= p_min or p >= p_max]
     if feasible:
         message = "desired twist reached"
     else:
         message = f"desired twist not reachable: closest reachable twist has residual {residual:.3g}"
+        at_limit = [n for n, p in zip(arm.actuator_names, pressures.tolist()) if p <= p_min or p >= p_max]
         if at_limit:
             message += f" (at pressure limit: {', '.join(at_limit)})"
     return PressureSolution(pressures, lengths, twist, residual, feasible, message)
+
+
+def bounded_lstsq(B, r, lo: float, hi: float) -> np.ndarray:
+    """x minimising ||B x - r||_2 subject to lo <= x_i <= hi for every i; B (m, n), r (m,).
+    The result always lies inside the bounds.
+
+    An unconstrained minimiser inside the box is the answer. Otherwise, for n <= 6: some
+    minimiser has linearly independent free columns (moving along a null direction of the
+    free columns keeps the cost until a bound is hit), so it is the least-squares solution
+    of its free columns with the other variables at their bounds. The cheapest of those
+    candidates over all 3^n assignments (free, at lower, at upper), each clipped into the
+    box, is therefore optimal to rounding. Larger problems, and requests so large that the
+    costs overflow, go to scipy's BVLS.
+    """
+    B = np.ascontiguousarray(B, dtype=float)
+    r = np.asarray(r, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        if B.shape[1] <= _MAX_ENUMERATED:
+            pinvs = _free_column_pinvs(B.tobytes(), B.shape)
+            x = pinvs[-1] @ r  # all columns free: the unconstrained minimiser of least norm
+            if all(lo <= xi <= hi for xi in x.tolist()):
+                return x
+            x, cost = _best_active_set(pinvs, B, r, lo, hi)
+            if math.isfinite(cost):
+                return x
+        return _scipy_bvls(B, r, lo, hi)
+
+
+def _best_active_set(pinvs, B, r, lo, hi) -> tuple[np.ndarray, float]:
+    """The cheapest clipped candidate of all active sets, and its cost ||B x - r||^2."""
+    free_set, lower, upper = _active_sets(B.shape[1])
+    fixed = lower * lo + upper * hi  # (3^n, n); 0 for free variables
+    rest = r - fixed @ B.T  # what the free columns have to fit
+    x = np.clip(fixed + np.sum(pinvs[free_set] * rest[:, None, :], axis=-1), lo, hi)
+    res = x @ B.T - r
+    cost = np.einsum("ij,ij->i", res, res)
+    best = int(np.argmin(cost))  # the first NaN, if any: then the cost is not finite
+    return x[best], float(cost[best])
+
+
+@lru_cache(maxsize=64)
+def _free_column_pinvs(b_bytes: bytes, shape: tuple[int, int]) -> np.ndarray:
+    """(2^n, n, m) pseudo-inverses of B (m, n), given by its bytes, restricted to each subset
+    of its columns (bit i of the index set = column i free; the last is B's own); rows of
+    the other columns are exactly zero. Memoised: a node asks with the same weights again
+    and again, and the singular value decompositions are most of the cost."""
+    B = np.frombuffer(b_bytes).reshape(shape)
+    masks = _column_subsets(shape[1])
+    pinvs = _pinv(B * masks[:, None, :]) * masks[:, :, None]
+    pinvs.setflags(write=False)
+    return pinvs
+
+
+def _pinv(B: np.ndarray) -> np.ndarray:
+    """Pseudo-inverses (..., n, m) of (..., m, n) matrices, with numpy.linalg.lstsq's rank
+    cut-off: singular values below max(m, n) eps sigma_max count as zero."""
+    u, sv, vt = np.linalg.svd(B, full_matrices=False)
+    kept = sv > sv[..., :1] * (max(B.shape[-2:]) * np.finfo(float).eps)
+    inv = np.where(kept, 1.0 / np.where(kept, sv, 1.0), 0.0)
+    return (vt.swapaxes(-1, -2) * inv[..., None, :]) @ u.swapaxes(-1, -2)
+
+
+@lru_cache(maxsize=None)
+def _column_subsets(n: int) -> np.ndarray:
+    """(2^n, n) 0/1 masks: row k keeps column i iff bit i of k is set."""
+    masks = ((np.arange(2**n)[:, None] >> np.arange(n)) & 1).astype(float)
+    masks.setflags(write=False)
+    return masks
+
+
+@lru_cache(maxsize=None)
+def _active_sets(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All 3^n assignments of n variables to free / lower bound / upper bound, all-free
+    first: the index of each one's free columns in :func:`_column_subsets`, and 0/1 masks
+    (3^n, n) of the variables at the lower and at the upper bound."""
+    choice = np.array(list(itertools.product((0, 1, 2), repeat=n)), dtype=int).reshape(-1, n)
+    free_set = ((choice == 0) << np.arange(n)).sum(axis=1)
+    lower, upper = (choice == 1).astype(float), (choice == 2).astype(float)
+    for arr in (free_set, lower, upper):
+        arr.setflags(write=False)
+    return free_set, lower, upper
+
+
+def _scipy_bvls(B, r, lo: float, hi: float) -> np.ndarray:
+    """scipy's bounded-variable least squares, NaN (from overflow) replaced by hi, clipped."""
+    n = B.shape[1]
+    x = lsq_linear(B, r, bounds=(np.full(n, lo), np.full(n, hi)), method="bvls", tol=1e-14).x
+    return np.clip(np.nan_to_num(x, nan=hi), lo, hi)

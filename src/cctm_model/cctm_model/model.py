@@ -8,7 +8,10 @@ one (6 x n) matrix product, batched over any number of configurations.
 from __future__ import annotations
 
 import dataclasses
+import math
 import warnings
+from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +21,7 @@ from .config import ArmSpec, arm_from_dict, load_arm
 from .geometry import BackboneShape, backbone_poses, backbone_shape
 from .lie import adjoint_inverse
 
-__all__ = ["ArmModel", "RankDeficiencyWarning", "TWIST_COMPONENTS"]
+__all__ = ["ArmModel", "Equilibrium", "RankDeficiencyWarning", "TWIST_COMPONENTS"]
 
 TWIST_COMPONENTS = ("vx", "vy", "vz", "wx", "wy", "wz")
 
@@ -28,6 +31,53 @@ _RANK_TOLERANCE = 1e-10
 
 class RankDeficiencyWarning(UserWarning):
     """A is singular: some twist directions carry no stiffness and are set to zero by A^+."""
+
+
+@dataclass(frozen=True)
+class Equilibrium:
+    """Everything the model says about one set of pressures (see :meth:`ArmModel.evaluate`).
+
+    pressures: (n,) gauge pressures [Pa], as given. lengths: (n,) free-contraction lengths [m].
+    twist: (6,) equilibrium twist [vx vy vz] [m] and [wx wy wz] [rad] per unit s.
+    shape: arc length [m], curvature [rad], bending-plane angle [rad], torsion [rad], helix
+    radius [m] and pitch [m] as floats. poses: (num, 4, 4) g(s) [m] at s = linspace(0, 1, num).
+    centerlines: (n, num, 3) actuator centre-line positions [m] at the same s.
+    For (N, n) pressures every field gains a leading axis N (shape fields become (N,) arrays).
+    """
+
+    pressures: np.ndarray
+    lengths: np.ndarray
+    twist: np.ndarray
+    shape: BackboneShape
+    poses: np.ndarray
+    centerlines: np.ndarray
+
+    @property
+    def tip_pose(self) -> np.ndarray:
+        """(4, 4) pose at s = 1 [m], the last of ``poses``; (N, 4, 4) for a batch."""
+        return self.poses[..., -1, :, :]
+
+
+@lru_cache(maxsize=32)
+def _arc_parameters(num: int) -> np.ndarray:
+    """Read-only linspace(0, 1, num), shared by every call with the same num (>= 2)."""
+    if num < 2:
+        raise ValueError(f"num must be >= 2, got {num}")
+    s = np.linspace(0.0, 1.0, num)
+    s.setflags(write=False)
+    return s
+
+
+_TIP = np.ones(1)
+_TIP.setflags(write=False)
+
+
+def _within(values: list, lo: float, hi: float) -> bool:
+    """All values in [lo, hi] (False for NaN): the fast check of a valid configuration."""
+    for x in values:
+        if not lo <= x <= hi:
+            return False
+    return True
 
 
 def _describe_direction(vec: np.ndarray) -> str:
@@ -54,6 +104,10 @@ class ArmModel:
         self._A = np.einsum("nij,jk,nkl->il", ad_inv_t, K, ad_inv)
         self._A = 0.5 * (self._A + self._A.T)  # exact symmetry, removes rounding asymmetry
         self._D = np.einsum("nij,j->in", ad_inv_t, K @ e1)
+        self._ad_inv = ad_inv
+        self._transforms = np.stack([a.transform for a in spec.actuators])
+        self._names = [a.name for a in spec.actuators]
+        self._single = (len(spec.actuators),)
         eigval, eigvec = np.linalg.eigh(self._A)
         null = eigval <= _RANK_TOLERANCE * max(eigval.max(), 0.0)
         self.unconstrained_directions: list[str] = [_describe_direction(eigvec[:, k]) for k in np.flatnonzero(null)]
@@ -62,7 +116,9 @@ class ArmModel:
         self._A_pinv = (eigvec * inv) @ eigvec.T
         # Full rank: a direct solve is more accurate than multiplying by the pseudo-inverse.
         self._twist_map = self._A_pinv @ self._D if null.any() else np.linalg.solve(self._A, self._D)
-        for arr in (self._A, self._D, self._A_pinv, self._twist_map):
+        self._twist_map_t = self._twist_map.T
+        self._offsets = self._transforms[:, :, 3].T.copy()  # (4, n) homogeneous actuator positions [m]
+        for arr in (self._A, self._D, self._A_pinv, self._twist_map, self._ad_inv, self._transforms, self._offsets):
             arr.setflags(write=False)
         if self.unconstrained_directions:
             warnings.warn(
@@ -93,16 +149,16 @@ class ArmModel:
 
     @property
     def actuator_names(self) -> list[str]:
-        return [a.name for a in self.spec.actuators]
+        return list(self._names)
 
     @property
     def n_actuators(self) -> int:
-        return len(self.spec.actuators)
+        return self._single[0]
 
     @property
     def actuator_transforms(self) -> np.ndarray:
         """(n, 4, 4) g_oi, base curve -> actuator frame."""
-        return np.stack([a.transform for a in self.spec.actuators])
+        return self._transforms.copy()
 
     @property
     def contraction(self):
@@ -135,7 +191,7 @@ class ArmModel:
         if x.ndim not in (1, 2) or x.shape[-1] != self.n_actuators:
             raise ValueError(f"{what} must have shape ({self.n_actuators},) or (N, {self.n_actuators}), got {x.shape}")
         if not np.all(np.isfinite(x)):
-            bad = sorted({self.actuator_names[j] for j in np.argwhere(~np.isfinite(x))[:, -1]})
+            bad = sorted({self._names[j] for j in np.argwhere(~np.isfinite(x))[:, -1]})
             raise ValueError(f"{what} not finite for actuator(s) {', '.join(bad)}")
         return x
 
@@ -147,7 +203,7 @@ class ArmModel:
             return [f"expected {self.n_actuators} pressures, got {p.size}"]
         lo, hi = self.pressure_limits
         problems = []
-        for name, x in zip(self.actuator_names, p):
+        for name, x in zip(self._names, p.tolist()):
             if not np.isfinite(x):
                 problems.append(f"{name}: pressure is {x}")
             elif x < lo - tolerance or x > hi + tolerance:
@@ -157,51 +213,70 @@ class ArmModel:
     def free_lengths(self, p) -> np.ndarray:
         """Gauge pressures [Pa] -> free-contraction lengths [m]; (n,) or (N, n).
         Non-finite or out-of-range pressures raise ValueError."""
-        p = self._check_last_axis(p, "pressures")
+        p = np.asarray(p, dtype=float)
         lo, hi = self.pressure_limits
+        if p.shape == self._single:
+            values = p.tolist()
+            if _within(values, lo, hi):
+                length_at = self.contraction.length_at
+                return np.array([length_at(x) for x in values])
+        p = self._check_last_axis(p, "pressures")
         if np.any(p < lo) or np.any(p > hi):
-            bad = sorted({self.actuator_names[j] for j in np.argwhere((p < lo) | (p > hi))[:, -1]})
+            bad = sorted({self._names[j] for j in np.argwhere((p < lo) | (p > hi))[:, -1]})
             raise ValueError(f"pressures outside [{lo:.6g}, {hi:.6g}] Pa for actuator(s) {', '.join(bad)}")
         return self.contraction.length(p)
 
     def twist_from_lengths(self, lengths) -> np.ndarray:
         """Free lengths [m] (n,) or (N, n) -> equilibrium twist (6,) or (N, 6)."""
-        lengths = self._check_last_axis(lengths, "lengths")
-        return lengths @ self._twist_map.T
+        lengths = np.asarray(lengths, dtype=float)
+        if not (lengths.shape == self._single and all(map(math.isfinite, lengths.tolist()))):
+            lengths = self._check_last_axis(lengths, "lengths")
+        return lengths @ self._twist_map_t
 
     def equilibrium_twist(self, p) -> np.ndarray:
         """Gauge pressures [Pa] (n,) or (N, n) -> equilibrium twist (6,) or (N, 6)."""
-        return self.twist_from_lengths(self.free_lengths(p))
+        return self.free_lengths(p) @ self._twist_map_t  # lengths of valid pressures are finite
+
+    def evaluate(self, p, num: int = 20) -> Equilibrium:
+        """The whole model for gauge pressures p [Pa], (n,) or (N, n): free lengths [m], twist,
+        shape, ``num`` backbone poses [m] at s = linspace(0, 1, num) (the last is the tip
+        pose) and actuator centre-lines [m]. Raises ValueError like :meth:`free_lengths`.
+        One call computes each quantity once; the fields equal those of the single methods."""
+        pressures = np.array(p, dtype=float)
+        lengths = self.free_lengths(pressures)
+        twist = lengths @ self._twist_map_t
+        poses = self.backbone_poses(twist, num)
+        return Equilibrium(pressures, lengths, twist, backbone_shape(twist), poses, self._centerlines(poses))
 
     def actuator_twists(self, xi) -> np.ndarray:
         """Each actuator's own twist Ad_oi^-1 xi: (6,) -> (n, 6), (N, 6) -> (N, n, 6)."""
-        ad_inv = adjoint_inverse(self.actuator_transforms)
-        return np.einsum("nij,...j->...ni", ad_inv, np.asarray(xi, dtype=float))
+        return np.einsum("nij,...j->...ni", self._ad_inv, np.asarray(xi, dtype=float))
 
     # --- poses -------------------------------------------------------------------------
 
     @staticmethod
     def arc_samples(num: int) -> np.ndarray:
-        if int(num) < 2:
-            raise ValueError(f"num must be >= 2, got {num}")
-        return np.linspace(0.0, 1.0, int(num))
+        """linspace(0, 1, num), the default arc parameters of the poses (num >= 2)."""
+        return _arc_parameters(int(num)).copy()
 
     def backbone_poses(self, xi, num: int = 20, s=None) -> np.ndarray:
         """Poses along the base curve, in the arm's base frame: (num, 4, 4), or (N, num, 4, 4)
         for (N, 6) twists; s defaults to linspace(0, 1, num)."""
-        s = self.arc_samples(num) if s is None else np.asarray(s, dtype=float)
-        return backbone_poses(xi, s)
+        return backbone_poses(xi, _arc_parameters(int(num)) if s is None else s)
 
     def tip_pose(self, xi) -> np.ndarray:
         """Pose at s = 1: (4, 4), or (N, 4, 4)."""
-        return backbone_poses(xi, np.ones(1))[..., 0, :, :]
+        return backbone_poses(xi, _TIP)[..., 0, :, :]
 
     def actuator_centerlines(self, xi, num: int = 20, s=None) -> np.ndarray:
         """Positions [m] of each actuator's centre-line g(s) g_oi: (n, num, 3), or (N, n, num, 3)."""
-        g = self.backbone_poses(xi, num, s)  # (..., num, 4, 4)
-        offsets = np.concatenate([self.actuator_transforms[:, :3, 3], np.ones((self.n_actuators, 1))], axis=1)
-        pts = np.einsum("...sij,nj->...nsi", g, offsets)
-        return pts[..., :3]
+        return self._centerlines(self.backbone_poses(xi, num, s))
+
+    def _centerlines(self, poses: np.ndarray) -> np.ndarray:
+        """(..., num, 4, 4) backbone poses -> (..., n, num, 3) R(s) r_i + p(s) [m]."""
+        pts = poses[..., :3, :] @ self._offsets  # (..., num, 3, n)
+        lead = tuple(range(pts.ndim - 3))
+        return pts.transpose(lead + (pts.ndim - 1, pts.ndim - 3, pts.ndim - 2))
 
     def shape(self, xi) -> BackboneShape:
         """Length-scaled curvature, bending-plane angle, torsion, helix radius and pitch."""

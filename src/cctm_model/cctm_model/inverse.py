@@ -52,9 +52,10 @@ def _weights(weights) -> np.ndarray:
         return _UNIT_WEIGHTS
     if w.size != 6:
         raise ValueError(f"weights must have 6 entries [vx vy vz wx wy wz], got {w.size}")
-    if not np.all(np.isfinite(w)) or np.any(w < 0):
-        raise ValueError(f"weights must be finite and >= 0, got {w.tolist()}")
-    if not np.any(w > 0):
+    values = w.tolist()
+    if not all(0.0 <= x < math.inf for x in values):  # also refuses NaN
+        raise ValueError(f"weights must be finite and >= 0, got {values}")
+    if not any(x > 0.0 for x in values):
         raise ValueError("at least one weight must be > 0")
     return w
 
@@ -162,7 +163,7 @@ def _pinv(B: np.ndarray) -> np.ndarray:
     cut-off: singular values below max(m, n) eps sigma_max count as zero."""
     u, sv, vt = np.linalg.svd(B, full_matrices=False)
     kept = sv > sv[..., :1] * (max(B.shape[-2:]) * np.finfo(float).eps)
-    inv = np.where(kept, 1.0 / np.where(kept, sv, 1.0), 0.0)
+    inv = np.divide(1.0, sv, out=np.zeros_like(sv), where=kept)
     return (vt.swapaxes(-1, -2) * inv[..., None, :]) @ u.swapaxes(-1, -2)
 
 

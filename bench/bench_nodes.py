@@ -165,7 +165,9 @@ def wait_for(executor, cond, timeout: float, what: str, procs=()) -> None:
         executor.spin_once(timeout_sec=0.05)
 
 
-def run_rate(args, arm, rate: float, executor_name: str | None, logs: Path) -> list[Figures]:
+def run_subject(args, arm, rate: float, subject: str, logs: Path) -> list[Figures]:
+    """One timed run at ``rate``: the bench against ``subject`` alone ("relay", or "model_node"
+    with its own executor, or "model_node:single" / "model_node:events")."""
     import rclpy
     from geometry_msgs.msg import TwistStamped
     from rclpy.experimental import EventsExecutor
@@ -183,44 +185,43 @@ def run_rate(args, arm, rate: float, executor_name: str | None, logs: Path) -> l
 
     env = ros_env(args.domain)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-    node_params = ["--ros-args", "-p", f"arm_config:={Path(args.arm).resolve()}"]
-    if args.sync_tolerance is not None:
-        node_params += ["-p", f"sync_tolerance:={args.sync_tolerance!r}"]
-    if executor_name is None:
-        model_cmd = [str(ROOT / "install" / "cctm_model" / "lib" / "cctm_model" / "model_node"), *node_params]
+    if subject == "relay":
+        cmd = [sys.executable, __file__, "--relay", *arm.actuator_names]
     else:
-        model_cmd = [sys.executable, "-c", _MODEL_NODE_WITH, executor_name, *node_params]
-    tag = f"{rate:g}hz" + (f"_{executor_name}" if executor_name else "")
-    procs = []
+        node_params = ["--ros-args", "-p", f"arm_config:={Path(args.arm).resolve()}"]
+        if args.sync_tolerance is not None:
+            node_params += ["-p", f"sync_tolerance:={args.sync_tolerance!r}"]
+        executor_name = subject.partition(":")[2]
+        if executor_name:
+            cmd = [sys.executable, "-c", _MODEL_NODE_WITH, executor_name, *node_params]
+        else:
+            cmd = [str(ROOT / "install" / "cctm_model" / "lib" / "cctm_model" / "model_node"), *node_params]
+    tag = f"{subject.replace(':', '_')}_{rate:g}hz"
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=args.domain)
-    node = None
-    twist_lat: dict[int, int] = {}
-    state_lat: dict[int, int] = {}
-    relay_lat: dict[int, int] = {}
+    proc = node = None
+    streams: dict[str, dict[int, int]] = {}  # topic -> {stamp: receipt time} [ns]
     counted: list[int] = []
     try:
-        with open(logs / f"model_node_{tag}.log", "w") as log:
-            procs.append(("model_node", subprocess.Popen(model_cmd, env=env, stdout=log, stderr=subprocess.STDOUT)))
-        with open(logs / f"relay_{tag}.log", "w") as log:
-            procs.append(("relay", subprocess.Popen([sys.executable, __file__, "--relay", *arm.actuator_names],
-                                                    env=env, stdout=log, stderr=subprocess.STDOUT)))
+        with open(logs / f"{tag}.log", "w") as log:
+            proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
         node = rclpy.create_node("bench_nodes", context=context, start_parameter_services=False)
-        # The bench's own receiving is the same for every figure; the events executor keeps it light.
+        # The bench's own receiving is the same for every subject; the events executor keeps it light.
         executor = EventsExecutor(context=context)
         executor.add_node(node)
         pubs = [node.create_publisher(FluidPressure, t, 10) for t in regulator_topics(arm.actuator_names, PRESSURE)]
+        outputs = [(RELAY_TOPIC, TwistStamped)] if subject == "relay" else [(EQUILIBRIUM_TWIST, TwistStamped)]
+        if subject != "relay" and args.state:
+            outputs.append((EQUILIBRIUM_STATE, EquilibriumState))
 
         def timed(into):
             def cb(msg):
                 into[stamp_to_ns(msg.header.stamp)] = time.time_ns()
             return cb
 
-        subs = [node.create_subscription(TwistStamped, EQUILIBRIUM_TWIST, timed(twist_lat), 100),
-                node.create_subscription(EquilibriumState, EQUILIBRIUM_STATE, timed(state_lat), 100),
-                node.create_subscription(TwistStamped, RELAY_TOPIC, timed(relay_lat), 100)]
-        wait_for(executor, lambda: all(p.get_subscription_count() >= 2 for p in pubs) and all(s.get_publisher_count() > 0 for s in subs),
-                 30, "model_node and the relay to match", procs)
+        subs = [node.create_subscription(msgtype, topic, timed(streams.setdefault(topic, {})), 100) for topic, msgtype in outputs]
+        wait_for(executor, lambda: all(p.get_subscription_count() > 0 for p in pubs) and all(s.get_publisher_count() > 0 for s in subs),
+                 30, f"{subject} to match", [(subject, proc)])
 
         msgs = [FluidPressure(variance=0.0) for _ in pubs]
         period = 1.0 / rate
@@ -248,30 +249,27 @@ def run_rate(args, arm, rate: float, executor_name: str | None, logs: Path) -> l
         while time.monotonic() < drain:
             executor.spin_once(timeout_sec=0.05)
     finally:
-        for _name, proc in reversed(procs):
+        if proc is not None:
             stop_process(proc)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
     achieved = (total - 1) / (t_last - t_first) if total > 1 and t_last > t_first else float("nan")
-    lat = {name: {t: rx - t for t, rx in d.items()} for name, d in
-           (("twist", twist_lat), ("state", state_lat), ("relay", relay_lat))}
-    who = "model_node" + (f" ({executor_name} executor)" if executor_name else "")
-    print(f"\n{rate:g} sets/s requested, {achieved:.1f} achieved, {total} sets after {warmup} warm-up; "
-          f"model_node exit code {procs[0][1].returncode}")
-    return [Figures.of(f"{who}: equilibrium/twist", lat["twist"], counted),
-            Figures.of(f"{who}: equilibrium/state", lat["state"], counted),
-            Figures.of("plain rclpy relay: TwistStamped", lat["relay"], counted)]
+    who = "plain rclpy relay" if subject == "relay" else "model_node" + (
+        f" ({subject.partition(':')[2]} executor)" if ":" in subject else "")
+    print(f"  {who}: {achieved:.1f} sets/s achieved; exit code {proc.returncode}", file=sys.stderr)
+    return [Figures.of(f"{who}: {topic}", {t: rx - t for t, rx in streams[topic].items()}, counted) for topic, _ in outputs]
 
 
-def print_figures(rows: list[Figures]) -> None:
+def print_figures(rate: float, relay: Figures, rows: list[Figures]) -> None:
+    print(f"\n{rate:g} sets/s, {relay.sent} sets counted after the warm-up")
     print(f"{'':56s} {'answered':>9s} {'p50 [ms]':>9s} {'p99 [ms]':>9s}")
-    for r in rows:
+    for r in [relay, *rows]:
         print(f"{r.label:56s} {r.answered_pct:8.1f}% {r.p50:9.3f} {r.p99:9.3f}")
-    relay = rows[-1]
-    for r in rows[:-1]:
-        print(f"  {r.label.split(':')[1].strip()}: p50 / relay p50 = {r.p50 / relay.p50:5.2f}x   "
-              f"(target <= 1.2x, >= 99 % answered: {'met' if r.p50 <= 1.2 * relay.p50 and r.answered_pct >= 99 else 'NOT met'})")
+    for r in rows:
+        met = r.p50 <= 1.2 * relay.p50 and r.answered_pct >= 99
+        print(f"  {r.label}: p50 / relay p50 = {r.p50 / relay.p50:5.2f}x "
+              f"(target <= 1.2x with >= 99 % answered: {'met' if met else 'NOT met'})")
 
 
 def run(args) -> int:
@@ -292,9 +290,13 @@ def run(args) -> int:
           f"p50 {np.median(compute):.1f} us, p99 {np.quantile(compute, 0.99):.1f} us (target <= 50 us)")
     logs = Path(tempfile.mkdtemp(prefix="bench_nodes_"))
     print(f"logs of model_node and the relay: {logs}", file=sys.stderr)
+    subjects = [f"model_node:{e}" for e in args.executors] if args.executors else ["model_node"]
     for rate in args.rates:
-        for executor_name in args.executors or [None]:
-            print_figures(run_rate(args, arm, rate, executor_name, logs))
+        # One subject at a time on this 2-core machine: run together, they would mostly measure
+        # each other; back to back, each meets the same bench and the same sets.
+        relay = run_subject(args, arm, rate, "relay", logs)[0]
+        rows = [r for subject in subjects for r in run_subject(args, arm, rate, subject, logs)]
+        print_figures(rate, relay, rows)
     return 0
 
 
@@ -304,6 +306,8 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="measured duration of each run [s]")
     ap.add_argument("--warmup", type=float, default=1.0, help="sets sent first and not counted [s]")
     ap.add_argument("--domain", type=int, default=97, help="ROS_DOMAIN_ID of the runs")
+    ap.add_argument("--state", action="store_true",
+                    help="also time equilibrium/state (a third stream into the bench, which then loads the machine more)")
     ap.add_argument("--sync-tolerance", type=float, metavar="S", help="run model_node with sync_tolerance S [s]")
     ap.add_argument("--executors", nargs="+", choices=("single", "events"),
                     help="run model_node under these executors instead of its own default")

@@ -1,5 +1,7 @@
 """Lie-group math against scipy's general matrix exponential and group identities."""
 
+import math
+
 import numpy as np
 import pytest
 from scipy.linalg import expm, logm
@@ -100,3 +102,19 @@ def test_quaternion_to_matrix_inverts_matrix_to_quaternion():
     np.testing.assert_allclose(lie.quaternion_to_matrix(lie.matrix_to_quaternion(R)), R, atol=1e-12)
     np.testing.assert_allclose(lie.quaternion_to_matrix(3.0 * lie.matrix_to_quaternion(R[0])), R[0], atol=1e-12)
     assert np.all(np.isnan(lie.quaternion_to_matrix(np.zeros(4))))
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-8, 9.9e-5, 1e-4, 1.1e-4, 1e-2, 0.5, 3.0, math.pi, 3.5, 6.0, 12.0])
+def test_so3_exp_quaternion_is_the_rotation_of_exp(angle):
+    """Against scipy's rotation-vector conversion, an independent implementation."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(int(angle * 1e3) % 1000)
+    axis = rng.normal(size=3)
+    w = axis / np.linalg.norm(axis) * angle
+    q = lie.so3_exp_quaternion(w)
+    assert q[3] >= 0 and abs(np.linalg.norm(q) - 1.0) < 1e-15
+    ref = Rotation.from_rotvec(w).as_quat()
+    ref = -ref if ref[3] < 0 else ref
+    np.testing.assert_allclose(q, ref, rtol=0, atol=2e-16 * (1 + angle))
+    np.testing.assert_allclose(lie.quaternion_to_matrix(q), lie.so3_exp(w), rtol=0, atol=1e-15 * (1 + angle))

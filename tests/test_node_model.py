@@ -525,3 +525,59 @@ def test_kill_after_stack_dump_leaves_the_stacks_in_the_log(ros):
     kill_after_stack_dump(proc)  # what bringup does to a child that does not stop
     assert proc.returncode == -9
     assert "most recent call first" in procs.log_of(proc)
+
+
+def test_visualization_rate_thins_backbone_and_markers_but_never_twist_and_state(ros):
+    """Sets at 200 Hz: every set gives a twist and a state; backbone and markers follow at
+    visualization_rate with a set that was published, and at every set with rate 0. Rate
+    changes at runtime take effect (the node runs the events executor: timers re-armed)."""
+    procs, probe = ros
+    proc = start_model(procs, {"visualization_rate": 10.0, "stale_timeout": 5.0})
+    twists, states, backbones, markers = listen(probe)
+    regs = Regulators(probe, rate=200.0)
+    regs.wait_matched()
+    wait_flowing(list(regs.pubs.values()), twists, states, backbones)
+    regs.start()
+    try:
+        def window(seconds):
+            n0 = [len(x) for x in (twists, states, backbones, markers)]
+            time.sleep(seconds)
+            return [len(x) - n for x, n in zip((twists, states, backbones, markers), n0)]
+
+        tw, st, bb, mk = window(2.0)
+        assert tw > 150 and st == pytest.approx(tw, abs=5)  # 200 Hz sets (a loaded machine sends fewer)
+        assert 10 <= bb <= 25 and mk == pytest.approx(bb, abs=2)  # 10 Hz
+        published = {stamp_of(t) for t in list(twists)}
+        assert all(stamp_of(b) in published for b in list(backbones)[-10:])  # a published set's backbone
+        (res,) = probe.set_parameters("model_node", {"visualization_rate": 0.0})
+        assert res.successful, res.reason
+        time.sleep(0.3)
+        tw, st, bb, mk = window(1.0)
+        assert bb == pytest.approx(tw, abs=5) and mk == pytest.approx(tw, abs=5)  # every set
+        (res,) = probe.set_parameters("model_node", {"visualization_rate": 50.0})
+        assert res.successful, res.reason
+        time.sleep(0.3)
+        tw, st, bb, mk = window(2.0)
+        assert 70 <= bb <= 110 and bb < tw / 1.5  # 50 Hz, below the set rate
+    finally:
+        regs.stop()
+    assert_clean_stop(procs, proc)
+
+
+def test_a_dropped_parameter_service_response_is_held_and_resent(ros):
+    """The response re-send works under model_node's executor too (its parameter services):
+    a caller whose response reader can never match makes Fast DDS drop the response; the node
+    holds it, and meanwhile answers an ordinary caller."""
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    procs, probe = ros
+    proc = start_model(procs)
+    request = GetParameters.Request(names=["num_samples"])
+    assert probe.call(GetParameters, "/model_node/get_parameters", request, timeout=STARTUP).values[0].integer_value == 20
+    unmatched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    deaf = probe.node.create_client(GetParameters, "/model_node/get_parameters", qos_profile=unmatched)
+    deaf.call_async(GetParameters.Request(names=["num_samples"]))
+    wait_until(lambda: "holding the response" in procs.log_of(proc), WAIT, "the dropped response held")
+    assert probe.call(GetParameters, "/model_node/get_parameters", request, timeout=WAIT).values[0].integer_value == 20
+    assert_clean_stop(procs, proc)

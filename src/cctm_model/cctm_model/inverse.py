@@ -12,15 +12,28 @@ import itertools
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from scipy.optimize import lsq_linear
 
-if TYPE_CHECKING:
-    from .model import ArmModel
+from .contraction import ContractionModel
 
-__all__ = ["PressureSolution", "bounded_lstsq", "solve_pressures"]
+
+
+class _Arm(Protocol):
+    """What the solver uses of an ArmModel (the model calls the solver, not the reverse)."""
+
+    pressure_limits: tuple[float, float]
+    contraction: ContractionModel
+    twist_map: np.ndarray  # (6, n) A^+ D
+    actuator_names: list[str]
+
+    def free_lengths(self, p) -> np.ndarray: ...
+
+    def twist_from_lengths(self, lengths) -> np.ndarray: ...
+
+__all__ = ["PressureSolution", "bounded_lstsq", "check_weights", "solve_pressures"]
 
 # Up to this many variables the bounded problem is solved by enumerating its 3^n active sets
 # (729 candidates and 64 pseudo-inverses at n = 6); beyond, scipy's BVLS is faster.
@@ -44,12 +57,13 @@ class PressureSolution:
     message: str
 
 
-def _weights(weights) -> np.ndarray:
-    if weights is None:
-        return _UNIT_WEIGHTS
+def check_weights(weights) -> np.ndarray:
+    """The fit weights of [vx vy vz wx wy wz] as a float array (6,) (dimensionless).
+
+    ValueError unless there are exactly 6, each finite and >= 0, and at least one > 0
+    (inverse_node checks its default_weights parameter with this too).
+    """
     w = np.asarray(weights, dtype=float).reshape(-1)
-    if w.size == 0:
-        return _UNIT_WEIGHTS
     if w.size != 6:
         raise ValueError(f"weights must have 6 entries [vx vy vz wx wy wz], got {w.size}")
     values = w.tolist()
@@ -60,7 +74,14 @@ def _weights(weights) -> np.ndarray:
     return w
 
 
-def _limits(arm: "ArmModel", limits) -> tuple[float, float]:
+def _weights(weights) -> np.ndarray:
+    """A request's weights: None or empty means all ones."""
+    if weights is None or len(weights) == 0:
+        return _UNIT_WEIGHTS
+    return check_weights(weights)
+
+
+def _limits(arm: _Arm, limits) -> tuple[float, float]:
     full = arm.pressure_limits
     if limits is None:
         return full
@@ -71,7 +92,7 @@ def _limits(arm: "ArmModel", limits) -> tuple[float, float]:
 
 
 def solve_pressures(
-    arm: "ArmModel", xi_desired, weights=None, tolerance: float = 1e-6, limits: tuple[float, float] | None = None
+    arm: _Arm, xi_desired, weights=None, tolerance: float = 1e-6, limits: tuple[float, float] | None = None
 ) -> PressureSolution:
     """Bounded least squares min ||W (A^+ D l - xi_desired)|| over reachable lengths.
 

@@ -6,6 +6,8 @@ Every function accepts a single element or a batch (leading axes) and never loop
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -24,6 +26,7 @@ __all__ = [
     "axis_angle_to_matrix",
     "matrix_to_quaternion",
     "quaternion_to_matrix",
+    "so3_exp_quaternion",
     "se2_exp",
     "se2_adjoint",
     "se2_to_se3",
@@ -228,6 +231,20 @@ def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     quat = np.take_along_axis(q, best[..., None, None], axis=-2)[..., 0, :]
     quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
     return np.where(quat[..., 3:4] < 0, -quat, quat)
+
+
+def so3_exp_quaternion(w) -> np.ndarray:
+    """Unit quaternion [x, y, z, w] (w >= 0) of exp(hat(w)) for one rotation vector w (3,)
+    [rad]: the rotation by |w| about w / |w|, in closed form without forming the matrix
+    (the tip orientation of a backbone at 1 kHz)."""
+    wx, wy, wz = (float(c) for c in w)
+    t = math.sqrt(wx * wx + wy * wy + wz * wz)
+    # sin(t/2) / t, by its series where the quotient loses digits (next term t^4 / 3840)
+    k = math.sin(0.5 * t) / t if t > 1e-4 else 0.5 - t * t / 48.0
+    c = math.cos(0.5 * t)
+    if c < 0:  # the same rotation with w >= 0, as matrix_to_quaternion gives it
+        k, c = -k, -c
+    return np.array([k * wx, k * wy, k * wz, c])
 
 
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:

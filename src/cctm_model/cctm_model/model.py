@@ -19,6 +19,7 @@ import numpy as np
 
 from .config import ArmSpec, arm_from_dict, load_arm
 from .geometry import BackboneShape, backbone_poses, backbone_shape
+from .inverse import PressureSolution, solve_pressures
 from .lie import adjoint_inverse
 
 __all__ = ["ArmModel", "Equilibrium", "RankDeficiencyWarning", "TWIST_COMPONENTS"]
@@ -284,10 +285,8 @@ class ArmModel:
 
     # --- inverse -----------------------------------------------------------------------
 
-    def solve_pressures(self, xi_desired, weights=None, tolerance: float = 1e-6, limits=None):
+    def solve_pressures(self, xi_desired, weights=None, tolerance: float = 1e-6, limits=None) -> PressureSolution:
         """Pressures inside the limits whose equilibrium best matches xi_desired; see inverse.py."""
-        from .inverse import solve_pressures
-
         return solve_pressures(self, xi_desired, weights=weights, tolerance=tolerance, limits=limits)
 
     def with_stiffness(self, **changes) -> "ArmModel":

@@ -8,7 +8,7 @@ max_slew_rate, and keeps publishing the held target so regulators that start lat
 Every setpoint is inside [pressure_min, pressure_max] (gauge), also after a limit changes.
 
 The node is wiring: the ramp policy is cctm_model.setpoint_ramp.SetpointRamp, the request
-checks are the core's (solve_pressures and cctm_model.request_checks).
+checks are the core's (solve_pressures and cctm_model.inverse.check_weights).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from sensor_msgs.msg import FluidPressure
 
 from cctm_msgs.srv import SolvePressures
 
-from ..request_checks import check_weights
+from ..inverse import check_weights
 from ..setpoint_ramp import SetpointRamp, check_limits
 from . import diagnostics as diag
 from . import params

@@ -11,8 +11,11 @@ are reported on /diagnostics and nothing computed from them is published.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from geometry_msgs.msg import PoseArray, TwistStamped
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
@@ -21,7 +24,7 @@ from visualization_msgs.msg import MarkerArray
 from cctm_msgs.msg import EquilibriumState
 
 from .. import contract
-from ..lie import matrix_to_quaternion
+from ..lie import so3_exp_quaternion
 from ..pressure_set import Level, PressureSet, PressureSetAssembler
 from . import diagnostics as diag
 from . import params
@@ -199,12 +202,13 @@ class ModelNode(Node):
         gauges = pressure_set.gauges
         lengths = arm.free_lengths(gauges)
         xi = arm.twist_from_lengths(lengths)
-        if not np.all(np.isfinite(xi)):
-            raise ValueError(f"non-finite twist {xi.tolist()}")
+        twist = xi.tolist()
+        if not all(map(math.isfinite, twist)):
+            raise ValueError(f"non-finite twist {twist}")
         shape = arm.shape(xi)
         tip = arm.tip_pose(xi)
         stamp = ns_to_stamp(pressure_set.stamp_ns)
-        vx, vy, vz, wx, wy, wz = xi.tolist()
+        vx, vy, vz, wx, wy, wz = twist
 
         msg = self._twist_msg
         msg.header.stamp = stamp
@@ -225,7 +229,7 @@ class ModelNode(Node):
         pose = state.tip_pose
         pose.position.x, pose.position.y, pose.position.z = tip[:3, 3].tolist()
         q = pose.orientation
-        q.x, q.y, q.z, q.w = matrix_to_quaternion(tip[:3, :3]).tolist()
+        q.x, q.y, q.z, q.w = so3_exp_quaternion(xi[3:]).tolist()  # the rotation of exp(xi)
         self._latest = (pressure_set, xi)
         self._visualized = False
 
@@ -275,7 +279,9 @@ class ModelNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node(ModelNode, args)
+    # Measured (bench/bench_nodes.py, bench/RESULTS.md): at 1000 sets/s the events executor
+    # keeps up at the latency of a plain relay; the single-threaded one falls behind.
+    return run_node(ModelNode, args, executor_class=EventsExecutor)
 
 
 if __name__ == "__main__":

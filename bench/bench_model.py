@@ -21,6 +21,7 @@ from scipy.linalg import expm
 from scipy.optimize import lsq_linear
 
 from cctm_model import ArmModel
+from cctm_model.geometry import backbone_shape
 from cctm_model.lie import hat, se3_exp
 
 
@@ -71,23 +72,10 @@ class Baseline:
 
     @staticmethod
     def shape(xi):
-        xi = np.asarray(xi, dtype=float)
-        v, w = xi[..., :3], xi[..., 3:]
-        speed = np.linalg.norm(v, axis=-1)
-        rate = np.linalg.norm(w, axis=-1)
-        wxv = np.cross(w, v)
-        wdv = np.sum(w * v, axis=-1)
-        moving = speed > 0
-        safe_speed = np.where(moving, speed, 1.0)
-        curvature = np.where(moving, np.linalg.norm(wxv, axis=-1) / safe_speed, 0.0)
-        torsion = np.where(moving, wdv / safe_speed, 0.0)
-        bend_dir = np.cross(w, np.where(moving[..., None], v / safe_speed[..., None], 0.0))
-        angle = np.where(curvature > 1e-12, np.arctan2(bend_dir[..., 2], bend_dir[..., 1]), 0.0)
-        helical = rate > 1e-12
-        safe_rate = np.where(helical, rate, 1.0)
-        radius = np.where(helical, np.linalg.norm(wxv, axis=-1) / safe_rate**2, np.nan)
-        pitch = np.where(helical, 2.0 * np.pi * wdv / safe_rate**2, np.nan)
-        return tuple(float(a) for a in (speed, curvature, angle, torsion, radius, pitch))
+        # The batched path of geometry.backbone_shape is the previous code, unchanged.
+        shape = backbone_shape(np.asarray(xi, dtype=float)[None])
+        return tuple(float(getattr(shape, f)[0]) for f in
+                     ("arc_length", "curvature", "bending_plane_angle", "torsion", "helix_radius", "helix_pitch"))
 
     @staticmethod
     def poses(xi, s):

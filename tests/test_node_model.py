@@ -512,7 +512,7 @@ def test_sigusr1_prints_the_stacks_and_the_node_keeps_running(ros):
     os.kill(proc.pid, signal.SIGUSR1)  # what bringup sends a child that does not stop
     wait_until(lambda: "most recent call first" in procs.log_of(proc), WAIT, "the stack dump in the log")
     assert proc.poll() is None  # only a report: the node runs on
-    assert "rclpy" in procs.log_of(proc)  # the main thread's stack (spinning)
+    assert "in run_node" in procs.log_of(proc)  # the main thread's stack: spinning in runtime.run_node
     assert_clean_stop(procs, proc)
 
 

@@ -24,6 +24,7 @@ setup(
             'cctm-bag = cctm_model.ros.bag.cli:main',
             'cctm-eval = cctm_model.bag.evaluate:main',
             'cctm-fit-muscle = cctm_model.fit_muscle:main',
+            'cctm-sweep = cctm_model.sweep:main',
         ],
     },
 )

@@ -1,23 +1,24 @@
 """Benchmark of model_node over DDS on loopback (not a test): figures and ratios, no pass/fail.
 
-    source env.sh && python bench/bench_nodes.py [--rates 1000 100] [--seconds 10] [--domain 97]
+    source env.sh && python bench/bench_nodes.py [--rates 1000 100] [--outputs twist state] [--seconds 10] [--domain 97]
                                                  [--arm config/arms/helical_50mm.yaml] [--sync-tolerance 0.001]
                                                  [--executors events single]
 
-For each rate, in its own run: starts model_node and a plain rclpy relay, each in its own
-process, on ROS_DOMAIN_ID ``--domain`` with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; waits
-until both have matched; then publishes at the rate one set of sensor_msgs/FluidPressure per
-tick on ``regulators/<actuator>/pressure`` (absolute Pa, random gauges inside the muscle's
-range), every message of a set carrying the set's one stamp, taken just before its first
-message is sent (as regulator_sim stamps its ticks).
+For each rate, the bench publishes one set of sensor_msgs/FluidPressure per tick on
+``regulators/<actuator>/pressure`` (absolute Pa, random gauges inside the muscle's range),
+every message of a set carrying the set's one stamp, taken just before its first message is
+sent (as regulator_sim stamps its ticks), to one subject at a time, started in its own process
+on ROS_DOMAIN_ID ``--domain`` with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST:
 
-The baseline, measured in the same run on the same sets: the relay is what a hand-written
-node does with no model at all: it subscribes the same three topics and publishes one
-TwistStamped per complete stamp (SingleThreadedExecutor). For model_node and the relay the
-bench records, per set sent after the warm-up, whether an answer came (equilibrium/twist and
-equilibrium/state of model_node, the relay's TwistStamped) and its latency: receipt in the
-bench's callback minus the set's stamp (same clock, same machine). ``--executors`` runs
-model_node once per executor named (its default is the first measured one).
+- the baseline, a plain hand-written rclpy relay with no model at all: it subscribes the same
+  three topics and publishes one TwistStamped per complete stamp (SingleThreadedExecutor);
+- then model_node, once per output timed (``--outputs``: equilibrium/twist, equilibrium/state)
+  and per executor (``--executors``; default: the node's own).
+
+The subjects run back to back, not together: on 2 cores they would mostly measure each other.
+Each meets the same bench and the same sets, and the bench times one stream per run. For each
+set sent after the warm-up it records whether an answer came and its latency: receipt in the
+bench's callback minus the set's stamp (same clock, same machine).
 
 Also printed: the core compute per set in this process (what model_node computes per set,
 without messages). Ctrl-C stops a run early; the child processes are always stopped.
@@ -165,9 +166,10 @@ def wait_for(executor, cond, timeout: float, what: str, procs=()) -> None:
         executor.spin_once(timeout_sec=0.05)
 
 
-def run_subject(args, arm, rate: float, subject: str, logs: Path) -> list[Figures]:
+def run_subject(args, arm, rate: float, subject: str, logs: Path, output: str = "twist") -> Figures:
     """One timed run at ``rate``: the bench against ``subject`` alone ("relay", or "model_node"
-    with its own executor, or "model_node:single" / "model_node:events")."""
+    with its own executor, or "model_node:single" / "model_node:events"), timing one output
+    stream (model_node's ``output``, "twist" or "state"; the relay has one)."""
     import rclpy
     from geometry_msgs.msg import TwistStamped
     from rclpy.experimental import EventsExecutor
@@ -196,7 +198,7 @@ def run_subject(args, arm, rate: float, subject: str, logs: Path) -> list[Figure
             cmd = [sys.executable, "-c", _MODEL_NODE_WITH, executor_name, *node_params]
         else:
             cmd = [str(ROOT / "install" / "cctm_model" / "lib" / "cctm_model" / "model_node"), *node_params]
-    tag = f"{subject.replace(':', '_')}_{rate:g}hz"
+    tag = f"{subject.replace(':', '_')}{'' if subject == 'relay' else '_' + output}_{rate:g}hz"
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=args.domain)
     proc = node = None
@@ -210,9 +212,11 @@ def run_subject(args, arm, rate: float, subject: str, logs: Path) -> list[Figure
         executor = EventsExecutor(context=context)
         executor.add_node(node)
         pubs = [node.create_publisher(FluidPressure, t, 10) for t in regulator_topics(arm.actuator_names, PRESSURE)]
-        outputs = [(RELAY_TOPIC, TwistStamped)] if subject == "relay" else [(EQUILIBRIUM_TWIST, TwistStamped)]
-        if subject != "relay" and args.state:
-            outputs.append((EQUILIBRIUM_STATE, EquilibriumState))
+        # One stream per run, as from the relay: a second one would load the bench's receiving.
+        if subject == "relay":
+            outputs = [(RELAY_TOPIC, TwistStamped)]
+        else:
+            outputs = [{"twist": (EQUILIBRIUM_TWIST, TwistStamped), "state": (EQUILIBRIUM_STATE, EquilibriumState)}[output]]
 
         def timed(into):
             def cb(msg):
@@ -258,7 +262,8 @@ def run_subject(args, arm, rate: float, subject: str, logs: Path) -> list[Figure
     who = "plain rclpy relay" if subject == "relay" else "model_node" + (
         f" ({subject.partition(':')[2]} executor)" if ":" in subject else "")
     print(f"  {who}: {achieved:.1f} sets/s achieved; exit code {proc.returncode}", file=sys.stderr)
-    return [Figures.of(f"{who}: {topic}", {t: rx - t for t, rx in streams[topic].items()}, counted) for topic, _ in outputs]
+    topic = outputs[0][0]
+    return Figures.of(f"{who}: {topic}", {t: rx - t for t, rx in streams[topic].items()}, counted)
 
 
 def print_figures(rate: float, relay: Figures, rows: list[Figures]) -> None:
@@ -294,8 +299,8 @@ def run(args) -> int:
     for rate in args.rates:
         # One subject at a time on this 2-core machine: run together, they would mostly measure
         # each other; back to back, each meets the same bench and the same sets.
-        relay = run_subject(args, arm, rate, "relay", logs)[0]
-        rows = [r for subject in subjects for r in run_subject(args, arm, rate, subject, logs)]
+        relay = run_subject(args, arm, rate, "relay", logs)
+        rows = [run_subject(args, arm, rate, subject, logs, output) for subject in subjects for output in args.outputs]
         print_figures(rate, relay, rows)
     return 0
 
@@ -306,8 +311,8 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="measured duration of each run [s]")
     ap.add_argument("--warmup", type=float, default=1.0, help="sets sent first and not counted [s]")
     ap.add_argument("--domain", type=int, default=97, help="ROS_DOMAIN_ID of the runs")
-    ap.add_argument("--state", action="store_true",
-                    help="also time equilibrium/state (a third stream into the bench, which then loads the machine more)")
+    ap.add_argument("--outputs", nargs="+", choices=("twist", "state"), default=["twist", "state"],
+                    help="model_node outputs to time, one run each (default: both)")
     ap.add_argument("--sync-tolerance", type=float, metavar="S", help="run model_node with sync_tolerance S [s]")
     ap.add_argument("--executors", nargs="+", choices=("single", "events"),
                     help="run model_node under these executors instead of its own default")

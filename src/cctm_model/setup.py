@@ -21,6 +21,7 @@ setup(
         'console_scripts': [
             'model_node = cctm_model.ros.model_node:main',
             'inverse_node = cctm_model.ros.inverse_node:main',
+            'fit_node = cctm_model.ros.fit_node:main',
             'cctm-bag = cctm_model.ros.bag.cli:main',
             'cctm-eval = cctm_model.bag.evaluate:main',
             'cctm-fit-muscle = cctm_model.fit_muscle:main',

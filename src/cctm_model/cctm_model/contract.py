@@ -15,7 +15,7 @@ __all__ = [
     "STANDARD_ATMOSPHERE",
     "PRESSURE", "SETPOINT",
     "EQUILIBRIUM_TWIST", "EQUILIBRIUM_BACKBONE", "EQUILIBRIUM_STATE", "EQUILIBRIUM_MARKERS",
-    "CAMERA_TAGS", "DESIRED_TWIST", "SOLVE_PRESSURES", "DIAGNOSTICS", "GLOBAL_TOPICS", "SUITE_TOPICS",
+    "CAMERA_TAGS", "MEASURED_TWIST", "MEASURED_STATE", "MEASURED_BACKBONE", "DESIRED_TWIST", "SOLVE_PRESSURES", "DIAGNOSTICS", "GLOBAL_TOPICS", "SUITE_TOPICS",
     "FLUID_PRESSURE_TYPE", "TAG_OBSERVATIONS_TYPE", "EQUILIBRIUM_STATE_TYPE", "CCTM_TYPES",
     "regulator_topic", "regulator_topics", "parse_regulator_topic",
     "normalize_namespace", "resolve_name",
@@ -37,6 +37,9 @@ EQUILIBRIUM_BACKBONE = "equilibrium/backbone"
 EQUILIBRIUM_STATE = "equilibrium/state"
 EQUILIBRIUM_MARKERS = "equilibrium/markers"
 CAMERA_TAGS = "camera/tags"
+MEASURED_TWIST = "measured/twist"
+MEASURED_STATE = "measured/state"
+MEASURED_BACKBONE = "measured/backbone"
 DESIRED_TWIST = "desired_twist"
 SOLVE_PRESSURES = "solve_pressures"
 #: Aggregated by convention: every node publishes here, whatever its namespace.
@@ -50,6 +53,7 @@ SUITE_TOPICS = (
     f"regulators/*/{PRESSURE}",
     f"regulators/*/{SETPOINT}",
     "equilibrium/*",
+    "measured/*",
     CAMERA_TAGS,
     DESIRED_TWIST,
     DIAGNOSTICS,

@@ -34,6 +34,8 @@ NODES = (
     ("cctm_model", "model_node"),
     ("cctm_model", "inverse_node"),
 )
+#: Started too when the arm has a tag layout (it fits the measured twist to the detections).
+TAG_NODES = (("cctm_model", "fit_node"),)
 
 
 def executable(package: str, name: str) -> str:
@@ -114,8 +116,9 @@ class Suite:
         self.log_dir = log_dir
         if log_dir:
             log_dir.mkdir(parents=True, exist_ok=True)
+        self.nodes = NODES + (TAG_NODES if self.arm.tags is not None else ())
         self.children = [
-            Child(name, [executable(pkg, name), *ros_args], log_dir / f"{name}.log" if log_dir else None) for pkg, name in NODES
+            Child(name, [executable(pkg, name), *ros_args], log_dir / f"{name}.log" if log_dir else None) for pkg, name in self.nodes
         ]
         for name, cmd in extra_nodes or []:
             self.children.append(Child(name, cmd, log_dir / f"{name}.log" if log_dir else None))
@@ -196,7 +199,7 @@ class Suite:
         recorder, the topics it has not subscribed to yet."""
         ns = self.namespace.rstrip("/") or "/"
         present = {(n, s) for n, s in self.node.get_node_names_and_namespaces()}
-        missing = [name for _, name in NODES if (name, ns) not in present]
+        missing = [name for _, name in self.nodes if (name, ns) not in present]
         if not missing and any(c.name == "recorder" for c in self.children):
             # regulator_sim + recorder on each setpoint; bringup + recorder on camera/tags
             wanted = [self._topic(t) for t in regulator_topics(self.arm.actuator_names, SETPOINT)] + [self._topic(CAMERA_TAGS)]

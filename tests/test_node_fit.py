@@ -1,0 +1,141 @@
+"""fit_node over real DDS: the probe plays a tag detector on the helical arm's rig layout
+(poses in a camera frame); the node fits the twist and publishes it as measured/*."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray, TwistStamped
+from helpers import ARMS
+from ros_harness import ros, wait_until  # noqa: F401
+
+from cctm_model import ArmModel
+from cctm_model.contract import stamp_to_ns
+from cctm_model.lie import rpy_to_matrix
+from cctm_model.ros.convert import matrix_from_pose, ns_to_stamp, poses_from_matrices, twist_from_msg
+from cctm_msgs.msg import EquilibriumState, TagObservations
+
+ARM_FILE = ARMS / "helical_50mm.yaml"
+ARM = ArmModel.from_yaml(ARM_FILE)
+STARTUP = 20.0
+WAIT = 10.0
+ERROR = 2
+
+# The camera 0.6 m in front of the arm, looking back at it (camera frame -> arm base frame).
+CAMERA_IN_BASE = np.eye(4)
+CAMERA_IN_BASE[:3, :3] = rpy_to_matrix([0.3, -0.2, 2.9])
+CAMERA_IN_BASE[:3, 3] = [0.25, 0.6, -0.1]
+XI_TRUE = ARM.equilibrium_twist([250e3, 40e3, 0.0])
+
+
+def capture(xi, ids=None, frame_id="camera", stamp_ns=None):
+    """What a detector reports: the layout's tags of twist ``xi``, in the camera frame."""
+    ids = list(ARM.tags.ids) if ids is None else list(ids)
+    in_base = ARM.tag_poses(xi, ids)
+    poses = in_base if frame_id == "arm_base" else np.linalg.inv(CAMERA_IN_BASE) @ in_base
+    msg = TagObservations(tag_ids=ids, poses=poses_from_matrices(poses))
+    msg.header.frame_id = frame_id
+    msg.header.stamp = ns_to_stamp(stamp_ns or time.time_ns())
+    return msg
+
+
+def start_fit(procs, params=None):
+    p = {"arm_config": str(ARM_FILE)}
+    p.update(params or {})
+    return procs.start("cctm_model", "fit_node", p)
+
+
+def by_stamp(msgs, stamp_ns):
+    return next((m for m in list(msgs) if stamp_to_ns(m.header.stamp) == stamp_ns), None)
+
+
+def send_until_answered(pub, msgs, make):
+    """Publish captures (``make(stamp)``) every 0.3 s until one is answered on ``msgs``."""
+    deadline = time.monotonic() + STARTUP
+    while time.monotonic() < deadline:
+        stamp = time.time_ns()
+        pub.publish(make(stamp))
+        t_end = time.monotonic() + 0.3
+        while time.monotonic() < t_end:
+            got = by_stamp(msgs, stamp)
+            if got is not None:
+                return got
+            time.sleep(0.01)
+    pytest.fail("fit_node never answered")
+
+
+def test_fits_the_twist_of_a_camera_frame_capture_aligned_by_the_base_tag(ros):
+    procs, probe = ros
+    proc = start_fit(procs, {"num_samples": 9})
+    twists = probe.collect(TwistStamped, "measured/twist")
+    states = probe.collect(EquilibriumState, "measured/state")
+    backbones = probe.collect(PoseArray, "measured/backbone")
+    pub = probe.publisher(TagObservations, "camera/tags")
+    wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "fit_node subscription")
+    tw = send_until_answered(pub, twists, lambda st: capture(XI_TRUE, stamp_ns=st))
+    np.testing.assert_allclose(twist_from_msg(tw.twist), XI_TRUE, rtol=0, atol=1e-8)
+    stamp = stamp_to_ns(tw.header.stamp)
+    st = wait_until(lambda: by_stamp(states, stamp), WAIT, "measured/state")
+    bb = wait_until(lambda: by_stamp(backbones, stamp), WAIT, "measured/backbone")
+    assert tw.header.frame_id == st.header.frame_id == bb.header.frame_id == "arm_base"
+    assert st.curvature == pytest.approx(ARM.shape(XI_TRUE).curvature, abs=1e-8)
+    assert len(st.pressures) == 0 and len(st.free_lengths) == 0  # a fit knows neither
+    assert len(bb.poses) == 9
+    np.testing.assert_allclose(matrix_from_pose(st.tip_pose), ARM.tip_pose(XI_TRUE), atol=1e-8)
+
+    # Tags missing (the base tag seen): still the twist.
+    seen = [i for i in ARM.tags.ids if i not in (8, 31, 32)]
+    tw = send_until_answered(pub, twists, lambda st: capture(XI_TRUE, ids=seen, stamp_ns=st))
+    np.testing.assert_allclose(twist_from_msg(tw.twist), XI_TRUE, rtol=0, atol=1e-8)
+    assert "Traceback" not in procs.log_of(proc)
+    assert procs.stop(proc) == 0
+
+
+def test_without_the_base_tag_nothing_is_published_and_diagnostics_say_why(ros):
+    procs, probe = ros
+    proc = start_fit(procs, {"diagnostics_period": 0.2})
+    twists = probe.collect(TwistStamped, "measured/twist")
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    pub = probe.publisher(TagObservations, "camera/tags")
+    wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "fit_node subscription")
+    no_base = [i for i in ARM.tags.ids if i != ARM.tags.base]
+
+    def errored():
+        for arr in reversed(list(diags)):
+            for s in arr.status:
+                if s.name == "fit_node: fit":
+                    return s if s.level[0] == ERROR and "base tag" in s.message else None
+        return None
+
+    deadline = time.monotonic() + STARTUP
+    while errored() is None and time.monotonic() < deadline:
+        pub.publish(capture(XI_TRUE, ids=no_base))
+        time.sleep(0.3)
+    assert errored() is not None, "no ERROR naming the base tag"
+    assert len(twists) == 0
+    # With a known extrinsic the same capture is fitted.
+    (res,) = probe.set_parameters("fit_node", {"camera_to_base": [*CAMERA_IN_BASE[:3, 3], 0.3, -0.2, 2.9]})
+    assert res.successful, res.reason
+    tw = send_until_answered(pub, twists, lambda st: capture(XI_TRUE, ids=no_base, stamp_ns=st))
+    np.testing.assert_allclose(twist_from_msg(tw.twist), XI_TRUE, rtol=0, atol=1e-8)
+    # Detections already in the base frame are fitted as they are.
+    tw = send_until_answered(pub, twists, lambda st: capture(XI_TRUE, ids=no_base, frame_id="arm_base", stamp_ns=st))
+    np.testing.assert_allclose(twist_from_msg(tw.twist), XI_TRUE, rtol=0, atol=1e-8)
+    (res,) = probe.set_parameters("fit_node", {"camera_to_base": [1.0, 2.0, 3.0, 0.0, 0.0, 90.0]})
+    assert not res.successful and "degrees" in res.reason
+    assert procs.stop(proc) == 0
+
+
+def test_an_arm_without_a_tag_layout_exits_2_saying_so(ros, tmp_path):
+    procs, _ = ros
+    bare = tmp_path / "bare.yaml"
+    # The arm file up to its tags section, with the muscle path made absolute.
+    head = ARM_FILE.read_text().split("\ntags:")[0]
+    bare.write_text(head.replace("muscle: ../muscle.yaml", f"muscle: {ARMS.parent / 'muscle.yaml'}") + "\n")
+    proc = start_fit(procs, {"arm_config": str(bare)})
+    assert proc.wait(STARTUP) == 2
+    log = procs.log_of(proc)
+    assert "no tag layout" in log and "Traceback" not in log, log

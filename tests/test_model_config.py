@@ -5,7 +5,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from helpers import ARM_FILES, CONFIG
+from helpers import ARM_FILES, ARMS, CONFIG
 
 from cctm_model import ArmModel, ConfigError
 
@@ -120,3 +120,90 @@ def test_bad_muscle_files(tmp_path, label, text, field, problem):
 def test_unreadable_file(tmp_path):
     with pytest.raises(ConfigError, match="cannot be read"):
         ArmModel.from_yaml(tmp_path / "missing.yaml")
+
+
+# ------------------------------------------------------------------------------ tags
+
+GOOD_TAGS = """\
+tags:
+  offset: {xyz: [0.0, -0.0117, 0.0425], rpy: [0.0, 0.0, 0.0]}
+  base: 6
+  markers:
+    - {id: 6, actuator: m1, s: 0.0}
+    - {id: 7, actuator: m1, s: 0.5}
+    - {id: 30, actuator: m2, s: 0.6, offset: {xyz: [0.0, 0.0, 0.05], rpy: [0.1, 0.2, 0.3]}}
+    - {id: 40, s: 1.0}
+"""
+
+
+def test_tag_section_loads(tmp_path):
+    from scipy.spatial.transform import Rotation
+
+    arm = ArmModel.from_yaml(write(tmp_path, GOOD_ARM + GOOD_TAGS))
+    tags = arm.tags
+    assert tags.ids == [6, 7, 30, 40] and tags.base == 6 and tags.base_marker.id == 6
+    assert [m.actuator for m in tags.markers] == [0, 0, 1, None]
+    assert [m.actuator_name for m in tags.markers] == ["m1", "m1", "m2", None]
+    assert [m.s for m in tags.markers] == [0.0, 0.5, 0.6, 1.0]
+    np.testing.assert_array_equal(tags.marker(7).offset[:3, 3], [0.0, -0.0117, 0.0425])
+    np.testing.assert_array_equal(tags.marker(7).offset[:3, :3], np.eye(3))
+    override = tags.marker(30).offset
+    np.testing.assert_allclose(override[:3, :3], Rotation.from_euler("xyz", [0.1, 0.2, 0.3]).as_matrix(), atol=1e-15)
+    np.testing.assert_array_equal(override[:3, 3], [0.0, 0.0, 0.05])
+    assert tags.index(40) == 3 and 40 in tags and 41 not in tags
+    with pytest.raises(KeyError, match="41"):
+        tags.index(41)
+    with pytest.raises(ValueError):
+        tags.marker(6).offset[0, 0] = 2.0  # immutable
+    assert ArmModel.from_yaml(write(tmp_path, GOOD_ARM, "plain.yaml")).tags is None
+
+
+def test_shipped_arms_have_tag_layouts():
+    for path in ARM_FILES:
+        arm = ArmModel.from_yaml(path)
+        tags = arm.tags
+        assert len(tags.markers) == 8 and tags.base == 6 and tags.base_marker.s == 0.0, path
+        by_muscle = {}
+        for m in tags.markers:
+            by_muscle.setdefault(m.actuator_name, []).append(m.s)
+        assert len(by_muscle) == 2 and all(len(s) == 4 for s in by_muscle.values()), path
+    helical = ArmModel.from_yaml(ARMS / "helical_50mm.yaml").tags
+    assert [(m.id, m.actuator_name, m.s) for m in helical.markers] == [
+        (i, m, s) for ids, m in (((6, 7, 8, 9), "m3"), ((30, 31, 32, 33), "m2")) for i, s in zip(ids, (0.0, 0.2693, 0.5738, 0.855))
+    ]
+    for m in helical.markers:
+        np.testing.assert_array_equal(m.offset[:3, 3], [0.0, -0.0117, 0.0425])
+        np.testing.assert_array_equal(m.offset[:3, :3], np.eye(3))
+
+
+T = GOOD_ARM + GOOD_TAGS
+BAD_TAGS = [
+    ("unknown actuator", T.replace("actuator: m2, s: 0.6", "actuator: m9, s: 0.6"), "tags.markers[2].actuator", "unknown actuator 'm9'"),
+    ("duplicate id", T.replace("id: 30", "id: 7"), "tags.markers[2].id", "duplicate tag id 7"),
+    ("id above int32", T.replace("id: 40", "id: 2147483648"), "tags.markers[3].id", "int32"),
+    ("negative id", T.replace("id: 40", "id: -1"), "tags.markers[3].id", "int32"),
+    ("float id", T.replace("id: 40", "id: 4.5"), "tags.markers[3].id", "integer"),
+    ("s above 1", T.replace("s: 1.0}", "s: 1.2}"), "tags.markers[3].s", "[0, 1]"),
+    ("negative s", T.replace("s: 0.5}", "s: -0.1}"), "tags.markers[1].s", "[0, 1]"),
+    ("short xyz", T.replace("xyz: [0.0, -0.0117, 0.0425]", "xyz: [0.0, 0.01]"), "tags.offset.xyz", "list of 3"),
+    ("long rpy", T.replace("rpy: [0.1, 0.2, 0.3]", "rpy: [0.1, 0.2, 0.3, 0.4]"), "tags.markers[2].offset.rpy", "list of 3"),
+    ("nan offset", T.replace("xyz: [0.0, 0.0, 0.05]", "xyz: [0.0, .nan, 0.05]"), "tags.markers[2].offset.xyz[1]", "finite"),
+    ("degrees", T.replace("rpy: [0.1, 0.2, 0.3]", "rpy: [0.1, 90, 0.3]"), "tags.markers[2].offset.rpy[1]", "degrees?"),
+    ("unknown offset key", T.replace("rpy: [0.1, 0.2, 0.3]}", "rpy: [0.1, 0.2, 0.3], scale: 2}"), "tags.markers[2].offset.scale", "unknown key"),
+    ("unknown marker key", T.replace("{id: 40, s: 1.0}", "{id: 40, s: 1.0, size: 0.04}"), "tags.markers[3].size", "unknown key"),
+    ("unknown tags key", T.replace("  base: 6\n", "  base: 6\n  family: 36h11\n"), "tags.family", "unknown key"),
+    ("missing s", T.replace("{id: 40, s: 1.0}", "{id: 40}"), "tags.markers[3].s", "required"),
+    ("no markers", GOOD_ARM + "tags:\n  markers: []\n", "tags.markers", "non-empty"),
+    ("base not a marker", T.replace("base: 6", "base: 5"), "tags.base", "not among the markers"),
+    ("base not at s = 0", T.replace("base: 6", "base: 7"), "tags.base", "must be at s = 0"),
+    ("offset not a mapping", T.replace("  offset: {xyz: [0.0, -0.0117, 0.0425], rpy: [0.0, 0.0, 0.0]}", "  offset: [0.0, 0.0, 0.04]"), "tags.offset", "mapping"),
+]
+
+
+@pytest.mark.parametrize("label, text, field, problem", BAD_TAGS, ids=[b[0] for b in BAD_TAGS])
+def test_bad_tag_sections(tmp_path, label, text, field, problem):
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError) as err:
+        ArmModel.from_yaml(path)
+    msg = str(err.value)
+    assert str(path) in msg and field in msg and problem in msg, msg

@@ -8,3 +8,19 @@ actuators:
   - {name: m1, radius: 0.0254, angle: 0.0, helix_angle: 0.2617993877991494}
   - {name: m2, radius: 0.0254, angle: 2.0943951023931953, helix_angle: 0.2617993877991494}
   - {name: m3, radius: 0.0254, angle: 4.1887902047863905, helix_angle: 0.2617993877991494}
+
+# Tags of the paper's rig (the layout given in issue 8 for the authors' helical arm): 8
+# AprilTags, 4 on each of two muscles at the same arc positions, every one on the same
+# mount. The tag at s = 0 on m3 is the base tag that aligns the camera to the arm base.
+tags:
+  offset: {xyz: [0.0, -0.0117, 0.0425], rpy: [0.0, 0.0, 0.0]}  # default mount: actuator frame -> tag frame [m, rad]
+  base: 6                          # aligns the camera frame to the arm base (s = 0)
+  markers:
+    - {id: 6, actuator: m3, s: 0.0}
+    - {id: 7, actuator: m3, s: 0.2693}
+    - {id: 8, actuator: m3, s: 0.5738}
+    - {id: 9, actuator: m3, s: 0.855}
+    - {id: 30, actuator: m2, s: 0.0}
+    - {id: 31, actuator: m2, s: 0.2693}
+    - {id: 32, actuator: m2, s: 0.5738}
+    - {id: 33, actuator: m2, s: 0.855}

@@ -5,3 +5,20 @@ muscle: ../muscle.yaml
 actuators:
   - {name: m1, radius: 0.0508, angle: 0.0}                  # at y = +d
   - {name: m2, radius: 0.0508, angle: 3.141592653589793}   # at y = -d
+
+# Tags: NOMINAL layout, not measured on a rig. It copies the kind of the paper's helical
+# rig (config/arms/helical_50mm.yaml): ids 6-9 on m1 and 30-33 on m2 at the same arc
+# positions, its mount scaled by the arm's radius (2 x);
+# base tag 6 at s = 0. Replace it with the real rig's layout.
+tags:
+  offset: {xyz: [0.0, -0.0234, 0.0850], rpy: [0.0, 0.0, 0.0]}  # default mount: actuator frame -> tag frame [m, rad]
+  base: 6                          # aligns the camera frame to the arm base (s = 0)
+  markers:
+    - {id: 6, actuator: m1, s: 0.0}
+    - {id: 7, actuator: m1, s: 0.2693}
+    - {id: 8, actuator: m1, s: 0.5738}
+    - {id: 9, actuator: m1, s: 0.855}
+    - {id: 30, actuator: m2, s: 0.0}
+    - {id: 31, actuator: m2, s: 0.2693}
+    - {id: 32, actuator: m2, s: 0.5738}
+    - {id: 33, actuator: m2, s: 0.855}

@@ -6,3 +6,20 @@ actuators:
   - {name: m1, radius: 0.0508, angle: 0.0}
   - {name: m2, radius: 0.0508, angle: 2.0943951023931953}
   - {name: m3, radius: 0.0508, angle: 4.1887902047863905}
+
+# Tags: NOMINAL layout, not measured on a rig. It copies the kind of the paper's helical
+# rig (config/arms/helical_50mm.yaml): ids 6-9 on m3 and 30-33 on m2 at the same arc
+# positions, its mount scaled by the arm's radius (2 x);
+# base tag 6 at s = 0. Replace it with the real rig's layout.
+tags:
+  offset: {xyz: [0.0, -0.0234, 0.0850], rpy: [0.0, 0.0, 0.0]}  # default mount: actuator frame -> tag frame [m, rad]
+  base: 6                          # aligns the camera frame to the arm base (s = 0)
+  markers:
+    - {id: 6, actuator: m3, s: 0.0}
+    - {id: 7, actuator: m3, s: 0.2693}
+    - {id: 8, actuator: m3, s: 0.5738}
+    - {id: 9, actuator: m3, s: 0.855}
+    - {id: 30, actuator: m2, s: 0.0}
+    - {id: 31, actuator: m2, s: 0.2693}
+    - {id: 32, actuator: m2, s: 0.5738}
+    - {id: 33, actuator: m2, s: 0.855}

@@ -18,7 +18,20 @@ import yaml
 from .contraction import ContractionModel, NotMonotonicError
 from .lie import axis_angle_to_matrix, rpy_to_matrix
 
-__all__ = ["ConfigError", "Stiffness", "MuscleSpec", "ActuatorSpec", "ArmSpec", "load_arm", "arm_from_dict", "load_muscle"]
+__all__ = [
+    "ConfigError",
+    "Stiffness",
+    "MuscleSpec",
+    "ActuatorSpec",
+    "TagSpec",
+    "TagLayout",
+    "ArmSpec",
+    "load_arm",
+    "arm_from_dict",
+    "load_muscle",
+]
+
+INT32_MAX = 2**31 - 1
 
 
 class ConfigError(ValueError):
@@ -69,11 +82,59 @@ class ActuatorSpec:
 
 
 @dataclass(frozen=True)
+class TagSpec:
+    """One fiducial tag glued to the arm.
+
+    id: the detector's tag id (0..INT32_MAX). actuator, actuator_name: index into
+    ArmSpec.actuators and its name, or None for a tag on the backbone itself. s: normalised
+    arc position in [0, 1]. offset: (4, 4) mount, actuator frame (or backbone frame) -> tag
+    frame [m]. Its pose in the arm base frame is exp(s xi) g_oi offset.
+    """
+
+    id: int
+    actuator: int | None
+    actuator_name: str | None
+    s: float
+    offset: np.ndarray
+
+
+@dataclass(frozen=True)
+class TagLayout:
+    """The tags of an arm, in file order; ``base``: id of the tag (at s = 0) that aligns a
+    camera frame to the arm base frame, or None."""
+
+    markers: tuple[TagSpec, ...]
+    base: int | None = None
+
+    @property
+    def ids(self) -> list[int]:
+        return [m.id for m in self.markers]
+
+    def index(self, tag_id: int) -> int:
+        """Position of tag ``tag_id`` in ``markers``; KeyError naming it when unknown."""
+        for k, m in enumerate(self.markers):
+            if m.id == tag_id:
+                return k
+        raise KeyError(f"tag id {tag_id} is not in the layout (ids: {self.ids})")
+
+    def marker(self, tag_id: int) -> TagSpec:
+        return self.markers[self.index(tag_id)]
+
+    def __contains__(self, tag_id) -> bool:
+        return any(m.id == tag_id for m in self.markers)
+
+    @property
+    def base_marker(self) -> TagSpec | None:
+        return None if self.base is None else self.marker(self.base)
+
+
+@dataclass(frozen=True)
 class ArmSpec:
     name: str
     muscle: MuscleSpec
     actuators: tuple[ActuatorSpec, ...]
     source: str = ""
+    tags: TagLayout | None = None  # None when the file has no ``tags:`` section
 
 
 # --- parsing helpers -------------------------------------------------------------------
@@ -199,11 +260,81 @@ def actuator_transform(a: Mapping, source: str, field: str) -> np.ndarray:
     return g
 
 
+_IDENTITY = np.eye(4)
+_IDENTITY.setflags(write=False)
+
+
+def _angle(value: Any, source: str, field: str) -> float:
+    x = _number(value, source, field)
+    if abs(x) > 4 * math.pi:
+        raise ConfigError(source, field, f"must be in radians (|angle| <= 4 pi), got {x!r}: degrees?")
+    return x
+
+
+def _offset(value: Any, source: str, field: str) -> np.ndarray:
+    """A mount {xyz: [m], rpy: [rad, URDF convention]} -> (4, 4); rpy defaults to zeros."""
+    o = _mapping(value, source, field)
+    _check_keys(o, {"xyz", "rpy"}, {"xyz"}, source, field)
+    g = np.eye(4)
+    g[:3, 3] = _vector(o["xyz"], 3, source, f"{field}.xyz")
+    rpy = o.get("rpy", [0.0, 0.0, 0.0])
+    if not isinstance(rpy, (list, tuple)) or len(rpy) != 3:
+        raise ConfigError(source, f"{field}.rpy", f"must be a list of 3 numbers, got {rpy!r}")
+    g[:3, :3] = rpy_to_matrix([_angle(v, source, f"{field}.rpy[{i}]") for i, v in enumerate(rpy)])
+    g.setflags(write=False)
+    return g
+
+
+def tags_from_dict(d: Any, actuator_names: list[str], source: str) -> TagLayout:
+    """Validate the ``tags:`` section of an arm file against its actuator names."""
+    d = _mapping(d, source, "tags")
+    _check_keys(d, {"offset", "base", "markers"}, {"markers"}, source, "tags")
+    default = _offset(d["offset"], source, "tags.offset") if "offset" in d else None
+    markers = d["markers"]
+    if not isinstance(markers, list) or not markers:
+        raise ConfigError(source, "tags.markers", "must be a non-empty list")
+    specs, seen = [], set()
+    for k, m in enumerate(markers):
+        field = f"tags.markers[{k}]"
+        m = _mapping(m, source, field)
+        _check_keys(m, {"id", "actuator", "s", "offset"}, {"id", "s"}, source, field)
+        tag_id = m["id"]
+        if isinstance(tag_id, bool) or not isinstance(tag_id, int) or not 0 <= tag_id <= INT32_MAX:
+            raise ConfigError(source, f"{field}.id", f"must be an integer in [0, {INT32_MAX}] (int32 tag id), got {tag_id!r}")
+        if tag_id in seen:
+            raise ConfigError(source, f"{field}.id", f"duplicate tag id {tag_id}")
+        seen.add(tag_id)
+        s = _number(m["s"], source, f"{field}.s")
+        if not 0.0 <= s <= 1.0:
+            raise ConfigError(source, f"{field}.s", f"must be a normalised arc position in [0, 1], got {s!r}")
+        name = m.get("actuator")
+        index = None
+        if name is not None:
+            if name not in actuator_names:
+                raise ConfigError(source, f"{field}.actuator", f"unknown actuator {name!r} (actuators: {', '.join(actuator_names)})")
+            index = actuator_names.index(name)
+        if "offset" in m:
+            offset = _offset(m["offset"], source, f"{field}.offset")
+        else:
+            offset = default if default is not None else _IDENTITY
+        specs.append(TagSpec(tag_id, index, name, s, offset))
+    base = d.get("base")
+    if base is not None:
+        if base not in seen:
+            raise ConfigError(source, "tags.base", f"tag id {base!r} is not among the markers (ids: {sorted(seen)})")
+        s_base = next(t.s for t in specs if t.id == base)
+        if s_base != 0.0:
+            # Its base-frame pose must not depend on the twist, or it cannot align the camera.
+            raise ConfigError(source, "tags.base", f"the base tag {base} must be at s = 0, got s = {s_base!r}")
+    return TagLayout(tuple(specs), base)
+
+
 def arm_from_dict(d: Any, source: str = "<dict>", base_dir: str | Path | None = None) -> ArmSpec:
     """Validate an arm mapping (schema of config/arms/*.yaml). ``muscle`` may be a path
-    (relative to ``base_dir``) or an inline mapping with the schema of muscle.yaml."""
+    (relative to ``base_dir``) or an inline mapping with the schema of muscle.yaml; the
+    optional ``tags`` section gives the tag layout (ArmSpec.tags, None without one)."""
     d = _mapping(d, source, "arm")
-    _check_keys(d, {"name", "muscle", "actuators", "description"}, {"name", "muscle", "actuators"}, source, "")
+    _check_keys(d, {"name", "muscle", "actuators", "tags", "description"}, {"name", "muscle", "actuators"}, source, "")
     name = d["name"]
     if not isinstance(name, str) or not name:
         raise ConfigError(source, "name", f"must be a non-empty string, got {name!r}")
@@ -233,7 +364,8 @@ def arm_from_dict(d: Any, source: str = "<dict>", base_dir: str | Path | None = 
             raise ConfigError(source, f"{field}.name", f"duplicate actuator name {nm!r}")
         names.add(nm)
         actuators.append(ActuatorSpec(nm, actuator_transform(a, source, field)))
-    return ArmSpec(name, muscle, tuple(actuators), source)
+    tags = tags_from_dict(d["tags"], [a.name for a in actuators], source) if "tags" in d else None
+    return ArmSpec(name, muscle, tuple(actuators), source, tags)
 
 
 def load_arm(path: str | Path) -> ArmSpec:

@@ -1,34 +1,87 @@
-"""Fitting a constant twist to measured backbone points (the paper's tag-based measurement).
+"""Fitting a constant twist to measured tags (the paper's camera-based measurement).
 
 The paper locates tags on the arm with a camera and fits the base-curve twist to their
-positions (MATLAB ``fminsearch``). Here: scipy least squares on the residuals
-``exp(s_k xi) p0 - p_k`` (positions in the arm's base frame, g(0) = identity), started at
-an initial twist such as the model's prediction. Pure numpy/scipy.
+positions (MATLAB ``fminsearch``). Here scipy least squares does it, in two forms:
+
+- :func:`fit_twist_to_positions`: points on the backbone itself at arc positions s, in the
+  arm's base frame (g(0) = identity);
+- :func:`fit_tags`: tags of an arm's layout (``tags:`` of the arm file), each glued to a
+  muscle with a mount offset, measured by a detector in the camera frame; the camera ->
+  base transform comes from a known extrinsic or from the layout's base tag at s = 0.
+  :func:`estimate_base_transform` estimates that transform over many captures.
+
+A tag's pose in the arm base frame is g_tag(xi) = exp(s xi) g_oi g_offset.
 
 What positions can and cannot tell: the tangent at s = 0 fixes v, the curve's bending
 fixes the part of w across v, and for a curved backbone the helix's torsion fixes the rest.
-For a straight backbone the rotation about the tangent leaves no trace in positions, and on
-a nearly straight, noisy one a tight helix of a few millimetres' radius fits the noise: the
-fitted torsion is then meaningless and the curvature has a noise floor. Two defences:
-directions to which the positions are blind (singular values of the Jacobian below
-``blind_ratio`` times the largest) are put back to the initial twist's values after the
-fit; and the measured tag orientations, when given (``rotations``), make every direction
-observable.
+For a straight backbone the rotation about the tangent leaves no trace in the positions of
+backbone points (tags off the backbone do see it), and on a nearly straight, noisy one a
+tight helix of a few millimetres' radius fits the noise: the fitted torsion is then
+meaningless and the curvature has a noise floor. Two defences: directions to which the
+data are blind (singular values of the Jacobian below ``blind_ratio`` times the largest)
+are put back to the initial twist's values after the fit; and the measured orientations,
+when used, make every direction observable.
 """
 
 from __future__ import annotations
 
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
 
+from .config import TagLayout
 from .geometry import backbone_poses
-from .lie import so3_log
+from .lie import se3_exp, se3_inverse, se3_log, so3_log
 
-__all__ = ["fit_twist_to_positions", "FitError"]
+__all__ = [
+    "DEFAULT_ROTATION_WEIGHT",
+    "DEFAULT_LOSS_SCALE",
+    "DEFAULT_OUTLIER_THRESHOLD",
+    "FitError",
+    "UnknownTagWarning",
+    "TagFit",
+    "BaseTransformEstimate",
+    "fit_twist_to_positions",
+    "tag_mounts",
+    "tag_poses",
+    "fit_tags",
+    "estimate_base_transform",
+]
+
+#: [m/rad] weight of an orientation error against a position error: position sigma over
+#: orientation sigma of a tag (1 cm / 0.02 rad, camera_sim's defaults).
+DEFAULT_ROTATION_WEIGHT = 0.5
+#: [m] scale of the robust (soft_l1) loss: the tag localisation noise, ~1 cm in the paper.
+DEFAULT_LOSS_SCALE = 0.01
+#: [m] a tag whose position residual exceeds this after the robust fit is an outlier
+#: (5 sigma of a 1 cm per-axis noise; a norm of 3 such axes exceeds it with p ~ 1e-5).
+DEFAULT_OUTLIER_THRESHOLD = 0.05
 
 
 class FitError(ValueError):
-    """The points cannot determine a twist (too few, not finite, or the solver failed)."""
+    """The tags or points cannot determine a twist (too few, not finite, missing base tag,
+    or the solver failed)."""
+
+
+class UnknownTagWarning(UserWarning):
+    """A capture holds tag ids that are not in the arm's layout; they are ignored."""
+
+
+class _Arm(Protocol):
+    """What the fits use of an ArmModel (the model calls the fits, not the reverse)."""
+
+    name: str
+    tags: TagLayout | None
+    tag_mounts: np.ndarray  # (K, 4, 4) g_oi g_offset per marker, layout order
+    pressure_limits: tuple[float, float]
+    n_actuators: int
+
+    def equilibrium_twist(self, p) -> np.ndarray: ...
 
 
 def fit_twist_to_positions(
@@ -112,3 +165,468 @@ def fit_twist_to_positions(
     if len(blind):
         xi = xi + blind.T @ (blind @ (xi0 - xi))
     return xi
+
+
+# --- tags of a layout ------------------------------------------------------------------
+
+
+def tag_mounts(layout: TagLayout, actuator_transforms: np.ndarray) -> np.ndarray:
+    """(K, 4, 4) g_oi g_offset of every marker in layout order: the tag's pose relative to
+    the backbone frame at its s (g_oi = identity for a tag on the backbone)."""
+    out = np.stack([m.offset if m.actuator is None else actuator_transforms[m.actuator] @ m.offset for m in layout.markers])
+    out.setflags(write=False)
+    return out
+
+
+def _layout(arm: _Arm, error=ValueError) -> TagLayout:
+    if arm.tags is None:
+        raise error(f"arm {arm.name!r} has no tag layout (no 'tags:' section in its arm file)")
+    return arm.tags
+
+
+def _indices(layout: TagLayout, ids) -> list[int]:
+    """Layout positions of tag ids; ValueError naming the unknown ones."""
+    index = {m.id: k for k, m in enumerate(layout.markers)}
+    unknown = [int(i) for i in ids if int(i) not in index]
+    if unknown:
+        raise ValueError(f"unknown tag id(s) {unknown} (layout ids: {layout.ids})")
+    return [index[int(i)] for i in ids]
+
+
+def tag_poses(arm: _Arm, xi, ids=None) -> np.ndarray:
+    """Predicted tag poses exp(s xi) g_oi g_offset [m] in the arm base frame for twist xi:
+    (6,) -> (K, 4, 4), (N, 6) -> (N, K, 4, 4); ``ids`` in the order given (default: layout
+    order). Raises ValueError for an arm without tags or an unknown id."""
+    layout = _layout(arm)
+    k = list(range(len(layout.markers))) if ids is None else _indices(layout, np.atleast_1d(ids).tolist())
+    s = np.array([layout.markers[j].s for j in k])
+    return backbone_poses(xi, s) @ arm.tag_mounts[k]
+
+
+@dataclass(frozen=True)
+class TagFit:
+    """A twist fitted to one capture of tags (see :func:`fit_tags`).
+
+    twist: (6,) [m, rad per unit s]. base_transform: (4, 4) camera frame -> arm base frame
+    used (p_base = T p_cam; identity for frame="base"). ids: (K,) the capture's ids as given.
+    residuals: (K,) position residual |predicted - measured| per tag [m], in the order given
+    (NaN for ignored unknown ids; about 0 for the base tag that aligned the frame). rms: [m]
+    root mean square of the residuals of the tags used (inliers, alignment tag excluded).
+    covariance: (6, 6) of the twist, Gauss-Newton (J^T J)^+ times the residual variance
+    (NaN without redundant residuals; zero in blind directions). outliers: ids rejected by
+    the robust fit. used: ids of the tags that entered the final fit. blind_directions:
+    (b, 6) unit twist directions the tags did not see, left at the start's values.
+    """
+
+    twist: np.ndarray
+    base_transform: np.ndarray
+    ids: tuple[int, ...]
+    residuals: np.ndarray
+    rms: float
+    covariance: np.ndarray
+    outliers: tuple[int, ...]
+    used: tuple[int, ...]
+    blind_directions: np.ndarray
+
+
+def _check_poses(poses, k: int, what: str) -> np.ndarray:
+    poses = np.asarray(poses, dtype=float)
+    if poses.shape != (k, 4, 4):
+        raise FitError(f"{what} must have shape ({k}, 4, 4) to match the ids, got {poses.shape}")
+    if not np.all(np.isfinite(poses)):
+        raise FitError(f"{what} must be finite")
+    return poses
+
+
+def _check_transform(T, what: str) -> np.ndarray:
+    T = np.array(T, dtype=float)  # a copy: the result must not alias the caller's array
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise FitError(f"{what} must be a finite (4, 4) transform, got shape {T.shape}")
+    R = T[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise FitError(f"{what} must be a rigid transform (its rotation is not orthonormal)")
+    return T
+
+
+def _capture_ids(ids) -> list[int]:
+    ids = np.atleast_1d(np.asarray(ids))
+    if ids.ndim != 1 or not (np.issubdtype(ids.dtype, np.integer) or np.all(np.mod(ids, 1) == 0)):
+        raise FitError(f"tag ids must be a 1-d sequence of integers, got {ids!r}")
+    out = [int(i) for i in ids]
+    dup = sorted({i for i in out if out.count(i) > 1})
+    if dup:
+        raise FitError(f"tag id(s) {dup} appear more than once in the capture")
+    return out
+
+
+def _known(layout: TagLayout, ids: list[int]) -> tuple[list[int], list[int]]:
+    """(positions in the capture, positions in the layout) of the known ids; warns about
+    the others (UnknownTagWarning)."""
+    index = {m.id: k for k, m in enumerate(layout.markers)}
+    unknown = [i for i in ids if i not in index]
+    if unknown:
+        warnings.warn(f"tag id(s) {unknown} are not in the arm's layout; ignored", UnknownTagWarning, stacklevel=3)
+    rows = [r for r, i in enumerate(ids) if i in index]
+    return rows, [index[ids[r]] for r in rows]
+
+
+def _minimum(orientations: bool) -> int:
+    """Tags with s > 0 a twist needs: 6 unknowns, 3 residuals per tag from positions (2
+    tags), 6 with orientations (1 tag). Tags at s = 0 carry no twist information."""
+    return 1 if orientations else 2
+
+
+class _Problem:
+    """Residuals of measured tag poses Q (K, 4, 4) in the arm base frame against the tags
+    of layout positions ``k``: positions [m], then (orientations) rotation_weight * angle."""
+
+    def __init__(self, arm: _Arm, k: list[int], Q: np.ndarray, orientations: bool, rotation_weight: float):
+        self.s = np.array([arm.tags.markers[j].s for j in k])
+        self.mounts = arm.tag_mounts[k]
+        self.q = Q[:, :3, 3]
+        self.rt = np.swapaxes(Q[:, :3, :3], -1, -2)
+        self.orientations = orientations
+        self.weight = rotation_weight
+
+    def residual(self, xi, mask=None) -> np.ndarray:
+        """(m,) residuals at twist xi (6,), or (B, m) for twists (B, 6); ``mask`` picks tags."""
+        g = backbone_poses(xi, self.s) @ self.mounts
+        r = g[..., :3, 3] - self.q
+        if self.orientations:
+            r = np.concatenate([r, self.weight * so3_log(self.rt @ g[..., :3, :3])], axis=-1)
+        if mask is not None:
+            r = r[..., mask, :]
+        return r.reshape(r.shape[:-2] + (-1,))
+
+    def position_residuals(self, xi) -> np.ndarray:
+        g = backbone_poses(xi, self.s) @ self.mounts
+        return np.linalg.norm(g[:, :3, 3] - self.q, axis=1)
+
+    def rms(self, xi, mask) -> float:
+        return float(np.sqrt(np.mean(self.position_residuals(xi)[mask] ** 2)))
+
+    def bounds(self, mask, starts) -> tuple[np.ndarray, np.ndarray]:
+        # Tags sample the arm at discrete s: a rotation rate of 2 pi / (tag spacing) puts
+        # every tag of a straight arm back where it was (aliasing), and on a nearly straight,
+        # noisy arm the solver drifts off towards such rates. So |w_i| stays below the
+        # Nyquist rate pi / (largest gap in s, from the base at s = 0), widened to contain
+        # the starts.
+        gaps = np.diff(np.concatenate([[0.0], np.unique(self.s[mask])]))
+        w_max = np.maximum(np.pi / gaps.max() * 0.999, 1.5 * np.max(np.abs(np.array(starts)[:, 3:]), axis=0))
+        return np.concatenate([np.full(3, -np.inf), -w_max]), np.concatenate([np.full(3, np.inf), w_max])
+
+    def jacobian(self, xi, mask, h: float = 1e-6) -> np.ndarray:
+        """(m, 6) central differences, all 12 perturbed twists in one batched evaluation."""
+        steps = h * np.eye(6)
+        r = self.residual(np.concatenate([xi + steps, xi - steps]), mask)
+        return ((r[:6] - r[6:]) / (2 * h)).T
+
+
+def _solve(problem: _Problem, x0, mask, bounds, loss: str, scale: float, tolerance: float, max_evaluations: int) -> np.ndarray:
+    x0 = np.clip(x0, bounds[0], bounds[1])
+    result = least_squares(
+        problem.residual,
+        x0,
+        args=(mask,),
+        method="trf",
+        jac=problem.jacobian,
+        bounds=bounds,
+        x_scale="jac",
+        loss=loss,
+        f_scale=scale,
+        xtol=tolerance,
+        ftol=tolerance,
+        gtol=tolerance,
+        max_nfev=max_evaluations,
+    )
+    # status 0 (budget spent) still leaves the best point found: the cost never rises.
+    if result.status < 0 or not np.all(np.isfinite(result.x)):
+        raise FitError(f"twist fit failed: {result.message}")
+    return result.x
+
+
+def _robust_cost(r: np.ndarray, scale: float) -> float:
+    """scipy's soft_l1 cost: sum of 2 scale^2 (sqrt(1 + (r / scale)^2) - 1) / 2."""
+    return float(np.sum(scale**2 * (np.sqrt(1.0 + (r / scale) ** 2) - 1.0)))
+
+
+def _starts(arm: _Arm, xi0, problem: _Problem, mask) -> list[np.ndarray]:
+    """Initial twists: the caller's, the model at rest (lowest pressure), the straight,
+    untwisted arm of the same length, and the twist of the measured pose of the farthest
+    tag, log(Q g_mount^-1) / s (exact for noiseless data below half a turn)."""
+    rest = np.asarray(arm.equilibrium_twist(np.full(arm.n_actuators, arm.pressure_limits[0])), dtype=float)
+    straight = np.zeros(6)
+    straight[0] = np.linalg.norm(rest[:3])
+    starts = [] if xi0 is None else [np.asarray(xi0, dtype=float)]
+    starts += [rest, straight]
+    far = int(np.argmax(np.where(mask, problem.s, -1.0)))
+    if problem.s[far] > 0:
+        Q = np.eye(4)
+        Q[:3, :3], Q[:3, 3] = problem.rt[far].T, problem.q[far]
+        starts.append(se3_log(Q @ se3_inverse(problem.mounts[far])) / problem.s[far])
+    return starts
+
+
+def fit_tags(
+    arm: _Arm,
+    ids,
+    poses,
+    *,
+    frame: str = "camera",
+    base_transform=None,
+    xi0=None,
+    orientations: bool = False,
+    robust: bool = True,
+    rotation_weight: float = DEFAULT_ROTATION_WEIGHT,
+    loss_scale: float = DEFAULT_LOSS_SCALE,
+    outlier_threshold: float = DEFAULT_OUTLIER_THRESHOLD,
+    blind_ratio: float = 1e-7,
+    tolerance: float = 1e-12,
+    max_evaluations: int = 600,
+) -> TagFit:
+    """The twist whose predicted tags exp(s xi) g_oi g_offset best match one capture.
+
+    ids: (K,) tag ids; poses: (K, 4, 4) their measured poses [m]. Ids not in the layout are
+    ignored with an UnknownTagWarning. frame="base": poses already in the arm base frame.
+    frame="camera": in the camera frame, mapped by ``base_transform`` T (camera -> base,
+    p_base = T p_cam) when given, else by the layout's base tag: T = g_base_tag @ inv(its
+    measured pose) (that tag then aligns the frame and is not fitted).
+
+    Positions always count [m]; with ``orientations`` also each tag's rotation error
+    [rad] times ``rotation_weight`` [m/rad] (position sigma / orientation sigma).
+    Needs at least 2 fitted tags with s > 0 (1 with orientations), else FitError.
+
+    ``robust``: the fit uses scipy's soft_l1 loss with scale ``loss_scale`` [m] on every
+    residual component, then drops the worst tag while its position residual exceeds
+    ``outlier_threshold`` [m] (as long as the minimum stays) and refits; the final twist is
+    the plain least-squares optimum over the remaining tags. Starts: ``xi0``, the model at
+    rest, the straight arm and the farthest tag's own pose; the best one is refined. The
+    result is never worse (RMS position residual over the tags used) than any start.
+    """
+    layout = _layout(arm, FitError)
+    ids = _capture_ids(ids)
+    poses = _check_poses(poses, len(ids), "poses")
+    if xi0 is not None:
+        xi0 = np.asarray(xi0, dtype=float).reshape(-1)
+        if xi0.shape != (6,) or not np.all(np.isfinite(xi0)):
+            raise FitError(f"xi0 must be 6 finite numbers, got {xi0.tolist()}")
+    rows, k = _known(layout, ids)
+    align = None  # capture row of the tag that aligned the camera frame
+    if frame == "base":
+        T = np.eye(4)
+    elif frame != "camera":
+        raise FitError(f"frame must be 'camera' or 'base', got {frame!r}")
+    elif base_transform is not None:
+        T = _check_transform(base_transform, "base_transform")
+    elif layout.base is None:
+        raise FitError(f"arm {arm.name!r}: poses in the camera frame need a base_transform, or a base tag in the layout ('tags.base')")
+    elif layout.base not in ids:
+        raise FitError(f"the base tag {layout.base} is not in the capture (ids: {ids}), so the camera frame cannot be aligned; pass base_transform")
+    else:
+        align = ids.index(layout.base)
+        T = tag_poses(arm, np.zeros(6), [layout.base])[0] @ se3_inverse(poses[align])
+    fitted = [j for j, r in enumerate(rows) if r != align]
+    rows, k = [rows[j] for j in fitted], [k[j] for j in fitted]
+    problem = _Problem(arm, k, T @ poses[rows], orientations, rotation_weight)
+    need = _minimum(orientations)
+    mask = np.ones(len(k), dtype=bool)
+    n_moving = int(np.count_nonzero(problem.s > 0))
+    if n_moving < need:
+        what = "positions and orientations" if orientations else "positions"
+        raise FitError(f"a twist from tag {what} needs at least {need} known tag(s) with s > 0 besides the base tag, got {n_moving} (ids {ids})")
+
+    starts = _starts(arm, xi0, problem, mask)
+    bounds = problem.bounds(mask, starts)
+
+    def solve(x, loss):
+        return _solve(problem, x, mask, bounds, loss, loss_scale, tolerance, max_evaluations)
+
+    if robust:
+        # Each start to the robust optimum; the lowest robust cost wins.
+        xi = min((solve(x, "soft_l1") for x in starts), key=lambda x: _robust_cost(problem.residual(x, mask), loss_scale))
+        while True:
+            res = np.where(mask, problem.position_residuals(xi), -np.inf)
+            worst = int(np.argmax(res))
+            if res[worst] <= outlier_threshold or (problem.s[worst] > 0 and np.count_nonzero(mask & (problem.s > 0)) <= need):
+                break
+            mask[worst] = False
+            bounds = problem.bounds(mask, starts)
+            xi = solve(xi, "soft_l1")
+        xi = solve(xi, "linear")
+    else:
+        xi = min((solve(x, "linear") for x in starts), key=lambda x: problem.rms(x, mask))
+
+    jac = problem.jacobian(xi, mask)
+    _, sv, vt = np.linalg.svd(jac, full_matrices=True)
+    blind = vt[np.concatenate([sv, np.zeros(6 - sv.size)]) < blind_ratio * sv[0]]
+    if len(blind):
+        reference = starts[0]
+        xi = xi + blind.T @ (blind @ (reference - xi))
+    # Never worse than a start on the tags used (the solver is local; a start may win).
+    best_start = min(starts, key=lambda x: problem.rms(x, mask))
+    if problem.rms(best_start, mask) < problem.rms(xi, mask):
+        xi = best_start
+        jac = problem.jacobian(xi, mask)
+
+    r = problem.residual(xi, mask)
+    dof = r.size - np.linalg.matrix_rank(jac)
+    covariance = (r @ r / dof) * np.linalg.pinv(jac.T @ jac) if dof > 0 else np.full((6, 6), np.nan)
+    residuals = np.full(len(ids), np.nan)
+    residuals[rows] = problem.position_residuals(xi)
+    if align is not None:
+        residuals[align] = np.linalg.norm((T @ poses[align])[:3, 3] - tag_poses(arm, xi, [layout.base])[0, :3, 3])
+    return TagFit(
+        twist=xi,
+        base_transform=T,
+        ids=tuple(ids),
+        residuals=residuals,
+        rms=problem.rms(xi, mask),
+        covariance=covariance,
+        outliers=tuple(ids[rows[j]] for j in np.flatnonzero(~mask)),
+        used=tuple(ids[rows[j]] for j in np.flatnonzero(mask)),
+        blind_directions=blind,
+    )
+
+
+# --- the camera -> base transform over many captures ------------------------------------
+
+
+@dataclass(frozen=True)
+class BaseTransformEstimate:
+    """The camera -> arm base transform of a rig, from many captures (see
+    :func:`estimate_base_transform`).
+
+    transform: (4, 4) the estimate, p_base = T p_cam. average: (4, 4) the proper average of
+    the per-capture base-tag estimates g_base_tag inv(measured base tag) (chordal mean of the
+    rotations, mean of the translations), where the refinement started. twists: (C, 6) each
+    capture's twist from the joint fit (NaN for captures that could not give one). rms: [m]
+    RMS position residual over every tag of the joint fit (NaN without refinement). refined:
+    indices of the captures whose twists entered the joint fit.
+    """
+
+    transform: np.ndarray
+    average: np.ndarray
+    twists: np.ndarray
+    rms: float
+    refined: tuple[int, ...]
+
+
+def _chordal_mean(R: np.ndarray) -> np.ndarray:
+    """The rotation nearest (Frobenius) to the mean of rotations R (N, 3, 3)."""
+    u, _, vt = np.linalg.svd(np.mean(R, axis=0))
+    return u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+
+
+def estimate_base_transform(
+    arm: _Arm,
+    captures: Sequence,
+    *,
+    orientations: bool = False,
+    refine: bool = True,
+    initial=None,
+    rotation_weight: float = DEFAULT_ROTATION_WEIGHT,
+    tolerance: float = 1e-12,
+    max_evaluations: int = 200,
+) -> BaseTransformEstimate:
+    """Camera -> arm base transform T (p_base = T p_cam), fixed on a rig, from many captures.
+
+    ``captures``: a sequence of (ids, poses) pairs, one per camera frame: ids (K,) tag ids
+    and poses (K, 4, 4) their measured poses in the camera frame [m], as for :func:`fit_tags`
+    (unknown ids are ignored with an UnknownTagWarning). The arm may move between captures.
+
+    First the average of the base-tag estimates g_base_tag inv(measured base tag) of every
+    capture that holds the base tag (``initial``, a (4, 4) guess, replaces it when given, e.g.
+    for a layout without a base tag). With ``refine``, then one least-squares fit of T and
+    one twist per capture to all tags together: base-frame poses of tags at s = 0 (the base
+    tag: position and orientation, the orientation weighted by ``rotation_weight`` [m/rad]),
+    positions of the others and, with ``orientations``, their orientations too. A capture
+    gets a twist when it has enough tags with s > 0 for :func:`fit_tags` (2, or 1 with
+    orientations); the others count with their s = 0 tags only. The refined T is kept only
+    when it lowers the joint cost. Raises FitError without any base tag and ``initial``.
+    """
+    layout = _layout(arm, FitError)
+    parsed = []
+    for c, capture in enumerate(captures):
+        try:
+            ids, poses = capture
+        except (TypeError, ValueError):
+            raise FitError(f"captures[{c}] must be an (ids, poses) pair") from None
+        ids = _capture_ids(ids)
+        poses = _check_poses(poses, len(ids), f"captures[{c}] poses")
+        rows, k = _known(layout, ids)
+        parsed.append((poses[rows], k))
+    if not parsed:
+        raise FitError("estimate_base_transform needs at least one capture")
+    base_k = None if layout.base is None else layout.index(layout.base)
+    g_base = None if base_k is None else arm.tag_mounts[base_k]  # its base-frame pose, s = 0
+    single = [g_base @ se3_inverse(M[k.index(base_k)]) for M, k in parsed if base_k is not None and base_k in k]
+    if initial is not None:
+        average = _check_transform(initial, "initial")
+    elif single:
+        single = np.array(single)
+        average = np.eye(4)
+        average[:3, :3] = _chordal_mean(single[:, :3, :3])
+        average[:3, 3] = single[:, :3, 3].mean(axis=0)
+    elif base_k is None:
+        raise FitError(f"arm {arm.name!r} has no base tag in its layout ('tags.base'); pass an initial transform")
+    else:
+        raise FitError(f"no capture holds the base tag {layout.base}; pass an initial transform")
+    twists = np.full((len(parsed), 6), np.nan)
+    if not refine:
+        return BaseTransformEstimate(average, average, twists, math.nan, ())
+
+    s_all = np.array([m.s for m in layout.markers])
+    need = _minimum(orientations)
+    refined = [c for c, (_, k) in enumerate(parsed) if np.count_nonzero(s_all[k] > 0) >= need]
+    slot = {c: j for j, c in enumerate(refined)}
+    # Observed (capture, layout tag, measured pose) triples: s = 0 tags of every capture,
+    # the others of captures with a twist.
+    cap, tag, meas = [], [], []
+    for c, (M, k) in enumerate(parsed):
+        for row, j in enumerate(k):
+            if s_all[j] == 0 or c in slot:
+                cap.append(c), tag.append(j), meas.append(M[row])
+    cap, tag, meas = np.array(cap), np.array(tag), np.array(meas)
+    # Orientations counted: the base tag's always (it carries the alignment), all with orientations.
+    rot = np.ones(tag.size, dtype=bool) if orientations else tag == (-1 if base_k is None else base_k)
+
+    def unpack(x):
+        X = np.zeros((len(parsed), 6))
+        X[refined] = x[6:].reshape(-1, 6)
+        return se3_exp(x[:6]) @ average, X
+
+    def residual(x):
+        T, X = unpack(x)
+        Q = T @ meas
+        g = (backbone_poses(X, s_all) @ arm.tag_mounts)[cap, tag]
+        r_rot = rotation_weight * so3_log(np.swapaxes(Q[rot, :3, :3], -1, -2) @ g[rot, :3, :3])
+        return np.concatenate([(g[:, :3, 3] - Q[:, :3, 3]).ravel(), r_rot.ravel()])
+
+    # Each residual depends on T and on its own capture's twist only.
+    n_rot = int(np.count_nonzero(rot))
+    sparsity = lil_matrix((3 * tag.size + 3 * n_rot, 6 + 6 * len(refined)), dtype=int)
+    sparsity[:, :6] = 1
+    moving = [(i, slot[c]) for i, c in enumerate(cap) if c in slot and s_all[tag[i]] > 0]
+    rot_row = np.cumsum(rot) - 1
+    for i, j in moving:
+        sparsity[3 * i : 3 * i + 3, 6 + 6 * j : 12 + 6 * j] = 1
+        if rot[i]:
+            o = 3 * tag.size + 3 * rot_row[i]
+            sparsity[o : o + 3, 6 + 6 * j : 12 + 6 * j] = 1
+
+    # Each capture's twist to start: its own fit in the averaged frame.
+    x0 = np.zeros(6 + 6 * len(refined))
+    for c in refined:
+        M, k = parsed[c]
+        ids = [layout.markers[j].id for j in k]
+        fit = fit_tags(arm, ids, M, base_transform=average, orientations=orientations, robust=False, rotation_weight=rotation_weight)
+        x0[6 + 6 * slot[c] : 12 + 6 * slot[c]] = fit.twist
+    result = least_squares(
+        residual, x0, method="trf", jac="2-point", jac_sparsity=sparsity, x_scale="jac",
+        xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=max_evaluations,
+    )  # fmt: skip
+    x = result.x if np.all(np.isfinite(result.x)) and result.cost < 0.5 * residual(x0) @ residual(x0) else x0
+    T, X = unpack(x)
+    twists[refined] = X[refined]
+    pos = residual(x)[: 3 * tag.size].reshape(-1, 3)
+    return BaseTransformEstimate(T, average, twists, float(np.sqrt(np.mean(np.sum(pos**2, axis=1)))), tuple(refined))

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from .config import ArmSpec, arm_from_dict, load_arm
+from . import fitting
+from .config import ArmSpec, TagLayout, arm_from_dict, load_arm
 from .geometry import BackboneShape, backbone_poses, backbone_shape
 from .inverse import PressureSolution, solve_pressures
 from .lie import adjoint_inverse
@@ -119,6 +120,7 @@ class ArmModel:
         self._twist_map = self._A_pinv @ self._D if null.any() else np.linalg.solve(self._A, self._D)
         self._twist_map_t = self._twist_map.T
         self._offsets = self._transforms[:, :, 3].T.copy()  # (4, n) homogeneous actuator positions [m]
+        self._tag_mounts = None if spec.tags is None else fitting.tag_mounts(spec.tags, self._transforms)
         for arr in (self._A, self._D, self._A_pinv, self._twist_map, self._ad_inv, self._transforms, self._offsets):
             arr.setflags(write=False)
         if self.unconstrained_directions:
@@ -282,6 +284,38 @@ class ArmModel:
     def shape(self, xi) -> BackboneShape:
         """Length-scaled curvature, bending-plane angle, torsion, helix radius and pitch."""
         return backbone_shape(xi)
+
+    # --- tags --------------------------------------------------------------------------
+
+    @property
+    def tags(self) -> TagLayout | None:
+        """The tag layout of the arm file (``tags:``), or None when it has none; the tag
+        methods below raise a clear error for an arm without one."""
+        return self.spec.tags
+
+    @property
+    def tag_mounts(self) -> np.ndarray | None:
+        """(K, 4, 4) g_oi g_offset of each tag in layout order (None without a layout)."""
+        return self._tag_mounts
+
+    def tag_poses(self, xi, ids=None) -> np.ndarray:
+        """Predicted tag poses exp(s xi) g_oi g_offset [m] in the arm base frame: (6,) ->
+        (K, 4, 4), (N, 6) -> (N, K, 4, 4); ``ids`` in the order given (default: layout order).
+        ValueError for an unknown id or an arm without tags."""
+        return fitting.tag_poses(self, xi, ids)
+
+    def fit_tags(self, ids, poses, *, frame: str = "camera", base_transform=None, xi0=None, orientations: bool = False, robust: bool = True, **options) -> fitting.TagFit:
+        """The twist fitted to one capture of tags: ids (K,), measured poses (K, 4, 4) [m] in
+        the camera frame (or frame="base"). See :func:`cctm_model.fitting.fit_tags` (options:
+        rotation_weight, loss_scale, outlier_threshold, ...)."""
+        return fitting.fit_tags(
+            self, ids, poses, frame=frame, base_transform=base_transform, xi0=xi0, orientations=orientations, robust=robust, **options
+        )
+
+    def estimate_base_transform(self, captures, **options) -> fitting.BaseTransformEstimate:
+        """The camera -> base transform over captures [(ids, poses), ...] in the camera frame;
+        see :func:`cctm_model.fitting.estimate_base_transform`."""
+        return fitting.estimate_base_transform(self, captures, **options)
 
     # --- inverse -----------------------------------------------------------------------
 

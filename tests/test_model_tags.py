@@ -133,7 +133,7 @@ def test_unknown_ids_and_arms_without_tags():
         plain.fit_tags([1], np.eye(4)[None])
 
 
-def test_derived_arms_keep_the_layout(tmp_path):
+def test_derived_arms_keep_the_layout():
     assert HELICAL.with_stiffness(bending=1.4e-4).tags is HELICAL.tags
     assert HELICAL.with_muscle(HELICAL.spec.muscle).tags is HELICAL.tags
 
@@ -318,6 +318,20 @@ def test_estimate_base_transform_beats_a_single_base_tag():
             single_r.append(rotation_error(one, T))
     assert np.mean(joint_t) < 0.6 * np.mean(single_t)
     assert np.mean(joint_r) < 0.6 * np.mean(single_r)
+
+
+def test_joint_refinement_with_orientations_beats_the_base_tag_average():
+    # The base tag in one capture only: the average is that one noisy tag; the joint fit
+    # also reads the other tags' orientations, which pin T once the twists are fitted.
+    rng = np.random.default_rng(12)
+    average, joint = [], []
+    for _ in range(4):
+        T = random_camera(rng)
+        caps = captures_of(T, HELICAL.equilibrium_twist(rng.uniform(0, 380e3, (10, 3))), rng, drop={(c, 0) for c in range(1, 10)})
+        est = estimate_base_transform(HELICAL, caps, orientations=True)
+        average.append(rotation_error(est.average, T) + np.linalg.norm(est.average[:3, 3] - T[:3, 3]))
+        joint.append(rotation_error(est.transform, T) + np.linalg.norm(est.transform[:3, 3] - T[:3, 3]))
+    assert np.mean(joint) < 0.5 * np.mean(average)
 
 
 def test_estimate_base_transform_needs_a_base_tag():

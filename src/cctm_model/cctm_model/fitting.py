@@ -213,7 +213,8 @@ class TagFit:
     (NaN for ignored unknown ids; about 0 for the base tag that aligned the frame). rms: [m]
     root mean square of the residuals of the tags used (inliers, alignment tag excluded).
     covariance: (6, 6) of the twist, Gauss-Newton (J^T J)^+ times the residual variance
-    (NaN without redundant residuals; zero in blind directions). outliers: ids rejected by
+    (NaN without redundant residuals; zero in blind directions; base_transform taken as
+    exact). outliers: ids rejected by
     the robust fit. used: ids of the tags that entered the final fit. blind_directions:
     (b, 6) unit twist directions the tags did not see, left at the start's values.
     """

@@ -9,7 +9,7 @@ actuators:
   - {name: m2, radius: 0.0254, angle: 2.0943951023931953, helix_angle: 0.2617993877991494}
   - {name: m3, radius: 0.0254, angle: 4.1887902047863905, helix_angle: 0.2617993877991494}
 
-# Tags of the paper's rig (the layout given in issue 8 for the authors' helical arm): 8
+# Tags of the paper authors' rig for their helical arm, as their experiment records it: 8
 # AprilTags, 4 on each of two muscles at the same arc positions, every one on the same
 # mount. The tag at s = 0 on m3 is the base tag that aligns the camera to the arm base.
 tags:

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from cctm_model import ArmModel, ConfigError
-from cctm_model.contract import CAMERA_TAGS, EQUILIBRIUM_STATE, SETPOINT, STANDARD_ATMOSPHERE, regulator_topics, resolve_name
+from cctm_model.contract import CAMERA_TAGS, EQUILIBRIUM_STATE, MEASURED_STATE, SETPOINT, STANDARD_ATMOSPHERE, regulator_topics, resolve_name
 from cctm_model.ros.runtime import STACK_DUMP_SIGNAL
 
 from .scenario import Scenario, load_scenario
@@ -128,6 +128,7 @@ class Suite:
         self.node = None
         self._latest_state = None
         self._latest_tags = None
+        self._latest_measured = None  # fit_node's twist fitted to the tags
         self._lock = threading.Lock()
 
     # --- processes ---------------------------------------------------------------------
@@ -180,6 +181,7 @@ class Suite:
         self.setpoint_pubs = [self.node.create_publisher(FluidPressure, self._topic(t), 10) for t in regulator_topics(self.arm.actuator_names, SETPOINT)]
         self.node.create_subscription(EquilibriumState, self._topic(EQUILIBRIUM_STATE), self._on_state, 10)
         self.node.create_subscription(TagObservations, self._topic(CAMERA_TAGS), self._on_tags, 10)
+        self.node.create_subscription(EquilibriumState, self._topic(MEASURED_STATE), self._on_measured, 10)
         return self.node
 
     def _on_state(self, msg):
@@ -190,9 +192,13 @@ class Suite:
         with self._lock:
             self._latest_tags = msg
 
+    def _on_measured(self, msg):
+        with self._lock:
+            self._latest_measured = msg
+
     def latest(self):
         with self._lock:
-            return self._latest_state, self._latest_tags
+            return self._latest_state, self._latest_tags, self._latest_measured
 
     def graph_ready(self) -> list[str]:
         """What is not up yet (empty when all is): suite nodes not on the graph, and with a
@@ -215,15 +221,22 @@ class Suite:
             pub.publish(fluid_pressure(p, atmospheric, stamp, name))
 
     def measure(self, label: str, commanded: np.ndarray) -> StepMeasurement:
+        """The step as measured now: pressures and predicted shape from model_node; the tip
+        the tags say, from fit_node's fitted twist (a rig layout), or else from the farthest
+        backbone tag, compared with the model at the same point."""
         from cctm_model.ros.convert import matrix_from_pose, twist_from_msg
 
-        state, tags = self.latest()
+        state, tags, measured = self.latest()
         result = StepMeasurement(label, commanded, None)
         if state is not None:
             result.measured = np.array(state.pressures)
             result.curvature, result.torsion = state.curvature, state.torsion
             xi = twist_from_msg(state.twist)
-            if tags is not None and len(tags.arc_positions):
+            if measured is not None:
+                result.model_tip = matrix_from_pose(state.tip_pose)[:3, 3]
+                result.tag_tip = matrix_from_pose(measured.tip_pose)[:3, 3]
+                result.extra["tag_s"] = 1.0
+            elif tags is not None and len(tags.arc_positions):
                 k = int(np.argmax(tags.arc_positions))
                 s = float(tags.arc_positions[k])
                 result.model_tip = self.arm.backbone_poses(xi, s=np.array([s]))[0, :3, 3]

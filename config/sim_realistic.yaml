@@ -7,8 +7,15 @@ camera_sim:
   ros__parameters:
     truth_bending_stiffness: 1.4e-4   # m^2 (nominal muscle: 1.0e-4)
     truth_torsion_stiffness: 2.0e-5   # m^2 (model: 0, muscles free to rotate in their clamps)
-    position_noise: 0.01              # m, about the paper's tag localisation error
+    position_noise: 0.01              # m, about the paper's tag localisation error (camera frame)
     orientation_noise: 0.02           # rad
+    # The paper's rig sees 5 to 8 of its 8 tags per capture. Each tag (the base tag too)
+    # missing independently with probability 0.1: 7.2 seen on average, fewer than 5 in
+    # 0.5 % of captures. A capture without the base tag cannot be aligned by it.
+    dropout_probability: 0.1
+    outlier_probability: 0.02         # a few detections 10 cm off (10 sigma)
+    outlier_distance: 0.1             # m
+    camera_pose: [0.2, 0.0, 0.6, 3.141592653589793, 0.0, 0.0]  # x y z [m], roll pitch yaw [rad] in the arm base frame
 regulator_sim:
   ros__parameters:
     noise_stddev: 300.0               # Pa

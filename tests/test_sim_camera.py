@@ -1,6 +1,8 @@
-"""camera_sim: the truth model and tag sampling (truth.py) against the core model and noise
-statistics, and the node against its contract (rate, ids, exact zero-noise poses, clipping,
-truth parameters, waiting for pressures)."""
+"""camera_sim: the truth model and tag sampling (truth.py) against the core model, poses
+built by hand (scipy expm, scipy Rotation) and noise, dropout and outlier statistics; the
+node against its contract: a tag layout seen in the camera frame (ids, empty arc positions,
+exact zero-noise poses, dropout, outliers, refusals), backbone tags in the base frame for an
+arm without a layout (rate, ids, clipping, waiting for pressures), truth parameters."""
 
 from __future__ import annotations
 
@@ -10,14 +12,20 @@ import warnings
 
 import numpy as np
 import pytest
-from helpers import ARM_FILES, ARMS
+import scipy.linalg
+import yaml
+from helpers import ARM_FILES, ARMS, CONFIG, linear_muscle
 from ros_harness import ros, wait_until  # noqa: F401
+from scipy.spatial.transform import Rotation
 
 from cctm_model import ArmModel, RankDeficiencyWarning
 from cctm_model.lie import so3_log
-from cctm_sim_driver.truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, sample_tags
+from cctm_sim_driver.truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, camera_transform, capture_tags, sample_tags
 
 HELICAL = ARMS / "helical_50mm.yaml"
+HELICAL_IDS = [6, 7, 8, 9, 30, 31, 32, 33]
+S_RIG = [0.0, 0.2693, 0.5738, 0.855]
+OFFSET_RIG = [0.0, -0.0117, 0.0425]
 
 
 def load(path) -> ArmModel:
@@ -145,11 +153,219 @@ def test_sample_tags_noise_statistics():
     np.testing.assert_array_equal(again, measured)
 
 
+
+
+# --- a tag layout seen by a camera (capture_tags)
+
+
+def hat(xi):
+    v, w = xi[:3], xi[3:]
+    m = np.zeros((4, 4))
+    m[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
+    m[:3, 3] = v
+    return m
+
+
+def transform(R=np.eye(3), p=(0.0, 0.0, 0.0)):
+    g = np.eye(4)
+    g[:3, :3], g[:3, 3] = R, p
+    return g
+
+
+def urdf(xyz, rpy):
+    # URDF rpy = fixed-axis rotations about x, then y, then z: scipy's extrinsic "xyz".
+    return transform(Rotation.from_euler("xyz", rpy).as_matrix(), xyz)
+
+
+def polar_mount(radius, angle, helix=0.0):
+    """g_oi of the polar form, by hand: position radius (0, cos, sin), tilt about the radial axis."""
+    radial = np.array([0.0, math.cos(angle), math.sin(angle)])
+    return transform(Rotation.from_rotvec(helix * radial).as_matrix(), radius * radial)
+
+
+def helical_tags_in_camera(xi, camera_pose):
+    """The 8 rig tags of helical_50mm by hand, layout order (m3 then m2), in the camera frame
+    of a camera at camera_pose = [x, y, z, roll, pitch, yaw] in the base frame."""
+    mounts = {"m3": polar_mount(0.0254, 4.1887902047863905, math.radians(15)), "m2": polar_mount(0.0254, 2.0943951023931953, math.radians(15))}
+    base_to_camera = np.linalg.inv(urdf(camera_pose[:3], camera_pose[3:]))
+    off = urdf(OFFSET_RIG, [0, 0, 0])
+    return np.array([base_to_camera @ scipy.linalg.expm(s * hat(np.asarray(xi))) @ mounts[m] @ off for m in ("m3", "m2") for s in S_RIG])
+
+
+CAMERA = [0.2, 0.0, 0.6, math.pi, 0.0, 0.0]
+OBLIQUE_CAMERA = [0.35, -0.4, 0.45, 2.4, 0.3, -0.7]
+
+
+def test_camera_transform_is_the_urdf_pose_and_refuses_bad_poses():
+    for pose in (CAMERA, OBLIQUE_CAMERA):
+        np.testing.assert_allclose(camera_transform(pose), urdf(pose[:3], pose[3:]), atol=1e-15)
+    for bad in ([0.0] * 5, [0.0, 0.0, math.nan, 0.0, 0.0, 0.0], [0.0] * 7):
+        with pytest.raises(ValueError, match="6 finite"):
+            camera_transform(bad)
+
+
+@pytest.mark.parametrize("camera_pose", [CAMERA, OBLIQUE_CAMERA], ids=["default", "oblique"])
+def test_capture_without_noise_is_the_layout_in_the_camera_frame(camera_pose):
+    arm = load(HELICAL)
+    quiet = np.random.default_rng(5)
+    before = quiet.bit_generator.state
+    for p in random_pressures(arm, np.random.default_rng(11), 10):
+        xi = arm.equilibrium_twist(p)
+        c = capture_tags(arm, xi, camera_transform(camera_pose), quiet)
+        assert c.ids.tolist() == HELICAL_IDS
+        np.testing.assert_allclose(c.poses, helical_tags_in_camera(xi, camera_pose), rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(c.true_poses, c.poses)
+        assert not c.outliers.any() and c.outliers.shape == (8,)
+    assert quiet.bit_generator.state == before  # nothing to draw
+
+
+def test_capture_on_a_truth_arm_uses_its_twist_and_any_mount():
+    """Per-tag offsets with a rotation and a tag on the backbone itself, on an arm built
+    here; the camera sees the tags where the twist it is given puts them."""
+    arm = ArmModel.from_dict({
+        "name": "t",
+        "muscle": linear_muscle(),
+        "actuators": [{"name": "a", "radius": 0.03, "angle": 0.0}, {"name": "b", "radius": 0.03, "angle": 2.0, "helix_angle": 0.2}, {"name": "c", "radius": 0.03, "angle": 4.0}],
+        "tags": {
+            "offset": {"xyz": [0.0, 0.0, 0.04], "rpy": [0.0, 0.0, 0.0]},
+            "base": 1,
+            "markers": [
+                {"id": 1, "actuator": "a", "s": 0.0},
+                {"id": 2, "actuator": "b", "s": 0.7, "offset": {"xyz": [0.01, -0.02, 0.03], "rpy": [0.3, -0.2, 1.1]}},
+                {"id": 3, "s": 1.0, "offset": {"xyz": [0.0, 0.05, 0.0], "rpy": [0.0, 0.5, 0.0]}},
+            ],
+        },
+    })
+    xi = np.array([0.4, 0.01, -0.02, 0.3, -0.6, 0.9])
+    c = capture_tags(arm, xi, camera_transform(OBLIQUE_CAMERA), np.random.default_rng(0))
+    mounts = [polar_mount(0.03, 0.0) @ urdf([0, 0, 0.04], [0, 0, 0]), polar_mount(0.03, 2.0, 0.2) @ urdf([0.01, -0.02, 0.03], [0.3, -0.2, 1.1]), urdf([0, 0.05, 0], [0, 0.5, 0])]
+    expected = [np.linalg.inv(urdf(OBLIQUE_CAMERA[:3], OBLIQUE_CAMERA[3:])) @ scipy.linalg.expm(s * hat(xi)) @ g for s, g in zip([0.0, 0.7, 1.0], mounts)]
+    assert c.ids.tolist() == [1, 2, 3]
+    np.testing.assert_allclose(c.poses, expected, rtol=0, atol=1e-12)
+
+
+def test_capture_noise_statistics_in_the_camera_frame():
+    arm = load(HELICAL)
+    xi = arm.equilibrium_twist([250e3, 40e3, 0.0])
+    T = camera_transform(OBLIQUE_CAMERA)
+    rng = np.random.default_rng(12)
+    sig_p, sig_r = 0.01, 0.02
+    caps = [capture_tags(arm, xi, T, rng, position_noise=sig_p, orientation_noise=sig_r) for _ in range(500)]
+    true = np.concatenate([c.true_poses for c in caps])
+    measured = np.concatenate([c.poses for c in caps])
+    np.testing.assert_allclose(true, np.broadcast_to(helical_tags_in_camera(xi, OBLIQUE_CAMERA), (500, 8, 4, 4)).reshape(-1, 4, 4), atol=1e-12)
+    dp = measured[:, :3, 3] - true[:, :3, 3]  # camera frame
+    n = dp.shape[0]
+    assert np.all(np.abs(dp.mean(axis=0)) < 4 * sig_p / math.sqrt(n))
+    np.testing.assert_allclose(dp.std(axis=0), sig_p, rtol=0.05)
+    angle = np.linalg.norm(so3_log(np.einsum("kji,kjl->kil", true[:, :3, :3], measured[:, :3, :3])), axis=1)
+    assert math.sqrt(np.mean(angle**2)) == pytest.approx(sig_r, rel=0.05)
+
+
+def test_dropout_statistics_and_the_base_tag():
+    arm = load(HELICAL)
+    xi = arm.equilibrium_twist([0.0, 300e3, 0.0])
+    T = camera_transform(CAMERA)
+    exact = helical_tags_in_camera(xi, CAMERA)
+    rng = np.random.default_rng(13)
+    p, n = 0.1, 4000
+    seen = np.zeros((n, 8), dtype=bool)
+    for k in range(n):
+        c = capture_tags(arm, xi, T, rng, dropout_probability=p)
+        idx = [HELICAL_IDS.index(i) for i in c.ids]
+        assert idx == sorted(idx)  # layout order
+        np.testing.assert_allclose(c.poses, exact[idx], atol=1e-12)  # missing tags, no others moved
+        seen[k, idx] = True
+    # Each tag, the base tag (6) included, missing independently with probability p.
+    sigma = math.sqrt(p * (1 - p) / n)
+    assert np.all(np.abs((~seen).mean(axis=0) - p) < 4 * sigma)
+    counts = seen.sum(axis=1)
+    assert counts.mean() == pytest.approx(8 * (1 - p), abs=4 * math.sqrt(8 * p * (1 - p) / n))
+    # sim_realistic.yaml's claim: 5 to 8 of 8 seen in all but ~0.5 % of captures.
+    assert np.mean(counts < 5) < 0.015
+    none = capture_tags(arm, xi, T, rng, dropout_probability=1.0)
+    assert none.ids.shape == (0,) and none.poses.shape == (0, 4, 4) and none.outliers.shape == (0,)
+
+
+def test_outliers_are_displaced_by_the_distance_in_random_directions():
+    arm = load(HELICAL)
+    xi = arm.equilibrium_twist([120e3, 0.0, 250e3])
+    T = camera_transform(CAMERA)
+    exact = helical_tags_in_camera(xi, CAMERA)
+    rng = np.random.default_rng(14)
+    p, d, n = 0.2, 0.1, 2000
+    flags, shifts = [], []
+    for _ in range(n):
+        c = capture_tags(arm, xi, T, rng, outlier_probability=p, outlier_distance=d)
+        assert c.ids.tolist() == HELICAL_IDS
+        np.testing.assert_allclose(c.poses[:, :3, :3], exact[:, :3, :3], atol=1e-12)  # orientations kept
+        shift = c.poses[:, :3, 3] - exact[:, :3, 3]
+        np.testing.assert_allclose(shift[~c.outliers], 0.0, atol=1e-12)
+        flags.append(c.outliers)
+        shifts.append(shift[c.outliers])
+    flags, shifts = np.array(flags), np.concatenate(shifts)
+    assert abs(flags.mean() - p) < 4 * math.sqrt(p * (1 - p) / flags.size)
+    np.testing.assert_allclose(np.linalg.norm(shifts, axis=1), d, rtol=1e-9)
+    m = len(shifts)
+    assert np.all(np.abs(shifts.mean(axis=0)) < 4 * d / math.sqrt(3 * m))  # no preferred direction
+    np.testing.assert_allclose(shifts.std(axis=0), d / math.sqrt(3), rtol=0.1)
+    # Outliers on top of the noise; the same seed gives the same capture.
+    a = capture_tags(arm, xi, T, np.random.default_rng(3), position_noise=0.01, orientation_noise=0.02, dropout_probability=0.3, outlier_probability=0.3, outlier_distance=d)
+    b = capture_tags(arm, xi, T, np.random.default_rng(3), position_noise=0.01, orientation_noise=0.02, dropout_probability=0.3, outlier_probability=0.3, outlier_distance=d)
+    np.testing.assert_array_equal(a.ids, b.ids)
+    np.testing.assert_array_equal(a.poses, b.poses)
+
+
+@pytest.mark.parametrize(
+    "kwargs, word",
+    [
+        ({"dropout_probability": -0.1}, "dropout_probability"),
+        ({"dropout_probability": 1.5}, "dropout_probability"),
+        ({"dropout_probability": math.nan}, "dropout_probability"),
+        ({"outlier_probability": 2.0}, "outlier_probability"),
+        ({"outlier_distance": -0.01}, "outlier_distance"),
+        ({"outlier_distance": math.inf}, "outlier_distance"),
+        ({"position_noise": -0.01}, "position_noise"),
+        ({"orientation_noise": math.nan}, "orientation_noise"),
+        ({"camera_pose": np.diag([2.0, 1.0, 1.0, 1.0])}, "rigid"),
+        ({"camera_pose": np.diag([-1.0, 1.0, 1.0, 1.0])}, "rigid"),
+        ({"camera_pose": np.eye(3)}, "rigid"),
+    ],
+)
+def test_capture_refuses_bad_settings(kwargs, word):
+    arm = load(HELICAL)
+    args = {"camera_pose": np.eye(4), **kwargs}
+    camera_pose = args.pop("camera_pose")
+    with pytest.raises(ValueError, match=word):
+        capture_tags(arm, np.zeros(6), camera_pose, np.random.default_rng(0), **args)
+
+
+def test_capture_needs_a_tag_layout():
+    arm = ArmModel.from_dict(no_layout(HELICAL))
+    with pytest.raises(ValueError, match="no tag layout"):
+        capture_tags(arm, np.zeros(6), np.eye(4), np.random.default_rng(0))
+
+
+def no_layout(path) -> dict:
+    """The arm file at path without its tags: section (muscle path made absolute)."""
+    d = yaml.safe_load(path.read_text())
+    del d["tags"]
+    d["muscle"] = str(CONFIG / "muscle.yaml")
+    return d
+
+
 # ------------------------------------------------------------------------ integration tests
 
 
-def start_camera(procs, **params):
-    return procs.start("cctm_sim_driver", "camera_sim", {"arm_config": str(HELICAL), **params})
+def start_camera(procs, arm_config=HELICAL, **params):
+    return procs.start("cctm_sim_driver", "camera_sim", {"arm_config": str(arm_config), **params})
+
+
+def backbone_arm(tmp_path):
+    """helical_50mm without its tag layout, as a file: the backbone-tag camera."""
+    path = tmp_path / "helical_no_tags.yaml"
+    path.write_text(yaml.safe_dump(no_layout(HELICAL)))
+    return path
 
 
 def fluid(pressure: float):
@@ -165,7 +381,7 @@ def stamp(msg) -> float:
 def matrices(msg) -> np.ndarray:
     from cctm_model.ros.convert import matrix_from_pose
 
-    return np.stack([matrix_from_pose(p) for p in msg.poses])
+    return np.stack([matrix_from_pose(p) for p in msg.poses]) if len(msg.poses) else np.zeros((0, 4, 4))
 
 
 def latest_status(diags, name):
@@ -179,6 +395,10 @@ def wait_status(diags, level: bytes, contains: str = "", timeout: float = 10.0):
         return s is not None and s.level == level and contains in s.message and s
 
     return wait_until(ok, timeout, f"camera_sim diagnostics level {level!r} with {contains!r}")
+
+
+def status_values(status) -> dict:
+    return {kv.key: kv.value for kv in status.values}
 
 
 class PressureFeed:
@@ -210,7 +430,175 @@ def stop_cleanly(procs, proc):
     assert "Traceback" not in procs.log_of(proc)
 
 
-def test_tags_at_rate_with_ids_and_exact_zero_noise_poses(ros):
+def refuse_all(probe, refused):
+    for change, word in refused:
+        result = probe.set_parameters("camera_sim", change)[0]
+        assert not result.successful, f"{change} was accepted"
+        assert word in result.reason, f"{change}: {result.reason!r}"
+
+
+# --- an arm with a tag layout: the rig's detector
+
+
+def test_layout_tags_in_the_camera_frame_exact_without_noise(ros):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    from cctm_msgs.msg import TagObservations
+
+    procs, probe = ros
+    arm = load(HELICAL)
+    lo, hi = arm.pressure_limits
+    proc = start_camera(procs, rate=20.0, position_noise=0.0, orientation_noise=0.0, camera_pose=OBLIQUE_CAMERA, camera_frame_id="cam_test")
+    tags = probe.collect(TagObservations, "camera/tags")
+    diags = probe.collect(DiagnosticArray, "/diagnostics")
+    feed = PressureFeed(probe, arm.actuator_names)
+    feed.wait_subscribed()
+    # m2 above the range and m3 below (sensor noise): the physical arm is at the limits.
+    measured = {"m1": 150e3, "m2": hi + 20e3, "m3": lo - 3e3}
+    feed.keep_publishing(measured, lambda: len(tags) >= 5, 15, "tags")
+    xi = arm.equilibrium_twist([150e3, hi, lo])
+    expected = helical_tags_in_camera(xi, OBLIQUE_CAMERA)
+    assert np.max(np.abs(expected - helical_tags_in_camera(arm.equilibrium_twist([150e3, 0.0, 0.0]), OBLIQUE_CAMERA))) > 1e-2  # tells poses apart
+    for msg in list(tags):
+        assert msg.header.frame_id == "cam_test"
+        assert list(msg.tag_ids) == HELICAL_IDS
+        assert len(msg.arc_positions) == 0  # a detector knows none: from the layout
+        assert list(msg.position_stddev) == [0.0] * 8 and list(msg.orientation_stddev) == [0.0] * 8
+        np.testing.assert_allclose(matrices(msg), expected, rtol=0, atol=1e-9)
+    s = wait_status(diags, DiagnosticStatus.OK, "8 of 8 seen")
+    values = status_values(s)
+    assert values["base_tag"] == "6" and values["tags_seen_min"] == "8" and values["captures_without_base_tag"] == "0"
+
+    # The camera moves at runtime: the same tags, seen from the default pose.
+    assert probe.set_parameters("camera_sim", {"camera_pose": CAMERA})[0].successful
+    n = len(tags)
+    feed.keep_publishing(measured, lambda: len(tags) >= n + 3, 10, "tags from the new camera pose")
+    np.testing.assert_allclose(matrices(tags[-1]), helical_tags_in_camera(xi, CAMERA), rtol=0, atol=1e-9)
+    stop_cleanly(procs, proc)
+
+
+def test_layout_dropout_outliers_and_refusals(ros):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    from cctm_msgs.msg import TagObservations
+
+    procs, probe = ros
+    arm = load(HELICAL)
+    d = 0.2
+    proc = start_camera(procs, rate=50.0, position_noise=0.0, orientation_noise=0.0, dropout_probability=0.3, outlier_probability=0.2, outlier_distance=d, seed=5)
+    tags = probe.collect(TagObservations, "camera/tags")
+    diags = probe.collect(DiagnosticArray, "/diagnostics")
+    feed = PressureFeed(probe, arm.actuator_names)
+    feed.wait_subscribed()
+    gauge = {"m1": 0.0, "m2": 200e3, "m3": 100e3}
+    feed.keep_publishing(gauge, lambda: len(tags) >= 60, 20, "60 captures")
+    exact = helical_tags_in_camera(arm.equilibrium_twist([0.0, 200e3, 100e3]), CAMERA)  # default camera_pose
+    counts, outliers, without_base = [], 0, 0
+    for msg in list(tags)[5:]:  # after the first pressures of every muscle have arrived
+        ids = list(msg.tag_ids)
+        idx = [HELICAL_IDS.index(i) for i in ids]
+        assert idx == sorted(idx) and len(msg.arc_positions) == 0
+        assert len(msg.poses) == len(msg.position_stddev) == len(msg.orientation_stddev) == len(ids)
+        g = matrices(msg)
+        np.testing.assert_allclose(g[:, :3, :3], exact[idx, :3, :3], atol=1e-9)
+        shift = np.linalg.norm(g[:, :3, 3] - exact[idx, :3, 3], axis=1)
+        is_outlier = shift > d / 2
+        np.testing.assert_allclose(shift[is_outlier], d, rtol=1e-6)
+        np.testing.assert_allclose(shift[~is_outlier], 0.0, atol=1e-9)
+        counts.append(len(ids))
+        outliers += int(is_outlier.sum())
+        without_base += 6 not in ids
+    # 55 captures x 8 tags, each seen with p = 0.7 and then an outlier with p = 0.2.
+    assert min(counts) < 8 and 0.55 < np.mean(counts) / 8 < 0.85
+    assert 0.1 < outliers / sum(counts) < 0.3
+    assert without_base > 0
+    values = status_values(wait_status(diags, DiagnosticStatus.OK, "seen in the last capture"))
+    assert int(values["tags_seen_min"]) < 8 and int(values["captures_without_base_tag"]) > 0 and int(values["outliers"]) > 0
+
+    refuse_all(probe, [
+        ({"tag_ids": [1, 2, 3, 4, 5, 6, 7, 8]}, "tag layout"),
+        ({"tag_arc_positions": [0.5, 1.0]}, "read-only"),
+        ({"camera_pose": [0.0, 0.0, 0.6]}, "6 finite"),
+        ({"camera_pose": [0.0, 0.0, math.inf, 0.0, 0.0, 0.0]}, "6 finite"),
+        ({"camera_frame_id": ""}, "empty"),
+        ({"dropout_probability": 1.5}, "dropout_probability"),
+        ({"outlier_probability": -0.1}, "outlier_probability"),
+        ({"outlier_distance": -0.05}, "outlier_distance"),
+    ])
+    # No dropout, no outliers: every tag, exactly.
+    assert probe.set_parameters("camera_sim", {"dropout_probability": 0.0, "outlier_probability": 0.0})[0].successful
+    n = len(tags)
+    feed.keep_publishing(gauge, lambda: len(tags) >= n + 5, 10, "captures without dropout")
+    for msg in list(tags)[n + 1:]:
+        assert list(msg.tag_ids) == HELICAL_IDS
+        np.testing.assert_allclose(matrices(msg), exact, atol=1e-9)
+    stop_cleanly(procs, proc)
+
+
+def test_tags_ride_on_the_truth_arm_and_truth_refusals(ros):
+    from cctm_msgs.msg import TagObservations
+
+    procs, probe = ros
+    arm = load(HELICAL)
+    scatter, kb = [0.02, -0.01, 0.0], 2.5e-4
+    proc = start_camera(procs, rate=20.0, position_noise=0.0, orientation_noise=0.0, truth_bending_stiffness=kb, truth_length_scatter=scatter, seed=3)
+    tags = probe.collect(TagObservations, "camera/tags")
+    feed = PressureFeed(probe, arm.actuator_names)
+    feed.wait_subscribed()
+    gauge = {"m1": 220e3, "m2": 60e3, "m3": 0.0}
+    p = [gauge[a] for a in arm.actuator_names]
+    feed.keep_publishing(gauge, lambda: len(tags) >= 3, 15, "tags")
+    truth = helical_tags_in_camera(TruthModel(arm, bending=kb, length_scatter=scatter).twist(p), CAMERA)
+    nominal = helical_tags_in_camera(arm.equilibrium_twist(p), CAMERA)
+    assert np.max(np.abs(truth - nominal)) > 1e-3  # the test can tell them apart
+    np.testing.assert_allclose(matrices(tags[-1]), truth, rtol=0, atol=1e-9)
+
+    refuse_all(probe, [
+        ({"truth_length_scatter": [0.1]}, "3"),
+        ({"truth_length_scatter": [0.0, -1.5, 0.0]}, "-1"),
+        ({"truth_bending_stiffness": -0.5}, "-1"),
+        ({"truth_torsion_stiffness": -1e-4}, "truth_torsion_stiffness"),
+        ({"position_noise": -0.01}, "position_noise"),
+    ])
+    # Back to the nominal truth at runtime, then noise.
+    for change in ({"truth_bending_stiffness": -1.0}, {"truth_length_scatter": [0.0, 0.0, 0.0]}):
+        result = probe.set_parameters("camera_sim", change)[0]
+        assert result.successful, f"{change}: {result.reason}"
+    n = len(tags)
+    feed.keep_publishing(gauge, lambda: len(tags) >= n + 3, 10, "tags after the change")
+    np.testing.assert_allclose(matrices(tags[-1]), nominal, rtol=0, atol=1e-9)
+    assert probe.set_parameters("camera_sim", {"position_noise": 0.01})[0].successful
+    n = len(tags)
+    feed.keep_publishing(gauge, lambda: len(tags) >= n + 3, 10, "noisy tags")
+    msg = tags[-1]
+    assert list(msg.position_stddev) == [0.01] * 8
+    err = np.linalg.norm(matrices(msg)[:, :3, 3] - nominal[:, :3, 3], axis=1)
+    assert np.all(err > 0) and np.all(err < 0.1)
+    stop_cleanly(procs, proc)
+
+
+@pytest.mark.parametrize(
+    "params, words",
+    [
+        ({"tag_arc_positions": [0.5, 1.0]}, ["tag_arc_positions", "tag layout"]),
+        ({"tag_ids": [0, 1, 2, 3, 4, 5, 6, 7]}, ["tag_ids", "tag layout"]),
+        ({"camera_pose": [0.0, 0.0, 0.6]}, ["camera_pose", "6 finite"]),
+        ({"camera_frame_id": ""}, ["camera_frame_id", "empty"]),
+    ],
+    ids=["arc_positions", "tag_ids", "camera_pose", "frame_id"],
+)
+def test_layout_camera_bad_config_exits_2(ros, params, words):
+    procs, _ = ros
+    proc = start_camera(procs, **params)
+    assert proc.wait(20) == 2
+    log = procs.log_of(proc)
+    assert all(w in log for w in words) and "Traceback" not in log, log
+
+
+# --- an arm without a tag layout: backbone tags in the base frame
+
+
+def test_backbone_tags_at_rate_with_ids_and_exact_zero_noise_poses(ros, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
     from cctm_msgs.msg import TagObservations
@@ -219,12 +607,14 @@ def test_tags_at_rate_with_ids_and_exact_zero_noise_poses(ros):
     arm = load(HELICAL)
     lo, hi = arm.pressure_limits
     atm, rate, arc, ids = 100000.0, 10.0, [0.2, 0.6, 1.0], [7, 8, 9]
-    proc = start_camera(procs, rate=rate, position_noise=0.0, orientation_noise=0.0, tag_arc_positions=arc, tag_ids=ids, frame_id="cam_test", atmospheric_pressure=atm)
+    proc = start_camera(
+        procs, backbone_arm(tmp_path), rate=rate, position_noise=0.0, orientation_noise=0.0, tag_arc_positions=arc, tag_ids=ids, frame_id="base_test",
+        atmospheric_pressure=atm, dropout_probability=0.5,
+    )
     tags = probe.collect(TagObservations, "camera/tags")
     diags = probe.collect(DiagnosticArray, "/diagnostics")
     feed = PressureFeed(probe, arm.actuator_names, atm)
     feed.wait_subscribed()
-    # m2 above the range and m3 below (sensor noise): the physical arm is at the limits.
     measured = {"m1": 150e3, "m2": hi + 20e3, "m3": lo - 3e3}
     feed.keep_publishing(measured, lambda: len(tags) >= 1, 15, "first tags")
     t0 = time.monotonic()
@@ -233,26 +623,32 @@ def test_tags_at_rate_with_ids_and_exact_zero_noise_poses(ros):
     assert len(msgs) >= 31
     expected = arm.backbone_poses(arm.equilibrium_twist([150e3, hi, lo]), s=arc)
     for msg in msgs:
-        assert msg.header.frame_id == "cam_test"
-        assert list(msg.tag_ids) == ids and list(msg.arc_positions) == arc
+        assert msg.header.frame_id == "base_test"
+        assert list(msg.tag_ids) == ids and list(msg.arc_positions) == arc  # dropout is for layouts only
         assert list(msg.position_stddev) == [0.0] * 3 and list(msg.orientation_stddev) == [0.0] * 3
         np.testing.assert_allclose(matrices(msg), expected, rtol=0, atol=1e-9)
     stamps = np.array([stamp(m) for m in msgs[1:]])
     measured_rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
     assert 0.6 * rate < measured_rate < 1.4 * rate, f"{measured_rate:.2f} Hz"
     assert np.all(np.diff(stamps) > 0)
-    wait_status(diags, DiagnosticStatus.OK, "publishing")
+    wait_status(diags, DiagnosticStatus.OK, "publishing 3 tags")
+    refuse_all(probe, [({"tag_ids": [1, 2]}, "3"), ({"tag_ids": [1, 1, 2]}, "unique"), ({"tag_arc_positions": [0.5, 1.0]}, "read-only")])
+    assert probe.set_parameters("camera_sim", {"tag_ids": [10, 11, 12]})[0].successful
+    n = len(tags)
+    feed.keep_publishing(measured, lambda: len(tags) >= n + 3, 10, "tags with the new ids")
+    assert list(tags[-1].tag_ids) == [10, 11, 12]
     stop_cleanly(procs, proc)
+    assert "dropout_probability not used" in procs.log_of(proc)
 
 
-def test_no_tags_and_a_warning_until_every_pressure_is_known(ros):
+def test_no_tags_and_a_warning_until_every_pressure_is_known(ros, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
     from cctm_msgs.msg import TagObservations
 
     procs, probe = ros
     arm = load(HELICAL)
-    proc = start_camera(procs, rate=30.0)
+    proc = start_camera(procs, backbone_arm(tmp_path), rate=30.0)
     tags = probe.collect(TagObservations, "camera/tags")
     diags = probe.collect(DiagnosticArray, "/diagnostics")
     s = wait_status(diags, DiagnosticStatus.WARN, "waiting for pressures of m1, m2, m3", timeout=20)
@@ -281,62 +677,9 @@ def test_no_tags_and_a_warning_until_every_pressure_is_known(ros):
     stop_cleanly(procs, proc)
 
 
-def test_truth_parameters_and_refusals(ros):
-    from cctm_msgs.msg import TagObservations
-
-    procs, probe = ros
-    arm = load(HELICAL)
-    scatter, kb = [0.02, -0.01, 0.0], 2.5e-4
-    proc = start_camera(procs, rate=20.0, position_noise=0.0, orientation_noise=0.0, truth_bending_stiffness=kb, truth_length_scatter=scatter, seed=3)
-    tags = probe.collect(TagObservations, "camera/tags")
-    feed = PressureFeed(probe, arm.actuator_names)
-    feed.wait_subscribed()
-    gauge = {"m1": 220e3, "m2": 60e3, "m3": 0.0}
-    p = [gauge[a] for a in arm.actuator_names]
-    feed.keep_publishing(gauge, lambda: len(tags) >= 3, 15, "tags")
-    s = list(DEFAULT_TAG_ARC_POSITIONS)
-    truth = arm.backbone_poses(TruthModel(arm, bending=kb, length_scatter=scatter).twist(p), s=s)
-    nominal = arm.backbone_poses(arm.equilibrium_twist(p), s=s)
-    assert np.max(np.abs(truth - nominal)) > 1e-3  # the test can tell them apart
-    np.testing.assert_allclose(matrices(tags[-1]), truth, rtol=0, atol=1e-9)
-
-    refused = [
-        ({"truth_length_scatter": [0.1]}, "3"),
-        ({"truth_length_scatter": [0.0, -1.5, 0.0]}, "-1"),
-        ({"truth_bending_stiffness": -0.5}, "-1"),
-        ({"truth_torsion_stiffness": -1e-4}, "truth_torsion_stiffness"),
-        ({"tag_ids": [1, 2]}, "4"),
-        ({"tag_ids": [1, 1, 2, 3]}, "unique"),
-        ({"tag_arc_positions": [0.5, 1.0]}, "read-only"),
-        ({"position_noise": -0.01}, "position_noise"),
-    ]
-    for change, word in refused:
-        result = probe.set_parameters("camera_sim", change)[0]
-        assert not result.successful, f"{change} was accepted"
-        assert word in result.reason, f"{change}: {result.reason!r}"
-
-    # Back to the nominal truth at runtime, with new ids and noise.
-    for change in ({"truth_bending_stiffness": -1.0}, {"truth_length_scatter": [0.0, 0.0, 0.0]}, {"tag_ids": [10, 11, 12, 13]}):
-        result = probe.set_parameters("camera_sim", change)[0]
-        assert result.successful, f"{change}: {result.reason}"
-    n = len(tags)
-    feed.keep_publishing(gauge, lambda: len(tags) >= n + 3, 10, "tags after the change")
-    msg = tags[-1]
-    assert list(msg.tag_ids) == [10, 11, 12, 13]
-    np.testing.assert_allclose(matrices(msg), nominal, rtol=0, atol=1e-9)
-    assert probe.set_parameters("camera_sim", {"position_noise": 0.01})[0].successful
-    n = len(tags)
-    feed.keep_publishing(gauge, lambda: len(tags) >= n + 3, 10, "noisy tags")
-    msg = tags[-1]
-    assert list(msg.position_stddev) == [0.01] * 4
-    err = np.linalg.norm(matrices(msg)[:, :3, 3] - nominal[:, :3, 3], axis=1)
-    assert np.all(err > 0) and np.all(err < 0.1)
-    stop_cleanly(procs, proc)
-
-
-def test_camera_bad_config_exits_2(ros):
+def test_backbone_camera_bad_config_exits_2(ros, tmp_path):
     procs, _ = ros
-    proc = start_camera(procs, tag_arc_positions=[0.5, 1.5])
+    proc = start_camera(procs, backbone_arm(tmp_path), tag_arc_positions=[0.5, 1.5])
     assert proc.wait(20) == 2
     log = procs.log_of(proc)
-    assert "tag_arc_positions" in log and "Traceback" not in log
+    assert "tag_arc_positions" in log and "[0, 1]" in log and "Traceback" not in log

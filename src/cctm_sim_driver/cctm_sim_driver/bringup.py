@@ -226,6 +226,15 @@ class Suite:
                 result.model_tip = self.arm.backbone_poses(xi, s=np.array([s]))[0, :3, 3]
                 result.tag_tip = matrix_from_pose(tags.poses[k])[:3, 3]
                 result.extra["tag_s"] = s
+            elif tags is not None and self.arm.tags is not None and self.arm.tags.base in tags.tag_ids:
+                # Camera frame (a tag layout): aligned by the base tag, compared at the farthest tag seen.
+                layout, ids = self.arm.tags, list(tags.tag_ids)
+                far = max(ids, key=lambda i: layout.marker(i).s)
+                g = self.arm.tag_poses(xi, [layout.base, far])
+                base_from_camera = g[0] @ np.linalg.inv(matrix_from_pose(tags.poses[ids.index(layout.base)]))
+                result.model_tip = g[1, :3, 3]
+                result.tag_tip = (base_from_camera @ matrix_from_pose(tags.poses[ids.index(far)]))[:3, 3]
+                result.extra["tag_s"] = layout.marker(far).s
             else:
                 result.model_tip = matrix_from_pose(state.tip_pose)[:3, 3]
         return result

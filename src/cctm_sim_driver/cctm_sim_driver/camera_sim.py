@@ -4,8 +4,17 @@ Subscribes  regulators/<a>/pressure  sensor_msgs/FluidPressure  measured, absolu
 Publishes   camera/tags              cctm_msgs/TagObservations  at `rate`, once every actuator
                                      has a finite measured pressure
             /diagnostics             "<node>: tags"
-The backbone comes from the truth model (the nominal arm unless truth_* parameters say
+The arm comes from the truth model (the nominal arm unless truth_* parameters say
 otherwise), evaluated at the measured pressures clipped into the muscle's range.
+
+An arm with a tag layout (``tags:`` in its file) is seen as a real rig's detector sees it:
+the layout's tags, in the camera frame (`camera_frame_id`, camera at `camera_pose` in the
+arm base frame), arc_positions empty, some tags missing (`dropout_probability`, the base tag
+included) and a few outliers (`outlier_probability`, `outlier_distance`); a capture in
+which every tag is missing is published empty. The layout fixes the tags: `tag_ids` and
+`tag_arc_positions` then read the layout's, and any other value is refused.
+An arm without a layout gets tags on its backbone at `tag_arc_positions` with `tag_ids`, in
+the arm base frame (`frame_id`); the camera_pose, dropout and outlier settings do not apply.
 """
 
 from __future__ import annotations
@@ -25,10 +34,15 @@ from cctm_model.ros.convert import poses_from_matrices
 from cctm_model.ros.runtime import StartupError, run_node, set_timer_rate
 from cctm_msgs.msg import TagObservations
 
-from .truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, sample_tags
+from .truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, camera_transform, capture_tags, sample_tags
 
 DIAGNOSTICS_PERIOD = 1.0  # [s]
 INT32_MAX = 2**31 - 1
+# Beside the arm at mid-length, 0.6 m away on the base +z side, where every shipped layout
+# mounts its tags, looking along -z (optical frame: z forward, x along the arm).
+DEFAULT_CAMERA_POSE = (0.2, 0.0, 0.6, math.pi, 0.0, 0.0)  # x y z [m], roll pitch yaw [rad]
+# Options that only a tag layout uses, and their defaults (warned about when set without one).
+_LAYOUT_DEFAULTS = {"camera_pose": list(DEFAULT_CAMERA_POSE), "dropout_probability": 0.0, "outlier_probability": 0.0, "outlier_distance": 0.1, "camera_frame_id": "camera"}
 
 
 class CameraSim(Node):
@@ -38,13 +52,30 @@ class CameraSim(Node):
         super().__init__(self.NODE_NAME, **kwargs)
         self.arm = params.declare_arm(self)
         self.names = self.arm.actuator_names
+        self.layout = self.arm.tags
 
         rate = params.declare(self, "rate", 30.0, "Camera frame rate [Hz]", range_=(1.0, 1000.0))
-        arc = params.declare(self, "tag_arc_positions", list(DEFAULT_TAG_ARC_POSITIONS), "Normalised arc position s in [0, 1] of each tag", array_of=float, read_only=True)
-        ids = params.declare(self, "tag_ids", [], "Tag id of each tag (int32, unique), one per tag_arc_positions entry; empty = 0 .. k-1", array_of=int)
-        params.declare(self, "position_noise", 0.01, "Tag localisation error, 1 sigma per axis [m]", range_=(0.0, 1.0))
+        # With a layout, the defaults are the layout's own, so reading them tells the truth.
+        layout_s = None if self.layout is None else [m.s for m in self.layout.markers]
+        arc = params.declare(
+            self, "tag_arc_positions", layout_s or list(DEFAULT_TAG_ARC_POSITIONS),
+            "Normalised arc position s in [0, 1] of each tag on the backbone (arms without a tag layout; with one: the layout's, fixed)", array_of=float, read_only=True,
+        )
+        ids = params.declare(
+            self, "tag_ids", [] if self.layout is None else self.layout.ids,
+            "Tag id of each tag (int32, unique), one per tag_arc_positions entry; empty = 0 .. k-1 (with a tag layout: the layout's, fixed)", array_of=int,
+        )
+        params.declare(self, "position_noise", 0.01, "Tag localisation error, 1 sigma per axis [m], in the frame of the poses", range_=(0.0, 1.0))
         params.declare(self, "orientation_noise", 0.02, "Tag orientation error, 1 sigma angle about a random axis [rad]", range_=(0.0, math.pi))
-        params.declare(self, "frame_id", "arm_base", "frame_id of camera/tags (the arm's base frame)")
+        params.declare(self, "frame_id", "arm_base", "frame_id of camera/tags for an arm without a tag layout (poses in the arm base frame)")
+        params.declare(self, "camera_frame_id", _LAYOUT_DEFAULTS["camera_frame_id"], "frame_id of camera/tags for an arm with a tag layout (poses in the camera frame)")
+        params.declare(
+            self, "camera_pose", _LAYOUT_DEFAULTS["camera_pose"],
+            "Camera pose in the arm base frame: x y z [m], roll pitch yaw [rad] (URDF rpy; camera optical frame, z forward)", array_of=float, constraints="6 finite numbers",
+        )
+        params.declare(self, "dropout_probability", 0.0, "Chance that a tag (the base tag included) is missing from a capture", range_=(0.0, 1.0))
+        params.declare(self, "outlier_probability", 0.0, "Chance that a seen tag is an outlier, displaced by outlier_distance", range_=(0.0, 1.0))
+        params.declare(self, "outlier_distance", _LAYOUT_DEFAULTS["outlier_distance"], "Displacement of an outlier tag in a random direction [m]", range_=(0.0, 10.0))
         params.declare(
             self, "truth_bending_stiffness", -1.0, "Kbar_kappa of the truth arm [m^2]; -1 = the nominal muscle's", range_=(-1.0, 1.0), constraints="-1 or >= 0"
         )
@@ -56,14 +87,26 @@ class CameraSim(Node):
         )
 
         self.rng = np.random.default_rng(seed if seed else None)
+        if self.layout is not None and list(arc) != layout_s:
+            raise StartupError(f"parameter tag_arc_positions: {self._layout_fixed()}")
         reason = _check_arc_positions(arc)
         if reason:
             raise StartupError(f"parameter tag_arc_positions: {reason}")
         self.arc_positions = np.asarray(arc, dtype=float)
-        reason = self._check_ids(ids)
-        if reason:
-            raise StartupError(f"parameter tag_ids: {reason}")
+        for name, check in (("tag_ids", self._check_ids), ("camera_pose", _check_camera_pose), ("camera_frame_id", _check_frame_id)):
+            reason = check(self.get_parameter(name).value)
+            if reason:
+                raise StartupError(f"parameter {name}: {reason}")
         self.tag_ids = list(ids) or list(range(len(arc)))
+        self.camera_pose = camera_transform(self.get_parameter("camera_pose").value)
+        if self.layout is None:
+            # list(): rclpy may hand an overridden double array back as array.array
+            ignored = [n for n, default in _LAYOUT_DEFAULTS.items() if _plain(self.get_parameter(n).value) != default]
+            if ignored:
+                self.get_logger().warning(f"arm {self.arm.name!r} has no tag layout: {', '.join(ignored)} not used (tags on the backbone, arm base frame)")
+        self.seen_counts = {"last": None, "min": None, "total": 0}
+        self.captures_without_base = 0
+        self.outlier_count = 0
         truth = self._build_truth({n: self.get_parameter(n).value for n in _TRUTH_PARAMETERS})
         if isinstance(truth, str):
             raise StartupError(truth)
@@ -83,14 +126,20 @@ class CameraSim(Node):
             self,
             {
                 "tag_ids": self._check_ids,
+                "camera_pose": _check_camera_pose,
+                "camera_frame_id": _check_frame_id,
                 "truth_bending_stiffness": _check_bending,
                 "truth_length_scatter": self._check_scatter,
             },
             self._on_parameters,
         )
         params.install_joint_check(self, _TRUTH_PARAMETERS, self._truth_problem)
+        if self.layout is None:
+            seen = f"{len(self.arc_positions)} backbone tags at s = {self.arc_positions.tolist()} in frame {self.get_parameter('frame_id').value!r}"
+        else:
+            seen = f"tag layout {self.layout.ids} (base tag {self.layout.base}) in frame {self.get_parameter('camera_frame_id').value!r}"
         self.get_logger().info(
-            f"camera on arm {self.arm.name!r}: {len(self.arc_positions)} tags at s = {self.arc_positions.tolist()}, rate {rate:g} Hz, "
+            f"camera on arm {self.arm.name!r}: {seen}, rate {rate:g} Hz, "
             f"truth {'= nominal model' if self.truth.is_nominal else 'differs from the nominal model'}"
         )
 
@@ -113,7 +162,12 @@ class CameraSim(Node):
         except ValueError as e:
             return f"truth model: {e}"
 
+    def _layout_fixed(self) -> str:
+        return f"arm {self.arm.name!r} has a tag layout (tags: in its file), which fixes the tags (ids {self.layout.ids}); edit the layout instead"
+
     def _check_ids(self, ids) -> str | None:
+        if self.layout is not None and list(ids) != self.layout.ids:
+            return self._layout_fixed()
         reason = params.count_problem(ids, self.arc_positions.size, "ids", "tag_arc_positions entry")
         if reason:
             return reason
@@ -141,6 +195,8 @@ class CameraSim(Node):
             self.atmosphere = changes["atmospheric_pressure"]
         if "rate" in changes:
             set_timer_rate(self._timer, changes["rate"])
+        if "camera_pose" in changes:
+            self.camera_pose = camera_transform(changes["camera_pose"])
 
     # --- data -----------------------------------------------------------------------------
 
@@ -162,13 +218,23 @@ class CameraSim(Node):
         twist = self.truth.twist(p)
         pos_sigma = self.get_parameter("position_noise").value
         rot_sigma = self.get_parameter("orientation_noise").value
-        measured, _ = sample_tags(twist, self.arc_positions, self.rng, pos_sigma, rot_sigma)
         msg = TagObservations()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = self.get_parameter("frame_id").value
-        msg.tag_ids = [int(i) for i in self.tag_ids]
-        msg.arc_positions = [float(s) for s in self.arc_positions]
-        msg.poses = poses_from_matrices(measured)
+        if self.layout is None:
+            measured, _ = sample_tags(twist, self.arc_positions, self.rng, pos_sigma, rot_sigma)
+            msg.header.frame_id = self.get_parameter("frame_id").value
+            msg.tag_ids = [int(i) for i in self.tag_ids]
+            msg.arc_positions = [float(s) for s in self.arc_positions]
+        else:
+            capture = capture_tags(
+                self.truth.arm, twist, self.camera_pose, self.rng, position_noise=pos_sigma, orientation_noise=rot_sigma,
+                **{n: self.get_parameter(n).value for n in ("dropout_probability", "outlier_probability", "outlier_distance")},
+            )
+            measured = capture.poses
+            msg.header.frame_id = self.get_parameter("camera_frame_id").value
+            msg.tag_ids = capture.ids.tolist()  # arc_positions stay empty: a detector knows none
+            self._count(capture)
+        msg.poses = poses_from_matrices(measured) if len(measured) else []
         msg.position_stddev = [float(pos_sigma)] * len(measured)
         msg.orientation_stddev = [float(rot_sigma)] * len(measured)
         self.tags_pub.publish(msg)
@@ -176,14 +242,26 @@ class CameraSim(Node):
         # Every pressure is known from now on (they are never forgotten): say so at once.
         self._diag.update("publishing")
 
+    def _count(self, capture) -> None:
+        """Tags seen per capture, captures without the base tag, outliers (diagnostics)."""
+        k = int(capture.ids.size)
+        c = self.seen_counts
+        c["last"], c["min"], c["total"] = k, k if c["min"] is None else min(c["min"], k), c["total"] + k
+        if self.layout.base is not None and self.layout.base not in capture.ids:
+            self.captures_without_base += 1
+        self.outlier_count += int(capture.outliers.sum())
+
     # --- diagnostics ----------------------------------------------------------------------
 
     def _statuses(self) -> list[DiagnosticStatus]:
         missing = self._missing()
+        c = self.seen_counts
         if missing:
             level, message = diag.WARN, f"waiting for pressures of {', '.join(missing)}"
-        else:
+        elif self.layout is None:
             level, message = diag.OK, f"publishing {len(self.arc_positions)} tags"
+        else:
+            level, message = diag.OK, f"publishing tags, {c['last']} of {len(self.tag_ids)} seen in the last capture"
         values = {
             "published": self.published,
             "tag_ids": self.tag_ids,
@@ -191,6 +269,15 @@ class CameraSim(Node):
             "truth": "nominal" if self.truth.is_nominal else "differs from nominal",
             "ignored_pressures": self.invalid_count,
         }
+        if self.layout is not None:
+            values.update({
+                "base_tag": self.layout.base,
+                "tags_seen_last": c["last"],
+                "tags_seen_min": c["min"],
+                "tags_seen_mean": round(c["total"] / self.published, 3) if self.published else None,
+                "captures_without_base_tag": self.captures_without_base,
+                "outliers": self.outlier_count,
+            })
         return [diag.status(f"{self.get_name()}: tags", level, message, self.arm.name, values)]
 
 
@@ -203,6 +290,20 @@ def _check_arc_positions(s) -> str | None:
     if not all(math.isfinite(x) and 0.0 <= x <= 1.0 for x in s):
         return f"each arc position must be in [0, 1], got {list(s)}"
     return None
+
+
+def _plain(value):
+    return value if isinstance(value, (str, int, float)) else list(value)
+
+
+def _check_camera_pose(pose) -> str | None:
+    if len(pose) != 6 or not all(math.isfinite(x) for x in pose):
+        return f"needs 6 finite numbers (x y z [m], roll pitch yaw [rad]), got {list(pose)}"
+    return None
+
+
+def _check_frame_id(frame_id: str) -> str | None:
+    return None if frame_id else "must not be empty (the frame the poses are in)"
 
 
 def _check_bending(x) -> str | None:

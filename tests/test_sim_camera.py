@@ -525,6 +525,13 @@ def test_layout_dropout_outliers_and_refusals(ros):
         ({"outlier_probability": -0.1}, "outlier_probability"),
         ({"outlier_distance": -0.05}, "outlier_distance"),
     ])
+    # Every tag missing: the capture is still published, empty (as a detector does).
+    assert probe.set_parameters("camera_sim", {"dropout_probability": 1.0})[0].successful
+    wait_status(diags, DiagnosticStatus.OK, "0 of 8 seen")
+    n = len(tags)
+    feed.keep_publishing(gauge, lambda: len(tags) >= n + 3, 10, "empty captures")
+    msg = tags[-1]
+    assert len(msg.tag_ids) == len(msg.poses) == len(msg.position_stddev) == 0 and msg.header.frame_id == "camera"
     # No dropout, no outliers: every tag, exactly.
     assert probe.set_parameters("camera_sim", {"dropout_probability": 0.0, "outlier_probability": 0.0})[0].successful
     n = len(tags)

@@ -73,8 +73,8 @@ class CameraSim(Node):
             self, "camera_pose", _LAYOUT_DEFAULTS["camera_pose"],
             "Camera pose in the arm base frame: x y z [m], roll pitch yaw [rad] (URDF rpy; camera optical frame, z forward)", array_of=float, constraints="6 finite numbers",
         )
-        params.declare(self, "dropout_probability", 0.0, "Chance that a tag (the base tag included) is missing from a capture", range_=(0.0, 1.0))
-        params.declare(self, "outlier_probability", 0.0, "Chance that a seen tag is an outlier, displaced by outlier_distance", range_=(0.0, 1.0))
+        params.declare(self, "dropout_probability", _LAYOUT_DEFAULTS["dropout_probability"], "Chance that a tag (the base tag included) is missing from a capture", range_=(0.0, 1.0))
+        params.declare(self, "outlier_probability", _LAYOUT_DEFAULTS["outlier_probability"], "Chance that a seen tag is an outlier, displaced by outlier_distance", range_=(0.0, 1.0))
         params.declare(self, "outlier_distance", _LAYOUT_DEFAULTS["outlier_distance"], "Displacement of an outlier tag in a random direction [m]", range_=(0.0, 10.0))
         params.declare(
             self, "truth_bending_stiffness", -1.0, "Kbar_kappa of the truth arm [m^2]; -1 = the nominal muscle's", range_=(-1.0, 1.0), constraints="-1 or >= 0"
@@ -234,7 +234,7 @@ class CameraSim(Node):
             msg.header.frame_id = self.get_parameter("camera_frame_id").value
             msg.tag_ids = capture.ids.tolist()  # arc_positions stay empty: a detector knows none
             self._count(capture)
-        msg.poses = poses_from_matrices(measured) if len(measured) else []
+        msg.poses = poses_from_matrices(measured)
         msg.position_stddev = [float(pos_sigma)] * len(measured)
         msg.orientation_stddev = [float(rot_sigma)] * len(measured)
         self.tags_pub.publish(msg)
@@ -260,6 +260,8 @@ class CameraSim(Node):
             level, message = diag.WARN, f"waiting for pressures of {', '.join(missing)}"
         elif self.layout is None:
             level, message = diag.OK, f"publishing {len(self.arc_positions)} tags"
+        elif c["last"] is None:  # every pressure known, first capture not taken yet
+            level, message = diag.OK, "publishing tags"
         else:
             level, message = diag.OK, f"publishing tags, {c['last']} of {len(self.tag_ids)} seen in the last capture"
         values = {

@@ -222,8 +222,9 @@ class Suite:
 
     def measure(self, label: str, commanded: np.ndarray) -> StepMeasurement:
         """The step as measured now: pressures and predicted shape from model_node; the tip
-        the tags say, from fit_node's fitted twist (a rig layout), or else from the farthest
-        backbone tag, compared with the model at the same point."""
+        the tags say, from fit_node's fitted twist (a rig layout); without one, the farthest
+        tag seen (a backbone tag, or a rig's tag aligned by the base tag), compared with the
+        model at the same point."""
         from cctm_model.ros.convert import matrix_from_pose, twist_from_msg
 
         state, tags, measured = self.latest()

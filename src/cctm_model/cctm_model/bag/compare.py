@@ -4,6 +4,7 @@ Per step the model is evaluated at the step's median pressures and compared with
 fitted to its median tags (twist_fit.py): length-scaled curvature and torsion, and the tip
 error, the model tip against the measured tip (the median tag at s = 1 when there is one,
 else the fitted backbone's tip), normalised by the arm length (the measured arc length).
+Layout tags sit on the muscles, so their measured tip is always the fitted backbone's.
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ import numpy as np
 
 from ..model import ArmModel
 from .errors import ReadReport
-from .steps import PressureStep, TagCapture
-from .twist_fit import fit_step_twist, median_tags
+from .steps import PressureStep
+from .twist_fit import LayoutMedians, TagMedians, fit_layout_step, fit_step_twist
 
 __all__ = ["StepComparison", "Evaluation", "compare_step"]
 
@@ -27,7 +28,9 @@ class StepComparison:
     """One steady pressure step, from the medians over the captures used (its last half).
 
     pressures [Pa] gauge (n,); curvature/torsion [rad] length-scaled; tips [m] (3,);
-    measured values are NaN when the bag has no tag observations.
+    measured values are NaN when the bag has no tag observations. Tags are in the arm base
+    frame; for layout tags, model_tags and measured_tags are those the fit used (outliers
+    out), in the order of tag_ids.
     """
 
     index: int
@@ -50,6 +53,10 @@ class StepComparison:
     tag_rms_error: float  # [m] model vs median measured tag positions, RMS over the tags
     model_tags: np.ndarray | None = None  # (K, 3) [m] the model's tag positions
     measured_tags: np.ndarray | None = None  # (K, 3) [m] the median measured tag positions
+    tag_ids: tuple[int, ...] = ()  # layout tags: the ids of model_tags / measured_tags
+    fit_rms: float = float("nan")  # [m] RMS residual of the fitted twist at the median tags it used
+    outliers: tuple[int, ...] = ()  # layout tags: ids the robust fit rejected
+    outlier_observations: int = 0  # layout tags: single sightings far from their tag's median (left out)
 
     @property
     def normalized_tip_error(self) -> float:
@@ -71,6 +78,7 @@ class Evaluation:
     captures_skipped: Counter = field(default_factory=Counter)  # reason -> count
     notes: list[str] = field(default_factory=list)
     files: list[Path] = field(default_factory=list)  # the report's files, once written
+    base_transform: np.ndarray | None = None  # (4, 4) camera -> base used for layout tags in a camera frame
 
     @property
     def messages_skipped(self) -> int:
@@ -112,6 +120,16 @@ class Evaluation:
     def normalized_tip_error(self) -> np.ndarray:
         return self._col("normalized_tip_error")
 
+    @property
+    def fit_rms(self) -> np.ndarray:
+        """(S,) [m] RMS tag residual of each step's fitted twist."""
+        return self._col("fit_rms")
+
+    @property
+    def tag_rms_error(self) -> np.ndarray:
+        """(S,) [m] RMS of the model's tags against the measured ones."""
+        return self._col("tag_rms_error")
+
 
 def _inflated(arm: ArmModel, p: np.ndarray, tolerance: float) -> str:
     """The actuators more than ``tolerance`` [Pa] above the minimum pressure, '+'-joined."""
@@ -124,15 +142,16 @@ def compare_step(
     arm: ArmModel,
     step: PressureStep,
     index: int,
-    tags: list[TagCapture] | None,
+    medians: TagMedians | LayoutMedians | None,
     *,
     use_orientations: bool,
     step_tolerance: float,
 ) -> StepComparison:
-    """The model at the step's median pressures against the twist fitted to the median of
-    ``tags`` (the tag captures the step uses; None for a model-only comparison, whose
-    measured values are NaN). ``step_tolerance`` [Pa] decides which actuators count as
-    inflated. Raises fitting.FitError when the twist fit fails."""
+    """The model at the step's median pressures against the twist fitted to ``medians``,
+    the median tags of the captures the step uses (twist_fit.median_tags, or
+    median_layout_tags in the base frame; None for a model-only comparison, whose measured
+    values are NaN). ``step_tolerance`` [Pa] decides which actuators count as inflated.
+    Raises fitting.FitError when the twist fit fails."""
     xi_m = arm.equilibrium_twist(step.pressures)
     shape_m = arm.shape(xi_m)
     model_tip = arm.tip_pose(xi_m)[:3, 3]
@@ -141,8 +160,21 @@ def compare_step(
     tip_err = meas_curv = meas_tors = rms = float("nan")
     length = float(shape_m.arc_length)
     model_tags = measured_tags = None
-    medians = median_tags(tags, use_orientations) if tags is not None else None
-    if medians is not None:
+    ids: tuple[int, ...] = ()
+    fit_rms = float("nan")
+    outliers: tuple[int, ...] = ()
+    if isinstance(medians, LayoutMedians):
+        fit = fit_layout_step(arm, medians, xi_m, use_orientations)
+        xi_f, fit_rms, outliers, ids = fit.twist, fit.rms, fit.outliers, fit.used
+        shape_f = arm.shape(xi_f)
+        meas_curv, meas_tors, length = shape_f.curvature, shape_f.torsion, shape_f.arc_length
+        meas_tip = arm.tip_pose(xi_f)[:3, 3]
+        tip_err = float(np.linalg.norm(model_tip - meas_tip))
+        rows = [medians.ids.tolist().index(i) for i in ids]
+        measured_tags = medians.poses[rows, :3, 3]
+        model_tags = arm.tag_poses(xi_m, list(ids))[:, :3, 3]
+        rms = float(np.sqrt(np.mean(np.sum((model_tags - measured_tags) ** 2, axis=1))))
+    elif medians is not None:
         xi_f = fit_step_twist(medians, xi_m)
         shape_f = arm.shape(xi_f)
         meas_curv, meas_tors, length = shape_f.curvature, shape_f.torsion, shape_f.arc_length
@@ -152,6 +184,8 @@ def compare_step(
         tip_err = float(np.linalg.norm(model_tip - meas_tip))
         model_tags = arm.backbone_poses(xi_m, s=s)[:, :3, 3]
         rms = float(np.sqrt(np.mean(np.sum((model_tags - measured_tags) ** 2, axis=1))))
+        fitted = arm.backbone_poses(xi_f, s=s)[:, :3, 3]
+        fit_rms = float(np.sqrt(np.mean(np.sum((fitted - measured_tags) ** 2, axis=1))))
     return StepComparison(
         index=index,
         inflated=_inflated(arm, step.pressures, step_tolerance),
@@ -173,4 +207,8 @@ def compare_step(
         tag_rms_error=rms,
         model_tags=model_tags,
         measured_tags=measured_tags,
+        tag_ids=tuple(int(i) for i in ids),
+        fit_rms=fit_rms,
+        outliers=tuple(int(i) for i in outliers),
+        outlier_observations=medians.outlier_observations if isinstance(medians, LayoutMedians) else 0,
     )

@@ -1,13 +1,16 @@
 """`cctm-eval`: offline evaluation of a bag against the model (no ROS graph needed).
 
     cctm-eval BAG [--arm ARM_YAML] [--muscle MUSCLE_YAML] [-o REPORT_DIR] [--namespace NS]
+              [--extrinsic X Y Z QX QY QZ QW] [--base-frame FRAME]
 
 Re-runs the model on the recorded pressures of one arm (optionally with another arm or
 muscle characterization) and compares it with the tag observations, as the paper does:
 
 - steps.py reads the pressures, setpoints and tags and groups the captures into steady
   pressure steps;
-- twist_fit.py fits one constant twist per step to its median tags;
+- twist_fit.py fits one constant twist per step to its median tags (tags with arc
+  positions on the backbone; or tags of the arm's layout by id, in a camera frame aligned
+  to the arm base once per bag);
 - compare.py sets the model at the step's median pressures against that fit;
 - report.py writes REPORT_DIR (summary.csv, summary.txt, and the plots of plots.py).
 
@@ -20,19 +23,24 @@ import argparse
 import sys
 import warnings
 from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from ..config import ConfigError
 from ..contract import STANDARD_ATMOSPHERE
 from ..fitting import FitError
+from ..lie import quaternion_to_matrix
 from ..model import ArmModel
 from .compare import Evaluation, StepComparison, compare_step
-from .errors import BagError, BagWarning
+from .errors import BagError, BagWarning, ReadReport
 from .reader import BagReader
 from .report import format_table, write_report
-from .steps import group_steps, read_arm_recording, take_captures
+from .steps import ARM_BASE_FRAME, ArmRecording, PressureStep, group_steps, read_arm_recording, take_captures
+from .twist_fit import LayoutMedians, TagMedians, camera_to_base, median_layout_tags, median_tags
 
-__all__ = ["evaluate_bag", "main"]
+__all__ = ["BagSteps", "read_bag_steps", "evaluate_bag", "extrinsic_from_pose", "main"]
 
 
 def _arm_config_named_in(reader: BagReader, bag: Path) -> Path:
@@ -48,6 +56,87 @@ def _arm_config_named_in(reader: BagReader, bag: Path) -> Path:
     return found
 
 
+@dataclass
+class BagSteps:
+    """What a bag measured of one arm, before any model is compared with it.
+
+    steps: the steady pressure steps; medians: per step its median tags (TagMedians, or
+    LayoutMedians in the arm base frame; None without tags); base_transform: (4, 4) the
+    camera -> base transform used for layout tags in a camera frame (else None).
+    """
+
+    bag: Path
+    arm: ArmModel
+    recording: ArmRecording
+    steps: list[PressureStep]
+    medians: list[TagMedians | LayoutMedians | None]
+    base_transform: np.ndarray | None
+    captures_total: int
+    report: ReadReport
+    skipped: Counter = field(default_factory=Counter)
+    notes: list[str] = field(default_factory=list)
+
+
+def read_bag_steps(
+    bag: str | Path,
+    arm_config: str | Path | ArmModel | None = None,
+    muscle: str | Path | None = None,
+    *,
+    namespace: str | None = None,
+    atmospheric_pressure: float = STANDARD_ATMOSPHERE,
+    step_tolerance: float = 3000.0,
+    min_captures: int = 3,
+    min_step_duration: float = 0.25,
+    pressure_tolerance: float = 5000.0,
+    use_orientations: bool = False,
+    base_transform=None,
+    base_frame: str = ARM_BASE_FRAME,
+    progress: bool = True,
+) -> BagSteps:
+    """Read ``bag``, group it into steady steps and take each step's median tags (the
+    arguments as for :func:`evaluate_bag`). Raises BagError or ConfigError."""
+    bag = Path(bag)
+    if min_captures < 1:
+        raise ValueError(f"min_captures must be >= 1, got {min_captures}")
+    with BagReader(bag) as reader:
+        if arm_config is None:
+            arm_config = _arm_config_named_in(reader, bag)
+        arm = arm_config if isinstance(arm_config, ArmModel) else ArmModel.from_yaml(arm_config)
+        if muscle is not None:
+            arm = arm.with_muscle(muscle)
+        recording = read_arm_recording(
+            reader, arm, namespace, atmospheric_pressure=atmospheric_pressure, use_orientations=use_orientations, progress=progress, base_frame=base_frame
+        )
+    notes = list(recording.notes)
+    skipped = Counter(recording.skipped)
+    captures = take_captures(recording, arm, pressure_tolerance)
+    skipped.update(captures.skipped)
+    steps, transients, steps_note = group_steps(
+        recording, captures, step_tolerance=step_tolerance, min_captures=min_captures, min_step_duration=min_step_duration
+    )
+    skipped.update(transients)
+    notes.append(steps_note)
+    step_tags = [[captures.tags[k] for k in step.used] if captures.tags is not None else None for step in steps]
+    T = None
+    if recording.layout_tags:
+        medians = [median_layout_tags(tags, arm.tags) for tags in step_tags]
+        try:
+            T, how = camera_to_base(arm, [m for m in medians if m is not None], base_transform, use_orientations)
+        except FitError as exc:
+            raise BagError(f"{bag}: cannot align the camera frame to the arm base: {exc} (give the extrinsic: --extrinsic)") from None
+        medians = [None if m is None else m.to_base(T) for m in medians]
+        notes.append(how)
+        unknown = sum(m.unknown for m in medians if m is not None)
+        if unknown:
+            notes.append(f"{unknown} sightings of tag ids not in the layout of {arm.name} ignored")
+        if recording.tags[0].frame == "base":
+            T = None
+    else:
+        medians = [median_tags(tags, use_orientations) if tags is not None else None for tags in step_tags]
+    report = reader.report
+    return BagSteps(bag, arm, recording, steps, medians, T, captures.total, report, skipped, notes)
+
+
 def evaluate_bag(
     bag: str | Path,
     arm_config: str | Path | ArmModel | None = None,
@@ -61,6 +150,8 @@ def evaluate_bag(
     min_step_duration: float = 0.25,
     pressure_tolerance: float = 5000.0,
     use_orientations: bool = False,
+    base_transform=None,
+    base_frame: str = ARM_BASE_FRAME,
     plots: bool = True,
     progress: bool = True,
 ) -> Evaluation:
@@ -80,48 +171,50 @@ def evaluate_bag(
         (weighted by position_stddev / orientation_stddev): torsion becomes observable on a
         straight backbone and the curvature's noise floor drops. Off by default: the paper
         fits positions only.
+    base_transform: (4, 4) camera -> arm base (p_base = T p_cam), a known extrinsic for
+        layout tags in a camera frame; None: estimated over the bag's steps from the
+        layout's base tag (fitting.estimate_base_transform).
+    base_frame: header.frame_id of layout tags already in the arm base frame; any other
+        frame is a camera's.
     Raises BagError (MissingTopicError, ActuatorMismatchError, BagReadError) or ConfigError.
     """
-    bag = Path(bag)
-    if min_captures < 1:
-        raise ValueError(f"min_captures must be >= 1, got {min_captures}")
-    with BagReader(bag) as reader:
-        if arm_config is None:
-            arm_config = _arm_config_named_in(reader, bag)
-        arm = arm_config if isinstance(arm_config, ArmModel) else ArmModel.from_yaml(arm_config)
-        if muscle is not None:
-            arm = arm.with_muscle(muscle)
-        recording = read_arm_recording(
-            reader, arm, namespace, atmospheric_pressure=atmospheric_pressure, use_orientations=use_orientations, progress=progress
-        )
-    notes = list(recording.notes)
-    skipped = Counter(recording.skipped)
-    captures = take_captures(recording, arm, pressure_tolerance)
-    skipped.update(captures.skipped)
-    steps, transients, steps_note = group_steps(
-        recording, captures, step_tolerance=step_tolerance, min_captures=min_captures, min_step_duration=min_step_duration
-    )
-    skipped.update(transients)
-    notes.append(steps_note)
-    if recording.has_tags:
+    m = read_bag_steps(
+        bag, arm_config, muscle, namespace=namespace, atmospheric_pressure=atmospheric_pressure, step_tolerance=step_tolerance,
+        min_captures=min_captures, min_step_duration=min_step_duration, pressure_tolerance=pressure_tolerance,
+        use_orientations=use_orientations, base_transform=base_transform, base_frame=base_frame, progress=progress,
+    )  # fmt: skip
+    notes, skipped = list(m.notes), Counter(m.skipped)
+    if m.recording.has_tags:
         notes.append("twist fitted to the median tag " + ("positions and orientations" if use_orientations else "positions (as the paper)"))
     comparisons: list[StepComparison] = []
-    for step in steps:
-        tags = [captures.tags[k] for k in step.used] if captures.tags is not None else None
+    for step, medians in zip(m.steps, m.medians):
         try:
-            comparisons.append(compare_step(arm, step, len(comparisons), tags, use_orientations=use_orientations, step_tolerance=step_tolerance))
+            comparisons.append(compare_step(m.arm, step, len(comparisons), medians, use_orientations=use_orientations, step_tolerance=step_tolerance))
         except FitError as exc:
             skipped["in steps whose twist fit failed"] += len(step.used)
             notes.append(f"step at {', '.join(f'{x / 1e3:.0f}' for x in step.pressures)} kPa: {exc}")
     if not comparisons:
         notes.append("no steady pressure step found (every capture was skipped or in a transient)")
-    report = reader.report
-    if report.messages_skipped or report.bytes_skipped:
-        notes.append(f"bag damage: {report.summary()}")
-    ev = Evaluation(bag, arm, recording.namespace, comparisons, recording.has_tags, recording.messages_used, report, captures.total, skipped, notes)
+    if m.report.messages_skipped or m.report.bytes_skipped:
+        notes.append(f"bag damage: {m.report.summary()}")
+    ev = Evaluation(
+        m.bag, m.arm, m.recording.namespace, comparisons, m.recording.has_tags, m.recording.messages_used, m.report,
+        m.captures_total, skipped, notes, base_transform=m.base_transform,
+    )  # fmt: skip
     if report_dir is not None:
         write_report(ev, report_dir, plots=plots)
     return ev
+
+
+def extrinsic_from_pose(values) -> np.ndarray:
+    """(4, 4) camera -> base from [x, y, z, qx, qy, qz, qw]: the camera's pose in the arm
+    base frame [m], quaternion x, y, z, w (normalised here). ValueError otherwise."""
+    v = np.asarray(values, dtype=float).reshape(-1)
+    if v.size != 7 or not np.all(np.isfinite(v)) or not np.linalg.norm(v[3:]) > 0:
+        raise ValueError(f"an extrinsic is 7 finite numbers x y z qx qy qz qw with a non-zero quaternion, got {v.tolist()}")
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = quaternion_to_matrix(v[3:]), v[:3]
+    return T
 
 
 def main(argv=None) -> int:
@@ -136,6 +229,11 @@ def main(argv=None) -> int:
     ap.add_argument("--min-captures", type=int, default=3, metavar="N", help="steps with fewer captures are transients (default 3)")
     ap.add_argument("--min-step-duration", type=float, default=0.25, metavar="S", help="shorter steps are transients (default 0.25 s)")
     ap.add_argument("--orientations", action="store_true", help="fit the twist to the tag orientations too (default: positions only, as the paper)")
+    ap.add_argument(
+        "--extrinsic", type=float, nargs=7, metavar=("X", "Y", "Z", "QX", "QY", "QZ", "QW"),
+        help="known camera pose in the arm base frame [m, quaternion] for layout tags in a camera frame (default: estimated from the base tag)",
+    )  # fmt: skip
+    ap.add_argument("--base-frame", default=ARM_BASE_FRAME, metavar="FRAME", help=f"frame_id of tags already in the arm base frame (default {ARM_BASE_FRAME})")
     ap.add_argument("--no-plots", action="store_true", help="CSV and table only")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
@@ -144,6 +242,7 @@ def main(argv=None) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", BagWarning)
         try:
+            extrinsic = None if args.extrinsic is None else extrinsic_from_pose(args.extrinsic)
             ev = evaluate_bag(
                 bag,
                 args.arm,
@@ -155,6 +254,8 @@ def main(argv=None) -> int:
                 min_captures=args.min_captures,
                 min_step_duration=args.min_step_duration,
                 use_orientations=args.orientations,
+                base_transform=extrinsic,
+                base_frame=args.base_frame,
                 plots=not args.no_plots,
                 progress=not args.no_progress,
             )

@@ -28,18 +28,25 @@ def summary_line(ev: Evaluation) -> str:
     return f"{ev.arm.name:<16} {len(ev.steps):>5} {mean:>15} {worst:>14}"
 
 
+def _outliers(s) -> str:
+    """The ids the step's fit rejected, '+'-joined, or '-'."""
+    return "+".join(str(i) for i in s.outliers) or "-"
+
+
 def format_table(ev: Evaluation) -> str:
-    """Per-step table (kPa, rad, mm, %), then what was skipped, the notes and the summary line."""
+    """Per-step table (kPa, rad, mm, %; fit rms: RMS tag residual of the fitted twist;
+    outliers: tag ids its robust fit rejected), then what was skipped, the notes and the
+    summary line."""
     names = ev.arm.actuator_names
     head = f"{'step':>4} {'inflated':>9} " + " ".join(f"{'p_' + a + ' kPa':>10}" for a in names)
-    head += f" {'kappa mod':>9} {'kappa meas':>10} {'tau mod':>8} {'tau meas':>8} {'tip err mm':>10} {'err/L %':>8}"
+    head += f" {'kappa mod':>9} {'kappa meas':>10} {'tau mod':>8} {'tau meas':>8} {'tip err mm':>10} {'err/L %':>8} {'fit rms mm':>10} {'outliers':>8}"
     lines = [f"arm {ev.arm.name} ({ev.arm.spec.source or 'inline'}), namespace {ev.namespace or '/'}, bag {ev.bag}", head]
     for s in ev.steps:
         lines.append(
             f"{s.index:>4} {s.inflated:>9} "
             + " ".join(f"{p / 1e3:10.1f}" for p in s.pressures)
             + f" {s.model_curvature:9.4f} {s.measured_curvature:10.4f} {s.model_torsion:8.4f} {s.measured_torsion:8.4f}"
-            + f" {1e3 * s.tip_error:10.2f} {100 * s.normalized_tip_error:8.2f}"
+            + f" {1e3 * s.tip_error:10.2f} {100 * s.normalized_tip_error:8.2f} {1e3 * s.fit_rms:10.2f} {_outliers(s):>8}"
         )
     lines.append(
         f"messages used {ev.messages_used}, skipped {ev.messages_skipped}"
@@ -53,7 +60,10 @@ def format_table(ev: Evaluation) -> str:
 
 
 def write_csv(ev: Evaluation, path: str | Path) -> Path:
-    """summary.csv: one row per step, SI units (Pa, rad, m, s)."""
+    """summary.csv: one row per step, SI units (Pa, rad, m, s). tag_rms_error_m: the model's
+    tags against the measured medians; fit_rms_m: the fitted twist's; outlier_ids: tags its
+    robust fit rejected (space-separated); outlier_observations: sightings far from their
+    tag's median, left out of it (layout tags)."""
     path = Path(path)
     names = ev.arm.actuator_names
     header = (
@@ -62,6 +72,7 @@ def write_csv(ev: Evaluation, path: str | Path) -> Path:
         + ["model_curvature_rad", "model_torsion_rad", "model_tip_x_m", "model_tip_y_m", "model_tip_z_m"]
         + ["measured_curvature_rad", "measured_torsion_rad", "measured_tip_x_m", "measured_tip_y_m", "measured_tip_z_m"]
         + ["tip_error_m", "arm_length_m", "normalized_tip_error", "tag_rms_error_m"]
+        + ["fit_rms_m", "outlier_ids", "outlier_observations"]
     )
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -73,6 +84,7 @@ def write_csv(ev: Evaluation, path: str | Path) -> Path:
                 + [repr(float(x)) for x in (s.model_curvature, s.model_torsion, *s.model_tip)]
                 + [repr(float(x)) for x in (s.measured_curvature, s.measured_torsion, *s.measured_tip)]
                 + [repr(float(x)) for x in (s.tip_error, s.arm_length, s.normalized_tip_error, s.tag_rms_error)]
+                + [repr(float(s.fit_rms)), " ".join(str(i) for i in s.outliers), s.outlier_observations]
             )
     return path
 

@@ -5,7 +5,11 @@ sensor_msgs/FluidPressure: absolute Pa, turned into gauge Pa), the commanded set
 (``regulators/<a>/setpoint``, when every actuator has them) and the tag observations
 (``camera/tags``, cctm_msgs/TagObservations) of one arm namespace. Each tag observation is a
 capture, taken with the latest pressure of each actuator at its stamp (without tags: each
-pressure sample is one). Captures are grouped into steps: runs with the same commanded
+pressure sample is one). A tag observation either gives each tag's arc position s (tags on
+the backbone, poses in the arm base frame: the simulator's original form) or leaves
+arc_positions empty: then its tag ids are looked up in the arm's tag layout, and its poses
+are in header.frame_id, the arm base frame when that is ``base_frame``, else a camera's (a
+detector on a real rig). Captures are grouped into steps: runs with the same commanded
 setpoints, else runs whose measured pressures stay within a tolerance of the run's settled
 last capture; runs too short to be steady are transients and dropped.
 """
@@ -39,7 +43,11 @@ from .errors import ActuatorMismatchError, BagError, MissingTopicError
 from .reader import BagReader
 from .twist_fit import rotation_weight
 
+#: header.frame_id of layout tags already in the arm base frame (model_node's default frame_id)
+ARM_BASE_FRAME = "arm_base"
+
 __all__ = [
+    "ARM_BASE_FRAME",
     "Series",
     "TagCapture",
     "ArmRecording",
@@ -72,13 +80,23 @@ class Series(NamedTuple):
 
 class TagCapture(NamedTuple):
     """One tag observation: stamp [ns], arc positions s (K,), positions (K, 3) [m]; with
-    orientations, rotations (K, 3, 3) and the rotation weight [m/rad], else None."""
+    orientations, rotations (K, 3, 3) and the rotation weight [m/rad], else None.
+
+    Layout tags (arc_positions empty in the message): arc_positions is empty, ids (K,) the
+    tag ids, frame "camera" or "base" (the poses' frame), rotations always decoded when the
+    message has them (a camera frame is aligned by the base tag's orientation)."""
 
     stamp: int
     arc_positions: np.ndarray
     positions: np.ndarray
     rotations: np.ndarray | None
     rotation_weight: float | None
+    ids: np.ndarray | None = None
+    frame: str = "base"
+
+    @property
+    def layout(self) -> bool:
+        return self.ids is not None
 
 
 @dataclass
@@ -86,8 +104,9 @@ class ArmRecording:
     """What a bag recorded of one arm (see the module doc).
 
     pressures, setpoints: actuator -> Series (setpoints None unless every actuator has some);
-    tags: sorted by stamp, [] without usable tag observations; start_time [ns] of the bag;
-    skipped: messages left out, reason -> count; notes: what the evaluation should say.
+    tags: sorted by stamp, [] without usable tag observations, all of one kind (backbone
+    tags, or layout tags in one frame); start_time [ns] of the bag; skipped: messages left
+    out, reason -> count; notes: what the evaluation should say.
     """
 
     namespace: str
@@ -103,6 +122,11 @@ class ArmRecording:
     @property
     def has_tags(self) -> bool:
         return bool(self.tags)
+
+    @property
+    def layout_tags(self) -> bool:
+        """The tags are identified by id through the arm's layout (not by arc position)."""
+        return bool(self.tags) and self.tags[0].layout
 
 
 @dataclass
@@ -197,16 +221,38 @@ def _stamp(header, log_time: int) -> int:
     return ns if ns > 0 else int(log_time)
 
 
-def _tag_capture(msg, stamp: int, use_orientations: bool) -> TagCapture | str:
+def _rotations(msg) -> np.ndarray:
+    q = np.array([[a.orientation.x, a.orientation.y, a.orientation.z, a.orientation.w] for a in msg.poses], dtype=float).reshape(-1, 4)
+    return quaternion_to_matrix(q)
+
+
+def _layout_capture(msg, stamp: int, pos: np.ndarray, arm: ArmModel, use_orientations: bool, base_frame: str) -> TagCapture | str:
+    ids = np.asarray(msg.tag_ids, dtype=np.int64)
+    if ids.size != len(pos) or not np.all(np.isfinite(pos)):
+        return "malformed tag observations"
+    if arm.tags is None:
+        return f"tag observations without arc_positions, which need a tag layout (arm {arm.name} has no 'tags:' section)"
+    frame = "base" if msg.header.frame_id == base_frame else "camera"
+    rot = _rotations(msg)
+    if not np.all(np.isfinite(rot)):
+        if frame == "camera" or use_orientations:
+            return "tag observations without orientations" + (" (a camera frame is aligned by the base tag's orientation)" if frame == "camera" else "")
+        rot = None
+    weight = rotation_weight(np.asarray(msg.position_stddev, dtype=float), np.asarray(msg.orientation_stddev, dtype=float), ids.size)
+    return TagCapture(stamp, np.zeros(0), pos, rot, weight, ids, frame)
+
+
+def _tag_capture(msg, stamp: int, arm: ArmModel, use_orientations: bool, base_frame: str) -> TagCapture | str:
     """A TagObservations message as a capture, or the reason it cannot be used."""
     s = np.asarray(msg.arc_positions, dtype=float)
     pos = np.array([[q.position.x, q.position.y, q.position.z] for q in msg.poses], dtype=float).reshape(-1, 3)
+    if s.size == 0 and len(pos):
+        return _layout_capture(msg, stamp, pos, arm, use_orientations, base_frame)
     if s.size != len(pos) or s.size == 0 or not (np.all(np.isfinite(s)) and np.all(np.isfinite(pos))):
         return "malformed tag observations"
     if not use_orientations:
         return TagCapture(stamp, s, pos, None, None)
-    q = np.array([[a.orientation.x, a.orientation.y, a.orientation.z, a.orientation.w] for a in msg.poses], dtype=float).reshape(-1, 4)
-    rot = quaternion_to_matrix(q)
+    rot = _rotations(msg)
     weight = rotation_weight(np.asarray(msg.position_stddev, dtype=float), np.asarray(msg.orientation_stddev, dtype=float), s.size)
     if not np.all(np.isfinite(rot)):
         return "tag observations without orientations"
@@ -227,12 +273,14 @@ def read_arm_recording(
     atmospheric_pressure: float,
     use_orientations: bool,
     progress: bool,
+    base_frame: str = ARM_BASE_FRAME,
 ) -> ArmRecording:
     """The series of ``arm`` in ``namespace`` (None: the bag's only arm), in one pass.
 
-    atmospheric_pressure [Pa] turns the recorded absolute pressures into gauge ones. Raises
-    MissingTopicError / ActuatorMismatchError when the bag's pressure topics do not fit the
-    arm, BagError on a topic of the wrong type."""
+    atmospheric_pressure [Pa] turns the recorded absolute pressures into gauge ones; layout
+    tags whose header.frame_id is ``base_frame`` are in the arm base frame, others in a
+    camera frame. Raises MissingTopicError / ActuatorMismatchError when the bag's pressure
+    topics do not fit the arm, BagError on a topic of the wrong type or tags of mixed kinds."""
     ns, pressure_topics = _choose_namespace(reader, namespace)
     _check_actuators(reader, arm, ns, pressure_topics)
     notes: list[str] = []
@@ -263,7 +311,7 @@ def read_arm_recording(
                 samples[kind][a].append((_stamp(msg.header, m.timestamp), gauge_from_absolute(float(msg.fluid_pressure), atmospheric_pressure)))
                 used += 1
                 continue
-            capture = _tag_capture(msg, _stamp(msg.header, m.timestamp), use_orientations)
+            capture = _tag_capture(msg, _stamp(msg.header, m.timestamp), arm, use_orientations, base_frame)
             if isinstance(capture, str):
                 skipped[capture] += 1
                 continue
@@ -281,6 +329,9 @@ def read_arm_recording(
     if has_tags and not tags:
         notes.append(f"no usable message on {tags_topic}: evaluation of the model only")
     tags.sort(key=lambda c: c.stamp)
+    kinds = Counter("backbone tags (arc_positions)" if not c.layout else f"layout tags in the {c.frame} frame" for c in tags)
+    if len(kinds) > 1:
+        raise BagError(f"{reader.path}: {tags_topic} mixes kinds of tag observations: " + ", ".join(f"{n} {k}" for k, n in sorted(kinds.items())))
     return ArmRecording(ns, tags_topic, pressures, setpoints, tags, used, reader.start_time or 0, skipped, notes)
 
 

@@ -3,19 +3,41 @@
 As the paper does: over the captures a step uses, each tag's median position (and, when
 orientations are used, a chordal mean of its orientation), then one fit of the twist to
 them (``cctm_model.fitting``), started at the model twist.
+
+Tags of an arm's layout (identified by id, glued to the muscles, seen by a camera) take the
+same route: medians per tag id over the step's captures, in the frame of the capture; one
+camera -> base transform for the whole bag (:func:`camera_to_base`, from the steps'
+medians); then one ``ArmModel.fit_tags`` per step. Medians first, then one fit, rather than
+one fit per capture and the median of the twists: each tag's median over the captures that
+saw it handles dropout (a capture missing tags still adds what it saw) and outliers (a
+wrong detection moves a median little, and is dropped before the orientation mean), while a
+fit of one capture's few noisy tags is poorly conditioned in some twist directions, whose
+per-capture scatter a median of twists would only partly remove; and it is one fit per step.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-from ..fitting import fit_twist_to_positions
+from ..fitting import DEFAULT_OUTLIER_THRESHOLD, FitError, TagFit, estimate_base_transform, fit_twist_to_positions
+from ..model import ArmModel
 
-__all__ = ["DEFAULT_ROTATION_WEIGHT", "TagMedians", "rotation_weight", "median_tags", "fit_step_twist"]
+__all__ = [
+    "DEFAULT_ROTATION_WEIGHT",
+    "TagMedians",
+    "LayoutMedians",
+    "rotation_weight",
+    "median_tags",
+    "fit_step_twist",
+    "median_layout_tags",
+    "camera_to_base",
+    "fit_layout_step",
+]
 
 #: [m/rad] weight of tag orientation errors against position errors when the tags give no stddevs
 DEFAULT_ROTATION_WEIGHT = 0.5
@@ -40,6 +62,13 @@ def rotation_weight(position_stddev: np.ndarray, orientation_stddev: np.ndarray,
     return float(np.median(sp / so)) if ok else DEFAULT_ROTATION_WEIGHT
 
 
+def _chordal_mean(rotations: np.ndarray) -> np.ndarray:
+    """(N, ..., 3, 3) -> (..., 3, 3): the mean over the first axis projected onto SO(3)."""
+    u, _, vt = np.linalg.svd(np.mean(rotations, axis=0))
+    rot = u @ vt
+    return np.where((np.linalg.det(rot) < 0)[..., None, None], u @ np.diag([1.0, 1.0, -1.0]) @ vt, rot)
+
+
 def median_tags(captures: Sequence, use_orientations: bool) -> TagMedians | None:
     """Medians over tag captures (steps.TagCapture) with the same tags (the most common
     arc-position set); rotations as a chordal mean (the mean matrix projected onto SO(3)).
@@ -52,9 +81,7 @@ def median_tags(captures: Sequence, use_orientations: bool) -> TagMedians | None
     pos = np.median(np.array([c.positions for c in same]), axis=0)
     if not use_orientations:
         return TagMedians(np.array(best), pos)
-    u, _, vt = np.linalg.svd(np.mean(np.array([c.rotations for c in same]), axis=0))
-    rot = u @ vt
-    rot = np.where((np.linalg.det(rot) < 0)[:, None, None], u @ np.diag([1.0, 1.0, -1.0]) @ vt, rot)
+    rot = _chordal_mean(np.array([c.rotations for c in same]))
     return TagMedians(np.array(best), pos, rot, float(np.median([c.rotation_weight for c in same])))
 
 
@@ -66,3 +93,98 @@ def fit_step_twist(medians: TagMedians, initial_twist: np.ndarray) -> np.ndarray
             medians.arc_positions, medians.positions, initial_twist, rotations=medians.rotations, rotation_weight=medians.rotation_weight
         )
     return fit_twist_to_positions(medians.arc_positions, medians.positions, initial_twist)
+
+
+# ------------------------------------------------------------------------ layout tags
+
+
+@dataclass
+class LayoutMedians:
+    """The median tags of a step, by id (layout order): ids (K,); poses (K, 4, 4) [m] in
+    ``frame`` ("camera" or "base"; the rotation is the identity when ``rotations`` is
+    False: the captures had none); rotation_weight [m/rad]; observations: tag sightings
+    used; outlier_observations: sightings farther than the outlier threshold from their
+    tag's median (left out); unknown: sightings of ids not in the layout (ignored)."""
+
+    ids: np.ndarray
+    poses: np.ndarray
+    frame: str
+    rotations: bool
+    rotation_weight: float
+    observations: int
+    outlier_observations: int
+    unknown: int
+
+    def to_base(self, base_transform: np.ndarray) -> "LayoutMedians":
+        """The same medians in the arm base frame, p_base = T p_cam (T: camera -> base)."""
+        if self.frame == "base":
+            return self
+        return dataclasses.replace(self, poses=base_transform @ self.poses, frame="base")
+
+
+def median_layout_tags(captures: Sequence, layout, outlier_threshold: float = DEFAULT_OUTLIER_THRESHOLD) -> LayoutMedians | None:
+    """Per tag id of ``layout`` seen in the layout captures (steps.TagCapture with ids): the
+    median position; sightings farther than ``outlier_threshold`` [m] from it are outliers,
+    and the median is taken again without them; the chordal mean of the remaining
+    orientations. None when no known tag was seen."""
+    if not captures:
+        return None
+    known = set(layout.ids)
+    seen: dict[int, list[tuple[np.ndarray, np.ndarray | None]]] = {}
+    unknown = 0
+    for c in captures:
+        for k, tag_id in enumerate(c.ids.tolist()):
+            if tag_id not in known:
+                unknown += 1
+                continue
+            seen.setdefault(tag_id, []).append((c.positions[k], None if c.rotations is None else c.rotations[k]))
+    ids = [i for i in layout.ids if i in seen]
+    if not ids:
+        return None
+    has_rot = all(r is not None for i in ids for _, r in seen[i])
+    poses = np.tile(np.eye(4), (len(ids), 1, 1))
+    used = outliers = 0
+    for j, tag_id in enumerate(ids):
+        pos = np.array([p for p, _ in seen[tag_id]])
+        near = np.linalg.norm(pos - np.median(pos, axis=0), axis=1) <= outlier_threshold
+        if not near.any():  # no two sightings agree: keep them all, the median still stands
+            near[:] = True
+        poses[j, :3, 3] = np.median(pos[near], axis=0)
+        if has_rot:
+            poses[j, :3, :3] = _chordal_mean(np.array([r for (_, r), ok in zip(seen[tag_id], near) if ok]))
+        used += int(near.sum())
+        outliers += int((~near).sum())
+    weight = float(np.median([c.rotation_weight for c in captures]))
+    return LayoutMedians(np.array(ids), poses, captures[0].frame, has_rot, weight, used, outliers, unknown)
+
+
+def camera_to_base(arm: ArmModel, medians: Sequence[LayoutMedians], base_transform=None, use_orientations: bool = False) -> tuple[np.ndarray, str]:
+    """The camera -> arm base transform T (p_base = T p_cam) of a bag and a note saying how
+    it was found: the identity when the tags are in the base frame already; the known
+    ``base_transform`` when given; else ``estimate_base_transform`` over the steps' medians
+    (one capture per step: the medians have the outliers out, which the joint least squares
+    does not reject itself). Raises FitError when it cannot be found."""
+    camera = [m for m in medians if m.frame == "camera"]
+    if not camera:
+        return np.eye(4), "layout tags in the arm base frame"
+    if base_transform is not None:
+        return np.asarray(base_transform, dtype=float), "camera -> base: the given extrinsic"
+    if arm.tags.base is None:
+        raise FitError(f"arm {arm.name!r}: the tags are in a camera frame and the layout has no base tag ('tags.base'): give the camera -> base extrinsic")
+    est = estimate_base_transform(arm, [(m.ids, m.poses) for m in camera], orientations=use_orientations)
+    return est.transform, (
+        f"camera -> base estimated over {len(camera)} steps (base tag {arm.tags.base}, refined with every tag: "
+        f"RMS {1e3 * est.rms:.1f} mm)"
+    )
+
+
+def fit_layout_step(arm: ArmModel, medians: LayoutMedians, initial_twist: np.ndarray, use_orientations: bool) -> TagFit:
+    """``arm.fit_tags`` to a step's medians in the base frame (robust: outlier tags left
+    out); raises FitError."""
+    if medians.frame != "base":
+        raise FitError("fit_layout_step needs the medians in the base frame (LayoutMedians.to_base)")
+    if use_orientations and not medians.rotations:
+        raise FitError("the tags have no orientations to fit")
+    return arm.fit_tags(
+        medians.ids, medians.poses, frame="base", xi0=initial_twist, orientations=use_orientations, rotation_weight=medians.rotation_weight
+    )

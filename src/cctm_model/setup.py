@@ -23,6 +23,7 @@ setup(
             'inverse_node = cctm_model.ros.inverse_node:main',
             'cctm-bag = cctm_model.ros.bag.cli:main',
             'cctm-eval = cctm_model.bag.evaluate:main',
+            'cctm-calibrate = cctm_model.calibrate:main',
             'cctm-fit-muscle = cctm_model.fit_muscle:main',
             'cctm-sweep = cctm_model.sweep:main',
         ],

@@ -6,6 +6,10 @@
 - tip_error.png: tip error normalised by the arm length over pressure;
 - backbones.png: model (dashed) and measured (solid, tags as markers) backbones at a few
   pressures, in the two projections x-y and x-z of the arm's base frame.
+
+And of a :class:`~cctm_model.calibrate.Calibration` (``cctm-calibrate --plots``):
+calibration_curvature.png and calibration_tip_error.png, the nominal (dashed) and the
+calibrated (solid) model against the measurement, held-out steps drawn hollow.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_curvature", "plot_tip_error", "plot_backbones"]
+__all__ = ["plot_curvature", "plot_tip_error", "plot_backbones", "plot_calibration"]
 
 
 def _pyplot():
@@ -151,3 +155,65 @@ def plot_backbones(ev, path: str | Path, num: int = 40) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def _calibration_series(cal, tolerance: float = 3000.0):
+    """{inflated muscle(s): [StepResult, ...] by pressure}; x is the highest pressure of the
+    inflated muscles [Pa] (rest steps, at p_min: 'none')."""
+    lo = cal.arm.pressure_limits[0]
+    out: dict[str, list] = {}
+    for r in cal.steps:
+        p = r.step.pressures
+        label = "+".join(a for a, x in zip(cal.arm.actuator_names, p) if x > lo + tolerance) or "none"
+        out.setdefault(label, []).append(r)
+    for items in out.values():
+        items.sort(key=lambda r: float(np.max(r.step.pressures)))
+    return out
+
+
+def plot_calibration(cal, out_dir: str | Path) -> list[Path]:
+    """calibration_curvature.png (length-scaled curvature: measured markers, nominal model
+    dashed, calibrated solid) and calibration_tip_error.png (tip error / length, nominal
+    dashed, calibrated solid) over the inflated muscle's pressure; held-out steps hollow."""
+    plt = _pyplot()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    colors = plt.get_cmap("tab10")
+    series = sorted(_calibration_series(cal).items())
+    curv = lambda xi: float(cal.arm.shape(xi).curvature)  # noqa: E731
+    paths = []
+    for name, ylabel, quantities in (
+        ("calibration_curvature.png", "length-scaled curvature [rad]", ("curvature",)),
+        ("calibration_tip_error.png", "tip error / arm length [%]", ("tip",)),
+    ):
+        fig, ax = plt.subplots(figsize=(6.8, 4.6))
+        for j, (label, items) in enumerate(series):
+            c = colors(j % 10)
+            x = np.array([np.max(r.step.pressures) for r in items]) / 1e3
+            held = np.array([r.held_out for r in items])
+            if quantities == ("curvature",):
+                nominal = [curv(r.nominal_twist) for r in items]
+                calibrated = [curv(r.calibrated_twist) for r in items]
+                measured = np.array([curv(r.measured_twist) for r in items])
+                ax.plot(x[~held], measured[~held], "o", color=c, ms=5, label=f"{label} measured")
+                ax.plot(x[held], measured[held], "o", mfc="none", color=c, ms=6, label=f"{label} measured, held out" if held.any() else None)
+            else:
+                nominal = [100 * r.nominal_tip_error / r.arm_length for r in items]
+                calibrated = [100 * r.calibrated_tip_error / r.arm_length for r in items]
+                ax.plot(x[held], np.array(calibrated)[held], "o", mfc="none", color=c, ms=6, label=f"{label} held out" if held.any() else None)
+            ax.plot(x, nominal, "--", color=c, lw=1.2, label=f"{label} nominal model")
+            ax.plot(x, calibrated, "-", color=c, lw=1.6, label=f"{label} calibrated model")
+        ax.set_xlabel("pressure of the inflated muscle [kPa]")
+        ax.set_ylabel(ylabel)
+        fitted = ", ".join(f"{n} {cal.values[n]:.4g}" for n in cal.fit)
+        ax.set_title(f"{cal.arm.name}: before (dashed) and after (solid) calibration\n{fitted}", fontsize=9)
+        if quantities == ("tip",):
+            ax.set_ylim(bottom=0)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        path = out / name
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        paths.append(path)
+    return paths

@@ -4,9 +4,19 @@ A one-muscle-at-a-time sweep (``cctm_model.sweep.one_at_a_time``) held step by s
 actuator's measured pressure (sensor_msgs/FluidPressure, absolute Pa) at ``pressure_rate``
 and tag observations (cctm_msgs/TagObservations) at ``tag_rate``, the tags placed on the
 backbone of a ``truth`` arm (default: the model itself) at the recorded pressures, with
-optional Gaussian position noise. For tests, and to try ``cctm-eval`` without a simulator.
+optional Gaussian position noise. For tests, and to try ``cctm-eval`` and ``cctm-calibrate``
+without a simulator.
+
+With ``layout_tags`` the observations are a real rig's instead: the tags of the arm's
+layout (``tags:``), at their mounts on the truth arm's muscles, seen by a camera at a fixed
+extrinsic (poses in the camera frame, frame_id "camera"), identified by id with empty
+arc_positions; each tag is missed in a capture with probability ``dropout``, and a sighting
+is an outlier (moved ``outlier_distance`` in a random direction) with probability
+``outlier_rate``.
 
     python -m cctm_model.bag.synthetic config/arms/helical_50mm.yaml -o out/synthetic_helical
+    python -m cctm_model.bag.synthetic config/arms/helical_50mm.yaml -o out/rig --layout-tags \
+        --truth-bending 1.4e-4 --truth-length-scale 1.03 --noise 0.01 --dropout 0.2 --outlier-rate 0.03
 """
 
 from __future__ import annotations
@@ -32,15 +42,23 @@ from ..contract import (
     resolve_name,
     seconds_to_ns,
 )
-from ..lie import matrix_to_quaternion
+from ..lie import matrix_to_quaternion, se3_exp, se3_inverse, so3_exp
 from ..model import ArmModel
 from ..sweep import one_at_a_time
+from .steps import ARM_BASE_FRAME
 from .typestore import make_typestore
 from .writer import BagWriter
 
-__all__ = ["SyntheticBag", "write_sweep_bag", "DEFAULT_ARC_POSITIONS"]
+__all__ = ["SyntheticBag", "write_sweep_bag", "DEFAULT_ARC_POSITIONS", "DEFAULT_EXTRINSIC", "CAMERA_FRAME"]
 
 DEFAULT_ARC_POSITIONS = (0.25, 0.5, 0.75, 1.0)
+#: frame_id of layout tags seen by the synthetic camera
+CAMERA_FRAME = "camera"
+#: (4, 4) camera -> arm base (the camera's pose in the base frame) of the synthetic rig:
+#: about 0.9 m beside the arm, looking at it, tilted on every axis so that a frame mix-up
+#: cannot pass unnoticed.
+DEFAULT_EXTRINSIC = se3_exp(np.array([0.2, 0.05, -0.9, 0.1, -0.2, 0.3]))
+DEFAULT_EXTRINSIC.setflags(write=False)
 
 
 @dataclass
@@ -70,6 +88,13 @@ def write_sweep_bag(
     tag_rate: float = 10.0,
     arc_positions=DEFAULT_ARC_POSITIONS,
     position_noise: float = 0.0,
+    layout_tags: bool = False,
+    extrinsic=None,
+    frame_id: str | None = None,
+    orientation_noise: float = 0.0,
+    dropout: float = 0.0,
+    outlier_rate: float = 0.0,
+    outlier_distance: float = 0.15,
     namespace: str = "/",
     actuator_names=None,
     include_tags: bool = True,
@@ -89,8 +114,26 @@ def write_sweep_bag(
     setpoints: also write the commanded levels on regulators/<a>/setpoint at each step.
     actuator_names: names used in the topic names (default: the arm's).
     omit_pressure_of: actuators whose pressure topic is left out (bad-input tests).
+    position_noise [m]: 1 sigma per axis of every tag position.
+    layout_tags: rig-style tags of the arm's layout (module doc); then also:
+        frame_id: of the poses (default "camera"; ARM_BASE_FRAME: poses in the base frame);
+        extrinsic: (4, 4) camera -> base, p_base = T p_cam (default DEFAULT_EXTRINSIC, the
+        identity for frame_id ARM_BASE_FRAME); orientation_noise [rad]: 1 sigma per axis of
+        a random rotation of each tag; dropout, outlier_rate: probabilities per tag and
+        capture; outlier_distance [m].
     """
     truth = truth or arm
+    if layout_tags and truth.tags is None:
+        raise ValueError(f"layout_tags needs an arm with a tag layout ('tags:'); {truth.name} has none")
+    if not layout_tags and (dropout or outlier_rate or orientation_noise or extrinsic is not None):
+        raise ValueError("dropout, outlier_rate, orientation_noise and extrinsic apply to layout_tags only")
+    for name, x in (("dropout", dropout), ("outlier_rate", outlier_rate)):
+        if not 0.0 <= x < 1.0:
+            raise ValueError(f"{name} must be a probability in [0, 1), got {x}")
+    frame = frame_id or (CAMERA_FRAME if layout_tags else ARM_BASE_FRAME)
+    if extrinsic is None:
+        extrinsic = np.eye(4) if frame == ARM_BASE_FRAME else DEFAULT_EXTRINSIC
+    to_camera = se3_inverse(np.asarray(extrinsic, dtype=float))
     ts = typestore or make_typestore()
     T = ts.types
     Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
@@ -114,6 +157,35 @@ def write_sweep_bag(
         if time_constant > 0:
             return target + (prev - target) * np.exp(-into / time_constant)
         return target
+
+    def pose(G: np.ndarray):
+        qx, qy, qz, qw = (float(v) for v in matrix_to_quaternion(G[:3, :3]))
+        return Pose(position=Point(x=float(G[0, 3]), y=float(G[1, 3]), z=float(G[2, 3])), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+
+    def rig_tags(p: np.ndarray, t_ns: int):
+        """The layout tags the camera sees at gauge pressures p, or None when it sees none."""
+        ids = np.array(truth.tags.ids)
+        seen = rng.random(ids.size) >= dropout
+        if not seen.any():
+            return None
+        g = to_camera @ truth.tag_poses(truth.equilibrium_twist(p), ids[seen].tolist())
+        k = len(g)
+        if orientation_noise > 0:
+            g[:, :3, :3] = g[:, :3, :3] @ so3_exp(rng.normal(0.0, orientation_noise, (k, 3)))
+        if position_noise > 0:
+            g[:, :3, 3] += rng.normal(0.0, position_noise, (k, 3))
+        wrong = rng.random(k) < outlier_rate
+        if wrong.any():
+            u = rng.normal(size=(int(wrong.sum()), 3))
+            g[wrong, :3, 3] += outlier_distance * u / np.linalg.norm(u, axis=1, keepdims=True)
+        return Tags(
+            header=Header(stamp=stamp(t_ns), frame_id=frame),
+            tag_ids=ids[seen].astype(np.int32),
+            arc_positions=np.zeros(0),
+            poses=[pose(G) for G in g],
+            position_stddev=np.full(k, float(position_noise)),
+            orientation_stddev=np.full(k, float(orientation_noise)),
+        )
 
     p_topics = {a: resolve_name(regulator_topic(a, PRESSURE), namespace) for a in names if a not in omit_pressure_of}
     tag_topic = resolve_name(CAMERA_TAGS, namespace)
@@ -149,6 +221,10 @@ def write_sweep_bag(
                         continue
                     msg = FluidPressure(header=Header(stamp=stamp(t_ns), frame_id=""), fluid_pressure=absolute_from_gauge(float(x), atmospheric_pressure), variance=0.0)
                     w.write_message(topic, t_ns, msg)
+            elif layout_tags:
+                msg = rig_tags(np.clip(latest, *truth.pressure_limits), t_ns)
+                if msg is not None:
+                    w.write_message(tag_topic, t_ns, msg)
             else:
                 lo, hi = truth.pressure_limits
                 g = truth.backbone_poses(truth.equilibrium_twist(np.clip(latest, lo, hi)), s=s)
@@ -177,13 +253,23 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=4)
     ap.add_argument("--hold", type=float, default=1.0, help="seconds per step")
     ap.add_argument("--truth-bending", type=float, help="bending stiffness [m^2] of the truth arm (default: the model's)")
+    ap.add_argument("--truth-length-scale", type=float, default=1.0, help="free lengths of the truth arm's muscles times this (default 1)")
     ap.add_argument("--noise", type=float, default=0.0, help="tag position noise, 1 sigma [m]")
+    ap.add_argument("--layout-tags", action="store_true", help="rig-style tags of the arm's layout, in a camera frame")
+    ap.add_argument("--orientation-noise", type=float, default=0.0, help="layout tags: orientation noise, 1 sigma [rad]")
+    ap.add_argument("--dropout", type=float, default=0.0, help="layout tags: probability that a tag is missed in a capture")
+    ap.add_argument("--outlier-rate", type=float, default=0.0, help="layout tags: probability that a sighting is an outlier")
+    ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
+    from ..calibrate import apply_parameters
+
     arm = ArmModel.from_yaml(args.arm)
-    truth = arm.with_stiffness(bending=args.truth_bending) if args.truth_bending is not None else arm
+    truth = {"length_scale": args.truth_length_scale} | ({} if args.truth_bending is None else {"bending": args.truth_bending})
+    rig = {"orientation_noise": args.orientation_noise, "dropout": args.dropout, "outlier_rate": args.outlier_rate} if args.layout_tags else {}
     bag = write_sweep_bag(
-        args.output, arm, truth, steps=args.steps, hold=args.hold, position_noise=args.noise, custom_data={"cctm.arm_config": str(Path(args.arm).resolve())}
-    )
+        args.output, arm, apply_parameters(arm, truth), steps=args.steps, hold=args.hold, position_noise=args.noise, layout_tags=args.layout_tags,
+        seed=args.seed, custom_data={"cctm.arm_config": str(Path(args.arm).resolve())}, **rig,
+    )  # fmt: skip
     print(f"wrote {bag.path}: {bag.message_count} messages")
     return 0
 

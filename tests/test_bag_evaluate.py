@@ -365,3 +365,107 @@ def test_no_arm_config_anywhere(stiffer_bag, tmp_path, arm, typestore):
     rel = write_sweep_bag(tmp_path / "rel", arm, steps=1, hold=0.5, typestore=typestore, custom_data={"cctm.arm_config": "bag_config/arms/helical_50mm.yaml"})
     ev = evaluate_bag(rel.path, None)
     assert ev.arm.name == "helical_50mm" and ev.arm.spec.source == str(tmp_path / "bag_config" / "arms" / "helical_50mm.yaml")
+
+
+# ----------------------------------------------------------- layout tags (a real rig)
+
+
+def _rig_bag(path, arm, truth=None, **options):
+    return write_sweep_bag(path, arm, truth, steps=2, hold=1.0, layout_tags=True, **options)
+
+
+def _arm_without(path: Path, key: str) -> ArmModel:
+    """The arm of ``path`` without its tags (key "tags") or without its base tag ("base")."""
+    d = yaml.safe_load(path.read_text())
+    if key == "tags":
+        del d["tags"]
+    else:
+        del d["tags"]["base"]
+    return ArmModel.from_dict(d, base_dir=path.parent)
+
+
+def test_layout_tags_in_a_camera_frame(tmp_path, arm):
+    """Ids and camera-frame poses only (empty arc_positions): the camera -> base transform
+    is estimated from the base tag over the steps, then each step's twist is fitted."""
+    from cctm_model.bag.synthetic import DEFAULT_EXTRINSIC
+
+    bag = _rig_bag(tmp_path / "rig", arm)
+    out = tmp_path / "report"
+    ev = evaluate_bag(bag.path, HELICAL, report_dir=out)
+    assert len(ev.steps) == len(bag.levels) and ev.has_tags
+    np.testing.assert_allclose(ev.base_transform, DEFAULT_EXTRINSIC, atol=1e-9)
+    assert any("camera -> base estimated over" in n for n in ev.notes)
+    assert np.all(ev.tip_error <= 1e-6) and np.all(ev.fit_rms <= 1e-6) and np.all(ev.tag_rms_error <= 1e-6)
+    np.testing.assert_allclose(ev.measured_torsion, ev.model_torsion, atol=1e-6)  # tags off the backbone see it
+    assert all(s.tag_ids == tuple(arm.tags.ids) and not s.outliers for s in ev.steps)  # every tag seen, none rejected
+    with open(out / "summary.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {"fit_rms_m", "outlier_ids", "outlier_observations"} <= set(rows[0])
+    assert float(rows[0]["fit_rms_m"]) == ev.steps[0].fit_rms
+    for name in REPORT_FILES:
+        assert (out / name).is_file()
+    # a known extrinsic gives the same; a wrong one shows in the fit residuals
+    known = evaluate_bag(bag.path, HELICAL, base_transform=DEFAULT_EXTRINSIC)
+    assert any("the given extrinsic" in n for n in known.notes) and np.all(known.tip_error <= 1e-6)
+    shifted = DEFAULT_EXTRINSIC.copy()
+    shifted[:3, 3] += [0.0, 0.03, 0.0]
+    assert np.all(evaluate_bag(bag.path, HELICAL, base_transform=shifted).fit_rms > 0.01)
+
+
+def test_layout_tags_with_noise_dropout_and_outliers(tmp_path, arm):
+    truth = arm.with_stiffness(bending=1.5 * arm.spec.muscle.stiffness.bending)
+    opts = dict(steps=3, hold=2.0, layout_tags=True, position_noise=0.01, orientation_noise=0.02, dropout=0.2, outlier_rate=0.05, seed=4)
+    bag = write_sweep_bag(tmp_path / "stiff", arm, truth, **opts)
+    same_bag = write_sweep_bag(tmp_path / "same", arm, **opts)
+    # With orientations: from positions alone the fitted tip, extrapolated from tags at
+    # s <= 0.86 off the backbone, scatters by up to 4 % of L under this noise.
+    stiff, same = (evaluate_bag(b.path, HELICAL, use_orientations=True) for b in (bag, same_bag))
+    for ev in (stiff, same):
+        assert len(ev.steps) == len(bag.levels)
+        assert sum(s.outlier_observations for s in ev.steps) > 0  # the outliers were seen and left out
+        assert np.all(ev.fit_rms < 0.012)  # medians of ~8 sightings with 1 cm noise
+    assert np.all(same.normalized_tip_error < 0.03)
+    inflated = np.array([s.inflated != "none" for s in stiff.steps])
+    assert np.mean(stiff.measured_curvature[inflated]) < np.mean(stiff.model_curvature[inflated]) - 0.05
+    assert np.mean(stiff.normalized_tip_error) > 2 * np.mean(same.normalized_tip_error)
+
+
+def test_layout_tags_in_the_base_frame(tmp_path, arm):
+    bag = _rig_bag(tmp_path / "base", arm, frame_id="arm_base")
+    ev = evaluate_bag(bag.path, HELICAL)
+    assert ev.base_transform is None and any("in the arm base frame" in n for n in ev.notes)
+    assert np.all(ev.tip_error <= 1e-6)
+
+
+def test_layout_tags_need_a_layout_and_an_alignment(tmp_path, arm):
+    from cctm_model.bag.synthetic import DEFAULT_EXTRINSIC
+
+    bag = _rig_bag(tmp_path / "rig", arm)
+    ev = evaluate_bag(bag.path, _arm_without(HELICAL, "tags"))
+    assert not ev.has_tags and ev.steps and np.all(np.isnan(ev.tip_error))
+    assert any("no usable message on /camera/tags" in n for n in ev.notes)
+    assert ev.captures_skipped["tag observations without arc_positions, which need a tag layout (arm helical_50mm has no 'tags:' section)"] == bag.counts["/camera/tags"]
+    no_base = _arm_without(HELICAL, "base")
+    with pytest.raises(BagError, match="no base tag.*--extrinsic"):
+        evaluate_bag(bag.path, no_base)
+    assert np.all(evaluate_bag(bag.path, no_base, base_transform=DEFAULT_EXTRINSIC).tip_error <= 1e-6)
+    with pytest.raises(ValueError, match="layout_tags only"):
+        write_sweep_bag(tmp_path / "x", arm, dropout=0.1)
+
+
+def test_cctm_eval_extrinsic_option(tmp_path, arm):
+    from ros_harness import executable
+
+    from cctm_model.bag.synthetic import DEFAULT_EXTRINSIC
+    from cctm_model.lie import matrix_to_quaternion
+
+    bag = _rig_bag(tmp_path / "rig", arm)
+    pose = [*DEFAULT_EXTRINSIC[:3, 3], *matrix_to_quaternion(DEFAULT_EXTRINSIC[:3, :3])]
+    res = subprocess.run(
+        [executable("cctm_model", "cctm-eval"), str(bag.path), "--arm", str(HELICAL), "--no-plots", "--extrinsic", *map(repr, map(float, pose))],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 0, res.stderr
+    assert "the given extrinsic" in res.stdout and "fit rms mm" in res.stdout

@@ -180,40 +180,43 @@ def plot_calibration(cal, out_dir: str | Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     colors = plt.get_cmap("tab10")
     series = sorted(_calibration_series(cal).items())
-    curv = lambda xi: float(cal.arm.shape(xi).curvature)  # noqa: E731
-    paths = []
-    for name, ylabel, quantities in (
-        ("calibration_curvature.png", "length-scaled curvature [rad]", ("curvature",)),
-        ("calibration_tip_error.png", "tip error / arm length [%]", ("tip",)),
-    ):
+
+    def curvature(xi) -> float:
+        return float(cal.arm.shape(xi).curvature)
+
+    def tip_error(r, which: str) -> float:
+        return 100 * getattr(r, f"{which}_tip_error") / r.arm_length
+
+    def figure(name: str, ylabel: str, nominal, calibrated, measured=None) -> Path:
         fig, ax = plt.subplots(figsize=(6.8, 4.6))
         for j, (label, items) in enumerate(series):
             c = colors(j % 10)
             x = np.array([np.max(r.step.pressures) for r in items]) / 1e3
             held = np.array([r.held_out for r in items])
-            if quantities == ("curvature",):
-                nominal = [curv(r.nominal_twist) for r in items]
-                calibrated = [curv(r.calibrated_twist) for r in items]
-                measured = np.array([curv(r.measured_twist) for r in items])
-                ax.plot(x[~held], measured[~held], "o", color=c, ms=5, label=f"{label} measured")
-                ax.plot(x[held], measured[held], "o", mfc="none", color=c, ms=6, label=f"{label} measured, held out" if held.any() else None)
-            else:
-                nominal = [100 * r.nominal_tip_error / r.arm_length for r in items]
-                calibrated = [100 * r.calibrated_tip_error / r.arm_length for r in items]
-                ax.plot(x[held], np.array(calibrated)[held], "o", mfc="none", color=c, ms=6, label=f"{label} held out" if held.any() else None)
-            ax.plot(x, nominal, "--", color=c, lw=1.2, label=f"{label} nominal model")
-            ax.plot(x, calibrated, "-", color=c, lw=1.6, label=f"{label} calibrated model")
+            y_nom, y_cal = np.array([nominal(r) for r in items]), np.array([calibrated(r) for r in items])
+            ax.plot(x, y_nom, "--", color=c, lw=1.2, label=f"{label} nominal")
+            ax.plot(x, y_cal, "-", color=c, lw=1.6, label=f"{label} calibrated")
+            points = y_cal if measured is None else np.array([measured(r) for r in items])
+            ax.plot(x[~held], points[~held], "o", color=c, ms=5, label=f"{label} {'measured' if measured else 'fitted steps'}")
+            if held.any():
+                ax.plot(x[held], points[held], "o", mfc="none", color=c, ms=7, label=f"{label} held out")
         ax.set_xlabel("pressure of the inflated muscle [kPa]")
         ax.set_ylabel(ylabel)
         fitted = ", ".join(f"{n} {cal.values[n]:.4g}" for n in cal.fit)
-        ax.set_title(f"{cal.arm.name}: before (dashed) and after (solid) calibration\n{fitted}", fontsize=9)
-        if quantities == ("tip",):
-            ax.set_ylim(bottom=0)
+        ax.set_title(f"{cal.arm.name}: nominal (dashed) and calibrated (solid) model\n{fitted}", fontsize=9)
+        ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, ncol=2)
         fig.tight_layout()
         path = out / name
         fig.savefig(path, dpi=120)
         plt.close(fig)
-        paths.append(path)
-    return paths
+        return path
+
+    return [
+        figure(
+            "calibration_curvature.png", "length-scaled curvature [rad]",
+            lambda r: curvature(r.nominal_twist), lambda r: curvature(r.calibrated_twist), lambda r: curvature(r.measured_twist),
+        ),
+        figure("calibration_tip_error.png", "tip error / arm length [%]", lambda r: tip_error(r, "nominal"), lambda r: tip_error(r, "calibrated")),
+    ]  # fmt: skip

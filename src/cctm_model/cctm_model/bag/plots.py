@@ -6,6 +6,10 @@
 - tip_error.png: tip error normalised by the arm length over pressure;
 - backbones.png: model (dashed) and measured (solid, tags as markers) backbones at a few
   pressures, in the two projections x-y and x-z of the arm's base frame.
+
+And of a :class:`~cctm_model.calibrate.Calibration` (``cctm-calibrate --plots``):
+calibration_curvature.png and calibration_tip_error.png, the nominal (dashed) and the
+calibrated (solid) model against the measurement, held-out steps drawn hollow.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_curvature", "plot_tip_error", "plot_backbones"]
+__all__ = ["plot_curvature", "plot_tip_error", "plot_backbones", "plot_calibration"]
 
 
 def _pyplot():
@@ -151,3 +155,68 @@ def plot_backbones(ev, path: str | Path, num: int = 40) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def _calibration_series(cal, tolerance: float = 3000.0):
+    """{inflated muscle(s): [StepResult, ...] by pressure}; x is the highest pressure of the
+    inflated muscles [Pa] (rest steps, at p_min: 'none')."""
+    lo = cal.arm.pressure_limits[0]
+    out: dict[str, list] = {}
+    for r in cal.steps:
+        p = r.step.pressures
+        label = "+".join(a for a, x in zip(cal.arm.actuator_names, p) if x > lo + tolerance) or "none"
+        out.setdefault(label, []).append(r)
+    for items in out.values():
+        items.sort(key=lambda r: float(np.max(r.step.pressures)))
+    return out
+
+
+def plot_calibration(cal, out_dir: str | Path) -> list[Path]:
+    """calibration_curvature.png (length-scaled curvature: measured markers, nominal model
+    dashed, calibrated solid) and calibration_tip_error.png (tip error / length, nominal
+    dashed, calibrated solid) over the inflated muscle's pressure; held-out steps hollow."""
+    plt = _pyplot()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    colors = plt.get_cmap("tab10")
+    series = sorted(_calibration_series(cal).items())
+
+    def curvature(xi) -> float:
+        return float(cal.arm.shape(xi).curvature)
+
+    def tip_error(r, which: str) -> float:
+        return 100 * getattr(r, f"{which}_tip_error") / r.arm_length
+
+    def figure(name: str, ylabel: str, nominal, calibrated, measured=None) -> Path:
+        fig, ax = plt.subplots(figsize=(6.8, 4.6))
+        for j, (label, items) in enumerate(series):
+            c = colors(j % 10)
+            x = np.array([np.max(r.step.pressures) for r in items]) / 1e3
+            held = np.array([r.held_out for r in items])
+            y_nom, y_cal = np.array([nominal(r) for r in items]), np.array([calibrated(r) for r in items])
+            ax.plot(x, y_nom, "--", color=c, lw=1.2, label=f"{label} nominal")
+            ax.plot(x, y_cal, "-", color=c, lw=1.6, label=f"{label} calibrated")
+            points = y_cal if measured is None else np.array([measured(r) for r in items])
+            ax.plot(x[~held], points[~held], "o", color=c, ms=5, label=f"{label} {'measured' if measured else 'fitted steps'}")
+            if held.any():
+                ax.plot(x[held], points[held], "o", mfc="none", color=c, ms=7, label=f"{label} held out")
+        ax.set_xlabel("pressure of the inflated muscle [kPa]")
+        ax.set_ylabel(ylabel)
+        fitted = ", ".join(f"{n} {cal.values[n]:.4g}" for n in cal.fit)
+        ax.set_title(f"{cal.arm.name}: nominal (dashed) and calibrated (solid) model\n{fitted}", fontsize=9)
+        ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        path = out / name
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        return path
+
+    return [
+        figure(
+            "calibration_curvature.png", "length-scaled curvature [rad]",
+            lambda r: curvature(r.nominal_twist), lambda r: curvature(r.calibrated_twist), lambda r: curvature(r.measured_twist),
+        ),
+        figure("calibration_tip_error.png", "tip error / arm length [%]", lambda r: tip_error(r, "nominal"), lambda r: tip_error(r, "calibrated")),
+    ]  # fmt: skip

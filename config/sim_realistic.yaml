@@ -23,3 +23,6 @@ regulator_sim:
 model_node:
   ros__parameters:
     sync_tolerance: 0.001             # s; regulator_sim stamps all regulators of a tick alike
+fit_node:
+  ros__parameters:
+    use_orientations: true            # camera_sim reports tag orientations: with them every twist direction is observable

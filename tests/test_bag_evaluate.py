@@ -456,11 +456,13 @@ def test_layout_tags_need_a_layout_and_an_alignment(tmp_path, arm):
 def test_cctm_eval_extrinsic_option(tmp_path, arm):
     from ros_harness import executable
 
+    from scipy.spatial.transform import Rotation
+
     from cctm_model.bag.synthetic import DEFAULT_EXTRINSIC
-    from cctm_model.lie import matrix_to_quaternion
 
     bag = _rig_bag(tmp_path / "rig", arm)
-    pose = [*DEFAULT_EXTRINSIC[:3, 3], *matrix_to_quaternion(DEFAULT_EXTRINSIC[:3, :3])]
+    # URDF roll pitch yaw are scipy's extrinsic x-y-z angles
+    pose = [*DEFAULT_EXTRINSIC[:3, 3], *Rotation.from_matrix(DEFAULT_EXTRINSIC[:3, :3]).as_euler("xyz")]
     res = subprocess.run(
         [executable("cctm_model", "cctm-eval"), str(bag.path), "--arm", str(HELICAL), "--no-plots", "--extrinsic", *map(repr, map(float, pose))],
         capture_output=True,

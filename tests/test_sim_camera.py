@@ -20,7 +20,8 @@ from scipy.spatial.transform import Rotation
 
 from cctm_model import ArmModel, RankDeficiencyWarning
 from cctm_model.lie import so3_log
-from cctm_sim_driver.truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, camera_transform, capture_tags, sample_tags
+from cctm_model.lie import pose_from_xyz_rpy as camera_transform
+from cctm_sim_driver.truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, capture_tags, sample_tags
 
 HELICAL = ARMS / "helical_50mm.yaml"
 HELICAL_IDS = [6, 7, 8, 9, 30, 31, 32, 33]

@@ -2,7 +2,7 @@
 
     cctm-calibrate BAG... [--arm ARM_YAML] -o MUSCLE.yaml [--fit bending,length_scale]
                    [--holdout 0.3] [--seed N] [--plots DIR] [--namespace NS]
-                   [--extrinsic X Y Z QX QY QZ QW] [--no-progress]
+                   [--extrinsic X Y Z ROLL PITCH YAW] [--no-progress]
 
 On a real arm the unloaded model misses the measured backbone by several per cent of the
 length, so some muscle parameters are fitted to recorded data. The parameters
@@ -55,7 +55,7 @@ __all__ = [
     "DEFAULT_FIT",
     "CalibrationError",
     "TagStep",
-    "StepResult",
+    "CalibratedStep",
     "Calibration",
     "parse_fit",
     "parameter_values",
@@ -92,7 +92,7 @@ class TagStep:
 
 
 @dataclass(frozen=True)
-class StepResult:
+class CalibratedStep:
     """A step against the nominal and the calibrated model: measured_twist (6,) fitted to
     its tags; nominal/calibrated twist (6,); tip errors [m] of the model tip against the
     measured twist's tip; arm_length [m] (measured arc length); tag RMS [m] of the model
@@ -124,7 +124,7 @@ class Calibration:
     values: dict[str, float]
     standard_errors: dict[str, float]
     muscle: MuscleSpec
-    steps: list[StepResult]
+    steps: list[CalibratedStep]
     holdout: float
     seed: int
     rms: float
@@ -335,7 +335,7 @@ def calibrate(
         rms = [float(np.sqrt(np.mean(np.sum(tag_errors(xi, sel) ** 2, axis=1)))) if sel.any() else math.nan for xi in (xi_nom, xi_cal)]
         tip = arm.tip_pose(measured[k])[:3, 3]
         results.append(
-            StepResult(
+            CalibratedStep(
                 step=st,
                 held_out=bool(held[k]),
                 measured_twist=measured[k],
@@ -399,9 +399,10 @@ def muscle_yaml(cal: Calibration, bags: Sequence[str | Path] = (), command: str 
 
 def _steps_of_bags(bags, arm_config, args) -> tuple[ArmModel, list[TagStep], list[str]]:
     from .bag.errors import BagError
-    from .bag.evaluate import extrinsic_from_pose, read_bag_steps
+    from .bag.evaluate import read_bag_steps
+    from .lie import pose_from_xyz_rpy
 
-    extrinsic = None if args.extrinsic is None else extrinsic_from_pose(args.extrinsic)
+    extrinsic = None if args.extrinsic is None else pose_from_xyz_rpy(args.extrinsic)
     arm = None if arm_config is None else ArmModel.from_yaml(arm_config)
     if arm is not None and arm.tags is None:
         raise CalibrationError(f"arm {arm.name!r} ({arm.spec.source}) has no tag layout ('tags:' in its arm file): calibration needs the tags' mounts")
@@ -433,7 +434,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="seed of the held-out draw (default 0)")
     ap.add_argument("--plots", metavar="DIR", help="write model-vs-measured PNGs, before and after, into DIR")
     ap.add_argument("--namespace", metavar="NS", help="the arm's namespace in the bags (default: the only one)")
-    ap.add_argument("--extrinsic", type=float, nargs=7, metavar=("X", "Y", "Z", "QX", "QY", "QZ", "QW"), help="known camera pose in the arm base frame (default: estimated per bag from the base tag)")
+    ap.add_argument("--extrinsic", type=float, nargs=6, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"), help="known camera pose in the arm base frame (default: estimated per bag from the base tag)")
     ap.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
     args = ap.parse_args(argv)
     from .bag.errors import BagError

@@ -27,6 +27,7 @@ __all__ = [
     "matrix_to_quaternion",
     "quaternion_to_matrix",
     "so3_exp_quaternion",
+    "pose_from_xyz_rpy",
     "se2_exp",
     "se2_adjoint",
     "se2_to_se3",
@@ -231,6 +232,21 @@ def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     quat = np.take_along_axis(q, best[..., None, None], axis=-2)[..., 0, :]
     quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
     return np.where(quat[..., 3:4] < 0, -quat, quat)
+
+
+def pose_from_xyz_rpy(values) -> np.ndarray:
+    """(4, 4) transform of [x, y, z, roll, pitch, yaw] [m, rad] (URDF convention, as the arm
+    YAML's mounts): a camera pose, an extrinsic. ValueError unless 6 finite numbers with
+    angles in radians (|angle| <= 4 pi)."""
+    v = np.asarray(values, dtype=float).reshape(-1)
+    if v.shape != (6,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"a pose is 6 finite numbers x y z [m] roll pitch yaw [rad], got {v.tolist()}")
+    if np.any(np.abs(v[3:]) > 4 * math.pi):
+        raise ValueError(f"angles must be in radians (|angle| <= 4 pi), got {v[3:].tolist()}: degrees?")
+    T = np.eye(4)
+    T[:3, :3] = rpy_to_matrix(v[3:])
+    T[:3, 3] = v[:3]
+    return T
 
 
 def so3_exp_quaternion(w) -> np.ndarray:

@@ -34,7 +34,9 @@ from cctm_model.ros.convert import poses_from_matrices
 from cctm_model.ros.runtime import StartupError, run_node, set_timer_rate
 from cctm_msgs.msg import TagObservations
 
-from .truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, camera_transform, capture_tags, sample_tags
+from cctm_model.lie import pose_from_xyz_rpy
+
+from .truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, capture_tags, sample_tags
 
 DIAGNOSTICS_PERIOD = 1.0  # [s]
 INT32_MAX = 2**31 - 1
@@ -98,7 +100,7 @@ class CameraSim(Node):
             if reason:
                 raise StartupError(f"parameter {name}: {reason}")
         self.tag_ids = list(ids) or list(range(len(arc)))
-        self.camera_pose = camera_transform(self.get_parameter("camera_pose").value)
+        self.camera_pose = pose_from_xyz_rpy(self.get_parameter("camera_pose").value)
         if self.layout is None:
             # list(): rclpy may hand an overridden double array back as array.array
             ignored = [n for n, default in _LAYOUT_DEFAULTS.items() if _plain(self.get_parameter(n).value) != default]
@@ -196,7 +198,7 @@ class CameraSim(Node):
         if "rate" in changes:
             set_timer_rate(self._timer, changes["rate"])
         if "camera_pose" in changes:
-            self.camera_pose = camera_transform(changes["camera_pose"])
+            self.camera_pose = pose_from_xyz_rpy(changes["camera_pose"])
 
     # --- data -----------------------------------------------------------------------------
 
@@ -299,8 +301,10 @@ def _plain(value):
 
 
 def _check_camera_pose(pose) -> str | None:
-    if len(pose) != 6 or not all(math.isfinite(x) for x in pose):
-        return f"needs 6 finite numbers (x y z [m], roll pitch yaw [rad]), got {list(pose)}"
+    try:
+        pose_from_xyz_rpy(pose)
+    except ValueError as exc:
+        return str(exc)
     return None
 
 

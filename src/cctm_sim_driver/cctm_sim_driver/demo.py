@@ -7,7 +7,8 @@ Brings up regulator_sim, camera_sim, model_node and inverse_node, commands one m
 time from 0 to p_max, prints a line per step (measured pressures, predicted bending angle and
 torsion, predicted vs tag-measured tip), records everything into a bag, evaluates the bag
 offline (the twist fitted to the tags' positions and orientations; ``--positions-only`` for the
-paper's fit) and leaves logs, step table, bag and report (CSV + PNG plots) in the output folder.
+paper's fit), calibrates the muscle on it (cctm-calibrate, for an arm with a tag layout) and
+leaves logs, step table, bag, report (CSV + PNG plots) and calibrated muscle in the output folder.
 """
 
 from __future__ import annotations
@@ -75,6 +76,13 @@ def main(argv=None) -> int:
         ev = evaluate_bag(bag, args.arm, report_dir=out / "report", use_orientations=not args.positions_only)
         print(format_table(ev))
         print(f"demo: bag {bag}, report {out / 'report'} ({', '.join(p.name for p in ev.files)})")
+        if bringup.ArmModel.from_yaml(args.arm).tags is not None:
+            from cctm_model.calibrate import main as calibrate_main
+
+            # What a lab does next with a recording: fit the muscle to it, checked on held-out steps.
+            print("demo: calibration of the muscle on the recorded bag (cctm-calibrate):")
+            calibrate_main([str(bag), "--arm", args.arm, "-o", str(out / "calibrated_muscle.yaml"),
+                            "--plots", str(out / "report"), "--no-progress"])
     print(f"demo: output folder {out}")
     return status
 

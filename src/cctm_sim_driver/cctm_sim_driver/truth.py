@@ -21,9 +21,9 @@ import numpy as np
 
 from cctm_model import ArmModel
 from cctm_model.geometry import backbone_poses
-from cctm_model.lie import rpy_to_matrix, se3_inverse, so3_exp
+from cctm_model.lie import se3_inverse, so3_exp
 
-__all__ = ["TruthModel", "TagCapture", "camera_transform", "capture_tags", "sample_tags", "DEFAULT_TAG_ARC_POSITIONS"]
+__all__ = ["TruthModel", "TagCapture", "capture_tags", "sample_tags", "DEFAULT_TAG_ARC_POSITIONS"]
 
 DEFAULT_TAG_ARC_POSITIONS = (0.25, 0.5, 0.75, 1.0)
 
@@ -114,18 +114,6 @@ class TagCapture:
     poses: np.ndarray
     true_poses: np.ndarray
     outliers: np.ndarray
-
-
-def camera_transform(pose) -> np.ndarray:
-    """(4, 4) T_base_camera of a camera pose [x, y, z [m], roll, pitch, yaw [rad]] (URDF
-    rpy) in the arm base frame; ValueError unless 6 finite numbers."""
-    pose = np.asarray(pose, dtype=float).reshape(-1)
-    if pose.shape != (6,) or not np.all(np.isfinite(pose)):
-        raise ValueError(f"camera pose must be 6 finite numbers (x y z [m], roll pitch yaw [rad]), got {pose.tolist()}")
-    T = np.eye(4)
-    T[:3, :3] = rpy_to_matrix(pose[3:])
-    T[:3, 3] = pose[:3]
-    return T
 
 
 def capture_tags(

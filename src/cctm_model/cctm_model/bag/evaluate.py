@@ -1,7 +1,7 @@
 """`cctm-eval`: offline evaluation of a bag against the model (no ROS graph needed).
 
     cctm-eval BAG [--arm ARM_YAML] [--muscle MUSCLE_YAML] [-o REPORT_DIR] [--namespace NS]
-              [--extrinsic X Y Z QX QY QZ QW] [--base-frame FRAME]
+              [--extrinsic X Y Z ROLL PITCH YAW] [--base-frame FRAME]
 
 Re-runs the model on the recorded pressures of one arm (optionally with another arm or
 muscle characterization) and compares it with the tag observations, as the paper does:
@@ -31,7 +31,7 @@ import numpy as np
 from ..config import ConfigError
 from ..contract import STANDARD_ATMOSPHERE
 from ..fitting import FitError
-from ..lie import quaternion_to_matrix
+from ..lie import pose_from_xyz_rpy
 from ..model import ArmModel
 from .compare import Evaluation, StepComparison, compare_step
 from .errors import BagError, BagWarning, ReadReport
@@ -40,7 +40,7 @@ from .report import format_table, write_report
 from .steps import ARM_BASE_FRAME, ArmRecording, PressureStep, group_steps, read_arm_recording, take_captures
 from .twist_fit import LayoutMedians, TagMedians, camera_to_base, median_layout_tags, median_tags
 
-__all__ = ["BagSteps", "read_bag_steps", "evaluate_bag", "extrinsic_from_pose", "main"]
+__all__ = ["BagSteps", "read_bag_steps", "evaluate_bag", "main"]
 
 
 def _arm_config_named_in(reader: BagReader, bag: Path) -> Path:
@@ -206,17 +206,6 @@ def evaluate_bag(
     return ev
 
 
-def extrinsic_from_pose(values) -> np.ndarray:
-    """(4, 4) camera -> base from [x, y, z, qx, qy, qz, qw]: the camera's pose in the arm
-    base frame [m], quaternion x, y, z, w (normalised here). ValueError otherwise."""
-    v = np.asarray(values, dtype=float).reshape(-1)
-    if v.size != 7 or not np.all(np.isfinite(v)) or not np.linalg.norm(v[3:]) > 0:
-        raise ValueError(f"an extrinsic is 7 finite numbers x y z qx qy qz qw with a non-zero quaternion, got {v.tolist()}")
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = quaternion_to_matrix(v[3:]), v[:3]
-    return T
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="cctm-eval", description="Evaluate a bag against the model (offline, no ROS graph).")
     ap.add_argument("bag", help="rosbag2 bag directory (or .mcap file)")
@@ -230,7 +219,7 @@ def main(argv=None) -> int:
     ap.add_argument("--min-step-duration", type=float, default=0.25, metavar="S", help="shorter steps are transients (default 0.25 s)")
     ap.add_argument("--orientations", action="store_true", help="fit the twist to the tag orientations too (default: positions only, as the paper)")
     ap.add_argument(
-        "--extrinsic", type=float, nargs=7, metavar=("X", "Y", "Z", "QX", "QY", "QZ", "QW"),
+        "--extrinsic", type=float, nargs=6, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
         help="known camera pose in the arm base frame [m, quaternion] for layout tags in a camera frame (default: estimated from the base tag)",
     )  # fmt: skip
     ap.add_argument("--base-frame", default=ARM_BASE_FRAME, metavar="FRAME", help=f"frame_id of tags already in the arm base frame (default {ARM_BASE_FRAME})")
@@ -242,7 +231,7 @@ def main(argv=None) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", BagWarning)
         try:
-            extrinsic = None if args.extrinsic is None else extrinsic_from_pose(args.extrinsic)
+            extrinsic = None if args.extrinsic is None else pose_from_xyz_rpy(args.extrinsic)
             ev = evaluate_bag(
                 bag,
                 args.arm,

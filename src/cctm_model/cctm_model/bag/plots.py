@@ -158,7 +158,7 @@ def plot_backbones(ev, path: str | Path, num: int = 40) -> Path:
 
 
 def _calibration_series(cal, tolerance: float = 3000.0):
-    """{inflated muscle(s): [StepResult, ...] by pressure}; x is the highest pressure of the
+    """{inflated muscle(s): [CalibratedStep, ...] by pressure}; x is the highest pressure of the
     inflated muscles [Pa] (rest steps, at p_min: 'none')."""
     lo = cal.arm.pressure_limits[0]
     out: dict[str, list] = {}

@@ -14,7 +14,6 @@ by ``camera_to_base`` when it is set (a calibrated extrinsic), else by the layou
 
 from __future__ import annotations
 
-import math
 import warnings
 
 import numpy as np
@@ -25,28 +24,20 @@ from cctm_msgs.msg import EquilibriumState, TagObservations
 
 from .. import contract
 from ..fitting import FitError
-from ..lie import quaternion_to_matrix, rpy_to_matrix, so3_exp_quaternion
+from ..lie import pose_from_xyz_rpy, quaternion_to_matrix, so3_exp_quaternion
 from . import diagnostics as diag
 from . import params
 from .convert import poses_from_matrices, twist_to_msg
 from .runtime import StartupError, run_node
 
 
-def transform_from_xyz_rpy(values) -> np.ndarray:
-    """[x, y, z, roll, pitch, yaw] [m, rad] (URDF convention) -> 4x4 transform."""
-    T = np.eye(4)
-    T[:3, :3] = rpy_to_matrix(values[3:])
-    T[:3, 3] = values[:3]
-    return T
-
-
 def _xyz_rpy_problem(values) -> str | None:
-    if len(values) not in (0, 6):
-        return f"needs 0 or 6 values [x y z roll pitch yaw] (m, rad), got {len(values)}"
-    if not all(math.isfinite(v) for v in values):
-        return "values must be finite"
-    if any(abs(v) > 4 * math.pi for v in values[3:]):
-        return "angles must be in radians (|angle| <= 4 pi): degrees?"
+    if len(values) == 0:
+        return None
+    try:
+        pose_from_xyz_rpy(values)
+    except ValueError as exc:
+        return str(exc)
     return None
 
 
@@ -76,7 +67,7 @@ class FitNode(Node):
         validators = {"camera_to_base": _xyz_rpy_problem,
                       "base_frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name"}
         params.check_values(self, validators)
-        self._extrinsic = transform_from_xyz_rpy(extrinsic) if len(extrinsic) else None
+        self._extrinsic = pose_from_xyz_rpy(extrinsic) if len(extrinsic) else None
 
         self._xi = np.zeros(6)  # the last fitted twist: the next fit's start
         self._xi[0] = float(np.mean(arm.contraction.length_range))
@@ -97,7 +88,7 @@ class FitNode(Node):
     def _on_params(self, changed: dict) -> None:
         if "camera_to_base" in changed:
             values = changed["camera_to_base"]
-            self._extrinsic = transform_from_xyz_rpy(values) if len(values) else None
+            self._extrinsic = pose_from_xyz_rpy(values) if len(values) else None
         for name, attr in (("base_frame_id", "_base_frame"), ("use_orientations", "_orientations"), ("robust", "_robust"),
                            ("num_samples", "_num_samples"), ("rms_warning", "_rms_warn")):
             if name in changed:

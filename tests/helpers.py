@@ -5,6 +5,8 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
+import numpy as np
+
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
 ARMS = CONFIG / "arms"
@@ -18,6 +20,25 @@ def linear_muscle(bending=1e-4, shear=10.0, torsion=0.0, p_max=380e3):
         "stiffness": {"axial": 1.0, "shear": shear, "torsion": torsion, "bending": bending},
         "contraction": {"coefficients": [0.45, -0.1], "pressure_scale": p_max, "pressure_range": [0.0, p_max]},
     }
+
+
+# Independent constructions for checking the core against (not its own code)
+
+
+def hat(xi):
+    """The 4x4 se(3) matrix of a twist [v, w], written out by hand."""
+    v, w = xi[:3], xi[3:]
+    m = np.zeros((4, 4))
+    m[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
+    m[:3, 3] = v
+    return m
+
+
+def transform(R=np.eye(3), p=(0.0, 0.0, 0.0)):
+    """A 4x4 homogeneous transform of rotation R and translation p [m]."""
+    g = np.eye(4)
+    g[:3, :3], g[:3, 3] = R, p
+    return g
 
 
 # mcap layout, for tests that damage bags on purpose

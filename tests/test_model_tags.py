@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 import scipy.linalg
-from helpers import ARMS, linear_muscle
+from helpers import ARMS, hat, linear_muscle, transform
 from scipy.spatial.transform import Rotation
 
 from cctm_model import ArmModel
@@ -17,20 +17,6 @@ from cctm_model.fitting import FitError, UnknownTagWarning, estimate_base_transf
 HELICAL = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
 S_RIG = [0.0, 0.2693, 0.5738, 0.855]
 OFFSET_RIG = np.array([0.0, -0.0117, 0.0425])
-
-
-def hat(xi):
-    v, w = xi[:3], xi[3:]
-    m = np.zeros((4, 4))
-    m[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
-    m[:3, 3] = v
-    return m
-
-
-def transform(R=np.eye(3), p=(0.0, 0.0, 0.0)):
-    g = np.eye(4)
-    g[:3, :3], g[:3, 3] = R, p
-    return g
 
 
 def polar_mount(radius, angle, helix=0.0):

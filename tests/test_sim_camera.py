@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 import yaml
-from helpers import ARM_FILES, ARMS, CONFIG, linear_muscle
+from helpers import ARM_FILES, ARMS, CONFIG, hat, linear_muscle, transform
 from ros_harness import ros, wait_until  # noqa: F401
 from scipy.spatial.transform import Rotation
 
@@ -157,20 +157,6 @@ def test_sample_tags_noise_statistics():
 
 
 # --- a tag layout seen by a camera (capture_tags)
-
-
-def hat(xi):
-    v, w = xi[:3], xi[3:]
-    m = np.zeros((4, 4))
-    m[:3, :3] = [[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]
-    m[:3, 3] = v
-    return m
-
-
-def transform(R=np.eye(3), p=(0.0, 0.0, 0.0)):
-    g = np.eye(4)
-    g[:3, :3], g[:3, 3] = R, p
-    return g
 
 
 def urdf(xyz, rpy):

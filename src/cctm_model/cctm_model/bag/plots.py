@@ -7,7 +7,7 @@
 - backbones.png: model (dashed) and measured (solid, tags as markers) backbones at a few
   pressures, in the two projections x-y and x-z of the arm's base frame.
 
-And of a :class:`~cctm_model.calibrate.Calibration` (``cctm-calibrate --plots``):
+And of a calibration result (``cctm-calibrate --plots``):
 calibration_curvature.png and calibration_tip_error.png, the nominal (dashed) and the
 calibrated (solid) model against the measurement, held-out steps drawn hollow.
 """

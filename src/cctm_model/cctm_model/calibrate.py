@@ -33,7 +33,6 @@ scipy only; :func:`main` reads the bags with ``cctm_model.bag``.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import datetime
 import math
 import sys
@@ -45,8 +44,7 @@ import numpy as np
 import yaml
 from scipy.optimize import least_squares
 
-from .config import ConfigError, MuscleSpec
-from .contraction import ContractionModel
+from .config import MUSCLE_PARAMETERS, ConfigError, MuscleSpec, muscle_parameters, muscle_with_parameters
 from .fitting import DEFAULT_LOSS_SCALE, FitError
 from .model import ArmModel
 
@@ -58,7 +56,6 @@ __all__ = [
     "CalibratedStep",
     "Calibration",
     "parse_fit",
-    "parameter_values",
     "apply_parameters",
     "calibrated_muscle",
     "calibrate",
@@ -67,9 +64,9 @@ __all__ = [
 ]
 
 #: What can be fitted: the muscle's stiffness entries and the contraction length scale.
-PARAMETERS = ("bending", "shear", "torsion", "length_scale")
+PARAMETERS = MUSCLE_PARAMETERS
 DEFAULT_FIT = ("bending", "length_scale")
-_STIFFNESS = ("bending", "shear", "torsion")
+_STIFFNESS = tuple(p for p in PARAMETERS if p != "length_scale")
 #: Search bounds of each parameter (values, SI): wide, but away from a singular A.
 _BOUNDS = {"bending": (1e-7, 1e-2), "shear": (1e-2, 1e3), "torsion": (0.0, 1e-2), "length_scale": (0.5, 2.0)}
 
@@ -164,25 +161,12 @@ def parse_fit(text: str | Sequence[str]) -> tuple[str, ...]:
     return tuple(names)
 
 
-def parameter_values(muscle: MuscleSpec) -> dict[str, float]:
-    """The PARAMETERS of a muscle as it is: its stiffness entries, length_scale 1."""
-    st = muscle.stiffness
-    return {"bending": st.bending, "shear": st.shear, "torsion": st.torsion, "length_scale": 1.0}
-
-
 def calibrated_muscle(muscle: MuscleSpec, values: Mapping[str, float], name: str | None = None) -> MuscleSpec:
-    """``muscle`` with the stiffness entries of ``values`` replaced and its contraction
-    lengths times ``values['length_scale']`` (polynomial coefficients scaled)."""
-    if values:
-        parse_fit(list(values))
-    for k, v in values.items():
-        if not (math.isfinite(v) and (v >= 0 if k == "torsion" else v > 0)):
-            raise CalibrationError(f"{k} must be finite and {'>= 0' if k == 'torsion' else '> 0'}, got {v!r}")
-    stiffness = dataclasses.replace(muscle.stiffness, **{k: float(v) for k, v in values.items() if k in _STIFFNESS})
-    c = muscle.contraction
-    k = float(values.get("length_scale", 1.0))
-    contraction = c if k == 1.0 else ContractionModel(tuple(k * a for a in c.coefficients), c.pressure_range, c.pressure_scale, c.source)
-    return MuscleSpec(name or muscle.name, contraction, stiffness, muscle.source)
+    """config.muscle_with_parameters, its ValueError as a CalibrationError."""
+    try:
+        return muscle_with_parameters(muscle, values, name)
+    except ValueError as exc:
+        raise CalibrationError(str(exc)) from None
 
 
 def apply_parameters(arm: ArmModel, values: Mapping[str, float]) -> ArmModel:
@@ -237,7 +221,7 @@ def calibrate(
         raise CalibrationError(f"arm {arm.name!r} has no tag layout ('tags:' in its arm file): calibration needs the tags' mounts")
     names = parse_fit(fit)
     notes: list[str] = []
-    nominal = parameter_values(arm.spec.muscle)
+    nominal = muscle_parameters(arm.spec.muscle)
     moving = {m.id for m in arm.tags.markers if m.s > 0}
 
     # The measured twist of each step (its tip is the measured tip), fitted once: it does

@@ -7,6 +7,7 @@ contraction model and stiffness ("one characterization for all designs").
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,9 @@ __all__ = [
     "ConfigError",
     "Stiffness",
     "MuscleSpec",
+    "MUSCLE_PARAMETERS",
+    "muscle_parameters",
+    "muscle_with_parameters",
     "ActuatorSpec",
     "TagSpec",
     "TagLayout",
@@ -67,6 +71,36 @@ class MuscleSpec:
     contraction: ContractionModel
     stiffness: Stiffness
     source: str = ""  # where the file came from (path or "<inline>")
+
+
+#: The muscle's parameters that calibration can change: its stiffness entries bending [m^2],
+#: shear and torsion (normalised by the axial stiffness), and length_scale k of l(p) -> k l(p).
+MUSCLE_PARAMETERS = ("bending", "shear", "torsion", "length_scale")
+_STIFFNESS_PARAMETERS = ("bending", "shear", "torsion")
+
+
+def muscle_parameters(muscle: MuscleSpec) -> dict[str, float]:
+    """The MUSCLE_PARAMETERS of ``muscle`` as it is (length_scale 1)."""
+    st = muscle.stiffness
+    return {"bending": st.bending, "shear": st.shear, "torsion": st.torsion, "length_scale": 1.0}
+
+
+def muscle_with_parameters(muscle: MuscleSpec, values: Mapping[str, float], name: str | None = None) -> MuscleSpec:
+    """``muscle`` with the stiffness entries of ``values`` replaced and its free lengths times
+    ``values['length_scale']`` (the polynomial's coefficients scaled, so it stays the muscle
+    schema). ValueError for an unknown name or a value that is not finite and > 0 (>= 0 for
+    torsion)."""
+    unknown = [k for k in values if k not in MUSCLE_PARAMETERS]
+    if unknown:
+        raise ValueError(f"unknown muscle parameter(s) {', '.join(map(repr, unknown))} (choose from {', '.join(MUSCLE_PARAMETERS)})")
+    for k, v in values.items():
+        if not (math.isfinite(v) and (v >= 0 if k == "torsion" else v > 0)):
+            raise ValueError(f"{k} must be finite and {'>= 0' if k == 'torsion' else '> 0'}, got {v!r}")
+    stiffness = dataclasses.replace(muscle.stiffness, **{k: float(v) for k, v in values.items() if k in _STIFFNESS_PARAMETERS})
+    c = muscle.contraction
+    k = float(values.get("length_scale", 1.0))
+    contraction = c if k == 1.0 else ContractionModel(tuple(k * a for a in c.coefficients), c.pressure_range, c.pressure_scale, c.source)
+    return MuscleSpec(name or muscle.name, contraction, stiffness, muscle.source)
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import muscle_with_parameters
 from ..contract import (
     CAMERA_TAGS,
     FLUID_PRESSURE_TYPE,
@@ -261,13 +262,11 @@ def main(argv=None) -> int:
     ap.add_argument("--outlier-rate", type=float, default=0.0, help="layout tags: probability that a sighting is an outlier")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    from ..calibrate import apply_parameters
-
     arm = ArmModel.from_yaml(args.arm)
     truth = {"length_scale": args.truth_length_scale} | ({} if args.truth_bending is None else {"bending": args.truth_bending})
     rig = {"orientation_noise": args.orientation_noise, "dropout": args.dropout, "outlier_rate": args.outlier_rate} if args.layout_tags else {}
     bag = write_sweep_bag(
-        args.output, arm, apply_parameters(arm, truth), steps=args.steps, hold=args.hold, position_noise=args.noise, layout_tags=args.layout_tags,
+        args.output, arm, arm.with_muscle(muscle_with_parameters(arm.spec.muscle, truth)), steps=args.steps, hold=args.hold, position_noise=args.noise, layout_tags=args.layout_tags,
         seed=args.seed, custom_data={"cctm.arm_config": str(Path(args.arm).resolve())}, **rig,
     )  # fmt: skip
     print(f"wrote {bag.path}: {bag.message_count} messages")

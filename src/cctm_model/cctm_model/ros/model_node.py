@@ -279,8 +279,9 @@ class ModelNode(Node):
 
 
 def main(args=None) -> int:
-    # Measured (bench/bench_nodes.py, bench/RESULTS.md): at 1000 sets/s the events executor
-    # keeps up at the latency of a plain relay; the single-threaded one falls behind.
+    # Measured (bench/bench_nodes.py, bench/RESULTS.md): at 1000 sets/s both executors keep
+    # up on a quiet machine, but the events executor needs less CPU per message, so with one
+    # core busy it still answers nearly every set where the single-threaded one falls behind.
     return run_node(ModelNode, args, executor_class=EventsExecutor)
 
 

@@ -8,6 +8,12 @@ name: olin_pam_460mm
 # NOMINAL: the paper does not print its fitted value and the authors' scripts use
 # 0.98e-4 .. 1.5e-4 m^2. Fit it on your own calibration data.
 stiffness: {axial: 1.0, shear: 10.0, torsion: 0.0, bending: 0.0001}
+# k_a [N/m]: tension of one muscle per metre it is stretched beyond its free length, the
+# physical scale of K for the loaded model (ArmModel.solve_loaded). NOMINAL, not measured:
+# calibrate it by hanging known masses m from one muscle at 0 kPa and fitting k_a = m g / stretch,
+# or from the tip deflection of the arm under a known small tip force (EI in loaded.py).
+# (cctm-fit-muscle does not write this key; without it the default is this same 400 N/m.)
+axial_stiffness: 400.0
 contraction:
   model: polynomial
   # l(p) = sum_k coefficients[k] * (p / pressure_scale)^k  [m], p gauge [Pa]

@@ -4,6 +4,10 @@
 # as well as bending it (the authors' helical arm: 1 in radius, 15 degree tilt).
 name: helical_50mm
 muscle: ../muscle.yaml
+# Masses for the loaded model (ArmModel.solve_loaded): NOMINAL, not weighed. A 460 mm
+# pneumatic muscle arm of 3 muscles with spacers weighs a few hundred grams; weigh yours.
+mass: 0.3                     # [kg] of the whole arm, uniform along s (muscles, spacers)
+tip_mass: 0.0                 # [kg] at s = 1 (end cap, payload)
 actuators:
   - {name: m1, radius: 0.0254, angle: 0.0, helix_angle: 0.2617993877991494}
   - {name: m2, radius: 0.0254, angle: 2.0943951023931953, helix_angle: 0.2617993877991494}

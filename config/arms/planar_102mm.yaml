@@ -2,6 +2,10 @@
 # Bends in the base x-y plane (about z); wz is its bending angle.
 name: planar_102mm
 muscle: ../muscle.yaml
+# Masses for the loaded model (ArmModel.solve_loaded): NOMINAL, not weighed. A 460 mm
+# pneumatic muscle arm of 2 muscles with spacers weighs a few hundred grams; weigh yours.
+mass: 0.2                     # [kg] of the whole arm, uniform along s (muscles, spacers)
+tip_mass: 0.0                 # [kg] at s = 1 (end cap, payload)
 actuators:
   - {name: m1, radius: 0.0508, angle: 0.0}                  # at y = +d
   - {name: m2, radius: 0.0508, angle: 3.141592653589793}   # at y = -d

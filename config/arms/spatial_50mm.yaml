@@ -2,6 +2,10 @@
 # (muscle centres on a 25.4 mm radius, 120 degrees apart, angles from +y towards +z).
 name: spatial_50mm
 muscle: ../muscle.yaml
+# Masses for the loaded model (ArmModel.solve_loaded): NOMINAL, not weighed. A 460 mm
+# pneumatic muscle arm of 3 muscles with spacers weighs a few hundred grams; weigh yours.
+mass: 0.3                     # [kg] of the whole arm, uniform along s (muscles, spacers)
+tip_mass: 0.0                 # [kg] at s = 1 (end cap, payload)
 actuators:
   - {name: m1, radius: 0.0254, angle: 0.0}
   - {name: m2, radius: 0.0254, angle: 2.0943951023931953}

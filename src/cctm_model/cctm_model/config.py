@@ -37,6 +37,9 @@ __all__ = [
 
 INT32_MAX = 2**31 - 1
 
+#: k_a [N/m] of a muscle file without ``axial_stiffness``: the shipped muscle's NOMINAL value.
+DEFAULT_AXIAL_STIFFNESS = 400.0
+
 
 class ConfigError(ValueError):
     """A config file is malformed; the message names the file, the field and the problem."""
@@ -65,12 +68,17 @@ class Stiffness:
 
 @dataclass(frozen=True)
 class MuscleSpec:
-    """One muscle characterization: contraction model l(p) and stiffness K."""
+    """One muscle characterization: contraction model l(p), stiffness K (normalised by the
+    axial stiffness) and axial_stiffness k_a [N/m], the tension of one muscle per metre it is
+    stretched beyond its free length (the physical scale of K, used by the loaded model)."""
 
     name: str
     contraction: ContractionModel
     stiffness: Stiffness
     source: str = ""  # where the file came from (path or "<inline>")
+    axial_stiffness: float = DEFAULT_AXIAL_STIFFNESS
+
+
 
 
 #: The muscle's parameters that calibration can change: its stiffness entries bending [m^2],
@@ -100,7 +108,7 @@ def muscle_with_parameters(muscle: MuscleSpec, values: Mapping[str, float], name
     c = muscle.contraction
     k = float(values.get("length_scale", 1.0))
     contraction = c if k == 1.0 else ContractionModel(tuple(k * a for a in c.coefficients), c.pressure_range, c.pressure_scale, c.source)
-    return MuscleSpec(name or muscle.name, contraction, stiffness, muscle.source)
+    return dataclasses.replace(muscle, name=name or muscle.name, contraction=contraction, stiffness=stiffness)
 
 
 @dataclass(frozen=True)
@@ -164,11 +172,17 @@ class TagLayout:
 
 @dataclass(frozen=True)
 class ArmSpec:
+    """An arm: its muscle, actuators, tags, and masses for the loaded model: mass [kg] of the
+    whole arm, uniform along s, and tip_mass [kg] at s = 1 (both 0 when the file has none:
+    the massless arm of the paper)."""
+
     name: str
     muscle: MuscleSpec
     actuators: tuple[ActuatorSpec, ...]
     source: str = ""
     tags: TagLayout | None = None  # None when the file has no ``tags:`` section
+    mass: float = 0.0
+    tip_mass: float = 0.0
 
 
 # --- parsing helpers -------------------------------------------------------------------
@@ -225,7 +239,7 @@ def _read_yaml(path: Path) -> Any:
 
 def muscle_from_dict(d: Any, source: str = "<inline>") -> MuscleSpec:
     d = _mapping(d, source, "muscle")
-    _check_keys(d, {"name", "stiffness", "contraction", "source", "description"}, {"stiffness", "contraction"}, source, "")
+    _check_keys(d, {"name", "stiffness", "axial_stiffness", "contraction", "source", "description"}, {"stiffness", "contraction"}, source, "")
     st = _mapping(d["stiffness"], source, "stiffness")
     _check_keys(st, {"axial", "shear", "torsion", "bending"}, {"axial", "shear", "torsion", "bending"}, source, "stiffness")
     stiffness = Stiffness(
@@ -253,7 +267,8 @@ def muscle_from_dict(d: Any, source: str = "<inline>") -> MuscleSpec:
     lo, _ = contraction.length_range
     if lo <= 0:
         raise ConfigError(source, "contraction.coefficients", f"free length must stay > 0 m on the pressure range (minimum {lo:.6g} m)")
-    return MuscleSpec(str(d.get("name", "muscle")), contraction, stiffness, source)
+    k_a = _number(d.get("axial_stiffness", DEFAULT_AXIAL_STIFFNESS), source, "axial_stiffness", positive=True)
+    return MuscleSpec(str(d.get("name", "muscle")), contraction, stiffness, source, k_a)
 
 
 def load_muscle(path: str | Path) -> MuscleSpec:
@@ -368,7 +383,7 @@ def arm_from_dict(d: Any, source: str = "<dict>", base_dir: str | Path | None = 
     (relative to ``base_dir``) or an inline mapping with the schema of muscle.yaml; the
     optional ``tags`` section gives the tag layout (ArmSpec.tags, None without one)."""
     d = _mapping(d, source, "arm")
-    _check_keys(d, {"name", "muscle", "actuators", "tags", "description"}, {"name", "muscle", "actuators"}, source, "")
+    _check_keys(d, {"name", "muscle", "actuators", "tags", "description", "mass", "tip_mass"}, {"name", "muscle", "actuators"}, source, "")
     name = d["name"]
     if not isinstance(name, str) or not name:
         raise ConfigError(source, "name", f"must be a non-empty string, got {name!r}")
@@ -399,7 +414,9 @@ def arm_from_dict(d: Any, source: str = "<dict>", base_dir: str | Path | None = 
         names.add(nm)
         actuators.append(ActuatorSpec(nm, actuator_transform(a, source, field)))
     tags = tags_from_dict(d["tags"], [a.name for a in actuators], source) if "tags" in d else None
-    return ArmSpec(name, muscle, tuple(actuators), source, tags)
+    mass = _number(d.get("mass", 0.0), source, "mass", minimum=0.0)
+    tip_mass = _number(d.get("tip_mass", 0.0), source, "tip_mass", minimum=0.0)
+    return ArmSpec(name, muscle, tuple(actuators), source, tags, mass, tip_mass)
 
 
 def load_arm(path: str | Path) -> ArmSpec:

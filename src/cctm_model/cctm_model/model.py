@@ -22,6 +22,7 @@ from .config import ArmSpec, TagLayout, arm_from_dict, load_arm
 from .geometry import BackboneShape, backbone_poses, backbone_shape
 from .inverse import PressureSolution, solve_pressures
 from .lie import adjoint_inverse
+from .loaded import LoadedSolution, solve_loaded
 
 __all__ = ["ArmModel", "Equilibrium", "RankDeficiencyWarning", "TWIST_COMPONENTS"]
 
@@ -323,11 +324,23 @@ class ArmModel:
         """Pressures inside the limits whose equilibrium best matches xi_desired; see inverse.py."""
         return solve_pressures(self, xi_desired, weights=weights, tolerance=tolerance, limits=limits)
 
+    # --- loads --------------------------------------------------------------------------
+
+    def solve_loaded(self, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, num: int = 50, initial_wrench=None) -> LoadedSolution:
+        """Static equilibrium under loads at gauge pressures (n,) [Pa]: gravity (3,) [m/s^2]
+        in the base frame on the arm's mass and tip mass, tip_wrench (6,) [N, N m] in the tip
+        frame, num nodes; initial_wrench (6,) [N, N m] warm-starts the base wrench. See
+        :mod:`cctm_model.loaded` (units, sign conventions, solver)."""
+        return solve_loaded(self, pressures, gravity=gravity, tip_wrench=tip_wrench, num=num, initial_wrench=initial_wrench)
+
     def with_stiffness(self, **changes) -> "ArmModel":
         """The same arm with some muscle stiffness entries replaced (axial, shear, torsion,
-        bending), e.g. a "truth" model that differs from the nominal one."""
-        stiffness = dataclasses.replace(self.spec.muscle.stiffness, **changes)
-        muscle = dataclasses.replace(self.spec.muscle, stiffness=stiffness)
+        bending, and axial_stiffness k_a [N/m]), e.g. a "truth" model that differs from the
+        nominal one. Masses and tags are kept."""
+        muscle = self.spec.muscle
+        if "axial_stiffness" in changes:
+            muscle = dataclasses.replace(muscle, axial_stiffness=float(changes.pop("axial_stiffness")))
+        muscle = dataclasses.replace(muscle, stiffness=dataclasses.replace(muscle.stiffness, **changes))
         return ArmModel(dataclasses.replace(self.spec, muscle=muscle))
 
     def with_muscle(self, muscle) -> "ArmModel":

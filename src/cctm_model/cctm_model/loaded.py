@@ -1,0 +1,253 @@
+"""The loaded equilibrium: the paper's linear law as the constitutive law of a Cosserat rod.
+
+Units and the constitutive law
+------------------------------
+s in [0, 1] is the normalised arc parameter and xi(s) = g(s)^-1 dg/ds the strain per unit s:
+v [m] (the backbone's physical length is the integral of |v| ds) and w [rad]. The internal
+wrench W(s) = [n, m] [N, N m], in the body frame at s, is what the part (s, 1] exerts on
+[0, s]:
+
+    W(s) = k_a (A xi(s) - D l)
+
+with A, D the paper's (K normalised by the axial stiffness) and k_a [N/m] the tension of one
+muscle per metre it is stretched beyond its free length. Row by row: for a muscle on the
+axis, n_x = k_a (v_x - l), its tension; a bending entry gives m = k_a Kbar w, with Kbar [m^2]
+and w [rad] the bending angle per unit s. With no load W = 0 gives A xi = D l, the paper's
+model; in general xi = A^+ (W / k_a + D l).
+
+Bending stiffness. For a straight arm bending about body axis b, eliminating the other strain
+components, m_b = k_a S w_b with S = b^T (A_ww - A_wv A_vv^+ A_vw) b [m^2]. For straight
+muscles at offsets r_i with sum r_i = 0 (symmetric layouts) there is no coupling and
+S = n Kbar + sum_i (r_i . c)^2, c the in-plane direction perpendicular to b (the muscle's
+axial strain is -(r_i . c) w_b). Per metre, the curvature is kappa = w_b / L with L = |v|,
+so m = k_a S L kappa: EI = k_a S L [N m^2], and a cantilever with a tip force F deflects
+F L^3 / (3 EI) = F L^2 / (3 k_a S).
+
+Balance (sign convention)
+-------------------------
+In the base frame, with spatial force n_s = R n and moment m_s = R m about the point p(s),
+the part (s, 1] carries the loads applied to it: n_s' = -f_s and m_s' = -p' x n_s - l_s per
+unit s. With R' = R hat(w), p' = R v this is, in the body frame,
+
+    n' = -w x n - f,    m' = -w x m - v x n - l,    i.e.  W' = ad_xi^T W - F_ext,
+
+with ad_xi = [[hat(w), hat(v)], [0, hat(w)]] and F_ext = [f, l] the external load per unit s
+in the body frame. Gravity on the arm's mass M (uniform in s) gives f = R^T M g, l = 0. The
+free tip carries the tip wrench: W(1) = W_tip + [R(1)^T m_tip g, 0], W_tip in the tip frame.
+
+Solver
+------
+Newton shooting on the base wrench W(0) (6 unknowns): g(0) = identity, the strain follows
+from W, and (g, W) are integrated over ``num`` nodes with a Lie-group midpoint scheme
+(g_{k+1} = g_k exp(h xi_{k+1/2}), second order, exact for a constant strain, so the unloaded
+arm is reproduced to rounding). The Jacobian of the tip residual comes from six perturbed
+shots integrated in the same batch. The first guess is the base wrench the loads would need
+on the unloaded (constant-strain) arm, or a given ``initial_wrench`` (warm start).
+
+A rank-deficient A has twist directions N with no stiffness; since N^T D = 0 too, every
+equilibrium has N^T W(s) = 0. Loads that would need a wrench there (checked on the unloaded
+arm) are a ValueError.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .lie import adjoint, adjoint_inverse, se3_exp
+
+__all__ = ["LoadedSolution", "solve_loaded"]
+
+_MAX_ITERATIONS = 30
+_TOLERANCE = 1e-10  # tip residual, relative to the wrench scale k_a L (forces) and k_a L^2 (moments)
+_FD_STEP = 1e-7  # finite-difference step of the Jacobian, same scale
+_NULL_TOLERANCE = 1e-9  # wrench in an unconstrained direction, relative to the load scale
+
+
+@dataclass(frozen=True)
+class LoadedSolution:
+    """A static equilibrium under loads, at ``num`` nodes s = linspace(0, 1, num).
+
+    poses: (num, 4, 4) g(s) in the base frame [m]. strains: (num, 6) xi(s) per unit s [m, rad].
+    wrenches: (num, 6) internal wrench W(s) [N, N m] in the body frame (wrenches[0] is what
+    the base holds, wrenches[-1] the tip load). converged: the tip residual is below
+    tolerance; message says why not, or how many iterations it took.
+    """
+
+    s: np.ndarray
+    poses: np.ndarray
+    strains: np.ndarray
+    wrenches: np.ndarray
+    converged: bool
+    message: str
+    iterations: int
+
+    @property
+    def tip_pose(self) -> np.ndarray:
+        """(4, 4) g(1) [m]."""
+        return self.poses[-1]
+
+
+def _ad_tensor() -> np.ndarray:
+    """T (6, 36) with (xi @ T).reshape(6, 6) = ad_xi for twists [v, w]."""
+    T = np.zeros((6, 6, 6))
+    eps = np.zeros((3, 3, 3))  # Levi-Civita: hat(a)[j, k] = -eps[i, j, k] a_i
+    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
+    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
+    hat = -eps
+    T[3:, :3, :3] = hat  # w -> top-left
+    T[3:, 3:, 3:] = hat  # w -> bottom-right
+    T[:3, :3, 3:] = hat  # v -> top-right
+    return T.reshape(6, 36)
+
+
+_AD = _ad_tensor()
+
+
+def _integrate(W0, xi_of, g_force, h, steps):
+    """Shoot (B, 6) base wrenches to the tip: lists of (B, 4, 4) poses and (B, 6) wrenches
+    at every node. ``xi_of(W)``: strain of a wrench; ``g_force``: (3,) M g [N] in the base frame."""
+    B = W0.shape[0]
+    g = np.broadcast_to(np.eye(4), (B, 4, 4)).copy()
+    W = W0
+    poses, wrenches = [g], [W]
+
+    def rate(W, xi, R):
+        ad = (xi @ _AD).reshape(B, 6, 6)
+        dW = (W[:, None, :] @ ad)[:, 0, :]  # ad^T W, as the row W^T ad
+        dW[:, :3] -= g_force @ R  # - f, f = R^T M g
+        return dW
+
+    for _ in range(steps):
+        xi = xi_of(W)
+        k1 = rate(W, xi, g[:, :3, :3])
+        g_mid = g @ se3_exp(0.5 * h * xi)
+        W_mid = W + 0.5 * h * k1
+        xi_mid = xi_of(W_mid)
+        k2 = rate(W_mid, xi_mid, g_mid[:, :3, :3])
+        g = g @ se3_exp(h * xi_mid)
+        W = W + h * k2
+        poses.append(g)
+        wrenches.append(W)
+    return poses, wrenches
+
+
+def static_wrenches(poses, tip_load, distributed):
+    """Body-frame wrenches (num, 6) [N, N m] that balance the loads on a rigid shape: a tip
+    load (6,) in the tip frame and a load per unit s (num, 6) in each node's frame (trapezoid
+    rule between nodes). W(s_j) = Ad_{g_j}^T sum over the loads beyond s_j, in the base frame."""
+    num = poses.shape[0]
+    h = 1.0 / (num - 1)
+    ad_inv_t = np.swapaxes(adjoint_inverse(poses), -1, -2)  # Ad^-T: body -> base wrench
+    spatial = np.einsum("nij,nj->ni", ad_inv_t, distributed)
+    cumulative = np.zeros((num, 6))
+    cumulative[:-1] = np.cumsum((0.5 * h * (spatial[1:] + spatial[:-1]))[::-1], axis=0)[::-1]
+    total = cumulative + ad_inv_t[-1] @ tip_load
+    return np.einsum("nji,nj->ni", adjoint(poses), total)
+
+
+def solve_loaded(arm, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, num: int = 50, initial_wrench=None) -> LoadedSolution:
+    """Static equilibrium of ``arm`` (an ArmModel) at gauge ``pressures`` (n,) [Pa] under
+    ``gravity`` (3,) [m/s^2] in the base frame (on the arm's mass and tip mass) and a
+    ``tip_wrench`` (6,) [N, N m] (force then moment) in the tip frame; ``num`` >= 2 nodes.
+    ``initial_wrench``: (6,) base wrench to start from (a previous solution's wrenches[0]).
+    ValueError for invalid inputs or loads in an unconstrained direction; a Newton
+    iteration that does not converge returns converged=False with the reason."""
+    num = int(num)
+    if num < 2:
+        raise ValueError(f"num must be >= 2, got {num}")
+    gravity = _vector(gravity, 3, "gravity")
+    tip = np.zeros(6) if tip_wrench is None else _vector(tip_wrench, 6, "tip_wrench")
+    p = np.asarray(pressures, dtype=float)
+    if p.shape != (arm.n_actuators,):
+        raise ValueError(f"pressures must have shape ({arm.n_actuators},), got {p.shape}")
+    xi0 = arm.equilibrium_twist(p)  # ValueError for NaN or out-of-range pressures
+    spec = arm.spec
+    k_a = spec.muscle.axial_stiffness
+    g_force = spec.mass * gravity  # [N], per unit s
+    tip_gravity = spec.tip_mass * gravity
+    s = np.linspace(0.0, 1.0, num)
+    h = 1.0 / (num - 1)
+
+    # Wrench scales: forces by k_a L, moments by k_a L^2 (L the unloaded arc length).
+    L = max(float(np.linalg.norm(xi0[:3])), 1e-6)
+    scale = k_a * L * np.array([1.0, 1.0, 1.0, L, L, L])
+    pinv = arm._A_pinv / k_a
+    xi_of = lambda W: W @ pinv + xi0  # noqa: E731 (A^+ symmetric: (A^+ W)^T = W^T A^+)
+
+    def tip_residual(g1, W1):
+        tip_load = tip.copy()
+        tip_load[:3] += tip_gravity @ g1[:3, :3]  # R(1)^T m_tip g
+        return (W1 - tip_load) / scale
+
+    # First guess: the wrenches that balance the loads on the unloaded arm.
+    rigid = arm.backbone_poses(xi0, num)
+    distributed = np.zeros((num, 6))
+    distributed[:, :3] = g_force @ rigid[:, :3, :3]
+    tip_rigid = tip.copy()
+    tip_rigid[:3] += tip_gravity @ rigid[-1, :3, :3]
+    guess = static_wrenches(rigid, tip_rigid, distributed)
+    null = _null_directions(arm)
+    if null.shape[1]:
+        load_scale = np.abs(guess).max() / L + np.abs(guess[:, :3]).max() + 1e-300
+        leak = np.abs(guess @ null).max() / load_scale
+        if leak > _NULL_TOLERANCE:
+            raise ValueError(
+                f"arm {arm.name!r}: the loads need a wrench in the unconstrained direction(s) "
+                f"{', '.join(arm.unconstrained_directions)}, which the arm cannot resist "
+                f"(relative size {leak:.3g})"
+            )
+    W = guess[0] if initial_wrench is None else _vector(initial_wrench, 6, "initial_wrench")
+
+    shots = np.vstack([np.zeros(6), np.diag(_FD_STEP * scale)])
+    best = None
+    with np.errstate(all="ignore"):
+        for it in range(_MAX_ITERATIONS + 1):
+            poses, wrenches = _integrate(W + shots, xi_of, g_force, h, num - 1)
+            g1, W1 = poses[-1], wrenches[-1]
+            r = np.array([tip_residual(g1[b], W1[b]) for b in range(7)])
+            err = float(np.abs(r[0]).max())
+            if not np.isfinite(err):
+                return _failed(s, best, f"the shooting diverged (non-finite state) after {it} iterations", it)
+            if best is None or err < best[0]:
+                best = (err, poses, wrenches, xi_of)
+            if err <= _TOLERANCE:
+                return _solution(s, poses, wrenches, xi_of, True, f"converged in {it} iterations", it)
+            J = (r[1:] - r[0]).T / (_FD_STEP * scale)  # (6, 6) d residual / d W0
+            step = np.linalg.lstsq(J, -r[0], rcond=1e-12)[0]
+            if not np.all(np.isfinite(step)):
+                return _failed(s, best, f"singular Jacobian after {it} iterations", it)
+            W = W + step
+    return _failed(s, best, f"no convergence in {_MAX_ITERATIONS} Newton iterations (tip residual {best[0]:.3g}, relative)", _MAX_ITERATIONS)
+
+
+def _solution(s, poses, wrenches, xi_of, converged, message, iterations) -> LoadedSolution:
+    P = np.stack([g[0] for g in poses])
+    Wn = np.stack([w[0] for w in wrenches])
+    return LoadedSolution(s, P, xi_of(Wn), Wn, converged, message, iterations)
+
+
+def _failed(s, best, message, iterations) -> LoadedSolution:
+    """converged=False with the best iterate seen (NaN arrays if none was finite)."""
+    if best is None:
+        num = s.size
+        nan = np.full((num, 6), np.nan)
+        return LoadedSolution(s, np.full((num, 4, 4), np.nan), nan, nan.copy(), False, message, iterations)
+    _, poses, wrenches, xi_of = best
+    return _solution(s, poses, wrenches, xi_of, False, message, iterations)
+
+
+def _null_directions(arm) -> np.ndarray:
+    """(6, k) orthonormal twist directions with no stiffness (k = 0 for a full-rank A)."""
+    eigval, eigvec = np.linalg.eigh(arm.A)
+    return eigvec[:, eigval <= 1e-10 * max(eigval.max(), 0.0)]
+
+
+def _vector(x, n: int, what: str) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    if x.shape != (n,):
+        raise ValueError(f"{what} must have shape ({n},), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{what} must be finite, got {x}")
+    return x

@@ -81,6 +81,9 @@ BAD_ARMS = [
     ("missing muscle file", GOOD_ARM.replace(str(MUSCLE), "nowhere.yaml"), "muscle", "does not exist"),
     ("not yaml", "name: [unclosed\n", "<file>", "not valid YAML"),
     ("not a mapping", "- 1\n- 2\n", "arm", "must be a mapping"),
+    ("negative mass", GOOD_ARM + "mass: -0.1\n", "mass", ">= 0"),
+    ("string tip mass", GOOD_ARM + "tip_mass: heavy\n", "tip_mass", "must be a number"),
+    ("nan mass", GOOD_ARM + "mass: .nan\n", "mass", "finite"),
 ]
 
 
@@ -104,6 +107,8 @@ BAD_MUSCLES = [
     ("unknown model", GOOD_MUSCLE.replace("  pressure_scale", "  model: spline\n  pressure_scale"), "contraction.model", "unknown model"),
     ("empty coefficients", GOOD_MUSCLE.replace("[0.45, -0.1]", "[]"), "contraction.coefficients", "non-empty"),
     ("string coefficient", GOOD_MUSCLE.replace("[0.45, -0.1]", "[0.45, x]"), "contraction.coefficients[1]", "number"),
+    ("zero axial stiffness", GOOD_MUSCLE + "axial_stiffness: 0.0\n", "axial_stiffness", "> 0"),
+    ("string axial stiffness", GOOD_MUSCLE + "axial_stiffness: stiff\n", "axial_stiffness", "must be a number"),
 ]
 
 
@@ -115,6 +120,30 @@ def test_bad_muscle_files(tmp_path, label, text, field, problem):
         ArmModel.from_yaml(arm)
     msg = str(err.value)
     assert str(muscle) in msg and field in msg and problem in msg, msg
+
+
+def test_load_parameters_defaults_and_values(tmp_path):
+    # Absent keys: the massless arm of the paper and the nominal k_a.
+    muscle = write(tmp_path, GOOD_MUSCLE, "muscle.yaml")
+    bare = ArmModel.from_yaml(write(tmp_path, GOOD_ARM.replace(str(MUSCLE), str(muscle))))
+    assert (bare.spec.mass, bare.spec.tip_mass, bare.spec.muscle.axial_stiffness) == (0.0, 0.0, 400.0)
+    write(tmp_path, GOOD_MUSCLE + "axial_stiffness: 250.0\n", "muscle.yaml")
+    arm = ArmModel.from_yaml(write(tmp_path, GOOD_ARM.replace(str(MUSCLE), str(muscle)) + "mass: 0.3\ntip_mass: 0.05\n"))
+    assert (arm.spec.mass, arm.spec.tip_mass, arm.spec.muscle.axial_stiffness) == (0.3, 0.05, 250.0)
+    # with_stiffness and with_muscle keep the masses; with_stiffness can change k_a.
+    stiffer = arm.with_stiffness(bending=2e-4, axial_stiffness=500.0)
+    assert (stiffer.spec.mass, stiffer.spec.tip_mass, stiffer.spec.muscle.axial_stiffness) == (0.3, 0.05, 500.0)
+    assert stiffer.spec.muscle.stiffness.bending == 2e-4
+    other = arm.with_muscle(MUSCLE)
+    assert (other.spec.mass, other.spec.tip_mass, other.spec.muscle.axial_stiffness) == (0.3, 0.05, 400.0)
+
+
+def test_shipped_files_have_load_parameters():
+    for path in ARM_FILES:
+        text = path.read_text()
+        assert "\nmass:" in text and "\ntip_mass:" in text and "NOMINAL" in text, path
+        assert 0.1 <= ArmModel.from_yaml(path).spec.mass <= 1.0, path
+    assert "axial_stiffness:" in (CONFIG / "muscle.yaml").read_text()
 
 
 def test_unreadable_file(tmp_path):

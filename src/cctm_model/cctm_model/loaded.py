@@ -201,25 +201,34 @@ def solve_loaded(arm, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, nu
     W = guess[0] if initial_wrench is None else _vector(initial_wrench, 6, "initial_wrench")
 
     shots = np.vstack([np.zeros(6), np.diag(_FD_STEP * scale)])
-    best = None
+    best, last = None, None  # last: (W, step, err, full step size) of the last accepted iterate
     with np.errstate(all="ignore"):
         for it in range(_MAX_ITERATIONS + 1):
             poses, wrenches = _integrate(W + shots, xi_of, g_force, h, num - 1)
             g1, W1 = poses[-1], wrenches[-1]
             r = np.array([tip_residual(g1[b], W1[b]) for b in range(7)])
             err = float(np.abs(r[0]).max())
+            if last is not None and not err < last[2]:
+                # The full step overshot (or blew up): halve it, down to 1/1024.
+                W_prev, step, err_prev, full = last
+                if np.abs(step).max() < 1e-3 * full or it == _MAX_ITERATIONS:
+                    break
+                step = 0.5 * step
+                last = (W_prev, step, err_prev, full)
+                W = W_prev + step
+                continue
             if not np.isfinite(err):
-                return _failed(s, best, f"the shooting diverged (non-finite state) after {it} iterations", it)
-            if best is None or err < best[0]:
-                best = (err, poses, wrenches, xi_of)
+                return _failed(s, best, "the shooting diverged (non-finite state) from the first guess", it)
+            best = (err, poses, wrenches, xi_of)
             if err <= _TOLERANCE:
                 return _solution(s, poses, wrenches, xi_of, True, f"converged in {it} iterations", it)
             J = (r[1:] - r[0]).T / (_FD_STEP * scale)  # (6, 6) d residual / d W0
             step = np.linalg.lstsq(J, -r[0], rcond=1e-12)[0]
             if not np.all(np.isfinite(step)):
                 return _failed(s, best, f"singular Jacobian after {it} iterations", it)
+            last = (W, step, err, np.abs(step).max())
             W = W + step
-    return _failed(s, best, f"no convergence in {_MAX_ITERATIONS} Newton iterations (tip residual {best[0]:.3g}, relative)", _MAX_ITERATIONS)
+    return _failed(s, best, f"no convergence in {it} Newton iterations (tip residual {best[0]:.3g}, relative)", it)
 
 
 def _solution(s, poses, wrenches, xi_of, converged, message, iterations) -> LoadedSolution:

@@ -1,0 +1,62 @@
+"""Benchmark of the loaded equilibrium (not a test): time per solve, cold (first guess from
+the loads on the unloaded arm) and warm-started (initial_wrench from a solution at a nearby
+load), against the 2 ms target for a 3-muscle arm at num = 50.
+
+    source env.sh && python bench/bench_loaded.py [--arm config/arms/spatial_50mm.yaml] [--num 50] [--repeat 5]
+
+Times are the best over ``repeat`` runs (other processes share the CPU). PyElastica is not
+in the project's environment, so no comparison with it is made here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from cctm_model import ArmModel
+
+TARGET = 2e-3  # [s] per warm-started solve
+
+
+def best_of(fn, repeat: int, number: int) -> float:
+    """Best wall time per call [s] over ``repeat`` runs of ``number`` calls."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        times.append((time.perf_counter() - t0) / number)
+    return min(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--arm", default="config/arms/spatial_50mm.yaml")
+    ap.add_argument("--num", type=int, default=50)
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    arm = ArmModel.from_yaml(args.arm)
+    p = np.linspace(0.0, 200e3, arm.n_actuators)
+    gravity = (0.0, 0.0, -9.81)
+    tip = np.array([0.0, 0.2, 0.0, 0.0, 0.0, 0.0])  # [N, N m]
+    cold = arm.solve_loaded(p, gravity=gravity, tip_wrench=tip, num=args.num)
+    nearby = arm.solve_loaded(p, gravity=gravity, tip_wrench=1.05 * tip, num=args.num)
+    same = arm.solve_loaded(p, gravity=gravity, tip_wrench=tip, num=args.num, initial_wrench=cold.wrenches[0])
+    warm = arm.solve_loaded(p, gravity=gravity, tip_wrench=1.05 * tip, num=args.num, initial_wrench=cold.wrenches[0])
+    assert cold.converged and nearby.converged and warm.converged and same.converged
+    t_cold = best_of(lambda: arm.solve_loaded(p, gravity=gravity, tip_wrench=tip, num=args.num), args.repeat, 10)
+    t_warm = best_of(lambda: arm.solve_loaded(p, gravity=gravity, tip_wrench=1.05 * tip, num=args.num, initial_wrench=cold.wrenches[0]), args.repeat, 10)
+    t_same = best_of(lambda: arm.solve_loaded(p, gravity=gravity, tip_wrench=tip, num=args.num, initial_wrench=cold.wrenches[0]), args.repeat, 10)
+    t_unloaded = best_of(lambda: arm.evaluate(p, num=args.num), args.repeat, 200)
+    sag = np.linalg.norm(cold.tip_pose[:3, 3] - arm.tip_pose(arm.equilibrium_twist(p))[:3, 3])
+    print(f"arm {arm.name} ({arm.n_actuators} muscles), num = {args.num}, gravity on {arm.spec.mass} kg + 0.2 N tip force: tip moves {sag * 1e3:.1f} mm")
+    print(f"  cold solve                  {t_cold * 1e3:8.3f} ms  ({cold.iterations} Newton iterations)")
+    print(f"  warm, load +5 %             {t_warm * 1e3:8.3f} ms  ({warm.iterations} iterations)  target {TARGET * 1e3:.1f} ms: ratio {t_warm / TARGET:.2f}")
+    print(f"  warm, same load             {t_same * 1e3:8.3f} ms  ({same.iterations} iterations)")
+    print(f"  unloaded evaluate()         {t_unloaded * 1e3:8.3f} ms  (loaded cold / unloaded: {t_cold / t_unloaded:.0f}x)")
+
+
+if __name__ == "__main__":
+    main()

@@ -12,7 +12,6 @@ stiffness: {axial: 1.0, shear: 10.0, torsion: 0.0, bending: 0.0001}
 # physical scale of K for the loaded model (ArmModel.solve_loaded). NOMINAL, not measured:
 # calibrate it by hanging known masses m from one muscle at 0 kPa and fitting k_a = m g / stretch,
 # or from the tip deflection of the arm under a known small tip force (EI in loaded.py).
-# (cctm-fit-muscle does not write this key; without it the default is this same 400 N/m.)
 axial_stiffness: 400.0
 contraction:
   model: polynomial

@@ -70,6 +70,8 @@ def test_default_muscle_is_the_fit_to_all_15_points(tmp_path):
     fit_muscle_main([str(CSV), "-o", str(out)])
     regenerated = yaml.safe_load(out.read_text())
     assert regenerated["contraction"]["coefficients"] == pytest.approx(shipped["coefficients"], rel=1e-12)
+    # the loaded model's scale is written too (the default k_a into a new file)
+    assert regenerated["axial_stiffness"] == yaml.safe_load((CONFIG / "muscle.yaml").read_text())["axial_stiffness"]
     stiffness = yaml.safe_load((CONFIG / "muscle.yaml").read_text())["stiffness"]
     assert stiffness == {"axial": 1.0, "shear": 10.0, "torsion": 0.0, "bending": stiffness["bending"]}
     assert 0.98e-4 <= stiffness["bending"] <= 1.5e-4

@@ -366,6 +366,7 @@ def muscle_yaml(cal: Calibration, bags: Sequence[str | Path] = (), command: str 
     doc = {
         "name": m.name,
         "stiffness": {"axial": st.axial, "shear": st.shear, "torsion": st.torsion, "bending": st.bending},
+        "axial_stiffness": m.axial_stiffness,
         "contraction": {
             "model": "polynomial",
             "pressure_scale": c.pressure_scale,

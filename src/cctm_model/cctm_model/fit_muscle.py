@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .config import Stiffness, load_muscle, ConfigError
+from .config import DEFAULT_AXIAL_STIFFNESS, ConfigError, Stiffness, load_muscle
 from .contraction import ContractionModel, NotMonotonicError, fit_contraction
 
 PRESSURE_UNITS = {"pa": 1.0, "kpa": 1e3, "psi": 6894.757293168361, "bar": 1e5}
@@ -63,6 +63,11 @@ name: {name}
 # NOMINAL: the paper does not print its fitted value and the authors' scripts use
 # 0.98e-4 .. 1.5e-4 m^2. Fit it on your own calibration data.
 stiffness: {{axial: {axial!r}, shear: {shear!r}, torsion: {torsion!r}, bending: {bending!r}}}
+# k_a [N/m]: tension of one muscle per metre it is stretched beyond its free length, the
+# physical scale of K for the loaded model (ArmModel.solve_loaded). NOMINAL, not measured:
+# calibrate it by hanging known masses m from one muscle at 0 kPa and fitting k_a = m g / stretch,
+# or from the tip deflection of the arm under a known small tip force (EI in loaded.py).
+axial_stiffness: {axial_stiffness!r}
 contraction:
   model: polynomial
   # l(p) = sum_k coefficients[k] * (p / pressure_scale)^k  [m], p gauge [Pa]
@@ -85,10 +90,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     p, l, comments = read_calibration_csv(args.csv)
-    stiffness = Stiffness()
+    stiffness, axial_stiffness = Stiffness(), DEFAULT_AXIAL_STIFFNESS
     if args.output and Path(args.output).exists():
         try:
-            stiffness = load_muscle(args.output).stiffness
+            existing = load_muscle(args.output)
+            stiffness, axial_stiffness = existing.stiffness, existing.axial_stiffness
         except ConfigError as e:
             print(f"warning: ignoring stiffness of {args.output}: {e}", file=sys.stderr)
     if args.bending is not None:
@@ -118,6 +124,7 @@ def main(argv=None) -> int:
         shear=stiffness.shear,
         torsion=stiffness.torsion,
         bending=stiffness.bending,
+        axial_stiffness=axial_stiffness,
         scale=scale,
         coefficients=", ".join(repr(float(c)) for c in model.coefficients),
         p_min=float(p_range[0]),

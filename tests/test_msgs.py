@@ -99,6 +99,7 @@ def equilibrium_state() -> EquilibriumState:
         helix_radius=float("nan"),
         helix_pitch=float("nan"),
         tip_pose=pose(0.172, -0.031, 0.069, 0.011, -0.42, 0.19, 0.887),
+        loaded=True,
     )
 
 
@@ -134,6 +135,7 @@ EXPECTED_FIELDS = {
         "helix_radius": "double",
         "helix_pitch": "double",
         "tip_pose": "geometry_msgs/Pose",
+        "loaded": "boolean",
     },
     TagObservations: {
         "header": "std_msgs/Header",

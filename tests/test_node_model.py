@@ -14,6 +14,7 @@ from geometry_msgs.msg import PoseArray, TwistStamped
 from helpers import ARMS
 from ros_harness import ros, wait_until  # noqa: F401
 from sensor_msgs.msg import FluidPressure
+from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cctm_model import ArmModel
@@ -580,4 +581,52 @@ def test_a_dropped_parameter_service_response_is_held_and_resent(ros):
     deaf.call_async(GetParameters.Request(names=["num_samples"]))
     wait_until(lambda: "holding the response" in procs.log_of(proc), WAIT, "the dropped response held")
     assert probe.call(GetParameters, "/model_node/get_parameters", request, timeout=WAIT).values[0].integer_value == 20
+    assert_clean_stop(procs, proc)
+
+
+def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_nothing(ros):
+    """With gravity the outputs are the loaded equilibrium (state.loaded, the loaded tip, the
+    twist through it); back at zero the unloaded model; a load the solver cannot hold is a
+    diagnostic and publishes nothing."""
+    from cctm_model.lie import se3_log
+
+    procs, probe = ros
+    g = [0.0, 0.0, -9.81]
+    proc = start_model(procs, {"gravity": g, "tip_mass": 0.05, "visualization_rate": 0.0, "diagnostics_period": 0.2})
+    twists, states, backbones, _ = listen(probe)
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
+    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
+    gauge = (150e3, 20e3, 60e3)
+    stamps = wait_flowing(pubs, states, gauge=gauge)
+    st = next(m for m in list(states) if stamp_of(m) in stamps)
+    want = ARM.with_masses(tip_mass=0.05).solve_loaded(np.array(gauge), gravity=g, num=58)  # (20 - 1) * 3 + 1 nodes
+    assert want.converged and st.loaded
+    tip = matrix_from_pose(st.tip_pose)
+    np.testing.assert_allclose(tip, want.tip_pose, atol=1e-7)
+    np.testing.assert_allclose(twist_from_msg(st.twist), se3_log(want.tip_pose), atol=1e-7)
+    assert np.linalg.norm(want.tip_pose[:3, 3] - ARM.tip_pose(ARM.equilibrium_twist(np.array(gauge)))[:3, 3]) > 1e-3  # it sags
+    bb = wait_until(lambda: by_stamp(backbones, stamp_of(st)), WAIT, "the loaded backbone")
+    for pose, T in zip(bb.poses, want.poses[::3]):
+        assert_pose_close(pose, T, atol=1e-7)
+
+    (res,) = probe.set_parameters("model_node", {"gravity": [0.0, 0.0, 0.0]})
+    assert res.successful, res.reason
+    stamp = time.time_ns()
+    for pub, p in zip(pubs, gauge):
+        pub.publish(FluidPressure(header=Header(stamp=ns_to_stamp(stamp)), fluid_pressure=p + ATM))
+    st = wait_until(lambda: by_stamp(states, stamp), WAIT, "the unloaded state")
+    assert not st.loaded
+    np.testing.assert_allclose(twist_from_msg(st.twist), ARM.equilibrium_twist(np.array(gauge)), atol=1e-9)
+
+    (res,) = probe.set_parameters("model_node", {"gravity": [0.0, 0.0, -1.0e6]})  # no arm holds this
+    assert res.successful, res.reason
+    stamp = time.time_ns()
+    for pub, p in zip(pubs, gauge):
+        pub.publish(FluidPressure(header=Header(stamp=ns_to_stamp(stamp)), fluid_pressure=p + ATM))
+    wait_status(diags, "model_node: equilibrium", WARN, "loaded equilibrium not converged")
+    time.sleep(0.5)
+    assert by_stamp(states, stamp) is None and by_stamp(twists, stamp) is None
+    (res,) = probe.set_parameters("model_node", {"gravity": [0.0, 0.0]})
+    assert not res.successful and "3 finite values" in res.reason
     assert_clean_stop(procs, proc)

@@ -343,6 +343,19 @@ class ArmModel:
         muscle = dataclasses.replace(muscle, stiffness=dataclasses.replace(muscle.stiffness, **changes))
         return ArmModel(dataclasses.replace(self.spec, muscle=muscle))
 
+    def with_masses(self, mass: float | None = None, tip_mass: float | None = None) -> "ArmModel":
+        """The same arm with another mass [kg] (uniform along s) and/or tip mass [kg]."""
+        changes = {k: float(v) for k, v in (("mass", mass), ("tip_mass", tip_mass)) if v is not None}
+        for k, v in changes.items():
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{k} must be finite and >= 0 kg, got {v!r}")
+        return ArmModel(dataclasses.replace(self.spec, **changes))
+
+    def centerlines_of(self, poses) -> np.ndarray:
+        """Actuator centre-line positions [m] (n, num, 3) along backbone poses (num, 4, 4), e.g.
+        a loaded shape's."""
+        return self._centerlines(np.asarray(poses, dtype=float))
+
     def with_muscle(self, muscle) -> "ArmModel":
         """The same arm geometry with another muscle characterization: a MuscleSpec, or the
         path of a muscle YAML (e.g. to compare characterizations on one recording)."""

@@ -14,3 +14,5 @@ float64 torsion                 # length-scaled torsion (total twist about the t
 float64 helix_radius            # winding radius of the backbone helix [m]; NaN when undefined (straight)
 float64 helix_pitch             # axial advance per full turn of the helix [m]; NaN when undefined
 geometry_msgs/Pose tip_pose     # pose at s = 1 in header.frame_id [m]
+bool loaded                     # true: the loaded equilibrium (gravity, tip mass): tip_pose is the loaded tip, twist the
+                                # constant twist that reaches it (log of tip_pose) and the shape fields are that twist's

@@ -24,7 +24,7 @@ from visualization_msgs.msg import MarkerArray
 from cctm_msgs.msg import EquilibriumState
 
 from .. import contract
-from ..lie import so3_exp_quaternion
+from ..lie import matrix_to_quaternion, se3_log, so3_exp_quaternion
 from ..pressure_set import Level, PressureSet, PressureSetAssembler
 from . import diagnostics as diag
 from . import params
@@ -70,9 +70,17 @@ class ModelNode(Node):
             self, "sync_tolerance", 0.0,
             "[s] > 0: a set is consistent only when its header stamps lie within this window (samples taken "
             "together); 0 = the latest sample of each actuator, whatever its stamp.", range_=(0.0, 10.0))
+        gravity = params.declare(self, "gravity", [0.0, 0.0, 0.0],
+                                 "Gravity [m/s^2] in the arm base frame, 3 values; non-zero: publish the loaded equilibrium "
+                                 "(the arm's mass and tip_mass under it), zero: the paper's unloaded model.",
+                                 array_of=float, constraints="3 finite values")
+        tip_mass = params.declare(self, "tip_mass", float(arm.spec.tip_mass),
+                                  "Mass at the tip [kg] (end cap, payload) for the loaded equilibrium; default: the arm YAML's.",
+                                  range_=(0.0, 100.0))
         diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
                                      range_=(0.05, 60.0))
-        validators = {"frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name"}
+        validators = {"frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name",
+                      "gravity": _gravity_problem}
         params.check_values(self, validators)
         topics = params.regulator_topics(arm, contract.PRESSURE, topics, "pressure_topics")
 
@@ -80,6 +88,7 @@ class ModelNode(Node):
             arm.actuator_names, arm.pressure_limits, atmosphere=atmosphere, stale_timeout=stale_timeout,
             tolerance=tolerance, sync_tolerance=sync_tolerance, every_set=self._publish_rate == 0)
         self._published = 0
+        self._set_load(gravity, tip_mass)
         self._latest: tuple[PressureSet, np.ndarray] | None = None  # the last computed set and its twist
         self._visualized = True  # the latest set's backbone and markers are out
         self._twist_msg = TwistStamped()
@@ -132,8 +141,21 @@ class ModelNode(Node):
             self._set_frame_id(changed["frame_id"])
         if "diagnostics_period" in changed:
             self._diag.set_period(changed["diagnostics_period"])
-        if changed.keys() & {"atmospheric_pressure", "pressure_tolerance", "num_samples", "frame_id"}:
+        if "gravity" in changed or "tip_mass" in changed:
+            self._set_load(changed.get("gravity", self._gravity), changed.get("tip_mass", self._loaded_arm.spec.tip_mass))
+        if changed.keys() & {"atmospheric_pressure", "pressure_tolerance", "num_samples", "frame_id", "gravity", "tip_mass"}:
             self._latest = None  # outputs depend on them: the next set is computed afresh
+
+    def _set_load(self, gravity, tip_mass: float) -> None:
+        self._gravity = [float(g) for g in gravity]
+        self._loaded_arm = self._arm.with_masses(tip_mass=tip_mass)
+        self._warm_wrench = None  # the last loaded solution's base wrench [N, N m]: the next one's start
+        self._solver_failures = 0
+        self._solver_message = ""
+
+    @property
+    def _is_loaded(self) -> bool:
+        return any(self._gravity)
 
     @staticmethod
     def _check_period(stale_timeout: float) -> float:
@@ -188,7 +210,7 @@ class ModelNode(Node):
             try:
                 self._compute(pressure_set)
             except ValueError as exc:  # cannot happen for checked inputs; never publish if it does
-                self.get_logger().error(f"equilibrium not computed: {exc}")
+                self.get_logger().error(f"equilibrium not computed: {exc}", throttle_duration_sec=2.0)
                 self._latest = None
                 return
         self._pub_twist.publish(self._twist_msg)
@@ -201,12 +223,28 @@ class ModelNode(Node):
         arm = self._arm
         gauges = pressure_set.gauges
         lengths = arm.free_lengths(gauges)
-        xi = arm.twist_from_lengths(lengths)
+        poses = None  # the loaded shape's backbone; None: exp(s xi)
+        if self._is_loaded:
+            # The solver needs ~50 nodes for its accuracy; num_samples of them, evenly spaced, are published.
+            every = max(1, math.ceil(49 / (self._num_samples - 1)))
+            sol = self._loaded_arm.solve_loaded(gauges, gravity=self._gravity, num=(self._num_samples - 1) * every + 1,
+                                                initial_wrench=self._warm_wrench)
+            if not sol.converged:
+                self._solver_failures += 1
+                self._solver_message = sol.message
+                self._warm_wrench = None
+                raise ValueError(f"loaded equilibrium not converged: {sol.message}")
+            self._warm_wrench = sol.wrenches[0]
+            tip, poses = sol.tip_pose, sol.poses[::every]
+            xi = se3_log(tip)  # the constant twist through the loaded tip
+        else:
+            xi = arm.twist_from_lengths(lengths)
         twist = xi.tolist()
         if not all(map(math.isfinite, twist)):
             raise ValueError(f"non-finite twist {twist}")
         shape = arm.shape(xi)
-        tip = arm.tip_pose(xi)
+        if poses is None:
+            tip = arm.tip_pose(xi)
         stamp = ns_to_stamp(pressure_set.stamp_ns)
         vx, vy, vz, wx, wy, wz = twist
 
@@ -229,8 +267,12 @@ class ModelNode(Node):
         pose = state.tip_pose
         pose.position.x, pose.position.y, pose.position.z = tip[:3, 3].tolist()
         q = pose.orientation
-        q.x, q.y, q.z, q.w = so3_exp_quaternion(xi[3:]).tolist()  # the rotation of exp(xi)
-        self._latest = (pressure_set, xi)
+        if poses is None:
+            q.x, q.y, q.z, q.w = so3_exp_quaternion(xi[3:]).tolist()  # the rotation of exp(xi)
+        else:
+            q.x, q.y, q.z, q.w = matrix_to_quaternion(tip[:3, :3]).tolist()
+        state.loaded = poses is not None
+        self._latest = (pressure_set, xi, poses)
         self._visualized = False
 
     def _on_viz_timer(self) -> None:
@@ -241,14 +283,15 @@ class ModelNode(Node):
         """Backbone poses and markers of the latest computed set."""
         if self._latest is None:
             return
-        pressure_set, xi = self._latest
+        pressure_set, xi, poses = self._latest
         arm, num = self._arm, self._num_samples
-        poses = arm.backbone_poses(xi, num)
+        if poses is None:
+            poses = arm.backbone_poses(xi, num)
         header = Header(stamp=ns_to_stamp(pressure_set.stamp_ns), frame_id=self._frame_id)
         backbone = PoseArray(header=header, poses=poses_from_matrices(poses))
         backbone.poses[-1] = self._state_msg.tip_pose  # s = 1 exactly, as in the state
         self._pub_backbone.publish(backbone)
-        self._pub_markers.publish(arm_markers(header, poses[:, :3, 3], arm.actuator_centerlines(xi, num)))
+        self._pub_markers.publish(arm_markers(header, poses[:, :3, 3], arm.centerlines_of(poses)))
         self._visualized = True
 
     # --- diagnostics ---------------------------------------------------------------------
@@ -270,12 +313,24 @@ class ModelNode(Node):
         sync = inputs.sync_check(now, checks)
         level = max([c.level for c in checks] + [sync.level])
         message = "not publishing: " + ", ".join(bad) if bad else sync.message or "publishing"
-        values = {"published": self._published, "frame_id": self._frame_id}
+        values = {"published": self._published, "frame_id": self._frame_id,
+                  "model": f"loaded (gravity {self._gravity} m/s^2)" if self._is_loaded else "unloaded"}
+        if self._solver_failures:
+            values["loaded solves not converged"] = self._solver_failures
+            values["last solver message"] = self._solver_message
+            if level == Level.OK:
+                level, message = Level.WARN, f"loaded equilibrium not converged for {self._solver_failures} set(s): {self._solver_message}"
         if inputs.sync_tolerance > 0:
             values.update({"stamp spread [s]": f"{inputs.stamp_spread():.4f}", "sync_tolerance [s]": f"{inputs.sync_tolerance:g}",
                            "unsynchronized sets skipped": inputs.unsynchronized})
         out.append(diag.status(f"{name}: equilibrium", level, message, self._arm.name, values))
         return out
+
+
+def _gravity_problem(g) -> str | None:
+    if len(g) != 3 or not all(math.isfinite(x) for x in g):
+        return f"needs 3 finite values [gx gy gz] (m/s^2, arm base frame), got {list(g)}"
+    return None
 
 
 def main(args=None) -> int:

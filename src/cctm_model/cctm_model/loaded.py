@@ -55,7 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .lie import adjoint, adjoint_inverse, se3_exp
+from .lie import adjoint, adjoint_inverse, se3_exp, se3_inverse, se3_log, skew, so3_exp
 
 __all__ = ["LoadedSolution", "solve_loaded"]
 
@@ -90,8 +90,9 @@ class LoadedSolution:
 
 
 def _ad_tensor() -> np.ndarray:
-    """T (6, 36) with (xi @ T).reshape(6, 6) = ad_xi for twists [v, w]."""
-    T = np.zeros((6, 6, 6))
+    """C (36, 6) with (xi outer W).reshape(36) @ C = ad_xi^T W for twists xi = [v, w] and
+    wrenches W: the bilinear rate term as one matrix product."""
+    T = np.zeros((6, 6, 6))  # T[j] = ad of the j-th unit twist
     eps = np.zeros((3, 3, 3))  # Levi-Civita: hat(a)[j, k] = -eps[i, j, k] a_i
     eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
     eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
@@ -99,37 +100,43 @@ def _ad_tensor() -> np.ndarray:
     T[3:, :3, :3] = hat  # w -> top-left
     T[3:, 3:, 3:] = hat  # w -> bottom-right
     T[:3, :3, 3:] = hat  # v -> top-right
-    return T.reshape(6, 36)
+    return T.reshape(36, 6)  # (ad^T W)_c = sum_{j, r} xi_j W_r T[j, r, c]
 
 
-_AD = _ad_tensor()
+_AD_T = _ad_tensor()
 
 
-def _integrate(W0, xi_of, g_force, h, steps):
-    """Shoot (B, 6) base wrenches to the tip: lists of (B, 4, 4) poses and (B, 6) wrenches
-    at every node. ``xi_of(W)``: strain of a wrench; ``g_force``: (3,) M g [N] in the base frame."""
-    B = W0.shape[0]
-    g = np.broadcast_to(np.eye(4), (B, 4, 4)).copy()
-    W = W0
-    poses, wrenches = [g], [W]
-
-    def rate(W, xi, R):
-        ad = (xi @ _AD).reshape(B, 6, 6)
-        dW = (W[:, None, :] @ ad)[:, 0, :]  # ad^T W, as the row W^T ad
+def _rate(W, xi, R, g_force):
+    """W' = ad_xi^T W - F_ext for (B, 6) wrenches and strains, (B, 3, 3) rotations."""
+    dW = (xi[:, :, None] * W[:, None, :]).reshape(-1, 36) @ _AD_T
+    if g_force is not None:
         dW[:, :3] -= g_force @ R  # - f, f = R^T M g
-        return dW
+    return dW
 
-    for _ in range(steps):
-        xi = xi_of(W)
-        k1 = rate(W, xi, g[:, :3, :3])
-        g_mid = g @ se3_exp(0.5 * h * xi)
-        W_mid = W + 0.5 * h * k1
-        xi_mid = xi_of(W_mid)
-        k2 = rate(W_mid, xi_mid, g_mid[:, :3, :3])
-        g = g @ se3_exp(h * xi_mid)
-        W = W + h * k2
-        poses.append(g)
-        wrenches.append(W)
+
+def _step(g, W, pinv, xi0, g_force, h):
+    """One midpoint step of (B, 4, 4) poses and (B, 6) wrenches: g_{k+1} = g_k exp(h
+    xi_{k+1/2}), W_{k+1} = W_k + h W'(W_{k+1/2}, R_{k+1/2}). ``g_force`` (3,) M g [N] in the
+    base frame, or None without gravity (then the midpoint rotation is not needed)."""
+    xi = W @ pinv + xi0
+    R = g[:, :3, :3]
+    k1 = _rate(W, xi, R, g_force)
+    R_mid = None if g_force is None else R @ so3_exp(0.5 * h * xi[:, 3:])
+    W_mid = W + 0.5 * h * k1
+    xi_mid = W_mid @ pinv + xi0
+    k2 = _rate(W_mid, xi_mid, R_mid, g_force)
+    return g @ se3_exp(h * xi_mid), W + h * k2
+
+
+def _integrate(W0, pinv, xi0, g_force, h, steps):
+    """Shoot one (6,) base wrench to the tip: (steps + 1, 4, 4) poses, (steps + 1, 6) wrenches."""
+    poses = np.empty((steps + 1, 4, 4))
+    wrenches = np.empty((steps + 1, 6))
+    g, W = np.eye(4)[None], W0[None]
+    poses[0], wrenches[0] = g[0], W[0]
+    for k in range(steps):
+        g, W = _step(g, W, pinv, xi0, g_force, h)
+        poses[k + 1], wrenches[k + 1] = g[0], W[0]
     return poses, wrenches
 
 
@@ -173,13 +180,11 @@ def solve_loaded(arm, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, nu
     # Wrench scales: forces by k_a L, moments by k_a L^2 (L the unloaded arc length).
     L = max(float(np.linalg.norm(xi0[:3])), 1e-6)
     scale = k_a * L * np.array([1.0, 1.0, 1.0, L, L, L])
-    pinv = arm._A_pinv / k_a
-    xi_of = lambda W: W @ pinv + xi0  # noqa: E731 (A^+ symmetric: (A^+ W)^T = W^T A^+)
+    pinv = arm._A_pinv / k_a  # A^+ symmetric: xi^T = W^T A^+ / k_a + xi0^T
+    gf = g_force if np.any(g_force) else None
 
-    def tip_residual(g1, W1):
-        tip_load = tip.copy()
-        tip_load[:3] += tip_gravity @ g1[:3, :3]  # R(1)^T m_tip g
-        return (W1 - tip_load) / scale
+    def xi_of(W):
+        return W @ pinv + xi0
 
     # First guess: the wrenches that balance the loads on the unloaded arm.
     rigid = arm.backbone_poses(xi0, num)
@@ -198,43 +203,104 @@ def solve_loaded(arm, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, nu
                 f"{', '.join(arm.unconstrained_directions)}, which the arm cannot resist "
                 f"(relative size {leak:.3g})"
             )
-    W = guess[0] if initial_wrench is None else _vector(initial_wrench, 6, "initial_wrench")
+    if initial_wrench is None:
+        G, Wn = rigid, guess
+    else:
+        # A warm start gives only the base wrench: one shot makes the whole trajectory, which
+        # is already the solution when the wrench is (then no Newton step is taken).
+        G, Wn = _integrate(_vector(initial_wrench, 6, "initial_wrench"), pinv, xi0, gf, h, num - 1)
+    residual = _Residual(pinv, xi0, gf, h, tip, tip_gravity, scale, L)
 
-    shots = np.vstack([np.zeros(6), np.diag(_FD_STEP * scale)])
-    best, last = None, None  # last: (W, step, err, full step size) of the last accepted iterate
+    best, last = None, None  # last: (G, W, step, err, full step size) of the last accepted iterate
     with np.errstate(all="ignore"):
         for it in range(_MAX_ITERATIONS + 1):
-            poses, wrenches = _integrate(W + shots, xi_of, g_force, h, num - 1)
-            g1, W1 = poses[-1], wrenches[-1]
-            r = np.array([tip_residual(g1[b], W1[b]) for b in range(7)])
-            err = float(np.abs(r[0]).max())
-            if last is not None and not err < last[2]:
+            err, lin = residual(G, Wn)
+            if last is not None and not err < last[3]:
                 # The full step overshot (or blew up): halve it, down to 1/1024.
-                W_prev, step, err_prev, full = last
+                G_prev, W_prev, step, err_prev, full = last
                 if np.abs(step).max() < 1e-3 * full or it == _MAX_ITERATIONS:
                     break
                 step = 0.5 * step
-                last = (W_prev, step, err_prev, full)
-                W = W_prev + step
+                last = (G_prev, W_prev, step, err_prev, full)
+                G, Wn = _advance(G_prev, W_prev, step)
                 continue
             if not np.isfinite(err):
                 return _failed(s, best, "the shooting diverged (non-finite state) from the first guess", it)
-            best = (err, poses, wrenches, xi_of)
+            best = (err, G, Wn, xi_of)
             if err <= _TOLERANCE:
-                return _solution(s, poses, wrenches, xi_of, True, f"converged in {it} iterations", it)
-            J = (r[1:] - r[0]).T / (_FD_STEP * scale)  # (6, 6) d residual / d W0
-            step = np.linalg.lstsq(J, -r[0], rcond=1e-12)[0]
+                return _solution(s, G, Wn, xi_of, True, f"converged in {it} iterations", it)
+            step = residual.newton_step(*lin)
             if not np.all(np.isfinite(step)):
                 return _failed(s, best, f"singular Jacobian after {it} iterations", it)
-            last = (W, step, err, np.abs(step).max())
-            W = W + step
-    return _failed(s, best, f"no convergence in {it} Newton iterations (tip residual {best[0]:.3g}, relative)", it)
+            last = (G, Wn, step, err, np.abs(step).max())
+            G, Wn = _advance(G, Wn, step)
+    return _failed(s, best, f"no convergence in {it} Newton iterations (residual {best[0]:.3g}, relative)", it)
 
 
-def _solution(s, poses, wrenches, xi_of, converged, message, iterations) -> LoadedSolution:
-    P = np.stack([g[0] for g in poses])
-    Wn = np.stack([w[0] for w in wrenches])
-    return LoadedSolution(s, P, xi_of(Wn), Wn, converged, message, iterations)
+class _Residual:
+    """Multiple shooting over every step: the unknowns are the poses and wrenches at all
+    nodes (g_0 = identity fixed), the equations are the ``num`` - 1 midpoint steps (defect
+    between node k + 1 and the step from node k) and the tip load. Each step is linearised by
+    finite differences, all steps in one batch, so an iteration costs a few numpy calls on
+    (num - 1) x 13 states instead of a Python loop over the steps; the linear system is then
+    reduced to the 6 base-wrench unknowns by a forward sweep. At convergence the nodes are
+    the single-shooting trajectory of the same scheme (the defects are below tolerance)."""
+
+    def __init__(self, pinv, xi0, g_force, h, tip, tip_gravity, scale, L):
+        self.step_args = (pinv, xi0, g_force, h)
+        self.tip, self.tip_gravity, self.scale = tip, tip_gravity, scale
+        # Residual normalisation: pose defects by L (translation) and 1 rad, wrenches by scale.
+        self.norm = np.concatenate([[L, L, L, 1.0, 1.0, 1.0], scale])
+        self.eps = _FD_STEP * self.norm  # finite-difference step per state component
+        self.pose_kick = se3_exp(np.diag(self.eps[:6]))  # (6, 4, 4): g -> g exp(eps e_j)
+
+    def __call__(self, G, W):
+        """Largest relative residual and what newton_step needs."""
+        m = G.shape[0] - 1
+        gb = np.empty((m, 13, 4, 4))
+        gb[:] = G[:-1, None]
+        gb[:, 1:7] = G[:-1, None] @ self.pose_kick
+        Wb = np.repeat(W[:-1, None], 13, axis=1)
+        Wb[:, 7:] += np.diag(self.eps[6:])
+        g1, W1 = _step(gb.reshape(-1, 4, 4), Wb.reshape(-1, 6), *self.step_args)
+        g1, W1 = g1.reshape(m, 13, 4, 4), W1.reshape(m, 13, 6)
+        rel = se3_inverse(g1[:, 0])[:, None] @ g1[:, 1:]  # perturbed step ends seen from the nominal one
+        rot = rel[..., :3, :3]
+        dpose = np.concatenate([rel[..., :3, 3], 0.5 * np.stack([rot[..., 2, 1] - rot[..., 1, 2], rot[..., 0, 2] - rot[..., 2, 0], rot[..., 1, 0] - rot[..., 0, 1]], axis=-1)], axis=-1)
+        Phi = np.swapaxes(np.concatenate([dpose, W1[:, 1:] - W1[:, :1]], axis=-1), 1, 2) / self.eps  # (m, out, in)
+        defect = np.concatenate([se3_log(se3_inverse(G[1:]) @ g1[:, 0]), W1[:, 0] - W[1:]], axis=-1)
+        phi = self.tip_gravity @ G[-1, :3, :3]  # R(1)^T m_tip g
+        tip_load = self.tip.copy()
+        tip_load[:3] += phi
+        r = W[-1] - tip_load
+        err = max(float(np.abs(defect / self.norm).max()), float(np.abs(r / self.scale).max()))
+        return err, (Phi, defect, r, phi)
+
+    def newton_step(self, Phi, defect, r, phi):
+        """(num, 12) corrections [pose twist, wrench] of the linearised equations."""
+        m = Phi.shape[0]
+        # dx_k = Z_k [dW_0; 1]: dx_0 = [0, dW_0], dx_{k+1} = Phi_k dx_k + defect_k.
+        Z = np.zeros((m + 1, 12, 7))
+        Z[0, 6:, :6] = np.eye(6)
+        for k in range(m):
+            Z[k + 1] = Phi[k] @ Z[k]
+            Z[k + 1, :, 6] += defect[k]
+        # Tip: r + J dx_N = 0; the tip mass's body-frame weight turns with the tip frame.
+        J = np.zeros((6, 12))
+        J[:3, 3:6] = -skew(phi)
+        J[:, 6:] = np.eye(6)
+        JZ = J @ Z[-1]
+        dW0 = np.linalg.lstsq(JZ[:, :6] * self.scale / self.scale[:, None], -(r + JZ[:, 6]) / self.scale, rcond=1e-12)[0] * self.scale
+        return Z @ np.append(dW0, 1.0)
+
+
+def _advance(G, W, step):
+    """The nodes moved by (num, 12) corrections: g exp(d eta), W + dW."""
+    return G @ se3_exp(step[:, :6]), W + step[:, 6:]
+
+
+def _solution(s, G, W, xi_of, converged, message, iterations) -> LoadedSolution:
+    return LoadedSolution(s, G, xi_of(W), W, converged, message, iterations)
 
 
 def _failed(s, best, message, iterations) -> LoadedSolution:
@@ -243,8 +309,8 @@ def _failed(s, best, message, iterations) -> LoadedSolution:
         num = s.size
         nan = np.full((num, 6), np.nan)
         return LoadedSolution(s, np.full((num, 4, 4), np.nan), nan, nan.copy(), False, message, iterations)
-    _, poses, wrenches, xi_of = best
-    return _solution(s, poses, wrenches, xi_of, False, message, iterations)
+    _, G, W, xi_of = best
+    return _solution(s, G, W, xi_of, False, message, iterations)
 
 
 def _null_directions(arm) -> np.ndarray:

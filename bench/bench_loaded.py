@@ -4,8 +4,10 @@ load), against the 2 ms target for a 3-muscle arm at num = 50.
 
     source env.sh && python bench/bench_loaded.py [--arm config/arms/spatial_50mm.yaml] [--num 50] [--repeat 5]
 
-Times are the best over ``repeat`` runs (other processes share the CPU). PyElastica is not
-in the project's environment, so no comparison with it is made here.
+Times are the best over ``repeat`` runs (other processes share the CPU). A warm start shoots
+the given base wrench once to make the first trajectory, so with multiple shooting it is
+slower than a cold solve unless the wrench is already the solution. PyElastica is not in
+the project's environment, so no comparison with it is made here.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 
 from cctm_model import ArmModel
 
-TARGET = 2e-3  # [s] per warm-started solve
+TARGET = 2e-3  # [s] per solve (issue 9)
 
 
 def best_of(fn, repeat: int, number: int) -> float:
@@ -52,7 +54,7 @@ def main() -> None:
     t_unloaded = best_of(lambda: arm.evaluate(p, num=args.num), args.repeat, 200)
     sag = np.linalg.norm(cold.tip_pose[:3, 3] - arm.tip_pose(arm.equilibrium_twist(p))[:3, 3])
     print(f"arm {arm.name} ({arm.n_actuators} muscles), num = {args.num}, gravity on {arm.spec.mass} kg + 0.2 N tip force: tip moves {sag * 1e3:.1f} mm")
-    print(f"  cold solve                  {t_cold * 1e3:8.3f} ms  ({cold.iterations} Newton iterations)")
+    print(f"  cold solve                  {t_cold * 1e3:8.3f} ms  ({cold.iterations} Newton iterations)  target {TARGET * 1e3:.1f} ms: ratio {t_cold / TARGET:.2f}")
     print(f"  warm, load +5 %             {t_warm * 1e3:8.3f} ms  ({warm.iterations} iterations)  target {TARGET * 1e3:.1f} ms: ratio {t_warm / TARGET:.2f}")
     print(f"  warm, same load             {t_same * 1e3:8.3f} ms  ({same.iterations} iterations)")
     print(f"  unloaded evaluate()         {t_unloaded * 1e3:8.3f} ms  (loaded cold / unloaded: {t_cold / t_unloaded:.0f}x)")

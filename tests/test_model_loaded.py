@@ -112,6 +112,8 @@ def test_gravity_sags_the_arm_towards_gravity():
 
 
 def test_warm_start_reaches_the_same_solution():
+    # The warm start shoots the base wrench step by step (single shooting), so this also
+    # checks that the multiple-shooting nodes are that scheme's trajectory.
     arm = spatial()
     cold = arm.solve_loaded([100e3, 0.0, 0.0], gravity=G, tip_wrench=[0, 0.2, 0, 0, 0, 0])
     warm = arm.solve_loaded([100e3, 0.0, 0.0], gravity=G, tip_wrench=[0, 0.2, 0, 0, 0, 0], initial_wrench=cold.wrenches[0])

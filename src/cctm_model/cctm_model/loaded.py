@@ -37,12 +37,19 @@ free tip carries the tip wrench: W(1) = W_tip + [R(1)^T m_tip g, 0], W_tip in th
 
 Solver
 ------
-Newton shooting on the base wrench W(0) (6 unknowns): g(0) = identity, the strain follows
-from W, and (g, W) are integrated over ``num`` nodes with a Lie-group midpoint scheme
-(g_{k+1} = g_k exp(h xi_{k+1/2}), second order, exact for a constant strain, so the unloaded
-arm is reproduced to rounding). The Jacobian of the tip residual comes from six perturbed
-shots integrated in the same batch. The first guess is the base wrench the loads would need
-on the unloaded (constant-strain) arm, or a given ``initial_wrench`` (warm start).
+Newton multiple shooting over every step of a Lie-group midpoint scheme on ``num`` nodes
+(g_{k+1} = g_k exp(h xi_{k+1/2}), W_{k+1} = W_k + h W'_{k+1/2}; second order, exact for a
+constant strain, so the unloaded arm is reproduced to rounding). The unknowns are the pose
+and wrench at every node (g(0) = identity); the equations are the steps (the defect between
+node k + 1 and the step from node k) and the tip load. All steps are linearised at once by
+finite differences in one numpy batch (a pose change is carried by the step's adjoint
+exactly; only its rotation part, through gravity, is differenced), and a forward sweep
+reduces the linear system to the 6 base-wrench unknowns. A step that does not reduce the
+largest residual is halved. At convergence the nodes are the single-shooting trajectory of
+the same scheme to the tolerance. The first guess is the unloaded arm with the wrenches its
+loads need on it; a given ``initial_wrench`` (warm start) is shot once from the base to make
+the first trajectory, which costs more than a Newton iteration but takes none when the
+wrench is already the solution.
 
 A rank-deficient A has twist directions N with no stiffness; since N^T D = 0 too, every
 equilibrium has N^T W(s) = 0. Loads that would need a wrench there (checked on the unloaded
@@ -60,8 +67,10 @@ from .lie import adjoint, adjoint_inverse, se3_exp, se3_inverse, se3_log, skew, 
 __all__ = ["LoadedSolution", "solve_loaded"]
 
 _MAX_ITERATIONS = 30
-_TOLERANCE = 1e-10  # tip residual, relative to the wrench scale k_a L (forces) and k_a L^2 (moments)
-_FD_STEP = 1e-7  # finite-difference step of the Jacobian, same scale
+# Largest residual (tip load and step defects), relative to k_a L [N] and k_a L^2 [N m] for
+# wrenches, L [m] for translations and 1 rad for rotations.
+_TOLERANCE = 1e-10
+_FD_STEP = 1e-7  # finite-difference step of the step linearisation, same scales
 _NULL_TOLERANCE = 1e-9  # wrench in an unconstrained direction, relative to the load scale
 
 
@@ -252,22 +261,30 @@ class _Residual:
         # Residual normalisation: pose defects by L (translation) and 1 rad, wrenches by scale.
         self.norm = np.concatenate([[L, L, L, 1.0, 1.0, 1.0], scale])
         self.eps = _FD_STEP * self.norm  # finite-difference step per state component
-        self.pose_kick = se3_exp(np.diag(self.eps[:6]))  # (6, 4, 4): g -> g exp(eps e_j)
+        # A pose change g -> g exp(d) reaches the step end as Ad_{exp(h xi)^-1} d, exactly,
+        # unless gravity makes the step depend on the orientation: then the rotation columns
+        # are differenced too (translation never enters the step).
+        self.rotations = 0 if g_force is None else 3
+        self.pose_kick = se3_exp(np.diag(self.eps[:6]))[3 : 3 + self.rotations]  # g -> g exp(eps e_j)
 
     def __call__(self, G, W):
         """Largest relative residual and what newton_step needs."""
-        m = G.shape[0] - 1
-        gb = np.empty((m, 13, 4, 4))
+        m, nr = G.shape[0] - 1, self.rotations
+        nb = 1 + nr + 6  # nominal, rotated, wrench-perturbed
+        gb = np.empty((m, nb, 4, 4))
         gb[:] = G[:-1, None]
-        gb[:, 1:7] = G[:-1, None] @ self.pose_kick
-        Wb = np.repeat(W[:-1, None], 13, axis=1)
-        Wb[:, 7:] += np.diag(self.eps[6:])
+        gb[:, 1 : 1 + nr] = G[:-1, None] @ self.pose_kick
+        Wb = np.repeat(W[:-1, None], nb, axis=1)
+        Wb[:, 1 + nr :] += np.diag(self.eps[6:])
         g1, W1 = _step(gb.reshape(-1, 4, 4), Wb.reshape(-1, 6), *self.step_args)
-        g1, W1 = g1.reshape(m, 13, 4, 4), W1.reshape(m, 13, 6)
-        rel = se3_inverse(g1[:, 0])[:, None] @ g1[:, 1:]  # perturbed step ends seen from the nominal one
+        g1, W1 = g1.reshape(m, nb, 4, 4), W1.reshape(m, nb, 6)
+        inv = se3_inverse(g1[:, 0])
+        rel = inv[:, None] @ g1[:, 1:]  # perturbed step ends seen from the nominal one
         rot = rel[..., :3, :3]
         dpose = np.concatenate([rel[..., :3, 3], 0.5 * np.stack([rot[..., 2, 1] - rot[..., 1, 2], rot[..., 0, 2] - rot[..., 2, 0], rot[..., 1, 0] - rot[..., 0, 1]], axis=-1)], axis=-1)
-        Phi = np.swapaxes(np.concatenate([dpose, W1[:, 1:] - W1[:, :1]], axis=-1), 1, 2) / self.eps  # (m, out, in)
+        Phi = np.zeros((m, 12, 12))  # (m, out, in)
+        Phi[:, :6, :6] = adjoint(inv @ G[:-1])  # Ad of the inverse step
+        Phi[:, :, 3 + 3 - nr :] = np.swapaxes(np.concatenate([dpose, W1[:, 1:] - W1[:, :1]], axis=-1), 1, 2) / self.eps[6 - nr :]
         defect = np.concatenate([se3_log(se3_inverse(G[1:]) @ g1[:, 0]), W1[:, 0] - W[1:]], axis=-1)
         phi = self.tip_gravity @ G[-1, :3, :3]  # R(1)^T m_tip g
         tip_load = self.tip.copy()

@@ -149,7 +149,6 @@ class ModelNode(Node):
     def _set_load(self, gravity, tip_mass: float) -> None:
         self._gravity = [float(g) for g in gravity]
         self._loaded_arm = self._arm.with_masses(tip_mass=tip_mass)
-        self._warm_wrench = None  # the last loaded solution's base wrench [N, N m]: the next one's start
         self._solver_failures = 0
         self._solver_message = ""
 
@@ -227,14 +226,13 @@ class ModelNode(Node):
         if self._is_loaded:
             # The solver needs ~50 nodes for its accuracy; num_samples of them, evenly spaced, are published.
             every = max(1, math.ceil(49 / (self._num_samples - 1)))
-            sol = self._loaded_arm.solve_loaded(gauges, gravity=self._gravity, num=(self._num_samples - 1) * every + 1,
-                                                initial_wrench=self._warm_wrench)
+            # A cold solve: the multiple-shooting solver starts faster from the loads on the
+            # unloaded shape than from a previous base wrench (bench/bench_loaded.py).
+            sol = self._loaded_arm.solve_loaded(gauges, gravity=self._gravity, num=(self._num_samples - 1) * every + 1)
             if not sol.converged:
                 self._solver_failures += 1
                 self._solver_message = sol.message
-                self._warm_wrench = None
                 raise ValueError(f"loaded equilibrium not converged: {sol.message}")
-            self._warm_wrench = sol.wrenches[0]
             tip, poses = sol.tip_pose, sol.poses[::every]
             xi = se3_log(tip)  # the constant twist through the loaded tip
         else:

@@ -173,3 +173,13 @@ def test_invalid_inputs_raise(kwargs, match):
     args = {"pressures": [0.0, 0.0, 0.0], **kwargs}
     with pytest.raises(ValueError, match=match):
         spatial().solve_loaded(args.pop("pressures"), **args)
+
+
+def test_a_gravity_no_arm_holds_is_reported_not_raised():
+    """1e6 m/s^2 on the arm's mass: converged=False with a reason (the node relies on it)."""
+    from cctm_model import ArmModel
+    from helpers import ARMS
+
+    arm = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
+    sol = arm.solve_loaded([150e3, 20e3, 60e3], gravity=(0.0, 0.0, -1.0e6))
+    assert not sol.converged and sol.message

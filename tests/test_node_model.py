@@ -592,7 +592,7 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
 
     procs, probe = ros
     g = [0.0, 0.0, -9.81]
-    proc = start_model(procs, {"gravity": g, "tip_mass": 0.05, "visualization_rate": 0.0, "diagnostics_period": 0.2})
+    proc = start_model(procs, {"gravity": g, "tip_mass": 0.05, "visualization_rate": 0.0, "diagnostics_period": 0.2, "stale_timeout": 10.0})
     twists, states, backbones, _ = listen(probe)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]

@@ -238,7 +238,10 @@ def solve_loaded(arm, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, nu
             best = (err, G, Wn, xi_of)
             if err <= _TOLERANCE:
                 return _solution(s, G, Wn, xi_of, True, f"converged in {it} iterations", it)
-            step = residual.newton_step(*lin)
+            try:
+                step = residual.newton_step(*lin)
+            except np.linalg.LinAlgError:  # non-finite entries in the linearisation: a huge load
+                return _failed(s, best, f"the linearised system could not be solved after {it} iterations", it)
             if not np.all(np.isfinite(step)):
                 return _failed(s, best, f"singular Jacobian after {it} iterations", it)
             last = (G, Wn, step, err, np.abs(step).max())

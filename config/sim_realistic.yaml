@@ -1,12 +1,24 @@
 # ROS 2 parameters file for the simulated hardware (bringup --params-file ...; make demo uses it).
 # The camera's "truth" arm differs from the nominal model the way a real arm does, so that
 # model-vs-measured comparisons show a model error and not only tag noise. Values are
-# illustrative, not measured: a stiffer real bending stiffness than the nominal Kbar, and a
-# little torsion stiffness where the model assumes none (the paper's named error sources).
+# NOMINAL, physically plausible, not measured: the paper's named error sources (gravity,
+# static friction, the zero-torsion assumption) and what any real set of muscles has (a
+# stiffer bending than the nominal Kbar, muscles of slightly different lengths).
 camera_sim:
   ros__parameters:
     truth_bending_stiffness: 1.4e-4   # m^2 (nominal muscle: 1.0e-4)
     truth_torsion_stiffness: 2.0e-5   # m^2 (model: 0, muscles free to rotate in their clamps)
+    # The arm hangs from its base, pointing down, as the paper's arms are mounted: the base
+    # x axis (along the unbent arm) points down, so gravity is +9.81 along base x. It acts on
+    # the arm file's mass (helical_50mm: 0.3 kg, nominal) and stretches the arm a little and
+    # pulls a bent arm back towards the vertical (the loaded equilibrium, cctm_model.loaded).
+    truth_gravity: [9.81, 0.0, 0.0]   # m/s^2, arm base frame
+    # Static friction in the muscles' braid: a play of 4 mm on each free length (a rising
+    # pressure stops 2 mm longer than l(p), a falling one 2 mm shorter). A few mm of a
+    # 460 mm muscle, the size of the scatter of repeated calibration points.
+    truth_hysteresis: 0.004           # m
+    # Muscles cut and clamped by hand are not all alike: free lengths up to 1 % off.
+    truth_length_scatter: [0.01, -0.008, 0.005]   # relative, per muscle (m1, m2, m3)
     position_noise: 0.01              # m, about the paper's tag localisation error (camera frame)
     orientation_noise: 0.02           # rad
     # The paper's rig sees 5 to 8 of its 8 tags per capture. Each tag (the base tag too)

@@ -5,7 +5,13 @@ Publishes   camera/tags              cctm_msgs/TagObservations  at `rate`, once 
                                      has a finite measured pressure
             /diagnostics             "<node>: tags"
 The arm comes from the truth model (the nominal arm unless truth_* parameters say
-otherwise), evaluated at the measured pressures clipped into the muscle's range.
+otherwise), evaluated at the measured pressures clipped into the muscle's range, once per
+frame: the pressures go through the muscles' hysteresis (`truth_hysteresis`, sampled at the
+frame rate), and with `truth_gravity` the shape is the loaded equilibrium, solved again only
+when the muscles' lengths changed (warm-started from the last solution). A loaded solve that
+does not converge publishes nothing for that frame (the shape is unknown) and turns the
+diagnostics to ERROR with the solver's reason until a solve converges again. A change of a
+truth_* parameter starts a new truth arm, without hysteresis history.
 
 An arm with a tag layout (``tags:`` in its file) is seen as a real rig's detector sees it:
 the layout's tags, in the camera frame (`camera_frame_id`, camera at `camera_pose` in the
@@ -39,6 +45,8 @@ from cctm_model.lie import pose_from_xyz_rpy
 from .truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, capture_tags, sample_tags
 
 DIAGNOSTICS_PERIOD = 1.0  # [s]
+MAX_GRAVITY = 1000.0  # [m/s^2]: 100 g, far beyond any rig; larger is a typo
+MAX_HYSTERESIS = 0.1  # [m]: a quarter of a muscle's length; larger is a typo
 INT32_MAX = 2**31 - 1
 # Beside the arm at mid-length, 0.6 m away on the base +z side, where every shipped layout
 # mounts its tags, looking along -z (optical frame: z forward, x along the arm).
@@ -83,6 +91,16 @@ class CameraSim(Node):
         )
         params.declare(self, "truth_torsion_stiffness", 0.0, "Torsion stiffness of the truth arm [m^2] (paper: 0)", range_=(0.0, 1.0))
         params.declare(self, "truth_length_scatter", [], "Relative scatter of each muscle's free length, l_true = l(p) (1 + s_i); empty or one per actuator", array_of=float)
+        params.declare(
+            self, "truth_gravity", [0.0, 0.0, 0.0],
+            "Gravity on the truth arm's mass and tip_mass (arm file), in the arm base frame [m/s^2]; [0, 0, 0] = unloaded (the model's assumption)",
+            array_of=float, constraints=f"3 finite numbers, |g| <= {MAX_GRAVITY:g} m/s^2",
+        )
+        params.declare(
+            self, "truth_hysteresis", 0.0,
+            "Width of the play (backlash) on each muscle's free length [m]: lengths at one pressure reached rising and falling differ by this; 0 = none",
+            range_=(0.0, MAX_HYSTERESIS),
+        )
         seed = params.declare(self, "seed", 0, "Seed of the localisation noise; 0 = a random seed", range_=(0, INT32_MAX), read_only=True)
         self.atmosphere = params.declare(
             self, "atmospheric_pressure", STANDARD_ATMOSPHERE, "Ambient pressure [Pa]: FluidPressure is absolute, the model gauge", range_=(1.0, 1.0e6)
@@ -113,6 +131,10 @@ class CameraSim(Node):
         if isinstance(truth, str):
             raise StartupError(truth)
         self.truth = truth
+        self._reset_shape()
+        self.solves = 0  # loaded solves, failed ones, frames not published for a failure
+        self.solve_failures = 0
+        self.skipped = 0
 
         self.pressures: dict[str, float | None] = {a: None for a in self.names}
         self.invalid_count = 0
@@ -132,6 +154,7 @@ class CameraSim(Node):
                 "camera_frame_id": _check_frame_id,
                 "truth_bending_stiffness": _check_bending,
                 "truth_length_scatter": self._check_scatter,
+                "truth_gravity": _check_gravity,
             },
             self._on_parameters,
         )
@@ -142,14 +165,14 @@ class CameraSim(Node):
             seen = f"tag layout {self.layout.ids} (base tag {self.layout.base}) in frame {self.get_parameter('camera_frame_id').value!r}"
         self.get_logger().info(
             f"camera on arm {self.arm.name!r}: {seen}, rate {rate:g} Hz, "
-            f"truth {'= nominal model' if self.truth.is_nominal else 'differs from the nominal model'}"
+            f"truth {self._describe_truth()}"
         )
 
     # --- parameters -----------------------------------------------------------------------
 
     def _build_truth(self, values: dict) -> TruthModel | str:
         """The truth model of these truth_* parameter values, or the reason they are invalid."""
-        for name, check in (("truth_bending_stiffness", _check_bending), ("truth_length_scatter", self._check_scatter)):
+        for name, check in (("truth_bending_stiffness", _check_bending), ("truth_length_scatter", self._check_scatter), ("truth_gravity", _check_gravity)):
             reason = check(values[name])
             if reason:
                 return f"parameter {name}: {reason}"
@@ -160,9 +183,26 @@ class CameraSim(Node):
                 bending=None if bending == -1.0 else bending,
                 torsion=values["truth_torsion_stiffness"],
                 length_scatter=list(values["truth_length_scatter"]),
+                gravity=list(values["truth_gravity"]),
+                hysteresis=values["truth_hysteresis"],
             )
         except ValueError as e:
             return f"truth model: {e}"
+
+    def _describe_truth(self) -> str:
+        if self.truth.is_nominal:
+            return "= nominal model"
+        extra = []
+        if self.truth.is_loaded:
+            extra.append(f"loaded by gravity {self.truth.gravity.tolist()} m/s^2")
+        if self.truth.hysteresis:
+            extra.append(f"hysteresis {self.truth.hysteresis:g} m")
+        return "differs from the nominal model" + (f" ({', '.join(extra)})" if extra else "")
+
+    def _reset_shape(self) -> None:
+        """Forget the last shape and warm start (a new truth arm)."""
+        self.shape = None  # TruthShape of the last frame, converged or not
+        self.warm_wrench = None  # base wrench of the last converged loaded solve [N, N m]
 
     def _layout_fixed(self) -> str:
         return f"arm {self.arm.name!r} has a tag layout (tags: in its file), which fixes the tags (ids {self.layout.ids}); edit the layout instead"
@@ -190,7 +230,8 @@ class CameraSim(Node):
     def _on_parameters(self, changes: dict) -> None:
         if any(n in changes for n in _TRUTH_PARAMETERS):
             self.truth = self._build_truth({n: self.get_parameter(n).value for n in _TRUTH_PARAMETERS})
-            self.get_logger().info(f"truth model now {'= nominal' if self.truth.is_nominal else 'differs from the nominal model'}")
+            self._reset_shape()
+            self.get_logger().info(f"truth model now {self._describe_truth()}")
         if "tag_ids" in changes:
             self.tag_ids = list(changes["tag_ids"]) or list(range(self.arc_positions.size))
         if "atmospheric_pressure" in changes:
@@ -217,19 +258,37 @@ class CameraSim(Node):
         if self._missing():
             return
         p = self.truth.clip_pressures([self.pressures[a] for a in self.names])
-        twist = self.truth.twist(p)
+        lengths = self.truth.lengths(p)
+        # The same lengths, the same shape: no solve (steady pressures whose noise stays
+        # inside the hysteresis play), and no second try of a solve that failed.
+        if self.shape is None or not np.array_equal(lengths, self.shape.lengths):
+            self.shape = self.truth.shape(lengths, initial_wrench=self.warm_wrench)
+            if self.truth.is_loaded:
+                self.solves += 1
+                if self.shape.converged:
+                    self.warm_wrench = self.shape.base_wrench
+                else:
+                    self.solve_failures += 1
+                    self.get_logger().error(
+                        f"loaded truth solve failed at pressures {p.tolist()} Pa: {self.shape.message}; no tags published until a solve converges",
+                        throttle_duration_sec=2.0,
+                    )
+                    self._diag.update("solve failed")
+        if not self.shape.converged:
+            self.skipped += 1
+            return
         pos_sigma = self.get_parameter("position_noise").value
         rot_sigma = self.get_parameter("orientation_noise").value
         msg = TagObservations()
         msg.header.stamp = self.get_clock().now().to_msg()
         if self.layout is None:
-            measured, _ = sample_tags(twist, self.arc_positions, self.rng, pos_sigma, rot_sigma)
+            measured, _ = sample_tags(self.shape, self.arc_positions, self.rng, pos_sigma, rot_sigma)
             msg.header.frame_id = self.get_parameter("frame_id").value
             msg.tag_ids = [int(i) for i in self.tag_ids]
             msg.arc_positions = [float(s) for s in self.arc_positions]
         else:
             capture = capture_tags(
-                self.truth.arm, twist, self.camera_pose, self.rng, position_noise=pos_sigma, orientation_noise=rot_sigma,
+                self.truth.arm, self.shape, self.camera_pose, self.rng, position_noise=pos_sigma, orientation_noise=rot_sigma,
                 **{n: self.get_parameter(n).value for n in ("dropout_probability", "outlier_probability", "outlier_distance")},
             )
             measured = capture.poses
@@ -260,6 +319,8 @@ class CameraSim(Node):
         c = self.seen_counts
         if missing:
             level, message = diag.WARN, f"waiting for pressures of {', '.join(missing)}"
+        elif self.shape is not None and not self.shape.converged:
+            level, message = diag.ERROR, f"loaded truth solve failed, no tags published: {self.shape.message}"
         elif self.layout is None:
             level, message = diag.OK, f"publishing {len(self.arc_positions)} tags"
         elif c["last"] is None:  # every pressure known, first capture not taken yet
@@ -271,6 +332,11 @@ class CameraSim(Node):
             "tag_ids": self.tag_ids,
             "arc_positions": self.arc_positions.tolist(),
             "truth": "nominal" if self.truth.is_nominal else "differs from nominal",
+            "truth_gravity": self.truth.gravity.tolist(),
+            "truth_hysteresis": self.truth.hysteresis,
+            "truth_loaded_solves": self.solves,
+            "truth_solve_failures": self.solve_failures,
+            "captures_skipped": self.skipped,
             "ignored_pressures": self.invalid_count,
         }
         if self.layout is not None:
@@ -285,7 +351,7 @@ class CameraSim(Node):
         return [diag.status(f"{self.get_name()}: tags", level, message, self.arm.name, values)]
 
 
-_TRUTH_PARAMETERS = ("truth_bending_stiffness", "truth_torsion_stiffness", "truth_length_scatter")
+_TRUTH_PARAMETERS = ("truth_bending_stiffness", "truth_torsion_stiffness", "truth_length_scatter", "truth_gravity", "truth_hysteresis")
 
 
 def _check_arc_positions(s) -> str | None:
@@ -315,6 +381,14 @@ def _check_frame_id(frame_id: str) -> str | None:
 def _check_bending(x) -> str | None:
     if x != -1.0 and not (math.isfinite(x) and x >= 0.0):
         return f"must be -1 (nominal) or >= 0 m^2, got {x!r}"
+    return None
+
+
+def _check_gravity(g) -> str | None:
+    if len(g) != 3 or not all(math.isfinite(x) for x in g):
+        return f"must be 3 finite numbers [m/s^2] in the arm base frame, got {list(g)}"
+    if math.hypot(*g) > MAX_GRAVITY:
+        return f"|g| = {math.hypot(*g):g} m/s^2 exceeds {MAX_GRAVITY:g} m/s^2"
     return None
 
 

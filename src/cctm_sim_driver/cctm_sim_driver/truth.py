@@ -2,7 +2,14 @@
 
 Pure Python (no rclpy), so the offline evaluation and the tests reuse it. By default the
 truth is exactly the nominal ArmModel; it can differ the way a real arm does from its model:
-another bending or torsion stiffness, and a scatter of each muscle's free length.
+- another bending or torsion stiffness, and a scatter of each muscle's free length;
+- gravity on the arm's mass: the shape is then the loaded equilibrium
+  (:mod:`cctm_model.loaded`), no longer a constant-curvature-and-torsion helix;
+- hysteresis of the muscles (static friction in the braid): a play operator on each
+  muscle's free length, so the length at a pressure depends on the way it was reached.
+
+The truth is stateful only through the hysteresis (``TruthModel.lengths``); the shape of
+given lengths (``TruthModel.shape``) is a pure function of them.
 
 Two ways to see the arm:
 - ``capture_tags``: an arm with a tag layout (``tags:`` in its file), seen as a real rig's
@@ -15,17 +22,116 @@ Two ways to see the arm:
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from cctm_model import ArmModel
+from cctm_model import ArmModel, RankDeficiencyWarning
 from cctm_model.geometry import backbone_poses
-from cctm_model.lie import se3_inverse, so3_exp
+from cctm_model.lie import se3_exp, se3_inverse, se3_log, so3_exp
+from cctm_model.loaded import solve_loaded
 
-__all__ = ["TruthModel", "TagCapture", "capture_tags", "sample_tags", "DEFAULT_TAG_ARC_POSITIONS"]
+__all__ = [
+    "TruthModel", "TruthShape", "PlayOperator", "TagCapture", "capture_tags", "sample_tags", "interpolate_poses", "DEFAULT_TAG_ARC_POSITIONS",
+]
 
 DEFAULT_TAG_ARC_POSITIONS = (0.25, 0.5, 0.75, 1.0)
+
+
+class PlayOperator:
+    """Backlash (play) operator of width ``width`` [m] on each of n signals, with memory.
+
+    The output y stays where it is while the input x moves within x - width/2 <= y <=
+    x + width/2, and is dragged along at the edge of that band otherwise:
+    y <- clip(y, x - width/2, x + width/2). Applied to a muscle's free length it is static
+    friction in the braid: a contracting muscle (pressure rising) stops width/2 longer than
+    its frictionless length l(p), an extending one (pressure falling) width/2 shorter, so one
+    pressure reached rising and falling gives lengths width apart; a reversal smaller than
+    width moves nothing. The first input is taken as is (no history yet). width 0: y = x.
+    """
+
+    def __init__(self, width: float, n: int):
+        width = float(width)
+        if not (math.isfinite(width) and width >= 0):
+            raise ValueError(f"hysteresis width must be finite and >= 0 m, got {width!r}")
+        self.width = width
+        self.n = int(n)
+        self.state: np.ndarray | None = None
+
+    def __call__(self, x) -> np.ndarray:
+        """The output (n,) for the next input (n,), updating the memory."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n,):
+            raise ValueError(f"play operator input must have shape ({self.n},), got {x.shape}")
+        half = 0.5 * self.width
+        self.state = x.copy() if self.state is None else np.clip(self.state, x - half, x + half)
+        return self.state.copy()
+
+
+@dataclass(frozen=True)
+class TruthShape:
+    """The truth arm's backbone at one set of free lengths.
+
+    lengths: (n,) free lengths [m] it was computed for.
+    twist: (6,) the constant twist of an unloaded arm (poses exp(s twist)), or None.
+    nodes: (num, 4, 4) poses [m] of a loaded arm at s = linspace(0, 1, num), or None.
+    base_wrench: (6,) [N, N m] the loaded solution's W(0) (a warm start for the next solve).
+    converged: False when the loaded solver did not converge: the shape is then not known
+        and ``poses`` refuses. message: the solver's reason (or "unloaded").
+    """
+
+    lengths: np.ndarray
+    twist: np.ndarray | None = None
+    nodes: np.ndarray | None = None
+    base_wrench: np.ndarray | None = None
+    converged: bool = True
+    message: str = "unloaded"
+
+    @classmethod
+    def unloaded(cls, twist) -> "TruthShape":
+        """The shape exp(s twist) of a constant twist (6,) (lengths unknown: empty)."""
+        return cls(np.zeros(0), twist=np.asarray(twist, dtype=float))
+
+    def poses(self, s) -> np.ndarray:
+        """Backbone poses g(s) [m] in the base frame at normalised arc positions s (k,):
+        (k, 4, 4). ValueError for a shape whose solve did not converge."""
+        if not self.converged:
+            raise ValueError(f"the loaded truth shape is unknown: {self.message}")
+        s = np.asarray(s, dtype=float).reshape(-1)
+        if self.twist is not None:
+            return backbone_poses(self.twist, s)
+        return interpolate_poses(self.nodes, s)
+
+
+def interpolate_poses(nodes, s) -> np.ndarray:
+    """Poses (k, 4, 4) at normalised arc positions s (k,) in [0, 1] from poses ``nodes``
+    (num, 4, 4) at s = linspace(0, 1, num): g_j exp(t log(g_j^-1 g_j+1)) between nodes j and
+    j+1, t in [0, 1) the fraction of the interval. This is the loaded solver's own step
+    (g_j+1 = g_j exp(h xi_j+1/2)) taken part way, so a constant strain is interpolated
+    exactly; it needs less than pi of rotation between nodes (log's range)."""
+    nodes = np.asarray(nodes, dtype=float)
+    s = np.asarray(s, dtype=float).reshape(-1)
+    if nodes.ndim != 3 or nodes.shape[1:] != (4, 4) or nodes.shape[0] < 2:
+        raise ValueError(f"nodes must have shape (num >= 2, 4, 4), got {nodes.shape}")
+    if not np.all(np.isfinite(s)) or np.any((s < 0) | (s > 1)):
+        raise ValueError(f"arc positions must be in [0, 1], got {s.tolist()}")
+    intervals = nodes.shape[0] - 1
+    j = np.minimum(np.floor(s * intervals).astype(int), intervals - 1)
+    t = s * intervals - j
+    step = se3_log(se3_inverse(nodes[j]) @ nodes[j + 1])  # (k, 6)
+    return nodes[j] @ se3_exp(t[:, None] * step)
+
+
+class _LengthDrivenArm(ArmModel):
+    """The truth arm driven by free lengths instead of pressures, for the loaded solver.
+
+    cctm_model.loaded.solve_loaded takes pressures and calls ``equilibrium_twist`` on them
+    only (for the unloaded twist A^+ D l); the truth's lengths carry scatter and hysteresis
+    that no pressure gives, so here that call takes the lengths themselves."""
+
+    def equilibrium_twist(self, lengths) -> np.ndarray:
+        return self.twist_from_lengths(lengths)
 
 
 class TruthModel:
@@ -36,9 +142,18 @@ class TruthModel:
     torsion: torsion stiffness [m^2] of the truth arm (paper: 0); None = the nominal's.
     length_scatter: (n,) relative error of each muscle's free length, l_true = l(p) (1 + s_i);
         None = no scatter.
+    gravity: (3,) [m/s^2] in the arm base frame, acting on the arm file's ``mass`` and
+        ``tip_mass``; the shape is then the loaded equilibrium (num nodes).
+    hysteresis: width h [m] of the play operator on each muscle's free length (see
+        PlayOperator): lengths reached with rising and falling pressure differ by h.
+    num: nodes of the loaded solve (>= 2); tags between nodes are interpolated in SE(3).
+    With every setting at its default the truth is the nominal model exactly.
     """
 
-    def __init__(self, nominal_arm: ArmModel, bending: float | None = None, torsion: float | None = 0.0, length_scatter=None):
+    def __init__(
+        self, nominal_arm: ArmModel, bending: float | None = None, torsion: float | None = 0.0, length_scatter=None,
+        gravity=(0.0, 0.0, 0.0), hysteresis: float = 0.0, num: int = 50,
+    ):
         self.nominal_arm = nominal_arm
         stiffness = nominal_arm.spec.muscle.stiffness
         changes = {}
@@ -63,6 +178,28 @@ class TruthModel:
                 raise ValueError(f"length_scatter must be finite and > -1 (relative), got {scatter.tolist()}")
         self.length_scatter = scatter
         self.length_scatter.setflags(write=False)
+        g = np.asarray(gravity, dtype=float)
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise ValueError(f"gravity must be 3 finite values [m/s^2], got {np.asarray(gravity).tolist()}")
+        self.gravity = g
+        self.gravity.setflags(write=False)
+        self.num = int(num)
+        if self.num < 2:
+            raise ValueError(f"num must be >= 2, got {num!r}")
+        self.play = PlayOperator(hysteresis, n)
+        spec = self.arm.spec
+        # Gravity on a massless arm changes nothing: the unloaded shape, exactly.
+        self.is_loaded = bool(np.any(g) and (spec.mass > 0 or spec.tip_mass > 0))
+        self._loaded_arm = None
+        if self.is_loaded:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RankDeficiencyWarning)  # the arm itself has warned already
+                self._loaded_arm = _LengthDrivenArm(spec)
+
+    @property
+    def hysteresis(self) -> float:
+        """Play width h [m]."""
+        return self.play.width
 
     def clip_pressures(self, gauge_pressures) -> np.ndarray:
         """Clip gauge pressures [Pa] into the muscle's range: the physical arm stays in it
@@ -71,21 +208,46 @@ class TruthModel:
         return np.clip(np.asarray(gauge_pressures, dtype=float), lo, hi)
 
     def free_lengths(self, gauge_pressures) -> np.ndarray:
-        """True free lengths [m], (n,) or (N, n); pressures outside the range raise ValueError."""
+        """True free lengths [m] without hysteresis, l(p) (1 + s_i): (n,) or (N, n);
+        pressures outside the range raise ValueError."""
         return self.arm.free_lengths(gauge_pressures) * (1.0 + self.length_scatter)
 
+    def lengths(self, gauge_pressures) -> np.ndarray:
+        """The free lengths (n,) [m] the muscles reach at the next gauge pressures (n,) [Pa]:
+        free_lengths through the play operator. Stateful: call it once per new sample of
+        the pressures, in time order."""
+        return self.play(self.free_lengths(gauge_pressures))
+
     def twist(self, gauge_pressures) -> np.ndarray:
-        """True equilibrium twist (6,) or (N, 6) at gauge pressures [Pa] (n,) or (N, n)."""
+        """True unloaded equilibrium twist (6,) or (N, 6) at gauge pressures [Pa] (n,) or
+        (N, n), without hysteresis or gravity (no memory: batches allowed)."""
         return self.arm.twist_from_lengths(self.free_lengths(gauge_pressures))
+
+    def shape(self, lengths, initial_wrench=None) -> TruthShape:
+        """The truth arm's shape at free lengths (n,) [m]: the unloaded helix of the twist
+        A^+ D l, or with gravity the loaded equilibrium, warm-started from ``initial_wrench``
+        (6,) [N, N m] (a previous shape's base_wrench). A solve that does not converge gives
+        converged=False with the solver's reason."""
+        lengths = np.asarray(lengths, dtype=float)
+        twist = self.arm.twist_from_lengths(lengths)
+        if not self.is_loaded:
+            return TruthShape(lengths.copy(), twist=twist)
+        sol = solve_loaded(self._loaded_arm, lengths, gravity=self.gravity, num=self.num, initial_wrench=initial_wrench)
+        return TruthShape(lengths.copy(), nodes=sol.poses, base_wrench=sol.wrenches[0].copy(), converged=sol.converged, message=sol.message)
 
     @property
     def is_nominal(self) -> bool:
-        return self.arm is self.nominal_arm and not np.any(self.length_scatter)
+        return self.arm is self.nominal_arm and not np.any(self.length_scatter) and not self.is_loaded and self.play.width == 0.0
 
 
-def sample_tags(twist, arc_positions, rng: np.random.Generator, position_noise: float = 0.0, orientation_noise: float = 0.0):
-    """Tag poses on the backbone of ``twist`` at normalised arc positions s (k,), as a camera
-    locates them. Returns (measured (k, 4, 4), true (k, 4, 4)).
+def _as_shape(shape) -> TruthShape:
+    return shape if isinstance(shape, TruthShape) else TruthShape.unloaded(shape)
+
+
+def sample_tags(shape, arc_positions, rng: np.random.Generator, position_noise: float = 0.0, orientation_noise: float = 0.0):
+    """Tag poses on the backbone of ``shape`` (a TruthShape, or a constant twist (6,)) at
+    normalised arc positions s (k,), as a camera locates them. Returns (measured (k, 4, 4),
+    true (k, 4, 4)).
 
     position_noise: 1-sigma error per axis [m], in the base frame.
     orientation_noise: 1-sigma angle [rad] of a rotation about a uniformly random axis,
@@ -96,7 +258,7 @@ def sample_tags(twist, arc_positions, rng: np.random.Generator, position_noise: 
     if not np.all(np.isfinite(s)) or np.any((s < 0) | (s > 1)):
         raise ValueError(f"arc positions must be in [0, 1], got {s.tolist()}")
     _check_noise(position_noise, orientation_noise)
-    true = backbone_poses(np.asarray(twist, dtype=float), s)
+    true = _as_shape(shape).poses(s)
     return _add_noise(true, rng, position_noise, orientation_noise), true
 
 
@@ -118,7 +280,7 @@ class TagCapture:
 
 def capture_tags(
     arm: ArmModel,
-    twist,
+    shape,
     camera_pose: np.ndarray,
     rng: np.random.Generator,
     *,
@@ -128,9 +290,11 @@ def capture_tags(
     outlier_probability: float = 0.0,
     outlier_distance: float = 0.0,
 ) -> TagCapture:
-    """The tags of ``arm``'s layout at ``twist``, as a camera at ``camera_pose`` detects them.
+    """The tags of ``arm``'s layout on ``shape``, as a camera at ``camera_pose`` detects them.
 
     arm: the arm the tags ride on (the truth arm; its layout is the nominal one).
+    shape: the backbone, a TruthShape or a constant twist (6,); a tag at arc position s on
+        actuator i sits at g(s) g_oi g_offset.
     camera_pose: (4, 4) T_base_camera, the camera in the arm base frame; a tag's reported pose
         is inv(T_base_camera) @ its pose in the base frame.
     position_noise: 1-sigma error per axis [m], in the camera frame.
@@ -153,7 +317,8 @@ def capture_tags(
     if arm.tags is None:
         raise ValueError(f"arm {arm.name!r} has no tag layout (no 'tags:' section in its arm file)")
     ids = np.array(arm.tags.ids, dtype=np.int64)
-    true = se3_inverse(T) @ arm.tag_poses(np.asarray(twist, dtype=float))
+    s = np.array([m.s for m in arm.tags.markers])
+    true = se3_inverse(T) @ _as_shape(shape).poses(s) @ arm.tag_mounts
     k = ids.size
     # Each draw only when its setting is on, so that zero settings use no randomness.
     seen = rng.random(k) >= dropout_probability if dropout_probability > 0 else np.ones(k, dtype=bool)

@@ -1,5 +1,7 @@
 """camera_sim: the truth model and tag sampling (truth.py) against the core model, poses
 built by hand (scipy expm, scipy Rotation) and noise, dropout and outlier statistics; the
+loaded, hysteretic truth (exact reduction to the model, the sign of gravity, the play
+operator's memory, SE(3) interpolation against scipy logm/expm and a finer solve); the
 node against its contract: a tag layout seen in the camera frame (ids, empty arc positions,
 exact zero-noise poses, dropout, outliers, refusals), backbone tags in the base frame for an
 arm without a layout (rate, ids, clipping, waiting for pressures), truth parameters."""
@@ -21,7 +23,7 @@ from scipy.spatial.transform import Rotation
 from cctm_model import ArmModel, RankDeficiencyWarning
 from cctm_model.lie import so3_log
 from cctm_model.lie import pose_from_xyz_rpy as camera_transform
-from cctm_sim_driver.truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, capture_tags, sample_tags
+from cctm_sim_driver.truth import DEFAULT_TAG_ARC_POSITIONS, PlayOperator, TruthModel, capture_tags, interpolate_poses, sample_tags
 
 HELICAL = ARMS / "helical_50mm.yaml"
 HELICAL_IDS = [6, 7, 8, 9, 30, 31, 32, 33]
@@ -331,6 +333,194 @@ def test_capture_needs_a_tag_layout():
     arm = ArmModel.from_dict(no_layout(HELICAL))
     with pytest.raises(ValueError, match="no tag layout"):
         capture_tags(arm, np.zeros(6), np.eye(4), np.random.default_rng(0))
+
+
+# --- the loaded, hysteretic truth
+
+
+def sweep(truth, pressures):
+    """truth.lengths at each row of pressures (k, n), in order: (k, n) [m]."""
+    return np.array([truth.lengths(p) for p in pressures])
+
+
+@pytest.mark.parametrize("path", ARM_FILES, ids=lambda p: p.stem)
+def test_unloaded_frictionless_truth_settings_are_the_nominal_model_exactly(path):
+    arm = load(path)
+    st = arm.spec.muscle.stiffness
+    truth = TruthModel(arm, bending=st.bending, torsion=st.torsion, length_scatter=[0.0] * arm.n_actuators, gravity=[0.0, 0.0, 0.0], hysteresis=0.0)
+    assert truth.is_nominal and not truth.is_loaded
+    s = np.linspace(0.0, 1.0, 13)
+    for p in random_pressures(arm, np.random.default_rng(21), 20):
+        shape = truth.shape(truth.lengths(p))
+        assert shape.converged
+        xi = arm.equilibrium_twist(p)
+        np.testing.assert_array_equal(shape.lengths, arm.free_lengths(p))
+        np.testing.assert_array_equal(shape.poses(s), arm.backbone_poses(xi, s=s))
+        if arm.tags is not None:
+            rng = np.random.default_rng(0)
+            np.testing.assert_array_equal(capture_tags(arm, shape, np.eye(4), rng).poses, arm.tag_poses(xi))
+
+
+def test_gravity_on_a_massless_arm_leaves_it_unloaded():
+    arm = ArmModel.from_dict({**no_layout(HELICAL), "mass": 0.0, "tip_mass": 0.0})
+    truth = TruthModel(arm, gravity=[0.0, 0.0, -9.81])
+    assert not truth.is_loaded and truth.is_nominal
+    p = np.array([200e3, 0.0, 50e3])
+    np.testing.assert_array_equal(truth.shape(truth.lengths(p)).twist, arm.equilibrium_twist(p))
+
+
+def test_loaded_truth_is_the_core_loaded_solution_of_the_truth_arm():
+    """The length-driven adapter gives the loaded solver exactly what pressures would."""
+    arm = load(HELICAL)
+    kb, g = 1.4e-4, np.array([3.0, -2.0, -8.0])
+    truth = TruthModel(arm, bending=kb, gravity=g)
+    assert truth.is_loaded and not truth.is_nominal
+    for p in random_pressures(arm, np.random.default_rng(22), 4):
+        shape = truth.shape(truth.lengths(p))
+        sol = arm.with_stiffness(bending=kb).solve_loaded(p, gravity=g)
+        assert shape.converged and sol.converged, (shape.message, sol.message)
+        np.testing.assert_allclose(shape.nodes, sol.poses, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(shape.base_wrench, sol.wrenches[0], rtol=0, atol=1e-12)
+        # Warm-started from its own base wrench, the solve is the same equilibrium.
+        warm = truth.shape(shape.lengths, initial_wrench=shape.base_wrench)
+        assert warm.converged and warm.message == "converged in 0 iterations"
+        np.testing.assert_allclose(warm.nodes, shape.nodes, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("direction", [[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, -0.6, 0.8]], ids=["-z", "+y", "oblique"])
+def test_gravity_across_the_arm_moves_its_tip_along_gravity(direction):
+    arm = load(HELICAL)
+    g = 9.81 * np.asarray(direction)
+    p = np.zeros(3)  # every muscle at rest: the unloaded arm is straight along base x
+    unloaded = TruthModel(arm).shape(arm.free_lengths(p)).poses([1.0])[0, :3, 3]
+    loaded = TruthModel(arm, gravity=g).shape(arm.free_lengths(p)).poses([1.0])[0, :3, 3]
+    shift = loaded - unloaded
+    along = shift @ direction
+    assert along > 0.02  # a cantilever of 0.3 kg sags by centimetres
+    across = shift - along * np.asarray(direction)
+    assert abs(across[1:] @ np.cross([1.0, 0.0, 0.0], direction)[1:]) < 0.2 * along  # no sideways swing
+
+
+def test_a_hanging_arm_is_stretched_and_pulled_towards_the_vertical():
+    arm = load(HELICAL)
+    hanging = TruthModel(arm, gravity=[9.81, 0.0, 0.0])  # base x down
+    rest = arm.free_lengths(np.zeros(3))
+    assert hanging.shape(rest).poses([1.0])[0, 0, 3] > TruthModel(arm).shape(rest).poses([1.0])[0, 0, 3]
+    bent = arm.free_lengths(np.array([380e3, 0.0, 0.0]))
+    off_axis = lambda truth: np.linalg.norm(truth.shape(bent).poses([1.0])[0, 1:3, 3])  # noqa: E731
+    assert off_axis(hanging) < 0.9 * off_axis(TruthModel(arm))
+
+
+def test_play_operator_width_memory_and_identity():
+    play = PlayOperator(0.004, 2)
+    np.testing.assert_array_equal(play([0.40, 0.40]), [0.40, 0.40])  # the first input as is
+    np.testing.assert_array_equal(play([0.399, 0.401]), [0.40, 0.40])  # inside the play: stays
+    np.testing.assert_allclose(play([0.39, 0.41]), [0.392, 0.408], rtol=0, atol=1e-15)  # dragged at the edge
+    np.testing.assert_allclose(play([0.393, 0.409]), [0.392, 0.408], rtol=0, atol=1e-15)  # small reversal: memory
+    np.testing.assert_allclose(play([0.40, 0.40]), [0.398, 0.402], rtol=0, atol=1e-15)
+    free = PlayOperator(0.0, 3)
+    for x in np.random.default_rng(3).uniform(0.3, 0.5, size=(10, 3)):
+        np.testing.assert_array_equal(free(x), x)
+    with pytest.raises(ValueError):
+        PlayOperator(-1e-3, 2)
+    with pytest.raises(ValueError):
+        play([0.4])
+
+
+def test_hysteresis_rising_and_falling_pressure_differ_by_its_width_with_memory():
+    arm = load(HELICAL)
+    h = 0.004
+    truth = TruthModel(arm, hysteresis=h, length_scatter=[0.01, -0.008, 0.005])
+    assert truth.hysteresis == h and not truth.is_nominal
+    mid = np.array([150e3, 190e3, 120e3])
+    up = np.linspace(0.0, 1.0, 40)[:, None] * mid  # inflate from rest to mid
+    rising = sweep(truth, up)[-1]
+    sweep(truth, np.linspace(1.0, 2.0, 20)[:, None] * mid)  # on to nearly the top of the range
+    falling = sweep(truth, np.linspace(2.0, 1.0, 20)[:, None] * mid)[-1]  # back down to mid
+    frictionless = truth.free_lengths(mid)
+    # Contracting, friction holds each muscle h/2 long; extending, h/2 short.
+    np.testing.assert_allclose(rising, frictionless + h / 2, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(falling, frictionless - h / 2, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rising - falling, h, rtol=0, atol=1e-12)
+    # Memory: a reversal whose lengths move less than h changes nothing (up 2 % and back),
+    # going on in the same direction drags the lengths along at once.
+    for p in (mid * 1.02, mid * 1.01, mid):
+        np.testing.assert_array_equal(truth.lengths(p), falling)
+    np.testing.assert_allclose(truth.lengths(0.99 * mid), truth.free_lengths(0.99 * mid) - h / 2, rtol=0, atol=1e-12)
+    # The shape follows the lengths: two shapes at the same pressure.
+    assert np.max(np.abs(truth.shape(rising).twist - truth.shape(falling).twist)) > 1e-3
+
+
+def test_interpolation_of_a_constant_twist_is_its_exponential():
+    xi = np.array([0.42, 0.01, -0.02, 0.9, -1.1, 0.7])
+    nodes = np.array([scipy.linalg.expm(s * hat(xi)) for s in np.linspace(0.0, 1.0, 7)])
+    s = np.concatenate([[0.0, 1.0], np.random.default_rng(4).uniform(0.0, 1.0, 20)])
+    expected = np.array([scipy.linalg.expm(x * hat(xi)) for x in s])
+    np.testing.assert_allclose(interpolate_poses(nodes, s), expected, rtol=0, atol=1e-12)
+    for bad in ([-0.1], [1.01], [math.nan]):
+        with pytest.raises(ValueError):
+            interpolate_poses(nodes, bad)
+
+
+def test_loaded_tags_by_hand_and_between_the_nodes_of_a_finer_solve():
+    arm = load(HELICAL)
+    g = [0.0, 0.0, -9.81]
+    p = np.array([220e3, 60e3, 0.0])
+    truth = TruthModel(arm, gravity=g)
+    shape = truth.shape(truth.lengths(p))
+    nodes = shape.nodes
+    assert nodes.shape == (50, 4, 4)
+
+    def by_hand(s):
+        """g_j expm(t logm(g_j^-1 g_j+1)) with scipy's matrix log and exp."""
+        j = min(int(s * 49), 48)
+        t = s * 49 - j
+        return nodes[j] @ scipy.linalg.expm(t * np.real(scipy.linalg.logm(np.linalg.inv(nodes[j]) @ nodes[j + 1])))
+
+    mounts = {"m3": polar_mount(0.0254, 4.1887902047863905, math.radians(15)), "m2": polar_mount(0.0254, 2.0943951023931953, math.radians(15))}
+    off = urdf(OFFSET_RIG, [0, 0, 0])
+    expected = np.array([np.linalg.inv(camera_transform(CAMERA)) @ by_hand(s) @ mounts[m] @ off for m in ("m3", "m2") for s in S_RIG])
+    c = capture_tags(arm, shape, camera_transform(CAMERA), np.random.default_rng(0))
+    np.testing.assert_allclose(c.poses, expected, rtol=0, atol=1e-10)
+    unloaded = helical_tags_in_camera(arm.equilibrium_twist(p), CAMERA)
+    assert np.max(np.linalg.norm(c.poses[:, :3, 3] - unloaded[:, :3, 3], axis=1)) > 0.03  # the load shows
+
+    # A fine solve is the curve; every 4th of its nodes, interpolated, gives the others back
+    # to the error of a geodesic between nodes h apart on a curve whose strain changes at
+    # the rate xi': h^2 / 8 |xi'| (the second-order Magnus term), rotation and position.
+    sol = arm.solve_loaded(p, gravity=g, num=197)
+    fine, s_fine = sol.poses, sol.s
+    np.testing.assert_allclose(TruthModel(arm, gravity=g, num=197).shape(shape.lengths).nodes, fine, rtol=0, atol=1e-12)
+    between = interpolate_poses(fine[::4], s_fine)
+    h = 4 / 196
+    rate = np.gradient(sol.strains, s_fine, axis=0)
+    angle = np.linalg.norm(so3_log(np.swapaxes(between[:, :3, :3], -1, -2) @ fine[:, :3, :3]), axis=1)
+    assert angle.max() < 1.1 * h**2 / 8 * np.linalg.norm(rate[:, 3:], axis=1).max()
+    position = np.linalg.norm(between[:, :3, 3] - fine[:, :3, 3], axis=1)
+    assert position.max() < 1.1 * h**2 / 8 * np.linalg.norm(rate[:, :3], axis=1).max()
+    np.testing.assert_allclose(between[::4], fine[::4], rtol=0, atol=1e-14)  # at the nodes: the nodes
+    # And sample_tags reads the same curve.
+    measured, true = sample_tags(shape, s_fine[::7], np.random.default_rng(0))
+    np.testing.assert_array_equal(measured, true)
+    np.testing.assert_allclose(true, interpolate_poses(nodes, s_fine[::7]), rtol=0, atol=0)
+
+
+def test_a_failed_loaded_solve_is_reported_and_has_no_poses():
+    arm = load(HELICAL)
+    truth = TruthModel(arm, gravity=[0.0, 0.0, -1000.0])  # 100 g: far beyond the solver's reach
+    shape = truth.shape(truth.lengths(np.array([220e3, 60e3, 0.0])))
+    assert not shape.converged and shape.message
+    with pytest.raises(ValueError, match="unknown"):
+        shape.poses([0.5])
+    with pytest.raises(ValueError, match="unknown"):
+        capture_tags(arm, shape, np.eye(4), np.random.default_rng(0))
+
+
+def test_loaded_truth_refuses_bad_settings():
+    arm = load(HELICAL)
+    for kwargs in ({"gravity": [0.0, 9.81]}, {"gravity": [0.0, math.nan, 0.0]}, {"hysteresis": -0.001}, {"hysteresis": math.inf}, {"num": 1}):
+        with pytest.raises(ValueError):
+            TruthModel(arm, **kwargs)
 
 
 def no_layout(path) -> dict:

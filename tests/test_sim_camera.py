@@ -761,6 +761,58 @@ def test_tags_ride_on_the_truth_arm_and_truth_refusals(ros):
     stop_cleanly(procs, proc)
 
 
+def test_tags_ride_on_the_loaded_truth_and_a_failed_solve_is_an_error(ros):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    from cctm_msgs.msg import TagObservations
+
+    procs, probe = ros
+    arm = load(HELICAL)
+    g = [0.0, 0.0, -9.81]
+    proc = start_camera(procs, rate=20.0, position_noise=0.0, orientation_noise=0.0, truth_gravity=g, truth_hysteresis=0.003, seed=3)
+    tags = probe.collect(TagObservations, "camera/tags")
+    diags = probe.collect(DiagnosticArray, "/diagnostics")
+    feed = PressureFeed(probe, arm.actuator_names)
+    feed.wait_subscribed()
+    gauge = {"m1": 220e3, "m2": 60e3, "m3": 0.0}
+    p = np.array([gauge[a] for a in arm.actuator_names])
+    feed.keep_publishing(gauge, lambda: len(tags) >= 3, 15, "tags")
+    # Constant pressures from the start: the play holds the first lengths, l(p) exactly.
+    truth = TruthModel(arm, gravity=g)
+    expected = capture_tags(arm, truth.shape(truth.lengths(p)), camera_transform(CAMERA), np.random.default_rng(0)).poses
+    unloaded = helical_tags_in_camera(arm.equilibrium_twist(p), CAMERA)
+    assert np.max(np.abs(expected - unloaded)) > 0.03  # the test can tell them apart
+    np.testing.assert_allclose(matrices(tags[-1]), expected, rtol=0, atol=1e-9)
+    values = status_values(wait_status(diags, DiagnosticStatus.OK, "seen in the last capture"))
+    assert values["truth_gravity"] == str(g) and values["truth_hysteresis"] == "0.003"
+    assert values["truth_loaded_solves"] == "1" and values["truth_solve_failures"] == "0"  # steady pressures: one solve
+
+    refuse_all(probe, [
+        ({"truth_gravity": [0.0, 9.81]}, "3 finite"),
+        ({"truth_gravity": [0.0, 0.0, math.inf]}, "3 finite"),
+        ({"truth_gravity": [0.0, 0.0, 2000.0]}, "exceeds"),
+        ({"truth_hysteresis": -0.001}, "truth_hysteresis"),
+        ({"truth_hysteresis": 0.5}, "truth_hysteresis"),
+    ])
+    # 100 g: the solver diverges; no shape, no tags, an ERROR naming the reason.
+    assert probe.set_parameters("camera_sim", {"truth_gravity": [0.0, 0.0, -1000.0]})[0].successful
+    s = wait_status(diags, DiagnosticStatus.ERROR, "loaded truth solve failed")  # the last pressures stay known
+    assert "diverged" in s.message, s.message
+    values = status_values(s)
+    assert int(values["truth_solve_failures"]) >= 1
+    n = len(tags)
+    feed.keep_publishing(gauge, lambda: int(status_values(latest_status(diags, "camera_sim: tags"))["captures_skipped"]) >= 10, 10, "skipped captures")
+    assert len(tags) == n  # nothing published while the shape is unknown
+    assert int(status_values(latest_status(diags, "camera_sim: tags"))["truth_solve_failures"]) == int(values["truth_solve_failures"])  # not retried
+    # Back to 1 g: tags of the loaded shape again, diagnostics OK.
+    assert probe.set_parameters("camera_sim", {"truth_gravity": g})[0].successful
+    feed.keep_publishing(gauge, lambda: len(tags) >= n + 3, 10, "tags after the failure")
+    np.testing.assert_allclose(matrices(tags[-1]), expected, rtol=0, atol=1e-9)
+    wait_status(diags, DiagnosticStatus.OK, "seen in the last capture")
+    assert "loaded truth solve failed" in procs.log_of(proc)
+    stop_cleanly(procs, proc)
+
+
 @pytest.mark.parametrize(
     "params, words",
     [

@@ -183,3 +183,18 @@ def test_a_gravity_no_arm_holds_is_reported_not_raised():
     arm = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
     sol = arm.solve_loaded([150e3, 20e3, 60e3], gravity=(0.0, 0.0, -1.0e6))
     assert not sol.converged and sol.message
+
+
+def test_lengths_drive_the_solve_like_the_pressures_that_give_them():
+    from cctm_model import ArmModel
+    from helpers import ARMS
+
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    p = np.array([120e3, 40e3, 250e3])
+    a = arm.solve_loaded(p, gravity=(0.0, 0.0, -9.81))
+    b = arm.solve_loaded(lengths=arm.free_lengths(p), gravity=(0.0, 0.0, -9.81))
+    np.testing.assert_allclose(b.poses, a.poses, atol=1e-12)
+    with pytest.raises(ValueError, match="either pressures or lengths"):
+        arm.solve_loaded(p, lengths=arm.free_lengths(p))
+    with pytest.raises(ValueError, match="lengths must have shape"):
+        arm.solve_loaded(lengths=[0.4, 0.4])

@@ -163,8 +163,10 @@ def static_wrenches(poses, tip_load, distributed):
     return np.einsum("nji,nj->ni", adjoint(poses), total)
 
 
-def solve_loaded(arm, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, num: int = 50, initial_wrench=None) -> LoadedSolution:
-    """Static equilibrium of ``arm`` (an ArmModel) at gauge ``pressures`` (n,) [Pa] under
+def solve_loaded(arm, pressures=None, *, lengths=None, gravity=(0.0, 0.0, 0.0), tip_wrench=None, num: int = 50,
+                 initial_wrench=None) -> LoadedSolution:
+    """Static equilibrium of ``arm`` (an ArmModel) at gauge ``pressures`` (n,) [Pa] (or at
+    free ``lengths`` (n,) [m] directly, e.g. a simulated arm's with scatter and hysteresis) under
     ``gravity`` (3,) [m/s^2] in the base frame (on the arm's mass and tip mass) and a
     ``tip_wrench`` (6,) [N, N m] (force then moment) in the tip frame; ``num`` >= 2 nodes.
     ``initial_wrench``: (6,) base wrench to start from (a previous solution's wrenches[0]).
@@ -175,10 +177,13 @@ def solve_loaded(arm, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, nu
         raise ValueError(f"num must be >= 2, got {num}")
     gravity = _vector(gravity, 3, "gravity")
     tip = np.zeros(6) if tip_wrench is None else _vector(tip_wrench, 6, "tip_wrench")
-    p = np.asarray(pressures, dtype=float)
-    if p.shape != (arm.n_actuators,):
-        raise ValueError(f"pressures must have shape ({arm.n_actuators},), got {p.shape}")
-    xi0 = arm.equilibrium_twist(p)  # ValueError for NaN or out-of-range pressures
+    if (pressures is None) == (lengths is None):
+        raise ValueError("give either pressures or lengths")
+    given = np.asarray(pressures if lengths is None else lengths, dtype=float)
+    if given.shape != (arm.n_actuators,):
+        raise ValueError(f"{'pressures' if lengths is None else 'lengths'} must have shape ({arm.n_actuators},), got {given.shape}")
+    # ValueError for NaN, or for pressures out of range
+    xi0 = arm.equilibrium_twist(given) if lengths is None else arm.twist_from_lengths(given)
     spec = arm.spec
     k_a = spec.muscle.axial_stiffness
     g_force = spec.mass * gravity  # [N], per unit s

@@ -326,12 +326,14 @@ class ArmModel:
 
     # --- loads --------------------------------------------------------------------------
 
-    def solve_loaded(self, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, num: int = 50, initial_wrench=None) -> LoadedSolution:
+    def solve_loaded(self, pressures=None, *, lengths=None, gravity=(0.0, 0.0, 0.0), tip_wrench=None, num: int = 50,
+                     initial_wrench=None) -> LoadedSolution:
         """Static equilibrium under loads at gauge pressures (n,) [Pa]: gravity (3,) [m/s^2]
         in the base frame on the arm's mass and tip mass, tip_wrench (6,) [N, N m] in the tip
         frame, num nodes; initial_wrench (6,) [N, N m] warm-starts the base wrench. See
         :mod:`cctm_model.loaded` (units, sign conventions, solver)."""
-        return solve_loaded(self, pressures, gravity=gravity, tip_wrench=tip_wrench, num=num, initial_wrench=initial_wrench)
+        return solve_loaded(self, pressures, lengths=lengths, gravity=gravity, tip_wrench=tip_wrench, num=num,
+                            initial_wrench=initial_wrench)
 
     def with_stiffness(self, **changes) -> "ArmModel":
         """The same arm with some muscle stiffness entries replaced (axial, shear, torsion,

@@ -22,15 +22,13 @@ Two ways to see the arm:
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from cctm_model import ArmModel, RankDeficiencyWarning
+from cctm_model import ArmModel
 from cctm_model.geometry import backbone_poses
 from cctm_model.lie import se3_exp, se3_inverse, se3_log, so3_exp
-from cctm_model.loaded import solve_loaded
 
 __all__ = [
     "TruthModel", "TruthShape", "PlayOperator", "TagCapture", "capture_tags", "sample_tags", "interpolate_poses", "DEFAULT_TAG_ARC_POSITIONS",
@@ -123,17 +121,6 @@ def interpolate_poses(nodes, s) -> np.ndarray:
     return nodes[j] @ se3_exp(t[:, None] * step)
 
 
-class _LengthDrivenArm(ArmModel):
-    """The truth arm driven by free lengths instead of pressures, for the loaded solver.
-
-    cctm_model.loaded.solve_loaded takes pressures and calls ``equilibrium_twist`` on them
-    only (for the unloaded twist A^+ D l); the truth's lengths carry scatter and hysteresis
-    that no pressure gives, so here that call takes the lengths themselves."""
-
-    def equilibrium_twist(self, lengths) -> np.ndarray:
-        return self.twist_from_lengths(lengths)
-
-
 class TruthModel:
     """The physical arm behind the simulated camera.
 
@@ -190,11 +177,6 @@ class TruthModel:
         spec = self.arm.spec
         # Gravity on a massless arm changes nothing: the unloaded shape, exactly.
         self.is_loaded = bool(np.any(g) and (spec.mass > 0 or spec.tip_mass > 0))
-        self._loaded_arm = None
-        if self.is_loaded:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RankDeficiencyWarning)  # the arm itself has warned already
-                self._loaded_arm = _LengthDrivenArm(spec)
 
     @property
     def hysteresis(self) -> float:
@@ -232,7 +214,7 @@ class TruthModel:
         twist = self.arm.twist_from_lengths(lengths)
         if not self.is_loaded:
             return TruthShape(lengths.copy(), twist=twist)
-        sol = solve_loaded(self._loaded_arm, lengths, gravity=self.gravity, num=self.num, initial_wrench=initial_wrench)
+        sol = self.arm.solve_loaded(lengths=lengths, gravity=self.gravity, num=self.num, initial_wrench=initial_wrench)
         return TruthShape(lengths.copy(), nodes=sol.poses, base_wrench=sol.wrenches[0].copy(), converged=sol.converged, message=sol.message)
 
     @property

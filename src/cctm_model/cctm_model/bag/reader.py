@@ -263,9 +263,12 @@ class BagReader:
 
     @property
     def typestore(self):
-        """The typestore this bag decodes with: Jazzy + cctm_msgs + the bag's own definitions."""
+        """The typestore this bag decodes with: Jazzy's standard types, then the bag's own
+        definitions, then the installed cctm_msgs for types the bag does not define. The
+        bag's definition wins over the installed one: a bag recorded before a message gained
+        a field decodes with the definition it was recorded with."""
         if self._typestore is None:
-            self._typestore = make_typestore()
+            self._typestore = make_typestore(with_cctm=False)
         return self._typestore
 
     def can_decode(self, topic: str) -> bool:

@@ -2,7 +2,7 @@
 
     source env.sh && python bench/bench_nodes.py [--rates 1000 100] [--outputs twist state] [--seconds 10] [--domain 97]
                                                  [--arm config/arms/helical_50mm.yaml] [--sync-tolerance 0.001]
-                                                 [--executors events single]
+                                                 [--executors events single] [--gravity GX GY GZ]
 
 For each rate, the bench publishes one set of sensor_msgs/FluidPressure per tick on
 ``regulators/<actuator>/pressure`` (absolute Pa, random gauges inside the muscle's range),
@@ -193,6 +193,8 @@ def run_subject(args, arm, rate: float, subject: str, logs: Path, output: str = 
         node_params = ["--ros-args", "-p", f"arm_config:={Path(args.arm).resolve()}"]
         if args.sync_tolerance is not None:
             node_params += ["-p", f"sync_tolerance:={args.sync_tolerance!r}"]
+        if args.gravity is not None:
+            node_params += ["-p", f"gravity:={list(args.gravity)!r}"]
         executor_name = subject.partition(":")[2]
         if executor_name:
             cmd = [sys.executable, "-c", _MODEL_NODE_WITH, executor_name, *node_params]
@@ -313,6 +315,8 @@ def main() -> int:
     ap.add_argument("--domain", type=int, default=97, help="ROS_DOMAIN_ID of the runs")
     ap.add_argument("--outputs", nargs="+", choices=("twist", "state"), default=["twist", "state"],
                     help="model_node outputs to time, one run each (default: both)")
+    ap.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
+                    help="run model_node with this gravity [m/s^2, base frame]: the loaded equilibrium per set")
     ap.add_argument("--sync-tolerance", type=float, metavar="S", help="run model_node with sync_tolerance S [s]")
     ap.add_argument("--executors", nargs="+", choices=("single", "events"),
                     help="run model_node under these executors instead of its own default")

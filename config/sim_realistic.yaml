@@ -17,8 +17,7 @@ camera_sim:
     # pressure stops 2 mm longer than l(p), a falling one 2 mm shorter). A few mm of a
     # 460 mm muscle, the size of the scatter of repeated calibration points.
     truth_hysteresis: 0.004           # m
-    # Muscles cut and clamped by hand are not all alike: free lengths up to 1 % off.
-    truth_length_scatter: [0.01, -0.008, 0.005]   # relative, per muscle (m1, m2, m3)
+    # Per-muscle settings (truth_length_scatter) are in the arm's overlay, sim_realistic/<arm>.yaml.
     position_noise: 0.01              # m, about the paper's tag localisation error (camera frame)
     orientation_noise: 0.02           # rad
     # The paper's rig sees 5 to 8 of its 8 tags per capture. Each tag (the base tag too)

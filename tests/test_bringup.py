@@ -95,3 +95,20 @@ def test_bad_arm_config_is_a_clear_error(tmp_path):
     proc, _ = bringup(tmp_path, "--arm", str(tmp_path / "nope.yaml"))
     out = finish(proc, 30)
     assert proc.returncode == 2 and "nope.yaml" in out and "cannot be read" in out
+
+
+def test_a_params_file_is_followed_by_its_overlay_for_the_arm(tmp_path):
+    from cctm_sim_driver.bringup import arm_params_files
+
+    base = tmp_path / "sim.yaml"
+    base.write_text("camera_sim:\n  ros__parameters: {rate: 30.0}\n")
+    (tmp_path / "sim").mkdir()
+    overlay = tmp_path / "sim" / "helical_50mm.yaml"
+    overlay.write_text("camera_sim:\n  ros__parameters: {truth_length_scatter: [0.01, 0.0, 0.0]}\n")
+    assert arm_params_files(base, ARMS / "helical_50mm.yaml") == [base, overlay]
+    assert arm_params_files(base, ARMS / "planar_50mm.yaml") == [base]  # no overlay: the file alone
+    assert arm_params_files(None, ARMS / "helical_50mm.yaml") == []
+    # the shipped one: only the helical arm has per-muscle settings
+    shipped = ARMS.parent / "sim_realistic.yaml"
+    assert arm_params_files(shipped, ARMS / "helical_50mm.yaml")[1].name == "helical_50mm.yaml"
+    assert arm_params_files(shipped, ARMS / "planar_50mm.yaml") == [shipped]

@@ -111,8 +111,8 @@ class Suite:
         ros_args = ["--ros-args", "-p", f"arm_config:={self.arm_config}"]
         if namespace:
             ros_args += ["-r", f"__ns:={namespace}"]
-        if params_file:
-            ros_args += ["--params-file", str(params_file.resolve())]
+        for path in arm_params_files(params_file, self.arm_config):
+            ros_args += ["--params-file", str(path.resolve())]
         self.log_dir = log_dir
         if log_dir:
             log_dir.mkdir(parents=True, exist_ok=True)
@@ -285,12 +285,23 @@ def run_scenario(suite: Suite, scenario: Scenario, stop: threading.Event, rate_h
     return results
 
 
+def arm_params_files(params_file: Path | None, arm_config: Path) -> list[Path]:
+    """``params_file`` and, when it exists, its overlay for this arm, <dir>/<stem>/<arm>.yaml
+    (e.g. config/sim_realistic/helical_50mm.yaml): settings that only fit one arm, such as one
+    length scatter per muscle. The overlay comes second, so its values win."""
+    if not params_file:
+        return []
+    overlay = params_file.parent / params_file.stem / f"{arm_config.stem}.yaml"
+    return [params_file] + ([overlay] if overlay.is_file() else [])
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="bringup", description=__doc__.split("\n\n")[0])
     ap.add_argument("--arm", default="config/arms/helical_50mm.yaml", help="arm YAML (default: %(default)s)")
     ap.add_argument("--scenario", help="scenario YAML to run, then stop (default: run until Ctrl-C)")
     ap.add_argument("--namespace", default="", help="ROS namespace of the arm, e.g. /arm1")
-    ap.add_argument("--params-file", help="ROS 2 parameters YAML passed to every node")
+    ap.add_argument("--params-file", help="ROS 2 parameters YAML passed to every node, then its overlay for the arm "
+                                          "(<dir>/<stem>/<arm>.yaml) when there is one")
     ap.add_argument("--log-dir", default="log/bringup", help="child process logs (default: %(default)s)")
     ap.add_argument("--startup-timeout", type=float, default=30.0, help="s to wait for the nodes")
     ap.add_argument("--duration", type=float, help="without a scenario: stop after this many s")

@@ -13,24 +13,13 @@ the project's environment, so no comparison with it is made here.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
 from cctm_model import ArmModel
+from timing import best_of
 
 TARGET = 2e-3  # [s] per solve (issue 9)
-
-
-def best_of(fn, repeat: int, number: int) -> float:
-    """Best wall time per call [s] over ``repeat`` runs of ``number`` calls."""
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        times.append((time.perf_counter() - t0) / number)
-    return min(times)
 
 
 def main() -> None:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import time
 
 import numpy as np
 from scipy.linalg import expm
@@ -23,17 +22,7 @@ from scipy.optimize import lsq_linear
 from cctm_model import ArmModel
 from cctm_model.geometry import backbone_shape
 from cctm_model.lie import hat, se3_exp
-
-
-def best_of(fn, repeat: int, number: int) -> float:
-    """Best wall time per call [s] over ``repeat`` runs of ``number`` calls."""
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        times.append((time.perf_counter() - t0) / number)
-    return min(times)
+from timing import best_of
 
 
 class Baseline:

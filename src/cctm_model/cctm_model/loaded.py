@@ -48,8 +48,8 @@ reduces the linear system to the 6 base-wrench unknowns. A step that does not re
 largest residual is halved. At convergence the nodes are the single-shooting trajectory of
 the same scheme to the tolerance. The first guess is the unloaded arm with the wrenches its
 loads need on it; a given ``initial_wrench`` (warm start) is shot once from the base to make
-the first trajectory, which costs more than a Newton iteration but takes none when the
-wrench is already the solution.
+the first trajectory (with Python floats, about half a Newton iteration's cost), which
+takes no iteration when the wrench is already the solution.
 
 A rank-deficient A has twist directions N with no stiffness; since N^T D = 0 too, every
 equilibrium has N^T W(s) = 0. Loads that would need a wrench there (checked on the unloaded

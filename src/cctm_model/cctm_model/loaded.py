@@ -41,9 +41,11 @@ Newton multiple shooting over every step of a Lie-group midpoint scheme on ``num
 (g_{k+1} = g_k exp(h xi_{k+1/2}), W_{k+1} = W_k + h W'_{k+1/2}; second order, exact for a
 constant strain, so the unloaded arm is reproduced to rounding). The unknowns are the pose
 and wrench at every node (g(0) = identity); the equations are the steps (the defect between
-node k + 1 and the step from node k) and the tip load. All steps are linearised at once by
-finite differences in one numpy batch (a pose change is carried by the step's adjoint
-exactly; only its rotation part, through gravity, is differenced), and a forward sweep
+node k + 1 and the step from node k) and the tip load. All steps are linearised at once,
+analytically, in one numpy batch (a pose change is carried by the step's adjoint exactly,
+its rotation also through gravity; the pose's dependence on the strain goes through the
+SE(3) right Jacobian, a truncated series that is exact to rounding for small steps and only
+slows Newton's convergence, never changes the solution, for large ones), and a forward sweep
 reduces the linear system to the 6 base-wrench unknowns. A step that does not reduce the
 largest residual is halved. At convergence the nodes are the single-shooting trajectory of
 the same scheme to the tolerance. The first guess is the unloaded arm with the wrenches its
@@ -63,7 +65,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .lie import adjoint, adjoint_inverse, se3_exp, se3_inverse, se3_log, skew, so3_exp
+from .lie import _exp_coefficients, adjoint, adjoint_inverse, se3_exp, se3_inverse, se3_log, skew, so3_exp
 
 __all__ = ["LoadedSolution", "solve_loaded"]
 
@@ -71,7 +73,6 @@ _MAX_ITERATIONS = 30
 # Largest residual (tip load and step defects), relative to k_a L [N] and k_a L^2 [N m] for
 # wrenches, L [m] for translations and 1 rad for rotations.
 _TOLERANCE = 1e-10
-_FD_STEP = 1e-7  # finite-difference step of the step linearisation, same scales
 _SMALL_ANGLE2 = 1e-8  # lie._SMALL_ANGLE squared: where the exp coefficients switch to Taylor
 _NULL_TOLERANCE = 1e-9  # wrench in an unconstrained direction, relative to the load scale
 
@@ -332,11 +333,54 @@ def solve_loaded(arm, pressures=None, *, lengths=None, gravity=(0.0, 0.0, 0.0), 
     return _failed(s, best, f"no convergence in {it} Newton iterations (residual {best[0]:.3g}, relative)", it)
 
 
+def _b_op(W):
+    """(B, 6, 6) B(W) with ad_x^T W = B(W) x: [[0, hat(n)], [hat(n), hat(m)]]."""
+    out = np.zeros((W.shape[0], 6, 6))
+    hn = skew(W[:, :3])
+    out[:, :3, 3:] = hn
+    out[:, 3:, :3] = hn
+    out[:, 3:, 3:] = skew(W[:, 3:])
+    return out
+
+
+def _ad_t(xi):
+    """(B, 6, 6) ad_xi^T = [[-hat(w), 0], [-hat(v), -hat(w)]]."""
+    out = np.zeros((xi.shape[0], 6, 6))
+    hw = skew(xi[:, 3:])
+    out[:, :3, :3] = -hw
+    out[:, 3:, 3:] = -hw
+    out[:, 3:, :3] = -skew(xi[:, :3])
+    return out
+
+
+def _so3_right_jacobian(u):
+    """(B, 3, 3) Jr(u) = I - b hat(u) + c hat(u)^2: R exp(u + du) = R exp(u) exp(Jr(u) du)."""
+    _a, b, c = _exp_coefficients(np.linalg.norm(u, axis=-1))
+    U = skew(u)
+    return np.eye(3) - b[:, None, None] * U + c[:, None, None] * (U @ U)
+
+
+_JR_TERMS = 8
+
+
+def _se3_right_jacobian(xi):
+    """(B, 6, 6) right Jacobian of exp on SE(3), sum_k (-ad_xi)^k / (k + 1)! (Horner form):
+    g exp(xi + dxi) = g exp(xi) exp(Jr(xi) dxi). A step's twist is small, so the series
+    converges fast (a step's twist is ~1/(num - 1) of the arm's); truncation only makes the
+    Newton step inexact, never the residual."""
+    ad = np.swapaxes(_ad_t(xi), 1, 2)  # ad_xi = [[hat(w), hat(v)], [0, hat(w)]]
+    eye = np.eye(6)
+    J = eye + ad * (-1.0 / (_JR_TERMS + 1))
+    for k in range(_JR_TERMS - 1, 0, -1):
+        J = eye - (ad @ J) / (k + 1)
+    return J
+
+
 class _Residual:
     """Multiple shooting over every step: the unknowns are the poses and wrenches at all
     nodes (g_0 = identity fixed), the equations are the ``num`` - 1 midpoint steps (defect
-    between node k + 1 and the step from node k) and the tip load. Each step is linearised by
-    finite differences, all steps in one batch, so an iteration costs a few numpy calls on
+    between node k + 1 and the step from node k) and the tip load. Each step is linearised
+    analytically, all steps in one batch, so an iteration costs a few numpy calls on
     (num - 1) x 13 states instead of a Python loop over the steps; the linear system is then
     reduced to the 6 base-wrench unknowns by a forward sweep. At convergence the nodes are
     the single-shooting trajectory of the same scheme (the defects are below tolerance)."""
@@ -346,31 +390,58 @@ class _Residual:
         self.tip, self.tip_gravity, self.scale = tip, tip_gravity, scale
         # Residual normalisation: pose defects by L (translation) and 1 rad, wrenches by scale.
         self.norm = np.concatenate([[L, L, L, 1.0, 1.0, 1.0], scale])
-        self.eps = _FD_STEP * self.norm  # finite-difference step per state component
-        # A pose change g -> g exp(d) reaches the step end as Ad_{exp(h xi)^-1} d, exactly,
-        # unless gravity makes the step depend on the orientation: then the rotation columns
-        # are differenced too (translation never enters the step).
-        self.rotations = 0 if g_force is None else 3
-        self.pose_kick = se3_exp(np.diag(self.eps[:6]))[3 : 3 + self.rotations]  # g -> g exp(eps e_j)
 
     def __call__(self, G, W):
         """Largest relative residual and what newton_step needs."""
-        m, nr = G.shape[0] - 1, self.rotations
-        nb = 1 + nr + 6  # nominal, rotated, wrench-perturbed
-        gb = np.empty((m, nb, 4, 4))
-        gb[:] = G[:-1, None]
-        gb[:, 1 : 1 + nr] = G[:-1, None] @ self.pose_kick
-        Wb = np.repeat(W[:-1, None], nb, axis=1)
-        Wb[:, 1 + nr :] += np.diag(self.eps[6:])
-        g1, W1 = _step(gb.reshape(-1, 4, 4), Wb.reshape(-1, 6), *self.step_args)
-        g1, W1 = g1.reshape(m, nb, 4, 4), W1.reshape(m, nb, 6)
-        inv = se3_inverse(g1[:, 0])
-        rel = inv[:, None] @ g1[:, 1:]  # perturbed step ends seen from the nominal one
-        rot = rel[..., :3, :3]
-        dpose = np.concatenate([rel[..., :3, 3], 0.5 * np.stack([rot[..., 2, 1] - rot[..., 1, 2], rot[..., 0, 2] - rot[..., 2, 0], rot[..., 1, 0] - rot[..., 0, 1]], axis=-1)], axis=-1)
+        m = G.shape[0] - 1
+        pinv, xi0, gf, h = self.step_args
+        hh = 0.5 * h
+        G0, W0 = G[:-1], W[:-1]
+        # The nominal step (as _step), keeping what its analytic linearisation needs.
+        xi = W0 @ pinv + xi0
+        R = G0[:, :3, :3]
+        k1 = _rate(W0, xi, R, gf)
+        if gf is not None:
+            u = hh * xi[:, 3:]
+            E_u = so3_exp(u)
+            R_mid = R @ E_u
+        Wm = W0 + hh * k1
+        xm = Wm @ pinv + xi0
+        k2 = _rate(Wm, xm, None if gf is None else R_mid, gf)
+        W1 = W0 + h * k2
+        g1 = G0 @ se3_exp(h * xm)
+        inv = se3_inverse(g1)
+        # Derivatives (column convention, dxi = P dW with P = pinv symmetric) of the rates:
+        # d(ad_x^T W) = B(W) dx + ad_x^T dW, B(W) = [[0, hat(n)], [hat(n), hat(m)]].
+        eye6 = np.eye(6)
+        Dk1 = _b_op(W0) @ pinv + _ad_t(xi)
+        Dwm = eye6 + hh * Dk1
+        Dxm = pinv @ Dwm
+        Dk2 = _b_op(Wm) @ Dxm + _ad_t(xm) @ Dwm
         Phi = np.zeros((m, 12, 12))  # (m, out, in)
-        Phi[:, :6, :6] = adjoint(inv @ G[:-1])  # Ad of the inverse step
-        Phi[:, :, 3 + 3 - nr :] = np.swapaxes(np.concatenate([dpose, W1[:, 1:] - W1[:, :1]], axis=-1), 1, 2) / self.eps[6 - nr :]
+        Phi[:, :6, :6] = adjoint(inv @ G0)  # Ad of the inverse step: a pose change at node k
+        if gf is not None:
+            # Gravity: -R^T f and -R_mid^T f turn with the node's rotation dth and, through
+            # R_mid = R exp(u), with u = h/2 w: d(R_mid^T f) = hat(R_mid^T f) (Jr(u) du + E_u^T dth).
+            f1 = gf @ R
+            fm = gf @ R_mid
+            hat_fm = skew(fm)
+            Dk1_th = np.zeros((m, 6, 3))
+            Dk1_th[:, :3] = -skew(f1)
+            Dwm_th = hh * Dk1_th
+            Dxm_th = pinv @ Dwm_th
+            Dk2_th = _b_op(Wm) @ Dxm_th + _ad_t(xm) @ Dwm_th
+            Dk2_th[:, :3] -= hat_fm @ np.swapaxes(E_u, 1, 2)
+            Dk2[:, :3] -= (hat_fm @ _so3_right_jacobian(u)) @ (hh * pinv[3:])
+            Jr = _se3_right_jacobian(h * xm)
+            Phi[:, :6, 3:6] += h * (Jr @ Dxm_th)
+            Phi[:, 6:, 3:6] = h * Dk2_th
+        else:
+            Jr = _se3_right_jacobian(h * xm)
+        Phi[:, :6, 6:] = h * (Jr @ Dxm)
+        Phi[:, 6:, 6:] = eye6 + h * Dk2
+        g1 = g1[:, None]
+        W1 = W1[:, None]
         defect = np.concatenate([se3_log(se3_inverse(G[1:]) @ g1[:, 0]), W1[:, 0] - W[1:]], axis=-1)
         phi = self.tip_gravity @ G[-1, :3, :3]  # R(1)^T m_tip g
         tip_load = self.tip.copy()

@@ -41,15 +41,17 @@ Newton multiple shooting over every step of a Lie-group midpoint scheme on ``num
 (g_{k+1} = g_k exp(h xi_{k+1/2}), W_{k+1} = W_k + h W'_{k+1/2}; second order, exact for a
 constant strain, so the unloaded arm is reproduced to rounding). The unknowns are the pose
 and wrench at every node (g(0) = identity); the equations are the steps (the defect between
-node k + 1 and the step from node k) and the tip load. All steps are linearised at once by
-finite differences in one numpy batch (a pose change is carried by the step's adjoint
-exactly; only its rotation part, through gravity, is differenced), and a forward sweep
+node k + 1 and the step from node k) and the tip load. All steps are linearised at once,
+analytically, in one numpy batch (a pose change is carried by the step's adjoint exactly,
+its rotation also through gravity; the pose's dependence on the strain goes through the
+SE(3) right Jacobian, a truncated series that is exact to rounding for small steps and only
+slows Newton's convergence, never changes the solution, for large ones), and a forward sweep
 reduces the linear system to the 6 base-wrench unknowns. A step that does not reduce the
 largest residual is halved. At convergence the nodes are the single-shooting trajectory of
 the same scheme to the tolerance. The first guess is the unloaded arm with the wrenches its
 loads need on it; a given ``initial_wrench`` (warm start) is shot once from the base to make
-the first trajectory, which costs more than a Newton iteration but takes none when the
-wrench is already the solution.
+the first trajectory (with Python floats, about half a Newton iteration's cost), which
+takes no iteration when the wrench is already the solution.
 
 A rank-deficient A has twist directions N with no stiffness; since N^T D = 0 too, every
 equilibrium has N^T W(s) = 0. Loads that would need a wrench there (checked on the unloaded
@@ -58,11 +60,12 @@ arm) are a ValueError.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .lie import adjoint, adjoint_inverse, se3_exp, se3_inverse, se3_log, skew, so3_exp
+from .lie import _exp_coefficients, adjoint, adjoint_inverse, se3_exp, se3_inverse, se3_log, skew, so3_exp
 
 __all__ = ["LoadedSolution", "solve_loaded"]
 
@@ -70,7 +73,7 @@ _MAX_ITERATIONS = 30
 # Largest residual (tip load and step defects), relative to k_a L [N] and k_a L^2 [N m] for
 # wrenches, L [m] for translations and 1 rad for rotations.
 _TOLERANCE = 1e-10
-_FD_STEP = 1e-7  # finite-difference step of the step linearisation, same scales
+_SMALL_ANGLE2 = 1e-8  # lie._SMALL_ANGLE squared: where the exp coefficients switch to Taylor
 _NULL_TOLERANCE = 1e-9  # wrench in an unconstrained direction, relative to the load scale
 
 
@@ -137,16 +140,92 @@ def _step(g, W, pinv, xi0, g_force, h):
     return g @ se3_exp(h * xi_mid), W + h * k2
 
 
+def _exp_coeffs(t2):
+    """Scalar a, b, c of the closed-form exponential (lie._exp_coefficients) from theta^2."""
+    if t2 < _SMALL_ANGLE2:
+        return (1.0 - t2 / 6.0 + t2 * t2 / 120.0, 0.5 - t2 / 24.0 + t2 * t2 / 720.0,
+                1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0)
+    t = math.sqrt(t2)
+    st = math.sin(t)
+    return st / t, (1.0 - math.cos(t)) / t2, (t - st) / (t2 * t)
+
+
 def _integrate(W0, pinv, xi0, g_force, h, steps):
-    """Shoot one (6,) base wrench to the tip: (steps + 1, 4, 4) poses, (steps + 1, 6) wrenches."""
-    poses = np.empty((steps + 1, 4, 4))
-    wrenches = np.empty((steps + 1, 6))
-    g, W = np.eye(4)[None], W0[None]
-    poses[0], wrenches[0] = g[0], W[0]
-    for k in range(steps):
-        g, W = _step(g, W, pinv, xi0, g_force, h)
-        poses[k + 1], wrenches[k + 1] = g[0], W[0]
-    return poses, wrenches
+    """Shoot one (6,) base wrench to the tip: (steps + 1, 4, 4) poses, (steps + 1, 6) wrenches.
+    The same midpoint step as :func:`_step`, written with Python floats (one state at a time,
+    numpy's per-call overhead would dominate)."""
+    P = [tuple(float(x) for x in row) for row in pinv]
+    x0 = tuple(float(x) for x in xi0)
+    fx, fy, fz = (0.0, 0.0, 0.0) if g_force is None else (float(g_force[0]), float(g_force[1]), float(g_force[2]))
+    grav = g_force is not None
+    hh = 0.5 * h
+    R = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    px = py = pz = 0.0
+    W = [float(x) for x in W0]
+    out_R = [R]
+    out_p = [(0.0, 0.0, 0.0)]
+    out_W = [tuple(W)]
+
+    def xi_of(W):
+        w0, w1, w2, w3, w4, w5 = W
+        return [w0 * P[0][j] + w1 * P[1][j] + w2 * P[2][j] + w3 * P[3][j] + w4 * P[4][j] + w5 * P[5][j] + x0[j]
+                for j in range(6)]
+
+    def rate(W, xi, R):
+        n0, n1, n2, m0, m1, m2 = W
+        v0, v1, v2, u0, u1, u2 = xi
+        # ad_xi^T W = [-w x n, -v x n - w x m]
+        r0 = -(u1 * n2 - u2 * n1)
+        r1 = -(u2 * n0 - u0 * n2)
+        r2 = -(u0 * n1 - u1 * n0)
+        r3 = -(v1 * n2 - v2 * n1) - (u1 * m2 - u2 * m1)
+        r4 = -(v2 * n0 - v0 * n2) - (u2 * m0 - u0 * m2)
+        r5 = -(v0 * n1 - v1 * n0) - (u0 * m1 - u1 * m0)
+        if grav:  # - R^T M g
+            r0 -= fx * R[0] + fy * R[3] + fz * R[6]
+            r1 -= fx * R[1] + fy * R[4] + fz * R[7]
+            r2 -= fx * R[2] + fy * R[5] + fz * R[8]
+        return (r0, r1, r2, r3, r4, r5)
+
+    def rot(R, w0, w1, w2, a, b):
+        """R exp(w) with Rodrigues' coefficients a, b."""
+        E = (1.0 - b * (w1 * w1 + w2 * w2), b * w0 * w1 - a * w2, b * w0 * w2 + a * w1,
+             b * w0 * w1 + a * w2, 1.0 - b * (w0 * w0 + w2 * w2), b * w1 * w2 - a * w0,
+             b * w0 * w2 - a * w1, b * w1 * w2 + a * w0, 1.0 - b * (w0 * w0 + w1 * w1))
+        return [R[0] * E[0] + R[1] * E[3] + R[2] * E[6], R[0] * E[1] + R[1] * E[4] + R[2] * E[7], R[0] * E[2] + R[1] * E[5] + R[2] * E[8],
+                R[3] * E[0] + R[4] * E[3] + R[5] * E[6], R[3] * E[1] + R[4] * E[4] + R[5] * E[7], R[3] * E[2] + R[4] * E[5] + R[5] * E[8],
+                R[6] * E[0] + R[7] * E[3] + R[8] * E[6], R[6] * E[1] + R[7] * E[4] + R[8] * E[7], R[6] * E[2] + R[7] * E[5] + R[8] * E[8]]
+
+    for _ in range(steps):
+        xi = xi_of(W)
+        k1 = rate(W, xi, R)
+        if grav:
+            w0, w1, w2 = hh * xi[3], hh * xi[4], hh * xi[5]
+            a, b, _c = _exp_coeffs(w0 * w0 + w1 * w1 + w2 * w2)
+            R_mid = rot(R, w0, w1, w2, a, b)
+        else:
+            R_mid = None
+        Wm = [W[i] + hh * k1[i] for i in range(6)]
+        xm = xi_of(Wm)
+        k2 = rate(Wm, xm, R_mid)
+        W = [W[i] + h * k2[i] for i in range(6)]
+        v0, v1, v2, w0, w1, w2 = (h * x for x in xm)
+        a, b, c = _exp_coeffs(w0 * w0 + w1 * w1 + w2 * w2)
+        # V v = v + b w x v + c w x (w x v)
+        c0, c1, c2 = w1 * v2 - w2 * v1, w2 * v0 - w0 * v2, w0 * v1 - w1 * v0
+        d0, d1, d2 = w1 * c2 - w2 * c1, w2 * c0 - w0 * c2, w0 * c1 - w1 * c0
+        t0, t1, t2 = v0 + b * c0 + c * d0, v1 + b * c1 + c * d1, v2 + b * c2 + c * d2
+        px, py, pz = (px + R[0] * t0 + R[1] * t1 + R[2] * t2, py + R[3] * t0 + R[4] * t1 + R[5] * t2,
+                      pz + R[6] * t0 + R[7] * t1 + R[8] * t2)
+        R = rot(R, w0, w1, w2, a, b)
+        out_R.append(R)
+        out_p.append((px, py, pz))
+        out_W.append(tuple(W))
+    poses = np.zeros((steps + 1, 4, 4))
+    poses[:, :3, :3] = np.array(out_R).reshape(-1, 3, 3)
+    poses[:, :3, 3] = out_p
+    poses[:, 3, 3] = 1.0
+    return poses, np.array(out_W)
 
 
 def static_wrenches(poses, tip_load, distributed):
@@ -254,11 +333,54 @@ def solve_loaded(arm, pressures=None, *, lengths=None, gravity=(0.0, 0.0, 0.0), 
     return _failed(s, best, f"no convergence in {it} Newton iterations (residual {best[0]:.3g}, relative)", it)
 
 
+def _b_op(W):
+    """(B, 6, 6) B(W) with ad_x^T W = B(W) x: [[0, hat(n)], [hat(n), hat(m)]]."""
+    out = np.zeros((W.shape[0], 6, 6))
+    hn = skew(W[:, :3])
+    out[:, :3, 3:] = hn
+    out[:, 3:, :3] = hn
+    out[:, 3:, 3:] = skew(W[:, 3:])
+    return out
+
+
+def _ad_t(xi):
+    """(B, 6, 6) ad_xi^T = [[-hat(w), 0], [-hat(v), -hat(w)]]."""
+    out = np.zeros((xi.shape[0], 6, 6))
+    hw = skew(xi[:, 3:])
+    out[:, :3, :3] = -hw
+    out[:, 3:, 3:] = -hw
+    out[:, 3:, :3] = -skew(xi[:, :3])
+    return out
+
+
+def _so3_right_jacobian(u):
+    """(B, 3, 3) Jr(u) = I - b hat(u) + c hat(u)^2: R exp(u + du) = R exp(u) exp(Jr(u) du)."""
+    _a, b, c = _exp_coefficients(np.linalg.norm(u, axis=-1))
+    U = skew(u)
+    return np.eye(3) - b[:, None, None] * U + c[:, None, None] * (U @ U)
+
+
+_JR_TERMS = 8
+
+
+def _se3_right_jacobian(xi):
+    """(B, 6, 6) right Jacobian of exp on SE(3), sum_k (-ad_xi)^k / (k + 1)! (Horner form):
+    g exp(xi + dxi) = g exp(xi) exp(Jr(xi) dxi). A step's twist is small, so the series
+    converges fast (a step's twist is ~1/(num - 1) of the arm's); truncation only makes the
+    Newton step inexact, never the residual."""
+    ad = np.swapaxes(_ad_t(xi), 1, 2)  # ad_xi = [[hat(w), hat(v)], [0, hat(w)]]
+    eye = np.eye(6)
+    J = eye + ad * (-1.0 / (_JR_TERMS + 1))
+    for k in range(_JR_TERMS - 1, 0, -1):
+        J = eye - (ad @ J) / (k + 1)
+    return J
+
+
 class _Residual:
     """Multiple shooting over every step: the unknowns are the poses and wrenches at all
     nodes (g_0 = identity fixed), the equations are the ``num`` - 1 midpoint steps (defect
-    between node k + 1 and the step from node k) and the tip load. Each step is linearised by
-    finite differences, all steps in one batch, so an iteration costs a few numpy calls on
+    between node k + 1 and the step from node k) and the tip load. Each step is linearised
+    analytically, all steps in one batch, so an iteration costs a few numpy calls on
     (num - 1) x 13 states instead of a Python loop over the steps; the linear system is then
     reduced to the 6 base-wrench unknowns by a forward sweep. At convergence the nodes are
     the single-shooting trajectory of the same scheme (the defects are below tolerance)."""
@@ -268,31 +390,58 @@ class _Residual:
         self.tip, self.tip_gravity, self.scale = tip, tip_gravity, scale
         # Residual normalisation: pose defects by L (translation) and 1 rad, wrenches by scale.
         self.norm = np.concatenate([[L, L, L, 1.0, 1.0, 1.0], scale])
-        self.eps = _FD_STEP * self.norm  # finite-difference step per state component
-        # A pose change g -> g exp(d) reaches the step end as Ad_{exp(h xi)^-1} d, exactly,
-        # unless gravity makes the step depend on the orientation: then the rotation columns
-        # are differenced too (translation never enters the step).
-        self.rotations = 0 if g_force is None else 3
-        self.pose_kick = se3_exp(np.diag(self.eps[:6]))[3 : 3 + self.rotations]  # g -> g exp(eps e_j)
 
     def __call__(self, G, W):
         """Largest relative residual and what newton_step needs."""
-        m, nr = G.shape[0] - 1, self.rotations
-        nb = 1 + nr + 6  # nominal, rotated, wrench-perturbed
-        gb = np.empty((m, nb, 4, 4))
-        gb[:] = G[:-1, None]
-        gb[:, 1 : 1 + nr] = G[:-1, None] @ self.pose_kick
-        Wb = np.repeat(W[:-1, None], nb, axis=1)
-        Wb[:, 1 + nr :] += np.diag(self.eps[6:])
-        g1, W1 = _step(gb.reshape(-1, 4, 4), Wb.reshape(-1, 6), *self.step_args)
-        g1, W1 = g1.reshape(m, nb, 4, 4), W1.reshape(m, nb, 6)
-        inv = se3_inverse(g1[:, 0])
-        rel = inv[:, None] @ g1[:, 1:]  # perturbed step ends seen from the nominal one
-        rot = rel[..., :3, :3]
-        dpose = np.concatenate([rel[..., :3, 3], 0.5 * np.stack([rot[..., 2, 1] - rot[..., 1, 2], rot[..., 0, 2] - rot[..., 2, 0], rot[..., 1, 0] - rot[..., 0, 1]], axis=-1)], axis=-1)
+        m = G.shape[0] - 1
+        pinv, xi0, gf, h = self.step_args
+        hh = 0.5 * h
+        G0, W0 = G[:-1], W[:-1]
+        # The nominal step (as _step), keeping what its analytic linearisation needs.
+        xi = W0 @ pinv + xi0
+        R = G0[:, :3, :3]
+        k1 = _rate(W0, xi, R, gf)
+        if gf is not None:
+            u = hh * xi[:, 3:]
+            E_u = so3_exp(u)
+            R_mid = R @ E_u
+        Wm = W0 + hh * k1
+        xm = Wm @ pinv + xi0
+        k2 = _rate(Wm, xm, None if gf is None else R_mid, gf)
+        W1 = W0 + h * k2
+        g1 = G0 @ se3_exp(h * xm)
+        inv = se3_inverse(g1)
+        # Derivatives (column convention, dxi = P dW with P = pinv symmetric) of the rates:
+        # d(ad_x^T W) = B(W) dx + ad_x^T dW, B(W) = [[0, hat(n)], [hat(n), hat(m)]].
+        eye6 = np.eye(6)
+        Dk1 = _b_op(W0) @ pinv + _ad_t(xi)
+        Dwm = eye6 + hh * Dk1
+        Dxm = pinv @ Dwm
+        Dk2 = _b_op(Wm) @ Dxm + _ad_t(xm) @ Dwm
         Phi = np.zeros((m, 12, 12))  # (m, out, in)
-        Phi[:, :6, :6] = adjoint(inv @ G[:-1])  # Ad of the inverse step
-        Phi[:, :, 3 + 3 - nr :] = np.swapaxes(np.concatenate([dpose, W1[:, 1:] - W1[:, :1]], axis=-1), 1, 2) / self.eps[6 - nr :]
+        Phi[:, :6, :6] = adjoint(inv @ G0)  # Ad of the inverse step: a pose change at node k
+        if gf is not None:
+            # Gravity: -R^T f and -R_mid^T f turn with the node's rotation dth and, through
+            # R_mid = R exp(u), with u = h/2 w: d(R_mid^T f) = hat(R_mid^T f) (Jr(u) du + E_u^T dth).
+            f1 = gf @ R
+            fm = gf @ R_mid
+            hat_fm = skew(fm)
+            Dk1_th = np.zeros((m, 6, 3))
+            Dk1_th[:, :3] = -skew(f1)
+            Dwm_th = hh * Dk1_th
+            Dxm_th = pinv @ Dwm_th
+            Dk2_th = _b_op(Wm) @ Dxm_th + _ad_t(xm) @ Dwm_th
+            Dk2_th[:, :3] -= hat_fm @ np.swapaxes(E_u, 1, 2)
+            Dk2[:, :3] -= (hat_fm @ _so3_right_jacobian(u)) @ (hh * pinv[3:])
+            Jr = _se3_right_jacobian(h * xm)
+            Phi[:, :6, 3:6] += h * (Jr @ Dxm_th)
+            Phi[:, 6:, 3:6] = h * Dk2_th
+        else:
+            Jr = _se3_right_jacobian(h * xm)
+        Phi[:, :6, 6:] = h * (Jr @ Dxm)
+        Phi[:, 6:, 6:] = eye6 + h * Dk2
+        g1 = g1[:, None]
+        W1 = W1[:, None]
         defect = np.concatenate([se3_log(se3_inverse(G[1:]) @ g1[:, 0]), W1[:, 0] - W[1:]], axis=-1)
         phi = self.tip_gravity @ G[-1, :3, :3]  # R(1)^T m_tip g
         tip_load = self.tip.copy()

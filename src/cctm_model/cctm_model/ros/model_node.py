@@ -226,8 +226,8 @@ class ModelNode(Node):
         if self._is_loaded:
             # The solver needs ~50 nodes for its accuracy; num_samples of them, evenly spaced, are published.
             every = max(1, math.ceil(49 / (self._num_samples - 1)))
-            # A cold solve: the multiple-shooting solver starts faster from the loads on the
-            # unloaded shape than from a previous base wrench (bench/bench_loaded.py).
+            # A cold solve for every set: it costs about what a warm start does
+            # (bench/bench_loaded.py) and carries nothing from one set to the next.
             sol = self._loaded_arm.solve_loaded(gauges, gravity=self._gravity, num=(self._num_samples - 1) * every + 1)
             if not sol.converged:
                 self._solver_failures += 1

@@ -26,6 +26,7 @@ the arm base frame (`frame_id`); the camera_pose, dropout and outlier settings d
 from __future__ import annotations
 
 import math
+from functools import partial
 import sys
 
 import numpy as np
@@ -53,6 +54,10 @@ INT32_MAX = 2**31 - 1
 DEFAULT_CAMERA_POSE = (0.2, 0.0, 0.6, math.pi, 0.0, 0.0)  # x y z [m], roll pitch yaw [rad]
 # Options that only a tag layout uses, and their defaults (warned about when set without one).
 _LAYOUT_DEFAULTS = {"camera_pose": list(DEFAULT_CAMERA_POSE), "dropout_probability": 0.0, "outlier_probability": 0.0, "outlier_distance": 0.1, "camera_frame_id": "camera"}
+
+
+# One rule for a camera pose: the core's conversion refuses what it cannot use.
+_CHECK_CAMERA_POSE = partial(params.reason, pose_from_xyz_rpy)
 
 
 class CameraSim(Node):
@@ -113,7 +118,7 @@ class CameraSim(Node):
         if reason:
             raise StartupError(f"parameter tag_arc_positions: {reason}")
         self.arc_positions = np.asarray(arc, dtype=float)
-        for name, check in (("tag_ids", self._check_ids), ("camera_pose", _check_camera_pose), ("camera_frame_id", _check_frame_id)):
+        for name, check in (("tag_ids", self._check_ids), ("camera_pose", _CHECK_CAMERA_POSE), ("camera_frame_id", _check_frame_id)):
             reason = check(self.get_parameter(name).value)
             if reason:
                 raise StartupError(f"parameter {name}: {reason}")
@@ -150,7 +155,7 @@ class CameraSim(Node):
             self,
             {
                 "tag_ids": self._check_ids,
-                "camera_pose": _check_camera_pose,
+                "camera_pose": _CHECK_CAMERA_POSE,
                 "camera_frame_id": _check_frame_id,
                 "truth_bending_stiffness": _check_bending,
                 "truth_length_scatter": self._check_scatter,
@@ -364,14 +369,6 @@ def _check_arc_positions(s) -> str | None:
 
 def _plain(value):
     return value if isinstance(value, (str, int, float)) else list(value)
-
-
-def _check_camera_pose(pose) -> str | None:
-    try:
-        pose_from_xyz_rpy(pose)
-    except ValueError as exc:
-        return str(exc)
-    return None
 
 
 def _check_frame_id(frame_id: str) -> str | None:

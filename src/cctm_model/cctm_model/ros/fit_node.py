@@ -24,21 +24,11 @@ from cctm_msgs.msg import EquilibriumState, TagObservations
 
 from .. import contract
 from ..fitting import FitError
-from ..lie import pose_from_xyz_rpy, quaternion_to_matrix, so3_exp_quaternion
+from ..lie import pose_from_xyz_rpy, so3_exp_quaternion
 from . import diagnostics as diag
 from . import params
-from .convert import poses_from_matrices, twist_to_msg
+from .convert import matrix_from_pose, poses_from_matrices, twist_to_msg
 from .runtime import StartupError, run_node
-
-
-def _xyz_rpy_problem(values) -> str | None:
-    if len(values) == 0:
-        return None
-    try:
-        pose_from_xyz_rpy(values)
-    except ValueError as exc:
-        return str(exc)
-    return None
 
 
 class FitNode(Node):
@@ -64,7 +54,7 @@ class FitNode(Node):
                                         "[m] RMS tag residual above which the fit is reported as a WARN.", range_=(0.0, 10.0))
         diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
                                      range_=(0.05, 60.0))
-        validators = {"camera_to_base": _xyz_rpy_problem,
+        validators = {"camera_to_base": lambda v: params.reason(pose_from_xyz_rpy, v) if len(v) else None,
                       "base_frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name"}
         params.check_values(self, validators)
         self._extrinsic = pose_from_xyz_rpy(extrinsic) if len(extrinsic) else None
@@ -103,12 +93,7 @@ class FitNode(Node):
         if len(ids) != len(msg.poses):
             self._fail(f"malformed capture: {len(ids)} tag ids but {len(msg.poses)} poses")
             return
-        poses = np.empty((len(ids), 4, 4))
-        for k, p in enumerate(msg.poses):
-            poses[k] = np.eye(4)
-            q = np.array([p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w])
-            poses[k, :3, :3] = quaternion_to_matrix(q) if np.any(q) else np.eye(3)
-            poses[k, :3, 3] = (p.position.x, p.position.y, p.position.z)
+        poses = np.array([matrix_from_pose(p) for p in msg.poses]).reshape(-1, 4, 4)
         in_base = msg.header.frame_id == self._base_frame
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")

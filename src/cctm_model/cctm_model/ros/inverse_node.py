@@ -31,16 +31,6 @@ from .convert import fluid_pressure, twist_from_msg, twist_to_msg
 from .runtime import StartupError, run_node, set_timer_rate
 
 
-def _reason(check, *args) -> str | None:
-    """The message of the ValueError that ``check(*args)`` raises, or None: a core check as a
-    parameter validator."""
-    try:
-        check(*args)
-    except ValueError as exc:
-        return str(exc)
-    return None
-
-
 class InverseNode(Node):
     NODE_NAME = "inverse_node"
 
@@ -75,7 +65,7 @@ class InverseNode(Node):
                                            range_=(0.05, 60.0))
         inside = self._inside_range
         validators = {"pressure_min": inside, "pressure_max": inside,
-                      "default_weights": lambda w: _reason(check_weights, w)}
+                      "default_weights": lambda w: params.reason(check_weights, w)}
         params.check_values(self, validators)
         try:
             # The held target and the setpoints in force [Pa gauge]: the ramp keeps every
@@ -94,7 +84,7 @@ class InverseNode(Node):
         params.install_validators(self, validators, self._on_params)
         # Both limits may come in one atomic set: compare the new values with each other.
         params.install_joint_check(self, ("pressure_min", "pressure_max"),
-                                   lambda v: _reason(check_limits, v["pressure_min"], v["pressure_max"]), "limits")
+                                   lambda v: params.reason(check_limits, v["pressure_min"], v["pressure_max"]), "limits")
         self._diag.update(self._outcome[0])
         self.get_logger().info(
             f"setpoints on {', '.join(p.topic_name for p in self._pubs)} in [{p_min:.0f}, {p_max:.0f}] Pa gauge")

@@ -128,6 +128,16 @@ def install_joint_check(node: Node, names: tuple[str, ...], check: Validator, wh
     node.add_on_set_parameters_callback(joint)
 
 
+def reason(check: Callable[..., Any], *args) -> str | None:
+    """The message of the ValueError that ``check(*args)`` raises, or None: a core check
+    (the one rule, with its message) used as a parameter validator."""
+    try:
+        check(*args)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
 def count_problem(values, n: int, what: str, each: str) -> str | None:
     """The reason a list that must be empty or hold ``n`` entries (one per ``each``) is not, or None."""
     if len(values) not in (0, n):

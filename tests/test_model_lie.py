@@ -47,6 +47,34 @@ def test_log_near_pi_matches_logm():
         np.testing.assert_allclose(lie.hat(lie.se3_log(lie.se3_exp(xi))), np.real(logm(expm(lie.hat(xi)))), atol=1e-5)
 
 
+def test_log_near_recovers_twists_beyond_half_a_turn():
+    """se3_log_near(exp(xi), ref) is xi itself for rotation angles up to 3 pi (away from the
+    multiples of 2 pi) when ref is near xi; checked against scipy's expm, not our exp."""
+    checked = 0
+    for xi in random_twists(300, 2.5):
+        angle = np.linalg.norm(xi[3:])
+        if angle > 3 * np.pi or abs(angle / (2 * np.pi) - round(angle / (2 * np.pi))) < 0.05:
+            continue
+        g = expm(lie.hat(xi))
+        ref = xi + rng.normal(size=6) * 0.1
+        np.testing.assert_allclose(lie.se3_log_near(g, ref), xi, rtol=0, atol=1e-9 * max(1.0, np.abs(xi).max()))
+        checked += angle > np.pi
+    assert checked > 50  # most of them beyond se3_log's branch
+
+
+def test_log_near_is_se3_log_on_the_principal_branch_and_at_identity():
+    for xi in random_twists(50, 0.5):
+        g = lie.se3_exp(xi)
+        np.testing.assert_allclose(lie.se3_log_near(g, xi), lie.se3_log(g), rtol=0, atol=1e-15)
+    # Identity rotation near a full turn: the branch of angle 2 pi about the reference's axis.
+    axis = np.array([0.0, 0.6, 0.8])
+    xi = np.concatenate([[0.2, 0.0, 0.0], axis * 2 * np.pi])
+    ref = xi + 0.01
+    out = lie.se3_log_near(expm(lie.hat(xi)), ref)
+    np.testing.assert_allclose(out[3:], ref[3:] / np.linalg.norm(ref[3:]) * 2 * np.pi, atol=1e-9)
+    np.testing.assert_allclose(expm(lie.hat(out)), expm(lie.hat(xi)), atol=1e-9)
+
+
 def test_adjoint_definition_and_identities():
     g = lie.se3_exp(random_twists(30))
     h = lie.se3_exp(random_twists(30))

@@ -380,6 +380,40 @@ def test_lowering_pressure_max_at_runtime_clamps_setpoints(ros):
     assert_clean_stop(procs, proc)
 
 
+def test_use_loaded_model_solves_for_the_loaded_tip(ros):
+    """With use_loaded_model and gravity the service answers pressures whose LOADED tip is
+    the target (checked by the core's forward loaded solve); switched off at runtime, the
+    unloaded answer comes back; bad gravity values are refused."""
+    from cctm_model.lie import se3_log_near
+
+    gravity = [-9.81, 0.0, 0.0]  # the rig hangs down its base x axis
+    procs, probe = ros
+    proc = start_inverse(procs, {"use_loaded_model": True, "gravity": gravity})
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    p_true = np.array([80e3, 150e3, 220e3])
+    sol = ARM.solve_loaded(p_true, gravity=gravity)
+    xi = se3_log_near(sol.tip_pose, ARM.equilibrium_twist(p_true))
+    res = probe.call(SolvePressures, "solve_pressures", request(xi), timeout=STARTUP)
+    assert res.feasible and "loaded model" in res.message, res.message
+    np.testing.assert_allclose(res.pressures, p_true, rtol=0, atol=5.0)
+    np.testing.assert_allclose(twist_from_msg(res.achieved_twist), xi, atol=1e-7)
+    st = wait_solver(diags, OK, "feasible", "loaded model")
+    assert any(kv.key == "model" and kv.value.startswith("loaded") for kv in st.values)
+
+    (r,) = probe.set_parameters("inverse_node", {"use_loaded_model": False})
+    assert r.successful, r.reason
+    res = probe.call(SolvePressures, "solve_pressures", request(xi))
+    unloaded = ARM.solve_pressures(xi)
+    np.testing.assert_allclose(res.pressures, unloaded.pressures, atol=1.0)
+    assert np.abs(unloaded.pressures - p_true).max() > 100.0  # the sag matters: the answers differ
+
+    for change, words in [({"gravity": [0.0, -9.81]}, "3 finite values"), ({"gravity": [math.nan, 0.0, 0.0]}, "3 finite values"),
+                          ({"tip_mass": -1.0}, "tip_mass")]:
+        (r,) = probe.set_parameters("inverse_node", change)
+        assert not r.successful and words in r.reason, (change, r.reason)
+    assert_clean_stop(procs, proc)
+
+
 def test_bad_start_up_parameters_exit_with_code_2(ros, tmp_path):
     procs, _ = ros
     cases = [
@@ -388,6 +422,7 @@ def test_bad_start_up_parameters_exit_with_code_2(ros, tmp_path):
         ({"pressure_max": 500e3}, "pressure_max"),
         ({"default_weights": [1.0, -1.0, 1.0, 1.0, 1.0, 1.0]}, "default_weights"),
         ({"setpoint_topics": ["a", "b"]}, "setpoint_topics"),
+        ({"gravity": [0.0, 9.81]}, "gravity"),
     ]
     for params, words in cases:
         proc = start_inverse(procs, params)

@@ -588,7 +588,7 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
     """With gravity the outputs are the loaded equilibrium (state.loaded, the loaded tip, the
     twist through it); back at zero the unloaded model; a load the solver cannot hold is a
     diagnostic and publishes nothing."""
-    from cctm_model.lie import se3_log
+    from cctm_model.lie import se3_exp
 
     procs, probe = ros
     g = [0.0, 0.0, -9.81]
@@ -604,7 +604,13 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
     assert want.converged and st.loaded
     tip = matrix_from_pose(st.tip_pose)
     np.testing.assert_allclose(tip, want.tip_pose, atol=1e-7)
-    np.testing.assert_allclose(twist_from_msg(st.twist), se3_log(want.tip_pose), atol=1e-7)
+    # The twist through the loaded tip, on the unloaded twist's branch (this arm turns more
+    # than half a turn, so the principal log would be another twist): it is near the unloaded
+    # one and exp of it is the loaded tip.
+    xi = twist_from_msg(st.twist)
+    np.testing.assert_allclose(se3_exp(xi), want.tip_pose, atol=1e-7)
+    unloaded = ARM.equilibrium_twist(np.array(gauge))
+    assert np.linalg.norm(unloaded[3:]) > np.pi and np.linalg.norm(xi[3:] - unloaded[3:]) < 1.5  # another branch is 2 pi away
     assert np.linalg.norm(want.tip_pose[:3, 3] - ARM.tip_pose(ARM.equilibrium_twist(np.array(gauge)))[:3, 3]) > 1e-3  # it sags
     bb = wait_until(lambda: by_stamp(backbones, stamp_of(st)), WAIT, "the loaded backbone")
     for pose, T in zip(bb.poses, want.poses[::3]):

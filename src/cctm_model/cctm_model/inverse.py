@@ -4,6 +4,12 @@ The forward model is linear in the free lengths, xi = (A^+ D) l, and each length
 to the interval the pressure range reaches, so the best pressures solve a bounded linear
 least-squares problem in l (:func:`bounded_lstsq`), followed by the contraction inverse
 p = q(l).
+
+Under loads (gravity on the arm's mass, a tip wrench) the tip is no longer exp(xi(l)), so
+:func:`solve_pressures_loaded` matches the twist through the loaded tip, log g_loaded(1; l),
+to the desired one: Gauss-Newton in the lengths, each step the same bounded linear problem
+with the loaded tip's Jacobian (finite differences, warm-started solves) in place of A^+ D,
+started from the unloaded answer.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import numpy as np
 from scipy.optimize import lsq_linear
 
 from .contraction import ContractionModel
+from .lie import se3_log_near
 
 
 
@@ -33,7 +40,10 @@ class _Arm(Protocol):
 
     def twist_from_lengths(self, lengths) -> np.ndarray: ...
 
-__all__ = ["PressureSolution", "bounded_lstsq", "check_weights", "solve_pressures"]
+    def solve_loaded(self, pressures=None, *, lengths=None, gravity=..., tip_wrench=None, num: int = 50,
+                     initial_wrench=None): ...
+
+__all__ = ["PressureSolution", "bounded_lstsq", "check_weights", "solve_pressures", "solve_pressures_loaded"]
 
 # Up to this many variables the bounded problem is solved by enumerating its 3^n active sets
 # (729 candidates and 64 pseudo-inverses at n = 6); beyond, scipy's BVLS is faster.
@@ -99,29 +109,123 @@ def solve_pressures(
     ``limits`` (p_min, p_max) [Pa] narrows the muscle's pressure range (default: all of it).
     Raises ValueError for a non-finite or mis-shaped request (nothing is solved then).
     """
+    xi_d = _desired(xi_desired)
+    w = _weights(weights)
+    p_min, p_max = _limits(arm, limits)
+    lo, hi = _length_interval(arm, p_min, p_max)
+    lengths = bounded_lstsq(w[:, None] * arm.twist_map, w * xi_d, lo, hi)
+    pressures = _pressures(arm, lengths, p_min, p_max)
+    lengths = arm.free_lengths(pressures)
+    twist = arm.twist_from_lengths(lengths)
+    return _solution(arm, xi_d, w, tolerance, (p_min, p_max), pressures, lengths, twist, "")
+
+
+def solve_pressures_loaded(
+    arm: _Arm, xi_desired, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, weights=None, tolerance: float = 1e-6,
+    limits: tuple[float, float] | None = None, num: int = 50, max_iterations: int = 20,
+) -> PressureSolution:
+    """Pressures inside the limits whose LOADED tip best matches the tip of xi_desired.
+
+    Minimises ||W (log g_loaded(1) - xi_desired)||, g_loaded the arm's static equilibrium
+    (:func:`cctm_model.loaded.solve_loaded` with ``gravity`` (3,) [m/s^2] in the base frame
+    on the arm's mass and tip mass, ``tip_wrench`` (6,) [N, N m] in the tip frame, ``num``
+    nodes). The solution's ``twist`` is that loaded tip twist (the constant twist through the
+    loaded tip, as model_node publishes it; of the logs of the tip, the one nearest to
+    xi_desired). With no load this is :func:`solve_pressures`.
+    ValueError for a bad request, for loads the arm cannot resist (an unconstrained
+    direction), or when the loaded equilibrium cannot be solved at the unloaded answer.
+    """
+    xi_d = _desired(xi_desired)
+    w = _weights(weights)
+    p_min, p_max = _limits(arm, limits)
+    unloaded = solve_pressures(arm, xi_d, weights=w, tolerance=tolerance, limits=(p_min, p_max))
+    if not (np.any(np.asarray(gravity, dtype=float)) or (tip_wrench is not None and np.any(np.asarray(tip_wrench, dtype=float)))):
+        return unloaded
+    lo, hi = _length_interval(arm, p_min, p_max)
+    delta = 1e-6 * max(abs(hi), abs(lo))  # [m] finite-difference step of one length
+
+    def tip_twist(lengths, wrench):
+        sol = arm.solve_loaded(lengths=lengths, gravity=gravity, tip_wrench=tip_wrench, num=num, initial_wrench=wrench)
+        if not sol.converged:
+            return None, None
+        return se3_log_near(sol.tip_pose, xi_d), sol.wrenches[0]
+
+    def cost(twist):
+        return math.inf if twist is None else float(np.sum((w * (twist - xi_d)) ** 2))
+
+    lengths = unloaded.lengths
+    twist, wrench = tip_twist(lengths, None)
+    if twist is None:
+        raise ValueError("the loaded equilibrium does not converge at the unloaded solution's pressures (load too large?)")
+    c = cost(twist)
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):
+        if c <= (0.01 * tolerance) ** 2:
+            break
+        # The loaded tip's Jacobian in the lengths; each column steps into the box.
+        J = np.empty((6, lengths.size))
+        for i in range(lengths.size):
+            step = delta if lengths[i] + delta <= hi else -delta
+            probe = lengths.copy()
+            probe[i] += step
+            t, _ = tip_twist(probe, wrench)
+            if t is None:
+                raise ValueError("the loaded equilibrium does not converge near the current pressures (load too large?)")
+            J[:, i] = (t - twist) / step
+        # Gauss-Newton on the linearised tip: the same bounded problem as the unloaded one.
+        target = bounded_lstsq(w[:, None] * J, w * (J @ lengths - (twist - xi_d)), lo, hi)
+        improved = False
+        for t_step in (1.0, 0.5, 0.25, 0.125, 0.0625):
+            trial = lengths + t_step * (target - lengths)  # inside the box: it is convex
+            trial_twist, trial_wrench = tip_twist(trial, wrench)
+            c_trial = cost(trial_twist)
+            if c_trial < c:
+                improved = True
+                break
+        if not improved:
+            break
+        gain = c - c_trial
+        lengths, twist, wrench, c = trial, trial_twist, trial_wrench, c_trial
+        if gain <= 1e-14 * (c + (0.01 * tolerance) ** 2):
+            break
+    pressures = _pressures(arm, lengths, p_min, p_max)
+    lengths = arm.free_lengths(pressures)
+    sol = arm.solve_loaded(lengths=lengths, gravity=gravity, tip_wrench=tip_wrench, num=num, initial_wrench=wrench)
+    if not sol.converged:  # the clip moved the lengths by rounding only: this should not happen
+        raise ValueError(f"the loaded equilibrium at the solved pressures did not converge: {sol.message}")
+    return _solution(arm, xi_d, w, tolerance, (p_min, p_max), pressures, lengths, se3_log_near(sol.tip_pose, xi_d),
+                     f" (loaded model, {iterations} Gauss-Newton iterations)")
+
+
+def _desired(xi_desired) -> np.ndarray:
     xi_d = np.asarray(xi_desired, dtype=float)
     if xi_d.shape != (6,):
         raise ValueError(f"desired twist must have shape (6,), got {xi_d.shape}")
     if not all(map(math.isfinite, xi_d.tolist())):
         raise ValueError(f"desired twist must be finite, got {xi_d.tolist()}")
-    w = _weights(weights)
-    p_min, p_max = _limits(arm, limits)
-    contraction = arm.contraction
-    ends = (contraction.length_at(p_min), contraction.length_at(p_max))
-    lo, hi = min(ends), max(ends)
-    M = arm.twist_map
-    lengths = bounded_lstsq(w[:, None] * M, w * xi_d, lo, hi)
+    return xi_d
+
+
+def _length_interval(arm: _Arm, p_min: float, p_max: float) -> tuple[float, float]:
+    """The free lengths [m] the pressures in [p_min, p_max] reach, as (shortest, longest)."""
+    ends = (arm.contraction.length_at(p_min), arm.contraction.length_at(p_max))
+    return min(ends), max(ends)
+
+
+def _pressures(arm: _Arm, lengths, p_min: float, p_max: float) -> np.ndarray:
     # The clip guards the guarantee against rounding in q(l); q already maps into the range.
-    pressures = np.array([min(max(q, p_min), p_max) for q in contraction.pressure(lengths).tolist()])
-    lengths = arm.free_lengths(pressures)
-    twist = arm.twist_from_lengths(lengths)
+    return np.array([min(max(q, p_min), p_max) for q in arm.contraction.pressure(lengths).tolist()])
+
+
+def _solution(arm, xi_d, w, tolerance, limits, pressures, lengths, twist, how: str) -> PressureSolution:
+    p_min, p_max = limits
     with np.errstate(over="ignore"):  # absurd requests (1e300) overflow the residual only
         residual = math.hypot(*(w * (twist - xi_d)).tolist())
     feasible = bool(residual <= tolerance)
     if feasible:
-        message = "desired twist reached"
+        message = "desired twist reached" + how
     else:
-        message = f"desired twist not reachable: closest reachable twist has residual {residual:.3g}"
+        message = f"desired twist not reachable: closest reachable twist has residual {residual:.3g}" + how
         at_limit = [n for n, p in zip(arm.actuator_names, pressures.tolist()) if p <= p_min or p >= p_max]
         if at_limit:
             message += f" (at pressure limit: {', '.join(at_limit)})"

@@ -19,6 +19,7 @@ __all__ = [
     "so3_log",
     "se3_exp",
     "se3_log",
+    "se3_log_near",
     "se3_inverse",
     "adjoint",
     "adjoint_inverse",
@@ -158,6 +159,38 @@ def se3_log(g: np.ndarray) -> np.ndarray:
     V_inv = np.eye(3) - 0.5 * W + e[..., None, None] * (W @ W)
     v = np.einsum("...ij,...j->...i", V_inv, g[..., :3, 3])
     return np.concatenate([v, w], axis=-1)
+
+
+def se3_log_near(g: np.ndarray, reference) -> np.ndarray:
+    """The logarithm of one (4, 4) transform that lies nearest to the twist ``reference`` (6,).
+
+    exp is periodic in the rotation angle, so a transform has the logs w = u (theta + 2 pi k)
+    (with their own v); se3_log returns the one with angle <= pi. An arm that twists more
+    than half a turn (the helical one) needs the branch of its own twist: the k whose
+    rotation vector is nearest to the reference's. A rotation angle at a multiple of 2 pi
+    other than 0 leaves v undetermined across the axis; the least-squares v is returned.
+    """
+    g = np.asarray(g, dtype=float)
+    ref_w = np.asarray(reference, dtype=float)[3:]
+    w = so3_log(g[:3, :3])
+    theta = float(np.linalg.norm(w))
+    if theta >= _SMALL_ANGLE:
+        u = w / theta
+    else:  # identity rotation: any axis; the reference's is nearest
+        ref_norm = float(np.linalg.norm(ref_w))
+        if ref_norm < np.pi:
+            return se3_log(g)
+        u, theta = ref_w / ref_norm, 0.0
+    k = round((float(u @ ref_w) - theta) / (2.0 * np.pi))
+    if k == 0:
+        return se3_log(g)
+    t = theta + 2.0 * np.pi * k
+    w = u * t
+    W = skew(w)
+    a, b, c = (float(x) for x in _exp_coefficients(np.array(abs(t))))
+    V = np.eye(3) + b * W + c * (W @ W)
+    v = np.linalg.lstsq(V, g[:3, 3], rcond=None)[0]
+    return np.concatenate([v, w])
 
 
 def se3_inverse(g: np.ndarray) -> np.ndarray:

@@ -20,7 +20,7 @@ import numpy as np
 from . import fitting
 from .config import ArmSpec, TagLayout, arm_from_dict, load_arm
 from .geometry import BackboneShape, backbone_poses, backbone_shape
-from .inverse import PressureSolution, solve_pressures
+from .inverse import PressureSolution, solve_pressures, solve_pressures_loaded
 from .lie import adjoint_inverse
 from .loaded import LoadedSolution, solve_loaded
 
@@ -323,6 +323,13 @@ class ArmModel:
     def solve_pressures(self, xi_desired, weights=None, tolerance: float = 1e-6, limits=None) -> PressureSolution:
         """Pressures inside the limits whose equilibrium best matches xi_desired; see inverse.py."""
         return solve_pressures(self, xi_desired, weights=weights, tolerance=tolerance, limits=limits)
+
+    def solve_pressures_loaded(self, xi_desired, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, weights=None,
+                               tolerance: float = 1e-6, limits=None, num: int = 50) -> PressureSolution:
+        """Pressures inside the limits whose loaded tip (gravity (3,) [m/s^2] in the base frame,
+        tip_wrench (6,) [N, N m] in the tip frame) best matches exp(xi_desired); see inverse.py."""
+        return solve_pressures_loaded(self, xi_desired, gravity=gravity, tip_wrench=tip_wrench, weights=weights,
+                                      tolerance=tolerance, limits=limits, num=num)
 
     # --- loads --------------------------------------------------------------------------
 

@@ -6,6 +6,8 @@ publishes ``regulators/<actuator>/setpoint`` (FluidPressure, ABSOLUTE Pa = gauge
 atmospheric_pressure) every 1/setpoint_rate s, moving towards the target no faster than
 max_slew_rate, and keeps publishing the held target so regulators that start later get it.
 Every setpoint is inside [pressure_min, pressure_max] (gauge), also after a limit changes.
+With ``use_loaded_model`` and a non-zero ``gravity`` the targets are tips of the loaded arm
+(cctm_model.inverse.solve_pressures_loaded), else of the paper's unloaded model.
 
 The node is wiring: the ramp policy is cctm_model.setpoint_ramp.SetpointRamp, the request
 checks are the core's (solve_pressures and cctm_model.inverse.check_weights).
@@ -61,12 +63,18 @@ class InverseNode(Node):
         topics = params.declare(self, "setpoint_topics", [],
                                 f"Setpoint topic of each actuator ({', '.join(arm.actuator_names)}); empty = regulators/<actuator>/setpoint.",
                                 array_of=str, read_only=True)
+        self._use_loaded = params.declare(
+            self, "use_loaded_model", False,
+            "true: a target is the tip of the LOADED arm (gravity on its mass and tip_mass): the pressures put the "
+            "loaded tip at exp(twist); false: the paper's unloaded model (the default).")
+        gravity, tip_mass, load_validators = params.declare_load(self, arm, "used when use_loaded_model is true.")
         self._diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
                                            range_=(0.05, 60.0))
         inside = self._inside_range
         validators = {"pressure_min": inside, "pressure_max": inside,
-                      "default_weights": lambda w: params.reason(check_weights, w)}
+                      "default_weights": lambda w: params.reason(check_weights, w), **load_validators}
         params.check_values(self, validators)
+        self._set_load(gravity, tip_mass)
         try:
             # The held target and the setpoints in force [Pa gauge]: the ramp keeps every
             # setpoint inside the limits.
@@ -117,6 +125,10 @@ class InverseNode(Node):
             current = self._ramp.current
             if current is not None:
                 self._publish(current)
+        if "use_loaded_model" in changed:
+            self._use_loaded = changed["use_loaded_model"]
+        if "gravity" in changed or "tip_mass" in changed:
+            self._set_load(changed.get("gravity", self._gravity), changed.get("tip_mass", self._loaded_arm.spec.tip_mass))
         if "setpoint_rate" in changed:
             self._rate = changed["setpoint_rate"]
             set_timer_rate(self._timer, self._rate)
@@ -125,8 +137,24 @@ class InverseNode(Node):
 
     # --- solving -------------------------------------------------------------------------
 
+    def _set_load(self, gravity, tip_mass: float) -> None:
+        self._gravity = [float(g) for g in gravity]
+        self._loaded_arm = self._arm.with_masses(tip_mass=tip_mass)
+
+    @property
+    def _model(self) -> str:
+        if self._use_loaded and any(self._gravity):
+            return f"loaded (gravity {self._gravity} m/s^2, tip_mass {self._loaded_arm.spec.tip_mass:g} kg)"
+        return "unloaded"
+
     def _solve(self, xi, weights):
-        """Core solve inside the current limits; the core's ValueError for a bad request."""
+        """Core solve inside the current limits; the core's ValueError for a bad request (or
+        for loads the arm cannot carry)."""
+        if self._use_loaded and any(self._gravity):
+            # Tens of ms (a Gauss-Newton over loaded solves), inside this callback: setpoint
+            # ticks wait for it, which the ramp's nominal period makes harmless.
+            return self._loaded_arm.solve_pressures_loaded(xi, gravity=self._gravity, weights=weights,
+                                                           tolerance=self._tolerance, limits=self._ramp.limits)
         return self._arm.solve_pressures(xi, weights=weights, tolerance=self._tolerance, limits=self._ramp.limits)
 
     def _record(self, level: int, message: str, values: dict) -> None:
@@ -205,6 +233,7 @@ class InverseNode(Node):
         values = dict(values)
         p_min, p_max = self._ramp.limits
         values["limits [Pa]"] = f"[{p_min:.0f}, {p_max:.0f}]"
+        values["model"] = self._model
         target, current = self._ramp.target, self._ramp.current
         if target is not None:
             values["target [Pa]"] = ", ".join(f"{p:.0f}" for p in target)

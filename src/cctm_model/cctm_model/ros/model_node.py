@@ -24,7 +24,7 @@ from visualization_msgs.msg import MarkerArray
 from cctm_msgs.msg import EquilibriumState
 
 from .. import contract
-from ..lie import matrix_to_quaternion, se3_log, so3_exp_quaternion
+from ..lie import matrix_to_quaternion, se3_log_near, so3_exp_quaternion
 from ..pressure_set import Level, PressureSet, PressureSetAssembler
 from . import diagnostics as diag
 from . import params
@@ -70,17 +70,11 @@ class ModelNode(Node):
             self, "sync_tolerance", 0.0,
             "[s] > 0: a set is consistent only when its header stamps lie within this window (samples taken "
             "together); 0 = the latest sample of each actuator, whatever its stamp.", range_=(0.0, 10.0))
-        gravity = params.declare(self, "gravity", [0.0, 0.0, 0.0],
-                                 "Gravity [m/s^2] in the arm base frame, 3 values; non-zero: publish the loaded equilibrium "
-                                 "(the arm's mass and tip_mass under it), zero: the paper's unloaded model.",
-                                 array_of=float, constraints="3 finite values")
-        tip_mass = params.declare(self, "tip_mass", float(arm.spec.tip_mass),
-                                  "Mass at the tip [kg] (end cap, payload) for the loaded equilibrium; default: the arm YAML's.",
-                                  range_=(0.0, 100.0))
+        gravity, tip_mass, load_validators = params.declare_load(
+            self, arm, "non-zero: publish the loaded equilibrium, zero: the paper's unloaded model.")
         diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
                                      range_=(0.05, 60.0))
-        validators = {"frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name",
-                      "gravity": _gravity_problem}
+        validators = {"frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name", **load_validators}
         params.check_values(self, validators)
         topics = params.regulator_topics(arm, contract.PRESSURE, topics, "pressure_topics")
 
@@ -234,7 +228,9 @@ class ModelNode(Node):
                 self._solver_message = sol.message
                 raise ValueError(f"loaded equilibrium not converged: {sol.message}")
             tip, poses = sol.tip_pose, sol.poses[::every]
-            xi = se3_log(tip)  # the constant twist through the loaded tip
+            # The constant twist through the loaded tip, on the branch of the unloaded twist (the
+            # helical arm turns more than half a turn, beyond se3_log's principal branch).
+            xi = se3_log_near(tip, arm.twist_from_lengths(lengths))
         else:
             xi = arm.twist_from_lengths(lengths)
         twist = xi.tolist()
@@ -323,12 +319,6 @@ class ModelNode(Node):
                            "unsynchronized sets skipped": inputs.unsynchronized})
         out.append(diag.status(f"{name}: equilibrium", level, message, self._arm.name, values))
         return out
-
-
-def _gravity_problem(g) -> str | None:
-    if len(g) != 3 or not all(math.isfinite(x) for x in g):
-        return f"needs 3 finite values [gx gy gz] (m/s^2, arm base frame), got {list(g)}"
-    return None
 
 
 def main(args=None) -> int:

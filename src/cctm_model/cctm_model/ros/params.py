@@ -189,6 +189,26 @@ def declare_arm(node: Node):
     return arm
 
 
+def declare_load(node: Node, arm, what: str) -> tuple[list[float], float, dict[str, Validator]]:
+    """Declare ``gravity`` (3 floats [m/s^2], arm base frame, default zero) and ``tip_mass``
+    [kg] (default: the arm YAML's), the loads of the loaded equilibrium; ``what`` says what
+    a non-zero gravity does in this node. Returns their values and the validator to install."""
+    gravity = declare(node, "gravity", [0.0, 0.0, 0.0],
+                      f"Gravity [m/s^2] in the arm base frame, 3 values (the arm's mass and tip_mass under it); {what}",
+                      array_of=float, constraints="3 finite values")
+    tip_mass = declare(node, "tip_mass", float(arm.spec.tip_mass),
+                       "Mass at the tip [kg] (end cap, payload) for the loaded equilibrium; default: the arm YAML's.",
+                       range_=(0.0, 100.0))
+    return gravity, tip_mass, {"gravity": gravity_problem}
+
+
+def gravity_problem(g) -> str | None:
+    """The reason a gravity parameter value is not 3 finite values, or None."""
+    if len(g) != 3 or not all(math.isfinite(x) for x in g):
+        return f"needs 3 finite values [gx gy gz] (m/s^2, arm base frame), got {list(g)}"
+    return None
+
+
 def regulator_topics(arm, kind: str, topics=(), parameter: str = "") -> list[str]:
     """The per-actuator topics, in the arm's actuator order: contract.regulator_topics, or
     the non-empty value ``topics`` of the string-array ``parameter`` (one per actuator, else

@@ -93,6 +93,46 @@ def test_narrower_limits_are_respected():
         arm.solve_pressures(np.zeros(6), limits=(0, 500e3))
 
 
+def weighted_miss(arm, pressures, xi, w):
+    return float(np.linalg.norm(w * (arm.equilibrium_twist(pressures) - xi)))
+
+
+@pytest.mark.parametrize("path", ARM_FILES, ids=lambda p: p.stem)
+def test_inverse_is_optimal_under_narrowed_limits(path):
+    """Against an independent bounded solve of the same weighted problem (scipy's lsq_linear
+    in the lengths that the NARROWED limits reach): never worse, and the pressures agree
+    where the optimum is unique."""
+    from scipy.optimize import lsq_linear
+
+    arm = ArmModel.from_yaml(path)
+    limits = (20e3, 300e3)
+    c = arm.contraction
+    l_lo, l_hi = sorted((c.length_at(limits[0]), c.length_at(limits[1])))
+    lo, hi = arm.pressure_limits
+    for k, p_true in enumerate(rng.uniform(lo, hi, size=(40, arm.n_actuators))):
+        xi = arm.equilibrium_twist(p_true)
+        w = np.ones(6) if k % 2 else rng.uniform(0.2, 3.0, size=6)
+        sol = arm.solve_pressures(xi, weights=w, limits=limits)
+        ref = lsq_linear(w[:, None] * arm.twist_map, w * xi, bounds=(l_lo, l_hi), method="bvls", tol=1e-15).x
+        p_ref = np.clip(c.pressure(ref), *limits)
+        assert weighted_miss(arm, sol.pressures, xi, w) <= weighted_miss(arm, p_ref, xi, w) + 1e-10
+        np.testing.assert_allclose(sol.pressures, p_ref, rtol=0, atol=50.0)  # Pa: full column rank, unique
+
+
+def test_inverse_is_optimal_against_brute_force_for_two_muscles():
+    arm = ArmModel.from_yaml([p for p in ARM_FILES if p.stem == "planar_50mm"][0])
+    limits = (40e3, 250e3)
+    grid = np.linspace(*limits, 301)
+    P = np.stack(np.meshgrid(grid, grid, indexing="ij"), axis=-1).reshape(-1, 2)
+    twists = arm.equilibrium_twist(P)
+    for xi in [arm.equilibrium_twist([300e3, 10e3]), arm.equilibrium_twist([200e3, 100e3]) + 0.01,
+               np.array([0.38, 0.0, 0.0, 0.0, 0.0, -2.0])]:
+        sol = arm.solve_pressures(xi, limits=limits)
+        brute = np.min(np.linalg.norm(twists - xi, axis=1))
+        assert weighted_miss(arm, sol.pressures, xi, np.ones(6)) <= brute + 1e-12
+        assert np.all(sol.pressures >= limits[0]) and np.all(sol.pressures <= limits[1])
+
+
 def test_with_stiffness_changes_only_the_stiffness():
     arm = ArmModel.from_yaml([p for p in ARM_FILES if p.stem == "planar_50mm"][0])
     stiff = arm.with_stiffness(bending=5e-4)

@@ -47,6 +47,21 @@ def test_log_near_pi_matches_logm():
         np.testing.assert_allclose(lie.hat(lie.se3_log(lie.se3_exp(xi))), np.real(logm(expm(lie.hat(xi)))), atol=1e-5)
 
 
+@pytest.mark.parametrize("signs", [(a, b, c) for a in (1, -1) for b in (1, -1) for c in (1, -1)])
+def test_so3_log_near_pi_for_axes_of_every_sign_pattern(signs):
+    """Near pi the axis comes from the symmetric part, its sign from the small antisymmetric
+    part: checked against scipy's Rotation (an independent log) for all eight octants."""
+    from scipy.spatial.transform import Rotation
+
+    axis = np.array(signs) * np.array([0.3, 0.5, 0.8])
+    axis /= np.linalg.norm(axis)
+    for theta in (np.pi - 1e-3 / 2, np.pi - 1e-5, np.pi - 1e-7):
+        w = axis * theta
+        R = expm(lie.skew(w))
+        np.testing.assert_allclose(lie.so3_log(R), w, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(lie.so3_log(R), Rotation.from_matrix(R).as_rotvec(), rtol=0, atol=1e-6)
+
+
 def test_log_near_recovers_twists_beyond_half_a_turn():
     """se3_log_near(exp(xi), ref) is xi itself for rotation angles up to 3 pi (away from the
     multiples of 2 pi) when ref is near xi; checked against scipy's expm, not our exp."""

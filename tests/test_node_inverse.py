@@ -380,6 +380,46 @@ def test_lowering_pressure_max_at_runtime_clamps_setpoints(ros):
     assert_clean_stop(procs, proc)
 
 
+def test_weights_tolerance_and_atmosphere_reach_the_solver(ros):
+    """What a request or a parameter says changes the answer: request weights and
+    default_weights on a twist that is NOT reachable (for a reachable one any weights give
+    the same pressures), feasibility_tolerance on the verdict, atmospheric_pressure on the
+    absolute setpoints."""
+    atm = 95_000.0
+    default = [1.0, 1.0, 1.0, 5.0, 0.2, 0.2]
+    procs, probe = ros
+    proc = start_inverse(procs, {"atmospheric_pressure": atm, "default_weights": default})
+    sp = Setpoints(probe)
+    xi = ARM.equilibrium_twist(np.array([120e3, 200e3, 60e3])) + np.array([0.02, 0.0, 0.0, 0.3, 0.0, 0.0])  # off the reachable set
+    answers = {}
+    for name, weights in [("stretch", [10.0, 1, 1, 0.1, 1, 1]), ("torsion", [0.1, 1, 1, 10.0, 1, 1]), ("default", [])]:
+        res = probe.call(SolvePressures, "solve_pressures", request(xi, weights), timeout=STARTUP)
+        want = ARM.solve_pressures(xi, weights=weights or default)
+        assert not res.feasible and not want.feasible
+        np.testing.assert_allclose(res.pressures, want.pressures, rtol=0, atol=1.0)
+        assert res.residual == pytest.approx(want.residual, rel=1e-9)
+        answers[name] = np.array(res.pressures)
+    unit = ARM.solve_pressures(xi).pressures
+    assert np.abs(answers["stretch"] - answers["torsion"]).max() > 1e3  # [Pa]: the weights matter here
+    assert np.abs(answers["default"] - unit).max() > 1e3  # default_weights, not ones, for an empty request
+
+    # feasibility_tolerance decides the verdict on the same residual.
+    (r,) = probe.set_parameters("inverse_node", {"feasibility_tolerance": 2.0 * ARM.solve_pressures(xi, weights=default).residual})
+    assert r.successful, r.reason
+    res = probe.call(SolvePressures, "solve_pressures", request(xi))
+    assert res.feasible, res.message
+
+    # Setpoints are absolute with the node's atmosphere, not the standard one.
+    sp.wait_connected()
+    pub = probe.publisher(TwistStamped, "desired_twist")
+    wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
+    p_true = np.array([250e3, 60e3, 180e3])
+    pub.publish(desired(ARM.equilibrium_twist(p_true)))
+    wait_until(lambda: sp.count() > 0 and np.allclose([sp.msgs[a][-1].fluid_pressure for a in NAMES], p_true + atm, atol=1.0),
+               WAIT, "setpoints at p_true + 95 kPa")
+    assert_clean_stop(procs, proc)
+
+
 def test_use_loaded_model_solves_for_the_loaded_tip(ros):
     """With use_loaded_model and gravity the service answers pressures whose LOADED tip is
     the target (checked by the core's forward loaded solve); switched off at runtime, the

@@ -584,6 +584,30 @@ def test_a_dropped_parameter_service_response_is_held_and_resent(ros):
     assert_clean_stop(procs, proc)
 
 
+def test_atmospheric_pressure_is_what_the_node_subtracts(ros):
+    """Absolute pressures minus the node's atmospheric_pressure (not the standard one) are the
+    gauge values the model sees, at start-up and after a change at runtime."""
+    procs, probe = ros
+    proc = start_model(procs, {"atmospheric_pressure": 90_000.0, "stale_timeout": 10.0})
+    twists, states, _, _ = listen(probe)
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
+    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
+    gauge = np.array([150e3, 20e3, 60e3])
+    for k, atm in enumerate([90_000.0, 97_000.0]):
+        if k:
+            (r,) = probe.set_parameters("model_node", {"atmospheric_pressure": atm})
+            assert r.successful, r.reason
+        stamp = 1_700_000_000_000_000_000 + k * 10**9
+        for pub, g in zip(pubs, gauge):
+            msg = FluidPressure(fluid_pressure=float(g + atm), variance=0.0)
+            msg.header.stamp = ns_to_stamp(stamp)
+            pub.publish(msg)
+        st = wait_until(lambda: by_stamp(states, stamp), WAIT, f"state at atmosphere {atm}")
+        np.testing.assert_allclose(st.pressures, gauge, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(twist_from_msg(st.twist), ARM.equilibrium_twist(gauge), rtol=0, atol=1e-9)
+    assert_clean_stop(procs, proc)
+
+
 def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_nothing(ros):
     """With gravity the outputs are the loaded equilibrium (state.loaded, the loaded tip, the
     twist through it); back at zero the unloaded model; a load the solver cannot hold is a

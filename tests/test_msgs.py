@@ -168,9 +168,16 @@ def test_fields_match_spec(msg_type):
     )
 
 
-def test_service_type_pairs_request_and_response():
-    assert SolvePressures.Request is not SolvePressures.Response
-    assert hasattr(SolvePressures, "Event")  # Jazzy service introspection type exists
+def test_solve_pressures_request_and_response_round_trip():
+    """Both halves of the service carry every field through CDR (what a client and the
+    node exchange), the variable-length arrays included."""
+    twist = Twist(linear=Vector3(x=0.4, y=-0.01, z=0.02), angular=Vector3(x=-4.2, y=0.3, z=math.nan))
+    req = SolvePressures.Request(desired_twist=twist, weights=[1.0, 2.0, 0.0, 0.5, 1e-3, 7.0])
+    res = SolvePressures.Response(actuator_names=["m1", "m2", "m3"], pressures=[1e5, 0.0, 3.8e5], achieved_twist=twist,
+                                  residual=0.25, feasible=True, message="desired twist reached")
+    for msg in (req, res):
+        assert_every_field_set(msg)
+        assert_msg_equal(msg, round_trip(msg))
 
 
 # ----------------------------------------------------------------------------- round trips

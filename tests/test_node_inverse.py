@@ -141,7 +141,8 @@ def test_service_round_trip_for_reachable_twists(ros):
         np.testing.assert_allclose(res.pressures, p_true, rtol=0, atol=1.0)
         np.testing.assert_allclose(twist_from_msg(res.achieved_twist), xi, rtol=0, atol=1e-9)
         assert res.residual < 1e-9
-    # Weighted request: the weights reach the solver (a reachable twist stays exact).
+    # A weighted request for a reachable twist stays exact (that the weights reach the
+    # solver is checked on an unreachable twist, test_weights_tolerance_and_atmosphere_...).
     res = probe.call(SolvePressures, "solve_pressures", request(xi, [1, 1, 1, 0.5, 2, 2]))
     assert res.feasible and np.allclose(res.pressures, p_true, atol=1.0)
     wait_solver(diags, OK, "feasible")

@@ -84,15 +84,22 @@ def test_desired_twist_through_inverse_node_reaches_the_arm(ros):  # noqa: F811
     wait_until(request, 30, "the arm to reach the desired twist")
     np.testing.assert_allclose(twist_from_msg(states[-1].twist), desired, atol=1e-4)  # 10 Pa ~ 3e-5 rad
     # an absurd request: the regulators are commanded only inside the limits
+    # (waits on the setpoints that answer them, so the check below sees them)
     absurd = np.array([5.0, -3.0, 2.0, 40.0, -80.0, 1e9])
-    for _ in range(20):
-        pub.publish(TwistStamped(twist=twist_to_msg(absurd)))
-        wait_until(lambda: True, 0.1)
+    answer = ARM.solve_pressures(absurd).pressures
     lo, hi = ARM.pressure_limits
+    assert np.any((answer == lo) | (answer == hi))  # the closest the arm gets is at a limit
+
+    def absurd_answered():
+        pub.publish(TwistStamped(twist=twist_to_msg(absurd)))
+        return all(setpoints[a] and abs(setpoints[a][-1].fluid_pressure - STANDARD_ATMOSPHERE - p) < 1.0
+                   for a, p in zip(NAMES, answer))
+
+    wait_until(absurd_answered, 30, "inverse_node to answer the absurd request")
     for a in NAMES:
-        wait_until(lambda a=a: len(setpoints[a]) > 0, 10, f"setpoints of {a}")
-        gauge = np.array([m.fluid_pressure for m in setpoints[a]]) - STANDARD_ATMOSPHERE
-        assert np.all(gauge >= lo) and np.all(gauge <= hi)
+        gauge = np.array([m.fluid_pressure for m in list(setpoints[a])]) - STANDARD_ATMOSPHERE
+        assert np.all(gauge >= lo) and np.all(gauge <= hi), a
+    wait_until(lambda: states and np.allclose(states[-1].pressures, answer, atol=10.0), 30, "the arm at the clamped answer")
 
 
 def test_env_sh_sets_up_a_shell():

@@ -82,22 +82,23 @@ class MuscleSpec:
 
 
 #: The muscle's parameters that calibration can change: its stiffness entries bending [m^2],
-#: shear and torsion (normalised by the axial stiffness), and length_scale k of l(p) -> k l(p).
-MUSCLE_PARAMETERS = ("bending", "shear", "torsion", "length_scale")
+#: shear and torsion (normalised by the axial stiffness), length_scale k of l(p) -> k l(p),
+#: and axial_stiffness k_a [N/m], the physical scale of the stiffness (the loaded model's).
+MUSCLE_PARAMETERS = ("bending", "shear", "torsion", "length_scale", "axial_stiffness")
 _STIFFNESS_PARAMETERS = ("bending", "shear", "torsion")
 
 
 def muscle_parameters(muscle: MuscleSpec) -> dict[str, float]:
     """The MUSCLE_PARAMETERS of ``muscle`` as it is (length_scale 1)."""
     st = muscle.stiffness
-    return {"bending": st.bending, "shear": st.shear, "torsion": st.torsion, "length_scale": 1.0}
+    return {"bending": st.bending, "shear": st.shear, "torsion": st.torsion, "length_scale": 1.0, "axial_stiffness": muscle.axial_stiffness}
 
 
 def muscle_with_parameters(muscle: MuscleSpec, values: Mapping[str, float], name: str | None = None) -> MuscleSpec:
-    """``muscle`` with the stiffness entries of ``values`` replaced and its free lengths times
-    ``values['length_scale']`` (the polynomial's coefficients scaled, so it stays the muscle
-    schema). ValueError for an unknown name or a value that is not finite and > 0 (>= 0 for
-    torsion)."""
+    """``muscle`` with the stiffness entries and axial_stiffness of ``values`` replaced and
+    its free lengths times ``values['length_scale']`` (the polynomial's coefficients scaled,
+    so it stays the muscle schema). ValueError for an unknown name or a value that is not
+    finite and > 0 (>= 0 for torsion)."""
     unknown = [k for k in values if k not in MUSCLE_PARAMETERS]
     if unknown:
         raise ValueError(f"unknown muscle parameter(s) {', '.join(map(repr, unknown))} (choose from {', '.join(MUSCLE_PARAMETERS)})")
@@ -108,7 +109,8 @@ def muscle_with_parameters(muscle: MuscleSpec, values: Mapping[str, float], name
     c = muscle.contraction
     k = float(values.get("length_scale", 1.0))
     contraction = c if k == 1.0 else ContractionModel(tuple(k * a for a in c.coefficients), c.pressure_range, c.pressure_scale, c.source)
-    return dataclasses.replace(muscle, name=name or muscle.name, contraction=contraction, stiffness=stiffness)
+    k_a = float(values.get("axial_stiffness", muscle.axial_stiffness))
+    return dataclasses.replace(muscle, name=name or muscle.name, contraction=contraction, stiffness=stiffness, axial_stiffness=k_a)
 
 
 @dataclass(frozen=True)

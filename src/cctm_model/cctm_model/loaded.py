@@ -67,7 +67,7 @@ import numpy as np
 
 from .lie import _exp_coefficients, adjoint, adjoint_inverse, se3_exp, se3_inverse, se3_log, skew, so3_exp
 
-__all__ = ["LoadedSolution", "solve_loaded"]
+__all__ = ["LoadedSolution", "solve_loaded", "interpolate_poses"]
 
 _MAX_ITERATIONS = 30
 # Largest residual (tip load and step defects), relative to k_a L [N] and k_a L^2 [N m] for
@@ -99,6 +99,30 @@ class LoadedSolution:
     def tip_pose(self) -> np.ndarray:
         """(4, 4) g(1) [m]."""
         return self.poses[-1]
+
+    def poses_at(self, s) -> np.ndarray:
+        """Backbone poses (k, 4, 4) [m] at normalised arc positions s (k,) in [0, 1], between
+        the nodes by :func:`interpolate_poses`."""
+        return interpolate_poses(self.poses, s)
+
+
+def interpolate_poses(nodes, s) -> np.ndarray:
+    """Poses (k, 4, 4) at normalised arc positions s (k,) in [0, 1] from poses ``nodes``
+    (num, 4, 4) at s = linspace(0, 1, num): g_j exp(t log(g_j^-1 g_j+1)) between nodes j and
+    j+1, t in [0, 1) the fraction of the interval. This is the solver's own step (g_j+1 =
+    g_j exp(h xi_j+1/2), a constant strain over the step) taken part way, so it is as exact
+    as the nodes; it needs less than pi of rotation between nodes (log's range)."""
+    nodes = np.asarray(nodes, dtype=float)
+    s = np.asarray(s, dtype=float).reshape(-1)
+    if nodes.ndim != 3 or nodes.shape[1:] != (4, 4) or nodes.shape[0] < 2:
+        raise ValueError(f"nodes must have shape (num >= 2, 4, 4), got {nodes.shape}")
+    if not np.all(np.isfinite(s)) or np.any((s < 0) | (s > 1)):
+        raise ValueError(f"arc positions must be in [0, 1], got {s.tolist()}")
+    intervals = nodes.shape[0] - 1
+    j = np.minimum(np.floor(s * intervals).astype(int), intervals - 1)
+    t = s * intervals - j
+    step = se3_log(se3_inverse(nodes[j]) @ nodes[j + 1])  # (k, 6)
+    return nodes[j] @ se3_exp(t[:, None] * step)
 
 
 def _ad_tensor() -> np.ndarray:

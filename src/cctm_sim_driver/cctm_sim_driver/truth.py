@@ -28,7 +28,8 @@ import numpy as np
 
 from cctm_model import ArmModel
 from cctm_model.geometry import backbone_poses
-from cctm_model.lie import se3_exp, se3_inverse, se3_log, so3_exp
+from cctm_model.lie import se3_inverse, so3_exp
+from cctm_model.loaded import interpolate_poses  # re-exported: the loaded solver's own step, part way
 
 __all__ = [
     "TruthModel", "TruthShape", "PlayOperator", "TagCapture", "capture_tags", "sample_tags", "interpolate_poses", "DEFAULT_TAG_ARC_POSITIONS",
@@ -100,25 +101,6 @@ class TruthShape:
         if self.twist is not None:
             return backbone_poses(self.twist, s)
         return interpolate_poses(self.nodes, s)
-
-
-def interpolate_poses(nodes, s) -> np.ndarray:
-    """Poses (k, 4, 4) at normalised arc positions s (k,) in [0, 1] from poses ``nodes``
-    (num, 4, 4) at s = linspace(0, 1, num): g_j exp(t log(g_j^-1 g_j+1)) between nodes j and
-    j+1, t in [0, 1) the fraction of the interval. This is the loaded solver's own step
-    (g_j+1 = g_j exp(h xi_j+1/2)) taken part way, so a constant strain is interpolated
-    exactly; it needs less than pi of rotation between nodes (log's range)."""
-    nodes = np.asarray(nodes, dtype=float)
-    s = np.asarray(s, dtype=float).reshape(-1)
-    if nodes.ndim != 3 or nodes.shape[1:] != (4, 4) or nodes.shape[0] < 2:
-        raise ValueError(f"nodes must have shape (num >= 2, 4, 4), got {nodes.shape}")
-    if not np.all(np.isfinite(s)) or np.any((s < 0) | (s > 1)):
-        raise ValueError(f"arc positions must be in [0, 1], got {s.tolist()}")
-    intervals = nodes.shape[0] - 1
-    j = np.minimum(np.floor(s * intervals).astype(int), intervals - 1)
-    t = s * intervals - j
-    step = se3_log(se3_inverse(nodes[j]) @ nodes[j + 1])  # (k, 6)
-    return nodes[j] @ se3_exp(t[:, None] * step)
 
 
 class TruthModel:

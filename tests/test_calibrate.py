@@ -1,9 +1,12 @@
 """cctm-calibrate (cctm_model.calibrate): muscle parameters fitted to rig-style tag bags
 written from a known truth arm (bag.synthetic), noiseless and noisy; the calibrated YAML;
-the command end to end; and the clear errors on bad input."""
+the command end to end; and the clear errors on bad input. The loaded model: axial
+stiffness and mass recovered from a loaded truth (camera_sim's TruthModel), the
+identifiability rule, the arm file with the fitted mass."""
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 
 import numpy as np
@@ -14,7 +17,7 @@ from helpers import ARMS
 from cctm_model import ArmModel
 from cctm_model.bag.evaluate import evaluate_bag, read_bag_steps
 from cctm_model.bag.synthetic import write_sweep_bag
-from cctm_model.calibrate import CalibrationError, TagStep, apply_parameters, calibrate, calibrated_muscle, muscle_yaml, parse_fit
+from cctm_model.calibrate import CalibrationError, TagStep, apply_parameters, arm_yaml, calibrate, calibrated_muscle, muscle_yaml, parse_fit
 from cctm_model.config import load_muscle
 
 HELICAL = ARMS / "helical_50mm.yaml"
@@ -193,3 +196,146 @@ def test_core_errors(arm, clean_bag):
     del d["tags"]
     with pytest.raises(CalibrationError, match="has no tag layout"):
         calibrate(ArmModel.from_dict(d, base_dir=PLANAR.parent), [])
+
+
+# --------------------------------------------------------------- the loaded model (k_a, mass)
+
+GRAVITY = (9.81, 0.0, 0.0)  # the arm hanging down along its base x axis, as camera_sim's truth
+LOADED_TRUTH = {"bending": 1.4e-4, "length_scale": 1.03, "axial_stiffness": 300.0}  # nominal k_a: 400 N/m
+
+
+def loaded_steps(arm, values, *, noise, seed, levels=3, tip_mass=None):
+    """TagSteps of a loaded truth (camera_sim's TruthModel: its own solve and interpolation)
+    at a one-muscle-at-a-time sweep: every layout tag, base frame, Gaussian position noise
+    [m] (about a step median's of 1 cm tags), the truth's tip mass recorded on the steps."""
+    from cctm_model.sweep import one_at_a_time
+    from cctm_sim_driver.truth import TruthModel
+
+    truth = apply_parameters(arm, values)
+    if tip_mass is not None:
+        truth = truth.with_masses(tip_mass=tip_mass)
+    model = TruthModel(truth, torsion=None, gravity=GRAVITY)
+    rng = np.random.default_rng(seed)
+    s = np.array([m.s for m in arm.tags.markers])
+    out = []
+    for k, p in enumerate(one_at_a_time(arm, levels)[1]):
+        shape = model.shape(truth.free_lengths(p))
+        assert shape.converged
+        positions = (shape.poses(s) @ truth.tag_mounts)[:, :3, 3] + rng.normal(0.0, noise, (s.size, 3))
+        out.append(TagStep(np.asarray(p, dtype=float), np.array(arm.tags.ids), positions, f"{tip_mass}#{k}", tip_mass))
+    return out
+
+
+def test_loaded_solution_interpolates_an_unloaded_helix_exactly(arm):
+    xi = arm.equilibrium_twist([250e3, 0.0, 60e3])
+    sol = arm.solve_loaded([250e3, 0.0, 60e3], num=20)
+    s = np.array([0.0, 0.2693, 0.5738, 0.855, 1.0])
+    np.testing.assert_allclose(sol.poses_at(s), arm.backbone_poses(xi, s=s), rtol=0, atol=1e-12)
+
+
+def test_noiseless_loaded_calibration_recovers_axial_stiffness(arm):
+    cal = calibrate(arm, loaded_steps(arm, LOADED_TRUTH, noise=0.0, seed=0), "bending,length_scale,axial_stiffness", gravity=GRAVITY)
+    assert cal.loaded and cal.values["mass"] == arm.spec.mass == 0.3  # the configured (weighed) mass, kept
+    assert cal.values["axial_stiffness"] == pytest.approx(300.0, rel=1e-6)
+    assert cal.values["bending"] == pytest.approx(1.4e-4, rel=1e-6)
+    assert cal.values["length_scale"] == pytest.approx(1.03, abs=1e-8)
+    assert cal.muscle.axial_stiffness == cal.values["axial_stiffness"]
+    held = cal.errors(held_out=True)
+    assert held["nominal_tip_error"] > 0.02  # nominal misses by a few % of L
+    assert held["calibrated_tip_error"] < 1e-6 and cal.rms < 1e-6
+
+
+def test_noisy_loaded_calibration_recovers_axial_stiffness(arm):
+    """2 mm noise per tag (a 20-capture median of 1 cm tags). k_a within 20 %: over five
+    noise seeds it came out 257 .. 331 N/m (truth 300, nominal 400), each within 2.5 reported
+    sigma. The unloaded fit of the same steps puts the sag into a too-high bending (about
+    3e-4 m^2); the loaded one's held-out tip error is lower."""
+    steps = loaded_steps(arm, LOADED_TRUTH, noise=0.002, seed=1)
+    cal = calibrate(arm, steps, "bending,length_scale,axial_stiffness", gravity=GRAVITY)
+    k_a, sigma = cal.values["axial_stiffness"], cal.standard_errors["axial_stiffness"]
+    assert k_a == pytest.approx(300.0, rel=0.2) and 0 < sigma < 0.15 * 300.0
+    assert abs(k_a - 300.0) < 3 * sigma
+    assert cal.values["length_scale"] == pytest.approx(1.03, abs=0.005)
+    assert not cal.notes
+    held = cal.errors(held_out=True)
+    assert held["calibrated_tip_error"] < 0.5 * held["nominal_tip_error"]
+    assert held["calibrated_tag_rms"] < 0.5 * held["nominal_tag_rms"]
+    unloaded = calibrate(arm, steps, "bending,length_scale").errors(held_out=True)
+    assert held["calibrated_tip_error"] < unloaded["calibrated_tip_error"]
+
+
+def test_axial_stiffness_and_mass_from_two_tip_masses(arm):
+    """Steps with the bare tip and with a known 0.3 kg payload: the payload's m g / k_a sets k_a,
+    then the mass. Noiseless exact; with 2 mm noise (five seeds: k_a 276 .. 309 N/m, mass
+    0.34 .. 0.44 kg, truth 300 N/m and 0.4 kg, nominal 400 and 0.3) within 15 % and 20 %."""
+    truth = LOADED_TRUTH | {"mass": 0.4}
+    fit = "bending,length_scale,axial_stiffness,mass"
+    clean = loaded_steps(arm, truth, noise=0.0, seed=0, levels=2, tip_mass=0.0) + loaded_steps(arm, truth, noise=0.0, seed=0, levels=2, tip_mass=0.3)
+    cal = calibrate(arm, clean, fit, gravity=GRAVITY)
+    assert cal.values["axial_stiffness"] == pytest.approx(300.0, rel=1e-6) and cal.values["mass"] == pytest.approx(0.4, rel=1e-6)
+    assert cal.calibrated_arm.spec.mass == cal.values["mass"] and cal.calibrated_arm.spec.muscle.axial_stiffness == cal.values["axial_stiffness"]
+    noisy = loaded_steps(arm, truth, noise=0.002, seed=0, tip_mass=0.0) + loaded_steps(arm, truth, noise=0.002, seed=10, tip_mass=0.3)
+    cal = calibrate(arm, noisy, fit, gravity=GRAVITY)
+    assert cal.values["axial_stiffness"] == pytest.approx(300.0, rel=0.15)
+    assert cal.values["mass"] == pytest.approx(0.4, rel=0.2)
+    assert abs(cal.values["mass"] - 0.4) < 3 * cal.standard_errors["mass"]
+    held = cal.errors(held_out=True)
+    assert held["calibrated_tip_error"] < 0.5 * held["nominal_tip_error"]
+
+
+def test_unidentifiable_loaded_requests_are_refused(arm):
+    steps = loaded_steps(arm, LOADED_TRUTH | {"mass": 0.4}, noise=0.0, seed=0, levels=2)
+    with pytest.raises(CalibrationError, match=r"axial_stiffness and mass cannot both be fitted.*same known tip mass \(0 kg\).*weigh the arm"):
+        calibrate(arm, steps, "axial_stiffness,mass", gravity=GRAVITY)
+    # one known payload on every step is no better: only the ratios mass*g/k_a, tip_mass*g/k_a show
+    payload = [dataclasses.replace(st, tip_mass=0.2) for st in steps]
+    with pytest.raises(CalibrationError, match=r"same known tip mass \(0.2 kg\)"):
+        calibrate(arm, payload, "bending,axial_stiffness,mass", gravity=GRAVITY)
+    with pytest.raises(CalibrationError, match=r"axial_stiffness change the arm's shape only under a load: give the gravity"):
+        calibrate(arm, steps, "axial_stiffness")
+    with pytest.raises(CalibrationError, match=r"mass change the arm's shape only under a load"):
+        calibrate(arm, steps, "mass", gravity=(0.0, 0.0, 0.0))
+    with pytest.raises(CalibrationError, match=r"axial_stiffness needs a load.*mass 0 kg"):
+        calibrate(arm.with_masses(mass=0.0), steps, "axial_stiffness", gravity=GRAVITY)
+    with pytest.raises(CalibrationError, match="gravity must be 3 finite values"):
+        calibrate(arm, steps, "bending", gravity=(9.81, 0.0))
+    # the fit of one of them alone is defined: mass with k_a known
+    cal = calibrate(arm, steps, "mass", gravity=GRAVITY, holdout=0.0)
+    assert cal.values["axial_stiffness"] == 400.0 and np.isfinite(cal.values["mass"])
+
+
+def test_loaded_yaml_says_the_model_and_the_arm_gets_the_mass(arm, tmp_path):
+    truth = LOADED_TRUTH | {"mass": 0.4}
+    steps = loaded_steps(arm, truth, noise=0.0, seed=0, levels=2, tip_mass=0.0) + loaded_steps(arm, truth, noise=0.0, seed=0, levels=2, tip_mass=0.3)
+    cal = calibrate(arm, steps, "axial_stiffness,mass", gravity=GRAVITY)
+    muscle_path, arm_path = tmp_path / "muscle_cal.yaml", tmp_path / "arms" / "arm_cal.yaml"
+    text = muscle_yaml(cal, [], "cctm-calibrate ...")
+    muscle_path.write_text(text)
+    assert load_muscle(muscle_path).axial_stiffness == cal.values["axial_stiffness"]
+    assert "under gravity [9.81, 0, 0] m/s^2 in the arm base frame" in text and "tip mass(es) 0, 0.3 kg" in text
+    assert "mass: 0.3 -> 0.4" in text and "set mass: in the arm file" in text
+    arm_path.parent.mkdir()
+    arm_path.write_text(arm_yaml(cal, muscle_path, arm_path))
+    calibrated = ArmModel.from_yaml(arm_path)
+    assert calibrated.spec.mass == cal.values["mass"] and calibrated.spec.muscle.axial_stiffness == cal.values["axial_stiffness"]
+    assert calibrated.tags is not None and calibrated.actuator_names == arm.actuator_names
+    np.testing.assert_allclose(calibrated.equilibrium_twist([300e3, 0, 0]), cal.calibrated_arm.equilibrium_twist([300e3, 0, 0]), rtol=1e-12)
+    # unloaded calibrations say so
+    assert "Model: unloaded" in muscle_yaml(calibrate(arm, steps, "length_scale"), [])
+
+
+def test_cctm_calibrate_loaded_end_to_end(tmp_path, arm):
+    """A rig bag of a loaded truth (k_a 300 N/m, 1 cm tags): --gravity fits k_a, within 25 %."""
+    truth = apply_parameters(arm, LOADED_TRUTH)
+    bag = write_sweep_bag(tmp_path / "loaded", arm, truth, steps=3, hold=2.0, layout_tags=True, position_noise=0.01, dropout=0.1, truth_gravity=GRAVITY, seed=3)
+    out, arm_out = tmp_path / "muscle.yaml", tmp_path / "arm.yaml"
+    res = run_cli(bag.path, "--arm", HELICAL, "-o", out, "--fit", "bending,length_scale,axial_stiffness", "--gravity", "9.81", "0", "0", "--arm-output", arm_out)
+    assert res.returncode == 0, res.stderr
+    assert "loaded model, gravity [9.81, 0, 0]" in res.stdout and f"wrote {out} and {arm_out}" in res.stdout
+    assert load_muscle(out).axial_stiffness == pytest.approx(300.0, rel=0.25)
+    assert ArmModel.from_yaml(arm_out).spec.muscle.axial_stiffness == load_muscle(out).axial_stiffness
+    res = run_cli(bag.path, "--arm", HELICAL, "-o", tmp_path / "m2.yaml", "--fit", "axial_stiffness,mass", "--gravity", "9.81", "0", "0")
+    assert res.returncode == 2 and "cannot both be fitted" in res.stderr and "Traceback" not in res.stderr
+    res = run_cli(bag.path, "--arm", HELICAL, "-o", tmp_path / "m2.yaml", "--fit", "axial_stiffness")
+    assert res.returncode == 2 and "--gravity GX GY GZ" in res.stderr
+    assert not (tmp_path / "m2.yaml").exists()

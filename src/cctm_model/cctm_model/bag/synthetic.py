@@ -5,7 +5,9 @@ actuator's measured pressure (sensor_msgs/FluidPressure, absolute Pa) at ``press
 and tag observations (cctm_msgs/TagObservations) at ``tag_rate``, the tags placed on the
 backbone of a ``truth`` arm (default: the model itself) at the recorded pressures, with
 optional Gaussian position noise. For tests, and to try ``cctm-eval`` and ``cctm-calibrate``
-without a simulator.
+without a simulator. With ``truth_gravity`` (3,) [m/s^2] in the arm base frame the truth's
+backbone is its loaded equilibrium (:mod:`cctm_model.loaded`, on the truth arm's mass, tip
+mass and axial stiffness) instead of the unloaded helix.
 
 With ``layout_tags`` the observations are a real rig's instead: the tags of the arm's
 layout (``tags:``), at their mounts on the truth arm's muscles, seen by a camera at a fixed
@@ -44,6 +46,7 @@ from ..contract import (
     seconds_to_ns,
 )
 from ..lie import matrix_to_quaternion, se3_exp, se3_inverse, so3_exp
+from ..loaded import interpolate_poses
 from ..model import ArmModel
 from ..sweep import one_at_a_time
 from .steps import ARM_BASE_FRAME
@@ -100,6 +103,7 @@ def write_sweep_bag(
     actuator_names=None,
     include_tags: bool = True,
     omit_pressure_of=(),
+    truth_gravity=None,
     start_time: int = seconds_to_ns(1_700_000_000),
     atmospheric_pressure: float = STANDARD_ATMOSPHERE,
     custom_data: dict | None = None,
@@ -121,7 +125,8 @@ def write_sweep_bag(
         extrinsic: (4, 4) camera -> base, p_base = T p_cam (default DEFAULT_EXTRINSIC, the
         identity for frame_id ARM_BASE_FRAME); orientation_noise [rad]: 1 sigma per axis of
         a random rotation of each tag; dropout, outlier_rate: probabilities per tag and
-        capture; outlier_distance [m].
+        capture; outlier_distance [m]. truth_gravity: (3,) [m/s^2] in the arm base frame: the
+        truth's loaded shape (module doc); None: unloaded.
     """
     truth = truth or arm
     if layout_tags and truth.tags is None:
@@ -144,6 +149,24 @@ def write_sweep_bag(
     levels = one_at_a_time(arm, steps)[1] if levels is None else np.asarray(levels, dtype=float)
     s = np.asarray(arc_positions, dtype=float)
     rng = np.random.default_rng(seed)
+    gravity = None if truth_gravity is None else np.asarray(truth_gravity, dtype=float)
+    loaded_nodes: dict = {}  # pressures -> the truth's loaded nodes (steady steps repeat them)
+
+    def truth_poses(p: np.ndarray, at) -> np.ndarray:
+        """Backbone poses (k, 4, 4) of the truth at gauge pressures p and arc positions ``at``."""
+        if gravity is None:
+            return truth.backbone_poses(truth.equilibrium_twist(p), s=at)
+        key = tuple(np.asarray(p, dtype=float).tolist())
+        if key not in loaded_nodes:
+            sol = truth.solve_loaded(p, gravity=gravity, num=50)
+            if not sol.converged:
+                raise ValueError(f"the loaded truth did not converge at {key} Pa: {sol.message}")
+            loaded_nodes[key] = sol.poses
+        return interpolate_poses(loaded_nodes[key], at)
+
+    if layout_tags:
+        layout_index = {i: j for j, i in enumerate(truth.tags.ids)}
+        layout_s = np.array([m.s for m in truth.tags.markers])
 
     def stamp(ns: int):
         sec, nanosec = ns_to_sec_nanosec(ns)
@@ -169,7 +192,8 @@ def write_sweep_bag(
         seen = rng.random(ids.size) >= dropout
         if not seen.any():
             return None
-        g = to_camera @ truth.tag_poses(truth.equilibrium_twist(p), ids[seen].tolist())
+        k_seen = [layout_index[i] for i in ids[seen].tolist()]
+        g = to_camera @ truth_poses(p, layout_s[k_seen]) @ truth.tag_mounts[k_seen]
         k = len(g)
         if orientation_noise > 0:
             g[:, :3, :3] = g[:, :3, :3] @ so3_exp(rng.normal(0.0, orientation_noise, (k, 3)))
@@ -228,7 +252,7 @@ def write_sweep_bag(
                     w.write_message(tag_topic, t_ns, msg)
             else:
                 lo, hi = truth.pressure_limits
-                g = truth.backbone_poses(truth.equilibrium_twist(np.clip(latest, lo, hi)), s=s)
+                g = truth_poses(np.clip(latest, lo, hi), s)
                 pos = g[:, :3, 3] + (rng.normal(0.0, position_noise, (len(s), 3)) if position_noise > 0 else 0.0)
                 poses = []
                 for G, p in zip(g, pos):
@@ -255,6 +279,8 @@ def main(argv=None) -> int:
     ap.add_argument("--hold", type=float, default=1.0, help="seconds per step")
     ap.add_argument("--truth-bending", type=float, help="bending stiffness [m^2] of the truth arm (default: the model's)")
     ap.add_argument("--truth-length-scale", type=float, default=1.0, help="free lengths of the truth arm's muscles times this (default 1)")
+    ap.add_argument("--truth-axial-stiffness", type=float, help="axial stiffness k_a [N/m] of the truth arm's muscles (default: the model's; loaded truth only)")
+    ap.add_argument("--truth-gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"), help="gravity [m/s^2] in the arm base frame: the truth is the loaded equilibrium (default: unloaded)")
     ap.add_argument("--noise", type=float, default=0.0, help="tag position noise, 1 sigma [m]")
     ap.add_argument("--layout-tags", action="store_true", help="rig-style tags of the arm's layout, in a camera frame")
     ap.add_argument("--orientation-noise", type=float, default=0.0, help="layout tags: orientation noise, 1 sigma [rad]")
@@ -264,10 +290,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     arm = ArmModel.from_yaml(args.arm)
     truth = {"length_scale": args.truth_length_scale} | ({} if args.truth_bending is None else {"bending": args.truth_bending})
+    truth |= {} if args.truth_axial_stiffness is None else {"axial_stiffness": args.truth_axial_stiffness}
     rig = {"orientation_noise": args.orientation_noise, "dropout": args.dropout, "outlier_rate": args.outlier_rate} if args.layout_tags else {}
     bag = write_sweep_bag(
         args.output, arm, arm.with_muscle(muscle_with_parameters(arm.spec.muscle, truth)), steps=args.steps, hold=args.hold, position_noise=args.noise, layout_tags=args.layout_tags,
-        seed=args.seed, custom_data={"cctm.arm_config": str(Path(args.arm).resolve())}, **rig,
+        seed=args.seed, truth_gravity=args.truth_gravity, custom_data={"cctm.arm_config": str(Path(args.arm).resolve())}, **rig,
     )  # fmt: skip
     print(f"wrote {bag.path}: {bag.message_count} messages")
     return 0

@@ -3,12 +3,14 @@ each test on its own ROS_DOMAIN_ID with discovery on loopback, and nothing left 
 
 from __future__ import annotations
 
+import fcntl
 import itertools
 import os
 import random
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -18,11 +20,32 @@ import pytest
 
 LOG_DIR = Path(__file__).resolve().parents[1] / "log" / "tests"
 
-# Valid Fast DDS domain ids on one host are 0..101 (and 215..232); start just after the run's
-# own ROS_DOMAIN_ID (random if unset) so that two test runs on one machine rarely share one,
-# and so that a test's domain is never the one the test runner itself was started with.
-_base = int(os.environ.get("ROS_DOMAIN_ID", random.randint(1, 101)))
-_domains = itertools.cycle([1 + (_base + k) % 101 for k in range(100)])
+# Valid Fast DDS domain ids on one host are 0..101 (and 215..232). Two test runs on one machine
+# (CI beside a developer's run) that share a domain see each other's nodes: each run claims a
+# block of ids under an flock held for the run's life, and cycles through it, skipping the
+# runner's own ROS_DOMAIN_ID. With every block claimed (more than five runs) a run shares one
+# and says so.
+_BLOCKS = [range(1, 21), range(21, 41), range(41, 61), range(61, 81), range(81, 102)]
+
+
+def _claim_domains() -> list[int]:
+    own = os.environ.get("ROS_DOMAIN_ID", "")
+    order = random.sample(range(len(_BLOCKS)), len(_BLOCKS))
+    for k in order:
+        handle = open(Path(tempfile.gettempdir()) / f"cctm-test-domains-{k}.lock", "w")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        _claimed.append(handle)  # kept open: the lock lives as long as this process
+        return [d for d in _BLOCKS[k] if str(d) != own]
+    print(f"ros_harness: all {len(_BLOCKS)} domain blocks are in use by other test runs; sharing one", file=sys.stderr)
+    return [d for d in _BLOCKS[order[0]] if str(d) != own]
+
+
+_claimed: list = []
+_domains = itertools.cycle(_claim_domains())
 
 
 def next_domain_id() -> int:

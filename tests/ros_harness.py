@@ -3,6 +3,7 @@ each test on its own ROS_DOMAIN_ID with discovery on loopback, and nothing left 
 
 from __future__ import annotations
 
+import atexit
 import fcntl
 import itertools
 import os
@@ -46,6 +47,7 @@ def _claim_domains() -> list[int]:
 
 _claimed: list = []
 _domains = itertools.cycle(_claim_domains())
+atexit.register(lambda: [h.close() for h in _claimed])  # releases the block
 
 
 def next_domain_id() -> int:

@@ -304,32 +304,60 @@ def solve_loaded(arm, pressures=None, *, lengths=None, gravity=(0.0, 0.0, 0.0), 
         G, Wn = _integrate(_vector(initial_wrench, 6, "initial_wrench"), pinv, xi0, gf, h, num - 1)
     residual = _Residual(pinv, xi0, gf, h, tip, tip_gravity, scale, L)
 
-    best, last = None, None  # last: (G, W, step, err, full step size) of the last accepted iterate
+    it = 0
+    best = None
+    lin = None  # the linearisation the last step came from; chord steps reuse it
+    ratio = 1.0  # error reduction of the last accepted step
     with np.errstate(all="ignore"):
-        for it in range(_MAX_ITERATIONS + 1):
-            err, lin = residual(G, Wn)
-            if last is not None and not err < last[3]:
-                # The full step overshot (or blew up): halve it, down to 1/1024.
-                G_prev, W_prev, step, err_prev, full = last
-                if np.abs(step).max() < 1e-3 * full or it == _MAX_ITERATIONS:
-                    break
-                step = 0.5 * step
-                last = (G_prev, W_prev, step, err_prev, full)
-                G, Wn = _advance(G_prev, W_prev, step)
-                continue
-            if not np.isfinite(err):
-                return _failed(s, best, "the shooting diverged (non-finite state) from the first guess", it)
+        err, nominal = residual.evaluate(G, Wn)
+        if not np.isfinite(err):
+            return _failed(s, best, "the shooting diverged (non-finite state) from the first guess", it)
+        while True:
             best = (err, G, Wn, xi_of)
             if err <= _TOLERANCE:
                 return _solution(s, G, Wn, xi_of, True, f"converged in {it} iterations", it)
+            if it == _MAX_ITERATIONS:
+                break
+            # A chord step (the previous linearisation, only the residual new) when at the last
+            # step's rate of contraction two more would reach the tolerance: it costs a third of
+            # a Newton step and is still exact at convergence, since the residual is. Otherwise
+            # relinearise here (Newton's quadratic convergence beats a slowing chord).
+            chord = lin is not None and err * ratio * ratio <= _TOLERANCE
             try:
-                step = residual.newton_step(*lin)
+                if chord:
+                    step = residual.chord_step(lin, nominal)
+                else:
+                    lin, step = residual.newton_step(nominal)
             except np.linalg.LinAlgError:  # non-finite entries in the linearisation: a huge load
                 return _failed(s, best, f"the linearised system could not be solved after {it} iterations", it)
             if not np.all(np.isfinite(step)):
                 return _failed(s, best, f"singular Jacobian after {it} iterations", it)
-            last = (G, Wn, step, err, np.abs(step).max())
-            G, Wn = _advance(G, Wn, step)
+            full = np.abs(step).max()
+            while True:  # try the step; halve it while it does not reduce the largest residual
+                it += 1
+                G1, W1 = _advance(G, Wn, step)
+                err1, nominal1 = residual.evaluate(G1, W1)
+                if err1 < err:
+                    break
+                if it == _MAX_ITERATIONS:
+                    return _failed(s, best, f"no convergence in {it} Newton iterations (residual {best[0]:.3g}, relative)", it)
+                if chord:
+                    # The reused linearisation was too stale: a Newton step from here instead.
+                    chord = False
+                    try:
+                        lin, step = residual.newton_step(nominal)
+                    except np.linalg.LinAlgError:
+                        return _failed(s, best, f"the linearised system could not be solved after {it} iterations", it)
+                    if not np.all(np.isfinite(step)):
+                        return _failed(s, best, f"singular Jacobian after {it} iterations", it)
+                    full = np.abs(step).max()
+                    continue
+                # The full step overshot (or blew up): halve it, down to 1/1024.
+                if np.abs(step).max() < 1e-3 * full:
+                    return _failed(s, best, f"no convergence in {it} Newton iterations (residual {best[0]:.3g}, relative)", it)
+                step = 0.5 * step
+            ratio = err1 / err
+            G, Wn, err, nominal = G1, W1, err1, nominal1
     return _failed(s, best, f"no convergence in {it} Newton iterations (residual {best[0]:.3g}, relative)", it)
 
 
@@ -391,9 +419,9 @@ class _Residual:
         # Residual normalisation: pose defects by L (translation) and 1 rad, wrenches by scale.
         self.norm = np.concatenate([[L, L, L, 1.0, 1.0, 1.0], scale])
 
-    def __call__(self, G, W):
-        """Largest relative residual and what newton_step needs."""
-        m = G.shape[0] - 1
+    def evaluate(self, G, W):
+        """Largest relative residual, and the nominal steps: (defect, r, phi, what
+        :meth:`linearise` needs)."""
         pinv, xi0, gf, h = self.step_args
         hh = 0.5 * h
         G0, W0 = G[:-1], W[:-1]
@@ -401,16 +429,27 @@ class _Residual:
         xi = W0 @ pinv + xi0
         R = G0[:, :3, :3]
         k1 = _rate(W0, xi, R, gf)
+        u = E_u = R_mid = None
         if gf is not None:
             u = hh * xi[:, 3:]
             E_u = so3_exp(u)
             R_mid = R @ E_u
         Wm = W0 + hh * k1
         xm = Wm @ pinv + xi0
-        k2 = _rate(Wm, xm, None if gf is None else R_mid, gf)
-        W1 = W0 + h * k2
-        g1 = G0 @ se3_exp(h * xm)
-        inv = se3_inverse(g1)
+        k2 = _rate(Wm, xm, R_mid, gf)
+        E = se3_exp(h * xm)
+        defect = np.concatenate([se3_log(se3_inverse(G[1:]) @ (G0 @ E)), W0 + h * k2 - W[1:]], axis=-1)
+        phi = self.tip_gravity @ G[-1, :3, :3]  # R(1)^T m_tip g
+        r = W[-1] - self.tip
+        r[:3] -= phi
+        err = max(float(np.abs(defect / self.norm).max()), float(np.abs(r / self.scale).max()))
+        return err, (defect, r, phi, (W0, xi, R, u, E_u, R_mid, Wm, xm, E))
+
+    def linearise(self, W0, xi, R, u, E_u, R_mid, Wm, xm, E):
+        """(m, 12, 12) Phi_k: d(defect_k) = Phi_k dx_k - dx_{k+1}, dx = [pose twist, wrench]."""
+        m = W0.shape[0]
+        pinv, xi0, gf, h = self.step_args
+        hh = 0.5 * h
         # Derivatives (column convention, dxi = P dW with P = pinv symmetric) of the rates:
         # d(ad_x^T W) = B(W) dx + ad_x^T dW, B(W) = [[0, hat(n)], [hat(n), hat(m)]].
         eye6 = np.eye(6)
@@ -419,7 +458,7 @@ class _Residual:
         Dxm = pinv @ Dwm
         Dk2 = _b_op(Wm) @ Dxm + _ad_t(xm) @ Dwm
         Phi = np.zeros((m, 12, 12))  # (m, out, in)
-        Phi[:, :6, :6] = adjoint(inv @ G0)  # Ad of the inverse step: a pose change at node k
+        Phi[:, :6, :6] = adjoint_inverse(E)  # Ad of the inverse step: a pose change at node k
         if gf is not None:
             # Gravity: -R^T f and -R_mid^T f turn with the node's rotation dth and, through
             # R_mid = R exp(u), with u = h/2 w: d(R_mid^T f) = hat(R_mid^T f) (Jr(u) du + E_u^T dth).
@@ -440,18 +479,13 @@ class _Residual:
             Jr = _se3_right_jacobian(h * xm)
         Phi[:, :6, 6:] = h * (Jr @ Dxm)
         Phi[:, 6:, 6:] = eye6 + h * Dk2
-        g1 = g1[:, None]
-        W1 = W1[:, None]
-        defect = np.concatenate([se3_log(se3_inverse(G[1:]) @ g1[:, 0]), W1[:, 0] - W[1:]], axis=-1)
-        phi = self.tip_gravity @ G[-1, :3, :3]  # R(1)^T m_tip g
-        tip_load = self.tip.copy()
-        tip_load[:3] += phi
-        r = W[-1] - tip_load
-        err = max(float(np.abs(defect / self.norm).max()), float(np.abs(r / self.scale).max()))
-        return err, (Phi, defect, r, phi)
+        return Phi
 
-    def newton_step(self, Phi, defect, r, phi):
-        """(num, 12) corrections [pose twist, wrench] of the linearised equations."""
+    def newton_step(self, nominal):
+        """Linearise at ``nominal`` (from :meth:`evaluate`): the linearisation (for chord
+        steps) and the (num, 12) corrections [pose twist, wrench] of the linearised equations."""
+        defect, r, phi, args = nominal
+        Phi = self.linearise(*args)
         m = Phi.shape[0]
         # dx_k = Z_k [dW_0; 1]: dx_0 = [0, dW_0], dx_{k+1} = Phi_k dx_k + defect_k.
         Z = np.zeros((m + 1, 12, 7))
@@ -464,8 +498,23 @@ class _Residual:
         J[:3, 3:6] = -skew(phi)
         J[:, 6:] = np.eye(6)
         JZ = J @ Z[-1]
-        dW0 = np.linalg.lstsq(JZ[:, :6] * self.scale / self.scale[:, None], -(r + JZ[:, 6]) / self.scale, rcond=1e-12)[0] * self.scale
-        return Z @ np.append(dW0, 1.0)
+        # The base-wrench system in scaled units, pseudo-inverted once (min-norm for a
+        # rank-deficient arm, as lstsq) so that chord steps reuse it.
+        K = np.linalg.pinv(JZ[:, :6] * self.scale / self.scale[:, None], rcond=1e-12)
+        lin = (Phi, Z[:, :, :6], J, K)
+        dW0 = (K @ (-(r + JZ[:, 6]) / self.scale)) * self.scale
+        return lin, Z @ np.append(dW0, 1.0)
+
+    def chord_step(self, lin, nominal):
+        """The corrections with the linearisation of an earlier iterate and the residual of
+        this one: only the defects' sweep is new."""
+        Phi, Z, J, K = lin
+        defect, r, _phi, _args = nominal
+        z = np.zeros((Phi.shape[0] + 1, 12))
+        for k in range(Phi.shape[0]):
+            z[k + 1] = Phi[k] @ z[k] + defect[k]
+        dW0 = (K @ (-(r + J @ z[-1]) / self.scale)) * self.scale
+        return Z @ dW0 + z
 
 
 def _advance(G, W, step):

@@ -154,78 +154,65 @@ def _integrate(W0, pinv, xi0, g_force, h, steps):
     """Shoot one (6,) base wrench to the tip: (steps + 1, 4, 4) poses, (steps + 1, 6) wrenches.
     The same midpoint step as :func:`_step`, written with Python floats (one state at a time,
     numpy's per-call overhead would dominate)."""
-    P = [tuple(float(x) for x in row) for row in pinv]
-    x0 = tuple(float(x) for x in xi0)
-    fx, fy, fz = (0.0, 0.0, 0.0) if g_force is None else (float(g_force[0]), float(g_force[1]), float(g_force[2]))
+    # xi_j = xi0_j + sum_i W_i pinv_ij: one tuple (xi0_j, pinv_0j, ..., pinv_5j) per component
+    cols = [(float(xi0[j]),) + tuple(float(x) for x in pinv[:, j]) for j in range(6)]
     grav = g_force is not None
+    fx, fy, fz = (float(x) for x in g_force) if grav else (0.0, 0.0, 0.0)
     hh = 0.5 * h
-    R = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-    px = py = pz = 0.0
-    W = [float(x) for x in W0]
-    out_R = [R]
-    out_p = [(0.0, 0.0, 0.0)]
-    out_W = [tuple(W)]
 
-    def xi_of(W):
-        w0, w1, w2, w3, w4, w5 = W
-        return [w0 * P[0][j] + w1 * P[1][j] + w2 * P[2][j] + w3 * P[3][j] + w4 * P[4][j] + w5 * P[5][j] + x0[j]
-                for j in range(6)]
-
-    def rate(W, xi, R):
-        n0, n1, n2, m0, m1, m2 = W
-        v0, v1, v2, u0, u1, u2 = xi
-        # ad_xi^T W = [-w x n, -v x n - w x m]
-        r0 = -(u1 * n2 - u2 * n1)
-        r1 = -(u2 * n0 - u0 * n2)
-        r2 = -(u0 * n1 - u1 * n0)
-        r3 = -(v1 * n2 - v2 * n1) - (u1 * m2 - u2 * m1)
-        r4 = -(v2 * n0 - v0 * n2) - (u2 * m0 - u0 * m2)
-        r5 = -(v0 * n1 - v1 * n0) - (u0 * m1 - u1 * m0)
-        if grav:  # - R^T M g
+    def rate(n0, n1, n2, m0, m1, m2, R):
+        """W' = ad_xi^T W - R^T M g = [-w x n, -v x n - w x m] - [R^T M g, 0] at xi(W)."""
+        v0, v1, v2, u0, u1, u2 = [x + n0 * a + n1 * b + n2 * c + m0 * d + m1 * e + m2 * f for x, a, b, c, d, e, f in cols]
+        r0, r1, r2 = u2 * n1 - u1 * n2, u0 * n2 - u2 * n0, u1 * n0 - u0 * n1
+        if grav:
             r0 -= fx * R[0] + fy * R[3] + fz * R[6]
             r1 -= fx * R[1] + fy * R[4] + fz * R[7]
             r2 -= fx * R[2] + fy * R[5] + fz * R[8]
-        return (r0, r1, r2, r3, r4, r5)
+        return (v0, v1, v2, u0, u1, u2), (r0, r1, r2, v2 * n1 - v1 * n2 + u2 * m1 - u1 * m2,
+                                          v0 * n2 - v2 * n0 + u0 * m2 - u2 * m0, v1 * n0 - v0 * n1 + u1 * m0 - u0 * m1)
 
     def rot(R, w0, w1, w2, a, b):
         """R exp(w) with Rodrigues' coefficients a, b."""
-        E = (1.0 - b * (w1 * w1 + w2 * w2), b * w0 * w1 - a * w2, b * w0 * w2 + a * w1,
-             b * w0 * w1 + a * w2, 1.0 - b * (w0 * w0 + w2 * w2), b * w1 * w2 - a * w0,
-             b * w0 * w2 - a * w1, b * w1 * w2 + a * w0, 1.0 - b * (w0 * w0 + w1 * w1))
-        return [R[0] * E[0] + R[1] * E[3] + R[2] * E[6], R[0] * E[1] + R[1] * E[4] + R[2] * E[7], R[0] * E[2] + R[1] * E[5] + R[2] * E[8],
-                R[3] * E[0] + R[4] * E[3] + R[5] * E[6], R[3] * E[1] + R[4] * E[4] + R[5] * E[7], R[3] * E[2] + R[4] * E[5] + R[5] * E[8],
-                R[6] * E[0] + R[7] * E[3] + R[8] * E[6], R[6] * E[1] + R[7] * E[4] + R[8] * E[7], R[6] * E[2] + R[7] * E[5] + R[8] * E[8]]
+        e0, e4, e8 = 1.0 - b * (w1 * w1 + w2 * w2), 1.0 - b * (w0 * w0 + w2 * w2), 1.0 - b * (w0 * w0 + w1 * w1)
+        s01, s02, s12 = b * w0 * w1, b * w0 * w2, b * w1 * w2
+        e1, e3, e2, e6, e5, e7 = s01 - a * w2, s01 + a * w2, s02 + a * w1, s02 - a * w1, s12 - a * w0, s12 + a * w0
+        R0, R1, R2, R3, R4, R5, R6, R7, R8 = R
+        return (R0 * e0 + R1 * e3 + R2 * e6, R0 * e1 + R1 * e4 + R2 * e7, R0 * e2 + R1 * e5 + R2 * e8,
+                R3 * e0 + R4 * e3 + R5 * e6, R3 * e1 + R4 * e4 + R5 * e7, R3 * e2 + R4 * e5 + R5 * e8,
+                R6 * e0 + R7 * e3 + R8 * e6, R6 * e1 + R7 * e4 + R8 * e7, R6 * e2 + R7 * e5 + R8 * e8)
 
+    R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    px = py = pz = 0.0
+    W = tuple(float(x) for x in W0)
+    out = [R + (px, py, pz) + W]
     for _ in range(steps):
-        xi = xi_of(W)
-        k1 = rate(W, xi, R)
+        n0, n1, n2, m0, m1, m2 = W
+        xi, k1 = rate(n0, n1, n2, m0, m1, m2, R)
+        R_mid = None
         if grav:
             w0, w1, w2 = hh * xi[3], hh * xi[4], hh * xi[5]
             a, b, _c = _exp_coeffs(w0 * w0 + w1 * w1 + w2 * w2)
             R_mid = rot(R, w0, w1, w2, a, b)
-        else:
-            R_mid = None
-        Wm = [W[i] + hh * k1[i] for i in range(6)]
-        xm = xi_of(Wm)
-        k2 = rate(Wm, xm, R_mid)
-        W = [W[i] + h * k2[i] for i in range(6)]
-        v0, v1, v2, w0, w1, w2 = (h * x for x in xm)
+        xm, k2 = rate(n0 + hh * k1[0], n1 + hh * k1[1], n2 + hh * k1[2], m0 + hh * k1[3], m1 + hh * k1[4], m2 + hh * k1[5], R_mid)
+        W = (n0 + h * k2[0], n1 + h * k2[1], n2 + h * k2[2], m0 + h * k2[3], m1 + h * k2[4], m2 + h * k2[5])
+        v0, v1, v2, w0, w1, w2 = [h * x for x in xm]
         a, b, c = _exp_coeffs(w0 * w0 + w1 * w1 + w2 * w2)
         # V v = v + b w x v + c w x (w x v)
         c0, c1, c2 = w1 * v2 - w2 * v1, w2 * v0 - w0 * v2, w0 * v1 - w1 * v0
-        d0, d1, d2 = w1 * c2 - w2 * c1, w2 * c0 - w0 * c2, w0 * c1 - w1 * c0
-        t0, t1, t2 = v0 + b * c0 + c * d0, v1 + b * c1 + c * d1, v2 + b * c2 + c * d2
-        px, py, pz = (px + R[0] * t0 + R[1] * t1 + R[2] * t2, py + R[3] * t0 + R[4] * t1 + R[5] * t2,
-                      pz + R[6] * t0 + R[7] * t1 + R[8] * t2)
+        t0 = v0 + b * c0 + c * (w1 * c2 - w2 * c1)
+        t1 = v1 + b * c1 + c * (w2 * c0 - w0 * c2)
+        t2 = v2 + b * c2 + c * (w0 * c1 - w1 * c0)
+        px += R[0] * t0 + R[1] * t1 + R[2] * t2
+        py += R[3] * t0 + R[4] * t1 + R[5] * t2
+        pz += R[6] * t0 + R[7] * t1 + R[8] * t2
         R = rot(R, w0, w1, w2, a, b)
-        out_R.append(R)
-        out_p.append((px, py, pz))
-        out_W.append(tuple(W))
+        out.append(R + (px, py, pz) + W)
+    out = np.array(out)  # one conversion: (steps + 1, 18) rows [R, p, W]
     poses = np.zeros((steps + 1, 4, 4))
-    poses[:, :3, :3] = np.array(out_R).reshape(-1, 3, 3)
-    poses[:, :3, 3] = out_p
+    poses[:, :3, :3] = out[:, :9].reshape(-1, 3, 3)
+    poses[:, :3, 3] = out[:, 9:12]
     poses[:, 3, 3] = 1.0
-    return poses, np.array(out_W)
+    return poses, out[:, 12:]
 
 
 def static_wrenches(poses, tip_load, distributed):

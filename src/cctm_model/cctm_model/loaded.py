@@ -266,14 +266,16 @@ def solve_loaded(arm, pressures=None, *, lengths=None, gravity=(0.0, 0.0, 0.0), 
     def xi_of(W):
         return W @ pinv + xi0
 
-    # First guess: the wrenches that balance the loads on the unloaded arm.
-    rigid = arm.backbone_poses(xi0, num)
-    distributed = np.zeros((num, 6))
-    distributed[:, :3] = g_force @ rigid[:, :3, :3]
-    tip_rigid = tip.copy()
-    tip_rigid[:3] += tip_gravity @ rigid[-1, :3, :3]
-    guess = static_wrenches(rigid, tip_rigid, distributed)
     null = _null_directions(arm)
+    if initial_wrench is None or null.shape[1]:
+        # First guess: the wrenches that balance the loads on the unloaded arm (also what the
+        # check for loads in an unconstrained direction looks at).
+        rigid = arm.backbone_poses(xi0, num)
+        distributed = np.zeros((num, 6))
+        distributed[:, :3] = g_force @ rigid[:, :3, :3]
+        tip_rigid = tip.copy()
+        tip_rigid[:3] += tip_gravity @ rigid[-1, :3, :3]
+        guess = static_wrenches(rigid, tip_rigid, distributed)
     if null.shape[1]:
         load_scale = np.abs(guess).max() / L + np.abs(guess[:, :3]).max() + 1e-300
         leak = np.abs(guess @ null).max() / load_scale

@@ -5,8 +5,9 @@ load), against the 2 ms target for a 3-muscle arm at num = 50.
     source env.sh && python bench/bench_loaded.py [--arm config/arms/spatial_50mm.yaml] [--num 50] [--repeat 5]
 
 Times are the best over ``repeat`` runs (other processes share the CPU). A warm start shoots
-the given base wrench once (in Python floats, ~0.5 ms at num = 50) to make the first
-trajectory, then takes Newton iterations like a cold solve. PyElastica is not in
+the given base wrench once (in Python floats, ~0.4 ms at num = 50, about one Newton
+iteration) to make the first trajectory, then iterates like a cold solve; at +5 % load that
+is one Newton and one chord step (the iterations printed count both). PyElastica is not in
 the project's environment, so no comparison with it is made here.
 """
 

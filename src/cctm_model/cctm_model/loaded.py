@@ -44,14 +44,28 @@ and wrench at every node (g(0) = identity); the equations are the steps (the def
 node k + 1 and the step from node k) and the tip load. All steps are linearised at once,
 analytically, in one numpy batch (a pose change is carried by the step's adjoint exactly,
 its rotation also through gravity; the pose's dependence on the strain goes through the
-SE(3) right Jacobian, a truncated series that is exact to rounding for small steps and only
-slows Newton's convergence, never changes the solution, for large ones), and a forward sweep
-reduces the linear system to the 6 base-wrench unknowns. A step that does not reduce the
-largest residual is halved. At convergence the nodes are the single-shooting trajectory of
-the same scheme to the tolerance. The first guess is the unloaded arm with the wrenches its
-loads need on it; a given ``initial_wrench`` (warm start) is shot once from the base to make
-the first trajectory (with Python floats, about half a Newton iteration's cost), which
-takes no iteration when the wrench is already the solution.
+SE(3) right Jacobian, a series summed until its terms are below 1e-12 for the largest step,
+whose truncation would only slow Newton's convergence, never change the solution), and a
+forward sweep reduces the linear system to the 6 base-wrench unknowns. A step that does not
+reduce the largest residual is halved. At convergence the nodes are the single-shooting
+trajectory of the same scheme to the tolerance.
+
+The residual is evaluated on its own and the linearisation formed only where a step is
+taken, so the converged iterate costs no Jacobian. When at the last step's rate of
+contraction two more steps would reach the tolerance, the next is a chord step: the previous
+linearisation (its sweep and the pseudo-inverted 6 x 6 base system kept) with the new
+residual, only the defects swept forward, about half the cost of a Newton step and
+exact at convergence because the residual is; a chord step that does not reduce the
+residual is replaced by a Newton step from the same iterate. On (num - 1) small matrices
+numpy's per-call overhead, not arithmetic, is the cost, so matrices linear in a vector are
+built by one product with a constant map and the exp/log coefficients are Taylor
+polynomials for small angles (exact to rounding there, the closed forms otherwise).
+
+The first guess is the unloaded arm with the wrenches its loads need on it; a given
+``initial_wrench`` (warm start) is shot once from the base to make the first trajectory
+(with Python floats, about the cost of one Newton iteration), which takes no iteration
+when the wrench is already the solution. A warm start from a load 5 % away then needs one
+Newton and one chord step.
 
 A rank-deficient A has twist directions N with no stiffness; since N^T D = 0 too, every
 equilibrium has N^T W(s) = 0. Loads that would need a wrench there (checked on the unloaded
@@ -308,7 +322,7 @@ def solve_loaded(arm, pressures=None, *, lengths=None, gravity=(0.0, 0.0, 0.0), 
             if it == _MAX_ITERATIONS:
                 break
             # A chord step (the previous linearisation, only the residual new) when at the last
-            # step's rate of contraction two more would reach the tolerance: it costs a third of
+            # step's rate of contraction two more would reach the tolerance: it costs half
             # a Newton step and is still exact at convergence, since the residual is. Otherwise
             # relinearise here (Newton's quadratic convergence beats a slowing chord).
             chord = lin is not None and err * ratio * ratio <= _TOLERANCE

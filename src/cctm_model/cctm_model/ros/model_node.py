@@ -226,8 +226,8 @@ class ModelNode(Node):
         if self._is_loaded:
             # The solver needs ~50 nodes for its accuracy; num_samples of them, evenly spaced, are published.
             every = max(1, math.ceil(49 / (self._num_samples - 1)))
-            # A cold solve for every set: it costs about what a warm start does
-            # (bench/bench_loaded.py) and carries nothing from one set to the next.
+            # A cold solve for every set (about 2 ms; a warm start would take about 1.5 ms,
+            # bench/bench_loaded.py, but would carry state from one set to the next).
             sol = self._loaded_arm.solve_loaded(gauges, gravity=self._gravity, num=(self._num_samples - 1) * every + 1)
             if not sol.converged:
                 self._solver_failures += 1

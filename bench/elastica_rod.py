@@ -257,3 +257,54 @@ def settle(arm, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, n_elemen
         max_strain=float(np.abs(rod.dilatation - 1.0).max()),
         rod=eq,
     )
+
+
+@dataclass(frozen=True)
+class Reference:
+    """PyElastica's rest tip (3,) [m] at n and 2n elements and Richardson's extrapolation
+    2 tip(2n) - tip(n): the rod's tip error is first order in 1 / n (its first element is
+    clamped whole, so the clamp sits half an element from the base), so the extrapolated tip
+    is the rod's limit up to O(1 / n^2). error: |tip(2n) - tip(n)| [m], the first-order error
+    of the finer rod. coarse, fine: the two Rest states."""
+
+    tip: np.ndarray
+    error: float
+    coarse: Rest
+    fine: Rest
+
+    @property
+    def converged(self) -> bool:
+        return self.coarse.converged and self.fine.converged
+
+    @property
+    def wall_time(self) -> float:
+        return self.coarse.wall_time + self.fine.wall_time
+
+
+def reference_tip(arm, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, n_elements: int = 50,
+                  **settle_kwargs) -> Reference:
+    """PyElastica's rest tip under the loads of ``arm.solve_loaded``, from ``n_elements`` and
+    twice as many, extrapolated (:class:`Reference`)."""
+    coarse = settle(arm, pressures, gravity=gravity, tip_wrench=tip_wrench, n_elements=n_elements, **settle_kwargs)
+    fine = settle(arm, pressures, gravity=gravity, tip_wrench=tip_wrench, n_elements=2 * n_elements, **settle_kwargs)
+    return Reference(2.0 * fine.tip - coarse.tip, float(np.linalg.norm(fine.tip - coarse.tip)), coarse, fine)
+
+
+def load_cases(arms_dir):
+    """The comparison's load cases on the spatial 50.8 mm arm (A has no stretch-bend coupling
+    and full rank, so every load is resisted): name -> (arm, pressures [Pa], gravity [m/s^2],
+    tip_wrench [N, N m] in the tip frame). The arm lies along base +x, gravity along -z is
+    across it."""
+    import dataclasses
+    from pathlib import Path
+
+    from cctm_model import ArmModel
+
+    arm = ArmModel.from_yaml(Path(arms_dir) / "spatial_50mm.yaml")
+    heavy_tip = ArmModel(dataclasses.replace(arm.spec, tip_mass=0.05))  # a 50 g end cap
+    g = (0.0, 0.0, -9.81)
+    return {
+        "gravity sideways, straight": (arm, [0.0, 0.0, 0.0], g, None),
+        "tip force, straight": (arm, [0.0, 0.0, 0.0], (0.0, 0.0, 0.0), (0.0, 0.4, -0.3, 0.0, 0.0, 0.0)),
+        "gravity + tip mass + tip wrench, bent": (heavy_tip, [250e3, 80e3, 0.0], g, (0.3, 0.0, 0.2, 0.0, 0.02, 0.01)),
+    }

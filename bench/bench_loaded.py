@@ -6,8 +6,10 @@ load), against the 2 ms target for a 3-muscle arm at num = 50.
 
 Times are the best over ``repeat`` runs (other processes share the CPU). A warm start shoots
 the given base wrench once (in Python floats, ~0.5 ms at num = 50) to make the first
-trajectory, then takes Newton iterations like a cold solve. PyElastica is not in
-the project's environment, so no comparison with it is made here.
+trajectory, then takes Newton iterations like a cold solve. The comparison with PyElastica
+(a dev dependency: the same arm as a Cosserat rod time-stepped to rest; the tips, times and
+their ratio per load case) is bench/bench_vs_pyelastica.py, the agreement test
+tests/test_loaded_vs_pyelastica.py.
 """
 
 from __future__ import annotations

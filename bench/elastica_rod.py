@@ -12,9 +12,10 @@ its strains are per unit s_hat: sigma = e Q t - e3 (e the dilatation) and kappa,
 stresses n = S (sigma - sigma0), m = B (kappa - kappa0) in the director frame. With s = s_hat /
 L, v = L (sigma + e3) and w = L kappa, so
 
-    S = k_a L A_vv,    B = k_a L A_ww,    sigma0 = v0 / L - e3,    kappa0 = w0 / L
+    S = k_a L A_vv,    B = k_a L A_ww,    sigma0 = v0 / |v0| - e3,    kappa0 = w0 / L
 
-(v0, w0 the unloaded equilibrium xi* = A^+ D l), after the frame permutation below. This
+(v0, w0 the unloaded equilibrium xi* = A^+ D l; the rest lengths are the chords of our
+unloaded backbone, L = |v0| (1 - O(1 / n^2))), after the frame permutation below. This
 needs A_vw = 0 (PyElastica has no stretch-bend coupling): true for straight muscles whose
 offsets sum to zero (the spatial arms; ``coupling`` reports |A_vw| / |A|, 0 to rounding), and
 checked by :func:`equivalent_rod`.
@@ -35,10 +36,17 @@ element are clamped (OneEndFixedBC).
 What differs. PyElastica's rod is the incompressible one of Gazzola et al. (2018): its
 internal force is n / e and its couple m / e^3 (e the dilatation), our law has no such
 factors; the difference is of the order of the axial strain under load (``max_strain``
-reports |e - 1|, well under 1 % for the loads used). The rotational inertia (from
-``base_radius``) and the damping only shape the way to rest, not the rest itself: the radius
-is chosen so that the rotational waves are no faster than the translational ones (the time
-step is set by the stiff shear), the damping near critical for the first bending mode.
+reports |e - 1|, about 1e-3 for the loads used). The rod's radius, hence its rotational
+inertia, and the damping only shape the way to rest, not the rest itself: the radius makes
+the rotational waves slower than the translational ones (which set the time step: the shear
+is stiff), times ``inertia_scale`` (9 by default: with the smallest such inertia PyElastica's
+rod went unstable close to rest, in its rotations, at both time steps tried, 0.5 and 0.2
+of the stability estimate), the damping
+is 2 omega1 (critical for the first bending mode). The mass is the arm's (0.1 kg of inertia
+only, without gravity on it, for a massless arm).
+
+Discretisation: the tip's error is first order in 1 / n (the clamp fixes the first element
+whole); :func:`reference_tip` extrapolates from n and 2n elements.
 
 Statics by dynamics: PositionVerlet with AnalyticalLinearDamper until the largest node speed
 and element angular speed fall below ``speed_tol`` [m/s] and ``speed_tol / L`` [rad/s], checked

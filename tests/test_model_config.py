@@ -69,7 +69,7 @@ BAD_ARMS = [
     ("unknown key", GOOD_ARM + "colour: red\n", "colour", "unknown key"),
     ("no actuators", GOOD_ARM.split("actuators:")[0] + "actuators: []\n", "actuators", "non-empty list"),
     ("duplicate names", GOOD_ARM.replace("name: m2", "name: m1"), "actuators[1].name", "duplicate"),
-    ("bad name", GOOD_ARM.replace("name: m2", "name: 'm 2'"), "actuators[1].name", "identifier"),
+    ("bad name", GOOD_ARM.replace("name: m2", "name: 'm 2'"), "actuators[1].name", "ROS name token"),
     ("string radius", GOOD_ARM.replace("radius: 0.0254, angle: 0.0", "radius: wide, angle: 0.0"), "actuators[0].radius", "must be a number"),
     ("negative radius", GOOD_ARM.replace("radius: 0.0254, angle: 0.0", "radius: -0.01, angle: 0.0"), "actuators[0].radius", ">= 0"),
     ("degrees", GOOD_ARM.replace("angle: 2.0944,", "angle: 120,"), "actuators[1].angle", "degrees?"),
@@ -236,3 +236,99 @@ def test_bad_tag_sections(tmp_path, label, text, field, problem):
         ArmModel.from_yaml(path)
     msg = str(err.value)
     assert str(path) in msg and field in msg and problem in msg, msg
+
+
+# ----------------------------------------------------------------- names, encodings, keys
+
+BAD_NAMES = ["mü", "m-1", "1m", "_m", "m 1", "m.1", "m/1", "", "m1\n", "ｍ1", "m١"]
+
+
+@pytest.mark.parametrize("name", BAD_NAMES, ids=[repr(n) for n in BAD_NAMES])
+def test_actuator_names_must_be_ros_name_tokens(tmp_path, name):
+    path = tmp_path / "arm.yaml"
+    path.write_text(GOOD_ARM.replace("name: m2", f"name: {name!r}".replace("'", '"') if name else 'name: ""'), encoding="utf-8")
+    with pytest.raises(ConfigError) as err:
+        ArmModel.from_yaml(path)
+    assert (err.value.source, err.value.field) == (str(path), "actuators[1].name")
+    assert "ROS name token" in err.value.problem and "[A-Za-z][A-Za-z0-9_]*" in err.value.problem
+
+
+def test_a_name_that_is_not_a_string_is_refused(tmp_path):
+    path = write(tmp_path, GOOD_ARM.replace("name: m2", "name: 12"))
+    with pytest.raises(ConfigError, match=r"actuators\[1\]\.name: .*got 12"):
+        ArmModel.from_yaml(path)
+
+
+GOOD_NAMES = ["m", "M2", "muscle_a", "m__1", "m1_"]
+
+
+@pytest.mark.parametrize("name", GOOD_NAMES)
+def test_names_the_config_accepts_make_valid_topics(tmp_path, name):
+    """Every accepted name gives topics rclpy accepts; the issue's ``mü`` does not."""
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.validate_topic_name import validate_topic_name
+
+    from cctm_model.contract import PRESSURE, SETPOINT, regulator_topic
+
+    arm = ArmModel.from_yaml(write(tmp_path, GOOD_ARM.replace("name: m2", f"name: {name}")))
+    assert arm.actuator_names[1] == name
+    for kind in (PRESSURE, SETPOINT):
+        validate_topic_name(regulator_topic(name, kind))
+    with pytest.raises(InvalidTopicNameException):
+        validate_topic_name(regulator_topic("mü", PRESSURE))
+
+
+def test_a_file_that_is_not_utf8_names_the_file(tmp_path):
+    path = tmp_path / "arm.yaml"
+    path.write_bytes(GOOD_ARM.replace("name: m2", "name: m\xfc").encode("latin-1"))
+    with pytest.raises(ConfigError) as err:
+        ArmModel.from_yaml(path)
+    assert str(err.value).startswith(f"{path}: <file>: is not UTF-8 text (byte 0xfc at offset "), err.value
+    assert "line 5" in str(err.value)
+
+
+def test_a_muscle_file_that_is_not_utf8_names_the_muscle_file(tmp_path):
+    muscle = tmp_path / "muscle.yaml"
+    muscle.write_bytes(("# caf\xe9\n" + GOOD_MUSCLE).encode("latin-1"))
+    with pytest.raises(ConfigError) as err:
+        ArmModel.from_yaml(write(tmp_path, GOOD_ARM.replace(str(MUSCLE), "muscle.yaml")))
+    assert (err.value.source, err.value.field) == (str(muscle), "<file>") and "not UTF-8" in err.value.problem
+
+
+MIXED_KEYS = [
+    ("int and str at the top", GOOD_ARM + "1: x\nfoo: y\n", "foo", "unknown key (allowed: "),
+    ("an int key only", GOOD_ARM + "1: x\n", "1", "unknown key 1 (int: keys are names)"),
+    ("null and bool keys", GOOD_ARM + "null: x\ntrue: y\n", "None", "unknown key None (NoneType"),
+    ("in an actuator", GOOD_ARM.replace("{name: m1, radius: 0.0254, angle: 0.0}", "{name: m1, radius: 0.0254, angle: 0.0, 2: a, bar: b}"), "actuators[0].bar", "unknown key"),
+    ("in the tags", GOOD_ARM + "tags:\n  markers: [{id: 1, s: 0.5}]\n  3: x\n  zed: y\n", "tags.zed", "unknown key"),
+]
+
+
+@pytest.mark.parametrize("label, text, field, problem", MIXED_KEYS, ids=[m[0] for m in MIXED_KEYS])
+def test_unknown_keys_of_mixed_types(tmp_path, label, text, field, problem):
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError) as err:
+        ArmModel.from_yaml(path)
+    assert (err.value.source, err.value.field) == (str(path), field), err.value
+    assert err.value.problem.startswith(problem), err.value
+
+
+def test_unknown_keys_of_mixed_types_in_a_muscle(tmp_path):
+    muscle = write(tmp_path, GOOD_MUSCLE.replace("contraction:", "7: x\nzz: y\ncontraction:"), "muscle.yaml")
+    with pytest.raises(ConfigError) as err:
+        ArmModel.from_yaml(write(tmp_path, GOOD_ARM.replace(str(MUSCLE), "muscle.yaml")))
+    assert (err.value.source, err.value.field) == (str(muscle), "zz")
+
+
+@pytest.mark.parametrize("rpy, index", [("[0, 0, 90]", 2), ("[180.0, 0.0, 0.0]", 0), ("[0, -45, 0]", 1)])
+def test_actuator_rpy_in_degrees_is_refused(tmp_path, rpy, index):
+    path = write(tmp_path, GOOD_ARM.replace("rpy: [0.0, 0.0, 0.0]", f"rpy: {rpy}"))
+    with pytest.raises(ConfigError) as err:
+        ArmModel.from_yaml(path)
+    assert (err.value.source, err.value.field) == (str(path), f"actuators[2].rpy[{index}]")
+    assert "must be in radians" in err.value.problem and err.value.problem.endswith("degrees?")
+
+
+def test_actuator_rpy_in_radians_is_kept(tmp_path):
+    arm = ArmModel.from_yaml(write(tmp_path, GOOD_ARM.replace("rpy: [0.0, 0.0, 0.0]", "rpy: [0.0, 0.0, 1.5707963267948966]")))
+    np.testing.assert_allclose(arm.spec.actuators[2].transform[:3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-15)

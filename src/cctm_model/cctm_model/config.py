@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -33,9 +35,17 @@ __all__ = [
     "load_arm",
     "arm_from_dict",
     "load_muscle",
+    "resolve_config",
+    "installed_configs",
+    "package_share",
+    "NAME_TOKEN",
 ]
 
 INT32_MAX = 2**31 - 1
+
+#: An actuator name: one ROS name token (ASCII letter first, then ASCII letters, digits and
+#: underscores), so that every topic built from it (``regulators/<name>/pressure``) is valid.
+NAME_TOKEN = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 
 #: k_a [N/m] of a muscle file without ``axial_stiffness``: the shipped muscle's NOMINAL value.
 DEFAULT_AXIAL_STIFFNESS = 400.0
@@ -214,9 +224,11 @@ def _mapping(value: Any, source: str, field: str) -> Mapping:
 
 
 def _check_keys(d: Mapping, allowed: set[str], required: set[str], source: str, field: str):
-    unknown = set(d) - allowed
+    unknown = [k for k in d if not (isinstance(k, str) and k in allowed)]  # YAML keys may be any scalar
     if unknown:
-        raise ConfigError(source, f"{field}.{sorted(unknown)[0]}" if field else sorted(unknown)[0], f"unknown key (allowed: {', '.join(sorted(allowed))})")
+        key = min(unknown, key=lambda k: (not isinstance(k, str), str(k)))  # the first string key, else the first other
+        what = "unknown key" if isinstance(key, str) else f"unknown key {key!r} ({type(key).__name__}: keys are names)"
+        raise ConfigError(source, f"{field}.{key}" if field else str(key), f"{what} (allowed: {', '.join(sorted(allowed))})")
     for key in sorted(required):
         if key not in d:
             raise ConfigError(source, f"{field}.{key}" if field else key, "required key is missing")
@@ -224,9 +236,14 @@ def _check_keys(d: Mapping, allowed: set[str], required: set[str], source: str, 
 
 def _read_yaml(path: Path) -> Any:
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except OSError as e:
         raise ConfigError(str(path), "<file>", f"cannot be read: {e.strerror or e}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw[: e.start].count(b"\n") + 1
+        raise ConfigError(str(path), "<file>", f"is not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start}, line {line})") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
@@ -272,8 +289,94 @@ def muscle_from_dict(d: Any, source: str = "<inline>") -> MuscleSpec:
 
 
 def load_muscle(path: str | Path) -> MuscleSpec:
-    path = Path(path)
+    """A muscle file: a path, package://<pkg>/<path> or a bare name (see :func:`resolve_config`)."""
+    path = resolve_config(path, "muscle")
     return muscle_from_dict(_read_yaml(path), str(path))
+
+
+# --- finding config files --------------------------------------------------------------
+
+#: Where the installed share directory of cctm_model keeps each kind of config, by bare name.
+CONFIG_DIRS = {"arm": "config/arms", "muscle": "config"}
+PACKAGE_PREFIX = "package://"
+_OWN_PACKAGE = "cctm_model"
+
+
+def package_share(package: str) -> Path:
+    """share/<package> of an installed ROS package, from the ament index on AMENT_PREFIX_PATH
+    (ament_index_python, pure Python: no ROS graph). LookupError saying why when not found."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    except ImportError:
+        raise LookupError("ament_index_python is not installed (it finds installed ROS packages)") from None
+    try:
+        return Path(get_package_share_directory(package))
+    except PackageNotFoundError:
+        pass
+    except OSError:  # AMENT_PREFIX_PATH unset
+        pass
+    where = os.environ.get("AMENT_PREFIX_PATH")
+    hint = f"AMENT_PREFIX_PATH={where}" if where else "AMENT_PREFIX_PATH is not set; source env.sh or install/setup.bash"
+    raise LookupError(f"ROS package {package!r} is not installed ({hint})")
+
+
+def installed_configs(kind: str = "arm") -> list[str]:
+    """The bare names of the configs of ``kind`` ("arm" or "muscle") installed with cctm_model
+    (share/cctm_model/config/arms/*.yaml, share/cctm_model/config/*.yaml); [] when it is not
+    installed."""
+    try:
+        folder = package_share(_OWN_PACKAGE) / CONFIG_DIRS[kind]
+    except LookupError:
+        return []
+    return sorted(p.stem for p in folder.glob("*.yaml"))
+
+
+def resolve_config(ref: str | Path, kind: str = "arm", base_dir: str | Path | None = None) -> Path:
+    """The file a config reference names. ``ref`` is one of:
+
+    - ``package://<pkg>/<path>``: <path> inside the installed share directory of ROS package
+      <pkg>, e.g. package://cctm_model/config/arms/helical_50mm.yaml;
+    - a bare name (one name token, no ``/`` and no suffix), e.g. ``helical_50mm``: the config
+      of that name installed with cctm_model (share/cctm_model/config/arms/<name>.yaml for an
+      arm, share/cctm_model/config/<name>.yaml for a muscle), unless a file of exactly that
+      name exists (relative to ``base_dir``);
+    - anything else (or a Path): a file path, relative to ``base_dir`` (default: the working
+      directory). It is returned as is; reading it reports a missing file.
+
+    ConfigError (source: ``ref``, field ``<file>``) for a package or a named config that is
+    not installed.
+    """
+    if kind not in CONFIG_DIRS:
+        raise ValueError(f"kind must be one of {', '.join(CONFIG_DIRS)}, got {kind!r}")
+    base = Path(base_dir) if base_dir is not None else None
+    if isinstance(ref, Path):
+        return ref if base is None or ref.is_absolute() else base / ref
+    if not isinstance(ref, str):
+        raise ConfigError(repr(ref), "<file>", f"must be a path, package://<package>/<path> or a name, got {type(ref).__name__}")
+    if ref.startswith(PACKAGE_PREFIX):
+        package, _, inside = ref[len(PACKAGE_PREFIX):].partition("/")
+        if not package or not inside.strip("/"):
+            raise ConfigError(ref, "<file>", "must be package://<package>/<path inside its share directory>")
+        try:
+            path = package_share(package) / inside
+        except LookupError as e:
+            raise ConfigError(ref, "<file>", str(e)) from None
+        if not path.is_file():
+            raise ConfigError(ref, "<file>", f"{path} does not exist")
+        return path
+    path = Path(ref) if base is None or Path(ref).is_absolute() else base / ref
+    if NAME_TOKEN.fullmatch(ref) and not path.is_file():
+        try:
+            folder = package_share(_OWN_PACKAGE) / CONFIG_DIRS[kind]
+        except LookupError as e:
+            raise ConfigError(ref, "<file>", f"no file of this name, and no installed {kind} config: {e}") from None
+        named = folder / f"{ref}.yaml"
+        if not named.is_file():
+            names = installed_configs(kind)
+            raise ConfigError(ref, "<file>", f"no file of this name and no installed {kind} config {ref!r} in {folder} "
+                                             f"(installed: {', '.join(names) or 'none'})")
+        return named
+    return path
 
 
 # --- actuators and arm -----------------------------------------------------------------
@@ -303,7 +406,7 @@ def actuator_transform(a: Mapping, source: str, field: str) -> np.ndarray:
         _check_keys(a, {"name", "xyz", "rpy"}, {"name", "xyz"}, source, field)
         g[:3, 3] = _vector(a["xyz"], 3, source, f"{field}.xyz")
         rpy = _vector(a.get("rpy", [0.0, 0.0, 0.0]), 3, source, f"{field}.rpy")
-        g[:3, :3] = rpy_to_matrix(rpy)
+        g[:3, :3] = rpy_to_matrix([_angle(v, source, f"{field}.rpy[{i}]") for i, v in enumerate(rpy)])
     else:
         raise ConfigError(source, field, "needs a position: radius and angle, or xyz")
     return g
@@ -389,10 +492,11 @@ def arm_from_dict(d: Any, source: str = "<dict>", base_dir: str | Path | None = 
         raise ConfigError(source, "name", f"must be a non-empty string, got {name!r}")
     m = d["muscle"]
     if isinstance(m, str):
-        path = Path(m)
-        if not path.is_absolute():
-            path = Path(base_dir or ".") / path
-        if not path.exists():
+        try:  # a path relative to the arm file, package://<pkg>/<path> or an installed muscle's name
+            path = resolve_config(m, "muscle", base_dir or ".")
+        except ConfigError as e:
+            raise ConfigError(source, "muscle", e.problem) from None
+        if not path.is_file():
             raise ConfigError(source, "muscle", f"file {str(path)!r} does not exist")
         muscle = load_muscle(path)
     elif isinstance(m, Mapping):
@@ -407,8 +511,9 @@ def arm_from_dict(d: Any, source: str = "<dict>", base_dir: str | Path | None = 
         field = f"actuators[{i}]"
         a = _mapping(a, source, field)
         nm = a.get("name")
-        if not isinstance(nm, str) or not nm or not nm.replace("_", "a").isalnum() or nm[0].isdigit():
-            raise ConfigError(source, f"{field}.name", f"must be an identifier usable in a ROS topic name, got {nm!r}")
+        if not isinstance(nm, str) or not NAME_TOKEN.fullmatch(nm):
+            raise ConfigError(source, f"{field}.name", f"must be a ROS name token, an ASCII letter then ASCII letters, digits or _ "
+                                                        f"([A-Za-z][A-Za-z0-9_]*, used in topic names), got {nm!r}")
         if nm in names:
             raise ConfigError(source, f"{field}.name", f"duplicate actuator name {nm!r}")
         names.add(nm)
@@ -420,5 +525,7 @@ def arm_from_dict(d: Any, source: str = "<dict>", base_dir: str | Path | None = 
 
 
 def load_arm(path: str | Path) -> ArmSpec:
-    path = Path(path)
+    """An arm file: a path, package://<pkg>/<path> or a bare arm name such as helical_50mm
+    (see :func:`resolve_config`); its ``muscle:`` path is relative to the file."""
+    path = resolve_config(path, "arm")
     return arm_from_dict(_read_yaml(path), str(path), path.parent)

@@ -18,11 +18,13 @@ import itertools
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from collections.abc import Mapping
 from typing import Protocol
 
 import numpy as np
 from scipy.optimize import lsq_linear
 
+from .arrays import real_array
 from .contraction import ContractionModel
 from .lie import se3_log_near
 
@@ -43,7 +45,7 @@ class _Arm(Protocol):
     def solve_loaded(self, pressures=None, *, lengths=None, gravity=..., tip_wrench=None, num: int = 50,
                      initial_wrench=None): ...
 
-__all__ = ["PressureSolution", "bounded_lstsq", "check_weights", "solve_pressures", "solve_pressures_loaded"]
+__all__ = ["PressureSolution", "bounded_lstsq", "check_weights", "normalized_weights", "solve_pressures", "solve_pressures_loaded"]
 
 # Up to this many variables the bounded problem is solved by enumerating its 3^n active sets
 # (729 candidates and 64 pseudo-inverses at n = 6); beyond, scipy's BVLS is faster.
@@ -56,8 +58,10 @@ _UNIT_WEIGHTS.setflags(write=False)
 @dataclass(frozen=True)
 class PressureSolution:
     """pressures: gauge [Pa], always inside the arm's limits; lengths: free lengths [m];
-    twist: the equilibrium twist at those pressures; residual: weighted 2-norm of
-    (twist - desired); feasible: residual <= tolerance."""
+    twist: the equilibrium twist at those pressures; residual: 2-norm of W (twist - desired)
+    with the weights W scaled so that the largest is 1, in the twist's units (m and rad per
+    unit s), so it does not depend on a common scale of the weights; feasible: residual <=
+    tolerance."""
 
     pressures: np.ndarray
     lengths: np.ndarray
@@ -68,12 +72,13 @@ class PressureSolution:
 
 
 def check_weights(weights) -> np.ndarray:
-    """The fit weights of [vx vy vz wx wy wz] as a float array (6,) (dimensionless).
+    """The fit weights of [vx vy vz wx wy wz] as a float array (6,) (dimensionless), as given.
 
     ValueError unless there are exactly 6, each finite and >= 0, and at least one > 0
-    (inverse_node checks its default_weights parameter with this too).
+    (inverse_node checks its default_weights parameter with this too). Only their ratios
+    matter: the solver scales them so that the largest is 1 (:func:`normalized_weights`).
     """
-    w = np.asarray(weights, dtype=float).reshape(-1)
+    w = real_array(weights, "weights").reshape(-1)
     if w.size != 6:
         raise ValueError(f"weights must have 6 entries [vx vy vz wx wy wz], got {w.size}")
     values = w.tolist()
@@ -84,11 +89,15 @@ def check_weights(weights) -> np.ndarray:
     return w
 
 
-def _weights(weights) -> np.ndarray:
-    """A request's weights: None or empty means all ones."""
-    if weights is None or len(weights) == 0:
+def normalized_weights(weights) -> np.ndarray:
+    """A request's weights, checked (:func:`check_weights`) and divided by the largest, so
+    that the solution, its residual and its feasibility are the same for weights w and c w
+    (c > 0): 1e-200 or 1e200 times the unit weights are the unit weights. None or empty
+    means all ones."""
+    if weights is None or (not isinstance(weights, Mapping) and hasattr(weights, "__len__") and len(weights) == 0):
         return _UNIT_WEIGHTS
-    return check_weights(weights)
+    w = check_weights(weights)
+    return w / w.max()
 
 
 def _limits(arm: _Arm, limits) -> tuple[float, float]:
@@ -110,7 +119,7 @@ def solve_pressures(
     Raises ValueError for a non-finite or mis-shaped request (nothing is solved then).
     """
     xi_d = _desired(xi_desired)
-    w = _weights(weights)
+    w = normalized_weights(weights)
     p_min, p_max = _limits(arm, limits)
     lo, hi = _length_interval(arm, p_min, p_max)
     lengths = bounded_lstsq(w[:, None] * arm.twist_map, w * xi_d, lo, hi)
@@ -136,7 +145,7 @@ def solve_pressures_loaded(
     direction), or when the loaded equilibrium cannot be solved at the unloaded answer.
     """
     xi_d = _desired(xi_desired)
-    w = _weights(weights)
+    w = normalized_weights(weights)
     p_min, p_max = _limits(arm, limits)
     unloaded = solve_pressures(arm, xi_d, weights=w, tolerance=tolerance, limits=(p_min, p_max))
     if not (np.any(np.asarray(gravity, dtype=float)) or (tip_wrench is not None and np.any(np.asarray(tip_wrench, dtype=float)))):
@@ -198,7 +207,7 @@ def solve_pressures_loaded(
 
 
 def _desired(xi_desired) -> np.ndarray:
-    xi_d = np.asarray(xi_desired, dtype=float)
+    xi_d = real_array(xi_desired, "desired twist")
     if xi_d.shape != (6,):
         raise ValueError(f"desired twist must have shape (6,), got {xi_d.shape}")
     if not all(map(math.isfinite, xi_d.tolist())):

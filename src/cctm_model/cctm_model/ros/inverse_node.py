@@ -55,10 +55,10 @@ class InverseNode(Node):
         self._rate = params.declare(self, "setpoint_rate", 50.0, "Setpoint publication rate [Hz] (held target included).",
                                     range_=(0.1, 1000.0))
         self._tolerance = params.declare(self, "feasibility_tolerance", 1e-6,
-                                         "Weighted twist residual up to which a request counts as reached [m, rad].",
+                                         "Weighted twist residual up to which a request counts as reached [m, rad] (weights scaled to a largest of 1).",
                                          range_=(0.0, 1e6))
         self._weights = params.declare(self, "default_weights", [1.0] * 6,
-                                       "Weights of [vx vy vz wx wy wz] in the fit when a request gives none (each >= 0, not all 0).",
+                                       "Weights of [vx vy vz wx wy wz] in the fit when a request gives none (each >= 0, not all 0; only their ratios matter).",
                                        array_of=float, constraints="6 entries, each >= 0, not all 0")
         topics = params.declare(self, "setpoint_topics", [],
                                 f"Setpoint topic of each actuator ({', '.join(arm.actuator_names)}); empty = regulators/<actuator>/setpoint.",

@@ -292,6 +292,7 @@ def test_solve_pressures_reaches_scipys_optimum_inside_the_limits(path):
         w = random_weights(trial % 5)
         sol = arm.solve_pressures(xi, weights=w, limits=p_range)
         assert np.all(sol.pressures >= p_range[0]) and np.all(sol.pressures <= p_range[1])
+        w = w / w.max()  # the solver's residual is in the weights scaled to a largest of 1
         ref = reference_solution_residual(arm, xi, w, p_range)
         # q(l) rounds the lengths by ~1e-13 m, so the residual moves by about |w M| 1e-13
         slack = 1e-12 * (1.0 + np.linalg.norm(w[:, None] * arm.twist_map))

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize
 
+from .arrays import real_array
+
 __all__ = ["ContractionModel", "fit_contraction", "NotMonotonicError"]
 
 # Inputs of q(l) up to this many values are inverted one by one in Python floats: for the few
@@ -115,7 +117,7 @@ class ContractionModel:
 
     def length(self, p) -> np.ndarray:
         """Free-contraction length [m] at gauge pressure p [Pa]; any shape, no range check."""
-        return _horner(self._length_coefs, np.asarray(p, dtype=float) / self.pressure_scale)
+        return _horner(self._length_coefs, real_array(p, "pressures") / self.pressure_scale)
 
     def length_at(self, p: float) -> float:
         """Free-contraction length [m] at one gauge pressure p [Pa] given as a Python float:
@@ -124,7 +126,7 @@ class ContractionModel:
 
     def slope(self, p) -> np.ndarray:
         """dl/dp [m/Pa] at gauge pressure p [Pa]."""
-        return _horner(self._slope_coefs, np.asarray(p, dtype=float) / self.pressure_scale) / self.pressure_scale
+        return _horner(self._slope_coefs, real_array(p, "pressures") / self.pressure_scale) / self.pressure_scale
 
     def pressure(self, length) -> np.ndarray:
         """Inverse q(l): gauge pressure [Pa] whose free length is ``length`` [m].
@@ -132,7 +134,7 @@ class ContractionModel:
         Lengths outside ``length_range`` raise ValueError. Solved by Newton's method from a
         table lookup, bracketed by the table cell, to machine precision.
         """
-        length = np.asarray(length, dtype=float)
+        length = real_array(length, "lengths")
         if length.size <= _SCALAR_INVERSE_MAX:
             values = [self._pressure_at(x) for x in length.ravel().tolist()]
             out = np.array(values).reshape(length.shape)

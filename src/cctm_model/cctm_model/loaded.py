@@ -65,6 +65,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import real_array
 from .lie import _exp_coefficients, adjoint, adjoint_inverse, se3_exp, se3_inverse, se3_log, skew, so3_exp
 
 __all__ = ["LoadedSolution", "solve_loaded"]
@@ -258,7 +259,7 @@ def solve_loaded(arm, pressures=None, *, lengths=None, gravity=(0.0, 0.0, 0.0), 
     tip = np.zeros(6) if tip_wrench is None else _vector(tip_wrench, 6, "tip_wrench")
     if (pressures is None) == (lengths is None):
         raise ValueError("give either pressures or lengths")
-    given = np.asarray(pressures if lengths is None else lengths, dtype=float)
+    given = real_array(pressures if lengths is None else lengths, "pressures" if lengths is None else "lengths")
     if given.shape != (arm.n_actuators,):
         raise ValueError(f"{'pressures' if lengths is None else 'lengths'} must have shape ({arm.n_actuators},), got {given.shape}")
     # ValueError for NaN, or for pressures out of range
@@ -494,7 +495,7 @@ def _null_directions(arm) -> np.ndarray:
 
 
 def _vector(x, n: int, what: str) -> np.ndarray:
-    x = np.asarray(x, dtype=float)
+    x = real_array(x, what)
     if x.shape != (n,):
         raise ValueError(f"{what} must have shape ({n},), got {x.shape}")
     if not np.all(np.isfinite(x)):

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from . import fitting
+from .arrays import real_array
 from .config import ArmSpec, TagLayout, arm_from_dict, load_arm
 from .geometry import BackboneShape, backbone_poses, backbone_shape
 from .inverse import PressureSolution, solve_pressures, solve_pressures_loaded
@@ -191,7 +192,7 @@ class ArmModel:
     # --- forward model -----------------------------------------------------------------
 
     def _check_last_axis(self, x, what: str) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
+        x = real_array(x, what)
         if x.ndim not in (1, 2) or x.shape[-1] != self.n_actuators:
             raise ValueError(f"{what} must have shape ({self.n_actuators},) or (N, {self.n_actuators}), got {x.shape}")
         if not np.all(np.isfinite(x)):
@@ -202,7 +203,10 @@ class ArmModel:
     def pressure_problems(self, p, tolerance: float = 0.0) -> list[str]:
         """Reasons why gauge pressures p (n,) [Pa] are unusable; empty when all are fine.
         Values within ``tolerance`` [Pa] outside the limits are accepted (sensor noise)."""
-        p = np.asarray(p, dtype=float).reshape(-1)
+        try:
+            p = real_array(p, "pressures").reshape(-1)
+        except ValueError as e:
+            return [str(e)]
         if p.shape != (self.n_actuators,):
             return [f"expected {self.n_actuators} pressures, got {p.size}"]
         lo, hi = self.pressure_limits
@@ -217,7 +221,7 @@ class ArmModel:
     def free_lengths(self, p) -> np.ndarray:
         """Gauge pressures [Pa] -> free-contraction lengths [m]; (n,) or (N, n).
         Non-finite or out-of-range pressures raise ValueError."""
-        p = np.asarray(p, dtype=float)
+        p = real_array(p, "pressures")
         lo, hi = self.pressure_limits
         if p.shape == self._single:
             values = p.tolist()
@@ -232,7 +236,7 @@ class ArmModel:
 
     def twist_from_lengths(self, lengths) -> np.ndarray:
         """Free lengths [m] (n,) or (N, n) -> equilibrium twist (6,) or (N, 6)."""
-        lengths = np.asarray(lengths, dtype=float)
+        lengths = real_array(lengths, "lengths")
         if not (lengths.shape == self._single and all(map(math.isfinite, lengths.tolist()))):
             lengths = self._check_last_axis(lengths, "lengths")
         return lengths @ self._twist_map_t
@@ -246,7 +250,7 @@ class ArmModel:
         shape, ``num`` backbone poses [m] at s = linspace(0, 1, num) (the last is the tip
         pose) and actuator centre-lines [m]. Raises ValueError like :meth:`free_lengths`.
         One call computes each quantity once; the fields equal those of the single methods."""
-        pressures = np.array(p, dtype=float)
+        pressures = np.array(real_array(p, "pressures"))
         lengths = self.free_lengths(pressures)
         twist = lengths @ self._twist_map_t
         poses = self.backbone_poses(twist, num)
@@ -254,7 +258,7 @@ class ArmModel:
 
     def actuator_twists(self, xi) -> np.ndarray:
         """Each actuator's own twist Ad_oi^-1 xi: (6,) -> (n, 6), (N, 6) -> (N, n, 6)."""
-        return np.einsum("nij,...j->...ni", self._ad_inv, np.asarray(xi, dtype=float))
+        return np.einsum("nij,...j->...ni", self._ad_inv, real_array(xi, "twist"))
 
     # --- poses -------------------------------------------------------------------------
 
@@ -266,11 +270,11 @@ class ArmModel:
     def backbone_poses(self, xi, num: int = 20, s=None) -> np.ndarray:
         """Poses along the base curve, in the arm's base frame: (num, 4, 4), or (N, num, 4, 4)
         for (N, 6) twists; s defaults to linspace(0, 1, num)."""
-        return backbone_poses(xi, _arc_parameters(int(num)) if s is None else s)
+        return backbone_poses(real_array(xi, "twist"), _arc_parameters(int(num)) if s is None else s)
 
     def tip_pose(self, xi) -> np.ndarray:
         """Pose at s = 1: (4, 4), or (N, 4, 4)."""
-        return backbone_poses(xi, _TIP)[..., 0, :, :]
+        return backbone_poses(real_array(xi, "twist"), _TIP)[..., 0, :, :]
 
     def actuator_centerlines(self, xi, num: int = 20, s=None) -> np.ndarray:
         """Positions [m] of each actuator's centre-line g(s) g_oi: (n, num, 3), or (N, n, num, 3)."""
@@ -284,7 +288,7 @@ class ArmModel:
 
     def shape(self, xi) -> BackboneShape:
         """Length-scaled curvature, bending-plane angle, torsion, helix radius and pitch."""
-        return backbone_shape(xi)
+        return backbone_shape(real_array(xi, "twist"))
 
     # --- tags --------------------------------------------------------------------------
 
@@ -363,7 +367,7 @@ class ArmModel:
     def centerlines_of(self, poses) -> np.ndarray:
         """Actuator centre-line positions [m] (n, num, 3) along backbone poses (num, 4, 4), e.g.
         a loaded shape's."""
-        return self._centerlines(np.asarray(poses, dtype=float))
+        return self._centerlines(real_array(poses, "poses"))
 
     def with_muscle(self, muscle) -> "ArmModel":
         """The same arm geometry with another muscle characterization: a MuscleSpec, or the

@@ -1,6 +1,28 @@
+import os
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'cctm_model'
+
+
+def config_files():
+    """The repository's config/ (one level above src/, outside this package's folder) ->
+    share/cctm_model/config/..., keeping its layout, so that an arm's relative muscle path
+    (../muscle.yaml) holds in the installed copy too and package://cctm_model/config/... and
+    bare arm names find them."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    top = os.path.join(here, '..', '..', 'config')
+    groups = {}
+    for path in sorted(glob(os.path.join(top, '**', '*'), recursive=True)):
+        if os.path.isfile(path):
+            folder = os.path.relpath(os.path.dirname(path), top)
+            target = os.path.normpath(os.path.join('share', package_name, 'config', folder))
+            groups.setdefault(target, []).append(os.path.relpath(path, here))
+    if not groups:
+        raise RuntimeError(f'no config files found under {top}')
+    return sorted(groups.items())
+
 
 setup(
     name=package_name,
@@ -9,6 +31,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        *config_files(),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -412,7 +412,8 @@ def _steps_of_bags(bags, arm_config, args) -> tuple[ArmModel, list[TagStep], lis
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="cctm-calibrate", description="Fit muscle parameters to recorded tags and write a calibrated muscle YAML (offline).")
     ap.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 bag directories (or .mcap files) with pressures and layout tags")
-    ap.add_argument("--arm", metavar="ARM_YAML", help="arm config with a tag layout (default: the one named in the first bag's metadata)")
+    ap.add_argument("--arm", metavar="ARM_YAML", help="arm config with a tag layout: a path, package://<pkg>/<path> or an installed arm's name "
+                                                      "(default: the one named in the first bag's metadata)")
     ap.add_argument("-o", "--output", required=True, metavar="MUSCLE_YAML", help="calibrated muscle YAML to write")
     ap.add_argument("--fit", default=",".join(DEFAULT_FIT), help=f"parameters to fit, comma-separated, of {','.join(PARAMETERS)} (default {','.join(DEFAULT_FIT)})")
     ap.add_argument("--holdout", type=float, default=0.3, help="share of the steps held out to report errors on (default 0.3)")

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .config import ConfigError, installed_configs
 from .model import ArmModel
 
 __all__ = ["one_at_a_time", "sweep_table", "plot_backbones"]
@@ -103,16 +104,26 @@ def plot_backbones(arms: list[ArmModel], path: str | Path, steps: int = 4, num: 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="cctm-sweep", description="Offline one-muscle-at-a-time pressure sweep: table and PNG (no ROS).")
-    ap.add_argument("arms", nargs="*", help="arm YAML files (default: every arm in <config-dir>/arms/)")
-    ap.add_argument("--config-dir", default="config", help="folder holding arms/ (default: ./config)")
+    ap.add_argument("arms", nargs="*", help="arm YAML files, package://<pkg>/<path> or installed arms' names (default: every arm in <config-dir>/arms/)")
+    ap.add_argument("--config-dir", help="folder holding arms/ (default: ./config, else the arms installed with cctm_model)")
     ap.add_argument("--steps", type=int, default=5, help="pressure steps per muscle")
     ap.add_argument("--plot", help="write a PNG of the backbones here")
     args = ap.parse_args(argv)
-    paths = args.arms or sorted(str(p) for p in Path(args.config_dir, "arms").glob("*.yaml"))
+    folder = Path(args.config_dir or "config")
+    if args.arms:
+        paths = args.arms
+    elif args.config_dir is None and not (folder / "arms").is_dir():
+        paths = installed_configs("arm")  # bare names: share/cctm_model/config/arms/<name>.yaml
+    else:
+        paths = sorted(str(p) for p in (folder / "arms").glob("*.yaml"))
     if not paths:
-        print(f"no arm files found under {args.config_dir}/arms", file=sys.stderr)
+        print(f"cctm-sweep: error: no arm files found under {folder}/arms" + ("" if args.config_dir else " nor installed with cctm_model"), file=sys.stderr)
         return 2
-    models = [ArmModel.from_yaml(a) for a in paths]
+    try:
+        models = [ArmModel.from_yaml(a) for a in paths]
+    except ConfigError as exc:
+        print(f"cctm-sweep: error: {exc}", file=sys.stderr)
+        return 2
     for arm in models:
         print(format_table(arm, sweep_table(arm, args.steps)))
         print()

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from cctm_model import ArmModel, ConfigError
+from cctm_model.config import resolve_config
 from cctm_model.contract import CAMERA_TAGS, EQUILIBRIUM_STATE, MEASURED_STATE, SETPOINT, STANDARD_ATMOSPHERE, regulator_topics, resolve_name
 from cctm_model.ros.runtime import STACK_DUMP_SIGNAL
 
@@ -104,8 +105,9 @@ class StepMeasurement:
 class Suite:
     """The child processes of one arm, plus an in-process rclpy node that drives scenarios."""
 
-    def __init__(self, arm_config: Path, namespace: str = "", params_file: Path | None = None, log_dir: Path | None = None, extra_nodes: list[tuple[str, list[str]]] | None = None):
-        self.arm_config = arm_config.resolve()
+    def __init__(self, arm_config: str | Path, namespace: str = "", params_file: Path | None = None, log_dir: Path | None = None, extra_nodes: list[tuple[str, list[str]]] | None = None):
+        # A path, package://<pkg>/<path> or a bare arm name; the children get the file's absolute path.
+        self.arm_config = resolve_config(arm_config, "arm").resolve()
         self.arm = ArmModel.from_yaml(self.arm_config)
         self.namespace = namespace
         ros_args = ["--ros-args", "-p", f"arm_config:={self.arm_config}"]
@@ -297,7 +299,8 @@ def arm_params_files(params_file: Path | None, arm_config: Path) -> list[Path]:
 
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="bringup", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--arm", default="config/arms/helical_50mm.yaml", help="arm YAML (default: %(default)s)")
+    ap.add_argument("--arm", default="config/arms/helical_50mm.yaml",
+                    help="arm YAML: a path, package://cctm_model/config/arms/<arm>.yaml or an installed arm's name (default: %(default)s)")
     ap.add_argument("--scenario", help="scenario YAML to run, then stop (default: run until Ctrl-C)")
     ap.add_argument("--namespace", default="", help="ROS namespace of the arm, e.g. /arm1")
     ap.add_argument("--params-file", help="ROS 2 parameters YAML passed to every node, then its overlay for the arm "
@@ -328,7 +331,7 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
             extra.append(("recorder", [executable("cctm_model", "cctm-bag"), "record", "-o", str(args.record),
                                        "--arm-config", str(args.arm), "--namespace", args.namespace or "/",
                                        *(["--topics", *args.record_topics] if args.record_topics else [])]))
-        suite = Suite(Path(args.arm), args.namespace, Path(args.params_file) if args.params_file else None, Path(args.log_dir), extra)
+        suite = Suite(args.arm, args.namespace, Path(args.params_file) if args.params_file else None, Path(args.log_dir), extra)
         scenario = load_scenario(args.scenario, suite.arm) if args.scenario else None
     except ConfigError as e:
         print(f"bringup: {e}", file=sys.stderr)

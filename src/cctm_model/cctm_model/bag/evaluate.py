@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import ConfigError
+from ..config import ConfigError, package_share, resolve_config
 from ..contract import STANDARD_ATMOSPHERE
 from ..fitting import FitError
 from ..lie import pose_from_xyz_rpy
@@ -45,14 +45,27 @@ __all__ = ["BagSteps", "read_bag_steps", "evaluate_bag", "main"]
 
 def _arm_config_named_in(reader: BagReader, bag: Path) -> Path:
     """The arm config the bag's metadata names (custom_data cctm.arm_config) as recorded:
-    absolute, or relative to the working directory, the bag or the bag's folder."""
+    absolute, or relative to the working directory, the bag, the bag's folder or the
+    installed share directory of cctm_model (a bag recorded at the repository root names
+    config/arms/<arm>.yaml), else package://<pkg>/<path> or an installed arm's name
+    (:func:`cctm_model.config.resolve_config`)."""
     named = reader.custom_data.get("cctm.arm_config")
     if not named:
         raise BagError(f"{bag}: no arm config given (--arm) and the bag does not name one (metadata custom_data cctm.arm_config)")
     home = bag if bag.is_dir() else bag.parent
-    found = next((c for c in (Path(named), home / named, home.parent / named) if c.is_file()), None)
+    candidates = [Path(named), home / named, home.parent / named]
+    try:
+        candidates.append(package_share("cctm_model") / named)
+    except LookupError:
+        pass
+    found = next((c for c in candidates if c.is_file()), None)
     if found is None:
-        raise BagError(f"{bag}: the arm config the bag names ({named}) is not found; pass --arm")
+        try:
+            found = resolve_config(named, "arm")
+        except ConfigError as e:
+            raise BagError(f"{bag}: the arm config the bag names ({named}) is not found ({e.problem}); pass --arm") from None
+        if not found.is_file():
+            raise BagError(f"{bag}: the arm config the bag names ({named}) is not found; pass --arm")
     return found
 
 
@@ -209,8 +222,8 @@ def evaluate_bag(
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="cctm-eval", description="Evaluate a bag against the model (offline, no ROS graph).")
     ap.add_argument("bag", help="rosbag2 bag directory (or .mcap file)")
-    ap.add_argument("--arm", metavar="ARM_YAML", help="arm config (default: the one named in the bag's metadata)")
-    ap.add_argument("--muscle", metavar="MUSCLE_YAML", help="replace the arm's muscle characterization")
+    ap.add_argument("--arm", metavar="ARM_YAML", help="arm config: a path, package://<pkg>/<path> or an installed arm's name (default: the one named in the bag's metadata)")
+    ap.add_argument("--muscle", metavar="MUSCLE_YAML", help="replace the arm's muscle characterization (a path, package://... or an installed muscle's name)")
     ap.add_argument("-o", "--output", metavar="REPORT_DIR", help="report folder (default: BAG_report beside the bag)")
     ap.add_argument("--namespace", metavar="NS", help="the arm's namespace in the bag (default: the only one)")
     ap.add_argument("--atmospheric-pressure", type=float, default=STANDARD_ATMOSPHERE, metavar="PA", help="absolute -> gauge (default 101325 Pa)")

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import muscle_with_parameters
+from ..config import ConfigError, muscle_with_parameters
 from ..contract import (
     CAMERA_TAGS,
     FLUID_PRESSURE_TYPE,
@@ -249,7 +249,7 @@ def write_sweep_bag(
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m cctm_model.bag.synthetic", description="Write a synthetic sweep bag (no ROS).")
-    ap.add_argument("arm", help="arm YAML")
+    ap.add_argument("arm", help="arm YAML: a path, package://<pkg>/<path> or an installed arm's name")
     ap.add_argument("-o", "--output", required=True, help="bag directory to create")
     ap.add_argument("--steps", type=int, default=4)
     ap.add_argument("--hold", type=float, default=1.0, help="seconds per step")
@@ -262,12 +262,16 @@ def main(argv=None) -> int:
     ap.add_argument("--outlier-rate", type=float, default=0.0, help="layout tags: probability that a sighting is an outlier")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    arm = ArmModel.from_yaml(args.arm)
+    try:
+        arm = ArmModel.from_yaml(args.arm)
+    except ConfigError as exc:
+        print(f"synthetic: error: {exc}", file=sys.stderr)
+        return 2
     truth = {"length_scale": args.truth_length_scale} | ({} if args.truth_bending is None else {"bending": args.truth_bending})
     rig = {"orientation_noise": args.orientation_noise, "dropout": args.dropout, "outlier_rate": args.outlier_rate} if args.layout_tags else {}
     bag = write_sweep_bag(
         args.output, arm, arm.with_muscle(muscle_with_parameters(arm.spec.muscle, truth)), steps=args.steps, hold=args.hold, position_noise=args.noise, layout_tags=args.layout_tags,
-        seed=args.seed, custom_data={"cctm.arm_config": str(Path(args.arm).resolve())}, **rig,
+        seed=args.seed, custom_data={"cctm.arm_config": str(Path(arm.spec.source).resolve())}, **rig,
     )  # fmt: skip
     print(f"wrote {bag.path}: {bag.message_count} messages")
     return 0

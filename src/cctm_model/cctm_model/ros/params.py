@@ -177,9 +177,11 @@ def declare_arm(node: Node):
     Raises StartupError when it is empty and ConfigError (naming the file) when it is bad.
     The core's RankDeficiencyWarning (planar arms) goes to the node's log.
     """
-    path = declare(node, "arm_config", "", "Path to the arm YAML (config/arms/<arm>.yaml).", read_only=True)
+    path = declare(node, "arm_config", "", "The arm YAML: a path (config/arms/<arm>.yaml), "
+                   "package://cctm_model/config/arms/<arm>.yaml or an installed arm's name (helical_50mm).", read_only=True)
     if not path:
-        raise StartupError("parameter arm_config is required (path to an arm YAML such as config/arms/helical_50mm.yaml)")
+        raise StartupError("parameter arm_config is required (an arm YAML such as config/arms/helical_50mm.yaml, "
+                           "package://cctm_model/config/arms/helical_50mm.yaml or helical_50mm)")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         arm = ArmModel.from_yaml(path)

@@ -80,7 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("-a", "--all", action="store_true", help="every topic on the graph (but /rosout, /parameter_events)")
     rec.add_argument("-d", "--duration", type=_positive, metavar="S", help="stop after S seconds (default: on Ctrl-C)")
     rec.add_argument("--namespace", default="/", metavar="NS", help="namespace relative topic names resolve in (default /)")
-    rec.add_argument("--arm-config", metavar="YAML", help="arm config to name in the bag's metadata (cctm-eval's default --arm)")
+    rec.add_argument("--arm-config", metavar="YAML", help="arm config to name in the bag's metadata (cctm-eval's default --arm): "
+                                                          "a path, package://<pkg>/<path> or an installed arm's name; checked at start")
     rec.add_argument("--qos-depth", type=int, default=100, help="subscription queue depth (default 100)")
 
     play = sub.add_parser("play", help="republish a bag with its recorded timing")

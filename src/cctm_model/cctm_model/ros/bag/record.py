@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from ...bag import BagError, BagWarning, BagWriter, make_typestore
+from ...config import load_arm
 from ...contract import SUITE_TOPICS, ns_to_sec_nanosec, resolve_name
 from .session import ros_session
 
@@ -266,6 +267,7 @@ def main_record(args) -> int:
     """`cctm-bag record` (argparse namespace from cli.py)."""
     custom = {}
     if args.arm_config:
+        load_arm(args.arm_config)  # a bad or missing config: ConfigError (a ValueError), exit 2 before recording
         custom["cctm.arm_config"] = str(args.arm_config)  # as given: cctm-eval resolves it
     result = record(
         args.topics,

@@ -37,6 +37,9 @@ class ReadReport:
     messages_expected: message count listed in metadata.yaml (None when it is unreadable).
     bytes_skipped: damaged or unparseable bytes that were skipped.
     unknown_type / undecodable: messages skipped when decoding, per topic.
+    dropped: records the recovery scan parsed but left out as implausible, by reason (log
+    time outside the bag's or its chunk's range, channel not defined, payload does not
+    decode); they are not among messages_read.
     problems: human-readable notes, in the order found.
     """
 
@@ -46,6 +49,7 @@ class ReadReport:
     bytes_skipped: int = 0
     unknown_type: Counter = field(default_factory=Counter)
     undecodable: Counter = field(default_factory=Counter)
+    dropped: Counter = field(default_factory=Counter)
     problems: list[str] = field(default_factory=list)
 
     @property
@@ -62,7 +66,7 @@ class ReadReport:
 
     @property
     def clean(self) -> bool:
-        return not self.problems and self.bytes_skipped == 0 and self.messages_skipped == 0
+        return not self.problems and self.bytes_skipped == 0 and self.messages_skipped == 0 and not self.dropped
 
     def summary(self) -> str:
         """One line: what was read and what was skipped."""
@@ -76,6 +80,8 @@ class ReadReport:
             parts.append(f"{sum(self.unknown_type.values())} messages of unknown type skipped")
         if self.undecodable:
             parts.append(f"{sum(self.undecodable.values())} undecodable messages skipped")
+        if self.dropped:
+            parts.append(f"{sum(self.dropped.values())} implausible records dropped")
         return ", ".join(parts)
 
     def note(self, text: str) -> None:

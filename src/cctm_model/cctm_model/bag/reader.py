@@ -3,8 +3,11 @@
 An intact bag is read with ``rosbags.rosbag2.Reader``, streamed chunk by chunk. A bag that
 rosbags refuses (cut short, garbage bytes, no metadata.yaml because the recorder was killed),
 or that fails part way through, is read by the recovery scan (``recovery.py``), which keeps
-every message it can parse; :class:`~cctm_model.bag.errors.ReadReport` says how many bytes
-it skipped and how many of the messages metadata.yaml lists it could not recover.
+every message it can parse that is plausible: on a channel the file defines, with a log time
+inside the bag's time range and its chunk's, and a payload that decodes (when the type is
+known). What is not is dropped and counted; :class:`~cctm_model.bag.errors.ReadReport` says
+how many bytes it skipped, how many records it dropped and why, and how many of the messages
+metadata.yaml lists it could not recover.
 """
 
 from __future__ import annotations
@@ -19,7 +22,11 @@ import yaml
 
 from ..contract import ns_to_seconds
 from .errors import BagError, BagReadError, BagWarning, ReadReport
-from .recovery import Schema, scan_mcap
+from .recovery import McapScan, Schema, scan_mcap
+
+#: Why a recovered message was dropped by the reader (a key of ReadReport.dropped, beside
+#: those of recovery.py).
+UNDECODABLE_PAYLOAD = "payload does not decode"
 from .typestore import ensure_type, make_typestore, register_definition
 
 __all__ = ["BagMessage", "TopicInfo", "BagReader"]
@@ -65,6 +72,15 @@ def _read_metadata_yaml(path: Path) -> tuple[dict | None, str | None]:
         return None, f"metadata.yaml unreadable ({type(exc).__name__}: {exc})"
 
 
+def _time_range(info: dict | None) -> tuple[int, int] | None:
+    """The [first, last] log time [ns] metadata.yaml states (None when it does not)."""
+    try:
+        t0 = int(info["starting_time"]["nanoseconds_since_epoch"])
+        return t0, t0 + int(info["duration"]["nanoseconds"])
+    except Exception:  # noqa: BLE001 - absent or damaged: the file's own statement is used
+        return None
+
+
 class BagReader:
     """A rosbag2 bag (directory with metadata.yaml and .mcap files, or a bare .mcap file).
 
@@ -73,10 +89,16 @@ class BagReader:
     storage order, :meth:`messages_in_order` in log-time order; :meth:`decoded` also decodes
     them, skipping (with a :class:`BagWarning`) types that are unknown and not defined in
     the bag.
+
+    ``full_scan=True`` reads the bag with the recovery scan even when it is intact: every
+    chunk and record is read, CRCs are checked where recorded, every payload is decoded;
+    ``scans`` then holds what the scan found of each file (``cctm-bag info --verify``).
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, *, full_scan: bool = False):
         self.path = Path(path)
+        self.full_scan = full_scan
+        self.scans: list[tuple[Path, McapScan]] = []  # after a scan: per file, messages left out
         self.report = ReadReport()
         self.topics: dict[str, TopicInfo] = {}
         self.custom_data: dict[str, str] = {}
@@ -99,6 +121,9 @@ class BagReader:
     def open(self) -> None:
         if not self.path.exists():
             raise BagReadError(f"{self.path}: no such bag (file or directory)")
+        if self.full_scan:
+            self._open_scan()
+            return
         from rosbags.interfaces import MessageDefinitionFormat
         from rosbags.rosbag2 import Reader
 
@@ -142,7 +167,9 @@ class BagReader:
         return info
 
     def _open_scan(self) -> None:
-        self.report.mode = "recovery scan"
+        self.report.mode = "full scan" if self.full_scan else "recovery scan"
+        self.scans = []
+        info = None
         if self.path.is_dir():
             info, problem = _read_metadata_yaml(self.path)
             if info is not None:
@@ -153,26 +180,40 @@ class BagReader:
         files = self._mcap_files()
         if not files:
             raise BagReadError(f"{self.path}: not a rosbag2 mcap bag (no .mcap file found)")
-        messages: list[BagMessage] = []
-        orphans = 0
+        candidates: list[BagMessage] = []
+        dropped = self.report.dropped
         rosbag2_metadata = None
         for f in files:
             if f.suffix != ".mcap":
                 raise BagReadError(f"{f}: only mcap storage can be recovered (rosbags: {self.report.problems[-1]})")
-            scan = scan_mcap(f)  # schema and channel ids are per file
+            scan = scan_mcap(f, _time_range(info))  # schema and channel ids are per file
             for cid, ts, data in scan.messages:
                 channel = scan.channels[cid]
                 schema = scan.schemas.get(channel.schema_id, _NO_SCHEMA)
-                self._topic(channel.topic, schema).count += 1
-                messages.append(BagMessage(channel.topic, schema.name, ts, data))
+                candidates.append(BagMessage(channel.topic, schema.name, ts, data))
             for channel in scan.channels.values():  # topics whose messages were all lost too
                 self._topic(channel.topic, scan.schemas.get(channel.schema_id, _NO_SCHEMA))
             self.report.problems.extend(scan.problems)
             self.report.bytes_skipped += scan.bytes_skipped
-            orphans += scan.orphans
+            dropped.update(scan.dropped)
             rosbag2_metadata = scan.rosbag2_metadata or rosbag2_metadata
-        if orphans:
-            self.report.note(f"{orphans} messages on channels whose definition was lost were skipped")
+            scan.messages = []  # they are in candidates now
+            self.scans.append((f, scan))
+        # A payload that does not decode is damage, not a message (types the bag cannot
+        # decode at all are kept: decoded() skips and counts them as of unknown type).
+        messages: list[BagMessage] = []
+        for m in candidates:
+            if self.can_decode(m.topic):
+                try:
+                    self.decode(m)
+                except Exception:  # noqa: BLE001 - any deserializer error: damaged bytes
+                    dropped[UNDECODABLE_PAYLOAD] += 1
+                    continue
+            self.topics[m.topic].count += 1
+            messages.append(m)
+        if dropped:
+            reasons = "; ".join(f"{reason}: {n}" for reason, n in sorted(dropped.items()))
+            self.report.note(f"{sum(dropped.values())} recovered records dropped as implausible ({reasons})")
         if self.report.messages_expected is None and rosbag2_metadata:
             try:
                 self.report.messages_expected = int(yaml.safe_load(rosbag2_metadata)["message_count"])

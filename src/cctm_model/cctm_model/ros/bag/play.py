@@ -182,6 +182,8 @@ def play(
                     break
             result.stopped = stop.is_set()
             result.duration = (last_wall - first_wall) if first_wall is not None else 0.0
+            if not reader.report.clean:  # damage may turn up mid-stream: say what was lost
+                log(f"warning: damaged bag: {reader.report.summary()}")
             # Let reliable subscribers acknowledge the last messages before the publishers go.
             for _, pub in pubs.values():
                 pub.wait_for_all_acked(Duration(seconds=2.0))

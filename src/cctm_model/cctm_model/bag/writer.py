@@ -1,10 +1,15 @@
 """Writing rosbag2 bags through ``rosbags.rosbag2.Writer`` (mcap storage, metadata version 8).
 
-Each topic's message definition is embedded in the mcap schema, so the bag describes itself.
+Each topic's message definition is embedded in the mcap schema, so the bag describes itself,
+and each chunk carries the CRC-32 of its records, so that damage inside a chunk is found by
+rosbags (which then refuses the chunk, and the reader recovers what it can), by the ``mcap``
+tools and by ``cctm-bag info --verify``.
 """
 
 from __future__ import annotations
 
+import struct
+from binascii import crc32
 from collections import Counter
 from pathlib import Path
 
@@ -33,6 +38,42 @@ def _write_pending_chunk(writer) -> None:
     storage.bio.flush()
 
 
+def _record_chunk_crcs(writer) -> bool:
+    """Make the mcap storage of a ``rosbags.rosbag2.Writer`` record each chunk's CRC.
+
+    rosbags (0.11) has no option for it: its ``McapWriter.close_chunk`` writes CRC 0 ("none").
+    Wrapped here, it is called as before, then the CRC-32 of the chunk's uncompressed records
+    is written into the chunk header it has just written, after checking, from the chunk
+    index entry it keeps (``McapWriter.chunks[-1]``: start offset, length, compressed and
+    uncompressed sizes), that the header is where the mcap layout puts it. Where rosbags'
+    internals differ, nothing is patched and the chunks carry no CRC. True when wrapped.
+    """
+    storage = getattr(writer, "storage", None)
+    close = getattr(storage, "close_chunk", None)
+    if close is None or not all(hasattr(storage, a) for a in ("chunk", "chunks", "bio", "compression")):
+        return False
+
+    def close_chunk_with_crc() -> None:
+        records = storage.chunk.bio.getvalue()
+        close()
+        try:
+            index = storage.chunks[-1].getvalue()
+            start, length = struct.unpack_from("<QQ", index, 16)
+            compressed, uncompressed = struct.unpack_from("<QQ", index, len(index) - 16)
+        except (AttributeError, IndexError, struct.error):
+            return
+        header = 8 + 8 + 8 + 4 + 4 + len(storage.compression) + 8  # times, size, crc, compression, records length
+        if uncompressed != len(records) or length != 9 + header + compressed:
+            return
+        end = storage.bio.tell()
+        storage.bio.seek(start + 9 + 24)  # opcode, record length, start/end time, uncompressed size
+        storage.bio.write(struct.pack("<I", crc32(records)))
+        storage.bio.seek(end)
+
+    storage.close_chunk = close_chunk_with_crc
+    return True
+
+
 class BagWriter:
     """Writes a rosbag2 bag (mcap storage, metadata version 8) through rosbags.
 
@@ -40,6 +81,7 @@ class BagWriter:
     any installed ROS type are registered from their .msg files on demand). ``write`` takes
     raw CDR bytes, ``write_message`` a rosbags message object. Closing writes metadata.yaml;
     as a context manager the bag is closed (valid) even when the block raises.
+    ``chunk_crcs`` says whether the chunks carry CRCs (see ``_record_chunk_crcs``).
     """
 
     def __init__(self, path: str | Path, *, typestore=None, custom_data: dict[str, str] | None = None, version: int = ROSBAG2_VERSION):
@@ -53,6 +95,7 @@ class BagWriter:
         for key, value in (custom_data or {}).items():
             self._writer.set_custom_data(str(key), str(value))
         self._writer.open()
+        self.chunk_crcs = _record_chunk_crcs(self._writer)
         self._connections: dict[str, object] = {}
         self.counts: Counter = Counter()
         self._closed = False

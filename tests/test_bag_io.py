@@ -393,7 +393,7 @@ def test_info_command(sweep, tmp_path):
     _, bag = sweep
     out = subprocess.run([_cctm_bag(), "info", str(bag.path)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    assert "integrity: ok" in out.stdout
+    assert "integrity: not verified" in out.stdout and "integrity: ok" not in out.stdout  # summary only: see test_bag_damage
     n = bag.counts["/camera/tags"]
     assert any(line.split()[:3] == ["/camera/tags", str(n), "cctm_msgs/msg/TagObservations"] for line in out.stdout.splitlines())
     # steps of 0.5 s, pressures at 20 Hz: the last sample 50 ms before the end of the sweep

@@ -3,10 +3,11 @@
     cctm-bag record -o BAG [--topics T ...] [--all] [--duration S] [--namespace NS]
     cctm-bag play BAG [--rate R] [--loop] [--topics T ...] [--start-offset S]
                       [--remap FROM:=TO ...] [--clock [HZ]] [--namespace NS]
-    cctm-bag info BAG
+    cctm-bag info BAG [--verify]
 
-Exit codes: 0 success (also after Ctrl-C), 2 a bad bag or bad arguments. ``info`` needs no
-rclpy; ``record`` and ``play`` import it when they start.
+Exit codes: 0 success (also after Ctrl-C), 2 a bad bag or bad arguments; ``info --verify``
+exits 1 when it finds damage. ``info`` needs no rclpy; ``record`` and ``play`` import it
+when they start.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import warnings
 from datetime import datetime, timezone
 
 from ...bag import BagError, BagReader, BagWarning
+from ...bag.verify import Verification, verify_reader
 from ...contract import ns_to_seconds
 
 
@@ -34,8 +36,9 @@ def _non_negative(text: str) -> float:
     return x
 
 
-def format_info(reader: BagReader) -> str:
-    """The `cctm-bag info` text: duration, times, per-topic types and counts, problems."""
+def format_info(reader: BagReader, verification: Verification | None = None) -> str:
+    """The `cctm-bag info` text: duration, times, per-topic types and counts, problems; with
+    a verification (``--verify``), what reading every chunk and record found."""
     lines = [f"bag:       {reader.path}"]
     if reader.start_time is not None:
         start = datetime.fromtimestamp(ns_to_seconds(reader.start_time), tz=timezone.utc)
@@ -54,8 +57,11 @@ def format_info(reader: BagReader) -> str:
         embedded = "" if t.msgdef else "  (no embedded definition)"
         lines.append(f"  {name:<{width}}  {t.count:>7}  {t.msgtype}{embedded}")
     r = reader.report
-    if r.clean:
-        lines.append("integrity: ok")
+    if verification is not None:
+        lines += verification.lines()
+    elif r.clean:
+        # rosbags read the summary and metadata.yaml only: damage inside a chunk is unseen.
+        lines.append("integrity: not verified (only the summary and metadata.yaml were read; --verify reads every chunk and record)")
     else:
         lines.append(f"integrity: PROBLEMS: {r.summary()}")
         lines += [f"  - {p}" for p in r.problems]
@@ -65,9 +71,10 @@ def format_info(reader: BagReader) -> str:
 def main_info(args) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BagWarning)  # the report below lists them
-        with BagReader(args.bag) as reader:
-            print(format_info(reader))
-    return 0
+        with BagReader(args.bag, full_scan=args.verify) as reader:
+            verification = verify_reader(reader) if args.verify else None
+            print(format_info(reader, verification))
+    return 1 if verification is not None and not verification.ok else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -98,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     info = sub.add_parser("info", help="duration, topics, counts and integrity of a bag")
     info.add_argument("bag")
+    info.add_argument("--verify", action="store_true", help="read every chunk and record (CRCs, sizes, decoding) and say what is lost; exit 1 if damaged")
     return ap
 
 

@@ -3,6 +3,7 @@
 - errors: BagError and its kinds, BagWarning, ReadReport (what reading skipped);
 - typestore: the ``rosbags`` typestore (Jazzy + cctm_msgs from the ament index);
 - reader, recovery: BagReader, tolerant of truncated or corrupt files (recovery scan);
+- verify: what `cctm-bag info --verify` finds reading every chunk and record;
 - writer: BagWriter;
 - steps -> twist_fit -> compare -> report: the offline evaluation, run by ``evaluate``
   (``cctm-eval``); plots for its PNGs; synthetic: sweep bags computed without a simulator.

@@ -286,7 +286,8 @@ def test_fault_drop_stops_one_regulator_and_clearing_resumes(ros):
     assert len(topics["m1"]) >= counts["m1"] + 20 and len(topics["m3"]) >= counts["m3"] + 20
     s = wait_status(diags, "regulator_sim: m2", DiagnosticStatus.WARN, "fault_drop")
     assert latest_status(diags, "regulator_sim: m1").level == DiagnosticStatus.OK
-    assert "m2" == s.hardware_id
+    assert s.hardware_id == "helical_50mm"  # the arm: every node's statuses about it share one id
+    assert {kv.key: kv.value for kv in s.values}["actuator"] == "m2"
 
     result = probe.set_parameters("regulator_sim", {"fault_drop": []}, types={"fault_drop": "STRING_ARRAY"})[0]
     assert result.successful, result.reason

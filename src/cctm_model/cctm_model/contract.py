@@ -1,7 +1,8 @@
-"""The suite's shared contract: topic names, namespaces, pressure units and stamps (no rclpy).
+"""The suite's shared contract: topic names, namespaces, frames, diagnostics names, pressure
+units and stamps (no rclpy).
 
 Every node, the bag tools, the simulator and the benchmarks take these from here, so a topic
-name or the atmosphere is written once. Topic names are relative (one namespace per arm)
+name, a frame name or the atmosphere is written once. Topic names are relative (one namespace per arm)
 except the global ones; a pressure topic carries ABSOLUTE Pa (sensor_msgs/FluidPressure is
 defined so) while the muscle model works in gauge Pa.
 """
@@ -14,11 +15,13 @@ from typing import Iterable
 __all__ = [
     "STANDARD_ATMOSPHERE",
     "PRESSURE", "SETPOINT",
-    "EQUILIBRIUM_TWIST", "EQUILIBRIUM_BACKBONE", "EQUILIBRIUM_STATE", "EQUILIBRIUM_MARKERS",
+    "EQUILIBRIUM_TWIST", "EQUILIBRIUM_BACKBONE", "EQUILIBRIUM_STATE", "EQUILIBRIUM_MARKERS", "EQUILIBRIUM_TIP",
     "CAMERA_TAGS", "MEASURED_TWIST", "MEASURED_STATE", "MEASURED_BACKBONE", "DESIRED_TWIST", "SOLVE_PRESSURES", "DIAGNOSTICS", "GLOBAL_TOPICS", "SUITE_TOPICS",
     "FLUID_PRESSURE_TYPE", "TAG_OBSERVATIONS_TYPE", "EQUILIBRIUM_STATE_TYPE", "CCTM_TYPES",
     "regulator_topic", "regulator_topics", "parse_regulator_topic",
     "normalize_namespace", "resolve_name",
+    "ARM_BASE_FRAME", "CAMERA_FRAME", "frame_in_namespace", "arm_base_frame", "camera_frame", "frame_id_problem",
+    "diagnostic_name", "diagnostic_hardware_id",
     "gauge_from_absolute", "absolute_from_gauge",
     "stamp_to_ns", "ns_to_sec_nanosec", "ns_to_seconds", "seconds_to_ns",
 ]
@@ -36,6 +39,7 @@ EQUILIBRIUM_TWIST = "equilibrium/twist"
 EQUILIBRIUM_BACKBONE = "equilibrium/backbone"
 EQUILIBRIUM_STATE = "equilibrium/state"
 EQUILIBRIUM_MARKERS = "equilibrium/markers"
+EQUILIBRIUM_TIP = "equilibrium/tip"
 CAMERA_TAGS = "camera/tags"
 MEASURED_TWIST = "measured/twist"
 MEASURED_STATE = "measured/state"
@@ -105,6 +109,77 @@ def resolve_name(name: str, namespace: str | None = "/") -> str:
     if name.startswith("/"):
         return name
     return f"{normalize_namespace(namespace)}/{name}"
+
+
+# --- frames -----------------------------------------------------------------------------
+#
+# One arm, one namespace, one set of frames: the frames of the arm in namespace /arm1 are
+# ``arm1/arm_base`` and ``arm1/camera``, so two arms never share a frame. Frame ids follow
+# tf2: no leading '/' (tf2 refuses "/arm1/arm_base" in a lookup). In the root namespace
+# they are the bare names.
+
+#: The arm's base frame (s = 0 of the backbone): every pose the nodes publish is in it.
+ARM_BASE_FRAME = "arm_base"
+#: The frame of a camera's tag detections (camera_sim's, a detector's).
+CAMERA_FRAME = "camera"
+
+
+def frame_in_namespace(frame: str, namespace: str | None) -> str:
+    """``frame`` of the arm in ``namespace``: '/lab/arm1' -> 'lab/arm1/<frame>', root -> '<frame>'."""
+    problem = frame_id_problem(frame)
+    if problem:
+        raise ValueError(f"frame {frame!r}: {problem}")
+    return _in_namespace(frame, namespace)
+
+
+def _in_namespace(name: str, namespace: str | None) -> str:
+    ns = normalize_namespace(namespace)
+    return f"{ns[1:]}/{name}" if ns else name
+
+
+def arm_base_frame(namespace: str | None) -> str:
+    """The default base frame of the arm in ``namespace`` ('/arm1' -> 'arm1/arm_base')."""
+    return frame_in_namespace(ARM_BASE_FRAME, namespace)
+
+
+def camera_frame(namespace: str | None) -> str:
+    """The default camera frame of the arm in ``namespace`` ('/arm1' -> 'arm1/camera')."""
+    return frame_in_namespace(CAMERA_FRAME, namespace)
+
+
+def frame_id_problem(frame_id: str) -> str | None:
+    """Why ``frame_id`` is not a usable tf2 frame id, or None when it is."""
+    if not isinstance(frame_id, str) or not frame_id.strip():
+        return "must be a non-empty frame name"
+    if frame_id != frame_id.strip() or any(c.isspace() for c in frame_id):
+        return f"must not contain white space, got {frame_id!r}"
+    if frame_id.startswith("/"):
+        return f"must not start with '/' (tf2 frame ids have none): use {frame_id.lstrip('/')!r}"
+    if frame_id.endswith("/") or "//" in frame_id:
+        return f"must not have an empty path component, got {frame_id!r}"
+    return None
+
+
+# --- diagnostics names ------------------------------------------------------------------
+#
+# Every node publishes on the global /diagnostics, so the names carry the namespace: two
+# arms' statuses never collide in an aggregator. A status is called
+# '<ns>/<node>: <item>' ('arm1/model_node: equilibrium'; 'model_node: equilibrium' at the
+# root) and its hardware_id is the arm: '<ns>/<arm name>' ('arm1/helical_50mm').
+
+
+def diagnostic_name(namespace: str | None, node_name: str, item: str) -> str:
+    """The name of a node's status: '<ns>/<node>: <item>' (no leading '/'), '<node>: <item>' at the root."""
+    if not node_name or "/" in node_name:
+        raise ValueError(f"node name must be a plain name, got {node_name!r}")
+    return f"{_in_namespace(node_name, namespace)}: {item}"
+
+
+def diagnostic_hardware_id(namespace: str | None, arm_name: str) -> str:
+    """The hardware_id of every status about the arm ``arm_name`` in ``namespace``: '<ns>/<arm>'."""
+    if not arm_name:
+        raise ValueError("empty arm name")
+    return _in_namespace(arm_name, namespace)
 
 
 # --- pressure ---------------------------------------------------------------------------

@@ -3,7 +3,7 @@
 Subscribes  regulators/<a>/pressure  sensor_msgs/FluidPressure  measured, absolute Pa
 Publishes   camera/tags              cctm_msgs/TagObservations  at `rate`, once every actuator
                                      has a finite measured pressure
-            /diagnostics             "<node>: tags"
+            /diagnostics             "<ns>/<node>: tags", hardware_id "<ns>/<arm>"
 The arm comes from the truth model (the nominal arm unless truth_* parameters say
 otherwise), evaluated at the measured pressures clipped into the muscle's range, once per
 frame: the pressures go through the muscles' hysteresis (`truth_hysteresis`, sampled at the
@@ -36,7 +36,7 @@ from sensor_msgs.msg import FluidPressure
 
 from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
-from cctm_model.contract import CAMERA_TAGS, PRESSURE, STANDARD_ATMOSPHERE, gauge_from_absolute
+from cctm_model.contract import CAMERA_TAGS, PRESSURE, STANDARD_ATMOSPHERE, arm_base_frame, camera_frame, frame_id_problem, gauge_from_absolute
 from cctm_model.ros.convert import poses_from_matrices
 from cctm_model.ros.runtime import StartupError, run_node, set_timer_rate
 from cctm_msgs.msg import TagObservations
@@ -53,7 +53,8 @@ INT32_MAX = 2**31 - 1
 # mounts its tags, looking along -z (optical frame: z forward, x along the arm).
 DEFAULT_CAMERA_POSE = (0.2, 0.0, 0.6, math.pi, 0.0, 0.0)  # x y z [m], roll pitch yaw [rad]
 # Options that only a tag layout uses, and their defaults (warned about when set without one).
-_LAYOUT_DEFAULTS = {"camera_pose": list(DEFAULT_CAMERA_POSE), "dropout_probability": 0.0, "outlier_probability": 0.0, "outlier_distance": 0.1, "camera_frame_id": "camera"}
+# (camera_frame_id's default, <ns>/camera, depends on the namespace: added per node.)
+_LAYOUT_DEFAULTS = {"camera_pose": list(DEFAULT_CAMERA_POSE), "dropout_probability": 0.0, "outlier_probability": 0.0, "outlier_distance": 0.1}
 
 
 # One rule for a camera pose: the core's conversion refuses what it cannot use.
@@ -82,8 +83,13 @@ class CameraSim(Node):
         )
         params.declare(self, "position_noise", 0.01, "Tag localisation error, 1 sigma per axis [m], in the frame of the poses", range_=(0.0, 1.0))
         params.declare(self, "orientation_noise", 0.02, "Tag orientation error, 1 sigma angle about a random axis [rad]", range_=(0.0, math.pi))
-        params.declare(self, "frame_id", "arm_base", "frame_id of camera/tags for an arm without a tag layout (poses in the arm base frame)")
-        params.declare(self, "camera_frame_id", _LAYOUT_DEFAULTS["camera_frame_id"], "frame_id of camera/tags for an arm with a tag layout (poses in the camera frame)")
+        layout_defaults = {**_LAYOUT_DEFAULTS, "camera_frame_id": camera_frame(self.get_namespace())}
+        params.declare(self, "frame_id", arm_base_frame(self.get_namespace()),
+                       "frame_id of camera/tags for an arm without a tag layout (poses in the arm base frame); default <ns>/arm_base, "
+                       "as fit_node's base_frame_id", constraints="a tf2 frame id: non-empty, no leading '/'")
+        params.declare(self, "camera_frame_id", layout_defaults["camera_frame_id"],
+                       "frame_id of camera/tags for an arm with a tag layout (poses in the camera frame); default <ns>/camera",
+                       constraints="a tf2 frame id: non-empty, no leading '/'")
         params.declare(
             self, "camera_pose", _LAYOUT_DEFAULTS["camera_pose"],
             "Camera pose in the arm base frame: x y z [m], roll pitch yaw [rad] (URDF rpy; camera optical frame, z forward)", array_of=float, constraints="6 finite numbers",
@@ -118,7 +124,8 @@ class CameraSim(Node):
         if reason:
             raise StartupError(f"parameter tag_arc_positions: {reason}")
         self.arc_positions = np.asarray(arc, dtype=float)
-        for name, check in (("tag_ids", self._check_ids), ("camera_pose", _CHECK_CAMERA_POSE), ("camera_frame_id", _check_frame_id)):
+        for name, check in (("tag_ids", self._check_ids), ("camera_pose", _CHECK_CAMERA_POSE), ("camera_frame_id", frame_id_problem),
+                            ("frame_id", frame_id_problem)):
             reason = check(self.get_parameter(name).value)
             if reason:
                 raise StartupError(f"parameter {name}: {reason}")
@@ -126,7 +133,7 @@ class CameraSim(Node):
         self.camera_pose = pose_from_xyz_rpy(self.get_parameter("camera_pose").value)
         if self.layout is None:
             # list(): rclpy may hand an overridden double array back as array.array
-            ignored = [n for n, default in _LAYOUT_DEFAULTS.items() if _plain(self.get_parameter(n).value) != default]
+            ignored = [n for n, default in layout_defaults.items() if _plain(self.get_parameter(n).value) != default]
             if ignored:
                 self.get_logger().warning(f"arm {self.arm.name!r} has no tag layout: {', '.join(ignored)} not used (tags on the backbone, arm base frame)")
         self.seen_counts = {"last": None, "min": None, "total": 0}
@@ -148,7 +155,7 @@ class CameraSim(Node):
             self.create_subscription(FluidPressure, topic, lambda msg, a=a: self._on_pressure(a, msg), 10)
         self.tags_pub = self.create_publisher(TagObservations, CAMERA_TAGS, 10)
         self._timer = self.create_timer(1.0 / rate, self._tick)
-        self._diag = diag.DiagnosticsPublisher(self, DIAGNOSTICS_PERIOD, self._statuses)
+        self._diag = diag.DiagnosticsPublisher(self, DIAGNOSTICS_PERIOD, self._statuses, self.arm.name)
 
         # Each parameter alone, then the truth model they make together.
         params.install_validators(
@@ -156,7 +163,8 @@ class CameraSim(Node):
             {
                 "tag_ids": self._check_ids,
                 "camera_pose": _CHECK_CAMERA_POSE,
-                "camera_frame_id": _check_frame_id,
+                "camera_frame_id": frame_id_problem,
+                "frame_id": frame_id_problem,
                 "truth_bending_stiffness": _check_bending,
                 "truth_length_scatter": self._check_scatter,
                 "truth_gravity": _check_gravity,
@@ -353,7 +361,7 @@ class CameraSim(Node):
                 "captures_without_base_tag": self.captures_without_base,
                 "outliers": self.outlier_count,
             })
-        return [diag.status(f"{self.get_name()}: tags", level, message, self.arm.name, values)]
+        return [self._diag.status("tags", level, message, values)]
 
 
 _TRUTH_PARAMETERS = ("truth_bending_stiffness", "truth_torsion_stiffness", "truth_length_scatter", "truth_gravity", "truth_hysteresis")
@@ -369,10 +377,6 @@ def _check_arc_positions(s) -> str | None:
 
 def _plain(value):
     return value if isinstance(value, (str, int, float)) else list(value)
-
-
-def _check_frame_id(frame_id: str) -> str | None:
-    return None if frame_id else "must not be empty (the frame the poses are in)"
 
 
 def _check_bending(x) -> str | None:

@@ -2,7 +2,7 @@
 
 Subscribes  regulators/<a>/setpoint  sensor_msgs/FluidPressure  commanded, absolute Pa
 Publishes   regulators/<a>/pressure  sensor_msgs/FluidPressure  measured, absolute Pa, at `rate`
-            /diagnostics             one status per regulator, "<node>: <a>"
+            /diagnostics             one status per regulator, "<ns>/<node>: <a>", hardware_id "<ns>/<arm>"
 Fault injection for tests (settable at runtime): fault_drop, fault_freeze, fault_bias.
 """
 
@@ -74,7 +74,7 @@ class RegulatorSim(Node):
 
         self._last_tick = self.get_clock().now()
         self._timer = self.create_timer(1.0 / rate, self._tick)
-        self._diag = diag.DiagnosticsPublisher(self, DIAGNOSTICS_PERIOD, self._statuses)
+        self._diag = diag.DiagnosticsPublisher(self, DIAGNOSTICS_PERIOD, self._statuses, self.arm.name)
         params.install_validators(self, validators, self._on_parameters)
         self.get_logger().info(
             f"simulating {len(self.names)} regulators of arm {self.arm.name!r} ({', '.join(self.names)}): "
@@ -175,6 +175,7 @@ class RegulatorSim(Node):
         level = diag.WARN if problems else diag.OK
         message = "; ".join(problems) if problems else "tracking setpoint"
         values = {
+            "actuator": a,
             "setpoint_pa": f"{reg.target + self.atmosphere:.1f}",
             "pressure_pa": f"{reg.state + self.atmosphere:.1f}",
             "ignored_setpoints": reg.ignored_count,
@@ -182,7 +183,7 @@ class RegulatorSim(Node):
             "frozen": str(reg.frozen).lower(),
             "bias_pa": f"{reg.bias:.1f}",
         }
-        return diag.status(f"{self.get_name()}: {a}", level, message, a, values)
+        return self._diag.status(a, level, message, values)
 
     def _statuses(self) -> list[DiagnosticStatus]:
         return [self._status(a) for a in self.names]

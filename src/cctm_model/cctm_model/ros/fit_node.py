@@ -8,7 +8,7 @@ of the fitted twist; its pressures and free lengths are empty: a fit knows neith
 ``measured/backbone`` (PoseArray, ``num_samples`` poses), stamped with the capture's stamp,
 and /diagnostics: tags seen, RMS residual, outliers.
 
-Poses in ``base_frame_id`` are fitted as they are; any other frame is mapped to the arm base
+Poses in ``base_frame_id`` (default ``<ns>/arm_base``) are fitted as they are; any other frame is mapped to the arm base
 by ``camera_to_base`` when it is set (a calibrated extrinsic), else by the layout's base tag.
 """
 
@@ -39,9 +39,11 @@ class FitNode(Node):
         self._arm = arm = params.declare_arm(self)
         if arm.tags is None:
             raise StartupError(f"arm {arm.name!r} has no tag layout: add a 'tags:' section to its YAML (see the README)")
-        self._base_frame = params.declare(self, "base_frame_id", "arm_base",
-                                          "Frame of the arm base: detections in it are fitted as they are; frame_id of the outputs.",
-                                          constraints="non-empty")
+        self._base_frame = params.declare(
+            self, "base_frame_id", contract.arm_base_frame(self.get_namespace()),
+            "Frame of the arm base: detections in it are fitted as they are; frame_id of the outputs. "
+            "Default <ns>/arm_base (arm_base in the root namespace), as model_node's frame_id and camera_sim's frame_id.",
+            constraints="a tf2 frame id: non-empty, no leading '/'")
         extrinsic = params.declare(self, "camera_to_base", [],
                                    "Known camera -> arm base transform [x y z roll pitch yaw] (m, rad; the camera frame's pose "
                                    "in the base frame); empty = align every capture by the layout's base tag.",
@@ -55,7 +57,7 @@ class FitNode(Node):
         diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
                                      range_=(0.05, 60.0))
         validators = {"camera_to_base": lambda v: params.reason(pose_from_xyz_rpy, v) if len(v) else None,
-                      "base_frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name"}
+                      "base_frame_id": contract.frame_id_problem}
         params.check_values(self, validators)
         self._extrinsic = pose_from_xyz_rpy(extrinsic) if len(extrinsic) else None
 
@@ -67,7 +69,7 @@ class FitNode(Node):
         self._pub_state = self.create_publisher(EquilibriumState, contract.MEASURED_STATE, 10)
         self._pub_backbone = self.create_publisher(PoseArray, contract.MEASURED_BACKBONE, 10)
         self._sub = self.create_subscription(TagObservations, contract.CAMERA_TAGS, self._on_tags, 10)
-        self._diag = diag.DiagnosticsPublisher(self, diag_period, self._statuses)
+        self._diag = diag.DiagnosticsPublisher(self, diag_period, self._statuses, arm.name)
         params.install_validators(self, validators, self._on_params)
         self._diag.update(self._outcome[0])
         self.get_logger().info(
@@ -151,7 +153,7 @@ class FitNode(Node):
 
     def _statuses(self) -> list:
         level, message, values = self._outcome
-        return [diag.status(f"{self.get_name()}: fit", level, message, self._arm.name, dict(values))]
+        return [self._diag.status("fit", level, message, dict(values))]
 
 
 def main(args=None) -> int:

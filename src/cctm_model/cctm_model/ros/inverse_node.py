@@ -88,7 +88,7 @@ class InverseNode(Node):
         self._sub = self.create_subscription(TwistStamped, DESIRED_TWIST, self._on_desired, 10)
         self._srv = self.create_service(SolvePressures, SOLVE_PRESSURES, self._on_solve)
         self._timer = self.create_timer(1.0 / self._rate, self._on_timer)
-        self._diag = diag.DiagnosticsPublisher(self, self._diag_period, self._statuses)
+        self._diag = diag.DiagnosticsPublisher(self, self._diag_period, self._statuses, arm.name)
         params.install_validators(self, validators, self._on_params)
         # Both limits may come in one atomic set: compare the new values with each other.
         params.install_joint_check(self, ("pressure_min", "pressure_max"),
@@ -238,7 +238,7 @@ class InverseNode(Node):
         if target is not None:
             values["target [Pa]"] = ", ".join(f"{p:.0f}" for p in target)
             values["setpoint [Pa]"] = ", ".join(f"{p:.0f}" for p in current)
-        return [diag.status(f"{self.get_name()}: solver", level, message, self._arm.name, values)]
+        return [self._diag.status("solver", level, message, values)]
 
 
 def main(args=None) -> int:

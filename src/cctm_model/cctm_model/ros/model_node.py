@@ -3,10 +3,13 @@
 Subscribes ``regulators/<actuator>/pressure`` (sensor_msgs/FluidPressure, ABSOLUTE Pa). For
 every consistent pressure set (the rules are cctm_model.pressure_set's) it publishes
 ``equilibrium/twist`` (TwistStamped) and ``equilibrium/state`` (cctm_msgs/EquilibriumState);
-``equilibrium/backbone`` (PoseArray, ``num_samples`` poses from s=0 to s=1) and
-``equilibrium/markers`` (MarkerArray) follow at ``visualization_rate`` with the latest set, as
-viewers need no more. Every output is stamped with the newest input stamp used. Bad inputs
-are reported on /diagnostics and nothing computed from them is published.
+``equilibrium/backbone`` (PoseArray, ``num_samples`` poses from s=0 to s=1),
+``equilibrium/markers`` (MarkerArray) and ``equilibrium/tip`` (PoseStamped, the state's tip
+pose) follow at ``visualization_rate`` with the latest set, as viewers need no more; they are
+latched (reliable, transient local, depth 1), so a viewer that joins late gets the last shape
+at once. Every output is stamped with the newest input stamp used and is in ``frame_id``
+(default ``<ns>/arm_base``, contract.arm_base_frame). Bad inputs are reported on
+/diagnostics and nothing computed from them is published.
 """
 
 from __future__ import annotations
@@ -14,9 +17,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from geometry_msgs.msg import PoseArray, TwistStamped
+from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
@@ -31,6 +35,11 @@ from . import params
 from .convert import ns_to_stamp, poses_from_matrices
 from .markers import arm_markers
 from .runtime import run_node, set_timer_rate
+
+#: QoS of the viewers' topics (backbone, markers, tip): the last shape is kept for late joiners.
+#: A subscriber asking for TRANSIENT_LOCAL gets it on joining; a VOLATILE one still matches.
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class ModelNode(Node):
@@ -57,12 +66,14 @@ class ModelNode(Node):
                                             range_=(0.0, 1000.0))
         self._visualization_rate = params.declare(
             self, "visualization_rate", 30.0,
-            "[Hz] rate of equilibrium/backbone and equilibrium/markers (the latest set); 0 = with every published set.",
+            "[Hz] rate of equilibrium/backbone, equilibrium/markers and equilibrium/tip (the latest set); 0 = with every published set.",
             range_=(0.0, 1000.0))
         self._num_samples = params.declare(self, "num_samples", 20, "Backbone poses (and marker points) from s=0 to s=1.",
                                            range_=(2, 1000))
-        self._frame_id = params.declare(self, "frame_id", "arm_base", "Frame of the arm base; header.frame_id of every output.",
-                                        constraints="non-empty")
+        self._frame_id = params.declare(
+            self, "frame_id", contract.arm_base_frame(self.get_namespace()),
+            "Frame of the arm base; header.frame_id of every output. Default <ns>/arm_base (arm_base in the root namespace).",
+            constraints="a tf2 frame id: non-empty, no leading '/'")
         tolerance = params.declare(self, "pressure_tolerance", 2000.0,
                                    f"[Pa] gauge values this close outside the muscle's range [{lo:.0f}, {hi:.0f}] Pa are "
                                    "clipped into it (regulator noise); farther out they are errors.", range_=(0.0, 100e3))
@@ -74,7 +85,7 @@ class ModelNode(Node):
             self, arm, "non-zero: publish the loaded equilibrium, zero: the paper's unloaded model.")
         diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
                                      range_=(0.05, 60.0))
-        validators = {"frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name", **load_validators}
+        validators = {"frame_id": contract.frame_id_problem, **load_validators}
         params.check_values(self, validators)
         topics = params.regulator_topics(arm, contract.PRESSURE, topics, "pressure_topics")
 
@@ -92,13 +103,14 @@ class ModelNode(Node):
 
         self._pub_twist = self.create_publisher(TwistStamped, contract.EQUILIBRIUM_TWIST, 10)
         self._pub_state = self.create_publisher(EquilibriumState, contract.EQUILIBRIUM_STATE, 10)
-        self._pub_backbone = self.create_publisher(PoseArray, contract.EQUILIBRIUM_BACKBONE, 10)
-        self._pub_markers = self.create_publisher(MarkerArray, contract.EQUILIBRIUM_MARKERS, 10)
+        self._pub_backbone = self.create_publisher(PoseArray, contract.EQUILIBRIUM_BACKBONE, LATCHED)
+        self._pub_markers = self.create_publisher(MarkerArray, contract.EQUILIBRIUM_MARKERS, LATCHED)
+        self._pub_tip = self.create_publisher(PoseStamped, contract.EQUILIBRIUM_TIP, LATCHED)
         self._subs = [
             self.create_subscription(FluidPressure, topic, lambda msg, i=i: self._on_pressure(i, msg), 10)
             for i, topic in enumerate(topics)
         ]
-        self._diag = diag.DiagnosticsPublisher(self, diag_period, self._statuses)
+        self._diag = diag.DiagnosticsPublisher(self, diag_period, self._statuses, arm.name)
         # Staleness shows even when nothing arrives: check at a fraction of the timeout.
         self._check_timer = self.create_timer(self._check_period(stale_timeout), self._on_check_timer)
         self._rate_timer = self.create_timer(1.0, self._on_rate_timer, autostart=False)
@@ -110,7 +122,8 @@ class ModelNode(Node):
         self.get_logger().info(
             f"listening on {', '.join(s.topic_name for s in self._subs)}; publishing "
             + ("each new consistent set" if self._publish_rate == 0 else f"at {self._publish_rate:g} Hz")
-            + (f", backbone and markers at {self._visualization_rate:g} Hz" if self._visualization_rate else ""))
+            + (f", backbone, markers and tip at {self._visualization_rate:g} Hz" if self._visualization_rate else "")
+            + f", in frame {self._frame_id!r}")
 
     # --- parameters ----------------------------------------------------------------------
 
@@ -274,7 +287,7 @@ class ModelNode(Node):
             self._publish_visualization()
 
     def _publish_visualization(self) -> None:
-        """Backbone poses and markers of the latest computed set."""
+        """Backbone poses, markers and tip of the latest computed set."""
         if self._latest is None:
             return
         pressure_set, xi, poses = self._latest
@@ -286,6 +299,7 @@ class ModelNode(Node):
         backbone.poses[-1] = self._state_msg.tip_pose  # s = 1 exactly, as in the state
         self._pub_backbone.publish(backbone)
         self._pub_markers.publish(arm_markers(header, poses[:, :3, 3], arm.centerlines_of(poses)))
+        self._pub_tip.publish(PoseStamped(header=header, pose=self._state_msg.tip_pose))
         self._visualized = True
 
     # --- diagnostics ---------------------------------------------------------------------
@@ -294,7 +308,6 @@ class ModelNode(Node):
         now = self._now_ns()
         inputs = self._inputs
         checks = inputs.checks(now)
-        name = self.get_name()
         out = []
         for k, (c, sub) in enumerate(zip(checks, self._subs)):
             count, absolute = inputs.samples(k)
@@ -302,7 +315,7 @@ class ModelNode(Node):
             if count:
                 values["absolute pressure [Pa]"] = f"{absolute:.1f}"
                 values["age [s]"] = f"{c.age:.3f}"
-            out.append(diag.status(f"{name}: {inputs.actuator_names[k]}", c.level, c.message, self._arm.name, values))
+            out.append(self._diag.status(inputs.actuator_names[k], c.level, c.message, values))
         bad = [f"{a} {c.short}" for a, c in zip(inputs.actuator_names, checks) if c.level]
         sync = inputs.sync_check(now, checks)
         level = max([c.level for c in checks] + [sync.level])
@@ -317,7 +330,7 @@ class ModelNode(Node):
         if inputs.sync_tolerance > 0:
             values.update({"stamp spread [s]": f"{inputs.stamp_spread():.4f}", "sync_tolerance [s]": f"{inputs.sync_tolerance:g}",
                            "unsynchronized sets skipped": inputs.unsynchronized})
-        out.append(diag.status(f"{name}: equilibrium", level, message, self._arm.name, values))
+        out.append(self._diag.status("equilibrium", level, message, values))
         return out
 
 

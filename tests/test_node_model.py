@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseArray, TwistStamped
+from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 from helpers import ARMS
 from ros_harness import ros, wait_until  # noqa: F401
 from sensor_msgs.msg import FluidPressure
@@ -177,9 +177,10 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
     num = 15
     proc = start_model(procs, {"num_samples": num, "stale_timeout": 5.0, "frame_id": "helix_base"})
     twists, states, backbones, markers = listen(probe)
+    tips = probe.collect(PoseStamped, "equilibrium/tip")
     pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
-    warm_up = wait_flowing(pubs, twists, states, backbones, markers)
+    warm_up = wait_flowing(pubs, twists, states, backbones, markers, tips)
 
     rng = np.random.default_rng(5)
     sets = [rng.uniform(LO, HI, 3) for _ in range(5)] + [np.array([LO, HI, 0.5 * HI])]
@@ -196,6 +197,7 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
         bb = wait_until(lambda: by_stamp(backbones, newest), WAIT, f"backbone of set {k}")
         mk = wait_until(lambda: next((m for m in list(markers) if m.markers and stamp_to_ns(m.markers[0].header.stamp) == newest), None),
                         WAIT, f"markers of set {k}")
+        tip = wait_until(lambda: by_stamp(tips, newest), WAIT, f"tip of set {k}")
 
         p = np.asarray(gauge) + ATM - ATM  # the node's own arithmetic: absolute - atmospheric
         xi = ARM.equilibrium_twist(p)
@@ -220,6 +222,9 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
             assert_pose_close(pose, T)
         assert bb.poses[-1] == st.tip_pose
         assert_pose_close(bb.poses[0], np.eye(4))
+
+        # equilibrium/tip: the state's tip pose, as a PoseStamped a viewer shows as axes
+        assert tip.header.frame_id == "helix_base" and tip.pose == st.tip_pose
 
         # equilibrium/markers: a backbone strip and one strip per muscle centre-line
         strips = {(m.ns, m.id): m for m in mk.markers}
@@ -344,6 +349,7 @@ def test_invalid_parameter_sets_are_refused_and_valid_ones_apply(ros):
         ({"num_samples": 5000}, "num_samples"),
         ({"stale_timeout": -1.0}, "stale_timeout"),
         ({"frame_id": ""}, "non-empty"),
+        ({"frame_id": "/arm_base"}, "must not start with '/'"),
         ({"atmospheric_pressure": 1.0}, "atmospheric_pressure"),
         ({"publish_rate": -5.0}, "publish_rate"),
         ({"num_samples": 7.5}, "type"),
@@ -391,16 +397,22 @@ def test_namespace_remap_moves_every_topic_but_diagnostics(ros):
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     twists = probe.collect(TwistStamped, "/arm1/equilibrium/twist", qos=500)
     backbones = probe.collect(PoseArray, "/arm1/equilibrium/backbone", qos=500)
+    tips = probe.collect(PoseStamped, "/arm1/equilibrium/tip")
     stray = probe.collect(TwistStamped, "/equilibrium/twist")
     regs = Regulators(probe, prefix="/arm1/")
     regs.wait_matched()
     assert all(probe.node.count_subscribers(f"/regulators/{a}/pressure") == 0 for a in NAMES)
     regs.start()
     try:
-        wait_until(lambda: len(twists) >= 3 and len(backbones) >= 3, WAIT, "twists on /arm1/equilibrium/twist")
-        wait_status(diags, "model_node: equilibrium", OK, "publishing")
-        st = latest_status(diags, "model_node: m1")
+        wait_until(lambda: len(twists) >= 3 and len(backbones) >= 3 and tips, WAIT, "twists on /arm1/equilibrium/twist")
+        # The arm's statuses carry its namespace (two arms never collide on /diagnostics) ...
+        eq = wait_status(diags, "arm1/model_node: equilibrium", OK, "publishing")
+        st = latest_status(diags, "arm1/model_node: m1")
+        assert eq.hardware_id == st.hardware_id == "arm1/helical_50mm"
         assert any(kv.value == "/arm1/regulators/m1/pressure" for kv in st.values), st.values
+        assert latest_status(diags, "model_node: equilibrium") is None
+        # ... and so do its frames: arm1/arm_base, without tf2's forbidden leading '/'
+        assert twists[-1].header.frame_id == backbones[-1].header.frame_id == tips[-1].header.frame_id == "arm1/arm_base"
     finally:
         regs.stop()
     np.testing.assert_allclose(twist_from_msg(twists[-1].twist), ARM.equilibrium_twist([100e3, 200e3, 50e3]), atol=1e-9)
@@ -562,6 +574,33 @@ def test_visualization_rate_thins_backbone_and_markers_but_never_twist_and_state
         assert 70 <= bb <= 110 and bb < tw / 1.5  # 50 Hz, below the set rate
     finally:
         regs.stop()
+    assert_clean_stop(procs, proc)
+
+
+def test_a_late_viewer_gets_the_last_shape_at_once(ros):
+    """backbone, markers and tip are latched (transient local, depth 1): a viewer that
+    subscribes after the arm stopped moving (no new sets) still gets the last shape."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    procs, probe = ros
+    proc = start_model(procs, {"stale_timeout": 5.0})
+    twists = probe.collect(TwistStamped, "equilibrium/twist")
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
+    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
+    sent = wait_flowing(pubs, twists, gauge=(250e3, 20e3, 90e3))
+    time.sleep(0.5)  # the node publishes the last set's shape at visualization_rate (30 Hz), then nothing new comes
+    last = max(stamp_of(t) for t in list(twists) if stamp_of(t) in sent)
+
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    markers = probe.collect(MarkerArray, "equilibrium/markers", qos=latched)
+    backbones = probe.collect(PoseArray, "equilibrium/backbone", qos=latched)
+    tips = probe.collect(PoseStamped, "equilibrium/tip", qos=latched)
+    wait_until(lambda: markers and backbones and tips, STARTUP, "the latched shape for a late subscriber")
+    xi = ARM.equilibrium_twist([250e3, 20e3, 90e3])
+    assert stamp_of(markers[0]) == stamp_of(backbones[0]) == stamp_of(tips[0]) == last
+    assert markers[0].markers[0].header.frame_id == "arm_base"
+    np.testing.assert_allclose([[p.x, p.y, p.z] for p in markers[0].markers[0].points], ARM.backbone_poses(xi, 20)[:, :3, 3], atol=1e-9)
+    assert_pose_close(tips[0].pose, ARM.tip_pose(xi))
     assert_clean_stop(procs, proc)
 
 

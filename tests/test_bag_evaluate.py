@@ -437,6 +437,19 @@ def test_layout_tags_in_the_base_frame(tmp_path, arm):
     assert np.all(ev.tip_error <= 1e-6)
 
 
+def test_the_base_frame_of_a_namespaced_arm_is_its_own(tmp_path, arm):
+    """In namespace /arm1 the arm base frame is arm1/arm_base (what model_node, fit_node and
+    camera_sim default to there): tags in it are fitted as they are, without --base-frame."""
+    bag = _rig_bag(tmp_path / "ns", arm, frame_id="arm1/arm_base", namespace="/arm1")
+    ev = evaluate_bag(bag.path, HELICAL)
+    assert ev.base_transform is None and any("in the arm base frame" in n for n in ev.notes)
+    assert np.all(ev.tip_error <= 1e-6)
+    # the root's frame name is a camera's there (aligned by the base tag), unless named
+    root = _rig_bag(tmp_path / "root_frame", arm, frame_id="arm_base", namespace="/arm1")
+    assert evaluate_bag(root.path, HELICAL).base_transform is not None
+    assert evaluate_bag(root.path, HELICAL, base_frame="arm_base").base_transform is None
+
+
 def test_layout_tags_need_a_layout_and_an_alignment(tmp_path, arm):
     from cctm_model.bag.synthetic import DEFAULT_EXTRINSIC
 

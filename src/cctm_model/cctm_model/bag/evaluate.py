@@ -90,7 +90,7 @@ def read_bag_steps(
     pressure_tolerance: float = 5000.0,
     use_orientations: bool = False,
     base_transform=None,
-    base_frame: str = ARM_BASE_FRAME,
+    base_frame: str | None = None,
     progress: bool = True,
 ) -> BagSteps:
     """Read ``bag``, group it into steady steps and take each step's median tags (the
@@ -151,7 +151,7 @@ def evaluate_bag(
     pressure_tolerance: float = 5000.0,
     use_orientations: bool = False,
     base_transform=None,
-    base_frame: str = ARM_BASE_FRAME,
+    base_frame: str | None = None,
     plots: bool = True,
     progress: bool = True,
 ) -> Evaluation:
@@ -174,8 +174,9 @@ def evaluate_bag(
     base_transform: (4, 4) camera -> arm base (p_base = T p_cam), a known extrinsic for
         layout tags in a camera frame; None: estimated over the bag's steps from the
         layout's base tag (fitting.estimate_base_transform).
-    base_frame: header.frame_id of layout tags already in the arm base frame; any other
-        frame is a camera's.
+    base_frame: header.frame_id of layout tags already in the arm base frame (None: the
+        arm's namespace's, '<ns>/arm_base', 'arm_base' at the root); any other frame is a
+        camera's.
     Raises BagError (MissingTopicError, ActuatorMismatchError, BagReadError) or ConfigError.
     """
     m = read_bag_steps(
@@ -222,7 +223,8 @@ def main(argv=None) -> int:
         "--extrinsic", type=float, nargs=6, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
         help="known camera pose in the arm base frame [m, quaternion] for layout tags in a camera frame (default: estimated from the base tag)",
     )  # fmt: skip
-    ap.add_argument("--base-frame", default=ARM_BASE_FRAME, metavar="FRAME", help=f"frame_id of tags already in the arm base frame (default {ARM_BASE_FRAME})")
+    ap.add_argument("--base-frame", metavar="FRAME",
+                    help=f"frame_id of tags already in the arm base frame (default <ns>/{ARM_BASE_FRAME} of the arm's namespace, {ARM_BASE_FRAME} at the root)")
     ap.add_argument("--no-plots", action="store_true", help="CSV and table only")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)

@@ -8,7 +8,8 @@ capture, taken with the latest pressure of each actuator at its stamp (without t
 pressure sample is one). A tag observation either gives each tag's arc position s (tags on
 the backbone, poses in the arm base frame: the simulator's original form) or leaves
 arc_positions empty: then its tag ids are looked up in the arm's tag layout, and its poses
-are in header.frame_id, the arm base frame when that is ``base_frame``, else a camera's (a
+are in header.frame_id, the arm base frame when that is ``base_frame`` (default: the arm's,
+``<ns>/arm_base``), else a camera's (a
 detector on a real rig). Captures are grouped into steps: runs with the same commanded
 setpoints, else runs whose measured pressures stay within a tolerance of the run's settled
 last capture; runs too short to be steady are transients and dropped.
@@ -26,9 +27,11 @@ import numpy as np
 from ..contract import (
     CAMERA_TAGS,
     FLUID_PRESSURE_TYPE,
+    ARM_BASE_FRAME,
     PRESSURE,
     SETPOINT,
     TAG_OBSERVATIONS_TYPE,
+    arm_base_frame,
     gauge_from_absolute,
     normalize_namespace,
     ns_to_seconds,
@@ -43,8 +46,8 @@ from .errors import ActuatorMismatchError, BagError, MissingTopicError
 from .reader import BagReader
 from .twist_fit import rotation_weight
 
-#: header.frame_id of layout tags already in the arm base frame (model_node's default frame_id)
-ARM_BASE_FRAME = "arm_base"
+# ARM_BASE_FRAME (contract): the base frame's name; in namespace /arm1 the frame is
+# arm1/arm_base (contract.arm_base_frame), model_node's and camera_sim's default frame_id.
 
 __all__ = [
     "ARM_BASE_FRAME",
@@ -273,15 +276,17 @@ def read_arm_recording(
     atmospheric_pressure: float,
     use_orientations: bool,
     progress: bool,
-    base_frame: str = ARM_BASE_FRAME,
+    base_frame: str | None = None,
 ) -> ArmRecording:
     """The series of ``arm`` in ``namespace`` (None: the bag's only arm), in one pass.
 
     atmospheric_pressure [Pa] turns the recorded absolute pressures into gauge ones; layout
-    tags whose header.frame_id is ``base_frame`` are in the arm base frame, others in a
-    camera frame. Raises MissingTopicError / ActuatorMismatchError when the bag's pressure
+    tags whose header.frame_id is ``base_frame`` (None: the namespace's, contract.arm_base_frame)
+    are in the arm base frame, others in a camera frame. Raises MissingTopicError / ActuatorMismatchError when the bag's pressure
     topics do not fit the arm, BagError on a topic of the wrong type or tags of mixed kinds."""
     ns, pressure_topics = _choose_namespace(reader, namespace)
+    if base_frame is None:
+        base_frame = arm_base_frame(ns)
     _check_actuators(reader, arm, ns, pressure_topics)
     notes: list[str] = []
     for topic in pressure_topics.values():

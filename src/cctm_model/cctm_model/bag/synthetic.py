@@ -30,6 +30,7 @@ import numpy as np
 
 from ..config import muscle_with_parameters
 from ..contract import (
+    CAMERA_FRAME,
     CAMERA_TAGS,
     FLUID_PRESSURE_TYPE,
     PRESSURE,
@@ -37,6 +38,8 @@ from ..contract import (
     STANDARD_ATMOSPHERE,
     TAG_OBSERVATIONS_TYPE,
     absolute_from_gauge,
+    arm_base_frame,
+    camera_frame,
     ns_to_sec_nanosec,
     ns_to_seconds,
     regulator_topic,
@@ -46,15 +49,13 @@ from ..contract import (
 from ..lie import matrix_to_quaternion, se3_exp, se3_inverse, so3_exp
 from ..model import ArmModel
 from ..sweep import one_at_a_time
-from .steps import ARM_BASE_FRAME
 from .typestore import make_typestore
 from .writer import BagWriter
 
 __all__ = ["SyntheticBag", "write_sweep_bag", "DEFAULT_ARC_POSITIONS", "DEFAULT_EXTRINSIC", "CAMERA_FRAME"]
 
 DEFAULT_ARC_POSITIONS = (0.25, 0.5, 0.75, 1.0)
-#: frame_id of layout tags seen by the synthetic camera
-CAMERA_FRAME = "camera"
+# CAMERA_FRAME (contract, re-exported): the synthetic camera's frame in the root namespace.
 #: (4, 4) camera -> arm base (the camera's pose in the base frame) of the synthetic rig:
 #: about 0.9 m beside the arm, looking at it, tilted on every axis so that a frame mix-up
 #: cannot pass unnoticed.
@@ -117,9 +118,10 @@ def write_sweep_bag(
     omit_pressure_of: actuators whose pressure topic is left out (bad-input tests).
     position_noise [m]: 1 sigma per axis of every tag position.
     layout_tags: rig-style tags of the arm's layout (module doc); then also:
-        frame_id: of the poses (default "camera"; ARM_BASE_FRAME: poses in the base frame);
+        frame_id: of the poses (default "<ns>/camera"; "<ns>/arm_base": poses in the base
+        frame; the bare names in the root namespace, contract.camera_frame / arm_base_frame);
         extrinsic: (4, 4) camera -> base, p_base = T p_cam (default DEFAULT_EXTRINSIC, the
-        identity for frame_id ARM_BASE_FRAME); orientation_noise [rad]: 1 sigma per axis of
+        identity for poses in the base frame); orientation_noise [rad]: 1 sigma per axis of
         a random rotation of each tag; dropout, outlier_rate: probabilities per tag and
         capture; outlier_distance [m].
     """
@@ -131,9 +133,10 @@ def write_sweep_bag(
     for name, x in (("dropout", dropout), ("outlier_rate", outlier_rate)):
         if not 0.0 <= x < 1.0:
             raise ValueError(f"{name} must be a probability in [0, 1), got {x}")
-    frame = frame_id or (CAMERA_FRAME if layout_tags else ARM_BASE_FRAME)
+    base_frame = arm_base_frame(namespace)
+    frame = frame_id or (camera_frame(namespace) if layout_tags else base_frame)
     if extrinsic is None:
-        extrinsic = np.eye(4) if frame == ARM_BASE_FRAME else DEFAULT_EXTRINSIC
+        extrinsic = np.eye(4) if frame == base_frame else DEFAULT_EXTRINSIC
     to_camera = se3_inverse(np.asarray(extrinsic, dtype=float))
     ts = typestore or make_typestore()
     T = ts.types
@@ -235,7 +238,7 @@ def write_sweep_bag(
                     qx, qy, qz, qw = (float(v) for v in matrix_to_quaternion(G[:3, :3]))
                     poses.append(Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw)))
                 msg = Tags(
-                    header=Header(stamp=stamp(t_ns), frame_id="arm_base"),
+                    header=Header(stamp=stamp(t_ns), frame_id=base_frame),
                     tag_ids=np.arange(len(s), dtype=np.int32),
                     arc_positions=s.copy(),
                     poses=poses,

@@ -12,6 +12,7 @@ from ros_harness import executable, ros, wait_until  # noqa: F401
 from cctm_model import ArmModel
 from cctm_model.bag.evaluate import evaluate_bag
 from cctm_model.bag import BagReader
+from cctm_model.contract import stamp_to_ns
 
 BAGS = sorted((REPO / "bags").glob("*_sweep"))
 ATM = 101325.0
@@ -47,12 +48,12 @@ def test_two_independent_readers_agree(bag):
         a = np.array([m.fluid_pressure for _, m in ours[topic]])
         b = np.array([m.fluid_pressure for _, m in theirs[topic]])
         np.testing.assert_array_equal(a, b)
-    tags_a = [np.array([[p.position.x, p.position.y, p.position.z] for p in m.poses]) for _, m in ours["/camera/tags"]]
-    tags_b = [np.array([[p.position.x, p.position.y, p.position.z] for p in m.poses]) for _, m in theirs["/camera/tags"]]
-    np.testing.assert_array_equal(np.stack(tags_a), np.stack(tags_b))
-    s_a = [tuple(m.arc_positions) for _, m in ours["/camera/tags"]]
-    s_b = [tuple(m.arc_positions) for _, m in theirs["/camera/tags"]]
-    assert s_a == s_b
+    # capture by capture (a capture holds the tags seen: their number varies with dropout)
+    for (_, a), (_, b) in zip(ours["/camera/tags"], theirs["/camera/tags"]):
+        assert list(a.tag_ids) == list(b.tag_ids) and tuple(a.arc_positions) == tuple(b.arc_positions)
+        assert a.header.frame_id == b.header.frame_id
+        np.testing.assert_array_equal([[p.position.x, p.position.y, p.position.z] for p in a.poses],
+                                      [[p.position.x, p.position.y, p.position.z] for p in b.poses])
 
 
 @pytest.mark.parametrize("bag", BAGS, ids=lambda b: b.name)
@@ -63,6 +64,44 @@ def test_offline_evaluation_is_within_the_papers_error(bag, tmp_path):
     err = np.array([s.normalized_tip_error for s in ev.steps])
     assert np.all(np.isfinite(err)) and np.all(err < 0.10)  # the paper: < 10 % of the length
     assert {p.name for p in tmp_path.iterdir()} >= {"summary.csv", "curvature.png", "tip_error.png", "backbones.png"}
+
+
+@pytest.mark.parametrize("bag", BAGS, ids=lambda b: b.name)
+def test_the_viewer_topics_are_there_throttled_in_the_arm_base_frame(bag):
+    """backbone, markers and tip at ~10 Hz (sample_bags' VISUALIZATION_RATE), in arm_base (the
+    display frame to pick in Foxglove / RViz), recorded with their latched QoS."""
+    import yaml
+
+    viewer = {"/equilibrium/backbone": "geometry_msgs/msg/PoseArray", "/equilibrium/markers": "visualization_msgs/msg/MarkerArray",
+              "/equilibrium/tip": "geometry_msgs/msg/PoseStamped"}
+    with BagReader(bag) as reader:
+        assert {t: reader.topics[t].msgtype for t in viewer if t in reader.topics} == viewer
+        msgs = defaultdict(list)
+        for m, msg in reader.decoded(list(viewer) + ["/equilibrium/state"]):
+            msgs[m.topic].append((m.timestamp, msg))
+    state_by_stamp = {stamp_to_ns(st.header.stamp): st for _, st in msgs["/equilibrium/state"]}
+    for topic in viewer:
+        times = np.array([t for t, _ in msgs[topic]])
+        rate = (len(times) - 1) / ((times[-1] - times[0]) * 1e-9)
+        assert 7.0 < rate < 11.0, (topic, rate)  # throttled: the state comes at 100 Hz
+    # (matched by stamp: the recorder may have joined between a set's backbone and its markers)
+    backbone_by_stamp = {stamp_to_ns(bb.header.stamp): bb for _, bb in msgs["/equilibrium/backbone"]}
+    markers_by_stamp = {stamp_to_ns(mk.markers[0].header.stamp): mk for _, mk in msgs["/equilibrium/markers"]}
+    for _, tip in msgs["/equilibrium/tip"]:
+        bb, mk = backbone_by_stamp[stamp_to_ns(tip.header.stamp)], markers_by_stamp[stamp_to_ns(tip.header.stamp)]
+        assert bb.header.frame_id == tip.header.frame_id == "arm_base"
+        assert all(m.header.frame_id == "arm_base" for m in mk.markers)
+        st = state_by_stamp.get(stamp_to_ns(tip.header.stamp))
+        if st is not None:  # the shape of a set whose state was recorded: its tip
+            assert tip.pose == st.tip_pose == bb.poses[-1]
+        strip = next(m for m in mk.markers if m.ns == "backbone")
+        np.testing.assert_allclose([[p.x, p.y, p.z] for p in strip.points], [[p.position.x, p.position.y, p.position.z] for p in bb.poses])
+    assert sum(1 for _, tip in msgs["/equilibrium/tip"] if stamp_to_ns(tip.header.stamp) in state_by_stamp) > 0.9 * len(msgs["/equilibrium/tip"])
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    for t in meta["topics_with_message_count"]:
+        if t["topic_metadata"]["name"] in viewer:
+            (qos,) = yaml.safe_load(t["topic_metadata"]["offered_qos_profiles"])
+            assert qos["durability"] == 1 and qos["reliability"] == 1, qos  # transient local, reliable
 
 
 def recorded_pressures(bag: Path, arm: ArmModel) -> dict[str, dict[int, float]]:

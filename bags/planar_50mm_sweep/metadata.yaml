@@ -4,34 +4,31 @@ rosbag2_bagfile_information:
   custom_data:
     cctm.arm_config: config/arms/planar_50mm.yaml
   duration:
-    nanoseconds: 11874416770
+    nanoseconds: 12667136273
   files:
   - duration:
-      nanoseconds: 11874416770
-    message_count: 5181
+      nanoseconds: 12667136273
+    message_count: 5177
     path: planar_50mm_sweep.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797064397761349723
-  message_count: 5181
+      nanoseconds_since_epoch: 1797306867152611374
+  message_count: 5177
   relative_file_paths:
   - planar_50mm_sweep.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797064397761349723
+    nanoseconds_since_epoch: 1797306867152611374
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 351
+  - message_count: 305
     topic_metadata:
       name: /camera/tags
-      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
-        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 2\n  history:
-        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
-        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
+      offered_qos_profiles: ''
       serialization_format: cdr
       type: cctm_msgs/msg/TagObservations
       type_description_hash: 
         RIHS01_d2e235210416b3b50d2a3719d1c3d79177c5c62bc9b0e98f362d9e3aaadbc2a5
-  - message_count: 48
+  - message_count: 85
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
@@ -44,38 +41,12 @@ rosbag2_bagfile_information:
         1\n- avoid_ros_namespace_conventions: false\n  deadline: {nsec: 4294967295,
         sec: 2147483647}\n  depth: 0\n  durability: 2\n  history: 3\n  lifespan: {nsec:
         4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
-        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1\n- avoid_ros_namespace_conventions:
-        false\n  deadline: {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability:
-        2\n  history: 3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness:
-        1\n  liveliness_lease_duration: {nsec: 4294967295, sec: 2147483647}\n  reliability:
-        1"
+        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
       serialization_format: cdr
       type: diagnostic_msgs/msg/DiagnosticArray
       type_description_hash: 
         RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-  - message_count: 1146
-    topic_metadata:
-      name: /equilibrium/state
-      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
-        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 2\n  history:
-        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
-        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
-      serialization_format: cdr
-      type: cctm_msgs/msg/EquilibriumState
-      type_description_hash: 
-        RIHS01_b7269218ccbf8d0fa8a5b6ec87ea99a1d382617cfa793fe79818ef6ea804b249
-  - message_count: 1146
-    topic_metadata:
-      name: /equilibrium/twist
-      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
-        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 2\n  history:
-        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
-        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
-      serialization_format: cdr
-      type: geometry_msgs/msg/TwistStamped
-      type_description_hash: 
-        RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64
-  - message_count: 1144
+  - message_count: 1208
     topic_metadata:
       name: /regulators/m1/pressure
       offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
@@ -97,7 +68,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/FluidPressure
       type_description_hash: 
         RIHS01_22dfb2b145a0bd5a31a1ac3882a1b32148b51d9b2f3bab250290d66f3595bc32
-  - message_count: 1144
+  - message_count: 1204
     topic_metadata:
       name: /regulators/m2/pressure
       offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
@@ -119,4 +90,59 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/FluidPressure
       type_description_hash: 
         RIHS01_22dfb2b145a0bd5a31a1ac3882a1b32148b51d9b2f3bab250290d66f3595bc32
+  - message_count: 100
+    topic_metadata:
+      name: /equilibrium/backbone
+      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
+        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 1\n  history:
+        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
+        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
+      serialization_format: cdr
+      type: geometry_msgs/msg/PoseArray
+      type_description_hash: 
+        RIHS01_af0cc36d190e104d546d168d6b39df04fa4b4ccecf59cb4c9ed328d3d5004aa0
+  - message_count: 99
+    topic_metadata:
+      name: /equilibrium/markers
+      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
+        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 1\n  history:
+        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
+        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
+      serialization_format: cdr
+      type: visualization_msgs/msg/MarkerArray
+      type_description_hash: 
+        RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf
+  - message_count: 940
+    topic_metadata:
+      name: /equilibrium/state
+      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
+        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 2\n  history:
+        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
+        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
+      serialization_format: cdr
+      type: cctm_msgs/msg/EquilibriumState
+      type_description_hash: 
+        RIHS01_b42556eb72830d6643ecf362a034409d4541841051c1e7e491e48b2b71c0dea5
+  - message_count: 99
+    topic_metadata:
+      name: /equilibrium/tip
+      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
+        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 1\n  history:
+        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
+        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
+      serialization_format: cdr
+      type: geometry_msgs/msg/PoseStamped
+      type_description_hash: 
+        RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
+  - message_count: 935
+    topic_metadata:
+      name: /equilibrium/twist
+      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
+        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 2\n  history:
+        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
+        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
+      serialization_format: cdr
+      type: geometry_msgs/msg/TwistStamped
+      type_description_hash: 
+        RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64
   version: 8

@@ -56,11 +56,11 @@ def damaged_copy(src: Path, dst: Path, edit) -> Path:
 # ------------------------------------------------------------------------- intact bags
 
 
-def test_bag_layout_is_rosbag2_mcap_version_8(sweep):
+def test_bag_layout_is_rosbag2_mcap_version_9(sweep):
     _, bag = sweep
     meta = yaml.safe_load((bag.path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["storage_identifier"] == "mcap"
-    assert meta["version"] == 8  # ROS 2 Jazzy's rosbag2 reads up to 8
+    assert meta["version"] == 9 and meta["ros_distro"] == "jazzy"  # what ROS 2 Jazzy's rosbag2 writes
     assert meta["message_count"] == bag.message_count
     assert meta["relative_file_paths"] == ["sweep.mcap"]
     types = {t["topic_metadata"]["name"]: t["topic_metadata"]["type"] for t in meta["topics_with_message_count"]}

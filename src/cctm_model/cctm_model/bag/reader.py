@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import warnings
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator, NamedTuple
 
@@ -45,6 +45,7 @@ class TopicInfo:
     count: int = 0
     msgdef: str = ""
     msgdef_encoding: str = ""  # 'ros2msg', 'ros2idl' or '' (none embedded)
+    qos: list = field(default_factory=list)  # rosbags Qos the recorded publishers offered (metadata.yaml)
 
 
 def _fingerprint(m: BagMessage) -> tuple[str, int, int, int]:
@@ -119,6 +120,8 @@ class BagReader:
         for conn in reader.connections:
             info = self.topics.setdefault(conn.topic, TopicInfo(conn.topic, conn.msgtype))
             info.count += conn.msgcount
+            if not info.qos:
+                info.qos = list(getattr(conn.ext, "offered_qos_profiles", None) or [])
             if conn.msgdef.data and not info.msgdef:
                 info.msgdef = conn.msgdef.data
                 info.msgdef_encoding = "ros2idl" if conn.msgdef.format == MessageDefinitionFormat.IDL else "ros2msg"
@@ -132,7 +135,8 @@ class BagReader:
         files = []
         if info:
             files = [self.path / Path(p).name for p in info.get("relative_file_paths", []) if (self.path / Path(p).name).is_file()]
-        return files or sorted(self.path.glob("*.mcap"))
+        # */*.mcap: the file a splitting writer (writer.py) had open when it was killed
+        return files or sorted(self.path.glob("*.mcap")) + sorted(self.path.glob("*/*.mcap"))
 
     def _topic(self, topic: str, schema: Schema) -> TopicInfo:
         """The topic's entry, created on first sight; takes the first embedded definition."""

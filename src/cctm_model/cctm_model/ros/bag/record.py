@@ -8,8 +8,13 @@ is polled for topics that appear later. The default topic set is the suite's
     regulators/*/pressure  regulators/*/setpoint  equilibrium/*  camera/tags  desired_twist
     /diagnostics
 
-(``*`` matches one name component, ``**`` any number). Recording stops on SIGINT/SIGTERM or
-after ``duration``; the bag is closed (metadata.yaml written) either way.
+(``*`` matches one name component, ``**`` any number). As with ``ros2 bag record``, a
+regular expression adds the topics a search for it finds, and an exclusion regex and a list
+of excluded names take topics out again (of whatever was selected, the default set too).
+Recording stops on SIGINT/SIGTERM or after ``duration``; the bag is closed (metadata.yaml
+written) either way. The bag can be split into files by log time or size and compressed
+with zstd per file or per message (writer.py). With ``use_sim_time`` the log time is the
+latest /clock received (no message is written before the first one), as in ros2 bag.
 
 QoS: reliable, keep-last 100, volatile; a topic whose publishers offer only best-effort
 (or all offer transient-local) is subscribed to with that policy instead, as ``ros2 bag``
@@ -32,7 +37,7 @@ from ...bag import BagError, BagWarning, BagWriter, make_typestore
 from ...contract import SUITE_TOPICS, ns_to_sec_nanosec, resolve_name
 from .session import ros_session
 
-__all__ = ["RecordResult", "record", "topic_matcher", "message_class"]
+__all__ = ["RecordResult", "record", "topic_matcher", "make_selector", "message_class"]
 
 #: With --all these are left out unless named explicitly (every node has them).
 HIDDEN_TOPICS = ("/rosout", "/parameter_events")
@@ -45,6 +50,8 @@ class RecordResult:
     counts: dict[str, int] = field(default_factory=dict)
     duration: float = 0.0  # [s] wall time recorded
     stopped_by: str = ""  # 'duration', 'signal', 'stop_event', 'max_messages'
+    files: int = 1  # .mcap files the bag was split into
+    dropped_before_clock: int = 0  # with use_sim_time: messages before the first /clock
 
     @property
     def message_count(self) -> int:
@@ -59,6 +66,43 @@ def topic_matcher(patterns: Iterable[str], namespace: str = "/") -> Callable[[st
         rx = "".join(".*" if tok == "**" else "[^/]+" if tok == "*" else re.escape(tok) for tok in re.split(r"(\*\*|\*)", full))
         regexes.append(re.compile(rx + r"\Z"))
     return lambda name: any(rx.match(name) for rx in regexes)
+
+
+def compile_regex(pattern: str | None, option: str):
+    """A compiled regular expression, or None; a bad one is a ValueError naming the option."""
+    if not pattern:
+        return None
+    try:
+        return re.compile(pattern)
+    except re.error as exc:
+        raise ValueError(f"{option} {pattern!r} is not a regular expression: {exc}") from None
+
+
+def make_selector(
+    patterns: Iterable[str] | None,
+    namespace: str = "/",
+    *,
+    all_topics: bool = False,
+    regex: str | None = None,
+    exclude_regex: str | None = None,
+    exclude_topics: Iterable[str] | None = None,
+) -> Callable[[str], bool]:
+    """Which graph topics to record: ``all_topics`` (but /rosout, /parameter_events unless
+    named), else ``patterns`` (topic_matcher) and the topics a search for ``regex`` finds,
+    else the suite's default set; minus those ``exclude_regex`` finds and ``exclude_topics``
+    (names or patterns). A bad regular expression is a ValueError naming the option."""
+    patterns = list(patterns or [])
+    rx = compile_regex(regex, "--regex")
+    xrx = compile_regex(exclude_regex, "--exclude-regex")
+    explicit = topic_matcher(patterns, namespace) if patterns else (lambda _: False)
+    if all_topics:
+        include = lambda name: name not in HIDDEN_TOPICS or explicit(name)  # noqa: E731
+    elif patterns or rx:
+        include = lambda name: explicit(name) or bool(rx and rx.search(name))  # noqa: E731
+    else:
+        include = topic_matcher(SUITE_TOPICS, namespace)
+    excluded = topic_matcher(exclude_topics, namespace) if exclude_topics else (lambda _: False)
+    return lambda name: include(name) and not excluded(name) and not (xrx and xrx.search(name))
 
 
 def message_class(msgtype: str):
@@ -100,8 +144,20 @@ def _qos_to_rosbags(profile):
 
 
 class _Recorder:
-    def __init__(self, node, writer: BagWriter, select, *, qos_depth: int, log: Callable[[str], None]):
+    def __init__(self, node, writer: BagWriter, select, *, qos_depth: int, log: Callable[[str], None], use_sim_time: bool = False):
         self.node, self.writer, self.select, self.qos_depth, self.log = node, writer, select, qos_depth, log
+        self.sim_time: int | None = None  # [ns] latest /clock, with use_sim_time
+        self.dropped_before_clock = 0
+        if use_sim_time:
+            from rclpy.qos import QoSProfile, ReliabilityPolicy
+            from rosgraph_msgs.msg import Clock
+
+            def on_clock(msg):
+                self.sim_time = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+
+            # best effort matches every /clock publisher (ros2 bag play's is reliable)
+            node.create_subscription(Clock, "/clock", on_clock, QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.use_sim_time = use_sim_time
         self.subs: dict[str, tuple[object, object]] = {}  # topic -> (subscription, reliability)
         self.types: dict[str, str] = {}
         self.refused: set[str] = set()
@@ -148,9 +204,13 @@ class _Recorder:
 
     def _subscribe(self, topic, cls, qos) -> None:
         def callback(data, info=None, topic=topic):
-            stamp = None
-            if isinstance(info, dict):
-                stamp = info.get("received_timestamp")
+            if self.use_sim_time:
+                if self.sim_time is None:
+                    self.dropped_before_clock += 1
+                    return
+                stamp = self.sim_time
+            else:
+                stamp = info.get("received_timestamp") if isinstance(info, dict) else None
             self.writer.write(topic, int(stamp) if stamp else time.time_ns(), data)
             self.counts[topic] += 1
 
@@ -181,7 +241,14 @@ def record(
     duration: float | None = None,
     *,
     all_topics: bool = False,
+    regex: str | None = None,
+    exclude_regex: str | None = None,
+    exclude_topics: Iterable[str] | None = None,
     namespace: str = "/",
+    max_bag_duration: float | None = None,
+    max_bag_size: int | None = None,
+    compression_mode: str | None = None,
+    use_sim_time: bool = False,
     stop_event: threading.Event | None = None,
     max_messages: int | None = None,
     domain_id: int | None = None,
@@ -194,24 +261,29 @@ def record(
     log: Callable[[str], None] | None = None,
 ) -> RecordResult:
     """Record ``topics`` (names or patterns, relative ones resolved in ``namespace``; None =
-    the suite's default set; ``all_topics`` = every topic but /rosout, /parameter_events)
-    into a new bag at ``output`` until ``duration`` [s] elapses, ``stop_event`` is set,
+    the suite's default set; ``all_topics`` = every topic but /rosout, /parameter_events;
+    ``regex``, ``exclude_regex``, ``exclude_topics``: see make_selector) into a new bag at
+    ``output`` until ``duration`` [s, wall time] elapses, ``stop_event`` is set,
     ``max_messages`` have been written, or SIGINT/SIGTERM arrive (when called from the main
-    thread with ``install_signal_handlers``). Returns what was recorded; the bag is valid."""
+    thread with ``install_signal_handlers``). ``max_bag_duration`` [s], ``max_bag_size``
+    [bytes], ``compression_mode`` ('file', 'message'): BagWriter. Returns what was recorded;
+    the bag is valid."""
     from rclpy.executors import SingleThreadedExecutor
 
     if duration is not None and not duration > 0:
         raise ValueError(f"duration must be > 0 s, got {duration!r}")
     log = log or (lambda text: print(text, flush=True))
-    patterns = list(topics) if topics else []
-    if all_topics:
-        explicit = topic_matcher(patterns, namespace) if patterns else (lambda _: False)
-        select = lambda name: name not in HIDDEN_TOPICS or explicit(name)  # noqa: E731
-    else:
-        select = topic_matcher(patterns or SUITE_TOPICS, namespace)
+    select = make_selector(topics, namespace, all_topics=all_topics, regex=regex, exclude_regex=exclude_regex, exclude_topics=exclude_topics)
 
     output = Path(output)
-    writer = BagWriter(output, typestore=make_typestore(), custom_data=custom_data)
+    writer = BagWriter(
+        output,
+        typestore=make_typestore(),
+        custom_data=custom_data,
+        max_bag_duration=max_bag_duration,
+        max_bag_size=max_bag_size,
+        compression_mode=compression_mode,
+    )
     stop = stop_event or threading.Event()
     reason = {"why": ""}
 
@@ -226,7 +298,7 @@ def record(
             try:
                 executor = SingleThreadedExecutor(context=context)
                 executor.add_node(node)
-                rec = _Recorder(node, writer, select, qos_depth=qos_depth, log=log)
+                rec = _Recorder(node, writer, select, qos_depth=qos_depth, log=log, use_sim_time=use_sim_time)
                 next_discovery = next_flush = t0
                 while not stop.is_set():
                     now = time.monotonic()
@@ -251,10 +323,12 @@ def record(
                         break
                 result.topics = dict(rec.types)
                 result.counts = dict(rec.counts)
+                result.dropped_before_clock = rec.dropped_before_clock
             finally:
                 result.duration = time.monotonic() - t0
                 result.stopped_by = reason["why"] or "stop_event"
                 writer.close()
+                result.files = writer.file_count
                 if executor is not None:
                     executor.shutdown(timeout_sec=1.0)
     finally:
@@ -272,12 +346,22 @@ def main_record(args) -> int:
         args.output,
         args.duration,
         all_topics=args.all,
+        regex=args.regex,
+        exclude_regex=args.exclude_regex,
+        exclude_topics=args.exclude_topics,
         namespace=args.namespace,
+        max_bag_duration=args.max_bag_duration,
+        max_bag_size=args.max_bag_size,
+        compression_mode=None if args.compression_mode == "none" else args.compression_mode,
+        use_sim_time=args.use_sim_time,
         custom_data=custom,
         qos_depth=args.qos_depth,
     )
     counts = ", ".join(f"{t}: {n}" for t, n in sorted(result.counts.items())) or "none"
-    print(f"wrote {result.path}: {result.message_count} messages in {result.duration:.1f} s ({counts})", flush=True)
+    files = f", {result.files} files" if result.files > 1 else ""
+    print(f"wrote {result.path}: {result.message_count} messages in {result.duration:.1f} s{files} ({counts})", flush=True)
+    if result.dropped_before_clock:
+        print(f"note: {result.dropped_before_clock} messages arrived before the first /clock and were not recorded (--use-sim-time)", flush=True)
     if not result.counts:
         print("warning: no matching topic was seen on the graph; the bag is empty", file=sys.stderr, flush=True)
     return 0

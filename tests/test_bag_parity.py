@@ -354,10 +354,23 @@ def test_record_regex_exclude_sim_time_split_and_compression(ros, tmp_path):
     assert rc == 0 and "Traceback" not in log, log
     got = strings(tmp_path / "rec")
     assert {t for t, _, _ in got} == {"/chatter"}, log
-    assert [(ts, d) for _, ts, d in got] == [(s, f"c{k}") for k, s in enumerate(sim)]
+    assert [d for _, _, d in got] == [f"c{k}" for k in range(25)]
+    stamps = [ts for _, ts, _ in got]
+    # each log time is a /clock value, the one published just before the message; DDS does
+    # not order across topics, so under load the recorder can take a /clock before or after
+    # the message next to it: one tick either way (seen: c23 stamped with c24's clock)
+    assert all(ts in sim and abs(sim.index(ts) - k) <= 1 for k, ts in enumerate(stamps)), stamps
+    assert stamps == sorted(stamps) and sum(ts == s for ts, s in zip(stamps, sim)) >= 20, stamps
     meta = metadata(tmp_path / "rec")
     assert (meta["compression_mode"], meta["compression_format"], meta["ros_distro"]) == ("message", "zstd", "jazzy")
-    assert [f["message_count"] for f in meta["files"]] == [10, 10, 5]  # 100.0-100.9, 101.0-101.9, 102.0-102.4 s
+    # -d 1: a message 1 s of sim time or more after a file's first starts the next
+    expected, first = [], None
+    for ts in stamps:
+        if first is None or ts - first >= 10**9:
+            expected.append(0)
+            first = ts
+        expected[-1] += 1
+    assert [f["message_count"] for f in meta["files"]] == expected and len(expected) == 3, (expected, stamps)
 
 
 # ----------------------------------------------------------------- keyboard, in tmux

@@ -303,6 +303,13 @@ class BagReader:
                 yielded[key] -= 1
             elif wanted is None or m.topic in wanted:
                 yield m
+        # What rosbags handed out before the damage showed and the scan did not accept (bytes
+        # in a chunk without CRC that decode to nothing plausible) is out already: count it.
+        unchecked = sum(yielded.values())
+        if unchecked:
+            self.report.messages_read += unchecked
+            self.report.note(f"{unchecked} message(s) read before the damage was found are not among the recovered "
+                             "plausible records (a chunk without CRC: they could not be checked)")
 
     # --- decoding --------------------------------------------------------------------
 

@@ -4,7 +4,9 @@
 # NOMINAL, physically plausible, not measured: the paper's named error sources (gravity,
 # static friction, the zero-torsion assumption) and what any real set of muscles has (a
 # stiffer bending than the nominal Kbar, muscles of slightly different lengths).
-camera_sim:
+# Keys are /**/<node>: they match the node in any namespace (bringup --namespace /arm1); a bare
+# <node>: key would match /<node> only, and bringup refuses one that misses its node.
+/**/camera_sim:
   ros__parameters:
     truth_bending_stiffness: 1.4e-4   # m^2 (nominal muscle: 1.0e-4)
     truth_torsion_stiffness: 2.0e-5   # m^2 (model: 0, muscles free to rotate in their clamps)
@@ -27,13 +29,13 @@ camera_sim:
     outlier_probability: 0.02         # a few detections 10 cm off (10 sigma)
     outlier_distance: 0.1             # m
     camera_pose: [0.2, 0.0, 0.6, 3.141592653589793, 0.0, 0.0]  # x y z [m], roll pitch yaw [rad] in the arm base frame
-regulator_sim:
+/**/regulator_sim:
   ros__parameters:
     noise_stddev: 300.0               # Pa
     time_constant: 0.15               # s
-model_node:
+/**/model_node:
   ros__parameters:
     sync_tolerance: 0.001             # s; regulator_sim stamps all regulators of a tick alike
-fit_node:
+/**/fit_node:
   ros__parameters:
     use_orientations: true            # camera_sim reports tag orientations: with them every twist direction is observable

@@ -1,15 +1,19 @@
 """bringup starts and stops the whole suite; scenarios run; nothing is left behind."""
 
+import fcntl
 import os
+import pty
+import select
 import signal
 import subprocess
+import termios
 import threading
 import time
 from pathlib import Path
 
 import pytest
 from helpers import ARMS, CONFIG
-from ros_harness import executable, next_domain_id, ros_env
+from ros_harness import Probe, executable, next_domain_id, ros_env, wait_until
 
 
 def processes_on_domain(domain_id: int) -> list[str]:
@@ -26,6 +30,58 @@ def processes_on_domain(domain_id: int) -> list[str]:
         except (OSError, PermissionError):
             continue
     return found
+
+
+def pids_on_domain(domain_id: int) -> set[int]:
+    """Pids of live processes (zombies excluded) started with ROS_DOMAIN_ID=domain_id."""
+    found = set()
+    needle = f"ROS_DOMAIN_ID={domain_id}".encode()
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            if needle in Path(f"/proc/{pid}/environ").read_bytes().split(b"\0") and alive(int(pid)):
+                found.add(int(pid))
+        except (OSError, PermissionError):
+            continue
+    return found
+
+
+def children_of(pid: int) -> set[int]:
+    """Pids of the live processes whose parent is ``pid``."""
+    found = set()
+    for child in os.listdir("/proc"):
+        try:
+            stat = Path(f"/proc/{child}/stat").read_text()
+        except (OSError, ValueError):
+            continue
+        fields = stat.rpartition(")")[2].split()
+        if int(fields[1]) == pid and fields[0] != "Z":
+            found.add(int(child))
+    return found
+
+
+def alive(pid: int) -> bool:
+    """The process exists and is not a zombie (an orphan's zombie waits for whoever reaps)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rpartition(")")[2].split()[0] != "Z"
+
+
+def read_lines(stream, lines: list):
+    """Collect ``stream``'s lines into ``lines`` from a daemon thread."""
+    thread = threading.Thread(target=lambda: lines.extend(iter(stream.readline, "")), daemon=True)
+    thread.start()
+    return thread
+
+
+def wait_for_line(lines: list, text: str, proc, timeout: float = 60.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not any(text in line for line in lines) and proc.poll() is None:
+        time.sleep(0.05)
+    assert any(text in line for line in lines), "".join(lines)
 
 
 def bringup(tmp_path, *args, domain=None):
@@ -97,6 +153,49 @@ def test_bad_arm_config_is_a_clear_error(tmp_path):
     assert proc.returncode == 2 and "nope.yaml" in out and "cannot be read" in out
 
 
+def test_a_params_key_that_misses_its_node_in_the_namespace_is_an_error(tmp_path):
+    """A bare `camera_sim:` under --namespace /arm1 would be ignored by every node without a
+    word: bringup refuses it (exit code 2, naming the file and the key) before starting any."""
+    params = tmp_path / "bare.yaml"
+    params.write_text("camera_sim:\n  ros__parameters: {rate: 10.0}\n")
+    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--namespace", "/arm1", "--params-file", str(params))
+    out = finish(proc, 30)
+    assert proc.returncode == 2, out
+    assert "bare.yaml: camera_sim: does not match the node /arm1/camera_sim" in out and "'/**/camera_sim'" in out, out
+    assert "started" not in out and processes_on_domain(domain) == []
+
+
+def test_params_file_keys_match_as_rcl_does(tmp_path):
+    from cctm_model import ConfigError
+    from cctm_sim_driver.bringup import check_params_file, node_key_matches
+
+    assert node_key_matches("camera_sim", "/camera_sim") and not node_key_matches("camera_sim", "/arm1/camera_sim")
+    assert node_key_matches("/**/camera_sim", "/arm1/camera_sim") and node_key_matches("/**/camera_sim", "/camera_sim")
+    assert node_key_matches("/**/camera_sim", "/a/b/camera_sim") and not node_key_matches("/**/camera_sim", "/arm1/model_node")
+    assert node_key_matches("/*/camera_sim", "/arm1/camera_sim") and not node_key_matches("/*/camera_sim", "/camera_sim")
+    assert node_key_matches("/arm1/camera_sim", "/arm1/camera_sim") and not node_key_matches("/arm2/camera_sim", "/arm1/camera_sim")
+    assert node_key_matches("/**", "/arm1/model_node")
+    nodes = ["camera_sim", "model_node"]
+    ok = tmp_path / "ok.yaml"
+    ok.write_text("/**/camera_sim:\n  ros__parameters: {rate: 10.0}\nsome_other_node:\n  ros__parameters: {x: 1}\n")
+    check_params_file(ok, "/arm1", nodes)  # other programs' nodes are left alone
+    bare = tmp_path / "bare.yaml"
+    bare.write_text("model_node:\n  ros__parameters: {num_samples: 5}\n")
+    check_params_file(bare, "", nodes)  # the root namespace: a bare key applies
+    with pytest.raises(ConfigError, match="bare.yaml: model_node: does not match the node /arm1/model_node"):
+        check_params_file(bare, "/arm1", nodes)
+    for text, problem in (("- a\n- b\n", "not a ROS 2 parameters file"), ("a: [\n", "not valid YAML")):
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(text)
+        with pytest.raises(ConfigError, match=f"bad.yaml: file: .*{problem}"):
+            check_params_file(bad, "/arm1", nodes)
+    with pytest.raises(ConfigError, match="nope.yaml: file: cannot be read"):
+        check_params_file(tmp_path / "nope.yaml", "", nodes)
+    # the shipped files apply in any namespace
+    for shipped in [CONFIG / "sim_realistic.yaml", *sorted((CONFIG / "sim_realistic").glob("*.yaml"))]:
+        check_params_file(shipped, "/arm1", ["regulator_sim", "camera_sim", "model_node", "inverse_node", "fit_node"])
+
+
 def test_a_params_file_is_followed_by_its_overlay_for_the_arm(tmp_path):
     from cctm_sim_driver.bringup import arm_params_files
 
@@ -112,3 +211,152 @@ def test_a_params_file_is_followed_by_its_overlay_for_the_arm(tmp_path):
     shipped = ARMS.parent / "sim_realistic.yaml"
     assert arm_params_files(shipped, ARMS / "helical_50mm.yaml")[1].name == "helical_50mm.yaml"
     assert arm_params_files(shipped, ARMS / "planar_50mm.yaml") == [shipped]
+
+
+def on_a_terminal(cmd, env):
+    """Start ``cmd`` as the session leader of a new pseudo-terminal, as a shell in a terminal
+    window runs it; returns (proc, master fd). Closing the master is closing the window: the
+    kernel hangs up the session (SIGHUP to bringup) and the terminal is gone for its writes."""
+    master, slave = pty.openpty()
+
+    def take_terminal():  # after setsid (start_new_session): make the pty our controlling one
+        fcntl.ioctl(0, termios.TIOCSCTTY, 0)
+
+    proc = subprocess.Popen(cmd, env=env, stdin=slave, stdout=slave, stderr=slave, start_new_session=True, preexec_fn=take_terminal)
+    os.close(slave)
+    return proc, master
+
+
+def read_terminal(master: int, lines: list) -> threading.Event:
+    """Collect what bringup writes to the terminal into ``lines``; set the returned event to
+    stop (and join the thread) before closing ``master``: a read still blocked on it would
+    keep the terminal open."""
+    done = threading.Event()
+
+    def run():
+        buf = b""
+        while not done.is_set():
+            if not select.select([master], [], [], 0.05)[0]:
+                continue
+            try:
+                data = os.read(master, 4096)
+            except OSError:  # EIO: the other side has gone
+                break
+            if not data:
+                break
+            buf += data
+            *full, buf = buf.split(b"\n")
+            lines.extend(d.decode(errors="replace") + "\n" for d in full)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    done.thread = thread
+    return done
+
+
+@pytest.mark.parametrize("how", ["kill -HUP", "terminal closed", "kill -9"])
+def test_whatever_ends_bringup_ends_its_children(tmp_path, how):
+    """A hang-up (kill -HUP, or the terminal window closed) stops the suite as Ctrl-C does; a
+    bringup killed outright (kill -9) cannot, and its children die with it. Either way no
+    child is left running, orphaned to pid 1."""
+    domain = next_domain_id()
+    cmd = [executable("cctm_sim_driver", "bringup"), "--log-dir", str(tmp_path / "logs"), "--arm", str(ARMS / "planar_50mm.yaml")]
+    lines: list[str] = []
+    master = None
+    if how == "terminal closed":
+        proc, master = on_a_terminal(cmd, ros_env(domain))
+        reading = read_terminal(master, lines)
+    else:
+        proc = subprocess.Popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        read_lines(proc.stdout, lines)
+    try:
+        wait_for_line(lines, "all nodes up", proc)
+        children = children_of(proc.pid)
+        assert len(children) == 5, children  # regulator_sim, camera_sim, model_node, inverse_node, fit_node
+        if how == "terminal closed":
+            reading.set()
+            reading.thread.join(5)
+            os.close(master)
+            master = None
+        else:
+            os.kill(proc.pid, {"kill -HUP": signal.SIGHUP, "kill -9": signal.SIGKILL}[how])
+        code = proc.wait(30)
+        assert code == (-signal.SIGKILL if how == "kill -9" else 0), "".join(lines)
+        wait_until(lambda: not any(alive(pid) for pid in children), 5.0, f"the children {sorted(children)} to end")
+        if how == "kill -HUP":
+            assert any("stopped (" in line for line in lines), "".join(lines)  # the clean stop, every child stopped by bringup
+    finally:
+        if master is not None:
+            os.close(master)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+        for pid in pids_on_domain(domain):  # what a failing run left
+            os.kill(pid, signal.SIGKILL)
+    assert pids_on_domain(domain) == set()
+
+
+def test_ctrl_c_during_start_up_leaves_no_traceback_in_the_logs(tmp_path):
+    """Ctrl-C while the children are still starting (importing numpy, scipy and rclpy takes a
+    few seconds): they stop quietly, with no KeyboardInterrupt traceback in their logs."""
+    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "helical_50mm.yaml"))
+    lines: list[str] = []
+    reader = read_lines(proc.stdout, lines)
+    try:
+        wait_for_line(lines, "started", proc)
+        time.sleep(0.5)  # children started, none up yet
+        os.killpg(proc.pid, signal.SIGINT)
+        code = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+    reader.join(5)
+    out = "".join(lines)
+    assert "all nodes up" not in out, out  # interrupted during the start-up, as meant
+    assert code == 0, out
+    logs = {p.name: p.read_text(errors="replace") for p in (tmp_path / "logs").glob("*.log")}
+    assert len(logs) == 5, logs.keys()
+    for name, text in logs.items():
+        assert "Traceback" not in text and "KeyboardInterrupt" not in text, f"{name}:\n{text}"
+    assert processes_on_domain(domain) == []
+
+
+def get_parameters(probe: Probe, node: str, names: list[str]) -> dict:
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+
+    req = GetParameters.Request(names=names)
+    values = probe.call(GetParameters, f"{node}/get_parameters", req, timeout=20.0).values
+    return {n: parameter_value_to_python(v) for n, v in zip(names, values)}
+
+
+def test_sim_realistic_applies_under_a_namespace(tmp_path):
+    """config/sim_realistic.yaml and its overlay reach the nodes of a namespaced arm
+    (/arm1/camera_sim...), not only those in the root namespace."""
+    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "helical_50mm.yaml"), "--namespace", "/arm1",
+                           "--params-file", str(CONFIG / "sim_realistic.yaml"))
+    lines: list[str] = []
+    read_lines(proc.stdout, lines)
+    probe = None
+    try:
+        wait_for_line(lines, "all nodes up", proc)
+        probe = Probe(domain)
+        camera = get_parameters(probe, "/arm1/camera_sim", ["truth_bending_stiffness", "truth_length_scatter", "dropout_probability"])
+        assert camera["truth_bending_stiffness"] == pytest.approx(1.4e-4)
+        assert list(camera["truth_length_scatter"]) == pytest.approx([0.01, -0.008, 0.005])  # the arm's overlay
+        assert camera["dropout_probability"] == pytest.approx(0.1)
+        assert get_parameters(probe, "/arm1/model_node", ["sync_tolerance"])["sync_tolerance"] == pytest.approx(0.001)
+        assert get_parameters(probe, "/arm1/regulator_sim", ["noise_stddev"])["noise_stddev"] == pytest.approx(300.0)
+        assert get_parameters(probe, "/arm1/fit_node", ["use_orientations"])["use_orientations"] is True
+    finally:
+        if probe is not None:
+            probe.close()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+    assert processes_on_domain(domain) == [], "".join(lines)

@@ -5,13 +5,17 @@
 
 Starts regulator_sim, camera_sim, model_node and inverse_node as child processes (as on a
 real deployment), waits until they are all on the graph, optionally runs a pressure scenario
-(printing one line per step), and stops everything cleanly on Ctrl-C or when the scenario ends.
+(printing one line per step), and stops everything cleanly on Ctrl-C, SIGTERM or SIGHUP (the
+terminal closed) or when the scenario ends. A bringup killed outright (kill -9) takes its
+children with it: each one is started with a parent-death signal (PR_SET_PDEATHSIG).
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -38,6 +42,15 @@ NODES = (
 TAG_NODES = (("cctm_model", "fit_node"),)
 
 
+def say(text: str, file=None) -> None:
+    """print, flushed, that never fails: after a hang-up the terminal is gone (EIO) or a pipe
+    reader has left (EPIPE), and bringup must still stop its children."""
+    try:
+        print(text, file=file or sys.stdout, flush=True)
+    except (OSError, ValueError):
+        pass
+
+
 def executable(package: str, name: str) -> str:
     """lib/<package>/<name> under the package's install prefix (where `ros2 run` looks)."""
     from ament_index_python.packages import get_package_prefix
@@ -60,17 +73,45 @@ def kill_after_stack_dump(proc: subprocess.Popen, wait: float = 1.0) -> None:
     proc.wait(5)
 
 
+#: prctl(2) option: the signal a process gets when the thread that forked it ends.
+PR_SET_PDEATHSIG = 1
+# Looked up once, here: the hook below runs between fork and exec, where it must do as little
+# as possible (no import, no lookup) since other threads' locks may be held in the child.
+_prctl = ctypes.CDLL(None, use_errno=True).prctl
+_prctl.argtypes = (ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong)
+
+
+def die_with_parent(sig: int):
+    """A ``preexec_fn`` for Popen: the child gets ``sig`` when the calling thread, the parent,
+    ends, however it ends (kill -9 included). If the parent is already gone by the time the
+    child gets here, the child kills itself: it would never get the signal."""
+    parent = os.getpid()
+
+    def hook():
+        if _prctl(PR_SET_PDEATHSIG, sig, 0, 0, 0) != 0 or os.getppid() != parent:
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    return hook
+
+
 @dataclass
 class Child:
     name: str
     cmd: list[str]
     log: Path | None
     proc: subprocess.Popen | None = None
+    #: What the child gets if bringup dies without stopping it (kill -9): a node has nothing
+    #: to save and is killed; the recorder is stopped with SIGTERM, on which it closes its bag.
+    death_signal: int = signal.SIGKILL
 
     def start(self, env):
+        """Start the process; call it from the thread that stays until the child is stopped
+        (the main thread): the parent-death signal fires when the forking thread ends."""
         out = open(self.log, "w") if self.log else None
-        # Own session: a terminal Ctrl-C reaches bringup only, which then stops children in order.
-        self.proc = subprocess.Popen(self.cmd, env=env, stdout=out, stderr=subprocess.STDOUT if out else None, start_new_session=True)
+        # Own session: a terminal Ctrl-C (or hang-up) reaches bringup only, which then stops
+        # the children in order; the parent-death signal covers a bringup that cannot.
+        self.proc = subprocess.Popen(self.cmd, env=env, stdout=out, stderr=subprocess.STDOUT if out else None,
+                                     start_new_session=True, preexec_fn=die_with_parent(self.death_signal))
         if out:
             out.close()
 
@@ -111,21 +152,24 @@ class Suite:
         ros_args = ["--ros-args", "-p", f"arm_config:={self.arm_config}"]
         if namespace:
             ros_args += ["-r", f"__ns:={namespace}"]
+        self.nodes = NODES + (TAG_NODES if self.arm.tags is not None else ())
         for path in arm_params_files(params_file, self.arm_config):
+            check_params_file(path, namespace, [name for _, name in self.nodes])
             ros_args += ["--params-file", str(path.resolve())]
         self.log_dir = log_dir
         if log_dir:
             log_dir.mkdir(parents=True, exist_ok=True)
-        self.nodes = NODES + (TAG_NODES if self.arm.tags is not None else ())
         self.children = [
             Child(name, [executable(pkg, name), *ros_args], log_dir / f"{name}.log" if log_dir else None) for pkg, name in self.nodes
         ]
         for name, cmd in extra_nodes or []:
-            self.children.append(Child(name, cmd, log_dir / f"{name}.log" if log_dir else None))
+            death = signal.SIGTERM if name == "recorder" else signal.SIGKILL
+            self.children.append(Child(name, cmd, log_dir / f"{name}.log" if log_dir else None, death_signal=death))
         self.env = dict(os.environ)
         self.env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         self.env["PYTHONUNBUFFERED"] = "1"
         self.node = None
+        self._up: set[str] = set()  # children seen up (graph_ready)
         self._latest_state = None
         self._latest_tags = None
         self._latest_measured = None  # fit_node's twist fitted to the tags
@@ -141,11 +185,16 @@ class Suite:
         return [c for c in self.children if not c.running()]
 
     def stop(self, timeout: float = 10.0) -> dict[str, int]:
-        """SIGINT every child, wait, then SIGKILL what is left; returns exit codes by name."""
+        """Stop every child, wait, then SIGKILL what is left; returns exit codes by name.
+
+        A child seen up (on the graph) gets SIGINT, a clean stop (exit code 0). One not seen up
+        yet gets SIGTERM: it may still be importing, where a SIGINT would end it with a
+        KeyboardInterrupt traceback in its log, and SIGTERM ends it quietly whatever it is
+        doing (a node in run_node stops cleanly on it too)."""
         for child in reversed(self.children):
             if child.running():
                 try:
-                    os.killpg(child.proc.pid, signal.SIGINT)
+                    os.killpg(child.proc.pid, signal.SIGINT if child.name in self._up else signal.SIGTERM)
                 except ProcessLookupError:
                     pass
         deadline = time.monotonic() + timeout
@@ -156,8 +205,8 @@ class Suite:
             try:
                 child.proc.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                print(f"bringup: {child.name} still running {timeout:g} s after SIGINT: its stacks (SIGUSR1) are in its log; "
-                      "killing it", file=sys.stderr, flush=True)
+                say(f"bringup: {child.name} still running {timeout:g} s after being told to stop: its stacks (SIGUSR1) are in its log; "
+                    "killing it", file=sys.stderr)
                 kill_after_stack_dump(child.proc)
             try:  # anything the child left in its process group
                 os.killpg(child.proc.pid, signal.SIGKILL)
@@ -206,10 +255,13 @@ class Suite:
         ns = self.namespace.rstrip("/") or "/"
         present = {(n, s) for n, s in self.node.get_node_names_and_namespaces()}
         missing = [name for _, name in self.nodes if (name, ns) not in present]
+        self._up.update(name for _, name in self.nodes if (name, ns) in present)
         if not missing and any(c.name == "recorder" for c in self.children):
             # regulator_sim + recorder on each setpoint; bringup + recorder on camera/tags
             wanted = [self._topic(t) for t in regulator_topics(self.arm.actuator_names, SETPOINT)] + [self._topic(CAMERA_TAGS)]
             missing = [f"recorder on {t}" for t in wanted if self.node.count_subscribers(t) < 2]
+        if not missing:
+            self._up.update(c.name for c in self.children)
         return missing
 
     def command(self, gauge: np.ndarray, atmospheric: float = STANDARD_ATMOSPHERE):
@@ -267,7 +319,7 @@ def format_step(r: StepMeasurement) -> str:
     )
 
 
-def run_scenario(suite: Suite, scenario: Scenario, stop: threading.Event, rate_hz: float = 10.0, on_step=print) -> list[StepMeasurement]:
+def run_scenario(suite: Suite, scenario: Scenario, stop: threading.Event, rate_hz: float = 10.0, on_step=say) -> list[StepMeasurement]:
     """Command each step for its hold time (re-publishing at rate_hz), then measure it."""
     results = []
     for step in scenario.steps:
@@ -293,6 +345,40 @@ def arm_params_files(params_file: Path | None, arm_config: Path) -> list[Path]:
         return []
     overlay = params_file.parent / params_file.stem / f"{arm_config.stem}.yaml"
     return [params_file] + ([overlay] if overlay.is_file() else [])
+
+
+def node_key_matches(key: str, fqn: str) -> bool:
+    """Whether a parameters file's node key applies to the node ``fqn`` (e.g. /arm1/camera_sim),
+    by rcl's rules: a key without a leading / is under the root namespace ("camera_sim" is
+    "/camera_sim" only), ``*`` is one name and ``/**`` any number of them ("/**/camera_sim"
+    is camera_sim in every namespace)."""
+    key = key if key.startswith("/") else "/" + key
+    pattern = "".join("(/[^/]+)*" if part == "/**" else "/[^/]+" if part == "/*" else re.escape(part)
+                      for part in re.split(r"(/\*\*|/\*(?![^/]))", key) if part)
+    return re.fullmatch(pattern, fqn) is not None
+
+
+def check_params_file(path: Path, namespace: str, node_names: list[str]) -> None:
+    """ConfigError for a parameters file that would be silently ignored in part: a key meant
+    for one of the suite's nodes (it ends in that node's name) that does not match the node
+    where it runs, as a bare ``camera_sim:`` under ``--namespace /arm1``. Keys for other nodes
+    may be for other programs and are left alone."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as e:
+        raise ConfigError(str(path), "file", f"cannot be read ({e.strerror or e})") from None
+    except yaml.YAMLError as e:
+        raise ConfigError(str(path), "file", f"is not valid YAML ({e})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(str(path), "file", "is not a ROS 2 parameters file (a mapping of node names to ros__parameters)")
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    for key in data:
+        name = str(key).rstrip("/").rpartition("/")[2]
+        if name in node_names and not node_key_matches(str(key), f"{ns}/{name}"):
+            raise ConfigError(str(path), str(key), f"does not match the node {ns}/{name} (namespace {ns or '/'}), so its "
+                              f"parameters would be ignored: write '/**/{name}' to match {name} in any namespace")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -331,11 +417,13 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
         suite = Suite(Path(args.arm), args.namespace, Path(args.params_file) if args.params_file else None, Path(args.log_dir), extra)
         scenario = load_scenario(args.scenario, suite.arm) if args.scenario else None
     except ConfigError as e:
-        print(f"bringup: {e}", file=sys.stderr)
+        say(f"bringup: {e}", file=sys.stderr)
         return 2, []
 
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    # SIGHUP: the terminal closed or the ssh session dropped; stop as on Ctrl-C. What bringup
+    # prints from then on may find no terminal: say() drops it rather than stop half-way.
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
 
     context = Context()
@@ -350,7 +438,7 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
     status = 0
     results: list[StepMeasurement] = []
     suite.start()
-    print(f"bringup: {suite.arm.name}: started {', '.join(c.name for c in suite.children)} (logs in {args.log_dir})", flush=True)
+    say(f"bringup: {suite.arm.name}: started {', '.join(c.name for c in suite.children)} (logs in {args.log_dir})")
     try:
         deadline = time.monotonic() + args.startup_timeout
         while (missing := suite.graph_ready()) and not stop.is_set():
@@ -360,15 +448,15 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
         dead = suite.dead_children()
         if dead or (missing and not stop.is_set()):
             for c in dead:
-                print(f"bringup: {c.name} exited with code {c.proc.returncode}:\n{c.tail()}", file=sys.stderr)
+                say(f"bringup: {c.name} exited with code {c.proc.returncode}:\n{c.tail()}", file=sys.stderr)
             if missing and not dead:
-                print(f"bringup: nodes not on the graph after {args.startup_timeout:.0f} s: {', '.join(missing)}", file=sys.stderr)
+                say(f"bringup: nodes not on the graph after {args.startup_timeout:.0f} s: {', '.join(missing)}", file=sys.stderr)
             status = 1
         elif not stop.is_set():
-            print("bringup: all nodes up", flush=True)
+            say("bringup: all nodes up")
             if scenario is not None:
-                print(f"bringup: scenario {scenario.name}: {len(scenario.steps)} steps, {scenario.duration:.0f} s", flush=True)
-                results = run_scenario(suite, scenario, stop, on_step=lambda r: print(format_step(r), flush=True))
+                say(f"bringup: scenario {scenario.name}: {len(scenario.steps)} steps, {scenario.duration:.0f} s")
+                results = run_scenario(suite, scenario, stop, on_step=lambda r: say(format_step(r)))
                 if len(results) < len(scenario.steps) and not stop.is_set():
                     status = 1
                 suite.command(np.full(suite.arm.n_actuators, suite.arm.pressure_limits[0]))  # vent before stopping
@@ -378,15 +466,15 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
                 while not stop.is_set() and time.monotonic() < end and not suite.dead_children():
                     stop.wait(0.2)
             for c in suite.dead_children():
-                print(f"bringup: {c.name} died with code {c.proc.returncode}:\n{c.tail()}", file=sys.stderr)
+                say(f"bringup: {c.name} died with code {c.proc.returncode}:\n{c.tail()}", file=sys.stderr)
                 status = 1
     finally:
         codes = suite.stop()
-        bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
+        bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT, -signal.SIGTERM)}
         if bad and status == 0:
-            print(f"bringup: unclean exit of {bad}", file=sys.stderr)
+            say(f"bringup: unclean exit of {bad}", file=sys.stderr)
             status = 1
-        print(f"bringup: stopped ({', '.join(f'{n}={c}' for n, c in codes.items())})", flush=True)
+        say(f"bringup: stopped ({', '.join(f'{n}={c}' for n, c in codes.items())})")
         # Join the spinner before tearing rclpy down: a thread left inside a wait set when the
         # interpreter exits aborts the process (std::terminate).
         spinning.clear()

@@ -47,9 +47,11 @@ def run_node(node_class: Callable[[], Node], args=None, executor_class=SingleThr
     interrupted = _install_stack_dumps()
     default_unraisable = sys.unraisablehook
     sys.unraisablehook = _quiet_interrupt_hook(default_unraisable)
-    rclpy.init(args=args)
     node = None
     try:
+        # In the try: a Ctrl-C before the node is up (during init or its construction) is a
+        # normal stop too, with no traceback.
+        rclpy.init(args=args)
         node = node_class()
         ResponseResender(node)
         executor = executor_class()

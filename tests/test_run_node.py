@@ -63,3 +63,49 @@ def test_a_node_stopping_in_time_prints_no_stacks(tmp_path, destroy_takes):
     code, log = run_and_interrupt(tmp_path, destroy_takes)
     assert code == 0, log
     assert "most recent call first" not in log and "Traceback" not in log, log
+
+
+STARTING = """
+import sys, time
+import rclpy
+from rclpy.node import Node
+from cctm_model.ros.runtime import run_node
+
+# The window before the node is up, made wide on purpose: rclpy.init (the real one) after a
+# pause, or a node whose construction takes a while.
+real_init = rclpy.init
+def slow_init(*args, **kwargs):
+    if sys.argv[1] == "init":
+        print("starting", flush=True)
+        time.sleep(5.0)
+    real_init(*args, **kwargs)
+rclpy.init = slow_init
+
+class SlowToStart(Node):
+    def __init__(self):
+        if sys.argv[1] == "construction":
+            print("starting", flush=True)
+            time.sleep(5.0)
+        super().__init__("slow_to_start")
+
+sys.exit(run_node(SlowToStart))
+"""
+
+
+@pytest.mark.parametrize("during", ["init", "construction"])
+def test_ctrl_c_before_the_node_is_up_exits_quietly(tmp_path, during):
+    out = tmp_path / "node.log"
+    with open(out, "w") as fh:
+        proc = subprocess.Popen([sys.executable, "-c", STARTING, during], env=ros_env(next_domain_id()),
+                                stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        wait_until(lambda: "starting" in out.read_text(), 30, "the node to start")
+        os.killpg(proc.pid, signal.SIGINT)
+        code = proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+    log = out.read_text()
+    assert code == 0, log
+    assert "Traceback" not in log and "KeyboardInterrupt" not in log, log

@@ -1,0 +1,80 @@
+"""model_node under the input faults of the README's "Limits and failure behaviour" table that
+test_node_model does not cover: stamps out of order, duplicated sets, bursts. The probe plays
+the regulators; the node runs in its own process."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from geometry_msgs.msg import TwistStamped
+from ros_harness import ros, wait_until  # noqa: F401
+from sensor_msgs.msg import FluidPressure
+from test_node_model import ARM, ATM, NAMES, STARTUP, WAIT, assert_clean_stop, by_stamp, start_model, stamp_of, wait_flowing
+
+from cctm_model.ros.convert import ns_to_stamp, twist_from_msg
+
+
+def send_set(pubs, gauges, stamp_ns: int) -> None:
+    """One pressure set: every actuator's gauge [Pa] (as absolute), all with one stamp."""
+    for pub, g in zip(pubs, gauges):
+        msg = FluidPressure(fluid_pressure=float(g + ATM), variance=0.0)
+        msg.header.stamp = ns_to_stamp(stamp_ns)
+        pub.publish(msg)
+
+
+def test_out_of_order_and_duplicate_sets_are_taken_as_they_come(ros):
+    """model_node neither reorders nor de-duplicates: each sample is its actuator's latest on
+    arrival. A set sent again is published again, with the same stamp; an older set arriving
+    after a newer one is published with its older stamp (the output stamp goes back)."""
+    procs, probe = ros
+    proc = start_model(procs)
+    twists = probe.collect(TwistStamped, "equilibrium/twist")
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
+    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
+    wait_flowing(pubs, twists)
+    a, b = np.array([100e3, 0.0, 250e3]), np.array([0.0, 300e3, 50e3])
+    t_a = time.time_ns()
+    t_b = t_a + 10_000_000
+    order = [(a, t_a), (b, t_b), (a, t_a), (b, t_b)]  # newer, then the older again, then a duplicate
+    for k, (gauges, stamp) in enumerate(order):
+        before = len(twists)
+        send_set(pubs, gauges, stamp)
+        wait_until(lambda: any(stamp_of(m) == stamp for m in list(twists)[before:]), WAIT, f"the twist of set {k}")
+    got = [stamp_of(m) for m in list(twists) if stamp_of(m) in (t_a, t_b)]
+    assert got == [t_a, t_b, t_a, t_b]
+    for gauges, stamp in ((a, t_a), (b, t_b)):
+        for m in [m for m in list(twists) if stamp_of(m) == stamp]:
+            np.testing.assert_allclose(twist_from_msg(m.twist), ARM.equilibrium_twist(gauges), atol=1e-9)
+    assert_clean_stop(procs, proc)
+
+
+def test_a_burst_of_sets_mixes_none_and_answers_the_last(ros):
+    """A burst (sets back to back, far faster than a regulator, as a backlog arrives after a
+    stall): with sync_tolerance, as config/sim_realistic.yaml sets it, every twist published is
+    the exact twist of one set sent, in the order sent, and the burst's last set is answered.
+    Sets the node's queues (keep last 10 per topic) overflow on are dropped, not mixed."""
+    procs, probe = ros
+    proc = start_model(procs, {"sync_tolerance": 0.001})
+    twists = probe.collect(TwistStamped, "equilibrium/twist", qos=1000)
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure", qos=1000) for a in NAMES]
+    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
+    wait_flowing(pubs, twists)
+    rng = np.random.default_rng(3)
+    lo, hi = ARM.pressure_limits
+    n = 300
+    sets = rng.uniform(lo, hi, size=(n, len(NAMES)))
+    t0 = time.time_ns()
+    stamps = [t0 + k * 1_000_000 for k in range(n)]  # 1 ms apart in stamp, sent as fast as they go
+    for gauges, stamp in zip(sets, stamps):
+        send_set(pubs, gauges, stamp)
+    wait_until(lambda: by_stamp(twists, stamps[-1]) is not None, WAIT, "the twist of the burst's last set")
+    index = {s: k for k, s in enumerate(stamps)}
+    answered = [index[stamp_of(m)] for m in list(twists) if stamp_of(m) in index]
+    assert answered == sorted(set(answered)), answered  # in order, once each
+    assert answered[-1] == n - 1
+    for m in list(twists):
+        if stamp_of(m) in index:  # the exact twist of that one set, no actuator from another
+            np.testing.assert_allclose(twist_from_msg(m.twist), ARM.equilibrium_twist(sets[index[stamp_of(m)]]), atol=1e-9)
+    print(f"burst of {n} sets: {len(answered)} answered")
+    assert_clean_stop(procs, proc)

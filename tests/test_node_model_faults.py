@@ -10,7 +10,8 @@ import numpy as np
 from geometry_msgs.msg import TwistStamped
 from ros_harness import ros, wait_until  # noqa: F401
 from sensor_msgs.msg import FluidPressure
-from test_node_model import ARM, ATM, NAMES, STARTUP, WAIT, assert_clean_stop, by_stamp, start_model, stamp_of, wait_flowing
+from test_node_model import (ARM, ATM, NAMES, STARTUP, WAIT, Regulators, assert_clean_stop, by_stamp, start_model, stamp_of,
+                             wait_flowing)
 
 from cctm_model.ros.convert import ns_to_stamp, twist_from_msg
 
@@ -78,3 +79,38 @@ def test_a_burst_of_sets_mixes_none_and_answers_the_last(ros):
             np.testing.assert_allclose(twist_from_msg(m.twist), ARM.equilibrium_twist(sets[index[stamp_of(m)]]), atol=1e-9)
     print(f"burst of {n} sets: {len(answered)} answered")
     assert_clean_stop(procs, proc)
+
+
+def test_a_restart_mid_stream_on_either_side_resumes_by_itself(ros):
+    """The regulators keep publishing while model_node is stopped and started again: the new
+    node's twists come without anything done on the regulators' side. Then the regulators
+    restart (their publishers gone, new ones made, as a restarted regulator process): the same
+    node picks them up."""
+    procs, probe = ros
+    twists = probe.collect(TwistStamped, "equilibrium/twist", qos=500)
+    regs = Regulators(probe)
+    first = start_model(procs)
+    regs.wait_matched()
+    regs.start()
+    try:
+        wait_until(lambda: len(twists) >= 5, STARTUP, "twists from the first model_node")
+        assert_clean_stop(procs, first)
+        n = len(twists)
+        second = start_model(procs)
+        wait_until(lambda: len(twists) >= n + 5, STARTUP, "twists from the restarted model_node")
+        np.testing.assert_allclose(twist_from_msg(twists[-1].twist), ARM.equilibrium_twist([100e3, 200e3, 50e3]), atol=1e-9)
+    finally:
+        regs.stop()
+    for pub in regs.pubs.values():
+        probe.node.destroy_publisher(pub)
+    n = len(twists)
+    regs = Regulators(probe, gauge=[0.0, 100e3, 300e3])  # new writers, as from a new process
+    regs.wait_matched()
+    regs.start()
+    try:
+        wait_until(lambda: len(twists) >= n + 5 and np.allclose(twist_from_msg(twists[-1].twist),
+                                                                ARM.equilibrium_twist([0.0, 100e3, 300e3]), atol=1e-9),
+                   STARTUP, "twists from the restarted regulators")
+    finally:
+        regs.stop()
+    assert_clean_stop(procs, second)

@@ -5,8 +5,9 @@
 #          a random ROS_DOMAIN_ID in 1..101 (unless ROS_DOMAIN_ID is set)
 #   demo   python -m cctm_sim_driver.demo [--arm $(ARM)]: the live suite, recorded and evaluated
 #   demo-offline  python -m cctm_model.sweep: every arm swept, table and PNG, no ROS graph
+#   soak   bench/soak.py [--minutes $(MINUTES)]: the suite at 3 x 1 kHz, RSS and latency, into bench/RESULTS.md
 #   clean  remove build/ install/ log/;  distclean  also .venv
-# Variables: VERBOSE=1 (full colcon output), COLCON_ARGS=..., PYTEST_ARGS=..., ARM=...
+# Variables: VERBOSE=1 (full colcon output), COLCON_ARGS=..., PYTEST_ARGS=..., ARM=..., MINUTES=...
 
 SHELL := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
@@ -19,13 +20,14 @@ RUN  := $(ROOT)/tools/run_in_env.sh
 COLCON_ARGS ?=
 PYTEST_ARGS ?=
 ARM ?=
+MINUTES ?=
 ifeq ($(VERBOSE),)
 COLCON_EVENTS := --event-handlers status- desktop_notification- terminal_title-
 else
 COLCON_EVENTS := --event-handlers console_cohesion+ status- desktop_notification- terminal_title-
 endif
 
-.PHONY: all venv build test demo demo-offline sample-bags clean distclean
+.PHONY: all venv build test demo demo-offline soak sample-bags clean distclean
 
 all: build
 
@@ -53,6 +55,11 @@ demo: venv build
 # The offline part only (no ROS graph): every arm swept, a table and a PNG of the backbones.
 demo-offline: venv build
 	@cd "$(ROOT)" && "$(RUN)" python -m cctm_model.sweep --plot out/demo/backbones.png
+
+# A benchmark, not a test: the live suite with the regulators at 1 kHz for $(MINUTES) min (default 10),
+# RSS of every node and twist latency in the first and last minute, appended to bench/RESULTS.md.
+soak: venv build
+	@cd "$(ROOT)" && export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST && export ROS_DOMAIN_ID="$${ROS_DOMAIN_ID:-$$(( RANDOM % 101 + 1 ))}" && "$(RUN)" python bench/soak.py $(if $(MINUTES),--minutes $(MINUTES)) $(if $(ARM),--arm $(ARM))
 
 # Regenerate bags/ (the sample bags) by recording simulated sweeps through the live suite.
 sample-bags: venv build

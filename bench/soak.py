@@ -33,6 +33,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import textwrap
 import threading
 import time
 from pathlib import Path
@@ -248,9 +249,10 @@ def record(report: str) -> None:
     text = path.read_text()
     header = "## Soak (`make soak`, `bench/soak.py`)"
     if header not in text:
-        text = text.rstrip("\n") + f"\n\n{header}\n\nThe suite with regulator_sim at 1 kHz (3 x 1000 pressures/s into model_node), " \
-               "one run per subsection, appended by `bench/soak.py`. RSS is VmRSS; the latency is the twist's " \
-               "receipt in the soak process minus its stamp; the ticks are regulator_sim's (one muscle's pressures).\n"
+        intro = textwrap.fill("The suite with regulator_sim at 1 kHz (3 x 1000 pressures/s into model_node), one run per "
+                              "subsection, appended by `bench/soak.py`. RSS is VmRSS; the latency is the twist's receipt in "
+                              "the soak process minus its stamp; the ticks are regulator_sim's (one muscle's pressures).", 92)
+        text = text.rstrip("\n") + f"\n\n{header}\n\n{intro}\n"
     path.write_text(text.rstrip("\n") + "\n\n" + report)
 
 

@@ -261,6 +261,8 @@ def test_whatever_ends_bringup_ends_its_children(tmp_path, how):
     child is left running, orphaned to pid 1."""
     domain = next_domain_id()
     cmd = [executable("cctm_sim_driver", "bringup"), "--log-dir", str(tmp_path / "logs"), "--arm", str(ARMS / "planar_50mm.yaml")]
+    if how == "kill -9":  # with a recorder, which is told to stop (SIGTERM), not killed
+        cmd += ["--record", str(tmp_path / "bag")]
     lines: list[str] = []
     master = None
     if how == "terminal closed":
@@ -272,7 +274,8 @@ def test_whatever_ends_bringup_ends_its_children(tmp_path, how):
     try:
         wait_for_line(lines, "all nodes up", proc)
         children = children_of(proc.pid)
-        assert len(children) == 5, children  # regulator_sim, camera_sim, model_node, inverse_node, fit_node
+        # regulator_sim, camera_sim, model_node, inverse_node, fit_node (and the recorder)
+        assert len(children) == (6 if how == "kill -9" else 5), children
         if how == "terminal closed":
             reading.set()
             reading.thread.join(5)
@@ -285,6 +288,9 @@ def test_whatever_ends_bringup_ends_its_children(tmp_path, how):
         wait_until(lambda: not any(alive(pid) for pid in children), 5.0, f"the children {sorted(children)} to end")
         if how == "kill -HUP":
             assert any("stopped (" in line for line in lines), "".join(lines)  # the clean stop, every child stopped by bringup
+        if how == "kill -9":  # the recorder closed its bag
+            assert "wrote " in (tmp_path / "logs" / "recorder.log").read_text()
+            assert (tmp_path / "bag" / "metadata.yaml").is_file()
     finally:
         if master is not None:
             os.close(master)

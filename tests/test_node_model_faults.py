@@ -52,9 +52,11 @@ def test_out_of_order_and_duplicate_sets_are_taken_as_they_come(ros):
 
 def test_a_burst_of_sets_mixes_none_and_answers_the_last(ros):
     """A burst (sets back to back, far faster than a regulator, as a backlog arrives after a
-    stall): with sync_tolerance, as config/sim_realistic.yaml sets it, every twist published is
-    the exact twist of one set sent, in the order sent, and the burst's last set is answered.
-    Sets the node's queues (keep last 10 per topic) overflow on are dropped, not mixed."""
+    stall): with a sync_tolerance below the sets' spacing in stamp (config/sim_realistic.yaml's
+    1 ms, sets 10 ms apart), every twist published is the exact twist of one set sent, in the
+    order sent, and the burst's last set is answered. Sets the node's queues (keep last 10 per
+    topic) overflow on are dropped, not mixed. (With sync_tolerance 0, or not below the spacing,
+    a burst does mix sets: the test then fails.)"""
     procs, probe = ros
     proc = start_model(procs, {"sync_tolerance": 0.001})
     twists = probe.collect(TwistStamped, "equilibrium/twist", qos=1000)
@@ -66,7 +68,9 @@ def test_a_burst_of_sets_mixes_none_and_answers_the_last(ros):
     n = 300
     sets = rng.uniform(lo, hi, size=(n, len(NAMES)))
     t0 = time.time_ns()
-    stamps = [t0 + k * 1_000_000 for k in range(n)]  # 1 ms apart in stamp, sent as fast as they go
+    # 10 ms apart in stamp (regulator_sim's default 100 Hz): farther apart than sync_tolerance,
+    # so that two sets can be told apart; sent as fast as they go
+    stamps = [t0 + k * 10_000_000 for k in range(n)]
     for gauges, stamp in zip(sets, stamps):
         send_set(pubs, gauges, stamp)
     wait_until(lambda: by_stamp(twists, stamps[-1]) is not None, WAIT, "the twist of the burst's last set")

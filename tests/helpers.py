@@ -10,7 +10,10 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
 ARMS = CONFIG / "arms"
-ARM_FILES = sorted(ARMS.glob("*.yaml"))
+# The paper's six single-section arms (what the single-section tests run over) and the
+# multi-section examples (files with ``sections:``), apart.
+MULTI_SECTION_ARM_FILES = sorted(p for p in ARMS.glob("*.yaml") if "\nsections:" in p.read_text())
+ARM_FILES = sorted(p for p in ARMS.glob("*.yaml") if p not in MULTI_SECTION_ARM_FILES)
 
 
 def linear_muscle(bending=1e-4, shear=10.0, torsion=0.0, p_max=380e3):

@@ -29,6 +29,7 @@ __all__ = [
     "ActuatorSpec",
     "TagSpec",
     "TagLayout",
+    "SectionSpec",
     "ArmSpec",
     "load_arm",
     "arm_from_dict",
@@ -173,10 +174,28 @@ class TagLayout:
 
 
 @dataclass(frozen=True)
+class SectionSpec:
+    """One section of a multi-section arm: its name, muscle, actuators (g_oi relative to the
+    section's own base curve) and link (4, 4), the fixed transform [m] from the previous
+    section's tip frame (the arm base for the first section) to this section's base frame."""
+
+    name: str
+    muscle: MuscleSpec
+    actuators: tuple[ActuatorSpec, ...]
+    link: np.ndarray
+
+
+@dataclass(frozen=True)
 class ArmSpec:
     """An arm: its muscle, actuators, tags, and masses for the loaded model: mass [kg] of the
     whole arm, uniform along s, and tip_mass [kg] at s = 1 (both 0 when the file has none:
-    the massless arm of the paper)."""
+    the massless arm of the paper).
+
+    chain: the sections of a multi-section arm (``sections:`` in the file, 2 or more), in
+    order from the base; empty for the single-section form. For a multi-section arm
+    ``actuators`` lists every section's actuators, section by section, and ``muscle`` is the
+    first section's (each section's own is in ``chain``); tag ``s`` is then the whole-arm arc
+    parameter in [0, S] (see :meth:`sections`)."""
 
     name: str
     muscle: MuscleSpec
@@ -185,6 +204,13 @@ class ArmSpec:
     tags: TagLayout | None = None  # None when the file has no ``tags:`` section
     mass: float = 0.0
     tip_mass: float = 0.0
+    chain: tuple[SectionSpec, ...] = ()
+
+    @property
+    def sections(self) -> tuple[SectionSpec, ...]:
+        """The sections from the base: ``chain``, or for the single-section form the arm
+        itself as one section named after the arm, with the identity link."""
+        return self.chain or (SectionSpec(self.name, self.muscle, self.actuators, _IDENTITY),)
 
 
 # --- parsing helpers -------------------------------------------------------------------
@@ -336,8 +362,11 @@ def _offset(value: Any, source: str, field: str) -> np.ndarray:
     return g
 
 
-def tags_from_dict(d: Any, actuator_names: list[str], source: str) -> TagLayout:
-    """Validate the ``tags:`` section of an arm file against its actuator names."""
+def tags_from_dict(d: Any, actuator_names: list[str], source: str, actuator_sections: list[int] | None = None, n_sections: int = 1) -> TagLayout:
+    """Validate the ``tags:`` section of an arm file against its actuator names. For a
+    multi-section arm (n_sections S > 1, actuator_sections: the section index of each
+    actuator) ``s`` is the whole-arm arc parameter in [0, S], section k (from 0) spanning
+    [k, k + 1], and a tag on an actuator must lie within that actuator's section."""
     d = _mapping(d, source, "tags")
     _check_keys(d, {"offset", "base", "markers"}, {"markers"}, source, "tags")
     default = _offset(d["offset"], source, "tags.offset") if "offset" in d else None
@@ -356,14 +385,19 @@ def tags_from_dict(d: Any, actuator_names: list[str], source: str) -> TagLayout:
             raise ConfigError(source, f"{field}.id", f"duplicate tag id {tag_id}")
         seen.add(tag_id)
         s = _number(m["s"], source, f"{field}.s")
-        if not 0.0 <= s <= 1.0:
-            raise ConfigError(source, f"{field}.s", f"must be a normalised arc position in [0, 1], got {s!r}")
+        if not 0.0 <= s <= n_sections:
+            what = "a normalised arc position in [0, 1]" if n_sections == 1 else f"a whole-arm arc position in [0, {n_sections}] ({n_sections} sections)"
+            raise ConfigError(source, f"{field}.s", f"must be {what}, got {s!r}")
         name = m.get("actuator")
         index = None
         if name is not None:
             if name not in actuator_names:
                 raise ConfigError(source, f"{field}.actuator", f"unknown actuator {name!r} (actuators: {', '.join(actuator_names)})")
             index = actuator_names.index(name)
+            if n_sections > 1:
+                k = actuator_sections[index]
+                if not k <= s <= k + 1:
+                    raise ConfigError(source, f"{field}.s", f"actuator {name!r} is in section {k} (from 0), whose whole-arm arc positions are [{k}, {k + 1}]; got {s!r}")
         if "offset" in m:
             offset = _offset(m["offset"], source, f"{field}.offset")
         else:
@@ -380,45 +414,92 @@ def tags_from_dict(d: Any, actuator_names: list[str], source: str) -> TagLayout:
     return TagLayout(tuple(specs), base)
 
 
-def arm_from_dict(d: Any, source: str = "<dict>", base_dir: str | Path | None = None) -> ArmSpec:
-    """Validate an arm mapping (schema of config/arms/*.yaml). ``muscle`` may be a path
-    (relative to ``base_dir``) or an inline mapping with the schema of muscle.yaml; the
-    optional ``tags`` section gives the tag layout (ArmSpec.tags, None without one)."""
-    d = _mapping(d, source, "arm")
-    _check_keys(d, {"name", "muscle", "actuators", "tags", "description", "mass", "tip_mass"}, {"name", "muscle", "actuators"}, source, "")
-    name = d["name"]
-    if not isinstance(name, str) or not name:
-        raise ConfigError(source, "name", f"must be a non-empty string, got {name!r}")
-    m = d["muscle"]
+def _load_muscle_field(m: Any, source: str, field: str, base_dir) -> MuscleSpec:
     if isinstance(m, str):
         path = Path(m)
         if not path.is_absolute():
             path = Path(base_dir or ".") / path
         if not path.exists():
-            raise ConfigError(source, "muscle", f"file {str(path)!r} does not exist")
-        muscle = load_muscle(path)
-    elif isinstance(m, Mapping):
-        muscle = muscle_from_dict(m, f"{source} (muscle)")
-    else:
-        raise ConfigError(source, "muscle", f"must be a path or a mapping, got {m!r}")
-    acts = d["actuators"]
+            raise ConfigError(source, field, f"file {str(path)!r} does not exist")
+        return load_muscle(path)
+    if isinstance(m, Mapping):
+        return muscle_from_dict(m, f"{source} ({field})")
+    raise ConfigError(source, field, f"must be a path or a mapping, got {m!r}")
+
+
+def _actuators(acts: Any, source: str, field: str, names: set[str]) -> list[ActuatorSpec]:
+    """The actuator list at ``field``; ``names``: the names taken so far (unique across the arm)."""
     if not isinstance(acts, list) or not acts:
-        raise ConfigError(source, "actuators", "must be a non-empty list")
-    actuators, names = [], set()
+        raise ConfigError(source, field, "must be a non-empty list")
+    actuators = []
     for i, a in enumerate(acts):
-        field = f"actuators[{i}]"
-        a = _mapping(a, source, field)
+        f = f"{field}[{i}]"
+        a = _mapping(a, source, f)
         nm = a.get("name")
         if not isinstance(nm, str) or not nm or not nm.replace("_", "a").isalnum() or nm[0].isdigit():
-            raise ConfigError(source, f"{field}.name", f"must be an identifier usable in a ROS topic name, got {nm!r}")
+            raise ConfigError(source, f"{f}.name", f"must be an identifier usable in a ROS topic name, got {nm!r}")
         if nm in names:
-            raise ConfigError(source, f"{field}.name", f"duplicate actuator name {nm!r}")
+            raise ConfigError(source, f"{f}.name", f"duplicate actuator name {nm!r} (names are unique across the arm)")
         names.add(nm)
-        actuators.append(ActuatorSpec(nm, actuator_transform(a, source, field)))
-    tags = tags_from_dict(d["tags"], [a.name for a in actuators], source) if "tags" in d else None
+        actuators.append(ActuatorSpec(nm, actuator_transform(a, source, f)))
+    return actuators
+
+
+def _sections(secs: Any, source: str, base_dir) -> tuple[SectionSpec, ...]:
+    """The ``sections:`` list of a multi-section arm (2 or more)."""
+    if not isinstance(secs, list) or len(secs) < 2:
+        raise ConfigError(source, "sections", "must be a list of 2 or more sections (a one-section arm uses the single-section form: muscle and actuators at the top level)")
+    out, names, section_names = [], set(), set()
+    for k, sd in enumerate(secs):
+        field = f"sections[{k}]"
+        sd = _mapping(sd, source, field)
+        _check_keys(sd, {"name", "muscle", "actuators", "link", "description"}, {"name", "muscle", "actuators"}, source, field)
+        nm = sd["name"]
+        if not isinstance(nm, str) or not nm or not nm.replace("_", "a").isalnum() or nm[0].isdigit():
+            raise ConfigError(source, f"{field}.name", f"must be an identifier usable in a ROS name, got {nm!r}")
+        if nm in section_names:
+            raise ConfigError(source, f"{field}.name", f"duplicate section name {nm!r}")
+        section_names.add(nm)
+        muscle = _load_muscle_field(sd["muscle"], source, f"{field}.muscle", base_dir)
+        actuators = _actuators(sd["actuators"], source, f"{field}.actuators", names)
+        link = _offset(sd["link"], source, f"{field}.link") if "link" in sd else _IDENTITY
+        out.append(SectionSpec(nm, muscle, tuple(actuators), link))
+    return tuple(out)
+
+
+def arm_from_dict(d: Any, source: str = "<dict>", base_dir: str | Path | None = None) -> ArmSpec:
+    """Validate an arm mapping (schema of config/arms/*.yaml). ``muscle`` may be a path
+    (relative to ``base_dir``) or an inline mapping with the schema of muscle.yaml; the
+    optional ``tags`` section gives the tag layout (ArmSpec.tags, None without one).
+    A multi-section arm gives ``sections: [{name, muscle, actuators, link}, ...]`` instead of
+    ``muscle`` and ``actuators`` (see ArmSpec and SectionSpec)."""
+    d = _mapping(d, source, "arm")
+    common = {"name", "tags", "description", "mass", "tip_mass"}
+    if "sections" in d:
+        for key in ("muscle", "actuators"):
+            if key in d:
+                raise ConfigError(source, key, "not allowed with sections: (each section gives its own muscle and actuators)")
+        _check_keys(d, common | {"sections"}, {"name", "sections"}, source, "")
+    else:
+        _check_keys(d, common | {"muscle", "actuators"}, {"name", "muscle", "actuators"}, source, "")
+    name = d["name"]
+    if not isinstance(name, str) or not name:
+        raise ConfigError(source, "name", f"must be a non-empty string, got {name!r}")
+    if "sections" in d:
+        chain = _sections(d["sections"], source, base_dir)
+        muscle = chain[0].muscle
+        actuators = [a for sec in chain for a in sec.actuators]
+        actuator_sections = [k for k, sec in enumerate(chain) for _ in sec.actuators]
+    else:
+        chain = ()
+        muscle = _load_muscle_field(d["muscle"], source, "muscle", base_dir)
+        actuators = _actuators(d["actuators"], source, "actuators", set())
+        actuator_sections = [0] * len(actuators)
+    n_sections = max(len(chain), 1)
+    tags = tags_from_dict(d["tags"], [a.name for a in actuators], source, actuator_sections, n_sections) if "tags" in d else None
     mass = _number(d.get("mass", 0.0), source, "mass", minimum=0.0)
     tip_mass = _number(d.get("tip_mass", 0.0), source, "tip_mass", minimum=0.0)
-    return ArmSpec(name, muscle, tuple(actuators), source, tags, mass, tip_mass)
+    return ArmSpec(name, muscle, tuple(actuators), source, tags, mass, tip_mass, chain)
 
 
 def load_arm(path: str | Path) -> ArmSpec:

@@ -373,5 +373,63 @@ class ArmModel:
         spec = muscle if isinstance(muscle, MuscleSpec) else load_muscle(muscle)
         return ArmModel(dataclasses.replace(self.spec, muscle=spec))
 
+    # --- sections (any number; MultiSectionArmModel in sections.py for 2 or more) -------
+
+    def __new__(cls, spec: ArmSpec | None = None, *args, **kwargs):
+        if cls is ArmModel and getattr(spec, "chain", ()):
+            from .sections import MultiSectionArmModel
+
+            return super().__new__(MultiSectionArmModel)
+        return super().__new__(cls)
+
+    @property
+    def sections(self) -> tuple:
+        """The sections from the base (:class:`cctm_model.sections.Section`: name,
+        actuator_names, model, link, ...); a single-section arm is one section named after
+        the arm, with the identity link, whose model is the arm itself."""
+        try:
+            return self._one_section
+        except AttributeError:
+            from .sections import Section
+
+            link = np.eye(4)
+            link.setflags(write=False)
+            self._one_section = (Section(self.name, self, link, 0, 0),)
+            return self._one_section
+
+    @property
+    def n_sections(self) -> int:
+        return 1
+
+    @property
+    def links(self) -> np.ndarray:
+        """(S, 4, 4) the sections' links [m]: the identity for a single-section arm."""
+        return np.eye(4)[None]
+
+    @property
+    def actuator_pressure_limits(self) -> np.ndarray:
+        """(n, 2) gauge pressure limits [Pa] of each actuator."""
+        return np.tile(np.array(self.pressure_limits, dtype=float), (self.n_actuators, 1))
+
+    def section_twists(self, p) -> np.ndarray:
+        """Gauge pressures [Pa] (n,) or (N, n) -> equilibrium twist of each section, (S, 6) or
+        (N, S, 6); for a single-section arm (1, 6), its equilibrium_twist."""
+        return self.equilibrium_twist(p)[..., None, :]
+
+    def tip_pose_for_pressures(self, p) -> np.ndarray:
+        """Gauge pressures [Pa] (n,) or (N, n) -> tip pose (4, 4) or (N, 4, 4) in the arm base
+        frame [m]: L_0 exp(xi_0) L_1 exp(xi_1) ... (exp(xi) for one section)."""
+        return self.tip_pose(self.equilibrium_twist(p))
+
+    def section_backbone_poses(self, p, num: int = 20, s=None) -> np.ndarray:
+        """Gauge pressures [Pa] -> each section's backbone in the arm base frame at its own s
+        (default linspace(0, 1, num)): (S, num, 4, 4), or (N, S, num, 4, 4)."""
+        return self.backbone_poses(self.equilibrium_twist(p), num, s)[..., None, :, :, :]
+
+    def backbone_poses_for_pressures(self, p, num: int = 20, s=None) -> np.ndarray:
+        """Gauge pressures [Pa] -> poses along the whole arm at whole-arm s in [0, S]
+        (default linspace(0, S, num)): (num, 4, 4), or (N, num, 4, 4)."""
+        return self.backbone_poses(self.equilibrium_twist(p), num, s)
+
     def __repr__(self) -> str:
         return f"ArmModel({self.name!r}, actuators={self.actuator_names})"

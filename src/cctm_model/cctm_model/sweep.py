@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .geometry import backbone_shape
 from .model import ArmModel
 
 __all__ = ["one_at_a_time", "sweep_table", "plot_backbones"]
@@ -31,9 +32,13 @@ def one_at_a_time(arm: ArmModel, steps: int = 5) -> tuple[np.ndarray, np.ndarray
 def sweep_table(arm: ArmModel, steps: int = 5) -> list[dict]:
     """One row per configuration of :func:`one_at_a_time`, model quantities in SI units."""
     index, pressures = one_at_a_time(arm, steps)
-    xi = arm.equilibrium_twist(pressures)  # batched: one matrix product for the whole sweep
-    shape = arm.shape(xi)
-    tips = arm.tip_pose(xi)[:, :3, 3]
+    # Batched: one matrix product per section for the whole sweep. The shape and twist of a
+    # row are those of the swept muscle's section (the only section of a one-section arm).
+    X = arm.section_twists(pressures)
+    owner = np.array([s.index for s in arm.sections for _ in range(s.n_actuators)])
+    xi = X[np.arange(len(index)), owner[index]]
+    shape = backbone_shape(xi)
+    tips = arm.tip_pose_for_pressures(pressures)[:, :3, 3]
     return [
         {
             "muscle": arm.actuator_names[i],
@@ -74,9 +79,9 @@ def plot_backbones(arms: list[ArmModel], path: str | Path, steps: int = 4, num: 
     for j, arm in enumerate(arms):
         ax = fig.add_subplot(nrows, ncols, j + 1, projection="3d")
         index, pressures = one_at_a_time(arm, steps)
-        xi = arm.equilibrium_twist(pressures)
-        pts = arm.backbone_poses(xi, num)[..., :3, 3]
-        lines = arm.actuator_centerlines(xi, num)
+        pts = arm.backbone_poses_for_pressures(pressures, num)[..., :3, 3]
+        X = arm.section_twists(pressures)
+        lines = arm.actuator_centerlines(X if arm.n_sections > 1 else X[:, 0], num)
         cmap = plt.get_cmap("viridis")
         p_max = arm.pressure_limits[1]
         for k in range(len(index)):
@@ -88,8 +93,8 @@ def plot_backbones(arms: list[ArmModel], path: str | Path, steps: int = 4, num: 
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_zlabel("z [m]")
-        lim = 0.3
-        ax.set_xlim(0, 0.46)
+        lim = 0.3 * arm.n_sections
+        ax.set_xlim(0, 0.46 * arm.n_sections)
         ax.set_ylim(-lim, lim)
         ax.set_zlim(-lim, lim)
         ax.view_init(elev=25, azim=-60)

@@ -100,6 +100,8 @@ def equilibrium_state() -> EquilibriumState:
         helix_pitch=float("nan"),
         tip_pose=pose(0.172, -0.031, 0.069, 0.011, -0.42, 0.19, 0.887),
         loaded=True,
+        section_names=["lower", "upper"],
+        section_twists=[twist(0.2, 0.0, 0.0, 0.01, -0.5, 0.2), twist(0.19, 0.001, 0.0, -0.02, 0.3, -0.6)],
     )
 
 
@@ -136,6 +138,8 @@ EXPECTED_FIELDS = {
         "helix_pitch": "double",
         "tip_pose": "geometry_msgs/Pose",
         "loaded": "boolean",
+        "section_names": "sequence<string>",
+        "section_twists": "sequence<geometry_msgs/Twist>",
     },
     TagObservations: {
         "header": "std_msgs/Header",

@@ -16,3 +16,10 @@ float64 helix_pitch             # axial advance per full turn of the helix [m]; 
 geometry_msgs/Pose tip_pose     # pose at s = 1 in header.frame_id [m]
 bool loaded                     # true: the loaded equilibrium (gravity, tip mass): tip_pose is the loaded tip, twist the
                                 # constant twist that reaches it (log of tip_pose) and the shape fields are that twist's
+# Multi-section arms (sections in series, tip = link_1 exp(xi_1) link_2 exp(xi_2) ...): each
+# section's own equilibrium twist, from the base, in its own base frame (per unit of its own
+# s in [0, 1]). There, twist, the shape fields and tip_pose are the whole arm's: tip_pose the
+# chain's tip and twist the constant twist that reaches it (log of tip_pose), as when loaded.
+# A single-section arm has one entry, named after the arm, equal to twist.
+string[] section_names
+geometry_msgs/Twist[] section_twists   # linear [m], angular [rad] per unit of the section's s

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from geometry_msgs.msg import PoseArray, TwistStamped
+from geometry_msgs.msg import PoseArray, Twist, TwistStamped
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
@@ -33,12 +33,18 @@ from .markers import arm_markers
 from .runtime import run_node, set_timer_rate
 
 
+def twist_message(x) -> Twist:
+    msg = Twist()
+    msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.x, msg.angular.y, msg.angular.z = x
+    return msg
+
+
 class ModelNode(Node):
     NODE_NAME = "model_node"
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        self._arm = arm = params.declare_arm(self)
+        self._arm = arm = params.declare_arm(self, multi_section=True)
         lo, hi = arm.pressure_limits
 
         topics = params.declare(
@@ -75,6 +81,10 @@ class ModelNode(Node):
         diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
                                      range_=(0.05, 60.0))
         validators = {"frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name", **load_validators}
+        if arm.n_sections > 1:  # the loaded model covers single-section arms only
+            validators["gravity"] = lambda g: params.gravity_problem(g) or (
+                f"must stay zero: arm {arm.name!r} has {arm.n_sections} sections and the loaded model covers single-section arms only"
+                if any(g) else None)
         params.check_values(self, validators)
         topics = params.regulator_topics(arm, contract.PRESSURE, topics, "pressure_topics")
 
@@ -86,7 +96,8 @@ class ModelNode(Node):
         self._latest: tuple[PressureSet, np.ndarray] | None = None  # the last computed set and its twist
         self._visualized = True  # the latest set's backbone and markers are out
         self._twist_msg = TwistStamped()
-        self._state_msg = EquilibriumState(actuator_names=list(arm.actuator_names))
+        self._state_msg = EquilibriumState(actuator_names=list(arm.actuator_names), section_names=[s.name for s in arm.sections])
+        self._chain = arm.n_sections > 1
         self._set_frame_id(self._frame_id)
         self._clock = self.get_clock()
 
@@ -217,7 +228,15 @@ class ModelNode(Node):
         gauges = pressure_set.gauges
         lengths = arm.free_lengths(gauges)
         poses = None  # the loaded shape's backbone; None: exp(s xi)
-        if self._is_loaded:
+        X = None  # the section twists of a multi-section arm
+        if self._chain:
+            # A multi-section arm (unloaded only: declare_load refuses gravity for it): the
+            # whole arm's twist is the constant twist through its tip, like the loaded case's,
+            # on the branch of the sum of the section twists.
+            X = arm.section_twists_from_lengths(lengths)
+            tip = arm.tip_pose(X)
+            xi = se3_log_near(tip, X.sum(axis=0))
+        elif self._is_loaded:
             # The solver needs ~50 nodes for its accuracy; num_samples of them, evenly spaced, are published.
             every = max(1, math.ceil(49 / (self._num_samples - 1)))
             # A cold solve for every set (about 2 ms; a warm start would take about 1.5 ms,
@@ -236,8 +255,8 @@ class ModelNode(Node):
         twist = xi.tolist()
         if not all(map(math.isfinite, twist)):
             raise ValueError(f"non-finite twist {twist}")
-        shape = arm.shape(xi)
-        if poses is None:
+        shape = self._arm.sections[0].model.shape(xi)
+        if poses is None and X is None:
             tip = arm.tip_pose(xi)
         stamp = ns_to_stamp(pressure_set.stamp_ns)
         vx, vy, vz, wx, wy, wz = twist
@@ -261,12 +280,13 @@ class ModelNode(Node):
         pose = state.tip_pose
         pose.position.x, pose.position.y, pose.position.z = tip[:3, 3].tolist()
         q = pose.orientation
-        if poses is None:
+        if poses is None and X is None:
             q.x, q.y, q.z, q.w = so3_exp_quaternion(xi[3:]).tolist()  # the rotation of exp(xi)
         else:
             q.x, q.y, q.z, q.w = matrix_to_quaternion(tip[:3, :3]).tolist()
         state.loaded = poses is not None
-        self._latest = (pressure_set, xi, poses)
+        state.section_twists = [msg.twist] if X is None else [twist_message(x) for x in X.tolist()]
+        self._latest = (pressure_set, xi if X is None else X, poses)
         self._visualized = False
 
     def _on_viz_timer(self) -> None:
@@ -279,13 +299,18 @@ class ModelNode(Node):
             return
         pressure_set, xi, poses = self._latest
         arm, num = self._arm, self._num_samples
-        if poses is None:
-            poses = arm.backbone_poses(xi, num)
+        if self._chain:
+            # Through all sections, at whole-arm s = linspace(0, S, num); each muscle on its own section.
+            poses, lines = arm.backbone_poses(xi, num), arm.actuator_centerlines(xi, num)
+        else:
+            if poses is None:
+                poses = arm.backbone_poses(xi, num)
+            lines = arm.centerlines_of(poses)
         header = Header(stamp=ns_to_stamp(pressure_set.stamp_ns), frame_id=self._frame_id)
         backbone = PoseArray(header=header, poses=poses_from_matrices(poses))
         backbone.poses[-1] = self._state_msg.tip_pose  # s = 1 exactly, as in the state
         self._pub_backbone.publish(backbone)
-        self._pub_markers.publish(arm_markers(header, poses[:, :3, 3], arm.centerlines_of(poses)))
+        self._pub_markers.publish(arm_markers(header, poses[:, :3, 3], lines))
         self._visualized = True
 
     # --- diagnostics ---------------------------------------------------------------------

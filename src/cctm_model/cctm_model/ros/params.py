@@ -171,11 +171,13 @@ def check_values(node: Node, validators: dict[str, Validator]) -> None:
         raise StartupError("invalid parameter(s): " + "; ".join(problems))
 
 
-def declare_arm(node: Node):
+def declare_arm(node: Node, *, multi_section: bool = False):
     """Declare the read-only ``arm_config`` parameter and load the arm it names.
 
     Raises StartupError when it is empty and ConfigError (naming the file) when it is bad.
-    The core's RankDeficiencyWarning (planar arms) goes to the node's log.
+    The core's RankDeficiencyWarning (planar arms) goes to the node's log. A multi-section
+    arm is a StartupError unless the node supports one (``multi_section``), and then also
+    when its sections have different pressure ranges (the nodes' pressure checks need one).
     """
     path = declare(node, "arm_config", "", "Path to the arm YAML (config/arms/<arm>.yaml).", read_only=True)
     if not path:
@@ -185,6 +187,14 @@ def declare_arm(node: Node):
         arm = ArmModel.from_yaml(path)
     for w in caught:
         node.get_logger().warning(str(w.message))
+    if arm.n_sections > 1:
+        sections = f"arm {arm.name!r} ({path}) has {arm.n_sections} sections ({', '.join(s.name for s in arm.sections)})"
+        if not multi_section:
+            raise StartupError(f"{sections}: {node.get_name()} supports single-section arms only")
+        try:
+            arm.pressure_limits
+        except ValueError as exc:
+            raise StartupError(f"{sections} with different pressure ranges, which {node.get_name()} does not support: {exc}") from None
     node.get_logger().info(f"arm {arm.name!r} from {path}: actuators {', '.join(arm.actuator_names)}")
     return arm
 

@@ -65,9 +65,12 @@ class CameraSim(Node):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        self.arm = params.declare_arm(self)
+        self.arm = params.declare_arm(self, multi_section=True)
         self.names = self.arm.actuator_names
         self.layout = self.arm.tags
+        if self.layout is None and self.arm.n_sections > 1:
+            raise StartupError(f"arm {self.arm.name!r} has {self.arm.n_sections} sections and no tag layout: "
+                               "camera_sim needs a tags: section in the file of a multi-section arm")
 
         rate = params.declare(self, "rate", 30.0, "Camera frame rate [Hz]", range_=(1.0, 1000.0))
         # With a layout, the defaults are the layout's own, so reading them tells the truth.
@@ -114,7 +117,7 @@ class CameraSim(Node):
         self.rng = np.random.default_rng(seed if seed else None)
         if self.layout is not None and list(arc) != layout_s:
             raise StartupError(f"parameter tag_arc_positions: {self._layout_fixed()}")
-        reason = _check_arc_positions(arc)
+        reason = None if self.layout is not None else _check_arc_positions(arc)  # a layout's were checked at load
         if reason:
             raise StartupError(f"parameter tag_arc_positions: {reason}")
         self.arc_positions = np.asarray(arc, dtype=float)

@@ -34,9 +34,9 @@ class RegulatorSim(Node):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        self.arm = params.declare_arm(self)
+        self.arm = params.declare_arm(self, multi_section=True)  # one regulator per actuator, whatever the sections
         self.names = self.arm.actuator_names
-        p_max = self.arm.pressure_limits[1]
+        p_max = self.arm.actuator_pressure_limits[:, 1].tolist()
 
         rate = params.declare(self, "rate", 100.0, "Publishing and simulation rate [Hz]", range_=(1.0, 1000.0))
         tau = params.declare(self, "time_constant", 0.15, "First-order lag time constant of every regulator [s]", range_=(0.001, 10.0))
@@ -61,7 +61,7 @@ class RegulatorSim(Node):
         # Independent noise stream per regulator, reproducible for seed != 0.
         seeds = np.random.SeedSequence(seed if seed else None).spawn(len(self.names))
         self.regulators = {
-            a: Regulator(p_max, time_constant=tau, max_slew_rate=slew, noise_stddev=noise, rng=np.random.default_rng(s)) for a, s in zip(self.names, seeds)
+            a: Regulator(top, time_constant=tau, max_slew_rate=slew, noise_stddev=noise, rng=np.random.default_rng(s)) for a, s, top in zip(self.names, seeds, p_max)
         }
         self.dropped: set[str] = set()
         self._apply_faults({"fault_drop": drop, "fault_freeze": freeze, "fault_bias": bias})
@@ -78,7 +78,7 @@ class RegulatorSim(Node):
         params.install_validators(self, validators, self._on_parameters)
         self.get_logger().info(
             f"simulating {len(self.names)} regulators of arm {self.arm.name!r} ({', '.join(self.names)}): "
-            f"rate {rate:g} Hz, tau {tau:g} s, slew {slew:g} Pa/s, noise {noise:g} Pa, range [0, {p_max:g}] Pa gauge"
+            f"rate {rate:g} Hz, tau {tau:g} s, slew {slew:g} Pa/s, noise {noise:g} Pa, range [0, {max(p_max):g}] Pa gauge"
         )
 
     # --- parameters -----------------------------------------------------------------------

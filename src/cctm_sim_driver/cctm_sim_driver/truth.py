@@ -73,7 +73,8 @@ class TruthShape:
     """The truth arm's backbone at one set of free lengths.
 
     lengths: (n,) free lengths [m] it was computed for.
-    twist: (6,) the constant twist of an unloaded arm (poses exp(s twist)), or None.
+    twist: (6,) the constant twist of an unloaded arm (poses exp(s twist)), or None; for a
+        multi-section arm (``arm``) the (S, 6) section twists.
     nodes: (num, 4, 4) poses [m] of a loaded arm at s = linspace(0, 1, num), or None.
     base_wrench: (6,) [N, N m] the loaded solution's W(0) (a warm start for the next solve).
     converged: False when the loaded solver did not converge: the shape is then not known
@@ -86,6 +87,7 @@ class TruthShape:
     base_wrench: np.ndarray | None = None
     converged: bool = True
     message: str = "unloaded"
+    arm: ArmModel | None = None  # the multi-section arm the section twists are of; None: one section
 
     @classmethod
     def unloaded(cls, twist) -> "TruthShape":
@@ -94,10 +96,13 @@ class TruthShape:
 
     def poses(self, s) -> np.ndarray:
         """Backbone poses g(s) [m] in the base frame at normalised arc positions s (k,):
-        (k, 4, 4). ValueError for a shape whose solve did not converge."""
+        (k, 4, 4) (a multi-section arm: whole-arm s in [0, S]). ValueError for a shape whose
+        solve did not converge."""
         if not self.converged:
             raise ValueError(f"the loaded truth shape is unknown: {self.message}")
         s = np.asarray(s, dtype=float).reshape(-1)
+        if self.arm is not None:
+            return self.arm.backbone_poses(self.twist, s=s)
         if self.twist is not None:
             return backbone_poses(self.twist, s)
         return interpolate_poses(self.nodes, s)
@@ -124,15 +129,15 @@ class TruthModel:
         gravity=(0.0, 0.0, 0.0), hysteresis: float = 0.0, num: int = 50,
     ):
         self.nominal_arm = nominal_arm
-        stiffness = nominal_arm.spec.muscle.stiffness
+        stiffnesses = [s.muscle.stiffness for s in nominal_arm.sections]  # every section's (one for most arms)
         changes = {}
-        for name, value, current in (("bending", bending, stiffness.bending), ("torsion", torsion, stiffness.torsion)):
+        for name, value in (("bending", bending), ("torsion", torsion)):
             if value is None:
                 continue
             value = float(value)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"truth {name} stiffness must be a finite value >= 0 m^2, got {value!r}")
-            if value != current:
+            if any(value != getattr(st, name) for st in stiffnesses):
                 changes[name] = value
         # No change: the nominal arm itself, so the default truth equals the model exactly.
         self.arm = nominal_arm.with_stiffness(**changes) if changes else nominal_arm
@@ -157,6 +162,9 @@ class TruthModel:
             raise ValueError(f"num must be >= 2, got {num!r}")
         self.play = PlayOperator(hysteresis, n)
         spec = self.arm.spec
+        self.chain = self.arm.n_sections > 1
+        if self.chain and np.any(g):
+            raise ValueError(f"arm {self.arm.name!r} has {self.arm.n_sections} sections: no truth gravity (the loaded model covers single-section arms only)")
         # Gravity on a massless arm changes nothing: the unloaded shape, exactly.
         self.is_loaded = bool(np.any(g) and (spec.mass > 0 or spec.tip_mass > 0))
 
@@ -184,7 +192,10 @@ class TruthModel:
 
     def twist(self, gauge_pressures) -> np.ndarray:
         """True unloaded equilibrium twist (6,) or (N, 6) at gauge pressures [Pa] (n,) or
-        (N, n), without hysteresis or gravity (no memory: batches allowed)."""
+        (N, n), without hysteresis or gravity (no memory: batches allowed); for a
+        multi-section arm the section twists (S, 6) or (N, S, 6)."""
+        if self.chain:
+            return self.arm.section_twists_from_lengths(self.free_lengths(gauge_pressures))
         return self.arm.twist_from_lengths(self.free_lengths(gauge_pressures))
 
     def shape(self, lengths, initial_wrench=None) -> TruthShape:
@@ -193,6 +204,8 @@ class TruthModel:
         (6,) [N, N m] (a previous shape's base_wrench). A solve that does not converge gives
         converged=False with the solver's reason."""
         lengths = np.asarray(lengths, dtype=float)
+        if self.chain:  # the section twists, each section's own A^+ D l
+            return TruthShape(lengths.copy(), twist=self.arm.section_twists_from_lengths(lengths), arm=self.arm)
         twist = self.arm.twist_from_lengths(lengths)
         if not self.is_loaded:
             return TruthShape(lengths.copy(), twist=twist)
@@ -281,8 +294,16 @@ def capture_tags(
     if arm.tags is None:
         raise ValueError(f"arm {arm.name!r} has no tag layout (no 'tags:' section in its arm file)")
     ids = np.array(arm.tags.ids, dtype=np.int64)
-    s = np.array([m.s for m in arm.tags.markers])
-    true = se3_inverse(T) @ _as_shape(shape).poses(s) @ arm.tag_mounts
+    shape = _as_shape(shape)
+    if shape.arm is not None:
+        # A multi-section arm: each tag rides on its actuator's section (a tag at s = 1 on the
+        # lower section is at that section's tip, before the link).
+        if not shape.converged:
+            raise ValueError(f"the truth shape is unknown: {shape.message}")
+        true = se3_inverse(T) @ shape.arm.tag_poses(shape.twist)
+    else:
+        s = np.array([m.s for m in arm.tags.markers])
+        true = se3_inverse(T) @ shape.poses(s) @ arm.tag_mounts
     k = ids.size
     # Each draw only when its setting is on, so that zero settings use no randomness.
     seen = rng.random(k) >= dropout_probability if dropout_probability > 0 else np.ones(k, dtype=bool)

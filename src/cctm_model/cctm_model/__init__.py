@@ -13,6 +13,7 @@ from .contraction import ContractionModel, NotMonotonicError, fit_contraction
 from .geometry import BackboneShape, backbone_shape
 from .inverse import PressureSolution
 from .model import TWIST_COMPONENTS, ArmModel, RankDeficiencyWarning
+from .targets import PoseSolution
 
 __all__ = [
     "ArmModel",
@@ -20,6 +21,7 @@ __all__ = [
     "ConfigError",
     "ContractionModel",
     "NotMonotonicError",
+    "PoseSolution",
     "PressureSolution",
     "RankDeficiencyWarning",
     "TWIST_COMPONENTS",

@@ -21,6 +21,9 @@ __all__ = [
     "se3_log",
     "se3_log_near",
     "se3_inverse",
+    "so3_right_jacobian",
+    "so3_right_jacobian_inverse",
+    "se3_right_jacobian",
     "adjoint",
     "adjoint_inverse",
     "rpy_to_matrix",
@@ -99,6 +102,13 @@ def so3_exp(w: np.ndarray) -> np.ndarray:
 def so3_log(R: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation matrices -> (..., 3) rotation vectors with angle in [0, pi]."""
     R = np.asarray(R, dtype=float)
+    if R.shape == (3, 3):  # one rotation away from pi: the same formula in Python floats
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+        ct = min(max((r00 + r11 + r22 - 1.0) / 2.0, -1.0), 1.0)
+        t = math.acos(ct)
+        if t <= np.pi - 1e-3:
+            k = 0.5 * (1.0 + t * t / 6.0) if t < _SMALL_ANGLE else 0.5 * t / math.sin(t)
+            return np.array([k * (r21 - r12), k * (r02 - r20), k * (r10 - r01)])
     cos_t = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
     theta = np.arccos(cos_t)
     axis_scaled = unskew(R)  # = sin(theta) * axis
@@ -191,6 +201,124 @@ def se3_log_near(g: np.ndarray, reference) -> np.ndarray:
     V = np.eye(3) + b * W + c * (W @ W)
     v = np.linalg.lstsq(V, g[:3, 3], rcond=None)[0]
     return np.concatenate([v, w])
+
+
+# Below this rotation angle [rad] the higher coefficients of the SE(3) Jacobian (t^4 and t^5
+# in their denominators) switch to their series: at 0.1 rad the closed forms lose ~1e-10 of
+# their (already small) terms, and the series' first omitted term is ~1e-16.
+_SMALL_ANGLE_JACOBIAN = 0.1
+
+
+def _jacobian_coefficients(theta: np.ndarray):
+    """b = (1 - cos t) / t^2, c = (t - sin t) / t^3 (as :func:`_exp_coefficients`, here
+    with the longer series below 0.1 rad: the Jacobian's terms c W V are not damped by W^2),
+    d = (t^2 + 2 cos t - 2) / (2 t^4), e = (2 t - 3 sin t + t cos t) / (2 t^5)."""
+    small = theta < _SMALL_ANGLE_JACOBIAN
+    t = np.where(small, 1.0, theta)
+    t2 = theta * theta
+    b = np.where(small, _series(t2, _B_SERIES), (1.0 - np.cos(t)) / (t * t))
+    c = np.where(small, _series(t2, _C_SERIES), (t - np.sin(t)) / (t * t * t))
+    d = np.where(small, _series(t2, _D_SERIES), (t * t + 2.0 * np.cos(t) - 2.0) / (2.0 * t**4))
+    e = np.where(small, _series(t2, _E_SERIES), (2.0 * t - 3.0 * np.sin(t) + t * np.cos(t)) / (2.0 * t**5))
+    return b, c, d, e
+
+
+# Taylor coefficients in t^2 (lowest first) of b, c, d, e; the first omitted term is below
+# 1e-19 at t = 0.1.
+_B_SERIES = (1 / 2, -1 / 24, 1 / 720, -1 / 40320, 1 / 3628800)
+_C_SERIES = (1 / 6, -1 / 120, 1 / 5040, -1 / 362880, 1 / 39916800)
+_D_SERIES = (1 / 24, -1 / 720, 1 / 40320, -1 / 3628800, 1 / 479001600)
+_E_SERIES = (1 / 120, -1 / 2520, 1 / 120960, -1 / 9979200, 5 / 6227020800)
+
+
+def _series(t2, coefficients):
+    """sum_k coefficients[k] t2^k by Horner's rule (float or array)."""
+    out = t2 * 0.0 + coefficients[-1]
+    for k in coefficients[-2::-1]:
+        out = out * t2 + k
+    return out
+
+
+def so3_right_jacobian(w: np.ndarray) -> np.ndarray:
+    """Right Jacobian of the SO(3) exponential, (..., 3) [rad] -> (..., 3, 3):
+    exp(w + dw) = exp(w) exp(Jr(w) dw) to first order; Jr = I - b W + c W^2."""
+    w = np.asarray(w, dtype=float)
+    _, b, c = _exp_coefficients(np.linalg.norm(w, axis=-1))
+    W = skew(w)
+    return np.eye(3) - b[..., None, None] * W + c[..., None, None] * (W @ W)
+
+
+def so3_right_jacobian_inverse(w: np.ndarray) -> np.ndarray:
+    """Jr(w)^-1 = I + W / 2 + f W^2, f = 1/t^2 - (1 + cos t) / (2 t sin t), (..., 3) ->
+    (..., 3, 3): log(R exp(dw)) = log(R) + Jr(log R)^-1 dw. Singular at |w| = 2 pi (not
+    reached by a principal log, |w| <= pi)."""
+    w = np.asarray(w, dtype=float)
+    if w.shape == (3,):
+        wx, wy, wz = w.tolist()
+        t = math.sqrt(wx * wx + wy * wy + wz * wz)
+        f = 1.0 / 12.0 + t * t / 720.0 if t < _SMALL_ANGLE else 1.0 / (t * t) - (1.0 + math.cos(t)) / (2.0 * t * math.sin(t))
+        W = np.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]])
+        return np.eye(3) + 0.5 * W + f * (W @ W)
+    theta = np.linalg.norm(w, axis=-1)
+    small = theta < _SMALL_ANGLE
+    t = np.where(small, 1.0, theta)
+    f = np.where(small, 1.0 / 12.0 + theta**2 / 720.0, 1.0 / (t * t) - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t)))
+    W = skew(w)
+    return np.eye(3) + 0.5 * W + f[..., None, None] * (W @ W)
+
+
+def se3_right_jacobian(xi: np.ndarray) -> np.ndarray:
+    """Right Jacobian of the SE(3) exponential in closed form, (..., 6) -> (..., 6, 6):
+    exp((xi + dxi)^) = exp(xi^) exp((Jr(xi) dxi)^) to first order, twists [v, w].
+
+    Jr(xi) = sum_k (-ad_xi)^k / (k + 1)! = [[Jr(w), Q], [0, Jr(w)]] (Barfoot, "State
+    estimation for robotics", eq. 7.86, with Jr(xi) = Jl(-xi)), V = hat(v), W = hat(w):
+    Q = -V/2 + c (WV + VW - WVW) - d (WWV + VWW - 3 WVW) + e (WVWW + WWVW), with c, d, e of
+    :func:`_jacobian_coefficients` (series below 0.1 rad).
+    """
+    xi = np.asarray(xi, dtype=float)
+    if xi.shape == (6,):
+        return _se3_right_jacobian_one(*xi.tolist())
+    v, w = xi[..., :3], xi[..., 3:]
+    b, c, d, e = _jacobian_coefficients(np.linalg.norm(w, axis=-1))
+    W, V = skew(w), skew(v)
+    WV, VW = W @ V, V @ W
+    WVW = WV @ W
+    WW = W @ W
+    Q = (-0.5 * V + c[..., None, None] * (WV + VW - WVW)
+         - d[..., None, None] * (W @ WV + VW @ W - 3.0 * WVW)
+         + e[..., None, None] * (WVW @ W + W @ WVW))
+    out = np.zeros(xi.shape[:-1] + (6, 6))
+    J = np.eye(3) - b[..., None, None] * W + c[..., None, None] * WW
+    out[..., :3, :3] = J
+    out[..., 3:, 3:] = J
+    out[..., :3, 3:] = Q
+    return out
+
+
+def _se3_right_jacobian_one(vx, vy, vz, wx, wy, wz) -> np.ndarray:
+    """:func:`se3_right_jacobian` of one twist given as floats (the same formula, with the
+    coefficients in Python floats: a solver's inner loop calls it once per iteration)."""
+    t = math.sqrt(wx * wx + wy * wy + wz * wz)
+    t2 = t * t
+    if t < _SMALL_ANGLE_JACOBIAN:
+        b, c, d, e = (_series(t2, k) for k in (_B_SERIES, _C_SERIES, _D_SERIES, _E_SERIES))
+    else:
+        b = (1.0 - math.cos(t)) / t2
+        c = (t - math.sin(t)) / (t2 * t)
+        d = (t2 + 2.0 * math.cos(t) - 2.0) / (2.0 * t2 * t2)
+        e = (2.0 * t - 3.0 * math.sin(t) + t * math.cos(t)) / (2.0 * t2 * t2 * t)
+    W = np.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]])
+    V = np.array([[0.0, -vz, vy], [vz, 0.0, -vx], [-vy, vx, 0.0]])
+    WV, VW, WW = W @ V, V @ W, W @ W
+    WVW = WV @ W
+    Q = -0.5 * V + c * (WV + VW - WVW) - d * (W @ WV + VW @ W - 3.0 * WVW) + e * (WVW @ W + W @ WVW)
+    J = np.eye(3) - b * W + c * WW
+    out = np.zeros((6, 6))
+    out[:3, :3] = J
+    out[3:, 3:] = J
+    out[:3, 3:] = Q
+    return out
 
 
 def se3_inverse(g: np.ndarray) -> np.ndarray:

@@ -21,8 +21,10 @@ from . import fitting
 from .config import ArmSpec, TagLayout, arm_from_dict, load_arm
 from .geometry import BackboneShape, backbone_poses, backbone_shape
 from .inverse import PressureSolution, solve_pressures, solve_pressures_loaded
-from .lie import adjoint_inverse
+from .jacobian import chain_jacobian
+from .lie import adjoint_inverse, se3_right_jacobian
 from .loaded import LoadedSolution, solve_loaded
+from .targets import PoseSolution, solve_pressures_for_pose
 
 __all__ = ["ArmModel", "Equilibrium", "RankDeficiencyWarning", "TWIST_COMPONENTS"]
 
@@ -73,6 +75,9 @@ def _arc_parameters(num: int) -> np.ndarray:
 
 _TIP = np.ones(1)
 _TIP.setflags(write=False)
+
+_IDENTITY_LINK = np.eye(4)
+_IDENTITY_LINK.setflags(write=False)
 
 
 def _within(values: list, lo: float, hi: float) -> bool:
@@ -286,6 +291,43 @@ class ArmModel:
         """Length-scaled curvature, bending-plane angle, torsion, helix radius and pitch."""
         return backbone_shape(xi)
 
+    def tip_pose_for_pressures(self, p) -> np.ndarray:
+        """Tip pose [m] at gauge pressures p [Pa]: (n,) -> (4, 4), (N, n) -> (N, 4, 4)."""
+        return self.tip_pose(self.equilibrium_twist(p))
+
+    # --- Jacobians ----------------------------------------------------------------------
+
+    def twist_jacobian(self, p) -> np.ndarray:
+        """d xi / d p = A^+ D diag(dl/dp) [m/Pa, rad/Pa] at gauge pressures p [Pa]: (n,) ->
+        (6, n), (N, n) -> (N, 6, n). ValueError like :meth:`free_lengths`."""
+        p = np.asarray(p, dtype=float)
+        self.free_lengths(p)  # the same checks: finite, in range, shape
+        return self._twist_map * self.contraction.slope(p)[..., None, :]
+
+    def tip_jacobian(self, p) -> np.ndarray:
+        """Body-frame tip Jacobian [m/Pa, rad/Pa] at gauge pressures p [Pa]: (n,) -> (6, n),
+        (N, n) -> (N, 6, n), so that T(p + dp) ~ T(p) exp((J dp)^). Analytic: the SE(3)
+        right Jacobian of the twist times :meth:`twist_jacobian`
+        (:func:`cctm_model.jacobian.chain_jacobian` of one identity link)."""
+        p = np.asarray(p, dtype=float)
+        return chain_jacobian([_IDENTITY_LINK], [self.equilibrium_twist(p)], [self.twist_jacobian(p)])
+
+    def backbone_jacobian(self, p, s) -> np.ndarray:
+        """Body-frame Jacobian of the backbone pose g(s) = exp(s xi) [m/Pa, rad/Pa] at gauge
+        pressures p [Pa], for any s in [0, 1]: g(s; p + dp) ~ g(s; p) exp((J dp)^), J =
+        Jr(s xi) s d xi/d p. A scalar s gives (6, n) ((N, 6, n) for (N, n) pressures); an
+        array of S values gives (S, 6, n) ((N, S, 6, n)). ValueError for s outside [0, 1]."""
+        p = np.asarray(p, dtype=float)
+        s_arr = np.asarray(s, dtype=float)
+        if s_arr.ndim > 1 or not np.all(np.isfinite(s_arr)) or np.any(s_arr < 0.0) or np.any(s_arr > 1.0):
+            raise ValueError(f"s must be a number or a 1-D array in [0, 1], got {s!r}")
+        xi = self.equilibrium_twist(p)  # (..., 6)
+        tj = self.twist_jacobian(p)  # (..., 6, n)
+        if s_arr.ndim == 0:
+            return float(s_arr) * (se3_right_jacobian(float(s_arr) * xi) @ tj)
+        scaled = xi[..., None, :] * s_arr[:, None]  # (..., S, 6)
+        return s_arr[:, None, None] * (se3_right_jacobian(scaled) @ tj[..., None, :, :])
+
     # --- tags --------------------------------------------------------------------------
 
     @property
@@ -330,6 +372,16 @@ class ArmModel:
         tip_wrench (6,) [N, N m] in the tip frame) best matches exp(xi_desired); see inverse.py."""
         return solve_pressures_loaded(self, xi_desired, gravity=gravity, tip_wrench=tip_wrench, weights=weights,
                                       tolerance=tolerance, limits=limits, num=num)
+
+    def solve_pressures_for_pose(self, target, *, position_only: bool = False, weights=None, limits=None,
+                                 initial=None, position_tolerance: float = 1e-6,
+                                 orientation_tolerance: float = 1e-6) -> PoseSolution:
+        """Pressures inside the limits whose tip best reaches ``target``, a (4, 4) pose in the
+        arm base frame [m] (or a (3,) position with ``position_only``); see
+        :func:`cctm_model.targets.solve_pressures_for_pose`."""
+        return solve_pressures_for_pose(self, target, position_only=position_only, weights=weights, limits=limits,
+                                        initial=initial, position_tolerance=position_tolerance,
+                                        orientation_tolerance=orientation_tolerance)
 
     # --- loads --------------------------------------------------------------------------
 

@@ -58,15 +58,22 @@ def test_position_targets_not_started_at_their_own_pressures(name):
             assert sol.feasible and sol.position_error <= REACHED, sol.message
 
 
-def test_a_warm_start_at_the_answer_needs_no_iteration():
-    arm = arm_of("spatial_50mm")
+def test_a_warm_start_near_the_answer_is_used_first():
+    """On the helical arm a position target is not reached by the twist inverse (its rest
+    torsion is not an arc), so the caller's initial pressures are the better first start."""
+    arm = arm_of("helical_50mm")
     p = np.array([120e3, 40e3, 250e3])
+    target = arm.tip_pose_for_pressures(p)[:3, 3]
+    at = arm.solve_pressures_for_pose(target, position_only=True, initial=p)
+    assert at.feasible and at.iterations == 0 and at.starts == 1
+    near = arm.solve_pressures_for_pose(target, position_only=True, initial=p + [3e3, -2e3, 1e3])
+    assert near.feasible and near.starts == 1 and 1 <= near.iterations <= 4
+    cold = arm.solve_pressures_for_pose(target, position_only=True)
+    assert cold.feasible and cold.iterations > near.iterations
+    # a pose of the unloaded model: the twist inverse is exact and preferred to a poor guess
     T = arm.tip_pose_for_pressures(p)
-    sol = arm.solve_pressures_for_pose(T, initial=p)
+    sol = arm.solve_pressures_for_pose(T, initial=np.full(3, 300e3))
     assert sol.feasible and sol.iterations == 0 and sol.starts == 1
-    near = arm.solve_pressures_for_pose(T, initial=p + [3e3, -2e3, 1e3])
-    assert near.feasible and near.starts == 1 and 1 <= near.iterations <= 6
-    np.testing.assert_allclose(near.pressures, p, atol=1e-3)
 
 
 def grid_best(arm, target, lo, hi, position_only, steps=41):

@@ -16,10 +16,12 @@ the analytic tip Jacobian (:meth:`ArmModel.tip_jacobian`; the rotation rows thro
 inverse right Jacobian of SO(3)); each step is the damped linearised problem with the box
 constraints, solved exactly (the unconstrained step when it stays inside, else
 :func:`cctm_model.inverse.bounded_lstsq`), so every iterate is inside the limits. The tip
-pose is not convex in the pressures, so it runs from several starts, in this order: the
-caller's ``initial`` pressures, the unloaded twist inverse of the target (the pressures whose
+pose is not convex in the pressures, so it runs from several starts: first the caller's
+``initial`` pressures and the unloaded twist inverse of the target (the pressures whose
 equilibrium twist best matches the log of the target pose, or for a position the circular
-arc from the base through it), the centre of the pressure range, and the corners of the box
+arc from the base through it), the one nearer the target first (for a reachable pose of a
+single-section arm the twist inverse is exact); then the centre of the pressure range and
+the corners of the box
 (all 2^n up to n = 4 actuators; beyond, all-min, all-max and each actuator alone at the
 maximum). The first start that reaches the target within the tolerances is the answer;
 otherwise the best of all starts (smallest weighted residual) is reported as not feasible.
@@ -275,11 +277,13 @@ def _starts(problem: _Problem, arm, initial, limits, position, rotation):
         return x
 
     def candidates():
-        if initial is not None:
-            yield (initial - problem.p_min) / problem.scale
         twist_start = _twist_start(arm, limits, position, rotation)
-        if twist_start is not None:
-            yield (twist_start - problem.p_min) / problem.scale
+        first = [] if twist_start is None else [(twist_start - problem.p_min) / problem.scale]
+        if initial is not None:
+            first.append((initial - problem.p_min) / problem.scale)
+        if len(first) == 2:  # the better of the two first: the twist inverse is often exact
+            first.sort(key=lambda x: problem.evaluate(np.clip(x, 0.0, 1.0))[2])
+        yield from first
         yield np.full(n, 0.5)
         if n <= _ALL_CORNERS_MAX:
             for c in itertools.product((0.0, 1.0), repeat=n):

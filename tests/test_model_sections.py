@@ -419,3 +419,81 @@ def test_offline_sweep_covers_multi_section_arms(tmp_path, capsys):
         assert row["curvature"] == one.shape(xi).curvature
     assert main(["--config-dir", str(CONFIG), "--steps", "1", "--plot", str(tmp_path / "all.png")]) == 0
     assert "arm two_section_spatial (6 muscles)" in capsys.readouterr().out and (tmp_path / "all.png").exists()
+
+
+# ---------------------------------------------------------------- Jacobian and pose targets
+
+
+def _vee(m):
+    return np.array([m[0, 3], m[1, 3], m[2, 3], m[2, 1], m[0, 2], m[1, 0]])
+
+
+def central_difference(f, p, h=10.0):
+    """Body-twist central differences of a pose-valued f (scipy logm), column per pressure."""
+    from scipy.linalg import logm
+
+    T = f(p)
+    cols = []
+    for i in range(p.size):
+        e = np.zeros(p.size)
+        e[i] = h
+        d = [_vee(np.real(logm(np.linalg.solve(T, f(p + sgn * e))))) for sgn in (1, -1)]
+        cols.append((d[0] - d[1]) / (2 * h))
+    return np.stack(cols, axis=-1)
+
+
+def independent_pose(d, links, s_whole):
+    """The whole-arm pose at s (expm products of each section's own model's twists)."""
+    alone = [section_alone(d, k) for k in range(len(links))]
+
+    def f(p):
+        k = min(int(math.floor(s_whole)), len(links) - 1)
+        xis = [m.equilibrium_twist(p[3 * j : 3 * j + 3]) for j, m in enumerate(alone)]
+        g = np.eye(4)
+        for j in range(k):
+            g = g @ links[j] @ expm(hat(xis[j]))
+        return g @ links[k] @ expm((s_whole - k) * hat(xis[k]))
+
+    return f
+
+
+def test_tip_and_backbone_jacobians_match_central_differences():
+    d = three_sections()
+    arm = ArmModel.from_dict(d)
+    rng = np.random.default_rng(40)
+    for _ in range(2):
+        p = rng.uniform(100.0, 380e3 - 100.0, 9)
+        J = arm.tip_jacobian(p)
+        assert J.shape == (6, 9)
+        fd = central_difference(independent_pose(d, THREE_LINKS, 3.0), p)
+        np.testing.assert_allclose(J, fd, rtol=0, atol=1e-7 * np.abs(fd).max())
+        for s in (0.0, 0.4, 1.0, 1.7, 2.0, 2.5):
+            Jb = arm.backbone_jacobian(p, s)
+            fd = central_difference(independent_pose(d, THREE_LINKS, s), p)
+            np.testing.assert_allclose(Jb, fd, rtol=0, atol=1e-7 * max(np.abs(fd).max(), 1e-12))
+            np.testing.assert_array_equal(Jb[:, 3 * (min(int(s), 2) + 1):], 0.0)  # sections beyond s
+        np.testing.assert_allclose(arm.backbone_jacobian(p, [0.4, 3.0])[1], J, rtol=1e-13, atol=1e-20)
+    P = rng.uniform(0, 380e3, (3, 9))
+    np.testing.assert_allclose(arm.tip_jacobian(P)[1], arm.tip_jacobian(P[1]), rtol=1e-13, atol=1e-20)
+    with pytest.raises(MultiSectionError, match="twist_jacobian"):
+        arm.twist_jacobian(p)
+    with pytest.raises(ValueError, match=r"in \[0, 3\]"):
+        arm.backbone_jacobian(p, 3.2)
+
+
+def test_pose_targets_of_a_two_section_arm_are_reached():
+    arm = ArmModel.from_yaml(TWO)
+    rng = np.random.default_rng(41)
+    lo, hi = arm.pressure_limits
+    for _ in range(3):
+        p = rng.uniform(lo, hi, 6)
+        target = arm.tip_pose_for_pressures(p)
+        sol = arm.solve_pressures_for_pose(target)
+        assert sol.feasible, sol.message
+        assert np.all((sol.pressures >= lo) & (sol.pressures <= hi)) and sol.pressures.shape == (6,)
+        np.testing.assert_allclose(arm.tip_pose_for_pressures(sol.pressures), target, atol=1e-5)
+        assert sol.position_error <= 1e-6
+        pos = arm.solve_pressures_for_pose(target[:3, 3], position_only=True)
+        assert pos.feasible and pos.position_error <= 1e-6, pos.message
+    far = arm.solve_pressures_for_pose(np.array([2.0, 0.0, 0.0]), position_only=True)
+    assert not far.feasible and np.all((far.pressures >= lo) & (far.pressures <= hi))

@@ -359,6 +359,46 @@ class MultiSectionArmModel(ArmModel):
     def backbone_poses_for_pressures(self, p, num: int = 20, s=None) -> np.ndarray:
         return self.backbone_poses(self.section_twists(p), num, s)
 
+    # --- Jacobians ----------------------------------------------------------------------
+
+    def twist_jacobian(self, p):
+        self._single_only("twist_jacobian (one twist)", "use arm.sections[k].model.twist_jacobian(p[..., arm.sections[k].slice])")
+
+    def _chain_parts(self, p):
+        p = self._check_last_axis(p, "pressures")
+        X = np.stack([s.model.equilibrium_twist(p[..., s.slice]) for s in self._sections], axis=-2)
+        tjs = [s.model.twist_jacobian(p[..., s.slice]) for s in self._sections]
+        return p, X, tjs
+
+    def tip_jacobian(self, p) -> np.ndarray:
+        """Body-frame tip Jacobian [m/Pa, rad/Pa] over all actuators, section by section:
+        (n,) -> (6, n), (N, n) -> (N, 6, n), T(p + dp) ~ T(p) exp((J dp)^)
+        (:func:`cctm_model.jacobian.chain_jacobian` of the links and section twists)."""
+        from .jacobian import chain_jacobian
+
+        _, X, tjs = self._chain_parts(p)
+        return chain_jacobian(list(self._links), [X[..., k, :] for k in range(self.n_sections)], tjs)
+
+    def backbone_jacobian(self, p, s) -> np.ndarray:
+        """Body-frame Jacobian of the backbone pose at whole-arm s in [0, S] (see
+        backbone_poses): g(s; p + dp) ~ g(s; p) exp((J dp)^); the columns of the sections
+        beyond s are zero. A scalar s gives (6, n) ((N, 6, n)); an array of m values (m, 6, n)
+        ((N, m, 6, n)). ValueError for s outside [0, S]."""
+        from .jacobian import chain_jacobian
+
+        scalar = np.ndim(s) == 0
+        if np.ndim(s) > 1:
+            raise ValueError(f"s must be a number or a 1-D array in [0, {self.n_sections}], got {s!r}")
+        where = self.whole_arm_arc(s)
+        p, X, tjs = self._chain_parts(p)
+        out = []
+        for k, local in where:
+            twists = [X[..., j, :] for j in range(k)] + [local * X[..., k, :]]
+            J = chain_jacobian(list(self._links[: k + 1]), twists, tjs[:k] + [local * tjs[k]])
+            rest = sum(sec.n_actuators for sec in self._sections[k + 1:])
+            out.append(np.concatenate([J, np.zeros(J.shape[:-1] + (rest,))], axis=-1) if rest else J)
+        return out[0] if scalar else np.stack(out, axis=-3)
+
     # --- tags --------------------------------------------------------------------------
 
     def tag_poses(self, xi, ids=None) -> np.ndarray:

@@ -102,6 +102,8 @@ def read_bag_steps(
         if arm_config is None:
             arm_config = _arm_config_named_in(reader, bag)
         arm = arm_config if isinstance(arm_config, ArmModel) else ArmModel.from_yaml(arm_config)
+        if arm.n_sections > 1:
+            raise ValueError(f"arm {arm.name!r} has {arm.n_sections} sections: the evaluation (one constant twist fitted per step) supports single-section arms only")
         if muscle is not None:
             arm = arm.with_muscle(muscle)
         recording = read_arm_recording(

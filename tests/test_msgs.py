@@ -16,7 +16,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Header
 
 from cctm_msgs.msg import EquilibriumState, TagObservations
-from cctm_msgs.srv import SolvePressures
+from cctm_msgs.srv import SolvePose, SolvePressures
 
 # ----------------------------------------------------------------------------- helpers
 
@@ -157,6 +157,20 @@ EXPECTED_FIELDS = {
         "feasible": "boolean",
         "message": "string",
     },
+    SolvePose.Request: {
+        "target": "geometry_msgs/PoseStamped",
+        "position_only": "boolean",
+        "weights": "sequence<double>",
+    },
+    SolvePose.Response: {
+        "actuator_names": "sequence<string>",
+        "pressures": "sequence<double>",
+        "reached_pose": "geometry_msgs/Pose",
+        "position_error": "double",
+        "orientation_error": "double",
+        "feasible": "boolean",
+        "message": "string",
+    },
 }
 
 
@@ -175,6 +189,18 @@ def test_solve_pressures_request_and_response_round_trip():
     req = SolvePressures.Request(desired_twist=twist, weights=[1.0, 2.0, 0.0, 0.5, 1e-3, 7.0])
     res = SolvePressures.Response(actuator_names=["m1", "m2", "m3"], pressures=[1e5, 0.0, 3.8e5], achieved_twist=twist,
                                   residual=0.25, feasible=True, message="desired twist reached")
+    for msg in (req, res):
+        assert_every_field_set(msg)
+        assert_msg_equal(msg, round_trip(msg))
+
+
+def test_solve_pose_request_and_response_round_trip():
+    from geometry_msgs.msg import PoseStamped
+
+    target = PoseStamped(header=header(), pose=pose(0.4, -0.01, 0.02, 0.0, 0.0, 0.3826834, 0.9238795))
+    req = SolvePose.Request(target=target, position_only=True, weights=[1.0, 2.0, 0.5])
+    res = SolvePose.Response(actuator_names=["m1", "m2", "m3"], pressures=[1e5, 0.0, 3.8e5], reached_pose=target.pose,
+                             position_error=1.5e-3, orientation_error=math.nan, feasible=True, message="target reached")
     for msg in (req, res):
         assert_every_field_set(msg)
         assert_msg_equal(msg, round_trip(msg))

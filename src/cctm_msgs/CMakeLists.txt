@@ -17,6 +17,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/EquilibriumState.msg"
   "msg/TagObservations.msg"
   "srv/SolvePressures.srv"
+  "srv/SolvePose.srv"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

@@ -15,7 +15,8 @@ __all__ = [
     "STANDARD_ATMOSPHERE",
     "PRESSURE", "SETPOINT",
     "EQUILIBRIUM_TWIST", "EQUILIBRIUM_BACKBONE", "EQUILIBRIUM_STATE", "EQUILIBRIUM_MARKERS",
-    "CAMERA_TAGS", "MEASURED_TWIST", "MEASURED_STATE", "MEASURED_BACKBONE", "DESIRED_TWIST", "SOLVE_PRESSURES", "DIAGNOSTICS", "GLOBAL_TOPICS", "SUITE_TOPICS",
+    "CAMERA_TAGS", "MEASURED_TWIST", "MEASURED_STATE", "MEASURED_BACKBONE", "DESIRED_TWIST", "SOLVE_PRESSURES",
+    "DESIRED_POSE", "DESIRED_POSITION", "SOLVE_POSE", "DIAGNOSTICS", "GLOBAL_TOPICS", "SUITE_TOPICS",
     "FLUID_PRESSURE_TYPE", "TAG_OBSERVATIONS_TYPE", "EQUILIBRIUM_STATE_TYPE", "CCTM_TYPES",
     "regulator_topic", "regulator_topics", "parse_regulator_topic",
     "normalize_namespace", "resolve_name",
@@ -42,6 +43,10 @@ MEASURED_STATE = "measured/state"
 MEASURED_BACKBONE = "measured/backbone"
 DESIRED_TWIST = "desired_twist"
 SOLVE_PRESSURES = "solve_pressures"
+#: Tip targets of inverse_node (issue 11): PoseStamped, PointStamped, cctm_msgs/srv/SolvePose.
+DESIRED_POSE = "desired_pose"
+DESIRED_POSITION = "desired_position"
+SOLVE_POSE = "solve_pose"
 #: Aggregated by convention: every node publishes here, whatever its namespace.
 DIAGNOSTICS = "/diagnostics"
 

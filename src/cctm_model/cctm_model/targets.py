@@ -156,6 +156,7 @@ class _Problem:
         self.p_min, self.p_max = limits
         self.scale = self.p_max - self.p_min
         # components that count for feasibility
+        self._memo = {}
         self.pos_mask = (weights[:3] > 0).tolist()
         self.rot_mask = (weights[3:] > 0).tolist()
 
@@ -163,7 +164,15 @@ class _Problem:
         return np.clip(self.p_min + self.scale * x, self.p_min, self.p_max)
 
     def evaluate(self, x):
-        """(state, weighted residual, cost): state = (p, T, rotation error vector)."""
+        """(state, weighted residual, cost): state = (p, T, rotation error vector); memoised
+        (a start is evaluated to rank it, then again to run from it)."""
+        key = tuple(x.tolist())
+        hit = self._memo.get(key)
+        if hit is None:
+            hit = self._memo[key] = self._evaluate(x)
+        return hit
+
+    def _evaluate(self, x):
         p = self.pressures(x)
         T = self.arm.tip_pose_for_pressures(p)
         e_p = T[:3, 3] - self.t
@@ -331,7 +340,7 @@ def _arc_twist(position) -> np.ndarray:
     theta = 2.0 * math.atan2(b, a)  # tip angle of the arc
     radius = (a * a + b * b) / (2.0 * b)
     xi[0] = radius * theta
-    xi[3:] = theta * np.cross((1.0, 0.0, 0.0), u)
+    xi[4], xi[5] = -theta * u[2], theta * u[1]  # theta (e1 x u), u in the y-z plane
     return xi
 
 
@@ -386,8 +395,7 @@ def solve_pressures_for_pose(arm, target, *, position_only: bool = False, weight
             break
     x = best[0]
     pressures = problem.pressures(x)  # clipped: always inside the limits
-    state, _, _ = problem.evaluate((pressures - p_min) / problem.scale)
-    state = (pressures, state[1], state[2])
+    state, _, _ = problem.evaluate(x)  # of the clipped pressures (memoised)
     pos, ori, pos_w, ori_w = problem.errors(state)
     feasible = bool(pos_w <= tol_p and ori_w <= tol_r)
     what = f"position error {pos:.3g} m" + ("" if rotation is None else f", orientation error {ori:.3g} rad")

@@ -6,6 +6,12 @@ publishes ``regulators/<actuator>/setpoint`` (FluidPressure, ABSOLUTE Pa = gauge
 atmospheric_pressure) every 1/setpoint_rate s, moving towards the target no faster than
 max_slew_rate, and keeps publishing the held target so regulators that start later get it.
 Every setpoint is inside [pressure_min, pressure_max] (gauge), also after a limit changes.
+Tip targets: topics ``desired_pose`` (PoseStamped) and ``desired_position`` (PointStamped),
+in the arm's base frame (header.frame_id must equal the ``frame_id`` parameter; anything else
+is refused), become setpoints the same way (cctm_model.targets.solve_pressures_for_pose,
+warm-started from the held target); service ``solve_pose`` (cctm_msgs/srv/SolvePose) answers
+a tip target without moving the arm. Tip targets are for the unloaded model: with the
+loaded model in use they are refused.
 With ``use_loaded_model`` and a non-zero ``gravity`` the targets are tips of the loaded arm
 (cctm_model.inverse.solve_pressures_loaded), else of the paper's unloaded model.
 
@@ -18,18 +24,19 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from geometry_msgs.msg import TwistStamped
+from geometry_msgs.msg import PointStamped, PoseStamped, TwistStamped
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 
-from cctm_msgs.srv import SolvePressures
+from cctm_msgs.srv import SolvePose, SolvePressures
 
 from ..inverse import check_weights
 from ..setpoint_ramp import SetpointRamp, check_limits
 from . import diagnostics as diag
 from . import params
-from ..contract import DESIRED_TWIST, SETPOINT, SOLVE_PRESSURES, STANDARD_ATMOSPHERE
-from .convert import fluid_pressure, twist_from_msg, twist_to_msg
+from ..contract import (DESIRED_POSE, DESIRED_POSITION, DESIRED_TWIST, SETPOINT, SOLVE_POSE, SOLVE_PRESSURES,
+                        STANDARD_ATMOSPHERE)
+from .convert import fluid_pressure, matrix_from_pose, pose_from_matrix, twist_from_msg, twist_to_msg
 from .runtime import StartupError, run_node, set_timer_rate
 
 
@@ -68,11 +75,21 @@ class InverseNode(Node):
             "true: a target is the tip of the LOADED arm (gravity on its mass and tip_mass): the pressures put the "
             "loaded tip at exp(twist); false: the paper's unloaded model (the default).")
         gravity, tip_mass, load_validators = params.declare_load(self, arm, "used when use_loaded_model is true.")
+        self._frame_id = params.declare(self, "frame_id", "arm_base",
+                                        "The arm's base frame: desired_pose, desired_position and solve_pose targets "
+                                        "must carry it as header.frame_id (anything else is refused); non-empty.")
+        self._position_tolerance = params.declare(self, "position_tolerance", 1e-6,
+                                                  "Tip position error [m] up to which a tip target counts as reached.",
+                                                  range_=(0.0, 10.0))
+        self._orientation_tolerance = params.declare(self, "orientation_tolerance", 1e-6,
+                                                     "Tip orientation error [rad] up to which a pose target counts as reached.",
+                                                     range_=(0.0, 3.2))
         self._diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
                                            range_=(0.05, 60.0))
         inside = self._inside_range
         validators = {"pressure_min": inside, "pressure_max": inside,
-                      "default_weights": lambda w: params.reason(check_weights, w), **load_validators}
+                      "default_weights": lambda w: params.reason(check_weights, w),
+                      "frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name", **load_validators}
         params.check_values(self, validators)
         self._set_load(gravity, tip_mass)
         try:
@@ -87,6 +104,9 @@ class InverseNode(Node):
         self._pubs = [self.create_publisher(FluidPressure, t, 10) for t in topics]
         self._sub = self.create_subscription(TwistStamped, DESIRED_TWIST, self._on_desired, 10)
         self._srv = self.create_service(SolvePressures, SOLVE_PRESSURES, self._on_solve)
+        self._pose_sub = self.create_subscription(PoseStamped, DESIRED_POSE, self._on_desired_pose, 10)
+        self._position_sub = self.create_subscription(PointStamped, DESIRED_POSITION, self._on_desired_position, 10)
+        self._pose_srv = self.create_service(SolvePose, SOLVE_POSE, self._on_solve_pose)
         self._timer = self.create_timer(1.0 / self._rate, self._on_timer)
         self._diag = diag.DiagnosticsPublisher(self, self._diag_period, self._statuses)
         params.install_validators(self, validators, self._on_params)
@@ -110,7 +130,8 @@ class InverseNode(Node):
         # Called after the set passed rclpy's ranges, the validators and the joint limits
         # check (the ramp's own check_limits), so the ramp's checks pass here too.
         for name, attr in (("atmospheric_pressure", "_atm"), ("feasibility_tolerance", "_tolerance"),
-                           ("default_weights", "_weights")):
+                           ("default_weights", "_weights"), ("position_tolerance", "_position_tolerance"),
+                           ("orientation_tolerance", "_orientation_tolerance"), ("frame_id", "_frame_id")):
             if name in changed:
                 setattr(self, attr, changed[name])
         if "max_slew_rate" in changed:
@@ -207,6 +228,86 @@ class InverseNode(Node):
         self._ramp.set_target(sol.pressures)
         if self._ramp.max_slew_rate == 0:
             self._on_timer()  # a jump needs no tick: the regulators get the target now
+
+    # --- tip targets ---------------------------------------------------------------------
+
+    def _solve_target(self, frame_id: str, target, position_only: bool, weights):
+        """Core tip-target solve inside the current limits, warm-started from the held target;
+        ValueError for a bad request (wrong frame, loaded model in use, bad target)."""
+        if frame_id != self._frame_id:
+            raise ValueError(f"target frame_id {frame_id!r} is not the arm's frame {self._frame_id!r}")
+        if self._use_loaded and any(self._gravity):
+            raise ValueError("tip targets are solved with the unloaded model; use_loaded_model is on with a non-zero gravity")
+        return self._arm.solve_pressures_for_pose(
+            target, position_only=position_only, weights=weights, limits=self._ramp.limits, initial=self._ramp.target,
+            position_tolerance=self._position_tolerance, orientation_tolerance=self._orientation_tolerance)
+
+    @staticmethod
+    def _pose_target(pose, position_only: bool):
+        """The (4, 4) target of a geometry_msgs/Pose (a (3,) position when position_only);
+        ValueError for a zero or non-finite quaternion of a pose target."""
+        p = pose.position
+        if position_only:
+            return np.array([p.x, p.y, p.z], dtype=float)
+        q = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w], dtype=float)
+        if not (np.all(np.isfinite(q)) and np.any(q)):
+            raise ValueError(f"target orientation must be a finite, non-zero quaternion, got {q.tolist()}")
+        return matrix_from_pose(pose)
+
+    def _record_pose_solution(self, sol, source: str) -> None:
+        values = {"source": source, "position error [m]": f"{sol.position_error:.3g}",
+                  "orientation error [rad]": f"{sol.orientation_error:.3g}",
+                  "pressures [Pa]": ", ".join(f"{p:.0f}" for p in sol.pressures)}
+        if sol.feasible:
+            self._record(diag.OK, f"feasible: {sol.message}", values)
+        else:
+            self._record(diag.WARN, f"infeasible: {sol.message}", values)
+
+    def _on_solve_pose(self, request, response):
+        response.actuator_names = list(self._arm.actuator_names)
+        try:
+            target = self._pose_target(request.target.pose, request.position_only)
+            sol = self._solve_target(request.target.header.frame_id, target, request.position_only,
+                                     list(request.weights) or None)
+        except ValueError as exc:
+            response.feasible = False
+            response.pressures = []
+            response.position_error = math.nan
+            response.orientation_error = math.nan
+            response.message = f"refused: {exc}"
+            self.get_logger().warning(f"solve_pose request refused: {exc}")
+            self._record(diag.ERROR, f"refused request: {exc}", {"source": "solve_pose"})
+            return response
+        response.pressures = [float(p) for p in sol.pressures]
+        response.reached_pose = pose_from_matrix(sol.tip_pose)
+        response.position_error = float(sol.position_error)
+        response.orientation_error = float(sol.orientation_error)
+        response.feasible = bool(sol.feasible)
+        response.message = sol.message
+        self._record_pose_solution(sol, "solve_pose")
+        return response
+
+    def _on_desired_pose(self, msg: PoseStamped) -> None:
+        self._drive_to_target(DESIRED_POSE, msg.header.frame_id, lambda: self._pose_target(msg.pose, False), False)
+
+    def _on_desired_position(self, msg: PointStamped) -> None:
+        point = np.array([msg.point.x, msg.point.y, msg.point.z], dtype=float)
+        self._drive_to_target(DESIRED_POSITION, msg.header.frame_id, lambda: point, True)
+
+    def _drive_to_target(self, source: str, frame_id: str, target_of, position_only: bool) -> None:
+        try:
+            sol = self._solve_target(frame_id, target_of(), position_only, None)
+        except ValueError as exc:
+            # The previous target stays held: a bad request changes nothing.
+            self.get_logger().warning(f"{source} refused, keeping the previous target: {exc}")
+            self._record(diag.ERROR, f"refused request: {exc}", {"source": source})
+            return
+        if not sol.feasible:
+            self.get_logger().warning(f"{source} infeasible: {sol.message}")
+        self._record_pose_solution(sol, source)
+        self._ramp.set_target(sol.pressures)  # the same ramp, limits and slew as desired_twist
+        if self._ramp.max_slew_rate == 0:
+            self._on_timer()
 
     # --- setpoints -----------------------------------------------------------------------
 

@@ -470,3 +470,127 @@ def test_bad_start_up_parameters_exit_with_code_2(ros, tmp_path):
         assert proc.wait(STARTUP) == 2, params
         log = procs.log_of(proc)
         assert words in log and "Traceback" not in log, log
+
+
+# ------------------------------------------------------------------ tip targets (issue 11)
+
+
+def pose_request(T, position_only=False, weights=(), frame="arm_base"):
+    from geometry_msgs.msg import PoseStamped
+
+    from cctm_model.ros.convert import pose_from_matrix
+    from cctm_msgs.srv import SolvePose
+
+    req = SolvePose.Request()
+    req.target = PoseStamped(pose=pose_from_matrix(np.asarray(T, dtype=float)))
+    req.target.header.frame_id = frame
+    req.position_only = position_only
+    req.weights = [float(w) for w in weights]
+    return req
+
+
+def test_solve_pose_service_answers_without_moving_the_arm(ros):
+    from cctm_model.ros.convert import matrix_from_pose
+    from cctm_msgs.srv import SolvePose
+
+    procs, probe = ros
+    proc = start_inverse(procs)
+    sp = Setpoints(probe)
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    rng = np.random.default_rng(11)
+    for p_true in rng.uniform(LO, HI, size=(3, 3)):
+        T = ARM.tip_pose_for_pressures(p_true)
+        res = probe.call(SolvePose, "solve_pose", pose_request(T), timeout=STARTUP)
+        assert res.feasible, res.message
+        assert list(res.actuator_names) == NAMES
+        assert res.position_error <= 1e-6 and res.orientation_error <= 1e-6
+        # the reached pose is the tip of the answered pressures (a float32-free round trip)
+        np.testing.assert_allclose(matrix_from_pose(res.reached_pose), ARM.tip_pose_for_pressures(np.array(res.pressures)),
+                                   atol=1e-9)
+        np.testing.assert_allclose(matrix_from_pose(res.reached_pose)[:3, 3], T[:3, 3], atol=1e-6)
+        res = probe.call(SolvePose, "solve_pose", pose_request(T, position_only=True, weights=[1, 1, 1]))
+        assert res.feasible and res.position_error <= 1e-6 and math.isnan(res.orientation_error), res.message
+    wait_solver(diags, OK, "feasible")
+    # out of reach: the closest tip, feasible false, pressures inside the limits
+    far = T.copy()
+    far[:3, 3] += [0.0, 0.3, 0.3]
+    res = probe.call(SolvePose, "solve_pose", pose_request(far, position_only=True))
+    assert not res.feasible and "not reachable" in res.message and res.position_error > 0.05
+    assert all(LO <= p <= HI for p in res.pressures)
+    # another frame, NaN, a zero quaternion: refused with a reason, no pressures
+    for req, words in ((pose_request(T, frame="camera"), "frame_id"), (pose_request(T, frame=""), "frame_id")):
+        res = probe.call(SolvePose, "solve_pose", req)
+        assert not res.feasible and res.message.startswith("refused") and words in res.message and len(res.pressures) == 0
+    nan = pose_request(T)
+    nan.target.pose.position.y = math.nan
+    zero = pose_request(T)
+    zero.target.pose.orientation.w = zero.target.pose.orientation.x = 0.0
+    zero.target.pose.orientation.y = zero.target.pose.orientation.z = 0.0
+    for req in (nan, zero):
+        res = probe.call(SolvePose, "solve_pose", req)
+        assert not res.feasible and res.message.startswith("refused") and len(res.pressures) == 0
+        assert math.isnan(res.position_error)
+    wait_solver(diags, ERROR, "refused request")
+    time.sleep(0.5)
+    assert sp.count() == 0  # queries command nothing
+    assert_clean_stop(procs, proc)
+
+
+def test_desired_pose_and_position_drive_setpoints_inside_the_limits_with_the_slew(ros):
+    from geometry_msgs.msg import Point, PointStamped, PoseStamped
+
+    from cctm_model.ros.convert import pose_from_matrix
+
+    procs, probe = ros
+    p_min, p_max = 40e3, 300e3
+    slew, rate = 2e6, 50.0  # at most 40 kPa per message
+    proc = start_inverse(procs, {"pressure_min": p_min, "pressure_max": p_max, "max_slew_rate": slew,
+                                 "setpoint_rate": rate, "frame_id": "arm1/arm_base"})
+    sp = Setpoints(probe)
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    pose_pub = probe.publisher(PoseStamped, "desired_pose")
+    point_pub = probe.publisher(PointStamped, "desired_position")
+    sp.wait_connected()
+    wait_until(lambda: pose_pub.get_subscription_count() > 0 and point_pub.get_subscription_count() > 0, STARTUP,
+               "inverse_node desired_pose and desired_position subscriptions")
+    time.sleep(0.3)
+
+    def pose_msg(T, frame="arm1/arm_base"):
+        msg = PoseStamped(pose=pose_from_matrix(T))
+        msg.header.frame_id = frame
+        return msg
+
+    def point_msg(x, frame="arm1/arm_base"):
+        msg = PointStamped(point=Point(x=float(x[0]), y=float(x[1]), z=float(x[2])))
+        msg.header.frame_id = frame
+        return msg
+
+    first = np.array([250e3, 60e3, 180e3])
+    pose_pub.publish(pose_msg(ARM.tip_pose_for_pressures(first)))
+    settled_on(sp, first, atol=1.0)
+    wait_solver(diags, OK, "feasible")
+    second = np.array([50e3, 290e3, 100e3])
+    point_pub.publish(point_msg(ARM.tip_pose_for_pressures(second)[:3, 3]))
+    settled_on(sp, second, atol=1.0)
+    g = sp.gauge()
+    assert np.abs(np.diff(g, axis=0)).max() <= slew / rate + 1e-6
+    assert np.all(g[0] <= p_min + slew / rate + 1e-6)  # ramped up from pressure_min
+
+    # a target outside the limits: the closest reachable inside them, a WARN
+    outside = np.array([380e3, 0.0, 0.0])
+    point_pub.publish(point_msg(ARM.tip_pose_for_pressures(outside)[:3, 3]))
+    wait_solver(diags, WARN, "infeasible")
+    # wrong frame, NaN: refused, the previous target stays held
+    time.sleep(1.0)
+    held, mark = sp.latest(), sp.count()
+    point_pub.publish(point_msg([0.3, 0.0, 0.0], frame="arm_base"))
+    wait_solver(diags, ERROR, "refused request", "frame_id")
+    pose_pub.publish(pose_msg(np.full((4, 4), math.nan)))
+    point_pub.publish(point_msg([math.nan, 0.0, 0.0]))
+    time.sleep(0.5)
+    assert sp.count() > mark
+    np.testing.assert_allclose(sp.gauge(mark), np.broadcast_to(held, (sp.count() - mark, 3)), rtol=0, atol=1e-6)
+    assert check_limits(sp, p_min, p_max) > 20
+    log = procs.log_of(proc)
+    assert "desired_position refused" in log and "desired_pose refused" in log
+    assert_clean_stop(procs, proc)

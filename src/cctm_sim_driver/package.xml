@@ -9,6 +9,7 @@
 
   <exec_depend>cctm_model</exec_depend>
   <exec_depend>cctm_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
 

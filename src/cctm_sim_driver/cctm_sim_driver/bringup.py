@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from cctm_model import ArmModel, ConfigError
-from cctm_model.contract import CAMERA_TAGS, EQUILIBRIUM_STATE, MEASURED_STATE, SETPOINT, STANDARD_ATMOSPHERE, regulator_topics, resolve_name
+from cctm_model.contract import (CAMERA_TAGS, DESIRED_POSITION, EQUILIBRIUM_STATE, MEASURED_STATE, SETPOINT,
+                                 STANDARD_ATMOSPHERE, regulator_topics, resolve_name)
 from cctm_model.ros.runtime import STACK_DUMP_SIGNAL
 
 from .scenario import Scenario, load_scenario
@@ -93,6 +94,14 @@ class StepMeasurement:
     model_tip: np.ndarray | None = None
     tag_tip: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
+
+    @property
+    def target_error(self) -> float:
+        """|tag-measured tip - target| [m] of a target step (NaN otherwise)."""
+        target = self.extra.get("target")
+        if target is None or self.tag_tip is None:
+            return float("nan")
+        return float(np.linalg.norm(self.tag_tip - target))
 
     @property
     def tip_error(self) -> float:
@@ -178,7 +187,10 @@ class Suite:
         from cctm_msgs.msg import EquilibriumState, TagObservations
 
         self.node = rclpy.create_node("bringup", context=context)
+        from geometry_msgs.msg import PointStamped
+
         self.setpoint_pubs = [self.node.create_publisher(FluidPressure, self._topic(t), 10) for t in regulator_topics(self.arm.actuator_names, SETPOINT)]
+        self.target_pub = self.node.create_publisher(PointStamped, self._topic(DESIRED_POSITION), 10)
         self.node.create_subscription(EquilibriumState, self._topic(EQUILIBRIUM_STATE), self._on_state, 10)
         self.node.create_subscription(TagObservations, self._topic(CAMERA_TAGS), self._on_tags, 10)
         self.node.create_subscription(EquilibriumState, self._topic(MEASURED_STATE), self._on_measured, 10)
@@ -219,6 +231,17 @@ class Suite:
         stamp = self.node.get_clock().now().to_msg()
         for name, pub, p in zip(self.arm.actuator_names, self.setpoint_pubs, gauge):
             pub.publish(fluid_pressure(p, atmospheric, stamp, name))
+
+    def command_target(self, position: np.ndarray):
+        """Send a tip position [m] to inverse_node (desired_position), in the arm base frame:
+        the frame model_node names in its state (the default arm_base before it is heard)."""
+        from geometry_msgs.msg import Point, PointStamped
+
+        state, _, _ = self.latest()
+        msg = PointStamped(point=Point(x=float(position[0]), y=float(position[1]), z=float(position[2])))
+        msg.header.frame_id = state.header.frame_id if state is not None and state.header.frame_id else "arm_base"
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.target_pub.publish(msg)
 
     def measure(self, label: str, commanded: np.ndarray) -> StepMeasurement:
         """The step as measured now: pressures and predicted shape from model_node; the tip
@@ -261,6 +284,8 @@ def format_step(r: StepMeasurement) -> str:
     measured = "  ---  " if r.measured is None else " ".join(f"{p / 1e3:6.1f}" for p in r.measured)
     fmt = lambda v: "   ---   " if v is None else "(" + ",".join(f"{x:+.3f}" for x in v) + ")"  # noqa: E731
     err = "" if np.isnan(r.tip_error) else f" err {r.tip_error * 1e3:5.1f} mm"
+    if "target" in r.extra:
+        err += "  target: not measured" if np.isnan(r.target_error) else f"  target err {r.target_error * 1e3:5.1f} mm"
     return (
         f"{r.label:<14} p [kPa] {measured} | bend {r.curvature:6.3f} rad torsion {r.torsion:+7.3f} rad | "
         f"tip model {fmt(r.model_tip)} tags {fmt(r.tag_tip)}{err}"
@@ -268,18 +293,24 @@ def format_step(r: StepMeasurement) -> str:
 
 
 def run_scenario(suite: Suite, scenario: Scenario, stop: threading.Event, rate_hz: float = 10.0, on_step=print) -> list[StepMeasurement]:
-    """Command each step for its hold time (re-publishing at rate_hz), then measure it."""
+    """Command each step for its hold time (re-publishing at rate_hz), then measure it. A
+    target step sends its tip position to inverse_node instead of setpoints to the regulators."""
     results = []
     for step in scenario.steps:
         end = time.monotonic() + step.hold
         while time.monotonic() < end and not stop.is_set():
-            suite.command(step.pressures)
+            if step.target is not None:
+                suite.command_target(step.target)
+            else:
+                suite.command(step.pressures)
             if suite.dead_children():
                 return results
             stop.wait(min(1.0 / rate_hz, max(0.0, end - time.monotonic())))
         if stop.is_set():
             break
         r = suite.measure(step.label, step.pressures)
+        if step.target is not None:
+            r.extra["target"] = np.asarray(step.target, dtype=float)
         results.append(r)
         on_step(r)
     return results

@@ -9,6 +9,13 @@ torsion, predicted vs tag-measured tip), records everything into a bag, evaluate
 offline (the twist fitted to the tags' positions and orientations; ``--positions-only`` for the
 paper's fit), calibrates the muscle on it (cctm-calibrate, for an arm with a tag layout) and
 leaves logs, step table, bag, report (CSV + PNG plots) and calibrated muscle in the output folder.
+
+Then the tip-target section (``--no-targets`` skips it): the suite is brought up again and
+driven through a few tip positions (tips of the unloaded model at three or four pressure
+sets, so reachable by the model) sent to inverse_node's ``desired_position``; for each it prints the
+tip the camera measures (fit_node's fitted twist) and its distance from the target. Under
+the simulated truth (sag, hysteresis, scatter) that distance is the open-loop error of the
+unloaded model, of the size of the sweep's tip error.
 """
 
 from __future__ import annotations
@@ -39,12 +46,48 @@ def write_steps_csv(path: Path, arm_names: list[str], results) -> Path:
     return path
 
 
+def target_positions(arm) -> list[list[float]]:
+    """Tip positions [m] the unloaded model reaches: each of the first three muscles at 60 %
+    of its range alone, and all muscles at 30 % (four for a spatial arm, three for a planar one)."""
+    lo, hi = arm.pressure_limits
+    sets = []
+    for i in range(min(arm.n_actuators, 3)):
+        p = np.full(arm.n_actuators, lo)
+        p[i] = lo + 0.6 * (hi - lo)
+        sets.append(p)
+    sets.append(np.full(arm.n_actuators, lo + 0.3 * (hi - lo)))
+    return [[float(x) for x in arm.tip_pose_for_pressures(p)[:3, 3]] for p in sets]
+
+
+def run_targets(args, out: Path) -> int:
+    """The tip-target section: bringup with a targets scenario written into ``out``."""
+    import yaml
+
+    arm = bringup.ArmModel.from_yaml(args.arm)
+    scenario = out / "targets.yaml"
+    scenario.write_text(yaml.safe_dump({"name": "tip_targets", "targets": [
+        {"hold": 3.0, "position": pos} for pos in target_positions(arm)]}, sort_keys=False))
+    print(f"demo: tip targets ({scenario}) sent to inverse_node's desired_position; the camera measures the tip:")
+    b_argv = ["--arm", args.arm, "--scenario", str(scenario), "--log-dir", str(out / "logs-targets")]
+    if args.params_file:
+        b_argv += ["--params-file", args.params_file]
+    status, results = bringup.run(bringup.parser().parse_args(b_argv))
+    errors = np.array([r.target_error for r in results])
+    if np.any(np.isfinite(errors)):
+        length = float(np.linalg.norm(arm.equilibrium_twist(np.full(arm.n_actuators, arm.pressure_limits[0]))[:3]))
+        print(f"demo: tip targets: camera-measured tip vs target: median {np.nanmedian(errors) * 1e3:.1f} mm, "
+              f"max {np.nanmax(errors) * 1e3:.1f} mm over {len(results)} targets ({np.nanmedian(errors) / length:.1%} "
+              f"of the {length:.3f} m arm; open loop: the unloaded model against the simulated truth)")
+    return status
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="cctm-demo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--arm", default="config/arms/helical_50mm.yaml")
     ap.add_argument("--scenario", default="config/scenarios/sweep.yaml")
     ap.add_argument("--params-file", default="config/sim_realistic.yaml", help="node parameters (default: %(default)s; '' for none)")
     ap.add_argument("--out", default=None, help="output folder (default: out/demo-<arm>-<time>)")
+    ap.add_argument("--no-targets", action="store_true", help="skip the tip-target section")
     ap.add_argument("--positions-only", action="store_true",
                     help="fit the twist to the tag positions only, as the paper does (default: positions and orientations)")
     args = ap.parse_args(argv)
@@ -83,6 +126,8 @@ def main(argv=None) -> int:
             print("demo: calibration of the muscle on the recorded bag (cctm-calibrate):")
             calibrate_main([str(bag), "--arm", args.arm, "-o", str(out / "calibrated_muscle.yaml"),
                             "--plots", str(out / "report"), "--no-progress"])
+    if status == 0 and not args.no_targets:
+        status = run_targets(args, out)
     print(f"demo: output folder {out}")
     return status
 

@@ -1,6 +1,6 @@
 """Pressure scenarios: sequences of held gauge-pressure steps (pure Python, no rclpy).
 
-Two forms of config/scenarios/*.yaml:
+Three forms of config/scenarios/*.yaml:
 
     name: sweep                # the paper's experiment: one muscle at a time, 0 -> p_max
     one_at_a_time: {steps: 5, hold: 2.0, muscles: [m1, m2]}   # muscles optional (default all)
@@ -9,6 +9,16 @@ Two forms of config/scenarios/*.yaml:
     sequence:                  # gauge Pa; actuators not named stay at 0
       - {hold: 2.0, pressures: {m1: 100000.0}}
       - {hold: 2.0, pressures: {m1: 200000.0, m2: 50000.0}}
+
+    name: reach
+    targets:                   # tip positions in the arm base frame [m], driven through
+      - {hold: 3.0, position: [0.40, 0.05, 0.02]}    # inverse_node's desired_position
+      - {hold: 3.0, position: [0.38, -0.08, 0.10]}
+
+A target step carries its position and the pressures the unloaded model solves for it
+(``ArmModel.solve_pressures_for_pose``, position only): bringup sends the position to
+inverse_node, which commands the regulators; an out-of-reach position is allowed (the arm
+goes to the closest reachable tip; the label says how far that is when over 1 mm).
 """
 
 from __future__ import annotations
@@ -24,12 +34,16 @@ from cctm_model import ArmModel, ConfigError
 
 __all__ = ["Step", "Scenario", "load_scenario", "scenario_from_dict"]
 
+# A target whose closest reachable tip is farther than this [m] is labelled out of reach.
+_OUT_OF_REACH = 1e-3
+
 
 @dataclass(frozen=True)
 class Step:
     pressures: np.ndarray  # (n,) gauge [Pa], one per actuator of the arm
     hold: float  # [s]
     label: str  # e.g. "m1 228 kPa"
+    target: np.ndarray | None = None  # (3,) tip position [m] in the arm base frame (targets form)
 
 
 @dataclass(frozen=True)
@@ -53,11 +67,11 @@ def scenario_from_dict(d, arm: ArmModel, source: str = "<dict>") -> Scenario:
     """Validate a scenario mapping against ``arm`` (actuator names, pressure limits)."""
     if not isinstance(d, dict):
         raise ConfigError(source, "scenario", "must be a mapping")
-    unknown = set(d) - {"name", "description", "one_at_a_time", "sequence"}
+    unknown = set(d) - {"name", "description", "one_at_a_time", "sequence", "targets"}
     if unknown:
-        raise ConfigError(source, sorted(unknown)[0], "unknown key (allowed: name, description, one_at_a_time, sequence)")
-    if ("one_at_a_time" in d) == ("sequence" in d):
-        raise ConfigError(source, "scenario", "give exactly one of one_at_a_time or sequence")
+        raise ConfigError(source, sorted(unknown)[0], "unknown key (allowed: name, description, one_at_a_time, sequence, targets)")
+    if sum(k in d for k in ("one_at_a_time", "sequence", "targets")) != 1:
+        raise ConfigError(source, "scenario", "give exactly one of one_at_a_time, sequence or targets")
     name = str(d.get("name", Path(source).stem))
     names = arm.actuator_names
     p_min, p_max = arm.pressure_limits
@@ -82,6 +96,8 @@ def scenario_from_dict(d, arm: ArmModel, source: str = "<dict>") -> Scenario:
                 p = np.full(len(names), p_min)
                 p[i] = level
                 steps.append(Step(p, hold, f"{m} {level / 1e3:.0f} kPa"))
+    elif "targets" in d:
+        steps = _target_steps(d["targets"], arm, source)
     else:
         seq = d["sequence"]
         if not isinstance(seq, list) or not seq:
@@ -104,6 +120,30 @@ def scenario_from_dict(d, arm: ArmModel, source: str = "<dict>") -> Scenario:
             label = " ".join(f"{a} {p[names.index(a)] / 1e3:.0f} kPa" for a in pressures) or "all 0 kPa"
             steps.append(Step(p, hold, label))
     return Scenario(name, tuple(steps))
+
+
+def _target_steps(targets, arm: ArmModel, source: str) -> list[Step]:
+    if not isinstance(targets, list) or not targets:
+        raise ConfigError(source, "targets", "must be a non-empty list of {hold: s, position: [x, y, z]}")
+    steps = []
+    previous = None
+    for k, item in enumerate(targets):
+        field = f"targets[{k}]"
+        if not isinstance(item, dict) or set(item) - {"hold", "position"} or "position" not in item:
+            raise ConfigError(source, field, "must be a mapping {hold: s, position: [x, y, z]} (metres, arm base frame)")
+        hold = _hold(item.get("hold", 2.0), source, f"{field}.hold")
+        pos = item["position"]
+        if (not isinstance(pos, list) or len(pos) != 3
+                or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) for x in pos)):
+            raise ConfigError(source, f"{field}.position", f"must be 3 finite numbers [x, y, z] in metres, got {pos!r}")
+        position = np.array(pos, dtype=float)
+        sol = arm.solve_pressures_for_pose(position, position_only=True, initial=previous)
+        previous = sol.pressures
+        label = "tip " + ",".join(f"{x:+.3f}" for x in position)
+        if sol.position_error > _OUT_OF_REACH:
+            label += f" (closest {sol.position_error * 1e3:.0f} mm off)"
+        steps.append(Step(sol.pressures, hold, label, position))
+    return steps
 
 
 def load_scenario(path: str | Path, arm: ArmModel) -> Scenario:

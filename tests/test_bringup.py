@@ -112,3 +112,28 @@ def test_a_params_file_is_followed_by_its_overlay_for_the_arm(tmp_path):
     shipped = ARMS.parent / "sim_realistic.yaml"
     assert arm_params_files(shipped, ARMS / "helical_50mm.yaml")[1].name == "helical_50mm.yaml"
     assert arm_params_files(shipped, ARMS / "planar_50mm.yaml") == [shipped]
+
+
+def test_a_targets_scenario_drives_the_tip_through_inverse_node(tmp_path):
+    """The nominal truth (no params file): inverse_node's pressures put the model's tip (of
+    the measured pressures) on each target; the camera-measured error is printed (a single
+    capture fitted from positions under 1 cm tag noise: a few cm on the helical arm)."""
+    import re
+
+    import numpy as np
+
+    targets = [[0.3735, 0.0874, 0.0860], [0.3800, -0.0400, 0.0600]]
+    scenario = tmp_path / "targets.yaml"
+    scenario.write_text("targets:\n" + "".join(f"  - {{hold: 2.5, position: {t}}}\n" for t in targets))
+    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "helical_50mm.yaml"), "--scenario", str(scenario))
+    out = finish(proc, 120)
+    assert proc.returncode == 0, out
+    lines = [line for line in out.splitlines() if line.startswith("tip ")]
+    assert len(lines) == 2, out
+    for line, target in zip(lines, targets):
+        model = re.search(r"tip model \(([-+0-9.,]+)\)", line)
+        assert model, line
+        np.testing.assert_allclose([float(x) for x in model.group(1).split(",")], target, atol=2.5e-3)
+        err = re.search(r"target err +([0-9.]+) mm", line)
+        assert err and float(err.group(1)) < 100.0, line
+    assert processes_on_domain(domain) == []

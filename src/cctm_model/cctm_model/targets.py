@@ -389,10 +389,11 @@ def solve_pressures_for_pose(arm, target, *, position_only: bool = False, weight
         runs += 1
         x, state, cost, its = _run(problem, x0, done, max_iterations)
         iterations += its
+        if reached(problem.errors(state)):
+            best = (x, state, cost)  # the answer, whatever the weighted cost of the others
+            break
         if best is None or cost < best[2]:
             best = (x, state, cost)
-        if reached(problem.errors(state)):
-            break
     x = best[0]
     pressures = problem.pressures(x)  # clipped: always inside the limits
     state, _, _ = problem.evaluate(x)  # of the clipped pressures (memoised)

@@ -5,6 +5,9 @@
 #          a random ROS_DOMAIN_ID in 1..101 (unless ROS_DOMAIN_ID is set)
 #   demo   python -m cctm_sim_driver.demo [--arm $(ARM)]: the live suite, recorded and evaluated
 #   demo-offline  python -m cctm_model.sweep: every arm swept, table and PNG, no ROS graph
+#   mutate tools/mutate.sh: mutmut over the pure core against its fast tests (not in `test`);
+#          MUTATE_PATHS="lie inverse" picks the modules, MUTATE_TESTS the test files,
+#          MUTATE_JOBS the mutants run at once; survivors not in tests/MUTATION.md fail it
 #   clean  remove build/ install/ log/;  distclean  also .venv
 # Variables: VERBOSE=1 (full colcon output), COLCON_ARGS=..., PYTEST_ARGS=..., ARM=...
 
@@ -57,6 +60,12 @@ demo-offline: venv build
 # Regenerate bags/ (the sample bags) by recording simulated sweeps through the live suite.
 sample-bags: venv build
 	@cd "$(ROOT)" && export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST && export ROS_DOMAIN_ID="$${ROS_DOMAIN_ID:-$$(( RANDOM % 101 + 1 ))}" && "$(RUN)" python -m cctm_sim_driver.sample_bags --out bags
+
+# Mutation testing of the pure core (mutmut, in a scratch copy under out/mutate); slow, so
+# not part of `make test`. MUTATE_PATHS, MUTATE_TESTS, MUTATE_JOBS, MUTATE_DIR: tools/mutate.sh.
+.PHONY: mutate
+mutate: venv build
+	@cd "$(ROOT)" && export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST && "$(RUN)" tools/mutate.sh
 
 clean:
 	rm -rf "$(ROOT)/build" "$(ROOT)/install" "$(ROOT)/log"

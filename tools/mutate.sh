@@ -1,0 +1,124 @@
+#!/usr/bin/env bash
+# Mutation testing of the pure core with mutmut 3 (`make mutate`; not part of `make test`).
+#
+# mutmut copies the sources into mutants/, rewrites each function of the mutated modules into
+# a trampoline over its mutants, puts mutants/ first on sys.path and runs pytest once per
+# mutant with MUTANT_UNDER_TEST naming it. The trampoline compares the mutant's module
+# (derived from its file path) with the function's __module__, so the file path must read as
+# the module name the tests import: `cctm_model/lie.py` for `cctm_model.lie`. In this
+# repository the package sits at src/cctm_model/cctm_model (mutmut would call it
+# `cctm_model.cctm_model.lie` and no mutant would ever be switched on) and the tests import the
+# colcon install overlay. So the run happens in a scratch workspace, made anew each time:
+#   $MUTATE_DIR/cctm_model/  copy of src/cctm_model/cctm_model (mutmut's source_paths)
+#   $MUTATE_DIR/tests/       copy of tests/ (mutmut copies it on into mutants/)
+#   $MUTATE_DIR/config/      copy of config/ (the tests read <folder above tests/>/config)
+#   $MUTATE_DIR/setup.cfg    the [mutmut] section, written from the variables below
+# mutants/ comes before the install overlay on sys.path (mutmut puts it there; PYTHONPATH too,
+# for subprocesses), so `import cctm_model` is the mutated copy. Before mutmut runs, this
+# script checks that; mutmut itself checks that a forced failure in the trampolines fails
+# the tests.
+#
+# Variables:
+#   MUTATE_PATHS  modules of cctm_model to mutate, without .py (default: the pure core and
+#                 the policy classes)
+#   MUTATE_TESTS  pytest files run against each mutant (globs, relative to the repository)
+#   MUTATE_JOBS   mutants tested at once (default 2)
+#   MUTATE_DIR    the scratch workspace (default out/mutate; deleted and made anew)
+# After the run: every surviving mutant (survived, no tests, timeout, suspicious) not named in
+# tests/MUTATION.md is listed with its diff and the exit status is 1; all named or none: 0.
+# The full list of results is in $MUTATE_DIR/results.txt, the diffs of the survivors in
+# $MUTATE_DIR/survivors.txt. Run it inside the project environment (tools/run_in_env.sh).
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+PATHS="${MUTATE_PATHS:-lie contraction config geometry model inverse fitting pressure_set setpoint_ramp}"
+TESTS="${MUTATE_TESTS:-tests/test_model_*.py tests/test_pressure_set.py tests/test_setpoint_ramp.py tests/test_core_mutants_*.py}"
+JOBS="${MUTATE_JOBS:-2}"
+WS="${MUTATE_DIR:-$ROOT/out/mutate}"
+PKG="$ROOT/src/cctm_model/cctm_model"
+EXPLAINED="$ROOT/tests/MUTATION.md"
+
+die() { printf 'mutate: %s\n' "$*" >&2; exit 2; }
+
+command -v mutmut >/dev/null || die "mutmut is not installed: run it through tools/run_in_env.sh after make venv"
+[[ "$JOBS" =~ ^[1-9][0-9]*$ ]] || die "MUTATE_JOBS must be a positive integer, got '$JOBS'"
+
+only=()
+for m in $PATHS; do
+    m="${m%.py}"
+    [[ -f "$PKG/$m.py" ]] || die "MUTATE_PATHS: no module $m in src/cctm_model/cctm_model (give names like lie, inverse, bag/steps)"
+    only+=("cctm_model/$m.py")
+done
+[[ ${#only[@]} -gt 0 ]] || die "MUTATE_PATHS is empty"
+
+tests=()
+for pattern in $TESTS; do
+    for f in $ROOT/$pattern; do
+        [[ -f "$f" ]] && tests+=("${f#"$ROOT/"}")
+    done
+done
+[[ ${#tests[@]} -gt 0 ]] || die "MUTATE_TESTS matches no test file: $TESTS"
+
+case "$WS" in
+    /|"$ROOT"|"$ROOT/") die "MUTATE_DIR must be a scratch folder of its own, got '$WS'" ;;
+esac
+rm -rf "$WS"
+mkdir -p "$WS"
+cp -r "$PKG" "$WS/cctm_model"
+cp -r "$ROOT/tests" "$WS/tests"
+cp -r "$ROOT/config" "$WS/config"
+find "$WS" -name __pycache__ -prune -exec rm -rf {} +
+
+{
+    echo "[mutmut]"
+    echo "source_paths = cctm_model/"
+    echo "only_mutate ="
+    printf '    %s\n' "${only[@]}"
+    echo "also_copy = config/"
+    echo "pytest_add_cli_args_test_selection ="
+    printf '    %s\n' "${tests[@]}"
+    echo "pytest_add_cli_args ="
+    echo "    -p"
+    echo "    no:cacheprovider"
+    # the workspace sits inside this repository's git tree, but is not what git tracks
+    echo "use_git_change_detection = false"
+} > "$WS/setup.cfg"
+
+echo "mutate: mutating ${only[*]}"
+echo "mutate: against ${tests[*]}"
+echo "mutate: workspace $WS, $JOBS at once"
+
+cd "$WS"
+export PYTHONPATH="$WS/mutants${PYTHONPATH:+:$PYTHONPATH}"
+
+# The copy that the tests will import must be the workspace's, not the install overlay's.
+mkdir -p mutants
+cp -r cctm_model mutants/cctm_model
+where="$(cd tests && python -c 'import cctm_model; print(cctm_model.__file__)')"
+[[ "$where" == "$WS/mutants/cctm_model/__init__.py" ]] || die "tests would import cctm_model from $where, not from $WS/mutants"
+# Keep the (now empty) mutants/: a folder on PYTHONPATH that did not exist when the
+# interpreter started is never looked in again (importlib caches it as no finder).
+rm -rf mutants/cctm_model
+
+mutmut run --max-children "$JOBS"
+
+mutmut results --all true > results.txt
+awk -F': ' '$2 != "killed" && $2 != "" {gsub(/^ +/, "", $1); print $1 "\t" $2}' results.txt > not_killed.tsv
+killed="$(grep -c ': killed$' results.txt || true)"
+total="$(grep -c ': ' results.txt || true)"
+[[ "$killed" -gt 0 ]] || die "no mutant was killed out of $total: the tests did not run against the mutants"
+
+: > survivors.txt
+unexplained=0
+while IFS=$'\t' read -r name status; do
+    { echo "=== $name ($status)"; mutmut show "$name"; echo; } >> survivors.txt
+    if ! grep -qF "\`$name\`" "$EXPLAINED" 2>/dev/null; then
+        unexplained=$((unexplained + 1))
+        echo "mutate: not killed and not explained in tests/MUTATION.md: $name ($status)"
+        mutmut show "$name"
+    fi
+done < not_killed.tsv
+
+echo "mutate: $killed of $total mutants killed, $(wc -l < not_killed.tsv) not killed, $unexplained of them unexplained"
+echo "mutate: results in $WS/results.txt, diffs of the survivors in $WS/survivors.txt"
+[[ "$unexplained" -eq 0 ]]

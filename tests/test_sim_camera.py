@@ -42,6 +42,35 @@ def random_pressures(arm, rng, n=50):
     return rng.uniform(lo, hi, size=(n, arm.n_actuators))
 
 
+def contraction_by_hand(pressures) -> np.ndarray:
+    """Free lengths l(p) [m] of config/muscle.yaml's polynomial, evaluated here (increasing
+    powers of p / pressure_scale)."""
+    c = yaml.safe_load((CONFIG / "muscle.yaml").read_text())["contraction"]
+    x = np.asarray(pressures, dtype=float) / c["pressure_scale"]
+    return sum(a * x**k for k, a in enumerate(c["coefficients"]))
+
+
+def balance_by_hand(arm_file, torsion=None):
+    """The paper's A = sum_i Ad(g_oi)^-T K Ad(g_oi)^-1 and D[:, i] = Ad(g_oi)^-T K e1 for a
+    polar arm file, built here from its radius/angle/helix_angle and the muscle's stiffness
+    (K = diag(axial, shear, shear, torsion, bending, bending)); torsion overrides the file's."""
+    spec = yaml.safe_load(arm_file.read_text())
+    st = yaml.safe_load((CONFIG / "muscle.yaml").read_text())["stiffness"]
+    kt = st["torsion"] if torsion is None else torsion
+    K = np.diag([st["axial"], st["shear"], st["shear"], kt, st["bending"], st["bending"]])
+    A, D = np.zeros((6, 6)), []
+    for a in spec["actuators"]:
+        radial = np.array([0.0, math.cos(a["angle"]), math.sin(a["angle"])])
+        R = Rotation.from_rotvec(a.get("helix_angle", 0.0) * radial).as_matrix()
+        p = a["radius"] * radial
+        p_hat = hat(np.r_[0.0, 0.0, 0.0, p])[:3, :3]
+        ad_inv = np.zeros((6, 6))  # Ad(g)^-1 = Ad(g^-1) for twists [v, w]
+        ad_inv[:3, :3], ad_inv[:3, 3:], ad_inv[3:, 3:] = R.T, -R.T @ p_hat, R.T
+        A += ad_inv.T @ K @ ad_inv
+        D.append(ad_inv.T @ K[:, 0])
+    return A, np.array(D).T
+
+
 # ------------------------------------------------------------------------------- unit tests
 
 
@@ -64,12 +93,34 @@ def test_length_scatter_scales_each_muscle_free_length():
     scatter = np.array([0.03, -0.02, 0.0])
     truth = TruthModel(arm, length_scatter=scatter)
     assert not truth.is_nominal
-    np.testing.assert_allclose(truth.free_lengths(p), arm.free_lengths(p) * (1 + scatter), rtol=1e-15)
-    np.testing.assert_allclose(truth.twist(p), arm.twist_from_lengths(arm.free_lengths(p) * (1 + scatter)), rtol=1e-12, atol=1e-15)
-    assert np.max(np.abs(truth.twist(p) - arm.equilibrium_twist(p))) > 1e-3
+    lengths = contraction_by_hand(p) * (1 + scatter)
+    np.testing.assert_allclose(truth.free_lengths(p), lengths, rtol=1e-12)
+    # The truth twist is the paper's equilibrium of the scattered lengths: A xi = D l, with A
+    # and D assembled here from the arm file.
+    A, D = balance_by_hand(HELICAL)
+    xi = truth.twist(p)
+    np.testing.assert_allclose(xi @ A.T, lengths @ D.T, rtol=0, atol=1e-12 * np.max(np.abs(lengths @ D.T)))
+    assert np.max(np.abs(xi - arm.equilibrium_twist(p))) > 1e-3
     # The model is linear in the lengths: a uniform scatter scales the whole twist.
     uniform = TruthModel(arm, length_scatter=[0.05] * 3)
     np.testing.assert_allclose(uniform.twist(p), 1.05 * arm.equilibrium_twist(p), rtol=1e-12, atol=1e-14)
+
+
+def test_length_scatter_on_the_planar_arm_is_the_closed_form_of_the_longer_muscles():
+    """A muscle x % longer at the same pressure: the planar closed form (muscles at y = +d, -d,
+    axial stiffness 1) at lengths l_i(p) (1 + x_i), vx = (l1 + l2) / 2 and
+    wz = d (l2 - l1) / (2 Kbar + 2 d^2), and nothing else."""
+    arm = load(ARMS / "planar_50mm.yaml")
+    spec = yaml.safe_load((ARMS / "planar_50mm.yaml").read_text())
+    d = spec["actuators"][0]["radius"]
+    kb = yaml.safe_load((CONFIG / "muscle.yaml").read_text())["stiffness"]["bending"]
+    p = random_pressures(arm, np.random.default_rng(5))
+    for scatter in ([0.04, 0.0], [0.0, -0.03], [0.02, 0.02]):
+        xi = TruthModel(arm, length_scatter=scatter).twist(p)
+        l1, l2 = (contraction_by_hand(p) * (1 + np.array(scatter))).T
+        np.testing.assert_allclose(xi[:, 0], (l1 + l2) / 2, rtol=1e-12)
+        np.testing.assert_allclose(xi[:, 5], d * (l2 - l1) / (2 * kb + 2 * d * d), rtol=1e-9, atol=1e-14)
+        np.testing.assert_allclose(xi[:, 1:5], 0.0, atol=1e-14)
 
 
 def test_truth_bending_stiffness_follows_the_planar_closed_form():
@@ -91,10 +142,17 @@ def test_truth_torsion_stiffness_resists_the_helical_twist():
     arm = load(HELICAL)
     p = random_pressures(arm, np.random.default_rng(4))
     free = TruthModel(arm).twist(p)
-    for kt in (1e-5, 1e-4, 1e-3):
-        truth = TruthModel(arm, torsion=kt)
-        np.testing.assert_array_equal(truth.twist(p), arm.with_stiffness(torsion=kt).equilibrium_twist(p))
-        assert np.all(np.abs(truth.twist(p)[:, 3]) < np.abs(free[:, 3]))
+    lengths = contraction_by_hand(p)
+    previous = np.abs(free[:, 3])
+    for kt in (1e-5, 1e-4, 1e-3, 1e-2, 1.0, 1e2, 1e4, 1e6):
+        xi = TruthModel(arm, torsion=kt).twist(p)
+        # the paper's balance A xi = D l, with the truth's torsion stiffness in K
+        A, D = balance_by_hand(HELICAL, torsion=kt)
+        np.testing.assert_allclose(xi @ A.T, lengths @ D.T, rtol=0, atol=1e-12 * np.max(np.abs(lengths @ D.T)))
+        assert np.all(np.abs(xi[:, 3]) < previous)  # stiffer in torsion: less torsion
+        previous = np.abs(xi[:, 3])
+    # and none in the limit of muscles that cannot twist
+    assert np.max(previous) < 1e-8 * np.max(np.abs(free[:, 3]))
 
 
 def test_truth_model_refuses_bad_settings_and_clips():

@@ -20,6 +20,7 @@ from cctm_model import ArmModel
 from cctm_model.bag import ActuatorMismatchError, BagError, BagReader, BagReadError, BagWarning, BagWriter, MissingTopicError, make_typestore
 from cctm_model.bag.evaluate import evaluate_bag
 from cctm_model.bag.report import summary_line
+from cctm_model.bag.steps import ArmRecording, Captures, Series, group_steps
 from cctm_model.bag.synthetic import write_sweep_bag
 from cctm_model.fitting import FitError, fit_twist_to_positions
 from cctm_model.geometry import backbone_poses
@@ -114,7 +115,7 @@ def test_same_model_zero_noise_gives_zero_error(exact_bag, arm, tmp_path):
     # the steps' pressures are the commanded levels, in order
     np.testing.assert_allclose(ev.pressures, exact_bag.levels, atol=1e-6)
     assert {s.inflated for s in ev.steps} == {"none", "m1", "m2", "m3"}
-    assert all(s.used == (s.captures + 1) // 2 for s in ev.steps)  # the last half
+    assert all(0 < s.used < s.captures for s in ev.steps)  # which ones: test_a_step_is_estimated_from_its_last_half
     for name in REPORT_FILES:
         assert (tmp_path / "report" / name).is_file()
 
@@ -471,3 +472,30 @@ def test_cctm_eval_extrinsic_option(tmp_path, arm):
     )
     assert res.returncode == 0, res.stderr
     assert "the given extrinsic" in res.stdout and "fit rms mm" in res.stdout
+
+
+@pytest.mark.parametrize("setpoints", [True, False])
+@pytest.mark.parametrize("n", [10, 9])
+def test_a_step_is_estimated_from_its_last_half(setpoints, n):
+    """One step of n captures whose first half still creeps up (195..199 kPa) and whose last
+    half has settled (200..204 kPa, in no order): its pressures are the median of the last half
+    (the later half, with the middle capture when n is odd) and those are the captures used."""
+    rng = np.random.default_rng(n)
+    head, tail = n // 2, n - n // 2
+    first = np.linspace(195e3, 199e3, head)
+    last = rng.permutation(np.linspace(200e3, 204e3, tail)) + rng.uniform(-100.0, 100.0, tail)
+    p = np.r_[first, last]
+    pressures = np.stack([p, 0.5 * p, np.full(n, 1e3)], axis=1)  # (n, 3) [Pa]
+    stamps = (1_000_000_000 + np.arange(n) * 100_000_000).astype(np.int64)  # 0.1 s apart
+    names = ("m1", "m2", "m3")
+    measured = {a: Series(stamps, pressures[:, k]) for k, a in enumerate(names)}
+    commanded = {a: Series(stamps[:1], np.array([sp])) for a, sp in zip(names, (205e3, 102.5e3, 1e3))} if setpoints else None
+    recording = ArmRecording("/arm", "/arm/tags", measured, commanded, [], 0, 0)
+    captures = Captures(stamps, pressures, None, n)
+    steps, skipped, _ = group_steps(recording, captures, step_tolerance=10e3, min_captures=3, min_step_duration=0.5)
+    assert len(steps) == 1 and not skipped
+    (step,) = steps
+    np.testing.assert_array_equal(step.captures, np.arange(n))
+    np.testing.assert_array_equal(step.used, np.arange(head, n))
+    np.testing.assert_array_equal(step.pressures, [np.median(last), np.median(0.5 * last), 1e3])
+    assert step.pressures[0] != np.median(p)  # not the whole step's median

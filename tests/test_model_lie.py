@@ -161,3 +161,12 @@ def test_so3_exp_quaternion_is_the_rotation_of_exp(angle):
     ref = -ref if ref[3] < 0 else ref
     np.testing.assert_allclose(q, ref, rtol=0, atol=2e-16 * (1 + angle))
     np.testing.assert_allclose(lie.quaternion_to_matrix(q), lie.so3_exp(w), rtol=0, atol=1e-15 * (1 + angle))
+
+
+@pytest.mark.parametrize("scale", [3e-4, 1e-3, 1e-2])
+def test_log_of_exp_stays_accurate_at_small_rotation_angles(scale):
+    """Angles of 1e-4 to 1e-1 rad, just above the series branch: V^-1's coefficient from
+    1 - cos t lost about 1e-16 / t^2 of the translation (1e-8 relative at 1 mrad; the
+    order-dependent samples of test_log_of_exp_is_identity sometimes caught it)."""
+    xi = np.random.default_rng(12).normal(size=(5000, 6)) * scale
+    np.testing.assert_allclose(lie.se3_log(lie.se3_exp(xi)), xi, rtol=0, atol=1e-11 * scale)

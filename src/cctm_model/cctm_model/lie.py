@@ -149,11 +149,14 @@ def se3_log(g: np.ndarray) -> np.ndarray:
     theta = np.linalg.norm(w, axis=-1)
     small = theta < _SMALL_ANGLE
     t = np.where(small, 1.0, theta)
-    # V^-1 = I - W/2 + e W^2, e = (1 - t sin t / (2 (1 - cos t))) / t^2
+    # V^-1 = I - W/2 + e W^2, e = (1 - t sin t / (2 (1 - cos t))) / t^2 = (1 - h cot h) / t^2
+    # with h = t / 2: the half-angle form keeps 1 - cos t (which loses 1e-16 / t^2 of itself)
+    # out of the ratio, so e W^2 v stays accurate to rounding at any angle.
+    h = 0.5 * t
     e = np.where(
         small,
         1.0 / 12.0 + theta**2 / 720.0,
-        (1.0 - t * np.sin(t) / (2.0 * (1.0 - np.cos(t)))) / (t * t),
+        (1.0 - h / np.tan(h)) / (t * t),
     )
     W = skew(w)
     V_inv = np.eye(3) - 0.5 * W + e[..., None, None] * (W @ W)

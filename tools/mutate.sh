@@ -24,8 +24,9 @@
 #   MUTATE_TESTS  pytest files run against each mutant (globs, relative to the repository)
 #   MUTATE_JOBS   mutants tested at once (default 2)
 #   MUTATE_DIR    the scratch workspace (default out/mutate; deleted and made anew)
-# After the run: every surviving mutant (survived, no tests, timeout, suspicious) not named in
-# tests/MUTATION.md is listed with its diff and the exit status is 1; all named or none: 0.
+# After the run: every mutant not killed (survived, no tests, timeout, suspicious) that
+# tests/MUTATION.md does not explain on a line "- `<mutant name>`: <why>" is listed with its
+# diff and the exit status is 1; all explained or none left: 0.
 # The full list of results is in $MUTATE_DIR/results.txt, the diffs of the survivors in
 # $MUTATE_DIR/survivors.txt. Run it inside the project environment (tools/run_in_env.sh).
 set -euo pipefail
@@ -112,7 +113,7 @@ total="$(grep -c ': ' results.txt || true)"
 unexplained=0
 while IFS=$'\t' read -r name status; do
     { echo "=== $name ($status)"; mutmut show "$name"; echo; } >> survivors.txt
-    if ! grep -qF "\`$name\`" "$EXPLAINED" 2>/dev/null; then
+    if ! grep -qF -- "- \`$name\`:" "$EXPLAINED" 2>/dev/null; then
         unexplained=$((unexplained + 1))
         echo "mutate: not killed and not explained in tests/MUTATION.md: $name ($status)"
         mutmut show "$name"

@@ -129,7 +129,8 @@ def test_tools_take_bare_names_from_another_directory(tmp_path):
     assert res.returncode == 0, res.stderr
     assert res.stdout.count("arm helical_50mm (3 muscles)") == 2
     res = run([executable("cctm_model", "cctm-sweep"), "--steps", "1"], tmp_path)  # no ./config: the installed arms
-    assert res.returncode == 0 and res.stdout.count("\narm ") + res.stdout.startswith("arm ") == 6, res.stderr
+    shipped = len(list((REPO / "config" / "arms").glob("*.yaml")))
+    assert res.returncode == 0 and res.stdout.count("\narm ") + res.stdout.startswith("arm ") == shipped, res.stderr
     res = run([executable("cctm_model", "cctm-eval"), str(REPO / "bags" / "planar_50mm_sweep"), "--arm", "planar_50mm",
                "-o", str(tmp_path / "report"), "--no-plots", "--no-progress"], tmp_path)
     assert res.returncode == 0, res.stderr

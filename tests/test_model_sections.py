@@ -144,7 +144,7 @@ def test_link_defaults_to_identity_and_rpy_to_zero(tmp_path):
     [
         ("duplicate actuator across sections", ("name: m3,", "name: m1,"), "sections[1].actuators[0].name", "duplicate actuator name 'm1' (names are unique across the arm)"),
         ("duplicate section", ("name: upper", "name: lower"), "sections[1].name", "duplicate section name 'lower'"),
-        ("bad section name", ("name: upper", "name: 'up per'"), "sections[1].name", "must be an identifier"),
+        ("bad section name", ("name: upper", "name: 'up per'"), "sections[1].name", "must be a ROS name token"),
         ("link in degrees", ("xyz: [0.01, 0.0, 0.0]}", "xyz: [0.01, 0.0, 0.0], rpy: [0.0, 90.0, 0.0]}"), "sections[1].link.rpy[1]", "degrees?"),
         ("link without xyz", ("{xyz: [0.01, 0.0, 0.0]}", "{rpy: [0.0, 0.0, 0.0]}"), "sections[1].link.xyz", "required key is missing"),
         ("link not a mapping", ("{xyz: [0.01, 0.0, 0.0]}", "[0.01, 0.0, 0.0]"), "sections[1].link", "must be a mapping"),

@@ -13,6 +13,7 @@ from .contraction import ContractionModel, NotMonotonicError, fit_contraction
 from .geometry import BackboneShape, backbone_shape
 from .inverse import PressureSolution
 from .model import TWIST_COMPONENTS, ArmModel, RankDeficiencyWarning
+from . import sections  # noqa: F401  registers the multi-section ArmModel
 from .targets import PoseSolution
 
 __all__ = [

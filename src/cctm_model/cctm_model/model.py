@@ -27,7 +27,7 @@ from .lie import adjoint_inverse, se3_right_jacobian
 from .loaded import LoadedSolution, solve_loaded
 from .targets import PoseSolution, solve_pressures_for_pose
 
-__all__ = ["ArmModel", "Equilibrium", "RankDeficiencyWarning", "TWIST_COMPONENTS"]
+__all__ = ["ArmModel", "Equilibrium", "RankDeficiencyWarning", "Section", "TWIST_COMPONENTS"]
 
 TWIST_COMPONENTS = ("vx", "vy", "vz", "wx", "wy", "wz")
 
@@ -95,6 +95,64 @@ def _describe_direction(vec: np.ndarray) -> str:
     if len(terms) == 1:
         return terms[0][1]
     return " ".join(f"{'+' if c >= 0 else '-'} {abs(c):.4g} {n}" for c, n in terms).lstrip("+ ")
+
+
+@dataclass(frozen=True, eq=False)
+class Section:
+    """One section of an arm, from the base (``index`` 0).
+
+    name: its name (the arm's name for a single-section arm). model: the section on its own,
+    a single-section ArmModel (its actuators, muscle, A, D, equilibrium_twist...). link:
+    (4, 4) fixed transform [m] from the previous section's tip frame (the arm base for the
+    first) to this section's base frame. start: index of its first actuator in the arm's
+    pressure vector.
+    """
+
+    name: str
+    model: "ArmModel"
+    link: np.ndarray
+    index: int
+    start: int
+
+    @property
+    def actuator_names(self) -> list[str]:
+        return self.model.actuator_names
+
+    @property
+    def n_actuators(self) -> int:
+        return self.model.n_actuators
+
+    @property
+    def slice(self) -> slice:
+        """This section's actuators in the arm's pressure vector."""
+        return slice(self.start, self.start + self.model.n_actuators)
+
+    @property
+    def muscle(self):
+        return self.model.spec.muscle
+
+    @property
+    def contraction(self):
+        return self.model.contraction
+
+    @property
+    def pressure_limits(self) -> tuple[float, float]:
+        return self.model.pressure_limits
+
+    @property
+    def A(self) -> np.ndarray:
+        return self.model.A
+
+    @property
+    def D(self) -> np.ndarray:
+        return self.model.D
+
+    @property
+    def twist_map(self) -> np.ndarray:
+        return self.model.twist_map
+
+    def __repr__(self) -> str:
+        return f"Section({self.name!r}, index={self.index}, actuators={self.actuator_names})"
 
 
 class ArmModel:
@@ -431,11 +489,16 @@ class ArmModel:
 
     # --- sections (any number; MultiSectionArmModel in sections.py for 2 or more) -------
 
+    #: The class of arms of two or more sections: cctm_model.sections registers its
+    #: MultiSectionArmModel here (the package imports it), so that ArmModel(spec) of a chain
+    #: is one, without this module importing the one built on it.
+    _chain_class: type | None = None
+
     def __new__(cls, spec: ArmSpec | None = None, *args, **kwargs):
         if cls is ArmModel and getattr(spec, "chain", ()):
-            from .sections import MultiSectionArmModel
-
-            return super().__new__(MultiSectionArmModel)
+            if ArmModel._chain_class is None:  # only if cctm_model.sections was never imported
+                raise RuntimeError("multi-section arms need cctm_model.sections (import cctm_model)")
+            return super().__new__(ArmModel._chain_class)
         return super().__new__(cls)
 
     @property
@@ -446,8 +509,6 @@ class ArmModel:
         try:
             return self._one_section
         except AttributeError:
-            from .sections import Section
-
             link = np.eye(4)
             link.setflags(write=False)
             self._one_section = (Section(self.name, self, link, 0, 0),)

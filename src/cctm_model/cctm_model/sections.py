@@ -35,7 +35,7 @@ import numpy as np
 
 from .config import ArmSpec, SectionSpec
 from .geometry import BackboneShape, backbone_poses, backbone_shape
-from .model import ArmModel, Equilibrium, _arc_parameters
+from .model import ArmModel, Equilibrium, Section, _arc_parameters
 
 __all__ = ["MultiSectionArmModel", "MultiSectionError", "Section", "chain_bases", "chain_tip"]
 
@@ -45,64 +45,6 @@ _TIP.setflags(write=False)
 
 class MultiSectionError(ValueError):
     """A single-section method was called on a multi-section arm."""
-
-
-@dataclass(frozen=True, eq=False)
-class Section:
-    """One section of an arm, from the base (``index`` 0).
-
-    name: its name (the arm's name for a single-section arm). model: the section on its own,
-    a single-section ArmModel (its actuators, muscle, A, D, equilibrium_twist...). link:
-    (4, 4) fixed transform [m] from the previous section's tip frame (the arm base for the
-    first) to this section's base frame. start: index of its first actuator in the arm's
-    pressure vector.
-    """
-
-    name: str
-    model: ArmModel
-    link: np.ndarray
-    index: int
-    start: int
-
-    @property
-    def actuator_names(self) -> list[str]:
-        return self.model.actuator_names
-
-    @property
-    def n_actuators(self) -> int:
-        return self.model.n_actuators
-
-    @property
-    def slice(self) -> slice:
-        """This section's actuators in the arm's pressure vector."""
-        return slice(self.start, self.start + self.model.n_actuators)
-
-    @property
-    def muscle(self):
-        return self.model.spec.muscle
-
-    @property
-    def contraction(self):
-        return self.model.contraction
-
-    @property
-    def pressure_limits(self) -> tuple[float, float]:
-        return self.model.pressure_limits
-
-    @property
-    def A(self) -> np.ndarray:
-        return self.model.A
-
-    @property
-    def D(self) -> np.ndarray:
-        return self.model.D
-
-    @property
-    def twist_map(self) -> np.ndarray:
-        return self.model.twist_map
-
-    def __repr__(self) -> str:
-        return f"Section({self.name!r}, index={self.index}, actuators={self.actuator_names})"
 
 
 def chain_exponentials(twists) -> np.ndarray:
@@ -453,3 +395,7 @@ class MultiSectionArmModel(ArmModel):
 
     def __repr__(self) -> str:
         return f"MultiSectionArmModel({self.name!r}, sections={[s.name for s in self._sections]}, actuators={self.actuator_names})"
+
+
+# ArmModel(spec) of a spec with a chain is one of these (see ArmModel.__new__).
+ArmModel._chain_class = MultiSectionArmModel

@@ -5,6 +5,13 @@ fitted to its median tags (twist_fit.py): length-scaled curvature and torsion, a
 error, the model tip against the measured tip (the median tag at s = 1 when there is one,
 else the fitted backbone's tip), normalised by the arm length (the measured arc length).
 Layout tags sit on the muscles, so their measured tip is always the fitted backbone's.
+
+A multi-section arm: all its section twists are fitted jointly to the step's layout tags
+(sections.fit_section_twists, started at the model's section twists); the tip error is the
+model's tip (tip_pose_for_pressures) against the fitted chain's tip, normalised by the whole
+arm's length (the sum of the fitted sections' arc lengths); per section, the curvature and
+torsion of both and the twist error (fitted - model) as the norms of its v [m] and w [rad]
+parts. The whole-arm curvature and torsion fields are NaN then (there is no one twist).
 """
 
 from __future__ import annotations
@@ -57,6 +64,14 @@ class StepComparison:
     fit_rms: float = float("nan")  # [m] RMS residual of the fitted twist at the median tags it used
     outliers: tuple[int, ...] = ()  # layout tags: ids the robust fit rejected
     outlier_observations: int = 0  # layout tags: single sightings far from their tag's median (left out)
+    # Multi-section arms (empty / None for one section); model_twist, measured_twist are (S, 6) then.
+    section_names: tuple[str, ...] = ()
+    model_section_curvature: np.ndarray | None = None  # (S,) [rad] length-scaled, each section's own
+    measured_section_curvature: np.ndarray | None = None
+    model_section_torsion: np.ndarray | None = None
+    measured_section_torsion: np.ndarray | None = None
+    section_twist_error_v: np.ndarray | None = None  # (S,) [m] |v_fit - v_model| of each section's twist
+    section_twist_error_w: np.ndarray | None = None  # (S,) [rad] |w_fit - w_model|
 
     @property
     def normalized_tip_error(self) -> float:
@@ -133,8 +148,8 @@ class Evaluation:
 
 def _inflated(arm: ArmModel, p: np.ndarray, tolerance: float) -> str:
     """The actuators more than ``tolerance`` [Pa] above the minimum pressure, '+'-joined."""
-    lo = arm.pressure_limits[0]
-    names = [a for a, x in zip(arm.actuator_names, p) if x > lo + tolerance]
+    lo = arm.actuator_pressure_limits[:, 0]
+    names = [a for a, x, low in zip(arm.actuator_names, p, lo) if x > low + tolerance]
     return "+".join(names) if names else "none"
 
 
@@ -152,6 +167,8 @@ def compare_step(
     median_layout_tags in the base frame; None for a model-only comparison, whose measured
     values are NaN). ``step_tolerance`` [Pa] decides which actuators count as inflated.
     Raises fitting.FitError when the twist fit fails."""
+    if arm.n_sections > 1:
+        return _compare_sections(arm, step, index, medians, use_orientations=use_orientations, step_tolerance=step_tolerance)
     xi_m = arm.equilibrium_twist(step.pressures)
     shape_m = arm.shape(xi_m)
     model_tip = arm.tip_pose(xi_m)[:3, 3]
@@ -211,4 +228,70 @@ def compare_step(
         fit_rms=fit_rms,
         outliers=tuple(int(i) for i in outliers),
         outlier_observations=medians.outlier_observations if isinstance(medians, LayoutMedians) else 0,
+    )
+
+
+def _compare_sections(arm: ArmModel, step: PressureStep, index: int, medians: LayoutMedians | None, *, use_orientations: bool, step_tolerance: float) -> StepComparison:
+    """compare_step of a multi-section arm (see the module doc)."""
+    if medians is not None and not isinstance(medians, LayoutMedians):
+        raise ValueError(f"arm {arm.name!r} has {arm.n_sections} sections: it is compared with the tags of its layout only")
+    S = arm.n_sections
+    X_m = arm.section_twists(step.pressures)
+    shape_m = arm.shape(X_m)
+    model_tip = arm.tip_pose_for_pressures(step.pressures)[:3, 3]
+    nan = np.full(S, np.nan)
+    X_f = np.full((S, 6), np.nan)
+    meas_tip = np.full(3, np.nan)
+    meas_curv, meas_tors, dv, dw = nan, nan, nan, nan
+    tip_err = rms = fit_rms = float("nan")
+    length = float(np.sum(shape_m.arc_length))
+    model_tags = measured_tags = None
+    ids: tuple[int, ...] = ()
+    outliers: tuple[int, ...] = ()
+    if medians is not None:
+        fit = fit_layout_step(arm, medians, X_m, use_orientations)
+        X_f, fit_rms, outliers, ids = fit.twists, fit.rms, fit.outliers, fit.used
+        shape_f = arm.shape(X_f)
+        meas_curv, meas_tors = np.asarray(shape_f.curvature, dtype=float), np.asarray(shape_f.torsion, dtype=float)
+        length = float(np.sum(shape_f.arc_length))
+        meas_tip = arm.tip_pose(X_f)[:3, 3]
+        tip_err = float(np.linalg.norm(model_tip - meas_tip))
+        dv = np.linalg.norm(X_f[:, :3] - X_m[:, :3], axis=1)
+        dw = np.linalg.norm(X_f[:, 3:] - X_m[:, 3:], axis=1)
+        rows = [medians.ids.tolist().index(i) for i in ids]
+        measured_tags = medians.poses[rows, :3, 3]
+        model_tags = arm.tag_poses(X_m, list(ids))[:, :3, 3]
+        rms = float(np.sqrt(np.mean(np.sum((model_tags - measured_tags) ** 2, axis=1))))
+    return StepComparison(
+        index=index,
+        inflated=_inflated(arm, step.pressures, step_tolerance),
+        pressures=step.pressures,
+        captures=len(step.captures),
+        used=len(step.used),
+        t_start=step.t_start,
+        t_end=step.t_end,
+        model_twist=X_m,
+        model_curvature=float("nan"),
+        model_torsion=float("nan"),
+        model_tip=model_tip,
+        measured_twist=X_f,
+        measured_curvature=float("nan"),
+        measured_torsion=float("nan"),
+        measured_tip=meas_tip,
+        tip_error=tip_err,
+        arm_length=length,
+        tag_rms_error=rms,
+        model_tags=model_tags,
+        measured_tags=measured_tags,
+        tag_ids=tuple(int(i) for i in ids),
+        fit_rms=fit_rms,
+        outliers=tuple(int(i) for i in outliers),
+        outlier_observations=medians.outlier_observations if medians is not None else 0,
+        section_names=tuple(sec.name for sec in arm.sections),
+        model_section_curvature=np.asarray(shape_m.curvature, dtype=float),
+        measured_section_curvature=meas_curv,
+        model_section_torsion=np.asarray(shape_m.torsion, dtype=float),
+        measured_section_torsion=meas_tors,
+        section_twist_error_v=dv,
+        section_twist_error_w=dw,
     )

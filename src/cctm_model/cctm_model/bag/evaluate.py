@@ -10,7 +10,8 @@ muscle characterization) and compares it with the tag observations, as the paper
   pressure steps;
 - twist_fit.py fits one constant twist per step to its median tags (tags with arc
   positions on the backbone; or tags of the arm's layout by id, in a camera frame aligned
-  to the arm base once per bag);
+  to the arm base once per bag); for a multi-section arm, all its section twists jointly
+  to the step's layout tags (sections.fit_section_twists);
 - compare.py sets the model at the step's median pressures against that fit;
 - report.py writes REPORT_DIR (summary.csv, summary.txt, and the plots of plots.py).
 
@@ -115,13 +116,13 @@ def read_bag_steps(
         if arm_config is None:
             arm_config = _arm_config_named_in(reader, bag)
         arm = arm_config if isinstance(arm_config, ArmModel) else ArmModel.from_yaml(arm_config)
-        if arm.n_sections > 1:
-            raise ValueError(f"arm {arm.name!r} has {arm.n_sections} sections: the evaluation (one constant twist fitted per step) supports single-section arms only")
         if muscle is not None:
             arm = arm.with_muscle(muscle)
         recording = read_arm_recording(
             reader, arm, namespace, atmospheric_pressure=atmospheric_pressure, use_orientations=use_orientations, progress=progress, base_frame=base_frame
         )
+    if arm.n_sections > 1 and recording.has_tags and not recording.layout_tags:
+        raise BagError(f"{bag}: arm {arm.name!r} has {arm.n_sections} sections: its tags must be those of its layout (by id), not tags with arc positions on one backbone")
     notes = list(recording.notes)
     skipped = Counter(recording.skipped)
     captures = take_captures(recording, arm, pressure_tolerance)

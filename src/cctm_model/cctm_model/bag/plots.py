@@ -2,10 +2,11 @@
 (matplotlib, Agg backend: no display needed).
 
 - curvature.png: length-scaled curvature over the inflated muscle's pressure, model dashed,
-  measured solid with markers, one colour per inflated muscle;
+  measured solid with markers, one colour per inflated muscle (and, for a multi-section
+  arm, per section: each section's own curvature);
 - tip_error.png: tip error normalised by the arm length over pressure;
-- backbones.png: model (dashed) and measured (solid, tags as markers) backbones at a few
-  pressures, in the two projections x-y and x-z of the arm's base frame.
+- backbones.png: model (dashed) and measured (solid, tags as markers) backbones (through
+  all sections) at a few pressures, in the two projections x-y and x-z of the arm's base frame.
 
 And of a calibration result (``cctm-calibrate --plots``):
 calibration_curvature.png and calibration_tip_error.png, the nominal (dashed) and the
@@ -63,12 +64,20 @@ def plot_curvature(ev, path: str | Path) -> Path:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     colors = plt.get_cmap("tab10")
-    for j, (label, items) in enumerate(sorted(_series(ev).items())):
+    # A multi-section arm: one curve per series and section (each section's own curvature).
+    sections = [sec.name for sec in ev.arm.sections] if ev.arm.n_sections > 1 else [None]
+    j = 0
+    for label, items in sorted(_series(ev).items()):
         x = np.array([p for p, _ in items]) / 1e3
-        c = colors(j % 10)
-        ax.plot(x, [s.model_curvature for _, s in items], "--", color=c, label=f"{label} model")
-        if ev.has_tags:
-            ax.plot(x, [s.measured_curvature for _, s in items], "-o", color=c, ms=4, label=f"{label} measured")
+        for k, sec in enumerate(sections):
+            c = colors(j % 10)
+            j += 1
+            name = label if sec is None else f"{label} {sec}"
+            model = [s.model_curvature if sec is None else s.model_section_curvature[k] for _, s in items]
+            ax.plot(x, model, "--", color=c, label=f"{name} model")
+            if ev.has_tags:
+                measured = [s.measured_curvature if sec is None else s.measured_section_curvature[k] for _, s in items]
+                ax.plot(x, measured, "-o", color=c, ms=4, label=f"{name} measured")
     ax.set_xlabel("pressure of the inflated muscle [kPa]")
     ax.set_ylabel("length-scaled curvature [rad]")
     ax.set_title(_title(ev, "curvature"))

@@ -38,14 +38,26 @@ def format_table(ev: Evaluation) -> str:
     outliers: tag ids its robust fit rejected), then what was skipped, the notes and the
     summary line."""
     names = ev.arm.actuator_names
+    sections = [sec.name for sec in ev.arm.sections] if ev.arm.n_sections > 1 else []
     head = f"{'step':>4} {'inflated':>9} " + " ".join(f"{'p_' + a + ' kPa':>10}" for a in names)
-    head += f" {'kappa mod':>9} {'kappa meas':>10} {'tau mod':>8} {'tau meas':>8} {'tip err mm':>10} {'err/L %':>8} {'fit rms mm':>10} {'outliers':>8}"
+    if sections:  # per section: curvature model / measured, twist error |dv| [mm], |dw| [rad]
+        head += "".join(f" {sec[:6] + ' k mod':>12} {sec[:6] + ' k meas':>13} {sec[:6] + ' dv mm':>12} {sec[:6] + ' dw':>9}" for sec in sections)
+    else:
+        head += f" {'kappa mod':>9} {'kappa meas':>10} {'tau mod':>8} {'tau meas':>8}"
+    head += f" {'tip err mm':>10} {'err/L %':>8} {'fit rms mm':>10} {'outliers':>8}"
     lines = [f"arm {ev.arm.name} ({ev.arm.spec.source or 'inline'}), namespace {ev.namespace or '/'}, bag {ev.bag}", head]
     for s in ev.steps:
+        if sections:
+            shape = "".join(
+                f" {km:12.4f} {kf:13.4f} {1e3 * dv:12.3f} {dw:9.4f}"
+                for km, kf, dv, dw in zip(s.model_section_curvature, s.measured_section_curvature, s.section_twist_error_v, s.section_twist_error_w)
+            )
+        else:
+            shape = f" {s.model_curvature:9.4f} {s.measured_curvature:10.4f} {s.model_torsion:8.4f} {s.measured_torsion:8.4f}"
         lines.append(
             f"{s.index:>4} {s.inflated:>9} "
             + " ".join(f"{p / 1e3:10.1f}" for p in s.pressures)
-            + f" {s.model_curvature:9.4f} {s.measured_curvature:10.4f} {s.model_torsion:8.4f} {s.measured_torsion:8.4f}"
+            + shape
             + f" {1e3 * s.tip_error:10.2f} {100 * s.normalized_tip_error:8.2f} {1e3 * s.fit_rms:10.2f} {_outliers(s):>8}"
         )
     lines.append(
@@ -63,14 +75,24 @@ def write_csv(ev: Evaluation, path: str | Path) -> Path:
     """summary.csv: one row per step, SI units (Pa, rad, m, s). tag_rms_error_m: the model's
     tags against the measured medians; fit_rms_m: the fitted twist's; outlier_ids: tags its
     robust fit rejected (space-separated); outlier_observations: sightings far from their
-    tag's median, left out of it (layout tags)."""
+    tag's median, left out of it (layout tags).
+
+    A multi-section arm has no whole-arm curvature/torsion columns; per section <sec> instead
+    <sec>_model_curvature_rad, <sec>_measured_curvature_rad, <sec>_model_torsion_rad,
+    <sec>_measured_torsion_rad and its twist error <sec>_twist_error_v_m, _w_rad (norms of
+    fitted - model); the tips are the whole chain's and arm_length_m the whole arm's."""
     path = Path(path)
     names = ev.arm.actuator_names
+    sections = [sec.name for sec in ev.arm.sections] if ev.arm.n_sections > 1 else []
+    per_section = ("model_curvature_rad", "measured_curvature_rad", "model_torsion_rad", "measured_torsion_rad", "twist_error_v_m", "twist_error_w_rad")
+    shape_cols = [f"{sec}_{c}" for sec in sections for c in per_section] if sections else ["model_curvature_rad", "model_torsion_rad"]
     header = (
         ["arm", "step", "inflated", "captures", "used", "t_start_s", "t_end_s"]
         + [f"p_{a}_pa" for a in names]
-        + ["model_curvature_rad", "model_torsion_rad", "model_tip_x_m", "model_tip_y_m", "model_tip_z_m"]
-        + ["measured_curvature_rad", "measured_torsion_rad", "measured_tip_x_m", "measured_tip_y_m", "measured_tip_z_m"]
+        + shape_cols
+        + ["model_tip_x_m", "model_tip_y_m", "model_tip_z_m"]
+        + ([] if sections else ["measured_curvature_rad", "measured_torsion_rad"])
+        + ["measured_tip_x_m", "measured_tip_y_m", "measured_tip_z_m"]
         + ["tip_error_m", "arm_length_m", "normalized_tip_error", "tag_rms_error_m"]
         + ["fit_rms_m", "outlier_ids", "outlier_observations"]
     )
@@ -81,12 +103,21 @@ def write_csv(ev: Evaluation, path: str | Path) -> Path:
             w.writerow(
                 [ev.arm.name, s.index, s.inflated, s.captures, s.used, f"{s.t_start:.6f}", f"{s.t_end:.6f}"]
                 + [repr(float(p)) for p in s.pressures]
-                + [repr(float(x)) for x in (s.model_curvature, s.model_torsion, *s.model_tip)]
-                + [repr(float(x)) for x in (s.measured_curvature, s.measured_torsion, *s.measured_tip)]
+                + _shape_row(s, sections)
+                + [repr(float(x)) for x in s.model_tip]
+                + ([] if sections else [repr(float(s.measured_curvature)), repr(float(s.measured_torsion))])
+                + [repr(float(x)) for x in s.measured_tip]
                 + [repr(float(x)) for x in (s.tip_error, s.arm_length, s.normalized_tip_error, s.tag_rms_error)]
                 + [repr(float(s.fit_rms)), " ".join(str(i) for i in s.outliers), s.outlier_observations]
             )
     return path
+
+
+def _shape_row(s, sections) -> list[str]:
+    if not sections:
+        return [repr(float(s.model_curvature)), repr(float(s.model_torsion))]
+    cols = (s.model_section_curvature, s.measured_section_curvature, s.model_section_torsion, s.measured_section_torsion, s.section_twist_error_v, s.section_twist_error_w)
+    return [repr(float(c[k])) for k in range(len(sections)) for c in cols]
 
 
 def write_report(ev: Evaluation, report_dir: str | Path, plots: bool = True) -> list[Path]:

@@ -358,10 +358,10 @@ def take_captures(recording: ArmRecording, arm: ArmModel, pressure_tolerance: fl
     available = np.all(np.stack(ok, axis=1), axis=1)
     if np.any(~available):
         skipped["before the first pressure of every actuator"] += int(np.count_nonzero(~available))
-    lo, hi = arm.pressure_limits
+    lo, hi = arm.actuator_pressure_limits.T  # (n,) each: a multi-section arm's sections may differ
     in_range = available & np.all((p_all >= lo - pressure_tolerance) & (p_all <= hi + pressure_tolerance), axis=1)
     if np.any(available & ~in_range):
-        skipped[f"pressure outside [{lo / 1e3:.0f}, {hi / 1e3:.0f}] kPa"] += int(np.count_nonzero(available & ~in_range))
+        skipped[f"pressure outside [{lo.min() / 1e3:.0f}, {hi.max() / 1e3:.0f}] kPa" if np.ptp(lo) == np.ptp(hi) == 0 else "pressure outside its muscle's range"] += int(np.count_nonzero(available & ~in_range))
     keep = np.flatnonzero(in_range)
     tags = [recording.tags[k] for k in keep] if recording.has_tags else None
     return Captures(stamps[keep], np.clip(p_all[keep], lo, hi), tags, len(stamps), skipped)

@@ -121,7 +121,8 @@ def write_sweep_bag(
     actuator_names: names used in the topic names (default: the arm's).
     omit_pressure_of: actuators whose pressure topic is left out (bad-input tests).
     position_noise [m]: 1 sigma per axis of every tag position.
-    layout_tags: rig-style tags of the arm's layout (module doc); then also:
+    layout_tags: rig-style tags of the arm's layout (module doc; the only tags of a
+        multi-section arm, placed by truth.tag_poses at its section twists); then also:
         frame_id: of the poses (default "<ns>/camera"; "<ns>/arm_base": poses in the base
         frame; the bare names in the root namespace, contract.camera_frame / arm_base_frame);
         extrinsic: (4, 4) camera -> base, p_base = T p_cam (default DEFAULT_EXTRINSIC, the
@@ -131,6 +132,10 @@ def write_sweep_bag(
         truth's loaded shape (module doc); None: unloaded.
     """
     truth = truth or arm
+    if truth.n_sections > 1 and not layout_tags:
+        raise ValueError(f"{truth.name} has {truth.n_sections} sections: its synthetic tags are those of its layout (layout_tags=True)")
+    if truth.n_sections > 1 and truth_gravity is not None:
+        raise ValueError(f"{truth.name} has {truth.n_sections} sections: the loaded truth (truth_gravity) covers single-section arms only")
     if layout_tags and truth.tags is None:
         raise ValueError(f"layout_tags needs an arm with a tag layout ('tags:'); {truth.name} has none")
     if not layout_tags and (dropout or outlier_rate or orientation_noise or extrinsic is not None):
@@ -196,7 +201,10 @@ def write_sweep_bag(
         if not seen.any():
             return None
         k_seen = [layout_index[i] for i in ids[seen].tolist()]
-        g = to_camera @ truth_poses(p, layout_s[k_seen]) @ truth.tag_mounts[k_seen]
+        if truth.n_sections > 1:
+            g = to_camera @ truth.tag_poses(truth.section_twists(p), ids[seen].tolist())
+        else:
+            g = to_camera @ truth_poses(p, layout_s[k_seen]) @ truth.tag_mounts[k_seen]
         k = len(g)
         if orientation_noise > 0:
             g[:, :3, :3] = g[:, :3, :3] @ so3_exp(rng.normal(0.0, orientation_noise, (k, 3)))
@@ -250,7 +258,8 @@ def write_sweep_bag(
                     msg = FluidPressure(header=Header(stamp=stamp(t_ns), frame_id=""), fluid_pressure=absolute_from_gauge(float(x), atmospheric_pressure), variance=0.0)
                     w.write_message(topic, t_ns, msg)
             elif layout_tags:
-                msg = rig_tags(np.clip(latest, *truth.pressure_limits), t_ns)
+                limits = truth.actuator_pressure_limits
+                msg = rig_tags(np.clip(latest, limits[:, 0], limits[:, 1]), t_ns)
                 if msg is not None:
                     w.write_message(tag_topic, t_ns, msg)
             else:

@@ -171,6 +171,8 @@ def camera_to_base(arm: ArmModel, medians: Sequence[LayoutMedians], base_transfo
         return np.asarray(base_transform, dtype=float), "camera -> base: the given extrinsic"
     if arm.tags.base is None:
         raise FitError(f"arm {arm.name!r}: the tags are in a camera frame and the layout has no base tag ('tags.base'): give the camera -> base extrinsic")
+    if arm.n_sections > 1:
+        return _camera_to_base_by_base_tag(arm, camera)
     est = estimate_base_transform(arm, [(m.ids, m.poses) for m in camera], orientations=use_orientations)
     return est.transform, (
         f"camera -> base estimated over {len(camera)} steps (base tag {arm.tags.base}, refined with every tag: "
@@ -178,13 +180,36 @@ def camera_to_base(arm: ArmModel, medians: Sequence[LayoutMedians], base_transfo
     )
 
 
+def _camera_to_base_by_base_tag(arm: ArmModel, camera: Sequence[LayoutMedians]) -> tuple[np.ndarray, str]:
+    """Multi-section arms: T = g_base @ inv(median pose of the base tag) per step (the base
+    tag sits at s = 0 of the first section, where no twist moves it), averaged over the steps
+    (chordal mean of the rotations, mean of the translations)."""
+    base = arm.tags.base
+    section, s = arm.tag_sections([base])[0]
+    if section != 0 or s != 0.0:
+        raise FitError(f"arm {arm.name!r}: its base tag {base} is not at s = 0 of the first section, so it cannot align the camera frame: give the extrinsic")
+    g_base = arm.tag_poses(np.zeros((arm.n_sections, 6)), [base])[0]
+    seen = [m for m in camera if base in m.ids.tolist()]
+    if not seen or not all(m.rotations for m in seen):
+        raise FitError(f"arm {arm.name!r}: the base tag {base} (with its orientation) is seen in no step")
+    Ts = np.array([g_base @ np.linalg.inv(m.poses[m.ids.tolist().index(base)]) for m in seen])
+    T = np.eye(4)
+    T[:3, :3] = _chordal_mean(Ts[:, :3, :3])
+    T[:3, 3] = np.mean(Ts[:, :3, 3], axis=0)
+    spread = float(np.sqrt(np.mean(np.sum((Ts[:, :3, 3] - T[:3, 3]) ** 2, axis=1))))
+    return T, f"camera -> base from the base tag {base} alone over {len(seen)} steps ({arm.n_sections} sections; translation spread RMS {1e3 * spread:.1f} mm)"
+
+
 def fit_layout_step(arm: ArmModel, medians: LayoutMedians, initial_twist: np.ndarray, use_orientations: bool) -> TagFit:
     """``arm.fit_tags`` to a step's medians in the base frame (robust: outlier tags left
-    out); raises FitError."""
+    out); for a multi-section arm ``arm.fit_section_twists`` (all section twists jointly,
+    ``initial_twist`` (S, 6)); raises FitError."""
     if medians.frame != "base":
         raise FitError("fit_layout_step needs the medians in the base frame (LayoutMedians.to_base)")
     if use_orientations and not medians.rotations:
         raise FitError("the tags have no orientations to fit")
+    if arm.n_sections > 1:
+        return arm.fit_section_twists(medians.ids, medians.poses, initial=initial_twist, orientations=use_orientations, rotation_weight=medians.rotation_weight)
     return arm.fit_tags(
         medians.ids, medians.poses, frame="base", xi0=initial_twist, orientations=use_orientations, rotation_weight=medians.rotation_weight
     )

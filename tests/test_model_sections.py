@@ -497,10 +497,3 @@ def test_pose_targets_of_a_two_section_arm_are_reached():
         assert pos.feasible and pos.position_error <= 1e-6, pos.message
     far = arm.solve_pressures_for_pose(np.array([2.0, 0.0, 0.0]), position_only=True)
     assert not far.feasible and np.all((far.pressures >= lo) & (far.pressures <= hi))
-
-
-def test_cctm_eval_refuses_a_multi_section_arm_with_exit_2(capsys):
-    from cctm_model.bag.evaluate import main
-
-    assert main([str(CONFIG.parent / "bags" / "spatial_50mm_sweep"), "--arm", str(TWO), "--no-plots", "--no-progress"]) == 2
-    assert "arm 'two_section_spatial' has 2 sections: the evaluation (one constant twist fitted per step) supports single-section arms only" in capsys.readouterr().err

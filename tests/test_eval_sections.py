@@ -162,3 +162,16 @@ def test_synthetic_multi_section_bags_are_layout_tags_only(arm, tmp_path):
         write_sweep_bag(tmp_path / "bag", arm, steps=STEPS, hold=HOLD)
     with pytest.raises(ValueError, match="loaded truth"):
         write_sweep_bag(tmp_path / "bag2", arm, layout_tags=True, truth_gravity=[0.0, 0.0, -9.81])
+
+
+def test_tags_with_arc_positions_are_refused_for_a_multi_section_arm_with_exit_2(arm, tmp_path, capsys):
+    # A bag of six pressures (m1..m6, as the two-section arm) whose tags lie on one backbone
+    # at arc positions: a chain cannot be fitted to them.
+    six = ArmModel.from_dict(
+        {"name": "six", "muscle": str(ARMS.parent / "muscle.yaml"), "actuators": [{"name": f"m{i + 1}", "radius": 0.0254, "angle": i * np.pi / 3} for i in range(6)]}
+    )
+    bag = tmp_path / "arc_tags"
+    write_sweep_bag(bag, six, levels=np.zeros((2, 6)), hold=HOLD)
+    assert main([str(bag), "--arm", str(TWO), "--no-plots", "--no-progress", "-o", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "arm 'two_section_spatial' has 2 sections: its tags must be those of its layout (by id)" in err

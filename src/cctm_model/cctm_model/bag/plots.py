@@ -2,8 +2,8 @@
 (matplotlib, Agg backend: no display needed).
 
 - curvature.png: length-scaled curvature over the inflated muscle's pressure, model dashed,
-  measured solid with markers, one colour per inflated muscle (and, for a multi-section
-  arm, per section: each section's own curvature);
+  measured solid with markers, one colour per inflated muscle (for a multi-section arm,
+  the own curvature of the section(s) of the inflated muscle);
 - tip_error.png: tip error normalised by the arm length over pressure;
 - backbones.png: model (dashed) and measured (solid, tags as markers) backbones (through
   all sections) at a few pressures, in the two projections x-y and x-z of the arm's base frame.
@@ -64,15 +64,20 @@ def plot_curvature(ev, path: str | Path) -> Path:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     colors = plt.get_cmap("tab10")
-    # A multi-section arm: one curve per series and section (each section's own curvature).
-    sections = [sec.name for sec in ev.arm.sections] if ev.arm.n_sections > 1 else [None]
+    # A multi-section arm: per series the curvature of the section(s) of the inflated muscles.
+    multi = ev.arm.n_sections > 1
     j = 0
     for label, items in sorted(_series(ev).items()):
         x = np.array([p for p, _ in items]) / 1e3
-        for k, sec in enumerate(sections):
+        if multi:
+            members = set(label.split("+"))
+            sections = [(k, sec.name) for k, sec in enumerate(ev.arm.sections) if members & set(sec.actuator_names) or label == "none"]
+        else:
+            sections = [(0, None)]
+        for k, sec in sections:
             c = colors(j % 10)
             j += 1
-            name = label if sec is None else f"{label} {sec}"
+            name = label if sec is None else f"{label} ({sec})"
             model = [s.model_curvature if sec is None else s.model_section_curvature[k] for _, s in items]
             ax.plot(x, model, "--", color=c, label=f"{name} model")
             if ev.has_tags:
@@ -83,7 +88,7 @@ def plot_curvature(ev, path: str | Path) -> Path:
     ax.set_title(_title(ev, "curvature"))
     ax.grid(True, alpha=0.3)
     if ax.lines:
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=7 if multi else 8, ncol=2 if multi else 1)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=120)

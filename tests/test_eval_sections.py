@@ -175,3 +175,14 @@ def test_tags_with_arc_positions_are_refused_for_a_multi_section_arm_with_exit_2
     assert main([str(bag), "--arm", str(TWO), "--no-plots", "--no-progress", "-o", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
     assert "arm 'two_section_spatial' has 2 sections: its tags must be those of its layout (by id)" in err
+
+
+def test_cctm_calibrate_still_refuses_a_multi_section_arm_with_exit_2(arm, tmp_path, capsys):
+    # read_bag_steps no longer refuses multi-section arms (cctm-eval takes them); calibration does.
+    from cctm_model.calibrate import main as calibrate
+
+    bag = tmp_path / "two_section"
+    write_sweep_bag(bag, arm, layout_tags=True, steps=1, hold=HOLD)
+    assert calibrate([str(bag), "--arm", str(TWO), "-o", str(tmp_path / "m.yaml"), "--no-progress"]) == 2
+    assert "arm 'two_section_spatial' has 2 sections: cctm-calibrate supports single-section arms only" in capsys.readouterr().err
+    assert not (tmp_path / "m.yaml").exists()

@@ -630,6 +630,8 @@ def _steps_of_bags(bags, arm_config, args) -> tuple[ArmModel, list[TagStep], lis
             arm = m.arm
             if arm.tags is None:
                 raise CalibrationError(f"arm {arm.name!r} ({arm.spec.source}) has no tag layout ('tags:' in its arm file): calibration needs the tags' mounts")
+        if arm.n_sections > 1:
+            raise CalibrationError(f"arm {arm.name!r} has {arm.n_sections} sections: cctm-calibrate supports single-section arms only (cctm-eval evaluates multi-section arms)")
         if not m.recording.has_tags:
             raise CalibrationError(f"{bag}: no usable tag observations on {m.recording.tags_topic}: nothing to calibrate against")
         if not m.recording.layout_tags:

@@ -16,35 +16,81 @@ from helpers import ARMS, CONFIG
 from ros_harness import Probe, executable, next_domain_id, ros_env, wait_until
 
 
-def processes_on_domain(domain_id: int) -> list[str]:
-    """Command lines of live processes started with ROS_DOMAIN_ID=domain_id."""
-    found = []
+class ProcUnreadable(RuntimeError):
+    """/proc could not be searched: an empty answer would mean nothing."""
+
+
+def _start_time(pid: str, proc: Path) -> str | None:
+    """Field 22 of /proc/<pid>/stat (start time in clock ticks): a pid with its start time
+    names one process, even after the pid is reused."""
+    try:
+        return (proc / pid / "stat").read_text().rpartition(")")[2].split()[19]
+    except (OSError, IndexError):
+        return None
+
+
+def _unreadable_now(proc: Path = Path("/proc")) -> set[tuple[str, str | None]]:
+    out = set()
+    for pid in os.listdir(proc):
+        if pid.isdigit():
+            try:
+                (proc / pid / "environ").read_bytes()
+            except (FileNotFoundError, ProcessLookupError):
+                pass
+            except OSError:
+                out.add((pid, _start_time(pid, proc)))
+    return out
+
+
+# Processes whose environment this session cannot read (here: pid 1, not dumpable) that
+# were running before it started: none of them is a process a test started.
+UNREADABLE_BEFORE = _unreadable_now()
+
+
+def scan_domain(domain_id: int, proc: Path = Path("/proc"), known_unreadable=None) -> dict[int, str]:
+    """{pid: command line} of the live processes (zombies excluded) started with
+    ROS_DOMAIN_ID=domain_id, the test process excepted.
+
+    A process that ends while it is being read is skipped (it is not running). One whose
+    environment cannot be read raises ProcUnreadable unless it was running, unreadable,
+    before this test session began (``known_unreadable``, default UNREADABLE_BEFORE), and so
+    is none of the tests' processes. A /proc that cannot be listed or does not show this
+    process (not a procfs) raises too: an absence check never passes because nothing could
+    be looked at."""
+    known = UNREADABLE_BEFORE if known_unreadable is None else known_unreadable
+    try:
+        entries = [e for e in os.listdir(proc) if e.isdigit()]
+    except OSError as exc:
+        raise ProcUnreadable(f"cannot list {proc}: {exc}") from exc
+    if str(os.getpid()) not in entries:
+        raise ProcUnreadable(f"{proc} does not show this process ({os.getpid()}): not a readable procfs")
     needle = f"ROS_DOMAIN_ID={domain_id}".encode()
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit() or int(pid) == os.getpid():
+    found, unreadable = {}, []
+    for pid in entries:
+        if int(pid) == os.getpid():
             continue
         try:
-            env = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
-            if needle in env:
-                found.append(Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace"))
-        except (OSError, PermissionError):
-            continue
+            env = (proc / pid / "environ").read_bytes().split(b"\0")
+            if needle in env and alive(int(pid), proc):
+                found[int(pid)] = (proc / pid / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except (FileNotFoundError, ProcessLookupError):
+            continue  # it ended meanwhile
+        except OSError as exc:
+            if (pid, _start_time(pid, proc)) not in known:
+                unreadable.append(f"{pid}: {exc}")
+    if unreadable:
+        raise ProcUnreadable(f"{len(unreadable)} processes in {proc} could not be read: {unreadable[:5]}")
     return found
+
+
+def processes_on_domain(domain_id: int) -> list[str]:
+    """Command lines of live processes started with ROS_DOMAIN_ID=domain_id (see scan_domain)."""
+    return sorted(scan_domain(domain_id).values())
 
 
 def pids_on_domain(domain_id: int) -> set[int]:
     """Pids of live processes (zombies excluded) started with ROS_DOMAIN_ID=domain_id."""
-    found = set()
-    needle = f"ROS_DOMAIN_ID={domain_id}".encode()
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit() or int(pid) == os.getpid():
-            continue
-        try:
-            if needle in Path(f"/proc/{pid}/environ").read_bytes().split(b"\0") and alive(int(pid)):
-                found.add(int(pid))
-        except (OSError, PermissionError):
-            continue
-    return found
+    return set(scan_domain(domain_id))
 
 
 def children_of(pid: int) -> set[int]:
@@ -61,10 +107,10 @@ def children_of(pid: int) -> set[int]:
     return found
 
 
-def alive(pid: int) -> bool:
+def alive(pid: int, proc: Path = Path("/proc")) -> bool:
     """The process exists and is not a zombie (an orphan's zombie waits for whoever reaps)."""
     try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
+        stat = (proc / str(pid) / "stat").read_text()
     except OSError:
         return False
     return stat.rpartition(")")[2].split()[0] != "Z"
@@ -99,6 +145,35 @@ def finish(proc, timeout):
         out, _ = proc.communicate()
         pytest.fail(f"bringup did not finish in {timeout} s:\n{out}")
     return out
+
+
+def test_the_domain_scan_finds_a_process_on_the_domain_and_refuses_to_answer_blind(tmp_path):
+    """The positive control of every `processes_on_domain(...) == []` below: a process
+    started on the domain is found (and no longer once it has ended), one on another domain
+    is not; a /proc that cannot be read is an error, never an empty answer."""
+    domain = next_domain_id()
+    sleeper = subprocess.Popen(["sleep", "60"], env=ros_env(domain))
+    other = subprocess.Popen(["sleep", "60"], env=ros_env(domain + 1000))  # not a valid domain: no node uses it
+    try:
+        assert pids_on_domain(domain) == {sleeper.pid}
+        assert processes_on_domain(domain) == ["sleep 60 "]
+    finally:
+        for p in (sleeper, other):
+            p.kill()
+            p.wait(5)
+    assert processes_on_domain(domain) == []
+    with pytest.raises(ProcUnreadable, match="cannot list"):
+        scan_domain(domain, tmp_path / "no_proc")
+    fake = tmp_path / "proc"
+    (fake / "1").mkdir(parents=True)  # a directory that is not procfs: this process is not in it
+    with pytest.raises(ProcUnreadable, match="does not show this process"):
+        scan_domain(domain, fake)
+    me = fake / str(os.getpid())
+    me.mkdir()
+    (fake / "1" / "environ").mkdir()  # reading it fails (IsADirectoryError), not "ended meanwhile"
+    with pytest.raises(ProcUnreadable, match="1 processes in .* could not be read"):
+        scan_domain(domain, fake)
+    assert scan_domain(domain, fake, known_unreadable={("1", None)}) == {}  # unreadable before the session: not ours
 
 
 def test_scenario_runs_and_everything_stops(tmp_path):

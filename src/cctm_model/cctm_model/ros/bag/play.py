@@ -35,7 +35,7 @@ from .keyboard import KeyboardControls
 from .record import compile_regex, message_class
 from .session import ros_session
 
-__all__ = ["PlayResult", "PlaybackControl", "play", "parse_remaps", "output_name", "select_topics", "playback_qos", "playback_end"]
+__all__ = ["PlayResult", "PlaybackControl", "paced", "wait_to_start", "play", "parse_remaps", "output_name", "select_topics", "playback_qos", "playback_end"]
 
 
 @dataclass
@@ -184,6 +184,72 @@ class PlaybackControl:
             self._cond.wait(max(0.0, timeout))
 
 
+def wait_to_start(
+    ready: Callable[[], bool],
+    wait_for_subscribers: float,
+    delay: float,
+    stop: threading.Event,
+    *,
+    now: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], object] | None = None,
+) -> bool:
+    """Before the first message: wait up to ``wait_for_subscribers`` [s] for ``ready()``
+    (every topic has a subscriber), then ``delay`` [s] more (``--delay``). ``now`` and
+    ``sleep`` are the clock (default: monotonic time, ``stop.wait``). Returns ``ready()``."""
+    sleep = sleep or stop.wait
+    deadline = now() + max(0.0, wait_for_subscribers)
+    ok = ready()
+    while not ok and now() < deadline and not stop.is_set():
+        sleep(0.01)
+        ok = ready()
+    sleep(max(0.0, delay))
+    return ok
+
+
+def paced(
+    messages: Iterable,
+    control: PlaybackControl,
+    stop: threading.Event,
+    *,
+    end: int | None = None,
+    clock_period: float | None = None,
+    publish_clock: Callable[[int], None] | None = None,
+    now: Callable[[], float] = time.monotonic,
+    wait: Callable[[float], object] | None = None,
+):
+    """Yield ``(message, stepped)`` for each of ``messages`` (bag order, ``.timestamp`` [ns])
+    when it is due: when ``control`` says bag time has reached it (``rate``, pause), or at
+    once for a step asked while paused (``stepped`` True). Stops after ``end`` [ns] or when
+    ``stop`` is set (nothing is handed out after it). With ``publish_clock``, calls it with
+    the bag time every ``clock_period`` [s] of wall time meanwhile (a tick missed under load
+    is skipped, not caught up). ``now`` and ``wait`` (sleep up to [s]; default
+    ``control.wait``, which a key wakes) are the clock, for tests."""
+    wait = wait or control.wait
+    next_clock = now()
+    for m in messages:
+        if end is not None and m.timestamp > end:
+            return
+        stepped = False
+        while not stop.is_set():
+            t = now()
+            if publish_clock is not None and t >= next_clock:
+                publish_clock(control.position(t))
+                next_clock += clock_period
+                if next_clock <= t:  # late (a loaded machine): the next tick a period from now
+                    next_clock = t + clock_period
+            if control.take_step(m.timestamp):
+                stepped = True
+                break
+            target = control.due(m.timestamp)
+            if t >= target:
+                break
+            wake = min(target, next_clock) if publish_clock is not None else target
+            wait(min(wake - t, 0.05))
+        if stop.is_set():
+            return
+        yield m, stepped
+
+
 def parse_remaps(items: Iterable[str] | None) -> dict[str, str]:
     """['FROM:=TO', ...] -> {FROM: TO} (FROM made absolute)."""
     out = {}
@@ -305,12 +371,7 @@ def play(
 
                 clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
 
-            deadline = time.monotonic() + max(0.0, wait_for_subscribers)
-            while time.monotonic() < deadline and not stop.is_set():
-                if all(p.get_subscription_count() > 0 for _, p in pubs.values()):
-                    break
-                time.sleep(0.01)
-            stop.wait(max(0.0, delay))
+            wait_to_start(lambda: all(p.get_subscription_count() > 0 for _, p in pubs.values()), wait_for_subscribers, delay, stop)
 
             def publish_clock(bag_ns: int) -> None:
                 from builtin_interfaces.msg import Time
@@ -335,29 +396,10 @@ def play(
                     log("paused (space: resume, s: next message)")
                 while not stop.is_set():
                     control.start(time.monotonic(), t0)  # each pass starts at the offset
-                    next_clock = time.monotonic()
-                    for m in reader.messages_in_order(wanted, t0):
-                        if end is not None and m.timestamp > end:
-                            break
-                        if m.topic not in pubs:
-                            continue
+                    playable = (m for m in reader.messages_in_order(wanted, t0) if m.topic in pubs)
+                    for m, stepped in paced(playable, control, stop, end=end, clock_period=period,
+                                            publish_clock=publish_clock if clock_pub is not None else None):
                         out, pub = pubs[m.topic]
-                        stepped = False
-                        while not stop.is_set():
-                            now = time.monotonic()
-                            if clock_pub is not None and now >= next_clock:
-                                publish_clock(control.position(now))
-                                next_clock = max(next_clock + period, now)
-                            if control.take_step(m.timestamp):
-                                stepped = True
-                                break
-                            target = control.due(m.timestamp)
-                            if now >= target:
-                                break
-                            wake = min(target, next_clock) if clock_pub is not None else target
-                            control.wait(min(wake - now, 0.05))
-                        if stop.is_set():
-                            break
                         pub.publish(m.data)
                         if stepped:
                             log(f"stepped: {m.topic} at {m.timestamp} ns")

@@ -1,6 +1,12 @@
-"""cctm-bag record / play on a live graph: the probe publishes known sequences at known
-times; the recorder stores them as received; the player republishes them with the recorded
-timing (rate, topic selection, remap, start offset, /clock, loop); SIGINT leaves valid bags."""
+"""cctm-bag record / play on a live graph: the probe publishes known sequences; the recorder
+stores them as received, with the receive time as log time; the player republishes them
+(rate, topic selection, remap, namespace, start offset, /clock, loop); SIGINT, --duration and
+SIGKILL leave readable bags.
+
+These are wiring tests: they wait on conditions (a message seen, a flushed file holding what
+was sent), never on a time window, and assert no latency. When each message is due
+(rate, offset, pause, step, /clock ticks, --delay) is tested on an injected clock in
+test_bag_play_timing.py."""
 
 from __future__ import annotations
 
@@ -9,18 +15,16 @@ import threading
 import time
 import warnings
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pytest
 from helpers import first_chunk
 from ros_harness import executable, ros, wait_until  # noqa: F401
 
-from cctm_model.bag import BagReader, BagWarning, BagWriter, make_typestore
+from cctm_model.bag import BagError, BagReader, BagWarning, BagWriter, make_typestore
 
-GAPS = [0.03, 0.08, 0.15, 0.05, 0.11]  # [s] between consecutive published messages
-# [s] after our publishers see the recorder: DDS discovery is asymmetric, and the recorder may
-# not see them yet for a moment (early messages would then arrive late and bunched).
-DISCOVERY_SETTLE = 0.5
+GAPS = [0.03, 0.08, 0.15, 0.05, 0.11]  # [s] between consecutive published messages (the recorded pattern)
 
 
 def cctm_bag() -> str:
@@ -51,45 +55,40 @@ def subscribed(*pubs) -> bool:
     return all(p.get_subscription_count() > 0 for p in pubs)
 
 
-def timed_collector(probe, msg_type, topic, qos=50) -> list:
-    """[(monotonic receive time, msg)] appended by the probe's spin thread."""
-    got: list = []
-    probe.node.create_subscription(msg_type, topic, lambda m: got.append((time.monotonic(), m)), qos)
-    return got
-
-
 def read(path: Path) -> list:
     with BagReader(path) as r:
         assert r.report.clean, r.report.problems
         return sorted(r.messages(), key=lambda m: m.timestamp)
 
 
-def timing_matches(expected, got, what=""):
-    """Each message's time, against the run's median offset, equal within scheduling noise.
+def flushed(path: Path) -> list:
+    """The messages a recorder still at work has put on disk so far (it flushes about once a
+    second; read by the recovery scan, as after a kill): [(topic, log time, raw data)], or []
+    before its first flush."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagWarning)
+        try:
+            with BagReader(path) as r:
+                return [(m.topic, m.timestamp, m.data) for m in r.messages()]
+        except BagError:
+            return []
 
-    ``expected`` and ``got`` are (topic, time [ns]) of the same messages; they are paired per
-    topic in order, as DDS keeps one writer's order but not the order across topics (so a
-    message that is late lets a later one of another topic pass, and pairing by position
-    across topics would count every message in between as off). On this loaded 2-core
-    machine the loopback transport itself delays a few % of messages by up to ~50 ms
-    (measured: median latency 0.2 ms, 3 of 100 above 15 ms; once, a single message 290 ms
-    late, as a reliable writer's repair of a dropped datagram would be), so: the median within
-    5 ms, three quarters within 20 ms, none off by more than 400 ms (a wrong rate shows in
-    the median; a lost message or a one-second wait is more).
-    """
-    pairs = []
-    for topic in sorted({t for t, _ in expected}):
-        e = [ns for t, ns in expected if t == topic]
-        g = [ns for t, ns in got if t == topic]
-        assert len(e) == len(g), (what, topic, len(e), len(g))
-        pairs += zip(e, g)
-    e, g = (np.array(pairs, dtype=float) * 1e-9).T
-    offset = g - e
-    dev = np.abs(offset - np.median(offset))
-    info = (what, np.round(np.sort(dev), 4).tolist())
-    assert np.median(dev) <= 0.005, info
-    assert np.quantile(dev, 0.75) <= 0.020, info
-    assert dev.max() <= 0.40, info
+
+def settled(probe, topics, received: Callable[[], list]):
+    """Barrier for a check that something did NOT arrive: the probe publishes a marker on
+    each of ``topics`` and waits until ``received()`` (the subscriptions' messages, as
+    strings) holds them all. The player acknowledged its messages before it exited, so
+    whatever of them was going to be handed to the probe has been by then; the markers are
+    taken out again."""
+    from std_msgs.msg import String
+
+    pubs = [probe.publisher(String, t) for t in topics]
+    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), 20, f"the probe's own subscriptions of {topics}")
+    for t, p in zip(topics, pubs):
+        p.publish(String(data=f"marker {t}"))
+    wait_until(lambda: all(f"marker {t}" in received() for t in topics), 20, f"the markers on {topics}")
+    for p in pubs:
+        probe.node.destroy_publisher(p)
 
 
 @pytest.fixture
@@ -110,7 +109,7 @@ def two_topic_bag(tmp_path):
 # ----------------------------------------------------------------------------- tests
 
 
-def test_record_play_record_gives_the_same_messages_and_timing(ros, tmp_path):
+def test_record_play_record_gives_the_same_messages(ros, tmp_path):
     from cctm_msgs.msg import TagObservations
     from geometry_msgs.msg import Pose
     from sensor_msgs.msg import FluidPressure
@@ -120,10 +119,11 @@ def test_record_play_record_gives_the_same_messages_and_timing(ros, tmp_path):
     topics = ["/regulators/m1/pressure", "/camera/tags", "/chatter"]
     pubs = [probe.publisher(FluidPressure, topics[0]), probe.publisher(TagObservations, topics[1]), probe.publisher(String, topics[2])]
     rec1 = start(procs, "record", "-o", tmp_path / "rec1", "--topics", *topics, label="record1")
+    # The recorder subscribes to topics it has found on the graph, so it knows our writers
+    # when its readers exist; once they see its readers, nothing is lost.
     wait_until(lambda: subscribed(*pubs), 20, "the recorder's subscriptions")
-    time.sleep(DISCOVERY_SETTLE)
 
-    published = []  # (monotonic time, topic index, value)
+    published = []  # (wall time [ns] just before publishing, topic index, value)
     for k in range(30):
         i = k % 3
         if i == 0:
@@ -134,10 +134,11 @@ def test_record_play_record_gives_the_same_messages_and_timing(ros, tmp_path):
             msg = TagObservations(tag_ids=[k], arc_positions=[1.0], poses=[pose], position_stddev=[0.0], orientation_stddev=[0.0])
         else:
             msg = String(data=f"message {k}")
-        published.append((time.monotonic_ns(), i, k))
+        published.append((time.time_ns(), i, k))
         pubs[i].publish(msg)
         time.sleep(GAPS[k % len(GAPS)])
-    time.sleep(0.5)
+    wait_until(lambda: len(flushed(tmp_path / "rec1")) == 30, 30, "the recorder to have flushed all 30 messages")
+    stopped = time.time_ns()
     stop_cleanly(procs, rec1)
 
     first = read(tmp_path / "rec1")
@@ -151,8 +152,12 @@ def test_record_play_record_gives_the_same_messages_and_timing(ros, tmp_path):
     assert [p.fluid_pressure for p in values[topics[0]]] == [101325.0 + 1000.0 * k for k in range(0, 30, 3)]
     assert [t.poses[0].position.x for t in values[topics[1]]] == [0.01 * k for k in range(1, 30, 3)]
     assert [s.data for s in values[topics[2]]] == [f"message {k}" for k in range(2, 30, 3)]
-    timing_matches([(topics[i], t) for t, i, _ in published], [(m.topic, m.timestamp) for m in first],
-                   what="published -> recorded")  # receive times as log times
+    # The log time is the receive time (wall clock): after the message was published, before
+    # the recorder was stopped. Causal bounds only, whatever the load.
+    for topic_index, topic in enumerate(topics):
+        sent = [t for t, i, _ in published if i == topic_index]
+        logged = [m.timestamp for m in first if m.topic == topic]
+        assert all(s <= t <= stopped for s, t in zip(sent, logged)), (topic, sent, logged)
     # the recorder's bag (flushed chunk by chunk) decodes with the independent mcap reader too
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
@@ -166,9 +171,8 @@ def test_record_play_record_gives_the_same_messages_and_timing(ros, tmp_path):
     wait_until(lambda: not any(p.get_subscription_count() for p in pubs), 10, "the first recorder to leave")
     rec2 = start(procs, "record", "-o", tmp_path / "rec2", "--topics", *topics, label="record2")
     wait_until(lambda: subscribed(*pubs), 20, "the second recorder's subscriptions")
-    time.sleep(DISCOVERY_SETTLE)
     wait_exit(procs, start(procs, "play", tmp_path / "rec1", "--wait-for-subscribers", 10, label="play"))
-    time.sleep(0.5)
+    wait_until(lambda: len(flushed(tmp_path / "rec2")) == 30, 30, "the second recorder to have flushed the 30 replayed messages")
     stop_cleanly(procs, rec2)
 
     second = read(tmp_path / "rec2")
@@ -177,28 +181,48 @@ def test_record_play_record_gives_the_same_messages_and_timing(ros, tmp_path):
     for topic in topics:
         assert [m.data for m in second if m.topic == topic] == [m.data for m in first if m.topic == topic], topic
     assert len(second) == len(first)
-    timing_matches([(m.topic, m.timestamp) for m in first], [(m.topic, m.timestamp) for m in second], what="recorded -> replayed")
+    # the player republishes in log-time order: on each topic the replayed log times keep the
+    # recorded order (the spacing itself is test_bag_play_timing's)
+    for topic in topics:
+        stamps = [m.timestamp for m in second if m.topic == topic]
+        assert stamps == sorted(stamps), topic
 
 
-def test_rate_topic_selection_and_remap(ros, two_topic_bag):
+def test_rate_topic_selection_remap_and_namespace(ros, two_topic_bag):
+    """--topics /a --remap /a:=/renamed: /a goes out as /renamed only, /b not at all; then
+    /b alone at rate 2 (the positive control: the /b subscription hears it when it is
+    played); --namespace /arm1 moves both topics, none is left at the root. What the rate
+    does to the timing is test_bag_play_timing's."""
     from std_msgs.msg import String
 
     procs, probe = ros
     bag, _ = two_topic_bag
-    renamed = timed_collector(probe, String, "/renamed")
-    plain_a = timed_collector(probe, String, "/a")
-    plain_b = timed_collector(probe, String, "/b")
-    spans = {}
-    for rate in (1, 2):
-        renamed.clear()
-        wait_exit(procs, start(procs, "play", bag, "--rate", rate, "--topics", "/a", "--remap", "/a:=/renamed", "--wait-for-subscribers", 10, label=f"play{rate}"))
-        wait_until(lambda: len(renamed) == 11, 10, "all of /a on /renamed")
-        assert [m.data for _, m in renamed] == [f"a{k}" for k in range(11)]
-        spans[rate] = renamed[-1][0] - renamed[0][0]
-    time.sleep(0.3)
-    assert plain_a == [] and plain_b == []  # /a was renamed, /b not selected
-    assert spans[1] == pytest.approx(1.0, abs=0.1)
-    assert spans[2] == pytest.approx(0.5, abs=0.1)  # rate 2 halves the duration
+    renamed = probe.collect(String, "/renamed")
+    plain_a = probe.collect(String, "/a")
+    plain_b = probe.collect(String, "/b")
+    in_ns = {t: probe.collect(String, f"/arm1/{t}") for t in ("a", "b")}
+
+    def data(msgs):
+        return [m.data for m in list(msgs)]
+
+    wait_exit(procs, start(procs, "play", bag, "--topics", "/a", "--remap", "/a:=/renamed", "--wait-for-subscribers", 10, label="play_remap"))
+    wait_until(lambda: len(renamed) == 11, 10, "all of /a on /renamed")
+    assert data(renamed) == [f"a{k}" for k in range(11)]
+    settled(probe, ["/a", "/b"], lambda: data(plain_a) + data(plain_b))
+    assert data(plain_a) == ["marker /a"] and data(plain_b) == ["marker /b"]  # /a was renamed, /b not selected
+    plain_a.clear(), plain_b.clear()
+
+    wait_exit(procs, start(procs, "play", bag, "--rate", 2, "--topics", "/b", "--wait-for-subscribers", 10, label="play_b"))
+    wait_until(lambda: len(plain_b) == 11, 10, "all of /b")
+    assert data(plain_b) == [f"b{k}" for k in range(11)]
+    plain_b.clear()
+
+    log = wait_exit(procs, start(procs, "play", bag, "--namespace", "/arm1", "--wait-for-subscribers", 10, label="play_ns"))
+    assert "playing /a [std_msgs/msg/String] reliable volatile as /arm1/a" in log, log
+    wait_until(lambda: len(in_ns["a"]) == 11 and len(in_ns["b"]) == 11, 10, "both topics in /arm1")
+    assert data(in_ns["a"]) == [f"a{k}" for k in range(11)] and data(in_ns["b"]) == [f"b{k}" for k in range(11)]
+    settled(probe, ["/a", "/b", "/renamed"], lambda: data(plain_a) + data(plain_b) + data(renamed))
+    assert data(plain_a) == ["marker /a"] and data(plain_b) == ["marker /b"] and renamed[-1].data == "marker /renamed"
 
 
 def test_clock_and_start_offset(ros, two_topic_bag):
@@ -207,17 +231,17 @@ def test_clock_and_start_offset(ros, two_topic_bag):
 
     procs, probe = ros
     bag, t0 = two_topic_bag
-    clock = timed_collector(probe, Clock, "/clock", qos=200)
-    got_a = timed_collector(probe, String, "/a")
+    clock = probe.collect(Clock, "/clock", qos=200)
+    got_a = probe.collect(String, "/a")
     wait_exit(procs, start(procs, "play", bag, "--topics", "/a", "--start-offset", 0.45, "--clock", 50, "--wait-for-subscribers", 10, label="play"))
     wait_until(lambda: len(got_a) == 6, 10, "the messages after the offset")
-    assert [m.data for _, m in got_a] == [f"a{k}" for k in range(5, 11)]
-    stamps = np.array([c.clock.sec * 10**9 + c.clock.nanosec for _, c in clock])
-    assert len(stamps) >= 15  # ~0.55 s of playback at 50 Hz
-    assert np.all(np.diff(stamps) >= 0)
-    assert stamps[0] >= t0 + 450_000_000 and stamps[-1] <= t0 + 1_100_000_000  # bag time, not wall time
-    rate = (len(stamps) - 1) / (clock[-1][0] - clock[0][0])
-    assert rate == pytest.approx(50, rel=0.3)
+    assert [m.data for m in got_a] == [f"a{k}" for k in range(5, 11)]
+    stamps = np.array([c.clock.sec * 10**9 + c.clock.nanosec for c in clock])
+    # /clock carries the bag time from the offset on (its rate and values against wall time
+    # are test_bag_play_timing's): several ticks, never going back, inside the played span
+    assert len(stamps) >= 2 and np.all(np.diff(stamps) >= 0)
+    # a tick taken late is a little past the last message (1.0 s); wall time would be decades off
+    assert stamps[0] >= t0 + 450_000_000 and stamps[-1] < t0 + 2_000_000_000
 
 
 def test_loop_until_sigint(ros, two_topic_bag):
@@ -225,12 +249,12 @@ def test_loop_until_sigint(ros, two_topic_bag):
 
     procs, probe = ros
     bag, _ = two_topic_bag
-    got = timed_collector(probe, String, "/b")
+    got = probe.collect(String, "/b")
     player = start(procs, "play", bag, "--loop", "--rate", 4, "--topics", "/b", "--wait-for-subscribers", 10, label="play")
     wait_until(lambda: len(got) >= 25, 20, "more than two passes")
     log = stop_cleanly(procs, player)
     assert "interrupted" in log
-    assert [m.data for _, m in got[:22]] == [f"b{k}" for k in range(11)] * 2
+    assert [m.data for m in got[:22]] == [f"b{k}" for k in range(11)] * 2
 
 
 def test_sigint_and_duration_leave_valid_bags(ros, tmp_path):
@@ -263,7 +287,7 @@ def test_sigint_and_duration_leave_valid_bags(ros, tmp_path):
         wait_until(lambda: pub.get_subscription_count() == 0, 10, "the first recorder to leave")
         until_sigint = start(procs, "record", "-o", tmp_path / "sigint", "--topics", "/chatter", label="record_sigint")
         wait_until(lambda: pub.get_subscription_count() > 0, 20, "the recorder's subscription")
-        time.sleep(1.0)
+        wait_until(lambda: len(flushed(tmp_path / "sigint")) >= 20, 30, "20 messages recorded and flushed")
         stop_cleanly(procs, until_sigint)
     finally:
         stop.set()
@@ -316,12 +340,10 @@ def test_default_topics_of_an_arm_namespace_with_the_python_api(ros, tmp_path):
     worker.start()
     recorded = [*wanted, "/diagnostics"]
     wait_until(lambda: subscribed(*(pubs[t] for t in recorded)), 20, "the recorder's subscriptions")
-    time.sleep(DISCOVERY_SETTLE)
     for k in range(3):
         for topic, pub in pubs.items():
             pub.publish((wanted | others).get(topic, DiagnosticArray)())
-        time.sleep(0.05)
-    time.sleep(0.5)
+    wait_until(lambda: len(flushed(tmp_path / "arm1")) == 3 * len(recorded), 30, "the recorder to have flushed 3 of each recorded topic")
     stop.set()
     worker.join(20)
     result = out["result"]
@@ -359,8 +381,8 @@ def test_truncated_bag_plays_what_is_readable_in_time_order(ros, two_topic_bag, 
     log = wait_exit(procs, start(procs, "play", cut, "--wait-for-subscribers", 10, label="play"))
     assert "warning" in log and "cut off" in log, log
     wait_until(lambda: len(got) == len(readable), 10, "every readable message")
-    time.sleep(0.3)
-    assert got == expected  # a0 b0 a1 b1 ...: time order across the two topics
+    settled(probe, ["/a", "/b"], lambda: list(got))
+    assert got[:-2] == expected and sorted(got[-2:]) == ["marker /a", "marker /b"]  # a0 b0 a1 b1 ...: time order across the two topics, nothing more
 
 
 def test_bad_arguments_are_clear_errors(tmp_path, two_topic_bag):
@@ -383,3 +405,34 @@ def test_bad_arguments_are_clear_errors(tmp_path, two_topic_bag):
         assert res.returncode == 2, (args, res.stdout, res.stderr)
         assert message in res.stderr, (args, res.stderr)
         assert "Traceback" not in res.stderr
+
+
+def test_a_recorder_killed_with_sigkill_keeps_everything_it_flushed(ros, tmp_path):
+    """README: the recorder flushes about once a second, so a killed recorder loses at most
+    the last second. Messages the running recorder has flushed (seen on disk before the
+    kill, without any stop) survive a kill -9 in order, with what it flushed after them: the
+    bag reads (recovery scan: no metadata.yaml) as a prefix of what was sent."""
+    import os
+    import signal
+
+    from std_msgs.msg import String
+
+    procs, probe = ros
+    pub = probe.publisher(String, "/chatter")
+    rec = start(procs, "record", "-o", tmp_path / "killed", "--topics", "/chatter", label="record")
+    wait_until(lambda: pub.get_subscription_count() > 0, 20, "the recorder's subscription")
+    for k in range(10):
+        pub.publish(String(data=f"c{k}"))
+    wait_until(lambda: len(flushed(tmp_path / "killed")) == 10, 30, "the first 10 on disk while the recorder runs")
+    for k in range(10, 20):
+        pub.publish(String(data=f"c{k}"))
+    os.killpg(rec.pid, signal.SIGKILL)
+    rec.wait(10)
+    assert rec.returncode == -signal.SIGKILL
+    assert not (tmp_path / "killed" / "metadata.yaml").exists()  # it never closed the bag
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagWarning)
+        with BagReader(tmp_path / "killed") as r:
+            assert r.report.mode == "recovery scan"
+            got = [obj.data for _, obj in r.decoded()]
+    assert 10 <= len(got) <= 20 and got == [f"c{k}" for k in range(len(got))], got

@@ -55,3 +55,20 @@ def first_chunk(mcap: bytes) -> tuple[int, int]:
     while mcap[pos] != 0x06:
         pos += 9 + struct.unpack_from("<Q", mcap, pos + 1)[0]
     return pos, pos + 9 + struct.unpack_from("<Q", mcap, pos + 1)[0]
+
+
+def flushed(path: Path) -> list:
+    """The messages a recorder still at work has put on disk so far (it flushes about once a
+    second; read by the recovery scan, as after a kill): [(topic, log time, raw data)], or []
+    before its first flush."""
+    import warnings
+
+    from cctm_model.bag import BagError, BagReader, BagWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BagWarning)
+        try:
+            with BagReader(path) as r:
+                return [(m.topic, m.timestamp, m.data) for m in r.messages()]
+        except BagError:
+            return []

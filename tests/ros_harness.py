@@ -254,6 +254,23 @@ def wait_until(predicate: Callable[[], Any], timeout: float, what: str = "condit
         time.sleep(interval)
 
 
+def settled(probe, topics, received: Callable[[], list]):
+    """Barrier for a check that something did NOT arrive, in place of a sleep: the probe
+    publishes a std_msgs/String marker ("marker <topic>") on each of ``topics`` and waits
+    until ``received()`` (what its subscriptions got, as strings) holds them all. A sender
+    that has exited after its messages were acknowledged (cctm-bag play waits for that) has
+    had them handed to the probe by then."""
+    from std_msgs.msg import String
+
+    pubs = [probe.publisher(String, t) for t in topics]
+    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), 20, f"the probe's own subscriptions of {topics}")
+    for t, p in zip(topics, pubs):
+        p.publish(String(data=f"marker {t}"))
+    wait_until(lambda: all(f"marker {t}" in received() for t in topics), 20, f"the markers on {topics}")
+    for p in pubs:
+        probe.node.destroy_publisher(p)
+
+
 @pytest.fixture
 def ros(request):
     """(processes, probe) on a fresh ROS_DOMAIN_ID; everything is stopped at teardown."""
@@ -270,4 +287,4 @@ def ros(request):
             procs.print_log_tails()  # shown with the failure, where a CI log has no log/ folder
 
 
-__all__ = ["Processes", "Probe", "ros", "wait_until", "next_domain_id", "executable", "ros_env", "sys"]
+__all__ = ["Processes", "Probe", "ros", "settled", "wait_until", "next_domain_id", "executable", "ros_env", "sys"]

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from ros_harness import executable, ros, wait_until  # noqa: F401
+from ros_harness import executable, ros, settled, wait_until  # noqa: F401
 
 from cctm_model.bag import BagError, BagReader, BagWarning, BagWriter, make_typestore
 
@@ -313,15 +313,15 @@ def test_playback_end_and_topic_regex(ros, tmp_path):
     proc = procs.run([cctm_bag(), "play", str(bag), "-e", "^/a$", "--playback-duration", "0.45", *common], "play_duration")
     assert proc.wait(30) == 0, procs.log_of(proc)
     wait_until(lambda: len(got_a) == 5, 10, "a0..a4")
-    time.sleep(0.3)
-    assert got_a == [f"a{k}" for k in range(5)] and got_b == []
-    got_a.clear()
+    settled(probe, ["/a", "/b"], lambda: got_a + got_b)
+    assert got_a == [f"a{k}" for k in range(5)] + ["marker /a"] and got_b == ["marker /b"]
+    got_a.clear(), got_b.clear()
     # until a bag timestamp, with an offset, /a excluded
     proc = procs.run([cctm_bag(), "play", str(bag), "--exclude-regex", "a", "--start-offset", "0.2", "--playback-until-nsec", str(T0 + 600_000_000), *common], "play_until")
     assert proc.wait(30) == 0, procs.log_of(proc)
     wait_until(lambda: len(got_b) == 4, 10, "b2..b5")  # b at 0.05 + 0.1 k: 0.25 .. 0.55
-    time.sleep(0.3)
-    assert got_b == [f"b{k}" for k in range(2, 6)] and got_a == []
+    settled(probe, ["/a", "/b"], lambda: got_a + got_b)
+    assert got_b == [f"b{k}" for k in range(2, 6)] + ["marker /b"] and got_a == ["marker /a"]
 
 
 def test_record_regex_exclude_sim_time_split_and_compression(ros, tmp_path):
@@ -337,8 +337,6 @@ def test_record_regex_exclude_sim_time_split_and_compression(ros, tmp_path):
     chatter, skip = probe.publisher(String, "/chatter"), probe.publisher(String, "/chatter_skip")
     rec = procs.run([cctm_bag(), "record", "-o", str(tmp_path / "rec"), "-e", "^/chat", "-x", "skip", "--use-sim-time", "-d", "1", "--compression-mode", "message"], "record")
     wait_until(lambda: chatter.get_subscription_count() > 0 and clock.get_subscription_count() > 0, 20, "the recorder's subscriptions")
-    time.sleep(0.5)
-    assert skip.get_subscription_count() == 0
     sim = []
     for k in range(25):
         sim_ns = 100 * 10**9 + k * 100_000_000
@@ -348,7 +346,10 @@ def test_record_regex_exclude_sim_time_split_and_compression(ros, tmp_path):
         skip.publish(String(data="no"))
         sim.append(sim_ns)
         time.sleep(0.03)
+    # Not a wait on the flushed file as elsewhere: without metadata.yaml the recovery scan
+    # cannot decode message-compressed payloads, so an unclosed bag of this kind reads empty.
     time.sleep(0.5)
+    assert skip.get_subscription_count() == 0  # excluded all along (chatter, beside it, was recorded)
     rc = procs.stop(rec)
     log = procs.log_of(rec)
     assert rc == 0 and "Traceback" not in log, log
@@ -407,24 +408,22 @@ def test_pause_and_step_from_the_keyboard_in_a_terminal(ros, tmp_path, tmux):
 
     start("keys")
     wait_until(lambda: "keyboard controls:" in screen("keys") and "paused" in screen("keys"), 30, "the player, paused")
-    time.sleep(1.5)  # past the delay: paused, nothing goes out
-    assert got == []
+    # What pause and step do to the timing (nothing goes out while paused, one message a
+    # step) is test_bag_play_timing's; here: the keys reach the player.
     for k in range(2):
         tmux("send-keys", "-t", "keys", "s")
-        wait_until(lambda: len(got) == k + 1, 10, f"step {k + 1}")
-        time.sleep(0.5)
-        assert got == [f"a{j}" for j in range(k + 1)]  # one message a step
-    assert "stepped: /a" in screen("keys")
+        wait_until(lambda: got == [f"a{j}" for j in range(k + 1)] and screen("keys").count("stepped: /a") == k + 1, 10, f"step {k + 1}")
     tmux("send-keys", "-t", "keys", "Space")
     wait_until(lambda: "EXIT=0" in screen("keys"), 20, "the rest played")
     assert got == [f"a{k}" for k in range(6)], screen("keys")
-    assert "resumed" in screen("keys")
+    assert "resumed" in screen("keys") and screen("keys").count("stepped: /a") == 2
 
     got.clear()
     start("nokeys", "--disable-keyboard-controls")
     wait_until(lambda: "paused" in screen("nokeys"), 30, "the player, paused")
-    time.sleep(1.5)
     tmux("send-keys", "-t", "nokeys", "s")
     tmux("send-keys", "-t", "nokeys", "Space")
-    time.sleep(1.5)
+    tmux("send-keys", "-t", "nokeys", "C-c")  # ends it: it says what it published
+    wait_until(lambda: "EXIT=0" in screen("nokeys"), 20, "the player to stop on Ctrl-C")
+    assert "interrupted: 0 messages published" in screen("nokeys"), screen("nokeys")
     assert got == [] and "keyboard controls:" not in screen("nokeys")

@@ -15,14 +15,13 @@ import threading
 import time
 import warnings
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pytest
-from helpers import first_chunk
-from ros_harness import executable, ros, wait_until  # noqa: F401
+from helpers import first_chunk, flushed
+from ros_harness import executable, ros, settled, wait_until  # noqa: F401
 
-from cctm_model.bag import BagError, BagReader, BagWarning, BagWriter, make_typestore
+from cctm_model.bag import BagReader, BagWarning, BagWriter, make_typestore
 
 GAPS = [0.03, 0.08, 0.15, 0.05, 0.11]  # [s] between consecutive published messages (the recorded pattern)
 
@@ -59,36 +58,6 @@ def read(path: Path) -> list:
     with BagReader(path) as r:
         assert r.report.clean, r.report.problems
         return sorted(r.messages(), key=lambda m: m.timestamp)
-
-
-def flushed(path: Path) -> list:
-    """The messages a recorder still at work has put on disk so far (it flushes about once a
-    second; read by the recovery scan, as after a kill): [(topic, log time, raw data)], or []
-    before its first flush."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", BagWarning)
-        try:
-            with BagReader(path) as r:
-                return [(m.topic, m.timestamp, m.data) for m in r.messages()]
-        except BagError:
-            return []
-
-
-def settled(probe, topics, received: Callable[[], list]):
-    """Barrier for a check that something did NOT arrive: the probe publishes a marker on
-    each of ``topics`` and waits until ``received()`` (the subscriptions' messages, as
-    strings) holds them all. The player acknowledged its messages before it exited, so
-    whatever of them was going to be handed to the probe has been by then; the markers are
-    taken out again."""
-    from std_msgs.msg import String
-
-    pubs = [probe.publisher(String, t) for t in topics]
-    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), 20, f"the probe's own subscriptions of {topics}")
-    for t, p in zip(topics, pubs):
-        p.publish(String(data=f"marker {t}"))
-    wait_until(lambda: all(f"marker {t}" in received() for t in topics), 20, f"the markers on {topics}")
-    for p in pubs:
-        probe.node.destroy_publisher(p)
 
 
 @pytest.fixture

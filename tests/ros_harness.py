@@ -59,6 +59,7 @@ def ros_env(domain_id: int) -> dict[str, str]:
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["PYTHONUNBUFFERED"] = "1"
+    env["CCTM_TEST_RUN"] = str(os.getpid())  # tells this run's processes from other runs' (test_bringup's /proc scans)
     env.pop("ROS_STATIC_PEERS", None)
     return env
 

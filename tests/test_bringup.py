@@ -48,8 +48,8 @@ UNREADABLE_BEFORE = _unreadable_now()
 
 
 def scan_domain(domain_id: int, proc: Path = Path("/proc"), known_unreadable=None) -> dict[int, str]:
-    """{pid: command line} of the live processes (zombies excluded) started with
-    ROS_DOMAIN_ID=domain_id, the test process excepted.
+    """{pid: command line} of the live processes (zombies excluded) this test run started
+    (ros_env: CCTM_TEST_RUN=<our pid>) with ROS_DOMAIN_ID=domain_id, the test process excepted.
 
     A process that ends while it is being read is skipped (it is not running). One whose
     environment cannot be read raises ProcUnreadable unless it was running, unreadable,
@@ -64,14 +64,16 @@ def scan_domain(domain_id: int, proc: Path = Path("/proc"), known_unreadable=Non
         raise ProcUnreadable(f"cannot list {proc}: {exc}") from exc
     if str(os.getpid()) not in entries:
         raise ProcUnreadable(f"{proc} does not show this process ({os.getpid()}): not a readable procfs")
-    needle = f"ROS_DOMAIN_ID={domain_id}".encode()
+    # this run's processes only: another session's `make test` (its make and shell carry the
+    # ROS_DOMAIN_ID it was started with) may use an id inside this run's block
+    needles = (f"ROS_DOMAIN_ID={domain_id}".encode(), f"CCTM_TEST_RUN={os.getpid()}".encode())
     found, unreadable = {}, []
     for pid in entries:
         if int(pid) == os.getpid():
             continue
         try:
             env = (proc / pid / "environ").read_bytes().split(b"\0")
-            if needle in env and alive(int(pid), proc):
+            if all(n in env for n in needles) and alive(int(pid), proc):
                 found[int(pid)] = (proc / pid / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
         except (FileNotFoundError, ProcessLookupError):
             continue  # it ended meanwhile
@@ -154,11 +156,12 @@ def test_the_domain_scan_finds_a_process_on_the_domain_and_refuses_to_answer_bli
     domain = next_domain_id()
     sleeper = subprocess.Popen(["sleep", "60"], env=ros_env(domain))
     other = subprocess.Popen(["sleep", "60"], env=ros_env(domain + 1000))  # not a valid domain: no node uses it
+    elsewhere = subprocess.Popen(["sleep", "61"], env={**ros_env(domain), "CCTM_TEST_RUN": "another run"})
     try:
         assert pids_on_domain(domain) == {sleeper.pid}
         assert processes_on_domain(domain) == ["sleep 60 "]
     finally:
-        for p in (sleeper, other):
+        for p in (sleeper, other, elsewhere):
             p.kill()
             p.wait(5)
     assert processes_on_domain(domain) == []

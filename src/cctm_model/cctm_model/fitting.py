@@ -36,7 +36,7 @@ from scipy.sparse import lil_matrix
 
 from .config import TagLayout
 from .geometry import backbone_poses
-from .lie import se3_exp, se3_inverse, se3_log, so3_log
+from .lie import se3_exp, se3_inverse, se3_log_near, so3_log
 
 __all__ = [
     "DEFAULT_ROTATION_WEIGHT",
@@ -354,7 +354,8 @@ def _robust_cost(r: np.ndarray, scale: float) -> float:
 def _starts(arm: _Arm, xi0, problem: _Problem, mask) -> list[np.ndarray]:
     """Initial twists: the caller's, the model at rest (lowest pressure), the straight,
     untwisted arm of the same length, and the twist of the measured pose of the farthest
-    tag, log(Q g_mount^-1) / s (exact for noiseless data below half a turn)."""
+    tag, log(Q g_mount^-1) / s on the branch nearest the rest twist's (exact for noiseless
+    data; the helical arm turns more than half a turn, beyond se3_log's principal branch)."""
     rest = np.asarray(arm.equilibrium_twist(np.full(arm.n_actuators, arm.pressure_limits[0])), dtype=float)
     straight = np.zeros(6)
     straight[0] = np.linalg.norm(rest[:3])
@@ -364,7 +365,7 @@ def _starts(arm: _Arm, xi0, problem: _Problem, mask) -> list[np.ndarray]:
     if problem.s[far] > 0:
         Q = np.eye(4)
         Q[:3, :3], Q[:3, 3] = problem.rt[far].T, problem.q[far]
-        starts.append(se3_log(Q @ se3_inverse(problem.mounts[far])) / problem.s[far])
+        starts.append(se3_log_near(Q @ se3_inverse(problem.mounts[far]), (xi0 if xi0 is not None else rest) * problem.s[far]) / problem.s[far])
     return starts
 
 

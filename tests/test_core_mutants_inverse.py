@@ -1,0 +1,136 @@
+"""Tests that kill mutants of cctm_model.inverse the other inverse tests let survive
+(tests/MUTATION.md): the module function's own defaults (ArmModel's method passes every
+argument, so they were never used), which loads switch the loaded solver on, how far its
+Gauss-Newton iteration converges (against scipy's least_squares on the same loaded cost) and
+scipy's BVLS path beyond the enumeration (against brute force over the active sets)."""
+
+import itertools
+
+import numpy as np
+import pytest
+from helpers import ARMS
+from scipy.optimize import least_squares
+
+from cctm_model import ArmModel
+from cctm_model import inverse
+from cctm_model.lie import se3_log_near
+
+HANGING = (-9.81, 0.0, 0.0)  # the helical rig hangs down its base x axis
+SIDEWAYS = (0.0, 0.0, -9.81)
+
+
+def helical():
+    return ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
+
+
+def loaded_twist(arm, p, gravity, tip_wrench=None):
+    sol = arm.solve_loaded(p, gravity=gravity, tip_wrench=tip_wrench)
+    assert sol.converged, sol.message
+    return se3_log_near(sol.tip_pose, arm.equilibrium_twist(p))
+
+
+def same(a, b):
+    np.testing.assert_array_equal(a.pressures, b.pressures)
+    np.testing.assert_array_equal(a.twist, b.twist)
+    assert a.residual == b.residual and a.feasible == b.feasible and a.message == b.message
+
+
+def test_the_module_function_without_loads_is_the_unloaded_inverse():
+    """Default gravity (0, 0, 0) and no tip wrench: nothing loads the arm."""
+    arm = helical()
+    xi = arm.equilibrium_twist(np.array([50e3, 120e3, 200e3]))
+    same(inverse.solve_pressures_loaded(arm, xi), inverse.solve_pressures(arm, xi))
+    # A zero tip wrench given explicitly loads nothing either.
+    same(inverse.solve_pressures_loaded(arm, xi, tip_wrench=np.zeros(6)), inverse.solve_pressures(arm, xi))
+
+
+@pytest.mark.parametrize("scale", [1.0, 1.3])  # reachable, and beyond the reach
+def test_the_module_function_defaults_are_the_arm_methods(scale):
+    """tolerance 1e-6 and num 50 as documented on ArmModel.solve_pressures_loaded."""
+    arm = helical()
+    xi = scale * loaded_twist(arm, np.array([60e3, 140e3, 90e3]), HANGING)
+    a = inverse.solve_pressures_loaded(arm, xi, gravity=HANGING)
+    b = arm.solve_pressures_loaded(xi, gravity=HANGING, tolerance=1e-6, num=50)
+    same(a, b)
+    assert a.feasible == (scale == 1.0)
+
+
+def test_a_tip_wrench_alone_switches_the_loaded_solver_on():
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    p_true = np.array([90e3, 150e3, 60e3])
+    wrench = np.array([0.0, 0.3, -0.2, 0.0, 0.0, 0.0])
+    xi = loaded_twist(arm, p_true, (0.0, 0.0, 0.0), wrench)
+    sol = inverse.solve_pressures_loaded(arm, xi, tip_wrench=wrench)
+    assert "loaded model" in sol.message and sol.feasible, sol.message
+    np.testing.assert_allclose(loaded_twist(arm, sol.pressures, (0.0, 0.0, 0.0), wrench), sol.twist, atol=1e-12)
+
+
+def test_a_reachable_loaded_target_is_met_to_a_hundredth_of_the_tolerance():
+    """The iteration stops once the residual is below 0.01 tolerance (or stalls there)."""
+    arm = helical()
+    for p_true, tol in ((np.array([60e3, 140e3, 90e3]), 1e-6), (np.array([150e3, 40e3, 110e3]), 1e-4)):
+        xi = loaded_twist(arm, p_true, HANGING)
+        sol = inverse.solve_pressures_loaded(arm, xi, gravity=HANGING, tolerance=tol)
+        assert sol.feasible and sol.residual <= 0.01 * tol, sol.residual
+        # Independent: the loaded tip at the answer's pressures.
+        np.testing.assert_allclose(loaded_twist(arm, sol.pressures, HANGING), sol.twist, atol=1e-12)
+
+
+def test_an_unreachable_loaded_target_costs_what_scipy_least_squares_finds():
+    """Beyond the reach (lengths at their bounds), the bounded Gauss-Newton reaches the
+    minimum scipy's trust-region least_squares finds over the same lengths and loaded cost."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    xi = 1.2 * loaded_twist(arm, np.array([100e3, 60e3, 150e3]), SIDEWAYS)
+    sol = inverse.solve_pressures_loaded(arm, xi, gravity=SIDEWAYS)
+    assert not sol.feasible
+    lo, hi = inverse._length_interval(arm, *arm.pressure_limits)
+
+    def residual(lengths):
+        tip = arm.solve_loaded(lengths=lengths, gravity=SIDEWAYS)
+        assert tip.converged
+        return se3_log_near(tip.tip_pose, xi) - xi
+
+    start = arm.free_lengths(np.full(arm.n_actuators, np.mean(arm.pressure_limits)))
+    ref = least_squares(residual, start, bounds=(np.full(arm.n_actuators, lo), np.full(arm.n_actuators, hi)),
+                        xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    ref_residual = float(np.linalg.norm(ref.fun))
+    assert sol.residual <= ref_residual * (1 + 1e-6) + 1e-12, (sol.residual, ref_residual)
+    np.testing.assert_allclose(sol.residual, ref_residual, rtol=1e-5)
+
+
+def brute_force_bounded_lstsq(B, r, lo, hi):
+    """The cheapest of all 3^n active sets, each the least squares of its free columns."""
+    n = B.shape[1]
+    best, best_cost = None, np.inf
+    for choice in itertools.product((0, 1, 2), repeat=n):
+        x = np.array([0.0 if c == 0 else (lo if c == 1 else hi) for c in choice])
+        free = [i for i, c in enumerate(choice) if c == 0]
+        if free:
+            x[free] = np.linalg.lstsq(B[:, free], r - B @ x, rcond=None)[0]
+        x = np.clip(x, lo, hi)
+        cost = float(np.sum((B @ x - r) ** 2))
+        if cost < best_cost:
+            best, best_cost = x, cost
+    return best, best_cost
+
+
+def test_bvls_beyond_the_enumeration_is_the_brute_force_minimum():
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        B = rng.normal(size=(9, 7))
+        r = 3.0 * rng.normal(size=9)
+        x = inverse.bounded_lstsq(B, r, -0.5, 0.5)
+        ref, ref_cost = brute_force_bounded_lstsq(B, r, -0.5, 0.5)
+        assert np.all((x >= -0.5) & (x <= 0.5))
+        np.testing.assert_allclose(x, ref, atol=1e-12)
+        np.testing.assert_allclose(float(np.sum((B @ x - r) ** 2)), ref_cost, rtol=1e-13)
+
+
+def test_bvls_overflow_nan_goes_to_the_upper_bound():
+    """A request so large that BVLS overflows to NaN: those entries go to hi, where a huge
+    positive request puts them anyway."""
+    B = np.eye(7)
+    x = inverse.bounded_lstsq(B, np.full(7, 1e308), 0.0, 1.0)
+    np.testing.assert_array_equal(x, np.ones(7))
+    x = inverse._scipy_bvls(B, np.full(7, 1e308), 0.0, 1.0)
+    np.testing.assert_array_equal(x, np.ones(7))

@@ -5,6 +5,7 @@ Gauss-Newton iteration converges (against scipy's least_squares on the same load
 scipy's BVLS path beyond the enumeration (against brute force over the active sets)."""
 
 import itertools
+import re
 
 import numpy as np
 import pytest
@@ -134,3 +135,26 @@ def test_bvls_overflow_nan_goes_to_the_upper_bound():
     np.testing.assert_array_equal(x, np.ones(7))
     x = inverse._scipy_bvls(B, np.full(7, 1e308), 0.0, 1.0)
     np.testing.assert_array_equal(x, np.ones(7))
+
+
+def test_num_reaches_the_inner_loaded_solves():
+    """A target made on a 20-node loaded arm is reached to 1e-8 when solved with num=20
+    (the probes and steps at 50 nodes would aim at a slightly different arm)."""
+    arm = helical()
+    p_true = np.array([60e3, 140e3, 90e3])
+    tip = arm.solve_loaded(p_true, gravity=HANGING, num=20)
+    xi = se3_log_near(tip.tip_pose, arm.equilibrium_twist(p_true))
+    sol = inverse.solve_pressures_loaded(arm, xi, gravity=HANGING, num=20)
+    assert sol.feasible and sol.residual <= 1e-8, sol.residual
+
+
+def test_the_loaded_messages_exactly():
+    arm = helical()
+    xi = loaded_twist(arm, np.array([60e3, 140e3, 90e3]), HANGING)
+    sol = inverse.solve_pressures_loaded(arm, xi, gravity=HANGING)
+    assert re.fullmatch(r"desired twist reached \(loaded model, [1-9]\d* Gauss-Newton iterations\)", sol.message), sol.message
+    with pytest.raises(ValueError) as err:
+        inverse.solve_pressures_loaded(arm.with_masses(tip_mass=500.0), arm.equilibrium_twist(np.full(3, 1e5)),
+                                       gravity=SIDEWAYS)
+    assert str(err.value) == ("the loaded equilibrium does not converge at the unloaded solution's pressures "
+                              "(load too large?)")

@@ -158,3 +158,17 @@ def test_the_loaded_messages_exactly():
                                        gravity=SIDEWAYS)
     assert str(err.value) == ("the loaded equilibrium does not converge at the unloaded solution's pressures "
                               "(load too large?)")
+
+
+def test_max_iterations_counts_the_gauss_newton_steps():
+    """max_iterations=0 keeps the unloaded answer (0 iterations); 1 takes one step, which
+    improves on it without reaching the target to 1e-8 (the default goes on)."""
+    arm = helical()
+    xi = loaded_twist(arm, np.array([60e3, 140e3, 90e3]), HANGING)
+    unloaded = inverse.solve_pressures(arm, xi)
+    none = inverse.solve_pressures_loaded(arm, xi, gravity=HANGING, max_iterations=0)
+    assert none.message.endswith("(loaded model, 0 Gauss-Newton iterations)"), none.message
+    np.testing.assert_array_equal(none.pressures, unloaded.pressures)
+    one = inverse.solve_pressures_loaded(arm, xi, gravity=HANGING, max_iterations=1)
+    assert "(loaded model, 1 Gauss-Newton iterations)" in one.message, one.message
+    assert one.residual < none.residual

@@ -79,6 +79,7 @@ class Regulators:
         self.values = {a: ATM + x for a, x in zip(NAMES, g)}
         self.stamp_offsets = {a: 0 for a in NAMES}  # [ns] added to that actuator's stamp
         self.sent = {a: 0 for a in NAMES}
+        self.log: list[tuple[int, dict]] = []  # (stamp [ns], {actuator: absolute Pa}) per round sent
         self.period = 1.0 / rate
         self._stop = threading.Event()
         self._thread = None
@@ -94,6 +95,7 @@ class Regulators:
     def _run(self):
         while not self._stop.is_set():
             now = time.time_ns()
+            sent = {}
             for a, pub in self.pubs.items():
                 v = self.values[a]
                 if v is not None:
@@ -101,7 +103,13 @@ class Regulators:
                     msg.header.stamp = ns_to_stamp(now + self.stamp_offsets[a])
                     pub.publish(msg)
                     self.sent[a] += 1
+                    sent[a] = v
+            self.log.append((now, sent))
             time.sleep(self.period)
+
+    def rounds_since(self, stamp_ns: int) -> list[tuple[int, dict]]:
+        """The rounds sent with a stamp at or after ``stamp_ns``."""
+        return [(t, sent) for t, sent in list(self.log) if t >= stamp_ns]
 
     def stop(self):
         self._stop.set()
@@ -266,21 +274,28 @@ def test_stale_regulator_stops_the_twist_until_it_returns(ros):
         mark = len(diags)
         regs.values["m2"] = None  # the m2 regulator drops out
         st = wait_status(diags, "model_node: m2", ERROR, "stale", after=mark)
+        stale_seen = time.time_ns()  # the node has called m2 stale: no round from here on may be used
         assert "no pressure for" in st.message
         overall = wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "m2", "stale", after=mark)
         assert "m1" not in overall.message and "m3" not in overall.message
         assert level(latest_status(diags, "model_node: m1", mark)) == OK
-        n_stale = len(twists)
-        time.sleep(1.5)  # m1 and m3 keep coming: still no twist
-        assert len(twists) == n_stale, "twist published while m2 was stale"
-        # The level is held (re-sent every diagnostics_period), not a one-off.
-        assert level(latest_status(diags, "model_node: m2")) == ERROR
+        # m1 and m3 keep coming (20 rounds of them), and the level is held (re-sent every
+        # diagnostics_period after those rounds), not a one-off.
+        wait_until(lambda: len(regs.rounds_since(stale_seen)) >= 20, WAIT, "m1 and m3 rounds while m2 is stale")
+        mark = len(diags)
+        wait_status(diags, "model_node: m2", ERROR, "stale", after=mark)
+        bad = {t for t, sent in regs.rounds_since(stale_seen) if "m2" not in sent}
+        assert len(bad) >= 20
 
         mark = len(diags)
         regs.values["m2"] = ATM + 150e3  # back
-        wait_until(lambda: len(twists) >= n_stale + 5, WAIT, "twists after m2 returned")
+        # The twist of a round with m2 in it (stamps are per round): DDS keeps one topic in
+        # order, so every twist the node made before it has reached the probe too.
+        wait_until(lambda: any(stamp_of(t) in {r for r, sent in regs.rounds_since(stale_seen) if "m2" in sent} for t in list(twists)),
+                   WAIT, "a twist after m2 returned")
         wait_status(diags, "model_node: m2", OK, after=mark)
         wait_status(diags, "model_node: equilibrium", OK, "publishing", after=mark)
+        assert not [stamp_of(t) for t in list(twists) if stamp_of(t) in bad], "twist published from a round while m2 was stale"
         xi = twist_from_msg(twists[-1].twist)
         np.testing.assert_allclose(xi, ARM.equilibrium_twist([100e3, 150e3, 50e3]), atol=1e-9)
     finally:

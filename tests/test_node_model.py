@@ -320,17 +320,24 @@ def test_nan_and_out_of_range_pressures_are_errors_and_never_used(ros):
             (ATM + 512e3, "pressure 512000 Pa outside [0, 380000] Pa"),
             (ATM - 10e3, "pressure -10000 Pa outside [0, 380000] Pa"),
         ]
+        def is_bad(v) -> bool:
+            return not (isinstance(v, float) and math.isfinite(v)) or v == value
+
         for value, words in cases:
             mark = len(diags)
             regs.values["m3"] = value
             wait_status(diags, "model_node: m3", ERROR, words, after=mark)
             wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "m3", after=mark)
-            n_bad = len(states)
-            time.sleep(0.8)
-            assert len(states) == n_bad, f"published while m3 was {value}"
+            seen = time.time_ns()  # the node has m3 in error: no round from here on may give a state
+            wait_until(lambda: sum(is_bad(sent.get("m3")) for _, sent in regs.rounds_since(seen)) >= 10, WAIT, f"rounds with m3 {value}")
+            bad = {t for t, sent in regs.rounds_since(seen) if is_bad(sent.get("m3"))}
             mark = len(diags)
             regs.values["m3"] = ATM + good[2]
-            wait_until(lambda: len(states) >= n_bad + 3, WAIT, f"recovery after {value}")
+            # A state from a round with the good m3 again; the state topic is in order, so
+            # any state from the bad rounds would have arrived before it.
+            wait_until(lambda: any(stamp_of(m) in {t for t, sent in regs.rounds_since(seen) if sent.get("m3") == ATM + good[2]}
+                                   for m in list(states)), WAIT, f"recovery after {value}")
+            assert not [m.pressures for m in list(states) if stamp_of(m) in bad], f"published from a round with m3 {value}"
             wait_status(diags, "model_node: m3", OK, after=mark)
             wait_status(diags, "model_node: equilibrium", OK, after=mark)
 

@@ -494,10 +494,12 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     t1 = t0 + 10_000_000
     send(["m1"], [300e3], t1)
     send(["m2", "m3"], [210e3, 60e3], t0 + 500_000)  # within 1 ms of t0, 9.5 ms from t1
-    time.sleep(0.3)
-    assert n_states() == 1, "a set spread over 9.5 ms was published with sync_tolerance 1 ms"
     send(["m2", "m3"], [220e3, 70e3], t1)
+    # The mixed set would carry the stamp t1 too (its newest), and come first on the topic:
+    # the first state stamped t1 is the one from the sample taken together.
     st = wait_until(lambda: by_stamp(states, t1), WAIT, "the state of the second sample")
+    mixed = [list(m.pressures) for m in list(states) if stamp_of(m) == t1 and not np.allclose(m.pressures, [300e3, 220e3, 70e3], atol=1e-6)]
+    assert not mixed, f"a set spread over 9.5 ms was published with sync_tolerance 1 ms: {mixed}"
     np.testing.assert_allclose(st.pressures, [300e3, 220e3, 70e3], atol=1e-6)
     np.testing.assert_allclose(twist_from_msg(st.twist), ARM.equilibrium_twist([300e3, 220e3, 70e3]), atol=1e-9)
     assert n_states() == 2

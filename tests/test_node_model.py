@@ -444,8 +444,9 @@ def test_namespace_remap_moves_every_topic_but_diagnostics(ros):
 
 def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
     procs, probe = ros
-    proc = start_model(procs, {"publish_rate": 20.0, "stale_timeout": 1.0})
+    proc = start_model(procs, {"publish_rate": 20.0, "stale_timeout": 1.0, "diagnostics_period": 0.5})
     twists = probe.collect(TwistStamped, "equilibrium/twist", qos=500)
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
     warm_up = wait_flowing(pubs, twists)
@@ -461,11 +462,23 @@ def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
     assert all(stamp_of(t) == stamp for t in twists[first:])  # the timer repeats the latest set only
     assert all(stamp_of(t) in warm_up for t in twists[:first])
     np.testing.assert_allclose(twist_from_msg(mine[0].twist), ARM.equilibrium_twist([300e3, 10e3, 120e3]), atol=1e-9)
-    # ...until the set goes stale (1 s): then silence.
-    time.sleep(2.0)
-    n = len(twists)
-    time.sleep(1.0)
-    assert len(twists) == n
+    # ...until the set goes stale (1 s): then silence. The node says so, and says it again
+    # (three more reports, 1.5 s at diagnostics_period 0.5 s, 30 more repeats if it went on).
+    mark = len(diags)
+    wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "stale", after=mark)
+    for _ in range(3):
+        mark = len(diags)
+        wait_status(diags, "model_node: equilibrium", ERROR, "stale", after=mark)
+    # A new set, once: its twist comes after every repeat of the old one on the topic.
+    stamp2 = time.time_ns()
+    for pub, g in zip(pubs, [100e3, 200e3, 50e3]):
+        msg = FluidPressure(fluid_pressure=g + ATM)
+        msg.header.stamp = ns_to_stamp(stamp2)
+        pub.publish(msg)
+    wait_until(lambda: by_stamp(twists, stamp2), WAIT, "the twist of the next set")
+    # 1 s of repeats at 20 Hz is 20 of them (+1 for the timer's phase); a slow timer sends fewer.
+    repeats = sum(stamp_of(t) == stamp for t in list(twists))
+    assert repeats <= 25, f"{repeats} repeats of a set that went stale after 1 s at 20 Hz"
     assert_clean_stop(procs, proc)
 
 

@@ -79,6 +79,7 @@ class Regulators:
         self.values = {a: ATM + x for a, x in zip(NAMES, g)}
         self.stamp_offsets = {a: 0 for a in NAMES}  # [ns] added to that actuator's stamp
         self.sent = {a: 0 for a in NAMES}
+        self.log: list[tuple[int, dict]] = []  # (stamp [ns], {actuator: absolute Pa}) per round sent
         self.period = 1.0 / rate
         self._stop = threading.Event()
         self._thread = None
@@ -94,6 +95,7 @@ class Regulators:
     def _run(self):
         while not self._stop.is_set():
             now = time.time_ns()
+            sent = {}
             for a, pub in self.pubs.items():
                 v = self.values[a]
                 if v is not None:
@@ -101,7 +103,13 @@ class Regulators:
                     msg.header.stamp = ns_to_stamp(now + self.stamp_offsets[a])
                     pub.publish(msg)
                     self.sent[a] += 1
+                    sent[a] = v
+            self.log.append((now, sent))
             time.sleep(self.period)
+
+    def rounds_since(self, stamp_ns: int) -> list[tuple[int, dict]]:
+        """The rounds sent with a stamp at or after ``stamp_ns``."""
+        return [(t, sent) for t, sent in list(self.log) if t >= stamp_ns]
 
     def stop(self):
         self._stop.set()
@@ -266,21 +274,28 @@ def test_stale_regulator_stops_the_twist_until_it_returns(ros):
         mark = len(diags)
         regs.values["m2"] = None  # the m2 regulator drops out
         st = wait_status(diags, "model_node: m2", ERROR, "stale", after=mark)
+        stale_seen = time.time_ns()  # the node has called m2 stale: no round from here on may be used
         assert "no pressure for" in st.message
         overall = wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "m2", "stale", after=mark)
         assert "m1" not in overall.message and "m3" not in overall.message
         assert level(latest_status(diags, "model_node: m1", mark)) == OK
-        n_stale = len(twists)
-        time.sleep(1.5)  # m1 and m3 keep coming: still no twist
-        assert len(twists) == n_stale, "twist published while m2 was stale"
-        # The level is held (re-sent every diagnostics_period), not a one-off.
-        assert level(latest_status(diags, "model_node: m2")) == ERROR
+        # m1 and m3 keep coming (20 rounds of them), and the level is held (re-sent every
+        # diagnostics_period after those rounds), not a one-off.
+        wait_until(lambda: len(regs.rounds_since(stale_seen)) >= 20, WAIT, "m1 and m3 rounds while m2 is stale")
+        mark = len(diags)
+        wait_status(diags, "model_node: m2", ERROR, "stale", after=mark)
+        bad = {t for t, sent in regs.rounds_since(stale_seen) if "m2" not in sent}
+        assert len(bad) >= 20
 
         mark = len(diags)
         regs.values["m2"] = ATM + 150e3  # back
-        wait_until(lambda: len(twists) >= n_stale + 5, WAIT, "twists after m2 returned")
+        # The twist of a round with m2 in it (stamps are per round): DDS keeps one topic in
+        # order, so every twist the node made before it has reached the probe too.
+        wait_until(lambda: any(stamp_of(t) in {r for r, sent in regs.rounds_since(stale_seen) if "m2" in sent} for t in list(twists)),
+                   WAIT, "a twist after m2 returned")
         wait_status(diags, "model_node: m2", OK, after=mark)
         wait_status(diags, "model_node: equilibrium", OK, "publishing", after=mark)
+        assert not [stamp_of(t) for t in list(twists) if stamp_of(t) in bad], "twist published from a round while m2 was stale"
         xi = twist_from_msg(twists[-1].twist)
         np.testing.assert_allclose(xi, ARM.equilibrium_twist([100e3, 150e3, 50e3]), atol=1e-9)
     finally:
@@ -305,17 +320,24 @@ def test_nan_and_out_of_range_pressures_are_errors_and_never_used(ros):
             (ATM + 512e3, "pressure 512000 Pa outside [0, 380000] Pa"),
             (ATM - 10e3, "pressure -10000 Pa outside [0, 380000] Pa"),
         ]
+        def is_bad(v) -> bool:
+            return not (isinstance(v, float) and math.isfinite(v)) or v == value
+
         for value, words in cases:
             mark = len(diags)
             regs.values["m3"] = value
             wait_status(diags, "model_node: m3", ERROR, words, after=mark)
             wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "m3", after=mark)
-            n_bad = len(states)
-            time.sleep(0.8)
-            assert len(states) == n_bad, f"published while m3 was {value}"
+            seen = time.time_ns()  # the node has m3 in error: no round from here on may give a state
+            wait_until(lambda: sum(is_bad(sent.get("m3")) for _, sent in regs.rounds_since(seen)) >= 10, WAIT, f"rounds with m3 {value}")
+            bad = {t for t, sent in regs.rounds_since(seen) if is_bad(sent.get("m3"))}
             mark = len(diags)
             regs.values["m3"] = ATM + good[2]
-            wait_until(lambda: len(states) >= n_bad + 3, WAIT, f"recovery after {value}")
+            # A state from a round with the good m3 again; the state topic is in order, so
+            # any state from the bad rounds would have arrived before it.
+            wait_until(lambda: any(stamp_of(m) in {t for t, sent in regs.rounds_since(seen) if sent.get("m3") == ATM + good[2]}
+                                   for m in list(states)), WAIT, f"recovery after {value}")
+            assert not [m.pressures for m in list(states) if stamp_of(m) in bad], f"published from a round with m3 {value}"
             wait_status(diags, "model_node: m3", OK, after=mark)
             wait_status(diags, "model_node: equilibrium", OK, after=mark)
 
@@ -422,8 +444,9 @@ def test_namespace_remap_moves_every_topic_but_diagnostics(ros):
 
 def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
     procs, probe = ros
-    proc = start_model(procs, {"publish_rate": 20.0, "stale_timeout": 1.0})
+    proc = start_model(procs, {"publish_rate": 20.0, "stale_timeout": 1.0, "diagnostics_period": 0.5})
     twists = probe.collect(TwistStamped, "equilibrium/twist", qos=500)
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
     warm_up = wait_flowing(pubs, twists)
@@ -439,11 +462,23 @@ def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
     assert all(stamp_of(t) == stamp for t in twists[first:])  # the timer repeats the latest set only
     assert all(stamp_of(t) in warm_up for t in twists[:first])
     np.testing.assert_allclose(twist_from_msg(mine[0].twist), ARM.equilibrium_twist([300e3, 10e3, 120e3]), atol=1e-9)
-    # ...until the set goes stale (1 s): then silence.
-    time.sleep(2.0)
-    n = len(twists)
-    time.sleep(1.0)
-    assert len(twists) == n
+    # ...until the set goes stale (1 s): then silence. The node says so, and says it again
+    # (three more reports, 1.5 s at diagnostics_period 0.5 s, 30 more repeats if it went on).
+    mark = len(diags)
+    wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "stale", after=mark)
+    for _ in range(3):
+        mark = len(diags)
+        wait_status(diags, "model_node: equilibrium", ERROR, "stale", after=mark)
+    # A new set, once: its twist comes after every repeat of the old one on the topic.
+    stamp2 = time.time_ns()
+    for pub, g in zip(pubs, [100e3, 200e3, 50e3]):
+        msg = FluidPressure(fluid_pressure=g + ATM)
+        msg.header.stamp = ns_to_stamp(stamp2)
+        pub.publish(msg)
+    wait_until(lambda: by_stamp(twists, stamp2), WAIT, "the twist of the next set")
+    # 1 s of repeats at 20 Hz is 20 of them (+1 for the timer's phase); a slow timer sends fewer.
+    repeats = sum(stamp_of(t) == stamp for t in list(twists))
+    assert repeats <= 25, f"{repeats} repeats of a set that went stale after 1 s at 20 Hz"
     assert_clean_stop(procs, proc)
 
 
@@ -472,10 +507,12 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     t1 = t0 + 10_000_000
     send(["m1"], [300e3], t1)
     send(["m2", "m3"], [210e3, 60e3], t0 + 500_000)  # within 1 ms of t0, 9.5 ms from t1
-    time.sleep(0.3)
-    assert n_states() == 1, "a set spread over 9.5 ms was published with sync_tolerance 1 ms"
     send(["m2", "m3"], [220e3, 70e3], t1)
+    # The mixed set would carry the stamp t1 too (its newest), and come first on the topic:
+    # the first state stamped t1 is the one from the sample taken together.
     st = wait_until(lambda: by_stamp(states, t1), WAIT, "the state of the second sample")
+    mixed = [list(m.pressures) for m in list(states) if stamp_of(m) == t1 and not np.allclose(m.pressures, [300e3, 220e3, 70e3], atol=1e-6)]
+    assert not mixed, f"a set spread over 9.5 ms was published with sync_tolerance 1 ms: {mixed}"
     np.testing.assert_allclose(st.pressures, [300e3, 220e3, 70e3], atol=1e-6)
     np.testing.assert_allclose(twist_from_msg(st.twist), ARM.equilibrium_twist([300e3, 220e3, 70e3]), atol=1e-9)
     assert n_states() == 2

@@ -146,6 +146,11 @@ class Evaluation:
         return self._col("tag_rms_error")
 
 
+
+def _rms(a: np.ndarray, b: np.ndarray) -> float:
+    """RMS distance [m] between matching rows of two (K, 3) point sets."""
+    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
+
 def _inflated(arm: ArmModel, p: np.ndarray, tolerance: float) -> str:
     """The actuators more than ``tolerance`` [Pa] above the minimum pressure, '+'-joined."""
     lo = arm.actuator_pressure_limits[:, 0]
@@ -190,7 +195,7 @@ def compare_step(
         rows = [medians.ids.tolist().index(i) for i in ids]
         measured_tags = medians.poses[rows, :3, 3]
         model_tags = arm.tag_poses(xi_m, list(ids))[:, :3, 3]
-        rms = float(np.sqrt(np.mean(np.sum((model_tags - measured_tags) ** 2, axis=1))))
+        rms = _rms(model_tags, measured_tags)
     elif medians is not None:
         xi_f = fit_step_twist(medians, xi_m)
         shape_f = arm.shape(xi_f)
@@ -200,9 +205,9 @@ def compare_step(
         meas_tip = measured_tags[at_tip[0]] if at_tip.size else arm.tip_pose(xi_f)[:3, 3]
         tip_err = float(np.linalg.norm(model_tip - meas_tip))
         model_tags = arm.backbone_poses(xi_m, s=s)[:, :3, 3]
-        rms = float(np.sqrt(np.mean(np.sum((model_tags - measured_tags) ** 2, axis=1))))
+        rms = _rms(model_tags, measured_tags)
         fitted = arm.backbone_poses(xi_f, s=s)[:, :3, 3]
-        fit_rms = float(np.sqrt(np.mean(np.sum((fitted - measured_tags) ** 2, axis=1))))
+        fit_rms = _rms(fitted, measured_tags)
     return StepComparison(
         index=index,
         inflated=_inflated(arm, step.pressures, step_tolerance),
@@ -261,7 +266,7 @@ def _compare_sections(arm: ArmModel, step: PressureStep, index: int, medians: La
         rows = [medians.ids.tolist().index(i) for i in ids]
         measured_tags = medians.poses[rows, :3, 3]
         model_tags = arm.tag_poses(X_m, list(ids))[:, :3, 3]
-        rms = float(np.sqrt(np.mean(np.sum((model_tags - measured_tags) ** 2, axis=1))))
+        rms = _rms(model_tags, measured_tags)
     return StepComparison(
         index=index,
         inflated=_inflated(arm, step.pressures, step_tolerance),

@@ -189,19 +189,25 @@ class InverseNode(Node):
         try:
             sol = self._solve(xi, weights)
         except ValueError as exc:
-            response.feasible = False
-            response.pressures = []
-            response.residual = math.nan
-            response.message = f"refused: {exc}"
-            self.get_logger().warning(f"solve_pressures request refused: {exc}")
-            self._record(diag.ERROR, f"refused request: {exc}", {"source": "service"})
-            return response
+            return self._refused(response, exc, "solve_pressures", "service", residual=math.nan)
         response.pressures = [float(p) for p in sol.pressures]
         response.achieved_twist = twist_to_msg(sol.twist)
         response.residual = float(sol.residual)
         response.feasible = bool(sol.feasible)
         response.message = sol.message
         self._record_solution(sol, "service")
+        return response
+
+    def _refused(self, response, exc: ValueError, service: str, source: str, **nan_fields):
+        """A service answer for a request the core refused: no pressures, the reason, logged
+        and in the diagnostics."""
+        response.feasible = False
+        response.pressures = []
+        for name, value in nan_fields.items():
+            setattr(response, name, value)
+        response.message = f"refused: {exc}"
+        self.get_logger().warning(f"{service} request refused: {exc}")
+        self._record(diag.ERROR, f"refused request: {exc}", {"source": source})
         return response
 
     def _record_solution(self, sol, source: str) -> None:
@@ -270,14 +276,7 @@ class InverseNode(Node):
             sol = self._solve_target(request.target.header.frame_id, target, request.position_only,
                                      list(request.weights) or None)
         except ValueError as exc:
-            response.feasible = False
-            response.pressures = []
-            response.position_error = math.nan
-            response.orientation_error = math.nan
-            response.message = f"refused: {exc}"
-            self.get_logger().warning(f"solve_pose request refused: {exc}")
-            self._record(diag.ERROR, f"refused request: {exc}", {"source": "solve_pose"})
-            return response
+            return self._refused(response, exc, "solve_pose", "solve_pose", position_error=math.nan, orientation_error=math.nan)
         response.pressures = [float(p) for p in sol.pressures]
         response.reached_pose = pose_from_matrix(sol.tip_pose)
         response.position_error = float(sol.position_error)

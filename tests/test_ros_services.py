@@ -7,7 +7,6 @@ that succeeds, the back-off and the give-up are each seen deterministically."""
 from __future__ import annotations
 
 import threading
-import time
 
 from ros_harness import ros, wait_until  # noqa: F401
 
@@ -81,19 +80,65 @@ def test_a_response_delivered_at_once_is_not_held(ros):
     assert sends.delivered == [("r", "h")] and resender.held == 0 and resender.resent == 0
 
 
-def test_a_response_never_delivered_is_given_up(ros):
+class SteppedClock:
+    """The resender's clock, moved by the test; counts its reads (one per retry tick while
+    something is held), so a test can wait for ticks that ran at a given time."""
+
+    def __init__(self):
+        self.now = 0.0
+        self.reads = 0
+
+    def __call__(self) -> float:
+        self.reads += 1
+        return self.now
+
+    def wait_ticks(self, k: int = 2) -> None:
+        """Wait until the timer has read the clock ``k`` more times (it is running and saw ``now``)."""
+        start = self.reads
+        wait_until(lambda: self.reads >= start + k, 30, f"{k} retry ticks")
+
+
+def attempts_of(sends, response) -> int:
+    return sum(1 for _, r in list(sends.attempts) if r is response)
+
+
+def test_a_response_never_delivered_is_retried_backing_off_then_given_up(ros):
+    """The schedule on an injected clock: retries due at first_retry, then doubling gaps, the
+    last at give_up_after, where the response is dropped; nothing tried before it is due, the
+    executor never stalled while one is held, and nothing given up tried again."""
     _, probe = ros
     never = ScriptedSends(drops=None)
-    resender = ResponseResender(probe.node, give_up_after=0.3, first_retry=0.02, send_once=never)
+    clock = SteppedClock()
+    first, give_up = 1 / 64, 0.5  # binary fractions: the due times below are exact
+    resender = ResponseResender(probe.node, give_up_after=give_up, first_retry=first, send_once=never, clock=clock)
     srv = ScriptedService("/deaf")
     resender.watch(srv)
-    in_executor(probe, lambda: srv.send_response("lost", "h"))
-    wait_until(lambda: resender.lost == 1, 10, "the response given up")
-    assert resender.held == 0 and resender.resent == 0 and never.delivered == []
-    n = len(never.attempts)
-    assert n >= 3  # first send plus retries, backing off
-    time.sleep(0.2)  # ten retry periods: nothing is held, so nothing is tried again
-    assert len(never.attempts) == n
+    lost = object()
+    in_executor(probe, lambda: srv.send_response(lost, "h"))  # held at t = 0
+    assert attempts_of(never, lost) == 1 and resender.held == 1
+    due = [1 / 64, 3 / 64, 7 / 64, 15 / 64, 31 / 64, 0.5]  # gaps 1, 2, 4, 8, 16 /64, then capped at give_up_after
+    for k, t in enumerate(due, start=2):
+        clock.now = t - 1 / 1024  # just before it is due: ticks run, nothing is tried
+        clock.wait_ticks()
+        in_executor(probe, lambda: None)  # the executor runs other callbacks while a response is held
+        assert attempts_of(never, lost) == k - 1 and resender.held == 1 and resender.lost == 0, (t, never.attempts)
+        clock.now = t
+        wait_until(lambda: attempts_of(never, lost) >= k, 30, f"attempt {k} at t = {t}")
+        if t < give_up:
+            clock.wait_ticks()
+            assert resender.held == 1 and resender.lost == 0 and attempts_of(never, lost) == k
+    wait_until(lambda: resender.lost >= 1, 30, "the response given up at give_up_after")
+    assert resender.lost == 1 and resender.held == 0 and resender.resent == 0 and never.delivered == []
+
+    # Nothing given up is tried again: another response, held and retried meanwhile, is the
+    # positive control that the retry ticks kept running.
+    other = object()
+    in_executor(probe, lambda: srv.send_response(other, "h2"))  # held at t = 0.5
+    for t in (0.5 + 1 / 64, 0.5 + 3 / 64, 0.5 + 7 / 64):
+        clock.now = t
+        clock.wait_ticks()
+    wait_until(lambda: attempts_of(never, other) >= 4, 30, "the other response retried")
+    assert attempts_of(never, other) == 4 and attempts_of(never, lost) == len(due) + 1 and resender.lost == 1 and resender.held == 1
 
 
 def test_the_nodes_own_services_are_watched(ros):

@@ -49,8 +49,8 @@ class _Held:
     srv: Service
     response: Any
     header: Any
-    first_sent: float  # [s] monotonic
-    next_try: float  # [s] monotonic
+    first_sent: float  # [s] on the resender's clock
+    next_try: float  # [s] on the resender's clock
     attempts: int = 1
 
 
@@ -59,12 +59,16 @@ class ResponseResender:
 
     ``resent`` counts responses delivered on a later attempt, ``lost`` those given up.
     ``send_once(srv, response, header) -> bool`` makes one attempt (False: dropped).
+    ``clock() -> float`` [s] decides when a held response is due and when it is given up
+    (the timer only polls it; tests pass their own).
     """
 
     def __init__(self, node: Node, give_up_after: float = GIVE_UP_AFTER, first_retry: float = FIRST_RETRY,
-                 send_once: Callable[[Service, Any, Any], bool] = send_response_once):
+                 send_once: Callable[[Service, Any, Any], bool] = send_response_once,
+                 clock: Callable[[], float] = time.monotonic):
         self._node = node
         self._send_once = send_once
+        self._clock = clock
         self._give_up_after = give_up_after
         self._first_retry = first_retry
         self._held: list[_Held] = []
@@ -89,7 +93,7 @@ class ResponseResender:
         return len(self._held)
 
     def _hold(self, srv: Service, response: Any, header: Any) -> None:
-        now = time.monotonic()
+        now = self._clock()
         self._held.append(_Held(srv, response, header, now, now + self._first_retry))
         self._node.get_logger().warn(
             f"{srv.srv_name}: the caller's response reader is not discovered yet; holding the response to send it again"
@@ -98,7 +102,7 @@ class ResponseResender:
             self._timer.reset()
 
     def _retry(self) -> None:
-        now = time.monotonic()
+        now = self._clock()
         keep, resent, lost = [], 0, 0
         for h in self._held:
             if now < h.next_try:

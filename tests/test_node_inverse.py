@@ -25,8 +25,8 @@ NAMES = ARM.actuator_names
 LO, HI = ARM.pressure_limits
 ATM = STANDARD_ATMOSPHERE
 OK, WARN, ERROR = 0, 1, 2
-STARTUP = 20.0
-WAIT = 10.0
+STARTUP = 30.0
+WAIT = 30.0  # [s] generous: every wait is for a condition, and returns as soon as it holds
 
 
 # --------------------------------------------------------------------------- helpers
@@ -64,6 +64,28 @@ def wait_solver(diags, lvl, *words, after=0):
         if time.monotonic() > deadline:
             pytest.fail(f"solver status never reached {lvl} {words}; last: {None if st is None else (level(st), st.message)}")
         time.sleep(0.02)
+
+
+def send_until(pub, msg, done, what: str, period: float = 0.5):
+    """Publish ``msg`` every ``period`` s until ``done()``; return its value.
+
+    The probe seeing the node's subscription (pub.get_subscription_count()) does not mean the
+    node's subscription has matched the probe's publisher (discovery runs both ways and on a
+    loaded machine takes seconds), and what is published before that is lost. So a first
+    message is sent again until its effect is seen: only for messages that mean the same the
+    second time (the same target).
+    """
+    deadline = time.monotonic() + STARTUP
+    while True:
+        pub.publish(msg)
+        t_end = time.monotonic() + period
+        while time.monotonic() < t_end:
+            value = done()
+            if value:
+                return value
+            time.sleep(0.02)
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {STARTUP:.0f} s sending until {what}")
 
 
 def request(xi, weights=()):
@@ -105,11 +127,36 @@ class Setpoints:
         return [(a, m) for a in NAMES for m in list(self.msgs[a])]
 
 
+def at(sp: Setpoints, gauge, atol=1.0):
+    """A predicate: the newest setpoints equal ``gauge`` [Pa]."""
+    gauge = np.asarray(gauge, dtype=float)
+    return lambda: sp.count() > 0 and np.allclose(sp.latest(), gauge, rtol=0, atol=atol)
+
+
 def settled_on(sp: Setpoints, gauge, atol=1.0):
     """Wait for the newest setpoints to equal ``gauge`` [Pa]."""
+    return wait_until(at(sp, gauge, atol), WAIT, f"setpoints at {np.asarray(gauge)}")
+
+
+def command_first(sp: Setpoints, pub, gauge):
+    """Command ``gauge`` [Pa] (a reachable target) as the first request on desired_twist, sent
+    until its setpoints arrive; then check that every setpoint received so far is that
+    command's, stamped after it was first sent: the positive control of "nothing was
+    commanded before" (a setpoint published earlier, or with other values, fails it)."""
     gauge = np.asarray(gauge, dtype=float)
-    return wait_until(lambda: sp.count() > 0 and np.allclose(sp.latest(), gauge, rtol=0, atol=atol), WAIT,
-                      f"setpoints at {gauge}")
+    t_sent = time.time_ns()
+    send_until(pub, desired(ARM.equilibrium_twist(gauge)), at(sp, gauge), f"setpoints at {gauge}")
+    t_got = time.time_ns()
+    for a, m in sp.all_messages():
+        assert t_sent <= stamp_to_ns(m.header.stamp) <= t_got, (a, m.header.stamp)  # stamped now, not before, not copied
+        assert abs(m.fluid_pressure - ATM - gauge[NAMES.index(a)]) <= 1.0, (a, m.fluid_pressure - ATM)
+
+
+def wait_sent_after(sp: Setpoints, t_ns: int, what: str):
+    """Wait until every actuator has a setpoint stamped after ``t_ns`` (the node's clock is the
+    host's): what the node published after an event the probe saw happen before ``t_ns``."""
+    wait_until(lambda: all(any(stamp_to_ns(m.header.stamp) > t_ns for m in list(sp.msgs[a])) for a in NAMES), WAIT,
+               f"setpoints sent after {what}")
 
 
 def check_limits(sp: Setpoints, p_min, p_max, since_ns=0):
@@ -146,9 +193,9 @@ def test_service_round_trip_for_reachable_twists(ros):
     res = probe.call(SolvePressures, "solve_pressures", request(xi, [1, 1, 1, 0.5, 2, 2]))
     assert res.feasible and np.allclose(res.pressures, p_true, atol=1.0)
     wait_solver(diags, OK, "feasible")
-    # A query commands nothing.
-    time.sleep(0.5)
-    assert sp.count() == 0
+    # A query commands nothing: the first setpoints are those of a command sent afterwards.
+    sp.wait_connected()
+    command_first(sp, probe.publisher(TwistStamped, "desired_twist"), [100e3, 320e3, 30e3])
     assert_clean_stop(procs, proc)
 
 
@@ -157,7 +204,9 @@ def test_a_response_the_middleware_drops_is_held_resent_then_given_up(ros):
     reader within 100 ms (what a loaded machine does to a just-created client). A caller whose
     reader can never match (it asks TRANSIENT_LOCAL of the VOLATILE response writer) makes
     that drop happen on every attempt: the node holds the response, retries, gives up after
-    GIVE_UP_AFTER with an error in its log, and serves other callers meanwhile."""
+    GIVE_UP_AFTER with an error in its log, and serves other callers. (The retry schedule, and
+    that a held response does not stall the executor, are tested on an injected clock in
+    test_ros_services.py; here only the outcome, whatever the machine's speed.)"""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     from cctm_model.ros.services import GIVE_UP_AFTER
@@ -168,14 +217,13 @@ def test_a_response_the_middleware_drops_is_held_resent_then_given_up(ros):
     assert probe.call(SolvePressures, "solve_pressures", request(xi), timeout=STARTUP).feasible
     unmatched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     deaf = probe.node.create_client(SolvePressures, "solve_pressures", qos_profile=unmatched)
-    sent = time.monotonic()
     never = deaf.call_async(request(xi))
     wait_until(lambda: "holding the response" in procs.log_of(proc), WAIT, "the dropped response held")
-    # Retrying does not stall the node: another caller is answered while the response is held.
+    # Another caller is answered (while the response is held, on any machine but one so loaded
+    # that this call takes GIVE_UP_AFTER).
     res = probe.call(SolvePressures, "solve_pressures", request(xi), timeout=WAIT)
-    assert res.feasible and time.monotonic() - sent < GIVE_UP_AFTER
+    assert res.feasible
     wait_until(lambda: "response dropped after" in procs.log_of(proc), GIVE_UP_AFTER + WAIT, "giving up")
-    assert time.monotonic() - sent >= GIVE_UP_AFTER
     log = procs.log_of(proc)
     assert "response reader was never discovered" in log and "failed to send response" not in log
     assert not never.done()
@@ -230,33 +278,29 @@ def test_topic_requests_drive_setpoints_inside_the_limits(ros):
     pub = probe.publisher(TwistStamped, "desired_twist")
     sp.wait_connected()
     wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
-    time.sleep(0.3)
-    assert sp.count() == 0  # nothing commanded before a request
 
-    # A reachable request: absolute = gauge + atmospheric, on every actuator's topic.
+    # A reachable request: absolute = gauge + atmospheric, on every actuator's topic, stamped
+    # when sent; nothing commanded before it (command_first's positive control).
     p_true = np.array([250e3, 60e3, 180e3])
-    pub.publish(desired(ARM.equilibrium_twist(p_true)))
-    settled_on(sp, p_true)
+    command_first(sp, pub, p_true)
     wait_solver(diags, OK, "feasible")
     for a in NAMES:
         m = sp.msgs[a][-1]
         assert m.header.frame_id == a and m.variance == 0.0
-        assert abs(stamp_to_ns(m.header.stamp) - time.time_ns()) < 5e9  # stamped now, not copied
     # The held target keeps coming at the setpoint rate (late regulators get it).
     n = sp.count()
-    time.sleep(0.6)
-    assert sp.count() >= n + 5
+    wait_until(lambda: sp.count() >= n + 5, WAIT, "the held target repeated")
+    np.testing.assert_allclose(sp.gauge(n), np.broadcast_to(p_true, (sp.count() - n, 3)), rtol=0, atol=1.0)
 
     # A batch of random absurd requests: never outside [p_min, p_max].
     rng = np.random.default_rng(8)
     for xi in list(rng.normal(size=(15, 6)) * 10.0 ** rng.uniform(-2, 12, (15, 1))) + [np.full(6, 1e12), np.full(6, -1e12)]:
         pub.publish(desired(xi))
-        time.sleep(0.03)
-    last = rng.normal(size=6) * 1e6
+    last = rng.normal(size=6) * 1e6  # the newest: never dropped from the subscription's queue
     pub.publish(desired(last))
     settled_on(sp, ARM.solve_pressures(last, limits=(p_min, p_max)).pressures)
     wait_solver(diags, WARN, "infeasible")
-    assert check_limits(sp, p_min, p_max) > 100
+    wait_until(lambda: check_limits(sp, p_min, p_max) > 100, WAIT, "100 setpoints, all inside the limits")
     assert "infeasible (residual" in procs.log_of(proc)
 
     # NaN: refused, nothing new published; the previous target stays held.
@@ -264,8 +308,7 @@ def test_topic_requests_drive_setpoints_inside_the_limits(ros):
     mark = sp.count()
     pub.publish(desired([0.4, math.nan, 0, 0, 0, 0]))
     wait_solver(diags, ERROR, "refused request")
-    time.sleep(0.5)
-    assert sp.count() > mark
+    wait_sent_after(sp, time.time_ns(), "the refusal")  # its ERROR status came after the node handled it
     np.testing.assert_allclose(sp.gauge(mark), np.broadcast_to(held, (sp.count() - mark, 3)), rtol=0, atol=1e-6)
     assert "desired_twist refused" in procs.log_of(proc)
     assert_clean_stop(procs, proc)
@@ -279,7 +322,9 @@ def test_slew_rate_limits_every_setpoint_step(ros):
     pub = probe.publisher(TwistStamped, "desired_twist")
     sp.wait_connected()
     wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
-    time.sleep(0.3)
+    # Both directions connected before the ramps: a first target at the lowest pressure,
+    # where the ramp starts (that it does is SetpointRamp's, tests/test_setpoint_ramp.py).
+    command_first(sp, pub, np.full(3, LO))
 
     first = np.array([350e3, 0.0, 200e3])
     second = np.array([0.0, 380e3, 20e3])
@@ -290,9 +335,7 @@ def test_slew_rate_limits_every_setpoint_step(ros):
     g = sp.gauge()
     assert len(g) > 2 * 35  # ramps of 350 and 380 kPa at 10 kPa per step
     steps = np.abs(np.diff(g, axis=0))
-    assert steps.max() <= slew / rate + 1e-6, steps.max()
-    # Ramps up from the lowest allowed pressure, not a jump to the first target.
-    assert np.all(g[0] <= slew / rate + 1e-6)
+    assert steps.max() <= slew / rate + 1e-6, steps.max()  # from the lowest pressure on: no jump to the first target
     assert np.all((g >= LO) & (g <= HI))
     assert_clean_stop(procs, proc)
 
@@ -306,28 +349,32 @@ def test_setpoint_rate_and_slew_changes_at_runtime_reach_the_ramp(ros):
     pub = probe.publisher(TwistStamped, "desired_twist")
     sp.wait_connected()
     wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
-    time.sleep(0.3)
 
     first = np.array([300e3, 100e3, 200e3])
-    pub.publish(desired(ARM.equilibrium_twist(first)))
-    settled_on(sp, first)  # slew 0: sent at once, without waiting for a tick
-    (res,) = probe.set_parameters("inverse_node", {"setpoint_rate": 50.0})
+    command_first(sp, pub, first)  # slew 0: each request sent at once, without waiting for a tick
+    (res,) = probe.set_parameters("inverse_node", {"setpoint_rate": 50.0}, timeout=WAIT)
     assert res.successful, res.reason
     mark = sp.count()
     # At the old rate, 20 more setpoints would take 100 s.
     wait_until(lambda: sp.count() >= mark + 20, WAIT, "setpoints at the new rate")
 
-    slew, rate = 400e3, 50.0  # at most 8 kPa per message
-    (res,) = probe.set_parameters("inverse_node", {"max_slew_rate": slew})
+    # The new rate and slew reach the ramp: it steps slew / rate per message (the nominal
+    # period), so each message of the ramp moves the farthest actuator by exactly 8 kPa; the
+    # old rate (0.2 Hz) or the old slew (0, a jump) would move it 280 kPa in one.
+    slew, rate = 400e3, 50.0
+    (res,) = probe.set_parameters("inverse_node", {"max_slew_rate": slew}, timeout=WAIT)
     assert res.successful, res.reason
     mark = sp.count()
     second = np.array([20e3, 350e3, 200e3])
     pub.publish(desired(ARM.equilibrium_twist(second)))
     settled_on(sp, second)
-    g = np.vstack([first, sp.gauge(mark)])
+    g = sp.gauge(mark - 1)  # from a setpoint received before the second target was sent: still at the first
+    np.testing.assert_allclose(g[0], first, rtol=0, atol=1.0)
     steps = np.abs(np.diff(g, axis=0))
     assert steps.max() <= slew / rate + 1e-6, steps.max()
-    assert len(g) - 1 >= 280e3 / (slew / rate)  # 280 kPa down at 8 kPa per message
+    moving = steps[:, 0][steps[:, 0] > 1.0]  # actuator 0: 300 -> 20 kPa, the farthest (sub-Pa: the solver's last digits)
+    assert len(moving) == 35, moving  # 280 kPa down at 8 kPa per message
+    np.testing.assert_allclose(moving, slew / rate, rtol=0, atol=1.0)
     assert_clean_stop(procs, proc)
 
 
@@ -338,18 +385,15 @@ def test_lowering_pressure_max_at_runtime_clamps_setpoints(ros):
     pub = probe.publisher(TwistStamped, "desired_twist")
     sp.wait_connected()
     wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
-    time.sleep(0.3)
 
     high = np.array([370e3, 300e3, 360e3])
-    pub.publish(desired(ARM.equilibrium_twist(high)))
-    settled_on(sp, high)
+    command_first(sp, pub, high)
 
-    (res,) = probe.set_parameters("inverse_node", {"pressure_max": 200e3})
+    (res,) = probe.set_parameters("inverse_node", {"pressure_max": 200e3}, timeout=WAIT)
     assert res.successful, res.reason
     t_set = time.time_ns()
     settled_on(sp, np.minimum(high, 200e3))
-    time.sleep(0.3)
-    assert check_limits(sp, LO, 200e3, since_ns=t_set) > 10
+    wait_until(lambda: check_limits(sp, LO, 200e3, since_ns=t_set) > 10, WAIT, "10 setpoints inside the new limits")
     # New requests are solved inside the new limits, by the service too.
     res = probe.call(SolvePressures, "solve_pressures", request(ARM.equilibrium_twist(high)))
     assert not res.feasible and max(res.pressures) <= 200e3 + 1e-6
@@ -376,8 +420,7 @@ def test_lowering_pressure_max_at_runtime_clamps_setpoints(ros):
     assert not res.successful and "must be below" in res.reason
     t_set = time.time_ns()
     settled_on(sp, np.clip(high, 100e3, 200e3))
-    time.sleep(0.2)
-    assert check_limits(sp, 100e3, 200e3, since_ns=t_set) > 5
+    wait_until(lambda: check_limits(sp, 100e3, 200e3, since_ns=t_set) > 5, WAIT, "5 setpoints inside [100, 200] kPa")
     assert_clean_stop(procs, proc)
 
 
@@ -415,9 +458,9 @@ def test_weights_tolerance_and_atmosphere_reach_the_solver(ros):
     pub = probe.publisher(TwistStamped, "desired_twist")
     wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
     p_true = np.array([250e3, 60e3, 180e3])
-    pub.publish(desired(ARM.equilibrium_twist(p_true)))
-    wait_until(lambda: sp.count() > 0 and np.allclose([sp.msgs[a][-1].fluid_pressure for a in NAMES], p_true + atm, atol=1.0),
-               WAIT, "setpoints at p_true + 95 kPa")
+    send_until(pub, desired(ARM.equilibrium_twist(p_true)),
+               lambda: sp.count() > 0 and np.allclose([sp.msgs[a][-1].fluid_pressure for a in NAMES], p_true + atm, atol=1.0),
+               "setpoints at p_true + 95 kPa")
     assert_clean_stop(procs, proc)
 
 
@@ -531,8 +574,9 @@ def test_solve_pose_service_answers_without_moving_the_arm(ros):
         assert not res.feasible and res.message.startswith("refused") and len(res.pressures) == 0
         assert math.isnan(res.position_error)
     wait_solver(diags, ERROR, "refused request")
-    time.sleep(0.5)
-    assert sp.count() == 0  # queries command nothing
+    # Queries command nothing: the first setpoints are those of a command sent afterwards.
+    sp.wait_connected()
+    command_first(sp, probe.publisher(TwistStamped, "desired_twist"), [100e3, 320e3, 30e3])
     assert_clean_stop(procs, proc)
 
 
@@ -551,9 +595,12 @@ def test_desired_pose_and_position_drive_setpoints_inside_the_limits_with_the_sl
     pose_pub = probe.publisher(PoseStamped, "desired_pose")
     point_pub = probe.publisher(PointStamped, "desired_position")
     sp.wait_connected()
-    wait_until(lambda: pose_pub.get_subscription_count() > 0 and point_pub.get_subscription_count() > 0, STARTUP,
-               "inverse_node desired_pose and desired_position subscriptions")
-    time.sleep(0.3)
+    twist_pub = probe.publisher(TwistStamped, "desired_twist")
+    wait_until(lambda: pose_pub.get_subscription_count() > 0 and point_pub.get_subscription_count() > 0
+               and twist_pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_* subscriptions")
+    # The setpoints connected before the ramps: a first target at pressure_min, where the ramp
+    # starts (that it does is SetpointRamp's, tests/test_setpoint_ramp.py).
+    command_first(sp, twist_pub, np.full(3, p_min))
 
     def pose_msg(T, frame="arm1/arm_base"):
         msg = PoseStamped(pose=pose_from_matrix(T))
@@ -565,30 +612,30 @@ def test_desired_pose_and_position_drive_setpoints_inside_the_limits_with_the_sl
         msg.header.frame_id = frame
         return msg
 
+    # Each first message on a topic is sent until its setpoints arrive (the same target again).
     first = np.array([250e3, 60e3, 180e3])
-    pose_pub.publish(pose_msg(ARM.tip_pose_for_pressures(first)))
-    settled_on(sp, first, atol=1.0)
+    send_until(pose_pub, pose_msg(ARM.tip_pose_for_pressures(first)), at(sp, first), "the desired_pose setpoints")
     wait_solver(diags, OK, "feasible")
     second = np.array([50e3, 290e3, 100e3])
-    point_pub.publish(point_msg(ARM.tip_pose_for_pressures(second)[:3, 3]))
-    settled_on(sp, second, atol=1.0)
+    send_until(point_pub, point_msg(ARM.tip_pose_for_pressures(second)[:3, 3]), at(sp, second), "the desired_position setpoints")
     g = sp.gauge()
-    assert np.abs(np.diff(g, axis=0)).max() <= slew / rate + 1e-6
-    assert np.all(g[0] <= p_min + slew / rate + 1e-6)  # ramped up from pressure_min
+    assert np.abs(np.diff(g, axis=0)).max() <= slew / rate + 1e-6  # from pressure_min on: ramped, no jump
 
     # a target outside the limits: the closest reachable inside them, a WARN
     outside = np.array([380e3, 0.0, 0.0])
     point_pub.publish(point_msg(ARM.tip_pose_for_pressures(outside)[:3, 3]))
-    wait_solver(diags, WARN, "infeasible")
+    st = wait_solver(diags, WARN, "infeasible")
+    target = [float(x) for x in next(kv.value for kv in st.values if kv.key == "pressures [Pa]").split(",")]
+    settled_on(sp, target, atol=1.0)  # the ramp has reached it (the status gives it to 1 Pa)
     # wrong frame, NaN: refused, the previous target stays held
-    time.sleep(1.0)
     held, mark = sp.latest(), sp.count()
     point_pub.publish(point_msg([0.3, 0.0, 0.0], frame="arm_base"))
     wait_solver(diags, ERROR, "refused request", "frame_id")
     pose_pub.publish(pose_msg(np.full((4, 4), math.nan)))
     point_pub.publish(point_msg([math.nan, 0.0, 0.0]))
-    time.sleep(0.5)
-    assert sp.count() > mark
+    wait_until(lambda: procs.log_of(proc).count("desired_position refused") >= 2 and "desired_pose refused" in procs.log_of(proc),
+               WAIT, "the three refusals handled")
+    wait_sent_after(sp, time.time_ns(), "the refusals")
     np.testing.assert_allclose(sp.gauge(mark), np.broadcast_to(held, (sp.count() - mark, 3)), rtol=0, atol=1e-6)
     assert check_limits(sp, p_min, p_max) > 20
     log = procs.log_of(proc)

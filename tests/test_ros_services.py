@@ -12,6 +12,8 @@ from ros_harness import ros, wait_until  # noqa: F401
 
 from cctm_model.ros.services import ResponseResender
 
+NEVER = 1e9  # [s] give_up_after where giving up is not what is tested: however slow the machine, never reached
+
 
 def in_executor(probe, fn) -> None:
     """Run ``fn`` once on the probe's executor thread, where a node's service sends happen."""
@@ -61,7 +63,7 @@ class ScriptedSends:
 def test_a_dropped_response_is_sent_again_until_delivered(ros):
     _, probe = ros
     sends = ScriptedSends(drops=3)
-    resender = ResponseResender(probe.node, give_up_after=10.0, first_retry=0.02, send_once=sends)
+    resender = ResponseResender(probe.node, give_up_after=NEVER, first_retry=0.02, send_once=sends)
     srv = ScriptedService("/solve_pressures")
     resender.watch(srv)
     in_executor(probe, lambda: srv.send_response("response-1", "header-1"))
@@ -144,7 +146,7 @@ def test_a_response_never_delivered_is_retried_backing_off_then_given_up(ros):
 def test_the_nodes_own_services_are_watched(ros):
     _, probe = ros
     sends = ScriptedSends(drops=1)
-    resender = ResponseResender(probe.node, first_retry=0.02, send_once=sends)
+    resender = ResponseResender(probe.node, give_up_after=NEVER, first_retry=0.02, send_once=sends)
     # The probe's parameter services, created with the node, now send through the resender.
     watched = [s for s in probe.node.services if "send_response" in vars(s)]
     assert {s.srv_name.rsplit("/", 1)[-1] for s in watched} >= {"get_parameters", "set_parameters", "list_parameters"}

@@ -290,14 +290,17 @@ def test_topic_requests_drive_setpoints_inside_the_limits(ros):
     # The held target keeps coming at the setpoint rate (late regulators get it).
     n = sp.count()
     wait_until(lambda: sp.count() >= n + 5, WAIT, "the held target repeated")
-    np.testing.assert_allclose(sp.gauge(n), np.broadcast_to(p_true, (sp.count() - n, 3)), rtol=0, atol=1.0)
+    g = sp.gauge(n)  # one count: setpoints keep arriving meanwhile
+    np.testing.assert_allclose(g, np.broadcast_to(p_true, g.shape), rtol=0, atol=1.0)
 
     # A batch of random absurd requests: never outside [p_min, p_max].
     rng = np.random.default_rng(8)
-    for xi in list(rng.normal(size=(15, 6)) * 10.0 ** rng.uniform(-2, 12, (15, 1))) + [np.full(6, 1e12), np.full(6, -1e12)]:
-        pub.publish(desired(xi))
-    last = rng.normal(size=6) * 1e6  # the newest: never dropped from the subscription's queue
-    pub.publish(desired(last))
+    batch = list(rng.normal(size=(15, 6)) * 10.0 ** rng.uniform(-2, 12, (15, 1))) + [np.full(6, 1e12), np.full(6, -1e12)]
+    last = rng.normal(size=6) * 1e6
+    batch.append(last)
+    for i, xi in enumerate(batch, start=1):
+        pub.publish(desired(xi))  # one at a time: none lost to the subscription's queue
+        wait_until(lambda: procs.log_of(proc).count("desired_twist infeasible (residual") >= i, WAIT, f"absurd request {i} handled")
     settled_on(sp, ARM.solve_pressures(last, limits=(p_min, p_max)).pressures)
     wait_solver(diags, WARN, "infeasible")
     wait_until(lambda: check_limits(sp, p_min, p_max) > 100, WAIT, "100 setpoints, all inside the limits")
@@ -309,7 +312,8 @@ def test_topic_requests_drive_setpoints_inside_the_limits(ros):
     pub.publish(desired([0.4, math.nan, 0, 0, 0, 0]))
     wait_solver(diags, ERROR, "refused request")
     wait_sent_after(sp, time.time_ns(), "the refusal")  # its ERROR status came after the node handled it
-    np.testing.assert_allclose(sp.gauge(mark), np.broadcast_to(held, (sp.count() - mark, 3)), rtol=0, atol=1e-6)
+    g = sp.gauge(mark)  # one count: setpoints keep arriving meanwhile
+    np.testing.assert_allclose(g, np.broadcast_to(held, g.shape), rtol=0, atol=1e-6)
     assert "desired_twist refused" in procs.log_of(proc)
     assert_clean_stop(procs, proc)
 
@@ -636,7 +640,8 @@ def test_desired_pose_and_position_drive_setpoints_inside_the_limits_with_the_sl
     wait_until(lambda: procs.log_of(proc).count("desired_position refused") >= 2 and "desired_pose refused" in procs.log_of(proc),
                WAIT, "the three refusals handled")
     wait_sent_after(sp, time.time_ns(), "the refusals")
-    np.testing.assert_allclose(sp.gauge(mark), np.broadcast_to(held, (sp.count() - mark, 3)), rtol=0, atol=1e-6)
+    g = sp.gauge(mark)  # one count: setpoints keep arriving meanwhile
+    np.testing.assert_allclose(g, np.broadcast_to(held, g.shape), rtol=0, atol=1e-6)
     assert check_limits(sp, p_min, p_max) > 20
     log = procs.log_of(proc)
     assert "desired_position refused" in log and "desired_pose refused" in log

@@ -180,18 +180,71 @@ def test_the_domain_scan_finds_a_process_on_the_domain_and_refuses_to_answer_bli
 
 
 def test_scenario_runs_and_everything_stops(tmp_path):
-    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--scenario", str(CONFIG / "scenarios" / "quick.yaml"))
+    """Every step is measured, however slow the machine: the first step's clock starts once
+    model_node, camera_sim and fit_node have been heard (on the graph is not yet sending), so
+    even a first step of 50 ms has pressures, a shape and a tag-measured tip."""
+    from cctm_model import ArmModel
+
+    p_min, p_max = ArmModel.from_yaml(ARMS / "planar_50mm.yaml").pressure_limits
+    scenario = tmp_path / "steps.yaml"
+    scenario.write_text("sequence:\n  - {hold: 0.05, pressures: {}}\n"
+                        f"  - {{hold: 0.8, pressures: {{m1: {(p_min + p_max) / 2}}}}}\n  - {{hold: 0.8, pressures: {{m1: {p_max}}}}}\n")
+    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--scenario", str(scenario))
     out = finish(proc, 120)
     assert proc.returncode == 0, out
     assert "all nodes up" in out
     step_lines = [line for line in out.splitlines() if " kPa " in line and "bend" in line]
-    assert len(step_lines) == 6, out  # 2 muscles x (0, p/2, p_max)
-    # the last step of m1 (p_max) bends the arm: the printed bending angle is far from 0
-    assert "bend  0.000" not in step_lines[2] and "err" in step_lines[2], out
+    assert len(step_lines) == 3, out
+    for line in step_lines:  # measured pressures, bending angle, both tips and their distance
+        assert "  ---  " not in line and "nan" not in line and " err " in line, out
+    # m1 at p_max bends the arm: the printed bending angle is far from 0
+    assert step_lines[2].startswith("m1 ") and "bend  0.000" not in step_lines[2], out
     assert "stopped (" in out and "=0" in out
     assert processes_on_domain(domain) == []
     for name in ("regulator_sim", "camera_sim", "model_node", "inverse_node"):
         assert (tmp_path / "logs" / f"{name}.log").exists()
+
+
+def test_a_scenario_waits_for_every_stream_a_step_is_measured_from(tmp_path):
+    """Suite.measurements_missing names what has not been heard yet (model_node's state,
+    camera_sim's tags, with a tag layout fit_node's fitted state); wait_for_measurements
+    returns it when its time is up or bringup is told to stop, and nothing once all came."""
+    from cctm_msgs.msg import EquilibriumState, TagObservations
+
+    from cctm_sim_driver.bringup import Suite, wait_for_measurements
+
+    suite = Suite(ARMS / "planar_50mm.yaml", "/arm1", log_dir=tmp_path / "logs")  # a tag layout: fit_node too
+    everything = ["/arm1/equilibrium/state (model_node)", "/arm1/camera/tags (camera_sim)", "/arm1/measured/state (fit_node)"]
+    assert suite.measurements_missing() == everything
+    stop = threading.Event()
+
+    def waited(timeout, then=lambda: None):
+        """wait_for_measurements(suite, stop, timeout) in a thread, ``then`` run beside it;
+        its answer, or the test fails if it still waits 30 s later (it never returned)."""
+        got = []
+        waiter = threading.Thread(target=lambda: got.append(wait_for_measurements(suite, stop, timeout)), daemon=True)
+        waiter.start()
+        then()
+        waiter.join(30)
+        assert got, "wait_for_measurements did not return"
+        return got[0]
+
+    assert waited(0.2) == everything  # its time up: what is missing
+    suite._on_state(EquilibriumState())
+    suite._on_tags(TagObservations())
+    assert waited(0.2) == everything[2:]
+    assert waited(float("inf"), then=stop.set) == everything[2:]  # no time limit: told to stop (Ctrl-C) ends it
+    stop.clear()
+    suite._on_measured(EquilibriumState())
+    assert waited(float("inf")) == []
+    bare = tmp_path / "bare_arm.yaml"
+    text = (ARMS / "planar_50mm.yaml").read_text()
+    bare.write_text(text[: text.index("# Tags:")].replace("../muscle.yaml", str(ARMS.parent / "muscle.yaml")))
+    no_layout = Suite(bare)
+    assert no_layout.arm.tags is None
+    no_layout._on_state(EquilibriumState())
+    no_layout._on_tags(TagObservations())
+    assert no_layout.measurements_missing() == []  # no fit_node to wait for
 
 
 def test_ctrl_c_stops_the_suite_cleanly(tmp_path):

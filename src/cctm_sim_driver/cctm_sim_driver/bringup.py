@@ -5,7 +5,7 @@
 
 Starts regulator_sim, camera_sim, model_node and inverse_node as child processes (as on a
 real deployment), waits until they are all on the graph, optionally runs a pressure scenario
-(printing one line per step), and stops everything cleanly on Ctrl-C, SIGTERM or SIGHUP (the
+(once their first measurements have come; printing one line per step), and stops everything cleanly on Ctrl-C, SIGTERM or SIGHUP (the
 terminal closed) or when the scenario ends. A bringup killed outright (kill -9) takes its
 children with it: each one is started with a parent-death signal (PR_SET_PDEATHSIG).
 """
@@ -193,7 +193,8 @@ class Suite:
             child.start(self.env)
 
     def dead_children(self) -> list[Child]:
-        return [c for c in self.children if not c.running()]
+        """The children started that have exited (one not started yet is not dead)."""
+        return [c for c in self.children if c.proc is not None and c.proc.poll() is not None]
 
     def stop(self, timeout: float = 10.0) -> dict[str, int]:
         """Stop every child, wait, then SIGKILL what is left; returns exit codes by name.
@@ -276,6 +277,18 @@ class Suite:
             missing = [f"recorder on {t}" for t in wanted if self.node.count_subscribers(t) < 2]
         if not missing:
             self._up.update(c.name for c in self.children)
+        return missing
+
+    def measurements_missing(self) -> list[str]:
+        """What a step's measurement is made of and has not been heard yet (empty when all
+        has): model_node's state, camera_sim's tags and, for an arm with a tag layout,
+        fit_node's fitted state. A node on the graph may not have sent anything yet."""
+        state, tags, measured = self.latest()
+        missing = [f"{self._topic(EQUILIBRIUM_STATE)} (model_node)"] if state is None else []
+        if tags is None:
+            missing.append(f"{self._topic(CAMERA_TAGS)} (camera_sim)")
+        if self.arm.tags is not None and measured is None:
+            missing.append(f"{self._topic(MEASURED_STATE)} (fit_node)")
         return missing
 
     def command(self, gauge: np.ndarray, atmospheric: float = STANDARD_ATMOSPHERE):
@@ -370,6 +383,18 @@ def run_scenario(suite: Suite, scenario: Scenario, stop: threading.Event, rate_h
     return results
 
 
+def wait_for_measurements(suite: Suite, stop: threading.Event, timeout: float) -> list[str]:
+    """Wait until every stream a step is measured from has been heard (see
+    Suite.measurements_missing), a child dies, ``stop`` is set or ``timeout`` s pass; -> what
+    is still missing (empty: the scenario's clock may start)."""
+    deadline = time.monotonic() + timeout
+    while (missing := suite.measurements_missing()) and not stop.is_set() and not suite.dead_children():
+        if time.monotonic() > deadline:
+            break
+        stop.wait(0.1)
+    return missing
+
+
 def arm_params_files(params_file: Path | None, arm_config: Path) -> list[Path]:
     """``params_file`` and, when it exists, its overlay for this arm, <dir>/<stem>/<arm>.yaml
     (e.g. config/sim_realistic/helical_50mm.yaml): settings that only fit one arm, such as one
@@ -423,7 +448,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--params-file", help="ROS 2 parameters YAML passed to every node, then its overlay for the arm "
                                           "(<dir>/<stem>/<arm>.yaml) when there is one")
     ap.add_argument("--log-dir", default="log/bringup", help="child process logs (default: %(default)s)")
-    ap.add_argument("--startup-timeout", type=float, default=30.0, help="s to wait for the nodes")
+    ap.add_argument("--startup-timeout", type=float, default=30.0,
+                    help="s to wait for the nodes, and with a scenario as long again for their first messages (default: %(default)s)")
     ap.add_argument("--duration", type=float, help="without a scenario: stop after this many s")
     ap.add_argument("--record", metavar="BAG", help="record the suite's topics into this rosbag2 mcap bag (cctm-bag record)")
     ap.add_argument("--record-topics", nargs="+", metavar="T", help="with --record: only these topics or patterns (default: the suite's)")
@@ -489,12 +515,20 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
         elif not stop.is_set():
             say("bringup: all nodes up")
             if scenario is not None:
-                say(f"bringup: scenario {scenario.name}: {len(scenario.steps)} steps, {scenario.duration:.0f} s")
-                results = run_scenario(suite, scenario, stop, on_step=lambda r: say(format_step(r)))
-                if len(results) < len(scenario.steps) and not stop.is_set():
+                # On the graph is not yet sending: the first step's clock starts once every
+                # stream a step is measured from has been heard, or its first steps would be
+                # measured from nothing on a slow (loaded) machine.
+                missing = wait_for_measurements(suite, stop, args.startup_timeout)
+                if missing and not stop.is_set() and not suite.dead_children():
+                    say(f"bringup: nothing heard after {args.startup_timeout:.0f} s on {', '.join(missing)}", file=sys.stderr)
                     status = 1
-                suite.command(np.full(suite.arm.n_actuators, suite.arm.pressure_limits[0]))  # vent before stopping
-                time.sleep(0.2)
+                elif not missing:
+                    say(f"bringup: scenario {scenario.name}: {len(scenario.steps)} steps, {scenario.duration:.0f} s")
+                    results = run_scenario(suite, scenario, stop, on_step=lambda r: say(format_step(r)))
+                    if len(results) < len(scenario.steps) and not stop.is_set():
+                        status = 1
+                    suite.command(np.full(suite.arm.n_actuators, suite.arm.pressure_limits[0]))  # vent before stopping
+                    time.sleep(0.2)
             else:
                 end = time.monotonic() + args.duration if args.duration else float("inf")
                 while not stop.is_set() and time.monotonic() < end and not suite.dead_children():

@@ -118,6 +118,22 @@ def alive(pid: int, proc: Path = Path("/proc")) -> bool:
     return stat.rpartition(")")[2].split()[0] != "Z"
 
 
+NODE_NAMES = {"regulator_sim", "camera_sim", "model_node", "inverse_node"}
+
+
+def running_programs(pid: int) -> set[str]:
+    """Names of the programs (the script python runs, e.g. model_node) the children of
+    ``pid`` have exec'd; a child forked but not yet exec'd still runs its parent's."""
+    names = set()
+    for child in children_of(pid):
+        try:
+            argv = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        names.update(Path(a.decode(errors="replace")).name for a in argv[:2])
+    return names & (NODE_NAMES | {"fit_node", "cctm-bag"})
+
+
 def read_lines(stream, lines: list):
     """Collect ``stream``'s lines into ``lines`` from a daemon thread."""
     thread = threading.Thread(target=lambda: lines.extend(iter(stream.readline, "")), daemon=True)
@@ -441,7 +457,9 @@ def test_ctrl_c_during_start_up_leaves_no_traceback_in_the_logs(tmp_path):
     reader = read_lines(proc.stdout, lines)
     try:
         wait_for_line(lines, "started", proc)
-        time.sleep(0.5)  # children started, none up yet
+        # every child running its own program (past fork and exec), none up yet: importing
+        # numpy, scipy and rclpy takes seconds, the more on a loaded machine
+        wait_until(lambda: running_programs(proc.pid) == NODE_NAMES | {"fit_node"}, 30, "the children to exec")
         os.killpg(proc.pid, signal.SIGINT)
         code = proc.wait(60)
     finally:

@@ -88,8 +88,36 @@ def param_args(params: dict[str, Any]) -> list[str]:
     return out
 
 
+def die_with_test(also: Callable[[], None] | None = None) -> Callable[[], None]:
+    """A ``preexec_fn`` for the processes a test starts: the child gets SIGKILL when the test
+    process ends, however it ends (pytest killed with kill -9, CI's time-out), as bringup's
+    children do when bringup ends (bringup.die_with_parent, PR_SET_PDEATHSIG). A bringup or a
+    player killed so takes its own children with it. Call it in the thread that stays for the
+    child's life (the test's): the signal fires when the forking thread ends. ``also`` runs
+    after it in the child (e.g. taking a terminal)."""
+    from cctm_sim_driver.bringup import die_with_parent
+
+    hook = die_with_parent(signal.SIGKILL)
+    if also is None:
+        return hook
+
+    def both():
+        hook()
+        also()
+
+    return both
+
+
+def popen(cmd: list[str], **kwargs) -> subprocess.Popen:
+    """subprocess.Popen in a session of its own (the test signals its process group), dying
+    with the test process (die_with_test)."""
+    kwargs.setdefault("start_new_session", True)
+    return subprocess.Popen(cmd, preexec_fn=die_with_test(kwargs.pop("preexec_fn", None)), **kwargs)
+
+
 class Processes:
-    """Starts node processes in their own process groups and stops them all at teardown."""
+    """Starts node processes in their own process groups and stops them all at teardown (or,
+    should the test process be killed, with it: see die_with_test)."""
 
     def __init__(self, domain_id: int, test_name: str):
         self.domain_id = domain_id
@@ -107,7 +135,7 @@ class Processes:
     def run(self, cmd: list[str], label: str) -> subprocess.Popen:
         log = LOG_DIR / f"{self.test_name}.{label}.{len(self.procs)}.log"
         fh = open(log, "w")
-        proc = subprocess.Popen(cmd, env=self.env, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+        proc = popen(cmd, env=self.env, stdout=fh, stderr=subprocess.STDOUT)
         fh.close()
         self.procs.append((label, proc, log))
         return proc
@@ -288,4 +316,4 @@ def ros(request):
             procs.print_log_tails()  # shown with the failure, where a CI log has no log/ folder
 
 
-__all__ = ["Processes", "Probe", "ros", "settled", "wait_until", "next_domain_id", "executable", "ros_env", "sys"]
+__all__ = ["Processes", "Probe", "ros", "settled", "wait_until", "next_domain_id", "executable", "ros_env", "die_with_test", "popen", "sys"]

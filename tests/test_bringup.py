@@ -6,6 +6,7 @@ import pty
 import select
 import signal
 import subprocess
+import sys
 import termios
 import threading
 import time
@@ -13,7 +14,7 @@ from pathlib import Path
 
 import pytest
 from helpers import ARMS, CONFIG
-from ros_harness import Probe, executable, next_domain_id, ros_env, wait_until
+from ros_harness import Probe, executable, next_domain_id, popen, ros_env, wait_until
 
 
 class ProcUnreadable(RuntimeError):
@@ -151,7 +152,7 @@ def wait_for_line(lines: list, text: str, proc, timeout: float = 60.0):
 def bringup(tmp_path, *args, domain=None):
     domain = domain or next_domain_id()
     cmd = [executable("cctm_sim_driver", "bringup"), "--log-dir", str(tmp_path / "logs"), *args]
-    proc = subprocess.Popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    proc = popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     return proc, domain
 
 
@@ -274,7 +275,15 @@ def test_ctrl_c_stops_the_suite_cleanly(tmp_path):
         time.sleep(0.1)
     assert any("all nodes up" in line for line in lines), "".join(lines)
     assert len(processes_on_domain(domain)) >= 5
-    time.sleep(1.0)
+    # stop it mid-stream (bringup's own subscriptions busy), not at the first moment it is up
+    from cctm_msgs.msg import EquilibriumState
+
+    probe = Probe(domain)
+    try:
+        states = probe.collect(EquilibriumState, "/arm1/equilibrium/state")
+        wait_until(lambda: len(states) >= 3, 60, "model_node's states flowing")
+    finally:
+        probe.close()
     os.killpg(proc.pid, signal.SIGINT)
     proc.wait(60)
     reader.join(5)
@@ -369,7 +378,7 @@ def on_a_terminal(cmd, env):
     def take_terminal():  # after setsid (start_new_session): make the pty our controlling one
         fcntl.ioctl(0, termios.TIOCSCTTY, 0)
 
-    proc = subprocess.Popen(cmd, env=env, stdin=slave, stdout=slave, stderr=slave, start_new_session=True, preexec_fn=take_terminal)
+    proc = popen(cmd, env=env, stdin=slave, stdout=slave, stderr=slave, preexec_fn=take_terminal)
     os.close(slave)
     return proc, master
 
@@ -416,7 +425,7 @@ def test_whatever_ends_bringup_ends_its_children(tmp_path, how):
         proc, master = on_a_terminal(cmd, ros_env(domain))
         reading = read_terminal(master, lines)
     else:
-        proc = subprocess.Popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        proc = popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         read_lines(proc.stdout, lines)
     try:
         wait_for_line(lines, "all nodes up", proc)
@@ -540,3 +549,114 @@ def test_a_targets_scenario_drives_the_tip_through_inverse_node(tmp_path):
         err = re.search(r"target err +([0-9.]+) mm", line)
         assert err and float(err.group(1)) < 100.0, line
     assert processes_on_domain(domain) == []
+
+
+# Put first on the PYTHONPATH of a bringup, this makes its inverse_node (the real node, under
+# run_node as always) deaf to SIGINT: the signal is blocked in every thread before anything
+# runs, so the node neither stops nor arms its own 4-s stack dump. Every other process of the
+# run, bringup included, is left as it is.
+DEAF_TO_SIGINT = """
+import os, signal
+_argv = open("/proc/self/cmdline", "rb").read().split(b"\\0")
+if len(_argv) > 1 and os.path.basename(_argv[1]) == b"inverse_node":
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+"""
+
+
+def blocked_signals(pid: int) -> int:
+    """The SigBlk mask of the process's main thread (bit n-1 is signal n)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigBlk:"):
+            return int(line.split()[1], 16)
+    raise AssertionError(f"no SigBlk in /proc/{pid}/status")
+
+
+def test_a_child_stuck_on_stop_has_its_stacks_logged_and_is_killed(tmp_path):
+    """A child that does not stop on Ctrl-C (inverse_node deaf to SIGINT): 10 s after telling
+    it, bringup says so, asks for its stacks (SIGUSR1), which land in its log, SIGKILLs it and
+    exits with code 1; the others stop cleanly and no process is left on the domain."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(DEAF_TO_SIGINT)
+    domain = next_domain_id()
+    env = ros_env(domain)
+    env["PYTHONPATH"] = os.pathsep.join([str(site), *filter(None, [env.get("PYTHONPATH")])])
+    cmd = [executable("cctm_sim_driver", "bringup"), "--log-dir", str(tmp_path / "logs"), "--arm", str(ARMS / "planar_50mm.yaml")]
+    proc = popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    reader = read_lines(proc.stdout, lines)
+    try:
+        wait_for_line(lines, "all nodes up", proc)
+        by_name = {}
+        for child in children_of(proc.pid):
+            argv = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+            by_name[Path(argv[1].decode()).name] = child
+        assert set(by_name) == NODE_NAMES | {"fit_node"}, by_name
+        stuck = by_name.pop("inverse_node")
+        assert blocked_signals(stuck) & (1 << (signal.SIGINT - 1))  # the set-up took: it is deaf
+        assert not any(blocked_signals(pid) & (1 << (signal.SIGINT - 1)) for pid in by_name.values())
+        os.killpg(proc.pid, signal.SIGINT)
+        code = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+    reader.join(5)
+    out = "".join(lines)
+    assert code == 1, out
+    assert "inverse_node still running 10 s after being told to stop: its stacks (SIGUSR1) are in its log; killing it" in out, out
+    stopped = next(line for line in lines if "stopped (" in line)
+    assert f"inverse_node={-signal.SIGKILL}" in stopped, stopped
+    assert all(f"{name}=0" in stopped for name in by_name), stopped  # the others stopped cleanly
+    log = (tmp_path / "logs" / "inverse_node.log").read_text(errors="replace")
+    # the dump bringup asked for (the node's own 4-s one was never armed: no "Timeout")
+    assert "(most recent call first)" in log and "in run_node" in log, log
+    assert "Timeout (" not in log, log
+    assert not alive(stuck)
+    assert processes_on_domain(domain) == [], out
+
+
+HARNESS_USER = """
+import sys
+sys.path.insert(0, sys.argv[1])
+from ros_harness import Processes
+from test_bringup import bringup, wait_for_line, read_lines
+from pathlib import Path
+
+procs = Processes(int(sys.argv[2]), "harness_user")
+sleeper = procs.run(["sleep", "600"], "sleeper")
+proc, _ = bringup(Path(sys.argv[3]), "--arm", sys.argv[4], domain=int(sys.argv[2]))
+lines = []
+read_lines(proc.stdout, lines)
+wait_for_line(lines, "all nodes up", proc)
+print(sleeper.pid, proc.pid, flush=True)
+sys.stdin.read()  # until killed
+"""
+
+
+def test_what_a_test_starts_dies_with_the_test_process(tmp_path):
+    """A test process killed outright (pytest under kill -9, a CI time-out) takes with it what
+    it started through the harness (Processes) and the bringups of these tests, and a bringup
+    so ended takes its children: nothing is left orphaned to pid 1."""
+    domain = next_domain_id()
+    user = popen([sys.executable, "-c", HARNESS_USER, str(Path(__file__).parent), str(domain), str(tmp_path), str(ARMS / "planar_50mm.yaml")],
+                 env=ros_env(domain), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    read_lines(user.stdout, lines)
+    started: set[int] = set()
+    try:
+        wait_until(lambda: any(line.strip().replace(" ", "").isdigit() for line in lines) or user.poll() is not None, 90,
+                   "the harness user to start a sleeper and a bringup")
+        sleeper, bringup_pid = (int(x) for x in next(line for line in lines if line.strip().replace(" ", "").isdigit()).split())
+        started = {sleeper, bringup_pid, *children_of(bringup_pid)}
+        assert len(started) == 2 + 5 and all(alive(pid) for pid in started), (started, "".join(lines))  # the positive control
+        os.kill(user.pid, signal.SIGKILL)
+        user.wait(10)
+        wait_until(lambda: not any(alive(pid) for pid in started), 30, f"{sorted(started)} to die with the test process")
+    finally:
+        if user.poll() is None:
+            user.kill()
+            user.wait(5)
+        for pid in started:  # what a failing run left
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)

@@ -12,7 +12,6 @@ import subprocess
 import sys
 import textwrap
 import threading
-import time
 import uuid
 import warnings
 from pathlib import Path
@@ -332,23 +331,34 @@ def test_record_regex_exclude_sim_time_split_and_compression(ros, tmp_path):
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import String
 
+    from rclpy.duration import Duration
+
     procs, probe = ros
     clock = probe.publisher(Clock, "/clock")
+    clocks_seen = probe.collect(Clock, "/clock")  # the probe's own copies: delivery, observed
+    chatter_seen = collector(probe, "/chatter")
     chatter, skip = probe.publisher(String, "/chatter"), probe.publisher(String, "/chatter_skip")
     rec = procs.run([cctm_bag(), "record", "-o", str(tmp_path / "rec"), "-e", "^/chat", "-x", "skip", "--use-sim-time", "-d", "1", "--compression-mode", "message"], "record")
-    wait_until(lambda: chatter.get_subscription_count() > 0 and clock.get_subscription_count() > 0, 20, "the recorder's subscriptions")
+    wait_until(lambda: chatter.get_subscription_count() > 1 and clock.get_subscription_count() > 1, 20, "the recorder's subscriptions")
     sim = []
     for k in range(25):
         sim_ns = 100 * 10**9 + k * 100_000_000
-        clock.publish(Clock(clock=Time(sec=sim_ns // 10**9, nanosec=sim_ns % 10**9)))
-        time.sleep(0.03)  # the clock first, then the message stamped with it
+        stamp = Time(sec=sim_ns // 10**9, nanosec=sim_ns % 10**9)
+        # The clock first, then the message stamped with it, then the next clock. The
+        # recorder's taking of each cannot be seen from here; the probe's copy arriving is the
+        # nearest sign that a sample has gone out to every reader on this host (in place of a
+        # sleep, it waits as long as a loaded machine needs), and the check below allows a
+        # tick either way.
+        clock.publish(Clock(clock=stamp))
+        wait_until(lambda: any(c.clock == stamp for c in list(clocks_seen)), 30, f"/clock {k} delivered")
         chatter.publish(String(data=f"c{k}"))
         skip.publish(String(data="no"))
         sim.append(sim_ns)
-        time.sleep(0.03)
-    # Not a wait on the flushed file as elsewhere: without metadata.yaml the recovery scan
-    # cannot decode message-compressed payloads, so an unclosed bag of this kind reads empty.
-    time.sleep(0.5)
+        wait_until(lambda: f"c{k}" in chatter_seen, 30, f"c{k} delivered")
+    # Every c<k> in the recorder's reader (reliable: acknowledged), which the recorder takes
+    # before it closes. Not a wait on the flushed file as elsewhere: without metadata.yaml the
+    # recovery scan cannot decode message-compressed payloads, so an unclosed bag reads empty.
+    assert chatter.wait_for_all_acked(Duration(seconds=30)), "the recorder did not acknowledge every /chatter message"
     assert skip.get_subscription_count() == 0  # excluded all along (chatter, beside it, was recorded)
     rc = procs.stop(rec)
     log = procs.log_of(rec)

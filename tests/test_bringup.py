@@ -526,6 +526,41 @@ def test_sim_realistic_applies_under_a_namespace(tmp_path):
     assert processes_on_domain(domain) == [], "".join(lines)
 
 
+def test_record_writes_the_chosen_topics_of_the_namespace_and_closes_the_bag_on_ctrl_c(tmp_path):
+    """bringup --record with --record-topics (relative names, under --namespace): the recorder
+    is one more child, up once it has subscribed; on Ctrl-C it closes a clean bag holding
+    those topics only, naming the arm."""
+    from helpers import flushed
+
+    from cctm_model.bag import BagReader
+
+    bag = tmp_path / "bag"
+    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--namespace", "/arm1",
+                           "--record", str(bag), "--record-topics", "equilibrium/state", "camera/tags")
+    lines: list[str] = []
+    reader = read_lines(proc.stdout, lines)
+    wanted = {"/arm1/equilibrium/state", "/arm1/camera/tags"}
+    try:
+        wait_for_line(lines, "all nodes up", proc)
+        assert running_programs(proc.pid) == NODE_NAMES | {"fit_node", "cctm-bag"}
+        wait_until(lambda: wanted <= {t for t, _, _ in flushed(bag)}, 60, "both topics on disk")
+        os.killpg(proc.pid, signal.SIGINT)
+        code = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+    reader.join(5)
+    out = "".join(lines)
+    assert code == 0 and "recorder=0" in out, out
+    assert "wrote " in (tmp_path / "logs" / "recorder.log").read_text()
+    with BagReader(bag) as r:
+        assert r.report.clean, r.report.problems
+        assert set(r.topics) == wanted and all(i.count > 0 for i in r.topics.values()), r.topics
+        assert r.custom_data.get("cctm.arm_config", "").endswith("planar_50mm.yaml")
+    assert processes_on_domain(domain) == [], out
+
+
 def test_a_targets_scenario_drives_the_tip_through_inverse_node(tmp_path):
     """The nominal truth (no params file): inverse_node's pressures put the model's tip (of
     the measured pressures) on each target; the camera-measured error is printed (a single

@@ -155,7 +155,8 @@ class StepMeasurement:
 class Suite:
     """The child processes of one arm, plus an in-process rclpy node that drives scenarios."""
 
-    def __init__(self, arm_config: str | Path, namespace: str = "", params_file: Path | None = None, log_dir: Path | None = None, extra_nodes: list[tuple[str, list[str]]] | None = None):
+    def __init__(self, arm_config: str | Path, namespace: str = "", params_file: Path | None = None, log_dir: Path | None = None,
+                 extra_nodes: list[tuple[str, list[str]]] | None = None, record_topics: list[str] | None = None):
         # A path, package://<pkg>/<path> or a bare arm name; the children get the file's absolute path.
         self.arm_config = resolve_config(arm_config, "arm").resolve()
         self.arm = ArmModel.from_yaml(self.arm_config)
@@ -176,6 +177,8 @@ class Suite:
         for name, cmd in extra_nodes or []:
             death = signal.SIGTERM if name == "recorder" else signal.SIGKILL
             self.children.append(Child(name, cmd, log_dir / f"{name}.log" if log_dir else None, death_signal=death))
+        #: The recorder's --topics (None: its default, the suite's topics); see graph_ready.
+        self.record_topics = record_topics
         self.env = dict(os.environ)
         self.env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         self.env["PYTHONUNBUFFERED"] = "1"
@@ -266,15 +269,23 @@ class Suite:
 
     def graph_ready(self) -> list[str]:
         """What is not up yet (empty when all is): suite nodes not on the graph, and with a
-        recorder, the topics it has not subscribed to yet."""
+        recorder, those of the suite's topics it is to record (setpoints, camera tags, states)
+        that its node has not subscribed to yet."""
         ns = self.namespace.rstrip("/") or "/"
         present = {(n, s) for n, s in self.node.get_node_names_and_namespaces()}
         missing = [name for _, name in self.nodes if (name, ns) not in present]
         self._up.update(name for _, name in self.nodes if (name, ns) in present)
-        if not missing and any(c.name == "recorder" for c in self.children):
-            # regulator_sim + recorder on each setpoint; bringup + recorder on camera/tags
-            wanted = [self._topic(t) for t in regulator_topics(self.arm.actuator_names, SETPOINT)] + [self._topic(CAMERA_TAGS)]
-            missing = [f"recorder on {t}" for t in wanted if self.node.count_subscribers(t) < 2]
+        recorder = next((c for c in self.children if c.name == "recorder"), None)
+        if not missing and recorder is not None:
+            from cctm_model.ros.bag.record import make_selector
+
+            recorded = make_selector(self.record_topics, self.namespace or "/")
+            suite = [*regulator_topics(self.arm.actuator_names, SETPOINT), CAMERA_TAGS, EQUILIBRIUM_STATE]
+            suite += [MEASURED_STATE] if self.arm.tags is not None else []
+            wanted = [t for t in map(self._topic, suite) if recorded(t)]
+            node_name = f"cctm_bag_recorder_{recorder.proc.pid}"  # cctm-bag record's node (ros_session)
+            missing = [f"recorder on {t}" for t in wanted
+                       if not any(i.node_name == node_name for i in self.node.get_subscriptions_info_by_topic(t))]
         if not missing:
             self._up.update(c.name for c in self.children)
         return missing
@@ -474,7 +485,8 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
             extra.append(("recorder", [executable("cctm_model", "cctm-bag"), "record", "-o", str(args.record),
                                        "--arm-config", str(args.arm), "--namespace", args.namespace or "/",
                                        *(["--topics", *args.record_topics] if args.record_topics else [])]))
-        suite = Suite(args.arm, args.namespace, Path(args.params_file) if args.params_file else None, Path(args.log_dir), extra)
+        suite = Suite(args.arm, args.namespace, Path(args.params_file) if args.params_file else None, Path(args.log_dir), extra,
+                      record_topics=args.record_topics)
         scenario = load_scenario(args.scenario, suite.arm) if args.scenario else None
     except ConfigError as e:
         say(f"bringup: {e}", file=sys.stderr)

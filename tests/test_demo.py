@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import csv
 import math
+import os
+import signal
 import subprocess
 import sys
 
+import pytest
+
 from helpers import ARMS, CONFIG, REPO
-from ros_harness import next_domain_id, ros_env
+from ros_harness import next_domain_id, popen, ros_env
 
 from cctm_model import ArmModel
 from cctm_model.bag import BagReader
@@ -21,10 +25,17 @@ from cctm_model.bag import BagReader
 def test_the_demo_leaves_bag_report_steps_calibration_and_logs(tmp_path):
     out = tmp_path / "demo"
     cmd = [sys.executable, "-m", "cctm_sim_driver.demo", "--scenario", str(CONFIG / "scenarios" / "quick.yaml"), "--out", str(out)]
-    res = subprocess.run(cmd, cwd=REPO, env=ros_env(next_domain_id()), capture_output=True, text=True, timeout=600)
-    text = res.stdout + res.stderr
-    assert res.returncode == 0, text
-    assert res.stdout.rstrip().splitlines()[-1] == f"demo: output folder {out}", text[-3000:]  # it names its folder at the end
+    # popen: the demo (and the suite it brings up) dies with the test process if that is killed
+    proc = popen(cmd, cwd=REPO, env=ros_env(next_domain_id()), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=600)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        stdout, stderr = proc.communicate()
+        pytest.fail(f"the demo did not finish in 600 s:\n{(stdout + stderr)[-3000:]}")
+    text = stdout + stderr
+    assert proc.returncode == 0, text
+    assert stdout.rstrip().splitlines()[-1] == f"demo: output folder {out}", text[-3000:]  # it names its folder at the end
 
     # bag/: what bringup --record recorded, the suite's topics, naming the arm
     arm = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")

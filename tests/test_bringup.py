@@ -6,6 +6,7 @@ import pty
 import select
 import signal
 import subprocess
+import sys
 import termios
 import threading
 import time
@@ -13,7 +14,7 @@ from pathlib import Path
 
 import pytest
 from helpers import ARMS, CONFIG
-from ros_harness import Probe, executable, next_domain_id, ros_env, wait_until
+from ros_harness import Probe, executable, next_domain_id, popen, ros_env, wait_until
 
 
 class ProcUnreadable(RuntimeError):
@@ -118,6 +119,22 @@ def alive(pid: int, proc: Path = Path("/proc")) -> bool:
     return stat.rpartition(")")[2].split()[0] != "Z"
 
 
+NODE_NAMES = {"regulator_sim", "camera_sim", "model_node", "inverse_node"}
+
+
+def running_programs(pid: int) -> set[str]:
+    """Names of the programs (the script python runs, e.g. model_node) the children of
+    ``pid`` have exec'd; a child forked but not yet exec'd still runs its parent's."""
+    names = set()
+    for child in children_of(pid):
+        try:
+            argv = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        names.update(Path(a.decode(errors="replace")).name for a in argv[:2])
+    return names & (NODE_NAMES | {"fit_node", "cctm-bag"})
+
+
 def read_lines(stream, lines: list):
     """Collect ``stream``'s lines into ``lines`` from a daemon thread."""
     thread = threading.Thread(target=lambda: lines.extend(iter(stream.readline, "")), daemon=True)
@@ -135,7 +152,7 @@ def wait_for_line(lines: list, text: str, proc, timeout: float = 60.0):
 def bringup(tmp_path, *args, domain=None):
     domain = domain or next_domain_id()
     cmd = [executable("cctm_sim_driver", "bringup"), "--log-dir", str(tmp_path / "logs"), *args]
-    proc = subprocess.Popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    proc = popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     return proc, domain
 
 
@@ -180,18 +197,71 @@ def test_the_domain_scan_finds_a_process_on_the_domain_and_refuses_to_answer_bli
 
 
 def test_scenario_runs_and_everything_stops(tmp_path):
-    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--scenario", str(CONFIG / "scenarios" / "quick.yaml"))
+    """Every step is measured, however slow the machine: the first step's clock starts once
+    model_node, camera_sim and fit_node have been heard (on the graph is not yet sending), so
+    even a first step of 50 ms has pressures, a shape and a tag-measured tip."""
+    from cctm_model import ArmModel
+
+    p_min, p_max = ArmModel.from_yaml(ARMS / "planar_50mm.yaml").pressure_limits
+    scenario = tmp_path / "steps.yaml"
+    scenario.write_text("sequence:\n  - {hold: 0.05, pressures: {}}\n"
+                        f"  - {{hold: 0.8, pressures: {{m1: {(p_min + p_max) / 2}}}}}\n  - {{hold: 0.8, pressures: {{m1: {p_max}}}}}\n")
+    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--scenario", str(scenario))
     out = finish(proc, 120)
     assert proc.returncode == 0, out
     assert "all nodes up" in out
     step_lines = [line for line in out.splitlines() if " kPa " in line and "bend" in line]
-    assert len(step_lines) == 6, out  # 2 muscles x (0, p/2, p_max)
-    # the last step of m1 (p_max) bends the arm: the printed bending angle is far from 0
-    assert "bend  0.000" not in step_lines[2] and "err" in step_lines[2], out
+    assert len(step_lines) == 3, out
+    for line in step_lines:  # measured pressures, bending angle, both tips and their distance
+        assert "  ---  " not in line and "nan" not in line and " err " in line, out
+    # m1 at p_max bends the arm: the printed bending angle is far from 0
+    assert step_lines[2].startswith("m1 ") and "bend  0.000" not in step_lines[2], out
     assert "stopped (" in out and "=0" in out
     assert processes_on_domain(domain) == []
     for name in ("regulator_sim", "camera_sim", "model_node", "inverse_node"):
         assert (tmp_path / "logs" / f"{name}.log").exists()
+
+
+def test_a_scenario_waits_for_every_stream_a_step_is_measured_from(tmp_path):
+    """Suite.measurements_missing names what has not been heard yet (model_node's state,
+    camera_sim's tags, with a tag layout fit_node's fitted state); wait_for_measurements
+    returns it when its time is up or bringup is told to stop, and nothing once all came."""
+    from cctm_msgs.msg import EquilibriumState, TagObservations
+
+    from cctm_sim_driver.bringup import Suite, wait_for_measurements
+
+    suite = Suite(ARMS / "planar_50mm.yaml", "/arm1", log_dir=tmp_path / "logs")  # a tag layout: fit_node too
+    everything = ["/arm1/equilibrium/state (model_node)", "/arm1/camera/tags (camera_sim)", "/arm1/measured/state (fit_node)"]
+    assert suite.measurements_missing() == everything
+    stop = threading.Event()
+
+    def waited(timeout, then=lambda: None):
+        """wait_for_measurements(suite, stop, timeout) in a thread, ``then`` run beside it;
+        its answer, or the test fails if it still waits 30 s later (it never returned)."""
+        got = []
+        waiter = threading.Thread(target=lambda: got.append(wait_for_measurements(suite, stop, timeout)), daemon=True)
+        waiter.start()
+        then()
+        waiter.join(30)
+        assert got, "wait_for_measurements did not return"
+        return got[0]
+
+    assert waited(0.2) == everything  # its time up: what is missing
+    suite._on_state(EquilibriumState())
+    suite._on_tags(TagObservations())
+    assert waited(0.2) == everything[2:]
+    assert waited(float("inf"), then=stop.set) == everything[2:]  # no time limit: told to stop (Ctrl-C) ends it
+    stop.clear()
+    suite._on_measured(EquilibriumState())
+    assert waited(float("inf")) == []
+    bare = tmp_path / "bare_arm.yaml"
+    text = (ARMS / "planar_50mm.yaml").read_text()
+    bare.write_text(text[: text.index("# Tags:")].replace("../muscle.yaml", str(ARMS.parent / "muscle.yaml")))
+    no_layout = Suite(bare)
+    assert no_layout.arm.tags is None
+    no_layout._on_state(EquilibriumState())
+    no_layout._on_tags(TagObservations())
+    assert no_layout.measurements_missing() == []  # no fit_node to wait for
 
 
 def test_ctrl_c_stops_the_suite_cleanly(tmp_path):
@@ -205,7 +275,15 @@ def test_ctrl_c_stops_the_suite_cleanly(tmp_path):
         time.sleep(0.1)
     assert any("all nodes up" in line for line in lines), "".join(lines)
     assert len(processes_on_domain(domain)) >= 5
-    time.sleep(1.0)
+    # stop it mid-stream (bringup's own subscriptions busy), not at the first moment it is up
+    from cctm_msgs.msg import EquilibriumState
+
+    probe = Probe(domain)
+    try:
+        states = probe.collect(EquilibriumState, "/arm1/equilibrium/state")
+        wait_until(lambda: len(states) >= 3, 60, "model_node's states flowing")
+    finally:
+        probe.close()
     os.killpg(proc.pid, signal.SIGINT)
     proc.wait(60)
     reader.join(5)
@@ -300,7 +378,7 @@ def on_a_terminal(cmd, env):
     def take_terminal():  # after setsid (start_new_session): make the pty our controlling one
         fcntl.ioctl(0, termios.TIOCSCTTY, 0)
 
-    proc = subprocess.Popen(cmd, env=env, stdin=slave, stdout=slave, stderr=slave, start_new_session=True, preexec_fn=take_terminal)
+    proc = popen(cmd, env=env, stdin=slave, stdout=slave, stderr=slave, preexec_fn=take_terminal)
     os.close(slave)
     return proc, master
 
@@ -347,7 +425,7 @@ def test_whatever_ends_bringup_ends_its_children(tmp_path, how):
         proc, master = on_a_terminal(cmd, ros_env(domain))
         reading = read_terminal(master, lines)
     else:
-        proc = subprocess.Popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        proc = popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         read_lines(proc.stdout, lines)
     try:
         wait_for_line(lines, "all nodes up", proc)
@@ -388,7 +466,9 @@ def test_ctrl_c_during_start_up_leaves_no_traceback_in_the_logs(tmp_path):
     reader = read_lines(proc.stdout, lines)
     try:
         wait_for_line(lines, "started", proc)
-        time.sleep(0.5)  # children started, none up yet
+        # every child running its own program (past fork and exec), none up yet: importing
+        # numpy, scipy and rclpy takes seconds, the more on a loaded machine
+        wait_until(lambda: running_programs(proc.pid) == NODE_NAMES | {"fit_node"}, 30, "the children to exec")
         os.killpg(proc.pid, signal.SIGINT)
         code = proc.wait(60)
     finally:
@@ -446,6 +526,41 @@ def test_sim_realistic_applies_under_a_namespace(tmp_path):
     assert processes_on_domain(domain) == [], "".join(lines)
 
 
+def test_record_writes_the_chosen_topics_of_the_namespace_and_closes_the_bag_on_ctrl_c(tmp_path):
+    """bringup --record with --record-topics (relative names, under --namespace): the recorder
+    is one more child, up once it has subscribed; on Ctrl-C it closes a clean bag holding
+    those topics only, naming the arm."""
+    from helpers import flushed
+
+    from cctm_model.bag import BagReader
+
+    bag = tmp_path / "bag"
+    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--namespace", "/arm1",
+                           "--record", str(bag), "--record-topics", "equilibrium/state", "camera/tags")
+    lines: list[str] = []
+    reader = read_lines(proc.stdout, lines)
+    wanted = {"/arm1/equilibrium/state", "/arm1/camera/tags"}
+    try:
+        wait_for_line(lines, "all nodes up", proc)
+        assert running_programs(proc.pid) == NODE_NAMES | {"fit_node", "cctm-bag"}
+        wait_until(lambda: wanted <= {t for t, _, _ in flushed(bag)}, 60, "both topics on disk")
+        os.killpg(proc.pid, signal.SIGINT)
+        code = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+    reader.join(5)
+    out = "".join(lines)
+    assert code == 0 and "recorder=0" in out, out
+    assert "wrote " in (tmp_path / "logs" / "recorder.log").read_text()
+    with BagReader(bag) as r:
+        assert r.report.clean, r.report.problems
+        assert set(r.topics) == wanted and all(i.count > 0 for i in r.topics.values()), r.topics
+        assert r.custom_data.get("cctm.arm_config", "").endswith("planar_50mm.yaml")
+    assert processes_on_domain(domain) == [], out
+
+
 def test_a_targets_scenario_drives_the_tip_through_inverse_node(tmp_path):
     """The nominal truth (no params file): inverse_node's pressures put the model's tip (of
     the measured pressures) on each target; the camera-measured error is printed (a single
@@ -469,3 +584,114 @@ def test_a_targets_scenario_drives_the_tip_through_inverse_node(tmp_path):
         err = re.search(r"target err +([0-9.]+) mm", line)
         assert err and float(err.group(1)) < 100.0, line
     assert processes_on_domain(domain) == []
+
+
+# Put first on the PYTHONPATH of a bringup, this makes its inverse_node (the real node, under
+# run_node as always) deaf to SIGINT: the signal is blocked in every thread before anything
+# runs, so the node neither stops nor arms its own 4-s stack dump. Every other process of the
+# run, bringup included, is left as it is.
+DEAF_TO_SIGINT = """
+import os, signal
+_argv = open("/proc/self/cmdline", "rb").read().split(b"\\0")
+if len(_argv) > 1 and os.path.basename(_argv[1]) == b"inverse_node":
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+"""
+
+
+def blocked_signals(pid: int) -> int:
+    """The SigBlk mask of the process's main thread (bit n-1 is signal n)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigBlk:"):
+            return int(line.split()[1], 16)
+    raise AssertionError(f"no SigBlk in /proc/{pid}/status")
+
+
+def test_a_child_stuck_on_stop_has_its_stacks_logged_and_is_killed(tmp_path):
+    """A child that does not stop on Ctrl-C (inverse_node deaf to SIGINT): 10 s after telling
+    it, bringup says so, asks for its stacks (SIGUSR1), which land in its log, SIGKILLs it and
+    exits with code 1; the others stop cleanly and no process is left on the domain."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(DEAF_TO_SIGINT)
+    domain = next_domain_id()
+    env = ros_env(domain)
+    env["PYTHONPATH"] = os.pathsep.join([str(site), *filter(None, [env.get("PYTHONPATH")])])
+    cmd = [executable("cctm_sim_driver", "bringup"), "--log-dir", str(tmp_path / "logs"), "--arm", str(ARMS / "planar_50mm.yaml")]
+    proc = popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    reader = read_lines(proc.stdout, lines)
+    try:
+        wait_for_line(lines, "all nodes up", proc)
+        by_name = {}
+        for child in children_of(proc.pid):
+            argv = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+            by_name[Path(argv[1].decode()).name] = child
+        assert set(by_name) == NODE_NAMES | {"fit_node"}, by_name
+        stuck = by_name.pop("inverse_node")
+        assert blocked_signals(stuck) & (1 << (signal.SIGINT - 1))  # the set-up took: it is deaf
+        assert not any(blocked_signals(pid) & (1 << (signal.SIGINT - 1)) for pid in by_name.values())
+        os.killpg(proc.pid, signal.SIGINT)
+        code = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+    reader.join(5)
+    out = "".join(lines)
+    assert code == 1, out
+    assert "inverse_node still running 10 s after being told to stop: its stacks (SIGUSR1) are in its log; killing it" in out, out
+    stopped = next(line for line in lines if "stopped (" in line)
+    assert f"inverse_node={-signal.SIGKILL}" in stopped, stopped
+    assert all(f"{name}=0" in stopped for name in by_name), stopped  # the others stopped cleanly
+    log = (tmp_path / "logs" / "inverse_node.log").read_text(errors="replace")
+    # the dump bringup asked for (the node's own 4-s one was never armed: no "Timeout")
+    assert "(most recent call first)" in log and "in run_node" in log, log
+    assert "Timeout (" not in log, log
+    assert not alive(stuck)
+    assert processes_on_domain(domain) == [], out
+
+
+HARNESS_USER = """
+import sys
+sys.path.insert(0, sys.argv[1])
+from ros_harness import Processes
+from test_bringup import bringup, wait_for_line, read_lines
+from pathlib import Path
+
+procs = Processes(int(sys.argv[2]), "harness_user")
+sleeper = procs.run(["sleep", "600"], "sleeper")
+proc, _ = bringup(Path(sys.argv[3]), "--arm", sys.argv[4], domain=int(sys.argv[2]))
+lines = []
+read_lines(proc.stdout, lines)
+wait_for_line(lines, "all nodes up", proc)
+print(sleeper.pid, proc.pid, flush=True)
+sys.stdin.read()  # until killed
+"""
+
+
+def test_what_a_test_starts_dies_with_the_test_process(tmp_path):
+    """A test process killed outright (pytest under kill -9, a CI time-out) takes with it what
+    it started through the harness (Processes) and the bringups of these tests, and a bringup
+    so ended takes its children: nothing is left orphaned to pid 1."""
+    domain = next_domain_id()
+    user = popen([sys.executable, "-c", HARNESS_USER, str(Path(__file__).parent), str(domain), str(tmp_path), str(ARMS / "planar_50mm.yaml")],
+                 env=ros_env(domain), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    read_lines(user.stdout, lines)
+    started: set[int] = set()
+    try:
+        wait_until(lambda: any(line.strip().replace(" ", "").isdigit() for line in lines) or user.poll() is not None, 90,
+                   "the harness user to start a sleeper and a bringup")
+        sleeper, bringup_pid = (int(x) for x in next(line for line in lines if line.strip().replace(" ", "").isdigit()).split())
+        started = {sleeper, bringup_pid, *children_of(bringup_pid)}
+        assert len(started) == 2 + 5 and all(alive(pid) for pid in started), (started, "".join(lines))  # the positive control
+        os.kill(user.pid, signal.SIGKILL)
+        user.wait(10)
+        wait_until(lambda: not any(alive(pid) for pid in started), 30, f"{sorted(started)} to die with the test process")
+    finally:
+        if user.poll() is None:
+            user.kill()
+            user.wait(5)
+        for pid in started:  # what a failing run left
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)

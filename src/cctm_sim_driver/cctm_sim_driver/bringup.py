@@ -5,7 +5,7 @@
 
 Starts regulator_sim, camera_sim, model_node and inverse_node as child processes (as on a
 real deployment), waits until they are all on the graph, optionally runs a pressure scenario
-(printing one line per step), and stops everything cleanly on Ctrl-C, SIGTERM or SIGHUP (the
+(once their first measurements have come; printing one line per step), and stops everything cleanly on Ctrl-C, SIGTERM or SIGHUP (the
 terminal closed) or when the scenario ends. A bringup killed outright (kill -9) takes its
 children with it: each one is started with a parent-death signal (PR_SET_PDEATHSIG).
 """
@@ -155,7 +155,8 @@ class StepMeasurement:
 class Suite:
     """The child processes of one arm, plus an in-process rclpy node that drives scenarios."""
 
-    def __init__(self, arm_config: str | Path, namespace: str = "", params_file: Path | None = None, log_dir: Path | None = None, extra_nodes: list[tuple[str, list[str]]] | None = None):
+    def __init__(self, arm_config: str | Path, namespace: str = "", params_file: Path | None = None, log_dir: Path | None = None,
+                 extra_nodes: list[tuple[str, list[str]]] | None = None, record_topics: list[str] | None = None):
         # A path, package://<pkg>/<path> or a bare arm name; the children get the file's absolute path.
         self.arm_config = resolve_config(arm_config, "arm").resolve()
         self.arm = ArmModel.from_yaml(self.arm_config)
@@ -176,6 +177,8 @@ class Suite:
         for name, cmd in extra_nodes or []:
             death = signal.SIGTERM if name == "recorder" else signal.SIGKILL
             self.children.append(Child(name, cmd, log_dir / f"{name}.log" if log_dir else None, death_signal=death))
+        #: The recorder's --topics (None: its default, the suite's topics); see graph_ready.
+        self.record_topics = record_topics
         self.env = dict(os.environ)
         self.env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         self.env["PYTHONUNBUFFERED"] = "1"
@@ -193,7 +196,8 @@ class Suite:
             child.start(self.env)
 
     def dead_children(self) -> list[Child]:
-        return [c for c in self.children if not c.running()]
+        """The children started that have exited (one not started yet is not dead)."""
+        return [c for c in self.children if c.proc is not None and c.proc.poll() is not None]
 
     def stop(self, timeout: float = 10.0) -> dict[str, int]:
         """Stop every child, wait, then SIGKILL what is left; returns exit codes by name.
@@ -265,17 +269,37 @@ class Suite:
 
     def graph_ready(self) -> list[str]:
         """What is not up yet (empty when all is): suite nodes not on the graph, and with a
-        recorder, the topics it has not subscribed to yet."""
+        recorder, those of the suite's topics it is to record (setpoints, camera tags, states)
+        that its node has not subscribed to yet."""
         ns = self.namespace.rstrip("/") or "/"
         present = {(n, s) for n, s in self.node.get_node_names_and_namespaces()}
         missing = [name for _, name in self.nodes if (name, ns) not in present]
         self._up.update(name for _, name in self.nodes if (name, ns) in present)
-        if not missing and any(c.name == "recorder" for c in self.children):
-            # regulator_sim + recorder on each setpoint; bringup + recorder on camera/tags
-            wanted = [self._topic(t) for t in regulator_topics(self.arm.actuator_names, SETPOINT)] + [self._topic(CAMERA_TAGS)]
-            missing = [f"recorder on {t}" for t in wanted if self.node.count_subscribers(t) < 2]
+        recorder = next((c for c in self.children if c.name == "recorder"), None)
+        if not missing and recorder is not None:
+            from cctm_model.ros.bag.record import make_selector
+
+            recorded = make_selector(self.record_topics, self.namespace or "/")
+            suite = [*regulator_topics(self.arm.actuator_names, SETPOINT), CAMERA_TAGS, EQUILIBRIUM_STATE]
+            suite += [MEASURED_STATE] if self.arm.tags is not None else []
+            wanted = [t for t in map(self._topic, suite) if recorded(t)]
+            node_name = f"cctm_bag_recorder_{recorder.proc.pid}"  # cctm-bag record's node (ros_session)
+            missing = [f"recorder on {t}" for t in wanted
+                       if not any(i.node_name == node_name for i in self.node.get_subscriptions_info_by_topic(t))]
         if not missing:
             self._up.update(c.name for c in self.children)
+        return missing
+
+    def measurements_missing(self) -> list[str]:
+        """What a step's measurement is made of and has not been heard yet (empty when all
+        has): model_node's state, camera_sim's tags and, for an arm with a tag layout,
+        fit_node's fitted state. A node on the graph may not have sent anything yet."""
+        state, tags, measured = self.latest()
+        missing = [f"{self._topic(EQUILIBRIUM_STATE)} (model_node)"] if state is None else []
+        if tags is None:
+            missing.append(f"{self._topic(CAMERA_TAGS)} (camera_sim)")
+        if self.arm.tags is not None and measured is None:
+            missing.append(f"{self._topic(MEASURED_STATE)} (fit_node)")
         return missing
 
     def command(self, gauge: np.ndarray, atmospheric: float = STANDARD_ATMOSPHERE):
@@ -370,6 +394,18 @@ def run_scenario(suite: Suite, scenario: Scenario, stop: threading.Event, rate_h
     return results
 
 
+def wait_for_measurements(suite: Suite, stop: threading.Event, timeout: float) -> list[str]:
+    """Wait until every stream a step is measured from has been heard (see
+    Suite.measurements_missing), a child dies, ``stop`` is set or ``timeout`` s pass; -> what
+    is still missing (empty: the scenario's clock may start)."""
+    deadline = time.monotonic() + timeout
+    while (missing := suite.measurements_missing()) and not stop.is_set() and not suite.dead_children():
+        if time.monotonic() > deadline:
+            break
+        stop.wait(0.1)
+    return missing
+
+
 def arm_params_files(params_file: Path | None, arm_config: Path) -> list[Path]:
     """``params_file`` and, when it exists, its overlay for this arm, <dir>/<stem>/<arm>.yaml
     (e.g. config/sim_realistic/helical_50mm.yaml): settings that only fit one arm, such as one
@@ -423,7 +459,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--params-file", help="ROS 2 parameters YAML passed to every node, then its overlay for the arm "
                                           "(<dir>/<stem>/<arm>.yaml) when there is one")
     ap.add_argument("--log-dir", default="log/bringup", help="child process logs (default: %(default)s)")
-    ap.add_argument("--startup-timeout", type=float, default=30.0, help="s to wait for the nodes")
+    ap.add_argument("--startup-timeout", type=float, default=30.0,
+                    help="s to wait for the nodes, and with a scenario as long again for their first messages (default: %(default)s)")
     ap.add_argument("--duration", type=float, help="without a scenario: stop after this many s")
     ap.add_argument("--record", metavar="BAG", help="record the suite's topics into this rosbag2 mcap bag (cctm-bag record)")
     ap.add_argument("--record-topics", nargs="+", metavar="T", help="with --record: only these topics or patterns (default: the suite's)")
@@ -448,7 +485,8 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
             extra.append(("recorder", [executable("cctm_model", "cctm-bag"), "record", "-o", str(args.record),
                                        "--arm-config", str(args.arm), "--namespace", args.namespace or "/",
                                        *(["--topics", *args.record_topics] if args.record_topics else [])]))
-        suite = Suite(args.arm, args.namespace, Path(args.params_file) if args.params_file else None, Path(args.log_dir), extra)
+        suite = Suite(args.arm, args.namespace, Path(args.params_file) if args.params_file else None, Path(args.log_dir), extra,
+                      record_topics=args.record_topics)
         scenario = load_scenario(args.scenario, suite.arm) if args.scenario else None
     except ConfigError as e:
         say(f"bringup: {e}", file=sys.stderr)
@@ -489,12 +527,20 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
         elif not stop.is_set():
             say("bringup: all nodes up")
             if scenario is not None:
-                say(f"bringup: scenario {scenario.name}: {len(scenario.steps)} steps, {scenario.duration:.0f} s")
-                results = run_scenario(suite, scenario, stop, on_step=lambda r: say(format_step(r)))
-                if len(results) < len(scenario.steps) and not stop.is_set():
+                # On the graph is not yet sending: the first step's clock starts once every
+                # stream a step is measured from has been heard, or its first steps would be
+                # measured from nothing on a slow (loaded) machine.
+                missing = wait_for_measurements(suite, stop, args.startup_timeout)
+                if missing and not stop.is_set() and not suite.dead_children():
+                    say(f"bringup: nothing heard after {args.startup_timeout:.0f} s on {', '.join(missing)}", file=sys.stderr)
                     status = 1
-                suite.command(np.full(suite.arm.n_actuators, suite.arm.pressure_limits[0]))  # vent before stopping
-                time.sleep(0.2)
+                elif not missing:
+                    say(f"bringup: scenario {scenario.name}: {len(scenario.steps)} steps, {scenario.duration:.0f} s")
+                    results = run_scenario(suite, scenario, stop, on_step=lambda r: say(format_step(r)))
+                    if len(results) < len(scenario.steps) and not stop.is_set():
+                        status = 1
+                    suite.command(np.full(suite.arm.n_actuators, suite.arm.pressure_limits[0]))  # vent before stopping
+                    time.sleep(0.2)
             else:
                 end = time.monotonic() + args.duration if args.duration else float("inf")
                 while not stop.is_set() and time.monotonic() < end and not suite.dead_children():

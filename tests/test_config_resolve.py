@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 from helpers import ARMS, CONFIG, REPO
-from ros_harness import executable, next_domain_id, ros_env
+from ros_harness import executable, next_domain_id, popen, ros_env
 
 from cctm_model import ArmModel, ConfigError
 from cctm_model.config import installed_configs, load_muscle, package_share, resolve_config
@@ -164,8 +164,8 @@ def test_every_tool_exits_2_on_a_bad_config(tmp_path, bad_arm):
 
 def _start_node(name, arm_config, cwd, log):
     with open(log, "w") as fh:
-        return subprocess.Popen([executable("cctm_model", name), "--ros-args", "-p", f"arm_config:={arm_config}"], cwd=cwd,
-                                env=ros_env(next_domain_id()), stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+        return popen([executable("cctm_model", name), "--ros-args", "-p", f"arm_config:={arm_config}"], cwd=cwd,
+                     env=ros_env(next_domain_id()), stdout=fh, stderr=subprocess.STDOUT)
 
 
 @pytest.mark.parametrize("ref", ["helical_50mm", PKG_HELICAL])

@@ -12,7 +12,7 @@ import subprocess
 import sys
 
 import pytest
-from ros_harness import next_domain_id, ros_env, wait_until
+from ros_harness import next_domain_id, popen, ros_env, wait_until
 
 from cctm_model.ros.runtime import SHUTDOWN_REPORT_AFTER
 
@@ -37,8 +37,8 @@ sys.exit(run_node(SlowToStop))
 def run_and_interrupt(tmp_path, destroy_takes: float) -> tuple[int, str]:
     out = tmp_path / "node.log"
     with open(out, "w") as fh:
-        proc = subprocess.Popen([sys.executable, "-c", NODE, str(destroy_takes)], env=ros_env(next_domain_id()),
-                                stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+        proc = popen([sys.executable, "-c", NODE, str(destroy_takes)], env=ros_env(next_domain_id()),
+                     stdout=fh, stderr=subprocess.STDOUT)
     try:
         wait_until(lambda: "spinning" in out.read_text(), 30, "the node to spin")
         os.killpg(proc.pid, signal.SIGINT)
@@ -96,8 +96,8 @@ sys.exit(run_node(SlowToStart))
 def test_ctrl_c_before_the_node_is_up_exits_quietly(tmp_path, during):
     out = tmp_path / "node.log"
     with open(out, "w") as fh:
-        proc = subprocess.Popen([sys.executable, "-c", STARTING, during], env=ros_env(next_domain_id()),
-                                stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+        proc = popen([sys.executable, "-c", STARTING, during], env=ros_env(next_domain_id()),
+                     stdout=fh, stderr=subprocess.STDOUT)
     try:
         wait_until(lambda: "starting" in out.read_text(), 30, "the node to start")
         os.killpg(proc.pid, signal.SIGINT)

@@ -316,11 +316,15 @@ def record(
                         rec.discover()
                         next_discovery = now + discovery_period
                     executor.spin_once(timeout_sec=0.02)
-                # Take what has already arrived before closing.
+                # Take what has already arrived before closing. One spin handles one callback,
+                # which may be a /clock tick or a discovery timer rather than a message, so stop
+                # only after several spins in a row took nothing.
+                idle = 0
                 for _ in range(10_000):
-                    before = sum(rec.counts.values())
+                    before = sum(rec.counts.values()) + rec.dropped_before_clock
                     executor.spin_once(timeout_sec=0.0)
-                    if sum(rec.counts.values()) == before:
+                    idle = idle + 1 if sum(rec.counts.values()) + rec.dropped_before_clock == before else 0
+                    if idle >= 5:
                         break
                 result.topics = dict(rec.types)
                 result.counts = dict(rec.counts)

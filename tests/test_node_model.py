@@ -578,39 +578,84 @@ def test_kill_after_stack_dump_leaves_the_stacks_in_the_log(ros):
 
 
 def test_visualization_rate_thins_backbone_and_markers_but_never_twist_and_state(ros):
-    """Sets at 200 Hz: every set gives a twist and a state; backbone and markers follow at
-    visualization_rate with a set that was published, and at every set with rate 0. Rate
-    changes at runtime take effect (the node runs the events executor: timers re-armed)."""
+    """Wiring of visualization_rate (its rule, on an injected clock, is test_rate_limit's):
+    sets at 200 Hz each give a twist and a state; with a rate, backbone and markers are those
+    of some of the published sets only, and the last set's shape comes; with rate 0, bursts
+    of sets each get theirs. Rate changes at runtime take effect (the node runs the events
+    executor: timers re-armed). Checked by stamps, waiting on conditions: no count in a time
+    window, no rate measured."""
     procs, probe = ros
     proc = start_model(procs, {"visualization_rate": 10.0, "stale_timeout": 5.0})
-    twists, states, backbones, markers = listen(probe)
+    # Deep queues: a probe that falls behind under load loses nothing.
+    twists, states, backbones, markers = (probe.collect(t, f"equilibrium/{name}", qos=5000) for t, name in (
+        (TwistStamped, "twist"), (EquilibriumState, "state"), (PoseArray, "backbone"), (MarkerArray, "markers")))
     regs = Regulators(probe, rate=200.0)
     regs.wait_matched()
     wait_flowing(list(regs.pubs.values()), twists, states, backbones)
+
+    def stamps(msgs, since):
+        return [t for t in map(stamp_of, list(msgs)) if t >= since]
+
+    def thinned(since, n=100):
+        """Sets stamped since ``since``: the first n give a twist and a state each; some set's
+        backbone is skipped (a later set's came, and the backbone topic is in order); every
+        backbone and markers are of a published set (their twist comes)."""
+        wait_until(lambda: len(stamps(twists, since)) >= n, STARTUP, f"{n} twists")
+        first = set(sorted(stamps(twists, since))[:n])
+        wait_until(lambda: first <= set(stamps(states, since)), STARTUP, f"the states of {n} twists")
+
+        def skipped():
+            tw, bb = stamps(twists, since), stamps(backbones, since)
+            return bb and any(t not in bb and t < bb[-1] for t in tw)
+
+        wait_until(skipped, STARTUP, "a set whose backbone was skipped")
+        shown = set(stamps(backbones, since)) | set(stamps(markers, since))
+        wait_until(lambda: shown <= set(stamps(twists, since)), STARTUP, "the twist of each set shown")  # else never published
+
     regs.start()
     try:
-        def window(seconds):
-            n0 = [len(x) for x in (twists, states, backbones, markers)]
-            time.sleep(seconds)
-            return [len(x) - n for x, n in zip((twists, states, backbones, markers), n0)]
-
-        tw, st, bb, mk = window(2.0)
-        assert tw > 150 and st == pytest.approx(tw, abs=5)  # 200 Hz sets (a loaded machine sends fewer)
-        assert 10 <= bb <= 25 and mk == pytest.approx(bb, abs=2)  # 10 Hz
-        published = {stamp_of(t) for t in list(twists)}
-        assert all(stamp_of(b) in published for b in list(backbones)[-10:])  # a published set's backbone
+        thinned(time.time_ns())
         (res,) = probe.set_parameters("model_node", {"visualization_rate": 0.0})
         assert res.successful, res.reason
-        time.sleep(0.3)
-        tw, st, bb, mk = window(1.0)
-        assert bb == pytest.approx(tw, abs=5) and mk == pytest.approx(tw, abs=5)  # every set
+        # Rate 0, by hand: the regulators paused (their last set answered), then bursts of 5
+        # sets back to back, 1 ms apart in stamp: each set's backbone and markers come.
+        values = dict(regs.values)
+        regs.values.update({a: None for a in NAMES})
+        wait_until(lambda: regs.log and not regs.log[-1][1], STARTUP, "the regulators' thread to pause")
+        last = max(t for t, sent in regs.log if len(sent) == len(NAMES))
+        wait_until(lambda: by_stamp(twists, last), STARTUP, "the twist of the regulators' last set")
+        pubs = [regs.pubs[a] for a in NAMES]
+        for burst in range(3):
+            t0 = time.time_ns()
+            sent = [t0 + k * 1_000_000 for k in range(5)]
+            for k, stamp in enumerate(sent):
+                for pub, g in zip(pubs, [100e3 + 10e3 * k, 200e3, 50e3 + 20e3 * burst]):
+                    msg = FluidPressure(fluid_pressure=float(g + ATM))
+                    msg.header.stamp = ns_to_stamp(stamp)
+                    pub.publish(msg)
+            wait_until(lambda: all(set(sent) <= set(stamps(out, t0)) for out in (twists, backbones, markers)),
+                       STARTUP, f"the twist, backbone and markers of each set of burst {burst}")
+            assert set(stamps(twists, t0)) == set(sent)
         (res,) = probe.set_parameters("model_node", {"visualization_rate": 50.0})
         assert res.successful, res.reason
-        time.sleep(0.3)
-        tw, st, bb, mk = window(2.0)
-        assert 70 <= bb <= 110 and bb < tw / 1.5  # 50 Hz, below the set rate
+        since = time.time_ns()
+        regs.values.update(values)
+        thinned(since)
     finally:
         regs.stop()
+    wait_until(lambda: not regs._thread.is_alive(), STARTUP, "the regulators' thread to end")
+    wait_until(lambda: by_stamp(twists, regs.log[-1][0]), STARTUP, "the twist of the regulators' last set")
+    # Two sets back to back, then nothing: the second comes within a period of the first
+    # (or of a show just before), so it is held; the timer shows it all the same.
+    t0 = time.time_ns()
+    sent = [t0, t0 + 1_000_000]
+    for stamp, g in zip(sent, ([30e3, 60e3, 90e3], [250e3, 20e3, 90e3])):
+        for a, x in zip(NAMES, g):
+            regs.pubs[a].publish(FluidPressure(header=Header(stamp=ns_to_stamp(stamp)), fluid_pressure=x + ATM))
+    wait_until(lambda: set(sent) <= set(stamps(twists, t0)), STARTUP, "the twists of the two sets")
+    bb = wait_until(lambda: by_stamp(backbones, sent[1]), STARTUP, "the last set's backbone")
+    wait_until(lambda: by_stamp(markers, sent[1]), STARTUP, "the last set's markers")
+    assert_pose_close(bb.poses[-1], ARM.tip_pose(ARM.equilibrium_twist([250e3, 20e3, 90e3])))
     assert_clean_stop(procs, proc)
 
 

@@ -5,7 +5,8 @@ every consistent pressure set (the rules are cctm_model.pressure_set's) it publi
 ``equilibrium/twist`` (TwistStamped) and ``equilibrium/state`` (cctm_msgs/EquilibriumState);
 ``equilibrium/backbone`` (PoseArray, ``num_samples`` poses from s=0 to s=1),
 ``equilibrium/markers`` (MarkerArray) and ``equilibrium/tip`` (PoseStamped, the state's tip
-pose) follow at ``visualization_rate`` with the latest set, as viewers need no more; they are
+pose) follow at most at ``visualization_rate`` with the latest set, as viewers need no more
+(the rule is cctm_model.rate_limit's); they are
 latched (reliable, transient local, depth 1), so a viewer that joins late gets the last shape
 at once. Every output is stamped with the newest input stamp used and is in ``frame_id``
 (default ``<ns>/arm_base``, contract.arm_base_frame). Bad inputs are reported on
@@ -30,6 +31,7 @@ from cctm_msgs.msg import EquilibriumState
 from .. import contract
 from ..lie import matrix_to_quaternion, se3_log_near, so3_exp_quaternion
 from ..pressure_set import Level, PressureSet, PressureSetAssembler
+from ..rate_limit import RateLimiter
 from . import diagnostics as diag
 from . import params
 from .convert import ns_to_stamp, poses_from_matrices
@@ -105,7 +107,7 @@ class ModelNode(Node):
         self._published = 0
         self._set_load(gravity, tip_mass)
         self._latest: tuple[PressureSet, np.ndarray] | None = None  # the last computed set and its twist
-        self._visualized = True  # the latest set's backbone and markers are out
+        self._viz = RateLimiter(self._visualization_rate)  # when the latest set's backbone, markers and tip go out
         self._twist_msg = TwistStamped()
         self._state_msg = EquilibriumState(actuator_names=list(arm.actuator_names), section_names=[s.name for s in arm.sections])
         self._chain = arm.n_sections > 1
@@ -151,8 +153,10 @@ class ModelNode(Node):
             inputs.every_set = self._publish_rate == 0
             set_timer_rate(self._rate_timer, self._publish_rate)
         if "visualization_rate" in changed:
-            self._visualization_rate = changed["visualization_rate"]
+            self._visualization_rate = self._viz.rate = changed["visualization_rate"]
             set_timer_rate(self._viz_timer, self._visualization_rate)
+            if self._viz.poll(self._now_ns()):  # rate 0: a set held back is shown now
+                self._publish_visualization()
         if "num_samples" in changed:
             self._num_samples = changed["num_samples"]
         if "frame_id" in changed:
@@ -223,7 +227,8 @@ class ModelNode(Node):
 
     def _publish(self, pressure_set: PressureSet) -> None:
         """Twist and state of this set (computed once, republished as they are at a fixed rate)."""
-        if pressure_set.new or self._latest is None:
+        computed = pressure_set.new or self._latest is None
+        if computed:
             try:
                 self._compute(pressure_set)
             except ValueError as exc:  # cannot happen for checked inputs; never publish if it does
@@ -233,7 +238,9 @@ class ModelNode(Node):
         self._pub_twist.publish(self._twist_msg)
         self._pub_state.publish(self._state_msg)
         self._published += 1
-        if self._visualization_rate == 0:
+        # A new set is offered to the rate limit; at rate 0 a repeat (publish_rate) is shown too.
+        show = self._viz.offer(self._now_ns()) if computed else self._visualization_rate == 0
+        if show:
             self._publish_visualization()
 
     def _compute(self, pressure_set: PressureSet) -> None:
@@ -300,10 +307,9 @@ class ModelNode(Node):
         state.loaded = poses is not None
         state.section_twists = [msg.twist] if X is None else [twist_message(x) for x in X.tolist()]
         self._latest = (pressure_set, xi if X is None else X, poses)
-        self._visualized = False
 
     def _on_viz_timer(self) -> None:
-        if not self._visualized:
+        if self._viz.poll(self._now_ns()):
             self._publish_visualization()
 
     def _publish_visualization(self) -> None:
@@ -325,7 +331,6 @@ class ModelNode(Node):
         self._pub_backbone.publish(backbone)
         self._pub_markers.publish(arm_markers(header, poses[:, :3, 3], lines))
         self._pub_tip.publish(PoseStamped(header=header, pose=self._state_msg.tip_pose))
-        self._visualized = True
 
     # --- diagnostics ---------------------------------------------------------------------
 

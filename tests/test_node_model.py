@@ -463,12 +463,19 @@ def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
     assert all(stamp_of(t) in warm_up for t in twists[:first])
     np.testing.assert_allclose(twist_from_msg(mine[0].twist), ARM.equilibrium_twist([300e3, 10e3, 120e3]), atol=1e-9)
     # ...until the set goes stale (1 s): then silence. The node says so, and says it again
-    # (three more reports, 1.5 s at diagnostics_period 0.5 s, 30 more repeats if it went on).
+    # (three more reports at diagnostics_period 0.5 s), its count of twists published held:
+    # no repeat after the set went stale (the staleness rule itself is test_pressure_set's).
+    def published(st) -> int:
+        return int({kv.key: kv.value for kv in st.values}["published"])
+
     mark = len(diags)
-    wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "stale", after=mark)
+    st = wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "stale", after=mark)
+    held = published(st)
+    assert held >= len(mine)
     for _ in range(3):
         mark = len(diags)
-        wait_status(diags, "model_node: equilibrium", ERROR, "stale", after=mark)
+        st = wait_status(diags, "model_node: equilibrium", ERROR, "stale", after=mark)
+        assert published(st) == held, f"{published(st) - held} twists published after the set went stale"
     # A new set, once: its twist comes after every repeat of the old one on the topic.
     stamp2 = time.time_ns()
     for pub, g in zip(pubs, [100e3, 200e3, 50e3]):
@@ -476,9 +483,10 @@ def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
         msg.header.stamp = ns_to_stamp(stamp2)
         pub.publish(msg)
     wait_until(lambda: by_stamp(twists, stamp2), WAIT, "the twist of the next set")
-    # 1 s of repeats at 20 Hz is 20 of them (+1 for the timer's phase); a slow timer sends fewer.
-    repeats = sum(stamp_of(t) == stamp for t in list(twists))
-    assert repeats <= 25, f"{repeats} repeats of a set that went stale after 1 s at 20 Hz"
+    # Every twist published before it has come (one topic is in order): no more than the
+    # node had counted when the set went stale.
+    before = [t for t in list(twists) if stamp_of(t) != stamp2]
+    assert len(before) <= held, f"{len(before)} twists before the next set, {held} published when the set went stale"
     assert_clean_stop(procs, proc)
 
 
@@ -669,9 +677,13 @@ def test_a_late_viewer_gets_the_last_shape_at_once(ros):
     twists = probe.collect(TwistStamped, "equilibrium/twist")
     pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
-    sent = wait_flowing(pubs, twists, gauge=(250e3, 20e3, 90e3))
-    time.sleep(0.5)  # the node publishes the last set's shape at visualization_rate (30 Hz), then nothing new comes
-    last = max(stamp_of(t) for t in list(twists) if stamp_of(t) in sent)
+    watch = probe.collect(PoseStamped, "equilibrium/tip")  # volatile: sees only what is published from now on
+    sent = wait_flowing(pubs, twists, watch, gauge=(250e3, 20e3, 90e3))
+    # Every set sent is answered; once the last one's tip is out, the node publishes no new
+    # shape (visualization_rate 30 Hz shows each set at most once), so what a viewer joining
+    # now gets can only come from the latched history.
+    last = sent[-1]
+    wait_until(lambda: by_stamp(watch, last), STARTUP, "the last set's tip")
 
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     markers = probe.collect(MarkerArray, "equilibrium/markers", qos=latched)
@@ -776,8 +788,15 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
     for pub, p in zip(pubs, gauge):
         pub.publish(FluidPressure(header=Header(stamp=ns_to_stamp(stamp)), fluid_pressure=p + ATM))
     wait_status(diags, "model_node: equilibrium", WARN, "loaded equilibrium not converged")
-    time.sleep(0.5)
-    assert by_stamp(states, stamp) is None and by_stamp(twists, stamp) is None
+    # Positive control: back to no load, a later set is answered; each topic is in order, so
+    # anything published from the failed set would have come before it.
+    (res,) = probe.set_parameters("model_node", {"gravity": [0.0, 0.0, 0.0]})
+    assert res.successful, res.reason
+    later = time.time_ns()
+    for pub, p in zip(pubs, gauge):
+        pub.publish(FluidPressure(header=Header(stamp=ns_to_stamp(later)), fluid_pressure=p + ATM))
+    wait_until(lambda: by_stamp(states, later) and by_stamp(twists, later) and by_stamp(backbones, later), WAIT, "the set after the failed solve")
+    assert by_stamp(states, stamp) is None and by_stamp(twists, stamp) is None and by_stamp(backbones, stamp) is None
     (res,) = probe.set_parameters("model_node", {"gravity": [0.0, 0.0]})
     assert not res.successful and "3 finite values" in res.reason
     assert_clean_stop(procs, proc)

@@ -13,11 +13,13 @@ from helpers import ARMS
 from ros_harness import ros, wait_until  # noqa: F401
 
 from cctm_model import ArmModel
+from cctm_model.contract import stamp_to_ns
 from cctm_sim_driver.regulator import Regulator
 
 HELICAL = ARMS / "helical_50mm.yaml"
 P_MAX = ArmModel.from_yaml(HELICAL).pressure_limits[1]
 ATM = 101325.0
+WAIT = 60.0  # [s] generous: these bound waiting on a loaded machine, they measure nothing
 
 # ------------------------------------------------------------------------------- unit tests
 
@@ -214,6 +216,17 @@ def wait_subscribed(pub, timeout=15.0):
     wait_until(lambda: pub.get_subscription_count() > 0, timeout, f"a subscriber on {pub.topic_name}")
 
 
+def stamped_after(msgs: list, since_ns: int) -> list:
+    """The readings stamped after ``since_ns``. regulator_sim stamps all regulators of one
+    tick alike and runs its parameter callbacks between ticks, so a tick stamped after a
+    parameter change was answered (the probe's clock is the node's) ran with it."""
+    return [m for m in list(msgs) if stamp_to_ns(m.header.stamp) > since_ns]
+
+
+def wait_readings(topics: dict, since_ns: int, n: int, names, what: str) -> None:
+    wait_until(lambda: all(len(stamped_after(topics[a], since_ns)) >= n for a in names), WAIT, what)
+
+
 def test_step_response_node(ros):
     from sensor_msgs.msg import FluidPressure
 
@@ -235,11 +248,14 @@ def test_step_response_node(ros):
         return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 
     def risen():
+        """Risen, and 100 readings past 8 tau after the step (enough for the noise level to
+        show), however long a loaded machine takes to send them."""
         msgs = list(m1)
         rise = next((i for i, m in enumerate(msgs) if m.fluid_pressure - atm > 10 * sigma), None)
-        return rise is not None and t(msgs[-1]) > t(msgs[rise]) + 20 * tau and (msgs, rise)
+        return (rise is not None and rise > 0 and sum(t(m) > t(msgs[rise - 1]) + 8 * tau for m in msgs) >= 100
+                and (msgs, rise))
 
-    msgs, rise = wait_until(risen, 20, "m1 to rise and settle")
+    msgs, rise = wait_until(risen, WAIT, "m1 to rise and settle")
     assert rise > 0
     # The step happened between the last reading at rest and the first risen one; the
     # trajectory afterwards must lie between the two first-order responses from those times.
@@ -256,7 +272,7 @@ def test_step_response_node(ros):
             at_3tau = x
     assert at_3tau == pytest.approx(target * (1 - math.exp(-3)), abs=target * 0.02 + slack)
     settled = np.array([m.fluid_pressure - atm for m in msgs if t(m) > t_prev + 8 * tau])
-    assert settled.size >= 100  # enough samples for the noise level to show (12 tau at 100 Hz)
+    assert settled.size >= 100
     assert abs(settled.mean() - target) < 100 + 5 * sigma / math.sqrt(settled.size)
     assert settled.std() == pytest.approx(sigma, rel=0.3)
     # The other regulators got no setpoint: still at atmospheric.
@@ -279,11 +295,10 @@ def test_fault_drop_stops_one_regulator_and_clearing_resumes(ros):
 
     result = probe.set_parameters("regulator_sim", {"fault_drop": ["m2"]})[0]
     assert result.successful, result.reason
-    time.sleep(0.5)  # readings already in flight
-    counts = {a: len(v) for a, v in topics.items()}
-    time.sleep(1.5)
-    assert len(topics["m2"]) == counts["m2"], "m2 still publishing although dropped"
-    assert len(topics["m1"]) >= counts["m1"] + 20 and len(topics["m3"]) >= counts["m3"] + 20
+    since = time.time_ns()  # every tick stamped after this drops m2
+    # 20 ticks of m1 and m3: m2's readings of those ticks would have come with them.
+    wait_readings(topics, since, 20, ("m1", "m3"), "20 readings of m1 and m3 after the drop")
+    assert stamped_after(topics["m2"], since) == [], "m2 still publishing although dropped"
     s = wait_status(diags, "regulator_sim: m2", DiagnosticStatus.WARN, "fault_drop")
     assert latest_status(diags, "regulator_sim: m1").level == DiagnosticStatus.OK
     assert s.hardware_id == "helical_50mm"  # the arm: every node's statuses about it share one id
@@ -310,21 +325,24 @@ def test_fault_freeze_holds_and_fault_bias_shifts(ros):
     wait_until(lambda: all(len(v) >= 5 for v in topics.values()), 20, "readings of every regulator")
     wait_subscribed(sp1)
     sp1.publish(fluid(ATM + 100e3))
-    wait_until(lambda: topics["m1"] and topics["m1"][-1].fluid_pressure > ATM + 98e3, 10, "m1 at 100 kPa")
-    time.sleep(0.3)
+    wait_until(lambda: topics["m1"] and topics["m1"][-1].fluid_pressure > ATM + 98e3, WAIT, "m1 at 100 kPa")
 
     assert probe.set_parameters("regulator_sim", {"fault_freeze": ["m1"]})[0].successful
     assert probe.set_parameters("regulator_sim", {"fault_bias": [0.0, 5000.0, 0.0]})[0].successful
-    time.sleep(0.3)
-    start = {a: len(v) for a, v in topics.items()}
+    since = time.time_ns()  # every tick stamped after this has m1 frozen and m2 biased
     sp1.publish(fluid(ATM + 20e3))  # the state moves, the frozen reading must not
-    time.sleep(1.5)
-    frozen = [m.fluid_pressure for m in list(topics["m1"])[start["m1"]:]]
-    assert len(frozen) >= 20 and len(set(frozen)) == 1, "frozen reading changed"
+    # The node's own diagnostics show m1's state at 20 kPa: the setpoint got there.
+    def state_moved():
+        st = latest_status(diags, "regulator_sim: m1")
+        return st is not None and float({kv.key: kv.value for kv in st.values}["pressure_pa"]) < ATM + 25e3
+    wait_until(state_moved, WAIT, "m1's state at 20 kPa (its diagnostics)")
+    moved = time.time_ns()
+    wait_readings(topics, moved, 20, ("m1", "m2", "m3"), "20 readings of every regulator with m1's state moved")
+    frozen = [m.fluid_pressure for m in stamped_after(topics["m1"], since)]
+    assert len(set(frozen)) == 1, "frozen reading changed"
     assert frozen[0] > ATM + 95e3
-    biased = np.array([m.fluid_pressure - ATM for m in list(topics["m2"])[start["m2"]:]])
-    plain = np.array([m.fluid_pressure - ATM for m in list(topics["m3"])[start["m3"]:]])
-    assert len(biased) >= 20 and len(plain) >= 20
+    biased = np.array([m.fluid_pressure - ATM for m in stamped_after(topics["m2"], since)])
+    plain = np.array([m.fluid_pressure - ATM for m in stamped_after(topics["m3"], since)])
     assert abs(biased.mean() - 5000.0) < 6 * sigma / math.sqrt(biased.size) + 1.0
     assert abs(plain.mean()) < 6 * sigma / math.sqrt(plain.size) + 1.0
     assert biased.std() > 0.5 * sigma  # bias only shifts; the noise is still there
@@ -393,8 +411,9 @@ def test_saturated_and_invalid_setpoints_warn(ros):
     n1 = len(m1)
     sp2.publish(fluid(float("nan")))
     wait_status(diags, "regulator_sim: m2", DiagnosticStatus.WARN, "invalid setpoint")
-    time.sleep(0.5)
-    assert all(abs(m.fluid_pressure - ATM - 100e3) < 5 * sigma for m in list(m2)[-20:]), "NaN setpoint was not ignored"
+    since = time.time_ns()  # the NaN has been taken: readings stamped after this come after it
+    wait_until(lambda: len(stamped_after(m2, since)) >= 20, WAIT, "20 readings of m2 after the NaN setpoint")
+    assert all(abs(m.fluid_pressure - ATM - 100e3) < 5 * sigma for m in stamped_after(m2, since)), "NaN setpoint was not ignored"
     assert all(m.fluid_pressure < ATM + P_MAX + 5 * sigma for m in list(m1)[n1:])
     assert all(math.isfinite(m.fluid_pressure) for m in list(m2))
     sp2.publish(fluid(ATM + 50e3))  # a valid setpoint clears the warning

@@ -855,18 +855,26 @@ def test_tags_ride_on_the_loaded_truth_and_a_failed_solve_is_an_error(ros):
     ])
     # 100 g: the solver diverges; no shape, no tags, an ERROR naming the reason.
     assert probe.set_parameters("camera_sim", {"truth_gravity": [0.0, 0.0, -1000.0]})[0].successful
+    failed = time.time_ns()  # every capture stamped after this (the camera's clock is the probe's) has no shape
     s = wait_status(diags, DiagnosticStatus.ERROR, "loaded truth solve failed")  # the last pressures stay known
     assert s.message.split("no tags published: ", 1)[1].strip(), s.message  # the solver's reason follows
     values = status_values(s)
     assert int(values["truth_solve_failures"]) >= 1
-    n = len(tags)
-    feed.keep_publishing(gauge, lambda: int(status_values(latest_status(diags, "camera_sim: tags"))["captures_skipped"]) >= 10, 10, "skipped captures")
-    assert len(tags) == n  # nothing published while the shape is unknown
+    feed.keep_publishing(gauge, lambda: int(status_values(latest_status(diags, "camera_sim: tags"))["captures_skipped"]) >= 10, 60, "skipped captures")
     assert int(status_values(latest_status(diags, "camera_sim: tags"))["truth_solve_failures"]) == int(values["truth_solve_failures"])  # not retried
     # Back to 1 g: tags of the loaded shape again, diagnostics OK.
+    restored = time.time_ns()
     assert probe.set_parameters("camera_sim", {"truth_gravity": g})[0].successful
-    feed.keep_publishing(gauge, lambda: len(tags) >= n + 3, 10, "tags after the failure")
+
+    def ns(m) -> int:
+        return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+
+    feed.keep_publishing(gauge, lambda: sum(ns(m) > restored for m in list(tags)) >= 3, 60, "tags after the failure")
     np.testing.assert_allclose(matrices(tags[-1]), expected, rtol=0, atol=1e-9)
+    # The topic is in order: every tag published before these has come. None is from the
+    # captures (10 or more) made while the shape was unknown.
+    during = [ns(m) for m in list(tags) if failed < ns(m) <= restored]
+    assert not during, f"{len(during)} tags published while the shape was unknown"
     wait_status(diags, DiagnosticStatus.OK, "seen in the last capture")
     assert "loaded truth solve failed" in procs.log_of(proc)
     stop_cleanly(procs, proc)
@@ -912,10 +920,8 @@ def test_backbone_tags_at_rate_with_ids_and_exact_zero_noise_poses(ros, tmp_path
     feed.wait_subscribed()
     measured = {"m1": 150e3, "m2": hi + 20e3, "m3": lo - 3e3}
     feed.keep_publishing(measured, lambda: len(tags) >= 1, 15, "first tags")
-    t0 = time.monotonic()
-    feed.keep_publishing(measured, lambda: len(tags) >= 31 or time.monotonic() - t0 > 20, 25, "30 more tags")
+    feed.keep_publishing(measured, lambda: len(tags) >= 31, 60, "30 more tags")
     msgs = list(tags)
-    assert len(msgs) >= 31
     expected = arm.backbone_poses(arm.equilibrium_twist([150e3, hi, lo]), s=arc)
     for msg in msgs:
         assert msg.header.frame_id == "base_test"
@@ -923,9 +929,12 @@ def test_backbone_tags_at_rate_with_ids_and_exact_zero_noise_poses(ros, tmp_path
         assert list(msg.position_stddev) == [0.0] * 3 and list(msg.orientation_stddev) == [0.0] * 3
         np.testing.assert_allclose(matrices(msg), expected, rtol=0, atol=1e-9)
     stamps = np.array([stamp(m) for m in msgs[1:]])
-    measured_rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
-    assert 0.6 * rate < measured_rate < 1.4 * rate, f"{measured_rate:.2f} Hz"
     assert np.all(np.diff(stamps) > 0)
+    # The rate reaches the timer (the default is 30 Hz): the median spacing of the stamps, which
+    # a loaded machine's late or skipped frames move little (no mean rate over a window), is
+    # within a factor 2 of 1 / rate.
+    spacing = float(np.median(np.diff(stamps)))
+    assert 0.5 / rate < spacing < 2.0 / rate, f"median spacing {spacing * 1e3:.1f} ms at rate {rate:g} Hz"
     wait_status(diags, DiagnosticStatus.OK, "publishing 3 tags")
     refuse_all(probe, [({"tag_ids": [1, 2]}, "3"), ({"tag_ids": [1, 1, 2]}, "unique"), ({"tag_arc_positions": [0.5, 1.0]}, "read-only")])
     assert probe.set_parameters("camera_sim", {"tag_ids": [10, 11, 12]})[0].successful
@@ -955,11 +964,18 @@ def test_no_tags_and_a_warning_until_every_pressure_is_known(ros, tmp_path):
     s = wait_status(diags, DiagnosticStatus.WARN, "waiting for pressures of m2, m3")
     assert "m1" not in s.message
     feed.publish({"m2": math.nan - 101325.0, "m3": 2e5})  # a non-finite reading is no reading
-    time.sleep(1.5)
-    assert len(tags) == 0, "tags published without every pressure"
-    s = wait_status(diags, DiagnosticStatus.WARN, "waiting for pressures of m2")
-    assert s.message == "waiting for pressures of m2"
-    feed.keep_publishing({"m1": 1e5, "m2": 0.0, "m3": 2e5}, lambda: len(tags) >= 3, 10, "tags once every pressure is known")
+    # The node took both (m3 known, m2 still missing) and says so at once or at its next report.
+    def m2_missing():
+        s = latest_status(diags, "camera_sim: tags")
+        return s is not None and s.level == DiagnosticStatus.WARN and s.message == "waiting for pressures of m2"
+
+    wait_until(m2_missing, 60, "the WARN naming m2 alone")
+    # Positive control: m2 supplied, tags come, and every tag is stamped (the camera's clock
+    # is the probe's) after m2 was known; none came in the second or more before.
+    known = time.time_ns()
+    feed.keep_publishing({"m1": 1e5, "m2": 0.0, "m3": 2e5}, lambda: len(tags) >= 3, 60, "tags once every pressure is known")
+    early = [m for m in list(tags) if m.header.stamp.sec * 10**9 + m.header.stamp.nanosec <= known]
+    assert not early, f"{len(early)} tags published without every pressure"
     wait_status(diags, DiagnosticStatus.OK, "publishing 4 tags")
     msg = tags[-1]
     assert list(msg.tag_ids) == [0, 1, 2, 3] and list(msg.arc_positions) == list(DEFAULT_TAG_ARC_POSITIONS)

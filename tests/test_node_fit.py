@@ -110,17 +110,22 @@ def test_without_the_base_tag_nothing_is_published_and_diagnostics_say_why(ros):
                     return s if s.level[0] == ERROR and "base tag" in s.message else None
         return None
 
-    deadline = time.monotonic() + STARTUP
-    while errored() is None and time.monotonic() < deadline:
-        pub.publish(capture(XI_TRUE, ids=no_base))
-        time.sleep(0.3)
-    assert errored() is not None, "no ERROR naming the base tag"
-    assert len(twists) == 0
-    # With a known extrinsic the same capture is fitted.
+    unfitted = []  # stamps of the captures sent without the base tag or an extrinsic
+
+    def send_no_base() -> bool:
+        unfitted.append(time.time_ns())
+        pub.publish(capture(XI_TRUE, ids=no_base, stamp_ns=unfitted[-1]))
+        return errored() is not None
+
+    # A condition wait: a capture every 0.3 s (discovery may lose the first) until the ERROR.
+    wait_until(send_no_base, 60, "an ERROR naming the base tag", interval=0.3)
+    # With a known extrinsic the same capture is fitted (the positive control: its twist
+    # comes after any twist of the captures before, on the one topic).
     (res,) = probe.set_parameters("fit_node", {"camera_to_base": [*CAMERA_IN_BASE[:3, 3], 0.3, -0.2, 2.9]})
     assert res.successful, res.reason
     tw = send_until_answered(pub, twists, lambda st: capture(XI_TRUE, ids=no_base, stamp_ns=st))
     np.testing.assert_allclose(twist_from_msg(tw.twist), XI_TRUE, rtol=0, atol=1e-8)
+    assert not [m for m in list(twists) if stamp_to_ns(m.header.stamp) in unfitted], "a twist fitted without the base tag"
     # Detections already in the base frame are fitted as they are.
     tw = send_until_answered(pub, twists, lambda st: capture(XI_TRUE, ids=no_base, frame_id="arm_base", stamp_ns=st))
     np.testing.assert_allclose(twist_from_msg(tw.twist), XI_TRUE, rtol=0, atol=1e-8)

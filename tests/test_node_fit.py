@@ -20,8 +20,8 @@ from cctm_msgs.msg import EquilibriumState, TagObservations
 
 ARM_FILE = ARMS / "helical_50mm.yaml"
 ARM = ArmModel.from_yaml(ARM_FILE)
-STARTUP = 20.0
-WAIT = 10.0
+STARTUP = 60.0
+WAIT = 30.0
 ERROR = 2
 
 # The camera 0.6 m in front of the arm, looking back at it (camera frame -> arm base frame).

@@ -29,8 +29,8 @@ LO, HI = ARM.pressure_limits
 ATM = STANDARD_ATMOSPHERE
 OK, WARN, ERROR = 0, 1, 2
 # Generous: the machine is loaded (2 cores, other test runs); these bound waiting only.
-STARTUP = 20.0
-WAIT = 10.0
+STARTUP = 60.0
+WAIT = 30.0
 
 
 # --------------------------------------------------------------------------- helpers
@@ -253,7 +253,9 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
 
 def test_stale_regulator_stops_the_twist_until_it_returns(ros):
     procs, probe = ros
-    proc = start_model(procs, {"stale_timeout": 0.5, "diagnostics_period": 0.5})
+    # stale_timeout 2 s, far above the regulators' 50 ms: m1 and m3 stay fresh even when a
+    # loaded machine holds the probe's thread back (the timeout rule is test_pressure_set's).
+    proc = start_model(procs, {"stale_timeout": 2.0, "diagnostics_period": 0.5})
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     twists = probe.collect(TwistStamped, "equilibrium/twist", qos=500)
     regs = Regulators(probe)
@@ -492,7 +494,8 @@ def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
 
 def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     procs, probe = ros
-    proc = start_model(procs, {"sync_tolerance": 0.001, "stale_timeout": 0.5, "diagnostics_period": 0.2})
+    # stale_timeout 2 s: the regulators (20 ms) stay fresh on a loaded machine.
+    proc = start_model(procs, {"sync_tolerance": 0.001, "stale_timeout": 2.0, "diagnostics_period": 0.2})
     twists, states, _, _ = listen(probe)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     regs = Regulators(probe, rate=50.0)  # started below; until then, `send` plays them by hand
@@ -531,9 +534,15 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     regs.start()
     try:
         st = wait_status(diags, "model_node: equilibrium", WARN, "inputs not synchronized", after=mark)
-        values = {kv.key: kv.value for kv in st.values}
-        assert 0.001 < float(values["stamp spread [s]"]) < 0.1  # 5 ms, plus a tick when caught between two
-        assert int(values["unsynchronized sets skipped"]) > 0
+        assert int({kv.key: kv.value for kv in st.values}["unsynchronized sets skipped"]) > 0
+
+        def spread_of(st) -> str:
+            return {kv.key: kv.value for kv in st.values}["stamp spread [s]"]
+
+        # The spread is 5 ms between rounds (a report caught between two rounds shows the gap
+        # to the previous one, however long the probe took): wait for a report of 5 ms.
+        wait_until(lambda: (x := latest_status(diags, "model_node: equilibrium", mark)) is not None and spread_of(x) == "0.0050",
+                   WAIT, "a report of the 5 ms stamp spread")
         for a in NAMES:
             assert level(latest_status(diags, f"model_node: {a}", mark)) == OK  # the data itself is fine
         assert n_states() == 2

@@ -24,8 +24,8 @@ TWO_FILE = ARMS / "two_section_spatial.yaml"
 TWO = ArmModel.from_yaml(TWO_FILE)
 SPATIAL = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")  # what each of its sections is
 ATM = STANDARD_ATMOSPHERE
-STARTUP = 20.0
-WAIT = 10.0
+STARTUP = 60.0
+WAIT = 30.0
 
 
 def stamp_of(msg) -> int:

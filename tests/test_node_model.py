@@ -440,7 +440,10 @@ def test_namespace_remap_moves_every_topic_but_diagnostics(ros):
     finally:
         regs.stop()
     np.testing.assert_allclose(twist_from_msg(twists[-1].twist), ARM.equilibrium_twist([100e3, 200e3, 50e3]), atol=1e-9)
+    # Nothing on the root namespace's topic, and no publisher of it on the graph (where the
+    # node's /arm1 publishers are, as their messages came).
     assert stray == []
+    assert probe.node.count_publishers("/equilibrium/twist") == 0 and probe.node.count_publishers("/arm1/equilibrium/twist") > 0
     assert_clean_stop(procs, proc)
 
 

@@ -105,8 +105,7 @@ def test_check_rate_returns_a_float():
 def test_a_random_stream_is_thinned_to_the_rate_and_its_last_update_shown(rate):
     """Updates at random times (bursts and gaps), polled every period as model_node's timer
     does: consecutive shows are at least a period apart, every update is either shown at once
-    or followed by a show within a period plus a poll interval, and the count is the most the
-    rate allows."""
+    or followed by a show within a period plus a poll interval, and the stream is thinned."""
     rng = np.random.default_rng(int(rate * 7))
     period = round(1e9 / rate)
     rl = RateLimiter(rate)
@@ -127,6 +126,4 @@ def test_a_random_stream_is_thinned_to_the_rate_and_its_last_update_shown(rate):
             assert t - unshown_since <= 2 * period, "an update left unshown for more than a period and a poll"
     assert unshown_since is None and not rl.pending  # the last update was shown
     assert np.all(np.diff(shows) >= period)
-    span = shows[-1] - shows[0]
-    assert len(shows) <= span // period + 1
     assert len(shows) < len(offers)  # it did thin (bursts are 7 updates a period)

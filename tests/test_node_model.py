@@ -29,8 +29,8 @@ LO, HI = ARM.pressure_limits
 ATM = STANDARD_ATMOSPHERE
 OK, WARN, ERROR = 0, 1, 2
 # Generous: the machine is loaded (2 cores, other test runs); these bound waiting only.
-STARTUP = 20.0
-WAIT = 10.0
+STARTUP = 60.0
+WAIT = 30.0
 
 
 # --------------------------------------------------------------------------- helpers
@@ -253,7 +253,9 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
 
 def test_stale_regulator_stops_the_twist_until_it_returns(ros):
     procs, probe = ros
-    proc = start_model(procs, {"stale_timeout": 0.5, "diagnostics_period": 0.5})
+    # stale_timeout 2 s, far above the regulators' 50 ms: m1 and m3 stay fresh even when a
+    # loaded machine holds the probe's thread back (the timeout rule is test_pressure_set's).
+    proc = start_model(procs, {"stale_timeout": 2.0, "diagnostics_period": 0.5})
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     twists = probe.collect(TwistStamped, "equilibrium/twist", qos=500)
     regs = Regulators(probe)
@@ -438,7 +440,10 @@ def test_namespace_remap_moves_every_topic_but_diagnostics(ros):
     finally:
         regs.stop()
     np.testing.assert_allclose(twist_from_msg(twists[-1].twist), ARM.equilibrium_twist([100e3, 200e3, 50e3]), atol=1e-9)
+    # Nothing on the root namespace's topic, and no publisher of it on the graph (where the
+    # node's /arm1 publishers are, as their messages came).
     assert stray == []
+    assert probe.node.count_publishers("/equilibrium/twist") == 0 and probe.node.count_publishers("/arm1/equilibrium/twist") > 0
     assert_clean_stop(procs, proc)
 
 
@@ -463,12 +468,19 @@ def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
     assert all(stamp_of(t) in warm_up for t in twists[:first])
     np.testing.assert_allclose(twist_from_msg(mine[0].twist), ARM.equilibrium_twist([300e3, 10e3, 120e3]), atol=1e-9)
     # ...until the set goes stale (1 s): then silence. The node says so, and says it again
-    # (three more reports, 1.5 s at diagnostics_period 0.5 s, 30 more repeats if it went on).
+    # (three more reports at diagnostics_period 0.5 s), its count of twists published held:
+    # no repeat after the set went stale (the staleness rule itself is test_pressure_set's).
+    def published(st) -> int:
+        return int({kv.key: kv.value for kv in st.values}["published"])
+
     mark = len(diags)
-    wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "stale", after=mark)
+    st = wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "stale", after=mark)
+    held = published(st)
+    assert held >= len(mine)
     for _ in range(3):
         mark = len(diags)
-        wait_status(diags, "model_node: equilibrium", ERROR, "stale", after=mark)
+        st = wait_status(diags, "model_node: equilibrium", ERROR, "stale", after=mark)
+        assert published(st) == held, f"{published(st) - held} twists published after the set went stale"
     # A new set, once: its twist comes after every repeat of the old one on the topic.
     stamp2 = time.time_ns()
     for pub, g in zip(pubs, [100e3, 200e3, 50e3]):
@@ -476,15 +488,17 @@ def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
         msg.header.stamp = ns_to_stamp(stamp2)
         pub.publish(msg)
     wait_until(lambda: by_stamp(twists, stamp2), WAIT, "the twist of the next set")
-    # 1 s of repeats at 20 Hz is 20 of them (+1 for the timer's phase); a slow timer sends fewer.
-    repeats = sum(stamp_of(t) == stamp for t in list(twists))
-    assert repeats <= 25, f"{repeats} repeats of a set that went stale after 1 s at 20 Hz"
+    # Every twist published before it has come (one topic is in order): no more than the
+    # node had counted when the set went stale.
+    before = [t for t in list(twists) if stamp_of(t) != stamp2]
+    assert len(before) <= held, f"{len(before)} twists before the next set, {held} published when the set went stale"
     assert_clean_stop(procs, proc)
 
 
 def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     procs, probe = ros
-    proc = start_model(procs, {"sync_tolerance": 0.001, "stale_timeout": 0.5, "diagnostics_period": 0.2})
+    # stale_timeout 2 s: the regulators (20 ms) stay fresh on a loaded machine.
+    proc = start_model(procs, {"sync_tolerance": 0.001, "stale_timeout": 2.0, "diagnostics_period": 0.2})
     twists, states, _, _ = listen(probe)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     regs = Regulators(probe, rate=50.0)  # started below; until then, `send` plays them by hand
@@ -523,9 +537,15 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     regs.start()
     try:
         st = wait_status(diags, "model_node: equilibrium", WARN, "inputs not synchronized", after=mark)
-        values = {kv.key: kv.value for kv in st.values}
-        assert 0.001 < float(values["stamp spread [s]"]) < 0.1  # 5 ms, plus a tick when caught between two
-        assert int(values["unsynchronized sets skipped"]) > 0
+        assert int({kv.key: kv.value for kv in st.values}["unsynchronized sets skipped"]) > 0
+
+        def spread_of(st) -> str:
+            return {kv.key: kv.value for kv in st.values}["stamp spread [s]"]
+
+        # The spread is 5 ms between rounds (a report caught between two rounds shows the gap
+        # to the previous one, however long the probe took): wait for a report of 5 ms.
+        wait_until(lambda: (x := latest_status(diags, "model_node: equilibrium", mark)) is not None and spread_of(x) == "0.0050",
+                   WAIT, "a report of the 5 ms stamp spread")
         for a in NAMES:
             assert level(latest_status(diags, f"model_node: {a}", mark)) == OK  # the data itself is fine
         assert n_states() == 2
@@ -578,39 +598,84 @@ def test_kill_after_stack_dump_leaves_the_stacks_in_the_log(ros):
 
 
 def test_visualization_rate_thins_backbone_and_markers_but_never_twist_and_state(ros):
-    """Sets at 200 Hz: every set gives a twist and a state; backbone and markers follow at
-    visualization_rate with a set that was published, and at every set with rate 0. Rate
-    changes at runtime take effect (the node runs the events executor: timers re-armed)."""
+    """Wiring of visualization_rate (its rule, on an injected clock, is test_rate_limit's):
+    sets at 200 Hz each give a twist and a state; with a rate, backbone and markers are those
+    of some of the published sets only, and the last set's shape comes; with rate 0, bursts
+    of sets each get theirs. Rate changes at runtime take effect (the node runs the events
+    executor: timers re-armed). Checked by stamps, waiting on conditions: no count in a time
+    window, no rate measured."""
     procs, probe = ros
     proc = start_model(procs, {"visualization_rate": 10.0, "stale_timeout": 5.0})
-    twists, states, backbones, markers = listen(probe)
+    # Deep queues: a probe that falls behind under load loses nothing.
+    twists, states, backbones, markers = (probe.collect(t, f"equilibrium/{name}", qos=5000) for t, name in (
+        (TwistStamped, "twist"), (EquilibriumState, "state"), (PoseArray, "backbone"), (MarkerArray, "markers")))
     regs = Regulators(probe, rate=200.0)
     regs.wait_matched()
     wait_flowing(list(regs.pubs.values()), twists, states, backbones)
+
+    def stamps(msgs, since):
+        return [t for t in map(stamp_of, list(msgs)) if t >= since]
+
+    def thinned(since, n=100):
+        """Sets stamped since ``since``: the first n give a twist and a state each; some set's
+        backbone is skipped (a later set's came, and the backbone topic is in order); every
+        backbone and markers are of a published set (their twist comes)."""
+        wait_until(lambda: len(stamps(twists, since)) >= n, STARTUP, f"{n} twists")
+        first = set(sorted(stamps(twists, since))[:n])
+        wait_until(lambda: first <= set(stamps(states, since)), STARTUP, f"the states of {n} twists")
+
+        def skipped():
+            tw, bb = stamps(twists, since), stamps(backbones, since)
+            return bb and any(t not in bb and t < bb[-1] for t in tw)
+
+        wait_until(skipped, STARTUP, "a set whose backbone was skipped")
+        shown = set(stamps(backbones, since)) | set(stamps(markers, since))
+        wait_until(lambda: shown <= set(stamps(twists, since)), STARTUP, "the twist of each set shown")  # else never published
+
     regs.start()
     try:
-        def window(seconds):
-            n0 = [len(x) for x in (twists, states, backbones, markers)]
-            time.sleep(seconds)
-            return [len(x) - n for x, n in zip((twists, states, backbones, markers), n0)]
-
-        tw, st, bb, mk = window(2.0)
-        assert tw > 150 and st == pytest.approx(tw, abs=5)  # 200 Hz sets (a loaded machine sends fewer)
-        assert 10 <= bb <= 25 and mk == pytest.approx(bb, abs=2)  # 10 Hz
-        published = {stamp_of(t) for t in list(twists)}
-        assert all(stamp_of(b) in published for b in list(backbones)[-10:])  # a published set's backbone
+        thinned(time.time_ns())
         (res,) = probe.set_parameters("model_node", {"visualization_rate": 0.0})
         assert res.successful, res.reason
-        time.sleep(0.3)
-        tw, st, bb, mk = window(1.0)
-        assert bb == pytest.approx(tw, abs=5) and mk == pytest.approx(tw, abs=5)  # every set
+        # Rate 0, by hand: the regulators paused (their last set answered), then bursts of 5
+        # sets back to back, 1 ms apart in stamp: each set's backbone and markers come.
+        values = dict(regs.values)
+        regs.values.update({a: None for a in NAMES})
+        wait_until(lambda: regs.log and not regs.log[-1][1], STARTUP, "the regulators' thread to pause")
+        last = max(t for t, sent in regs.log if len(sent) == len(NAMES))
+        wait_until(lambda: by_stamp(twists, last), STARTUP, "the twist of the regulators' last set")
+        pubs = [regs.pubs[a] for a in NAMES]
+        for burst in range(3):
+            t0 = time.time_ns()
+            sent = [t0 + k * 1_000_000 for k in range(5)]
+            for k, stamp in enumerate(sent):
+                for pub, g in zip(pubs, [100e3 + 10e3 * k, 200e3, 50e3 + 20e3 * burst]):
+                    msg = FluidPressure(fluid_pressure=float(g + ATM))
+                    msg.header.stamp = ns_to_stamp(stamp)
+                    pub.publish(msg)
+            wait_until(lambda: all(set(sent) <= set(stamps(out, t0)) for out in (twists, backbones, markers)),
+                       STARTUP, f"the twist, backbone and markers of each set of burst {burst}")
+            assert set(stamps(twists, t0)) == set(sent)
         (res,) = probe.set_parameters("model_node", {"visualization_rate": 50.0})
         assert res.successful, res.reason
-        time.sleep(0.3)
-        tw, st, bb, mk = window(2.0)
-        assert 70 <= bb <= 110 and bb < tw / 1.5  # 50 Hz, below the set rate
+        since = time.time_ns()
+        regs.values.update(values)
+        thinned(since)
     finally:
         regs.stop()
+    wait_until(lambda: not regs._thread.is_alive(), STARTUP, "the regulators' thread to end")
+    wait_until(lambda: by_stamp(twists, regs.log[-1][0]), STARTUP, "the twist of the regulators' last set")
+    # Two sets back to back, then nothing: the second comes within a period of the first
+    # (or of a show just before), so it is held; the timer shows it all the same.
+    t0 = time.time_ns()
+    sent = [t0, t0 + 1_000_000]
+    for stamp, g in zip(sent, ([30e3, 60e3, 90e3], [250e3, 20e3, 90e3])):
+        for a, x in zip(NAMES, g):
+            regs.pubs[a].publish(FluidPressure(header=Header(stamp=ns_to_stamp(stamp)), fluid_pressure=x + ATM))
+    wait_until(lambda: set(sent) <= set(stamps(twists, t0)), STARTUP, "the twists of the two sets")
+    bb = wait_until(lambda: by_stamp(backbones, sent[1]), STARTUP, "the last set's backbone")
+    wait_until(lambda: by_stamp(markers, sent[1]), STARTUP, "the last set's markers")
+    assert_pose_close(bb.poses[-1], ARM.tip_pose(ARM.equilibrium_twist([250e3, 20e3, 90e3])))
     assert_clean_stop(procs, proc)
 
 
@@ -624,9 +689,13 @@ def test_a_late_viewer_gets_the_last_shape_at_once(ros):
     twists = probe.collect(TwistStamped, "equilibrium/twist")
     pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
-    sent = wait_flowing(pubs, twists, gauge=(250e3, 20e3, 90e3))
-    time.sleep(0.5)  # the node publishes the last set's shape at visualization_rate (30 Hz), then nothing new comes
-    last = max(stamp_of(t) for t in list(twists) if stamp_of(t) in sent)
+    watch = probe.collect(PoseStamped, "equilibrium/tip")  # volatile: sees only what is published from now on
+    sent = wait_flowing(pubs, twists, watch, gauge=(250e3, 20e3, 90e3))
+    # Every set sent is answered; once the last one's tip is out, the node publishes no new
+    # shape (visualization_rate 30 Hz shows each set at most once), so what a viewer joining
+    # now gets can only come from the latched history.
+    last = sent[-1]
+    wait_until(lambda: by_stamp(watch, last), STARTUP, "the last set's tip")
 
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     markers = probe.collect(MarkerArray, "equilibrium/markers", qos=latched)
@@ -731,8 +800,15 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
     for pub, p in zip(pubs, gauge):
         pub.publish(FluidPressure(header=Header(stamp=ns_to_stamp(stamp)), fluid_pressure=p + ATM))
     wait_status(diags, "model_node: equilibrium", WARN, "loaded equilibrium not converged")
-    time.sleep(0.5)
-    assert by_stamp(states, stamp) is None and by_stamp(twists, stamp) is None
+    # Positive control: back to no load, a later set is answered; each topic is in order, so
+    # anything published from the failed set would have come before it.
+    (res,) = probe.set_parameters("model_node", {"gravity": [0.0, 0.0, 0.0]})
+    assert res.successful, res.reason
+    later = time.time_ns()
+    for pub, p in zip(pubs, gauge):
+        pub.publish(FluidPressure(header=Header(stamp=ns_to_stamp(later)), fluid_pressure=p + ATM))
+    wait_until(lambda: by_stamp(states, later) and by_stamp(twists, later) and by_stamp(backbones, later), WAIT, "the set after the failed solve")
+    assert by_stamp(states, stamp) is None and by_stamp(twists, stamp) is None and by_stamp(backbones, stamp) is None
     (res,) = probe.set_parameters("model_node", {"gravity": [0.0, 0.0]})
     assert not res.successful and "3 finite values" in res.reason
     assert_clean_stop(procs, proc)

@@ -127,3 +127,22 @@ def test_a_random_stream_is_thinned_to_the_rate_and_its_last_update_shown(rate):
     assert unshown_since is None and not rl.pending  # the last update was shown
     assert np.all(np.diff(shows) >= period)
     assert len(shows) < len(offers)  # it did thin (bursts are 7 updates a period)
+
+
+def test_nothing_is_pending_before_the_first_update_or_after_a_show():
+    lim = RateLimiter(10.0)
+    assert lim.pending is False
+    assert lim.poll(0) is False and lim.poll(10**9) is False  # nothing offered: nothing shown
+    assert lim.offer(5 * 10**9) is True
+    assert lim.pending is False
+    assert lim.offer(5 * 10**9 + 1) is False and lim.pending is True
+    assert lim.poll(6 * 10**9) is True
+    assert lim.pending is False
+
+
+def test_a_second_update_in_the_same_nanosecond_as_a_show_is_held():
+    lim = RateLimiter(10.0)
+    assert lim.offer(10**9) is True
+    assert lim.offer(10**9) is False  # zero time since the show is not a clock going back
+    assert lim.poll(10**9 + 99_999_999) is False
+    assert lim.poll(10**9 + 100_000_000) is True

@@ -32,8 +32,8 @@
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-PATHS="${MUTATE_PATHS:-lie contraction config geometry model inverse fitting pressure_set setpoint_ramp}"
-TESTS="${MUTATE_TESTS:-tests/test_model_*.py tests/test_pressure_set.py tests/test_setpoint_ramp.py tests/test_core_mutants_*.py}"
+PATHS="${MUTATE_PATHS:-lie contraction config geometry model inverse fitting pressure_set setpoint_ramp rate_limit}"
+TESTS="${MUTATE_TESTS:-tests/test_model_*.py tests/test_pressure_set.py tests/test_setpoint_ramp.py tests/test_rate_limit.py tests/test_core_mutants_*.py}"
 JOBS="${MUTATE_JOBS:-2}"
 WS="${MUTATE_DIR:-$ROOT/out/mutate}"
 PKG="$ROOT/src/cctm_model/cctm_model"

@@ -172,3 +172,32 @@ def test_max_iterations_counts_the_gauss_newton_steps():
     one = inverse.solve_pressures_loaded(arm, xi, gravity=HANGING, max_iterations=1)
     assert "(loaded model, 1 Gauss-Newton iterations)" in one.message, one.message
     assert one.residual < none.residual
+
+
+BAD_LOADS = [
+    ("gravity", {"x": 0.0, "y": 0.0, "z": -9.81}, "gravity must be an array of real numbers, got a dict (a mapping)"),
+    ("gravity", [0.0, 0.0, -9.81j], "gravity must be real, got complex values"),
+    ("gravity", ["a", "b", "c"], "gravity must be an array of real numbers, got a list of shape (3,) and dtype <U1"),
+    ("gravity", [[0.0], [0.0, 0.0]], "gravity must be an array of real numbers of one shape, got a ragged list"),
+    ("gravity", [0.0, 0.0], "gravity must have shape (3,), got (2,)"),  # zeros, yet not a gravity
+    ("gravity", [0.0, 0.0, np.nan], "gravity must be finite"),
+    ("tip_wrench", {"fx": 0.0}, "tip_wrench must be an array of real numbers, got a dict (a mapping)"),
+    ("tip_wrench", [0.0] * 5 + [1j], "tip_wrench must be real, got complex values"),
+    ("tip_wrench", [0.0] * 3, "tip_wrench must have shape (6,), got (3,)"),
+    ("tip_wrench", [0.0] * 5 + [np.inf], "tip_wrench must be finite"),
+]
+
+
+@pytest.mark.parametrize("what, value, message", BAD_LOADS)
+def test_a_bad_load_is_refused_as_solve_loaded_refuses_it(what, value, message):
+    """Found by the mutants of the load test (np.asarray(..., dtype=float)): a dict or
+    complex load was numpy's TypeError, and a zero load of the wrong shape ([0, 0]) was
+    silently "no load". Now each is solve_loaded's own ValueError, naming the load."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    xi = arm.equilibrium_twist(np.array([90e3, 150e3, 60e3]))
+    with pytest.raises(ValueError) as err:
+        inverse.solve_pressures_loaded(arm, xi, **{what: value})
+    assert type(err.value) is ValueError and str(err.value).startswith(message), err.value
+    with pytest.raises(ValueError) as forward:  # the same words as the forward loaded solve
+        arm.solve_loaded(np.array([90e3, 150e3, 60e3]), **{what: value})
+    assert str(forward.value) == str(err.value)

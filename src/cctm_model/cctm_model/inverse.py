@@ -27,6 +27,7 @@ from scipy.optimize import lsq_linear
 from .arrays import real_array
 from .contraction import ContractionModel
 from .lie import se3_log_near
+from .loaded import _vector as _load_vector  # the same checks as solve_loaded
 
 
 
@@ -141,14 +142,16 @@ def solve_pressures_loaded(
     nodes). The solution's ``twist`` is that loaded tip twist (the constant twist through the
     loaded tip, as model_node publishes it; of the logs of the tip, the one nearest to
     xi_desired). With no load this is :func:`solve_pressures`.
-    ValueError for a bad request, for loads the arm cannot resist (an unconstrained
-    direction), or when the loaded equilibrium cannot be solved at the unloaded answer.
+    ValueError for a bad request or load (checked as solve_loaded checks it, before anything
+    is solved), for loads the arm cannot resist (an unconstrained direction), or when the
+    loaded equilibrium cannot be solved at the unloaded answer.
     """
     xi_d = _desired(xi_desired)
     w = normalized_weights(weights)
     p_min, p_max = _limits(arm, limits)
+    loaded = _loads_the_arm(gravity, tip_wrench)
     unloaded = solve_pressures(arm, xi_d, weights=w, tolerance=tolerance, limits=(p_min, p_max))
-    if not (np.any(np.asarray(gravity, dtype=float)) or (tip_wrench is not None and np.any(np.asarray(tip_wrench, dtype=float)))):
+    if not loaded:
         return unloaded
     lo, hi = _length_interval(arm, p_min, p_max)
     delta = 1e-6 * max(abs(hi), abs(lo))  # [m] finite-difference step of one length
@@ -204,6 +207,15 @@ def solve_pressures_loaded(
         raise ValueError(f"the loaded equilibrium at the solved pressures did not converge: {sol.message}")
     return _solution(arm, xi_d, w, tolerance, (p_min, p_max), pressures, lengths, se3_log_near(sol.tip_pose, xi_d),
                      f" (loaded model, {iterations} Gauss-Newton iterations)")
+
+
+def _loads_the_arm(gravity, tip_wrench) -> bool:
+    """Whether gravity (3,) [m/s^2] or tip_wrench (6,) [N, N m] (None: none) load the arm;
+    ValueError, naming the load, for one solve_loaded would refuse (a mapping, complex or
+    non-finite values, the wrong shape), zero or not."""
+    g = _load_vector(gravity, 3, "gravity")
+    wrench = None if tip_wrench is None else _load_vector(tip_wrench, 6, "tip_wrench")
+    return bool(np.any(g)) or (wrench is not None and bool(np.any(wrench)))
 
 
 def _desired(xi_desired) -> np.ndarray:

@@ -10,7 +10,7 @@ import re
 import numpy as np
 import pytest
 from helpers import ARMS
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, lsq_linear
 
 from cctm_model import ArmModel
 from cctm_model import inverse
@@ -18,6 +18,8 @@ from cctm_model.lie import se3_log_near
 
 HANGING = (-9.81, 0.0, 0.0)  # the helical rig hangs down its base x axis
 SIDEWAYS = (0.0, 0.0, -9.81)
+UNREACHABLE = np.array([0.3, 0.05, -0.02, 0.4, 1.0, -0.8])  # far outside what three muscles reach
+WEIGHTS = np.array([1.0, 0.2, 0.5, 0.1, 0.5, 2.0])
 
 
 def helical():
@@ -201,3 +203,75 @@ def test_a_bad_load_is_refused_as_solve_loaded_refuses_it(what, value, message):
     with pytest.raises(ValueError) as forward:  # the same words as the forward loaded solve
         arm.solve_loaded(np.array([90e3, 150e3, 60e3]), **{what: value})
     assert str(forward.value) == str(err.value)
+
+
+def narrowed(arm):
+    lo, hi = arm.pressure_limits
+    return lo + 0.2 * (hi - lo), hi - 0.3 * (hi - lo)  # (76, 266) kPa of (0, 380)
+
+
+def test_without_loads_weights_tolerance_and_limits_all_reach_the_unloaded_inverse():
+    """No load: the answer is solve_pressures' with the same weights, tolerance and limits,
+    and it is the optimum of the weighted problem in the narrowed length interval (an
+    independent bounded solve, scipy's lsq_linear). The tolerance is set between that
+    optimum's residual and 1e-6, so the default tolerance would say "not reachable"."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    lim = narrowed(arm)
+    w = WEIGHTS / WEIGHTS.max()
+    bounds = sorted(arm.contraction.length_at(p) for p in lim)
+    ref = lsq_linear(w[:, None] * arm.twist_map, w * UNREACHABLE, bounds=bounds, method="bvls", tol=1e-14)
+    ref_residual = float(np.linalg.norm(w * (arm.twist_from_lengths(ref.x) - UNREACHABLE)))
+    tol = 1.5 * ref_residual
+    sol = inverse.solve_pressures_loaded(arm, UNREACHABLE, weights=WEIGHTS, tolerance=tol, limits=lim)
+    same(sol, inverse.solve_pressures(arm, UNREACHABLE, weights=WEIGHTS, tolerance=tol, limits=lim))
+    np.testing.assert_allclose(sol.pressures, arm.contraction.pressure(ref.x), rtol=1e-9)
+    np.testing.assert_allclose(sol.residual, ref_residual, rtol=1e-9)
+    assert sol.feasible and sol.message == "desired twist reached", sol.message
+    # Controls: without the weights, or within the full range, the answer is another one.
+    for other in (inverse.solve_pressures(arm, UNREACHABLE, tolerance=tol, limits=lim),
+                  inverse.solve_pressures(arm, UNREACHABLE, weights=WEIGHTS, tolerance=tol)):
+        assert np.max(np.abs(other.pressures - sol.pressures)) > 1e3
+
+
+@pytest.mark.parametrize("gravity", [(0.0, 0.0, 0.0), HANGING, SIDEWAYS])
+def test_a_muscle_at_a_narrowed_limit_is_exactly_on_it_and_named(gravity):
+    """Found while writing the test above: q(l(p_min)) rounds (76000.00000000004 Pa for
+    p_min = 76 kPa), so a muscle at a narrowed limit was a hair inside it and the message did
+    not name it. Here m1 and m3 are at the narrowed limits, loaded or not."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    p_min, p_max = narrowed(arm)
+    sol = inverse.solve_pressures_loaded(arm, UNREACHABLE, weights=WEIGHTS, limits=(p_min, p_max), gravity=gravity)
+    assert sol.pressures[0] == p_min and sol.pressures[2] == p_max, sol.pressures.tolist()
+    assert p_min < sol.pressures[1] < p_max
+    assert sol.message.endswith(" (at pressure limit: m1, m3)"), sol.message
+
+
+def test_bvls_answers_lie_inside_the_bounds_though_scipy_rounds_past_them():
+    """scipy's BVLS steps a variable onto its bound as (1 - alpha) x + alpha z, which can end
+    an ulp outside; the answer is clipped. The control counts the problems where lsq_linear
+    itself returns a value outside, above and below."""
+    rng = np.random.default_rng(1)
+    over = under = 0
+    for _ in range(60):
+        m = rng.integers(7, 12)
+        B = rng.normal(size=(m, 7))
+        r = 3.0 * rng.normal(size=m)
+        raw = lsq_linear(B, r, bounds=(np.full(7, -0.5), np.full(7, 0.5)), method="bvls", tol=1e-14).x
+        over += bool(np.any(raw > 0.5))
+        under += bool(np.any(raw < -0.5))
+        for x in (inverse.bounded_lstsq(B, r, -0.5, 0.5), inverse._scipy_bvls(B, r, -0.5, 0.5)):
+            assert np.all(x >= -0.5) and np.all(x <= 0.5), x.tolist()
+    assert over > 0 and under > 0, (over, under)
+
+
+def test_bvls_is_the_brute_force_minimum_at_any_scale_of_the_problem():
+    """Scaling B and r by the same factor keeps the minimiser. scipy's BVLS stops once its
+    KKT measure (absolute, in the units of B^T r) is below tol: with its default 1e-10 a
+    problem scaled by 1e-6 stops early, the solver's 1e-14 does not."""
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        B = rng.normal(size=(9, 7))
+        r = 3.0 * rng.normal(size=9)
+        ref, _ = brute_force_bounded_lstsq(B, r, -0.5, 0.5)
+        for scale in (1e-6, 1.0, 1e6):
+            np.testing.assert_allclose(inverse.bounded_lstsq(scale * B, scale * r, -0.5, 0.5), ref, atol=1e-12)

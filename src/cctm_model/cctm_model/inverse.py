@@ -234,8 +234,12 @@ def _length_interval(arm: _Arm, p_min: float, p_max: float) -> tuple[float, floa
 
 
 def _pressures(arm: _Arm, lengths, p_min: float, p_max: float) -> np.ndarray:
-    # The clip guards the guarantee against rounding in q(l); q already maps into the range.
-    return np.array([min(max(q, p_min), p_max) for q in arm.contraction.pressure(lengths).tolist()])
+    # A length at an end of the interval is that end's limit exactly (q(l(p_min)) rounds, to
+    # 76000.00000000004 Pa for p_min = 76000, and then the message would not name the muscle
+    # as at its limit); the clip guards the guarantee against rounding in q(l) elsewhere.
+    ends = {arm.contraction.length_at(p_min): p_min, arm.contraction.length_at(p_max): p_max}
+    q = arm.contraction.pressure(lengths).tolist()
+    return np.array([ends.get(l, min(max(p, p_min), p_max)) for l, p in zip(lengths.tolist(), q)])
 
 
 def _solution(arm, xi_d, w, tolerance, limits, pressures, lengths, twist, how: str) -> PressureSolution:

@@ -275,3 +275,28 @@ def test_bvls_is_the_brute_force_minimum_at_any_scale_of_the_problem():
         ref, _ = brute_force_bounded_lstsq(B, r, -0.5, 0.5)
         for scale in (1e-6, 1.0, 1e6):
             np.testing.assert_allclose(inverse.bounded_lstsq(scale * B, scale * r, -0.5, 0.5), ref, atol=1e-12)
+
+
+def test_an_unreachable_loaded_target_with_free_lengths_is_solved_to_the_optimal_pressures():
+    """Three muscles against six components under a sideways load: the answer has all three
+    lengths free, so it is a stationary point of the loaded cost, where the pressures are
+    sensitive to the Jacobian's accuracy. Against scipy's least_squares (3-point
+    differences, from mid-range) the pressures agree to 1 Pa; with forward differences in
+    the Gauss-Newton Jacobian they were 33 Pa off (the residual only 4e-8 relative above)."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    xi = arm.equilibrium_twist(np.array([100e3, 60e3, 150e3]))
+    sol = inverse.solve_pressures_loaded(arm, xi, gravity=SIDEWAYS)
+    assert not sol.feasible and "at pressure limit" not in sol.message, sol.message
+    lo, hi = inverse._length_interval(arm, *arm.pressure_limits)
+
+    def residual(lengths):
+        tip = arm.solve_loaded(lengths=lengths, gravity=SIDEWAYS)
+        assert tip.converged
+        return se3_log_near(tip.tip_pose, xi) - xi
+
+    start = arm.free_lengths(np.full(arm.n_actuators, np.mean(arm.pressure_limits)))
+    ref = least_squares(residual, start, bounds=(np.full(arm.n_actuators, lo), np.full(arm.n_actuators, hi)),
+                        jac="3-point", diff_step=1e-6, xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    assert np.all((ref.x > lo) & (ref.x < hi))  # the reference's lengths are free too
+    np.testing.assert_allclose(sol.pressures, arm.contraction.pressure(ref.x), rtol=0, atol=1.0)
+    assert sol.residual <= float(np.linalg.norm(ref.fun)) * (1 + 1e-12)

@@ -8,7 +8,7 @@ p = q(l).
 Under loads (gravity on the arm's mass, a tip wrench) the tip is no longer exp(xi(l)), so
 :func:`solve_pressures_loaded` matches the twist through the loaded tip, log g_loaded(1; l),
 to the desired one: Gauss-Newton in the lengths, each step the same bounded linear problem
-with the loaded tip's Jacobian (finite differences, warm-started solves) in place of A^+ D,
+with the loaded tip's Jacobian (central differences, warm-started solves) in place of A^+ D,
 started from the unloaded answer.
 """
 
@@ -174,16 +174,20 @@ def solve_pressures_loaded(
     for iterations in range(1, max_iterations + 1):
         if c <= (0.01 * tolerance) ** 2:
             break
-        # The loaded tip's Jacobian in the lengths; each column steps into the box.
+        # The loaded tip's Jacobian in the lengths, by central differences (solve_loaded takes
+        # lengths a step outside the box too). Forward differences left an unreachable target
+        # with free lengths 33 Pa off the optimum: their O(delta) error is amplified along
+        # the arm's weakly controlled direction (all muscles together).
         J = np.empty((6, lengths.size))
         for i in range(lengths.size):
-            step = delta if lengths[i] + delta <= hi else -delta
-            probe = lengths.copy()
-            probe[i] += step
-            t, _ = tip_twist(probe, wrench)
-            if t is None:
+            plus, minus = lengths.copy(), lengths.copy()
+            plus[i] += delta
+            minus[i] -= delta
+            t_plus, _ = tip_twist(plus, wrench)
+            t_minus, _ = tip_twist(minus, wrench)
+            if t_plus is None or t_minus is None:
                 raise ValueError("the loaded equilibrium does not converge near the current pressures (load too large?)")
-            J[:, i] = (t - twist) / step
+            J[:, i] = (t_plus - t_minus) / (plus[i] - minus[i])
         # Gauss-Newton on the linearised tip: the same bounded problem as the unloaded one.
         target = bounded_lstsq(w[:, None] * J, w * (J @ lengths - (twist - xi_d)), lo, hi)
         improved = False

@@ -300,3 +300,52 @@ def test_an_unreachable_loaded_target_with_free_lengths_is_solved_to_the_optimal
     assert np.all((ref.x > lo) & (ref.x < hi))  # the reference's lengths are free too
     np.testing.assert_allclose(sol.pressures, arm.contraction.pressure(ref.x), rtol=0, atol=1.0)
     assert sol.residual <= float(np.linalg.norm(ref.fun)) * (1 + 1e-12)
+
+
+def test_a_gauss_newton_step_whose_equilibrium_does_not_converge_is_shortened():
+    """A heavy tip under an axial load, far beyond the reach: the full first step goes to
+    lengths where the loaded equilibrium, warm-started from the start's base wrench as the
+    solver does, does not converge (the control: that step solved here on its own, from a
+    central-difference Jacobian and lsq_linear); that trial costs infinity, a shorter one is
+    taken, and the answer is the loaded tip at its pressures (a cold solve)."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml").with_masses(tip_mass=0.2)
+    gravity = (-9.81, 0.0, 0.0)
+    xi = 1.3 * arm.equilibrium_twist(np.array([239256.0, 369193.0, 126419.0]))
+    start = inverse.solve_pressures(arm, xi)
+    lo, hi = inverse._length_interval(arm, *arm.pressure_limits)
+
+    def tip(lengths, initial_wrench=None):
+        sol = arm.solve_loaded(lengths=lengths, gravity=gravity, initial_wrench=initial_wrench)
+        return se3_log_near(sol.tip_pose, xi) if sol.converged else None
+
+    l0, t0 = start.lengths, tip(start.lengths)
+    h = 1e-6 * hi
+    J = np.column_stack([(tip(l0 + h * e) - tip(l0 - h * e)) / (2 * h) for e in np.eye(arm.n_actuators)])
+    full_step = lsq_linear(J, J @ l0 - (t0 - xi), bounds=(lo, hi), method="bvls", tol=1e-14).x
+    w0 = arm.solve_loaded(lengths=l0, gravity=gravity).wrenches[0]
+    assert tip(full_step, w0) is None  # the control: from the warm start it does not converge
+
+    sol = inverse.solve_pressures_loaded(arm, xi, gravity=gravity)
+    assert not sol.feasible and sol.residual < np.linalg.norm(t0 - xi)
+    check = arm.solve_loaded(sol.pressures, gravity=gravity)
+    assert check.converged
+    np.testing.assert_allclose(se3_log_near(check.tip_pose, xi), sol.twist, atol=1e-7)
+
+
+def test_no_iteration_ends_worse_than_its_start_and_twenty_is_the_default_cap():
+    """A heavy tip (0.5 kg) pressing on the arm along its backbone: the first full Gauss-Newton
+    step is worse than the start (the cost nearly doubles), so it is shortened, and one
+    iteration already improves on the unloaded start. This target needs 26 iterations to
+    stall, so the default stops at max_iterations = 20 and says so."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml").with_masses(tip_mass=0.5)
+    gravity = (-9.81, 0.0, 0.0)
+    xi = arm.equilibrium_twist(np.array([150980.0, 151827.0, 15800.0]))
+    start = inverse.solve_pressures_loaded(arm, xi, gravity=gravity, max_iterations=0)
+    one = inverse.solve_pressures_loaded(arm, xi, gravity=gravity, max_iterations=1)
+    capped = inverse.solve_pressures_loaded(arm, xi, gravity=gravity)
+    longer = inverse.solve_pressures_loaded(arm, xi, gravity=gravity, max_iterations=30)
+    assert one.residual < start.residual, (one.residual, start.residual)
+    assert "(loaded model, 20 Gauss-Newton iterations)" in capped.message, capped.message
+    iterations = int(re.search(r"loaded model, (\d+) Gauss-Newton", longer.message).group(1))
+    assert 20 < iterations < 30, longer.message
+    assert longer.residual <= capped.residual < one.residual

@@ -349,3 +349,21 @@ def test_no_iteration_ends_worse_than_its_start_and_twenty_is_the_default_cap():
     iterations = int(re.search(r"loaded model, (\d+) Gauss-Newton", longer.message).group(1))
     assert 20 < iterations < 30, longer.message
     assert longer.residual <= capped.residual < one.residual
+
+
+def test_the_loaded_answer_carries_the_free_lengths_of_its_pressures():
+    arm = helical()
+    xi = loaded_twist(arm, np.array([60e3, 140e3, 90e3]), HANGING)
+    sol = inverse.solve_pressures_loaded(arm, xi, gravity=HANGING)
+    assert "loaded model" in sol.message
+    np.testing.assert_array_equal(sol.lengths, arm.free_lengths(sol.pressures))
+
+
+def test_weights_of_any_shape_with_six_entries_are_the_flat_six():
+    """check_weights flattens: a (6, 1) column or a (2, 3) block of weights is the same
+    request as the flat six, to the solver too."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    flat = inverse.solve_pressures(arm, UNREACHABLE, weights=WEIGHTS)
+    for shaped in (WEIGHTS.reshape(6, 1), WEIGHTS.reshape(2, 3)):
+        assert inverse.check_weights(shaped).shape == (6,)
+        same(inverse.solve_pressures(arm, UNREACHABLE, weights=shaped), flat)

@@ -367,3 +367,39 @@ def test_weights_of_any_shape_with_six_entries_are_the_flat_six():
     for shaped in (WEIGHTS.reshape(6, 1), WEIGHTS.reshape(2, 3)):
         assert inverse.check_weights(shaped).shape == (6,)
         same(inverse.solve_pressures(arm, UNREACHABLE, weights=shaped), flat)
+
+
+def test_a_residual_equal_to_the_tolerance_is_feasible():
+    """feasible is residual <= tolerance: at equality too."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    residual = inverse.solve_pressures(arm, UNREACHABLE).residual
+    sol = inverse.solve_pressures(arm, UNREACHABLE, tolerance=residual)
+    assert sol.residual == residual and sol.feasible and sol.message == "desired twist reached"
+
+
+def test_the_module_solve_pressures_default_tolerance_is_a_micrometre():
+    """ArmModel.solve_pressures passes its tolerance on; the module function's own default is
+    1e-6 too: a twist 0.4 away is not reached."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    far = inverse.solve_pressures(arm, UNREACHABLE)
+    assert not far.feasible and 0.1 < far.residual < 1.0
+    same(far, inverse.solve_pressures(arm, UNREACHABLE, tolerance=1e-6))
+
+
+@pytest.mark.parametrize("empty", [[], (), np.array([])])
+def test_empty_weights_are_the_unit_weights(empty):
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    same(inverse.solve_pressures(arm, UNREACHABLE, weights=empty), inverse.solve_pressures(arm, UNREACHABLE))
+    np.testing.assert_array_equal(inverse.normalized_weights(empty), np.ones(6))
+
+
+@pytest.mark.parametrize("weights, message", [
+    ([2.0], "weights must have 6 entries [vx vy vz wx wy wz], got 1"),
+    ({}, "weights must be an array of real numbers, got a dict (a mapping) with keys []"),
+])
+def test_one_weight_or_an_empty_mapping_is_no_default(weights, message):
+    """Only None or an empty sequence mean the unit weights: a single weight or an empty
+    dict is refused as check_weights refuses it."""
+    with pytest.raises(ValueError) as err:
+        inverse.normalized_weights(weights)
+    assert str(err.value) == message

@@ -5,7 +5,9 @@ Gauss-Newton iteration converges (against scipy's least_squares on the same load
 scipy's BVLS path beyond the enumeration (against brute force over the active sets)."""
 
 import itertools
+import math
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -403,3 +405,42 @@ def test_one_weight_or_an_empty_mapping_is_no_default(weights, message):
     with pytest.raises(ValueError) as err:
         inverse.normalized_weights(weights)
     assert str(err.value) == message
+
+
+@pytest.mark.parametrize("limits", [(100e3, 100e3), (math.nan, 200e3), (100e3, math.nan), (200e3, 100e3), (-1.0, 200e3),
+                                    (100e3, 380001.0), (-math.inf, 200e3)])
+def test_bad_limits_are_refused_with_the_range_they_must_lie_in(limits):
+    """p_min < p_max strictly (equal limits leave no range), both finite, inside the
+    muscle's (0, 380) kPa; the message gives that range and the request."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    with pytest.raises(ValueError) as err:
+        inverse.solve_pressures(arm, np.zeros(6), limits=limits)
+    assert str(err.value) == f"limits must satisfy 0 <= p_min < p_max <= 380000 Pa, got {limits}"
+
+
+def test_integer_and_boolean_matrices_are_solved_as_floats():
+    """bounded_lstsq memoises its pseudo-inverses by the matrix's bytes, read back as floats:
+    an integer matrix must be converted first, not reinterpreted."""
+    B = np.array([[2, 0, 1], [0, 1, 0], [1, 0, 3], [0, 2, 1]])
+    r = np.array([1, -2, 3, 1])
+    expected = inverse.bounded_lstsq(B.astype(float), r.astype(float), -0.5, 0.5)
+    np.testing.assert_array_equal(inverse.bounded_lstsq(B, r, -0.5, 0.5), expected)
+    ref, _ = brute_force_bounded_lstsq(B.astype(float), r.astype(float), -0.5, 0.5)
+    np.testing.assert_allclose(expected, ref, atol=1e-12)
+    eye = np.eye(3, dtype=bool)
+    np.testing.assert_array_equal(inverse.bounded_lstsq(eye, [0.2, -0.3, 0.9], -0.5, 0.5), [0.2, -0.3, 0.5])
+
+
+def test_the_pseudo_inverses_of_rank_deficient_column_subsets_whatever_the_memory_held():
+    """The masked column subsets have exact zero singular values, whose reciprocals must be
+    0. A division without an initialised output leaves them as whatever the memory held: 50
+    freed arrays of the same shape full of nonzero values make that memory reused."""
+    B = np.random.default_rng(0).normal(size=(6, 3))
+    masked = B * inverse._column_subsets(3)[:, None, :]
+    for _ in range(20):
+        garbage = [np.full((8, 3), 7.0 + i) for i in range(50)]
+        del garbage
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            pinvs = inverse._pinv(masked)
+        np.testing.assert_allclose(pinvs, np.linalg.pinv(masked), atol=1e-12)

@@ -444,3 +444,17 @@ def test_the_pseudo_inverses_of_rank_deficient_column_subsets_whatever_the_memor
             warnings.simplefilter("error")
             pinvs = inverse._pinv(masked)
         np.testing.assert_allclose(pinvs, np.linalg.pinv(masked), atol=1e-12)
+
+
+@pytest.mark.parametrize("request_", [np.full(6, 1e300), np.full(6, -1.7e308), np.array([1.7e308, -1.7e308] * 3)])
+def test_absurd_requests_are_solved_without_numpy_warnings(request_):
+    """Costs that overflow (inf, then inf - inf) are expected for absurd requests and go to
+    BVLS; they must not reach the caller as RuntimeWarnings (a node would log them each
+    time). The pressures are at the limits, in the request's direction."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sol = inverse.solve_pressures(arm, request_)
+        x = inverse.bounded_lstsq(np.random.default_rng(0).normal(size=(6, 3)), request_, -0.5, 0.5)
+    assert set(sol.pressures.tolist()) <= {0.0, 380000.0} and not sol.feasible
+    assert set(x.tolist()) <= {-0.5, 0.5}

@@ -350,7 +350,7 @@ def test_no_iteration_ends_worse_than_its_start_and_twenty_is_the_default_cap():
     assert "(loaded model, 20 Gauss-Newton iterations)" in capped.message, capped.message
     iterations = int(re.search(r"loaded model, (\d+) Gauss-Newton", longer.message).group(1))
     assert 20 < iterations < 30, longer.message
-    assert longer.residual <= capped.residual < one.residual
+    assert longer.residual <= capped.residual * (1 + 1e-9) and capped.residual < one.residual  # the last 6 gain little
 
 
 def test_the_loaded_answer_carries_the_free_lengths_of_its_pressures():

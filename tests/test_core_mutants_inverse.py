@@ -5,12 +5,14 @@ Gauss-Newton iteration converges (against scipy's least_squares on the same load
 scipy's BVLS path beyond the enumeration (against brute force over the active sets)."""
 
 import itertools
+import math
 import re
+import warnings
 
 import numpy as np
 import pytest
 from helpers import ARMS
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, lsq_linear
 
 from cctm_model import ArmModel
 from cctm_model import inverse
@@ -18,6 +20,8 @@ from cctm_model.lie import se3_log_near
 
 HANGING = (-9.81, 0.0, 0.0)  # the helical rig hangs down its base x axis
 SIDEWAYS = (0.0, 0.0, -9.81)
+UNREACHABLE = np.array([0.3, 0.05, -0.02, 0.4, 1.0, -0.8])  # far outside what three muscles reach
+WEIGHTS = np.array([1.0, 0.2, 0.5, 0.1, 0.5, 2.0])
 
 
 def helical():
@@ -172,3 +176,285 @@ def test_max_iterations_counts_the_gauss_newton_steps():
     one = inverse.solve_pressures_loaded(arm, xi, gravity=HANGING, max_iterations=1)
     assert "(loaded model, 1 Gauss-Newton iterations)" in one.message, one.message
     assert one.residual < none.residual
+
+
+BAD_LOADS = [
+    ("gravity", {"x": 0.0, "y": 0.0, "z": -9.81}, "gravity must be an array of real numbers, got a dict (a mapping)"),
+    ("gravity", [0.0, 0.0, -9.81j], "gravity must be real, got complex values"),
+    ("gravity", ["a", "b", "c"], "gravity must be an array of real numbers, got a list of shape (3,) and dtype <U1"),
+    ("gravity", [[0.0], [0.0, 0.0]], "gravity must be an array of real numbers of one shape, got a ragged list"),
+    ("gravity", [0.0, 0.0], "gravity must have shape (3,), got (2,)"),  # zeros, yet not a gravity
+    ("gravity", [0.0, 0.0, np.nan], "gravity must be finite"),
+    ("tip_wrench", {"fx": 0.0}, "tip_wrench must be an array of real numbers, got a dict (a mapping)"),
+    ("tip_wrench", [0.0] * 5 + [1j], "tip_wrench must be real, got complex values"),
+    ("tip_wrench", [0.0] * 3, "tip_wrench must have shape (6,), got (3,)"),
+    ("tip_wrench", [0.0] * 5 + [np.inf], "tip_wrench must be finite"),
+]
+
+
+@pytest.mark.parametrize("what, value, message", BAD_LOADS)
+def test_a_bad_load_is_refused_as_solve_loaded_refuses_it(what, value, message):
+    """Found by the mutants of the load test (np.asarray(..., dtype=float)): a dict or
+    complex load was numpy's TypeError, and a zero load of the wrong shape ([0, 0]) was
+    silently "no load". Now each is solve_loaded's own ValueError, naming the load."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    xi = arm.equilibrium_twist(np.array([90e3, 150e3, 60e3]))
+    with pytest.raises(ValueError) as err:
+        inverse.solve_pressures_loaded(arm, xi, **{what: value})
+    assert type(err.value) is ValueError and str(err.value).startswith(message), err.value
+    with pytest.raises(ValueError) as forward:  # the same words as the forward loaded solve
+        arm.solve_loaded(np.array([90e3, 150e3, 60e3]), **{what: value})
+    assert str(forward.value) == str(err.value)
+
+
+def narrowed(arm):
+    lo, hi = arm.pressure_limits
+    return lo + 0.2 * (hi - lo), hi - 0.3 * (hi - lo)  # (76, 266) kPa of (0, 380)
+
+
+def test_without_loads_weights_tolerance_and_limits_all_reach_the_unloaded_inverse():
+    """No load: the answer is solve_pressures' with the same weights, tolerance and limits,
+    and it is the optimum of the weighted problem in the narrowed length interval (an
+    independent bounded solve, scipy's lsq_linear). The tolerance is set between that
+    optimum's residual and 1e-6, so the default tolerance would say "not reachable"."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    lim = narrowed(arm)
+    w = WEIGHTS / WEIGHTS.max()
+    bounds = sorted(arm.contraction.length_at(p) for p in lim)
+    ref = lsq_linear(w[:, None] * arm.twist_map, w * UNREACHABLE, bounds=bounds, method="bvls", tol=1e-14)
+    ref_residual = float(np.linalg.norm(w * (arm.twist_from_lengths(ref.x) - UNREACHABLE)))
+    tol = 1.5 * ref_residual
+    sol = inverse.solve_pressures_loaded(arm, UNREACHABLE, weights=WEIGHTS, tolerance=tol, limits=lim)
+    same(sol, inverse.solve_pressures(arm, UNREACHABLE, weights=WEIGHTS, tolerance=tol, limits=lim))
+    np.testing.assert_allclose(sol.pressures, arm.contraction.pressure(ref.x), rtol=1e-9)
+    np.testing.assert_allclose(sol.residual, ref_residual, rtol=1e-9)
+    assert sol.feasible and sol.message == "desired twist reached", sol.message
+    # Controls: without the weights, or within the full range, the answer is another one.
+    for other in (inverse.solve_pressures(arm, UNREACHABLE, tolerance=tol, limits=lim),
+                  inverse.solve_pressures(arm, UNREACHABLE, weights=WEIGHTS, tolerance=tol)):
+        assert np.max(np.abs(other.pressures - sol.pressures)) > 1e3
+
+
+@pytest.mark.parametrize("gravity", [(0.0, 0.0, 0.0), HANGING, SIDEWAYS])
+def test_a_muscle_at_a_narrowed_limit_is_exactly_on_it_and_named(gravity):
+    """Found while writing the test above: q(l(p_min)) rounds (76000.00000000004 Pa for
+    p_min = 76 kPa), so a muscle at a narrowed limit was a hair inside it and the message did
+    not name it. Here m1 and m3 are at the narrowed limits, loaded or not."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    p_min, p_max = narrowed(arm)
+    sol = inverse.solve_pressures_loaded(arm, UNREACHABLE, weights=WEIGHTS, limits=(p_min, p_max), gravity=gravity)
+    assert sol.pressures[0] == p_min and sol.pressures[2] == p_max, sol.pressures.tolist()
+    assert p_min < sol.pressures[1] < p_max
+    assert sol.message.endswith(" (at pressure limit: m1, m3)"), sol.message
+
+
+def test_bvls_answers_lie_inside_the_bounds_though_scipy_rounds_past_them():
+    """scipy's BVLS steps a variable onto its bound as (1 - alpha) x + alpha z, which can end
+    an ulp outside; the answer is clipped. The control counts the problems where lsq_linear
+    itself returns a value outside, above and below."""
+    rng = np.random.default_rng(1)
+    over = under = 0
+    for _ in range(60):
+        m = rng.integers(7, 12)
+        B = rng.normal(size=(m, 7))
+        r = 3.0 * rng.normal(size=m)
+        raw = lsq_linear(B, r, bounds=(np.full(7, -0.5), np.full(7, 0.5)), method="bvls", tol=1e-14).x
+        over += bool(np.any(raw > 0.5))
+        under += bool(np.any(raw < -0.5))
+        for x in (inverse.bounded_lstsq(B, r, -0.5, 0.5), inverse._scipy_bvls(B, r, -0.5, 0.5)):
+            assert np.all(x >= -0.5) and np.all(x <= 0.5), x.tolist()
+    assert over > 0 and under > 0, (over, under)
+
+
+def test_bvls_is_the_brute_force_minimum_at_any_scale_of_the_problem():
+    """Scaling B and r by the same factor keeps the minimiser. scipy's BVLS stops once its
+    KKT measure (absolute, in the units of B^T r) is below tol: with its default 1e-10 a
+    problem scaled by 1e-6 stops early, the solver's 1e-14 does not."""
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        B = rng.normal(size=(9, 7))
+        r = 3.0 * rng.normal(size=9)
+        ref, _ = brute_force_bounded_lstsq(B, r, -0.5, 0.5)
+        for scale in (1e-6, 1.0, 1e6):
+            np.testing.assert_allclose(inverse.bounded_lstsq(scale * B, scale * r, -0.5, 0.5), ref, atol=1e-12)
+
+
+def test_an_unreachable_loaded_target_with_free_lengths_is_solved_to_the_optimal_pressures():
+    """Three muscles against six components under a sideways load: the answer has all three
+    lengths free, so it is a stationary point of the loaded cost, where the pressures are
+    sensitive to the Jacobian's accuracy. Against scipy's least_squares (3-point
+    differences, from mid-range) the pressures agree to 1 Pa; with forward differences in
+    the Gauss-Newton Jacobian they were 33 Pa off (the residual only 4e-8 relative above)."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    xi = arm.equilibrium_twist(np.array([100e3, 60e3, 150e3]))
+    sol = inverse.solve_pressures_loaded(arm, xi, gravity=SIDEWAYS)
+    assert not sol.feasible and "at pressure limit" not in sol.message, sol.message
+    lo, hi = inverse._length_interval(arm, *arm.pressure_limits)
+
+    def residual(lengths):
+        tip = arm.solve_loaded(lengths=lengths, gravity=SIDEWAYS)
+        assert tip.converged
+        return se3_log_near(tip.tip_pose, xi) - xi
+
+    start = arm.free_lengths(np.full(arm.n_actuators, np.mean(arm.pressure_limits)))
+    ref = least_squares(residual, start, bounds=(np.full(arm.n_actuators, lo), np.full(arm.n_actuators, hi)),
+                        jac="3-point", diff_step=1e-6, xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    assert np.all((ref.x > lo) & (ref.x < hi))  # the reference's lengths are free too
+    np.testing.assert_allclose(sol.pressures, arm.contraction.pressure(ref.x), rtol=0, atol=1.0)
+    assert sol.residual <= float(np.linalg.norm(ref.fun)) * (1 + 1e-12)
+
+
+def test_a_gauss_newton_step_whose_equilibrium_does_not_converge_is_shortened():
+    """A heavy tip under an axial load, far beyond the reach: the full first step goes to
+    lengths where the loaded equilibrium, warm-started from the start's base wrench as the
+    solver does, does not converge (the control: that step solved here on its own, from a
+    central-difference Jacobian and lsq_linear); that trial costs infinity, a shorter one is
+    taken, and the answer is the loaded tip at its pressures (a cold solve)."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml").with_masses(tip_mass=0.2)
+    gravity = (-9.81, 0.0, 0.0)
+    xi = 1.3 * arm.equilibrium_twist(np.array([239256.0, 369193.0, 126419.0]))
+    start = inverse.solve_pressures(arm, xi)
+    lo, hi = inverse._length_interval(arm, *arm.pressure_limits)
+
+    def tip(lengths, initial_wrench=None):
+        sol = arm.solve_loaded(lengths=lengths, gravity=gravity, initial_wrench=initial_wrench)
+        return se3_log_near(sol.tip_pose, xi) if sol.converged else None
+
+    l0, t0 = start.lengths, tip(start.lengths)
+    h = 1e-6 * hi
+    J = np.column_stack([(tip(l0 + h * e) - tip(l0 - h * e)) / (2 * h) for e in np.eye(arm.n_actuators)])
+    full_step = lsq_linear(J, J @ l0 - (t0 - xi), bounds=(lo, hi), method="bvls", tol=1e-14).x
+    w0 = arm.solve_loaded(lengths=l0, gravity=gravity).wrenches[0]
+    assert tip(full_step, w0) is None  # the control: from the warm start it does not converge
+
+    sol = inverse.solve_pressures_loaded(arm, xi, gravity=gravity)
+    assert not sol.feasible and sol.residual < np.linalg.norm(t0 - xi)
+    check = arm.solve_loaded(sol.pressures, gravity=gravity)
+    assert check.converged
+    np.testing.assert_allclose(se3_log_near(check.tip_pose, xi), sol.twist, atol=1e-7)
+
+
+def test_no_iteration_ends_worse_than_its_start_and_twenty_is_the_default_cap():
+    """A heavy tip (0.5 kg) pressing on the arm along its backbone: the first full Gauss-Newton
+    step is worse than the start (the cost nearly doubles), so it is shortened, and one
+    iteration already improves on the unloaded start. This target needs 26 iterations to
+    stall, so the default stops at max_iterations = 20 and says so."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml").with_masses(tip_mass=0.5)
+    gravity = (-9.81, 0.0, 0.0)
+    xi = arm.equilibrium_twist(np.array([150980.0, 151827.0, 15800.0]))
+    start = inverse.solve_pressures_loaded(arm, xi, gravity=gravity, max_iterations=0)
+    one = inverse.solve_pressures_loaded(arm, xi, gravity=gravity, max_iterations=1)
+    capped = inverse.solve_pressures_loaded(arm, xi, gravity=gravity)
+    longer = inverse.solve_pressures_loaded(arm, xi, gravity=gravity, max_iterations=30)
+    assert one.residual < start.residual, (one.residual, start.residual)
+    assert "(loaded model, 20 Gauss-Newton iterations)" in capped.message, capped.message
+    iterations = int(re.search(r"loaded model, (\d+) Gauss-Newton", longer.message).group(1))
+    assert 20 < iterations < 30, longer.message
+    assert longer.residual <= capped.residual * (1 + 1e-9) and capped.residual < one.residual  # the last 6 gain little
+
+
+def test_the_loaded_answer_carries_the_free_lengths_of_its_pressures():
+    arm = helical()
+    xi = loaded_twist(arm, np.array([60e3, 140e3, 90e3]), HANGING)
+    sol = inverse.solve_pressures_loaded(arm, xi, gravity=HANGING)
+    assert "loaded model" in sol.message
+    np.testing.assert_array_equal(sol.lengths, arm.free_lengths(sol.pressures))
+
+
+def test_weights_of_any_shape_with_six_entries_are_the_flat_six():
+    """check_weights flattens: a (6, 1) column or a (2, 3) block of weights is the same
+    request as the flat six, to the solver too."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    flat = inverse.solve_pressures(arm, UNREACHABLE, weights=WEIGHTS)
+    for shaped in (WEIGHTS.reshape(6, 1), WEIGHTS.reshape(2, 3)):
+        assert inverse.check_weights(shaped).shape == (6,)
+        same(inverse.solve_pressures(arm, UNREACHABLE, weights=shaped), flat)
+
+
+def test_a_residual_equal_to_the_tolerance_is_feasible():
+    """feasible is residual <= tolerance: at equality too."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    residual = inverse.solve_pressures(arm, UNREACHABLE).residual
+    sol = inverse.solve_pressures(arm, UNREACHABLE, tolerance=residual)
+    assert sol.residual == residual and sol.feasible and sol.message == "desired twist reached"
+
+
+def test_the_module_solve_pressures_default_tolerance_is_a_micrometre():
+    """ArmModel.solve_pressures passes its tolerance on; the module function's own default is
+    1e-6 too: a twist 0.4 away is not reached."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    far = inverse.solve_pressures(arm, UNREACHABLE)
+    assert not far.feasible and 0.1 < far.residual < 1.0
+    same(far, inverse.solve_pressures(arm, UNREACHABLE, tolerance=1e-6))
+
+
+@pytest.mark.parametrize("empty", [[], (), np.array([])])
+def test_empty_weights_are_the_unit_weights(empty):
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    same(inverse.solve_pressures(arm, UNREACHABLE, weights=empty), inverse.solve_pressures(arm, UNREACHABLE))
+    np.testing.assert_array_equal(inverse.normalized_weights(empty), np.ones(6))
+
+
+@pytest.mark.parametrize("weights, message", [
+    ([2.0], "weights must have 6 entries [vx vy vz wx wy wz], got 1"),
+    ({}, "weights must be an array of real numbers, got a dict (a mapping) with keys []"),
+])
+def test_one_weight_or_an_empty_mapping_is_no_default(weights, message):
+    """Only None or an empty sequence mean the unit weights: a single weight or an empty
+    dict is refused as check_weights refuses it."""
+    with pytest.raises(ValueError) as err:
+        inverse.normalized_weights(weights)
+    assert str(err.value) == message
+
+
+@pytest.mark.parametrize("limits", [(100e3, 100e3), (math.nan, 200e3), (100e3, math.nan), (200e3, 100e3), (-1.0, 200e3),
+                                    (100e3, 380001.0), (-math.inf, 200e3)])
+def test_bad_limits_are_refused_with_the_range_they_must_lie_in(limits):
+    """p_min < p_max strictly (equal limits leave no range), both finite, inside the
+    muscle's (0, 380) kPa; the message gives that range and the request."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    with pytest.raises(ValueError) as err:
+        inverse.solve_pressures(arm, np.zeros(6), limits=limits)
+    assert str(err.value) == f"limits must satisfy 0 <= p_min < p_max <= 380000 Pa, got {limits}"
+
+
+def test_integer_and_boolean_matrices_are_solved_as_floats():
+    """bounded_lstsq memoises its pseudo-inverses by the matrix's bytes, read back as floats:
+    an integer matrix must be converted first, not reinterpreted."""
+    B = np.array([[2, 0, 1], [0, 1, 0], [1, 0, 3], [0, 2, 1]])
+    r = np.array([1, -2, 3, 1])
+    expected = inverse.bounded_lstsq(B.astype(float), r.astype(float), -0.5, 0.5)
+    np.testing.assert_array_equal(inverse.bounded_lstsq(B, r, -0.5, 0.5), expected)
+    ref, _ = brute_force_bounded_lstsq(B.astype(float), r.astype(float), -0.5, 0.5)
+    np.testing.assert_allclose(expected, ref, atol=1e-12)
+    eye = np.eye(3, dtype=bool)
+    np.testing.assert_array_equal(inverse.bounded_lstsq(eye, [0.2, -0.3, 0.9], -0.5, 0.5), [0.2, -0.3, 0.5])
+
+
+def test_the_pseudo_inverses_of_rank_deficient_column_subsets_whatever_the_memory_held():
+    """The masked column subsets have exact zero singular values, whose reciprocals must be
+    0. A division without an initialised output leaves them as whatever the memory held: 50
+    freed arrays of the same shape full of nonzero values make that memory reused."""
+    B = np.random.default_rng(0).normal(size=(6, 3))
+    masked = B * inverse._column_subsets(3)[:, None, :]
+    for _ in range(20):
+        garbage = [np.full((8, 3), 7.0 + i) for i in range(50)]
+        del garbage
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            pinvs = inverse._pinv(masked)
+        np.testing.assert_allclose(pinvs, np.linalg.pinv(masked), atol=1e-12)
+
+
+@pytest.mark.parametrize("request_", [np.full(6, 1e300), np.full(6, -1.7e308), np.array([1.7e308, -1.7e308] * 3)])
+def test_absurd_requests_are_solved_without_numpy_warnings(request_):
+    """Costs that overflow (inf, then inf - inf) are expected for absurd requests and go to
+    BVLS; they must not reach the caller as RuntimeWarnings (a node would log them each
+    time). The pressures are at the limits, in the request's direction."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sol = inverse.solve_pressures(arm, request_)
+        x = inverse.bounded_lstsq(np.random.default_rng(0).normal(size=(6, 3)), request_, -0.5, 0.5)
+    assert set(sol.pressures.tolist()) <= {0.0, 380000.0} and not sol.feasible
+    assert set(x.tolist()) <= {-0.5, 0.5}

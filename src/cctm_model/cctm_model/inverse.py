@@ -8,7 +8,7 @@ p = q(l).
 Under loads (gravity on the arm's mass, a tip wrench) the tip is no longer exp(xi(l)), so
 :func:`solve_pressures_loaded` matches the twist through the loaded tip, log g_loaded(1; l),
 to the desired one: Gauss-Newton in the lengths, each step the same bounded linear problem
-with the loaded tip's Jacobian (finite differences, warm-started solves) in place of A^+ D,
+with the loaded tip's Jacobian (central differences, warm-started solves) in place of A^+ D,
 started from the unloaded answer.
 """
 
@@ -27,6 +27,7 @@ from scipy.optimize import lsq_linear
 from .arrays import real_array
 from .contraction import ContractionModel
 from .lie import se3_log_near
+from .loaded import _vector as _load_vector  # the same checks as solve_loaded
 
 
 
@@ -141,14 +142,16 @@ def solve_pressures_loaded(
     nodes). The solution's ``twist`` is that loaded tip twist (the constant twist through the
     loaded tip, as model_node publishes it; of the logs of the tip, the one nearest to
     xi_desired). With no load this is :func:`solve_pressures`.
-    ValueError for a bad request, for loads the arm cannot resist (an unconstrained
-    direction), or when the loaded equilibrium cannot be solved at the unloaded answer.
+    ValueError for a bad request or load (checked as solve_loaded checks it, before anything
+    is solved), for loads the arm cannot resist (an unconstrained direction), or when the
+    loaded equilibrium cannot be solved at the unloaded answer.
     """
     xi_d = _desired(xi_desired)
     w = normalized_weights(weights)
     p_min, p_max = _limits(arm, limits)
+    loaded = _loads_the_arm(gravity, tip_wrench)
     unloaded = solve_pressures(arm, xi_d, weights=w, tolerance=tolerance, limits=(p_min, p_max))
-    if not (np.any(np.asarray(gravity, dtype=float)) or (tip_wrench is not None and np.any(np.asarray(tip_wrench, dtype=float)))):
+    if not loaded:
         return unloaded
     lo, hi = _length_interval(arm, p_min, p_max)
     delta = 1e-6 * max(abs(hi), abs(lo))  # [m] finite-difference step of one length
@@ -171,16 +174,20 @@ def solve_pressures_loaded(
     for iterations in range(1, max_iterations + 1):
         if c <= (0.01 * tolerance) ** 2:
             break
-        # The loaded tip's Jacobian in the lengths; each column steps into the box.
+        # The loaded tip's Jacobian in the lengths, by central differences (solve_loaded takes
+        # lengths a step outside the box too). Forward differences left an unreachable target
+        # with free lengths 33 Pa off the optimum: their O(delta) error is amplified along
+        # the arm's weakly controlled direction (all muscles together).
         J = np.empty((6, lengths.size))
         for i in range(lengths.size):
-            step = delta if lengths[i] + delta <= hi else -delta
-            probe = lengths.copy()
-            probe[i] += step
-            t, _ = tip_twist(probe, wrench)
-            if t is None:
+            plus, minus = lengths.copy(), lengths.copy()
+            plus[i] += delta
+            minus[i] -= delta
+            t_plus, _ = tip_twist(plus, wrench)
+            t_minus, _ = tip_twist(minus, wrench)
+            if t_plus is None or t_minus is None:
                 raise ValueError("the loaded equilibrium does not converge near the current pressures (load too large?)")
-            J[:, i] = (t - twist) / step
+            J[:, i] = (t_plus - t_minus) / (plus[i] - minus[i])
         # Gauss-Newton on the linearised tip: the same bounded problem as the unloaded one.
         target = bounded_lstsq(w[:, None] * J, w * (J @ lengths - (twist - xi_d)), lo, hi)
         improved = False
@@ -206,6 +213,15 @@ def solve_pressures_loaded(
                      f" (loaded model, {iterations} Gauss-Newton iterations)")
 
 
+def _loads_the_arm(gravity, tip_wrench) -> bool:
+    """Whether gravity (3,) [m/s^2] or tip_wrench (6,) [N, N m] (None: none) load the arm;
+    ValueError, naming the load, for one solve_loaded would refuse (a mapping, complex or
+    non-finite values, the wrong shape), zero or not."""
+    g = _load_vector(gravity, 3, "gravity")
+    wrench = None if tip_wrench is None else _load_vector(tip_wrench, 6, "tip_wrench")
+    return bool(np.any(g)) or (wrench is not None and bool(np.any(wrench)))
+
+
 def _desired(xi_desired) -> np.ndarray:
     xi_d = real_array(xi_desired, "desired twist")
     if xi_d.shape != (6,):
@@ -222,8 +238,12 @@ def _length_interval(arm: _Arm, p_min: float, p_max: float) -> tuple[float, floa
 
 
 def _pressures(arm: _Arm, lengths, p_min: float, p_max: float) -> np.ndarray:
-    # The clip guards the guarantee against rounding in q(l); q already maps into the range.
-    return np.array([min(max(q, p_min), p_max) for q in arm.contraction.pressure(lengths).tolist()])
+    # A length at an end of the interval is that end's limit exactly (q(l(p_min)) rounds, to
+    # 76000.00000000004 Pa for p_min = 76000, and then the message would not name the muscle
+    # as at its limit); the clip guards the guarantee against rounding in q(l) elsewhere.
+    ends = {arm.contraction.length_at(p_min): p_min, arm.contraction.length_at(p_max): p_max}
+    q = arm.contraction.pressure(lengths).tolist()
+    return np.array([ends.get(l, min(max(p, p_min), p_max)) for l, p in zip(lengths.tolist(), q)])
 
 
 def _solution(arm, xi_d, w, tolerance, limits, pressures, lengths, twist, how: str) -> PressureSolution:

@@ -74,7 +74,7 @@ def test_pressures_stay_inside_the_limits_whatever_is_asked(name):
     requests = [rng.normal(size=6) * 2.0 for _ in range(3)] + [np.array([2.0, 0, 0, 0, 0, 0]), np.zeros(6)]
     for xi in requests:
         for lim in (None, limits):
-            sol = arm.solve_pressures_loaded(xi, gravity=gravity, limits=lim)
+            sol = arm.solve_pressures_loaded(xi, gravity=gravity, limits=lim, num=20)  # the bounds hold for any num; 20 keeps it cheap
             p_min, p_max = lim or (lo, hi)
             assert np.all(sol.pressures >= p_min) and np.all(sol.pressures <= p_max), (xi, sol.pressures)
             assert not sol.feasible and np.isfinite(sol.residual)

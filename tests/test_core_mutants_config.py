@@ -532,7 +532,8 @@ def test_an_arm_file_and_its_muscle_relative_to_it(tmp_path, monkeypatch):
     (tmp_path / "muscle.yaml").write_text(MUSCLE_YAML)
     arm_file = tmp_path / "arms" / "a.yaml"
     arm_file.write_text(ARM_YAML.format(muscle="../muscle.yaml"))
-    monkeypatch.chdir(tmp_path / "arms")  # not where the muscle is, seen from the working directory
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")  # from here ../muscle.yaml is not the muscle
     arm = load_arm(arm_file)
     assert (arm.name, arm.source) == ("file_arm", str(arm_file))
     assert arm.muscle.name == "file_muscle" and Path(arm.muscle.source) == tmp_path / "arms" / "../muscle.yaml"

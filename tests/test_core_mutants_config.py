@@ -541,6 +541,20 @@ def test_an_arm_file_and_its_muscle_relative_to_it(tmp_path, monkeypatch):
     assert (m.name, m.source) == ("file_muscle", str(tmp_path / "muscle.yaml"))
 
 
+def test_section_muscle_paths_are_relative_to_the_arm_file(tmp_path, monkeypatch):
+    (tmp_path / "arms").mkdir()
+    (tmp_path / "muscle.yaml").write_text(MUSCLE_YAML)
+    arm_file = tmp_path / "arms" / "two.yaml"
+    arm_file.write_text("name: two\nsections:\n"
+                        "  - {name: lower, muscle: ../muscle.yaml, actuators: [{name: a1, radius: 0.02, angle: 0.0}]}\n"
+                        "  - {name: upper, muscle: ../muscle.yaml, actuators: [{name: b1, radius: 0.02, angle: 0.0}]}\n")
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    arm = load_arm(arm_file)
+    assert [(s.name, s.muscle.name) for s in arm.chain] == [("lower", "file_muscle"), ("upper", "file_muscle")]
+    assert Path(arm.chain[1].muscle.source) == tmp_path / "arms" / "../muscle.yaml"
+
+
 def test_a_muscle_path_of_a_mapping_is_relative_to_the_working_directory(tmp_path, monkeypatch):
     (tmp_path / "muscle.yaml").write_text(MUSCLE_YAML)
     monkeypatch.chdir(tmp_path)

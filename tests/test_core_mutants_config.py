@@ -338,6 +338,8 @@ ARM_ERRORS = [
      "arm.yaml: actuators[2].name: duplicate actuator name 'm1' (names are unique across the arm)"),
     ("both forms", edited(ARM, (("actuators", 2, "angle"), 1.0)), "arm.yaml: actuators[2]: give either radius/angle[/helix_angle] or xyz[/rpy], not both"),
     ("no position", edited(ARM, (("actuators", 0), {"name": "m1"})), "arm.yaml: actuators[0]: needs a position: radius and angle, or xyz"),
+    ("helix angle and xyz", edited(ARM, (("actuators", 2, "helix_angle"), 0.1)), "arm.yaml: actuators[2]: give either radius/angle[/helix_angle] or xyz[/rpy], not both"),
+    ("helix angle alone", edited(ARM, (("actuators", 0), {"name": "m1", "helix_angle": 0.1})), "arm.yaml: actuators[0].angle: required key is missing"),
     ("polar unknown key", edited(ARM, (("actuators", 0, "rpy_x"), 1)), "arm.yaml: actuators[0].rpy_x: unknown key (allowed: angle, helix_angle, name, radius)"),
     ("polar without angle", edited(ARM, (("actuators", 0, "angle"), DELETE)), "arm.yaml: actuators[0].angle: required key is missing"),
     ("polar without radius", edited(ARM, (("actuators", 0, "radius"), DELETE)), "arm.yaml: actuators[0].radius: required key is missing"),

@@ -7,6 +7,7 @@ the hand-built se(3) matrix, and the arc coefficients against their series summe
 from __future__ import annotations
 
 import math
+import warnings
 from decimal import Decimal, getcontext
 
 import numpy as np
@@ -137,6 +138,16 @@ def test_a_batch_mixing_slow_and_fast_twists_is_each_twists_poses():
     want = np.array([[expm(hat(t * xi)) for t in s] for xi in xis])
     np.testing.assert_allclose(backbone_poses(xis, s), want, rtol=0, atol=4e-15)
     np.testing.assert_allclose(backbone_poses(xis.reshape(2, 3, 6), s), want.reshape(2, 3, 3, 4, 4), rtol=0, atol=4e-15)
+
+
+def test_a_batch_with_still_twists_computes_no_division_by_zero():
+    """The series rows of a batch (here |w| = 0 and |w| = 1e-9) get a placeholder rate in the
+    closed form, which is computed for every row: numpy warns of nothing."""
+    xis = np.stack([np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]), np.array([0.3, 0.0, 0.0, 0.0, 0.0, 1e-9]), GENERAL[0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        poses = backbone_poses(xis, np.array([0.0, 0.5, 1.0]))
+    np.testing.assert_array_equal(poses[0, :, 0, 3], [0.0, 0.15, 0.3])
 
 
 def test_no_arc_positions_give_no_poses():

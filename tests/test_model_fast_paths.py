@@ -115,9 +115,12 @@ def test_single_forward_equals_batched(path):
     lengths, twists = arm.free_lengths(p), arm.equilibrium_twist(p)
     for k, row in enumerate(p):
         np.testing.assert_array_equal(arm.free_lengths(row), lengths[k])
-        np.testing.assert_allclose(arm.equilibrium_twist(row), twists[k], rtol=0, atol=1e-15)
-        np.testing.assert_allclose(arm.twist_from_lengths(lengths[k]), twists[k], rtol=0, atol=1e-15)
-        np.testing.assert_allclose(arm.equilibrium_twist(list(row)), twists[k], rtol=0, atol=1e-15)
+        # To a few ulps of the twist's largest component: a batched matmul may sum in another
+        # order than the single one (1e-15 absolute was below one ulp for twists past 4 1/m).
+        ulps = 4 * np.finfo(float).eps * max(1.0, np.abs(twists[k]).max())
+        np.testing.assert_allclose(arm.equilibrium_twist(row), twists[k], rtol=0, atol=ulps)
+        np.testing.assert_allclose(arm.twist_from_lengths(lengths[k]), twists[k], rtol=0, atol=ulps)
+        np.testing.assert_allclose(arm.equilibrium_twist(list(row)), twists[k], rtol=0, atol=ulps)
 
 
 def test_contraction_polynomial_is_numpys_bit_for_bit():

@@ -119,6 +119,7 @@ class PressureSetAssembler:
         self._transitions: list[Transition] = []
         self._last: PressureSet | None = None  # the last set handed out
         self._last_taken_ns: int | None = None  # receipt clock [ns] when it was taken
+        self._complete_ns: int | None = None  # receipt clock [ns] when every actuator had first reported
         self.sets = 0  # new sets handed out
         self.unsynchronized = 0  # completed sets refused for their stamp spread
 
@@ -181,6 +182,8 @@ class PressureSetAssembler:
         smp.value_check = check = self._check_value(absolute)
         if check.level is not self._logged[index]:
             self._note(index, check)
+        if self._complete_ns is None and all(s.count for s in self._samples):
+            self._complete_ns = received_ns
         if not self.every_set:
             return None
         for s in self._samples:
@@ -251,12 +254,15 @@ class PressureSetAssembler:
         return out
 
     def sync_check(self, now_ns: int, checks: list[InputCheck] | None = None) -> InputCheck:
-        """WARN when good inputs have not formed a synchronized set for stale_timeout."""
+        """WARN when good inputs have not formed a synchronized set for stale_timeout: since the
+        last set taken, or, before the first, since every actuator had first reported.
+
+        ``checks``: the verdicts of :meth:`checks` at ``now_ns``, when the caller has them."""
         checks = self.checks(now_ns) if checks is None else checks
         if self._sync_ns <= 0 or any(c.level for c in checks):
             return _SYNC_OK
-        since = self._last_taken_ns if self._last_taken_ns is not None else min(s.received_ns for s in self._samples)
-        if now_ns - since <= self._stale_ns:
+        since = self._last_taken_ns if self._last_taken_ns is not None else self._complete_ns
+        if since is None or now_ns - since <= self._stale_ns:
             return _SYNC_OK
         return InputCheck(Level.WARN, "unsynchronized",
                           f"inputs not synchronized: stamps spread {self.stamp_spread():.4f} s > sync_tolerance "

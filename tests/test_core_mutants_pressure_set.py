@@ -187,6 +187,8 @@ def test_the_sync_window_includes_its_end_and_works_down_to_one_nanosecond():
     assert feed(asm, [1e3, 2e3, 3e3], T0, stamps=[T0, T0 + 1, T0]) is not None
     assert feed(asm, [1e3, 2e3, 3e3], T0 + MS, stamps=[T0, T0 + 2, T0]) is None
     assert asm.unsynchronized == 1
+    w = asm.sync_check(T0 + 501 * MS)
+    assert w.level is Level.WARN and "sync_tolerance 1e-09 s" in w.message
 
 
 # --- transitions -----------------------------------------------------------------------
@@ -268,11 +270,13 @@ def test_checks_passed_by_the_caller_that_claim_good_inputs_before_any_data_give
 
 def test_the_sync_warning_counts_from_the_last_set_taken_not_from_the_latest_samples():
     asm = make(sync_tolerance=0.001, stale_timeout=0.5)
-    assert feed(asm, [1e3, 2e3, 3e3], T0) is not None  # taken at T0
+    assert feed(asm, [1e3, 2e3, 3e3], T0, stamps=[T0, T0 - 5 * MS, T0]) is None  # all there, mixed
+    t1 = T0 + 200 * MS
+    assert feed(asm, [1e3, 2e3, 3e3], t1) is not None  # taken at t1
     t2 = T0 + 300 * MS
     assert feed(asm, [1e3, 2e3, 3e3], t2, stamps=[t2, t2 - 5 * MS, t2]) is None
-    assert asm.sync_check(T0 + 500 * MS).level is Level.OK
-    w = asm.sync_check(T0 + 501 * MS)
+    assert asm.sync_check(t1 + 500 * MS).level is Level.OK
+    w = asm.sync_check(t1 + 501 * MS)
     assert w.level is Level.WARN and w.message.endswith("(no consistent set for 0.50 s)")
 
 

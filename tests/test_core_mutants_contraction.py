@@ -1,0 +1,180 @@
+"""Tests that kill mutants of cctm_model.contraction that the other core tests let survive
+(tests/MUTATION.md): ContractionModel.to_dict and slope, fit_contraction's defaults, input
+checks and messages, the unconstrained fit it reports, and the monotonic fit, checked against
+independent references: hand-derived polynomials, numpy's polynomial module, scipy's linear
+regression for the trend and margin, and the KKT conditions of the documented constrained
+least-squares problem (solved for the multipliers with numpy, not with the fit's SLSQP)."""
+
+import numpy as np
+import pytest
+import yaml
+from helpers import CONFIG
+from scipy import stats
+
+from cctm_model import ContractionModel, fit_contraction
+from cctm_model.config import load_muscle
+
+TRUTH = (0.45, -0.05, -0.03, 0.02, -0.004, 0.001)  # metres, x = p / 400 kPa; decreasing on [0, 400 kPa]
+P_MAX = 400e3
+
+
+def truth_length(p, scale=P_MAX):
+    x = np.asarray(p, dtype=float) / scale
+    return sum(c * x**k for k, c in enumerate(TRUTH))
+
+
+def wiggly(increasing=False, convex=False):
+    """12 samples over 0..380 kPa whose free quintic fit overshoots (not monotonic)."""
+    p = np.linspace(0.0, 380e3, 12)
+    x = p / 380e3
+    l = 0.45 - 0.1 * x + 0.006 * np.sin(12 * x) + (0.04 * x**2 if convex else 0.0)
+    return p, (0.9 - l if increasing else l)
+
+
+# --- ContractionModel ----------------------------------------------------------------
+
+
+def test_to_dict_is_the_contraction_mapping_of_muscle_yaml():
+    shipped = yaml.safe_load((CONFIG / "muscle.yaml").read_text())["contraction"]
+    d = load_muscle(CONFIG / "muscle.yaml").contraction.to_dict()
+    assert d == shipped
+    assert list(d) == ["model", "pressure_scale", "coefficients", "pressure_range", "source"]
+    assert isinstance(d["coefficients"], list) and isinstance(d["pressure_range"], list)
+
+
+def test_to_dict_round_trips_through_the_constructor():
+    m = ContractionModel(TRUTH, (0.0, P_MAX), P_MAX, "hand")
+    d = m.to_dict()
+    assert d["model"] == "polynomial"
+    again = ContractionModel(d["coefficients"], d["pressure_range"], d["pressure_scale"], d["source"])
+    assert again == m and again.source == "hand"
+
+
+def test_slope_is_the_hand_derivative_in_metres_per_pascal():
+    m = ContractionModel(TRUTH, (0.0, P_MAX), P_MAX)
+    p = np.array([0.0, 100e3, 250e3, 400e3])
+    expected = sum(k * c * p ** (k - 1) / P_MAX**k for k, c in enumerate(TRUTH) if k > 0)
+    np.testing.assert_allclose(m.slope(p), expected, rtol=1e-12, atol=0)
+    assert m.slope(0.0) == pytest.approx(-0.05 / P_MAX, rel=1e-12)
+
+
+# --- fit_contraction: inputs ---------------------------------------------------------
+
+
+def test_fit_needs_order_plus_one_pairs_of_the_same_length():
+    p = np.linspace(0, P_MAX, 6)
+    fitted = fit_contraction(p, truth_length(p), 5, (0.0, P_MAX), P_MAX)  # exactly 6 points: interpolation
+    np.testing.assert_allclose(fitted.coefficients, TRUTH, atol=1e-9)
+    with pytest.raises(ValueError, match=r"^need at least 6 \(pressure, length\) pairs for order 5$"):
+        fit_contraction(p[:5], truth_length(p[:5]), 5)
+    with pytest.raises(ValueError, match=r"^need at least 4 \(pressure, length\) pairs for order 3$"):
+        fit_contraction(np.linspace(0, P_MAX, 8), truth_length(np.linspace(0, P_MAX, 7)), 3)  # 8 against 7
+
+
+@pytest.mark.parametrize("which", ["pressures", "lengths"])
+def test_fit_refuses_non_finite_samples_by_name(which):
+    p = np.linspace(0, P_MAX, 10)
+    l = truth_length(p)
+    (p if which == "pressures" else l)[3] = np.nan
+    with pytest.raises(ValueError, match="^samples must be finite$"):
+        fit_contraction(p, l, 5)
+
+
+def test_fit_defaults_order_five_monotonic_no_source_and_the_data_range():
+    p = np.linspace(0, P_MAX, 15)
+    m = fit_contraction(p, truth_length(p))
+    assert len(m.coefficients) == 6
+    np.testing.assert_allclose(m.coefficients, TRUTH, atol=1e-9)
+    assert m.source == ""
+    assert m.pressure_range == (0.0, P_MAX) and all(type(v) is float for v in m.pressure_range)
+    assert m.pressure_scale == P_MAX
+    pw, lw = wiggly()
+    assert np.all(np.diff(fit_contraction(pw, lw).length(np.linspace(0, 380e3, 5000))) < 0)  # monotonic by default
+
+
+def test_fit_default_range_is_the_data_range_when_it_does_not_start_at_zero():
+    p = np.linspace(50e3, 300e3, 10)
+    m = fit_contraction(p, truth_length(p), 3)
+    assert m.pressure_range == (50e3, 300e3)
+
+
+def test_fit_scale_is_the_given_one_else_the_larger_of_range_top_and_data_top():
+    p = np.linspace(0, 300e3, 12)
+    l = truth_length(p)
+    assert fit_contraction(p, l, 5, (0.0, P_MAX)).pressure_scale == P_MAX  # range reaches further
+    assert fit_contraction(p, l, 5, (0.0, 200e3)).pressure_scale == 300e3  # data reach further
+    m = fit_contraction(p, l, 5, (0.0, P_MAX), 100e3)
+    assert m.pressure_scale == 100e3
+    # the same polynomial in x' = p / 100 kPa: c_k' = c_k (100 / 400)^k
+    np.testing.assert_allclose(m.coefficients, [c * 0.25**k for k, c in enumerate(TRUTH)], atol=1e-9)
+
+
+def test_fit_of_single_precision_samples_is_done_in_double_precision():
+    p32 = np.linspace(0, P_MAX, 15).astype(np.float32)
+    l32 = truth_length(p32.astype(float)).astype(np.float32)
+    reference = np.polynomial.polynomial.polyfit(p32.astype(float) / P_MAX, l32.astype(float), 5)
+    m = fit_contraction(p32, l32, 5, (0.0, P_MAX), P_MAX)
+    np.testing.assert_allclose(m.coefficients, reference, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("monotonic, data", [(True, "exact"), (True, "wiggly"), (False, "wiggly")])
+def test_fit_keeps_the_source_on_every_path(monotonic, data):
+    if data == "exact":
+        p = np.linspace(0, P_MAX, 15)
+        l = truth_length(p)
+    else:
+        p, l = wiggly()
+    assert fit_contraction(p, l, 5, monotonic=monotonic, source="bench 3").source == "bench 3"
+
+
+# --- fit_contraction: the unconstrained fit ---------------------------------------------
+
+
+def test_the_unconstrained_fit_is_numpys_least_squares_even_when_not_monotonic():
+    p, l = wiggly()
+    free = fit_contraction(p, l, 5, (0.0, 380e3), 380e3, monotonic=False, source="s")
+    reference = np.polynomial.polynomial.polyfit(p / 380e3, l, 5)
+    np.testing.assert_allclose(free.coefficients, reference, rtol=0, atol=1e-12)
+    assert (free.pressure_range, free.pressure_scale, free.source) == ((0.0, 380e3), 380e3, "s")
+    grid = np.linspace(0, 380e3, 7)
+    np.testing.assert_allclose(free.length(grid), np.polynomial.polynomial.polyval(grid / 380e3, reference), atol=1e-15)
+    assert np.any(np.diff(free.length(np.linspace(0, 380e3, 5000))) > 0)  # it overshoots: that is why it is reported
+
+
+# --- fit_contraction: the monotonic fit -------------------------------------------------
+
+
+def kkt_violation(p, l, model, order=5):
+    """How far ``model`` is from the optimum of the documented problem: least squares in
+    x = p / scale subject to trend * dl/dx >= 1 % of |mean slope| on 401 points of the range,
+    trend and mean slope from a linear regression. Returns (feasibility, relative stationarity
+    residual, smallest multiplier, number of active constraints)."""
+    scale = model.pressure_scale
+    x = p / scale
+    V = np.vander(x, order + 1, increasing=True)
+    xg = np.linspace(model.pressure_range[0] / scale, model.pressure_range[1] / scale, 401)
+    dV = np.array([[k * xi ** (k - 1) if k else 0.0 for k in range(order + 1)] for xi in xg])
+    reg = stats.linregress(x, l)
+    trend, margin = np.sign(reg.slope), 0.01 * abs(reg.slope)
+    c = np.array(model.coefficients)
+    slack = trend * (dV @ c) - margin
+    gradient = V.T @ (V @ c - l)
+    active = slack <= 1e-9 * abs(reg.slope)
+    A = trend * dV[active]
+    lam = np.linalg.lstsq(A.T, gradient, rcond=None)[0]
+    residual = np.linalg.norm(A.T @ lam - gradient) / np.linalg.norm(V.T @ l)
+    return slack.min() / margin, residual, lam.min() if lam.size else 0.0, int(active.sum())
+
+
+@pytest.mark.parametrize("increasing, convex", [(False, False), (True, False), (False, True)])
+def test_the_monotonic_fit_is_the_optimum_of_the_documented_constrained_problem(increasing, convex):
+    p, l = wiggly(increasing, convex)
+    m = fit_contraction(p, l, 5, (0.0, 380e3))
+    feasibility, residual, lam_min, n_active = kkt_violation(p, l, m)
+    assert n_active >= 1  # the constraint is what shapes it (the free fit is not monotonic)
+    assert feasibility > -1e-9  # every grid slope at least the margin ...
+    assert feasibility < 1e-6  # ... and the active ones exactly at it
+    assert lam_min >= 0
+    assert residual < 1e-8
+    grid = np.linspace(0, 380e3, 5000)
+    assert np.all(np.diff(m.length(grid)) > 0) if increasing else np.all(np.diff(m.length(grid)) < 0)

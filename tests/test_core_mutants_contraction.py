@@ -23,11 +23,16 @@ def truth_length(p, scale=P_MAX):
     return sum(c * x**k for k, c in enumerate(TRUTH))
 
 
-def wiggly(increasing=False, convex=False):
-    """12 samples over 0..380 kPa whose free quintic fit overshoots (not monotonic)."""
-    p = np.linspace(0.0, 380e3, 12)
+def wiggly(increasing=False, convex=False, bump=False, p_min=0.0):
+    """12 samples over p_min..380 kPa whose free quintic fit overshoots (not monotonic): a
+    wiggle whose fit is held at the start of the range, or a bump in the middle (held near
+    x = 0.26, between grid points of coarser or finer grids)."""
+    p = np.linspace(p_min, 380e3, 12)
     x = p / 380e3
-    l = 0.45 - 0.1 * x + 0.006 * np.sin(12 * x) + (0.04 * x**2 if convex else 0.0)
+    if bump:
+        l = 0.45 - 0.1 * x + 0.04 * np.exp(-(((x - 0.5) / 0.15) ** 2))
+    else:
+        l = 0.45 - 0.1 * x + 0.006 * np.sin(12 * x) + (0.04 * x**2 if convex else 0.0)
     return p, (0.9 - l if increasing else l)
 
 
@@ -166,15 +171,54 @@ def kkt_violation(p, l, model, order=5):
     return slack.min() / margin, residual, lam.min() if lam.size else 0.0, int(active.sum())
 
 
-@pytest.mark.parametrize("increasing, convex", [(False, False), (True, False), (False, True)])
-def test_the_monotonic_fit_is_the_optimum_of_the_documented_constrained_problem(increasing, convex):
-    p, l = wiggly(increasing, convex)
-    m = fit_contraction(p, l, 5, (0.0, 380e3))
+@pytest.mark.parametrize("increasing, convex, bump, p_min", [(False, False, False, 0.0), (True, False, False, 0.0),
+                                                         (False, True, False, 0.0), (False, False, True, 0.0),
+                                                         (False, False, True, 20e3)])
+def test_the_monotonic_fit_is_the_optimum_of_the_documented_constrained_problem(increasing, convex, bump, p_min):
+    p, l = wiggly(increasing, convex, bump, p_min)
+    m = fit_contraction(p, l, 5, (p_min, 380e3))
+    assert m.pressure_scale == 380e3
     feasibility, residual, lam_min, n_active = kkt_violation(p, l, m)
     assert n_active >= 1  # the constraint is what shapes it (the free fit is not monotonic)
     assert feasibility > -1e-9  # every grid slope at least the margin ...
     assert feasibility < 1e-6  # ... and the active ones exactly at it
     assert lam_min >= 0
     assert residual < 1e-8
-    grid = np.linspace(0, 380e3, 5000)
+    grid = np.linspace(p_min, 380e3, 5000)
     assert np.all(np.diff(m.length(grid)) > 0) if increasing else np.all(np.diff(m.length(grid)) < 0)
+
+
+# --- the inverse's rounding slack and its messages ----------------------------------------
+
+
+def long_muscle():
+    """Free lengths 1.8 .. 2.0 m: the slack is relative to the longest length, 2 m."""
+    return ContractionModel((2.0, -0.2), (0.0, P_MAX), P_MAX)
+
+
+@pytest.mark.parametrize("n", [1, 20])  # the scalar path and the vectorised one
+def test_the_inverse_accepts_rounding_slack_of_1e_12_relative_outside_the_length_range(n):
+    short = load_muscle(CONFIG / "muscle.yaml").contraction  # lengths below 1 m: slack 1e-12 m
+    lo, hi = short.length_range
+    p_min, p_max = short.pressure_range
+    np.testing.assert_array_equal(short.pressure(np.full(n, hi + 0.8e-12)), np.full(n, p_min))
+    np.testing.assert_array_equal(short.pressure(np.full(n, lo - 1e-12)), np.full(n, p_max))  # the end itself
+    for bad in (hi + 1.5e-12, lo - 1.5e-12):
+        with pytest.raises(ValueError, match=r"^length outside the reachable range \[0\.35\d+, 0\.44\d+\] m$"):
+            short.pressure(np.full(n, bad))
+    m = long_muscle()
+    assert m.length_range == (1.8, 2.0)
+    np.testing.assert_array_equal(m.pressure(np.full(n, 2.0 + 1.9e-12)), np.zeros(n))  # slack 2e-12 m
+    np.testing.assert_array_equal(m.pressure(np.full(n, 1.8 - 1.9e-12)), np.full(n, P_MAX))
+    with pytest.raises(ValueError, match=r"^length outside the reachable range \[1\.8, 2\] m$"):
+        m.pressure(np.full(n, 2.0 + 3e-12))
+
+
+@pytest.mark.parametrize("n", [1, 20])
+def test_the_inverse_refuses_non_finite_lengths_by_name(n):
+    m = ContractionModel(TRUTH, (0.0, P_MAX), P_MAX)
+    for bad in (np.nan, np.inf):
+        lengths = np.full(n, m.length(1e5))
+        lengths[-1] = bad
+        with pytest.raises(ValueError, match="^lengths must be finite$"):
+            m.pressure(lengths)

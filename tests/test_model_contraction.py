@@ -75,3 +75,16 @@ def test_default_muscle_is_the_fit_to_all_15_points(tmp_path):
     stiffness = yaml.safe_load((CONFIG / "muscle.yaml").read_text())["stiffness"]
     assert stiffness == {"axial": 1.0, "shear": 10.0, "torsion": 0.0, "bending": stiffness["bending"]}
     assert 0.98e-4 <= stiffness["bending"] <= 1.5e-4
+
+
+def test_an_unconstrained_fit_refuses_the_inverse_with_a_reason():
+    """fit_contraction(monotonic=False) reports the raw least-squares polynomial, which may
+    turn back on its range: its q(l) is refused by name, for one length and for a batch."""
+    p = np.linspace(0.0, 4e5, 30)
+    x = p / 1e5
+    l = 0.2 - 0.01 * x + 0.004 * x**2  # turns back at 1.25e5 Pa
+    free = fit_contraction(p, l, order=2, monotonic=False)
+    assert free.length(2e5) == pytest.approx(0.2 - 0.02 + 0.016)  # the forward map is there
+    for lengths in (0.19, np.full(200, 0.19)):
+        with pytest.raises(NotMonotonicError, match="monotonic=False.*no inverse"):
+            free.pressure(lengths)

@@ -134,6 +134,9 @@ class ContractionModel:
         Lengths outside ``length_range`` raise ValueError. Solved by Newton's method from a
         table lookup, bracketed by the table cell, to machine precision.
         """
+        if self._table is None:  # an unconstrained fit (fit_contraction(monotonic=False))
+            raise NotMonotonicError("this contraction model was fitted with monotonic=False and is not checked "
+                                    "to be monotonic: it has no inverse q(l); fit it with monotonic=True")
         length = real_array(length, "lengths")
         if length.size <= _SCALAR_INVERSE_MAX:
             values = [self._pressure_at(x) for x in length.ravel().tolist()]

@@ -1,0 +1,283 @@
+"""Tests that kill mutants of cctm_model.lie the other Lie-group tests let survive
+(tests/MUTATION.md): functions no core test called (vee, pose_from_xyz_rpy), batches where
+only single elements were checked, the small-angle series branches, and accuracy beyond the
+loose tolerances of the identity checks. References are independent of lie.py: hand-derived
+closed forms (with half-angle forms where the textbook ones cancel), scipy's Rotation and
+scipy.linalg.expm/logm, never the implementation's own formula."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+from scipy.spatial.transform import Rotation
+
+from cctm_model import lie
+
+rng = np.random.default_rng(2026)
+
+
+def se3_matrix(xi):
+    """The se(3) matrix of a twist [v, w], written out by hand."""
+    vx, vy, vz, wx, wy, wz = xi
+    return np.array([[0.0, -wz, wy, vx], [wz, 0.0, -wx, vy], [-wy, wx, 0.0, vz], [0.0, 0.0, 0.0, 0.0]])
+
+
+def se2_matrix(xi):
+    vx, vy, w = xi
+    return np.array([[0.0, -w, vx], [w, 0.0, vy], [0.0, 0.0, 0.0]])
+
+
+# --- vee ----------------------------------------------------------------------------------
+
+
+def test_vee_reads_a_twist_off_its_matrix():
+    xi = np.array([0.1, -0.2, 0.3, -0.4, 0.5, -0.6])
+    out = lie.vee(se3_matrix(xi))
+    assert out.shape == (6,)
+    np.testing.assert_array_equal(out, xi)
+    # integers in, float twist out
+    np.testing.assert_array_equal(lie.vee(se3_matrix([1, 2, 3, 4, 5, 6]).astype(int)), [1, 2, 3, 4, 5, 6])
+
+
+def test_vee_is_batched_over_leading_axes():
+    xis = rng.normal(size=(2, 3, 6))
+    mats = np.array([[se3_matrix(x) for x in row] for row in xis])
+    out = lie.vee(mats)
+    assert out.shape == (2, 3, 6)
+    np.testing.assert_array_equal(out, xis)
+
+
+def test_vee_takes_the_antisymmetric_part_of_the_rotation_block():
+    """A matrix slightly off se(3) (a symmetric part in the 3x3 block, a last row): the twist
+    of its projection, i.e. (M - M^T) / 2 for the rotation, the last column for v."""
+    xi = np.array([1.0, 2.0, 3.0, 0.4, -0.5, 0.6])
+    m = se3_matrix(xi)
+    sym = rng.normal(size=(3, 3))
+    m[:3, :3] += sym + sym.T
+    m[3] = [7.0, 8.0, 9.0, 10.0]
+    np.testing.assert_allclose(lie.vee(m), xi, rtol=0, atol=1e-15)
+
+
+# --- pose_from_xyz_rpy --------------------------------------------------------------------
+
+
+def test_pose_from_xyz_rpy_is_the_urdf_transform():
+    """URDF rpy: fixed-axis x, then y, then z (scipy's extrinsic "xyz"), translation last."""
+    values = [0.3, -0.2, 0.6, 0.4, -1.1, 2.5]
+    T = lie.pose_from_xyz_rpy(values)
+    assert T.shape == (4, 4)
+    ref = np.eye(4)
+    ref[:3, :3] = Rotation.from_euler("xyz", values[3:]).as_matrix()
+    ref[:3, 3] = values[:3]
+    np.testing.assert_allclose(T, ref, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(T[3], [0.0, 0.0, 0.0, 1.0])
+
+
+def test_pose_from_xyz_rpy_accepts_any_layout_of_six_numbers():
+    flat = lie.pose_from_xyz_rpy([1.0, 2.0, 3.0, 0.1, 0.2, 0.3])
+    np.testing.assert_array_equal(lie.pose_from_xyz_rpy(np.array([[1.0, 2.0, 3.0], [0.1, 0.2, 0.3]])), flat)
+    np.testing.assert_array_equal(lie.pose_from_xyz_rpy((1, 2, 3, 0, 0, 0)), [[1, 0, 0, 1], [0, 1, 0, 2], [0, 0, 1, 3], [0, 0, 0, 1]])
+
+
+@pytest.mark.parametrize(
+    "values",
+    [[0.0] * 5, [0.0] * 7, [], [0.0, 0.0, 0.0, 0.0, 0.0, math.nan], [math.inf, 0, 0, 0, 0, 0], [0, 0, 0, None, 0, 0]],
+)
+def test_pose_from_xyz_rpy_refuses_anything_but_six_finite_numbers(values):
+    """Wrong count, NaN, inf or a missing value (a YAML null): ValueError that says what a
+    pose is and shows what came."""
+    with pytest.raises(ValueError, match=r"^a pose is 6 finite numbers x y z \[m\] roll pitch yaw \[rad\], got \[") as err:
+        lie.pose_from_xyz_rpy(values)
+    assert str(err.value).endswith("]")
+
+
+@pytest.mark.parametrize("index", [3, 4, 5])
+@pytest.mark.parametrize("angle", [4 * math.pi + 1e-9, -5 * math.pi, 30.0, 90.0])
+def test_pose_from_xyz_rpy_refuses_angles_in_degrees(index, angle):
+    values = [0.0, 0.0, 0.0, 0.1, 0.2, 0.3]
+    values[index] = angle
+    with pytest.raises(ValueError, match=r"^angles must be in radians \(\|angle\| <= 4 pi\), got \[(.*)\]: degrees\?$") as err:
+        lie.pose_from_xyz_rpy(values)
+    shown = [float(x) for x in str(err.value).split("got [")[1].split("]")[0].split(",")]
+    assert shown == values[3:]  # all three angles, the offending one among them
+
+
+@pytest.mark.parametrize("angle", [4 * math.pi, -4 * math.pi, 1.3, -3.5, 12.0])
+def test_pose_from_xyz_rpy_accepts_angles_up_to_four_pi(angle):
+    """Up to and including 4 pi (two full turns either way), any axis."""
+    for index in (3, 4, 5):
+        values = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        values[index] = angle
+        T = lie.pose_from_xyz_rpy(values)
+        np.testing.assert_allclose(T[:3, :3], Rotation.from_euler("xyz", values[3:]).as_matrix(), rtol=0, atol=1e-14)
+
+
+# --- so3_exp_quaternion -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("angle", [1e-6, 3e-5, 9.9e-5, 1e-4, 1.01e-4, 2e-4])
+def test_so3_exp_quaternion_vector_part_is_accurate_at_small_angles(angle):
+    """The vector part is k w with k = sin(t/2)/t ~ 0.5: relative accuracy near double
+    precision (scipy's own series), on both sides of the series' switch at 1e-4 rad."""
+    axis = np.array([0.36, -0.48, 0.8])
+    w = axis * angle
+    q = lie.so3_exp_quaternion(w)
+    ref = Rotation.from_rotvec(w).as_quat()
+    np.testing.assert_allclose(q[:3], ref[:3], rtol=1e-14, atol=0)
+    np.testing.assert_allclose(q[:3] / w, math.sin(angle / 2) / angle, rtol=1e-14, atol=0)
+
+
+# --- SE(2) --------------------------------------------------------------------------------
+
+
+def se2_exp_reference(xi):
+    """exp of a planar twist in closed form, with 1 - cos w = 2 sin^2(w/2) (no cancellation)."""
+    vx, vy, w = (float(x) for x in xi)
+    if w == 0.0:
+        a, b = 1.0, 0.0
+    else:
+        a, b = math.sin(w) / w, 2.0 * math.sin(w / 2) ** 2 / w
+    return np.array([[math.cos(w), -math.sin(w), a * vx - b * vy], [math.sin(w), math.cos(w), b * vx + a * vy], [0.0, 0.0, 1.0]])
+
+
+@pytest.mark.parametrize("w", [0.0, 1e-9, -3e-6, 5e-5, -9.9e-5, 2e-4, 0.3, -2.0, 3.1, 7.0])
+def test_se2_exp_against_expm_and_a_closed_form(w):
+    for vx, vy in [(1.0, 0.0), (0.0, 1.0), (0.7, -1.3)]:
+        g = lie.se2_exp([vx, vy, w])
+        assert g.shape == (3, 3)
+        np.testing.assert_allclose(g, expm(se2_matrix([vx, vy, w])), rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(g[2], [0.0, 0.0, 1.0])
+
+
+@pytest.mark.parametrize("w", [1e-9, -3e-6, 5e-5, -9.9e-5, 9.99e-5])
+def test_se2_exp_series_branch_is_accurate_to_rounding(w):
+    """Below 1e-4 rad the coefficients come from their series: the translation's two terms,
+    each on its own (one velocity at a time), to 1e-13 relative of a closed form without
+    cancellation (an error in the series' second term is ~1e-11 relative there)."""
+    for v, column in [((1.0, 0.0), 0), ((0.0, 1.0), 1)]:
+        g = lie.se2_exp([v[0], v[1], w])
+        ref = se2_exp_reference([v[0], v[1], w])
+        np.testing.assert_allclose(g[:2, 2], ref[:2, 2], rtol=1e-13, atol=0)
+
+
+def test_se2_functions_are_batched_over_leading_axes():
+    xis = rng.normal(size=(2, 4, 3))
+    xis[0, 0, 2] = 2e-5  # one in the series branch
+    xis[1, 3, 2] = 0.0
+    g = lie.se2_exp(xis)
+    assert g.shape == (2, 4, 3, 3)
+    ad = lie.se2_adjoint(g)
+    g3 = lie.se2_to_se3(g)
+    assert ad.shape == (2, 4, 3, 3) and g3.shape == (2, 4, 4, 4)
+    for idx in np.ndindex(2, 4):
+        np.testing.assert_allclose(g[idx], se2_exp_reference(xis[idx]), rtol=0, atol=1e-14)
+        # Ad_g by its definition: hat(Ad_g xi) = g hat(xi) g^-1
+        for xi in np.eye(3):
+            np.testing.assert_allclose(se2_matrix(ad[idx] @ xi), g[idx] @ se2_matrix(xi) @ np.linalg.inv(g[idx]), rtol=0, atol=1e-14)
+        ref3 = np.eye(4)
+        ref3[:2, :2] = g[idx][:2, :2]
+        ref3[:2, 3] = g[idx][:2, 2]
+        np.testing.assert_array_equal(g3[idx], ref3)
+
+
+# --- quaternions --------------------------------------------------------------------------
+
+
+def scipy_quaternion(R):
+    """scipy's quaternion [x, y, z, w] of R, with the sign that makes w >= 0."""
+    q = Rotation.from_matrix(R).as_quat()
+    return np.where(q[..., 3:4] < 0, -q, q)
+
+
+@pytest.mark.parametrize("angle", [1e-8, 1e-5, 1e-3, 0.5, 2.5, 3.1])
+@pytest.mark.parametrize("axis", [(1, 0, 0), (0, 1, 0), (0, 0, 1), (-1, 0, 0), (0, -1, 0), (0, 0, -1), (0.36, -0.48, -0.8)])
+def test_matrix_to_quaternion_against_scipy(axis, angle):
+    """Each component to near double precision relative to itself (also the tiny vector part
+    of a small rotation, which a badly conditioned one of the four formulas loses), and w >= 0
+    also where the formula's own sign gives w < 0 (a large rotation about a negative axis)."""
+    w = np.array(axis, dtype=float) * angle
+    R = Rotation.from_rotvec(w).as_matrix()
+    q = lie.matrix_to_quaternion(R)
+    assert q.shape == (4,) and q[3] >= 0
+    np.testing.assert_allclose(q, scipy_quaternion(R), rtol=1e-9, atol=1e-15)
+    # the vector part is sin(angle / 2) times the axis, to rounding
+    np.testing.assert_allclose(q[:3], np.array(axis) * math.sin(angle / 2), rtol=1e-9, atol=1e-15)
+
+
+def test_matrix_to_quaternion_is_batched_over_leading_axes():
+    w = rng.normal(size=(3, 5, 3)) * 1.5
+    R = Rotation.from_rotvec(w.reshape(-1, 3)).as_matrix().reshape(3, 5, 3, 3)
+    q = lie.matrix_to_quaternion(R)
+    assert q.shape == (3, 5, 4)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(q, scipy_quaternion(R.reshape(-1, 3, 3)).reshape(3, 5, 4), rtol=0, atol=1e-14)
+
+
+def test_a_zero_quaternion_gives_nan_quietly():
+    """NaN, as documented, and without a division-by-zero warning (the norm is replaced by
+    NaN before the division)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = lie.quaternion_to_matrix(np.array([[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 2.0]]))
+    assert np.all(np.isnan(out[0]))
+    np.testing.assert_array_equal(out[1], np.eye(3))
+
+
+# --- zero angles: the placeholders of the series branches ---------------------------------
+
+
+def test_zero_angles_raise_no_floating_point_warnings():
+    """The closed forms divide by the angle; at angle 0 the series branch is taken and the
+    placeholder angle keeps the discarded branch free of 0/0 (no RuntimeWarning), batched
+    and single."""
+    import warnings
+
+    zero6 = np.zeros((2, 6))
+    zero6[1, :3] = [0.1, 0.2, 0.3]  # a pure translation
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with np.errstate(all="raise"):
+            outs = [
+                lie.se3_exp(zero6),
+                lie.so3_exp(zero6[:, 3:]),
+                lie.se3_log(np.broadcast_to(np.eye(4), (2, 4, 4))),
+                lie.so3_log(np.broadcast_to(np.eye(3), (2, 3, 3))),
+                lie.so3_right_jacobian(zero6[:, 3:]),
+                lie.so3_right_jacobian_inverse(zero6[:, 3:]),
+                lie.se3_right_jacobian(zero6),
+                lie.se3_right_jacobian(zero6[1]),
+                lie.so3_right_jacobian_inverse(np.zeros(3)),
+                lie.se2_exp(np.zeros((2, 3))),
+                lie.se2_exp([0.4, 0.5, 0.0]),
+                lie.so3_exp_quaternion(np.zeros(3)),
+            ]
+    assert all(np.all(np.isfinite(o)) for o in outs)
+    np.testing.assert_array_equal(outs[0][1][:3, 3], [0.1, 0.2, 0.3])
+    np.testing.assert_array_equal(outs[6][0], np.eye(6))
+
+
+# --- right Jacobians ----------------------------------------------------------------------
+
+
+def right_jacobian_series(w, terms=40):
+    """Jr(w) = sum_k (-W)^k / (k + 1)! (the definition, summed far past convergence)."""
+    W = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    out, term = np.zeros((3, 3)), np.eye(3)
+    for k in range(terms):
+        out += term / math.factorial(k + 1)
+        term = term @ -W
+    return out
+
+
+def test_so3_right_jacobian_is_batched_over_leading_axes():
+    w = rng.normal(size=(2, 3, 3))
+    w[0, 0] *= 1e-6  # one in the series branch
+    J = lie.so3_right_jacobian(w)
+    assert J.shape == (2, 3, 3, 3)
+    for idx in np.ndindex(2, 3):
+        np.testing.assert_allclose(J[idx], right_jacobian_series(w[idx]), rtol=0, atol=1e-14)

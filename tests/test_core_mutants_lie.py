@@ -281,3 +281,39 @@ def test_so3_right_jacobian_is_batched_over_leading_axes():
     assert J.shape == (2, 3, 3, 3)
     for idx in np.ndindex(2, 3):
         np.testing.assert_allclose(J[idx], right_jacobian_series(w[idx]), rtol=0, atol=1e-14)
+
+
+def inverse_jacobian_coefficient(t):
+    """f of Jr^-1 = I + W/2 + f W^2: f = 1/t^2 - cot(t/2) / (2 t), by cot's Laurent series
+    1/x - x/3 - x^3/45 - 2 x^5/945: f = 1/12 + t^2/720 + t^4/30240 + t^6/1209600 + ..."""
+    t2 = t * t
+    return 1 / 12 + t2 / 720 + t2 * t2 / 30240 + t2**3 / 1209600
+
+
+@pytest.mark.parametrize("t", [0.0, 1e-7, 3e-5, 9.99e-5])
+@pytest.mark.parametrize("batched", [False, True])
+def test_so3_right_jacobian_inverse_series_coefficient_to_rounding(t, batched):
+    """With w = (a, b, 0) the (0, 1) entry of Jr^-1 is f a b alone (W's (0, 1) entry is
+    -wz = 0): below 1e-4 rad its series coefficient, to rounding."""
+    a, b = 0.6 * t, 0.8 * t
+    w = np.array([a, b, 0.0])
+    J = lie.so3_right_jacobian_inverse(np.stack([w, 2 * w]))[0] if batched else lie.so3_right_jacobian_inverse(w)
+    if t == 0.0:
+        np.testing.assert_array_equal(J, np.eye(3))
+        return
+    np.testing.assert_allclose(J[0, 1] / (a * b), inverse_jacobian_coefficient(t), rtol=1e-14, atol=0)
+    np.testing.assert_allclose(J[1, 0] / (a * b), inverse_jacobian_coefficient(t), rtol=1e-14, atol=0)
+
+
+def test_so3_right_jacobian_inverse_is_batched_over_leading_axes():
+    """Each element the matrix inverse of the series Jr (the definition), up to |w| = 3 rad,
+    one element in the series branch, one at 0."""
+    w = rng.normal(size=(2, 4, 3))
+    w *= np.minimum(1.0, 3.0 / np.linalg.norm(w, axis=-1, keepdims=True))
+    w[0, 1] *= 1e-6
+    w[1, 2] = 0.0
+    Jinv = lie.so3_right_jacobian_inverse(w)
+    assert Jinv.shape == (2, 4, 3, 3)
+    for idx in np.ndindex(2, 4):
+        np.testing.assert_allclose(Jinv[idx], np.linalg.inv(right_jacobian_series(w[idx])), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(lie.so3_right_jacobian_inverse(w[idx]), np.linalg.inv(right_jacobian_series(w[idx])), rtol=0, atol=1e-12)

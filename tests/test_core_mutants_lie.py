@@ -317,3 +317,19 @@ def test_so3_right_jacobian_inverse_is_batched_over_leading_axes():
     for idx in np.ndindex(2, 4):
         np.testing.assert_allclose(Jinv[idx], np.linalg.inv(right_jacobian_series(w[idx])), rtol=0, atol=1e-12)
         np.testing.assert_allclose(lie.so3_right_jacobian_inverse(w[idx]), np.linalg.inv(right_jacobian_series(w[idx])), rtol=0, atol=1e-12)
+
+
+def test_hat_is_batched_over_leading_axes():
+    xis = rng.normal(size=(2, 3, 6))
+    out = lie.hat(xis)
+    assert out.shape == (2, 3, 4, 4)
+    for idx in np.ndindex(2, 3):
+        np.testing.assert_array_equal(out[idx], se3_matrix(xis[idx]))
+
+
+def test_axis_angle_to_matrix_normalises_the_axis():
+    """Any length of axis: the rotation by angle about its direction (scipy's rotvec)."""
+    for axis in ([3.0, 0.0, 0.0], [0.0, 0.0, 0.25], [1.0, -2.0, 2.0]):
+        R = lie.axis_angle_to_matrix(axis, 0.7)
+        ref = Rotation.from_rotvec(np.array(axis) / np.linalg.norm(axis) * 0.7).as_matrix()
+        np.testing.assert_allclose(R, ref, rtol=0, atol=1e-15)

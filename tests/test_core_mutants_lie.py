@@ -333,3 +333,27 @@ def test_axis_angle_to_matrix_normalises_the_axis():
         R = lie.axis_angle_to_matrix(axis, 0.7)
         ref = Rotation.from_rotvec(np.array(axis) / np.linalg.norm(axis) * 0.7).as_matrix()
         np.testing.assert_allclose(R, ref, rtol=0, atol=1e-15)
+
+
+def se3_right_jacobian_series(xi, terms=40):
+    """Jr(xi) = sum_k (-ad_xi)^k / (k + 1)!, ad_xi = [[W, V], [0, W]] (the definition)."""
+    v, w = xi[:3], xi[3:]
+    ad = np.zeros((6, 6))
+    ad[:3, :3] = ad[3:, 3:] = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    ad[:3, 3:] = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    out, term = np.zeros((6, 6)), np.eye(6)
+    for k in range(terms):
+        out += term / math.factorial(k + 1)
+        term = term @ -ad
+    return out
+
+
+@pytest.mark.parametrize("angle", [0.02, 0.07, 0.0999])
+def test_se3_right_jacobian_series_branch_to_rounding(angle):
+    """Below 0.1 rad b, c, d, e come from their Taylor series: Jr to 2e-15, single and
+    batched (a wrong top coefficient of a series shows as ~1e-14 at 0.0999 rad)."""
+    axis = np.array([0.36, -0.48, 0.8])
+    xi = np.concatenate([[0.3, -0.2, 0.5], axis * angle])
+    ref = se3_right_jacobian_series(xi)
+    np.testing.assert_allclose(lie.se3_right_jacobian(xi), ref, rtol=0, atol=2e-15)
+    np.testing.assert_allclose(lie.se3_right_jacobian(np.stack([xi, xi]))[1], ref, rtol=0, atol=2e-15)

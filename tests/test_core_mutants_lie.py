@@ -357,3 +357,14 @@ def test_se3_right_jacobian_series_branch_to_rounding(angle):
     ref = se3_right_jacobian_series(xi)
     np.testing.assert_allclose(lie.se3_right_jacobian(xi), ref, rtol=0, atol=2e-15)
     np.testing.assert_allclose(lie.se3_right_jacobian(np.stack([xi, xi]))[1], ref, rtol=0, atol=2e-15)
+
+
+@pytest.mark.parametrize("angle", [2e-5, 9e-5, 9.99e-5])
+def test_se3_log_series_branch_to_rounding(angle):
+    """Below 1e-4 rad V^-1's coefficient comes from its series: the translation to 1e-15
+    of |v| against scipy's expm (the series' own error is ~1e-24 here)."""
+    w = np.array([0.36, -0.48, 0.8]) * angle
+    xi = np.concatenate([[0.6, 0.8, 0.0], w])  # v not along w, so W^2 v is not 0
+    out = lie.se3_log(expm(lie.hat(xi)))
+    np.testing.assert_allclose(out, xi, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(lie.se3_log(np.stack([expm(lie.hat(xi))] * 2))[1], xi, rtol=0, atol=1e-15)

@@ -105,7 +105,7 @@ def test_before_any_data_there_is_no_sample_and_no_spread():
     asm = make(sync_tolerance=0.001)
     count, absolute = asm.samples(1)
     assert count == 0 and math.isnan(absolute)
-    assert asm.stamp_spread() == 0.0
+    assert math.isnan(asm.stamp_spread())
     c = asm.check(1, T0)
     assert (c.level, c.short, c.message) == (Level.WARN, "no data yet", "no data yet")
 
@@ -338,3 +338,13 @@ def test_rate_mode_recomputes_the_set_after_a_change_of_atmosphere():
     s = asm.latest(T0 + MS)
     assert s is not None and s.new
     np.testing.assert_array_equal(s.gauges, [1.5e3, 2.5e3, 3.5e3])
+
+
+def test_the_stamp_spread_waits_for_every_actuator_then_is_exact():
+    """A missing actuator has no stamp: no spread (NaN), not the distance to stamp 0."""
+    asm = make(sync_tolerance=0.001)
+    asm.add(0, 1e3 + ATM, T0, T0)
+    asm.add(2, 1e3 + ATM, T0 + 3 * MS, T0 + 3 * MS)
+    assert math.isnan(asm.stamp_spread())
+    asm.add(1, 1e3 + ATM, T0 + 1 * MS, T0 + 4 * MS)
+    assert asm.stamp_spread() == pytest.approx(0.003, abs=1e-12)

@@ -269,7 +269,10 @@ class PressureSetAssembler:
                           f"{self.sync_tolerance:g} s (no consistent set for {(now_ns - since) * 1e-9:.2f} s)")
 
     def stamp_spread(self) -> float:
-        """[s] newest minus oldest header stamp of the latest samples."""
+        """[s] newest minus oldest header stamp of the latest samples; NaN until every
+        actuator has reported (a missing one has no stamp to spread from)."""
+        if any(s.count == 0 for s in self._samples):
+            return math.nan
         stamps = [s.stamp_ns for s in self._samples]
         return (max(stamps) - min(stamps)) * 1e-9
 

@@ -1,0 +1,173 @@
+"""Tests that kill mutants of cctm_model.model the other model tests let survive
+(tests/MUTATION.md, section model): how a rank-deficient direction is named, ArmModel.from_dict's
+source name and base folder, pressure_problems' default tolerance and its upper bound,
+the defaults and ``s`` of the pose methods (against the same poses built by hand with
+scipy.linalg.expm), the Jacobians' inputs (anything real_array reads, as the forward model),
+the arguments the inverse methods pass on, and with_masses' checks."""
+
+import re
+
+import numpy as np
+import pytest
+import scipy.linalg
+from helpers import ARMS, hat, linear_muscle
+from scipy.spatial.transform import Rotation
+
+from cctm_model import ArmModel, inverse
+from cctm_model.config import ConfigError
+from cctm_model.model import _describe_direction
+
+SPATIAL = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
+P = np.array([50e3, 120e3, 200e3])
+
+
+def expm_pose(s, xi):
+    return scipy.linalg.expm(s * hat(np.asarray(xi, dtype=float)))
+
+
+# ------------------------------------------------------------ unconstrained directions
+
+
+@pytest.mark.parametrize(
+    "vec, text",
+    [
+        ([0.0, 0.0, 0.0, 0.0, 0.0, -3.0], "wz"),  # one component: its name alone
+        ([0.0, 2.0, 0.0, 0.0, 0.0, 1.0], "1 vy + 0.5 wz"),  # scaled by the largest entry
+        ([0.0, -2.0, 0.0, 0.0, 1.0, 0.0], "1 vy - 0.5 wy"),  # a negative largest entry: the signs flip
+        ([0.5, -1.0, 0.0, 0.0, 0.0, 0.0], "- 0.5 vx + 1 vy"),  # a leading minus is kept
+        ([0.25, 1.0, 0.0, 0.0, 0.0, 0.0], "0.25 vx + 1 vy"),  # only a leading '+ ' is dropped
+        ([1.0, 1e-9, 0.0, 0.0, 0.0, 0.0], "vx"),  # entries up to 1e-9 of the largest are zero
+        ([1.0, 2e-9, 0.0, 0.0, 0.0, 0.0], "1 vx + 2e-09 vy"),
+    ],
+)
+def test_an_unconstrained_direction_is_named_by_its_components(vec, text):
+    assert _describe_direction(np.array(vec)) == text
+
+
+# --------------------------------------------------------------------------- from_dict
+
+
+def test_from_dict_errors_name_the_dict_and_muscle_paths_are_relative_to_base_dir(tmp_path):
+    with pytest.raises(ConfigError, match=r"^<dict>: actuators: must be a non-empty list"):
+        ArmModel.from_dict({"name": "x", "muscle": linear_muscle(), "actuators": []})
+    folder = tmp_path / "muscles"
+    folder.mkdir()
+    (folder / "mine.yaml").write_text((ARMS.parent / "muscle.yaml").read_text())
+    arm = {"name": "x", "muscle": "mine.yaml", "actuators": [{"name": "a", "radius": 0.02, "angle": 0.0}, {"name": "b", "radius": 0.02, "angle": 3.0}]}
+    model = ArmModel.from_dict(arm, base_dir=folder)
+    assert model.spec.muscle.name == ArmModel.from_yaml(ARMS / "spatial_50mm.yaml").spec.muscle.name
+    with pytest.raises(ConfigError, match="^<dict>: muscle: file '" + re.escape(str(tmp_path / "mine.yaml")) + "' does not exist"):
+        ArmModel.from_dict(arm, base_dir=tmp_path)
+
+
+# ------------------------------------------------------------------ pressure_problems
+
+
+def test_pressure_problems_default_tolerance_is_zero_and_the_upper_limit_counts():
+    lo, hi = SPATIAL.pressure_limits
+    assert SPATIAL.pressure_problems([lo, 1e5, hi]) == []  # the limits themselves are fine
+    assert SPATIAL.pressure_problems([lo, 1e5, hi + 0.5]) == [f"m3: pressure {hi + 0.5:.6g} Pa outside [{lo:.6g}, {hi:.6g}] Pa"]
+    assert SPATIAL.pressure_problems([lo - 0.5, 1e5, hi])[0].startswith("m1: pressure")
+    # within the tolerance above the upper limit: accepted; beyond it: not
+    assert SPATIAL.pressure_problems([lo, 1e5, hi + 50.0], tolerance=100.0) == []
+    assert len(SPATIAL.pressure_problems([lo, 1e5, hi + 150.0], tolerance=100.0)) == 1
+    # any shape holding n values is read as the n pressures
+    assert SPATIAL.pressure_problems([[lo, 1e5, hi]]) == []
+    assert SPATIAL.pressure_problems(np.full((3, 1), 1e5)) == []
+
+
+# ------------------------------------------------------------------------------ poses
+
+
+def test_pose_methods_default_to_20_samples_and_take_s():
+    xi = SPATIAL.equilibrium_twist(P)
+    s = np.array([0.0, 0.3, 1.0])
+    want = np.array([expm_pose(k, xi) for k in s])
+    offsets = [a.transform[:3, 3] for a in SPATIAL.spec.actuators]
+
+    lines = SPATIAL.actuator_centerlines(xi)
+    assert lines.shape == (3, 20, 3)
+    lines = SPATIAL.actuator_centerlines(xi, s=s)
+    assert lines.shape == (3, 3, 3)
+    for i, r in enumerate(offsets):
+        np.testing.assert_allclose(lines[i], want[:, :3, :3] @ r + want[:, :3, 3], atol=1e-12)
+
+    for method in (SPATIAL.section_backbone_poses, SPATIAL.backbone_poses_for_pressures):
+        default = method(P)
+        assert default.shape[-3:] == (20, 4, 4)
+        np.testing.assert_allclose(default.reshape(20, 4, 4)[7], expm_pose(7 / 19, xi), atol=1e-12)
+        at_s = method(P, s=s)
+        np.testing.assert_allclose(at_s.reshape(3, 4, 4), want, atol=1e-12)
+    assert SPATIAL.section_backbone_poses(P).shape == (1, 20, 4, 4)
+    assert SPATIAL.backbone_poses_for_pressures(P).shape == (20, 4, 4)
+
+
+# -------------------------------------------------------------------------- Jacobians
+
+
+def test_jacobians_read_pressures_as_the_forward_model_does():
+    """Numbers written as strings are pressures to real_array (as for equilibrium_twist)."""
+    text = [f"{x:g}" for x in P]
+    np.testing.assert_array_equal(SPATIAL.equilibrium_twist(text), SPATIAL.equilibrium_twist(P))
+    np.testing.assert_array_equal(SPATIAL.twist_jacobian(text), SPATIAL.twist_jacobian(P))
+    np.testing.assert_array_equal(SPATIAL.tip_jacobian(text), SPATIAL.tip_jacobian(P))
+    np.testing.assert_array_equal(SPATIAL.backbone_jacobian(text, 0.5), SPATIAL.backbone_jacobian(P, 0.5))
+    np.testing.assert_array_equal(SPATIAL.backbone_jacobian(P, ["0.5", "1"]), SPATIAL.backbone_jacobian(P, [0.5, 1.0]))
+
+
+def test_the_twist_jacobian_is_the_finite_difference_of_the_twist():
+    h = 1.0  # [Pa]
+    fd = np.stack([(SPATIAL.equilibrium_twist(P + h * e) - SPATIAL.equilibrium_twist(P - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
+    np.testing.assert_allclose(SPATIAL.twist_jacobian(list(P)), fd, rtol=1e-6, atol=1e-14)
+
+
+# ---------------------------------------------------------------------------- inverse
+
+
+def test_solve_pressures_loaded_passes_tolerance_and_num_on():
+    arm = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
+    gravity = (-9.81, 0.0, 0.0)
+    xi = arm.equilibrium_twist(np.array([60e3, 140e3, 90e3]))  # 0.027 off under gravity
+
+    def same(a, b):
+        np.testing.assert_array_equal(a.pressures, b.pressures)
+        assert (a.residual, a.feasible, a.message) == (b.residual, b.feasible, b.message)
+
+    coarse = arm.solve_pressures_loaded(xi, gravity=gravity, tolerance=0.1, num=12)
+    same(coarse, inverse.solve_pressures_loaded(arm, xi, gravity=gravity, tolerance=0.1, num=12))
+    assert coarse.feasible  # within 0.1
+    # each of the two changes the answer, so a method that dropped one would be seen
+    assert not inverse.solve_pressures_loaded(arm, xi, gravity=gravity, tolerance=1e-6, num=12).feasible
+    other = inverse.solve_pressures_loaded(arm, xi, gravity=gravity, tolerance=0.1, num=50)
+    assert np.max(np.abs(other.pressures - coarse.pressures)) > 100.0
+
+
+def test_solve_pressures_for_pose_default_orientation_tolerance_is_a_microradian():
+    """A target reached in position, 0.5 rad off about the tip's x axis (no muscle twists the
+    spatial arm): with a tiny weight on that error the position is met to ~1e-13 m; the
+    orientation error of 0.5 rad still counts (its weight is > 0), so not reached."""
+    T = SPATIAL.tip_pose_for_pressures(P)
+    T[:3, :3] = T[:3, :3] @ Rotation.from_rotvec([0.5, 0.0, 0.0]).as_matrix()
+    weights = [1, 1, 1, 1e-6, 0, 0]
+    sol = SPATIAL.solve_pressures_for_pose(T, weights=weights)
+    assert sol.position_error < 1e-9 and sol.orientation_error == pytest.approx(0.5, abs=1e-6)
+    assert not sol.feasible and sol.message.startswith("target not reachable")
+    assert SPATIAL.solve_pressures_for_pose(T, weights=weights, orientation_tolerance=0.6).feasible
+
+
+# ------------------------------------------------------------------------- with_masses
+
+
+def test_with_masses_sets_each_mass_and_checks_it():
+    arm = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
+    both = arm.with_masses(mass=0.25, tip_mass=0.5)
+    assert (both.spec.mass, both.spec.tip_mass) == (0.25, 0.5)
+    only_mass = arm.with_masses(mass=0.5)
+    assert (only_mass.spec.mass, only_mass.spec.tip_mass) == (0.5, arm.spec.tip_mass)
+    zero = arm.with_masses(mass=0.0, tip_mass=0.0)  # zero is a mass
+    assert (zero.spec.mass, zero.spec.tip_mass) == (0.0, 0.0)
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match=re.escape(f"mass must be finite and >= 0 kg, got {bad!r}")):
+            arm.with_masses(mass=bad)
+        with pytest.raises(ValueError, match=re.escape(f"tip_mass must be finite and >= 0 kg, got {bad!r}")):
+            arm.with_masses(tip_mass=bad)

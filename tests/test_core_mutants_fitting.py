@@ -1,0 +1,281 @@
+"""Tests that kill mutants of cctm_model.fitting the other tests let survive (tests/MUTATION.md,
+section fitting): fit_twist_to_positions (no test of the fast selection called it) and the
+joint fit of estimate_base_transform, each against an independent reference: the backbone
+built by hand with scipy.linalg.expm, rotation errors by scipy's Rotation, and scipy's
+least_squares run here on the same cost from the truth; and every error message, which names
+the bad input."""
+
+import dataclasses
+import re
+
+import numpy as np
+import pytest
+import scipy.linalg
+from helpers import ARMS, hat, linear_muscle, transform
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from cctm_model import ArmModel
+from cctm_model.fitting import FitError, estimate_base_transform, fit_twist_to_positions
+
+HELICAL = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
+
+
+def expm_pose(s, xi):
+    return scipy.linalg.expm(s * hat(np.asarray(xi, dtype=float)))
+
+
+def rotvec(R):
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+def curved_twist(rng):
+    """A helix of arm-like size: length ~0.4 m, bending and torsion up to ~2 rad."""
+    return np.concatenate([[rng.uniform(0.3, 0.5)], rng.normal(0, 0.02, 2), rng.uniform(-2, 2, 3)])
+
+
+def noisy_rotation(R, rng, angle):
+    return R @ Rotation.from_rotvec(rng.normal(0, angle, 3)).as_matrix()
+
+
+# ------------------------------------------------------------- fit_twist_to_positions
+
+S = np.array([0.2, 0.4, 0.6, 0.8, 1.0])
+
+
+def test_fit_to_positions_recovers_noiseless_helices():
+    rng = np.random.default_rng(21)
+    for _ in range(6):
+        xi = curved_twist(rng)
+        pts = np.array([expm_pose(s, xi)[:3, 3] for s in S])
+        got = fit_twist_to_positions(list(S), pts.tolist(), list(xi + rng.normal(0, 0.1, 6)))
+        np.testing.assert_allclose(got, xi, rtol=0, atol=1e-8)
+
+
+def reference_fit(s, pts, truth, rotations=None, weight=0.5):
+    """scipy's least_squares on the same cost, by hand, from the truth (no bounds needed)."""
+
+    def residual(x):
+        g = [expm_pose(k, x) for k in s]
+        r = [gk[:3, 3] - p for gk, p in zip(g, pts)]
+        if rotations is not None:
+            r += [weight * rotvec(Rk.T @ gk[:3, :3]) for gk, Rk in zip(g, rotations)]
+        return np.concatenate(r)
+
+    out = least_squares(residual, truth, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    return out.x
+
+
+@pytest.mark.parametrize("use_rotations, weight", [(False, 0.5), (True, 0.5), (True, 2.0)])
+def test_fit_to_positions_is_the_least_squares_optimum_of_noisy_points(use_rotations, weight):
+    rng = np.random.default_rng(22)
+    xi = curved_twist(rng)
+    g = np.array([expm_pose(s, xi) for s in S])
+    pts = g[:, :3, 3] + rng.normal(0, 0.005, (S.size, 3))
+    rotations = np.array([noisy_rotation(R, rng, 0.02) for R in g[:, :3, :3]]) if use_rotations else None
+    want = reference_fit(S, pts, xi, rotations, weight)
+    kwargs = {} if weight == 0.5 else {"rotation_weight": weight}
+    got = fit_twist_to_positions(S, pts, xi + 0.05, rotations=rotations, **kwargs)
+    np.testing.assert_allclose(got, want, rtol=0, atol=3e-6)
+    if use_rotations:  # the orientations pull the answer: it is not the positions-only optimum
+        assert np.max(np.abs(got - reference_fit(S, pts, xi))) > 1e-4
+
+
+def test_fit_to_positions_options_change_the_answer():
+    rng = np.random.default_rng(23)
+    xi = curved_twist(rng)
+    pts = np.array([expm_pose(s, xi)[:3, 3] for s in S]) + rng.normal(0, 0.005, (S.size, 3))
+    xi0 = xi + 0.3
+    full = fit_twist_to_positions(S, pts, xi0)
+    np.testing.assert_allclose(full, reference_fit(S, pts, xi), rtol=0, atol=3e-6)
+    # a budget of 4 evaluations stops far from the optimum (the best point so far is kept)
+    early = fit_twist_to_positions(S, pts, xi0, max_evaluations=4)
+    assert np.all(np.isfinite(early)) and np.max(np.abs(early - full)) > 1e-3
+    # a loose tolerance stops short too
+    loose = fit_twist_to_positions(S, pts, xi0, tolerance=1e-2)
+    assert np.max(np.abs(loose - full)) > 1e-6
+
+
+def test_fit_to_positions_resets_only_the_blind_direction_of_a_straight_backbone():
+    xi = np.array([0.42, 0.0, 0.0, 0.7, 0.0, 0.0])  # straight: wx leaves no trace in positions
+    s = np.array([0.5, 1.0])
+    pts = np.array([expm_pose(k, xi)[:3, 3] for k in s])
+    xi0 = np.array([0.40, 0.01, 0.0, -0.3, 0.0, 0.0])
+    got = fit_twist_to_positions(s, pts, xi0)
+    np.testing.assert_allclose(got[[0, 1, 2, 4, 5]], xi[[0, 1, 2, 4, 5]], atol=1e-8)
+    assert got[3] == pytest.approx(-0.3, abs=1e-9)
+    # with blind_ratio 0 nothing counts as blind, and the solver's own wx stays
+    free = fit_twist_to_positions(s, pts, xi0, blind_ratio=0.0)
+    np.testing.assert_allclose(free[[0, 1, 2, 4, 5]], xi[[0, 1, 2, 4, 5]], atol=1e-8)
+
+
+def test_fit_to_positions_keeps_rotation_rates_below_the_sampling_limit():
+    """Points at s = 0.5, 0.75 and 1 (largest gap 0.5, from the base): |w_i| stays below
+    0.999 pi / 0.5, widened to 1.5 |xi0_w| when that is more."""
+    s = np.array([0.5, 0.75, 1.0])
+    limit = 0.999 * np.pi / 0.5
+    xi = np.array([0.4, 0.0, 0.0, 0.0, 0.0, 7.0])  # faster than the limit
+    pts = np.array([expm_pose(k, xi)[:3, 3] for k in s])
+    for w0 in (0.5, 3.0):
+        bounded = fit_twist_to_positions(s, pts, np.array([0.4, 0, 0, 0, 0, w0]))
+        assert bounded[5] == pytest.approx(limit, rel=1e-12)  # held at the bound
+        assert np.all(np.abs(bounded[3:]) <= limit * (1 + 1e-12))
+    # a start of 6 (below the limit, but 1.5 x 6 = 9 beyond the truth) lets the truth in
+    np.testing.assert_allclose(fit_twist_to_positions(s, pts, np.array([0.4, 0, 0, 0, 0, 6.0])), xi, atol=1e-8)
+
+
+def test_fit_to_positions_error_messages_name_the_input():
+    cases = [
+        (([0.5, 1.0], np.zeros((3, 3)), np.zeros(6)), {}, "positions must have shape (2, 3) to match s, got (3, 3)"),
+        (([0.5, 1.0], np.zeros(6), np.zeros(6)), {}, "positions must have shape (2, 3) to match s, got (6,)"),
+        (([0.5, 1.0], np.zeros((2, 2)), np.zeros(6)), {}, "positions must have shape (2, 3) to match s, got (2, 2)"),
+        (([0.5, 1.0], np.zeros((2, 3)), np.zeros(5)), {}, "xi0 must have 6 components, got 5"),
+        (([0.5, np.nan], np.zeros((2, 3)), np.zeros(6)), {}, "s, positions and xi0 must be finite"),
+        (([0.5, 1.0], np.full((2, 3), np.inf), np.zeros(6)), {}, "s, positions and xi0 must be finite"),
+        (([0.5, 1.0], np.zeros((2, 3)), [0, 0, 0, 0, 0, np.nan]), {}, "s, positions and xi0 must be finite"),
+        (([0.5, 1.5], np.zeros((2, 3)), np.zeros(6)), {}, "arc positions must lie in [0, 1], got [0.5, 1.5]"),
+        (([-0.5, 1.0], np.zeros((2, 3)), np.zeros(6)), {}, "arc positions must lie in [0, 1], got [-0.5, 1.0]"),
+        (([0.0, 1.0], np.zeros((2, 3)), np.zeros(6)), {}, "need at least two points with s > 0 to fit a twist, got 1"),
+        (([0.5, 1.0], np.zeros((2, 3)), np.zeros(6)), {"rotations": np.zeros((1, 3, 3))}, "rotations must be finite with shape (2, 3, 3), got (1, 3, 3)"),
+        (([0.5, 1.0], np.zeros((2, 3)), np.zeros(6)), {"rotations": np.full((2, 3, 3), np.nan)}, "rotations must be finite with shape (2, 3, 3), got (2, 3, 3)"),
+    ]
+    for args, kwargs, message in cases:
+        with pytest.raises(FitError, match="^" + re.escape(message) + "$"):
+            fit_twist_to_positions(*args, **kwargs)
+    # the limits themselves are arc positions, and two points with s > 0 are enough
+    pts = np.array([expm_pose(k, [0.4, 0, 0, 0, 1, 0])[:3, 3] for k in (0.0, 0.5, 1.0)])
+    np.testing.assert_allclose(fit_twist_to_positions([0.0, 0.5, 1.0], pts, [0.4, 0, 0, 0, 0.9, 0]), [0.4, 0, 0, 0, 1, 0], atol=1e-3)
+
+
+# ------------------------------------------------------------ estimate_base_transform
+
+
+def helical_without_base_tag():
+    spec = HELICAL.spec
+    return ArmModel(dataclasses.replace(spec, tags=dataclasses.replace(spec.tags, base=None)))
+
+
+def tag_pose(arm, j, xi):
+    return expm_pose(arm.tags.markers[j].s, xi) @ arm.tag_mounts[j]
+
+
+def make_captures(arm, T, twists, keep, rng):
+    """Noisy captures in the camera frame (1 mm, 10 mrad) of the layout tags ``keep[c]``."""
+    out = []
+    for xi, rows in zip(twists, keep):
+        poses = []
+        for j in rows:
+            G = tag_pose(arm, j, xi)
+            G[:3, :3] = noisy_rotation(G[:3, :3], rng, 0.01)
+            G[:3, 3] += rng.normal(0, 0.001, 3)
+            poses.append(np.linalg.inv(T) @ G)
+        out.append(([arm.tags.markers[j].id for j in rows], np.array(poses)))
+    return out
+
+
+def reference_joint_fit(arm, captures, refined, T0, twists0, orientations, weight=0.5):
+    """The joint cost written out: every s = 0 tag of every capture, the other tags of the
+    refined captures; positions, plus the orientation of the base tag (all tags with
+    ``orientations``) times weight. Solved by scipy from the truth, T = exp(r) R0, t."""
+    s_all = np.array([m.s for m in arm.tags.markers])
+    base = None if arm.tags.base is None else arm.tags.index(arm.tags.base)
+    obs = []
+    for c, (ids, poses) in enumerate(captures):
+        for tag_id, M in zip(ids, poses):
+            j = arm.tags.index(tag_id)
+            if s_all[j] == 0 or c in refined:
+                obs.append((c, j, M, orientations or j == base))
+
+    def unpack(x):
+        T = transform(Rotation.from_rotvec(x[:3]).as_matrix() @ T0[:3, :3], T0[:3, 3] + x[3:6])
+        X = {c: x[6 + 6 * k : 12 + 6 * k] for k, c in enumerate(refined)}
+        return T, X
+
+    def residual(x):
+        T, X = unpack(x)
+        pos, rot = [], []
+        for c, j, M, with_rotation in obs:
+            g = tag_pose(arm, j, X.get(c, np.zeros(6)))
+            Q = T @ M
+            pos.append(g[:3, 3] - Q[:3, 3])
+            if with_rotation:
+                rot.append(weight * rotvec(Q[:3, :3].T @ g[:3, :3]))
+        return np.concatenate(pos + rot)
+
+    x0 = np.concatenate([np.zeros(6)] + [twists0[c] for c in refined])
+    out = least_squares(residual, x0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    T, X = unpack(out.x)
+    pos = residual(out.x)[: 3 * len(obs)].reshape(-1, 3)
+    return T, X, float(np.sqrt(np.mean(np.sum(pos**2, axis=1))))
+
+
+ALL = list(range(8))  # layout order: 6 7 8 9 (m3, s = 0 .. 0.855), 30 31 32 33 (m2)
+
+
+@pytest.mark.parametrize(
+    "kind",
+    ["base tag", "base tag, orientations", "no base tag"],
+)
+def test_the_joint_fit_is_the_optimum_of_the_joint_cost(kind):
+    rng = np.random.default_rng({"base tag": 31, "base tag, orientations": 32, "no base tag": 33}[kind])
+    arm = helical_without_base_tag() if kind == "no base tag" else HELICAL
+    orientations = kind == "base tag, orientations"
+    T = transform(Rotation.random(random_state=7).as_matrix(), [0.3, -0.2, 0.5])
+    twists = HELICAL.equilibrium_twist(rng.uniform(0, 380e3, (5, 3)))
+    keep = [
+        ALL,
+        [0, 1, 2, 4, 6],  # two s = 0 tags and three others
+        [0, 2, 7],  # the base tag and exactly two others
+        [0, 4, 5],  # the base tag and one other: a twist only with orientations
+        [1, 2, 3, 5, 6, 7],  # no base tag
+    ]
+    captures = make_captures(arm, T, twists, keep, rng)
+    initial = None if arm.tags.base is not None else transform(T[:3, :3] @ Rotation.from_rotvec([0.02, -0.01, 0.03]).as_matrix(), T[:3, 3] + 0.01)
+    est = estimate_base_transform(arm, captures, orientations=orientations, initial=initial)
+    refined = (0, 1, 2, 3, 4) if orientations else (0, 1, 2, 4)
+    assert est.refined == refined
+    assert est.twists.shape == (5, 6) and np.all(np.isnan(est.twists[[c for c in range(5) if c not in refined]]))
+    want_T, want_X, want_rms = reference_joint_fit(arm, captures, refined, T, twists, orientations)
+    if initial is None:
+        np.testing.assert_allclose(est.transform, want_T, rtol=0, atol=1e-7)
+        for c in refined:
+            np.testing.assert_allclose(est.twists[c], want_X[c], rtol=0, atol=1e-5, err_msg=f"capture {c}")
+    # (without a base tag and orientations the cost has a valley: T and the twists trade off
+    # at the same cost, and only the optimal cost is unique)
+    assert est.rms == pytest.approx(want_rms, rel=1e-6)
+    # the joint fit moved away from where it started
+    start = est.average if initial is None else initial
+    assert np.max(np.abs(est.transform - start)) > 1e-5
+
+
+def test_without_refinement_the_estimate_is_the_average():
+    rng = np.random.default_rng(34)
+    T = transform(Rotation.random(random_state=8).as_matrix(), [0.1, 0.2, 0.3])
+    twists = HELICAL.equilibrium_twist(rng.uniform(0, 380e3, (3, 3)))
+    captures = make_captures(HELICAL, T, twists, [ALL, ALL, [1, 2, 3]], rng)
+    est = estimate_base_transform(HELICAL, captures, refine=False)
+    singles = [HELICAL.tag_mounts[0] @ np.linalg.inv(poses[0]) for _, poses in captures[:2]]
+    np.testing.assert_allclose(est.average[:3, 3], np.mean([g[:3, 3] for g in singles], axis=0), atol=1e-12)
+    np.testing.assert_array_equal(est.transform, est.average)
+    assert est.twists.shape == (3, 6) and np.all(np.isnan(est.twists))
+    assert np.isnan(est.rms) and est.refined == ()
+
+
+def test_estimate_base_transform_error_messages():
+    plain = ArmModel.from_dict({"name": "plain", "muscle": linear_muscle(), "actuators": [{"name": "a", "radius": 0.02, "angle": 0.0}, {"name": "b", "radius": 0.02, "angle": 3.0}]})
+    with pytest.raises(FitError, match=re.escape(f"arm {plain.name!r} has no tag layout (no 'tags:' section in its arm file)")):
+        estimate_base_transform(plain, [])
+    with pytest.raises(FitError, match="^estimate_base_transform needs at least one capture$"):
+        estimate_base_transform(HELICAL, [])
+    good = (HELICAL.tags.ids, np.array([tag_pose(HELICAL, j, np.zeros(6)) for j in ALL]))
+    with pytest.raises(FitError, match=re.escape("captures[1] poses must have shape (2, 4, 4) to match the ids, got (1, 4, 4)")):
+        estimate_base_transform(HELICAL, [good, ([6, 7], np.eye(4)[None])])
+    with pytest.raises(FitError, match=re.escape("captures[0] poses must be finite")):
+        estimate_base_transform(HELICAL, [([6], np.full((1, 4, 4), np.nan))])
+    with pytest.raises(FitError, match=re.escape("initial must be a finite (4, 4) transform, got shape (3, 3)")):
+        estimate_base_transform(HELICAL, [good], initial=np.eye(3))
+    with pytest.raises(FitError, match=re.escape("initial must be a rigid transform (its rotation is not orthonormal)")):
+        estimate_base_transform(HELICAL, [good], initial=2 * np.eye(4))
+    nobase = helical_without_base_tag()
+    with pytest.raises(FitError, match=re.escape(f"arm {nobase.name!r} has no base tag in its layout ('tags.base'); pass an initial transform")):
+        estimate_base_transform(nobase, [good])

@@ -171,3 +171,24 @@ def test_with_masses_sets_each_mass_and_checks_it():
             arm.with_masses(mass=bad)
         with pytest.raises(ValueError, match=re.escape(f"tip_mass must be finite and >= 0 kg, got {bad!r}")):
             arm.with_masses(tip_mass=bad)
+
+
+def test_arc_samples_and_the_default_backbone():
+    np.testing.assert_array_equal(ArmModel.arc_samples(5), [0.0, 0.25, 0.5, 0.75, 1.0])
+    samples = SPATIAL.arc_samples(3.0)  # a whole number of any type
+    np.testing.assert_array_equal(samples, [0.0, 0.5, 1.0])
+    samples[0] = 7.0  # a copy of its own, not the shared read-only one
+    np.testing.assert_array_equal(ArmModel.arc_samples(3), [0.0, 0.5, 1.0])
+    xi = SPATIAL.equilibrium_twist(P)
+    poses = SPATIAL.backbone_poses(xi)
+    assert poses.shape == (20, 4, 4)
+    np.testing.assert_allclose(poses[5], expm_pose(5 / 19, xi), atol=1e-12)
+
+
+def test_solve_pressures_passes_the_tolerance_on():
+    """A twist 0.01 rad/unit s beyond the reach in wx (no muscle twists the spatial arm)."""
+    xi = SPATIAL.equilibrium_twist(P)
+    xi[3] += 0.01
+    assert not SPATIAL.solve_pressures(xi).feasible
+    loose = SPATIAL.solve_pressures(xi, tolerance=0.1)
+    assert loose.feasible and loose.residual == pytest.approx(0.01, rel=1e-6)

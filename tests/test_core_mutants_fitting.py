@@ -51,8 +51,10 @@ def test_fit_to_positions_recovers_noiseless_helices():
         got = fit_twist_to_positions(list(S), pts.tolist(), list(xi + rng.normal(0, 0.1, 6)))
         np.testing.assert_allclose(got, xi, rtol=0, atol=1e-8)
     # numbers written as strings are numbers (numpy reads them so with dtype=float)
-    got = fit_twist_to_positions([f"{k:g}" for k in S], pts, xi + 0.05)
+    got = fit_twist_to_positions([f"{k:g}" for k in S], [[f"{c:.17g}" for c in row] for row in pts], xi + 0.05)
     np.testing.assert_allclose(got, xi, rtol=0, atol=1e-8)
+    # s of any shape holding K values is read flat
+    np.testing.assert_allclose(fit_twist_to_positions(S.reshape(-1, 1), pts, xi + 0.05), xi, rtol=0, atol=1e-8)
 
 
 def reference_fit(s, pts, truth, rotations=None, weight=0.5):

@@ -120,6 +120,13 @@ while IFS=$'\t' read -r name status; do
     fi
 done < not_killed.tsv
 
+# An explanation of a mutant this run killed is stale (a test now catches it): say so.
+grep -o -- '^- `cctm_model\.[^`]*`:' "$EXPLAINED" 2>/dev/null | sed 's/^- `//; s/`:$//' | while read -r name; do
+    if grep -qxF -- "    $name: killed" results.txt; then
+        echo "mutate: tests/MUTATION.md explains $name, which this run killed: drop its line"
+    fi
+done
+
 echo "mutate: $killed of $total mutants killed, $(wc -l < not_killed.tsv) not killed, $unexplained of them unexplained"
 echo "mutate: results in $WS/results.txt, diffs of the survivors in $WS/survivors.txt"
 [[ "$unexplained" -eq 0 ]]

@@ -240,10 +240,14 @@ def test_bad_tag_sections(tmp_path, label, text, field, problem):
 
 # ----------------------------------------------------------------- names, encodings, keys
 
-BAD_NAMES = ["mü", "m-1", "1m", "_m", "m 1", "m.1", "m/1", "", "m1\n", "ｍ1", "m١"]
+BAD_NAMES = {"umlaut": "mü", "hyphen": "m-1", "leading digit": "1m", "leading underscore": "_m", "space": "m 1",
+             "dot": "m.1", "slash": "m/1", "empty": "", "newline": "m1\n", "fullwidth letter": "ｍ1",
+             "arabic digit": "m١"}
 
 
-@pytest.mark.parametrize("name", BAD_NAMES, ids=[repr(n) for n in BAD_NAMES])
+# ASCII ids: mutmut re-selects tests by node id, and pytest's escaped non-ASCII ids
+# ('m\xfc') are not found again on a command line (the mutant's run then ends "suspicious").
+@pytest.mark.parametrize("name", BAD_NAMES.values(), ids=BAD_NAMES.keys())
 def test_actuator_names_must_be_ros_name_tokens(tmp_path, name):
     path = tmp_path / "arm.yaml"
     path.write_text(GOOD_ARM.replace("name: m2", f"name: {name!r}".replace("'", '"') if name else 'name: ""'), encoding="utf-8")

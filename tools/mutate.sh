@@ -92,6 +92,13 @@ echo "mutate: workspace $WS, $JOBS at once"
 cd "$WS"
 export PYTHONPATH="$WS/mutants${PYTHONPATH:+:$PYTHONPATH}"
 
+# mutmut re-selects each mutant's tests by node id; pytest escapes non-ASCII ids ('m\xfc'),
+# and an escaped id is not found again on a command line: that mutant's run would end
+# "suspicious" (pytest's usage error), untested. Refuse such ids up front.
+odd="$(cd tests/.. && python -m pytest --collect-only -q -p no:cacheprovider "${tests[@]}" 2>/dev/null | LC_ALL=C grep -E '::' | LC_ALL=C grep -E '\\|[^ -~]' || true)"
+[[ -z "$odd" ]] || die "test ids mutmut cannot select again (non-ASCII or backslash; give the parametrization ASCII ids):
+$odd"
+
 # The copy that the tests will import must be the workspace's, not the install overlay's.
 mkdir -p mutants
 cp -r cctm_model mutants/cctm_model

@@ -86,5 +86,7 @@ def test_an_unconstrained_fit_refuses_the_inverse_with_a_reason():
     free = fit_contraction(p, l, order=2, monotonic=False)
     assert free.length(2e5) == pytest.approx(0.2 - 0.02 + 0.016)  # the forward map is there
     for lengths in (0.19, np.full(200, 0.19)):
-        with pytest.raises(NotMonotonicError, match="monotonic=False.*no inverse"):
+        with pytest.raises(NotMonotonicError) as err:
             free.pressure(lengths)
+        assert str(err.value) == ("this contraction model was fitted with monotonic=False and is not checked to be "
+                                  "monotonic: it has no inverse q(l); fit it with monotonic=True")

@@ -368,3 +368,96 @@ def test_se3_log_series_branch_to_rounding(angle):
     out = lie.se3_log(expm(lie.hat(xi)))
     np.testing.assert_allclose(out, xi, rtol=0, atol=1e-15)
     np.testing.assert_allclose(lie.se3_log(np.stack([expm(lie.hat(xi))] * 2))[1], xi, rtol=0, atol=1e-15)
+
+
+# --- from the complete run of lie (lead's review) ------------------------------------------
+
+from fractions import Fraction  # noqa: E402
+
+
+def _series(t: float, first: int, sign_start: int = 1, terms: int = 12) -> float:
+    """sum_{n>=0} (-1)^n t^(2n+first) / (2n+first)! in exact rationals (t a float)."""
+    x = Fraction(t)
+    total = Fraction(0)
+    for n in range(terms):
+        k = 2 * n + first
+        total += sign_start * (-1) ** n * x**k / math.factorial(k)
+    return float(total)
+
+
+@pytest.mark.parametrize("t", [1e-5, 3e-5, 6e-5, 9.9e-5])
+def test_se3_exp_below_the_series_switch_is_exact_to_two_ulps(t):
+    """Rotation about z by t < 1e-4 (the series branch of a, b, c), translation (1, 0, 0):
+    R[1, 0] = sin t and p = (sin t / t, (1 - cos t) / t, 0), each against its own series
+    summed in exact rationals."""
+    g = lie.se3_exp(np.array([1.0, 0.0, 0.0, 0.0, 0.0, t]))
+    sin_t = _series(t, 1)
+    one_minus_cos = _series(t, 2)  # t^2/2! - t^4/4! + ...
+    for got, want in [(g[1, 0], sin_t), (g[0, 1], -sin_t), (g[0, 3], sin_t / t), (g[1, 3], one_minus_cos / t)]:
+        assert abs(got - want) <= 2 * np.spacing(abs(want)), (got, want)
+
+
+def _rotations_by_pi(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    axes = rng.normal(size=(n, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    return axes, Rotation.from_rotvec(np.pi * axes).as_matrix()
+
+
+def test_so3_log_at_pi_survives_a_trace_that_rounds_below_minus_one():
+    axes, Rs = _rotations_by_pi(400, 3)
+    cos_t = (np.trace(Rs, axis1=1, axis2=2) - 1.0) / 2.0
+    below = cos_t < -1.0
+    assert below.any()  # the case exists: (trace - 1) / 2 rounds to below -1
+    for R in Rs[below]:  # one at a time: the scalar path
+        w = lie.so3_log(R)
+        assert abs(np.linalg.norm(w) - np.pi) < 1e-12
+        np.testing.assert_allclose(Rotation.from_rotvec(w).as_matrix(), R, atol=1e-12)
+    W = lie.so3_log(Rs[below])  # as a batch: the vectorised path
+    assert np.all(np.isfinite(W))
+    np.testing.assert_allclose(np.linalg.norm(W, axis=1), np.pi, atol=1e-12)
+
+
+def test_so3_log_of_a_batch_near_pi_gives_each_its_own_axis():
+    """Angles in the near-pi branch (pi - 1e-3 < t < pi) with axes of every sign pattern, in
+    one batch: each log is its own axis times its angle (not normalised or signed by the batch)."""
+    signs = np.array([[sx, sy, sz] for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)], dtype=float)
+    axes = signs * np.array([0.3, 0.5, 0.8])
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.pi - np.linspace(1e-5, 9e-4, len(axes))
+    Rs = Rotation.from_rotvec(axes * angles[:, None]).as_matrix()
+    W = lie.so3_log(Rs)
+    np.testing.assert_allclose(W, axes * angles[:, None], atol=1e-9)
+
+
+def test_so3_log_of_a_batch_of_exact_half_turns_about_the_axes():
+    """R = diag with two -1: the antisymmetric part is exactly zero, so the axis sign comes from
+    the fallback; the log must still be pi times a unit axis whose exp is R."""
+    Rs = np.array([np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])])
+    W = lie.so3_log(Rs)
+    np.testing.assert_allclose(np.linalg.norm(W, axis=1), np.pi, atol=1e-12)
+    np.testing.assert_allclose(np.abs(W), np.pi * np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(Rotation.from_rotvec(W).as_matrix(), Rs, atol=1e-12)
+
+
+@pytest.mark.parametrize("turns", [2, -2, 3])
+def test_se3_log_near_picks_the_branch_whole_turns_away(turns):
+    """The reference lies `turns` whole turns beyond the principal log: that branch is returned,
+    w = u (theta + 2 pi turns), and it is still a log of g."""
+    u = np.array([0.0, 0.6, 0.8])
+    theta = 1.0
+    xi = np.array([0.2, -0.1, 0.3, *(u * theta)])
+    g = lie.se3_exp(xi)
+    reference = np.concatenate([xi[:3], u * (theta + 2.0 * np.pi * turns + 0.3)])
+    out = lie.se3_log_near(g, reference)
+    np.testing.assert_allclose(out[3:], u * (theta + 2.0 * np.pi * turns), atol=1e-12)
+    np.testing.assert_allclose(lie.se3_exp(out), g, atol=1e-9)
+
+
+def test_se3_log_near_of_a_half_turn_reads_only_the_rotation_block():
+    """Near pi so3_log's symmetric part is used: the rotation handed to it must be exactly the
+    3x3 block (a 4x3 or 3x4 slice cannot be symmetrised)."""
+    u = np.array([0.3, -0.5, -0.8]) / np.linalg.norm([0.3, -0.5, -0.8])
+    xi = np.array([0.1, 0.2, -0.3, *(u * (np.pi - 5e-4))])
+    g = lie.se3_exp(xi)
+    np.testing.assert_allclose(lie.se3_log_near(g, xi), xi, atol=1e-9)

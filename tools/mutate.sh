@@ -31,6 +31,10 @@
 # $MUTATE_DIR/survivors.txt. Run it inside the project environment (tools/run_in_env.sh).
 set -euo pipefail
 
+# The whole script is one compound command, so bash has read all of it before it runs any of
+# it: editing this file during a run (which takes hours) cannot change the run.
+{
+
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PATHS="${MUTATE_PATHS:-lie contraction config geometry model inverse fitting pressure_set setpoint_ramp rate_limit}"
 TESTS="${MUTATE_TESTS:-tests/test_model_*.py tests/test_pressure_set.py tests/test_setpoint_ramp.py tests/test_rate_limit.py tests/test_core_mutants_*.py}"
@@ -137,3 +141,5 @@ done
 echo "mutate: $killed of $total mutants killed, $(wc -l < not_killed.tsv) not killed, $unexplained of them unexplained"
 echo "mutate: results in $WS/results.txt, diffs of the survivors in $WS/survivors.txt"
 [[ "$unexplained" -eq 0 ]]
+exit
+}

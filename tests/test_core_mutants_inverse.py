@@ -20,6 +20,22 @@ from cctm_model.lie import se3_log_near
 
 HANGING = (-9.81, 0.0, 0.0)  # the helical rig hangs down its base x axis
 SIDEWAYS = (0.0, 0.0, -9.81)
+
+
+def _scipy_loaded_optimum(arm, xi, **options):
+    """scipy's least_squares on the loaded cost over the free lengths inside the pressure
+    limits, from mid-range: the independent reference of the loaded inverse."""
+    lo, hi = inverse._length_interval(arm, *arm.pressure_limits)
+
+    def residual(lengths):
+        tip = arm.solve_loaded(lengths=lengths, gravity=SIDEWAYS)
+        assert tip.converged
+        return se3_log_near(tip.tip_pose, xi) - xi
+
+    start = arm.free_lengths(np.full(arm.n_actuators, np.mean(arm.pressure_limits)))
+    n = arm.n_actuators
+    return least_squares(residual, start, bounds=(np.full(n, lo), np.full(n, hi)), xtol=1e-15, ftol=1e-15, gtol=1e-15,
+                         **options)
 UNREACHABLE = np.array([0.3, 0.05, -0.02, 0.4, 1.0, -0.8])  # far outside what three muscles reach
 WEIGHTS = np.array([1.0, 0.2, 0.5, 0.1, 0.5, 2.0])
 
@@ -88,16 +104,7 @@ def test_an_unreachable_loaded_target_costs_what_scipy_least_squares_finds():
     xi = 1.2 * loaded_twist(arm, np.array([100e3, 60e3, 150e3]), SIDEWAYS)
     sol = inverse.solve_pressures_loaded(arm, xi, gravity=SIDEWAYS)
     assert not sol.feasible
-    lo, hi = inverse._length_interval(arm, *arm.pressure_limits)
-
-    def residual(lengths):
-        tip = arm.solve_loaded(lengths=lengths, gravity=SIDEWAYS)
-        assert tip.converged
-        return se3_log_near(tip.tip_pose, xi) - xi
-
-    start = arm.free_lengths(np.full(arm.n_actuators, np.mean(arm.pressure_limits)))
-    ref = least_squares(residual, start, bounds=(np.full(arm.n_actuators, lo), np.full(arm.n_actuators, hi)),
-                        xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    ref = _scipy_loaded_optimum(arm, xi)
     ref_residual = float(np.linalg.norm(ref.fun))
     assert sol.residual <= ref_residual * (1 + 1e-6) + 1e-12, (sol.residual, ref_residual)
     np.testing.assert_allclose(sol.residual, ref_residual, rtol=1e-5)
@@ -289,16 +296,8 @@ def test_an_unreachable_loaded_target_with_free_lengths_is_solved_to_the_optimal
     xi = arm.equilibrium_twist(np.array([100e3, 60e3, 150e3]))
     sol = inverse.solve_pressures_loaded(arm, xi, gravity=SIDEWAYS)
     assert not sol.feasible and "at pressure limit" not in sol.message, sol.message
+    ref = _scipy_loaded_optimum(arm, xi, jac="3-point", diff_step=1e-6)
     lo, hi = inverse._length_interval(arm, *arm.pressure_limits)
-
-    def residual(lengths):
-        tip = arm.solve_loaded(lengths=lengths, gravity=SIDEWAYS)
-        assert tip.converged
-        return se3_log_near(tip.tip_pose, xi) - xi
-
-    start = arm.free_lengths(np.full(arm.n_actuators, np.mean(arm.pressure_limits)))
-    ref = least_squares(residual, start, bounds=(np.full(arm.n_actuators, lo), np.full(arm.n_actuators, hi)),
-                        jac="3-point", diff_step=1e-6, xtol=1e-15, ftol=1e-15, gtol=1e-15)
     assert np.all((ref.x > lo) & (ref.x < hi))  # the reference's lengths are free too
     np.testing.assert_allclose(sol.pressures, arm.contraction.pressure(ref.x), rtol=0, atol=1.0)
     assert sol.residual <= float(np.linalg.norm(ref.fun)) * (1 + 1e-12)

@@ -14,23 +14,8 @@ import pytest
 from cctm_model.contract import STANDARD_ATMOSPHERE as ATM
 from cctm_model.pressure_set import InputCheck, Level, PressureSetAssembler, Transition
 
-NAMES = ["m1", "m2", "m3"]
-LO, HI = 0.0, 380e3
-MS = 1_000_000  # [ns]
-T0 = 1_700_000_000 * 1_000_000_000  # an arbitrary epoch [ns]
-
-
-def make(**kw) -> PressureSetAssembler:
-    kw = {"stale_timeout": 0.5, "tolerance": 2000.0, **kw}
-    return PressureSetAssembler(NAMES, (LO, HI), **kw)
-
-
-def feed(asm, gauges, t, stamps=None):
-    """One sample per actuator, in order, received at t [ns]; the set one of them completed."""
-    out = None
-    for i, g in enumerate(gauges):
-        out = asm.add(i, g + ATM, t if stamps is None else stamps[i], t) or out
-    return out
+# The fixtures of the pressure-set tests: the same arm of three actuators and injected clock.
+from test_pressure_set import HI, LO, MS, NAMES, T0, feed, make  # noqa: E402,F401
 
 
 # --- defaults -------------------------------------------------------------------------

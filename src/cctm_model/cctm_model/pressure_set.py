@@ -271,7 +271,7 @@ class PressureSetAssembler:
     def stamp_spread(self) -> float:
         """[s] newest minus oldest header stamp of the latest samples; NaN until every
         actuator has reported (a missing one has no stamp to spread from)."""
-        if any(s.count == 0 for s in self._samples):
+        if self._complete_ns is None:
             return math.nan
         stamps = [s.stamp_ns for s in self._samples]
         return (max(stamps) - min(stamps)) * 1e-9

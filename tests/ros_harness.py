@@ -108,6 +108,14 @@ def die_with_test(also: Callable[[], None] | None = None) -> Callable[[], None]:
     return both
 
 
+def kill_if_running(proc: subprocess.Popen) -> None:
+    """SIGKILL ``proc``'s process group unless it has ended (the clean-up after a test that
+    stops its process itself), and reap it."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(5)
+
+
 def popen(cmd: list[str], **kwargs) -> subprocess.Popen:
     """subprocess.Popen in a session of its own (the test signals its process group), dying
     with the test process (die_with_test)."""

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 from helpers import ARMS, CONFIG
-from ros_harness import Probe, executable, next_domain_id, popen, ros_env, wait_until
+from ros_harness import Probe, executable, kill_if_running, next_domain_id, popen, ros_env, wait_until
 
 
 class ProcUnreadable(RuntimeError):
@@ -450,9 +450,7 @@ def test_whatever_ends_bringup_ends_its_children(tmp_path, how):
     finally:
         if master is not None:
             os.close(master)
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
+        kill_if_running(proc)
         for pid in pids_on_domain(domain):  # what a failing run left
             os.kill(pid, signal.SIGKILL)
     assert pids_on_domain(domain) == set()
@@ -472,9 +470,7 @@ def test_ctrl_c_during_start_up_leaves_no_traceback_in_the_logs(tmp_path):
         os.killpg(proc.pid, signal.SIGINT)
         code = proc.wait(60)
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
+        kill_if_running(proc)
     reader.join(5)
     out = "".join(lines)
     assert "all nodes up" not in out, out  # interrupted during the start-up, as meant
@@ -547,9 +543,7 @@ def test_record_writes_the_chosen_topics_of_the_namespace_and_closes_the_bag_on_
         os.killpg(proc.pid, signal.SIGINT)
         code = proc.wait(60)
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
+        kill_if_running(proc)
     reader.join(5)
     out = "".join(lines)
     assert code == 0 and "recorder=0" in out, out
@@ -633,9 +627,7 @@ def test_a_child_stuck_on_stop_has_its_stacks_logged_and_is_killed(tmp_path):
         os.killpg(proc.pid, signal.SIGINT)
         code = proc.wait(60)
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
+        kill_if_running(proc)
     reader.join(5)
     out = "".join(lines)
     assert code == 1, out

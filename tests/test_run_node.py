@@ -12,7 +12,7 @@ import subprocess
 import sys
 
 import pytest
-from ros_harness import next_domain_id, popen, ros_env, wait_until
+from ros_harness import kill_if_running, next_domain_id, popen, ros_env, wait_until
 
 from cctm_model.ros.runtime import SHUTDOWN_REPORT_AFTER
 
@@ -44,9 +44,7 @@ def run_and_interrupt(tmp_path, destroy_takes: float) -> tuple[int, str]:
         os.killpg(proc.pid, signal.SIGINT)
         code = proc.wait(destroy_takes + 30)
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
+        kill_if_running(proc)
     return code, out.read_text()
 
 
@@ -103,9 +101,7 @@ def test_ctrl_c_before_the_node_is_up_exits_quietly(tmp_path, during):
         os.killpg(proc.pid, signal.SIGINT)
         code = proc.wait(30)
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
+        kill_if_running(proc)
     log = out.read_text()
     assert code == 0, log
     assert "Traceback" not in log and "KeyboardInterrupt" not in log, log

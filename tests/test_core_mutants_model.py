@@ -6,6 +6,7 @@ scipy.linalg.expm), the Jacobians' inputs (anything real_array reads, as the for
 the arguments the inverse methods pass on, and with_masses' checks."""
 
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -13,8 +14,9 @@ import scipy.linalg
 from helpers import ARMS, hat, linear_muscle
 from scipy.spatial.transform import Rotation
 
-from cctm_model import ArmModel, inverse
+from cctm_model import ArmModel, RankDeficiencyWarning, fitting, inverse
 from cctm_model.config import ConfigError
+from cctm_model.fitting import FitError
 from cctm_model.model import _describe_direction
 
 SPATIAL = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
@@ -192,3 +194,128 @@ def test_solve_pressures_passes_the_tolerance_on():
     assert not SPATIAL.solve_pressures(xi).feasible
     loose = SPATIAL.solve_pressures(xi, tolerance=0.1)
     assert loose.feasible and loose.residual == pytest.approx(0.01, rel=1e-6)
+
+
+# ------------------------------------------------------------- free lengths, checks
+
+
+def test_pressures_all_out_of_range_are_refused_as_one_out_of_range():
+    """Not only a bad one among good ones: every pressure bad (the single-capture fast path
+    must not extrapolate l(p) beyond the characterised range)."""
+    lo, hi = SPATIAL.pressure_limits
+    for bad in ([hi + 1.0] * 3, [lo - 1.0] * 3, [np.nan] * 3):
+        with pytest.raises(ValueError, match="m1, m2, m3"):
+            SPATIAL.free_lengths(bad)
+        with pytest.raises(ValueError, match="m1, m2, m3"):
+            SPATIAL.equilibrium_twist(np.array(bad))
+
+
+def test_input_errors_name_the_input_and_every_bad_actuator():
+    with pytest.raises(ValueError, match=re.escape("pressures must have shape (3,) or (N, 3), got (2,)")):
+        SPATIAL.free_lengths([1e5, 1e5])
+    with pytest.raises(ValueError, match=re.escape("lengths must have shape (3,) or (N, 3), got (4,)")):
+        SPATIAL.twist_from_lengths([0.4] * 4)
+    with pytest.raises(ValueError, match="^" + re.escape("lengths not finite for actuator(s) m1, m3") + "$"):
+        SPATIAL.twist_from_lengths([np.nan, 0.4, np.inf])
+    with pytest.raises(ValueError, match="^" + re.escape("pressures not finite for actuator(s) m2, m3") + "$"):
+        SPATIAL.free_lengths([[1e5, 1e5, 1e5], [1e5, np.nan, -np.inf]])
+    lo, hi = SPATIAL.pressure_limits  # a pressure at a limit is in range, and not named
+    with pytest.raises(ValueError, match=re.escape(f"pressures outside [{lo:.6g}, {hi:.6g}] Pa for actuator(s) m1") + "$"):
+        SPATIAL.free_lengths([[hi + 1.0, 1e5, hi], [lo, 1e5, hi]])
+
+
+# --------------------------------------------------- the rank test and the pseudo-inverse
+
+
+def near_planar_arm(z, scale=1.0):
+    """Three actuators, m1 lifted ``z`` [m] out of the plane of the others and the backbone,
+    no bending stiffness: the stiffness of the tilt about y (wy) is of order z^2, and D has a
+    component of order z along it. ``scale`` multiplies the whole stiffness matrix K."""
+    muscle = linear_muscle(bending=0.0, shear=10.0 * scale)
+    muscle["stiffness"]["axial"] = scale
+    actuators = [{"name": "m1", "xyz": [0, 0.02, z]}, {"name": "m2", "xyz": [0, -0.02, 0]}, {"name": "m3", "xyz": [0, 0, 0]}]
+    return ArmModel.from_dict({"name": "near_planar", "muscle": muscle, "actuators": actuators})
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
+@pytest.mark.parametrize("z, null", [(3e-5, True), (4e-4, False)])
+def test_a_direction_at_most_1e_10_of_the_stiffest_is_unconstrained_at_any_stiffness_scale(z, null, scale):
+    """wy's eigenvalue is 5e-12 (z = 30 um) and 9e-10 (z = 0.4 mm) of the largest at every
+    scale of K, so the first is cut and the second kept, whatever the scale; the twist map is
+    A^+ D with numpy's SVD pseudo-inverse at the same relative cut-off (A^+ D does not depend
+    on the scale of K)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        arm = near_planar_arm(z, scale)
+    assert bool(arm.unconstrained_directions) is null
+    assert [w.category for w in caught] == ([RankDeficiencyWarning] if null else [])
+    want = np.linalg.pinv(arm.A, rtol=1e-10) @ arm.D
+    if null:  # the cut direction: D's part along it (~1e-5) is dropped, not amplified
+        np.testing.assert_allclose(arm.twist_map, want, rtol=0, atol=1e-9)
+        assert np.max(np.abs(arm.twist_map)) < 30.0
+    else:  # cond(A) ~ 1e9: numpy's SVD agrees to ~1e-7 relative
+        np.testing.assert_allclose(arm.twist_map, want, rtol=1e-5, atol=1e-9)
+        np.testing.assert_allclose(arm.twist_map, near_planar_arm(z).twist_map, rtol=1e-5, atol=1e-9)
+        assert np.max(np.abs(arm.twist_map)) > 1e3  # the soft tilt is kept
+
+
+def test_an_exactly_singular_arm_warns_once_with_the_rank_and_every_free_direction():
+    """Planar, no shear, no bending, no torsion: vy, vz, wx and wy have no stiffness at all
+    (eigenvalues exactly 0): one RankDeficiencyWarning, nothing else (no division by zero)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        arm = planar_arm_without(shear=0.0)
+    assert [w.category for w in caught] == [RankDeficiencyWarning]
+    assert str(caught[0].message) == (
+        "arm 'planar': A is rank deficient (rank 2 of 6); unconstrained direction(s) vy, vz, wx, wy are set to zero by the pseudo-inverse"
+    )
+    xi = arm.twist_from_lengths([0.40, 0.42])
+    assert xi[0] == pytest.approx(0.41, rel=1e-12) and np.all(xi[1:5] == 0.0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert planar_arm_without(shear=10.0).unconstrained_directions == ["wy"]
+    assert str(caught[0].message).startswith("arm 'planar': A is rank deficient (rank 5 of 6); unconstrained direction(s) wy are")
+
+
+def planar_arm_without(shear):
+    muscle = linear_muscle(bending=0.0, shear=shear, torsion=0.0)
+    return ArmModel.from_dict({"name": "planar", "muscle": muscle, "actuators": [{"name": "m1", "xyz": [0, 0.0254, 0]}, {"name": "m2", "xyz": [0, -0.0254, 0]}]})
+
+
+def test_the_model_matrices_are_read_only():
+    """A, D, the twist map and the tag mounts are shared by every call: nobody may edit them."""
+    arm = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
+    for name in ("A", "D", "twist_map", "tag_mounts"):
+        matrix = getattr(arm, name)
+        assert not matrix.flags.writeable, name
+        with pytest.raises(ValueError, match="read-only"):
+            matrix[0, 0] = 1.0
+
+
+# ------------------------------------------------------------------------- fit_tags
+
+
+def test_fit_tags_passes_xi0_robust_and_the_options_on():
+    arm = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
+    xi = arm.equilibrium_twist([90e3, 150e3, 60e3])
+    layout = arm.spec.tags
+    rows = [j for j, m in enumerate(layout.markers) if m.s > 0]
+    ids = [layout.markers[j].id for j in rows]
+    poses = np.array([scipy.linalg.expm(layout.markers[j].s * hat(xi)) @ arm.tag_mounts[j] for j in rows])
+    poses[2, :3, 3] += 0.1  # one tag 10 cm off: robust fitting drops it, plain fitting is pulled
+    args = (ids, poses)
+    robust = arm.fit_tags(*args, frame="base")
+    assert robust.outliers == (ids[2],)
+    np.testing.assert_allclose(robust.twist, xi, atol=1e-10)
+    plain = arm.fit_tags(*args, frame="base", robust=False)
+    assert plain.outliers == () and np.max(np.abs(plain.twist - xi)) > 0.1
+    # xi0 reaches the fit: it is checked there
+    with pytest.raises(FitError, match="xi0 must be 6 finite numbers"):
+        arm.fit_tags(*args, frame="base", xi0=[0, 0, 0, 0, 0, np.nan])
+    # and it is where blind directions go back to: with blind_ratio 1 all but the best-seen one are blind
+    xi0 = xi + 0.01
+    fit = arm.fit_tags(*args, frame="base", xi0=xi0, blind_ratio=1.0)
+    assert fit.blind_directions.shape == (5, 6)
+    np.testing.assert_allclose(fit.blind_directions @ fit.twist, fit.blind_directions @ xi0, atol=1e-12)
+    same = fitting.fit_tags(arm, *args, frame="base", xi0=xi0, blind_ratio=1.0)
+    np.testing.assert_array_equal(fit.twist, same.twist)

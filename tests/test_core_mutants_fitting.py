@@ -284,3 +284,170 @@ def test_estimate_base_transform_error_messages():
     nobase = helical_without_base_tag()
     with pytest.raises(FitError, match=re.escape(f"arm {nobase.name!r} has no base tag in its layout ('tags.base'); pass an initial transform")):
         estimate_base_transform(nobase, [good])
+
+
+# ------------------------------------------------------- inputs of fit_twist_to_positions
+
+
+def test_fit_to_positions_reads_xi0_and_rotations_as_it_reads_the_points():
+    """Any shape holding six numbers is xi0, and numbers written as strings are numbers, for
+    xi0 and the rotations as for s and the points."""
+    rng = np.random.default_rng(24)
+    xi = curved_twist(rng)
+    g = np.array([expm_pose(s, xi) for s in S])
+    pts = g[:, :3, 3] + rng.normal(0, 0.002, (S.size, 3))
+    rotations = np.array([noisy_rotation(R, rng, 0.01) for R in g[:, :3, :3]])
+    xi0 = xi + 0.05
+    want = fit_twist_to_positions(S, pts, xi0, rotations=rotations)
+    np.testing.assert_array_equal(fit_twist_to_positions(S, pts, xi0.reshape(1, 6), rotations=rotations), want)
+    text = [f"{c:.17g}" for c in xi0]
+    np.testing.assert_array_equal(fit_twist_to_positions(S, pts, text, rotations=rotations), want)
+    rotations_text = [[[f"{c:.17g}" for c in row] for row in R] for R in rotations]
+    np.testing.assert_array_equal(fit_twist_to_positions(S, pts, xi0, rotations=rotations_text), want)
+
+
+# ----------------------------------------------------------------------------- fit_tags
+
+
+def arm_with_tags(s_values):
+    """A spatial arm with one tag per arc position on m1 (ids 10, 11, ...), 1 cm above it."""
+    actuators = [{"name": f"m{k + 1}", "radius": 0.02, "angle": 2.0943951023931953 * k} for k in range(3)]
+    markers = [{"id": 10 + k, "actuator": "m1", "s": s} for k, s in enumerate(s_values)]
+    tags = {"offset": {"xyz": [0.0, 0.0, 0.01], "rpy": [0.0, 0.0, 0.0]}, "markers": markers}
+    return ArmModel.from_dict({"name": "tagged", "muscle": linear_muscle(), "actuators": actuators, "tags": tags})
+
+
+def tags_at(arm, xi):
+    """Ids and noiseless base-frame poses exp(s xi) g_mount of every tag of the layout."""
+    markers = arm.tags.markers
+    return [m.id for m in markers], np.array([expm_pose(m.s, xi) @ arm.tag_mounts[j] for j, m in enumerate(markers)])
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_fit_tags_keeps_rotation_rates_below_the_sampling_limit_of_the_tags_used(sign):
+    """Tags at s = 0.5, 0.75, 1 (largest gap 0.5, from the base): a bending rate of 7 rad is
+    beyond 0.999 pi / 0.5, and the fit is held at that bound; 5 rad is below it and found
+    exactly. With a fourth tag at s = 0.25 that is an outlier and dropped, the limit of the
+    tags left applies."""
+    limit = 0.999 * np.pi / 0.5
+    three = arm_with_tags([0.5, 0.75, 1.0])
+    fast = np.array([0.4, 0.0, 0.0, 0.0, 0.0, 7.0 * sign])
+    held = three.fit_tags(*tags_at(three, fast), frame="base", robust=False)
+    assert held.twist[5] == pytest.approx(sign * limit, rel=1e-12)
+    assert np.all(np.abs(held.twist[3:]) <= limit * (1 + 1e-12))
+    slow = np.array([0.4, 0.0, 0.0, 0.0, 0.0, 5.0 * sign])
+    np.testing.assert_allclose(three.fit_tags(*tags_at(three, slow), frame="base", robust=False).twist, slow, atol=1e-9)
+
+    four = arm_with_tags([0.25, 0.5, 0.75, 1.0])
+    ids, poses = tags_at(four, fast)
+    poses[0, :3, 3] += 0.1
+    dropped = four.fit_tags(ids, poses, frame="base")
+    assert dropped.outliers == (10,) and dropped.used == (11, 12, 13)
+    assert dropped.twist[5] == pytest.approx(sign * limit, rel=1e-12)
+
+
+def reference_tag_fit(arm, ids, poses, truth, orientations, weight):
+    """scipy's least_squares on the plain (not robust) cost of fit_tags, written out with
+    scipy's expm and Rotation, from the truth."""
+    rows = [arm.tags.index(i) for i in ids]
+
+    def residual(x):
+        g = [expm_pose(arm.tags.markers[j].s, x) @ arm.tag_mounts[j] for j in rows]
+        r = [gk[:3, 3] - Q[:3, 3] for gk, Q in zip(g, poses)]
+        if orientations:
+            r += [weight * rotvec(Q[:3, :3].T @ gk[:3, :3]) for gk, Q in zip(g, poses)]
+        return np.concatenate(r)
+
+    return least_squares(residual, truth, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+
+
+def noisy_capture(arm, xi, rng, position=0.002, angle=0.02):
+    ids, poses = tags_at(arm, xi)
+    for Q in poses:
+        Q[:3, :3] = noisy_rotation(Q[:3, :3], rng, angle)
+        Q[:3, 3] += rng.normal(0, position, 3)
+    return ids, poses
+
+
+@pytest.mark.parametrize("orientations, weight", [(False, 0.5), (True, 0.5), (True, 2.0)])
+def test_fit_tags_is_the_least_squares_optimum_of_the_capture(orientations, weight):
+    rng = np.random.default_rng({(False, 0.5): 41, (True, 0.5): 42, (True, 2.0): 43}[(orientations, weight)])
+    arm = arm_with_tags([0.2, 0.4, 0.6, 0.8, 1.0])
+    xi = curved_twist(rng)
+    ids, poses = noisy_capture(arm, xi, rng)
+    fit = arm.fit_tags(ids, poses, frame="base", robust=False, orientations=orientations, rotation_weight=weight)
+    np.testing.assert_allclose(fit.twist, reference_tag_fit(arm, ids, poses, xi, orientations, weight), rtol=0, atol=1e-7)
+    if orientations:  # the orientations pull the answer: it is not the positions-only optimum
+        assert np.max(np.abs(fit.twist - reference_tag_fit(arm, ids, poses, xi, False, weight))) > 1e-4
+
+
+def test_fit_tags_budget_and_tolerance_change_the_answer():
+    rng = np.random.default_rng(44)
+    arm = arm_with_tags([0.2, 0.4, 0.6, 0.8, 1.0])
+    xi = curved_twist(rng)
+    ids, poses = noisy_capture(arm, xi, rng, position=0.01)
+    kwargs = {"frame": "base", "xi0": xi + 0.3}
+    full = arm.fit_tags(ids, poses, **kwargs)
+    for options in ({"max_evaluations": 2}, {"tolerance": 1e-1}):
+        short = arm.fit_tags(ids, poses, **kwargs, **options)
+        assert np.all(np.isfinite(short.twist)) and short.rms > full.rms * (1 + 1e-9), options
+
+
+def test_the_robust_cost_is_scipys_soft_l1_cost():
+    """_robust_cost ranks the robust starts: the cost scipy's least_squares reports for loss
+    soft_l1 with f_scale, for residuals that do not depend on x."""
+    from cctm_model.fitting import _robust_cost
+
+    rng = np.random.default_rng(45)
+    for scale in (0.01, 0.3, 2.0):
+        r = rng.normal(0, 1, 12) * scale * rng.uniform(0.1, 10)
+        out = least_squares(lambda x, r=r: r + 0.0 * x[0], [0.0], loss="soft_l1", f_scale=scale, max_nfev=1)
+        assert _robust_cost(r, scale) == pytest.approx(out.cost, rel=1e-12)
+
+
+def test_fit_tags_base_transform_is_read_as_a_rigid_transform():
+    """A camera -> base transform given as nested lists of integers is a float transform; one
+    whose rotation is orthonormal to 1e-7 (printed with 7 decimals) is rigid; one scaled by
+    1.01 is not."""
+    arm = HELICAL
+    xi = arm.equilibrium_twist([90e3, 150e3, 60e3])
+    rows = [1, 2, 3, 5, 6, 7]
+    ids = [arm.tags.markers[j].id for j in rows]
+    poses = np.array([tag_pose(arm, j, xi) for j in rows])
+    T = np.eye(4, dtype=int).tolist()
+    fit = arm.fit_tags(ids, poses, base_transform=T)
+    assert fit.base_transform.dtype == np.float64
+    np.testing.assert_array_equal(fit.base_transform, np.eye(4))
+    R = Rotation.from_rotvec([0.3, -0.2, 0.1]).as_matrix()
+    printed = transform(np.round(R, 7), [0.0, 0.0, 0.0])
+    assert np.max(np.abs(printed[:3, :3].T @ printed[:3, :3] - np.eye(3))) > 1e-8  # beyond numpy's default atol
+    camera = np.linalg.inv(printed) @ poses
+    np.testing.assert_allclose(arm.fit_tags(ids, camera, base_transform=printed).twist, xi, atol=1e-5)
+    scaled = transform(1.01 * R, [0.0, 0.0, 0.0])
+    with pytest.raises(FitError, match=re.escape("base_transform must be a rigid transform (its rotation is not orthonormal)")):
+        arm.fit_tags(ids, camera, base_transform=scaled)
+
+
+def test_fit_to_positions_resets_the_directions_below_blind_ratio_of_the_best_seen():
+    """blind_ratio is relative to the largest singular value of the residual's Jacobian at
+    the optimum: the directions below it go back to xi0, the others keep the optimum. Checked
+    against the optimum of scipy's least_squares and that Jacobian, built here with expm, with
+    the cut above the second singular value (one direction kept) and between the third and
+    the second (two kept)."""
+    rng = np.random.default_rng(25)
+    xi = curved_twist(rng)
+    pts = np.array([expm_pose(s, xi)[:3, 3] for s in S]) + rng.normal(0, 0.002, (S.size, 3))
+    optimum = reference_fit(S, pts, xi)
+
+    def residual(x):
+        return np.concatenate([expm_pose(s, x)[:3, 3] - p for s, p in zip(S, pts)])
+
+    h = 1e-6
+    jac = np.stack([(residual(optimum + h * e) - residual(optimum - h * e)) / (2 * h) for e in np.eye(6)], axis=1)
+    _, sv, vt = np.linalg.svd(jac)
+    assert sv[0] > 1.2 and sv[1] / sv[0] < 0.9 and sv[2] / sv[1] > 0.98  # the shape the cases below rely on
+    xi0 = xi + 0.05
+    for kept, ratio in ((1, 1.0), (2, 0.5 * (sv[1] + sv[2]) / sv[0])):
+        seen = vt[:kept]
+        want = xi0 + seen.T @ (seen @ (optimum - xi0))
+        np.testing.assert_allclose(fit_twist_to_positions(S, pts, xi0, blind_ratio=ratio), want, rtol=0, atol=1e-7, err_msg=f"{kept} kept")

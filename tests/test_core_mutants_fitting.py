@@ -451,3 +451,106 @@ def test_fit_to_positions_resets_the_directions_below_blind_ratio_of_the_best_se
         seen = vt[:kept]
         want = xi0 + seen.T @ (seen @ (optimum - xi0))
         np.testing.assert_allclose(fit_twist_to_positions(S, pts, xi0, blind_ratio=ratio), want, rtol=0, atol=1e-7, err_msg=f"{kept} kept")
+
+
+def test_a_fit_without_budget_is_the_farthest_tags_own_twist():
+    """One evaluation per start: the answer is the best start, and for a capture of the helical
+    arm (1 mm, 10 mrad noise) that is the twist of the farthest tag's own pose, log(Q
+    g_mount^-1) / s on the branch nearest the rest twist's (the arm turns more than half a
+    turn there: scipy's principal logm would be another twist); for a noiseless capture it is
+    the truth."""
+    from cctm_model.lie import se3_log_near
+
+    arm = HELICAL
+    rng = np.random.default_rng(46)
+    xi = arm.equilibrium_twist([90e3, 150e3, 60e3])
+    rest = arm.equilibrium_twist(np.zeros(3))
+    rows = [1, 2, 3, 5, 6, 7]  # every tag but the two at s = 0; 3 and 7 (ids 9, 33) are the farthest
+    ids = [arm.tags.markers[j].id for j in rows]
+    exact = np.array([tag_pose(arm, j, xi) for j in rows])
+    fit = arm.fit_tags(ids, exact, frame="base", robust=False, max_evaluations=1)
+    np.testing.assert_allclose(fit.twist, xi, rtol=0, atol=1e-9)
+    noisy = exact.copy()
+    for Q in noisy:
+        Q[:3, :3] = noisy_rotation(Q[:3, :3], rng, 0.01)
+        Q[:3, 3] += rng.normal(0, 0.001, 3)
+    s = arm.tags.markers[3].s
+    own = se3_log_near(noisy[2] @ np.linalg.inv(arm.tag_mounts[3]), rest * s) / s
+    assert abs(own[3] * s) > np.pi  # beyond the principal branch
+    fit = arm.fit_tags(ids, noisy, frame="base", robust=False, max_evaluations=1)
+    np.testing.assert_allclose(fit.twist, own, rtol=0, atol=1e-12)
+
+
+def test_fit_tags_error_messages_name_the_input():
+    arm = HELICAL
+    xi = arm.equilibrium_twist([90e3, 150e3, 60e3])
+    ids = arm.tags.ids
+    poses = np.array([tag_pose(arm, j, xi) for j in ALL])
+    cases = [
+        ((ids, poses[:3]), {}, "poses must have shape (8, 4, 4) to match the ids, got (3, 4, 4)"),
+        ((ids, np.full((8, 4, 4), np.nan)), {}, "poses must be finite"),
+        ((ids, poses), {"xi0": np.zeros(5)}, "xi0 must be 6 finite numbers, got [0.0, 0.0, 0.0, 0.0, 0.0]"),
+        ((ids, poses), {"xi0": [0, 0, 0, 0, 0, np.inf]}, "xi0 must be 6 finite numbers, got [0.0, 0.0, 0.0, 0.0, 0.0, inf]"),
+        ((ids, poses), {"frame": "world"}, "frame must be 'camera' or 'base', got 'world'"),
+        ((ids, poses), {"base_transform": np.eye(3)}, "base_transform must be a finite (4, 4) transform, got shape (3, 3)"),
+        (([7, 8], poses[[1, 2]]), {}, "the base tag 6 is not in the capture (ids: [7, 8]), so the camera frame cannot be aligned; pass base_transform"),
+        (
+            ([6, 7, 30], poses[[0, 1, 4]]),
+            {},
+            "a twist from tag positions needs at least 2 known tag(s) with s > 0 besides the base tag, got 1 (ids [6, 7, 30])",
+        ),
+        (
+            ([6, 30], poses[[0, 4]]),
+            {"orientations": True},
+            "a twist from tag positions and orientations needs at least 1 known tag(s) with s > 0 besides the base tag, got 0 (ids [6, 30])",
+        ),
+    ]
+    for args, kwargs, message in cases:
+        with pytest.raises(FitError, match="^" + re.escape(message) + "$"):
+            arm.fit_tags(*args, **kwargs)
+    nobase = helical_without_base_tag()
+    with pytest.raises(FitError, match="^" + re.escape(f"arm {nobase.name!r}: poses in the camera frame need a base_transform, or a base tag in the layout ('tags.base')") + "$"):
+        nobase.fit_tags(ids, poses)
+    # positions alone need two tags with s > 0; with orientations one is enough
+    assert np.all(np.isfinite(arm.fit_tags([6, 7, 30], poses[[0, 1, 4]], orientations=True).twist))
+
+
+def test_fit_tags_defaults_and_the_forms_of_xi0():
+    """Defaults: positions only, robust, 600 evaluations. xi0 of any shape holding six
+    numbers, or written as strings, is the same start."""
+    rng = np.random.default_rng(47)
+    arm = arm_with_tags([0.2, 0.4, 0.6, 0.8, 1.0])
+    xi = curved_twist(rng)
+    ids, poses = noisy_capture(arm, xi, rng)
+    poses[1, :3, 3] += 0.1
+    default = arm.fit_tags(ids, poses, frame="base")
+    explicit = arm.fit_tags(ids, poses, frame="base", orientations=False, robust=True, max_evaluations=600)
+    np.testing.assert_array_equal(default.twist, explicit.twist)
+    assert default.outliers == (11,)
+    np.testing.assert_allclose(default.twist, reference_tag_fit(arm, [10, 12, 13, 14], poses[[0, 2, 3, 4]], xi, False, 0.5), atol=1e-7)
+    xi0 = xi + 0.02
+    want = arm.fit_tags(ids, poses, frame="base", xi0=xi0, blind_ratio=1.0).twist
+    for form in (xi0.reshape(2, 3), [f"{c:.17g}" for c in xi0]):
+        np.testing.assert_array_equal(arm.fit_tags(ids, poses, frame="base", xi0=form, blind_ratio=1.0).twist, want)
+
+
+def test_the_base_tag_aligns_the_camera_wherever_it_is_listed():
+    """A layout whose base tag (s = 0) comes last: the camera frame is aligned by that tag."""
+    arm = ArmModel.from_dict(
+        {
+            "name": "base_last",
+            "muscle": linear_muscle(),
+            "actuators": [{"name": f"m{k + 1}", "radius": 0.02, "angle": 2.0943951023931953 * k} for k in range(3)],
+            "tags": {
+                "offset": {"xyz": [0.0, 0.0, 0.01], "rpy": [0.0, 0.0, 0.0]},
+                "base": 5,
+                "markers": [{"id": 10 + k, "actuator": "m1", "s": s} for k, s in enumerate([0.5, 0.75, 1.0])] + [{"id": 5, "actuator": "m2", "s": 0.0}],
+            },
+        }
+    )
+    xi = np.array([0.41, 0.0, 0.0, 0.3, -0.8, 1.1])
+    T = transform(Rotation.from_rotvec([0.2, -0.4, 0.3]).as_matrix(), [0.1, -0.2, 0.6])  # camera -> base
+    ids, poses = tags_at(arm, xi)
+    fit = arm.fit_tags(ids, np.linalg.inv(T) @ poses)
+    np.testing.assert_allclose(fit.base_transform, T, atol=1e-12)
+    np.testing.assert_allclose(fit.twist, xi, atol=1e-9)

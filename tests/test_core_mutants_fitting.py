@@ -554,3 +554,32 @@ def test_the_base_tag_aligns_the_camera_wherever_it_is_listed():
     fit = arm.fit_tags(ids, np.linalg.inv(T) @ poses)
     np.testing.assert_allclose(fit.base_transform, T, atol=1e-12)
     np.testing.assert_allclose(fit.twist, xi, atol=1e-9)
+
+
+def test_the_robust_fit_drops_outliers_only_while_enough_tags_are_left():
+    """Base frame, the helical arm (positions: two tags with s > 0 needed). With an outlier
+    threshold of 0 every tag is an outlier: the worst is dropped, one at a time, until exactly
+    two with s > 0 are left (which the fit then meets to ~1e-12 m, not exactly). A tag with s > 0 off by 10 cm stays when it is one
+    of the last two; an s = 0 tag off is dropped whatever is left."""
+    arm = HELICAL
+    rng = np.random.default_rng(48)
+    xi = arm.equilibrium_twist([90e3, 150e3, 60e3])
+    s_of = {m.id: m.s for m in arm.tags.markers}
+
+    def capture(ids, offsets, noise=0.0):
+        poses = np.array([tag_pose(arm, arm.tags.index(i), xi) for i in ids])
+        moving = [k for k, i in enumerate(ids) if s_of[i] > 0]  # s = 0 tags: exact (residual 0)
+        poses[moving, :3, 3] += rng.normal(0, noise, (len(moving), 3))
+        for i, off in offsets.items():
+            poses[ids.index(i), :3, 3] += [0.0, off, 0.0]
+        return poses
+
+    ids = arm.tags.ids
+    fit = arm.fit_tags(ids, capture(ids, {}, noise=0.001), frame="base", outlier_threshold=0.0)
+    assert sum(s_of[i] > 0 for i in fit.used) == 2 and len(fit.outliers) == 4
+    assert {6, 30} <= set(fit.used)  # residual 0: never the worst, and not counted as s > 0
+    fit = arm.fit_tags([7, 8], capture([7, 8], {8: 0.1}), frame="base")
+    assert fit.outliers == () and fit.used == (7, 8)
+    fit = arm.fit_tags([30, 7, 8], capture([30, 7, 8], {30: 0.1}), frame="base")
+    assert fit.outliers == (30,) and fit.used == (7, 8)
+    np.testing.assert_allclose(fit.twist, xi, atol=1e-9)

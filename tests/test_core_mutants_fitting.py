@@ -583,3 +583,34 @@ def test_the_robust_fit_drops_outliers_only_while_enough_tags_are_left():
     fit = arm.fit_tags([30, 7, 8], capture([30, 7, 8], {30: 0.1}), frame="base")
     assert fit.outliers == (30,) and fit.used == (7, 8)
     np.testing.assert_allclose(fit.twist, xi, atol=1e-9)
+
+
+def test_each_start_is_what_fit_tags_documents():
+    """One evaluation per start, so the answer is the best start (lowest position RMS) as it
+    is. Each case makes one start exact and spoils the farthest tags' orientations (0.3 rad;
+    positions exact), so the start from their own pose is wrong: the rest twist (all
+    pressures at the lower limit), the straight untwisted arm of the rest length, and the
+    farthest tag's pose taken on the branch nearest xi0 when xi0 is given."""
+    arm = HELICAL
+    rows = [1, 2, 3, 5, 6, 7]
+    ids = [arm.tags.markers[j].id for j in rows]
+    rest = arm.equilibrium_twist(np.full(3, arm.pressure_limits[0]))
+
+    def capture(xi, spoil=True):
+        poses = np.array([tag_pose(arm, j, xi) for j in rows])
+        if spoil:
+            for k in (2, 5):  # tags 9 and 33, s = 0.855
+                poses[k, :3, :3] = poses[k, :3, :3] @ Rotation.from_rotvec([0.3, -0.2, 0.1]).as_matrix()
+        return poses
+
+    fit = arm.fit_tags(ids, capture(rest), frame="base", robust=False, max_evaluations=1)
+    np.testing.assert_allclose(fit.twist, rest, rtol=0, atol=1e-12)
+    straight = np.array([np.linalg.norm(rest[:3]), 0, 0, 0, 0, 0])
+    fit = arm.fit_tags(ids, capture(straight), frame="base", robust=False, max_evaluations=1)
+    np.testing.assert_allclose(fit.twist, straight, rtol=0, atol=1e-12)
+    # a torsion of +2 rad: its farthest tag turns +1.7 rad about the backbone, the rest twist's
+    # -3.85 rad; the branch nearest the rest's would be 1.7 - 2 pi
+    xi = rest.copy()
+    xi[3] = 2.0
+    fit = arm.fit_tags(ids, capture(xi, spoil=False), frame="base", robust=False, xi0=xi + 0.01, max_evaluations=1)
+    np.testing.assert_allclose(fit.twist, xi, rtol=0, atol=1e-9)

@@ -614,3 +614,41 @@ def test_each_start_is_what_fit_tags_documents():
     xi[3] = 2.0
     fit = arm.fit_tags(ids, capture(xi, spoil=False), frame="base", robust=False, xi0=xi + 0.01, max_evaluations=1)
     np.testing.assert_allclose(fit.twist, xi, rtol=0, atol=1e-9)
+
+
+def test_the_joint_fit_spends_only_its_budget():
+    """max_evaluations=1: scipy evaluates the start and stops there, so the estimate is where
+    the joint fit started (the average), with each capture's own fit as its twist."""
+    rng = np.random.default_rng(35)
+    T = transform(Rotation.random(random_state=9).as_matrix(), [0.2, 0.1, 0.4])
+    twists = HELICAL.equilibrium_twist(rng.uniform(0, 380e3, (3, 3)))
+    captures = make_captures(HELICAL, T, twists, [ALL, ALL, ALL], rng)
+    full = estimate_base_transform(HELICAL, captures)
+    assert np.max(np.abs(full.transform - full.average)) > 1e-5
+    est = estimate_base_transform(HELICAL, captures, max_evaluations=1)
+    np.testing.assert_array_equal(est.transform, est.average)
+    for c, (ids, poses) in enumerate(captures):
+        own = HELICAL.fit_tags(ids, poses, base_transform=est.average, robust=False)
+        np.testing.assert_allclose(est.twists[c], own.twist, rtol=0, atol=1e-12)
+
+
+def test_the_covariance_is_over_the_tags_used():
+    """After an outlier is dropped, the covariance is (r.r / dof) (J^T J)^-1 of the tags used:
+    J built here with expm by central differences, dof = residuals - 6."""
+    rng = np.random.default_rng(49)
+    arm = arm_with_tags([0.2, 0.4, 0.6, 0.8, 1.0])
+    xi = curved_twist(rng)
+    ids, poses = noisy_capture(arm, xi, rng)
+    poses[1, :3, 3] += 0.1
+    fit = arm.fit_tags(ids, poses, frame="base")
+    assert fit.outliers == (11,)
+    used = [0, 2, 3, 4]
+
+    def residual(x):
+        return np.concatenate([(expm_pose(arm.tags.markers[j].s, x) @ arm.tag_mounts[j])[:3, 3] - poses[j, :3, 3] for j in used])
+
+    h = 1e-6
+    jac = np.stack([(residual(fit.twist + h * e) - residual(fit.twist - h * e)) / (2 * h) for e in np.eye(6)], axis=1)
+    r = residual(fit.twist)
+    want = (r @ r / (r.size - 6)) * np.linalg.inv(jac.T @ jac)
+    np.testing.assert_allclose(fit.covariance, want, rtol=1e-5, atol=0)

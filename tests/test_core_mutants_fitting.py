@@ -7,6 +7,7 @@ the bad input."""
 
 import dataclasses
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -554,6 +555,10 @@ def test_the_base_tag_aligns_the_camera_wherever_it_is_listed():
     fit = arm.fit_tags(ids, np.linalg.inv(T) @ poses)
     np.testing.assert_allclose(fit.base_transform, T, atol=1e-12)
     np.testing.assert_allclose(fit.twist, xi, atol=1e-9)
+    assert fit.ids == (10, 11, 12, 5) and fit.used == (10, 11, 12)
+    # the base tag's own residual: its aligned pose against its predicted one, 0 by construction
+    assert fit.residuals[3] == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(fit.residuals[:3], 0.0, atol=1e-9)
 
 
 def test_the_robust_fit_drops_outliers_only_while_enough_tags_are_left():
@@ -652,3 +657,22 @@ def test_the_covariance_is_over_the_tags_used():
     r = residual(fit.twist)
     want = (r @ r / (r.size - 6)) * np.linalg.inv(jac.T @ jac)
     np.testing.assert_allclose(fit.covariance, want, rtol=1e-5, atol=0)
+
+
+def test_the_covariance_needs_residuals_beyond_the_rank():
+    """dof = residuals - rank(J): two tags with s > 0 give 6 residuals for 6 unknowns, dof 0,
+    and a covariance of NaN (6, 6) without dividing by zero; a straight backbone's wx is
+    blind (rank 5), so the same two tags leave dof 1 and a finite covariance (0 here: the
+    capture is met exactly)."""
+    arm = arm_with_tags([0.5, 1.0])
+    bent = np.array([0.4, 0.0, 0.0, 0.2, -0.5, 0.9])
+    rng = np.random.default_rng(50)
+    ids, poses = noisy_capture(arm, bent, rng, position=0.001)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fit = arm.fit_tags(ids, poses, frame="base", robust=False)
+    assert fit.covariance.shape == (6, 6) and np.all(np.isnan(fit.covariance))
+    straight = np.array([0.4, 0.0, 0.0, 0.0, 0.0, 0.0])  # noiseless: the fit stays exactly straight
+    fit = arm.fit_tags(*tags_at(arm, straight), frame="base", robust=False)
+    assert fit.blind_directions.shape == (1, 6)
+    assert fit.covariance.shape == (6, 6) and np.all(np.isfinite(fit.covariance))

@@ -676,3 +676,17 @@ def test_the_covariance_needs_residuals_beyond_the_rank():
     fit = arm.fit_tags(*tags_at(arm, straight), frame="base", robust=False)
     assert fit.blind_directions.shape == (1, 6)
     assert fit.covariance.shape == (6, 6) and np.all(np.isfinite(fit.covariance))
+
+
+def test_tag_ids_are_whole_numbers_of_any_type_and_poses_any_real_numbers():
+    arm = HELICAL
+    xi = arm.equilibrium_twist([90e3, 150e3, 60e3])
+    poses = np.array([tag_pose(arm, j, xi) for j in ALL])
+    want = arm.fit_tags(arm.tags.ids, poses).twist
+    as_floats = [float(i) for i in arm.tags.ids]  # 6.0 is tag 6
+    np.testing.assert_array_equal(arm.fit_tags(as_floats, poses).twist, want)
+    text = [[[f"{c:.17g}" for c in row] for row in Q] for Q in poses]  # numbers written as strings
+    np.testing.assert_array_equal(arm.fit_tags(arm.tags.ids, text).twist, want)
+    for bad in ([6.5] + as_floats[1:], np.array(arm.tags.ids).reshape(2, 4), [f"{i}" for i in arm.tags.ids]):
+        with pytest.raises(FitError, match="^" + re.escape(f"tag ids must be a 1-d sequence of integers, got {np.asarray(bad)!r}") + "$"):
+            arm.fit_tags(bad, poses)

@@ -251,7 +251,9 @@ def _check_transform(T, what: str) -> np.ndarray:
 
 def _capture_ids(ids) -> list[int]:
     ids = np.atleast_1d(np.asarray(ids))
-    if ids.ndim != 1 or not (np.issubdtype(ids.dtype, np.integer) or np.all(np.mod(ids, 1) == 0)):
+    # integers, or floats that are whole (6.0 from a CSV); strings and the rest are refused
+    whole = ids.dtype.kind in "iu" or (ids.dtype.kind == "f" and bool(np.all(np.mod(ids, 1) == 0)))
+    if ids.ndim != 1 or not whole:
         raise FitError(f"tag ids must be a 1-d sequence of integers, got {ids!r}")
     out = [int(i) for i in ids]
     dup = sorted({i for i in out if out.count(i) > 1})

@@ -690,3 +690,29 @@ def test_tag_ids_are_whole_numbers_of_any_type_and_poses_any_real_numbers():
     for bad in ([6.5] + as_floats[1:], np.array(arm.tags.ids).reshape(2, 4), [f"{i}" for i in arm.tags.ids]):
         with pytest.raises(FitError, match="^" + re.escape(f"tag ids must be a 1-d sequence of integers, got {np.asarray(bad)!r}") + "$"):
             arm.fit_tags(bad, poses)
+
+
+def test_fit_tags_resets_a_blind_direction_to_xi0():
+    """Two tags on a straight arm leave one twist direction v unseen (rank 5; v built here
+    from the tag positions' Jacobian with expm): the answer is the optimum (the truth, the
+    positions are exact) moved along v to xi0's component, truth + v v.(xi0 - truth). No
+    start is near the truth (xi0 is 2 cm off in a seen direction, the far tag's orientation is
+    spoiled), so the move along v (second order in the positions) is not undone by the
+    fall-back to a better start."""
+    arm = arm_with_tags([0.5, 1.0])
+    straight = np.array([0.4, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+    def positions(x):
+        return np.concatenate([(expm_pose(m.s, x) @ arm.tag_mounts[j])[:3, 3] for j, m in enumerate(arm.tags.markers)])
+
+    h = 1e-6
+    jac = np.stack([(positions(straight + h * e) - positions(straight - h * e)) / (2 * h) for e in np.eye(6)], axis=1)
+    _, sv, vt = np.linalg.svd(jac)
+    assert sv[-1] < 1e-9 * sv[0] < sv[-2]  # exactly one blind direction
+    v = vt[-1]
+    xi0 = straight + 0.05 * v + 0.02 * vt[0]
+    ids, poses = tags_at(arm, straight)
+    poses[1, :3, :3] = poses[1, :3, :3] @ Rotation.from_rotvec([0.3, -0.2, 0.1]).as_matrix()
+    fit = arm.fit_tags(ids, poses, frame="base", xi0=xi0, robust=False)
+    np.testing.assert_allclose(fit.twist, straight + 0.05 * v, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(np.abs(fit.blind_directions @ v), [1.0], atol=1e-6)

@@ -1,6 +1,6 @@
-"""regulator_sim: the regulator dynamics (regulator.py) against closed forms, and the node
-against its topic/parameter contract (setpoint step response, fault injection, refusals,
-diagnostics, clean exit)."""
+"""regulator_sim: the node against its topic/parameter contract (setpoint step response, fault
+injection, refusals, diagnostics, clean exit). The regulator's dynamics (regulator.py) are
+tested in test_regulator.py."""
 
 from __future__ import annotations
 
@@ -14,161 +14,11 @@ from ros_harness import ros, wait_until  # noqa: F401
 
 from cctm_model import ArmModel
 from cctm_model.contract import stamp_to_ns
-from cctm_sim_driver.regulator import Regulator
 
 HELICAL = ARMS / "helical_50mm.yaml"
 P_MAX = ArmModel.from_yaml(HELICAL).pressure_limits[1]
 ATM = 101325.0
 WAIT = 60.0  # [s] generous: these bound waiting on a loaded machine, they measure nothing
-
-# ------------------------------------------------------------------------------- unit tests
-
-
-def test_step_response_is_exact_first_order_at_sample_times():
-    tau, target = 0.15, 200e3
-    reg = Regulator(P_MAX, time_constant=tau, max_slew_rate=0.0, noise_stddev=0.0)
-    assert reg.state == 0.0
-    reg.set_setpoint(target)
-    t, dt = 0.0, 0.01
-    for _ in range(200):
-        t += dt
-        x = reg.step(dt)
-        assert x == pytest.approx(target * (1.0 - math.exp(-t / tau)), rel=1e-12, abs=1e-7)
-    # Irregular steps too: the discretisation is exact for any dt, so the sum of the steps counts.
-    rng = np.random.default_rng(3)
-    reg.set_setpoint(50e3)
-    x0, t = reg.state, 0.0
-    for dt in rng.uniform(0.0005, 0.05, size=100):
-        t += dt
-        x = reg.step(dt)
-        assert x == pytest.approx(50e3 + (x0 - 50e3) * math.exp(-t / tau), rel=1e-12, abs=1e-7)
-
-
-def test_zero_or_negative_dt_changes_nothing():
-    reg = Regulator(P_MAX, noise_stddev=0.0)
-    reg.set_setpoint(100e3)
-    reg.step(0.02)
-    x = reg.state
-    assert reg.step(0.0) == x and reg.step(-1.0) == x and reg.step(float("nan")) == x
-
-
-def test_slew_limit():
-    rate, dt = 1e5, 0.01  # 1000 Pa per step
-    reg = Regulator(P_MAX, time_constant=0.001, max_slew_rate=rate, noise_stddev=0.0)
-    # The lag alone would jump (1 - e^-10) of the way each step: the limit holds it to 1000 Pa
-    # until the last step (where the lag's own step is just below the limit).
-    reg.set_setpoint(20e3)
-    for k in range(1, 30):
-        x = reg.step(dt)
-        assert x == pytest.approx(1000.0 * k, abs=1e-6) if k < 20 else x == pytest.approx(20e3, abs=0.1)
-    reg.set_setpoint(5e3)
-    for k in range(1, 30):
-        x = reg.step(dt)
-        assert x == pytest.approx(20e3 - 1000.0 * k, abs=0.1) if k < 15 else x == pytest.approx(5e3, abs=0.1)
-    # With a slower lag the limit only bites while the lag would be faster than the limit.
-    tau, rate = 0.15, 5e5
-    reg = Regulator(P_MAX, time_constant=tau, max_slew_rate=rate, noise_stddev=0.0)
-    free = Regulator(P_MAX, time_constant=tau, max_slew_rate=0.0, noise_stddev=0.0)
-    reg.set_setpoint(300e3)
-    free.set_setpoint(300e3)
-    clamped_steps = 0
-    for _ in range(300):
-        before = reg.state
-        x = reg.step(dt)
-        free.step(dt)
-        assert abs(x - before) <= rate * dt * (1 + 1e-12)
-        lag_step = -math.expm1(-dt / tau) * (300e3 - before)
-        if lag_step > rate * dt:
-            clamped_steps += 1
-            assert x - before == pytest.approx(rate * dt)
-        else:
-            assert x - before == pytest.approx(lag_step)
-    assert clamped_steps > 5
-    assert reg.state == pytest.approx(300e3, abs=1.0) and free.state == pytest.approx(300e3, abs=1.0)
-
-
-def test_setpoint_and_state_saturate_to_range():
-    reg = Regulator(P_MAX, time_constant=0.05, max_slew_rate=0.0, noise_stddev=0.0)
-    r = reg.set_setpoint(P_MAX + 120e3)
-    assert r.accepted and r.saturated and r.target == P_MAX
-    states = [reg.step(0.01) for _ in range(200)]
-    assert max(states) <= P_MAX and states[-1] == pytest.approx(P_MAX, rel=1e-9)
-    r = reg.set_setpoint(-20e3)
-    assert r.accepted and r.saturated and r.target == 0.0
-    states = [reg.step(0.01) for _ in range(300)]
-    assert min(states) >= 0.0 and states[-1] == pytest.approx(0.0, abs=1e-6)
-    r = reg.set_setpoint(100e3)
-    assert r.accepted and not r.saturated and r.target == 100e3 and not reg.saturated
-
-
-@pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
-def test_non_finite_setpoints_are_ignored(bad):
-    reg = Regulator(P_MAX, noise_stddev=0.0)
-    reg.set_setpoint(120e3)
-    r = reg.set_setpoint(bad)
-    assert not r.accepted and r.target == 120e3 and reg.target == 120e3
-    assert reg.ignored_count == 1 and (reg.last_invalid == bad or math.isnan(reg.last_invalid))
-    for _ in range(100):
-        reg.step(0.01)
-    assert math.isfinite(reg.state) and reg.state == pytest.approx(120e3, rel=1e-2)
-    reg.set_setpoint(80e3)
-    assert reg.last_invalid is None and reg.ignored_count == 1 and reg.target == 80e3
-
-
-def test_noise_is_on_the_reading_only_and_seeded():
-    sigma = 300.0
-    reg = Regulator(P_MAX, noise_stddev=sigma, rng=np.random.default_rng(11))
-    reg.set_setpoint(150e3)
-    for _ in range(200):
-        reg.step(0.01)
-    state = reg.state
-    readings = np.array([reg.read() for _ in range(20000)])
-    assert reg.state == state  # reading never disturbs the state
-    assert abs(readings.mean() - state) < 5 * sigma / math.sqrt(readings.size)
-    assert readings.std() == pytest.approx(sigma, rel=0.05)
-    twin = Regulator(P_MAX, noise_stddev=sigma, rng=np.random.default_rng(11))
-    twin.state = state
-    np.testing.assert_array_equal([twin.read() for _ in range(50)], readings[:50])
-    quiet = Regulator(P_MAX, noise_stddev=0.0)
-    quiet.set_setpoint(10e3)
-    quiet.step(0.1)
-    assert quiet.read() == quiet.state
-
-
-def test_bias_and_freeze_act_on_the_reading():
-    reg = Regulator(P_MAX, time_constant=0.1, max_slew_rate=0.0, noise_stddev=0.0)
-    reg.bias = 2500.0
-    reg.freeze()  # before any reading: the current state plus bias
-    assert reg.frozen and reg.read() == 2500.0
-    reg.freeze(False)
-    reg.set_setpoint(100e3)
-    reg.step(0.5)
-    assert reg.read() == reg.state + 2500.0
-    last = reg.read()
-    reg.freeze()
-    reg.set_setpoint(20e3)
-    for _ in range(50):
-        reg.step(0.01)
-        assert reg.read() == last
-    reg.freeze()  # freezing again keeps the first value
-    assert reg.read() == last
-    reg.freeze(False)
-    assert reg.read() == reg.state + 2500.0 and reg.state < 30e3
-
-
-def test_invalid_construction_and_settings():
-    with pytest.raises(ValueError):
-        Regulator(0.0)
-    with pytest.raises(ValueError):
-        Regulator(P_MAX, time_constant=0.0)
-    with pytest.raises(ValueError):
-        Regulator(P_MAX, noise_stddev=-1.0)
-    reg = Regulator(P_MAX)
-    with pytest.raises(ValueError):
-        reg.max_slew_rate = -5.0
-    with pytest.raises(ValueError):
-        reg.time_constant = float("nan")
-
 
 # ------------------------------------------------------------------------ integration tests
 

@@ -19,8 +19,8 @@
 # the tests.
 #
 # Variables:
-#   MUTATE_PATHS  modules of cctm_model to mutate, without .py (default: the pure core and
-#                 the policy classes)
+#   MUTATE_PATHS  modules of cctm_model to mutate, without .py, or cctm_sim_driver/<module>
+#                 (default: the pure core, the policy classes and the simulated regulator)
 #   MUTATE_TESTS  pytest files run against each mutant (globs, relative to the repository)
 #   MUTATE_JOBS   mutants tested at once (default 2)
 #   MUTATE_DIR    the scratch workspace (default out/mutate; deleted and made anew)
@@ -36,11 +36,12 @@ set -euo pipefail
 {
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-PATHS="${MUTATE_PATHS:-lie contraction config geometry model inverse fitting pressure_set setpoint_ramp rate_limit}"
-TESTS="${MUTATE_TESTS:-tests/test_model_*.py tests/test_pressure_set.py tests/test_setpoint_ramp.py tests/test_rate_limit.py tests/test_core_mutants_*.py}"
+PATHS="${MUTATE_PATHS:-lie contraction config geometry model inverse fitting pressure_set setpoint_ramp rate_limit cctm_sim_driver/regulator}"
+TESTS="${MUTATE_TESTS:-tests/test_model_*.py tests/test_pressure_set.py tests/test_setpoint_ramp.py tests/test_rate_limit.py tests/test_regulator.py tests/test_core_mutants_*.py}"
 JOBS="${MUTATE_JOBS:-2}"
 WS="${MUTATE_DIR:-$ROOT/out/mutate}"
 PKG="$ROOT/src/cctm_model/cctm_model"
+SIM="$ROOT/src/cctm_sim_driver/cctm_sim_driver"
 EXPLAINED="$ROOT/tests/MUTATION.md"
 
 die() { printf 'mutate: %s\n' "$*" >&2; exit 2; }
@@ -51,7 +52,12 @@ command -v mutmut >/dev/null || die "mutmut is not installed: run it through too
 only=()
 for m in $PATHS; do
     m="${m%.py}"
-    [[ -f "$PKG/$m.py" ]] || die "MUTATE_PATHS: no module $m in src/cctm_model/cctm_model (give names like lie, inverse, bag/steps)"
+    if [[ "$m" == cctm_sim_driver/* ]]; then
+        [[ -f "$SIM/${m#cctm_sim_driver/}.py" ]] || die "MUTATE_PATHS: no module ${m#cctm_sim_driver/} in src/cctm_sim_driver/cctm_sim_driver"
+        only+=("$m.py")
+        continue
+    fi
+    [[ -f "$PKG/$m.py" ]] || die "MUTATE_PATHS: no module $m in src/cctm_model/cctm_model (give names like lie, inverse, bag/steps, cctm_sim_driver/regulator)"
     only+=("cctm_model/$m.py")
 done
 [[ ${#only[@]} -gt 0 ]] || die "MUTATE_PATHS is empty"
@@ -70,13 +76,16 @@ esac
 rm -rf "$WS"
 mkdir -p "$WS"
 cp -r "$PKG" "$WS/cctm_model"
+cp -r "$SIM" "$WS/cctm_sim_driver"
 cp -r "$ROOT/tests" "$WS/tests"
 cp -r "$ROOT/config" "$WS/config"
 find "$WS" -name __pycache__ -prune -exec rm -rf {} +
 
 {
     echo "[mutmut]"
-    echo "source_paths = cctm_model/"
+    echo "source_paths ="
+    echo "    cctm_model/"
+    echo "    cctm_sim_driver/"
     echo "only_mutate ="
     printf '    %s\n' "${only[@]}"
     echo "also_copy = config/"
@@ -105,12 +114,14 @@ $odd"
 
 # The copy that the tests will import must be the workspace's, not the install overlay's.
 mkdir -p mutants
-cp -r cctm_model mutants/cctm_model
-where="$(cd tests && python -c 'import cctm_model; print(cctm_model.__file__)')"
-[[ "$where" == "$WS/mutants/cctm_model/__init__.py" ]] || die "tests would import cctm_model from $where, not from $WS/mutants"
+for pkg in cctm_model cctm_sim_driver; do
+    cp -r "$pkg" "mutants/$pkg"
+    where="$(cd tests && python -c "import $pkg; print($pkg.__file__)")"
+    [[ "$where" == "$WS/mutants/$pkg/__init__.py" ]] || die "tests would import $pkg from $where, not from $WS/mutants"
+done
 # Keep the (now empty) mutants/: a folder on PYTHONPATH that did not exist when the
 # interpreter started is never looked in again (importlib caches it as no finder).
-rm -rf mutants/cctm_model
+rm -rf mutants/cctm_model mutants/cctm_sim_driver
 
 mutmut run --max-children "$JOBS"
 
@@ -132,7 +143,7 @@ while IFS=$'\t' read -r name status; do
 done < not_killed.tsv
 
 # An explanation of a mutant this run killed is stale (a test now catches it): say so.
-grep -o -- '^- `cctm_model\.[^`]*`:' "$EXPLAINED" 2>/dev/null | sed 's/^- `//; s/`:$//' | while read -r name; do
+grep -o -- '^- `cctm_\(model\|sim_driver\)\.[^`]*`:' "$EXPLAINED" 2>/dev/null | sed 's/^- `//; s/`:$//' | while read -r name; do
     if grep -qxF -- "    $name: killed" results.txt; then
         echo "mutate: tests/MUTATION.md explains $name, which this run killed: drop its line"
     fi

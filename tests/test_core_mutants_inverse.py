@@ -140,11 +140,15 @@ def test_bvls_beyond_the_enumeration_is_the_brute_force_minimum():
 
 def test_bvls_overflow_nan_goes_to_the_upper_bound():
     """A request so large that BVLS overflows to NaN: those entries go to hi, where a huge
-    positive request puts them anyway."""
+    positive request puts them anyway. scipy's BVLS warns of the overflow when called alone;
+    bounded_lstsq, the public path, does not pass that warning on."""
     B = np.eye(7)
-    x = inverse.bounded_lstsq(B, np.full(7, 1e308), 0.0, 1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        x = inverse.bounded_lstsq(B, np.full(7, 1e308), 0.0, 1.0)
     np.testing.assert_array_equal(x, np.ones(7))
-    x = inverse._scipy_bvls(B, np.full(7, 1e308), 0.0, 1.0)
+    with pytest.warns(RuntimeWarning, match="overflow"):
+        x = inverse._scipy_bvls(B, np.full(7, 1e308), 0.0, 1.0)
     np.testing.assert_array_equal(x, np.ones(7))
 
 

@@ -105,3 +105,40 @@ def test_ctrl_c_before_the_node_is_up_exits_quietly(tmp_path, during):
     log = out.read_text()
     assert code == 0, log
     assert "Traceback" not in log and "KeyboardInterrupt" not in log, log
+
+
+RACE = """
+import sys
+import rclpy
+from rclpy.node import Node
+from cctm_model.ros import runtime
+
+# The race of the CI failure, made deterministic: rclpy's SIGINT handler has shut the context
+# down, so spinning raises RCLError (a RuntimeError), and our own SIGINT handler's
+# KeyboardInterrupt lands while run_node checks rclpy.ok() to decide what that error means.
+class ContextGone(Node):
+    def __init__(self):
+        super().__init__("context_gone")
+        real_ok = rclpy.ok
+        def ok_then_interrupted(*args, **kwargs):
+            if sys.argv[1] == "interrupt" and not getattr(ok_then_interrupted, "fired", False):
+                ok_then_interrupted.fired = True
+                raise KeyboardInterrupt
+            return real_ok(*args, **kwargs)
+        runtime.rclpy.ok = ok_then_interrupted
+        raise RuntimeError("failed to initialize wait set: the given context is not valid")
+
+sys.exit(runtime.run_node(ContextGone))
+"""
+
+
+@pytest.mark.parametrize("case", ["interrupt", "plain"])
+def test_a_runtime_error_with_a_ctrl_c_inside_its_check_is_a_normal_stop(tmp_path, case):
+    """With the KeyboardInterrupt inside the check: exit 0, no traceback. Without a Ctrl-C
+    (the context still valid): the RuntimeError is a real error and propagates (exit 1)."""
+    proc = subprocess.run([sys.executable, "-c", RACE, case], env=ros_env(next_domain_id()), capture_output=True, text=True, timeout=60)
+    log = proc.stdout + proc.stderr
+    if case == "interrupt":
+        assert proc.returncode == 0 and "Traceback" not in log, log
+    else:
+        assert proc.returncode == 1 and "RuntimeError: failed to initialize wait set" in log, log

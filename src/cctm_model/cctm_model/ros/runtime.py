@@ -68,8 +68,15 @@ def run_node(node_class: Callable[[], Node], args=None, executor_class=SingleThr
         return 2
     except RuntimeError:
         # A SIGINT that lands while rclpy converts a taken message comes out of spin as
-        # RuntimeError("Unable to convert call argument ..."): a normal stop after Ctrl-C.
-        if rclpy.ok() and not interrupted:
+        # RuntimeError("Unable to convert call argument ..."), and one whose rclpy handler
+        # shut the context down first as RCLError (a RuntimeError) from the wait set: a
+        # normal stop after Ctrl-C. Our own handler's KeyboardInterrupt may then land inside
+        # this check: a normal stop too.
+        try:
+            stopping = bool(interrupted) or not rclpy.ok()
+        except KeyboardInterrupt:
+            stopping = True
+        if not stopping:
             raise
     finally:
         if interrupted:

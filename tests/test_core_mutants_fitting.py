@@ -369,6 +369,21 @@ def noisy_capture(arm, xi, rng, position=0.002, angle=0.02):
         Q[:3, 3] += rng.normal(0, position, 3)
     return ids, poses
 
+def central_jacobian(f, x, h=1e-6):
+    """(m, 6) central differences of f at the twist x (the tests' own, built on expm)."""
+    return np.stack([(f(x + h * e) - f(x - h * e)) / (2 * h) for e in np.eye(6)], axis=1)
+
+
+def capture_with_an_outlier(seed):
+    """Five tags (ids 10..14) on a curved arm, 2 mm / 20 mrad noise, tag 11 10 cm off."""
+    rng = np.random.default_rng(seed)
+    arm = arm_with_tags([0.2, 0.4, 0.6, 0.8, 1.0])
+    xi = curved_twist(rng)
+    ids, poses = noisy_capture(arm, xi, rng)
+    poses[1, :3, 3] += 0.1
+    return arm, xi, ids, poses
+
+
 
 @pytest.mark.parametrize("orientations, weight", [(False, 0.5), (True, 0.5), (True, 2.0)])
 def test_fit_tags_is_the_least_squares_optimum_of_the_capture(orientations, weight):
@@ -443,8 +458,7 @@ def test_fit_to_positions_resets_the_directions_below_blind_ratio_of_the_best_se
     def residual(x):
         return np.concatenate([expm_pose(s, x)[:3, 3] - p for s, p in zip(S, pts)])
 
-    h = 1e-6
-    jac = np.stack([(residual(optimum + h * e) - residual(optimum - h * e)) / (2 * h) for e in np.eye(6)], axis=1)
+    jac = central_jacobian(residual, optimum)
     _, sv, vt = np.linalg.svd(jac)
     assert sv[0] > 1.2 and sv[1] / sv[0] < 0.9 and sv[2] / sv[1] > 0.98  # the shape the cases below rely on
     xi0 = xi + 0.05
@@ -519,11 +533,7 @@ def test_fit_tags_error_messages_name_the_input():
 def test_fit_tags_defaults_and_the_forms_of_xi0():
     """Defaults: positions only, robust, 600 evaluations. xi0 of any shape holding six
     numbers, or written as strings, is the same start."""
-    rng = np.random.default_rng(47)
-    arm = arm_with_tags([0.2, 0.4, 0.6, 0.8, 1.0])
-    xi = curved_twist(rng)
-    ids, poses = noisy_capture(arm, xi, rng)
-    poses[1, :3, 3] += 0.1
+    arm, xi, ids, poses = capture_with_an_outlier(47)
     default = arm.fit_tags(ids, poses, frame="base")
     explicit = arm.fit_tags(ids, poses, frame="base", orientations=False, robust=True, max_evaluations=600)
     np.testing.assert_array_equal(default.twist, explicit.twist)
@@ -640,11 +650,7 @@ def test_the_joint_fit_spends_only_its_budget():
 def test_the_covariance_is_over_the_tags_used():
     """After an outlier is dropped, the covariance is (r.r / dof) (J^T J)^-1 of the tags used:
     J built here with expm by central differences, dof = residuals - 6."""
-    rng = np.random.default_rng(49)
-    arm = arm_with_tags([0.2, 0.4, 0.6, 0.8, 1.0])
-    xi = curved_twist(rng)
-    ids, poses = noisy_capture(arm, xi, rng)
-    poses[1, :3, 3] += 0.1
+    arm, _, ids, poses = capture_with_an_outlier(49)
     fit = arm.fit_tags(ids, poses, frame="base")
     assert fit.outliers == (11,)
     used = [0, 2, 3, 4]
@@ -652,8 +658,7 @@ def test_the_covariance_is_over_the_tags_used():
     def residual(x):
         return np.concatenate([(expm_pose(arm.tags.markers[j].s, x) @ arm.tag_mounts[j])[:3, 3] - poses[j, :3, 3] for j in used])
 
-    h = 1e-6
-    jac = np.stack([(residual(fit.twist + h * e) - residual(fit.twist - h * e)) / (2 * h) for e in np.eye(6)], axis=1)
+    jac = central_jacobian(residual, fit.twist)
     r = residual(fit.twist)
     want = (r @ r / (r.size - 6)) * np.linalg.inv(jac.T @ jac)
     np.testing.assert_allclose(fit.covariance, want, rtol=1e-5, atol=0)
@@ -705,8 +710,7 @@ def test_fit_tags_resets_a_blind_direction_to_xi0():
     def positions(x):
         return np.concatenate([(expm_pose(m.s, x) @ arm.tag_mounts[j])[:3, 3] for j, m in enumerate(arm.tags.markers)])
 
-    h = 1e-6
-    jac = np.stack([(positions(straight + h * e) - positions(straight - h * e)) / (2 * h) for e in np.eye(6)], axis=1)
+    jac = central_jacobian(positions, straight)
     _, sv, vt = np.linalg.svd(jac)
     assert sv[-1] < 1e-9 * sv[0] < sv[-2]  # exactly one blind direction
     v = vt[-1]

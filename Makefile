@@ -4,7 +4,7 @@
 #   test   pytest tests/ with the install overlay sourced, ROS discovery on loopback,
 #          a random ROS_DOMAIN_ID in 1..101 (unless ROS_DOMAIN_ID is set)
 #   demo   python -m cctm_sim_driver.demo [--arm $(ARM)]: the live suite, recorded and evaluated
-#   demo-offline  python -m cctm_model.sweep: every arm swept, table and PNG, no ROS graph
+#   demo-offline  python -m cctm_model.cli.sweep: every arm swept, table and PNG, no ROS graph
 #   soak   bench/soak.py [--minutes $(MINUTES)]: the suite at 3 x 1 kHz, RSS and latency, into bench/RESULTS.md
 #   mutate tools/mutate.sh: mutmut over the pure core against its fast tests (not in `test`);
 #          MUTATE_PATHS="lie inverse" picks the modules, MUTATE_TESTS the test files,
@@ -57,7 +57,7 @@ demo: venv build
 
 # The offline part only (no ROS graph): every arm swept, a table and a PNG of the backbones.
 demo-offline: venv build
-	@cd "$(ROOT)" && "$(RUN)" python -m cctm_model.sweep --plot out/demo/backbones.png
+	@cd "$(ROOT)" && "$(RUN)" python -m cctm_model.cli.sweep --plot out/demo/backbones.png
 
 # A benchmark, not a test: the live suite with the regulators at 1 kHz for $(MINUTES) min (default 10),
 # RSS of every node and twist latency in the first and last minute, appended to bench/RESULTS.md.

@@ -20,8 +20,8 @@ from scipy.linalg import expm
 from scipy.optimize import lsq_linear
 
 from cctm_model import ArmModel
-from cctm_model.geometry import backbone_shape
-from cctm_model.lie import hat, se3_exp
+from cctm_model.kinematics.backbone import backbone_shape
+from cctm_model.lie.se3 import hat, se3_exp
 from timing import best_of
 
 

@@ -102,7 +102,7 @@ def relay_main(actuators: list[str]) -> int:
         out.header.stamp = msg.header.stamp
         pub.publish(out)
 
-    from cctm_model.contract import PRESSURE, regulator_topics
+    from cctm_model.topics import PRESSURE, regulator_topics
 
     for topic in regulator_topics(actuators, PRESSURE):
         node.create_subscription(FluidPressure, topic, on_pressure, 10)
@@ -176,7 +176,7 @@ def run_subject(args, arm, rate: float, subject: str, logs: Path, output: str = 
     from sensor_msgs.msg import FluidPressure
     from tqdm import tqdm
 
-    from cctm_model.contract import (EQUILIBRIUM_STATE, EQUILIBRIUM_TWIST, PRESSURE, absolute_from_gauge,
+    from cctm_model.topics import (EQUILIBRIUM_STATE, EQUILIBRIUM_TWIST, PRESSURE, absolute_from_gauge,
                                      ns_to_sec_nanosec, regulator_topics, stamp_to_ns)
     from cctm_msgs.msg import EquilibriumState
 

@@ -1,4 +1,4 @@
-"""The loaded arm as a PyElastica rod: an independent check of cctm_model.loaded (bench/dev
+"""The loaded arm as a PyElastica rod: an independent check of cctm_model.statics.loaded (bench/dev
 code: the core package never imports pyelastica).
 
     rest = settle(arm, pressures, gravity=(0, 0, -9.81), tip_wrench=(0, 0.3, 0, 0, 0, 0))

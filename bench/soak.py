@@ -136,7 +136,7 @@ def run(args) -> int:
     from sensor_msgs.msg import FluidPressure
 
     from cctm_model import ArmModel
-    from cctm_model.contract import EQUILIBRIUM_TWIST, PRESSURE, SETPOINT, STANDARD_ATMOSPHERE, regulator_topics
+    from cctm_model.topics import EQUILIBRIUM_TWIST, PRESSURE, SETPOINT, STANDARD_ATMOSPHERE, regulator_topics
     from cctm_model.ros.convert import fluid_pressure
 
     arm_path = Path(args.arm).resolve()

@@ -1,5 +1,5 @@
 """Offline evaluation (cctm-eval / evaluate_bag) on synthetic sweep bags, the twist fit it
-relies on (cctm_model.fitting), and the bad-input cases: missing topics, mismatched
+relies on (cctm_model.estimation.tag_fit), and the bad-input cases: missing topics, mismatched
 actuators, damaged bags, unknown types."""
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from cctm_model.bag.evaluate import evaluate_bag
 from cctm_model.bag.report import summary_line
 from cctm_model.bag.steps import ArmRecording, Captures, Series, group_steps
 from cctm_model.bag.synthetic import write_sweep_bag
-from cctm_model.fitting import FitError, fit_twist_to_positions
-from cctm_model.geometry import backbone_poses
+from cctm_model.estimation.tag_fit import FitError, fit_twist_to_positions
+from cctm_model.kinematics.backbone import backbone_poses
 
 HELICAL = ARMS / "helical_50mm.yaml"
 PLANAR = ARMS / "planar_50mm.yaml"
@@ -80,7 +80,7 @@ def test_fit_keeps_the_invisible_rotation_of_a_straight_backbone():
 
 
 def test_fit_with_orientations_sees_the_torsion_of_a_straight_backbone():
-    from cctm_model.geometry import backbone_poses as poses
+    from cctm_model.kinematics.backbone import backbone_poses as poses
 
     xi = np.array([0.42, 0, 0, -4.5, 0, 0])  # straight and twisted, like the helical arm at rest
     s = np.array([0.25, 0.5, 0.75, 1.0])

@@ -12,7 +12,7 @@ from ros_harness import executable, ros, wait_until  # noqa: F401
 from cctm_model import ArmModel
 from cctm_model.bag.evaluate import evaluate_bag
 from cctm_model.bag import BagReader
-from cctm_model.contract import stamp_to_ns
+from cctm_model.topics import stamp_to_ns
 
 BAGS = sorted((REPO / "bags").glob("*_sweep"))
 ATM = 101325.0

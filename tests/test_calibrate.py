@@ -1,4 +1,4 @@
-"""cctm-calibrate (cctm_model.calibrate): muscle parameters fitted to rig-style tag bags
+"""cctm-calibrate (cctm_model.calibration.calibrate): muscle parameters fitted to rig-style tag bags
 written from a known truth arm (bag.synthetic), noiseless and noisy; the calibrated YAML;
 the command end to end; and the clear errors on bad input. The loaded model: axial
 stiffness and mass recovered from a loaded truth (camera_sim's TruthModel), the
@@ -17,8 +17,8 @@ from helpers import ARMS
 from cctm_model import ArmModel
 from cctm_model.bag.evaluate import evaluate_bag, read_bag_steps
 from cctm_model.bag.synthetic import write_sweep_bag
-from cctm_model.calibrate import CalibrationError, TagStep, apply_parameters, arm_yaml, calibrate, calibrated_muscle, muscle_yaml, parse_fit
-from cctm_model.config import load_muscle
+from cctm_model.calibration.calibrate import CalibrationError, TagStep, apply_parameters, arm_yaml, calibrate, calibrated_muscle, muscle_yaml, parse_fit
+from cctm_model.config.spec import load_muscle
 
 HELICAL = ARMS / "helical_50mm.yaml"
 PLANAR = ARMS / "planar_50mm.yaml"
@@ -208,7 +208,7 @@ def loaded_steps(arm, values, *, noise, seed, levels=3, tip_mass=None):
     """TagSteps of a loaded truth (camera_sim's TruthModel: its own solve and interpolation)
     at a one-muscle-at-a-time sweep: every layout tag, base frame, Gaussian position noise
     [m] (about a step median's of 1 cm tags), the truth's tip mass recorded on the steps."""
-    from cctm_model.sweep import one_at_a_time
+    from cctm_model.arm.sweep import one_at_a_time
     from cctm_sim_driver.truth import TruthModel
 
     truth = apply_parameters(arm, values)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from cctm_model import contract as c
+from cctm_model import topics as c
 
 
 def test_regulator_topics_follow_the_contract_and_parse_back():

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from helpers import ARMS
 
-from cctm_model.config import (
+from cctm_model.config.spec import (
     INT32_MAX,
     ConfigError,
     MuscleSpec,
@@ -31,7 +31,7 @@ from cctm_model.config import (
     resolve_config,
     tags_from_dict,
 )
-from cctm_model.contraction import ContractionModel
+from cctm_model.kinematics.muscle import ContractionModel
 
 DELETE = object()
 

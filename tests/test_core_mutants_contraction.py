@@ -1,4 +1,4 @@
-"""Tests that kill mutants of cctm_model.contraction that the other core tests let survive
+"""Tests that kill mutants of cctm_model.kinematics.muscle that the other core tests let survive
 (tests/MUTATION.md): ContractionModel.to_dict and slope, fit_contraction's defaults, input
 checks and messages, the unconstrained fit it reports, and the monotonic fit, checked against
 independent references: hand-derived polynomials, numpy's polynomial module, scipy's linear
@@ -12,7 +12,7 @@ from helpers import CONFIG
 from scipy import stats
 
 from cctm_model import ContractionModel, fit_contraction
-from cctm_model.config import load_muscle
+from cctm_model.config.spec import load_muscle
 
 TRUTH = (0.45, -0.05, -0.03, 0.02, -0.004, 0.001)  # metres, x = p / 400 kPa; decreasing on [0, 400 kPa]
 P_MAX = 400e3

@@ -1,4 +1,4 @@
-"""Tests that kill mutants of cctm_model.fitting the other tests let survive (tests/MUTATION.md,
+"""Tests that kill mutants of cctm_model.estimation.tag_fit the other tests let survive (tests/MUTATION.md,
 section fitting): fit_twist_to_positions (no test of the fast selection called it) and the
 joint fit of estimate_base_transform, each against an independent reference: the backbone
 built by hand with scipy.linalg.expm, rotation errors by scipy's Rotation, and scipy's
@@ -17,7 +17,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from cctm_model import ArmModel
-from cctm_model.fitting import FitError, estimate_base_transform, fit_twist_to_positions
+from cctm_model.estimation.tag_fit import FitError, estimate_base_transform, fit_twist_to_positions
 
 HELICAL = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
 
@@ -412,7 +412,7 @@ def test_fit_tags_budget_and_tolerance_change_the_answer():
 def test_the_robust_cost_is_scipys_soft_l1_cost():
     """_robust_cost ranks the robust starts: the cost scipy's least_squares reports for loss
     soft_l1 with f_scale, for residuals that do not depend on x."""
-    from cctm_model.fitting import _robust_cost
+    from cctm_model.estimation.tag_fit import _robust_cost
 
     rng = np.random.default_rng(45)
     for scale in (0.01, 0.3, 2.0):
@@ -474,7 +474,7 @@ def test_a_fit_without_budget_is_the_farthest_tags_own_twist():
     g_mount^-1) / s on the branch nearest the rest twist's (the arm turns more than half a
     turn there: scipy's principal logm would be another twist); for a noiseless capture it is
     the truth."""
-    from cctm_model.lie import se3_log_near
+    from cctm_model.lie.se3 import se3_log_near
 
     arm = HELICAL
     rng = np.random.default_rng(46)

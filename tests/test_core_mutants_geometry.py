@@ -1,4 +1,4 @@
-"""Tests that kill the mutants `make mutate` found alive in `cctm_model.geometry`
+"""Tests that kill the mutants `make mutate` found alive in `cctm_model.kinematics.backbone`
 (tests/MUTATION.md, "geometry"): the shape of hand-derived twists in every input form
 ((6,), (N, 6), (N, M, 6)), the poses against the closed form of a circle and against expm of
 the hand-built se(3) matrix, and the arc coefficients against their series summed in
@@ -15,8 +15,8 @@ import pytest
 from helpers import hat
 from scipy.linalg import expm
 
-from cctm_model import geometry
-from cctm_model.geometry import backbone_poses, backbone_shape
+from cctm_model.kinematics import backbone as geometry
+from cctm_model.kinematics.backbone import backbone_poses, backbone_shape
 
 FIELDS = ("arc_length", "curvature", "bending_plane_angle", "torsion", "helix_radius", "helix_pitch")
 

@@ -15,8 +15,8 @@ from helpers import ARMS
 from scipy.optimize import least_squares, lsq_linear
 
 from cctm_model import ArmModel
-from cctm_model import inverse
-from cctm_model.lie import se3_log_near
+from cctm_model.inverse import twist as inverse
+from cctm_model.lie.se3 import se3_log_near
 
 HANGING = (-9.81, 0.0, 0.0)  # the helical rig hangs down its base x axis
 SIDEWAYS = (0.0, 0.0, -9.81)

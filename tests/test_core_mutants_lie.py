@@ -14,7 +14,7 @@ import pytest
 from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
-from cctm_model import lie
+from cctm_model.lie import se3 as lie
 
 rng = np.random.default_rng(2026)
 

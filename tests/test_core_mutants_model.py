@@ -1,4 +1,4 @@
-"""Tests that kill mutants of cctm_model.model the other model tests let survive
+"""Tests that kill mutants of cctm_model.arm.single_section the other model tests let survive
 (tests/MUTATION.md, section model): how a rank-deficient direction is named, ArmModel.from_dict's
 source name and base folder, pressure_problems' default tolerance and its upper bound,
 the defaults and ``s`` of the pose methods (against the same poses built by hand with
@@ -14,10 +14,12 @@ import scipy.linalg
 from helpers import ARMS, hat, linear_muscle
 from scipy.spatial.transform import Rotation
 
-from cctm_model import ArmModel, RankDeficiencyWarning, fitting, inverse
-from cctm_model.config import ConfigError
-from cctm_model.fitting import FitError
-from cctm_model.model import _describe_direction
+from cctm_model import ArmModel, RankDeficiencyWarning
+from cctm_model.estimation import tag_fit as fitting
+from cctm_model.inverse import twist as inverse
+from cctm_model.config.spec import ConfigError
+from cctm_model.estimation.tag_fit import FitError
+from cctm_model.arm.single_section import _describe_direction
 
 SPATIAL = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
 P = np.array([50e3, 120e3, 200e3])

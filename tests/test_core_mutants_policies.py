@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cctm_model.setpoint_ramp import SetpointRamp
+from cctm_model.policy.setpoint_ramp import SetpointRamp
 
 
 def test_setpoint_ramp_jumps_to_the_target_by_default():

@@ -1,4 +1,4 @@
-"""Tests that kill mutants of cctm_model.pressure_set that tests/test_pressure_set.py lets
+"""Tests that kill mutants of cctm_model.policy.pressure_set that tests/test_pressure_set.py lets
 survive (tests/MUTATION.md): PressureSetAssembler's defaults, its exact verdicts and messages
 (they are model_node's /diagnostics and log lines), the boundaries of its windows (stale,
 sync, tolerance) and the counters and repeated sets of rate mode. Time is the injected
@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from cctm_model.contract import STANDARD_ATMOSPHERE as ATM
-from cctm_model.pressure_set import InputCheck, Level, PressureSetAssembler, Transition
+from cctm_model.topics import STANDARD_ATMOSPHERE as ATM
+from cctm_model.policy.pressure_set import InputCheck, Level, PressureSetAssembler, Transition
 
 # The fixtures of the pressure-set tests: the same arm of three actuators and injected clock.
 from test_pressure_set import HI, LO, MS, NAMES, T0, feed, make  # noqa: E402,F401

@@ -13,10 +13,11 @@ from helpers import ARMS, hat
 from scipy.linalg import expm
 
 from cctm_model import ArmModel
-from cctm_model.bag.evaluate import evaluate_bag, main
+from cctm_model.bag.evaluate import evaluate_bag
+from cctm_model.cli.evaluate import main
 from cctm_model.bag.synthetic import DEFAULT_EXTRINSIC, write_sweep_bag
-from cctm_model.fitting import FitError
-from cctm_model.sections import fit_section_twists
+from cctm_model.estimation.tag_fit import FitError
+from cctm_model.arm.multi_section import fit_section_twists
 
 TWO = ARMS / "two_section_spatial.yaml"
 STEPS, HOLD = 2, 0.5
@@ -179,7 +180,7 @@ def test_tags_with_arc_positions_are_refused_for_a_multi_section_arm_with_exit_2
 
 def test_cctm_calibrate_still_refuses_a_multi_section_arm_with_exit_2(arm, tmp_path, capsys):
     # read_bag_steps no longer refuses multi-section arms (cctm-eval takes them); calibration does.
-    from cctm_model.calibrate import main as calibrate
+    from cctm_model.cli.calibrate import main as calibrate
 
     bag = tmp_path / "two_section"
     write_sweep_bag(bag, arm, layout_tags=True, steps=1, hold=HOLD)

@@ -1,6 +1,7 @@
 """The one-way import graph, read from the source: no module of cctm_model outside
 cctm_model/ros/ imports ROS (rclpy, rcl_interfaces, rosidl_*, builtin_interfaces) or
-cctm_model.ros, at module level or inside a function. Nothing is imported to check it."""
+cctm_model.ros, at module level or inside a function; and no module imports from a layer
+above its own (LAYERS). Nothing is imported to check it."""
 
 from __future__ import annotations
 
@@ -51,7 +52,7 @@ def package_of(path) -> str:
 
 def test_the_core_files_are_found():
     names = {p.relative_to(PACKAGE).as_posix() for p in CORE_FILES}
-    assert {"model.py", "contract.py", "bag/reader.py", "bag/evaluate.py"} <= names
+    assert {"arm/single_section.py", "topics.py", "bag/reader.py", "bag/evaluate.py"} <= names
     assert not any(n.startswith("ros/") for n in names)
 
 
@@ -80,6 +81,67 @@ def test_the_check_catches(source):
     assert any(forbidden(m) for _, m in imported_modules(source, "cctm_model.bag"))
 
 
-@pytest.mark.parametrize("source", ["import numpy", "from ..contract import resolve_name", "from . import reader", "import ament_index_python"])
+@pytest.mark.parametrize("source", ["import numpy", "from ..topics import resolve_name", "from . import reader", "import ament_index_python"])
 def test_the_check_lets_through(source):
     assert not any(forbidden(m) for _, m in imported_modules(source, "cctm_model.bag"))
+
+
+#: cctm_model's layers from the bottom: a module imports only from its own layer or one below.
+#: The package's own __init__ (the public API) and _moved (the old paths) stand above them all.
+LAYERS = (
+    ("arrays", "errors", "topics"),
+    ("lie",),
+    ("kinematics",),
+    ("config",),
+    ("statics",),
+    ("inverse",),
+    ("estimation",),
+    ("arm",),
+    ("policy",),
+    ("calibration",),
+    ("bag",),
+    ("cli",),
+    ("ros",),
+)
+LEVEL = {name: level for level, names in enumerate(LAYERS) for name in names}
+ALL_FILES = sorted(PACKAGE.rglob("*.py"))
+
+
+def layer_of(module: str) -> int | None:
+    """The layer of an absolute cctm_model module name; None for the package itself and its
+    facade modules, and for anything outside cctm_model."""
+    parts = module.split(".")
+    if parts[0] != "cctm_model" or len(parts) < 2:
+        return None
+    return LEVEL.get(parts[1].removesuffix(".py"))
+
+
+def upward_imports(path) -> list[str]:
+    rel = path.relative_to(PACKAGE)
+    own = LEVEL.get(rel.parts[0].removesuffix(".py"))
+    if own is None:
+        return []
+    out = []
+    for line, module in imported_modules(path.read_text(), package_of(path)):
+        level = layer_of(module)
+        if level is not None and level > own:
+            out.append(f"line {line}: {module} ({LAYERS[level][0]} is above {LAYERS[own][0]})")
+    return sorted(set(out))
+
+
+def test_every_module_has_a_layer():
+    tops = {p.relative_to(PACKAGE).parts[0].removesuffix(".py") for p in ALL_FILES}
+    assert tops - set(LEVEL) == {"__init__", "_moved"}
+
+
+@pytest.mark.parametrize("path", ALL_FILES, ids=lambda p: p.relative_to(PACKAGE).as_posix())
+def test_no_import_runs_up_a_layer(path):
+    bad = upward_imports(path)
+    assert not bad, f"{path.relative_to(REPO)} imports from a layer above its own: {'; '.join(bad)}"
+
+
+def test_the_layer_check_catches(tmp_path, monkeypatch):
+    fake = PACKAGE / "kinematics" / "muscle.py"
+    monkeypatch.setattr(type(fake), "read_text", lambda self, *a, **k: "from ..arm import ArmModel\n")
+    assert upward_imports(fake) == ["line 1: cctm_model.arm (arm is above kinematics)",
+                                    "line 1: cctm_model.arm.ArmModel (arm is above kinematics)"]

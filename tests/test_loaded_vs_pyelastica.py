@@ -1,4 +1,4 @@
-"""The loaded equilibrium (cctm_model.loaded) against PyElastica (a dev dependency): the same
+"""The loaded equilibrium (cctm_model.statics.loaded) against PyElastica (a dev dependency): the same
 arm as a Cosserat rod built by bench/elastica_rod.py, time-stepped to rest under the same
 loads. Our tip at num = 50 must be within 1 % of the arm's length of PyElastica's rest tip
 (extrapolated from 50 and 100 elements; the 100-element rod alone is within 0.6 %).

@@ -272,7 +272,7 @@ def test_names_the_config_accepts_make_valid_topics(tmp_path, name):
     from rclpy.exceptions import InvalidTopicNameException
     from rclpy.validate_topic_name import validate_topic_name
 
-    from cctm_model.contract import PRESSURE, SETPOINT, regulator_topic
+    from cctm_model.topics import PRESSURE, SETPOINT, regulator_topic
 
     arm = ArmModel.from_yaml(write(tmp_path, GOOD_ARM.replace("name: m2", f"name: {name}")))
     assert arm.actuator_names[1] == name

@@ -6,9 +6,9 @@ import yaml
 from helpers import CONFIG
 
 from cctm_model import ContractionModel, NotMonotonicError, fit_contraction
-from cctm_model.config import load_muscle
-from cctm_model.fit_muscle import main as fit_muscle_main
-from cctm_model.fit_muscle import read_calibration_csv
+from cctm_model.config.spec import load_muscle
+from cctm_model.cli.fit_muscle import main as fit_muscle_main
+from cctm_model.estimation.muscle import read_calibration_csv
 
 CSV = CONFIG / "calibration" / "muscle-free-contraction.csv"
 

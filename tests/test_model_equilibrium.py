@@ -200,7 +200,7 @@ def test_actuator_centerlines_follow_the_cross_section():
         for k in range(9):
             np.testing.assert_allclose(lines[i, k], (poses[k] @ a.transform)[:3, 3], atol=1e-15)
     # each actuator's own twist integrates to its own centre-line: g(s) g_oi = g_oi exp(s xi_i)
-    from cctm_model.lie import se3_exp
+    from cctm_model.lie.se3 import se3_exp
 
     twists = arm.actuator_twists(xi)
     for i, a in enumerate(arm.spec.actuators):

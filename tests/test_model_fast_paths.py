@@ -8,9 +8,9 @@ from scipy.linalg import expm
 from scipy.optimize import lsq_linear
 
 from cctm_model import ArmModel, RankDeficiencyWarning, backbone_shape
-from cctm_model.geometry import backbone_poses
-from cctm_model.inverse import bounded_lstsq
-from cctm_model.lie import hat
+from cctm_model.kinematics.backbone import backbone_poses
+from cctm_model.inverse.twist import bounded_lstsq
+from cctm_model.lie.se3 import hat
 
 rng = np.random.default_rng(5)
 SHAPE_FIELDS = ("arc_length", "curvature", "bending_plane_angle", "torsion", "helix_radius", "helix_pitch")

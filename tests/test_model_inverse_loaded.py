@@ -1,6 +1,6 @@
 """Inverse under loads: pressures whose LOADED tip reaches a target, inside the limits.
 
-The checks go through the forward loaded solve (cctm_model.loaded, tested on its own against
+The checks go through the forward loaded solve (cctm_model.statics.loaded, tested on its own against
 closed forms) and the group: a target made from known pressures on the loaded arm is
 reached at those pressures; the unloaded inverse misses it by the sag."""
 
@@ -9,8 +9,8 @@ import pytest
 from helpers import ARMS
 
 from cctm_model import ArmModel
-from cctm_model.model import RankDeficiencyWarning
-from cctm_model.lie import se3_exp, se3_log_near
+from cctm_model.arm.single_section import RankDeficiencyWarning
+from cctm_model.lie.se3 import se3_exp, se3_log_near
 
 rng = np.random.default_rng(29)
 HANGING = (-9.81, 0.0, 0.0)  # the helical rig hangs down its base x axis

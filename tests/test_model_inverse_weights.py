@@ -9,7 +9,7 @@ import pytest
 from helpers import ARMS
 
 from cctm_model import ArmModel
-from cctm_model.inverse import check_weights
+from cctm_model.inverse.twist import check_weights
 
 BAD = [
     ([1, 1, 1], "weights must have 6 entries [vx vy vz wx wy wz], got 3"),

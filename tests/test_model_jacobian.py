@@ -13,8 +13,8 @@ from helpers import ARM_FILES, hat
 from scipy.linalg import expm, logm
 
 from cctm_model import ArmModel
-from cctm_model.jacobian import chain_jacobian, chain_pose
-from cctm_model.lie import se3_right_jacobian, so3_right_jacobian, so3_right_jacobian_inverse
+from cctm_model.lie.chain import chain_jacobian, chain_pose
+from cctm_model.lie.se3 import se3_right_jacobian, so3_right_jacobian, so3_right_jacobian_inverse
 
 H = 10.0  # [Pa] central-difference step of a pressure (pressures are ~1e5 Pa)
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm, logm
 
-from cctm_model import lie
+from cctm_model.lie import se3 as lie
 
 rng = np.random.default_rng(1)
 

@@ -1,4 +1,4 @@
-"""The loaded equilibrium (cctm_model.loaded) against independent derivations: the unloaded
+"""The loaded equilibrium (cctm_model.statics.loaded) against independent derivations: the unloaded
 model, the closed form of a pure tip moment, the Euler-Bernoulli cantilever and the static
 balance of the loads, written out here in the base frame."""
 

@@ -14,7 +14,7 @@ from helpers import ARM_FILES, ARMS, CONFIG, MULTI_SECTION_ARM_FILES, hat, linea
 from scipy.linalg import expm
 
 from cctm_model import ArmModel, ConfigError
-from cctm_model.sections import MultiSectionArmModel, MultiSectionError
+from cctm_model.arm.multi_section import MultiSectionArmModel, MultiSectionError
 
 MUSCLE = (CONFIG / "muscle.yaml").resolve()
 TWO = ARMS / "two_section_spatial.yaml"
@@ -402,7 +402,8 @@ def test_single_section_arm_answers_the_section_api_like_its_own_methods():
 
 
 def test_offline_sweep_covers_multi_section_arms(tmp_path, capsys):
-    from cctm_model.sweep import main, one_at_a_time, sweep_table
+    from cctm_model.arm.sweep import one_at_a_time, sweep_table
+    from cctm_model.cli.sweep import main
 
     arm = ArmModel.from_yaml(TWO)
     rows = sweep_table(arm, steps=2)

@@ -12,7 +12,7 @@ from helpers import ARMS, hat, linear_muscle, transform
 from scipy.spatial.transform import Rotation
 
 from cctm_model import ArmModel
-from cctm_model.fitting import FitError, UnknownTagWarning, estimate_base_transform
+from cctm_model.estimation.tag_fit import FitError, UnknownTagWarning, estimate_base_transform
 
 HELICAL = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
 S_RIG = [0.0, 0.2693, 0.5738, 0.855]

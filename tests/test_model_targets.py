@@ -9,7 +9,7 @@ import pytest
 from helpers import ARMS, ARM_FILES
 
 from cctm_model import ArmModel
-from cctm_model.lie import so3_exp, so3_log
+from cctm_model.lie.se3 import so3_exp, so3_log
 
 REACHED = 1e-6  # [m] and [rad]
 

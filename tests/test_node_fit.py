@@ -13,8 +13,8 @@ from helpers import ARMS
 from ros_harness import ros, wait_until  # noqa: F401
 
 from cctm_model import ArmModel
-from cctm_model.contract import stamp_to_ns
-from cctm_model.lie import rpy_to_matrix
+from cctm_model.topics import stamp_to_ns
+from cctm_model.lie.se3 import rpy_to_matrix
 from cctm_model.ros.convert import matrix_from_pose, ns_to_stamp, poses_from_matrices, twist_from_msg
 from cctm_msgs.msg import EquilibriumState, TagObservations
 

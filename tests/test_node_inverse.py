@@ -15,7 +15,7 @@ from ros_harness import ros, wait_until  # noqa: F401
 from sensor_msgs.msg import FluidPressure
 
 from cctm_model import ArmModel
-from cctm_model.contract import STANDARD_ATMOSPHERE, stamp_to_ns
+from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_model.ros.convert import twist_from_msg, twist_to_msg
 from cctm_msgs.srv import SolvePressures
 
@@ -472,7 +472,7 @@ def test_use_loaded_model_solves_for_the_loaded_tip(ros):
     """With use_loaded_model and gravity the service answers pressures whose LOADED tip is
     the target (checked by the core's forward loaded solve); switched off at runtime, the
     unloaded answer comes back; bad gravity values are refused."""
-    from cctm_model.lie import se3_log_near
+    from cctm_model.lie.se3 import se3_log_near
 
     gravity = [-9.81, 0.0, 0.0]  # the rig hangs down its base x axis
     procs, probe = ros

@@ -18,7 +18,7 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cctm_model import ArmModel
-from cctm_model.contract import STANDARD_ATMOSPHERE, stamp_to_ns
+from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_model.ros.convert import matrix_from_pose, ns_to_stamp, twist_from_msg
 from cctm_msgs.msg import EquilibriumState
 
@@ -757,7 +757,7 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
     """With gravity the outputs are the loaded equilibrium (state.loaded, the loaded tip, the
     twist through it); back at zero the unloaded model; a load the solver cannot hold is a
     diagnostic and publishes nothing."""
-    from cctm_model.lie import se3_exp
+    from cctm_model.lie.se3 import se3_exp
 
     procs, probe = ros
     g = [0.0, 0.0, -9.81]

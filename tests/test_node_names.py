@@ -11,7 +11,7 @@ import pytest
 from helpers import ARMS
 from ros_harness import next_domain_id
 
-from cctm_model import contract
+from cctm_model import topics
 from cctm_model.ros.fit_node import FitNode
 from cctm_model.ros.inverse_node import InverseNode
 from cctm_model.ros.model_node import ModelNode
@@ -68,7 +68,7 @@ def test_every_nodes_statuses_carry_its_namespace_and_the_arm(context):
 @pytest.mark.parametrize("ns", NAMESPACES)
 def test_default_frames_follow_the_namespace_and_agree_between_nodes(context, ns):
     base = "arm_base" if ns == "/" else f"{ns[1:]}/arm_base"
-    assert contract.arm_base_frame(ns) == base
+    assert topics.arm_base_frame(ns) == base
     model = make(context, ModelNode, ns)
     fit = make(context, FitNode, ns)
     camera = make(context, CameraSim, ns)

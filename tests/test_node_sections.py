@@ -16,7 +16,7 @@ from sensor_msgs.msg import FluidPressure
 from visualization_msgs.msg import MarkerArray
 
 from cctm_model import ArmModel
-from cctm_model.contract import STANDARD_ATMOSPHERE, stamp_to_ns
+from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_model.ros.convert import matrix_from_pose, ns_to_stamp, twist_from_msg
 from cctm_msgs.msg import EquilibriumState
 

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from cctm_model.contract import STANDARD_ATMOSPHERE as ATM
-from cctm_model.pressure_set import Level, PressureSetAssembler
+from cctm_model.topics import STANDARD_ATMOSPHERE as ATM
+from cctm_model.policy.pressure_set import Level, PressureSetAssembler
 
 NAMES = ["m1", "m2", "m3"]
 LO, HI = 0.0, 380e3

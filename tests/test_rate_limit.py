@@ -1,5 +1,5 @@
 """RateLimiter, model_node's visualization_rate policy, on made-up times (no clock, no DDS):
-every rule of cctm_model.rate_limit, then a randomized stream checked against the two
+every rule of cctm_model.policy.rate_limit, then a randomized stream checked against the two
 promises (never two shows closer than a period; the latest update never left unshown)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from cctm_model.rate_limit import RateLimiter, check_rate
+from cctm_model.policy.rate_limit import RateLimiter, check_rate
 
 MS = 1_000_000  # [ns]
 T0 = 1_700_000_000_000_000_000  # an arbitrary start [ns]

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from cctm_model.setpoint_ramp import SetpointRamp, check_limits
+from cctm_model.policy.setpoint_ramp import SetpointRamp, check_limits
 
 LIMITS = (40e3, 300e3)  # [Pa gauge]
 

@@ -21,8 +21,8 @@ from ros_harness import ros, wait_until  # noqa: F401
 from scipy.spatial.transform import Rotation
 
 from cctm_model import ArmModel, RankDeficiencyWarning
-from cctm_model.lie import so3_log
-from cctm_model.lie import pose_from_xyz_rpy as camera_transform
+from cctm_model.lie.se3 import so3_log
+from cctm_model.lie.se3 import pose_from_xyz_rpy as camera_transform
 from cctm_sim_driver.truth import DEFAULT_TAG_ARC_POSITIONS, PlayOperator, TruthModel, capture_tags, interpolate_poses, sample_tags
 
 HELICAL = ARMS / "helical_50mm.yaml"

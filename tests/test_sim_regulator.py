@@ -13,7 +13,7 @@ from helpers import ARMS
 from ros_harness import ros, wait_until  # noqa: F401
 
 from cctm_model import ArmModel
-from cctm_model.contract import stamp_to_ns
+from cctm_model.topics import stamp_to_ns
 
 HELICAL = ARMS / "helical_50mm.yaml"
 P_MAX = ArmModel.from_yaml(HELICAL).pressure_limits[1]

@@ -12,8 +12,8 @@ from ros_harness import ros, wait_until  # noqa: F401
 from scipy.linalg import expm
 
 from cctm_model import ArmModel
-from cctm_model.contract import STANDARD_ATMOSPHERE
-from cctm_model.lie import pose_from_xyz_rpy
+from cctm_model.topics import STANDARD_ATMOSPHERE
+from cctm_model.lie.se3 import pose_from_xyz_rpy
 from cctm_model.ros.convert import matrix_from_pose
 from cctm_sim_driver.truth import TruthModel, capture_tags
 

@@ -10,7 +10,7 @@ from ros_harness import ros, wait_until  # noqa: F401
 from sensor_msgs.msg import FluidPressure
 
 from cctm_model import ArmModel
-from cctm_model.contract import STANDARD_ATMOSPHERE, stamp_to_ns
+from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_model.ros.convert import twist_from_msg, twist_to_msg
 from cctm_msgs.msg import EquilibriumState
 

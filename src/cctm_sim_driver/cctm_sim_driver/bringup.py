@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from cctm_model import ArmModel, ConfigError
-from cctm_model.config import resolve_config
-from cctm_model.contract import (CAMERA_TAGS, DESIRED_POSITION, EQUILIBRIUM_STATE, MEASURED_STATE, SETPOINT,
+from cctm_model.config.spec import resolve_config
+from cctm_model.topics import (CAMERA_TAGS, DESIRED_POSITION, EQUILIBRIUM_STATE, MEASURED_STATE, SETPOINT,
                                  STANDARD_ATMOSPHERE, regulator_topics, resolve_name)
 from cctm_model.ros.runtime import STACK_DUMP_SIGNAL
 

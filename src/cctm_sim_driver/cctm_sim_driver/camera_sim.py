@@ -36,12 +36,12 @@ from sensor_msgs.msg import FluidPressure
 
 from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
-from cctm_model.contract import CAMERA_TAGS, PRESSURE, STANDARD_ATMOSPHERE, arm_base_frame, camera_frame, frame_id_problem, gauge_from_absolute
+from cctm_model.topics import CAMERA_TAGS, PRESSURE, STANDARD_ATMOSPHERE, arm_base_frame, camera_frame, frame_id_problem, gauge_from_absolute
 from cctm_model.ros.convert import poses_from_matrices
 from cctm_model.ros.runtime import StartupError, run_node, set_timer_rate
 from cctm_msgs.msg import TagObservations
 
-from cctm_model.lie import pose_from_xyz_rpy
+from cctm_model.lie.se3 import pose_from_xyz_rpy
 
 from .truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, capture_tags, sample_tags
 

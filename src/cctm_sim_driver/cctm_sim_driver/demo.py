@@ -120,7 +120,7 @@ def main(argv=None) -> int:
         print(format_table(ev))
         print(f"demo: bag {bag}, report {out / 'report'} ({', '.join(p.name for p in ev.files)})")
         if bringup.ArmModel.from_yaml(args.arm).tags is not None:
-            from cctm_model.calibrate import main as calibrate_main
+            from cctm_model.cli.calibrate import main as calibrate_main
 
             # What a lab does next with a recording: fit the muscle to it, checked on held-out steps.
             print("demo: calibration of the muscle on the recorded bag (cctm-calibrate):")

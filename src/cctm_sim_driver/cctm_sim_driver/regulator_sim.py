@@ -18,7 +18,7 @@ from sensor_msgs.msg import FluidPressure
 
 from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
-from cctm_model.contract import PRESSURE, SETPOINT, STANDARD_ATMOSPHERE, gauge_from_absolute
+from cctm_model.topics import PRESSURE, SETPOINT, STANDARD_ATMOSPHERE, gauge_from_absolute
 from cctm_model.ros.convert import fluid_pressure
 from cctm_model.ros.runtime import run_node, set_timer_rate
 

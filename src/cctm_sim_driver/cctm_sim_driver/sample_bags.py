@@ -18,7 +18,7 @@ from pathlib import Path
 
 import yaml
 
-from cctm_model.contract import (
+from cctm_model.topics import (
     CAMERA_TAGS, DIAGNOSTICS, EQUILIBRIUM_BACKBONE, EQUILIBRIUM_MARKERS, EQUILIBRIUM_STATE, EQUILIBRIUM_TIP, EQUILIBRIUM_TWIST,
     PRESSURE, SETPOINT,
 )

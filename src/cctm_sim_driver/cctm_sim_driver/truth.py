@@ -4,7 +4,7 @@ Pure Python (no rclpy), so the offline evaluation and the tests reuse it. By def
 truth is exactly the nominal ArmModel; it can differ the way a real arm does from its model:
 - another bending or torsion stiffness, and a scatter of each muscle's free length;
 - gravity on the arm's mass: the shape is then the loaded equilibrium
-  (:mod:`cctm_model.loaded`), no longer a constant-curvature-and-torsion helix;
+  (:mod:`cctm_model.statics.loaded`), no longer a constant-curvature-and-torsion helix;
 - hysteresis of the muscles (static friction in the braid): a play operator on each
   muscle's free length, so the length at a pressure depends on the way it was reached.
 
@@ -27,9 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from cctm_model import ArmModel
-from cctm_model.geometry import backbone_poses
-from cctm_model.lie import se3_inverse, so3_exp
-from cctm_model.loaded import interpolate_poses  # re-exported: the loaded solver's own step, part way
+from cctm_model.kinematics.backbone import backbone_poses
+from cctm_model.lie.se3 import se3_inverse, so3_exp
+from cctm_model.statics.loaded import interpolate_poses  # re-exported: the loaded solver's own step, part way
 
 __all__ = [
     "TruthModel", "TruthShape", "PlayOperator", "TagCapture", "capture_tags", "sample_tags", "interpolate_poses", "DEFAULT_TAG_ARC_POSITIONS",

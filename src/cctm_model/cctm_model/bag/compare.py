@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model import ArmModel
+from ..arm.single_section import ArmModel
 from .errors import ReadReport
 from .steps import PressureStep
 from .twist_fit import LayoutMedians, TagMedians, fit_layout_step, fit_step_twist

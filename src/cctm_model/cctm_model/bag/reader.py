@@ -20,7 +20,7 @@ from typing import Iterable, Iterator, NamedTuple
 
 import yaml
 
-from ..contract import ns_to_seconds
+from ..topics import ns_to_seconds
 from .errors import BagError, BagReadError, BagWarning, ReadReport
 from .recovery import McapScan, Schema, scan_mcap
 

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..contract import (
+from ..topics import (
     CAMERA_TAGS,
     FLUID_PRESSURE_TYPE,
     ARM_BASE_FRAME,
@@ -40,8 +40,8 @@ from ..contract import (
     resolve_name,
     stamp_to_ns,
 )
-from ..lie import quaternion_to_matrix
-from ..model import ArmModel
+from ..lie.se3 import quaternion_to_matrix
+from ..arm.single_section import ArmModel
 from .errors import ActuatorMismatchError, BagError, MissingTopicError
 from .reader import BagReader
 from .twist_fit import rotation_weight

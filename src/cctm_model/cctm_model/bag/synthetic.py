@@ -1,12 +1,12 @@
 """Synthetic sweep bags without ROS: what the simulator would record, computed directly.
 
-A one-muscle-at-a-time sweep (``cctm_model.sweep.one_at_a_time``) held step by step: each
+A one-muscle-at-a-time sweep (``cctm_model.arm.sweep.one_at_a_time``) held step by step: each
 actuator's measured pressure (sensor_msgs/FluidPressure, absolute Pa) at ``pressure_rate``
 and tag observations (cctm_msgs/TagObservations) at ``tag_rate``, the tags placed on the
 backbone of a ``truth`` arm (default: the model itself) at the recorded pressures, with
 optional Gaussian position noise. For tests, and to try ``cctm-eval`` and ``cctm-calibrate``
 without a simulator. With ``truth_gravity`` (3,) [m/s^2] in the arm base frame the truth's
-backbone is its loaded equilibrium (:mod:`cctm_model.loaded`, on the truth arm's mass, tip
+backbone is its loaded equilibrium (:mod:`cctm_model.statics.loaded`, on the truth arm's mass, tip
 mass and axial stiffness) instead of the unloaded helix.
 
 With ``layout_tags`` the observations are a real rig's instead: the tags of the arm's
@@ -30,8 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import ConfigError, muscle_with_parameters
-from ..contract import (
+from ..config.spec import ConfigError, muscle_with_parameters
+from ..topics import (
     CAMERA_FRAME,
     CAMERA_TAGS,
     FLUID_PRESSURE_TYPE,
@@ -48,10 +48,10 @@ from ..contract import (
     resolve_name,
     seconds_to_ns,
 )
-from ..lie import matrix_to_quaternion, se3_exp, se3_inverse, so3_exp
-from ..loaded import interpolate_poses
-from ..model import ArmModel
-from ..sweep import one_at_a_time
+from ..lie.se3 import matrix_to_quaternion, se3_exp, se3_inverse, so3_exp
+from ..statics.loaded import interpolate_poses
+from ..arm.single_section import ArmModel
+from ..arm.sweep import one_at_a_time
 from .typestore import make_typestore
 from .writer import BagWriter
 

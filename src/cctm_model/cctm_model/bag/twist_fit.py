@@ -2,7 +2,7 @@
 
 As the paper does: over the captures a step uses, each tag's median position (and, when
 orientations are used, a chordal mean of its orientation), then one fit of the twist to
-them (``cctm_model.fitting``), started at the model twist.
+them (``cctm_model.estimation.tag_fit``), started at the model twist.
 
 Tags of an arm's layout (identified by id, glued to the muscles, seen by a camera) take the
 same route: medians per tag id over the step's captures, in the frame of the capture; one
@@ -24,8 +24,8 @@ from typing import Sequence
 
 import numpy as np
 
-from ..fitting import DEFAULT_OUTLIER_THRESHOLD, FitError, TagFit, estimate_base_transform, fit_twist_to_positions
-from ..model import ArmModel
+from ..estimation.tag_fit import DEFAULT_OUTLIER_THRESHOLD, FitError, TagFit, estimate_base_transform, fit_twist_to_positions
+from ..arm.single_section import ArmModel
 
 __all__ = [
     "DEFAULT_ROTATION_WEIGHT",

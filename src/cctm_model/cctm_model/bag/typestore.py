@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..contract import CCTM_TYPES
+from ..topics import CCTM_TYPES
 from .errors import BagError
 
 __all__ = ["make_typestore", "ensure_type", "find_msg_file", "register_definition"]

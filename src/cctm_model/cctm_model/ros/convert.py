@@ -8,8 +8,8 @@ from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
-from ..contract import absolute_from_gauge, ns_to_sec_nanosec
-from ..lie import matrix_to_quaternion, quaternion_to_matrix
+from ..topics import absolute_from_gauge, ns_to_sec_nanosec
+from ..lie.se3 import matrix_to_quaternion, quaternion_to_matrix
 
 
 def fluid_pressure(gauge: float, atmosphere: float, stamp: Time, frame_id: str, variance: float = 0.0) -> FluidPressure:

@@ -13,7 +13,7 @@ from typing import Callable, Iterable, Mapping
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
-from ..contract import DIAGNOSTICS, diagnostic_hardware_id, diagnostic_name
+from ..topics import DIAGNOSTICS, diagnostic_hardware_id, diagnostic_name
 from .runtime import set_timer_rate
 
 # Levels as ints (DiagnosticStatus.level is a one-byte field: b'\x00' ...).

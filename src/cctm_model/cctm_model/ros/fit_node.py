@@ -22,9 +22,9 @@ from rclpy.node import Node
 
 from cctm_msgs.msg import EquilibriumState, TagObservations
 
-from .. import contract
-from ..fitting import FitError
-from ..lie import pose_from_xyz_rpy, so3_exp_quaternion
+from .. import topics
+from ..estimation.tag_fit import FitError
+from ..lie.se3 import pose_from_xyz_rpy, so3_exp_quaternion
 from . import diagnostics as diag
 from . import params
 from .convert import matrix_from_pose, poses_from_matrices, twist_to_msg
@@ -40,7 +40,7 @@ class FitNode(Node):
         if arm.tags is None:
             raise StartupError(f"arm {arm.name!r} has no tag layout: add a 'tags:' section to its YAML (see the README)")
         self._base_frame = params.declare(
-            self, "base_frame_id", contract.arm_base_frame(self.get_namespace()),
+            self, "base_frame_id", topics.arm_base_frame(self.get_namespace()),
             "Frame of the arm base: detections in it are fitted as they are; frame_id of the outputs. "
             "Default <ns>/arm_base (arm_base in the root namespace), as model_node's frame_id and camera_sim's frame_id.",
             constraints="a tf2 frame id: non-empty, no leading '/'")
@@ -57,7 +57,7 @@ class FitNode(Node):
         diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
                                      range_=(0.05, 60.0))
         validators = {"camera_to_base": lambda v: params.reason(pose_from_xyz_rpy, v) if len(v) else None,
-                      "base_frame_id": contract.frame_id_problem}
+                      "base_frame_id": topics.frame_id_problem}
         params.check_values(self, validators)
         self._extrinsic = pose_from_xyz_rpy(extrinsic) if len(extrinsic) else None
 
@@ -65,10 +65,10 @@ class FitNode(Node):
         self._xi[0] = float(np.mean(arm.contraction.length_range))
         self._fits = self._failures = 0
         self._outcome = (diag.WARN, "no capture yet", {})
-        self._pub_twist = self.create_publisher(TwistStamped, contract.MEASURED_TWIST, 10)
-        self._pub_state = self.create_publisher(EquilibriumState, contract.MEASURED_STATE, 10)
-        self._pub_backbone = self.create_publisher(PoseArray, contract.MEASURED_BACKBONE, 10)
-        self._sub = self.create_subscription(TagObservations, contract.CAMERA_TAGS, self._on_tags, 10)
+        self._pub_twist = self.create_publisher(TwistStamped, topics.MEASURED_TWIST, 10)
+        self._pub_state = self.create_publisher(EquilibriumState, topics.MEASURED_STATE, 10)
+        self._pub_backbone = self.create_publisher(PoseArray, topics.MEASURED_BACKBONE, 10)
+        self._sub = self.create_subscription(TagObservations, topics.CAMERA_TAGS, self._on_tags, 10)
         self._diag = diag.DiagnosticsPublisher(self, diag_period, self._statuses, arm.name)
         params.install_validators(self, validators, self._on_params)
         self._diag.update(self._outcome[0])

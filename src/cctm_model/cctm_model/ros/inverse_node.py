@@ -8,14 +8,14 @@ max_slew_rate, and keeps publishing the held target so regulators that start lat
 Every setpoint is inside [pressure_min, pressure_max] (gauge), also after a limit changes.
 Tip targets: topics ``desired_pose`` (PoseStamped) and ``desired_position`` (PointStamped),
 in the arm's base frame (header.frame_id must equal the ``frame_id`` parameter; anything else
-is refused), become setpoints the same way (cctm_model.targets.solve_pressures_for_pose,
+is refused), become setpoints the same way (cctm_model.inverse.pose.solve_pressures_for_pose,
 warm-started from the held target); service ``solve_pose`` (cctm_msgs/srv/SolvePose) answers
 a tip target without moving the arm. Tip targets are for the unloaded model: with the
 loaded model in use they are refused.
 With ``use_loaded_model`` and a non-zero ``gravity`` the targets are tips of the loaded arm
 (cctm_model.inverse.solve_pressures_loaded), else of the paper's unloaded model.
 
-The node is wiring: the ramp policy is cctm_model.setpoint_ramp.SetpointRamp, the request
+The node is wiring: the ramp policy is cctm_model.policy.setpoint_ramp.SetpointRamp, the request
 checks are the core's (solve_pressures and cctm_model.inverse.check_weights).
 """
 
@@ -30,11 +30,11 @@ from sensor_msgs.msg import FluidPressure
 
 from cctm_msgs.srv import SolvePose, SolvePressures
 
-from ..inverse import check_weights
-from ..setpoint_ramp import SetpointRamp, check_limits
+from ..inverse.twist import check_weights
+from ..policy.setpoint_ramp import SetpointRamp, check_limits
 from . import diagnostics as diag
 from . import params
-from ..contract import (DESIRED_POSE, DESIRED_POSITION, DESIRED_TWIST, SETPOINT, SOLVE_POSE, SOLVE_PRESSURES,
+from ..topics import (DESIRED_POSE, DESIRED_POSITION, DESIRED_TWIST, SETPOINT, SOLVE_POSE, SOLVE_PRESSURES,
                         STANDARD_ATMOSPHERE)
 from .convert import fluid_pressure, matrix_from_pose, pose_from_matrix, twist_from_msg, twist_to_msg
 from .runtime import StartupError, run_node, set_timer_rate

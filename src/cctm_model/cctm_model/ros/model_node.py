@@ -1,15 +1,15 @@
 """model_node: measured regulator pressures -> the arm's unloaded equilibrium.
 
 Subscribes ``regulators/<actuator>/pressure`` (sensor_msgs/FluidPressure, ABSOLUTE Pa). For
-every consistent pressure set (the rules are cctm_model.pressure_set's) it publishes
+every consistent pressure set (the rules are cctm_model.policy.pressure_set's) it publishes
 ``equilibrium/twist`` (TwistStamped) and ``equilibrium/state`` (cctm_msgs/EquilibriumState);
 ``equilibrium/backbone`` (PoseArray, ``num_samples`` poses from s=0 to s=1),
 ``equilibrium/markers`` (MarkerArray) and ``equilibrium/tip`` (PoseStamped, the state's tip
 pose) follow at most at ``visualization_rate`` with the latest set, as viewers need no more
-(the rule is cctm_model.rate_limit's); they are
+(the rule is cctm_model.policy.rate_limit's); they are
 latched (reliable, transient local, depth 1), so a viewer that joins late gets the last shape
 at once. Every output is stamped with the newest input stamp used and is in ``frame_id``
-(default ``<ns>/arm_base``, contract.arm_base_frame). Bad inputs are reported on
+(default ``<ns>/arm_base``, topics.arm_base_frame). Bad inputs are reported on
 /diagnostics and nothing computed from them is published.
 """
 
@@ -28,10 +28,10 @@ from visualization_msgs.msg import MarkerArray
 
 from cctm_msgs.msg import EquilibriumState
 
-from .. import contract
-from ..lie import matrix_to_quaternion, se3_log_near, so3_exp_quaternion
-from ..pressure_set import Level, PressureSet, PressureSetAssembler
-from ..rate_limit import RateLimiter
+from .. import topics
+from ..lie.se3 import matrix_to_quaternion, se3_log_near, so3_exp_quaternion
+from ..policy.pressure_set import Level, PressureSet, PressureSetAssembler
+from ..policy.rate_limit import RateLimiter
 from . import diagnostics as diag
 from . import params
 from .convert import ns_to_stamp, poses_from_matrices
@@ -64,7 +64,7 @@ class ModelNode(Node):
             f"({', '.join(arm.actuator_names)}); empty = regulators/<actuator>/pressure.",
             array_of=str, read_only=True,
         )
-        atmosphere = params.declare(self, "atmospheric_pressure", contract.STANDARD_ATMOSPHERE,
+        atmosphere = params.declare(self, "atmospheric_pressure", topics.STANDARD_ATMOSPHERE,
                                     "Ambient pressure [Pa] subtracted from the absolute measurements (gauge = absolute - this).",
                                     range_=(50e3, 120e3))
         stale_timeout = params.declare(self, "stale_timeout", 0.5,
@@ -79,7 +79,7 @@ class ModelNode(Node):
         self._num_samples = params.declare(self, "num_samples", 20, "Backbone poses (and marker points) from s=0 to s=1.",
                                            range_=(2, 1000))
         self._frame_id = params.declare(
-            self, "frame_id", contract.arm_base_frame(self.get_namespace()),
+            self, "frame_id", topics.arm_base_frame(self.get_namespace()),
             "Frame of the arm base; header.frame_id of every output. Default <ns>/arm_base (arm_base in the root namespace).",
             constraints="a tf2 frame id: non-empty, no leading '/'")
         tolerance = params.declare(self, "pressure_tolerance", 2000.0,
@@ -93,13 +93,13 @@ class ModelNode(Node):
             self, arm, "non-zero: publish the loaded equilibrium, zero: the paper's unloaded model.")
         diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
                                      range_=(0.05, 60.0))
-        validators = {"frame_id": contract.frame_id_problem, **load_validators}
+        validators = {"frame_id": topics.frame_id_problem, **load_validators}
         if arm.n_sections > 1:  # the loaded model covers single-section arms only
             validators["gravity"] = lambda g: params.gravity_problem(g) or (
                 f"must stay zero: arm {arm.name!r} has {arm.n_sections} sections and the loaded model covers single-section arms only"
                 if any(g) else None)
         params.check_values(self, validators)
-        topics = params.regulator_topics(arm, contract.PRESSURE, topics, "pressure_topics")
+        topics = params.regulator_topics(arm, topics.PRESSURE, topics, "pressure_topics")
 
         self._inputs = PressureSetAssembler(
             arm.actuator_names, arm.pressure_limits, atmosphere=atmosphere, stale_timeout=stale_timeout,
@@ -114,11 +114,11 @@ class ModelNode(Node):
         self._set_frame_id(self._frame_id)
         self._clock = self.get_clock()
 
-        self._pub_twist = self.create_publisher(TwistStamped, contract.EQUILIBRIUM_TWIST, 10)
-        self._pub_state = self.create_publisher(EquilibriumState, contract.EQUILIBRIUM_STATE, 10)
-        self._pub_backbone = self.create_publisher(PoseArray, contract.EQUILIBRIUM_BACKBONE, LATCHED)
-        self._pub_markers = self.create_publisher(MarkerArray, contract.EQUILIBRIUM_MARKERS, LATCHED)
-        self._pub_tip = self.create_publisher(PoseStamped, contract.EQUILIBRIUM_TIP, LATCHED)
+        self._pub_twist = self.create_publisher(TwistStamped, topics.EQUILIBRIUM_TWIST, 10)
+        self._pub_state = self.create_publisher(EquilibriumState, topics.EQUILIBRIUM_STATE, 10)
+        self._pub_backbone = self.create_publisher(PoseArray, topics.EQUILIBRIUM_BACKBONE, LATCHED)
+        self._pub_markers = self.create_publisher(MarkerArray, topics.EQUILIBRIUM_MARKERS, LATCHED)
+        self._pub_tip = self.create_publisher(PoseStamped, topics.EQUILIBRIUM_TIP, LATCHED)
         self._subs = [
             self.create_subscription(FluidPressure, topic, lambda msg, i=i: self._on_pressure(i, msg), 10)
             for i, topic in enumerate(topics)
@@ -193,7 +193,7 @@ class ModelNode(Node):
         return self._clock.now().nanoseconds
 
     def _on_pressure(self, i: int, msg: FluidPressure) -> None:
-        ready = self._inputs.add(i, msg.fluid_pressure, contract.stamp_to_ns(msg.header.stamp), self._now_ns())
+        ready = self._inputs.add(i, msg.fluid_pressure, topics.stamp_to_ns(msg.header.stamp), self._now_ns())
         if ready is not None:
             self._publish(ready)
         if self._inputs.pending_transitions:

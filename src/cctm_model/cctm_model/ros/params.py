@@ -12,8 +12,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from .. import contract
-from ..model import ArmModel
+from ..topics import regulator_topics as default_regulator_topics
+from ..arm.single_section import ArmModel
 from .runtime import StartupError
 
 _TYPES = {
@@ -222,11 +222,11 @@ def gravity_problem(g) -> str | None:
 
 
 def regulator_topics(arm, kind: str, topics=(), parameter: str = "") -> list[str]:
-    """The per-actuator topics, in the arm's actuator order: contract.regulator_topics, or
+    """The per-actuator topics, in the arm's actuator order: topics.regulator_topics, or
     the non-empty value ``topics`` of the string-array ``parameter`` (one per actuator, else
     StartupError)."""
     if not topics:
-        return contract.regulator_topics(arm.actuator_names, kind)
+        return default_regulator_topics(arm.actuator_names, kind)
     if len(topics) != arm.n_actuators:
         raise StartupError(
             f"{parameter} has {len(topics)} entries but arm {arm.name!r} has {arm.n_actuators} actuators ({', '.join(arm.actuator_names)})")

@@ -28,7 +28,7 @@ from datetime import datetime, timezone
 
 from ...bag import BagError, BagReader, BagWarning
 from ...bag.verify import Verification, verify_reader
-from ...contract import ns_to_seconds
+from ...topics import ns_to_seconds
 
 
 def _positive(text: str) -> float:

@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from ...bag import BagError, BagReader
-from ...contract import GLOBAL_TOPICS, normalize_namespace, ns_to_sec_nanosec, ns_to_seconds, resolve_name, seconds_to_ns
+from ...topics import GLOBAL_TOPICS, normalize_namespace, ns_to_sec_nanosec, ns_to_seconds, resolve_name, seconds_to_ns
 from .keyboard import KeyboardControls
 from .record import compile_regex, message_class
 from .session import ros_session

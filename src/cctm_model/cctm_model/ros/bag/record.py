@@ -34,8 +34,8 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from ...bag import BagError, BagWarning, BagWriter, make_typestore
-from ...config import load_arm
-from ...contract import SUITE_TOPICS, ns_to_sec_nanosec, resolve_name
+from ...config.spec import load_arm
+from ...topics import SUITE_TOPICS, ns_to_sec_nanosec, resolve_name
 from .session import ros_session
 
 __all__ = ["RecordResult", "record", "topic_matcher", "make_selector", "message_class"]

@@ -34,9 +34,10 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
-from .config import TagLayout
-from .geometry import backbone_poses
-from .lie import se3_exp, se3_inverse, se3_log_near, so3_log
+from ..config.spec import TagLayout
+from ..kinematics.backbone import backbone_poses
+from ..lie.se3 import se3_exp, se3_inverse, se3_log_near, so3_log
+from ..errors import FitError, UnknownTagWarning
 
 __all__ = [
     "DEFAULT_ROTATION_WEIGHT",
@@ -61,15 +62,6 @@ DEFAULT_LOSS_SCALE = 0.01
 #: [m] a tag whose position residual exceeds this after the robust fit is an outlier
 #: (5 sigma of a 1 cm per-axis noise; a norm of 3 such axes exceeds it with p ~ 1e-5).
 DEFAULT_OUTLIER_THRESHOLD = 0.05
-
-
-class FitError(ValueError):
-    """The tags or points cannot determine a twist (too few, not finite, missing base tag,
-    or the solver failed)."""
-
-
-class UnknownTagWarning(UserWarning):
-    """A capture holds tag ids that are not in the arm's layout; they are ignored."""
 
 
 class _Arm(Protocol):

@@ -21,7 +21,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .contract import STANDARD_ATMOSPHERE
+from ..topics import STANDARD_ATMOSPHERE
 
 __all__ = ["Level", "InputCheck", "PressureSet", "PressureSetAssembler", "Transition"]
 

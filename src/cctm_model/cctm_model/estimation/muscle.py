@@ -1,6 +1,5 @@
-"""Fit the free-contraction polynomial to a calibration CSV and write a muscle YAML.
-
-    cctm-fit-muscle config/calibration/muscle-free-contraction.csv -o config/muscle.yaml
+"""A muscle's free contraction l(p) fitted to bench data (a calibration CSV), and the muscle
+YAML that holds it. The command line is ``cctm-fit-muscle`` (:mod:`cctm_model.cli.fit_muscle`).
 
 The CSV has '#' comment lines, then a header ``pressure_<unit>,length_<unit>`` (pressure
 units psi, kpa, pa; length units m, cm, mm), gauge pressure.
@@ -8,15 +7,14 @@ units psi, kpa, pa; length units m, cm, mm), gauge pressure.
 
 from __future__ import annotations
 
-import argparse
-import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from .config import DEFAULT_AXIAL_STIFFNESS, ConfigError, Stiffness, load_muscle
-from .contraction import ContractionModel, NotMonotonicError, fit_contraction
+from ..config.spec import Stiffness
+from ..kinematics.muscle import ContractionModel, NotMonotonicError, fit_contraction
 
 PRESSURE_UNITS = {"pa": 1.0, "kpa": 1e3, "psi": 6894.757293168361, "bar": 1e5}
 LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "in": 0.0254}
@@ -79,67 +77,62 @@ contraction:
 """
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="cctm-fit-muscle", description=__doc__.split("\n\n")[0])
-    ap.add_argument("csv", help="calibration CSV (gauge pressure, free length)")
-    ap.add_argument("-o", "--output", help="muscle YAML to write (default: print to stdout)")
-    ap.add_argument("--order", type=int, default=5, help="polynomial order (paper: 5)")
-    ap.add_argument("--pressure-range", type=float, nargs=2, default=[0.0, 380e3], metavar=("MIN", "MAX"), help="gauge Pa")
-    ap.add_argument("--name", default="olin_pam_460mm")
-    ap.add_argument("--bending", type=float, help="Kbar_kappa [m^2] (default: keep the output file's, else 1.0e-4)")
-    args = ap.parse_args(argv)
+@dataclass(frozen=True)
+class ContractionFit:
+    """A free-contraction polynomial fitted to (p [Pa], l [m]) points: the model, a sentence
+    on how it was fitted, and its residual RMS and maximum [m]."""
 
-    p, l, comments = read_calibration_csv(args.csv)
-    stiffness, axial_stiffness = Stiffness(), DEFAULT_AXIAL_STIFFNESS
-    if args.output and Path(args.output).exists():
-        try:
-            existing = load_muscle(args.output)
-            stiffness, axial_stiffness = existing.stiffness, existing.axial_stiffness
-        except ConfigError as e:
-            print(f"warning: ignoring stiffness of {args.output}: {e}", file=sys.stderr)
-    if args.bending is not None:
-        stiffness = Stiffness(stiffness.axial, stiffness.shear, stiffness.torsion, args.bending)
-    p_range = tuple(args.pressure_range)
+    model: ContractionModel
+    note: str
+    rms: float
+    max_error: float
+
+
+def fit_free_contraction(p, l, order: int, pressure_range: tuple[float, float]) -> ContractionFit:
+    """Least squares of an ``order`` polynomial to gauge pressures p [Pa] and free lengths
+    l [m], scaled by the range's upper end. When the unconstrained fit is not monotonic on the
+    range (q(l) would be ambiguous) the fit is constrained to be, and the note says by how
+    much the two differ."""
+    p, l = np.asarray(p, dtype=float), np.asarray(l, dtype=float)
+    p_range = (float(pressure_range[0]), float(pressure_range[1]))
     scale = p_range[1]
-    free = fit_contraction(p, l, args.order, p_range, scale, monotonic=False)
+    free = fit_contraction(p, l, order, p_range, scale, monotonic=False)
     try:
         ContractionModel(free.coefficients, p_range, scale)
-        fit_note = f"Unconstrained least-squares fit to all {p.size} points."
+        note = f"Unconstrained least-squares fit to all {p.size} points."
         model = free
     except NotMonotonicError as e:
-        model = fit_contraction(p, l, args.order, p_range, scale, monotonic=True)
+        model = fit_contraction(p, l, order, p_range, scale, monotonic=True)
         grid = np.linspace(*p_range, 1001)
         dev = np.max(np.abs(model.length(grid) - free.length(grid)))
-        fit_note = (
+        note = (
             f"Least-squares fit to all {p.size} points, constrained to be monotonic on the range: the "
             f"unconstrained fit is not ({e.args[0].split(': ', 1)[1]}), which would make q(l) ambiguous; "
             f"the two differ by at most {dev * 1e3:.2f} mm on the range."
         )
     resid = model.length(p) - l
-    src = f"fit to {Path(args.csv).name}; " + " ".join(comments)
+    return ContractionFit(model, note, float(np.sqrt(np.mean(resid**2))), float(np.max(np.abs(resid))))
+
+
+def fitted_muscle_yaml(fit: ContractionFit, *, name: str, stiffness: Stiffness, axial_stiffness: float,
+                source: str, command: str) -> str:
+    """The muscle YAML of a contraction fit (MUSCLE_TEMPLATE), checked to parse."""
+    model = fit.model
     text = MUSCLE_TEMPLATE.format(
-        command="cctm-fit-muscle " + " ".join(argv if argv is not None else sys.argv[1:]),
-        name=args.name,
+        command=command,
+        name=name,
         axial=stiffness.axial,
         shear=stiffness.shear,
         torsion=stiffness.torsion,
         bending=stiffness.bending,
         axial_stiffness=axial_stiffness,
-        scale=scale,
+        scale=model.pressure_scale,
         coefficients=", ".join(repr(float(c)) for c in model.coefficients),
-        p_min=float(p_range[0]),
-        p_max=float(p_range[1]),
-        fit_note=fit_note + f" RMS residual {np.sqrt(np.mean(resid**2)) * 1e3:.2f} mm, max {np.max(np.abs(resid)) * 1e3:.2f} mm.",
-        source=yaml.safe_dump(src, default_style='"', width=10_000).strip(),
+        p_min=float(model.pressure_range[0]),
+        p_max=float(model.pressure_range[1]),
+        fit_note=fit.note + f" RMS residual {fit.rms * 1e3:.2f} mm, max {fit.max_error * 1e3:.2f} mm.",
+        source=yaml.safe_dump(source, default_style='"', width=10_000).strip(),
     )
     yaml.safe_load(text)  # the template must stay valid YAML
-    if args.output:
-        Path(args.output).write_text(text)
-        print(f"wrote {args.output}: rms {np.sqrt(np.mean(resid**2)) * 1e3:.3f} mm, max {np.max(np.abs(resid)) * 1e3:.3f} mm", file=sys.stderr)
-    else:
-        sys.stdout.write(text)
-    return 0
+    return text
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .inverse import _limits, bounded_lstsq, check_weights
-from .lie import se3_log_near, so3_log, so3_right_jacobian_inverse
+from .twist import _limits, bounded_lstsq, check_weights
+from ..lie.se3 import se3_log_near, so3_log, so3_right_jacobian_inverse
 
 __all__ = ["PoseSolution", "solve_pressures_for_pose", "check_target"]
 

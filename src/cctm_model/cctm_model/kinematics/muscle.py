@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize
 
-from .arrays import real_array
+from ..arrays import real_array
+from ..errors import NotMonotonicError
 
 __all__ = ["ContractionModel", "fit_contraction", "NotMonotonicError"]
 
@@ -23,10 +24,6 @@ __all__ = ["ContractionModel", "fit_contraction", "NotMonotonicError"]
 # and it performs the same IEEE operations, so both give identical results.
 _SCALAR_INVERSE_MAX = 16
 _NEWTON_ITERATIONS = 30
-
-
-class NotMonotonicError(ValueError):
-    """The contraction polynomial is not strictly monotonic on its pressure range."""
 
 
 def _horner(coef_high_first, x):

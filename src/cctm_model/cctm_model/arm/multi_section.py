@@ -34,18 +34,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import ArmSpec, SectionSpec
-from .geometry import BackboneShape, backbone_poses, backbone_shape
-from .model import ArmModel, Equilibrium, Section, _arc_parameters
+from ..config.spec import ArmSpec
+from ..kinematics.backbone import BackboneShape, backbone_poses, backbone_shape
+from .single_section import ArmModel, Equilibrium, Section, _arc_parameters
+from ..errors import MultiSectionError
 
 __all__ = ["MultiSectionArmModel", "MultiSectionError", "Section", "SectionTagFit", "chain_bases", "chain_tip", "fit_section_twists"]
 
 _TIP = np.ones(1)
 _TIP.setflags(write=False)
-
-
-class MultiSectionError(ValueError):
-    """A single-section method was called on a multi-section arm."""
 
 
 def chain_exponentials(twists) -> np.ndarray:
@@ -316,8 +313,8 @@ class MultiSectionArmModel(ArmModel):
     def tip_jacobian(self, p) -> np.ndarray:
         """Body-frame tip Jacobian [m/Pa, rad/Pa] over all actuators, section by section:
         (n,) -> (6, n), (N, n) -> (N, 6, n), T(p + dp) ~ T(p) exp((J dp)^)
-        (:func:`cctm_model.jacobian.chain_jacobian` of the links and section twists)."""
-        from .jacobian import chain_jacobian
+        (:func:`cctm_model.lie.chain.chain_jacobian` of the links and section twists)."""
+        from ..lie.chain import chain_jacobian
 
         _, X, tjs = self._chain_parts(p)
         return chain_jacobian(list(self._links), [X[..., k, :] for k in range(self.n_sections)], tjs)
@@ -327,7 +324,7 @@ class MultiSectionArmModel(ArmModel):
         backbone_poses): g(s; p + dp) ~ g(s; p) exp((J dp)^); the columns of the sections
         beyond s are zero. A scalar s gives (6, n) ((N, 6, n)); an array of m values (m, 6, n)
         ((N, m, 6, n)). ValueError for s outside [0, S]."""
-        from .jacobian import chain_jacobian
+        from ..lie.chain import chain_jacobian
 
         scalar = np.ndim(s) == 0
         if np.ndim(s) > 1:
@@ -348,7 +345,7 @@ class MultiSectionArmModel(ArmModel):
         """Predicted tag poses B_k exp(s xi_k) g_oi g_offset [m] in the arm base frame for
         section twists (S, 6) -> (K, 4, 4), (N, S, 6) -> (N, K, 4, 4); ``ids`` in the order
         given (default: layout order). ValueError for an unknown id or an arm without tags."""
-        from .fitting import _indices, _layout
+        from ..estimation.tag_fit import _indices, _layout
 
         layout = _layout(self)
         X = self._twists(xi)
@@ -357,7 +354,7 @@ class MultiSectionArmModel(ArmModel):
 
     def tag_sections(self, ids=None) -> list[tuple[int, float]]:
         """(section, its own s) of each tag id (default: layout order)."""
-        from .fitting import _indices, _layout
+        from ..estimation.tag_fit import _indices, _layout
 
         layout = _layout(self)
         k = list(range(len(layout.markers))) if ids is None else _indices(layout, np.atleast_1d(ids).tolist())
@@ -401,7 +398,7 @@ class MultiSectionArmModel(ArmModel):
 
     def with_muscle(self, muscle) -> "MultiSectionArmModel":
         """The same geometry with another muscle characterization in EVERY section."""
-        from .config import MuscleSpec, load_muscle
+        from ..config.spec import MuscleSpec, load_muscle
 
         spec = muscle if isinstance(muscle, MuscleSpec) else load_muscle(muscle)
         return self._with_sections(lambda _: spec)
@@ -462,7 +459,7 @@ def fit_section_twists(
     rest and every section straight; the best is refined. Positions count [m]; with
     ``orientations`` also each tag's rotation error [rad] times ``rotation_weight`` [m/rad].
     Each section needs at least 2 fitted tags with its own s > 0 (1 with orientations),
-    else FitError. ``robust`` as :func:`cctm_model.fitting.fit_tags`: soft_l1 loss of scale
+    else FitError. ``robust`` as :func:`cctm_model.estimation.tag_fit.fit_tags`: soft_l1 loss of scale
     ``loss_scale`` [m], then the worst tag is dropped while its position residual exceeds
     ``outlier_threshold`` [m] (as long as every section keeps its minimum) and the final
     twists are the plain least-squares optimum over the rest. Directions of the stacked
@@ -471,11 +468,11 @@ def fit_section_twists(
     """
     from scipy.optimize import least_squares
 
-    from .fitting import (
+    from ..estimation.tag_fit import (
         DEFAULT_LOSS_SCALE, DEFAULT_OUTLIER_THRESHOLD, DEFAULT_ROTATION_WEIGHT, FitError, _capture_ids, _check_poses, _known, _layout, _minimum,
         _robust_cost,
     )  # fmt: skip
-    from .lie import so3_log
+    from ..lie.se3 import so3_log
 
     rotation_weight = DEFAULT_ROTATION_WEIGHT if rotation_weight is None else float(rotation_weight)
     loss_scale = DEFAULT_LOSS_SCALE if loss_scale is None else float(loss_scale)

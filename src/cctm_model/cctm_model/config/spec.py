@@ -18,8 +18,9 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
-from .contraction import ContractionModel, NotMonotonicError
-from .lie import axis_angle_to_matrix, rpy_to_matrix
+from ..kinematics.muscle import ContractionModel, NotMonotonicError
+from ..lie.se3 import axis_angle_to_matrix, rpy_to_matrix
+from ..errors import ConfigError
 
 __all__ = [
     "ConfigError",
@@ -50,14 +51,6 @@ NAME_TOKEN = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 
 #: k_a [N/m] of a muscle file without ``axial_stiffness``: the shipped muscle's NOMINAL value.
 DEFAULT_AXIAL_STIFFNESS = 400.0
-
-
-class ConfigError(ValueError):
-    """A config file is malformed; the message names the file, the field and the problem."""
-
-    def __init__(self, source: str, field: str, problem: str):
-        self.source, self.field, self.problem = source, field, problem
-        super().__init__(f"{source}: {field}: {problem}")
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .lie import _SMALL_ANGLE
+from ..lie.se3 import _SMALL_ANGLE
 
 __all__ = ["BackboneShape", "backbone_shape", "backbone_poses"]
 

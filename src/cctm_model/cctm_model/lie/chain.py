@@ -26,7 +26,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .lie import adjoint_inverse, se3_exp, se3_right_jacobian
+from .se3 import adjoint_inverse, se3_exp, se3_right_jacobian
 
 __all__ = ["chain_pose", "chain_jacobian"]
 

@@ -24,10 +24,11 @@ from typing import Protocol
 import numpy as np
 from scipy.optimize import lsq_linear
 
-from .arrays import real_array
-from .contraction import ContractionModel
-from .lie import se3_log_near
-from .loaded import _vector as _load_vector  # the same checks as solve_loaded
+from ..arrays import real_array
+from ..errors import SolverError
+from ..kinematics.muscle import ContractionModel
+from ..lie.se3 import se3_log_near
+from ..statics.loaded import _vector as _load_vector  # the same checks as solve_loaded
 
 
 
@@ -137,7 +138,7 @@ def solve_pressures_loaded(
     """Pressures inside the limits whose LOADED tip best matches the tip of xi_desired.
 
     Minimises ||W (log g_loaded(1) - xi_desired)||, g_loaded the arm's static equilibrium
-    (:func:`cctm_model.loaded.solve_loaded` with ``gravity`` (3,) [m/s^2] in the base frame
+    (:func:`cctm_model.statics.loaded.solve_loaded` with ``gravity`` (3,) [m/s^2] in the base frame
     on the arm's mass and tip mass, ``tip_wrench`` (6,) [N, N m] in the tip frame, ``num``
     nodes). The solution's ``twist`` is that loaded tip twist (the constant twist through the
     loaded tip, as model_node publishes it; of the logs of the tip, the one nearest to
@@ -168,7 +169,7 @@ def solve_pressures_loaded(
     lengths = unloaded.lengths
     twist, wrench = tip_twist(lengths, None)
     if twist is None:
-        raise ValueError("the loaded equilibrium does not converge at the unloaded solution's pressures (load too large?)")
+        raise SolverError("the loaded equilibrium does not converge at the unloaded solution's pressures (load too large?)")
     c = cost(twist)
     iterations = 0
     for iterations in range(1, max_iterations + 1):
@@ -186,7 +187,7 @@ def solve_pressures_loaded(
             t_plus, _ = tip_twist(plus, wrench)
             t_minus, _ = tip_twist(minus, wrench)
             if t_plus is None or t_minus is None:
-                raise ValueError("the loaded equilibrium does not converge near the current pressures (load too large?)")
+                raise SolverError("the loaded equilibrium does not converge near the current pressures (load too large?)")
             J[:, i] = (t_plus - t_minus) / (plus[i] - minus[i])
         # Gauss-Newton on the linearised tip: the same bounded problem as the unloaded one.
         target = bounded_lstsq(w[:, None] * J, w * (J @ lengths - (twist - xi_d)), lo, hi)

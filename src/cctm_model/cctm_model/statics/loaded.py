@@ -79,8 +79,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arrays import real_array
-from .lie import _exp_coefficients, adjoint, adjoint_inverse, se3_exp, se3_inverse, se3_log, skew, so3_exp
+from ..arrays import real_array
+from ..lie.se3 import _exp_coefficients, adjoint, adjoint_inverse, se3_exp, se3_inverse, se3_log, skew, so3_exp
 
 __all__ = ["LoadedSolution", "solve_loaded", "interpolate_poses"]
 

@@ -17,15 +17,16 @@ from typing import Any
 
 import numpy as np
 
-from . import fitting
-from .arrays import real_array
-from .config import ArmSpec, TagLayout, arm_from_dict, load_arm
-from .geometry import BackboneShape, backbone_poses, backbone_shape
-from .inverse import PressureSolution, solve_pressures, solve_pressures_loaded
-from .jacobian import chain_jacobian
-from .lie import adjoint_inverse, se3_right_jacobian
-from .loaded import LoadedSolution, solve_loaded
-from .targets import PoseSolution, solve_pressures_for_pose
+from ..estimation import tag_fit
+from ..arrays import real_array
+from ..config.spec import ArmSpec, TagLayout, arm_from_dict, load_arm
+from ..kinematics.backbone import BackboneShape, backbone_poses, backbone_shape
+from ..inverse.twist import PressureSolution, solve_pressures, solve_pressures_loaded
+from ..lie.chain import chain_jacobian
+from ..lie.se3 import adjoint_inverse, se3_right_jacobian
+from ..statics.loaded import LoadedSolution, solve_loaded
+from ..inverse.pose import PoseSolution, solve_pressures_for_pose
+from ..errors import RankDeficiencyWarning
 
 __all__ = ["ArmModel", "Equilibrium", "RankDeficiencyWarning", "Section", "TWIST_COMPONENTS"]
 
@@ -33,10 +34,6 @@ TWIST_COMPONENTS = ("vx", "vy", "vz", "wx", "wy", "wz")
 
 # Eigenvalues of A below this fraction of the largest count as zero (unconstrained directions).
 _RANK_TOLERANCE = 1e-10
-
-
-class RankDeficiencyWarning(UserWarning):
-    """A is singular: some twist directions carry no stiffness and are set to zero by A^+."""
 
 
 @dataclass(frozen=True)
@@ -185,7 +182,7 @@ class ArmModel:
         self._twist_map = self._A_pinv @ self._D if null.any() else np.linalg.solve(self._A, self._D)
         self._twist_map_t = self._twist_map.T
         self._offsets = self._transforms[:, :, 3].T.copy()  # (4, n) homogeneous actuator positions [m]
-        self._tag_mounts = None if spec.tags is None else fitting.tag_mounts(spec.tags, self._transforms)
+        self._tag_mounts = None if spec.tags is None else tag_fit.tag_mounts(spec.tags, self._transforms)
         for arr in (self._A, self._D, self._A_pinv, self._twist_map, self._ad_inv, self._transforms, self._offsets):
             arr.setflags(write=False)
         if self.unconstrained_directions:
@@ -370,7 +367,7 @@ class ArmModel:
         """Body-frame tip Jacobian [m/Pa, rad/Pa] at gauge pressures p [Pa]: (n,) -> (6, n),
         (N, n) -> (N, 6, n), so that T(p + dp) ~ T(p) exp((J dp)^). Analytic: the SE(3)
         right Jacobian of the twist times :meth:`twist_jacobian`
-        (:func:`cctm_model.jacobian.chain_jacobian` of one identity link)."""
+        (:func:`cctm_model.lie.chain.chain_jacobian` of one identity link)."""
         p = np.asarray(p, dtype=float)
         return chain_jacobian([_IDENTITY_LINK], [self.equilibrium_twist(p)], [self.twist_jacobian(p)])
 
@@ -407,20 +404,20 @@ class ArmModel:
         """Predicted tag poses exp(s xi) g_oi g_offset [m] in the arm base frame: (6,) ->
         (K, 4, 4), (N, 6) -> (N, K, 4, 4); ``ids`` in the order given (default: layout order).
         ValueError for an unknown id or an arm without tags."""
-        return fitting.tag_poses(self, xi, ids)
+        return tag_fit.tag_poses(self, xi, ids)
 
-    def fit_tags(self, ids, poses, *, frame: str = "camera", base_transform=None, xi0=None, orientations: bool = False, robust: bool = True, **options) -> fitting.TagFit:
+    def fit_tags(self, ids, poses, *, frame: str = "camera", base_transform=None, xi0=None, orientations: bool = False, robust: bool = True, **options) -> tag_fit.TagFit:
         """The twist fitted to one capture of tags: ids (K,), measured poses (K, 4, 4) [m] in
-        the camera frame (or frame="base"). See :func:`cctm_model.fitting.fit_tags` (options:
+        the camera frame (or frame="base"). See :func:`cctm_model.estimation.tag_fit.fit_tags` (options:
         rotation_weight, loss_scale, outlier_threshold, ...)."""
-        return fitting.fit_tags(
+        return tag_fit.fit_tags(
             self, ids, poses, frame=frame, base_transform=base_transform, xi0=xi0, orientations=orientations, robust=robust, **options
         )
 
-    def estimate_base_transform(self, captures, **options) -> fitting.BaseTransformEstimate:
+    def estimate_base_transform(self, captures, **options) -> tag_fit.BaseTransformEstimate:
         """The camera -> base transform over captures [(ids, poses), ...] in the camera frame;
-        see :func:`cctm_model.fitting.estimate_base_transform`."""
-        return fitting.estimate_base_transform(self, captures, **options)
+        see :func:`cctm_model.estimation.tag_fit.estimate_base_transform`."""
+        return tag_fit.estimate_base_transform(self, captures, **options)
 
     # --- inverse -----------------------------------------------------------------------
 
@@ -440,7 +437,7 @@ class ArmModel:
                                  orientation_tolerance: float = 1e-6) -> PoseSolution:
         """Pressures inside the limits whose tip best reaches ``target``, a (4, 4) pose in the
         arm base frame [m] (or a (3,) position with ``position_only``); see
-        :func:`cctm_model.targets.solve_pressures_for_pose`."""
+        :func:`cctm_model.inverse.pose.solve_pressures_for_pose`."""
         return solve_pressures_for_pose(self, target, position_only=position_only, weights=weights, limits=limits,
                                         initial=initial, position_tolerance=position_tolerance,
                                         orientation_tolerance=orientation_tolerance)
@@ -452,7 +449,7 @@ class ArmModel:
         """Static equilibrium under loads at gauge pressures (n,) [Pa]: gravity (3,) [m/s^2]
         in the base frame on the arm's mass and tip mass, tip_wrench (6,) [N, N m] in the tip
         frame, num nodes; initial_wrench (6,) [N, N m] warm-starts the base wrench. See
-        :mod:`cctm_model.loaded` (units, sign conventions, solver)."""
+        :mod:`cctm_model.statics.loaded` (units, sign conventions, solver)."""
         return solve_loaded(self, pressures, lengths=lengths, gravity=gravity, tip_wrench=tip_wrench, num=num,
                             initial_wrench=initial_wrench)
 
@@ -482,28 +479,28 @@ class ArmModel:
     def with_muscle(self, muscle) -> "ArmModel":
         """The same arm geometry with another muscle characterization: a MuscleSpec, or the
         path of a muscle YAML (e.g. to compare characterizations on one recording)."""
-        from .config import MuscleSpec, load_muscle
+        from ..config.spec import MuscleSpec, load_muscle
 
         spec = muscle if isinstance(muscle, MuscleSpec) else load_muscle(muscle)
         return ArmModel(dataclasses.replace(self.spec, muscle=spec))
 
     # --- sections (any number; MultiSectionArmModel in sections.py for 2 or more) -------
 
-    #: The class of arms of two or more sections: cctm_model.sections registers its
+    #: The class of arms of two or more sections: cctm_model.arm.multi_section registers its
     #: MultiSectionArmModel here (the package imports it), so that ArmModel(spec) of a chain
     #: is one, without this module importing the one built on it.
     _chain_class: type | None = None
 
     def __new__(cls, spec: ArmSpec | None = None, *args, **kwargs):
         if cls is ArmModel and getattr(spec, "chain", ()):
-            if ArmModel._chain_class is None:  # only if cctm_model.sections was never imported
-                raise RuntimeError("multi-section arms need cctm_model.sections (import cctm_model)")
+            if ArmModel._chain_class is None:  # only if cctm_model.arm.multi_section was never imported
+                raise RuntimeError("multi-section arms need cctm_model.arm.multi_section (import cctm_model)")
             return super().__new__(ArmModel._chain_class)
         return super().__new__(cls)
 
     @property
     def sections(self) -> tuple:
-        """The sections from the base (:class:`cctm_model.sections.Section`: name,
+        """The sections from the base (:class:`cctm_model.arm.multi_section.Section`: name,
         actuator_names, model, link, ...); a single-section arm is one section named after
         the arm, with the identity link, whose model is the arm itself."""
         try:

@@ -1,0 +1,63 @@
+"""The module paths of cctm_model before its layers became subpackages, kept importable.
+
+``import cctm_model.fitting`` (or ``from cctm_model import fitting``) still works and gives the
+module that now holds that code (``cctm_model.estimation.tag_fit``), with a DeprecationWarning
+naming the new path. Code outside this repository imported these paths; nothing inside does.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.abc
+import importlib.machinery
+import sys
+import warnings
+
+#: old module (under cctm_model) -> the module that holds its code now
+MOVED = {
+    "jacobian": "lie.chain",
+    "contract": "topics",
+    "contraction": "kinematics.muscle",
+    "geometry": "kinematics.backbone",
+    "loaded": "statics.loaded",
+    "targets": "inverse.pose",
+    "fitting": "estimation.tag_fit",
+    "fit_muscle": "estimation.muscle",
+    "model": "arm.single_section",
+    "sections": "arm.multi_section",
+    "sweep": "arm.sweep",
+    "pressure_set": "policy.pressure_set",
+    "setpoint_ramp": "policy.setpoint_ramp",
+    "rate_limit": "policy.rate_limit",
+    "calibrate": "calibration.calibrate",
+}
+
+
+class _Alias(importlib.abc.Loader):
+    def __init__(self, target: str):
+        self.target = target
+
+    def create_module(self, spec):
+        warnings.warn(
+            f"{spec.name} is deprecated: import {self.target} instead",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return importlib.import_module(self.target)
+
+    def exec_module(self, module):
+        pass  # the target module is already executed
+
+
+class _MovedFinder(importlib.abc.MetaPathFinder):
+    def find_spec(self, fullname, path=None, target=None):
+        package, _, leaf = fullname.rpartition(".")
+        if package != __package__ or leaf not in MOVED:
+            return None
+        return importlib.machinery.ModuleSpec(fullname, _Alias(f"{package}.{MOVED[leaf]}"))
+
+
+def install() -> None:
+    """Put the finder last on sys.meta_path (once): real modules are always found first."""
+    if not any(isinstance(f, _MovedFinder) for f in sys.meta_path):
+        sys.meta_path.append(_MovedFinder())

@@ -1,0 +1,80 @@
+"""`cctm-eval`: offline evaluation of a bag against the model (no ROS graph needed).
+
+    cctm-eval BAG [--arm ARM_YAML] [--muscle MUSCLE_YAML] [-o REPORT_DIR] [--namespace NS]
+              [--extrinsic X Y Z ROLL PITCH YAW] [--base-frame FRAME]
+
+What it computes is :func:`cctm_model.bag.evaluate.evaluate_bag`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from ..bag.errors import BagError, BagWarning
+from ..bag.evaluate import evaluate_bag
+from ..bag.report import format_table
+from ..bag.steps import ARM_BASE_FRAME
+from ..config.spec import ConfigError
+from ..lie.se3 import pose_from_xyz_rpy
+from ..topics import STANDARD_ATMOSPHERE
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="cctm-eval", description="Evaluate a bag against the model (offline, no ROS graph).")
+    ap.add_argument("bag", help="rosbag2 bag directory (or .mcap file)")
+    ap.add_argument("--arm", metavar="ARM_YAML", help="arm config: a path, package://<pkg>/<path> or an installed arm's name (default: the one named in the bag's metadata)")
+    ap.add_argument("--muscle", metavar="MUSCLE_YAML", help="replace the arm's muscle characterization (a path, package://... or an installed muscle's name)")
+    ap.add_argument("-o", "--output", metavar="REPORT_DIR", help="report folder (default: BAG_report beside the bag)")
+    ap.add_argument("--namespace", metavar="NS", help="the arm's namespace in the bag (default: the only one)")
+    ap.add_argument("--atmospheric-pressure", type=float, default=STANDARD_ATMOSPHERE, metavar="PA", help="absolute -> gauge (default 101325 Pa)")
+    ap.add_argument("--step-tolerance", type=float, default=3000.0, metavar="PA", help="pressure change that starts a new step (default 3000 Pa)")
+    ap.add_argument("--min-captures", type=int, default=3, metavar="N", help="steps with fewer captures are transients (default 3)")
+    ap.add_argument("--min-step-duration", type=float, default=0.25, metavar="S", help="shorter steps are transients (default 0.25 s)")
+    ap.add_argument("--orientations", action="store_true", help="fit the twist to the tag orientations too (default: positions only, as the paper)")
+    ap.add_argument(
+        "--extrinsic", type=float, nargs=6, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
+        help="known camera pose in the arm base frame [m, quaternion] for layout tags in a camera frame (default: estimated from the base tag)",
+    )  # fmt: skip
+    ap.add_argument("--base-frame", metavar="FRAME",
+                    help=f"frame_id of tags already in the arm base frame (default <ns>/{ARM_BASE_FRAME} of the arm's namespace, {ARM_BASE_FRAME} at the root)")
+    ap.add_argument("--no-plots", action="store_true", help="CSV and table only")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+    bag = Path(args.bag)
+    out = Path(args.output) if args.output else bag.with_name(bag.name.removesuffix(".mcap") + "_report")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BagWarning)
+        try:
+            extrinsic = None if args.extrinsic is None else pose_from_xyz_rpy(args.extrinsic)
+            ev = evaluate_bag(
+                bag,
+                args.arm,
+                args.muscle,
+                out,
+                namespace=args.namespace,
+                atmospheric_pressure=args.atmospheric_pressure,
+                step_tolerance=args.step_tolerance,
+                min_captures=args.min_captures,
+                min_step_duration=args.min_step_duration,
+                use_orientations=args.orientations,
+                base_transform=extrinsic,
+                base_frame=args.base_frame,
+                plots=not args.no_plots,
+                progress=not args.no_progress,
+            )
+        except (BagError, ConfigError, ValueError) as exc:
+            print(f"cctm-eval: error: {exc}", file=sys.stderr)
+            return 2
+    for w in caught:
+        if issubclass(w.category, BagWarning):
+            print(f"cctm-eval: warning: {w.message}", file=sys.stderr)
+    print(format_table(ev))
+    print(f"\nreport: {out} ({', '.join(f.name for f in ev.files)})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,21 @@
+"""The parts of an arm: the muscle's free contraction l(p) (muscle) and the backbone's geometry of a constant twist (backbone)."""
+
+from .backbone import (
+    BackboneShape,
+    backbone_shape,
+    backbone_poses,
+)
+from .muscle import (
+    ContractionModel,
+    fit_contraction,
+    NotMonotonicError,
+)
+
+__all__ = [
+    "BackboneShape",
+    "ContractionModel",
+    "NotMonotonicError",
+    "backbone_poses",
+    "backbone_shape",
+    "fit_contraction",
+]

@@ -1,0 +1,29 @@
+"""Node policy, pure classes beside the core: assembling pressure sets (pressure_set), setpoint ramps (setpoint_ramp), rate limits (rate_limit)."""
+
+from .pressure_set import (
+    Level,
+    InputCheck,
+    PressureSet,
+    PressureSetAssembler,
+    Transition,
+)
+from .rate_limit import (
+    RateLimiter,
+    check_rate,
+)
+from .setpoint_ramp import (
+    SetpointRamp,
+    check_limits,
+)
+
+__all__ = [
+    "InputCheck",
+    "Level",
+    "PressureSet",
+    "PressureSetAssembler",
+    "RateLimiter",
+    "SetpointRamp",
+    "Transition",
+    "check_limits",
+    "check_rate",
+]

@@ -1,0 +1,13 @@
+"""Loaded statics: the arm under gravity and a tip wrench, a Cosserat-rod balance solved by shooting (loaded)."""
+
+from .loaded import (
+    LoadedSolution,
+    solve_loaded,
+    interpolate_poses,
+)
+
+__all__ = [
+    "LoadedSolution",
+    "interpolate_poses",
+    "solve_loaded",
+]

@@ -1,0 +1,42 @@
+"""The module paths before the layers (cctm_model.model, .fitting, ...) still import, as the
+module that now holds their code, with a DeprecationWarning naming the new path."""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+import sys
+
+import pytest
+
+from cctm_model import _moved
+
+
+@pytest.mark.parametrize("old, new", sorted(_moved.MOVED.items()))
+def test_an_old_path_is_the_new_module_and_warns(old, new):
+    code = (
+        "import importlib, warnings\n"
+        "warnings.simplefilter('error')\n"
+        f"new = importlib.import_module('cctm_model.{new}')\n"
+        "try:\n"
+        f"    importlib.import_module('cctm_model.{old}')\n"
+        "except DeprecationWarning as w:\n"
+        "    print(w)\n"
+        "warnings.simplefilter('ignore')\n"
+        f"old = importlib.import_module('cctm_model.{old}')\n"
+        "assert old is new, (old, new)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == f"cctm_model.{old} is deprecated: import cctm_model.{new} instead"
+
+
+def test_from_import_of_an_old_name():
+    with pytest.warns(DeprecationWarning, match="cctm_model.estimation.tag_fit"):
+        sys.modules.pop("cctm_model.fitting", None)
+        from cctm_model import fitting
+    assert fitting.fit_tags is importlib.import_module("cctm_model.estimation.tag_fit").fit_tags
+
+
+def test_an_unknown_name_is_still_an_import_error():
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("cctm_model.no_such_module")

@@ -18,9 +18,9 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+from timing import best_of
 
 from cctm_model import ArmModel
-from timing import best_of
 
 TARGET = 2e-3  # [s] per solve (issue 9)
 
@@ -38,18 +38,42 @@ def main() -> None:
     cold = arm.solve_loaded(p, gravity=gravity, tip_wrench=tip, num=args.num)
     nearby = arm.solve_loaded(p, gravity=gravity, tip_wrench=1.05 * tip, num=args.num)
     same = arm.solve_loaded(p, gravity=gravity, tip_wrench=tip, num=args.num, initial_wrench=cold.wrenches[0])
-    warm = arm.solve_loaded(p, gravity=gravity, tip_wrench=1.05 * tip, num=args.num, initial_wrench=cold.wrenches[0])
+    warm = arm.solve_loaded(
+        p, gravity=gravity, tip_wrench=1.05 * tip, num=args.num, initial_wrench=cold.wrenches[0]
+    )
     assert cold.converged and nearby.converged and warm.converged and same.converged
-    t_cold = best_of(lambda: arm.solve_loaded(p, gravity=gravity, tip_wrench=tip, num=args.num), args.repeat, 10)
-    t_warm = best_of(lambda: arm.solve_loaded(p, gravity=gravity, tip_wrench=1.05 * tip, num=args.num, initial_wrench=cold.wrenches[0]), args.repeat, 10)
-    t_same = best_of(lambda: arm.solve_loaded(p, gravity=gravity, tip_wrench=tip, num=args.num, initial_wrench=cold.wrenches[0]), args.repeat, 10)
+    t_cold = best_of(
+        lambda: arm.solve_loaded(p, gravity=gravity, tip_wrench=tip, num=args.num), args.repeat, 10
+    )
+    t_warm = best_of(
+        lambda: arm.solve_loaded(
+            p, gravity=gravity, tip_wrench=1.05 * tip, num=args.num, initial_wrench=cold.wrenches[0]
+        ),
+        args.repeat,
+        10,
+    )
+    t_same = best_of(
+        lambda: arm.solve_loaded(
+            p, gravity=gravity, tip_wrench=tip, num=args.num, initial_wrench=cold.wrenches[0]
+        ),
+        args.repeat,
+        10,
+    )
     t_unloaded = best_of(lambda: arm.evaluate(p, num=args.num), args.repeat, 200)
     sag = np.linalg.norm(cold.tip_pose[:3, 3] - arm.tip_pose(arm.equilibrium_twist(p))[:3, 3])
-    print(f"arm {arm.name} ({arm.n_actuators} muscles), num = {args.num}, gravity on {arm.spec.mass} kg + 0.2 N tip force: tip moves {sag * 1e3:.1f} mm")
-    print(f"  cold solve                  {t_cold * 1e3:8.3f} ms  ({cold.iterations} Newton iterations)  target {TARGET * 1e3:.1f} ms: ratio {t_cold / TARGET:.2f}")
-    print(f"  warm, load +5 %             {t_warm * 1e3:8.3f} ms  ({warm.iterations} iterations)  target {TARGET * 1e3:.1f} ms: ratio {t_warm / TARGET:.2f}")
+    print(
+        f"arm {arm.name} ({arm.n_actuators} muscles), num = {args.num}, gravity on {arm.spec.mass} kg + 0.2 N tip force: tip moves {sag * 1e3:.1f} mm"
+    )
+    print(
+        f"  cold solve                  {t_cold * 1e3:8.3f} ms  ({cold.iterations} Newton iterations)  target {TARGET * 1e3:.1f} ms: ratio {t_cold / TARGET:.2f}"
+    )
+    print(
+        f"  warm, load +5 %             {t_warm * 1e3:8.3f} ms  ({warm.iterations} iterations)  target {TARGET * 1e3:.1f} ms: ratio {t_warm / TARGET:.2f}"
+    )
     print(f"  warm, same load             {t_same * 1e3:8.3f} ms  ({same.iterations} iterations)")
-    print(f"  unloaded evaluate()         {t_unloaded * 1e3:8.3f} ms  (loaded cold / unloaded: {t_cold / t_unloaded:.0f}x)")
+    print(
+        f"  unloaded evaluate()         {t_unloaded * 1e3:8.3f} ms  (loaded cold / unloaded: {t_cold / t_unloaded:.0f}x)"
+    )
 
 
 if __name__ == "__main__":

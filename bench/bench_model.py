@@ -18,11 +18,11 @@ import itertools
 import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import lsq_linear
+from timing import best_of
 
 from cctm_model import ArmModel
 from cctm_model.kinematics.backbone import backbone_shape
 from cctm_model.lie.se3 import hat, se3_exp
-from timing import best_of
 
 
 class Baseline:
@@ -63,8 +63,17 @@ class Baseline:
     def shape(xi):
         # The batched path of geometry.backbone_shape is the previous code, unchanged.
         shape = backbone_shape(np.asarray(xi, dtype=float)[None])
-        return tuple(float(getattr(shape, f)[0]) for f in
-                     ("arc_length", "curvature", "bending_plane_angle", "torsion", "helix_radius", "helix_pitch"))
+        return tuple(
+            float(getattr(shape, f)[0])
+            for f in (
+                "arc_length",
+                "curvature",
+                "bending_plane_angle",
+                "torsion",
+                "helix_radius",
+                "helix_pitch",
+            )
+        )
 
     @staticmethod
     def poses(xi, s):
@@ -72,7 +81,9 @@ class Baseline:
 
     def centerlines(self, xi, s):
         g = self.poses(xi, s)
-        offsets = np.concatenate([self.arm.actuator_transforms[:, :3, 3], np.ones((self.arm.n_actuators, 1))], axis=1)
+        offsets = np.concatenate(
+            [self.arm.actuator_transforms[:, :3, 3], np.ones((self.arm.n_actuators, 1))], axis=1
+        )
         return np.einsum("...sij,nj->...nsi", g, offsets)[..., :3]
 
     def pressure(self, length):
@@ -107,7 +118,13 @@ class Baseline:
         ends = self.poly(np.array([p_min, p_max]) / self.scale)
         lo, hi = float(ends.min()), float(ends.max())
         n = arm.n_actuators
-        res = lsq_linear(w[:, None] * arm.twist_map, w * xi_d, bounds=(np.full(n, lo), np.full(n, hi)), method="bvls", tol=1e-14)
+        res = lsq_linear(
+            w[:, None] * arm.twist_map,
+            w * xi_d,
+            bounds=(np.full(n, lo), np.full(n, hi)),
+            method="bvls",
+            tol=1e-14,
+        )
         pressures = np.clip(self.pressure(np.clip(res.x, lo, hi)), p_min, p_max)
         twist = self.equilibrium_twist(pressures)
         return pressures, float(np.linalg.norm(w * (twist - xi_d)))
@@ -190,11 +207,15 @@ def main():
     ]  # fmt: skip
 
     print(f"cctm_model benchmark, arm {arm.name} ({n} muscles), best of {rep}")
-    print(f"{'what':<42} {'ours':<24} {'time':>10} {'target':>8}    {'baseline':<20} {'time':>10} {'speed-up':>8}")
+    print(
+        f"{'what':<42} {'ours':<24} {'time':>10} {'target':>8}    {'baseline':<20} {'time':>10} {'speed-up':>8}"
+    )
     for what, target, oname, to, bname, tb in rows:
         tgt = f"{target * 1e6:6.0f} us" if target else " " * 9
         mark = "" if target is None else (" ok" if to <= target else " MISSED")
-        print(f"{what:<42} {oname:<24} {to * 1e6:7.2f} us {tgt}{mark:<4} {bname:<20} {tb * 1e6:7.2f} us {tb / to:7.1f}x")
+        print(
+            f"{what:<42} {oname:<24} {to * 1e6:7.2f} us {tgt}{mark:<4} {bname:<20} {tb * 1e6:7.2f} us {tb / to:7.1f}x"
+        )
 
 
 if __name__ == "__main__":

@@ -176,8 +176,15 @@ def run_subject(args, arm, rate: float, subject: str, logs: Path, output: str = 
     from sensor_msgs.msg import FluidPressure
     from tqdm import tqdm
 
-    from cctm_model.topics import (EQUILIBRIUM_STATE, EQUILIBRIUM_TWIST, PRESSURE, absolute_from_gauge,
-                                     ns_to_sec_nanosec, regulator_topics, stamp_to_ns)
+    from cctm_model.topics import (
+        EQUILIBRIUM_STATE,
+        EQUILIBRIUM_TWIST,
+        PRESSURE,
+        absolute_from_gauge,
+        ns_to_sec_nanosec,
+        regulator_topics,
+        stamp_to_ns,
+    )
     from cctm_msgs.msg import EquilibriumState
 
     total = max(1, int(round(rate * args.seconds)))
@@ -213,21 +220,40 @@ def run_subject(args, arm, rate: float, subject: str, logs: Path, output: str = 
         # The bench's own receiving is the same for every subject; the events executor keeps it light.
         executor = EventsExecutor(context=context)
         executor.add_node(node)
-        pubs = [node.create_publisher(FluidPressure, t, 10) for t in regulator_topics(arm.actuator_names, PRESSURE)]
+        pubs = [
+            node.create_publisher(FluidPressure, t, 10)
+            for t in regulator_topics(arm.actuator_names, PRESSURE)
+        ]
         # One stream per run, as from the relay: a second one would load the bench's receiving.
         if subject == "relay":
             outputs = [(RELAY_TOPIC, TwistStamped)]
         else:
-            outputs = [{"twist": (EQUILIBRIUM_TWIST, TwistStamped), "state": (EQUILIBRIUM_STATE, EquilibriumState)}[output]]
+            outputs = [
+                {"twist": (EQUILIBRIUM_TWIST, TwistStamped), "state": (EQUILIBRIUM_STATE, EquilibriumState)}[
+                    output
+                ]
+            ]
 
         def timed(into):
             def cb(msg):
                 into[stamp_to_ns(msg.header.stamp)] = time.time_ns()
+
             return cb
 
-        subs = [node.create_subscription(msgtype, topic, timed(streams.setdefault(topic, {})), 100) for topic, msgtype in outputs]
-        wait_for(executor, lambda: all(p.get_subscription_count() > 0 for p in pubs) and all(s.get_publisher_count() > 0 for s in subs),
-                 30, f"{subject} to match", [(subject, proc)])
+        subs = [
+            node.create_subscription(msgtype, topic, timed(streams.setdefault(topic, {})), 100)
+            for topic, msgtype in outputs
+        ]
+        wait_for(
+            executor,
+            lambda: (
+                all(p.get_subscription_count() > 0 for p in pubs)
+                and all(s.get_publisher_count() > 0 for s in subs)
+            ),
+            30,
+            f"{subject} to match",
+            [(subject, proc)],
+        )
 
         msgs = [FluidPressure(variance=0.0) for _ in pubs]
         period = 1.0 / rate
@@ -261,8 +287,11 @@ def run_subject(args, arm, rate: float, subject: str, logs: Path, output: str = 
             node.destroy_node()
         rclpy.try_shutdown(context=context)
     achieved = (total - 1) / (t_last - t_first) if total > 1 and t_last > t_first else float("nan")
-    who = "plain rclpy relay" if subject == "relay" else "model_node" + (
-        f" ({subject.partition(':')[2]} executor)" if ":" in subject else "")
+    who = (
+        "plain rclpy relay"
+        if subject == "relay"
+        else "model_node" + (f" ({subject.partition(':')[2]} executor)" if ":" in subject else "")
+    )
     print(f"  {who}: {achieved:.1f} sets/s achieved; exit code {proc.returncode}", file=sys.stderr)
     topic = outputs[0][0]
     return Figures.of(f"{who}: {topic}", {t: rx - t for t, rx in streams[topic].items()}, counted)
@@ -275,8 +304,10 @@ def print_figures(rate: float, relay: Figures, rows: list[Figures]) -> None:
         print(f"{r.label:56s} {r.answered_pct:8.1f}% {r.p50:9.3f} {r.p99:9.3f}")
     for r in rows:
         met = r.p50 <= 1.2 * relay.p50 and r.answered_pct >= 99
-        print(f"  {r.label}: p50 / relay p50 = {r.p50 / relay.p50:5.2f}x "
-              f"(target <= 1.2x with >= 99 % answered: {'met' if met else 'NOT met'})")
+        print(
+            f"  {r.label}: p50 / relay p50 = {r.p50 / relay.p50:5.2f}x "
+            f"(target <= 1.2x with >= 99 % answered: {'met' if met else 'NOT met'})"
+        )
 
 
 def run(args) -> int:
@@ -291,10 +322,14 @@ def run(args) -> int:
     time_compute(arm, gauges[:200])  # warm numpy up
     compute = np.array(time_compute(arm, gauges)) * 1e-3
     rmw = os.environ.get("RMW_IMPLEMENTATION") or "rmw_fastrtps_cpp (default)"
-    print(f"model_node over DDS, loopback ({rmw}), arm {arm.name} ({arm.n_actuators} actuators), "
-          f"{os.cpu_count()} CPUs; latency = set stamp -> receipt in the bench")
-    print(f"core compute per set, in-process (lengths, twist, shape, tip pose): "
-          f"p50 {np.median(compute):.1f} us, p99 {np.quantile(compute, 0.99):.1f} us (target <= 50 us)")
+    print(
+        f"model_node over DDS, loopback ({rmw}), arm {arm.name} ({arm.n_actuators} actuators), "
+        f"{os.cpu_count()} CPUs; latency = set stamp -> receipt in the bench"
+    )
+    print(
+        f"core compute per set, in-process (lengths, twist, shape, tip pose): "
+        f"p50 {np.median(compute):.1f} us, p99 {np.quantile(compute, 0.99):.1f} us (target <= 50 us)"
+    )
     logs = Path(tempfile.mkdtemp(prefix="bench_nodes_"))
     print(f"logs of model_node and the relay: {logs}", file=sys.stderr)
     subjects = [f"model_node:{e}" for e in args.executors] if args.executors else ["model_node"]
@@ -302,24 +337,46 @@ def run(args) -> int:
         # One subject at a time on this 2-core machine: run together, they would mostly measure
         # each other; back to back, each meets the same bench and the same sets.
         relay = run_subject(args, arm, rate, "relay", logs)
-        rows = [run_subject(args, arm, rate, subject, logs, output) for subject in subjects for output in args.outputs]
+        rows = [
+            run_subject(args, arm, rate, subject, logs, output)
+            for subject in subjects
+            for output in args.outputs
+        ]
         print_figures(rate, relay, rows)
     return 0
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--rates", type=float, nargs="+", default=[1000.0, 100.0], help="pressure sets per second [Hz]")
+    ap.add_argument(
+        "--rates", type=float, nargs="+", default=[1000.0, 100.0], help="pressure sets per second [Hz]"
+    )
     ap.add_argument("--seconds", type=float, default=10.0, help="measured duration of each run [s]")
     ap.add_argument("--warmup", type=float, default=1.0, help="sets sent first and not counted [s]")
     ap.add_argument("--domain", type=int, default=97, help="ROS_DOMAIN_ID of the runs")
-    ap.add_argument("--outputs", nargs="+", choices=("twist", "state"), default=["twist", "state"],
-                    help="model_node outputs to time, one run each (default: both)")
-    ap.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
-                    help="run model_node with this gravity [m/s^2, base frame]: the loaded equilibrium per set")
-    ap.add_argument("--sync-tolerance", type=float, metavar="S", help="run model_node with sync_tolerance S [s]")
-    ap.add_argument("--executors", nargs="+", choices=("single", "events"),
-                    help="run model_node under these executors instead of its own default")
+    ap.add_argument(
+        "--outputs",
+        nargs="+",
+        choices=("twist", "state"),
+        default=["twist", "state"],
+        help="model_node outputs to time, one run each (default: both)",
+    )
+    ap.add_argument(
+        "--gravity",
+        type=float,
+        nargs=3,
+        metavar=("GX", "GY", "GZ"),
+        help="run model_node with this gravity [m/s^2, base frame]: the loaded equilibrium per set",
+    )
+    ap.add_argument(
+        "--sync-tolerance", type=float, metavar="S", help="run model_node with sync_tolerance S [s]"
+    )
+    ap.add_argument(
+        "--executors",
+        nargs="+",
+        choices=("single", "events"),
+        help="run model_node under these executors instead of its own default",
+    )
     ap.add_argument("--arm", default=str(ROOT / "config" / "arms" / "helical_50mm.yaml"), help="arm YAML")
     ap.add_argument("--relay", nargs="+", metavar="ACTUATOR", help=argparse.SUPPRESS)  # child mode
     args = ap.parse_args()

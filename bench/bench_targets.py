@@ -19,9 +19,9 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+from timing import best_of
 
 from cctm_model import ArmModel
-from timing import best_of
 
 COLD_TARGET = 2e-3  # [s] per solve (issue 11, 3 muscles)
 WARM_TARGET = 0.5e-3
@@ -68,14 +68,20 @@ def main() -> None:
             previous.append(solve(t, previous[-1]).pressures)
         warm, it_warm = timed(solve, path_targets, previous, args.repeat)
         path_cold, _ = timed(solve, path_targets, [None] * args.targets, args.repeat)
-        print(f"  {kind + ', cold (random targets)':40s} {cold * 1e3:7.3f} ms  {it_cold:10.1f}  {COLD_TARGET * 1e3:4.1f} ms  {cold / COLD_TARGET:.2f}")
+        print(
+            f"  {kind + ', cold (random targets)':40s} {cold * 1e3:7.3f} ms  {it_cold:10.1f}  {COLD_TARGET * 1e3:4.1f} ms  {cold / COLD_TARGET:.2f}"
+        )
         print(f"  {kind + ', cold (path targets)':40s} {path_cold * 1e3:7.3f} ms")
-        print(f"  {kind + ', warm (path, previous solution)':40s} {warm * 1e3:7.3f} ms  {it_warm:10.1f}  {WARM_TARGET * 1e3:4.1f} ms  {warm / WARM_TARGET:.2f}"
-              f"   (warm / cold on the path: {warm / path_cold:.2f})")
+        print(
+            f"  {kind + ', warm (path, previous solution)':40s} {warm * 1e3:7.3f} ms  {it_warm:10.1f}  {WARM_TARGET * 1e3:4.1f} ms  {warm / WARM_TARGET:.2f}"
+            f"   (warm / cold on the path: {warm / path_cold:.2f})"
+        )
     far = arm.tip_pose_for_pressures(random_p[0])[:3, 3] + [0.0, 0.1, 0.1]
     sol = arm.solve_pressures_for_pose(far, position_only=True)
     t_far = best_of(lambda: arm.solve_pressures_for_pose(far, position_only=True), args.repeat, 1)
-    print(f"  {'position, unreachable (10 cm off)':40s} {t_far * 1e3:7.3f} ms  {sol.iterations:10d}  ({sol.starts} starts, error {sol.position_error * 1e3:.1f} mm)")
+    print(
+        f"  {'position, unreachable (10 cm off)':40s} {t_far * 1e3:7.3f} ms  {sol.iterations:10d}  ({sol.starts} starts, error {sol.position_error * 1e3:.1f} mm)"
+    )
 
 
 if __name__ == "__main__":

@@ -50,8 +50,13 @@ def jit_from_scratch(arms: Path) -> float:
     """Seconds to import pyelastica and take the first steps with an empty numba cache."""
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        out = subprocess.run([sys.executable, "-c", _JIT_PROBE.format(bench=str(HERE), arms=str(arms))],
-                             env=env, check=True, capture_output=True, text=True)
+        out = subprocess.run(
+            [sys.executable, "-c", _JIT_PROBE.format(bench=str(HERE), arms=str(arms))],
+            env=env,
+            check=True,
+            capture_output=True,
+            text=True,
+        )
     return float(out.stdout.strip().splitlines()[-1])
 
 
@@ -64,7 +69,9 @@ def main() -> None:
     ap.add_argument("--arms", default=str(HERE.parent / "config" / "arms"))
     ap.add_argument("--num", type=int, default=50, help="our nodes")
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--n-elements", type=int, default=50, help="PyElastica's coarse rod (the fine one has twice)")
+    ap.add_argument(
+        "--n-elements", type=int, default=50, help="PyElastica's coarse rod (the fine one has twice)"
+    )
     ap.add_argument("--no-cold-jit", action="store_true", help="skip the from-scratch JIT subprocess")
     args = ap.parse_args()
     warnings.simplefilter("ignore")  # numba / pyelastica deprecation chatter
@@ -75,9 +82,11 @@ def main() -> None:
     arm, p, g, w = cases["gravity + tip mass + tip wrench, bent"]
     elastica_rod.settle(arm, p, gravity=g, tip_wrench=w, n_elements=10, max_steps=20, check_every=10)
     cached_jit = time.perf_counter() - t0
-    print("PyElastica JIT (excluded below): "
-          + ("" if cold_jit is None else f"from scratch {cold_jit:.1f} s, ")
-          + f"first call with numba's on-disk cache {cached_jit:.2f} s")
+    print(
+        "PyElastica JIT (excluded below): "
+        + ("" if cold_jit is None else f"from scratch {cold_jit:.1f} s, ")
+        + f"first call with numba's on-disk cache {cached_jit:.2f} s"
+    )
 
     n1, n2 = args.n_elements, 2 * args.n_elements
     for name, (arm, p, g, w) in cases.items():
@@ -89,28 +98,43 @@ def main() -> None:
         warm = arm.solve_loaded(p, gravity=g, tip_wrench=w, num=args.num, initial_wrench=near.wrenches[0])
         assert sol.converged and near.converged and warm.converged
         t_cold = best_of(lambda: arm.solve_loaded(p, gravity=g, tip_wrench=w, num=args.num), args.repeat, 10)
-        t_warm = best_of(lambda: arm.solve_loaded(p, gravity=g, tip_wrench=w, num=args.num,
-                                                  initial_wrench=near.wrenches[0]), args.repeat, 10)
+        t_warm = best_of(
+            lambda: arm.solve_loaded(
+                p, gravity=g, tip_wrench=w, num=args.num, initial_wrench=near.wrenches[0]
+            ),
+            args.repeat,
+            10,
+        )
         ref = elastica_rod.reference_tip(arm, p, gravity=g, tip_wrench=w, n_elements=n1)
         ours = sol.tip_pose[:3, 3]
         d_ref = float(np.linalg.norm(ours - ref.tip))
         d_fine = float(np.linalg.norm(ours - ref.fine.tip))
         moved = float(np.linalg.norm(ours - arm.tip_pose(xi0)[:3, 3]))
         f = ref.fine
-        print(f"\n{name}: arm {arm.name}, p = {np.round(np.asarray(p) / 1e3).astype(int).tolist()} kPa, "
-              f"gravity {list(g)} m/s^2 on {arm.spec.mass} kg + tip {arm.spec.tip_mass} kg, tip wrench {w}; "
-              f"L = {L * 1e3:.1f} mm, the tip moves {moved * 1e3:.1f} mm")
-        print(f"  ours, num = {args.num}:  cold {t_cold * 1e3:7.3f} ms ({sol.iterations} it), "
-              f"warm {t_warm * 1e3:7.3f} ms ({warm.iterations} it)")
+        print(
+            f"\n{name}: arm {arm.name}, p = {np.round(np.asarray(p) / 1e3).astype(int).tolist()} kPa, "
+            f"gravity {list(g)} m/s^2 on {arm.spec.mass} kg + tip {arm.spec.tip_mass} kg, tip wrench {w}; "
+            f"L = {L * 1e3:.1f} mm, the tip moves {moved * 1e3:.1f} mm"
+        )
+        print(
+            f"  ours, num = {args.num}:  cold {t_cold * 1e3:7.3f} ms ({sol.iterations} it), "
+            f"warm {t_warm * 1e3:7.3f} ms ({warm.iterations} it)"
+        )
         for r, n in ((ref.coarse, n1), (f, n2)):
-            print(f"  PyElastica, {n:3d} el.: {r.wall_time:6.2f} s to rest ({r.steps} steps of {r.rod.dt * 1e6:.1f} us, "
-                  f"{r.sim_time:.2f} s simulated, {'converged' if r.converged else 'NOT converged'}, "
-                  f"max speed {r.max_speed:.1e} m/s, max |e - 1| {r.max_strain:.1e})")
-        print(f"  time ratio PyElastica {n2} el. / ours cold: {f.wall_time / t_cold:,.0f}x; "
-              f"both rods (extrapolated tip) / ours cold: {ref.wall_time / t_cold:,.0f}x")
-        print(f"  tip difference ours - PyElastica extrapolated: {d_ref * 1e3:.2f} mm = {100 * d_ref / L:.3f} % of L; "
-              f"ours - PyElastica {n2} el.: {d_fine * 1e3:.2f} mm = {100 * d_fine / L:.3f} % of L "
-              f"(its first-order error {ref.error * 1e3:.2f} mm = {100 * ref.error / L:.3f} % of L)")
+            print(
+                f"  PyElastica, {n:3d} el.: {r.wall_time:6.2f} s to rest ({r.steps} steps of {r.rod.dt * 1e6:.1f} us, "
+                f"{r.sim_time:.2f} s simulated, {'converged' if r.converged else 'NOT converged'}, "
+                f"max speed {r.max_speed:.1e} m/s, max |e - 1| {r.max_strain:.1e})"
+            )
+        print(
+            f"  time ratio PyElastica {n2} el. / ours cold: {f.wall_time / t_cold:,.0f}x; "
+            f"both rods (extrapolated tip) / ours cold: {ref.wall_time / t_cold:,.0f}x"
+        )
+        print(
+            f"  tip difference ours - PyElastica extrapolated: {d_ref * 1e3:.2f} mm = {100 * d_ref / L:.3f} % of L; "
+            f"ours - PyElastica {n2} el.: {d_fine * 1e3:.2f} mm = {100 * d_fine / L:.3f} % of L "
+            f"(its first-order error {ref.error * 1e3:.2f} mm = {100 * ref.error / L:.3f} % of L)"
+        )
 
 
 if __name__ == "__main__":

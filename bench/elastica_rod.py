@@ -84,7 +84,9 @@ class EquivalentRod:
     damping: float
 
 
-def equivalent_rod(arm, pressures, *, n_elements: int = 100, cfl: float = 0.5, inertia_scale: float = 9.0) -> EquivalentRod:
+def equivalent_rod(
+    arm, pressures, *, n_elements: int = 100, cfl: float = 0.5, inertia_scale: float = 9.0
+) -> EquivalentRod:
     """Build the PyElastica rod of ``arm`` (an ArmModel) at gauge ``pressures`` [Pa], resting
     at our unloaded equilibrium, with S, B, rest strains from k_a A, xi* (module docstring).
     ValueError when A has stretch-bend coupling the rod cannot represent."""
@@ -93,8 +95,10 @@ def equivalent_rod(arm, pressures, *, n_elements: int = 100, cfl: float = 0.5, i
     A = np.asarray(arm.A)
     coupling = float(np.abs(A[:3, 3:]).max() / np.abs(A).max())
     if coupling > 1e-9:
-        raise ValueError(f"arm {arm.name!r}: A couples stretch and bending (|A_vw| / |A| = {coupling:.3g}); "
-                         "PyElastica's S and B are decoupled")
+        raise ValueError(
+            f"arm {arm.name!r}: A couples stretch and bending (|A_vw| / |A| = {coupling:.3g}); "
+            "PyElastica's S and B are decoupled"
+        )
     k_a = arm.spec.muscle.axial_stiffness
 
     # Nodes at s = k / n on our unloaded backbone, element directors at the midpoints.
@@ -119,9 +123,19 @@ def equivalent_rod(arm, pressures, *, n_elements: int = 100, cfl: float = 0.5, i
     rest_sigma = np.tile((P @ xi0[:3] / np.linalg.norm(xi0[:3]) - np.array([0.0, 0.0, 1.0]))[:, None], (1, n))
     rest_kappa = np.tile((P @ xi0[3:] / L)[:, None], (1, n - 1))
     rod = ea.CosseratRod.straight_rod(
-        n, position[:, 0], directors[2, :, 0], directors[0, :, 0], L, r, density,
-        youngs_modulus=1.0, shear_modulus=1.0, position=position, directors=directors,
-        rest_sigma=rest_sigma, rest_kappa=rest_kappa,
+        n,
+        position[:, 0],
+        directors[2, :, 0],
+        directors[0, :, 0],
+        L,
+        r,
+        density,
+        youngs_modulus=1.0,
+        shear_modulus=1.0,
+        position=position,
+        directors=directors,
+        rest_sigma=rest_sigma,
+        rest_kappa=rest_kappa,
     )
     rod.shear_matrix[:] = S[:, :, None]
     rod.bend_matrix[:] = B[:, :, None]
@@ -181,13 +195,24 @@ class TipLoad(ea.NoForces):
         self.weight = np.asarray(weight, dtype=float).copy()
 
     def apply_forces(self, system, time=0.0):
-        _apply_tip_force(system.director_collection, system.kappa, system.rest_lengths, self.force,
-                         self.weight, system.external_forces)
+        _apply_tip_force(
+            system.director_collection,
+            system.kappa,
+            system.rest_lengths,
+            self.force,
+            self.weight,
+            system.external_forces,
+        )
 
     def apply_torques(self, system, time=0.0):
         if self.moment.any():
-            _apply_tip_torque(system.director_collection, system.kappa, system.rest_lengths, self.moment,
-                              system.external_torques)
+            _apply_tip_torque(
+                system.director_collection,
+                system.kappa,
+                system.rest_lengths,
+                self.moment,
+                system.external_torques,
+            )
 
 
 class _Simulator(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping):
@@ -213,9 +238,20 @@ class Rest:
     rod: EquivalentRod
 
 
-def settle(arm, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, n_elements: int = 100,
-           speed_tol: float = 1e-5, check_every: int = 200, max_steps: int = 400_000,
-           cfl: float = 0.5, damping: float | None = None, inertia_scale: float = 9.0) -> Rest:
+def settle(
+    arm,
+    pressures,
+    *,
+    gravity=(0.0, 0.0, 0.0),
+    tip_wrench=None,
+    n_elements: int = 100,
+    speed_tol: float = 1e-5,
+    check_every: int = 200,
+    max_steps: int = 400_000,
+    cfl: float = 0.5,
+    damping: float | None = None,
+    inertia_scale: float = 9.0,
+) -> Rest:
     """Time-step the equivalent rod from the unloaded equilibrium under the loads of
     ``arm.solve_loaded`` (gravity (3,) [m/s^2] in the base frame on the arm's mass and tip mass,
     ``tip_wrench`` (6,) [N, N m] in the tip frame) until it is at rest."""
@@ -289,12 +325,17 @@ class Reference:
         return self.coarse.wall_time + self.fine.wall_time
 
 
-def reference_tip(arm, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, n_elements: int = 50,
-                  **settle_kwargs) -> Reference:
+def reference_tip(
+    arm, pressures, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, n_elements: int = 50, **settle_kwargs
+) -> Reference:
     """PyElastica's rest tip under the loads of ``arm.solve_loaded``, from ``n_elements`` and
     twice as many, extrapolated (:class:`Reference`)."""
-    coarse = settle(arm, pressures, gravity=gravity, tip_wrench=tip_wrench, n_elements=n_elements, **settle_kwargs)
-    fine = settle(arm, pressures, gravity=gravity, tip_wrench=tip_wrench, n_elements=2 * n_elements, **settle_kwargs)
+    coarse = settle(
+        arm, pressures, gravity=gravity, tip_wrench=tip_wrench, n_elements=n_elements, **settle_kwargs
+    )
+    fine = settle(
+        arm, pressures, gravity=gravity, tip_wrench=tip_wrench, n_elements=2 * n_elements, **settle_kwargs
+    )
     return Reference(2.0 * fine.tip - coarse.tip, float(np.linalg.norm(fine.tip - coarse.tip)), coarse, fine)
 
 
@@ -314,5 +355,10 @@ def load_cases(arms_dir):
     return {
         "gravity sideways, straight": (arm, [0.0, 0.0, 0.0], g, None),
         "tip force, straight": (arm, [0.0, 0.0, 0.0], (0.0, 0.0, 0.0), (0.0, 0.4, -0.3, 0.0, 0.0, 0.0)),
-        "gravity + tip mass + tip wrench, bent": (heavy_tip, [250e3, 80e3, 0.0], g, (0.3, 0.0, 0.2, 0.0, 0.02, 0.01)),
+        "gravity + tip mass + tip wrench, bent": (
+            heavy_tip,
+            [250e3, 80e3, 0.0],
+            g,
+            (0.3, 0.0, 0.2, 0.0, 0.02, 0.01),
+        ),
     }

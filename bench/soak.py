@@ -95,7 +95,11 @@ class Twists:
     """Latencies [ns] of the twists received in the first and the last window, and counts."""
 
     def __init__(self, t0_ns: int, end_ns: int):
-        self.t0, self.first_end, self.last_start = t0_ns, t0_ns + int(WINDOW * 1e9), end_ns - int(WINDOW * 1e9)
+        self.t0, self.first_end, self.last_start = (
+            t0_ns,
+            t0_ns + int(WINDOW * 1e9),
+            end_ns - int(WINDOW * 1e9),
+        )
         self.first: list[int] = []
         self.last: list[int] = []
         self.total = 0
@@ -136,8 +140,8 @@ def run(args) -> int:
     from sensor_msgs.msg import FluidPressure
 
     from cctm_model import ArmModel
-    from cctm_model.topics import EQUILIBRIUM_TWIST, PRESSURE, SETPOINT, STANDARD_ATMOSPHERE, regulator_topics
     from cctm_model.ros.convert import fluid_pressure
+    from cctm_model.topics import EQUILIBRIUM_TWIST, PRESSURE, SETPOINT, STANDARD_ATMOSPHERE, regulator_topics
 
     arm_path = Path(args.arm).resolve()
     arm = ArmModel.from_yaml(arm_path)
@@ -147,9 +151,19 @@ def run(args) -> int:
     params = soak_params(tmp, arm_path)
     bringup = ROOT / "install" / "cctm_sim_driver" / "lib" / "cctm_sim_driver" / "bringup"
     cmd = [str(bringup), "--arm", str(arm_path), "--params-file", str(params), "--log-dir", str(tmp / "logs")]
-    print(f"soak: {arm.name}, regulator_sim at {RATE:g} Hz ({arm.n_actuators} x {RATE / 1e3:g} kHz into model_node), "
-          f"{args.minutes:g} min, ROS_DOMAIN_ID {domain}; logs in {tmp / 'logs'}", flush=True)
-    proc = subprocess.Popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    print(
+        f"soak: {arm.name}, regulator_sim at {RATE:g} Hz ({arm.n_actuators} x {RATE / 1e3:g} kHz into model_node), "
+        f"{args.minutes:g} min, ROS_DOMAIN_ID {domain}; logs in {tmp / 'logs'}",
+        flush=True,
+    )
+    proc = subprocess.Popen(
+        cmd,
+        env=ros_env(domain),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     lines: list[str] = []
     threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True).start()
     context = rclpy.Context()
@@ -170,8 +184,13 @@ def run(args) -> int:
         t0 = time.time_ns()
         twists = Twists(t0, t0 + int(seconds * 1e9))
         node.create_subscription(TwistStamped, EQUILIBRIUM_TWIST, twists.on_twist, 100)
-        node.create_subscription(FluidPressure, regulator_topics(arm.actuator_names[:1], PRESSURE)[0], twists.on_pressure, 100)
-        pubs = [node.create_publisher(FluidPressure, t, 10) for t in regulator_topics(arm.actuator_names, SETPOINT)]
+        node.create_subscription(
+            FluidPressure, regulator_topics(arm.actuator_names[:1], PRESSURE)[0], twists.on_pressure, 100
+        )
+        pubs = [
+            node.create_publisher(FluidPressure, t, 10)
+            for t in regulator_topics(arm.actuator_names, SETPOINT)
+        ]
         lo, hi = arm.pressure_limits
         periods = 20.0 + 7.0 * np.arange(arm.n_actuators)  # [s] each muscle its own
 
@@ -196,7 +215,12 @@ def run(args) -> int:
                     if kib is not None:
                         rss.setdefault(name, []).append((now - t0_mono, kib))
                 next_rss += RSS_PERIOD
-                print(f"\rsoak: {(now - t0_mono) / 60:4.1f} / {args.minutes:g} min, {twists.total} twists", end="", file=sys.stderr, flush=True)
+                print(
+                    f"\rsoak: {(now - t0_mono) / 60:4.1f} / {args.minutes:g} min, {twists.total} twists",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
             executor.spin_once(timeout_sec=0.1)
         print(file=sys.stderr)
     finally:
@@ -210,7 +234,9 @@ def run(args) -> int:
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(5)
-    stopped = next((line.strip() for line in lines if "stopped (" in line), f"bringup exit code {proc.returncode}")
+    stopped = next(
+        (line.strip() for line in lines if "stopped (" in line), f"bringup exit code {proc.returncode}"
+    )
     report = format_report(arm.name, args.minutes, rss, twists, stopped)
     print(report)
     if args.record:
@@ -227,18 +253,25 @@ def rss_at(samples: list[tuple[float, int]], t: float) -> int:
 def format_report(arm_name: str, minutes: float, rss, twists: Twists, stopped: str) -> str:
     when = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
     load = os.getloadavg()
-    out = [f"### {when}: {arm_name}, {minutes:g} min, regulator_sim at {RATE:g} Hz",
-           "",
-           f"{platform.node()}, {os.cpu_count()} CPUs, load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} "
-           f"(1 / 5 / 15 min); {stopped}.",
-           "",
-           "| process | RSS at start [MiB] | after 1 min | at the end | end - 1 min |",
-           "|---|---|---|---|---|"]
+    out = [
+        f"### {when}: {arm_name}, {minutes:g} min, regulator_sim at {RATE:g} Hz",
+        "",
+        f"{platform.node()}, {os.cpu_count()} CPUs, load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} "
+        f"(1 / 5 / 15 min); {stopped}.",
+        "",
+        "| process | RSS at start [MiB] | after 1 min | at the end | end - 1 min |",
+        "|---|---|---|---|---|",
+    ]
     for name, samples in rss.items():
         start, one, end = samples[0][1], rss_at(samples, WINDOW), samples[-1][1]
-        out.append(f"| {name} | {start / 1024:.1f} | {one / 1024:.1f} | {end / 1024:.1f} | {(end - one) / 1024:+.2f} |")
+        out.append(
+            f"| {name} | {start / 1024:.1f} | {one / 1024:.1f} | {end / 1024:.1f} | {(end - one) / 1024:+.2f} |"
+        )
     out += ["", "| | regulator ticks [1/s] | twists [1/s] | p50 [ms] | p99 [ms] |", "|---|---|---|---|---|"]
-    for label, lat, ticks in (("first minute", twists.first, twists.ticks[0]), ("last minute", twists.last, twists.ticks[1])):
+    for label, lat, ticks in (
+        ("first minute", twists.first, twists.ticks[0]),
+        ("last minute", twists.last, twists.ticks[1]),
+    ):
         rate, p50, p99 = figures(lat)
         out.append(f"| {label} | {ticks / WINDOW:.0f} | {rate:.0f} | {p50:.3f} | {p99:.3f} |")
     return "\n".join(out) + "\n"
@@ -249,9 +282,12 @@ def record(report: str) -> None:
     text = path.read_text()
     header = "## Soak (`make soak`, `bench/soak.py`)"
     if header not in text:
-        intro = textwrap.fill("The suite with regulator_sim at 1 kHz (3 x 1000 pressures/s into model_node), one run per "
-                              "subsection, appended by `bench/soak.py`. RSS is VmRSS; the latency is the twist's receipt in "
-                              "the soak process minus its stamp; the ticks are regulator_sim's (one muscle's pressures).", 92)
+        intro = textwrap.fill(
+            "The suite with regulator_sim at 1 kHz (3 x 1000 pressures/s into model_node), one run per "
+            "subsection, appended by `bench/soak.py`. RSS is VmRSS; the latency is the twist's receipt in "
+            "the soak process minus its stamp; the ticks are regulator_sim's (one muscle's pressures).",
+            92,
+        )
         text = text.rstrip("\n") + f"\n\n{header}\n\n{intro}\n"
     path.write_text(text.rstrip("\n") + "\n\n" + report)
 
@@ -260,7 +296,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", type=float, default=10.0, help="length of the soak (default: %(default)s)")
     ap.add_argument("--arm", default=str(ROOT / "config" / "arms" / "helical_50mm.yaml"), help="arm YAML")
-    ap.add_argument("--no-record", dest="record", action="store_false", help="print only; do not append to bench/RESULTS.md")
+    ap.add_argument(
+        "--no-record",
+        dest="record",
+        action="store_false",
+        help="print only; do not append to bench/RESULTS.md",
+    )
     args = ap.parse_args()
     if not args.minutes * 60.0 >= 2 * WINDOW:
         ap.error(f"--minutes must be at least {2 * WINDOW / 60:g} (a first and a last minute)")

@@ -21,7 +21,11 @@ def linear_muscle(bending=1e-4, shear=10.0, torsion=0.0, p_max=380e3):
     return {
         "name": "test_muscle",
         "stiffness": {"axial": 1.0, "shear": shear, "torsion": torsion, "bending": bending},
-        "contraction": {"coefficients": [0.45, -0.1], "pressure_scale": p_max, "pressure_range": [0.0, p_max]},
+        "contraction": {
+            "coefficients": [0.45, -0.1],
+            "pressure_scale": p_max,
+            "pressure_range": [0.0, p_max],
+        },
     }
 
 

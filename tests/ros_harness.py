@@ -41,7 +41,10 @@ def _claim_domains() -> list[int]:
             continue
         _claimed.append(handle)  # kept open: the lock lives as long as this process
         return [d for d in _BLOCKS[k] if str(d) != own]
-    print(f"ros_harness: all {len(_BLOCKS)} domain blocks are in use by other test runs; sharing one", file=sys.stderr)
+    print(
+        f"ros_harness: all {len(_BLOCKS)} domain blocks are in use by other test runs; sharing one",
+        file=sys.stderr,
+    )
     return [d for d in _BLOCKS[order[0]] if str(d) != own]
 
 
@@ -59,7 +62,9 @@ def ros_env(domain_id: int) -> dict[str, str]:
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["PYTHONUNBUFFERED"] = "1"
-    env["CCTM_TEST_RUN"] = str(os.getpid())  # tells this run's processes from other runs' (test_bringup's /proc scans)
+    env["CCTM_TEST_RUN"] = str(
+        os.getpid()
+    )  # tells this run's processes from other runs' (test_bringup's /proc scans)
     env.pop("ROS_STATIC_PEERS", None)
     return env
 
@@ -134,7 +139,14 @@ class Processes:
         self.test_name = test_name.replace("/", "_").replace("[", "_").replace("]", "")
         LOG_DIR.mkdir(parents=True, exist_ok=True)
 
-    def start(self, package: str, name: str, params: dict | None = None, ros_args: list[str] | None = None, args: list[str] | None = None) -> subprocess.Popen:
+    def start(
+        self,
+        package: str,
+        name: str,
+        params: dict | None = None,
+        ros_args: list[str] | None = None,
+        args: list[str] | None = None,
+    ) -> subprocess.Popen:
         cmd = [executable(package, name), *(args or [])]
         if params or ros_args:
             cmd += ["--ros-args", *param_args(params or {}), *(ros_args or [])]
@@ -171,7 +183,9 @@ class Processes:
     def print_log_tails(self, lines: int = 40) -> None:
         for label, proc, log in self.procs:
             tail = log.read_text(errors="replace").splitlines()[-lines:] if log.exists() else []
-            print(f"----- {label} (pid {proc.pid}, exit {proc.returncode}), last {len(tail)} lines of {log.name}")
+            print(
+                f"----- {label} (pid {proc.pid}, exit {proc.returncode}), last {len(tail)} lines of {log.name}"
+            )
             print("\n".join(tail))
 
     def stop_all(self):
@@ -241,7 +255,13 @@ class Probe:
         wait_until(future.done, timeout, f"response from {name}")
         return future.result()
 
-    def set_parameters(self, node_name: str, params: dict[str, Any], timeout: float = 10.0, types: dict[str, str] | None = None):
+    def set_parameters(
+        self,
+        node_name: str,
+        params: dict[str, Any],
+        timeout: float = 10.0,
+        types: dict[str, str] | None = None,
+    ):
         """Set parameters on a remote node; returns the list of SetParametersResult.
 
         Each value goes with the type rclpy infers from it, or with ``types[name]`` (a
@@ -260,7 +280,9 @@ class Probe:
             if k in types:
                 ptype = Parameter.Type[types[k]]
             elif isinstance(v, (list, tuple)) and len(v) == 0:
-                raise ValueError(f"{k}: an empty list needs its array type, e.g. types={{{k!r}: 'STRING_ARRAY'}}")
+                raise ValueError(
+                    f"{k}: an empty list needs its array type, e.g. types={{{k!r}: 'STRING_ARRAY'}}"
+                )
             else:
                 ptype = None  # inferred from the value
             msgs.append(Parameter(k, ptype, v).to_parameter_msg())
@@ -300,7 +322,11 @@ def settled(probe, topics, received: Callable[[], list]):
     from std_msgs.msg import String
 
     pubs = [probe.publisher(String, t) for t in topics]
-    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), 20, f"the probe's own subscriptions of {topics}")
+    wait_until(
+        lambda: all(p.get_subscription_count() > 0 for p in pubs),
+        20,
+        f"the probe's own subscriptions of {topics}",
+    )
     for t, p in zip(topics, pubs):
         p.publish(String(data=f"marker {t}"))
     wait_until(lambda: all(f"marker {t}" in received() for t in topics), 20, f"the markers on {topics}")
@@ -324,4 +350,16 @@ def ros(request):
             procs.print_log_tails()  # shown with the failure, where a CI log has no log/ folder
 
 
-__all__ = ["Processes", "Probe", "ros", "settled", "wait_until", "next_domain_id", "executable", "ros_env", "die_with_test", "popen", "sys"]
+__all__ = [
+    "Processes",
+    "Probe",
+    "ros",
+    "settled",
+    "wait_until",
+    "next_domain_id",
+    "executable",
+    "ros_env",
+    "die_with_test",
+    "popen",
+    "sys",
+]

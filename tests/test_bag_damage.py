@@ -138,7 +138,12 @@ def _undecodable(b, body):
 
 @pytest.mark.parametrize(
     "edit, reason",
-    [(_time_outside_bag, TIME_OUTSIDE_BAG), (_time_outside_chunk, TIME_OUTSIDE_CHUNK), (_unknown_channel, UNKNOWN_CHANNEL), (_undecodable, UNDECODABLE_PAYLOAD)],
+    [
+        (_time_outside_bag, TIME_OUTSIDE_BAG),
+        (_time_outside_chunk, TIME_OUTSIDE_CHUNK),
+        (_unknown_channel, UNKNOWN_CHANNEL),
+        (_undecodable, UNDECODABLE_PAYLOAD),
+    ],
     ids=["time-outside-bag", "time-outside-chunk", "unknown-channel", "undecodable"],
 )
 @pytest.mark.parametrize("how", ["crc-then-scan", "full-scan-no-crc"])
@@ -208,7 +213,17 @@ def test_sample_bag_damaged_in_its_middle_plays_to_the_end(sample_damaged):
             for _ in r.messages():
                 pass
             summary, readable = r.report.summary(), r.report.messages_read
-    args = [executable("cctm_model", "cctm-bag"), "play", str(sample_damaged), "--rate", "50", "--wait-for-subscribers", "0", "--delay", "0"]
+    args = [
+        executable("cctm_model", "cctm-bag"),
+        "play",
+        str(sample_damaged),
+        "--rate",
+        "50",
+        "--wait-for-subscribers",
+        "0",
+        "--delay",
+        "0",
+    ]
     out = subprocess.run(args, capture_output=True, text=True, timeout=180, env=ros_env(next_domain_id()))
     assert out.returncode == 0, out.stdout + out.stderr
     assert f"done: {readable} messages published, 1 complete pass(es)" in out.stdout, out.stdout
@@ -230,7 +245,10 @@ def test_info_without_verify_says_it_checked_only_the_summary(capsys, strings, s
 def test_info_verify_says_ok_only_on_intact_bags(capsys, strings):
     code, out = info(capsys, strings, "--verify")
     assert code == 0, out
-    assert "integrity: ok (verified: every chunk and record read, every message decoded; 2 chunks, CRC checked on 2 of 2)" in out
+    assert (
+        "integrity: ok (verified: every chunk and record read, every message decoded; 2 chunks, CRC checked on 2 of 2)"
+        in out
+    )
     code, out = info(capsys, SAMPLE, "--verify")  # written before BagWriter recorded CRCs
     assert code == 0, out
     assert "none with a CRC: contents checked by parsing and decoding only" in out

@@ -17,7 +17,16 @@ import yaml
 from helpers import ARMS, CONFIG
 
 from cctm_model import ArmModel
-from cctm_model.bag import ActuatorMismatchError, BagError, BagReader, BagReadError, BagWarning, BagWriter, MissingTopicError, make_typestore
+from cctm_model.bag import (
+    ActuatorMismatchError,
+    BagError,
+    BagReader,
+    BagReadError,
+    BagWarning,
+    BagWriter,
+    MissingTopicError,
+    make_typestore,
+)
 from cctm_model.bag.evaluate import evaluate_bag
 from cctm_model.bag.report import summary_line
 from cctm_model.bag.steps import ArmRecording, Captures, Series, group_steps
@@ -45,7 +54,15 @@ def arm():
 def exact_bag(tmp_path_factory, arm, typestore):
     """Sweep whose tags come from the model itself, with ramps between the steps."""
     path = tmp_path_factory.mktemp("eval") / "exact"
-    return write_sweep_bag(path, arm, steps=3, hold=1.0, ramp=0.3, typestore=typestore, custom_data={"cctm.arm_config": str(HELICAL)})
+    return write_sweep_bag(
+        path,
+        arm,
+        steps=3,
+        hold=1.0,
+        ramp=0.3,
+        typestore=typestore,
+        custom_data={"cctm.arm_config": str(HELICAL)},
+    )
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +123,9 @@ def test_same_model_zero_noise_gives_zero_error(exact_bag, arm, tmp_path):
     ev = evaluate_bag(exact_bag.path, HELICAL, report_dir=tmp_path / "report")
     assert len(ev.steps) == len(exact_bag.levels)  # 3 muscles x (rest + 3 levels)
     assert ev.has_tags
-    assert ev.captures_skipped["in transients (steps shorter than min_captures / min_step_duration)"] > 0  # the ramps
+    assert (
+        ev.captures_skipped["in transients (steps shorter than min_captures / min_step_duration)"] > 0
+    )  # the ramps
     assert any("measured pressures" in n for n in ev.notes)  # no setpoints in this bag
     assert ev.messages_used == exact_bag.message_count and ev.messages_skipped == 0
     assert np.all(ev.tip_error <= 1e-6)
@@ -115,7 +134,9 @@ def test_same_model_zero_noise_gives_zero_error(exact_bag, arm, tmp_path):
     # the steps' pressures are the commanded levels, in order
     np.testing.assert_allclose(ev.pressures, exact_bag.levels, atol=1e-6)
     assert {s.inflated for s in ev.steps} == {"none", "m1", "m2", "m3"}
-    assert all(0 < s.used < s.captures for s in ev.steps)  # which ones: test_a_step_is_estimated_from_its_last_half
+    assert all(
+        0 < s.used < s.captures for s in ev.steps
+    )  # which ones: test_a_step_is_estimated_from_its_last_half
     for name in REPORT_FILES:
         assert (tmp_path / "report" / name).is_file()
 
@@ -132,7 +153,17 @@ def test_steps_of_a_lagging_regulator(tmp_path, arm, typestore, setpoints):
     """Measured pressures approach each level as a first-order lag (tau 0.15 s, hold 2 s, as
     the simulated regulators and the sweep scenario): steps come from the setpoints when the
     bag has them, else from the settled pressures."""
-    bag = write_sweep_bag(tmp_path / "lag", arm, steps=3, hold=2.0, time_constant=0.15, setpoints=setpoints, pressure_rate=50.0, tag_rate=30.0, typestore=typestore)
+    bag = write_sweep_bag(
+        tmp_path / "lag",
+        arm,
+        steps=3,
+        hold=2.0,
+        time_constant=0.15,
+        setpoints=setpoints,
+        pressure_rate=50.0,
+        tag_rate=30.0,
+        typestore=typestore,
+    )
     ev = evaluate_bag(bag.path, HELICAL)
     assert any(("commanded setpoints" if setpoints else "measured pressures") in n for n in ev.notes)
     assert len(ev.steps) == len(bag.levels)
@@ -154,11 +185,21 @@ def test_different_truth_gives_an_error_and_a_report(stiffer_bag, arm, tmp_path)
     with open(out / "summary.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == len(ev.steps)
-    assert {"p_m1_pa", "p_m2_pa", "p_m3_pa", "model_curvature_rad", "measured_curvature_rad", "tip_error_m", "normalized_tip_error"} <= set(rows[0])
+    assert {
+        "p_m1_pa",
+        "p_m2_pa",
+        "p_m3_pa",
+        "model_curvature_rad",
+        "measured_curvature_rad",
+        "tip_error_m",
+        "normalized_tip_error",
+    } <= set(rows[0])
     for row, step in zip(rows, ev.steps):
         assert row["arm"] == "helical_50mm" and row["inflated"] == step.inflated
         assert float(row["tip_error_m"]) == step.tip_error
-        assert float(row["normalized_tip_error"]) == pytest.approx(step.tip_error / step.arm_length, rel=1e-12)
+        assert float(row["normalized_tip_error"]) == pytest.approx(
+            step.tip_error / step.arm_length, rel=1e-12
+        )
         assert float(row["p_m1_pa"]) == step.pressures[0]
 
 
@@ -187,13 +228,27 @@ def test_cctm_eval_command(stiffer_bag, tmp_path):
     out = tmp_path / "cli_report"
     stiff = _muscle_file(tmp_path, 1.5e-4)
     res = subprocess.run(
-        [executable("cctm_model", "cctm-eval"), str(stiffer_bag.path), "--arm", str(HELICAL), "--muscle", str(stiff), "-o", str(out)],
+        [
+            executable("cctm_model", "cctm-eval"),
+            str(stiffer_bag.path),
+            "--arm",
+            str(HELICAL),
+            "--muscle",
+            str(stiff),
+            "-o",
+            str(out),
+        ],
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert res.returncode == 0, res.stderr
-    summary = res.stdout.splitlines()[res.stdout.splitlines().index(next(line for line in res.stdout.splitlines() if line.startswith("arm ") and "steps" in line)) + 1]
+    summary = res.stdout.splitlines()[
+        res.stdout.splitlines().index(
+            next(line for line in res.stdout.splitlines() if line.startswith("arm ") and "steps" in line)
+        )
+        + 1
+    ]
     assert summary.split()[:2] == ["helical_50mm", str(len(stiffer_bag.levels))]
     assert "mean tip err/L" in res.stdout and "max tip err/L" in res.stdout
     for name in REPORT_FILES:
@@ -206,7 +261,12 @@ def test_progress_bar_on_long_bags(tmp_path, typestore):
     assert bag.message_count > 2000
     from ros_harness import executable
 
-    res = subprocess.run([executable("cctm_model", "cctm-eval"), str(bag.path), "--arm", str(PLANAR), "--no-plots"], capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [executable("cctm_model", "cctm-eval"), str(bag.path), "--arm", str(PLANAR), "--no-plots"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr
     assert "reading bag" in res.stderr and "msg" in res.stderr  # tqdm on stderr
     assert (tmp_path / "long_report" / "summary.csv").is_file()  # default report folder
@@ -248,7 +308,9 @@ def test_core_evaluation_never_imports_rclpy(exact_bag, tmp_path):
 
 
 def test_missing_tags_gives_a_model_only_evaluation(tmp_path, arm, typestore):
-    bag = write_sweep_bag(tmp_path / "notags", arm, steps=2, hold=0.5, include_tags=False, typestore=typestore)
+    bag = write_sweep_bag(
+        tmp_path / "notags", arm, steps=2, hold=0.5, include_tags=False, typestore=typestore
+    )
     ev = evaluate_bag(bag.path, HELICAL, report_dir=tmp_path / "report")
     assert not ev.has_tags
     assert any("/camera/tags" in n and "model only" in n for n in ev.notes)
@@ -260,7 +322,9 @@ def test_missing_tags_gives_a_model_only_evaluation(tmp_path, arm, typestore):
 
 
 def test_missing_pressure_topic_is_named(tmp_path, arm, typestore):
-    bag = write_sweep_bag(tmp_path / "nom3", arm, steps=2, hold=0.5, omit_pressure_of=("m3",), typestore=typestore)
+    bag = write_sweep_bag(
+        tmp_path / "nom3", arm, steps=2, hold=0.5, omit_pressure_of=("m3",), typestore=typestore
+    )
     with pytest.raises(MissingTopicError, match="/regulators/m3/pressure") as err:
         evaluate_bag(bag.path, HELICAL)
     assert "[m1, m2, m3]" in str(err.value) and "[m1, m2]" in str(err.value)
@@ -276,11 +340,15 @@ def test_no_pressure_topics_at_all(tmp_path, typestore):
 
 def test_actuator_mismatch_names_both_lists(tmp_path, typestore):
     arm = ArmModel.from_yaml(PLANAR)
-    bag = write_sweep_bag(tmp_path / "lr", arm, steps=2, hold=0.5, actuator_names=["left", "right"], typestore=typestore)
+    bag = write_sweep_bag(
+        tmp_path / "lr", arm, steps=2, hold=0.5, actuator_names=["left", "right"], typestore=typestore
+    )
     with pytest.raises(ActuatorMismatchError, match=r"\[m1, m2\].*\[left, right\]"):
         evaluate_bag(bag.path, PLANAR)
     # a planar (2 muscle) config against a helical (3 muscle) bag
-    helical = write_sweep_bag(tmp_path / "hel", ArmModel.from_yaml(HELICAL), steps=1, hold=0.5, typestore=typestore)
+    helical = write_sweep_bag(
+        tmp_path / "hel", ArmModel.from_yaml(HELICAL), steps=1, hold=0.5, typestore=typestore
+    )
     with pytest.raises(ActuatorMismatchError, match=r"\[m1, m2\].*\[m1, m2, m3\].*m3"):
         evaluate_bag(helical.path, PLANAR)
 
@@ -299,7 +367,12 @@ def test_truncated_bag_is_evaluated_and_says_what_was_skipped(exact_bag, tmp_pat
     assert np.all(ev.tip_error <= 1e-6)  # what is left is still right
     from ros_harness import executable
 
-    res = subprocess.run([executable("cctm_model", "cctm-eval"), str(bad), "--arm", str(HELICAL), "--no-plots"], capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [executable("cctm_model", "cctm-eval"), str(bad), "--arm", str(HELICAL), "--no-plots"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr
     assert "skipped" in res.stdout and "messages missing" in res.stdout
     assert "cut off" in res.stderr  # the warnings name the damage
@@ -316,7 +389,12 @@ def test_garbage_bag_is_an_error(exact_bag, tmp_path):
             evaluate_bag(bad, HELICAL)
     from ros_harness import executable
 
-    res = subprocess.run([executable("cctm_model", "cctm-eval"), str(bad), "--arm", str(HELICAL)], capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [executable("cctm_model", "cctm-eval"), str(bad), "--arm", str(HELICAL)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 2 and "no readable messages" in res.stderr and "Traceback" not in res.stderr
 
 
@@ -357,15 +435,31 @@ def test_wrong_type_on_the_tags_topic(tmp_path, arm, typestore):
 def test_no_arm_config_anywhere(stiffer_bag, tmp_path, arm, typestore):
     with pytest.raises(BagError, match="no arm config"):
         evaluate_bag(stiffer_bag.path, None)
-    lost = write_sweep_bag(tmp_path / "lost", arm, steps=1, hold=0.5, typestore=typestore, custom_data={"cctm.arm_config": "nowhere/arm.yaml"})
+    lost = write_sweep_bag(
+        tmp_path / "lost",
+        arm,
+        steps=1,
+        hold=0.5,
+        typestore=typestore,
+        custom_data={"cctm.arm_config": "nowhere/arm.yaml"},
+    )
     with pytest.raises(BagError, match=r"nowhere/arm.yaml\) is not found; pass --arm"):
         evaluate_bag(lost.path, None)
     # a path relative to the bag's folder, as a repository's sample bags would name it
     shutil.copytree(ARMS.parent, tmp_path / "bag_config")
     assert not Path("bag_config").exists()  # not found from the working directory
-    rel = write_sweep_bag(tmp_path / "rel", arm, steps=1, hold=0.5, typestore=typestore, custom_data={"cctm.arm_config": "bag_config/arms/helical_50mm.yaml"})
+    rel = write_sweep_bag(
+        tmp_path / "rel",
+        arm,
+        steps=1,
+        hold=0.5,
+        typestore=typestore,
+        custom_data={"cctm.arm_config": "bag_config/arms/helical_50mm.yaml"},
+    )
     ev = evaluate_bag(rel.path, None)
-    assert ev.arm.name == "helical_50mm" and ev.arm.spec.source == str(tmp_path / "bag_config" / "arms" / "helical_50mm.yaml")
+    assert ev.arm.name == "helical_50mm" and ev.arm.spec.source == str(
+        tmp_path / "bag_config" / "arms" / "helical_50mm.yaml"
+    )
 
 
 # ----------------------------------------------------------- layout tags (a real rig)
@@ -397,8 +491,12 @@ def test_layout_tags_in_a_camera_frame(tmp_path, arm):
     np.testing.assert_allclose(ev.base_transform, DEFAULT_EXTRINSIC, atol=1e-9)
     assert any("camera -> base estimated over" in n for n in ev.notes)
     assert np.all(ev.tip_error <= 1e-6) and np.all(ev.fit_rms <= 1e-6) and np.all(ev.tag_rms_error <= 1e-6)
-    np.testing.assert_allclose(ev.measured_torsion, ev.model_torsion, atol=1e-6)  # tags off the backbone see it
-    assert all(s.tag_ids == tuple(arm.tags.ids) and not s.outliers for s in ev.steps)  # every tag seen, none rejected
+    np.testing.assert_allclose(
+        ev.measured_torsion, ev.model_torsion, atol=1e-6
+    )  # tags off the backbone see it
+    assert all(
+        s.tag_ids == tuple(arm.tags.ids) and not s.outliers for s in ev.steps
+    )  # every tag seen, none rejected
     with open(out / "summary.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert {"fit_rms_m", "outlier_ids", "outlier_observations"} <= set(rows[0])
@@ -415,7 +513,16 @@ def test_layout_tags_in_a_camera_frame(tmp_path, arm):
 
 def test_layout_tags_with_noise_dropout_and_outliers(tmp_path, arm):
     truth = arm.with_stiffness(bending=1.5 * arm.spec.muscle.stiffness.bending)
-    opts = dict(steps=3, hold=2.0, layout_tags=True, position_noise=0.01, orientation_noise=0.02, dropout=0.2, outlier_rate=0.05, seed=4)
+    opts = dict(
+        steps=3,
+        hold=2.0,
+        layout_tags=True,
+        position_noise=0.01,
+        orientation_noise=0.02,
+        dropout=0.2,
+        outlier_rate=0.05,
+        seed=4,
+    )
     bag = write_sweep_bag(tmp_path / "stiff", arm, truth, **opts)
     same_bag = write_sweep_bag(tmp_path / "same", arm, **opts)
     # With orientations: from positions alone the fitted tip, extrapolated from tags at
@@ -458,7 +565,12 @@ def test_layout_tags_need_a_layout_and_an_alignment(tmp_path, arm):
     ev = evaluate_bag(bag.path, _arm_without(HELICAL, "tags"))
     assert not ev.has_tags and ev.steps and np.all(np.isnan(ev.tip_error))
     assert any("no usable message on /camera/tags" in n for n in ev.notes)
-    assert ev.captures_skipped["tag observations without arc_positions, which need a tag layout (arm helical_50mm has no 'tags:' section)"] == bag.counts["/camera/tags"]
+    assert (
+        ev.captures_skipped[
+            "tag observations without arc_positions, which need a tag layout (arm helical_50mm has no 'tags:' section)"
+        ]
+        == bag.counts["/camera/tags"]
+    )
     no_base = _arm_without(HELICAL, "base")
     with pytest.raises(BagError, match="no base tag.*--extrinsic"):
         evaluate_bag(bag.path, no_base)
@@ -469,7 +581,6 @@ def test_layout_tags_need_a_layout_and_an_alignment(tmp_path, arm):
 
 def test_cctm_eval_extrinsic_option(tmp_path, arm):
     from ros_harness import executable
-
     from scipy.spatial.transform import Rotation
 
     from cctm_model.bag.synthetic import DEFAULT_EXTRINSIC
@@ -478,7 +589,15 @@ def test_cctm_eval_extrinsic_option(tmp_path, arm):
     # URDF roll pitch yaw are scipy's extrinsic x-y-z angles
     pose = [*DEFAULT_EXTRINSIC[:3, 3], *Rotation.from_matrix(DEFAULT_EXTRINSIC[:3, :3]).as_euler("xyz")]
     res = subprocess.run(
-        [executable("cctm_model", "cctm-eval"), str(bag.path), "--arm", str(HELICAL), "--no-plots", "--extrinsic", *map(repr, map(float, pose))],
+        [
+            executable("cctm_model", "cctm-eval"),
+            str(bag.path),
+            "--arm",
+            str(HELICAL),
+            "--no-plots",
+            "--extrinsic",
+            *map(repr, map(float, pose)),
+        ],
         capture_output=True,
         text=True,
         timeout=120,
@@ -502,10 +621,16 @@ def test_a_step_is_estimated_from_its_last_half(setpoints, n):
     stamps = (1_000_000_000 + np.arange(n) * 100_000_000).astype(np.int64)  # 0.1 s apart
     names = ("m1", "m2", "m3")
     measured = {a: Series(stamps, pressures[:, k]) for k, a in enumerate(names)}
-    commanded = {a: Series(stamps[:1], np.array([sp])) for a, sp in zip(names, (205e3, 102.5e3, 1e3))} if setpoints else None
+    commanded = (
+        {a: Series(stamps[:1], np.array([sp])) for a, sp in zip(names, (205e3, 102.5e3, 1e3))}
+        if setpoints
+        else None
+    )
     recording = ArmRecording("/arm", "/arm/tags", measured, commanded, [], 0, 0)
     captures = Captures(stamps, pressures, None, n)
-    steps, skipped, _ = group_steps(recording, captures, step_tolerance=10e3, min_captures=3, min_step_duration=0.5)
+    steps, skipped, _ = group_steps(
+        recording, captures, step_tolerance=10e3, min_captures=3, min_step_duration=0.5
+    )
     assert len(steps) == 1 and not skipped
     (step,) = steps
     np.testing.assert_array_equal(step.captures, np.arange(n))

@@ -20,8 +20,8 @@ from helpers import ARMS, first_chunk, summary_start
 
 from cctm_model import ArmModel
 from cctm_model.bag import BagError, BagReader, BagReadError, BagWarning, BagWriter, make_typestore
-from cctm_model.bag.typestore import find_msg_file
 from cctm_model.bag.synthetic import write_sweep_bag
+from cctm_model.bag.typestore import find_msg_file
 
 HELICAL = ARMS / "helical_50mm.yaml"
 
@@ -63,7 +63,9 @@ def test_bag_layout_is_rosbag2_mcap_version_9(sweep):
     assert meta["version"] == 9 and meta["ros_distro"] == "jazzy"  # what ROS 2 Jazzy's rosbag2 writes
     assert meta["message_count"] == bag.message_count
     assert meta["relative_file_paths"] == ["sweep.mcap"]
-    types = {t["topic_metadata"]["name"]: t["topic_metadata"]["type"] for t in meta["topics_with_message_count"]}
+    types = {
+        t["topic_metadata"]["name"]: t["topic_metadata"]["type"] for t in meta["topics_with_message_count"]
+    }
     assert types == {
         "/regulators/m1/pressure": "sensor_msgs/msg/FluidPressure",
         "/regulators/m2/pressure": "sensor_msgs/msg/FluidPressure",
@@ -78,13 +80,18 @@ def test_cctm_types_registered_from_installed_msg_files(typestore):
     # found through the ament index, i.e. under a prefix on AMENT_PREFIX_PATH
     prefixes = [Path(p).resolve() for p in os.environ["AMENT_PREFIX_PATH"].split(os.pathsep) if p]
     assert path.resolve().parents[3] in prefixes
-    assert find_msg_file("nosuch_msgs/msg/Thing") is None and find_msg_file("cctm_msgs/srv/SolvePressures") is None
+    assert (
+        find_msg_file("nosuch_msgs/msg/Thing") is None
+        and find_msg_file("cctm_msgs/srv/SolvePressures") is None
+    )
     assert "cctm_msgs/msg/EquilibriumState" in typestore.fielddefs
     # Same definition as rosidl generated: rosidl's type hash equals the one rosbags computes.
     import json
 
     generated = json.loads(path.with_suffix(".json").read_text())["type_hashes"]
-    rosidl_hash = next(h["hash_string"] for h in generated if h["type_name"] == "cctm_msgs/msg/TagObservations")
+    rosidl_hash = next(
+        h["hash_string"] for h in generated if h["type_name"] == "cctm_msgs/msg/TagObservations"
+    )
     assert typestore.hash_rihs01("cctm_msgs/msg/TagObservations") == rosidl_hash
 
 
@@ -94,9 +101,14 @@ def test_missing_cctm_definitions_are_a_clear_error():
     code = "from cctm_model.bag import make_typestore\nmake_typestore()\n"
     for prefixes in (os.environ["VIRTUAL_ENV"], ""):  # only the venv's ROS packages; unset
         env = dict(os.environ, AMENT_PREFIX_PATH=prefixes)
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+        out = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60
+        )
         assert out.returncode != 0
-        assert "BagError: cannot find the message definitions of cctm_msgs/msg/EquilibriumState, cctm_msgs/msg/TagObservations" in out.stderr
+        assert (
+            "BagError: cannot find the message definitions of cctm_msgs/msg/EquilibriumState, cctm_msgs/msg/TagObservations"
+            in out.stderr
+        )
         assert "make build" in out.stderr and "source env.sh" in out.stderr
 
 
@@ -115,7 +127,10 @@ def test_two_independent_readers_decode_the_same_values(sweep):
     (mcap_file,) = bag.path.glob("*.mcap")
     with open(mcap_file, "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-        theirs = [(ch.topic, msg.log_time, ros) for _, ch, msg, ros in reader.iter_decoded_messages(log_time_order=True)]
+        theirs = [
+            (ch.topic, msg.log_time, ros)
+            for _, ch, msg, ros in reader.iter_decoded_messages(log_time_order=True)
+        ]
         schemas = {s.name: s for s in reader.get_summary().schemas.values()}
     assert schemas["cctm_msgs/msg/TagObservations"].encoding == "ros2msg"
     key = lambda x: (x[1], x[0])  # noqa: E731 - same (time, topic) order for both
@@ -237,7 +252,9 @@ def test_garbage_appended_after_the_end(sweep, tmp_path):
 def test_no_readable_data_is_an_error(sweep, tmp_path):
     _, bag = sweep
     rng = np.random.default_rng(0)
-    bad = damaged_copy(bag.path, tmp_path / "noise", lambda b: rng.integers(0, 256, len(b), dtype=np.uint8).tobytes())
+    bad = damaged_copy(
+        bag.path, tmp_path / "noise", lambda b: rng.integers(0, 256, len(b), dtype=np.uint8).tobytes()
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BagWarning)
         with pytest.raises(BagReadError, match="no readable messages"):
@@ -299,7 +316,9 @@ def test_messages_in_order_streams_in_log_time_order_and_sorts_after_recovery(tm
         stream = r.messages_in_order()
         assert inspect.isgenerator(stream)  # lazy: nothing read before it is iterated
         assert [m.timestamp for m in stream] == want
-        assert [m.timestamp for m in r.messages_in_order(["/a"], start=want[4])] == sorted(t for k, t in enumerate(stamps) if k % 2 and t >= want[4])
+        assert [m.timestamp for m in r.messages_in_order(["/a"], start=want[4])] == sorted(
+            t for k, t in enumerate(stamps) if k % 2 and t >= want[4]
+        )
     # Without its summary, the bag is read by the recovery scan, in file (= write) order.
     cut = damaged_copy(tmp_path / "shuffled", tmp_path / "cut", lambda b: b[: summary_start(b)])
     with pytest.warns(BagWarning):
@@ -307,7 +326,9 @@ def test_messages_in_order_streams_in_log_time_order_and_sorts_after_recovery(tm
             assert r.report.mode == "recovery scan"
             assert [m.timestamp for m in r.messages()] == stamps
             assert [m.timestamp for m in r.messages_in_order()] == want
-            assert [m.data for m in r.messages_in_order(start=want[-1])] == [m.data for m in r.messages() if m.timestamp == want[-1]]
+            assert [m.data for m in r.messages_in_order(start=want[-1])] == [
+                m.data for m in r.messages() if m.timestamp == want[-1]
+            ]
 
 
 def test_streamed_reading_does_not_hold_the_bag_in_memory(tmp_path, typestore):
@@ -327,7 +348,9 @@ def test_streamed_reading_does_not_hold_the_bag_in_memory(tmp_path, typestore):
         finally:
             tracemalloc.stop()
     assert total > 30e6
-    assert peak < 8e6, f"peak {peak / 1e6:.1f} MB of Python allocations while streaming a {total / 1e6:.0f} MB bag"
+    assert peak < 8e6, (
+        f"peak {peak / 1e6:.1f} MB of Python allocations while streaming a {total / 1e6:.0f} MB bag"
+    )
 
 
 # --------------------------------------------------------------------- unknown types
@@ -393,9 +416,14 @@ def test_info_command(sweep, tmp_path):
     _, bag = sweep
     out = subprocess.run([_cctm_bag(), "info", str(bag.path)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    assert "integrity: not verified" in out.stdout and "integrity: ok" not in out.stdout  # summary only: see test_bag_damage
+    assert (
+        "integrity: not verified" in out.stdout and "integrity: ok" not in out.stdout
+    )  # summary only: see test_bag_damage
     n = bag.counts["/camera/tags"]
-    assert any(line.split()[:3] == ["/camera/tags", str(n), "cctm_msgs/msg/TagObservations"] for line in out.stdout.splitlines())
+    assert any(
+        line.split()[:3] == ["/camera/tags", str(n), "cctm_msgs/msg/TagObservations"]
+        for line in out.stdout.splitlines()
+    )
     # steps of 0.5 s, pressures at 20 Hz: the last sample 50 ms before the end of the sweep
     assert f"duration:  {len(bag.levels) * 0.5 - 0.05:.3f} s" in out.stdout
     cut = damaged_copy(bag.path, tmp_path / "cut", lambda b: b[: len(b) // 2])

@@ -33,7 +33,17 @@ def qos(reliability="reliable", durability="volatile", depth=1):
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
     inf = QosTime(2147483647, 4294967295)
-    return Qos(QosHistory.KEEP_LAST, depth, QosReliability[reliability.upper()], QosDurability[durability.upper()], inf, inf, QosLiveliness.AUTOMATIC, inf, False)
+    return Qos(
+        QosHistory.KEEP_LAST,
+        depth,
+        QosReliability[reliability.upper()],
+        QosDurability[durability.upper()],
+        inf,
+        inf,
+        QosLiveliness.AUTOMATIC,
+        inf,
+        False,
+    )
 
 
 def write_bag(path, topics: dict, n=11, period=100_000_000, **kw) -> Path:
@@ -46,7 +56,11 @@ def write_bag(path, topics: dict, n=11, period=100_000_000, **kw) -> Path:
             w.add_topic(name, "std_msgs/msg/String", profiles)
         for k in range(n):
             for i, name in enumerate(topics):
-                w.write_message(name, T0 + k * period + i * period // len(topics), String(data=f"{name.rsplit('/', 1)[-1]}{k}"))
+                w.write_message(
+                    name,
+                    T0 + k * period + i * period // len(topics),
+                    String(data=f"{name.rsplit('/', 1)[-1]}{k}"),
+                )
     return Path(path)
 
 
@@ -73,12 +87,21 @@ def test_metadata_is_what_jazzy_writes(tmp_path):
     assert meta["version"] == 9 and meta["ros_distro"] == "jazzy"
     assert meta["custom_data"] == {}  # a mapping: Jazzy's parser takes no null there
     topics = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
-    (profile,) = topics["/latched"]["topic_metadata"]["offered_qos_profiles"]  # v9: a list of mappings, policy names
-    assert (profile["reliability"], profile["durability"], profile["history"], profile["depth"]) == ("reliable", "transient_local", "keep_last", 1)
+    (profile,) = topics["/latched"]["topic_metadata"][
+        "offered_qos_profiles"
+    ]  # v9: a list of mappings, policy names
+    assert (profile["reliability"], profile["durability"], profile["history"], profile["depth"]) == (
+        "reliable",
+        "transient_local",
+        "keep_last",
+        1,
+    )
     assert topics["/a"]["topic_metadata"]["offered_qos_profiles"] == []
     assert {n: t["message_count"] for n, t in topics.items()} == {"/latched": 3, "/a": 3}
     with BagReader(bag) as r:  # and the reader gives the profiles back
-        assert [(q.reliability.name, q.durability.name) for q in r.topics["/latched"].qos] == [("RELIABLE", "TRANSIENT_LOCAL")]
+        assert [(q.reliability.name, q.durability.name) for q in r.topics["/latched"].qos] == [
+            ("RELIABLE", "TRANSIENT_LOCAL")
+        ]
 
 
 def test_split_by_duration_and_by_size(tmp_path):
@@ -150,10 +173,16 @@ def test_killed_splitting_writer_leaves_every_flushed_file_readable(tmp_path):
 def test_info_shows_the_offered_qos_of_each_topic(tmp_path):
     from cctm_model.ros.bag.cli import format_info
 
-    bag = write_bag(tmp_path / "b", {"/latched": [qos("reliable", "transient_local", 1)], "/fast": [qos("best_effort")] * 2, "/none": []}, n=2)
+    bag = write_bag(
+        tmp_path / "b",
+        {"/latched": [qos("reliable", "transient_local", 1)], "/fast": [qos("best_effort")] * 2, "/none": []},
+        n=2,
+    )
     with BagReader(bag) as r:
         lines = format_info(r).splitlines()
-    after = {lines[i].split()[0]: lines[i + 1].strip() for i in range(len(lines) - 1) if lines[i].startswith("  /")}
+    after = {
+        lines[i].split()[0]: lines[i + 1].strip() for i in range(len(lines) - 1) if lines[i].startswith("  /")
+    }
     assert after["/latched"] == "qos: reliable, transient_local, keep_last(1)"
     assert after["/fast"] == "qos: best_effort, volatile, keep_last(1) (2 publishers)"
     assert not after["/none"].startswith("qos")
@@ -195,8 +224,14 @@ def test_topic_selection_for_record():
     assert picked(regex="chat") == {"/chatter"}  # a regex replaces the default set, as topics do
     assert picked("other", regex="chat") == {"/arm1/other", "/chatter"}
     assert picked(all_topics=True, exclude_regex="^/arm1") == {"/chatter", "/diagnostics"}
-    assert picked(exclude_topics=["/diagnostics"]) == {"/arm1/regulators/m1/pressure"}  # on the default set too
-    assert picked(all_topics=True, exclude_topics=["regulators/*/pressure"]) == {"/arm1/other", "/chatter", "/diagnostics"}
+    assert picked(exclude_topics=["/diagnostics"]) == {
+        "/arm1/regulators/m1/pressure"
+    }  # on the default set too
+    assert picked(all_topics=True, exclude_topics=["regulators/*/pressure"]) == {
+        "/arm1/other",
+        "/chatter",
+        "/diagnostics",
+    }
     with pytest.raises(ValueError, match="--exclude-regex"):
         make_selector(None, exclude_regex="[")
 
@@ -241,8 +276,16 @@ def test_key_decoding():
 def test_cli_options_mean_what_they_mean_in_ros2_bag(tmp_path):
     from cctm_model.ros.bag.cli import build_parser
 
-    rec = build_parser().parse_args(["record", "-o", "x", "-d", "5", "-b", "1000", "--duration", "7", "-e", "a", "-x", "b"])
-    assert (rec.max_bag_duration, rec.max_bag_size, rec.duration, rec.regex, rec.exclude_regex) == (5.0, 1000, 7.0, "a", "b")
+    rec = build_parser().parse_args(
+        ["record", "-o", "x", "-d", "5", "-b", "1000", "--duration", "7", "-e", "a", "-x", "b"]
+    )
+    assert (rec.max_bag_duration, rec.max_bag_size, rec.duration, rec.regex, rec.exclude_regex) == (
+        5.0,
+        1000,
+        7.0,
+        "a",
+        "b",
+    )
     rec = build_parser().parse_args(["record", "-o", "x", "--exclude", "b"])
     assert rec.exclude_regex == "b"
     play = build_parser().parse_args(["play", "bag", "-d", "2", "-p", "-x", "c"])
@@ -293,9 +336,17 @@ def test_transient_local_topic_replays_latched(ros, tmp_path):
         for k in range(21):
             w.write_message("/tick", T0 + k * 100_000_000, String(data=f"tick{k}"))
     ticks = collector(probe, "/tick")
-    player = procs.run([cctm_bag(), "play", str(slow), "--wait-for-subscribers", "10", "--disable-keyboard-controls"], "play")
+    player = procs.run(
+        [cctm_bag(), "play", str(slow), "--wait-for-subscribers", "10", "--disable-keyboard-controls"], "play"
+    )
     wait_until(lambda: len(ticks) >= 5, 20, "playback under way")
-    latched = collector(probe, "/latched", QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    latched = collector(
+        probe,
+        "/latched",
+        QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        ),
+    )
     wait_until(lambda: latched == ["map"], 10, "the latched message for a late subscriber")
     proc_log = (player.wait(30), procs.log_of(player))[1]
     assert player.returncode == 0, proc_log
@@ -308,14 +359,30 @@ def test_playback_end_and_topic_regex(ros, tmp_path):
     got_a, got_b = collector(probe, "/a"), collector(probe, "/b")
     common = ["--wait-for-subscribers", "10", "--disable-keyboard-controls"]
     # /a every 0.1 s from the start: 0.45 s of playback is a0..a4; -e picks /a only
-    proc = procs.run([cctm_bag(), "play", str(bag), "-e", "^/a$", "--playback-duration", "0.45", *common], "play_duration")
+    proc = procs.run(
+        [cctm_bag(), "play", str(bag), "-e", "^/a$", "--playback-duration", "0.45", *common], "play_duration"
+    )
     assert proc.wait(30) == 0, procs.log_of(proc)
     wait_until(lambda: len(got_a) == 5, 10, "a0..a4")
     settled(probe, ["/a", "/b"], lambda: got_a + got_b)
     assert got_a == [f"a{k}" for k in range(5)] + ["marker /a"] and got_b == ["marker /b"]
     got_a.clear(), got_b.clear()
     # until a bag timestamp, with an offset, /a excluded
-    proc = procs.run([cctm_bag(), "play", str(bag), "--exclude-regex", "a", "--start-offset", "0.2", "--playback-until-nsec", str(T0 + 600_000_000), *common], "play_until")
+    proc = procs.run(
+        [
+            cctm_bag(),
+            "play",
+            str(bag),
+            "--exclude-regex",
+            "a",
+            "--start-offset",
+            "0.2",
+            "--playback-until-nsec",
+            str(T0 + 600_000_000),
+            *common,
+        ],
+        "play_until",
+    )
     assert proc.wait(30) == 0, procs.log_of(proc)
     wait_until(lambda: len(got_b) == 4, 10, "b2..b5")  # b at 0.05 + 0.1 k: 0.25 .. 0.55
     settled(probe, ["/a", "/b"], lambda: got_a + got_b)
@@ -327,18 +394,38 @@ def test_record_regex_exclude_sim_time_split_and_compression(ros, tmp_path):
     `record -e ^/chat -x skip --use-sim-time -d 1 --compression-mode message`: /chatter only,
     log times the /clock values, a file per second of sim time, messages zstd-compressed."""
     from builtin_interfaces.msg import Time
+    from rclpy.duration import Duration
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import String
-
-    from rclpy.duration import Duration
 
     procs, probe = ros
     clock = probe.publisher(Clock, "/clock")
     clocks_seen = probe.collect(Clock, "/clock")  # the probe's own copies: delivery, observed
     chatter_seen = collector(probe, "/chatter")
     chatter, skip = probe.publisher(String, "/chatter"), probe.publisher(String, "/chatter_skip")
-    rec = procs.run([cctm_bag(), "record", "-o", str(tmp_path / "rec"), "-e", "^/chat", "-x", "skip", "--use-sim-time", "-d", "1", "--compression-mode", "message"], "record")
-    wait_until(lambda: chatter.get_subscription_count() > 1 and clock.get_subscription_count() > 1, 20, "the recorder's subscriptions")
+    rec = procs.run(
+        [
+            cctm_bag(),
+            "record",
+            "-o",
+            str(tmp_path / "rec"),
+            "-e",
+            "^/chat",
+            "-x",
+            "skip",
+            "--use-sim-time",
+            "-d",
+            "1",
+            "--compression-mode",
+            "message",
+        ],
+        "record",
+    )
+    wait_until(
+        lambda: chatter.get_subscription_count() > 1 and clock.get_subscription_count() > 1,
+        20,
+        "the recorder's subscriptions",
+    )
     sim = []
     for k in range(25):
         sim_ns = 100 * 10**9 + k * 100_000_000
@@ -357,7 +444,9 @@ def test_record_regex_exclude_sim_time_split_and_compression(ros, tmp_path):
     # Every c<k> in the recorder's reader (reliable: acknowledged), which the recorder takes
     # before it closes. Not a wait on the flushed file as elsewhere: without metadata.yaml the
     # recovery scan cannot decode message-compressed payloads, so an unclosed bag reads empty.
-    assert chatter.wait_for_all_acked(Duration(seconds=30)), "the recorder did not acknowledge every /chatter message"
+    assert chatter.wait_for_all_acked(Duration(seconds=30)), (
+        "the recorder did not acknowledge every /chatter message"
+    )
     assert skip.get_subscription_count() == 0  # excluded all along (chatter, beside it, was recorded)
     rc = procs.stop(rec)
     log = procs.log_of(rec)
@@ -372,7 +461,11 @@ def test_record_regex_exclude_sim_time_split_and_compression(ros, tmp_path):
     assert all(ts in sim and abs(sim.index(ts) - k) <= 1 for k, ts in enumerate(stamps)), stamps
     assert stamps == sorted(stamps) and sum(ts == s for ts, s in zip(stamps, sim)) >= 20, stamps
     meta = metadata(tmp_path / "rec")
-    assert (meta["compression_mode"], meta["compression_format"], meta["ros_distro"]) == ("message", "zstd", "jazzy")
+    assert (meta["compression_mode"], meta["compression_format"], meta["ros_distro"]) == (
+        "message",
+        "zstd",
+        "jazzy",
+    )
     # -d 1: a message 1 s of sim time or more after a file's first starts the next
     expected, first = [], None
     for ts in stamps:
@@ -394,7 +487,9 @@ def tmux():
     sock = f"cctm-test-{os.getpid()}-{uuid.uuid4().hex[:6]}"
 
     def run(*args, check=True):
-        return subprocess.run(["tmux", "-L", sock, *args], capture_output=True, text=True, check=check, timeout=20)
+        return subprocess.run(
+            ["tmux", "-L", sock, *args], capture_output=True, text=True, check=check, timeout=20
+        )
 
     yield run
     run("kill-server", check=False)
@@ -416,12 +511,20 @@ def test_pause_and_step_from_the_keyboard_in_a_terminal(ros, tmp_path, tmux):
         return tmux("capture-pane", "-p", "-t", name).stdout
 
     start("keys")
-    wait_until(lambda: "keyboard controls:" in screen("keys") and "paused" in screen("keys"), 30, "the player, paused")
+    wait_until(
+        lambda: "keyboard controls:" in screen("keys") and "paused" in screen("keys"),
+        30,
+        "the player, paused",
+    )
     # What pause and step do to the timing (nothing goes out while paused, one message a
     # step) is test_bag_play_timing's; here: the keys reach the player.
     for k in range(2):
         tmux("send-keys", "-t", "keys", "s")
-        wait_until(lambda: got == [f"a{j}" for j in range(k + 1)] and screen("keys").count("stepped: /a") == k + 1, 10, f"step {k + 1}")
+        wait_until(
+            lambda: got == [f"a{j}" for j in range(k + 1)] and screen("keys").count("stepped: /a") == k + 1,
+            10,
+            f"step {k + 1}",
+        )
     tmux("send-keys", "-t", "keys", "Space")
     wait_until(lambda: "EXIT=0" in screen("keys"), 20, "the rest played")
     assert got == [f"a{k}" for k in range(6)], screen("keys")

@@ -63,7 +63,10 @@ def run(messages, control: PlaybackControl, clock: FakeClock, *, start_bag=T0, s
     control.start(clock.now(), start_bag)
     if "clock_period" in kw:
         kw["publish_clock"] = lambda bag_ns: ticks.append((clock.now(), bag_ns))
-    out = [(clock.now(), m.name, stepped) for m, stepped in paced(messages, control, stop, now=clock.now, wait=clock.wait, **kw)]
+    out = [
+        (clock.now(), m.name, stepped)
+        for m, stepped in paced(messages, control, stop, now=clock.now, wait=clock.wait, **kw)
+    ]
     return out, ticks
 
 
@@ -82,11 +85,15 @@ def test_each_message_goes_out_at_its_bag_time_over_the_rate(rate):
 
 
 def test_a_start_offset_counts_from_the_offset_and_the_end_stops_playback():
-    msgs = [m for m in bag(0, 100, 200, 300, 400, 500) if m.timestamp >= T0 + 250 * MS]  # what the reader hands out after 0.25 s
+    msgs = [
+        m for m in bag(0, 100, 200, 300, 400, 500) if m.timestamp >= T0 + 250 * MS
+    ]  # what the reader hands out after 0.25 s
     clock = FakeClock()
     out, _ = run(msgs, PlaybackControl(), clock, start_bag=T0 + 250 * MS, end=T0 + 400 * MS)
     assert [n for _, n, _ in out] == ["m3", "m4"]  # m5 is after the end
-    assert wall_offsets(out) == pytest.approx([0.05, 0.15], abs=1e-9)  # 0.3 s and 0.4 s of bag time, from 0.25 s
+    assert wall_offsets(out) == pytest.approx(
+        [0.05, 0.15], abs=1e-9
+    )  # 0.3 s and 0.4 s of bag time, from 0.25 s
 
 
 def test_clock_ticks_carry_the_bag_time_at_the_clock_rate():
@@ -95,7 +102,9 @@ def test_clock_ticks_carry_the_bag_time_at_the_clock_rate():
     out, ticks = run(msgs, PlaybackControl(2.0), clock, clock_period=0.02)
     assert wall_offsets(out) == pytest.approx([0.0, 0.25], abs=1e-9)
     times = [round(t - 100.0, 9) for t, _ in ticks]
-    assert times == pytest.approx([0.02 * k for k in range(len(times))], abs=1e-9) and len(times) == 13  # 50 Hz up to 0.25 s
+    assert (
+        times == pytest.approx([0.02 * k for k in range(len(times))], abs=1e-9) and len(times) == 13
+    )  # 50 Hz up to 0.25 s
     for t, ns in ticks:  # the bag time at that wall time: rate 2
         assert abs(ns - (T0 + (t - 100.0) * 2.0 * 1e9)) <= 2
 
@@ -140,9 +149,17 @@ def test_each_step_while_paused_lets_exactly_one_message_out():
     clock.at(110.0, control.step)
     clock.at(120.0, lambda: control.toggle(clock.now()))  # resume: from m1's bag time
     out, ticks = run(msgs, control, clock, clock_period=1.0)
-    assert [(n, s) for _, n, s in out] == [("m0", True), ("m1", True), ("m2", False), ("m3", False), ("m4", False)]
+    assert [(n, s) for _, n, s in out] == [
+        ("m0", True),
+        ("m1", True),
+        ("m2", False),
+        ("m3", False),
+        ("m4", False),
+    ]
     assert wall_offsets(out) == pytest.approx([5.0, 10.0, 20.1, 20.2, 20.3], abs=1e-9)
-    assert [ns for t, ns in ticks if 110.0 < t < 120.0] and all(ns == T0 + 100 * MS for t, ns in ticks if 110.0 < t < 120.0)
+    assert [ns for t, ns in ticks if 110.0 < t < 120.0] and all(
+        ns == T0 + 100 * MS for t, ns in ticks if 110.0 < t < 120.0
+    )
     assert not PlaybackControl().step()  # a step while running is ignored
 
 
@@ -159,7 +176,9 @@ def test_the_delay_comes_after_the_wait_for_subscribers():
     clock = FakeClock()
     matched = {"yes": False}
     clock.at(100.3, lambda: matched.update(yes=True))  # every topic has a subscriber at 0.3 s
-    assert wait_to_start(lambda: matched["yes"], 10.0, 2.0, threading.Event(), now=clock.now, sleep=clock.wait)
+    assert wait_to_start(
+        lambda: matched["yes"], 10.0, 2.0, threading.Event(), now=clock.now, sleep=clock.wait
+    )
     assert clock.now() == pytest.approx(102.3, abs=0.011)  # matched (polled every 10 ms), then --delay 2
     clock = FakeClock()
     assert not wait_to_start(lambda: False, 1.0, 0.5, threading.Event(), now=clock.now, sleep=clock.wait)

@@ -79,14 +79,19 @@ def two_topic_bag(tmp_path):
 
 
 def test_record_play_record_gives_the_same_messages(ros, tmp_path):
-    from cctm_msgs.msg import TagObservations
     from geometry_msgs.msg import Pose
     from sensor_msgs.msg import FluidPressure
     from std_msgs.msg import String
 
+    from cctm_msgs.msg import TagObservations
+
     procs, probe = ros
     topics = ["/regulators/m1/pressure", "/camera/tags", "/chatter"]
-    pubs = [probe.publisher(FluidPressure, topics[0]), probe.publisher(TagObservations, topics[1]), probe.publisher(String, topics[2])]
+    pubs = [
+        probe.publisher(FluidPressure, topics[0]),
+        probe.publisher(TagObservations, topics[1]),
+        probe.publisher(String, topics[2]),
+    ]
     rec1 = start(procs, "record", "-o", tmp_path / "rec1", "--topics", *topics, label="record1")
     # The recorder subscribes to topics it has found on the graph, so it knows our writers
     # when its readers exist; once they see its readers, nothing is lost.
@@ -100,13 +105,21 @@ def test_record_play_record_gives_the_same_messages(ros, tmp_path):
         elif i == 1:
             pose = Pose()
             pose.position.x = 0.01 * k
-            msg = TagObservations(tag_ids=[k], arc_positions=[1.0], poses=[pose], position_stddev=[0.0], orientation_stddev=[0.0])
+            msg = TagObservations(
+                tag_ids=[k],
+                arc_positions=[1.0],
+                poses=[pose],
+                position_stddev=[0.0],
+                orientation_stddev=[0.0],
+            )
         else:
             msg = String(data=f"message {k}")
         published.append((time.time_ns(), i, k))
         pubs[i].publish(msg)
         time.sleep(GAPS[k % len(GAPS)])
-    wait_until(lambda: len(flushed(tmp_path / "rec1")) == 30, 30, "the recorder to have flushed all 30 messages")
+    wait_until(
+        lambda: len(flushed(tmp_path / "rec1")) == 30, 30, "the recorder to have flushed all 30 messages"
+    )
     stopped = time.time_ns()
     stop_cleanly(procs, rec1)
 
@@ -133,22 +146,34 @@ def test_record_play_record_gives_the_same_messages(ros, tmp_path):
 
     (mcap,) = (tmp_path / "rec1").glob("*.mcap")
     with open(mcap, "rb") as fh:
-        decoded = list(make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(log_time_order=True))
-    assert [(ch.topic, msg.log_time, msg.data) for _, ch, msg, _ in decoded] == [(m.topic, m.timestamp, m.data) for m in first]
-    assert [ros.poses[0].position.x for _, ch, _, ros in decoded if ch.topic == topics[1]] == [0.01 * k for k in range(1, 30, 3)]
+        decoded = list(
+            make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(log_time_order=True)
+        )
+    assert [(ch.topic, msg.log_time, msg.data) for _, ch, msg, _ in decoded] == [
+        (m.topic, m.timestamp, m.data) for m in first
+    ]
+    assert [ros.poses[0].position.x for _, ch, _, ros in decoded if ch.topic == topics[1]] == [
+        0.01 * k for k in range(1, 30, 3)
+    ]
 
     wait_until(lambda: not any(p.get_subscription_count() for p in pubs), 10, "the first recorder to leave")
     rec2 = start(procs, "record", "-o", tmp_path / "rec2", "--topics", *topics, label="record2")
     wait_until(lambda: subscribed(*pubs), 20, "the second recorder's subscriptions")
     wait_exit(procs, start(procs, "play", tmp_path / "rec1", "--wait-for-subscribers", 10, label="play"))
-    wait_until(lambda: len(flushed(tmp_path / "rec2")) == 30, 30, "the second recorder to have flushed the 30 replayed messages")
+    wait_until(
+        lambda: len(flushed(tmp_path / "rec2")) == 30,
+        30,
+        "the second recorder to have flushed the 30 replayed messages",
+    )
     stop_cleanly(procs, rec2)
 
     second = read(tmp_path / "rec2")
     # bytes equal, in order on each topic (DDS orders per writer, not across topics: on this
     # loaded machine one late datagram repair can let a later message of another topic pass)
     for topic in topics:
-        assert [m.data for m in second if m.topic == topic] == [m.data for m in first if m.topic == topic], topic
+        assert [m.data for m in second if m.topic == topic] == [m.data for m in first if m.topic == topic], (
+            topic
+        )
     assert len(second) == len(first)
     # the player republishes in log-time order: on each topic the replayed log times keep the
     # recorded order (the spacing itself is test_bag_play_timing's)
@@ -174,24 +199,54 @@ def test_rate_topic_selection_remap_and_namespace(ros, two_topic_bag):
     def data(msgs):
         return [m.data for m in list(msgs)]
 
-    wait_exit(procs, start(procs, "play", bag, "--topics", "/a", "--remap", "/a:=/renamed", "--wait-for-subscribers", 10, label="play_remap"))
+    wait_exit(
+        procs,
+        start(
+            procs,
+            "play",
+            bag,
+            "--topics",
+            "/a",
+            "--remap",
+            "/a:=/renamed",
+            "--wait-for-subscribers",
+            10,
+            label="play_remap",
+        ),
+    )
     wait_until(lambda: len(renamed) == 11, 10, "all of /a on /renamed")
     assert data(renamed) == [f"a{k}" for k in range(11)]
     settled(probe, ["/a", "/b"], lambda: data(plain_a) + data(plain_b))
-    assert data(plain_a) == ["marker /a"] and data(plain_b) == ["marker /b"]  # /a was renamed, /b not selected
+    assert data(plain_a) == ["marker /a"] and data(plain_b) == [
+        "marker /b"
+    ]  # /a was renamed, /b not selected
     plain_a.clear(), plain_b.clear()
 
-    wait_exit(procs, start(procs, "play", bag, "--rate", 2, "--topics", "/b", "--wait-for-subscribers", 10, label="play_b"))
+    wait_exit(
+        procs,
+        start(
+            procs, "play", bag, "--rate", 2, "--topics", "/b", "--wait-for-subscribers", 10, label="play_b"
+        ),
+    )
     wait_until(lambda: len(plain_b) == 11, 10, "all of /b")
     assert data(plain_b) == [f"b{k}" for k in range(11)]
     plain_b.clear()
 
-    log = wait_exit(procs, start(procs, "play", bag, "--namespace", "/arm1", "--wait-for-subscribers", 10, label="play_ns"))
+    log = wait_exit(
+        procs,
+        start(procs, "play", bag, "--namespace", "/arm1", "--wait-for-subscribers", 10, label="play_ns"),
+    )
     assert "playing /a [std_msgs/msg/String] reliable volatile as /arm1/a" in log, log
     wait_until(lambda: len(in_ns["a"]) == 11 and len(in_ns["b"]) == 11, 10, "both topics in /arm1")
-    assert data(in_ns["a"]) == [f"a{k}" for k in range(11)] and data(in_ns["b"]) == [f"b{k}" for k in range(11)]
+    assert data(in_ns["a"]) == [f"a{k}" for k in range(11)] and data(in_ns["b"]) == [
+        f"b{k}" for k in range(11)
+    ]
     settled(probe, ["/a", "/b", "/renamed"], lambda: data(plain_a) + data(plain_b) + data(renamed))
-    assert data(plain_a) == ["marker /a"] and data(plain_b) == ["marker /b"] and renamed[-1].data == "marker /renamed"
+    assert (
+        data(plain_a) == ["marker /a"]
+        and data(plain_b) == ["marker /b"]
+        and renamed[-1].data == "marker /renamed"
+    )
 
 
 def test_clock_and_start_offset(ros, two_topic_bag):
@@ -202,7 +257,23 @@ def test_clock_and_start_offset(ros, two_topic_bag):
     bag, t0 = two_topic_bag
     clock = probe.collect(Clock, "/clock", qos=200)
     got_a = probe.collect(String, "/a")
-    wait_exit(procs, start(procs, "play", bag, "--topics", "/a", "--start-offset", 0.45, "--clock", 50, "--wait-for-subscribers", 10, label="play"))
+    wait_exit(
+        procs,
+        start(
+            procs,
+            "play",
+            bag,
+            "--topics",
+            "/a",
+            "--start-offset",
+            0.45,
+            "--clock",
+            50,
+            "--wait-for-subscribers",
+            10,
+            label="play",
+        ),
+    )
     wait_until(lambda: len(got_a) == 6, 10, "the messages after the offset")
     assert [m.data for m in got_a] == [f"a{k}" for k in range(5, 11)]
     stamps = np.array([c.clock.sec * 10**9 + c.clock.nanosec for c in clock])
@@ -219,7 +290,19 @@ def test_loop_until_sigint(ros, two_topic_bag):
     procs, probe = ros
     bag, _ = two_topic_bag
     got = probe.collect(String, "/b")
-    player = start(procs, "play", bag, "--loop", "--rate", 4, "--topics", "/b", "--wait-for-subscribers", 10, label="play")
+    player = start(
+        procs,
+        "play",
+        bag,
+        "--loop",
+        "--rate",
+        4,
+        "--topics",
+        "/b",
+        "--wait-for-subscribers",
+        10,
+        label="play",
+    )
     wait_until(lambda: len(got) >= 25, 20, "more than two passes")
     log = stop_cleanly(procs, player)
     assert "interrupted" in log
@@ -248,13 +331,17 @@ def test_sigint_and_duration_leave_valid_bags(ros, tmp_path):
         # the first participant announcements and find /chatter only at the next periodic one
         # (seen: 3.5 s), so the duration leaves room for that and the check is that the
         # recorder subscribed well inside it.
-        timed = start(procs, "record", "-o", tmp_path / "timed", "--all", "--duration", 10, label="record_timed")
+        timed = start(
+            procs, "record", "-o", tmp_path / "timed", "--all", "--duration", 10, label="record_timed"
+        )
         wait_until(lambda: pub.get_subscription_count() > 0, 8, "the timed recorder's subscription")
         log = wait_exit(procs, timed, 30)
         assert "recording /chatter" in log and "wrote" in log, log
         # SIGINT while messages keep arriving
         wait_until(lambda: pub.get_subscription_count() == 0, 10, "the first recorder to leave")
-        until_sigint = start(procs, "record", "-o", tmp_path / "sigint", "--topics", "/chatter", label="record_sigint")
+        until_sigint = start(
+            procs, "record", "-o", tmp_path / "sigint", "--topics", "/chatter", label="record_sigint"
+        )
         wait_until(lambda: pub.get_subscription_count() > 0, 20, "the recorder's subscription")
         wait_until(lambda: len(flushed(tmp_path / "sigint")) >= 20, 30, "20 messages recorded and flushed")
         stop_cleanly(procs, until_sigint)
@@ -273,13 +360,13 @@ def test_sigint_and_duration_leave_valid_bags(ros, tmp_path):
 
 
 def test_default_topics_of_an_arm_namespace_with_the_python_api(ros, tmp_path):
-    from cctm_msgs.msg import TagObservations
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import TwistStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import FluidPressure
 
     from cctm_model.ros.bag.record import record
+    from cctm_msgs.msg import TagObservations
 
     procs, probe = ros
     wanted = {
@@ -296,13 +383,24 @@ def test_default_topics_of_an_arm_namespace_with_the_python_api(ros, tmp_path):
     }
     pubs = {t: probe.publisher(c, t) for t, c in {**wanted, **others}.items()}
     # /diagnostics published best-effort: a reliable subscription would never match it
-    pubs["/diagnostics"] = probe.node.create_publisher(DiagnosticArray, "/diagnostics", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    pubs["/diagnostics"] = probe.node.create_publisher(
+        DiagnosticArray, "/diagnostics", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    )
     stop = threading.Event()
     out: dict = {}
     lines: list = []
     worker = threading.Thread(
         target=lambda: out.setdefault(
-            "result", record(None, tmp_path / "arm1", namespace="/arm1", domain_id=procs.domain_id, stop_event=stop, install_signal_handlers=False, log=lines.append)
+            "result",
+            record(
+                None,
+                tmp_path / "arm1",
+                namespace="/arm1",
+                domain_id=procs.domain_id,
+                stop_event=stop,
+                install_signal_handlers=False,
+                log=lines.append,
+            ),
         ),
         daemon=True,
     )
@@ -312,7 +410,11 @@ def test_default_topics_of_an_arm_namespace_with_the_python_api(ros, tmp_path):
     for k in range(3):
         for topic, pub in pubs.items():
             pub.publish((wanted | others).get(topic, DiagnosticArray)())
-    wait_until(lambda: len(flushed(tmp_path / "arm1")) == 3 * len(recorded), 30, "the recorder to have flushed 3 of each recorded topic")
+    wait_until(
+        lambda: len(flushed(tmp_path / "arm1")) == 3 * len(recorded),
+        30,
+        "the recorder to have flushed 3 of each recorded topic",
+    )
     stop.set()
     worker.join(20)
     result = out["result"]
@@ -351,7 +453,10 @@ def test_truncated_bag_plays_what_is_readable_in_time_order(ros, two_topic_bag, 
     assert "warning" in log and "cut off" in log, log
     wait_until(lambda: len(got) == len(readable), 10, "every readable message")
     settled(probe, ["/a", "/b"], lambda: list(got))
-    assert got[:-2] == expected and sorted(got[-2:]) == ["marker /a", "marker /b"]  # a0 b0 a1 b1 ...: time order across the two topics, nothing more
+    assert got[:-2] == expected and sorted(got[-2:]) == [
+        "marker /a",
+        "marker /b",
+    ]  # a0 b0 a1 b1 ...: time order across the two topics, nothing more
 
 
 def test_bad_arguments_are_clear_errors(tmp_path, two_topic_bag):
@@ -392,7 +497,9 @@ def test_a_recorder_killed_with_sigkill_keeps_everything_it_flushed(ros, tmp_pat
     wait_until(lambda: pub.get_subscription_count() > 0, 20, "the recorder's subscription")
     for k in range(10):
         pub.publish(String(data=f"c{k}"))
-    wait_until(lambda: len(flushed(tmp_path / "killed")) == 10, 30, "the first 10 on disk while the recorder runs")
+    wait_until(
+        lambda: len(flushed(tmp_path / "killed")) == 10, 30, "the first 10 on disk while the recorder runs"
+    )
     for k in range(10, 20):
         pub.publish(String(data=f"c{k}"))
     os.killpg(rec.pid, signal.SIGKILL)

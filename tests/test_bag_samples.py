@@ -10,8 +10,8 @@ from helpers import REPO
 from ros_harness import executable, ros, wait_until  # noqa: F401
 
 from cctm_model import ArmModel
-from cctm_model.bag.evaluate import evaluate_bag
 from cctm_model.bag import BagReader
+from cctm_model.bag.evaluate import evaluate_bag
 from cctm_model.topics import stamp_to_ns
 
 BAGS = sorted((REPO / "bags").glob("*_sweep"))
@@ -39,7 +39,9 @@ def test_two_independent_readers_agree(bag):
     theirs = defaultdict(list)
     (mcap_file,) = bag.glob("*.mcap")
     with open(mcap_file, "rb") as f:
-        for _, channel, message, decoded in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        for _, channel, message, decoded in make_reader(
+            f, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages():
             theirs[channel.topic].append((message.log_time, decoded))
     assert set(ours) == set(theirs)
     for topic in ours:
@@ -52,8 +54,10 @@ def test_two_independent_readers_agree(bag):
     for (_, a), (_, b) in zip(ours["/camera/tags"], theirs["/camera/tags"]):
         assert list(a.tag_ids) == list(b.tag_ids) and tuple(a.arc_positions) == tuple(b.arc_positions)
         assert a.header.frame_id == b.header.frame_id
-        np.testing.assert_array_equal([[p.position.x, p.position.y, p.position.z] for p in a.poses],
-                                      [[p.position.x, p.position.y, p.position.z] for p in b.poses])
+        np.testing.assert_array_equal(
+            [[p.position.x, p.position.y, p.position.z] for p in a.poses],
+            [[p.position.x, p.position.y, p.position.z] for p in b.poses],
+        )
 
 
 @pytest.mark.parametrize("bag", BAGS, ids=lambda b: b.name)
@@ -63,7 +67,12 @@ def test_offline_evaluation_is_within_the_papers_error(bag, tmp_path):
     assert len(ev.steps) >= 4 * arm.n_actuators
     err = np.array([s.normalized_tip_error for s in ev.steps])
     assert np.all(np.isfinite(err)) and np.all(err < 0.10)  # the paper: < 10 % of the length
-    assert {p.name for p in tmp_path.iterdir()} >= {"summary.csv", "curvature.png", "tip_error.png", "backbones.png"}
+    assert {p.name for p in tmp_path.iterdir()} >= {
+        "summary.csv",
+        "curvature.png",
+        "tip_error.png",
+        "backbones.png",
+    }
 
 
 @pytest.mark.parametrize("bag", BAGS, ids=lambda b: b.name)
@@ -72,8 +81,11 @@ def test_the_viewer_topics_are_there_throttled_in_the_arm_base_frame(bag):
     display frame to pick in Foxglove / RViz), recorded with their latched QoS."""
     import yaml
 
-    viewer = {"/equilibrium/backbone": "geometry_msgs/msg/PoseArray", "/equilibrium/markers": "visualization_msgs/msg/MarkerArray",
-              "/equilibrium/tip": "geometry_msgs/msg/PoseStamped"}
+    viewer = {
+        "/equilibrium/backbone": "geometry_msgs/msg/PoseArray",
+        "/equilibrium/markers": "visualization_msgs/msg/MarkerArray",
+        "/equilibrium/tip": "geometry_msgs/msg/PoseStamped",
+    }
     with BagReader(bag) as reader:
         assert {t: reader.topics[t].msgtype for t in viewer if t in reader.topics} == viewer
         msgs = defaultdict(list)
@@ -88,15 +100,23 @@ def test_the_viewer_topics_are_there_throttled_in_the_arm_base_frame(bag):
     backbone_by_stamp = {stamp_to_ns(bb.header.stamp): bb for _, bb in msgs["/equilibrium/backbone"]}
     markers_by_stamp = {stamp_to_ns(mk.markers[0].header.stamp): mk for _, mk in msgs["/equilibrium/markers"]}
     for _, tip in msgs["/equilibrium/tip"]:
-        bb, mk = backbone_by_stamp[stamp_to_ns(tip.header.stamp)], markers_by_stamp[stamp_to_ns(tip.header.stamp)]
+        bb, mk = (
+            backbone_by_stamp[stamp_to_ns(tip.header.stamp)],
+            markers_by_stamp[stamp_to_ns(tip.header.stamp)],
+        )
         assert bb.header.frame_id == tip.header.frame_id == "arm_base"
         assert all(m.header.frame_id == "arm_base" for m in mk.markers)
         st = state_by_stamp.get(stamp_to_ns(tip.header.stamp))
         if st is not None:  # the shape of a set whose state was recorded: its tip
             assert tip.pose == st.tip_pose == bb.poses[-1]
         strip = next(m for m in mk.markers if m.ns == "backbone")
-        np.testing.assert_allclose([[p.x, p.y, p.z] for p in strip.points], [[p.position.x, p.position.y, p.position.z] for p in bb.poses])
-    assert sum(1 for _, tip in msgs["/equilibrium/tip"] if stamp_to_ns(tip.header.stamp) in state_by_stamp) > 0.9 * len(msgs["/equilibrium/tip"])
+        np.testing.assert_allclose(
+            [[p.x, p.y, p.z] for p in strip.points],
+            [[p.position.x, p.position.y, p.position.z] for p in bb.poses],
+        )
+    assert sum(
+        1 for _, tip in msgs["/equilibrium/tip"] if stamp_to_ns(tip.header.stamp) in state_by_stamp
+    ) > 0.9 * len(msgs["/equilibrium/tip"])
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     for t in meta["topics_with_message_count"]:
         if t["topic_metadata"]["name"] in viewer:
@@ -125,11 +145,29 @@ def test_replay_into_model_node_equals_the_offline_model(ros, bag, sync_toleranc
     arm = ev.arm
     recorded = recorded_pressures(bag, arm)
     states = probe.collect(EquilibriumState, "equilibrium/state", qos=1000)
-    node = procs.start("cctm_model", "model_node", {"arm_config": str(REPO / "config" / "arms" / f"{arm.name}.yaml"), "stale_timeout": 2.0,
-                                                  "sync_tolerance": sync_tolerance})
+    node = procs.start(
+        "cctm_model",
+        "model_node",
+        {
+            "arm_config": str(REPO / "config" / "arms" / f"{arm.name}.yaml"),
+            "stale_timeout": 2.0,
+            "sync_tolerance": sync_tolerance,
+        },
+    )
     wait_until(lambda: probe.node.count_publishers("equilibrium/state") >= 1, 30, "model_node")
     topics = [f"/regulators/{a}/pressure" for a in arm.actuator_names]
-    play = procs.run([executable("cctm_model", "cctm-bag"), "play", str(bag), "--topics", *topics, "--wait-for-subscribers", "10"], "play")
+    play = procs.run(
+        [
+            executable("cctm_model", "cctm-bag"),
+            "play",
+            str(bag),
+            "--topics",
+            *topics,
+            "--wait-for-subscribers",
+            "10",
+        ],
+        "play",
+    )
     assert play.wait(120) == 0, procs.log_of(play)
     wait_until(lambda: len(states) > 0, 10, "live equilibrium states")
     n_recorded = min(len(v) for v in recorded.values())
@@ -149,13 +187,24 @@ def test_replay_into_model_node_equals_the_offline_model(ros, bag, sync_toleranc
             used_stamps.append(stamps_by_value[a][float(x)])
         # the live twist is the offline model at those recorded pressures
         xi = arm.equilibrium_twist(p)
-        live = np.array([st.twist.linear.x, st.twist.linear.y, st.twist.linear.z, st.twist.angular.x, st.twist.angular.y, st.twist.angular.z])
+        live = np.array(
+            [
+                st.twist.linear.x,
+                st.twist.linear.y,
+                st.twist.linear.z,
+                st.twist.angular.x,
+                st.twist.angular.y,
+                st.twist.angular.z,
+            ]
+        )
         np.testing.assert_allclose(live, xi, rtol=0, atol=1e-9)
         stamp = st.header.stamp.sec * 10**9 + st.header.stamp.nanosec
         assert any(stamp in s for s in used_stamps)  # stamped with one of its inputs
         if sync_tolerance > 0:
             # the recorded regulators stamp each tick alike: a synced set is one tick
-            assert all(any(abs(t - stamp) <= sync_tolerance * 1e9 for t in s) for s in used_stamps), used_stamps
+            assert all(any(abs(t - stamp) <= sync_tolerance * 1e9 for t in s) for s in used_stamps), (
+                used_stamps
+            )
     # and step by step: the live outputs at each step's pressures (within 2 kPa) agree with the
     # offline evaluation's model prediction for that step (from its median pressures)
     live_p = np.array([s.pressures for s in states])

@@ -75,7 +75,9 @@ def scan_domain(domain_id: int, proc: Path = Path("/proc"), known_unreadable=Non
         try:
             env = (proc / pid / "environ").read_bytes().split(b"\0")
             if all(n in env for n in needles) and alive(int(pid), proc):
-                found[int(pid)] = (proc / pid / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+                found[int(pid)] = (
+                    (proc / pid / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+                )
         except (FileNotFoundError, ProcessLookupError):
             continue  # it ended meanwhile
         except OSError as exc:
@@ -172,7 +174,9 @@ def test_the_domain_scan_finds_a_process_on_the_domain_and_refuses_to_answer_bli
     is not; a /proc that cannot be read is an error, never an empty answer."""
     domain = next_domain_id()
     sleeper = subprocess.Popen(["sleep", "60"], env=ros_env(domain))
-    other = subprocess.Popen(["sleep", "60"], env=ros_env(domain + 1000))  # not a valid domain: no node uses it
+    other = subprocess.Popen(
+        ["sleep", "60"], env=ros_env(domain + 1000)
+    )  # not a valid domain: no node uses it
     elsewhere = subprocess.Popen(["sleep", "61"], env={**ros_env(domain), "CCTM_TEST_RUN": "another run"})
     try:
         assert pids_on_domain(domain) == {sleeper.pid}
@@ -193,7 +197,9 @@ def test_the_domain_scan_finds_a_process_on_the_domain_and_refuses_to_answer_bli
     (fake / "1" / "environ").mkdir()  # reading it fails (IsADirectoryError), not "ended meanwhile"
     with pytest.raises(ProcUnreadable, match="1 processes in .* could not be read"):
         scan_domain(domain, fake)
-    assert scan_domain(domain, fake, known_unreadable={("1", None)}) == {}  # unreadable before the session: not ours
+    assert (
+        scan_domain(domain, fake, known_unreadable={("1", None)}) == {}
+    )  # unreadable before the session: not ours
 
 
 def test_scenario_runs_and_everything_stops(tmp_path):
@@ -204,8 +210,10 @@ def test_scenario_runs_and_everything_stops(tmp_path):
 
     p_min, p_max = ArmModel.from_yaml(ARMS / "planar_50mm.yaml").pressure_limits
     scenario = tmp_path / "steps.yaml"
-    scenario.write_text("sequence:\n  - {hold: 0.05, pressures: {}}\n"
-                        f"  - {{hold: 0.8, pressures: {{m1: {(p_min + p_max) / 2}}}}}\n  - {{hold: 0.8, pressures: {{m1: {p_max}}}}}\n")
+    scenario.write_text(
+        "sequence:\n  - {hold: 0.05, pressures: {}}\n"
+        f"  - {{hold: 0.8, pressures: {{m1: {(p_min + p_max) / 2}}}}}\n  - {{hold: 0.8, pressures: {{m1: {p_max}}}}}\n"
+    )
     proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--scenario", str(scenario))
     out = finish(proc, 120)
     assert proc.returncode == 0, out
@@ -227,11 +235,14 @@ def test_a_scenario_waits_for_every_stream_a_step_is_measured_from(tmp_path):
     camera_sim's tags, with a tag layout fit_node's fitted state); wait_for_measurements
     returns it when its time is up or bringup is told to stop, and nothing once all came."""
     from cctm_msgs.msg import EquilibriumState, TagObservations
-
     from cctm_sim_driver.bringup import Suite, wait_for_measurements
 
     suite = Suite(ARMS / "planar_50mm.yaml", "/arm1", log_dir=tmp_path / "logs")  # a tag layout: fit_node too
-    everything = ["/arm1/equilibrium/state (model_node)", "/arm1/camera/tags (camera_sim)", "/arm1/measured/state (fit_node)"]
+    everything = [
+        "/arm1/equilibrium/state (model_node)",
+        "/arm1/camera/tags (camera_sim)",
+        "/arm1/measured/state (fit_node)",
+    ]
     assert suite.measurements_missing() == everything
     stop = threading.Event()
 
@@ -239,7 +250,9 @@ def test_a_scenario_waits_for_every_stream_a_step_is_measured_from(tmp_path):
         """wait_for_measurements(suite, stop, timeout) in a thread, ``then`` run beside it;
         its answer, or the test fails if it still waits 30 s later (it never returned)."""
         got = []
-        waiter = threading.Thread(target=lambda: got.append(wait_for_measurements(suite, stop, timeout)), daemon=True)
+        waiter = threading.Thread(
+            target=lambda: got.append(wait_for_measurements(suite, stop, timeout)), daemon=True
+        )
         waiter.start()
         then()
         waiter.join(30)
@@ -250,7 +263,9 @@ def test_a_scenario_waits_for_every_stream_a_step_is_measured_from(tmp_path):
     suite._on_state(EquilibriumState())
     suite._on_tags(TagObservations())
     assert waited(0.2) == everything[2:]
-    assert waited(float("inf"), then=stop.set) == everything[2:]  # no time limit: told to stop (Ctrl-C) ends it
+    assert (
+        waited(float("inf"), then=stop.set) == everything[2:]
+    )  # no time limit: told to stop (Ctrl-C) ends it
     stop.clear()
     suite._on_measured(EquilibriumState())
     assert waited(float("inf")) == []
@@ -271,7 +286,11 @@ def test_ctrl_c_stops_the_suite_cleanly(tmp_path):
     reader.start()
     deadline = time.monotonic() + 60
     # wait until the suite is up, then interrupt bringup as a terminal Ctrl-C would
-    while time.monotonic() < deadline and not any("all nodes up" in line for line in lines) and proc.poll() is None:
+    while (
+        time.monotonic() < deadline
+        and not any("all nodes up" in line for line in lines)
+        and proc.poll() is None
+    ):
         time.sleep(0.1)
     assert any("all nodes up" in line for line in lines), "".join(lines)
     assert len(processes_on_domain(domain)) >= 5
@@ -296,7 +315,15 @@ def test_ctrl_c_stops_the_suite_cleanly(tmp_path):
 def test_a_failing_node_stops_the_rest(tmp_path):
     params = tmp_path / "bad.yaml"
     params.write_text("model_node:\n  ros__parameters:\n    num_samples: 1\n")  # outside 2..1000
-    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--params-file", str(params), "--startup-timeout", "20")
+    proc, domain = bringup(
+        tmp_path,
+        "--arm",
+        str(ARMS / "planar_50mm.yaml"),
+        "--params-file",
+        str(params),
+        "--startup-timeout",
+        "20",
+    )
     out = finish(proc, 90)
     assert proc.returncode == 1, out
     assert "model_node exited" in out
@@ -314,10 +341,20 @@ def test_a_params_key_that_misses_its_node_in_the_namespace_is_an_error(tmp_path
     word: bringup refuses it (exit code 2, naming the file and the key) before starting any."""
     params = tmp_path / "bare.yaml"
     params.write_text("camera_sim:\n  ros__parameters: {rate: 10.0}\n")
-    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--namespace", "/arm1", "--params-file", str(params))
+    proc, domain = bringup(
+        tmp_path,
+        "--arm",
+        str(ARMS / "planar_50mm.yaml"),
+        "--namespace",
+        "/arm1",
+        "--params-file",
+        str(params),
+    )
     out = finish(proc, 30)
     assert proc.returncode == 2, out
-    assert "bare.yaml: camera_sim: does not match the node /arm1/camera_sim" in out and "'/**/camera_sim'" in out, out
+    assert (
+        "bare.yaml: camera_sim: does not match the node /arm1/camera_sim" in out and "'/**/camera_sim'" in out
+    ), out
     assert "started" not in out and processes_on_domain(domain) == []
 
 
@@ -325,15 +362,27 @@ def test_params_file_keys_match_as_rcl_does(tmp_path):
     from cctm_model import ConfigError
     from cctm_sim_driver.bringup import check_params_file, node_key_matches
 
-    assert node_key_matches("camera_sim", "/camera_sim") and not node_key_matches("camera_sim", "/arm1/camera_sim")
-    assert node_key_matches("/**/camera_sim", "/arm1/camera_sim") and node_key_matches("/**/camera_sim", "/camera_sim")
-    assert node_key_matches("/**/camera_sim", "/a/b/camera_sim") and not node_key_matches("/**/camera_sim", "/arm1/model_node")
-    assert node_key_matches("/*/camera_sim", "/arm1/camera_sim") and not node_key_matches("/*/camera_sim", "/camera_sim")
-    assert node_key_matches("/arm1/camera_sim", "/arm1/camera_sim") and not node_key_matches("/arm2/camera_sim", "/arm1/camera_sim")
+    assert node_key_matches("camera_sim", "/camera_sim") and not node_key_matches(
+        "camera_sim", "/arm1/camera_sim"
+    )
+    assert node_key_matches("/**/camera_sim", "/arm1/camera_sim") and node_key_matches(
+        "/**/camera_sim", "/camera_sim"
+    )
+    assert node_key_matches("/**/camera_sim", "/a/b/camera_sim") and not node_key_matches(
+        "/**/camera_sim", "/arm1/model_node"
+    )
+    assert node_key_matches("/*/camera_sim", "/arm1/camera_sim") and not node_key_matches(
+        "/*/camera_sim", "/camera_sim"
+    )
+    assert node_key_matches("/arm1/camera_sim", "/arm1/camera_sim") and not node_key_matches(
+        "/arm2/camera_sim", "/arm1/camera_sim"
+    )
     assert node_key_matches("/**", "/arm1/model_node")
     nodes = ["camera_sim", "model_node"]
     ok = tmp_path / "ok.yaml"
-    ok.write_text("/**/camera_sim:\n  ros__parameters: {rate: 10.0}\nsome_other_node:\n  ros__parameters: {x: 1}\n")
+    ok.write_text(
+        "/**/camera_sim:\n  ros__parameters: {rate: 10.0}\nsome_other_node:\n  ros__parameters: {x: 1}\n"
+    )
     check_params_file(ok, "/arm1", nodes)  # other programs' nodes are left alone
     bare = tmp_path / "bare.yaml"
     bare.write_text("model_node:\n  ros__parameters: {num_samples: 5}\n")
@@ -349,7 +398,9 @@ def test_params_file_keys_match_as_rcl_does(tmp_path):
         check_params_file(tmp_path / "nope.yaml", "", nodes)
     # the shipped files apply in any namespace
     for shipped in [CONFIG / "sim_realistic.yaml", *sorted((CONFIG / "sim_realistic").glob("*.yaml"))]:
-        check_params_file(shipped, "/arm1", ["regulator_sim", "camera_sim", "model_node", "inverse_node", "fit_node"])
+        check_params_file(
+            shipped, "/arm1", ["regulator_sim", "camera_sim", "model_node", "inverse_node", "fit_node"]
+        )
 
 
 def test_a_params_file_is_followed_by_its_overlay_for_the_arm(tmp_path):
@@ -416,7 +467,13 @@ def test_whatever_ends_bringup_ends_its_children(tmp_path, how):
     bringup killed outright (kill -9) cannot, and its children die with it. Either way no
     child is left running, orphaned to pid 1."""
     domain = next_domain_id()
-    cmd = [executable("cctm_sim_driver", "bringup"), "--log-dir", str(tmp_path / "logs"), "--arm", str(ARMS / "planar_50mm.yaml")]
+    cmd = [
+        executable("cctm_sim_driver", "bringup"),
+        "--log-dir",
+        str(tmp_path / "logs"),
+        "--arm",
+        str(ARMS / "planar_50mm.yaml"),
+    ]
     if how == "kill -9":  # with a recorder, which is told to stop (SIGTERM), not killed
         cmd += ["--record", str(tmp_path / "bag")]
     lines: list[str] = []
@@ -441,9 +498,13 @@ def test_whatever_ends_bringup_ends_its_children(tmp_path, how):
             os.kill(proc.pid, {"kill -HUP": signal.SIGHUP, "kill -9": signal.SIGKILL}[how])
         code = proc.wait(30)
         assert code == (-signal.SIGKILL if how == "kill -9" else 0), "".join(lines)
-        wait_until(lambda: not any(alive(pid) for pid in children), 5.0, f"the children {sorted(children)} to end")
+        wait_until(
+            lambda: not any(alive(pid) for pid in children), 5.0, f"the children {sorted(children)} to end"
+        )
         if how == "kill -HUP":
-            assert any("stopped (" in line for line in lines), "".join(lines)  # the clean stop, every child stopped by bringup
+            assert any("stopped (" in line for line in lines), "".join(
+                lines
+            )  # the clean stop, every child stopped by bringup
         if how == "kill -9":  # the recorder closed its bag
             assert "wrote " in (tmp_path / "logs" / "recorder.log").read_text()
             assert (tmp_path / "bag" / "metadata.yaml").is_file()
@@ -466,7 +527,9 @@ def test_ctrl_c_during_start_up_leaves_no_traceback_in_the_logs(tmp_path):
         wait_for_line(lines, "started", proc)
         # every child running its own program (past fork and exec), none up yet: importing
         # numpy, scipy and rclpy takes seconds, the more on a loaded machine
-        wait_until(lambda: running_programs(proc.pid) == NODE_NAMES | {"fit_node"}, 30, "the children to exec")
+        wait_until(
+            lambda: running_programs(proc.pid) == NODE_NAMES | {"fit_node"}, 30, "the children to exec"
+        )
         os.killpg(proc.pid, signal.SIGINT)
         code = proc.wait(60)
     finally:
@@ -494,20 +557,37 @@ def get_parameters(probe: Probe, node: str, names: list[str]) -> dict:
 def test_sim_realistic_applies_under_a_namespace(tmp_path):
     """config/sim_realistic.yaml and its overlay reach the nodes of a namespaced arm
     (/arm1/camera_sim...), not only those in the root namespace."""
-    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "helical_50mm.yaml"), "--namespace", "/arm1",
-                           "--params-file", str(CONFIG / "sim_realistic.yaml"))
+    proc, domain = bringup(
+        tmp_path,
+        "--arm",
+        str(ARMS / "helical_50mm.yaml"),
+        "--namespace",
+        "/arm1",
+        "--params-file",
+        str(CONFIG / "sim_realistic.yaml"),
+    )
     lines: list[str] = []
     read_lines(proc.stdout, lines)
     probe = None
     try:
         wait_for_line(lines, "all nodes up", proc)
         probe = Probe(domain)
-        camera = get_parameters(probe, "/arm1/camera_sim", ["truth_bending_stiffness", "truth_length_scatter", "dropout_probability"])
+        camera = get_parameters(
+            probe,
+            "/arm1/camera_sim",
+            ["truth_bending_stiffness", "truth_length_scatter", "dropout_probability"],
+        )
         assert camera["truth_bending_stiffness"] == pytest.approx(1.4e-4)
-        assert list(camera["truth_length_scatter"]) == pytest.approx([0.01, -0.008, 0.005])  # the arm's overlay
+        assert list(camera["truth_length_scatter"]) == pytest.approx(
+            [0.01, -0.008, 0.005]
+        )  # the arm's overlay
         assert camera["dropout_probability"] == pytest.approx(0.1)
-        assert get_parameters(probe, "/arm1/model_node", ["sync_tolerance"])["sync_tolerance"] == pytest.approx(0.001)
-        assert get_parameters(probe, "/arm1/regulator_sim", ["noise_stddev"])["noise_stddev"] == pytest.approx(300.0)
+        assert get_parameters(probe, "/arm1/model_node", ["sync_tolerance"])[
+            "sync_tolerance"
+        ] == pytest.approx(0.001)
+        assert get_parameters(probe, "/arm1/regulator_sim", ["noise_stddev"])[
+            "noise_stddev"
+        ] == pytest.approx(300.0)
         assert get_parameters(probe, "/arm1/fit_node", ["use_orientations"])["use_orientations"] is True
     finally:
         if probe is not None:
@@ -531,8 +611,18 @@ def test_record_writes_the_chosen_topics_of_the_namespace_and_closes_the_bag_on_
     from cctm_model.bag import BagReader
 
     bag = tmp_path / "bag"
-    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--namespace", "/arm1",
-                           "--record", str(bag), "--record-topics", "equilibrium/state", "camera/tags")
+    proc, domain = bringup(
+        tmp_path,
+        "--arm",
+        str(ARMS / "planar_50mm.yaml"),
+        "--namespace",
+        "/arm1",
+        "--record",
+        str(bag),
+        "--record-topics",
+        "equilibrium/state",
+        "camera/tags",
+    )
     lines: list[str] = []
     reader = read_lines(proc.stdout, lines)
     wanted = {"/arm1/equilibrium/state", "/arm1/camera/tags"}
@@ -610,7 +700,13 @@ def test_a_child_stuck_on_stop_has_its_stacks_logged_and_is_killed(tmp_path):
     domain = next_domain_id()
     env = ros_env(domain)
     env["PYTHONPATH"] = os.pathsep.join([str(site), *filter(None, [env.get("PYTHONPATH")])])
-    cmd = [executable("cctm_sim_driver", "bringup"), "--log-dir", str(tmp_path / "logs"), "--arm", str(ARMS / "planar_50mm.yaml")]
+    cmd = [
+        executable("cctm_sim_driver", "bringup"),
+        "--log-dir",
+        str(tmp_path / "logs"),
+        "--arm",
+        str(ARMS / "planar_50mm.yaml"),
+    ]
     proc = popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: list[str] = []
     reader = read_lines(proc.stdout, lines)
@@ -631,7 +727,10 @@ def test_a_child_stuck_on_stop_has_its_stacks_logged_and_is_killed(tmp_path):
     reader.join(5)
     out = "".join(lines)
     assert code == 1, out
-    assert "inverse_node still running 10 s after being told to stop: its stacks (SIGUSR1) are in its log; killing it" in out, out
+    assert (
+        "inverse_node still running 10 s after being told to stop: its stacks (SIGUSR1) are in its log; killing it"
+        in out
+    ), out
     stopped = next(line for line in lines if "stopped (" in line)
     assert f"inverse_node={-signal.SIGKILL}" in stopped, stopped
     assert all(f"{name}=0" in stopped for name in by_name), stopped  # the others stopped cleanly
@@ -666,20 +765,46 @@ def test_what_a_test_starts_dies_with_the_test_process(tmp_path):
     it started through the harness (Processes) and the bringups of these tests, and a bringup
     so ended takes its children: nothing is left orphaned to pid 1."""
     domain = next_domain_id()
-    user = popen([sys.executable, "-c", HARNESS_USER, str(Path(__file__).parent), str(domain), str(tmp_path), str(ARMS / "planar_50mm.yaml")],
-                 env=ros_env(domain), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    user = popen(
+        [
+            sys.executable,
+            "-c",
+            HARNESS_USER,
+            str(Path(__file__).parent),
+            str(domain),
+            str(tmp_path),
+            str(ARMS / "planar_50mm.yaml"),
+        ],
+        env=ros_env(domain),
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     lines: list[str] = []
     read_lines(user.stdout, lines)
     started: set[int] = set()
     try:
-        wait_until(lambda: any(line.strip().replace(" ", "").isdigit() for line in lines) or user.poll() is not None, 90,
-                   "the harness user to start a sleeper and a bringup")
-        sleeper, bringup_pid = (int(x) for x in next(line for line in lines if line.strip().replace(" ", "").isdigit()).split())
+        wait_until(
+            lambda: any(line.strip().replace(" ", "").isdigit() for line in lines) or user.poll() is not None,
+            90,
+            "the harness user to start a sleeper and a bringup",
+        )
+        sleeper, bringup_pid = (
+            int(x) for x in next(line for line in lines if line.strip().replace(" ", "").isdigit()).split()
+        )
         started = {sleeper, bringup_pid, *children_of(bringup_pid)}
-        assert len(started) == 2 + 5 and all(alive(pid) for pid in started), (started, "".join(lines))  # the positive control
+        assert len(started) == 2 + 5 and all(alive(pid) for pid in started), (
+            started,
+            "".join(lines),
+        )  # the positive control
         os.kill(user.pid, signal.SIGKILL)
         user.wait(10)
-        wait_until(lambda: not any(alive(pid) for pid in started), 30, f"{sorted(started)} to die with the test process")
+        wait_until(
+            lambda: not any(alive(pid) for pid in started),
+            30,
+            f"{sorted(started)} to die with the test process",
+        )
     finally:
         if user.poll() is None:
             user.kill()

@@ -17,7 +17,16 @@ from helpers import ARMS
 from cctm_model import ArmModel
 from cctm_model.bag.evaluate import evaluate_bag, read_bag_steps
 from cctm_model.bag.synthetic import write_sweep_bag
-from cctm_model.calibration.calibrate import CalibrationError, TagStep, apply_parameters, arm_yaml, calibrate, calibrated_muscle, muscle_yaml, parse_fit
+from cctm_model.calibration.calibrate import (
+    CalibrationError,
+    TagStep,
+    apply_parameters,
+    arm_yaml,
+    calibrate,
+    calibrated_muscle,
+    muscle_yaml,
+    parse_fit,
+)
 from cctm_model.config.spec import load_muscle
 
 HELICAL = ARMS / "helical_50mm.yaml"
@@ -38,7 +47,9 @@ def truth(arm):
 
 @pytest.fixture(scope="module")
 def clean_bag(tmp_path_factory, arm, truth):
-    return write_sweep_bag(tmp_path_factory.mktemp("cal") / "clean", arm, truth, steps=4, hold=1.0, layout_tags=True)
+    return write_sweep_bag(
+        tmp_path_factory.mktemp("cal") / "clean", arm, truth, steps=4, hold=1.0, layout_tags=True
+    )
 
 
 @pytest.fixture(scope="module")
@@ -46,13 +57,26 @@ def noisy_bag(tmp_path_factory, arm, truth):
     """1 cm and 0.02 rad of noise, a fifth of the tags missed per capture, 3 % outliers."""
     path = tmp_path_factory.mktemp("cal") / "noisy"
     return write_sweep_bag(
-        path, arm, truth, steps=4, hold=2.0, layout_tags=True, position_noise=0.01, orientation_noise=0.02, dropout=0.2, outlier_rate=0.03, seed=1
+        path,
+        arm,
+        truth,
+        steps=4,
+        hold=2.0,
+        layout_tags=True,
+        position_noise=0.01,
+        orientation_noise=0.02,
+        dropout=0.2,
+        outlier_rate=0.03,
+        seed=1,
     )
 
 
 def tag_steps(bag, arm) -> list[TagStep]:
     m = read_bag_steps(bag.path, arm, progress=False)
-    return [TagStep(s.pressures, med.ids, med.poses[:, :3, 3], str(k)) for k, (s, med) in enumerate(zip(m.steps, m.medians))]
+    return [
+        TagStep(s.pressures, med.ids, med.poses[:, :3, 3], str(k))
+        for k, (s, med) in enumerate(zip(m.steps, m.medians))
+    ]
 
 
 # --------------------------------------------------------------------------- the core
@@ -65,7 +89,11 @@ def test_length_scale_scales_the_contraction_curve(arm):
     assert m.stiffness.bending == 1.4e-4 and m.stiffness.shear == arm.spec.muscle.stiffness.shear
     # the twist is linear in the free lengths: the whole twist scales with k at fixed stiffness
     p3 = [200e3, 0.0, 50e3]
-    np.testing.assert_allclose(apply_parameters(arm, {"length_scale": 1.03}).equilibrium_twist(p3), 1.03 * arm.equilibrium_twist(p3), rtol=1e-12)
+    np.testing.assert_allclose(
+        apply_parameters(arm, {"length_scale": 1.03}).equilibrium_twist(p3),
+        1.03 * arm.equilibrium_twist(p3),
+        rtol=1e-12,
+    )
 
 
 def test_noiseless_calibration_recovers_the_truth(arm, clean_bag):
@@ -87,7 +115,9 @@ def test_noisy_calibration_recovers_the_truth_within_tolerance(arm, noisy_bag):
     cal = calibrate(arm, tag_steps(noisy_bag, arm), holdout=0.3, seed=0)
     assert cal.values["bending"] == pytest.approx(1.4e-4, rel=0.15)
     assert cal.values["length_scale"] == pytest.approx(1.03, abs=0.01)
-    assert 0 < cal.standard_errors["bending"] < 0.15 * 1.4e-4 and 0 < cal.standard_errors["length_scale"] < 0.01
+    assert (
+        0 < cal.standard_errors["bending"] < 0.15 * 1.4e-4 and 0 < cal.standard_errors["length_scale"] < 0.01
+    )
     assert not cal.notes  # both determined, neither at a bound
     held = cal.errors(held_out=True)
     assert held["calibrated_tip_error"] < 0.75 * held["nominal_tip_error"]
@@ -114,16 +144,32 @@ def test_yaml_reads_back_and_says_how_it_was_made(arm, clean_bag, tmp_path):
     path.write_text(text)
     m = load_muscle(path)
     assert m.stiffness.bending == cal.values["bending"]
-    np.testing.assert_allclose(m.contraction.coefficients, cal.values["length_scale"] * np.array(arm.contraction.coefficients), rtol=1e-15)
+    np.testing.assert_allclose(
+        m.contraction.coefficients,
+        cal.values["length_scale"] * np.array(arm.contraction.coefficients),
+        rtol=1e-15,
+    )
     header = [line for line in text.splitlines() if line.startswith("#")]
     joined = "\n".join(header)
-    for expected in ("cctm-calibrate on 20", str(clean_bag.path), "bending: 0.0001 ->", "length_scale: 1.0 ->", "Held out (seed 0", "tip error/L", "Command:"):
+    for expected in (
+        "cctm-calibrate on 20",
+        str(clean_bag.path),
+        "bending: 0.0001 ->",
+        "length_scale: 1.0 ->",
+        "Held out (seed 0",
+        "tip error/L",
+        "Command:",
+    ):
         assert expected in joined
     # an arm file whose muscle: points at it runs the calibrated model
     d = yaml.safe_load(HELICAL.read_text())
     d["muscle"] = str(path)
     calibrated = ArmModel.from_dict(d)
-    np.testing.assert_allclose(calibrated.equilibrium_twist([300e3, 0, 0]), cal.calibrated_arm.equilibrium_twist([300e3, 0, 0]), rtol=1e-12)
+    np.testing.assert_allclose(
+        calibrated.equilibrium_twist([300e3, 0, 0]),
+        cal.calibrated_arm.equilibrium_twist([300e3, 0, 0]),
+        rtol=1e-12,
+    )
 
 
 # ---------------------------------------------------------------------------- the CLI
@@ -134,7 +180,18 @@ def test_cctm_calibrate_end_to_end(noisy_bag, tmp_path):
 
     out, plots = tmp_path / "calibrated" / "muscle.yaml", tmp_path / "plots"
     res = subprocess.run(
-        [executable("cctm_model", "cctm-calibrate"), str(noisy_bag.path), "--arm", str(HELICAL), "-o", str(out), "--plots", str(plots), "--seed", "2"],
+        [
+            executable("cctm_model", "cctm-calibrate"),
+            str(noisy_bag.path),
+            "--arm",
+            str(HELICAL),
+            "-o",
+            str(out),
+            "--plots",
+            str(plots),
+            "--seed",
+            "2",
+        ],
         capture_output=True,
         text=True,
         timeout=180,
@@ -155,7 +212,12 @@ def test_cctm_calibrate_end_to_end(noisy_bag, tmp_path):
 def run_cli(*args):
     from ros_harness import executable
 
-    return subprocess.run([executable("cctm_model", "cctm-calibrate"), *map(str, args), "--no-progress"], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [executable("cctm_model", "cctm-calibrate"), *map(str, args), "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_cli_errors_are_clear(tmp_path, arm, clean_bag):
@@ -171,12 +233,18 @@ def test_cli_errors_are_clear(tmp_path, arm, clean_bag):
         ((no_tags.path, "--arm", HELICAL, "-o", out), "no usable tag observations on /camera/tags"),
         ((backbone.path, "--arm", HELICAL, "-o", out), "calibration needs tags of the arm's layout"),
         ((clean_bag.path, "--arm", bare, "-o", out), "has no tag layout"),
-        ((clean_bag.path, "--arm", HELICAL, "-o", out, "--fit", "bending,stiffness"), "unknown parameter(s) 'stiffness'"),
+        (
+            (clean_bag.path, "--arm", HELICAL, "-o", out, "--fit", "bending,stiffness"),
+            "unknown parameter(s) 'stiffness'",
+        ),
         ((clean_bag.path, "--arm", HELICAL, "-o", out, "--holdout", "0.8"), "too few steps"),
     ]
     for args, message in cases:
         res = run_cli(*args)
-        assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr, (args, res.stderr)
+        assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr, (
+            args,
+            res.stderr,
+        )
     assert not out.exists()
 
 
@@ -222,7 +290,11 @@ def loaded_steps(arm, values, *, noise, seed, levels=3, tip_mass=None):
         shape = model.shape(truth.free_lengths(p))
         assert shape.converged
         positions = (shape.poses(s) @ truth.tag_mounts)[:, :3, 3] + rng.normal(0.0, noise, (s.size, 3))
-        out.append(TagStep(np.asarray(p, dtype=float), np.array(arm.tags.ids), positions, f"{tip_mass}#{k}", tip_mass))
+        out.append(
+            TagStep(
+                np.asarray(p, dtype=float), np.array(arm.tags.ids), positions, f"{tip_mass}#{k}", tip_mass
+            )
+        )
     return out
 
 
@@ -234,7 +306,12 @@ def test_loaded_solution_interpolates_an_unloaded_helix_exactly(arm):
 
 
 def test_noiseless_loaded_calibration_recovers_axial_stiffness(arm):
-    cal = calibrate(arm, loaded_steps(arm, LOADED_TRUTH, noise=0.0, seed=0), "bending,length_scale,axial_stiffness", gravity=GRAVITY)
+    cal = calibrate(
+        arm,
+        loaded_steps(arm, LOADED_TRUTH, noise=0.0, seed=0),
+        "bending,length_scale,axial_stiffness",
+        gravity=GRAVITY,
+    )
     assert cal.loaded and cal.values["mass"] == arm.spec.mass == 0.3  # the configured (weighed) mass, kept
     assert cal.values["axial_stiffness"] == pytest.approx(300.0, rel=1e-6)
     assert cal.values["bending"] == pytest.approx(1.4e-4, rel=1e-6)
@@ -270,11 +347,20 @@ def test_axial_stiffness_and_mass_from_two_tip_masses(arm):
     0.34 .. 0.44 kg, truth 300 N/m and 0.4 kg, nominal 400 and 0.3) within 15 % and 20 %."""
     truth = LOADED_TRUTH | {"mass": 0.4}
     fit = "bending,length_scale,axial_stiffness,mass"
-    clean = loaded_steps(arm, truth, noise=0.0, seed=0, levels=2, tip_mass=0.0) + loaded_steps(arm, truth, noise=0.0, seed=0, levels=2, tip_mass=0.3)
+    clean = loaded_steps(arm, truth, noise=0.0, seed=0, levels=2, tip_mass=0.0) + loaded_steps(
+        arm, truth, noise=0.0, seed=0, levels=2, tip_mass=0.3
+    )
     cal = calibrate(arm, clean, fit, gravity=GRAVITY)
-    assert cal.values["axial_stiffness"] == pytest.approx(300.0, rel=1e-6) and cal.values["mass"] == pytest.approx(0.4, rel=1e-6)
-    assert cal.calibrated_arm.spec.mass == cal.values["mass"] and cal.calibrated_arm.spec.muscle.axial_stiffness == cal.values["axial_stiffness"]
-    noisy = loaded_steps(arm, truth, noise=0.002, seed=0, tip_mass=0.0) + loaded_steps(arm, truth, noise=0.002, seed=10, tip_mass=0.3)
+    assert cal.values["axial_stiffness"] == pytest.approx(300.0, rel=1e-6) and cal.values[
+        "mass"
+    ] == pytest.approx(0.4, rel=1e-6)
+    assert (
+        cal.calibrated_arm.spec.mass == cal.values["mass"]
+        and cal.calibrated_arm.spec.muscle.axial_stiffness == cal.values["axial_stiffness"]
+    )
+    noisy = loaded_steps(arm, truth, noise=0.002, seed=0, tip_mass=0.0) + loaded_steps(
+        arm, truth, noise=0.002, seed=10, tip_mass=0.3
+    )
     cal = calibrate(arm, noisy, fit, gravity=GRAVITY)
     assert cal.values["axial_stiffness"] == pytest.approx(300.0, rel=0.15)
     assert cal.values["mass"] == pytest.approx(0.4, rel=0.2)
@@ -285,13 +371,18 @@ def test_axial_stiffness_and_mass_from_two_tip_masses(arm):
 
 def test_unidentifiable_loaded_requests_are_refused(arm):
     steps = loaded_steps(arm, LOADED_TRUTH | {"mass": 0.4}, noise=0.0, seed=0, levels=2)
-    with pytest.raises(CalibrationError, match=r"axial_stiffness and mass cannot both be fitted.*same known tip mass \(0 kg\).*weigh the arm"):
+    with pytest.raises(
+        CalibrationError,
+        match=r"axial_stiffness and mass cannot both be fitted.*same known tip mass \(0 kg\).*weigh the arm",
+    ):
         calibrate(arm, steps, "axial_stiffness,mass", gravity=GRAVITY)
     # one known payload on every step is no better: only the ratios mass*g/k_a, tip_mass*g/k_a show
     payload = [dataclasses.replace(st, tip_mass=0.2) for st in steps]
     with pytest.raises(CalibrationError, match=r"same known tip mass \(0.2 kg\)"):
         calibrate(arm, payload, "bending,axial_stiffness,mass", gravity=GRAVITY)
-    with pytest.raises(CalibrationError, match=r"axial_stiffness change the arm's shape only under a load: give the gravity"):
+    with pytest.raises(
+        CalibrationError, match=r"axial_stiffness change the arm's shape only under a load: give the gravity"
+    ):
         calibrate(arm, steps, "axial_stiffness")
     with pytest.raises(CalibrationError, match=r"mass change the arm's shape only under a load"):
         calibrate(arm, steps, "mass", gravity=(0.0, 0.0, 0.0))
@@ -306,20 +397,31 @@ def test_unidentifiable_loaded_requests_are_refused(arm):
 
 def test_loaded_yaml_says_the_model_and_the_arm_gets_the_mass(arm, tmp_path):
     truth = LOADED_TRUTH | {"mass": 0.4}
-    steps = loaded_steps(arm, truth, noise=0.0, seed=0, levels=2, tip_mass=0.0) + loaded_steps(arm, truth, noise=0.0, seed=0, levels=2, tip_mass=0.3)
+    steps = loaded_steps(arm, truth, noise=0.0, seed=0, levels=2, tip_mass=0.0) + loaded_steps(
+        arm, truth, noise=0.0, seed=0, levels=2, tip_mass=0.3
+    )
     cal = calibrate(arm, steps, "axial_stiffness,mass", gravity=GRAVITY)
     muscle_path, arm_path = tmp_path / "muscle_cal.yaml", tmp_path / "arms" / "arm_cal.yaml"
     text = muscle_yaml(cal, [], "cctm-calibrate ...")
     muscle_path.write_text(text)
     assert load_muscle(muscle_path).axial_stiffness == cal.values["axial_stiffness"]
-    assert "under gravity [9.81, 0, 0] m/s^2 in the arm base frame" in text and "tip mass(es) 0, 0.3 kg" in text
+    assert (
+        "under gravity [9.81, 0, 0] m/s^2 in the arm base frame" in text and "tip mass(es) 0, 0.3 kg" in text
+    )
     assert "mass: 0.3 -> 0.4" in text and "set mass: in the arm file" in text
     arm_path.parent.mkdir()
     arm_path.write_text(arm_yaml(cal, muscle_path, arm_path))
     calibrated = ArmModel.from_yaml(arm_path)
-    assert calibrated.spec.mass == cal.values["mass"] and calibrated.spec.muscle.axial_stiffness == cal.values["axial_stiffness"]
+    assert (
+        calibrated.spec.mass == cal.values["mass"]
+        and calibrated.spec.muscle.axial_stiffness == cal.values["axial_stiffness"]
+    )
     assert calibrated.tags is not None and calibrated.actuator_names == arm.actuator_names
-    np.testing.assert_allclose(calibrated.equilibrium_twist([300e3, 0, 0]), cal.calibrated_arm.equilibrium_twist([300e3, 0, 0]), rtol=1e-12)
+    np.testing.assert_allclose(
+        calibrated.equilibrium_twist([300e3, 0, 0]),
+        cal.calibrated_arm.equilibrium_twist([300e3, 0, 0]),
+        rtol=1e-12,
+    )
     # unloaded calibrations say so
     assert "Model: unloaded" in muscle_yaml(calibrate(arm, steps, "length_scale"), [])
 
@@ -327,14 +429,51 @@ def test_loaded_yaml_says_the_model_and_the_arm_gets_the_mass(arm, tmp_path):
 def test_cctm_calibrate_loaded_end_to_end(tmp_path, arm):
     """A rig bag of a loaded truth (k_a 300 N/m, 1 cm tags): --gravity fits k_a, within 25 %."""
     truth = apply_parameters(arm, LOADED_TRUTH)
-    bag = write_sweep_bag(tmp_path / "loaded", arm, truth, steps=3, hold=2.0, layout_tags=True, position_noise=0.01, dropout=0.1, truth_gravity=GRAVITY, seed=3)
+    bag = write_sweep_bag(
+        tmp_path / "loaded",
+        arm,
+        truth,
+        steps=3,
+        hold=2.0,
+        layout_tags=True,
+        position_noise=0.01,
+        dropout=0.1,
+        truth_gravity=GRAVITY,
+        seed=3,
+    )
     out, arm_out = tmp_path / "muscle.yaml", tmp_path / "arm.yaml"
-    res = run_cli(bag.path, "--arm", HELICAL, "-o", out, "--fit", "bending,length_scale,axial_stiffness", "--gravity", "9.81", "0", "0", "--arm-output", arm_out)
+    res = run_cli(
+        bag.path,
+        "--arm",
+        HELICAL,
+        "-o",
+        out,
+        "--fit",
+        "bending,length_scale,axial_stiffness",
+        "--gravity",
+        "9.81",
+        "0",
+        "0",
+        "--arm-output",
+        arm_out,
+    )
     assert res.returncode == 0, res.stderr
     assert "loaded model, gravity [9.81, 0, 0]" in res.stdout and f"wrote {out} and {arm_out}" in res.stdout
     assert load_muscle(out).axial_stiffness == pytest.approx(300.0, rel=0.25)
     assert ArmModel.from_yaml(arm_out).spec.muscle.axial_stiffness == load_muscle(out).axial_stiffness
-    res = run_cli(bag.path, "--arm", HELICAL, "-o", tmp_path / "m2.yaml", "--fit", "axial_stiffness,mass", "--gravity", "9.81", "0", "0")
+    res = run_cli(
+        bag.path,
+        "--arm",
+        HELICAL,
+        "-o",
+        tmp_path / "m2.yaml",
+        "--fit",
+        "axial_stiffness,mass",
+        "--gravity",
+        "9.81",
+        "0",
+        "0",
+    )
     assert res.returncode == 2 and "cannot both be fitted" in res.stderr and "Traceback" not in res.stderr
     res = run_cli(bag.path, "--arm", HELICAL, "-o", tmp_path / "m2.yaml", "--fit", "axial_stiffness")
     assert res.returncode == 2 and "--gravity GX GY GZ" in res.stderr

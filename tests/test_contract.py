@@ -15,11 +15,18 @@ def test_regulator_topics_follow_the_contract_and_parse_back():
     assert c.parse_regulator_topic("/regulators/m2/pressure") == ("", "m2", "pressure")
     assert c.parse_regulator_topic("regulators/m2/setpoint") == ("", "m2", "setpoint")
     assert c.parse_regulator_topic("/lab/arm1/regulators/m3/pressure") == ("/lab/arm1", "m3", "pressure")
-    for bad in ("/arm1regulators/m1/pressure", "/regulators/m1/flow", "/regulators/pressure", "/regulators/m1/pressure/x"):
+    for bad in (
+        "/arm1regulators/m1/pressure",
+        "/regulators/m1/flow",
+        "/regulators/pressure",
+        "/regulators/m1/pressure/x",
+    ):
         assert c.parse_regulator_topic(bad) is None, bad
 
 
-@pytest.mark.parametrize("ns, want", [(None, ""), ("", ""), ("/", ""), ("arm1", "/arm1"), ("/arm1/", "/arm1"), ("/a/b", "/a/b")])
+@pytest.mark.parametrize(
+    "ns, want", [(None, ""), ("", ""), ("/", ""), ("arm1", "/arm1"), ("/arm1/", "/arm1"), ("/a/b", "/a/b")]
+)
 def test_namespaces_normalise(ns, want):
     assert c.normalize_namespace(ns) == want
 
@@ -52,8 +59,16 @@ def test_stamps_round_trip_through_sec_nanosec(ns):
     assert c.seconds_to_ns(c.ns_to_seconds(ns)) == ns or abs(ns) > 2**53
 
 
-@pytest.mark.parametrize("ns, base, camera", [(None, "arm_base", "camera"), ("/", "arm_base", "camera"), ("arm1", "arm1/arm_base", "arm1/camera"),
-                                              ("/arm1/", "arm1/arm_base", "arm1/camera"), ("/lab/arm2", "lab/arm2/arm_base", "lab/arm2/camera")])
+@pytest.mark.parametrize(
+    "ns, base, camera",
+    [
+        (None, "arm_base", "camera"),
+        ("/", "arm_base", "camera"),
+        ("arm1", "arm1/arm_base", "arm1/camera"),
+        ("/arm1/", "arm1/arm_base", "arm1/camera"),
+        ("/lab/arm2", "lab/arm2/arm_base", "lab/arm2/camera"),
+    ],
+)
 def test_frames_are_per_namespace_without_a_leading_slash(ns, base, camera):
     assert c.arm_base_frame(ns) == base
     assert c.camera_frame(ns) == camera
@@ -61,9 +76,19 @@ def test_frames_are_per_namespace_without_a_leading_slash(ns, base, camera):
     assert c.frame_id_problem(base) is None and c.frame_id_problem(camera) is None
 
 
-@pytest.mark.parametrize("bad, words", [("", "non-empty"), ("  ", "non-empty"), ("/arm_base", "must not start with '/'"),
-                                        ("/arm1/arm_base", "use 'arm1/arm_base'"), ("arm base", "white space"),
-                                        ("arm1//arm_base", "empty path component"), ("arm1/", "empty path component"), (None, "non-empty")])
+@pytest.mark.parametrize(
+    "bad, words",
+    [
+        ("", "non-empty"),
+        ("  ", "non-empty"),
+        ("/arm_base", "must not start with '/'"),
+        ("/arm1/arm_base", "use 'arm1/arm_base'"),
+        ("arm base", "white space"),
+        ("arm1//arm_base", "empty path component"),
+        ("arm1/", "empty path component"),
+        (None, "non-empty"),
+    ],
+)
 def test_frame_ids_tf2_would_refuse_are_named(bad, words):
     assert words in c.frame_id_problem(bad)
     if bad is not None:
@@ -73,14 +98,19 @@ def test_frame_ids_tf2_would_refuse_are_named(bad, words):
 
 def test_diagnostics_names_of_two_arms_never_collide():
     items = ("equilibrium", "m1", "solver")
-    names = {ns: {c.diagnostic_name(ns, node, i) for node in ("model_node", "inverse_node") for i in items} for ns in ("/", "/arm1", "/arm2")}
+    names = {
+        ns: {c.diagnostic_name(ns, node, i) for node in ("model_node", "inverse_node") for i in items}
+        for ns in ("/", "/arm1", "/arm2")
+    }
     assert names["/"].isdisjoint(names["/arm1"]) and names["/arm1"].isdisjoint(names["/arm2"])
     assert c.diagnostic_name("/", "model_node", "equilibrium") == "model_node: equilibrium"
     assert c.diagnostic_name("/arm1", "model_node", "equilibrium") == "arm1/model_node: equilibrium"
     assert c.diagnostic_name("/lab/arm2/", "regulator_sim", "m1") == "lab/arm2/regulator_sim: m1"
     assert c.diagnostic_hardware_id("/", "helical_50mm") == "helical_50mm"
     assert c.diagnostic_hardware_id("/arm1", "helical_50mm") == "arm1/helical_50mm"
-    assert c.diagnostic_hardware_id("/arm1", "helical_50mm") != c.diagnostic_hardware_id("/arm2", "helical_50mm")
+    assert c.diagnostic_hardware_id("/arm1", "helical_50mm") != c.diagnostic_hardware_id(
+        "/arm2", "helical_50mm"
+    )
     for bad in ("", "arm1/model_node"):
         with pytest.raises(ValueError, match="node name"):
             c.diagnostic_name("/", bad, "x")

@@ -127,14 +127,27 @@ def test_a_full_muscle_mapping_loads_with_every_field():
     assert (m.name, m.source, m.axial_stiffness) == ("hand_muscle", "m.yaml", 0.75)
     assert m.stiffness == Stiffness(axial=0.5, shear=0.25, torsion=0.0, bending=2e-4)
     c = m.contraction
-    assert (c.coefficients, c.pressure_range, c.pressure_scale, c.source) == ((0.45, -0.1), (0.0, 300000.0), 300000.0, "by hand")
+    assert (c.coefficients, c.pressure_range, c.pressure_scale, c.source) == (
+        (0.45, -0.1),
+        (0.0, 300000.0),
+        300000.0,
+        "by hand",
+    )
     assert c.length_at(150000.0) == pytest.approx(0.4, abs=1e-15)  # 0.45 - 0.1 * 0.5
 
 
 def test_a_minimal_muscle_takes_the_defaults():
-    d = edited(MUSCLE, (("name",), DELETE), (("source",), DELETE), (("description",), DELETE), (("axial_stiffness",), DELETE),
-               (("contraction", "model"), DELETE), (("contraction", "pressure_scale"), DELETE), (("contraction", "source"), DELETE),
-               (("contraction", "coefficients"), [0.45, -1e-7]))
+    d = edited(
+        MUSCLE,
+        (("name",), DELETE),
+        (("source",), DELETE),
+        (("description",), DELETE),
+        (("axial_stiffness",), DELETE),
+        (("contraction", "model"), DELETE),
+        (("contraction", "pressure_scale"), DELETE),
+        (("contraction", "source"), DELETE),
+        (("contraction", "coefficients"), [0.45, -1e-7]),
+    )
     m = muscle_from_dict(d)
     assert (m.name, m.source, m.axial_stiffness) == ("muscle", "<inline>", 400.0)
     assert (m.contraction.pressure_scale, m.contraction.source) == (1.0, "")
@@ -167,7 +180,11 @@ def test_a_full_arm_mapping_loads_with_every_field():
     np.testing.assert_array_equal(arm.actuators[2].position, [0.01, -0.02, 0.03])
     tags = arm.tags
     assert tags.base == 0 and tags.ids == [0, 7, INT32_MAX]
-    assert [(t.actuator, t.actuator_name, t.s) for t in tags.markers] == [(0, "m1", 0.0), (2, "m3", 1.0), (None, None, 0.5)]
+    assert [(t.actuator, t.actuator_name, t.s) for t in tags.markers] == [
+        (0, "m1", 0.0),
+        (2, "m3", 1.0),
+        (None, None, 0.5),
+    ]
     default = np.eye(4)
     default[:3, 3] = [0.0, -0.01, 0.04]
     np.testing.assert_array_equal(tags.markers[0].offset, default)
@@ -248,7 +265,8 @@ def test_tags_from_dict_alone_is_single_section():
     layout = tags_from_dict({"markers": [{"id": 1, "actuator": "b", "s": 1.0}]}, ["a", "b"], "t.yaml")
     assert [(t.actuator, t.s) for t in layout.markers] == [(1, 1.0)]
     assert message(tags_from_dict, {"markers": [{"id": 1, "s": 1.5}]}, ["a"], "t.yaml") == (
-        "t.yaml: tags.markers[0].s: must be a normalised arc position in [0, 1], got 1.5")
+        "t.yaml: tags.markers[0].s: must be a normalised arc position in [0, 1], got 1.5"
+    )
 
 
 # ------------------------------------------------------------------ multi-section arms
@@ -261,14 +279,27 @@ def section(name, actuators, **more):
 TWO = {
     "name": "two",
     "sections": [
-        section("lower", [{"name": "a1", "radius": 0.02, "angle": 0.0}, {"name": "a2", "radius": 0.02, "angle": math.pi}], description="first"),
-        section("upper", [{"name": "b1", "radius": 0.01, "angle": math.pi / 2}], link={"xyz": [0.0, 0.0, 0.0], "rpy": [0.0, 0.0, 0.5]}),
+        section(
+            "lower",
+            [{"name": "a1", "radius": 0.02, "angle": 0.0}, {"name": "a2", "radius": 0.02, "angle": math.pi}],
+            description="first",
+        ),
+        section(
+            "upper",
+            [{"name": "b1", "radius": 0.01, "angle": math.pi / 2}],
+            link={"xyz": [0.0, 0.0, 0.0], "rpy": [0.0, 0.0, 0.5]},
+        ),
     ],
 }
 
 
 def test_a_two_section_arm_loads_with_every_field():
-    d = edited(TWO, (("sections", 1, "muscle", "name"), "upper_muscle"), (("description",), "two sections"), (("mass",), 0.5))
+    d = edited(
+        TWO,
+        (("sections", 1, "muscle", "name"), "upper_muscle"),
+        (("description",), "two sections"),
+        (("mass",), 0.5),
+    )
     arm = arm_from_dict(d, "two.yaml")
     assert [s.name for s in arm.chain] == ["lower", "upper"] and arm.sections == arm.chain
     assert arm.muscle.name == "hand_muscle" and arm.chain[1].muscle.name == "upper_muscle"
@@ -285,19 +316,39 @@ def test_a_two_section_arm_loads_with_every_field():
 
 
 def test_tags_of_a_two_section_arm_lie_in_their_actuators_section():
-    tags = {"markers": [{"id": 1, "actuator": "a1", "s": 1.0}, {"id": 2, "actuator": "b1", "s": 1.0},
-                        {"id": 3, "actuator": "b1", "s": 2.0}, {"id": 4, "s": 1.5}]}
+    tags = {
+        "markers": [
+            {"id": 1, "actuator": "a1", "s": 1.0},
+            {"id": 2, "actuator": "b1", "s": 1.0},
+            {"id": 3, "actuator": "b1", "s": 2.0},
+            {"id": 4, "s": 1.5},
+        ]
+    }
     arm = arm_from_dict(edited(TWO, (("tags",), tags)), "two.yaml")
-    assert [(t.actuator_name, t.actuator, t.s) for t in arm.tags.markers] == [("a1", 0, 1.0), ("b1", 2, 1.0), ("b1", 2, 2.0), (None, None, 1.5)]
+    assert [(t.actuator_name, t.actuator, t.s) for t in arm.tags.markers] == [
+        ("a1", 0, 1.0),
+        ("b1", 2, 1.0),
+        ("b1", 2, 2.0),
+        (None, None, 1.5),
+    ]
 
 
 TWO_BAD = [
-    ("outside its section", [{"id": 1, "actuator": "a2", "s": 1.5}],
-     "two.yaml: tags.markers[0].s: actuator 'a2' is in section 0 (from 0), whose whole-arm arc positions are [0, 1]; got 1.5"),
-    ("before its section", [{"id": 1, "actuator": "b1", "s": 0.5}],
-     "two.yaml: tags.markers[0].s: actuator 'b1' is in section 1 (from 0), whose whole-arm arc positions are [1, 2]; got 0.5"),
-    ("beyond the arm", [{"id": 1, "s": 2.5}],
-     "two.yaml: tags.markers[0].s: must be a whole-arm arc position in [0, 2] (2 sections), got 2.5"),
+    (
+        "outside its section",
+        [{"id": 1, "actuator": "a2", "s": 1.5}],
+        "two.yaml: tags.markers[0].s: actuator 'a2' is in section 0 (from 0), whose whole-arm arc positions are [0, 1]; got 1.5",
+    ),
+    (
+        "before its section",
+        [{"id": 1, "actuator": "b1", "s": 0.5}],
+        "two.yaml: tags.markers[0].s: actuator 'b1' is in section 1 (from 0), whose whole-arm arc positions are [1, 2]; got 0.5",
+    ),
+    (
+        "beyond the arm",
+        [{"id": 1, "s": 2.5}],
+        "two.yaml: tags.markers[0].s: must be a whole-arm arc position in [0, 2] (2 sections), got 2.5",
+    ),
 ]
 
 
@@ -315,140 +366,533 @@ M = "arm.yaml (muscle)"
 
 ARM_ERRORS = [
     ("arm not a mapping", ["a"], "arm.yaml: arm: must be a mapping, got list"),
-    ("unknown key", edited(ARM, (("colour",), "red")), f"arm.yaml: colour: unknown key (allowed: {ALLOWED_ARM})"),
-    ("two unknown keys", edited(ARM, (("zz",), 1), (("aa",), 2)), f"arm.yaml: aa: unknown key (allowed: {ALLOWED_ARM})"),
-    ("a number key and a name", edited(ARM, ((1,), "x"), (("zz",), "y")), f"arm.yaml: zz: unknown key (allowed: {ALLOWED_ARM})"),
-    ("a number key", edited(ARM, ((1,), "x")), f"arm.yaml: 1: unknown key 1 (int: keys are names) (allowed: {ALLOWED_ARM})"),
+    (
+        "unknown key",
+        edited(ARM, (("colour",), "red")),
+        f"arm.yaml: colour: unknown key (allowed: {ALLOWED_ARM})",
+    ),
+    (
+        "two unknown keys",
+        edited(ARM, (("zz",), 1), (("aa",), 2)),
+        f"arm.yaml: aa: unknown key (allowed: {ALLOWED_ARM})",
+    ),
+    (
+        "a number key and a name",
+        edited(ARM, ((1,), "x"), (("zz",), "y")),
+        f"arm.yaml: zz: unknown key (allowed: {ALLOWED_ARM})",
+    ),
+    (
+        "a number key",
+        edited(ARM, ((1,), "x")),
+        f"arm.yaml: 1: unknown key 1 (int: keys are names) (allowed: {ALLOWED_ARM})",
+    ),
     ("missing name", edited(ARM, (("name",), DELETE)), "arm.yaml: name: required key is missing"),
     ("missing muscle", edited(ARM, (("muscle",), DELETE)), "arm.yaml: muscle: required key is missing"),
-    ("missing actuators", edited(ARM, (("actuators",), DELETE)), "arm.yaml: actuators: required key is missing"),
+    (
+        "missing actuators",
+        edited(ARM, (("actuators",), DELETE)),
+        "arm.yaml: actuators: required key is missing",
+    ),
     ("empty name", edited(ARM, (("name",), "")), "arm.yaml: name: must be a non-empty string, got ''"),
     ("number name", edited(ARM, (("name",), 5)), "arm.yaml: name: must be a non-empty string, got 5"),
     ("negative mass", edited(ARM, (("mass",), -0.1)), "arm.yaml: mass: must be >= 0.0, got -0.1"),
     ("negative tip mass", edited(ARM, (("tip_mass",), -0.1)), "arm.yaml: tip_mass: must be >= 0.0, got -0.1"),
     ("true mass", edited(ARM, (("mass",), True)), "arm.yaml: mass: must be a number, got True"),
-    ("infinite tip mass", edited(ARM, (("tip_mass",), math.inf)), "arm.yaml: tip_mass: must be finite, got inf"),
-    ("muscle a number", edited(ARM, (("muscle",), 5)), "arm.yaml: muscle: must be a path or a mapping, got 5"),
+    (
+        "infinite tip mass",
+        edited(ARM, (("tip_mass",), math.inf)),
+        "arm.yaml: tip_mass: must be finite, got inf",
+    ),
+    (
+        "muscle a number",
+        edited(ARM, (("muscle",), 5)),
+        "arm.yaml: muscle: must be a path or a mapping, got 5",
+    ),
     ("actuators empty", edited(ARM, (("actuators",), [])), "arm.yaml: actuators: must be a non-empty list"),
-    ("actuators a mapping", edited(ARM, (("actuators",), {"name": "m1", "radius": 0.02, "angle": 0.0})), "arm.yaml: actuators: must be a non-empty list"),
-    ("actuator not a mapping", edited(ARM, (("actuators", 1), "m2")), "arm.yaml: actuators[1]: must be a mapping, got str"),
-    ("actuator name", edited(ARM, (("actuators", 1, "name"), "m 2")), f"arm.yaml: actuators[1].name: {NAME_RULE}, got 'm 2'"),
-    ("actuator without name", edited(ARM, (("actuators", 1, "name"), DELETE)), f"arm.yaml: actuators[1].name: {NAME_RULE}, got None"),
-    ("duplicate actuator", edited(ARM, (("actuators", 2, "name"), "m1")),
-     "arm.yaml: actuators[2].name: duplicate actuator name 'm1' (names are unique across the arm)"),
-    ("both forms", edited(ARM, (("actuators", 2, "angle"), 1.0)), "arm.yaml: actuators[2]: give either radius/angle[/helix_angle] or xyz[/rpy], not both"),
-    ("no position", edited(ARM, (("actuators", 0), {"name": "m1"})), "arm.yaml: actuators[0]: needs a position: radius and angle, or xyz"),
-    ("helix angle and xyz", edited(ARM, (("actuators", 2, "helix_angle"), 0.1)), "arm.yaml: actuators[2]: give either radius/angle[/helix_angle] or xyz[/rpy], not both"),
-    ("helix angle alone", edited(ARM, (("actuators", 0), {"name": "m1", "helix_angle": 0.1})), "arm.yaml: actuators[0].angle: required key is missing"),
-    ("polar unknown key", edited(ARM, (("actuators", 0, "rpy_x"), 1)), "arm.yaml: actuators[0].rpy_x: unknown key (allowed: angle, helix_angle, name, radius)"),
-    ("polar without angle", edited(ARM, (("actuators", 0, "angle"), DELETE)), "arm.yaml: actuators[0].angle: required key is missing"),
-    ("polar without radius", edited(ARM, (("actuators", 0, "radius"), DELETE)), "arm.yaml: actuators[0].radius: required key is missing"),
-    ("string radius", edited(ARM, (("actuators", 0, "radius"), "wide")), "arm.yaml: actuators[0].radius: must be a number, got 'wide'"),
-    ("negative radius", edited(ARM, (("actuators", 0, "radius"), -0.01)), "arm.yaml: actuators[0].radius: must be >= 0.0, got -0.01"),
-    ("nan radius", edited(ARM, (("actuators", 0, "radius"), math.nan)), "arm.yaml: actuators[0].radius: must be finite, got nan"),
-    ("string angle", edited(ARM, (("actuators", 0, "angle"), "up")), "arm.yaml: actuators[0].angle: must be a number, got 'up'"),
-    ("degrees", edited(ARM, (("actuators", 0, "angle"), 13.0)), "arm.yaml: actuators[0].angle: must be in radians (|angle| <= 4 pi), got 13.0: degrees?"),
-    ("string helix", edited(ARM, (("actuators", 1, "helix_angle"), "x")), "arm.yaml: actuators[1].helix_angle: must be a number, got 'x'"),
-    ("helix a quarter turn", edited(ARM, (("actuators", 1, "helix_angle"), math.pi / 2)),
-     "arm.yaml: actuators[1].helix_angle: must be in radians with |helix_angle| < pi/2, got 1.5707963267948966"),
-    ("helix steeper", edited(ARM, (("actuators", 1, "helix_angle"), -2.0)),
-     "arm.yaml: actuators[1].helix_angle: must be in radians with |helix_angle| < pi/2, got -2.0"),
-    ("general unknown key", edited(ARM, (("actuators", 2, "scale"), 1)), "arm.yaml: actuators[2].scale: unknown key (allowed: name, rpy, xyz)"),
-    ("general without xyz", edited(ARM, (("actuators", 2, "xyz"), DELETE)), "arm.yaml: actuators[2].xyz: required key is missing"),
-    ("short xyz", edited(ARM, (("actuators", 2, "xyz"), [0.0, 1.0])), "arm.yaml: actuators[2].xyz: must be a list of 3 numbers, got [0.0, 1.0]"),
-    ("text xyz", edited(ARM, (("actuators", 2, "xyz"), "abc")), "arm.yaml: actuators[2].xyz: must be a list of 3 numbers, got 'abc'"),
-    ("string in xyz", edited(ARM, (("actuators", 2, "xyz"), [0.0, "x", 0.0])), "arm.yaml: actuators[2].xyz[1]: must be a number, got 'x'"),
-    ("long rpy", edited(ARM, (("actuators", 2, "rpy"), [0.0, 0.0, 0.0, 0.0])), "arm.yaml: actuators[2].rpy: must be a list of 3 numbers, got [0.0, 0.0, 0.0, 0.0]"),
-    ("string in rpy", edited(ARM, (("actuators", 2, "rpy"), [0.0, 0.0, None])), "arm.yaml: actuators[2].rpy[2]: must be a number, got None"),
-    ("rpy in degrees", edited(ARM, (("actuators", 2, "rpy"), [0.0, 90, 0.0])), "arm.yaml: actuators[2].rpy[1]: must be in radians (|angle| <= 4 pi), got 90.0: degrees?"),
+    (
+        "actuators a mapping",
+        edited(ARM, (("actuators",), {"name": "m1", "radius": 0.02, "angle": 0.0})),
+        "arm.yaml: actuators: must be a non-empty list",
+    ),
+    (
+        "actuator not a mapping",
+        edited(ARM, (("actuators", 1), "m2")),
+        "arm.yaml: actuators[1]: must be a mapping, got str",
+    ),
+    (
+        "actuator name",
+        edited(ARM, (("actuators", 1, "name"), "m 2")),
+        f"arm.yaml: actuators[1].name: {NAME_RULE}, got 'm 2'",
+    ),
+    (
+        "actuator without name",
+        edited(ARM, (("actuators", 1, "name"), DELETE)),
+        f"arm.yaml: actuators[1].name: {NAME_RULE}, got None",
+    ),
+    (
+        "duplicate actuator",
+        edited(ARM, (("actuators", 2, "name"), "m1")),
+        "arm.yaml: actuators[2].name: duplicate actuator name 'm1' (names are unique across the arm)",
+    ),
+    (
+        "both forms",
+        edited(ARM, (("actuators", 2, "angle"), 1.0)),
+        "arm.yaml: actuators[2]: give either radius/angle[/helix_angle] or xyz[/rpy], not both",
+    ),
+    (
+        "no position",
+        edited(ARM, (("actuators", 0), {"name": "m1"})),
+        "arm.yaml: actuators[0]: needs a position: radius and angle, or xyz",
+    ),
+    (
+        "helix angle and xyz",
+        edited(ARM, (("actuators", 2, "helix_angle"), 0.1)),
+        "arm.yaml: actuators[2]: give either radius/angle[/helix_angle] or xyz[/rpy], not both",
+    ),
+    (
+        "helix angle alone",
+        edited(ARM, (("actuators", 0), {"name": "m1", "helix_angle": 0.1})),
+        "arm.yaml: actuators[0].angle: required key is missing",
+    ),
+    (
+        "polar unknown key",
+        edited(ARM, (("actuators", 0, "rpy_x"), 1)),
+        "arm.yaml: actuators[0].rpy_x: unknown key (allowed: angle, helix_angle, name, radius)",
+    ),
+    (
+        "polar without angle",
+        edited(ARM, (("actuators", 0, "angle"), DELETE)),
+        "arm.yaml: actuators[0].angle: required key is missing",
+    ),
+    (
+        "polar without radius",
+        edited(ARM, (("actuators", 0, "radius"), DELETE)),
+        "arm.yaml: actuators[0].radius: required key is missing",
+    ),
+    (
+        "string radius",
+        edited(ARM, (("actuators", 0, "radius"), "wide")),
+        "arm.yaml: actuators[0].radius: must be a number, got 'wide'",
+    ),
+    (
+        "negative radius",
+        edited(ARM, (("actuators", 0, "radius"), -0.01)),
+        "arm.yaml: actuators[0].radius: must be >= 0.0, got -0.01",
+    ),
+    (
+        "nan radius",
+        edited(ARM, (("actuators", 0, "radius"), math.nan)),
+        "arm.yaml: actuators[0].radius: must be finite, got nan",
+    ),
+    (
+        "string angle",
+        edited(ARM, (("actuators", 0, "angle"), "up")),
+        "arm.yaml: actuators[0].angle: must be a number, got 'up'",
+    ),
+    (
+        "degrees",
+        edited(ARM, (("actuators", 0, "angle"), 13.0)),
+        "arm.yaml: actuators[0].angle: must be in radians (|angle| <= 4 pi), got 13.0: degrees?",
+    ),
+    (
+        "string helix",
+        edited(ARM, (("actuators", 1, "helix_angle"), "x")),
+        "arm.yaml: actuators[1].helix_angle: must be a number, got 'x'",
+    ),
+    (
+        "helix a quarter turn",
+        edited(ARM, (("actuators", 1, "helix_angle"), math.pi / 2)),
+        "arm.yaml: actuators[1].helix_angle: must be in radians with |helix_angle| < pi/2, got 1.5707963267948966",
+    ),
+    (
+        "helix steeper",
+        edited(ARM, (("actuators", 1, "helix_angle"), -2.0)),
+        "arm.yaml: actuators[1].helix_angle: must be in radians with |helix_angle| < pi/2, got -2.0",
+    ),
+    (
+        "general unknown key",
+        edited(ARM, (("actuators", 2, "scale"), 1)),
+        "arm.yaml: actuators[2].scale: unknown key (allowed: name, rpy, xyz)",
+    ),
+    (
+        "general without xyz",
+        edited(ARM, (("actuators", 2, "xyz"), DELETE)),
+        "arm.yaml: actuators[2].xyz: required key is missing",
+    ),
+    (
+        "short xyz",
+        edited(ARM, (("actuators", 2, "xyz"), [0.0, 1.0])),
+        "arm.yaml: actuators[2].xyz: must be a list of 3 numbers, got [0.0, 1.0]",
+    ),
+    (
+        "text xyz",
+        edited(ARM, (("actuators", 2, "xyz"), "abc")),
+        "arm.yaml: actuators[2].xyz: must be a list of 3 numbers, got 'abc'",
+    ),
+    (
+        "string in xyz",
+        edited(ARM, (("actuators", 2, "xyz"), [0.0, "x", 0.0])),
+        "arm.yaml: actuators[2].xyz[1]: must be a number, got 'x'",
+    ),
+    (
+        "long rpy",
+        edited(ARM, (("actuators", 2, "rpy"), [0.0, 0.0, 0.0, 0.0])),
+        "arm.yaml: actuators[2].rpy: must be a list of 3 numbers, got [0.0, 0.0, 0.0, 0.0]",
+    ),
+    (
+        "string in rpy",
+        edited(ARM, (("actuators", 2, "rpy"), [0.0, 0.0, None])),
+        "arm.yaml: actuators[2].rpy[2]: must be a number, got None",
+    ),
+    (
+        "rpy in degrees",
+        edited(ARM, (("actuators", 2, "rpy"), [0.0, 90, 0.0])),
+        "arm.yaml: actuators[2].rpy[1]: must be in radians (|angle| <= 4 pi), got 90.0: degrees?",
+    ),
     # the inline muscle: its source names the arm file and the field
-    ("inline muscle", edited(ARM, (("muscle", "stiffness", "axial"), 0.0)), f"{M}: stiffness.axial: must be > 0, got 0.0"),
-    ("muscle unknown key", edited(ARM, (("muscle", "colour"), 1)), f"{M}: colour: unknown key (allowed: {ALLOWED_MUSCLE})"),
-    ("muscle without contraction", edited(ARM, (("muscle", "contraction"), DELETE)), f"{M}: contraction: required key is missing"),
-    ("muscle without stiffness", edited(ARM, (("muscle", "stiffness"), DELETE)), f"{M}: stiffness: required key is missing"),
-    ("stiffness not a mapping", edited(ARM, (("muscle", "stiffness"), 1.0)), f"{M}: stiffness: must be a mapping, got float"),
-    ("stiffness unknown key", edited(ARM, (("muscle", "stiffness", "radial"), 1.0)), f"{M}: stiffness.radial: unknown key (allowed: axial, bending, shear, torsion)"),
-    ("stiffness without shear", edited(ARM, (("muscle", "stiffness", "shear"), DELETE)), f"{M}: stiffness.shear: required key is missing"),
-    ("stiffness without axial", edited(ARM, (("muscle", "stiffness", "axial"), DELETE)), f"{M}: stiffness.axial: required key is missing"),
-    ("stiffness without torsion", edited(ARM, (("muscle", "stiffness", "torsion"), DELETE)), f"{M}: stiffness.torsion: required key is missing"),
-    ("stiffness without bending", edited(ARM, (("muscle", "stiffness", "bending"), DELETE)), f"{M}: stiffness.bending: required key is missing"),
-    ("string axial", edited(ARM, (("muscle", "stiffness", "axial"), "x")), f"{M}: stiffness.axial: must be a number, got 'x'"),
-    ("negative shear", edited(ARM, (("muscle", "stiffness", "shear"), -0.5)), f"{M}: stiffness.shear: must be >= 0.0, got -0.5"),
-    ("negative torsion", edited(ARM, (("muscle", "stiffness", "torsion"), -0.5)), f"{M}: stiffness.torsion: must be >= 0.0, got -0.5"),
-    ("negative bending", edited(ARM, (("muscle", "stiffness", "bending"), -0.5)), f"{M}: stiffness.bending: must be >= 0.0, got -0.5"),
-    ("string shear", edited(ARM, (("muscle", "stiffness", "shear"), "x")), f"{M}: stiffness.shear: must be a number, got 'x'"),
-    ("string torsion", edited(ARM, (("muscle", "stiffness", "torsion"), "x")), f"{M}: stiffness.torsion: must be a number, got 'x'"),
-    ("string bending", edited(ARM, (("muscle", "stiffness", "bending"), "x")), f"{M}: stiffness.bending: must be a number, got 'x'"),
-    ("contraction not a mapping", edited(ARM, (("muscle", "contraction"), [1])), f"{M}: contraction: must be a mapping, got list"),
-    ("contraction unknown key", edited(ARM, (("muscle", "contraction", "order"), 5)),
-     f"{M}: contraction.order: unknown key (allowed: coefficients, model, pressure_range, pressure_scale, source)"),
-    ("contraction without coefficients", edited(ARM, (("muscle", "contraction", "coefficients"), DELETE)), f"{M}: contraction.coefficients: required key is missing"),
-    ("contraction without range", edited(ARM, (("muscle", "contraction", "pressure_range"), DELETE)), f"{M}: contraction.pressure_range: required key is missing"),
-    ("unknown model", edited(ARM, (("muscle", "contraction", "model"), "spline")), f"{M}: contraction.model: unknown model 'spline' (supported: polynomial)"),
-    ("empty coefficients", edited(ARM, (("muscle", "contraction", "coefficients"), [])), f"{M}: contraction.coefficients: must be a non-empty list of numbers, got []"),
-    ("one coefficient", edited(ARM, (("muscle", "contraction", "coefficients"), 0.45)), f"{M}: contraction.coefficients: must be a non-empty list of numbers, got 0.45"),
-    ("string coefficient", edited(ARM, (("muscle", "contraction", "coefficients"), [0.45, "x"])), f"{M}: contraction.coefficients[1]: must be a number, got 'x'"),
-    ("short range", edited(ARM, (("muscle", "contraction", "pressure_range"), [0.0])), f"{M}: contraction.pressure_range: must be a list of 2 numbers, got [0.0]"),
-    ("string in range", edited(ARM, (("muscle", "contraction", "pressure_range"), [0.0, "max"])), f"{M}: contraction.pressure_range[1]: must be a number, got 'max'"),
-    ("empty range", edited(ARM, (("muscle", "contraction", "pressure_range"), [1e5, 1e5])),
-     f"{M}: contraction.pressure_range: must be [p_min, p_max] with p_max > p_min, got [100000.0, 100000.0]"),
-    ("reversed range", edited(ARM, (("muscle", "contraction", "pressure_range"), [3e5, 0.0])),
-     f"{M}: contraction.pressure_range: must be [p_min, p_max] with p_max > p_min, got [300000.0, 0.0]"),
-    ("zero scale", edited(ARM, (("muscle", "contraction", "pressure_scale"), 0.0)), f"{M}: contraction.pressure_scale: must be > 0, got 0.0"),
-    ("string scale", edited(ARM, (("muscle", "contraction", "pressure_scale"), "x")), f"{M}: contraction.pressure_scale: must be a number, got 'x'"),
-    ("free length below zero", edited(ARM, (("muscle", "contraction", "coefficients"), [0.05, -0.1])),
-     f"{M}: contraction.coefficients: free length must stay > 0 m on the pressure range (minimum -0.05 m)"),
-    ("free length reaching zero", edited(ARM, (("muscle", "contraction", "coefficients"), [0.5, -0.5])),
-     f"{M}: contraction.coefficients: free length must stay > 0 m on the pressure range (minimum 0 m)"),
-    ("zero axial stiffness", edited(ARM, (("muscle", "axial_stiffness"), 0.0)), f"{M}: axial_stiffness: must be > 0, got 0.0"),
-    ("string axial stiffness", edited(ARM, (("muscle", "axial_stiffness"), "x")), f"{M}: axial_stiffness: must be a number, got 'x'"),
+    (
+        "inline muscle",
+        edited(ARM, (("muscle", "stiffness", "axial"), 0.0)),
+        f"{M}: stiffness.axial: must be > 0, got 0.0",
+    ),
+    (
+        "muscle unknown key",
+        edited(ARM, (("muscle", "colour"), 1)),
+        f"{M}: colour: unknown key (allowed: {ALLOWED_MUSCLE})",
+    ),
+    (
+        "muscle without contraction",
+        edited(ARM, (("muscle", "contraction"), DELETE)),
+        f"{M}: contraction: required key is missing",
+    ),
+    (
+        "muscle without stiffness",
+        edited(ARM, (("muscle", "stiffness"), DELETE)),
+        f"{M}: stiffness: required key is missing",
+    ),
+    (
+        "stiffness not a mapping",
+        edited(ARM, (("muscle", "stiffness"), 1.0)),
+        f"{M}: stiffness: must be a mapping, got float",
+    ),
+    (
+        "stiffness unknown key",
+        edited(ARM, (("muscle", "stiffness", "radial"), 1.0)),
+        f"{M}: stiffness.radial: unknown key (allowed: axial, bending, shear, torsion)",
+    ),
+    (
+        "stiffness without shear",
+        edited(ARM, (("muscle", "stiffness", "shear"), DELETE)),
+        f"{M}: stiffness.shear: required key is missing",
+    ),
+    (
+        "stiffness without axial",
+        edited(ARM, (("muscle", "stiffness", "axial"), DELETE)),
+        f"{M}: stiffness.axial: required key is missing",
+    ),
+    (
+        "stiffness without torsion",
+        edited(ARM, (("muscle", "stiffness", "torsion"), DELETE)),
+        f"{M}: stiffness.torsion: required key is missing",
+    ),
+    (
+        "stiffness without bending",
+        edited(ARM, (("muscle", "stiffness", "bending"), DELETE)),
+        f"{M}: stiffness.bending: required key is missing",
+    ),
+    (
+        "string axial",
+        edited(ARM, (("muscle", "stiffness", "axial"), "x")),
+        f"{M}: stiffness.axial: must be a number, got 'x'",
+    ),
+    (
+        "negative shear",
+        edited(ARM, (("muscle", "stiffness", "shear"), -0.5)),
+        f"{M}: stiffness.shear: must be >= 0.0, got -0.5",
+    ),
+    (
+        "negative torsion",
+        edited(ARM, (("muscle", "stiffness", "torsion"), -0.5)),
+        f"{M}: stiffness.torsion: must be >= 0.0, got -0.5",
+    ),
+    (
+        "negative bending",
+        edited(ARM, (("muscle", "stiffness", "bending"), -0.5)),
+        f"{M}: stiffness.bending: must be >= 0.0, got -0.5",
+    ),
+    (
+        "string shear",
+        edited(ARM, (("muscle", "stiffness", "shear"), "x")),
+        f"{M}: stiffness.shear: must be a number, got 'x'",
+    ),
+    (
+        "string torsion",
+        edited(ARM, (("muscle", "stiffness", "torsion"), "x")),
+        f"{M}: stiffness.torsion: must be a number, got 'x'",
+    ),
+    (
+        "string bending",
+        edited(ARM, (("muscle", "stiffness", "bending"), "x")),
+        f"{M}: stiffness.bending: must be a number, got 'x'",
+    ),
+    (
+        "contraction not a mapping",
+        edited(ARM, (("muscle", "contraction"), [1])),
+        f"{M}: contraction: must be a mapping, got list",
+    ),
+    (
+        "contraction unknown key",
+        edited(ARM, (("muscle", "contraction", "order"), 5)),
+        f"{M}: contraction.order: unknown key (allowed: coefficients, model, pressure_range, pressure_scale, source)",
+    ),
+    (
+        "contraction without coefficients",
+        edited(ARM, (("muscle", "contraction", "coefficients"), DELETE)),
+        f"{M}: contraction.coefficients: required key is missing",
+    ),
+    (
+        "contraction without range",
+        edited(ARM, (("muscle", "contraction", "pressure_range"), DELETE)),
+        f"{M}: contraction.pressure_range: required key is missing",
+    ),
+    (
+        "unknown model",
+        edited(ARM, (("muscle", "contraction", "model"), "spline")),
+        f"{M}: contraction.model: unknown model 'spline' (supported: polynomial)",
+    ),
+    (
+        "empty coefficients",
+        edited(ARM, (("muscle", "contraction", "coefficients"), [])),
+        f"{M}: contraction.coefficients: must be a non-empty list of numbers, got []",
+    ),
+    (
+        "one coefficient",
+        edited(ARM, (("muscle", "contraction", "coefficients"), 0.45)),
+        f"{M}: contraction.coefficients: must be a non-empty list of numbers, got 0.45",
+    ),
+    (
+        "string coefficient",
+        edited(ARM, (("muscle", "contraction", "coefficients"), [0.45, "x"])),
+        f"{M}: contraction.coefficients[1]: must be a number, got 'x'",
+    ),
+    (
+        "short range",
+        edited(ARM, (("muscle", "contraction", "pressure_range"), [0.0])),
+        f"{M}: contraction.pressure_range: must be a list of 2 numbers, got [0.0]",
+    ),
+    (
+        "string in range",
+        edited(ARM, (("muscle", "contraction", "pressure_range"), [0.0, "max"])),
+        f"{M}: contraction.pressure_range[1]: must be a number, got 'max'",
+    ),
+    (
+        "empty range",
+        edited(ARM, (("muscle", "contraction", "pressure_range"), [1e5, 1e5])),
+        f"{M}: contraction.pressure_range: must be [p_min, p_max] with p_max > p_min, got [100000.0, 100000.0]",
+    ),
+    (
+        "reversed range",
+        edited(ARM, (("muscle", "contraction", "pressure_range"), [3e5, 0.0])),
+        f"{M}: contraction.pressure_range: must be [p_min, p_max] with p_max > p_min, got [300000.0, 0.0]",
+    ),
+    (
+        "zero scale",
+        edited(ARM, (("muscle", "contraction", "pressure_scale"), 0.0)),
+        f"{M}: contraction.pressure_scale: must be > 0, got 0.0",
+    ),
+    (
+        "string scale",
+        edited(ARM, (("muscle", "contraction", "pressure_scale"), "x")),
+        f"{M}: contraction.pressure_scale: must be a number, got 'x'",
+    ),
+    (
+        "free length below zero",
+        edited(ARM, (("muscle", "contraction", "coefficients"), [0.05, -0.1])),
+        f"{M}: contraction.coefficients: free length must stay > 0 m on the pressure range (minimum -0.05 m)",
+    ),
+    (
+        "free length reaching zero",
+        edited(ARM, (("muscle", "contraction", "coefficients"), [0.5, -0.5])),
+        f"{M}: contraction.coefficients: free length must stay > 0 m on the pressure range (minimum 0 m)",
+    ),
+    (
+        "zero axial stiffness",
+        edited(ARM, (("muscle", "axial_stiffness"), 0.0)),
+        f"{M}: axial_stiffness: must be > 0, got 0.0",
+    ),
+    (
+        "string axial stiffness",
+        edited(ARM, (("muscle", "axial_stiffness"), "x")),
+        f"{M}: axial_stiffness: must be a number, got 'x'",
+    ),
     # tags
     ("tags not a mapping", edited(ARM, (("tags",), [1])), "arm.yaml: tags: must be a mapping, got list"),
-    ("tags unknown key", edited(ARM, (("tags",), {"markers": [{"id": 1, "s": 0.0}], "family": "36h11"})), "arm.yaml: tags.family: unknown key (allowed: base, markers, offset)"),
-    ("tags without markers", edited(ARM, (("tags",), {"base": 1})), "arm.yaml: tags.markers: required key is missing"),
-    ("no markers", edited(ARM, (("tags",), {"markers": []})), "arm.yaml: tags.markers: must be a non-empty list"),
-    ("markers a mapping", edited(ARM, (("tags",), {"markers": {"id": 1, "s": 0.0}})), "arm.yaml: tags.markers: must be a non-empty list"),
-    ("marker not a mapping", edited(ARM, (("tags",), {"markers": [5]})), "arm.yaml: tags.markers[0]: must be a mapping, got int"),
-    ("marker unknown key", edited(ARM, (("tags",), {"markers": [{"id": 1, "s": 0.0, "size": 0.04}]})),
-     "arm.yaml: tags.markers[0].size: unknown key (allowed: actuator, id, offset, s)"),
-    ("marker without id", edited(ARM, (("tags",), {"markers": [{"s": 0.0}]})), "arm.yaml: tags.markers[0].id: required key is missing"),
-    ("marker without s", edited(ARM, (("tags",), {"markers": [{"id": 1}]})), "arm.yaml: tags.markers[0].s: required key is missing"),
-    ("true id", edited(ARM, (("tags",), {"markers": [{"id": True, "s": 0.0}]})),
-     f"arm.yaml: tags.markers[0].id: must be an integer in [0, {INT32_MAX}] (int32 tag id), got True"),
-    ("float id", edited(ARM, (("tags",), {"markers": [{"id": 1.0, "s": 0.0}]})),
-     f"arm.yaml: tags.markers[0].id: must be an integer in [0, {INT32_MAX}] (int32 tag id), got 1.0"),
-    ("negative id", edited(ARM, (("tags",), {"markers": [{"id": -1, "s": 0.0}]})),
-     f"arm.yaml: tags.markers[0].id: must be an integer in [0, {INT32_MAX}] (int32 tag id), got -1"),
-    ("id above int32", edited(ARM, (("tags",), {"markers": [{"id": 2**31, "s": 0.0}]})),
-     f"arm.yaml: tags.markers[0].id: must be an integer in [0, {INT32_MAX}] (int32 tag id), got 2147483648"),
-    ("duplicate id", edited(ARM, (("tags",), {"markers": [{"id": 4, "s": 0.0}, {"id": 4, "s": 0.5}]})), "arm.yaml: tags.markers[1].id: duplicate tag id 4"),
-    ("string s", edited(ARM, (("tags",), {"markers": [{"id": 4, "s": "tip"}]})), "arm.yaml: tags.markers[0].s: must be a number, got 'tip'"),
-    ("s above 1", edited(ARM, (("tags",), {"markers": [{"id": 4, "s": 1.5}]})), "arm.yaml: tags.markers[0].s: must be a normalised arc position in [0, 1], got 1.5"),
-    ("negative s", edited(ARM, (("tags",), {"markers": [{"id": 4, "s": -0.25}]})), "arm.yaml: tags.markers[0].s: must be a normalised arc position in [0, 1], got -0.25"),
-    ("unknown actuator", edited(ARM, (("tags",), {"markers": [{"id": 4, "actuator": "m9", "s": 0.5}]})),
-     "arm.yaml: tags.markers[0].actuator: unknown actuator 'm9' (actuators: m1, m2, m3)"),
-    ("base not a marker", edited(ARM, (("tags",), {"base": 5, "markers": [{"id": 4, "s": 0.0}, {"id": 2, "s": 0.5}]})),
-     "arm.yaml: tags.base: tag id 5 is not among the markers (ids: [2, 4])"),
-    ("base not at s = 0", edited(ARM, (("tags",), {"base": 2, "markers": [{"id": 4, "s": 0.0}, {"id": 2, "s": 0.5}]})),
-     "arm.yaml: tags.base: the base tag 2 must be at s = 0, got s = 0.5"),
-    ("default mount not a mapping", edited(ARM, (("tags",), {"offset": [0.0], "markers": [{"id": 4, "s": 0.0}]})), "arm.yaml: tags.offset: must be a mapping, got list"),
-    ("mount unknown key", edited(ARM, (("tags",), {"offset": {"xyz": [0, 0, 0], "scale": 2}, "markers": [{"id": 4, "s": 0.0}]})),
-     "arm.yaml: tags.offset.scale: unknown key (allowed: rpy, xyz)"),
-    ("mount without xyz", edited(ARM, (("tags",), {"offset": {"rpy": [0, 0, 0]}, "markers": [{"id": 4, "s": 0.0}]})), "arm.yaml: tags.offset.xyz: required key is missing"),
-    ("mount short xyz", edited(ARM, (("tags",), {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0.0]}}]})),
-     "arm.yaml: tags.markers[0].offset.xyz: must be a list of 3 numbers, got [0.0]"),
-    ("mount rpy a number", edited(ARM, (("tags",), {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0, 0, 0], "rpy": 0.5}}]})),
-     "arm.yaml: tags.markers[0].offset.rpy: must be a list of 3 numbers, got 0.5"),
-    ("mount rpy text", edited(ARM, (("tags",), {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0, 0, 0], "rpy": "abc"}}]})),
-     "arm.yaml: tags.markers[0].offset.rpy: must be a list of 3 numbers, got 'abc'"),
-    ("mount long rpy", edited(ARM, (("tags",), {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0, 0, 0], "rpy": [0, 0, 0, 0]}}]})),
-     "arm.yaml: tags.markers[0].offset.rpy: must be a list of 3 numbers, got [0, 0, 0, 0]"),
-    ("mount rpy in degrees", edited(ARM, (("tags",), {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0, 0, 0], "rpy": [0, 0, 13.0]}}]})),
-     "arm.yaml: tags.markers[0].offset.rpy[2]: must be in radians (|angle| <= 4 pi), got 13.0: degrees?"),
-    ("mount rpy a string", edited(ARM, (("tags",), {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0, 0, 0], "rpy": [0, "x", 0]}}]})),
-     "arm.yaml: tags.markers[0].offset.rpy[1]: must be a number, got 'x'"),
-    ("mount xyz a string", edited(ARM, (("tags",), {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0, 0, "x"]}}]})),
-     "arm.yaml: tags.markers[0].offset.xyz[2]: must be a number, got 'x'"),
+    (
+        "tags unknown key",
+        edited(ARM, (("tags",), {"markers": [{"id": 1, "s": 0.0}], "family": "36h11"})),
+        "arm.yaml: tags.family: unknown key (allowed: base, markers, offset)",
+    ),
+    (
+        "tags without markers",
+        edited(ARM, (("tags",), {"base": 1})),
+        "arm.yaml: tags.markers: required key is missing",
+    ),
+    (
+        "no markers",
+        edited(ARM, (("tags",), {"markers": []})),
+        "arm.yaml: tags.markers: must be a non-empty list",
+    ),
+    (
+        "markers a mapping",
+        edited(ARM, (("tags",), {"markers": {"id": 1, "s": 0.0}})),
+        "arm.yaml: tags.markers: must be a non-empty list",
+    ),
+    (
+        "marker not a mapping",
+        edited(ARM, (("tags",), {"markers": [5]})),
+        "arm.yaml: tags.markers[0]: must be a mapping, got int",
+    ),
+    (
+        "marker unknown key",
+        edited(ARM, (("tags",), {"markers": [{"id": 1, "s": 0.0, "size": 0.04}]})),
+        "arm.yaml: tags.markers[0].size: unknown key (allowed: actuator, id, offset, s)",
+    ),
+    (
+        "marker without id",
+        edited(ARM, (("tags",), {"markers": [{"s": 0.0}]})),
+        "arm.yaml: tags.markers[0].id: required key is missing",
+    ),
+    (
+        "marker without s",
+        edited(ARM, (("tags",), {"markers": [{"id": 1}]})),
+        "arm.yaml: tags.markers[0].s: required key is missing",
+    ),
+    (
+        "true id",
+        edited(ARM, (("tags",), {"markers": [{"id": True, "s": 0.0}]})),
+        f"arm.yaml: tags.markers[0].id: must be an integer in [0, {INT32_MAX}] (int32 tag id), got True",
+    ),
+    (
+        "float id",
+        edited(ARM, (("tags",), {"markers": [{"id": 1.0, "s": 0.0}]})),
+        f"arm.yaml: tags.markers[0].id: must be an integer in [0, {INT32_MAX}] (int32 tag id), got 1.0",
+    ),
+    (
+        "negative id",
+        edited(ARM, (("tags",), {"markers": [{"id": -1, "s": 0.0}]})),
+        f"arm.yaml: tags.markers[0].id: must be an integer in [0, {INT32_MAX}] (int32 tag id), got -1",
+    ),
+    (
+        "id above int32",
+        edited(ARM, (("tags",), {"markers": [{"id": 2**31, "s": 0.0}]})),
+        f"arm.yaml: tags.markers[0].id: must be an integer in [0, {INT32_MAX}] (int32 tag id), got 2147483648",
+    ),
+    (
+        "duplicate id",
+        edited(ARM, (("tags",), {"markers": [{"id": 4, "s": 0.0}, {"id": 4, "s": 0.5}]})),
+        "arm.yaml: tags.markers[1].id: duplicate tag id 4",
+    ),
+    (
+        "string s",
+        edited(ARM, (("tags",), {"markers": [{"id": 4, "s": "tip"}]})),
+        "arm.yaml: tags.markers[0].s: must be a number, got 'tip'",
+    ),
+    (
+        "s above 1",
+        edited(ARM, (("tags",), {"markers": [{"id": 4, "s": 1.5}]})),
+        "arm.yaml: tags.markers[0].s: must be a normalised arc position in [0, 1], got 1.5",
+    ),
+    (
+        "negative s",
+        edited(ARM, (("tags",), {"markers": [{"id": 4, "s": -0.25}]})),
+        "arm.yaml: tags.markers[0].s: must be a normalised arc position in [0, 1], got -0.25",
+    ),
+    (
+        "unknown actuator",
+        edited(ARM, (("tags",), {"markers": [{"id": 4, "actuator": "m9", "s": 0.5}]})),
+        "arm.yaml: tags.markers[0].actuator: unknown actuator 'm9' (actuators: m1, m2, m3)",
+    ),
+    (
+        "base not a marker",
+        edited(ARM, (("tags",), {"base": 5, "markers": [{"id": 4, "s": 0.0}, {"id": 2, "s": 0.5}]})),
+        "arm.yaml: tags.base: tag id 5 is not among the markers (ids: [2, 4])",
+    ),
+    (
+        "base not at s = 0",
+        edited(ARM, (("tags",), {"base": 2, "markers": [{"id": 4, "s": 0.0}, {"id": 2, "s": 0.5}]})),
+        "arm.yaml: tags.base: the base tag 2 must be at s = 0, got s = 0.5",
+    ),
+    (
+        "default mount not a mapping",
+        edited(ARM, (("tags",), {"offset": [0.0], "markers": [{"id": 4, "s": 0.0}]})),
+        "arm.yaml: tags.offset: must be a mapping, got list",
+    ),
+    (
+        "mount unknown key",
+        edited(
+            ARM, (("tags",), {"offset": {"xyz": [0, 0, 0], "scale": 2}, "markers": [{"id": 4, "s": 0.0}]})
+        ),
+        "arm.yaml: tags.offset.scale: unknown key (allowed: rpy, xyz)",
+    ),
+    (
+        "mount without xyz",
+        edited(ARM, (("tags",), {"offset": {"rpy": [0, 0, 0]}, "markers": [{"id": 4, "s": 0.0}]})),
+        "arm.yaml: tags.offset.xyz: required key is missing",
+    ),
+    (
+        "mount short xyz",
+        edited(ARM, (("tags",), {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0.0]}}]})),
+        "arm.yaml: tags.markers[0].offset.xyz: must be a list of 3 numbers, got [0.0]",
+    ),
+    (
+        "mount rpy a number",
+        edited(
+            ARM, (("tags",), {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0, 0, 0], "rpy": 0.5}}]})
+        ),
+        "arm.yaml: tags.markers[0].offset.rpy: must be a list of 3 numbers, got 0.5",
+    ),
+    (
+        "mount rpy text",
+        edited(
+            ARM, (("tags",), {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0, 0, 0], "rpy": "abc"}}]})
+        ),
+        "arm.yaml: tags.markers[0].offset.rpy: must be a list of 3 numbers, got 'abc'",
+    ),
+    (
+        "mount long rpy",
+        edited(
+            ARM,
+            (
+                ("tags",),
+                {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0, 0, 0], "rpy": [0, 0, 0, 0]}}]},
+            ),
+        ),
+        "arm.yaml: tags.markers[0].offset.rpy: must be a list of 3 numbers, got [0, 0, 0, 0]",
+    ),
+    (
+        "mount rpy in degrees",
+        edited(
+            ARM,
+            (
+                ("tags",),
+                {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0, 0, 0], "rpy": [0, 0, 13.0]}}]},
+            ),
+        ),
+        "arm.yaml: tags.markers[0].offset.rpy[2]: must be in radians (|angle| <= 4 pi), got 13.0: degrees?",
+    ),
+    (
+        "mount rpy a string",
+        edited(
+            ARM,
+            (("tags",), {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0, 0, 0], "rpy": [0, "x", 0]}}]}),
+        ),
+        "arm.yaml: tags.markers[0].offset.rpy[1]: must be a number, got 'x'",
+    ),
+    (
+        "mount xyz a string",
+        edited(ARM, (("tags",), {"markers": [{"id": 4, "s": 0.0, "offset": {"xyz": [0, 0, "x"]}}]})),
+        "arm.yaml: tags.markers[0].offset.xyz[2]: must be a number, got 'x'",
+    ),
 ]
 
 
@@ -458,48 +902,139 @@ def test_every_arm_error_names_file_field_and_problem(label, d, want):
 
 
 def test_errors_of_a_mapping_without_a_source_name_the_dict():
-    assert message(arm_from_dict, edited(ARM, (("name",), ""))) == "<dict>: name: must be a non-empty string, got ''"
-    assert message(muscle_from_dict, edited(MUSCLE, (("axial_stiffness",), -1.0))) == "<inline>: axial_stiffness: must be > 0, got -1.0"
+    assert (
+        message(arm_from_dict, edited(ARM, (("name",), "")))
+        == "<dict>: name: must be a non-empty string, got ''"
+    )
+    assert (
+        message(muscle_from_dict, edited(MUSCLE, (("axial_stiffness",), -1.0)))
+        == "<inline>: axial_stiffness: must be > 0, got -1.0"
+    )
 
 
 def test_muscle_errors_name_the_muscle_file():
     assert message(muscle_from_dict, [1], "m.yaml") == "m.yaml: muscle: must be a mapping, got list"
-    assert message(muscle_from_dict, edited(MUSCLE, ((3,), "x")), "m.yaml") == f"m.yaml: 3: unknown key 3 (int: keys are names) (allowed: {ALLOWED_MUSCLE})"
+    assert (
+        message(muscle_from_dict, edited(MUSCLE, ((3,), "x")), "m.yaml")
+        == f"m.yaml: 3: unknown key 3 (int: keys are names) (allowed: {ALLOWED_MUSCLE})"
+    )
 
 
 def test_a_not_monotonic_polynomial_is_refused_with_the_contractions_reason():
     coefficients, p_range = [0.45, 0.05, -0.2], [0.0, 1.0]
     with pytest.raises(ValueError) as direct:  # the contraction model's own words
         ContractionModel(tuple(coefficients), tuple(p_range), 1.0)
-    d = edited(MUSCLE, (("contraction", "coefficients"), coefficients), (("contraction", "pressure_range"), p_range), (("contraction", "pressure_scale"), 1.0))
+    d = edited(
+        MUSCLE,
+        (("contraction", "coefficients"), coefficients),
+        (("contraction", "pressure_range"), p_range),
+        (("contraction", "pressure_scale"), 1.0),
+    )
     assert message(muscle_from_dict, d, "m.yaml") == f"m.yaml: contraction.coefficients: {direct.value}"
     assert "not monotonic" in str(direct.value)
 
 
 SECTION_ERRORS = [
-    ("one section", edited(TWO, (("sections",), TWO["sections"][:1])),
-     "two.yaml: sections: must be a list of 2 or more sections (a one-section arm uses the single-section form: muscle and actuators at the top level)"),
-    ("sections a mapping", edited(TWO, (("sections",), {"a": 1, "b": 2, "c": 3})),
-     "two.yaml: sections: must be a list of 2 or more sections (a one-section arm uses the single-section form: muscle and actuators at the top level)"),
-    ("section not a mapping", edited(TWO, (("sections", 1), "upper")), "two.yaml: sections[1]: must be a mapping, got str"),
-    ("section unknown key", edited(TWO, (("sections", 1, "mass"), 0.1)), "two.yaml: sections[1].mass: unknown key (allowed: actuators, description, link, muscle, name)"),
-    ("section without name", edited(TWO, (("sections", 1, "name"), DELETE)), "two.yaml: sections[1].name: required key is missing"),
-    ("section without muscle", edited(TWO, (("sections", 1, "muscle"), DELETE)), "two.yaml: sections[1].muscle: required key is missing"),
-    ("section without actuators", edited(TWO, (("sections", 1, "actuators"), DELETE)), "two.yaml: sections[1].actuators: required key is missing"),
-    ("section name", edited(TWO, (("sections", 1, "name"), "up per")), "two.yaml: sections[1].name: must be a ROS name token ([A-Za-z][A-Za-z0-9_]*), got 'up per'"),
-    ("section name a number", edited(TWO, (("sections", 1, "name"), 2)), "two.yaml: sections[1].name: must be a ROS name token ([A-Za-z][A-Za-z0-9_]*), got 2"),
-    ("duplicate section", edited(TWO, (("sections", 1, "name"), "lower")), "two.yaml: sections[1].name: duplicate section name 'lower'"),
-    ("section muscle", edited(TWO, (("sections", 1, "muscle", "stiffness", "axial"), 0.0)), "two.yaml (sections[1].muscle): stiffness.axial: must be > 0, got 0.0"),
-    ("section muscle a number", edited(TWO, (("sections", 1, "muscle"), 1)), "two.yaml: sections[1].muscle: must be a path or a mapping, got 1"),
-    ("section actuators empty", edited(TWO, (("sections", 1, "actuators"), [])), "two.yaml: sections[1].actuators: must be a non-empty list"),
-    ("section actuator", edited(TWO, (("sections", 1, "actuators", 0, "radius"), -1.0)), "two.yaml: sections[1].actuators[0].radius: must be >= 0.0, got -1.0"),
-    ("actuator name taken in another section", edited(TWO, (("sections", 1, "actuators", 0, "name"), "a2")),
-     "two.yaml: sections[1].actuators[0].name: duplicate actuator name 'a2' (names are unique across the arm)"),
-    ("link not a mapping", edited(TWO, (("sections", 1, "link"), 0.02)), "two.yaml: sections[1].link: must be a mapping, got float"),
-    ("link rpy in degrees", edited(TWO, (("sections", 1, "link", "rpy"), [0, 0, 60])), "two.yaml: sections[1].link.rpy[2]: must be in radians (|angle| <= 4 pi), got 60.0: degrees?"),
-    ("with a muscle", edited(TWO, (("muscle",), copy.deepcopy(MUSCLE))), "two.yaml: muscle: not allowed with sections: (each section gives its own muscle and actuators)"),
-    ("with actuators", edited(TWO, (("actuators",), [])), "two.yaml: actuators: not allowed with sections: (each section gives its own muscle and actuators)"),
-    ("unknown key", edited(TWO, (("colour",), "red")), "two.yaml: colour: unknown key (allowed: description, mass, name, sections, tags, tip_mass)"),
+    (
+        "one section",
+        edited(TWO, (("sections",), TWO["sections"][:1])),
+        "two.yaml: sections: must be a list of 2 or more sections (a one-section arm uses the single-section form: muscle and actuators at the top level)",
+    ),
+    (
+        "sections a mapping",
+        edited(TWO, (("sections",), {"a": 1, "b": 2, "c": 3})),
+        "two.yaml: sections: must be a list of 2 or more sections (a one-section arm uses the single-section form: muscle and actuators at the top level)",
+    ),
+    (
+        "section not a mapping",
+        edited(TWO, (("sections", 1), "upper")),
+        "two.yaml: sections[1]: must be a mapping, got str",
+    ),
+    (
+        "section unknown key",
+        edited(TWO, (("sections", 1, "mass"), 0.1)),
+        "two.yaml: sections[1].mass: unknown key (allowed: actuators, description, link, muscle, name)",
+    ),
+    (
+        "section without name",
+        edited(TWO, (("sections", 1, "name"), DELETE)),
+        "two.yaml: sections[1].name: required key is missing",
+    ),
+    (
+        "section without muscle",
+        edited(TWO, (("sections", 1, "muscle"), DELETE)),
+        "two.yaml: sections[1].muscle: required key is missing",
+    ),
+    (
+        "section without actuators",
+        edited(TWO, (("sections", 1, "actuators"), DELETE)),
+        "two.yaml: sections[1].actuators: required key is missing",
+    ),
+    (
+        "section name",
+        edited(TWO, (("sections", 1, "name"), "up per")),
+        "two.yaml: sections[1].name: must be a ROS name token ([A-Za-z][A-Za-z0-9_]*), got 'up per'",
+    ),
+    (
+        "section name a number",
+        edited(TWO, (("sections", 1, "name"), 2)),
+        "two.yaml: sections[1].name: must be a ROS name token ([A-Za-z][A-Za-z0-9_]*), got 2",
+    ),
+    (
+        "duplicate section",
+        edited(TWO, (("sections", 1, "name"), "lower")),
+        "two.yaml: sections[1].name: duplicate section name 'lower'",
+    ),
+    (
+        "section muscle",
+        edited(TWO, (("sections", 1, "muscle", "stiffness", "axial"), 0.0)),
+        "two.yaml (sections[1].muscle): stiffness.axial: must be > 0, got 0.0",
+    ),
+    (
+        "section muscle a number",
+        edited(TWO, (("sections", 1, "muscle"), 1)),
+        "two.yaml: sections[1].muscle: must be a path or a mapping, got 1",
+    ),
+    (
+        "section actuators empty",
+        edited(TWO, (("sections", 1, "actuators"), [])),
+        "two.yaml: sections[1].actuators: must be a non-empty list",
+    ),
+    (
+        "section actuator",
+        edited(TWO, (("sections", 1, "actuators", 0, "radius"), -1.0)),
+        "two.yaml: sections[1].actuators[0].radius: must be >= 0.0, got -1.0",
+    ),
+    (
+        "actuator name taken in another section",
+        edited(TWO, (("sections", 1, "actuators", 0, "name"), "a2")),
+        "two.yaml: sections[1].actuators[0].name: duplicate actuator name 'a2' (names are unique across the arm)",
+    ),
+    (
+        "link not a mapping",
+        edited(TWO, (("sections", 1, "link"), 0.02)),
+        "two.yaml: sections[1].link: must be a mapping, got float",
+    ),
+    (
+        "link rpy in degrees",
+        edited(TWO, (("sections", 1, "link", "rpy"), [0, 0, 60])),
+        "two.yaml: sections[1].link.rpy[2]: must be in radians (|angle| <= 4 pi), got 60.0: degrees?",
+    ),
+    (
+        "with a muscle",
+        edited(TWO, (("muscle",), copy.deepcopy(MUSCLE))),
+        "two.yaml: muscle: not allowed with sections: (each section gives its own muscle and actuators)",
+    ),
+    (
+        "with actuators",
+        edited(TWO, (("actuators",), [])),
+        "two.yaml: actuators: not allowed with sections: (each section gives its own muscle and actuators)",
+    ),
+    (
+        "unknown key",
+        edited(TWO, (("colour",), "red")),
+        "two.yaml: colour: unknown key (allowed: description, mass, name, sections, tags, tip_mass)",
+    ),
     ("without a name", edited(TWO, (("name",), DELETE)), "two.yaml: name: required key is missing"),
 ]
 
@@ -538,7 +1073,9 @@ def test_an_arm_file_and_its_muscle_relative_to_it(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path / "elsewhere")  # from here ../muscle.yaml is not the muscle
     arm = load_arm(arm_file)
     assert (arm.name, arm.source) == ("file_arm", str(arm_file))
-    assert arm.muscle.name == "file_muscle" and Path(arm.muscle.source) == tmp_path / "arms" / "../muscle.yaml"
+    assert (
+        arm.muscle.name == "file_muscle" and Path(arm.muscle.source) == tmp_path / "arms" / "../muscle.yaml"
+    )
     m = load_muscle(tmp_path / "muscle.yaml")
     assert (m.name, m.source) == ("file_muscle", str(tmp_path / "muscle.yaml"))
 
@@ -547,13 +1084,18 @@ def test_section_muscle_paths_are_relative_to_the_arm_file(tmp_path, monkeypatch
     (tmp_path / "arms").mkdir()
     (tmp_path / "muscle.yaml").write_text(MUSCLE_YAML)
     arm_file = tmp_path / "arms" / "two.yaml"
-    arm_file.write_text("name: two\nsections:\n"
-                        "  - {name: lower, muscle: ../muscle.yaml, actuators: [{name: a1, radius: 0.02, angle: 0.0}]}\n"
-                        "  - {name: upper, muscle: ../muscle.yaml, actuators: [{name: b1, radius: 0.02, angle: 0.0}]}\n")
+    arm_file.write_text(
+        "name: two\nsections:\n"
+        "  - {name: lower, muscle: ../muscle.yaml, actuators: [{name: a1, radius: 0.02, angle: 0.0}]}\n"
+        "  - {name: upper, muscle: ../muscle.yaml, actuators: [{name: b1, radius: 0.02, angle: 0.0}]}\n"
+    )
     (tmp_path / "elsewhere").mkdir()
     monkeypatch.chdir(tmp_path / "elsewhere")
     arm = load_arm(arm_file)
-    assert [(s.name, s.muscle.name) for s in arm.chain] == [("lower", "file_muscle"), ("upper", "file_muscle")]
+    assert [(s.name, s.muscle.name) for s in arm.chain] == [
+        ("lower", "file_muscle"),
+        ("upper", "file_muscle"),
+    ]
     assert Path(arm.chain[1].muscle.source) == tmp_path / "arms" / "../muscle.yaml"
 
 
@@ -579,7 +1121,9 @@ def test_unreadable_and_undecodable_files(tmp_path):
     assert message(load_arm, missing) == f"{missing}: <file>: cannot be read: No such file or directory"
     latin = tmp_path / "latin.yaml"
     latin.write_bytes(b"name: a\n# caf\xe9\n")
-    assert message(load_muscle, latin) == f"{latin}: <file>: is not UTF-8 text (byte 0xe9 at offset 13, line 2)"
+    assert (
+        message(load_muscle, latin) == f"{latin}: <file>: is not UTF-8 text (byte 0xe9 at offset 13, line 2)"
+    )
     first = tmp_path / "first.yaml"
     first.write_bytes(b"\xff")
     assert message(load_arm, first) == f"{first}: <file>: is not UTF-8 text (byte 0xff at offset 0, line 1)"
@@ -607,7 +1151,16 @@ def fake_install(prefix: Path, files=()) -> Path:
 
 
 def test_installed_configs_lists_the_yaml_files_of_each_kind(tmp_path, monkeypatch):
-    share = fake_install(tmp_path, ["config/arms/b.yaml", "config/arms/a.yaml", "config/arms/notes.txt", "config/muscle.yaml", "config/soft.yaml"])
+    share = fake_install(
+        tmp_path,
+        [
+            "config/arms/b.yaml",
+            "config/arms/a.yaml",
+            "config/arms/notes.txt",
+            "config/muscle.yaml",
+            "config/soft.yaml",
+        ],
+    )
     monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path))
     assert package_share("cctm_model") == share
     assert installed_configs() == ["a", "b"]
@@ -620,15 +1173,19 @@ def test_an_install_without_configs_says_none_are_installed(tmp_path, monkeypatc
     monkeypatch.chdir(tmp_path)
     assert installed_configs() == []
     assert message(resolve_config, "helical_50mm") == (
-        f"helical_50mm: <file>: no file of this name and no installed arm config 'helical_50mm' in {share / 'config' / 'arms'} (installed: none)")
+        f"helical_50mm: <file>: no file of this name and no installed arm config 'helical_50mm' in {share / 'config' / 'arms'} (installed: none)"
+    )
 
 
 def test_an_unknown_name_lists_the_installed_arms(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     share = package_share("cctm_model")
-    names = ", ".join(sorted(p.stem for p in ARMS.glob("*.yaml")))  # the repository's arms, installed by make build
+    names = ", ".join(
+        sorted(p.stem for p in ARMS.glob("*.yaml"))
+    )  # the repository's arms, installed by make build
     assert message(resolve_config, "helical_5mm") == (
-        f"helical_5mm: <file>: no file of this name and no installed arm config 'helical_5mm' in {share / 'config' / 'arms'} (installed: {names})")
+        f"helical_5mm: <file>: no file of this name and no installed arm config 'helical_5mm' in {share / 'config' / 'arms'} (installed: {names})"
+    )
 
 
 def test_bare_names_find_the_installed_configs_of_their_kind(tmp_path, monkeypatch):
@@ -657,12 +1214,18 @@ def test_bad_references():
     with pytest.raises(ValueError) as err:
         resolve_config("a", "urdf")
     assert str(err.value) == "kind must be one of arm, muscle, got 'urdf'"
-    assert message(resolve_config, 5) == "5: <file>: must be a path, package://<package>/<path> or a name, got int"
+    assert (
+        message(resolve_config, 5)
+        == "5: <file>: must be a path, package://<package>/<path> or a name, got int"
+    )
     form = "must be package://<package>/<path inside its share directory>"
     for ref in ("package://cctm_model", "package://cctm_model//", "package:///config/muscle.yaml"):
         assert message(resolve_config, ref) == f"{ref}: <file>: {form}"
     share = package_share("cctm_model")
-    assert message(resolve_config, "package://cctm_model/X") == f"package://cctm_model/X: <file>: {share / 'X'} does not exist"
+    assert (
+        message(resolve_config, "package://cctm_model/X")
+        == f"package://cctm_model/X: <file>: {share / 'X'} does not exist"
+    )
 
 
 def test_an_unknown_package_names_the_index_it_searched(tmp_path, monkeypatch):
@@ -671,7 +1234,8 @@ def test_an_unknown_package_names_the_index_it_searched(tmp_path, monkeypatch):
         package_share("no_such_pkg")
     assert str(err.value) == f"ROS package 'no_such_pkg' is not installed (AMENT_PREFIX_PATH={tmp_path})"
     assert message(resolve_config, "package://no_such_pkg/a.yaml") == (
-        f"package://no_such_pkg/a.yaml: <file>: ROS package 'no_such_pkg' is not installed (AMENT_PREFIX_PATH={tmp_path})")
+        f"package://no_such_pkg/a.yaml: <file>: ROS package 'no_such_pkg' is not installed (AMENT_PREFIX_PATH={tmp_path})"
+    )
 
 
 def test_without_an_index_a_name_says_what_is_missing(tmp_path, monkeypatch):
@@ -682,7 +1246,10 @@ def test_without_an_index_a_name_says_what_is_missing(tmp_path, monkeypatch):
         package_share("cctm_model")
     assert str(err.value) == f"ROS package 'cctm_model' is not installed ({hint})"
     assert installed_configs() == []
-    assert message(resolve_config, "helical_50mm") == f"helical_50mm: <file>: no file of this name, and no installed arm config: ROS package 'cctm_model' is not installed ({hint})"
+    assert (
+        message(resolve_config, "helical_50mm")
+        == f"helical_50mm: <file>: no file of this name, and no installed arm config: ROS package 'cctm_model' is not installed ({hint})"
+    )
 
 
 def test_without_ament_index_python_the_lookup_says_so(monkeypatch):
@@ -700,17 +1267,36 @@ def hand_muscle():
 
 
 def test_muscle_parameters_are_the_stiffness_and_the_axial_stiffness():
-    assert muscle_parameters(hand_muscle()) == {"bending": 2e-4, "shear": 0.25, "torsion": 0.0, "length_scale": 1.0, "axial_stiffness": 0.75}
+    assert muscle_parameters(hand_muscle()) == {
+        "bending": 2e-4,
+        "shear": 0.25,
+        "torsion": 0.0,
+        "length_scale": 1.0,
+        "axial_stiffness": 0.75,
+    }
 
 
 def test_muscle_with_parameters_replaces_what_it_is_given():
     m = hand_muscle()
-    new = muscle_with_parameters(m, {"bending": 3e-4, "shear": 2, "torsion": 0.0, "length_scale": 2.0, "axial_stiffness": 500}, name="fitted")
+    new = muscle_with_parameters(
+        m,
+        {"bending": 3e-4, "shear": 2, "torsion": 0.0, "length_scale": 2.0, "axial_stiffness": 500},
+        name="fitted",
+    )
     assert new.name == "fitted" and new.source == "m.yaml"
     assert new.stiffness == Stiffness(axial=0.5, shear=2.0, torsion=0.0, bending=3e-4)
-    assert type(new.stiffness.shear) is float and type(new.axial_stiffness) is float and new.axial_stiffness == 500.0
+    assert (
+        type(new.stiffness.shear) is float
+        and type(new.axial_stiffness) is float
+        and new.axial_stiffness == 500.0
+    )
     c = new.contraction
-    assert (c.coefficients, c.pressure_range, c.pressure_scale, c.source) == ((0.9, -0.2), (0.0, 300000.0), 300000.0, "by hand")
+    assert (c.coefficients, c.pressure_range, c.pressure_scale, c.source) == (
+        (0.9, -0.2),
+        (0.0, 300000.0),
+        300000.0,
+        "by hand",
+    )
 
 
 def test_muscle_with_parameters_keeps_what_it_is_not_given():
@@ -718,12 +1304,17 @@ def test_muscle_with_parameters_keeps_what_it_is_not_given():
     same = muscle_with_parameters(m, {})
     assert same == m
     torsion = muscle_with_parameters(m, {"torsion": 0.5})
-    assert torsion.name == "hand_muscle" and torsion.stiffness == Stiffness(axial=0.5, shear=0.25, torsion=0.5, bending=2e-4)
+    assert torsion.name == "hand_muscle" and torsion.stiffness == Stiffness(
+        axial=0.5, shear=0.25, torsion=0.5, bending=2e-4
+    )
     assert torsion.contraction == m.contraction and torsion.axial_stiffness == 0.75
 
 
 BAD_PARAMETERS = [
-    ({"foo": 1.0, "bending": 1.0, "bar": 2.0}, "unknown muscle parameter(s) 'foo', 'bar' (choose from bending, shear, torsion, length_scale, axial_stiffness)"),
+    (
+        {"foo": 1.0, "bending": 1.0, "bar": 2.0},
+        "unknown muscle parameter(s) 'foo', 'bar' (choose from bending, shear, torsion, length_scale, axial_stiffness)",
+    ),
     ({"bending": 0.0}, "bending must be finite and > 0, got 0.0"),
     ({"shear": math.nan}, "shear must be finite and > 0, got nan"),
     ({"length_scale": math.inf}, "length_scale must be finite and > 0, got inf"),

@@ -94,7 +94,9 @@ def test_fit_defaults_order_five_monotonic_no_source_and_the_data_range():
     assert m.pressure_range == (0.0, P_MAX) and all(type(v) is float for v in m.pressure_range)
     assert m.pressure_scale == P_MAX
     pw, lw = wiggly()
-    assert np.all(np.diff(fit_contraction(pw, lw).length(np.linspace(0, 380e3, 5000))) < 0)  # monotonic by default
+    assert np.all(
+        np.diff(fit_contraction(pw, lw).length(np.linspace(0, 380e3, 5000))) < 0
+    )  # monotonic by default
 
 
 def test_fit_default_range_is_the_data_range_when_it_does_not_start_at_zero():
@@ -142,8 +144,12 @@ def test_the_unconstrained_fit_is_numpys_least_squares_even_when_not_monotonic()
     np.testing.assert_allclose(free.coefficients, reference, rtol=0, atol=1e-12)
     assert (free.pressure_range, free.pressure_scale, free.source) == ((0.0, 380e3), 380e3, "s")
     grid = np.linspace(0, 380e3, 7)
-    np.testing.assert_allclose(free.length(grid), np.polynomial.polynomial.polyval(grid / 380e3, reference), atol=1e-15)
-    assert np.any(np.diff(free.length(np.linspace(0, 380e3, 5000))) > 0)  # it overshoots: that is why it is reported
+    np.testing.assert_allclose(
+        free.length(grid), np.polynomial.polynomial.polyval(grid / 380e3, reference), atol=1e-15
+    )
+    assert np.any(
+        np.diff(free.length(np.linspace(0, 380e3, 5000))) > 0
+    )  # it overshoots: that is why it is reported
 
 
 # --- fit_contraction: the monotonic fit -------------------------------------------------
@@ -171,10 +177,19 @@ def kkt_violation(p, l, model, order=5):
     return slack.min() / margin, residual, lam.min() if lam.size else 0.0, int(active.sum())
 
 
-@pytest.mark.parametrize("increasing, convex, bump, p_min", [(False, False, False, 0.0), (True, False, False, 0.0),
-                                                         (False, True, False, 0.0), (False, False, True, 0.0),
-                                                         (False, False, True, 20e3)])
-def test_the_monotonic_fit_is_the_optimum_of_the_documented_constrained_problem(increasing, convex, bump, p_min):
+@pytest.mark.parametrize(
+    "increasing, convex, bump, p_min",
+    [
+        (False, False, False, 0.0),
+        (True, False, False, 0.0),
+        (False, True, False, 0.0),
+        (False, False, True, 0.0),
+        (False, False, True, 20e3),
+    ],
+)
+def test_the_monotonic_fit_is_the_optimum_of_the_documented_constrained_problem(
+    increasing, convex, bump, p_min
+):
     p, l = wiggly(increasing, convex, bump, p_min)
     m = fit_contraction(p, l, 5, (p_min, 380e3))
     assert m.pressure_scale == 380e3
@@ -204,7 +219,9 @@ def test_the_inverse_accepts_rounding_slack_of_1e_12_relative_outside_the_length
     np.testing.assert_array_equal(short.pressure(np.full(n, hi + 0.8e-12)), np.full(n, p_min))
     np.testing.assert_array_equal(short.pressure(np.full(n, lo - 1e-12)), np.full(n, p_max))  # the end itself
     for bad in (hi + 1.5e-12, lo - 1.5e-12):
-        with pytest.raises(ValueError, match=r"^length outside the reachable range \[0\.35\d+, 0\.44\d+\] m$"):
+        with pytest.raises(
+            ValueError, match=r"^length outside the reachable range \[0\.35\d+, 0\.44\d+\] m$"
+        ):
             short.pressure(np.full(n, bad))
     m = long_muscle()
     assert m.length_range == (1.8, 2.0)

@@ -52,10 +52,14 @@ def test_fit_to_positions_recovers_noiseless_helices():
         got = fit_twist_to_positions(list(S), pts.tolist(), list(xi + rng.normal(0, 0.1, 6)))
         np.testing.assert_allclose(got, xi, rtol=0, atol=1e-8)
     # numbers written as strings are numbers (numpy reads them so with dtype=float)
-    got = fit_twist_to_positions([f"{k:g}" for k in S], [[f"{c:.17g}" for c in row] for row in pts], xi + 0.05)
+    got = fit_twist_to_positions(
+        [f"{k:g}" for k in S], [[f"{c:.17g}" for c in row] for row in pts], xi + 0.05
+    )
     np.testing.assert_allclose(got, xi, rtol=0, atol=1e-8)
     # s of any shape holding K values is read flat
-    np.testing.assert_allclose(fit_twist_to_positions(S.reshape(-1, 1), pts, xi + 0.05), xi, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(
+        fit_twist_to_positions(S.reshape(-1, 1), pts, xi + 0.05), xi, rtol=0, atol=1e-8
+    )
 
 
 def reference_fit(s, pts, truth, rotations=None, weight=0.5):
@@ -127,30 +131,58 @@ def test_fit_to_positions_keeps_rotation_rates_below_the_sampling_limit():
         assert bounded[5] == pytest.approx(limit, rel=1e-12)  # held at the bound
         assert np.all(np.abs(bounded[3:]) <= limit * (1 + 1e-12))
     # a start of 6 (below the limit, but 1.5 x 6 = 9 beyond the truth) lets the truth in
-    np.testing.assert_allclose(fit_twist_to_positions(s, pts, np.array([0.4, 0, 0, 0, 0, 6.0])), xi, atol=1e-8)
+    np.testing.assert_allclose(
+        fit_twist_to_positions(s, pts, np.array([0.4, 0, 0, 0, 0, 6.0])), xi, atol=1e-8
+    )
 
 
 def test_fit_to_positions_error_messages_name_the_input():
     cases = [
-        (([0.5, 1.0], np.zeros((3, 3)), np.zeros(6)), {}, "positions must have shape (2, 3) to match s, got (3, 3)"),
+        (
+            ([0.5, 1.0], np.zeros((3, 3)), np.zeros(6)),
+            {},
+            "positions must have shape (2, 3) to match s, got (3, 3)",
+        ),
         (([0.5, 1.0], np.zeros(6), np.zeros(6)), {}, "positions must have shape (2, 3) to match s, got (6,)"),
-        (([0.5, 1.0], np.zeros((2, 2)), np.zeros(6)), {}, "positions must have shape (2, 3) to match s, got (2, 2)"),
+        (
+            ([0.5, 1.0], np.zeros((2, 2)), np.zeros(6)),
+            {},
+            "positions must have shape (2, 3) to match s, got (2, 2)",
+        ),
         (([0.5, 1.0], np.zeros((2, 3)), np.zeros(5)), {}, "xi0 must have 6 components, got 5"),
         (([0.5, np.nan], np.zeros((2, 3)), np.zeros(6)), {}, "s, positions and xi0 must be finite"),
         (([0.5, 1.0], np.full((2, 3), np.inf), np.zeros(6)), {}, "s, positions and xi0 must be finite"),
         (([0.5, 1.0], np.zeros((2, 3)), [0, 0, 0, 0, 0, np.nan]), {}, "s, positions and xi0 must be finite"),
         (([0.5, 1.5], np.zeros((2, 3)), np.zeros(6)), {}, "arc positions must lie in [0, 1], got [0.5, 1.5]"),
-        (([-0.5, 1.0], np.zeros((2, 3)), np.zeros(6)), {}, "arc positions must lie in [0, 1], got [-0.5, 1.0]"),
-        (([0.0, 1.0], np.zeros((2, 3)), np.zeros(6)), {}, "need at least two points with s > 0 to fit a twist, got 1"),
-        (([0.5, 1.0], np.zeros((2, 3)), np.zeros(6)), {"rotations": np.zeros((1, 3, 3))}, "rotations must be finite with shape (2, 3, 3), got (1, 3, 3)"),
-        (([0.5, 1.0], np.zeros((2, 3)), np.zeros(6)), {"rotations": np.full((2, 3, 3), np.nan)}, "rotations must be finite with shape (2, 3, 3), got (2, 3, 3)"),
+        (
+            ([-0.5, 1.0], np.zeros((2, 3)), np.zeros(6)),
+            {},
+            "arc positions must lie in [0, 1], got [-0.5, 1.0]",
+        ),
+        (
+            ([0.0, 1.0], np.zeros((2, 3)), np.zeros(6)),
+            {},
+            "need at least two points with s > 0 to fit a twist, got 1",
+        ),
+        (
+            ([0.5, 1.0], np.zeros((2, 3)), np.zeros(6)),
+            {"rotations": np.zeros((1, 3, 3))},
+            "rotations must be finite with shape (2, 3, 3), got (1, 3, 3)",
+        ),
+        (
+            ([0.5, 1.0], np.zeros((2, 3)), np.zeros(6)),
+            {"rotations": np.full((2, 3, 3), np.nan)},
+            "rotations must be finite with shape (2, 3, 3), got (2, 3, 3)",
+        ),
     ]
     for args, kwargs, message in cases:
         with pytest.raises(FitError, match="^" + re.escape(message) + "$"):
             fit_twist_to_positions(*args, **kwargs)
     # the limits themselves are arc positions, and two points with s > 0 are enough
     pts = np.array([expm_pose(k, [0.4, 0, 0, 0, 1, 0])[:3, 3] for k in (0.0, 0.5, 1.0)])
-    np.testing.assert_allclose(fit_twist_to_positions([0.0, 0.5, 1.0], pts, [0.4, 0, 0, 0, 0.9, 0]), [0.4, 0, 0, 0, 1, 0], atol=1e-3)
+    np.testing.assert_allclose(
+        fit_twist_to_positions([0.0, 0.5, 1.0], pts, [0.4, 0, 0, 0, 0.9, 0]), [0.4, 0, 0, 0, 1, 0], atol=1e-3
+    )
 
 
 # ------------------------------------------------------------ estimate_base_transform
@@ -236,11 +268,17 @@ def test_the_joint_fit_is_the_optimum_of_the_joint_cost(kind):
         [1, 2, 3, 5, 6, 7],  # no base tag
     ]
     captures = make_captures(arm, T, twists, keep, rng)
-    initial = None if arm.tags.base is not None else transform(T[:3, :3] @ Rotation.from_rotvec([0.02, -0.01, 0.03]).as_matrix(), T[:3, 3] + 0.01)
+    initial = (
+        None
+        if arm.tags.base is not None
+        else transform(T[:3, :3] @ Rotation.from_rotvec([0.02, -0.01, 0.03]).as_matrix(), T[:3, 3] + 0.01)
+    )
     est = estimate_base_transform(arm, captures, orientations=orientations, initial=initial)
     refined = (0, 1, 2, 3, 4) if orientations else (0, 1, 2, 4)
     assert est.refined == refined
-    assert est.twists.shape == (5, 6) and np.all(np.isnan(est.twists[[c for c in range(5) if c not in refined]]))
+    assert est.twists.shape == (5, 6) and np.all(
+        np.isnan(est.twists[[c for c in range(5) if c not in refined]])
+    )
     want_T, want_X, want_rms = reference_joint_fit(arm, captures, refined, T, twists, orientations)
     if initial is None:
         np.testing.assert_allclose(est.transform, want_T, rtol=0, atol=1e-7)
@@ -268,22 +306,46 @@ def test_without_refinement_the_estimate_is_the_average():
 
 
 def test_estimate_base_transform_error_messages():
-    plain = ArmModel.from_dict({"name": "plain", "muscle": linear_muscle(), "actuators": [{"name": "a", "radius": 0.02, "angle": 0.0}, {"name": "b", "radius": 0.02, "angle": 3.0}]})
-    with pytest.raises(FitError, match=re.escape(f"arm {plain.name!r} has no tag layout (no 'tags:' section in its arm file)")):
+    plain = ArmModel.from_dict(
+        {
+            "name": "plain",
+            "muscle": linear_muscle(),
+            "actuators": [
+                {"name": "a", "radius": 0.02, "angle": 0.0},
+                {"name": "b", "radius": 0.02, "angle": 3.0},
+            ],
+        }
+    )
+    with pytest.raises(
+        FitError,
+        match=re.escape(f"arm {plain.name!r} has no tag layout (no 'tags:' section in its arm file)"),
+    ):
         estimate_base_transform(plain, [])
     with pytest.raises(FitError, match="^estimate_base_transform needs at least one capture$"):
         estimate_base_transform(HELICAL, [])
     good = (HELICAL.tags.ids, np.array([tag_pose(HELICAL, j, np.zeros(6)) for j in ALL]))
-    with pytest.raises(FitError, match=re.escape("captures[1] poses must have shape (2, 4, 4) to match the ids, got (1, 4, 4)")):
+    with pytest.raises(
+        FitError,
+        match=re.escape("captures[1] poses must have shape (2, 4, 4) to match the ids, got (1, 4, 4)"),
+    ):
         estimate_base_transform(HELICAL, [good, ([6, 7], np.eye(4)[None])])
     with pytest.raises(FitError, match=re.escape("captures[0] poses must be finite")):
         estimate_base_transform(HELICAL, [([6], np.full((1, 4, 4), np.nan))])
-    with pytest.raises(FitError, match=re.escape("initial must be a finite (4, 4) transform, got shape (3, 3)")):
+    with pytest.raises(
+        FitError, match=re.escape("initial must be a finite (4, 4) transform, got shape (3, 3)")
+    ):
         estimate_base_transform(HELICAL, [good], initial=np.eye(3))
-    with pytest.raises(FitError, match=re.escape("initial must be a rigid transform (its rotation is not orthonormal)")):
+    with pytest.raises(
+        FitError, match=re.escape("initial must be a rigid transform (its rotation is not orthonormal)")
+    ):
         estimate_base_transform(HELICAL, [good], initial=2 * np.eye(4))
     nobase = helical_without_base_tag()
-    with pytest.raises(FitError, match=re.escape(f"arm {nobase.name!r} has no base tag in its layout ('tags.base'); pass an initial transform")):
+    with pytest.raises(
+        FitError,
+        match=re.escape(
+            f"arm {nobase.name!r} has no base tag in its layout ('tags.base'); pass an initial transform"
+        ),
+    ):
         estimate_base_transform(nobase, [good])
 
 
@@ -300,7 +362,9 @@ def test_fit_to_positions_reads_xi0_and_rotations_as_it_reads_the_points():
     rotations = np.array([noisy_rotation(R, rng, 0.01) for R in g[:, :3, :3]])
     xi0 = xi + 0.05
     want = fit_twist_to_positions(S, pts, xi0, rotations=rotations)
-    np.testing.assert_array_equal(fit_twist_to_positions(S, pts, xi0.reshape(1, 6), rotations=rotations), want)
+    np.testing.assert_array_equal(
+        fit_twist_to_positions(S, pts, xi0.reshape(1, 6), rotations=rotations), want
+    )
     text = [f"{c:.17g}" for c in xi0]
     np.testing.assert_array_equal(fit_twist_to_positions(S, pts, text, rotations=rotations), want)
     rotations_text = [[[f"{c:.17g}" for c in row] for row in R] for R in rotations]
@@ -315,13 +379,17 @@ def arm_with_tags(s_values):
     actuators = [{"name": f"m{k + 1}", "radius": 0.02, "angle": 2.0943951023931953 * k} for k in range(3)]
     markers = [{"id": 10 + k, "actuator": "m1", "s": s} for k, s in enumerate(s_values)]
     tags = {"offset": {"xyz": [0.0, 0.0, 0.01], "rpy": [0.0, 0.0, 0.0]}, "markers": markers}
-    return ArmModel.from_dict({"name": "tagged", "muscle": linear_muscle(), "actuators": actuators, "tags": tags})
+    return ArmModel.from_dict(
+        {"name": "tagged", "muscle": linear_muscle(), "actuators": actuators, "tags": tags}
+    )
 
 
 def tags_at(arm, xi):
     """Ids and noiseless base-frame poses exp(s xi) g_mount of every tag of the layout."""
     markers = arm.tags.markers
-    return [m.id for m in markers], np.array([expm_pose(m.s, xi) @ arm.tag_mounts[j] for j, m in enumerate(markers)])
+    return [m.id for m in markers], np.array(
+        [expm_pose(m.s, xi) @ arm.tag_mounts[j] for j, m in enumerate(markers)]
+    )
 
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
@@ -337,7 +405,9 @@ def test_fit_tags_keeps_rotation_rates_below_the_sampling_limit_of_the_tags_used
     assert held.twist[5] == pytest.approx(sign * limit, rel=1e-12)
     assert np.all(np.abs(held.twist[3:]) <= limit * (1 + 1e-12))
     slow = np.array([0.4, 0.0, 0.0, 0.0, 0.0, 5.0 * sign])
-    np.testing.assert_allclose(three.fit_tags(*tags_at(three, slow), frame="base", robust=False).twist, slow, atol=1e-9)
+    np.testing.assert_allclose(
+        three.fit_tags(*tags_at(three, slow), frame="base", robust=False).twist, slow, atol=1e-9
+    )
 
     four = arm_with_tags([0.25, 0.5, 0.75, 1.0])
     ids, poses = tags_at(four, fast)
@@ -369,6 +439,7 @@ def noisy_capture(arm, xi, rng, position=0.002, angle=0.02):
         Q[:3, 3] += rng.normal(0, position, 3)
     return ids, poses
 
+
 def central_jacobian(f, x, h=1e-6):
     """(m, 6) central differences of f at the twist x (the tests' own, built on expm)."""
     return np.stack([(f(x + h * e) - f(x - h * e)) / (2 * h) for e in np.eye(6)], axis=1)
@@ -384,15 +455,18 @@ def capture_with_an_outlier(seed):
     return arm, xi, ids, poses
 
 
-
 @pytest.mark.parametrize("orientations, weight", [(False, 0.5), (True, 0.5), (True, 2.0)])
 def test_fit_tags_is_the_least_squares_optimum_of_the_capture(orientations, weight):
     rng = np.random.default_rng({(False, 0.5): 41, (True, 0.5): 42, (True, 2.0): 43}[(orientations, weight)])
     arm = arm_with_tags([0.2, 0.4, 0.6, 0.8, 1.0])
     xi = curved_twist(rng)
     ids, poses = noisy_capture(arm, xi, rng)
-    fit = arm.fit_tags(ids, poses, frame="base", robust=False, orientations=orientations, rotation_weight=weight)
-    np.testing.assert_allclose(fit.twist, reference_tag_fit(arm, ids, poses, xi, orientations, weight), rtol=0, atol=1e-7)
+    fit = arm.fit_tags(
+        ids, poses, frame="base", robust=False, orientations=orientations, rotation_weight=weight
+    )
+    np.testing.assert_allclose(
+        fit.twist, reference_tag_fit(arm, ids, poses, xi, orientations, weight), rtol=0, atol=1e-7
+    )
     if orientations:  # the orientations pull the answer: it is not the positions-only optimum
         assert np.max(np.abs(fit.twist - reference_tag_fit(arm, ids, poses, xi, False, weight))) > 1e-4
 
@@ -436,11 +510,16 @@ def test_fit_tags_base_transform_is_read_as_a_rigid_transform():
     np.testing.assert_array_equal(fit.base_transform, np.eye(4))
     R = Rotation.from_rotvec([0.3, -0.2, 0.1]).as_matrix()
     printed = transform(np.round(R, 7), [0.0, 0.0, 0.0])
-    assert np.max(np.abs(printed[:3, :3].T @ printed[:3, :3] - np.eye(3))) > 1e-8  # beyond numpy's default atol
+    assert (
+        np.max(np.abs(printed[:3, :3].T @ printed[:3, :3] - np.eye(3))) > 1e-8
+    )  # beyond numpy's default atol
     camera = np.linalg.inv(printed) @ poses
     np.testing.assert_allclose(arm.fit_tags(ids, camera, base_transform=printed).twist, xi, atol=1e-5)
     scaled = transform(1.01 * R, [0.0, 0.0, 0.0])
-    with pytest.raises(FitError, match=re.escape("base_transform must be a rigid transform (its rotation is not orthonormal)")):
+    with pytest.raises(
+        FitError,
+        match=re.escape("base_transform must be a rigid transform (its rotation is not orthonormal)"),
+    ):
         arm.fit_tags(ids, camera, base_transform=scaled)
 
 
@@ -465,7 +544,13 @@ def test_fit_to_positions_resets_the_directions_below_blind_ratio_of_the_best_se
     for kept, ratio in ((1, 1.0), (2, 0.5 * (sv[1] + sv[2]) / sv[0])):
         seen = vt[:kept]
         want = xi0 + seen.T @ (seen @ (optimum - xi0))
-        np.testing.assert_allclose(fit_twist_to_positions(S, pts, xi0, blind_ratio=ratio), want, rtol=0, atol=1e-7, err_msg=f"{kept} kept")
+        np.testing.assert_allclose(
+            fit_twist_to_positions(S, pts, xi0, blind_ratio=ratio),
+            want,
+            rtol=0,
+            atol=1e-7,
+            err_msg=f"{kept} kept",
+        )
 
 
 def test_a_fit_without_budget_is_the_farthest_tags_own_twist():
@@ -505,10 +590,22 @@ def test_fit_tags_error_messages_name_the_input():
         ((ids, poses[:3]), {}, "poses must have shape (8, 4, 4) to match the ids, got (3, 4, 4)"),
         ((ids, np.full((8, 4, 4), np.nan)), {}, "poses must be finite"),
         ((ids, poses), {"xi0": np.zeros(5)}, "xi0 must be 6 finite numbers, got [0.0, 0.0, 0.0, 0.0, 0.0]"),
-        ((ids, poses), {"xi0": [0, 0, 0, 0, 0, np.inf]}, "xi0 must be 6 finite numbers, got [0.0, 0.0, 0.0, 0.0, 0.0, inf]"),
+        (
+            (ids, poses),
+            {"xi0": [0, 0, 0, 0, 0, np.inf]},
+            "xi0 must be 6 finite numbers, got [0.0, 0.0, 0.0, 0.0, 0.0, inf]",
+        ),
         ((ids, poses), {"frame": "world"}, "frame must be 'camera' or 'base', got 'world'"),
-        ((ids, poses), {"base_transform": np.eye(3)}, "base_transform must be a finite (4, 4) transform, got shape (3, 3)"),
-        (([7, 8], poses[[1, 2]]), {}, "the base tag 6 is not in the capture (ids: [7, 8]), so the camera frame cannot be aligned; pass base_transform"),
+        (
+            (ids, poses),
+            {"base_transform": np.eye(3)},
+            "base_transform must be a finite (4, 4) transform, got shape (3, 3)",
+        ),
+        (
+            ([7, 8], poses[[1, 2]]),
+            {},
+            "the base tag 6 is not in the capture (ids: [7, 8]), so the camera frame cannot be aligned; pass base_transform",
+        ),
         (
             ([6, 7, 30], poses[[0, 1, 4]]),
             {},
@@ -524,7 +621,14 @@ def test_fit_tags_error_messages_name_the_input():
         with pytest.raises(FitError, match="^" + re.escape(message) + "$"):
             arm.fit_tags(*args, **kwargs)
     nobase = helical_without_base_tag()
-    with pytest.raises(FitError, match="^" + re.escape(f"arm {nobase.name!r}: poses in the camera frame need a base_transform, or a base tag in the layout ('tags.base')") + "$"):
+    with pytest.raises(
+        FitError,
+        match="^"
+        + re.escape(
+            f"arm {nobase.name!r}: poses in the camera frame need a base_transform, or a base tag in the layout ('tags.base')"
+        )
+        + "$",
+    ):
         nobase.fit_tags(ids, poses)
     # positions alone need two tags with s > 0; with orientations one is enough
     assert np.all(np.isfinite(arm.fit_tags([6, 7, 30], poses[[0, 1, 4]], orientations=True).twist))
@@ -538,11 +642,17 @@ def test_fit_tags_defaults_and_the_forms_of_xi0():
     explicit = arm.fit_tags(ids, poses, frame="base", orientations=False, robust=True, max_evaluations=600)
     np.testing.assert_array_equal(default.twist, explicit.twist)
     assert default.outliers == (11,)
-    np.testing.assert_allclose(default.twist, reference_tag_fit(arm, [10, 12, 13, 14], poses[[0, 2, 3, 4]], xi, False, 0.5), atol=1e-7)
+    np.testing.assert_allclose(
+        default.twist,
+        reference_tag_fit(arm, [10, 12, 13, 14], poses[[0, 2, 3, 4]], xi, False, 0.5),
+        atol=1e-7,
+    )
     xi0 = xi + 0.02
     want = arm.fit_tags(ids, poses, frame="base", xi0=xi0, blind_ratio=1.0).twist
     for form in (xi0.reshape(2, 3), [f"{c:.17g}" for c in xi0]):
-        np.testing.assert_array_equal(arm.fit_tags(ids, poses, frame="base", xi0=form, blind_ratio=1.0).twist, want)
+        np.testing.assert_array_equal(
+            arm.fit_tags(ids, poses, frame="base", xi0=form, blind_ratio=1.0).twist, want
+        )
 
 
 def test_the_base_tag_aligns_the_camera_wherever_it_is_listed():
@@ -551,11 +661,14 @@ def test_the_base_tag_aligns_the_camera_wherever_it_is_listed():
         {
             "name": "base_last",
             "muscle": linear_muscle(),
-            "actuators": [{"name": f"m{k + 1}", "radius": 0.02, "angle": 2.0943951023931953 * k} for k in range(3)],
+            "actuators": [
+                {"name": f"m{k + 1}", "radius": 0.02, "angle": 2.0943951023931953 * k} for k in range(3)
+            ],
             "tags": {
                 "offset": {"xyz": [0.0, 0.0, 0.01], "rpy": [0.0, 0.0, 0.0]},
                 "base": 5,
-                "markers": [{"id": 10 + k, "actuator": "m1", "s": s} for k, s in enumerate([0.5, 0.75, 1.0])] + [{"id": 5, "actuator": "m2", "s": 0.0}],
+                "markers": [{"id": 10 + k, "actuator": "m1", "s": s} for k, s in enumerate([0.5, 0.75, 1.0])]
+                + [{"id": 5, "actuator": "m2", "s": 0.0}],
             },
         }
     )
@@ -627,7 +740,9 @@ def test_each_start_is_what_fit_tags_documents():
     # -3.85 rad; the branch nearest the rest's would be 1.7 - 2 pi
     xi = rest.copy()
     xi[3] = 2.0
-    fit = arm.fit_tags(ids, capture(xi, spoil=False), frame="base", robust=False, xi0=xi + 0.01, max_evaluations=1)
+    fit = arm.fit_tags(
+        ids, capture(xi, spoil=False), frame="base", robust=False, xi0=xi + 0.01, max_evaluations=1
+    )
     np.testing.assert_allclose(fit.twist, xi, rtol=0, atol=1e-9)
 
 
@@ -656,7 +771,9 @@ def test_the_covariance_is_over_the_tags_used():
     used = [0, 2, 3, 4]
 
     def residual(x):
-        return np.concatenate([(expm_pose(arm.tags.markers[j].s, x) @ arm.tag_mounts[j])[:3, 3] - poses[j, :3, 3] for j in used])
+        return np.concatenate(
+            [(expm_pose(arm.tags.markers[j].s, x) @ arm.tag_mounts[j])[:3, 3] - poses[j, :3, 3] for j in used]
+        )
 
     jac = central_jacobian(residual, fit.twist)
     r = residual(fit.twist)
@@ -693,7 +810,12 @@ def test_tag_ids_are_whole_numbers_of_any_type_and_poses_any_real_numbers():
     text = [[[f"{c:.17g}" for c in row] for row in Q] for Q in poses]  # numbers written as strings
     np.testing.assert_array_equal(arm.fit_tags(arm.tags.ids, text).twist, want)
     for bad in ([6.5] + as_floats[1:], np.array(arm.tags.ids).reshape(2, 4), [f"{i}" for i in arm.tags.ids]):
-        with pytest.raises(FitError, match="^" + re.escape(f"tag ids must be a 1-d sequence of integers, got {np.asarray(bad)!r}") + "$"):
+        with pytest.raises(
+            FitError,
+            match="^"
+            + re.escape(f"tag ids must be a 1-d sequence of integers, got {np.asarray(bad)!r}")
+            + "$",
+        ):
             arm.fit_tags(bad, poses)
 
 
@@ -708,7 +830,9 @@ def test_fit_tags_resets_a_blind_direction_to_xi0():
     straight = np.array([0.4, 0.0, 0.0, 0.0, 0.0, 0.0])
 
     def positions(x):
-        return np.concatenate([(expm_pose(m.s, x) @ arm.tag_mounts[j])[:3, 3] for j, m in enumerate(arm.tags.markers)])
+        return np.concatenate(
+            [(expm_pose(m.s, x) @ arm.tag_mounts[j])[:3, 3] for j, m in enumerate(arm.tags.markers)]
+        )
 
     jac = central_jacobian(positions, straight)
     _, sv, vt = np.linalg.svd(jac)

@@ -25,7 +25,15 @@ NAN = math.nan
 SHAPES = [
     # v = (2, 3, 6), |v| = 7; w = (6, -2, 3), |w| = 7; w . v = 24; w x v = (-21, -30, 22),
     # |w x v|^2 = 49 * 49 - 24^2 = 1825 (Lagrange); w x t = (w x v) / 7 -> angle atan2(22, -30)
-    ([2.0, 3.0, 6.0, 6.0, -2.0, 3.0], 7.0, math.sqrt(1825) / 7, math.atan2(22, -30), 24 / 7, math.sqrt(1825) / 49, 2 * math.pi * 24 / 49),
+    (
+        [2.0, 3.0, 6.0, 6.0, -2.0, 3.0],
+        7.0,
+        math.sqrt(1825) / 7,
+        math.atan2(22, -30),
+        24 / 7,
+        math.sqrt(1825) / 49,
+        2 * math.pi * 24 / 49,
+    ),
     # a planar arc: length 0.4 along x, bending about z at 2 rad per arm length, towards +y
     ([0.4, 0.0, 0.0, 0.0, 0.0, 2.0], 0.4, 2.0, 0.0, 0.0, 0.2, 0.0),
     # bending about -y: the tip turns towards +z
@@ -98,17 +106,24 @@ def circle(L, k, s):
     return out
 
 
-@pytest.mark.parametrize("k, s", [
-    (2.0, np.linspace(0.0, 1.0, 5)),            # closed form
-    (9.9e-5, np.linspace(0.0, 1.0, 5)),         # series (s k < 1e-4)
-    (9.9e-5, np.array([0.0, 0.5e4, 1.0e4])),    # small rate, long arc: closed form again
-    (9.9e-5, np.array([-1.0e4, 0.0])),          # the same backwards
-])
+@pytest.mark.parametrize(
+    "k, s",
+    [
+        (2.0, np.linspace(0.0, 1.0, 5)),  # closed form
+        (9.9e-5, np.linspace(0.0, 1.0, 5)),  # series (s k < 1e-4)
+        (9.9e-5, np.array([0.0, 0.5e4, 1.0e4])),  # small rate, long arc: closed form again
+        (9.9e-5, np.array([-1.0e4, 0.0])),  # the same backwards
+    ],
+)
 def test_poses_of_a_circle_against_its_closed_form(k, s):
     L = 0.4
     xi = np.array([L, 0.0, 0.0, 0.0, 0.0, k])
     want = circle(L, k, s)
-    for got in (backbone_poses(xi, s), backbone_poses(xi[None], s)[0], backbone_poses(np.stack([xi, xi]).reshape(1, 2, 6), s)[0, 1]):
+    for got in (
+        backbone_poses(xi, s),
+        backbone_poses(xi[None], s)[0],
+        backbone_poses(np.stack([xi, xi]).reshape(1, 2, 6), s)[0, 1],
+    ):
         assert got.shape == (len(s), 4, 4)
         np.testing.assert_array_equal(got[..., 3, :], np.broadcast_to([0.0, 0.0, 0.0, 1.0], (len(s), 4)))
         np.testing.assert_allclose(got[..., :3, :3], want[..., :3, :3], rtol=0, atol=2e-16)
@@ -137,13 +152,17 @@ def test_a_batch_mixing_slow_and_fast_twists_is_each_twists_poses():
     xis = np.stack(GENERAL + [GENERAL[2] * 0.5, GENERAL[0] * 2.0, np.zeros(6)])
     want = np.array([[expm(hat(t * xi)) for t in s] for xi in xis])
     np.testing.assert_allclose(backbone_poses(xis, s), want, rtol=0, atol=4e-15)
-    np.testing.assert_allclose(backbone_poses(xis.reshape(2, 3, 6), s), want.reshape(2, 3, 3, 4, 4), rtol=0, atol=4e-15)
+    np.testing.assert_allclose(
+        backbone_poses(xis.reshape(2, 3, 6), s), want.reshape(2, 3, 3, 4, 4), rtol=0, atol=4e-15
+    )
 
 
 def test_a_batch_with_still_twists_computes_no_division_by_zero():
     """The series rows of a batch (here |w| = 0 and |w| = 1e-9) get a placeholder rate in the
     closed form, which is computed for every row: numpy warns of nothing."""
-    xis = np.stack([np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]), np.array([0.3, 0.0, 0.0, 0.0, 0.0, 1e-9]), GENERAL[0]])
+    xis = np.stack(
+        [np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]), np.array([0.3, 0.0, 0.0, 0.0, 0.0, 1e-9]), GENERAL[0]]
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         poses = backbone_poses(xis, np.array([0.0, 0.5, 1.0]))

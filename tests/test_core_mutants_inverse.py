@@ -34,8 +34,17 @@ def _scipy_loaded_optimum(arm, xi, **options):
 
     start = arm.free_lengths(np.full(arm.n_actuators, np.mean(arm.pressure_limits)))
     n = arm.n_actuators
-    return least_squares(residual, start, bounds=(np.full(n, lo), np.full(n, hi)), xtol=1e-15, ftol=1e-15, gtol=1e-15,
-                         **options)
+    return least_squares(
+        residual,
+        start,
+        bounds=(np.full(n, lo), np.full(n, hi)),
+        xtol=1e-15,
+        ftol=1e-15,
+        gtol=1e-15,
+        **options,
+    )
+
+
 UNREACHABLE = np.array([0.3, 0.05, -0.02, 0.4, 1.0, -0.8])  # far outside what three muscles reach
 WEIGHTS = np.array([1.0, 0.2, 0.5, 0.1, 0.5, 2.0])
 
@@ -83,7 +92,9 @@ def test_a_tip_wrench_alone_switches_the_loaded_solver_on():
     xi = loaded_twist(arm, p_true, (0.0, 0.0, 0.0), wrench)
     sol = inverse.solve_pressures_loaded(arm, xi, tip_wrench=wrench)
     assert "loaded model" in sol.message and sol.feasible, sol.message
-    np.testing.assert_allclose(loaded_twist(arm, sol.pressures, (0.0, 0.0, 0.0), wrench), sol.twist, atol=1e-12)
+    np.testing.assert_allclose(
+        loaded_twist(arm, sol.pressures, (0.0, 0.0, 0.0), wrench), sol.twist, atol=1e-12
+    )
 
 
 def test_a_reachable_loaded_target_is_met_to_a_hundredth_of_the_tolerance():
@@ -167,12 +178,16 @@ def test_the_loaded_messages_exactly():
     arm = helical()
     xi = loaded_twist(arm, np.array([60e3, 140e3, 90e3]), HANGING)
     sol = inverse.solve_pressures_loaded(arm, xi, gravity=HANGING)
-    assert re.fullmatch(r"desired twist reached \(loaded model, [1-9]\d* Gauss-Newton iterations\)", sol.message), sol.message
+    assert re.fullmatch(
+        r"desired twist reached \(loaded model, [1-9]\d* Gauss-Newton iterations\)", sol.message
+    ), sol.message
     with pytest.raises(ValueError) as err:
-        inverse.solve_pressures_loaded(arm.with_masses(tip_mass=500.0), arm.equilibrium_twist(np.full(3, 1e5)),
-                                       gravity=SIDEWAYS)
-    assert str(err.value) == ("the loaded equilibrium does not converge at the unloaded solution's pressures "
-                              "(load too large?)")
+        inverse.solve_pressures_loaded(
+            arm.with_masses(tip_mass=500.0), arm.equilibrium_twist(np.full(3, 1e5)), gravity=SIDEWAYS
+        )
+    assert str(err.value) == (
+        "the loaded equilibrium does not converge at the unloaded solution's pressures (load too large?)"
+    )
 
 
 def test_max_iterations_counts_the_gauss_newton_steps():
@@ -190,10 +205,22 @@ def test_max_iterations_counts_the_gauss_newton_steps():
 
 
 BAD_LOADS = [
-    ("gravity", {"x": 0.0, "y": 0.0, "z": -9.81}, "gravity must be an array of real numbers, got a dict (a mapping)"),
+    (
+        "gravity",
+        {"x": 0.0, "y": 0.0, "z": -9.81},
+        "gravity must be an array of real numbers, got a dict (a mapping)",
+    ),
     ("gravity", [0.0, 0.0, -9.81j], "gravity must be real, got complex values"),
-    ("gravity", ["a", "b", "c"], "gravity must be an array of real numbers, got a list of shape (3,) and dtype <U1"),
-    ("gravity", [[0.0], [0.0, 0.0]], "gravity must be an array of real numbers of one shape, got a ragged list"),
+    (
+        "gravity",
+        ["a", "b", "c"],
+        "gravity must be an array of real numbers, got a list of shape (3,) and dtype <U1",
+    ),
+    (
+        "gravity",
+        [[0.0], [0.0, 0.0]],
+        "gravity must be an array of real numbers of one shape, got a ragged list",
+    ),
     ("gravity", [0.0, 0.0], "gravity must have shape (3,), got (2,)"),  # zeros, yet not a gravity
     ("gravity", [0.0, 0.0, np.nan], "gravity must be finite"),
     ("tip_wrench", {"fx": 0.0}, "tip_wrench must be an array of real numbers, got a dict (a mapping)"),
@@ -241,8 +268,10 @@ def test_without_loads_weights_tolerance_and_limits_all_reach_the_unloaded_inver
     np.testing.assert_allclose(sol.residual, ref_residual, rtol=1e-9)
     assert sol.feasible and sol.message == "desired twist reached", sol.message
     # Controls: without the weights, or within the full range, the answer is another one.
-    for other in (inverse.solve_pressures(arm, UNREACHABLE, tolerance=tol, limits=lim),
-                  inverse.solve_pressures(arm, UNREACHABLE, weights=WEIGHTS, tolerance=tol)):
+    for other in (
+        inverse.solve_pressures(arm, UNREACHABLE, tolerance=tol, limits=lim),
+        inverse.solve_pressures(arm, UNREACHABLE, weights=WEIGHTS, tolerance=tol),
+    ):
         assert np.max(np.abs(other.pressures - sol.pressures)) > 1e3
 
 
@@ -253,7 +282,9 @@ def test_a_muscle_at_a_narrowed_limit_is_exactly_on_it_and_named(gravity):
     not name it. Here m1 and m3 are at the narrowed limits, loaded or not."""
     arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
     p_min, p_max = narrowed(arm)
-    sol = inverse.solve_pressures_loaded(arm, UNREACHABLE, weights=WEIGHTS, limits=(p_min, p_max), gravity=gravity)
+    sol = inverse.solve_pressures_loaded(
+        arm, UNREACHABLE, weights=WEIGHTS, limits=(p_min, p_max), gravity=gravity
+    )
     assert sol.pressures[0] == p_min and sol.pressures[2] == p_max, sol.pressures.tolist()
     assert p_min < sol.pressures[1] < p_max
     assert sol.message.endswith(" (at pressure limit: m1, m3)"), sol.message
@@ -287,7 +318,9 @@ def test_bvls_is_the_brute_force_minimum_at_any_scale_of_the_problem():
         r = 3.0 * rng.normal(size=9)
         ref, _ = brute_force_bounded_lstsq(B, r, -0.5, 0.5)
         for scale in (1e-6, 1.0, 1e6):
-            np.testing.assert_allclose(inverse.bounded_lstsq(scale * B, scale * r, -0.5, 0.5), ref, atol=1e-12)
+            np.testing.assert_allclose(
+                inverse.bounded_lstsq(scale * B, scale * r, -0.5, 0.5), ref, atol=1e-12
+            )
 
 
 def test_an_unreachable_loaded_target_with_free_lengths_is_solved_to_the_optimal_pressures():
@@ -353,7 +386,9 @@ def test_no_iteration_ends_worse_than_its_start_and_twenty_is_the_default_cap():
     assert "(loaded model, 20 Gauss-Newton iterations)" in capped.message, capped.message
     iterations = int(re.search(r"loaded model, (\d+) Gauss-Newton", longer.message).group(1))
     assert 20 < iterations < 30, longer.message
-    assert longer.residual <= capped.residual * (1 + 1e-9) and capped.residual < one.residual  # the last 6 gain little
+    assert (
+        longer.residual <= capped.residual * (1 + 1e-9) and capped.residual < one.residual
+    )  # the last 6 gain little
 
 
 def test_the_loaded_answer_carries_the_free_lengths_of_its_pressures():
@@ -398,10 +433,13 @@ def test_empty_weights_are_the_unit_weights(empty):
     np.testing.assert_array_equal(inverse.normalized_weights(empty), np.ones(6))
 
 
-@pytest.mark.parametrize("weights, message", [
-    ([2.0], "weights must have 6 entries [vx vy vz wx wy wz], got 1"),
-    ({}, "weights must be an array of real numbers, got a dict (a mapping) with keys []"),
-])
+@pytest.mark.parametrize(
+    "weights, message",
+    [
+        ([2.0], "weights must have 6 entries [vx vy vz wx wy wz], got 1"),
+        ({}, "weights must be an array of real numbers, got a dict (a mapping) with keys []"),
+    ],
+)
 def test_one_weight_or_an_empty_mapping_is_no_default(weights, message):
     """Only None or an empty sequence mean the unit weights: a single weight or an empty
     dict is refused as check_weights refuses it."""
@@ -410,8 +448,18 @@ def test_one_weight_or_an_empty_mapping_is_no_default(weights, message):
     assert str(err.value) == message
 
 
-@pytest.mark.parametrize("limits", [(100e3, 100e3), (math.nan, 200e3), (100e3, math.nan), (200e3, 100e3), (-1.0, 200e3),
-                                    (100e3, 380001.0), (-math.inf, 200e3)])
+@pytest.mark.parametrize(
+    "limits",
+    [
+        (100e3, 100e3),
+        (math.nan, 200e3),
+        (100e3, math.nan),
+        (200e3, 100e3),
+        (-1.0, 200e3),
+        (100e3, 380001.0),
+        (-math.inf, 200e3),
+    ],
+)
 def test_bad_limits_are_refused_with_the_range_they_must_lie_in(limits):
     """p_min < p_max strictly (equal limits leave no range), both finite, inside the
     muscle's (0, 380) kPa; the message gives that range and the request."""
@@ -449,7 +497,9 @@ def test_the_pseudo_inverses_of_rank_deficient_column_subsets_whatever_the_memor
         np.testing.assert_allclose(pinvs, np.linalg.pinv(masked), atol=1e-12)
 
 
-@pytest.mark.parametrize("request_", [np.full(6, 1e300), np.full(6, -1.7e308), np.array([1.7e308, -1.7e308] * 3)])
+@pytest.mark.parametrize(
+    "request_", [np.full(6, 1e300), np.full(6, -1.7e308), np.array([1.7e308, -1.7e308] * 3)]
+)
 def test_absurd_requests_are_solved_without_numpy_warnings(request_):
     """Costs that overflow (inf, then inf - inf) are expected for absurd requests and go to
     BVLS; they must not reach the caller as RuntimeWarnings (a node would log them each

@@ -79,17 +79,28 @@ def test_pose_from_xyz_rpy_is_the_urdf_transform():
 def test_pose_from_xyz_rpy_accepts_any_layout_of_six_numbers():
     flat = lie.pose_from_xyz_rpy([1.0, 2.0, 3.0, 0.1, 0.2, 0.3])
     np.testing.assert_array_equal(lie.pose_from_xyz_rpy(np.array([[1.0, 2.0, 3.0], [0.1, 0.2, 0.3]])), flat)
-    np.testing.assert_array_equal(lie.pose_from_xyz_rpy((1, 2, 3, 0, 0, 0)), [[1, 0, 0, 1], [0, 1, 0, 2], [0, 0, 1, 3], [0, 0, 0, 1]])
+    np.testing.assert_array_equal(
+        lie.pose_from_xyz_rpy((1, 2, 3, 0, 0, 0)), [[1, 0, 0, 1], [0, 1, 0, 2], [0, 0, 1, 3], [0, 0, 0, 1]]
+    )
 
 
 @pytest.mark.parametrize(
     "values",
-    [[0.0] * 5, [0.0] * 7, [], [0.0, 0.0, 0.0, 0.0, 0.0, math.nan], [math.inf, 0, 0, 0, 0, 0], [0, 0, 0, None, 0, 0]],
+    [
+        [0.0] * 5,
+        [0.0] * 7,
+        [],
+        [0.0, 0.0, 0.0, 0.0, 0.0, math.nan],
+        [math.inf, 0, 0, 0, 0, 0],
+        [0, 0, 0, None, 0, 0],
+    ],
 )
 def test_pose_from_xyz_rpy_refuses_anything_but_six_finite_numbers(values):
     """Wrong count, NaN, inf or a missing value (a YAML null): ValueError that says what a
     pose is and shows what came."""
-    with pytest.raises(ValueError, match=r"^a pose is 6 finite numbers x y z \[m\] roll pitch yaw \[rad\], got \[") as err:
+    with pytest.raises(
+        ValueError, match=r"^a pose is 6 finite numbers x y z \[m\] roll pitch yaw \[rad\], got \["
+    ) as err:
         lie.pose_from_xyz_rpy(values)
     assert str(err.value).endswith("]")
 
@@ -99,7 +110,9 @@ def test_pose_from_xyz_rpy_refuses_anything_but_six_finite_numbers(values):
 def test_pose_from_xyz_rpy_refuses_angles_in_degrees(index, angle):
     values = [0.0, 0.0, 0.0, 0.1, 0.2, 0.3]
     values[index] = angle
-    with pytest.raises(ValueError, match=r"^angles must be in radians \(\|angle\| <= 4 pi\), got \[(.*)\]: degrees\?$") as err:
+    with pytest.raises(
+        ValueError, match=r"^angles must be in radians \(\|angle\| <= 4 pi\), got \[(.*)\]: degrees\?$"
+    ) as err:
         lie.pose_from_xyz_rpy(values)
     shown = [float(x) for x in str(err.value).split("got [")[1].split("]")[0].split(",")]
     assert shown == values[3:]  # all three angles, the offending one among them
@@ -112,7 +125,9 @@ def test_pose_from_xyz_rpy_accepts_angles_up_to_four_pi(angle):
         values = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
         values[index] = angle
         T = lie.pose_from_xyz_rpy(values)
-        np.testing.assert_allclose(T[:3, :3], Rotation.from_euler("xyz", values[3:]).as_matrix(), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(
+            T[:3, :3], Rotation.from_euler("xyz", values[3:]).as_matrix(), rtol=0, atol=1e-14
+        )
 
 
 # --- so3_exp_quaternion -------------------------------------------------------------------
@@ -140,7 +155,13 @@ def se2_exp_reference(xi):
         a, b = 1.0, 0.0
     else:
         a, b = math.sin(w) / w, 2.0 * math.sin(w / 2) ** 2 / w
-    return np.array([[math.cos(w), -math.sin(w), a * vx - b * vy], [math.sin(w), math.cos(w), b * vx + a * vy], [0.0, 0.0, 1.0]])
+    return np.array(
+        [
+            [math.cos(w), -math.sin(w), a * vx - b * vy],
+            [math.sin(w), math.cos(w), b * vx + a * vy],
+            [0.0, 0.0, 1.0],
+        ]
+    )
 
 
 @pytest.mark.parametrize("w", [0.0, 1e-9, -3e-6, 5e-5, -9.9e-5, 2e-4, 0.3, -2.0, 3.1, 7.0])
@@ -176,7 +197,9 @@ def test_se2_functions_are_batched_over_leading_axes():
         np.testing.assert_allclose(g[idx], se2_exp_reference(xis[idx]), rtol=0, atol=1e-14)
         # Ad_g by its definition: hat(Ad_g xi) = g hat(xi) g^-1
         for xi in np.eye(3):
-            np.testing.assert_allclose(se2_matrix(ad[idx] @ xi), g[idx] @ se2_matrix(xi) @ np.linalg.inv(g[idx]), rtol=0, atol=1e-14)
+            np.testing.assert_allclose(
+                se2_matrix(ad[idx] @ xi), g[idx] @ se2_matrix(xi) @ np.linalg.inv(g[idx]), rtol=0, atol=1e-14
+            )
         ref3 = np.eye(4)
         ref3[:2, :2] = g[idx][:2, :2]
         ref3[:2, 3] = g[idx][:2, 2]
@@ -193,7 +216,9 @@ def scipy_quaternion(R):
 
 
 @pytest.mark.parametrize("angle", [1e-8, 1e-5, 1e-3, 0.5, 2.5, 3.1])
-@pytest.mark.parametrize("axis", [(1, 0, 0), (0, 1, 0), (0, 0, 1), (-1, 0, 0), (0, -1, 0), (0, 0, -1), (0.36, -0.48, -0.8)])
+@pytest.mark.parametrize(
+    "axis", [(1, 0, 0), (0, 1, 0), (0, 0, 1), (-1, 0, 0), (0, -1, 0), (0, 0, -1), (0.36, -0.48, -0.8)]
+)
 def test_matrix_to_quaternion_against_scipy(axis, angle):
     """Each component to near double precision relative to itself (also the tiny vector part
     of a small rotation, which a badly conditioned one of the four formulas loses), and w >= 0
@@ -297,7 +322,11 @@ def test_so3_right_jacobian_inverse_series_coefficient_to_rounding(t, batched):
     -wz = 0): below 1e-4 rad its series coefficient, to rounding."""
     a, b = 0.6 * t, 0.8 * t
     w = np.array([a, b, 0.0])
-    J = lie.so3_right_jacobian_inverse(np.stack([w, 2 * w]))[0] if batched else lie.so3_right_jacobian_inverse(w)
+    J = (
+        lie.so3_right_jacobian_inverse(np.stack([w, 2 * w]))[0]
+        if batched
+        else lie.so3_right_jacobian_inverse(w)
+    )
     if t == 0.0:
         np.testing.assert_array_equal(J, np.eye(3))
         return
@@ -315,8 +344,15 @@ def test_so3_right_jacobian_inverse_is_batched_over_leading_axes():
     Jinv = lie.so3_right_jacobian_inverse(w)
     assert Jinv.shape == (2, 4, 3, 3)
     for idx in np.ndindex(2, 4):
-        np.testing.assert_allclose(Jinv[idx], np.linalg.inv(right_jacobian_series(w[idx])), rtol=0, atol=1e-12)
-        np.testing.assert_allclose(lie.so3_right_jacobian_inverse(w[idx]), np.linalg.inv(right_jacobian_series(w[idx])), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            Jinv[idx], np.linalg.inv(right_jacobian_series(w[idx])), rtol=0, atol=1e-12
+        )
+        np.testing.assert_allclose(
+            lie.so3_right_jacobian_inverse(w[idx]),
+            np.linalg.inv(right_jacobian_series(w[idx])),
+            rtol=0,
+            atol=1e-12,
+        )
 
 
 def test_hat_is_batched_over_leading_axes():
@@ -393,7 +429,12 @@ def test_se3_exp_below_the_series_switch_is_exact_to_two_ulps(t):
     g = lie.se3_exp(np.array([1.0, 0.0, 0.0, 0.0, 0.0, t]))
     sin_t = _series(t, 1)
     one_minus_cos = _series(t, 2)  # t^2/2! - t^4/4! + ...
-    for got, want in [(g[1, 0], sin_t), (g[0, 1], -sin_t), (g[0, 3], sin_t / t), (g[1, 3], one_minus_cos / t)]:
+    for got, want in [
+        (g[1, 0], sin_t),
+        (g[0, 1], -sin_t),
+        (g[0, 3], sin_t / t),
+        (g[1, 3], one_minus_cos / t),
+    ]:
         assert abs(got - want) <= 2 * np.spacing(abs(want)), (got, want)
 
 

@@ -15,11 +15,11 @@ from helpers import ARMS, hat, linear_muscle
 from scipy.spatial.transform import Rotation
 
 from cctm_model import ArmModel, RankDeficiencyWarning
-from cctm_model.estimation import tag_fit as fitting
-from cctm_model.inverse import twist as inverse
-from cctm_model.config.spec import ConfigError
-from cctm_model.estimation.tag_fit import FitError
 from cctm_model.arm.single_section import _describe_direction
+from cctm_model.config.spec import ConfigError
+from cctm_model.estimation import tag_fit as fitting
+from cctm_model.estimation.tag_fit import FitError
+from cctm_model.inverse import twist as inverse
 
 SPATIAL = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
 P = np.array([50e3, 120e3, 200e3])
@@ -57,10 +57,20 @@ def test_from_dict_errors_name_the_dict_and_muscle_paths_are_relative_to_base_di
     folder = tmp_path / "muscles"
     folder.mkdir()
     (folder / "mine.yaml").write_text((ARMS.parent / "muscle.yaml").read_text())
-    arm = {"name": "x", "muscle": "mine.yaml", "actuators": [{"name": "a", "radius": 0.02, "angle": 0.0}, {"name": "b", "radius": 0.02, "angle": 3.0}]}
+    arm = {
+        "name": "x",
+        "muscle": "mine.yaml",
+        "actuators": [
+            {"name": "a", "radius": 0.02, "angle": 0.0},
+            {"name": "b", "radius": 0.02, "angle": 3.0},
+        ],
+    }
     model = ArmModel.from_dict(arm, base_dir=folder)
     assert model.spec.muscle.name == ArmModel.from_yaml(ARMS / "spatial_50mm.yaml").spec.muscle.name
-    with pytest.raises(ConfigError, match="^<dict>: muscle: file '" + re.escape(str(tmp_path / "mine.yaml")) + "' does not exist"):
+    with pytest.raises(
+        ConfigError,
+        match="^<dict>: muscle: file '" + re.escape(str(tmp_path / "mine.yaml")) + "' does not exist",
+    ):
         ArmModel.from_dict(arm, base_dir=tmp_path)
 
 
@@ -70,7 +80,9 @@ def test_from_dict_errors_name_the_dict_and_muscle_paths_are_relative_to_base_di
 def test_pressure_problems_default_tolerance_is_zero_and_the_upper_limit_counts():
     lo, hi = SPATIAL.pressure_limits
     assert SPATIAL.pressure_problems([lo, 1e5, hi]) == []  # the limits themselves are fine
-    assert SPATIAL.pressure_problems([lo, 1e5, hi + 0.5]) == [f"m3: pressure {hi + 0.5:.6g} Pa outside [{lo:.6g}, {hi:.6g}] Pa"]
+    assert SPATIAL.pressure_problems([lo, 1e5, hi + 0.5]) == [
+        f"m3: pressure {hi + 0.5:.6g} Pa outside [{lo:.6g}, {hi:.6g}] Pa"
+    ]
     assert SPATIAL.pressure_problems([lo - 0.5, 1e5, hi])[0].startswith("m1: pressure")
     # within the tolerance above the upper limit: accepted; beyond it: not
     assert SPATIAL.pressure_problems([lo, 1e5, hi + 50.0], tolerance=100.0) == []
@@ -116,12 +128,20 @@ def test_jacobians_read_pressures_as_the_forward_model_does():
     np.testing.assert_array_equal(SPATIAL.twist_jacobian(text), SPATIAL.twist_jacobian(P))
     np.testing.assert_array_equal(SPATIAL.tip_jacobian(text), SPATIAL.tip_jacobian(P))
     np.testing.assert_array_equal(SPATIAL.backbone_jacobian(text, 0.5), SPATIAL.backbone_jacobian(P, 0.5))
-    np.testing.assert_array_equal(SPATIAL.backbone_jacobian(P, ["0.5", "1"]), SPATIAL.backbone_jacobian(P, [0.5, 1.0]))
+    np.testing.assert_array_equal(
+        SPATIAL.backbone_jacobian(P, ["0.5", "1"]), SPATIAL.backbone_jacobian(P, [0.5, 1.0])
+    )
 
 
 def test_the_twist_jacobian_is_the_finite_difference_of_the_twist():
     h = 1.0  # [Pa]
-    fd = np.stack([(SPATIAL.equilibrium_twist(P + h * e) - SPATIAL.equilibrium_twist(P - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
+    fd = np.stack(
+        [
+            (SPATIAL.equilibrium_twist(P + h * e) - SPATIAL.equilibrium_twist(P - h * e)) / (2 * h)
+            for e in np.eye(3)
+        ],
+        axis=1,
+    )
     np.testing.assert_allclose(SPATIAL.twist_jacobian(list(P)), fd, rtol=1e-6, atol=1e-14)
 
 
@@ -219,10 +239,14 @@ def test_input_errors_name_the_input_and_every_bad_actuator():
         SPATIAL.twist_from_lengths([0.4] * 4)
     with pytest.raises(ValueError, match="^" + re.escape("lengths not finite for actuator(s) m1, m3") + "$"):
         SPATIAL.twist_from_lengths([np.nan, 0.4, np.inf])
-    with pytest.raises(ValueError, match="^" + re.escape("pressures not finite for actuator(s) m2, m3") + "$"):
+    with pytest.raises(
+        ValueError, match="^" + re.escape("pressures not finite for actuator(s) m2, m3") + "$"
+    ):
         SPATIAL.free_lengths([[1e5, 1e5, 1e5], [1e5, np.nan, -np.inf]])
     lo, hi = SPATIAL.pressure_limits  # a pressure at a limit is in range, and not named
-    with pytest.raises(ValueError, match=re.escape(f"pressures outside [{lo:.6g}, {hi:.6g}] Pa for actuator(s) m1") + "$"):
+    with pytest.raises(
+        ValueError, match=re.escape(f"pressures outside [{lo:.6g}, {hi:.6g}] Pa for actuator(s) m1") + "$"
+    ):
         SPATIAL.free_lengths([[hi + 1.0, 1e5, hi], [lo, 1e5, hi]])
 
 
@@ -235,7 +259,11 @@ def near_planar_arm(z, scale=1.0):
     component of order z along it. ``scale`` multiplies the whole stiffness matrix K."""
     muscle = linear_muscle(bending=0.0, shear=10.0 * scale)
     muscle["stiffness"]["axial"] = scale
-    actuators = [{"name": "m1", "xyz": [0, 0.02, z]}, {"name": "m2", "xyz": [0, -0.02, 0]}, {"name": "m3", "xyz": [0, 0, 0]}]
+    actuators = [
+        {"name": "m1", "xyz": [0, 0.02, z]},
+        {"name": "m2", "xyz": [0, -0.02, 0]},
+        {"name": "m3", "xyz": [0, 0, 0]},
+    ]
     return ArmModel.from_dict({"name": "near_planar", "muscle": muscle, "actuators": actuators})
 
 
@@ -276,12 +304,20 @@ def test_an_exactly_singular_arm_warns_once_with_the_rank_and_every_free_directi
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         assert planar_arm_without(shear=10.0).unconstrained_directions == ["wy"]
-    assert str(caught[0].message).startswith("arm 'planar': A is rank deficient (rank 5 of 6); unconstrained direction(s) wy are")
+    assert str(caught[0].message).startswith(
+        "arm 'planar': A is rank deficient (rank 5 of 6); unconstrained direction(s) wy are"
+    )
 
 
 def planar_arm_without(shear):
     muscle = linear_muscle(bending=0.0, shear=shear, torsion=0.0)
-    return ArmModel.from_dict({"name": "planar", "muscle": muscle, "actuators": [{"name": "m1", "xyz": [0, 0.0254, 0]}, {"name": "m2", "xyz": [0, -0.0254, 0]}]})
+    return ArmModel.from_dict(
+        {
+            "name": "planar",
+            "muscle": muscle,
+            "actuators": [{"name": "m1", "xyz": [0, 0.0254, 0]}, {"name": "m2", "xyz": [0, -0.0254, 0]}],
+        }
+    )
 
 
 def test_the_model_matrices_are_read_only():

@@ -11,12 +11,11 @@ import math
 import numpy as np
 import pytest
 
-from cctm_model.topics import STANDARD_ATMOSPHERE as ATM
-from cctm_model.policy.pressure_set import InputCheck, Level, PressureSetAssembler, Transition
-
 # The fixtures of the pressure-set tests: the same arm of three actuators and injected clock.
 from test_pressure_set import HI, LO, MS, NAMES, T0, feed, make  # noqa: E402,F401
 
+from cctm_model.policy.pressure_set import InputCheck, Level, PressureSetAssembler, Transition
+from cctm_model.topics import STANDARD_ATMOSPHERE as ATM
 
 # --- defaults -------------------------------------------------------------------------
 
@@ -56,7 +55,9 @@ def test_by_default_every_new_set_is_handed_out_whatever_its_stamps():
 # --- construction ----------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("bad", [(10.0, 10.0), (20.0, 10.0), (0.0, math.inf), (-math.inf, 0.0), (math.nan, 1.0)])
+@pytest.mark.parametrize(
+    "bad", [(10.0, 10.0), (20.0, 10.0), (0.0, math.inf), (-math.inf, 0.0), (math.nan, 1.0)]
+)
 def test_a_bad_pressure_range_is_refused_with_its_message(bad):
     with pytest.raises(ValueError, match=r"^pressure_range must be finite with p_min < p_max, got \("):
         PressureSetAssembler(NAMES, bad)
@@ -70,12 +71,15 @@ def test_no_actuators_is_refused_with_its_message_and_one_is_enough():
     assert s is not None and s.gauges.tolist() == [5e3]
 
 
-@pytest.mark.parametrize("field, value, message", [
-    ("stale_timeout", 0.0, "stale_timeout must be finite and > 0, got 0.0"),
-    ("atmosphere", math.inf, "atmosphere must be finite and > 0, got inf"),
-    ("tolerance", -1.0, "tolerance must be finite and >= 0, got -1.0"),
-    ("sync_tolerance", math.nan, "sync_tolerance must be finite and >= 0, got nan"),
-])
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("stale_timeout", 0.0, "stale_timeout must be finite and > 0, got 0.0"),
+        ("atmosphere", math.inf, "atmosphere must be finite and > 0, got inf"),
+        ("tolerance", -1.0, "tolerance must be finite and >= 0, got -1.0"),
+        ("sync_tolerance", math.nan, "sync_tolerance must be finite and >= 0, got nan"),
+    ],
+)
 def test_a_bad_setting_names_itself_the_rule_and_the_value(field, value, message):
     asm = make()
     with pytest.raises(ValueError) as err:
@@ -107,8 +111,13 @@ def test_a_good_sample_reads_ok_with_its_gauge_and_age():
     asm = make()
     asm.add(0, 1234.4 + ATM, T0, T0)
     c = asm.check(0, T0 + 250 * MS)
-    assert c == InputCheck(Level.OK, "ok", "gauge pressure 1234 Pa", gauge=pytest.approx(1234.4, abs=1e-9),
-                           age=pytest.approx(0.25, abs=1e-12))
+    assert c == InputCheck(
+        Level.OK,
+        "ok",
+        "gauge pressure 1234 Pa",
+        gauge=pytest.approx(1234.4, abs=1e-9),
+        age=pytest.approx(0.25, abs=1e-12),
+    )
 
 
 def test_a_non_finite_sample_names_the_value():
@@ -182,9 +191,11 @@ def test_the_sync_window_includes_its_end_and_works_down_to_one_nanosecond():
 def test_transitions_carry_the_actuator_the_level_and_the_message():
     asm = make()
     feed(asm, [1e3, math.nan - ATM, 3e3], T0)
-    assert asm.transitions() == [Transition("m1", Level.OK, "gauge pressure 1000 Pa"),
-                                 Transition("m2", Level.ERROR, "pressure is nan"),
-                                 Transition("m3", Level.OK, "gauge pressure 3000 Pa")]
+    assert asm.transitions() == [
+        Transition("m1", Level.OK, "gauge pressure 1000 Pa"),
+        Transition("m2", Level.ERROR, "pressure is nan"),
+        Transition("m3", Level.OK, "gauge pressure 3000 Pa"),
+    ]
     assert asm.transitions() == []
 
 
@@ -233,8 +244,10 @@ def test_inputs_that_never_line_up_warn_stale_timeout_after_every_actuator_first
     assert asm.sets == 0
     w = asm.sync_check(t)
     assert (w.level, w.short) == (Level.WARN, "unsynchronized")
-    assert w.message == ("inputs not synchronized: stamps spread 0.0050 s > sync_tolerance 0.001 s "
-                         "(no consistent set for 0.51 s)")
+    assert w.message == (
+        "inputs not synchronized: stamps spread 0.0050 s > sync_tolerance 0.001 s "
+        "(no consistent set for 0.51 s)"
+    )
 
 
 def test_the_same_in_rate_mode():

@@ -14,7 +14,6 @@ import subprocess
 import sys
 
 import pytest
-
 from helpers import ARMS, CONFIG, REPO
 from ros_harness import next_domain_id, popen, ros_env
 
@@ -24,9 +23,24 @@ from cctm_model.bag import BagReader
 
 def test_the_demo_leaves_bag_report_steps_calibration_and_logs(tmp_path):
     out = tmp_path / "demo"
-    cmd = [sys.executable, "-m", "cctm_sim_driver.demo", "--scenario", str(CONFIG / "scenarios" / "quick.yaml"), "--out", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "cctm_sim_driver.demo",
+        "--scenario",
+        str(CONFIG / "scenarios" / "quick.yaml"),
+        "--out",
+        str(out),
+    ]
     # popen: the demo (and the suite it brings up) dies with the test process if that is killed
-    proc = popen(cmd, cwd=REPO, env=ros_env(next_domain_id()), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = popen(
+        cmd,
+        cwd=REPO,
+        env=ros_env(next_domain_id()),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         stdout, stderr = proc.communicate(timeout=600)
     except subprocess.TimeoutExpired:
@@ -35,7 +49,9 @@ def test_the_demo_leaves_bag_report_steps_calibration_and_logs(tmp_path):
         pytest.fail(f"the demo did not finish in 600 s:\n{(stdout + stderr)[-3000:]}")
     text = stdout + stderr
     assert proc.returncode == 0, text
-    assert stdout.rstrip().splitlines()[-1] == f"demo: output folder {out}", text[-3000:]  # it names its folder at the end
+    assert stdout.rstrip().splitlines()[-1] == f"demo: output folder {out}", text[
+        -3000:
+    ]  # it names its folder at the end
 
     # bag/: what bringup --record recorded, the suite's topics, naming the arm
     arm = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
@@ -53,14 +69,25 @@ def test_the_demo_leaves_bag_report_steps_calibration_and_logs(tmp_path):
         rows = list(csv.DictReader(fh))
     assert [r["step"] for r in rows][:3] == ["m1 0 kPa", "m1 190 kPa", "m1 380 kPa"] and len(rows) == 9, rows
     for r in rows:
-        assert all(math.isfinite(float(r[k])) for k in ("curvature_rad", "model_tip_x_m", "tag_tip_x_m", "tip_error_m")), r
-    assert float(rows[2]["curvature_rad"]) > 0.5 > float(rows[0]["curvature_rad"])  # m1 at p_max bends the arm
+        assert all(
+            math.isfinite(float(r[k]))
+            for k in ("curvature_rad", "model_tip_x_m", "tag_tip_x_m", "tip_error_m")
+        ), r
+    assert (
+        float(rows[2]["curvature_rad"]) > 0.5 > float(rows[0]["curvature_rad"])
+    )  # m1 at p_max bends the arm
 
     # report/: cctm-eval's CSV and plots, and the calibration's plots
     report = out / "report"
     with open(report / "summary.csv", newline="") as fh:
         assert len(list(csv.DictReader(fh))) >= 3  # steps too short under load are left out (noted)
-    for png in ("curvature.png", "tip_error.png", "backbones.png", "calibration_curvature.png", "calibration_tip_error.png"):
+    for png in (
+        "curvature.png",
+        "tip_error.png",
+        "backbones.png",
+        "calibration_curvature.png",
+        "calibration_tip_error.png",
+    ):
         assert (report / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
 
     # calibrated_muscle.yaml: an ordinary muscle file, usable for the arm
@@ -69,6 +96,15 @@ def test_the_demo_leaves_bag_report_steps_calibration_and_logs(tmp_path):
 
     # logs/: one per child of bringup, the recorder's included
     logs = {p.stem: p.read_text(errors="replace") for p in (out / "logs").glob("*.log")}
-    assert set(logs) == {"regulator_sim", "camera_sim", "model_node", "inverse_node", "fit_node", "recorder"}, logs.keys()
+    assert set(logs) == {
+        "regulator_sim",
+        "camera_sim",
+        "model_node",
+        "inverse_node",
+        "fit_node",
+        "recorder",
+    }, logs.keys()
     assert "wrote " in logs["recorder"]
-    assert not any("Traceback" in t for t in logs.values()), {k: t[-500:] for k, t in logs.items() if "Traceback" in t}
+    assert not any("Traceback" in t for t in logs.values()), {
+        k: t[-500:] for k, t in logs.items() if "Traceback" in t
+    }

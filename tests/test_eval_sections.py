@@ -13,11 +13,11 @@ from helpers import ARMS, hat
 from scipy.linalg import expm
 
 from cctm_model import ArmModel
-from cctm_model.bag.evaluate import evaluate_bag
-from cctm_model.cli.evaluate import main
-from cctm_model.bag.synthetic import DEFAULT_EXTRINSIC, write_sweep_bag
-from cctm_model.estimation.tag_fit import FitError
 from cctm_model.arm.multi_section import fit_section_twists
+from cctm_model.bag.evaluate import evaluate_bag
+from cctm_model.bag.synthetic import DEFAULT_EXTRINSIC, write_sweep_bag
+from cctm_model.cli.evaluate import main
+from cctm_model.estimation.tag_fit import FitError
 
 TWO = ARMS / "two_section_spatial.yaml"
 STEPS, HOLD = 2, 0.5
@@ -103,7 +103,10 @@ def test_noiseless_bag_of_the_nominal_arm_gives_zero_errors(arm, tmp_path):
     assert len(ev.steps) == 3 * arm.n_actuators  # per muscle: rest and STEPS levels
     np.testing.assert_allclose(ev.base_transform, DEFAULT_EXTRINSIC, atol=1e-9)  # from the base tag alone
     for s in ev.steps:
-        length = sum(float(sec.model.shape(sec.model.equilibrium_twist(s.pressures[sec.slice])).arc_length) for sec in arm.sections)
+        length = sum(
+            float(sec.model.shape(sec.model.equilibrium_twist(s.pressures[sec.slice])).arc_length)
+            for sec in arm.sections
+        )
         assert s.arm_length == pytest.approx(length, rel=1e-9)
         assert s.tip_error <= 1e-6 * length
         np.testing.assert_allclose(s.model_tip, independent_tip(arm, s.pressures)[:3, 3], atol=1e-12)
@@ -111,7 +114,13 @@ def test_noiseless_bag_of_the_nominal_arm_gives_zero_errors(arm, tmp_path):
         assert np.all(s.section_twist_error_v < 1e-8) and np.all(s.section_twist_error_w < 1e-7)
         np.testing.assert_allclose(s.measured_section_curvature, s.model_section_curvature, atol=1e-7)
     assert np.nanmax(ev.normalized_tip_error) < 1e-6
-    assert {f.name for f in ev.files} == {"summary.csv", "summary.txt", "curvature.png", "tip_error.png", "backbones.png"}
+    assert {f.name for f in ev.files} == {
+        "summary.csv",
+        "summary.txt",
+        "curvature.png",
+        "tip_error.png",
+        "backbones.png",
+    }
 
 
 def test_a_stiffer_truth_gives_the_independent_model_vs_truth_tip_difference(arm, stiffer, tmp_path):
@@ -120,13 +129,19 @@ def test_a_stiffer_truth_gives_the_independent_model_vs_truth_tip_difference(arm
     inflated = [s for s in ev.steps if s.inflated != "none"]
     assert len(inflated) == STEPS * arm.n_actuators
     for s in ev.steps:
-        expected = np.linalg.norm(independent_tip(arm, s.pressures)[:3, 3] - independent_tip(stiffer, s.pressures)[:3, 3])
+        expected = np.linalg.norm(
+            independent_tip(arm, s.pressures)[:3, 3] - independent_tip(stiffer, s.pressures)[:3, 3]
+        )
         assert s.tip_error == pytest.approx(expected, rel=1e-6, abs=1e-9)
         truth = [sec.model.equilibrium_twist(s.pressures[sec.slice]) for sec in stiffer.sections]
         model = [sec.model.equilibrium_twist(s.pressures[sec.slice]) for sec in arm.sections]
         for k in range(arm.n_sections):
-            assert s.section_twist_error_w[k] == pytest.approx(np.linalg.norm(truth[k][3:] - model[k][3:]), rel=1e-5, abs=1e-8)
-            assert s.section_twist_error_v[k] == pytest.approx(np.linalg.norm(truth[k][:3] - model[k][:3]), rel=1e-5, abs=1e-9)
+            assert s.section_twist_error_w[k] == pytest.approx(
+                np.linalg.norm(truth[k][3:] - model[k][3:]), rel=1e-5, abs=1e-8
+            )
+            assert s.section_twist_error_v[k] == pytest.approx(
+                np.linalg.norm(truth[k][:3] - model[k][:3]), rel=1e-5, abs=1e-9
+            )
     for s in inflated:
         assert s.tip_error > 5e-3  # millimetres of tip difference, well above the fit's 1e-9
     # An inflated lower muscle moves the whole upper section: its error shows at the tip
@@ -137,18 +152,36 @@ def test_a_stiffer_truth_gives_the_independent_model_vs_truth_tip_difference(arm
 
 def test_cctm_eval_cli_on_a_two_section_bag_exits_0_and_writes_its_report(arm, tmp_path, capsys):
     bag = tmp_path / "two_section"
-    write_sweep_bag(bag, arm, layout_tags=True, steps=STEPS, hold=HOLD, custom_data={"cctm.arm_config": str(TWO.resolve())})
+    write_sweep_bag(
+        bag,
+        arm,
+        layout_tags=True,
+        steps=STEPS,
+        hold=HOLD,
+        custom_data={"cctm.arm_config": str(TWO.resolve())},
+    )
     out = tmp_path / "report"
     assert main([str(bag), "-o", str(out), "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "two_section_spatial" in printed and "lower k mod" in printed and "upper dw" in printed
-    assert {p.name for p in out.iterdir()} == {"summary.csv", "summary.txt", "curvature.png", "tip_error.png", "backbones.png"}
+    assert {p.name for p in out.iterdir()} == {
+        "summary.csv",
+        "summary.txt",
+        "curvature.png",
+        "tip_error.png",
+        "backbones.png",
+    }
     with open(out / "summary.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 3 * arm.n_actuators
     cols = set(rows[0])
     assert {f"p_m{i}_pa" for i in range(1, 7)} <= cols
-    assert {"lower_model_curvature_rad", "upper_measured_torsion_rad", "upper_twist_error_v_m", "lower_twist_error_w_rad"} <= cols
+    assert {
+        "lower_model_curvature_rad",
+        "upper_measured_torsion_rad",
+        "upper_twist_error_v_m",
+        "lower_twist_error_w_rad",
+    } <= cols
     assert "model_curvature_rad" not in cols  # no whole-arm curvature of a chain
     for r in rows:
         assert float(r["tip_error_m"]) <= 1e-6 * float(r["arm_length_m"])
@@ -169,7 +202,11 @@ def test_tags_with_arc_positions_are_refused_for_a_multi_section_arm_with_exit_2
     # A bag of six pressures (m1..m6, as the two-section arm) whose tags lie on one backbone
     # at arc positions: a chain cannot be fitted to them.
     six = ArmModel.from_dict(
-        {"name": "six", "muscle": str(ARMS.parent / "muscle.yaml"), "actuators": [{"name": f"m{i + 1}", "radius": 0.0254, "angle": i * np.pi / 3} for i in range(6)]}
+        {
+            "name": "six",
+            "muscle": str(ARMS.parent / "muscle.yaml"),
+            "actuators": [{"name": f"m{i + 1}", "radius": 0.0254, "angle": i * np.pi / 3} for i in range(6)],
+        }
     )
     bag = tmp_path / "arc_tags"
     write_sweep_bag(bag, six, levels=np.zeros((2, 6)), hold=HOLD)
@@ -185,5 +222,8 @@ def test_cctm_calibrate_still_refuses_a_multi_section_arm_with_exit_2(arm, tmp_p
     bag = tmp_path / "two_section"
     write_sweep_bag(bag, arm, layout_tags=True, steps=1, hold=HOLD)
     assert calibrate([str(bag), "--arm", str(TWO), "-o", str(tmp_path / "m.yaml"), "--no-progress"]) == 2
-    assert "arm 'two_section_spatial' has 2 sections: cctm-calibrate supports single-section arms only" in capsys.readouterr().err
+    assert (
+        "arm 'two_section_spatial' has 2 sections: cctm-calibrate supports single-section arms only"
+        in capsys.readouterr().err
+    )
     assert not (tmp_path / "m.yaml").exists()

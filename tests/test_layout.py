@@ -38,7 +38,12 @@ def imported_modules(source: str, package: str) -> list[tuple[int, str]]:
             module = ".".join(base + ([node.module] if node.module else []))
             out.append((node.lineno, module))
             out += [(node.lineno, f"{module}.{alias.name}") for alias in node.names]
-        elif isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str):
+        elif (
+            isinstance(node, ast.Call)
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+        ):
             f = node.func
             name = f.attr if isinstance(f, ast.Attribute) else f.id if isinstance(f, ast.Name) else ""
             if name in ("import_module", "__import__"):
@@ -58,7 +63,11 @@ def test_the_core_files_are_found():
 
 @pytest.mark.parametrize("path", CORE_FILES, ids=lambda p: p.relative_to(PACKAGE).as_posix())
 def test_core_module_imports_no_ros(path):
-    bad = [f"line {line}: {module}" for line, module in imported_modules(path.read_text(), package_of(path)) if forbidden(module)]
+    bad = [
+        f"line {line}: {module}"
+        for line, module in imported_modules(path.read_text(), package_of(path))
+        if forbidden(module)
+    ]
     assert not bad, f"{path.relative_to(REPO)} imports ROS or cctm_model.ros: {', '.join(bad)}"
 
 
@@ -81,7 +90,15 @@ def test_the_check_catches(source):
     assert any(forbidden(m) for _, m in imported_modules(source, "cctm_model.bag"))
 
 
-@pytest.mark.parametrize("source", ["import numpy", "from ..topics import resolve_name", "from . import reader", "import ament_index_python"])
+@pytest.mark.parametrize(
+    "source",
+    [
+        "import numpy",
+        "from ..topics import resolve_name",
+        "from . import reader",
+        "import ament_index_python",
+    ],
+)
 def test_the_check_lets_through(source):
     assert not any(forbidden(m) for _, m in imported_modules(source, "cctm_model.bag"))
 
@@ -143,5 +160,7 @@ def test_no_import_runs_up_a_layer(path):
 def test_the_layer_check_catches(tmp_path, monkeypatch):
     fake = PACKAGE / "kinematics" / "muscle.py"
     monkeypatch.setattr(type(fake), "read_text", lambda self, *a, **k: "from ..arm import ArmModel\n")
-    assert upward_imports(fake) == ["line 1: cctm_model.arm (arm is above kinematics)",
-                                    "line 1: cctm_model.arm.ArmModel (arm is above kinematics)"]
+    assert upward_imports(fake) == [
+        "line 1: cctm_model.arm (arm is above kinematics)",
+        "line 1: cctm_model.arm.ArmModel (arm is above kinematics)",
+    ]

@@ -26,8 +26,10 @@ def references():
     """PyElastica's rest tips, once per case (the rods take a few seconds each)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # numba / pyelastica deprecation chatter
-        return {name: elastica_rod.reference_tip(arm, p, gravity=g, tip_wrench=w, n_elements=50)
-                for name, (arm, p, g, w) in CASES.items()}
+        return {
+            name: elastica_rod.reference_tip(arm, p, gravity=g, tip_wrench=w, n_elements=50)
+            for name, (arm, p, g, w) in CASES.items()
+        }
 
 
 def with_axial_stiffness(arm, factor):
@@ -45,7 +47,9 @@ def test_tip_agrees_with_pyelastica(name, references):
     L = float(np.linalg.norm(arm.equilibrium_twist(p)[:3]))
     unloaded = arm.tip_pose(arm.equilibrium_twist(p))[:3, 3]
     assert np.linalg.norm(ref.tip - unloaded) > 0.1 * L  # the loads do move the tip
-    assert ref.error < TOLERANCE * L  # PyElastica's own (first-order) error at 100 elements; extrapolated, far less
+    assert (
+        ref.error < TOLERANCE * L
+    )  # PyElastica's own (first-order) error at 100 elements; extrapolated, far less
     assert ref.fine.max_strain < 0.005  # its n / e, m / e^3 factors stay within 1.5 % of ours
 
     sol = arm.solve_loaded(p, gravity=g, tip_wrench=w, num=50)

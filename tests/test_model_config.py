@@ -70,14 +70,39 @@ BAD_ARMS = [
     ("no actuators", GOOD_ARM.split("actuators:")[0] + "actuators: []\n", "actuators", "non-empty list"),
     ("duplicate names", GOOD_ARM.replace("name: m2", "name: m1"), "actuators[1].name", "duplicate"),
     ("bad name", GOOD_ARM.replace("name: m2", "name: 'm 2'"), "actuators[1].name", "ROS name token"),
-    ("string radius", GOOD_ARM.replace("radius: 0.0254, angle: 0.0", "radius: wide, angle: 0.0"), "actuators[0].radius", "must be a number"),
-    ("negative radius", GOOD_ARM.replace("radius: 0.0254, angle: 0.0", "radius: -0.01, angle: 0.0"), "actuators[0].radius", ">= 0"),
+    (
+        "string radius",
+        GOOD_ARM.replace("radius: 0.0254, angle: 0.0", "radius: wide, angle: 0.0"),
+        "actuators[0].radius",
+        "must be a number",
+    ),
+    (
+        "negative radius",
+        GOOD_ARM.replace("radius: 0.0254, angle: 0.0", "radius: -0.01, angle: 0.0"),
+        "actuators[0].radius",
+        ">= 0",
+    ),
     ("degrees", GOOD_ARM.replace("angle: 2.0944,", "angle: 120,"), "actuators[1].angle", "degrees?"),
-    ("helix too steep", GOOD_ARM.replace("helix_angle: 0.2618", "helix_angle: 15"), "actuators[1].helix_angle", "pi/2"),
+    (
+        "helix too steep",
+        GOOD_ARM.replace("helix_angle: 0.2618", "helix_angle: 15"),
+        "actuators[1].helix_angle",
+        "pi/2",
+    ),
     ("mixed forms", GOOD_ARM.replace("rpy: [0.0, 0.0, 0.0]", "angle: 1.0"), "actuators[2]", "either"),
     ("short xyz", GOOD_ARM.replace("[0.0, -0.0127, -0.022]", "[0.0, 1.0]"), "actuators[2].xyz", "list of 3"),
-    ("nan", GOOD_ARM.replace("radius: 0.0254, angle: 0.0", "radius: .nan, angle: 0.0"), "actuators[0].radius", "finite"),
-    ("no position", GOOD_ARM.replace("{name: m1, radius: 0.0254, angle: 0.0}", "{name: m1}"), "actuators[0]", "needs a position"),
+    (
+        "nan",
+        GOOD_ARM.replace("radius: 0.0254, angle: 0.0", "radius: .nan, angle: 0.0"),
+        "actuators[0].radius",
+        "finite",
+    ),
+    (
+        "no position",
+        GOOD_ARM.replace("{name: m1, radius: 0.0254, angle: 0.0}", "{name: m1}"),
+        "actuators[0]",
+        "needs a position",
+    ),
     ("missing muscle file", GOOD_ARM.replace(str(MUSCLE), "nowhere.yaml"), "muscle", "does not exist"),
     ("not yaml", "name: [unclosed\n", "<file>", "not valid YAML"),
     ("not a mapping", "- 1\n- 2\n", "arm", "must be a mapping"),
@@ -97,18 +122,67 @@ def test_bad_arm_files(tmp_path, label, text, field, problem):
 
 
 BAD_MUSCLES = [
-    ("missing stiffness", GOOD_MUSCLE.split("contraction:")[0].replace("stiffness: {axial: 1.0, shear: 10.0, torsion: 0.0, bending: 1.0e-4}\n", "") + "contraction:" + GOOD_MUSCLE.split("contraction:")[1], "stiffness", "required"),
-    ("negative bending", GOOD_MUSCLE.replace("bending: 1.0e-4", "bending: -1.0"), "stiffness.bending", ">= 0"),
+    (
+        "missing stiffness",
+        GOOD_MUSCLE.split("contraction:")[0].replace(
+            "stiffness: {axial: 1.0, shear: 10.0, torsion: 0.0, bending: 1.0e-4}\n", ""
+        )
+        + "contraction:"
+        + GOOD_MUSCLE.split("contraction:")[1],
+        "stiffness",
+        "required",
+    ),
+    (
+        "negative bending",
+        GOOD_MUSCLE.replace("bending: 1.0e-4", "bending: -1.0"),
+        "stiffness.bending",
+        ">= 0",
+    ),
     ("zero axial", GOOD_MUSCLE.replace("axial: 1.0", "axial: 0.0"), "stiffness.axial", "> 0"),
     ("missing shear", GOOD_MUSCLE.replace("shear: 10.0, ", ""), "stiffness.shear", "required"),
-    ("reversed range", GOOD_MUSCLE.replace("[0.0, 380000.0]", "[380000.0, 0.0]"), "contraction.pressure_range", "p_max > p_min"),
-    ("not monotonic", GOOD_MUSCLE.replace("[0.45, -0.1]", "[0.45, 0.05, -0.2]"), "contraction.coefficients", "not monotonic"),
-    ("negative length", GOOD_MUSCLE.replace("[0.45, -0.1]", "[0.05, -0.1]"), "contraction.coefficients", "> 0 m"),
-    ("unknown model", GOOD_MUSCLE.replace("  pressure_scale", "  model: spline\n  pressure_scale"), "contraction.model", "unknown model"),
-    ("empty coefficients", GOOD_MUSCLE.replace("[0.45, -0.1]", "[]"), "contraction.coefficients", "non-empty"),
-    ("string coefficient", GOOD_MUSCLE.replace("[0.45, -0.1]", "[0.45, x]"), "contraction.coefficients[1]", "number"),
+    (
+        "reversed range",
+        GOOD_MUSCLE.replace("[0.0, 380000.0]", "[380000.0, 0.0]"),
+        "contraction.pressure_range",
+        "p_max > p_min",
+    ),
+    (
+        "not monotonic",
+        GOOD_MUSCLE.replace("[0.45, -0.1]", "[0.45, 0.05, -0.2]"),
+        "contraction.coefficients",
+        "not monotonic",
+    ),
+    (
+        "negative length",
+        GOOD_MUSCLE.replace("[0.45, -0.1]", "[0.05, -0.1]"),
+        "contraction.coefficients",
+        "> 0 m",
+    ),
+    (
+        "unknown model",
+        GOOD_MUSCLE.replace("  pressure_scale", "  model: spline\n  pressure_scale"),
+        "contraction.model",
+        "unknown model",
+    ),
+    (
+        "empty coefficients",
+        GOOD_MUSCLE.replace("[0.45, -0.1]", "[]"),
+        "contraction.coefficients",
+        "non-empty",
+    ),
+    (
+        "string coefficient",
+        GOOD_MUSCLE.replace("[0.45, -0.1]", "[0.45, x]"),
+        "contraction.coefficients[1]",
+        "number",
+    ),
     ("zero axial stiffness", GOOD_MUSCLE + "axial_stiffness: 0.0\n", "axial_stiffness", "> 0"),
-    ("string axial stiffness", GOOD_MUSCLE + "axial_stiffness: stiff\n", "axial_stiffness", "must be a number"),
+    (
+        "string axial stiffness",
+        GOOD_MUSCLE + "axial_stiffness: stiff\n",
+        "axial_stiffness",
+        "must be a number",
+    ),
 ]
 
 
@@ -128,11 +202,17 @@ def test_load_parameters_defaults_and_values(tmp_path):
     bare = ArmModel.from_yaml(write(tmp_path, GOOD_ARM.replace(str(MUSCLE), str(muscle))))
     assert (bare.spec.mass, bare.spec.tip_mass, bare.spec.muscle.axial_stiffness) == (0.0, 0.0, 400.0)
     write(tmp_path, GOOD_MUSCLE + "axial_stiffness: 250.0\n", "muscle.yaml")
-    arm = ArmModel.from_yaml(write(tmp_path, GOOD_ARM.replace(str(MUSCLE), str(muscle)) + "mass: 0.3\ntip_mass: 0.05\n"))
+    arm = ArmModel.from_yaml(
+        write(tmp_path, GOOD_ARM.replace(str(MUSCLE), str(muscle)) + "mass: 0.3\ntip_mass: 0.05\n")
+    )
     assert (arm.spec.mass, arm.spec.tip_mass, arm.spec.muscle.axial_stiffness) == (0.3, 0.05, 250.0)
     # with_stiffness and with_muscle keep the masses; with_stiffness can change k_a.
     stiffer = arm.with_stiffness(bending=2e-4, axial_stiffness=500.0)
-    assert (stiffer.spec.mass, stiffer.spec.tip_mass, stiffer.spec.muscle.axial_stiffness) == (0.3, 0.05, 500.0)
+    assert (stiffer.spec.mass, stiffer.spec.tip_mass, stiffer.spec.muscle.axial_stiffness) == (
+        0.3,
+        0.05,
+        500.0,
+    )
     assert stiffer.spec.muscle.stiffness.bending == 2e-4
     other = arm.with_muscle(MUSCLE)
     assert (other.spec.mass, other.spec.tip_mass, other.spec.muscle.axial_stiffness) == (0.3, 0.05, 400.0)
@@ -177,7 +257,9 @@ def test_tag_section_loads(tmp_path):
     np.testing.assert_array_equal(tags.marker(7).offset[:3, 3], [0.0, -0.0117, 0.0425])
     np.testing.assert_array_equal(tags.marker(7).offset[:3, :3], np.eye(3))
     override = tags.marker(30).offset
-    np.testing.assert_allclose(override[:3, :3], Rotation.from_euler("xyz", [0.1, 0.2, 0.3]).as_matrix(), atol=1e-15)
+    np.testing.assert_allclose(
+        override[:3, :3], Rotation.from_euler("xyz", [0.1, 0.2, 0.3]).as_matrix(), atol=1e-15
+    )
     np.testing.assert_array_equal(override[:3, 3], [0.0, 0.0, 0.05])
     assert tags.index(40) == 3 and 40 in tags and 41 not in tags
     with pytest.raises(KeyError, match="41"):
@@ -198,7 +280,9 @@ def test_shipped_arms_have_tag_layouts():
         assert len(by_muscle) == 2 and all(len(s) == 4 for s in by_muscle.values()), path
     helical = ArmModel.from_yaml(ARMS / "helical_50mm.yaml").tags
     assert [(m.id, m.actuator_name, m.s) for m in helical.markers] == [
-        (i, m, s) for ids, m in (((6, 7, 8, 9), "m3"), ((30, 31, 32, 33), "m2")) for i, s in zip(ids, (0.0, 0.2693, 0.5738, 0.855))
+        (i, m, s)
+        for ids, m in (((6, 7, 8, 9), "m3"), ((30, 31, 32, 33), "m2"))
+        for i, s in zip(ids, (0.0, 0.2693, 0.5738, 0.855))
     ]
     for m in helical.markers:
         np.testing.assert_array_equal(m.offset[:3, 3], [0.0, -0.0117, 0.0425])
@@ -207,25 +291,72 @@ def test_shipped_arms_have_tag_layouts():
 
 T = GOOD_ARM + GOOD_TAGS
 BAD_TAGS = [
-    ("unknown actuator", T.replace("actuator: m2, s: 0.6", "actuator: m9, s: 0.6"), "tags.markers[2].actuator", "unknown actuator 'm9'"),
+    (
+        "unknown actuator",
+        T.replace("actuator: m2, s: 0.6", "actuator: m9, s: 0.6"),
+        "tags.markers[2].actuator",
+        "unknown actuator 'm9'",
+    ),
     ("duplicate id", T.replace("id: 30", "id: 7"), "tags.markers[2].id", "duplicate tag id 7"),
     ("id above int32", T.replace("id: 40", "id: 2147483648"), "tags.markers[3].id", "int32"),
     ("negative id", T.replace("id: 40", "id: -1"), "tags.markers[3].id", "int32"),
     ("float id", T.replace("id: 40", "id: 4.5"), "tags.markers[3].id", "integer"),
     ("s above 1", T.replace("s: 1.0}", "s: 1.2}"), "tags.markers[3].s", "[0, 1]"),
     ("negative s", T.replace("s: 0.5}", "s: -0.1}"), "tags.markers[1].s", "[0, 1]"),
-    ("short xyz", T.replace("xyz: [0.0, -0.0117, 0.0425]", "xyz: [0.0, 0.01]"), "tags.offset.xyz", "list of 3"),
-    ("long rpy", T.replace("rpy: [0.1, 0.2, 0.3]", "rpy: [0.1, 0.2, 0.3, 0.4]"), "tags.markers[2].offset.rpy", "list of 3"),
-    ("nan offset", T.replace("xyz: [0.0, 0.0, 0.05]", "xyz: [0.0, .nan, 0.05]"), "tags.markers[2].offset.xyz[1]", "finite"),
-    ("degrees", T.replace("rpy: [0.1, 0.2, 0.3]", "rpy: [0.1, 90, 0.3]"), "tags.markers[2].offset.rpy[1]", "degrees?"),
-    ("unknown offset key", T.replace("rpy: [0.1, 0.2, 0.3]}", "rpy: [0.1, 0.2, 0.3], scale: 2}"), "tags.markers[2].offset.scale", "unknown key"),
-    ("unknown marker key", T.replace("{id: 40, s: 1.0}", "{id: 40, s: 1.0, size: 0.04}"), "tags.markers[3].size", "unknown key"),
-    ("unknown tags key", T.replace("  base: 6\n", "  base: 6\n  family: 36h11\n"), "tags.family", "unknown key"),
+    (
+        "short xyz",
+        T.replace("xyz: [0.0, -0.0117, 0.0425]", "xyz: [0.0, 0.01]"),
+        "tags.offset.xyz",
+        "list of 3",
+    ),
+    (
+        "long rpy",
+        T.replace("rpy: [0.1, 0.2, 0.3]", "rpy: [0.1, 0.2, 0.3, 0.4]"),
+        "tags.markers[2].offset.rpy",
+        "list of 3",
+    ),
+    (
+        "nan offset",
+        T.replace("xyz: [0.0, 0.0, 0.05]", "xyz: [0.0, .nan, 0.05]"),
+        "tags.markers[2].offset.xyz[1]",
+        "finite",
+    ),
+    (
+        "degrees",
+        T.replace("rpy: [0.1, 0.2, 0.3]", "rpy: [0.1, 90, 0.3]"),
+        "tags.markers[2].offset.rpy[1]",
+        "degrees?",
+    ),
+    (
+        "unknown offset key",
+        T.replace("rpy: [0.1, 0.2, 0.3]}", "rpy: [0.1, 0.2, 0.3], scale: 2}"),
+        "tags.markers[2].offset.scale",
+        "unknown key",
+    ),
+    (
+        "unknown marker key",
+        T.replace("{id: 40, s: 1.0}", "{id: 40, s: 1.0, size: 0.04}"),
+        "tags.markers[3].size",
+        "unknown key",
+    ),
+    (
+        "unknown tags key",
+        T.replace("  base: 6\n", "  base: 6\n  family: 36h11\n"),
+        "tags.family",
+        "unknown key",
+    ),
     ("missing s", T.replace("{id: 40, s: 1.0}", "{id: 40}"), "tags.markers[3].s", "required"),
     ("no markers", GOOD_ARM + "tags:\n  markers: []\n", "tags.markers", "non-empty"),
     ("base not a marker", T.replace("base: 6", "base: 5"), "tags.base", "not among the markers"),
     ("base not at s = 0", T.replace("base: 6", "base: 7"), "tags.base", "must be at s = 0"),
-    ("offset not a mapping", T.replace("  offset: {xyz: [0.0, -0.0117, 0.0425], rpy: [0.0, 0.0, 0.0]}", "  offset: [0.0, 0.0, 0.04]"), "tags.offset", "mapping"),
+    (
+        "offset not a mapping",
+        T.replace(
+            "  offset: {xyz: [0.0, -0.0117, 0.0425], rpy: [0.0, 0.0, 0.0]}", "  offset: [0.0, 0.0, 0.04]"
+        ),
+        "tags.offset",
+        "mapping",
+    ),
 ]
 
 
@@ -240,9 +371,19 @@ def test_bad_tag_sections(tmp_path, label, text, field, problem):
 
 # ----------------------------------------------------------------- names, encodings, keys
 
-BAD_NAMES = {"umlaut": "mü", "hyphen": "m-1", "leading digit": "1m", "leading underscore": "_m", "space": "m 1",
-             "dot": "m.1", "slash": "m/1", "empty": "", "newline": "m1\n", "fullwidth letter": "ｍ1",
-             "arabic digit": "m١"}
+BAD_NAMES = {
+    "umlaut": "mü",
+    "hyphen": "m-1",
+    "leading digit": "1m",
+    "leading underscore": "_m",
+    "space": "m 1",
+    "dot": "m.1",
+    "slash": "m/1",
+    "empty": "",
+    "newline": "m1\n",
+    "fullwidth letter": "ｍ1",
+    "arabic digit": "m١",
+}
 
 
 # ASCII ids: mutmut re-selects tests by node id, and pytest's escaped non-ASCII ids
@@ -250,7 +391,10 @@ BAD_NAMES = {"umlaut": "mü", "hyphen": "m-1", "leading digit": "1m", "leading u
 @pytest.mark.parametrize("name", BAD_NAMES.values(), ids=BAD_NAMES.keys())
 def test_actuator_names_must_be_ros_name_tokens(tmp_path, name):
     path = tmp_path / "arm.yaml"
-    path.write_text(GOOD_ARM.replace("name: m2", f"name: {name!r}".replace("'", '"') if name else 'name: ""'), encoding="utf-8")
+    path.write_text(
+        GOOD_ARM.replace("name: m2", f"name: {name!r}".replace("'", '"') if name else 'name: ""'),
+        encoding="utf-8",
+    )
     with pytest.raises(ConfigError) as err:
         ArmModel.from_yaml(path)
     assert (err.value.source, err.value.field) == (str(path), "actuators[1].name")
@@ -303,8 +447,20 @@ MIXED_KEYS = [
     ("int and str at the top", GOOD_ARM + "1: x\nfoo: y\n", "foo", "unknown key (allowed: "),
     ("an int key only", GOOD_ARM + "1: x\n", "1", "unknown key 1 (int: keys are names)"),
     ("null and bool keys", GOOD_ARM + "null: x\ntrue: y\n", "None", "unknown key None (NoneType"),
-    ("in an actuator", GOOD_ARM.replace("{name: m1, radius: 0.0254, angle: 0.0}", "{name: m1, radius: 0.0254, angle: 0.0, 2: a, bar: b}"), "actuators[0].bar", "unknown key"),
-    ("in the tags", GOOD_ARM + "tags:\n  markers: [{id: 1, s: 0.5}]\n  3: x\n  zed: y\n", "tags.zed", "unknown key"),
+    (
+        "in an actuator",
+        GOOD_ARM.replace(
+            "{name: m1, radius: 0.0254, angle: 0.0}", "{name: m1, radius: 0.0254, angle: 0.0, 2: a, bar: b}"
+        ),
+        "actuators[0].bar",
+        "unknown key",
+    ),
+    (
+        "in the tags",
+        GOOD_ARM + "tags:\n  markers: [{id: 1, s: 0.5}]\n  3: x\n  zed: y\n",
+        "tags.zed",
+        "unknown key",
+    ),
 ]
 
 
@@ -334,5 +490,9 @@ def test_actuator_rpy_in_degrees_is_refused(tmp_path, rpy, index):
 
 
 def test_actuator_rpy_in_radians_is_kept(tmp_path):
-    arm = ArmModel.from_yaml(write(tmp_path, GOOD_ARM.replace("rpy: [0.0, 0.0, 0.0]", "rpy: [0.0, 0.0, 1.5707963267948966]")))
-    np.testing.assert_allclose(arm.spec.actuators[2].transform[:3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-15)
+    arm = ArmModel.from_yaml(
+        write(tmp_path, GOOD_ARM.replace("rpy: [0.0, 0.0, 0.0]", "rpy: [0.0, 0.0, 1.5707963267948966]"))
+    )
+    np.testing.assert_allclose(
+        arm.spec.actuators[2].transform[:3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-15
+    )

@@ -6,8 +6,8 @@ import yaml
 from helpers import CONFIG
 
 from cctm_model import ContractionModel, NotMonotonicError, fit_contraction
-from cctm_model.config.spec import load_muscle
 from cctm_model.cli.fit_muscle import main as fit_muscle_main
+from cctm_model.config.spec import load_muscle
 from cctm_model.estimation.muscle import read_calibration_csv
 
 CSV = CONFIG / "calibration" / "muscle-free-contraction.csv"
@@ -71,7 +71,10 @@ def test_default_muscle_is_the_fit_to_all_15_points(tmp_path):
     regenerated = yaml.safe_load(out.read_text())
     assert regenerated["contraction"]["coefficients"] == pytest.approx(shipped["coefficients"], rel=1e-12)
     # the loaded model's scale is written too (the default k_a into a new file)
-    assert regenerated["axial_stiffness"] == yaml.safe_load((CONFIG / "muscle.yaml").read_text())["axial_stiffness"]
+    assert (
+        regenerated["axial_stiffness"]
+        == yaml.safe_load((CONFIG / "muscle.yaml").read_text())["axial_stiffness"]
+    )
     stiffness = yaml.safe_load((CONFIG / "muscle.yaml").read_text())["stiffness"]
     assert stiffness == {"axial": 1.0, "shear": 10.0, "torsion": 0.0, "bending": stiffness["bending"]}
     assert 0.98e-4 <= stiffness["bending"] <= 1.5e-4
@@ -88,5 +91,7 @@ def test_an_unconstrained_fit_refuses_the_inverse_with_a_reason():
     for lengths in (0.19, np.full(200, 0.19)):
         with pytest.raises(NotMonotonicError) as err:
             free.pressure(lengths)
-        assert str(err.value) == ("this contraction model was fitted with monotonic=False and is not checked to be "
-                                  "monotonic: it has no inverse q(l); fit it with monotonic=True")
+        assert str(err.value) == (
+            "this contraction model was fitted with monotonic=False and is not checked to be "
+            "monotonic: it has no inverse q(l); fit it with monotonic=True"
+        )

@@ -58,7 +58,9 @@ def test_lengths_shapes_batched_equals_looped():
         assert poses.shape == (25, 7, 4, 4)
         for k in range(25):
             np.testing.assert_allclose(poses[k], arm.backbone_poses(batched[k], num=7), atol=1e-15)
-        np.testing.assert_allclose(arm.tip_pose(batched)[3], arm.backbone_poses(batched[3], num=2)[-1], atol=1e-15)
+        np.testing.assert_allclose(
+            arm.tip_pose(batched)[3], arm.backbone_poses(batched[3], num=2)[-1], atol=1e-15
+        )
 
 
 def test_equilibrium_minimises_the_elastic_energy():
@@ -110,13 +112,15 @@ def test_rotating_the_layout_rotates_the_bending_plane():
     base = [0.3, 1.4, 3.9]
     quarter = np.pi / 2
     for helix in (0.0, 0.26):
+
         def arm_at(offset):
             return ArmModel.from_dict(
                 {
                     "name": "rot",
                     "muscle": linear_muscle(),
                     "actuators": [
-                        {"name": f"m{i}", "radius": 0.03, "angle": a + offset, "helix_angle": helix} for i, a in enumerate(base)
+                        {"name": f"m{i}", "radius": 0.03, "angle": a + offset, "helix_angle": helix}
+                        for i, a in enumerate(base)
                     ],
                 }
             )
@@ -129,7 +133,9 @@ def test_rotating_the_layout_rotates_the_bending_plane():
         np.testing.assert_allclose(xi90[3:], Rx @ xi0[3:], atol=1e-12)
         s0, s90 = backbone_shape(xi0), backbone_shape(xi90)
         assert s90.curvature == pytest.approx(s0.curvature, abs=1e-12)
-        assert np.angle(np.exp(1j * (s90.bending_plane_angle - s0.bending_plane_angle - quarter))) == pytest.approx(0, abs=1e-12)
+        assert np.angle(
+            np.exp(1j * (s90.bending_plane_angle - s0.bending_plane_angle - quarter))
+        ) == pytest.approx(0, abs=1e-12)
 
 
 def test_inflated_muscle_bends_the_arm_towards_itself():

@@ -8,8 +8,8 @@ from scipy.linalg import expm
 from scipy.optimize import lsq_linear
 
 from cctm_model import ArmModel, RankDeficiencyWarning, backbone_shape
-from cctm_model.kinematics.backbone import backbone_poses
 from cctm_model.inverse.twist import bounded_lstsq
+from cctm_model.kinematics.backbone import backbone_poses
 from cctm_model.lie.se3 import hat
 
 rng = np.random.default_rng(5)
@@ -25,7 +25,13 @@ def twists_with_rate(rate, n=20):
 
 # --- backbone poses -----------------------------------------------------------------------
 
-S_SAMPLES = [np.linspace(0, 1, 20), np.array([0.0]), np.array([1.0]), np.array([0.0, 1e-12, 0.5, 1.0, 2.7]), np.array([-0.3, 0.4])]
+S_SAMPLES = [
+    np.linspace(0, 1, 20),
+    np.array([0.0]),
+    np.array([1.0]),
+    np.array([0.0, 1e-12, 0.5, 1.0, 2.7]),
+    np.array([-0.3, 0.4]),
+]
 
 
 # 1e-4 [rad] is where the coefficients switch between their series and closed forms
@@ -146,7 +152,11 @@ def test_inverse_of_a_few_lengths_equals_the_vectorised_one():
 
 def test_fast_path_errors_name_the_actuators():
     arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
-    for bad, match in (([0, np.nan, 0], "not finite .* m2"), ([0, 0, 4e5], "outside .* m3"), ([-1.0, 0, 0], "outside .* m1")):
+    for bad, match in (
+        ([0, np.nan, 0], "not finite .* m2"),
+        ([0, 0, 4e5], "outside .* m3"),
+        ([-1.0, 0, 0], "outside .* m1"),
+    ):
         with pytest.raises(ValueError, match=match):
             arm.free_lengths(bad)
         with pytest.raises(ValueError, match=match):
@@ -172,7 +182,11 @@ def test_evaluate_equals_the_single_methods():
         np.testing.assert_array_equal(eq.centerlines, arm.actuator_centerlines(xi, 12))
     batch = rng.uniform(*arm.pressure_limits, size=(4, 3))
     eq = arm.evaluate(batch)
-    assert eq.poses.shape == (4, 20, 4, 4) and eq.centerlines.shape == (4, 3, 20, 3) and eq.tip_pose.shape == (4, 4, 4)
+    assert (
+        eq.poses.shape == (4, 20, 4, 4)
+        and eq.centerlines.shape == (4, 3, 20, 3)
+        and eq.tip_pose.shape == (4, 4, 4)
+    )
     np.testing.assert_array_equal(eq.shape.curvature, arm.shape(arm.equilibrium_twist(batch)).curvature)
 
 
@@ -180,7 +194,9 @@ def test_evaluate_equals_the_single_methods():
 
 
 def reference_cost(B, r, lo, hi) -> float:
-    x = lsq_linear(B, r, bounds=(np.full(B.shape[1], lo), np.full(B.shape[1], hi)), method="bvls", tol=1e-14).x
+    x = lsq_linear(
+        B, r, bounds=(np.full(B.shape[1], lo), np.full(B.shape[1], hi)), method="bvls", tol=1e-14
+    ).x
     return cost(B, r, np.clip(x, lo, hi))
 
 
@@ -205,7 +221,10 @@ def assert_same_optimum(B, r, lo, hi):
     rounding = 1e-13 * scale
     assert mine <= ref + max(1e-9 * ref, 2 * rounding * np.sqrt(ref) + rounding**2), (mine, ref)
     # and optimal by its own certificate, up to rounding of the gradient (first order in eps)
-    assert duality_gap(B, r, x, lo, hi) <= 1e-9 * mine + 1e-12 * scale * np.linalg.norm(B) * (hi - lo), (mine, ref)
+    assert duality_gap(B, r, x, lo, hi) <= 1e-9 * mine + 1e-12 * scale * np.linalg.norm(B) * (hi - lo), (
+        mine,
+        ref,
+    )
 
 
 def random_weights(kind):
@@ -264,7 +283,11 @@ def test_bounded_lstsq_beyond_the_enumeration_uses_bvls():
 def test_zero_bending_stiffness_arm_inverse():
     with pytest.warns(RankDeficiencyWarning):
         arm = ArmModel.from_dict(
-            {"name": "flat", "muscle": linear_muscle(bending=0.0), "actuators": [{"name": "m1", "xyz": [0, 0.02, 0]}, {"name": "m2", "xyz": [0, -0.02, 0]}]}
+            {
+                "name": "flat",
+                "muscle": linear_muscle(bending=0.0),
+                "actuators": [{"name": "m1", "xyz": [0, 0.02, 0]}, {"name": "m2", "xyz": [0, -0.02, 0]}],
+            }
         )
     lo, hi = arm.contraction.length_range
     for _ in range(30):
@@ -277,7 +300,9 @@ def reference_solution_residual(arm, xi, w, p_range):
     ends = arm.contraction.length(np.array(p_range))
     lo, hi = ends.min(), ends.max()
     n = arm.n_actuators
-    l = lsq_linear(w[:, None] * arm.twist_map, w * xi, bounds=(np.full(n, lo), np.full(n, hi)), method="bvls", tol=1e-14).x
+    l = lsq_linear(
+        w[:, None] * arm.twist_map, w * xi, bounds=(np.full(n, lo), np.full(n, hi)), method="bvls", tol=1e-14
+    ).x
     return float(np.linalg.norm(w * (arm.twist_map @ np.clip(l, lo, hi) - xi)))
 
 
@@ -301,4 +326,3 @@ def test_solve_pressures_reaches_scipys_optimum_inside_the_limits(path):
         slack = 1e-12 * (1.0 + np.linalg.norm(w[:, None] * arm.twist_map))
         assert abs(sol.residual - ref) <= 1e-9 * ref + slack, (sol.residual, ref)
         np.testing.assert_array_equal(sol.twist, arm.equilibrium_twist(sol.pressures))
-

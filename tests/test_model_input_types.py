@@ -16,9 +16,18 @@ C = ARM.contraction
 
 BAD = {
     "dict": ({"m1": 1e5, "m2": 0.0, "m3": 0.0}, "got a dict (a mapping) with keys ['m1', 'm2', 'm3']"),
-    "complex list": ([1e5 + 1j, 0.0, 0.0], "must be real, got complex values (list of shape (3,), dtype complex128)"),
-    "complex array": (np.array([1e5, 0.0, 0.0]) + 0j, "must be real, got complex values (ndarray of shape (3,), dtype complex128)"),
-    "complex scalar": (np.complex128(1.0), "must be real, got complex values (complex128 of shape (), dtype complex128)"),
+    "complex list": (
+        [1e5 + 1j, 0.0, 0.0],
+        "must be real, got complex values (list of shape (3,), dtype complex128)",
+    ),
+    "complex array": (
+        np.array([1e5, 0.0, 0.0]) + 0j,
+        "must be real, got complex values (ndarray of shape (3,), dtype complex128)",
+    ),
+    "complex scalar": (
+        np.complex128(1.0),
+        "must be real, got complex values (complex128 of shape (), dtype complex128)",
+    ),
     "strings": (["a", "b", "c"], "got a list of shape (3,) and dtype <U1"),
     "ragged": ([[1.0], [1.0, 2.0]], "of one shape, got a ragged list"),
 }
@@ -61,7 +70,9 @@ def test_pressure_problems_says_so_instead_of_raising():
     assert problem.startswith("pressures must be real, got complex values")
 
 
-@pytest.mark.parametrize("value", [[1, 2, 3], (1.5, 2.5), np.arange(3), np.array([True, False]), 4, np.float32(2.0)])
+@pytest.mark.parametrize(
+    "value", [[1, 2, 3], (1.5, 2.5), np.arange(3), np.array([True, False]), 4, np.float32(2.0)]
+)
 def test_real_numbers_of_any_kind_pass(value):
     out = real_array(value, "x")
     assert out.dtype == float
@@ -76,7 +87,11 @@ def test_a_float_array_is_not_copied():
 @pytest.mark.parametrize("bad", ["dict", "complex list"])
 @pytest.mark.parametrize("what", ["gravity", "tip_wrench"])
 def test_loads_of_the_wrong_type(what, bad):
-    value = {"x": 0.0, "y": 0.0, "z": -9.81} if bad == "dict" else [0.0, 0.0, -9.81j] + ([0.0] * 3 if what == "tip_wrench" else [])
+    value = (
+        {"x": 0.0, "y": 0.0, "z": -9.81}
+        if bad == "dict"
+        else [0.0, 0.0, -9.81j] + ([0.0] * 3 if what == "tip_wrench" else [])
+    )
     with pytest.raises(ValueError) as err:
         ARM.solve_loaded([1e5, 0.0, 0.0], **{what: value})
     assert str(err.value).startswith(f"{what} must ") and type(value).__name__ in str(err.value), err.value

@@ -125,8 +125,11 @@ def test_inverse_is_optimal_against_brute_force_for_two_muscles():
     grid = np.linspace(*limits, 301)
     P = np.stack(np.meshgrid(grid, grid, indexing="ij"), axis=-1).reshape(-1, 2)
     twists = arm.equilibrium_twist(P)
-    for xi in [arm.equilibrium_twist([300e3, 10e3]), arm.equilibrium_twist([200e3, 100e3]) + 0.01,
-               np.array([0.38, 0.0, 0.0, 0.0, 0.0, -2.0])]:
+    for xi in [
+        arm.equilibrium_twist([300e3, 10e3]),
+        arm.equilibrium_twist([200e3, 100e3]) + 0.01,
+        np.array([0.38, 0.0, 0.0, 0.0, 0.0, -2.0]),
+    ]:
         sol = arm.solve_pressures(xi, limits=limits)
         brute = np.min(np.linalg.norm(twists - xi, axis=1))
         assert weighted_miss(arm, sol.pressures, xi, np.ones(6)) <= brute + 1e-12

@@ -23,7 +23,9 @@ def loaded_tip_twist(arm, p, gravity, tip_wrench=None):
     return se3_log_near(sol.tip_pose, arm.equilibrium_twist(p)), sol.tip_pose
 
 
-@pytest.mark.parametrize("name,gravity", [("helical_50mm", HANGING), ("helical_50mm", SIDEWAYS), ("spatial_50mm", SIDEWAYS)])
+@pytest.mark.parametrize(
+    "name,gravity", [("helical_50mm", HANGING), ("helical_50mm", SIDEWAYS), ("spatial_50mm", SIDEWAYS)]
+)
 def test_a_loaded_target_is_reached_at_the_pressures_that_made_it(name, gravity):
     arm = ArmModel.from_yaml(ARMS / f"{name}.yaml")
     lo, hi = arm.pressure_limits
@@ -74,7 +76,9 @@ def test_pressures_stay_inside_the_limits_whatever_is_asked(name):
     requests = [rng.normal(size=6) * 2.0 for _ in range(3)] + [np.array([2.0, 0, 0, 0, 0, 0]), np.zeros(6)]
     for xi in requests:
         for lim in (None, limits):
-            sol = arm.solve_pressures_loaded(xi, gravity=gravity, limits=lim, num=20)  # the bounds hold for any num; 20 keeps it cheap
+            sol = arm.solve_pressures_loaded(
+                xi, gravity=gravity, limits=lim, num=20
+            )  # the bounds hold for any num; 20 keeps it cheap
             p_min, p_max = lim or (lo, hi)
             assert np.all(sol.pressures >= p_min) and np.all(sol.pressures <= p_max), (xi, sol.pressures)
             assert not sol.feasible and np.isfinite(sol.residual)
@@ -111,7 +115,11 @@ def test_bad_requests_and_loads_the_arm_cannot_carry_are_errors():
     xi = planar.equilibrium_twist(np.array([50e3, 100e3]))
     with pytest.raises(ValueError, match="unconstrained direction.*wy"):
         planar.solve_pressures_loaded(xi, gravity=SIDEWAYS)
-    assert planar.solve_pressures_loaded(xi, gravity=(0.0, -9.81, 0.0)).pressures.shape == (2,)  # in plane: fine
+    assert planar.solve_pressures_loaded(xi, gravity=(0.0, -9.81, 0.0)).pressures.shape == (
+        2,
+    )  # in plane: fine
     # A load far beyond what the arm carries: a clear error, no pressures.
     with pytest.raises(ValueError, match="does not converge"):
-        helical.with_masses(tip_mass=500.0).solve_pressures_loaded(helical.equilibrium_twist(np.full(3, 1e5)), gravity=SIDEWAYS)
+        helical.with_masses(tip_mass=500.0).solve_pressures_loaded(
+            helical.equilibrium_twist(np.full(3, 1e5)), gravity=SIDEWAYS
+        )

@@ -88,6 +88,8 @@ def test_the_loaded_inverse_is_scale_invariant_too():
     for scale in (1e-200, 1e200):
         sol = arm.solve_pressures_loaded(xi, gravity=(0.0, 0.0, -9.81), weights=scale * weights)
         np.testing.assert_allclose(sol.pressures, ref.pressures, rtol=1e-9, atol=1e-6)
-        assert sol.residual == pytest.approx(ref.residual, rel=1e-6, abs=1e-12) and sol.feasible == ref.feasible
+        assert (
+            sol.residual == pytest.approx(ref.residual, rel=1e-6, abs=1e-12) and sol.feasible == ref.feasible
+        )
     full = arm.solve_pressures_loaded(xi, gravity=(0.0, 0.0, -9.81), weights=1e-200 * np.ones(6))
     assert not full.feasible  # the sag cannot be cancelled in all six components, at any scale

@@ -84,8 +84,10 @@ def test_se3_right_jacobian_is_the_derivative_of_exp():
         Jr = se3_right_jacobian(xi)
         for d in np.eye(6):
             eps = 1e-6
-            fd = (body_difference(expm(hat(xi)), expm(hat(xi + eps * d)))
-                  - body_difference(expm(hat(xi)), expm(hat(xi - eps * d)))) / (2 * eps)
+            fd = (
+                body_difference(expm(hat(xi)), expm(hat(xi + eps * d)))
+                - body_difference(expm(hat(xi)), expm(hat(xi - eps * d)))
+            ) / (2 * eps)
             np.testing.assert_allclose(Jr @ d, fd, atol=1e-8)
 
 
@@ -105,8 +107,12 @@ def test_so3_right_jacobian_inverse_inverts_it():
     for angle in (0.0, 1e-6, 0.5, 2.0, 3.1):
         w = rng.normal(size=3)
         w *= angle / np.linalg.norm(w) if angle else 0.0
-        np.testing.assert_allclose(so3_right_jacobian_inverse(w) @ so3_right_jacobian(w), np.eye(3), atol=1e-12)
-        np.testing.assert_allclose(so3_right_jacobian(w), right_jacobian_series(np.r_[0, 0, 0, w])[3:, 3:], atol=1e-13)
+        np.testing.assert_allclose(
+            so3_right_jacobian_inverse(w) @ so3_right_jacobian(w), np.eye(3), atol=1e-12
+        )
+        np.testing.assert_allclose(
+            so3_right_jacobian(w), right_jacobian_series(np.r_[0, 0, 0, w])[3:, 3:], atol=1e-13
+        )
 
 
 # --- the chain of sections ---------------------------------------------------------------
@@ -153,7 +159,9 @@ def test_chain_jacobian_batched_over_leading_axes():
     J = chain_jacobian(links, xs, tjs)
     assert J.shape == (4, 6, 5)
     for k in range(4):
-        np.testing.assert_allclose(J[k], chain_jacobian(links, [xs[0][k], xs[1][k]], [tjs[0][k], tjs[1]]), atol=1e-15)
+        np.testing.assert_allclose(
+            J[k], chain_jacobian(links, [xs[0][k], xs[1][k]], [tjs[0][k], tjs[1]]), atol=1e-15
+        )
 
 
 def test_chain_jacobian_refuses_mismatched_sections():
@@ -221,8 +229,12 @@ def test_twist_jacobian_is_the_contraction_slope_through_the_twist_map():
     np.testing.assert_allclose(slope, fd, rtol=1e-8)
     np.testing.assert_allclose(arm.twist_jacobian(p), arm.twist_map * slope, rtol=1e-15)
     # and the single-section tip Jacobian is the chain of one identity link
-    np.testing.assert_allclose(arm.tip_jacobian(p), chain_jacobian([np.eye(4)], [arm.equilibrium_twist(p)],
-                                                                   [arm.twist_jacobian(p)]), rtol=0, atol=0)
+    np.testing.assert_allclose(
+        arm.tip_jacobian(p),
+        chain_jacobian([np.eye(4)], [arm.equilibrium_twist(p)], [arm.twist_jacobian(p)]),
+        rtol=0,
+        atol=0,
+    )
 
 
 def test_jacobians_refuse_bad_pressures_and_s():

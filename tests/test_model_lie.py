@@ -44,7 +44,9 @@ def test_log_near_pi_matches_logm():
     for theta in [np.pi - 1e-4, np.pi - 1e-7]:
         xi = np.concatenate([[0.1, 0.2, -0.3], axis * theta])
         np.testing.assert_allclose(lie.se3_log(lie.se3_exp(xi)), xi, atol=1e-6)
-        np.testing.assert_allclose(lie.hat(lie.se3_log(lie.se3_exp(xi))), np.real(logm(expm(lie.hat(xi)))), atol=1e-5)
+        np.testing.assert_allclose(
+            lie.hat(lie.se3_log(lie.se3_exp(xi))), np.real(logm(expm(lie.hat(xi)))), atol=1e-5
+        )
 
 
 @pytest.mark.parametrize("signs", [(a, b, c) for a in (1, -1) for b in (1, -1) for c in (1, -1)])
@@ -72,7 +74,9 @@ def test_log_near_recovers_twists_beyond_half_a_turn():
             continue
         g = expm(lie.hat(xi))
         ref = xi + rng.normal(size=6) * 0.1
-        np.testing.assert_allclose(lie.se3_log_near(g, ref), xi, rtol=0, atol=1e-9 * max(1.0, np.abs(xi).max()))
+        np.testing.assert_allclose(
+            lie.se3_log_near(g, ref), xi, rtol=0, atol=1e-9 * max(1.0, np.abs(xi).max())
+        )
         checked += angle > np.pi
     assert checked > 50  # most of them beyond se3_log's branch
 
@@ -95,7 +99,9 @@ def test_adjoint_definition_and_identities():
     h = lie.se3_exp(random_twists(30))
     for gi, hi, xi in zip(g, h, random_twists(30)):
         # definition: hat(Ad_g xi) = g hat(xi) g^-1
-        np.testing.assert_allclose(lie.hat(lie.adjoint(gi) @ xi), gi @ lie.hat(xi) @ np.linalg.inv(gi), atol=1e-12)
+        np.testing.assert_allclose(
+            lie.hat(lie.adjoint(gi) @ xi), gi @ lie.hat(xi) @ np.linalg.inv(gi), atol=1e-12
+        )
         np.testing.assert_allclose(lie.adjoint(gi @ hi), lie.adjoint(gi) @ lie.adjoint(hi), atol=1e-12)
         np.testing.assert_allclose(lie.adjoint(np.linalg.inv(gi)), np.linalg.inv(lie.adjoint(gi)), atol=1e-12)
         np.testing.assert_allclose(lie.adjoint_inverse(gi), np.linalg.inv(lie.adjoint(gi)), atol=1e-12)
@@ -104,7 +110,9 @@ def test_adjoint_definition_and_identities():
 
 def test_exp_of_adjoint_is_conjugation():
     for gi, xi in zip(lie.se3_exp(random_twists(10)), random_twists(10)):
-        np.testing.assert_allclose(lie.se3_exp(lie.adjoint(gi) @ xi), gi @ lie.se3_exp(xi) @ np.linalg.inv(gi), atol=1e-12)
+        np.testing.assert_allclose(
+            lie.se3_exp(lie.adjoint(gi) @ xi), gi @ lie.se3_exp(xi) @ np.linalg.inv(gi), atol=1e-12
+        )
 
 
 def test_rpy_is_urdf_convention():
@@ -143,11 +151,15 @@ def test_se2_matches_se3_in_plane():
 def test_quaternion_to_matrix_inverts_matrix_to_quaternion():
     R = lie.so3_exp(rng.normal(size=(50, 3)) * 2)
     np.testing.assert_allclose(lie.quaternion_to_matrix(lie.matrix_to_quaternion(R)), R, atol=1e-12)
-    np.testing.assert_allclose(lie.quaternion_to_matrix(3.0 * lie.matrix_to_quaternion(R[0])), R[0], atol=1e-12)
+    np.testing.assert_allclose(
+        lie.quaternion_to_matrix(3.0 * lie.matrix_to_quaternion(R[0])), R[0], atol=1e-12
+    )
     assert np.all(np.isnan(lie.quaternion_to_matrix(np.zeros(4))))
 
 
-@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-8, 9.9e-5, 1e-4, 1.1e-4, 1e-2, 0.5, 3.0, math.pi, 3.5, 6.0, 12.0])
+@pytest.mark.parametrize(
+    "angle", [0.0, 1e-12, 1e-8, 9.9e-5, 1e-4, 1.1e-4, 1e-2, 0.5, 3.0, math.pi, 3.5, 6.0, 12.0]
+)
 def test_so3_exp_quaternion_is_the_rotation_of_exp(angle):
     """Against scipy's rotation-vector conversion, an independent implementation."""
     from scipy.spatial.transform import Rotation

@@ -99,7 +99,15 @@ def test_forces_and_moments_balance_at_every_node():
     assert np.linalg.norm(sol.tip_pose[:3, 3] - unloaded[:3, 3]) > 0.02  # a real deformation
     assert balance_error(arm, sol, G, tip) < 2e-4  # second-order scheme: 4e-5 at num = 101
     # and the check can fail: the unloaded shape with these wrenches does not balance
-    wrong = type(sol)(sol.s, arm.backbone_poses(arm.equilibrium_twist([250e3, 50e3, 0.0]), 101), sol.strains, sol.wrenches, True, "", 0)
+    wrong = type(sol)(
+        sol.s,
+        arm.backbone_poses(arm.equilibrium_twist([250e3, 50e3, 0.0]), 101),
+        sol.strains,
+        sol.wrenches,
+        True,
+        "",
+        0,
+    )
     assert balance_error(arm, wrong, G, tip) > 1e-2
 
 
@@ -116,7 +124,9 @@ def test_warm_start_reaches_the_same_solution():
     # checks that the multiple-shooting nodes are that scheme's trajectory.
     arm = spatial()
     cold = arm.solve_loaded([100e3, 0.0, 0.0], gravity=G, tip_wrench=[0, 0.2, 0, 0, 0, 0])
-    warm = arm.solve_loaded([100e3, 0.0, 0.0], gravity=G, tip_wrench=[0, 0.2, 0, 0, 0, 0], initial_wrench=cold.wrenches[0])
+    warm = arm.solve_loaded(
+        [100e3, 0.0, 0.0], gravity=G, tip_wrench=[0, 0.2, 0, 0, 0, 0], initial_wrench=cold.wrenches[0]
+    )
     assert cold.converged and warm.converged and warm.iterations == 0
     np.testing.assert_allclose(warm.poses, cold.poses, atol=1e-9)
 
@@ -177,8 +187,9 @@ def test_invalid_inputs_raise(kwargs, match):
 
 def test_a_gravity_no_arm_holds_is_reported_not_raised():
     """1e6 m/s^2 on the arm's mass: converged=False with a reason (the node relies on it)."""
-    from cctm_model import ArmModel
     from helpers import ARMS
+
+    from cctm_model import ArmModel
 
     arm = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
     sol = arm.solve_loaded([150e3, 20e3, 60e3], gravity=(0.0, 0.0, -1.0e6))
@@ -186,8 +197,9 @@ def test_a_gravity_no_arm_holds_is_reported_not_raised():
 
 
 def test_lengths_drive_the_solve_like_the_pressures_that_give_them():
-    from cctm_model import ArmModel
     from helpers import ARMS
+
+    from cctm_model import ArmModel
 
     arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
     p = np.array([120e3, 40e3, 250e3])

@@ -40,12 +40,24 @@ def three_sections():
     return {
         "name": "three",
         "sections": [
-            {"name": "a", "muscle": linear_muscle(bending=1e-4), "actuators": spatial("m", 1),
-             "link": {"xyz": [0.0, 0.01, -0.02], "rpy": [0.0, 0.1, 0.0]}},
-            {"name": "b", "muscle": linear_muscle(bending=2e-4), "actuators": spatial("m", 4),
-             "link": {"xyz": [0.03, 0.0, 0.0], "rpy": [0.3, 0.0, 0.0]}},
-            {"name": "c", "muscle": linear_muscle(bending=0.5e-4), "actuators": spatial("m", 7),
-             "link": {"xyz": [0.0, 0.0, 0.01], "rpy": [0.0, 0.0, 0.2]}},
+            {
+                "name": "a",
+                "muscle": linear_muscle(bending=1e-4),
+                "actuators": spatial("m", 1),
+                "link": {"xyz": [0.0, 0.01, -0.02], "rpy": [0.0, 0.1, 0.0]},
+            },
+            {
+                "name": "b",
+                "muscle": linear_muscle(bending=2e-4),
+                "actuators": spatial("m", 4),
+                "link": {"xyz": [0.03, 0.0, 0.0], "rpy": [0.3, 0.0, 0.0]},
+            },
+            {
+                "name": "c",
+                "muscle": linear_muscle(bending=0.5e-4),
+                "actuators": spatial("m", 7),
+                "link": {"xyz": [0.0, 0.0, 0.01], "rpy": [0.0, 0.0, 0.2]},
+            },
         ],
     }
 
@@ -56,7 +68,11 @@ def rot_y(a):
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
-THREE_LINKS = [transform(rot_y(0.1), (0.0, 0.01, -0.02)), transform(rot_x(0.3), (0.03, 0.0, 0.0)), transform(rot_z(0.2), (0.0, 0.0, 0.01))]
+THREE_LINKS = [
+    transform(rot_y(0.1), (0.0, 0.01, -0.02)),
+    transform(rot_x(0.3), (0.03, 0.0, 0.0)),
+    transform(rot_z(0.2), (0.0, 0.0, 0.01)),
+]
 
 
 def section_alone(d, k):
@@ -90,7 +106,9 @@ def test_two_section_example_loads():
     assert arm.actuator_names == ["m1", "m2", "m3", "m4", "m5", "m6"] and arm.n_actuators == 6
     assert [s.start for s in arm.sections] == [0, 3] and arm.sections[1].slice == slice(3, 6)
     np.testing.assert_array_equal(arm.sections[0].link, np.eye(4))
-    np.testing.assert_allclose(arm.sections[1].link, transform(rot_x(math.pi / 3), (0.02, 0.0, 0.0)), atol=1e-15)
+    np.testing.assert_allclose(
+        arm.sections[1].link, transform(rot_x(math.pi / 3), (0.02, 0.0, 0.0)), atol=1e-15
+    )
     assert arm.pressure_limits == (0.0, 380000.0)
     # Each section is the paper's spatial arm: the same A and D.
     spatial50 = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
@@ -142,18 +160,76 @@ def test_link_defaults_to_identity_and_rpy_to_zero(tmp_path):
 @pytest.mark.parametrize(
     "label, edit, field, problem",
     [
-        ("duplicate actuator across sections", ("name: m3,", "name: m1,"), "sections[1].actuators[0].name", "duplicate actuator name 'm1' (names are unique across the arm)"),
-        ("duplicate section", ("name: upper", "name: lower"), "sections[1].name", "duplicate section name 'lower'"),
-        ("bad section name", ("name: upper", "name: 'up per'"), "sections[1].name", "must be a ROS name token"),
-        ("link in degrees", ("xyz: [0.01, 0.0, 0.0]}", "xyz: [0.01, 0.0, 0.0], rpy: [0.0, 90.0, 0.0]}"), "sections[1].link.rpy[1]", "degrees?"),
-        ("link without xyz", ("{xyz: [0.01, 0.0, 0.0]}", "{rpy: [0.0, 0.0, 0.0]}"), "sections[1].link.xyz", "required key is missing"),
-        ("link not a mapping", ("{xyz: [0.01, 0.0, 0.0]}", "[0.01, 0.0, 0.0]"), "sections[1].link", "must be a mapping"),
+        (
+            "duplicate actuator across sections",
+            ("name: m3,", "name: m1,"),
+            "sections[1].actuators[0].name",
+            "duplicate actuator name 'm1' (names are unique across the arm)",
+        ),
+        (
+            "duplicate section",
+            ("name: upper", "name: lower"),
+            "sections[1].name",
+            "duplicate section name 'lower'",
+        ),
+        (
+            "bad section name",
+            ("name: upper", "name: 'up per'"),
+            "sections[1].name",
+            "must be a ROS name token",
+        ),
+        (
+            "link in degrees",
+            ("xyz: [0.01, 0.0, 0.0]}", "xyz: [0.01, 0.0, 0.0], rpy: [0.0, 90.0, 0.0]}"),
+            "sections[1].link.rpy[1]",
+            "degrees?",
+        ),
+        (
+            "link without xyz",
+            ("{xyz: [0.01, 0.0, 0.0]}", "{rpy: [0.0, 0.0, 0.0]}"),
+            "sections[1].link.xyz",
+            "required key is missing",
+        ),
+        (
+            "link not a mapping",
+            ("{xyz: [0.01, 0.0, 0.0]}", "[0.01, 0.0, 0.0]"),
+            "sections[1].link",
+            "must be a mapping",
+        ),
         ("unknown section key", ("    link:", "    joint: 1\n    link:"), "sections[1].joint", "unknown key"),
-        ("missing muscle", (f"    muscle: {MUSCLE}\n    link:", "    link:"), "sections[1].muscle", "required key is missing"),
-        ("missing muscle file", (f"    muscle: {MUSCLE}\n    link:", "    muscle: nowhere.yaml\n    link:"), "sections[1].muscle", "does not exist"),
-        ("no actuators", ("      - {name: m3, radius: 0.0254, angle: 0.0}\n      - {name: m4, radius: 0.0254, angle: 3.14159}\n", "      []\n"), "sections[1].actuators", "must be a non-empty list"),
-        ("top-level muscle too", ("sections:", f"muscle: {MUSCLE}\nsections:"), "muscle", "not allowed with sections:"),
-        ("top-level actuators too", ("sections:", "actuators: []\nsections:"), "actuators", "not allowed with sections:"),
+        (
+            "missing muscle",
+            (f"    muscle: {MUSCLE}\n    link:", "    link:"),
+            "sections[1].muscle",
+            "required key is missing",
+        ),
+        (
+            "missing muscle file",
+            (f"    muscle: {MUSCLE}\n    link:", "    muscle: nowhere.yaml\n    link:"),
+            "sections[1].muscle",
+            "does not exist",
+        ),
+        (
+            "no actuators",
+            (
+                "      - {name: m3, radius: 0.0254, angle: 0.0}\n      - {name: m4, radius: 0.0254, angle: 3.14159}\n",
+                "      []\n",
+            ),
+            "sections[1].actuators",
+            "must be a non-empty list",
+        ),
+        (
+            "top-level muscle too",
+            ("sections:", f"muscle: {MUSCLE}\nsections:"),
+            "muscle",
+            "not allowed with sections:",
+        ),
+        (
+            "top-level actuators too",
+            ("sections:", "actuators: []\nsections:"),
+            "actuators",
+            "not allowed with sections:",
+        ),
     ],
 )
 def test_bad_section_files(tmp_path, label, edit, field, problem):
@@ -168,7 +244,10 @@ def test_bad_section_files(tmp_path, label, edit, field, problem):
 
 def test_one_section_list_is_refused(tmp_path):
     one = SECTIONS[: SECTIONS.index("  - name: upper")]
-    with pytest.raises(ConfigError, match=r"sections: must be a list of 2 or more sections \(a one-section arm uses the single-section form"):
+    with pytest.raises(
+        ConfigError,
+        match=r"sections: must be a list of 2 or more sections \(a one-section arm uses the single-section form",
+    ):
         ArmModel.from_yaml(write(tmp_path, one))
 
 
@@ -186,9 +265,21 @@ def test_tag_arc_positions_are_whole_arm(tmp_path):
     arm = ArmModel.from_yaml(write(tmp_path, SECTIONS + TAGS))
     assert [m.s for m in arm.tags.markers] == [0.0, 1.5, 2.0]
     for bad, field, problem in [
-        ("{id: 7, actuator: m3, s: 0.5}", "tags.markers[1].s", "actuator 'm3' is in section 1 (from 0), whose whole-arm arc positions are [1, 2]; got 0.5"),
-        ("{id: 7, actuator: m1, s: 1.5}", "tags.markers[1].s", "actuator 'm1' is in section 0 (from 0), whose whole-arm arc positions are [0, 1]; got 1.5"),
-        ("{id: 7, s: 2.5}", "tags.markers[1].s", "must be a whole-arm arc position in [0, 2] (2 sections), got 2.5"),
+        (
+            "{id: 7, actuator: m3, s: 0.5}",
+            "tags.markers[1].s",
+            "actuator 'm3' is in section 1 (from 0), whose whole-arm arc positions are [1, 2]; got 0.5",
+        ),
+        (
+            "{id: 7, actuator: m1, s: 1.5}",
+            "tags.markers[1].s",
+            "actuator 'm1' is in section 0 (from 0), whose whole-arm arc positions are [0, 1]; got 1.5",
+        ),
+        (
+            "{id: 7, s: 2.5}",
+            "tags.markers[1].s",
+            "must be a whole-arm arc position in [0, 2] (2 sections), got 2.5",
+        ),
     ]:
         with pytest.raises(ConfigError) as err:
             ArmModel.from_yaml(write(tmp_path, SECTIONS + TAGS.replace("{id: 7, actuator: m3, s: 1.5}", bad)))
@@ -207,20 +298,34 @@ def test_section_twists_are_each_sections_own_model():
     X = arm.section_twists(P)
     assert X.shape == (7, 3, 6)
     for k, model in enumerate(alone):
-        np.testing.assert_allclose(X[:, k], model.equilibrium_twist(P[:, 3 * k : 3 * k + 3]), rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(
+            X[:, k], model.equilibrium_twist(P[:, 3 * k : 3 * k + 3]), rtol=1e-13, atol=1e-15
+        )
         np.testing.assert_allclose(arm.section_twists(P[0])[k], X[0, k], rtol=1e-14, atol=1e-15)
     # The muscles differ, so the same pressures bend the sections differently.
     same = np.tile(P[0, :3], 3)
     Xs = arm.section_twists(same)
     assert abs(Xs[0, 5]) > 0 and not np.allclose(Xs[0], Xs[1])
-    np.testing.assert_allclose(arm.free_lengths(P), np.concatenate([m.free_lengths(P[:, 3 * k : 3 * k + 3]) for k, m in enumerate(alone)], axis=1))
-    np.testing.assert_allclose(arm.section_twists_from_lengths(arm.free_lengths(P)), X, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(
+        arm.free_lengths(P),
+        np.concatenate([m.free_lengths(P[:, 3 * k : 3 * k + 3]) for k, m in enumerate(alone)], axis=1),
+    )
+    np.testing.assert_allclose(
+        arm.section_twists_from_lengths(arm.free_lengths(P)), X, rtol=1e-13, atol=1e-15
+    )
 
 
 def test_tip_pose_is_the_product_of_exponentials():
-    for d, links in [(three_sections(), THREE_LINKS), (None, [np.eye(4), transform(rot_x(math.pi / 3), (0.02, 0.0, 0.0))])]:
+    for d, links in [
+        (three_sections(), THREE_LINKS),
+        (None, [np.eye(4), transform(rot_x(math.pi / 3), (0.02, 0.0, 0.0))]),
+    ]:
         arm = ArmModel.from_dict(d) if d else ArmModel.from_yaml(TWO)
-        alone = [section_alone(d, k) for k in range(3)] if d else [ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")] * 2
+        alone = (
+            [section_alone(d, k) for k in range(3)]
+            if d
+            else [ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")] * 2
+        )
         rng = np.random.default_rng(2)
         P = random_pressures(arm, rng, 5)
         tips = arm.tip_pose_for_pressures(P)
@@ -294,11 +399,15 @@ def test_centerlines_and_shape_per_section():
     for k in range(3):
         alone = section_alone(d, k)
         own = alone.actuator_centerlines(X[k], num=6)  # in the section's own base frame
-        np.testing.assert_allclose(lines[3 * k : 3 * k + 3], own @ bases[k][:3, :3].T + bases[k][:3, 3], atol=1e-12)
+        np.testing.assert_allclose(
+            lines[3 * k : 3 * k + 3], own @ bases[k][:3, :3].T + bases[k][:3, 3], atol=1e-12
+        )
     shape = arm.shape(X)
     for k in range(3):
         one = section_alone(d, k).shape(X[k])
-        assert shape.curvature[k] == pytest.approx(one.curvature) and shape.torsion[k] == pytest.approx(one.torsion, abs=1e-15)
+        assert shape.curvature[k] == pytest.approx(one.curvature) and shape.torsion[k] == pytest.approx(
+            one.torsion, abs=1e-15
+        )
     eq = arm.evaluate(p, num=6)
     np.testing.assert_allclose(eq.twist, X)
     np.testing.assert_allclose(eq.centerlines, lines)
@@ -342,7 +451,10 @@ def test_single_section_methods_refuse_with_what_to_use():
     arm = ArmModel.from_yaml(TWO)
     p = np.zeros(6)
     for call, match in [
-        (lambda: arm.equilibrium_twist(p), "equilibrium_twist .* for single-section arms; use section_twists"),
+        (
+            lambda: arm.equilibrium_twist(p),
+            "equilibrium_twist .* for single-section arms; use section_twists",
+        ),
         (lambda: arm.twist_from_lengths(arm.free_lengths(p)), "use section_twists_from_lengths"),
         (lambda: arm.A, "use arm.sections"),
         (lambda: arm.D, "use arm.sections"),
@@ -369,7 +481,9 @@ def test_pressures_are_checked_per_actuator_and_section():
         arm.free_lengths([0, 0, 0, 0, 0, 0, 0, 300e3, 0])
     arm.free_lengths([0, 0, 0, 0, 0, 300e3, 0, 200e3, 0])
     assert arm.pressure_problems([0, 0, 0, 0, 0, 300e3, 0, 250e3, math.nan]) == [
-        "m8: pressure 250000 Pa outside [0, 200000] Pa", "m9: pressure is nan"]
+        "m8: pressure 250000 Pa outside [0, 200000] Pa",
+        "m9: pressure is nan",
+    ]
     assert arm.pressure_problems(np.zeros(3)) == ["expected 9 pressures, got 3"]
     with pytest.raises(ValueError, match=r"must have shape \(9,\) or \(N, 9\)"):
         arm.section_twists(np.zeros(6))
@@ -419,7 +533,9 @@ def test_offline_sweep_covers_multi_section_arms(tmp_path, capsys):
         np.testing.assert_array_equal(row["twist"], xi)
         assert row["curvature"] == one.shape(xi).curvature
     assert main(["--config-dir", str(CONFIG), "--steps", "1", "--plot", str(tmp_path / "all.png")]) == 0
-    assert "arm two_section_spatial (6 muscles)" in capsys.readouterr().out and (tmp_path / "all.png").exists()
+    assert (
+        "arm two_section_spatial (6 muscles)" in capsys.readouterr().out and (tmp_path / "all.png").exists()
+    )
 
 
 # ---------------------------------------------------------------- Jacobian and pose targets
@@ -472,7 +588,7 @@ def test_tip_and_backbone_jacobians_match_central_differences():
             Jb = arm.backbone_jacobian(p, s)
             fd = central_difference(independent_pose(d, THREE_LINKS, s), p)
             np.testing.assert_allclose(Jb, fd, rtol=0, atol=1e-7 * max(np.abs(fd).max(), 1e-12))
-            np.testing.assert_array_equal(Jb[:, 3 * (min(int(s), 2) + 1):], 0.0)  # sections beyond s
+            np.testing.assert_array_equal(Jb[:, 3 * (min(int(s), 2) + 1) :], 0.0)  # sections beyond s
         np.testing.assert_allclose(arm.backbone_jacobian(p, [0.4, 3.0])[1], J, rtol=1e-13, atol=1e-20)
     P = rng.uniform(0, 380e3, (3, 9))
     np.testing.assert_allclose(arm.tip_jacobian(P)[1], arm.tip_jacobian(P[1]), rtol=1e-13, atol=1e-20)

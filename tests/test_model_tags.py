@@ -36,7 +36,10 @@ def by_hand(s, xi, g_oi, g_offset):
 
 def helical_truth_poses(xi):
     """The 8 rig tags of helical_50mm, in layout order, by hand (m3 then m2)."""
-    mounts = {"m3": polar_mount(0.0254, 4.1887902047863905, math.radians(15)), "m2": polar_mount(0.0254, 2.0943951023931953, math.radians(15))}
+    mounts = {
+        "m3": polar_mount(0.0254, 4.1887902047863905, math.radians(15)),
+        "m2": polar_mount(0.0254, 2.0943951023931953, math.radians(15)),
+    }
     off = urdf(OFFSET_RIG, [0, 0, 0])
     return np.array([by_hand(s, xi, mounts[m], off) for m in ("m3", "m2") for s in S_RIG])
 
@@ -83,7 +86,11 @@ def arm_with(tags, actuators=None):
         {
             "name": "t",
             "muscle": linear_muscle(),
-            "actuators": actuators or [{"name": "a", "radius": 0.03, "angle": 0.5}, {"name": "b", "xyz": [0.0, -0.02, 0.01], "rpy": [0.1, -0.2, 0.3]}],
+            "actuators": actuators
+            or [
+                {"name": "a", "radius": 0.03, "angle": 0.5},
+                {"name": "b", "xyz": [0.0, -0.02, 0.01], "rpy": [0.1, -0.2, 0.3]},
+            ],
             "tags": tags,
         }
     )
@@ -93,7 +100,11 @@ def test_backbone_tags_override_offsets_and_general_mounts():
     arm = arm_with(
         {
             "offset": {"xyz": [0.01, 0.0, 0.02], "rpy": [0.3, 0.0, -0.1]},
-            "markers": [{"id": 1, "actuator": "a", "s": 0.3}, {"id": 2, "s": 1.0}, {"id": 3, "actuator": "b", "s": 0.6, "offset": {"xyz": [0, 0, 0.05], "rpy": [0.2, 0.4, 0.6]}}],
+            "markers": [
+                {"id": 1, "actuator": "a", "s": 0.3},
+                {"id": 2, "s": 1.0},
+                {"id": 3, "actuator": "b", "s": 0.6, "offset": {"xyz": [0, 0, 0.05], "rpy": [0.2, 0.4, 0.6]}},
+            ],
         }
     )
     xi = np.array([0.4, 0.01, -0.02, 0.5, -1.0, 0.8])
@@ -111,7 +122,16 @@ def test_backbone_tags_override_offsets_and_general_mounts():
 def test_unknown_ids_and_arms_without_tags():
     with pytest.raises(ValueError, match="99"):
         HELICAL.tag_poses(np.zeros(6), ids=[6, 99])
-    plain = ArmModel.from_dict({"name": "p", "muscle": linear_muscle(), "actuators": [{"name": "a", "radius": 0.02, "angle": 0.0}, {"name": "b", "radius": 0.02, "angle": 3.14}]})
+    plain = ArmModel.from_dict(
+        {
+            "name": "p",
+            "muscle": linear_muscle(),
+            "actuators": [
+                {"name": "a", "radius": 0.02, "angle": 0.0},
+                {"name": "b", "radius": 0.02, "angle": 3.14},
+            ],
+        }
+    )
     assert plain.tags is None
     with pytest.raises(ValueError, match="no tag layout"):
         plain.tag_poses(np.zeros(6))
@@ -164,7 +184,9 @@ def test_missing_tags():
     for n in (5, 6, 7, 8):
         for _ in range(3):
             xi, T = HELICAL.equilibrium_twist(rng.uniform(0, 380e3, 3)), random_camera(rng)
-            seen = np.concatenate([[0], rng.choice(np.arange(1, 8), n - 1, replace=False)])  # base tag always seen
+            seen = np.concatenate(
+                [[0], rng.choice(np.arange(1, 8), n - 1, replace=False)]
+            )  # base tag always seen
             rng.shuffle(seen)
             poses = in_camera(T, helical_truth_poses(xi))[seen]
             fit = HELICAL.fit_tags(ids[seen].tolist(), poses)
@@ -216,7 +238,9 @@ def test_too_few_tags_and_a_missing_base_tag():
         HELICAL.fit_tags([6, 7, 7], G[:3])
     with pytest.raises(FitError, match="frame"):
         HELICAL.fit_tags(HELICAL.tags.ids, G, frame="world")
-    no_base = arm_with({"markers": [{"id": 1, "actuator": "a", "s": 0.5}, {"id": 2, "actuator": "b", "s": 1.0}]})
+    no_base = arm_with(
+        {"markers": [{"id": 1, "actuator": "a", "s": 0.5}, {"id": 2, "actuator": "b", "s": 1.0}]}
+    )
     with pytest.raises(FitError, match="base_transform"):
         no_base.fit_tags([1, 2], G[:2])
 
@@ -279,7 +303,9 @@ def test_estimate_base_transform_noiseless():
     rng = np.random.default_rng(9)
     T = random_camera(rng)
     twists = HELICAL.equilibrium_twist(rng.uniform(0, 380e3, (6, 3)))
-    caps = captures_of(T, twists, drop={(1, 0), (2, 3), (2, 2), (2, 1), (2, 5), (2, 6)})  # no base tag in 1, too few in 2
+    caps = captures_of(
+        T, twists, drop={(1, 0), (2, 3), (2, 2), (2, 1), (2, 5), (2, 6)}
+    )  # no base tag in 1, too few in 2
     est = estimate_base_transform(HELICAL, caps)
     np.testing.assert_allclose(est.transform, T, atol=1e-9)
     np.testing.assert_allclose(est.average, T, atol=1e-9)
@@ -313,7 +339,12 @@ def test_joint_refinement_with_orientations_beats_the_base_tag_average():
     average, joint = [], []
     for _ in range(4):
         T = random_camera(rng)
-        caps = captures_of(T, HELICAL.equilibrium_twist(rng.uniform(0, 380e3, (10, 3))), rng, drop={(c, 0) for c in range(1, 10)})
+        caps = captures_of(
+            T,
+            HELICAL.equilibrium_twist(rng.uniform(0, 380e3, (10, 3))),
+            rng,
+            drop={(c, 0) for c in range(1, 10)},
+        )
         est = estimate_base_transform(HELICAL, caps, orientations=True)
         average.append(rotation_error(est.average, T) + np.linalg.norm(est.average[:3, 3] - T[:3, 3]))
         joint.append(rotation_error(est.transform, T) + np.linalg.norm(est.transform[:3, 3] - T[:3, 3]))

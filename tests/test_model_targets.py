@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import ARMS, ARM_FILES
+from helpers import ARM_FILES, ARMS
 
 from cctm_model import ArmModel
 from cctm_model.lie.se3 import so3_exp, so3_log
@@ -101,7 +101,9 @@ def test_unreachable_targets_give_the_closest_reachable_tip(name):
         far[:3, 3] += rng.normal(size=3) * 0.1  # 10 cm off the reachable tip: out of reach
         far[:3, :3] = far[:3, :3] @ so3_exp(rng.normal(size=3) * 0.2)
         for position_only in (True, False):
-            sol = arm.solve_pressures_for_pose(far[:3, 3] if position_only else far, position_only=position_only)
+            sol = arm.solve_pressures_for_pose(
+                far[:3, 3] if position_only else far, position_only=position_only
+            )
             assert not sol.feasible and "not reachable" in sol.message
             assert inside(sol, lo, hi)
             achieved = np.hypot(sol.position_error, 0.0 if position_only else L * sol.orientation_error)
@@ -157,18 +159,36 @@ def test_bad_targets_and_arguments_are_refused():
     sheared[0, 1] += 0.01
     bottom[3, 0] = 0.1
     mirrored[:3, 0] *= -1
-    for bad, match in ((nan, "finite"), (inf, "finite"), (scaled, "not rigid"), (sheared, "not rigid"),
-                       (bottom, "not rigid"), (mirrored, "not rigid"), (T[:3], "shape"), (T[:3, 3], "position_only"),
-                       ([np.nan, 0, 0], "position_only"), ("pose", None)):
+    for bad, match in (
+        (nan, "finite"),
+        (inf, "finite"),
+        (scaled, "not rigid"),
+        (sheared, "not rigid"),
+        (bottom, "not rigid"),
+        (mirrored, "not rigid"),
+        (T[:3], "shape"),
+        (T[:3, 3], "position_only"),
+        ([np.nan, 0, 0], "position_only"),
+        ("pose", None),
+    ):
         with pytest.raises(ValueError, match=match):
             arm.solve_pressures_for_pose(bad)
     for bad in ([np.nan, 0.0, 0.0], [np.inf, 0.0, 0.0], [0.1, 0.2], nan, scaled, np.zeros((2, 2))):
         with pytest.raises(ValueError):
             arm.solve_pressures_for_pose(bad, position_only=True)
-    for kwargs in ({"weights": [1, 1, 1]}, {"weights": [1] * 5}, {"weights": [-1, 1, 1, 1, 1, 1]},
-                   {"weights": [np.nan] * 6}, {"weights": [0.0] * 6}, {"limits": (0.0, 1e9)},
-                   {"limits": (2e5, 1e5)}, {"initial": [0.0, 0.0]}, {"initial": [np.nan, 0.0, 0.0]},
-                   {"position_tolerance": -1.0}, {"orientation_tolerance": np.nan}):
+    for kwargs in (
+        {"weights": [1, 1, 1]},
+        {"weights": [1] * 5},
+        {"weights": [-1, 1, 1, 1, 1, 1]},
+        {"weights": [np.nan] * 6},
+        {"weights": [0.0] * 6},
+        {"limits": (0.0, 1e9)},
+        {"limits": (2e5, 1e5)},
+        {"initial": [0.0, 0.0]},
+        {"initial": [np.nan, 0.0, 0.0]},
+        {"position_tolerance": -1.0},
+        {"orientation_tolerance": np.nan},
+    ):
         with pytest.raises(ValueError):
             arm.solve_pressures_for_pose(T, **kwargs)
     with pytest.raises(ValueError, match="position weight"):

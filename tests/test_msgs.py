@@ -3,13 +3,13 @@
 Every field is filled with a non-default value (NaN in the helix fields, arrays of
 length 3), serialized with rclpy, deserialized, and compared field by field (NaN-aware).
 """
+
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
 
 import pytest
-
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3
 from rclpy.serialization import deserialize_message, serialize_message
@@ -181,9 +181,7 @@ EXPECTED_FIELDS = {
 @pytest.mark.parametrize("msg_type", list(EXPECTED_FIELDS), ids=lambda t: t.__qualname__)
 def test_fields_match_spec(msg_type):
     # dict order is the declaration order, which is also the wire order
-    assert list(msg_type.get_fields_and_field_types().items()) == list(
-        EXPECTED_FIELDS[msg_type].items()
-    )
+    assert list(msg_type.get_fields_and_field_types().items()) == list(EXPECTED_FIELDS[msg_type].items())
 
 
 def test_solve_pressures_request_and_response_round_trip():
@@ -191,8 +189,14 @@ def test_solve_pressures_request_and_response_round_trip():
     node exchange), the variable-length arrays included."""
     twist = Twist(linear=Vector3(x=0.4, y=-0.01, z=0.02), angular=Vector3(x=-4.2, y=0.3, z=math.nan))
     req = SolvePressures.Request(desired_twist=twist, weights=[1.0, 2.0, 0.0, 0.5, 1e-3, 7.0])
-    res = SolvePressures.Response(actuator_names=["m1", "m2", "m3"], pressures=[1e5, 0.0, 3.8e5], achieved_twist=twist,
-                                  residual=0.25, feasible=True, message="desired twist reached")
+    res = SolvePressures.Response(
+        actuator_names=["m1", "m2", "m3"],
+        pressures=[1e5, 0.0, 3.8e5],
+        achieved_twist=twist,
+        residual=0.25,
+        feasible=True,
+        message="desired twist reached",
+    )
     for msg in (req, res):
         assert_every_field_set(msg)
         assert_msg_equal(msg, round_trip(msg))
@@ -203,8 +207,15 @@ def test_solve_pose_request_and_response_round_trip():
 
     target = PoseStamped(header=header(), pose=pose(0.4, -0.01, 0.02, 0.0, 0.0, 0.3826834, 0.9238795))
     req = SolvePose.Request(target=target, position_only=True, weights=[1.0, 2.0, 0.5])
-    res = SolvePose.Response(actuator_names=["m1", "m2", "m3"], pressures=[1e5, 0.0, 3.8e5], reached_pose=target.pose,
-                             position_error=1.5e-3, orientation_error=math.nan, feasible=True, message="target reached")
+    res = SolvePose.Response(
+        actuator_names=["m1", "m2", "m3"],
+        pressures=[1e5, 0.0, 3.8e5],
+        reached_pose=target.pose,
+        position_error=1.5e-3,
+        orientation_error=math.nan,
+        feasible=True,
+        message="target reached",
+    )
     for msg in (req, res):
         assert_every_field_set(msg)
         assert_msg_equal(msg, round_trip(msg))

@@ -13,9 +13,9 @@ from helpers import ARMS
 from ros_harness import ros, wait_until  # noqa: F401
 
 from cctm_model import ArmModel
-from cctm_model.topics import stamp_to_ns
 from cctm_model.lie.se3 import rpy_to_matrix
 from cctm_model.ros.convert import matrix_from_pose, ns_to_stamp, poses_from_matrices, twist_from_msg
+from cctm_model.topics import stamp_to_ns
 from cctm_msgs.msg import EquilibriumState, TagObservations
 
 ARM_FILE = ARMS / "helical_50mm.yaml"
@@ -125,9 +125,13 @@ def test_without_the_base_tag_nothing_is_published_and_diagnostics_say_why(ros):
     assert res.successful, res.reason
     tw = send_until_answered(pub, twists, lambda st: capture(XI_TRUE, ids=no_base, stamp_ns=st))
     np.testing.assert_allclose(twist_from_msg(tw.twist), XI_TRUE, rtol=0, atol=1e-8)
-    assert not [m for m in list(twists) if stamp_to_ns(m.header.stamp) in unfitted], "a twist fitted without the base tag"
+    assert not [m for m in list(twists) if stamp_to_ns(m.header.stamp) in unfitted], (
+        "a twist fitted without the base tag"
+    )
     # Detections already in the base frame are fitted as they are.
-    tw = send_until_answered(pub, twists, lambda st: capture(XI_TRUE, ids=no_base, frame_id="arm_base", stamp_ns=st))
+    tw = send_until_answered(
+        pub, twists, lambda st: capture(XI_TRUE, ids=no_base, frame_id="arm_base", stamp_ns=st)
+    )
     np.testing.assert_allclose(twist_from_msg(tw.twist), XI_TRUE, rtol=0, atol=1e-8)
     (res,) = probe.set_parameters("fit_node", {"camera_to_base": [1.0, 2.0, 3.0, 0.0, 0.0, 90.0]})
     assert not res.successful and "degrees" in res.reason

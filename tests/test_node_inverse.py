@@ -15,8 +15,8 @@ from ros_harness import ros, wait_until  # noqa: F401
 from sensor_msgs.msg import FluidPressure
 
 from cctm_model import ArmModel
-from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_model.ros.convert import twist_from_msg, twist_to_msg
+from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_msgs.srv import SolvePressures
 
 ARM_FILE = ARMS / "helical_50mm.yaml"
@@ -62,7 +62,9 @@ def wait_solver(diags, lvl, *words, after=0):
         if st is not None and level(st) == lvl and all(w in st.message for w in words):
             return st
         if time.monotonic() > deadline:
-            pytest.fail(f"solver status never reached {lvl} {words}; last: {None if st is None else (level(st), st.message)}")
+            pytest.fail(
+                f"solver status never reached {lvl} {words}; last: {None if st is None else (level(st), st.message)}"
+            )
         time.sleep(0.02)
 
 
@@ -109,8 +111,11 @@ class Setpoints:
         self.probe = probe
 
     def wait_connected(self):
-        wait_until(lambda: all(self.probe.node.count_publishers(f"regulators/{a}/setpoint") > 0 for a in NAMES), STARTUP,
-                   "inverse_node setpoint publishers")
+        wait_until(
+            lambda: all(self.probe.node.count_publishers(f"regulators/{a}/setpoint") > 0 for a in NAMES),
+            STARTUP,
+            "inverse_node setpoint publishers",
+        )
 
     def count(self) -> int:
         return min(len(m) for m in self.msgs.values())
@@ -118,7 +123,9 @@ class Setpoints:
     def gauge(self, start=0) -> np.ndarray:
         """(k, n) gauge pressures of the messages from index ``start`` on (absolute - ATM)."""
         k = self.count()
-        return np.array([[m.fluid_pressure - ATM for m in self.msgs[a][start:k]] for a in NAMES]).T.reshape(-1, len(NAMES))
+        return np.array([[m.fluid_pressure - ATM for m in self.msgs[a][start:k]] for a in NAMES]).T.reshape(
+            -1, len(NAMES)
+        )
 
     def latest(self) -> np.ndarray:
         return np.array([self.msgs[a][-1].fluid_pressure - ATM for a in NAMES])
@@ -148,15 +155,21 @@ def command_first(sp: Setpoints, pub, gauge):
     send_until(pub, desired(ARM.equilibrium_twist(gauge)), at(sp, gauge), f"setpoints at {gauge}")
     t_got = time.time_ns()
     for a, m in sp.all_messages():
-        assert t_sent <= stamp_to_ns(m.header.stamp) <= t_got, (a, m.header.stamp)  # stamped now, not before, not copied
+        assert t_sent <= stamp_to_ns(m.header.stamp) <= t_got, (
+            a,
+            m.header.stamp,
+        )  # stamped now, not before, not copied
         assert abs(m.fluid_pressure - ATM - gauge[NAMES.index(a)]) <= 1.0, (a, m.fluid_pressure - ATM)
 
 
 def wait_sent_after(sp: Setpoints, t_ns: int, what: str):
     """Wait until every actuator has a setpoint stamped after ``t_ns`` (the node's clock is the
     host's): what the node published after an event the probe saw happen before ``t_ns``."""
-    wait_until(lambda: all(any(stamp_to_ns(m.header.stamp) > t_ns for m in list(sp.msgs[a])) for a in NAMES), WAIT,
-               f"setpoints sent after {what}")
+    wait_until(
+        lambda: all(any(stamp_to_ns(m.header.stamp) > t_ns for m in list(sp.msgs[a])) for a in NAMES),
+        WAIT,
+        f"setpoints sent after {what}",
+    )
 
 
 def check_limits(sp: Setpoints, p_min, p_max, since_ns=0):
@@ -215,7 +228,9 @@ def test_a_response_the_middleware_drops_is_held_resent_then_given_up(ros):
     proc = start_inverse(procs)
     xi = ARM.equilibrium_twist([0.5 * HI, 0.0, 0.2 * HI])
     assert probe.call(SolvePressures, "solve_pressures", request(xi), timeout=STARTUP).feasible
-    unmatched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    unmatched = QoSProfile(
+        depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
     deaf = probe.node.create_client(SolvePressures, "solve_pressures", qos_profile=unmatched)
     never = deaf.call_async(request(xi))
     wait_until(lambda: "holding the response" in procs.log_of(proc), WAIT, "the dropped response held")
@@ -236,8 +251,13 @@ def test_service_unreachable_absurd_and_bad_requests(ros):
     proc = start_inverse(procs)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     rng = np.random.default_rng(4)
-    absurd = [np.full(6, 1e12), np.full(6, -1e12), np.array([0, 0, 0, 0, 0, 50.0]), np.array([2.0, 0, 0, 0, 0, 0]),
-              np.array([0.01, 0, 0, 0, 0, 0])] + list(rng.normal(size=(5, 6)) * 10.0 ** rng.uniform(-1, 12, (5, 1)))
+    absurd = [
+        np.full(6, 1e12),
+        np.full(6, -1e12),
+        np.array([0, 0, 0, 0, 0, 50.0]),
+        np.array([2.0, 0, 0, 0, 0, 0]),
+        np.array([0.01, 0, 0, 0, 0, 0]),
+    ] + list(rng.normal(size=(5, 6)) * 10.0 ** rng.uniform(-1, 12, (5, 1)))
     for xi in absurd:
         res = probe.call(SolvePressures, "solve_pressures", request(xi), timeout=STARTUP)
         assert not res.feasible, (xi, res.message)
@@ -295,12 +315,19 @@ def test_topic_requests_drive_setpoints_inside_the_limits(ros):
 
     # A batch of random absurd requests: never outside [p_min, p_max].
     rng = np.random.default_rng(8)
-    batch = list(rng.normal(size=(15, 6)) * 10.0 ** rng.uniform(-2, 12, (15, 1))) + [np.full(6, 1e12), np.full(6, -1e12)]
+    batch = list(rng.normal(size=(15, 6)) * 10.0 ** rng.uniform(-2, 12, (15, 1))) + [
+        np.full(6, 1e12),
+        np.full(6, -1e12),
+    ]
     last = rng.normal(size=6) * 1e6
     batch.append(last)
     for i, xi in enumerate(batch, start=1):
         pub.publish(desired(xi))  # one at a time: none lost to the subscription's queue
-        wait_until(lambda: procs.log_of(proc).count("desired_twist infeasible (residual") >= i, WAIT, f"absurd request {i} handled")
+        wait_until(
+            lambda: procs.log_of(proc).count("desired_twist infeasible (residual") >= i,
+            WAIT,
+            f"absurd request {i} handled",
+        )
     settled_on(sp, ARM.solve_pressures(last, limits=(p_min, p_max)).pressures)
     wait_solver(diags, WARN, "infeasible")
     wait_until(lambda: check_limits(sp, p_min, p_max) > 100, WAIT, "100 setpoints, all inside the limits")
@@ -339,7 +366,9 @@ def test_slew_rate_limits_every_setpoint_step(ros):
     g = sp.gauge()
     assert len(g) > 2 * 35  # ramps of 350 and 380 kPa at 10 kPa per step
     steps = np.abs(np.diff(g, axis=0))
-    assert steps.max() <= slew / rate + 1e-6, steps.max()  # from the lowest pressure on: no jump to the first target
+    assert steps.max() <= slew / rate + 1e-6, (
+        steps.max()
+    )  # from the lowest pressure on: no jump to the first target
     assert np.all((g >= LO) & (g <= HI))
     assert_clean_stop(procs, proc)
 
@@ -376,7 +405,9 @@ def test_setpoint_rate_and_slew_changes_at_runtime_reach_the_ramp(ros):
     np.testing.assert_allclose(g[0], first, rtol=0, atol=1.0)
     steps = np.abs(np.diff(g, axis=0))
     assert steps.max() <= slew / rate + 1e-6, steps.max()
-    moving = steps[:, 0][steps[:, 0] > 1.0]  # actuator 0: 300 -> 20 kPa, the farthest (sub-Pa: the solver's last digits)
+    moving = steps[:, 0][
+        steps[:, 0] > 1.0
+    ]  # actuator 0: 300 -> 20 kPa, the farthest (sub-Pa: the solver's last digits)
     assert len(moving) == 35, moving  # 280 kPa down at 8 kPa per message
     np.testing.assert_allclose(moving, slew / rate, rtol=0, atol=1.0)
     assert_clean_stop(procs, proc)
@@ -397,14 +428,19 @@ def test_lowering_pressure_max_at_runtime_clamps_setpoints(ros):
     assert res.successful, res.reason
     t_set = time.time_ns()
     settled_on(sp, np.minimum(high, 200e3))
-    wait_until(lambda: check_limits(sp, LO, 200e3, since_ns=t_set) > 10, WAIT, "10 setpoints inside the new limits")
+    wait_until(
+        lambda: check_limits(sp, LO, 200e3, since_ns=t_set) > 10, WAIT, "10 setpoints inside the new limits"
+    )
     # New requests are solved inside the new limits, by the service too.
     res = probe.call(SolvePressures, "solve_pressures", request(ARM.equilibrium_twist(high)))
     assert not res.feasible and max(res.pressures) <= 200e3 + 1e-6
 
     refused = [
         ({"pressure_max": 400e3}, "pressure_max"),  # above the muscle's range (rclpy's range check)
-        ({"pressure_max": HI * (1 + 1e-7)}, "outside the muscle's pressure range"),  # inside rclpy's 1e-6 edge tolerance
+        (
+            {"pressure_max": HI * (1 + 1e-7)},
+            "outside the muscle's pressure range",
+        ),  # inside rclpy's 1e-6 edge tolerance
         ({"pressure_min": -1.0}, "pressure_min"),
         ({"pressure_min": 250e3}, "must be below pressure_max"),
         ({"pressure_max": math.nan}, "pressure_max"),
@@ -424,7 +460,9 @@ def test_lowering_pressure_max_at_runtime_clamps_setpoints(ros):
     assert not res.successful and "must be below" in res.reason
     t_set = time.time_ns()
     settled_on(sp, np.clip(high, 100e3, 200e3))
-    wait_until(lambda: check_limits(sp, 100e3, 200e3, since_ns=t_set) > 5, WAIT, "5 setpoints inside [100, 200] kPa")
+    wait_until(
+        lambda: check_limits(sp, 100e3, 200e3, since_ns=t_set) > 5, WAIT, "5 setpoints inside [100, 200] kPa"
+    )
     assert_clean_stop(procs, proc)
 
 
@@ -438,9 +476,15 @@ def test_weights_tolerance_and_atmosphere_reach_the_solver(ros):
     procs, probe = ros
     proc = start_inverse(procs, {"atmospheric_pressure": atm, "default_weights": default})
     sp = Setpoints(probe)
-    xi = ARM.equilibrium_twist(np.array([120e3, 200e3, 60e3])) + np.array([0.02, 0.0, 0.0, 0.3, 0.0, 0.0])  # off the reachable set
+    xi = ARM.equilibrium_twist(np.array([120e3, 200e3, 60e3])) + np.array(
+        [0.02, 0.0, 0.0, 0.3, 0.0, 0.0]
+    )  # off the reachable set
     answers = {}
-    for name, weights in [("stretch", [10.0, 1, 1, 0.1, 1, 1]), ("torsion", [0.1, 1, 1, 10.0, 1, 1]), ("default", [])]:
+    for name, weights in [
+        ("stretch", [10.0, 1, 1, 0.1, 1, 1]),
+        ("torsion", [0.1, 1, 1, 10.0, 1, 1]),
+        ("default", []),
+    ]:
         res = probe.call(SolvePressures, "solve_pressures", request(xi, weights), timeout=STARTUP)
         want = ARM.solve_pressures(xi, weights=weights or default)
         assert not res.feasible and not want.feasible
@@ -452,7 +496,9 @@ def test_weights_tolerance_and_atmosphere_reach_the_solver(ros):
     assert np.abs(answers["default"] - unit).max() > 1e3  # default_weights, not ones, for an empty request
 
     # feasibility_tolerance decides the verdict on the same residual.
-    (r,) = probe.set_parameters("inverse_node", {"feasibility_tolerance": 2.0 * ARM.solve_pressures(xi, weights=default).residual})
+    (r,) = probe.set_parameters(
+        "inverse_node", {"feasibility_tolerance": 2.0 * ARM.solve_pressures(xi, weights=default).residual}
+    )
     assert r.successful, r.reason
     res = probe.call(SolvePressures, "solve_pressures", request(xi))
     assert res.feasible, res.message
@@ -462,9 +508,15 @@ def test_weights_tolerance_and_atmosphere_reach_the_solver(ros):
     pub = probe.publisher(TwistStamped, "desired_twist")
     wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
     p_true = np.array([250e3, 60e3, 180e3])
-    send_until(pub, desired(ARM.equilibrium_twist(p_true)),
-               lambda: sp.count() > 0 and np.allclose([sp.msgs[a][-1].fluid_pressure for a in NAMES], p_true + atm, atol=1.0),
-               "setpoints at p_true + 95 kPa")
+    send_until(
+        pub,
+        desired(ARM.equilibrium_twist(p_true)),
+        lambda: (
+            sp.count() > 0
+            and np.allclose([sp.msgs[a][-1].fluid_pressure for a in NAMES], p_true + atm, atol=1.0)
+        ),
+        "setpoints at p_true + 95 kPa",
+    )
     assert_clean_stop(procs, proc)
 
 
@@ -495,8 +547,11 @@ def test_use_loaded_model_solves_for_the_loaded_tip(ros):
     np.testing.assert_allclose(res.pressures, unloaded.pressures, atol=1.0)
     assert np.abs(unloaded.pressures - p_true).max() > 100.0  # the sag matters: the answers differ
 
-    for change, words in [({"gravity": [0.0, -9.81]}, "3 finite values"), ({"gravity": [math.nan, 0.0, 0.0]}, "3 finite values"),
-                          ({"tip_mass": -1.0}, "tip_mass")]:
+    for change, words in [
+        ({"gravity": [0.0, -9.81]}, "3 finite values"),
+        ({"gravity": [math.nan, 0.0, 0.0]}, "3 finite values"),
+        ({"tip_mass": -1.0}, "tip_mass"),
+    ]:
         (r,) = probe.set_parameters("inverse_node", change)
         assert not r.successful and words in r.reason, (change, r.reason)
     assert_clean_stop(procs, proc)
@@ -552,8 +607,9 @@ def test_solve_pose_service_answers_without_moving_the_arm(ros):
         assert list(res.actuator_names) == NAMES
         assert res.position_error <= 1e-6 and res.orientation_error <= 1e-6
         # the reached pose is the tip of the answered pressures (a float32-free round trip)
-        np.testing.assert_allclose(matrix_from_pose(res.reached_pose), ARM.tip_pose_for_pressures(np.array(res.pressures)),
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            matrix_from_pose(res.reached_pose), ARM.tip_pose_for_pressures(np.array(res.pressures)), atol=1e-9
+        )
         np.testing.assert_allclose(matrix_from_pose(res.reached_pose)[:3, 3], T[:3, 3], atol=1e-6)
         res = probe.call(SolvePose, "solve_pose", pose_request(T, position_only=True, weights=[1, 1, 1]))
         assert res.feasible and res.position_error <= 1e-6 and math.isnan(res.orientation_error), res.message
@@ -565,9 +621,17 @@ def test_solve_pose_service_answers_without_moving_the_arm(ros):
     assert not res.feasible and "not reachable" in res.message and res.position_error > 0.05
     assert all(LO <= p <= HI for p in res.pressures)
     # another frame, NaN, a zero quaternion: refused with a reason, no pressures
-    for req, words in ((pose_request(T, frame="camera"), "frame_id"), (pose_request(T, frame=""), "frame_id")):
+    for req, words in (
+        (pose_request(T, frame="camera"), "frame_id"),
+        (pose_request(T, frame=""), "frame_id"),
+    ):
         res = probe.call(SolvePose, "solve_pose", req)
-        assert not res.feasible and res.message.startswith("refused") and words in res.message and len(res.pressures) == 0
+        assert (
+            not res.feasible
+            and res.message.startswith("refused")
+            and words in res.message
+            and len(res.pressures) == 0
+        )
     nan = pose_request(T)
     nan.target.pose.position.y = math.nan
     zero = pose_request(T)
@@ -592,16 +656,31 @@ def test_desired_pose_and_position_drive_setpoints_inside_the_limits_with_the_sl
     procs, probe = ros
     p_min, p_max = 40e3, 300e3
     slew, rate = 2e6, 50.0  # at most 40 kPa per message
-    proc = start_inverse(procs, {"pressure_min": p_min, "pressure_max": p_max, "max_slew_rate": slew,
-                                 "setpoint_rate": rate, "frame_id": "arm1/arm_base"})
+    proc = start_inverse(
+        procs,
+        {
+            "pressure_min": p_min,
+            "pressure_max": p_max,
+            "max_slew_rate": slew,
+            "setpoint_rate": rate,
+            "frame_id": "arm1/arm_base",
+        },
+    )
     sp = Setpoints(probe)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     pose_pub = probe.publisher(PoseStamped, "desired_pose")
     point_pub = probe.publisher(PointStamped, "desired_position")
     sp.wait_connected()
     twist_pub = probe.publisher(TwistStamped, "desired_twist")
-    wait_until(lambda: pose_pub.get_subscription_count() > 0 and point_pub.get_subscription_count() > 0
-               and twist_pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_* subscriptions")
+    wait_until(
+        lambda: (
+            pose_pub.get_subscription_count() > 0
+            and point_pub.get_subscription_count() > 0
+            and twist_pub.get_subscription_count() > 0
+        ),
+        STARTUP,
+        "inverse_node desired_* subscriptions",
+    )
     # The setpoints connected before the ramps: a first target at pressure_min, where the ramp
     # starts (that it does is SetpointRamp's, tests/test_setpoint_ramp.py).
     command_first(sp, twist_pub, np.full(3, p_min))
@@ -618,10 +697,17 @@ def test_desired_pose_and_position_drive_setpoints_inside_the_limits_with_the_sl
 
     # Each first message on a topic is sent until its setpoints arrive (the same target again).
     first = np.array([250e3, 60e3, 180e3])
-    send_until(pose_pub, pose_msg(ARM.tip_pose_for_pressures(first)), at(sp, first), "the desired_pose setpoints")
+    send_until(
+        pose_pub, pose_msg(ARM.tip_pose_for_pressures(first)), at(sp, first), "the desired_pose setpoints"
+    )
     wait_solver(diags, OK, "feasible")
     second = np.array([50e3, 290e3, 100e3])
-    send_until(point_pub, point_msg(ARM.tip_pose_for_pressures(second)[:3, 3]), at(sp, second), "the desired_position setpoints")
+    send_until(
+        point_pub,
+        point_msg(ARM.tip_pose_for_pressures(second)[:3, 3]),
+        at(sp, second),
+        "the desired_position setpoints",
+    )
     g = sp.gauge()
     assert np.abs(np.diff(g, axis=0)).max() <= slew / rate + 1e-6  # from pressure_min on: ramped, no jump
 
@@ -637,8 +723,14 @@ def test_desired_pose_and_position_drive_setpoints_inside_the_limits_with_the_sl
     wait_solver(diags, ERROR, "refused request", "frame_id")
     pose_pub.publish(pose_msg(np.full((4, 4), math.nan)))
     point_pub.publish(point_msg([math.nan, 0.0, 0.0]))
-    wait_until(lambda: procs.log_of(proc).count("desired_position refused") >= 2 and "desired_pose refused" in procs.log_of(proc),
-               WAIT, "the three refusals handled")
+    wait_until(
+        lambda: (
+            procs.log_of(proc).count("desired_position refused") >= 2
+            and "desired_pose refused" in procs.log_of(proc)
+        ),
+        WAIT,
+        "the three refusals handled",
+    )
     wait_sent_after(sp, time.time_ns(), "the refusals")
     g = sp.gauge(mark)  # one count: setpoints keep arriving meanwhile
     np.testing.assert_allclose(g, np.broadcast_to(held, g.shape), rtol=0, atol=1e-6)

@@ -18,8 +18,8 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cctm_model import ArmModel
-from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_model.ros.convert import matrix_from_pose, ns_to_stamp, twist_from_msg
+from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_msgs.msg import EquilibriumState
 
 ARM_FILE = ARMS / "helical_50mm.yaml"
@@ -65,7 +65,9 @@ def wait_status(diags, name, lvl, *words, after=0, timeout=WAIT):
             return st
         if time.monotonic() > deadline:
             last = None if st is None else (level(st), st.message)
-            pytest.fail(f"timed out after {timeout:.1f} s waiting for {name} at level {lvl} with {words}; last: {last}")
+            pytest.fail(
+                f"timed out after {timeout:.1f} s waiting for {name} at level {lvl} with {words}; last: {last}"
+            )
         time.sleep(0.02)
 
 
@@ -85,7 +87,11 @@ class Regulators:
         self._thread = None
 
     def wait_matched(self):
-        wait_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values()), STARTUP, "model_node subscriptions")
+        wait_until(
+            lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values()),
+            STARTUP,
+            "model_node subscriptions",
+        )
 
     def start(self):
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -194,7 +200,9 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
     sets = [rng.uniform(LO, HI, 3) for _ in range(5)] + [np.array([LO, HI, 0.5 * HI])]
     for k, gauge in enumerate(sets):
         # Distinct stamps per actuator; the newest is not always the last one sent.
-        stamps = [1_700_000_000_000_000_000 + k * 10**9 + off for off in rng.permutation([10, 20_000, 3_000_000])]
+        stamps = [
+            1_700_000_000_000_000_000 + k * 10**9 + off for off in rng.permutation([10, 20_000, 3_000_000])
+        ]
         for pub, g, st in zip(pubs, gauge, stamps):
             msg = FluidPressure(fluid_pressure=float(g + ATM), variance=0.0)
             msg.header.stamp = ns_to_stamp(int(st))
@@ -203,8 +211,14 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
         tw = wait_until(lambda: by_stamp(twists, newest), WAIT, f"twist of set {k}")
         st = wait_until(lambda: by_stamp(states, newest), WAIT, f"state of set {k}")
         bb = wait_until(lambda: by_stamp(backbones, newest), WAIT, f"backbone of set {k}")
-        mk = wait_until(lambda: next((m for m in list(markers) if m.markers and stamp_to_ns(m.markers[0].header.stamp) == newest), None),
-                        WAIT, f"markers of set {k}")
+        mk = wait_until(
+            lambda: next(
+                (m for m in list(markers) if m.markers and stamp_to_ns(m.markers[0].header.stamp) == newest),
+                None,
+            ),
+            WAIT,
+            f"markers of set {k}",
+        )
         tip = wait_until(lambda: by_stamp(tips, newest), WAIT, f"tip of set {k}")
 
         p = np.asarray(gauge) + ATM - ATM  # the node's own arithmetic: absolute - atmospheric
@@ -218,7 +232,14 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
         np.testing.assert_allclose(st.free_lengths, ARM.free_lengths(p), rtol=0, atol=1e-12)
         np.testing.assert_allclose(twist_from_msg(st.twist), xi, rtol=0, atol=1e-9)
         shape = ARM.shape(xi)
-        for field in ("arc_length", "curvature", "bending_plane_angle", "torsion", "helix_radius", "helix_pitch"):
+        for field in (
+            "arc_length",
+            "curvature",
+            "bending_plane_angle",
+            "torsion",
+            "helix_radius",
+            "helix_pitch",
+        ):
             want, got = getattr(shape, field), getattr(st, field)
             assert (math.isnan(want) and math.isnan(got)) or got == pytest.approx(want, abs=1e-9), field
         assert_pose_close(st.tip_pose, ARM.tip_pose(xi))
@@ -278,12 +299,16 @@ def test_stale_regulator_stops_the_twist_until_it_returns(ros):
         st = wait_status(diags, "model_node: m2", ERROR, "stale", after=mark)
         stale_seen = time.time_ns()  # the node has called m2 stale: no round from here on may be used
         assert "no pressure for" in st.message
-        overall = wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "m2", "stale", after=mark)
+        overall = wait_status(
+            diags, "model_node: equilibrium", ERROR, "not publishing", "m2", "stale", after=mark
+        )
         assert "m1" not in overall.message and "m3" not in overall.message
         assert level(latest_status(diags, "model_node: m1", mark)) == OK
         # m1 and m3 keep coming (20 rounds of them), and the level is held (re-sent every
         # diagnostics_period after those rounds), not a one-off.
-        wait_until(lambda: len(regs.rounds_since(stale_seen)) >= 20, WAIT, "m1 and m3 rounds while m2 is stale")
+        wait_until(
+            lambda: len(regs.rounds_since(stale_seen)) >= 20, WAIT, "m1 and m3 rounds while m2 is stale"
+        )
         mark = len(diags)
         wait_status(diags, "model_node: m2", ERROR, "stale", after=mark)
         bad = {t for t, sent in regs.rounds_since(stale_seen) if "m2" not in sent}
@@ -293,11 +318,19 @@ def test_stale_regulator_stops_the_twist_until_it_returns(ros):
         regs.values["m2"] = ATM + 150e3  # back
         # The twist of a round with m2 in it (stamps are per round): DDS keeps one topic in
         # order, so every twist the node made before it has reached the probe too.
-        wait_until(lambda: any(stamp_of(t) in {r for r, sent in regs.rounds_since(stale_seen) if "m2" in sent} for t in list(twists)),
-                   WAIT, "a twist after m2 returned")
+        wait_until(
+            lambda: any(
+                stamp_of(t) in {r for r, sent in regs.rounds_since(stale_seen) if "m2" in sent}
+                for t in list(twists)
+            ),
+            WAIT,
+            "a twist after m2 returned",
+        )
         wait_status(diags, "model_node: m2", OK, after=mark)
         wait_status(diags, "model_node: equilibrium", OK, "publishing", after=mark)
-        assert not [stamp_of(t) for t in list(twists) if stamp_of(t) in bad], "twist published from a round while m2 was stale"
+        assert not [stamp_of(t) for t in list(twists) if stamp_of(t) in bad], (
+            "twist published from a round while m2 was stale"
+        )
         xi = twist_from_msg(twists[-1].twist)
         np.testing.assert_allclose(xi, ARM.equilibrium_twist([100e3, 150e3, 50e3]), atol=1e-9)
     finally:
@@ -322,6 +355,7 @@ def test_nan_and_out_of_range_pressures_are_errors_and_never_used(ros):
             (ATM + 512e3, "pressure 512000 Pa outside [0, 380000] Pa"),
             (ATM - 10e3, "pressure -10000 Pa outside [0, 380000] Pa"),
         ]
+
         def is_bad(v) -> bool:
             return not (isinstance(v, float) and math.isfinite(v)) or v == value
 
@@ -331,15 +365,28 @@ def test_nan_and_out_of_range_pressures_are_errors_and_never_used(ros):
             wait_status(diags, "model_node: m3", ERROR, words, after=mark)
             wait_status(diags, "model_node: equilibrium", ERROR, "not publishing", "m3", after=mark)
             seen = time.time_ns()  # the node has m3 in error: no round from here on may give a state
-            wait_until(lambda: sum(is_bad(sent.get("m3")) for _, sent in regs.rounds_since(seen)) >= 10, WAIT, f"rounds with m3 {value}")
+            wait_until(
+                lambda: sum(is_bad(sent.get("m3")) for _, sent in regs.rounds_since(seen)) >= 10,
+                WAIT,
+                f"rounds with m3 {value}",
+            )
             bad = {t for t, sent in regs.rounds_since(seen) if is_bad(sent.get("m3"))}
             mark = len(diags)
             regs.values["m3"] = ATM + good[2]
             # A state from a round with the good m3 again; the state topic is in order, so
             # any state from the bad rounds would have arrived before it.
-            wait_until(lambda: any(stamp_of(m) in {t for t, sent in regs.rounds_since(seen) if sent.get("m3") == ATM + good[2]}
-                                   for m in list(states)), WAIT, f"recovery after {value}")
-            assert not [m.pressures for m in list(states) if stamp_of(m) in bad], f"published from a round with m3 {value}"
+            wait_until(
+                lambda: any(
+                    stamp_of(m)
+                    in {t for t, sent in regs.rounds_since(seen) if sent.get("m3") == ATM + good[2]}
+                    for m in list(states)
+                ),
+                WAIT,
+                f"recovery after {value}",
+            )
+            assert not [m.pressures for m in list(states) if stamp_of(m) in bad], (
+                f"published from a round with m3 {value}"
+            )
             wait_status(diags, "model_node: m3", OK, after=mark)
             wait_status(diags, "model_node: equilibrium", OK, after=mark)
 
@@ -347,8 +394,14 @@ def test_nan_and_out_of_range_pressures_are_errors_and_never_used(ros):
         for value, clipped in ((ATM - 1500.0, LO), (ATM + HI + 1500.0, HI)):
             n = len(states)
             regs.values["m3"] = value
-            wait_until(lambda: len(states) > n + 2 and states[-1].pressures[2] == clipped, WAIT, f"clipped {value - ATM} Pa")
-            np.testing.assert_allclose(twist_from_msg(states[-1].twist), ARM.equilibrium_twist([*good[:2], clipped]), atol=1e-9)
+            wait_until(
+                lambda: len(states) > n + 2 and states[-1].pressures[2] == clipped,
+                WAIT,
+                f"clipped {value - ATM} Pa",
+            )
+            np.testing.assert_allclose(
+                twist_from_msg(states[-1].twist), ARM.equilibrium_twist([*good[:2], clipped]), atol=1e-9
+            )
     finally:
         regs.stop()
 
@@ -366,7 +419,9 @@ def test_invalid_parameter_sets_are_refused_and_valid_ones_apply(ros):
     backbones = probe.collect(PoseArray, "equilibrium/backbone", qos=500)
     regs = Regulators(probe)
     regs.wait_matched()
-    wait_until(lambda: probe.node.count_publishers("equilibrium/backbone") > 0, STARTUP, "model_node publishers")
+    wait_until(
+        lambda: probe.node.count_publishers("equilibrium/backbone") > 0, STARTUP, "model_node publishers"
+    )
 
     refused = [
         ({"num_samples": 1}, "num_samples"),
@@ -392,7 +447,11 @@ def test_invalid_parameter_sets_are_refused_and_valid_ones_apply(ros):
         assert res.successful, res.reason
         (res,) = probe.set_parameters("model_node", {"frame_id": "base_link"})
         assert res.successful, res.reason
-        wait_until(lambda: len(backbones[-1].poses) == 7 and backbones[-1].header.frame_id == "base_link", WAIT, "7 poses in base_link")
+        wait_until(
+            lambda: len(backbones[-1].poses) == 7 and backbones[-1].header.frame_id == "base_link",
+            WAIT,
+            "7 poses in base_link",
+        )
     finally:
         regs.stop()
     assert_clean_stop(procs, proc)
@@ -428,7 +487,11 @@ def test_namespace_remap_moves_every_topic_but_diagnostics(ros):
     assert all(probe.node.count_subscribers(f"/regulators/{a}/pressure") == 0 for a in NAMES)
     regs.start()
     try:
-        wait_until(lambda: len(twists) >= 3 and len(backbones) >= 3 and tips, WAIT, "twists on /arm1/equilibrium/twist")
+        wait_until(
+            lambda: len(twists) >= 3 and len(backbones) >= 3 and tips,
+            WAIT,
+            "twists on /arm1/equilibrium/twist",
+        )
         # The arm's statuses carry its namespace (two arms never collide on /diagnostics) ...
         eq = wait_status(diags, "arm1/model_node: equilibrium", OK, "publishing")
         st = latest_status(diags, "arm1/model_node: m1")
@@ -436,14 +499,24 @@ def test_namespace_remap_moves_every_topic_but_diagnostics(ros):
         assert any(kv.value == "/arm1/regulators/m1/pressure" for kv in st.values), st.values
         assert latest_status(diags, "model_node: equilibrium") is None
         # ... and so do its frames: arm1/arm_base, without tf2's forbidden leading '/'
-        assert twists[-1].header.frame_id == backbones[-1].header.frame_id == tips[-1].header.frame_id == "arm1/arm_base"
+        assert (
+            twists[-1].header.frame_id
+            == backbones[-1].header.frame_id
+            == tips[-1].header.frame_id
+            == "arm1/arm_base"
+        )
     finally:
         regs.stop()
-    np.testing.assert_allclose(twist_from_msg(twists[-1].twist), ARM.equilibrium_twist([100e3, 200e3, 50e3]), atol=1e-9)
+    np.testing.assert_allclose(
+        twist_from_msg(twists[-1].twist), ARM.equilibrium_twist([100e3, 200e3, 50e3]), atol=1e-9
+    )
     # Nothing on the root namespace's topic, and no publisher of it on the graph (where the
     # node's /arm1 publishers are, as their messages came).
     assert stray == []
-    assert probe.node.count_publishers("/equilibrium/twist") == 0 and probe.node.count_publishers("/arm1/equilibrium/twist") > 0
+    assert (
+        probe.node.count_publishers("/equilibrium/twist") == 0
+        and probe.node.count_publishers("/arm1/equilibrium/twist") > 0
+    )
     assert_clean_stop(procs, proc)
 
 
@@ -466,7 +539,10 @@ def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
     first = twists.index(mine[0])
     assert all(stamp_of(t) == stamp for t in twists[first:])  # the timer repeats the latest set only
     assert all(stamp_of(t) in warm_up for t in twists[:first])
-    np.testing.assert_allclose(twist_from_msg(mine[0].twist), ARM.equilibrium_twist([300e3, 10e3, 120e3]), atol=1e-9)
+    np.testing.assert_allclose(
+        twist_from_msg(mine[0].twist), ARM.equilibrium_twist([300e3, 10e3, 120e3]), atol=1e-9
+    )
+
     # ...until the set goes stale (1 s): then silence. The node says so, and says it again
     # (three more reports at diagnostics_period 0.5 s), its count of twists published held:
     # no repeat after the set went stale (the staleness rule itself is test_pressure_set's).
@@ -491,7 +567,9 @@ def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
     # Every twist published before it has come (one topic is in order): no more than the
     # node had counted when the set went stale.
     before = [t for t in list(twists) if stamp_of(t) != stamp2]
-    assert len(before) <= held, f"{len(before)} twists before the next set, {held} published when the set went stale"
+    assert len(before) <= held, (
+        f"{len(before)} twists before the next set, {held} published when the set went stale"
+    )
     assert_clean_stop(procs, proc)
 
 
@@ -525,10 +603,16 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     # The mixed set would carry the stamp t1 too (its newest), and come first on the topic:
     # the first state stamped t1 is the one from the sample taken together.
     st = wait_until(lambda: by_stamp(states, t1), WAIT, "the state of the second sample")
-    mixed = [list(m.pressures) for m in list(states) if stamp_of(m) == t1 and not np.allclose(m.pressures, [300e3, 220e3, 70e3], atol=1e-6)]
+    mixed = [
+        list(m.pressures)
+        for m in list(states)
+        if stamp_of(m) == t1 and not np.allclose(m.pressures, [300e3, 220e3, 70e3], atol=1e-6)
+    ]
     assert not mixed, f"a set spread over 9.5 ms was published with sync_tolerance 1 ms: {mixed}"
     np.testing.assert_allclose(st.pressures, [300e3, 220e3, 70e3], atol=1e-6)
-    np.testing.assert_allclose(twist_from_msg(st.twist), ARM.equilibrium_twist([300e3, 220e3, 70e3]), atol=1e-9)
+    np.testing.assert_allclose(
+        twist_from_msg(st.twist), ARM.equilibrium_twist([300e3, 220e3, 70e3]), atol=1e-9
+    )
     assert n_states() == 2
 
     # Regulators that keep sampling 5 ms apart: WARN after stale_timeout, nothing published.
@@ -544,8 +628,14 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
 
         # The spread is 5 ms between rounds (a report caught between two rounds shows the gap
         # to the previous one, however long the probe took): wait for a report of 5 ms.
-        wait_until(lambda: (x := latest_status(diags, "model_node: equilibrium", mark)) is not None and spread_of(x) == "0.0050",
-                   WAIT, "a report of the 5 ms stamp spread")
+        wait_until(
+            lambda: (
+                (x := latest_status(diags, "model_node: equilibrium", mark)) is not None
+                and spread_of(x) == "0.0050"
+            ),
+            WAIT,
+            "a report of the 5 ms stamp spread",
+        )
         for a in NAMES:
             assert level(latest_status(diags, f"model_node: {a}", mark)) == OK  # the data itself is fine
         assert n_states() == 2
@@ -564,7 +654,9 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     assert res.successful, res.reason
     t2 = time.time_ns()
     send(NAMES, [10e3, 20e3, 30e3], t2)
-    wait_until(lambda: by_stamp(states, t2), WAIT, "the set after sync was switched off")  # DDS orders per topic only
+    wait_until(
+        lambda: by_stamp(states, t2), WAIT, "the set after sync was switched off"
+    )  # DDS orders per topic only
     send(["m2"], [40e3], t2 + 50_000_000)
     send(["m1", "m3"], [50e3, 60e3], t2 - 50_000_000)
     st = wait_until(lambda: by_stamp(states, t2 + 50_000_000), WAIT, "the mixed set, with sync off")
@@ -578,7 +670,9 @@ def test_sigusr1_prints_the_stacks_and_the_node_keeps_running(ros):
 
     procs, probe = ros
     proc = start_model(procs)
-    wait_until(lambda: probe.node.count_publishers("equilibrium/twist") > 0, STARTUP, "model_node on the graph")
+    wait_until(
+        lambda: probe.node.count_publishers("equilibrium/twist") > 0, STARTUP, "model_node on the graph"
+    )
     os.kill(proc.pid, signal.SIGUSR1)  # what bringup sends a child that does not stop
     wait_until(lambda: "most recent call first" in procs.log_of(proc), WAIT, "the stack dump in the log")
     assert proc.poll() is None  # only a report: the node runs on
@@ -591,7 +685,9 @@ def test_kill_after_stack_dump_leaves_the_stacks_in_the_log(ros):
 
     procs, probe = ros
     proc = start_model(procs)
-    wait_until(lambda: probe.node.count_publishers("equilibrium/twist") > 0, STARTUP, "model_node on the graph")
+    wait_until(
+        lambda: probe.node.count_publishers("equilibrium/twist") > 0, STARTUP, "model_node on the graph"
+    )
     kill_after_stack_dump(proc)  # what bringup does to a child that does not stop
     assert proc.returncode == -9
     assert "most recent call first" in procs.log_of(proc)
@@ -607,8 +703,15 @@ def test_visualization_rate_thins_backbone_and_markers_but_never_twist_and_state
     procs, probe = ros
     proc = start_model(procs, {"visualization_rate": 10.0, "stale_timeout": 5.0})
     # Deep queues: a probe that falls behind under load loses nothing.
-    twists, states, backbones, markers = (probe.collect(t, f"equilibrium/{name}", qos=5000) for t, name in (
-        (TwistStamped, "twist"), (EquilibriumState, "state"), (PoseArray, "backbone"), (MarkerArray, "markers")))
+    twists, states, backbones, markers = (
+        probe.collect(t, f"equilibrium/{name}", qos=5000)
+        for t, name in (
+            (TwistStamped, "twist"),
+            (EquilibriumState, "state"),
+            (PoseArray, "backbone"),
+            (MarkerArray, "markers"),
+        )
+    )
     regs = Regulators(probe, rate=200.0)
     regs.wait_matched()
     wait_flowing(list(regs.pubs.values()), twists, states, backbones)
@@ -630,7 +733,9 @@ def test_visualization_rate_thins_backbone_and_markers_but_never_twist_and_state
 
         wait_until(skipped, STARTUP, "a set whose backbone was skipped")
         shown = set(stamps(backbones, since)) | set(stamps(markers, since))
-        wait_until(lambda: shown <= set(stamps(twists, since)), STARTUP, "the twist of each set shown")  # else never published
+        wait_until(
+            lambda: shown <= set(stamps(twists, since)), STARTUP, "the twist of each set shown"
+        )  # else never published
 
     regs.start()
     try:
@@ -653,8 +758,11 @@ def test_visualization_rate_thins_backbone_and_markers_but_never_twist_and_state
                     msg = FluidPressure(fluid_pressure=float(g + ATM))
                     msg.header.stamp = ns_to_stamp(stamp)
                     pub.publish(msg)
-            wait_until(lambda: all(set(sent) <= set(stamps(out, t0)) for out in (twists, backbones, markers)),
-                       STARTUP, f"the twist, backbone and markers of each set of burst {burst}")
+            wait_until(
+                lambda: all(set(sent) <= set(stamps(out, t0)) for out in (twists, backbones, markers)),
+                STARTUP,
+                f"the twist, backbone and markers of each set of burst {burst}",
+            )
             assert set(stamps(twists, t0)) == set(sent)
         (res,) = probe.set_parameters("model_node", {"visualization_rate": 50.0})
         assert res.successful, res.reason
@@ -671,7 +779,9 @@ def test_visualization_rate_thins_backbone_and_markers_but_never_twist_and_state
     sent = [t0, t0 + 1_000_000]
     for stamp, g in zip(sent, ([30e3, 60e3, 90e3], [250e3, 20e3, 90e3])):
         for a, x in zip(NAMES, g):
-            regs.pubs[a].publish(FluidPressure(header=Header(stamp=ns_to_stamp(stamp)), fluid_pressure=x + ATM))
+            regs.pubs[a].publish(
+                FluidPressure(header=Header(stamp=ns_to_stamp(stamp)), fluid_pressure=x + ATM)
+            )
     wait_until(lambda: set(sent) <= set(stamps(twists, t0)), STARTUP, "the twists of the two sets")
     bb = wait_until(lambda: by_stamp(backbones, sent[1]), STARTUP, "the last set's backbone")
     wait_until(lambda: by_stamp(markers, sent[1]), STARTUP, "the last set's markers")
@@ -697,7 +807,9 @@ def test_a_late_viewer_gets_the_last_shape_at_once(ros):
     last = sent[-1]
     wait_until(lambda: by_stamp(watch, last), STARTUP, "the last set's tip")
 
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    latched = QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
     markers = probe.collect(MarkerArray, "equilibrium/markers", qos=latched)
     backbones = probe.collect(PoseArray, "equilibrium/backbone", qos=latched)
     tips = probe.collect(PoseStamped, "equilibrium/tip", qos=latched)
@@ -705,7 +817,11 @@ def test_a_late_viewer_gets_the_last_shape_at_once(ros):
     xi = ARM.equilibrium_twist([250e3, 20e3, 90e3])
     assert stamp_of(markers[0]) == stamp_of(backbones[0]) == stamp_of(tips[0]) == last
     assert markers[0].markers[0].header.frame_id == "arm_base"
-    np.testing.assert_allclose([[p.x, p.y, p.z] for p in markers[0].markers[0].points], ARM.backbone_poses(xi, 20)[:, :3, 3], atol=1e-9)
+    np.testing.assert_allclose(
+        [[p.x, p.y, p.z] for p in markers[0].markers[0].points],
+        ARM.backbone_poses(xi, 20)[:, :3, 3],
+        atol=1e-9,
+    )
     assert_pose_close(tips[0].pose, ARM.tip_pose(xi))
     assert_clean_stop(procs, proc)
 
@@ -720,12 +836,22 @@ def test_a_dropped_parameter_service_response_is_held_and_resent(ros):
     procs, probe = ros
     proc = start_model(procs)
     request = GetParameters.Request(names=["num_samples"])
-    assert probe.call(GetParameters, "/model_node/get_parameters", request, timeout=STARTUP).values[0].integer_value == 20
-    unmatched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    assert (
+        probe.call(GetParameters, "/model_node/get_parameters", request, timeout=STARTUP)
+        .values[0]
+        .integer_value
+        == 20
+    )
+    unmatched = QoSProfile(
+        depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
     deaf = probe.node.create_client(GetParameters, "/model_node/get_parameters", qos_profile=unmatched)
     deaf.call_async(GetParameters.Request(names=["num_samples"]))
     wait_until(lambda: "holding the response" in procs.log_of(proc), WAIT, "the dropped response held")
-    assert probe.call(GetParameters, "/model_node/get_parameters", request, timeout=WAIT).values[0].integer_value == 20
+    assert (
+        probe.call(GetParameters, "/model_node/get_parameters", request, timeout=WAIT).values[0].integer_value
+        == 20
+    )
     assert_clean_stop(procs, proc)
 
 
@@ -761,7 +887,16 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
 
     procs, probe = ros
     g = [0.0, 0.0, -9.81]
-    proc = start_model(procs, {"gravity": g, "tip_mass": 0.05, "visualization_rate": 0.0, "diagnostics_period": 0.2, "stale_timeout": 10.0})
+    proc = start_model(
+        procs,
+        {
+            "gravity": g,
+            "tip_mass": 0.05,
+            "visualization_rate": 0.0,
+            "diagnostics_period": 0.2,
+            "stale_timeout": 10.0,
+        },
+    )
     twists, states, backbones, _ = listen(probe)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
@@ -769,7 +904,9 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
     gauge = (150e3, 20e3, 60e3)
     stamps = wait_flowing(pubs, states, gauge=gauge)
     st = next(m for m in list(states) if stamp_of(m) in stamps)
-    want = ARM.with_masses(tip_mass=0.05).solve_loaded(np.array(gauge), gravity=g, num=58)  # (20 - 1) * 3 + 1 nodes
+    want = ARM.with_masses(tip_mass=0.05).solve_loaded(
+        np.array(gauge), gravity=g, num=58
+    )  # (20 - 1) * 3 + 1 nodes
     assert want.converged and st.loaded
     tip = matrix_from_pose(st.tip_pose)
     np.testing.assert_allclose(tip, want.tip_pose, atol=1e-7)
@@ -779,8 +916,13 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
     xi = twist_from_msg(st.twist)
     np.testing.assert_allclose(se3_exp(xi), want.tip_pose, atol=1e-7)
     unloaded = ARM.equilibrium_twist(np.array(gauge))
-    assert np.linalg.norm(unloaded[3:]) > np.pi and np.linalg.norm(xi[3:] - unloaded[3:]) < 1.5  # another branch is 2 pi away
-    assert np.linalg.norm(want.tip_pose[:3, 3] - ARM.tip_pose(ARM.equilibrium_twist(np.array(gauge)))[:3, 3]) > 1e-3  # it sags
+    assert (
+        np.linalg.norm(unloaded[3:]) > np.pi and np.linalg.norm(xi[3:] - unloaded[3:]) < 1.5
+    )  # another branch is 2 pi away
+    assert (
+        np.linalg.norm(want.tip_pose[:3, 3] - ARM.tip_pose(ARM.equilibrium_twist(np.array(gauge)))[:3, 3])
+        > 1e-3
+    )  # it sags
     bb = wait_until(lambda: by_stamp(backbones, stamp_of(st)), WAIT, "the loaded backbone")
     for pose, T in zip(bb.poses, want.poses[::3]):
         assert_pose_close(pose, T, atol=1e-7)
@@ -807,8 +949,16 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
     later = time.time_ns()
     for pub, p in zip(pubs, gauge):
         pub.publish(FluidPressure(header=Header(stamp=ns_to_stamp(later)), fluid_pressure=p + ATM))
-    wait_until(lambda: by_stamp(states, later) and by_stamp(twists, later) and by_stamp(backbones, later), WAIT, "the set after the failed solve")
-    assert by_stamp(states, stamp) is None and by_stamp(twists, stamp) is None and by_stamp(backbones, stamp) is None
+    wait_until(
+        lambda: by_stamp(states, later) and by_stamp(twists, later) and by_stamp(backbones, later),
+        WAIT,
+        "the set after the failed solve",
+    )
+    assert (
+        by_stamp(states, stamp) is None
+        and by_stamp(twists, stamp) is None
+        and by_stamp(backbones, stamp) is None
+    )
     (res,) = probe.set_parameters("model_node", {"gravity": [0.0, 0.0]})
     assert not res.successful and "3 finite values" in res.reason
     assert_clean_stop(procs, proc)

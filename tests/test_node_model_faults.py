@@ -10,8 +10,19 @@ import numpy as np
 from geometry_msgs.msg import TwistStamped
 from ros_harness import ros, wait_until  # noqa: F401
 from sensor_msgs.msg import FluidPressure
-from test_node_model import (ARM, ATM, NAMES, STARTUP, WAIT, Regulators, assert_clean_stop, by_stamp, start_model, stamp_of,
-                             wait_flowing)
+from test_node_model import (
+    ARM,
+    ATM,
+    NAMES,
+    STARTUP,
+    WAIT,
+    Regulators,
+    assert_clean_stop,
+    by_stamp,
+    stamp_of,
+    start_model,
+    wait_flowing,
+)
 
 from cctm_model.ros.convert import ns_to_stamp, twist_from_msg
 
@@ -41,7 +52,9 @@ def test_out_of_order_and_duplicate_sets_are_taken_as_they_come(ros):
     for k, (gauges, stamp) in enumerate(order):
         before = len(twists)
         send_set(pubs, gauges, stamp)
-        wait_until(lambda: any(stamp_of(m) == stamp for m in list(twists)[before:]), WAIT, f"the twist of set {k}")
+        wait_until(
+            lambda: any(stamp_of(m) == stamp for m in list(twists)[before:]), WAIT, f"the twist of set {k}"
+        )
     got = [stamp_of(m) for m in list(twists) if stamp_of(m) in (t_a, t_b)]
     assert got == [t_a, t_b, t_a, t_b]
     for gauges, stamp in ((a, t_a), (b, t_b)):
@@ -80,7 +93,9 @@ def test_a_burst_of_sets_mixes_none_and_answers_the_last(ros):
     assert answered[-1] == n - 1
     for m in list(twists):
         if stamp_of(m) in index:  # the exact twist of that one set, no actuator from another
-            np.testing.assert_allclose(twist_from_msg(m.twist), ARM.equilibrium_twist(sets[index[stamp_of(m)]]), atol=1e-9)
+            np.testing.assert_allclose(
+                twist_from_msg(m.twist), ARM.equilibrium_twist(sets[index[stamp_of(m)]]), atol=1e-9
+            )
     print(f"burst of {n} sets: {len(answered)} answered")
     assert_clean_stop(procs, proc)
 
@@ -102,7 +117,9 @@ def test_a_restart_mid_stream_on_either_side_resumes_by_itself(ros):
         n = len(twists)
         second = start_model(procs)
         wait_until(lambda: len(twists) >= n + 5, STARTUP, "twists from the restarted model_node")
-        np.testing.assert_allclose(twist_from_msg(twists[-1].twist), ARM.equilibrium_twist([100e3, 200e3, 50e3]), atol=1e-9)
+        np.testing.assert_allclose(
+            twist_from_msg(twists[-1].twist), ARM.equilibrium_twist([100e3, 200e3, 50e3]), atol=1e-9
+        )
     finally:
         regs.stop()
     for pub in regs.pubs.values():
@@ -112,9 +129,16 @@ def test_a_restart_mid_stream_on_either_side_resumes_by_itself(ros):
     regs.wait_matched()
     regs.start()
     try:
-        wait_until(lambda: len(twists) >= n + 5 and np.allclose(twist_from_msg(twists[-1].twist),
-                                                                ARM.equilibrium_twist([0.0, 100e3, 300e3]), atol=1e-9),
-                   STARTUP, "twists from the restarted regulators")
+        wait_until(
+            lambda: (
+                len(twists) >= n + 5
+                and np.allclose(
+                    twist_from_msg(twists[-1].twist), ARM.equilibrium_twist([0.0, 100e3, 300e3]), atol=1e-9
+                )
+            ),
+            STARTUP,
+            "twists from the restarted regulators",
+        )
     finally:
         regs.stop()
     assert_clean_stop(procs, second)

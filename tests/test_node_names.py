@@ -42,7 +42,9 @@ def make(context, cls, namespace, **params):
     from rclpy.parameter import Parameter
 
     ctx, nodes = context
-    overrides = [Parameter("arm_config", value=str(HELICAL))] + [Parameter(k, value=v) for k, v in params.items()]
+    overrides = [Parameter("arm_config", value=str(HELICAL))] + [
+        Parameter(k, value=v) for k, v in params.items()
+    ]
     node = cls(context=ctx, namespace=namespace, parameter_overrides=overrides)
     nodes.append(node)
     return node
@@ -61,8 +63,14 @@ def test_every_nodes_statuses_carry_its_namespace_and_the_arm(context):
                 assert st.hardware_id == f"{prefix}helical_50mm", (st.name, st.hardware_id)
                 assert st.name not in seen, f"{st.name} of {ns} collides with {seen[st.name]}"
                 seen[st.name] = ns
-    assert {"model_node: equilibrium", "arm1/model_node: equilibrium", "lab/arm2/regulator_sim: m1",
-            "arm1/camera_sim: tags", "arm1/fit_node: fit", "lab/arm2/inverse_node: solver"} <= set(seen)
+    assert {
+        "model_node: equilibrium",
+        "arm1/model_node: equilibrium",
+        "lab/arm2/regulator_sim: m1",
+        "arm1/camera_sim: tags",
+        "arm1/fit_node: fit",
+        "lab/arm2/inverse_node: solver",
+    } <= set(seen)
 
 
 @pytest.mark.parametrize("ns", NAMESPACES)
@@ -82,9 +90,23 @@ def test_default_frames_follow_the_namespace_and_agree_between_nodes(context, ns
     assert {kv.key: kv.value for kv in eq.values}["frame_id"] == base
 
 
-@pytest.mark.parametrize("cls, param", [(ModelNode, "frame_id"), (FitNode, "base_frame_id"), (CameraSim, "frame_id"),
-                                        (CameraSim, "camera_frame_id")])
-@pytest.mark.parametrize("bad, words", [("/arm1/arm_base", "must not start with '/'"), ("", "must be a non-empty frame name"), ("arm base", "must not contain white space")])
+@pytest.mark.parametrize(
+    "cls, param",
+    [
+        (ModelNode, "frame_id"),
+        (FitNode, "base_frame_id"),
+        (CameraSim, "frame_id"),
+        (CameraSim, "camera_frame_id"),
+    ],
+)
+@pytest.mark.parametrize(
+    "bad, words",
+    [
+        ("/arm1/arm_base", "must not start with '/'"),
+        ("", "must be a non-empty frame name"),
+        ("arm base", "must not contain white space"),
+    ],
+)
 def test_a_frame_id_tf2_would_refuse_is_a_startup_error(context, cls, param, bad, words):
     with pytest.raises(StartupError, match=f"{param}: {words}"):
         make(context, cls, "/arm1", **{param: bad})

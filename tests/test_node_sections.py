@@ -16,8 +16,8 @@ from sensor_msgs.msg import FluidPressure
 from visualization_msgs.msg import MarkerArray
 
 from cctm_model import ArmModel
-from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_model.ros.convert import matrix_from_pose, ns_to_stamp, twist_from_msg
+from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_msgs.msg import EquilibriumState
 
 TWO_FILE = ARMS / "two_section_spatial.yaml"
@@ -82,7 +82,9 @@ def test_model_node_publishes_each_section_and_the_whole_arm(ros):
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
     wait_flowing(pubs, (twists, states, backbones, markers), len(names))
 
-    link = transform(np.array([[1, 0, 0], [0, 0.5, -math.sqrt(3) / 2], [0, math.sqrt(3) / 2, 0.5]]), (0.02, 0.0, 0.0))
+    link = transform(
+        np.array([[1, 0, 0], [0, 0.5, -math.sqrt(3) / 2], [0, math.sqrt(3) / 2, 0.5]]), (0.02, 0.0, 0.0)
+    )
     rng = np.random.default_rng(11)
     lo, hi = TWO.pressure_limits
     for k in range(3):
@@ -92,7 +94,11 @@ def test_model_node_publishes_each_section_and_the_whole_arm(ros):
         tw = wait_until(lambda: by_stamp(twists, stamp), WAIT, f"twist of set {k}")
         st = wait_until(lambda: by_stamp(states, stamp), WAIT, f"state of set {k}")
         bb = wait_until(lambda: by_stamp(backbones, stamp), WAIT, f"backbone of set {k}")
-        mk = wait_until(lambda: next((m for m in list(markers) if m.markers and stamp_of(m) == stamp), None), WAIT, f"markers of set {k}")
+        mk = wait_until(
+            lambda: next((m for m in list(markers) if m.markers and stamp_of(m) == stamp), None),
+            WAIT,
+            f"markers of set {k}",
+        )
 
         p = gauge + ATM - ATM
         lower, upper = SPATIAL.equilibrium_twist(p[:3]), SPATIAL.equilibrium_twist(p[3:])
@@ -107,7 +113,9 @@ def test_model_node_publishes_each_section_and_the_whole_arm(ros):
         np.testing.assert_allclose(twist_from_msg(st.twist), xi)
         np.testing.assert_allclose(expm(hat(xi)), tip, atol=1e-9)
         shape = SPATIAL.shape(xi)
-        assert st.curvature == pytest.approx(shape.curvature, abs=1e-9) and st.arc_length == pytest.approx(shape.arc_length, abs=1e-12)
+        assert st.curvature == pytest.approx(shape.curvature, abs=1e-9) and st.arc_length == pytest.approx(
+            shape.arc_length, abs=1e-12
+        )
         # Backbone through both sections at whole-arm s = linspace(0, 2, num).
         X = np.stack([lower, upper])
         assert len(bb.poses) == num
@@ -146,11 +154,17 @@ def test_what_the_nodes_refuse_for_a_multi_section_arm(ros, tmp_path):
     proc = start(procs, TWO_FILE, {"gravity": [9.81, 0.0, 0.0]})
     assert proc.wait(STARTUP) == 2
     log = procs.log_of(proc)
-    assert "gravity: must stay zero: arm 'two_section_spatial' has 2 sections" in log and "Traceback" not in log, log
+    assert (
+        "gravity: must stay zero: arm 'two_section_spatial' has 2 sections" in log and "Traceback" not in log
+    ), log
     # Sections with different pressure ranges: the nodes' pressure checks need one range.
     text = TWO_FILE.read_text().replace("muscle: ../muscle.yaml", f"muscle: {ARMS.parent / 'muscle.yaml'}", 1)
     other = tmp_path / "muscle.yaml"
-    other.write_text((ARMS.parent / "muscle.yaml").read_text().replace("pressure_range: [0.0, 380000.0]", "pressure_range: [0.0, 300000.0]"))
+    other.write_text(
+        (ARMS.parent / "muscle.yaml")
+        .read_text()
+        .replace("pressure_range: [0.0, 380000.0]", "pressure_range: [0.0, 300000.0]")
+    )
     assert other.read_text() != (ARMS.parent / "muscle.yaml").read_text()
     mixed = tmp_path / "mixed.yaml"
     mixed.write_text(text.replace("muscle: ../muscle.yaml", f"muscle: {other}"))
@@ -162,4 +176,7 @@ def test_what_the_nodes_refuse_for_a_multi_section_arm(ros, tmp_path):
         proc = start(procs, TWO_FILE, node=node)
         assert proc.wait(STARTUP) == 2
         log = procs.log_of(proc)
-        assert f"has 2 sections (lower, upper): {node} supports single-section arms only" in log and "Traceback" not in log, log
+        assert (
+            f"has 2 sections (lower, upper): {node} supports single-section arms only" in log
+            and "Traceback" not in log
+        ), log

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from cctm_model.topics import STANDARD_ATMOSPHERE as ATM
 from cctm_model.policy.pressure_set import Level, PressureSetAssembler
+from cctm_model.topics import STANDARD_ATMOSPHERE as ATM
 
 NAMES = ["m1", "m2", "m3"]
 LO, HI = 0.0, 380e3
@@ -62,8 +62,15 @@ def feed_abs(asm, absolutes, t):
     return out
 
 
-@pytest.mark.parametrize("bad, word", [(math.nan, "pressure is nan"), (math.inf, "pressure is inf"),
-                                       (-3000.0, "outside"), (HI + 3000.0, "outside")])
+@pytest.mark.parametrize(
+    "bad, word",
+    [
+        (math.nan, "pressure is nan"),
+        (math.inf, "pressure is inf"),
+        (-3000.0, "outside"),
+        (HI + 3000.0, "outside"),
+    ],
+)
 def test_a_bad_value_is_an_error_and_blocks_the_set_until_good_data_returns(bad, word):
     asm = make()
     assert feed(asm, [100e3, bad, 50e3], T0) is None
@@ -163,8 +170,16 @@ def test_changing_atmosphere_or_tolerance_rechecks_the_stored_samples():
     assert asm.check(0, T0).gauge == pytest.approx(HI - 100.0)
 
 
-@pytest.mark.parametrize("field, value", [("stale_timeout", 0.0), ("stale_timeout", math.nan), ("tolerance", -1.0),
-                                          ("sync_tolerance", math.inf), ("atmosphere", -5.0)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("stale_timeout", 0.0),
+        ("stale_timeout", math.nan),
+        ("tolerance", -1.0),
+        ("sync_tolerance", math.inf),
+        ("atmosphere", -5.0),
+    ],
+)
 def test_bad_settings_are_refused_and_change_nothing(field, value):
     asm = make()
     before = getattr(asm, field)

@@ -113,7 +113,9 @@ def test_a_random_stream_is_thinned_to_the_rate_and_its_last_update_shown(rate):
     rng.shuffle(gaps)
     offers = T0 + np.cumsum(gaps).astype(np.int64)
     polls = np.arange(T0 + period // 3, int(offers[-1]) + 3 * period, period)
-    events = sorted([(int(t), 0) for t in offers] + [(int(t), 1) for t in polls])  # an offer before a poll at the same time
+    events = sorted(
+        [(int(t), 0) for t in offers] + [(int(t), 1) for t in polls]
+    )  # an offer before a poll at the same time
     shows, unshown_since = [], None
     for t, is_poll in events:
         shown = rl.poll(t) if is_poll else rl.offer(t)

@@ -18,7 +18,6 @@ from cctm_sim_driver.regulator import Regulator, SetpointResult
 P_MAX = ArmModel.from_yaml(ARMS / "helical_50mm.yaml").pressure_limits[1]
 
 
-
 def test_step_response_is_exact_first_order_at_sample_times():
     tau, target = 0.15, 200e3
     reg = Regulator(P_MAX, time_constant=tau, max_slew_rate=0.0, noise_stddev=0.0)
@@ -185,7 +184,9 @@ def test_defaults_and_the_initial_state():
 def test_p_max_may_be_below_one_pascal_and_its_error_names_it():
     assert Regulator(0.5, noise_stddev=0.0).set_setpoint(1.0) == SetpointResult(True, True, 0.5)
     for bad in (0.0, -1.0, float("nan"), float("inf")):
-        with pytest.raises(ValueError, match="^" + re.escape(f"p_max must be a finite pressure > 0 Pa, got {bad!r}") + "$"):
+        with pytest.raises(
+            ValueError, match="^" + re.escape(f"p_max must be a finite pressure > 0 Pa, got {bad!r}") + "$"
+        ):
             Regulator(bad)
 
 

@@ -10,7 +10,9 @@ from cctm_model.ros.convert import matrix_from_pose, pose_from_matrix, poses_fro
 
 
 def _transforms(rng, n):
-    rots = list(Rotation.random(n - 3, random_state=rng)) + [Rotation.from_rotvec(np.pi * np.eye(3)[k]) for k in range(3)]
+    rots = list(Rotation.random(n - 3, random_state=rng)) + [
+        Rotation.from_rotvec(np.pi * np.eye(3)[k]) for k in range(3)
+    ]
     Ts = np.tile(np.eye(4), (n, 1, 1))
     Ts[:, :3, :3] = np.stack([r.as_matrix() for r in rots])
     Ts[:, :3, 3] = rng.uniform(-0.5, 0.5, (n, 3))
@@ -28,7 +30,9 @@ def test_batched_poses_carry_the_positions_and_scipys_quaternions():
         assert np.allclose(q, want, atol=1e-12) or np.allclose(q, -want, atol=1e-12)  # q and -q: one rotation
         assert q[3] >= 0
         assert type(pose.position.x) is float and type(q[0].item()) is float
-        np.testing.assert_allclose([pose.position.x, pose.position.y, pose.position.z], T[:3, 3], rtol=0, atol=0)
+        np.testing.assert_allclose(
+            [pose.position.x, pose.position.y, pose.position.z], T[:3, 3], rtol=0, atol=0
+        )
         np.testing.assert_allclose(matrix_from_pose(pose), T, atol=1e-12)
 
 

@@ -12,7 +12,9 @@ from ros_harness import ros, wait_until  # noqa: F401
 
 from cctm_model.ros.services import ResponseResender
 
-NEVER = 1e9  # [s] give_up_after where giving up is not what is tested: however slow the machine, never reached
+NEVER = (
+    1e9  # [s] give_up_after where giving up is not what is tested: however slow the machine, never reached
+)
 
 
 def in_executor(probe, fn) -> None:
@@ -112,18 +114,30 @@ def test_a_response_never_delivered_is_retried_backing_off_then_given_up(ros):
     never = ScriptedSends(drops=None)
     clock = SteppedClock()
     first, give_up = 1 / 64, 0.5  # binary fractions: the due times below are exact
-    resender = ResponseResender(probe.node, give_up_after=give_up, first_retry=first, send_once=never, clock=clock)
+    resender = ResponseResender(
+        probe.node, give_up_after=give_up, first_retry=first, send_once=never, clock=clock
+    )
     srv = ScriptedService("/deaf")
     resender.watch(srv)
     lost = object()
     in_executor(probe, lambda: srv.send_response(lost, "h"))  # held at t = 0
     assert attempts_of(never, lost) == 1 and resender.held == 1
-    due = [1 / 64, 3 / 64, 7 / 64, 15 / 64, 31 / 64, 0.5]  # gaps 1, 2, 4, 8, 16 /64, then capped at give_up_after
+    due = [
+        1 / 64,
+        3 / 64,
+        7 / 64,
+        15 / 64,
+        31 / 64,
+        0.5,
+    ]  # gaps 1, 2, 4, 8, 16 /64, then capped at give_up_after
     for k, t in enumerate(due, start=2):
         clock.now = t - 1 / 1024  # just before it is due: ticks run, nothing is tried
         clock.wait_ticks()
         in_executor(probe, lambda: None)  # the executor runs other callbacks while a response is held
-        assert attempts_of(never, lost) == k - 1 and resender.held == 1 and resender.lost == 0, (t, never.attempts)
+        assert attempts_of(never, lost) == k - 1 and resender.held == 1 and resender.lost == 0, (
+            t,
+            never.attempts,
+        )
         clock.now = t
         wait_until(lambda: attempts_of(never, lost) >= k, 30, f"attempt {k} at t = {t}")
         if t < give_up:
@@ -140,7 +154,12 @@ def test_a_response_never_delivered_is_retried_backing_off_then_given_up(ros):
         clock.now = t
         clock.wait_ticks()
     wait_until(lambda: attempts_of(never, other) >= 4, 30, "the other response retried")
-    assert attempts_of(never, other) == 4 and attempts_of(never, lost) == len(due) + 1 and resender.lost == 1 and resender.held == 1
+    assert (
+        attempts_of(never, other) == 4
+        and attempts_of(never, lost) == len(due) + 1
+        and resender.lost == 1
+        and resender.held == 1
+    )
 
 
 def test_the_nodes_own_services_are_watched(ros):
@@ -149,7 +168,11 @@ def test_the_nodes_own_services_are_watched(ros):
     resender = ResponseResender(probe.node, give_up_after=NEVER, first_retry=0.02, send_once=sends)
     # The probe's parameter services, created with the node, now send through the resender.
     watched = [s for s in probe.node.services if "send_response" in vars(s)]
-    assert {s.srv_name.rsplit("/", 1)[-1] for s in watched} >= {"get_parameters", "set_parameters", "list_parameters"}
+    assert {s.srv_name.rsplit("/", 1)[-1] for s in watched} >= {
+        "get_parameters",
+        "set_parameters",
+        "list_parameters",
+    }
     in_executor(probe, lambda: watched[0].send_response("r", "h"))
     wait_until(lambda: resender.resent == 1, 10, "the re-send")
     assert sends.attempts == [(watched[0].srv_name, "r")] * 2

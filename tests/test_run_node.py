@@ -37,8 +37,12 @@ sys.exit(run_node(SlowToStop))
 def run_and_interrupt(tmp_path, destroy_takes: float) -> tuple[int, str]:
     out = tmp_path / "node.log"
     with open(out, "w") as fh:
-        proc = popen([sys.executable, "-c", NODE, str(destroy_takes)], env=ros_env(next_domain_id()),
-                     stdout=fh, stderr=subprocess.STDOUT)
+        proc = popen(
+            [sys.executable, "-c", NODE, str(destroy_takes)],
+            env=ros_env(next_domain_id()),
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+        )
     try:
         wait_until(lambda: "spinning" in out.read_text(), 30, "the node to spin")
         os.killpg(proc.pid, signal.SIGINT)
@@ -94,8 +98,12 @@ sys.exit(run_node(SlowToStart))
 def test_ctrl_c_before_the_node_is_up_exits_quietly(tmp_path, during):
     out = tmp_path / "node.log"
     with open(out, "w") as fh:
-        proc = popen([sys.executable, "-c", STARTING, during], env=ros_env(next_domain_id()),
-                     stdout=fh, stderr=subprocess.STDOUT)
+        proc = popen(
+            [sys.executable, "-c", STARTING, during],
+            env=ros_env(next_domain_id()),
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+        )
     try:
         wait_until(lambda: "starting" in out.read_text(), 30, "the node to start")
         os.killpg(proc.pid, signal.SIGINT)
@@ -136,7 +144,13 @@ sys.exit(runtime.run_node(ContextGone))
 def test_a_runtime_error_with_a_ctrl_c_inside_its_check_is_a_normal_stop(tmp_path, case):
     """With the KeyboardInterrupt inside the check: exit 0, no traceback. Without a Ctrl-C
     (the context still valid): the RuntimeError is a real error and propagates (exit 1)."""
-    proc = subprocess.run([sys.executable, "-c", RACE, case], env=ros_env(next_domain_id()), capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-c", RACE, case],
+        env=ros_env(next_domain_id()),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     log = proc.stdout + proc.stderr
     if case == "interrupt":
         assert proc.returncode == 0 and "Traceback" not in log, log

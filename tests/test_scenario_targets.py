@@ -15,7 +15,9 @@ ARM = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
 def test_targets_resolve_to_the_pressures_reaching_them():
     p_true = np.array([[200e3, 0.0, 50e3], [0.0, 300e3, 100e3]])
     tips = ARM.tip_pose_for_pressures(p_true)[:, :3, 3]
-    sc = scenario_from_dict({"targets": [{"hold": 1.5, "position": tips[0].tolist()}, {"position": tips[1].tolist()}]}, ARM)
+    sc = scenario_from_dict(
+        {"targets": [{"hold": 1.5, "position": tips[0].tolist()}, {"position": tips[1].tolist()}]}, ARM
+    )
     assert [s.hold for s in sc.steps] == [1.5, 2.0]
     for step, tip in zip(sc.steps, tips):
         np.testing.assert_allclose(step.target, tip, atol=0)

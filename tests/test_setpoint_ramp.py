@@ -140,7 +140,9 @@ def test_limits_changed_before_any_target_apply_to_the_start():
     np.testing.assert_array_equal(ramp.target, [200e3, 100e3])
 
 
-@pytest.mark.parametrize("bad", [[math.nan, 0.0, 0.0], [0.0, math.inf, 0.0], [-math.inf, 0.0, 0.0], [1.0, 2.0], [[1.0, 2.0, 3.0]]])
+@pytest.mark.parametrize(
+    "bad", [[math.nan, 0.0, 0.0], [0.0, math.inf, 0.0], [-math.inf, 0.0, 0.0], [1.0, 2.0], [[1.0, 2.0, 3.0]]]
+)
 def test_bad_targets_are_refused_and_change_nothing(bad):
     ramp = SetpointRamp(3, LIMITS, 1e5)
     with pytest.raises(ValueError):
@@ -155,13 +157,16 @@ def test_bad_targets_are_refused_and_change_nothing(bad):
     np.testing.assert_allclose(ramp.step(0.1), [60e3, 60e3, 50e3])  # still heading for the old target
 
 
-@pytest.mark.parametrize("limits, match", [
-    ((200e3, 100e3), "must be below pressure_max"),
-    ((100e3, 100e3), "must be below pressure_max"),
-    ((math.nan, 100e3), "finite"),
-    ((0.0, math.inf), "finite"),
-    ((-math.inf, 0.0), "finite"),
-])
+@pytest.mark.parametrize(
+    "limits, match",
+    [
+        ((200e3, 100e3), "must be below pressure_max"),
+        ((100e3, 100e3), "must be below pressure_max"),
+        ((math.nan, 100e3), "finite"),
+        ((0.0, math.inf), "finite"),
+        ((-math.inf, 0.0), "finite"),
+    ],
+)
 def test_bad_limits_are_refused_and_change_nothing(limits, match):
     with pytest.raises(ValueError, match=match):
         check_limits(*limits)
@@ -177,7 +182,9 @@ def test_bad_limits_are_refused_and_change_nothing(limits, match):
 
 
 def test_limit_messages_name_the_parameters():
-    with pytest.raises(ValueError, match=r"^pressure_min \(300000 Pa\) must be below pressure_max \(200000 Pa\)$"):
+    with pytest.raises(
+        ValueError, match=r"^pressure_min \(300000 Pa\) must be below pressure_max \(200000 Pa\)$"
+    ):
         check_limits(300e3, 200e3)
     assert check_limits(1, 2) == (1.0, 2.0)
 
@@ -251,7 +258,9 @@ def test_random_sequences_never_leave_the_limits(seed):
                 if ramp.current is not None:
                     moved = np.abs(ramp.current - before[3])
                     # (+ 1e-9 Pa: the rounding of current + step)
-                    assert ramp.max_slew_rate == 0 or np.all(moved <= ramp.max_slew_rate * dt * (1 + 1e-12) + 1e-9)
+                    assert ramp.max_slew_rate == 0 or np.all(
+                        moved <= ramp.max_slew_rate * dt * (1 + 1e-12) + 1e-9
+                    )
                     # towards the target, never past it
                     assert np.all(np.abs(ramp.target - ramp.current) <= np.abs(ramp.target - before[3]))
         except ValueError:

@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from helpers import REPO
 
 VENV = Path(sys.prefix)
@@ -25,7 +24,9 @@ def test_second_setup_run_reinstalls_nothing():
     before_stamp = STAMP.read_text(), STAMP.stat().st_mtime_ns
     before_site = _snapshot(site)
     env = dict(os.environ, CCTM_VENV=str(VENV), PYTHON=str(Path(sys.base_prefix) / "bin" / "python3.11"))
-    out = subprocess.run(["bash", str(REPO / "tools" / "setup_venv.sh")], env=env, capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        ["bash", str(REPO / "tools" / "setup_venv.sh")], env=env, capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 0, out.stderr
     assert "venv up to date" in out.stderr, out.stderr
     assert "pip install" not in out.stderr
@@ -38,7 +39,9 @@ def test_setup_refuses_a_python_that_is_not_3_11(tmp_path):
     fake.write_text("#!/bin/sh\nexec /bin/false\n")
     fake.chmod(0o755)
     env = dict(os.environ, CCTM_VENV=str(tmp_path / "venv"), PYTHON=str(fake))
-    out = subprocess.run(["bash", str(REPO / "tools" / "setup_venv.sh")], env=env, capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        ["bash", str(REPO / "tools" / "setup_venv.sh")], env=env, capture_output=True, text=True, timeout=60
+    )
     assert out.returncode == 1
     assert "is not CPython 3.11" in out.stderr
     assert not (tmp_path / "venv").exists()  # nothing created
@@ -78,9 +81,17 @@ def _imports(package_dir: Path) -> dict[str, set[str]]:
                 names = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 names = [node.module]
-            elif isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str):
+            elif (
+                isinstance(node, ast.Call)
+                and node.args
+                and isinstance(node.args[0], ast.Constant)
+                and isinstance(node.args[0].value, str)
+            ):
                 f = node.func
-                if (f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")) in ("import_module", "__import__"):
+                if (f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")) in (
+                    "import_module",
+                    "__import__",
+                ):
                     names = [node.args[0].value]
             for name in names:
                 out.setdefault(name.split(".")[0], set()).add(path.relative_to(REPO).as_posix())
@@ -107,16 +118,25 @@ def required_keys(package: str) -> dict[str, set[str]]:
     distributions = importlib.metadata.packages_distributions()
     need: dict[str, set[str]] = {}
     for module, files in _imports(REPO / "src" / package / package).items():
-        if module == package or module in sys.stdlib_module_names or module in NEWER_STDLIB or module == "__future__":
+        if (
+            module == package
+            or module in sys.stdlib_module_names
+            or module in NEWER_STDLIB
+            or module == "__future__"
+        ):
             continue
         if _is_ros_package(module):
             key = module
         else:
             dists = [d for d in distributions.get(module, []) if not d.startswith("ros-")]
-            assert dists, f"{module} (imported by {sorted(files)}) is neither a ROS package nor an installed distribution"
+            assert dists, (
+                f"{module} (imported by {sorted(files)}) is neither a ROS package nor an installed distribution"
+            )
             dist = dists[0]
             key = ROSDEP_KEYS.get(dist) or ROSDEP_KEYS.get(VIA.get(dist, ""))
-            assert key, f"no rosdep key known for distribution {dist} (module {module}, imported by {sorted(files)}): add it to ROSDEP_KEYS"
+            assert key, (
+                f"no rosdep key known for distribution {dist} (module {module}, imported by {sorted(files)}): add it to ROSDEP_KEYS"
+            )
         need.setdefault(key, set()).update(files)
     return need
 
@@ -127,12 +147,16 @@ def test_every_import_is_a_declared_runtime_dependency(package):
     missing = {k: sorted(v) for k, v in need.items() if k not in declared}
     assert not missing, f"src/{package}/package.xml lacks <exec_depend> for {missing}"
     unused = declared - set(need) - NOT_IMPORTED.get(package, set())
-    assert not unused, f"src/{package}/package.xml declares {sorted(unused)}, which nothing in src/{package} imports"
+    assert not unused, (
+        f"src/{package}/package.xml declares {sorted(unused)}, which nothing in src/{package} imports"
+    )
 
 
 def test_the_codecs_come_with_rosbags():
-    required = {r.split(";")[0].split(">")[0].split("=")[0].split("<")[0].strip().lower()
-                for r in importlib.metadata.requires("rosbags") or []}
+    required = {
+        r.split(";")[0].split(">")[0].split("=")[0].split("<")[0].strip().lower()
+        for r in importlib.metadata.requires("rosbags") or []
+    }
     for dist, via in VIA.items():
         assert via == "rosbags" and dist.lower() in required, (dist, sorted(required))
 

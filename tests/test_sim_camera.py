@@ -21,9 +21,16 @@ from ros_harness import ros, wait_until  # noqa: F401
 from scipy.spatial.transform import Rotation
 
 from cctm_model import ArmModel, RankDeficiencyWarning
-from cctm_model.lie.se3 import so3_log
 from cctm_model.lie.se3 import pose_from_xyz_rpy as camera_transform
-from cctm_sim_driver.truth import DEFAULT_TAG_ARC_POSITIONS, PlayOperator, TruthModel, capture_tags, interpolate_poses, sample_tags
+from cctm_model.lie.se3 import so3_log
+from cctm_sim_driver.truth import (
+    DEFAULT_TAG_ARC_POSITIONS,
+    PlayOperator,
+    TruthModel,
+    capture_tags,
+    interpolate_poses,
+    sample_tags,
+)
 
 HELICAL = ARMS / "helical_50mm.yaml"
 HELICAL_IDS = [6, 7, 8, 9, 30, 31, 32, 33]
@@ -84,7 +91,9 @@ def test_default_truth_is_exactly_the_nominal_model(path):
     np.testing.assert_array_equal(truth.twist(p[0]), arm.equilibrium_twist(p[0]))
     # Giving the nominal values explicitly is the same as giving none.
     st = arm.spec.muscle.stiffness
-    assert TruthModel(arm, bending=st.bending, torsion=st.torsion, length_scatter=[0.0] * arm.n_actuators).is_nominal
+    assert TruthModel(
+        arm, bending=st.bending, torsion=st.torsion, length_scatter=[0.0] * arm.n_actuators
+    ).is_nominal
 
 
 def test_length_scatter_scales_each_muscle_free_length():
@@ -148,7 +157,9 @@ def test_truth_torsion_stiffness_resists_the_helical_twist():
         xi = TruthModel(arm, torsion=kt).twist(p)
         # the paper's balance A xi = D l, with the truth's torsion stiffness in K
         A, D = balance_by_hand(HELICAL, torsion=kt)
-        np.testing.assert_allclose(xi @ A.T, lengths @ D.T, rtol=0, atol=1e-12 * np.max(np.abs(lengths @ D.T)))
+        np.testing.assert_allclose(
+            xi @ A.T, lengths @ D.T, rtol=0, atol=1e-12 * np.max(np.abs(lengths @ D.T))
+        )
         assert np.all(np.abs(xi[:, 3]) < previous)  # stiffer in torsion: less torsion
         previous = np.abs(xi[:, 3])
     # and none in the limit of muscles that cannot twist
@@ -157,7 +168,13 @@ def test_truth_torsion_stiffness_resists_the_helical_twist():
 
 def test_truth_model_refuses_bad_settings_and_clips():
     arm = load(HELICAL)
-    for kwargs in ({"length_scatter": [0.1]}, {"length_scatter": [0.0, -1.0, 0.0]}, {"length_scatter": [0.0, math.nan, 0.0]}, {"bending": -1e-4}, {"torsion": math.inf}):
+    for kwargs in (
+        {"length_scatter": [0.1]},
+        {"length_scatter": [0.0, -1.0, 0.0]},
+        {"length_scatter": [0.0, math.nan, 0.0]},
+        {"bending": -1e-4},
+        {"torsion": math.inf},
+    ):
         with pytest.raises(ValueError):
             TruthModel(arm, **kwargs)
     truth = TruthModel(arm)
@@ -204,7 +221,11 @@ def test_sample_tags_noise_statistics():
     assert np.all(np.abs(rotvec.mean(axis=0)) < 4 * sig_r / math.sqrt(3 * n))
     np.testing.assert_allclose(rotvec.std(axis=0), sig_r / math.sqrt(3), rtol=0.1)  # random axis: isotropic
     # Rotations stay rotations.
-    np.testing.assert_allclose(np.einsum("kji,kjl->kil", measured[:, :3, :3], measured[:, :3, :3]), np.broadcast_to(np.eye(3), (n, 3, 3)), atol=1e-12)
+    np.testing.assert_allclose(
+        np.einsum("kji,kjl->kil", measured[:, :3, :3], measured[:, :3, :3]),
+        np.broadcast_to(np.eye(3), (n, 3, 3)),
+        atol=1e-12,
+    )
     # Each kind of noise alone leaves the other part exact; the same seed gives the same sample.
     only_p, _ = sample_tags(xi, s, np.random.default_rng(7), sig_p, 0.0)
     np.testing.assert_array_equal(only_p[:, :3, :3], true[:, :3, :3])
@@ -212,8 +233,6 @@ def test_sample_tags_noise_statistics():
     np.testing.assert_array_equal(only_r[:, :3, 3], true[:, :3, 3])
     again, _ = sample_tags(xi, s, np.random.default_rng(6), sig_p, sig_r)
     np.testing.assert_array_equal(again, measured)
-
-
 
 
 # --- a tag layout seen by a camera (capture_tags)
@@ -233,10 +252,19 @@ def polar_mount(radius, angle, helix=0.0):
 def helical_tags_in_camera(xi, camera_pose):
     """The 8 rig tags of helical_50mm by hand, layout order (m3 then m2), in the camera frame
     of a camera at camera_pose = [x, y, z, roll, pitch, yaw] in the base frame."""
-    mounts = {"m3": polar_mount(0.0254, 4.1887902047863905, math.radians(15)), "m2": polar_mount(0.0254, 2.0943951023931953, math.radians(15))}
+    mounts = {
+        "m3": polar_mount(0.0254, 4.1887902047863905, math.radians(15)),
+        "m2": polar_mount(0.0254, 2.0943951023931953, math.radians(15)),
+    }
     base_to_camera = np.linalg.inv(urdf(camera_pose[:3], camera_pose[3:]))
     off = urdf(OFFSET_RIG, [0, 0, 0])
-    return np.array([base_to_camera @ scipy.linalg.expm(s * hat(np.asarray(xi))) @ mounts[m] @ off for m in ("m3", "m2") for s in S_RIG])
+    return np.array(
+        [
+            base_to_camera @ scipy.linalg.expm(s * hat(np.asarray(xi))) @ mounts[m] @ off
+            for m in ("m3", "m2")
+            for s in S_RIG
+        ]
+    )
 
 
 CAMERA = [0.2, 0.0, 0.6, math.pi, 0.0, 0.0]
@@ -269,24 +297,42 @@ def test_capture_without_noise_is_the_layout_in_the_camera_frame(camera_pose):
 def test_capture_on_a_truth_arm_uses_its_twist_and_any_mount():
     """Per-tag offsets with a rotation and a tag on the backbone itself, on an arm built
     here; the camera sees the tags where the twist it is given puts them."""
-    arm = ArmModel.from_dict({
-        "name": "t",
-        "muscle": linear_muscle(),
-        "actuators": [{"name": "a", "radius": 0.03, "angle": 0.0}, {"name": "b", "radius": 0.03, "angle": 2.0, "helix_angle": 0.2}, {"name": "c", "radius": 0.03, "angle": 4.0}],
-        "tags": {
-            "offset": {"xyz": [0.0, 0.0, 0.04], "rpy": [0.0, 0.0, 0.0]},
-            "base": 1,
-            "markers": [
-                {"id": 1, "actuator": "a", "s": 0.0},
-                {"id": 2, "actuator": "b", "s": 0.7, "offset": {"xyz": [0.01, -0.02, 0.03], "rpy": [0.3, -0.2, 1.1]}},
-                {"id": 3, "s": 1.0, "offset": {"xyz": [0.0, 0.05, 0.0], "rpy": [0.0, 0.5, 0.0]}},
+    arm = ArmModel.from_dict(
+        {
+            "name": "t",
+            "muscle": linear_muscle(),
+            "actuators": [
+                {"name": "a", "radius": 0.03, "angle": 0.0},
+                {"name": "b", "radius": 0.03, "angle": 2.0, "helix_angle": 0.2},
+                {"name": "c", "radius": 0.03, "angle": 4.0},
             ],
-        },
-    })
+            "tags": {
+                "offset": {"xyz": [0.0, 0.0, 0.04], "rpy": [0.0, 0.0, 0.0]},
+                "base": 1,
+                "markers": [
+                    {"id": 1, "actuator": "a", "s": 0.0},
+                    {
+                        "id": 2,
+                        "actuator": "b",
+                        "s": 0.7,
+                        "offset": {"xyz": [0.01, -0.02, 0.03], "rpy": [0.3, -0.2, 1.1]},
+                    },
+                    {"id": 3, "s": 1.0, "offset": {"xyz": [0.0, 0.05, 0.0], "rpy": [0.0, 0.5, 0.0]}},
+                ],
+            },
+        }
+    )
     xi = np.array([0.4, 0.01, -0.02, 0.3, -0.6, 0.9])
     c = capture_tags(arm, xi, camera_transform(OBLIQUE_CAMERA), np.random.default_rng(0))
-    mounts = [polar_mount(0.03, 0.0) @ urdf([0, 0, 0.04], [0, 0, 0]), polar_mount(0.03, 2.0, 0.2) @ urdf([0.01, -0.02, 0.03], [0.3, -0.2, 1.1]), urdf([0, 0.05, 0], [0, 0.5, 0])]
-    expected = [np.linalg.inv(urdf(OBLIQUE_CAMERA[:3], OBLIQUE_CAMERA[3:])) @ scipy.linalg.expm(s * hat(xi)) @ g for s, g in zip([0.0, 0.7, 1.0], mounts)]
+    mounts = [
+        polar_mount(0.03, 0.0) @ urdf([0, 0, 0.04], [0, 0, 0]),
+        polar_mount(0.03, 2.0, 0.2) @ urdf([0.01, -0.02, 0.03], [0.3, -0.2, 1.1]),
+        urdf([0, 0.05, 0], [0, 0.5, 0]),
+    ]
+    expected = [
+        np.linalg.inv(urdf(OBLIQUE_CAMERA[:3], OBLIQUE_CAMERA[3:])) @ scipy.linalg.expm(s * hat(xi)) @ g
+        for s, g in zip([0.0, 0.7, 1.0], mounts)
+    ]
     assert c.ids.tolist() == [1, 2, 3]
     np.testing.assert_allclose(c.poses, expected, rtol=0, atol=1e-12)
 
@@ -300,7 +346,11 @@ def test_capture_noise_statistics_in_the_camera_frame():
     caps = [capture_tags(arm, xi, T, rng, position_noise=sig_p, orientation_noise=sig_r) for _ in range(500)]
     true = np.concatenate([c.true_poses for c in caps])
     measured = np.concatenate([c.poses for c in caps])
-    np.testing.assert_allclose(true, np.broadcast_to(helical_tags_in_camera(xi, OBLIQUE_CAMERA), (500, 8, 4, 4)).reshape(-1, 4, 4), atol=1e-12)
+    np.testing.assert_allclose(
+        true,
+        np.broadcast_to(helical_tags_in_camera(xi, OBLIQUE_CAMERA), (500, 8, 4, 4)).reshape(-1, 4, 4),
+        atol=1e-12,
+    )
     dp = measured[:, :3, 3] - true[:, :3, 3]  # camera frame
     n = dp.shape[0]
     assert np.all(np.abs(dp.mean(axis=0)) < 4 * sig_p / math.sqrt(n))
@@ -357,8 +407,28 @@ def test_outliers_are_displaced_by_the_distance_in_random_directions():
     assert np.all(np.abs(shifts.mean(axis=0)) < 4 * d / math.sqrt(3 * m))  # no preferred direction
     np.testing.assert_allclose(shifts.std(axis=0), d / math.sqrt(3), rtol=0.1)
     # Outliers on top of the noise; the same seed gives the same capture.
-    a = capture_tags(arm, xi, T, np.random.default_rng(3), position_noise=0.01, orientation_noise=0.02, dropout_probability=0.3, outlier_probability=0.3, outlier_distance=d)
-    b = capture_tags(arm, xi, T, np.random.default_rng(3), position_noise=0.01, orientation_noise=0.02, dropout_probability=0.3, outlier_probability=0.3, outlier_distance=d)
+    a = capture_tags(
+        arm,
+        xi,
+        T,
+        np.random.default_rng(3),
+        position_noise=0.01,
+        orientation_noise=0.02,
+        dropout_probability=0.3,
+        outlier_probability=0.3,
+        outlier_distance=d,
+    )
+    b = capture_tags(
+        arm,
+        xi,
+        T,
+        np.random.default_rng(3),
+        position_noise=0.01,
+        orientation_noise=0.02,
+        dropout_probability=0.3,
+        outlier_probability=0.3,
+        outlier_distance=d,
+    )
     np.testing.assert_array_equal(a.ids, b.ids)
     np.testing.assert_array_equal(a.poses, b.poses)
 
@@ -405,7 +475,14 @@ def sweep(truth, pressures):
 def test_unloaded_frictionless_truth_settings_are_the_nominal_model_exactly(path):
     arm = load(path)
     st = arm.spec.muscle.stiffness
-    truth = TruthModel(arm, bending=st.bending, torsion=st.torsion, length_scatter=[0.0] * arm.n_actuators, gravity=[0.0, 0.0, 0.0], hysteresis=0.0)
+    truth = TruthModel(
+        arm,
+        bending=st.bending,
+        torsion=st.torsion,
+        length_scatter=[0.0] * arm.n_actuators,
+        gravity=[0.0, 0.0, 0.0],
+        hysteresis=0.0,
+    )
     assert truth.is_nominal and not truth.is_loaded
     s = np.linspace(0.0, 1.0, 13)
     for p in random_pressures(arm, np.random.default_rng(21), 20):
@@ -446,7 +523,9 @@ def test_loaded_truth_is_the_core_loaded_solution_of_the_truth_arm():
         np.testing.assert_allclose(warm.nodes, shape.nodes, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("direction", [[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, -0.6, 0.8]], ids=["-z", "+y", "oblique"])
+@pytest.mark.parametrize(
+    "direction", [[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, -0.6, 0.8]], ids=["-z", "+y", "oblique"]
+)
 def test_gravity_across_the_arm_moves_its_tip_along_gravity(direction):
     arm = load(HELICAL)
     g = 9.81 * np.asarray(direction)
@@ -475,7 +554,9 @@ def test_play_operator_width_memory_and_identity():
     np.testing.assert_array_equal(play([0.40, 0.40]), [0.40, 0.40])  # the first input as is
     np.testing.assert_array_equal(play([0.399, 0.401]), [0.40, 0.40])  # inside the play: stays
     np.testing.assert_allclose(play([0.39, 0.41]), [0.392, 0.408], rtol=0, atol=1e-15)  # dragged at the edge
-    np.testing.assert_allclose(play([0.393, 0.409]), [0.392, 0.408], rtol=0, atol=1e-15)  # small reversal: memory
+    np.testing.assert_allclose(
+        play([0.393, 0.409]), [0.392, 0.408], rtol=0, atol=1e-15
+    )  # small reversal: memory
     np.testing.assert_allclose(play([0.40, 0.40]), [0.398, 0.402], rtol=0, atol=1e-15)
     free = PlayOperator(0.0, 3)
     for x in np.random.default_rng(3).uniform(0.3, 0.5, size=(10, 3)):
@@ -505,7 +586,9 @@ def test_hysteresis_rising_and_falling_pressure_differ_by_its_width_with_memory(
     # going on in the same direction drags the lengths along at once.
     for p in (mid * 1.02, mid * 1.01, mid):
         np.testing.assert_array_equal(truth.lengths(p), falling)
-    np.testing.assert_allclose(truth.lengths(0.99 * mid), truth.free_lengths(0.99 * mid) - h / 2, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        truth.lengths(0.99 * mid), truth.free_lengths(0.99 * mid) - h / 2, rtol=0, atol=1e-12
+    )
     # The shape follows the lengths: two shapes at the same pressure.
     assert np.max(np.abs(truth.shape(rising).twist - truth.shape(falling).twist)) > 1e-3
 
@@ -534,11 +617,22 @@ def test_loaded_tags_by_hand_and_between_the_nodes_of_a_finer_solve():
         """g_j expm(t logm(g_j^-1 g_j+1)) with scipy's matrix log and exp."""
         j = min(int(s * 49), 48)
         t = s * 49 - j
-        return nodes[j] @ scipy.linalg.expm(t * np.real(scipy.linalg.logm(np.linalg.inv(nodes[j]) @ nodes[j + 1])))
+        return nodes[j] @ scipy.linalg.expm(
+            t * np.real(scipy.linalg.logm(np.linalg.inv(nodes[j]) @ nodes[j + 1]))
+        )
 
-    mounts = {"m3": polar_mount(0.0254, 4.1887902047863905, math.radians(15)), "m2": polar_mount(0.0254, 2.0943951023931953, math.radians(15))}
+    mounts = {
+        "m3": polar_mount(0.0254, 4.1887902047863905, math.radians(15)),
+        "m2": polar_mount(0.0254, 2.0943951023931953, math.radians(15)),
+    }
     off = urdf(OFFSET_RIG, [0, 0, 0])
-    expected = np.array([np.linalg.inv(camera_transform(CAMERA)) @ by_hand(s) @ mounts[m] @ off for m in ("m3", "m2") for s in S_RIG])
+    expected = np.array(
+        [
+            np.linalg.inv(camera_transform(CAMERA)) @ by_hand(s) @ mounts[m] @ off
+            for m in ("m3", "m2")
+            for s in S_RIG
+        ]
+    )
     c = capture_tags(arm, shape, camera_transform(CAMERA), np.random.default_rng(0))
     np.testing.assert_allclose(c.poses, expected, rtol=0, atol=1e-10)
     unloaded = helical_tags_in_camera(arm.equilibrium_twist(p), CAMERA)
@@ -549,7 +643,9 @@ def test_loaded_tags_by_hand_and_between_the_nodes_of_a_finer_solve():
     # the rate xi': h^2 / 8 |xi'| (the second-order Magnus term), rotation and position.
     sol = arm.solve_loaded(p, gravity=g, num=197)
     fine, s_fine = sol.poses, sol.s
-    np.testing.assert_allclose(TruthModel(arm, gravity=g, num=197).shape(shape.lengths).nodes, fine, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        TruthModel(arm, gravity=g, num=197).shape(shape.lengths).nodes, fine, rtol=0, atol=1e-12
+    )
     between = interpolate_poses(fine[::4], s_fine)
     h = 4 / 196
     rate = np.gradient(sol.strains, s_fine, axis=0)
@@ -577,7 +673,13 @@ def test_a_failed_loaded_solve_is_reported_and_has_no_poses():
 
 def test_loaded_truth_refuses_bad_settings():
     arm = load(HELICAL)
-    for kwargs in ({"gravity": [0.0, 9.81]}, {"gravity": [0.0, math.nan, 0.0]}, {"hysteresis": -0.001}, {"hysteresis": math.inf}, {"num": 1}):
+    for kwargs in (
+        {"gravity": [0.0, 9.81]},
+        {"gravity": [0.0, math.nan, 0.0]},
+        {"hysteresis": -0.001},
+        {"hysteresis": math.inf},
+        {"num": 1},
+    ):
         with pytest.raises(ValueError):
             TruthModel(arm, **kwargs)
 
@@ -647,7 +749,11 @@ class PressureFeed:
         self.pubs = {a: probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in names}
 
     def wait_subscribed(self, timeout=15.0):
-        wait_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values()), timeout, "camera_sim subscribed to the pressures")
+        wait_until(
+            lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values()),
+            timeout,
+            "camera_sim subscribed to the pressures",
+        )
 
     def publish(self, gauge: dict):
         for a, p in gauge.items():
@@ -684,7 +790,14 @@ def test_layout_tags_in_the_camera_frame_exact_without_noise(ros):
     procs, probe = ros
     arm = load(HELICAL)
     lo, hi = arm.pressure_limits
-    proc = start_camera(procs, rate=20.0, position_noise=0.0, orientation_noise=0.0, camera_pose=OBLIQUE_CAMERA, camera_frame_id="cam_test")
+    proc = start_camera(
+        procs,
+        rate=20.0,
+        position_noise=0.0,
+        orientation_noise=0.0,
+        camera_pose=OBLIQUE_CAMERA,
+        camera_frame_id="cam_test",
+    )
     tags = probe.collect(TagObservations, "camera/tags")
     diags = probe.collect(DiagnosticArray, "/diagnostics")
     feed = PressureFeed(probe, arm.actuator_names)
@@ -694,7 +807,14 @@ def test_layout_tags_in_the_camera_frame_exact_without_noise(ros):
     feed.keep_publishing(measured, lambda: len(tags) >= 5, 15, "tags")
     xi = arm.equilibrium_twist([150e3, hi, lo])
     expected = helical_tags_in_camera(xi, OBLIQUE_CAMERA)
-    assert np.max(np.abs(expected - helical_tags_in_camera(arm.equilibrium_twist([150e3, 0.0, 0.0]), OBLIQUE_CAMERA))) > 1e-2  # tells poses apart
+    assert (
+        np.max(
+            np.abs(
+                expected - helical_tags_in_camera(arm.equilibrium_twist([150e3, 0.0, 0.0]), OBLIQUE_CAMERA)
+            )
+        )
+        > 1e-2
+    )  # tells poses apart
     for msg in list(tags):
         assert msg.header.frame_id == "cam_test"
         assert list(msg.tag_ids) == HELICAL_IDS
@@ -703,7 +823,11 @@ def test_layout_tags_in_the_camera_frame_exact_without_noise(ros):
         np.testing.assert_allclose(matrices(msg), expected, rtol=0, atol=1e-9)
     s = wait_status(diags, DiagnosticStatus.OK, "8 of 8 seen")
     values = status_values(s)
-    assert values["base_tag"] == "6" and values["tags_seen_min"] == "8" and values["captures_without_base_tag"] == "0"
+    assert (
+        values["base_tag"] == "6"
+        and values["tags_seen_min"] == "8"
+        and values["captures_without_base_tag"] == "0"
+    )
 
     # The camera moves at runtime: the same tags, seen from the default pose.
     assert probe.set_parameters("camera_sim", {"camera_pose": CAMERA})[0].successful
@@ -721,7 +845,16 @@ def test_layout_dropout_outliers_and_refusals(ros):
     procs, probe = ros
     arm = load(HELICAL)
     d = 0.2
-    proc = start_camera(procs, rate=50.0, position_noise=0.0, orientation_noise=0.0, dropout_probability=0.3, outlier_probability=0.2, outlier_distance=d, seed=5)
+    proc = start_camera(
+        procs,
+        rate=50.0,
+        position_noise=0.0,
+        orientation_noise=0.0,
+        dropout_probability=0.3,
+        outlier_probability=0.2,
+        outlier_distance=d,
+        seed=5,
+    )
     tags = probe.collect(TagObservations, "camera/tags")
     diags = probe.collect(DiagnosticArray, "/diagnostics")
     feed = PressureFeed(probe, arm.actuator_names)
@@ -749,30 +882,42 @@ def test_layout_dropout_outliers_and_refusals(ros):
     assert 0.1 < outliers / sum(counts) < 0.3
     assert without_base > 0
     values = status_values(wait_status(diags, DiagnosticStatus.OK, "seen in the last capture"))
-    assert int(values["tags_seen_min"]) < 8 and int(values["captures_without_base_tag"]) > 0 and int(values["outliers"]) > 0
+    assert (
+        int(values["tags_seen_min"]) < 8
+        and int(values["captures_without_base_tag"]) > 0
+        and int(values["outliers"]) > 0
+    )
 
-    refuse_all(probe, [
-        ({"tag_ids": [1, 2, 3, 4, 5, 6, 7, 8]}, "tag layout"),
-        ({"tag_arc_positions": [0.5, 1.0]}, "read-only"),
-        ({"camera_pose": [0.0, 0.0, 0.6]}, "6 finite"),
-        ({"camera_pose": [0.0, 0.0, math.inf, 0.0, 0.0, 0.0]}, "6 finite"),
-        ({"camera_frame_id": ""}, "empty"),
-        ({"dropout_probability": 1.5}, "dropout_probability"),
-        ({"outlier_probability": -0.1}, "outlier_probability"),
-        ({"outlier_distance": -0.05}, "outlier_distance"),
-    ])
+    refuse_all(
+        probe,
+        [
+            ({"tag_ids": [1, 2, 3, 4, 5, 6, 7, 8]}, "tag layout"),
+            ({"tag_arc_positions": [0.5, 1.0]}, "read-only"),
+            ({"camera_pose": [0.0, 0.0, 0.6]}, "6 finite"),
+            ({"camera_pose": [0.0, 0.0, math.inf, 0.0, 0.0, 0.0]}, "6 finite"),
+            ({"camera_frame_id": ""}, "empty"),
+            ({"dropout_probability": 1.5}, "dropout_probability"),
+            ({"outlier_probability": -0.1}, "outlier_probability"),
+            ({"outlier_distance": -0.05}, "outlier_distance"),
+        ],
+    )
     # Every tag missing: the capture is still published, empty (as a detector does).
     assert probe.set_parameters("camera_sim", {"dropout_probability": 1.0})[0].successful
     wait_status(diags, DiagnosticStatus.OK, "0 of 8 seen")
     n = len(tags)
     feed.keep_publishing(gauge, lambda: len(tags) >= n + 3, 10, "empty captures")
     msg = tags[-1]
-    assert len(msg.tag_ids) == len(msg.poses) == len(msg.position_stddev) == 0 and msg.header.frame_id == "camera"
+    assert (
+        len(msg.tag_ids) == len(msg.poses) == len(msg.position_stddev) == 0
+        and msg.header.frame_id == "camera"
+    )
     # No dropout, no outliers: every tag, exactly.
-    assert probe.set_parameters("camera_sim", {"dropout_probability": 0.0, "outlier_probability": 0.0})[0].successful
+    assert probe.set_parameters("camera_sim", {"dropout_probability": 0.0, "outlier_probability": 0.0})[
+        0
+    ].successful
     n = len(tags)
     feed.keep_publishing(gauge, lambda: len(tags) >= n + 5, 10, "captures without dropout")
-    for msg in list(tags)[n + 1:]:
+    for msg in list(tags)[n + 1 :]:
         assert list(msg.tag_ids) == HELICAL_IDS
         np.testing.assert_allclose(matrices(msg), exact, atol=1e-9)
     stop_cleanly(procs, proc)
@@ -784,7 +929,15 @@ def test_tags_ride_on_the_truth_arm_and_truth_refusals(ros):
     procs, probe = ros
     arm = load(HELICAL)
     scatter, kb = [0.02, -0.01, 0.0], 2.5e-4
-    proc = start_camera(procs, rate=20.0, position_noise=0.0, orientation_noise=0.0, truth_bending_stiffness=kb, truth_length_scatter=scatter, seed=3)
+    proc = start_camera(
+        procs,
+        rate=20.0,
+        position_noise=0.0,
+        orientation_noise=0.0,
+        truth_bending_stiffness=kb,
+        truth_length_scatter=scatter,
+        seed=3,
+    )
     tags = probe.collect(TagObservations, "camera/tags")
     feed = PressureFeed(probe, arm.actuator_names)
     feed.wait_subscribed()
@@ -796,13 +949,16 @@ def test_tags_ride_on_the_truth_arm_and_truth_refusals(ros):
     assert np.max(np.abs(truth - nominal)) > 1e-3  # the test can tell them apart
     np.testing.assert_allclose(matrices(tags[-1]), truth, rtol=0, atol=1e-9)
 
-    refuse_all(probe, [
-        ({"truth_length_scatter": [0.1]}, "3"),
-        ({"truth_length_scatter": [0.0, -1.5, 0.0]}, "-1"),
-        ({"truth_bending_stiffness": -0.5}, "-1"),
-        ({"truth_torsion_stiffness": -1e-4}, "truth_torsion_stiffness"),
-        ({"position_noise": -0.01}, "position_noise"),
-    ])
+    refuse_all(
+        probe,
+        [
+            ({"truth_length_scatter": [0.1]}, "3"),
+            ({"truth_length_scatter": [0.0, -1.5, 0.0]}, "-1"),
+            ({"truth_bending_stiffness": -0.5}, "-1"),
+            ({"truth_torsion_stiffness": -1e-4}, "truth_torsion_stiffness"),
+            ({"position_noise": -0.01}, "position_noise"),
+        ],
+    )
     # Back to the nominal truth at runtime, then noise.
     for change in ({"truth_bending_stiffness": -1.0}, {"truth_length_scatter": [0.0, 0.0, 0.0]}):
         result = probe.set_parameters("camera_sim", change)[0]
@@ -828,7 +984,15 @@ def test_tags_ride_on_the_loaded_truth_and_a_failed_solve_is_an_error(ros):
     procs, probe = ros
     arm = load(HELICAL)
     g = [0.0, 0.0, -9.81]
-    proc = start_camera(procs, rate=20.0, position_noise=0.0, orientation_noise=0.0, truth_gravity=g, truth_hysteresis=0.003, seed=3)
+    proc = start_camera(
+        procs,
+        rate=20.0,
+        position_noise=0.0,
+        orientation_noise=0.0,
+        truth_gravity=g,
+        truth_hysteresis=0.003,
+        seed=3,
+    )
     tags = probe.collect(TagObservations, "camera/tags")
     diags = probe.collect(DiagnosticArray, "/diagnostics")
     feed = PressureFeed(probe, arm.actuator_names)
@@ -838,30 +1002,48 @@ def test_tags_ride_on_the_loaded_truth_and_a_failed_solve_is_an_error(ros):
     feed.keep_publishing(gauge, lambda: len(tags) >= 3, 15, "tags")
     # Constant pressures from the start: the play holds the first lengths, l(p) exactly.
     truth = TruthModel(arm, gravity=g)
-    expected = capture_tags(arm, truth.shape(truth.lengths(p)), camera_transform(CAMERA), np.random.default_rng(0)).poses
+    expected = capture_tags(
+        arm, truth.shape(truth.lengths(p)), camera_transform(CAMERA), np.random.default_rng(0)
+    ).poses
     unloaded = helical_tags_in_camera(arm.equilibrium_twist(p), CAMERA)
     assert np.max(np.abs(expected - unloaded)) > 0.03  # the test can tell them apart
     np.testing.assert_allclose(matrices(tags[-1]), expected, rtol=0, atol=1e-9)
     values = status_values(wait_status(diags, DiagnosticStatus.OK, "seen in the last capture"))
     assert values["truth_gravity"] == str(g) and values["truth_hysteresis"] == "0.003"
-    assert values["truth_loaded_solves"] == "1" and values["truth_solve_failures"] == "0"  # steady pressures: one solve
+    assert (
+        values["truth_loaded_solves"] == "1" and values["truth_solve_failures"] == "0"
+    )  # steady pressures: one solve
 
-    refuse_all(probe, [
-        ({"truth_gravity": [0.0, 9.81]}, "3 finite"),
-        ({"truth_gravity": [0.0, 0.0, math.inf]}, "3 finite"),
-        ({"truth_gravity": [0.0, 0.0, 2000.0]}, "exceeds"),
-        ({"truth_hysteresis": -0.001}, "truth_hysteresis"),
-        ({"truth_hysteresis": 0.5}, "truth_hysteresis"),
-    ])
+    refuse_all(
+        probe,
+        [
+            ({"truth_gravity": [0.0, 9.81]}, "3 finite"),
+            ({"truth_gravity": [0.0, 0.0, math.inf]}, "3 finite"),
+            ({"truth_gravity": [0.0, 0.0, 2000.0]}, "exceeds"),
+            ({"truth_hysteresis": -0.001}, "truth_hysteresis"),
+            ({"truth_hysteresis": 0.5}, "truth_hysteresis"),
+        ],
+    )
     # 100 g: the solver diverges; no shape, no tags, an ERROR naming the reason.
     assert probe.set_parameters("camera_sim", {"truth_gravity": [0.0, 0.0, -1000.0]})[0].successful
-    failed = time.time_ns()  # every capture stamped after this (the camera's clock is the probe's) has no shape
-    s = wait_status(diags, DiagnosticStatus.ERROR, "loaded truth solve failed")  # the last pressures stay known
+    failed = (
+        time.time_ns()
+    )  # every capture stamped after this (the camera's clock is the probe's) has no shape
+    s = wait_status(
+        diags, DiagnosticStatus.ERROR, "loaded truth solve failed"
+    )  # the last pressures stay known
     assert s.message.split("no tags published: ", 1)[1].strip(), s.message  # the solver's reason follows
     values = status_values(s)
     assert int(values["truth_solve_failures"]) >= 1
-    feed.keep_publishing(gauge, lambda: int(status_values(latest_status(diags, "camera_sim: tags"))["captures_skipped"]) >= 10, 60, "skipped captures")
-    assert int(status_values(latest_status(diags, "camera_sim: tags"))["truth_solve_failures"]) == int(values["truth_solve_failures"])  # not retried
+    feed.keep_publishing(
+        gauge,
+        lambda: int(status_values(latest_status(diags, "camera_sim: tags"))["captures_skipped"]) >= 10,
+        60,
+        "skipped captures",
+    )
+    assert int(status_values(latest_status(diags, "camera_sim: tags"))["truth_solve_failures"]) == int(
+        values["truth_solve_failures"]
+    )  # not retried
     # Back to 1 g: tags of the loaded shape again, diagnostics OK.
     restored = time.time_ns()
     assert probe.set_parameters("camera_sim", {"truth_gravity": g})[0].successful
@@ -869,7 +1051,9 @@ def test_tags_ride_on_the_loaded_truth_and_a_failed_solve_is_an_error(ros):
     def ns(m) -> int:
         return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
 
-    feed.keep_publishing(gauge, lambda: sum(ns(m) > restored for m in list(tags)) >= 3, 60, "tags after the failure")
+    feed.keep_publishing(
+        gauge, lambda: sum(ns(m) > restored for m in list(tags)) >= 3, 60, "tags after the failure"
+    )
     np.testing.assert_allclose(matrices(tags[-1]), expected, rtol=0, atol=1e-9)
     # The topic is in order: every tag published before these has come. None is from the
     # captures (10 or more) made while the shape was unknown.
@@ -911,8 +1095,16 @@ def test_backbone_tags_at_rate_with_ids_and_exact_zero_noise_poses(ros, tmp_path
     lo, hi = arm.pressure_limits
     atm, rate, arc, ids = 100000.0, 10.0, [0.2, 0.6, 1.0], [7, 8, 9]
     proc = start_camera(
-        procs, backbone_arm(tmp_path), rate=rate, position_noise=0.0, orientation_noise=0.0, tag_arc_positions=arc, tag_ids=ids, frame_id="base_test",
-        atmospheric_pressure=atm, dropout_probability=0.5,
+        procs,
+        backbone_arm(tmp_path),
+        rate=rate,
+        position_noise=0.0,
+        orientation_noise=0.0,
+        tag_arc_positions=arc,
+        tag_ids=ids,
+        frame_id="base_test",
+        atmospheric_pressure=atm,
+        dropout_probability=0.5,
     )
     tags = probe.collect(TagObservations, "camera/tags")
     diags = probe.collect(DiagnosticArray, "/diagnostics")
@@ -936,7 +1128,14 @@ def test_backbone_tags_at_rate_with_ids_and_exact_zero_noise_poses(ros, tmp_path
     spacing = float(np.median(np.diff(stamps)))
     assert 0.5 / rate < spacing < 2.0 / rate, f"median spacing {spacing * 1e3:.1f} ms at rate {rate:g} Hz"
     wait_status(diags, DiagnosticStatus.OK, "publishing 3 tags")
-    refuse_all(probe, [({"tag_ids": [1, 2]}, "3"), ({"tag_ids": [1, 1, 2]}, "unique"), ({"tag_arc_positions": [0.5, 1.0]}, "read-only")])
+    refuse_all(
+        probe,
+        [
+            ({"tag_ids": [1, 2]}, "3"),
+            ({"tag_ids": [1, 1, 2]}, "unique"),
+            ({"tag_arc_positions": [0.5, 1.0]}, "read-only"),
+        ],
+    )
     assert probe.set_parameters("camera_sim", {"tag_ids": [10, 11, 12]})[0].successful
     n = len(tags)
     feed.keep_publishing(measured, lambda: len(tags) >= n + 3, 10, "tags with the new ids")
@@ -964,16 +1163,21 @@ def test_no_tags_and_a_warning_until_every_pressure_is_known(ros, tmp_path):
     s = wait_status(diags, DiagnosticStatus.WARN, "waiting for pressures of m2, m3")
     assert "m1" not in s.message
     feed.publish({"m2": math.nan - 101325.0, "m3": 2e5})  # a non-finite reading is no reading
+
     # The node took both (m3 known, m2 still missing) and says so at once or at its next report.
     def m2_missing():
         s = latest_status(diags, "camera_sim: tags")
-        return s is not None and s.level == DiagnosticStatus.WARN and s.message == "waiting for pressures of m2"
+        return (
+            s is not None and s.level == DiagnosticStatus.WARN and s.message == "waiting for pressures of m2"
+        )
 
     wait_until(m2_missing, 60, "the WARN naming m2 alone")
     # Positive control: m2 supplied, tags come, and every tag is stamped (the camera's clock
     # is the probe's) after m2 was known; none came in the second or more before.
     known = time.time_ns()
-    feed.keep_publishing({"m1": 1e5, "m2": 0.0, "m3": 2e5}, lambda: len(tags) >= 3, 60, "tags once every pressure is known")
+    feed.keep_publishing(
+        {"m1": 1e5, "m2": 0.0, "m3": 2e5}, lambda: len(tags) >= 3, 60, "tags once every pressure is known"
+    )
     early = [m for m in list(tags) if m.header.stamp.sec * 10**9 + m.header.stamp.nanosec <= known]
     assert not early, f"{len(early)} tags published without every pressure"
     wait_status(diags, DiagnosticStatus.OK, "publishing 4 tags")
@@ -983,7 +1187,9 @@ def test_no_tags_and_a_warning_until_every_pressure_is_known(ros, tmp_path):
     assert msg.header.frame_id == "arm_base"
     # Default noise: near the nominal backbone (10 sigma), not on it.
     expected = arm.backbone_poses(arm.equilibrium_twist([1e5, 0.0, 2e5]), s=DEFAULT_TAG_ARC_POSITIONS)
-    err = np.linalg.norm(np.concatenate([matrices(m)[:, :3, 3] - expected[:, :3, 3] for m in list(tags)]), axis=1)
+    err = np.linalg.norm(
+        np.concatenate([matrices(m)[:, :3, 3] - expected[:, :3, 3] for m in list(tags)]), axis=1
+    )
     assert np.all(err < 10 * 0.01 * math.sqrt(3)) and np.any(err > 1e-4)
     stop_cleanly(procs, proc)
 

@@ -82,7 +82,15 @@ def test_step_response_node(ros):
 
     procs, probe = ros
     tau, sigma, atm, target = 0.2, 300.0, 95000.0, 200e3
-    proc = start_regulators(procs, time_constant=tau, max_slew_rate=0.0, noise_stddev=sigma, atmospheric_pressure=atm, rate=100.0, seed=5)
+    proc = start_regulators(
+        procs,
+        time_constant=tau,
+        max_slew_rate=0.0,
+        noise_stddev=sigma,
+        atmospheric_pressure=atm,
+        rate=100.0,
+        seed=5,
+    )
     m1 = probe.collect(FluidPressure, "regulators/m1/pressure", qos=200)
     m2 = probe.collect(FluidPressure, "regulators/m2/pressure", qos=200)
     setpoint = probe.publisher(FluidPressure, "regulators/m1/setpoint")
@@ -102,8 +110,12 @@ def test_step_response_node(ros):
         show), however long a loaded machine takes to send them."""
         msgs = list(m1)
         rise = next((i for i, m in enumerate(msgs) if m.fluid_pressure - atm > 10 * sigma), None)
-        return (rise is not None and rise > 0 and sum(t(m) > t(msgs[rise - 1]) + 8 * tau for m in msgs) >= 100
-                and (msgs, rise))
+        return (
+            rise is not None
+            and rise > 0
+            and sum(t(m) > t(msgs[rise - 1]) + 8 * tau for m in msgs) >= 100
+            and (msgs, rise)
+        )
 
     msgs, rise = wait_until(risen, WAIT, "m1 to rise and settle")
     assert rise > 0
@@ -119,14 +131,18 @@ def test_step_response_node(ros):
         x = m.fluid_pressure - atm
         lo = target * (1 - math.exp(-(t(m) - t_rise) / tau))
         hi = target * (1 - math.exp(-(t(m) - t_prev) / tau))
-        assert lo - slack <= x <= hi + slack, f"{x:.0f} Pa at {t(m) - t_prev:.3f} s outside [{lo:.0f}, {hi:.0f}]"
+        assert lo - slack <= x <= hi + slack, (
+            f"{x:.0f} Pa at {t(m) - t_prev:.3f} s outside [{lo:.0f}, {hi:.0f}]"
+        )
     settled = np.array([m.fluid_pressure - atm for m in msgs if t(m) > t_prev + 8 * tau])
     assert settled.size >= 100
     assert abs(settled.mean() - target) < 100 + 5 * sigma / math.sqrt(settled.size)
     assert settled.std() == pytest.approx(sigma, rel=0.3)
     # The other regulators got no setpoint: still at atmospheric.
     rest = np.array([m.fluid_pressure - atm for m in list(m2)])
-    assert abs(rest.mean()) < 5 * sigma / math.sqrt(rest.size) + 1.0 and rest.std() == pytest.approx(sigma, rel=0.3)
+    assert abs(rest.mean()) < 5 * sigma / math.sqrt(rest.size) + 1.0 and rest.std() == pytest.approx(
+        sigma, rel=0.3
+    )
     assert all(m.header.frame_id == "m2" and m.variance == sigma**2 for m in list(m2))
     stop_cleanly(procs, proc)
 
@@ -137,7 +153,9 @@ def test_fault_drop_stops_one_regulator_and_clearing_resumes(ros):
 
     procs, probe = ros
     proc = start_regulators(procs, rate=50.0)
-    topics = {a: probe.collect(FluidPressure, f"regulators/{a}/pressure", qos=200) for a in ("m1", "m2", "m3")}
+    topics = {
+        a: probe.collect(FluidPressure, f"regulators/{a}/pressure", qos=200) for a in ("m1", "m2", "m3")
+    }
     diags = probe.collect(DiagnosticArray, "/diagnostics")
     wait_until(lambda: all(len(v) >= 10 for v in topics.values()), 20, "readings of every regulator")
     wait_status(diags, "regulator_sim: m2", DiagnosticStatus.OK)
@@ -153,7 +171,9 @@ def test_fault_drop_stops_one_regulator_and_clearing_resumes(ros):
     assert s.hardware_id == "helical_50mm"  # the arm: every node's statuses about it share one id
     assert {kv.key: kv.value for kv in s.values}["actuator"] == "m2"
 
-    result = probe.set_parameters("regulator_sim", {"fault_drop": []}, types={"fault_drop": "STRING_ARRAY"})[0]
+    result = probe.set_parameters("regulator_sim", {"fault_drop": []}, types={"fault_drop": "STRING_ARRAY"})[
+        0
+    ]
     assert result.successful, result.reason
     n = len(topics["m2"])
     wait_until(lambda: len(topics["m2"]) >= n + 20, 10, "m2 to publish again")
@@ -168,7 +188,9 @@ def test_fault_freeze_holds_and_fault_bias_shifts(ros):
     procs, probe = ros
     sigma = 300.0
     proc = start_regulators(procs, rate=50.0, time_constant=0.05, noise_stddev=sigma)
-    topics = {a: probe.collect(FluidPressure, f"regulators/{a}/pressure", qos=200) for a in ("m1", "m2", "m3")}
+    topics = {
+        a: probe.collect(FluidPressure, f"regulators/{a}/pressure", qos=200) for a in ("m1", "m2", "m3")
+    }
     diags = probe.collect(DiagnosticArray, "/diagnostics")
     sp1 = probe.publisher(FluidPressure, "regulators/m1/setpoint")
     wait_until(lambda: all(len(v) >= 5 for v in topics.values()), 20, "readings of every regulator")
@@ -180,13 +202,17 @@ def test_fault_freeze_holds_and_fault_bias_shifts(ros):
     assert probe.set_parameters("regulator_sim", {"fault_bias": [0.0, 5000.0, 0.0]})[0].successful
     since = time.time_ns()  # every tick stamped after this has m1 frozen and m2 biased
     sp1.publish(fluid(ATM + 20e3))  # the state moves, the frozen reading must not
+
     # The node's own diagnostics show m1's state at 20 kPa: the setpoint got there.
     def state_moved():
         st = latest_status(diags, "regulator_sim: m1")
         return st is not None and float({kv.key: kv.value for kv in st.values}["pressure_pa"]) < ATM + 25e3
+
     wait_until(state_moved, WAIT, "m1's state at 20 kPa (its diagnostics)")
     moved = time.time_ns()
-    wait_readings(topics, moved, 20, ("m1", "m2", "m3"), "20 readings of every regulator with m1's state moved")
+    wait_readings(
+        topics, moved, 20, ("m1", "m2", "m3"), "20 readings of every regulator with m1's state moved"
+    )
     frozen = [m.fluid_pressure for m in stamped_after(topics["m1"], since)]
     assert len(set(frozen)) == 1, "frozen reading changed"
     assert frozen[0] > ATM + 95e3
@@ -199,9 +225,15 @@ def test_fault_freeze_holds_and_fault_bias_shifts(ros):
     wait_status(diags, "regulator_sim: m2", DiagnosticStatus.WARN, "fault_bias")
     assert latest_status(diags, "regulator_sim: m3").level == DiagnosticStatus.OK
 
-    assert probe.set_parameters("regulator_sim", {"fault_freeze": []}, types={"fault_freeze": "STRING_ARRAY"})[0].successful
+    assert probe.set_parameters(
+        "regulator_sim", {"fault_freeze": []}, types={"fault_freeze": "STRING_ARRAY"}
+    )[0].successful
     n = len(topics["m1"])
-    wait_until(lambda: len(topics["m1"]) > n + 5 and abs(topics["m1"][-1].fluid_pressure - ATM - 20e3) < 5 * sigma, 10, "m1 live again at 20 kPa")
+    wait_until(
+        lambda: len(topics["m1"]) > n + 5 and abs(topics["m1"][-1].fluid_pressure - ATM - 20e3) < 5 * sigma,
+        10,
+        "m1 live again at 20 kPa",
+    )
     wait_status(diags, "regulator_sim: m1", DiagnosticStatus.OK)
     stop_cleanly(procs, proc)
 
@@ -226,12 +258,23 @@ def test_invalid_parameters_are_refused_with_a_reason(ros):
         result = probe.set_parameters("regulator_sim", change)[0]
         assert not result.successful, f"{change} was accepted"
         assert result.reason and word in result.reason, f"{change}: reason {result.reason!r}"
-    req = GetParameters.Request(names=["fault_drop", "fault_freeze", "fault_bias", "noise_stddev", "time_constant"])
+    req = GetParameters.Request(
+        names=["fault_drop", "fault_freeze", "fault_bias", "noise_stddev", "time_constant"]
+    )
     values = probe.call(GetParameters, "regulator_sim/get_parameters", req).values
-    assert [list(values[0].string_array_value), list(values[1].string_array_value), list(values[2].double_array_value)] == [[], [], []]
+    assert [
+        list(values[0].string_array_value),
+        list(values[1].string_array_value),
+        list(values[2].double_array_value),
+    ] == [[], [], []]
     assert values[3].double_value == 300.0 and values[4].double_value == 0.15  # the defaults
     # Valid values are accepted.
-    for change in ({"fault_bias": [1.0, -2.0, 3.0]}, {"fault_drop": ["m3"]}, {"noise_stddev": 0.0}, {"time_constant": 2.0}):
+    for change in (
+        {"fault_bias": [1.0, -2.0, 3.0]},
+        {"fault_drop": ["m3"]},
+        {"noise_stddev": 0.0},
+        {"time_constant": 2.0},
+    ):
         result = probe.set_parameters("regulator_sim", change)[0]
         assert result.successful, f"{change}: {result.reason}"
     stop_cleanly(procs, proc)
@@ -262,7 +305,9 @@ def test_saturated_and_invalid_setpoints_warn(ros):
     wait_status(diags, "regulator_sim: m2", DiagnosticStatus.WARN, "invalid setpoint")
     since = time.time_ns()  # the NaN has been taken: readings stamped after this come after it
     wait_until(lambda: len(stamped_after(m2, since)) >= 20, WAIT, "20 readings of m2 after the NaN setpoint")
-    assert all(abs(m.fluid_pressure - ATM - 100e3) < 5 * sigma for m in stamped_after(m2, since)), "NaN setpoint was not ignored"
+    assert all(abs(m.fluid_pressure - ATM - 100e3) < 5 * sigma for m in stamped_after(m2, since)), (
+        "NaN setpoint was not ignored"
+    )
     assert all(m.fluid_pressure < ATM + P_MAX + 5 * sigma for m in list(m1)[n1:])
     assert all(math.isfinite(m.fluid_pressure) for m in list(m2))
     sp2.publish(fluid(ATM + 50e3))  # a valid setpoint clears the warning

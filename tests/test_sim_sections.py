@@ -12,15 +12,17 @@ from ros_harness import ros, wait_until  # noqa: F401
 from scipy.linalg import expm
 
 from cctm_model import ArmModel
-from cctm_model.topics import STANDARD_ATMOSPHERE
 from cctm_model.lie.se3 import pose_from_xyz_rpy
 from cctm_model.ros.convert import matrix_from_pose
+from cctm_model.topics import STANDARD_ATMOSPHERE
 from cctm_sim_driver.truth import TruthModel, capture_tags
 
 TWO_FILE = ARMS / "two_section_spatial.yaml"
 TWO = ArmModel.from_yaml(TWO_FILE)
 SPATIAL = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
-LINK = transform(np.array([[1, 0, 0], [0, 0.5, -math.sqrt(3) / 2], [0, math.sqrt(3) / 2, 0.5]]), (0.02, 0.0, 0.0))
+LINK = transform(
+    np.array([[1, 0, 0], [0, 0.5, -math.sqrt(3) / 2], [0, math.sqrt(3) / 2, 0.5]]), (0.02, 0.0, 0.0)
+)
 MOUNT = transform(np.eye(3), (0.0, -0.0117, 0.0425))
 THIRD = 2.0943951023931953
 CAMERA = [0.5, 0.1, 0.7, 3.0, 0.1, 0.2]  # x y z [m], roll pitch yaw [rad]
@@ -69,20 +71,34 @@ def test_regulators_and_camera_of_a_multi_section_arm(ros):
 
     procs, probe = ros
     common = {"arm_config": str(TWO_FILE)}
-    reg = procs.start("cctm_sim_driver", "regulator_sim", {**common, "noise_stddev": 0.0, "time_constant": 0.02, "max_slew_rate": 0.0, "rate": 50.0})
-    cam = procs.start("cctm_sim_driver", "camera_sim", {**common, "position_noise": 0.0, "orientation_noise": 0.0, "rate": 10.0,
-                                                     "camera_pose": CAMERA})
+    reg = procs.start(
+        "cctm_sim_driver",
+        "regulator_sim",
+        {**common, "noise_stddev": 0.0, "time_constant": 0.02, "max_slew_rate": 0.0, "rate": 50.0},
+    )
+    cam = procs.start(
+        "cctm_sim_driver",
+        "camera_sim",
+        {**common, "position_noise": 0.0, "orientation_noise": 0.0, "rate": 10.0, "camera_pose": CAMERA},
+    )
     names = TWO.actuator_names
     readings = {a: probe.collect(FluidPressure, f"regulators/{a}/pressure", qos=200) for a in names}
     tags = probe.collect(TagObservations, "camera/tags")
     target = np.array([0.0, 0.0, 150e3, 0.0, 250e3, 0.0])
     pubs = {a: probe.publisher(FluidPressure, f"regulators/{a}/setpoint") for a in names}
-    wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 20, "regulator_sim setpoint subscriptions")
+    wait_until(
+        lambda: all(p.get_subscription_count() > 0 for p in pubs.values()),
+        20,
+        "regulator_sim setpoint subscriptions",
+    )
 
     def settled():
         for a, g in zip(names, target):
             pubs[a].publish(FluidPressure(fluid_pressure=float(g + STANDARD_ATMOSPHERE)))
-        return all(r and abs(r[-1].fluid_pressure - STANDARD_ATMOSPHERE - g) < 1.0 for r, g in zip(readings.values(), target))
+        return all(
+            r and abs(r[-1].fluid_pressure - STANDARD_ATMOSPHERE - g) < 1.0
+            for r, g in zip(readings.values(), target)
+        )
 
     wait_until(settled, 20, "every regulator of both sections at its setpoint", interval=0.1)
     camera = pose_from_xyz_rpy(CAMERA)

@@ -10,8 +10,8 @@ from ros_harness import ros, wait_until  # noqa: F401
 from sensor_msgs.msg import FluidPressure
 
 from cctm_model import ArmModel
-from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_model.ros.convert import twist_from_msg, twist_to_msg
+from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_msgs.msg import EquilibriumState
 
 ARM_FILE = ARMS / "spatial_50mm.yaml"
@@ -20,7 +20,11 @@ NAMES = ARM.actuator_names
 
 
 def start_chain(procs, *nodes, regulator_params=None):
-    started = [procs.start("cctm_sim_driver", "regulator_sim", {"arm_config": str(ARM_FILE), **(regulator_params or {})})]
+    started = [
+        procs.start(
+            "cctm_sim_driver", "regulator_sim", {"arm_config": str(ARM_FILE), **(regulator_params or {})}
+        )
+    ]
     started.append(procs.start("cctm_model", "model_node", {"arm_config": str(ARM_FILE)}))
     for node in nodes:
         started.append(procs.start("cctm_model", node, {"arm_config": str(ARM_FILE)}))
@@ -92,23 +96,40 @@ def test_desired_twist_through_inverse_node_reaches_the_arm(ros):  # noqa: F811
 
     def absurd_answered():
         pub.publish(TwistStamped(twist=twist_to_msg(absurd)))
-        return all(setpoints[a] and abs(setpoints[a][-1].fluid_pressure - STANDARD_ATMOSPHERE - p) < 1.0
-                   for a, p in zip(NAMES, answer))
+        return all(
+            setpoints[a] and abs(setpoints[a][-1].fluid_pressure - STANDARD_ATMOSPHERE - p) < 1.0
+            for a, p in zip(NAMES, answer)
+        )
 
     wait_until(absurd_answered, 30, "inverse_node to answer the absurd request")
     for a in NAMES:
         gauge = np.array([m.fluid_pressure for m in list(setpoints[a])]) - STANDARD_ATMOSPHERE
         assert np.all(gauge >= lo) and np.all(gauge <= hi), a
-    wait_until(lambda: states and np.allclose(states[-1].pressures, answer, atol=10.0), 30, "the arm at the clamped answer")
+    wait_until(
+        lambda: states and np.allclose(states[-1].pressures, answer, atol=10.0),
+        30,
+        "the arm at the clamped answer",
+    )
 
 
 def test_env_sh_sets_up_a_shell():
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("ROS_AUTOMATIC", "VIRTUAL_ENV", "AMENT", "COLCON"))}
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if not k.startswith(("ROS_AUTOMATIC", "VIRTUAL_ENV", "AMENT", "COLCON"))
+    }
     env["PATH"] = "/usr/bin:/bin"
     out = subprocess.run(
-        ["bash", "-c", f"set -u; source {REPO / 'env.sh'} && command -v model_node bringup cctm-bag && "
-         "python -c 'import rclpy, cctm_model, cctm_msgs.msg; print(\"ok\")' && echo $ROS_AUTOMATIC_DISCOVERY_RANGE"],
-        env=env, capture_output=True, text=True, timeout=60,
+        [
+            "bash",
+            "-c",
+            f"set -u; source {REPO / 'env.sh'} && command -v model_node bringup cctm-bag && "
+            "python -c 'import rclpy, cctm_model, cctm_msgs.msg; print(\"ok\")' && echo $ROS_AUTOMATIC_DISCOVERY_RANGE",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert out.returncode == 0, out.stderr
     lines = out.stdout.split()

@@ -9,6 +9,7 @@ the venv's ``share/`` tree, to this interpreter's include dir and numpy's includ
 Run it with the venv's python (it must be able to import numpy). Idempotent: a second
 run changes nothing. Prints how many files it changed.
 """
+
 from __future__ import annotations
 
 import argparse

@@ -32,7 +32,9 @@ def describe_bad_array(value, what: str) -> str:
     """Why ``value`` is not an array of real numbers, naming ``what``."""
     kind = type(value).__name__
     if isinstance(value, Mapping):
-        return f"{what} must be an array of real numbers, got a {kind} (a mapping) with keys {list(value)[:6]!r}"
+        return (
+            f"{what} must be an array of real numbers, got a {kind} (a mapping) with keys {list(value)[:6]!r}"
+        )
     try:
         arr = np.asarray(value)
     except ValueError:  # ragged nesting

@@ -14,17 +14,48 @@ from typing import Iterable
 
 __all__ = [
     "STANDARD_ATMOSPHERE",
-    "PRESSURE", "SETPOINT",
-    "EQUILIBRIUM_TWIST", "EQUILIBRIUM_BACKBONE", "EQUILIBRIUM_STATE", "EQUILIBRIUM_MARKERS", "EQUILIBRIUM_TIP",
-    "CAMERA_TAGS", "MEASURED_TWIST", "MEASURED_STATE", "MEASURED_BACKBONE", "DESIRED_TWIST", "SOLVE_PRESSURES",
-    "DESIRED_POSE", "DESIRED_POSITION", "SOLVE_POSE", "DIAGNOSTICS", "GLOBAL_TOPICS", "SUITE_TOPICS",
-    "FLUID_PRESSURE_TYPE", "TAG_OBSERVATIONS_TYPE", "EQUILIBRIUM_STATE_TYPE", "CCTM_TYPES",
-    "regulator_topic", "regulator_topics", "parse_regulator_topic",
-    "normalize_namespace", "resolve_name",
-    "ARM_BASE_FRAME", "CAMERA_FRAME", "frame_in_namespace", "arm_base_frame", "camera_frame", "frame_id_problem",
-    "diagnostic_name", "diagnostic_hardware_id",
-    "gauge_from_absolute", "absolute_from_gauge",
-    "stamp_to_ns", "ns_to_sec_nanosec", "ns_to_seconds", "seconds_to_ns",
+    "PRESSURE",
+    "SETPOINT",
+    "EQUILIBRIUM_TWIST",
+    "EQUILIBRIUM_BACKBONE",
+    "EQUILIBRIUM_STATE",
+    "EQUILIBRIUM_MARKERS",
+    "EQUILIBRIUM_TIP",
+    "CAMERA_TAGS",
+    "MEASURED_TWIST",
+    "MEASURED_STATE",
+    "MEASURED_BACKBONE",
+    "DESIRED_TWIST",
+    "SOLVE_PRESSURES",
+    "DESIRED_POSE",
+    "DESIRED_POSITION",
+    "SOLVE_POSE",
+    "DIAGNOSTICS",
+    "GLOBAL_TOPICS",
+    "SUITE_TOPICS",
+    "FLUID_PRESSURE_TYPE",
+    "TAG_OBSERVATIONS_TYPE",
+    "EQUILIBRIUM_STATE_TYPE",
+    "CCTM_TYPES",
+    "regulator_topic",
+    "regulator_topics",
+    "parse_regulator_topic",
+    "normalize_namespace",
+    "resolve_name",
+    "ARM_BASE_FRAME",
+    "CAMERA_FRAME",
+    "frame_in_namespace",
+    "arm_base_frame",
+    "camera_frame",
+    "frame_id_problem",
+    "diagnostic_name",
+    "diagnostic_hardware_id",
+    "gauge_from_absolute",
+    "absolute_from_gauge",
+    "stamp_to_ns",
+    "ns_to_sec_nanosec",
+    "ns_to_seconds",
+    "seconds_to_ns",
 ]
 
 #: Standard atmosphere [Pa], the default of every node's ``atmospheric_pressure``.
@@ -75,7 +106,9 @@ EQUILIBRIUM_STATE_TYPE = "cctm_msgs/msg/EquilibriumState"
 CCTM_TYPES = (EQUILIBRIUM_STATE_TYPE, TAG_OBSERVATIONS_TYPE)
 
 _KINDS = (PRESSURE, SETPOINT)
-_REGULATOR_TOPIC = re.compile(r"^(?:(?P<ns>(?:/[^/]+)*)/)?regulators/(?P<actuator>[^/]+)/(?P<kind>pressure|setpoint)$")
+_REGULATOR_TOPIC = re.compile(
+    r"^(?:(?P<ns>(?:/[^/]+)*)/)?regulators/(?P<actuator>[^/]+)/(?P<kind>pressure|setpoint)$"
+)
 
 
 def regulator_topic(actuator: str, kind: str) -> str:

@@ -28,9 +28,17 @@ import numpy as np
 
 from cctm_model import ArmModel, ConfigError
 from cctm_model.config.spec import resolve_config
-from cctm_model.topics import (CAMERA_TAGS, DESIRED_POSITION, EQUILIBRIUM_STATE, MEASURED_STATE, SETPOINT,
-                                 STANDARD_ATMOSPHERE, regulator_topics, resolve_name)
 from cctm_model.ros.runtime import STACK_DUMP_SIGNAL
+from cctm_model.topics import (
+    CAMERA_TAGS,
+    DESIRED_POSITION,
+    EQUILIBRIUM_STATE,
+    MEASURED_STATE,
+    SETPOINT,
+    STANDARD_ATMOSPHERE,
+    regulator_topics,
+    resolve_name,
+)
 
 from .scenario import Scenario, load_scenario
 
@@ -112,8 +120,14 @@ class Child:
         out = open(self.log, "w") if self.log else None
         # Own session: a terminal Ctrl-C (or hang-up) reaches bringup only, which then stops
         # the children in order; the parent-death signal covers a bringup that cannot.
-        self.proc = subprocess.Popen(self.cmd, env=env, stdout=out, stderr=subprocess.STDOUT if out else None,
-                                     start_new_session=True, preexec_fn=die_with_parent(self.death_signal))
+        self.proc = subprocess.Popen(
+            self.cmd,
+            env=env,
+            stdout=out,
+            stderr=subprocess.STDOUT if out else None,
+            start_new_session=True,
+            preexec_fn=die_with_parent(self.death_signal),
+        )
         if out:
             out.close()
 
@@ -155,8 +169,15 @@ class StepMeasurement:
 class Suite:
     """The child processes of one arm, plus an in-process rclpy node that drives scenarios."""
 
-    def __init__(self, arm_config: str | Path, namespace: str = "", params_file: Path | None = None, log_dir: Path | None = None,
-                 extra_nodes: list[tuple[str, list[str]]] | None = None, record_topics: list[str] | None = None):
+    def __init__(
+        self,
+        arm_config: str | Path,
+        namespace: str = "",
+        params_file: Path | None = None,
+        log_dir: Path | None = None,
+        extra_nodes: list[tuple[str, list[str]]] | None = None,
+        record_topics: list[str] | None = None,
+    ):
         # A path, package://<pkg>/<path> or a bare arm name; the children get the file's absolute path.
         self.arm_config = resolve_config(arm_config, "arm").resolve()
         self.arm = ArmModel.from_yaml(self.arm_config)
@@ -172,11 +193,14 @@ class Suite:
         if log_dir:
             log_dir.mkdir(parents=True, exist_ok=True)
         self.children = [
-            Child(name, [executable(pkg, name), *ros_args], log_dir / f"{name}.log" if log_dir else None) for pkg, name in self.nodes
+            Child(name, [executable(pkg, name), *ros_args], log_dir / f"{name}.log" if log_dir else None)
+            for pkg, name in self.nodes
         ]
         for name, cmd in extra_nodes or []:
             death = signal.SIGTERM if name == "recorder" else signal.SIGKILL
-            self.children.append(Child(name, cmd, log_dir / f"{name}.log" if log_dir else None, death_signal=death))
+            self.children.append(
+                Child(name, cmd, log_dir / f"{name}.log" if log_dir else None, death_signal=death)
+            )
         #: The recorder's --topics (None: its default, the suite's topics); see graph_ready.
         self.record_topics = record_topics
         self.env = dict(os.environ)
@@ -220,8 +244,11 @@ class Suite:
             try:
                 child.proc.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                say(f"bringup: {child.name} still running {timeout:g} s after being told to stop: its stacks (SIGUSR1) are in its log; "
-                    "killing it", file=sys.stderr)
+                say(
+                    f"bringup: {child.name} still running {timeout:g} s after being told to stop: its stacks (SIGUSR1) are in its log; "
+                    "killing it",
+                    file=sys.stderr,
+                )
                 kill_after_stack_dump(child.proc)
             try:  # anything the child left in its process group
                 os.killpg(child.proc.pid, signal.SIGKILL)
@@ -244,7 +271,10 @@ class Suite:
         self.node = rclpy.create_node("bringup", context=context)
         from geometry_msgs.msg import PointStamped
 
-        self.setpoint_pubs = [self.node.create_publisher(FluidPressure, self._topic(t), 10) for t in regulator_topics(self.arm.actuator_names, SETPOINT)]
+        self.setpoint_pubs = [
+            self.node.create_publisher(FluidPressure, self._topic(t), 10)
+            for t in regulator_topics(self.arm.actuator_names, SETPOINT)
+        ]
         self.target_pub = self.node.create_publisher(PointStamped, self._topic(DESIRED_POSITION), 10)
         self.node.create_subscription(EquilibriumState, self._topic(EQUILIBRIUM_STATE), self._on_state, 10)
         self.node.create_subscription(TagObservations, self._topic(CAMERA_TAGS), self._on_tags, 10)
@@ -284,8 +314,11 @@ class Suite:
             suite += [MEASURED_STATE] if self.arm.tags is not None else []
             wanted = [t for t in map(self._topic, suite) if recorded(t)]
             node_name = f"cctm_bag_recorder_{recorder.proc.pid}"  # cctm-bag record's node (ros_session)
-            missing = [f"recorder on {t}" for t in wanted
-                       if not any(i.node_name == node_name for i in self.node.get_subscriptions_info_by_topic(t))]
+            missing = [
+                f"recorder on {t}"
+                for t in wanted
+                if not any(i.node_name == node_name for i in self.node.get_subscriptions_info_by_topic(t))
+            ]
         if not missing:
             self._up.update(c.name for c in self.children)
         return missing
@@ -317,7 +350,9 @@ class Suite:
 
         state, _, _ = self.latest()
         msg = PointStamped(point=Point(x=float(position[0]), y=float(position[1]), z=float(position[2])))
-        msg.header.frame_id = state.header.frame_id if state is not None and state.header.frame_id else "arm_base"
+        msg.header.frame_id = (
+            state.header.frame_id if state is not None and state.header.frame_id else "arm_base"
+        )
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self.target_pub.publish(msg)
 
@@ -363,14 +398,20 @@ def format_step(r: StepMeasurement) -> str:
     fmt = lambda v: "   ---   " if v is None else "(" + ",".join(f"{x:+.3f}" for x in v) + ")"  # noqa: E731
     err = "" if np.isnan(r.tip_error) else f" err {r.tip_error * 1e3:5.1f} mm"
     if "target" in r.extra:
-        err += "  target: not measured" if np.isnan(r.target_error) else f"  target err {r.target_error * 1e3:5.1f} mm"
+        err += (
+            "  target: not measured"
+            if np.isnan(r.target_error)
+            else f"  target err {r.target_error * 1e3:5.1f} mm"
+        )
     return (
         f"{r.label:<14} p [kPa] {measured} | bend {r.curvature:6.3f} rad torsion {r.torsion:+7.3f} rad | "
         f"tip model {fmt(r.model_tip)} tags {fmt(r.tag_tip)}{err}"
     )
 
 
-def run_scenario(suite: Suite, scenario: Scenario, stop: threading.Event, rate_hz: float = 10.0, on_step=say) -> list[StepMeasurement]:
+def run_scenario(
+    suite: Suite, scenario: Scenario, stop: threading.Event, rate_hz: float = 10.0, on_step=say
+) -> list[StepMeasurement]:
     """Command each step for its hold time (re-publishing at rate_hz), then measure it. A
     target step sends its tip position to inverse_node instead of setpoints to the regulators."""
     results = []
@@ -422,8 +463,11 @@ def node_key_matches(key: str, fqn: str) -> bool:
     "/camera_sim" only), ``*`` is one name and ``/**`` any number of them ("/**/camera_sim"
     is camera_sim in every namespace)."""
     key = key if key.startswith("/") else "/" + key
-    pattern = "".join("(/[^/]+)*" if part == "/**" else "/[^/]+" if part == "/*" else re.escape(part)
-                      for part in re.split(r"(/\*\*|/\*(?![^/]))", key) if part)
+    pattern = "".join(
+        "(/[^/]+)*" if part == "/**" else "/[^/]+" if part == "/*" else re.escape(part)
+        for part in re.split(r"(/\*\*|/\*(?![^/]))", key)
+        if part
+    )
     return re.fullmatch(pattern, fqn) is not None
 
 
@@ -441,29 +485,54 @@ def check_params_file(path: Path, namespace: str, node_names: list[str]) -> None
     except yaml.YAMLError as e:
         raise ConfigError(str(path), "file", f"is not valid YAML ({e})") from None
     if not isinstance(data, dict):
-        raise ConfigError(str(path), "file", "is not a ROS 2 parameters file (a mapping of node names to ros__parameters)")
+        raise ConfigError(
+            str(path), "file", "is not a ROS 2 parameters file (a mapping of node names to ros__parameters)"
+        )
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
     for key in data:
         name = str(key).rstrip("/").rpartition("/")[2]
         if name in node_names and not node_key_matches(str(key), f"{ns}/{name}"):
-            raise ConfigError(str(path), str(key), f"does not match the node {ns}/{name} (namespace {ns or '/'}), so its "
-                              f"parameters would be ignored: write '/**/{name}' to match {name} in any namespace")
+            raise ConfigError(
+                str(path),
+                str(key),
+                f"does not match the node {ns}/{name} (namespace {ns or '/'}), so its "
+                f"parameters would be ignored: write '/**/{name}' to match {name} in any namespace",
+            )
 
 
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="bringup", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--arm", default="config/arms/helical_50mm.yaml",
-                    help="arm YAML: a path, package://cctm_model/config/arms/<arm>.yaml or an installed arm's name (default: %(default)s)")
+    ap.add_argument(
+        "--arm",
+        default="config/arms/helical_50mm.yaml",
+        help="arm YAML: a path, package://cctm_model/config/arms/<arm>.yaml or an installed arm's name (default: %(default)s)",
+    )
     ap.add_argument("--scenario", help="scenario YAML to run, then stop (default: run until Ctrl-C)")
     ap.add_argument("--namespace", default="", help="ROS namespace of the arm, e.g. /arm1")
-    ap.add_argument("--params-file", help="ROS 2 parameters YAML passed to every node, then its overlay for the arm "
-                                          "(<dir>/<stem>/<arm>.yaml) when there is one")
+    ap.add_argument(
+        "--params-file",
+        help="ROS 2 parameters YAML passed to every node, then its overlay for the arm "
+        "(<dir>/<stem>/<arm>.yaml) when there is one",
+    )
     ap.add_argument("--log-dir", default="log/bringup", help="child process logs (default: %(default)s)")
-    ap.add_argument("--startup-timeout", type=float, default=30.0,
-                    help="s to wait for the nodes, and with a scenario as long again for their first messages (default: %(default)s)")
+    ap.add_argument(
+        "--startup-timeout",
+        type=float,
+        default=30.0,
+        help="s to wait for the nodes, and with a scenario as long again for their first messages (default: %(default)s)",
+    )
     ap.add_argument("--duration", type=float, help="without a scenario: stop after this many s")
-    ap.add_argument("--record", metavar="BAG", help="record the suite's topics into this rosbag2 mcap bag (cctm-bag record)")
-    ap.add_argument("--record-topics", nargs="+", metavar="T", help="with --record: only these topics or patterns (default: the suite's)")
+    ap.add_argument(
+        "--record",
+        metavar="BAG",
+        help="record the suite's topics into this rosbag2 mcap bag (cctm-bag record)",
+    )
+    ap.add_argument(
+        "--record-topics",
+        nargs="+",
+        metavar="T",
+        help="with --record: only these topics or patterns (default: the suite's)",
+    )
     return ap
 
 
@@ -482,11 +551,30 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
     try:
         extra = []
         if args.record:
-            extra.append(("recorder", [executable("cctm_model", "cctm-bag"), "record", "-o", str(args.record),
-                                       "--arm-config", str(args.arm), "--namespace", args.namespace or "/",
-                                       *(["--topics", *args.record_topics] if args.record_topics else [])]))
-        suite = Suite(args.arm, args.namespace, Path(args.params_file) if args.params_file else None, Path(args.log_dir), extra,
-                      record_topics=args.record_topics)
+            extra.append(
+                (
+                    "recorder",
+                    [
+                        executable("cctm_model", "cctm-bag"),
+                        "record",
+                        "-o",
+                        str(args.record),
+                        "--arm-config",
+                        str(args.arm),
+                        "--namespace",
+                        args.namespace or "/",
+                        *(["--topics", *args.record_topics] if args.record_topics else []),
+                    ],
+                )
+            )
+        suite = Suite(
+            args.arm,
+            args.namespace,
+            Path(args.params_file) if args.params_file else None,
+            Path(args.log_dir),
+            extra,
+            record_topics=args.record_topics,
+        )
         scenario = load_scenario(args.scenario, suite.arm) if args.scenario else None
     except ConfigError as e:
         say(f"bringup: {e}", file=sys.stderr)
@@ -510,7 +598,9 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
     status = 0
     results: list[StepMeasurement] = []
     suite.start()
-    say(f"bringup: {suite.arm.name}: started {', '.join(c.name for c in suite.children)} (logs in {args.log_dir})")
+    say(
+        f"bringup: {suite.arm.name}: started {', '.join(c.name for c in suite.children)} (logs in {args.log_dir})"
+    )
     try:
         deadline = time.monotonic() + args.startup_timeout
         while (missing := suite.graph_ready()) and not stop.is_set():
@@ -522,7 +612,10 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
             for c in dead:
                 say(f"bringup: {c.name} exited with code {c.proc.returncode}:\n{c.tail()}", file=sys.stderr)
             if missing and not dead:
-                say(f"bringup: nodes not on the graph after {args.startup_timeout:.0f} s: {', '.join(missing)}", file=sys.stderr)
+                say(
+                    f"bringup: nodes not on the graph after {args.startup_timeout:.0f} s: {', '.join(missing)}",
+                    file=sys.stderr,
+                )
             status = 1
         elif not stop.is_set():
             say("bringup: all nodes up")
@@ -532,14 +625,21 @@ def run(args: argparse.Namespace) -> tuple[int, list[StepMeasurement]]:
                 # measured from nothing on a slow (loaded) machine.
                 missing = wait_for_measurements(suite, stop, args.startup_timeout)
                 if missing and not stop.is_set() and not suite.dead_children():
-                    say(f"bringup: nothing heard after {args.startup_timeout:.0f} s on {', '.join(missing)}", file=sys.stderr)
+                    say(
+                        f"bringup: nothing heard after {args.startup_timeout:.0f} s on {', '.join(missing)}",
+                        file=sys.stderr,
+                    )
                     status = 1
                 elif not missing:
-                    say(f"bringup: scenario {scenario.name}: {len(scenario.steps)} steps, {scenario.duration:.0f} s")
+                    say(
+                        f"bringup: scenario {scenario.name}: {len(scenario.steps)} steps, {scenario.duration:.0f} s"
+                    )
                     results = run_scenario(suite, scenario, stop, on_step=lambda r: say(format_step(r)))
                     if len(results) < len(scenario.steps) and not stop.is_set():
                         status = 1
-                    suite.command(np.full(suite.arm.n_actuators, suite.arm.pressure_limits[0]))  # vent before stopping
+                    suite.command(
+                        np.full(suite.arm.n_actuators, suite.arm.pressure_limits[0])
+                    )  # vent before stopping
                     time.sleep(0.2)
             else:
                 end = time.monotonic() + args.duration if args.duration else float("inf")

@@ -26,22 +26,29 @@ the arm base frame (`frame_id`); the camera_pose, dropout and outlier settings d
 from __future__ import annotations
 
 import math
-from functools import partial
 import sys
+from functools import partial
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 
+from cctm_model.lie.se3 import pose_from_xyz_rpy
 from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
-from cctm_model.topics import CAMERA_TAGS, PRESSURE, STANDARD_ATMOSPHERE, arm_base_frame, camera_frame, frame_id_problem, gauge_from_absolute
 from cctm_model.ros.convert import poses_from_matrices
 from cctm_model.ros.runtime import StartupError, run_node, set_timer_rate
+from cctm_model.topics import (
+    CAMERA_TAGS,
+    PRESSURE,
+    STANDARD_ATMOSPHERE,
+    arm_base_frame,
+    camera_frame,
+    frame_id_problem,
+    gauge_from_absolute,
+)
 from cctm_msgs.msg import TagObservations
-
-from cctm_model.lie.se3 import pose_from_xyz_rpy
 
 from .truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, capture_tags, sample_tags
 
@@ -54,7 +61,12 @@ INT32_MAX = 2**31 - 1
 DEFAULT_CAMERA_POSE = (0.2, 0.0, 0.6, math.pi, 0.0, 0.0)  # x y z [m], roll pitch yaw [rad]
 # Options that only a tag layout uses, and their defaults (warned about when set without one).
 # (camera_frame_id's default, <ns>/camera, depends on the namespace: added per node.)
-_LAYOUT_DEFAULTS = {"camera_pose": list(DEFAULT_CAMERA_POSE), "dropout_probability": 0.0, "outlier_probability": 0.0, "outlier_distance": 0.1}
+_LAYOUT_DEFAULTS = {
+    "camera_pose": list(DEFAULT_CAMERA_POSE),
+    "dropout_probability": 0.0,
+    "outlier_probability": 0.0,
+    "outlier_distance": 0.1,
+}
 
 
 # One rule for a camera pose: the core's conversion refuses what it cannot use.
@@ -70,65 +82,156 @@ class CameraSim(Node):
         self.names = self.arm.actuator_names
         self.layout = self.arm.tags
         if self.layout is None and self.arm.n_sections > 1:
-            raise StartupError(f"arm {self.arm.name!r} has {self.arm.n_sections} sections and no tag layout: "
-                               "camera_sim needs a tags: section in the file of a multi-section arm")
+            raise StartupError(
+                f"arm {self.arm.name!r} has {self.arm.n_sections} sections and no tag layout: "
+                "camera_sim needs a tags: section in the file of a multi-section arm"
+            )
 
         rate = params.declare(self, "rate", 30.0, "Camera frame rate [Hz]", range_=(1.0, 1000.0))
         # With a layout, the defaults are the layout's own, so reading them tells the truth.
         layout_s = None if self.layout is None else [m.s for m in self.layout.markers]
         arc = params.declare(
-            self, "tag_arc_positions", layout_s or list(DEFAULT_TAG_ARC_POSITIONS),
-            "Normalised arc position s in [0, 1] of each tag on the backbone (arms without a tag layout; with one: the layout's, fixed)", array_of=float, read_only=True,
+            self,
+            "tag_arc_positions",
+            layout_s or list(DEFAULT_TAG_ARC_POSITIONS),
+            "Normalised arc position s in [0, 1] of each tag on the backbone (arms without a tag layout; with one: the layout's, fixed)",
+            array_of=float,
+            read_only=True,
         )
         ids = params.declare(
-            self, "tag_ids", [] if self.layout is None else self.layout.ids,
-            "Tag id of each tag (int32, unique), one per tag_arc_positions entry; empty = 0 .. k-1 (with a tag layout: the layout's, fixed)", array_of=int,
+            self,
+            "tag_ids",
+            [] if self.layout is None else self.layout.ids,
+            "Tag id of each tag (int32, unique), one per tag_arc_positions entry; empty = 0 .. k-1 (with a tag layout: the layout's, fixed)",
+            array_of=int,
         )
-        params.declare(self, "position_noise", 0.01, "Tag localisation error, 1 sigma per axis [m], in the frame of the poses", range_=(0.0, 1.0))
-        params.declare(self, "orientation_noise", 0.02, "Tag orientation error, 1 sigma angle about a random axis [rad]", range_=(0.0, math.pi))
+        params.declare(
+            self,
+            "position_noise",
+            0.01,
+            "Tag localisation error, 1 sigma per axis [m], in the frame of the poses",
+            range_=(0.0, 1.0),
+        )
+        params.declare(
+            self,
+            "orientation_noise",
+            0.02,
+            "Tag orientation error, 1 sigma angle about a random axis [rad]",
+            range_=(0.0, math.pi),
+        )
         layout_defaults = {**_LAYOUT_DEFAULTS, "camera_frame_id": camera_frame(self.get_namespace())}
-        params.declare(self, "frame_id", arm_base_frame(self.get_namespace()),
-                       "frame_id of camera/tags for an arm without a tag layout (poses in the arm base frame); default <ns>/arm_base, "
-                       "as fit_node's base_frame_id", constraints="a tf2 frame id: non-empty, no leading '/'")
-        params.declare(self, "camera_frame_id", layout_defaults["camera_frame_id"],
-                       "frame_id of camera/tags for an arm with a tag layout (poses in the camera frame); default <ns>/camera",
-                       constraints="a tf2 frame id: non-empty, no leading '/'")
         params.declare(
-            self, "camera_pose", _LAYOUT_DEFAULTS["camera_pose"],
-            "Camera pose in the arm base frame: x y z [m], roll pitch yaw [rad] (URDF rpy; camera optical frame, z forward)", array_of=float, constraints="6 finite numbers",
+            self,
+            "frame_id",
+            arm_base_frame(self.get_namespace()),
+            "frame_id of camera/tags for an arm without a tag layout (poses in the arm base frame); default <ns>/arm_base, "
+            "as fit_node's base_frame_id",
+            constraints="a tf2 frame id: non-empty, no leading '/'",
         )
-        params.declare(self, "dropout_probability", _LAYOUT_DEFAULTS["dropout_probability"], "Chance that a tag (the base tag included) is missing from a capture", range_=(0.0, 1.0))
-        params.declare(self, "outlier_probability", _LAYOUT_DEFAULTS["outlier_probability"], "Chance that a seen tag is an outlier, displaced by outlier_distance", range_=(0.0, 1.0))
-        params.declare(self, "outlier_distance", _LAYOUT_DEFAULTS["outlier_distance"], "Displacement of an outlier tag in a random direction [m]", range_=(0.0, 10.0))
         params.declare(
-            self, "truth_bending_stiffness", -1.0, "Kbar_kappa of the truth arm [m^2]; -1 = the nominal muscle's", range_=(-1.0, 1.0), constraints="-1 or >= 0"
+            self,
+            "camera_frame_id",
+            layout_defaults["camera_frame_id"],
+            "frame_id of camera/tags for an arm with a tag layout (poses in the camera frame); default <ns>/camera",
+            constraints="a tf2 frame id: non-empty, no leading '/'",
         )
-        params.declare(self, "truth_torsion_stiffness", 0.0, "Torsion stiffness of the truth arm [m^2] (paper: 0)", range_=(0.0, 1.0))
-        params.declare(self, "truth_length_scatter", [], "Relative scatter of each muscle's free length, l_true = l(p) (1 + s_i); empty or one per actuator", array_of=float)
         params.declare(
-            self, "truth_gravity", [0.0, 0.0, 0.0],
+            self,
+            "camera_pose",
+            _LAYOUT_DEFAULTS["camera_pose"],
+            "Camera pose in the arm base frame: x y z [m], roll pitch yaw [rad] (URDF rpy; camera optical frame, z forward)",
+            array_of=float,
+            constraints="6 finite numbers",
+        )
+        params.declare(
+            self,
+            "dropout_probability",
+            _LAYOUT_DEFAULTS["dropout_probability"],
+            "Chance that a tag (the base tag included) is missing from a capture",
+            range_=(0.0, 1.0),
+        )
+        params.declare(
+            self,
+            "outlier_probability",
+            _LAYOUT_DEFAULTS["outlier_probability"],
+            "Chance that a seen tag is an outlier, displaced by outlier_distance",
+            range_=(0.0, 1.0),
+        )
+        params.declare(
+            self,
+            "outlier_distance",
+            _LAYOUT_DEFAULTS["outlier_distance"],
+            "Displacement of an outlier tag in a random direction [m]",
+            range_=(0.0, 10.0),
+        )
+        params.declare(
+            self,
+            "truth_bending_stiffness",
+            -1.0,
+            "Kbar_kappa of the truth arm [m^2]; -1 = the nominal muscle's",
+            range_=(-1.0, 1.0),
+            constraints="-1 or >= 0",
+        )
+        params.declare(
+            self,
+            "truth_torsion_stiffness",
+            0.0,
+            "Torsion stiffness of the truth arm [m^2] (paper: 0)",
+            range_=(0.0, 1.0),
+        )
+        params.declare(
+            self,
+            "truth_length_scatter",
+            [],
+            "Relative scatter of each muscle's free length, l_true = l(p) (1 + s_i); empty or one per actuator",
+            array_of=float,
+        )
+        params.declare(
+            self,
+            "truth_gravity",
+            [0.0, 0.0, 0.0],
             "Gravity on the truth arm's mass and tip_mass (arm file), in the arm base frame [m/s^2]; [0, 0, 0] = unloaded (the model's assumption)",
-            array_of=float, constraints=f"3 finite numbers, |g| <= {MAX_GRAVITY:g} m/s^2",
+            array_of=float,
+            constraints=f"3 finite numbers, |g| <= {MAX_GRAVITY:g} m/s^2",
         )
         params.declare(
-            self, "truth_hysteresis", 0.0,
+            self,
+            "truth_hysteresis",
+            0.0,
             "Width of the play (backlash) on each muscle's free length [m]: lengths at one pressure reached rising and falling differ by this; 0 = none",
             range_=(0.0, MAX_HYSTERESIS),
         )
-        seed = params.declare(self, "seed", 0, "Seed of the localisation noise; 0 = a random seed", range_=(0, INT32_MAX), read_only=True)
+        seed = params.declare(
+            self,
+            "seed",
+            0,
+            "Seed of the localisation noise; 0 = a random seed",
+            range_=(0, INT32_MAX),
+            read_only=True,
+        )
         self.atmosphere = params.declare(
-            self, "atmospheric_pressure", STANDARD_ATMOSPHERE, "Ambient pressure [Pa]: FluidPressure is absolute, the model gauge", range_=(1.0, 1.0e6)
+            self,
+            "atmospheric_pressure",
+            STANDARD_ATMOSPHERE,
+            "Ambient pressure [Pa]: FluidPressure is absolute, the model gauge",
+            range_=(1.0, 1.0e6),
         )
 
         self.rng = np.random.default_rng(seed if seed else None)
         if self.layout is not None and list(arc) != layout_s:
             raise StartupError(f"parameter tag_arc_positions: {self._layout_fixed()}")
-        reason = None if self.layout is not None else _check_arc_positions(arc)  # a layout's were checked at load
+        reason = (
+            None if self.layout is not None else _check_arc_positions(arc)
+        )  # a layout's were checked at load
         if reason:
             raise StartupError(f"parameter tag_arc_positions: {reason}")
         self.arc_positions = np.asarray(arc, dtype=float)
-        for name, check in (("tag_ids", self._check_ids), ("camera_pose", _CHECK_CAMERA_POSE), ("camera_frame_id", frame_id_problem),
-                            ("frame_id", frame_id_problem)):
+        for name, check in (
+            ("tag_ids", self._check_ids),
+            ("camera_pose", _CHECK_CAMERA_POSE),
+            ("camera_frame_id", frame_id_problem),
+            ("frame_id", frame_id_problem),
+        ):
             reason = check(self.get_parameter(name).value)
             if reason:
                 raise StartupError(f"parameter {name}: {reason}")
@@ -136,9 +239,13 @@ class CameraSim(Node):
         self.camera_pose = pose_from_xyz_rpy(self.get_parameter("camera_pose").value)
         if self.layout is None:
             # list(): rclpy may hand an overridden double array back as array.array
-            ignored = [n for n, default in layout_defaults.items() if _plain(self.get_parameter(n).value) != default]
+            ignored = [
+                n for n, default in layout_defaults.items() if _plain(self.get_parameter(n).value) != default
+            ]
             if ignored:
-                self.get_logger().warning(f"arm {self.arm.name!r} has no tag layout: {', '.join(ignored)} not used (tags on the backbone, arm base frame)")
+                self.get_logger().warning(
+                    f"arm {self.arm.name!r} has no tag layout: {', '.join(ignored)} not used (tags on the backbone, arm base frame)"
+                )
         self.seen_counts = {"last": None, "min": None, "total": 0}
         self.captures_without_base = 0
         self.outlier_count = 0
@@ -180,15 +287,18 @@ class CameraSim(Node):
         else:
             seen = f"tag layout {self.layout.ids} (base tag {self.layout.base}) in frame {self.get_parameter('camera_frame_id').value!r}"
         self.get_logger().info(
-            f"camera on arm {self.arm.name!r}: {seen}, rate {rate:g} Hz, "
-            f"truth {self._describe_truth()}"
+            f"camera on arm {self.arm.name!r}: {seen}, rate {rate:g} Hz, truth {self._describe_truth()}"
         )
 
     # --- parameters -----------------------------------------------------------------------
 
     def _build_truth(self, values: dict) -> TruthModel | str:
         """The truth model of these truth_* parameter values, or the reason they are invalid."""
-        for name, check in (("truth_bending_stiffness", _check_bending), ("truth_length_scatter", self._check_scatter), ("truth_gravity", _check_gravity)):
+        for name, check in (
+            ("truth_bending_stiffness", _check_bending),
+            ("truth_length_scatter", self._check_scatter),
+            ("truth_gravity", _check_gravity),
+        ):
             reason = check(values[name])
             if reason:
                 return f"parameter {name}: {reason}"
@@ -236,7 +346,9 @@ class CameraSim(Node):
         return None
 
     def _check_scatter(self, scatter) -> str | None:
-        return params.per_actuator_problem(scatter, self.names, lambda s: math.isfinite(s) and s > -1.0, "finite and > -1 (relative scatter)")
+        return params.per_actuator_problem(
+            scatter, self.names, lambda s: math.isfinite(s) and s > -1.0, "finite and > -1 (relative scatter)"
+        )
 
     def _truth_problem(self, values: dict) -> str | None:
         """The reason these truth_* values make no truth model, or None."""
@@ -263,7 +375,10 @@ class CameraSim(Node):
         gauge = gauge_from_absolute(msg.fluid_pressure, self.atmosphere)
         if not math.isfinite(gauge):
             self.invalid_count += 1
-            self.get_logger().warning(f"{a}: ignored measured pressure {msg.fluid_pressure!r} Pa (not finite)", throttle_duration_sec=2.0)
+            self.get_logger().warning(
+                f"{a}: ignored measured pressure {msg.fluid_pressure!r} Pa (not finite)",
+                throttle_duration_sec=2.0,
+            )
             return
         self.pressures[a] = gauge
 
@@ -304,8 +419,16 @@ class CameraSim(Node):
             msg.arc_positions = [float(s) for s in self.arc_positions]
         else:
             capture = capture_tags(
-                self.truth.arm, self.shape, self.camera_pose, self.rng, position_noise=pos_sigma, orientation_noise=rot_sigma,
-                **{n: self.get_parameter(n).value for n in ("dropout_probability", "outlier_probability", "outlier_distance")},
+                self.truth.arm,
+                self.shape,
+                self.camera_pose,
+                self.rng,
+                position_noise=pos_sigma,
+                orientation_noise=rot_sigma,
+                **{
+                    n: self.get_parameter(n).value
+                    for n in ("dropout_probability", "outlier_probability", "outlier_distance")
+                },
             )
             measured = capture.poses
             msg.header.frame_id = self.get_parameter("camera_frame_id").value
@@ -342,7 +465,10 @@ class CameraSim(Node):
         elif c["last"] is None:  # every pressure known, first capture not taken yet
             level, message = diag.OK, "publishing tags"
         else:
-            level, message = diag.OK, f"publishing tags, {c['last']} of {len(self.tag_ids)} seen in the last capture"
+            level, message = (
+                diag.OK,
+                f"publishing tags, {c['last']} of {len(self.tag_ids)} seen in the last capture",
+            )
         values = {
             "published": self.published,
             "tag_ids": self.tag_ids,
@@ -356,18 +482,26 @@ class CameraSim(Node):
             "ignored_pressures": self.invalid_count,
         }
         if self.layout is not None:
-            values.update({
-                "base_tag": self.layout.base,
-                "tags_seen_last": c["last"],
-                "tags_seen_min": c["min"],
-                "tags_seen_mean": round(c["total"] / self.published, 3) if self.published else None,
-                "captures_without_base_tag": self.captures_without_base,
-                "outliers": self.outlier_count,
-            })
+            values.update(
+                {
+                    "base_tag": self.layout.base,
+                    "tags_seen_last": c["last"],
+                    "tags_seen_min": c["min"],
+                    "tags_seen_mean": round(c["total"] / self.published, 3) if self.published else None,
+                    "captures_without_base_tag": self.captures_without_base,
+                    "outliers": self.outlier_count,
+                }
+            )
         return [self._diag.status("tags", level, message, values)]
 
 
-_TRUTH_PARAMETERS = ("truth_bending_stiffness", "truth_torsion_stiffness", "truth_length_scatter", "truth_gravity", "truth_hysteresis")
+_TRUTH_PARAMETERS = (
+    "truth_bending_stiffness",
+    "truth_torsion_stiffness",
+    "truth_length_scatter",
+    "truth_gravity",
+    "truth_hysteresis",
+)
 
 
 def _check_arc_positions(s) -> str | None:

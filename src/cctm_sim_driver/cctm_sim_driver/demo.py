@@ -34,15 +34,37 @@ from . import bringup
 def write_steps_csv(path: Path, arm_names: list[str], results) -> Path:
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["step", *[f"{a}_commanded_Pa" for a in arm_names], *[f"{a}_measured_Pa" for a in arm_names],
-                    "curvature_rad", "torsion_rad", "model_tip_x_m", "model_tip_y_m", "model_tip_z_m",
-                    "tag_tip_x_m", "tag_tip_y_m", "tag_tip_z_m", "tip_error_m"])
+        w.writerow(
+            [
+                "step",
+                *[f"{a}_commanded_Pa" for a in arm_names],
+                *[f"{a}_measured_Pa" for a in arm_names],
+                "curvature_rad",
+                "torsion_rad",
+                "model_tip_x_m",
+                "model_tip_y_m",
+                "model_tip_z_m",
+                "tag_tip_x_m",
+                "tag_tip_y_m",
+                "tag_tip_z_m",
+                "tip_error_m",
+            ]
+        )
         for r in results:
             nan3 = [float("nan")] * 3
             meas = list(r.measured) if r.measured is not None else [float("nan")] * len(arm_names)
-            w.writerow([r.label, *r.commanded, *meas, r.curvature, r.torsion,
-                        *(r.model_tip if r.model_tip is not None else nan3),
-                        *(r.tag_tip if r.tag_tip is not None else nan3), r.tip_error])
+            w.writerow(
+                [
+                    r.label,
+                    *r.commanded,
+                    *meas,
+                    r.curvature,
+                    r.torsion,
+                    *(r.model_tip if r.model_tip is not None else nan3),
+                    *(r.tag_tip if r.tag_tip is not None else nan3),
+                    r.tip_error,
+                ]
+            )
     return path
 
 
@@ -65,19 +87,32 @@ def run_targets(args, out: Path) -> int:
 
     arm = bringup.ArmModel.from_yaml(args.arm)
     scenario = out / "targets.yaml"
-    scenario.write_text(yaml.safe_dump({"name": "tip_targets", "targets": [
-        {"hold": 3.0, "position": pos} for pos in target_positions(arm)]}, sort_keys=False))
-    print(f"demo: tip targets ({scenario}) sent to inverse_node's desired_position; the camera measures the tip:")
+    scenario.write_text(
+        yaml.safe_dump(
+            {
+                "name": "tip_targets",
+                "targets": [{"hold": 3.0, "position": pos} for pos in target_positions(arm)],
+            },
+            sort_keys=False,
+        )
+    )
+    print(
+        f"demo: tip targets ({scenario}) sent to inverse_node's desired_position; the camera measures the tip:"
+    )
     b_argv = ["--arm", args.arm, "--scenario", str(scenario), "--log-dir", str(out / "logs-targets")]
     if args.params_file:
         b_argv += ["--params-file", args.params_file]
     status, results = bringup.run(bringup.parser().parse_args(b_argv))
     errors = np.array([r.target_error for r in results])
     if np.any(np.isfinite(errors)):
-        length = float(np.linalg.norm(arm.equilibrium_twist(np.full(arm.n_actuators, arm.pressure_limits[0]))[:3]))
-        print(f"demo: tip targets: camera-measured tip vs target: median {np.nanmedian(errors) * 1e3:.1f} mm, "
-              f"max {np.nanmax(errors) * 1e3:.1f} mm over {len(results)} targets ({np.nanmedian(errors) / length:.1%} "
-              f"of the {length:.3f} m arm; open loop: the unloaded model against the simulated truth)")
+        length = float(
+            np.linalg.norm(arm.equilibrium_twist(np.full(arm.n_actuators, arm.pressure_limits[0]))[:3])
+        )
+        print(
+            f"demo: tip targets: camera-measured tip vs target: median {np.nanmedian(errors) * 1e3:.1f} mm, "
+            f"max {np.nanmax(errors) * 1e3:.1f} mm over {len(results)} targets ({np.nanmedian(errors) / length:.1%} "
+            f"of the {length:.3f} m arm; open loop: the unloaded model against the simulated truth)"
+        )
     return status
 
 
@@ -85,17 +120,33 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="cctm-demo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--arm", default="config/arms/helical_50mm.yaml")
     ap.add_argument("--scenario", default="config/scenarios/sweep.yaml")
-    ap.add_argument("--params-file", default="config/sim_realistic.yaml", help="node parameters (default: %(default)s; '' for none)")
+    ap.add_argument(
+        "--params-file",
+        default="config/sim_realistic.yaml",
+        help="node parameters (default: %(default)s; '' for none)",
+    )
     ap.add_argument("--out", default=None, help="output folder (default: out/demo-<arm>-<time>)")
     ap.add_argument("--no-targets", action="store_true", help="skip the tip-target section")
-    ap.add_argument("--positions-only", action="store_true",
-                    help="fit the twist to the tag positions only, as the paper does (default: positions and orientations)")
+    ap.add_argument(
+        "--positions-only",
+        action="store_true",
+        help="fit the twist to the tag positions only, as the paper does (default: positions and orientations)",
+    )
     args = ap.parse_args(argv)
     arm_name = Path(args.arm).stem
     out = Path(args.out or f"out/demo-{arm_name}-{time.strftime('%Y%m%d-%H%M%S')}")
     out.mkdir(parents=True, exist_ok=True)
     bag = out / "bag"
-    b_argv = ["--arm", args.arm, "--scenario", args.scenario, "--log-dir", str(out / "logs"), "--record", str(bag)]
+    b_argv = [
+        "--arm",
+        args.arm,
+        "--scenario",
+        args.scenario,
+        "--log-dir",
+        str(out / "logs"),
+        "--record",
+        str(bag),
+    ]
     if args.params_file:
         b_argv += ["--params-file", args.params_file]
     b_args = bringup.parser().parse_args(b_argv)
@@ -105,7 +156,9 @@ def main(argv=None) -> int:
         table = write_steps_csv(out / "steps.csv", names, results)
         errors = np.array([r.tip_error for r in results])
         if np.any(np.isfinite(errors)):
-            print(f"demo: tip model vs tags: median {np.nanmedian(errors) * 1e3:.1f} mm, max {np.nanmax(errors) * 1e3:.1f} mm over {len(results)} steps")
+            print(
+                f"demo: tip model vs tags: median {np.nanmedian(errors) * 1e3:.1f} mm, max {np.nanmax(errors) * 1e3:.1f} mm over {len(results)} steps"
+            )
         print(f"demo: step table {table}")
     if status == 0 and bag.exists():
         from cctm_model.bag.evaluate import evaluate_bag
@@ -115,7 +168,9 @@ def main(argv=None) -> int:
         # helical arm's large rest torsion a slightly bent backbone is a helix a few mm wide,
         # so from positions alone (1 cm tag noise) its curvature is poorly observable.
         fit = "positions" if args.positions_only else "positions and orientations"
-        print(f"demo: offline evaluation of the recorded bag (median tags per step, twist fitted to their {fit}):")
+        print(
+            f"demo: offline evaluation of the recorded bag (median tags per step, twist fitted to their {fit}):"
+        )
         ev = evaluate_bag(bag, args.arm, report_dir=out / "report", use_orientations=not args.positions_only)
         print(format_table(ev))
         print(f"demo: bag {bag}, report {out / 'report'} ({', '.join(p.name for p in ev.files)})")
@@ -124,8 +179,18 @@ def main(argv=None) -> int:
 
             # What a lab does next with a recording: fit the muscle to it, checked on held-out steps.
             print("demo: calibration of the muscle on the recorded bag (cctm-calibrate):")
-            calibrate_main([str(bag), "--arm", args.arm, "-o", str(out / "calibrated_muscle.yaml"),
-                            "--plots", str(out / "report"), "--no-progress"])
+            calibrate_main(
+                [
+                    str(bag),
+                    "--arm",
+                    args.arm,
+                    "-o",
+                    str(out / "calibrated_muscle.yaml"),
+                    "--plots",
+                    str(out / "report"),
+                    "--no-progress",
+                ]
+            )
     if status == 0 and not args.no_targets:
         status = run_targets(args, out)
     print(f"demo: output folder {out}")

@@ -36,7 +36,14 @@ class Regulator:
     rng: numpy Generator for the sensor noise (seeded for reproducible runs).
     """
 
-    def __init__(self, p_max: float, time_constant: float = 0.15, max_slew_rate: float = 1.0e6, noise_stddev: float = 300.0, rng: np.random.Generator | None = None):
+    def __init__(
+        self,
+        p_max: float,
+        time_constant: float = 0.15,
+        max_slew_rate: float = 1.0e6,
+        noise_stddev: float = 300.0,
+        rng: np.random.Generator | None = None,
+    ):
         if not (math.isfinite(p_max) and p_max > 0):
             raise ValueError(f"p_max must be a finite pressure > 0 Pa, got {p_max!r}")
         self.p_max = float(p_max)
@@ -48,7 +55,9 @@ class Regulator:
         self.target = 0.0  # saturated setpoint in force [Pa gauge]
         self.requested = 0.0  # last valid setpoint as requested, before saturation [Pa gauge]
         self.saturated = False  # the setpoint in force was clipped to [0, p_max]
-        self.last_invalid: float | None = None  # last ignored (non-finite) setpoint, None once a valid one follows
+        self.last_invalid: float | None = (
+            None  # last ignored (non-finite) setpoint, None once a valid one follows
+        )
         self.ignored_count = 0
         self.bias = 0.0  # added to the reading [Pa]
         self.frozen_value: float | None = None  # the reading while frozen [Pa gauge]

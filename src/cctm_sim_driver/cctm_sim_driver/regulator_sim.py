@@ -18,9 +18,9 @@ from sensor_msgs.msg import FluidPressure
 
 from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
-from cctm_model.topics import PRESSURE, SETPOINT, STANDARD_ATMOSPHERE, gauge_from_absolute
 from cctm_model.ros.convert import fluid_pressure
 from cctm_model.ros.runtime import run_node, set_timer_rate
+from cctm_model.topics import PRESSURE, SETPOINT, STANDARD_ATMOSPHERE, gauge_from_absolute
 
 from .regulator import Regulator
 
@@ -34,21 +34,64 @@ class RegulatorSim(Node):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        self.arm = params.declare_arm(self, multi_section=True)  # one regulator per actuator, whatever the sections
+        self.arm = params.declare_arm(
+            self, multi_section=True
+        )  # one regulator per actuator, whatever the sections
         self.names = self.arm.actuator_names
         p_max = self.arm.actuator_pressure_limits[:, 1].tolist()
 
-        rate = params.declare(self, "rate", 100.0, "Publishing and simulation rate [Hz]", range_=(1.0, 1000.0))
-        tau = params.declare(self, "time_constant", 0.15, "First-order lag time constant of every regulator [s]", range_=(0.001, 10.0))
-        slew = params.declare(self, "max_slew_rate", 1.0e6, "Largest pressure rate of change [Pa/s]; 0 = no limit", range_=(0.0, 1.0e9))
-        noise = params.declare(self, "noise_stddev", 300.0, "Pressure sensor noise, 1 sigma [Pa]", range_=(0.0, 1.0e5))
-        seed = params.declare(self, "seed", 0, "Seed of the sensor noise; 0 = a random seed", range_=(0, 2**31 - 1), read_only=True)
-        self.atmosphere = params.declare(
-            self, "atmospheric_pressure", STANDARD_ATMOSPHERE, "Ambient pressure [Pa]: FluidPressure is absolute, the regulators work in gauge", range_=(1.0, 1.0e6)
+        rate = params.declare(
+            self, "rate", 100.0, "Publishing and simulation rate [Hz]", range_=(1.0, 1000.0)
         )
-        drop = params.declare(self, "fault_drop", [], "Fault injection: these regulators stop publishing", array_of=str)
-        freeze = params.declare(self, "fault_freeze", [], "Fault injection: these regulators publish their reading frozen at the moment of freezing", array_of=str)
-        bias = params.declare(self, "fault_bias", [], "Fault injection: [Pa] added to each regulator's reading; empty or one per actuator", array_of=float)
+        tau = params.declare(
+            self,
+            "time_constant",
+            0.15,
+            "First-order lag time constant of every regulator [s]",
+            range_=(0.001, 10.0),
+        )
+        slew = params.declare(
+            self,
+            "max_slew_rate",
+            1.0e6,
+            "Largest pressure rate of change [Pa/s]; 0 = no limit",
+            range_=(0.0, 1.0e9),
+        )
+        noise = params.declare(
+            self, "noise_stddev", 300.0, "Pressure sensor noise, 1 sigma [Pa]", range_=(0.0, 1.0e5)
+        )
+        seed = params.declare(
+            self,
+            "seed",
+            0,
+            "Seed of the sensor noise; 0 = a random seed",
+            range_=(0, 2**31 - 1),
+            read_only=True,
+        )
+        self.atmosphere = params.declare(
+            self,
+            "atmospheric_pressure",
+            STANDARD_ATMOSPHERE,
+            "Ambient pressure [Pa]: FluidPressure is absolute, the regulators work in gauge",
+            range_=(1.0, 1.0e6),
+        )
+        drop = params.declare(
+            self, "fault_drop", [], "Fault injection: these regulators stop publishing", array_of=str
+        )
+        freeze = params.declare(
+            self,
+            "fault_freeze",
+            [],
+            "Fault injection: these regulators publish their reading frozen at the moment of freezing",
+            array_of=str,
+        )
+        bias = params.declare(
+            self,
+            "fault_bias",
+            [],
+            "Fault injection: [Pa] added to each regulator's reading; empty or one per actuator",
+            array_of=float,
+        )
 
         validators = {
             "fault_drop": self._check_names,
@@ -61,14 +104,19 @@ class RegulatorSim(Node):
         # Independent noise stream per regulator, reproducible for seed != 0.
         seeds = np.random.SeedSequence(seed if seed else None).spawn(len(self.names))
         self.regulators = {
-            a: Regulator(top, time_constant=tau, max_slew_rate=slew, noise_stddev=noise, rng=np.random.default_rng(s)) for a, s, top in zip(self.names, seeds, p_max)
+            a: Regulator(
+                top, time_constant=tau, max_slew_rate=slew, noise_stddev=noise, rng=np.random.default_rng(s)
+            )
+            for a, s, top in zip(self.names, seeds, p_max)
         }
         self.dropped: set[str] = set()
         self._apply_faults({"fault_drop": drop, "fault_freeze": freeze, "fault_bias": bias})
 
         pressure_topics = params.regulator_topics(self.arm, PRESSURE)
         setpoint_topics = params.regulator_topics(self.arm, SETPOINT)
-        self.pubs = {a: self.create_publisher(FluidPressure, t, 10) for a, t in zip(self.names, pressure_topics)}
+        self.pubs = {
+            a: self.create_publisher(FluidPressure, t, 10) for a, t in zip(self.names, pressure_topics)
+        }
         for a, t in zip(self.names, setpoint_topics):
             self.create_subscription(FluidPressure, t, lambda msg, a=a: self._on_setpoint(a, msg), 10)
 
@@ -143,7 +191,8 @@ class RegulatorSim(Node):
         result = reg.set_setpoint(gauge_from_absolute(msg.fluid_pressure, self.atmosphere))
         if not result.accepted:
             self.get_logger().warning(
-                f"{a}: ignored setpoint {msg.fluid_pressure!r} Pa (not finite); keeping {result.target + self.atmosphere:.1f} Pa", throttle_duration_sec=2.0
+                f"{a}: ignored setpoint {msg.fluid_pressure!r} Pa (not finite); keeping {result.target + self.atmosphere:.1f} Pa",
+                throttle_duration_sec=2.0,
             )
         elif result.saturated:
             self.get_logger().warning(
@@ -169,9 +218,13 @@ class RegulatorSim(Node):
         reg = self.regulators[a]
         problems = self._faults_of(a)
         if reg.saturated:
-            problems.append(f"setpoint {reg.requested + self.atmosphere:.1f} Pa saturated to {reg.target + self.atmosphere:.1f} Pa")
+            problems.append(
+                f"setpoint {reg.requested + self.atmosphere:.1f} Pa saturated to {reg.target + self.atmosphere:.1f} Pa"
+            )
         if reg.last_invalid is not None:
-            problems.append(f"ignored invalid setpoint {reg.last_invalid!r} (keeping {reg.target + self.atmosphere:.1f} Pa)")
+            problems.append(
+                f"ignored invalid setpoint {reg.last_invalid!r} (keeping {reg.target + self.atmosphere:.1f} Pa)"
+            )
         level = diag.WARN if problems else diag.OK
         message = "; ".join(problems) if problems else "tracking setpoint"
         values = {

@@ -19,8 +19,15 @@ from pathlib import Path
 import yaml
 
 from cctm_model.topics import (
-    CAMERA_TAGS, DIAGNOSTICS, EQUILIBRIUM_BACKBONE, EQUILIBRIUM_MARKERS, EQUILIBRIUM_STATE, EQUILIBRIUM_TIP, EQUILIBRIUM_TWIST,
-    PRESSURE, SETPOINT,
+    CAMERA_TAGS,
+    DIAGNOSTICS,
+    EQUILIBRIUM_BACKBONE,
+    EQUILIBRIUM_MARKERS,
+    EQUILIBRIUM_STATE,
+    EQUILIBRIUM_TIP,
+    EQUILIBRIUM_TWIST,
+    PRESSURE,
+    SETPOINT,
 )
 
 from . import bringup
@@ -28,8 +35,17 @@ from . import bringup
 ARMS = ("planar_50mm", "spatial_50mm", "helical_50mm")
 # What the evaluation and replay need, model_node's twist and state to compare with replays,
 # and its viewer topics for Foxglove / RViz.
-TOPICS = (f"regulators/*/{PRESSURE}", f"regulators/*/{SETPOINT}", CAMERA_TAGS, EQUILIBRIUM_TWIST, EQUILIBRIUM_STATE,
-          EQUILIBRIUM_BACKBONE, EQUILIBRIUM_MARKERS, EQUILIBRIUM_TIP, DIAGNOSTICS)
+TOPICS = (
+    f"regulators/*/{PRESSURE}",
+    f"regulators/*/{SETPOINT}",
+    CAMERA_TAGS,
+    EQUILIBRIUM_TWIST,
+    EQUILIBRIUM_STATE,
+    EQUILIBRIUM_BACKBONE,
+    EQUILIBRIUM_MARKERS,
+    EQUILIBRIUM_TIP,
+    DIAGNOSTICS,
+)
 #: [Hz] model_node's visualization_rate while recording: enough to watch, and the bags stay small.
 VISUALIZATION_RATE = 10.0
 #: The sample bags' truth is sim_realistic's without its gravity and hysteresis (bags/README.md):
@@ -78,9 +94,24 @@ def main(argv=None) -> int:
         arm_config = Path(f"config/arms/{arm}.yaml")
         with tempfile.TemporaryDirectory(prefix="sample_bags_") as tmp:
             params_file = throttled_params(Path(args.params_file), arm_config, Path(tmp))
-            status, _ = bringup.run(bringup.parser().parse_args([
-                "--arm", str(arm_config), "--scenario", args.scenario, "--params-file", str(params_file),
-                "--log-dir", f"log/sample_bags/{arm}", "--record", str(bag), "--record-topics", *TOPICS]))
+            status, _ = bringup.run(
+                bringup.parser().parse_args(
+                    [
+                        "--arm",
+                        str(arm_config),
+                        "--scenario",
+                        args.scenario,
+                        "--params-file",
+                        str(params_file),
+                        "--log-dir",
+                        f"log/sample_bags/{arm}",
+                        "--record",
+                        str(bag),
+                        "--record-topics",
+                        *TOPICS,
+                    ]
+                )
+            )
         if status != 0:
             print(f"sample_bags: bringup failed for {arm} (logs in log/sample_bags/{arm})", file=sys.stderr)
             return status

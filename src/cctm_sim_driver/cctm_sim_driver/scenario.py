@@ -58,7 +58,12 @@ class Scenario:
 
 
 def _hold(value, source, field) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or value <= 0
+    ):
         raise ConfigError(source, field, f"must be a positive number of seconds, got {value!r}")
     return float(value)
 
@@ -69,7 +74,11 @@ def scenario_from_dict(d, arm: ArmModel, source: str = "<dict>") -> Scenario:
         raise ConfigError(source, "scenario", "must be a mapping")
     unknown = set(d) - {"name", "description", "one_at_a_time", "sequence", "targets"}
     if unknown:
-        raise ConfigError(source, sorted(unknown)[0], "unknown key (allowed: name, description, one_at_a_time, sequence, targets)")
+        raise ConfigError(
+            source,
+            sorted(unknown)[0],
+            "unknown key (allowed: name, description, one_at_a_time, sequence, targets)",
+        )
     if sum(k in d for k in ("one_at_a_time", "sequence", "targets")) != 1:
         raise ConfigError(source, "scenario", "give exactly one of one_at_a_time, sequence or targets")
     name = str(d.get("name", Path(source).stem))
@@ -82,14 +91,22 @@ def scenario_from_dict(d, arm: ArmModel, source: str = "<dict>") -> Scenario:
             raise ConfigError(source, "one_at_a_time", "must be a mapping {steps, hold[, muscles]}")
         unknown = set(spec) - {"steps", "hold", "muscles"}
         if unknown:
-            raise ConfigError(source, f"one_at_a_time.{sorted(unknown)[0]}", "unknown key (allowed: steps, hold, muscles)")
+            raise ConfigError(
+                source, f"one_at_a_time.{sorted(unknown)[0]}", "unknown key (allowed: steps, hold, muscles)"
+            )
         n_steps = spec.get("steps", 5)
         if isinstance(n_steps, bool) or not isinstance(n_steps, int) or not 1 <= n_steps <= 1000:
-            raise ConfigError(source, "one_at_a_time.steps", f"must be an integer in 1..1000, got {n_steps!r}")
+            raise ConfigError(
+                source, "one_at_a_time.steps", f"must be an integer in 1..1000, got {n_steps!r}"
+            )
         hold = _hold(spec.get("hold", 2.0), source, "one_at_a_time.hold")
         muscles = spec.get("muscles", names)
         if not isinstance(muscles, list) or not muscles or any(m not in names for m in muscles):
-            raise ConfigError(source, "one_at_a_time.muscles", f"must be a non-empty list of actuators of {arm.name} ({', '.join(names)}), got {muscles!r}")
+            raise ConfigError(
+                source,
+                "one_at_a_time.muscles",
+                f"must be a non-empty list of actuators of {arm.name} ({', '.join(names)}), got {muscles!r}",
+            )
         for m in muscles:
             i = names.index(m)
             for level in np.linspace(p_min, p_max, n_steps + 1):
@@ -109,13 +126,27 @@ def scenario_from_dict(d, arm: ArmModel, source: str = "<dict>") -> Scenario:
             hold = _hold(item.get("hold", 2.0), source, f"{field}.hold")
             pressures = item["pressures"]
             if not isinstance(pressures, dict):
-                raise ConfigError(source, f"{field}.pressures", "must map actuator names to gauge pressures [Pa]")
+                raise ConfigError(
+                    source, f"{field}.pressures", "must map actuator names to gauge pressures [Pa]"
+                )
             p = np.full(len(names), p_min)
             for a, value in pressures.items():
                 if a not in names:
-                    raise ConfigError(source, f"{field}.pressures.{a}", f"unknown actuator (arm {arm.name} has {', '.join(names)})")
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or not (p_min <= value <= p_max):
-                    raise ConfigError(source, f"{field}.pressures.{a}", f"must be a gauge pressure in [{p_min:.6g}, {p_max:.6g}] Pa, got {value!r}")
+                    raise ConfigError(
+                        source,
+                        f"{field}.pressures.{a}",
+                        f"unknown actuator (arm {arm.name} has {', '.join(names)})",
+                    )
+                if (
+                    isinstance(value, bool)
+                    or not isinstance(value, (int, float))
+                    or not (p_min <= value <= p_max)
+                ):
+                    raise ConfigError(
+                        source,
+                        f"{field}.pressures.{a}",
+                        f"must be a gauge pressure in [{p_min:.6g}, {p_max:.6g}] Pa, got {value!r}",
+                    )
                 p[names.index(a)] = float(value)
             label = " ".join(f"{a} {p[names.index(a)] / 1e3:.0f} kPa" for a in pressures) or "all 0 kPa"
             steps.append(Step(p, hold, label))
@@ -130,12 +161,21 @@ def _target_steps(targets, arm: ArmModel, source: str) -> list[Step]:
     for k, item in enumerate(targets):
         field = f"targets[{k}]"
         if not isinstance(item, dict) or set(item) - {"hold", "position"} or "position" not in item:
-            raise ConfigError(source, field, "must be a mapping {hold: s, position: [x, y, z]} (metres, arm base frame)")
+            raise ConfigError(
+                source, field, "must be a mapping {hold: s, position: [x, y, z]} (metres, arm base frame)"
+            )
         hold = _hold(item.get("hold", 2.0), source, f"{field}.hold")
         pos = item["position"]
-        if (not isinstance(pos, list) or len(pos) != 3
-                or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) for x in pos)):
-            raise ConfigError(source, f"{field}.position", f"must be 3 finite numbers [x, y, z] in metres, got {pos!r}")
+        if (
+            not isinstance(pos, list)
+            or len(pos) != 3
+            or any(
+                isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) for x in pos
+            )
+        ):
+            raise ConfigError(
+                source, f"{field}.position", f"must be 3 finite numbers [x, y, z] in metres, got {pos!r}"
+            )
         position = np.array(pos, dtype=float)
         sol = arm.solve_pressures_for_pose(position, position_only=True, initial=previous)
         previous = sol.pressures

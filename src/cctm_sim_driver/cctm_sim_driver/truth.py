@@ -32,7 +32,14 @@ from cctm_model.lie.se3 import se3_inverse, so3_exp
 from cctm_model.statics.loaded import interpolate_poses  # re-exported: the loaded solver's own step, part way
 
 __all__ = [
-    "TruthModel", "TruthShape", "PlayOperator", "TagCapture", "capture_tags", "sample_tags", "interpolate_poses", "DEFAULT_TAG_ARC_POSITIONS",
+    "TruthModel",
+    "TruthShape",
+    "PlayOperator",
+    "TagCapture",
+    "capture_tags",
+    "sample_tags",
+    "interpolate_poses",
+    "DEFAULT_TAG_ARC_POSITIONS",
 ]
 
 DEFAULT_TAG_ARC_POSITIONS = (0.25, 0.5, 0.75, 1.0)
@@ -125,11 +132,19 @@ class TruthModel:
     """
 
     def __init__(
-        self, nominal_arm: ArmModel, bending: float | None = None, torsion: float | None = 0.0, length_scatter=None,
-        gravity=(0.0, 0.0, 0.0), hysteresis: float = 0.0, num: int = 50,
+        self,
+        nominal_arm: ArmModel,
+        bending: float | None = None,
+        torsion: float | None = 0.0,
+        length_scatter=None,
+        gravity=(0.0, 0.0, 0.0),
+        hysteresis: float = 0.0,
+        num: int = 50,
     ):
         self.nominal_arm = nominal_arm
-        stiffnesses = [s.muscle.stiffness for s in nominal_arm.sections]  # every section's (one for most arms)
+        stiffnesses = [
+            s.muscle.stiffness for s in nominal_arm.sections
+        ]  # every section's (one for most arms)
         changes = {}
         for name, value in (("bending", bending), ("torsion", torsion)):
             if value is None:
@@ -164,7 +179,9 @@ class TruthModel:
         spec = self.arm.spec
         self.chain = self.arm.n_sections > 1
         if self.chain and np.any(g):
-            raise ValueError(f"arm {self.arm.name!r} has {self.arm.n_sections} sections: no truth gravity (the loaded model covers single-section arms only)")
+            raise ValueError(
+                f"arm {self.arm.name!r} has {self.arm.n_sections} sections: no truth gravity (the loaded model covers single-section arms only)"
+            )
         # Gravity on a massless arm changes nothing: the unloaded shape, exactly.
         self.is_loaded = bool(np.any(g) and (spec.mass > 0 or spec.tip_mass > 0))
 
@@ -205,23 +222,44 @@ class TruthModel:
         converged=False with the solver's reason."""
         lengths = np.asarray(lengths, dtype=float)
         if self.chain:  # the section twists, each section's own A^+ D l
-            return TruthShape(lengths.copy(), twist=self.arm.section_twists_from_lengths(lengths), arm=self.arm)
+            return TruthShape(
+                lengths.copy(), twist=self.arm.section_twists_from_lengths(lengths), arm=self.arm
+            )
         twist = self.arm.twist_from_lengths(lengths)
         if not self.is_loaded:
             return TruthShape(lengths.copy(), twist=twist)
-        sol = self.arm.solve_loaded(lengths=lengths, gravity=self.gravity, num=self.num, initial_wrench=initial_wrench)
-        return TruthShape(lengths.copy(), nodes=sol.poses, base_wrench=sol.wrenches[0].copy(), converged=sol.converged, message=sol.message)
+        sol = self.arm.solve_loaded(
+            lengths=lengths, gravity=self.gravity, num=self.num, initial_wrench=initial_wrench
+        )
+        return TruthShape(
+            lengths.copy(),
+            nodes=sol.poses,
+            base_wrench=sol.wrenches[0].copy(),
+            converged=sol.converged,
+            message=sol.message,
+        )
 
     @property
     def is_nominal(self) -> bool:
-        return self.arm is self.nominal_arm and not np.any(self.length_scatter) and not self.is_loaded and self.play.width == 0.0
+        return (
+            self.arm is self.nominal_arm
+            and not np.any(self.length_scatter)
+            and not self.is_loaded
+            and self.play.width == 0.0
+        )
 
 
 def _as_shape(shape) -> TruthShape:
     return shape if isinstance(shape, TruthShape) else TruthShape.unloaded(shape)
 
 
-def sample_tags(shape, arc_positions, rng: np.random.Generator, position_noise: float = 0.0, orientation_noise: float = 0.0):
+def sample_tags(
+    shape,
+    arc_positions,
+    rng: np.random.Generator,
+    position_noise: float = 0.0,
+    orientation_noise: float = 0.0,
+):
     """Tag poses on the backbone of ``shape`` (a TruthShape, or a constant twist (6,)) at
     normalised arc positions s (k,), as a camera locates them. Returns (measured (k, 4, 4),
     true (k, 4, 4)).
@@ -283,13 +321,21 @@ def capture_tags(
     without a layout or a setting out of range.
     """
     _check_noise(position_noise, orientation_noise)
-    for name, p in (("dropout_probability", dropout_probability), ("outlier_probability", outlier_probability)):
+    for name, p in (
+        ("dropout_probability", dropout_probability),
+        ("outlier_probability", outlier_probability),
+    ):
         if not (math.isfinite(p) and 0.0 <= p <= 1.0):
             raise ValueError(f"{name} must be in [0, 1], got {p!r}")
     if not (math.isfinite(outlier_distance) and outlier_distance >= 0):
         raise ValueError(f"outlier_distance must be finite and >= 0 m, got {outlier_distance!r}")
     T = np.asarray(camera_pose, dtype=float)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or not np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-9) or np.linalg.det(T[:3, :3]) <= 0:
+    if (
+        T.shape != (4, 4)
+        or not np.all(np.isfinite(T))
+        or not np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-9)
+        or np.linalg.det(T[:3, :3]) <= 0
+    ):
         raise ValueError("camera_pose must be a (4, 4) rigid transform (T_base_camera)")
     if arm.tags is None:
         raise ValueError(f"arm {arm.name!r} has no tag layout (no 'tags:' section in its arm file)")
@@ -322,7 +368,9 @@ def _check_noise(position_noise: float, orientation_noise: float) -> None:
             raise ValueError(f"{name} must be finite and >= 0, got {sigma!r}")
 
 
-def _add_noise(true: np.ndarray, rng: np.random.Generator, position_noise: float, orientation_noise: float) -> np.ndarray:
+def _add_noise(
+    true: np.ndarray, rng: np.random.Generator, position_noise: float, orientation_noise: float
+) -> np.ndarray:
     """A copy of poses (k, 4, 4) with position noise per axis [m] in their own reference frame
     and a rotation error [rad] about a random axis in each tag's frame."""
     measured = true.copy()

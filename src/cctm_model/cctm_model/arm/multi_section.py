@@ -35,11 +35,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config.spec import ArmSpec
+from ..errors import MultiSectionError
 from ..kinematics.backbone import BackboneShape, backbone_poses, backbone_shape
 from .single_section import ArmModel, Equilibrium, Section, _arc_parameters
-from ..errors import MultiSectionError
 
-__all__ = ["MultiSectionArmModel", "MultiSectionError", "Section", "SectionTagFit", "chain_bases", "chain_tip", "fit_section_twists"]
+__all__ = [
+    "MultiSectionArmModel",
+    "MultiSectionError",
+    "Section",
+    "SectionTagFit",
+    "chain_bases",
+    "chain_tip",
+    "fit_section_twists",
+]
 
 _TIP = np.ones(1)
 _TIP.setflags(write=False)
@@ -81,7 +89,9 @@ class MultiSectionArmModel(ArmModel):
 
     def __init__(self, spec: ArmSpec):
         if len(spec.chain) < 2:
-            raise ValueError(f"arm {spec.name!r}: a multi-section arm needs 2 or more sections, got {len(spec.chain)}")
+            raise ValueError(
+                f"arm {spec.name!r}: a multi-section arm needs 2 or more sections, got {len(spec.chain)}"
+            )
         self.spec = spec
         sections, start = [], 0
         for k, sec in enumerate(spec.chain):
@@ -95,14 +105,20 @@ class MultiSectionArmModel(ArmModel):
         self._links.setflags(write=False)
         self._names = [a.name for a in spec.actuators]
         self._single = (len(self._names),)
-        self.unconstrained_directions = [f"{s.name}: {d}" for s in sections for d in s.model.unconstrained_directions]
+        self.unconstrained_directions = [
+            f"{s.name}: {d}" for s in sections for d in s.model.unconstrained_directions
+        ]
         # Section and section-local s of each tag, and its mount relative to that section's backbone.
         self._tag_sections = self._tag_mounts = None
         if spec.tags is not None:
             owner = [k for k, s in enumerate(sections) for _ in range(s.n_actuators)]
             where, mounts = [], []
             for m in spec.tags.markers:
-                k = owner[m.actuator] if m.actuator is not None else min(int(np.floor(m.s)), len(sections) - 1)
+                k = (
+                    owner[m.actuator]
+                    if m.actuator is not None
+                    else min(int(np.floor(m.s)), len(sections) - 1)
+                )
                 where.append((k, m.s - k))
                 g = m.offset if m.actuator is None else spec.actuators[m.actuator].transform @ m.offset
                 mounts.append(g)
@@ -136,7 +152,8 @@ class MultiSectionArmModel(ArmModel):
             return first
         raise MultiSectionError(
             f"arm {self.name!r}: its sections have different {what}; use arm.sections[k].{what} "
-            f"(or actuator_pressure_limits for the limits of each actuator)")
+            f"(or actuator_pressure_limits for the limits of each actuator)"
+        )
 
     @property
     def contraction(self):
@@ -151,10 +168,14 @@ class MultiSectionArmModel(ArmModel):
     @property
     def actuator_pressure_limits(self) -> np.ndarray:
         """(n, 2) gauge pressure limits [Pa] of each actuator (its section's muscle)."""
-        return np.array([s.pressure_limits for s in self._sections for _ in range(s.n_actuators)], dtype=float)
+        return np.array(
+            [s.pressure_limits for s in self._sections for _ in range(s.n_actuators)], dtype=float
+        )
 
     def _single_only(self, what: str, instead: str):
-        raise MultiSectionError(f"arm {self.name!r} has {self.n_sections} sections: {what} is for single-section arms; {instead}")
+        raise MultiSectionError(
+            f"arm {self.name!r} has {self.n_sections} sections: {what} is for single-section arms; {instead}"
+        )
 
     @property
     def A(self):
@@ -196,10 +217,14 @@ class MultiSectionArmModel(ArmModel):
         return np.stack([s.model.equilibrium_twist(p[..., s.slice]) for s in self._sections], axis=-2)
 
     def twist_from_lengths(self, lengths):
-        self._single_only("twist_from_lengths", "use section_twists_from_lengths(lengths) for the (S, 6) section twists")
+        self._single_only(
+            "twist_from_lengths", "use section_twists_from_lengths(lengths) for the (S, 6) section twists"
+        )
 
     def equilibrium_twist(self, p):
-        self._single_only("equilibrium_twist (one twist)", "use section_twists(pressures) for the (S, 6) section twists")
+        self._single_only(
+            "equilibrium_twist (one twist)", "use section_twists(pressures) for the (S, 6) section twists"
+        )
 
     def actuator_twists(self, xi):
         self._single_only("actuator_twists", "use arm.sections[k].model.actuator_twists(xi_k)")
@@ -208,7 +233,9 @@ class MultiSectionArmModel(ArmModel):
         X = np.asarray(xi, dtype=float)
         S = self.n_sections
         if X.ndim not in (2, 3) or X.shape[-2:] != (S, 6):
-            raise ValueError(f"arm {self.name!r} has {S} sections: twists must have shape ({S}, 6) or (N, {S}, 6) (one per section), got {X.shape}")
+            raise ValueError(
+                f"arm {self.name!r} has {S} sections: twists must have shape ({S}, 6) or (N, {S}, 6) (one per section), got {X.shape}"
+            )
         if not np.all(np.isfinite(X)):
             raise ValueError("twists not finite")
         return X
@@ -221,7 +248,14 @@ class MultiSectionArmModel(ArmModel):
         pressures = np.array(p, dtype=float)
         lengths = self.free_lengths(pressures)
         X = self.section_twists_from_lengths(lengths)
-        return Equilibrium(pressures, lengths, X, backbone_shape(X), self.backbone_poses(X, num), self.actuator_centerlines(X, num))
+        return Equilibrium(
+            pressures,
+            lengths,
+            X,
+            backbone_shape(X),
+            self.backbone_poses(X, num),
+            self.actuator_centerlines(X, num),
+        )
 
     # --- poses -------------------------------------------------------------------------
 
@@ -263,7 +297,9 @@ class MultiSectionArmModel(ArmModel):
         s = np.asarray(s, dtype=float).reshape(-1)
         S = self.n_sections
         if not np.all((s >= 0) & (s <= S)):
-            raise ValueError(f"whole-arm arc parameters must lie in [0, {S}] ({S} sections), got {s[(s < 0) | (s > S) | ~np.isfinite(s)].tolist()}")
+            raise ValueError(
+                f"whole-arm arc parameters must lie in [0, {S}] ({S} sections), got {s[(s < 0) | (s > S) | ~np.isfinite(s)].tolist()}"
+            )
         k = np.minimum(np.floor(s).astype(int), S - 1)
         return list(zip(k.tolist(), (s - k).tolist()))
 
@@ -278,7 +314,9 @@ class MultiSectionArmModel(ArmModel):
         """Each actuator's centre-line [m] along its own section, at the section's own s
         (default linspace(0, 1, num)): (n, num, 3), or (N, n, num, 3)."""
         P = self.section_poses(xi, num, s)
-        return np.concatenate([sec.model._centerlines(P[..., k, :, :, :]) for k, sec in enumerate(self._sections)], axis=-3)
+        return np.concatenate(
+            [sec.model._centerlines(P[..., k, :, :, :]) for k, sec in enumerate(self._sections)], axis=-3
+        )
 
     def centerlines_of(self, poses):
         self._single_only("centerlines_of", "use actuator_centerlines(section_twists)")
@@ -302,7 +340,10 @@ class MultiSectionArmModel(ArmModel):
     # --- Jacobians ----------------------------------------------------------------------
 
     def twist_jacobian(self, p):
-        self._single_only("twist_jacobian (one twist)", "use arm.sections[k].model.twist_jacobian(p[..., arm.sections[k].slice])")
+        self._single_only(
+            "twist_jacobian (one twist)",
+            "use arm.sections[k].model.twist_jacobian(p[..., arm.sections[k].slice])",
+        )
 
     def _chain_parts(self, p):
         p = self._check_last_axis(p, "pressures")
@@ -335,7 +376,7 @@ class MultiSectionArmModel(ArmModel):
         for k, local in where:
             twists = [X[..., j, :] for j in range(k)] + [local * X[..., k, :]]
             J = chain_jacobian(list(self._links[: k + 1]), twists, tjs[:k] + [local * tjs[k]])
-            rest = sum(sec.n_actuators for sec in self._sections[k + 1:])
+            rest = sum(sec.n_actuators for sec in self._sections[k + 1 :])
             out.append(np.concatenate([J, np.zeros(J.shape[:-1] + (rest,))], axis=-1) if rest else J)
         return out[0] if scalar else np.stack(out, axis=-3)
 
@@ -361,7 +402,10 @@ class MultiSectionArmModel(ArmModel):
         return [self._tag_sections[j] for j in k]
 
     def fit_tags(self, *args, **kwargs):
-        self._single_only("fit_tags (one constant twist)", "use fit_section_twists(ids, poses) for all the section twists at once")
+        self._single_only(
+            "fit_tags (one constant twist)",
+            "use fit_section_twists(ids, poses) for all the section twists at once",
+        )
 
     def fit_section_twists(self, ids, poses, **kwargs) -> "SectionTagFit":
         """:func:`fit_section_twists` of this arm."""
@@ -373,7 +417,10 @@ class MultiSectionArmModel(ArmModel):
     # --- inverse and loads ---------------------------------------------------------------
 
     def solve_pressures(self, *args, **kwargs):
-        self._single_only("solve_pressures (one desired twist)", "solve each section with arm.sections[k].model.solve_pressures")
+        self._single_only(
+            "solve_pressures (one desired twist)",
+            "solve each section with arm.sections[k].model.solve_pressures",
+        )
 
     def solve_pressures_loaded(self, *args, **kwargs):
         self._single_only("the loaded model", "the loaded model covers single-section arms only")
@@ -469,7 +516,15 @@ def fit_section_twists(
     from scipy.optimize import least_squares
 
     from ..estimation.tag_fit import (
-        DEFAULT_LOSS_SCALE, DEFAULT_OUTLIER_THRESHOLD, DEFAULT_ROTATION_WEIGHT, FitError, _capture_ids, _check_poses, _known, _layout, _minimum,
+        DEFAULT_LOSS_SCALE,
+        DEFAULT_OUTLIER_THRESHOLD,
+        DEFAULT_ROTATION_WEIGHT,
+        FitError,
+        _capture_ids,
+        _check_poses,
+        _known,
+        _layout,
+        _minimum,
         _robust_cost,
     )  # fmt: skip
     from ..lie.se3 import so3_log
@@ -502,7 +557,9 @@ def fit_section_twists(
     short = [arm.sections[k].name for k, c in enumerate(counts(mask)) if c < need]
     if short:
         what = "positions and orientations" if orientations else "positions"
-        raise FitError(f"section twists from tag {what} need at least {need} known tag(s) with s > 0 on every section; too few on {', '.join(short)} (ids {ids})")
+        raise FitError(
+            f"section twists from tag {what} need at least {need} known tag(s) with s > 0 on every section; too few on {', '.join(short)} (ids {ids})"
+        )
 
     def predicted(x):
         return arm.tag_poses(x.reshape(x.shape[:-1] + (S, 6)), known)
@@ -518,7 +575,7 @@ def fit_section_twists(
     def jacobian(x, m, h: float = 1e-6):
         steps = h * np.eye(6 * S)
         r = residual(np.concatenate([x + steps, x - steps]), m)
-        return ((r[: 6 * S] - r[6 * S:]) / (2 * h)).T
+        return ((r[: 6 * S] - r[6 * S :]) / (2 * h)).T
 
     def position_residuals(x):
         return np.linalg.norm(predicted(x)[:, :3, 3] - q, axis=1)
@@ -536,7 +593,10 @@ def fit_section_twists(
         lo, hi = np.full((S, 6), -np.inf), np.full((S, 6), np.inf)
         for k in range(S):
             gaps = np.diff(np.concatenate([[0.0], np.unique(local[m & (sec == k)])]))
-            w = np.maximum(np.pi / gaps.max() * 0.999, 1.5 * np.max(np.abs(np.array(starts).reshape(-1, S, 6)[:, k, 3:]), axis=0))
+            w = np.maximum(
+                np.pi / gaps.max() * 0.999,
+                1.5 * np.max(np.abs(np.array(starts).reshape(-1, S, 6)[:, k, 3:]), axis=0),
+            )
             lo[k, 3:], hi[k, 3:] = -w, w
         return lo.reshape(-1), hi.reshape(-1)
 
@@ -551,7 +611,10 @@ def fit_section_twists(
         return result.x
 
     if robust:
-        x = min((solve(x0, mask, "soft_l1") for x0 in starts), key=lambda x: _robust_cost(residual(x, mask), loss_scale))
+        x = min(
+            (solve(x0, mask, "soft_l1") for x0 in starts),
+            key=lambda x: _robust_cost(residual(x, mask), loss_scale),
+        )
         while True:
             res = np.where(mask, position_residuals(x), -np.inf)
             worst = int(np.argmax(res))

@@ -17,16 +17,16 @@ from typing import Any
 
 import numpy as np
 
-from ..estimation import tag_fit
 from ..arrays import real_array
 from ..config.spec import ArmSpec, TagLayout, arm_from_dict, load_arm
-from ..kinematics.backbone import BackboneShape, backbone_poses, backbone_shape
+from ..errors import RankDeficiencyWarning
+from ..estimation import tag_fit
+from ..inverse.pose import PoseSolution, solve_pressures_for_pose
 from ..inverse.twist import PressureSolution, solve_pressures, solve_pressures_loaded
+from ..kinematics.backbone import BackboneShape, backbone_poses, backbone_shape
 from ..lie.chain import chain_jacobian
 from ..lie.se3 import adjoint_inverse, se3_right_jacobian
 from ..statics.loaded import LoadedSolution, solve_loaded
-from ..inverse.pose import PoseSolution, solve_pressures_for_pose
-from ..errors import RankDeficiencyWarning
 
 __all__ = ["ArmModel", "Equilibrium", "RankDeficiencyWarning", "Section", "TWIST_COMPONENTS"]
 
@@ -174,7 +174,9 @@ class ArmModel:
         self._single = (len(spec.actuators),)
         eigval, eigvec = np.linalg.eigh(self._A)
         null = eigval <= _RANK_TOLERANCE * max(eigval.max(), 0.0)
-        self.unconstrained_directions: list[str] = [_describe_direction(eigvec[:, k]) for k in np.flatnonzero(null)]
+        self.unconstrained_directions: list[str] = [
+            _describe_direction(eigvec[:, k]) for k in np.flatnonzero(null)
+        ]
         # Pseudo-inverse from the eigendecomposition, with the same cut-off as the rank test.
         inv = np.where(null, 0.0, 1.0 / np.where(null, 1.0, eigval))
         self._A_pinv = (eigvec * inv) @ eigvec.T
@@ -183,7 +185,15 @@ class ArmModel:
         self._twist_map_t = self._twist_map.T
         self._offsets = self._transforms[:, :, 3].T.copy()  # (4, n) homogeneous actuator positions [m]
         self._tag_mounts = None if spec.tags is None else tag_fit.tag_mounts(spec.tags, self._transforms)
-        for arr in (self._A, self._D, self._A_pinv, self._twist_map, self._ad_inv, self._transforms, self._offsets):
+        for arr in (
+            self._A,
+            self._D,
+            self._A_pinv,
+            self._twist_map,
+            self._ad_inv,
+            self._transforms,
+            self._offsets,
+        ):
             arr.setflags(write=False)
         if self.unconstrained_directions:
             warnings.warn(
@@ -254,7 +264,9 @@ class ArmModel:
     def _check_last_axis(self, x, what: str) -> np.ndarray:
         x = real_array(x, what)
         if x.ndim not in (1, 2) or x.shape[-1] != self.n_actuators:
-            raise ValueError(f"{what} must have shape ({self.n_actuators},) or (N, {self.n_actuators}), got {x.shape}")
+            raise ValueError(
+                f"{what} must have shape ({self.n_actuators},) or (N, {self.n_actuators}), got {x.shape}"
+            )
         if not np.all(np.isfinite(x)):
             bad = sorted({self._names[j] for j in np.argwhere(~np.isfinite(x))[:, -1]})
             raise ValueError(f"{what} not finite for actuator(s) {', '.join(bad)}")
@@ -406,12 +418,31 @@ class ArmModel:
         ValueError for an unknown id or an arm without tags."""
         return tag_fit.tag_poses(self, xi, ids)
 
-    def fit_tags(self, ids, poses, *, frame: str = "camera", base_transform=None, xi0=None, orientations: bool = False, robust: bool = True, **options) -> tag_fit.TagFit:
+    def fit_tags(
+        self,
+        ids,
+        poses,
+        *,
+        frame: str = "camera",
+        base_transform=None,
+        xi0=None,
+        orientations: bool = False,
+        robust: bool = True,
+        **options,
+    ) -> tag_fit.TagFit:
         """The twist fitted to one capture of tags: ids (K,), measured poses (K, 4, 4) [m] in
         the camera frame (or frame="base"). See :func:`cctm_model.estimation.tag_fit.fit_tags` (options:
         rotation_weight, loss_scale, outlier_threshold, ...)."""
         return tag_fit.fit_tags(
-            self, ids, poses, frame=frame, base_transform=base_transform, xi0=xi0, orientations=orientations, robust=robust, **options
+            self,
+            ids,
+            poses,
+            frame=frame,
+            base_transform=base_transform,
+            xi0=xi0,
+            orientations=orientations,
+            robust=robust,
+            **options,
         )
 
     def estimate_base_transform(self, captures, **options) -> tag_fit.BaseTransformEstimate:
@@ -421,37 +452,86 @@ class ArmModel:
 
     # --- inverse -----------------------------------------------------------------------
 
-    def solve_pressures(self, xi_desired, weights=None, tolerance: float = 1e-6, limits=None) -> PressureSolution:
+    def solve_pressures(
+        self, xi_desired, weights=None, tolerance: float = 1e-6, limits=None
+    ) -> PressureSolution:
         """Pressures inside the limits whose equilibrium best matches xi_desired; see inverse.py."""
         return solve_pressures(self, xi_desired, weights=weights, tolerance=tolerance, limits=limits)
 
-    def solve_pressures_loaded(self, xi_desired, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, weights=None,
-                               tolerance: float = 1e-6, limits=None, num: int = 50) -> PressureSolution:
+    def solve_pressures_loaded(
+        self,
+        xi_desired,
+        *,
+        gravity=(0.0, 0.0, 0.0),
+        tip_wrench=None,
+        weights=None,
+        tolerance: float = 1e-6,
+        limits=None,
+        num: int = 50,
+    ) -> PressureSolution:
         """Pressures inside the limits whose loaded tip (gravity (3,) [m/s^2] in the base frame,
         tip_wrench (6,) [N, N m] in the tip frame) best matches exp(xi_desired); see inverse.py."""
-        return solve_pressures_loaded(self, xi_desired, gravity=gravity, tip_wrench=tip_wrench, weights=weights,
-                                      tolerance=tolerance, limits=limits, num=num)
+        return solve_pressures_loaded(
+            self,
+            xi_desired,
+            gravity=gravity,
+            tip_wrench=tip_wrench,
+            weights=weights,
+            tolerance=tolerance,
+            limits=limits,
+            num=num,
+        )
 
-    def solve_pressures_for_pose(self, target, *, position_only: bool = False, weights=None, limits=None,
-                                 initial=None, position_tolerance: float = 1e-6,
-                                 orientation_tolerance: float = 1e-6) -> PoseSolution:
+    def solve_pressures_for_pose(
+        self,
+        target,
+        *,
+        position_only: bool = False,
+        weights=None,
+        limits=None,
+        initial=None,
+        position_tolerance: float = 1e-6,
+        orientation_tolerance: float = 1e-6,
+    ) -> PoseSolution:
         """Pressures inside the limits whose tip best reaches ``target``, a (4, 4) pose in the
         arm base frame [m] (or a (3,) position with ``position_only``); see
         :func:`cctm_model.inverse.pose.solve_pressures_for_pose`."""
-        return solve_pressures_for_pose(self, target, position_only=position_only, weights=weights, limits=limits,
-                                        initial=initial, position_tolerance=position_tolerance,
-                                        orientation_tolerance=orientation_tolerance)
+        return solve_pressures_for_pose(
+            self,
+            target,
+            position_only=position_only,
+            weights=weights,
+            limits=limits,
+            initial=initial,
+            position_tolerance=position_tolerance,
+            orientation_tolerance=orientation_tolerance,
+        )
 
     # --- loads --------------------------------------------------------------------------
 
-    def solve_loaded(self, pressures=None, *, lengths=None, gravity=(0.0, 0.0, 0.0), tip_wrench=None, num: int = 50,
-                     initial_wrench=None) -> LoadedSolution:
+    def solve_loaded(
+        self,
+        pressures=None,
+        *,
+        lengths=None,
+        gravity=(0.0, 0.0, 0.0),
+        tip_wrench=None,
+        num: int = 50,
+        initial_wrench=None,
+    ) -> LoadedSolution:
         """Static equilibrium under loads at gauge pressures (n,) [Pa]: gravity (3,) [m/s^2]
         in the base frame on the arm's mass and tip mass, tip_wrench (6,) [N, N m] in the tip
         frame, num nodes; initial_wrench (6,) [N, N m] warm-starts the base wrench. See
         :mod:`cctm_model.statics.loaded` (units, sign conventions, solver)."""
-        return solve_loaded(self, pressures, lengths=lengths, gravity=gravity, tip_wrench=tip_wrench, num=num,
-                            initial_wrench=initial_wrench)
+        return solve_loaded(
+            self,
+            pressures,
+            lengths=lengths,
+            gravity=gravity,
+            tip_wrench=tip_wrench,
+            num=num,
+            initial_wrench=initial_wrench,
+        )
 
     def with_stiffness(self, **changes) -> "ArmModel":
         """The same arm with some muscle stiffness entries replaced (axial, shear, torsion,

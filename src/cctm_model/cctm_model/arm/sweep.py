@@ -1,6 +1,6 @@
 """Offline pressure sweeps: one muscle at a time from 0 to p_max, as in the paper's experiments.
 
-    python -m cctm_model.cli.sweep config/arms/helical_50mm.yaml --steps 5 --plot out/helical.png
+python -m cctm_model.cli.sweep config/arms/helical_50mm.yaml --steps 5 --plot out/helical.png
 """
 
 from __future__ import annotations

@@ -146,10 +146,10 @@ class Evaluation:
         return self._col("tag_rms_error")
 
 
-
 def _rms(a: np.ndarray, b: np.ndarray) -> float:
     """RMS distance [m] between matching rows of two (K, 3) point sets."""
     return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
+
 
 def _inflated(arm: ArmModel, p: np.ndarray, tolerance: float) -> str:
     """The actuators more than ``tolerance`` [Pa] above the minimum pressure, '+'-joined."""
@@ -173,7 +173,9 @@ def compare_step(
     values are NaN). ``step_tolerance`` [Pa] decides which actuators count as inflated.
     Raises fitting.FitError when the twist fit fails."""
     if arm.n_sections > 1:
-        return _compare_sections(arm, step, index, medians, use_orientations=use_orientations, step_tolerance=step_tolerance)
+        return _compare_sections(
+            arm, step, index, medians, use_orientations=use_orientations, step_tolerance=step_tolerance
+        )
     xi_m = arm.equilibrium_twist(step.pressures)
     shape_m = arm.shape(xi_m)
     model_tip = arm.tip_pose(xi_m)[:3, 3]
@@ -236,10 +238,20 @@ def compare_step(
     )
 
 
-def _compare_sections(arm: ArmModel, step: PressureStep, index: int, medians: LayoutMedians | None, *, use_orientations: bool, step_tolerance: float) -> StepComparison:
+def _compare_sections(
+    arm: ArmModel,
+    step: PressureStep,
+    index: int,
+    medians: LayoutMedians | None,
+    *,
+    use_orientations: bool,
+    step_tolerance: float,
+) -> StepComparison:
     """compare_step of a multi-section arm (see the module doc)."""
     if medians is not None and not isinstance(medians, LayoutMedians):
-        raise ValueError(f"arm {arm.name!r} has {arm.n_sections} sections: it is compared with the tags of its layout only")
+        raise ValueError(
+            f"arm {arm.name!r} has {arm.n_sections} sections: it is compared with the tags of its layout only"
+        )
     S = arm.n_sections
     X_m = arm.section_twists(step.pressures)
     shape_m = arm.shape(X_m)
@@ -257,7 +269,10 @@ def _compare_sections(arm: ArmModel, step: PressureStep, index: int, medians: La
         fit = fit_layout_step(arm, medians, X_m, use_orientations)
         X_f, fit_rms, outliers, ids = fit.twists, fit.rms, fit.outliers, fit.used
         shape_f = arm.shape(X_f)
-        meas_curv, meas_tors = np.asarray(shape_f.curvature, dtype=float), np.asarray(shape_f.torsion, dtype=float)
+        meas_curv, meas_tors = (
+            np.asarray(shape_f.curvature, dtype=float),
+            np.asarray(shape_f.torsion, dtype=float),
+        )
         length = float(np.sum(shape_f.arc_length))
         meas_tip = arm.tip_pose(X_f)[:3, 3]
         tip_err = float(np.linalg.norm(model_tip - meas_tip))

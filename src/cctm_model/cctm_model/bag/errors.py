@@ -5,7 +5,14 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, field
 
-__all__ = ["BagError", "BagReadError", "BagWarning", "MissingTopicError", "ActuatorMismatchError", "ReadReport"]
+__all__ = [
+    "BagError",
+    "BagReadError",
+    "BagWarning",
+    "MissingTopicError",
+    "ActuatorMismatchError",
+    "ReadReport",
+]
 
 
 class BagError(Exception):
@@ -66,11 +73,17 @@ class ReadReport:
 
     @property
     def clean(self) -> bool:
-        return not self.problems and self.bytes_skipped == 0 and self.messages_skipped == 0 and not self.dropped
+        return (
+            not self.problems and self.bytes_skipped == 0 and self.messages_skipped == 0 and not self.dropped
+        )
 
     def summary(self) -> str:
         """One line: what was read and what was skipped."""
-        exp = f" of {self.messages_expected} listed in metadata.yaml" if self.messages_expected is not None else ""
+        exp = (
+            f" of {self.messages_expected} listed in metadata.yaml"
+            if self.messages_expected is not None
+            else ""
+        )
         parts = [f"{self.messages_read} messages read{exp} ({self.mode})"]
         if self.messages_missing:
             parts.append(f"{self.messages_missing} messages missing")

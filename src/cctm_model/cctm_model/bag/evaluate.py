@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config.spec import ConfigError, package_share, resolve_config
-from ..topics import STANDARD_ATMOSPHERE
-from ..estimation.tag_fit import FitError
 from ..arm.single_section import ArmModel
+from ..config.spec import ConfigError, package_share, resolve_config
+from ..estimation.tag_fit import FitError
+from ..topics import STANDARD_ATMOSPHERE
 from .compare import Evaluation, StepComparison, compare_step
 from .errors import BagError, ReadReport
 from .reader import BagReader
@@ -48,7 +48,9 @@ def _arm_config_named_in(reader: BagReader, bag: Path) -> Path:
     (:func:`cctm_model.config.resolve_config`)."""
     named = reader.custom_data.get("cctm.arm_config")
     if not named:
-        raise BagError(f"{bag}: no arm config given (--arm) and the bag does not name one (metadata custom_data cctm.arm_config)")
+        raise BagError(
+            f"{bag}: no arm config given (--arm) and the bag does not name one (metadata custom_data cctm.arm_config)"
+        )
     home = bag if bag.is_dir() else bag.parent
     candidates = [Path(named), home / named, home.parent / named]
     try:
@@ -60,7 +62,9 @@ def _arm_config_named_in(reader: BagReader, bag: Path) -> Path:
         try:
             found = resolve_config(named, "arm")
         except ConfigError as e:
-            raise BagError(f"{bag}: the arm config the bag names ({named}) is not found ({e.problem}); pass --arm") from None
+            raise BagError(
+                f"{bag}: the arm config the bag names ({named}) is not found ({e.problem}); pass --arm"
+            ) from None
         if not found.is_file():
             raise BagError(f"{bag}: the arm config the bag names ({named}) is not found; pass --arm")
     return found
@@ -115,27 +119,45 @@ def read_bag_steps(
         if muscle is not None:
             arm = arm.with_muscle(muscle)
         recording = read_arm_recording(
-            reader, arm, namespace, atmospheric_pressure=atmospheric_pressure, use_orientations=use_orientations, progress=progress, base_frame=base_frame
+            reader,
+            arm,
+            namespace,
+            atmospheric_pressure=atmospheric_pressure,
+            use_orientations=use_orientations,
+            progress=progress,
+            base_frame=base_frame,
         )
     if arm.n_sections > 1 and recording.has_tags and not recording.layout_tags:
-        raise BagError(f"{bag}: arm {arm.name!r} has {arm.n_sections} sections: its tags must be those of its layout (by id), not tags with arc positions on one backbone")
+        raise BagError(
+            f"{bag}: arm {arm.name!r} has {arm.n_sections} sections: its tags must be those of its layout (by id), not tags with arc positions on one backbone"
+        )
     notes = list(recording.notes)
     skipped = Counter(recording.skipped)
     captures = take_captures(recording, arm, pressure_tolerance)
     skipped.update(captures.skipped)
     steps, transients, steps_note = group_steps(
-        recording, captures, step_tolerance=step_tolerance, min_captures=min_captures, min_step_duration=min_step_duration
+        recording,
+        captures,
+        step_tolerance=step_tolerance,
+        min_captures=min_captures,
+        min_step_duration=min_step_duration,
     )
     skipped.update(transients)
     notes.append(steps_note)
-    step_tags = [[captures.tags[k] for k in step.used] if captures.tags is not None else None for step in steps]
+    step_tags = [
+        [captures.tags[k] for k in step.used] if captures.tags is not None else None for step in steps
+    ]
     T = None
     if recording.layout_tags:
         medians = [median_layout_tags(tags, arm.tags) for tags in step_tags]
         try:
-            T, how = camera_to_base(arm, [m for m in medians if m is not None], base_transform, use_orientations)
+            T, how = camera_to_base(
+                arm, [m for m in medians if m is not None], base_transform, use_orientations
+            )
         except FitError as exc:
-            raise BagError(f"{bag}: cannot align the camera frame to the arm base: {exc} (give the extrinsic: --extrinsic)") from None
+            raise BagError(
+                f"{bag}: cannot align the camera frame to the arm base: {exc} (give the extrinsic: --extrinsic)"
+            ) from None
         medians = [None if m is None else m.to_base(T) for m in medians]
         notes.append(how)
         unknown = sum(m.unknown for m in medians if m is not None)
@@ -198,11 +220,23 @@ def evaluate_bag(
     )  # fmt: skip
     notes, skipped = list(m.notes), Counter(m.skipped)
     if m.recording.has_tags:
-        notes.append("twist fitted to the median tag " + ("positions and orientations" if use_orientations else "positions (as the paper)"))
+        notes.append(
+            "twist fitted to the median tag "
+            + ("positions and orientations" if use_orientations else "positions (as the paper)")
+        )
     comparisons: list[StepComparison] = []
     for step, medians in zip(m.steps, m.medians):
         try:
-            comparisons.append(compare_step(m.arm, step, len(comparisons), medians, use_orientations=use_orientations, step_tolerance=step_tolerance))
+            comparisons.append(
+                compare_step(
+                    m.arm,
+                    step,
+                    len(comparisons),
+                    medians,
+                    use_orientations=use_orientations,
+                    step_tolerance=step_tolerance,
+                )
+            )
         except FitError as exc:
             skipped["in steps whose twist fit failed"] += len(step.used)
             notes.append(f"step at {', '.join(f'{x / 1e3:.0f}' for x in step.pressures)} kPa: {exc}")

@@ -71,7 +71,11 @@ def plot_curvature(ev, path: str | Path) -> Path:
         x = np.array([p for p, _ in items]) / 1e3
         if multi:
             members = set(label.split("+"))
-            sections = [(k, sec.name) for k, sec in enumerate(ev.arm.sections) if members & set(sec.actuator_names) or label == "none"]
+            sections = [
+                (k, sec.name)
+                for k, sec in enumerate(ev.arm.sections)
+                if members & set(sec.actuator_names) or label == "none"
+            ]
         else:
             sections = [(0, None)]
         for k, sec in sections:
@@ -81,7 +85,9 @@ def plot_curvature(ev, path: str | Path) -> Path:
             model = [s.model_curvature if sec is None else s.model_section_curvature[k] for _, s in items]
             ax.plot(x, model, "--", color=c, label=f"{name} model")
             if ev.has_tags:
-                measured = [s.measured_curvature if sec is None else s.measured_section_curvature[k] for _, s in items]
+                measured = [
+                    s.measured_curvature if sec is None else s.measured_section_curvature[k] for _, s in items
+                ]
                 ax.plot(x, measured, "-o", color=c, ms=4, label=f"{name} measured")
     ax.set_xlabel("pressure of the inflated muscle [kPa]")
     ax.set_ylabel("length-scaled curvature [rad]")
@@ -103,11 +109,25 @@ def plot_tip_error(ev, path: str | Path) -> Path:
     if ev.has_tags:
         for j, (label, items) in enumerate(sorted(_series(ev).items())):
             x = np.array([p for p, _ in items]) / 1e3
-            ax.plot(x, [100 * s.normalized_tip_error for _, s in items], "-o", color=colors(j % 10), ms=4, label=label)
+            ax.plot(
+                x,
+                [100 * s.normalized_tip_error for _, s in items],
+                "-o",
+                color=colors(j % 10),
+                ms=4,
+                label=label,
+            )
         ax.axhline(10.0, color="0.5", lw=0.8, ls=":", label="10 % (paper's bound)")
         ax.legend(fontsize=8)
     else:
-        ax.text(0.5, 0.5, "no tag observations in the bag:\nno measured tip", ha="center", va="center", transform=ax.transAxes)
+        ax.text(
+            0.5,
+            0.5,
+            "no tag observations in the bag:\nno measured tip",
+            ha="center",
+            va="center",
+            transform=ax.transAxes,
+        )
     ax.set_xlabel("pressure of the inflated muscle [kPa]")
     ax.set_ylabel("tip error / arm length [%]")
     ax.set_title(_title(ev, "normalised tip error"))
@@ -211,7 +231,14 @@ def plot_calibration(cal, out_dir: str | Path) -> list[Path]:
             ax.plot(x, y_nom, "--", color=c, lw=1.2, label=f"{label} nominal")
             ax.plot(x, y_cal, "-", color=c, lw=1.6, label=f"{label} calibrated")
             points = y_cal if measured is None else np.array([measured(r) for r in items])
-            ax.plot(x[~held], points[~held], "o", color=c, ms=5, label=f"{label} {'measured' if measured else 'fitted steps'}")
+            ax.plot(
+                x[~held],
+                points[~held],
+                "o",
+                color=c,
+                ms=5,
+                label=f"{label} {'measured' if measured else 'fitted steps'}",
+            )
             if held.any():
                 ax.plot(x[held], points[held], "o", mfc="none", color=c, ms=7, label=f"{label} held out")
         ax.set_xlabel("pressure of the inflated muscle [kPa]")

@@ -149,7 +149,9 @@ class BagReader:
                 info.qos = list(getattr(conn.ext, "offered_qos_profiles", None) or [])
             if conn.msgdef.data and not info.msgdef:
                 info.msgdef = conn.msgdef.data
-                info.msgdef_encoding = "ros2idl" if conn.msgdef.format == MessageDefinitionFormat.IDL else "ros2msg"
+                info.msgdef_encoding = (
+                    "ros2idl" if conn.msgdef.format == MessageDefinitionFormat.IDL else "ros2msg"
+                )
         if reader.message_count:
             self.start_time, self.end_time = reader.start_time, reader.end_time - 1
 
@@ -159,7 +161,11 @@ class BagReader:
         info, _ = _read_metadata_yaml(self.path)
         files = []
         if info:
-            files = [self.path / Path(p).name for p in info.get("relative_file_paths", []) if (self.path / Path(p).name).is_file()]
+            files = [
+                self.path / Path(p).name
+                for p in info.get("relative_file_paths", [])
+                if (self.path / Path(p).name).is_file()
+            ]
         # */*.mcap: the file a splitting writer (writer.py) had open when it was killed
         return files or sorted(self.path.glob("*.mcap")) + sorted(self.path.glob("*/*.mcap"))
 
@@ -189,7 +195,9 @@ class BagReader:
         rosbag2_metadata = None
         for f in files:
             if f.suffix != ".mcap":
-                raise BagReadError(f"{f}: only mcap storage can be recovered (rosbags: {self.report.problems[-1]})")
+                raise BagReadError(
+                    f"{f}: only mcap storage can be recovered (rosbags: {self.report.problems[-1]})"
+                )
             scan = scan_mcap(f, _time_range(info))  # schema and channel ids are per file
             for cid, ts, data in scan.messages:
                 channel = scan.channels[cid]
@@ -224,7 +232,9 @@ class BagReader:
             except Exception:  # noqa: BLE001 - a damaged copy: the loss stays uncounted
                 pass
         if not messages:
-            raise BagReadError(f"{self.path}: no readable messages ({'; '.join(self.report.problems) or 'empty'})")
+            raise BagReadError(
+                f"{self.path}: no readable messages ({'; '.join(self.report.problems) or 'empty'})"
+            )
         self._scanned = messages
         self.report.messages_read = len(messages)
         self.start_time = min(m.timestamp for m in messages)
@@ -251,7 +261,9 @@ class BagReader:
         """Messages available for reading (exact after a recovery scan)."""
         return sum(t.count for t in self.topics.values())
 
-    def messages_in_order(self, topics: Iterable[str] | None = None, start: int | None = None) -> Iterator[BagMessage]:
+    def messages_in_order(
+        self, topics: Iterable[str] | None = None, start: int | None = None
+    ) -> Iterator[BagMessage]:
         """Raw messages in log-time order from ``start`` [ns] on (inclusive), streamed: an
         indexed bag is read chunk by chunk (rosbags merges the chunks by time), so memory
         does not grow with the bag. After a recovery scan the bag is in memory anyway and is
@@ -308,8 +320,10 @@ class BagReader:
         unchecked = sum(yielded.values())
         if unchecked:
             self.report.messages_read += unchecked
-            self.report.note(f"{unchecked} message(s) read before the damage was found are not among the recovered "
-                             "plausible records (a chunk without CRC: they could not be checked)")
+            self.report.note(
+                f"{unchecked} message(s) read before the damage was found are not among the recovered "
+                "plausible records (a chunk without CRC: they could not be checked)"
+            )
 
     # --- decoding --------------------------------------------------------------------
 
@@ -338,7 +352,9 @@ class BagReader:
                     register_definition(store, info.msgtype, info.msgdef, info.msgdef_encoding)
                     ok = True
                 except Exception as exc:  # noqa: BLE001
-                    self.report.note(f"topic {topic}: the bag's definition of {info.msgtype} cannot be parsed ({exc})")
+                    self.report.note(
+                        f"topic {topic}: the bag's definition of {info.msgtype} cannot be parsed ({exc})"
+                    )
             if not ok:
                 ok = ensure_type(store, info.msgtype)
         if not ok:

@@ -26,7 +26,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator, NamedTuple
 
-__all__ = ["MAGIC", "McapScan", "Schema", "Channel", "Statistics", "scan_mcap", "TIME_OUTSIDE_BAG", "TIME_OUTSIDE_CHUNK", "UNKNOWN_CHANNEL"]
+__all__ = [
+    "MAGIC",
+    "McapScan",
+    "Schema",
+    "Channel",
+    "Statistics",
+    "scan_mcap",
+    "TIME_OUTSIDE_BAG",
+    "TIME_OUTSIDE_CHUNK",
+    "UNKNOWN_CHANNEL",
+]
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -284,7 +294,9 @@ def _scan_records(
         except (_Damage, UnicodeDecodeError, struct.error) as exc:
             nxt = _resync(buf, pos, end, scan, in_chunk)
             scan.bytes_skipped += nxt - pos
-            scan.problems.append(f"{where}: damaged record at offset {pos} ({exc}): {nxt - pos} bytes skipped")
+            scan.problems.append(
+                f"{where}: damaged record at offset {pos} ({exc}): {nxt - pos} bytes skipped"
+            )
             pos = nxt
 
 
@@ -331,7 +343,11 @@ def _scan_chunk(buf, pos: int, end: int, scan: McapScan, where: str) -> Iterator
         state = "crc ok" if crc else "no crc"
     scan.chunks.append((pos, state))
     # The header's time range holds only if it is itself plausible (not damaged bytes).
-    span = (t_start, t_end) if t_start <= t_end and _in_range(t_start, scan.time_range) and _in_range(t_end, scan.time_range) else None
+    span = (
+        (t_start, t_end)
+        if t_start <= t_end and _in_range(t_start, scan.time_range) and _in_range(t_end, scan.time_range)
+        else None
+    )
     yield from _scan_records(raw, 0, len(raw), scan, label, in_chunk=True, span=span)
 
 
@@ -362,11 +378,15 @@ def _scan_summary(buf, pos: int, end: int, scan: McapScan, where: str) -> None:
                         pos += 8
                     if pos < end:
                         scan.bytes_skipped += end - pos
-                        scan.problems.append(f"{where}: {end - pos} bytes after the end of the mcap data skipped")
+                        scan.problems.append(
+                            f"{where}: {end - pos} bytes after the end of the mcap data skipped"
+                        )
                     return
                 continue
         scan.bytes_skipped += end - pos
-        scan.problems.append(f"{where}: summary section damaged or cut off at offset {pos}: {end - pos} bytes skipped")
+        scan.problems.append(
+            f"{where}: summary section damaged or cut off at offset {pos}: {end - pos} bytes skipped"
+        )
         return
 
 

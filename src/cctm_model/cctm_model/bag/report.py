@@ -41,16 +41,27 @@ def format_table(ev: Evaluation) -> str:
     sections = [sec.name for sec in ev.arm.sections] if ev.arm.n_sections > 1 else []
     head = f"{'step':>4} {'inflated':>9} " + " ".join(f"{'p_' + a + ' kPa':>10}" for a in names)
     if sections:  # per section: curvature model / measured, twist error |dv| [mm], |dw| [rad]
-        head += "".join(f" {sec[:6] + ' k mod':>12} {sec[:6] + ' k meas':>13} {sec[:6] + ' dv mm':>12} {sec[:6] + ' dw':>9}" for sec in sections)
+        head += "".join(
+            f" {sec[:6] + ' k mod':>12} {sec[:6] + ' k meas':>13} {sec[:6] + ' dv mm':>12} {sec[:6] + ' dw':>9}"
+            for sec in sections
+        )
     else:
         head += f" {'kappa mod':>9} {'kappa meas':>10} {'tau mod':>8} {'tau meas':>8}"
     head += f" {'tip err mm':>10} {'err/L %':>8} {'fit rms mm':>10} {'outliers':>8}"
-    lines = [f"arm {ev.arm.name} ({ev.arm.spec.source or 'inline'}), namespace {ev.namespace or '/'}, bag {ev.bag}", head]
+    lines = [
+        f"arm {ev.arm.name} ({ev.arm.spec.source or 'inline'}), namespace {ev.namespace or '/'}, bag {ev.bag}",
+        head,
+    ]
     for s in ev.steps:
         if sections:
             shape = "".join(
                 f" {km:12.4f} {kf:13.4f} {1e3 * dv:12.3f} {dw:9.4f}"
-                for km, kf, dv, dw in zip(s.model_section_curvature, s.measured_section_curvature, s.section_twist_error_v, s.section_twist_error_w)
+                for km, kf, dv, dw in zip(
+                    s.model_section_curvature,
+                    s.measured_section_curvature,
+                    s.section_twist_error_v,
+                    s.section_twist_error_w,
+                )
             )
         else:
             shape = f" {s.model_curvature:9.4f} {s.measured_curvature:10.4f} {s.model_torsion:8.4f} {s.measured_torsion:8.4f}"
@@ -64,7 +75,11 @@ def format_table(ev: Evaluation) -> str:
         f"messages used {ev.messages_used}, skipped {ev.messages_skipped}"
         + (f", {ev.bytes_skipped} damaged bytes skipped" if ev.bytes_skipped else "")
         + f"; captures {ev.captures_total}"
-        + (", skipped: " + ", ".join(f"{n} {why}" for why, n in sorted(ev.captures_skipped.items())) if ev.captures_skipped else "")
+        + (
+            ", skipped: " + ", ".join(f"{n} {why}" for why, n in sorted(ev.captures_skipped.items()))
+            if ev.captures_skipped
+            else ""
+        )
     )
     lines += [f"note: {n}" for n in ev.notes]
     lines += ["", SUMMARY_HEADER, summary_line(ev)]
@@ -84,8 +99,19 @@ def write_csv(ev: Evaluation, path: str | Path) -> Path:
     path = Path(path)
     names = ev.arm.actuator_names
     sections = [sec.name for sec in ev.arm.sections] if ev.arm.n_sections > 1 else []
-    per_section = ("model_curvature_rad", "measured_curvature_rad", "model_torsion_rad", "measured_torsion_rad", "twist_error_v_m", "twist_error_w_rad")
-    shape_cols = [f"{sec}_{c}" for sec in sections for c in per_section] if sections else ["model_curvature_rad", "model_torsion_rad"]
+    per_section = (
+        "model_curvature_rad",
+        "measured_curvature_rad",
+        "model_torsion_rad",
+        "measured_torsion_rad",
+        "twist_error_v_m",
+        "twist_error_w_rad",
+    )
+    shape_cols = (
+        [f"{sec}_{c}" for sec in sections for c in per_section]
+        if sections
+        else ["model_curvature_rad", "model_torsion_rad"]
+    )
     header = (
         ["arm", "step", "inflated", "captures", "used", "t_start_s", "t_end_s"]
         + [f"p_{a}_pa" for a in names]
@@ -107,7 +133,10 @@ def write_csv(ev: Evaluation, path: str | Path) -> Path:
                 + [repr(float(x)) for x in s.model_tip]
                 + ([] if sections else [repr(float(s.measured_curvature)), repr(float(s.measured_torsion))])
                 + [repr(float(x)) for x in s.measured_tip]
-                + [repr(float(x)) for x in (s.tip_error, s.arm_length, s.normalized_tip_error, s.tag_rms_error)]
+                + [
+                    repr(float(x))
+                    for x in (s.tip_error, s.arm_length, s.normalized_tip_error, s.tag_rms_error)
+                ]
                 + [repr(float(s.fit_rms)), " ".join(str(i) for i in s.outliers), s.outlier_observations]
             )
     return path
@@ -116,7 +145,14 @@ def write_csv(ev: Evaluation, path: str | Path) -> Path:
 def _shape_row(s, sections) -> list[str]:
     if not sections:
         return [repr(float(s.model_curvature)), repr(float(s.model_torsion))]
-    cols = (s.model_section_curvature, s.measured_section_curvature, s.model_section_torsion, s.measured_section_torsion, s.section_twist_error_v, s.section_twist_error_w)
+    cols = (
+        s.model_section_curvature,
+        s.measured_section_curvature,
+        s.model_section_torsion,
+        s.measured_section_torsion,
+        s.section_twist_error_v,
+        s.section_twist_error_w,
+    )
     return [repr(float(c[k])) for k in range(len(sections)) for c in cols]
 
 
@@ -130,6 +166,10 @@ def write_report(ev: Evaluation, report_dir: str | Path, plots: bool = True) -> 
     if plots:
         from .plots import plot_backbones, plot_curvature, plot_tip_error
 
-        files += [plot_curvature(ev, out / "curvature.png"), plot_tip_error(ev, out / "tip_error.png"), plot_backbones(ev, out / "backbones.png")]
+        files += [
+            plot_curvature(ev, out / "curvature.png"),
+            plot_tip_error(ev, out / "tip_error.png"),
+            plot_backbones(ev, out / "backbones.png"),
+        ]
     ev.files = files
     return files

@@ -24,10 +24,12 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..arm.single_section import ArmModel
+from ..lie.se3 import quaternion_to_matrix
 from ..topics import (
+    ARM_BASE_FRAME,
     CAMERA_TAGS,
     FLUID_PRESSURE_TYPE,
-    ARM_BASE_FRAME,
     PRESSURE,
     SETPOINT,
     TAG_OBSERVATIONS_TYPE,
@@ -40,8 +42,6 @@ from ..topics import (
     resolve_name,
     stamp_to_ns,
 )
-from ..lie.se3 import quaternion_to_matrix
-from ..arm.single_section import ArmModel
 from .errors import ActuatorMismatchError, BagError, MissingTopicError
 from .reader import BagReader
 from .twist_fit import rotation_weight
@@ -188,7 +188,9 @@ def _choose_namespace(reader: BagReader, namespace: str | None) -> tuple[str, di
             f"its topics: {', '.join(sorted(reader.topics)) or 'none'}"
         )
     if len(groups) > 1:
-        raise BagError(f"{reader.path}: the bag holds several arms (namespaces {', '.join(k or '/' for k in sorted(groups))}): choose one with --namespace")
+        raise BagError(
+            f"{reader.path}: the bag holds several arms (namespaces {', '.join(k or '/' for k in sorted(groups))}): choose one with --namespace"
+        )
     return next(iter(groups.items()))
 
 
@@ -212,7 +214,9 @@ def _check_actuators(reader: BagReader, arm: ArmModel, ns: str, topics: dict[str
 
 def _check_type(reader: BagReader, topic: str, msgtype: str) -> None:
     if reader.topics[topic].msgtype != msgtype:
-        raise BagError(f"{reader.path}: topic {topic} has type {reader.topics[topic].msgtype}, expected {msgtype}")
+        raise BagError(
+            f"{reader.path}: topic {topic} has type {reader.topics[topic].msgtype}, expected {msgtype}"
+        )
 
 
 # ---------------------------------------------------------------------------- reading
@@ -225,11 +229,15 @@ def _stamp(header, log_time: int) -> int:
 
 
 def _rotations(msg) -> np.ndarray:
-    q = np.array([[a.orientation.x, a.orientation.y, a.orientation.z, a.orientation.w] for a in msg.poses], dtype=float).reshape(-1, 4)
+    q = np.array(
+        [[a.orientation.x, a.orientation.y, a.orientation.z, a.orientation.w] for a in msg.poses], dtype=float
+    ).reshape(-1, 4)
     return quaternion_to_matrix(q)
 
 
-def _layout_capture(msg, stamp: int, pos: np.ndarray, arm: ArmModel, use_orientations: bool, base_frame: str) -> TagCapture | str:
+def _layout_capture(
+    msg, stamp: int, pos: np.ndarray, arm: ArmModel, use_orientations: bool, base_frame: str
+) -> TagCapture | str:
     ids = np.asarray(msg.tag_ids, dtype=np.int64)
     if ids.size != len(pos) or not np.all(np.isfinite(pos)):
         return "malformed tag observations"
@@ -239,16 +247,24 @@ def _layout_capture(msg, stamp: int, pos: np.ndarray, arm: ArmModel, use_orienta
     rot = _rotations(msg)
     if not np.all(np.isfinite(rot)):
         if frame == "camera" or use_orientations:
-            return "tag observations without orientations" + (" (a camera frame is aligned by the base tag's orientation)" if frame == "camera" else "")
+            return "tag observations without orientations" + (
+                " (a camera frame is aligned by the base tag's orientation)" if frame == "camera" else ""
+            )
         rot = None
-    weight = rotation_weight(np.asarray(msg.position_stddev, dtype=float), np.asarray(msg.orientation_stddev, dtype=float), ids.size)
+    weight = rotation_weight(
+        np.asarray(msg.position_stddev, dtype=float),
+        np.asarray(msg.orientation_stddev, dtype=float),
+        ids.size,
+    )
     return TagCapture(stamp, np.zeros(0), pos, rot, weight, ids, frame)
 
 
 def _tag_capture(msg, stamp: int, arm: ArmModel, use_orientations: bool, base_frame: str) -> TagCapture | str:
     """A TagObservations message as a capture, or the reason it cannot be used."""
     s = np.asarray(msg.arc_positions, dtype=float)
-    pos = np.array([[q.position.x, q.position.y, q.position.z] for q in msg.poses], dtype=float).reshape(-1, 3)
+    pos = np.array([[q.position.x, q.position.y, q.position.z] for q in msg.poses], dtype=float).reshape(
+        -1, 3
+    )
     if s.size == 0 and len(pos):
         return _layout_capture(msg, stamp, pos, arm, use_orientations, base_frame)
     if s.size != len(pos) or s.size == 0 or not (np.all(np.isfinite(s)) and np.all(np.isfinite(pos))):
@@ -256,7 +272,9 @@ def _tag_capture(msg, stamp: int, arm: ArmModel, use_orientations: bool, base_fr
     if not use_orientations:
         return TagCapture(stamp, s, pos, None, None)
     rot = _rotations(msg)
-    weight = rotation_weight(np.asarray(msg.position_stddev, dtype=float), np.asarray(msg.orientation_stddev, dtype=float), s.size)
+    weight = rotation_weight(
+        np.asarray(msg.position_stddev, dtype=float), np.asarray(msg.orientation_stddev, dtype=float), s.size
+    )
     if not np.all(np.isfinite(rot)):
         return "tag observations without orientations"
     return TagCapture(stamp, s, pos, rot, weight)
@@ -265,7 +283,14 @@ def _tag_capture(msg, stamp: int, arm: ArmModel, use_orientations: bool, base_fr
 def _progress(total: int, enabled: bool):
     from tqdm import tqdm
 
-    return tqdm(total=total, file=sys.stderr, unit="msg", desc="reading bag", disable=not enabled or total < 2000, leave=False)
+    return tqdm(
+        total=total,
+        file=sys.stderr,
+        unit="msg",
+        desc="reading bag",
+        disable=not enabled or total < 2000,
+        leave=False,
+    )
 
 
 def read_arm_recording(
@@ -299,8 +324,15 @@ def read_arm_recording(
         notes.append(f"no {tags_topic} in the bag: evaluation of the model only, no measured values")
 
     setpoint_topics = {a: resolve_name(regulator_topic(a, SETPOINT), ns) for a in arm.actuator_names}
-    use_setpoints = all(reader.topics.get(t) and reader.topics[t].msgtype == FLUID_PRESSURE_TYPE for t in setpoint_topics.values())
-    wanted = list(pressure_topics.values()) + ([tags_topic] if has_tags else []) + (list(setpoint_topics.values()) if use_setpoints else [])
+    use_setpoints = all(
+        reader.topics.get(t) and reader.topics[t].msgtype == FLUID_PRESSURE_TYPE
+        for t in setpoint_topics.values()
+    )
+    wanted = (
+        list(pressure_topics.values())
+        + ([tags_topic] if has_tags else [])
+        + (list(setpoint_topics.values()) if use_setpoints else [])
+    )
     total = sum(reader.topics[t].count for t in wanted)
     series_of = {t: (PRESSURE, a) for a, t in pressure_topics.items()}
     series_of.update({t: (SETPOINT, a) for a, t in setpoint_topics.items()} if use_setpoints else {})
@@ -313,7 +345,12 @@ def read_arm_recording(
             bar.update(1)
             if m.topic in series_of:
                 kind, a = series_of[m.topic]
-                samples[kind][a].append((_stamp(msg.header, m.timestamp), gauge_from_absolute(float(msg.fluid_pressure), atmospheric_pressure)))
+                samples[kind][a].append(
+                    (
+                        _stamp(msg.header, m.timestamp),
+                        gauge_from_absolute(float(msg.fluid_pressure), atmospheric_pressure),
+                    )
+                )
                 used += 1
                 continue
             capture = _tag_capture(msg, _stamp(msg.header, m.timestamp), arm, use_orientations, base_frame)
@@ -334,10 +371,18 @@ def read_arm_recording(
     if has_tags and not tags:
         notes.append(f"no usable message on {tags_topic}: evaluation of the model only")
     tags.sort(key=lambda c: c.stamp)
-    kinds = Counter("backbone tags (arc_positions)" if not c.layout else f"layout tags in the {c.frame} frame" for c in tags)
+    kinds = Counter(
+        "backbone tags (arc_positions)" if not c.layout else f"layout tags in the {c.frame} frame"
+        for c in tags
+    )
     if len(kinds) > 1:
-        raise BagError(f"{reader.path}: {tags_topic} mixes kinds of tag observations: " + ", ".join(f"{n} {k}" for k, n in sorted(kinds.items())))
-    return ArmRecording(ns, tags_topic, pressures, setpoints, tags, used, reader.start_time or 0, skipped, notes)
+        raise BagError(
+            f"{reader.path}: {tags_topic} mixes kinds of tag observations: "
+            + ", ".join(f"{n} {k}" for k, n in sorted(kinds.items()))
+        )
+    return ArmRecording(
+        ns, tags_topic, pressures, setpoints, tags, used, reader.start_time or 0, skipped, notes
+    )
 
 
 # --------------------------------------------------------------------------- captures
@@ -359,9 +404,15 @@ def take_captures(recording: ArmRecording, arm: ArmModel, pressure_tolerance: fl
     if np.any(~available):
         skipped["before the first pressure of every actuator"] += int(np.count_nonzero(~available))
     lo, hi = arm.actuator_pressure_limits.T  # (n,) each: a multi-section arm's sections may differ
-    in_range = available & np.all((p_all >= lo - pressure_tolerance) & (p_all <= hi + pressure_tolerance), axis=1)
+    in_range = available & np.all(
+        (p_all >= lo - pressure_tolerance) & (p_all <= hi + pressure_tolerance), axis=1
+    )
     if np.any(available & ~in_range):
-        skipped[f"pressure outside [{lo.min() / 1e3:.0f}, {hi.max() / 1e3:.0f}] kPa" if np.ptp(lo) == np.ptp(hi) == 0 else "pressure outside its muscle's range"] += int(np.count_nonzero(available & ~in_range))
+        skipped[
+            f"pressure outside [{lo.min() / 1e3:.0f}, {hi.max() / 1e3:.0f}] kPa"
+            if np.ptp(lo) == np.ptp(hi) == 0
+            else "pressure outside its muscle's range"
+        ] += int(np.count_nonzero(available & ~in_range))
     keep = np.flatnonzero(in_range)
     tags = [recording.tags[k] for k in keep] if recording.has_tags else None
     return Captures(stamps[keep], np.clip(p_all[keep], lo, hi), tags, len(stamps), skipped)
@@ -424,7 +475,9 @@ def group_steps(
     skipped: Counter = Counter()
     short = [g for g in groups if not steady(g)]
     if short:
-        skipped["in transients (steps shorter than min_captures / min_step_duration)"] += int(sum(len(g) for g in short))
+        skipped["in transients (steps shorter than min_captures / min_step_duration)"] += int(
+            sum(len(g) for g in short)
+        )
     steps = []
     for g in (g for g in groups if steady(g)):
         used = g[len(g) // 2 :]  # the last half: the arm has settled

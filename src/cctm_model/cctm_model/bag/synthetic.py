@@ -30,7 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..arm.single_section import ArmModel
+from ..arm.sweep import one_at_a_time
 from ..config.spec import ConfigError, muscle_with_parameters
+from ..lie.se3 import matrix_to_quaternion, se3_exp, se3_inverse, so3_exp
+from ..statics.loaded import interpolate_poses
 from ..topics import (
     CAMERA_FRAME,
     CAMERA_TAGS,
@@ -48,10 +52,6 @@ from ..topics import (
     resolve_name,
     seconds_to_ns,
 )
-from ..lie.se3 import matrix_to_quaternion, se3_exp, se3_inverse, so3_exp
-from ..statics.loaded import interpolate_poses
-from ..arm.single_section import ArmModel
-from ..arm.sweep import one_at_a_time
 from .typestore import make_typestore
 from .writer import BagWriter
 
@@ -133,9 +133,13 @@ def write_sweep_bag(
     """
     truth = truth or arm
     if truth.n_sections > 1 and not layout_tags:
-        raise ValueError(f"{truth.name} has {truth.n_sections} sections: its synthetic tags are those of its layout (layout_tags=True)")
+        raise ValueError(
+            f"{truth.name} has {truth.n_sections} sections: its synthetic tags are those of its layout (layout_tags=True)"
+        )
     if truth.n_sections > 1 and truth_gravity is not None:
-        raise ValueError(f"{truth.name} has {truth.n_sections} sections: the loaded truth (truth_gravity) covers single-section arms only")
+        raise ValueError(
+            f"{truth.name} has {truth.n_sections} sections: the loaded truth (truth_gravity) covers single-section arms only"
+        )
     if layout_tags and truth.tags is None:
         raise ValueError(f"layout_tags needs an arm with a tag layout ('tags:'); {truth.name} has none")
     if not layout_tags and (dropout or outlier_rate or orientation_noise or extrinsic is not None):
@@ -152,7 +156,11 @@ def write_sweep_bag(
     T = ts.types
     Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
     FluidPressure, Tags = T[FLUID_PRESSURE_TYPE], T[TAG_OBSERVATIONS_TYPE]
-    Pose, Point, Quaternion = T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
+    Pose, Point, Quaternion = (
+        T["geometry_msgs/msg/Pose"],
+        T["geometry_msgs/msg/Point"],
+        T["geometry_msgs/msg/Quaternion"],
+    )
     names = list(actuator_names or arm.actuator_names)
     levels = one_at_a_time(arm, steps)[1] if levels is None else np.asarray(levels, dtype=float)
     s = np.asarray(arc_positions, dtype=float)
@@ -192,7 +200,10 @@ def write_sweep_bag(
 
     def pose(G: np.ndarray):
         qx, qy, qz, qw = (float(v) for v in matrix_to_quaternion(G[:3, :3]))
-        return Pose(position=Point(x=float(G[0, 3]), y=float(G[1, 3]), z=float(G[2, 3])), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+        return Pose(
+            position=Point(x=float(G[0, 3]), y=float(G[1, 3]), z=float(G[2, 3])),
+            orientation=Quaternion(x=qx, y=qy, z=qz, w=qw),
+        )
 
     def rig_tags(p: np.ndarray, t_ns: int):
         """The layout tags the camera sees at gauge pressures p, or None when it sees none."""
@@ -223,7 +234,9 @@ def write_sweep_bag(
             orientation_stddev=np.full(k, float(orientation_noise)),
         )
 
-    p_topics = {a: resolve_name(regulator_topic(a, PRESSURE), namespace) for a in names if a not in omit_pressure_of}
+    p_topics = {
+        a: resolve_name(regulator_topic(a, PRESSURE), namespace) for a in names if a not in omit_pressure_of
+    }
     tag_topic = resolve_name(CAMERA_TAGS, namespace)
     sp_topics = {a: resolve_name(regulator_topic(a, SETPOINT), namespace) for a in names} if setpoints else {}
     total = hold * len(levels)
@@ -232,7 +245,10 @@ def write_sweep_bag(
     events += [(seconds_to_ns(k * hold), 2) for k in range(len(levels))] if setpoints else []
     if include_tags:
         # Tags a little after a pressure sample, as a camera frame would be.
-        events += [(seconds_to_ns(k / tag_rate + 0.3 / pressure_rate), 1) for k in range(int(round(total * tag_rate)))]
+        events += [
+            (seconds_to_ns(k / tag_rate + 0.3 / pressure_rate), 1)
+            for k in range(int(round(total * tag_rate)))
+        ]
     events.sort()
     path = Path(path)
     with BagWriter(path, typestore=ts, custom_data=custom_data) as w:
@@ -248,14 +264,22 @@ def write_sweep_bag(
             if kind == 2:
                 level = levels[min(int(round(ns_to_seconds(offset) / hold)), len(levels) - 1)]
                 for a, x in zip(names, level):
-                    msg = FluidPressure(header=Header(stamp=stamp(t_ns), frame_id=""), fluid_pressure=absolute_from_gauge(float(x), atmospheric_pressure), variance=0.0)
+                    msg = FluidPressure(
+                        header=Header(stamp=stamp(t_ns), frame_id=""),
+                        fluid_pressure=absolute_from_gauge(float(x), atmospheric_pressure),
+                        variance=0.0,
+                    )
                     w.write_message(sp_topics[a], t_ns, msg)
             elif kind == 0:
                 latest = pressure_at(ns_to_seconds(offset))
                 for (a, topic), x in zip(((a, p_topics.get(a)) for a in names), latest):
                     if topic is None:
                         continue
-                    msg = FluidPressure(header=Header(stamp=stamp(t_ns), frame_id=""), fluid_pressure=absolute_from_gauge(float(x), atmospheric_pressure), variance=0.0)
+                    msg = FluidPressure(
+                        header=Header(stamp=stamp(t_ns), frame_id=""),
+                        fluid_pressure=absolute_from_gauge(float(x), atmospheric_pressure),
+                        variance=0.0,
+                    )
                     w.write_message(topic, t_ns, msg)
             elif layout_tags:
                 limits = truth.actuator_pressure_limits
@@ -265,11 +289,18 @@ def write_sweep_bag(
             else:
                 lo, hi = truth.pressure_limits
                 g = truth_poses(np.clip(latest, lo, hi), s)
-                pos = g[:, :3, 3] + (rng.normal(0.0, position_noise, (len(s), 3)) if position_noise > 0 else 0.0)
+                pos = g[:, :3, 3] + (
+                    rng.normal(0.0, position_noise, (len(s), 3)) if position_noise > 0 else 0.0
+                )
                 poses = []
                 for G, p in zip(g, pos):
                     qx, qy, qz, qw = (float(v) for v in matrix_to_quaternion(G[:3, :3]))
-                    poses.append(Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw)))
+                    poses.append(
+                        Pose(
+                            position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                            orientation=Quaternion(x=qx, y=qy, z=qz, w=qw),
+                        )
+                    )
                 msg = Tags(
                     header=Header(stamp=stamp(t_ns), frame_id=base_frame),
                     tag_ids=np.arange(len(s), dtype=np.int32),
@@ -284,20 +315,53 @@ def write_sweep_bag(
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m cctm_model.bag.synthetic", description="Write a synthetic sweep bag (no ROS).")
+    ap = argparse.ArgumentParser(
+        prog="python -m cctm_model.bag.synthetic", description="Write a synthetic sweep bag (no ROS)."
+    )
     ap.add_argument("arm", help="arm YAML: a path, package://<pkg>/<path> or an installed arm's name")
     ap.add_argument("-o", "--output", required=True, help="bag directory to create")
     ap.add_argument("--steps", type=int, default=4)
     ap.add_argument("--hold", type=float, default=1.0, help="seconds per step")
-    ap.add_argument("--truth-bending", type=float, help="bending stiffness [m^2] of the truth arm (default: the model's)")
-    ap.add_argument("--truth-length-scale", type=float, default=1.0, help="free lengths of the truth arm's muscles times this (default 1)")
-    ap.add_argument("--truth-axial-stiffness", type=float, help="axial stiffness k_a [N/m] of the truth arm's muscles (default: the model's; loaded truth only)")
-    ap.add_argument("--truth-gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"), help="gravity [m/s^2] in the arm base frame: the truth is the loaded equilibrium (default: unloaded)")
+    ap.add_argument(
+        "--truth-bending", type=float, help="bending stiffness [m^2] of the truth arm (default: the model's)"
+    )
+    ap.add_argument(
+        "--truth-length-scale",
+        type=float,
+        default=1.0,
+        help="free lengths of the truth arm's muscles times this (default 1)",
+    )
+    ap.add_argument(
+        "--truth-axial-stiffness",
+        type=float,
+        help="axial stiffness k_a [N/m] of the truth arm's muscles (default: the model's; loaded truth only)",
+    )
+    ap.add_argument(
+        "--truth-gravity",
+        type=float,
+        nargs=3,
+        metavar=("GX", "GY", "GZ"),
+        help="gravity [m/s^2] in the arm base frame: the truth is the loaded equilibrium (default: unloaded)",
+    )
     ap.add_argument("--noise", type=float, default=0.0, help="tag position noise, 1 sigma [m]")
-    ap.add_argument("--layout-tags", action="store_true", help="rig-style tags of the arm's layout, in a camera frame")
-    ap.add_argument("--orientation-noise", type=float, default=0.0, help="layout tags: orientation noise, 1 sigma [rad]")
-    ap.add_argument("--dropout", type=float, default=0.0, help="layout tags: probability that a tag is missed in a capture")
-    ap.add_argument("--outlier-rate", type=float, default=0.0, help="layout tags: probability that a sighting is an outlier")
+    ap.add_argument(
+        "--layout-tags", action="store_true", help="rig-style tags of the arm's layout, in a camera frame"
+    )
+    ap.add_argument(
+        "--orientation-noise", type=float, default=0.0, help="layout tags: orientation noise, 1 sigma [rad]"
+    )
+    ap.add_argument(
+        "--dropout",
+        type=float,
+        default=0.0,
+        help="layout tags: probability that a tag is missed in a capture",
+    )
+    ap.add_argument(
+        "--outlier-rate",
+        type=float,
+        default=0.0,
+        help="layout tags: probability that a sighting is an outlier",
+    )
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     try:
@@ -305,9 +369,19 @@ def main(argv=None) -> int:
     except ConfigError as exc:
         print(f"synthetic: error: {exc}", file=sys.stderr)
         return 2
-    truth = {"length_scale": args.truth_length_scale} | ({} if args.truth_bending is None else {"bending": args.truth_bending})
+    truth = {"length_scale": args.truth_length_scale} | (
+        {} if args.truth_bending is None else {"bending": args.truth_bending}
+    )
     truth |= {} if args.truth_axial_stiffness is None else {"axial_stiffness": args.truth_axial_stiffness}
-    rig = {"orientation_noise": args.orientation_noise, "dropout": args.dropout, "outlier_rate": args.outlier_rate} if args.layout_tags else {}
+    rig = (
+        {
+            "orientation_noise": args.orientation_noise,
+            "dropout": args.dropout,
+            "outlier_rate": args.outlier_rate,
+        }
+        if args.layout_tags
+        else {}
+    )
     bag = write_sweep_bag(
         args.output, arm, arm.with_muscle(muscle_with_parameters(arm.spec.muscle, truth)), steps=args.steps, hold=args.hold, position_noise=args.noise, layout_tags=args.layout_tags,
         seed=args.seed, truth_gravity=args.truth_gravity, custom_data={"cctm.arm_config": str(Path(arm.spec.source).resolve())}, **rig,

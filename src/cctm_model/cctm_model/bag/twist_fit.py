@@ -24,8 +24,14 @@ from typing import Sequence
 
 import numpy as np
 
-from ..estimation.tag_fit import DEFAULT_OUTLIER_THRESHOLD, FitError, TagFit, estimate_base_transform, fit_twist_to_positions
 from ..arm.single_section import ArmModel
+from ..estimation.tag_fit import (
+    DEFAULT_OUTLIER_THRESHOLD,
+    FitError,
+    TagFit,
+    estimate_base_transform,
+    fit_twist_to_positions,
+)
 
 __all__ = [
     "DEFAULT_ROTATION_WEIGHT",
@@ -90,7 +96,11 @@ def fit_step_twist(medians: TagMedians, initial_twist: np.ndarray) -> np.ndarray
     their orientations when they have some); raises fitting.FitError."""
     if medians.rotations is not None:
         return fit_twist_to_positions(
-            medians.arc_positions, medians.positions, initial_twist, rotations=medians.rotations, rotation_weight=medians.rotation_weight
+            medians.arc_positions,
+            medians.positions,
+            initial_twist,
+            rotations=medians.rotations,
+            rotation_weight=medians.rotation_weight,
         )
     return fit_twist_to_positions(medians.arc_positions, medians.positions, initial_twist)
 
@@ -122,7 +132,9 @@ class LayoutMedians:
         return dataclasses.replace(self, poses=base_transform @ self.poses, frame="base")
 
 
-def median_layout_tags(captures: Sequence, layout, outlier_threshold: float = DEFAULT_OUTLIER_THRESHOLD) -> LayoutMedians | None:
+def median_layout_tags(
+    captures: Sequence, layout, outlier_threshold: float = DEFAULT_OUTLIER_THRESHOLD
+) -> LayoutMedians | None:
     """Per tag id of ``layout`` seen in the layout captures (steps.TagCapture with ids): the
     median position; sightings farther than ``outlier_threshold`` [m] from it are outliers,
     and the median is taken again without them; the chordal mean of the remaining
@@ -137,7 +149,9 @@ def median_layout_tags(captures: Sequence, layout, outlier_threshold: float = DE
             if tag_id not in known:
                 unknown += 1
                 continue
-            seen.setdefault(tag_id, []).append((c.positions[k], None if c.rotations is None else c.rotations[k]))
+            seen.setdefault(tag_id, []).append(
+                (c.positions[k], None if c.rotations is None else c.rotations[k])
+            )
     ids = [i for i in layout.ids if i in seen]
     if not ids:
         return None
@@ -158,7 +172,9 @@ def median_layout_tags(captures: Sequence, layout, outlier_threshold: float = DE
     return LayoutMedians(np.array(ids), poses, captures[0].frame, has_rot, weight, used, outliers, unknown)
 
 
-def camera_to_base(arm: ArmModel, medians: Sequence[LayoutMedians], base_transform=None, use_orientations: bool = False) -> tuple[np.ndarray, str]:
+def camera_to_base(
+    arm: ArmModel, medians: Sequence[LayoutMedians], base_transform=None, use_orientations: bool = False
+) -> tuple[np.ndarray, str]:
     """The camera -> arm base transform T (p_base = T p_cam) of a bag and a note saying how
     it was found: the identity when the tags are in the base frame already; the known
     ``base_transform`` when given; else ``estimate_base_transform`` over the steps' medians
@@ -170,7 +186,9 @@ def camera_to_base(arm: ArmModel, medians: Sequence[LayoutMedians], base_transfo
     if base_transform is not None:
         return np.asarray(base_transform, dtype=float), "camera -> base: the given extrinsic"
     if arm.tags.base is None:
-        raise FitError(f"arm {arm.name!r}: the tags are in a camera frame and the layout has no base tag ('tags.base'): give the camera -> base extrinsic")
+        raise FitError(
+            f"arm {arm.name!r}: the tags are in a camera frame and the layout has no base tag ('tags.base'): give the camera -> base extrinsic"
+        )
     if arm.n_sections > 1:
         return _camera_to_base_by_base_tag(arm, camera)
     est = estimate_base_transform(arm, [(m.ids, m.poses) for m in camera], orientations=use_orientations)
@@ -187,7 +205,9 @@ def _camera_to_base_by_base_tag(arm: ArmModel, camera: Sequence[LayoutMedians]) 
     base = arm.tags.base
     section, s = arm.tag_sections([base])[0]
     if section != 0 or s != 0.0:
-        raise FitError(f"arm {arm.name!r}: its base tag {base} is not at s = 0 of the first section, so it cannot align the camera frame: give the extrinsic")
+        raise FitError(
+            f"arm {arm.name!r}: its base tag {base} is not at s = 0 of the first section, so it cannot align the camera frame: give the extrinsic"
+        )
     g_base = arm.tag_poses(np.zeros((arm.n_sections, 6)), [base])[0]
     seen = [m for m in camera if base in m.ids.tolist()]
     if not seen or not all(m.rotations for m in seen):
@@ -197,10 +217,15 @@ def _camera_to_base_by_base_tag(arm: ArmModel, camera: Sequence[LayoutMedians]) 
     T[:3, :3] = _chordal_mean(Ts[:, :3, :3])
     T[:3, 3] = np.mean(Ts[:, :3, 3], axis=0)
     spread = float(np.sqrt(np.mean(np.sum((Ts[:, :3, 3] - T[:3, 3]) ** 2, axis=1))))
-    return T, f"camera -> base from the base tag {base} alone over {len(seen)} steps ({arm.n_sections} sections; translation spread RMS {1e3 * spread:.1f} mm)"
+    return (
+        T,
+        f"camera -> base from the base tag {base} alone over {len(seen)} steps ({arm.n_sections} sections; translation spread RMS {1e3 * spread:.1f} mm)",
+    )
 
 
-def fit_layout_step(arm: ArmModel, medians: LayoutMedians, initial_twist: np.ndarray, use_orientations: bool) -> TagFit:
+def fit_layout_step(
+    arm: ArmModel, medians: LayoutMedians, initial_twist: np.ndarray, use_orientations: bool
+) -> TagFit:
     """``arm.fit_tags`` to a step's medians in the base frame (robust: outlier tags left
     out); for a multi-section arm ``arm.fit_section_twists`` (all section twists jointly,
     ``initial_twist`` (S, 6)); raises FitError."""
@@ -209,7 +234,18 @@ def fit_layout_step(arm: ArmModel, medians: LayoutMedians, initial_twist: np.nda
     if use_orientations and not medians.rotations:
         raise FitError("the tags have no orientations to fit")
     if arm.n_sections > 1:
-        return arm.fit_section_twists(medians.ids, medians.poses, initial=initial_twist, orientations=use_orientations, rotation_weight=medians.rotation_weight)
+        return arm.fit_section_twists(
+            medians.ids,
+            medians.poses,
+            initial=initial_twist,
+            orientations=use_orientations,
+            rotation_weight=medians.rotation_weight,
+        )
     return arm.fit_tags(
-        medians.ids, medians.poses, frame="base", xi0=initial_twist, orientations=use_orientations, rotation_weight=medians.rotation_weight
+        medians.ids,
+        medians.poses,
+        frame="base",
+        xi0=initial_twist,
+        orientations=use_orientations,
+        rotation_weight=medians.rotation_weight,
     )

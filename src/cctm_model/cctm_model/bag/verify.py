@@ -27,7 +27,12 @@ from .reader import BagReader, _read_metadata_yaml
 __all__ = ["TopicLoss", "Verification", "verify_bag", "verify_reader"]
 
 _INTACT = ("crc ok", "no crc")
-_STATE_TEXT = {"crc ok": "CRC ok", "no crc": "without a CRC", "crc mismatch": "CRC MISMATCH", "size mismatch": "of the wrong size"}
+_STATE_TEXT = {
+    "crc ok": "CRC ok",
+    "no crc": "without a CRC",
+    "crc mismatch": "CRC MISMATCH",
+    "size mismatch": "of the wrong size",
+}
 
 
 @dataclass
@@ -74,18 +79,32 @@ class Verification:
         n = sum(self.chunks.values())
         crc = self.chunks["crc ok"] + self.chunks["crc mismatch"]
         if self.ok:
-            what = f"CRC checked on {crc} of {n}" if crc else "none with a CRC: contents checked by parsing and decoding only"
-            return [f"integrity: ok (verified: every chunk and record read, every message decoded; {n} chunks, {what})"]
+            what = (
+                f"CRC checked on {crc} of {n}"
+                if crc
+                else "none with a CRC: contents checked by parsing and decoding only"
+            )
+            return [
+                f"integrity: ok (verified: every chunk and record read, every message decoded; {n} chunks, {what})"
+            ]
         out = [f"integrity: DAMAGED (verified: every chunk and record read): {r.summary()}"]
         states = ", ".join(f"{k} {_STATE_TEXT.get(state, state)}" for state, k in sorted(self.chunks.items()))
-        indexed = "the index is unreadable" if self.chunks_indexed is None else f"{self.chunks_indexed} indexed, {self.chunks_missing} of them not found intact"
+        indexed = (
+            "the index is unreadable"
+            if self.chunks_indexed is None
+            else f"{self.chunks_indexed} indexed, {self.chunks_missing} of them not found intact"
+        )
         out.append(f"  chunks: {n} found ({states or 'none'}); {indexed}")
         if self.lost:
             out.append("  lost:   " + ", ".join(f"{t.topic} {t.lost} of {t.expected}" for t in self.lost))
         elif not self.counts_known:
-            out.append("  lost:   unknown (no readable message counts: metadata.yaml and the file's statistics are missing)")
+            out.append(
+                "  lost:   unknown (no readable message counts: metadata.yaml and the file's statistics are missing)"
+            )
         if r.dropped:
-            out.append("  dropped: " + ", ".join(f"{k} ({reason})" for reason, k in sorted(r.dropped.items())))
+            out.append(
+                "  dropped: " + ", ".join(f"{k} ({reason})" for reason, k in sorted(r.dropped.items()))
+            )
         out += [f"  - {p}" for p in r.problems]
         return out
 
@@ -96,7 +115,10 @@ def _listed_counts(reader: BagReader) -> dict[str, int] | None:
         info, _ = _read_metadata_yaml(reader.path)
         if info is not None:
             try:
-                return {t["topic_metadata"]["name"]: int(t["message_count"]) for t in info["topics_with_message_count"]}
+                return {
+                    t["topic_metadata"]["name"]: int(t["message_count"])
+                    for t in info["topics_with_message_count"]
+                }
             except Exception:  # noqa: BLE001 - a damaged entry: fall back to the statistics
                 pass
     counts: Counter = Counter()

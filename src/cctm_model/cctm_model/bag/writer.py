@@ -73,7 +73,9 @@ def _record_chunk_crcs(writer) -> bool:
             compressed, uncompressed = struct.unpack_from("<QQ", index, len(index) - 16)
         except (AttributeError, IndexError, struct.error):
             return
-        header = 8 + 8 + 8 + 4 + 4 + len(storage.compression) + 8  # times, size, crc, compression, records length
+        header = (
+            8 + 8 + 8 + 4 + 4 + len(storage.compression) + 8
+        )  # times, size, crc, compression, records length
         if uncompressed != len(records) or length != 9 + header + compressed:
             return
         end = storage.bio.tell()
@@ -129,7 +131,9 @@ class BagWriter:
         if self.path.exists():
             raise BagError(f"{self.path} exists already: choose a new bag path (bags are never overwritten)")
         if compression_mode not in (None, *COMPRESSION_MODES):
-            raise BagError(f"compression mode must be one of {', '.join(COMPRESSION_MODES)} (or none), got {compression_mode!r}")
+            raise BagError(
+                f"compression mode must be one of {', '.join(COMPRESSION_MODES)} (or none), got {compression_mode!r}"
+            )
         self.max_bag_duration = _positive_or_none(max_bag_duration, "max bag duration [s]")
         self.max_bag_size = _positive_or_none(max_bag_size, "max bag size [bytes]")
         self.compression_mode = compression_mode
@@ -166,7 +170,9 @@ class BagWriter:
         self.chunk_crcs = _record_chunk_crcs(writer)
         self._connections = {}
         for topic, (msgtype, qos, kwargs) in self._topics.items():
-            self._connections[topic] = writer.add_connection(topic, msgtype, offered_qos_profiles=qos, **kwargs)
+            self._connections[topic] = writer.add_connection(
+                topic, msgtype, offered_qos_profiles=qos, **kwargs
+            )
         self._part_first, self._part_bytes = None, 0
         return writer
 
@@ -186,10 +192,18 @@ class BagWriter:
         """metadata.yaml for the whole bag, from the closed files' own (rosbags writes one per
         file): the Jazzy fields, the files in order, per-topic counts summed."""
         first = self._parts[0]
-        files = [f for p in self._parts for f in p["files"]]  # a split starts a file with a message: none is empty
+        files = [
+            f for p in self._parts for f in p["files"]
+        ]  # a split starts a file with a message: none is empty
         counted = [f for f in files if f["message_count"]]
-        start = min((f["starting_time"]["nanoseconds_since_epoch"] for f in counted), default=first["starting_time"]["nanoseconds_since_epoch"])
-        end = max((f["starting_time"]["nanoseconds_since_epoch"] + f["duration"]["nanoseconds"] for f in counted), default=start)
+        start = min(
+            (f["starting_time"]["nanoseconds_since_epoch"] for f in counted),
+            default=first["starting_time"]["nanoseconds_since_epoch"],
+        )
+        end = max(
+            (f["starting_time"]["nanoseconds_since_epoch"] + f["duration"]["nanoseconds"] for f in counted),
+            default=start,
+        )
         topics: dict[str, dict] = {}
         for p in self._parts:
             for t in p["topics_with_message_count"]:
@@ -209,22 +223,36 @@ class BagWriter:
             ros_distro=ROS_DISTRO,
         )
         tmp = self.path / "metadata.yaml.tmp"
-        tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False, sort_keys=False))
+        tmp.write_text(
+            yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False, sort_keys=False)
+        )
         tmp.replace(self.path / "metadata.yaml")
 
     # --- writing ----------------------------------------------------------------------
 
-    def add_topic(self, topic: str, msgtype: str, qos_profiles=(), *, msgdef: str | None = None, rihs01: str | None = None) -> None:
+    def add_topic(
+        self,
+        topic: str,
+        msgtype: str,
+        qos_profiles=(),
+        *,
+        msgdef: str | None = None,
+        rihs01: str | None = None,
+    ) -> None:
         """Declare a topic; its type's definition goes into the bag. ``msgdef``/``rihs01``
         override the typestore (a type the typestore does not know). ``qos_profiles``:
         rosbags ``Qos`` of the recorded publishers (metadata ``offered_qos_profiles``)."""
         if topic in self._topics:
             raise BagError(f"{self.path}: topic {topic} added twice")
         if msgdef is None and not ensure_type(self.typestore, msgtype):
-            raise BagError(f"no message definition found for type {msgtype} (topic {topic}): not an installed ROS type")
+            raise BagError(
+                f"no message definition found for type {msgtype} (topic {topic}): not an installed ROS type"
+            )
         kwargs = {"msgdef": msgdef, "rihs01": rihs01} if msgdef is not None else {"typestore": self.typestore}
         self._topics[topic] = (msgtype, list(qos_profiles), kwargs)
-        self._connections[topic] = self._writer.add_connection(topic, msgtype, offered_qos_profiles=list(qos_profiles), **kwargs)
+        self._connections[topic] = self._writer.add_connection(
+            topic, msgtype, offered_qos_profiles=list(qos_profiles), **kwargs
+        )
 
     def has_topic(self, topic: str) -> bool:
         return topic in self._topics

@@ -1,21 +1,21 @@
 """Calibration of an arm's parameters from many pressure steps with tag measurements (calibrate)."""
 
 from .calibrate import (
-    PARAMETERS,
     ARM_PARAMETERS,
-    LOADED_PARAMETERS,
     DEFAULT_FIT,
-    CalibrationError,
-    TagStep,
+    LOADED_PARAMETERS,
+    PARAMETERS,
     CalibratedStep,
     Calibration,
-    parse_fit,
+    CalibrationError,
+    TagStep,
     apply_parameters,
-    calibrated_muscle,
+    arm_yaml,
     calibrate,
+    calibrated_muscle,
     check_identifiable,
     muscle_yaml,
-    arm_yaml,
+    parse_fit,
 )
 
 __all__ = [

@@ -69,11 +69,11 @@ import numpy as np
 import yaml
 from scipy.optimize import least_squares
 
+from ..arm.single_section import ArmModel
 from ..config.spec import MUSCLE_PARAMETERS, MuscleSpec, muscle_parameters, muscle_with_parameters
+from ..errors import CalibrationError
 from ..estimation.tag_fit import DEFAULT_LOSS_SCALE, FitError
 from ..statics.loaded import interpolate_poses
-from ..arm.single_section import ArmModel
-from ..errors import CalibrationError
 
 __all__ = [
     "PARAMETERS",
@@ -204,7 +204,9 @@ def parse_fit(text: str | Sequence[str]) -> tuple[str, ...]:
     names = [n for n in names if n]
     unknown = [n for n in names if n not in PARAMETERS]
     if unknown:
-        raise CalibrationError(f"unknown parameter(s) {', '.join(map(repr, unknown))} to fit (choose from {', '.join(PARAMETERS)})")
+        raise CalibrationError(
+            f"unknown parameter(s) {', '.join(map(repr, unknown))} to fit (choose from {', '.join(PARAMETERS)})"
+        )
     if not names:
         raise CalibrationError(f"no parameter to fit (choose from {', '.join(PARAMETERS)})")
     if len(set(names)) != len(names):
@@ -226,8 +228,12 @@ def apply_parameters(arm: ArmModel, values: Mapping[str, float]) -> ArmModel:
     ``apply_parameters(arm, {"bending": 1.4e-4, "length_scale": 1.03, "axial_stiffness": 300.0})``."""
     unknown = [k for k in values if k not in PARAMETERS]
     if unknown:
-        raise CalibrationError(f"unknown parameter(s) {', '.join(map(repr, unknown))} (choose from {', '.join(PARAMETERS)})")
-    out = arm.with_muscle(calibrated_muscle(arm.spec.muscle, {k: v for k, v in values.items() if k in MUSCLE_PARAMETERS}))
+        raise CalibrationError(
+            f"unknown parameter(s) {', '.join(map(repr, unknown))} (choose from {', '.join(PARAMETERS)})"
+        )
+    out = arm.with_muscle(
+        calibrated_muscle(arm.spec.muscle, {k: v for k, v in values.items() if k in MUSCLE_PARAMETERS})
+    )
     if "mass" in values:
         try:
             out = out.with_masses(mass=values["mass"])
@@ -242,7 +248,9 @@ def _gravity(gravity) -> np.ndarray | None:
         return None
     g = np.asarray(gravity, dtype=float)
     if g.shape != (3,) or not np.all(np.isfinite(g)):
-        raise CalibrationError(f"gravity must be 3 finite values [m/s^2] in the arm base frame, got {np.asarray(gravity).tolist()}")
+        raise CalibrationError(
+            f"gravity must be 3 finite values [m/s^2] in the arm base frame, got {np.asarray(gravity).tolist()}"
+        )
     return g if np.any(g) else None
 
 
@@ -251,7 +259,9 @@ def _tip_masses(arm: ArmModel, steps: Sequence[TagStep]) -> list[float]:
     for k, st in enumerate(steps):
         m = arm.spec.tip_mass if st.tip_mass is None else float(st.tip_mass)
         if not (math.isfinite(m) and m >= 0):
-            raise CalibrationError(f"step {st.label or k}: tip_mass must be finite and >= 0 kg, got {st.tip_mass!r}")
+            raise CalibrationError(
+                f"step {st.label or k}: tip_mass must be finite and >= 0 kg, got {st.tip_mass!r}"
+            )
         out.append(m)
     return out
 
@@ -267,7 +277,12 @@ def check_identifiable(arm: ArmModel, fit: Sequence[str], gravity, tip_masses: S
             f"{' and '.join(loaded)} change the arm's shape only under a load: give the gravity in the arm base frame "
             "(--gravity GX GY GZ [m/s^2], e.g. 9.81 0 0 for an arm hanging down along its base x axis)"
         )
-    if "axial_stiffness" in fit and "mass" not in fit and arm.spec.mass == 0 and not any(m > 0 for m in tip_masses):
+    if (
+        "axial_stiffness" in fit
+        and "mass" not in fit
+        and arm.spec.mass == 0
+        and not any(m > 0 for m in tip_masses)
+    ):
         raise CalibrationError(
             f"axial_stiffness needs a load to stretch the muscles: arm {arm.name!r} has mass 0 kg and the steps no tip mass; "
             "set the arm's weighed mass (mass: in the arm file) or record steps with a known tip mass"
@@ -327,7 +342,9 @@ def calibrate(
     :func:`check_identifiable`).
     """
     if arm.tags is None:
-        raise CalibrationError(f"arm {arm.name!r} has no tag layout ('tags:' in its arm file): calibration needs the tags' mounts")
+        raise CalibrationError(
+            f"arm {arm.name!r} has no tag layout ('tags:' in its arm file): calibration needs the tags' mounts"
+        )
     names = parse_fit(fit)
     g = _gravity(gravity)
     check_identifiable(arm, names, g, _tip_masses(arm, steps))  # early, before the work
@@ -351,7 +368,9 @@ def calibrate(
             usable.append(st)
             measured.append(fitted.twist)
     if not usable:
-        raise CalibrationError(f"too few steps: none of the {len(steps)} step(s) has tags enough to fit a twist")
+        raise CalibrationError(
+            f"too few steps: none of the {len(steps)} step(s) has tags enough to fit a twist"
+        )
     held = _split(len(usable), holdout, seed, len(names))
     tip_masses = _tip_masses(arm, usable)
     # the rule again on what the fit sees: the held-out draw may take all of one tip mass
@@ -427,16 +446,25 @@ def calibrate(
     # differences; result.jac is the robust loss's), in SI units: d value = ref d x.
     r = residual(result.x)
     h = 1e-6 * np.maximum(np.abs(result.x), 1.0)
-    J = np.stack([(residual(result.x + e) - residual(result.x - e)) / (2 * e[j]) for j, e in enumerate(np.diag(h))], axis=1)
+    J = np.stack(
+        [(residual(result.x + e) - residual(result.x - e)) / (2 * e[j]) for j, e in enumerate(np.diag(h))],
+        axis=1,
+    )
     J = J / np.array([ref[n] for n in names])
     dof = r.size - len(names)
     cov = (r @ r / dof) * np.linalg.pinv(J.T @ J) if dof > 0 else np.full((len(names),) * 2, np.nan)
     errors = {n: float(math.sqrt(max(cov[j, j], 0.0))) for j, n in enumerate(names)}
     # relative to the value, or to the reference for a value near 0 (torsion)
-    vague = [n for n in names if not errors[n] < 0.25 * (abs(values[n]) if abs(values[n]) > 0.01 * ref[n] else ref[n])]
+    vague = [
+        n
+        for n in names
+        if not errors[n] < 0.25 * (abs(values[n]) if abs(values[n]) > 0.01 * ref[n] else ref[n])
+    ]
     if vague:
         # e.g. shear with bending on one-muscle sweeps: both mainly set how far the arm bends
-        notes.append(f"poorly determined by these data (1 sigma above 25 %): {', '.join(vague)}; fit fewer parameters or record more varied steps")
+        notes.append(
+            f"poorly determined by these data (1 sigma above 25 %): {', '.join(vague)}; fit fewer parameters or record more varied steps"
+        )
 
     # Before / after, per step.
     if loaded is None:
@@ -448,12 +476,20 @@ def calibrate(
         loaded.warm[:] = [None] * len(usable)
         G_cal = model_tags(values)
         if loaded.failed:
-            notes.append(f"loaded solve did not converge at the calibrated values for step(s) {', '.join(usable[k].label or str(k) for k in sorted(loaded.failed))}")
-        xi_nom, xi_cal = (np.array([_model_twist(arm, st, G[k], measured[k]) for k, st in enumerate(usable)]) for G in (G_nom, G_cal))
+            notes.append(
+                f"loaded solve did not converge at the calibrated values for step(s) {', '.join(usable[k].label or str(k) for k in sorted(loaded.failed))}"
+            )
+        xi_nom, xi_cal = (
+            np.array([_model_twist(arm, st, G[k], measured[k]) for k, st in enumerate(usable)])
+            for G in (G_nom, G_cal)
+        )
     results = []
     for k, st in enumerate(usable):
         sel = rows == k
-        rms = [float(np.sqrt(np.mean(np.sum(tag_errors(G, sel) ** 2, axis=1)))) if sel.any() else math.nan for G in (G_nom, G_cal)]
+        rms = [
+            float(np.sqrt(np.mean(np.sum(tag_errors(G, sel) ** 2, axis=1)))) if sel.any() else math.nan
+            for G in (G_nom, G_cal)
+        ]
         tip = arm.tip_pose(measured[k])[:3, 3]
         results.append(
             CalibratedStep(
@@ -469,9 +505,28 @@ def calibrate(
                 calibrated_tag_rms=rms[1],
             )
         )
-    muscle = calibrated_muscle(arm.spec.muscle, {n: values[n] for n in names if n in MUSCLE_PARAMETERS}, name=f"{arm.spec.muscle.name}_calibrated")
+    muscle = calibrated_muscle(
+        arm.spec.muscle,
+        {n: values[n] for n in names if n in MUSCLE_PARAMETERS},
+        name=f"{arm.spec.muscle.name}_calibrated",
+    )
     train_rms = float(np.sqrt(np.mean(np.sum(tag_errors(G_cal, train) ** 2, axis=1))))
-    return Calibration(arm, names, nominal, values, errors, muscle, results, holdout, seed, train_rms, evaluations, notes, g, tuple(tip_masses))
+    return Calibration(
+        arm,
+        names,
+        nominal,
+        values,
+        errors,
+        muscle,
+        results,
+        holdout,
+        seed,
+        train_rms,
+        evaluations,
+        notes,
+        g,
+        tuple(tip_masses),
+    )
 
 
 class _LoadedTags:
@@ -495,7 +550,10 @@ class _LoadedTags:
         self.failed = set()
         for k in np.flatnonzero(which):
             sol = models[self.tip_masses[k]].solve_loaded(
-                lengths=values["length_scale"] * self.lengths[k], gravity=self.gravity, num=LOADED_NODES, initial_wrench=self.warm[k]
+                lengths=values["length_scale"] * self.lengths[k],
+                gravity=self.gravity,
+                num=LOADED_NODES,
+                initial_wrench=self.warm[k],
             )
             if not sol.converged:
                 self.failed.add(int(k))
@@ -522,7 +580,9 @@ def _model_twist(arm: ArmModel, step: TagStep, G: np.ndarray, start: np.ndarray)
         return np.full(6, np.nan)
 
 
-def muscle_yaml(cal: Calibration, bags: Sequence[str | Path] = (), command: str = "", date: datetime.date | None = None) -> str:
+def muscle_yaml(
+    cal: Calibration, bags: Sequence[str | Path] = (), command: str = "", date: datetime.date | None = None
+) -> str:
     """The calibrated muscle as YAML in the muscle schema, with a comment header saying how
     it was obtained: bags, parameters, held-out errors before/after, date, command."""
     date = date or datetime.date.today()
@@ -538,16 +598,23 @@ def muscle_yaml(cal: Calibration, bags: Sequence[str | Path] = (), command: str 
     header = [
         f"Calibrated muscle characterization, by cctm-calibrate on {date.isoformat()}.",
         f"Arm {cal.arm.name} ({cal.arm.spec.source or 'inline'}), starting muscle {cal.arm.spec.muscle.name} ({cal.arm.spec.muscle.source or 'inline'}).",
-        "Bags: " + (", ".join(str(b) for b in bags) or "(given as data)") + f"; {len(cal.steps)} steady steps.",
+        "Bags: "
+        + (", ".join(str(b) for b in bags) or "(given as data)")
+        + f"; {len(cal.steps)} steady steps.",
         _model_line(cal),
         "Fitted (least squares on the tag position residuals, soft_l1), nominal -> calibrated +- 1 sigma:",
         *[
             f"  {n}: {cal.nominal[n]!r} -> {cal.values[n]!r} +- {cal.standard_errors[n]:.3g}"
-            + (" [kg], the arm's: not in this file, set mass: in the arm file (cctm-calibrate --arm-output)" if n in ARM_PARAMETERS else "")
+            + (
+                " [kg], the arm's: not in this file, set mass: in the arm file (cctm-calibrate --arm-output)"
+                if n in ARM_PARAMETERS
+                else ""
+            )
             for n in cal.fit
         ],
         "length_scale k scales the free-contraction curve, l(p) -> k l(p): the coefficients below are k times the nominal ones.",
-        f"Held out (seed {cal.seed}, share {cal.holdout}): {held['steps']} steps: " + (errs(held) if held["steps"] else "none"),
+        f"Held out (seed {cal.seed}, share {cal.holdout}): {held['steps']} steps: "
+        + (errs(held) if held["steps"] else "none"),
         f"Fitted steps: {train['steps']}: {errs(train)}",
         *[f"Note: {n}" for n in cal.notes],
     ]
@@ -562,7 +629,12 @@ def muscle_yaml(cal: Calibration, bags: Sequence[str | Path] = (), command: str 
             "pressure_scale": c.pressure_scale,
             "coefficients": list(c.coefficients),
             "pressure_range": list(c.pressure_range),
-            "source": (c.source + "; " if c.source else "") + (f"lengths scaled by {cal.values['length_scale']!r} (cctm-calibrate)" if "length_scale" in cal.fit else ""),
+            "source": (c.source + "; " if c.source else "")
+            + (
+                f"lengths scaled by {cal.values['length_scale']!r} (cctm-calibrate)"
+                if "length_scale" in cal.fit
+                else ""
+            ),
         },
     }
     body = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=200)
@@ -580,21 +652,34 @@ def _model_line(cal: Calibration) -> str:
     )
 
 
-def arm_yaml(cal: Calibration, muscle_path: str | Path, arm_path: str | Path, command: str = "", date: datetime.date | None = None) -> str:
+def arm_yaml(
+    cal: Calibration,
+    muscle_path: str | Path,
+    arm_path: str | Path,
+    command: str = "",
+    date: datetime.date | None = None,
+) -> str:
     """A copy of the calibration's arm file for ``arm_path``, with the calibrated ``mass``
     and ``muscle:`` pointing at ``muscle_path`` (relative to ``arm_path``'s folder): the arm
     half of a calibration (the muscle file holds the muscle's half). CalibrationError when
     the arm did not come from a file."""
     source = Path(cal.arm.spec.source) if cal.arm.spec.source else None
     if source is None or not source.is_file():
-        raise CalibrationError(f"arm {cal.arm.name!r} did not come from a file ({cal.arm.spec.source or 'inline'}): cannot write a calibrated copy of it")
+        raise CalibrationError(
+            f"arm {cal.arm.name!r} did not come from a file ({cal.arm.spec.source or 'inline'}): cannot write a calibrated copy of it"
+        )
     d = yaml.safe_load(source.read_text())
     d["muscle"] = os.path.relpath(Path(muscle_path).resolve(), Path(arm_path).resolve().parent)
     d["mass"] = float(cal.values["mass"])
     date = date or datetime.date.today()
     header = [
         f"Calibrated copy of {source}, by cctm-calibrate on {date.isoformat()}: muscle -> {d['muscle']}"
-        + (f", mass {cal.nominal['mass']!r} -> {cal.values['mass']!r} kg +- {cal.standard_errors['mass']:.3g}" if "mass" in cal.fit else " (mass not fitted)") + ".",
+        + (
+            f", mass {cal.nominal['mass']!r} -> {cal.values['mass']!r} kg +- {cal.standard_errors['mass']:.3g}"
+            if "mass" in cal.fit
+            else " (mass not fitted)"
+        )
+        + ".",
         _model_line(cal),
         "The comments of the original file are not kept.",
     ]
@@ -602,4 +687,3 @@ def arm_yaml(cal: Calibration, muscle_path: str | Path, arm_path: str | Path, co
         header.append(f"Command: {command}")
     body = yaml.safe_dump(d, sort_keys=False, default_flow_style=None, width=200)
     return "".join(f"# {line}\n" for line in header) + body
-

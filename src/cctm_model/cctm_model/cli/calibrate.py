@@ -30,51 +30,125 @@ def _steps_of_bags(bags, arm_config, args) -> tuple[ArmModel, list[TagStep], lis
     extrinsic = None if args.extrinsic is None else pose_from_xyz_rpy(args.extrinsic)
     arm = None if arm_config is None else ArmModel.from_yaml(arm_config)
     if arm is not None and arm.tags is None:
-        raise CalibrationError(f"arm {arm.name!r} ({arm.spec.source}) has no tag layout ('tags:' in its arm file): calibration needs the tags' mounts")
+        raise CalibrationError(
+            f"arm {arm.name!r} ({arm.spec.source}) has no tag layout ('tags:' in its arm file): calibration needs the tags' mounts"
+        )
     steps, notes = [], []
-    tip_masses = args.tip_mass * len(bags) if args.tip_mass is not None and len(args.tip_mass) == 1 else args.tip_mass
+    tip_masses = (
+        args.tip_mass * len(bags) if args.tip_mass is not None and len(args.tip_mass) == 1 else args.tip_mass
+    )
     for b, bag in enumerate(bags):
-        m = read_bag_steps(bag, arm, namespace=args.namespace, base_transform=extrinsic, progress=args.progress)
+        m = read_bag_steps(
+            bag, arm, namespace=args.namespace, base_transform=extrinsic, progress=args.progress
+        )
         if arm is None:
             arm = m.arm
             if arm.tags is None:
-                raise CalibrationError(f"arm {arm.name!r} ({arm.spec.source}) has no tag layout ('tags:' in its arm file): calibration needs the tags' mounts")
+                raise CalibrationError(
+                    f"arm {arm.name!r} ({arm.spec.source}) has no tag layout ('tags:' in its arm file): calibration needs the tags' mounts"
+                )
         if arm.n_sections > 1:
-            raise CalibrationError(f"arm {arm.name!r} has {arm.n_sections} sections: cctm-calibrate supports single-section arms only (cctm-eval evaluates multi-section arms)")
+            raise CalibrationError(
+                f"arm {arm.name!r} has {arm.n_sections} sections: cctm-calibrate supports single-section arms only (cctm-eval evaluates multi-section arms)"
+            )
         if not m.recording.has_tags:
-            raise CalibrationError(f"{bag}: no usable tag observations on {m.recording.tags_topic}: nothing to calibrate against")
+            raise CalibrationError(
+                f"{bag}: no usable tag observations on {m.recording.tags_topic}: nothing to calibrate against"
+            )
         if not m.recording.layout_tags:
-            raise BagError(f"{bag}: its tags give arc positions (backbone tags); calibration needs tags of the arm's layout (ids, empty arc_positions)")
+            raise BagError(
+                f"{bag}: its tags give arc positions (backbone tags); calibration needs tags of the arm's layout (ids, empty arc_positions)"
+            )
         notes += [f"{Path(bag).name}: {n}" for n in m.notes if n.startswith("camera") or "ignored" in n]
         for k, med in enumerate(m.medians):
             if med is not None:
                 tip = None if tip_masses is None else tip_masses[b]
-                steps.append(TagStep(m.steps[k].pressures, med.ids, med.poses[:, :3, 3], f"{Path(bag).name}#{k}", tip))
+                steps.append(
+                    TagStep(m.steps[k].pressures, med.ids, med.poses[:, :3, 3], f"{Path(bag).name}#{k}", tip)
+                )
     return arm, steps, notes
 
+
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="cctm-calibrate", description="Fit muscle parameters to recorded tags and write a calibrated muscle YAML (offline).")
-    ap.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 bag directories (or .mcap files) with pressures and layout tags")
-    ap.add_argument("--arm", metavar="ARM_YAML", help="arm config with a tag layout: a path, package://<pkg>/<path> or an installed arm's name "
-                                                      "(default: the one named in the first bag's metadata)")
-    ap.add_argument("-o", "--output", required=True, metavar="MUSCLE_YAML", help="calibrated muscle YAML to write")
-    ap.add_argument("--fit", default=",".join(DEFAULT_FIT), help=f"parameters to fit, comma-separated, of {','.join(PARAMETERS)} (default {','.join(DEFAULT_FIT)}; axial_stiffness and mass need --gravity)")
-    ap.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"), help="gravity [m/s^2] in the arm base frame: fit the loaded model (default: none, the unloaded model)")
-    ap.add_argument("--tip-mass", type=float, nargs="+", metavar="KG", help="known tip mass [kg] during the recording, one for all bags or one per bag (default: the arm file's tip_mass)")
-    ap.add_argument("--arm-output", metavar="ARM_YAML", help="also write a copy of the arm file with the calibrated mass and muscle: pointing at the output")
-    ap.add_argument("--holdout", type=float, default=0.3, help="share of the steps held out to report errors on (default 0.3)")
+    ap = argparse.ArgumentParser(
+        prog="cctm-calibrate",
+        description="Fit muscle parameters to recorded tags and write a calibrated muscle YAML (offline).",
+    )
+    ap.add_argument(
+        "bags",
+        nargs="+",
+        metavar="BAG",
+        help="rosbag2 bag directories (or .mcap files) with pressures and layout tags",
+    )
+    ap.add_argument(
+        "--arm",
+        metavar="ARM_YAML",
+        help="arm config with a tag layout: a path, package://<pkg>/<path> or an installed arm's name "
+        "(default: the one named in the first bag's metadata)",
+    )
+    ap.add_argument(
+        "-o", "--output", required=True, metavar="MUSCLE_YAML", help="calibrated muscle YAML to write"
+    )
+    ap.add_argument(
+        "--fit",
+        default=",".join(DEFAULT_FIT),
+        help=f"parameters to fit, comma-separated, of {','.join(PARAMETERS)} (default {','.join(DEFAULT_FIT)}; axial_stiffness and mass need --gravity)",
+    )
+    ap.add_argument(
+        "--gravity",
+        type=float,
+        nargs=3,
+        metavar=("GX", "GY", "GZ"),
+        help="gravity [m/s^2] in the arm base frame: fit the loaded model (default: none, the unloaded model)",
+    )
+    ap.add_argument(
+        "--tip-mass",
+        type=float,
+        nargs="+",
+        metavar="KG",
+        help="known tip mass [kg] during the recording, one for all bags or one per bag (default: the arm file's tip_mass)",
+    )
+    ap.add_argument(
+        "--arm-output",
+        metavar="ARM_YAML",
+        help="also write a copy of the arm file with the calibrated mass and muscle: pointing at the output",
+    )
+    ap.add_argument(
+        "--holdout",
+        type=float,
+        default=0.3,
+        help="share of the steps held out to report errors on (default 0.3)",
+    )
     ap.add_argument("--seed", type=int, default=0, help="seed of the held-out draw (default 0)")
     ap.add_argument("--plots", metavar="DIR", help="write model-vs-measured PNGs, before and after, into DIR")
-    ap.add_argument("--namespace", metavar="NS", help="the arm's namespace in the bags (default: the only one)")
-    ap.add_argument("--extrinsic", type=float, nargs=6, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"), help="known camera pose in the arm base frame (default: estimated per bag from the base tag)")
+    ap.add_argument(
+        "--namespace", metavar="NS", help="the arm's namespace in the bags (default: the only one)"
+    )
+    ap.add_argument(
+        "--extrinsic",
+        type=float,
+        nargs=6,
+        metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
+        help="known camera pose in the arm base frame (default: estimated per bag from the base tag)",
+    )
     ap.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
     args = ap.parse_args(argv)
     try:
         names = parse_fit(args.fit)
         if args.tip_mass is not None and len(args.tip_mass) not in (1, len(args.bags)):
-            raise CalibrationError(f"--tip-mass takes one mass for all bags or one per bag ({len(args.bags)}), got {len(args.tip_mass)}")
+            raise CalibrationError(
+                f"--tip-mass takes one mass for all bags or one per bag ({len(args.bags)}), got {len(args.tip_mass)}"
+            )
         arm, steps, notes = _steps_of_bags(args.bags, args.arm, args)
-        cal = calibrate(arm, steps, names, holdout=args.holdout, seed=args.seed, gravity=args.gravity, progress=args.progress)
+        cal = calibrate(
+            arm,
+            steps,
+            names,
+            holdout=args.holdout,
+            seed=args.seed,
+            gravity=args.gravity,
+            progress=args.progress,
+        )
         cal.notes[:0] = notes
         command = "cctm-calibrate " + " ".join(argv if argv is not None else sys.argv[1:])
         text = muscle_yaml(cal, args.bags, command)
@@ -91,12 +165,22 @@ def main(argv=None) -> int:
     except (CalibrationError, BagError, ConfigError, ValueError) as exc:
         print(f"cctm-calibrate: error: {exc}", file=sys.stderr)
         return 2
-    model = "unloaded model" if not cal.loaded else f"loaded model, gravity [{', '.join(f'{x:g}' for x in cal.gravity)}] m/s^2"
-    print(f"arm {arm.name}: {len(cal.steps)} steps from {len(args.bags)} bag(s), {cal.evaluations} model evaluations ({model})")
+    model = (
+        "unloaded model"
+        if not cal.loaded
+        else f"loaded model, gravity [{', '.join(f'{x:g}' for x in cal.gravity)}] m/s^2"
+    )
+    print(
+        f"arm {arm.name}: {len(cal.steps)} steps from {len(args.bags)} bag(s), {cal.evaluations} model evaluations ({model})"
+    )
     for n in cal.fit:
         print(f"  {n:<15} {cal.nominal[n]:<12.6g} -> {cal.values[n]:.6g} +- {cal.standard_errors[n]:.2g}")
     if "mass" in cal.fit:
-        where = f"written into {args.arm_output}" if args.arm_output else "not in the muscle file: set it in the arm file, or use --arm-output"
+        where = (
+            f"written into {args.arm_output}"
+            if args.arm_output
+            else "not in the muscle file: set it in the arm file, or use --arm-output"
+        )
         print(f"  arm mass: mass: {cal.values['mass']:.6g}  # [kg], {where}")
     for label, held in (("held out", True), ("fitted", False)):
         e = cal.errors(held)
@@ -107,7 +191,11 @@ def main(argv=None) -> int:
             )
     for n in cal.notes:
         print(f"note: {n}")
-    print(f"wrote {out}" + (f" and {args.arm_output}" if args.arm_output else "") + (f"; plots: {', '.join(str(f) for f in files)}" if files else ""))
+    print(
+        f"wrote {out}"
+        + (f" and {args.arm_output}" if args.arm_output else "")
+        + (f"; plots: {', '.join(str(f) for f in files)}" if files else "")
+    )
     return 0
 
 

@@ -23,23 +23,68 @@ from ..topics import STANDARD_ATMOSPHERE
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="cctm-eval", description="Evaluate a bag against the model (offline, no ROS graph).")
+    ap = argparse.ArgumentParser(
+        prog="cctm-eval", description="Evaluate a bag against the model (offline, no ROS graph)."
+    )
     ap.add_argument("bag", help="rosbag2 bag directory (or .mcap file)")
-    ap.add_argument("--arm", metavar="ARM_YAML", help="arm config: a path, package://<pkg>/<path> or an installed arm's name (default: the one named in the bag's metadata)")
-    ap.add_argument("--muscle", metavar="MUSCLE_YAML", help="replace the arm's muscle characterization (a path, package://... or an installed muscle's name)")
-    ap.add_argument("-o", "--output", metavar="REPORT_DIR", help="report folder (default: BAG_report beside the bag)")
-    ap.add_argument("--namespace", metavar="NS", help="the arm's namespace in the bag (default: the only one)")
-    ap.add_argument("--atmospheric-pressure", type=float, default=STANDARD_ATMOSPHERE, metavar="PA", help="absolute -> gauge (default 101325 Pa)")
-    ap.add_argument("--step-tolerance", type=float, default=3000.0, metavar="PA", help="pressure change that starts a new step (default 3000 Pa)")
-    ap.add_argument("--min-captures", type=int, default=3, metavar="N", help="steps with fewer captures are transients (default 3)")
-    ap.add_argument("--min-step-duration", type=float, default=0.25, metavar="S", help="shorter steps are transients (default 0.25 s)")
-    ap.add_argument("--orientations", action="store_true", help="fit the twist to the tag orientations too (default: positions only, as the paper)")
+    ap.add_argument(
+        "--arm",
+        metavar="ARM_YAML",
+        help="arm config: a path, package://<pkg>/<path> or an installed arm's name (default: the one named in the bag's metadata)",
+    )
+    ap.add_argument(
+        "--muscle",
+        metavar="MUSCLE_YAML",
+        help="replace the arm's muscle characterization (a path, package://... or an installed muscle's name)",
+    )
+    ap.add_argument(
+        "-o", "--output", metavar="REPORT_DIR", help="report folder (default: BAG_report beside the bag)"
+    )
+    ap.add_argument(
+        "--namespace", metavar="NS", help="the arm's namespace in the bag (default: the only one)"
+    )
+    ap.add_argument(
+        "--atmospheric-pressure",
+        type=float,
+        default=STANDARD_ATMOSPHERE,
+        metavar="PA",
+        help="absolute -> gauge (default 101325 Pa)",
+    )
+    ap.add_argument(
+        "--step-tolerance",
+        type=float,
+        default=3000.0,
+        metavar="PA",
+        help="pressure change that starts a new step (default 3000 Pa)",
+    )
+    ap.add_argument(
+        "--min-captures",
+        type=int,
+        default=3,
+        metavar="N",
+        help="steps with fewer captures are transients (default 3)",
+    )
+    ap.add_argument(
+        "--min-step-duration",
+        type=float,
+        default=0.25,
+        metavar="S",
+        help="shorter steps are transients (default 0.25 s)",
+    )
+    ap.add_argument(
+        "--orientations",
+        action="store_true",
+        help="fit the twist to the tag orientations too (default: positions only, as the paper)",
+    )
     ap.add_argument(
         "--extrinsic", type=float, nargs=6, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
         help="known camera pose in the arm base frame [m, quaternion] for layout tags in a camera frame (default: estimated from the base tag)",
     )  # fmt: skip
-    ap.add_argument("--base-frame", metavar="FRAME",
-                    help=f"frame_id of tags already in the arm base frame (default <ns>/{ARM_BASE_FRAME} of the arm's namespace, {ARM_BASE_FRAME} at the root)")
+    ap.add_argument(
+        "--base-frame",
+        metavar="FRAME",
+        help=f"frame_id of tags already in the arm base frame (default <ns>/{ARM_BASE_FRAME} of the arm's namespace, {ARM_BASE_FRAME} at the root)",
+    )
     ap.add_argument("--no-plots", action="store_true", help="CSV and table only")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)

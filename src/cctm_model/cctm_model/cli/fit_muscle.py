@@ -22,11 +22,13 @@ def main(argv=None) -> int:
     ap.add_argument("csv", help="calibration CSV (gauge pressure, free length)")
     ap.add_argument("-o", "--output", help="muscle YAML to write (default: print to stdout)")
     ap.add_argument("--order", type=int, default=5, help="polynomial order (paper: 5)")
-    ap.add_argument("--pressure-range", type=float, nargs=2, default=[0.0, 380e3], metavar=("MIN", "MAX"),
-                    help="gauge Pa")
+    ap.add_argument(
+        "--pressure-range", type=float, nargs=2, default=[0.0, 380e3], metavar=("MIN", "MAX"), help="gauge Pa"
+    )
     ap.add_argument("--name", default="olin_pam_460mm")
-    ap.add_argument("--bending", type=float,
-                    help="Kbar_kappa [m^2] (default: keep the output file's, else 1.0e-4)")
+    ap.add_argument(
+        "--bending", type=float, help="Kbar_kappa [m^2] (default: keep the output file's, else 1.0e-4)"
+    )
     args = ap.parse_args(argv)
 
     p, l, comments = read_calibration_csv(args.csv)
@@ -50,7 +52,10 @@ def main(argv=None) -> int:
     )
     if args.output:
         Path(args.output).write_text(text)
-        print(f"wrote {args.output}: rms {fit.rms * 1e3:.3f} mm, max {fit.max_error * 1e3:.3f} mm", file=sys.stderr)
+        print(
+            f"wrote {args.output}: rms {fit.rms * 1e3:.3f} mm, max {fit.max_error * 1e3:.3f} mm",
+            file=sys.stderr,
+        )
     else:
         sys.stdout.write(text)
     return 0

@@ -17,9 +17,18 @@ from ..config.spec import ConfigError, installed_configs
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="cctm-sweep", description="Offline one-muscle-at-a-time pressure sweep: table and PNG (no ROS).")
-    ap.add_argument("arms", nargs="*", help="arm YAML files, package://<pkg>/<path> or installed arms' names (default: every arm in <config-dir>/arms/)")
-    ap.add_argument("--config-dir", help="folder holding arms/ (default: ./config, else the arms installed with cctm_model)")
+    ap = argparse.ArgumentParser(
+        prog="cctm-sweep", description="Offline one-muscle-at-a-time pressure sweep: table and PNG (no ROS)."
+    )
+    ap.add_argument(
+        "arms",
+        nargs="*",
+        help="arm YAML files, package://<pkg>/<path> or installed arms' names (default: every arm in <config-dir>/arms/)",
+    )
+    ap.add_argument(
+        "--config-dir",
+        help="folder holding arms/ (default: ./config, else the arms installed with cctm_model)",
+    )
     ap.add_argument("--steps", type=int, default=5, help="pressure steps per muscle")
     ap.add_argument("--plot", help="write a PNG of the backbones here")
     args = ap.parse_args(argv)
@@ -31,7 +40,11 @@ def main(argv=None) -> int:
     else:
         paths = sorted(str(p) for p in (folder / "arms").glob("*.yaml"))
     if not paths:
-        print(f"cctm-sweep: error: no arm files found under {folder}/arms" + ("" if args.config_dir else " nor installed with cctm_model"), file=sys.stderr)
+        print(
+            f"cctm-sweep: error: no arm files found under {folder}/arms"
+            + ("" if args.config_dir else " nor installed with cctm_model"),
+            file=sys.stderr,
+        )
         return 2
     try:
         models = [ArmModel.from_yaml(a) for a in paths]

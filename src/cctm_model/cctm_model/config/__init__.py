@@ -1,24 +1,24 @@
 """The arm description: muscle, arm, section and tag-layout specs read from YAML files, and where config files are found."""
 
 from .spec import (
-    ConfigError,
-    Stiffness,
-    MuscleSpec,
     MUSCLE_PARAMETERS,
+    NAME_TOKEN,
+    ActuatorSpec,
+    ArmSpec,
+    ConfigError,
+    MuscleSpec,
+    SectionSpec,
+    Stiffness,
+    TagLayout,
+    TagSpec,
+    arm_from_dict,
+    installed_configs,
+    load_arm,
+    load_muscle,
     muscle_parameters,
     muscle_with_parameters,
-    ActuatorSpec,
-    TagSpec,
-    TagLayout,
-    SectionSpec,
-    ArmSpec,
-    load_arm,
-    arm_from_dict,
-    load_muscle,
-    resolve_config,
-    installed_configs,
     package_share,
-    NAME_TOKEN,
+    resolve_config,
 )
 
 __all__ = [

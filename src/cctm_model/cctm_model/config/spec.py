@@ -18,9 +18,9 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
+from ..errors import ConfigError
 from ..kinematics.muscle import ContractionModel, NotMonotonicError
 from ..lie.se3 import axis_angle_to_matrix, rpy_to_matrix
-from ..errors import ConfigError
 
 __all__ = [
     "ConfigError",
@@ -83,8 +83,6 @@ class MuscleSpec:
     axial_stiffness: float = DEFAULT_AXIAL_STIFFNESS
 
 
-
-
 #: The muscle's parameters that calibration can change: its stiffness entries bending [m^2],
 #: shear and torsion (normalised by the axial stiffness), length_scale k of l(p) -> k l(p),
 #: and axial_stiffness k_a [N/m], the physical scale of the stiffness (the loaded model's).
@@ -95,26 +93,46 @@ _STIFFNESS_PARAMETERS = ("bending", "shear", "torsion")
 def muscle_parameters(muscle: MuscleSpec) -> dict[str, float]:
     """The MUSCLE_PARAMETERS of ``muscle`` as it is (length_scale 1)."""
     st = muscle.stiffness
-    return {"bending": st.bending, "shear": st.shear, "torsion": st.torsion, "length_scale": 1.0, "axial_stiffness": muscle.axial_stiffness}
+    return {
+        "bending": st.bending,
+        "shear": st.shear,
+        "torsion": st.torsion,
+        "length_scale": 1.0,
+        "axial_stiffness": muscle.axial_stiffness,
+    }
 
 
-def muscle_with_parameters(muscle: MuscleSpec, values: Mapping[str, float], name: str | None = None) -> MuscleSpec:
+def muscle_with_parameters(
+    muscle: MuscleSpec, values: Mapping[str, float], name: str | None = None
+) -> MuscleSpec:
     """``muscle`` with the stiffness entries and axial_stiffness of ``values`` replaced and
     its free lengths times ``values['length_scale']`` (the polynomial's coefficients scaled,
     so it stays the muscle schema). ValueError for an unknown name or a value that is not
     finite and > 0 (>= 0 for torsion)."""
     unknown = [k for k in values if k not in MUSCLE_PARAMETERS]
     if unknown:
-        raise ValueError(f"unknown muscle parameter(s) {', '.join(map(repr, unknown))} (choose from {', '.join(MUSCLE_PARAMETERS)})")
+        raise ValueError(
+            f"unknown muscle parameter(s) {', '.join(map(repr, unknown))} (choose from {', '.join(MUSCLE_PARAMETERS)})"
+        )
     for k, v in values.items():
         if not (math.isfinite(v) and (v >= 0 if k == "torsion" else v > 0)):
             raise ValueError(f"{k} must be finite and {'>= 0' if k == 'torsion' else '> 0'}, got {v!r}")
-    stiffness = dataclasses.replace(muscle.stiffness, **{k: float(v) for k, v in values.items() if k in _STIFFNESS_PARAMETERS})
+    stiffness = dataclasses.replace(
+        muscle.stiffness, **{k: float(v) for k, v in values.items() if k in _STIFFNESS_PARAMETERS}
+    )
     c = muscle.contraction
     k = float(values.get("length_scale", 1.0))
-    contraction = c if k == 1.0 else ContractionModel(tuple(k * a for a in c.coefficients), c.pressure_range, c.pressure_scale, c.source)
+    contraction = (
+        c
+        if k == 1.0
+        else ContractionModel(
+            tuple(k * a for a in c.coefficients), c.pressure_range, c.pressure_scale, c.source
+        )
+    )
     k_a = float(values.get("axial_stiffness", muscle.axial_stiffness))
-    return dataclasses.replace(muscle, name=name or muscle.name, contraction=contraction, stiffness=stiffness, axial_stiffness=k_a)
+    return dataclasses.replace(
+        muscle, name=name or muscle.name, contraction=contraction, stiffness=stiffness, axial_stiffness=k_a
+    )
 
 
 @dataclass(frozen=True)
@@ -219,7 +237,9 @@ class ArmSpec:
 # --- parsing helpers -------------------------------------------------------------------
 
 
-def _number(value: Any, source: str, field: str, *, minimum: float | None = None, positive: bool = False) -> float:
+def _number(
+    value: Any, source: str, field: str, *, minimum: float | None = None, positive: bool = False
+) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(source, field, f"must be a number, got {value!r}")
     x = float(value)
@@ -247,9 +267,17 @@ def _mapping(value: Any, source: str, field: str) -> Mapping:
 def _check_keys(d: Mapping, allowed: set[str], required: set[str], source: str, field: str):
     unknown = [k for k in d if not (isinstance(k, str) and k in allowed)]  # YAML keys may be any scalar
     if unknown:
-        key = min(unknown, key=lambda k: (not isinstance(k, str), str(k)))  # the first string key, else the first other
-        what = "unknown key" if isinstance(key, str) else f"unknown key {key!r} ({type(key).__name__}: keys are names)"
-        raise ConfigError(source, f"{field}.{key}" if field else str(key), f"{what} (allowed: {', '.join(sorted(allowed))})")
+        key = min(
+            unknown, key=lambda k: (not isinstance(k, str), str(k))
+        )  # the first string key, else the first other
+        what = (
+            "unknown key"
+            if isinstance(key, str)
+            else f"unknown key {key!r} ({type(key).__name__}: keys are names)"
+        )
+        raise ConfigError(
+            source, f"{field}.{key}" if field else str(key), f"{what} (allowed: {', '.join(sorted(allowed))})"
+        )
     for key in sorted(required):
         if key not in d:
             raise ConfigError(source, f"{field}.{key}" if field else key, "required key is missing")
@@ -264,7 +292,11 @@ def _read_yaml(path: Path) -> Any:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         line = raw[: e.start].count(b"\n") + 1
-        raise ConfigError(str(path), "<file>", f"is not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start}, line {line})") from None
+        raise ConfigError(
+            str(path),
+            "<file>",
+            f"is not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start}, line {line})",
+        ) from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
@@ -277,9 +309,21 @@ def _read_yaml(path: Path) -> Any:
 
 def muscle_from_dict(d: Any, source: str = "<inline>") -> MuscleSpec:
     d = _mapping(d, source, "muscle")
-    _check_keys(d, {"name", "stiffness", "axial_stiffness", "contraction", "source", "description"}, {"stiffness", "contraction"}, source, "")
+    _check_keys(
+        d,
+        {"name", "stiffness", "axial_stiffness", "contraction", "source", "description"},
+        {"stiffness", "contraction"},
+        source,
+        "",
+    )
     st = _mapping(d["stiffness"], source, "stiffness")
-    _check_keys(st, {"axial", "shear", "torsion", "bending"}, {"axial", "shear", "torsion", "bending"}, source, "stiffness")
+    _check_keys(
+        st,
+        {"axial", "shear", "torsion", "bending"},
+        {"axial", "shear", "torsion", "bending"},
+        source,
+        "stiffness",
+    )
     stiffness = Stiffness(
         axial=_number(st["axial"], source, "stiffness.axial", positive=True),
         shear=_number(st["shear"], source, "stiffness.shear", minimum=0.0),
@@ -287,16 +331,28 @@ def muscle_from_dict(d: Any, source: str = "<inline>") -> MuscleSpec:
         bending=_number(st["bending"], source, "stiffness.bending", minimum=0.0),
     )
     c = _mapping(d["contraction"], source, "contraction")
-    _check_keys(c, {"model", "coefficients", "pressure_range", "pressure_scale", "source"}, {"coefficients", "pressure_range"}, source, "contraction")
+    _check_keys(
+        c,
+        {"model", "coefficients", "pressure_range", "pressure_scale", "source"},
+        {"coefficients", "pressure_range"},
+        source,
+        "contraction",
+    )
     if c.get("model", "polynomial") != "polynomial":
-        raise ConfigError(source, "contraction.model", f"unknown model {c.get('model')!r} (supported: polynomial)")
+        raise ConfigError(
+            source, "contraction.model", f"unknown model {c.get('model')!r} (supported: polynomial)"
+        )
     coeffs = c["coefficients"]
     if not isinstance(coeffs, (list, tuple)) or not coeffs:
-        raise ConfigError(source, "contraction.coefficients", f"must be a non-empty list of numbers, got {coeffs!r}")
+        raise ConfigError(
+            source, "contraction.coefficients", f"must be a non-empty list of numbers, got {coeffs!r}"
+        )
     coeffs = [_number(v, source, f"contraction.coefficients[{i}]") for i, v in enumerate(coeffs)]
     p_range = _vector(c["pressure_range"], 2, source, "contraction.pressure_range")
     if p_range[1] <= p_range[0]:
-        raise ConfigError(source, "contraction.pressure_range", f"must be [p_min, p_max] with p_max > p_min, got {p_range}")
+        raise ConfigError(
+            source, "contraction.pressure_range", f"must be [p_min, p_max] with p_max > p_min, got {p_range}"
+        )
     scale = _number(c.get("pressure_scale", 1.0), source, "contraction.pressure_scale", positive=True)
     try:
         contraction = ContractionModel(tuple(coeffs), tuple(p_range), scale, str(c.get("source", "")))
@@ -304,7 +360,11 @@ def muscle_from_dict(d: Any, source: str = "<inline>") -> MuscleSpec:
         raise ConfigError(source, "contraction.coefficients", str(e)) from None
     lo, _ = contraction.length_range
     if lo <= 0:
-        raise ConfigError(source, "contraction.coefficients", f"free length must stay > 0 m on the pressure range (minimum {lo:.6g} m)")
+        raise ConfigError(
+            source,
+            "contraction.coefficients",
+            f"free length must stay > 0 m on the pressure range (minimum {lo:.6g} m)",
+        )
     k_a = _number(d.get("axial_stiffness", DEFAULT_AXIAL_STIFFNESS), source, "axial_stiffness", positive=True)
     return MuscleSpec(str(d.get("name", "muscle")), contraction, stiffness, source, k_a)
 
@@ -337,7 +397,11 @@ def package_share(package: str) -> Path:
     except OSError:  # AMENT_PREFIX_PATH unset
         pass
     where = os.environ.get("AMENT_PREFIX_PATH")
-    hint = f"AMENT_PREFIX_PATH={where}" if where else "AMENT_PREFIX_PATH is not set; source env.sh or install/setup.bash"
+    hint = (
+        f"AMENT_PREFIX_PATH={where}"
+        if where
+        else "AMENT_PREFIX_PATH is not set; source env.sh or install/setup.bash"
+    )
     raise LookupError(f"ROS package {package!r} is not installed ({hint})")
 
 
@@ -373,9 +437,13 @@ def resolve_config(ref: str | Path, kind: str = "arm", base_dir: str | Path | No
     if isinstance(ref, Path):
         return ref if base is None or ref.is_absolute() else base / ref
     if not isinstance(ref, str):
-        raise ConfigError(repr(ref), "<file>", f"must be a path, package://<package>/<path> or a name, got {type(ref).__name__}")
+        raise ConfigError(
+            repr(ref),
+            "<file>",
+            f"must be a path, package://<package>/<path> or a name, got {type(ref).__name__}",
+        )
     if ref.startswith(PACKAGE_PREFIX):
-        package, _, inside = ref[len(PACKAGE_PREFIX):].partition("/")
+        package, _, inside = ref[len(PACKAGE_PREFIX) :].partition("/")
         if not package or not inside.strip("/"):
             raise ConfigError(ref, "<file>", "must be package://<package>/<path inside its share directory>")
         try:
@@ -390,12 +458,18 @@ def resolve_config(ref: str | Path, kind: str = "arm", base_dir: str | Path | No
         try:
             folder = package_share(_OWN_PACKAGE) / CONFIG_DIRS[kind]
         except LookupError as e:
-            raise ConfigError(ref, "<file>", f"no file of this name, and no installed {kind} config: {e}") from None
+            raise ConfigError(
+                ref, "<file>", f"no file of this name, and no installed {kind} config: {e}"
+            ) from None
         named = folder / f"{ref}.yaml"
         if not named.is_file():
             names = installed_configs(kind)
-            raise ConfigError(ref, "<file>", f"no file of this name and no installed {kind} config {ref!r} in {folder} "
-                                             f"(installed: {', '.join(names) or 'none'})")
+            raise ConfigError(
+                ref,
+                "<file>",
+                f"no file of this name and no installed {kind} config {ref!r} in {folder} "
+                f"(installed: {', '.join(names) or 'none'})",
+            )
         return named
     return path
 
@@ -415,12 +489,16 @@ def actuator_transform(a: Mapping, source: str, field: str) -> np.ndarray:
         r = _number(a["radius"], source, f"{field}.radius", minimum=0.0)
         th = _number(a["angle"], source, f"{field}.angle")
         if abs(th) > 4 * math.pi:
-            raise ConfigError(source, f"{field}.angle", f"must be in radians (|angle| <= 4 pi), got {th!r}: degrees?")
+            raise ConfigError(
+                source, f"{field}.angle", f"must be in radians (|angle| <= 4 pi), got {th!r}: degrees?"
+            )
         radial = np.array([0.0, math.cos(th), math.sin(th)])
         g[:3, 3] = r * radial
         helix = _number(a.get("helix_angle", 0.0), source, f"{field}.helix_angle")
         if abs(helix) >= math.pi / 2:
-            raise ConfigError(source, f"{field}.helix_angle", f"must be in radians with |helix_angle| < pi/2, got {helix!r}")
+            raise ConfigError(
+                source, f"{field}.helix_angle", f"must be in radians with |helix_angle| < pi/2, got {helix!r}"
+            )
         if helix:
             g[:3, :3] = axis_angle_to_matrix(radial, helix)
     elif general:
@@ -458,7 +536,13 @@ def _offset(value: Any, source: str, field: str) -> np.ndarray:
     return g
 
 
-def tags_from_dict(d: Any, actuator_names: list[str], source: str, actuator_sections: list[int] | None = None, n_sections: int = 1) -> TagLayout:
+def tags_from_dict(
+    d: Any,
+    actuator_names: list[str],
+    source: str,
+    actuator_sections: list[int] | None = None,
+    n_sections: int = 1,
+) -> TagLayout:
     """Validate the ``tags:`` section of an arm file against its actuator names. For a
     multi-section arm (n_sections S > 1, actuator_sections: the section index of each
     actuator) ``s`` is the whole-arm arc parameter in [0, S], section k (from 0) spanning
@@ -476,24 +560,40 @@ def tags_from_dict(d: Any, actuator_names: list[str], source: str, actuator_sect
         _check_keys(m, {"id", "actuator", "s", "offset"}, {"id", "s"}, source, field)
         tag_id = m["id"]
         if isinstance(tag_id, bool) or not isinstance(tag_id, int) or not 0 <= tag_id <= INT32_MAX:
-            raise ConfigError(source, f"{field}.id", f"must be an integer in [0, {INT32_MAX}] (int32 tag id), got {tag_id!r}")
+            raise ConfigError(
+                source,
+                f"{field}.id",
+                f"must be an integer in [0, {INT32_MAX}] (int32 tag id), got {tag_id!r}",
+            )
         if tag_id in seen:
             raise ConfigError(source, f"{field}.id", f"duplicate tag id {tag_id}")
         seen.add(tag_id)
         s = _number(m["s"], source, f"{field}.s")
         if not 0.0 <= s <= n_sections:
-            what = "a normalised arc position in [0, 1]" if n_sections == 1 else f"a whole-arm arc position in [0, {n_sections}] ({n_sections} sections)"
+            what = (
+                "a normalised arc position in [0, 1]"
+                if n_sections == 1
+                else f"a whole-arm arc position in [0, {n_sections}] ({n_sections} sections)"
+            )
             raise ConfigError(source, f"{field}.s", f"must be {what}, got {s!r}")
         name = m.get("actuator")
         index = None
         if name is not None:
             if name not in actuator_names:
-                raise ConfigError(source, f"{field}.actuator", f"unknown actuator {name!r} (actuators: {', '.join(actuator_names)})")
+                raise ConfigError(
+                    source,
+                    f"{field}.actuator",
+                    f"unknown actuator {name!r} (actuators: {', '.join(actuator_names)})",
+                )
             index = actuator_names.index(name)
             if n_sections > 1:
                 k = actuator_sections[index]
                 if not k <= s <= k + 1:
-                    raise ConfigError(source, f"{field}.s", f"actuator {name!r} is in section {k} (from 0), whose whole-arm arc positions are [{k}, {k + 1}]; got {s!r}")
+                    raise ConfigError(
+                        source,
+                        f"{field}.s",
+                        f"actuator {name!r} is in section {k} (from 0), whose whole-arm arc positions are [{k}, {k + 1}]; got {s!r}",
+                    )
         if "offset" in m:
             offset = _offset(m["offset"], source, f"{field}.offset")
         else:
@@ -502,11 +602,15 @@ def tags_from_dict(d: Any, actuator_names: list[str], source: str, actuator_sect
     base = d.get("base")
     if base is not None:
         if base not in seen:
-            raise ConfigError(source, "tags.base", f"tag id {base!r} is not among the markers (ids: {sorted(seen)})")
+            raise ConfigError(
+                source, "tags.base", f"tag id {base!r} is not among the markers (ids: {sorted(seen)})"
+            )
         s_base = next(t.s for t in specs if t.id == base)
         if s_base != 0.0:
             # Its base-frame pose must not depend on the twist, or it cannot align the camera.
-            raise ConfigError(source, "tags.base", f"the base tag {base} must be at s = 0, got s = {s_base!r}")
+            raise ConfigError(
+                source, "tags.base", f"the base tag {base} must be at s = 0, got s = {s_base!r}"
+            )
     return TagLayout(tuple(specs), base)
 
 
@@ -534,10 +638,16 @@ def _actuators(acts: Any, source: str, field: str, names: set[str]) -> list[Actu
         a = _mapping(a, source, f)
         nm = a.get("name")
         if not isinstance(nm, str) or not NAME_TOKEN.fullmatch(nm):
-            raise ConfigError(source, f"{f}.name", f"must be a ROS name token, an ASCII letter then ASCII letters, digits or _ "
-                                                    f"([A-Za-z][A-Za-z0-9_]*, used in topic names), got {nm!r}")
+            raise ConfigError(
+                source,
+                f"{f}.name",
+                f"must be a ROS name token, an ASCII letter then ASCII letters, digits or _ "
+                f"([A-Za-z][A-Za-z0-9_]*, used in topic names), got {nm!r}",
+            )
         if nm in names:
-            raise ConfigError(source, f"{f}.name", f"duplicate actuator name {nm!r} (names are unique across the arm)")
+            raise ConfigError(
+                source, f"{f}.name", f"duplicate actuator name {nm!r} (names are unique across the arm)"
+            )
         names.add(nm)
         actuators.append(ActuatorSpec(nm, actuator_transform(a, source, f)))
     return actuators
@@ -546,15 +656,27 @@ def _actuators(acts: Any, source: str, field: str, names: set[str]) -> list[Actu
 def _sections(secs: Any, source: str, base_dir) -> tuple[SectionSpec, ...]:
     """The ``sections:`` list of a multi-section arm (2 or more)."""
     if not isinstance(secs, list) or len(secs) < 2:
-        raise ConfigError(source, "sections", "must be a list of 2 or more sections (a one-section arm uses the single-section form: muscle and actuators at the top level)")
+        raise ConfigError(
+            source,
+            "sections",
+            "must be a list of 2 or more sections (a one-section arm uses the single-section form: muscle and actuators at the top level)",
+        )
     out, names, section_names = [], set(), set()
     for k, sd in enumerate(secs):
         field = f"sections[{k}]"
         sd = _mapping(sd, source, field)
-        _check_keys(sd, {"name", "muscle", "actuators", "link", "description"}, {"name", "muscle", "actuators"}, source, field)
+        _check_keys(
+            sd,
+            {"name", "muscle", "actuators", "link", "description"},
+            {"name", "muscle", "actuators"},
+            source,
+            field,
+        )
         nm = sd["name"]
         if not isinstance(nm, str) or not NAME_TOKEN.fullmatch(nm):
-            raise ConfigError(source, f"{field}.name", f"must be a ROS name token ([A-Za-z][A-Za-z0-9_]*), got {nm!r}")
+            raise ConfigError(
+                source, f"{field}.name", f"must be a ROS name token ([A-Za-z][A-Za-z0-9_]*), got {nm!r}"
+            )
         if nm in section_names:
             raise ConfigError(source, f"{field}.name", f"duplicate section name {nm!r}")
         section_names.add(nm)
@@ -576,7 +698,11 @@ def arm_from_dict(d: Any, source: str = "<dict>", base_dir: str | Path | None = 
     if "sections" in d:
         for key in ("muscle", "actuators"):
             if key in d:
-                raise ConfigError(source, key, "not allowed with sections: (each section gives its own muscle and actuators)")
+                raise ConfigError(
+                    source,
+                    key,
+                    "not allowed with sections: (each section gives its own muscle and actuators)",
+                )
         _check_keys(d, common | {"sections"}, {"name", "sections"}, source, "")
     else:
         _check_keys(d, common | {"muscle", "actuators"}, {"name", "muscle", "actuators"}, source, "")
@@ -594,7 +720,11 @@ def arm_from_dict(d: Any, source: str = "<dict>", base_dir: str | Path | None = 
         actuators = _actuators(d["actuators"], source, "actuators", set())
         actuator_sections = [0] * len(actuators)
     n_sections = max(len(chain), 1)
-    tags = tags_from_dict(d["tags"], [a.name for a in actuators], source, actuator_sections, n_sections) if "tags" in d else None
+    tags = (
+        tags_from_dict(d["tags"], [a.name for a in actuators], source, actuator_sections, n_sections)
+        if "tags" in d
+        else None
+    )
     mass = _number(d.get("mass", 0.0), source, "mass", minimum=0.0)
     tip_mass = _number(d.get("tip_mass", 0.0), source, "tip_mass", minimum=0.0)
     return ArmSpec(name, muscle, tuple(actuators), source, tags, mass, tip_mass, chain)

@@ -45,7 +45,9 @@ def read_calibration_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, list
         p_unit = PRESSURE_UNITS[header[0].split("_", 1)[1]]
         l_unit = LENGTH_UNITS[header[1].split("_", 1)[1]]
     except (IndexError, KeyError):
-        raise ValueError(f"{path}: header {header[:2]} must be pressure_<{'|'.join(PRESSURE_UNITS)}>,length_<{'|'.join(LENGTH_UNITS)}>") from None
+        raise ValueError(
+            f"{path}: header {header[:2]} must be pressure_<{'|'.join(PRESSURE_UNITS)}>,length_<{'|'.join(LENGTH_UNITS)}>"
+        ) from None
     data = np.array(rows, dtype=float)
     return data[:, 0] * p_unit, data[:, 1] * l_unit, comments
 
@@ -114,8 +116,9 @@ def fit_free_contraction(p, l, order: int, pressure_range: tuple[float, float]) 
     return ContractionFit(model, note, float(np.sqrt(np.mean(resid**2))), float(np.max(np.abs(resid))))
 
 
-def fitted_muscle_yaml(fit: ContractionFit, *, name: str, stiffness: Stiffness, axial_stiffness: float,
-                source: str, command: str) -> str:
+def fitted_muscle_yaml(
+    fit: ContractionFit, *, name: str, stiffness: Stiffness, axial_stiffness: float, source: str, command: str
+) -> str:
     """The muscle YAML of a contraction fit (MUSCLE_TEMPLATE), checked to parse."""
     model = fit.model
     text = MUSCLE_TEMPLATE.format(
@@ -135,4 +138,3 @@ def fitted_muscle_yaml(fit: ContractionFit, *, name: str, stiffness: Stiffness, 
     )
     yaml.safe_load(text)  # the template must stay valid YAML
     return text
-

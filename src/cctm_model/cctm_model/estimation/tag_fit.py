@@ -35,9 +35,9 @@ from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
 from ..config.spec import TagLayout
+from ..errors import FitError, UnknownTagWarning
 from ..kinematics.backbone import backbone_poses
 from ..lie.se3 import se3_exp, se3_inverse, se3_log_near, so3_log
-from ..errors import FitError, UnknownTagWarning
 
 __all__ = [
     "DEFAULT_ROTATION_WEIGHT",
@@ -165,7 +165,12 @@ def fit_twist_to_positions(
 def tag_mounts(layout: TagLayout, actuator_transforms: np.ndarray) -> np.ndarray:
     """(K, 4, 4) g_oi g_offset of every marker in layout order: the tag's pose relative to
     the backbone frame at its s (g_oi = identity for a tag on the backbone)."""
-    out = np.stack([m.offset if m.actuator is None else actuator_transforms[m.actuator] @ m.offset for m in layout.markers])
+    out = np.stack(
+        [
+            m.offset if m.actuator is None else actuator_transforms[m.actuator] @ m.offset
+            for m in layout.markers
+        ]
+    )
     out.setflags(write=False)
     return out
 
@@ -260,7 +265,9 @@ def _known(layout: TagLayout, ids: list[int]) -> tuple[list[int], list[int]]:
     index = {m.id: k for k, m in enumerate(layout.markers)}
     unknown = [i for i in ids if i not in index]
     if unknown:
-        warnings.warn(f"tag id(s) {unknown} are not in the arm's layout; ignored", UnknownTagWarning, stacklevel=3)
+        warnings.warn(
+            f"tag id(s) {unknown} are not in the arm's layout; ignored", UnknownTagWarning, stacklevel=3
+        )
     rows = [r for r, i in enumerate(ids) if i in index]
     return rows, [index[ids[r]] for r in rows]
 
@@ -317,7 +324,9 @@ class _Problem:
         return ((r[:6] - r[6:]) / (2 * h)).T
 
 
-def _solve(problem: _Problem, x0, mask, bounds, loss: str, scale: float, tolerance: float, max_evaluations: int) -> np.ndarray:
+def _solve(
+    problem: _Problem, x0, mask, bounds, loss: str, scale: float, tolerance: float, max_evaluations: int
+) -> np.ndarray:
     x0 = np.clip(x0, bounds[0], bounds[1])
     result = least_squares(
         problem.residual,
@@ -359,7 +368,12 @@ def _starts(arm: _Arm, xi0, problem: _Problem, mask) -> list[np.ndarray]:
     if problem.s[far] > 0:
         Q = np.eye(4)
         Q[:3, :3], Q[:3, 3] = problem.rt[far].T, problem.q[far]
-        starts.append(se3_log_near(Q @ se3_inverse(problem.mounts[far]), (xi0 if xi0 is not None else rest) * problem.s[far]) / problem.s[far])
+        starts.append(
+            se3_log_near(
+                Q @ se3_inverse(problem.mounts[far]), (xi0 if xi0 is not None else rest) * problem.s[far]
+            )
+            / problem.s[far]
+        )
     return starts
 
 
@@ -415,9 +429,13 @@ def fit_tags(
     elif base_transform is not None:
         T = _check_transform(base_transform, "base_transform")
     elif layout.base is None:
-        raise FitError(f"arm {arm.name!r}: poses in the camera frame need a base_transform, or a base tag in the layout ('tags.base')")
+        raise FitError(
+            f"arm {arm.name!r}: poses in the camera frame need a base_transform, or a base tag in the layout ('tags.base')"
+        )
     elif layout.base not in ids:
-        raise FitError(f"the base tag {layout.base} is not in the capture (ids: {ids}), so the camera frame cannot be aligned; pass base_transform")
+        raise FitError(
+            f"the base tag {layout.base} is not in the capture (ids: {ids}), so the camera frame cannot be aligned; pass base_transform"
+        )
     else:
         align = ids.index(layout.base)
         T = tag_poses(arm, np.zeros(6), [layout.base])[0] @ se3_inverse(poses[align])
@@ -429,7 +447,9 @@ def fit_tags(
     n_moving = int(np.count_nonzero(problem.s > 0))
     if n_moving < need:
         what = "positions and orientations" if orientations else "positions"
-        raise FitError(f"a twist from tag {what} needs at least {need} known tag(s) with s > 0 besides the base tag, got {n_moving} (ids {ids})")
+        raise FitError(
+            f"a twist from tag {what} needs at least {need} known tag(s) with s > 0 besides the base tag, got {n_moving} (ids {ids})"
+        )
 
     starts = _starts(arm, xi0, problem, mask)
     bounds = problem.bounds(mask, starts)
@@ -439,11 +459,16 @@ def fit_tags(
 
     if robust:
         # Each start to the robust optimum; the lowest robust cost wins.
-        xi = min((solve(x, "soft_l1") for x in starts), key=lambda x: _robust_cost(problem.residual(x, mask), loss_scale))
+        xi = min(
+            (solve(x, "soft_l1") for x in starts),
+            key=lambda x: _robust_cost(problem.residual(x, mask), loss_scale),
+        )
         while True:
             res = np.where(mask, problem.position_residuals(xi), -np.inf)
             worst = int(np.argmax(res))
-            if res[worst] <= outlier_threshold or (problem.s[worst] > 0 and np.count_nonzero(mask & (problem.s > 0)) <= need):
+            if res[worst] <= outlier_threshold or (
+                problem.s[worst] > 0 and np.count_nonzero(mask & (problem.s > 0)) <= need
+            ):
                 break
             mask[worst] = False
             bounds = problem.bounds(mask, starts)
@@ -470,7 +495,9 @@ def fit_tags(
     residuals = np.full(len(ids), np.nan)
     residuals[rows] = problem.position_residuals(xi)
     if align is not None:
-        residuals[align] = np.linalg.norm((T @ poses[align])[:3, 3] - tag_poses(arm, xi, [layout.base])[0, :3, 3])
+        residuals[align] = np.linalg.norm(
+            (T @ poses[align])[:3, 3] - tag_poses(arm, xi, [layout.base])[0, :3, 3]
+        )
     return TagFit(
         twist=xi,
         base_transform=T,
@@ -555,7 +582,9 @@ def estimate_base_transform(
         raise FitError("estimate_base_transform needs at least one capture")
     base_k = None if layout.base is None else layout.index(layout.base)
     g_base = None if base_k is None else arm.tag_mounts[base_k]  # its base-frame pose, s = 0
-    single = [g_base @ se3_inverse(M[k.index(base_k)]) for M, k in parsed if base_k is not None and base_k in k]
+    single = [
+        g_base @ se3_inverse(M[k.index(base_k)]) for M, k in parsed if base_k is not None and base_k in k
+    ]
     if initial is not None:
         average = _check_transform(initial, "initial")
     elif single:
@@ -564,7 +593,9 @@ def estimate_base_transform(
         average[:3, :3] = _chordal_mean(single[:, :3, :3])
         average[:3, 3] = single[:, :3, 3].mean(axis=0)
     elif base_k is None:
-        raise FitError(f"arm {arm.name!r} has no base tag in its layout ('tags.base'); pass an initial transform")
+        raise FitError(
+            f"arm {arm.name!r} has no base tag in its layout ('tags.base'); pass an initial transform"
+        )
     else:
         raise FitError(f"no capture holds the base tag {layout.base}; pass an initial transform")
     twists = np.full((len(parsed), 6), np.nan)
@@ -615,7 +646,15 @@ def estimate_base_transform(
     for c in refined:
         M, k = parsed[c]
         ids = [layout.markers[j].id for j in k]
-        fit = fit_tags(arm, ids, M, base_transform=average, orientations=orientations, robust=False, rotation_weight=rotation_weight)
+        fit = fit_tags(
+            arm,
+            ids,
+            M,
+            base_transform=average,
+            orientations=orientations,
+            robust=False,
+            rotation_weight=rotation_weight,
+        )
         x0[6 + 6 * slot[c] : 12 + 6 * slot[c]] = fit.twist
     result = least_squares(
         residual, x0, method="trf", jac="2-point", jac_sparsity=sparsity, x_scale="jac",
@@ -625,4 +664,6 @@ def estimate_base_transform(
     T, X = unpack(x)
     twists[refined] = X[refined]
     pos = residual(x)[: 3 * tag.size].reshape(-1, 3)
-    return BaseTransformEstimate(T, average, twists, float(np.sqrt(np.mean(np.sum(pos**2, axis=1)))), tuple(refined))
+    return BaseTransformEstimate(
+        T, average, twists, float(np.sqrt(np.mean(np.sum(pos**2, axis=1)))), tuple(refined)
+    )

@@ -2,8 +2,8 @@
 
 from .pose import (
     PoseSolution,
-    solve_pressures_for_pose,
     check_target,
+    solve_pressures_for_pose,
 )
 from .twist import (
     PressureSolution,

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .twist import _limits, bounded_lstsq, check_weights
 from ..lie.se3 import se3_log_near, so3_log, so3_right_jacobian_inverse
+from .twist import _limits, bounded_lstsq, check_weights
 
 __all__ = ["PoseSolution", "solve_pressures_for_pose", "check_target"]
 
@@ -91,7 +91,9 @@ def check_target(target, position_only: bool) -> tuple[np.ndarray, np.ndarray | 
     if np.abs(t[3] - (0.0, 0.0, 0.0, 1.0)).max() > _RIGID_TOLERANCE:
         raise ValueError(f"target pose is not rigid: its last row is {t[3].tolist()}, not [0, 0, 0, 1]")
     if np.abs(R.T @ R - np.eye(3)).max() > _RIGID_TOLERANCE or np.linalg.det(R) < 0:
-        raise ValueError("target pose is not rigid: its rotation block is not a rotation (R^T R != I or det R != 1)")
+        raise ValueError(
+            "target pose is not rigid: its rotation block is not a rotation (R^T R != I or det R != 1)"
+        )
     return t[:3, 3].copy(), (None if position_only else R.copy())
 
 
@@ -217,8 +219,9 @@ def _step(J, r, x, lam):
     except np.linalg.LinAlgError:
         dx = np.full(n, math.nan)
     if not np.all(np.isfinite(dx)):
-        dx = np.linalg.lstsq(np.concatenate([J, math.sqrt(lam) * np.eye(n)]), np.concatenate([-r, np.zeros(n)]),
-                             rcond=None)[0]
+        dx = np.linalg.lstsq(
+            np.concatenate([J, math.sqrt(lam) * np.eye(n)]), np.concatenate([-r, np.zeros(n)]), rcond=None
+        )[0]
     y = x + dx
     if all(0.0 <= v <= 1.0 for v in y.tolist()):
         return y
@@ -344,9 +347,18 @@ def _arc_twist(position) -> np.ndarray:
     return xi
 
 
-def solve_pressures_for_pose(arm, target, *, position_only: bool = False, weights=None, limits=None, initial=None,
-                             position_tolerance: float = 1e-6, orientation_tolerance: float = 1e-6,
-                             max_iterations: int = _MAX_ITERATIONS) -> PoseSolution:
+def solve_pressures_for_pose(
+    arm,
+    target,
+    *,
+    position_only: bool = False,
+    weights=None,
+    limits=None,
+    initial=None,
+    position_tolerance: float = 1e-6,
+    orientation_tolerance: float = 1e-6,
+    max_iterations: int = _MAX_ITERATIONS,
+) -> PoseSolution:
     """Gauge pressures inside the limits whose tip best reaches ``target`` (see the module
     docstring for the residual and the solver).
 
@@ -404,7 +416,9 @@ def solve_pressures_for_pose(arm, target, *, position_only: bool = False, weight
         message = f"target reached ({what})"
     else:
         message = f"target not reachable: the closest reachable tip has {what} (best of {runs} starts)"
-        at_limit = [name for name, p in zip(arm.actuator_names, pressures.tolist()) if p <= p_min or p >= p_max]
+        at_limit = [
+            name for name, p in zip(arm.actuator_names, pressures.tolist()) if p <= p_min or p >= p_max
+        ]
         if at_limit:
             message += f"; at pressure limit: {', '.join(at_limit)}"
     return PoseSolution(pressures, state[1], pos, ori, feasible, message, iterations, runs)

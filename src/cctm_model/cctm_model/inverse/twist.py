@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
-from collections.abc import Mapping
 from typing import Protocol
 
 import numpy as np
@@ -29,7 +29,6 @@ from ..errors import SolverError
 from ..kinematics.muscle import ContractionModel
 from ..lie.se3 import se3_log_near
 from ..statics.loaded import _vector as _load_vector  # the same checks as solve_loaded
-
 
 
 class _Arm(Protocol):
@@ -44,10 +43,26 @@ class _Arm(Protocol):
 
     def twist_from_lengths(self, lengths) -> np.ndarray: ...
 
-    def solve_loaded(self, pressures=None, *, lengths=None, gravity=..., tip_wrench=None, num: int = 50,
-                     initial_wrench=None): ...
+    def solve_loaded(
+        self,
+        pressures=None,
+        *,
+        lengths=None,
+        gravity=...,
+        tip_wrench=None,
+        num: int = 50,
+        initial_wrench=None,
+    ): ...
 
-__all__ = ["PressureSolution", "bounded_lstsq", "check_weights", "normalized_weights", "solve_pressures", "solve_pressures_loaded"]
+
+__all__ = [
+    "PressureSolution",
+    "bounded_lstsq",
+    "check_weights",
+    "normalized_weights",
+    "solve_pressures",
+    "solve_pressures_loaded",
+]
 
 # Up to this many variables the bounded problem is solved by enumerating its 3^n active sets
 # (729 candidates and 64 pseudo-inverses at n = 6); beyond, scipy's BVLS is faster.
@@ -96,7 +111,9 @@ def normalized_weights(weights) -> np.ndarray:
     that the solution, its residual and its feasibility are the same for weights w and c w
     (c > 0): 1e-200 or 1e200 times the unit weights are the unit weights. None or empty
     means all ones."""
-    if weights is None or (not isinstance(weights, Mapping) and hasattr(weights, "__len__") and len(weights) == 0):
+    if weights is None or (
+        not isinstance(weights, Mapping) and hasattr(weights, "__len__") and len(weights) == 0
+    ):
         return _UNIT_WEIGHTS
     w = check_weights(weights)
     return w / w.max()
@@ -107,8 +124,15 @@ def _limits(arm: _Arm, limits) -> tuple[float, float]:
     if limits is None:
         return full
     p_min, p_max = (float(x) for x in limits)
-    if not (np.isfinite(p_min) and np.isfinite(p_max)) or p_min >= p_max or p_min < full[0] or p_max > full[1]:
-        raise ValueError(f"limits must satisfy {full[0]:.6g} <= p_min < p_max <= {full[1]:.6g} Pa, got {limits}")
+    if (
+        not (np.isfinite(p_min) and np.isfinite(p_max))
+        or p_min >= p_max
+        or p_min < full[0]
+        or p_max > full[1]
+    ):
+        raise ValueError(
+            f"limits must satisfy {full[0]:.6g} <= p_min < p_max <= {full[1]:.6g} Pa, got {limits}"
+        )
     return p_min, p_max
 
 
@@ -132,8 +156,16 @@ def solve_pressures(
 
 
 def solve_pressures_loaded(
-    arm: _Arm, xi_desired, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None, weights=None, tolerance: float = 1e-6,
-    limits: tuple[float, float] | None = None, num: int = 50, max_iterations: int = 20,
+    arm: _Arm,
+    xi_desired,
+    *,
+    gravity=(0.0, 0.0, 0.0),
+    tip_wrench=None,
+    weights=None,
+    tolerance: float = 1e-6,
+    limits: tuple[float, float] | None = None,
+    num: int = 50,
+    max_iterations: int = 20,
 ) -> PressureSolution:
     """Pressures inside the limits whose LOADED tip best matches the tip of xi_desired.
 
@@ -158,7 +190,9 @@ def solve_pressures_loaded(
     delta = 1e-6 * max(abs(hi), abs(lo))  # [m] finite-difference step of one length
 
     def tip_twist(lengths, wrench):
-        sol = arm.solve_loaded(lengths=lengths, gravity=gravity, tip_wrench=tip_wrench, num=num, initial_wrench=wrench)
+        sol = arm.solve_loaded(
+            lengths=lengths, gravity=gravity, tip_wrench=tip_wrench, num=num, initial_wrench=wrench
+        )
         if not sol.converged:
             return None, None
         return se3_log_near(sol.tip_pose, xi_d), sol.wrenches[0]
@@ -169,7 +203,9 @@ def solve_pressures_loaded(
     lengths = unloaded.lengths
     twist, wrench = tip_twist(lengths, None)
     if twist is None:
-        raise SolverError("the loaded equilibrium does not converge at the unloaded solution's pressures (load too large?)")
+        raise SolverError(
+            "the loaded equilibrium does not converge at the unloaded solution's pressures (load too large?)"
+        )
     c = cost(twist)
     iterations = 0
     for iterations in range(1, max_iterations + 1):
@@ -187,7 +223,9 @@ def solve_pressures_loaded(
             t_plus, _ = tip_twist(plus, wrench)
             t_minus, _ = tip_twist(minus, wrench)
             if t_plus is None or t_minus is None:
-                raise SolverError("the loaded equilibrium does not converge near the current pressures (load too large?)")
+                raise SolverError(
+                    "the loaded equilibrium does not converge near the current pressures (load too large?)"
+                )
             J[:, i] = (t_plus - t_minus) / (plus[i] - minus[i])
         # Gauss-Newton on the linearised tip: the same bounded problem as the unloaded one.
         target = bounded_lstsq(w[:, None] * J, w * (J @ lengths - (twist - xi_d)), lo, hi)
@@ -207,11 +245,22 @@ def solve_pressures_loaded(
             break
     pressures = _pressures(arm, lengths, p_min, p_max)
     lengths = arm.free_lengths(pressures)
-    sol = arm.solve_loaded(lengths=lengths, gravity=gravity, tip_wrench=tip_wrench, num=num, initial_wrench=wrench)
+    sol = arm.solve_loaded(
+        lengths=lengths, gravity=gravity, tip_wrench=tip_wrench, num=num, initial_wrench=wrench
+    )
     if not sol.converged:  # the clip moved the lengths by rounding only: this should not happen
         raise ValueError(f"the loaded equilibrium at the solved pressures did not converge: {sol.message}")
-    return _solution(arm, xi_d, w, tolerance, (p_min, p_max), pressures, lengths, se3_log_near(sol.tip_pose, xi_d),
-                     f" (loaded model, {iterations} Gauss-Newton iterations)")
+    return _solution(
+        arm,
+        xi_d,
+        w,
+        tolerance,
+        (p_min, p_max),
+        pressures,
+        lengths,
+        se3_log_near(sol.tip_pose, xi_d),
+        f" (loaded model, {iterations} Gauss-Newton iterations)",
+    )
 
 
 def _loads_the_arm(gravity, tip_wrench) -> bool:

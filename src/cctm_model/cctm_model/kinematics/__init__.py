@@ -2,13 +2,13 @@
 
 from .backbone import (
     BackboneShape,
-    backbone_shape,
     backbone_poses,
+    backbone_shape,
 )
 from .muscle import (
     ContractionModel,
-    fit_contraction,
     NotMonotonicError,
+    fit_contraction,
 )
 
 __all__ = [

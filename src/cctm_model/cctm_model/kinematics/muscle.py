@@ -63,7 +63,9 @@ class ContractionModel:
         if not coeffs or not all(np.isfinite(coeffs)):
             raise ValueError("coefficients must be a non-empty list of finite numbers")
         if not (np.isfinite(p_min) and np.isfinite(p_max) and p_max > p_min):
-            raise ValueError(f"pressure_range must be [p_min, p_max] with p_max > p_min, got {self.pressure_range}")
+            raise ValueError(
+                f"pressure_range must be [p_min, p_max] with p_max > p_min, got {self.pressure_range}"
+            )
         if not (np.isfinite(self.pressure_scale) and self.pressure_scale > 0):
             raise ValueError(f"pressure_scale must be > 0, got {self.pressure_scale}")
         _set_polynomials(self)
@@ -123,7 +125,9 @@ class ContractionModel:
 
     def slope(self, p) -> np.ndarray:
         """dl/dp [m/Pa] at gauge pressure p [Pa]."""
-        return _horner(self._slope_coefs, real_array(p, "pressures") / self.pressure_scale) / self.pressure_scale
+        return (
+            _horner(self._slope_coefs, real_array(p, "pressures") / self.pressure_scale) / self.pressure_scale
+        )
 
     def pressure(self, length) -> np.ndarray:
         """Inverse q(l): gauge pressure [Pa] whose free length is ``length`` [m].
@@ -132,8 +136,10 @@ class ContractionModel:
         table lookup, bracketed by the table cell, to machine precision.
         """
         if self._table is None:  # an unconstrained fit (fit_contraction(monotonic=False))
-            raise NotMonotonicError("this contraction model was fitted with monotonic=False and is not checked "
-                                    "to be monotonic: it has no inverse q(l); fit it with monotonic=True")
+            raise NotMonotonicError(
+                "this contraction model was fitted with monotonic=False and is not checked "
+                "to be monotonic: it has no inverse q(l); fit it with monotonic=True"
+            )
         length = real_array(length, "lengths")
         if length.size <= _SCALAR_INVERSE_MAX:
             values = [self._pressure_at(x) for x in length.ravel().tolist()]
@@ -259,7 +265,9 @@ def fit_contraction(
         lambda c: 0.5 * np.sum((V @ c - l) ** 2),
         coef,
         jac=lambda c: V.T @ (V @ c - l),
-        constraints=[{"type": "ineq", "fun": lambda c: trend * (dV @ c) - margin, "jac": lambda c: trend * dV}],
+        constraints=[
+            {"type": "ineq", "fun": lambda c: trend * (dV @ c) - margin, "jac": lambda c: trend * dV}
+        ],
         method="SLSQP",
         options={"ftol": 1e-15, "maxiter": 1000},
     )

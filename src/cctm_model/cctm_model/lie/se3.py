@@ -259,13 +259,19 @@ def so3_right_jacobian_inverse(w: np.ndarray) -> np.ndarray:
     if w.shape == (3,):
         wx, wy, wz = w.tolist()
         t = math.sqrt(wx * wx + wy * wy + wz * wz)
-        f = 1.0 / 12.0 + t * t / 720.0 if t < _SMALL_ANGLE else 1.0 / (t * t) - (1.0 + math.cos(t)) / (2.0 * t * math.sin(t))
+        f = (
+            1.0 / 12.0 + t * t / 720.0
+            if t < _SMALL_ANGLE
+            else 1.0 / (t * t) - (1.0 + math.cos(t)) / (2.0 * t * math.sin(t))
+        )
         W = np.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]])
         return np.eye(3) + 0.5 * W + f * (W @ W)
     theta = np.linalg.norm(w, axis=-1)
     small = theta < _SMALL_ANGLE
     t = np.where(small, 1.0, theta)
-    f = np.where(small, 1.0 / 12.0 + theta**2 / 720.0, 1.0 / (t * t) - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t)))
+    f = np.where(
+        small, 1.0 / 12.0 + theta**2 / 720.0, 1.0 / (t * t) - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t))
+    )
     W = skew(w)
     return np.eye(3) + 0.5 * W + f[..., None, None] * (W @ W)
 
@@ -288,9 +294,12 @@ def se3_right_jacobian(xi: np.ndarray) -> np.ndarray:
     WV, VW = W @ V, V @ W
     WVW = WV @ W
     WW = W @ W
-    Q = (-0.5 * V + c[..., None, None] * (WV + VW - WVW)
-         - d[..., None, None] * (W @ WV + VW @ W - 3.0 * WVW)
-         + e[..., None, None] * (WVW @ W + W @ WVW))
+    Q = (
+        -0.5 * V
+        + c[..., None, None] * (WV + VW - WVW)
+        - d[..., None, None] * (W @ WV + VW @ W - 3.0 * WVW)
+        + e[..., None, None] * (WVW @ W + W @ WVW)
+    )
     out = np.zeros(xi.shape[:-1] + (6, 6))
     J = np.eye(3) - b[..., None, None] * W + c[..., None, None] * WW
     out[..., :3, :3] = J
@@ -384,10 +393,42 @@ def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     # Four candidate formulas; each is well conditioned where its component is largest.
     q = np.stack(
         [
-            np.stack([1 + m00 - m11 - m22, R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 2, 1] - R[..., 1, 2]], -1),
-            np.stack([R[..., 0, 1] + R[..., 1, 0], 1 - m00 + m11 - m22, R[..., 1, 2] + R[..., 2, 1], R[..., 0, 2] - R[..., 2, 0]], -1),
-            np.stack([R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1], 1 - m00 - m11 + m22, R[..., 1, 0] - R[..., 0, 1]], -1),
-            np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1], 1 + m00 + m11 + m22], -1),
+            np.stack(
+                [
+                    1 + m00 - m11 - m22,
+                    R[..., 0, 1] + R[..., 1, 0],
+                    R[..., 0, 2] + R[..., 2, 0],
+                    R[..., 2, 1] - R[..., 1, 2],
+                ],
+                -1,
+            ),
+            np.stack(
+                [
+                    R[..., 0, 1] + R[..., 1, 0],
+                    1 - m00 + m11 - m22,
+                    R[..., 1, 2] + R[..., 2, 1],
+                    R[..., 0, 2] - R[..., 2, 0],
+                ],
+                -1,
+            ),
+            np.stack(
+                [
+                    R[..., 0, 2] + R[..., 2, 0],
+                    R[..., 1, 2] + R[..., 2, 1],
+                    1 - m00 - m11 + m22,
+                    R[..., 1, 0] - R[..., 0, 1],
+                ],
+                -1,
+            ),
+            np.stack(
+                [
+                    R[..., 2, 1] - R[..., 1, 2],
+                    R[..., 0, 2] - R[..., 2, 0],
+                    R[..., 1, 0] - R[..., 0, 1],
+                    1 + m00 + m11 + m22,
+                ],
+                -1,
+            ),
         ],
         axis=-2,
     )

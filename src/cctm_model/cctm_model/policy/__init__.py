@@ -1,8 +1,8 @@
 """Node policy, pure classes beside the core: assembling pressure sets (pressure_set), setpoint ramps (setpoint_ramp), rate limits (rate_limit)."""
 
 from .pressure_set import (
-    Level,
     InputCheck,
+    Level,
     PressureSet,
     PressureSetAssembler,
     Transition,

@@ -115,7 +115,9 @@ class PressureSetAssembler:
         self.sync_tolerance = sync_tolerance
         self.every_set = bool(every_set)
         self._samples = [_Sample() for _ in self.actuator_names]
-        self._logged: list[Level | None] = [None] * len(self.actuator_names)  # last level reported per actuator
+        self._logged: list[Level | None] = [None] * len(
+            self.actuator_names
+        )  # last level reported per actuator
         self._transitions: list[Transition] = []
         self._last: PressureSet | None = None  # the last set handed out
         self._last_taken_ns: int | None = None  # receipt clock [ns] when it was taken
@@ -229,8 +231,11 @@ class PressureSetAssembler:
         lo, hi = self.pressure_range
         gauge = absolute - self._atmosphere
         if gauge < lo - self._tolerance or gauge > hi + self._tolerance:
-            return InputCheck(Level.ERROR, "out of range",
-                              f"gauge pressure {gauge:.0f} Pa outside [{lo:.0f}, {hi:.0f}] Pa (absolute {absolute:.0f} Pa)")
+            return InputCheck(
+                Level.ERROR,
+                "out of range",
+                f"gauge pressure {gauge:.0f} Pa outside [{lo:.0f}, {hi:.0f}] Pa (absolute {absolute:.0f} Pa)",
+            )
         gauge = min(max(gauge, lo), hi)  # regulator noise around the ends of the range
         return InputCheck(Level.OK, "ok", f"gauge pressure {gauge:.0f} Pa", gauge=gauge)
 
@@ -241,7 +246,12 @@ class PressureSetAssembler:
             return _NO_DATA
         age = (now_ns - smp.received_ns) * 1e-9
         if now_ns - smp.received_ns > self._stale_ns:
-            return InputCheck(Level.ERROR, "stale", f"stale: no pressure for {age:.2f} s (stale_timeout {self.stale_timeout:g} s)", age=age)
+            return InputCheck(
+                Level.ERROR,
+                "stale",
+                f"stale: no pressure for {age:.2f} s (stale_timeout {self.stale_timeout:g} s)",
+                age=age,
+            )
         c = smp.value_check
         return InputCheck(c.level, c.short, c.message, c.gauge, age)
 
@@ -264,9 +274,12 @@ class PressureSetAssembler:
         since = self._last_taken_ns if self._last_taken_ns is not None else self._complete_ns
         if since is None or now_ns - since <= self._stale_ns:
             return _SYNC_OK
-        return InputCheck(Level.WARN, "unsynchronized",
-                          f"inputs not synchronized: stamps spread {self.stamp_spread():.4f} s > sync_tolerance "
-                          f"{self.sync_tolerance:g} s (no consistent set for {(now_ns - since) * 1e-9:.2f} s)")
+        return InputCheck(
+            Level.WARN,
+            "unsynchronized",
+            f"inputs not synchronized: stamps spread {self.stamp_spread():.4f} s > sync_tolerance "
+            f"{self.sync_tolerance:g} s (no consistent set for {(now_ns - since) * 1e-9:.2f} s)",
+        )
 
     def stamp_spread(self) -> float:
         """[s] newest minus oldest header stamp of the latest samples; NaN until every

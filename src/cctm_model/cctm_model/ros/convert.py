@@ -8,14 +8,20 @@ from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
-from ..topics import absolute_from_gauge, ns_to_sec_nanosec
 from ..lie.se3 import matrix_to_quaternion, quaternion_to_matrix
+from ..topics import absolute_from_gauge, ns_to_sec_nanosec
 
 
-def fluid_pressure(gauge: float, atmosphere: float, stamp: Time, frame_id: str, variance: float = 0.0) -> FluidPressure:
+def fluid_pressure(
+    gauge: float, atmosphere: float, stamp: Time, frame_id: str, variance: float = 0.0
+) -> FluidPressure:
     """Gauge pressure [Pa] -> FluidPressure carrying the absolute pressure (gauge + atmosphere) [Pa];
     ``variance`` [Pa^2] of the absolute reading (0 = unknown, as the message defines)."""
-    return FluidPressure(header=Header(stamp=stamp, frame_id=frame_id), fluid_pressure=absolute_from_gauge(float(gauge), atmosphere), variance=float(variance))
+    return FluidPressure(
+        header=Header(stamp=stamp, frame_id=frame_id),
+        fluid_pressure=absolute_from_gauge(float(gauge), atmosphere),
+        variance=float(variance),
+    )
 
 
 def pose_from_matrix(T: np.ndarray) -> Pose:
@@ -28,13 +34,17 @@ def poses_from_matrices(Ts: np.ndarray) -> list[Pose]:
     conversion: a per-pose numpy call costs ~50 us, which made most of model_node's latency."""
     Ts = np.asarray(Ts, dtype=float)
     rows = np.concatenate([Ts[:, :3, 3], matrix_to_quaternion(Ts[:, :3, :3])], axis=1).tolist()
-    return [Pose(position=Point(x=px, y=py, z=pz), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
-            for px, py, pz, qx, qy, qz, qw in rows]
+    return [
+        Pose(position=Point(x=px, y=py, z=pz), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+        for px, py, pz, qx, qy, qz, qw in rows
+    ]
 
 
 def matrix_from_pose(pose: Pose) -> np.ndarray:
     """geometry_msgs/Pose -> 4x4 homogeneous transform (quaternion normalised; zero = identity)."""
-    q = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w], dtype=float)
+    q = np.array(
+        [pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w], dtype=float
+    )
     T = np.eye(4)
     if np.any(q):
         T[:3, :3] = quaternion_to_matrix(q)

@@ -20,7 +20,9 @@ from .runtime import set_timer_rate
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
 
-def status(name: str, level: int, message: str, hardware_id: str = "", values: Mapping[str, object] | None = None) -> DiagnosticStatus:
+def status(
+    name: str, level: int, message: str, hardware_id: str = "", values: Mapping[str, object] | None = None
+) -> DiagnosticStatus:
     """One DiagnosticStatus; ``values`` become KeyValue pairs (str() of each value)."""
     return DiagnosticStatus(
         level=bytes([int(level)]),
@@ -42,7 +44,9 @@ class DiagnosticsPublisher:
     :meth:`update`, at once whenever the caller's cheap summary of levels changes.
     ``arm_name``: the arm the node serves, its statuses' hardware_id (with the namespace)."""
 
-    def __init__(self, node: Node, period: float, collect: Callable[[], list[DiagnosticStatus]], arm_name: str):
+    def __init__(
+        self, node: Node, period: float, collect: Callable[[], list[DiagnosticStatus]], arm_name: str
+    ):
         self._node = node
         self._collect = collect
         namespace = node.get_namespace()
@@ -57,7 +61,9 @@ class DiagnosticsPublisher:
         """The status name of ``item`` of this node: '<ns>/<node>: <item>'."""
         return diagnostic_name(self._namespace, self._node_name, item)
 
-    def status(self, item: str, level: int, message: str, values: Mapping[str, object] | None = None) -> DiagnosticStatus:
+    def status(
+        self, item: str, level: int, message: str, values: Mapping[str, object] | None = None
+    ) -> DiagnosticStatus:
         """A status of this node about ``item``, named and hardware-identified by the suite's rule."""
         return status(self.name(item), level, message, self.hardware_id, values)
 

@@ -38,26 +38,53 @@ class FitNode(Node):
         super().__init__(self.NODE_NAME, **kwargs)
         self._arm = arm = params.declare_arm(self)
         if arm.tags is None:
-            raise StartupError(f"arm {arm.name!r} has no tag layout: add a 'tags:' section to its YAML (see the README)")
+            raise StartupError(
+                f"arm {arm.name!r} has no tag layout: add a 'tags:' section to its YAML (see the README)"
+            )
         self._base_frame = params.declare(
-            self, "base_frame_id", topics.arm_base_frame(self.get_namespace()),
+            self,
+            "base_frame_id",
+            topics.arm_base_frame(self.get_namespace()),
             "Frame of the arm base: detections in it are fitted as they are; frame_id of the outputs. "
             "Default <ns>/arm_base (arm_base in the root namespace), as model_node's frame_id and camera_sim's frame_id.",
-            constraints="a tf2 frame id: non-empty, no leading '/'")
-        extrinsic = params.declare(self, "camera_to_base", [],
-                                   "Known camera -> arm base transform [x y z roll pitch yaw] (m, rad; the camera frame's pose "
-                                   "in the base frame); empty = align every capture by the layout's base tag.",
-                                   array_of=float, constraints="0 or 6 values")
-        self._orientations = params.declare(self, "use_orientations", False,
-                                            "Fit the tag orientations too (positions only: the paper's fit).")
-        self._robust = params.declare(self, "robust", True, "Robust loss, and tags far off the fit rejected as outliers.")
-        self._num_samples = params.declare(self, "num_samples", 20, "Poses of measured/backbone from s=0 to s=1.", range_=(2, 1000))
-        self._rms_warn = params.declare(self, "rms_warning", 0.02,
-                                        "[m] RMS tag residual above which the fit is reported as a WARN.", range_=(0.0, 10.0))
-        diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
-                                     range_=(0.05, 60.0))
-        validators = {"camera_to_base": lambda v: params.reason(pose_from_xyz_rpy, v) if len(v) else None,
-                      "base_frame_id": topics.frame_id_problem}
+            constraints="a tf2 frame id: non-empty, no leading '/'",
+        )
+        extrinsic = params.declare(
+            self,
+            "camera_to_base",
+            [],
+            "Known camera -> arm base transform [x y z roll pitch yaw] (m, rad; the camera frame's pose "
+            "in the base frame); empty = align every capture by the layout's base tag.",
+            array_of=float,
+            constraints="0 or 6 values",
+        )
+        self._orientations = params.declare(
+            self, "use_orientations", False, "Fit the tag orientations too (positions only: the paper's fit)."
+        )
+        self._robust = params.declare(
+            self, "robust", True, "Robust loss, and tags far off the fit rejected as outliers."
+        )
+        self._num_samples = params.declare(
+            self, "num_samples", 20, "Poses of measured/backbone from s=0 to s=1.", range_=(2, 1000)
+        )
+        self._rms_warn = params.declare(
+            self,
+            "rms_warning",
+            0.02,
+            "[m] RMS tag residual above which the fit is reported as a WARN.",
+            range_=(0.0, 10.0),
+        )
+        diag_period = params.declare(
+            self,
+            "diagnostics_period",
+            1.0,
+            "Period [s] of /diagnostics (also sent on a level change).",
+            range_=(0.05, 60.0),
+        )
+        validators = {
+            "camera_to_base": lambda v: params.reason(pose_from_xyz_rpy, v) if len(v) else None,
+            "base_frame_id": topics.frame_id_problem,
+        }
         params.check_values(self, validators)
         self._extrinsic = pose_from_xyz_rpy(extrinsic) if len(extrinsic) else None
 
@@ -74,15 +101,26 @@ class FitNode(Node):
         self._diag.update(self._outcome[0])
         self.get_logger().info(
             f"fitting {len(arm.tags.ids)} tags of arm {arm.name!r} on {self._sub.topic_name}; "
-            + ("camera frame by the given camera_to_base" if self._extrinsic is not None else
-               f"camera frame by base tag {arm.tags.base}" if arm.tags.base is not None else "poses expected in the base frame"))
+            + (
+                "camera frame by the given camera_to_base"
+                if self._extrinsic is not None
+                else f"camera frame by base tag {arm.tags.base}"
+                if arm.tags.base is not None
+                else "poses expected in the base frame"
+            )
+        )
 
     def _on_params(self, changed: dict) -> None:
         if "camera_to_base" in changed:
             values = changed["camera_to_base"]
             self._extrinsic = pose_from_xyz_rpy(values) if len(values) else None
-        for name, attr in (("base_frame_id", "_base_frame"), ("use_orientations", "_orientations"), ("robust", "_robust"),
-                           ("num_samples", "_num_samples"), ("rms_warning", "_rms_warn")):
+        for name, attr in (
+            ("base_frame_id", "_base_frame"),
+            ("use_orientations", "_orientations"),
+            ("robust", "_robust"),
+            ("num_samples", "_num_samples"),
+            ("rms_warning", "_rms_warn"),
+        ):
             if name in changed:
                 setattr(self, attr, changed[name])
         if "diagnostics_period" in changed:
@@ -100,9 +138,15 @@ class FitNode(Node):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             try:
-                fit = self._arm.fit_tags(ids, poses, frame="base" if in_base else "camera",
-                                         base_transform=None if in_base else self._extrinsic, xi0=self._xi,
-                                         orientations=self._orientations, robust=self._robust)
+                fit = self._arm.fit_tags(
+                    ids,
+                    poses,
+                    frame="base" if in_base else "camera",
+                    base_transform=None if in_base else self._extrinsic,
+                    xi0=self._xi,
+                    orientations=self._orientations,
+                    robust=self._robust,
+                )
             except (FitError, ValueError) as exc:
                 self._fail(f"no fit: {exc}")
                 return
@@ -112,11 +156,20 @@ class FitNode(Node):
         self._fits += 1
         self._publish(msg.header.stamp, fit)
         used = len(ids) - len(fit.outliers)
-        values = {"tags seen": f"{len(ids)} of {len(self._arm.tags.ids)}", "tags used": used,
-                  "rms residual [m]": f"{fit.rms:.4f}", "outliers": ", ".join(map(str, fit.outliers)) or "none",
-                  "fits": self._fits, "failed captures": self._failures}
+        values = {
+            "tags seen": f"{len(ids)} of {len(self._arm.tags.ids)}",
+            "tags used": used,
+            "rms residual [m]": f"{fit.rms:.4f}",
+            "outliers": ", ".join(map(str, fit.outliers)) or "none",
+            "fits": self._fits,
+            "failed captures": self._failures,
+        }
         if fit.rms > self._rms_warn:
-            self._record(diag.WARN, f"fit RMS {fit.rms * 1e3:.1f} mm above rms_warning {self._rms_warn * 1e3:.1f} mm", values)
+            self._record(
+                diag.WARN,
+                f"fit RMS {fit.rms * 1e3:.1f} mm above rms_warning {self._rms_warn * 1e3:.1f} mm",
+                values,
+            )
         elif fit.outliers:
             self._record(diag.OK, f"fitted, outliers rejected: {values['outliers']}", values)
         else:
@@ -140,10 +193,17 @@ class FitNode(Node):
         backbone = PoseArray(poses=poses_from_matrices(poses))
         backbone.header = twist.header
         shape = self._arm.shape(xi)
-        state = EquilibriumState(header=twist.header, twist=twist.twist, actuator_names=list(self._arm.actuator_names),
-                                 arc_length=shape.arc_length, curvature=shape.curvature,
-                                 bending_plane_angle=shape.bending_plane_angle, torsion=shape.torsion,
-                                 helix_radius=shape.helix_radius, helix_pitch=shape.helix_pitch)
+        state = EquilibriumState(
+            header=twist.header,
+            twist=twist.twist,
+            actuator_names=list(self._arm.actuator_names),
+            arc_length=shape.arc_length,
+            curvature=shape.curvature,
+            bending_plane_angle=shape.bending_plane_angle,
+            torsion=shape.torsion,
+            helix_radius=shape.helix_radius,
+            helix_pitch=shape.helix_pitch,
+        )
         state.tip_pose = backbone.poses[-1]
         q = state.tip_pose.orientation
         q.x, q.y, q.z, q.w = so3_exp_quaternion(xi[3:]).tolist()  # the rotation of exp(xi), exactly

@@ -32,10 +32,17 @@ from cctm_msgs.srv import SolvePose, SolvePressures
 
 from ..inverse.twist import check_weights
 from ..policy.setpoint_ramp import SetpointRamp, check_limits
+from ..topics import (
+    DESIRED_POSE,
+    DESIRED_POSITION,
+    DESIRED_TWIST,
+    SETPOINT,
+    SOLVE_POSE,
+    SOLVE_PRESSURES,
+    STANDARD_ATMOSPHERE,
+)
 from . import diagnostics as diag
 from . import params
-from ..topics import (DESIRED_POSE, DESIRED_POSITION, DESIRED_TWIST, SETPOINT, SOLVE_POSE, SOLVE_PRESSURES,
-                        STANDARD_ATMOSPHERE)
 from .convert import fluid_pressure, matrix_from_pose, pose_from_matrix, twist_from_msg, twist_to_msg
 from .runtime import StartupError, run_node, set_timer_rate
 
@@ -48,48 +55,110 @@ class InverseNode(Node):
         self._arm = arm = params.declare_arm(self)
         lo, hi = arm.pressure_limits
         self._range = (lo, hi)
-        self._atm = params.declare(self, "atmospheric_pressure", STANDARD_ATMOSPHERE,
-                                   "Ambient pressure [Pa] added to the gauge solution (setpoints are absolute).",
-                                   range_=(50e3, 120e3))
-        p_min = params.declare(self, "pressure_min", float(lo),
-                               f"Lowest gauge setpoint [Pa], inside the muscle's range [{lo:.0f}, {hi:.0f}] Pa, < pressure_max.",
-                               range_=(lo, hi))
-        p_max = params.declare(self, "pressure_max", float(hi),
-                               f"Highest gauge setpoint [Pa], inside the muscle's range [{lo:.0f}, {hi:.0f}] Pa, > pressure_min.",
-                               range_=(lo, hi))
-        slew = params.declare(self, "max_slew_rate", 0.0, "Fastest setpoint change [Pa/s]; 0 = jump to the target.",
-                              range_=(0.0, 1e9))
-        self._rate = params.declare(self, "setpoint_rate", 50.0, "Setpoint publication rate [Hz] (held target included).",
-                                    range_=(0.1, 1000.0))
-        self._tolerance = params.declare(self, "feasibility_tolerance", 1e-6,
-                                         "Weighted twist residual up to which a request counts as reached [m, rad] (weights scaled to a largest of 1).",
-                                         range_=(0.0, 1e6))
-        self._weights = params.declare(self, "default_weights", [1.0] * 6,
-                                       "Weights of [vx vy vz wx wy wz] in the fit when a request gives none (each >= 0, not all 0; only their ratios matter).",
-                                       array_of=float, constraints="6 entries, each >= 0, not all 0")
-        topics = params.declare(self, "setpoint_topics", [],
-                                f"Setpoint topic of each actuator ({', '.join(arm.actuator_names)}); empty = regulators/<actuator>/setpoint.",
-                                array_of=str, read_only=True)
+        self._atm = params.declare(
+            self,
+            "atmospheric_pressure",
+            STANDARD_ATMOSPHERE,
+            "Ambient pressure [Pa] added to the gauge solution (setpoints are absolute).",
+            range_=(50e3, 120e3),
+        )
+        p_min = params.declare(
+            self,
+            "pressure_min",
+            float(lo),
+            f"Lowest gauge setpoint [Pa], inside the muscle's range [{lo:.0f}, {hi:.0f}] Pa, < pressure_max.",
+            range_=(lo, hi),
+        )
+        p_max = params.declare(
+            self,
+            "pressure_max",
+            float(hi),
+            f"Highest gauge setpoint [Pa], inside the muscle's range [{lo:.0f}, {hi:.0f}] Pa, > pressure_min.",
+            range_=(lo, hi),
+        )
+        slew = params.declare(
+            self,
+            "max_slew_rate",
+            0.0,
+            "Fastest setpoint change [Pa/s]; 0 = jump to the target.",
+            range_=(0.0, 1e9),
+        )
+        self._rate = params.declare(
+            self,
+            "setpoint_rate",
+            50.0,
+            "Setpoint publication rate [Hz] (held target included).",
+            range_=(0.1, 1000.0),
+        )
+        self._tolerance = params.declare(
+            self,
+            "feasibility_tolerance",
+            1e-6,
+            "Weighted twist residual up to which a request counts as reached [m, rad] (weights scaled to a largest of 1).",
+            range_=(0.0, 1e6),
+        )
+        self._weights = params.declare(
+            self,
+            "default_weights",
+            [1.0] * 6,
+            "Weights of [vx vy vz wx wy wz] in the fit when a request gives none (each >= 0, not all 0; only their ratios matter).",
+            array_of=float,
+            constraints="6 entries, each >= 0, not all 0",
+        )
+        topics = params.declare(
+            self,
+            "setpoint_topics",
+            [],
+            f"Setpoint topic of each actuator ({', '.join(arm.actuator_names)}); empty = regulators/<actuator>/setpoint.",
+            array_of=str,
+            read_only=True,
+        )
         self._use_loaded = params.declare(
-            self, "use_loaded_model", False,
+            self,
+            "use_loaded_model",
+            False,
             "true: a target is the tip of the LOADED arm (gravity on its mass and tip_mass): the pressures put the "
-            "loaded tip at exp(twist); false: the paper's unloaded model (the default).")
-        gravity, tip_mass, load_validators = params.declare_load(self, arm, "used when use_loaded_model is true.")
-        self._frame_id = params.declare(self, "frame_id", "arm_base",
-                                        "The arm's base frame: desired_pose, desired_position and solve_pose targets "
-                                        "must carry it as header.frame_id (anything else is refused); non-empty.")
-        self._position_tolerance = params.declare(self, "position_tolerance", 1e-6,
-                                                  "Tip position error [m] up to which a tip target counts as reached.",
-                                                  range_=(0.0, 10.0))
-        self._orientation_tolerance = params.declare(self, "orientation_tolerance", 1e-6,
-                                                     "Tip orientation error [rad] up to which a pose target counts as reached.",
-                                                     range_=(0.0, 3.2))
-        self._diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
-                                           range_=(0.05, 60.0))
+            "loaded tip at exp(twist); false: the paper's unloaded model (the default).",
+        )
+        gravity, tip_mass, load_validators = params.declare_load(
+            self, arm, "used when use_loaded_model is true."
+        )
+        self._frame_id = params.declare(
+            self,
+            "frame_id",
+            "arm_base",
+            "The arm's base frame: desired_pose, desired_position and solve_pose targets "
+            "must carry it as header.frame_id (anything else is refused); non-empty.",
+        )
+        self._position_tolerance = params.declare(
+            self,
+            "position_tolerance",
+            1e-6,
+            "Tip position error [m] up to which a tip target counts as reached.",
+            range_=(0.0, 10.0),
+        )
+        self._orientation_tolerance = params.declare(
+            self,
+            "orientation_tolerance",
+            1e-6,
+            "Tip orientation error [rad] up to which a pose target counts as reached.",
+            range_=(0.0, 3.2),
+        )
+        self._diag_period = params.declare(
+            self,
+            "diagnostics_period",
+            1.0,
+            "Period [s] of /diagnostics (also sent on a level change).",
+            range_=(0.05, 60.0),
+        )
         inside = self._inside_range
-        validators = {"pressure_min": inside, "pressure_max": inside,
-                      "default_weights": lambda w: params.reason(check_weights, w),
-                      "frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name", **load_validators}
+        validators = {
+            "pressure_min": inside,
+            "pressure_max": inside,
+            "default_weights": lambda w: params.reason(check_weights, w),
+            "frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name",
+            **load_validators,
+        }
         params.check_values(self, validators)
         self._set_load(gravity, tip_mass)
         try:
@@ -105,17 +174,24 @@ class InverseNode(Node):
         self._sub = self.create_subscription(TwistStamped, DESIRED_TWIST, self._on_desired, 10)
         self._srv = self.create_service(SolvePressures, SOLVE_PRESSURES, self._on_solve)
         self._pose_sub = self.create_subscription(PoseStamped, DESIRED_POSE, self._on_desired_pose, 10)
-        self._position_sub = self.create_subscription(PointStamped, DESIRED_POSITION, self._on_desired_position, 10)
+        self._position_sub = self.create_subscription(
+            PointStamped, DESIRED_POSITION, self._on_desired_position, 10
+        )
         self._pose_srv = self.create_service(SolvePose, SOLVE_POSE, self._on_solve_pose)
         self._timer = self.create_timer(1.0 / self._rate, self._on_timer)
         self._diag = diag.DiagnosticsPublisher(self, self._diag_period, self._statuses, arm.name)
         params.install_validators(self, validators, self._on_params)
         # Both limits may come in one atomic set: compare the new values with each other.
-        params.install_joint_check(self, ("pressure_min", "pressure_max"),
-                                   lambda v: params.reason(check_limits, v["pressure_min"], v["pressure_max"]), "limits")
+        params.install_joint_check(
+            self,
+            ("pressure_min", "pressure_max"),
+            lambda v: params.reason(check_limits, v["pressure_min"], v["pressure_max"]),
+            "limits",
+        )
         self._diag.update(self._outcome[0])
         self.get_logger().info(
-            f"setpoints on {', '.join(p.topic_name for p in self._pubs)} in [{p_min:.0f}, {p_max:.0f}] Pa gauge")
+            f"setpoints on {', '.join(p.topic_name for p in self._pubs)} in [{p_min:.0f}, {p_max:.0f}] Pa gauge"
+        )
 
     # --- parameters ----------------------------------------------------------------------
 
@@ -129,9 +205,14 @@ class InverseNode(Node):
     def _on_params(self, changed: dict) -> None:
         # Called after the set passed rclpy's ranges, the validators and the joint limits
         # check (the ramp's own check_limits), so the ramp's checks pass here too.
-        for name, attr in (("atmospheric_pressure", "_atm"), ("feasibility_tolerance", "_tolerance"),
-                           ("default_weights", "_weights"), ("position_tolerance", "_position_tolerance"),
-                           ("orientation_tolerance", "_orientation_tolerance"), ("frame_id", "_frame_id")):
+        for name, attr in (
+            ("atmospheric_pressure", "_atm"),
+            ("feasibility_tolerance", "_tolerance"),
+            ("default_weights", "_weights"),
+            ("position_tolerance", "_position_tolerance"),
+            ("orientation_tolerance", "_orientation_tolerance"),
+            ("frame_id", "_frame_id"),
+        ):
             if name in changed:
                 setattr(self, attr, changed[name])
         if "max_slew_rate" in changed:
@@ -149,7 +230,9 @@ class InverseNode(Node):
         if "use_loaded_model" in changed:
             self._use_loaded = changed["use_loaded_model"]
         if "gravity" in changed or "tip_mass" in changed:
-            self._set_load(changed.get("gravity", self._gravity), changed.get("tip_mass", self._loaded_arm.spec.tip_mass))
+            self._set_load(
+                changed.get("gravity", self._gravity), changed.get("tip_mass", self._loaded_arm.spec.tip_mass)
+            )
         if "setpoint_rate" in changed:
             self._rate = changed["setpoint_rate"]
             set_timer_rate(self._timer, self._rate)
@@ -174,9 +257,16 @@ class InverseNode(Node):
         if self._use_loaded and any(self._gravity):
             # Tens of ms (a Gauss-Newton over loaded solves), inside this callback: setpoint
             # ticks wait for it, which the ramp's nominal period makes harmless.
-            return self._loaded_arm.solve_pressures_loaded(xi, gravity=self._gravity, weights=weights,
-                                                           tolerance=self._tolerance, limits=self._ramp.limits)
-        return self._arm.solve_pressures(xi, weights=weights, tolerance=self._tolerance, limits=self._ramp.limits)
+            return self._loaded_arm.solve_pressures_loaded(
+                xi,
+                gravity=self._gravity,
+                weights=weights,
+                tolerance=self._tolerance,
+                limits=self._ramp.limits,
+            )
+        return self._arm.solve_pressures(
+            xi, weights=weights, tolerance=self._tolerance, limits=self._ramp.limits
+        )
 
     def _record(self, level: int, message: str, values: dict) -> None:
         self._outcome = (level, message, values)
@@ -211,8 +301,11 @@ class InverseNode(Node):
         return response
 
     def _record_solution(self, sol, source: str) -> None:
-        values = {"source": source, "residual": f"{sol.residual:.6g}",
-                  "pressures [Pa]": ", ".join(f"{p:.0f}" for p in sol.pressures)}
+        values = {
+            "source": source,
+            "residual": f"{sol.residual:.6g}",
+            "pressures [Pa]": ", ".join(f"{p:.0f}" for p in sol.pressures),
+        }
         if sol.feasible:
             self._record(diag.OK, f"feasible: {sol.message}", values)
         else:
@@ -228,7 +321,9 @@ class InverseNode(Node):
             self._record(diag.ERROR, f"refused request: {exc}", {"source": "desired_twist"})
             return
         if not sol.feasible:
-            self.get_logger().warning(f"desired_twist infeasible (residual {sol.residual:.3g}): {sol.message}")
+            self.get_logger().warning(
+                f"desired_twist infeasible (residual {sol.residual:.3g}): {sol.message}"
+            )
         self._record_solution(sol, "desired_twist")
         # The first target ramps up from pressure_min (vented muscles), see SetpointRamp.
         self._ramp.set_target(sol.pressures)
@@ -243,10 +338,18 @@ class InverseNode(Node):
         if frame_id != self._frame_id:
             raise ValueError(f"target frame_id {frame_id!r} is not the arm's frame {self._frame_id!r}")
         if self._use_loaded and any(self._gravity):
-            raise ValueError("tip targets are solved with the unloaded model; use_loaded_model is on with a non-zero gravity")
+            raise ValueError(
+                "tip targets are solved with the unloaded model; use_loaded_model is on with a non-zero gravity"
+            )
         return self._arm.solve_pressures_for_pose(
-            target, position_only=position_only, weights=weights, limits=self._ramp.limits, initial=self._ramp.target,
-            position_tolerance=self._position_tolerance, orientation_tolerance=self._orientation_tolerance)
+            target,
+            position_only=position_only,
+            weights=weights,
+            limits=self._ramp.limits,
+            initial=self._ramp.target,
+            position_tolerance=self._position_tolerance,
+            orientation_tolerance=self._orientation_tolerance,
+        )
 
     @staticmethod
     def _pose_target(pose, position_only: bool):
@@ -255,15 +358,20 @@ class InverseNode(Node):
         p = pose.position
         if position_only:
             return np.array([p.x, p.y, p.z], dtype=float)
-        q = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w], dtype=float)
+        q = np.array(
+            [pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w], dtype=float
+        )
         if not (np.all(np.isfinite(q)) and np.any(q)):
             raise ValueError(f"target orientation must be a finite, non-zero quaternion, got {q.tolist()}")
         return matrix_from_pose(pose)
 
     def _record_pose_solution(self, sol, source: str) -> None:
-        values = {"source": source, "position error [m]": f"{sol.position_error:.3g}",
-                  "orientation error [rad]": f"{sol.orientation_error:.3g}",
-                  "pressures [Pa]": ", ".join(f"{p:.0f}" for p in sol.pressures)}
+        values = {
+            "source": source,
+            "position error [m]": f"{sol.position_error:.3g}",
+            "orientation error [rad]": f"{sol.orientation_error:.3g}",
+            "pressures [Pa]": ", ".join(f"{p:.0f}" for p in sol.pressures),
+        }
         if sol.feasible:
             self._record(diag.OK, f"feasible: {sol.message}", values)
         else:
@@ -273,10 +381,13 @@ class InverseNode(Node):
         response.actuator_names = list(self._arm.actuator_names)
         try:
             target = self._pose_target(request.target.pose, request.position_only)
-            sol = self._solve_target(request.target.header.frame_id, target, request.position_only,
-                                     list(request.weights) or None)
+            sol = self._solve_target(
+                request.target.header.frame_id, target, request.position_only, list(request.weights) or None
+            )
         except ValueError as exc:
-            return self._refused(response, exc, "solve_pose", "solve_pose", position_error=math.nan, orientation_error=math.nan)
+            return self._refused(
+                response, exc, "solve_pose", "solve_pose", position_error=math.nan, orientation_error=math.nan
+            )
         response.pressures = [float(p) for p in sol.pressures]
         response.reached_pose = pose_from_matrix(sol.tip_pose)
         response.position_error = float(sol.position_error)
@@ -287,7 +398,9 @@ class InverseNode(Node):
         return response
 
     def _on_desired_pose(self, msg: PoseStamped) -> None:
-        self._drive_to_target(DESIRED_POSE, msg.header.frame_id, lambda: self._pose_target(msg.pose, False), False)
+        self._drive_to_target(
+            DESIRED_POSE, msg.header.frame_id, lambda: self._pose_target(msg.pose, False), False
+        )
 
     def _on_desired_position(self, msg: PointStamped) -> None:
         point = np.array([msg.point.x, msg.point.y, msg.point.z], dtype=float)

@@ -38,5 +38,7 @@ def arm_markers(header: Header, backbone: np.ndarray, centerlines: np.ndarray) -
     """backbone (num, 3) and centerlines (n, num, 3) positions [m] -> MarkerArray."""
     markers = [line_strip(header, "backbone", 0, backbone, BACKBONE_WIDTH, BACKBONE_COLOR)]
     for i, pts in enumerate(centerlines):
-        markers.append(line_strip(header, "muscles", i, pts, MUSCLE_WIDTH, MUSCLE_COLORS[i % len(MUSCLE_COLORS)]))
+        markers.append(
+            line_strip(header, "muscles", i, pts, MUSCLE_WIDTH, MUSCLE_COLORS[i % len(MUSCLE_COLORS)])
+        )
     return MarkerArray(markers=markers)

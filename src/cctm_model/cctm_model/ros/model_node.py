@@ -40,8 +40,12 @@ from .runtime import run_node, set_timer_rate
 
 #: QoS of the viewers' topics (backbone, markers, tip): the last shape is kept for late joiners.
 #: A subscriber asking for TRANSIENT_LOCAL gets it on joining; a VOLATILE one still matches.
-LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 
 def twist_message(x) -> Twist:
@@ -59,57 +63,110 @@ class ModelNode(Node):
         lo, hi = arm.pressure_limits
 
         topics = params.declare(
-            self, "pressure_topics", [],
+            self,
+            "pressure_topics",
+            [],
             f"Measured pressure topic (FluidPressure, absolute Pa) of each actuator, in the arm's order "
             f"({', '.join(arm.actuator_names)}); empty = regulators/<actuator>/pressure.",
-            array_of=str, read_only=True,
+            array_of=str,
+            read_only=True,
         )
-        atmosphere = params.declare(self, "atmospheric_pressure", topics.STANDARD_ATMOSPHERE,
-                                    "Ambient pressure [Pa] subtracted from the absolute measurements (gauge = absolute - this).",
-                                    range_=(50e3, 120e3))
-        stale_timeout = params.declare(self, "stale_timeout", 0.5,
-                                       "A pressure older than this [s] (by receipt time) is stale.", range_=(0.01, 60.0))
-        self._publish_rate = params.declare(self, "publish_rate", 0.0,
-                                            "[Hz] 0 = publish each new consistent set; > 0 = publish the latest consistent set at this rate.",
-                                            range_=(0.0, 1000.0))
+        atmosphere = params.declare(
+            self,
+            "atmospheric_pressure",
+            topics.STANDARD_ATMOSPHERE,
+            "Ambient pressure [Pa] subtracted from the absolute measurements (gauge = absolute - this).",
+            range_=(50e3, 120e3),
+        )
+        stale_timeout = params.declare(
+            self,
+            "stale_timeout",
+            0.5,
+            "A pressure older than this [s] (by receipt time) is stale.",
+            range_=(0.01, 60.0),
+        )
+        self._publish_rate = params.declare(
+            self,
+            "publish_rate",
+            0.0,
+            "[Hz] 0 = publish each new consistent set; > 0 = publish the latest consistent set at this rate.",
+            range_=(0.0, 1000.0),
+        )
         self._visualization_rate = params.declare(
-            self, "visualization_rate", 30.0,
+            self,
+            "visualization_rate",
+            30.0,
             "[Hz] rate of equilibrium/backbone, equilibrium/markers and equilibrium/tip (the latest set); 0 = with every published set.",
-            range_=(0.0, 1000.0))
-        self._num_samples = params.declare(self, "num_samples", 20, "Backbone poses (and marker points) from s=0 to s=1.",
-                                           range_=(2, 1000))
+            range_=(0.0, 1000.0),
+        )
+        self._num_samples = params.declare(
+            self, "num_samples", 20, "Backbone poses (and marker points) from s=0 to s=1.", range_=(2, 1000)
+        )
         self._frame_id = params.declare(
-            self, "frame_id", topics.arm_base_frame(self.get_namespace()),
+            self,
+            "frame_id",
+            topics.arm_base_frame(self.get_namespace()),
             "Frame of the arm base; header.frame_id of every output. Default <ns>/arm_base (arm_base in the root namespace).",
-            constraints="a tf2 frame id: non-empty, no leading '/'")
-        tolerance = params.declare(self, "pressure_tolerance", 2000.0,
-                                   f"[Pa] gauge values this close outside the muscle's range [{lo:.0f}, {hi:.0f}] Pa are "
-                                   "clipped into it (regulator noise); farther out they are errors.", range_=(0.0, 100e3))
+            constraints="a tf2 frame id: non-empty, no leading '/'",
+        )
+        tolerance = params.declare(
+            self,
+            "pressure_tolerance",
+            2000.0,
+            f"[Pa] gauge values this close outside the muscle's range [{lo:.0f}, {hi:.0f}] Pa are "
+            "clipped into it (regulator noise); farther out they are errors.",
+            range_=(0.0, 100e3),
+        )
         sync_tolerance = params.declare(
-            self, "sync_tolerance", 0.0,
+            self,
+            "sync_tolerance",
+            0.0,
             "[s] > 0: a set is consistent only when its header stamps lie within this window (samples taken "
-            "together); 0 = the latest sample of each actuator, whatever its stamp.", range_=(0.0, 10.0))
+            "together); 0 = the latest sample of each actuator, whatever its stamp.",
+            range_=(0.0, 10.0),
+        )
         gravity, tip_mass, load_validators = params.declare_load(
-            self, arm, "non-zero: publish the loaded equilibrium, zero: the paper's unloaded model.")
-        diag_period = params.declare(self, "diagnostics_period", 1.0, "Period [s] of /diagnostics (also sent on a level change).",
-                                     range_=(0.05, 60.0))
+            self, arm, "non-zero: publish the loaded equilibrium, zero: the paper's unloaded model."
+        )
+        diag_period = params.declare(
+            self,
+            "diagnostics_period",
+            1.0,
+            "Period [s] of /diagnostics (also sent on a level change).",
+            range_=(0.05, 60.0),
+        )
         validators = {"frame_id": topics.frame_id_problem, **load_validators}
         if arm.n_sections > 1:  # the loaded model covers single-section arms only
-            validators["gravity"] = lambda g: params.gravity_problem(g) or (
-                f"must stay zero: arm {arm.name!r} has {arm.n_sections} sections and the loaded model covers single-section arms only"
-                if any(g) else None)
+            validators["gravity"] = lambda g: (
+                params.gravity_problem(g)
+                or (
+                    f"must stay zero: arm {arm.name!r} has {arm.n_sections} sections and the loaded model covers single-section arms only"
+                    if any(g)
+                    else None
+                )
+            )
         params.check_values(self, validators)
         topics = params.regulator_topics(arm, topics.PRESSURE, topics, "pressure_topics")
 
         self._inputs = PressureSetAssembler(
-            arm.actuator_names, arm.pressure_limits, atmosphere=atmosphere, stale_timeout=stale_timeout,
-            tolerance=tolerance, sync_tolerance=sync_tolerance, every_set=self._publish_rate == 0)
+            arm.actuator_names,
+            arm.pressure_limits,
+            atmosphere=atmosphere,
+            stale_timeout=stale_timeout,
+            tolerance=tolerance,
+            sync_tolerance=sync_tolerance,
+            every_set=self._publish_rate == 0,
+        )
         self._published = 0
         self._set_load(gravity, tip_mass)
         self._latest: tuple[PressureSet, np.ndarray] | None = None  # the last computed set and its twist
-        self._viz = RateLimiter(self._visualization_rate)  # when the latest set's backbone, markers and tip go out
+        self._viz = RateLimiter(
+            self._visualization_rate
+        )  # when the latest set's backbone, markers and tip go out
         self._twist_msg = TwistStamped()
-        self._state_msg = EquilibriumState(actuator_names=list(arm.actuator_names), section_names=[s.name for s in arm.sections])
+        self._state_msg = EquilibriumState(
+            actuator_names=list(arm.actuator_names), section_names=[s.name for s in arm.sections]
+        )
         self._chain = arm.n_sections > 1
         self._set_frame_id(self._frame_id)
         self._clock = self.get_clock()
@@ -135,15 +192,24 @@ class ModelNode(Node):
         self.get_logger().info(
             f"listening on {', '.join(s.topic_name for s in self._subs)}; publishing "
             + ("each new consistent set" if self._publish_rate == 0 else f"at {self._publish_rate:g} Hz")
-            + (f", backbone, markers and tip at {self._visualization_rate:g} Hz" if self._visualization_rate else "")
-            + f", in frame {self._frame_id!r}")
+            + (
+                f", backbone, markers and tip at {self._visualization_rate:g} Hz"
+                if self._visualization_rate
+                else ""
+            )
+            + f", in frame {self._frame_id!r}"
+        )
 
     # --- parameters ----------------------------------------------------------------------
 
     def _on_params(self, changed: dict) -> None:
         inputs = self._inputs
-        for name, attr in (("atmospheric_pressure", "atmosphere"), ("pressure_tolerance", "tolerance"),
-                           ("sync_tolerance", "sync_tolerance"), ("stale_timeout", "stale_timeout")):
+        for name, attr in (
+            ("atmospheric_pressure", "atmosphere"),
+            ("pressure_tolerance", "tolerance"),
+            ("sync_tolerance", "sync_tolerance"),
+            ("stale_timeout", "stale_timeout"),
+        ):
             if name in changed:
                 setattr(inputs, attr, changed[name])
         if "stale_timeout" in changed:
@@ -164,8 +230,17 @@ class ModelNode(Node):
         if "diagnostics_period" in changed:
             self._diag.set_period(changed["diagnostics_period"])
         if "gravity" in changed or "tip_mass" in changed:
-            self._set_load(changed.get("gravity", self._gravity), changed.get("tip_mass", self._loaded_arm.spec.tip_mass))
-        if changed.keys() & {"atmospheric_pressure", "pressure_tolerance", "num_samples", "frame_id", "gravity", "tip_mass"}:
+            self._set_load(
+                changed.get("gravity", self._gravity), changed.get("tip_mass", self._loaded_arm.spec.tip_mass)
+            )
+        if changed.keys() & {
+            "atmospheric_pressure",
+            "pressure_tolerance",
+            "num_samples",
+            "frame_id",
+            "gravity",
+            "tip_mass",
+        }:
             self._latest = None  # outputs depend on them: the next set is computed afresh
 
     def _set_load(self, gravity, tip_mass: float) -> None:
@@ -261,7 +336,9 @@ class ModelNode(Node):
             every = max(1, math.ceil(49 / (self._num_samples - 1)))
             # A cold solve for every set (about 2 ms; a warm start would take about 1.5 ms,
             # bench/bench_loaded.py, but would carry state from one set to the next).
-            sol = self._loaded_arm.solve_loaded(gauges, gravity=self._gravity, num=(self._num_samples - 1) * every + 1)
+            sol = self._loaded_arm.solve_loaded(
+                gauges, gravity=self._gravity, num=(self._num_samples - 1) * every + 1
+            )
             if not sol.converged:
                 self._solver_failures += 1
                 self._solver_message = sol.message
@@ -350,16 +427,27 @@ class ModelNode(Node):
         sync = inputs.sync_check(now, checks)
         level = max([c.level for c in checks] + [sync.level])
         message = "not publishing: " + ", ".join(bad) if bad else sync.message or "publishing"
-        values = {"published": self._published, "frame_id": self._frame_id,
-                  "model": f"loaded (gravity {self._gravity} m/s^2)" if self._is_loaded else "unloaded"}
+        values = {
+            "published": self._published,
+            "frame_id": self._frame_id,
+            "model": f"loaded (gravity {self._gravity} m/s^2)" if self._is_loaded else "unloaded",
+        }
         if self._solver_failures:
             values["loaded solves not converged"] = self._solver_failures
             values["last solver message"] = self._solver_message
             if level == Level.OK:
-                level, message = Level.WARN, f"loaded equilibrium not converged for {self._solver_failures} set(s): {self._solver_message}"
+                level, message = (
+                    Level.WARN,
+                    f"loaded equilibrium not converged for {self._solver_failures} set(s): {self._solver_message}",
+                )
         if inputs.sync_tolerance > 0:
-            values.update({"stamp spread [s]": f"{inputs.stamp_spread():.4f}", "sync_tolerance [s]": f"{inputs.sync_tolerance:g}",
-                           "unsynchronized sets skipped": inputs.unsynchronized})
+            values.update(
+                {
+                    "stamp spread [s]": f"{inputs.stamp_spread():.4f}",
+                    "sync_tolerance [s]": f"{inputs.sync_tolerance:g}",
+                    "unsynchronized sets skipped": inputs.unsynchronized,
+                }
+            )
         out.append(self._diag.status("equilibrium", level, message, values))
         return out
 

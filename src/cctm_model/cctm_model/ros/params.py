@@ -8,12 +8,18 @@ import math
 import warnings
 from typing import Any, Callable
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..topics import regulator_topics as default_regulator_topics
 from ..arm.single_section import ArmModel
+from ..topics import regulator_topics as default_regulator_topics
 from .runtime import StartupError
 
 _TYPES = {
@@ -53,13 +59,25 @@ def declare(
         ptype = _ARRAY_TYPES[array_of]
     else:
         ptype = _TYPES[type_ or type(default)]
-    desc = ParameterDescriptor(name=name, type=ptype, description=description, read_only=read_only, additional_constraints=constraints)
+    desc = ParameterDescriptor(
+        name=name,
+        type=ptype,
+        description=description,
+        read_only=read_only,
+        additional_constraints=constraints,
+    )
     if range_ is not None:
         lo, hi, *step = range_
         if ptype == ParameterType.PARAMETER_INTEGER:
-            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=int(step[0]) if step else 1)]
+            desc.integer_range = [
+                IntegerRange(from_value=int(lo), to_value=int(hi), step=int(step[0]) if step else 1)
+            ]
         else:
-            desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=float(step[0]) if step else 0.0)]
+            desc.floating_point_range = [
+                FloatingPointRange(
+                    from_value=float(lo), to_value=float(hi), step=float(step[0]) if step else 0.0
+                )
+            ]
     if isinstance(default, (list, tuple)) and len(default) == 0:
         return _declare_empty_array(node, name, Parameter.Type(ptype), desc)
     return node.declare_parameter(name, default, desc).value
@@ -89,7 +107,9 @@ def _declare_empty_array(node: Node, name: str, ptype: Parameter.Type, desc: Par
     return value
 
 
-def install_validators(node: Node, validators: dict[str, Validator], on_change: Callable[[dict], None] | None = None) -> None:
+def install_validators(
+    node: Node, validators: dict[str, Validator], on_change: Callable[[dict], None] | None = None
+) -> None:
     """Refuse parameter updates whose validator returns a reason; then call ``on_change``
     with {name: value} of the accepted updates (after they are applied)."""
 
@@ -108,7 +128,9 @@ def install_validators(node: Node, validators: dict[str, Validator], on_change: 
         node.add_post_set_parameters_callback(lambda params: on_change({p.name: p.value for p in params}))
 
 
-def install_joint_check(node: Node, names: tuple[str, ...], check: Validator, what: str = "parameter change") -> None:
+def install_joint_check(
+    node: Node, names: tuple[str, ...], check: Validator, what: str = "parameter change"
+) -> None:
     """Refuse a set that leaves the parameters ``names`` inconsistent with each other.
 
     When a set touches any of them, ``check`` gets {name: value} of all of them, the pending
@@ -145,7 +167,9 @@ def count_problem(values, n: int, what: str, each: str) -> str | None:
     return None
 
 
-def per_actuator_problem(values, actuator_names, valid: Callable[[float], bool] = math.isfinite, requirement: str = "finite") -> str | None:
+def per_actuator_problem(
+    values, actuator_names, valid: Callable[[float], bool] = math.isfinite, requirement: str = "finite"
+) -> str | None:
     """The reason a list of values that must be empty or hold one per actuator, each
     ``valid``, is not ("values must be <requirement>"), or None."""
     reason = count_problem(values, len(actuator_names), "values", f"actuator: {', '.join(actuator_names)}")
@@ -179,11 +203,19 @@ def declare_arm(node: Node, *, multi_section: bool = False):
     arm is a StartupError unless the node supports one (``multi_section``), and then also
     when its sections have different pressure ranges (the nodes' pressure checks need one).
     """
-    path = declare(node, "arm_config", "", "The arm YAML: a path (config/arms/<arm>.yaml), "
-                   "package://cctm_model/config/arms/<arm>.yaml or an installed arm's name (helical_50mm).", read_only=True)
+    path = declare(
+        node,
+        "arm_config",
+        "",
+        "The arm YAML: a path (config/arms/<arm>.yaml), "
+        "package://cctm_model/config/arms/<arm>.yaml or an installed arm's name (helical_50mm).",
+        read_only=True,
+    )
     if not path:
-        raise StartupError("parameter arm_config is required (an arm YAML such as config/arms/helical_50mm.yaml, "
-                           "package://cctm_model/config/arms/helical_50mm.yaml or helical_50mm)")
+        raise StartupError(
+            "parameter arm_config is required (an arm YAML such as config/arms/helical_50mm.yaml, "
+            "package://cctm_model/config/arms/helical_50mm.yaml or helical_50mm)"
+        )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         arm = ArmModel.from_yaml(path)
@@ -196,7 +228,9 @@ def declare_arm(node: Node, *, multi_section: bool = False):
         try:
             arm.pressure_limits
         except ValueError as exc:
-            raise StartupError(f"{sections} with different pressure ranges, which {node.get_name()} does not support: {exc}") from None
+            raise StartupError(
+                f"{sections} with different pressure ranges, which {node.get_name()} does not support: {exc}"
+            ) from None
     node.get_logger().info(f"arm {arm.name!r} from {path}: actuators {', '.join(arm.actuator_names)}")
     return arm
 
@@ -205,12 +239,21 @@ def declare_load(node: Node, arm, what: str) -> tuple[list[float], float, dict[s
     """Declare ``gravity`` (3 floats [m/s^2], arm base frame, default zero) and ``tip_mass``
     [kg] (default: the arm YAML's), the loads of the loaded equilibrium; ``what`` says what
     a non-zero gravity does in this node. Returns their values and the validator to install."""
-    gravity = declare(node, "gravity", [0.0, 0.0, 0.0],
-                      f"Gravity [m/s^2] in the arm base frame, 3 values (the arm's mass and tip_mass under it); {what}",
-                      array_of=float, constraints="3 finite values")
-    tip_mass = declare(node, "tip_mass", float(arm.spec.tip_mass),
-                       "Mass at the tip [kg] (end cap, payload) for the loaded equilibrium; default: the arm YAML's.",
-                       range_=(0.0, 100.0))
+    gravity = declare(
+        node,
+        "gravity",
+        [0.0, 0.0, 0.0],
+        f"Gravity [m/s^2] in the arm base frame, 3 values (the arm's mass and tip_mass under it); {what}",
+        array_of=float,
+        constraints="3 finite values",
+    )
+    tip_mass = declare(
+        node,
+        "tip_mass",
+        float(arm.spec.tip_mass),
+        "Mass at the tip [kg] (end cap, payload) for the loaded equilibrium; default: the arm YAML's.",
+        range_=(0.0, 100.0),
+    )
     return gravity, tip_mass, {"gravity": gravity_problem}
 
 
@@ -229,5 +272,6 @@ def regulator_topics(arm, kind: str, topics=(), parameter: str = "") -> list[str
         return default_regulator_topics(arm.actuator_names, kind)
     if len(topics) != arm.n_actuators:
         raise StartupError(
-            f"{parameter} has {len(topics)} entries but arm {arm.name!r} has {arm.n_actuators} actuators ({', '.join(arm.actuator_names)})")
+            f"{parameter} has {len(topics)} entries but arm {arm.name!r} has {arm.n_actuators} actuators ({', '.join(arm.actuator_names)})"
+        )
     return list(topics)

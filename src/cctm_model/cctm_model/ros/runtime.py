@@ -63,7 +63,11 @@ def run_node(node_class: Callable[[], Node], args=None, executor_class=SingleThr
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, StartupError, ParameterException) as exc:
-        logger = node.get_logger() if node is not None else rclpy.logging.get_logger(getattr(node_class, "NODE_NAME", "cctm"))
+        logger = (
+            node.get_logger()
+            if node is not None
+            else rclpy.logging.get_logger(getattr(node_class, "NODE_NAME", "cctm"))
+        )
         logger.fatal(f"cannot start: {exc}")
         return 2
     except RuntimeError:

@@ -63,9 +63,14 @@ class ResponseResender:
     (the timer only polls it; tests pass their own).
     """
 
-    def __init__(self, node: Node, give_up_after: float = GIVE_UP_AFTER, first_retry: float = FIRST_RETRY,
-                 send_once: Callable[[Service, Any, Any], bool] = send_response_once,
-                 clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        node: Node,
+        give_up_after: float = GIVE_UP_AFTER,
+        first_retry: float = FIRST_RETRY,
+        send_once: Callable[[Service, Any, Any], bool] = send_response_once,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         self._node = node
         self._send_once = send_once
         self._clock = clock
@@ -112,7 +117,9 @@ class ResponseResender:
             late = now - h.first_sent
             if self._send_once(h.srv, h.response, h.header):
                 resent += 1
-                self._node.get_logger().info(f"{h.srv.srv_name}: response delivered on attempt {h.attempts}, {late:.2f} s late")
+                self._node.get_logger().info(
+                    f"{h.srv.srv_name}: response delivered on attempt {h.attempts}, {late:.2f} s late"
+                )
             elif late >= self._give_up_after:
                 lost += 1
                 self._node.get_logger().error(
@@ -120,7 +127,9 @@ class ResponseResender:
                     "response reader was never discovered (incompatible QoS, or the caller has gone)"
                 )
             else:
-                h.next_try = min(now + self._first_retry * 2 ** (h.attempts - 1), h.first_sent + self._give_up_after)
+                h.next_try = min(
+                    now + self._first_retry * 2 ** (h.attempts - 1), h.first_sent + self._give_up_after
+                )
                 keep.append(h)
         # held first, counters after: whoever reads a count from another thread finds that response gone from held
         self._held = keep

@@ -2,8 +2,8 @@
 
 from .loaded import (
     LoadedSolution,
-    solve_loaded,
     interpolate_poses,
+    solve_loaded,
 )
 
 __all__ = [

@@ -80,7 +80,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..arrays import real_array
-from ..lie.se3 import _exp_coefficients, adjoint, adjoint_inverse, se3_exp, se3_inverse, se3_log, skew, so3_exp
+from ..lie.se3 import (
+    _exp_coefficients,
+    adjoint,
+    adjoint_inverse,
+    se3_exp,
+    se3_inverse,
+    se3_log,
+    skew,
+    so3_exp,
+)
 
 __all__ = ["LoadedSolution", "solve_loaded", "interpolate_poses"]
 
@@ -182,8 +191,11 @@ def _step(g, W, pinv, xi0, g_force, h):
 def _exp_coeffs(t2):
     """Scalar a, b, c of the closed-form exponential (lie._exp_coefficients) from theta^2."""
     if t2 < _SMALL_ANGLE2:
-        return (1.0 - t2 / 6.0 + t2 * t2 / 120.0, 0.5 - t2 / 24.0 + t2 * t2 / 720.0,
-                1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0)
+        return (
+            1.0 - t2 / 6.0 + t2 * t2 / 120.0,
+            0.5 - t2 / 24.0 + t2 * t2 / 720.0,
+            1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0,
+        )
     t = math.sqrt(t2)
     st = math.sin(t)
     return st / t, (1.0 - math.cos(t)) / t2, (t - st) / (t2 * t)
@@ -201,24 +213,51 @@ def _integrate(W0, pinv, xi0, g_force, h, steps):
 
     def rate(n0, n1, n2, m0, m1, m2, R):
         """W' = ad_xi^T W - R^T M g = [-w x n, -v x n - w x m] - [R^T M g, 0] at xi(W)."""
-        v0, v1, v2, u0, u1, u2 = [x + n0 * a + n1 * b + n2 * c + m0 * d + m1 * e + m2 * f for x, a, b, c, d, e, f in cols]
+        v0, v1, v2, u0, u1, u2 = [
+            x + n0 * a + n1 * b + n2 * c + m0 * d + m1 * e + m2 * f for x, a, b, c, d, e, f in cols
+        ]
         r0, r1, r2 = u2 * n1 - u1 * n2, u0 * n2 - u2 * n0, u1 * n0 - u0 * n1
         if grav:
             r0 -= fx * R[0] + fy * R[3] + fz * R[6]
             r1 -= fx * R[1] + fy * R[4] + fz * R[7]
             r2 -= fx * R[2] + fy * R[5] + fz * R[8]
-        return (v0, v1, v2, u0, u1, u2), (r0, r1, r2, v2 * n1 - v1 * n2 + u2 * m1 - u1 * m2,
-                                          v0 * n2 - v2 * n0 + u0 * m2 - u2 * m0, v1 * n0 - v0 * n1 + u1 * m0 - u0 * m1)
+        return (v0, v1, v2, u0, u1, u2), (
+            r0,
+            r1,
+            r2,
+            v2 * n1 - v1 * n2 + u2 * m1 - u1 * m2,
+            v0 * n2 - v2 * n0 + u0 * m2 - u2 * m0,
+            v1 * n0 - v0 * n1 + u1 * m0 - u0 * m1,
+        )
 
     def rot(R, w0, w1, w2, a, b):
         """R exp(w) with Rodrigues' coefficients a, b."""
-        e0, e4, e8 = 1.0 - b * (w1 * w1 + w2 * w2), 1.0 - b * (w0 * w0 + w2 * w2), 1.0 - b * (w0 * w0 + w1 * w1)
+        e0, e4, e8 = (
+            1.0 - b * (w1 * w1 + w2 * w2),
+            1.0 - b * (w0 * w0 + w2 * w2),
+            1.0 - b * (w0 * w0 + w1 * w1),
+        )
         s01, s02, s12 = b * w0 * w1, b * w0 * w2, b * w1 * w2
-        e1, e3, e2, e6, e5, e7 = s01 - a * w2, s01 + a * w2, s02 + a * w1, s02 - a * w1, s12 - a * w0, s12 + a * w0
+        e1, e3, e2, e6, e5, e7 = (
+            s01 - a * w2,
+            s01 + a * w2,
+            s02 + a * w1,
+            s02 - a * w1,
+            s12 - a * w0,
+            s12 + a * w0,
+        )
         R0, R1, R2, R3, R4, R5, R6, R7, R8 = R
-        return (R0 * e0 + R1 * e3 + R2 * e6, R0 * e1 + R1 * e4 + R2 * e7, R0 * e2 + R1 * e5 + R2 * e8,
-                R3 * e0 + R4 * e3 + R5 * e6, R3 * e1 + R4 * e4 + R5 * e7, R3 * e2 + R4 * e5 + R5 * e8,
-                R6 * e0 + R7 * e3 + R8 * e6, R6 * e1 + R7 * e4 + R8 * e7, R6 * e2 + R7 * e5 + R8 * e8)
+        return (
+            R0 * e0 + R1 * e3 + R2 * e6,
+            R0 * e1 + R1 * e4 + R2 * e7,
+            R0 * e2 + R1 * e5 + R2 * e8,
+            R3 * e0 + R4 * e3 + R5 * e6,
+            R3 * e1 + R4 * e4 + R5 * e7,
+            R3 * e2 + R4 * e5 + R5 * e8,
+            R6 * e0 + R7 * e3 + R8 * e6,
+            R6 * e1 + R7 * e4 + R8 * e7,
+            R6 * e2 + R7 * e5 + R8 * e8,
+        )
 
     R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     px = py = pz = 0.0
@@ -232,7 +271,15 @@ def _integrate(W0, pinv, xi0, g_force, h, steps):
             w0, w1, w2 = hh * xi[3], hh * xi[4], hh * xi[5]
             a, b, _c = _exp_coeffs(w0 * w0 + w1 * w1 + w2 * w2)
             R_mid = rot(R, w0, w1, w2, a, b)
-        xm, k2 = rate(n0 + hh * k1[0], n1 + hh * k1[1], n2 + hh * k1[2], m0 + hh * k1[3], m1 + hh * k1[4], m2 + hh * k1[5], R_mid)
+        xm, k2 = rate(
+            n0 + hh * k1[0],
+            n1 + hh * k1[1],
+            n2 + hh * k1[2],
+            m0 + hh * k1[3],
+            m1 + hh * k1[4],
+            m2 + hh * k1[5],
+            R_mid,
+        )
         W = (n0 + h * k2[0], n1 + h * k2[1], n2 + h * k2[2], m0 + h * k2[3], m1 + h * k2[4], m2 + h * k2[5])
         v0, v1, v2, w0, w1, w2 = [h * x for x in xm]
         a, b, c = _exp_coeffs(w0 * w0 + w1 * w1 + w2 * w2)
@@ -268,8 +315,16 @@ def static_wrenches(poses, tip_load, distributed):
     return np.einsum("nji,nj->ni", adjoint(poses), total)
 
 
-def solve_loaded(arm, pressures=None, *, lengths=None, gravity=(0.0, 0.0, 0.0), tip_wrench=None, num: int = 50,
-                 initial_wrench=None) -> LoadedSolution:
+def solve_loaded(
+    arm,
+    pressures=None,
+    *,
+    lengths=None,
+    gravity=(0.0, 0.0, 0.0),
+    tip_wrench=None,
+    num: int = 50,
+    initial_wrench=None,
+) -> LoadedSolution:
     """Static equilibrium of ``arm`` (an ArmModel) at gauge ``pressures`` (n,) [Pa] (or at
     free ``lengths`` (n,) [m] directly, e.g. a simulated arm's with scatter and hysteresis) under
     ``gravity`` (3,) [m/s^2] in the base frame (on the arm's mass and tip mass) and a
@@ -284,9 +339,13 @@ def solve_loaded(arm, pressures=None, *, lengths=None, gravity=(0.0, 0.0, 0.0), 
     tip = np.zeros(6) if tip_wrench is None else _vector(tip_wrench, 6, "tip_wrench")
     if (pressures is None) == (lengths is None):
         raise ValueError("give either pressures or lengths")
-    given = real_array(pressures if lengths is None else lengths, "pressures" if lengths is None else "lengths")
+    given = real_array(
+        pressures if lengths is None else lengths, "pressures" if lengths is None else "lengths"
+    )
     if given.shape != (arm.n_actuators,):
-        raise ValueError(f"{'pressures' if lengths is None else 'lengths'} must have shape ({arm.n_actuators},), got {given.shape}")
+        raise ValueError(
+            f"{'pressures' if lengths is None else 'lengths'} must have shape ({arm.n_actuators},), got {given.shape}"
+        )
     # ValueError for NaN, or for pressures out of range
     xi0 = arm.equilibrium_twist(given) if lengths is None else arm.twist_from_lengths(given)
     spec = arm.spec
@@ -357,7 +416,9 @@ def solve_loaded(arm, pressures=None, *, lengths=None, gravity=(0.0, 0.0, 0.0), 
                 else:
                     lin, step = residual.newton_step(nominal)
             except np.linalg.LinAlgError:  # non-finite entries in the linearisation: a huge load
-                return _failed(s, best, f"the linearised system could not be solved after {it} iterations", it)
+                return _failed(
+                    s, best, f"the linearised system could not be solved after {it} iterations", it
+                )
             if not np.all(np.isfinite(step)):
                 return _failed(s, best, f"singular Jacobian after {it} iterations", it)
             full = np.abs(step).max()
@@ -368,25 +429,39 @@ def solve_loaded(arm, pressures=None, *, lengths=None, gravity=(0.0, 0.0, 0.0), 
                 if err1 < err:
                     break
                 if it == _MAX_ITERATIONS:
-                    return _failed(s, best, f"no convergence in {it} Newton iterations (residual {best[0]:.3g}, relative)", it)
+                    return _failed(
+                        s,
+                        best,
+                        f"no convergence in {it} Newton iterations (residual {best[0]:.3g}, relative)",
+                        it,
+                    )
                 if chord:
                     # The reused linearisation was too stale: a Newton step from here instead.
                     chord = False
                     try:
                         lin, step = residual.newton_step(nominal)
                     except np.linalg.LinAlgError:
-                        return _failed(s, best, f"the linearised system could not be solved after {it} iterations", it)
+                        return _failed(
+                            s, best, f"the linearised system could not be solved after {it} iterations", it
+                        )
                     if not np.all(np.isfinite(step)):
                         return _failed(s, best, f"singular Jacobian after {it} iterations", it)
                     full = np.abs(step).max()
                     continue
                 # The full step overshot (or blew up): halve it, down to 1/1024.
                 if np.abs(step).max() < 1e-3 * full:
-                    return _failed(s, best, f"no convergence in {it} Newton iterations (residual {best[0]:.3g}, relative)", it)
+                    return _failed(
+                        s,
+                        best,
+                        f"no convergence in {it} Newton iterations (residual {best[0]:.3g}, relative)",
+                        it,
+                    )
                 step = 0.5 * step
             ratio = err1 / err
             G, Wn, err, nominal = G1, W1, err1, nominal1
-    return _failed(s, best, f"no convergence in {it} Newton iterations (residual {best[0]:.3g}, relative)", it)
+    return _failed(
+        s, best, f"no convergence in {it} Newton iterations (residual {best[0]:.3g}, relative)", it
+    )
 
 
 def _b_op(W):
@@ -429,7 +504,12 @@ _B = _linear_map(lambda W: _b_op(W[None])[0], 6)  # W -> B(W)
 def _log_entries(g):
     """sin(theta) axis (the antisymmetric part of R) and trace(R) of a (16,) flattened transform."""
     g = g.reshape(4, 4)
-    return [0.5 * (g[2, 1] - g[1, 2]), 0.5 * (g[0, 2] - g[2, 0]), 0.5 * (g[1, 0] - g[0, 1]), g[0, 0] + g[1, 1] + g[2, 2]]
+    return [
+        0.5 * (g[2, 1] - g[1, 2]),
+        0.5 * (g[0, 2] - g[2, 0]),
+        0.5 * (g[1, 0] - g[0, 1]),
+        g[0, 0] + g[1, 1] + g[2, 2],
+    ]
 
 
 _LOG_MAP = _linear_map(_log_entries, 16)

@@ -55,6 +55,7 @@ def _positive_int(text: str) -> int:
 def format_qos(qos) -> str:
     """One offered QoS profile (rosbags Qos): reliability, durability, and the history when
     the bag knows it (what the graph reports of a publisher has none)."""
+
     def name(value) -> str:
         return getattr(value, "name", str(value)).lower()
 
@@ -100,7 +101,9 @@ def format_info(reader: BagReader, verification: Verification | None = None) -> 
         lines += verification.lines()
     elif r.clean:
         # rosbags read the summary and metadata.yaml only: damage inside a chunk is unseen.
-        lines.append("integrity: not verified (only the summary and metadata.yaml were read; --verify reads every chunk and record)")
+        lines.append(
+            "integrity: not verified (only the summary and metadata.yaml were read; --verify reads every chunk and record)"
+        )
     else:
         lines.append(f"integrity: PROBLEMS: {r.summary()}")
         lines += [f"  - {p}" for p in r.problems]
@@ -122,47 +125,176 @@ def build_parser() -> argparse.ArgumentParser:
 
     rec = sub.add_parser("record", help="record live topics into a new bag")
     rec.add_argument("-o", "--output", required=True, help="bag directory to create (must not exist)")
-    rec.add_argument("--topics", nargs="+", metavar="T", help="topic names or patterns ('*' one name component); default: the suite's topics")
-    rec.add_argument("-a", "--all", action="store_true", help="every topic on the graph (but /rosout, /parameter_events)")
+    rec.add_argument(
+        "--topics",
+        nargs="+",
+        metavar="T",
+        help="topic names or patterns ('*' one name component); default: the suite's topics",
+    )
+    rec.add_argument(
+        "-a", "--all", action="store_true", help="every topic on the graph (but /rosout, /parameter_events)"
+    )
     rec.add_argument("-e", "--regex", metavar="REGEX", help="also every topic a search for REGEX finds")
-    rec.add_argument("-x", "--exclude-regex", "--exclude", dest="exclude_regex", metavar="REGEX", help="leave out the topics a search for REGEX finds")
-    rec.add_argument("--exclude-topics", nargs="+", metavar="T", help="leave out these topics (names or patterns)")
-    rec.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds of wall time (default: on Ctrl-C)")
-    rec.add_argument("-d", "--max-bag-duration", type=_positive, metavar="S", help="split the bag into files of S seconds of log time")
-    rec.add_argument("-b", "--max-bag-size", type=_positive_int, metavar="BYTES", help="split the bag into files of BYTES of messages")
-    rec.add_argument("--compression-mode", choices=["none", "file", "message"], default="none", help="zstd-compress each file or each message (default none)")
-    rec.add_argument("--compression-format", choices=["zstd"], default="zstd", help="the compression format (zstd, the only one)")
-    rec.add_argument("--use-sim-time", action="store_true", help="log time from /clock; nothing is written before the first /clock")
-    rec.add_argument("--namespace", default="/", metavar="NS", help="namespace relative topic names resolve in (default /)")
-    rec.add_argument("--arm-config", metavar="YAML", help="arm config to name in the bag's metadata (cctm-eval's default --arm): "
-                                                          "a path, package://<pkg>/<path> or an installed arm's name; checked at start")
-    rec.add_argument("--qos-depth", type=_positive_int, default=100, help="subscription queue depth (default 100)")
+    rec.add_argument(
+        "-x",
+        "--exclude-regex",
+        "--exclude",
+        dest="exclude_regex",
+        metavar="REGEX",
+        help="leave out the topics a search for REGEX finds",
+    )
+    rec.add_argument(
+        "--exclude-topics", nargs="+", metavar="T", help="leave out these topics (names or patterns)"
+    )
+    rec.add_argument(
+        "--duration",
+        type=_positive,
+        metavar="S",
+        help="stop after S seconds of wall time (default: on Ctrl-C)",
+    )
+    rec.add_argument(
+        "-d",
+        "--max-bag-duration",
+        type=_positive,
+        metavar="S",
+        help="split the bag into files of S seconds of log time",
+    )
+    rec.add_argument(
+        "-b",
+        "--max-bag-size",
+        type=_positive_int,
+        metavar="BYTES",
+        help="split the bag into files of BYTES of messages",
+    )
+    rec.add_argument(
+        "--compression-mode",
+        choices=["none", "file", "message"],
+        default="none",
+        help="zstd-compress each file or each message (default none)",
+    )
+    rec.add_argument(
+        "--compression-format",
+        choices=["zstd"],
+        default="zstd",
+        help="the compression format (zstd, the only one)",
+    )
+    rec.add_argument(
+        "--use-sim-time",
+        action="store_true",
+        help="log time from /clock; nothing is written before the first /clock",
+    )
+    rec.add_argument(
+        "--namespace", default="/", metavar="NS", help="namespace relative topic names resolve in (default /)"
+    )
+    rec.add_argument(
+        "--arm-config",
+        metavar="YAML",
+        help="arm config to name in the bag's metadata (cctm-eval's default --arm): "
+        "a path, package://<pkg>/<path> or an installed arm's name; checked at start",
+    )
+    rec.add_argument(
+        "--qos-depth", type=_positive_int, default=100, help="subscription queue depth (default 100)"
+    )
 
     play = sub.add_parser("play", help="republish a bag with its recorded timing")
     play.add_argument("bag")
     play.add_argument("-r", "--rate", type=_positive, default=1.0, help="rate factor (2 = twice as fast)")
     play.add_argument("-l", "--loop", action="store_true", help="start over at the end until Ctrl-C")
-    play.add_argument("--topics", nargs="+", metavar="T", help="play only these recorded topics (and those --regex finds)")
-    play.add_argument("-e", "--regex", metavar="REGEX", help="play the topics a search for REGEX finds (and --topics)")
-    play.add_argument("-x", "--exclude-regex", "--exclude", dest="exclude_regex", metavar="REGEX", help="do not play the topics a search for REGEX finds")
+    play.add_argument(
+        "--topics", nargs="+", metavar="T", help="play only these recorded topics (and those --regex finds)"
+    )
+    play.add_argument(
+        "-e", "--regex", metavar="REGEX", help="play the topics a search for REGEX finds (and --topics)"
+    )
+    play.add_argument(
+        "-x",
+        "--exclude-regex",
+        "--exclude",
+        dest="exclude_regex",
+        metavar="REGEX",
+        help="do not play the topics a search for REGEX finds",
+    )
     play.add_argument("--exclude-topics", nargs="+", metavar="T", help="do not play these recorded topics")
-    play.add_argument("--start-offset", type=_non_negative, default=0.0, metavar="S", help="skip the first S seconds of the bag")
-    play.add_argument("--playback-duration", type=_positive, metavar="S", help="stop S seconds of bag time after the start (offset)")
+    play.add_argument(
+        "--start-offset",
+        type=_non_negative,
+        default=0.0,
+        metavar="S",
+        help="skip the first S seconds of the bag",
+    )
+    play.add_argument(
+        "--playback-duration",
+        type=_positive,
+        metavar="S",
+        help="stop S seconds of bag time after the start (offset)",
+    )
     until = play.add_mutually_exclusive_group()
-    until.add_argument("--playback-until-sec", type=_non_negative, metavar="T", help="stop after bag time T [s since the epoch]")
-    until.add_argument("--playback-until-nsec", type=int, metavar="T", help="stop after bag time T [ns since the epoch]")
-    play.add_argument("-p", "--start-paused", action="store_true", help="start paused (space resumes, s publishes the next message)")
-    play.add_argument("--disable-keyboard-controls", action="store_true", help="do not read space (pause/resume) and s (next message) from the terminal")
-    play.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO", help="publish a recorded topic under another name")
-    play.add_argument("--clock", type=_positive, nargs="?", const=100.0, metavar="HZ", help="publish /clock with the bag time at HZ (default 100)")
-    play.add_argument("--namespace", metavar="NS", help="prepend NS to every topic but the global ones (/diagnostics, /clock, ...)")
-    play.add_argument("--wait-for-subscribers", type=_non_negative, default=1.0, metavar="S", help="wait up to S s for subscribers first (default 1)")
-    play.add_argument("-d", "--delay", type=_non_negative, default=0.5, metavar="S", help="then wait S s more before playing (default 0.5): lets discovery finish on the subscribers' side")
-    play.add_argument("--qos-depth", type=_positive_int, default=100, help="publisher queue depth (default 100)")
+    until.add_argument(
+        "--playback-until-sec",
+        type=_non_negative,
+        metavar="T",
+        help="stop after bag time T [s since the epoch]",
+    )
+    until.add_argument(
+        "--playback-until-nsec", type=int, metavar="T", help="stop after bag time T [ns since the epoch]"
+    )
+    play.add_argument(
+        "-p",
+        "--start-paused",
+        action="store_true",
+        help="start paused (space resumes, s publishes the next message)",
+    )
+    play.add_argument(
+        "--disable-keyboard-controls",
+        action="store_true",
+        help="do not read space (pause/resume) and s (next message) from the terminal",
+    )
+    play.add_argument(
+        "--remap",
+        nargs="+",
+        default=[],
+        metavar="FROM:=TO",
+        help="publish a recorded topic under another name",
+    )
+    play.add_argument(
+        "--clock",
+        type=_positive,
+        nargs="?",
+        const=100.0,
+        metavar="HZ",
+        help="publish /clock with the bag time at HZ (default 100)",
+    )
+    play.add_argument(
+        "--namespace",
+        metavar="NS",
+        help="prepend NS to every topic but the global ones (/diagnostics, /clock, ...)",
+    )
+    play.add_argument(
+        "--wait-for-subscribers",
+        type=_non_negative,
+        default=1.0,
+        metavar="S",
+        help="wait up to S s for subscribers first (default 1)",
+    )
+    play.add_argument(
+        "-d",
+        "--delay",
+        type=_non_negative,
+        default=0.5,
+        metavar="S",
+        help="then wait S s more before playing (default 0.5): lets discovery finish on the subscribers' side",
+    )
+    play.add_argument(
+        "--qos-depth", type=_positive_int, default=100, help="publisher queue depth (default 100)"
+    )
 
     info = sub.add_parser("info", help="duration, topics, counts and integrity of a bag")
     info.add_argument("bag")
-    info.add_argument("--verify", action="store_true", help="read every chunk and record (CRCs, sizes, decoding) and say what is lost; exit 1 if damaged")
+    info.add_argument(
+        "--verify",
+        action="store_true",
+        help="read every chunk and record (CRCs, sizes, decoding) and say what is lost; exit 1 if damaged",
+    )
     return ap
 
 

@@ -30,12 +30,30 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from ...bag import BagError, BagReader
-from ...topics import GLOBAL_TOPICS, normalize_namespace, ns_to_sec_nanosec, ns_to_seconds, resolve_name, seconds_to_ns
+from ...topics import (
+    GLOBAL_TOPICS,
+    normalize_namespace,
+    ns_to_sec_nanosec,
+    ns_to_seconds,
+    resolve_name,
+    seconds_to_ns,
+)
 from .keyboard import KeyboardControls
 from .record import compile_regex, message_class
 from .session import ros_session
 
-__all__ = ["PlayResult", "PlaybackControl", "paced", "wait_to_start", "play", "parse_remaps", "output_name", "select_topics", "playback_qos", "playback_end"]
+__all__ = [
+    "PlayResult",
+    "PlaybackControl",
+    "paced",
+    "wait_to_start",
+    "play",
+    "parse_remaps",
+    "output_name",
+    "select_topics",
+    "playback_qos",
+    "playback_end",
+]
 
 
 @dataclass
@@ -74,7 +92,9 @@ def select_topics(
     excluded = {resolve_name(t) for t in exclude_topics or ()}
     chosen = {t for t in chosen if t not in excluded and not (xrx and xrx.search(t))}
     if not chosen:
-        raise BagError(f"no topic of the bag is left to play by the topic options (it has {', '.join(sorted(recorded))})")
+        raise BagError(
+            f"no topic of the bag is left to play by the topic options (it has {', '.join(sorted(recorded))})"
+        )
     return chosen
 
 
@@ -336,7 +356,9 @@ def play(
         end = playback_end(t0, playback_duration, playback_until)
         first = next(reader.messages_in_order(wanted, t0), None)
         if first is None:
-            raise BagError(f"{bag}: no messages after the start offset of {start_offset} s (bag lasts {reader.duration:.3f} s)")
+            raise BagError(
+                f"{bag}: no messages after the start offset of {start_offset} s (bag lasts {reader.duration:.3f} s)"
+            )
         if end is not None and first.timestamp > end:
             raise BagError(f"{bag}: no messages between the start ({t0} ns) and the playback end ({end} ns)")
         types = {name: info.msgtype for name, info in recorded.items() if info.count and name in wanted}
@@ -347,31 +369,49 @@ def play(
             for topic, msgtype in sorted(types.items()):
                 cls = message_class(msgtype)
                 if cls is None:
-                    log(f"warning: not playing {topic}: message type {msgtype} is not installed (no Python module)")
+                    log(
+                        f"warning: not playing {topic}: message type {msgtype} is not installed (no Python module)"
+                    )
                     continue
                 (reliability, durability), agreed = playback_qos(recorded[topic].qos)
                 if not agreed:
-                    log(f"warning: {topic}: its recorded publishers offered different QoS; publishing reliable, volatile")
+                    log(
+                        f"warning: {topic}: its recorded publishers offered different QoS; publishing reliable, volatile"
+                    )
                 qos = QoSProfile(
                     history=HistoryPolicy.KEEP_LAST,
                     depth=qos_depth,
-                    reliability=ReliabilityPolicy.BEST_EFFORT if reliability == "best_effort" else ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.TRANSIENT_LOCAL if durability == "transient_local" else DurabilityPolicy.VOLATILE,
+                    reliability=ReliabilityPolicy.BEST_EFFORT
+                    if reliability == "best_effort"
+                    else ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL
+                    if durability == "transient_local"
+                    else DurabilityPolicy.VOLATILE,
                 )
                 out = output_name(topic, remaps, namespace)
                 pubs[topic] = (out, node.create_publisher(cls, out, qos))
                 result.published.setdefault(out, 0)
                 result.qos[out] = (reliability, durability)
-                log(f"playing {topic} [{msgtype}] {reliability} {durability}" + (f" as {out}" if out != topic else ""))
+                log(
+                    f"playing {topic} [{msgtype}] {reliability} {durability}"
+                    + (f" as {out}" if out != topic else "")
+                )
             if not pubs:
                 raise BagError(f"{bag}: none of the selected topics can be published")
             clock_pub = None
             if clock_hz is not None:
                 from rosgraph_msgs.msg import Clock
 
-                clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+                clock_pub = node.create_publisher(
+                    Clock, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+                )
 
-            wait_to_start(lambda: all(p.get_subscription_count() > 0 for _, p in pubs.values()), wait_for_subscribers, delay, stop)
+            wait_to_start(
+                lambda: all(p.get_subscription_count() > 0 for _, p in pubs.values()),
+                wait_for_subscribers,
+                delay,
+                stop,
+            )
 
             def publish_clock(bag_ns: int) -> None:
                 from builtin_interfaces.msg import Time
@@ -383,7 +423,11 @@ def play(
 
             def on_key(name: str) -> None:
                 if name == "pause":
-                    log("paused (space: resume, s: next message)" if control.toggle(time.monotonic()) else "resumed")
+                    log(
+                        "paused (space: resume, s: next message)"
+                        if control.toggle(time.monotonic())
+                        else "resumed"
+                    )
                 elif name == "step" and not control.step():
                     log("s (next message) works while paused (space pauses)")
 
@@ -391,14 +435,22 @@ def play(
             first_wall = last_wall = None
             with KeyboardControls(on_key, enabled=keyboard) as keys:
                 if keys.active:
-                    log("keyboard controls: space pauses/resumes, s (or the right arrow) publishes the next message while paused")
+                    log(
+                        "keyboard controls: space pauses/resumes, s (or the right arrow) publishes the next message while paused"
+                    )
                 if control.paused:
                     log("paused (space: resume, s: next message)")
                 while not stop.is_set():
                     control.start(time.monotonic(), t0)  # each pass starts at the offset
                     playable = (m for m in reader.messages_in_order(wanted, t0) if m.topic in pubs)
-                    for m, stepped in paced(playable, control, stop, end=end, clock_period=period,
-                                            publish_clock=publish_clock if clock_pub is not None else None):
+                    for m, stepped in paced(
+                        playable,
+                        control,
+                        stop,
+                        end=end,
+                        clock_period=period,
+                        publish_clock=publish_clock if clock_pub is not None else None,
+                    ):
                         out, pub = pubs[m.topic]
                         pub.publish(m.data)
                         if stepped:

@@ -64,7 +64,10 @@ def topic_matcher(patterns: Iterable[str], namespace: str = "/") -> Callable[[st
     regexes = []
     for pat in patterns:
         full = resolve_name(pat, namespace)
-        rx = "".join(".*" if tok == "**" else "[^/]+" if tok == "*" else re.escape(tok) for tok in re.split(r"(\*\*|\*)", full))
+        rx = "".join(
+            ".*" if tok == "**" else "[^/]+" if tok == "*" else re.escape(tok)
+            for tok in re.split(r"(\*\*|\*)", full)
+        )
         regexes.append(re.compile(rx + r"\Z"))
     return lambda name: any(rx.match(name) for rx in regexes)
 
@@ -145,7 +148,16 @@ def _qos_to_rosbags(profile):
 
 
 class _Recorder:
-    def __init__(self, node, writer: BagWriter, select, *, qos_depth: int, log: Callable[[str], None], use_sim_time: bool = False):
+    def __init__(
+        self,
+        node,
+        writer: BagWriter,
+        select,
+        *,
+        qos_depth: int,
+        log: Callable[[str], None],
+        use_sim_time: bool = False,
+    ):
         self.node, self.writer, self.select, self.qos_depth, self.log = node, writer, select, qos_depth, log
         self.sim_time: int | None = None  # [ns] latest /clock, with use_sim_time
         self.dropped_before_clock = 0
@@ -157,7 +169,9 @@ class _Recorder:
                 self.sim_time = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
 
             # best effort matches every /clock publisher (ros2 bag play's is reliable)
-            node.create_subscription(Clock, "/clock", on_clock, QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+            node.create_subscription(
+                Clock, "/clock", on_clock, QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+            )
         self.use_sim_time = use_sim_time
         self.subs: dict[str, tuple[object, object]] = {}  # topic -> (subscription, reliability)
         self.types: dict[str, str] = {}
@@ -174,7 +188,12 @@ class _Recorder:
             reliability = ReliabilityPolicy.BEST_EFFORT
         if infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos):
             durability = DurabilityPolicy.TRANSIENT_LOCAL
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.qos_depth, reliability=reliability, durability=durability)
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=self.qos_depth,
+            reliability=reliability,
+            durability=durability,
+        )
         return qos, [_qos_to_rosbags(i.qos_profile) for i in infos]
 
     def discover(self) -> None:
@@ -274,7 +293,14 @@ def record(
     if duration is not None and not duration > 0:
         raise ValueError(f"duration must be > 0 s, got {duration!r}")
     log = log or (lambda text: print(text, flush=True))
-    select = make_selector(topics, namespace, all_topics=all_topics, regex=regex, exclude_regex=exclude_regex, exclude_topics=exclude_topics)
+    select = make_selector(
+        topics,
+        namespace,
+        all_topics=all_topics,
+        regex=regex,
+        exclude_regex=exclude_regex,
+        exclude_topics=exclude_topics,
+    )
 
     output = Path(output)
     writer = BagWriter(
@@ -295,7 +321,10 @@ def record(
     executor = None
     t0 = time.monotonic()
     try:
-        with ros_session("recorder", ros_args, domain_id, install_signal_handlers, stop, on_signal) as (context, node):
+        with ros_session("recorder", ros_args, domain_id, install_signal_handlers, stop, on_signal) as (
+            context,
+            node,
+        ):
             try:
                 executor = SingleThreadedExecutor(context=context)
                 executor.add_node(node)
@@ -345,7 +374,9 @@ def main_record(args) -> int:
     """`cctm-bag record` (argparse namespace from cli.py)."""
     custom = {}
     if args.arm_config:
-        load_arm(args.arm_config)  # a bad or missing config: ConfigError (a ValueError), exit 2 before recording
+        load_arm(
+            args.arm_config
+        )  # a bad or missing config: ConfigError (a ValueError), exit 2 before recording
         custom["cctm.arm_config"] = str(args.arm_config)  # as given: cctm-eval resolves it
     result = record(
         args.topics,
@@ -365,9 +396,17 @@ def main_record(args) -> int:
     )
     counts = ", ".join(f"{t}: {n}" for t, n in sorted(result.counts.items())) or "none"
     files = f", {result.files} files" if result.files > 1 else ""
-    print(f"wrote {result.path}: {result.message_count} messages in {result.duration:.1f} s{files} ({counts})", flush=True)
+    print(
+        f"wrote {result.path}: {result.message_count} messages in {result.duration:.1f} s{files} ({counts})",
+        flush=True,
+    )
     if result.dropped_before_clock:
-        print(f"note: {result.dropped_before_clock} messages arrived before the first /clock and were not recorded (--use-sim-time)", flush=True)
+        print(
+            f"note: {result.dropped_before_clock} messages arrived before the first /clock and were not recorded (--use-sim-time)",
+            flush=True,
+        )
     if not result.counts:
-        print("warning: no matching topic was seen on the graph; the bag is empty", file=sys.stderr, flush=True)
+        print(
+            "warning: no matching topic was seen on the graph; the bag is empty", file=sys.stderr, flush=True
+        )
     return 0

@@ -49,10 +49,17 @@ def ros_session(
             for sig in (signal.SIGINT, signal.SIGTERM):
                 previous[sig] = signal.signal(sig, handler)
         context = Context()
-        rclpy.init(args=ros_args, context=context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(
+            args=ros_args,
+            context=context,
+            domain_id=domain_id,
+            signal_handler_options=SignalHandlerOptions.NO,
+        )
         node = None
         try:
-            node = rclpy.create_node(f"cctm_bag_{role}_{os.getpid()}", context=context, start_parameter_services=False)
+            node = rclpy.create_node(
+                f"cctm_bag_{role}_{os.getpid()}", context=context, start_parameter_services=False
+            )
             yield context, node
         finally:
             if node is not None:

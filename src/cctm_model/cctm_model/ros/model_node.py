@@ -62,7 +62,7 @@ class ModelNode(Node):
         self._arm = arm = params.declare_arm(self, multi_section=True)
         lo, hi = arm.pressure_limits
 
-        topics = params.declare(
+        pressure_topics = params.declare(
             self,
             "pressure_topics",
             [],
@@ -146,7 +146,7 @@ class ModelNode(Node):
                 )
             )
         params.check_values(self, validators)
-        topics = params.regulator_topics(arm, topics.PRESSURE, topics, "pressure_topics")
+        pressure_topics = params.regulator_topics(arm, topics.PRESSURE, pressure_topics, "pressure_topics")
 
         self._inputs = PressureSetAssembler(
             arm.actuator_names,
@@ -178,7 +178,7 @@ class ModelNode(Node):
         self._pub_tip = self.create_publisher(PoseStamped, topics.EQUILIBRIUM_TIP, LATCHED)
         self._subs = [
             self.create_subscription(FluidPressure, topic, lambda msg, i=i: self._on_pressure(i, msg), 10)
-            for i, topic in enumerate(topics)
+            for i, topic in enumerate(pressure_topics)
         ]
         self._diag = diag.DiagnosticsPublisher(self, diag_period, self._statuses, arm.name)
         # Staleness shows even when nothing arrives: check at a fraction of the timeout.

@@ -1,4 +1,5 @@
-"""Loaded statics: the arm under gravity and a tip wrench, a Cosserat-rod balance solved by shooting (loaded)."""
+"""Loaded statics: the arm under gravity and a tip wrench, a Cosserat-rod balance solved by
+multiple shooting (loaded; the residual in _newton, the single shot in _shooting)."""
 
 from .loaded import (
     LoadedSolution,

@@ -59,6 +59,12 @@ demo: venv build
 demo-offline: venv build
 	@cd "$(ROOT)" && "$(RUN)" python -m cctm_model.cli.sweep --plot out/demo/backbones.png
 
+# Regenerate the parameter tables of docs/nodes.md from the nodes' ParameterDescriptors
+# (tools/gen_nodes_doc.py; tests/test_docs.py fails while they are out of date).
+.PHONY: docs
+docs: venv build
+	@cd "$(ROOT)" && "$(RUN)" python tools/gen_nodes_doc.py
+
 # A benchmark, not a test: the live suite with the regulators at 1 kHz for $(MINUTES) min (default 10),
 # RSS of every node and twist latency in the first and last minute, appended to bench/RESULTS.md.
 soak: venv build

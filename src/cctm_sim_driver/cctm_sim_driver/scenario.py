@@ -188,10 +188,15 @@ def _target_steps(targets, arm: ArmModel, source: str) -> list[Step]:
 
 def load_scenario(path: str | Path, arm: ArmModel) -> Scenario:
     path = Path(path)
+    return scenario_from_dict(read_yaml(path), arm, str(path))
+
+
+def read_yaml(path: Path, field: str = "<file>", detail: str = "{}: {}"):
+    """The YAML document in the file ``path``; ConfigError(path, field, ...) for a file that
+    cannot be read or is not valid YAML, its message ``detail`` formatted with (what, why)."""
     try:
-        data = yaml.safe_load(path.read_text())
+        return yaml.safe_load(path.read_text())
     except OSError as e:
-        raise ConfigError(str(path), "<file>", f"cannot be read: {e.strerror or e}") from None
+        raise ConfigError(str(path), field, detail.format("cannot be read", e.strerror or e)) from None
     except yaml.YAMLError as e:
-        raise ConfigError(str(path), "<file>", f"is not valid YAML: {e}") from None
-    return scenario_from_dict(data, arm, str(path))
+        raise ConfigError(str(path), field, detail.format("is not valid YAML", e)) from None

@@ -13,3 +13,51 @@ def pytest_runtest_makereport(item, call):
     outcome = yield
     report = outcome.get_result()
     setattr(item, f"rep_{report.when}", report)
+
+
+@pytest.fixture
+def rng(request):
+    """A random generator of the test's own, seeded from its name (with its parameters), so the
+    draws do not depend on which tests ran before it or in which file it lives."""
+    import zlib
+
+    import numpy as np
+
+    name = request.node.nodeid.split("::", 1)[-1]
+    return np.random.default_rng(zlib.crc32(name.encode()))
+
+
+@pytest.fixture(scope="session")
+def arm_for():
+    """arm_for(name): the ArmModel of config/arms/<name>.yaml, loaded once per session. ArmModel
+    is immutable (its matrices are read-only), so the tests share one instance per file."""
+    from helpers import ARMS
+
+    from cctm_model import ArmModel
+
+    arms = {}
+
+    def arm(name):
+        if name not in arms:
+            arms[name] = ArmModel.from_yaml(ARMS / f"{name}.yaml")
+        return arms[name]
+
+    return arm
+
+
+@pytest.fixture(scope="session")
+def helical_arm(arm_for):
+    """config/arms/helical_50mm.yaml."""
+    return arm_for("helical_50mm")
+
+
+@pytest.fixture(scope="session")
+def spatial_arm(arm_for):
+    """config/arms/spatial_50mm.yaml."""
+    return arm_for("spatial_50mm")
+
+
+@pytest.fixture(scope="session")
+def two_section_arm(arm_for):
+    """config/arms/two_section_spatial.yaml (a multi-section arm)."""
+    return arm_for("two_section_spatial")

@@ -12,14 +12,12 @@ import warnings
 import numpy as np
 import pytest
 import scipy.linalg
-from helpers import ARMS, hat, linear_muscle, transform
+from helpers import hat, linear_muscle, transform
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from cctm_model import ArmModel
 from cctm_model.estimation.tag_fit import FitError, estimate_base_transform, fit_twist_to_positions
-
-HELICAL = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
 
 
 def expm_pose(s, xi):
@@ -188,8 +186,8 @@ def test_fit_to_positions_error_messages_name_the_input():
 # ------------------------------------------------------------ estimate_base_transform
 
 
-def helical_without_base_tag():
-    spec = HELICAL.spec
+def helical_without_base_tag(helical_arm):
+    spec = helical_arm.spec
     return ArmModel(dataclasses.replace(spec, tags=dataclasses.replace(spec.tags, base=None)))
 
 
@@ -254,12 +252,12 @@ ALL = list(range(8))  # layout order: 6 7 8 9 (m3, s = 0 .. 0.855), 30 31 32 33 
     "kind",
     ["base tag", "base tag, orientations", "no base tag"],
 )
-def test_the_joint_fit_is_the_optimum_of_the_joint_cost(kind):
+def test_the_joint_fit_is_the_optimum_of_the_joint_cost(helical_arm, kind):
     rng = np.random.default_rng({"base tag": 31, "base tag, orientations": 32, "no base tag": 33}[kind])
-    arm = helical_without_base_tag() if kind == "no base tag" else HELICAL
+    arm = helical_without_base_tag(helical_arm) if kind == "no base tag" else helical_arm
     orientations = kind == "base tag, orientations"
     T = transform(Rotation.random(random_state=7).as_matrix(), [0.3, -0.2, 0.5])
-    twists = HELICAL.equilibrium_twist(rng.uniform(0, 380e3, (5, 3)))
+    twists = helical_arm.equilibrium_twist(rng.uniform(0, 380e3, (5, 3)))
     keep = [
         ALL,
         [0, 1, 2, 4, 6],  # two s = 0 tags and three others
@@ -292,20 +290,20 @@ def test_the_joint_fit_is_the_optimum_of_the_joint_cost(kind):
     assert np.max(np.abs(est.transform - start)) > 1e-5
 
 
-def test_without_refinement_the_estimate_is_the_average():
+def test_without_refinement_the_estimate_is_the_average(helical_arm):
     rng = np.random.default_rng(34)
     T = transform(Rotation.random(random_state=8).as_matrix(), [0.1, 0.2, 0.3])
-    twists = HELICAL.equilibrium_twist(rng.uniform(0, 380e3, (3, 3)))
-    captures = make_captures(HELICAL, T, twists, [ALL, ALL, [1, 2, 3]], rng)
-    est = estimate_base_transform(HELICAL, captures, refine=False)
-    singles = [HELICAL.tag_mounts[0] @ np.linalg.inv(poses[0]) for _, poses in captures[:2]]
+    twists = helical_arm.equilibrium_twist(rng.uniform(0, 380e3, (3, 3)))
+    captures = make_captures(helical_arm, T, twists, [ALL, ALL, [1, 2, 3]], rng)
+    est = estimate_base_transform(helical_arm, captures, refine=False)
+    singles = [helical_arm.tag_mounts[0] @ np.linalg.inv(poses[0]) for _, poses in captures[:2]]
     np.testing.assert_allclose(est.average[:3, 3], np.mean([g[:3, 3] for g in singles], axis=0), atol=1e-12)
     np.testing.assert_array_equal(est.transform, est.average)
     assert est.twists.shape == (3, 6) and np.all(np.isnan(est.twists))
     assert np.isnan(est.rms) and est.refined == ()
 
 
-def test_estimate_base_transform_error_messages():
+def test_estimate_base_transform_error_messages(helical_arm):
     plain = ArmModel.from_dict(
         {
             "name": "plain",
@@ -322,24 +320,24 @@ def test_estimate_base_transform_error_messages():
     ):
         estimate_base_transform(plain, [])
     with pytest.raises(FitError, match="^estimate_base_transform needs at least one capture$"):
-        estimate_base_transform(HELICAL, [])
-    good = (HELICAL.tags.ids, np.array([tag_pose(HELICAL, j, np.zeros(6)) for j in ALL]))
+        estimate_base_transform(helical_arm, [])
+    good = (helical_arm.tags.ids, np.array([tag_pose(helical_arm, j, np.zeros(6)) for j in ALL]))
     with pytest.raises(
         FitError,
         match=re.escape("captures[1] poses must have shape (2, 4, 4) to match the ids, got (1, 4, 4)"),
     ):
-        estimate_base_transform(HELICAL, [good, ([6, 7], np.eye(4)[None])])
+        estimate_base_transform(helical_arm, [good, ([6, 7], np.eye(4)[None])])
     with pytest.raises(FitError, match=re.escape("captures[0] poses must be finite")):
-        estimate_base_transform(HELICAL, [([6], np.full((1, 4, 4), np.nan))])
+        estimate_base_transform(helical_arm, [([6], np.full((1, 4, 4), np.nan))])
     with pytest.raises(
         FitError, match=re.escape("initial must be a finite (4, 4) transform, got shape (3, 3)")
     ):
-        estimate_base_transform(HELICAL, [good], initial=np.eye(3))
+        estimate_base_transform(helical_arm, [good], initial=np.eye(3))
     with pytest.raises(
         FitError, match=re.escape("initial must be a rigid transform (its rotation is not orthonormal)")
     ):
-        estimate_base_transform(HELICAL, [good], initial=2 * np.eye(4))
-    nobase = helical_without_base_tag()
+        estimate_base_transform(helical_arm, [good], initial=2 * np.eye(4))
+    nobase = helical_without_base_tag(helical_arm)
     with pytest.raises(
         FitError,
         match=re.escape(
@@ -495,11 +493,11 @@ def test_the_robust_cost_is_scipys_soft_l1_cost():
         assert _robust_cost(r, scale) == pytest.approx(out.cost, rel=1e-12)
 
 
-def test_fit_tags_base_transform_is_read_as_a_rigid_transform():
+def test_fit_tags_base_transform_is_read_as_a_rigid_transform(helical_arm):
     """A camera -> base transform given as nested lists of integers is a float transform; one
     whose rotation is orthonormal to 1e-7 (printed with 7 decimals) is rigid; one scaled by
     1.01 is not."""
-    arm = HELICAL
+    arm = helical_arm
     xi = arm.equilibrium_twist([90e3, 150e3, 60e3])
     rows = [1, 2, 3, 5, 6, 7]
     ids = [arm.tags.markers[j].id for j in rows]
@@ -553,7 +551,7 @@ def test_fit_to_positions_resets_the_directions_below_blind_ratio_of_the_best_se
         )
 
 
-def test_a_fit_without_budget_is_the_farthest_tags_own_twist():
+def test_a_fit_without_budget_is_the_farthest_tags_own_twist(helical_arm):
     """One evaluation per start: the answer is the best start, and for a capture of the helical
     arm (1 mm, 10 mrad noise) that is the twist of the farthest tag's own pose, log(Q
     g_mount^-1) / s on the branch nearest the rest twist's (the arm turns more than half a
@@ -561,7 +559,7 @@ def test_a_fit_without_budget_is_the_farthest_tags_own_twist():
     the truth."""
     from cctm_model.lie.se3 import se3_log_near
 
-    arm = HELICAL
+    arm = helical_arm
     rng = np.random.default_rng(46)
     xi = arm.equilibrium_twist([90e3, 150e3, 60e3])
     rest = arm.equilibrium_twist(np.zeros(3))
@@ -581,8 +579,8 @@ def test_a_fit_without_budget_is_the_farthest_tags_own_twist():
     np.testing.assert_allclose(fit.twist, own, rtol=0, atol=1e-12)
 
 
-def test_fit_tags_error_messages_name_the_input():
-    arm = HELICAL
+def test_fit_tags_error_messages_name_the_input(helical_arm):
+    arm = helical_arm
     xi = arm.equilibrium_twist([90e3, 150e3, 60e3])
     ids = arm.tags.ids
     poses = np.array([tag_pose(arm, j, xi) for j in ALL])
@@ -620,7 +618,7 @@ def test_fit_tags_error_messages_name_the_input():
     for args, kwargs, message in cases:
         with pytest.raises(FitError, match="^" + re.escape(message) + "$"):
             arm.fit_tags(*args, **kwargs)
-    nobase = helical_without_base_tag()
+    nobase = helical_without_base_tag(helical_arm)
     with pytest.raises(
         FitError,
         match="^"
@@ -684,12 +682,12 @@ def test_the_base_tag_aligns_the_camera_wherever_it_is_listed():
     np.testing.assert_allclose(fit.residuals[:3], 0.0, atol=1e-9)
 
 
-def test_the_robust_fit_drops_outliers_only_while_enough_tags_are_left():
+def test_the_robust_fit_drops_outliers_only_while_enough_tags_are_left(helical_arm):
     """Base frame, the helical arm (positions: two tags with s > 0 needed). With an outlier
     threshold of 0 every tag is an outlier: the worst is dropped, one at a time, until exactly
     two with s > 0 are left (which the fit then meets to ~1e-12 m, not exactly). A tag with s > 0 off by 10 cm stays when it is one
     of the last two; an s = 0 tag off is dropped whatever is left."""
-    arm = HELICAL
+    arm = helical_arm
     rng = np.random.default_rng(48)
     xi = arm.equilibrium_twist([90e3, 150e3, 60e3])
     s_of = {m.id: m.s for m in arm.tags.markers}
@@ -713,13 +711,13 @@ def test_the_robust_fit_drops_outliers_only_while_enough_tags_are_left():
     np.testing.assert_allclose(fit.twist, xi, atol=1e-9)
 
 
-def test_each_start_is_what_fit_tags_documents():
+def test_each_start_is_what_fit_tags_documents(helical_arm):
     """One evaluation per start, so the answer is the best start (lowest position RMS) as it
     is. Each case makes one start exact and spoils the farthest tags' orientations (0.3 rad;
     positions exact), so the start from their own pose is wrong: the rest twist (all
     pressures at the lower limit), the straight untwisted arm of the rest length, and the
     farthest tag's pose taken on the branch nearest xi0 when xi0 is given."""
-    arm = HELICAL
+    arm = helical_arm
     rows = [1, 2, 3, 5, 6, 7]
     ids = [arm.tags.markers[j].id for j in rows]
     rest = arm.equilibrium_twist(np.full(3, arm.pressure_limits[0]))
@@ -746,19 +744,19 @@ def test_each_start_is_what_fit_tags_documents():
     np.testing.assert_allclose(fit.twist, xi, rtol=0, atol=1e-9)
 
 
-def test_the_joint_fit_spends_only_its_budget():
+def test_the_joint_fit_spends_only_its_budget(helical_arm):
     """max_evaluations=1: scipy evaluates the start and stops there, so the estimate is where
     the joint fit started (the average), with each capture's own fit as its twist."""
     rng = np.random.default_rng(35)
     T = transform(Rotation.random(random_state=9).as_matrix(), [0.2, 0.1, 0.4])
-    twists = HELICAL.equilibrium_twist(rng.uniform(0, 380e3, (3, 3)))
-    captures = make_captures(HELICAL, T, twists, [ALL, ALL, ALL], rng)
-    full = estimate_base_transform(HELICAL, captures)
+    twists = helical_arm.equilibrium_twist(rng.uniform(0, 380e3, (3, 3)))
+    captures = make_captures(helical_arm, T, twists, [ALL, ALL, ALL], rng)
+    full = estimate_base_transform(helical_arm, captures)
     assert np.max(np.abs(full.transform - full.average)) > 1e-5
-    est = estimate_base_transform(HELICAL, captures, max_evaluations=1)
+    est = estimate_base_transform(helical_arm, captures, max_evaluations=1)
     np.testing.assert_array_equal(est.transform, est.average)
     for c, (ids, poses) in enumerate(captures):
-        own = HELICAL.fit_tags(ids, poses, base_transform=est.average, robust=False)
+        own = helical_arm.fit_tags(ids, poses, base_transform=est.average, robust=False)
         np.testing.assert_allclose(est.twists[c], own.twist, rtol=0, atol=1e-12)
 
 
@@ -800,8 +798,8 @@ def test_the_covariance_needs_residuals_beyond_the_rank():
     assert fit.covariance.shape == (6, 6) and np.all(np.isfinite(fit.covariance))
 
 
-def test_tag_ids_are_whole_numbers_of_any_type_and_poses_any_real_numbers():
-    arm = HELICAL
+def test_tag_ids_are_whole_numbers_of_any_type_and_poses_any_real_numbers(helical_arm):
+    arm = helical_arm
     xi = arm.equilibrium_twist([90e3, 150e3, 60e3])
     poses = np.array([tag_pose(arm, j, xi) for j in ALL])
     want = arm.fit_tags(arm.tags.ids, poses).twist

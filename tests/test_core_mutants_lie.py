@@ -16,8 +16,6 @@ from scipy.spatial.transform import Rotation
 
 from cctm_model.lie import se3 as lie
 
-rng = np.random.default_rng(2026)
-
 
 def se3_matrix(xi):
     """The se(3) matrix of a twist [v, w], written out by hand."""
@@ -42,7 +40,7 @@ def test_vee_reads_a_twist_off_its_matrix():
     np.testing.assert_array_equal(lie.vee(se3_matrix([1, 2, 3, 4, 5, 6]).astype(int)), [1, 2, 3, 4, 5, 6])
 
 
-def test_vee_is_batched_over_leading_axes():
+def test_vee_is_batched_over_leading_axes(rng):
     xis = rng.normal(size=(2, 3, 6))
     mats = np.array([[se3_matrix(x) for x in row] for row in xis])
     out = lie.vee(mats)
@@ -50,7 +48,7 @@ def test_vee_is_batched_over_leading_axes():
     np.testing.assert_array_equal(out, xis)
 
 
-def test_vee_takes_the_antisymmetric_part_of_the_rotation_block():
+def test_vee_takes_the_antisymmetric_part_of_the_rotation_block(rng):
     """A matrix slightly off se(3) (a symmetric part in the 3x3 block, a last row): the twist
     of its projection, i.e. (M - M^T) / 2 for the rotation, the last column for v."""
     xi = np.array([1.0, 2.0, 3.0, 0.4, -0.5, 0.6])
@@ -184,7 +182,7 @@ def test_se2_exp_series_branch_is_accurate_to_rounding(w):
         np.testing.assert_allclose(g[:2, 2], ref[:2, 2], rtol=1e-13, atol=0)
 
 
-def test_se2_functions_are_batched_over_leading_axes():
+def test_se2_functions_are_batched_over_leading_axes(rng):
     xis = rng.normal(size=(2, 4, 3))
     xis[0, 0, 2] = 2e-5  # one in the series branch
     xis[1, 3, 2] = 0.0
@@ -232,7 +230,7 @@ def test_matrix_to_quaternion_against_scipy(axis, angle):
     np.testing.assert_allclose(q[:3], np.array(axis) * math.sin(angle / 2), rtol=1e-9, atol=1e-15)
 
 
-def test_matrix_to_quaternion_is_batched_over_leading_axes():
+def test_matrix_to_quaternion_is_batched_over_leading_axes(rng):
     w = rng.normal(size=(3, 5, 3)) * 1.5
     R = Rotation.from_rotvec(w.reshape(-1, 3)).as_matrix().reshape(3, 5, 3, 3)
     q = lie.matrix_to_quaternion(R)
@@ -299,7 +297,7 @@ def right_jacobian_series(w, terms=40):
     return out
 
 
-def test_so3_right_jacobian_is_batched_over_leading_axes():
+def test_so3_right_jacobian_is_batched_over_leading_axes(rng):
     w = rng.normal(size=(2, 3, 3))
     w[0, 0] *= 1e-6  # one in the series branch
     J = lie.so3_right_jacobian(w)
@@ -334,7 +332,7 @@ def test_so3_right_jacobian_inverse_series_coefficient_to_rounding(t, batched):
     np.testing.assert_allclose(J[1, 0] / (a * b), inverse_jacobian_coefficient(t), rtol=1e-14, atol=0)
 
 
-def test_so3_right_jacobian_inverse_is_batched_over_leading_axes():
+def test_so3_right_jacobian_inverse_is_batched_over_leading_axes(rng):
     """Each element the matrix inverse of the series Jr (the definition), up to |w| = 3 rad,
     one element in the series branch, one at 0."""
     w = rng.normal(size=(2, 4, 3))
@@ -355,7 +353,7 @@ def test_so3_right_jacobian_inverse_is_batched_over_leading_axes():
         )
 
 
-def test_hat_is_batched_over_leading_axes():
+def test_hat_is_batched_over_leading_axes(rng):
     xis = rng.normal(size=(2, 3, 6))
     out = lie.hat(xis)
     assert out.shape == (2, 3, 4, 4)

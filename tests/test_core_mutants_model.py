@@ -21,7 +21,6 @@ from cctm_model.estimation import tag_fit as fitting
 from cctm_model.estimation.tag_fit import FitError
 from cctm_model.inverse import twist as inverse
 
-SPATIAL = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
 P = np.array([50e3, 120e3, 200e3])
 
 
@@ -77,72 +76,74 @@ def test_from_dict_errors_name_the_dict_and_muscle_paths_are_relative_to_base_di
 # ------------------------------------------------------------------ pressure_problems
 
 
-def test_pressure_problems_default_tolerance_is_zero_and_the_upper_limit_counts():
-    lo, hi = SPATIAL.pressure_limits
-    assert SPATIAL.pressure_problems([lo, 1e5, hi]) == []  # the limits themselves are fine
-    assert SPATIAL.pressure_problems([lo, 1e5, hi + 0.5]) == [
+def test_pressure_problems_default_tolerance_is_zero_and_the_upper_limit_counts(spatial_arm):
+    lo, hi = spatial_arm.pressure_limits
+    assert spatial_arm.pressure_problems([lo, 1e5, hi]) == []  # the limits themselves are fine
+    assert spatial_arm.pressure_problems([lo, 1e5, hi + 0.5]) == [
         f"m3: pressure {hi + 0.5:.6g} Pa outside [{lo:.6g}, {hi:.6g}] Pa"
     ]
-    assert SPATIAL.pressure_problems([lo - 0.5, 1e5, hi])[0].startswith("m1: pressure")
+    assert spatial_arm.pressure_problems([lo - 0.5, 1e5, hi])[0].startswith("m1: pressure")
     # within the tolerance above the upper limit: accepted; beyond it: not
-    assert SPATIAL.pressure_problems([lo, 1e5, hi + 50.0], tolerance=100.0) == []
-    assert len(SPATIAL.pressure_problems([lo, 1e5, hi + 150.0], tolerance=100.0)) == 1
+    assert spatial_arm.pressure_problems([lo, 1e5, hi + 50.0], tolerance=100.0) == []
+    assert len(spatial_arm.pressure_problems([lo, 1e5, hi + 150.0], tolerance=100.0)) == 1
     # any shape holding n values is read as the n pressures
-    assert SPATIAL.pressure_problems([[lo, 1e5, hi]]) == []
-    assert SPATIAL.pressure_problems(np.full((3, 1), 1e5)) == []
+    assert spatial_arm.pressure_problems([[lo, 1e5, hi]]) == []
+    assert spatial_arm.pressure_problems(np.full((3, 1), 1e5)) == []
 
 
 # ------------------------------------------------------------------------------ poses
 
 
-def test_pose_methods_default_to_20_samples_and_take_s():
-    xi = SPATIAL.equilibrium_twist(P)
+def test_pose_methods_default_to_20_samples_and_take_s(spatial_arm):
+    xi = spatial_arm.equilibrium_twist(P)
     s = np.array([0.0, 0.3, 1.0])
     want = np.array([expm_pose(k, xi) for k in s])
-    offsets = [a.transform[:3, 3] for a in SPATIAL.spec.actuators]
+    offsets = [a.transform[:3, 3] for a in spatial_arm.spec.actuators]
 
-    lines = SPATIAL.actuator_centerlines(xi)
+    lines = spatial_arm.actuator_centerlines(xi)
     assert lines.shape == (3, 20, 3)
-    lines = SPATIAL.actuator_centerlines(xi, s=s)
+    lines = spatial_arm.actuator_centerlines(xi, s=s)
     assert lines.shape == (3, 3, 3)
     for i, r in enumerate(offsets):
         np.testing.assert_allclose(lines[i], want[:, :3, :3] @ r + want[:, :3, 3], atol=1e-12)
 
-    for method in (SPATIAL.section_backbone_poses, SPATIAL.backbone_poses_for_pressures):
+    for method in (spatial_arm.section_backbone_poses, spatial_arm.backbone_poses_for_pressures):
         default = method(P)
         assert default.shape[-3:] == (20, 4, 4)
         np.testing.assert_allclose(default.reshape(20, 4, 4)[7], expm_pose(7 / 19, xi), atol=1e-12)
         at_s = method(P, s=s)
         np.testing.assert_allclose(at_s.reshape(3, 4, 4), want, atol=1e-12)
-    assert SPATIAL.section_backbone_poses(P).shape == (1, 20, 4, 4)
-    assert SPATIAL.backbone_poses_for_pressures(P).shape == (20, 4, 4)
+    assert spatial_arm.section_backbone_poses(P).shape == (1, 20, 4, 4)
+    assert spatial_arm.backbone_poses_for_pressures(P).shape == (20, 4, 4)
 
 
 # -------------------------------------------------------------------------- Jacobians
 
 
-def test_jacobians_read_pressures_as_the_forward_model_does():
+def test_jacobians_read_pressures_as_the_forward_model_does(spatial_arm):
     """Numbers written as strings are pressures to real_array (as for equilibrium_twist)."""
     text = [f"{x:g}" for x in P]
-    np.testing.assert_array_equal(SPATIAL.equilibrium_twist(text), SPATIAL.equilibrium_twist(P))
-    np.testing.assert_array_equal(SPATIAL.twist_jacobian(text), SPATIAL.twist_jacobian(P))
-    np.testing.assert_array_equal(SPATIAL.tip_jacobian(text), SPATIAL.tip_jacobian(P))
-    np.testing.assert_array_equal(SPATIAL.backbone_jacobian(text, 0.5), SPATIAL.backbone_jacobian(P, 0.5))
+    np.testing.assert_array_equal(spatial_arm.equilibrium_twist(text), spatial_arm.equilibrium_twist(P))
+    np.testing.assert_array_equal(spatial_arm.twist_jacobian(text), spatial_arm.twist_jacobian(P))
+    np.testing.assert_array_equal(spatial_arm.tip_jacobian(text), spatial_arm.tip_jacobian(P))
     np.testing.assert_array_equal(
-        SPATIAL.backbone_jacobian(P, ["0.5", "1"]), SPATIAL.backbone_jacobian(P, [0.5, 1.0])
+        spatial_arm.backbone_jacobian(text, 0.5), spatial_arm.backbone_jacobian(P, 0.5)
+    )
+    np.testing.assert_array_equal(
+        spatial_arm.backbone_jacobian(P, ["0.5", "1"]), spatial_arm.backbone_jacobian(P, [0.5, 1.0])
     )
 
 
-def test_the_twist_jacobian_is_the_finite_difference_of_the_twist():
+def test_the_twist_jacobian_is_the_finite_difference_of_the_twist(spatial_arm):
     h = 1.0  # [Pa]
     fd = np.stack(
         [
-            (SPATIAL.equilibrium_twist(P + h * e) - SPATIAL.equilibrium_twist(P - h * e)) / (2 * h)
+            (spatial_arm.equilibrium_twist(P + h * e) - spatial_arm.equilibrium_twist(P - h * e)) / (2 * h)
             for e in np.eye(3)
         ],
         axis=1,
     )
-    np.testing.assert_allclose(SPATIAL.twist_jacobian(list(P)), fd, rtol=1e-6, atol=1e-14)
+    np.testing.assert_allclose(spatial_arm.twist_jacobian(list(P)), fd, rtol=1e-6, atol=1e-14)
 
 
 # ---------------------------------------------------------------------------- inverse
@@ -166,17 +167,17 @@ def test_solve_pressures_loaded_passes_tolerance_and_num_on():
     assert np.max(np.abs(other.pressures - coarse.pressures)) > 100.0
 
 
-def test_solve_pressures_for_pose_default_orientation_tolerance_is_a_microradian():
+def test_solve_pressures_for_pose_default_orientation_tolerance_is_a_microradian(spatial_arm):
     """A target reached in position, 0.5 rad off about the tip's x axis (no muscle twists the
     spatial arm): with a tiny weight on that error the position is met to ~1e-13 m; the
     orientation error of 0.5 rad still counts (its weight is > 0), so not reached."""
-    T = SPATIAL.tip_pose_for_pressures(P)
+    T = spatial_arm.tip_pose_for_pressures(P)
     T[:3, :3] = T[:3, :3] @ Rotation.from_rotvec([0.5, 0.0, 0.0]).as_matrix()
     weights = [1, 1, 1, 1e-6, 0, 0]
-    sol = SPATIAL.solve_pressures_for_pose(T, weights=weights)
+    sol = spatial_arm.solve_pressures_for_pose(T, weights=weights)
     assert sol.position_error < 1e-9 and sol.orientation_error == pytest.approx(0.5, abs=1e-6)
     assert not sol.feasible and sol.message.startswith("target not reachable")
-    assert SPATIAL.solve_pressures_for_pose(T, weights=weights, orientation_tolerance=0.6).feasible
+    assert spatial_arm.solve_pressures_for_pose(T, weights=weights, orientation_tolerance=0.6).feasible
 
 
 # ------------------------------------------------------------------------- with_masses
@@ -197,57 +198,57 @@ def test_with_masses_sets_each_mass_and_checks_it():
             arm.with_masses(tip_mass=bad)
 
 
-def test_arc_samples_and_the_default_backbone():
+def test_arc_samples_and_the_default_backbone(spatial_arm):
     np.testing.assert_array_equal(ArmModel.arc_samples(5), [0.0, 0.25, 0.5, 0.75, 1.0])
-    samples = SPATIAL.arc_samples(3.0)  # a whole number of any type
+    samples = spatial_arm.arc_samples(3.0)  # a whole number of any type
     np.testing.assert_array_equal(samples, [0.0, 0.5, 1.0])
     samples[0] = 7.0  # a copy of its own, not the shared read-only one
     np.testing.assert_array_equal(ArmModel.arc_samples(3), [0.0, 0.5, 1.0])
-    xi = SPATIAL.equilibrium_twist(P)
-    poses = SPATIAL.backbone_poses(xi)
+    xi = spatial_arm.equilibrium_twist(P)
+    poses = spatial_arm.backbone_poses(xi)
     assert poses.shape == (20, 4, 4)
     np.testing.assert_allclose(poses[5], expm_pose(5 / 19, xi), atol=1e-12)
 
 
-def test_solve_pressures_passes_the_tolerance_on():
+def test_solve_pressures_passes_the_tolerance_on(spatial_arm):
     """A twist 0.01 rad/unit s beyond the reach in wx (no muscle twists the spatial arm)."""
-    xi = SPATIAL.equilibrium_twist(P)
+    xi = spatial_arm.equilibrium_twist(P)
     xi[3] += 0.01
-    assert not SPATIAL.solve_pressures(xi).feasible
-    loose = SPATIAL.solve_pressures(xi, tolerance=0.1)
+    assert not spatial_arm.solve_pressures(xi).feasible
+    loose = spatial_arm.solve_pressures(xi, tolerance=0.1)
     assert loose.feasible and loose.residual == pytest.approx(0.01, rel=1e-6)
 
 
 # ------------------------------------------------------------- free lengths, checks
 
 
-def test_pressures_all_out_of_range_are_refused_as_one_out_of_range():
+def test_pressures_all_out_of_range_are_refused_as_one_out_of_range(spatial_arm):
     """Not only a bad one among good ones: every pressure bad (the single-capture fast path
     must not extrapolate l(p) beyond the characterised range)."""
-    lo, hi = SPATIAL.pressure_limits
+    lo, hi = spatial_arm.pressure_limits
     for bad in ([hi + 1.0] * 3, [lo - 1.0] * 3, [np.nan] * 3):
         with pytest.raises(ValueError, match="m1, m2, m3"):
-            SPATIAL.free_lengths(bad)
+            spatial_arm.free_lengths(bad)
         with pytest.raises(ValueError, match="m1, m2, m3"):
-            SPATIAL.equilibrium_twist(np.array(bad))
+            spatial_arm.equilibrium_twist(np.array(bad))
 
 
-def test_input_errors_name_the_input_and_every_bad_actuator():
+def test_input_errors_name_the_input_and_every_bad_actuator(spatial_arm):
     with pytest.raises(ValueError, match=re.escape("pressures must have shape (3,) or (N, 3), got (2,)")):
-        SPATIAL.free_lengths([1e5, 1e5])
+        spatial_arm.free_lengths([1e5, 1e5])
     with pytest.raises(ValueError, match=re.escape("lengths must have shape (3,) or (N, 3), got (4,)")):
-        SPATIAL.twist_from_lengths([0.4] * 4)
+        spatial_arm.twist_from_lengths([0.4] * 4)
     with pytest.raises(ValueError, match="^" + re.escape("lengths not finite for actuator(s) m1, m3") + "$"):
-        SPATIAL.twist_from_lengths([np.nan, 0.4, np.inf])
+        spatial_arm.twist_from_lengths([np.nan, 0.4, np.inf])
     with pytest.raises(
         ValueError, match="^" + re.escape("pressures not finite for actuator(s) m2, m3") + "$"
     ):
-        SPATIAL.free_lengths([[1e5, 1e5, 1e5], [1e5, np.nan, -np.inf]])
-    lo, hi = SPATIAL.pressure_limits  # a pressure at a limit is in range, and not named
+        spatial_arm.free_lengths([[1e5, 1e5, 1e5], [1e5, np.nan, -np.inf]])
+    lo, hi = spatial_arm.pressure_limits  # a pressure at a limit is in range, and not named
     with pytest.raises(
         ValueError, match=re.escape(f"pressures outside [{lo:.6g}, {hi:.6g}] Pa for actuator(s) m1") + "$"
     ):
-        SPATIAL.free_lengths([[hi + 1.0, 1e5, hi], [lo, 1e5, hi]])
+        spatial_arm.free_lengths([[hi + 1.0, 1e5, hi], [lo, 1e5, hi]])
 
 
 # --------------------------------------------------- the rank test and the pseudo-inverse

@@ -10,8 +10,6 @@ from helpers import ARM_FILES, ARMS, linear_muscle
 
 from cctm_model import ArmModel, RankDeficiencyWarning, backbone_shape
 
-rng = np.random.default_rng(7)
-
 
 def planar_arm(d, bending, shear=10.0):
     return ArmModel.from_dict(
@@ -23,7 +21,7 @@ def planar_arm(d, bending, shear=10.0):
     )
 
 
-def test_planar_closed_form_random():
+def test_planar_closed_form_random(rng):
     for _ in range(200):
         d = rng.uniform(0.005, 0.1)
         kb = rng.uniform(1e-6, 1e-2)
@@ -44,7 +42,7 @@ def test_planar_matrices_are_the_corrected_paper_example():
     np.testing.assert_allclose(arm.D[sel], [[1, 1], [0, 0], [-d, d]], atol=1e-15)
 
 
-def test_lengths_shapes_batched_equals_looped():
+def test_lengths_shapes_batched_equals_looped(rng):
     for path in ARM_FILES:
         arm = ArmModel.from_yaml(path)
         lo, hi = arm.pressure_limits
@@ -149,7 +147,7 @@ def test_inflated_muscle_bends_the_arm_towards_itself():
         assert shape.curvature > 0.5
 
 
-def test_frenet_curvature_torsion_and_helix_from_derivatives():
+def test_frenet_curvature_torsion_and_helix_from_derivatives(rng):
     """Shape quantities against the Frenet formulas applied to p'(s) = R v, p'' = R w x v, ..."""
     for xi in rng.normal(size=(50, 6)):
         v, w = xi[:3], xi[3:]

@@ -12,11 +12,10 @@ from cctm_model.inverse.twist import bounded_lstsq
 from cctm_model.kinematics.backbone import backbone_poses
 from cctm_model.lie.se3 import hat
 
-rng = np.random.default_rng(5)
 SHAPE_FIELDS = ("arc_length", "curvature", "bending_plane_angle", "torsion", "helix_radius", "helix_pitch")
 
 
-def twists_with_rate(rate, n=20):
+def twists_with_rate(rng, rate, n=20):
     """n random twists whose rotation part has norm ``rate`` [rad] exactly (up to rounding)."""
     xi = rng.normal(size=(n, 6)) * [0.4, 0.05, 0.05, 1, 1, 1]
     xi[:, 3:] *= rate / np.linalg.norm(xi[:, 3:], axis=1, keepdims=True)
@@ -36,10 +35,10 @@ S_SAMPLES = [
 
 # 1e-4 [rad] is where the coefficients switch between their series and closed forms
 @pytest.mark.parametrize("rate", [0.0, 1e-12, 1e-9, 1e-5, 9.9e-5, 1e-4, 1.01e-4, 1e-3, 0.3, 1.0, 3.0, 10.0])
-def test_poses_match_expm_of_the_hat_matrix(rate):
+def test_poses_match_expm_of_the_hat_matrix(rng, rate):
     for s in S_SAMPLES:
         atol = 2e-15 * (1.0 + rate * np.max(np.abs(s))) ** 3  # expm's own error grows with the rotation
-        for xi in twists_with_rate(rate, 10):
+        for xi in twists_with_rate(rng, rate, 10):
             poses = backbone_poses(xi, s)
             assert poses.shape == (s.size, 4, 4)
             for sj, g in zip(s, poses):
@@ -49,17 +48,17 @@ def test_poses_match_expm_of_the_hat_matrix(rate):
 
 
 @pytest.mark.parametrize("rate", [0.0, 1e-9, 1e-5, 0.8, 5.0, 30.0])
-def test_poses_are_a_one_parameter_group(rate):
+def test_poses_are_a_one_parameter_group(rng, rate):
     """exp((s1 + s2) xi) = exp(s1 xi) exp(s2 xi): an identity, tight also for large rotations."""
-    for xi in twists_with_rate(rate, 10):
+    for xi in twists_with_rate(rng, rate, 10):
         s1, s2 = rng.uniform(-1, 1, 2)
         g1, g2, g12 = backbone_poses(xi, np.array([s1, s2, s1 + s2]))
         np.testing.assert_allclose(g1 @ g2, g12, rtol=0, atol=2e-15 * (1 + 2 * rate))
 
 
-def test_poses_at_s0_are_the_identity_and_zero_rotation_is_a_line():
+def test_poses_at_s0_are_the_identity_and_zero_rotation_is_a_line(rng):
     for rate in (0.0, 1e-9, 0.7):
-        for xi in twists_with_rate(rate, 5):
+        for xi in twists_with_rate(rng, rate, 5):
             np.testing.assert_array_equal(backbone_poses(xi, np.array([0.0]))[0], np.eye(4))
     xi = np.array([0.41, 0.01, -0.02, 0, 0, 0])
     poses = backbone_poses(xi, np.linspace(0, 1, 7))
@@ -68,9 +67,9 @@ def test_poses_at_s0_are_the_identity_and_zero_rotation_is_a_line():
         np.testing.assert_allclose(g[:3, 3], sj * xi[:3], rtol=0, atol=1e-17)
 
 
-def test_batched_poses_equal_single_ones_bit_for_bit():
+def test_batched_poses_equal_single_ones_bit_for_bit(rng):
     s = np.linspace(0, 1, 9)
-    xis = np.concatenate([twists_with_rate(r, 6) for r in (0.0, 1e-9, 1e-5, 0.5, 4.0)])
+    xis = np.concatenate([twists_with_rate(rng, r, 6) for r in (0.0, 1e-9, 1e-5, 0.5, 4.0)])
     batched = backbone_poses(xis, s)
     assert batched.shape == (len(xis), 9, 4, 4)
     for xi, g in zip(xis, batched):
@@ -79,7 +78,7 @@ def test_batched_poses_equal_single_ones_bit_for_bit():
     np.testing.assert_array_equal(nested.reshape(batched.shape), batched)
 
 
-def test_arm_poses_tip_and_centerlines_single_equal_batched():
+def test_arm_poses_tip_and_centerlines_single_equal_batched(rng):
     arm = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
     xis = arm.equilibrium_twist(rng.uniform(*arm.pressure_limits, size=(15, 3)))
     poses, tips, lines = arm.backbone_poses(xis, 20), arm.tip_pose(xis), arm.actuator_centerlines(xis, 20)
@@ -96,8 +95,8 @@ def test_arm_poses_tip_and_centerlines_single_equal_batched():
 # --- shape and the forward model ------------------------------------------------------------
 
 
-def test_single_shape_equals_the_batched_one():
-    xis = np.concatenate([twists_with_rate(r, 10) for r in (0.0, 1e-13, 1e-9, 0.5, 3.0)])
+def test_single_shape_equals_the_batched_one(rng):
+    xis = np.concatenate([twists_with_rate(rng, r, 10) for r in (0.0, 1e-13, 1e-9, 0.5, 3.0)])
     xis[0, :3] = 0.0  # not moving
     xis[1, 1:] = 0.0  # straight along x
     batched = backbone_shape(xis)
@@ -113,7 +112,7 @@ def test_single_shape_equals_the_batched_one():
 
 
 @pytest.mark.parametrize("path", ARM_FILES, ids=lambda p: p.stem)
-def test_single_forward_equals_batched(path):
+def test_single_forward_equals_batched(rng, path):
     arm = ArmModel.from_yaml(path)
     p = rng.uniform(*arm.pressure_limits, size=(40, arm.n_actuators))
     p[0] = arm.pressure_limits[0]
@@ -140,7 +139,7 @@ def test_contraction_polynomial_is_numpys_bit_for_bit():
     np.testing.assert_array_equal(c.slope(p), slope)
 
 
-def test_inverse_of_a_few_lengths_equals_the_vectorised_one():
+def test_inverse_of_a_few_lengths_equals_the_vectorised_one(rng):
     c = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml").contraction
     lengths = np.concatenate([np.linspace(*c.length_range, 500), rng.uniform(*c.length_range, 500)])
     many = c.pressure(lengths)  # above the per-value size: the vectorised iteration
@@ -167,7 +166,7 @@ def test_fast_path_errors_name_the_actuators():
         arm.equilibrium_twist(np.zeros((3, 1)))
 
 
-def test_evaluate_equals_the_single_methods():
+def test_evaluate_equals_the_single_methods(rng):
     arm = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
     for p in rng.uniform(*arm.pressure_limits, size=(10, 3)):
         eq = arm.evaluate(p, num=12)
@@ -227,7 +226,7 @@ def assert_same_optimum(B, r, lo, hi):
     )
 
 
-def random_weights(kind):
+def random_weights(rng, kind):
     if kind == 0:
         return np.ones(6)
     if kind == 1:
@@ -244,7 +243,7 @@ def random_weights(kind):
 
 
 @pytest.mark.parametrize("path", ARM_FILES, ids=lambda p: p.stem)
-def test_bounded_lstsq_matches_scipy_bvls_on_the_arms(path):
+def test_bounded_lstsq_matches_scipy_bvls_on_the_arms(rng, path):
     arm = ArmModel.from_yaml(path)
     M, c = arm.twist_map, arm.contraction
     for trial in range(150):
@@ -255,12 +254,12 @@ def test_bounded_lstsq_matches_scipy_bvls_on_the_arms(path):
         xi = arm.equilibrium_twist(rng.uniform(*arm.pressure_limits, arm.n_actuators))
         if trial % 2 == 0:  # mostly unreachable
             xi = xi + rng.normal(size=6) * 10.0 ** rng.uniform(-8, 1)
-        w = random_weights(trial % 5)
+        w = random_weights(rng, trial % 5)
         assert_same_optimum(w[:, None] * M, w * xi, lo, hi)
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 6])
-def test_bounded_lstsq_matches_scipy_bvls_on_random_problems(n):
+def test_bounded_lstsq_matches_scipy_bvls_on_random_problems(rng, n):
     for trial in range(60):
         B = rng.normal(size=(6, n)) * 10.0 ** rng.uniform(-2, 2, n)
         if trial % 3 == 1 and n > 1:  # dependent columns
@@ -274,13 +273,13 @@ def test_bounded_lstsq_matches_scipy_bvls_on_random_problems(n):
         assert_same_optimum(B, r, lo, hi)
 
 
-def test_bounded_lstsq_beyond_the_enumeration_uses_bvls():
+def test_bounded_lstsq_beyond_the_enumeration_uses_bvls(rng):
     B = rng.normal(size=(6, 7))
     for _ in range(10):
         assert_same_optimum(B, rng.normal(size=6) * 5, -0.2, 0.3)
 
 
-def test_zero_bending_stiffness_arm_inverse():
+def test_zero_bending_stiffness_arm_inverse(rng):
     with pytest.warns(RankDeficiencyWarning):
         arm = ArmModel.from_dict(
             {
@@ -307,7 +306,7 @@ def reference_solution_residual(arm, xi, w, p_range):
 
 
 @pytest.mark.parametrize("path", ARM_FILES, ids=lambda p: p.stem)
-def test_solve_pressures_reaches_scipys_optimum_inside_the_limits(path):
+def test_solve_pressures_reaches_scipys_optimum_inside_the_limits(rng, path):
     arm = ArmModel.from_yaml(path)
     for trial in range(60):
         p_range = arm.pressure_limits
@@ -317,7 +316,7 @@ def test_solve_pressures_reaches_scipys_optimum_inside_the_limits(path):
         xi = arm.equilibrium_twist(rng.uniform(*arm.pressure_limits, arm.n_actuators))
         if trial % 2 == 0:
             xi = xi + rng.normal(size=6) * 10.0 ** rng.uniform(-6, 1)
-        w = random_weights(trial % 5)
+        w = random_weights(rng, trial % 5)
         sol = arm.solve_pressures(xi, weights=w, limits=p_range)
         assert np.all(sol.pressures >= p_range[0]) and np.all(sol.pressures <= p_range[1])
         w = w / w.max()  # the solver's residual is in the weights scaled to a largest of 1

@@ -6,13 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import ARMS
 
-from cctm_model import ArmModel
 from cctm_model.arrays import real_array
-
-ARM = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
-C = ARM.contraction
 
 BAD = {
     "dict": ({"m1": 1e5, "m2": 0.0, "m3": 0.0}, "got a dict (a mapping) with keys ['m1', 'm2', 'm3']"),
@@ -32,41 +27,41 @@ BAD = {
     "ragged": ([[1.0], [1.0, 2.0]], "of one shape, got a ragged list"),
 }
 
-# (label, call, what it names)
+# (label, call on the spatial arm, what it names)
 CALLS = [
-    ("free_lengths", lambda v: ARM.free_lengths(v), "pressures"),
-    ("equilibrium_twist", lambda v: ARM.equilibrium_twist(v), "pressures"),
-    ("evaluate", lambda v: ARM.evaluate(v), "pressures"),
-    ("twist_from_lengths", lambda v: ARM.twist_from_lengths(v), "lengths"),
-    ("solve_loaded", lambda v: ARM.solve_loaded(v), "pressures"),
-    ("contraction.length", lambda v: C.length(v), "pressures"),
-    ("contraction.slope", lambda v: C.slope(v), "pressures"),
-    ("contraction.pressure", lambda v: C.pressure(v), "lengths"),
-    ("solve_pressures", lambda v: ARM.solve_pressures(v), "desired twist"),
-    ("solve_pressures weights", lambda v: ARM.solve_pressures(np.zeros(6), weights=v), "weights"),
-    ("backbone_poses", lambda v: ARM.backbone_poses(v), "twist"),
-    ("tip_pose", lambda v: ARM.tip_pose(v), "twist"),
-    ("shape", lambda v: ARM.shape(v), "twist"),
-    ("actuator_twists", lambda v: ARM.actuator_twists(v), "twist"),
-    ("centerlines_of", lambda v: ARM.centerlines_of(v), "poses"),
+    ("free_lengths", lambda arm, v: arm.free_lengths(v), "pressures"),
+    ("equilibrium_twist", lambda arm, v: arm.equilibrium_twist(v), "pressures"),
+    ("evaluate", lambda arm, v: arm.evaluate(v), "pressures"),
+    ("twist_from_lengths", lambda arm, v: arm.twist_from_lengths(v), "lengths"),
+    ("solve_loaded", lambda arm, v: arm.solve_loaded(v), "pressures"),
+    ("contraction.length", lambda arm, v: arm.contraction.length(v), "pressures"),
+    ("contraction.slope", lambda arm, v: arm.contraction.slope(v), "pressures"),
+    ("contraction.pressure", lambda arm, v: arm.contraction.pressure(v), "lengths"),
+    ("solve_pressures", lambda arm, v: arm.solve_pressures(v), "desired twist"),
+    ("solve_pressures weights", lambda arm, v: arm.solve_pressures(np.zeros(6), weights=v), "weights"),
+    ("backbone_poses", lambda arm, v: arm.backbone_poses(v), "twist"),
+    ("tip_pose", lambda arm, v: arm.tip_pose(v), "twist"),
+    ("shape", lambda arm, v: arm.shape(v), "twist"),
+    ("actuator_twists", lambda arm, v: arm.actuator_twists(v), "twist"),
+    ("centerlines_of", lambda arm, v: arm.centerlines_of(v), "poses"),
 ]
 
 
 @pytest.mark.parametrize("bad", BAD, ids=list(BAD))
 @pytest.mark.parametrize("label, call, what", CALLS, ids=[c[0] for c in CALLS])
-def test_wrong_types_are_value_errors_naming_the_input(label, call, what, bad):
+def test_wrong_types_are_value_errors_naming_the_input(spatial_arm, label, call, what, bad):
     value, described = BAD[bad]
     with pytest.raises(ValueError) as err:
-        call(value)
+        call(spatial_arm, value)
     assert not isinstance(err.value, TypeError)
     assert str(err.value).startswith(f"{what} must "), err.value
     assert described in str(err.value), err.value
 
 
-def test_pressure_problems_says_so_instead_of_raising():
-    (problem,) = ARM.pressure_problems({"m1": 0.0})
+def test_pressure_problems_says_so_instead_of_raising(spatial_arm):
+    (problem,) = spatial_arm.pressure_problems({"m1": 0.0})
     assert problem.startswith("pressures must be an array of real numbers, got a dict")
-    (problem,) = ARM.pressure_problems([1j, 0, 0])
+    (problem,) = spatial_arm.pressure_problems([1j, 0, 0])
     assert problem.startswith("pressures must be real, got complex values")
 
 
@@ -86,12 +81,12 @@ def test_a_float_array_is_not_copied():
 
 @pytest.mark.parametrize("bad", ["dict", "complex list"])
 @pytest.mark.parametrize("what", ["gravity", "tip_wrench"])
-def test_loads_of_the_wrong_type(what, bad):
+def test_loads_of_the_wrong_type(spatial_arm, what, bad):
     value = (
         {"x": 0.0, "y": 0.0, "z": -9.81}
         if bad == "dict"
         else [0.0, 0.0, -9.81j] + ([0.0] * 3 if what == "tip_wrench" else [])
     )
     with pytest.raises(ValueError) as err:
-        ARM.solve_loaded([1e5, 0.0, 0.0], **{what: value})
+        spatial_arm.solve_loaded([1e5, 0.0, 0.0], **{what: value})
     assert str(err.value).startswith(f"{what} must ") and type(value).__name__ in str(err.value), err.value

@@ -6,11 +6,9 @@ from helpers import ARM_FILES
 
 from cctm_model import ArmModel
 
-rng = np.random.default_rng(11)
-
 
 @pytest.mark.parametrize("path", ARM_FILES, ids=lambda p: p.stem)
-def test_round_trip_for_reachable_twists(path):
+def test_round_trip_for_reachable_twists(rng, path):
     arm = ArmModel.from_yaml(path)
     lo, hi = arm.pressure_limits
     for p_true in rng.uniform(lo, hi, size=(20, arm.n_actuators)):
@@ -25,7 +23,7 @@ def test_round_trip_for_reachable_twists(path):
 
 
 @pytest.mark.parametrize("path", ARM_FILES, ids=lambda p: p.stem)
-def test_limits_hold_for_unreachable_and_absurd_requests(path):
+def test_limits_hold_for_unreachable_and_absurd_requests(rng, path):
     arm = ArmModel.from_yaml(path)
     lo, hi = arm.pressure_limits
     requests = list(rng.normal(size=(30, 6)) * 10.0) + [
@@ -84,7 +82,7 @@ def test_bad_requests_are_errors(xi, weights, match):
         arm.solve_pressures(xi, weights=weights)
 
 
-def test_narrower_limits_are_respected():
+def test_narrower_limits_are_respected(rng):
     arm = ArmModel.from_yaml([p for p in ARM_FILES if p.stem == "spatial_50mm"][0])
     for xi in list(rng.normal(size=(10, 6))) + [arm.equilibrium_twist([380e3, 0, 0])]:
         sol = arm.solve_pressures(xi, limits=(20e3, 300e3))
@@ -98,7 +96,7 @@ def weighted_miss(arm, pressures, xi, w):
 
 
 @pytest.mark.parametrize("path", ARM_FILES, ids=lambda p: p.stem)
-def test_inverse_is_optimal_under_narrowed_limits(path):
+def test_inverse_is_optimal_under_narrowed_limits(rng, path):
     """Against an independent bounded solve of the same weighted problem (scipy's lsq_linear
     in the lengths that the NARROWED limits reach): never worse, and the pressures agree
     where the optimum is unique."""

@@ -12,7 +12,6 @@ from cctm_model import ArmModel
 from cctm_model.arm.single_section import RankDeficiencyWarning
 from cctm_model.lie.se3 import se3_exp, se3_log_near
 
-rng = np.random.default_rng(29)
 HANGING = (-9.81, 0.0, 0.0)  # the helical rig hangs down its base x axis
 SIDEWAYS = (0.0, 0.0, -9.81)
 
@@ -26,7 +25,7 @@ def loaded_tip_twist(arm, p, gravity, tip_wrench=None):
 @pytest.mark.parametrize(
     "name,gravity", [("helical_50mm", HANGING), ("helical_50mm", SIDEWAYS), ("spatial_50mm", SIDEWAYS)]
 )
-def test_a_loaded_target_is_reached_at_the_pressures_that_made_it(name, gravity):
+def test_a_loaded_target_is_reached_at_the_pressures_that_made_it(rng, name, gravity):
     arm = ArmModel.from_yaml(ARMS / f"{name}.yaml")
     lo, hi = arm.pressure_limits
     for p_true in rng.uniform(lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo), size=(3, arm.n_actuators)):
@@ -68,7 +67,7 @@ def test_a_tip_wrench_is_compensated_too():
 
 
 @pytest.mark.parametrize("name", ["helical_50mm", "spatial_50mm", "planar_50mm"])
-def test_pressures_stay_inside_the_limits_whatever_is_asked(name):
+def test_pressures_stay_inside_the_limits_whatever_is_asked(rng, name):
     arm = ArmModel.from_yaml(ARMS / f"{name}.yaml")
     lo, hi = arm.pressure_limits
     limits = (lo + 0.2 * (hi - lo), hi - 0.3 * (hi - lo))

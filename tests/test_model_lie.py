@@ -8,22 +8,20 @@ from scipy.linalg import expm, logm
 
 from cctm_model.lie import se3 as lie
 
-rng = np.random.default_rng(1)
 
-
-def random_twists(n, scale=1.0):
+def random_twists(rng, n, scale=1.0):
     xi = rng.normal(size=(n, 6)) * scale
     return xi
 
 
 @pytest.mark.parametrize("scale", [1e-9, 1e-5, 1e-3, 0.3, 1.0, 2.5])
-def test_exp_matches_expm(scale):
-    for xi in random_twists(50, scale):
+def test_exp_matches_expm(rng, scale):
+    for xi in random_twists(rng, 50, scale):
         np.testing.assert_allclose(lie.se3_exp(xi), expm(lie.hat(xi)), rtol=0, atol=1e-12)
 
 
-def test_exp_batched_equals_looped():
-    xis = random_twists(40).reshape(4, 10, 6)
+def test_exp_batched_equals_looped(rng):
+    xis = random_twists(rng, 40).reshape(4, 10, 6)
     batched = lie.se3_exp(xis)
     assert batched.shape == (4, 10, 4, 4)
     for idx in np.ndindex(4, 10):
@@ -31,8 +29,8 @@ def test_exp_batched_equals_looped():
 
 
 @pytest.mark.parametrize("scale", [1e-9, 1e-5, 1e-3, 0.5, 1.0])
-def test_log_of_exp_is_identity(scale):
-    xi = random_twists(200, scale)
+def test_log_of_exp_is_identity(rng, scale):
+    xi = random_twists(rng, 200, scale)
     # keep rotation angles below pi, where log is the unique inverse
     ang = np.linalg.norm(xi[:, 3:], axis=1)
     xi = xi[ang < 3.0]
@@ -64,11 +62,11 @@ def test_so3_log_near_pi_for_axes_of_every_sign_pattern(signs):
         np.testing.assert_allclose(lie.so3_log(R), Rotation.from_matrix(R).as_rotvec(), rtol=0, atol=1e-6)
 
 
-def test_log_near_recovers_twists_beyond_half_a_turn():
+def test_log_near_recovers_twists_beyond_half_a_turn(rng):
     """se3_log_near(exp(xi), ref) is xi itself for rotation angles up to 3 pi (away from the
     multiples of 2 pi) when ref is near xi; checked against scipy's expm, not our exp."""
     checked = 0
-    for xi in random_twists(300, 2.5):
+    for xi in random_twists(rng, 300, 2.5):
         angle = np.linalg.norm(xi[3:])
         if angle > 3 * np.pi or abs(angle / (2 * np.pi) - round(angle / (2 * np.pi))) < 0.05:
             continue
@@ -81,8 +79,8 @@ def test_log_near_recovers_twists_beyond_half_a_turn():
     assert checked > 50  # most of them beyond se3_log's branch
 
 
-def test_log_near_is_se3_log_on_the_principal_branch_and_at_identity():
-    for xi in random_twists(50, 0.5):
+def test_log_near_is_se3_log_on_the_principal_branch_and_at_identity(rng):
+    for xi in random_twists(rng, 50, 0.5):
         g = lie.se3_exp(xi)
         np.testing.assert_allclose(lie.se3_log_near(g, xi), lie.se3_log(g), rtol=0, atol=1e-15)
     # Identity rotation near a full turn: the branch of angle 2 pi about the reference's axis.
@@ -94,10 +92,10 @@ def test_log_near_is_se3_log_on_the_principal_branch_and_at_identity():
     np.testing.assert_allclose(expm(lie.hat(out)), expm(lie.hat(xi)), atol=1e-9)
 
 
-def test_adjoint_definition_and_identities():
-    g = lie.se3_exp(random_twists(30))
-    h = lie.se3_exp(random_twists(30))
-    for gi, hi, xi in zip(g, h, random_twists(30)):
+def test_adjoint_definition_and_identities(rng):
+    g = lie.se3_exp(random_twists(rng, 30))
+    h = lie.se3_exp(random_twists(rng, 30))
+    for gi, hi, xi in zip(g, h, random_twists(rng, 30)):
         # definition: hat(Ad_g xi) = g hat(xi) g^-1
         np.testing.assert_allclose(
             lie.hat(lie.adjoint(gi) @ xi), gi @ lie.hat(xi) @ np.linalg.inv(gi), atol=1e-12
@@ -108,8 +106,8 @@ def test_adjoint_definition_and_identities():
         np.testing.assert_allclose(lie.se3_inverse(gi), np.linalg.inv(gi), atol=1e-13)
 
 
-def test_exp_of_adjoint_is_conjugation():
-    for gi, xi in zip(lie.se3_exp(random_twists(10)), random_twists(10)):
+def test_exp_of_adjoint_is_conjugation(rng):
+    for gi, xi in zip(lie.se3_exp(random_twists(rng, 10)), random_twists(rng, 10)):
         np.testing.assert_allclose(
             lie.se3_exp(lie.adjoint(gi) @ xi), gi @ lie.se3_exp(xi) @ np.linalg.inv(gi), atol=1e-12
         )
@@ -123,7 +121,7 @@ def test_rpy_is_urdf_convention():
     np.testing.assert_allclose(lie.rpy_to_matrix([r, p, y]), Rz @ Ry @ Rx, atol=1e-14)
 
 
-def test_quaternion_of_matrix():
+def test_quaternion_of_matrix(rng):
     for w in rng.normal(size=(50, 3)) * 2:
         R = lie.so3_exp(w)
         x, y, z, qw = lie.matrix_to_quaternion(R)
@@ -138,7 +136,7 @@ def test_quaternion_of_matrix():
         np.testing.assert_allclose(Rq, R, atol=1e-12)
 
 
-def test_se2_matches_se3_in_plane():
+def test_se2_matches_se3_in_plane(rng):
     for vx, vy, w in rng.normal(size=(30, 3)):
         g2 = lie.se2_exp([vx, vy, w])
         g3 = lie.se3_exp([vx, vy, 0, 0, 0, w])
@@ -148,7 +146,7 @@ def test_se2_matches_se3_in_plane():
         np.testing.assert_allclose(lie.se2_adjoint(g2), lie.adjoint(g3)[np.ix_(sel, sel)], atol=1e-13)
 
 
-def test_quaternion_to_matrix_inverts_matrix_to_quaternion():
+def test_quaternion_to_matrix_inverts_matrix_to_quaternion(rng):
     R = lie.so3_exp(rng.normal(size=(50, 3)) * 2)
     np.testing.assert_allclose(lie.quaternion_to_matrix(lie.matrix_to_quaternion(R)), R, atol=1e-12)
     np.testing.assert_allclose(

@@ -7,8 +7,6 @@ from helpers import ARMS, CONFIG
 from cctm_model import ArmModel, ConfigError
 from cctm_sim_driver.scenario import load_scenario, scenario_from_dict
 
-ARM = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
-
 
 def test_shipped_scenarios_load_for_every_arm():
     for arm_file in sorted(ARMS.glob("*.yaml")):
@@ -21,8 +19,8 @@ def test_shipped_scenarios_load_for_every_arm():
                 assert np.all(step.pressures >= 0) and np.all(step.pressures <= arm.pressure_limits[1])
 
 
-def test_sweep_is_one_muscle_at_a_time_in_equal_steps():
-    sc = load_scenario(CONFIG / "scenarios" / "sweep.yaml", ARM)
+def test_sweep_is_one_muscle_at_a_time_in_equal_steps(helical_arm):
+    sc = load_scenario(CONFIG / "scenarios" / "sweep.yaml", helical_arm)
     assert len(sc.steps) == 3 * 6 and sc.duration == pytest.approx(36.0)
     p = np.array([s.pressures for s in sc.steps])
     assert np.all(np.count_nonzero(p, axis=1) <= 1)
@@ -31,8 +29,10 @@ def test_sweep_is_one_muscle_at_a_time_in_equal_steps():
     assert sc.steps[7].label == "m2 76 kPa"
 
 
-def test_sequence():
-    sc = scenario_from_dict({"sequence": [{"hold": 1.5, "pressures": {"m2": 2e5}}, {"pressures": {}}]}, ARM)
+def test_sequence(helical_arm):
+    sc = scenario_from_dict(
+        {"sequence": [{"hold": 1.5, "pressures": {"m2": 2e5}}, {"pressures": {}}]}, helical_arm
+    )
     np.testing.assert_allclose(sc.steps[0].pressures, [0, 2e5, 0])
     assert sc.steps[0].hold == 1.5 and sc.steps[1].hold == 2.0
 
@@ -50,7 +50,7 @@ def test_sequence():
         ({"loop": True, "sequence": []}, "loop", "unknown key"),
     ],
 )
-def test_bad_scenarios(d, field, problem):
+def test_bad_scenarios(helical_arm, d, field, problem):
     with pytest.raises(ConfigError) as err:
-        scenario_from_dict(d, ARM, "s.yaml")
+        scenario_from_dict(d, helical_arm, "s.yaml")
     assert "s.yaml" in str(err.value) and field in str(err.value) and problem in str(err.value)

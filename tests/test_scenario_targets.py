@@ -9,22 +9,21 @@ from cctm_model import ArmModel, ConfigError
 from cctm_sim_driver.demo import target_positions
 from cctm_sim_driver.scenario import scenario_from_dict
 
-ARM = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
 
-
-def test_targets_resolve_to_the_pressures_reaching_them():
+def test_targets_resolve_to_the_pressures_reaching_them(helical_arm):
     p_true = np.array([[200e3, 0.0, 50e3], [0.0, 300e3, 100e3]])
-    tips = ARM.tip_pose_for_pressures(p_true)[:, :3, 3]
+    tips = helical_arm.tip_pose_for_pressures(p_true)[:, :3, 3]
     sc = scenario_from_dict(
-        {"targets": [{"hold": 1.5, "position": tips[0].tolist()}, {"position": tips[1].tolist()}]}, ARM
+        {"targets": [{"hold": 1.5, "position": tips[0].tolist()}, {"position": tips[1].tolist()}]},
+        helical_arm,
     )
     assert [s.hold for s in sc.steps] == [1.5, 2.0]
     for step, tip in zip(sc.steps, tips):
         np.testing.assert_allclose(step.target, tip, atol=0)
-        np.testing.assert_allclose(ARM.tip_pose_for_pressures(step.pressures)[:3, 3], tip, atol=1e-6)
+        np.testing.assert_allclose(helical_arm.tip_pose_for_pressures(step.pressures)[:3, 3], tip, atol=1e-6)
         assert step.label.startswith("tip ") and "off" not in step.label
-    far = scenario_from_dict({"targets": [{"position": [0.0, 0.0, 2.0]}]}, ARM).steps[0]
-    lo, hi = ARM.pressure_limits
+    far = scenario_from_dict({"targets": [{"position": [0.0, 0.0, 2.0]}]}, helical_arm).steps[0]
+    lo, hi = helical_arm.pressure_limits
     assert np.all((far.pressures >= lo) & (far.pressures <= hi)) and "mm off" in far.label
 
 
@@ -41,9 +40,9 @@ def test_targets_resolve_to_the_pressures_reaching_them():
         ({"targets": [{"position": [0.4, 0.0, 0.0]}], "sequence": []}, "scenario", "exactly one"),
     ],
 )
-def test_bad_target_scenarios(d, field, problem):
+def test_bad_target_scenarios(helical_arm, d, field, problem):
     with pytest.raises(ConfigError) as err:
-        scenario_from_dict(d, ARM, "s.yaml")
+        scenario_from_dict(d, helical_arm, "s.yaml")
     assert "s.yaml" in str(err.value) and field in str(err.value) and problem in str(err.value)
 
 

@@ -12,15 +12,19 @@ import pytest
 from helpers import ARMS
 from ros_harness import ros, wait_until  # noqa: F401
 
-from cctm_model import ArmModel
 from cctm_model.topics import stamp_to_ns
 
 HELICAL = ARMS / "helical_50mm.yaml"
-P_MAX = ArmModel.from_yaml(HELICAL).pressure_limits[1]
 ATM = 101325.0
 WAIT = 60.0  # [s] generous: these bound waiting on a loaded machine, they measure nothing
 
 # ------------------------------------------------------------------------ integration tests
+
+
+@pytest.fixture
+def p_max(helical_arm):
+    """The helical arm's upper pressure limit [Pa gauge], what the regulators are made with."""
+    return helical_arm.pressure_limits[1]
 
 
 def start_regulators(procs, **params):
@@ -280,7 +284,7 @@ def test_invalid_parameters_are_refused_with_a_reason(ros):
     stop_cleanly(procs, proc)
 
 
-def test_saturated_and_invalid_setpoints_warn(ros):
+def test_saturated_and_invalid_setpoints_warn(p_max, ros):
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from sensor_msgs.msg import FluidPressure
 
@@ -294,9 +298,9 @@ def test_saturated_and_invalid_setpoints_warn(ros):
     sp2 = probe.publisher(FluidPressure, "regulators/m2/setpoint")
     wait_subscribed(sp1)
     wait_subscribed(sp2)
-    sp1.publish(fluid(ATM + P_MAX + 150e3))
+    sp1.publish(fluid(ATM + p_max + 150e3))
     sp2.publish(fluid(ATM + 100e3))
-    wait_until(lambda: m1 and m1[-1].fluid_pressure > ATM + P_MAX - 5e3, 10, "m1 at its maximum")
+    wait_until(lambda: m1 and m1[-1].fluid_pressure > ATM + p_max - 5e3, 10, "m1 at its maximum")
     wait_until(lambda: m2 and abs(m2[-1].fluid_pressure - ATM - 100e3) < 5 * sigma, 10, "m2 at 100 kPa")
     wait_status(diags, "regulator_sim: m1", DiagnosticStatus.WARN, "saturated")
     wait_status(diags, "regulator_sim: m2", DiagnosticStatus.OK)
@@ -308,7 +312,7 @@ def test_saturated_and_invalid_setpoints_warn(ros):
     assert all(abs(m.fluid_pressure - ATM - 100e3) < 5 * sigma for m in stamped_after(m2, since)), (
         "NaN setpoint was not ignored"
     )
-    assert all(m.fluid_pressure < ATM + P_MAX + 5 * sigma for m in list(m1)[n1:])
+    assert all(m.fluid_pressure < ATM + p_max + 5 * sigma for m in list(m1)[n1:])
     assert all(math.isfinite(m.fluid_pressure) for m in list(m2))
     sp2.publish(fluid(ATM + 50e3))  # a valid setpoint clears the warning
     wait_status(diags, "regulator_sim: m2", DiagnosticStatus.OK)

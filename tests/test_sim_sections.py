@@ -11,15 +11,12 @@ from helpers import ARMS, hat, transform
 from ros_harness import ros, wait_until  # noqa: F401
 from scipy.linalg import expm
 
-from cctm_model import ArmModel
 from cctm_model.lie.se3 import pose_from_xyz_rpy
 from cctm_model.ros.convert import matrix_from_pose
 from cctm_model.topics import STANDARD_ATMOSPHERE
 from cctm_sim_driver.truth import TruthModel, capture_tags
 
 TWO_FILE = ARMS / "two_section_spatial.yaml"
-TWO = ArmModel.from_yaml(TWO_FILE)
-SPATIAL = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")
 LINK = transform(
     np.array([[1, 0, 0], [0, 0.5, -math.sqrt(3) / 2], [0, math.sqrt(3) / 2, 0.5]]), (0.02, 0.0, 0.0)
 )
@@ -32,9 +29,9 @@ def g_oi(angle):
     return transform(np.eye(3), (0.0, 0.0254 * math.cos(angle), 0.0254 * math.sin(angle)))
 
 
-def expected_tags(p):
+def expected_tags(spatial_arm, p):
     """Base-frame poses of tags 7 (m3, s 0.5), 8 (m3 at the lower tip), 41 (m6, s 1.5), 60 (tip)."""
-    lower, upper = SPATIAL.equilibrium_twist(p[:3]), SPATIAL.equilibrium_twist(p[3:])
+    lower, upper = spatial_arm.equilibrium_twist(p[:3]), spatial_arm.equilibrium_twist(p[3:])
     base = expm(hat(lower)) @ LINK
     return {
         7: expm(0.5 * hat(lower)) @ g_oi(2 * THIRD) @ MOUNT,
@@ -44,27 +41,29 @@ def expected_tags(p):
     }
 
 
-def test_truth_of_a_multi_section_arm_and_its_tags():
-    truth = TruthModel(TWO)
+def test_truth_of_a_multi_section_arm_and_its_tags(spatial_arm, two_section_arm):
+    truth = TruthModel(two_section_arm)
     assert truth.is_nominal and truth.chain
     rng = np.random.default_rng(3)
     p = rng.uniform(0, 380e3, 6)
-    np.testing.assert_allclose(truth.twist(p), TWO.section_twists(p))
+    np.testing.assert_allclose(truth.twist(p), two_section_arm.section_twists(p))
     shape = truth.shape(truth.lengths(p))
-    np.testing.assert_allclose(shape.poses([2.0])[0], TWO.tip_pose_for_pressures(p), atol=1e-12)
+    np.testing.assert_allclose(shape.poses([2.0])[0], two_section_arm.tip_pose_for_pressures(p), atol=1e-12)
     camera = pose_from_xyz_rpy([0.3, 0.2, 0.6, 0.1, 0.2, 0.3])
-    cap = capture_tags(TWO, shape, camera, rng)
-    assert cap.ids.tolist() == TWO.tags.ids
-    for i, T in expected_tags(p).items():
-        np.testing.assert_allclose(camera @ cap.poses[TWO.tags.index(i)], T, atol=1e-12, err_msg=str(i))
+    cap = capture_tags(two_section_arm, shape, camera, rng)
+    assert cap.ids.tolist() == two_section_arm.tags.ids
+    for i, T in expected_tags(spatial_arm, p).items():
+        np.testing.assert_allclose(
+            camera @ cap.poses[two_section_arm.tags.index(i)], T, atol=1e-12, err_msg=str(i)
+        )
     # A truth stiffness applies to every section.
-    stiff = TruthModel(TWO, bending=3e-4)
+    stiff = TruthModel(two_section_arm, bending=3e-4)
     assert [s.muscle.stiffness.bending for s in stiff.arm.sections] == [3e-4, 3e-4]
     with pytest.raises(ValueError, match="2 sections: no truth gravity"):
-        TruthModel(TWO, gravity=(9.81, 0, 0))
+        TruthModel(two_section_arm, gravity=(9.81, 0, 0))
 
 
-def test_regulators_and_camera_of_a_multi_section_arm(ros):
+def test_regulators_and_camera_of_a_multi_section_arm(spatial_arm, two_section_arm, ros):
     from sensor_msgs.msg import FluidPressure
 
     from cctm_msgs.msg import TagObservations
@@ -81,7 +80,7 @@ def test_regulators_and_camera_of_a_multi_section_arm(ros):
         "camera_sim",
         {**common, "position_noise": 0.0, "orientation_noise": 0.0, "rate": 10.0, "camera_pose": CAMERA},
     )
-    names = TWO.actuator_names
+    names = two_section_arm.actuator_names
     readings = {a: probe.collect(FluidPressure, f"regulators/{a}/pressure", qos=200) for a in names}
     tags = probe.collect(TagObservations, "camera/tags")
     target = np.array([0.0, 0.0, 150e3, 0.0, 250e3, 0.0])
@@ -102,7 +101,7 @@ def test_regulators_and_camera_of_a_multi_section_arm(ros):
 
     wait_until(settled, 20, "every regulator of both sections at its setpoint", interval=0.1)
     camera = pose_from_xyz_rpy(CAMERA)
-    want = expected_tags(target)
+    want = expected_tags(spatial_arm, target)
 
     def matches():
         msgs = list(tags)[-3:]
@@ -115,6 +114,6 @@ def test_regulators_and_camera_of_a_multi_section_arm(ros):
         return None
 
     m = wait_until(matches, 20, "camera tags on both sections at the settled pressures")
-    assert sorted(m.tag_ids) == sorted(TWO.tags.ids) and m.header.frame_id == "camera"
+    assert sorted(m.tag_ids) == sorted(two_section_arm.tags.ids) and m.header.frame_id == "camera"
     for proc in (reg, cam):
         assert procs.stop(proc) == 0 and "Traceback" not in procs.log_of(proc)

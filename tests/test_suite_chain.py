@@ -9,14 +9,11 @@ from helpers import ARMS, REPO
 from ros_harness import ros, wait_until  # noqa: F401
 from sensor_msgs.msg import FluidPressure
 
-from cctm_model import ArmModel
 from cctm_model.ros.convert import twist_from_msg, twist_to_msg
 from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_msgs.msg import EquilibriumState
 
 ARM_FILE = ARMS / "spatial_50mm.yaml"
-ARM = ArmModel.from_yaml(ARM_FILE)
-NAMES = ARM.actuator_names
 
 
 def start_chain(procs, *nodes, regulator_params=None):
@@ -31,18 +28,20 @@ def start_chain(procs, *nodes, regulator_params=None):
     return started
 
 
-def test_setpoints_through_regulator_sim_to_model_node(ros):  # noqa: F811
+def test_setpoints_through_regulator_sim_to_model_node(spatial_arm, ros):  # noqa: F811
     procs, probe = ros
     start_chain(procs)
-    reported = {a: {} for a in NAMES}  # actuator -> {stamp: absolute Pa} as the regulators reported
+    reported = {
+        a: {} for a in spatial_arm.actuator_names
+    }  # actuator -> {stamp: absolute Pa} as the regulators reported
 
     def keep(a):
         return lambda msg: reported[a].__setitem__(stamp_to_ns(msg.header.stamp), msg.fluid_pressure)
 
-    for a in NAMES:
+    for a in spatial_arm.actuator_names:
         probe.node.create_subscription(FluidPressure, f"regulators/{a}/pressure", keep(a), 200)
     states = probe.collect(EquilibriumState, "equilibrium/state", qos=200)
-    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/setpoint") for a in NAMES]
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/setpoint") for a in spatial_arm.actuator_names]
     target = np.array([250e3, 40e3, 120e3])
 
     def command():
@@ -62,24 +61,29 @@ def test_setpoints_through_regulator_sim_to_model_node(ros):  # noqa: F811
         used = [r for r in reported.values() if stamp in r]
         assert used, "output stamp is not one of the reported stamps"
         gauge = np.array(st.pressures)
-        for a, p in zip(NAMES, gauge):
+        for a, p in zip(spatial_arm.actuator_names, gauge):
             values = np.array(list(reported[a].values())) - STANDARD_ATMOSPHERE
             assert np.min(np.abs(values - p)) == 0.0, a  # bit for bit one of the reports
-        np.testing.assert_allclose(twist_from_msg(st.twist), ARM.equilibrium_twist(gauge), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(
+            twist_from_msg(st.twist), spatial_arm.equilibrium_twist(gauge), rtol=0, atol=1e-9
+        )
         checked += 1
     assert checked == 20
 
 
-def test_desired_twist_through_inverse_node_reaches_the_arm(ros):  # noqa: F811
+def test_desired_twist_through_inverse_node_reaches_the_arm(spatial_arm, ros):  # noqa: F811
     from geometry_msgs.msg import TwistStamped
 
     procs, probe = ros
     start_chain(procs, "inverse_node", regulator_params={"noise_stddev": 0.0})
-    setpoints = {a: probe.collect(FluidPressure, f"regulators/{a}/setpoint", qos=500) for a in NAMES}
+    setpoints = {
+        a: probe.collect(FluidPressure, f"regulators/{a}/setpoint", qos=500)
+        for a in spatial_arm.actuator_names
+    }
     states = probe.collect(EquilibriumState, "equilibrium/state", qos=200)
     pub = probe.publisher(TwistStamped, "desired_twist")
     wanted_p = np.array([300e3, 0.0, 150e3])
-    desired = ARM.equilibrium_twist(wanted_p)
+    desired = spatial_arm.equilibrium_twist(wanted_p)
 
     def request():
         pub.publish(TwistStamped(twist=twist_to_msg(desired)))
@@ -90,19 +94,19 @@ def test_desired_twist_through_inverse_node_reaches_the_arm(ros):  # noqa: F811
     # an absurd request: the regulators are commanded only inside the limits
     # (waits on the setpoints that answer them, so the check below sees them)
     absurd = np.array([5.0, -3.0, 2.0, 40.0, -80.0, 1e9])
-    answer = ARM.solve_pressures(absurd).pressures
-    lo, hi = ARM.pressure_limits
+    answer = spatial_arm.solve_pressures(absurd).pressures
+    lo, hi = spatial_arm.pressure_limits
     assert np.any((answer == lo) | (answer == hi))  # the closest the arm gets is at a limit
 
     def absurd_answered():
         pub.publish(TwistStamped(twist=twist_to_msg(absurd)))
         return all(
             setpoints[a] and abs(setpoints[a][-1].fluid_pressure - STANDARD_ATMOSPHERE - p) < 1.0
-            for a, p in zip(NAMES, answer)
+            for a, p in zip(spatial_arm.actuator_names, answer)
         )
 
     wait_until(absurd_answered, 30, "inverse_node to answer the absurd request")
-    for a in NAMES:
+    for a in spatial_arm.actuator_names:
         gauge = np.array([m.fluid_pressure for m in list(setpoints[a])]) - STANDARD_ATMOSPHERE
         assert np.all(gauge >= lo) and np.all(gauge <= hi), a
     wait_until(

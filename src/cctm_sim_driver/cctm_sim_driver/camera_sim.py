@@ -42,7 +42,6 @@ from cctm_model.ros.runtime import StartupError, run_node, set_timer_rate
 from cctm_model.topics import (
     CAMERA_TAGS,
     PRESSURE,
-    STANDARD_ATMOSPHERE,
     arm_base_frame,
     camera_frame,
     frame_id_problem,
@@ -50,12 +49,13 @@ from cctm_model.topics import (
 )
 from cctm_msgs.msg import TagObservations
 
+from . import sim_params
+from .sim_params import INT32_MAX
 from .truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, capture_tags, sample_tags
 
 DIAGNOSTICS_PERIOD = 1.0  # [s]
 MAX_GRAVITY = 1000.0  # [m/s^2]: 100 g, far beyond any rig; larger is a typo
 MAX_HYSTERESIS = 0.1  # [m]: a quarter of a muscle's length; larger is a typo
-INT32_MAX = 2**31 - 1
 # Beside the arm at mid-length, 0.6 m away on the base +z side, where every shipped layout
 # mounts its tags, looking along -z (optical frame: z forward, x along the arm).
 DEFAULT_CAMERA_POSE = (0.2, 0.0, 0.6, math.pi, 0.0, 0.0)  # x y z [m], roll pitch yaw [rad]
@@ -86,15 +86,37 @@ class CameraSim(Node):
                 f"arm {self.arm.name!r} has {self.arm.n_sections} sections and no tag layout: "
                 "camera_sim needs a tags: section in the file of a multi-section arm"
             )
-
         rate = params.declare(self, "rate", 30.0, "Camera frame rate [Hz]", range_=(1.0, 1000.0))
         # With a layout, the defaults are the layout's own, so reading them tells the truth.
         layout_s = None if self.layout is None else [m.s for m in self.layout.markers]
+        arc, ids = self._declare_tag_parameters(layout_s)
+        layout_defaults = {**_LAYOUT_DEFAULTS, "camera_frame_id": camera_frame(self.get_namespace())}
+        self._declare_frame_parameters(layout_defaults["camera_frame_id"])
+        self._declare_truth_parameters()
+        seed = sim_params.declare_seed(self, "localisation")
+        self.atmosphere = sim_params.declare_atmospheric_pressure(self, "the model gauge")
+
+        self.rng = np.random.default_rng(seed if seed else None)
+        self._check_startup_values(arc, layout_s)  # sets arc_positions
+        self.tag_ids = list(ids) or list(range(len(arc)))
+        self.camera_pose = pose_from_xyz_rpy(self.get_parameter("camera_pose").value)
+        if self.layout is None:
+            self._warn_unused_layout_settings(layout_defaults)
+        self._start_state()
+        self._start_io(rate)
+        self._install_checks()
+        self._log_start(rate)
+
+    # --- start-up -------------------------------------------------------------------------
+
+    def _declare_tag_parameters(self, layout_s: list[float] | None) -> tuple[list[float], list[int]]:
+        """rate aside, the tags and their noise; -> (tag_arc_positions, tag_ids)."""
         arc = params.declare(
             self,
             "tag_arc_positions",
             layout_s or list(DEFAULT_TAG_ARC_POSITIONS),
-            "Normalised arc position s in [0, 1] of each tag on the backbone (arms without a tag layout; with one: the layout's, fixed)",
+            "Normalised arc position s in [0, 1] of each tag on the backbone (arms without a tag "
+            "layout; with one: the layout's, fixed)",
             array_of=float,
             read_only=True,
         )
@@ -102,7 +124,8 @@ class CameraSim(Node):
             self,
             "tag_ids",
             [] if self.layout is None else self.layout.ids,
-            "Tag id of each tag (int32, unique), one per tag_arc_positions entry; empty = 0 .. k-1 (with a tag layout: the layout's, fixed)",
+            "Tag id of each tag (int32, unique), one per tag_arc_positions entry; empty = 0 .. k-1 "
+            "(with a tag layout: the layout's, fixed)",
             array_of=int,
         )
         params.declare(
@@ -119,27 +142,32 @@ class CameraSim(Node):
             "Tag orientation error, 1 sigma angle about a random axis [rad]",
             range_=(0.0, math.pi),
         )
-        layout_defaults = {**_LAYOUT_DEFAULTS, "camera_frame_id": camera_frame(self.get_namespace())}
+        return arc, ids
+
+    def _declare_frame_parameters(self, camera_frame_default: str) -> None:
+        """The frames of camera/tags, the camera's pose and a tag layout's detection faults."""
         params.declare(
             self,
             "frame_id",
             arm_base_frame(self.get_namespace()),
-            "frame_id of camera/tags for an arm without a tag layout (poses in the arm base frame); default <ns>/arm_base, "
-            "as fit_node's base_frame_id",
+            "frame_id of camera/tags for an arm without a tag layout (poses in the arm base frame); "
+            "default <ns>/arm_base, as fit_node's base_frame_id",
             constraints="a tf2 frame id: non-empty, no leading '/'",
         )
         params.declare(
             self,
             "camera_frame_id",
-            layout_defaults["camera_frame_id"],
-            "frame_id of camera/tags for an arm with a tag layout (poses in the camera frame); default <ns>/camera",
+            camera_frame_default,
+            "frame_id of camera/tags for an arm with a tag layout (poses in the camera frame); "
+            "default <ns>/camera",
             constraints="a tf2 frame id: non-empty, no leading '/'",
         )
         params.declare(
             self,
             "camera_pose",
             _LAYOUT_DEFAULTS["camera_pose"],
-            "Camera pose in the arm base frame: x y z [m], roll pitch yaw [rad] (URDF rpy; camera optical frame, z forward)",
+            "Camera pose in the arm base frame: x y z [m], roll pitch yaw [rad] (URDF rpy; camera "
+            "optical frame, z forward)",
             array_of=float,
             constraints="6 finite numbers",
         )
@@ -164,6 +192,9 @@ class CameraSim(Node):
             "Displacement of an outlier tag in a random direction [m]",
             range_=(0.0, 10.0),
         )
+
+    def _declare_truth_parameters(self) -> None:
+        """The truth_* parameters: how the simulated arm differs from the nominal model."""
         params.declare(
             self,
             "truth_bending_stiffness",
@@ -183,14 +214,16 @@ class CameraSim(Node):
             self,
             "truth_length_scatter",
             [],
-            "Relative scatter of each muscle's free length, l_true = l(p) (1 + s_i); empty or one per actuator",
+            "Relative scatter of each muscle's free length, l_true = l(p) (1 + s_i); empty or one per "
+            "actuator",
             array_of=float,
         )
         params.declare(
             self,
             "truth_gravity",
             [0.0, 0.0, 0.0],
-            "Gravity on the truth arm's mass and tip_mass (arm file), in the arm base frame [m/s^2]; [0, 0, 0] = unloaded (the model's assumption)",
+            "Gravity on the truth arm's mass and tip_mass (arm file), in the arm base frame [m/s^2]; "
+            "[0, 0, 0] = unloaded (the model's assumption)",
             array_of=float,
             constraints=f"3 finite numbers, |g| <= {MAX_GRAVITY:g} m/s^2",
         )
@@ -198,34 +231,21 @@ class CameraSim(Node):
             self,
             "truth_hysteresis",
             0.0,
-            "Width of the play (backlash) on each muscle's free length [m]: lengths at one pressure reached rising and falling differ by this; 0 = none",
+            "Width of the play (backlash) on each muscle's free length [m]: lengths at one pressure "
+            "reached rising and falling differ by this; 0 = none",
             range_=(0.0, MAX_HYSTERESIS),
         )
-        seed = params.declare(
-            self,
-            "seed",
-            0,
-            "Seed of the localisation noise; 0 = a random seed",
-            range_=(0, INT32_MAX),
-            read_only=True,
-        )
-        self.atmosphere = params.declare(
-            self,
-            "atmospheric_pressure",
-            STANDARD_ATMOSPHERE,
-            "Ambient pressure [Pa]: FluidPressure is absolute, the model gauge",
-            range_=(1.0, 1.0e6),
-        )
 
-        self.rng = np.random.default_rng(seed if seed else None)
+    def _check_startup_values(self, arc, layout_s: list[float] | None) -> None:
+        """StartupError for a start-up value the node cannot use (the tags, the frames, the
+        camera pose); the truth_* values are checked where the truth model is built."""
         if self.layout is not None and list(arc) != layout_s:
             raise StartupError(f"parameter tag_arc_positions: {self._layout_fixed()}")
-        reason = (
-            None if self.layout is not None else _check_arc_positions(arc)
-        )  # a layout's were checked at load
+        # A layout's arc positions were checked at load.
+        reason = None if self.layout is not None else _check_arc_positions(arc)
         if reason:
             raise StartupError(f"parameter tag_arc_positions: {reason}")
-        self.arc_positions = np.asarray(arc, dtype=float)
+        self.arc_positions = np.asarray(arc, dtype=float)  # _check_ids counts against it
         for name, check in (
             ("tag_ids", self._check_ids),
             ("camera_pose", _CHECK_CAMERA_POSE),
@@ -235,17 +255,22 @@ class CameraSim(Node):
             reason = check(self.get_parameter(name).value)
             if reason:
                 raise StartupError(f"parameter {name}: {reason}")
-        self.tag_ids = list(ids) or list(range(len(arc)))
-        self.camera_pose = pose_from_xyz_rpy(self.get_parameter("camera_pose").value)
-        if self.layout is None:
-            # list(): rclpy may hand an overridden double array back as array.array
-            ignored = [
-                n for n, default in layout_defaults.items() if _plain(self.get_parameter(n).value) != default
-            ]
-            if ignored:
-                self.get_logger().warning(
-                    f"arm {self.arm.name!r} has no tag layout: {', '.join(ignored)} not used (tags on the backbone, arm base frame)"
-                )
+
+    def _warn_unused_layout_settings(self, layout_defaults: dict) -> None:
+        """Warn of the layout-only settings given for an arm without a tag layout."""
+        # list(): rclpy may hand an overridden double array back as array.array
+        ignored = [
+            n for n, default in layout_defaults.items() if _plain(self.get_parameter(n).value) != default
+        ]
+        if ignored:
+            self.get_logger().warning(
+                f"arm {self.arm.name!r} has no tag layout: {', '.join(ignored)} not used (tags on the "
+                "backbone, arm base frame)"
+            )
+
+    def _start_state(self) -> None:
+        """Counters, the truth model (StartupError for truth_* values that make none) and
+        the pressures not heard yet."""
         self.seen_counts = {"last": None, "min": None, "total": 0}
         self.captures_without_base = 0
         self.outlier_count = 0
@@ -257,17 +282,20 @@ class CameraSim(Node):
         self.solves = 0  # loaded solves, failed ones, frames not published for a failure
         self.solve_failures = 0
         self.skipped = 0
-
         self.pressures: dict[str, float | None] = {a: None for a in self.names}
         self.invalid_count = 0
         self.published = 0
+
+    def _start_io(self, rate: float) -> None:
+        """The pressure subscriptions, the tags publisher, the frame timer, the diagnostics."""
         for a, topic in zip(self.names, params.regulator_topics(self.arm, PRESSURE)):
             self.create_subscription(FluidPressure, topic, lambda msg, a=a: self._on_pressure(a, msg), 10)
         self.tags_pub = self.create_publisher(TagObservations, CAMERA_TAGS, 10)
         self._timer = self.create_timer(1.0 / rate, self._tick)
         self._diag = diag.DiagnosticsPublisher(self, DIAGNOSTICS_PERIOD, self._statuses, self.arm.name)
 
-        # Each parameter alone, then the truth model they make together.
+    def _install_checks(self) -> None:
+        """Each parameter alone, then the truth model they make together."""
         params.install_validators(
             self,
             {
@@ -282,10 +310,15 @@ class CameraSim(Node):
             self._on_parameters,
         )
         params.install_joint_check(self, _TRUTH_PARAMETERS, self._truth_problem)
+
+    def _log_start(self, rate: float) -> None:
         if self.layout is None:
-            seen = f"{len(self.arc_positions)} backbone tags at s = {self.arc_positions.tolist()} in frame {self.get_parameter('frame_id').value!r}"
+            frame = self.get_parameter("frame_id").value
+            s = self.arc_positions.tolist()
+            seen = f"{len(self.arc_positions)} backbone tags at s = {s} in frame {frame!r}"
         else:
-            seen = f"tag layout {self.layout.ids} (base tag {self.layout.base}) in frame {self.get_parameter('camera_frame_id').value!r}"
+            frame = self.get_parameter("camera_frame_id").value
+            seen = f"tag layout {self.layout.ids} (base tag {self.layout.base}) in frame {frame!r}"
         self.get_logger().info(
             f"camera on arm {self.arm.name!r}: {seen}, rate {rate:g} Hz, truth {self._describe_truth()}"
         )
@@ -331,7 +364,10 @@ class CameraSim(Node):
         self.warm_wrench = None  # base wrench of the last converged loaded solve [N, N m]
 
     def _layout_fixed(self) -> str:
-        return f"arm {self.arm.name!r} has a tag layout (tags: in its file), which fixes the tags (ids {self.layout.ids}); edit the layout instead"
+        return (
+            f"arm {self.arm.name!r} has a tag layout (tags: in its file), which fixes the tags "
+            f"(ids {self.layout.ids}); edit the layout instead"
+        )
 
     def _check_ids(self, ids) -> str | None:
         if self.layout is not None and list(ids) != self.layout.ids:
@@ -388,23 +424,7 @@ class CameraSim(Node):
     def _tick(self) -> None:
         if self._missing():
             return
-        p = self.truth.clip_pressures([self.pressures[a] for a in self.names])
-        lengths = self.truth.lengths(p)
-        # The same lengths, the same shape: no solve (steady pressures whose noise stays
-        # inside the hysteresis play), and no second try of a solve that failed.
-        if self.shape is None or not np.array_equal(lengths, self.shape.lengths):
-            self.shape = self.truth.shape(lengths, initial_wrench=self.warm_wrench)
-            if self.truth.is_loaded:
-                self.solves += 1
-                if self.shape.converged:
-                    self.warm_wrench = self.shape.base_wrench
-                else:
-                    self.solve_failures += 1
-                    self.get_logger().error(
-                        f"loaded truth solve failed at pressures {p.tolist()} Pa: {self.shape.message}; no tags published until a solve converges",
-                        throttle_duration_sec=2.0,
-                    )
-                    self._diag.update("solve failed")
+        self._update_shape(self.truth.clip_pressures([self.pressures[a] for a in self.names]))
         if not self.shape.converged:
             self.skipped += 1
             return
@@ -441,6 +461,28 @@ class CameraSim(Node):
         self.published += 1
         # Every pressure is known from now on (they are never forgotten): say so at once.
         self._diag.update("publishing")
+
+    def _update_shape(self, p: np.ndarray) -> None:
+        """The truth arm's shape at the muscles' next lengths for gauge pressures p (n,) [Pa]."""
+        lengths = self.truth.lengths(p)
+        # The same lengths, the same shape: no solve (steady pressures whose noise stays
+        # inside the hysteresis play), and no second try of a solve that failed.
+        if self.shape is not None and np.array_equal(lengths, self.shape.lengths):
+            return
+        self.shape = self.truth.shape(lengths, initial_wrench=self.warm_wrench)
+        if not self.truth.is_loaded:
+            return
+        self.solves += 1
+        if self.shape.converged:
+            self.warm_wrench = self.shape.base_wrench
+            return
+        self.solve_failures += 1
+        self.get_logger().error(
+            f"loaded truth solve failed at pressures {p.tolist()} Pa: {self.shape.message}; "
+            "no tags published until a solve converges",
+            throttle_duration_sec=2.0,
+        )
+        self._diag.update("solve failed")
 
     def _count(self, capture) -> None:
         """Tags seen per capture, captures without the base tag, outliers (diagnostics)."""

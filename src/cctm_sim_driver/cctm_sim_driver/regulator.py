@@ -26,6 +26,27 @@ class SetpointResult:
     target: float  # the setpoint in force afterwards [Pa gauge]
 
 
+class _Setting:
+    """A float setting of the regulator, checked when set: finite and > 0 (``positive``) or
+    >= 0, else ValueError "<name> must be <requirement>, got <value>"; stored as _<name>."""
+
+    def __init__(self, positive: bool, requirement: str):
+        self.positive = positive
+        self.requirement = requirement
+
+    def __set_name__(self, owner, name: str):
+        self.name = name
+        self.stored = "_" + name
+
+    def __get__(self, obj, objtype=None):
+        return self if obj is None else getattr(obj, self.stored)
+
+    def __set__(self, obj, value: float):
+        if not (math.isfinite(value) and (value > 0 if self.positive else value >= 0)):
+            raise ValueError(f"{self.name} must be {self.requirement}, got {value!r}")
+        setattr(obj, self.stored, float(value))
+
+
 class Regulator:
     """One pressure regulator.
 
@@ -55,9 +76,8 @@ class Regulator:
         self.target = 0.0  # saturated setpoint in force [Pa gauge]
         self.requested = 0.0  # last valid setpoint as requested, before saturation [Pa gauge]
         self.saturated = False  # the setpoint in force was clipped to [0, p_max]
-        self.last_invalid: float | None = (
-            None  # last ignored (non-finite) setpoint, None once a valid one follows
-        )
+        # The last ignored (non-finite) setpoint, None once a valid one follows.
+        self.last_invalid: float | None = None
         self.ignored_count = 0
         self.bias = 0.0  # added to the reading [Pa]
         self.frozen_value: float | None = None  # the reading while frozen [Pa gauge]
@@ -65,35 +85,9 @@ class Regulator:
 
     # --- parameters ---------------------------------------------------------------------
 
-    @property
-    def time_constant(self) -> float:
-        return self._tau
-
-    @time_constant.setter
-    def time_constant(self, tau: float):
-        if not (math.isfinite(tau) and tau > 0):
-            raise ValueError(f"time_constant must be a finite time > 0 s, got {tau!r}")
-        self._tau = float(tau)
-
-    @property
-    def max_slew_rate(self) -> float:
-        return self._slew
-
-    @max_slew_rate.setter
-    def max_slew_rate(self, rate: float):
-        if not (math.isfinite(rate) and rate >= 0):
-            raise ValueError(f"max_slew_rate must be a finite rate >= 0 Pa/s (0 = off), got {rate!r}")
-        self._slew = float(rate)
-
-    @property
-    def noise_stddev(self) -> float:
-        return self._noise
-
-    @noise_stddev.setter
-    def noise_stddev(self, sigma: float):
-        if not (math.isfinite(sigma) and sigma >= 0):
-            raise ValueError(f"noise_stddev must be a finite pressure >= 0 Pa, got {sigma!r}")
-        self._noise = float(sigma)
+    time_constant = _Setting(positive=True, requirement="a finite time > 0 s")
+    max_slew_rate = _Setting(positive=False, requirement="a finite rate >= 0 Pa/s (0 = off)")
+    noise_stddev = _Setting(positive=False, requirement="a finite pressure >= 0 Pa")
 
     # --- setpoint and dynamics ----------------------------------------------------------
 
@@ -119,9 +113,10 @@ class Regulator:
         """
         if not dt > 0:  # also catches NaN
             return self.state
-        dx = -math.expm1(-dt / self._tau) * (self.target - self.state)  # (1 - e^(-dt/tau)) (target - x)
-        if self._slew > 0:
-            limit = self._slew * dt
+        # (1 - e^(-dt/tau)) (target - x)
+        dx = -math.expm1(-dt / self._time_constant) * (self.target - self.state)
+        if self._max_slew_rate > 0:
+            limit = self._max_slew_rate * dt
             dx = min(max(dx, -limit), limit)
         self.state = min(max(self.state + dx, 0.0), self.p_max)
         return self.state
@@ -133,7 +128,7 @@ class Regulator:
         if self.frozen_value is not None:
             value = self.frozen_value
         else:
-            noise = float(self.rng.normal(0.0, self._noise)) if self._noise > 0 else 0.0
+            noise = float(self.rng.normal(0.0, self._noise_stddev)) if self._noise_stddev > 0 else 0.0
             value = self.state + noise + self.bias
         self.last_reading = value
         return value

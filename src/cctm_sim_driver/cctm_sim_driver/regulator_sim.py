@@ -2,7 +2,8 @@
 
 Subscribes  regulators/<a>/setpoint  sensor_msgs/FluidPressure  commanded, absolute Pa
 Publishes   regulators/<a>/pressure  sensor_msgs/FluidPressure  measured, absolute Pa, at `rate`
-            /diagnostics             one status per regulator, "<ns>/<node>: <a>", hardware_id "<ns>/<arm>"
+            /diagnostics             one status per regulator, "<ns>/<node>: <a>",
+                                     hardware_id "<ns>/<arm>"
 Fault injection for tests (settable at runtime): fault_drop, fault_freeze, fault_bias.
 """
 
@@ -20,8 +21,9 @@ from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
 from cctm_model.ros.convert import fluid_pressure
 from cctm_model.ros.runtime import run_node, set_timer_rate
-from cctm_model.topics import PRESSURE, SETPOINT, STANDARD_ATMOSPHERE, gauge_from_absolute
+from cctm_model.topics import PRESSURE, SETPOINT, gauge_from_absolute
 
+from . import sim_params
 from .regulator import Regulator
 
 DIAGNOSTICS_PERIOD = 1.0  # [s]
@@ -34,12 +36,44 @@ class RegulatorSim(Node):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        self.arm = params.declare_arm(
-            self, multi_section=True
-        )  # one regulator per actuator, whatever the sections
+        # One regulator per actuator, whatever the sections.
+        self.arm = params.declare_arm(self, multi_section=True)
         self.names = self.arm.actuator_names
         p_max = self.arm.actuator_pressure_limits[:, 1].tolist()
+        rate, tau, slew, noise = self._declare_dynamics()
+        seed = sim_params.declare_seed(self, "sensor")
+        self.atmosphere = sim_params.declare_atmospheric_pressure(self, "the regulators work in gauge")
+        faults = self._declare_faults()
+        validators = {
+            "fault_drop": self._check_names,
+            "fault_freeze": self._check_names,
+            "fault_bias": self._check_bias,
+            "max_slew_rate": _finite,
+        }
+        params.check_values(self, validators)  # start-up overrides
 
+        # Independent noise stream per regulator, reproducible for seed != 0.
+        seeds = np.random.SeedSequence(seed if seed else None).spawn(len(self.names))
+        self.regulators = {
+            a: Regulator(
+                top, time_constant=tau, max_slew_rate=slew, noise_stddev=noise, rng=np.random.default_rng(s)
+            )
+            for a, s, top in zip(self.names, seeds, p_max)
+        }
+        self.dropped: set[str] = set()
+        self._apply_faults(faults)
+        self._start_io(rate)
+        params.install_validators(self, validators, self._on_parameters)
+        self.get_logger().info(
+            f"simulating {len(self.names)} regulators of arm {self.arm.name!r} ({', '.join(self.names)}): "
+            f"rate {rate:g} Hz, tau {tau:g} s, slew {slew:g} Pa/s, noise {noise:g} Pa, "
+            f"range [0, {max(p_max):g}] Pa gauge"
+        )
+
+    # --- start-up -------------------------------------------------------------------------
+
+    def _declare_dynamics(self) -> tuple[float, float, float, float]:
+        """-> (rate, time_constant, max_slew_rate, noise_stddev) of every regulator."""
         rate = params.declare(
             self, "rate", 100.0, "Publishing and simulation rate [Hz]", range_=(1.0, 1000.0)
         )
@@ -60,21 +94,10 @@ class RegulatorSim(Node):
         noise = params.declare(
             self, "noise_stddev", 300.0, "Pressure sensor noise, 1 sigma [Pa]", range_=(0.0, 1.0e5)
         )
-        seed = params.declare(
-            self,
-            "seed",
-            0,
-            "Seed of the sensor noise; 0 = a random seed",
-            range_=(0, 2**31 - 1),
-            read_only=True,
-        )
-        self.atmosphere = params.declare(
-            self,
-            "atmospheric_pressure",
-            STANDARD_ATMOSPHERE,
-            "Ambient pressure [Pa]: FluidPressure is absolute, the regulators work in gauge",
-            range_=(1.0, 1.0e6),
-        )
+        return rate, tau, slew, noise
+
+    def _declare_faults(self) -> dict:
+        """The fault_* parameters; -> their start-up values by name."""
         drop = params.declare(
             self, "fault_drop", [], "Fault injection: these regulators stop publishing", array_of=str
         )
@@ -92,26 +115,10 @@ class RegulatorSim(Node):
             "Fault injection: [Pa] added to each regulator's reading; empty or one per actuator",
             array_of=float,
         )
+        return {"fault_drop": drop, "fault_freeze": freeze, "fault_bias": bias}
 
-        validators = {
-            "fault_drop": self._check_names,
-            "fault_freeze": self._check_names,
-            "fault_bias": self._check_bias,
-            "max_slew_rate": _finite,
-        }
-        params.check_values(self, validators)  # start-up overrides
-
-        # Independent noise stream per regulator, reproducible for seed != 0.
-        seeds = np.random.SeedSequence(seed if seed else None).spawn(len(self.names))
-        self.regulators = {
-            a: Regulator(
-                top, time_constant=tau, max_slew_rate=slew, noise_stddev=noise, rng=np.random.default_rng(s)
-            )
-            for a, s, top in zip(self.names, seeds, p_max)
-        }
-        self.dropped: set[str] = set()
-        self._apply_faults({"fault_drop": drop, "fault_freeze": freeze, "fault_bias": bias})
-
+    def _start_io(self, rate: float) -> None:
+        """The pressure publishers, the setpoint subscriptions, the tick timer, the diagnostics."""
         pressure_topics = params.regulator_topics(self.arm, PRESSURE)
         setpoint_topics = params.regulator_topics(self.arm, SETPOINT)
         self.pubs = {
@@ -119,22 +126,19 @@ class RegulatorSim(Node):
         }
         for a, t in zip(self.names, setpoint_topics):
             self.create_subscription(FluidPressure, t, lambda msg, a=a: self._on_setpoint(a, msg), 10)
-
         self._last_tick = self.get_clock().now()
         self._timer = self.create_timer(1.0 / rate, self._tick)
         self._diag = diag.DiagnosticsPublisher(self, DIAGNOSTICS_PERIOD, self._statuses, self.arm.name)
-        params.install_validators(self, validators, self._on_parameters)
-        self.get_logger().info(
-            f"simulating {len(self.names)} regulators of arm {self.arm.name!r} ({', '.join(self.names)}): "
-            f"rate {rate:g} Hz, tau {tau:g} s, slew {slew:g} Pa/s, noise {noise:g} Pa, range [0, {max(p_max):g}] Pa gauge"
-        )
 
     # --- parameters -----------------------------------------------------------------------
 
     def _check_names(self, names) -> str | None:
         unknown = [n for n in names if n not in self.names]
         if unknown:
-            return f"unknown actuator(s) {', '.join(map(repr, unknown))} (actuators of arm {self.arm.name!r}: {', '.join(self.names)})"
+            return (
+                f"unknown actuator(s) {', '.join(map(repr, unknown))} "
+                f"(actuators of arm {self.arm.name!r}: {', '.join(self.names)})"
+            )
         return None
 
     def _check_bias(self, bias) -> str | None:
@@ -191,13 +195,14 @@ class RegulatorSim(Node):
         result = reg.set_setpoint(gauge_from_absolute(msg.fluid_pressure, self.atmosphere))
         if not result.accepted:
             self.get_logger().warning(
-                f"{a}: ignored setpoint {msg.fluid_pressure!r} Pa (not finite); keeping {result.target + self.atmosphere:.1f} Pa",
+                f"{a}: ignored setpoint {msg.fluid_pressure!r} Pa (not finite); "
+                f"keeping {result.target + self.atmosphere:.1f} Pa",
                 throttle_duration_sec=2.0,
             )
         elif result.saturated:
             self.get_logger().warning(
-                f"{a}: setpoint {msg.fluid_pressure:.1f} Pa saturated to {result.target + self.atmosphere:.1f} Pa "
-                f"(range [0, {reg.p_max:g}] Pa gauge)",
+                f"{a}: setpoint {msg.fluid_pressure:.1f} Pa saturated to "
+                f"{result.target + self.atmosphere:.1f} Pa (range [0, {reg.p_max:g}] Pa gauge)",
                 throttle_duration_sec=2.0,
             )
 
@@ -218,13 +223,11 @@ class RegulatorSim(Node):
         reg = self.regulators[a]
         problems = self._faults_of(a)
         if reg.saturated:
-            problems.append(
-                f"setpoint {reg.requested + self.atmosphere:.1f} Pa saturated to {reg.target + self.atmosphere:.1f} Pa"
-            )
+            requested, target = reg.requested + self.atmosphere, reg.target + self.atmosphere
+            problems.append(f"setpoint {requested:.1f} Pa saturated to {target:.1f} Pa")
         if reg.last_invalid is not None:
-            problems.append(
-                f"ignored invalid setpoint {reg.last_invalid!r} (keeping {reg.target + self.atmosphere:.1f} Pa)"
-            )
+            keeping = reg.target + self.atmosphere
+            problems.append(f"ignored invalid setpoint {reg.last_invalid!r} (keeping {keeping:.1f} Pa)")
         level = diag.WARN if problems else diag.OK
         message = "; ".join(problems) if problems else "tracking setpoint"
         values = {

@@ -23,21 +23,24 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from ..arm.base import Arm
 from ..arm.single_section import ArmModel
 from ..config.spec import ConfigError, package_share, resolve_config
 from ..estimation.tag_fit import FitError
 from ..topics import STANDARD_ATMOSPHERE
 from .compare import Evaluation, StepComparison, compare_step
 from .errors import BagError, ReadReport
+from .options import resolve_options
 from .reader import BagReader
 from .report import write_report
 from .steps import ArmRecording, PressureStep, group_steps, read_arm_recording, take_captures
 from .twist_fit import LayoutMedians, TagMedians, camera_to_base, median_layout_tags, median_tags
 
-__all__ = ["BagSteps", "read_bag_steps", "evaluate_bag"]
+__all__ = ["BagSteps", "StepOptions", "EvaluateOptions", "read_bag_steps", "evaluate_bag"]
 
 
 def _arm_config_named_in(reader: BagReader, bag: Path) -> Path:
@@ -49,7 +52,8 @@ def _arm_config_named_in(reader: BagReader, bag: Path) -> Path:
     named = reader.custom_data.get("cctm.arm_config")
     if not named:
         raise BagError(
-            f"{bag}: no arm config given (--arm) and the bag does not name one (metadata custom_data cctm.arm_config)"
+            f"{bag}: no arm config given (--arm) and the bag does not name one "
+            "(metadata custom_data cctm.arm_config)"
         )
     home = bag if bag.is_dir() else bag.parent
     candidates = [Path(named), home / named, home.parent / named]
@@ -91,107 +95,9 @@ class BagSteps:
     notes: list[str] = field(default_factory=list)
 
 
-def read_bag_steps(
-    bag: str | Path,
-    arm_config: str | Path | ArmModel | None = None,
-    muscle: str | Path | None = None,
-    *,
-    namespace: str | None = None,
-    atmospheric_pressure: float = STANDARD_ATMOSPHERE,
-    step_tolerance: float = 3000.0,
-    min_captures: int = 3,
-    min_step_duration: float = 0.25,
-    pressure_tolerance: float = 5000.0,
-    use_orientations: bool = False,
-    base_transform=None,
-    base_frame: str | None = None,
-    progress: bool = True,
-) -> BagSteps:
-    """Read ``bag``, group it into steady steps and take each step's median tags (the
-    arguments as for :func:`evaluate_bag`). Raises BagError or ConfigError."""
-    bag = Path(bag)
-    if min_captures < 1:
-        raise ValueError(f"min_captures must be >= 1, got {min_captures}")
-    with BagReader(bag) as reader:
-        if arm_config is None:
-            arm_config = _arm_config_named_in(reader, bag)
-        arm = arm_config if isinstance(arm_config, ArmModel) else ArmModel.from_yaml(arm_config)
-        if muscle is not None:
-            arm = arm.with_muscle(muscle)
-        recording = read_arm_recording(
-            reader,
-            arm,
-            namespace,
-            atmospheric_pressure=atmospheric_pressure,
-            use_orientations=use_orientations,
-            progress=progress,
-            base_frame=base_frame,
-        )
-    if arm.n_sections > 1 and recording.has_tags and not recording.layout_tags:
-        raise BagError(
-            f"{bag}: arm {arm.name!r} has {arm.n_sections} sections: its tags must be those of its layout (by id), not tags with arc positions on one backbone"
-        )
-    notes = list(recording.notes)
-    skipped = Counter(recording.skipped)
-    captures = take_captures(recording, arm, pressure_tolerance)
-    skipped.update(captures.skipped)
-    steps, transients, steps_note = group_steps(
-        recording,
-        captures,
-        step_tolerance=step_tolerance,
-        min_captures=min_captures,
-        min_step_duration=min_step_duration,
-    )
-    skipped.update(transients)
-    notes.append(steps_note)
-    step_tags = [
-        [captures.tags[k] for k in step.used] if captures.tags is not None else None for step in steps
-    ]
-    T = None
-    if recording.layout_tags:
-        medians = [median_layout_tags(tags, arm.tags) for tags in step_tags]
-        try:
-            T, how = camera_to_base(
-                arm, [m for m in medians if m is not None], base_transform, use_orientations
-            )
-        except FitError as exc:
-            raise BagError(
-                f"{bag}: cannot align the camera frame to the arm base: {exc} (give the extrinsic: --extrinsic)"
-            ) from None
-        medians = [None if m is None else m.to_base(T) for m in medians]
-        notes.append(how)
-        unknown = sum(m.unknown for m in medians if m is not None)
-        if unknown:
-            notes.append(f"{unknown} sightings of tag ids not in the layout of {arm.name} ignored")
-        if recording.tags[0].frame == "base":
-            T = None
-    else:
-        medians = [median_tags(tags, use_orientations) if tags is not None else None for tags in step_tags]
-    report = reader.report
-    return BagSteps(bag, arm, recording, steps, medians, T, captures.total, report, skipped, notes)
-
-
-def evaluate_bag(
-    bag: str | Path,
-    arm_config: str | Path | ArmModel | None = None,
-    muscle: str | Path | None = None,
-    report_dir: str | Path | None = None,
-    *,
-    namespace: str | None = None,
-    atmospheric_pressure: float = STANDARD_ATMOSPHERE,
-    step_tolerance: float = 3000.0,
-    min_captures: int = 3,
-    min_step_duration: float = 0.25,
-    pressure_tolerance: float = 5000.0,
-    use_orientations: bool = False,
-    base_transform=None,
-    base_frame: str | None = None,
-    plots: bool = True,
-    progress: bool = True,
-) -> Evaluation:
-    """Evaluate ``bag`` against the model of ``arm_config`` (YAML path or ArmModel; None =
-    the arm named in the bag's metadata, ``cctm.arm_config``), its muscle replaced by the
-    ``muscle`` YAML when given. Writes the report into ``report_dir`` when given.
+@dataclass(frozen=True)
+class StepOptions:
+    """How :func:`read_bag_steps` reads a bag into steady steps (``cctm-eval``'s flags).
 
     namespace: the arm's namespace in the bag (None: the only one).
     atmospheric_pressure [Pa]: recorded absolute pressures -> gauge.
@@ -207,23 +113,164 @@ def evaluate_bag(
         fits positions only.
     base_transform: (4, 4) camera -> arm base (p_base = T p_cam), a known extrinsic for
         layout tags in a camera frame; None: estimated over the bag's steps from the
-        layout's base tag (fitting.estimate_base_transform).
+        layout's base tag (estimation.tag_fit.estimate_base_transform).
     base_frame: header.frame_id of layout tags already in the arm base frame (None: the
         arm's namespace's, '<ns>/arm_base', 'arm_base' at the root); any other frame is a
         camera's.
+    progress: a progress bar on stderr while reading a large bag.
+    """
+
+    namespace: str | None = None
+    atmospheric_pressure: float = STANDARD_ATMOSPHERE
+    step_tolerance: float = 3000.0
+    min_captures: int = 3
+    min_step_duration: float = 0.25
+    pressure_tolerance: float = 5000.0
+    use_orientations: bool = False
+    base_transform: Any = None
+    base_frame: str | None = None
+    progress: bool = True
+
+    def __post_init__(self):
+        if self.min_captures < 1:
+            raise ValueError(f"min_captures must be >= 1, got {self.min_captures}")
+
+
+@dataclass(frozen=True)
+class EvaluateOptions(StepOptions):
+    """:class:`StepOptions` and what :func:`evaluate_bag` adds: ``plots``, the report's PNGs
+    (else its CSV and table only)."""
+
+    plots: bool = True
+
+
+def read_bag_steps(
+    bag: str | Path,
+    arm_config: str | Path | ArmModel | None = None,
+    muscle: str | Path | None = None,
+    options: StepOptions | None = None,
+    **legacy,
+) -> BagSteps:
+    """Read ``bag``, group it into steady steps and take each step's median tags (the arm
+    as for :func:`evaluate_bag`; ``options``: :class:`StepOptions`, an EvaluateOptions too;
+    the old keyword arguments still work, deprecated). Raises BagError or ConfigError."""
+    o = resolve_options(StepOptions, options, legacy, "read_bag_steps")
+    bag = Path(bag)
+    with BagReader(bag) as reader:
+        arm = _arm_of(reader, bag, arm_config, muscle)
+        recording = read_arm_recording(
+            reader,
+            arm,
+            o.namespace,
+            atmospheric_pressure=o.atmospheric_pressure,
+            use_orientations=o.use_orientations,
+            progress=o.progress,
+            base_frame=o.base_frame,
+        )
+    if arm.n_sections > 1 and recording.has_tags and not recording.layout_tags:
+        raise BagError(
+            f"{bag}: arm {arm.name!r} has {arm.n_sections} sections: its tags must be those of "
+            "its layout (by id), not tags with arc positions on one backbone"
+        )
+    notes = list(recording.notes)
+    skipped = Counter(recording.skipped)
+    captures = take_captures(recording, arm, o.pressure_tolerance)
+    skipped.update(captures.skipped)
+    steps, transients, steps_note = group_steps(
+        recording,
+        captures,
+        step_tolerance=o.step_tolerance,
+        min_captures=o.min_captures,
+        min_step_duration=o.min_step_duration,
+    )
+    skipped.update(transients)
+    notes.append(steps_note)
+    step_tags = [
+        [captures.tags[k] for k in step.used] if captures.tags is not None else None for step in steps
+    ]
+    if recording.layout_tags:
+        medians, T = _layout_medians(bag, arm, recording, step_tags, o, notes)
+    else:
+        medians = [median_tags(tags, o.use_orientations) if tags is not None else None for tags in step_tags]
+        T = None
+    report = reader.report
+    return BagSteps(bag, arm, recording, steps, medians, T, captures.total, report, skipped, notes)
+
+
+def _arm_of(reader: BagReader, bag: Path, arm_config, muscle) -> ArmModel:
+    """The arm to evaluate: ``arm_config`` (an ArmModel, or a config to load; None: the one
+    the bag names), its muscle replaced by the ``muscle`` config when given."""
+    if arm_config is None:
+        arm_config = _arm_config_named_in(reader, bag)
+    arm = arm_config if isinstance(arm_config, Arm) else ArmModel.from_yaml(arm_config)
+    return arm if muscle is None else arm.with_muscle(muscle)
+
+
+def _layout_medians(
+    bag: Path, arm: ArmModel, recording: ArmRecording, step_tags: list, o: StepOptions, notes: list[str]
+) -> tuple[list[LayoutMedians | None], np.ndarray | None]:
+    """Each step's median layout tags, moved into the arm base frame, and the (4, 4) camera ->
+    base transform used (None when the tags were in the base frame). Appends to ``notes``
+    how the camera was aligned and how many sightings of unknown ids were ignored."""
+    medians = [median_layout_tags(tags, arm.tags) for tags in step_tags]
+    try:
+        T, how = camera_to_base(
+            arm, [m for m in medians if m is not None], o.base_transform, o.use_orientations
+        )
+    except FitError as exc:
+        raise BagError(
+            f"{bag}: cannot align the camera frame to the arm base: {exc} (give the extrinsic: --extrinsic)"
+        ) from None
+    medians = [None if m is None else m.to_base(T) for m in medians]
+    notes.append(how)
+    unknown = sum(m.unknown for m in medians if m is not None)
+    if unknown:
+        notes.append(f"{unknown} sightings of tag ids not in the layout of {arm.name} ignored")
+    return medians, (None if recording.tags[0].frame == "base" else T)
+
+
+def evaluate_bag(
+    bag: str | Path,
+    arm_config: str | Path | ArmModel | None = None,
+    muscle: str | Path | None = None,
+    report_dir: str | Path | None = None,
+    options: EvaluateOptions | None = None,
+    **legacy,
+) -> Evaluation:
+    """Evaluate ``bag`` against the model of ``arm_config`` (YAML path or ArmModel; None =
+    the arm named in the bag's metadata, ``cctm.arm_config``), its muscle replaced by the
+    ``muscle`` YAML when given. Writes the report into ``report_dir`` when given.
+
+    options: :class:`EvaluateOptions` (namespace, tolerances, orientations, extrinsic, ...;
+    the old keyword arguments still work, deprecated).
     Raises BagError (MissingTopicError, ActuatorMismatchError, BagReadError) or ConfigError.
     """
-    m = read_bag_steps(
-        bag, arm_config, muscle, namespace=namespace, atmospheric_pressure=atmospheric_pressure, step_tolerance=step_tolerance,
-        min_captures=min_captures, min_step_duration=min_step_duration, pressure_tolerance=pressure_tolerance,
-        use_orientations=use_orientations, base_transform=base_transform, base_frame=base_frame, progress=progress,
-    )  # fmt: skip
+    o = resolve_options(EvaluateOptions, options, legacy, "evaluate_bag")
+    m = read_bag_steps(bag, arm_config, muscle, o)
     notes, skipped = list(m.notes), Counter(m.skipped)
     if m.recording.has_tags:
         notes.append(
             "twist fitted to the median tag "
-            + ("positions and orientations" if use_orientations else "positions (as the paper)")
+            + ("positions and orientations" if o.use_orientations else "positions (as the paper)")
         )
+    comparisons = _compare_steps(m, o, skipped, notes)
+    if not comparisons:
+        notes.append("no steady pressure step found (every capture was skipped or in a transient)")
+    if m.report.messages_skipped or m.report.bytes_skipped:
+        notes.append(f"bag damage: {m.report.summary()}")
+    r = m.recording
+    ev = Evaluation(
+        m.bag, m.arm, r.namespace, comparisons, r.has_tags, r.messages_used, m.report,
+        m.captures_total, skipped, notes, base_transform=m.base_transform,
+    )  # fmt: skip
+    if report_dir is not None:
+        write_report(ev, report_dir, plots=o.plots)
+    return ev
+
+
+def _compare_steps(m: BagSteps, o: StepOptions, skipped: Counter, notes: list[str]) -> list[StepComparison]:
+    """The model against each step's fit; a step whose fit fails is counted in ``skipped``
+    and said in ``notes``."""
     comparisons: list[StepComparison] = []
     for step, medians in zip(m.steps, m.medians):
         try:
@@ -233,21 +280,11 @@ def evaluate_bag(
                     step,
                     len(comparisons),
                     medians,
-                    use_orientations=use_orientations,
-                    step_tolerance=step_tolerance,
+                    use_orientations=o.use_orientations,
+                    step_tolerance=o.step_tolerance,
                 )
             )
         except FitError as exc:
             skipped["in steps whose twist fit failed"] += len(step.used)
             notes.append(f"step at {', '.join(f'{x / 1e3:.0f}' for x in step.pressures)} kPa: {exc}")
-    if not comparisons:
-        notes.append("no steady pressure step found (every capture was skipped or in a transient)")
-    if m.report.messages_skipped or m.report.bytes_skipped:
-        notes.append(f"bag damage: {m.report.summary()}")
-    ev = Evaluation(
-        m.bag, m.arm, m.recording.namespace, comparisons, m.recording.has_tags, m.recording.messages_used, m.report,
-        m.captures_total, skipped, notes, base_transform=m.base_transform,
-    )  # fmt: skip
-    if report_dir is not None:
-        write_report(ev, report_dir, plots=plots)
-    return ev
+    return comparisons

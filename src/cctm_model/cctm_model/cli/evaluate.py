@@ -14,7 +14,8 @@ import warnings
 from pathlib import Path
 
 from ..bag.errors import BagError, BagWarning
-from ..bag.evaluate import evaluate_bag
+from ..bag.evaluate import EvaluateOptions, evaluate_bag
+from ..bag.options import options_from_args
 from ..bag.report import format_table
 from ..bag.steps import ARM_BASE_FRAME
 from ..config.spec import ConfigError
@@ -22,7 +23,8 @@ from ..lie.se3 import pose_from_xyz_rpy
 from ..topics import STANDARD_ATMOSPHERE
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """cctm-eval's arguments."""
     ap = argparse.ArgumentParser(
         prog="cctm-eval", description="Evaluate a bag against the model (offline, no ROS graph)."
     )
@@ -30,12 +32,14 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--arm",
         metavar="ARM_YAML",
-        help="arm config: a path, package://<pkg>/<path> or an installed arm's name (default: the one named in the bag's metadata)",
+        help="arm config: a path, package://<pkg>/<path> or an installed arm's name "
+        "(default: the one named in the bag's metadata)",
     )
     ap.add_argument(
         "--muscle",
         metavar="MUSCLE_YAML",
-        help="replace the arm's muscle characterization (a path, package://... or an installed muscle's name)",
+        help="replace the arm's muscle characterization "
+        "(a path, package://... or an installed muscle's name)",
     )
     ap.add_argument(
         "-o", "--output", metavar="REPORT_DIR", help="report folder (default: BAG_report beside the bag)"
@@ -77,39 +81,47 @@ def main(argv=None) -> int:
         help="fit the twist to the tag orientations too (default: positions only, as the paper)",
     )
     ap.add_argument(
-        "--extrinsic", type=float, nargs=6, metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
-        help="known camera pose in the arm base frame [m, quaternion] for layout tags in a camera frame (default: estimated from the base tag)",
-    )  # fmt: skip
+        "--extrinsic",
+        type=float,
+        nargs=6,
+        metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
+        help="known camera pose in the arm base frame, x y z [m] and URDF roll pitch yaw [rad] "
+        "(R = Rz(yaw) Ry(pitch) Rx(roll)), for layout tags in a camera frame "
+        "(default: estimated from the base tag)",
+    )
     ap.add_argument(
         "--base-frame",
         metavar="FRAME",
-        help=f"frame_id of tags already in the arm base frame (default <ns>/{ARM_BASE_FRAME} of the arm's namespace, {ARM_BASE_FRAME} at the root)",
+        help=f"frame_id of tags already in the arm base frame (default <ns>/{ARM_BASE_FRAME} "
+        f"of the arm's namespace, {ARM_BASE_FRAME} at the root)",
     )
     ap.add_argument("--no-plots", action="store_true", help="CSV and table only")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def options(args: argparse.Namespace) -> EvaluateOptions:
+    """The evaluation's options from cctm-eval's parsed arguments (ValueError on a bad
+    extrinsic or option)."""
+    extrinsic = None if args.extrinsic is None else pose_from_xyz_rpy(args.extrinsic)
+    return options_from_args(
+        EvaluateOptions,
+        args,
+        use_orientations=args.orientations,
+        base_transform=extrinsic,
+        plots=not args.no_plots,
+        progress=not args.no_progress,
+    )
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
     bag = Path(args.bag)
     out = Path(args.output) if args.output else bag.with_name(bag.name.removesuffix(".mcap") + "_report")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", BagWarning)
         try:
-            extrinsic = None if args.extrinsic is None else pose_from_xyz_rpy(args.extrinsic)
-            ev = evaluate_bag(
-                bag,
-                args.arm,
-                args.muscle,
-                out,
-                namespace=args.namespace,
-                atmospheric_pressure=args.atmospheric_pressure,
-                step_tolerance=args.step_tolerance,
-                min_captures=args.min_captures,
-                min_step_duration=args.min_step_duration,
-                use_orientations=args.orientations,
-                base_transform=extrinsic,
-                base_frame=args.base_frame,
-                plots=not args.no_plots,
-                progress=not args.no_progress,
-            )
+            ev = evaluate_bag(bag, args.arm, args.muscle, out, options(args))
         except (BagError, ConfigError, ValueError) as exc:
             print(f"cctm-eval: error: {exc}", file=sys.stderr)
             return 2

@@ -272,3 +272,23 @@ def test_random_sequences_never_leave_the_limits(seed):
             if p is not None:
                 assert p.shape == (n,) and np.all((p >= p_min) & (p <= p_max)), (op, p, ramp.limits)
     assert refused > 100 and ramp.current is not None  # both branches exercised
+
+
+# ------------------------------------------------------------ defaults and small rates
+# (docs/mutation.md, section setpoint_ramp.)
+
+
+def test_setpoint_ramp_jumps_to_the_target_by_default():
+    """max_slew_rate defaults to 0 (jump), not to some slow rate."""
+    ramp = SetpointRamp(2, (0.0, 300e3))
+    assert ramp.max_slew_rate == 0.0
+    ramp.set_target([200e3, 50e3])
+    np.testing.assert_array_equal(ramp.step(0.01), [200e3, 50e3])
+
+
+def test_setpoint_ramp_slews_at_rates_below_one_pascal_per_second():
+    """Any rate > 0 limits the step, also one below 1 Pa/s."""
+    ramp = SetpointRamp(1, (0.0, 300e3), max_slew_rate=0.5)
+    ramp.set_target([1000.0])
+    np.testing.assert_allclose(ramp.step(2.0), [1.0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ramp.step(4.0), [3.0], rtol=0, atol=1e-12)

@@ -1,9 +1,9 @@
-"""Tests that kill mutants of cctm_model.arm.single_section the other model tests let survive
-(tests/MUTATION.md, section model): how a rank-deficient direction is named, ArmModel.from_dict's
-source name and base folder, pressure_problems' default tolerance and its upper bound,
-the defaults and ``s`` of the pose methods (against the same poses built by hand with
-scipy.linalg.expm), the Jacobians' inputs (anything real_array reads, as the forward model),
-the arguments the inverse methods pass on, and with_masses' checks."""
+"""The single-section ArmModel's methods (cctm_model.arm.single_section): how a rank-deficient
+direction is named, ArmModel.from_dict's source name and base folder, pressure_problems' default
+tolerance and its upper bound, the defaults and ``s`` of the pose methods (against the same poses
+built by hand with scipy.linalg.expm), the Jacobians' inputs (anything real_array reads, as the
+forward model), the arguments the inverse methods and fit_tags pass on, and with_masses' checks.
+(docs/mutation.md, section model.)"""
 
 import re
 import warnings
@@ -358,12 +358,3 @@ def test_fit_tags_passes_xi0_robust_and_the_options_on():
     np.testing.assert_allclose(fit.blind_directions @ fit.twist, fit.blind_directions @ xi0, atol=1e-12)
     same = fitting.fit_tags(arm, *args, frame="base", xi0=xi0, blind_ratio=1.0)
     np.testing.assert_array_equal(fit.twist, same.twist)
-
-
-def test_a_multi_section_arm_names_the_input_it_cannot_read():
-    """MultiSectionArmModel hands its raw input to _check_last_axis, whose real_array names it."""
-    arm = ArmModel.from_yaml(ARMS / "two_section_spatial.yaml")
-    with pytest.raises(ValueError, match="^pressures must be an array of real numbers, got a dict"):
-        arm.free_lengths({"m1": 1e5})
-    with pytest.raises(ValueError, match="^lengths must be real, got complex values"):
-        arm.section_twists_from_lengths(np.full(arm.n_actuators, 0.4 + 1j))

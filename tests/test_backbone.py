@@ -1,8 +1,8 @@
-"""Tests that kill the mutants `make mutate` found alive in `cctm_model.kinematics.backbone`
-(tests/MUTATION.md, "geometry"): the shape of hand-derived twists in every input form
-((6,), (N, 6), (N, M, 6)), the poses against the closed form of a circle and against expm of
-the hand-built se(3) matrix, and the arc coefficients against their series summed in
-50-digit decimals. No expected value is computed with the implementation's own formula."""
+"""Backbone geometry (cctm_model.kinematics.backbone): the shape of hand-derived twists in
+every input form ((6,), (N, 6), (N, M, 6)), the poses against the closed form of a circle and
+against expm of the hand-built se(3) matrix, and the arc coefficients against their series
+summed in 50-digit decimals. No expected value is computed with the implementation's own
+formula. (docs/mutation.md, section geometry, lists the mutants these tests were written for.)"""
 
 from __future__ import annotations
 

@@ -157,6 +157,22 @@ def test_the_modules_functions_and_methods_the_docs_name_exist():
     assert not missing, "named in the docs but not in the code:\n" + "\n".join(missing)
 
 
+def test_the_readme_python_example_runs():
+    blocks = re.findall(
+        r"^```python\n(.*?)^```", (ROOT / "README.md").read_text(encoding="utf-8"), re.S | re.M
+    )
+    assert blocks, "README.md has no python example"
+    result = subprocess.run(
+        [sys.executable, "-W", "error::DeprecationWarning", "-c", blocks[0]],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "True" in result.stdout  # the loaded flag and the pose target's feasibility
+
+
 def _generator(*args: str, domain_id: int) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, str(GENERATOR), "--domain-id", str(domain_id), *args],

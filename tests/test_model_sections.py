@@ -13,7 +13,7 @@ import pytest
 from helpers import ARM_FILES, ARMS, CONFIG, MULTI_SECTION_ARM_FILES, hat, linear_muscle, transform
 from scipy.linalg import expm
 
-from cctm_model import ArmModel, ConfigError
+from cctm_model import Arm, ArmModel, ConfigError
 from cctm_model.arm.multi_section import MultiSectionArmModel, MultiSectionError
 
 MUSCLE = (CONFIG / "muscle.yaml").resolve()
@@ -100,7 +100,8 @@ def random_pressures(arm, rng, n=None):
 def test_two_section_example_loads():
     arm = ArmModel.from_yaml(TWO)
     assert MULTI_SECTION_ARM_FILES == [TWO]
-    assert isinstance(arm, MultiSectionArmModel) and isinstance(arm, ArmModel)
+    # its own class, composed of its sections: both kinds are Arms, neither is the other
+    assert isinstance(arm, MultiSectionArmModel) and isinstance(arm, Arm) and not isinstance(arm, ArmModel)
     assert [s.name for s in arm.sections] == ["lower", "upper"] and arm.n_sections == 2
     assert [s.actuator_names for s in arm.sections] == [["m1", "m2", "m3"], ["m4", "m5", "m6"]]
     assert arm.actuator_names == ["m1", "m2", "m3", "m4", "m5", "m6"] and arm.n_actuators == 6
@@ -212,7 +213,8 @@ def test_link_defaults_to_identity_and_rpy_to_zero(tmp_path):
         (
             "no actuators",
             (
-                "      - {name: m3, radius: 0.0254, angle: 0.0}\n      - {name: m4, radius: 0.0254, angle: 3.14159}\n",
+                "      - {name: m3, radius: 0.0254, angle: 0.0}\n"
+                "      - {name: m4, radius: 0.0254, angle: 3.14159}\n",
                 "      []\n",
             ),
             "sections[1].actuators",
@@ -246,7 +248,8 @@ def test_one_section_list_is_refused(tmp_path):
     one = SECTIONS[: SECTIONS.index("  - name: upper")]
     with pytest.raises(
         ConfigError,
-        match=r"sections: must be a list of 2 or more sections \(a one-section arm uses the single-section form",
+        match=r"sections: must be a list of 2 or more sections "
+        r"\(a one-section arm uses the single-section form",
     ):
         ArmModel.from_yaml(write(tmp_path, one))
 
@@ -447,8 +450,16 @@ def test_tag_poses_ride_on_their_sections():
         arm.tag_poses(X, [99])
 
 
-def test_single_section_methods_refuse_with_what_to_use():
+def test_single_section_methods_are_not_attributes_and_say_what_to_use():
+    """A multi-section arm inherits nothing it must refuse: the single-section names are
+    missing attributes (hasattr is False) whose error names what to use instead."""
     arm = ArmModel.from_yaml(TWO)
+    for name in ("A", "D", "twist_map", "equilibrium_twist", "solve_pressures", "solve_loaded", "fit_tags"):
+        assert not hasattr(arm, name), name
+        assert not hasattr(type(arm), name), name
+    with pytest.raises(AttributeError, match="has no attribute 'no_such_thing'") as info:
+        arm.no_such_thing
+    assert not isinstance(info.value, MultiSectionError)
     p = np.zeros(6)
     for call, match in [
         (
@@ -465,8 +476,11 @@ def test_single_section_methods_refuse_with_what_to_use():
         (lambda: arm.fit_tags([6], np.eye(4)[None]), "fit_tags"),
         (lambda: arm.actuator_twists(np.zeros(6)), "actuator_twists"),
     ]:
-        with pytest.raises(MultiSectionError, match=f"arm .two_section_spatial. has 2 sections: .*{match}"):
+        with pytest.raises(
+            MultiSectionError, match=f"arm .two_section_spatial. has 2 sections: .*{match}"
+        ) as info:
             call()
+        assert isinstance(info.value, AttributeError)
     assert issubclass(MultiSectionError, ValueError)
 
 
@@ -614,3 +628,28 @@ def test_pose_targets_of_a_two_section_arm_are_reached():
         assert pos.feasible and pos.position_error <= 1e-6, pos.message
     far = arm.solve_pressures_for_pose(np.array([2.0, 0.0, 0.0]), position_only=True)
     assert not far.feasible and np.all((far.pressures >= lo) & (far.pressures <= hi))
+
+
+def test_armmodel_of_a_chain_spec_says_to_use_from_spec():
+    spec = ArmModel.from_yaml(TWO).spec
+    with pytest.raises(MultiSectionError, match="ArmModel.from_spec"):
+        ArmModel(spec)
+    arm = ArmModel.from_spec(spec)
+    assert isinstance(arm, MultiSectionArmModel)
+    assert [s.model.name for s in arm.sections] == ["lower", "upper"]
+    assert all(type(s.model) is ArmModel for s in arm.sections)
+    single = ArmModel.from_spec(ArmModel.from_yaml(ARMS / "spatial_50mm.yaml").spec)
+    assert type(single) is ArmModel
+
+
+def test_chain_poses_agree_with_the_section_models_composed_by_hand():
+    """The one product of exponentials (cctm_model.lie.chain) against the sections' own
+    models: B_0 = L_0, B_k = B_{k-1} exp(xi_{k-1}) L_k, tip = B_{S-1} exp(xi_{S-1})."""
+    arm = ArmModel.from_yaml(TWO)
+    p = np.linspace(0, 300e3, arm.n_actuators)
+    B, T = np.eye(4), None
+    for k, sec in enumerate(arm.sections):
+        B = sec.link if k == 0 else T @ sec.link
+        np.testing.assert_allclose(arm.section_bases(arm.section_twists(p))[k], B, atol=1e-14)
+        T = B @ sec.model.tip_pose_for_pressures(p[sec.slice])
+    np.testing.assert_allclose(arm.tip_pose_for_pressures(p), T, atol=1e-14)

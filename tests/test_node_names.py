@@ -80,20 +80,31 @@ def test_default_frames_follow_the_namespace_and_agree_between_nodes(context, ns
     model = make(context, ModelNode, ns)
     fit = make(context, FitNode, ns)
     camera = make(context, CameraSim, ns)
-    # model_node's outputs, fit_node's measured side and camera_sim's base-frame tags: one frame
+    inverse = make(context, InverseNode, ns)
+    # model_node's outputs, fit_node's measured side, camera_sim's base-frame tags and
+    # inverse_node's targets: one frame
     assert model.get_parameter("frame_id").value == base
+    assert inverse.get_parameter("frame_id").value == base
     assert fit.get_parameter("base_frame_id").value == base
     assert camera.get_parameter("frame_id").value == base
     assert camera.get_parameter("camera_frame_id").value == ("camera" if ns == "/" else f"{ns[1:]}/camera")
     # and the frame is in the diagnostics, for a user wondering what to type into a viewer
     (eq,) = [st for st in model._statuses() if st.name.endswith(": equilibrium")]
     assert {kv.key: kv.value for kv in eq.values}["frame_id"] == base
+    # a tip target stamped in model_node's frame is solved, one in any other frame refused
+    tip = model._arm.tip_pose_for_pressures([100e3, 0.0, 0.0])[:3, 3]
+    sol = inverse._solve_target(model.get_parameter("frame_id").value, tip, True, None)
+    assert sol.position_error < 1e-4
+    other = "arm_base" if ns != "/" else "other/arm_base"
+    with pytest.raises(ValueError, match="is not the arm's frame"):
+        inverse._solve_target(other, tip, True, None)
 
 
 @pytest.mark.parametrize(
     "cls, param",
     [
         (ModelNode, "frame_id"),
+        (InverseNode, "frame_id"),
         (FitNode, "base_frame_id"),
         (CameraSim, "frame_id"),
         (CameraSim, "camera_frame_id"),

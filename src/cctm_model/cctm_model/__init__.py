@@ -13,7 +13,7 @@ description), ``statics`` (loaded equilibrium), ``inverse`` (pressures for twist
 """
 
 from . import _moved
-from .arm import TWIST_COMPONENTS, ArmModel, Equilibrium, MultiSectionArmModel, SectionTagFit
+from .arm import TWIST_COMPONENTS, Arm, ArmEquilibrium, ArmModel, Equilibrium, MultiSectionArmModel
 from .errors import (
     CalibrationError,
     CctmError,
@@ -25,7 +25,8 @@ from .errors import (
     SolverError,
     UnknownTagWarning,
 )
-from .estimation import BaseTransformEstimate, TagFit
+from .estimation.section_fit import SectionTagFit
+from .estimation.tag_fit import BaseTransformEstimate, TagFit
 from .inverse import PoseSolution, PressureSolution
 from .kinematics import BackboneShape, ContractionModel, backbone_shape, fit_contraction
 from .statics import LoadedSolution
@@ -34,6 +35,8 @@ _moved.install()
 
 __all__ = [
     "TWIST_COMPONENTS",
+    "Arm",
+    "ArmEquilibrium",
     "ArmModel",
     "BackboneShape",
     "BaseTransformEstimate",

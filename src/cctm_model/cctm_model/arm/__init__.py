@@ -1,16 +1,21 @@
-"""The arm as one object: the model of a single-section arm (single_section.ArmModel), of a
-chain of sections (multi_section.MultiSectionArmModel), and pressure sweeps of either (sweep).
-Both kinds come from ``ArmModel.from_yaml`` / ``ArmModel.from_dict``."""
+"""The arm as one object: what every arm does (base.Arm), the arm of one section
+(single_section.ArmModel), a chain of sections (multi_section.MultiSectionArmModel), the
+equilibrium a node publishes (equilibrium.ArmEquilibrium) and pressure sweeps (sweep). Both
+kinds come from ``ArmModel.from_yaml`` / ``from_dict`` / ``from_spec``."""
 
-from .multi_section import MultiSectionArmModel, SectionTagFit, fit_section_twists
-from .single_section import TWIST_COMPONENTS, ArmModel, Equilibrium, Section
+from .base import Arm, Section
+from .equilibrium import ArmEquilibrium, Equilibrium, arm_equilibrium
+from .multi_section import MultiSectionArmModel, NotForMultiSection
+from .single_section import TWIST_COMPONENTS, ArmModel
 
 __all__ = [
     "TWIST_COMPONENTS",
+    "Arm",
+    "ArmEquilibrium",
     "ArmModel",
     "Equilibrium",
     "MultiSectionArmModel",
+    "NotForMultiSection",
     "Section",
-    "SectionTagFit",
-    "fit_section_twists",
+    "arm_equilibrium",
 ]

@@ -20,82 +20,82 @@ Conventions of a multi-section arm (S >= 2 sections), for every method of
   tip. Tag arc positions in the arm file use it too. ``section_poses`` samples each section
   at its own s in [0, 1] instead.
 
-What only makes sense for one section refuses with :class:`MultiSectionError` (a
-ValueError) naming what to use instead: ``equilibrium_twist`` and ``twist_from_lengths``
-(one twist), ``A``/``D``/``twist_map``, the twist inverse ``solve_pressures``, the loaded
-model, and the one-twist tag fits (``fit_tags``; :func:`fit_section_twists` fits all the
-section twists jointly instead).
+The arm is composed of its sections, each a single-section ``ArmModel``
+(``arm.sections[k].model``); what both kinds do is :class:`~cctm_model.arm.base.Arm`. What
+only makes sense for one section (one twist: ``equilibrium_twist``, ``A``, ``D``, the twist
+inverse ``solve_pressures``, the loaded model, the one-twist ``fit_tags``) is not an
+attribute here; asking for it raises :class:`NotForMultiSection` (an AttributeError and a
+MultiSectionError) naming what to use instead.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from collections.abc import Sequence
 
 import numpy as np
 
-from ..config.spec import ArmSpec
+from ..config.spec import ArmSpec, MuscleSpec, load_muscle
 from ..errors import MultiSectionError
+from ..estimation.section_fit import SectionTagFit, fit_section_twists
+from ..estimation.tag_fit import _indices, _layout
 from ..kinematics.backbone import BackboneShape, backbone_poses, backbone_shape
-from .single_section import ArmModel, Equilibrium, Section, _arc_parameters
+from ..lie.chain import chain_bases, chain_jacobian, chain_pose
+from .base import Arm, Section, arc_parameters, forward_to
+from .equilibrium import Equilibrium
 
 __all__ = [
     "MultiSectionArmModel",
     "MultiSectionError",
+    "NotForMultiSection",
     "Section",
     "SectionTagFit",
-    "chain_bases",
-    "chain_tip",
     "fit_section_twists",
 ]
 
-_TIP = np.ones(1)
-_TIP.setflags(write=False)
+
+class NotForMultiSection(MultiSectionError, AttributeError):
+    """A single-section attribute asked of a multi-section arm; the message says what to use."""
 
 
-def chain_exponentials(twists) -> np.ndarray:
-    """exp(xi_k) for twists (..., S, 6) -> (..., S, 4, 4)."""
-    X = np.asarray(twists, dtype=float)
-    return backbone_poses(X.reshape(-1, 6), _TIP)[:, 0].reshape(X.shape[:-1] + (4, 4))
+#: single-section attributes -> what a multi-section arm offers instead
+_INSTEAD = {
+    "A": "use arm.sections[k].A",
+    "D": "use arm.sections[k].D",
+    "twist_map": "use arm.sections[k].twist_map",
+    "twist_from_lengths": "use section_twists_from_lengths(lengths) for the (S, 6) section twists",
+    "equilibrium_twist": "use section_twists(pressures) for the (S, 6) section twists",
+    "actuator_twists": "use arm.sections[k].model.actuator_twists(xi_k)",
+    "twist_jacobian": "use arm.sections[k].model.twist_jacobian(p[..., arm.sections[k].slice])",
+    "centerlines_of": "use actuator_centerlines(section_twists)",
+    "fit_tags": "use fit_section_twists(ids, poses) for all the section twists at once",
+    "estimate_base_transform": "give the camera -> base transform",
+    "solve_pressures": "solve each section with arm.sections[k].model.solve_pressures",
+    "solve_pressures_loaded": "the loaded model covers single-section arms only",
+    "solve_loaded": "the loaded model covers single-section arms only",
+}
 
 
-def chain_bases(links, twists) -> np.ndarray:
-    """Base frame of every section in the arm base frame: links (S, 4, 4), twists (..., S, 6)
-    -> (..., S, 4, 4), B_0 = L_0 and B_k = B_{k-1} exp(xi_{k-1}) L_k."""
-    links = np.asarray(links, dtype=float)
-    E = chain_exponentials(twists)
-    out = np.empty(E.shape)
-    B = np.broadcast_to(links[0], E.shape[:-3] + (4, 4))
-    for k in range(links.shape[0]):
-        if k:
-            B = B @ E[..., k - 1, :, :] @ links[k]
-        out[..., k, :, :] = B
-    return out
-
-
-def chain_tip(links, twists) -> np.ndarray:
-    """L_0 exp(xi_0) L_1 exp(xi_1) ... exp(xi_{S-1}): links (S, 4, 4), twists (..., S, 6)
-    -> (..., 4, 4)."""
-    E = chain_exponentials(twists)
-    return chain_bases(links, twists)[..., -1, :, :] @ E[..., -1, :, :]
-
-
-class MultiSectionArmModel(ArmModel):
+class MultiSectionArmModel(Arm):
     """An arm of S >= 2 sections in series (see the module docstring for the conventions).
 
-    Made by ``ArmModel(spec)`` (and ``from_yaml``/``from_dict``) for an arm file with
-    ``sections:``; ``isinstance(arm, ArmModel)`` holds.
+    Made by ``ArmModel.from_yaml`` / ``from_dict`` / ``from_spec`` for an arm file with
+    ``sections:``: ``spec`` the whole arm's, ``section_models`` one single-section arm model
+    per entry of ``spec.chain``, in order.
     """
 
-    def __init__(self, spec: ArmSpec):
+    def __init__(self, spec: ArmSpec, section_models: Sequence[Arm]):
         if len(spec.chain) < 2:
             raise ValueError(
                 f"arm {spec.name!r}: a multi-section arm needs 2 or more sections, got {len(spec.chain)}"
             )
+        if len(section_models) != len(spec.chain):
+            raise ValueError(
+                f"arm {spec.name!r}: {len(spec.chain)} sections but {len(section_models)} section models"
+            )
         self.spec = spec
         sections, start = [], 0
-        for k, sec in enumerate(spec.chain):
-            model = ArmModel(ArmSpec(sec.name, sec.muscle, sec.actuators, spec.source))
+        for k, (sec, model) in enumerate(zip(spec.chain, section_models)):
             link = np.array(sec.link, dtype=float)
             link.setflags(write=False)
             sections.append(Section(sec.name, model, link, k, start))
@@ -136,6 +136,15 @@ class MultiSectionArmModel(ArmModel):
     def n_sections(self) -> int:
         return len(self._sections)
 
+    def __getattr__(self, name: str):
+        # only reached for attributes the class does not have
+        if name in _INSTEAD:
+            raise NotForMultiSection(
+                f"arm {self.name!r} has {self.n_sections} sections: {name} is for single-section arms; "
+                f"{_INSTEAD[name]}"
+            )
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
     @property
     def links(self) -> np.ndarray:
         """(S, 4, 4) the sections' links L_k [m]."""
@@ -172,23 +181,6 @@ class MultiSectionArmModel(ArmModel):
             [s.pressure_limits for s in self._sections for _ in range(s.n_actuators)], dtype=float
         )
 
-    def _single_only(self, what: str, instead: str):
-        raise MultiSectionError(
-            f"arm {self.name!r} has {self.n_sections} sections: {what} is for single-section arms; {instead}"
-        )
-
-    @property
-    def A(self):
-        self._single_only("A", "use arm.sections[k].A")
-
-    @property
-    def D(self):
-        self._single_only("D", "use arm.sections[k].D")
-
-    @property
-    def twist_map(self):
-        self._single_only("twist_map", "use arm.sections[k].twist_map")
-
     # --- forward model -----------------------------------------------------------------
 
     def pressure_problems(self, p, tolerance: float = 0.0) -> list[str]:
@@ -216,25 +208,13 @@ class MultiSectionArmModel(ArmModel):
         p = self._check_last_axis(p, "pressures")
         return np.stack([s.model.equilibrium_twist(p[..., s.slice]) for s in self._sections], axis=-2)
 
-    def twist_from_lengths(self, lengths):
-        self._single_only(
-            "twist_from_lengths", "use section_twists_from_lengths(lengths) for the (S, 6) section twists"
-        )
-
-    def equilibrium_twist(self, p):
-        self._single_only(
-            "equilibrium_twist (one twist)", "use section_twists(pressures) for the (S, 6) section twists"
-        )
-
-    def actuator_twists(self, xi):
-        self._single_only("actuator_twists", "use arm.sections[k].model.actuator_twists(xi_k)")
-
     def _twists(self, xi) -> np.ndarray:
         X = np.asarray(xi, dtype=float)
         S = self.n_sections
         if X.ndim not in (2, 3) or X.shape[-2:] != (S, 6):
             raise ValueError(
-                f"arm {self.name!r} has {S} sections: twists must have shape ({S}, 6) or (N, {S}, 6) (one per section), got {X.shape}"
+                f"arm {self.name!r} has {S} sections: twists must have shape ({S}, 6) or (N, {S}, 6) "
+                f"(one per section), got {X.shape}"
             )
         if not np.all(np.isfinite(X)):
             raise ValueError("twists not finite")
@@ -261,28 +241,30 @@ class MultiSectionArmModel(ArmModel):
 
     def section_bases(self, xi) -> np.ndarray:
         """(S, 4, 4) base frame of each section in the arm base frame, (N, S, 4, 4) for a batch."""
-        return chain_bases(self._links, self._twists(xi))
+        X = self._twists(xi)
+        return chain_bases(self._links, [X[..., k, :] for k in range(self.n_sections)])
 
     def tip_pose(self, xi) -> np.ndarray:
         """Tip pose L_0 exp(xi_0) L_1 exp(xi_1) ... for section twists (S, 6): (4, 4), or (N, 4, 4)."""
-        return chain_tip(self._links, self._twists(xi))
+        X = self._twists(xi)
+        return chain_pose(self._links, [X[..., k, :] for k in range(self.n_sections)])
 
     def section_poses(self, xi, num: int = 20, s=None) -> np.ndarray:
         """Each section's backbone B_k exp(s xi_k) in the arm base frame, at its own s
         (default linspace(0, 1, num)): (S, num, 4, 4), or (N, S, num, 4, 4)."""
         X = self._twists(xi)
-        s = _arc_parameters(int(num)) if s is None else np.asarray(s, dtype=float).reshape(-1)
-        B = chain_bases(self._links, X)
+        s = arc_parameters(int(num)) if s is None else np.asarray(s, dtype=float).reshape(-1)
+        B = self.section_bases(X)
         local = np.stack([backbone_poses(X[..., k, :], s) for k in range(self.n_sections)], axis=-4)
         return B[..., None, :, :] @ local
 
     def backbone_arc_samples(self, num: int) -> np.ndarray:
         """linspace(0, S, num), the default whole-arm arc parameters of backbone_poses."""
-        return _arc_parameters(int(num)) * self.n_sections
+        return arc_parameters(int(num)) * self.n_sections
 
     def _poses_at(self, X: np.ndarray, where: list[tuple[int, float]]) -> np.ndarray:
         """Poses B_k exp(s_k xi_k) at (section, own s) pairs: (..., m, 4, 4)."""
-        B = chain_bases(self._links, X)
+        B = self.section_bases(X)
         out = np.empty(X.shape[:-2] + (len(where), 4, 4))
         for k in range(self.n_sections):
             idx = [j for j, (sec, _) in enumerate(where) if sec == k]
@@ -298,7 +280,8 @@ class MultiSectionArmModel(ArmModel):
         S = self.n_sections
         if not np.all((s >= 0) & (s <= S)):
             raise ValueError(
-                f"whole-arm arc parameters must lie in [0, {S}] ({S} sections), got {s[(s < 0) | (s > S) | ~np.isfinite(s)].tolist()}"
+                f"whole-arm arc parameters must lie in [0, {S}] ({S} sections), "
+                f"got {s[(s < 0) | (s > S) | ~np.isfinite(s)].tolist()}"
             )
         k = np.minimum(np.floor(s).astype(int), S - 1)
         return list(zip(k.tolist(), (s - k).tolist()))
@@ -318,9 +301,6 @@ class MultiSectionArmModel(ArmModel):
             [sec.model._centerlines(P[..., k, :, :, :]) for k, sec in enumerate(self._sections)], axis=-3
         )
 
-    def centerlines_of(self, poses):
-        self._single_only("centerlines_of", "use actuator_centerlines(section_twists)")
-
     def shape(self, xi) -> BackboneShape:
         """The shape of each section (curvature, torsion, ... of its own twist): (S,) fields,
         (N, S) for a batch."""
@@ -339,12 +319,6 @@ class MultiSectionArmModel(ArmModel):
 
     # --- Jacobians ----------------------------------------------------------------------
 
-    def twist_jacobian(self, p):
-        self._single_only(
-            "twist_jacobian (one twist)",
-            "use arm.sections[k].model.twist_jacobian(p[..., arm.sections[k].slice])",
-        )
-
     def _chain_parts(self, p):
         p = self._check_last_axis(p, "pressures")
         X = np.stack([s.model.equilibrium_twist(p[..., s.slice]) for s in self._sections], axis=-2)
@@ -355,8 +329,6 @@ class MultiSectionArmModel(ArmModel):
         """Body-frame tip Jacobian [m/Pa, rad/Pa] over all actuators, section by section:
         (n,) -> (6, n), (N, n) -> (N, 6, n), T(p + dp) ~ T(p) exp((J dp)^)
         (:func:`cctm_model.lie.chain.chain_jacobian` of the links and section twists)."""
-        from ..lie.chain import chain_jacobian
-
         _, X, tjs = self._chain_parts(p)
         return chain_jacobian(list(self._links), [X[..., k, :] for k in range(self.n_sections)], tjs)
 
@@ -365,8 +337,6 @@ class MultiSectionArmModel(ArmModel):
         backbone_poses): g(s; p + dp) ~ g(s; p) exp((J dp)^); the columns of the sections
         beyond s are zero. A scalar s gives (6, n) ((N, 6, n)); an array of m values (m, 6, n)
         ((N, m, 6, n)). ValueError for s outside [0, S]."""
-        from ..lie.chain import chain_jacobian
-
         scalar = np.ndim(s) == 0
         if np.ndim(s) > 1:
             raise ValueError(f"s must be a number or a 1-D array in [0, {self.n_sections}], got {s!r}")
@@ -386,8 +356,6 @@ class MultiSectionArmModel(ArmModel):
         """Predicted tag poses B_k exp(s xi_k) g_oi g_offset [m] in the arm base frame for
         section twists (S, 6) -> (K, 4, 4), (N, S, 6) -> (N, K, 4, 4); ``ids`` in the order
         given (default: layout order). ValueError for an unknown id or an arm without tags."""
-        from ..estimation.tag_fit import _indices, _layout
-
         layout = _layout(self)
         X = self._twists(xi)
         k = list(range(len(layout.markers))) if ids is None else _indices(layout, np.atleast_1d(ids).tolist())
@@ -395,260 +363,45 @@ class MultiSectionArmModel(ArmModel):
 
     def tag_sections(self, ids=None) -> list[tuple[int, float]]:
         """(section, its own s) of each tag id (default: layout order)."""
-        from ..estimation.tag_fit import _indices, _layout
-
         layout = _layout(self)
         k = list(range(len(layout.markers))) if ids is None else _indices(layout, np.atleast_1d(ids).tolist())
         return [self._tag_sections[j] for j in k]
 
-    def fit_tags(self, *args, **kwargs):
-        self._single_only(
-            "fit_tags (one constant twist)",
-            "use fit_section_twists(ids, poses) for all the section twists at once",
-        )
+    # All section twists fitted jointly to one capture of layout tags (base frame).
+    fit_section_twists = forward_to(fit_section_twists)
 
-    def fit_section_twists(self, ids, poses, **kwargs) -> "SectionTagFit":
-        """:func:`fit_section_twists` of this arm."""
-        return fit_section_twists(self, ids, poses, **kwargs)
-
-    def estimate_base_transform(self, *args, **kwargs):
-        self._single_only("estimate_base_transform", "give the camera -> base transform")
-
-    # --- inverse and loads ---------------------------------------------------------------
-
-    def solve_pressures(self, *args, **kwargs):
-        self._single_only(
-            "solve_pressures (one desired twist)",
-            "solve each section with arm.sections[k].model.solve_pressures",
-        )
-
-    def solve_pressures_loaded(self, *args, **kwargs):
-        self._single_only("the loaded model", "the loaded model covers single-section arms only")
-
-    def solve_loaded(self, *args, **kwargs):
-        self._single_only("the loaded model", "the loaded model covers single-section arms only")
+    # --- variants ------------------------------------------------------------------------
 
     def _with_sections(self, change) -> "MultiSectionArmModel":
-        chain = tuple(dataclasses.replace(sec, muscle=change(sec.muscle)) for sec in self.spec.chain)
-        return ArmModel(dataclasses.replace(self.spec, chain=chain, muscle=chain[0].muscle))
+        """The arm whose section models are change(model) of each of today's."""
+        models = [change(sec.model) for sec in self._sections]
+        chain = tuple(
+            dataclasses.replace(sec, muscle=m.spec.muscle) for sec, m in zip(self.spec.chain, models)
+        )
+        return MultiSectionArmModel(
+            dataclasses.replace(self.spec, chain=chain, muscle=chain[0].muscle), models
+        )
 
     def with_stiffness(self, **changes) -> "MultiSectionArmModel":
         """The same arm with some stiffness entries replaced in EVERY section's muscle."""
-        k_a = changes.pop("axial_stiffness", None)
-
-        def change(m):
-            if k_a is not None:
-                m = dataclasses.replace(m, axial_stiffness=float(k_a))
-            return dataclasses.replace(m, stiffness=dataclasses.replace(m.stiffness, **changes))
-
-        return self._with_sections(change)
+        return self._with_sections(lambda model: model.with_stiffness(**changes))
 
     def with_muscle(self, muscle) -> "MultiSectionArmModel":
         """The same geometry with another muscle characterization in EVERY section."""
-        from ..config.spec import MuscleSpec, load_muscle
-
         spec = muscle if isinstance(muscle, MuscleSpec) else load_muscle(muscle)
-        return self._with_sections(lambda _: spec)
+        return self._with_sections(lambda model: model.with_muscle(spec))
+
+    def with_masses(self, mass: float | None = None, tip_mass: float | None = None) -> "MultiSectionArmModel":
+        """The same arm with another mass [kg] and/or tip mass [kg] (the sections unchanged:
+        masses act in the loaded model only, which covers single-section arms)."""
+        changes = {k: float(v) for k, v in (("mass", mass), ("tip_mass", tip_mass)) if v is not None}
+        for k, v in changes.items():
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{k} must be finite and >= 0 kg, got {v!r}")
+        return MultiSectionArmModel(
+            dataclasses.replace(self.spec, **changes), [s.model for s in self._sections]
+        )
 
     def __repr__(self) -> str:
-        return f"MultiSectionArmModel({self.name!r}, sections={[s.name for s in self._sections]}, actuators={self.actuator_names})"
-
-
-# --- all section twists from one capture of layout tags ------------------------------------
-
-
-@dataclass(frozen=True)
-class SectionTagFit:
-    """The section twists fitted to one capture of tags (see :func:`fit_section_twists`).
-
-    twists: (S, 6) [m, rad per unit s]. ids: the capture's known ids as given. residuals:
-    (K,) position residual |predicted - measured| per tag [m] in the order of ids. rms: [m]
-    over the tags used. outliers: ids the robust fit rejected; used: ids in the final fit.
-    blind_directions: (b, 6 S) unit directions of the stacked twists the tags did not see,
-    left at the start's values.
-    """
-
-    twists: np.ndarray
-    ids: tuple[int, ...]
-    residuals: np.ndarray
-    rms: float
-    outliers: tuple[int, ...]
-    used: tuple[int, ...]
-    blind_directions: np.ndarray
-
-    @property
-    def twist(self) -> np.ndarray:
-        """The (S, 6) twists (the name TagFit uses for its one twist)."""
-        return self.twists
-
-
-def fit_section_twists(
-    arm: MultiSectionArmModel,
-    ids,
-    poses,
-    *,
-    initial=None,
-    orientations: bool = False,
-    robust: bool = True,
-    rotation_weight: float | None = None,
-    loss_scale: float | None = None,
-    outlier_threshold: float | None = None,
-    blind_ratio: float = 1e-7,
-    tolerance: float = 1e-12,
-    max_evaluations: int = 600,
-) -> SectionTagFit:
-    """All section twists (S, 6) whose predicted tags (``arm.tag_poses``) best match one
-    capture of layout tags, least squares over the 6 S stacked twist components.
-
-    ids: (K,) tag ids; poses: (K, 4, 4) their measured poses [m] in the ARM BASE frame. Ids
-    not in the layout are ignored with an UnknownTagWarning. ``initial`` (S, 6) starts the
-    search (e.g. ``arm.section_twists(p)``, the model); the other starts are the model at
-    rest and every section straight; the best is refined. Positions count [m]; with
-    ``orientations`` also each tag's rotation error [rad] times ``rotation_weight`` [m/rad].
-    Each section needs at least 2 fitted tags with its own s > 0 (1 with orientations),
-    else FitError. ``robust`` as :func:`cctm_model.estimation.tag_fit.fit_tags`: soft_l1 loss of scale
-    ``loss_scale`` [m], then the worst tag is dropped while its position residual exceeds
-    ``outlier_threshold`` [m] (as long as every section keeps its minimum) and the final
-    twists are the plain least-squares optimum over the rest. Directions of the stacked
-    twists the tags do not see are put back to the first start's values; the result is
-    never worse (RMS over the tags used) than a start.
-    """
-    from scipy.optimize import least_squares
-
-    from ..estimation.tag_fit import (
-        DEFAULT_LOSS_SCALE,
-        DEFAULT_OUTLIER_THRESHOLD,
-        DEFAULT_ROTATION_WEIGHT,
-        FitError,
-        _capture_ids,
-        _check_poses,
-        _known,
-        _layout,
-        _minimum,
-        _robust_cost,
-    )  # fmt: skip
-    from ..lie.se3 import so3_log
-
-    rotation_weight = DEFAULT_ROTATION_WEIGHT if rotation_weight is None else float(rotation_weight)
-    loss_scale = DEFAULT_LOSS_SCALE if loss_scale is None else float(loss_scale)
-    outlier_threshold = DEFAULT_OUTLIER_THRESHOLD if outlier_threshold is None else float(outlier_threshold)
-    S = arm.n_sections
-    layout = _layout(arm, FitError)
-    ids = _capture_ids(ids)
-    poses = _check_poses(poses, len(ids), "poses")
-    rest = arm.section_twists(arm.actuator_pressure_limits[:, 0])
-    if initial is not None:
-        initial = np.asarray(initial, dtype=float)
-        if initial.shape != (S, 6) or not np.all(np.isfinite(initial)):
-            raise FitError(f"initial must be {S} finite twists, shape ({S}, 6), got {initial.shape}")
-    rows, _ = _known(layout, ids)
-    known = [ids[r] for r in rows]
-    where = arm.tag_sections(known) if known else []
-    sec = np.array([k for k, _ in where], dtype=int)
-    local = np.array([t for _, t in where], dtype=float)
-    Q = poses[rows]
-    q, rt = Q[:, :3, 3], np.swapaxes(Q[:, :3, :3], -1, -2)
-    need = _minimum(orientations)
-    mask = np.ones(len(rows), dtype=bool)
-
-    def counts(m) -> np.ndarray:
-        return np.array([np.count_nonzero(m & (sec == k) & (local > 0)) for k in range(S)])
-
-    short = [arm.sections[k].name for k, c in enumerate(counts(mask)) if c < need]
-    if short:
-        what = "positions and orientations" if orientations else "positions"
-        raise FitError(
-            f"section twists from tag {what} need at least {need} known tag(s) with s > 0 on every section; too few on {', '.join(short)} (ids {ids})"
-        )
-
-    def predicted(x):
-        return arm.tag_poses(x.reshape(x.shape[:-1] + (S, 6)), known)
-
-    def residual(x, m):
-        g = predicted(x)
-        r = g[..., :3, 3] - q
-        if orientations:
-            r = np.concatenate([r, rotation_weight * so3_log(rt @ g[..., :3, :3])], axis=-1)
-        r = r[..., m, :]
-        return r.reshape(r.shape[:-2] + (-1,))
-
-    def jacobian(x, m, h: float = 1e-6):
-        steps = h * np.eye(6 * S)
-        r = residual(np.concatenate([x + steps, x - steps]), m)
-        return ((r[: 6 * S] - r[6 * S :]) / (2 * h)).T
-
-    def position_residuals(x):
-        return np.linalg.norm(predicted(x)[:, :3, 3] - q, axis=1)
-
-    def rms(x, m) -> float:
-        return float(np.sqrt(np.mean(position_residuals(x)[m] ** 2)))
-
-    straight = np.zeros((S, 6))
-    straight[:, 0] = np.linalg.norm(rest[:, :3], axis=1)
-    starts = ([] if initial is None else [initial.reshape(-1)]) + [rest.reshape(-1), straight.reshape(-1)]
-
-    def bounds(m):
-        # As fit_tags: each section's |w_i| below the Nyquist rate of its tags' spacing in its
-        # own s (tags sample the section at discrete s), widened to contain the starts.
-        lo, hi = np.full((S, 6), -np.inf), np.full((S, 6), np.inf)
-        for k in range(S):
-            gaps = np.diff(np.concatenate([[0.0], np.unique(local[m & (sec == k)])]))
-            w = np.maximum(
-                np.pi / gaps.max() * 0.999,
-                1.5 * np.max(np.abs(np.array(starts).reshape(-1, S, 6)[:, k, 3:]), axis=0),
-            )
-            lo[k, 3:], hi[k, 3:] = -w, w
-        return lo.reshape(-1), hi.reshape(-1)
-
-    def solve(x0, m, loss):
-        b = bounds(m)
-        result = least_squares(
-            residual, np.clip(x0, b[0], b[1]), args=(m,), method="trf", jac=jacobian, bounds=b, x_scale="jac", loss=loss,
-            f_scale=loss_scale, xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=max_evaluations,
-        )  # fmt: skip
-        if result.status < 0 or not np.all(np.isfinite(result.x)):
-            raise FitError(f"section twist fit failed: {result.message}")
-        return result.x
-
-    if robust:
-        x = min(
-            (solve(x0, mask, "soft_l1") for x0 in starts),
-            key=lambda x: _robust_cost(residual(x, mask), loss_scale),
-        )
-        while True:
-            res = np.where(mask, position_residuals(x), -np.inf)
-            worst = int(np.argmax(res))
-            if res[worst] <= outlier_threshold:
-                break
-            trial = mask.copy()
-            trial[worst] = False
-            if np.any(counts(trial) < need):
-                break
-            mask = trial
-            x = solve(x, mask, "soft_l1")
-        x = solve(x, mask, "linear")
-    else:
-        x = min((solve(x0, mask, "linear") for x0 in starts), key=lambda x: rms(x, mask))
-    jac = jacobian(x, mask)
-    _, sv, vt = np.linalg.svd(jac, full_matrices=True)
-    blind = vt[np.concatenate([sv, np.zeros(6 * S - sv.size)]) < blind_ratio * sv[0]]
-    if len(blind):
-        x = x + blind.T @ (blind @ (starts[0] - x))
-    best_start = min(starts, key=lambda x0: rms(x0, mask))
-    if rms(best_start, mask) < rms(x, mask):
-        x = best_start
-    residuals = np.full(len(ids), np.nan)
-    residuals[rows] = position_residuals(x)
-    return SectionTagFit(
-        twists=x.reshape(S, 6),
-        ids=tuple(ids),
-        residuals=residuals,
-        rms=rms(x, mask),
-        outliers=tuple(known[j] for j in np.flatnonzero(~mask)),
-        used=tuple(known[j] for j in np.flatnonzero(mask)),
-        blind_directions=blind,
-    )
-
-
-# ArmModel(spec) of a spec with a chain is one of these (see ArmModel.__new__).
-ArmModel._chain_class = MultiSectionArmModel
+        sections = [s.name for s in self._sections]
+        return f"MultiSectionArmModel({self.name!r}, sections={sections}, actuators={self.actuator_names})"

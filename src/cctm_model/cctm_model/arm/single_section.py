@@ -1,4 +1,6 @@
-"""The unloaded equilibrium model of the paper: xi* = A^+ D l (eq. ``model_final``).
+"""The arm of one section, the paper's: the unloaded equilibrium xi* = A^+ D l (eq.
+``model_final``), its poses and Jacobians, and the loaded statics, inverse and tag fits
+it forwards to (:class:`ArmModel`).
 
 A = sum_i Ad(g_oi)^-T K Ad(g_oi)^-1 and D[:, i] = Ad(g_oi)^-T K e1 depend on the arm's
 geometry and muscle stiffness only, so A^+ D is computed once per arm and a forward solve is
@@ -10,23 +12,23 @@ from __future__ import annotations
 import dataclasses
 import math
 import warnings
-from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..arrays import real_array
-from ..config.spec import ArmSpec, TagLayout, arm_from_dict, load_arm
-from ..errors import RankDeficiencyWarning
+from ..config.spec import ArmSpec, MuscleSpec, arm_from_dict, load_arm, load_muscle
+from ..errors import MultiSectionError, RankDeficiencyWarning
 from ..estimation import tag_fit
-from ..inverse.pose import PoseSolution, solve_pressures_for_pose
-from ..inverse.twist import PressureSolution, solve_pressures, solve_pressures_loaded
+from ..inverse.twist import solve_pressures, solve_pressures_loaded
 from ..kinematics.backbone import BackboneShape, backbone_poses, backbone_shape
 from ..lie.chain import chain_jacobian
 from ..lie.se3 import adjoint_inverse, se3_right_jacobian
-from ..statics.loaded import LoadedSolution, solve_loaded
+from ..statics.loaded import solve_loaded
+from .base import Arm, Section, arc_parameters, forward_to
+from .equilibrium import Equilibrium
+from .multi_section import MultiSectionArmModel
 
 __all__ = ["ArmModel", "Equilibrium", "RankDeficiencyWarning", "Section", "TWIST_COMPONENTS"]
 
@@ -34,41 +36,6 @@ TWIST_COMPONENTS = ("vx", "vy", "vz", "wx", "wy", "wz")
 
 # Eigenvalues of A below this fraction of the largest count as zero (unconstrained directions).
 _RANK_TOLERANCE = 1e-10
-
-
-@dataclass(frozen=True)
-class Equilibrium:
-    """Everything the model says about one set of pressures (see :meth:`ArmModel.evaluate`).
-
-    pressures: (n,) gauge pressures [Pa], as given. lengths: (n,) free-contraction lengths [m].
-    twist: (6,) equilibrium twist [vx vy vz] [m] and [wx wy wz] [rad] per unit s.
-    shape: arc length [m], curvature [rad], bending-plane angle [rad], torsion [rad], helix
-    radius [m] and pitch [m] as floats. poses: (num, 4, 4) g(s) [m] at s = linspace(0, 1, num).
-    centerlines: (n, num, 3) actuator centre-line positions [m] at the same s.
-    For (N, n) pressures every field gains a leading axis N (shape fields become (N,) arrays).
-    """
-
-    pressures: np.ndarray
-    lengths: np.ndarray
-    twist: np.ndarray
-    shape: BackboneShape
-    poses: np.ndarray
-    centerlines: np.ndarray
-
-    @property
-    def tip_pose(self) -> np.ndarray:
-        """(4, 4) pose at s = 1 [m], the last of ``poses``; (N, 4, 4) for a batch."""
-        return self.poses[..., -1, :, :]
-
-
-@lru_cache(maxsize=32)
-def _arc_parameters(num: int) -> np.ndarray:
-    """Read-only linspace(0, 1, num), shared by every call with the same num (>= 2)."""
-    if num < 2:
-        raise ValueError(f"num must be >= 2, got {num}")
-    s = np.linspace(0.0, 1.0, num)
-    s.setflags(write=False)
-    return s
 
 
 _TIP = np.ones(1)
@@ -94,71 +61,21 @@ def _describe_direction(vec: np.ndarray) -> str:
     return " ".join(f"{'+' if c >= 0 else '-'} {abs(c):.4g} {n}" for c, n in terms).lstrip("+ ")
 
 
-@dataclass(frozen=True, eq=False)
-class Section:
-    """One section of an arm, from the base (``index`` 0).
-
-    name: its name (the arm's name for a single-section arm). model: the section on its own,
-    a single-section ArmModel (its actuators, muscle, A, D, equilibrium_twist...). link:
-    (4, 4) fixed transform [m] from the previous section's tip frame (the arm base for the
-    first) to this section's base frame. start: index of its first actuator in the arm's
-    pressure vector.
-    """
-
-    name: str
-    model: "ArmModel"
-    link: np.ndarray
-    index: int
-    start: int
-
-    @property
-    def actuator_names(self) -> list[str]:
-        return self.model.actuator_names
-
-    @property
-    def n_actuators(self) -> int:
-        return self.model.n_actuators
-
-    @property
-    def slice(self) -> slice:
-        """This section's actuators in the arm's pressure vector."""
-        return slice(self.start, self.start + self.model.n_actuators)
-
-    @property
-    def muscle(self):
-        return self.model.spec.muscle
-
-    @property
-    def contraction(self):
-        return self.model.contraction
-
-    @property
-    def pressure_limits(self) -> tuple[float, float]:
-        return self.model.pressure_limits
-
-    @property
-    def A(self) -> np.ndarray:
-        return self.model.A
-
-    @property
-    def D(self) -> np.ndarray:
-        return self.model.D
-
-    @property
-    def twist_map(self) -> np.ndarray:
-        return self.model.twist_map
-
-    def __repr__(self) -> str:
-        return f"Section({self.name!r}, index={self.index}, actuators={self.actuator_names})"
-
-
-class ArmModel:
-    """A continuum arm of parallel muscles at unloaded equilibrium.
+class ArmModel(Arm):
+    """A continuum arm of one section of parallel muscles (the paper's).
 
     Lengths in metres, gauge pressures in pascals, twists [vx, vy, vz, wx, wy, wz] per unit s.
+    ``ArmModel.from_yaml`` / ``from_dict`` / ``from_spec`` give a
+    :class:`~cctm_model.arm.multi_section.MultiSectionArmModel` for an arm file with
+    ``sections:``; ``ArmModel(spec)`` is this class, of one section only.
     """
 
     def __init__(self, spec: ArmSpec):
+        if getattr(spec, "chain", ()):
+            raise MultiSectionError(
+                f"arm {spec.name!r} has {len(spec.chain)} sections: ArmModel(spec) is one section; "
+                "use ArmModel.from_spec(spec) (or from_yaml/from_dict) for any arm"
+            )
         self.spec = spec
         K = spec.muscle.stiffness.matrix
         e1 = np.zeros(6)
@@ -206,25 +123,27 @@ class ArmModel:
 
     # --- construction ------------------------------------------------------------------
 
-    @classmethod
-    def from_yaml(cls, path: str | Path) -> "ArmModel":
-        """Load config/arms/<arm>.yaml (raises ConfigError naming file, field and problem)."""
-        return cls(load_arm(path))
+    @staticmethod
+    def from_spec(spec: ArmSpec) -> Arm:
+        """The model of an arm spec: an ArmModel for one section, a MultiSectionArmModel of
+        ArmModel sections for a spec with a chain of two or more."""
+        if not getattr(spec, "chain", ()):
+            return ArmModel(spec)
+        models = [ArmModel(ArmSpec(sec.name, sec.muscle, sec.actuators, spec.source)) for sec in spec.chain]
+        return MultiSectionArmModel(spec, models)
 
-    @classmethod
-    def from_dict(cls, d: Any, base_dir: str | Path | None = None) -> "ArmModel":
+    @staticmethod
+    def from_yaml(path: str | Path) -> Arm:
+        """Load config/arms/<arm>.yaml, of one section or several (raises ConfigError naming
+        file, field and problem)."""
+        return ArmModel.from_spec(load_arm(path))
+
+    @staticmethod
+    def from_dict(d: Any, base_dir: str | Path | None = None) -> Arm:
         """Same schema as the YAML file; ``muscle`` may be inline or a path relative to base_dir."""
-        return cls(arm_from_dict(d, "<dict>", base_dir))
+        return ArmModel.from_spec(arm_from_dict(d, "<dict>", base_dir))
 
     # --- description -------------------------------------------------------------------
-
-    @property
-    def name(self) -> str:
-        return self.spec.name
-
-    @property
-    def actuator_names(self) -> list[str]:
-        return list(self._names)
 
     @property
     def n_actuators(self) -> int:
@@ -260,17 +179,6 @@ class ArmModel:
         return self._twist_map
 
     # --- forward model -----------------------------------------------------------------
-
-    def _check_last_axis(self, x, what: str) -> np.ndarray:
-        x = real_array(x, what)
-        if x.ndim not in (1, 2) or x.shape[-1] != self.n_actuators:
-            raise ValueError(
-                f"{what} must have shape ({self.n_actuators},) or (N, {self.n_actuators}), got {x.shape}"
-            )
-        if not np.all(np.isfinite(x)):
-            bad = sorted({self._names[j] for j in np.argwhere(~np.isfinite(x))[:, -1]})
-            raise ValueError(f"{what} not finite for actuator(s) {', '.join(bad)}")
-        return x
 
     def pressure_problems(self, p, tolerance: float = 0.0) -> list[str]:
         """Reasons why gauge pressures p (n,) [Pa] are unusable; empty when all are fine.
@@ -313,6 +221,10 @@ class ArmModel:
             lengths = self._check_last_axis(lengths, "lengths")
         return lengths @ self._twist_map_t
 
+    def section_twists_from_lengths(self, lengths) -> np.ndarray:
+        """Free lengths [m] (n,) or (N, n) -> the one section's twist, (1, 6) or (N, 1, 6)."""
+        return self.twist_from_lengths(lengths)[..., None, :]
+
     def equilibrium_twist(self, p) -> np.ndarray:
         """Gauge pressures [Pa] (n,) or (N, n) -> equilibrium twist (6,) or (N, 6)."""
         return self.free_lengths(p) @ self._twist_map_t  # lengths of valid pressures are finite
@@ -337,12 +249,12 @@ class ArmModel:
     @staticmethod
     def arc_samples(num: int) -> np.ndarray:
         """linspace(0, 1, num), the default arc parameters of the poses (num >= 2)."""
-        return _arc_parameters(int(num)).copy()
+        return arc_parameters(int(num)).copy()
 
     def backbone_poses(self, xi, num: int = 20, s=None) -> np.ndarray:
         """Poses along the base curve, in the arm's base frame: (num, 4, 4), or (N, num, 4, 4)
         for (N, 6) twists; s defaults to linspace(0, 1, num)."""
-        return backbone_poses(real_array(xi, "twist"), _arc_parameters(int(num)) if s is None else s)
+        return backbone_poses(real_array(xi, "twist"), arc_parameters(int(num)) if s is None else s)
 
     def tip_pose(self, xi) -> np.ndarray:
         """Pose at s = 1: (4, 4), or (N, 4, 4)."""
@@ -401,137 +313,21 @@ class ArmModel:
 
     # --- tags --------------------------------------------------------------------------
 
-    @property
-    def tags(self) -> TagLayout | None:
-        """The tag layout of the arm file (``tags:``), or None when it has none; the tag
-        methods below raise a clear error for an arm without one."""
-        return self.spec.tags
+    # Predicted tag poses exp(s xi) g_oi g_offset [m] in the arm base frame for a twist (6,).
+    tag_poses = forward_to(tag_fit.tag_poses)
 
-    @property
-    def tag_mounts(self) -> np.ndarray | None:
-        """(K, 4, 4) g_oi g_offset of each tag in layout order (None without a layout)."""
-        return self._tag_mounts
+    # The twist fitted to one capture of tags (camera or base frame), and the camera -> base
+    # transform over many: :mod:`cctm_model.estimation.tag_fit`.
+    fit_tags = forward_to(tag_fit.fit_tags)
+    estimate_base_transform = forward_to(tag_fit.estimate_base_transform)
 
-    def tag_poses(self, xi, ids=None) -> np.ndarray:
-        """Predicted tag poses exp(s xi) g_oi g_offset [m] in the arm base frame: (6,) ->
-        (K, 4, 4), (N, 6) -> (N, K, 4, 4); ``ids`` in the order given (default: layout order).
-        ValueError for an unknown id or an arm without tags."""
-        return tag_fit.tag_poses(self, xi, ids)
+    # --- inverse and loads ---------------------------------------------------------------
 
-    def fit_tags(
-        self,
-        ids,
-        poses,
-        *,
-        frame: str = "camera",
-        base_transform=None,
-        xi0=None,
-        orientations: bool = False,
-        robust: bool = True,
-        **options,
-    ) -> tag_fit.TagFit:
-        """The twist fitted to one capture of tags: ids (K,), measured poses (K, 4, 4) [m] in
-        the camera frame (or frame="base"). See :func:`cctm_model.estimation.tag_fit.fit_tags` (options:
-        rotation_weight, loss_scale, outlier_threshold, ...)."""
-        return tag_fit.fit_tags(
-            self,
-            ids,
-            poses,
-            frame=frame,
-            base_transform=base_transform,
-            xi0=xi0,
-            orientations=orientations,
-            robust=robust,
-            **options,
-        )
-
-    def estimate_base_transform(self, captures, **options) -> tag_fit.BaseTransformEstimate:
-        """The camera -> base transform over captures [(ids, poses), ...] in the camera frame;
-        see :func:`cctm_model.estimation.tag_fit.estimate_base_transform`."""
-        return tag_fit.estimate_base_transform(self, captures, **options)
-
-    # --- inverse -----------------------------------------------------------------------
-
-    def solve_pressures(
-        self, xi_desired, weights=None, tolerance: float = 1e-6, limits=None
-    ) -> PressureSolution:
-        """Pressures inside the limits whose equilibrium best matches xi_desired; see inverse.py."""
-        return solve_pressures(self, xi_desired, weights=weights, tolerance=tolerance, limits=limits)
-
-    def solve_pressures_loaded(
-        self,
-        xi_desired,
-        *,
-        gravity=(0.0, 0.0, 0.0),
-        tip_wrench=None,
-        weights=None,
-        tolerance: float = 1e-6,
-        limits=None,
-        num: int = 50,
-    ) -> PressureSolution:
-        """Pressures inside the limits whose loaded tip (gravity (3,) [m/s^2] in the base frame,
-        tip_wrench (6,) [N, N m] in the tip frame) best matches exp(xi_desired); see inverse.py."""
-        return solve_pressures_loaded(
-            self,
-            xi_desired,
-            gravity=gravity,
-            tip_wrench=tip_wrench,
-            weights=weights,
-            tolerance=tolerance,
-            limits=limits,
-            num=num,
-        )
-
-    def solve_pressures_for_pose(
-        self,
-        target,
-        *,
-        position_only: bool = False,
-        weights=None,
-        limits=None,
-        initial=None,
-        position_tolerance: float = 1e-6,
-        orientation_tolerance: float = 1e-6,
-    ) -> PoseSolution:
-        """Pressures inside the limits whose tip best reaches ``target``, a (4, 4) pose in the
-        arm base frame [m] (or a (3,) position with ``position_only``); see
-        :func:`cctm_model.inverse.pose.solve_pressures_for_pose`."""
-        return solve_pressures_for_pose(
-            self,
-            target,
-            position_only=position_only,
-            weights=weights,
-            limits=limits,
-            initial=initial,
-            position_tolerance=position_tolerance,
-            orientation_tolerance=orientation_tolerance,
-        )
-
-    # --- loads --------------------------------------------------------------------------
-
-    def solve_loaded(
-        self,
-        pressures=None,
-        *,
-        lengths=None,
-        gravity=(0.0, 0.0, 0.0),
-        tip_wrench=None,
-        num: int = 50,
-        initial_wrench=None,
-    ) -> LoadedSolution:
-        """Static equilibrium under loads at gauge pressures (n,) [Pa]: gravity (3,) [m/s^2]
-        in the base frame on the arm's mass and tip mass, tip_wrench (6,) [N, N m] in the tip
-        frame, num nodes; initial_wrench (6,) [N, N m] warm-starts the base wrench. See
-        :mod:`cctm_model.statics.loaded` (units, sign conventions, solver)."""
-        return solve_loaded(
-            self,
-            pressures,
-            lengths=lengths,
-            gravity=gravity,
-            tip_wrench=tip_wrench,
-            num=num,
-            initial_wrench=initial_wrench,
-        )
+    # Pressures inside the limits for a desired twist, unloaded or loaded: inverse/twist.py.
+    solve_pressures = forward_to(solve_pressures)
+    solve_pressures_loaded = forward_to(solve_pressures_loaded)
+    # Static equilibrium under gravity and a tip wrench: cctm_model.statics.loaded.
+    solve_loaded = forward_to(solve_loaded)
 
     def with_stiffness(self, **changes) -> "ArmModel":
         """The same arm with some muscle stiffness entries replaced (axial, shear, torsion,
@@ -559,30 +355,15 @@ class ArmModel:
     def with_muscle(self, muscle) -> "ArmModel":
         """The same arm geometry with another muscle characterization: a MuscleSpec, or the
         path of a muscle YAML (e.g. to compare characterizations on one recording)."""
-        from ..config.spec import MuscleSpec, load_muscle
-
         spec = muscle if isinstance(muscle, MuscleSpec) else load_muscle(muscle)
         return ArmModel(dataclasses.replace(self.spec, muscle=spec))
 
-    # --- sections (any number; MultiSectionArmModel in sections.py for 2 or more) -------
-
-    #: The class of arms of two or more sections: cctm_model.arm.multi_section registers its
-    #: MultiSectionArmModel here (the package imports it), so that ArmModel(spec) of a chain
-    #: is one, without this module importing the one built on it.
-    _chain_class: type | None = None
-
-    def __new__(cls, spec: ArmSpec | None = None, *args, **kwargs):
-        if cls is ArmModel and getattr(spec, "chain", ()):
-            if ArmModel._chain_class is None:  # only if cctm_model.arm.multi_section was never imported
-                raise RuntimeError("multi-section arms need cctm_model.arm.multi_section (import cctm_model)")
-            return super().__new__(ArmModel._chain_class)
-        return super().__new__(cls)
+    # --- sections (one) -------------------------------------------------------------------
 
     @property
-    def sections(self) -> tuple:
-        """The sections from the base (:class:`cctm_model.arm.multi_section.Section`: name,
-        actuator_names, model, link, ...); a single-section arm is one section named after
-        the arm, with the identity link, whose model is the arm itself."""
+    def sections(self) -> tuple[Section, ...]:
+        """The one section, named after the arm, with the identity link; its model is the
+        arm itself."""
         try:
             return self._one_section
         except AttributeError:

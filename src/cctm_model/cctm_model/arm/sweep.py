@@ -53,7 +53,10 @@ def sweep_table(arm: ArmModel, steps: int = 5) -> list[dict]:
 
 
 def format_table(arm: ArmModel, rows: list[dict]) -> str:
-    head = f"{'muscle':>6} {'p [kPa]':>8} {'length [m]':>10} {'bend [rad]':>10} {'plane [rad]':>11} {'torsion [rad]':>13}   tip [m]"
+    head = (
+        f"{'muscle':>6} {'p [kPa]':>8} {'length [m]':>10} {'bend [rad]':>10} {'plane [rad]':>11} "
+        f"{'torsion [rad]':>13}   tip [m]"
+    )
     lines = [f"arm {arm.name} ({arm.n_actuators} muscles)", head]
     for r in rows:
         tip = " ".join(f"{x:+.4f}" for x in r["tip"])

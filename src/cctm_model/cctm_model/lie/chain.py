@@ -1,4 +1,6 @@
-"""Body-frame Jacobians of a product of exponentials (pure numpy, batched).
+"""The product of exponentials of sections in series, and its body-frame Jacobian (pure
+numpy, batched). The one implementation of the chain: multi-section arms, their tag
+predictions and the tip Jacobians all go through :func:`chain_bases` / :func:`chain_pose`.
 
 A tip pose built from sections in series,
 
@@ -16,8 +18,8 @@ exp(xi_i + dxi_i) = exp(xi_i) exp(Jr dxi_i), and a body twist delta at the end o
 is the body twist Ad(rest_i)^-1 delta at the tip. A single-section arm is the case of one
 identity link, J = Jr(xi) dxi/dp.
 
-The signatures of :func:`chain_jacobian` and :func:`chain_pose` are stable: code outside
-this module (multi-section arms, planners) calls them.
+The signatures of :func:`chain_jacobian`, :func:`chain_pose` and :func:`chain_bases` are
+stable: code outside this module (multi-section arms, planners) calls them.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import numpy as np
 
 from .se3 import adjoint_inverse, se3_exp, se3_right_jacobian
 
-__all__ = ["chain_pose", "chain_jacobian"]
+__all__ = ["chain_bases", "chain_pose", "chain_jacobian"]
 
 
 def _check(links, twists, twist_jacobians=None):
@@ -46,15 +48,32 @@ def _check(links, twists, twist_jacobians=None):
     return links, twists
 
 
+def _steps(links, twists):
+    """Yield (B_i, exp(xi_i^)) along the chain: B_0 = link_1, B_i = B_{i-1} exp(xi_{i-1}^) link_i."""
+    B = E = None
+    for L, x in zip(links, twists):
+        B = L if E is None else B @ E @ L
+        E = se3_exp(x)
+        yield B, E
+
+
+def chain_bases(links: Sequence, twists: Sequence) -> np.ndarray:
+    """The base frame of every section: B_1 = link_1, B_i = B_{i-1} exp(xi_{i-1}^) link_i.
+    links: S entries (4, 4) or (..., 4, 4) (or an (S, 4, 4) array); twists: S entries (6,)
+    or (..., 6) [m, rad], all broadcast together -> (..., S, 4, 4)."""
+    links, twists = _check(links, twists)
+    bases = [B for B, _ in _steps(links, twists)]
+    shape = np.broadcast_shapes(*(B.shape for B in bases))
+    return np.stack([np.broadcast_to(B, shape) for B in bases], axis=-3)
+
+
 def chain_pose(links: Sequence, twists: Sequence) -> np.ndarray:
     """T = link_1 exp(xi_1^) ... link_S exp(xi_S^): links (4, 4) or (..., 4, 4), twists
     (6,) or (..., 6) [m, rad], all broadcast together -> (..., 4, 4)."""
     links, twists = _check(links, twists)
-    T = None
-    for L, x in zip(links, twists):
-        step = L @ se3_exp(x)
-        T = step if T is None else T @ step
-    return T
+    for B, E in _steps(links, twists):
+        pass
+    return B @ E
 
 
 def chain_jacobian(links: Sequence, twists: Sequence, twist_jacobians: Sequence) -> np.ndarray:

@@ -8,6 +8,7 @@ from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 
+from ..arm.equilibrium import ArmEquilibrium
 from ..lie.se3 import matrix_to_quaternion, quaternion_to_matrix
 from ..topics import absolute_from_gauge, ns_to_sec_nanosec
 
@@ -66,3 +67,34 @@ def ns_to_stamp(ns: int) -> Time:
     """[ns] -> builtin_interfaces/Time."""
     sec, nanosec = ns_to_sec_nanosec(ns)
     return Time(sec=sec, nanosec=nanosec)
+
+
+def fill_equilibrium_state(
+    state, eq: ArmEquilibrium, header: Header | None = None, twist: Twist | None = None
+):
+    """Write an equilibrium (model_node's, or fit_node's measured one) into a
+    cctm_msgs/EquilibriumState, in place (the nodes reuse one message): the whole-arm twist,
+    pressures and free lengths, shape, tip pose (its rotation exactly the twist's for one
+    unloaded section), loaded, and the section twists (one entry, the twist, for one
+    section). ``twist``: the Twist message of eq.twist when the caller already has it.
+    Returns ``state``."""
+    if header is not None:
+        state.header = header
+    state.twist = twist_to_msg(eq.twist) if twist is None else twist
+    state.pressures = eq.pressures.tolist()
+    state.free_lengths = eq.lengths.tolist()
+    shape = eq.shape
+    state.arc_length = shape.arc_length
+    state.curvature = shape.curvature
+    state.bending_plane_angle = shape.bending_plane_angle
+    state.torsion = shape.torsion
+    state.helix_radius = shape.helix_radius
+    state.helix_pitch = shape.helix_pitch
+    pose = state.tip_pose
+    pose.position.x, pose.position.y, pose.position.z = eq.tip_pose[:3, 3].tolist()
+    q = pose.orientation
+    q.x, q.y, q.z, q.w = eq.tip_quaternion.tolist()
+    state.loaded = eq.loaded
+    twists = eq.section_twists
+    state.section_twists = [state.twist] if len(twists) == 1 else [twist_to_msg(x) for x in twists.tolist()]
+    return state

@@ -8,8 +8,9 @@ of the fitted twist; its pressures and free lengths are empty: a fit knows neith
 ``measured/backbone`` (PoseArray, ``num_samples`` poses), stamped with the capture's stamp,
 and /diagnostics: tags seen, RMS residual, outliers.
 
-Poses in ``base_frame_id`` (default ``<ns>/arm_base``) are fitted as they are; any other frame is mapped to the arm base
-by ``camera_to_base`` when it is set (a calibrated extrinsic), else by the layout's base tag.
+Poses in ``base_frame_id`` (default ``<ns>/arm_base``) are fitted as they are; any other frame
+is mapped to the arm base by ``camera_to_base`` when it is set (a calibrated extrinsic), else
+by the layout's base tag.
 """
 
 from __future__ import annotations
@@ -23,11 +24,12 @@ from rclpy.node import Node
 from cctm_msgs.msg import EquilibriumState, TagObservations
 
 from .. import topics
+from ..arm.equilibrium import ArmEquilibrium
 from ..estimation.tag_fit import FitError
-from ..lie.se3 import pose_from_xyz_rpy, so3_exp_quaternion
+from ..lie.se3 import pose_from_xyz_rpy
 from . import diagnostics as diag
 from . import params
-from .convert import matrix_from_pose, poses_from_matrices, twist_to_msg
+from .convert import fill_equilibrium_state, matrix_from_pose, poses_from_matrices, twist_to_msg
 from .runtime import StartupError, run_node
 
 
@@ -46,7 +48,8 @@ class FitNode(Node):
             "base_frame_id",
             topics.arm_base_frame(self.get_namespace()),
             "Frame of the arm base: detections in it are fitted as they are; frame_id of the outputs. "
-            "Default <ns>/arm_base (arm_base in the root namespace), as model_node's frame_id and camera_sim's frame_id.",
+            "Default <ns>/arm_base (arm_base in the root namespace), as model_node's frame_id and "
+            "camera_sim's frame_id.",
             constraints="a tf2 frame id: non-empty, no leading '/'",
         )
         extrinsic = params.declare(
@@ -185,28 +188,16 @@ class FitNode(Node):
         self._diag.update(level)
 
     def _publish(self, stamp, fit) -> None:
-        xi = self._xi
+        eq = ArmEquilibrium.of_twist(self._arm, self._xi, self._num_samples)
         twist = TwistStamped()
         twist.header.stamp, twist.header.frame_id = stamp, self._base_frame
-        twist.twist = twist_to_msg(xi)
-        poses = self._arm.backbone_poses(xi, self._num_samples)
-        backbone = PoseArray(poses=poses_from_matrices(poses))
-        backbone.header = twist.header
-        shape = self._arm.shape(xi)
+        twist.twist = twist_to_msg(eq.twist)
+        backbone = PoseArray(header=twist.header, poses=poses_from_matrices(eq.poses))
         state = EquilibriumState(
-            header=twist.header,
-            twist=twist.twist,
-            actuator_names=list(self._arm.actuator_names),
-            arc_length=shape.arc_length,
-            curvature=shape.curvature,
-            bending_plane_angle=shape.bending_plane_angle,
-            torsion=shape.torsion,
-            helix_radius=shape.helix_radius,
-            helix_pitch=shape.helix_pitch,
+            actuator_names=list(self._arm.actuator_names), section_names=[s.name for s in self._arm.sections]
         )
-        state.tip_pose = backbone.poses[-1]
-        q = state.tip_pose.orientation
-        q.x, q.y, q.z, q.w = so3_exp_quaternion(xi[3:]).tolist()  # the rotation of exp(xi), exactly
+        fill_equilibrium_state(state, eq, twist.header, twist.twist)
+        backbone.poses[-1] = state.tip_pose  # s = 1 exactly, as in the state
         self._pub_twist.publish(twist)
         self._pub_state.publish(state)
         self._pub_backbone.publish(backbone)

@@ -40,6 +40,8 @@ from ..topics import (
     SOLVE_POSE,
     SOLVE_PRESSURES,
     STANDARD_ATMOSPHERE,
+    arm_base_frame,
+    frame_id_problem,
 )
 from . import diagnostics as diag
 from . import params
@@ -73,7 +75,8 @@ class InverseNode(Node):
             self,
             "pressure_max",
             float(hi),
-            f"Highest gauge setpoint [Pa], inside the muscle's range [{lo:.0f}, {hi:.0f}] Pa, > pressure_min.",
+            f"Highest gauge setpoint [Pa], inside the muscle's range [{lo:.0f}, {hi:.0f}] Pa, > "
+            "pressure_min.",
             range_=(lo, hi),
         )
         slew = params.declare(
@@ -94,14 +97,16 @@ class InverseNode(Node):
             self,
             "feasibility_tolerance",
             1e-6,
-            "Weighted twist residual up to which a request counts as reached [m, rad] (weights scaled to a largest of 1).",
+            "Weighted twist residual up to which a request counts as reached [m, rad] (weights scaled to a "
+            "largest of 1).",
             range_=(0.0, 1e6),
         )
         self._weights = params.declare(
             self,
             "default_weights",
             [1.0] * 6,
-            "Weights of [vx vy vz wx wy wz] in the fit when a request gives none (each >= 0, not all 0; only their ratios matter).",
+            "Weights of [vx vy vz wx wy wz] in the fit when a request gives none (each >= 0, not all 0; "
+            "only their ratios matter).",
             array_of=float,
             constraints="6 entries, each >= 0, not all 0",
         )
@@ -109,7 +114,8 @@ class InverseNode(Node):
             self,
             "setpoint_topics",
             [],
-            f"Setpoint topic of each actuator ({', '.join(arm.actuator_names)}); empty = regulators/<actuator>/setpoint.",
+            f"Setpoint topic of each actuator ({', '.join(arm.actuator_names)}); empty = "
+            "regulators/<actuator>/setpoint.",
             array_of=str,
             read_only=True,
         )
@@ -117,8 +123,8 @@ class InverseNode(Node):
             self,
             "use_loaded_model",
             False,
-            "true: a target is the tip of the LOADED arm (gravity on its mass and tip_mass): the pressures put the "
-            "loaded tip at exp(twist); false: the paper's unloaded model (the default).",
+            "true: a target is the tip of the LOADED arm (gravity on its mass and tip_mass): the pressures "
+            "put the loaded tip at exp(twist); false: the paper's unloaded model (the default).",
         )
         gravity, tip_mass, load_validators = params.declare_load(
             self, arm, "used when use_loaded_model is true."
@@ -126,9 +132,10 @@ class InverseNode(Node):
         self._frame_id = params.declare(
             self,
             "frame_id",
-            "arm_base",
+            arm_base_frame(self.get_namespace()),
             "The arm's base frame: desired_pose, desired_position and solve_pose targets "
-            "must carry it as header.frame_id (anything else is refused); non-empty.",
+            "must carry it as header.frame_id (anything else is refused); a tf2 frame id. Default "
+            "<ns>/arm_base (arm_base in the root namespace), as model_node's.",
         )
         self._position_tolerance = params.declare(
             self,
@@ -156,7 +163,7 @@ class InverseNode(Node):
             "pressure_min": inside,
             "pressure_max": inside,
             "default_weights": lambda w: params.reason(check_weights, w),
-            "frame_id": lambda v: None if str(v).strip() else "must be a non-empty frame name",
+            "frame_id": frame_id_problem,
             **load_validators,
         }
         params.check_values(self, validators)
@@ -190,7 +197,8 @@ class InverseNode(Node):
         )
         self._diag.update(self._outcome[0])
         self.get_logger().info(
-            f"setpoints on {', '.join(p.topic_name for p in self._pubs)} in [{p_min:.0f}, {p_max:.0f}] Pa gauge"
+            f"setpoints on {', '.join(p.topic_name for p in self._pubs)} in [{p_min:.0f}, {p_max:.0f}] Pa "
+            "gauge"
         )
 
     # --- parameters ----------------------------------------------------------------------
@@ -246,15 +254,20 @@ class InverseNode(Node):
         self._loaded_arm = self._arm.with_masses(tip_mass=tip_mass)
 
     @property
+    def _loaded(self) -> bool:
+        """The one place that decides: targets are tips of the loaded arm."""
+        return self._use_loaded and any(self._gravity)
+
+    @property
     def _model(self) -> str:
-        if self._use_loaded and any(self._gravity):
+        if self._loaded:
             return f"loaded (gravity {self._gravity} m/s^2, tip_mass {self._loaded_arm.spec.tip_mass:g} kg)"
         return "unloaded"
 
     def _solve(self, xi, weights):
         """Core solve inside the current limits; the core's ValueError for a bad request (or
         for loads the arm cannot carry)."""
-        if self._use_loaded and any(self._gravity):
+        if self._loaded:
             # Tens of ms (a Gauss-Newton over loaded solves), inside this callback: setpoint
             # ticks wait for it, which the ramp's nominal period makes harmless.
             return self._loaded_arm.solve_pressures_loaded(
@@ -300,12 +313,11 @@ class InverseNode(Node):
         self._record(diag.ERROR, f"refused request: {exc}", {"source": source})
         return response
 
-    def _record_solution(self, sol, source: str) -> None:
-        values = {
-            "source": source,
-            "residual": f"{sol.residual:.6g}",
-            "pressures [Pa]": ", ".join(f"{p:.0f}" for p in sol.pressures),
-        }
+    def _record_solution(self, sol, source: str, errors: dict | None = None) -> None:
+        """A solution's outcome in the diagnostics: OK when feasible, else WARN; ``errors``
+        the figures it is judged by (default: its residual)."""
+        values = {"source": source, **(errors or {"residual": f"{sol.residual:.6g}"})}
+        values["pressures [Pa]"] = ", ".join(f"{p:.0f}" for p in sol.pressures)
         if sol.feasible:
             self._record(diag.OK, f"feasible: {sol.message}", values)
         else:
@@ -337,9 +349,10 @@ class InverseNode(Node):
         ValueError for a bad request (wrong frame, loaded model in use, bad target)."""
         if frame_id != self._frame_id:
             raise ValueError(f"target frame_id {frame_id!r} is not the arm's frame {self._frame_id!r}")
-        if self._use_loaded and any(self._gravity):
+        if self._loaded:
             raise ValueError(
-                "tip targets are solved with the unloaded model; use_loaded_model is on with a non-zero gravity"
+                "tip targets are solved with the unloaded model; use_loaded_model is on with a non-zero "
+                "gravity"
             )
         return self._arm.solve_pressures_for_pose(
             target,
@@ -366,16 +379,14 @@ class InverseNode(Node):
         return matrix_from_pose(pose)
 
     def _record_pose_solution(self, sol, source: str) -> None:
-        values = {
-            "source": source,
-            "position error [m]": f"{sol.position_error:.3g}",
-            "orientation error [rad]": f"{sol.orientation_error:.3g}",
-            "pressures [Pa]": ", ".join(f"{p:.0f}" for p in sol.pressures),
-        }
-        if sol.feasible:
-            self._record(diag.OK, f"feasible: {sol.message}", values)
-        else:
-            self._record(diag.WARN, f"infeasible: {sol.message}", values)
+        self._record_solution(
+            sol,
+            source,
+            {
+                "position error [m]": f"{sol.position_error:.3g}",
+                "orientation error [rad]": f"{sol.orientation_error:.3g}",
+            },
+        )
 
     def _on_solve_pose(self, request, response):
         response.actuator_names = list(self._arm.actuator_names)

@@ -15,10 +15,7 @@ at once. Every output is stamped with the newest input stamp used and is in ``fr
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
-from geometry_msgs.msg import PoseArray, PoseStamped, Twist, TwistStamped
+from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -29,12 +26,13 @@ from visualization_msgs.msg import MarkerArray
 from cctm_msgs.msg import EquilibriumState
 
 from .. import topics
-from ..lie.se3 import matrix_to_quaternion, se3_log_near, so3_exp_quaternion
+from ..arm.equilibrium import ArmEquilibrium
+from ..errors import SolverError
 from ..policy.pressure_set import Level, PressureSet, PressureSetAssembler
 from ..policy.rate_limit import RateLimiter
 from . import diagnostics as diag
 from . import params
-from .convert import ns_to_stamp, poses_from_matrices
+from .convert import fill_equilibrium_state, ns_to_stamp, poses_from_matrices, twist_to_msg
 from .markers import arm_markers
 from .runtime import run_node, set_timer_rate
 
@@ -46,12 +44,6 @@ LATCHED = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
-
-
-def twist_message(x) -> Twist:
-    msg = Twist()
-    msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.x, msg.angular.y, msg.angular.z = x
-    return msg
 
 
 class ModelNode(Node):
@@ -96,7 +88,8 @@ class ModelNode(Node):
             self,
             "visualization_rate",
             30.0,
-            "[Hz] rate of equilibrium/backbone, equilibrium/markers and equilibrium/tip (the latest set); 0 = with every published set.",
+            "[Hz] rate of equilibrium/backbone, equilibrium/markers and equilibrium/tip (the latest set); 0 "
+            "= with every published set.",
             range_=(0.0, 1000.0),
         )
         self._num_samples = params.declare(
@@ -106,7 +99,8 @@ class ModelNode(Node):
             self,
             "frame_id",
             topics.arm_base_frame(self.get_namespace()),
-            "Frame of the arm base; header.frame_id of every output. Default <ns>/arm_base (arm_base in the root namespace).",
+            "Frame of the arm base; header.frame_id of every output. Default <ns>/arm_base (arm_base in the "
+            "root namespace).",
             constraints="a tf2 frame id: non-empty, no leading '/'",
         )
         tolerance = params.declare(
@@ -140,7 +134,8 @@ class ModelNode(Node):
             validators["gravity"] = lambda g: (
                 params.gravity_problem(g)
                 or (
-                    f"must stay zero: arm {arm.name!r} has {arm.n_sections} sections and the loaded model covers single-section arms only"
+                    f"must stay zero: arm {arm.name!r} has {arm.n_sections} sections and the loaded model "
+                    "covers single-section arms only"
                     if any(g)
                     else None
                 )
@@ -159,7 +154,9 @@ class ModelNode(Node):
         )
         self._published = 0
         self._set_load(gravity, tip_mass)
-        self._latest: tuple[PressureSet, np.ndarray] | None = None  # the last computed set and its twist
+        self._latest: tuple[PressureSet, ArmEquilibrium] | None = (
+            None  # the last computed set, its equilibrium
+        )
         self._viz = RateLimiter(
             self._visualization_rate
         )  # when the latest set's backbone, markers and tip go out
@@ -167,7 +164,6 @@ class ModelNode(Node):
         self._state_msg = EquilibriumState(
             actuator_names=list(arm.actuator_names), section_names=[s.name for s in arm.sections]
         )
-        self._chain = arm.n_sections > 1
         self._set_frame_id(self._frame_id)
         self._clock = self.get_clock()
 
@@ -319,71 +315,22 @@ class ModelNode(Node):
             self._publish_visualization()
 
     def _compute(self, pressure_set: PressureSet) -> None:
-        arm = self._arm
-        gauges = pressure_set.gauges
-        lengths = arm.free_lengths(gauges)
-        poses = None  # the loaded shape's backbone; None: exp(s xi)
-        X = None  # the section twists of a multi-section arm
-        if self._chain:
-            # A multi-section arm (unloaded only: declare_load refuses gravity for it): the
-            # whole arm's twist is the constant twist through its tip, like the loaded case's,
-            # on the branch of the sum of the section twists.
-            X = arm.section_twists_from_lengths(lengths)
-            tip = arm.tip_pose(X)
-            xi = se3_log_near(tip, X.sum(axis=0))
-        elif self._is_loaded:
-            # The solver needs ~50 nodes for its accuracy; num_samples of them, evenly spaced, are published.
-            every = max(1, math.ceil(49 / (self._num_samples - 1)))
-            # A cold solve for every set (about 2 ms; a warm start would take about 1.5 ms,
-            # bench/bench_loaded.py, but would carry state from one set to the next).
-            sol = self._loaded_arm.solve_loaded(
-                gauges, gravity=self._gravity, num=(self._num_samples - 1) * every + 1
+        # The core chooses the model (one section or several, loaded or not): arm.equilibrium.
+        try:
+            eq = self._loaded_arm.equilibrium(
+                pressure_set.gauges, gravity=self._gravity if self._is_loaded else None, num=self._num_samples
             )
-            if not sol.converged:
-                self._solver_failures += 1
-                self._solver_message = sol.message
-                raise ValueError(f"loaded equilibrium not converged: {sol.message}")
-            tip, poses = sol.tip_pose, sol.poses[::every]
-            # The constant twist through the loaded tip, on the branch of the unloaded twist (the
-            # helical arm turns more than half a turn, beyond se3_log's principal branch).
-            xi = se3_log_near(tip, arm.twist_from_lengths(lengths))
-        else:
-            xi = arm.twist_from_lengths(lengths)
-        twist = xi.tolist()
-        if not all(map(math.isfinite, twist)):
-            raise ValueError(f"non-finite twist {twist}")
-        shape = self._arm.sections[0].model.shape(xi)
-        if poses is None and X is None:
-            tip = arm.tip_pose(xi)
-        stamp = ns_to_stamp(pressure_set.stamp_ns)
-        vx, vy, vz, wx, wy, wz = twist
-
+        except SolverError as exc:
+            self._solver_failures += 1
+            self._solver_message = str(exc).removeprefix("loaded equilibrium not converged: ")
+            raise
         msg = self._twist_msg
-        msg.header.stamp = stamp
-        lin, ang = msg.twist.linear, msg.twist.angular
-        lin.x, lin.y, lin.z, ang.x, ang.y, ang.z = vx, vy, vz, wx, wy, wz
-
+        msg.header.stamp = ns_to_stamp(pressure_set.stamp_ns)
+        msg.twist = twist_to_msg(eq.twist)
         state = self._state_msg
-        state.header.stamp = stamp
-        state.twist = msg.twist
-        state.pressures = gauges.tolist()
-        state.free_lengths = lengths.tolist()
-        state.arc_length = shape.arc_length
-        state.curvature = shape.curvature
-        state.bending_plane_angle = shape.bending_plane_angle
-        state.torsion = shape.torsion
-        state.helix_radius = shape.helix_radius
-        state.helix_pitch = shape.helix_pitch
-        pose = state.tip_pose
-        pose.position.x, pose.position.y, pose.position.z = tip[:3, 3].tolist()
-        q = pose.orientation
-        if poses is None and X is None:
-            q.x, q.y, q.z, q.w = so3_exp_quaternion(xi[3:]).tolist()  # the rotation of exp(xi)
-        else:
-            q.x, q.y, q.z, q.w = matrix_to_quaternion(tip[:3, :3]).tolist()
-        state.loaded = poses is not None
-        state.section_twists = [msg.twist] if X is None else [twist_message(x) for x in X.tolist()]
-        self._latest = (pressure_set, xi if X is None else X, poses)
+        state.header.stamp = msg.header.stamp
+        fill_equilibrium_state(state, eq, twist=msg.twist)
+        self._latest = (pressure_set, eq)
 
     def _on_viz_timer(self) -> None:
         if self._viz.poll(self._now_ns()):
@@ -393,20 +340,13 @@ class ModelNode(Node):
         """Backbone poses, markers and tip of the latest computed set."""
         if self._latest is None:
             return
-        pressure_set, xi, poses = self._latest
-        arm, num = self._arm, self._num_samples
-        if self._chain:
-            # Through all sections, at whole-arm s = linspace(0, S, num); each muscle on its own section.
-            poses, lines = arm.backbone_poses(xi, num), arm.actuator_centerlines(xi, num)
-        else:
-            if poses is None:
-                poses = arm.backbone_poses(xi, num)
-            lines = arm.centerlines_of(poses)
+        pressure_set, eq = self._latest
+        poses = eq.poses  # through all sections at whole-arm s; each muscle on its own section
         header = Header(stamp=ns_to_stamp(pressure_set.stamp_ns), frame_id=self._frame_id)
         backbone = PoseArray(header=header, poses=poses_from_matrices(poses))
         backbone.poses[-1] = self._state_msg.tip_pose  # s = 1 exactly, as in the state
         self._pub_backbone.publish(backbone)
-        self._pub_markers.publish(arm_markers(header, poses[:, :3, 3], lines))
+        self._pub_markers.publish(arm_markers(header, poses[:, :3, 3], eq.centerlines))
         self._pub_tip.publish(PoseStamped(header=header, pose=self._state_msg.tip_pose))
 
     # --- diagnostics ---------------------------------------------------------------------
@@ -438,7 +378,8 @@ class ModelNode(Node):
             if level == Level.OK:
                 level, message = (
                     Level.WARN,
-                    f"loaded equilibrium not converged for {self._solver_failures} set(s): {self._solver_message}",
+                    f"loaded equilibrium not converged for {self._solver_failures} set(s): "
+                    f"{self._solver_message}",
                 )
         if inputs.sync_tolerance > 0:
             values.update(

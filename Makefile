@@ -7,8 +7,8 @@
 #   demo-offline  python -m cctm_model.cli.sweep: every arm swept, table and PNG, no ROS graph
 #   soak   bench/soak.py [--minutes $(MINUTES)]: the suite at 3 x 1 kHz, RSS and latency, into bench/RESULTS.md
 #   mutate tools/mutate.sh: mutmut over the pure core against its fast tests (not in `test`);
-#          MUTATE_PATHS="lie inverse" picks the modules, MUTATE_TESTS the test files,
-#          MUTATE_JOBS the mutants run at once; survivors not in tests/MUTATION.md fail it
+#          MUTATE_PATHS="lie/se3 inverse/twist" picks the modules, MUTATE_TESTS the test files,
+#          MUTATE_JOBS the mutants run at once; survivors not in docs/mutation.md fail it
 #   clean  remove build/ install/ log/;  distclean  also .venv
 # Variables: VERBOSE=1 (full colcon output), COLCON_ARGS=..., PYTEST_ARGS=..., ARM=..., MINUTES=...
 

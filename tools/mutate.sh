@@ -5,10 +5,10 @@
 # a trampoline over its mutants, puts mutants/ first on sys.path and runs pytest once per
 # mutant with MUTANT_UNDER_TEST naming it. The trampoline compares the mutant's module
 # (derived from its file path) with the function's __module__, so the file path must read as
-# the module name the tests import: `cctm_model/lie.py` for `cctm_model.lie`. In this
-# repository the package sits at src/cctm_model/cctm_model (mutmut would call it
-# `cctm_model.cctm_model.lie` and no mutant would ever be switched on) and the tests import the
-# colcon install overlay. So the run happens in a scratch workspace, made anew each time:
+# the module name the tests import: `cctm_model/lie/se3.py` for `cctm_model.lie.se3` (and the
+# mutants are named after it: `cctm_model.lie.se3.x_so3_log__mutmut_1`). In this repository the
+# package sits at src/cctm_model/cctm_model (mutmut would call it `cctm_model.cctm_model.lie.se3`
+# and no mutant would ever be switched on) and the tests import the colcon install overlay. So the run happens in a scratch workspace, made anew each time:
 #   $MUTATE_DIR/cctm_model/  copy of src/cctm_model/cctm_model (mutmut's source_paths)
 #   $MUTATE_DIR/tests/       copy of tests/ (mutmut copies it on into mutants/)
 #   $MUTATE_DIR/config/      copy of config/ (the tests read <folder above tests/>/config)
@@ -19,13 +19,14 @@
 # the tests.
 #
 # Variables:
-#   MUTATE_PATHS  modules of cctm_model to mutate, without .py, or cctm_sim_driver/<module>
+#   MUTATE_PATHS  modules of cctm_model to mutate, as paths inside the package without .py
+#                 (lie/se3, policy/rate_limit; lie.se3 works too) or cctm_sim_driver/<module>
 #                 (default: the pure core, the policy classes and the simulated regulator)
 #   MUTATE_TESTS  pytest files run against each mutant (globs, relative to the repository)
 #   MUTATE_JOBS   mutants tested at once (default 2)
 #   MUTATE_DIR    the scratch workspace (default out/mutate; deleted and made anew)
 # After the run: every mutant not killed (survived, no tests, timeout, suspicious) that
-# tests/MUTATION.md does not explain on a line "- `<mutant name>`: <why>" is listed with its
+# docs/mutation.md does not explain on a line "- `<mutant name>`: <why>" is listed with its
 # diff and the exit status is 1; all explained or none left: 0.
 # The full list of results is in $MUTATE_DIR/results.txt, the diffs of the survivors in
 # $MUTATE_DIR/survivors.txt. Run it inside the project environment (tools/run_in_env.sh).
@@ -36,13 +37,23 @@ set -euo pipefail
 {
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-PATHS="${MUTATE_PATHS:-lie contraction config geometry model inverse fitting pressure_set setpoint_ramp rate_limit cctm_sim_driver/regulator}"
-TESTS="${MUTATE_TESTS:-tests/test_model_*.py tests/test_pressure_set.py tests/test_setpoint_ramp.py tests/test_rate_limit.py tests/test_regulator.py tests/test_core_mutants_*.py}"
+# the default modules and the tests that run against them (the fast tests of the pure core)
+CORE="lie/se3 kinematics/muscle config/spec kinematics/backbone arm/single_section inverse/twist
+      estimation/tag_fit policy/pressure_set policy/setpoint_ramp policy/rate_limit"
+CORE_TESTS="tests/test_lie.py tests/test_jacobians.py tests/test_muscle.py tests/test_config.py
+            tests/test_backbone.py tests/test_arm.py tests/test_arm_equilibrium.py
+            tests/test_fast_paths.py tests/test_input_types.py tests/test_statics.py
+            tests/test_inverse_twist.py tests/test_inverse_loaded.py tests/test_inverse_weights.py
+            tests/test_inverse_pose.py tests/test_tag_fit.py tests/test_model_sections.py
+            tests/test_multi_section_arm.py tests/test_pressure_set.py tests/test_setpoint_ramp.py
+            tests/test_rate_limit.py tests/test_regulator.py"
+PATHS="${MUTATE_PATHS:-$CORE cctm_sim_driver/regulator}"
+TESTS="${MUTATE_TESTS:-$CORE_TESTS}"
 JOBS="${MUTATE_JOBS:-2}"
 WS="${MUTATE_DIR:-$ROOT/out/mutate}"
 PKG="$ROOT/src/cctm_model/cctm_model"
 SIM="$ROOT/src/cctm_sim_driver/cctm_sim_driver"
-EXPLAINED="$ROOT/tests/MUTATION.md"
+EXPLAINED="$ROOT/docs/mutation.md"
 
 die() { printf 'mutate: %s\n' "$*" >&2; exit 2; }
 
@@ -52,12 +63,13 @@ command -v mutmut >/dev/null || die "mutmut is not installed: run it through too
 only=()
 for m in $PATHS; do
     m="${m%.py}"
+    [[ "$m" == cctm_sim_driver/* ]] || m="${m//.//}"  # lie.se3 -> lie/se3
     if [[ "$m" == cctm_sim_driver/* ]]; then
         [[ -f "$SIM/${m#cctm_sim_driver/}.py" ]] || die "MUTATE_PATHS: no module ${m#cctm_sim_driver/} in src/cctm_sim_driver/cctm_sim_driver"
         only+=("$m.py")
         continue
     fi
-    [[ -f "$PKG/$m.py" ]] || die "MUTATE_PATHS: no module $m in src/cctm_model/cctm_model (give names like lie, inverse, bag/steps, cctm_sim_driver/regulator)"
+    [[ -f "$PKG/$m.py" ]] || die "MUTATE_PATHS: no module $m in src/cctm_model/cctm_model (give paths like lie/se3, policy/rate_limit, bag/steps, cctm_sim_driver/regulator)"
     only+=("cctm_model/$m.py")
 done
 [[ ${#only[@]} -gt 0 ]] || die "MUTATE_PATHS is empty"
@@ -137,7 +149,7 @@ while IFS=$'\t' read -r name status; do
     { echo "=== $name ($status)"; mutmut show "$name"; echo; } >> survivors.txt
     if ! grep -qF -- "- \`$name\`:" "$EXPLAINED" 2>/dev/null; then
         unexplained=$((unexplained + 1))
-        echo "mutate: not killed and not explained in tests/MUTATION.md: $name ($status)"
+        echo "mutate: not killed and not explained in docs/mutation.md: $name ($status)"
         mutmut show "$name"
     fi
 done < not_killed.tsv
@@ -145,7 +157,7 @@ done < not_killed.tsv
 # An explanation of a mutant this run killed is stale (a test now catches it): say so.
 grep -o -- '^- `cctm_\(model\|sim_driver\)\.[^`]*`:' "$EXPLAINED" 2>/dev/null | sed 's/^- `//; s/`:$//' | while read -r name; do
     if grep -qxF -- "    $name: killed" results.txt; then
-        echo "mutate: tests/MUTATION.md explains $name, which this run killed: drop its line"
+        echo "mutate: docs/mutation.md explains $name, which this run killed: drop its line"
     fi
 done
 

@@ -1,5 +1,9 @@
-"""Estimation from measurements: twists from tag poses and the camera->base transform (tag_fit), a muscle's contraction from bench data (muscle)."""
+"""Estimation from measurements: twists from tag poses (tag_fit) or backbone points
+(backbone_fit), the camera->base transform (extrinsic), a muscle's contraction from bench
+data (muscle)."""
 
+from .backbone_fit import fit_twist_to_positions
+from .extrinsic import BaseTransformEstimate, estimate_base_transform
 from .muscle import (
     LENGTH_UNITS,
     MUSCLE_TEMPLATE,
@@ -13,13 +17,10 @@ from .tag_fit import (
     DEFAULT_LOSS_SCALE,
     DEFAULT_OUTLIER_THRESHOLD,
     DEFAULT_ROTATION_WEIGHT,
-    BaseTransformEstimate,
     FitError,
     TagFit,
     UnknownTagWarning,
-    estimate_base_transform,
     fit_tags,
-    fit_twist_to_positions,
     tag_mounts,
     tag_poses,
 )

@@ -46,7 +46,8 @@ def read_calibration_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, list
         l_unit = LENGTH_UNITS[header[1].split("_", 1)[1]]
     except (IndexError, KeyError):
         raise ValueError(
-            f"{path}: header {header[:2]} must be pressure_<{'|'.join(PRESSURE_UNITS)}>,length_<{'|'.join(LENGTH_UNITS)}>"
+            f"{path}: header {header[:2]} must be "
+            f"pressure_<{'|'.join(PRESSURE_UNITS)}>,length_<{'|'.join(LENGTH_UNITS)}>"
         ) from None
     data = np.array(rows, dtype=float)
     return data[:, 0] * p_unit, data[:, 1] * l_unit, comments

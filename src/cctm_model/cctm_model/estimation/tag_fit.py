@@ -3,12 +3,13 @@
 The paper locates tags on the arm with a camera and fits the base-curve twist to their
 positions (MATLAB ``fminsearch``). Here scipy least squares does it, in two forms:
 
-- :func:`fit_twist_to_positions`: points on the backbone itself at arc positions s, in the
-  arm's base frame (g(0) = identity);
+- :func:`fit_twist_to_positions` (in :mod:`.backbone_fit`, importable from here): points
+  on the backbone itself at arc positions s, in the arm's base frame (g(0) = identity);
 - :func:`fit_tags`: tags of an arm's layout (``tags:`` of the arm file), each glued to a
   muscle with a mount offset, measured by a detector in the camera frame; the camera ->
   base transform comes from a known extrinsic or from the layout's base tag at s = 0.
-  :func:`estimate_base_transform` estimates that transform over many captures.
+  :func:`estimate_base_transform` (in :mod:`.extrinsic`, importable from here) estimates
+  that transform over many captures.
 
 A tag's pose in the arm base frame is g_tag(xi) = exp(s xi) g_oi g_offset.
 
@@ -21,23 +22,25 @@ meaningless and the curvature has a noise floor. Two defences: directions to whi
 data are blind (singular values of the Jacobian below ``blind_ratio`` times the largest)
 are put back to the initial twist's values after the fit; and the measured orientations,
 when used, make every direction observable.
+
+(Over 450 lines: the capture checks and layout helpers that the extrinsic and section fits
+share stay beside the fit they were written for.)
 """
 
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass
-from typing import Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
 
 from ..config.spec import TagLayout
 from ..errors import FitError, UnknownTagWarning
 from ..kinematics.backbone import backbone_poses
-from ..lie.se3 import se3_exp, se3_inverse, se3_log_near, so3_log
+from ..lie.se3 import se3_inverse, se3_log_near, so3_log
+from .backbone_fit import fit_twist_to_positions
 
 __all__ = [
     "DEFAULT_ROTATION_WEIGHT",
@@ -46,12 +49,10 @@ __all__ = [
     "FitError",
     "UnknownTagWarning",
     "TagFit",
-    "BaseTransformEstimate",
     "fit_twist_to_positions",
     "tag_mounts",
     "tag_poses",
     "fit_tags",
-    "estimate_base_transform",
 ]
 
 #: [m/rad] weight of an orientation error against a position error: position sigma over
@@ -74,89 +75,6 @@ class _Arm(Protocol):
     n_actuators: int
 
     def equilibrium_twist(self, p) -> np.ndarray: ...
-
-
-def fit_twist_to_positions(
-    s,
-    positions,
-    xi0,
-    *,
-    rotations=None,
-    rotation_weight: float = 0.5,
-    blind_ratio: float = 1e-7,
-    tolerance: float = 1e-12,
-    max_evaluations: int = 600,
-) -> np.ndarray:
-    """Twist xi (6,) [m, rad per unit s] whose backbone exp(s xi) passes closest (least
-    squares) to ``positions`` (K, 3) [m] at normalised arc positions ``s`` (K,) in [0, 1].
-
-    ``xi0`` (6,) starts the search (e.g. the model twist). Needs at least two points with
-    s > 0 (six unknowns, three residuals per point). ``rotations`` (K, 3, 3), optional: the
-    measured orientations of the backbone frame at the points, whose angular errors [rad]
-    count ``rotation_weight`` [m/rad] each (e.g. position sigma / orientation sigma).
-    Raises FitError when the input is unusable or the solver fails.
-    """
-    s = np.asarray(s, dtype=float).reshape(-1)
-    p = np.asarray(positions, dtype=float)
-    xi0 = np.asarray(xi0, dtype=float).reshape(-1)
-    if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] != s.size:
-        raise FitError(f"positions must have shape ({s.size}, 3) to match s, got {p.shape}")
-    if xi0.shape != (6,):
-        raise FitError(f"xi0 must have 6 components, got {xi0.size}")
-    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(p)) and np.all(np.isfinite(xi0))):
-        raise FitError("s, positions and xi0 must be finite")
-    if np.any((s < 0) | (s > 1)):
-        raise FitError(f"arc positions must lie in [0, 1], got {s.tolist()}")
-    if np.count_nonzero(s > 0) < 2:
-        raise FitError(f"need at least two points with s > 0 to fit a twist, got {np.count_nonzero(s > 0)}")
-    if rotations is not None:
-        rotations = np.asarray(rotations, dtype=float)
-        if rotations.shape != (s.size, 3, 3) or not np.all(np.isfinite(rotations)):
-            raise FitError(f"rotations must be finite with shape ({s.size}, 3, 3), got {rotations.shape}")
-        rt = np.swapaxes(rotations, -1, -2)
-
-    def residual(xi):
-        g = backbone_poses(xi, s)
-        r = (g[:, :3, 3] - p).ravel()
-        if rotations is None:
-            return r
-        return np.concatenate([r, rotation_weight * so3_log(rt @ g[:, :3, :3]).ravel()])
-
-    # Tags sample the backbone at discrete s: a rotation rate w of 2 pi / (tag spacing) would
-    # put every tag back where a straight backbone has it (aliasing), and on a nearly
-    # straight, noisy backbone the solver would drift off towards such rates. So |w_i| stays
-    # below the Nyquist rate pi / (largest gap in s, from the base at s = 0), widened to
-    # contain xi0 if it lies beyond. Bounded trust-region solver, tight tolerances: noiseless
-    # points give the twist back to ~1e-10.
-    gaps = np.diff(np.concatenate([[0.0], np.unique(s)]))
-    w_max = np.maximum(np.pi / gaps.max() * 0.999, 1.5 * np.abs(xi0[3:]))
-    lower = np.concatenate([np.full(3, -np.inf), -w_max])
-    upper = np.concatenate([np.full(3, np.inf), w_max])
-    result = least_squares(
-        residual,
-        xi0,
-        method="trf",
-        jac="2-point",
-        bounds=(lower, upper),
-        x_scale="jac",
-        xtol=tolerance,
-        ftol=tolerance,
-        gtol=tolerance,
-        max_nfev=max_evaluations,
-    )
-    if result.status < 0 or not np.all(np.isfinite(result.x)):
-        raise FitError(f"twist fit failed: {result.message}")
-    # status 0 (evaluation budget spent): the cost never rises, so x is the best found; only
-    # directions the points barely see are still moving, and they matter least.
-    xi = result.x
-    # Central-difference Jacobian at the solution; reset the blind directions to xi0.
-    h = 1e-6
-    jac = np.stack([(residual(xi + h * e) - residual(xi - h * e)) / (2 * h) for e in np.eye(6)], axis=1)
-    _, sv, vt = np.linalg.svd(jac, full_matrices=True)
-    blind = vt[sv < blind_ratio * sv[0]]
-    if len(blind):
-        xi = xi + blind.T @ (blind @ (xi0 - xi))
-    return xi
 
 
 # --- tags of a layout ------------------------------------------------------------------
@@ -416,82 +334,25 @@ def fit_tags(
     layout = _layout(arm, FitError)
     ids = _capture_ids(ids)
     poses = _check_poses(poses, len(ids), "poses")
-    if xi0 is not None:
-        xi0 = np.asarray(xi0, dtype=float).reshape(-1)
-        if xi0.shape != (6,) or not np.all(np.isfinite(xi0)):
-            raise FitError(f"xi0 must be 6 finite numbers, got {xi0.tolist()}")
+    xi0 = _check_start(xi0)
     rows, k = _known(layout, ids)
-    align = None  # capture row of the tag that aligned the camera frame
-    if frame == "base":
-        T = np.eye(4)
-    elif frame != "camera":
-        raise FitError(f"frame must be 'camera' or 'base', got {frame!r}")
-    elif base_transform is not None:
-        T = _check_transform(base_transform, "base_transform")
-    elif layout.base is None:
-        raise FitError(
-            f"arm {arm.name!r}: poses in the camera frame need a base_transform, or a base tag in the layout ('tags.base')"
-        )
-    elif layout.base not in ids:
-        raise FitError(
-            f"the base tag {layout.base} is not in the capture (ids: {ids}), so the camera frame cannot be aligned; pass base_transform"
-        )
-    else:
-        align = ids.index(layout.base)
-        T = tag_poses(arm, np.zeros(6), [layout.base])[0] @ se3_inverse(poses[align])
+    T, align = _base_frame(arm, layout, ids, poses, frame, base_transform)
     fitted = [j for j, r in enumerate(rows) if r != align]
     rows, k = [rows[j] for j in fitted], [k[j] for j in fitted]
     problem = _Problem(arm, k, T @ poses[rows], orientations, rotation_weight)
-    need = _minimum(orientations)
+    need = _enough_tags(problem, orientations, ids)
     mask = np.ones(len(k), dtype=bool)
-    n_moving = int(np.count_nonzero(problem.s > 0))
-    if n_moving < need:
-        what = "positions and orientations" if orientations else "positions"
-        raise FitError(
-            f"a twist from tag {what} needs at least {need} known tag(s) with s > 0 besides the base tag, got {n_moving} (ids {ids})"
-        )
-
     starts = _starts(arm, xi0, problem, mask)
-    bounds = problem.bounds(mask, starts)
 
-    def solve(x, loss):
+    def solve(x, loss, bounds):
         return _solve(problem, x, mask, bounds, loss, loss_scale, tolerance, max_evaluations)
 
     if robust:
-        # Each start to the robust optimum; the lowest robust cost wins.
-        xi = min(
-            (solve(x, "soft_l1") for x in starts),
-            key=lambda x: _robust_cost(problem.residual(x, mask), loss_scale),
-        )
-        while True:
-            res = np.where(mask, problem.position_residuals(xi), -np.inf)
-            worst = int(np.argmax(res))
-            if res[worst] <= outlier_threshold or (
-                problem.s[worst] > 0 and np.count_nonzero(mask & (problem.s > 0)) <= need
-            ):
-                break
-            mask[worst] = False
-            bounds = problem.bounds(mask, starts)
-            xi = solve(xi, "soft_l1")
-        xi = solve(xi, "linear")
+        xi = _robust_fit(problem, starts, mask, solve, loss_scale, outlier_threshold, need)
     else:
-        xi = min((solve(x, "linear") for x in starts), key=lambda x: problem.rms(x, mask))
-
-    jac = problem.jacobian(xi, mask)
-    _, sv, vt = np.linalg.svd(jac, full_matrices=True)
-    blind = vt[np.concatenate([sv, np.zeros(6 - sv.size)]) < blind_ratio * sv[0]]
-    if len(blind):
-        reference = starts[0]
-        xi = xi + blind.T @ (blind @ (reference - xi))
-    # Never worse than a start on the tags used (the solver is local; a start may win).
-    best_start = min(starts, key=lambda x: problem.rms(x, mask))
-    if problem.rms(best_start, mask) < problem.rms(xi, mask):
-        xi = best_start
-        jac = problem.jacobian(xi, mask)
-
-    r = problem.residual(xi, mask)
-    dof = r.size - np.linalg.matrix_rank(jac)
-    covariance = (r @ r / dof) * np.linalg.pinv(jac.T @ jac) if dof > 0 else np.full((6, 6), np.nan)
+        bounds = problem.bounds(mask, starts)
+        xi = min((solve(x, "linear", bounds) for x in starts), key=lambda x: problem.rms(x, mask))
+    xi, jac, blind = _settle(problem, xi, starts, mask, blind_ratio)
     residuals = np.full(len(ids), np.nan)
     residuals[rows] = problem.position_residuals(xi)
     if align is not None:
@@ -504,166 +365,116 @@ def fit_tags(
         ids=tuple(ids),
         residuals=residuals,
         rms=problem.rms(xi, mask),
-        covariance=covariance,
+        covariance=_covariance(problem, xi, mask, jac),
         outliers=tuple(ids[rows[j]] for j in np.flatnonzero(~mask)),
         used=tuple(ids[rows[j]] for j in np.flatnonzero(mask)),
         blind_directions=blind,
     )
 
 
-# --- the camera -> base transform over many captures ------------------------------------
+def _check_start(xi0) -> np.ndarray | None:
+    """The caller's start twist (6,) as floats, or None; FitError when it is not 6 finite
+    numbers."""
+    if xi0 is None:
+        return None
+    xi0 = np.asarray(xi0, dtype=float).reshape(-1)
+    if xi0.shape != (6,) or not np.all(np.isfinite(xi0)):
+        raise FitError(f"xi0 must be 6 finite numbers, got {xi0.tolist()}")
+    return xi0
 
 
-@dataclass(frozen=True)
-class BaseTransformEstimate:
-    """The camera -> arm base transform of a rig, from many captures (see
-    :func:`estimate_base_transform`).
-
-    transform: (4, 4) the estimate, p_base = T p_cam. average: (4, 4) the proper average of
-    the per-capture base-tag estimates g_base_tag inv(measured base tag) (chordal mean of the
-    rotations, mean of the translations), where the refinement started. twists: (C, 6) each
-    capture's twist from the joint fit (NaN for captures that could not give one). rms: [m]
-    RMS position residual over every tag of the joint fit (NaN without refinement). refined:
-    indices of the captures whose twists entered the joint fit.
-    """
-
-    transform: np.ndarray
-    average: np.ndarray
-    twists: np.ndarray
-    rms: float
-    refined: tuple[int, ...]
-
-
-def _chordal_mean(R: np.ndarray) -> np.ndarray:
-    """The rotation nearest (Frobenius) to the mean of rotations R (N, 3, 3)."""
-    u, _, vt = np.linalg.svd(np.mean(R, axis=0))
-    return u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
-
-
-def estimate_base_transform(
-    arm: _Arm,
-    captures: Sequence,
-    *,
-    orientations: bool = False,
-    refine: bool = True,
-    initial=None,
-    rotation_weight: float = DEFAULT_ROTATION_WEIGHT,
-    tolerance: float = 1e-12,
-    max_evaluations: int = 200,
-) -> BaseTransformEstimate:
-    """Camera -> arm base transform T (p_base = T p_cam), fixed on a rig, from many captures.
-
-    ``captures``: a sequence of (ids, poses) pairs, one per camera frame: ids (K,) tag ids
-    and poses (K, 4, 4) their measured poses in the camera frame [m], as for :func:`fit_tags`
-    (unknown ids are ignored with an UnknownTagWarning). The arm may move between captures.
-
-    First the average of the base-tag estimates g_base_tag inv(measured base tag) of every
-    capture that holds the base tag (``initial``, a (4, 4) guess, replaces it when given, e.g.
-    for a layout without a base tag). With ``refine``, then one least-squares fit of T and
-    one twist per capture to all tags together: base-frame poses of tags at s = 0 (the base
-    tag: position and orientation, the orientation weighted by ``rotation_weight`` [m/rad]),
-    positions of the others and, with ``orientations``, their orientations too. A capture
-    gets a twist when it has enough tags with s > 0 for :func:`fit_tags` (2, or 1 with
-    orientations); the others count with their s = 0 tags only. The refined T is kept only
-    when it lowers the joint cost. Raises FitError without any base tag and ``initial``.
-    """
-    layout = _layout(arm, FitError)
-    parsed = []
-    for c, capture in enumerate(captures):
-        try:
-            ids, poses = capture
-        except (TypeError, ValueError):
-            raise FitError(f"captures[{c}] must be an (ids, poses) pair") from None
-        ids = _capture_ids(ids)
-        poses = _check_poses(poses, len(ids), f"captures[{c}] poses")
-        rows, k = _known(layout, ids)
-        parsed.append((poses[rows], k))
-    if not parsed:
-        raise FitError("estimate_base_transform needs at least one capture")
-    base_k = None if layout.base is None else layout.index(layout.base)
-    g_base = None if base_k is None else arm.tag_mounts[base_k]  # its base-frame pose, s = 0
-    single = [
-        g_base @ se3_inverse(M[k.index(base_k)]) for M, k in parsed if base_k is not None and base_k in k
-    ]
-    if initial is not None:
-        average = _check_transform(initial, "initial")
-    elif single:
-        single = np.array(single)
-        average = np.eye(4)
-        average[:3, :3] = _chordal_mean(single[:, :3, :3])
-        average[:3, 3] = single[:, :3, 3].mean(axis=0)
-    elif base_k is None:
-        raise FitError(
-            f"arm {arm.name!r} has no base tag in its layout ('tags.base'); pass an initial transform"
-        )
-    else:
-        raise FitError(f"no capture holds the base tag {layout.base}; pass an initial transform")
-    twists = np.full((len(parsed), 6), np.nan)
-    if not refine:
-        return BaseTransformEstimate(average, average, twists, math.nan, ())
-
-    s_all = np.array([m.s for m in layout.markers])
+def _enough_tags(problem: _Problem, orientations: bool, ids) -> int:
+    """The tags with s > 0 a twist needs (:func:`_minimum`); FitError when the capture has
+    fewer."""
     need = _minimum(orientations)
-    refined = [c for c, (_, k) in enumerate(parsed) if np.count_nonzero(s_all[k] > 0) >= need]
-    slot = {c: j for j, c in enumerate(refined)}
-    # Observed (capture, layout tag, measured pose) triples: s = 0 tags of every capture,
-    # the others of captures with a twist.
-    cap, tag, meas = [], [], []
-    for c, (M, k) in enumerate(parsed):
-        for row, j in enumerate(k):
-            if s_all[j] == 0 or c in slot:
-                cap.append(c), tag.append(j), meas.append(M[row])
-    cap, tag, meas = np.array(cap), np.array(tag), np.array(meas)
-    # Orientations counted: the base tag's always (it carries the alignment), all with orientations.
-    rot = np.ones(tag.size, dtype=bool) if orientations else tag == (-1 if base_k is None else base_k)
-
-    def unpack(x):
-        X = np.zeros((len(parsed), 6))
-        X[refined] = x[6:].reshape(-1, 6)
-        return se3_exp(x[:6]) @ average, X
-
-    def residual(x):
-        T, X = unpack(x)
-        Q = T @ meas
-        g = (backbone_poses(X, s_all) @ arm.tag_mounts)[cap, tag]
-        r_rot = rotation_weight * so3_log(np.swapaxes(Q[rot, :3, :3], -1, -2) @ g[rot, :3, :3])
-        return np.concatenate([(g[:, :3, 3] - Q[:, :3, 3]).ravel(), r_rot.ravel()])
-
-    # Each residual depends on T and on its own capture's twist only.
-    n_rot = int(np.count_nonzero(rot))
-    sparsity = lil_matrix((3 * tag.size + 3 * n_rot, 6 + 6 * len(refined)), dtype=int)
-    sparsity[:, :6] = 1
-    moving = [(i, slot[c]) for i, c in enumerate(cap) if c in slot and s_all[tag[i]] > 0]
-    rot_row = np.cumsum(rot) - 1
-    for i, j in moving:
-        sparsity[3 * i : 3 * i + 3, 6 + 6 * j : 12 + 6 * j] = 1
-        if rot[i]:
-            o = 3 * tag.size + 3 * rot_row[i]
-            sparsity[o : o + 3, 6 + 6 * j : 12 + 6 * j] = 1
-
-    # Each capture's twist to start: its own fit in the averaged frame.
-    x0 = np.zeros(6 + 6 * len(refined))
-    for c in refined:
-        M, k = parsed[c]
-        ids = [layout.markers[j].id for j in k]
-        fit = fit_tags(
-            arm,
-            ids,
-            M,
-            base_transform=average,
-            orientations=orientations,
-            robust=False,
-            rotation_weight=rotation_weight,
+    n_moving = int(np.count_nonzero(problem.s > 0))
+    if n_moving < need:
+        what = "positions and orientations" if orientations else "positions"
+        raise FitError(
+            f"a twist from tag {what} needs at least {need} known tag(s) with s > 0 besides the base "
+            f"tag, got {n_moving} (ids {ids})"
         )
-        x0[6 + 6 * slot[c] : 12 + 6 * slot[c]] = fit.twist
-    result = least_squares(
-        residual, x0, method="trf", jac="2-point", jac_sparsity=sparsity, x_scale="jac",
-        xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=max_evaluations,
-    )  # fmt: skip
-    x = result.x if np.all(np.isfinite(result.x)) and result.cost < 0.5 * residual(x0) @ residual(x0) else x0
-    T, X = unpack(x)
-    twists[refined] = X[refined]
-    pos = residual(x)[: 3 * tag.size].reshape(-1, 3)
-    return BaseTransformEstimate(
-        T, average, twists, float(np.sqrt(np.mean(np.sum(pos**2, axis=1)))), tuple(refined)
+    return need
+
+
+def _covariance(problem: _Problem, xi, mask, jac) -> np.ndarray:
+    """(6, 6) Gauss-Newton covariance (J^T J)^+ times the residual variance at ``xi``; NaN
+    without redundant residuals."""
+    r = problem.residual(xi, mask)
+    dof = r.size - np.linalg.matrix_rank(jac)
+    return (r @ r / dof) * np.linalg.pinv(jac.T @ jac) if dof > 0 else np.full((6, 6), np.nan)
+
+
+def _base_frame(arm: _Arm, layout: TagLayout, ids: list[int], poses, frame: str, base_transform):
+    """The camera -> base transform T (4, 4) of a capture and the capture row of the tag that
+    aligned the camera frame (None when T was given, or for frame="base"); FitError when the
+    frame cannot be aligned."""
+    if frame == "base":
+        return np.eye(4), None
+    if frame != "camera":
+        raise FitError(f"frame must be 'camera' or 'base', got {frame!r}")
+    if base_transform is not None:
+        return _check_transform(base_transform, "base_transform"), None
+    if layout.base is None:
+        raise FitError(
+            f"arm {arm.name!r}: poses in the camera frame need a base_transform, or a base tag in the "
+            "layout ('tags.base')"
+        )
+    if layout.base not in ids:
+        raise FitError(
+            f"the base tag {layout.base} is not in the capture (ids: {ids}), so the camera frame cannot "
+            "be aligned; pass base_transform"
+        )
+    align = ids.index(layout.base)
+    return tag_poses(arm, np.zeros(6), [layout.base])[0] @ se3_inverse(poses[align]), align
+
+
+def _robust_fit(problem: _Problem, starts, mask, solve, loss_scale: float, outlier_threshold: float, need):
+    """Each start to the robust (soft_l1) optimum, the lowest robust cost kept; then the worst
+    tag dropped from ``mask`` (in place) while its position residual exceeds
+    ``outlier_threshold`` [m] and the minimum ``need`` of tags with s > 0 stays, refitting
+    each time; the plain least-squares optimum over the remaining tags."""
+    bounds = problem.bounds(mask, starts)
+    xi = min(
+        (solve(x, "soft_l1", bounds) for x in starts),
+        key=lambda x: _robust_cost(problem.residual(x, mask), loss_scale),
     )
+    while True:
+        res = np.where(mask, problem.position_residuals(xi), -np.inf)
+        worst = int(np.argmax(res))
+        if res[worst] <= outlier_threshold or (
+            problem.s[worst] > 0 and np.count_nonzero(mask & (problem.s > 0)) <= need
+        ):
+            break
+        mask[worst] = False
+        bounds = problem.bounds(mask, starts)
+        xi = solve(xi, "soft_l1", bounds)
+    return solve(xi, "linear", bounds)
+
+
+def _settle(problem: _Problem, xi, starts, mask, blind_ratio: float):
+    """The fitted twist with its blind directions (singular values below ``blind_ratio``
+    times the largest) put back to the first start's values, or the best start when it fits
+    the tags used better; with its Jacobian (m, 6) and the blind directions (b, 6)."""
+    jac = problem.jacobian(xi, mask)
+    _, sv, vt = np.linalg.svd(jac, full_matrices=True)
+    blind = vt[np.concatenate([sv, np.zeros(6 - sv.size)]) < blind_ratio * sv[0]]
+    if len(blind):
+        reference = starts[0]
+        xi = xi + blind.T @ (blind @ (reference - xi))
+    # Never worse than a start on the tags used (the solver is local; a start may win).
+    best_start = min(starts, key=lambda x: problem.rms(x, mask))
+    if problem.rms(best_start, mask) < problem.rms(xi, mask):
+        xi = best_start
+        jac = problem.jacobian(xi, mask)
+    return xi, jac, blind
+
+
+def __getattr__(name: str):
+    # The camera -> base estimate moved to .extrinsic (which imports this module's fit);
+    # imports of it from here, as before, still work.
+    if name in ("BaseTransformEstimate", "estimate_base_transform"):
+        from . import extrinsic
+
+        return getattr(extrinsic, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -142,7 +142,8 @@ def test_the_modules_functions_and_methods_the_docs_name_exist():
             for f in ("helical_50mm.yaml", "two_section_spatial.yaml")
         ]
     missing = []
-    for path in _docs():
+    # mutation.md names mutants and the tests that kill them: make mutate's runs judge it.
+    for path in [p for p in _docs() if p.name != "mutation.md"]:
         text = path.read_text(encoding="utf-8")
         for dotted in sorted(set(re.findall(r"\bcctm_model(?:\.\w+)+", text))):
             if not _resolves(dotted):

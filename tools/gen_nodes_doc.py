@@ -112,8 +112,11 @@ def _text(s: str) -> str:
 
 
 def describe(node) -> list[dict]:
-    """Every parameter ``node`` declared (rclpy's own left out), in declaration order."""
-    names = [n for n in node.list_parameters([], 0).names if n not in RCLPY_OWN]
+    """Every parameter ``node`` declared (rclpy's own left out): the required ones first, the
+    rest by name, as ``ros2 param list`` shows them (a refactor that only reorders the
+    declarations leaves the table as it is)."""
+    declared = [n for n in node.list_parameters([], 0).names if n not in RCLPY_OWN]
+    names = [n for n in REQUIRED if n in declared] + sorted(n for n in declared if n not in REQUIRED)
     rows = []
     for name, desc in zip(names, node.describe_parameters(names)):
         rows.append(

@@ -132,7 +132,7 @@ def _resolves(dotted: str) -> bool:
     return False
 
 
-def test_the_modules_functions_and_methods_the_docs_name_exist():
+def test_the_modules_methods_files_and_tests_the_docs_name_exist():
     from cctm_model import ArmModel
 
     with warnings.catch_warnings():
@@ -151,6 +151,11 @@ def test_the_modules_functions_and_methods_the_docs_name_exist():
         for name in sorted(set(re.findall(r"(?<![\w/-])(?:arm|ArmModel)\.([A-Za-z_]\w*)", text))):
             if not any(hasattr(arm, name) for arm in arms):
                 missing.append(f"{path.relative_to(ROOT)}: arm.{name}")
+        for rel in sorted(
+            set(re.findall(r"(?<![\w/.-])((?:bags|bench|docs|src|tests|tools)/[\w./-]*)", text))
+        ):
+            if not (ROOT / rel.rstrip(".")).exists():
+                missing.append(f"{path.relative_to(ROOT)}: {rel}")
         for file, test in sorted(set(re.findall(r"(test_\w+\.py)::(test_\w+)", text))):
             homes = [f for f in (ROOT / "tests").rglob(file) if re.search(rf"def {test}\b", f.read_text())]
             if not homes:

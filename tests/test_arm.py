@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from cctm_model import ArmModel, RankDeficiencyWarning
 from cctm_model.arm.single_section import _describe_direction
-from cctm_model.config.spec import ConfigError
+from cctm_model.config import ConfigError
 from cctm_model.estimation import tag_fit as fitting
 from cctm_model.estimation.tag_fit import FitError
 from cctm_model.inverse import twist as inverse

@@ -27,7 +27,7 @@ from cctm_model.calibration.calibrate import (
     muscle_yaml,
     parse_fit,
 )
-from cctm_model.config.spec import load_muscle
+from cctm_model.config import load_muscle
 
 HELICAL = ARMS / "helical_50mm.yaml"
 PLANAR = ARMS / "planar_50mm.yaml"

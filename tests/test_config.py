@@ -11,7 +11,7 @@ import pytest
 from helpers import ARM_FILES, ARMS, CONFIG
 
 from cctm_model import ArmModel, ConfigError
-from cctm_model.config.spec import (
+from cctm_model.config import (
     INT32_MAX,
     ConfigError,
     MuscleSpec,

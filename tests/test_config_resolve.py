@@ -16,7 +16,7 @@ from helpers import ARMS, CONFIG, REPO
 from ros_harness import executable, next_domain_id, popen, ros_env
 
 from cctm_model import ArmModel, ConfigError
-from cctm_model.config.spec import installed_configs, load_muscle, package_share, resolve_config
+from cctm_model.config import installed_configs, load_muscle, package_share, resolve_config
 
 SHARE = package_share("cctm_model")
 PKG_HELICAL = "package://cctm_model/config/arms/helical_50mm.yaml"

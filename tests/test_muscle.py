@@ -8,7 +8,7 @@ from scipy import stats
 
 from cctm_model import ContractionModel, NotMonotonicError, fit_contraction
 from cctm_model.cli.fit_muscle import main as fit_muscle_main
-from cctm_model.config.spec import load_muscle
+from cctm_model.config import load_muscle
 from cctm_model.estimation.muscle import read_calibration_csv
 
 CSV = CONFIG / "calibration" / "muscle-free-contraction.csv"

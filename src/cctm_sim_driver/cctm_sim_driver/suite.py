@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from cctm_model import ArmModel
-from cctm_model.config.spec import resolve_config
+from cctm_model.config import resolve_config
 from cctm_model.topics import (
     CAMERA_TAGS,
     DESIRED_POSITION,

@@ -20,12 +20,12 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 
 from ..arrays import real_array
-from ..config.spec import TagLayout
+from ..config import TagLayout
 from ..inverse.pose import PoseSolution, solve_pressures_for_pose
 from .equilibrium import ArmEquilibrium, arm_equilibrium
 
 if TYPE_CHECKING:  # annotations only
-    from ..config.spec import ArmSpec
+    from ..config import ArmSpec
     from ..kinematics.backbone import BackboneShape
     from .equilibrium import Equilibrium
 

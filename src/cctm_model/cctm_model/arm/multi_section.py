@@ -35,7 +35,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..config.spec import ArmSpec, MuscleSpec, load_muscle
+from ..config import ArmSpec, MuscleSpec, load_muscle
 from ..errors import MultiSectionError
 from ..estimation.section_fit import SectionTagFit, fit_section_twists
 from ..estimation.tag_fit import _indices, _layout

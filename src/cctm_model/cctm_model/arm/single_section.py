@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..arrays import real_array
-from ..config.spec import ArmSpec, MuscleSpec, arm_from_dict, load_arm, load_muscle
+from ..config import ArmSpec, MuscleSpec, arm_from_dict, load_arm, load_muscle
 from ..errors import MultiSectionError, RankDeficiencyWarning
 from ..estimation import tag_fit
 from ..inverse.twist import solve_pressures, solve_pressures_loaded

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..arm.base import Arm
 from ..arm.single_section import ArmModel
-from ..config.spec import ConfigError, package_share, resolve_config
+from ..config import ConfigError, package_share, resolve_config
 from ..estimation.tag_fit import FitError
 from ..topics import STANDARD_ATMOSPHERE
 from .compare import Evaluation, StepComparison, compare_step

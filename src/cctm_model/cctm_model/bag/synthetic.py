@@ -33,7 +33,7 @@ import numpy as np
 
 from ..arm.single_section import ArmModel
 from ..arm.sweep import one_at_a_time
-from ..config.spec import ConfigError, muscle_with_parameters
+from ..config import ConfigError, muscle_with_parameters
 from ..lie.se3 import matrix_to_quaternion, se3_exp, se3_inverse, so3_exp
 from ..statics.loaded import interpolate_poses
 from ..topics import (

@@ -66,7 +66,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..arm.single_section import ArmModel
-from ..config.spec import MUSCLE_PARAMETERS, MuscleSpec, muscle_parameters
+from ..config import MUSCLE_PARAMETERS, MuscleSpec, muscle_parameters
 from ..errors import CalibrationError
 from ..estimation.tag_fit import DEFAULT_LOSS_SCALE, FitError
 from .files import arm_yaml, muscle_yaml

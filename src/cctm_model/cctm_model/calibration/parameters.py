@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 import numpy as np
 
 from ..arm.single_section import ArmModel
-from ..config.spec import MUSCLE_PARAMETERS, MuscleSpec, muscle_with_parameters
+from ..config import MUSCLE_PARAMETERS, MuscleSpec, muscle_with_parameters
 from ..errors import CalibrationError
 
 if TYPE_CHECKING:

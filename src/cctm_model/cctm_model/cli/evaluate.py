@@ -18,7 +18,7 @@ from ..bag.evaluate import EvaluateOptions, evaluate_bag
 from ..bag.options import options_from_args
 from ..bag.report import format_table
 from ..bag.steps import ARM_BASE_FRAME
-from ..config.spec import ConfigError
+from ..config import ConfigError
 from ..lie.se3 import pose_from_xyz_rpy
 from ..topics import STANDARD_ATMOSPHERE
 

@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..config.spec import DEFAULT_AXIAL_STIFFNESS, ConfigError, Stiffness, load_muscle
+from ..config import DEFAULT_AXIAL_STIFFNESS, ConfigError, Stiffness, load_muscle
 from ..estimation.muscle import fit_free_contraction, fitted_muscle_yaml, read_calibration_csv
 
 

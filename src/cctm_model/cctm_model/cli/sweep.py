@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..arm.single_section import ArmModel
 from ..arm.sweep import format_table, plot_backbones, sweep_table
-from ..config.spec import ConfigError, installed_configs
+from ..config import ConfigError, installed_configs
 
 
 def main(argv=None) -> int:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..config.spec import Stiffness
+from ..config import Stiffness
 from ..kinematics.muscle import ContractionModel, NotMonotonicError, fit_contraction
 
 PRESSURE_UNITS = {"pa": 1.0, "kpa": 1e3, "psi": 6894.757293168361, "bar": 1e5}

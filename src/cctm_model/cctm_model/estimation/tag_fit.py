@@ -36,7 +36,7 @@ from typing import Protocol
 import numpy as np
 from scipy.optimize import least_squares
 
-from ..config.spec import TagLayout
+from ..config import TagLayout
 from ..errors import FitError, UnknownTagWarning
 from ..kinematics.backbone import backbone_poses
 from ..lie.se3 import se3_inverse, se3_log_near, so3_log

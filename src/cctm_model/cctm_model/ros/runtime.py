@@ -26,7 +26,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-from ..config.spec import ConfigError
+from ..config import ConfigError
 from .services import ResponseResender
 
 __all__ = ["StartupError", "run_node", "set_timer_rate", "SHUTDOWN_REPORT_AFTER", "STACK_DUMP_SIGNAL"]

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from ...bag import BagError, BagWarning, BagWriter, make_typestore
-from ...config.spec import load_arm
+from ...config import load_arm
 from ...topics import SUITE_TOPICS, ns_to_sec_nanosec, resolve_name
 from .session import ros_session
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
@@ -135,28 +136,39 @@ class Baseline:
         return lengths, xi, self.shape(xi), self.poses(xi, np.ones(1))[0]
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--arm", default="config/arms/helical_50mm.yaml")
-    ap.add_argument("--repeat", type=int, default=7, help="runs per figure; the best counts")
-    args = ap.parse_args()
-    arm = ArmModel.from_yaml(args.arm)
-    old = Baseline(arm)
-    rng = np.random.default_rng(0)
-    n, rep = arm.n_actuators, args.repeat
-    pressures = rng.uniform(*arm.pressure_limits, size=(200, n))
-    p = pressures[0]
-    xi = arm.equilibrium_twist(p)
-    s = np.linspace(0.0, 1.0, 20)
+@dataclass(frozen=True)
+class Cases:
+    """What the figures are timed on: pressures (200, n) [Pa], p the first of them, its twist
+    xi (6,), s (20,) arc positions, the reachable twists of the pressures and unreachable ones."""
+
+    pressures: np.ndarray
+    p: np.ndarray
+    xi: np.ndarray
+    s: np.ndarray
+    reachable: np.ndarray
+    unreachable: np.ndarray
+
+
+def cases(arm: ArmModel, rng: np.random.Generator) -> Cases:
+    pressures = rng.uniform(*arm.pressure_limits, size=(200, arm.n_actuators))
     reachable = arm.equilibrium_twist(pressures)
     unreachable = reachable + rng.normal(size=reachable.shape) * 0.2
+    p = pressures[0]
+    return Cases(pressures, p, arm.equilibrium_twist(p), np.linspace(0.0, 1.0, 20), reachable, unreachable)
 
-    # the comparisons are only meaningful if both sides compute the same thing
-    assert np.allclose(old.equilibrium_twist(p), xi, rtol=0, atol=1e-15)
-    assert np.allclose(old.poses(xi, s), arm.backbone_poses(xi, 20), rtol=0, atol=1e-14)
-    for target in list(reachable[:20]) + list(unreachable[:20]):
+
+def check_same(arm: ArmModel, old: Baseline, c: Cases) -> None:
+    """The comparisons are only meaningful if both sides compute the same thing."""
+    assert np.allclose(old.equilibrium_twist(c.p), c.xi, rtol=0, atol=1e-15)
+    assert np.allclose(old.poses(c.xi, c.s), arm.backbone_poses(c.xi, 20), rtol=0, atol=1e-14)
+    for target in list(c.reachable[:20]) + list(c.unreachable[:20]):
         ours, ref = arm.solve_pressures(target).residual, old.solve_pressures(target)[1]
         assert ours <= ref * (1 + 1e-9) + 1e-11, (ours, ref)
+
+
+def timed_rows(arm: ArmModel, old: Baseline, c: Cases, rng: np.random.Generator, rep: int) -> list[tuple]:
+    """(what, target [s] or None, ours name, ours [s], baseline name, baseline [s]) per figure."""
+    p, xi, s, pressures, reachable, unreachable = c.p, c.xi, c.s, c.pressures, c.reachable, c.unreachable
 
     def per_set_new():
         lengths = arm.free_lengths(p)
@@ -169,8 +181,10 @@ def main():
         return lambda: solve(next(it))
 
     new_weights = iter(rng.uniform(0.5, 2.0, size=(10**6, 6)))
-    rows = [
-        # (what, target [s] or None, ours name, ours [s], baseline name, baseline [s])
+    weighted = cycle(unreachable, lambda x: arm.solve_pressures(x, weights=next(new_weights)))
+    old_all = lambda: (old.per_set(p), old.poses(xi, s), old.centerlines(xi, s))  # noqa: E731
+    n = len(pressures)
+    return [
         ("forward, one configuration", 4e-6,
          "equilibrium_twist(p)", best_of(lambda: arm.equilibrium_twist(p), rep, 20000),
          "previous generic", best_of(lambda: old.equilibrium_twist(p), rep, 5000)),
@@ -187,14 +201,14 @@ def main():
          "solve_pressures(xi)", best_of(cycle(unreachable, arm.solve_pressures), rep, 1000),
          "lsq_linear + Newton", best_of(cycle(unreachable, old.solve_pressures), rep, 200)),
         ("inverse, new weights every call", 100e-6,
-         "solve_pressures(xi, w)", best_of(cycle(unreachable, lambda x: arm.solve_pressures(x, weights=next(new_weights))), rep, 500),
+         "solve_pressures(xi, w)", best_of(weighted, rep, 500),
          "lsq_linear + Newton", best_of(cycle(unreachable, old.solve_pressures), rep, 200)),
         ("core per set (lengths, twist, shape, tip)", 50e-6,
          "separate calls", best_of(per_set_new, rep, 5000),
          "previous generic", best_of(lambda: old.per_set(p), rep, 2000)),
         ("core per set + 20 poses + centre-lines", 50e-6,
          "evaluate(p)", best_of(lambda: arm.evaluate(p), rep, 5000),
-         "previous generic", best_of(lambda: (old.per_set(p), old.poses(xi, s), old.centerlines(xi, s)), rep, 2000)),
+         "previous generic", best_of(old_all, rep, 2000)),
         ("shape of one twist", None,
          "shape(xi)", best_of(lambda: arm.shape(xi), rep, 20000),
          "previous generic", best_of(lambda: old.shape(xi), rep, 5000)),
@@ -202,19 +216,34 @@ def main():
          "actuator_centerlines", best_of(lambda: arm.actuator_centerlines(xi, 20), rep, 5000),
          "previous generic", best_of(lambda: old.centerlines(xi, s), rep, 2000)),
         ("forward, batch of 200, per configuration", None,
-         "equilibrium_twist(P)", best_of(lambda: arm.equilibrium_twist(pressures), rep, 500) / len(pressures),
-         "Python loop", best_of(lambda: [arm.equilibrium_twist(x) for x in pressures], rep, 20) / len(pressures)),
+         "equilibrium_twist(P)", best_of(lambda: arm.equilibrium_twist(pressures), rep, 500) / n,
+         "Python loop", best_of(lambda: [arm.equilibrium_twist(x) for x in pressures], rep, 20) / n),
     ]  # fmt: skip
 
-    print(f"cctm_model benchmark, arm {arm.name} ({n} muscles), best of {rep}")
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--arm", default="config/arms/helical_50mm.yaml")
+    ap.add_argument("--repeat", type=int, default=7, help="runs per figure; the best counts")
+    args = ap.parse_args()
+    arm = ArmModel.from_yaml(args.arm)
+    old = Baseline(arm)
+    rng = np.random.default_rng(0)
+    c = cases(arm, rng)
+    check_same(arm, old, c)
+    rows = timed_rows(arm, old, c, rng, args.repeat)
+
+    print(f"cctm_model benchmark, arm {arm.name} ({arm.n_actuators} muscles), best of {args.repeat}")
     print(
-        f"{'what':<42} {'ours':<24} {'time':>10} {'target':>8}    {'baseline':<20} {'time':>10} {'speed-up':>8}"
+        f"{'what':<42} {'ours':<24} {'time':>10} {'target':>8}    "
+        f"{'baseline':<20} {'time':>10} {'speed-up':>8}"
     )
     for what, target, oname, to, bname, tb in rows:
         tgt = f"{target * 1e6:6.0f} us" if target else " " * 9
         mark = "" if target is None else (" ok" if to <= target else " MISSED")
         print(
-            f"{what:<42} {oname:<24} {to * 1e6:7.2f} us {tgt}{mark:<4} {bname:<20} {tb * 1e6:7.2f} us {tb / to:7.1f}x"
+            f"{what:<42} {oname:<24} {to * 1e6:7.2f} us {tgt}{mark:<4} "
+            f"{bname:<20} {tb * 1e6:7.2f} us {tb / to:7.1f}x"
         )
 
 

@@ -1,8 +1,8 @@
 """Benchmark of model_node over DDS on loopback (not a test): figures and ratios, no pass/fail.
 
-    source env.sh && python bench/bench_nodes.py [--rates 1000 100] [--outputs twist state] [--seconds 10] [--domain 97]
-                                                 [--arm config/arms/helical_50mm.yaml] [--sync-tolerance 0.001]
-                                                 [--executors events single] [--gravity GX GY GZ]
+    source env.sh && python bench/bench_nodes.py [--rates 1000 100] [--outputs twist state]
+        [--seconds 10] [--domain 97] [--arm config/arms/helical_50mm.yaml] [--sync-tolerance 0.001]
+        [--executors events single] [--gravity GX GY GZ]
 
 For each rate, the bench publishes one set of sensor_msgs/FluidPressure per tick on
 ``regulators/<actuator>/pressure`` (absolute Pa, random gauges inside the muscle's range),
@@ -49,7 +49,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from cctm_model.ros.model_node import ModelNode
 from cctm_model.ros.runtime import run_node
-sys.exit(run_node(ModelNode, executor_class={"single": SingleThreadedExecutor, "events": EventsExecutor}[sys.argv[1]]))
+executors = {"single": SingleThreadedExecutor, "events": EventsExecutor}
+sys.exit(run_node(ModelNode, executor_class=executors[sys.argv[1]]))
 """
 
 
@@ -171,21 +172,7 @@ def run_subject(args, arm, rate: float, subject: str, logs: Path, output: str = 
     with its own executor, or "model_node:single" / "model_node:events"), timing one output
     stream (model_node's ``output``, "twist" or "state"; the relay has one)."""
     import rclpy
-    from geometry_msgs.msg import TwistStamped
     from rclpy.experimental import EventsExecutor
-    from sensor_msgs.msg import FluidPressure
-    from tqdm import tqdm
-
-    from cctm_model.topics import (
-        EQUILIBRIUM_STATE,
-        EQUILIBRIUM_TWIST,
-        PRESSURE,
-        absolute_from_gauge,
-        ns_to_sec_nanosec,
-        regulator_topics,
-        stamp_to_ns,
-    )
-    from cctm_msgs.msg import EquilibriumState
 
     total = max(1, int(round(rate * args.seconds)))
     warmup = max(1, int(round(rate * args.warmup)))
@@ -194,25 +181,12 @@ def run_subject(args, arm, rate: float, subject: str, logs: Path, output: str = 
 
     env = ros_env(args.domain)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-    if subject == "relay":
-        cmd = [sys.executable, __file__, "--relay", *arm.actuator_names]
-    else:
-        node_params = ["--ros-args", "-p", f"arm_config:={Path(args.arm).resolve()}"]
-        if args.sync_tolerance is not None:
-            node_params += ["-p", f"sync_tolerance:={args.sync_tolerance!r}"]
-        if args.gravity is not None:
-            node_params += ["-p", f"gravity:={list(args.gravity)!r}"]
-        executor_name = subject.partition(":")[2]
-        if executor_name:
-            cmd = [sys.executable, "-c", _MODEL_NODE_WITH, executor_name, *node_params]
-        else:
-            cmd = [str(ROOT / "install" / "cctm_model" / "lib" / "cctm_model" / "model_node"), *node_params]
+    cmd = subject_command(args, arm, subject)
     tag = f"{subject.replace(':', '_')}{'' if subject == 'relay' else '_' + output}_{rate:g}hz"
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=args.domain)
     proc = node = None
     streams: dict[str, dict[int, int]] = {}  # topic -> {stamp: receipt time} [ns]
-    counted: list[int] = []
     try:
         with open(logs / f"{tag}.log", "w") as log:
             proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
@@ -220,73 +194,15 @@ def run_subject(args, arm, rate: float, subject: str, logs: Path, output: str = 
         # The bench's own receiving is the same for every subject; the events executor keeps it light.
         executor = EventsExecutor(context=context)
         executor.add_node(node)
-        pubs = [
-            node.create_publisher(FluidPressure, t, 10)
-            for t in regulator_topics(arm.actuator_names, PRESSURE)
-        ]
-        # One stream per run, as from the relay: a second one would load the bench's receiving.
-        if subject == "relay":
-            outputs = [(RELAY_TOPIC, TwistStamped)]
-        else:
-            outputs = [
-                {"twist": (EQUILIBRIUM_TWIST, TwistStamped), "state": (EQUILIBRIUM_STATE, EquilibriumState)}[
-                    output
-                ]
-            ]
-
-        def timed(into):
-            def cb(msg):
-                into[stamp_to_ns(msg.header.stamp)] = time.time_ns()
-
-            return cb
-
-        subs = [
-            node.create_subscription(msgtype, topic, timed(streams.setdefault(topic, {})), 100)
-            for topic, msgtype in outputs
-        ]
-        wait_for(
-            executor,
-            lambda: (
-                all(p.get_subscription_count() > 0 for p in pubs)
-                and all(s.get_publisher_count() > 0 for s in subs)
-            ),
-            30,
-            f"{subject} to match",
-            [(subject, proc)],
-        )
-
-        msgs = [FluidPressure(variance=0.0) for _ in pubs]
-        period = 1.0 / rate
-        bar = tqdm(total=total, desc=f"{tag}: sets", unit="set", file=sys.stderr, leave=False)
-        next_t = time.monotonic()
-        t_first = t_last = None
-        for k in range(warmup + total):
-            while (now := time.monotonic()) < next_t:
-                executor.spin_once(timeout_sec=next_t - now)
-            t_set = time.time_ns()
-            sec, nanosec = ns_to_sec_nanosec(t_set)
-            for pub, msg, p in zip(pubs, msgs, gauges[k]):
-                msg.fluid_pressure = absolute_from_gauge(float(p))
-                msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-                pub.publish(msg)
-            if k >= warmup:
-                counted.append(t_set)
-                bar.update(1)
-                t_first = t_first or now
-                t_last = now
-            # a fixed schedule; after a stall, resume from now instead of bursting to catch up
-            next_t = max(next_t + period, time.monotonic() - period)
-        bar.close()
-        drain = time.monotonic() + 1.0
-        while time.monotonic() < drain:
-            executor.spin_once(timeout_sec=0.05)
+        outputs = output_streams(subject, output)
+        pubs = connect(node, executor, arm, outputs, streams, subject, proc)
+        counted, achieved = send_sets(executor, pubs, gauges, warmup, rate, tag)
     finally:
         if proc is not None:
             stop_process(proc)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
-    achieved = (total - 1) / (t_last - t_first) if total > 1 and t_last > t_first else float("nan")
     who = (
         "plain rclpy relay"
         if subject == "relay"
@@ -295,6 +211,113 @@ def run_subject(args, arm, rate: float, subject: str, logs: Path, output: str = 
     print(f"  {who}: {achieved:.1f} sets/s achieved; exit code {proc.returncode}", file=sys.stderr)
     topic = outputs[0][0]
     return Figures.of(f"{who}: {topic}", {t: rx - t for t, rx in streams[topic].items()}, counted)
+
+
+def connect(node, executor, arm, outputs, streams: dict, subject: str, proc) -> list:
+    """The pressure publishers, and subscriptions that time ``outputs`` into ``streams``
+    ({topic: {stamp: receipt time}} [ns]), once ``subject`` has matched them all; -> the
+    publishers."""
+    from sensor_msgs.msg import FluidPressure
+
+    from cctm_model.topics import PRESSURE, regulator_topics, stamp_to_ns
+
+    pubs = [
+        node.create_publisher(FluidPressure, t, 10) for t in regulator_topics(arm.actuator_names, PRESSURE)
+    ]
+
+    def timed(into):
+        def cb(msg):
+            into[stamp_to_ns(msg.header.stamp)] = time.time_ns()
+
+        return cb
+
+    subs = [
+        node.create_subscription(msgtype, topic, timed(streams.setdefault(topic, {})), 100)
+        for topic, msgtype in outputs
+    ]
+    wait_for(
+        executor,
+        lambda: (
+            all(p.get_subscription_count() > 0 for p in pubs)
+            and all(s.get_publisher_count() > 0 for s in subs)
+        ),
+        30,
+        f"{subject} to match",
+        [(subject, proc)],
+    )
+    return pubs
+
+
+def subject_command(args, arm, subject: str) -> list[str]:
+    """The command line of ``subject`` (see run_subject)."""
+    if subject == "relay":
+        return [sys.executable, __file__, "--relay", *arm.actuator_names]
+    node_params = ["--ros-args", "-p", f"arm_config:={Path(args.arm).resolve()}"]
+    if args.sync_tolerance is not None:
+        node_params += ["-p", f"sync_tolerance:={args.sync_tolerance!r}"]
+    if args.gravity is not None:
+        node_params += ["-p", f"gravity:={list(args.gravity)!r}"]
+    executor_name = subject.partition(":")[2]
+    if executor_name:
+        return [sys.executable, "-c", _MODEL_NODE_WITH, executor_name, *node_params]
+    return [str(ROOT / "install" / "cctm_model" / "lib" / "cctm_model" / "model_node"), *node_params]
+
+
+def output_streams(subject: str, output: str) -> list[tuple[str, type]]:
+    """[(topic, message type)] timed in a run: one stream per run, as from the relay (a
+    second one would load the bench's receiving)."""
+    from geometry_msgs.msg import TwistStamped
+
+    from cctm_model.topics import EQUILIBRIUM_STATE, EQUILIBRIUM_TWIST
+    from cctm_msgs.msg import EquilibriumState
+
+    if subject == "relay":
+        return [(RELAY_TOPIC, TwistStamped)]
+    return [
+        {"twist": (EQUILIBRIUM_TWIST, TwistStamped), "state": (EQUILIBRIUM_STATE, EquilibriumState)}[output]
+    ]
+
+
+def send_sets(
+    executor, pubs, gauges: np.ndarray, warmup: int, rate: float, tag: str
+) -> tuple[list[int], float]:
+    """Publish one set of pressures (gauges[k], one stamp) per tick at ``rate``, spinning
+    between ticks, then drain for 1 s; -> (the stamps [ns] of the sets after the first
+    ``warmup``, the rate of those sets achieved [1/s])."""
+    from sensor_msgs.msg import FluidPressure
+    from tqdm import tqdm
+
+    from cctm_model.topics import absolute_from_gauge, ns_to_sec_nanosec
+
+    total = len(gauges) - warmup
+    counted: list[int] = []
+    msgs = [FluidPressure(variance=0.0) for _ in pubs]
+    period = 1.0 / rate
+    bar = tqdm(total=total, desc=f"{tag}: sets", unit="set", file=sys.stderr, leave=False)
+    next_t = time.monotonic()
+    t_first = t_last = None
+    for k in range(warmup + total):
+        while (now := time.monotonic()) < next_t:
+            executor.spin_once(timeout_sec=next_t - now)
+        t_set = time.time_ns()
+        sec, nanosec = ns_to_sec_nanosec(t_set)
+        for pub, msg, p in zip(pubs, msgs, gauges[k]):
+            msg.fluid_pressure = absolute_from_gauge(float(p))
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+            pub.publish(msg)
+        if k >= warmup:
+            counted.append(t_set)
+            bar.update(1)
+            t_first = t_first or now
+            t_last = now
+        # a fixed schedule; after a stall, resume from now instead of bursting to catch up
+        next_t = max(next_t + period, time.monotonic() - period)
+    bar.close()
+    drain = time.monotonic() + 1.0
+    while time.monotonic() < drain:
+        executor.spin_once(timeout_sec=0.05)
+    achieved = (total - 1) / (t_last - t_first) if total > 1 and t_last > t_first else float("nan")
+    return counted, achieved
 
 
 def print_figures(rate: float, relay: Figures, rows: list[Figures]) -> None:

@@ -3,7 +3,8 @@
 path of targets), against issue 11's targets for a 3-muscle arm: under 2 ms cold, under
 0.5 ms warm.
 
-    source env.sh && python bench/bench_targets.py [--arm config/arms/spatial_50mm.yaml] [--targets 20] [--repeat 5]
+    source env.sh && python bench/bench_targets.py [--arm config/arms/spatial_50mm.yaml] [--targets 20]
+                                                   [--repeat 5]
 
 The targets are tips of random pressures (reachable); the path moves every pressure by at
 most 2 kPa from one target to the next (a setpoint stream at 1 kHz with the slew rates of
@@ -16,12 +17,8 @@ the mean Levenberg-Marquardt iterations; one unreachable target is timed too.
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
-from timing import best_of
-
-from cctm_model import ArmModel
+from timing import arm_bench_arguments, best_of
 
 COLD_TARGET = 2e-3  # [s] per solve (issue 11, 3 muscles)
 WARM_TARGET = 0.5e-3
@@ -38,12 +35,7 @@ def timed(solve, targets, initials, repeat):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--arm", default="config/arms/spatial_50mm.yaml")
-    ap.add_argument("--targets", type=int, default=20)
-    ap.add_argument("--repeat", type=int, default=5)
-    args = ap.parse_args()
-    arm = ArmModel.from_yaml(args.arm)
+    args, arm = arm_bench_arguments(__doc__, "targets", 20)
     lo, hi = arm.pressure_limits
     rng = np.random.default_rng(0)
     n = arm.n_actuators
@@ -69,18 +61,21 @@ def main() -> None:
         warm, it_warm = timed(solve, path_targets, previous, args.repeat)
         path_cold, _ = timed(solve, path_targets, [None] * args.targets, args.repeat)
         print(
-            f"  {kind + ', cold (random targets)':40s} {cold * 1e3:7.3f} ms  {it_cold:10.1f}  {COLD_TARGET * 1e3:4.1f} ms  {cold / COLD_TARGET:.2f}"
+            f"  {kind + ', cold (random targets)':40s} {cold * 1e3:7.3f} ms  {it_cold:10.1f}  "
+            f"{COLD_TARGET * 1e3:4.1f} ms  {cold / COLD_TARGET:.2f}"
         )
         print(f"  {kind + ', cold (path targets)':40s} {path_cold * 1e3:7.3f} ms")
         print(
-            f"  {kind + ', warm (path, previous solution)':40s} {warm * 1e3:7.3f} ms  {it_warm:10.1f}  {WARM_TARGET * 1e3:4.1f} ms  {warm / WARM_TARGET:.2f}"
+            f"  {kind + ', warm (path, previous solution)':40s} {warm * 1e3:7.3f} ms  {it_warm:10.1f}  "
+            f"{WARM_TARGET * 1e3:4.1f} ms  {warm / WARM_TARGET:.2f}"
             f"   (warm / cold on the path: {warm / path_cold:.2f})"
         )
     far = arm.tip_pose_for_pressures(random_p[0])[:3, 3] + [0.0, 0.1, 0.1]
     sol = arm.solve_pressures_for_pose(far, position_only=True)
     t_far = best_of(lambda: arm.solve_pressures_for_pose(far, position_only=True), args.repeat, 1)
     print(
-        f"  {'position, unreachable (10 cm off)':40s} {t_far * 1e3:7.3f} ms  {sol.iterations:10d}  ({sol.starts} starts, error {sol.position_error * 1e3:.1f} mm)"
+        f"  {'position, unreachable (10 cm off)':40s} {t_far * 1e3:7.3f} ms  {sol.iterations:10d}  "
+        f"({sol.starts} starts, error {sol.position_error * 1e3:.1f} mm)"
     )
 
 

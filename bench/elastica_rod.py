@@ -142,12 +142,19 @@ def equivalent_rod(
 
     EI = k_a * L * min(A[4, 4], A[5, 5])
     omega1 = float(np.sqrt(3.0 * EI / (L**3 * (0.2427 * M + arm.spec.tip_mass))))
-    dx = L / n
+    dt = _time_step(S, B, mu, r, c_trans, L / n, cfl)
+    return EquivalentRod(rod, L, float(rod.mass.sum()), coupling, omega1, float(dt), 2.0 * omega1)
+
+
+def _time_step(
+    S: np.ndarray, B: np.ndarray, mu: float, r: float, c_trans: float, dx: float, cfl: float
+) -> float:
+    """``cfl`` times the stability limit 2 / omega_max of an element dx long: the fastest of the
+    translational and rotational waves, and of the shear's rotation of the disk inertia."""
     J = mu * r * r * np.array([0.25, 0.25, 0.5])
     c_rot = np.sqrt(np.diag(B) / J).max()
     omega_max = max(2.0 * c_trans / dx, 2.0 * c_rot / dx, np.sqrt(np.diag(S)[:2].max() / J[:2].min()))
-    dt = cfl * 2.0 / omega_max
-    return EquivalentRod(rod, L, float(rod.mass.sum()), coupling, omega1, float(dt), 2.0 * omega1)
+    return cfl * 2.0 / omega_max
 
 
 @njit(cache=True)
@@ -257,19 +264,7 @@ def settle(
     ``tip_wrench`` (6,) [N, N m] in the tip frame) until it is at rest."""
     eq = equivalent_rod(arm, pressures, n_elements=n_elements, cfl=cfl, inertia_scale=inertia_scale)
     rod = eq.rod
-    gravity = np.asarray(gravity, dtype=float)
-    wrench = np.zeros(6) if tip_wrench is None else np.asarray(tip_wrench, dtype=float)
-    sim = _Simulator()
-    sim.append(rod)
-    sim.constrain(rod).using(ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,))
-    if arm.spec.mass > 0 and np.any(gravity):
-        sim.add_forcing_to(rod).using(ea.GravityForces, acc_gravity=gravity)
-    tip_weight = arm.spec.tip_mass * gravity
-    if np.any(wrench) or np.any(tip_weight):
-        sim.add_forcing_to(rod).using(TipLoad, wrench=wrench, weight=tip_weight)
-    nu = eq.damping if damping is None else float(damping)
-    sim.dampen(rod).using(ea.AnalyticalLinearDamper, uniform_damping_constant=nu, time_step=eq.dt)
-    sim.finalize()
+    sim = _loaded_simulator(arm, eq, gravity, tip_wrench, damping)
     stepper = ea.PositionVerlet()
     dt = np.float64(eq.dt)
     t = np.float64(0.0)
@@ -301,6 +296,26 @@ def settle(
         max_strain=float(np.abs(rod.dilatation - 1.0).max()),
         rod=eq,
     )
+
+
+def _loaded_simulator(arm, eq: EquivalentRod, gravity, tip_wrench, damping: float | None) -> "_Simulator":
+    """The finalized simulator of ``eq``'s rod: clamped at the base, under gravity on the
+    arm's mass, the tip mass's weight and the tip wrench (see settle), damped."""
+    rod = eq.rod
+    gravity = np.asarray(gravity, dtype=float)
+    wrench = np.zeros(6) if tip_wrench is None else np.asarray(tip_wrench, dtype=float)
+    sim = _Simulator()
+    sim.append(rod)
+    sim.constrain(rod).using(ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,))
+    if arm.spec.mass > 0 and np.any(gravity):
+        sim.add_forcing_to(rod).using(ea.GravityForces, acc_gravity=gravity)
+    tip_weight = arm.spec.tip_mass * gravity
+    if np.any(wrench) or np.any(tip_weight):
+        sim.add_forcing_to(rod).using(TipLoad, wrench=wrench, weight=tip_weight)
+    nu = eq.damping if damping is None else float(damping)
+    sim.dampen(rod).using(ea.AnalyticalLinearDamper, uniform_damping_constant=nu, time_step=eq.dt)
+    sim.finalize()
+    return sim
 
 
 @dataclass(frozen=True)

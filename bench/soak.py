@@ -103,7 +103,8 @@ class Twists:
         self.first: list[int] = []
         self.last: list[int] = []
         self.total = 0
-        self.ticks = [0, 0]  # regulator ticks (pressures of the first actuator) in the first, the last window
+        # regulator ticks (pressures of the first actuator) in the first, the last window
+        self.ticks = [0, 0]
         self.lock = threading.Lock()
 
     def on_pressure(self, _msg) -> None:
@@ -135,13 +136,9 @@ def figures(latencies: list[int]) -> tuple[float, float, float]:
 
 def run(args) -> int:
     import rclpy
-    from geometry_msgs.msg import TwistStamped
     from rclpy.experimental import EventsExecutor
-    from sensor_msgs.msg import FluidPressure
 
     from cctm_model import ArmModel
-    from cctm_model.ros.convert import fluid_pressure
-    from cctm_model.topics import EQUILIBRIUM_TWIST, PRESSURE, SETPOINT, STANDARD_ATMOSPHERE, regulator_topics
 
     arm_path = Path(args.arm).resolve()
     arm = ArmModel.from_yaml(arm_path)
@@ -152,8 +149,8 @@ def run(args) -> int:
     bringup = ROOT / "install" / "cctm_sim_driver" / "lib" / "cctm_sim_driver" / "bringup"
     cmd = [str(bringup), "--arm", str(arm_path), "--params-file", str(params), "--log-dir", str(tmp / "logs")]
     print(
-        f"soak: {arm.name}, regulator_sim at {RATE:g} Hz ({arm.n_actuators} x {RATE / 1e3:g} kHz into model_node), "
-        f"{args.minutes:g} min, ROS_DOMAIN_ID {domain}; logs in {tmp / 'logs'}",
+        f"soak: {arm.name}, regulator_sim at {RATE:g} Hz ({arm.n_actuators} x {RATE / 1e3:g} kHz into "
+        f"model_node), {args.minutes:g} min, ROS_DOMAIN_ID {domain}; logs in {tmp / 'logs'}",
         flush=True,
     )
     proc = subprocess.Popen(
@@ -170,12 +167,8 @@ def run(args) -> int:
     node = None
     rss: dict[str, list[tuple[float, int]]] = {}
     try:
-        deadline = time.monotonic() + 120
-        while not any("all nodes up" in line for line in lines):
-            if proc.poll() is not None or time.monotonic() > deadline:
-                print("soak: the suite did not come up:\n" + "".join(lines), file=sys.stderr)
-                return 1
-            time.sleep(0.1)
+        if not wait_until_up(proc, lines):
+            return 1
         rclpy.init(context=context, domain_id=domain)
         node = rclpy.create_node("soak", context=context, start_parameter_services=False)
         executor = EventsExecutor(context=context)
@@ -183,57 +176,14 @@ def run(args) -> int:
         t0_mono = time.monotonic()
         t0 = time.time_ns()
         twists = Twists(t0, t0 + int(seconds * 1e9))
-        node.create_subscription(TwistStamped, EQUILIBRIUM_TWIST, twists.on_twist, 100)
-        node.create_subscription(
-            FluidPressure, regulator_topics(arm.actuator_names[:1], PRESSURE)[0], twists.on_pressure, 100
-        )
-        pubs = [
-            node.create_publisher(FluidPressure, t, 10)
-            for t in regulator_topics(arm.actuator_names, SETPOINT)
-        ]
-        lo, hi = arm.pressure_limits
-        periods = 20.0 + 7.0 * np.arange(arm.n_actuators)  # [s] each muscle its own
-
-        def command():
-            t = time.monotonic() - t0_mono
-            gauges = lo + (hi - lo) * 0.4 * (1.0 - np.cos(2.0 * np.pi * t / periods))
-            stamp = node.get_clock().now().to_msg()
-            for name, pub, p in zip(arm.actuator_names, pubs, gauges):
-                pub.publish(fluid_pressure(float(p), STANDARD_ATMOSPHERE, stamp, name))
-
-        node.create_timer(1.0 / SETPOINT_RATE, command)
-        procs = node_processes(proc.pid)
-        next_rss = time.monotonic()
-        end = t0_mono + seconds
-        while (now := time.monotonic()) < end:
-            if proc.poll() is not None:
-                print("soak: bringup ended early:\n" + "".join(lines), file=sys.stderr)
-                return 1
-            if now >= next_rss:
-                for name, pid in procs.items():
-                    kib = rss_kib(pid)
-                    if kib is not None:
-                        rss.setdefault(name, []).append((now - t0_mono, kib))
-                next_rss += RSS_PERIOD
-                print(
-                    f"\rsoak: {(now - t0_mono) / 60:4.1f} / {args.minutes:g} min, {twists.total} twists",
-                    end="",
-                    file=sys.stderr,
-                    flush=True,
-                )
-            executor.spin_once(timeout_sec=0.1)
-        print(file=sys.stderr)
+        drive(node, arm, twists, t0_mono)
+        if not sample(executor, proc, lines, twists, rss, t0_mono, args.minutes):
+            return 1
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(60)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(5)
+        stop_bringup(proc)
     stopped = next(
         (line.strip() for line in lines if "stopped (" in line), f"bringup exit code {proc.returncode}"
     )
@@ -243,6 +193,86 @@ def run(args) -> int:
         record(report)
         print(f"soak: appended to {ROOT / 'bench' / 'RESULTS.md'}")
     return 0
+
+
+def wait_until_up(proc: subprocess.Popen, lines: list[str], timeout: float = 120) -> bool:
+    """Whether bringup said "all nodes up" within ``timeout`` s (else it says what it printed)."""
+    deadline = time.monotonic() + timeout
+    while not any("all nodes up" in line for line in lines):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            print("soak: the suite did not come up:\n" + "".join(lines), file=sys.stderr)
+            return False
+        time.sleep(0.1)
+    return True
+
+
+def drive(node, arm, twists: Twists, t0_mono: float) -> None:
+    """Subscribe ``twists`` to equilibrium/twist and the first regulator's pressures, and
+    command setpoints at SETPOINT_RATE moving slowly through the muscles' range."""
+    from geometry_msgs.msg import TwistStamped
+    from sensor_msgs.msg import FluidPressure
+
+    from cctm_model.ros.convert import fluid_pressure
+    from cctm_model.topics import EQUILIBRIUM_TWIST, PRESSURE, SETPOINT, STANDARD_ATMOSPHERE, regulator_topics
+
+    node.create_subscription(TwistStamped, EQUILIBRIUM_TWIST, twists.on_twist, 100)
+    node.create_subscription(
+        FluidPressure, regulator_topics(arm.actuator_names[:1], PRESSURE)[0], twists.on_pressure, 100
+    )
+    pubs = [
+        node.create_publisher(FluidPressure, t, 10) for t in regulator_topics(arm.actuator_names, SETPOINT)
+    ]
+    lo, hi = arm.pressure_limits
+    periods = 20.0 + 7.0 * np.arange(arm.n_actuators)  # [s] each muscle its own
+
+    def command():
+        t = time.monotonic() - t0_mono
+        gauges = lo + (hi - lo) * 0.4 * (1.0 - np.cos(2.0 * np.pi * t / periods))
+        stamp = node.get_clock().now().to_msg()
+        for name, pub, p in zip(arm.actuator_names, pubs, gauges):
+            pub.publish(fluid_pressure(float(p), STANDARD_ATMOSPHERE, stamp, name))
+
+    node.create_timer(1.0 / SETPOINT_RATE, command)
+
+
+def sample(
+    executor, proc: subprocess.Popen, lines: list[str], twists: Twists, rss, t0_mono: float, minutes: float
+):
+    """Spin until ``minutes`` have passed since t0_mono, sampling the processes' RSS into
+    ``rss`` every RSS_PERIOD; -> False if bringup ended early (it says what it printed)."""
+    procs = node_processes(proc.pid)
+    next_rss = time.monotonic()
+    end = t0_mono + minutes * 60.0
+    while (now := time.monotonic()) < end:
+        if proc.poll() is not None:
+            print("soak: bringup ended early:\n" + "".join(lines), file=sys.stderr)
+            return False
+        if now >= next_rss:
+            for name, pid in procs.items():
+                kib = rss_kib(pid)
+                if kib is not None:
+                    rss.setdefault(name, []).append((now - t0_mono, kib))
+            next_rss += RSS_PERIOD
+            print(
+                f"\rsoak: {(now - t0_mono) / 60:4.1f} / {minutes:g} min, {twists.total} twists",
+                end="",
+                file=sys.stderr,
+                flush=True,
+            )
+        executor.spin_once(timeout_sec=0.1)
+    print(file=sys.stderr)
+    return True
+
+
+def stop_bringup(proc: subprocess.Popen) -> None:
+    """Stop bringup as Ctrl-C would (its process group), SIGKILL after 60 s."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
 
 
 def rss_at(samples: list[tuple[float, int]], t: float) -> int:
@@ -256,17 +286,16 @@ def format_report(arm_name: str, minutes: float, rss, twists: Twists, stopped: s
     out = [
         f"### {when}: {arm_name}, {minutes:g} min, regulator_sim at {RATE:g} Hz",
         "",
-        f"{platform.node()}, {os.cpu_count()} CPUs, load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} "
-        f"(1 / 5 / 15 min); {stopped}.",
+        f"{platform.node()}, {os.cpu_count()} CPUs, load average at the end "
+        f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min); {stopped}.",
         "",
         "| process | RSS at start [MiB] | after 1 min | at the end | end - 1 min |",
         "|---|---|---|---|---|",
     ]
     for name, samples in rss.items():
         start, one, end = samples[0][1], rss_at(samples, WINDOW), samples[-1][1]
-        out.append(
-            f"| {name} | {start / 1024:.1f} | {one / 1024:.1f} | {end / 1024:.1f} | {(end - one) / 1024:+.2f} |"
-        )
+        mib = [f"{x / 1024:.1f}" for x in (start, one, end)]
+        out.append(f"| {name} | {' | '.join(mib)} | {(end - one) / 1024:+.2f} |")
     out += ["", "| | regulator ticks [1/s] | twists [1/s] | p50 [ms] | p99 [ms] |", "|---|---|---|---|---|"]
     for label, lat, ticks in (
         ("first minute", twists.first, twists.ticks[0]),

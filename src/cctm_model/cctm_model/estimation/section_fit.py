@@ -87,8 +87,12 @@ def fit_section_twists(
     never worse (RMS over the tags used) than a start.
     """
 
-    rotation_weight = DEFAULT_ROTATION_WEIGHT if rotation_weight is None else float(rotation_weight)
-    loss_scale = DEFAULT_LOSS_SCALE if loss_scale is None else float(loss_scale)
+    settings = _Settings(
+        DEFAULT_ROTATION_WEIGHT if rotation_weight is None else float(rotation_weight),
+        DEFAULT_LOSS_SCALE if loss_scale is None else float(loss_scale),
+        tolerance,
+        max_evaluations,
+    )
     outlier_threshold = DEFAULT_OUTLIER_THRESHOLD if outlier_threshold is None else float(outlier_threshold)
     S = arm.n_sections
     layout = _layout(arm, FitError)
@@ -100,58 +104,96 @@ def fit_section_twists(
         if initial.shape != (S, 6) or not np.all(np.isfinite(initial)):
             raise FitError(f"initial must be {S} finite twists, shape ({S}, 6), got {initial.shape}")
     rows, _ = _known(layout, ids)
-    known = [ids[r] for r in rows]
-    where = arm.tag_sections(known) if known else []
-    sec = np.array([k for k, _ in where], dtype=int)
-    local = np.array([t for _, t in where], dtype=float)
-    Q = poses[rows]
-    q, rt = Q[:, :3, 3], np.swapaxes(Q[:, :3, :3], -1, -2)
+    problem = _SectionProblem(arm, [ids[r] for r in rows], poses[rows], orientations, settings)
     need = _minimum(orientations)
     mask = np.ones(len(rows), dtype=bool)
-
-    def counts(m) -> np.ndarray:
-        return np.array([np.count_nonzero(m & (sec == k) & (local > 0)) for k in range(S)])
-
-    short = [arm.sections[k].name for k, c in enumerate(counts(mask)) if c < need]
+    short = [arm.sections[k].name for k, c in enumerate(problem.counts(mask)) if c < need]
     if short:
         what = "positions and orientations" if orientations else "positions"
         raise FitError(
             f"section twists from tag {what} need at least {need} known tag(s) with s > 0 on every "
             f"section; too few on {', '.join(short)} (ids {ids})"
         )
-
-    def predicted(x):
-        return arm.tag_poses(x.reshape(x.shape[:-1] + (S, 6)), known)
-
-    def residual(x, m):
-        g = predicted(x)
-        r = g[..., :3, 3] - q
-        if orientations:
-            r = np.concatenate([r, rotation_weight * so3_log(rt @ g[..., :3, :3])], axis=-1)
-        r = r[..., m, :]
-        return r.reshape(r.shape[:-2] + (-1,))
-
-    def jacobian(x, m, h: float = 1e-6):
-        steps = h * np.eye(6 * S)
-        r = residual(np.concatenate([x + steps, x - steps]), m)
-        return ((r[: 6 * S] - r[6 * S :]) / (2 * h)).T
-
-    def position_residuals(x):
-        return np.linalg.norm(predicted(x)[:, :3, 3] - q, axis=1)
-
-    def rms(x, m) -> float:
-        return float(np.sqrt(np.mean(position_residuals(x)[m] ** 2)))
-
     straight = np.zeros((S, 6))
     straight[:, 0] = np.linalg.norm(rest[:, :3], axis=1)
     starts = ([] if initial is None else [initial.reshape(-1)]) + [rest.reshape(-1), straight.reshape(-1)]
+    if robust:
+        x, mask = _robust_search(problem, starts, mask, need, outlier_threshold)
+    else:
+        x = min(
+            (problem.solve(x0, mask, "linear", starts) for x0 in starts), key=lambda x: problem.rms(x, mask)
+        )
+    x, blind = _reset_blind_directions(problem, x, mask, starts, blind_ratio)
+    residuals = np.full(len(ids), np.nan)
+    residuals[rows] = problem.position_residuals(x)
+    known = problem.known
+    return SectionTagFit(
+        twists=x.reshape(S, 6),
+        ids=tuple(ids),
+        residuals=residuals,
+        rms=problem.rms(x, mask),
+        outliers=tuple(known[j] for j in np.flatnonzero(~mask)),
+        used=tuple(known[j] for j in np.flatnonzero(mask)),
+        blind_directions=blind,
+    )
 
-    def bounds(m):
+
+@dataclass(frozen=True)
+class _Settings:
+    rotation_weight: float  # [m/rad]
+    loss_scale: float  # [m]
+    tolerance: float
+    max_evaluations: int
+
+
+class _SectionProblem:
+    """The least-squares problem of one capture: known tags' ids, their sections and own s,
+    the measured positions q [m] and transposed rotations; x is the (6 S,) stacked twists."""
+
+    def __init__(self, arm, known: list, measured: np.ndarray, orientations: bool, settings: _Settings):
+        self.arm, self.known, self.orientations, self.settings = arm, known, orientations, settings
+        self.S = arm.n_sections
+        where = arm.tag_sections(known) if known else []
+        self.sec = np.array([k for k, _ in where], dtype=int)
+        self.local = np.array([t for _, t in where], dtype=float)
+        self.q, self.rt = measured[:, :3, 3], np.swapaxes(measured[:, :3, :3], -1, -2)
+
+    def counts(self, m) -> np.ndarray:
+        """Tags used with their own s > 0, per section."""
+        return np.array([np.count_nonzero(m & (self.sec == k) & (self.local > 0)) for k in range(self.S)])
+
+    def predicted(self, x):
+        return self.arm.tag_poses(x.reshape(x.shape[:-1] + (self.S, 6)), self.known)
+
+    def residual(self, x, m):
+        g = self.predicted(x)
+        r = g[..., :3, 3] - self.q
+        if self.orientations:
+            r = np.concatenate(
+                [r, self.settings.rotation_weight * so3_log(self.rt @ g[..., :3, :3])], axis=-1
+            )
+        r = r[..., m, :]
+        return r.reshape(r.shape[:-2] + (-1,))
+
+    def jacobian(self, x, m, h: float = 1e-6):
+        n = 6 * self.S
+        steps = h * np.eye(n)
+        r = self.residual(np.concatenate([x + steps, x - steps]), m)
+        return ((r[:n] - r[n:]) / (2 * h)).T
+
+    def position_residuals(self, x):
+        return np.linalg.norm(self.predicted(x)[:, :3, 3] - self.q, axis=1)
+
+    def rms(self, x, m) -> float:
+        return float(np.sqrt(np.mean(self.position_residuals(x)[m] ** 2)))
+
+    def bounds(self, m, starts):
         # As fit_tags: each section's |w_i| below the Nyquist rate of its tags' spacing in its
         # own s (tags sample the section at discrete s), widened to contain the starts.
+        S = self.S
         lo, hi = np.full((S, 6), -np.inf), np.full((S, 6), np.inf)
         for k in range(S):
-            gaps = np.diff(np.concatenate([[0.0], np.unique(local[m & (sec == k)])]))
+            gaps = np.diff(np.concatenate([[0.0], np.unique(self.local[m & (self.sec == k)])]))
             w = np.maximum(
                 np.pi / gaps.max() * 0.999,
                 1.5 * np.max(np.abs(np.array(starts).reshape(-1, S, 6)[:, k, 3:]), axis=0),
@@ -159,52 +201,51 @@ def fit_section_twists(
             lo[k, 3:], hi[k, 3:] = -w, w
         return lo.reshape(-1), hi.reshape(-1)
 
-    def solve(x0, m, loss):
-        b = bounds(m)
+    def solve(self, x0, m, loss, starts):
+        b = self.bounds(m, starts)
+        s = self.settings
         result = least_squares(
-            residual, np.clip(x0, b[0], b[1]), args=(m,), method="trf", jac=jacobian, bounds=b,
-            x_scale="jac", loss=loss,
-            f_scale=loss_scale, xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=max_evaluations,
+            self.residual, np.clip(x0, b[0], b[1]), args=(m,), method="trf", jac=self.jacobian,
+            bounds=b, x_scale="jac", loss=loss, f_scale=s.loss_scale, xtol=s.tolerance,
+            ftol=s.tolerance, gtol=s.tolerance, max_nfev=s.max_evaluations,
         )  # fmt: skip
         if result.status < 0 or not np.all(np.isfinite(result.x)):
             raise FitError(f"section twist fit failed: {result.message}")
         return result.x
 
-    if robust:
-        x = min(
-            (solve(x0, mask, "soft_l1") for x0 in starts),
-            key=lambda x: _robust_cost(residual(x, mask), loss_scale),
-        )
-        while True:
-            res = np.where(mask, position_residuals(x), -np.inf)
-            worst = int(np.argmax(res))
-            if res[worst] <= outlier_threshold:
-                break
-            trial = mask.copy()
-            trial[worst] = False
-            if np.any(counts(trial) < need):
-                break
-            mask = trial
-            x = solve(x, mask, "soft_l1")
-        x = solve(x, mask, "linear")
-    else:
-        x = min((solve(x0, mask, "linear") for x0 in starts), key=lambda x: rms(x, mask))
-    jac = jacobian(x, mask)
-    _, sv, vt = np.linalg.svd(jac, full_matrices=True)
-    blind = vt[np.concatenate([sv, np.zeros(6 * S - sv.size)]) < blind_ratio * sv[0]]
+
+def _robust_search(problem: _SectionProblem, starts, mask, need: int, outlier_threshold: float):
+    """soft_l1 from every start, the best kept; then the worst tag dropped while its position
+    residual exceeds the threshold and every section keeps its minimum; the plain optimum
+    over the rest. Returns (x, mask of the tags used)."""
+    scale = problem.settings.loss_scale
+    x = min(
+        (problem.solve(x0, mask, "soft_l1", starts) for x0 in starts),
+        key=lambda x: _robust_cost(problem.residual(x, mask), scale),
+    )
+    while True:
+        res = np.where(mask, problem.position_residuals(x), -np.inf)
+        worst = int(np.argmax(res))
+        if res[worst] <= outlier_threshold:
+            break
+        trial = mask.copy()
+        trial[worst] = False
+        if np.any(problem.counts(trial) < need):
+            break
+        mask = trial
+        x = problem.solve(x, mask, "soft_l1", starts)
+    return problem.solve(x, mask, "linear", starts), mask
+
+
+def _reset_blind_directions(problem: _SectionProblem, x, mask, starts, blind_ratio: float):
+    """Directions the tags do not see put back to the first start's values; a start that is
+    better (RMS over the tags used) wins. Returns (x, the blind directions (b, 6 S))."""
+    n = 6 * problem.S
+    _, sv, vt = np.linalg.svd(problem.jacobian(x, mask), full_matrices=True)
+    blind = vt[np.concatenate([sv, np.zeros(n - sv.size)]) < blind_ratio * sv[0]]
     if len(blind):
         x = x + blind.T @ (blind @ (starts[0] - x))
-    best_start = min(starts, key=lambda x0: rms(x0, mask))
-    if rms(best_start, mask) < rms(x, mask):
+    best_start = min(starts, key=lambda x0: problem.rms(x0, mask))
+    if problem.rms(best_start, mask) < problem.rms(x, mask):
         x = best_start
-    residuals = np.full(len(ids), np.nan)
-    residuals[rows] = position_residuals(x)
-    return SectionTagFit(
-        twists=x.reshape(S, 6),
-        ids=tuple(ids),
-        residuals=residuals,
-        rms=rms(x, mask),
-        outliers=tuple(known[j] for j in np.flatnonzero(~mask)),
-        used=tuple(known[j] for j in np.flatnonzero(mask)),
-        blind_directions=blind,
-    )
+    return x, blind

@@ -57,6 +57,44 @@ class InverseNode(Node):
         self._arm = arm = params.declare_arm(self)
         lo, hi = arm.pressure_limits
         self._range = (lo, hi)
+        p_min, p_max, slew = self._declare_limit_parameters(lo, hi)
+        setpoint_topics = self._declare_solver_parameters(arm)
+        gravity, tip_mass, load_validators = self._declare_target_parameters(arm)
+        inside = self._inside_range
+        validators = {
+            "pressure_min": inside,
+            "pressure_max": inside,
+            "default_weights": lambda w: params.reason(check_weights, w),
+            "frame_id": frame_id_problem,
+            **load_validators,
+        }
+        params.check_values(self, validators)
+        self._set_load(gravity, tip_mass)
+        try:
+            # The held target and the setpoints in force [Pa gauge]: the ramp keeps every
+            # setpoint inside the limits.
+            self._ramp = SetpointRamp(arm.n_actuators, (p_min, p_max), slew)
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+        setpoint_topics = params.regulator_topics(arm, SETPOINT, setpoint_topics, "setpoint_topics")
+
+        self._create_interfaces(setpoint_topics)
+        params.install_validators(self, validators, self._on_params)
+        # Both limits may come in one atomic set: compare the new values with each other.
+        params.install_joint_check(
+            self,
+            ("pressure_min", "pressure_max"),
+            lambda v: params.reason(check_limits, v["pressure_min"], v["pressure_max"]),
+            "limits",
+        )
+        self._diag.update(self._outcome[0])
+        self.get_logger().info(
+            f"setpoints on {', '.join(p.topic_name for p in self._pubs)} in [{p_min:.0f}, {p_max:.0f}] Pa "
+            "gauge"
+        )
+
+    def _declare_limit_parameters(self, lo: float, hi: float) -> tuple[float, float, float]:
+        """Atmosphere, the setpoint limits [Pa gauge] inside the muscle's range, the slew rate."""
         self._atm = params.declare(
             self,
             "atmospheric_pressure",
@@ -86,6 +124,10 @@ class InverseNode(Node):
             "Fastest setpoint change [Pa/s]; 0 = jump to the target.",
             range_=(0.0, 1e9),
         )
+        return p_min, p_max, slew
+
+    def _declare_solver_parameters(self, arm) -> list[str]:
+        """Setpoint rate, feasibility tolerance, default weights; returns the setpoint topics."""
         self._rate = params.declare(
             self,
             "setpoint_rate",
@@ -110,7 +152,7 @@ class InverseNode(Node):
             array_of=float,
             constraints="6 entries, each >= 0, not all 0",
         )
-        topics = params.declare(
+        setpoint_topics = params.declare(
             self,
             "setpoint_topics",
             [],
@@ -119,6 +161,11 @@ class InverseNode(Node):
             array_of=str,
             read_only=True,
         )
+        return setpoint_topics
+
+    def _declare_target_parameters(self, arm):
+        """The loaded model, frame and tolerances of tip targets, diagnostics period; returns
+        gravity, tip_mass and the load parameters' validators."""
         self._use_loaded = params.declare(
             self,
             "use_loaded_model",
@@ -158,26 +205,11 @@ class InverseNode(Node):
             "Period [s] of /diagnostics (also sent on a level change).",
             range_=(0.05, 60.0),
         )
-        inside = self._inside_range
-        validators = {
-            "pressure_min": inside,
-            "pressure_max": inside,
-            "default_weights": lambda w: params.reason(check_weights, w),
-            "frame_id": frame_id_problem,
-            **load_validators,
-        }
-        params.check_values(self, validators)
-        self._set_load(gravity, tip_mass)
-        try:
-            # The held target and the setpoints in force [Pa gauge]: the ramp keeps every
-            # setpoint inside the limits.
-            self._ramp = SetpointRamp(arm.n_actuators, (p_min, p_max), slew)
-        except ValueError as exc:
-            raise StartupError(str(exc)) from None
-        topics = params.regulator_topics(arm, SETPOINT, topics, "setpoint_topics")
+        return gravity, tip_mass, load_validators
 
+    def _create_interfaces(self, setpoint_topics: list[str]) -> None:
         self._outcome = (diag.OK, "no request yet", {})
-        self._pubs = [self.create_publisher(FluidPressure, t, 10) for t in topics]
+        self._pubs = [self.create_publisher(FluidPressure, t, 10) for t in setpoint_topics]
         self._sub = self.create_subscription(TwistStamped, DESIRED_TWIST, self._on_desired, 10)
         self._srv = self.create_service(SolvePressures, SOLVE_PRESSURES, self._on_solve)
         self._pose_sub = self.create_subscription(PoseStamped, DESIRED_POSE, self._on_desired_pose, 10)
@@ -186,20 +218,7 @@ class InverseNode(Node):
         )
         self._pose_srv = self.create_service(SolvePose, SOLVE_POSE, self._on_solve_pose)
         self._timer = self.create_timer(1.0 / self._rate, self._on_timer)
-        self._diag = diag.DiagnosticsPublisher(self, self._diag_period, self._statuses, arm.name)
-        params.install_validators(self, validators, self._on_params)
-        # Both limits may come in one atomic set: compare the new values with each other.
-        params.install_joint_check(
-            self,
-            ("pressure_min", "pressure_max"),
-            lambda v: params.reason(check_limits, v["pressure_min"], v["pressure_max"]),
-            "limits",
-        )
-        self._diag.update(self._outcome[0])
-        self.get_logger().info(
-            f"setpoints on {', '.join(p.topic_name for p in self._pubs)} in [{p_min:.0f}, {p_max:.0f}] Pa "
-            "gauge"
-        )
+        self._diag = diag.DiagnosticsPublisher(self, self._diag_period, self._statuses, self._arm.name)
 
     # --- parameters ----------------------------------------------------------------------
 

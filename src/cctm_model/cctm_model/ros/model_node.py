@@ -52,8 +52,44 @@ class ModelNode(Node):
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
         self._arm = arm = params.declare_arm(self, multi_section=True)
-        lo, hi = arm.pressure_limits
+        inputs = self._declare_input_parameters(arm)
+        self._declare_output_parameters()
+        gravity, tip_mass, validators, diag_period = self._declare_load_parameters(arm)
+        params.check_values(self, validators)
+        pressure_topics = params.regulator_topics(
+            arm, topics.PRESSURE, inputs.pop("pressure_topics"), "pressure_topics"
+        )
+        self._inputs = PressureSetAssembler(
+            arm.actuator_names, arm.pressure_limits, every_set=self._publish_rate == 0, **inputs
+        )
+        self._published = 0
+        self._set_load(gravity, tip_mass)
+        self._latest: tuple[PressureSet, ArmEquilibrium] | None = None  # the last set computed
+        self._viz = RateLimiter(self._visualization_rate)  # when backbone, markers and tip go out
+        self._twist_msg = TwistStamped()
+        self._state_msg = EquilibriumState(
+            actuator_names=list(arm.actuator_names), section_names=[s.name for s in arm.sections]
+        )
+        self._set_frame_id(self._frame_id)
+        self._clock = self.get_clock()
 
+        self._create_interfaces(pressure_topics, inputs["stale_timeout"], diag_period)
+        params.install_validators(self, validators, self._on_params)
+        self._report(self._inputs.checks(self._now_ns()))
+        self.get_logger().info(
+            f"listening on {', '.join(s.topic_name for s in self._subs)}; publishing "
+            + ("each new consistent set" if self._publish_rate == 0 else f"at {self._publish_rate:g} Hz")
+            + (
+                f", backbone, markers and tip at {self._visualization_rate:g} Hz"
+                if self._visualization_rate
+                else ""
+            )
+            + f", in frame {self._frame_id!r}"
+        )
+
+    def _declare_input_parameters(self, arm) -> dict:
+        """The pressure inputs' parameters: the PressureSetAssembler's keywords and the topics."""
+        lo, hi = arm.pressure_limits
         pressure_topics = params.declare(
             self,
             "pressure_topics",
@@ -77,6 +113,31 @@ class ModelNode(Node):
             "A pressure older than this [s] (by receipt time) is stale.",
             range_=(0.01, 60.0),
         )
+        tolerance = params.declare(
+            self,
+            "pressure_tolerance",
+            2000.0,
+            f"[Pa] gauge values this close outside the muscle's range [{lo:.0f}, {hi:.0f}] Pa are "
+            "clipped into it (regulator noise); farther out they are errors.",
+            range_=(0.0, 100e3),
+        )
+        sync_tolerance = params.declare(
+            self,
+            "sync_tolerance",
+            0.0,
+            "[s] > 0: a set is consistent only when its header stamps lie within this window (samples taken "
+            "together); 0 = the latest sample of each actuator, whatever its stamp.",
+            range_=(0.0, 10.0),
+        )
+        return {
+            "pressure_topics": pressure_topics,
+            "atmosphere": atmosphere,
+            "stale_timeout": stale_timeout,
+            "tolerance": tolerance,
+            "sync_tolerance": sync_tolerance,
+        }
+
+    def _declare_output_parameters(self) -> None:
         self._publish_rate = params.declare(
             self,
             "publish_rate",
@@ -103,22 +164,9 @@ class ModelNode(Node):
             "root namespace).",
             constraints="a tf2 frame id: non-empty, no leading '/'",
         )
-        tolerance = params.declare(
-            self,
-            "pressure_tolerance",
-            2000.0,
-            f"[Pa] gauge values this close outside the muscle's range [{lo:.0f}, {hi:.0f}] Pa are "
-            "clipped into it (regulator noise); farther out they are errors.",
-            range_=(0.0, 100e3),
-        )
-        sync_tolerance = params.declare(
-            self,
-            "sync_tolerance",
-            0.0,
-            "[s] > 0: a set is consistent only when its header stamps lie within this window (samples taken "
-            "together); 0 = the latest sample of each actuator, whatever its stamp.",
-            range_=(0.0, 10.0),
-        )
+
+    def _declare_load_parameters(self, arm):
+        """gravity, tip_mass, the validators of every checked parameter, diagnostics period."""
         gravity, tip_mass, load_validators = params.declare_load(
             self, arm, "non-zero: publish the loaded equilibrium, zero: the paper's unloaded model."
         )
@@ -140,33 +188,11 @@ class ModelNode(Node):
                     else None
                 )
             )
-        params.check_values(self, validators)
-        pressure_topics = params.regulator_topics(arm, topics.PRESSURE, pressure_topics, "pressure_topics")
+        return gravity, tip_mass, validators, diag_period
 
-        self._inputs = PressureSetAssembler(
-            arm.actuator_names,
-            arm.pressure_limits,
-            atmosphere=atmosphere,
-            stale_timeout=stale_timeout,
-            tolerance=tolerance,
-            sync_tolerance=sync_tolerance,
-            every_set=self._publish_rate == 0,
-        )
-        self._published = 0
-        self._set_load(gravity, tip_mass)
-        self._latest: tuple[PressureSet, ArmEquilibrium] | None = (
-            None  # the last computed set, its equilibrium
-        )
-        self._viz = RateLimiter(
-            self._visualization_rate
-        )  # when the latest set's backbone, markers and tip go out
-        self._twist_msg = TwistStamped()
-        self._state_msg = EquilibriumState(
-            actuator_names=list(arm.actuator_names), section_names=[s.name for s in arm.sections]
-        )
-        self._set_frame_id(self._frame_id)
-        self._clock = self.get_clock()
-
+    def _create_interfaces(
+        self, pressure_topics: list[str], stale_timeout: float, diag_period: float
+    ) -> None:
         self._pub_twist = self.create_publisher(TwistStamped, topics.EQUILIBRIUM_TWIST, 10)
         self._pub_state = self.create_publisher(EquilibriumState, topics.EQUILIBRIUM_STATE, 10)
         self._pub_backbone = self.create_publisher(PoseArray, topics.EQUILIBRIUM_BACKBONE, LATCHED)
@@ -176,25 +202,13 @@ class ModelNode(Node):
             self.create_subscription(FluidPressure, topic, lambda msg, i=i: self._on_pressure(i, msg), 10)
             for i, topic in enumerate(pressure_topics)
         ]
-        self._diag = diag.DiagnosticsPublisher(self, diag_period, self._statuses, arm.name)
+        self._diag = diag.DiagnosticsPublisher(self, diag_period, self._statuses, self._arm.name)
         # Staleness shows even when nothing arrives: check at a fraction of the timeout.
         self._check_timer = self.create_timer(self._check_period(stale_timeout), self._on_check_timer)
         self._rate_timer = self.create_timer(1.0, self._on_rate_timer, autostart=False)
         set_timer_rate(self._rate_timer, self._publish_rate)
         self._viz_timer = self.create_timer(1.0, self._on_viz_timer, autostart=False)
         set_timer_rate(self._viz_timer, self._visualization_rate)
-        params.install_validators(self, validators, self._on_params)
-        self._report(self._inputs.checks(self._now_ns()))
-        self.get_logger().info(
-            f"listening on {', '.join(s.topic_name for s in self._subs)}; publishing "
-            + ("each new consistent set" if self._publish_rate == 0 else f"at {self._publish_rate:g} Hz")
-            + (
-                f", backbone, markers and tip at {self._visualization_rate:g} Hz"
-                if self._visualization_rate
-                else ""
-            )
-            + f", in frame {self._frame_id!r}"
-        )
 
     # --- parameters ----------------------------------------------------------------------
 

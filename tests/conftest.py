@@ -61,3 +61,24 @@ def spatial_arm(arm_for):
 def two_section_arm(arm_for):
     """config/arms/two_section_spatial.yaml (a multi-section arm)."""
     return arm_for("two_section_spatial")
+
+
+@pytest.fixture
+def ros(request):
+    """(processes, probe) on a fresh ROS_DOMAIN_ID; everything is stopped at teardown (see
+    ros_harness: Processes starts the nodes under test, Probe is a node in the test process).
+    ros_harness is imported here, when a test asks for it: importing it claims a block of
+    domain ids for the run."""
+    from ros_harness import Probe, Processes, next_domain_id
+
+    domain = next_domain_id()
+    procs = Processes(domain, request.node.name)
+    probe = Probe(domain)
+    try:
+        yield procs, probe
+    finally:
+        probe.close()
+        procs.stop_all()
+        report = getattr(request.node, "rep_call", None)
+        if report is not None and report.failed:
+            procs.print_log_tails()  # shown with the failure, where a CI log has no log/ folder

@@ -334,26 +334,9 @@ def settled(probe, topics, received: Callable[[], list]):
         probe.node.destroy_publisher(p)
 
 
-@pytest.fixture
-def ros(request):
-    """(processes, probe) on a fresh ROS_DOMAIN_ID; everything is stopped at teardown."""
-    domain = next_domain_id()
-    procs = Processes(domain, request.node.name)
-    probe = Probe(domain)
-    try:
-        yield procs, probe
-    finally:
-        probe.close()
-        procs.stop_all()
-        report = getattr(request.node, "rep_call", None)
-        if report is not None and report.failed:
-            procs.print_log_tails()  # shown with the failure, where a CI log has no log/ folder
-
-
 __all__ = [
     "Processes",
     "Probe",
-    "ros",
     "settled",
     "wait_until",
     "next_domain_id",

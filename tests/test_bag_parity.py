@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from ros_harness import executable, ros, settled, wait_until  # noqa: F401
+from ros_harness import executable, settled, wait_until
 
 from cctm_model.bag import BagError, BagReader, BagWarning, BagWriter, make_typestore
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers import first_chunk, flushed
-from ros_harness import executable, ros, settled, wait_until  # noqa: F401
+from ros_harness import executable, settled, wait_until
 
 from cctm_model.bag import BagReader, BagWarning, BagWriter, make_typestore
 

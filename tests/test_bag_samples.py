@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers import REPO
-from ros_harness import executable, ros, wait_until  # noqa: F401
+from ros_harness import executable, wait_until
 
 from cctm_model import ArmModel
 from cctm_model.bag import BagReader

@@ -13,7 +13,6 @@ from helpers import ARM_FILES, ARMS, CONFIG
 from cctm_model import ArmModel, ConfigError
 from cctm_model.config import (
     INT32_MAX,
-    ConfigError,
     MuscleSpec,
     Stiffness,
     arm_from_dict,

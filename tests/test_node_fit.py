@@ -10,7 +10,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, TwistStamped
 from helpers import ARMS
-from ros_harness import ros, wait_until  # noqa: F401
+from ros_harness import wait_until
 
 from cctm_model import ArmModel
 from cctm_model.lie.se3 import rpy_to_matrix

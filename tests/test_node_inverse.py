@@ -11,7 +11,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from helpers import ARMS
-from ros_harness import ros, wait_until  # noqa: F401
+from ros_harness import wait_until
 from sensor_msgs.msg import FluidPressure
 
 from cctm_model import ArmModel

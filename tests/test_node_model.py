@@ -12,7 +12,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 from helpers import ARMS
-from ros_harness import ros, wait_until  # noqa: F401
+from ros_harness import wait_until
 from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import TwistStamped
-from ros_harness import ros, wait_until  # noqa: F401
+from ros_harness import wait_until
 from sensor_msgs.msg import FluidPressure
 from test_node_model import (
     ARM,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseArray, TwistStamped
 from helpers import ARMS, hat, transform
-from ros_harness import ros, wait_until  # noqa: F401
+from ros_harness import wait_until
 from scipy.linalg import expm
 from sensor_msgs.msg import FluidPressure
 from visualization_msgs.msg import MarkerArray

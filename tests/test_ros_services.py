@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import threading
 
-from ros_harness import ros, wait_until  # noqa: F401
+from ros_harness import wait_until
 
 from cctm_model.ros.services import ResponseResender
 

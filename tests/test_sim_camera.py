@@ -17,7 +17,7 @@ import pytest
 import scipy.linalg
 import yaml
 from helpers import ARM_FILES, ARMS, CONFIG, hat, linear_muscle, transform
-from ros_harness import ros, wait_until  # noqa: F401
+from ros_harness import wait_until
 from scipy.spatial.transform import Rotation
 
 from cctm_model import ArmModel, RankDeficiencyWarning

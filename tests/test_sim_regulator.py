@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 from helpers import ARMS
-from ros_harness import ros, wait_until  # noqa: F401
+from ros_harness import wait_until
 
 from cctm_model.topics import stamp_to_ns
 

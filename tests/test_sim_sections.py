@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 from helpers import ARMS, hat, transform
-from ros_harness import ros, wait_until  # noqa: F401
+from ros_harness import wait_until
 from scipy.linalg import expm
 
 from cctm_model.lie.se3 import pose_from_xyz_rpy

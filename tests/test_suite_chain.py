@@ -6,7 +6,7 @@ import subprocess
 
 import numpy as np
 from helpers import ARMS, REPO
-from ros_harness import ros, wait_until  # noqa: F401
+from ros_harness import wait_until
 from sensor_msgs.msg import FluidPressure
 
 from cctm_model.ros.convert import twist_from_msg, twist_to_msg

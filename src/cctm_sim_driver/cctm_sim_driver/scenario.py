@@ -82,75 +82,88 @@ def scenario_from_dict(d, arm: ArmModel, source: str = "<dict>") -> Scenario:
     if sum(k in d for k in ("one_at_a_time", "sequence", "targets")) != 1:
         raise ConfigError(source, "scenario", "give exactly one of one_at_a_time, sequence or targets")
     name = str(d.get("name", Path(source).stem))
-    names = arm.actuator_names
-    p_min, p_max = arm.pressure_limits
-    steps: list[Step] = []
     if "one_at_a_time" in d:
-        spec = d["one_at_a_time"]
-        if not isinstance(spec, dict):
-            raise ConfigError(source, "one_at_a_time", "must be a mapping {steps, hold[, muscles]}")
-        unknown = set(spec) - {"steps", "hold", "muscles"}
-        if unknown:
-            raise ConfigError(
-                source, f"one_at_a_time.{sorted(unknown)[0]}", "unknown key (allowed: steps, hold, muscles)"
-            )
-        n_steps = spec.get("steps", 5)
-        if isinstance(n_steps, bool) or not isinstance(n_steps, int) or not 1 <= n_steps <= 1000:
-            raise ConfigError(
-                source, "one_at_a_time.steps", f"must be an integer in 1..1000, got {n_steps!r}"
-            )
-        hold = _hold(spec.get("hold", 2.0), source, "one_at_a_time.hold")
-        muscles = spec.get("muscles", names)
-        if not isinstance(muscles, list) or not muscles or any(m not in names for m in muscles):
-            raise ConfigError(
-                source,
-                "one_at_a_time.muscles",
-                f"must be a non-empty list of actuators of {arm.name} ({', '.join(names)}), got {muscles!r}",
-            )
-        for m in muscles:
-            i = names.index(m)
-            for level in np.linspace(p_min, p_max, n_steps + 1):
-                p = np.full(len(names), p_min)
-                p[i] = level
-                steps.append(Step(p, hold, f"{m} {level / 1e3:.0f} kPa"))
+        steps = _one_at_a_time_steps(d["one_at_a_time"], arm, source)
     elif "targets" in d:
         steps = _target_steps(d["targets"], arm, source)
     else:
-        seq = d["sequence"]
-        if not isinstance(seq, list) or not seq:
-            raise ConfigError(source, "sequence", "must be a non-empty list of {hold, pressures}")
-        for k, item in enumerate(seq):
-            field = f"sequence[{k}]"
-            if not isinstance(item, dict) or set(item) - {"hold", "pressures"} or "pressures" not in item:
-                raise ConfigError(source, field, "must be a mapping {hold: s, pressures: {actuator: Pa}}")
-            hold = _hold(item.get("hold", 2.0), source, f"{field}.hold")
-            pressures = item["pressures"]
-            if not isinstance(pressures, dict):
-                raise ConfigError(
-                    source, f"{field}.pressures", "must map actuator names to gauge pressures [Pa]"
-                )
-            p = np.full(len(names), p_min)
-            for a, value in pressures.items():
-                if a not in names:
-                    raise ConfigError(
-                        source,
-                        f"{field}.pressures.{a}",
-                        f"unknown actuator (arm {arm.name} has {', '.join(names)})",
-                    )
-                if (
-                    isinstance(value, bool)
-                    or not isinstance(value, (int, float))
-                    or not (p_min <= value <= p_max)
-                ):
-                    raise ConfigError(
-                        source,
-                        f"{field}.pressures.{a}",
-                        f"must be a gauge pressure in [{p_min:.6g}, {p_max:.6g}] Pa, got {value!r}",
-                    )
-                p[names.index(a)] = float(value)
-            label = " ".join(f"{a} {p[names.index(a)] / 1e3:.0f} kPa" for a in pressures) or "all 0 kPa"
-            steps.append(Step(p, hold, label))
+        steps = _sequence_steps(d["sequence"], arm, source)
     return Scenario(name, tuple(steps))
+
+
+def _one_at_a_time_steps(spec, arm: ArmModel, source: str) -> list[Step]:
+    """The paper's sweep: each muscle in turn from p_min to p_max in ``steps`` steps, the
+    others at p_min."""
+    names = arm.actuator_names
+    p_min, p_max = arm.pressure_limits
+    if not isinstance(spec, dict):
+        raise ConfigError(source, "one_at_a_time", "must be a mapping {steps, hold[, muscles]}")
+    unknown = set(spec) - {"steps", "hold", "muscles"}
+    if unknown:
+        raise ConfigError(
+            source, f"one_at_a_time.{sorted(unknown)[0]}", "unknown key (allowed: steps, hold, muscles)"
+        )
+    n_steps = spec.get("steps", 5)
+    if isinstance(n_steps, bool) or not isinstance(n_steps, int) or not 1 <= n_steps <= 1000:
+        raise ConfigError(source, "one_at_a_time.steps", f"must be an integer in 1..1000, got {n_steps!r}")
+    hold = _hold(spec.get("hold", 2.0), source, "one_at_a_time.hold")
+    muscles = spec.get("muscles", names)
+    if not isinstance(muscles, list) or not muscles or any(m not in names for m in muscles):
+        raise ConfigError(
+            source,
+            "one_at_a_time.muscles",
+            f"must be a non-empty list of actuators of {arm.name} ({', '.join(names)}), got {muscles!r}",
+        )
+    steps = []
+    for m in muscles:
+        i = names.index(m)
+        for level in np.linspace(p_min, p_max, n_steps + 1):
+            p = np.full(len(names), p_min)
+            p[i] = level
+            steps.append(Step(p, hold, f"{m} {level / 1e3:.0f} kPa"))
+    return steps
+
+
+def _sequence_steps(seq, arm: ArmModel, source: str) -> list[Step]:
+    """Steps of given pressures, the actuators not named at p_min."""
+    names = arm.actuator_names
+    if not isinstance(seq, list) or not seq:
+        raise ConfigError(source, "sequence", "must be a non-empty list of {hold, pressures}")
+    steps = []
+    for k, item in enumerate(seq):
+        field = f"sequence[{k}]"
+        if not isinstance(item, dict) or set(item) - {"hold", "pressures"} or "pressures" not in item:
+            raise ConfigError(source, field, "must be a mapping {hold: s, pressures: {actuator: Pa}}")
+        hold = _hold(item.get("hold", 2.0), source, f"{field}.hold")
+        pressures = item["pressures"]
+        p = _step_pressures(pressures, arm, source, field)
+        label = " ".join(f"{a} {p[names.index(a)] / 1e3:.0f} kPa" for a in pressures) or "all 0 kPa"
+        steps.append(Step(p, hold, label))
+    return steps
+
+
+def _step_pressures(pressures, arm: ArmModel, source: str, field: str) -> np.ndarray:
+    """(n,) gauge pressures [Pa] of a sequence step's {actuator: Pa}, p_min where not named."""
+    names = arm.actuator_names
+    p_min, p_max = arm.pressure_limits
+    if not isinstance(pressures, dict):
+        raise ConfigError(source, f"{field}.pressures", "must map actuator names to gauge pressures [Pa]")
+    p = np.full(len(names), p_min)
+    for a, value in pressures.items():
+        if a not in names:
+            raise ConfigError(
+                source,
+                f"{field}.pressures.{a}",
+                f"unknown actuator (arm {arm.name} has {', '.join(names)})",
+            )
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (p_min <= value <= p_max):
+            raise ConfigError(
+                source,
+                f"{field}.pressures.{a}",
+                f"must be a gauge pressure in [{p_min:.6g}, {p_max:.6g}] Pa, got {value!r}",
+            )
+        p[names.index(a)] = float(value)
+    return p
 
 
 def _target_steps(targets, arm: ArmModel, source: str) -> list[Step]:

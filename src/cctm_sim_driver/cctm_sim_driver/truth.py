@@ -180,7 +180,8 @@ class TruthModel:
         self.chain = self.arm.n_sections > 1
         if self.chain and np.any(g):
             raise ValueError(
-                f"arm {self.arm.name!r} has {self.arm.n_sections} sections: no truth gravity (the loaded model covers single-section arms only)"
+                f"arm {self.arm.name!r} has {self.arm.n_sections} sections: no truth gravity "
+                "(the loaded model covers single-section arms only)"
             )
         # Gravity on a massless arm changes nothing: the unloaded shape, exactly.
         self.is_loaded = bool(np.any(g) and (spec.mass > 0 or spec.tip_mass > 0))
@@ -321,35 +322,12 @@ def capture_tags(
     without a layout or a setting out of range.
     """
     _check_noise(position_noise, orientation_noise)
-    for name, p in (
-        ("dropout_probability", dropout_probability),
-        ("outlier_probability", outlier_probability),
-    ):
-        if not (math.isfinite(p) and 0.0 <= p <= 1.0):
-            raise ValueError(f"{name} must be in [0, 1], got {p!r}")
-    if not (math.isfinite(outlier_distance) and outlier_distance >= 0):
-        raise ValueError(f"outlier_distance must be finite and >= 0 m, got {outlier_distance!r}")
-    T = np.asarray(camera_pose, dtype=float)
-    if (
-        T.shape != (4, 4)
-        or not np.all(np.isfinite(T))
-        or not np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-9)
-        or np.linalg.det(T[:3, :3]) <= 0
-    ):
-        raise ValueError("camera_pose must be a (4, 4) rigid transform (T_base_camera)")
+    _check_faults(dropout_probability, outlier_probability, outlier_distance)
+    T = _rigid_transform(camera_pose)
     if arm.tags is None:
         raise ValueError(f"arm {arm.name!r} has no tag layout (no 'tags:' section in its arm file)")
     ids = np.array(arm.tags.ids, dtype=np.int64)
-    shape = _as_shape(shape)
-    if shape.arm is not None:
-        # A multi-section arm: each tag rides on its actuator's section (a tag at s = 1 on the
-        # lower section is at that section's tip, before the link).
-        if not shape.converged:
-            raise ValueError(f"the truth shape is unknown: {shape.message}")
-        true = se3_inverse(T) @ shape.arm.tag_poses(shape.twist)
-    else:
-        s = np.array([m.s for m in arm.tags.markers])
-        true = se3_inverse(T) @ shape.poses(s) @ arm.tag_mounts
+    true = se3_inverse(T) @ _layout_poses(arm, _as_shape(shape))
     k = ids.size
     # Each draw only when its setting is on, so that zero settings use no randomness.
     seen = rng.random(k) >= dropout_probability if dropout_probability > 0 else np.ones(k, dtype=bool)
@@ -360,6 +338,42 @@ def capture_tags(
         direction /= np.linalg.norm(direction, axis=1, keepdims=True)
         measured[outliers, :3, 3] += outlier_distance * direction
     return TagCapture(ids[seen], measured[seen], true[seen], outliers[seen])
+
+
+def _check_faults(dropout_probability: float, outlier_probability: float, outlier_distance: float) -> None:
+    for name, p in (
+        ("dropout_probability", dropout_probability),
+        ("outlier_probability", outlier_probability),
+    ):
+        if not (math.isfinite(p) and 0.0 <= p <= 1.0):
+            raise ValueError(f"{name} must be in [0, 1], got {p!r}")
+    if not (math.isfinite(outlier_distance) and outlier_distance >= 0):
+        raise ValueError(f"outlier_distance must be finite and >= 0 m, got {outlier_distance!r}")
+
+
+def _rigid_transform(camera_pose) -> np.ndarray:
+    """camera_pose as a (4, 4) array; ValueError unless it is a rigid transform."""
+    T = np.asarray(camera_pose, dtype=float)
+    if (
+        T.shape != (4, 4)
+        or not np.all(np.isfinite(T))
+        or not np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-9)
+        or np.linalg.det(T[:3, :3]) <= 0
+    ):
+        raise ValueError("camera_pose must be a (4, 4) rigid transform (T_base_camera)")
+    return T
+
+
+def _layout_poses(arm: ArmModel, shape: TruthShape) -> np.ndarray:
+    """The true poses (K, 4, 4) [m] of the layout's tags on ``shape``, in the arm base frame."""
+    if shape.arm is not None:
+        # A multi-section arm: each tag rides on its actuator's section (a tag at s = 1 on the
+        # lower section is at that section's tip, before the link).
+        if not shape.converged:
+            raise ValueError(f"the truth shape is unknown: {shape.message}")
+        return shape.arm.tag_poses(shape.twist)
+    s = np.array([m.s for m in arm.tags.markers])
+    return shape.poses(s) @ arm.tag_mounts
 
 
 def _check_noise(position_noise: float, orientation_noise: float) -> None:

@@ -1,4 +1,5 @@
-"""Pressures for desired twists (twist) and for desired tip poses or positions (pose), always inside the pressure limits."""
+"""Pressures for desired twists (twist) and for desired tip poses or positions (pose), always
+inside the pressure limits."""
 
 from .pose import (
     PoseSolution,

@@ -186,68 +186,12 @@ def solve_pressures_loaded(
     unloaded = solve_pressures(arm, xi_d, weights=w, tolerance=tolerance, limits=(p_min, p_max))
     if not loaded:
         return unloaded
+    tip = _LoadedTip(arm, xi_d, w, gravity, tip_wrench, num)
     lo, hi = _length_interval(arm, p_min, p_max)
-    delta = 1e-6 * max(abs(hi), abs(lo))  # [m] finite-difference step of one length
-
-    def tip_twist(lengths, wrench):
-        sol = arm.solve_loaded(
-            lengths=lengths, gravity=gravity, tip_wrench=tip_wrench, num=num, initial_wrench=wrench
-        )
-        if not sol.converged:
-            return None, None
-        return se3_log_near(sol.tip_pose, xi_d), sol.wrenches[0]
-
-    def cost(twist):
-        return math.inf if twist is None else float(np.sum((w * (twist - xi_d)) ** 2))
-
-    lengths = unloaded.lengths
-    twist, wrench = tip_twist(lengths, None)
-    if twist is None:
-        raise SolverError(
-            "the loaded equilibrium does not converge at the unloaded solution's pressures (load too large?)"
-        )
-    c = cost(twist)
-    iterations = 0
-    for iterations in range(1, max_iterations + 1):
-        if c <= (0.01 * tolerance) ** 2:
-            break
-        # The loaded tip's Jacobian in the lengths, by central differences (solve_loaded takes
-        # lengths a step outside the box too). Forward differences left an unreachable target
-        # with free lengths 33 Pa off the optimum: their O(delta) error is amplified along
-        # the arm's weakly controlled direction (all muscles together).
-        J = np.empty((6, lengths.size))
-        for i in range(lengths.size):
-            plus, minus = lengths.copy(), lengths.copy()
-            plus[i] += delta
-            minus[i] -= delta
-            t_plus, _ = tip_twist(plus, wrench)
-            t_minus, _ = tip_twist(minus, wrench)
-            if t_plus is None or t_minus is None:
-                raise SolverError(
-                    "the loaded equilibrium does not converge near the current pressures (load too large?)"
-                )
-            J[:, i] = (t_plus - t_minus) / (plus[i] - minus[i])
-        # Gauss-Newton on the linearised tip: the same bounded problem as the unloaded one.
-        target = bounded_lstsq(w[:, None] * J, w * (J @ lengths - (twist - xi_d)), lo, hi)
-        improved = False
-        for t_step in (1.0, 0.5, 0.25, 0.125, 0.0625):
-            trial = lengths + t_step * (target - lengths)  # inside the box: it is convex
-            trial_twist, trial_wrench = tip_twist(trial, wrench)
-            c_trial = cost(trial_twist)
-            if c_trial < c:
-                improved = True
-                break
-        if not improved:
-            break
-        gain = c - c_trial
-        lengths, twist, wrench, c = trial, trial_twist, trial_wrench, c_trial
-        if gain <= 1e-14 * (c + (0.01 * tolerance) ** 2):
-            break
+    lengths, wrench, iterations = _gauss_newton(tip, unloaded.lengths, lo, hi, tolerance, max_iterations)
     pressures = _pressures(arm, lengths, p_min, p_max)
     lengths = arm.free_lengths(pressures)
-    sol = arm.solve_loaded(
-        lengths=lengths, gravity=gravity, tip_wrench=tip_wrench, num=num, initial_wrench=wrench
-    )
+    sol = tip.solve(lengths, wrench)
     if not sol.converged:  # the clip moved the lengths by rounding only: this should not happen
         raise ValueError(f"the loaded equilibrium at the solved pressures did not converge: {sol.message}")
     return _solution(
@@ -261,6 +205,92 @@ def solve_pressures_loaded(
         se3_log_near(sol.tip_pose, xi_d),
         f" (loaded model, {iterations} Gauss-Newton iterations)",
     )
+
+
+class _LoadedTip:
+    """The loaded tip twist as a function of the free lengths [m] (solve_loaded under the
+    request's loads, warm-started from a base wrench), its weighted cost against xi_d and its
+    Jacobian in the lengths."""
+
+    def __init__(self, arm: _Arm, xi_d, w, gravity, tip_wrench, num: int):
+        self.arm, self.xi_d, self.w = arm, xi_d, w
+        self.gravity, self.tip_wrench, self.num = gravity, tip_wrench, num
+
+    def solve(self, lengths, wrench):
+        return self.arm.solve_loaded(
+            lengths=lengths,
+            gravity=self.gravity,
+            tip_wrench=self.tip_wrench,
+            num=self.num,
+            initial_wrench=wrench,
+        )
+
+    def twist(self, lengths, wrench):
+        """(tip twist (6,) nearest xi_d, base wrench (6,)), or (None, None) without convergence."""
+        sol = self.solve(lengths, wrench)
+        if not sol.converged:
+            return None, None
+        return se3_log_near(sol.tip_pose, self.xi_d), sol.wrenches[0]
+
+    def cost(self, twist) -> float:
+        return math.inf if twist is None else float(np.sum((self.w * (twist - self.xi_d)) ** 2))
+
+    def jacobian(self, lengths, wrench, delta: float) -> np.ndarray:
+        """(6, n) the tip twist's Jacobian in the lengths by central differences of step
+        ``delta`` [m] (solve_loaded takes lengths a step outside the box too). Forward
+        differences left an unreachable target with free lengths 33 Pa off the optimum: their
+        O(delta) error is amplified along the arm's weakly controlled direction (all muscles
+        together). SolverError when a perturbed solve does not converge."""
+        J = np.empty((6, lengths.size))
+        for i in range(lengths.size):
+            plus, minus = lengths.copy(), lengths.copy()
+            plus[i] += delta
+            minus[i] -= delta
+            t_plus, _ = self.twist(plus, wrench)
+            t_minus, _ = self.twist(minus, wrench)
+            if t_plus is None or t_minus is None:
+                raise SolverError(
+                    "the loaded equilibrium does not converge near the current pressures (load too large?)"
+                )
+            J[:, i] = (t_plus - t_minus) / (plus[i] - minus[i])
+        return J
+
+
+def _gauss_newton(tip: _LoadedTip, lengths, lo, hi, tolerance: float, max_iterations: int):
+    """Bounded Gauss-Newton on the linearised loaded tip from the unloaded answer's
+    ``lengths``, each step halved (down to 1/16) until it lowers the cost: the final lengths,
+    base wrench and the number of iterations. SolverError when the loaded equilibrium does
+    not converge at the start or near an iterate."""
+    w, xi_d = tip.w, tip.xi_d
+    delta = 1e-6 * max(abs(hi), abs(lo))  # [m] finite-difference step of one length
+    twist, wrench = tip.twist(lengths, None)
+    if twist is None:
+        raise SolverError(
+            "the loaded equilibrium does not converge at the unloaded solution's pressures (load too large?)"
+        )
+    c = tip.cost(twist)
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):
+        if c <= (0.01 * tolerance) ** 2:
+            break
+        J = tip.jacobian(lengths, wrench, delta)
+        # Gauss-Newton on the linearised tip: the same bounded problem as the unloaded one.
+        target = bounded_lstsq(w[:, None] * J, w * (J @ lengths - (twist - xi_d)), lo, hi)
+        improved = False
+        for t_step in (1.0, 0.5, 0.25, 0.125, 0.0625):
+            trial = lengths + t_step * (target - lengths)  # inside the box: it is convex
+            trial_twist, trial_wrench = tip.twist(trial, wrench)
+            c_trial = tip.cost(trial_twist)
+            if c_trial < c:
+                improved = True
+                break
+        if not improved:
+            break
+        gain = c - c_trial
+        lengths, twist, wrench, c = trial, trial_twist, trial_wrench, c_trial
+        if gain <= 1e-14 * (c + (0.01 * tolerance) ** 2):
+            break
+    return lengths, wrench, iterations
 
 
 def _loads_the_arm(gravity, tip_wrench) -> bool:

@@ -25,6 +25,7 @@ from cctm_model.topics import (
     MEASURED_STATE,
     SETPOINT,
     STANDARD_ATMOSPHERE,
+    arm_base_frame,
     regulator_topics,
     resolve_name,
 )
@@ -251,13 +252,16 @@ class Suite:
 
     def command_target(self, position: np.ndarray):
         """Send a tip position [m] to inverse_node (desired_position), in the arm base frame:
-        the frame model_node names in its state (the default arm_base before it is heard)."""
+        the frame model_node names in its state (before it is heard, the default
+        <ns>/arm_base, as inverse_node's)."""
         from geometry_msgs.msg import Point, PointStamped
 
         state, _, _ = self.latest()
         msg = PointStamped(point=Point(x=float(position[0]), y=float(position[1]), z=float(position[2])))
         msg.header.frame_id = (
-            state.header.frame_id if state is not None and state.header.frame_id else "arm_base"
+            state.header.frame_id
+            if state is not None and state.header.frame_id
+            else arm_base_frame(self.namespace or "/")
         )
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self.target_pub.publish(msg)

@@ -31,7 +31,8 @@ def _steps_of_bags(bags, arm_config, args) -> tuple[ArmModel, list[TagStep], lis
     arm = None if arm_config is None else ArmModel.from_yaml(arm_config)
     if arm is not None and arm.tags is None:
         raise CalibrationError(
-            f"arm {arm.name!r} ({arm.spec.source}) has no tag layout ('tags:' in its arm file): calibration needs the tags' mounts"
+            f"arm {arm.name!r} ({arm.spec.source}) has no tag layout ('tags:' in its arm file): calibration "
+            "needs the tags' mounts"
         )
     steps, notes = [], []
     tip_masses = (
@@ -45,11 +46,13 @@ def _steps_of_bags(bags, arm_config, args) -> tuple[ArmModel, list[TagStep], lis
             arm = m.arm
             if arm.tags is None:
                 raise CalibrationError(
-                    f"arm {arm.name!r} ({arm.spec.source}) has no tag layout ('tags:' in its arm file): calibration needs the tags' mounts"
+                    f"arm {arm.name!r} ({arm.spec.source}) has no tag layout ('tags:' in its arm file): "
+                    "calibration needs the tags' mounts"
                 )
         if arm.n_sections > 1:
             raise CalibrationError(
-                f"arm {arm.name!r} has {arm.n_sections} sections: cctm-calibrate supports single-section arms only (cctm-eval evaluates multi-section arms)"
+                f"arm {arm.name!r} has {arm.n_sections} sections: cctm-calibrate supports single-section "
+                "arms only (cctm-eval evaluates multi-section arms)"
             )
         if not m.recording.has_tags:
             raise CalibrationError(
@@ -57,7 +60,8 @@ def _steps_of_bags(bags, arm_config, args) -> tuple[ArmModel, list[TagStep], lis
             )
         if not m.recording.layout_tags:
             raise BagError(
-                f"{bag}: its tags give arc positions (backbone tags); calibration needs tags of the arm's layout (ids, empty arc_positions)"
+                f"{bag}: its tags give arc positions (backbone tags); calibration needs tags of the arm's "
+                "layout (ids, empty arc_positions)"
             )
         notes += [f"{Path(bag).name}: {n}" for n in m.notes if n.startswith("camera") or "ignored" in n]
         for k, med in enumerate(m.medians):
@@ -70,6 +74,17 @@ def _steps_of_bags(bags, arm_config, args) -> tuple[ArmModel, list[TagStep], lis
 
 
 def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        arm, cal, out, files = _calibrate(args, argv)
+    except (CalibrationError, BagError, ConfigError, ValueError) as exc:
+        print(f"cctm-calibrate: error: {exc}", file=sys.stderr)
+        return 2
+    _report(args, arm, cal, out, files)
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="cctm-calibrate",
         description="Fit muscle parameters to recorded tags and write a calibrated muscle YAML (offline).",
@@ -92,21 +107,29 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--fit",
         default=",".join(DEFAULT_FIT),
-        help=f"parameters to fit, comma-separated, of {','.join(PARAMETERS)} (default {','.join(DEFAULT_FIT)}; axial_stiffness and mass need --gravity)",
+        help=(
+            f"parameters to fit, comma-separated, of {','.join(PARAMETERS)} (default "
+            f"{','.join(DEFAULT_FIT)}; axial_stiffness and mass need --gravity)"
+        ),
     )
     ap.add_argument(
         "--gravity",
         type=float,
         nargs=3,
         metavar=("GX", "GY", "GZ"),
-        help="gravity [m/s^2] in the arm base frame: fit the loaded model (default: none, the unloaded model)",
+        help=(
+            "gravity [m/s^2] in the arm base frame: fit the loaded model (default: none, the unloaded model)"
+        ),
     )
     ap.add_argument(
         "--tip-mass",
         type=float,
         nargs="+",
         metavar="KG",
-        help="known tip mass [kg] during the recording, one for all bags or one per bag (default: the arm file's tip_mass)",
+        help=(
+            "known tip mass [kg] during the recording, one for all bags or one per bag (default: the arm "
+            "file's tip_mass)"
+        ),
     )
     ap.add_argument(
         "--arm-output",
@@ -132,46 +155,52 @@ def main(argv=None) -> int:
         help="known camera pose in the arm base frame (default: estimated per bag from the base tag)",
     )
     ap.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
-    args = ap.parse_args(argv)
-    try:
-        names = parse_fit(args.fit)
-        if args.tip_mass is not None and len(args.tip_mass) not in (1, len(args.bags)):
-            raise CalibrationError(
-                f"--tip-mass takes one mass for all bags or one per bag ({len(args.bags)}), got {len(args.tip_mass)}"
-            )
-        arm, steps, notes = _steps_of_bags(args.bags, args.arm, args)
-        cal = calibrate(
-            arm,
-            steps,
-            names,
-            holdout=args.holdout,
-            seed=args.seed,
-            gravity=args.gravity,
-            progress=args.progress,
+    return ap
+
+
+def _calibrate(args, argv):
+    """Read the bags, calibrate, write the YAML file(s) and plots: (arm, Calibration, the
+    muscle file written, the plot files)."""
+    names = parse_fit(args.fit)
+    if args.tip_mass is not None and len(args.tip_mass) not in (1, len(args.bags)):
+        raise CalibrationError(
+            f"--tip-mass takes one mass for all bags or one per bag ({len(args.bags)}), "
+            f"got {len(args.tip_mass)}"
         )
-        cal.notes[:0] = notes
-        command = "cctm-calibrate " + " ".join(argv if argv is not None else sys.argv[1:])
-        text = muscle_yaml(cal, args.bags, command)
-        arm_text = None if args.arm_output is None else arm_yaml(cal, args.output, args.arm_output, command)
-        out = Path(args.output)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text)
-        if arm_text is not None:
-            Path(args.arm_output).parent.mkdir(parents=True, exist_ok=True)
-            Path(args.arm_output).write_text(arm_text)
-        files = []
-        if args.plots:
-            files = plot_calibration(cal, args.plots)
-    except (CalibrationError, BagError, ConfigError, ValueError) as exc:
-        print(f"cctm-calibrate: error: {exc}", file=sys.stderr)
-        return 2
+    arm, steps, notes = _steps_of_bags(args.bags, args.arm, args)
+    cal = calibrate(
+        arm,
+        steps,
+        names,
+        holdout=args.holdout,
+        seed=args.seed,
+        gravity=args.gravity,
+        progress=args.progress,
+    )
+    cal.notes[:0] = notes
+    command = "cctm-calibrate " + " ".join(argv if argv is not None else sys.argv[1:])
+    text = muscle_yaml(cal, args.bags, command)
+    arm_text = None if args.arm_output is None else arm_yaml(cal, args.output, args.arm_output, command)
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    if arm_text is not None:
+        Path(args.arm_output).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.arm_output).write_text(arm_text)
+    files = plot_calibration(cal, args.plots) if args.plots else []
+    return arm, cal, out, files
+
+
+def _report(args, arm, cal, out: Path, files) -> None:
+    """What was fitted, the errors before and after, the notes and the files written."""
     model = (
         "unloaded model"
         if not cal.loaded
         else f"loaded model, gravity [{', '.join(f'{x:g}' for x in cal.gravity)}] m/s^2"
     )
     print(
-        f"arm {arm.name}: {len(cal.steps)} steps from {len(args.bags)} bag(s), {cal.evaluations} model evaluations ({model})"
+        f"arm {arm.name}: {len(cal.steps)} steps from {len(args.bags)} bag(s), "
+        f"{cal.evaluations} model evaluations ({model})"
     )
     for n in cal.fit:
         print(f"  {n:<15} {cal.nominal[n]:<12.6g} -> {cal.values[n]:.6g} +- {cal.standard_errors[n]:.2g}")
@@ -186,7 +215,8 @@ def main(argv=None) -> int:
         e = cal.errors(held)
         if e["steps"]:
             print(
-                f"  {label:<9} {e['steps']:>3} steps: tip error/L {100 * e['nominal_tip_error']:.2f} % -> {100 * e['calibrated_tip_error']:.2f} %,"
+                f"  {label:<9} {e['steps']:>3} steps: tip error/L {100 * e['nominal_tip_error']:.2f} % -> "
+                f"{100 * e['calibrated_tip_error']:.2f} %,"
                 f" tag RMS {1e3 * e['nominal_tag_rms']:.1f} -> {1e3 * e['calibrated_tag_rms']:.1f} mm"
             )
     for n in cal.notes:
@@ -196,7 +226,6 @@ def main(argv=None) -> int:
         + (f" and {args.arm_output}" if args.arm_output else "")
         + (f"; plots: {', '.join(str(f) for f in files)}" if files else "")
     )
-    return 0
 
 
 if __name__ == "__main__":

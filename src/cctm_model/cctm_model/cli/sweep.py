@@ -23,7 +23,10 @@ def main(argv=None) -> int:
     ap.add_argument(
         "arms",
         nargs="*",
-        help="arm YAML files, package://<pkg>/<path> or installed arms' names (default: every arm in <config-dir>/arms/)",
+        help=(
+            "arm YAML files, package://<pkg>/<path> or installed arms' names (default: every arm in "
+            "<config-dir>/arms/)"
+        ),
     )
     ap.add_argument(
         "--config-dir",

@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -78,6 +79,24 @@ class StepComparison:
         return self.tip_error / self.arm_length if self.arm_length > 0 else float("nan")
 
 
+class _Column:
+    """A field of every StepComparison of an Evaluation, as one (S,) float array."""
+
+    def __init__(self, doc: str):
+        self.__doc__ = doc
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name = name
+
+    def __get__(self, ev, owner=None):
+        if ev is None:
+            return self
+        return np.array([getattr(s, self.name) for s in ev.steps], dtype=float)
+
+    def __set__(self, ev, value) -> None:  # read-only, as the properties it replaced
+        raise AttributeError(f"{self.name} is computed from the steps")
+
+
 @dataclass
 class Evaluation:
     """The result of ``evaluate_bag``: the per-step comparisons and what was used or skipped."""
@@ -103,47 +122,19 @@ class Evaluation:
     def bytes_skipped(self) -> int:
         return self.report.bytes_skipped
 
-    def _col(self, name) -> np.ndarray:
-        return np.array([getattr(s, name) for s in self.steps], dtype=float)
-
     @property
     def pressures(self) -> np.ndarray:
         """(S, n) gauge [Pa]."""
         return np.array([s.pressures for s in self.steps]).reshape(len(self.steps), self.arm.n_actuators)
 
-    @property
-    def model_curvature(self) -> np.ndarray:
-        return self._col("model_curvature")
-
-    @property
-    def measured_curvature(self) -> np.ndarray:
-        return self._col("measured_curvature")
-
-    @property
-    def model_torsion(self) -> np.ndarray:
-        return self._col("model_torsion")
-
-    @property
-    def measured_torsion(self) -> np.ndarray:
-        return self._col("measured_torsion")
-
-    @property
-    def tip_error(self) -> np.ndarray:
-        return self._col("tip_error")
-
-    @property
-    def normalized_tip_error(self) -> np.ndarray:
-        return self._col("normalized_tip_error")
-
-    @property
-    def fit_rms(self) -> np.ndarray:
-        """(S,) [m] RMS tag residual of each step's fitted twist."""
-        return self._col("fit_rms")
-
-    @property
-    def tag_rms_error(self) -> np.ndarray:
-        """(S,) [m] RMS of the model's tags against the measured ones."""
-        return self._col("tag_rms_error")
+    model_curvature = _Column("(S,) [rad] the model's length-scaled curvature (NaN: several sections)")
+    measured_curvature = _Column("(S,) [rad] the fitted twist's length-scaled curvature")
+    model_torsion = _Column("(S,) [rad] the model's length-scaled torsion (NaN: several sections)")
+    measured_torsion = _Column("(S,) [rad] the fitted twist's length-scaled torsion")
+    tip_error = _Column("(S,) [m] model tip against the measured tip")
+    normalized_tip_error = _Column("(S,) tip error / arm length")
+    fit_rms = _Column("(S,) [m] RMS tag residual of each step's fitted twist")
+    tag_rms_error = _Column("(S,) [m] RMS of the model's tags against the measured ones")
 
 
 def _rms(a: np.ndarray, b: np.ndarray) -> float:
@@ -171,7 +162,7 @@ def compare_step(
     the median tags of the captures the step uses (twist_fit.median_tags, or
     median_layout_tags in the base frame; None for a model-only comparison, whose measured
     values are NaN). ``step_tolerance`` [Pa] decides which actuators count as inflated.
-    Raises fitting.FitError when the twist fit fails."""
+    Raises estimation.tag_fit.FitError when the twist fit fails."""
     if arm.n_sections > 1:
         return _compare_sections(
             arm, step, index, medians, use_orientations=use_orientations, step_tolerance=step_tolerance
@@ -179,38 +170,56 @@ def compare_step(
     xi_m = arm.equilibrium_twist(step.pressures)
     shape_m = arm.shape(xi_m)
     model_tip = arm.tip_pose(xi_m)[:3, 3]
-    xi_f = np.full(6, np.nan)
-    meas_tip = np.full(3, np.nan)
-    tip_err = meas_curv = meas_tors = rms = float("nan")
-    length = float(shape_m.arc_length)
-    model_tags = measured_tags = None
-    ids: tuple[int, ...] = ()
-    fit_rms = float("nan")
-    outliers: tuple[int, ...] = ()
     if isinstance(medians, LayoutMedians):
-        fit = fit_layout_step(arm, medians, xi_m, use_orientations)
-        xi_f, fit_rms, outliers, ids = fit.twist, fit.rms, fit.outliers, fit.used
-        shape_f = arm.shape(xi_f)
-        meas_curv, meas_tors, length = shape_f.curvature, shape_f.torsion, shape_f.arc_length
-        meas_tip = arm.tip_pose(xi_f)[:3, 3]
-        tip_err = float(np.linalg.norm(model_tip - meas_tip))
-        rows = [medians.ids.tolist().index(i) for i in ids]
-        measured_tags = medians.poses[rows, :3, 3]
-        model_tags = arm.tag_poses(xi_m, list(ids))[:, :3, 3]
-        rms = _rms(model_tags, measured_tags)
+        f = _fit_layout(arm, medians, xi_m, use_orientations)
     elif medians is not None:
-        xi_f = fit_step_twist(medians, xi_m)
-        shape_f = arm.shape(xi_f)
-        meas_curv, meas_tors, length = shape_f.curvature, shape_f.torsion, shape_f.arc_length
-        s, measured_tags = medians.arc_positions, medians.positions
-        at_tip = np.flatnonzero(np.abs(s - 1.0) < 1e-9)
-        meas_tip = measured_tags[at_tip[0]] if at_tip.size else arm.tip_pose(xi_f)[:3, 3]
-        tip_err = float(np.linalg.norm(model_tip - meas_tip))
-        model_tags = arm.backbone_poses(xi_m, s=s)[:, :3, 3]
-        rms = _rms(model_tags, measured_tags)
-        fitted = arm.backbone_poses(xi_f, s=s)[:, :3, 3]
-        fit_rms = _rms(fitted, measured_tags)
+        f = _fit_backbone(arm, medians, xi_m)
+    else:
+        f = _Fit(
+            np.full(6, np.nan), float("nan"), float("nan"), np.full(3, np.nan), float(shape_m.arc_length)
+        )
     return StepComparison(
+        **_step_fields(arm, step, index, step_tolerance),
+        model_twist=xi_m,
+        model_curvature=float(shape_m.curvature),
+        model_torsion=float(shape_m.torsion),
+        model_tip=model_tip,
+        measured_twist=f.twist,
+        measured_curvature=float(f.curvature),
+        measured_torsion=float(f.torsion),
+        measured_tip=f.tip,
+        tip_error=float(np.linalg.norm(model_tip - f.tip)) if medians is not None else float("nan"),
+        arm_length=float(f.length),
+        tag_rms_error=f.tag_rms,
+        model_tags=f.model_tags,
+        measured_tags=f.measured_tags,
+        tag_ids=tuple(int(i) for i in f.ids),
+        fit_rms=f.fit_rms,
+        outliers=tuple(int(i) for i in f.outliers),
+        outlier_observations=medians.outlier_observations if isinstance(medians, LayoutMedians) else 0,
+    )
+
+
+class _Fit(NamedTuple):
+    """What a step's fit measured: its twist, curvature and torsion [rad] (length-scaled),
+    tip [m] (3,), arc length [m], and the tags compared (NaN / None without tags)."""
+
+    twist: np.ndarray
+    curvature: float
+    torsion: float
+    tip: np.ndarray
+    length: float
+    model_tags: np.ndarray | None = None  # (K, 3) [m]
+    measured_tags: np.ndarray | None = None  # (K, 3) [m]
+    ids: tuple = ()
+    tag_rms: float = float("nan")  # [m] model tags against the measured ones
+    fit_rms: float = float("nan")  # [m] fitted tags against the measured ones
+    outliers: tuple = ()
+
+
+def _step_fields(arm: ArmModel, step: PressureStep, index: int, step_tolerance: float) -> dict:
+    """The StepComparison fields that describe the step itself."""
+    return dict(
         index=index,
         inflated=_inflated(arm, step.pressures, step_tolerance),
         pressures=step.pressures,
@@ -218,24 +227,40 @@ def compare_step(
         used=len(step.used),
         t_start=step.t_start,
         t_end=step.t_end,
-        model_twist=xi_m,
-        model_curvature=float(shape_m.curvature),
-        model_torsion=float(shape_m.torsion),
-        model_tip=model_tip,
-        measured_twist=xi_f,
-        measured_curvature=float(meas_curv),
-        measured_torsion=float(meas_tors),
-        measured_tip=meas_tip,
-        tip_error=tip_err,
-        arm_length=float(length),
-        tag_rms_error=rms,
-        model_tags=model_tags,
-        measured_tags=measured_tags,
-        tag_ids=tuple(int(i) for i in ids),
-        fit_rms=fit_rms,
-        outliers=tuple(int(i) for i in outliers),
-        outlier_observations=medians.outlier_observations if isinstance(medians, LayoutMedians) else 0,
     )
+
+
+def _layout_tags(arm: ArmModel, medians: LayoutMedians, model_twist, ids) -> tuple[np.ndarray, np.ndarray]:
+    """((K, 3) model, (K, 3) median measured) positions [m] of the layout tags ``ids``."""
+    rows = [medians.ids.tolist().index(i) for i in ids]
+    return arm.tag_poses(model_twist, list(ids))[:, :3, 3], medians.poses[rows, :3, 3]
+
+
+def _fit_layout(arm: ArmModel, medians: LayoutMedians, xi_m: np.ndarray, use_orientations: bool) -> _Fit:
+    """One section's twist fitted (robustly) to the step's median layout tags."""
+    fit = fit_layout_step(arm, medians, xi_m, use_orientations)
+    shape_f = arm.shape(fit.twist)
+    model_tags, measured_tags = _layout_tags(arm, medians, xi_m, fit.used)
+    return _Fit(
+        fit.twist, shape_f.curvature, shape_f.torsion, arm.tip_pose(fit.twist)[:3, 3], shape_f.arc_length,
+        model_tags, measured_tags, fit.used, _rms(model_tags, measured_tags), fit.rms, fit.outliers,
+    )  # fmt: skip
+
+
+def _fit_backbone(arm: ArmModel, medians: TagMedians, xi_m: np.ndarray) -> _Fit:
+    """One section's twist fitted to the step's median backbone tags; the measured tip is the
+    tag at s = 1 when there is one, else the fitted backbone's."""
+    xi_f = fit_step_twist(medians, xi_m)
+    shape_f = arm.shape(xi_f)
+    s, measured_tags = medians.arc_positions, medians.positions
+    at_tip = np.flatnonzero(np.abs(s - 1.0) < 1e-9)
+    tip = measured_tags[at_tip[0]] if at_tip.size else arm.tip_pose(xi_f)[:3, 3]
+    model_tags = arm.backbone_poses(xi_m, s=s)[:, :3, 3]
+    fitted = arm.backbone_poses(xi_f, s=s)[:, :3, 3]
+    return _Fit(
+        xi_f, shape_f.curvature, shape_f.torsion, tip, shape_f.arc_length,
+        model_tags, measured_tags, (), _rms(model_tags, measured_tags), _rms(fitted, measured_tags),
+    )  # fmt: skip
 
 
 def _compare_sections(
@@ -257,55 +282,41 @@ def _compare_sections(
     shape_m = arm.shape(X_m)
     model_tip = arm.tip_pose_for_pressures(step.pressures)[:3, 3]
     nan = np.full(S, np.nan)
-    X_f = np.full((S, 6), np.nan)
-    meas_tip = np.full(3, np.nan)
-    meas_curv, meas_tors, dv, dw = nan, nan, nan, nan
-    tip_err = rms = fit_rms = float("nan")
-    length = float(np.sum(shape_m.arc_length))
-    model_tags = measured_tags = None
-    ids: tuple[int, ...] = ()
-    outliers: tuple[int, ...] = ()
+    meas_curv = meas_tors = dv = dw = nan
+    f = _Fit(np.full((S, 6), np.nan), nan, nan, np.full(3, np.nan), float(np.sum(shape_m.arc_length)))
+    tip_err = float("nan")
     if medians is not None:
         fit = fit_layout_step(arm, medians, X_m, use_orientations)
-        X_f, fit_rms, outliers, ids = fit.twists, fit.rms, fit.outliers, fit.used
+        X_f = fit.twists
         shape_f = arm.shape(X_f)
-        meas_curv, meas_tors = (
-            np.asarray(shape_f.curvature, dtype=float),
-            np.asarray(shape_f.torsion, dtype=float),
-        )
-        length = float(np.sum(shape_f.arc_length))
-        meas_tip = arm.tip_pose(X_f)[:3, 3]
-        tip_err = float(np.linalg.norm(model_tip - meas_tip))
+        meas_curv = np.asarray(shape_f.curvature, dtype=float)
+        meas_tors = np.asarray(shape_f.torsion, dtype=float)
+        model_tags, measured_tags = _layout_tags(arm, medians, X_m, fit.used)
+        f = _Fit(
+            X_f, nan, nan, arm.tip_pose(X_f)[:3, 3], float(np.sum(shape_f.arc_length)),
+            model_tags, measured_tags, fit.used, _rms(model_tags, measured_tags), fit.rms, fit.outliers,
+        )  # fmt: skip
+        tip_err = float(np.linalg.norm(model_tip - f.tip))
         dv = np.linalg.norm(X_f[:, :3] - X_m[:, :3], axis=1)
         dw = np.linalg.norm(X_f[:, 3:] - X_m[:, 3:], axis=1)
-        rows = [medians.ids.tolist().index(i) for i in ids]
-        measured_tags = medians.poses[rows, :3, 3]
-        model_tags = arm.tag_poses(X_m, list(ids))[:, :3, 3]
-        rms = _rms(model_tags, measured_tags)
     return StepComparison(
-        index=index,
-        inflated=_inflated(arm, step.pressures, step_tolerance),
-        pressures=step.pressures,
-        captures=len(step.captures),
-        used=len(step.used),
-        t_start=step.t_start,
-        t_end=step.t_end,
+        **_step_fields(arm, step, index, step_tolerance),
         model_twist=X_m,
         model_curvature=float("nan"),
         model_torsion=float("nan"),
         model_tip=model_tip,
-        measured_twist=X_f,
+        measured_twist=f.twist,
         measured_curvature=float("nan"),
         measured_torsion=float("nan"),
-        measured_tip=meas_tip,
+        measured_tip=f.tip,
         tip_error=tip_err,
-        arm_length=length,
-        tag_rms_error=rms,
-        model_tags=model_tags,
-        measured_tags=measured_tags,
-        tag_ids=tuple(int(i) for i in ids),
-        fit_rms=fit_rms,
-        outliers=tuple(int(i) for i in outliers),
+        arm_length=f.length,
+        tag_rms_error=f.tag_rms,
+        model_tags=f.model_tags,
+        measured_tags=f.measured_tags,
+        tag_ids=tuple(int(i) for i in f.ids),
+        fit_rms=f.fit_rms,
+        outliers=tuple(int(i) for i in f.outliers),
         outlier_observations=medians.outlier_observations if medians is not None else 0,
         section_names=tuple(sec.name for sec in arm.sections),
         model_section_curvature=np.asarray(shape_m.curvature, dtype=float),

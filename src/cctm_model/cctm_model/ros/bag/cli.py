@@ -69,7 +69,8 @@ def format_qos(qos) -> str:
 
 
 def format_qos_list(profiles) -> list[str]:
-    """The offered profiles of a topic, the same ones counted: ['reliable, volatile (4 publishers)']."""
+    """The offered profiles of a topic, the same ones counted:
+    ['reliable, volatile (4 publishers)']."""
     counts = Counter(format_qos(q) for q in profiles)
     return [text + (f" ({n} publishers)" if n > 1 else "") for text, n in counts.items()]
 
@@ -102,7 +103,8 @@ def format_info(reader: BagReader, verification: Verification | None = None) -> 
     elif r.clean:
         # rosbags read the summary and metadata.yaml only: damage inside a chunk is unseen.
         lines.append(
-            "integrity: not verified (only the summary and metadata.yaml were read; --verify reads every chunk and record)"
+            "integrity: not verified (only the summary and metadata.yaml were read; "
+            "--verify reads every chunk and record)"
         )
     else:
         lines.append(f"integrity: PROBLEMS: {r.summary()}")
@@ -120,10 +122,30 @@ def main_info(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """cctm-bag's arguments: the record, play and info subcommands."""
     ap = argparse.ArgumentParser(prog="cctm-bag", description="Record, play and inspect rosbag2 mcap bags.")
     sub = ap.add_subparsers(dest="command", required=True)
+    _add_record(sub.add_parser("record", help="record live topics into a new bag"))
+    _add_play(sub.add_parser("play", help="republish a bag with its recorded timing"))
+    _add_info(sub.add_parser("info", help="duration, topics, counts and integrity of a bag"))
+    return ap
 
-    rec = sub.add_parser("record", help="record live topics into a new bag")
+
+def _add_exclusions(p: argparse.ArgumentParser, regex_help: str, topics_help: str) -> None:
+    """-x/--exclude-regex (alias --exclude) and --exclude-topics, as ros2 bag has them."""
+    p.add_argument(
+        "-x",
+        "--exclude-regex",
+        "--exclude",
+        dest="exclude_regex",
+        metavar="REGEX",
+        help=regex_help,
+    )
+    p.add_argument("--exclude-topics", nargs="+", metavar="T", help=topics_help)
+
+
+def _add_record(rec: argparse.ArgumentParser) -> None:
+    """cctm-bag record's arguments (RecordOptions' flags, and the output, topics, duration)."""
     rec.add_argument("-o", "--output", required=True, help="bag directory to create (must not exist)")
     rec.add_argument(
         "--topics",
@@ -135,16 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
         "-a", "--all", action="store_true", help="every topic on the graph (but /rosout, /parameter_events)"
     )
     rec.add_argument("-e", "--regex", metavar="REGEX", help="also every topic a search for REGEX finds")
-    rec.add_argument(
-        "-x",
-        "--exclude-regex",
-        "--exclude",
-        dest="exclude_regex",
-        metavar="REGEX",
-        help="leave out the topics a search for REGEX finds",
-    )
-    rec.add_argument(
-        "--exclude-topics", nargs="+", metavar="T", help="leave out these topics (names or patterns)"
+    _add_exclusions(
+        rec, "leave out the topics a search for REGEX finds", "leave out these topics (names or patterns)"
     )
     rec.add_argument(
         "--duration",
@@ -196,7 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--qos-depth", type=_positive_int, default=100, help="subscription queue depth (default 100)"
     )
 
-    play = sub.add_parser("play", help="republish a bag with its recorded timing")
+
+def _add_play(play: argparse.ArgumentParser) -> None:
+    """cctm-bag play's arguments (PlayOptions' flags, and the bag)."""
     play.add_argument("bag")
     play.add_argument("-r", "--rate", type=_positive, default=1.0, help="rate factor (2 = twice as fast)")
     play.add_argument("-l", "--loop", action="store_true", help="start over at the end until Ctrl-C")
@@ -206,15 +222,15 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument(
         "-e", "--regex", metavar="REGEX", help="play the topics a search for REGEX finds (and --topics)"
     )
-    play.add_argument(
-        "-x",
-        "--exclude-regex",
-        "--exclude",
-        dest="exclude_regex",
-        metavar="REGEX",
-        help="do not play the topics a search for REGEX finds",
+    _add_exclusions(
+        play, "do not play the topics a search for REGEX finds", "do not play these recorded topics"
     )
-    play.add_argument("--exclude-topics", nargs="+", metavar="T", help="do not play these recorded topics")
+    _add_play_window(play)
+    _add_play_output(play)
+
+
+def _add_play_window(play: argparse.ArgumentParser) -> None:
+    """Where in the bag play starts and stops."""
     play.add_argument(
         "--start-offset",
         type=_non_negative,
@@ -238,6 +254,10 @@ def build_parser() -> argparse.ArgumentParser:
     until.add_argument(
         "--playback-until-nsec", type=int, metavar="T", help="stop after bag time T [ns since the epoch]"
     )
+
+
+def _add_play_output(play: argparse.ArgumentParser) -> None:
+    """How play runs and publishes: pause, keys, names, /clock, waiting, queues."""
     play.add_argument(
         "-p",
         "--start-paused",
@@ -282,20 +302,22 @@ def build_parser() -> argparse.ArgumentParser:
         type=_non_negative,
         default=0.5,
         metavar="S",
-        help="then wait S s more before playing (default 0.5): lets discovery finish on the subscribers' side",
+        help="then wait S s more before playing (default 0.5): "
+        "lets discovery finish on the subscribers' side",
     )
     play.add_argument(
         "--qos-depth", type=_positive_int, default=100, help="publisher queue depth (default 100)"
     )
 
-    info = sub.add_parser("info", help="duration, topics, counts and integrity of a bag")
+
+def _add_info(info: argparse.ArgumentParser) -> None:
+    """cctm-bag info's arguments."""
     info.add_argument("bag")
     info.add_argument(
         "--verify",
         action="store_true",
         help="read every chunk and record (CRCs, sizes, decoding) and say what is lost; exit 1 if damaged",
     )
-    return ap
 
 
 def main(argv=None) -> int:

@@ -34,11 +34,12 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from ...bag import BagError, BagWarning, BagWriter, make_typestore
+from ...bag.options import options_from_args, resolve_options
 from ...config import load_arm
 from ...topics import SUITE_TOPICS, ns_to_sec_nanosec, resolve_name
 from .session import ros_session
 
-__all__ = ["RecordResult", "record", "topic_matcher", "make_selector", "message_class"]
+__all__ = ["RecordOptions", "RecordResult", "record", "topic_matcher", "make_selector", "message_class"]
 
 #: With --all these are left out unless named explicitly (every node has them).
 HIDDEN_TOPICS = ("/rosout", "/parameter_events")
@@ -255,61 +256,80 @@ class _Recorder:
         warnings.warn(text, BagWarning, stacklevel=2)
 
 
+@dataclass(frozen=True)
+class RecordOptions:
+    """How :func:`record` records (``cctm-bag record``'s flags; see the module doc).
+
+    all_topics: every topic but /rosout, /parameter_events; regex, exclude_regex,
+        exclude_topics: see make_selector; namespace: relative names resolve in it.
+    max_bag_duration [s of log time], max_bag_size [bytes]: split the bag into files;
+        compression_mode: None, 'file' or 'message' (zstd; BagWriter).
+    use_sim_time: log time from /clock (nothing is written before the first one).
+    max_messages: stop after this many were written (None: no limit).
+    custom_data: the bag's metadata custom_data (e.g. cctm.arm_config).
+    qos_depth: subscription queue depth; discovery_period [s]: how often the graph is
+        polled for new topics; flush_period [s]: how often the bag is flushed (a killed
+        recorder loses at most that much).
+    domain_id (None: ROS_DOMAIN_ID), install_signal_handlers (SIGINT/SIGTERM stop recording,
+        from the main thread), ros_args: of the recorder's ROS session.
+    """
+
+    all_topics: bool = False
+    regex: str | None = None
+    exclude_regex: str | None = None
+    exclude_topics: Iterable[str] | None = None
+    namespace: str = "/"
+    max_bag_duration: float | None = None
+    max_bag_size: int | None = None
+    compression_mode: str | None = None
+    use_sim_time: bool = False
+    max_messages: int | None = None
+    domain_id: int | None = None
+    custom_data: dict[str, str] | None = None
+    qos_depth: int = 100
+    discovery_period: float = 0.5
+    flush_period: float = 1.0
+    install_signal_handlers: bool = True
+    ros_args: list[str] | None = None
+
+
 def record(
     topics: Iterable[str] | None,
     output: str | Path,
     duration: float | None = None,
+    options: RecordOptions | None = None,
     *,
-    all_topics: bool = False,
-    regex: str | None = None,
-    exclude_regex: str | None = None,
-    exclude_topics: Iterable[str] | None = None,
-    namespace: str = "/",
-    max_bag_duration: float | None = None,
-    max_bag_size: int | None = None,
-    compression_mode: str | None = None,
-    use_sim_time: bool = False,
     stop_event: threading.Event | None = None,
-    max_messages: int | None = None,
-    domain_id: int | None = None,
-    custom_data: dict[str, str] | None = None,
-    qos_depth: int = 100,
-    discovery_period: float = 0.5,
-    flush_period: float = 1.0,
-    install_signal_handlers: bool = True,
-    ros_args: list[str] | None = None,
     log: Callable[[str], None] | None = None,
+    **legacy,
 ) -> RecordResult:
-    """Record ``topics`` (names or patterns, relative ones resolved in ``namespace``; None =
-    the suite's default set; ``all_topics`` = every topic but /rosout, /parameter_events;
-    ``regex``, ``exclude_regex``, ``exclude_topics``: see make_selector) into a new bag at
-    ``output`` until ``duration`` [s, wall time] elapses, ``stop_event`` is set,
-    ``max_messages`` have been written, or SIGINT/SIGTERM arrive (when called from the main
-    thread with ``install_signal_handlers``). ``max_bag_duration`` [s], ``max_bag_size``
-    [bytes], ``compression_mode`` ('file', 'message'): BagWriter. Returns what was recorded;
-    the bag is valid."""
-    from rclpy.executors import SingleThreadedExecutor
-
+    """Record ``topics`` (names or patterns, relative ones resolved in the options'
+    namespace; None = the suite's default set) into a new bag at ``output`` until
+    ``duration`` [s, wall time] elapses, ``stop_event`` is set, the options' max_messages
+    have been written, or SIGINT/SIGTERM arrive (when called from the main thread with
+    install_signal_handlers). ``options``: :class:`RecordOptions` (the old keyword
+    arguments still work, deprecated); ``log``: where the progress lines go (default:
+    stdout). Returns what was recorded; the bag is valid."""
+    o = resolve_options(RecordOptions, options, legacy, "record")
     if duration is not None and not duration > 0:
         raise ValueError(f"duration must be > 0 s, got {duration!r}")
     log = log or (lambda text: print(text, flush=True))
     select = make_selector(
         topics,
-        namespace,
-        all_topics=all_topics,
-        regex=regex,
-        exclude_regex=exclude_regex,
-        exclude_topics=exclude_topics,
+        o.namespace,
+        all_topics=o.all_topics,
+        regex=o.regex,
+        exclude_regex=o.exclude_regex,
+        exclude_topics=o.exclude_topics,
     )
-
     output = Path(output)
     writer = BagWriter(
         output,
         typestore=make_typestore(),
-        custom_data=custom_data,
-        max_bag_duration=max_bag_duration,
-        max_bag_size=max_bag_size,
-        compression_mode=compression_mode,
+        custom_data=o.custom_data,
+        max_bag_duration=o.max_bag_duration,
+        max_bag_size=o.max_bag_size,
+        compression_mode=o.compression_mode,
     )
     stop = stop_event or threading.Event()
     reason = {"why": ""}
@@ -318,82 +338,89 @@ def record(
         reason["why"] = "signal"
 
     result = RecordResult(output)
-    executor = None
     t0 = time.monotonic()
     try:
-        with ros_session("recorder", ros_args, domain_id, install_signal_handlers, stop, on_signal) as (
-            context,
-            node,
-        ):
-            try:
-                executor = SingleThreadedExecutor(context=context)
-                executor.add_node(node)
-                rec = _Recorder(node, writer, select, qos_depth=qos_depth, log=log, use_sim_time=use_sim_time)
-                next_discovery = next_flush = t0
-                while not stop.is_set():
-                    now = time.monotonic()
-                    if now >= next_flush:  # a killed recorder loses at most the last flush_period
-                        writer.flush()
-                        next_flush = now + flush_period
-                    if duration is not None and now - t0 >= duration:
-                        reason["why"] = "duration"
-                        break
-                    if max_messages is not None and sum(rec.counts.values()) >= max_messages:
-                        reason["why"] = "max_messages"
-                        break
-                    if now >= next_discovery:
-                        rec.discover()
-                        next_discovery = now + discovery_period
-                    executor.spin_once(timeout_sec=0.02)
-                # Take what has already arrived before closing. One spin handles one callback,
-                # which may be a /clock tick or a discovery timer rather than a message, so stop
-                # only after several spins in a row took nothing.
-                idle = 0
-                for _ in range(10_000):
-                    before = sum(rec.counts.values()) + rec.dropped_before_clock
-                    executor.spin_once(timeout_sec=0.0)
-                    idle = idle + 1 if sum(rec.counts.values()) + rec.dropped_before_clock == before else 0
-                    if idle >= 5:
-                        break
-                result.topics = dict(rec.types)
-                result.counts = dict(rec.counts)
-                result.dropped_before_clock = rec.dropped_before_clock
-            finally:
-                result.duration = time.monotonic() - t0
-                result.stopped_by = reason["why"] or "stop_event"
-                writer.close()
-                result.files = writer.file_count
-                if executor is not None:
-                    executor.shutdown(timeout_sec=1.0)
+        session = ros_session("recorder", o.ros_args, o.domain_id, o.install_signal_handlers, stop, on_signal)
+        with session as (context, node):
+            _record_in(context, node, writer, select, duration, o, stop, reason, result, log, t0)
     finally:
-        writer.close()  # no-op when closed above; covers a session that failed to start
+        writer.close()  # no-op when closed already; covers a session that failed to start
     return result
+
+
+def _record_in(context, node, writer, select, duration, o: RecordOptions, stop, reason, result, log, t0):
+    """Record on a started session until a stop condition (its name in reason['why']), then
+    take what has arrived, close the bag and fill ``result``."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    executor = None
+    try:
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        rec = _Recorder(node, writer, select, qos_depth=o.qos_depth, log=log, use_sim_time=o.use_sim_time)
+        why = _spin_until_stopped(executor, rec, writer, duration, o, stop, t0)
+        reason["why"] = why or reason["why"]  # stopped by the event: a signal may have said so
+        _drain(executor, rec)
+        result.topics = dict(rec.types)
+        result.counts = dict(rec.counts)
+        result.dropped_before_clock = rec.dropped_before_clock
+    finally:
+        result.duration = time.monotonic() - t0
+        result.stopped_by = reason["why"] or "stop_event"
+        writer.close()
+        result.files = writer.file_count
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+
+
+def _spin_until_stopped(executor, rec: _Recorder, writer, duration, o: RecordOptions, stop, t0) -> str:
+    """Spin, flush and discover topics until ``stop`` is set ('' returned: the caller knows
+    why) or the duration or the message limit is reached ('duration', 'max_messages')."""
+    next_discovery = next_flush = t0
+    while not stop.is_set():
+        now = time.monotonic()
+        if now >= next_flush:  # a killed recorder loses at most the last flush_period
+            writer.flush()
+            next_flush = now + o.flush_period
+        if duration is not None and now - t0 >= duration:
+            return "duration"
+        if o.max_messages is not None and sum(rec.counts.values()) >= o.max_messages:
+            return "max_messages"
+        if now >= next_discovery:
+            rec.discover()
+            next_discovery = now + o.discovery_period
+        executor.spin_once(timeout_sec=0.02)
+    return ""
+
+
+def _drain(executor, rec: _Recorder) -> None:
+    """Take what has already arrived before closing. One spin handles one callback, which may
+    be a /clock tick or a discovery timer rather than a message, so stop only after several
+    spins in a row took nothing."""
+    idle = 0
+    for _ in range(10_000):
+        before = sum(rec.counts.values()) + rec.dropped_before_clock
+        executor.spin_once(timeout_sec=0.0)
+        idle = idle + 1 if sum(rec.counts.values()) + rec.dropped_before_clock == before else 0
+        if idle >= 5:
+            break
 
 
 def main_record(args) -> int:
     """`cctm-bag record` (argparse namespace from cli.py)."""
     custom = {}
     if args.arm_config:
-        load_arm(
-            args.arm_config
-        )  # a bad or missing config: ConfigError (a ValueError), exit 2 before recording
+        # a bad or missing config: ConfigError (a ValueError), exit 2 before recording
+        load_arm(args.arm_config)
         custom["cctm.arm_config"] = str(args.arm_config)  # as given: cctm-eval resolves it
-    result = record(
-        args.topics,
-        args.output,
-        args.duration,
+    options = options_from_args(
+        RecordOptions,
+        args,
         all_topics=args.all,
-        regex=args.regex,
-        exclude_regex=args.exclude_regex,
-        exclude_topics=args.exclude_topics,
-        namespace=args.namespace,
-        max_bag_duration=args.max_bag_duration,
-        max_bag_size=args.max_bag_size,
         compression_mode=None if args.compression_mode == "none" else args.compression_mode,
-        use_sim_time=args.use_sim_time,
         custom_data=custom,
-        qos_depth=args.qos_depth,
     )
+    result = record(args.topics, args.output, args.duration, options)
     counts = ", ".join(f"{t}: {n}" for t, n in sorted(result.counts.items())) or "none"
     files = f", {result.files} files" if result.files > 1 else ""
     print(
@@ -402,7 +429,8 @@ def main_record(args) -> int:
     )
     if result.dropped_before_clock:
         print(
-            f"note: {result.dropped_before_clock} messages arrived before the first /clock and were not recorded (--use-sim-time)",
+            f"note: {result.dropped_before_clock} messages arrived before the first /clock "
+            "and were not recorded (--use-sim-time)",
             flush=True,
         )
     if not result.counts:

@@ -1,4 +1,6 @@
-"""SE(3) and SE(2) Lie-group math in closed form.
+"""SE(3) Lie-group math in closed form: exp, log, inverse, adjoints and right Jacobians
+(SO(3) and the rotation conversions are :mod:`.so3`'s, SE(2) :mod:`.se2`'s; all importable
+from here).
 
 Twists are ordered ``[vx, vy, vz, wx, wy, wz]`` (linear first), as in ``model-notes.md``.
 Every function accepts a single element or a batch (leading axes) and never loops in Python.
@@ -10,6 +12,24 @@ import math
 
 import numpy as np
 
+from .se2 import se2_adjoint, se2_exp, se2_to_se3
+from .so3 import (
+    _SMALL_ANGLE,
+    _exp_coefficients,
+    axis_angle_to_matrix,
+    matrix_to_quaternion,
+    pose_from_xyz_rpy,
+    quaternion_to_matrix,
+    rpy_to_matrix,
+    skew,
+    so3_exp,
+    so3_exp_quaternion,
+    so3_log,
+    unskew,
+)
+
+# SO(3) (with the rotation conversions) and SE(2) are in .so3 and .se2; their names are also
+# this module's, the one import path of the Lie math before the split.
 __all__ = [
     "skew",
     "unskew",
@@ -37,32 +57,6 @@ __all__ = [
     "se2_to_se3",
 ]
 
-# Below this rotation angle [rad] the exp/log coefficients switch to their Taylor series,
-# where the closed forms lose precision to cancellation.
-_SMALL_ANGLE = 1e-4
-
-
-def skew(w: np.ndarray) -> np.ndarray:
-    """(..., 3) vectors -> (..., 3, 3) skew-symmetric matrices with skew(a) @ b = a x b."""
-    w = np.asarray(w, dtype=float)
-    out = np.zeros(w.shape[:-1] + (3, 3))
-    out[..., 0, 1] = -w[..., 2]
-    out[..., 0, 2] = w[..., 1]
-    out[..., 1, 0] = w[..., 2]
-    out[..., 1, 2] = -w[..., 0]
-    out[..., 2, 0] = -w[..., 1]
-    out[..., 2, 1] = w[..., 0]
-    return out
-
-
-def unskew(m: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`skew` (uses the antisymmetric part)."""
-    m = np.asarray(m, dtype=float)
-    return 0.5 * np.stack(
-        [m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]],
-        axis=-1,
-    )
-
 
 def hat(xi: np.ndarray) -> np.ndarray:
     """(..., 6) twists -> (..., 4, 4) matrices of se(3)."""
@@ -77,61 +71,6 @@ def vee(m: np.ndarray) -> np.ndarray:
     """(..., 4, 4) se(3) matrices -> (..., 6) twists."""
     m = np.asarray(m, dtype=float)
     return np.concatenate([m[..., :3, 3], unskew(m[..., :3, :3])], axis=-1)
-
-
-def _exp_coefficients(theta: np.ndarray):
-    """a = sin t / t, b = (1 - cos t) / t^2, c = (t - sin t) / t^3, exact to double precision."""
-    small = theta < _SMALL_ANGLE
-    t = np.where(small, 1.0, theta)  # placeholder avoids 0/0 in the branch not taken
-    t2 = theta * theta
-    a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(t) / t)
-    b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - np.cos(t)) / (t * t))
-    c = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0, (t - np.sin(t)) / (t * t * t))
-    return a, b, c
-
-
-def so3_exp(w: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula: (..., 3) rotation vectors [rad] -> (..., 3, 3) rotation matrices."""
-    w = np.asarray(w, dtype=float)
-    theta = np.linalg.norm(w, axis=-1)
-    a, b, _ = _exp_coefficients(theta)
-    W = skew(w)
-    return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
-
-
-def so3_log(R: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices -> (..., 3) rotation vectors with angle in [0, pi]."""
-    R = np.asarray(R, dtype=float)
-    if R.shape == (3, 3):  # one rotation away from pi: the same formula in Python floats
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-        ct = min(max((r00 + r11 + r22 - 1.0) / 2.0, -1.0), 1.0)
-        t = math.acos(ct)
-        if t <= np.pi - 1e-3:
-            k = 0.5 * (1.0 + t * t / 6.0) if t < _SMALL_ANGLE else 0.5 * t / math.sin(t)
-            return np.array([k * (r21 - r12), k * (r02 - r20), k * (r10 - r01)])
-    cos_t = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos_t)
-    axis_scaled = unskew(R)  # = sin(theta) * axis
-    small = theta < _SMALL_ANGLE
-    near_pi = theta > np.pi - 1e-3
-    safe = np.where(small | near_pi, 1.0, theta)
-    w = np.where(
-        small[..., None],
-        axis_scaled * (1.0 + theta[..., None] ** 2 / 6.0),
-        axis_scaled * (safe / np.sin(safe))[..., None],
-    )
-    if np.any(near_pi):
-        # sin(theta) ~ 0 here: recover the axis from the symmetric part R = 2 u u^T - I + O(eps).
-        B = (R + np.swapaxes(R, -1, -2)) / 2.0 - cos_t[..., None, None] * np.eye(3)
-        diag = np.diagonal(B, axis1=-2, axis2=-1)
-        k = np.argmax(diag, axis=-1)
-        col = np.take_along_axis(B, k[..., None, None], axis=-1)[..., 0]
-        u = col / np.linalg.norm(col, axis=-1, keepdims=True)
-        # fix the sign of the axis with the (small but informative) antisymmetric part
-        sign = np.sign(np.sum(u * axis_scaled, axis=-1))
-        sign = np.where(sign == 0, 1.0, sign)
-        w = np.where(near_pi[..., None], u * (sign * theta)[..., None], w)
-    return w
 
 
 def se3_exp(xi: np.ndarray) -> np.ndarray:
@@ -364,163 +303,4 @@ def adjoint_inverse(g: np.ndarray) -> np.ndarray:
     out[..., :3, :3] = Rt
     out[..., :3, 3:] = -Rt @ skew(p)
     out[..., 3:, 3:] = Rt
-    return out
-
-
-def axis_angle_to_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation by ``angle`` [rad] about the unit vector ``axis``."""
-    axis = np.asarray(axis, dtype=float)
-    return so3_exp(axis / np.linalg.norm(axis) * angle)
-
-
-def rpy_to_matrix(rpy) -> np.ndarray:
-    """URDF roll-pitch-yaw [rad] -> rotation matrix R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    r, p, y = (float(x) for x in rpy)
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
-def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions [x, y, z, w], w >= 0."""
-    R = np.asarray(R, dtype=float)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    # Four candidate formulas; each is well conditioned where its component is largest.
-    q = np.stack(
-        [
-            np.stack(
-                [
-                    1 + m00 - m11 - m22,
-                    R[..., 0, 1] + R[..., 1, 0],
-                    R[..., 0, 2] + R[..., 2, 0],
-                    R[..., 2, 1] - R[..., 1, 2],
-                ],
-                -1,
-            ),
-            np.stack(
-                [
-                    R[..., 0, 1] + R[..., 1, 0],
-                    1 - m00 + m11 - m22,
-                    R[..., 1, 2] + R[..., 2, 1],
-                    R[..., 0, 2] - R[..., 2, 0],
-                ],
-                -1,
-            ),
-            np.stack(
-                [
-                    R[..., 0, 2] + R[..., 2, 0],
-                    R[..., 1, 2] + R[..., 2, 1],
-                    1 - m00 - m11 + m22,
-                    R[..., 1, 0] - R[..., 0, 1],
-                ],
-                -1,
-            ),
-            np.stack(
-                [
-                    R[..., 2, 1] - R[..., 1, 2],
-                    R[..., 0, 2] - R[..., 2, 0],
-                    R[..., 1, 0] - R[..., 0, 1],
-                    1 + m00 + m11 + m22,
-                ],
-                -1,
-            ),
-        ],
-        axis=-2,
-    )
-    diag = np.stack([m00, m11, m22, m00 + m11 + m22], -1)
-    best = np.argmax(diag, axis=-1)
-    quat = np.take_along_axis(q, best[..., None, None], axis=-2)[..., 0, :]
-    quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
-    return np.where(quat[..., 3:4] < 0, -quat, quat)
-
-
-def pose_from_xyz_rpy(values) -> np.ndarray:
-    """(4, 4) transform of [x, y, z, roll, pitch, yaw] [m, rad] (URDF convention, as the arm
-    YAML's mounts): a camera pose, an extrinsic. ValueError unless 6 finite numbers with
-    angles in radians (|angle| <= 4 pi)."""
-    v = np.asarray(values, dtype=float).reshape(-1)
-    if v.shape != (6,) or not np.all(np.isfinite(v)):
-        raise ValueError(f"a pose is 6 finite numbers x y z [m] roll pitch yaw [rad], got {v.tolist()}")
-    if np.any(np.abs(v[3:]) > 4 * math.pi):
-        raise ValueError(f"angles must be in radians (|angle| <= 4 pi), got {v[3:].tolist()}: degrees?")
-    T = np.eye(4)
-    T[:3, :3] = rpy_to_matrix(v[3:])
-    T[:3, 3] = v[:3]
-    return T
-
-
-def so3_exp_quaternion(w) -> np.ndarray:
-    """Unit quaternion [x, y, z, w] (w >= 0) of exp(hat(w)) for one rotation vector w (3,)
-    [rad]: the rotation by |w| about w / |w|, in closed form without forming the matrix
-    (the tip orientation of a backbone at 1 kHz)."""
-    wx, wy, wz = (float(c) for c in w)
-    t = math.sqrt(wx * wx + wy * wy + wz * wz)
-    # sin(t/2) / t, by its series where the quotient loses digits (next term t^4 / 3840)
-    k = math.sin(0.5 * t) / t if t > 1e-4 else 0.5 - t * t / 48.0
-    c = math.cos(0.5 * t)
-    if c < 0:  # the same rotation with w >= 0, as matrix_to_quaternion gives it
-        k, c = -k, -c
-    return np.array([k * wx, k * wy, k * wz, c])
-
-
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(..., 4) quaternions [x, y, z, w] (normalised here) -> (..., 3, 3) rotation matrices;
-    a zero quaternion gives NaN."""
-    q = np.asarray(q, dtype=float)
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
-    x, y, z, w = np.moveaxis(q / np.where(n > 0, n, np.nan), -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
-        ],
-        axis=-2,
-    )
-
-
-# --- SE(2): the planar case of the paper's worked example -------------------------------
-
-
-def se2_exp(xi: np.ndarray) -> np.ndarray:
-    """(..., 3) planar twists [vx, vy, w] -> (..., 3, 3) homogeneous transforms."""
-    xi = np.asarray(xi, dtype=float)
-    vx, vy, w = xi[..., 0], xi[..., 1], xi[..., 2]
-    small = np.abs(w) < _SMALL_ANGLE
-    ws = np.where(small, 1.0, w)
-    a = np.where(small, 1.0 - w**2 / 6.0, np.sin(ws) / ws)  # sin w / w
-    b = np.where(small, w / 2.0 - w**3 / 24.0, (1.0 - np.cos(ws)) / ws)  # (1 - cos w) / w
-    out = np.zeros(xi.shape[:-1] + (3, 3))
-    c, s = np.cos(w), np.sin(w)
-    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = c, -s, s, c
-    out[..., 0, 2] = a * vx - b * vy
-    out[..., 1, 2] = b * vx + a * vy
-    out[..., 2, 2] = 1.0
-    return out
-
-
-def se2_adjoint(g: np.ndarray) -> np.ndarray:
-    """Ad_g of SE(2) for twists [vx, vy, w]: [[R, (y, -x)^T], [0, 1]]."""
-    g = np.asarray(g, dtype=float)
-    out = np.zeros(g.shape[:-2] + (3, 3))
-    out[..., :2, :2] = g[..., :2, :2]
-    out[..., 0, 2] = g[..., 1, 2]
-    out[..., 1, 2] = -g[..., 0, 2]
-    out[..., 2, 2] = 1.0
-    return out
-
-
-def se2_to_se3(g: np.ndarray) -> np.ndarray:
-    """Embed (..., 3, 3) planar transforms (x-y plane) into (..., 4, 4) SE(3)."""
-    g = np.asarray(g, dtype=float)
-    out = np.zeros(g.shape[:-2] + (4, 4))
-    out[..., :2, :2] = g[..., :2, :2]
-    out[..., :2, 3] = g[..., :2, 2]
-    out[..., 2, 2] = 1.0
-    out[..., 3, 3] = 1.0
     return out

@@ -211,64 +211,78 @@ def tags_from_dict(
         raise ConfigError(source, "tags.markers", "must be a non-empty list")
     specs, seen = [], set()
     for k, m in enumerate(markers):
-        field = f"tags.markers[{k}]"
-        m = mapping(m, source, field)
-        check_keys(m, {"id", "actuator", "s", "offset"}, {"id", "s"}, source, field)
-        tag_id = m["id"]
-        if isinstance(tag_id, bool) or not isinstance(tag_id, int) or not 0 <= tag_id <= INT32_MAX:
-            raise ConfigError(
-                source,
-                f"{field}.id",
-                f"must be an integer in [0, {INT32_MAX}] (int32 tag id), got {tag_id!r}",
-            )
-        if tag_id in seen:
-            raise ConfigError(source, f"{field}.id", f"duplicate tag id {tag_id}")
-        seen.add(tag_id)
-        s = number(m["s"], source, f"{field}.s")
-        if not 0.0 <= s <= n_sections:
-            what = (
-                "a normalised arc position in [0, 1]"
-                if n_sections == 1
-                else f"a whole-arm arc position in [0, {n_sections}] ({n_sections} sections)"
-            )
-            raise ConfigError(source, f"{field}.s", f"must be {what}, got {s!r}")
-        name = m.get("actuator")
-        index = None
-        if name is not None:
-            if name not in actuator_names:
-                raise ConfigError(
-                    source,
-                    f"{field}.actuator",
-                    f"unknown actuator {name!r} (actuators: {', '.join(actuator_names)})",
-                )
-            index = actuator_names.index(name)
-            if n_sections > 1:
-                k = actuator_sections[index]
-                if not k <= s <= k + 1:
-                    raise ConfigError(
-                        source,
-                        f"{field}.s",
-                        f"actuator {name!r} is in section {k} (from 0), whose whole-arm arc positions are "
-                        f"[{k}, {k + 1}]; got {s!r}",
-                    )
-        if "offset" in m:
-            offset = _offset(m["offset"], source, f"{field}.offset")
-        else:
-            offset = default if default is not None else _IDENTITY
-        specs.append(TagSpec(tag_id, index, name, s, offset))
+        spec = _marker(
+            m, f"tags.markers[{k}]", source, default, seen, actuator_names, actuator_sections, n_sections
+        )
+        seen.add(spec.id)
+        specs.append(spec)
     base = d.get("base")
     if base is not None:
-        if base not in seen:
-            raise ConfigError(
-                source, "tags.base", f"tag id {base!r} is not among the markers (ids: {sorted(seen)})"
-            )
-        s_base = next(t.s for t in specs if t.id == base)
-        if s_base != 0.0:
-            # Its base-frame pose must not depend on the twist, or it cannot align the camera.
-            raise ConfigError(
-                source, "tags.base", f"the base tag {base} must be at s = 0, got s = {s_base!r}"
-            )
+        _check_base(base, specs, seen, source)
     return TagLayout(tuple(specs), base)
+
+
+def _marker(
+    m: Any, field: str, source: str, default, seen: set[int], actuator_names, actuator_sections, n_sections
+):
+    """One marker of ``tags.markers`` as a TagSpec: its id (a new int32), arc position s,
+    actuator (one of ``actuator_names``, within its section on a multi-section arm) and
+    offset (its own, else the layout's ``default``, else the identity)."""
+    m = mapping(m, source, field)
+    check_keys(m, {"id", "actuator", "s", "offset"}, {"id", "s"}, source, field)
+    tag_id = m["id"]
+    if isinstance(tag_id, bool) or not isinstance(tag_id, int) or not 0 <= tag_id <= INT32_MAX:
+        raise ConfigError(
+            source,
+            f"{field}.id",
+            f"must be an integer in [0, {INT32_MAX}] (int32 tag id), got {tag_id!r}",
+        )
+    if tag_id in seen:
+        raise ConfigError(source, f"{field}.id", f"duplicate tag id {tag_id}")
+    s = number(m["s"], source, f"{field}.s")
+    if not 0.0 <= s <= n_sections:
+        what = (
+            "a normalised arc position in [0, 1]"
+            if n_sections == 1
+            else f"a whole-arm arc position in [0, {n_sections}] ({n_sections} sections)"
+        )
+        raise ConfigError(source, f"{field}.s", f"must be {what}, got {s!r}")
+    name = m.get("actuator")
+    index = None
+    if name is not None:
+        if name not in actuator_names:
+            raise ConfigError(
+                source,
+                f"{field}.actuator",
+                f"unknown actuator {name!r} (actuators: {', '.join(actuator_names)})",
+            )
+        index = actuator_names.index(name)
+        if n_sections > 1:
+            k = actuator_sections[index]
+            if not k <= s <= k + 1:
+                raise ConfigError(
+                    source,
+                    f"{field}.s",
+                    f"actuator {name!r} is in section {k} (from 0), whose whole-arm arc positions are "
+                    f"[{k}, {k + 1}]; got {s!r}",
+                )
+    if "offset" in m:
+        offset = _offset(m["offset"], source, f"{field}.offset")
+    else:
+        offset = default if default is not None else _IDENTITY
+    return TagSpec(tag_id, index, name, s, offset)
+
+
+def _check_base(base, specs, seen: set[int], source: str) -> None:
+    """ConfigError unless the base tag is one of the markers, at s = 0."""
+    if base not in seen:
+        raise ConfigError(
+            source, "tags.base", f"tag id {base!r} is not among the markers (ids: {sorted(seen)})"
+        )
+    s_base = next(t.s for t in specs if t.id == base)
+    if s_base != 0.0:
+        # Its base-frame pose must not depend on the twist, or it cannot align the camera.
+        raise ConfigError(source, "tags.base", f"the base tag {base} must be at s = 0, got s = {s_base!r}")
 
 
 def _load_muscle_field(m: Any, source: str, field: str, base_dir) -> MuscleSpec:

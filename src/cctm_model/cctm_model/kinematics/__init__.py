@@ -1,4 +1,5 @@
-"""The parts of an arm: the muscle's free contraction l(p) (muscle) and the backbone's geometry of a constant twist (backbone)."""
+"""The parts of an arm: the muscle's free contraction l(p) (muscle) and the backbone's
+geometry of a constant twist (backbone)."""
 
 from .backbone import (
     BackboneShape,

@@ -334,7 +334,34 @@ def settled(probe, topics, received: Callable[[], list]):
         probe.node.destroy_publisher(p)
 
 
+def read_lines(stream, lines: list):
+    """Collect ``stream``'s lines into ``lines`` from a daemon thread."""
+    thread = threading.Thread(target=lambda: lines.extend(iter(stream.readline, "")), daemon=True)
+    thread.start()
+    return thread
+
+
+def wait_for_line(lines: list, text: str, proc, timeout: float = 60.0):
+    """Wait until one of ``lines`` (read_lines) contains ``text`` or ``proc`` ends."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not any(text in line for line in lines) and proc.poll() is None:
+        time.sleep(0.05)
+    assert any(text in line for line in lines), "".join(lines)
+
+
+def bringup(tmp_path, *args, domain=None):
+    """(process, domain): cctm_sim_driver's bringup started with ``args`` on ``domain`` (a fresh
+    one by default), its logs under tmp_path/logs, stdout and stderr in one text pipe."""
+    domain = domain or next_domain_id()
+    cmd = [executable("cctm_sim_driver", "bringup"), "--log-dir", str(tmp_path / "logs"), *args]
+    proc = popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return proc, domain
+
+
 __all__ = [
+    "bringup",
+    "read_lines",
+    "wait_for_line",
     "Processes",
     "Probe",
     "settled",

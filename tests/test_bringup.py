@@ -6,7 +6,6 @@ import pty
 import select
 import signal
 import subprocess
-import sys
 import termios
 import threading
 import time
@@ -14,112 +13,19 @@ from pathlib import Path
 
 import pytest
 from helpers import ARMS, CONFIG
-from ros_harness import Probe, executable, kill_if_running, next_domain_id, popen, ros_env, wait_until
-
-
-class ProcUnreadable(RuntimeError):
-    """/proc could not be searched: an empty answer would mean nothing."""
-
-
-def _start_time(pid: str, proc: Path) -> str | None:
-    """Field 22 of /proc/<pid>/stat (start time in clock ticks): a pid with its start time
-    names one process, even after the pid is reused."""
-    try:
-        return (proc / pid / "stat").read_text().rpartition(")")[2].split()[19]
-    except (OSError, IndexError):
-        return None
-
-
-def _unreadable_now(proc: Path = Path("/proc")) -> set[tuple[str, str | None]]:
-    out = set()
-    for pid in os.listdir(proc):
-        if pid.isdigit():
-            try:
-                (proc / pid / "environ").read_bytes()
-            except (FileNotFoundError, ProcessLookupError):
-                pass
-            except OSError:
-                out.add((pid, _start_time(pid, proc)))
-    return out
-
-
-# Processes whose environment this session cannot read (here: pid 1, not dumpable) that
-# were running before it started: none of them is a process a test started.
-UNREADABLE_BEFORE = _unreadable_now()
-
-
-def scan_domain(domain_id: int, proc: Path = Path("/proc"), known_unreadable=None) -> dict[int, str]:
-    """{pid: command line} of the live processes (zombies excluded) this test run started
-    (ros_env: CCTM_TEST_RUN=<our pid>) with ROS_DOMAIN_ID=domain_id, the test process excepted.
-
-    A process that ends while it is being read is skipped (it is not running). One whose
-    environment cannot be read raises ProcUnreadable unless it was running, unreadable,
-    before this test session began (``known_unreadable``, default UNREADABLE_BEFORE), and so
-    is none of the tests' processes. A /proc that cannot be listed or does not show this
-    process (not a procfs) raises too: an absence check never passes because nothing could
-    be looked at."""
-    known = UNREADABLE_BEFORE if known_unreadable is None else known_unreadable
-    try:
-        entries = [e for e in os.listdir(proc) if e.isdigit()]
-    except OSError as exc:
-        raise ProcUnreadable(f"cannot list {proc}: {exc}") from exc
-    if str(os.getpid()) not in entries:
-        raise ProcUnreadable(f"{proc} does not show this process ({os.getpid()}): not a readable procfs")
-    # this run's processes only: another session's `make test` (its make and shell carry the
-    # ROS_DOMAIN_ID it was started with) may use an id inside this run's block
-    needles = (f"ROS_DOMAIN_ID={domain_id}".encode(), f"CCTM_TEST_RUN={os.getpid()}".encode())
-    found, unreadable = {}, []
-    for pid in entries:
-        if int(pid) == os.getpid():
-            continue
-        try:
-            env = (proc / pid / "environ").read_bytes().split(b"\0")
-            if all(n in env for n in needles) and alive(int(pid), proc):
-                found[int(pid)] = (
-                    (proc / pid / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-                )
-        except (FileNotFoundError, ProcessLookupError):
-            continue  # it ended meanwhile
-        except OSError as exc:
-            if (pid, _start_time(pid, proc)) not in known:
-                unreadable.append(f"{pid}: {exc}")
-    if unreadable:
-        raise ProcUnreadable(f"{len(unreadable)} processes in {proc} could not be read: {unreadable[:5]}")
-    return found
-
-
-def processes_on_domain(domain_id: int) -> list[str]:
-    """Command lines of live processes started with ROS_DOMAIN_ID=domain_id (see scan_domain)."""
-    return sorted(scan_domain(domain_id).values())
-
-
-def pids_on_domain(domain_id: int) -> set[int]:
-    """Pids of live processes (zombies excluded) started with ROS_DOMAIN_ID=domain_id."""
-    return set(scan_domain(domain_id))
-
-
-def children_of(pid: int) -> set[int]:
-    """Pids of the live processes whose parent is ``pid``."""
-    found = set()
-    for child in os.listdir("/proc"):
-        try:
-            stat = Path(f"/proc/{child}/stat").read_text()
-        except (OSError, ValueError):
-            continue
-        fields = stat.rpartition(")")[2].split()
-        if int(fields[1]) == pid and fields[0] != "Z":
-            found.add(int(child))
-    return found
-
-
-def alive(pid: int, proc: Path = Path("/proc")) -> bool:
-    """The process exists and is not a zombie (an orphan's zombie waits for whoever reaps)."""
-    try:
-        stat = (proc / str(pid) / "stat").read_text()
-    except OSError:
-        return False
-    return stat.rpartition(")")[2].split()[0] != "Z"
-
+from proc_scan import alive, children_of, pids_on_domain, processes_on_domain
+from ros_harness import (
+    Probe,
+    bringup,
+    executable,
+    kill_if_running,
+    next_domain_id,
+    popen,
+    read_lines,
+    ros_env,
+    wait_for_line,
+    wait_until,
+)
 
 NODE_NAMES = {"regulator_sim", "camera_sim", "model_node", "inverse_node"}
 
@@ -137,27 +43,6 @@ def running_programs(pid: int) -> set[str]:
     return names & (NODE_NAMES | {"fit_node", "cctm-bag"})
 
 
-def read_lines(stream, lines: list):
-    """Collect ``stream``'s lines into ``lines`` from a daemon thread."""
-    thread = threading.Thread(target=lambda: lines.extend(iter(stream.readline, "")), daemon=True)
-    thread.start()
-    return thread
-
-
-def wait_for_line(lines: list, text: str, proc, timeout: float = 60.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and not any(text in line for line in lines) and proc.poll() is None:
-        time.sleep(0.05)
-    assert any(text in line for line in lines), "".join(lines)
-
-
-def bringup(tmp_path, *args, domain=None):
-    domain = domain or next_domain_id()
-    cmd = [executable("cctm_sim_driver", "bringup"), "--log-dir", str(tmp_path / "logs"), *args]
-    proc = popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    return proc, domain
-
-
 def finish(proc, timeout):
     try:
         out, _ = proc.communicate(timeout=timeout)
@@ -166,40 +51,6 @@ def finish(proc, timeout):
         out, _ = proc.communicate()
         pytest.fail(f"bringup did not finish in {timeout} s:\n{out}")
     return out
-
-
-def test_the_domain_scan_finds_a_process_on_the_domain_and_refuses_to_answer_blind(tmp_path):
-    """The positive control of every `processes_on_domain(...) == []` below: a process
-    started on the domain is found (and no longer once it has ended), one on another domain
-    is not; a /proc that cannot be read is an error, never an empty answer."""
-    domain = next_domain_id()
-    sleeper = subprocess.Popen(["sleep", "60"], env=ros_env(domain))
-    other = subprocess.Popen(
-        ["sleep", "60"], env=ros_env(domain + 1000)
-    )  # not a valid domain: no node uses it
-    elsewhere = subprocess.Popen(["sleep", "61"], env={**ros_env(domain), "CCTM_TEST_RUN": "another run"})
-    try:
-        assert pids_on_domain(domain) == {sleeper.pid}
-        assert processes_on_domain(domain) == ["sleep 60 "]
-    finally:
-        for p in (sleeper, other, elsewhere):
-            p.kill()
-            p.wait(5)
-    assert processes_on_domain(domain) == []
-    with pytest.raises(ProcUnreadable, match="cannot list"):
-        scan_domain(domain, tmp_path / "no_proc")
-    fake = tmp_path / "proc"
-    (fake / "1").mkdir(parents=True)  # a directory that is not procfs: this process is not in it
-    with pytest.raises(ProcUnreadable, match="does not show this process"):
-        scan_domain(domain, fake)
-    me = fake / str(os.getpid())
-    me.mkdir()
-    (fake / "1" / "environ").mkdir()  # reading it fails (IsADirectoryError), not "ended meanwhile"
-    with pytest.raises(ProcUnreadable, match="1 processes in .* could not be read"):
-        scan_domain(domain, fake)
-    assert (
-        scan_domain(domain, fake, known_unreadable={("1", None)}) == {}
-    )  # unreadable before the session: not ours
 
 
 def test_scenario_runs_and_everything_stops(tmp_path):
@@ -740,75 +591,3 @@ def test_a_child_stuck_on_stop_has_its_stacks_logged_and_is_killed(tmp_path):
     assert "Timeout (" not in log, log
     assert not alive(stuck)
     assert processes_on_domain(domain) == [], out
-
-
-HARNESS_USER = """
-import sys
-sys.path.insert(0, sys.argv[1])
-from ros_harness import Processes
-from test_bringup import bringup, wait_for_line, read_lines
-from pathlib import Path
-
-procs = Processes(int(sys.argv[2]), "harness_user")
-sleeper = procs.run(["sleep", "600"], "sleeper")
-proc, _ = bringup(Path(sys.argv[3]), "--arm", sys.argv[4], domain=int(sys.argv[2]))
-lines = []
-read_lines(proc.stdout, lines)
-wait_for_line(lines, "all nodes up", proc)
-print(sleeper.pid, proc.pid, flush=True)
-sys.stdin.read()  # until killed
-"""
-
-
-def test_what_a_test_starts_dies_with_the_test_process(tmp_path):
-    """A test process killed outright (pytest under kill -9, a CI time-out) takes with it what
-    it started through the harness (Processes) and the bringups of these tests, and a bringup
-    so ended takes its children: nothing is left orphaned to pid 1."""
-    domain = next_domain_id()
-    user = popen(
-        [
-            sys.executable,
-            "-c",
-            HARNESS_USER,
-            str(Path(__file__).parent),
-            str(domain),
-            str(tmp_path),
-            str(ARMS / "planar_50mm.yaml"),
-        ],
-        env=ros_env(domain),
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    lines: list[str] = []
-    read_lines(user.stdout, lines)
-    started: set[int] = set()
-    try:
-        wait_until(
-            lambda: any(line.strip().replace(" ", "").isdigit() for line in lines) or user.poll() is not None,
-            90,
-            "the harness user to start a sleeper and a bringup",
-        )
-        sleeper, bringup_pid = (
-            int(x) for x in next(line for line in lines if line.strip().replace(" ", "").isdigit()).split()
-        )
-        started = {sleeper, bringup_pid, *children_of(bringup_pid)}
-        assert len(started) == 2 + 5 and all(alive(pid) for pid in started), (
-            started,
-            "".join(lines),
-        )  # the positive control
-        os.kill(user.pid, signal.SIGKILL)
-        user.wait(10)
-        wait_until(
-            lambda: not any(alive(pid) for pid in started),
-            30,
-            f"{sorted(started)} to die with the test process",
-        )
-    finally:
-        if user.poll() is None:
-            user.kill()
-            user.wait(5)
-        for pid in started:  # what a failing run left
-            if alive(pid):
-                os.kill(pid, signal.SIGKILL)

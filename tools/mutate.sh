@@ -38,8 +38,9 @@ set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # the default modules and the tests that run against them (the fast tests of the pure core)
-CORE="lie/se3 kinematics/muscle config/spec kinematics/backbone arm/single_section inverse/twist
-      estimation/tag_fit policy/pressure_set policy/setpoint_ramp policy/rate_limit"
+CORE="lie/se3 lie/so3 lie/se2 kinematics/muscle config/muscle config/arm config/files config/_fields
+      kinematics/backbone arm/single_section inverse/twist estimation/tag_fit estimation/extrinsic
+      estimation/backbone_fit policy/pressure_set policy/setpoint_ramp policy/rate_limit"
 CORE_TESTS="tests/test_lie.py tests/test_jacobians.py tests/test_muscle.py tests/test_config.py
             tests/test_backbone.py tests/test_arm.py tests/test_arm_equilibrium.py
             tests/test_fast_paths.py tests/test_input_types.py tests/test_statics.py

@@ -184,7 +184,8 @@ class Processes:
         for label, proc, log in self.procs:
             tail = log.read_text(errors="replace").splitlines()[-lines:] if log.exists() else []
             print(
-                f"----- {label} (pid {proc.pid}, exit {proc.returncode}), last {len(tail)} lines of {log.name}"
+                f"----- {label} (pid {proc.pid}, exit {proc.returncode}), last {len(tail)} lines of "
+                f"{log.name}"
             )
             print("\n".join(tail))
 

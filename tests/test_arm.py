@@ -298,7 +298,8 @@ def test_an_exactly_singular_arm_warns_once_with_the_rank_and_every_free_directi
         arm = planar_arm_without(shear=0.0)
     assert [w.category for w in caught] == [RankDeficiencyWarning]
     assert str(caught[0].message) == (
-        "arm 'planar': A is rank deficient (rank 2 of 6); unconstrained direction(s) vy, vz, wx, wy are set to zero by the pseudo-inverse"
+        "arm 'planar': A is rank deficient (rank 2 of 6); unconstrained direction(s) vy, vz, wx, wy are "
+        "set to zero by the pseudo-inverse"
     )
     xi = arm.twist_from_lengths([0.40, 0.42])
     assert xi[0] == pytest.approx(0.41, rel=1e-12) and np.all(xi[1:5] == 0.0)

@@ -248,10 +248,12 @@ def test_core_does_not_import_rclpy():
     """Every module of cctm_model outside ros/ imports without rclpy (the one-way import graph)."""
     code = (
         "import importlib, pkgutil, sys, cctm_model\n"
-        "names = [m.name for m in pkgutil.walk_packages(cctm_model.__path__, 'cctm_model.') if not m.name.startswith('cctm_model.ros')]\n"
+        "names = [m.name for m in pkgutil.walk_packages(cctm_model.__path__, 'cctm_model.') if not "
+        "m.name.startswith('cctm_model.ros')]\n"
         "assert len(names) > 10, names\n"
         "for n in names: importlib.import_module(n)\n"
-        "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py', 'cctm_model.ros'))\n"
+        "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py', "
+        "'cctm_model.ros'))\n"
         "assert not bad, f'imported: {bad}'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -63,7 +63,8 @@ def test_scenario_runs_and_everything_stops(tmp_path):
     scenario = tmp_path / "steps.yaml"
     scenario.write_text(
         "sequence:\n  - {hold: 0.05, pressures: {}}\n"
-        f"  - {{hold: 0.8, pressures: {{m1: {(p_min + p_max) / 2}}}}}\n  - {{hold: 0.8, pressures: {{m1: {p_max}}}}}\n"
+        f"  - {{hold: 0.8, pressures: {{m1: {(p_min + p_max) / 2}}}}}\n"
+        f"  - {{hold: 0.8, pressures: {{m1: {p_max}}}}}\n"
     )
     proc, domain = bringup(tmp_path, "--arm", str(ARMS / "planar_50mm.yaml"), "--scenario", str(scenario))
     out = finish(proc, 120)
@@ -579,8 +580,8 @@ def test_a_child_stuck_on_stop_has_its_stacks_logged_and_is_killed(tmp_path):
     out = "".join(lines)
     assert code == 1, out
     assert (
-        "inverse_node still running 10 s after being told to stop: its stacks (SIGUSR1) are in its log; killing it"
-        in out
+        "inverse_node still running 10 s after being told to stop: its stacks (SIGUSR1) are in its log; "
+        "killing it" in out
     ), out
     stopped = next(line for line in lines if "stopped (" in line)
     assert f"inverse_node={-signal.SIGKILL}" in stopped, stopped

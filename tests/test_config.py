@@ -829,12 +829,14 @@ TWO_BAD = [
     (
         "outside its section",
         [{"id": 1, "actuator": "a2", "s": 1.5}],
-        "two.yaml: tags.markers[0].s: actuator 'a2' is in section 0 (from 0), whose whole-arm arc positions are [0, 1]; got 1.5",
+        "two.yaml: tags.markers[0].s: actuator 'a2' is in section 0 (from 0), whose whole-arm arc "
+        "positions are [0, 1]; got 1.5",
     ),
     (
         "before its section",
         [{"id": 1, "actuator": "b1", "s": 0.5}],
-        "two.yaml: tags.markers[0].s: actuator 'b1' is in section 1 (from 0), whose whole-arm arc positions are [1, 2]; got 0.5",
+        "two.yaml: tags.markers[0].s: actuator 'b1' is in section 1 (from 0), whose whole-arm arc "
+        "positions are [1, 2]; got 0.5",
     ),
     (
         "beyond the arm",
@@ -853,7 +855,10 @@ def test_bad_tags_of_a_two_section_arm(label, markers, want):
 
 ALLOWED_ARM = "actuators, description, mass, muscle, name, tags, tip_mass"
 ALLOWED_MUSCLE = "axial_stiffness, contraction, description, name, source, stiffness"
-NAME_RULE = "must be a ROS name token, an ASCII letter then ASCII letters, digits or _ ([A-Za-z][A-Za-z0-9_]*, used in topic names)"
+NAME_RULE = (
+    "must be a ROS name token, an ASCII letter then ASCII letters, digits or _ "
+    "([A-Za-z][A-Za-z0-9_]*, used in topic names)"
+)
 M = "arm.yaml (muscle)"
 
 ARM_ERRORS = [
@@ -994,7 +999,8 @@ ARM_ERRORS = [
     (
         "helix a quarter turn",
         edited(ARM, (("actuators", 1, "helix_angle"), math.pi / 2)),
-        "arm.yaml: actuators[1].helix_angle: must be in radians with |helix_angle| < pi/2, got 1.5707963267948966",
+        "arm.yaml: actuators[1].helix_angle: must be in radians with |helix_angle| < pi/2, got "
+        "1.5707963267948966",
     ),
     (
         "helix steeper",
@@ -1135,7 +1141,8 @@ ARM_ERRORS = [
     (
         "contraction unknown key",
         edited(ARM, (("muscle", "contraction", "order"), 5)),
-        f"{M}: contraction.order: unknown key (allowed: coefficients, model, pressure_range, pressure_scale, source)",
+        f"{M}: contraction.order: unknown key (allowed: coefficients, model, pressure_range, "
+        "pressure_scale, source)",
     ),
     (
         "contraction without coefficients",
@@ -1180,7 +1187,8 @@ ARM_ERRORS = [
     (
         "empty range",
         edited(ARM, (("muscle", "contraction", "pressure_range"), [1e5, 1e5])),
-        f"{M}: contraction.pressure_range: must be [p_min, p_max] with p_max > p_min, got [100000.0, 100000.0]",
+        f"{M}: contraction.pressure_range: must be [p_min, p_max] with p_max > p_min, got [100000.0, "
+        "100000.0]",
     ),
     (
         "reversed range",
@@ -1277,7 +1285,8 @@ ARM_ERRORS = [
     (
         "id above int32",
         edited(ARM, (("tags",), {"markers": [{"id": 2**31, "s": 0.0}]})),
-        f"arm.yaml: tags.markers[0].id: must be an integer in [0, {INT32_MAX}] (int32 tag id), got 2147483648",
+        f"arm.yaml: tags.markers[0].id: must be an integer in [0, {INT32_MAX}] (int32 tag id), got "
+        "2147483648",
     ),
     (
         "duplicate id",
@@ -1430,12 +1439,14 @@ SECTION_ERRORS = [
     (
         "one section",
         edited(TWO, (("sections",), TWO["sections"][:1])),
-        "two.yaml: sections: must be a list of 2 or more sections (a one-section arm uses the single-section form: muscle and actuators at the top level)",
+        "two.yaml: sections: must be a list of 2 or more sections (a one-section arm uses the "
+        "single-section form: muscle and actuators at the top level)",
     ),
     (
         "sections a mapping",
         edited(TWO, (("sections",), {"a": 1, "b": 2, "c": 3})),
-        "two.yaml: sections: must be a list of 2 or more sections (a one-section arm uses the single-section form: muscle and actuators at the top level)",
+        "two.yaml: sections: must be a list of 2 or more sections (a one-section arm uses the "
+        "single-section form: muscle and actuators at the top level)",
     ),
     (
         "section not a mapping",
@@ -1500,7 +1511,8 @@ SECTION_ERRORS = [
     (
         "actuator name taken in another section",
         edited(TWO, (("sections", 1, "actuators", 0, "name"), "a2")),
-        "two.yaml: sections[1].actuators[0].name: duplicate actuator name 'a2' (names are unique across the arm)",
+        "two.yaml: sections[1].actuators[0].name: duplicate actuator name 'a2' (names are unique across "
+        "the arm)",
     ),
     (
         "link not a mapping",
@@ -1665,7 +1677,8 @@ def test_an_install_without_configs_says_none_are_installed(tmp_path, monkeypatc
     monkeypatch.chdir(tmp_path)
     assert installed_configs() == []
     assert message(resolve_config, "helical_50mm") == (
-        f"helical_50mm: <file>: no file of this name and no installed arm config 'helical_50mm' in {share / 'config' / 'arms'} (installed: none)"
+        "helical_50mm: <file>: no file of this name and no installed arm config 'helical_50mm' in "
+        f"{share / 'config' / 'arms'} (installed: none)"
     )
 
 
@@ -1676,7 +1689,8 @@ def test_an_unknown_name_lists_the_installed_arms(tmp_path, monkeypatch):
         sorted(p.stem for p in ARMS.glob("*.yaml"))
     )  # the repository's arms, installed by make build
     assert message(resolve_config, "helical_5mm") == (
-        f"helical_5mm: <file>: no file of this name and no installed arm config 'helical_5mm' in {share / 'config' / 'arms'} (installed: {names})"
+        "helical_5mm: <file>: no file of this name and no installed arm config 'helical_5mm' in "
+        f"{share / 'config' / 'arms'} (installed: {names})"
     )
 
 
@@ -1726,7 +1740,8 @@ def test_an_unknown_package_names_the_index_it_searched(tmp_path, monkeypatch):
         package_share("no_such_pkg")
     assert str(err.value) == f"ROS package 'no_such_pkg' is not installed (AMENT_PREFIX_PATH={tmp_path})"
     assert message(resolve_config, "package://no_such_pkg/a.yaml") == (
-        f"package://no_such_pkg/a.yaml: <file>: ROS package 'no_such_pkg' is not installed (AMENT_PREFIX_PATH={tmp_path})"
+        "package://no_such_pkg/a.yaml: <file>: ROS package 'no_such_pkg' is not installed "
+        f"(AMENT_PREFIX_PATH={tmp_path})"
     )
 
 
@@ -1740,7 +1755,8 @@ def test_without_an_index_a_name_says_what_is_missing(tmp_path, monkeypatch):
     assert installed_configs() == []
     assert (
         message(resolve_config, "helical_50mm")
-        == f"helical_50mm: <file>: no file of this name, and no installed arm config: ROS package 'cctm_model' is not installed ({hint})"
+        == "helical_50mm: <file>: no file of this name, and no installed arm config: ROS package "
+        f"'cctm_model' is not installed ({hint})"
     )
 
 
@@ -1805,7 +1821,8 @@ def test_muscle_with_parameters_keeps_what_it_is_not_given():
 BAD_PARAMETERS = [
     (
         {"foo": 1.0, "bending": 1.0, "bar": 2.0},
-        "unknown muscle parameter(s) 'foo', 'bar' (choose from bending, shear, torsion, length_scale, axial_stiffness)",
+        "unknown muscle parameter(s) 'foo', 'bar' (choose from bending, shear, torsion, length_scale, "
+        "axial_stiffness)",
     ),
     ({"bending": 0.0}, "bending must be finite and > 0, got 0.0"),
     ({"shear": math.nan}, "shear must be finite and > 0, got nan"),

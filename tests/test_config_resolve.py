@@ -20,7 +20,10 @@ from cctm_model.config import installed_configs, load_muscle, package_share, res
 
 SHARE = package_share("cctm_model")
 PKG_HELICAL = "package://cctm_model/config/arms/helical_50mm.yaml"
-BAD_NAME = 'name: bad\nmuscle: package://cctm_model/config/muscle.yaml\nactuators:\n  - {name: "m\u00fc", radius: 0.02, angle: 0.0}\n'
+BAD_NAME = (
+    "name: bad\nmuscle: package://cctm_model/config/muscle.yaml\n"
+    'actuators:\n  - {name: "m\u00fc", radius: 0.02, angle: 0.0}\n'
+)
 
 
 def test_make_build_installs_config_with_its_layout():
@@ -49,7 +52,8 @@ def test_a_muscle_by_name_and_an_arm_whose_muscle_is_a_package_path(tmp_path, mo
     assert load_muscle("muscle").source == str(SHARE / "config" / "muscle.yaml")
     arm = tmp_path / "arm.yaml"
     arm.write_text(
-        "name: a\nmuscle: package://cctm_model/config/muscle.yaml\nactuators:\n  - {name: m1, radius: 0.02, angle: 0.0}\n  - {name: m2, radius: 0.02, angle: 3.14}\n"
+        "name: a\nmuscle: package://cctm_model/config/muscle.yaml\nactuators:\n"
+        "  - {name: m1, radius: 0.02, angle: 0.0}\n  - {name: m2, radius: 0.02, angle: 3.14}\n"
     )
     assert ArmModel.from_yaml(arm).spec.muscle.source == str(SHARE / "config" / "muscle.yaml")
     assert ArmModel.from_yaml(ARMS / "spatial_50mm.yaml").with_muscle("muscle").spec.muscle.source == str(
@@ -102,7 +106,8 @@ def test_unresolvable_references_name_the_reference(ref, problem, more):
 def test_an_unresolvable_muscle_reference_names_the_arm_file_and_field(tmp_path):
     arm = tmp_path / "arm.yaml"
     arm.write_text(
-        "name: a\nmuscle: package://no_such_pkg/muscle.yaml\nactuators:\n  - {name: m1, radius: 0.02, angle: 0.0}\n"
+        "name: a\nmuscle: package://no_such_pkg/muscle.yaml\n"
+        "actuators:\n  - {name: m1, radius: 0.02, angle: 0.0}\n"
     )
     with pytest.raises(ConfigError) as err:
         ArmModel.from_yaml(arm)
@@ -114,7 +119,10 @@ def test_without_the_ament_index_a_name_says_what_is_missing(tmp_path, monkeypat
     monkeypatch.delenv("AMENT_PREFIX_PATH")
     with pytest.raises(
         ConfigError,
-        match=r"^helical_50mm: <file>: no file of this name, and no installed arm config: .*AMENT_PREFIX_PATH is not set",
+        match=(
+            r"^helical_50mm: <file>: no file of this name, and no installed arm config: "
+            r".*AMENT_PREFIX_PATH is not set"
+        ),
     ):
         ArmModel.from_yaml("helical_50mm")
     assert installed_configs("arm") == []

@@ -128,7 +128,8 @@ def test_env_sh_sets_up_a_shell():
             "bash",
             "-c",
             f"set -u; source {REPO / 'env.sh'} && command -v model_node bringup cctm-bag && "
-            "python -c 'import rclpy, cctm_model, cctm_msgs.msg; print(\"ok\")' && echo $ROS_AUTOMATIC_DISCOVERY_RANGE",
+            "python -c 'import rclpy, cctm_model, cctm_msgs.msg; print(\"ok\")' && echo "
+            "$ROS_AUTOMATIC_DISCOVERY_RANGE",
         ],
         env=env,
         capture_output=True,

@@ -968,17 +968,20 @@ def test_fit_tags_error_messages_name_the_input(helical_arm):
         (
             ([7, 8], poses[[1, 2]]),
             {},
-            "the base tag 6 is not in the capture (ids: [7, 8]), so the camera frame cannot be aligned; pass base_transform",
+            "the base tag 6 is not in the capture (ids: [7, 8]), so the camera frame cannot be aligned; "
+            "pass base_transform",
         ),
         (
             ([6, 7, 30], poses[[0, 1, 4]]),
             {},
-            "a twist from tag positions needs at least 2 known tag(s) with s > 0 besides the base tag, got 1 (ids [6, 7, 30])",
+            "a twist from tag positions needs at least 2 known tag(s) with s > 0 besides the base tag, "
+            "got 1 (ids [6, 7, 30])",
         ),
         (
             ([6, 30], poses[[0, 4]]),
             {"orientations": True},
-            "a twist from tag positions and orientations needs at least 1 known tag(s) with s > 0 besides the base tag, got 0 (ids [6, 30])",
+            "a twist from tag positions and orientations needs at least 1 known tag(s) with s > 0 "
+            "besides the base tag, got 0 (ids [6, 30])",
         ),
     ]
     for args, kwargs, message in cases:
@@ -989,7 +992,8 @@ def test_fit_tags_error_messages_name_the_input(helical_arm):
         FitError,
         match="^"
         + re.escape(
-            f"arm {nobase.name!r}: poses in the camera frame need a base_transform, or a base tag in the layout ('tags.base')"
+            f"arm {nobase.name!r}: poses in the camera frame need a base_transform, or a base tag in the "
+            "layout ('tags.base')"
         )
         + "$",
     ):
@@ -1051,8 +1055,9 @@ def test_the_base_tag_aligns_the_camera_wherever_it_is_listed():
 def test_the_robust_fit_drops_outliers_only_while_enough_tags_are_left(helical_arm):
     """Base frame, the helical arm (positions: two tags with s > 0 needed). With an outlier
     threshold of 0 every tag is an outlier: the worst is dropped, one at a time, until exactly
-    two with s > 0 are left (which the fit then meets to ~1e-12 m, not exactly). A tag with s > 0 off by 10 cm stays when it is one
-    of the last two; an s = 0 tag off is dropped whatever is left."""
+    two with s > 0 are left (which the fit then meets to ~1e-12 m, not exactly). A tag with s > 0
+    off by 10 cm stays when it is one of the last two; an s = 0 tag off is dropped whatever is
+    left."""
     arm = helical_arm
     rng = np.random.default_rng(48)
     xi = arm.equilibrium_twist([90e3, 150e3, 60e3])

@@ -130,12 +130,14 @@ def required_keys(package: str) -> dict[str, set[str]]:
         else:
             dists = [d for d in distributions.get(module, []) if not d.startswith("ros-")]
             assert dists, (
-                f"{module} (imported by {sorted(files)}) is neither a ROS package nor an installed distribution"
+                f"{module} (imported by {sorted(files)}) is neither a ROS package nor an installed "
+                "distribution"
             )
             dist = dists[0]
             key = ROSDEP_KEYS.get(dist) or ROSDEP_KEYS.get(VIA.get(dist, ""))
             assert key, (
-                f"no rosdep key known for distribution {dist} (module {module}, imported by {sorted(files)}): add it to ROSDEP_KEYS"
+                f"no rosdep key known for distribution {dist} (module {module}, imported by "
+                f"{sorted(files)}): add it to ROSDEP_KEYS"
             )
         need.setdefault(key, set()).update(files)
     return need

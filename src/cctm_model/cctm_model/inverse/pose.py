@@ -377,12 +377,7 @@ def solve_pressures_for_pose(
     tol_p = _tolerance(position_tolerance, "position_tolerance")
     tol_r = _tolerance(orientation_tolerance, "orientation_tolerance")
     p_min, p_max = _limits(arm, limits)
-    n = arm.n_actuators
-    if initial is not None:
-        initial = np.asarray(initial, dtype=float)
-        if initial.shape != (n,) or not np.all(np.isfinite(initial)):
-            raise ValueError(f"initial must be {n} finite pressures [Pa], got {initial.tolist()}")
-        initial = np.clip(initial, p_min, p_max)
+    initial = _initial(initial, arm.n_actuators, p_min, p_max)
     length = _length_scale(arm)
     problem = _Problem(arm, position, rotation, w, length, (p_min, p_max))
 
@@ -411,14 +406,29 @@ def solve_pressures_for_pose(
     state, _, _ = problem.evaluate(x)  # of the clipped pressures (memoised)
     pos, ori, pos_w, ori_w = problem.errors(state)
     feasible = bool(pos_w <= tol_p and ori_w <= tol_r)
-    what = f"position error {pos:.3g} m" + ("" if rotation is None else f", orientation error {ori:.3g} rad")
-    if feasible:
-        message = f"target reached ({what})"
-    else:
-        message = f"target not reachable: the closest reachable tip has {what} (best of {runs} starts)"
-        at_limit = [
-            name for name, p in zip(arm.actuator_names, pressures.tolist()) if p <= p_min or p >= p_max
-        ]
-        if at_limit:
-            message += f"; at pressure limit: {', '.join(at_limit)}"
+    message = _message(arm, feasible, pos, None if rotation is None else ori, runs, pressures, p_min, p_max)
     return PoseSolution(pressures, state[1], pos, ori, feasible, message, iterations, runs)
+
+
+def _initial(initial, n: int, p_min, p_max):
+    """The warm start's pressures (n,) [Pa] clipped into the limits, or None; ValueError
+    unless they are n finite numbers."""
+    if initial is None:
+        return None
+    initial = np.asarray(initial, dtype=float)
+    if initial.shape != (n,) or not np.all(np.isfinite(initial)):
+        raise ValueError(f"initial must be {n} finite pressures [Pa], got {initial.tolist()}")
+    return np.clip(initial, p_min, p_max)
+
+
+def _message(arm, feasible: bool, pos: float, ori, runs: int, pressures, p_min, p_max) -> str:
+    """The solution's message: the errors (position [m], orientation [rad] unless None), and
+    for an unreachable target the starts tried and the actuators at a pressure limit."""
+    what = f"position error {pos:.3g} m" + ("" if ori is None else f", orientation error {ori:.3g} rad")
+    if feasible:
+        return f"target reached ({what})"
+    message = f"target not reachable: the closest reachable tip has {what} (best of {runs} starts)"
+    at_limit = [name for name, p in zip(arm.actuator_names, pressures.tolist()) if p <= p_min or p >= p_max]
+    if at_limit:
+        message += f"; at pressure limit: {', '.join(at_limit)}"
+    return message

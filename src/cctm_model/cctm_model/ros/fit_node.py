@@ -77,13 +77,7 @@ class FitNode(Node):
             "[m] RMS tag residual above which the fit is reported as a WARN.",
             range_=(0.0, 10.0),
         )
-        diag_period = params.declare(
-            self,
-            "diagnostics_period",
-            1.0,
-            "Period [s] of /diagnostics (also sent on a level change).",
-            range_=(0.05, 60.0),
-        )
+        diag_period = params.declare_diagnostics_period(self)
         validators = {
             "camera_to_base": lambda v: params.reason(pose_from_xyz_rpy, v) if len(v) else None,
             "base_frame_id": topics.frame_id_problem,

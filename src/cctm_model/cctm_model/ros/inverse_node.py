@@ -198,13 +198,7 @@ class InverseNode(Node):
             "Tip orientation error [rad] up to which a pose target counts as reached.",
             range_=(0.0, 3.2),
         )
-        self._diag_period = params.declare(
-            self,
-            "diagnostics_period",
-            1.0,
-            "Period [s] of /diagnostics (also sent on a level change).",
-            range_=(0.05, 60.0),
-        )
+        self._diag_period = params.declare_diagnostics_period(self)
         return gravity, tip_mass, load_validators
 
     def _create_interfaces(self, setpoint_topics: list[str]) -> None:

@@ -170,13 +170,7 @@ class ModelNode(Node):
         gravity, tip_mass, load_validators = params.declare_load(
             self, arm, "non-zero: publish the loaded equilibrium, zero: the paper's unloaded model."
         )
-        diag_period = params.declare(
-            self,
-            "diagnostics_period",
-            1.0,
-            "Period [s] of /diagnostics (also sent on a level change).",
-            range_=(0.05, 60.0),
-        )
+        diag_period = params.declare_diagnostics_period(self)
         validators = {"frame_id": topics.frame_id_problem, **load_validators}
         if arm.n_sections > 1:  # the loaded model covers single-section arms only
             validators["gravity"] = lambda g: (

@@ -222,7 +222,8 @@ def declare_arm(node: Node, *, multi_section: bool = False):
     for w in caught:
         node.get_logger().warning(str(w.message))
     if arm.n_sections > 1:
-        sections = f"arm {arm.name!r} ({path}) has {arm.n_sections} sections ({', '.join(s.name for s in arm.sections)})"
+        names = ", ".join(s.name for s in arm.sections)
+        sections = f"arm {arm.name!r} ({path}) has {arm.n_sections} sections ({names})"
         if not multi_section:
             raise StartupError(f"{sections}: {node.get_name()} supports single-section arms only")
         try:
@@ -257,6 +258,17 @@ def declare_load(node: Node, arm, what: str) -> tuple[list[float], float, dict[s
     return gravity, tip_mass, {"gravity": gravity_problem}
 
 
+def declare_diagnostics_period(node: Node) -> float:
+    """The ``diagnostics_period`` [s] every node declares: how often /diagnostics goes out."""
+    return declare(
+        node,
+        "diagnostics_period",
+        1.0,
+        "Period [s] of /diagnostics (also sent on a level change).",
+        range_=(0.05, 60.0),
+    )
+
+
 def gravity_problem(g) -> str | None:
     """The reason a gravity parameter value is not 3 finite values, or None."""
     if len(g) != 3 or not all(math.isfinite(x) for x in g):
@@ -272,6 +284,7 @@ def regulator_topics(arm, kind: str, topics=(), parameter: str = "") -> list[str
         return default_regulator_topics(arm.actuator_names, kind)
     if len(topics) != arm.n_actuators:
         raise StartupError(
-            f"{parameter} has {len(topics)} entries but arm {arm.name!r} has {arm.n_actuators} actuators ({', '.join(arm.actuator_names)})"
+            f"{parameter} has {len(topics)} entries but arm {arm.name!r} has {arm.n_actuators} actuators "
+            f"({', '.join(arm.actuator_names)})"
         )
     return list(topics)

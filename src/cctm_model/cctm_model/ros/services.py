@@ -101,7 +101,8 @@ class ResponseResender:
         now = self._clock()
         self._held.append(_Held(srv, response, header, now, now + self._first_retry))
         self._node.get_logger().warn(
-            f"{srv.srv_name}: the caller's response reader is not discovered yet; holding the response to send it again"
+            f"{srv.srv_name}: the caller's response reader is not discovered yet; holding the response "
+            "to send it again"
         )
         if self._timer.is_canceled():
             self._timer.reset()
@@ -123,15 +124,17 @@ class ResponseResender:
             elif late >= self._give_up_after:
                 lost += 1
                 self._node.get_logger().error(
-                    f"{h.srv.srv_name}: response dropped after {h.attempts} attempts over {late:.1f} s: the caller's "
-                    "response reader was never discovered (incompatible QoS, or the caller has gone)"
+                    f"{h.srv.srv_name}: response dropped after {h.attempts} attempts over {late:.1f} s: "
+                    "the caller's response reader was never discovered (incompatible QoS, or the caller "
+                    "has gone)"
                 )
             else:
                 h.next_try = min(
                     now + self._first_retry * 2 ** (h.attempts - 1), h.first_sent + self._give_up_after
                 )
                 keep.append(h)
-        # held first, counters after: whoever reads a count from another thread finds that response gone from held
+        # held first, counters after: whoever reads a count from another thread finds that
+        # response gone from held
         self._held = keep
         self.resent += resent
         self.lost += lost

@@ -1,7 +1,8 @@
 # cctm workspace. `make test` from a fresh clone installs everything it needs:
 #   venv   .venv from requirements.lock.txt (skipped when its stamp matches)
 #   build  colcon build of src/ into install/
-#   test   pytest tests/ with the install overlay sourced, ROS discovery on loopback,
+#   lint   ruff check and ruff format --check over the tree (pyproject.toml configures them)
+#   test   lint, then pytest tests/ with the install overlay sourced, ROS discovery on loopback,
 #          a random ROS_DOMAIN_ID in 1..101 (unless ROS_DOMAIN_ID is set)
 #   demo   python -m cctm_sim_driver.demo [--arm $(ARM)]: the live suite, recorded and evaluated
 #   demo-offline  python -m cctm_model.cli.sweep: every arm swept, table and PNG, no ROS graph
@@ -30,7 +31,7 @@ else
 COLCON_EVENTS := --event-handlers console_cohesion+ status- desktop_notification- terminal_title-
 endif
 
-.PHONY: all venv build test demo demo-offline soak sample-bags clean distclean
+.PHONY: all venv build lint test demo demo-offline soak sample-bags clean distclean
 
 all: build
 
@@ -45,7 +46,11 @@ build: venv
 	  env -u COLCON_PREFIX_PATH CMAKE_PREFIX_PATH="$(VENV)" AMENT_PREFIX_PATH="$(VENV)" \
 	  flock "$(ROOT)/.build.lock" colcon build --base-paths src --metas ./colcon.meta $(COLCON_EVENTS) $(COLCON_ARGS)
 
-test: venv build
+# ruff from the venv (pinned in requirements.lock.txt); a finding fails the target.
+lint: venv
+	@cd "$(ROOT)" && "$(VENV)/bin/ruff" check . && "$(VENV)/bin/ruff" format --check .
+
+test: venv build lint
 	@cd "$(ROOT)" && \
 	  export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST && \
 	  export ROS_DOMAIN_ID="$${ROS_DOMAIN_ID:-$$(( RANDOM % 101 + 1 ))}" && \

@@ -16,7 +16,9 @@ With ``use_loaded_model`` and a non-zero ``gravity`` the targets are tips of the
 (cctm_model.inverse.solve_pressures_loaded), else of the paper's unloaded model.
 
 The node is wiring: the ramp policy is cctm_model.policy.setpoint_ramp.SetpointRamp, the request
-checks are the core's (solve_pressures and cctm_model.inverse.check_weights).
+checks are the core's (solve_pressures and cctm_model.inverse.check_weights). Its ~480 lines
+are one node's: 15 declared parameters, two services and three request topics, each answered
+with diagnostics.
 """
 
 from __future__ import annotations

@@ -6,9 +6,10 @@
 # mutant with MUTANT_UNDER_TEST naming it. The trampoline compares the mutant's module
 # (derived from its file path) with the function's __module__, so the file path must read as
 # the module name the tests import: `cctm_model/lie/se3.py` for `cctm_model.lie.se3` (and the
-# mutants are named after it: `cctm_model.lie.se3.x_so3_log__mutmut_1`). In this repository the
+# mutants are named after it: `cctm_model.lie.se3.x_se3_log__mutmut_1`). In this repository the
 # package sits at src/cctm_model/cctm_model (mutmut would call it `cctm_model.cctm_model.lie.se3`
-# and no mutant would ever be switched on) and the tests import the colcon install overlay. So the run happens in a scratch workspace, made anew each time:
+# and no mutant would ever be switched on) and the tests import the colcon install overlay.
+# So the run happens in a scratch workspace, made anew each time:
 #   $MUTATE_DIR/cctm_model/  copy of src/cctm_model/cctm_model (mutmut's source_paths)
 #   $MUTATE_DIR/tests/       copy of tests/ (mutmut copies it on into mutants/)
 #   $MUTATE_DIR/config/      copy of config/ (the tests read <folder above tests/>/config)
@@ -39,7 +40,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # the default modules and the tests that run against them (the fast tests of the pure core)
 CORE="lie/se3 lie/so3 lie/se2 kinematics/muscle config/muscle config/arm config/files config/_fields
-      kinematics/backbone arm/single_section inverse/twist estimation/tag_fit estimation/extrinsic
+      kinematics/backbone arm/single_section arm/base inverse/twist estimation/tag_fit estimation/extrinsic
       estimation/backbone_fit policy/pressure_set policy/setpoint_ramp policy/rate_limit"
 CORE_TESTS="tests/test_lie.py tests/test_jacobians.py tests/test_muscle.py tests/test_config.py
             tests/test_backbone.py tests/test_arm.py tests/test_arm_equilibrium.py

@@ -27,11 +27,9 @@ from __future__ import annotations
 
 import math
 import sys
-from functools import partial
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 
 from cctm_model.lie.se3 import pose_from_xyz_rpy
@@ -39,47 +37,35 @@ from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
 from cctm_model.ros.convert import poses_from_matrices
 from cctm_model.ros.runtime import StartupError, run_node, set_timer_rate
-from cctm_model.topics import (
-    CAMERA_TAGS,
-    PRESSURE,
-    arm_base_frame,
-    camera_frame,
-    frame_id_problem,
-    gauge_from_absolute,
-)
+from cctm_model.topics import CAMERA_TAGS, PRESSURE, camera_frame, frame_id_problem, gauge_from_absolute
 from cctm_msgs.msg import TagObservations
 
-from . import sim_params
+from . import camera_params, sim_params
+from .camera_params import (
+    DEFAULT_CAMERA_POSE,
+    LAYOUT_DEFAULTS,
+    MAX_GRAVITY,
+    MAX_HYSTERESIS,
+    TRUTH_PARAMETERS,
+    check_arc_positions,
+    check_bending,
+    check_camera_pose,
+    check_gravity,
+    plain,
+)
 from .sim_params import INT32_MAX
-from .truth import DEFAULT_TAG_ARC_POSITIONS, TruthModel, capture_tags, sample_tags
+from .truth import TruthModel, capture_tags, sample_tags
+
+__all__ = ["CameraSim", "DEFAULT_CAMERA_POSE", "DIAGNOSTICS_PERIOD", "MAX_GRAVITY", "MAX_HYSTERESIS", "main"]
 
 DIAGNOSTICS_PERIOD = 1.0  # [s]
-MAX_GRAVITY = 1000.0  # [m/s^2]: 100 g, far beyond any rig; larger is a typo
-MAX_HYSTERESIS = 0.1  # [m]: a quarter of a muscle's length; larger is a typo
-# Beside the arm at mid-length, 0.6 m away on the base +z side, where every shipped layout
-# mounts its tags, looking along -z (optical frame: z forward, x along the arm).
-DEFAULT_CAMERA_POSE = (0.2, 0.0, 0.6, math.pi, 0.0, 0.0)  # x y z [m], roll pitch yaw [rad]
-# Options that only a tag layout uses, and their defaults (warned about when set without one).
-# (camera_frame_id's default, <ns>/camera, depends on the namespace: added per node.)
-_LAYOUT_DEFAULTS = {
-    "camera_pose": list(DEFAULT_CAMERA_POSE),
-    "dropout_probability": 0.0,
-    "outlier_probability": 0.0,
-    "outlier_distance": 0.1,
-}
 
 
-# One rule for a camera pose: the core's conversion refuses what it cannot use.
-_CHECK_CAMERA_POSE = partial(params.reason, pose_from_xyz_rpy)
-
-
-class CameraSim(Node):
+class CameraSim(sim_params.ArmSimNode):
     NODE_NAME = "camera_sim"
 
     def __init__(self, **kwargs):
-        super().__init__(self.NODE_NAME, **kwargs)
-        self.arm = params.declare_arm(self, multi_section=True)
-        self.names = self.arm.actuator_names
+        super().__init__(**kwargs)
         self.layout = self.arm.tags
         if self.layout is None and self.arm.n_sections > 1:
             raise StartupError(
@@ -87,12 +73,11 @@ class CameraSim(Node):
                 "camera_sim needs a tags: section in the file of a multi-section arm"
             )
         rate = params.declare(self, "rate", 30.0, "Camera frame rate [Hz]", range_=(1.0, 1000.0))
-        # With a layout, the defaults are the layout's own, so reading them tells the truth.
+        arc, ids = camera_params.declare_tag_parameters(self, self.layout)
         layout_s = None if self.layout is None else [m.s for m in self.layout.markers]
-        arc, ids = self._declare_tag_parameters(layout_s)
-        layout_defaults = {**_LAYOUT_DEFAULTS, "camera_frame_id": camera_frame(self.get_namespace())}
-        self._declare_frame_parameters(layout_defaults["camera_frame_id"])
-        self._declare_truth_parameters()
+        layout_defaults = {**LAYOUT_DEFAULTS, "camera_frame_id": camera_frame(self.get_namespace())}
+        camera_params.declare_frame_parameters(self, layout_defaults["camera_frame_id"])
+        camera_params.declare_truth_parameters(self)
         seed = sim_params.declare_seed(self, "localisation")
         self.atmosphere = sim_params.declare_atmospheric_pressure(self, "the model gauge")
 
@@ -109,146 +94,19 @@ class CameraSim(Node):
 
     # --- start-up -------------------------------------------------------------------------
 
-    def _declare_tag_parameters(self, layout_s: list[float] | None) -> tuple[list[float], list[int]]:
-        """rate aside, the tags and their noise; -> (tag_arc_positions, tag_ids)."""
-        arc = params.declare(
-            self,
-            "tag_arc_positions",
-            layout_s or list(DEFAULT_TAG_ARC_POSITIONS),
-            "Normalised arc position s in [0, 1] of each tag on the backbone (arms without a tag "
-            "layout; with one: the layout's, fixed)",
-            array_of=float,
-            read_only=True,
-        )
-        ids = params.declare(
-            self,
-            "tag_ids",
-            [] if self.layout is None else self.layout.ids,
-            "Tag id of each tag (int32, unique), one per tag_arc_positions entry; empty = 0 .. k-1 "
-            "(with a tag layout: the layout's, fixed)",
-            array_of=int,
-        )
-        params.declare(
-            self,
-            "position_noise",
-            0.01,
-            "Tag localisation error, 1 sigma per axis [m], in the frame of the poses",
-            range_=(0.0, 1.0),
-        )
-        params.declare(
-            self,
-            "orientation_noise",
-            0.02,
-            "Tag orientation error, 1 sigma angle about a random axis [rad]",
-            range_=(0.0, math.pi),
-        )
-        return arc, ids
-
-    def _declare_frame_parameters(self, camera_frame_default: str) -> None:
-        """The frames of camera/tags, the camera's pose and a tag layout's detection faults."""
-        params.declare(
-            self,
-            "frame_id",
-            arm_base_frame(self.get_namespace()),
-            "frame_id of camera/tags for an arm without a tag layout (poses in the arm base frame); "
-            "default <ns>/arm_base, as fit_node's base_frame_id",
-            constraints="a tf2 frame id: non-empty, no leading '/'",
-        )
-        params.declare(
-            self,
-            "camera_frame_id",
-            camera_frame_default,
-            "frame_id of camera/tags for an arm with a tag layout (poses in the camera frame); "
-            "default <ns>/camera",
-            constraints="a tf2 frame id: non-empty, no leading '/'",
-        )
-        params.declare(
-            self,
-            "camera_pose",
-            _LAYOUT_DEFAULTS["camera_pose"],
-            "Camera pose in the arm base frame: x y z [m], roll pitch yaw [rad] (URDF rpy; camera "
-            "optical frame, z forward)",
-            array_of=float,
-            constraints="6 finite numbers",
-        )
-        params.declare(
-            self,
-            "dropout_probability",
-            _LAYOUT_DEFAULTS["dropout_probability"],
-            "Chance that a tag (the base tag included) is missing from a capture",
-            range_=(0.0, 1.0),
-        )
-        params.declare(
-            self,
-            "outlier_probability",
-            _LAYOUT_DEFAULTS["outlier_probability"],
-            "Chance that a seen tag is an outlier, displaced by outlier_distance",
-            range_=(0.0, 1.0),
-        )
-        params.declare(
-            self,
-            "outlier_distance",
-            _LAYOUT_DEFAULTS["outlier_distance"],
-            "Displacement of an outlier tag in a random direction [m]",
-            range_=(0.0, 10.0),
-        )
-
-    def _declare_truth_parameters(self) -> None:
-        """The truth_* parameters: how the simulated arm differs from the nominal model."""
-        params.declare(
-            self,
-            "truth_bending_stiffness",
-            -1.0,
-            "Kbar_kappa of the truth arm [m^2]; -1 = the nominal muscle's",
-            range_=(-1.0, 1.0),
-            constraints="-1 or >= 0",
-        )
-        params.declare(
-            self,
-            "truth_torsion_stiffness",
-            0.0,
-            "Torsion stiffness of the truth arm [m^2] (paper: 0)",
-            range_=(0.0, 1.0),
-        )
-        params.declare(
-            self,
-            "truth_length_scatter",
-            [],
-            "Relative scatter of each muscle's free length, l_true = l(p) (1 + s_i); empty or one per "
-            "actuator",
-            array_of=float,
-        )
-        params.declare(
-            self,
-            "truth_gravity",
-            [0.0, 0.0, 0.0],
-            "Gravity on the truth arm's mass and tip_mass (arm file), in the arm base frame [m/s^2]; "
-            "[0, 0, 0] = unloaded (the model's assumption)",
-            array_of=float,
-            constraints=f"3 finite numbers, |g| <= {MAX_GRAVITY:g} m/s^2",
-        )
-        params.declare(
-            self,
-            "truth_hysteresis",
-            0.0,
-            "Width of the play (backlash) on each muscle's free length [m]: lengths at one pressure "
-            "reached rising and falling differ by this; 0 = none",
-            range_=(0.0, MAX_HYSTERESIS),
-        )
-
     def _check_startup_values(self, arc, layout_s: list[float] | None) -> None:
         """StartupError for a start-up value the node cannot use (the tags, the frames, the
         camera pose); the truth_* values are checked where the truth model is built."""
         if self.layout is not None and list(arc) != layout_s:
             raise StartupError(f"parameter tag_arc_positions: {self._layout_fixed()}")
         # A layout's arc positions were checked at load.
-        reason = None if self.layout is not None else _check_arc_positions(arc)
+        reason = None if self.layout is not None else check_arc_positions(arc)
         if reason:
             raise StartupError(f"parameter tag_arc_positions: {reason}")
         self.arc_positions = np.asarray(arc, dtype=float)  # _check_ids counts against it
         for name, check in (
             ("tag_ids", self._check_ids),
-            ("camera_pose", _CHECK_CAMERA_POSE),
+            ("camera_pose", check_camera_pose),
             ("camera_frame_id", frame_id_problem),
             ("frame_id", frame_id_problem),
         ):
@@ -260,7 +118,7 @@ class CameraSim(Node):
         """Warn of the layout-only settings given for an arm without a tag layout."""
         # list(): rclpy may hand an overridden double array back as array.array
         ignored = [
-            n for n, default in layout_defaults.items() if _plain(self.get_parameter(n).value) != default
+            n for n, default in layout_defaults.items() if plain(self.get_parameter(n).value) != default
         ]
         if ignored:
             self.get_logger().warning(
@@ -274,7 +132,7 @@ class CameraSim(Node):
         self.seen_counts = {"last": None, "min": None, "total": 0}
         self.captures_without_base = 0
         self.outlier_count = 0
-        truth = self._build_truth({n: self.get_parameter(n).value for n in _TRUTH_PARAMETERS})
+        truth = self._build_truth({n: self.get_parameter(n).value for n in TRUTH_PARAMETERS})
         if isinstance(truth, str):
             raise StartupError(truth)
         self.truth = truth
@@ -300,16 +158,16 @@ class CameraSim(Node):
             self,
             {
                 "tag_ids": self._check_ids,
-                "camera_pose": _CHECK_CAMERA_POSE,
+                "camera_pose": check_camera_pose,
                 "camera_frame_id": frame_id_problem,
                 "frame_id": frame_id_problem,
-                "truth_bending_stiffness": _check_bending,
+                "truth_bending_stiffness": check_bending,
                 "truth_length_scatter": self._check_scatter,
-                "truth_gravity": _check_gravity,
+                "truth_gravity": check_gravity,
             },
             self._on_parameters,
         )
-        params.install_joint_check(self, _TRUTH_PARAMETERS, self._truth_problem)
+        params.install_joint_check(self, TRUTH_PARAMETERS, self._truth_problem)
 
     def _log_start(self, rate: float) -> None:
         if self.layout is None:
@@ -328,9 +186,9 @@ class CameraSim(Node):
     def _build_truth(self, values: dict) -> TruthModel | str:
         """The truth model of these truth_* parameter values, or the reason they are invalid."""
         for name, check in (
-            ("truth_bending_stiffness", _check_bending),
+            ("truth_bending_stiffness", check_bending),
             ("truth_length_scatter", self._check_scatter),
-            ("truth_gravity", _check_gravity),
+            ("truth_gravity", check_gravity),
         ):
             reason = check(values[name])
             if reason:
@@ -392,8 +250,8 @@ class CameraSim(Node):
         return truth if isinstance(truth, str) else None
 
     def _on_parameters(self, changes: dict) -> None:
-        if any(n in changes for n in _TRUTH_PARAMETERS):
-            self.truth = self._build_truth({n: self.get_parameter(n).value for n in _TRUTH_PARAMETERS})
+        if any(n in changes for n in TRUTH_PARAMETERS):
+            self.truth = self._build_truth({n: self.get_parameter(n).value for n in TRUTH_PARAMETERS})
             self._reset_shape()
             self.get_logger().info(f"truth model now {self._describe_truth()}")
         if "tag_ids" in changes:
@@ -535,41 +393,6 @@ class CameraSim(Node):
                 }
             )
         return [self._diag.status("tags", level, message, values)]
-
-
-_TRUTH_PARAMETERS = (
-    "truth_bending_stiffness",
-    "truth_torsion_stiffness",
-    "truth_length_scatter",
-    "truth_gravity",
-    "truth_hysteresis",
-)
-
-
-def _check_arc_positions(s) -> str | None:
-    if len(s) == 0:
-        return "needs at least one tag"
-    if not all(math.isfinite(x) and 0.0 <= x <= 1.0 for x in s):
-        return f"each arc position must be in [0, 1], got {list(s)}"
-    return None
-
-
-def _plain(value):
-    return value if isinstance(value, (str, int, float)) else list(value)
-
-
-def _check_bending(x) -> str | None:
-    if x != -1.0 and not (math.isfinite(x) and x >= 0.0):
-        return f"must be -1 (nominal) or >= 0 m^2, got {x!r}"
-    return None
-
-
-def _check_gravity(g) -> str | None:
-    if len(g) != 3 or not all(math.isfinite(x) for x in g):
-        return f"must be 3 finite numbers [m/s^2] in the arm base frame, got {list(g)}"
-    if math.hypot(*g) > MAX_GRAVITY:
-        return f"|g| = {math.hypot(*g):g} m/s^2 exceeds {MAX_GRAVITY:g} m/s^2"
-    return None
 
 
 def main(args=None) -> int:

@@ -14,7 +14,6 @@ import sys
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure
 
 from cctm_model.ros import diagnostics as diag
@@ -29,16 +28,13 @@ from .regulator import Regulator
 DIAGNOSTICS_PERIOD = 1.0  # [s]
 
 
-class RegulatorSim(Node):
-    """One node, one simulated regulator per actuator of ``arm_config``."""
+class RegulatorSim(sim_params.ArmSimNode):
+    """One node, one simulated regulator per actuator of ``arm_config`` (whatever the sections)."""
 
     NODE_NAME = "regulator_sim"
 
     def __init__(self, **kwargs):
-        super().__init__(self.NODE_NAME, **kwargs)
-        # One regulator per actuator, whatever the sections.
-        self.arm = params.declare_arm(self, multi_section=True)
-        self.names = self.arm.actuator_names
+        super().__init__(**kwargs)
         p_max = self.arm.actuator_pressure_limits[:, 1].tolist()
         rate, tau, slew, noise = self._declare_dynamics()
         seed = sim_params.declare_seed(self, "sensor")

@@ -1,4 +1,5 @@
-"""The parameters both simulated nodes (regulator_sim, camera_sim) declare alike."""
+"""What both simulated nodes (regulator_sim, camera_sim) share: a node of one arm's every
+actuator, and the parameters they declare alike."""
 
 from __future__ import annotations
 
@@ -8,6 +9,18 @@ from cctm_model.ros import params
 from cctm_model.topics import STANDARD_ATMOSPHERE
 
 INT32_MAX = 2**31 - 1
+
+
+class ArmSimNode(Node):
+    """A simulated device of one arm: the node ``NODE_NAME``, its ``arm`` (``arm_config``, any
+    number of sections) and the ``names`` of every actuator."""
+
+    NODE_NAME: str
+
+    def __init__(self, **kwargs):
+        super().__init__(self.NODE_NAME, **kwargs)
+        self.arm = params.declare_arm(self, multi_section=True)
+        self.names = self.arm.actuator_names
 
 
 def declare_seed(node: Node, noise: str) -> int:

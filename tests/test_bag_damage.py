@@ -246,8 +246,8 @@ def test_info_verify_says_ok_only_on_intact_bags(capsys, strings):
     code, out = info(capsys, strings, "--verify")
     assert code == 0, out
     assert (
-        "integrity: ok (verified: every chunk and record read, every message decoded; 2 chunks, CRC checked on 2 of 2)"
-        in out
+        "integrity: ok (verified: every chunk and record read, every message decoded; "
+        "2 chunks, CRC checked on 2 of 2)" in out
     )
     code, out = info(capsys, SAMPLE, "--verify")  # written before BagWriter recorded CRCs
     assert code == 0, out

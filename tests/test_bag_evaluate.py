@@ -27,10 +27,10 @@ from cctm_model.bag import (
     MissingTopicError,
     make_typestore,
 )
-from cctm_model.bag.evaluate import evaluate_bag
+from cctm_model.bag.evaluate import EvaluateOptions, evaluate_bag
 from cctm_model.bag.report import summary_line
 from cctm_model.bag.steps import ArmRecording, Captures, Series, group_steps
-from cctm_model.bag.synthetic import write_sweep_bag
+from cctm_model.bag.synthetic import SweepBagOptions, write_sweep_bag
 from cctm_model.estimation.tag_fit import FitError, fit_twist_to_positions
 from cctm_model.kinematics.backbone import backbone_poses
 
@@ -57,11 +57,8 @@ def exact_bag(tmp_path_factory, arm, typestore):
     return write_sweep_bag(
         path,
         arm,
-        steps=3,
-        hold=1.0,
-        ramp=0.3,
         typestore=typestore,
-        custom_data={"cctm.arm_config": str(HELICAL)},
+        options=SweepBagOptions(steps=3, hold=1.0, ramp=0.3, custom_data={"cctm.arm_config": str(HELICAL)}),
     )
 
 
@@ -70,7 +67,7 @@ def stiffer_bag(tmp_path_factory, arm, typestore):
     """Tags from a truth arm whose bending stiffness is 1.5x the model's."""
     truth = arm.with_stiffness(bending=1.5 * arm.spec.muscle.stiffness.bending)
     path = tmp_path_factory.mktemp("eval") / "stiffer"
-    return write_sweep_bag(path, arm, truth, steps=3, hold=1.0, typestore=typestore)
+    return write_sweep_bag(path, arm, truth, typestore=typestore, options=SweepBagOptions(steps=3, hold=1.0))
 
 
 # ---------------------------------------------------------------------------- fitting
@@ -142,7 +139,7 @@ def test_same_model_zero_noise_gives_zero_error(exact_bag, arm, tmp_path):
 
 
 def test_orientations_option_on_noiseless_tags(exact_bag):
-    ev = evaluate_bag(exact_bag.path, HELICAL, use_orientations=True)
+    ev = evaluate_bag(exact_bag.path, HELICAL, options=EvaluateOptions(use_orientations=True))
     assert any("positions and orientations" in n for n in ev.notes)
     assert np.all(ev.tip_error <= 1e-6)
     np.testing.assert_allclose(ev.measured_torsion, ev.model_torsion, atol=1e-6)  # even at rest
@@ -156,13 +153,10 @@ def test_steps_of_a_lagging_regulator(tmp_path, arm, typestore, setpoints):
     bag = write_sweep_bag(
         tmp_path / "lag",
         arm,
-        steps=3,
-        hold=2.0,
-        time_constant=0.15,
-        setpoints=setpoints,
-        pressure_rate=50.0,
-        tag_rate=30.0,
         typestore=typestore,
+        options=SweepBagOptions(
+            steps=3, hold=2.0, time_constant=0.15, setpoints=setpoints, pressure_rate=50.0, tag_rate=30.0
+        ),
     )
     ev = evaluate_bag(bag.path, HELICAL)
     assert any(("commanded setpoints" if setpoints else "measured pressures") in n for n in ev.notes)
@@ -257,7 +251,12 @@ def test_cctm_eval_command(stiffer_bag, tmp_path):
 
 def test_progress_bar_on_long_bags(tmp_path, typestore):
     arm = ArmModel.from_yaml(PLANAR)
-    bag = write_sweep_bag(tmp_path / "long", arm, steps=4, hold=2.0, pressure_rate=100.0, typestore=typestore)
+    bag = write_sweep_bag(
+        tmp_path / "long",
+        arm,
+        typestore=typestore,
+        options=SweepBagOptions(steps=4, hold=2.0, pressure_rate=100.0),
+    )
     assert bag.message_count > 2000
     from ros_harness import executable
 
@@ -279,11 +278,16 @@ def test_arm_named_in_the_bag_metadata(exact_bag):
 
 def test_namespace_is_found(tmp_path, typestore):
     arm = ArmModel.from_yaml(PLANAR)
-    bag = write_sweep_bag(tmp_path / "ns", arm, steps=2, hold=0.5, namespace="/arm1", typestore=typestore)
+    bag = write_sweep_bag(
+        tmp_path / "ns",
+        arm,
+        typestore=typestore,
+        options=SweepBagOptions(steps=2, hold=0.5, namespace="/arm1"),
+    )
     ev = evaluate_bag(bag.path, PLANAR)
     assert ev.namespace == "/arm1" and np.all(ev.tip_error <= 1e-6)
     with pytest.raises(MissingTopicError, match="/arm2/regulators/<actuator>/pressure"):
-        evaluate_bag(bag.path, PLANAR, namespace="/arm2")
+        evaluate_bag(bag.path, PLANAR, options=EvaluateOptions(namespace="/arm2"))
 
 
 def test_core_evaluation_never_imports_rclpy(exact_bag, tmp_path):
@@ -291,10 +295,12 @@ def test_core_evaluation_never_imports_rclpy(exact_bag, tmp_path):
     code = (
         "import sys\n"
         "from cctm_model.bag.evaluate import evaluate_bag\n"
-        "from cctm_model.bag import compare, errors, plots, reader, recovery, report, steps, synthetic, twist_fit, typestore, writer\n"
+        "from cctm_model.bag import compare, errors, options, plots, reader, recovery, report, steps\n"
+        "from cctm_model.bag import synthetic, twist_fit, typestore, writer\n"
         f"ev = evaluate_bag({str(exact_bag.path)!r}, {str(HELICAL)!r}, report_dir={str(tmp_path / 'r')!r})\n"
         "assert ev.steps\n"
-        "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py') or m.startswith('cctm_model.ros'))\n"
+        "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py')\n"
+        "             or m.startswith('cctm_model.ros'))\n"
         "assert not bad, bad\n"
         "from cctm_model.ros.bag import cli\n"
         f"assert cli.main(['info', {str(exact_bag.path)!r}]) == 0\n"
@@ -309,7 +315,10 @@ def test_core_evaluation_never_imports_rclpy(exact_bag, tmp_path):
 
 def test_missing_tags_gives_a_model_only_evaluation(tmp_path, arm, typestore):
     bag = write_sweep_bag(
-        tmp_path / "notags", arm, steps=2, hold=0.5, include_tags=False, typestore=typestore
+        tmp_path / "notags",
+        arm,
+        typestore=typestore,
+        options=SweepBagOptions(steps=2, hold=0.5, include_tags=False),
     )
     ev = evaluate_bag(bag.path, HELICAL, report_dir=tmp_path / "report")
     assert not ev.has_tags
@@ -323,7 +332,10 @@ def test_missing_tags_gives_a_model_only_evaluation(tmp_path, arm, typestore):
 
 def test_missing_pressure_topic_is_named(tmp_path, arm, typestore):
     bag = write_sweep_bag(
-        tmp_path / "nom3", arm, steps=2, hold=0.5, omit_pressure_of=("m3",), typestore=typestore
+        tmp_path / "nom3",
+        arm,
+        typestore=typestore,
+        options=SweepBagOptions(steps=2, hold=0.5, omit_pressure_of=("m3",)),
     )
     with pytest.raises(MissingTopicError, match="/regulators/m3/pressure") as err:
         evaluate_bag(bag.path, HELICAL)
@@ -341,13 +353,19 @@ def test_no_pressure_topics_at_all(tmp_path, typestore):
 def test_actuator_mismatch_names_both_lists(tmp_path, typestore):
     arm = ArmModel.from_yaml(PLANAR)
     bag = write_sweep_bag(
-        tmp_path / "lr", arm, steps=2, hold=0.5, actuator_names=["left", "right"], typestore=typestore
+        tmp_path / "lr",
+        arm,
+        typestore=typestore,
+        options=SweepBagOptions(steps=2, hold=0.5, actuator_names=["left", "right"]),
     )
     with pytest.raises(ActuatorMismatchError, match=r"\[m1, m2\].*\[left, right\]"):
         evaluate_bag(bag.path, PLANAR)
     # a planar (2 muscle) config against a helical (3 muscle) bag
     helical = write_sweep_bag(
-        tmp_path / "hel", ArmModel.from_yaml(HELICAL), steps=1, hold=0.5, typestore=typestore
+        tmp_path / "hel",
+        ArmModel.from_yaml(HELICAL),
+        typestore=typestore,
+        options=SweepBagOptions(steps=1, hold=0.5),
     )
     with pytest.raises(ActuatorMismatchError, match=r"\[m1, m2\].*\[m1, m2, m3\].*m3"):
         evaluate_bag(helical.path, PLANAR)
@@ -400,7 +418,7 @@ def test_garbage_bag_is_an_error(exact_bag, tmp_path):
 
 def test_unknown_type_in_the_bag_is_skipped_with_a_warning(tmp_path, arm, typestore):
     path = tmp_path / "extra"
-    write_sweep_bag(path, arm, steps=1, hold=0.5, typestore=typestore)
+    write_sweep_bag(path, arm, typestore=typestore, options=SweepBagOptions(steps=1, hold=0.5))
     # append a topic of a type nobody knows, with no definition, into a second bag copy
     mixed = tmp_path / "mixed"
 
@@ -420,7 +438,12 @@ def test_unknown_type_in_the_bag_is_skipped_with_a_warning(tmp_path, arm, typest
 
 def test_wrong_type_on_the_tags_topic(tmp_path, arm, typestore):
     path = tmp_path / "wrongtags"
-    src = write_sweep_bag(tmp_path / "src", arm, steps=1, hold=0.5, include_tags=False, typestore=typestore)
+    src = write_sweep_bag(
+        tmp_path / "src",
+        arm,
+        typestore=typestore,
+        options=SweepBagOptions(steps=1, hold=0.5, include_tags=False),
+    )
 
     with BagReader(src.path) as r, BagWriter(path, typestore=typestore) as w:
         for t in r.topics.values():
@@ -438,10 +461,8 @@ def test_no_arm_config_anywhere(stiffer_bag, tmp_path, arm, typestore):
     lost = write_sweep_bag(
         tmp_path / "lost",
         arm,
-        steps=1,
-        hold=0.5,
         typestore=typestore,
-        custom_data={"cctm.arm_config": "nowhere/arm.yaml"},
+        options=SweepBagOptions(steps=1, hold=0.5, custom_data={"cctm.arm_config": "nowhere/arm.yaml"}),
     )
     with pytest.raises(BagError, match=r"nowhere/arm.yaml\) is not found; pass --arm"):
         evaluate_bag(lost.path, None)
@@ -451,10 +472,10 @@ def test_no_arm_config_anywhere(stiffer_bag, tmp_path, arm, typestore):
     rel = write_sweep_bag(
         tmp_path / "rel",
         arm,
-        steps=1,
-        hold=0.5,
         typestore=typestore,
-        custom_data={"cctm.arm_config": "bag_config/arms/helical_50mm.yaml"},
+        options=SweepBagOptions(
+            steps=1, hold=0.5, custom_data={"cctm.arm_config": "bag_config/arms/helical_50mm.yaml"}
+        ),
     )
     ev = evaluate_bag(rel.path, None)
     assert ev.arm.name == "helical_50mm" and ev.arm.spec.source == str(
@@ -466,7 +487,9 @@ def test_no_arm_config_anywhere(stiffer_bag, tmp_path, arm, typestore):
 
 
 def _rig_bag(path, arm, truth=None, **options):
-    return write_sweep_bag(path, arm, truth, steps=2, hold=1.0, layout_tags=True, **options)
+    return write_sweep_bag(
+        path, arm, truth, options=SweepBagOptions(steps=2, hold=1.0, layout_tags=True, **options)
+    )
 
 
 def _arm_without(path: Path, key: str) -> ArmModel:
@@ -504,16 +527,18 @@ def test_layout_tags_in_a_camera_frame(tmp_path, arm):
     for name in REPORT_FILES:
         assert (out / name).is_file()
     # a known extrinsic gives the same; a wrong one shows in the fit residuals
-    known = evaluate_bag(bag.path, HELICAL, base_transform=DEFAULT_EXTRINSIC)
+    known = evaluate_bag(bag.path, HELICAL, options=EvaluateOptions(base_transform=DEFAULT_EXTRINSIC))
     assert any("the given extrinsic" in n for n in known.notes) and np.all(known.tip_error <= 1e-6)
     shifted = DEFAULT_EXTRINSIC.copy()
     shifted[:3, 3] += [0.0, 0.03, 0.0]
-    assert np.all(evaluate_bag(bag.path, HELICAL, base_transform=shifted).fit_rms > 0.01)
+    assert np.all(
+        evaluate_bag(bag.path, HELICAL, options=EvaluateOptions(base_transform=shifted)).fit_rms > 0.01
+    )
 
 
 def test_layout_tags_with_noise_dropout_and_outliers(tmp_path, arm):
     truth = arm.with_stiffness(bending=1.5 * arm.spec.muscle.stiffness.bending)
-    opts = dict(
+    opts = SweepBagOptions(
         steps=3,
         hold=2.0,
         layout_tags=True,
@@ -523,11 +548,13 @@ def test_layout_tags_with_noise_dropout_and_outliers(tmp_path, arm):
         outlier_rate=0.05,
         seed=4,
     )
-    bag = write_sweep_bag(tmp_path / "stiff", arm, truth, **opts)
-    same_bag = write_sweep_bag(tmp_path / "same", arm, **opts)
+    bag = write_sweep_bag(tmp_path / "stiff", arm, truth, opts)
+    same_bag = write_sweep_bag(tmp_path / "same", arm, options=opts)
     # With orientations: from positions alone the fitted tip, extrapolated from tags at
     # s <= 0.86 off the backbone, scatters by up to 4 % of L under this noise.
-    stiff, same = (evaluate_bag(b.path, HELICAL, use_orientations=True) for b in (bag, same_bag))
+    stiff, same = (
+        evaluate_bag(b.path, HELICAL, options=EvaluateOptions(use_orientations=True)) for b in (bag, same_bag)
+    )
     for ev in (stiff, same):
         assert len(ev.steps) == len(bag.levels)
         assert sum(s.outlier_observations for s in ev.steps) > 0  # the outliers were seen and left out
@@ -555,7 +582,10 @@ def test_the_base_frame_of_a_namespaced_arm_is_its_own(tmp_path, arm):
     # the root's frame name is a camera's there (aligned by the base tag), unless named
     root = _rig_bag(tmp_path / "root_frame", arm, frame_id="arm_base", namespace="/arm1")
     assert evaluate_bag(root.path, HELICAL).base_transform is not None
-    assert evaluate_bag(root.path, HELICAL, base_frame="arm_base").base_transform is None
+    assert (
+        evaluate_bag(root.path, HELICAL, options=EvaluateOptions(base_frame="arm_base")).base_transform
+        is None
+    )
 
 
 def test_layout_tags_need_a_layout_and_an_alignment(tmp_path, arm):
@@ -567,16 +597,20 @@ def test_layout_tags_need_a_layout_and_an_alignment(tmp_path, arm):
     assert any("no usable message on /camera/tags" in n for n in ev.notes)
     assert (
         ev.captures_skipped[
-            "tag observations without arc_positions, which need a tag layout (arm helical_50mm has no 'tags:' section)"
+            "tag observations without arc_positions, which need a tag layout "
+            "(arm helical_50mm has no 'tags:' section)"
         ]
         == bag.counts["/camera/tags"]
     )
     no_base = _arm_without(HELICAL, "base")
     with pytest.raises(BagError, match="no base tag.*--extrinsic"):
         evaluate_bag(bag.path, no_base)
-    assert np.all(evaluate_bag(bag.path, no_base, base_transform=DEFAULT_EXTRINSIC).tip_error <= 1e-6)
+    assert np.all(
+        evaluate_bag(bag.path, no_base, options=EvaluateOptions(base_transform=DEFAULT_EXTRINSIC)).tip_error
+        <= 1e-6
+    )
     with pytest.raises(ValueError, match="layout_tags only"):
-        write_sweep_bag(tmp_path / "x", arm, dropout=0.1)
+        write_sweep_bag(tmp_path / "x", arm, options=SweepBagOptions(dropout=0.1))
 
 
 def test_cctm_eval_extrinsic_option(tmp_path, arm):

@@ -20,7 +20,7 @@ from helpers import ARMS, first_chunk, summary_start
 
 from cctm_model import ArmModel
 from cctm_model.bag import BagError, BagReader, BagReadError, BagWarning, BagWriter, make_typestore
-from cctm_model.bag.synthetic import write_sweep_bag
+from cctm_model.bag.synthetic import SweepBagOptions, write_sweep_bag
 from cctm_model.bag.typestore import find_msg_file
 
 HELICAL = ARMS / "helical_50mm.yaml"
@@ -36,7 +36,7 @@ def sweep(tmp_path_factory, typestore):
     """A helical sweep bag (3 pressure topics + camera/tags), written once per module."""
     arm = ArmModel.from_yaml(HELICAL)
     path = tmp_path_factory.mktemp("bags") / "sweep"
-    bag = write_sweep_bag(path, arm, steps=2, hold=0.5, typestore=typestore)
+    bag = write_sweep_bag(path, arm, typestore=typestore, options=SweepBagOptions(steps=2, hold=0.5))
     return arm, bag
 
 
@@ -106,8 +106,8 @@ def test_missing_cctm_definitions_are_a_clear_error():
         )
         assert out.returncode != 0
         assert (
-            "BagError: cannot find the message definitions of cctm_msgs/msg/EquilibriumState, cctm_msgs/msg/TagObservations"
-            in out.stderr
+            "BagError: cannot find the message definitions of "
+            "cctm_msgs/msg/EquilibriumState, cctm_msgs/msg/TagObservations" in out.stderr
         )
         assert "make build" in out.stderr and "source env.sh" in out.stderr
 

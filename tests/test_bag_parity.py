@@ -504,7 +504,8 @@ def test_pause_and_step_from_the_keyboard_in_a_terminal(ros, tmp_path, tmux):
     env = f"ROS_DOMAIN_ID={procs.domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST PYTHONUNBUFFERED=1"
 
     def start(name, *extra):
-        cmd = f"env {env} {shlex.join([cctm_bag(), 'play', str(bag), '--start-paused', '--wait-for-subscribers', '10', *extra])}; echo EXIT=$?; sleep 60"
+        play = [cctm_bag(), "play", str(bag), "--start-paused", "--wait-for-subscribers", "10", *extra]
+        cmd = f"env {env} {shlex.join(play)}; echo EXIT=$?; sleep 60"
         tmux("new-session", "-d", "-s", name, "-x", "160", "-y", "40", cmd)
 
     def screen(name) -> str:

@@ -365,7 +365,7 @@ def test_default_topics_of_an_arm_namespace_with_the_python_api(ros, tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import FluidPressure
 
-    from cctm_model.ros.bag.record import record
+    from cctm_model.ros.bag.record import RecordOptions, record
     from cctm_msgs.msg import TagObservations
 
     procs, probe = ros
@@ -395,11 +395,11 @@ def test_default_topics_of_an_arm_namespace_with_the_python_api(ros, tmp_path):
             record(
                 None,
                 tmp_path / "arm1",
-                namespace="/arm1",
-                domain_id=procs.domain_id,
                 stop_event=stop,
-                install_signal_handlers=False,
                 log=lines.append,
+                options=RecordOptions(
+                    namespace="/arm1", domain_id=procs.domain_id, install_signal_handlers=False
+                ),
             ),
         ),
         daemon=True,

@@ -11,7 +11,7 @@ from ros_harness import executable, wait_until
 
 from cctm_model import ArmModel
 from cctm_model.bag import BagReader
-from cctm_model.bag.evaluate import evaluate_bag
+from cctm_model.bag.evaluate import EvaluateOptions, evaluate_bag
 from cctm_model.topics import stamp_to_ns
 
 BAGS = sorted((REPO / "bags").glob("*_sweep"))
@@ -62,7 +62,7 @@ def test_two_independent_readers_agree(bag):
 
 @pytest.mark.parametrize("bag", BAGS, ids=lambda b: b.name)
 def test_offline_evaluation_is_within_the_papers_error(bag, tmp_path):
-    ev = evaluate_bag(bag, None, report_dir=tmp_path, progress=False)
+    ev = evaluate_bag(bag, None, report_dir=tmp_path, options=EvaluateOptions(progress=False))
     arm = ev.arm
     assert len(ev.steps) >= 4 * arm.n_actuators
     err = np.array([s.normalized_tip_error for s in ev.steps])
@@ -141,7 +141,7 @@ def test_replay_into_model_node_equals_the_offline_model(ros, bag, sync_toleranc
     from cctm_msgs.msg import EquilibriumState
 
     procs, probe = ros
-    ev = evaluate_bag(bag, None, progress=False)
+    ev = evaluate_bag(bag, None, options=EvaluateOptions(progress=False))
     arm = ev.arm
     recorded = recorded_pressures(bag, arm)
     states = probe.collect(EquilibriumState, "equilibrium/state", qos=1000)

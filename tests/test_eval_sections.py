@@ -14,8 +14,8 @@ from scipy.linalg import expm
 
 from cctm_model import ArmModel
 from cctm_model.arm.multi_section import fit_section_twists
-from cctm_model.bag.evaluate import evaluate_bag
-from cctm_model.bag.synthetic import DEFAULT_EXTRINSIC, write_sweep_bag
+from cctm_model.bag.evaluate import EvaluateOptions, evaluate_bag
+from cctm_model.bag.synthetic import DEFAULT_EXTRINSIC, SweepBagOptions, write_sweep_bag
 from cctm_model.cli.evaluate import main
 from cctm_model.estimation.tag_fit import FitError
 
@@ -98,8 +98,10 @@ def test_fit_section_twists_needs_two_moving_tags_on_every_section(arm):
 
 
 def test_noiseless_bag_of_the_nominal_arm_gives_zero_errors(arm, tmp_path):
-    write_sweep_bag(tmp_path / "bag", arm, layout_tags=True, steps=STEPS, hold=HOLD)
-    ev = evaluate_bag(tmp_path / "bag", arm, report_dir=tmp_path / "report", progress=False)
+    write_sweep_bag(tmp_path / "bag", arm, options=SweepBagOptions(layout_tags=True, steps=STEPS, hold=HOLD))
+    ev = evaluate_bag(
+        tmp_path / "bag", arm, report_dir=tmp_path / "report", options=EvaluateOptions(progress=False)
+    )
     assert len(ev.steps) == 3 * arm.n_actuators  # per muscle: rest and STEPS levels
     np.testing.assert_allclose(ev.base_transform, DEFAULT_EXTRINSIC, atol=1e-9)  # from the base tag alone
     for s in ev.steps:
@@ -124,8 +126,10 @@ def test_noiseless_bag_of_the_nominal_arm_gives_zero_errors(arm, tmp_path):
 
 
 def test_a_stiffer_truth_gives_the_independent_model_vs_truth_tip_difference(arm, stiffer, tmp_path):
-    write_sweep_bag(tmp_path / "bag", arm, stiffer, layout_tags=True, steps=STEPS, hold=HOLD)
-    ev = evaluate_bag(tmp_path / "bag", arm, progress=False, use_orientations=True)
+    write_sweep_bag(
+        tmp_path / "bag", arm, stiffer, options=SweepBagOptions(layout_tags=True, steps=STEPS, hold=HOLD)
+    )
+    ev = evaluate_bag(tmp_path / "bag", arm, options=EvaluateOptions(progress=False, use_orientations=True))
     inflated = [s for s in ev.steps if s.inflated != "none"]
     assert len(inflated) == STEPS * arm.n_actuators
     for s in ev.steps:
@@ -155,10 +159,9 @@ def test_cctm_eval_cli_on_a_two_section_bag_exits_0_and_writes_its_report(arm, t
     write_sweep_bag(
         bag,
         arm,
-        layout_tags=True,
-        steps=STEPS,
-        hold=HOLD,
-        custom_data={"cctm.arm_config": str(TWO.resolve())},
+        options=SweepBagOptions(
+            layout_tags=True, steps=STEPS, hold=HOLD, custom_data={"cctm.arm_config": str(TWO.resolve())}
+        ),
     )
     out = tmp_path / "report"
     assert main([str(bag), "-o", str(out), "--no-progress"]) == 0
@@ -193,9 +196,11 @@ def test_cctm_eval_cli_on_a_two_section_bag_exits_0_and_writes_its_report(arm, t
 
 def test_synthetic_multi_section_bags_are_layout_tags_only(arm, tmp_path):
     with pytest.raises(ValueError, match="2 sections: its synthetic tags are those of its layout"):
-        write_sweep_bag(tmp_path / "bag", arm, steps=STEPS, hold=HOLD)
+        write_sweep_bag(tmp_path / "bag", arm, options=SweepBagOptions(steps=STEPS, hold=HOLD))
     with pytest.raises(ValueError, match="loaded truth"):
-        write_sweep_bag(tmp_path / "bag2", arm, layout_tags=True, truth_gravity=[0.0, 0.0, -9.81])
+        write_sweep_bag(
+            tmp_path / "bag2", arm, options=SweepBagOptions(layout_tags=True, truth_gravity=[0.0, 0.0, -9.81])
+        )
 
 
 def test_tags_with_arc_positions_are_refused_for_a_multi_section_arm_with_exit_2(arm, tmp_path, capsys):
@@ -209,7 +214,7 @@ def test_tags_with_arc_positions_are_refused_for_a_multi_section_arm_with_exit_2
         }
     )
     bag = tmp_path / "arc_tags"
-    write_sweep_bag(bag, six, levels=np.zeros((2, 6)), hold=HOLD)
+    write_sweep_bag(bag, six, options=SweepBagOptions(levels=np.zeros((2, 6)), hold=HOLD))
     assert main([str(bag), "--arm", str(TWO), "--no-plots", "--no-progress", "-o", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
     assert "arm 'two_section_spatial' has 2 sections: its tags must be those of its layout (by id)" in err
@@ -220,7 +225,7 @@ def test_cctm_calibrate_still_refuses_a_multi_section_arm_with_exit_2(arm, tmp_p
     from cctm_model.cli.calibrate import main as calibrate
 
     bag = tmp_path / "two_section"
-    write_sweep_bag(bag, arm, layout_tags=True, steps=1, hold=HOLD)
+    write_sweep_bag(bag, arm, options=SweepBagOptions(layout_tags=True, steps=1, hold=HOLD))
     assert calibrate([str(bag), "--arm", str(TWO), "-o", str(tmp_path / "m.yaml"), "--no-progress"]) == 2
     assert (
         "arm 'two_section_spatial' has 2 sections: cctm-calibrate supports single-section arms only"

@@ -5,6 +5,7 @@ docs/*.md lead to files (and headings) that exist."""
 from __future__ import annotations
 
 import importlib
+import os
 import re
 import subprocess
 import sys
@@ -16,7 +17,7 @@ from ros_harness import next_domain_id, ros_env
 ROOT = Path(__file__).resolve().parents[1]
 GENERATOR = ROOT / "tools" / "gen_nodes_doc.py"
 #: Not the repository's own Markdown: environments, build output, scratch runs.
-SKIP_DIRS = {".git", ".venv", "build", "install", "log", "out", "node_modules", "__pycache__"}
+SKIP_DIRS = {"build", "install", "log", "out", "node_modules", "__pycache__"}
 
 FENCE = re.compile(r"^(```|~~~).*?^\1", re.S | re.M)
 CODE_SPAN = re.compile(r"(`+)(?:(?!\1).)+?\1", re.S)
@@ -28,9 +29,9 @@ EXTERNAL = re.compile(r"^[a-z][a-z0-9+.-]*:", re.I)  # https:, mailto:, ...
 
 def markdown_files() -> list[Path]:
     found = []
-    for path in ROOT.rglob("*.md"):
-        if not SKIP_DIRS.intersection(path.relative_to(ROOT).parts):
-            found.append(path)
+    for folder, dirs, files in os.walk(ROOT):
+        dirs[:] = [d for d in dirs if d not in SKIP_DIRS and not d.startswith(".")]  # .venv, install/, ...
+        found += [Path(folder) / f for f in files if f.endswith(".md")]
     return sorted(found)
 
 

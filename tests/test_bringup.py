@@ -497,10 +497,13 @@ def test_record_writes_the_chosen_topics_of_the_namespace_and_closes_the_bag_on_
     assert processes_on_domain(domain) == [], out
 
 
-def test_a_targets_scenario_drives_the_tip_through_inverse_node(tmp_path):
+@pytest.mark.parametrize("namespace", [None, "/arm1"], ids=["root", "namespace"])
+def test_a_targets_scenario_drives_the_tip_through_inverse_node(tmp_path, namespace):
     """The nominal truth (no params file): inverse_node's pressures put the model's tip (of
     the measured pressures) on each target; the camera-measured error is printed (a single
-    capture fitted from positions under 1 cm tag noise: a few cm on the helical arm)."""
+    capture fitted from positions under 1 cm tag noise: a few cm on the helical arm). Under a
+    namespace too: the targets go out stamped in model_node's <ns>/arm_base, which is
+    inverse_node's frame there as well (a target in another frame would be refused)."""
     import re
 
     import numpy as np
@@ -508,9 +511,13 @@ def test_a_targets_scenario_drives_the_tip_through_inverse_node(tmp_path):
     targets = [[0.3735, 0.0874, 0.0860], [0.3800, -0.0400, 0.0600]]
     scenario = tmp_path / "targets.yaml"
     scenario.write_text("targets:\n" + "".join(f"  - {{hold: 2.5, position: {t}}}\n" for t in targets))
-    proc, domain = bringup(tmp_path, "--arm", str(ARMS / "helical_50mm.yaml"), "--scenario", str(scenario))
+    ns = [] if namespace is None else ["--namespace", namespace]
+    proc, domain = bringup(
+        tmp_path, "--arm", str(ARMS / "helical_50mm.yaml"), "--scenario", str(scenario), *ns
+    )
     out = finish(proc, 120)
     assert proc.returncode == 0, out
+    assert "refused" not in out, out
     lines = [line for line in out.splitlines() if line.startswith("tip ")]
     assert len(lines) == 2, out
     for line, target in zip(lines, targets):

@@ -164,6 +164,14 @@ def test_the_modules_methods_files_and_tests_the_docs_name_exist():
     assert not missing, "named in the docs but not in the code:\n" + "\n".join(missing)
 
 
+def test_api_md_covers_every_public_name_of_cctm_model():
+    import cctm_model
+
+    text = (ROOT / "docs" / "api.md").read_text(encoding="utf-8")
+    undocumented = [n for n in cctm_model.__all__ if not re.search(rf"\b{re.escape(n)}\b", text)]
+    assert not undocumented, f"public names of cctm_model that docs/api.md does not name: {undocumented}"
+
+
 def test_the_readme_python_example_runs():
     blocks = re.findall(
         r"^```python\n(.*?)^```", (ROOT / "README.md").read_text(encoding="utf-8"), re.S | re.M

@@ -1,19 +1,20 @@
 """`make demo`: the whole simulated suite for one arm, running the paper's sweep.
 
-    python -m cctm_sim_driver.demo [--arm config/arms/helical_50mm.yaml] [--scenario ...] [--out out/demo]
-                                   [--positions-only]
+    python -m cctm_sim_driver.demo [--arm config/arms/helical_50mm.yaml] [--scenario ...]
+                                   [--out out/demo] [--positions-only]
 
 Brings up regulator_sim, camera_sim, model_node and inverse_node, commands one muscle at a
 time from 0 to p_max, prints a line per step (measured pressures, predicted bending angle and
 torsion, predicted vs tag-measured tip), records everything into a bag, evaluates the bag
 offline (the twist fitted to the tags' positions and orientations; ``--positions-only`` for the
 paper's fit), calibrates the muscle on it (cctm-calibrate, for an arm with a tag layout) and
-leaves logs, step table, bag, report (CSV + PNG plots) and calibrated muscle in the output folder.
+leaves logs, step table, bag, report (CSV + PNG plots) and calibrated muscle in the output
+folder.
 
 Then the tip-target section (``--no-targets`` skips it): the suite is brought up again and
 driven through a few tip positions (tips of the unloaded model at three or four pressure
-sets, so reachable by the model) sent to inverse_node's ``desired_position``; for each it prints the
-tip the camera measures (fit_node's fitted twist) and its distance from the target. Under
+sets, so reachable by the model) sent to inverse_node's ``desired_position``; for each it
+prints the tip the camera measures (fit_node's fitted twist) and its distance from the target. Under
 the simulated truth (sag, hysteresis, scatter) that distance is the open-loop error of the
 unloaded model, of the size of the sweep's tip error.
 """
@@ -27,6 +28,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from cctm_model import ArmModel
 
 from . import bringup
 
@@ -85,7 +88,7 @@ def run_targets(args, out: Path) -> int:
     """The tip-target section: bringup with a targets scenario written into ``out``."""
     import yaml
 
-    arm = bringup.ArmModel.from_yaml(args.arm)
+    arm = ArmModel.from_yaml(args.arm)
     scenario = out / "targets.yaml"
     scenario.write_text(
         yaml.safe_dump(
@@ -97,7 +100,8 @@ def run_targets(args, out: Path) -> int:
         )
     )
     print(
-        f"demo: tip targets ({scenario}) sent to inverse_node's desired_position; the camera measures the tip:"
+        f"demo: tip targets ({scenario}) sent to inverse_node's desired_position; "
+        "the camera measures the tip:"
     )
     b_argv = ["--arm", args.arm, "--scenario", str(scenario), "--log-dir", str(out / "logs-targets")]
     if args.params_file:
@@ -105,18 +109,18 @@ def run_targets(args, out: Path) -> int:
     status, results = bringup.run(bringup.parser().parse_args(b_argv))
     errors = np.array([r.target_error for r in results])
     if np.any(np.isfinite(errors)):
-        length = float(
-            np.linalg.norm(arm.equilibrium_twist(np.full(arm.n_actuators, arm.pressure_limits[0]))[:3])
-        )
+        vented = np.full(arm.n_actuators, arm.pressure_limits[0])
+        length = float(np.linalg.norm(arm.equilibrium_twist(vented)[:3]))
+        median = np.nanmedian(errors)
         print(
-            f"demo: tip targets: camera-measured tip vs target: median {np.nanmedian(errors) * 1e3:.1f} mm, "
-            f"max {np.nanmax(errors) * 1e3:.1f} mm over {len(results)} targets ({np.nanmedian(errors) / length:.1%} "
+            f"demo: tip targets: camera-measured tip vs target: median {median * 1e3:.1f} mm, "
+            f"max {np.nanmax(errors) * 1e3:.1f} mm over {len(results)} targets ({median / length:.1%} "
             f"of the {length:.3f} m arm; open loop: the unloaded model against the simulated truth)"
         )
     return status
 
 
-def main(argv=None) -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="cctm-demo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--arm", default="config/arms/helical_50mm.yaml")
     ap.add_argument("--scenario", default="config/scenarios/sweep.yaml")
@@ -130,13 +134,32 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--positions-only",
         action="store_true",
-        help="fit the twist to the tag positions only, as the paper does (default: positions and orientations)",
+        help="fit the twist to the tag positions only, as the paper does "
+        "(default: positions and orientations)",
     )
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
     arm_name = Path(args.arm).stem
     out = Path(args.out or f"out/demo-{arm_name}-{time.strftime('%Y%m%d-%H%M%S')}")
     out.mkdir(parents=True, exist_ok=True)
     bag = out / "bag"
+    status = run_sweep(args, out, bag)
+    if status == 0 and bag.exists():
+        evaluate(args, bag, out)
+        if ArmModel.from_yaml(args.arm).tags is not None:
+            calibrate(args, bag, out)
+    if status == 0 and not args.no_targets:
+        status = run_targets(args, out)
+    print(f"demo: output folder {out}")
+    return status
+
+
+def run_sweep(args, out: Path, bag: Path) -> int:
+    """The sweep section: bringup with the scenario, recorded into ``bag``, and its step
+    table (steps.csv in ``out``); -> bringup's exit status."""
     b_argv = [
         "--arm",
         args.arm,
@@ -149,52 +172,56 @@ def main(argv=None) -> int:
     ]
     if args.params_file:
         b_argv += ["--params-file", args.params_file]
-    b_args = bringup.parser().parse_args(b_argv)
-    status, results = bringup.run(b_args)
+    status, results = bringup.run(bringup.parser().parse_args(b_argv))
     if results:
-        names = [n for n in bringup.ArmModel.from_yaml(args.arm).actuator_names]
+        names = list(ArmModel.from_yaml(args.arm).actuator_names)
         table = write_steps_csv(out / "steps.csv", names, results)
         errors = np.array([r.tip_error for r in results])
         if np.any(np.isfinite(errors)):
             print(
-                f"demo: tip model vs tags: median {np.nanmedian(errors) * 1e3:.1f} mm, max {np.nanmax(errors) * 1e3:.1f} mm over {len(results)} steps"
+                f"demo: tip model vs tags: median {np.nanmedian(errors) * 1e3:.1f} mm, "
+                f"max {np.nanmax(errors) * 1e3:.1f} mm over {len(results)} steps"
             )
         print(f"demo: step table {table}")
-    if status == 0 and bag.exists():
-        from cctm_model.bag.evaluate import evaluate_bag
-        from cctm_model.bag.report import format_table
-
-        # camera_sim reports tag orientations, and the fit uses them by default: with the
-        # helical arm's large rest torsion a slightly bent backbone is a helix a few mm wide,
-        # so from positions alone (1 cm tag noise) its curvature is poorly observable.
-        fit = "positions" if args.positions_only else "positions and orientations"
-        print(
-            f"demo: offline evaluation of the recorded bag (median tags per step, twist fitted to their {fit}):"
-        )
-        ev = evaluate_bag(bag, args.arm, report_dir=out / "report", use_orientations=not args.positions_only)
-        print(format_table(ev))
-        print(f"demo: bag {bag}, report {out / 'report'} ({', '.join(p.name for p in ev.files)})")
-        if bringup.ArmModel.from_yaml(args.arm).tags is not None:
-            from cctm_model.cli.calibrate import main as calibrate_main
-
-            # What a lab does next with a recording: fit the muscle to it, checked on held-out steps.
-            print("demo: calibration of the muscle on the recorded bag (cctm-calibrate):")
-            calibrate_main(
-                [
-                    str(bag),
-                    "--arm",
-                    args.arm,
-                    "-o",
-                    str(out / "calibrated_muscle.yaml"),
-                    "--plots",
-                    str(out / "report"),
-                    "--no-progress",
-                ]
-            )
-    if status == 0 and not args.no_targets:
-        status = run_targets(args, out)
-    print(f"demo: output folder {out}")
     return status
+
+
+def evaluate(args, bag: Path, out: Path) -> None:
+    """The offline evaluation of the recorded bag (cctm-eval), its report in out/report."""
+    from cctm_model.bag.evaluate import EvaluateOptions, evaluate_bag
+    from cctm_model.bag.report import format_table
+
+    # camera_sim reports tag orientations, and the fit uses them by default: with the
+    # helical arm's large rest torsion a slightly bent backbone is a helix a few mm wide,
+    # so from positions alone (1 cm tag noise) its curvature is poorly observable.
+    fit = "positions" if args.positions_only else "positions and orientations"
+    print(
+        f"demo: offline evaluation of the recorded bag (median tags per step, twist fitted to their {fit}):"
+    )
+    options = EvaluateOptions(use_orientations=not args.positions_only)
+    ev = evaluate_bag(bag, args.arm, report_dir=out / "report", options=options)
+    print(format_table(ev))
+    print(f"demo: bag {bag}, report {out / 'report'} ({', '.join(p.name for p in ev.files)})")
+
+
+def calibrate(args, bag: Path, out: Path) -> None:
+    """What a lab does next with a recording: fit the muscle to it (cctm-calibrate), checked
+    on held-out steps; the muscle in out/calibrated_muscle.yaml."""
+    from cctm_model.cli.calibrate import main as calibrate_main
+
+    print("demo: calibration of the muscle on the recorded bag (cctm-calibrate):")
+    calibrate_main(
+        [
+            str(bag),
+            "--arm",
+            args.arm,
+            "-o",
+            str(out / "calibrated_muscle.yaml"),
+            "--plots",
+            str(out / "report"),
+            "--no-progress",
+        ]
+    )
 
 
 if __name__ == "__main__":

@@ -257,7 +257,11 @@ def plot_calibration(cal, out_dir: str | Path) -> list[Path]:
     return [
         figure(
             "calibration_curvature.png", "length-scaled curvature [rad]",
-            lambda r: curvature(r.nominal_twist), lambda r: curvature(r.calibrated_twist), lambda r: curvature(r.measured_twist),
+            lambda r: curvature(r.nominal_twist), lambda r: curvature(r.calibrated_twist),
+            lambda r: curvature(r.measured_twist),
         ),
-        figure("calibration_tip_error.png", "tip error / arm length [%]", lambda r: tip_error(r, "nominal"), lambda r: tip_error(r, "calibrated")),
+        figure(
+            "calibration_tip_error.png", "tip error / arm length [%]",
+            lambda r: tip_error(r, "nominal"), lambda r: tip_error(r, "calibrated"),
+        ),
     ]  # fmt: skip

@@ -23,11 +23,11 @@ import yaml
 from ..topics import ns_to_seconds
 from .errors import BagError, BagReadError, BagWarning, ReadReport
 from .recovery import McapScan, Schema, scan_mcap
+from .typestore import ensure_type, make_typestore, register_definition
 
 #: Why a recovered message was dropped by the reader (a key of ReadReport.dropped, beside
 #: those of recovery.py).
 UNDECODABLE_PAYLOAD = "payload does not decode"
-from .typestore import ensure_type, make_typestore, register_definition
 
 __all__ = ["BagMessage", "TopicInfo", "BagReader"]
 
@@ -359,8 +359,8 @@ class BagReader:
                 ok = ensure_type(store, info.msgtype)
         if not ok:
             text = (
-                f"topic {topic}: message type {info.msgtype if info else '?'} is unknown and the bag holds no "
-                "definition of it: its messages are skipped"
+                f"topic {topic}: message type {info.msgtype if info else '?'} is unknown and the bag "
+                "holds no definition of it: its messages are skipped"
             )
             self.report.note(text)
             warnings.warn(f"{self.path}: {text}", BagWarning, stacklevel=3)
@@ -386,6 +386,7 @@ class BagReader:
                 continue
             yield m, obj
         for topic, err in first_error.items():
-            text = f"topic {topic}: {self.report.undecodable[topic]} messages could not be decoded (first: {err})"
+            n = self.report.undecodable[topic]
+            text = f"topic {topic}: {n} messages could not be decoded (first: {err})"
             self.report.note(text)
             warnings.warn(f"{self.path}: {text}", BagWarning, stacklevel=2)

@@ -42,14 +42,16 @@ def format_table(ev: Evaluation) -> str:
     head = f"{'step':>4} {'inflated':>9} " + " ".join(f"{'p_' + a + ' kPa':>10}" for a in names)
     if sections:  # per section: curvature model / measured, twist error |dv| [mm], |dw| [rad]
         head += "".join(
-            f" {sec[:6] + ' k mod':>12} {sec[:6] + ' k meas':>13} {sec[:6] + ' dv mm':>12} {sec[:6] + ' dw':>9}"
+            f" {sec[:6] + ' k mod':>12} {sec[:6] + ' k meas':>13}"
+            f" {sec[:6] + ' dv mm':>12} {sec[:6] + ' dw':>9}"
             for sec in sections
         )
     else:
         head += f" {'kappa mod':>9} {'kappa meas':>10} {'tau mod':>8} {'tau meas':>8}"
     head += f" {'tip err mm':>10} {'err/L %':>8} {'fit rms mm':>10} {'outliers':>8}"
     lines = [
-        f"arm {ev.arm.name} ({ev.arm.spec.source or 'inline'}), namespace {ev.namespace or '/'}, bag {ev.bag}",
+        f"arm {ev.arm.name} ({ev.arm.spec.source or 'inline'}), "
+        f"namespace {ev.namespace or '/'}, bag {ev.bag}",
         head,
     ]
     for s in ev.steps:
@@ -64,12 +66,16 @@ def format_table(ev: Evaluation) -> str:
                 )
             )
         else:
-            shape = f" {s.model_curvature:9.4f} {s.measured_curvature:10.4f} {s.model_torsion:8.4f} {s.measured_torsion:8.4f}"
+            shape = (
+                f" {s.model_curvature:9.4f} {s.measured_curvature:10.4f}"
+                f" {s.model_torsion:8.4f} {s.measured_torsion:8.4f}"
+            )
         lines.append(
             f"{s.index:>4} {s.inflated:>9} "
             + " ".join(f"{p / 1e3:10.1f}" for p in s.pressures)
             + shape
-            + f" {1e3 * s.tip_error:10.2f} {100 * s.normalized_tip_error:8.2f} {1e3 * s.fit_rms:10.2f} {_outliers(s):>8}"
+            + f" {1e3 * s.tip_error:10.2f} {100 * s.normalized_tip_error:8.2f}"
+            + f" {1e3 * s.fit_rms:10.2f} {_outliers(s):>8}"
         )
     lines.append(
         f"messages used {ev.messages_used}, skipped {ev.messages_skipped}"

@@ -13,6 +13,9 @@ are in header.frame_id, the arm base frame when that is ``base_frame`` (default:
 detector on a real rig). Captures are grouped into steps: runs with the same commanded
 setpoints, else runs whose measured pressures stay within a tolerance of the run's settled
 last capture; runs too short to be steady are transients and dropped.
+
+(Over 450 lines: the recording's types, its reading and its grouping share those types and stay
+one module, importable as one since the first bag tools.)
 """
 
 from __future__ import annotations
@@ -189,7 +192,8 @@ def _choose_namespace(reader: BagReader, namespace: str | None) -> tuple[str, di
         )
     if len(groups) > 1:
         raise BagError(
-            f"{reader.path}: the bag holds several arms (namespaces {', '.join(k or '/' for k in sorted(groups))}): choose one with --namespace"
+            f"{reader.path}: the bag holds several arms "
+            f"(namespaces {', '.join(k or '/' for k in sorted(groups))}): choose one with --namespace"
         )
     return next(iter(groups.items()))
 
@@ -200,10 +204,14 @@ def _check_actuators(reader: BagReader, arm: ArmModel, ns: str, topics: dict[str
         return
     missing = [a for a in arm_names if a not in topics]
     extra = [a for a in bag_names if a not in arm_names]
-    lists = f"arm {arm.name} has actuators [{', '.join(arm_names)}], the bag has pressure topics for [{', '.join(bag_names)}]"
+    lists = (
+        f"arm {arm.name} has actuators [{', '.join(arm_names)}], "
+        f"the bag has pressure topics for [{', '.join(bag_names)}]"
+    )
     if missing and not extra:
         raise MissingTopicError(
-            f"{reader.path}: missing topic(s) {', '.join(resolve_name(regulator_topic(a, PRESSURE), ns) for a in missing)}: {lists}"
+            f"{reader.path}: missing topic(s) "
+            f"{', '.join(resolve_name(regulator_topic(a, PRESSURE), ns) for a in missing)}: {lists}"
         )
     raise ActuatorMismatchError(
         f"{reader.path}: the arm config does not match the bag: {lists}"
@@ -242,7 +250,10 @@ def _layout_capture(
     if ids.size != len(pos) or not np.all(np.isfinite(pos)):
         return "malformed tag observations"
     if arm.tags is None:
-        return f"tag observations without arc_positions, which need a tag layout (arm {arm.name} has no 'tags:' section)"
+        return (
+            "tag observations without arc_positions, which need a tag layout "
+            f"(arm {arm.name} has no 'tags:' section)"
+        )
     frame = "base" if msg.header.frame_id == base_frame else "camera"
     rot = _rotations(msg)
     if not np.all(np.isfinite(rot)):
@@ -306,71 +317,92 @@ def read_arm_recording(
     """The series of ``arm`` in ``namespace`` (None: the bag's only arm), in one pass.
 
     atmospheric_pressure [Pa] turns the recorded absolute pressures into gauge ones; layout
-    tags whose header.frame_id is ``base_frame`` (None: the namespace's, contract.arm_base_frame)
-    are in the arm base frame, others in a camera frame. Raises MissingTopicError / ActuatorMismatchError when the bag's pressure
-    topics do not fit the arm, BagError on a topic of the wrong type or tags of mixed kinds."""
+    tags whose header.frame_id is ``base_frame`` (None: the namespace's, topics.arm_base_frame)
+    are in the arm base frame, others in a camera frame. Raises MissingTopicError /
+    ActuatorMismatchError when the bag's pressure topics do not fit the arm, BagError on a
+    topic of the wrong type or tags of mixed kinds."""
     ns, pressure_topics = _choose_namespace(reader, namespace)
     if base_frame is None:
         base_frame = arm_base_frame(ns)
     _check_actuators(reader, arm, ns, pressure_topics)
     notes: list[str] = []
-    for topic in pressure_topics.values():
-        _check_type(reader, topic, FLUID_PRESSURE_TYPE)
-    tags_topic = resolve_name(CAMERA_TAGS, ns)
-    has_tags = tags_topic in reader.topics
-    if has_tags:
-        _check_type(reader, tags_topic, TAG_OBSERVATIONS_TYPE)
-    else:
-        notes.append(f"no {tags_topic} in the bag: evaluation of the model only, no measured values")
-
-    setpoint_topics = {a: resolve_name(regulator_topic(a, SETPOINT), ns) for a in arm.actuator_names}
-    use_setpoints = all(
-        reader.topics.get(t) and reader.topics[t].msgtype == FLUID_PRESSURE_TYPE
-        for t in setpoint_topics.values()
-    )
-    wanted = (
-        list(pressure_topics.values())
-        + ([tags_topic] if has_tags else [])
-        + (list(setpoint_topics.values()) if use_setpoints else [])
-    )
-    total = sum(reader.topics[t].count for t in wanted)
-    series_of = {t: (PRESSURE, a) for a, t in pressure_topics.items()}
-    series_of.update({t: (SETPOINT, a) for a, t in setpoint_topics.items()} if use_setpoints else {})
+    tags_topic, series_of = _recorded_topics(reader, arm, ns, pressure_topics, notes)
     samples = {kind: {a: [] for a in arm.actuator_names} for kind in (PRESSURE, SETPOINT)}
     tags: list[TagCapture] = []
     used = 0
     skipped: Counter = Counter()
-    with _progress(total, progress) as bar:
+    # as before the split: the pressures, the tags, the setpoints
+    wanted = [t for t, (kind, _) in series_of.items() if kind == PRESSURE]
+    wanted += ([tags_topic] if tags_topic in reader.topics else []) + [
+        t for t in series_of if t not in wanted
+    ]
+    with _progress(sum(reader.topics[t].count for t in wanted), progress) as bar:
         for m, msg in reader.decoded(wanted):
             bar.update(1)
+            stamp = _stamp(msg.header, m.timestamp)
             if m.topic in series_of:
                 kind, a = series_of[m.topic]
                 samples[kind][a].append(
-                    (
-                        _stamp(msg.header, m.timestamp),
-                        gauge_from_absolute(float(msg.fluid_pressure), atmospheric_pressure),
-                    )
+                    (stamp, gauge_from_absolute(float(msg.fluid_pressure), atmospheric_pressure))
                 )
                 used += 1
                 continue
-            capture = _tag_capture(msg, _stamp(msg.header, m.timestamp), arm, use_orientations, base_frame)
+            capture = _tag_capture(msg, stamp, arm, use_orientations, base_frame)
             if isinstance(capture, str):
                 skipped[capture] += 1
                 continue
             tags.append(capture)
             used += 1
+    pressures, setpoints = _series(reader, samples, pressure_topics, series_of)
+    if tags_topic in reader.topics and not tags:
+        notes.append(f"no usable message on {tags_topic}: evaluation of the model only")
+    tags.sort(key=lambda c: c.stamp)
+    _check_one_kind(reader, tags_topic, tags)
+    return ArmRecording(
+        ns, tags_topic, pressures, setpoints, tags, used, reader.start_time or 0, skipped, notes
+    )
 
+
+def _recorded_topics(
+    reader: BagReader, arm: ArmModel, ns: str, pressure_topics: dict[str, str], notes: list[str]
+) -> tuple[str, dict[str, tuple[str, str]]]:
+    """(the tags topic, {pressure or setpoint topic: (PRESSURE or SETPOINT, actuator)}) to
+    read, their types checked; the setpoints only when every actuator has them. A bag
+    without tags is noted in ``notes``."""
+    for topic in pressure_topics.values():
+        _check_type(reader, topic, FLUID_PRESSURE_TYPE)
+    tags_topic = resolve_name(CAMERA_TAGS, ns)
+    if tags_topic in reader.topics:
+        _check_type(reader, tags_topic, TAG_OBSERVATIONS_TYPE)
+    else:
+        notes.append(f"no {tags_topic} in the bag: evaluation of the model only, no measured values")
+    setpoint_topics = {a: resolve_name(regulator_topic(a, SETPOINT), ns) for a in arm.actuator_names}
+    use_setpoints = all(
+        reader.topics.get(t) and reader.topics[t].msgtype == FLUID_PRESSURE_TYPE
+        for t in setpoint_topics.values()
+    )
+    series_of = {t: (PRESSURE, a) for a, t in pressure_topics.items()}
+    series_of.update({t: (SETPOINT, a) for a, t in setpoint_topics.items()} if use_setpoints else {})
+    return tags_topic, series_of
+
+
+def _series(reader: BagReader, samples: dict, pressure_topics: dict[str, str], series_of: dict):
+    """({actuator: measured Series}, {actuator: setpoint Series} or None) of the samples read;
+    MissingTopicError when an actuator has no readable pressure."""
     pressures = {}
     for a, series in samples[PRESSURE].items():
         if not series:
             raise MissingTopicError(f"{reader.path}: no readable message on {pressure_topics[a]}")
         pressures[a] = Series.from_samples(series)
+    use_setpoints = any(kind == SETPOINT for kind, _ in series_of.values())
     setpoints = None
     if use_setpoints and all(samples[SETPOINT].values()):
         setpoints = {a: Series.from_samples(series) for a, series in samples[SETPOINT].items()}
-    if has_tags and not tags:
-        notes.append(f"no usable message on {tags_topic}: evaluation of the model only")
-    tags.sort(key=lambda c: c.stamp)
+    return pressures, setpoints
+
+
+def _check_one_kind(reader: BagReader, tags_topic: str, tags: list[TagCapture]) -> None:
+    """BagError when the tag observations mix backbone tags and layout tags (or frames)."""
     kinds = Counter(
         "backbone tags (arc_positions)" if not c.layout else f"layout tags in the {c.frame} frame"
         for c in tags
@@ -380,9 +412,6 @@ def read_arm_recording(
             f"{reader.path}: {tags_topic} mixes kinds of tag observations: "
             + ", ".join(f"{n} {k}" for k, n in sorted(kinds.items()))
         )
-    return ArmRecording(
-        ns, tags_topic, pressures, setpoints, tags, used, reader.start_time or 0, skipped, notes
-    )
 
 
 # --------------------------------------------------------------------------- captures

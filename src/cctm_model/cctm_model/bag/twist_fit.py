@@ -187,14 +187,15 @@ def camera_to_base(
         return np.asarray(base_transform, dtype=float), "camera -> base: the given extrinsic"
     if arm.tags.base is None:
         raise FitError(
-            f"arm {arm.name!r}: the tags are in a camera frame and the layout has no base tag ('tags.base'): give the camera -> base extrinsic"
+            f"arm {arm.name!r}: the tags are in a camera frame and the layout has no base tag "
+            "('tags.base'): give the camera -> base extrinsic"
         )
     if arm.n_sections > 1:
         return _camera_to_base_by_base_tag(arm, camera)
     est = estimate_base_transform(arm, [(m.ids, m.poses) for m in camera], orientations=use_orientations)
     return est.transform, (
-        f"camera -> base estimated over {len(camera)} steps (base tag {arm.tags.base}, refined with every tag: "
-        f"RMS {1e3 * est.rms:.1f} mm)"
+        f"camera -> base estimated over {len(camera)} steps "
+        f"(base tag {arm.tags.base}, refined with every tag: RMS {1e3 * est.rms:.1f} mm)"
     )
 
 
@@ -206,7 +207,8 @@ def _camera_to_base_by_base_tag(arm: ArmModel, camera: Sequence[LayoutMedians]) 
     section, s = arm.tag_sections([base])[0]
     if section != 0 or s != 0.0:
         raise FitError(
-            f"arm {arm.name!r}: its base tag {base} is not at s = 0 of the first section, so it cannot align the camera frame: give the extrinsic"
+            f"arm {arm.name!r}: its base tag {base} is not at s = 0 of the first section, "
+            "so it cannot align the camera frame: give the extrinsic"
         )
     g_base = arm.tag_poses(np.zeros((arm.n_sections, 6)), [base])[0]
     seen = [m for m in camera if base in m.ids.tolist()]
@@ -219,7 +221,8 @@ def _camera_to_base_by_base_tag(arm: ArmModel, camera: Sequence[LayoutMedians]) 
     spread = float(np.sqrt(np.mean(np.sum((Ts[:, :3, 3] - T[:3, 3]) ** 2, axis=1))))
     return (
         T,
-        f"camera -> base from the base tag {base} alone over {len(seen)} steps ({arm.n_sections} sections; translation spread RMS {1e3 * spread:.1f} mm)",
+        f"camera -> base from the base tag {base} alone over {len(seen)} steps "
+        f"({arm.n_sections} sections; translation spread RMS {1e3 * spread:.1f} mm)",
     )
 
 

@@ -85,7 +85,8 @@ class Verification:
                 else "none with a CRC: contents checked by parsing and decoding only"
             )
             return [
-                f"integrity: ok (verified: every chunk and record read, every message decoded; {n} chunks, {what})"
+                "integrity: ok (verified: every chunk and record read, every message decoded; "
+                f"{n} chunks, {what})"
             ]
         out = [f"integrity: DAMAGED (verified: every chunk and record read): {r.summary()}"]
         states = ", ".join(f"{k} {_STATE_TEXT.get(state, state)}" for state, k in sorted(self.chunks.items()))
@@ -99,7 +100,8 @@ class Verification:
             out.append("  lost:   " + ", ".join(f"{t.topic} {t.lost} of {t.expected}" for t in self.lost))
         elif not self.counts_known:
             out.append(
-                "  lost:   unknown (no readable message counts: metadata.yaml and the file's statistics are missing)"
+                "  lost:   unknown (no readable message counts: "
+                "metadata.yaml and the file's statistics are missing)"
             )
         if r.dropped:
             out.append(

@@ -132,7 +132,8 @@ class BagWriter:
             raise BagError(f"{self.path} exists already: choose a new bag path (bags are never overwritten)")
         if compression_mode not in (None, *COMPRESSION_MODES):
             raise BagError(
-                f"compression mode must be one of {', '.join(COMPRESSION_MODES)} (or none), got {compression_mode!r}"
+                f"compression mode must be one of {', '.join(COMPRESSION_MODES)} (or none), "
+                f"got {compression_mode!r}"
             )
         self.max_bag_duration = _positive_or_none(max_bag_duration, "max bag duration [s]")
         self.max_bag_size = _positive_or_none(max_bag_size, "max bag size [bytes]")

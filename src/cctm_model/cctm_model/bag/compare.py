@@ -184,19 +184,10 @@ def compare_step(
         model_curvature=float(shape_m.curvature),
         model_torsion=float(shape_m.torsion),
         model_tip=model_tip,
-        measured_twist=f.twist,
         measured_curvature=float(f.curvature),
         measured_torsion=float(f.torsion),
-        measured_tip=f.tip,
         tip_error=float(np.linalg.norm(model_tip - f.tip)) if medians is not None else float("nan"),
-        arm_length=float(f.length),
-        tag_rms_error=f.tag_rms,
-        model_tags=f.model_tags,
-        measured_tags=f.measured_tags,
-        tag_ids=tuple(int(i) for i in f.ids),
-        fit_rms=f.fit_rms,
-        outliers=tuple(int(i) for i in f.outliers),
-        outlier_observations=medians.outlier_observations if isinstance(medians, LayoutMedians) else 0,
+        **f.fields(),
     )
 
 
@@ -215,6 +206,22 @@ class _Fit(NamedTuple):
     tag_rms: float = float("nan")  # [m] model tags against the measured ones
     fit_rms: float = float("nan")  # [m] fitted tags against the measured ones
     outliers: tuple = ()
+    outlier_observations: int = 0  # layout tags: single sightings far from their tag's median
+
+    def fields(self) -> dict:
+        """The StepComparison fields of the measurement (all but curvature and torsion)."""
+        return dict(
+            measured_twist=self.twist,
+            measured_tip=self.tip,
+            arm_length=float(self.length),
+            tag_rms_error=self.tag_rms,
+            model_tags=self.model_tags,
+            measured_tags=self.measured_tags,
+            tag_ids=tuple(int(i) for i in self.ids),
+            fit_rms=self.fit_rms,
+            outliers=tuple(int(i) for i in self.outliers),
+            outlier_observations=self.outlier_observations,
+        )
 
 
 def _step_fields(arm: ArmModel, step: PressureStep, index: int, step_tolerance: float) -> dict:
@@ -244,6 +251,7 @@ def _fit_layout(arm: ArmModel, medians: LayoutMedians, xi_m: np.ndarray, use_ori
     return _Fit(
         fit.twist, shape_f.curvature, shape_f.torsion, arm.tip_pose(fit.twist)[:3, 3], shape_f.arc_length,
         model_tags, measured_tags, fit.used, _rms(model_tags, measured_tags), fit.rms, fit.outliers,
+        medians.outlier_observations,
     )  # fmt: skip
 
 
@@ -295,6 +303,7 @@ def _compare_sections(
         f = _Fit(
             X_f, nan, nan, arm.tip_pose(X_f)[:3, 3], float(np.sum(shape_f.arc_length)),
             model_tags, measured_tags, fit.used, _rms(model_tags, measured_tags), fit.rms, fit.outliers,
+            medians.outlier_observations,
         )  # fmt: skip
         tip_err = float(np.linalg.norm(model_tip - f.tip))
         dv = np.linalg.norm(X_f[:, :3] - X_m[:, :3], axis=1)
@@ -305,19 +314,10 @@ def _compare_sections(
         model_curvature=float("nan"),
         model_torsion=float("nan"),
         model_tip=model_tip,
-        measured_twist=f.twist,
         measured_curvature=float("nan"),
         measured_torsion=float("nan"),
-        measured_tip=f.tip,
         tip_error=tip_err,
-        arm_length=f.length,
-        tag_rms_error=f.tag_rms,
-        model_tags=f.model_tags,
-        measured_tags=f.measured_tags,
-        tag_ids=tuple(int(i) for i in f.ids),
-        fit_rms=f.fit_rms,
-        outliers=tuple(int(i) for i in f.outliers),
-        outlier_observations=medians.outlier_observations if medians is not None else 0,
+        **f.fields(),
         section_names=tuple(sec.name for sec in arm.sections),
         model_section_curvature=np.asarray(shape_m.curvature, dtype=float),
         measured_section_curvature=meas_curv,

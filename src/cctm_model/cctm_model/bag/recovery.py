@@ -252,41 +252,11 @@ def _scan_records(
                 pos = nxt
                 continue
             if op == OP_MESSAGE:
-                if length < 22:
-                    raise _Damage("message record too short")
-                channel, _, log_time, _ = _msg_head(buf, body)
-                if channel not in scan.channels:
-                    scan.dropped[UNKNOWN_CHANNEL] += 1
-                elif not _in_range(log_time, scan.time_range):
-                    scan.dropped[TIME_OUTSIDE_BAG] += 1
-                elif not _in_range(log_time, span):
-                    scan.dropped[TIME_OUTSIDE_CHUNK] += 1
-                else:
-                    yield channel, log_time, bytes(buf[body + 22 : body_end])
-            elif op == OP_SCHEMA:
-                (sid,) = _u16(buf, body)
-                name, p = _string(buf, body + 2, body_end)
-                encoding, p = _string(buf, p, body_end)
-                if p + 4 > body_end:
-                    raise _Damage("schema data past record end")
-                (n,) = _u32(buf, p)
-                if p + 4 + n > body_end:
-                    raise _Damage("schema data past record end")
-                scan.schemas[sid] = Schema(name, encoding, bytes(buf[p + 4 : p + 4 + n]).decode("utf-8"))
-            elif op == OP_CHANNEL:
-                cid, sid = _u16(buf, body)[0], _u16(buf, body + 2)[0]
-                topic, p = _string(buf, body + 4, body_end)
-                encoding, p = _string(buf, p, body_end)
-                scan.channels[cid] = Channel(topic, sid, encoding)
-            elif op == OP_METADATA:
-                name, p = _string(buf, body, body_end)
-                if name == "rosbag2":
-                    p += 4  # byte length of the key/value map
-                    while p < body_end:
-                        key, p = _string(buf, p, body_end)
-                        value, p = _string(buf, p, body_end)
-                        if key == "serialized_metadata":
-                            scan.rosbag2_metadata = value
+                message = _message(buf, body, body_end, scan, span)
+                if message is not None:
+                    yield message
+            elif op in (OP_SCHEMA, OP_CHANNEL, OP_METADATA):
+                _definition(op, buf, body, body_end, scan)
             elif op == OP_DATA_END:
                 _scan_summary(buf, body_end, end, scan, where)
                 return
@@ -298,6 +268,51 @@ def _scan_records(
                 f"{where}: damaged record at offset {pos} ({exc}): {nxt - pos} bytes skipped"
             )
             pos = nxt
+
+
+def _message(buf, body: int, body_end: int, scan: McapScan, span) -> tuple[int, int, bytes] | None:
+    """(channel id, log time, data) of the Message record body at ``body``, or None when it is
+    dropped (counted in scan.dropped: unknown channel, log time outside the bag or chunk)."""
+    if body_end - body < 22:
+        raise _Damage("message record too short")
+    channel, _, log_time, _ = _msg_head(buf, body)
+    if channel not in scan.channels:
+        scan.dropped[UNKNOWN_CHANNEL] += 1
+    elif not _in_range(log_time, scan.time_range):
+        scan.dropped[TIME_OUTSIDE_BAG] += 1
+    elif not _in_range(log_time, span):
+        scan.dropped[TIME_OUTSIDE_CHUNK] += 1
+    else:
+        return channel, log_time, bytes(buf[body + 22 : body_end])
+    return None
+
+
+def _definition(op: int, buf, body: int, body_end: int, scan: McapScan) -> None:
+    """Read a Schema, Channel or Metadata record body into ``scan`` (_Damage when it is cut)."""
+    if op == OP_SCHEMA:
+        (sid,) = _u16(buf, body)
+        name, p = _string(buf, body + 2, body_end)
+        encoding, p = _string(buf, p, body_end)
+        if p + 4 > body_end:
+            raise _Damage("schema data past record end")
+        (n,) = _u32(buf, p)
+        if p + 4 + n > body_end:
+            raise _Damage("schema data past record end")
+        scan.schemas[sid] = Schema(name, encoding, bytes(buf[p + 4 : p + 4 + n]).decode("utf-8"))
+    elif op == OP_CHANNEL:
+        cid, sid = _u16(buf, body)[0], _u16(buf, body + 2)[0]
+        topic, p = _string(buf, body + 4, body_end)
+        encoding, p = _string(buf, p, body_end)
+        scan.channels[cid] = Channel(topic, sid, encoding)
+    elif op == OP_METADATA:
+        name, p = _string(buf, body, body_end)
+        if name == "rosbag2":
+            p += 4  # byte length of the key/value map
+            while p < body_end:
+                key, p = _string(buf, p, body_end)
+                value, p = _string(buf, p, body_end)
+                if key == "serialized_metadata":
+                    scan.rosbag2_metadata = value
 
 
 def _scan_chunk(buf, pos: int, end: int, scan: McapScan, where: str) -> Iterator[tuple[int, int, bytes]]:

@@ -47,6 +47,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--namespace", metavar="NS", help="the arm's namespace in the bag (default: the only one)"
     )
+    _add_step_flags(ap)
+    _add_fit_flags(ap)
+    ap.add_argument("--no-plots", action="store_true", help="CSV and table only")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return ap
+
+
+def _add_step_flags(ap: argparse.ArgumentParser) -> None:
+    """How pressures become gauge and captures become steady steps."""
     ap.add_argument(
         "--atmospheric-pressure",
         type=float,
@@ -75,6 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="shorter steps are transients (default 0.25 s)",
     )
+
+
+def _add_fit_flags(ap: argparse.ArgumentParser) -> None:
+    """What the twist is fitted to, and the frames of the tags."""
     ap.add_argument(
         "--orientations",
         action="store_true",
@@ -95,9 +108,6 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"frame_id of tags already in the arm base frame (default <ns>/{ARM_BASE_FRAME} "
         f"of the arm's namespace, {ARM_BASE_FRAME} at the root)",
     )
-    ap.add_argument("--no-plots", action="store_true", help="CSV and table only")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return ap
 
 
 def options(args: argparse.Namespace) -> EvaluateOptions:

@@ -144,6 +144,11 @@ def _add_exclusions(p: argparse.ArgumentParser, regex_help: str, topics_help: st
     p.add_argument("--exclude-topics", nargs="+", metavar="T", help=topics_help)
 
 
+def _add_qos_depth(p: argparse.ArgumentParser, queue: str) -> None:
+    """--qos-depth: the keep-last depth of the ``queue`` ('subscription' or 'publisher')."""
+    p.add_argument("--qos-depth", type=_positive_int, default=100, help=f"{queue} queue depth (default 100)")
+
+
 def _add_record(rec: argparse.ArgumentParser) -> None:
     """cctm-bag record's arguments (RecordOptions' flags, and the output, topics, duration)."""
     rec.add_argument("-o", "--output", required=True, help="bag directory to create (must not exist)")
@@ -206,9 +211,7 @@ def _add_record(rec: argparse.ArgumentParser) -> None:
         help="arm config to name in the bag's metadata (cctm-eval's default --arm): "
         "a path, package://<pkg>/<path> or an installed arm's name; checked at start",
     )
-    rec.add_argument(
-        "--qos-depth", type=_positive_int, default=100, help="subscription queue depth (default 100)"
-    )
+    _add_qos_depth(rec, "subscription")
 
 
 def _add_play(play: argparse.ArgumentParser) -> None:
@@ -305,9 +308,7 @@ def _add_play_output(play: argparse.ArgumentParser) -> None:
         help="then wait S s more before playing (default 0.5): "
         "lets discovery finish on the subscribers' side",
     )
-    play.add_argument(
-        "--qos-depth", type=_positive_int, default=100, help="publisher queue depth (default 100)"
-    )
+    _add_qos_depth(play, "publisher")
 
 
 def _add_info(info: argparse.ArgumentParser) -> None:

@@ -6,15 +6,18 @@
 - verify: what `cctm-bag info --verify` finds reading every chunk and record;
 - writer: BagWriter;
 - steps -> twist_fit -> compare -> report: the offline evaluation, run by ``evaluate``
-  (``cctm-eval``); plots for its PNGs; synthetic: sweep bags computed without a simulator.
+  (``cctm-eval``); plots for its PNGs; synthetic: sweep bags computed without a simulator;
+- options: options_from_args and the deprecated keyword calls of the options dataclasses
+  (EvaluateOptions, StepOptions, SweepBagOptions; ros.bag's PlayOptions, RecordOptions).
 
 None of these imports rclpy: evaluation runs with no ROS graph. Recording and playing on a
 live graph (``cctm-bag``) are in ``cctm_model.ros.bag``.
 
-    from cctm_model.bag import BagReader, evaluate_bag
+    from cctm_model.bag import BagReader, EvaluateOptions, evaluate_bag
     with BagReader("bags/helical_sweep") as bag:
         print(bag.topics, bag.report)
-    ev = evaluate_bag("bags/helical_sweep", "config/arms/helical_50mm.yaml", report_dir="out/report")
+    ev = evaluate_bag("bags/helical_sweep", "config/arms/helical_50mm.yaml", report_dir="out/report",
+                      options=EvaluateOptions(use_orientations=True))
 """
 
 from .errors import ActuatorMismatchError, BagError, BagReadError, BagWarning, MissingTopicError, ReadReport
@@ -30,8 +33,10 @@ __all__ = [
     "BagReader",
     "BagWarning",
     "BagWriter",
+    "EvaluateOptions",
     "MissingTopicError",
     "ReadReport",
+    "StepOptions",
     "TopicInfo",
     "evaluate_bag",
     "make_typestore",
@@ -40,8 +45,8 @@ __all__ = [
 
 def __getattr__(name):
     # evaluate pulls scipy and the model in: import it only when asked for.
-    if name == "evaluate_bag":
-        from .evaluate import evaluate_bag
+    if name in ("evaluate_bag", "EvaluateOptions", "StepOptions"):
+        from . import evaluate
 
-        return evaluate_bag
+        return getattr(evaluate, name)
     raise AttributeError(name)

@@ -57,17 +57,11 @@ from .options import options_from_args, resolve_options
 from .typestore import make_typestore
 from .writer import BagWriter
 
-__all__ = [
-    "SyntheticBag",
-    "SweepBagOptions",
-    "write_sweep_bag",
-    "DEFAULT_ARC_POSITIONS",
-    "DEFAULT_EXTRINSIC",
-    "CAMERA_FRAME",
-]
+__all__ = ["SyntheticBag", "SweepBagOptions", "write_sweep_bag", "DEFAULT_ARC_POSITIONS", "DEFAULT_EXTRINSIC"]
+__all__ += ["CAMERA_FRAME"]
 
 DEFAULT_ARC_POSITIONS = (0.25, 0.5, 0.75, 1.0)
-# CAMERA_FRAME (contract, re-exported): the synthetic camera's frame in the root namespace.
+# CAMERA_FRAME (topics, re-exported): the synthetic camera's frame in the root namespace.
 #: (4, 4) camera -> arm base (the camera's pose in the base frame) of the synthetic rig:
 #: about 0.9 m beside the arm, looking at it, tilted on every axis so that a frame mix-up
 #: cannot pass unnoticed.

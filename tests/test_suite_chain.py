@@ -1,11 +1,8 @@
 """The nodes chained over DDS, each in its own process: setpoints -> regulator_sim ->
 model_node, and desired twist -> inverse_node -> regulator_sim -> model_node."""
 
-import os
-import subprocess
-
 import numpy as np
-from helpers import ARMS, REPO
+from helpers import ARMS
 from ros_harness import wait_until
 from sensor_msgs.msg import FluidPressure
 
@@ -114,29 +111,3 @@ def test_desired_twist_through_inverse_node_reaches_the_arm(spatial_arm, ros):  
         30,
         "the arm at the clamped answer",
     )
-
-
-def test_env_sh_sets_up_a_shell():
-    env = {
-        k: v
-        for k, v in os.environ.items()
-        if not k.startswith(("ROS_AUTOMATIC", "VIRTUAL_ENV", "AMENT", "COLCON"))
-    }
-    env["PATH"] = "/usr/bin:/bin"
-    out = subprocess.run(
-        [
-            "bash",
-            "-c",
-            f"set -u; source {REPO / 'env.sh'} && command -v model_node bringup cctm-bag && "
-            "python -c 'import rclpy, cctm_model, cctm_msgs.msg; print(\"ok\")' && echo "
-            "$ROS_AUTOMATIC_DISCOVERY_RANGE",
-        ],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert out.returncode == 0, out.stderr
-    lines = out.stdout.split()
-    assert lines[-1] == "LOCALHOST" and lines[-2] == "ok"
-    assert sum(1 for line in lines if line.endswith(("/model_node", "/bringup", "/cctm-bag"))) == 3

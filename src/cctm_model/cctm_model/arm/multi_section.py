@@ -38,7 +38,7 @@ import numpy as np
 from ..config import ArmSpec, MuscleSpec, load_muscle
 from ..errors import MultiSectionError
 from ..estimation.section_fit import SectionTagFit, fit_section_twists
-from ..estimation.tag_fit import _indices, _layout
+from ..estimation.tag_fit import layout_indices, layout_of
 from ..kinematics.backbone import BackboneShape, backbone_poses, backbone_shape
 from ..lie.chain import chain_bases, chain_jacobian, chain_pose
 from .base import Arm, Section, arc_parameters, forward_to
@@ -356,15 +356,15 @@ class MultiSectionArmModel(Arm):
         """Predicted tag poses B_k exp(s xi_k) g_oi g_offset [m] in the arm base frame for
         section twists (S, 6) -> (K, 4, 4), (N, S, 6) -> (N, K, 4, 4); ``ids`` in the order
         given (default: layout order). ValueError for an unknown id or an arm without tags."""
-        layout = _layout(self)
+        layout = layout_of(self)
         X = self._twists(xi)
-        k = list(range(len(layout.markers))) if ids is None else _indices(layout, np.atleast_1d(ids).tolist())
+        k = layout_indices(layout, ids)
         return self._poses_at(X, [self._tag_sections[j] for j in k]) @ self._tag_mounts[k]
 
     def tag_sections(self, ids=None) -> list[tuple[int, float]]:
         """(section, its own s) of each tag id (default: layout order)."""
-        layout = _layout(self)
-        k = list(range(len(layout.markers))) if ids is None else _indices(layout, np.atleast_1d(ids).tolist())
+        layout = layout_of(self)
+        k = layout_indices(layout, ids)
         return [self._tag_sections[j] for j in k]
 
     # All section twists fitted jointly to one capture of layout tags (base frame).

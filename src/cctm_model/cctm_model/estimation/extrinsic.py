@@ -22,9 +22,9 @@ from .tag_fit import (
     _check_poses,
     _check_transform,
     _known,
-    _layout,
     _minimum,
     fit_tags,
+    layout_of,
 )
 
 __all__ = ["BaseTransformEstimate", "estimate_base_transform"]
@@ -83,7 +83,7 @@ def estimate_base_transform(
     orientations); the others count with their s = 0 tags only. The refined T is kept only
     when it lowers the joint cost. Raises FitError without any base tag and ``initial``.
     """
-    layout = _layout(arm, FitError)
+    layout = layout_of(arm, FitError)
     parsed = _parse_captures(layout, captures)
     base_k = None if layout.base is None else layout.index(layout.base)
     average = _average(arm, parsed, base_k, initial)

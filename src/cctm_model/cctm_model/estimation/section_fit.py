@@ -22,9 +22,9 @@ from .tag_fit import (
     _capture_ids,
     _check_poses,
     _known,
-    _layout,
     _minimum,
     _robust_cost,
+    layout_of,
 )
 
 __all__ = ["SectionTagFit", "fit_section_twists"]
@@ -95,7 +95,7 @@ def fit_section_twists(
     )
     outlier_threshold = DEFAULT_OUTLIER_THRESHOLD if outlier_threshold is None else float(outlier_threshold)
     S = arm.n_sections
-    layout = _layout(arm, FitError)
+    layout = layout_of(arm, FitError)
     ids = _capture_ids(ids)
     poses = _check_poses(poses, len(ids), "poses")
     rest = arm.section_twists(arm.actuator_pressure_limits[:, 0])

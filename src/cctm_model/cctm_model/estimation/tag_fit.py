@@ -50,6 +50,8 @@ __all__ = [
     "UnknownTagWarning",
     "TagFit",
     "fit_twist_to_positions",
+    "layout_indices",
+    "layout_of",
     "tag_mounts",
     "tag_poses",
     "fit_tags",
@@ -93,14 +95,19 @@ def tag_mounts(layout: TagLayout, actuator_transforms: np.ndarray) -> np.ndarray
     return out
 
 
-def _layout(arm: _Arm, error=ValueError) -> TagLayout:
+def layout_of(arm: _Arm, error=ValueError) -> TagLayout:
+    """The arm's tag layout; ``error`` (ValueError by default) for an arm without one."""
     if arm.tags is None:
         raise error(f"arm {arm.name!r} has no tag layout (no 'tags:' section in its arm file)")
     return arm.tags
 
 
-def _indices(layout: TagLayout, ids) -> list[int]:
-    """Layout positions of tag ids; ValueError naming the unknown ones."""
+def layout_indices(layout: TagLayout, ids=None) -> list[int]:
+    """Layout positions of tag ids (a number or a sequence; None: every tag, in layout
+    order); ValueError naming the unknown ones."""
+    if ids is None:
+        return list(range(len(layout.markers)))
+    ids = np.atleast_1d(ids).tolist()
     index = {m.id: k for k, m in enumerate(layout.markers)}
     unknown = [int(i) for i in ids if int(i) not in index]
     if unknown:
@@ -112,8 +119,8 @@ def tag_poses(arm: _Arm, xi, ids=None) -> np.ndarray:
     """Predicted tag poses exp(s xi) g_oi g_offset [m] in the arm base frame for twist xi:
     (6,) -> (K, 4, 4), (N, 6) -> (N, K, 4, 4); ``ids`` in the order given (default: layout
     order). Raises ValueError for an arm without tags or an unknown id."""
-    layout = _layout(arm)
-    k = list(range(len(layout.markers))) if ids is None else _indices(layout, np.atleast_1d(ids).tolist())
+    layout = layout_of(arm)
+    k = layout_indices(layout, ids)
     s = np.array([layout.markers[j].s for j in k])
     return backbone_poses(xi, s) @ arm.tag_mounts[k]
 
@@ -331,7 +338,7 @@ def fit_tags(
     rest, the straight arm and the farthest tag's own pose; the best one is refined. The
     result is never worse (RMS position residual over the tags used) than any start.
     """
-    layout = _layout(arm, FitError)
+    layout = layout_of(arm, FitError)
     ids = _capture_ids(ids)
     poses = _check_poses(poses, len(ids), "poses")
     xi0 = _check_start(xi0)

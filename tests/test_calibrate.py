@@ -15,8 +15,8 @@ import yaml
 from helpers import ARMS
 
 from cctm_model import ArmModel
-from cctm_model.bag.evaluate import evaluate_bag, read_bag_steps
-from cctm_model.bag.synthetic import write_sweep_bag
+from cctm_model.bag.evaluate import EvaluateOptions, StepOptions, evaluate_bag, read_bag_steps
+from cctm_model.bag.synthetic import SweepBagOptions, write_sweep_bag
 from cctm_model.calibration.calibrate import (
     CalibrationError,
     TagStep,
@@ -48,7 +48,10 @@ def truth(arm):
 @pytest.fixture(scope="module")
 def clean_bag(tmp_path_factory, arm, truth):
     return write_sweep_bag(
-        tmp_path_factory.mktemp("cal") / "clean", arm, truth, steps=4, hold=1.0, layout_tags=True
+        tmp_path_factory.mktemp("cal") / "clean",
+        arm,
+        truth,
+        options=SweepBagOptions(steps=4, hold=1.0, layout_tags=True),
     )
 
 
@@ -60,19 +63,21 @@ def noisy_bag(tmp_path_factory, arm, truth):
         path,
         arm,
         truth,
-        steps=4,
-        hold=2.0,
-        layout_tags=True,
-        position_noise=0.01,
-        orientation_noise=0.02,
-        dropout=0.2,
-        outlier_rate=0.03,
-        seed=1,
+        options=SweepBagOptions(
+            steps=4,
+            hold=2.0,
+            layout_tags=True,
+            position_noise=0.01,
+            orientation_noise=0.02,
+            dropout=0.2,
+            outlier_rate=0.03,
+            seed=1,
+        ),
     )
 
 
 def tag_steps(bag, arm) -> list[TagStep]:
-    m = read_bag_steps(bag.path, arm, progress=False)
+    m = read_bag_steps(bag.path, arm, options=StepOptions(progress=False))
     return [
         TagStep(s.pressures, med.ids, med.poses[:, :3, 3], str(k))
         for k, (s, med) in enumerate(zip(m.steps, m.medians))
@@ -204,8 +209,8 @@ def test_cctm_calibrate_end_to_end(noisy_bag, tmp_path):
     for name in ("calibration_curvature.png", "calibration_tip_error.png"):
         assert (plots / name).read_bytes()[:8] == PNG_MAGIC
     # cctm-eval with the calibrated muscle: closer to the measurement than the nominal one
-    nominal = evaluate_bag(noisy_bag.path, HELICAL, progress=False)
-    calibrated = evaluate_bag(noisy_bag.path, HELICAL, out, progress=False)
+    nominal = evaluate_bag(noisy_bag.path, HELICAL, options=EvaluateOptions(progress=False))
+    calibrated = evaluate_bag(noisy_bag.path, HELICAL, out, options=EvaluateOptions(progress=False))
     assert np.mean(calibrated.normalized_tip_error) < 0.75 * np.mean(nominal.normalized_tip_error)
 
 
@@ -221,8 +226,10 @@ def run_cli(*args):
 
 
 def test_cli_errors_are_clear(tmp_path, arm, clean_bag):
-    no_tags = write_sweep_bag(tmp_path / "notags", arm, steps=2, hold=0.5, include_tags=False)
-    backbone = write_sweep_bag(tmp_path / "backbone", arm, steps=2, hold=0.5)
+    no_tags = write_sweep_bag(
+        tmp_path / "notags", arm, options=SweepBagOptions(steps=2, hold=0.5, include_tags=False)
+    )
+    backbone = write_sweep_bag(tmp_path / "backbone", arm, options=SweepBagOptions(steps=2, hold=0.5))
     d = yaml.safe_load(HELICAL.read_text())
     del d["tags"]
     d["muscle"] = str(HELICAL.parent / d["muscle"])
@@ -433,13 +440,15 @@ def test_cctm_calibrate_loaded_end_to_end(tmp_path, arm):
         tmp_path / "loaded",
         arm,
         truth,
-        steps=3,
-        hold=2.0,
-        layout_tags=True,
-        position_noise=0.01,
-        dropout=0.1,
-        truth_gravity=GRAVITY,
-        seed=3,
+        options=SweepBagOptions(
+            steps=3,
+            hold=2.0,
+            layout_tags=True,
+            position_noise=0.01,
+            dropout=0.1,
+            truth_gravity=GRAVITY,
+            seed=3,
+        ),
     )
     out, arm_out = tmp_path / "muscle.yaml", tmp_path / "arm.yaml"
     res = run_cli(

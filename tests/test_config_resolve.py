@@ -141,10 +141,10 @@ def test_bringup_gives_its_children_the_resolved_file(tmp_path, monkeypatch):
 
 def test_cctm_eval_finds_the_arm_a_sample_bag_names_from_another_directory(tmp_path, monkeypatch):
     """The sample bags name config/arms/<arm>.yaml (recorded at the repository root)."""
-    from cctm_model.bag.evaluate import read_bag_steps
+    from cctm_model.bag.evaluate import StepOptions, read_bag_steps
 
     monkeypatch.chdir(tmp_path)
-    m = read_bag_steps(REPO / "bags" / "planar_50mm_sweep", None, progress=False)
+    m = read_bag_steps(REPO / "bags" / "planar_50mm_sweep", None, options=StepOptions(progress=False))
     assert m.arm.spec.source == str(SHARE / "config" / "arms" / "planar_50mm.yaml")
 
 

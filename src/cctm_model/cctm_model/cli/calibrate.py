@@ -11,7 +11,7 @@ from pathlib import Path
 
 from ..arm.single_section import ArmModel
 from ..bag.errors import BagError
-from ..bag.evaluate import read_bag_steps
+from ..bag.evaluate import StepOptions, read_bag_steps
 from ..bag.plots import plot_calibration
 from ..calibration.calibrate import (
     DEFAULT_FIT,
@@ -40,7 +40,9 @@ def _steps_of_bags(bags, arm_config, args) -> tuple[ArmModel, list[TagStep], lis
     )
     for b, bag in enumerate(bags):
         m = read_bag_steps(
-            bag, arm, namespace=args.namespace, base_transform=extrinsic, progress=args.progress
+            bag,
+            arm,
+            options=StepOptions(namespace=args.namespace, base_transform=extrinsic, progress=args.progress),
         )
         if arm is None:
             arm = m.arm

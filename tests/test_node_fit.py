@@ -12,14 +12,12 @@ from geometry_msgs.msg import PoseArray, TwistStamped
 from helpers import ARMS
 from ros_harness import wait_until
 
-from cctm_model import ArmModel
 from cctm_model.lie.se3 import rpy_to_matrix
 from cctm_model.ros.convert import matrix_from_pose, ns_to_stamp, poses_from_matrices, twist_from_msg
 from cctm_model.topics import stamp_to_ns
 from cctm_msgs.msg import EquilibriumState, TagObservations
 
 ARM_FILE = ARMS / "helical_50mm.yaml"
-ARM = ArmModel.from_yaml(ARM_FILE)
 STARTUP = 60.0
 WAIT = 30.0
 ERROR = 2
@@ -28,13 +26,18 @@ ERROR = 2
 CAMERA_IN_BASE = np.eye(4)
 CAMERA_IN_BASE[:3, :3] = rpy_to_matrix([0.3, -0.2, 2.9])
 CAMERA_IN_BASE[:3, 3] = [0.25, 0.6, -0.1]
-XI_TRUE = ARM.equilibrium_twist([250e3, 40e3, 0.0])
 
 
-def capture(xi, ids=None, frame_id="camera", stamp_ns=None):
-    """What a detector reports: the layout's tags of twist ``xi``, in the camera frame."""
-    ids = list(ARM.tags.ids) if ids is None else list(ids)
-    in_base = ARM.tag_poses(xi, ids)
+@pytest.fixture
+def xi_true(helical_arm):
+    """The twist the captures are made of: the helical arm's equilibrium at (250, 40, 0) kPa."""
+    return helical_arm.equilibrium_twist([250e3, 40e3, 0.0])
+
+
+def capture(arm, xi, ids=None, frame_id="camera", stamp_ns=None):
+    """What a detector reports: ``arm``'s layout's tags of twist ``xi``, in the camera frame."""
+    ids = list(arm.tags.ids) if ids is None else list(ids)
+    in_base = arm.tag_poses(xi, ids)
     poses = in_base if frame_id == "arm_base" else np.linalg.inv(CAMERA_IN_BASE) @ in_base
     msg = TagObservations(tag_ids=ids, poses=poses_from_matrices(poses))
     msg.header.frame_id = frame_id
@@ -67,7 +70,7 @@ def send_until_answered(pub, msgs, make):
     pytest.fail("fit_node never answered")
 
 
-def test_fits_the_twist_of_a_camera_frame_capture_aligned_by_the_base_tag(ros):
+def test_fits_the_twist_of_a_camera_frame_capture_aligned_by_the_base_tag(ros, helical_arm, xi_true):
     procs, probe = ros
     proc = start_fit(procs, {"num_samples": 9})
     twists = probe.collect(TwistStamped, "measured/twist")
@@ -75,33 +78,33 @@ def test_fits_the_twist_of_a_camera_frame_capture_aligned_by_the_base_tag(ros):
     backbones = probe.collect(PoseArray, "measured/backbone")
     pub = probe.publisher(TagObservations, "camera/tags")
     wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "fit_node subscription")
-    tw = send_until_answered(pub, twists, lambda st: capture(XI_TRUE, stamp_ns=st))
-    np.testing.assert_allclose(twist_from_msg(tw.twist), XI_TRUE, rtol=0, atol=1e-8)
+    tw = send_until_answered(pub, twists, lambda st: capture(helical_arm, xi_true, stamp_ns=st))
+    np.testing.assert_allclose(twist_from_msg(tw.twist), xi_true, rtol=0, atol=1e-8)
     stamp = stamp_to_ns(tw.header.stamp)
     st = wait_until(lambda: by_stamp(states, stamp), WAIT, "measured/state")
     bb = wait_until(lambda: by_stamp(backbones, stamp), WAIT, "measured/backbone")
     assert tw.header.frame_id == st.header.frame_id == bb.header.frame_id == "arm_base"
-    assert st.curvature == pytest.approx(ARM.shape(XI_TRUE).curvature, abs=1e-8)
+    assert st.curvature == pytest.approx(helical_arm.shape(xi_true).curvature, abs=1e-8)
     assert len(st.pressures) == 0 and len(st.free_lengths) == 0  # a fit knows neither
     assert len(bb.poses) == 9
-    np.testing.assert_allclose(matrix_from_pose(st.tip_pose), ARM.tip_pose(XI_TRUE), atol=1e-8)
+    np.testing.assert_allclose(matrix_from_pose(st.tip_pose), helical_arm.tip_pose(xi_true), atol=1e-8)
 
     # Tags missing (the base tag seen): still the twist.
-    seen = [i for i in ARM.tags.ids if i not in (8, 31, 32)]
-    tw = send_until_answered(pub, twists, lambda st: capture(XI_TRUE, ids=seen, stamp_ns=st))
-    np.testing.assert_allclose(twist_from_msg(tw.twist), XI_TRUE, rtol=0, atol=1e-8)
+    seen = [i for i in helical_arm.tags.ids if i not in (8, 31, 32)]
+    tw = send_until_answered(pub, twists, lambda st: capture(helical_arm, xi_true, ids=seen, stamp_ns=st))
+    np.testing.assert_allclose(twist_from_msg(tw.twist), xi_true, rtol=0, atol=1e-8)
     assert "Traceback" not in procs.log_of(proc)
     assert procs.stop(proc) == 0
 
 
-def test_without_the_base_tag_nothing_is_published_and_diagnostics_say_why(ros):
+def test_without_the_base_tag_nothing_is_published_and_diagnostics_say_why(ros, helical_arm, xi_true):
     procs, probe = ros
     proc = start_fit(procs, {"diagnostics_period": 0.2})
     twists = probe.collect(TwistStamped, "measured/twist")
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     pub = probe.publisher(TagObservations, "camera/tags")
     wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "fit_node subscription")
-    no_base = [i for i in ARM.tags.ids if i != ARM.tags.base]
+    no_base = [i for i in helical_arm.tags.ids if i != helical_arm.tags.base]
 
     def errored():
         for arr in reversed(list(diags)):
@@ -114,7 +117,7 @@ def test_without_the_base_tag_nothing_is_published_and_diagnostics_say_why(ros):
 
     def send_no_base() -> bool:
         unfitted.append(time.time_ns())
-        pub.publish(capture(XI_TRUE, ids=no_base, stamp_ns=unfitted[-1]))
+        pub.publish(capture(helical_arm, xi_true, ids=no_base, stamp_ns=unfitted[-1]))
         return errored() is not None
 
     # A condition wait: a capture every 0.3 s (discovery may lose the first) until the ERROR.
@@ -123,16 +126,16 @@ def test_without_the_base_tag_nothing_is_published_and_diagnostics_say_why(ros):
     # comes after any twist of the captures before, on the one topic).
     (res,) = probe.set_parameters("fit_node", {"camera_to_base": [*CAMERA_IN_BASE[:3, 3], 0.3, -0.2, 2.9]})
     assert res.successful, res.reason
-    tw = send_until_answered(pub, twists, lambda st: capture(XI_TRUE, ids=no_base, stamp_ns=st))
-    np.testing.assert_allclose(twist_from_msg(tw.twist), XI_TRUE, rtol=0, atol=1e-8)
+    tw = send_until_answered(pub, twists, lambda st: capture(helical_arm, xi_true, ids=no_base, stamp_ns=st))
+    np.testing.assert_allclose(twist_from_msg(tw.twist), xi_true, rtol=0, atol=1e-8)
     assert not [m for m in list(twists) if stamp_to_ns(m.header.stamp) in unfitted], (
         "a twist fitted without the base tag"
     )
     # Detections already in the base frame are fitted as they are.
     tw = send_until_answered(
-        pub, twists, lambda st: capture(XI_TRUE, ids=no_base, frame_id="arm_base", stamp_ns=st)
+        pub, twists, lambda st: capture(helical_arm, xi_true, ids=no_base, frame_id="arm_base", stamp_ns=st)
     )
-    np.testing.assert_allclose(twist_from_msg(tw.twist), XI_TRUE, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(twist_from_msg(tw.twist), xi_true, rtol=0, atol=1e-8)
     (res,) = probe.set_parameters("fit_node", {"camera_to_base": [1.0, 2.0, 3.0, 0.0, 0.0, 90.0]})
     assert not res.successful and "degrees" in res.reason
     assert procs.stop(proc) == 0

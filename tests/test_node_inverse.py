@@ -14,19 +14,21 @@ from helpers import ARMS
 from ros_harness import wait_until
 from sensor_msgs.msg import FluidPressure
 
-from cctm_model import ArmModel
 from cctm_model.ros.convert import twist_from_msg, twist_to_msg
 from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_msgs.srv import SolvePressures
 
 ARM_FILE = ARMS / "helical_50mm.yaml"
-ARM = ArmModel.from_yaml(ARM_FILE)
-NAMES = ARM.actuator_names
-LO, HI = ARM.pressure_limits
 ATM = STANDARD_ATMOSPHERE
 OK, WARN, ERROR = 0, 1, 2
 STARTUP = 30.0
 WAIT = 30.0  # [s] generous: every wait is for a condition, and returns as soon as it holds
+
+
+@pytest.fixture
+def names(helical_arm):
+    """The arm's actuator names, in its order (m1, m2, m3)."""
+    return helical_arm.actuator_names
 
 
 # --------------------------------------------------------------------------- helpers
@@ -62,9 +64,8 @@ def wait_solver(diags, lvl, *words, after=0):
         if st is not None and level(st) == lvl and all(w in st.message for w in words):
             return st
         if time.monotonic() > deadline:
-            pytest.fail(
-                f"solver status never reached {lvl} {words}; last: {None if st is None else (level(st), st.message)}"
-            )
+            last = None if st is None else (level(st), st.message)
+            pytest.fail(f"solver status never reached {lvl} {words}; last: {last}")
         time.sleep(0.02)
 
 
@@ -106,13 +107,16 @@ def desired(xi) -> TwistStamped:
 class Setpoints:
     """The regulators' side: every setpoint message per actuator, in arrival order."""
 
-    def __init__(self, probe):
-        self.msgs = {a: probe.collect(FluidPressure, f"regulators/{a}/setpoint", qos=1000) for a in NAMES}
+    def __init__(self, probe, names):
+        self.names = list(names)
+        self.msgs = {
+            a: probe.collect(FluidPressure, f"regulators/{a}/setpoint", qos=1000) for a in self.names
+        }
         self.probe = probe
 
     def wait_connected(self):
         wait_until(
-            lambda: all(self.probe.node.count_publishers(f"regulators/{a}/setpoint") > 0 for a in NAMES),
+            lambda: all(self.probe.node.count_publishers(f"regulators/{a}/setpoint") > 0 for a in self.names),
             STARTUP,
             "inverse_node setpoint publishers",
         )
@@ -123,15 +127,15 @@ class Setpoints:
     def gauge(self, start=0) -> np.ndarray:
         """(k, n) gauge pressures of the messages from index ``start`` on (absolute - ATM)."""
         k = self.count()
-        return np.array([[m.fluid_pressure - ATM for m in self.msgs[a][start:k]] for a in NAMES]).T.reshape(
-            -1, len(NAMES)
-        )
+        return np.array(
+            [[m.fluid_pressure - ATM for m in self.msgs[a][start:k]] for a in self.names]
+        ).T.reshape(-1, len(self.names))
 
     def latest(self) -> np.ndarray:
-        return np.array([self.msgs[a][-1].fluid_pressure - ATM for a in NAMES])
+        return np.array([self.msgs[a][-1].fluid_pressure - ATM for a in self.names])
 
     def all_messages(self):
-        return [(a, m) for a in NAMES for m in list(self.msgs[a])]
+        return [(a, m) for a in self.names for m in list(self.msgs[a])]
 
 
 def at(sp: Setpoints, gauge, atol=1.0):
@@ -145,28 +149,28 @@ def settled_on(sp: Setpoints, gauge, atol=1.0):
     return wait_until(at(sp, gauge, atol), WAIT, f"setpoints at {np.asarray(gauge)}")
 
 
-def command_first(sp: Setpoints, pub, gauge):
+def command_first(arm, sp: Setpoints, pub, gauge):
     """Command ``gauge`` [Pa] (a reachable target) as the first request on desired_twist, sent
     until its setpoints arrive; then check that every setpoint received so far is that
     command's, stamped after it was first sent: the positive control of "nothing was
     commanded before" (a setpoint published earlier, or with other values, fails it)."""
     gauge = np.asarray(gauge, dtype=float)
     t_sent = time.time_ns()
-    send_until(pub, desired(ARM.equilibrium_twist(gauge)), at(sp, gauge), f"setpoints at {gauge}")
+    send_until(pub, desired(arm.equilibrium_twist(gauge)), at(sp, gauge), f"setpoints at {gauge}")
     t_got = time.time_ns()
     for a, m in sp.all_messages():
         assert t_sent <= stamp_to_ns(m.header.stamp) <= t_got, (
             a,
             m.header.stamp,
         )  # stamped now, not before, not copied
-        assert abs(m.fluid_pressure - ATM - gauge[NAMES.index(a)]) <= 1.0, (a, m.fluid_pressure - ATM)
+        assert abs(m.fluid_pressure - ATM - gauge[sp.names.index(a)]) <= 1.0, (a, m.fluid_pressure - ATM)
 
 
 def wait_sent_after(sp: Setpoints, t_ns: int, what: str):
     """Wait until every actuator has a setpoint stamped after ``t_ns`` (the node's clock is the
     host's): what the node published after an event the probe saw happen before ``t_ns``."""
     wait_until(
-        lambda: all(any(stamp_to_ns(m.header.stamp) > t_ns for m in list(sp.msgs[a])) for a in NAMES),
+        lambda: all(any(stamp_to_ns(m.header.stamp) > t_ns for m in list(sp.msgs[a])) for a in sp.names),
         WAIT,
         f"setpoints sent after {what}",
     )
@@ -187,17 +191,18 @@ def check_limits(sp: Setpoints, p_min, p_max, since_ns=0):
 # ----------------------------------------------------------------------------- tests
 
 
-def test_service_round_trip_for_reachable_twists(ros):
+def test_service_round_trip_for_reachable_twists(ros, helical_arm, names):
+    lo, hi = helical_arm.pressure_limits
     procs, probe = ros
     proc = start_inverse(procs)
-    sp = Setpoints(probe)
+    sp = Setpoints(probe, names)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     rng = np.random.default_rng(3)
-    for p_true in rng.uniform(LO, HI, size=(6, 3)):
-        xi = ARM.equilibrium_twist(p_true)
+    for p_true in rng.uniform(lo, hi, size=(6, 3)):
+        xi = helical_arm.equilibrium_twist(p_true)
         res = probe.call(SolvePressures, "solve_pressures", request(xi), timeout=STARTUP)
         assert res.feasible, res.message
-        assert list(res.actuator_names) == NAMES
+        assert list(res.actuator_names) == names
         np.testing.assert_allclose(res.pressures, p_true, rtol=0, atol=1.0)
         np.testing.assert_allclose(twist_from_msg(res.achieved_twist), xi, rtol=0, atol=1e-9)
         assert res.residual < 1e-9
@@ -208,11 +213,11 @@ def test_service_round_trip_for_reachable_twists(ros):
     wait_solver(diags, OK, "feasible")
     # A query commands nothing: the first setpoints are those of a command sent afterwards.
     sp.wait_connected()
-    command_first(sp, probe.publisher(TwistStamped, "desired_twist"), [100e3, 320e3, 30e3])
+    command_first(helical_arm, sp, probe.publisher(TwistStamped, "desired_twist"), [100e3, 320e3, 30e3])
     assert_clean_stop(procs, proc)
 
 
-def test_a_response_the_middleware_drops_is_held_resent_then_given_up(ros):
+def test_a_response_the_middleware_drops_is_held_resent_then_given_up(ros, helical_arm):
     """Fast DDS drops a response when the server has not discovered the caller's response
     reader within 100 ms (what a loaded machine does to a just-created client). A caller whose
     reader can never match (it asks TRANSIENT_LOCAL of the VOLATILE response writer) makes
@@ -225,8 +230,9 @@ def test_a_response_the_middleware_drops_is_held_resent_then_given_up(ros):
     from cctm_model.ros.services import GIVE_UP_AFTER
 
     procs, probe = ros
+    hi = helical_arm.pressure_limits[1]
     proc = start_inverse(procs)
-    xi = ARM.equilibrium_twist([0.5 * HI, 0.0, 0.2 * HI])
+    xi = helical_arm.equilibrium_twist([0.5 * hi, 0.0, 0.2 * hi])
     assert probe.call(SolvePressures, "solve_pressures", request(xi), timeout=STARTUP).feasible
     unmatched = QoSProfile(
         depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -246,7 +252,8 @@ def test_a_response_the_middleware_drops_is_held_resent_then_given_up(ros):
     assert_clean_stop(procs, proc)
 
 
-def test_service_unreachable_absurd_and_bad_requests(ros):
+def test_service_unreachable_absurd_and_bad_requests(ros, helical_arm):
+    lo, hi = helical_arm.pressure_limits
     procs, probe = ros
     proc = start_inverse(procs)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
@@ -262,11 +269,11 @@ def test_service_unreachable_absurd_and_bad_requests(ros):
         res = probe.call(SolvePressures, "solve_pressures", request(xi), timeout=STARTUP)
         assert not res.feasible, (xi, res.message)
         p = np.asarray(res.pressures)
-        assert p.shape == (3,) and np.all((p >= LO) & (p <= HI)), p
+        assert p.shape == (3,) and np.all((p >= lo) & (p <= hi)), p
         achieved = twist_from_msg(res.achieved_twist)
-        np.testing.assert_allclose(achieved, ARM.equilibrium_twist(p), atol=1e-9)
+        np.testing.assert_allclose(achieved, helical_arm.equilibrium_twist(p), atol=1e-9)
         # The closest reachable twist: what the core finds, with its residual.
-        core = ARM.solve_pressures(xi)
+        core = helical_arm.solve_pressures(xi)
         np.testing.assert_allclose(p, core.pressures, atol=1.0)
         assert res.residual == pytest.approx(np.linalg.norm(achieved - xi), rel=1e-9)
         assert res.residual > 1e-6 and "not reachable" in res.message
@@ -288,12 +295,12 @@ def test_service_unreachable_absurd_and_bad_requests(ros):
     assert_clean_stop(procs, proc)
 
 
-def test_topic_requests_drive_setpoints_inside_the_limits(ros):
+def test_topic_requests_drive_setpoints_inside_the_limits(ros, helical_arm, names):
     procs, probe = ros
     p_min, p_max = 40e3, 300e3
     rate = 50.0
     proc = start_inverse(procs, {"pressure_min": p_min, "pressure_max": p_max, "setpoint_rate": rate})
-    sp = Setpoints(probe)
+    sp = Setpoints(probe, names)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     pub = probe.publisher(TwistStamped, "desired_twist")
     sp.wait_connected()
@@ -302,9 +309,9 @@ def test_topic_requests_drive_setpoints_inside_the_limits(ros):
     # A reachable request: absolute = gauge + atmospheric, on every actuator's topic, stamped
     # when sent; nothing commanded before it (command_first's positive control).
     p_true = np.array([250e3, 60e3, 180e3])
-    command_first(sp, pub, p_true)
+    command_first(helical_arm, sp, pub, p_true)
     wait_solver(diags, OK, "feasible")
-    for a in NAMES:
+    for a in names:
         m = sp.msgs[a][-1]
         assert m.header.frame_id == a and m.variance == 0.0
     # The held target keeps coming at the setpoint rate (late regulators get it).
@@ -328,7 +335,7 @@ def test_topic_requests_drive_setpoints_inside_the_limits(ros):
             WAIT,
             f"absurd request {i} handled",
         )
-    settled_on(sp, ARM.solve_pressures(last, limits=(p_min, p_max)).pressures)
+    settled_on(sp, helical_arm.solve_pressures(last, limits=(p_min, p_max)).pressures)
     wait_solver(diags, WARN, "infeasible")
     wait_until(lambda: check_limits(sp, p_min, p_max) > 100, WAIT, "100 setpoints, all inside the limits")
     assert "infeasible (residual" in procs.log_of(proc)
@@ -345,23 +352,24 @@ def test_topic_requests_drive_setpoints_inside_the_limits(ros):
     assert_clean_stop(procs, proc)
 
 
-def test_slew_rate_limits_every_setpoint_step(ros):
+def test_slew_rate_limits_every_setpoint_step(ros, helical_arm, names):
+    lo, hi = helical_arm.pressure_limits
     procs, probe = ros
     slew, rate = 400e3, 40.0  # at most 10 kPa per message
     proc = start_inverse(procs, {"max_slew_rate": slew, "setpoint_rate": rate})
-    sp = Setpoints(probe)
+    sp = Setpoints(probe, names)
     pub = probe.publisher(TwistStamped, "desired_twist")
     sp.wait_connected()
     wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
     # Both directions connected before the ramps: a first target at the lowest pressure,
     # where the ramp starts (that it does is SetpointRamp's, tests/test_setpoint_ramp.py).
-    command_first(sp, pub, np.full(3, LO))
+    command_first(helical_arm, sp, pub, np.full(3, lo))
 
     first = np.array([350e3, 0.0, 200e3])
     second = np.array([0.0, 380e3, 20e3])
-    pub.publish(desired(ARM.equilibrium_twist(first)))
+    pub.publish(desired(helical_arm.equilibrium_twist(first)))
     settled_on(sp, first)
-    pub.publish(desired(ARM.equilibrium_twist(second)))
+    pub.publish(desired(helical_arm.equilibrium_twist(second)))
     settled_on(sp, second)
     g = sp.gauge()
     assert len(g) > 2 * 35  # ramps of 350 and 380 kPa at 10 kPa per step
@@ -369,22 +377,23 @@ def test_slew_rate_limits_every_setpoint_step(ros):
     assert steps.max() <= slew / rate + 1e-6, (
         steps.max()
     )  # from the lowest pressure on: no jump to the first target
-    assert np.all((g >= LO) & (g <= HI))
+    assert np.all((g >= lo) & (g <= hi))
     assert_clean_stop(procs, proc)
 
 
-def test_setpoint_rate_and_slew_changes_at_runtime_reach_the_ramp(ros):
+def test_setpoint_rate_and_slew_changes_at_runtime_reach_the_ramp(ros, helical_arm, names):
     """A new setpoint_rate runs at once (a slow old rate does not hold the new timer back);
     a new max_slew_rate bounds the steps by slew / rate from the next target on."""
     procs, probe = ros
     proc = start_inverse(procs, {"setpoint_rate": 0.2})  # the held target once every 5 s
-    sp = Setpoints(probe)
+    sp = Setpoints(probe, names)
     pub = probe.publisher(TwistStamped, "desired_twist")
     sp.wait_connected()
     wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
 
     first = np.array([300e3, 100e3, 200e3])
-    command_first(sp, pub, first)  # slew 0: each request sent at once, without waiting for a tick
+    # slew 0: each request sent at once, without waiting for a tick
+    command_first(helical_arm, sp, pub, first)
     (res,) = probe.set_parameters("inverse_node", {"setpoint_rate": 50.0}, timeout=WAIT)
     assert res.successful, res.reason
     mark = sp.count()
@@ -399,7 +408,7 @@ def test_setpoint_rate_and_slew_changes_at_runtime_reach_the_ramp(ros):
     assert res.successful, res.reason
     mark = sp.count()
     second = np.array([20e3, 350e3, 200e3])
-    pub.publish(desired(ARM.equilibrium_twist(second)))
+    pub.publish(desired(helical_arm.equilibrium_twist(second)))
     settled_on(sp, second)
     g = sp.gauge(mark - 1)  # from a setpoint received before the second target was sent: still at the first
     np.testing.assert_allclose(g[0], first, rtol=0, atol=1.0)
@@ -413,32 +422,33 @@ def test_setpoint_rate_and_slew_changes_at_runtime_reach_the_ramp(ros):
     assert_clean_stop(procs, proc)
 
 
-def test_lowering_pressure_max_at_runtime_clamps_setpoints(ros):
+def test_lowering_pressure_max_at_runtime_clamps_setpoints(ros, helical_arm, names):
+    lo, hi = helical_arm.pressure_limits
     procs, probe = ros
     proc = start_inverse(procs, {"setpoint_rate": 50.0})
-    sp = Setpoints(probe)
+    sp = Setpoints(probe, names)
     pub = probe.publisher(TwistStamped, "desired_twist")
     sp.wait_connected()
     wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "inverse_node desired_twist subscription")
 
     high = np.array([370e3, 300e3, 360e3])
-    command_first(sp, pub, high)
+    command_first(helical_arm, sp, pub, high)
 
     (res,) = probe.set_parameters("inverse_node", {"pressure_max": 200e3}, timeout=WAIT)
     assert res.successful, res.reason
     t_set = time.time_ns()
     settled_on(sp, np.minimum(high, 200e3))
     wait_until(
-        lambda: check_limits(sp, LO, 200e3, since_ns=t_set) > 10, WAIT, "10 setpoints inside the new limits"
+        lambda: check_limits(sp, lo, 200e3, since_ns=t_set) > 10, WAIT, "10 setpoints inside the new limits"
     )
     # New requests are solved inside the new limits, by the service too.
-    res = probe.call(SolvePressures, "solve_pressures", request(ARM.equilibrium_twist(high)))
+    res = probe.call(SolvePressures, "solve_pressures", request(helical_arm.equilibrium_twist(high)))
     assert not res.feasible and max(res.pressures) <= 200e3 + 1e-6
 
     refused = [
         ({"pressure_max": 400e3}, "pressure_max"),  # above the muscle's range (rclpy's range check)
         (
-            {"pressure_max": HI * (1 + 1e-7)},
+            {"pressure_max": hi * (1 + 1e-7)},
             "outside the muscle's pressure range",
         ),  # inside rclpy's 1e-6 edge tolerance
         ({"pressure_min": -1.0}, "pressure_min"),
@@ -466,7 +476,7 @@ def test_lowering_pressure_max_at_runtime_clamps_setpoints(ros):
     assert_clean_stop(procs, proc)
 
 
-def test_weights_tolerance_and_atmosphere_reach_the_solver(ros):
+def test_weights_tolerance_and_atmosphere_reach_the_solver(ros, helical_arm, names):
     """What a request or a parameter says changes the answer: request weights and
     default_weights on a twist that is NOT reachable (for a reachable one any weights give
     the same pressures), feasibility_tolerance on the verdict, atmospheric_pressure on the
@@ -475,8 +485,8 @@ def test_weights_tolerance_and_atmosphere_reach_the_solver(ros):
     default = [1.0, 1.0, 1.0, 5.0, 0.2, 0.2]
     procs, probe = ros
     proc = start_inverse(procs, {"atmospheric_pressure": atm, "default_weights": default})
-    sp = Setpoints(probe)
-    xi = ARM.equilibrium_twist(np.array([120e3, 200e3, 60e3])) + np.array(
+    sp = Setpoints(probe, names)
+    xi = helical_arm.equilibrium_twist(np.array([120e3, 200e3, 60e3])) + np.array(
         [0.02, 0.0, 0.0, 0.3, 0.0, 0.0]
     )  # off the reachable set
     answers = {}
@@ -486,18 +496,19 @@ def test_weights_tolerance_and_atmosphere_reach_the_solver(ros):
         ("default", []),
     ]:
         res = probe.call(SolvePressures, "solve_pressures", request(xi, weights), timeout=STARTUP)
-        want = ARM.solve_pressures(xi, weights=weights or default)
+        want = helical_arm.solve_pressures(xi, weights=weights or default)
         assert not res.feasible and not want.feasible
         np.testing.assert_allclose(res.pressures, want.pressures, rtol=0, atol=1.0)
         assert res.residual == pytest.approx(want.residual, rel=1e-9)
         answers[name] = np.array(res.pressures)
-    unit = ARM.solve_pressures(xi).pressures
+    unit = helical_arm.solve_pressures(xi).pressures
     assert np.abs(answers["stretch"] - answers["torsion"]).max() > 1e3  # [Pa]: the weights matter here
     assert np.abs(answers["default"] - unit).max() > 1e3  # default_weights, not ones, for an empty request
 
     # feasibility_tolerance decides the verdict on the same residual.
     (r,) = probe.set_parameters(
-        "inverse_node", {"feasibility_tolerance": 2.0 * ARM.solve_pressures(xi, weights=default).residual}
+        "inverse_node",
+        {"feasibility_tolerance": 2.0 * helical_arm.solve_pressures(xi, weights=default).residual},
     )
     assert r.successful, r.reason
     res = probe.call(SolvePressures, "solve_pressures", request(xi))
@@ -510,17 +521,17 @@ def test_weights_tolerance_and_atmosphere_reach_the_solver(ros):
     p_true = np.array([250e3, 60e3, 180e3])
     send_until(
         pub,
-        desired(ARM.equilibrium_twist(p_true)),
+        desired(helical_arm.equilibrium_twist(p_true)),
         lambda: (
             sp.count() > 0
-            and np.allclose([sp.msgs[a][-1].fluid_pressure for a in NAMES], p_true + atm, atol=1.0)
+            and np.allclose([sp.msgs[a][-1].fluid_pressure for a in names], p_true + atm, atol=1.0)
         ),
         "setpoints at p_true + 95 kPa",
     )
     assert_clean_stop(procs, proc)
 
 
-def test_use_loaded_model_solves_for_the_loaded_tip(ros):
+def test_use_loaded_model_solves_for_the_loaded_tip(ros, helical_arm):
     """With use_loaded_model and gravity the service answers pressures whose LOADED tip is
     the target (checked by the core's forward loaded solve); switched off at runtime, the
     unloaded answer comes back; bad gravity values are refused."""
@@ -531,8 +542,8 @@ def test_use_loaded_model_solves_for_the_loaded_tip(ros):
     proc = start_inverse(procs, {"use_loaded_model": True, "gravity": gravity})
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     p_true = np.array([80e3, 150e3, 220e3])
-    sol = ARM.solve_loaded(p_true, gravity=gravity)
-    xi = se3_log_near(sol.tip_pose, ARM.equilibrium_twist(p_true))
+    sol = helical_arm.solve_loaded(p_true, gravity=gravity)
+    xi = se3_log_near(sol.tip_pose, helical_arm.equilibrium_twist(p_true))
     res = probe.call(SolvePressures, "solve_pressures", request(xi), timeout=STARTUP)
     assert res.feasible and "loaded model" in res.message, res.message
     np.testing.assert_allclose(res.pressures, p_true, rtol=0, atol=5.0)
@@ -543,7 +554,7 @@ def test_use_loaded_model_solves_for_the_loaded_tip(ros):
     (r,) = probe.set_parameters("inverse_node", {"use_loaded_model": False})
     assert r.successful, r.reason
     res = probe.call(SolvePressures, "solve_pressures", request(xi))
-    unloaded = ARM.solve_pressures(xi)
+    unloaded = helical_arm.solve_pressures(xi)
     np.testing.assert_allclose(res.pressures, unloaded.pressures, atol=1.0)
     assert np.abs(unloaded.pressures - p_true).max() > 100.0  # the sag matters: the answers differ
 
@@ -591,24 +602,27 @@ def pose_request(T, position_only=False, weights=(), frame="arm_base"):
     return req
 
 
-def test_solve_pose_service_answers_without_moving_the_arm(ros):
+def test_solve_pose_service_answers_without_moving_the_arm(ros, helical_arm, names):
     from cctm_model.ros.convert import matrix_from_pose
     from cctm_msgs.srv import SolvePose
 
     procs, probe = ros
+    lo, hi = helical_arm.pressure_limits
     proc = start_inverse(procs)
-    sp = Setpoints(probe)
+    sp = Setpoints(probe, names)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     rng = np.random.default_rng(11)
-    for p_true in rng.uniform(LO, HI, size=(3, 3)):
-        T = ARM.tip_pose_for_pressures(p_true)
+    for p_true in rng.uniform(lo, hi, size=(3, 3)):
+        T = helical_arm.tip_pose_for_pressures(p_true)
         res = probe.call(SolvePose, "solve_pose", pose_request(T), timeout=STARTUP)
         assert res.feasible, res.message
-        assert list(res.actuator_names) == NAMES
+        assert list(res.actuator_names) == names
         assert res.position_error <= 1e-6 and res.orientation_error <= 1e-6
         # the reached pose is the tip of the answered pressures (a float32-free round trip)
         np.testing.assert_allclose(
-            matrix_from_pose(res.reached_pose), ARM.tip_pose_for_pressures(np.array(res.pressures)), atol=1e-9
+            matrix_from_pose(res.reached_pose),
+            helical_arm.tip_pose_for_pressures(np.array(res.pressures)),
+            atol=1e-9,
         )
         np.testing.assert_allclose(matrix_from_pose(res.reached_pose)[:3, 3], T[:3, 3], atol=1e-6)
         res = probe.call(SolvePose, "solve_pose", pose_request(T, position_only=True, weights=[1, 1, 1]))
@@ -619,7 +633,7 @@ def test_solve_pose_service_answers_without_moving_the_arm(ros):
     far[:3, 3] += [0.0, 0.3, 0.3]
     res = probe.call(SolvePose, "solve_pose", pose_request(far, position_only=True))
     assert not res.feasible and "not reachable" in res.message and res.position_error > 0.05
-    assert all(LO <= p <= HI for p in res.pressures)
+    assert all(lo <= p <= hi for p in res.pressures)
     # another frame, NaN, a zero quaternion: refused with a reason, no pressures
     for req, words in (
         (pose_request(T, frame="camera"), "frame_id"),
@@ -644,11 +658,11 @@ def test_solve_pose_service_answers_without_moving_the_arm(ros):
     wait_solver(diags, ERROR, "refused request")
     # Queries command nothing: the first setpoints are those of a command sent afterwards.
     sp.wait_connected()
-    command_first(sp, probe.publisher(TwistStamped, "desired_twist"), [100e3, 320e3, 30e3])
+    command_first(helical_arm, sp, probe.publisher(TwistStamped, "desired_twist"), [100e3, 320e3, 30e3])
     assert_clean_stop(procs, proc)
 
 
-def test_desired_pose_and_position_drive_setpoints_inside_the_limits_with_the_slew(ros):
+def test_desired_pose_and_position_drive_setpoints_inside_the_limits_with_the_slew(ros, helical_arm, names):
     from geometry_msgs.msg import Point, PointStamped, PoseStamped
 
     from cctm_model.ros.convert import pose_from_matrix
@@ -666,7 +680,7 @@ def test_desired_pose_and_position_drive_setpoints_inside_the_limits_with_the_sl
             "frame_id": "arm1/arm_base",
         },
     )
-    sp = Setpoints(probe)
+    sp = Setpoints(probe, names)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     pose_pub = probe.publisher(PoseStamped, "desired_pose")
     point_pub = probe.publisher(PointStamped, "desired_position")
@@ -683,7 +697,7 @@ def test_desired_pose_and_position_drive_setpoints_inside_the_limits_with_the_sl
     )
     # The setpoints connected before the ramps: a first target at pressure_min, where the ramp
     # starts (that it does is SetpointRamp's, tests/test_setpoint_ramp.py).
-    command_first(sp, twist_pub, np.full(3, p_min))
+    command_first(helical_arm, sp, twist_pub, np.full(3, p_min))
 
     def pose_msg(T, frame="arm1/arm_base"):
         msg = PoseStamped(pose=pose_from_matrix(T))
@@ -698,13 +712,16 @@ def test_desired_pose_and_position_drive_setpoints_inside_the_limits_with_the_sl
     # Each first message on a topic is sent until its setpoints arrive (the same target again).
     first = np.array([250e3, 60e3, 180e3])
     send_until(
-        pose_pub, pose_msg(ARM.tip_pose_for_pressures(first)), at(sp, first), "the desired_pose setpoints"
+        pose_pub,
+        pose_msg(helical_arm.tip_pose_for_pressures(first)),
+        at(sp, first),
+        "the desired_pose setpoints",
     )
     wait_solver(diags, OK, "feasible")
     second = np.array([50e3, 290e3, 100e3])
     send_until(
         point_pub,
-        point_msg(ARM.tip_pose_for_pressures(second)[:3, 3]),
+        point_msg(helical_arm.tip_pose_for_pressures(second)[:3, 3]),
         at(sp, second),
         "the desired_position setpoints",
     )
@@ -713,7 +730,7 @@ def test_desired_pose_and_position_drive_setpoints_inside_the_limits_with_the_sl
 
     # a target outside the limits: the closest reachable inside them, a WARN
     outside = np.array([380e3, 0.0, 0.0])
-    point_pub.publish(point_msg(ARM.tip_pose_for_pressures(outside)[:3, 3]))
+    point_pub.publish(point_msg(helical_arm.tip_pose_for_pressures(outside)[:3, 3]))
     st = wait_solver(diags, WARN, "infeasible")
     target = [float(x) for x in next(kv.value for kv in st.values if kv.key == "pressures [Pa]").split(",")]
     settled_on(sp, target, atol=1.0)  # the ramp has reached it (the status gives it to 1 Pa)

@@ -17,20 +17,22 @@ from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from cctm_model import ArmModel
 from cctm_model.ros.convert import matrix_from_pose, ns_to_stamp, twist_from_msg
 from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_msgs.msg import EquilibriumState
 
 ARM_FILE = ARMS / "helical_50mm.yaml"
-ARM = ArmModel.from_yaml(ARM_FILE)
-NAMES = ARM.actuator_names
-LO, HI = ARM.pressure_limits
 ATM = STANDARD_ATMOSPHERE
 OK, WARN, ERROR = 0, 1, 2
 # Generous: the machine is loaded (2 cores, other test runs); these bound waiting only.
 STARTUP = 60.0
 WAIT = 30.0
+
+
+@pytest.fixture
+def names(helical_arm):
+    """The arm's actuator names, in its order (m1, m2, m3)."""
+    return helical_arm.actuator_names
 
 
 # --------------------------------------------------------------------------- helpers
@@ -66,7 +68,8 @@ def wait_status(diags, name, lvl, *words, after=0, timeout=WAIT):
         if time.monotonic() > deadline:
             last = None if st is None else (level(st), st.message)
             pytest.fail(
-                f"timed out after {timeout:.1f} s waiting for {name} at level {lvl} with {words}; last: {last}"
+                f"timed out after {timeout:.1f} s waiting for {name} at level {lvl} with {words}; "
+                f"last: {last}"
             )
         time.sleep(0.02)
 
@@ -75,12 +78,12 @@ class Regulators:
     """Publishes each actuator's pressure (absolute Pa) at ``rate`` Hz from a thread;
     ``values[name]`` sets the value, None pauses that actuator."""
 
-    def __init__(self, probe, prefix="", rate=20.0, gauge=None):
-        self.pubs = {a: probe.publisher(FluidPressure, f"{prefix}regulators/{a}/pressure") for a in NAMES}
+    def __init__(self, probe, names, prefix="", rate=20.0, gauge=None):
+        self.pubs = {a: probe.publisher(FluidPressure, f"{prefix}regulators/{a}/pressure") for a in names}
         g = gauge if gauge is not None else [100e3, 200e3, 50e3]
-        self.values = {a: ATM + x for a, x in zip(NAMES, g)}
-        self.stamp_offsets = {a: 0 for a in NAMES}  # [ns] added to that actuator's stamp
-        self.sent = {a: 0 for a in NAMES}
+        self.values = {a: ATM + x for a, x in zip(names, g)}
+        self.stamp_offsets = {a: 0 for a in names}  # [ns] added to that actuator's stamp
+        self.sent = {a: 0 for a in names}
         self.log: list[tuple[int, dict]] = []  # (stamp [ns], {actuator: absolute Pa}) per round sent
         self.period = 1.0 / rate
         self._stop = threading.Event()
@@ -186,18 +189,19 @@ def assert_pose_close(pose, T, atol=1e-9):
 # ----------------------------------------------------------------------------- tests
 
 
-def test_outputs_match_the_core_for_random_pressure_sets(ros):
+def test_outputs_match_the_core_for_random_pressure_sets(ros, helical_arm, names):
+    lo, hi = helical_arm.pressure_limits
     procs, probe = ros
     num = 15
     proc = start_model(procs, {"num_samples": num, "stale_timeout": 5.0, "frame_id": "helix_base"})
     twists, states, backbones, markers = listen(probe)
     tips = probe.collect(PoseStamped, "equilibrium/tip")
-    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in names]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
     warm_up = wait_flowing(pubs, twists, states, backbones, markers, tips)
 
     rng = np.random.default_rng(5)
-    sets = [rng.uniform(LO, HI, 3) for _ in range(5)] + [np.array([LO, HI, 0.5 * HI])]
+    sets = [rng.uniform(lo, hi, 3) for _ in range(5)] + [np.array([lo, hi, 0.5 * hi])]
     for k, gauge in enumerate(sets):
         # Distinct stamps per actuator; the newest is not always the last one sent.
         stamps = [
@@ -222,16 +226,16 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
         tip = wait_until(lambda: by_stamp(tips, newest), WAIT, f"tip of set {k}")
 
         p = np.asarray(gauge) + ATM - ATM  # the node's own arithmetic: absolute - atmospheric
-        xi = ARM.equilibrium_twist(p)
+        xi = helical_arm.equilibrium_twist(p)
         np.testing.assert_allclose(twist_from_msg(tw.twist), xi, rtol=0, atol=1e-9)
         assert tw.header.frame_id == "helix_base"
 
         # equilibrium/state
-        assert list(st.actuator_names) == NAMES
+        assert list(st.actuator_names) == names
         np.testing.assert_allclose(st.pressures, p, rtol=0, atol=1e-6)
-        np.testing.assert_allclose(st.free_lengths, ARM.free_lengths(p), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(st.free_lengths, helical_arm.free_lengths(p), rtol=0, atol=1e-12)
         np.testing.assert_allclose(twist_from_msg(st.twist), xi, rtol=0, atol=1e-9)
-        shape = ARM.shape(xi)
+        shape = helical_arm.shape(xi)
         for field in (
             "arc_length",
             "curvature",
@@ -242,11 +246,11 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
         ):
             want, got = getattr(shape, field), getattr(st, field)
             assert (math.isnan(want) and math.isnan(got)) or got == pytest.approx(want, abs=1e-9), field
-        assert_pose_close(st.tip_pose, ARM.tip_pose(xi))
+        assert_pose_close(st.tip_pose, helical_arm.tip_pose(xi))
 
         # equilibrium/backbone: num poses from s=0 to s=1, the last one is the tip
         assert len(bb.poses) == num and bb.header.frame_id == "helix_base"
-        expected = ARM.backbone_poses(xi, num)
+        expected = helical_arm.backbone_poses(xi, num)
         for pose, T in zip(bb.poses, expected):
             assert_pose_close(pose, T)
         assert bb.poses[-1] == st.tip_pose
@@ -258,7 +262,7 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
         # equilibrium/markers: a backbone strip and one strip per muscle centre-line
         strips = {(m.ns, m.id): m for m in mk.markers}
         assert set(strips) == {("backbone", 0)} | {("muscles", i) for i in range(3)}
-        lines = ARM.actuator_centerlines(xi, num)
+        lines = helical_arm.actuator_centerlines(xi, num)
         for (ns, i), m in strips.items():
             assert m.type == Marker.LINE_STRIP and m.action == Marker.ADD
             assert m.header.frame_id == "helix_base" and not m.frame_locked
@@ -272,14 +276,14 @@ def test_outputs_match_the_core_for_random_pressure_sets(ros):
     assert_clean_stop(procs, proc)
 
 
-def test_stale_regulator_stops_the_twist_until_it_returns(ros):
+def test_stale_regulator_stops_the_twist_until_it_returns(ros, helical_arm, names):
     procs, probe = ros
     # stale_timeout 2 s, far above the regulators' 50 ms: m1 and m3 stay fresh even when a
     # loaded machine holds the probe's thread back (the timeout rule is test_pressure_set's).
     proc = start_model(procs, {"stale_timeout": 2.0, "diagnostics_period": 0.5})
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     twists = probe.collect(TwistStamped, "equilibrium/twist", qos=500)
-    regs = Regulators(probe)
+    regs = Regulators(probe, names)
     regs.wait_matched()
 
     # Before any data: WARN "no data yet", not publishing.
@@ -291,7 +295,7 @@ def test_stale_regulator_stops_the_twist_until_it_returns(ros):
     try:
         wait_until(lambda: len(twists) >= 5, WAIT, "twists from good data")
         wait_status(diags, "model_node: equilibrium", OK, "publishing")
-        for a in NAMES:
+        for a in names:
             wait_status(diags, f"model_node: {a}", OK)
 
         mark = len(diags)
@@ -332,18 +336,19 @@ def test_stale_regulator_stops_the_twist_until_it_returns(ros):
             "twist published from a round while m2 was stale"
         )
         xi = twist_from_msg(twists[-1].twist)
-        np.testing.assert_allclose(xi, ARM.equilibrium_twist([100e3, 150e3, 50e3]), atol=1e-9)
+        np.testing.assert_allclose(xi, helical_arm.equilibrium_twist([100e3, 150e3, 50e3]), atol=1e-9)
     finally:
         regs.stop()
     assert_clean_stop(procs, proc)
 
 
-def test_nan_and_out_of_range_pressures_are_errors_and_never_used(ros):
+def test_nan_and_out_of_range_pressures_are_errors_and_never_used(ros, helical_arm, names):
+    lo, hi = helical_arm.pressure_limits
     procs, probe = ros
     proc = start_model(procs, {"stale_timeout": 2.0, "diagnostics_period": 0.5})
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
     states = probe.collect(EquilibriumState, "equilibrium/state", qos=500)
-    regs = Regulators(probe)
+    regs = Regulators(probe, names)
     regs.wait_matched()
     regs.start()
     good = [100e3, 200e3, 50e3]
@@ -391,7 +396,7 @@ def test_nan_and_out_of_range_pressures_are_errors_and_never_used(ros):
             wait_status(diags, "model_node: equilibrium", OK, after=mark)
 
         # Within pressure_tolerance (2000 Pa) of the range: clipped into it, not an error.
-        for value, clipped in ((ATM - 1500.0, LO), (ATM + HI + 1500.0, HI)):
+        for value, clipped in ((ATM - 1500.0, lo), (ATM + hi + 1500.0, hi)):
             n = len(states)
             regs.values["m3"] = value
             wait_until(
@@ -400,7 +405,9 @@ def test_nan_and_out_of_range_pressures_are_errors_and_never_used(ros):
                 f"clipped {value - ATM} Pa",
             )
             np.testing.assert_allclose(
-                twist_from_msg(states[-1].twist), ARM.equilibrium_twist([*good[:2], clipped]), atol=1e-9
+                twist_from_msg(states[-1].twist),
+                helical_arm.equilibrium_twist([*good[:2], clipped]),
+                atol=1e-9,
             )
     finally:
         regs.stop()
@@ -408,16 +415,16 @@ def test_nan_and_out_of_range_pressures_are_errors_and_never_used(ros):
     # Nothing computed from bad data was ever published.
     for s in list(states):
         p = np.asarray(s.pressures)
-        assert np.all(np.isfinite(p)) and np.all((p >= LO) & (p <= HI)), p
-        np.testing.assert_allclose(twist_from_msg(s.twist), ARM.equilibrium_twist(p), atol=1e-9)
+        assert np.all(np.isfinite(p)) and np.all((p >= lo) & (p <= hi)), p
+        np.testing.assert_allclose(twist_from_msg(s.twist), helical_arm.equilibrium_twist(p), atol=1e-9)
     assert_clean_stop(procs, proc)
 
 
-def test_invalid_parameter_sets_are_refused_and_valid_ones_apply(ros):
+def test_invalid_parameter_sets_are_refused_and_valid_ones_apply(ros, names):
     procs, probe = ros
     proc = start_model(procs, {"stale_timeout": 2.0})
     backbones = probe.collect(PoseArray, "equilibrium/backbone", qos=500)
-    regs = Regulators(probe)
+    regs = Regulators(probe, names)
     regs.wait_matched()
     wait_until(
         lambda: probe.node.count_publishers("equilibrium/backbone") > 0, STARTUP, "model_node publishers"
@@ -474,7 +481,7 @@ def test_bad_arm_config_exits_with_code_2_naming_the_file(ros, tmp_path):
     assert "pressure_topics" in procs.log_of(proc)
 
 
-def test_namespace_remap_moves_every_topic_but_diagnostics(ros):
+def test_namespace_remap_moves_every_topic_but_diagnostics(ros, helical_arm, names):
     procs, probe = ros
     proc = start_model(procs, {"stale_timeout": 2.0}, ros_args=["-r", "__ns:=/arm1"])
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
@@ -482,9 +489,9 @@ def test_namespace_remap_moves_every_topic_but_diagnostics(ros):
     backbones = probe.collect(PoseArray, "/arm1/equilibrium/backbone", qos=500)
     tips = probe.collect(PoseStamped, "/arm1/equilibrium/tip")
     stray = probe.collect(TwistStamped, "/equilibrium/twist")
-    regs = Regulators(probe, prefix="/arm1/")
+    regs = Regulators(probe, names, prefix="/arm1/")
     regs.wait_matched()
-    assert all(probe.node.count_subscribers(f"/regulators/{a}/pressure") == 0 for a in NAMES)
+    assert all(probe.node.count_subscribers(f"/regulators/{a}/pressure") == 0 for a in names)
     regs.start()
     try:
         wait_until(
@@ -508,7 +515,7 @@ def test_namespace_remap_moves_every_topic_but_diagnostics(ros):
     finally:
         regs.stop()
     np.testing.assert_allclose(
-        twist_from_msg(twists[-1].twist), ARM.equilibrium_twist([100e3, 200e3, 50e3]), atol=1e-9
+        twist_from_msg(twists[-1].twist), helical_arm.equilibrium_twist([100e3, 200e3, 50e3]), atol=1e-9
     )
     # Nothing on the root namespace's topic, and no publisher of it on the graph (where the
     # node's /arm1 publishers are, as their messages came).
@@ -520,12 +527,12 @@ def test_namespace_remap_moves_every_topic_but_diagnostics(ros):
     assert_clean_stop(procs, proc)
 
 
-def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
+def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros, helical_arm, names):
     procs, probe = ros
     proc = start_model(procs, {"publish_rate": 20.0, "stale_timeout": 1.0, "diagnostics_period": 0.5})
     twists = probe.collect(TwistStamped, "equilibrium/twist", qos=500)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
-    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in names]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
     warm_up = wait_flowing(pubs, twists)
     stamp = time.time_ns()
@@ -540,7 +547,7 @@ def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
     assert all(stamp_of(t) == stamp for t in twists[first:])  # the timer repeats the latest set only
     assert all(stamp_of(t) in warm_up for t in twists[:first])
     np.testing.assert_allclose(
-        twist_from_msg(mine[0].twist), ARM.equilibrium_twist([300e3, 10e3, 120e3]), atol=1e-9
+        twist_from_msg(mine[0].twist), helical_arm.equilibrium_twist([300e3, 10e3, 120e3]), atol=1e-9
     )
 
     # ...until the set goes stale (1 s): then silence. The node says so, and says it again
@@ -573,15 +580,15 @@ def test_publish_rate_republishes_the_latest_set_and_stops_when_stale(ros):
     assert_clean_stop(procs, proc)
 
 
-def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
+def test_sync_tolerance_publishes_only_sets_sampled_together(ros, helical_arm, names):
     procs, probe = ros
     # stale_timeout 2 s: the regulators (20 ms) stay fresh on a loaded machine.
     proc = start_model(procs, {"sync_tolerance": 0.001, "stale_timeout": 2.0, "diagnostics_period": 0.2})
     twists, states, _, _ = listen(probe)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
-    regs = Regulators(probe, rate=50.0)  # started below; until then, `send` plays them by hand
+    regs = Regulators(probe, names, rate=50.0)  # started below; until then, `send` plays them by hand
     regs.wait_matched()
-    warm_up = wait_flowing([regs.pubs[a] for a in NAMES], states)
+    warm_up = wait_flowing([regs.pubs[a] for a in names], states)
 
     def n_states() -> int:
         return sum(stamp_of(m) not in warm_up for m in list(states))
@@ -593,7 +600,7 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
             regs.pubs[a].publish(msg)
 
     t0 = time.time_ns()
-    send(NAMES, [100e3, 200e3, 50e3], t0)
+    send(names, [100e3, 200e3, 50e3], t0)
     wait_until(lambda: by_stamp(states, t0), WAIT, "the state of the first set")
     # m1 of the next sample arrives before m2, m3 of this one: a complete but mixed set.
     t1 = t0 + 10_000_000
@@ -611,7 +618,7 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     assert not mixed, f"a set spread over 9.5 ms was published with sync_tolerance 1 ms: {mixed}"
     np.testing.assert_allclose(st.pressures, [300e3, 220e3, 70e3], atol=1e-6)
     np.testing.assert_allclose(
-        twist_from_msg(st.twist), ARM.equilibrium_twist([300e3, 220e3, 70e3]), atol=1e-9
+        twist_from_msg(st.twist), helical_arm.equilibrium_twist([300e3, 220e3, 70e3]), atol=1e-9
     )
     assert n_states() == 2
 
@@ -636,7 +643,7 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
             WAIT,
             "a report of the 5 ms stamp spread",
         )
-        for a in NAMES:
+        for a in names:
             assert level(latest_status(diags, f"model_node: {a}", mark)) == OK  # the data itself is fine
         assert n_states() == 2
         # Sampled together again: publishing resumes by itself.
@@ -653,7 +660,7 @@ def test_sync_tolerance_publishes_only_sets_sampled_together(ros):
     (res,) = probe.set_parameters("model_node", {"sync_tolerance": 0.0})
     assert res.successful, res.reason
     t2 = time.time_ns()
-    send(NAMES, [10e3, 20e3, 30e3], t2)
+    send(names, [10e3, 20e3, 30e3], t2)
     wait_until(
         lambda: by_stamp(states, t2), WAIT, "the set after sync was switched off"
     )  # DDS orders per topic only
@@ -693,7 +700,7 @@ def test_kill_after_stack_dump_leaves_the_stacks_in_the_log(ros):
     assert "most recent call first" in procs.log_of(proc)
 
 
-def test_visualization_rate_thins_backbone_and_markers_but_never_twist_and_state(ros):
+def test_visualization_rate_thins_backbone_and_markers_but_never_twist_and_state(ros, helical_arm, names):
     """Wiring of visualization_rate (its rule, on an injected clock, is test_rate_limit's):
     sets at 200 Hz each give a twist and a state; with a rate, backbone and markers are those
     of some of the published sets only, and the last set's shape comes; with rate 0, bursts
@@ -712,7 +719,7 @@ def test_visualization_rate_thins_backbone_and_markers_but_never_twist_and_state
             (MarkerArray, "markers"),
         )
     )
-    regs = Regulators(probe, rate=200.0)
+    regs = Regulators(probe, names, rate=200.0)
     regs.wait_matched()
     wait_flowing(list(regs.pubs.values()), twists, states, backbones)
 
@@ -745,11 +752,11 @@ def test_visualization_rate_thins_backbone_and_markers_but_never_twist_and_state
         # Rate 0, by hand: the regulators paused (their last set answered), then bursts of 5
         # sets back to back, 1 ms apart in stamp: each set's backbone and markers come.
         values = dict(regs.values)
-        regs.values.update({a: None for a in NAMES})
+        regs.values.update({a: None for a in names})
         wait_until(lambda: regs.log and not regs.log[-1][1], STARTUP, "the regulators' thread to pause")
-        last = max(t for t, sent in regs.log if len(sent) == len(NAMES))
+        last = max(t for t, sent in regs.log if len(sent) == len(names))
         wait_until(lambda: by_stamp(twists, last), STARTUP, "the twist of the regulators' last set")
-        pubs = [regs.pubs[a] for a in NAMES]
+        pubs = [regs.pubs[a] for a in names]
         for burst in range(3):
             t0 = time.time_ns()
             sent = [t0 + k * 1_000_000 for k in range(5)]
@@ -778,18 +785,18 @@ def test_visualization_rate_thins_backbone_and_markers_but_never_twist_and_state
     t0 = time.time_ns()
     sent = [t0, t0 + 1_000_000]
     for stamp, g in zip(sent, ([30e3, 60e3, 90e3], [250e3, 20e3, 90e3])):
-        for a, x in zip(NAMES, g):
+        for a, x in zip(names, g):
             regs.pubs[a].publish(
                 FluidPressure(header=Header(stamp=ns_to_stamp(stamp)), fluid_pressure=x + ATM)
             )
     wait_until(lambda: set(sent) <= set(stamps(twists, t0)), STARTUP, "the twists of the two sets")
     bb = wait_until(lambda: by_stamp(backbones, sent[1]), STARTUP, "the last set's backbone")
     wait_until(lambda: by_stamp(markers, sent[1]), STARTUP, "the last set's markers")
-    assert_pose_close(bb.poses[-1], ARM.tip_pose(ARM.equilibrium_twist([250e3, 20e3, 90e3])))
+    assert_pose_close(bb.poses[-1], helical_arm.tip_pose(helical_arm.equilibrium_twist([250e3, 20e3, 90e3])))
     assert_clean_stop(procs, proc)
 
 
-def test_a_late_viewer_gets_the_last_shape_at_once(ros):
+def test_a_late_viewer_gets_the_last_shape_at_once(ros, helical_arm, names):
     """backbone, markers and tip are latched (transient local, depth 1): a viewer that
     subscribes after the arm stopped moving (no new sets) still gets the last shape."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -797,7 +804,7 @@ def test_a_late_viewer_gets_the_last_shape_at_once(ros):
     procs, probe = ros
     proc = start_model(procs, {"stale_timeout": 5.0})
     twists = probe.collect(TwistStamped, "equilibrium/twist")
-    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in names]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
     watch = probe.collect(PoseStamped, "equilibrium/tip")  # volatile: sees only what is published from now on
     sent = wait_flowing(pubs, twists, watch, gauge=(250e3, 20e3, 90e3))
@@ -814,15 +821,15 @@ def test_a_late_viewer_gets_the_last_shape_at_once(ros):
     backbones = probe.collect(PoseArray, "equilibrium/backbone", qos=latched)
     tips = probe.collect(PoseStamped, "equilibrium/tip", qos=latched)
     wait_until(lambda: markers and backbones and tips, STARTUP, "the latched shape for a late subscriber")
-    xi = ARM.equilibrium_twist([250e3, 20e3, 90e3])
+    xi = helical_arm.equilibrium_twist([250e3, 20e3, 90e3])
     assert stamp_of(markers[0]) == stamp_of(backbones[0]) == stamp_of(tips[0]) == last
     assert markers[0].markers[0].header.frame_id == "arm_base"
     np.testing.assert_allclose(
         [[p.x, p.y, p.z] for p in markers[0].markers[0].points],
-        ARM.backbone_poses(xi, 20)[:, :3, 3],
+        helical_arm.backbone_poses(xi, 20)[:, :3, 3],
         atol=1e-9,
     )
-    assert_pose_close(tips[0].pose, ARM.tip_pose(xi))
+    assert_pose_close(tips[0].pose, helical_arm.tip_pose(xi))
     assert_clean_stop(procs, proc)
 
 
@@ -855,13 +862,13 @@ def test_a_dropped_parameter_service_response_is_held_and_resent(ros):
     assert_clean_stop(procs, proc)
 
 
-def test_atmospheric_pressure_is_what_the_node_subtracts(ros):
+def test_atmospheric_pressure_is_what_the_node_subtracts(ros, helical_arm, names):
     """Absolute pressures minus the node's atmospheric_pressure (not the standard one) are the
     gauge values the model sees, at start-up and after a change at runtime."""
     procs, probe = ros
     proc = start_model(procs, {"atmospheric_pressure": 90_000.0, "stale_timeout": 10.0})
     twists, states, _, _ = listen(probe)
-    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in names]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
     gauge = np.array([150e3, 20e3, 60e3])
     for k, atm in enumerate([90_000.0, 97_000.0]):
@@ -875,11 +882,15 @@ def test_atmospheric_pressure_is_what_the_node_subtracts(ros):
             pub.publish(msg)
         st = wait_until(lambda: by_stamp(states, stamp), WAIT, f"state at atmosphere {atm}")
         np.testing.assert_allclose(st.pressures, gauge, rtol=0, atol=1e-6)
-        np.testing.assert_allclose(twist_from_msg(st.twist), ARM.equilibrium_twist(gauge), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(
+            twist_from_msg(st.twist), helical_arm.equilibrium_twist(gauge), rtol=0, atol=1e-9
+        )
     assert_clean_stop(procs, proc)
 
 
-def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_nothing(ros):
+def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_nothing(
+    ros, helical_arm, names
+):
     """With gravity the outputs are the loaded equilibrium (state.loaded, the loaded tip, the
     twist through it); back at zero the unloaded model; a load the solver cannot hold is a
     diagnostic and publishes nothing."""
@@ -899,12 +910,12 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
     )
     twists, states, backbones, _ = listen(probe)
     diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
-    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in names]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
     gauge = (150e3, 20e3, 60e3)
     stamps = wait_flowing(pubs, states, gauge=gauge)
     st = next(m for m in list(states) if stamp_of(m) in stamps)
-    want = ARM.with_masses(tip_mass=0.05).solve_loaded(
+    want = helical_arm.with_masses(tip_mass=0.05).solve_loaded(
         np.array(gauge), gravity=g, num=58
     )  # (20 - 1) * 3 + 1 nodes
     assert want.converged and st.loaded
@@ -915,12 +926,14 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
     # one and exp of it is the loaded tip.
     xi = twist_from_msg(st.twist)
     np.testing.assert_allclose(se3_exp(xi), want.tip_pose, atol=1e-7)
-    unloaded = ARM.equilibrium_twist(np.array(gauge))
+    unloaded = helical_arm.equilibrium_twist(np.array(gauge))
     assert (
         np.linalg.norm(unloaded[3:]) > np.pi and np.linalg.norm(xi[3:] - unloaded[3:]) < 1.5
     )  # another branch is 2 pi away
     assert (
-        np.linalg.norm(want.tip_pose[:3, 3] - ARM.tip_pose(ARM.equilibrium_twist(np.array(gauge)))[:3, 3])
+        np.linalg.norm(
+            want.tip_pose[:3, 3] - helical_arm.tip_pose(helical_arm.equilibrium_twist(np.array(gauge)))[:3, 3]
+        )
         > 1e-3
     )  # it sags
     bb = wait_until(lambda: by_stamp(backbones, stamp_of(st)), WAIT, "the loaded backbone")
@@ -934,7 +947,9 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
         pub.publish(FluidPressure(header=Header(stamp=ns_to_stamp(stamp)), fluid_pressure=p + ATM))
     st = wait_until(lambda: by_stamp(states, stamp), WAIT, "the unloaded state")
     assert not st.loaded
-    np.testing.assert_allclose(twist_from_msg(st.twist), ARM.equilibrium_twist(np.array(gauge)), atol=1e-9)
+    np.testing.assert_allclose(
+        twist_from_msg(st.twist), helical_arm.equilibrium_twist(np.array(gauge)), atol=1e-9
+    )
 
     (res,) = probe.set_parameters("model_node", {"gravity": [0.0, 0.0, -1.0e6]})  # no arm holds this
     assert res.successful, res.reason

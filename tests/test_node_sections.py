@@ -15,14 +15,11 @@ from scipy.linalg import expm
 from sensor_msgs.msg import FluidPressure
 from visualization_msgs.msg import MarkerArray
 
-from cctm_model import ArmModel
 from cctm_model.ros.convert import matrix_from_pose, ns_to_stamp, twist_from_msg
 from cctm_model.topics import STANDARD_ATMOSPHERE, stamp_to_ns
 from cctm_msgs.msg import EquilibriumState
 
 TWO_FILE = ARMS / "two_section_spatial.yaml"
-TWO = ArmModel.from_yaml(TWO_FILE)
-SPATIAL = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml")  # what each of its sections is
 ATM = STANDARD_ATMOSPHERE
 STARTUP = 60.0
 WAIT = 30.0
@@ -69,7 +66,8 @@ def start(procs, arm_file, params=None, node="model_node", package="cctm_model")
     return procs.start(package, node, {"arm_config": str(arm_file), **(params or {})})
 
 
-def test_model_node_publishes_each_section_and_the_whole_arm(ros):
+def test_model_node_publishes_each_section_and_the_whole_arm(ros, two_section_arm, spatial_arm):
+    # spatial_arm (config/arms/spatial_50mm.yaml) is what each of the two sections is.
     procs, probe = ros
     num = 11
     proc = start(procs, TWO_FILE, {"num_samples": num, "stale_timeout": 5.0})
@@ -77,7 +75,7 @@ def test_model_node_publishes_each_section_and_the_whole_arm(ros):
     states = probe.collect(EquilibriumState, "equilibrium/state")
     backbones = probe.collect(PoseArray, "equilibrium/backbone")
     markers = probe.collect(MarkerArray, "equilibrium/markers")
-    names = TWO.actuator_names
+    names = two_section_arm.actuator_names
     pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in names]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
     wait_flowing(pubs, (twists, states, backbones, markers), len(names))
@@ -86,7 +84,7 @@ def test_model_node_publishes_each_section_and_the_whole_arm(ros):
         np.array([[1, 0, 0], [0, 0.5, -math.sqrt(3) / 2], [0, math.sqrt(3) / 2, 0.5]]), (0.02, 0.0, 0.0)
     )
     rng = np.random.default_rng(11)
-    lo, hi = TWO.pressure_limits
+    lo, hi = two_section_arm.pressure_limits
     for k in range(3):
         gauge = rng.uniform(lo, hi, 6)
         stamp = 1_700_000_000_000_000_000 + k * 10**9
@@ -101,7 +99,7 @@ def test_model_node_publishes_each_section_and_the_whole_arm(ros):
         )
 
         p = gauge + ATM - ATM
-        lower, upper = SPATIAL.equilibrium_twist(p[:3]), SPATIAL.equilibrium_twist(p[3:])
+        lower, upper = spatial_arm.equilibrium_twist(p[:3]), spatial_arm.equilibrium_twist(p[3:])
         tip = expm(hat(lower)) @ link @ expm(hat(upper))  # independent product of exponentials
         assert list(st.section_names) == ["lower", "upper"] and list(st.actuator_names) == names
         assert len(st.section_twists) == 2
@@ -112,7 +110,7 @@ def test_model_node_publishes_each_section_and_the_whole_arm(ros):
         xi = twist_from_msg(tw.twist)
         np.testing.assert_allclose(twist_from_msg(st.twist), xi)
         np.testing.assert_allclose(expm(hat(xi)), tip, atol=1e-9)
-        shape = SPATIAL.shape(xi)
+        shape = spatial_arm.shape(xi)
         assert st.curvature == pytest.approx(shape.curvature, abs=1e-9) and st.arc_length == pytest.approx(
             shape.arc_length, abs=1e-12
         )
@@ -125,26 +123,27 @@ def test_model_node_publishes_each_section_and_the_whole_arm(ros):
         assert bb.poses[-1] == st.tip_pose
         strips = {(m.ns, m.id): m for m in mk.markers}
         assert set(strips) == {("backbone", 0)} | {("muscles", i) for i in range(6)}
-        lines = TWO.actuator_centerlines(X, num)
+        lines = two_section_arm.actuator_centerlines(X, num)
         for i in range(6):
             pts = np.array([[q.x, q.y, q.z] for q in strips[("muscles", i)].points])
             np.testing.assert_allclose(pts, lines[i], atol=1e-9)
     assert procs.stop(proc) == 0 and "Traceback" not in procs.log_of(proc)
 
 
-def test_single_section_state_has_one_section_named_after_the_arm(ros):
+def test_single_section_state_has_one_section_named_after_the_arm(ros, helical_arm):
     procs, probe = ros
     arm_file = ARMS / "helical_50mm.yaml"
-    arm = ArmModel.from_yaml(arm_file)
     proc = start(procs, arm_file, {"stale_timeout": 5.0})
     states = probe.collect(EquilibriumState, "equilibrium/state")
-    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in arm.actuator_names]
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in helical_arm.actuator_names]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
     sent = wait_flowing(pubs, (states,), 3)
     st = next(m for m in list(states) if stamp_of(m) in sent)
     assert list(st.section_names) == ["helical_50mm"] and len(st.section_twists) == 1
     assert st.section_twists[0] == st.twist
-    np.testing.assert_allclose(twist_from_msg(st.twist), arm.equilibrium_twist(np.full(3, 50e3)), atol=1e-9)
+    np.testing.assert_allclose(
+        twist_from_msg(st.twist), helical_arm.equilibrium_twist(np.full(3, 50e3)), atol=1e-9
+    )
     assert procs.stop(proc) == 0
 
 

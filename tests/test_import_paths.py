@@ -25,8 +25,6 @@ MOVED_NAMES = [
     ("cctm_model.lie.se3", "se2_adjoint", "cctm_model.lie.se2"),
     ("cctm_model.lie.se3", "se2_to_se3", "cctm_model.lie.se2"),
     ("cctm_model.estimation.tag_fit", "fit_twist_to_positions", "cctm_model.estimation.backbone_fit"),
-    ("cctm_model.estimation.tag_fit", "estimate_base_transform", "cctm_model.estimation.extrinsic"),
-    ("cctm_model.estimation.tag_fit", "BaseTransformEstimate", "cctm_model.estimation.extrinsic"),
     ("cctm_model.calibration.calibrate", "muscle_yaml", "cctm_model.calibration.files"),
     ("cctm_model.calibration.calibrate", "arm_yaml", "cctm_model.calibration.files"),
     ("cctm_model.calibration.calibrate", "parse_fit", "cctm_model.calibration.parameters"),
@@ -36,6 +34,9 @@ MOVED_NAMES = [
     ("cctm_model.calibration.calibrate", "PARAMETERS", "cctm_model.calibration.parameters"),
     ("cctm_model.calibration.calibrate", "LOADED_NODES", "cctm_model.calibration.model_tags"),
     ("cctm_model.fitting", "estimate_base_transform", "cctm_model.estimation.extrinsic"),
+    ("cctm_model.fitting", "BaseTransformEstimate", "cctm_model.estimation.extrinsic"),
+    ("cctm_model.fitting", "fit_tags", "cctm_model.estimation.tag_fit"),
+    ("cctm_model.fitting", "fit_twist_to_positions", "cctm_model.estimation.backbone_fit"),
     ("cctm_model.loaded", "solve_loaded", "cctm_model.statics.loaded"),
 ]
 
@@ -44,18 +45,6 @@ MOVED_NAMES = [
 @pytest.mark.parametrize("old, name, new", MOVED_NAMES)
 def test_a_moved_name_is_the_same_object_at_its_old_path(old, name, new):
     assert getattr(importlib.import_module(old), name) is getattr(importlib.import_module(new), name)
-
-
-def test_from_import_of_a_name_served_lazily():
-    # tag_fit gives the extrinsic estimate through its module __getattr__ (extrinsic imports
-    # tag_fit, so tag_fit cannot import it at the top)
-    from cctm_model.estimation import extrinsic
-    from cctm_model.estimation.tag_fit import BaseTransformEstimate, estimate_base_transform
-
-    assert (BaseTransformEstimate, estimate_base_transform) == (
-        extrinsic.BaseTransformEstimate,
-        extrinsic.estimate_base_transform,
-    )
 
 
 def test_an_unknown_name_of_tag_fit_is_an_attribute_error():

@@ -31,7 +31,9 @@ def test_an_old_path_is_the_new_module_and_warns(old, new):
 
 
 def test_from_import_of_an_old_name():
-    with pytest.warns(DeprecationWarning, match="cctm_model.estimation.tag_fit"):
+    with pytest.warns(
+        DeprecationWarning, match="cctm_model.fitting is deprecated: import cctm_model.estimation instead"
+    ):
         sys.modules.pop("cctm_model.fitting", None)
         from cctm_model import fitting
     assert fitting.fit_tags is importlib.import_module("cctm_model.estimation.tag_fit").fit_tags

@@ -15,7 +15,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from cctm_model import ArmModel
-from cctm_model.estimation.tag_fit import (
+from cctm_model.estimation import (
     FitError,
     UnknownTagWarning,
     estimate_base_transform,

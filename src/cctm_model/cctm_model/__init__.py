@@ -25,8 +25,9 @@ from .errors import (
     SolverError,
     UnknownTagWarning,
 )
+from .estimation.extrinsic import BaseTransformEstimate
 from .estimation.section_fit import SectionTagFit
-from .estimation.tag_fit import BaseTransformEstimate, TagFit
+from .estimation.tag_fit import TagFit
 from .inverse import PoseSolution, PressureSolution
 from .kinematics import BackboneShape, ContractionModel, backbone_shape, fit_contraction
 from .statics import LoadedSolution

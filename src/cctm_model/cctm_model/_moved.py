@@ -21,7 +21,7 @@ MOVED = {
     "geometry": "kinematics.backbone",
     "loaded": "statics.loaded",
     "targets": "inverse.pose",
-    "fitting": "estimation.tag_fit",
+    "fitting": "estimation",  # tag_fit, extrinsic and backbone_fit: the package has them all
     "fit_muscle": "estimation.muscle",
     "model": "arm.single_section",
     "sections": "arm.multi_section",

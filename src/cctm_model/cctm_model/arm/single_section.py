@@ -20,7 +20,7 @@ import numpy as np
 from ..arrays import real_array
 from ..config import ArmSpec, MuscleSpec, arm_from_dict, load_arm, load_muscle
 from ..errors import MultiSectionError, RankDeficiencyWarning
-from ..estimation import tag_fit
+from ..estimation import extrinsic, tag_fit
 from ..inverse.twist import solve_pressures, solve_pressures_loaded
 from ..kinematics.backbone import BackboneShape, backbone_poses, backbone_shape
 from ..lie.chain import chain_jacobian
@@ -319,7 +319,7 @@ class ArmModel(Arm):
     # The twist fitted to one capture of tags (camera or base frame), and the camera -> base
     # transform over many: :mod:`cctm_model.estimation.tag_fit`.
     fit_tags = forward_to(tag_fit.fit_tags)
-    estimate_base_transform = forward_to(tag_fit.estimate_base_transform)
+    estimate_base_transform = forward_to(extrinsic.estimate_base_transform)
 
     # --- inverse and loads ---------------------------------------------------------------
 

@@ -113,7 +113,7 @@ class StepOptions:
         fits positions only.
     base_transform: (4, 4) camera -> arm base (p_base = T p_cam), a known extrinsic for
         layout tags in a camera frame; None: estimated over the bag's steps from the
-        layout's base tag (estimation.tag_fit.estimate_base_transform).
+        layout's base tag (estimation.extrinsic.estimate_base_transform).
     base_frame: header.frame_id of layout tags already in the arm base frame (None: the
         arm's namespace's, '<ns>/arm_base', 'arm_base' at the root); any other frame is a
         camera's.

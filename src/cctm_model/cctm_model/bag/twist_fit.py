@@ -25,7 +25,7 @@ from typing import Sequence
 import numpy as np
 
 from ..arm.single_section import ArmModel
-from ..estimation.tag_fit import (
+from ..estimation import (
     DEFAULT_OUTLIER_THRESHOLD,
     FitError,
     TagFit,

@@ -14,7 +14,7 @@ from ..errors import CalibrationError
 from .parameters import ARM_PARAMETERS
 
 if TYPE_CHECKING:
-    from .calibrate import Calibration
+    from .result import Calibration
 
 __all__ = ["muscle_yaml", "arm_yaml"]
 

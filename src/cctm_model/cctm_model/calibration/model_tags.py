@@ -14,7 +14,7 @@ from ..statics.loaded import interpolate_poses
 from .parameters import STIFFNESS_PARAMETERS
 
 if TYPE_CHECKING:
-    from .calibrate import TagStep
+    from .result import TagStep
 
 __all__ = ["LOADED_NODES", "TagModel", "LoadedTags", "model_twist"]
 

@@ -14,7 +14,7 @@ from ..config import MUSCLE_PARAMETERS, MuscleSpec, muscle_with_parameters
 from ..errors import CalibrationError
 
 if TYPE_CHECKING:
-    from .calibrate import TagStep
+    from .result import TagStep
 
 __all__ = [
     "PARAMETERS",

@@ -8,7 +8,7 @@ positions (MATLAB ``fminsearch``). Here scipy least squares does it, in two form
 - :func:`fit_tags`: tags of an arm's layout (``tags:`` of the arm file), each glued to a
   muscle with a mount offset, measured by a detector in the camera frame; the camera ->
   base transform comes from a known extrinsic or from the layout's base tag at s = 0.
-  :func:`estimate_base_transform` (in :mod:`.extrinsic`, importable from here) estimates
+  :func:`~.extrinsic.estimate_base_transform` (in :mod:`.extrinsic`) estimates
   that transform over many captures.
 
 A tag's pose in the arm base frame is g_tag(xi) = exp(s xi) g_oi g_offset.
@@ -475,13 +475,3 @@ def _settle(problem: _Problem, xi, starts, mask, blind_ratio: float):
         xi = best_start
         jac = problem.jacobian(xi, mask)
     return xi, jac, blind
-
-
-def __getattr__(name: str):
-    # The camera -> base estimate moved to .extrinsic (which imports this module's fit);
-    # imports of it from here, as before, still work.
-    if name in ("BaseTransformEstimate", "estimate_base_transform"):
-        from . import extrinsic
-
-        return getattr(extrinsic, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

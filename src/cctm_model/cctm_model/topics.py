@@ -224,7 +224,8 @@ def diagnostic_hardware_id(namespace: str | None, arm_name: str) -> str:
 
 
 def gauge_from_absolute(absolute, atmosphere: float = STANDARD_ATMOSPHERE):
-    """Absolute pressure [Pa] (FluidPressure.fluid_pressure) -> gauge [Pa] (the model's); scalars or arrays."""
+    """Absolute pressure [Pa] (FluidPressure.fluid_pressure) -> gauge [Pa] (the model's);
+    scalars or arrays."""
     return absolute - atmosphere
 
 

@@ -1,4 +1,5 @@
-"""Lie-group math: SO(3) and SE(3) exponentials, logarithms, Jacobians and adjoints (se3), and the product of exponentials along a chain of sections (chain)."""
+"""Lie-group math: SO(3) and SE(3) exponentials, logarithms, Jacobians and adjoints (so3,
+se3, se2), and the product of exponentials along a chain of sections (chain)."""
 
 from .chain import (
     chain_jacobian,

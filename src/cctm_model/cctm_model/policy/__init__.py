@@ -1,4 +1,5 @@
-"""Node policy, pure classes beside the core: assembling pressure sets (pressure_set), setpoint ramps (setpoint_ramp), rate limits (rate_limit)."""
+"""Node policy, pure classes beside the core: assembling pressure sets (pressure_set),
+setpoint ramps (setpoint_ramp), rate limits (rate_limit)."""
 
 from .pressure_set import (
     InputCheck,

@@ -7,13 +7,12 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 from geometry_msgs.msg import TwistStamped
 from ros_harness import wait_until
 from sensor_msgs.msg import FluidPressure
 from test_node_model import (
-    ARM,
     ATM,
-    NAMES,
     STARTUP,
     WAIT,
     Regulators,
@@ -27,6 +26,12 @@ from test_node_model import (
 from cctm_model.ros.convert import ns_to_stamp, twist_from_msg
 
 
+@pytest.fixture
+def names(helical_arm) -> list[str]:
+    """The helical arm's actuator names, in its order (the topics' names)."""
+    return helical_arm.actuator_names
+
+
 def send_set(pubs, gauges, stamp_ns: int) -> None:
     """One pressure set: every actuator's gauge [Pa] (as absolute), all with one stamp."""
     for pub, g in zip(pubs, gauges):
@@ -35,14 +40,14 @@ def send_set(pubs, gauges, stamp_ns: int) -> None:
         pub.publish(msg)
 
 
-def test_out_of_order_and_duplicate_sets_are_taken_as_they_come(ros):
+def test_out_of_order_and_duplicate_sets_are_taken_as_they_come(ros, helical_arm, names):
     """model_node neither reorders nor de-duplicates: each sample is its actuator's latest on
     arrival. A set sent again is published again, with the same stamp; an older set arriving
     after a newer one is published with its older stamp (the output stamp goes back)."""
     procs, probe = ros
     proc = start_model(procs)
     twists = probe.collect(TwistStamped, "equilibrium/twist")
-    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in NAMES]
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure") for a in names]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
     wait_flowing(pubs, twists)
     a, b = np.array([100e3, 0.0, 250e3]), np.array([0.0, 300e3, 50e3])
@@ -59,11 +64,13 @@ def test_out_of_order_and_duplicate_sets_are_taken_as_they_come(ros):
     assert got == [t_a, t_b, t_a, t_b]
     for gauges, stamp in ((a, t_a), (b, t_b)):
         for m in [m for m in list(twists) if stamp_of(m) == stamp]:
-            np.testing.assert_allclose(twist_from_msg(m.twist), ARM.equilibrium_twist(gauges), atol=1e-9)
+            np.testing.assert_allclose(
+                twist_from_msg(m.twist), helical_arm.equilibrium_twist(gauges), atol=1e-9
+            )
     assert_clean_stop(procs, proc)
 
 
-def test_a_burst_of_sets_mixes_none_and_answers_the_last(ros):
+def test_a_burst_of_sets_mixes_none_and_answers_the_last(ros, helical_arm, names):
     """A burst (sets back to back, far faster than a regulator, as a backlog arrives after a
     stall): with a sync_tolerance below the sets' spacing in stamp (config/sim_realistic.yaml's
     1 ms, sets 10 ms apart), every twist published is the exact twist of one set sent, in the
@@ -73,13 +80,13 @@ def test_a_burst_of_sets_mixes_none_and_answers_the_last(ros):
     procs, probe = ros
     proc = start_model(procs, {"sync_tolerance": 0.001})
     twists = probe.collect(TwistStamped, "equilibrium/twist", qos=1000)
-    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure", qos=1000) for a in NAMES]
+    pubs = [probe.publisher(FluidPressure, f"regulators/{a}/pressure", qos=1000) for a in names]
     wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), STARTUP, "model_node subscriptions")
     wait_flowing(pubs, twists)
     rng = np.random.default_rng(3)
-    lo, hi = ARM.pressure_limits
+    lo, hi = helical_arm.pressure_limits
     n = 300
-    sets = rng.uniform(lo, hi, size=(n, len(NAMES)))
+    sets = rng.uniform(lo, hi, size=(n, len(names)))
     t0 = time.time_ns()
     # 10 ms apart in stamp (regulator_sim's default 100 Hz): farther apart than sync_tolerance,
     # so that two sets can be told apart; sent as fast as they go
@@ -94,20 +101,20 @@ def test_a_burst_of_sets_mixes_none_and_answers_the_last(ros):
     for m in list(twists):
         if stamp_of(m) in index:  # the exact twist of that one set, no actuator from another
             np.testing.assert_allclose(
-                twist_from_msg(m.twist), ARM.equilibrium_twist(sets[index[stamp_of(m)]]), atol=1e-9
+                twist_from_msg(m.twist), helical_arm.equilibrium_twist(sets[index[stamp_of(m)]]), atol=1e-9
             )
     print(f"burst of {n} sets: {len(answered)} answered")
     assert_clean_stop(procs, proc)
 
 
-def test_a_restart_mid_stream_on_either_side_resumes_by_itself(ros):
+def test_a_restart_mid_stream_on_either_side_resumes_by_itself(ros, helical_arm, names):
     """The regulators keep publishing while model_node is stopped and started again: the new
     node's twists come without anything done on the regulators' side. Then the regulators
     restart (their publishers gone, new ones made, as a restarted regulator process): the same
     node picks them up."""
     procs, probe = ros
     twists = probe.collect(TwistStamped, "equilibrium/twist", qos=500)
-    regs = Regulators(probe)
+    regs = Regulators(probe, names)
     first = start_model(procs)
     regs.wait_matched()
     regs.start()
@@ -118,14 +125,14 @@ def test_a_restart_mid_stream_on_either_side_resumes_by_itself(ros):
         second = start_model(procs)
         wait_until(lambda: len(twists) >= n + 5, STARTUP, "twists from the restarted model_node")
         np.testing.assert_allclose(
-            twist_from_msg(twists[-1].twist), ARM.equilibrium_twist([100e3, 200e3, 50e3]), atol=1e-9
+            twist_from_msg(twists[-1].twist), helical_arm.equilibrium_twist([100e3, 200e3, 50e3]), atol=1e-9
         )
     finally:
         regs.stop()
     for pub in regs.pubs.values():
         probe.node.destroy_publisher(pub)
     n = len(twists)
-    regs = Regulators(probe, gauge=[0.0, 100e3, 300e3])  # new writers, as from a new process
+    regs = Regulators(probe, names, gauge=[0.0, 100e3, 300e3])  # new writers, as from a new process
     regs.wait_matched()
     regs.start()
     try:
@@ -133,7 +140,9 @@ def test_a_restart_mid_stream_on_either_side_resumes_by_itself(ros):
             lambda: (
                 len(twists) >= n + 5
                 and np.allclose(
-                    twist_from_msg(twists[-1].twist), ARM.equilibrium_twist([0.0, 100e3, 300e3]), atol=1e-9
+                    twist_from_msg(twists[-1].twist),
+                    helical_arm.equilibrium_twist([0.0, 100e3, 300e3]),
+                    atol=1e-9,
                 )
             ),
             STARTUP,

@@ -30,11 +30,15 @@ def test_an_old_path_is_the_new_module_and_warns(old, new):
     assert out.strip() == f"cctm_model.{old} is deprecated: import cctm_model.{new} instead"
 
 
-def test_from_import_of_an_old_name():
+def test_from_import_of_an_old_name(monkeypatch):
+    import cctm_model
+
+    # as in a fresh process: whatever imported the old path before this test is forgotten
+    monkeypatch.delitem(sys.modules, "cctm_model.fitting", raising=False)
+    monkeypatch.delattr(cctm_model, "fitting", raising=False)
     with pytest.warns(
         DeprecationWarning, match="cctm_model.fitting is deprecated: import cctm_model.estimation instead"
     ):
-        sys.modules.pop("cctm_model.fitting", None)
         from cctm_model import fitting
     assert fitting.fit_tags is importlib.import_module("cctm_model.estimation.tag_fit").fit_tags
 

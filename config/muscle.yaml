@@ -4,7 +4,7 @@
 # Do not edit the contraction block by hand: re-run the command above.
 name: olin_pam_460mm
 # K normalised by K_eps: K = diag(axial, shear, shear, torsion, bending, bending)
-# (model-notes.md). shear 10 and torsion 0 are the paper's; bending = Kbar_kappa [m^2] is
+# (docs/model.md). shear 10 and torsion 0 are the paper's; bending = Kbar_kappa [m^2] is
 # NOMINAL: the paper does not print its fitted value and the authors' scripts use
 # 0.98e-4 .. 1.5e-4 m^2. Fit it on your own calibration data.
 stiffness: {axial: 1.0, shear: 10.0, torsion: 0.0, bending: 0.0001}

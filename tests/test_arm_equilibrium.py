@@ -1,4 +1,4 @@
-"""The equilibrium model against closed forms derived by hand (model-notes.md) and symmetries."""
+"""The equilibrium model against closed forms derived by hand (docs/model.md) and symmetries."""
 
 import subprocess
 import sys

@@ -60,7 +60,7 @@ MUSCLE_TEMPLATE = """\
 # Do not edit the contraction block by hand: re-run the command above.
 name: {name}
 # K normalised by K_eps: K = diag(axial, shear, shear, torsion, bending, bending)
-# (model-notes.md). shear 10 and torsion 0 are the paper's; bending = Kbar_kappa [m^2] is
+# (docs/model.md). shear 10 and torsion 0 are the paper's; bending = Kbar_kappa [m^2] is
 # NOMINAL: the paper does not print its fitted value and the authors' scripts use
 # 0.98e-4 .. 1.5e-4 m^2. Fit it on your own calibration data.
 stiffness: {{axial: {axial!r}, shear: {shear!r}, torsion: {torsion!r}, bending: {bending!r}}}

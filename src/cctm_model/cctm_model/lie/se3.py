@@ -2,7 +2,7 @@
 (SO(3) and the rotation conversions are :mod:`.so3`'s, SE(2) :mod:`.se2`'s; all importable
 from here).
 
-Twists are ordered ``[vx, vy, vz, wx, wy, wz]`` (linear first), as in ``model-notes.md``.
+Twists are ordered ``[vx, vy, vz, wx, wy, wz]`` (linear first), as in ``docs/model.md``.
 Every function accepts a single element or a batch (leading axes) and never loops in Python.
 """
 

@@ -156,3 +156,31 @@ def test_a_runtime_error_with_a_ctrl_c_inside_its_check_is_a_normal_stop(tmp_pat
         assert proc.returncode == 0 and "Traceback" not in log, log
     else:
         assert proc.returncode == 1 and "RuntimeError: failed to initialize wait set" in log, log
+
+
+def test_the_finaliser_of_a_task_cut_short_by_ctrl_c_is_not_printed():
+    """A Ctrl-C inside an rclpy Task's __init__ leaves a Task whose finaliser fails on
+    '_exception' (seen once in inverse_node's log under load, failing a clean-stop check):
+    run_node's unraisable hook drops that and a KeyboardInterrupt, and passes on the rest."""
+    import gc
+
+    from rclpy.task import Task
+
+    from cctm_model.ros.runtime import _quiet_interrupt_hook
+
+    class Failing:
+        def __del__(self):
+            raise ValueError("a real bug in a finaliser")
+
+    passed_on = []
+    previous = sys.unraisablehook
+    sys.unraisablehook = _quiet_interrupt_hook(passed_on.append)
+    try:
+        half_built = Task.__new__(Task)  # as if __init__ had been interrupted at once
+        del half_built
+        failing = Failing()
+        del failing
+        gc.collect()
+    finally:
+        sys.unraisablehook = previous
+    assert [type(u.exc_value) for u in passed_on] == [ValueError]

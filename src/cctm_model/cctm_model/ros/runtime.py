@@ -29,7 +29,13 @@ from rclpy.node import Node
 from ..config import ConfigError
 from .services import ResponseResender
 
-__all__ = ["StartupError", "run_node", "set_timer_rate", "SHUTDOWN_REPORT_AFTER", "STACK_DUMP_SIGNAL"]
+__all__ = [
+    "StartupError",
+    "run_node",
+    "set_timer_rate",
+    "SHUTDOWN_REPORT_AFTER",
+    "STACK_DUMP_SIGNAL",
+]
 
 #: [s] after a SIGINT, a node that has not exited yet dumps its threads' stacks to stderr.
 SHUTDOWN_REPORT_AFTER = 4.0
@@ -124,13 +130,28 @@ def _install_stack_dumps() -> list:
 
 def _quiet_interrupt_hook(default):
     """sys.unraisablehook without the KeyboardInterrupt a Ctrl-C raises inside a finaliser
-    (an rclpy Future.__del__, say): spin stops normally anyway, the print is noise."""
+    (an rclpy Future.__del__, say), nor the AttributeError of the finaliser of an rclpy
+    Task whose __init__ that KeyboardInterrupt cut short ('Task' object has no attribute
+    '_exception'): spin stops normally anyway, the print is noise."""
 
     def hook(unraisable) -> None:
-        if not isinstance(unraisable.exc_value, KeyboardInterrupt):
-            default(unraisable)
+        exc = unraisable.exc_value
+        if isinstance(exc, KeyboardInterrupt) or _half_built_rclpy_task(unraisable):
+            return
+        default(unraisable)
 
     return hook
+
+
+def _half_built_rclpy_task(unraisable) -> bool:
+    """The finaliser of an rclpy Future (a Task) failing on an attribute its __init__ never
+    set: what a KeyboardInterrupt inside Task.__init__ leaves behind."""
+    return (
+        isinstance(unraisable.exc_value, AttributeError)
+        and str(getattr(unraisable.exc_value, "name", "") or "").startswith("_")
+        and getattr(unraisable.object, "__qualname__", "") == "Future.__del__"
+        and getattr(unraisable.object, "__module__", "") == "rclpy.task"
+    )
 
 
 def set_timer_rate(timer, rate: float) -> None:

@@ -72,7 +72,6 @@ class ArmEquilibrium:
     num: int
     solution: LoadedSolution | None = None
     arm: Any = field(default=None, repr=False)
-    loaded_poses: np.ndarray | None = field(default=None, repr=False)
 
     @classmethod
     def of_twist(cls, arm, twist, num: int = 20) -> "ArmEquilibrium":
@@ -98,8 +97,10 @@ class ArmEquilibrium:
     def poses(self) -> np.ndarray:
         """(num, 4, 4) backbone poses [m]: the loaded solve's nodes, else exp(s xi) at
         s = linspace(0, 1, num) (whole-arm s = linspace(0, S, num) through every section)."""
-        if self.loaded_poses is not None:
-            return self.loaded_poses
+        if self.solution is not None:
+            # the solve ran on (num - 1) * every + 1 nodes: every `every`-th is a pose
+            every = (len(self.solution.poses) - 1) // (self.num - 1)
+            return self.solution.poses[::every]
         if len(self.section_twists) > 1:
             return self.arm.backbone_poses(self.section_twists, self.num)
         return self.arm.backbone_poses(self.twist, self.num)
@@ -132,7 +133,7 @@ def arm_equilibrium(
         raise ValueError(f"pressures must have shape ({arm.n_actuators},) (one set), got {p.shape}")
     lengths = arm.free_lengths(p)
     X = arm.section_twists_from_lengths(lengths)
-    solution = loaded_poses = None
+    solution = None
     if _acts(gravity) or _acts(tip_wrench):
         if arm.n_sections > 1:
             raise MultiSectionError(
@@ -149,7 +150,7 @@ def arm_equilibrium(
         )
         if not solution.converged:
             raise SolverError(f"loaded equilibrium not converged: {solution.message}")
-        tip, loaded_poses = solution.tip_pose, solution.poses[::every]
+        tip = solution.tip_pose
         # The constant twist through the loaded tip, on the branch of the unloaded twist (the
         # helical arm turns more than half a turn, beyond se3_log's principal branch).
         xi = se3_log_near(tip, X[0])
@@ -172,5 +173,4 @@ def arm_equilibrium(
         num,
         solution=solution,
         arm=arm,
-        loaded_poses=loaded_poses,
     )

@@ -12,9 +12,7 @@ import math
 
 import numpy as np
 
-from ..lie.se3 import se3_exp, so3_exp
-
-__all__ = ["SMALL_ANGLE2", "rate", "step", "exp_coeffs", "integrate"]
+__all__ = ["SMALL_ANGLE2", "rate", "exp_coeffs", "integrate"]
 
 SMALL_ANGLE2 = 1e-8  # lie._SMALL_ANGLE squared: where the exp coefficients switch to Taylor
 
@@ -42,22 +40,6 @@ def rate(W, xi, R, g_force):
     if g_force is not None:
         dW[:, :3] -= g_force @ R  # - f, f = R^T M g
     return dW
-
-
-def step(g, W, pinv, xi0, g_force, h):
-    """One midpoint step of (B, 4, 4) poses and (B, 6) wrenches: g_{k+1} = g_k exp(h
-    xi_{k+1/2}), W_{k+1} = W_k + h W'(W_{k+1/2}, R_{k+1/2}). ``g_force`` (3,) M g [N] in the
-    base frame, or None without gravity (then the midpoint rotation is not needed). The
-    reference form of the scheme :func:`integrate` and the multiple-shooting residual
-    evaluate."""
-    xi = W @ pinv + xi0
-    R = g[:, :3, :3]
-    k1 = rate(W, xi, R, g_force)
-    R_mid = None if g_force is None else R @ so3_exp(0.5 * h * xi[:, 3:])
-    W_mid = W + 0.5 * h * k1
-    xi_mid = W_mid @ pinv + xi0
-    k2 = rate(W_mid, xi_mid, R_mid, g_force)
-    return g @ se3_exp(h * xi_mid), W + h * k2
 
 
 def exp_coeffs(t2):
@@ -135,7 +117,7 @@ def _rotate(R, w0, w1, w2, a, b):
 
 def integrate(W0, pinv, xi0, g_force, h, steps):
     """Shoot one (6,) base wrench to the tip: (steps + 1, 4, 4) poses, (steps + 1, 6) wrenches.
-    The same midpoint step as :func:`step`, written with Python floats (one state at a time,
+    The midpoint step of the module docstring, written with Python floats (one state at a time,
     numpy's per-call overhead would dominate)."""
     rate = _float_rate(pinv, xi0, g_force)
     grav = g_force is not None

@@ -8,6 +8,7 @@ arm without a layout (rate, ids, clipping, waiting for pressures), truth paramet
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import warnings
@@ -407,28 +408,18 @@ def test_outliers_are_displaced_by_the_distance_in_random_directions():
     assert np.all(np.abs(shifts.mean(axis=0)) < 4 * d / math.sqrt(3 * m))  # no preferred direction
     np.testing.assert_allclose(shifts.std(axis=0), d / math.sqrt(3), rtol=0.1)
     # Outliers on top of the noise; the same seed gives the same capture.
-    a = capture_tags(
+    noisy = functools.partial(
+        capture_tags,
         arm,
         xi,
         T,
-        np.random.default_rng(3),
         position_noise=0.01,
         orientation_noise=0.02,
         dropout_probability=0.3,
         outlier_probability=0.3,
         outlier_distance=d,
     )
-    b = capture_tags(
-        arm,
-        xi,
-        T,
-        np.random.default_rng(3),
-        position_noise=0.01,
-        orientation_noise=0.02,
-        dropout_probability=0.3,
-        outlier_probability=0.3,
-        outlier_distance=d,
-    )
+    a, b = noisy(np.random.default_rng(3)), noisy(np.random.default_rng(3))
     np.testing.assert_array_equal(a.ids, b.ids)
     np.testing.assert_array_equal(a.poses, b.poses)
 

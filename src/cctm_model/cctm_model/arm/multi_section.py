@@ -31,6 +31,7 @@ MultiSectionError) naming what to use instead.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -40,7 +41,8 @@ from ..errors import MultiSectionError
 from ..estimation.section_fit import SectionTagFit, fit_section_twists
 from ..estimation.tag_fit import layout_indices, layout_of
 from ..kinematics.backbone import BackboneShape, backbone_poses, backbone_shape
-from ..lie.chain import chain_bases, chain_jacobian, chain_pose
+from ..lie import chain
+from ..lie.chain import chain_jacobian
 from .base import Arm, Section, arc_parameters, forward_to
 from .equilibrium import Equilibrium
 
@@ -52,6 +54,37 @@ __all__ = [
     "SectionTagFit",
     "fit_section_twists",
 ]
+
+
+def _per_section(X: np.ndarray) -> list[np.ndarray]:
+    """Stacked section twists (..., S, 6) -> S twists (..., 6), the chain's argument."""
+    return [X[..., k, :] for k in range(X.shape[-2])]
+
+
+def chain_bases(links, twists) -> np.ndarray:
+    """Deprecated: :func:`cctm_model.lie.chain.chain_bases`, which takes one twist per
+    section. Here, as before: links (S, 4, 4), twists stacked (..., S, 6) -> (..., S, 4, 4)."""
+    warnings.warn(
+        "cctm_model.sections.chain_bases is deprecated: use cctm_model.lie.chain.chain_bases",
+        DeprecationWarning,
+        stacklevel=2,
+    )
+    return chain.chain_bases(
+        list(np.asarray(links, dtype=float)), _per_section(np.asarray(twists, dtype=float))
+    )
+
+
+def chain_tip(links, twists) -> np.ndarray:
+    """Deprecated: :func:`cctm_model.lie.chain.chain_pose`, which takes one twist per section.
+    Here, as before: links (S, 4, 4), twists stacked (..., S, 6) -> (..., 4, 4)."""
+    warnings.warn(
+        "cctm_model.sections.chain_tip is deprecated: use cctm_model.lie.chain.chain_pose",
+        DeprecationWarning,
+        stacklevel=2,
+    )
+    return chain.chain_pose(
+        list(np.asarray(links, dtype=float)), _per_section(np.asarray(twists, dtype=float))
+    )
 
 
 class NotForMultiSection(MultiSectionError, AttributeError):
@@ -242,12 +275,12 @@ class MultiSectionArmModel(Arm):
     def section_bases(self, xi) -> np.ndarray:
         """(S, 4, 4) base frame of each section in the arm base frame, (N, S, 4, 4) for a batch."""
         X = self._twists(xi)
-        return chain_bases(self._links, [X[..., k, :] for k in range(self.n_sections)])
+        return chain.chain_bases(self._links, _per_section(X))
 
     def tip_pose(self, xi) -> np.ndarray:
         """Tip pose L_0 exp(xi_0) L_1 exp(xi_1) ... for section twists (S, 6): (4, 4), or (N, 4, 4)."""
         X = self._twists(xi)
-        return chain_pose(self._links, [X[..., k, :] for k in range(self.n_sections)])
+        return chain.chain_pose(self._links, _per_section(X))
 
     def section_poses(self, xi, num: int = 20, s=None) -> np.ndarray:
         """Each section's backbone B_k exp(s xi_k) in the arm base frame, at its own s

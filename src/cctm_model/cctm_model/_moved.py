@@ -11,6 +11,7 @@ import importlib
 import importlib.abc
 import importlib.machinery
 import sys
+import types
 import warnings
 
 #: old module (under cctm_model) -> the module that holds its code now
@@ -33,9 +34,17 @@ MOVED = {
 }
 
 
+#: old modules that were also a console entry point: their ``main`` is now the cli module's
+MAINS = {
+    "calibrate": "cli.calibrate",
+    "fit_muscle": "cli.fit_muscle",
+    "sweep": "cli.sweep",
+}
+
+
 class _Alias(importlib.abc.Loader):
-    def __init__(self, target: str):
-        self.target = target
+    def __init__(self, target: str, main: str | None = None):
+        self.target, self.main = target, main
 
     def create_module(self, spec):
         warnings.warn(
@@ -43,7 +52,15 @@ class _Alias(importlib.abc.Loader):
             DeprecationWarning,
             stacklevel=2,
         )
-        return importlib.import_module(self.target)
+        module = importlib.import_module(self.target)
+        if self.main is None:
+            return module
+        # The library's names from the module that holds them now, and main from the cli
+        # module (a console entry point's parsing and printing sit above the library's layer).
+        proxy = types.ModuleType(spec.name, module.__doc__)
+        proxy.main = importlib.import_module(self.main).main
+        proxy.__getattr__ = lambda name: getattr(module, name)
+        return proxy
 
     def exec_module(self, module):
         pass  # the target module is already executed
@@ -54,7 +71,9 @@ class _MovedFinder(importlib.abc.MetaPathFinder):
         package, _, leaf = fullname.rpartition(".")
         if package != __package__ or leaf not in MOVED:
             return None
-        return importlib.machinery.ModuleSpec(fullname, _Alias(f"{package}.{MOVED[leaf]}"))
+        main = MAINS.get(leaf)
+        loader = _Alias(f"{package}.{MOVED[leaf]}", None if main is None else f"{package}.{main}")
+        return importlib.machinery.ModuleSpec(fullname, loader)
 
 
 def install() -> None:

@@ -21,6 +21,9 @@ which every tag is missing is published empty. The layout fixes the tags: `tag_i
 `tag_arc_positions` then read the layout's, and any other value is refused.
 An arm without a layout gets tags on its backbone at `tag_arc_positions` with `tag_ids`, in
 the arm base frame (`frame_id`); the camera_pose, dropout and outlier settings do not apply.
+
+(Over 400 lines: one simulated device, its capture model and its diagnostics; its parameters
+are in camera_params.)
 """
 
 from __future__ import annotations

@@ -26,6 +26,9 @@ only makes sense for one section (one twist: ``equilibrium_twist``, ``A``, ``D``
 inverse ``solve_pressures``, the loaded model, the one-twist ``fit_tags``) is not an
 attribute here; asking for it raises :class:`NotForMultiSection` (an AttributeError and a
 MultiSectionError) naming what to use instead.
+
+(Over 400 lines: the chain's every forward, pose, Jacobian and tag method, and the deprecated
+chain helpers.)
 """
 
 from __future__ import annotations

@@ -5,6 +5,9 @@ it forwards to (:class:`ArmModel`).
 A = sum_i Ad(g_oi)^-T K Ad(g_oi)^-1 and D[:, i] = Ad(g_oi)^-T K e1 depend on the arm's
 geometry and muscle stiffness only, so A^+ D is computed once per arm and a forward solve is
 one (6 x n) matrix product, batched over any number of configurations.
+
+(Over 400 lines: one class, the paper's model with its poses, Jacobians and the methods that
+forward to the other layers.)
 """
 
 from __future__ import annotations

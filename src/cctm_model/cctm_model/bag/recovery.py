@@ -15,6 +15,9 @@ chunk's header states. (Whether its payload decodes is checked by the reader, wh
 typestore.) The scan also notes what it found of each chunk (``McapScan.chunks``: CRC
 checked, none recorded, mismatch, cut off, unreadable) and of the summary's chunk index and
 statistics, for ``cctm-bag info --verify``.
+
+(Over 400 lines: one record scanner of the mcap format, its record kinds and their checks
+together.)
 """
 
 from __future__ import annotations

@@ -19,6 +19,9 @@ is an outlier (moved ``outlier_distance`` in a random direction) with probabilit
     python -m cctm_model.bag.synthetic config/arms/helical_50mm.yaml -o out/synthetic_helical
     python -m cctm_model.bag.synthetic config/arms/helical_50mm.yaml -o out/rig --layout-tags \
         --truth-bending 1.4e-4 --truth-length-scale 1.03 --noise 0.01 --dropout 0.2 --outlier-rate 0.03
+
+(Over 400 lines: the sweep's options, the truth's shapes and the rig-style tags of one
+synthetic recording.)
 """
 
 from __future__ import annotations

@@ -4,6 +4,9 @@ validated into immutable dataclasses (the muscle is :mod:`.muscle`'s).
 An arm file lists its actuators (each one's constant transform g_oi from the base curve)
 and references one shared muscle characterization, so that every arm design uses the same
 contraction model and stiffness ("one characterization for all designs").
+
+(Over 400 lines: every field of an arm file is read and checked here, with a message naming
+it.)
 """
 
 from __future__ import annotations

@@ -26,6 +26,9 @@ the corners of the box
 maximum). The first start that reaches the target within the tolerances is the answer;
 otherwise the best of all starts (smallest weighted residual) is reported as not feasible.
 The pressures are clipped into the limits once more at the end (against rounding only).
+
+(Over 400 lines: one damped Gauss-Newton in pressures, its starts, limits and the target
+checks.)
 """
 
 from __future__ import annotations

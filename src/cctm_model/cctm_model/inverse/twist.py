@@ -10,6 +10,9 @@ Under loads (gravity on the arm's mass, a tip wrench) the tip is no longer exp(x
 to the desired one: Gauss-Newton in the lengths, each step the same bounded linear problem
 with the loaded tip's Jacobian (central differences, warm-started solves) in place of A^+ D,
 started from the unloaded answer.
+
+(Over 400 lines: the unloaded inverse, the bounded least squares it rests on, and the loaded
+inverse built on both.)
 """
 
 from __future__ import annotations

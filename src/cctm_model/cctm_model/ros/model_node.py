@@ -11,6 +11,9 @@ latched (reliable, transient local, depth 1), so a viewer that joins late gets t
 at once. Every output is stamped with the newest input stamp used and is in ``frame_id``
 (default ``<ns>/arm_base``, topics.arm_base_frame). Bad inputs are reported on
 /diagnostics and nothing computed from them is published.
+
+(Over 400 lines: one node's parameters, their checks on set, its outputs and its diagnostics;
+the model is the core's.)
 """
 
 from __future__ import annotations

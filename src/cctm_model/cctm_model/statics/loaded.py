@@ -70,6 +70,9 @@ Newton and one chord step.
 A rank-deficient A has twist directions N with no stiffness; since N^T D = 0 too, every
 equilibrium has N^T W(s) = 0. Loads that would need a wrench there (checked on the unloaded
 arm) are a ValueError.
+
+(Over 400 lines: the solver's inputs, phases and its result type; the residual and the shot are
+in _newton and _shooting.)
 """
 
 from __future__ import annotations

@@ -19,6 +19,9 @@ latest /clock received (no message is written before the first one), as in ros2 
 QoS: reliable, keep-last 100, volatile; a topic whose publishers offer only best-effort
 (or all offer transient-local) is subscribed to with that policy instead, as ``ros2 bag``
 does, since a reliable subscription never matches a best-effort publisher.
+
+(Over 400 lines: the recorder's options, its subscriptions by QoS, the writing loop and its
+report, one tool's worth.)
 """
 
 from __future__ import annotations

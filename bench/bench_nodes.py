@@ -2,7 +2,7 @@
 
     source env.sh && python bench/bench_nodes.py [--rates 1000 100] [--outputs twist state]
         [--seconds 10] [--domain 97] [--arm config/arms/helical_50mm.yaml] [--sync-tolerance 0.001]
-        [--executors events single] [--gravity GX GY GZ]
+        [--executors events single] [--gravity GX GY GZ] [--walk PA]
 
 For each rate, the bench publishes one set of sensor_msgs/FluidPressure per tick on
 ``regulators/<actuator>/pressure`` (absolute Pa, random gauges inside the muscle's range),
@@ -136,6 +136,19 @@ def time_compute(arm, gauges: np.ndarray) -> list[int]:
     return out
 
 
+def time_loaded(arm, gauges: np.ndarray, gravity) -> list[int]:
+    """Per set [ns]: model_node's loaded computation, arm.equilibrium warm-started from the
+    previous set's solution."""
+    out, previous = [], None
+    arm.equilibrium(gauges[0], gravity=gravity)  # the compiled solver loaded
+    for p in gauges:
+        t0 = time.perf_counter_ns()
+        eq = arm.equilibrium(p, gravity=gravity, initial=previous)
+        out.append(time.perf_counter_ns() - t0)
+        previous = eq.solution
+    return out
+
+
 @dataclass
 class Figures:
     label: str
@@ -167,6 +180,21 @@ def wait_for(executor, cond, timeout: float, what: str, procs=()) -> None:
         executor.spin_once(timeout_sec=0.05)
 
 
+def pressure_sets(arm, count: int, walk: float | None, rng) -> np.ndarray:
+    """(count, n) gauge pressures [Pa]: independent uniform draws over the muscle's range, or
+    with ``walk`` [Pa] a random walk of that step (one set to the next, clipped to the range),
+    what a regulator stream sampled at 1 kHz looks like (a 1 MPa/s slew is 1 kPa per set)."""
+    lo, hi = arm.pressure_limits
+    if walk is None:
+        return rng.uniform(lo, hi, size=(count, arm.n_actuators))
+    out = np.empty((count, arm.n_actuators))
+    p = rng.uniform(lo, hi, size=arm.n_actuators)
+    for k in range(count):
+        p = np.clip(p + rng.normal(0.0, walk, size=p.size), lo, hi)
+        out[k] = p
+    return out
+
+
 def run_subject(args, arm, rate: float, subject: str, logs: Path, output: str = "twist") -> Figures:
     """One timed run at ``rate``: the bench against ``subject`` alone ("relay", or "model_node"
     with its own executor, or "model_node:single" / "model_node:events"), timing one output
@@ -176,8 +204,7 @@ def run_subject(args, arm, rate: float, subject: str, logs: Path, output: str = 
 
     total = max(1, int(round(rate * args.seconds)))
     warmup = max(1, int(round(rate * args.warmup)))
-    rng = np.random.default_rng(0)
-    gauges = rng.uniform(*arm.pressure_limits, size=(warmup + total, arm.n_actuators))
+    gauges = pressure_sets(arm, warmup + total, args.walk, np.random.default_rng(0))
 
     env = ros_env(args.domain)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
@@ -340,8 +367,7 @@ def run(args) -> int:
     if not (ROOT / "install" / "cctm_model" / "lib" / "cctm_model" / "model_node").exists():
         print("model_node is not installed: run make build", file=sys.stderr)
         return 2
-    rng = np.random.default_rng(1)
-    gauges = rng.uniform(*arm.pressure_limits, size=(3000, arm.n_actuators))
+    gauges = pressure_sets(arm, 3000, args.walk, np.random.default_rng(1))
     time_compute(arm, gauges[:200])  # warm numpy up
     compute = np.array(time_compute(arm, gauges)) * 1e-3
     rmw = os.environ.get("RMW_IMPLEMENTATION") or "rmw_fastrtps_cpp (default)"
@@ -353,6 +379,14 @@ def run(args) -> int:
         f"core compute per set, in-process (lengths, twist, shape, tip pose): "
         f"p50 {np.median(compute):.1f} us, p99 {np.quantile(compute, 0.99):.1f} us (target <= 50 us)"
     )
+    if args.gravity is not None:
+        loaded = np.array(time_loaded(arm, gauges[:1000], args.gravity)) * 1e-3
+        print(
+            f"loaded core compute per set, in-process (arm.equilibrium under gravity {list(args.gravity)}, "
+            f"warm-started from the previous set as model_node does; pressure sets: "
+            f"{'independent draws' if args.walk is None else f'a walk of {args.walk:g} Pa'}): "
+            f"p50 {np.median(loaded):.1f} us, p99 {np.quantile(loaded, 0.99):.1f} us"
+        )
     logs = Path(tempfile.mkdtemp(prefix="bench_nodes_"))
     print(f"logs of model_node and the relay: {logs}", file=sys.stderr)
     subjects = [f"model_node:{e}" for e in args.executors] if args.executors else ["model_node"]
@@ -390,6 +424,13 @@ def main() -> int:
         nargs=3,
         metavar=("GX", "GY", "GZ"),
         help="run model_node with this gravity [m/s^2, base frame]: the loaded equilibrium per set",
+    )
+    ap.add_argument(
+        "--walk",
+        type=float,
+        metavar="PA",
+        help="pressure sets as a random walk of this step [Pa] (a regulator stream; e.g. 1000 at 1 kHz "
+        "is a 1 MPa/s slew) instead of independent draws over the range: what a warm start meets",
     )
     ap.add_argument(
         "--sync-tolerance", type=float, metavar="S", help="run model_node with sync_tolerance S [s]"

@@ -29,6 +29,23 @@
     outlier_probability: 0.02         # a few detections 10 cm off (10 sigma)
     outlier_distance: 0.1             # m
     camera_pose: [0.2, 0.0, 0.6, 3.141592653589793, 0.0, 0.0]  # x y z [m], roll pitch yaw [rad] in the arm base frame
+    # A rig is never built as its drawing says. NOMINAL, plausible values, not measured:
+    # the base tag's mount rotated 0.25 rad (14 deg) about the arm axis (base x) and a few mm
+    # off, every other tag glued about 2 deg / 1 mm off its mount, the muscles clamped about 2 deg
+    # off their nominal angles. The random errors are drawn once from `seed` (none here: a
+    # new rig per run). The model keeps the nominal geometry: a calibration has to find it.
+    truth_base_mount_error: [0.25, 0.0, 0.0, 0.003, -0.002, 0.002]  # rx ry rz [rad], x y z [m], arm base frame
+    truth_tag_mount_error: 0.035      # rad, 1 sigma per axis (2 deg)
+    truth_tag_offset_error: 0.001     # m, 1 sigma per axis
+    truth_actuator_angle_error: 0.035 # rad, 1 sigma per actuator (2 deg)
+    # Faults that last (NOMINAL): a tag occluded (a cable, a hand, the arm itself) 3 % of the
+    # time, for about a step's hold (sweep.yaml: 2 s) at a time, on top of the dropout; and
+    # rarely, a detector locked onto a reflection: one tag 10 cm off (outlier_distance) for
+    # half a second, about once a minute at 30 Hz.
+    occlusion_probability: 0.03
+    occlusion_duration: 2.0           # s, mean
+    outlier_burst_probability: 0.0005 # per capture
+    outlier_burst_duration: 0.5       # s
 /**/regulator_sim:
   ros__parameters:
     noise_stddev: 300.0               # Pa

@@ -163,8 +163,8 @@ def test_solve_pressures_loaded_passes_tolerance_and_num_on():
     assert coarse.feasible  # within 0.1
     # each of the two changes the answer, so a method that dropped one would be seen
     assert not inverse.solve_pressures_loaded(arm, xi, gravity=gravity, tolerance=1e-6, num=12).feasible
-    other = inverse.solve_pressures_loaded(arm, xi, gravity=gravity, tolerance=0.1, num=50)
-    assert np.max(np.abs(other.pressures - coarse.pressures)) > 100.0
+    other = inverse.solve_pressures_loaded(arm, xi, gravity=gravity, tolerance=0.1, num=5)
+    assert np.max(np.abs(other.pressures - coarse.pressures)) > 100.0  # 4 steps vs 11
 
 
 def test_solve_pressures_for_pose_default_orientation_tolerance_is_a_microradian(spatial_arm):

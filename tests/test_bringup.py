@@ -178,7 +178,10 @@ def test_a_failing_node_stops_the_rest(tmp_path):
     )
     out = finish(proc, 90)
     assert proc.returncode == 1, out
-    assert "model_node exited" in out
+    # It exits in its constructor, after its node is created: whether bringup's startup wait
+    # saw it on the graph first ("died") or not ("exited") is a race on a slow machine.
+    assert "model_node exited with code 2" in out or "model_node died with code 2" in out, out
+    assert "num_samples" in out  # its reason, from its log's tail
     assert processes_on_domain(domain) == []
 
 

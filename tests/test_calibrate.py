@@ -131,8 +131,16 @@ def test_noisy_calibration_recovers_the_truth_within_tolerance(arm, noisy_bag):
 
 
 def test_a_poorly_determined_parameter_is_said(arm, noisy_bag):
-    cal = calibrate(arm, tag_steps(noisy_bag, arm), "bending,length_scale,shear")
-    assert any("poorly determined" in n and "shear" in n for n in cal.notes)
+    """Shear with bending on a one-muscle sweep: fitted anyway (select=False) it is said to
+    be poorly determined; by default the cross-validation leaves it out, and says so."""
+    steps = tag_steps(noisy_bag, arm)
+    forced = calibrate(arm, steps, "bending,length_scale,shear", select=False)
+    assert forced.fit == ("bending", "length_scale", "shear")
+    assert any("poorly determined" in n and "shear" in n for n in forced.notes)
+    cal = calibrate(arm, steps, "bending,length_scale,shear")
+    assert cal.requested == ("bending", "length_scale", "shear") and "shear" not in cal.fit
+    assert any(n.startswith("not fitted: shear") and "cross-validation" in n for n in cal.notes)
+    assert len(cal.selection) == 8 and cal.selection[0].names == ()
 
 
 def test_the_held_out_steps_are_seeded(arm, clean_bag):
@@ -206,7 +214,7 @@ def test_cctm_calibrate_end_to_end(noisy_bag, tmp_path):
     assert "calibrating" in res.stderr  # the progress bar
     m = load_muscle(out)
     assert m.stiffness.bending == pytest.approx(1.4e-4, rel=0.15)
-    for name in ("calibration_curvature.png", "calibration_tip_error.png"):
+    for name in ("calibration_curvature.png", "calibration_tip_error.png", "calibration_tag_rms.png"):
         assert (plots / name).read_bytes()[:8] == PNG_MAGIC
     # cctm-eval with the calibrated muscle: closer to the measurement than the nominal one
     nominal = evaluate_bag(noisy_bag.path, HELICAL, options=EvaluateOptions(progress=False))

@@ -1456,7 +1456,8 @@ SECTION_ERRORS = [
     (
         "section unknown key",
         edited(TWO, (("sections", 1, "mass"), 0.1)),
-        "two.yaml: sections[1].mass: unknown key (allowed: actuators, description, link, muscle, name)",
+        "two.yaml: sections[1].mass: unknown key "
+        "(allowed: actuators, description, link, link_mass, muscle, name)",
     ),
     (
         "section without name",

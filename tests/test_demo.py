@@ -87,12 +87,19 @@ def test_the_demo_leaves_bag_report_steps_calibration_and_logs(tmp_path):
         "backbones.png",
         "calibration_curvature.png",
         "calibration_tip_error.png",
+        "calibration_tag_rms.png",
     ):
         assert (report / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
 
-    # calibrated_muscle.yaml: an ordinary muscle file, usable for the arm
+    # calibrated_muscle.yaml: an ordinary muscle file, usable for the arm; calibrated_arm.yaml:
+    # the arm with its calibrated base-tag mount, pointing at it
     calibrated = arm.with_muscle(out / "calibrated_muscle.yaml")
     assert calibrated.actuator_names == arm.actuator_names
+    calibrated_arm = ArmModel.from_yaml(out / "calibrated_arm.yaml")
+    assert calibrated_arm.spec.muscle.stiffness == calibrated.spec.muscle.stiffness
+    # as much of the base mount as the recording's steps allow (demo.calibration_fit)
+    fitted = next(line for line in stdout.splitlines() if line.startswith("demo: calibration of "))
+    assert ("base_mount" in fitted) == ("base_mount" in (out / "calibrated_arm.yaml").read_text()), fitted
 
     # logs/: one per child of bringup, the recorder's included
     logs = {p.stem: p.read_text(errors="replace") for p in (out / "logs").glob("*.log")}
@@ -108,3 +115,20 @@ def test_the_demo_leaves_bag_report_steps_calibration_and_logs(tmp_path):
     assert not any("Traceback" in t for t in logs.values()), {
         k: t[-500:] for k, t in logs.items() if "Traceback" in t
     }
+
+
+def test_the_demo_calibrates_as_much_of_the_mount_as_its_steps_allow():
+    from cctm_model.calibration.calibrate import CalibrationError, _split
+    from cctm_model.calibration.parameters import parse_fit, scalars_of
+    from cctm_sim_driver.demo import calibration_fit
+
+    for steps in range(3, 30):
+        fit = calibration_fit(steps)
+        if fit is None:  # too few for even two parameters
+            with pytest.raises(CalibrationError, match="too few steps"):
+                _split(steps, 0.3, 0, 2)
+        else:
+            _split(steps, 0.3, 0, len(scalars_of(parse_fit(fit))))  # cctm-calibrate's rule holds
+    assert calibration_fit(6) == "bending,length_scale"
+    assert calibration_fit(10) == "bending,length_scale,base_mount_roll"
+    assert calibration_fit(19) == "bending,length_scale,base_mount"

@@ -91,14 +91,15 @@ def test_loaded_it_is_the_loaded_solve_on_enough_nodes(helical):
     same_rotation(eq.tip_quaternion, eq.tip_pose[:3, :3])
     # a tip wrench alone is a load too
     wrench = np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0])
-    eq_w = arm.equilibrium(p, tip_wrench=wrench, num=11)
+    eq_w = arm.equilibrium(p, tip_wrench=wrench, num=11)  # the default: at least 30 nodes, here 31
     np.testing.assert_allclose(
-        eq_w.tip_pose, arm.solve_loaded(p, tip_wrench=wrench, num=51).tip_pose, atol=1e-13
+        eq_w.tip_pose, arm.solve_loaded(p, tip_wrench=wrench, num=31).tip_pose, atol=1e-13
     )
 
 
 def test_a_loaded_solve_that_fails_is_a_solver_error(helical):
-    with pytest.raises(SolverError, match="loaded equilibrium not converged: no convergence"):
+    reason = "loaded equilibrium not converged: did not converge: load stepping reached [0-9.]+ % of the load"
+    with pytest.raises(SolverError, match=reason):
         helical.equilibrium(np.full(helical.n_actuators, 100e3), gravity=(0.0, 0.0, -1e4))
 
 

@@ -1,5 +1,6 @@
 """Inverse model: reachable twists round-trip; nothing ever leaves the pressure limits."""
 
+import inspect
 import itertools
 import math
 import re
@@ -233,8 +234,9 @@ def test_a_tip_wrench_alone_switches_the_loaded_solver_on():
     xi = loaded_twist(arm, p_true, (0.0, 0.0, 0.0), wrench)
     sol = inverse.solve_pressures_loaded(arm, xi, tip_wrench=wrench)
     assert "loaded model" in sol.message and sol.feasible, sol.message
+    # a cold solve against the inverse's warm-started one: both to the solver's tolerance
     np.testing.assert_allclose(
-        loaded_twist(arm, sol.pressures, (0.0, 0.0, 0.0), wrench), sol.twist, atol=1e-12
+        loaded_twist(arm, sol.pressures, (0.0, 0.0, 0.0), wrench), sol.twist, rtol=0, atol=1e-8
     )
 
 
@@ -486,15 +488,18 @@ def test_a_gauss_newton_step_whose_equilibrium_does_not_converge_is_shortened():
     lengths where the loaded equilibrium, warm-started from the start's base wrench as the
     solver does, does not converge (the control: that step solved here on its own, from a
     central-difference Jacobian and lsq_linear); that trial costs infinity, a shorter one is
-    taken, and the answer is the loaded tip at its pressures (a cold solve)."""
-    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml").with_masses(tip_mass=0.2)
+    taken, and the answer is the loaded tip at its pressures. Under this load the arm buckles
+    and has more than one equilibrium at those pressures (a cold solve finds another): the
+    answer is the one of its base_wrench."""
+    arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml").with_masses(tip_mass=0.6)
     gravity = (-9.81, 0.0, 0.0)
-    xi = 1.3 * arm.equilibrium_twist(np.array([239256.0, 369193.0, 126419.0]))
+    xi = 1.3 * arm.equilibrium_twist(np.array([245671.0, 135832.0, 327161.0]))
     start = inverse.solve_pressures(arm, xi)
     lo, hi = inverse._length_interval(arm, *arm.pressure_limits)
 
     def tip(lengths, initial_wrench=None):
-        sol = arm.solve_loaded(lengths=lengths, gravity=gravity, initial_wrench=initial_wrench)
+        steps = {} if initial_wrench is None else {"max_load_steps": 0}  # as the solver's trials
+        sol = arm.solve_loaded(lengths=lengths, gravity=gravity, initial_wrench=initial_wrench, **steps)
         return se3_log_near(sol.tip_pose, xi) if sol.converged else None
 
     l0, t0 = start.lengths, tip(start.lengths)
@@ -506,30 +511,28 @@ def test_a_gauss_newton_step_whose_equilibrium_does_not_converge_is_shortened():
 
     sol = inverse.solve_pressures_loaded(arm, xi, gravity=gravity)
     assert not sol.feasible and sol.residual < np.linalg.norm(t0 - xi)
-    check = arm.solve_loaded(sol.pressures, gravity=gravity)
-    assert check.converged
+    check = arm.solve_loaded(sol.pressures, gravity=gravity, initial_wrench=sol.base_wrench, max_load_steps=0)
+    assert check.converged and check.iterations == 0, check.message
     np.testing.assert_allclose(se3_log_near(check.tip_pose, xi), sol.twist, atol=1e-7)
 
 
 def test_no_iteration_ends_worse_than_its_start_and_twenty_is_the_default_cap():
-    """A heavy tip (0.5 kg) pressing on the arm along its backbone: the first full Gauss-Newton
-    step is worse than the start (the cost nearly doubles), so it is shortened, and one
-    iteration already improves on the unloaded start. This target needs 26 iterations to
-    stall, so the default stops at max_iterations = 20 and says so."""
+    """A heavy tip (0.5 kg) pressing on the arm along its backbone, the target out of reach:
+    every Gauss-Newton iteration improves on the one before (none ends worse than its start),
+    a cap stops the iteration and says so, and the default cap is 20 (this target stalls at
+    the pressure limit after 9)."""
     arm = ArmModel.from_yaml(ARMS / "spatial_50mm.yaml").with_masses(tip_mass=0.5)
     gravity = (-9.81, 0.0, 0.0)
     xi = arm.equilibrium_twist(np.array([150980.0, 151827.0, 15800.0]))
-    start = inverse.solve_pressures_loaded(arm, xi, gravity=gravity, max_iterations=0)
-    one = inverse.solve_pressures_loaded(arm, xi, gravity=gravity, max_iterations=1)
-    capped = inverse.solve_pressures_loaded(arm, xi, gravity=gravity)
-    longer = inverse.solve_pressures_loaded(arm, xi, gravity=gravity, max_iterations=30)
-    assert one.residual < start.residual, (one.residual, start.residual)
-    assert "(loaded model, 20 Gauss-Newton iterations)" in capped.message, capped.message
-    iterations = int(re.search(r"loaded model, (\d+) Gauss-Newton", longer.message).group(1))
-    assert 20 < iterations < 30, longer.message
-    assert (
-        longer.residual <= capped.residual * (1 + 1e-9) and capped.residual < one.residual
-    )  # the last 6 gain little
+    runs = [inverse.solve_pressures_loaded(arm, xi, gravity=gravity, max_iterations=k) for k in range(8)]
+    residuals = [r.residual for r in runs]
+    assert all(b < a for a, b in zip(residuals, residuals[1:])), residuals
+    assert residuals[-1] < 0.2 * residuals[0]
+    assert "(loaded model, 5 Gauss-Newton iterations)" in runs[5].message, runs[5].message
+    default = inverse.solve_pressures_loaded(arm, xi, gravity=gravity)
+    iterations = int(re.search(r"loaded model, (\d+) Gauss-Newton", default.message).group(1))
+    assert 7 < iterations < 20 and default.residual <= residuals[-1], default.message
+    assert inspect.signature(inverse.solve_pressures_loaded).parameters["max_iterations"].default == 20
 
 
 def test_the_loaded_answer_carries_the_free_lengths_of_its_pressures():

@@ -454,7 +454,7 @@ def test_single_section_methods_are_not_attributes_and_say_what_to_use():
     """A multi-section arm inherits nothing it must refuse: the single-section names are
     missing attributes (hasattr is False) whose error names what to use instead."""
     arm = ArmModel.from_yaml(TWO)
-    for name in ("A", "D", "twist_map", "equilibrium_twist", "solve_pressures", "solve_loaded", "fit_tags"):
+    for name in ("A", "D", "twist_map", "equilibrium_twist", "solve_pressures", "fit_tags"):
         assert not hasattr(arm, name), name
         assert not hasattr(type(arm), name), name
     with pytest.raises(AttributeError, match="has no attribute 'no_such_thing'") as info:
@@ -471,7 +471,6 @@ def test_single_section_methods_are_not_attributes_and_say_what_to_use():
         (lambda: arm.D, "use arm.sections"),
         (lambda: arm.twist_map, "use arm.sections"),
         (lambda: arm.solve_pressures(np.zeros(6)), "solve_pressures"),
-        (lambda: arm.solve_loaded(p, gravity=(9.81, 0, 0)), "loaded model"),
         (lambda: arm.solve_pressures_loaded(np.zeros(6)), "loaded model"),
         (lambda: arm.fit_tags([6], np.eye(4)[None]), "fit_tags"),
         (lambda: arm.actuator_twists(np.zeros(6)), "actuator_twists"),
@@ -482,6 +481,7 @@ def test_single_section_methods_are_not_attributes_and_say_what_to_use():
             call()
         assert isinstance(info.value, AttributeError)
     assert issubclass(MultiSectionError, ValueError)
+    assert arm.solve_loaded(p, gravity=(9.81, 0, 0)).converged  # the loaded model covers chains now
 
 
 def test_pressures_are_checked_per_actuator_and_section():

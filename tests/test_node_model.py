@@ -916,8 +916,8 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
     stamps = wait_flowing(pubs, states, gauge=gauge)
     st = next(m for m in list(states) if stamp_of(m) in stamps)
     want = helical_arm.with_masses(tip_mass=0.05).solve_loaded(
-        np.array(gauge), gravity=g, num=58
-    )  # (20 - 1) * 3 + 1 nodes
+        np.array(gauge), gravity=g, num=39
+    )  # (20 - 1) * 2 + 1 nodes: arm.equilibrium's at least 30
     assert want.converged and st.loaded
     tip = matrix_from_pose(st.tip_pose)
     np.testing.assert_allclose(tip, want.tip_pose, atol=1e-7)
@@ -937,7 +937,7 @@ def test_gravity_publishes_the_loaded_equilibrium_and_a_failed_solve_publishes_n
         > 1e-3
     )  # it sags
     bb = wait_until(lambda: by_stamp(backbones, stamp_of(st)), WAIT, "the loaded backbone")
-    for pose, T in zip(bb.poses, want.poses[::3]):
+    for pose, T in zip(bb.poses, want.poses[::2]):
         assert_pose_close(pose, T, atol=1e-7)
 
     (res,) = probe.set_parameters("model_node", {"gravity": [0.0, 0.0, 0.0]})

@@ -24,6 +24,7 @@ from scipy.spatial.transform import Rotation
 from cctm_model import ArmModel, RankDeficiencyWarning
 from cctm_model.lie.se3 import pose_from_xyz_rpy as camera_transform
 from cctm_model.lie.se3 import so3_log
+from cctm_model.statics.loaded import MAX_LOAD_STEPS
 from cctm_sim_driver.truth import (
     DEFAULT_TAG_ARC_POSITIONS,
     PlayOperator,
@@ -653,7 +654,8 @@ def test_loaded_tags_by_hand_and_between_the_nodes_of_a_finer_solve():
 
 def test_a_failed_loaded_solve_is_reported_and_has_no_poses():
     arm = load(HELICAL)
-    truth = TruthModel(arm, gravity=[0.0, 0.0, -1000.0])  # 100 g: far beyond the solver's reach
+    # 100 g, no load stepping: beyond Newton's reach from its start (with stepping it converges)
+    truth = TruthModel(arm, gravity=[0.0, 0.0, -1000.0], load_steps=0)
     shape = truth.shape(truth.lengths(np.array([220e3, 60e3, 0.0])))
     assert not shape.converged and shape.message
     with pytest.raises(ValueError, match="unknown"):
@@ -1001,6 +1003,7 @@ def test_tags_ride_on_the_loaded_truth_and_a_failed_solve_is_an_error(ros):
     np.testing.assert_allclose(matrices(tags[-1]), expected, rtol=0, atol=1e-9)
     values = status_values(wait_status(diags, DiagnosticStatus.OK, "seen in the last capture"))
     assert values["truth_gravity"] == str(g) and values["truth_hysteresis"] == "0.003"
+    assert values["truth_load_steps"] == str(MAX_LOAD_STEPS)
     assert (
         values["truth_loaded_solves"] == "1" and values["truth_solve_failures"] == "0"
     )  # steady pressures: one solve
@@ -1013,9 +1016,11 @@ def test_tags_ride_on_the_loaded_truth_and_a_failed_solve_is_an_error(ros):
             ({"truth_gravity": [0.0, 0.0, 2000.0]}, "exceeds"),
             ({"truth_hysteresis": -0.001}, "truth_hysteresis"),
             ({"truth_hysteresis": 0.5}, "truth_hysteresis"),
+            ({"truth_load_steps": -1}, "truth_load_steps"),
         ],
     )
-    # 100 g: the solver diverges; no shape, no tags, an ERROR naming the reason.
+    # 100 g without load stepping: the solver fails; no shape, no tags, an ERROR naming the reason.
+    assert probe.set_parameters("camera_sim", {"truth_load_steps": 0})[0].successful
     assert probe.set_parameters("camera_sim", {"truth_gravity": [0.0, 0.0, -1000.0]})[0].successful
     failed = (
         time.time_ns()
@@ -1191,3 +1196,78 @@ def test_backbone_camera_bad_config_exits_2(ros, tmp_path):
     assert proc.wait(20) == 2
     log = procs.log_of(proc)
     assert "tag_arc_positions" in log and "[0, 1]" in log and "Traceback" not in log
+
+
+def test_a_mis_mounted_rig_and_lasting_occlusions(ros):
+    """truth_base_mount_error moves the base tag only (by C in the base frame), the seed fixes
+    the random mounting errors, and an occlusion hides a tag across captures; bad values refused."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    from cctm_msgs.msg import TagObservations
+    from cctm_sim_driver.truth import TruthModel
+
+    procs, probe = ros
+    arm = load(HELICAL)
+    error = [0.25, 0.0, 0.0, 0.003, -0.002, 0.002]
+    proc = start_camera(
+        procs,
+        rate=20.0,
+        seed=7,
+        position_noise=0.0,
+        orientation_noise=0.0,
+        camera_pose=OBLIQUE_CAMERA,
+        truth_base_mount_error=error,
+    )
+    tags = probe.collect(TagObservations, "camera/tags")
+    diags = probe.collect(DiagnosticArray, "/diagnostics")
+    feed = PressureFeed(probe, arm.actuator_names)
+    feed.wait_subscribed()
+    measured = {"m1": 150e3, "m2": 0.0, "m3": 0.0}
+    feed.keep_publishing(measured, lambda: len(tags) >= 3, 15, "tags")
+    xi = arm.equilibrium_twist([150e3, 0.0, 0.0])
+    expected = helical_tags_in_camera(xi, OBLIQUE_CAMERA)
+    T = urdf(OBLIQUE_CAMERA[:3], OBLIQUE_CAMERA[3:])
+    C = urdf(error[3:], [0.25, 0.0, 0.0])  # a rotation about x alone: its rpy is the rotation vector
+    expected[0] = np.linalg.inv(T) @ C @ T @ expected[0]  # tag 6, the base tag
+    np.testing.assert_allclose(matrices(tags[-1]), expected, rtol=0, atol=1e-9)
+    # random mounting errors, drawn from the seed's own stream: the truth the node describes
+    changes = {
+        "truth_tag_mount_error": 0.035,
+        "truth_tag_offset_error": 0.001,
+        "truth_actuator_angle_error": 0.035,
+    }
+    assert probe.set_parameters("camera_sim", changes)[0].successful
+    truth = TruthModel(
+        arm, geometry_seed=[7, 1], base_mount_error=error, **{k[6:]: v for k, v in changes.items()}
+    )
+    T_cam = np.linalg.inv(T)
+    want = T_cam @ truth.arm.tag_poses(truth.arm.equilibrium_twist([150e3, 0.0, 0.0]))
+    n = len(tags)
+    feed.keep_publishing(measured, lambda: len(tags) >= n + 3, 10, "tags of the mis-mounted truth")
+    np.testing.assert_allclose(matrices(tags[-1]), want, rtol=0, atol=1e-9)
+    assert np.abs(want - expected).max() > 1e-3
+    # occlusions that last: with half the time hidden for 100 s stretches, the same tags stay hidden
+    assert probe.set_parameters("camera_sim", {"occlusion_probability": 0.5, "occlusion_duration": 100.0})[
+        0
+    ].successful
+    n = len(tags)
+    feed.keep_publishing(measured, lambda: len(tags) >= n + 10, 10, "tags with occlusions")
+    seen = [tuple(m.tag_ids) for m in list(tags)[n + 2 :]]
+    assert len(set(seen)) == 1 and 0 < len(seen[0]) < 8, seen
+    wait_until(
+        lambda: (
+            status_values(wait_status(diags, DiagnosticStatus.OK, "seen"))["tags_occluded_now"]
+            == str(8 - len(seen[0]))
+        ),
+        10,
+        "the occluded tags in the diagnostics",
+    )
+    refuse_all(
+        probe,
+        [
+            ({"truth_base_mount_error": [0.1, 0.0]}, "6 finite numbers"),
+            ({"truth_tag_mount_error": 1.0}, ""),
+            ({"occlusion_probability": 1.0}, ""),
+        ],
+    )
+    stop_cleanly(procs, proc)

@@ -647,6 +647,10 @@ def test_the_joint_fit_is_the_optimum_of_the_joint_cost(helical_arm, kind):
     if initial is None:
         np.testing.assert_allclose(est.transform, want_T, rtol=0, atol=1e-7)
         for c in refined:
+            if c == 2 and not orientations:
+                # two tags besides the base tag: 6 residuals for its 6 unknowns, a nearly flat
+                # valley in which only the cost is pinned (the RMS, checked below, to 1e-6)
+                continue
             np.testing.assert_allclose(est.twists[c], want_X[c], rtol=0, atol=1e-5, err_msg=f"capture {c}")
     # (without a base tag and orientations the cost has a valley: T and the twists trade off
     # at the same cost, and only the optimal cost is unique)
@@ -1116,8 +1120,8 @@ def test_each_start_is_what_fit_tags_documents(helical_arm):
 
 
 def test_the_joint_fit_spends_only_its_budget(helical_arm):
-    """max_evaluations=1: scipy evaluates the start and stops there, so the estimate is where
-    the joint fit started (the average), with each capture's own fit as its twist."""
+    """max_evaluations=1: scipy evaluates the start and stops there, unconverged, so the
+    estimate is the average, with each capture's own fit as its twist, and says why."""
     rng = np.random.default_rng(35)
     T = transform(Rotation.random(random_state=9).as_matrix(), [0.2, 0.1, 0.4])
     twists = helical_arm.equilibrium_twist(rng.uniform(0, 380e3, (3, 3)))
@@ -1126,9 +1130,12 @@ def test_the_joint_fit_spends_only_its_budget(helical_arm):
     assert np.max(np.abs(full.transform - full.average)) > 1e-5
     est = estimate_base_transform(helical_arm, captures, max_evaluations=1)
     np.testing.assert_array_equal(est.transform, est.average)
+    assert not est.kept and "did not converge" in est.note and est.iterations <= 3
     for c, (ids, poses) in enumerate(captures):
+        # the twists at the average: each capture's own plain least squares there (to the
+        # solvers' tolerance: the joint problem's twists are refitted with T fixed)
         own = helical_arm.fit_tags(ids, poses, base_transform=est.average, robust=False)
-        np.testing.assert_allclose(est.twists[c], own.twist, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(est.twists[c], own.twist, rtol=0, atol=1e-8)
 
 
 def test_the_covariance_is_over_the_tags_used():

@@ -23,6 +23,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <!-- the loaded solver's compiled kernel (statics/_rkmk4.py; without it the same code runs
+       as plain Python) -->
+  <exec_depend>python3-numba</exec_depend>
   <!-- rosbags brings the mcap chunk codecs lz4 and backports.zstd (its own requirements) -->
   <exec_depend>python3-rosbags-pip</exec_depend>
 

@@ -61,6 +61,7 @@ ROSDEP_KEYS = {
     "matplotlib": "python3-matplotlib",
     "tqdm": "python3-tqdm",
     "rosbags": "python3-rosbags-pip",
+    "numba": "python3-numba",
 }
 #: Distributions without a rosdep key that come with a declared one (checked below against
 #: its installed requirements): the mcap chunk codecs are rosbags' own dependencies.
@@ -94,6 +95,8 @@ def _imports(package_dir: Path) -> dict[str, set[str]]:
                 ):
                     names = [node.args[0].value]
             for name in names:
+                if name.startswith("."):  # import_module(".x", __package__): the package's own
+                    continue
                 out.setdefault(name.split(".")[0], set()).add(path.relative_to(REPO).as_posix())
     return out
 

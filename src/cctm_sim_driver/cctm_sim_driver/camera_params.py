@@ -8,12 +8,16 @@ from functools import partial
 
 from cctm_model.lie.se3 import pose_from_xyz_rpy
 from cctm_model.ros import params
+from cctm_model.statics.loaded import MAX_LOAD_STEPS
 from cctm_model.topics import arm_base_frame
 
 from .truth import DEFAULT_TAG_ARC_POSITIONS
 
 MAX_GRAVITY = 1000.0  # [m/s^2]: 100 g, far beyond any rig; larger is a typo
 MAX_HYSTERESIS = 0.1  # [m]: a quarter of a muscle's length; larger is a typo
+MAX_MOUNT_ANGLE_ERROR = 0.5  # [rad] 1 sigma: 30 degrees, far beyond any rig's mounting error
+MAX_MOUNT_OFFSET_ERROR = 0.05  # [m] 1 sigma: 5 cm, the size of a tag's mount itself
+MAX_FAULT_DURATION = 3600.0  # [s]
 # Beside the arm at mid-length, 0.6 m away on the base +z side, where every shipped layout
 # mounts its tags, looking along -z (optical frame: z forward, x along the arm).
 DEFAULT_CAMERA_POSE = (0.2, 0.0, 0.6, math.pi, 0.0, 0.0)  # x y z [m], roll pitch yaw [rad]
@@ -24,6 +28,21 @@ LAYOUT_DEFAULTS = {
     "dropout_probability": 0.0,
     "outlier_probability": 0.0,
     "outlier_distance": 0.1,
+    "occlusion_probability": 0.0,
+    "occlusion_duration": 1.0,
+    "outlier_burst_probability": 0.0,
+    "outlier_burst_duration": 0.5,
+    "truth_base_mount_error": [0.0] * 6,
+    "truth_tag_mount_error": 0.0,
+    "truth_tag_offset_error": 0.0,
+}
+# The faults that last (truth.TagFaults): parameter -> TagFaults.update's keyword.
+FAULT_PARAMETERS = {
+    "occlusion_probability": "occlusion_probability",
+    "occlusion_duration": "occlusion_duration",
+    "outlier_burst_probability": "burst_probability",
+    "outlier_burst_duration": "burst_duration",
+    "outlier_distance": "distance",
 }
 
 
@@ -115,8 +134,40 @@ def declare_frame_parameters(node, camera_frame_default: str) -> None:
         node,
         "outlier_distance",
         LAYOUT_DEFAULTS["outlier_distance"],
-        "Displacement of an outlier tag in a random direction [m]",
+        "Displacement of an outlier tag in a random direction [m] (of a burst's too)",
         range_=(0.0, 10.0),
+    )
+    params.declare(
+        node,
+        "occlusion_probability",
+        LAYOUT_DEFAULTS["occlusion_probability"],
+        "Fraction of the time a tag (the base tag included) is occluded, for stretches of "
+        "occlusion_duration on average (on top of dropout_probability); 0 = never",
+        range_=(0.0, 0.99),
+    )
+    params.declare(
+        node,
+        "occlusion_duration",
+        LAYOUT_DEFAULTS["occlusion_duration"],
+        "Mean duration of an occlusion [s] (exponentially distributed): a tag once occluded stays "
+        "hidden that long, across captures",
+        range_=(0.0, MAX_FAULT_DURATION),
+    )
+    params.declare(
+        node,
+        "outlier_burst_probability",
+        LAYOUT_DEFAULTS["outlier_burst_probability"],
+        "Chance per capture that a burst of outliers starts: one random tag displaced by the same "
+        "random vector of length outlier_distance for outlier_burst_duration (a detector locked "
+        "onto a reflection); 0 = none",
+        range_=(0.0, 1.0),
+    )
+    params.declare(
+        node,
+        "outlier_burst_duration",
+        LAYOUT_DEFAULTS["outlier_burst_duration"],
+        "Duration of a burst of outliers [s]",
+        range_=(0.0, MAX_FAULT_DURATION),
     )
 
 
@@ -161,6 +212,48 @@ def declare_truth_parameters(node) -> None:
         "reached rising and falling differ by this; 0 = none",
         range_=(0.0, MAX_HYSTERESIS),
     )
+    params.declare(
+        node,
+        "truth_load_steps",
+        MAX_LOAD_STEPS,
+        "Load steps the truth arm's loaded solve may take when Newton fails from its start "
+        "(solve_loaded's max_load_steps; each costs about one solve); 0 = none: a hard load then "
+        "fails at once",
+        range_=(0, 256),
+    )
+    params.declare(
+        node,
+        "truth_base_mount_error",
+        LAYOUT_DEFAULTS["truth_base_mount_error"],
+        "The truth's base tag mount moved in the arm base frame: rotation vector rx ry rz [rad], "
+        "translation x y z [m] (a real rig's base tag is never where its drawing says); zeros = none",
+        array_of=float,
+        constraints="6 finite numbers",
+    )
+    params.declare(
+        node,
+        "truth_tag_mount_error",
+        LAYOUT_DEFAULTS["truth_tag_mount_error"],
+        "1 sigma per axis of a random rotation of every tag's mount but the base tag's (its own is "
+        "truth_base_mount_error) on the truth arm [rad] (tags glued a little off); drawn once from the seed",
+        range_=(0.0, MAX_MOUNT_ANGLE_ERROR),
+    )
+    params.declare(
+        node,
+        "truth_tag_offset_error",
+        LAYOUT_DEFAULTS["truth_tag_offset_error"],
+        "1 sigma per axis of a random translation of every tag's mount but the base tag's on the "
+        "truth arm [m]; drawn once from the seed",
+        range_=(0.0, MAX_MOUNT_OFFSET_ERROR),
+    )
+    params.declare(
+        node,
+        "truth_actuator_angle_error",
+        0.0,
+        "1 sigma of a random error of each actuator's angle about the arm axis on the truth arm "
+        "[rad] (muscles clamped a little off); drawn once from the seed",
+        range_=(0.0, MAX_MOUNT_ANGLE_ERROR),
+    )
 
 
 TRUTH_PARAMETERS = (
@@ -169,6 +262,11 @@ TRUTH_PARAMETERS = (
     "truth_length_scatter",
     "truth_gravity",
     "truth_hysteresis",
+    "truth_load_steps",
+    "truth_base_mount_error",
+    "truth_tag_mount_error",
+    "truth_tag_offset_error",
+    "truth_actuator_angle_error",
 )
 
 
@@ -187,6 +285,12 @@ def plain(value):
 def check_bending(x) -> str | None:
     if x != -1.0 and not (math.isfinite(x) and x >= 0.0):
         return f"must be -1 (nominal) or >= 0 m^2, got {x!r}"
+    return None
+
+
+def check_base_mount(v) -> str | None:
+    if len(v) != 6 or not all(math.isfinite(x) for x in v):
+        return f"must be 6 finite numbers (rx ry rz [rad], x y z [m]), got {list(v)}"
     return None
 
 

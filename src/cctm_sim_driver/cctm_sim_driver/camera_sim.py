@@ -17,8 +17,15 @@ An arm with a tag layout (``tags:`` in its file) is seen as a real rig's detecto
 the layout's tags, in the camera frame (`camera_frame_id`, camera at `camera_pose` in the
 arm base frame), arc_positions empty, some tags missing (`dropout_probability`, the base tag
 included) and a few outliers (`outlier_probability`, `outlier_distance`); a capture in
-which every tag is missing is published empty. The layout fixes the tags: `tag_ids` and
-`tag_arc_positions` then read the layout's, and any other value is refused.
+which every tag is missing is published empty. Faults that last come on top: tags occluded
+for stretches of `occlusion_duration` (a fraction `occlusion_probability` of the time) and
+bursts of outliers (`outlier_burst_probability` per capture, one tag displaced by one
+vector of length `outlier_distance` for `outlier_burst_duration`), truth.TagFaults. The
+truth rig can be mounted off its drawing (`truth_base_mount_error`, `truth_tag_mount_error`,
+`truth_tag_offset_error`, `truth_actuator_angle_error`: truth.arm_with_rig_errors, the
+random errors drawn from the seed, the same for every truth the parameters make).
+The layout fixes the tags: `tag_ids` and `tag_arc_positions` then read the layout's, and
+any other value is refused.
 An arm without a layout gets tags on its backbone at `tag_arc_positions` with `tag_ids`, in
 the arm base frame (`frame_id`); the camera_pose, dropout and outlier settings do not apply.
 
@@ -46,18 +53,20 @@ from cctm_msgs.msg import TagObservations
 from . import camera_params, sim_params
 from .camera_params import (
     DEFAULT_CAMERA_POSE,
+    FAULT_PARAMETERS,
     LAYOUT_DEFAULTS,
     MAX_GRAVITY,
     MAX_HYSTERESIS,
     TRUTH_PARAMETERS,
     check_arc_positions,
+    check_base_mount,
     check_bending,
     check_camera_pose,
     check_gravity,
     plain,
 )
 from .sim_params import INT32_MAX
-from .truth import TruthModel, capture_tags, sample_tags
+from .truth import TagFaults, TruthModel, capture_tags, sample_tags
 
 __all__ = ["CameraSim", "DEFAULT_CAMERA_POSE", "DIAGNOSTICS_PERIOD", "MAX_GRAVITY", "MAX_HYSTERESIS", "main"]
 
@@ -85,6 +94,10 @@ class CameraSim(sim_params.ArmSimNode):
         self.atmosphere = sim_params.declare_atmospheric_pressure(self, "the model gauge")
 
         self.rng = np.random.default_rng(seed if seed else None)
+        # The rig's mounting errors and its lasting faults draw from streams of their own (the
+        # localisation noise stays the same draw by draw); the rig is drawn once per node.
+        self.geometry_seed = [seed, 1] if seed else [int(np.random.SeedSequence().entropy), 1]
+        self.fault_rng = np.random.default_rng([seed, 2] if seed else None)
         self._check_startup_values(arc, layout_s)  # sets arc_positions
         self.tag_ids = list(ids) or list(range(len(arc)))
         self.camera_pose = pose_from_xyz_rpy(self.get_parameter("camera_pose").value)
@@ -139,6 +152,7 @@ class CameraSim(sim_params.ArmSimNode):
         if isinstance(truth, str):
             raise StartupError(truth)
         self.truth = truth
+        self.faults = None if self.layout is None else TagFaults(self.layout.ids, self.fault_rng)
         self._reset_shape()
         self.solves = 0  # loaded solves, failed ones, frames not published for a failure
         self.solve_failures = 0
@@ -167,6 +181,7 @@ class CameraSim(sim_params.ArmSimNode):
                 "truth_bending_stiffness": check_bending,
                 "truth_length_scatter": self._check_scatter,
                 "truth_gravity": check_gravity,
+                "truth_base_mount_error": check_base_mount,
             },
             self._on_parameters,
         )
@@ -192,6 +207,7 @@ class CameraSim(sim_params.ArmSimNode):
             ("truth_bending_stiffness", check_bending),
             ("truth_length_scatter", self._check_scatter),
             ("truth_gravity", check_gravity),
+            ("truth_base_mount_error", check_base_mount),
         ):
             reason = check(values[name])
             if reason:
@@ -205,6 +221,12 @@ class CameraSim(sim_params.ArmSimNode):
                 length_scatter=list(values["truth_length_scatter"]),
                 gravity=list(values["truth_gravity"]),
                 hysteresis=values["truth_hysteresis"],
+                load_steps=values["truth_load_steps"],
+                base_mount_error=list(values["truth_base_mount_error"]),
+                tag_mount_error=values["truth_tag_mount_error"],
+                tag_offset_error=values["truth_tag_offset_error"],
+                actuator_angle_error=values["truth_actuator_angle_error"],
+                geometry_seed=self.geometry_seed,
             )
         except ValueError as e:
             return f"truth model: {e}"
@@ -217,6 +239,8 @@ class CameraSim(sim_params.ArmSimNode):
             extra.append(f"loaded by gravity {self.truth.gravity.tolist()} m/s^2")
         if self.truth.hysteresis:
             extra.append(f"hysteresis {self.truth.hysteresis:g} m")
+        if self.truth.rig_errors:
+            extra.append("rig mounted off its drawing (truth_*_error)")
         return "differs from the nominal model" + (f" ({', '.join(extra)})" if extra else "")
 
     def _reset_shape(self) -> None:
@@ -311,6 +335,11 @@ class CameraSim(sim_params.ArmSimNode):
                     for n in ("dropout_probability", "outlier_probability", "outlier_distance")
                 },
             )
+            self.faults.update(
+                self.get_clock().now().nanoseconds * 1e-9,
+                **{kw: self.get_parameter(n).value for n, kw in FAULT_PARAMETERS.items()},
+            )
+            capture = self.faults.apply(capture)
             measured = capture.poses
             msg.header.frame_id = self.get_parameter("camera_frame_id").value
             msg.tag_ids = capture.ids.tolist()  # arc_positions stay empty: a detector knows none
@@ -379,6 +408,7 @@ class CameraSim(sim_params.ArmSimNode):
             "truth": "nominal" if self.truth.is_nominal else "differs from nominal",
             "truth_gravity": self.truth.gravity.tolist(),
             "truth_hysteresis": self.truth.hysteresis,
+            "truth_load_steps": self.truth.load_steps,
             "truth_loaded_solves": self.solves,
             "truth_solve_failures": self.solve_failures,
             "captures_skipped": self.skipped,
@@ -393,6 +423,9 @@ class CameraSim(sim_params.ArmSimNode):
                     "tags_seen_mean": round(c["total"] / self.published, 3) if self.published else None,
                     "captures_without_base_tag": self.captures_without_base,
                     "outliers": self.outlier_count,
+                    "tags_occluded_now": len(self.faults.hidden),
+                    "occlusions": self.faults.occlusions_started,
+                    "outlier_bursts": self.faults.bursts_started,
                 }
             )
         return [self._diag.status("tags", level, message, values)]

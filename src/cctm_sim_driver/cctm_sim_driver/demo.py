@@ -148,9 +148,9 @@ def main(argv=None) -> int:
     bag = out / "bag"
     status = run_sweep(args, out, bag)
     if status == 0 and bag.exists():
-        evaluate(args, bag, out)
+        steps = evaluate(args, bag, out)
         if ArmModel.from_yaml(args.arm).tags is not None:
-            calibrate(args, bag, out)
+            calibrate(args, bag, out, steps)
     if status == 0 and not args.no_targets:
         status = run_targets(args, out)
     print(f"demo: output folder {out}")
@@ -186,8 +186,9 @@ def run_sweep(args, out: Path, bag: Path) -> int:
     return status
 
 
-def evaluate(args, bag: Path, out: Path) -> None:
-    """The offline evaluation of the recorded bag (cctm-eval), its report in out/report."""
+def evaluate(args, bag: Path, out: Path) -> int:
+    """The offline evaluation of the recorded bag (cctm-eval), its report in out/report; the
+    number of steady steps it found."""
     from cctm_model.bag.evaluate import EvaluateOptions, evaluate_bag
     from cctm_model.bag.report import format_table
 
@@ -202,26 +203,55 @@ def evaluate(args, bag: Path, out: Path) -> None:
     ev = evaluate_bag(bag, args.arm, report_dir=out / "report", options=options)
     print(format_table(ev))
     print(f"demo: bag {bag}, report {out / 'report'} ({', '.join(p.name for p in ev.files)})")
+    return len(ev.steps)
 
 
-def calibrate(args, bag: Path, out: Path) -> None:
-    """What a lab does next with a recording: fit the muscle to it (cctm-calibrate), checked
-    on held-out steps; the muscle in out/calibrated_muscle.yaml."""
+def calibration_fit(steps: int, holdout: float = 0.3) -> str | None:
+    """What the demo calibrates on a recording of ``steps`` steady steps: as much of the base
+    tag's mount as cctm-calibrate's rule allows (a few more fitted steps than parameters, after
+    the held-out share): the whole mount (6 scalars), its roll, the muscle alone, or None (too
+    few steps to calibrate anything)."""
+    held = max(1, round(holdout * steps))
+    room = steps - held - 2  # parameters the fitted steps can carry
+    if room >= 8:
+        return "bending,length_scale,base_mount"
+    if room >= 3:
+        return "bending,length_scale,base_mount_roll"
+    return "bending,length_scale" if room >= 2 else None
+
+
+def calibrate(args, bag: Path, out: Path, steps: int) -> None:
+    """What a lab does next with a recording: fit the muscle and the rig's base-tag mount to it
+    (cctm-calibrate), judged on held-out steps; the muscle in out/calibrated_muscle.yaml and
+    the arm with its calibrated geometry in out/calibrated_arm.yaml, unless the calibration
+    did not improve the held-out figure (then it says so, and nothing is written). A short
+    recording (``steps`` steady steps) fits less (:func:`calibration_fit`)."""
+    from cctm_model.cli.calibrate import REFUSED
     from cctm_model.cli.calibrate import main as calibrate_main
 
-    print("demo: calibration of the muscle on the recorded bag (cctm-calibrate):")
-    calibrate_main(
+    fit = calibration_fit(steps)
+    if fit is None:
+        print(f"demo: {steps} steady steps are too few to calibrate anything; no calibration")
+        return
+    print(f"demo: calibration of {fit} ({steps} steps) on the recorded bag (cctm-calibrate):")
+    code = calibrate_main(
         [
             str(bag),
             "--arm",
             args.arm,
             "-o",
             str(out / "calibrated_muscle.yaml"),
+            "--arm-output",
+            str(out / "calibrated_arm.yaml"),
+            "--fit",
+            fit,
             "--plots",
             str(out / "report"),
             "--no-progress",
         ]
     )
+    if code == REFUSED:
+        print("demo: the calibration was refused (it did not lower the held-out tag RMS); nothing written")
 
 
 if __name__ == "__main__":

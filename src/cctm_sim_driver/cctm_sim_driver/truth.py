@@ -6,7 +6,10 @@ truth is exactly the nominal ArmModel; it can differ the way a real arm does fro
 - gravity on the arm's mass: the shape is then the loaded equilibrium
   (:mod:`cctm_model.statics.loaded`), no longer a constant-curvature-and-torsion helix;
 - hysteresis of the muscles (static friction in the braid): a play operator on each
-  muscle's free length, so the length at a pressure depends on the way it was reached.
+  muscle's free length, so the length at a pressure depends on the way it was reached;
+- a rig built off its drawing: the base tag's mount moved, every tag glued a little off,
+  the muscles clamped a little off their nominal angles (:func:`arm_with_rig_errors`,
+  :func:`cctm_model.config.spec_with_geometry`).
 
 The truth is stateful only through the hysteresis (``TruthModel.lengths``); the shape of
 given lengths (``TruthModel.shape``) is a pure function of them.
@@ -14,9 +17,13 @@ given lengths (``TruthModel.shape``) is a pure function of them.
 Two ways to see the arm:
 - ``capture_tags``: an arm with a tag layout (``tags:`` in its file), seen as a real rig's
   detector sees it: the layout's tags riding on the truth arm, in the camera frame, some of
-  them missing, a few of them outliers;
+  them missing, a few of them outliers; :class:`TagFaults` adds the faults that last: tags
+  occluded for a while, bursts of outliers of one tag at one wrong place;
 - ``sample_tags``: tags on the backbone at given arc positions, in the arm base frame (arms
   without a layout).
+
+(Over 400 lines: the truth arm, as built and as loaded, and what a camera sees of it, its
+faults included.)
 """
 
 from __future__ import annotations
@@ -27,15 +34,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from cctm_model import ArmModel
+from cctm_model.config import spec_with_geometry
 from cctm_model.kinematics.backbone import backbone_poses
+from cctm_model.kinematics.hysteresis import PlayOperator  # re-exported: it moved into the core
 from cctm_model.lie.se3 import se3_inverse, so3_exp
-from cctm_model.statics.loaded import interpolate_poses  # re-exported: the loaded solver's own step, part way
+
+# interpolate_poses re-exported: the loaded solver's own step, part way
+from cctm_model.statics.loaded import (
+    MAX_LOAD_STEPS,
+    interpolate_poses,
+)
 
 __all__ = [
     "TruthModel",
     "TruthShape",
     "PlayOperator",
     "TagCapture",
+    "TagFaults",
+    "arm_with_rig_errors",
     "capture_tags",
     "sample_tags",
     "interpolate_poses",
@@ -45,34 +61,72 @@ __all__ = [
 DEFAULT_TAG_ARC_POSITIONS = (0.25, 0.5, 0.75, 1.0)
 
 
-class PlayOperator:
-    """Backlash (play) operator of width ``width`` [m] on each of n signals, with memory.
+def arm_with_rig_errors(
+    arm: ArmModel,
+    rng: np.random.Generator,
+    *,
+    base_mount_error=None,
+    tag_mount_error: float = 0.0,
+    tag_offset_error: float = 0.0,
+    actuator_angle_error: float = 0.0,
+) -> ArmModel:
+    """``arm`` as a rig built off its drawing really is (``spec_with_geometry``), or ``arm``
+    itself when every error is off.
 
-    The output y stays where it is while the input x moves within x - width/2 <= y <=
-    x + width/2, and is dragged along at the edge of that band otherwise:
-    y <- clip(y, x - width/2, x + width/2). Applied to a muscle's free length it is static
-    friction in the braid: a contracting muscle (pressure rising) stops width/2 longer than
-    its frictionless length l(p), an extending one (pressure falling) width/2 shorter, so one
-    pressure reached rising and falling gives lengths width apart; a reversal smaller than
-    width moves nothing. The first input is taken as is (no history yet). width 0: y = x.
+    base_mount_error: None, or (6,) [rx ry rz rad, x y z m]: the base tag's mount moved by
+        C = (R(r), t) in the base frame (all zeros: none).
+    tag_mount_error [rad], tag_offset_error [m]: 1 sigma per axis of a random rotation and
+        translation of every tag's mount but the base tag's, whose own error is
+        base_mount_error (a twist [v, w] on its offset).
+    actuator_angle_error [rad]: 1 sigma of a random error of each actuator's angle about the
+        arm axis.
+    The random errors come from ``rng``: n normal draws for the actuators, then (K, 6) for the
+    tags in layout order, whatever the sigmas (the same rng state gives the same rig up to
+    the sizes). The tag errors apply to an arm with a tag layout only (ignored without one:
+    its tags sit on the backbone). ValueError for a multi-section arm with any error on (the
+    corrections cover one section) or values that are not finite and >= 0.
     """
-
-    def __init__(self, width: float, n: int):
-        width = float(width)
-        if not (math.isfinite(width) and width >= 0):
-            raise ValueError(f"hysteresis width must be finite and >= 0 m, got {width!r}")
-        self.width = width
-        self.n = int(n)
-        self.state: np.ndarray | None = None
-
-    def __call__(self, x) -> np.ndarray:
-        """The output (n,) for the next input (n,), updating the memory."""
-        x = np.asarray(x, dtype=float)
-        if x.shape != (self.n,):
-            raise ValueError(f"play operator input must have shape ({self.n},), got {x.shape}")
-        half = 0.5 * self.width
-        self.state = x.copy() if self.state is None else np.clip(self.state, x - half, x + half)
-        return self.state.copy()
+    base = None if base_mount_error is None else np.asarray(base_mount_error, dtype=float).reshape(-1)
+    if base is not None and (base.shape != (6,) or not np.all(np.isfinite(base))):
+        raise ValueError(
+            f"base mount error must be 6 finite numbers (rx ry rz rad, x y z m), got {base.tolist()}"
+        )
+    for name, sigma in (
+        ("tag mount error", tag_mount_error),
+        ("tag offset error", tag_offset_error),
+        ("actuator angle error", actuator_angle_error),
+    ):
+        if not (math.isfinite(sigma) and sigma >= 0):
+            raise ValueError(f"{name} must be finite and >= 0, got {sigma!r}")
+    layout = arm.tags
+    if layout is None:
+        base, tag_mount_error, tag_offset_error = None, 0.0, 0.0
+    if base is not None and not np.any(base):
+        base = None
+    if base is None and not (tag_mount_error or tag_offset_error or actuator_angle_error):
+        return arm
+    if arm.n_sections > 1:
+        raise ValueError(
+            f"arm {arm.name!r} has {arm.n_sections} sections: the rig geometry errors (base mount, tag "
+            "mount and offset, actuator angle) cover single-section arms only"
+        )
+    angles = rng.normal(size=arm.n_actuators) * actuator_angle_error
+    errors = None
+    if layout is not None:
+        sigma = np.array([tag_offset_error] * 3 + [tag_mount_error] * 3)
+        e = rng.normal(size=(len(layout.ids), 6)) * sigma
+        if tag_mount_error or tag_offset_error:
+            # the base tag's own mount error is base_mount_error (drawn for it all the same)
+            errors = {i: e[j] for j, i in enumerate(layout.ids) if i != layout.base}
+    if base is not None and layout.base is None:
+        raise ValueError(f"arm {arm.name!r} has no base tag: its base mount cannot be moved")
+    spec = spec_with_geometry(
+        arm.spec,
+        actuator_angles=angles if actuator_angle_error else None,
+        tag_mount_errors=errors,
+        base_mount=base,
+    )
+    return ArmModel(spec)
 
 
 @dataclass(frozen=True)
@@ -128,6 +182,9 @@ class TruthModel:
     hysteresis: width h [m] of the play operator on each muscle's free length (see
         PlayOperator): lengths reached with rising and falling pressure differ by h.
     num: nodes of the loaded solve (>= 2); tags between nodes are interpolated in SE(3).
+    base_mount_error, tag_mount_error, tag_offset_error, actuator_angle_error: the rig's
+        geometry errors (:func:`arm_with_rig_errors`; single-section arms), the random ones
+        drawn from ``np.random.default_rng(geometry_seed)`` (None: a random rig).
     With every setting at its default the truth is the nominal model exactly.
     """
 
@@ -140,6 +197,13 @@ class TruthModel:
         gravity=(0.0, 0.0, 0.0),
         hysteresis: float = 0.0,
         num: int = 50,
+        *,
+        load_steps: int = MAX_LOAD_STEPS,
+        base_mount_error=None,
+        tag_mount_error: float = 0.0,
+        tag_offset_error: float = 0.0,
+        actuator_angle_error: float = 0.0,
+        geometry_seed=None,
     ):
         self.nominal_arm = nominal_arm
         stiffnesses = [
@@ -156,6 +220,16 @@ class TruthModel:
                 changes[name] = value
         # No change: the nominal arm itself, so the default truth equals the model exactly.
         self.arm = nominal_arm.with_stiffness(**changes) if changes else nominal_arm
+        stiff = self.arm
+        self.arm = arm_with_rig_errors(
+            self.arm,
+            np.random.default_rng(geometry_seed),
+            base_mount_error=base_mount_error,
+            tag_mount_error=tag_mount_error,
+            tag_offset_error=tag_offset_error,
+            actuator_angle_error=actuator_angle_error,
+        )
+        self.rig_errors = self.arm is not stiff  # the rig's geometry is off its drawing
         n = nominal_arm.n_actuators
         if length_scatter is None or len(length_scatter) == 0:
             scatter = np.zeros(n)
@@ -175,6 +249,9 @@ class TruthModel:
         self.num = int(num)
         if self.num < 2:
             raise ValueError(f"num must be >= 2, got {num!r}")
+        self.load_steps = int(load_steps)
+        if self.load_steps < 0:
+            raise ValueError(f"load_steps must be >= 0, got {load_steps!r}")
         self.play = PlayOperator(hysteresis, n)
         spec = self.arm.spec
         self.chain = self.arm.n_sections > 1
@@ -230,7 +307,11 @@ class TruthModel:
         if not self.is_loaded:
             return TruthShape(lengths.copy(), twist=twist)
         sol = self.arm.solve_loaded(
-            lengths=lengths, gravity=self.gravity, num=self.num, initial_wrench=initial_wrench
+            lengths=lengths,
+            gravity=self.gravity,
+            num=self.num,
+            initial_wrench=initial_wrench,
+            max_load_steps=self.load_steps,
         )
         return TruthShape(
             lengths.copy(),
@@ -244,6 +325,7 @@ class TruthModel:
     def is_nominal(self) -> bool:
         return (
             self.arm is self.nominal_arm
+            and not self.rig_errors
             and not np.any(self.length_scatter)
             and not self.is_loaded
             and self.play.width == 0.0
@@ -338,6 +420,109 @@ def capture_tags(
         direction /= np.linalg.norm(direction, axis=1, keepdims=True)
         measured[outliers, :3, 3] += outlier_distance * direction
     return TagCapture(ids[seen], measured[seen], true[seen], outliers[seen])
+
+
+class TagFaults:
+    """The detection faults of a rig that last, over time: tags occluded for a while (a hand,
+    a cable, the arm itself in the way) and bursts of outliers (a detector locked onto a
+    reflection: one tag reported at one wrong place for a while).
+
+    ids: the layout's tag ids; rng: the faults' own random generator. Call :meth:`update`
+    with each capture's time, then :meth:`apply` to the capture. Every setting 0: nothing
+    happens and rng is not used.
+
+    Occlusions: each tag is hidden for stretches of random (exponential) length of mean
+    ``occlusion_duration`` [s], a fraction ``occlusion_probability`` of the time on average
+    (a two-state Markov process; the first capture with occlusions on starts in its
+    stationary state).
+    Bursts: at each capture, with probability ``burst_probability``, one random tag not
+    already in a burst is displaced by a random vector of length ``distance`` [m] (camera
+    frame), the same in every capture for ``burst_duration`` [s]; its sightings are then
+    outliers.
+    """
+
+    def __init__(self, ids, rng: np.random.Generator):
+        self.ids = [int(i) for i in ids]
+        self.rng = rng
+        self.hidden_until: dict[int, float] = {}  # occluded tag id -> end [s]
+        self.bursts: dict[int, tuple[float, np.ndarray]] = {}  # tag id -> (end [s], displacement (3,) [m])
+        self.last_time: float | None = None
+        self.occluding = False  # occlusions were on at the last update
+        self.occlusions_started = 0
+        self.bursts_started = 0
+
+    def update(
+        self,
+        t: float,
+        *,
+        occlusion_probability: float = 0.0,
+        occlusion_duration: float = 0.0,
+        burst_probability: float = 0.0,
+        burst_duration: float = 0.0,
+        distance: float = 0.0,
+    ) -> None:
+        """Advance to time ``t`` [s] (a capture): end the faults that are over, start new ones."""
+        for name, p in (
+            ("occlusion_probability", occlusion_probability),
+            ("burst_probability", burst_probability),
+        ):
+            if not (math.isfinite(p) and 0.0 <= p <= 1.0):
+                raise ValueError(f"{name} must be in [0, 1], got {p!r}")
+        for name, x in (
+            ("occlusion_duration", occlusion_duration),
+            ("burst_duration", burst_duration),
+            ("distance", distance),
+        ):
+            if not (math.isfinite(x) and x >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {x!r}")
+        dt = 0.0 if self.last_time is None else max(t - self.last_time, 0.0)
+        self.last_time = t
+        self.hidden_until = {i: end for i, end in self.hidden_until.items() if end > t}
+        self.bursts = {i: b for i, b in self.bursts.items() if b[0] > t}
+        if occlusion_probability > 0 and occlusion_duration > 0:
+            self._occlude(t, dt, not self.occluding, occlusion_probability, occlusion_duration)
+            self.occluding = True
+        else:
+            self.hidden_until.clear()
+            self.occluding = False
+        if burst_probability > 0 and burst_duration > 0 and distance > 0:
+            free = [i for i in self.ids if i not in self.bursts]
+            if free and self.rng.random() < burst_probability:
+                u = self.rng.normal(size=3)
+                tag = free[int(self.rng.integers(len(free)))]
+                self.bursts[tag] = (t + burst_duration, distance * u / np.linalg.norm(u))
+                self.bursts_started += 1
+        else:
+            self.bursts.clear()
+
+    def _occlude(self, t: float, dt: float, first: bool, q: float, duration: float) -> None:
+        if first:  # the stationary state: hidden with probability q, for the rest of a stretch
+            start = np.full(len(self.ids), q)
+        else:  # visible stretches of mean duration (1 - q) / q
+            start = np.full(len(self.ids), 1.0 if q >= 1.0 else -math.expm1(-dt * q / ((1.0 - q) * duration)))
+        draws = self.rng.random(len(self.ids))
+        for i, u, p in zip(self.ids, draws, start):
+            if i not in self.hidden_until and u < p:
+                self.hidden_until[i] = t + float(self.rng.exponential(duration))
+                self.occlusions_started += 1
+
+    @property
+    def hidden(self) -> set[int]:
+        """The ids occluded now."""
+        return set(self.hidden_until)
+
+    def apply(self, capture: TagCapture) -> TagCapture:
+        """``capture`` without the occluded tags and with the bursting ones displaced (and
+        marked outliers)."""
+        if not self.hidden_until and not self.bursts:
+            return capture
+        keep = np.array([int(i) not in self.hidden_until for i in capture.ids], dtype=bool)
+        poses, outliers = capture.poses.copy(), capture.outliers.copy()
+        for k, i in enumerate(capture.ids.tolist()):
+            if i in self.bursts:
+                poses[k, :3, 3] += self.bursts[i][1]
+                outliers[k] = True
+        return TagCapture(capture.ids[keep], poses[keep], capture.true_poses[keep], outliers[keep])
 
 
 def _check_faults(dropout_probability: float, outlier_probability: float, outlier_distance: float) -> None:

@@ -206,14 +206,21 @@ class Arm(abc.ABC):
         """The unloaded model for gauge pressures p [Pa], batched (see the subclass)."""
 
     def equilibrium(
-        self, pressures, *, gravity=None, tip_wrench=None, num: int = 20, solver_nodes: int = 50
+        self, pressures, *, gravity=None, tip_wrench=None, num: int = 20, solver_nodes: int = 30, initial=None
     ) -> ArmEquilibrium:
         """What the model says of one set of gauge pressures (n,) [Pa], for any arm, loaded
         or not: the whole-arm twist, section twists, shape, tip and ``num`` backbone poses.
         Loaded when gravity (3,) [m/s^2, base frame] or tip_wrench (6,) [N, N m, tip frame]
-        is non-zero; see :func:`cctm_model.arm.equilibrium.arm_equilibrium`."""
+        is non-zero (``initial``: an earlier loaded solution to warm-start from); see
+        :func:`cctm_model.arm.equilibrium.arm_equilibrium`."""
         return arm_equilibrium(
-            self, pressures, gravity=gravity, tip_wrench=tip_wrench, num=num, solver_nodes=solver_nodes
+            self,
+            pressures,
+            gravity=gravity,
+            tip_wrench=tip_wrench,
+            num=num,
+            solver_nodes=solver_nodes,
+            initial=initial,
         )
 
     @abc.abstractmethod

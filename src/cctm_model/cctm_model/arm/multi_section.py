@@ -23,7 +23,7 @@ Conventions of a multi-section arm (S >= 2 sections), for every method of
 The arm is composed of its sections, each a single-section ``ArmModel``
 (``arm.sections[k].model``); what both kinds do is :class:`~cctm_model.arm.base.Arm`. What
 only makes sense for one section (one twist: ``equilibrium_twist``, ``A``, ``D``, the twist
-inverse ``solve_pressures``, the loaded model, the one-twist ``fit_tags``) is not an
+inverse ``solve_pressures``, the loaded inverse, the one-twist ``fit_tags``) is not an
 attribute here; asking for it raises :class:`NotForMultiSection` (an AttributeError and a
 MultiSectionError) naming what to use instead.
 
@@ -46,6 +46,7 @@ from ..estimation.tag_fit import layout_indices, layout_of
 from ..kinematics.backbone import BackboneShape, backbone_poses, backbone_shape
 from ..lie import chain
 from ..lie.chain import chain_jacobian
+from ..statics.loaded import solve_loaded
 from .base import Arm, Section, arc_parameters, forward_to
 from .equilibrium import Equilibrium
 
@@ -108,7 +109,6 @@ _INSTEAD = {
     "estimate_base_transform": "give the camera -> base transform",
     "solve_pressures": "solve each section with arm.sections[k].model.solve_pressures",
     "solve_pressures_loaded": "the loaded model covers single-section arms only",
-    "solve_loaded": "the loaded model covers single-section arms only",
 }
 
 
@@ -171,6 +171,9 @@ class MultiSectionArmModel(Arm):
     @property
     def n_sections(self) -> int:
         return len(self._sections)
+
+    # Static equilibrium under gravity and a tip wrench, all sections in one solve.
+    solve_loaded = forward_to(solve_loaded)
 
     def __getattr__(self, name: str):
         # only reached for attributes the class does not have
@@ -428,8 +431,8 @@ class MultiSectionArmModel(Arm):
         return self._with_sections(lambda model: model.with_muscle(spec))
 
     def with_masses(self, mass: float | None = None, tip_mass: float | None = None) -> "MultiSectionArmModel":
-        """The same arm with another mass [kg] and/or tip mass [kg] (the sections unchanged:
-        masses act in the loaded model only, which covers single-section arms)."""
+        """The same arm with another mass [kg] (spread over all sections) and/or tip mass [kg]
+        (the sections unchanged: masses act in the loaded model only)."""
         changes = {k: float(v) for k, v in (("mass", mass), ("tip_mass", tip_mass)) if v is not None}
         for k, v in changes.items():
             if not (np.isfinite(v) and v >= 0):

@@ -73,6 +73,13 @@ class StepComparison:
     measured_section_torsion: np.ndarray | None = None
     section_twist_error_v: np.ndarray | None = None  # (S,) [m] |v_fit - v_model| of each section's twist
     section_twist_error_w: np.ndarray | None = None  # (S,) [rad] |w_fit - w_model|
+    # The pressure level of the step (steps.assign_levels): its index, which visit (trial) of it
+    # the step is (1, 2, ...; 0: all its visits pooled), how many steps visited it, and the spread
+    # [m] between those visits (evaluate.visit_spread; NaN: visited once, or no tags).
+    level: int = 0
+    visit: int = 1
+    visits: int = 1
+    visit_spread: float = float("nan")
 
     @property
     def normalized_tip_error(self) -> float:
@@ -135,6 +142,12 @@ class Evaluation:
     normalized_tip_error = _Column("(S,) tip error / arm length")
     fit_rms = _Column("(S,) [m] RMS tag residual of each step's fitted twist")
     tag_rms_error = _Column("(S,) [m] RMS of the model's tags against the measured ones")
+    visit_spread = _Column("(S,) [m] spread between the visits of each step's pressure level")
+
+    @property
+    def repeated_levels(self) -> bool:
+        """Some pressure level was visited in more than one step (trial)."""
+        return any(s.visits > 1 for s in self.steps)
 
 
 def _rms(a: np.ndarray, b: np.ndarray) -> float:
@@ -234,6 +247,9 @@ def _step_fields(arm: ArmModel, step: PressureStep, index: int, step_tolerance: 
         used=len(step.used),
         t_start=step.t_start,
         t_end=step.t_end,
+        level=step.level,
+        visit=step.visit,
+        visits=step.visits,
     )
 
 

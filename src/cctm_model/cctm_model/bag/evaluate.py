@@ -1,13 +1,18 @@
 """`cctm-eval`: offline evaluation of a bag against the model (no ROS graph needed).
 
     cctm-eval BAG [--arm ARM_YAML] [--muscle MUSCLE_YAML] [-o REPORT_DIR] [--namespace NS]
-              [--extrinsic X Y Z ROLL PITCH YAW] [--base-frame FRAME]
+              [--extrinsic X Y Z ROLL PITCH YAW] [--base-frame FRAME] [--group-levels]
 
 Re-runs the model on the recorded pressures of one arm (optionally with another arm or
 muscle characterization) and compares it with the tag observations, as the paper does:
 
 - steps.py reads the pressures, setpoints and tags and groups the captures into steady
-  pressure steps;
+  pressure steps; steps at the same pressure level (within the step tolerance) are visits
+  of one level in separate trials: kept apart (each visit its own step, with its visit
+  index), or with ``group_levels`` pooled into one step per level (the captures of all its
+  visits together); either way the notes say which, and each step carries the spread
+  between the visits of its level (:func:`visit_spread`: the hysteresis a constant model
+  cannot follow);
 - twist_fit.py fits one constant twist per step to its median tags (tags with arc
   positions on the backbone; or tags of the arm's layout by id, in a camera frame aligned
   to the arm base once per bag); for a multi-section arm, all its section twists jointly
@@ -37,10 +42,19 @@ from .errors import BagError, ReadReport
 from .options import resolve_options
 from .reader import BagReader
 from .report import write_report
-from .steps import ArmRecording, PressureStep, group_steps, read_arm_recording, take_captures
+from .steps import (
+    ArmRecording,
+    PressureStep,
+    assign_levels,
+    group_steps,
+    levels_note,
+    pool_levels,
+    read_arm_recording,
+    take_captures,
+)
 from .twist_fit import LayoutMedians, TagMedians, camera_to_base, median_layout_tags, median_tags
 
-__all__ = ["BagSteps", "StepOptions", "EvaluateOptions", "read_bag_steps", "evaluate_bag"]
+__all__ = ["BagSteps", "StepOptions", "EvaluateOptions", "read_bag_steps", "evaluate_bag", "visit_spread"]
 
 
 def _arm_config_named_in(reader: BagReader, bag: Path) -> Path:
@@ -78,9 +92,12 @@ def _arm_config_named_in(reader: BagReader, bag: Path) -> Path:
 class BagSteps:
     """What a bag measured of one arm, before any model is compared with it.
 
-    steps: the steady pressure steps; medians: per step its median tags (TagMedians, or
-    LayoutMedians in the arm base frame; None without tags); base_transform: (4, 4) the
-    camera -> base transform used for layout tags in a camera frame (else None).
+    steps: the steady pressure steps (with their level, visit and visits; with
+    group_levels one pooled step per level); medians: per step its median tags (TagMedians,
+    or LayoutMedians in the arm base frame; None without tags); base_transform: (4, 4) the
+    camera -> base transform used for layout tags in a camera frame (else None); spreads:
+    per step [m] the spread between the visits of its level (:func:`visit_spread`; NaN for a
+    level visited once or without tags).
     """
 
     bag: Path
@@ -93,6 +110,7 @@ class BagSteps:
     report: ReadReport
     skipped: Counter = field(default_factory=Counter)
     notes: list[str] = field(default_factory=list)
+    spreads: list[float] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -118,6 +136,10 @@ class StepOptions:
         arm's namespace's, '<ns>/arm_base', 'arm_base' at the root); any other frame is a
         camera's.
     progress: a progress bar on stderr while reading a large bag.
+    group_levels: pool the steps at one pressure level (all pressures within
+        step_tolerance of each other: one level visited in separate trials, e.g. up and down
+        sweeps) into one step, whose medians are over the captures of all its visits; off:
+        each visit is its own step (with its visit index). The notes say which.
     """
 
     namespace: str | None = None
@@ -130,6 +152,7 @@ class StepOptions:
     base_transform: Any = None
     base_frame: str | None = None
     progress: bool = True
+    group_levels: bool = False
 
     def __post_init__(self):
         if self.min_captures < 1:
@@ -185,16 +208,91 @@ def read_bag_steps(
     )
     skipped.update(transients)
     notes.append(steps_note)
-    step_tags = [
-        [captures.tags[k] for k in step.used] if captures.tags is not None else None for step in steps
-    ]
-    if recording.layout_tags:
-        medians, T = _layout_medians(bag, arm, recording, step_tags, o, notes)
-    else:
-        medians = [median_tags(tags, o.use_orientations) if tags is not None else None for tags in step_tags]
-        T = None
+    steps = assign_levels(steps, o.step_tolerance)
+    # the medians of each visit (a step as found): they align a camera frame and give the spread
+    medians, T = _medians(bag, arm, recording, _step_tags(captures, steps), o, notes)
+    spread_of = _level_spreads(steps, medians)
+    if o.group_levels:
+        steps = pool_levels(steps, captures)
+        medians = _pooled_medians(arm, recording, _step_tags(captures, steps), o, T)
+    if steps:
+        notes.append(levels_note(steps, o.group_levels) + _spread_summary(spread_of))
+    spreads = [spread_of[s.level] for s in steps]
     report = reader.report
-    return BagSteps(bag, arm, recording, steps, medians, T, captures.total, report, skipped, notes)
+    return BagSteps(bag, arm, recording, steps, medians, T, captures.total, report, skipped, notes, spreads)
+
+
+def _step_tags(captures, steps: list[PressureStep]) -> list[list | None]:
+    """Per step the tag captures it uses (None without tags)."""
+    return [[captures.tags[k] for k in step.used] if captures.tags is not None else None for step in steps]
+
+
+def _medians(
+    bag: Path, arm: ArmModel, recording: ArmRecording, step_tags: list, o: StepOptions, notes: list[str]
+) -> tuple[list[TagMedians | LayoutMedians | None], np.ndarray | None]:
+    """Per step its median tags (layout tags in the arm base frame) and the camera -> base
+    transform used (None when there is none)."""
+    if recording.layout_tags:
+        return _layout_medians(bag, arm, recording, step_tags, o, notes)
+    return [median_tags(tags, o.use_orientations) if tags is not None else None for tags in step_tags], None
+
+
+def _pooled_medians(
+    arm: ArmModel, recording: ArmRecording, step_tags: list, o: StepOptions, T: np.ndarray | None
+) -> list[TagMedians | LayoutMedians | None]:
+    """The median tags of pooled steps, layout tags moved into the base frame by ``T``, the
+    transform found from the visits' medians (so that pooling does not change it)."""
+    if not recording.layout_tags:
+        return [median_tags(tags, o.use_orientations) if tags is not None else None for tags in step_tags]
+    medians = [median_layout_tags(tags, arm.tags) for tags in step_tags]
+    return [None if m is None else m.to_base(np.eye(4) if T is None else T) for m in medians]
+
+
+def _positions_by_tag(medians: TagMedians | LayoutMedians) -> dict:
+    """{tag key (arc position or layout id): median position (3,) [m]}."""
+    if isinstance(medians, LayoutMedians):
+        return {int(i): medians.poses[k, :3, 3] for k, i in enumerate(medians.ids)}
+    return {float(s): medians.positions[k] for k, s in enumerate(medians.arc_positions)}
+
+
+def visit_spread(medians) -> float:
+    """[m] the spread between the visits of one pressure level: the RMS, over the tags all
+    visits saw and over the pairs of visits, of the distance between two visits' median
+    positions of a tag (for two visits: the RMS distance between their median tags). The
+    shapes of a level differ between visits by the muscles' hysteresis, which a model with
+    one shape per pressure cannot follow. ``medians``: the visits' median tags (TagMedians,
+    or LayoutMedians in one frame; None entries are left out). NaN with fewer than two
+    visits with tags, or no tag common to them."""
+    by_tag = [_positions_by_tag(m) for m in medians if m is not None]
+    if len(by_tag) < 2:
+        return float("nan")
+    common = set(by_tag[0]).intersection(*by_tag[1:])
+    if not common:
+        return float("nan")
+    keys = sorted(common)
+    P = np.array([[d[key] for key in keys] for d in by_tag])  # (V, K, 3)
+    i, j = np.triu_indices(len(P), k=1)
+    return float(np.sqrt(np.mean(np.sum((P[i] - P[j]) ** 2, axis=-1))))
+
+
+def _level_spreads(steps: list[PressureStep], medians: list) -> dict[int, float]:
+    """{level: visit_spread of its visits' medians} of steps with their levels assigned."""
+    by_level: dict[int, list] = {}
+    for step, m in zip(steps, medians):
+        by_level.setdefault(step.level, []).append(m)
+    return {lvl: visit_spread(ms) for lvl, ms in by_level.items()}
+
+
+def _spread_summary(spread_of: dict[int, float]) -> str:
+    """'; spread between visits ...' of the levels visited more than once with tags, or ''."""
+    x = np.array([v for v in spread_of.values() if np.isfinite(v)])
+    if not x.size:
+        return ""
+    return (
+        f"; spread between the visits of a level (RMS distance of their median tags) over "
+        f"{x.size} level{'s' if x.size > 1 else ''}: median {1e3 * np.median(x):.2f} mm, "
+        f"max {1e3 * np.max(x):.2f} mm"
+    )
 
 
 def _arm_of(reader: BagReader, bag: Path, arm_config, muscle) -> ArmModel:
@@ -272,18 +370,19 @@ def _compare_steps(m: BagSteps, o: StepOptions, skipped: Counter, notes: list[st
     """The model against each step's fit; a step whose fit fails is counted in ``skipped``
     and said in ``notes``."""
     comparisons: list[StepComparison] = []
-    for step, medians in zip(m.steps, m.medians):
+    spreads = m.spreads or [float("nan")] * len(m.steps)
+    for step, medians, spread in zip(m.steps, m.medians, spreads):
         try:
-            comparisons.append(
-                compare_step(
-                    m.arm,
-                    step,
-                    len(comparisons),
-                    medians,
-                    use_orientations=o.use_orientations,
-                    step_tolerance=o.step_tolerance,
-                )
+            c = compare_step(
+                m.arm,
+                step,
+                len(comparisons),
+                medians,
+                use_orientations=o.use_orientations,
+                step_tolerance=o.step_tolerance,
             )
+            c.visit_spread = float(spread)
+            comparisons.append(c)
         except FitError as exc:
             skipped["in steps whose twist fit failed"] += len(step.used)
             notes.append(f"step at {', '.join(f'{x / 1e3:.0f}' for x in step.pressures)} kPa: {exc}")

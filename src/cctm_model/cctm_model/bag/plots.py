@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..calibration.parameters import scalars_of
+
 __all__ = ["plot_curvature", "plot_tip_error", "plot_backbones", "plot_calibration"]
 
 
@@ -207,8 +209,10 @@ def _calibration_series(cal, tolerance: float = 3000.0):
 
 def plot_calibration(cal, out_dir: str | Path) -> list[Path]:
     """calibration_curvature.png (length-scaled curvature: measured markers, nominal model
-    dashed, calibrated solid) and calibration_tip_error.png (tip error / length, nominal
-    dashed, calibrated solid) over the inflated muscle's pressure; held-out steps hollow."""
+    dashed, calibrated solid), calibration_tip_error.png (tip error / length, nominal dashed,
+    calibrated solid) and calibration_tag_rms.png (the tag RMS the calibration is judged by,
+    nominal dashed, calibrated solid, each step's floor as markers) over the inflated muscle's
+    pressure; held-out steps hollow."""
     plt = _pyplot()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -243,7 +247,7 @@ def plot_calibration(cal, out_dir: str | Path) -> list[Path]:
                 ax.plot(x[held], points[held], "o", mfc="none", color=c, ms=7, label=f"{label} held out")
         ax.set_xlabel("pressure of the inflated muscle [kPa]")
         ax.set_ylabel(ylabel)
-        fitted = ", ".join(f"{n} {cal.values[n]:.4g}" for n in cal.fit)
+        fitted = ", ".join(f"{n} {cal.values[n]:.4g}" for n in scalars_of(cal.fit)) or "nothing fitted"
         ax.set_title(f"{cal.arm.name}: nominal (dashed) and calibrated (solid) model\n{fitted}", fontsize=9)
         ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
         ax.grid(True, alpha=0.3)
@@ -263,5 +267,11 @@ def plot_calibration(cal, out_dir: str | Path) -> list[Path]:
         figure(
             "calibration_tip_error.png", "tip error / arm length [%]",
             lambda r: tip_error(r, "nominal"), lambda r: tip_error(r, "calibrated"),
+        ),
+        # the figure the calibration is judged by; the markers: each step's own best twist
+        figure(
+            "calibration_tag_rms.png", "tag RMS, model vs measured [mm] (markers: floor)",
+            lambda r: 1e3 * r.nominal_tag_rms, lambda r: 1e3 * r.calibrated_tag_rms,
+            lambda r: 1e3 * r.floor_tag_rms,
         ),
     ]  # fmt: skip

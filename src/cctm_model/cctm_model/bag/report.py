@@ -13,7 +13,10 @@ import numpy as np
 
 from .compare import Evaluation
 
-__all__ = ["SUMMARY_HEADER", "format_table", "summary_line", "write_csv", "write_report"]
+__all__ = ["LEVEL_COLUMNS", "SUMMARY_HEADER", "format_table", "summary_line", "write_csv", "write_report"]
+
+#: summary.csv's last columns, appended after the older ones (write_csv)
+LEVEL_COLUMNS = ["level", "visit", "visits", "visit_spread_m"]
 
 SUMMARY_HEADER = f"{'arm':<16} {'steps':>5} {'mean tip err/L':>15} {'max tip err/L':>14}"
 
@@ -33,10 +36,17 @@ def _outliers(s) -> str:
     return "+".join(str(i) for i in s.outliers) or "-"
 
 
+def _visit(s) -> str:
+    """'2/3' (the second of the level's 3 visits), 'all 3' (3 visits pooled)."""
+    return f"all {s.visits}" if s.visit == 0 else f"{s.visit}/{s.visits}"
+
+
 def format_table(ev: Evaluation) -> str:
     """Per-step table (kPa, rad, mm, %; fit rms: RMS tag residual of the fitted twist;
-    outliers: tag ids its robust fit rejected), then what was skipped, the notes and the
-    summary line."""
+    outliers: tag ids its robust fit rejected; when a level was visited in several steps,
+    also the step's level, its visit (2/3: the second of 3; all 3: 3 visits pooled) and the
+    spread between the level's visits), then what was skipped, the notes and the summary
+    line."""
     names = ev.arm.actuator_names
     sections = [sec.name for sec in ev.arm.sections] if ev.arm.n_sections > 1 else []
     head = f"{'step':>4} {'inflated':>9} " + " ".join(f"{'p_' + a + ' kPa':>10}" for a in names)
@@ -49,6 +59,9 @@ def format_table(ev: Evaluation) -> str:
     else:
         head += f" {'kappa mod':>9} {'kappa meas':>10} {'tau mod':>8} {'tau meas':>8}"
     head += f" {'tip err mm':>10} {'err/L %':>8} {'fit rms mm':>10} {'outliers':>8}"
+    repeated = ev.repeated_levels
+    if repeated:
+        head += f" {'level':>5} {'visit':>7} {'spread mm':>9}"
     lines = [
         f"arm {ev.arm.name} ({ev.arm.spec.source or 'inline'}), "
         f"namespace {ev.namespace or '/'}, bag {ev.bag}",
@@ -76,6 +89,7 @@ def format_table(ev: Evaluation) -> str:
             + shape
             + f" {1e3 * s.tip_error:10.2f} {100 * s.normalized_tip_error:8.2f}"
             + f" {1e3 * s.fit_rms:10.2f} {_outliers(s):>8}"
+            + (f" {s.level:>5} {_visit(s):>7} {1e3 * s.visit_spread:9.2f}" if repeated else "")
         )
     lines.append(
         f"messages used {ev.messages_used}, skipped {ev.messages_skipped}"
@@ -101,7 +115,14 @@ def write_csv(ev: Evaluation, path: str | Path) -> Path:
     A multi-section arm has no whole-arm curvature/torsion columns; per section <sec> instead
     <sec>_model_curvature_rad, <sec>_measured_curvature_rad, <sec>_model_torsion_rad,
     <sec>_measured_torsion_rad and its twist error <sec>_twist_error_v_m, _w_rad (norms of
-    fitted - model); the tips are the whole chain's and arm_length_m the whole arm's."""
+    fitted - model); the tips are the whole chain's and arm_length_m the whole arm's.
+
+    The last columns (after those above, whose names and order stay as they are): level, the
+    step's pressure level (steps at one level within the step tolerance are its visits, in
+    separate trials); visit, which visit of it the step is (1, 2, ... in time order; 0: all
+    visits pooled, cctm-eval --group-levels); visits, how many steps visited the level;
+    visit_spread_m, the spread between those visits (evaluate.visit_spread: the RMS distance
+    between their median tags; NaN for a level visited once or without tags)."""
     path = Path(path)
     names = ev.arm.actuator_names
     sections = [sec.name for sec in ev.arm.sections] if ev.arm.n_sections > 1 else []
@@ -127,6 +148,7 @@ def write_csv(ev: Evaluation, path: str | Path) -> Path:
         + ["measured_tip_x_m", "measured_tip_y_m", "measured_tip_z_m"]
         + ["tip_error_m", "arm_length_m", "normalized_tip_error", "tag_rms_error_m"]
         + ["fit_rms_m", "outlier_ids", "outlier_observations"]
+        + LEVEL_COLUMNS
     )
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -144,6 +166,7 @@ def write_csv(ev: Evaluation, path: str | Path) -> Path:
                     for x in (s.tip_error, s.arm_length, s.normalized_tip_error, s.tag_rms_error)
                 ]
                 + [repr(float(s.fit_rms)), " ".join(str(i) for i in s.outliers), s.outlier_observations]
+                + [s.level, s.visit, s.visits, repr(float(s.visit_spread))]
             )
     return path
 

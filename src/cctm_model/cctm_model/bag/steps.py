@@ -12,14 +12,18 @@ are in header.frame_id, the arm base frame when that is ``base_frame`` (default:
 ``<ns>/arm_base``), else a camera's (a
 detector on a real rig). Captures are grouped into steps: runs with the same commanded
 setpoints, else runs whose measured pressures stay within a tolerance of the run's settled
-last capture; runs too short to be steady are transients and dropped.
+last capture; runs too short to be steady are transients and dropped. Steps whose pressures
+are all within the tolerance of each other are visits of one level in separate trials (up and
+down sweeps): ``assign_levels`` numbers the levels and visits, ``pool_levels`` joins the visits
+of each level into one step.
 
-(Over 450 lines: the recording's types, its reading and its grouping share those types and stay
-one module, importable as one since the first bag tools.)
+(Over 450 lines: the recording's types, its reading, its grouping and the steps' levels share
+those types and stay one module, importable as one since the first bag tools.)
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from collections import Counter
 from dataclasses import dataclass, field
@@ -63,6 +67,9 @@ __all__ = [
     "read_arm_recording",
     "take_captures",
     "group_steps",
+    "assign_levels",
+    "pool_levels",
+    "levels_note",
 ]
 
 
@@ -152,13 +159,21 @@ class Captures:
 class PressureStep:
     """A steady step: the indices (into Captures) of its captures, the last half of them
     (used: the arm has settled), their median gauge pressures (n,) [Pa], and its first and
-    last capture [s] from the bag start."""
+    last capture [s] from the bag start.
+
+    A pressure level can be visited in several separate steps (trials: up and down sweeps,
+    :func:`assign_levels`): level, its index (in the order of first visits); visit, which
+    visit of the level the step is (1, 2, ... in time order; 0: all visits pooled into one
+    step, :func:`pool_levels`); visits, how many steps visited the level."""
 
     captures: np.ndarray
     used: np.ndarray
     pressures: np.ndarray
     t_start: float
     t_end: float
+    level: int = 0
+    visit: int = 1
+    visits: int = 1
 
 
 # ----------------------------------------------------------------------------- topics
@@ -520,3 +535,79 @@ def group_steps(
             )
         )
     return steps, skipped, note
+
+
+# ----------------------------------------------------------------------------- levels
+
+
+def assign_levels(steps: list[PressureStep], tolerance: float) -> list[PressureStep]:
+    """The steps with their pressure level, visit and visits set: steps whose median
+    pressures are all within ``tolerance`` [Pa] of each other (per actuator) are visits of
+    one level. In time order, a step joins the first level all of whose visits so far are
+    within ``tolerance`` of it, else starts a new one."""
+    members: list[list[int]] = []
+    level_of: list[int] = []
+    for k, step in enumerate(steps):
+        for lvl, ks in enumerate(members):
+            if all(np.max(np.abs(step.pressures - steps[j].pressures)) <= tolerance for j in ks):
+                ks.append(k)
+                level_of.append(lvl)
+                break
+        else:
+            members.append([k])
+            level_of.append(len(members) - 1)
+    return [
+        dataclasses.replace(step, level=lvl, visit=members[lvl].index(k) + 1, visits=len(members[lvl]))
+        for k, (step, lvl) in enumerate(zip(steps, level_of))
+    ]
+
+
+def pool_levels(steps: list[PressureStep], captures: Captures) -> list[PressureStep]:
+    """One step per level of ``steps`` (from :func:`assign_levels`), in level order: the
+    captures and used captures of all its visits together, the median pressures over all
+    those used, from the first visit's start to the last visit's end; visit 0 (pooled)."""
+    by_level: dict[int, list[PressureStep]] = {}
+    for step in steps:
+        by_level.setdefault(step.level, []).append(step)
+    pooled = []
+    for lvl in sorted(by_level):
+        visits = by_level[lvl]
+        used = np.concatenate([v.used for v in visits])
+        pooled.append(
+            PressureStep(
+                captures=np.concatenate([v.captures for v in visits]),
+                used=used,
+                pressures=np.median(captures.pressures[used], axis=0),
+                t_start=min(v.t_start for v in visits),
+                t_end=max(v.t_end for v in visits),
+                level=lvl,
+                visit=0,
+                visits=len(visits),
+            )
+        )
+    return pooled
+
+
+def levels_note(steps: list[PressureStep], pooled: bool) -> str:
+    """What the report says of the levels visited in several steps (trials), for steps with
+    their levels assigned (:func:`assign_levels`; pooled: after :func:`pool_levels`):
+    "12 levels visited in 36 steps (3 trials each); kept apart (--group-levels to pool
+    them)", "12 levels pooled from 36 steps (3 trials each)", or "no level visited twice
+    (N steps)"."""
+    visits = {s.level: s.visits for s in steps}
+    n_levels, n_steps = len(visits), sum(visits.values())
+    if all(v == 1 for v in visits.values()):
+        return f"no level visited twice ({n_steps} steps)"
+    counts = Counter(visits.values())
+    if len(counts) == 1:
+        trials = f"{next(iter(counts))} trials each"
+    else:
+        trials = ", ".join(
+            f"{n} level{'s' if n > 1 else ''} in {v} trial{'s' if v > 1 else ''}"
+            for v, n in sorted(counts.items(), reverse=True)
+        )
+    if pooled:
+        return f"{n_levels} levels pooled from {n_steps} steps ({trials})"
+    return (
+        f"{n_levels} levels visited in {n_steps} steps ({trials}); kept apart (--group-levels to pool them)"
+    )

@@ -193,9 +193,9 @@ def camera_to_base(
     if arm.n_sections > 1:
         return _camera_to_base_by_base_tag(arm, camera)
     est = estimate_base_transform(arm, [(m.ids, m.poses) for m in camera], orientations=use_orientations)
-    return est.transform, (
-        f"camera -> base estimated over {len(camera)} steps "
-        f"(base tag {arm.tags.base}, refined with every tag: RMS {1e3 * est.rms:.1f} mm)"
+    return (
+        est.transform,
+        f"camera -> base estimated over {len(camera)} steps (base tag {arm.tags.base}): {est.summary()}",
     )
 
 

@@ -3,6 +3,7 @@
 from .calibrate import (
     ARM_PARAMETERS,
     DEFAULT_FIT,
+    GEOMETRY_PARAMETERS,
     LOADED_PARAMETERS,
     PARAMETERS,
     CalibratedStep,
@@ -24,6 +25,7 @@ __all__ = [
     "Calibration",
     "CalibrationError",
     "DEFAULT_FIT",
+    "GEOMETRY_PARAMETERS",
     "LOADED_PARAMETERS",
     "PARAMETERS",
     "TagStep",

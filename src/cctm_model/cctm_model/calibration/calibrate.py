@@ -1,9 +1,19 @@
-"""Calibrating the muscle characterization from recorded tags (``cctm-calibrate``).
+"""Calibrating the muscle characterization and the rig's geometry from recorded tags
+(``cctm-calibrate``).
 
     cctm-calibrate BAG... [--arm ARM_YAML] -o MUSCLE.yaml [--fit bending,length_scale]
                    [--gravity GX GY GZ] [--tip-mass KG...] [--arm-output ARM.yaml]
                    [--holdout 0.3] [--seed N] [--plots DIR] [--namespace NS]
-                   [--extrinsic X Y Z ROLL PITCH YAW] [--no-progress]
+                   [--extrinsic X Y Z ROLL PITCH YAW] [--force] [--no-progress]
+
+The rig's geometry (:data:`GEOMETRY_PARAMETERS`, :mod:`.parameters`): the base tag's mount
+(``base_mount``, ``base_mount_roll``), one roll of the other tags' mounts (``tag_mounts``)
+and the actuator layout's phase (``actuator_phase``), fitted jointly with the muscle. The
+steps' base frame came from the base tag, so a base mount correction moves the measured
+positions with it (:class:`~.model_tags.TagModel`). Which of the requested parameters are
+fitted is chosen by cross-validation over the training steps (:mod:`.selection`); the
+held-out steps only judge (:meth:`Calibration.judgement`), and cctm-calibrate writes nothing
+and exits 1 when the judged tag RMS is not lower than the nominal's.
 
 On a real arm the unloaded model misses the measured backbone by several per cent of the
 length, so some muscle parameters are fitted to recorded data. The parameters
@@ -53,27 +63,32 @@ backbone is no constant-strain helix: its model twist is the one fitted, the sam
 model's own tags at the step's sighted ids, so model and measured tips are extrapolated alike. The pure
 core (:func:`calibrate`, :func:`apply_parameters`, :func:`muscle_yaml`) needs numpy and
 scipy only; :func:`main` reads the bags with ``cctm_model.bag``.
+
+(Over 400 lines: most of it is this doc, the reference for what a calibration can and cannot
+determine; the least squares are in :mod:`.fitter`, the choice of parameters in
+:mod:`.selection`.)
 """
 
 from __future__ import annotations
 
 import math
-import sys
 from typing import Sequence
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..arm.single_section import ArmModel
 from ..config import MUSCLE_PARAMETERS, muscle_parameters
 from ..errors import CalibrationError
 from ..estimation.tag_fit import DEFAULT_LOSS_SCALE, FitError
 from .files import arm_yaml, muscle_yaml
+from .fitter import Fitter, note_fit, progress_bar
 from .model_tags import LOADED_NODES, TagModel, model_twist
 from .parameters import (
     ARM_PARAMETERS,
     BOUNDS,
     DEFAULT_FIT,
+    GEOMETRY_PARAMETERS,
+    GEOMETRY_SCALARS,
     LOADED_PARAMETERS,
     PARAMETERS,
     apply_parameters,
@@ -81,9 +96,11 @@ from .parameters import (
     check_identifiable,
     checked_gravity,
     parse_fit,
+    scalars_of,
     step_tip_masses,
 )
 from .result import CalibratedStep, Calibration, TagStep
+from .selection import candidate_subsets, choose_subset, fold_masks, subset_table
 
 # The parameters and the files are in .parameters and .files; their public names are also
 # this module's (the calibration's one import path, as before the split).
@@ -92,6 +109,7 @@ __all__ = [
     "ARM_PARAMETERS",
     "LOADED_PARAMETERS",
     "DEFAULT_FIT",
+    "GEOMETRY_PARAMETERS",
     "CalibrationError",
     "TagStep",
     "CalibratedStep",
@@ -105,10 +123,6 @@ __all__ = [
     "arm_yaml",
     "LOADED_NODES",
 ]
-
-#: A tag of a step whose loaded solve gave no finite shape sits this far off [m]: a large
-#: residual the fit backs away from (it happens only far from any sensible parameters).
-_FAILED_RESIDUAL = 1.0
 
 
 def _split(n_steps: int, holdout: float, seed: int, n_fit: int) -> np.ndarray:
@@ -128,12 +142,6 @@ def _split(n_steps: int, holdout: float, seed: int, n_fit: int) -> np.ndarray:
     return mask
 
 
-def _progress(total, desc: str, enabled: bool):
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, file=sys.stderr, leave=False, disable=not enabled)
-
-
 def calibrate(
     arm: ArmModel,
     steps: Sequence[TagStep],
@@ -144,15 +152,25 @@ def calibrate(
     loss_scale: float = DEFAULT_LOSS_SCALE,
     gravity=None,
     progress: bool = False,
+    base_aligned: bool = True,
+    select: bool = True,
+    force: bool = False,
+    folds: int = 5,
 ) -> Calibration:
-    """Fit the ``fit`` parameters of ``arm``'s muscle (and mass) to the tag steps (module doc).
+    """Fit the ``fit`` parameters of ``arm``'s muscle, mass and rig geometry to the tag steps
+    (module doc).
 
     steps: TagStep per steady pressure step (positions in the arm base frame). holdout:
-    share of the steps held out (seeded by ``seed``) to report errors on data the fit did
+    share of the steps held out (seeded by ``seed``) to judge the result on data the fit did
     not see. loss_scale [m]: the soft_l1 scale, about the tag noise of a median. gravity:
     (3,) [m/s^2] in the arm base frame: the loaded model (module doc); None: unloaded.
-    Steps whose twist cannot be fitted (fewer than two tags with s > 0) are left out with a
-    note. Raises CalibrationError (also for parameters the data cannot tell apart, see
+    base_aligned: the steps' base frame came from the layout's base tag (False for a known
+    extrinsic: the base mount then cannot be seen). select: choose among the subsets of
+    ``fit`` by a ``folds``-fold cross-validation over the training steps
+    (:mod:`.selection`); a parameter the data do not see is dropped, and one that ends at a
+    search bound is dropped and the rest refitted, unless ``force``. Steps whose twist cannot
+    be fitted (fewer than two tags with s > 0) are left out with a note. Raises
+    CalibrationError (also for parameters the data cannot tell apart, see
     :func:`check_identifiable`).
     """
     if arm.tags is None:
@@ -160,41 +178,148 @@ def calibrate(
             f"arm {arm.name!r} has no tag layout ('tags:' in its arm file): calibration needs the tags' "
             "mounts"
         )
-    names = parse_fit(fit)
+    requested = parse_fit(fit)
     g = checked_gravity(gravity)
-    check_identifiable(arm, names, g, step_tip_masses(arm, steps))  # early, before the work
+    _check_geometry(arm, requested, base_aligned)
+    check_identifiable(arm, requested, g, step_tip_masses(arm, steps))  # early, before the work
     notes: list[str] = []
-    nominal = muscle_parameters(arm.spec.muscle) | {"mass": arm.spec.mass}
+    nominal = (
+        muscle_parameters(arm.spec.muscle) | {"mass": arm.spec.mass} | dict.fromkeys(GEOMETRY_SCALARS, 0.0)
+    )
     usable, measured = _measured_twists(arm, steps, notes, progress)
-    held = _split(len(usable), holdout, seed, len(names))
+    held = _split(len(usable), holdout, seed, len(scalars_of(requested)))
     tip_masses = step_tip_masses(arm, usable)
     # the rule again on what the fit sees: the held-out draw may take all of one tip mass
-    check_identifiable(arm, names, g, [m for m, h in zip(tip_masses, held) if not h])
-    model = TagModel(arm, usable, tip_masses, g)
-    values, errors, evaluations = _fit(model, names, nominal, held, loss_scale, progress, notes)
+    check_identifiable(arm, requested, g, [m for m, h in zip(tip_masses, held) if not h])
+    model = TagModel(arm, usable, tip_masses, g, base_aligned)
+    fitter = Fitter(model, nominal, loss_scale)
+    names = _visible(fitter, requested, ~held, notes) if select else requested
+    scores: list = []
+    if select and names and model.loaded is None:
+        # (loaded: not compared, each fit being a solve per step; ``selection`` stays empty)
+        names, scores = _select(fitter, names, ~held, seed, folds, progress, notes)
+    outcome = fitter.fit(names, ~held, progress)
+    while outcome.at_bound and not force:
+        notes.append(
+            "at a search bound, dropped and the rest refitted (the data do not determine it; --force "
+            f"keeps it): {', '.join(outcome.at_bound)}"
+        )
+        names = tuple(n for n in names if not set(scalars_of([n])) & set(outcome.at_bound))
+        outcome = fitter.fit(names, ~held, progress)
+    if outcome.at_bound:
+        notes.append(f"at a search bound (kept: --force): {', '.join(outcome.at_bound)}")
+    note_fit(outcome, notes)
+    values = outcome.values
     results, G_cal = _compare(model, nominal, values, measured, held, notes)
     muscle = calibrated_muscle(
         arm.spec.muscle,
         {n: values[n] for n in names if n in MUSCLE_PARAMETERS},
         name=f"{arm.spec.muscle.name}_calibrated",
     )
-    train_rms = float(np.sqrt(np.mean(np.sum(model.tag_errors(G_cal, ~held[model.rows]) ** 2, axis=1))))
+    train = ~held[model.rows]
+    train_rms = float(np.sqrt(np.mean(np.sum(model.tag_errors(G_cal, train, values) ** 2, axis=1))))
     return Calibration(
         arm,
-        names,
+        tuple(names),
         nominal,
         values,
-        errors,
+        outcome.errors,
         muscle,
         results,
         holdout,
         seed,
         train_rms,
-        evaluations,
+        fitter.evaluations,
         notes,
         g,
         tuple(tip_masses),
+        requested=requested,
+        selection=tuple(scores),
     )
+
+
+def _check_geometry(arm: ArmModel, names, base_aligned: bool) -> None:
+    """CalibrationError for geometry the data cannot hold: a multi-section arm, a base mount
+    without a base tag or with the camera aligned by a known extrinsic."""
+    geometry = [n for n in names if n in GEOMETRY_PARAMETERS]
+    if not geometry:
+        return
+    if arm.n_sections > 1:
+        raise CalibrationError(f"{', '.join(geometry)}: geometry calibration covers single-section arms")
+    mount = [n for n in geometry if n.startswith("base_mount")]
+    if mount and arm.tags.base is None:
+        raise CalibrationError(f"{mount[0]}: arm {arm.name!r} has no base tag ('tags.base') to correct")
+    if mount and not base_aligned:
+        raise CalibrationError(
+            f"{mount[0]}: with a known camera extrinsic (--extrinsic) the base tag does not align the frame, "
+            "so its mount changes no residual; fit it without --extrinsic (the base tag aligns the camera)"
+        )
+
+
+def _visible(fitter: "Fitter", names, train, notes: list[str]) -> tuple[str, ...]:
+    """``names`` without the parameters that leave the training cost unchanged when moved (by
+    half their reference scale either way), noted. E.g. actuator_phase when the base tag rides
+    on a muscle and aligns the frame: turning every muscle turns the base tag and so the
+    measured frame with them; the residuals turn, their sizes do not (so the test is on the
+    cost, not on the Jacobian, which is not zero)."""
+    dropped = []
+    for n in names:
+        scalars = scalars_of([n])
+        residual, _ = fitter.residual_of(scalars, train)
+        x0 = np.array([fitter.nominal[k] / fitter.ref(k) for k in scalars])
+        cost0 = float(residual(x0) @ residual(x0))
+        changes = []
+        for j, k in enumerate(scalars):
+            for step in (-0.5, 0.5):
+                x = x0.copy()
+                # within the search bounds (torsion's nominal 0 is its lower bound)
+                x[j] = np.clip(x0[j] + step, BOUNDS[k][0] / fitter.ref(k), BOUNDS[k][1] / fitter.ref(k))
+                if x[j] != x0[j]:
+                    r = residual(x)
+                    changes.append(abs(float(r @ r) - cost0))
+        if changes and max(changes) <= 1e-9 * cost0 + 1e-18:
+            dropped.append(n)
+    for n in dropped:
+        why = (
+            ": the base tag sits on a muscle and aligns the camera, so turning the muscles turns the "
+            "measured frame with them"
+            if n == "actuator_phase"
+            else ""
+        )
+        notes.append(f"{n} changes no residual of these data{why}; not fitted")
+    return tuple(n for n in names if n not in dropped)
+
+
+def _select(fitter: "Fitter", names, train, seed: int, folds: int, progress: bool, notes: list[str]):
+    """The subset of ``names`` chosen by cross-validation over the training steps, and the
+    scores; noted."""
+    train_steps = np.flatnonzero(train)
+    masks = fold_masks(len(train_steps), folds, seed)
+    subsets = candidate_subsets(names)
+    with progress_bar(len(subsets) * len(masks), "comparing parameter subsets", progress) as bar:
+
+        def cv_rms(subset) -> float:
+            sq, count = 0.0, 0
+            for m in masks:
+                left = np.zeros_like(train)
+                left[train_steps[m]] = True
+                outcome = fitter.fit(subset, train & ~left, False)
+                e = fitter.model.tag_errors(
+                    fitter.model.tags(outcome.values, left), left[fitter.model.rows], outcome.values
+                )
+                bar.update(1)
+                sq += float(np.nansum(e**2))
+                count += int(np.count_nonzero(np.all(np.isfinite(e), axis=1)))
+            return math.sqrt(sq / count) if count else math.nan
+
+        chosen, scores = choose_subset(subsets, cv_rms, lambda sub: len(scalars_of(sub)))
+    left = [n for n in names if n not in chosen]
+    if left:
+        notes.append(
+            f"not fitted: {', '.join(left)} (a {len(masks)}-fold cross-validation over the fitted steps "
+            f"preferred {', '.join(chosen) or 'the nominal model'}; {subset_table(scores)})"
+        )
+    return tuple(chosen), scores
 
 
 def _measured_twists(arm: ArmModel, steps: Sequence[TagStep], notes: list[str], progress: bool):
@@ -202,7 +327,7 @@ def _measured_twists(arm: ArmModel, steps: Sequence[TagStep], notes: list[str], 
     tip is the measured tip), fitted once: they do not depend on the muscle parameters. The
     others are left out with a note; CalibrationError when none is left."""
     usable, measured = [], []
-    with _progress(len(steps), "fitting step twists", progress) as bar:
+    with progress_bar(len(steps), "fitting step twists", progress) as bar:
         for k, st in enumerate(steps):
             bar.update(1)
             poses = np.tile(np.eye(4), (len(st.ids), 1, 1))
@@ -221,93 +346,14 @@ def _measured_twists(arm: ArmModel, steps: Sequence[TagStep], notes: list[str], 
     return usable, measured
 
 
-def _fit(model: TagModel, names, nominal, held, loss_scale: float, progress: bool, notes: list[str]):
-    """The robust least-squares fit of ``names`` on the training steps (not ``held``): the
-    values (every parameter), the 1-sigma standard errors of the fitted ones and the number
-    of residual evaluations. Notes a parameter at a search bound or poorly determined."""
-    # Optimised in units of a reference per parameter (torsion's nominal 0 has none of its
-    # own: it shares bending's, the same kind of m^2 quantity; a massless arm's mass 0.1 kg).
-    fallback = {"torsion": nominal["bending"], "mass": 0.1}
-    ref = {n: (nominal[n] if nominal[n] > 0 else fallback[n]) for n in names}
-    lower = np.array([BOUNDS[n][0] / ref[n] for n in names])
-    upper = np.array([BOUNDS[n][1] / ref[n] for n in names])
-    train = ~held[model.rows]
-    train_steps = ~held
-    evaluations = 0
-
-    def unpack(x) -> dict[str, float]:
-        return nominal | {n: float(v * ref[n]) for n, v in zip(names, x)}
-
-    def residual(x) -> np.ndarray:
-        r = model.tag_errors(model.tags(unpack(x), train_steps), train)
-        return np.where(np.isfinite(r), r, _FAILED_RESIDUAL).ravel()
-
-    loaded = model.loaded
-    with _progress(None, "calibrating" + (" (loaded model)" if loaded else ""), progress) as bar:
-
-        def counted(x):
-            nonlocal evaluations
-            evaluations += 1
-            bar.update(1)
-            return residual(x)
-
-        x0 = np.clip(np.array([nominal[n] / ref[n] for n in names]), lower, upper)
-        result = least_squares(
-            counted, x0, bounds=(lower, upper), method="trf", x_scale="jac",
-            loss="soft_l1", f_scale=loss_scale, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200,
-            # loaded: differences well above the solver's tolerance (1e-10 L)
-            diff_step=None if loaded is None else 1e-6,
-        )  # fmt: skip
-    if result.status < 0 or not np.all(np.isfinite(result.x)):
-        raise CalibrationError(f"the calibration fit failed: {result.message}")
-    values = unpack(result.x)
-    at = [n for n, x, lo, hi in zip(names, result.x, lower, upper) if np.isclose(x, lo) or np.isclose(x, hi)]
-    if at:
-        notes.append(f"at a search bound: {', '.join(at)} (the data may not determine it)")
-    errors = _standard_errors(residual, result.x, names, ref)
-    _note_vague(names, values, errors, ref, notes)
-    return values, errors, evaluations
-
-
-def _standard_errors(residual, x, names, ref) -> dict[str, float]:
-    """1 sigma of each fitted parameter [SI] from the Gauss-Newton covariance of the plain
-    least squares at the optimum ``x`` (central differences; least_squares' jac is the
-    robust loss's), in SI units: d value = ref d x. NaN without degrees of freedom."""
-    r = residual(x)
-    h = 1e-6 * np.maximum(np.abs(x), 1.0)
-    J = np.stack(
-        [(residual(x + e) - residual(x - e)) / (2 * e[j]) for j, e in enumerate(np.diag(h))],
-        axis=1,
-    )
-    J = J / np.array([ref[n] for n in names])
-    dof = r.size - len(names)
-    cov = (r @ r / dof) * np.linalg.pinv(J.T @ J) if dof > 0 else np.full((len(names),) * 2, np.nan)
-    return {n: float(math.sqrt(max(cov[j, j], 0.0))) for j, n in enumerate(names)}
-
-
-def _note_vague(names, values, errors, ref, notes: list[str]) -> None:
-    """A note naming the parameters whose 1 sigma is above 25 % of the value (or of the
-    reference, for a value near 0 such as torsion's)."""
-    vague = [
-        n
-        for n in names
-        if not errors[n] < 0.25 * (abs(values[n]) if abs(values[n]) > 0.01 * ref[n] else ref[n])
-    ]
-    if vague:
-        # e.g. shear with bending on one-muscle sweeps: both mainly set how far the arm bends
-        notes.append(
-            f"poorly determined by these data (1 sigma above 25 %): {', '.join(vague)}; "
-            "fit fewer parameters or record more varied steps"
-        )
-
-
 def _compare(model: TagModel, nominal, values, measured, held, notes: list[str]):
     """Before / after, per step: the CalibratedSteps, and the calibrated model's tag poses
-    (S, K, 4, 4). Loaded, the model twists are fitted to the model's own tags."""
+    (S, K, 4, 4). Loaded, the model twists are fitted to the model's own tags. Each step's
+    floor: the tag RMS of the best constant twist for it alone (the calibrated geometry)."""
     arm, loaded, usable = model.arm, model.loaded, model.steps
     if loaded is None:
         xi_nom, xi_cal = model.twists(nominal), model.twists(values)
-        G_nom, G_cal = arm.tag_poses(xi_nom), arm.tag_poses(xi_cal)
+        G_nom, G_cal = model.tags(nominal), model.tags(values)
     else:
         loaded.warm[:] = [None] * len(usable)  # cold: the nominal is far from the optimum
         G_nom = model.tags(nominal)
@@ -320,12 +366,13 @@ def _compare(model: TagModel, nominal, values, measured, held, notes: list[str])
             np.array([model_twist(arm, st, G[k], measured[k]) for k, st in enumerate(usable)])
             for G in (G_nom, G_cal)
         )
+    calibrated_arm = model.arm_at(values)
     results = []
     for k, st in enumerate(usable):
         sel = model.rows == k
         rms = [
-            float(np.sqrt(np.mean(np.sum(model.tag_errors(G, sel) ** 2, axis=1)))) if sel.any() else math.nan
-            for G in (G_nom, G_cal)
+            _rms(model.tag_errors(G, sel, v)) if sel.any() else math.nan
+            for G, v in ((G_nom, nominal), (G_cal, values))
         ]
         tip = arm.tip_pose(measured[k])[:3, 3]
         results.append(
@@ -340,6 +387,28 @@ def _compare(model: TagModel, nominal, values, measured, held, notes: list[str])
                 arm_length=float(np.linalg.norm(measured[k][:3])),
                 nominal_tag_rms=rms[0],
                 calibrated_tag_rms=rms[1],
+                floor_tag_rms=_floor(calibrated_arm, model, k, values, measured[k]),
             )
         )
     return results, G_cal
+
+
+def _rms(e: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+
+
+def _floor(arm: ArmModel, model: TagModel, k: int, values, start) -> float:
+    """Tag RMS [m] of step k's own best constant twist on ``arm`` (its sightings with s > 0,
+    measured in the frame of ``values``), every sighting counted as in the model figures."""
+    sel = model.rows == k
+    if not sel.any():
+        return math.nan
+    ids = [arm.tags.markers[j].id for j in model.cols[sel]]
+    poses = np.tile(np.eye(4), (len(ids), 1, 1))
+    poses[:, :3, 3] = model.measured(values)[sel]
+    try:
+        xi = arm.fit_tags(ids, poses, frame="base", xi0=start).twist
+    except FitError:
+        return math.nan
+    G = arm.tag_poses(xi, ids)
+    return _rms(G[:, :3, 3] - poses[:, :3, 3])

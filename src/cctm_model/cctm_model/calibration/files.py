@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING, Sequence
 import yaml
 
 from ..errors import CalibrationError
-from .parameters import ARM_PARAMETERS
+from ..lie.so3 import matrix_to_rpy
+from .parameters import ARM_PARAMETERS, GEOMETRY_SCALARS, scalars_of
 
 if TYPE_CHECKING:
     from .result import Calibration
@@ -48,9 +49,11 @@ def muscle_yaml(
             + (
                 " [kg], the arm's: not in this file, set mass: in the arm file (cctm-calibrate --arm-output)"
                 if n in ARM_PARAMETERS
+                else " (the rig's geometry: not in this file, in the arm file of --arm-output)"
+                if n in GEOMETRY_SCALARS
                 else ""
             )
-            for n in cal.fit
+            for n in scalars_of(cal.fit)
         ],
         "length_scale k scales the free-contraction curve, l(p) -> k l(p): the coefficients below are k "
         "times the nominal ones.",
@@ -80,6 +83,34 @@ def muscle_yaml(
     }
     body = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=200)
     return "".join(f"# {line}\n" for line in header) + body
+
+
+def _held_line(cal: Calibration) -> str:
+    nominal, calibrated, floor, on = cal.judgement()
+    return (
+        f"Judged on {on}: tag RMS {1e3 * nominal:.1f} mm nominal -> {1e3 * calibrated:.1f} mm calibrated "
+        f"(floor, each step's own best twist: {1e3 * floor:.1f} mm)."
+    )
+
+
+def _pose(g) -> dict:
+    """{xyz, rpy} of a (4, 4) transform, as the arm file writes mounts."""
+    return {"xyz": [float(x) for x in g[:3, 3]], "rpy": [float(x) for x in matrix_to_rpy(g[:3, :3])]}
+
+
+def _write_geometry(d: dict, cal: Calibration) -> None:
+    """The calibrated arm's actuator transforms and tag mounts into the arm file's dict ``d``
+    (actuators in the xyz/rpy form, every marker with its own offset)."""
+    spec = cal.calibrated_arm.spec
+    d["actuators"] = [{"name": a.name, **_pose(a.transform)} for a in spec.actuators]
+    tags = dict(d.get("tags") or {})
+    tags.pop("offset", None)  # every marker has its own now
+    by_id = {m.id: m for m in spec.tags.markers}
+    tags["markers"] = [
+        {k: v for k, v in m.items() if k != "offset"} | {"offset": _pose(by_id[m["id"]].offset)}
+        for m in tags.get("markers", [])
+    ]
+    d["tags"] = tags
 
 
 def _model_line(cal: Calibration) -> str:
@@ -114,6 +145,9 @@ def arm_yaml(
     d = yaml.safe_load(source.read_text())
     d["muscle"] = os.path.relpath(Path(muscle_path).resolve(), Path(arm_path).resolve().parent)
     d["mass"] = float(cal.values["mass"])
+    geometry = [n for n in scalars_of(cal.fit) if n in GEOMETRY_SCALARS]
+    if geometry:
+        _write_geometry(d, cal)
     date = date or datetime.date.today()
     header = [
         f"Calibrated copy of {source}, by cctm-calibrate on {date.isoformat()}: muscle -> {d['muscle']}"
@@ -125,6 +159,15 @@ def arm_yaml(
         )
         + ".",
         _model_line(cal),
+        *(
+            [
+                "Geometry fitted (the actuators' and tags' mounts below are the calibrated ones): "
+                + ", ".join(f"{n} {cal.values[n]:.5g} +- {cal.standard_errors[n]:.2g}" for n in geometry)
+            ]
+            if geometry
+            else []
+        ),
+        _held_line(cal),
         "The comments of the original file are not kept.",
     ]
     if command:

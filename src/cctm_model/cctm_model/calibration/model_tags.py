@@ -10,8 +10,9 @@ import numpy as np
 
 from ..arm.single_section import ArmModel
 from ..estimation.tag_fit import FitError
+from ..lie.se3 import se3_inverse
 from ..statics.loaded import interpolate_poses
-from .parameters import STIFFNESS_PARAMETERS
+from .parameters import STIFFNESS_PARAMETERS, arm_with_geometry
 
 if TYPE_CHECKING:
     from .result import TagStep
@@ -25,10 +26,17 @@ LOADED_NODES = 50
 class TagModel:
     """The model side of the residuals: the model tag poses of the steps for given parameter
     values (unloaded: the twists k A^+ D l(p) of the stiffness; loaded: :class:`LoadedTags`),
-    and the sightings they are compared with: every (step, tag) with s > 0, as ``rows``
-    (step) and ``cols`` (layout index) into the tag poses, ``meas`` (m, 3) [m]."""
+    on the arm with the values' geometry, and the sightings they are compared with: every
+    (step, tag) with s > 0, as ``rows`` (step) and ``cols`` (layout index) into the tag
+    poses, ``meas`` (m, 3) [m] in the nominal base frame. ``base_aligned``: that frame came
+    from the layout's base tag (T = g_base inv(measured)), so a geometry that moves the base
+    tag's mount moves the measured frame with it: p -> g_base' g_base^-1 p
+    (:meth:`measured`); False for a known extrinsic."""
 
-    def __init__(self, arm: ArmModel, usable: Sequence[TagStep], tip_masses: Sequence[float], gravity):
+    def __init__(
+        self, arm: ArmModel, usable: Sequence[TagStep], tip_masses: Sequence[float], gravity,
+        base_aligned: bool = True,
+    ):  # fmt: skip
         self.arm, self.steps, self.n_steps = arm, list(usable), len(usable)
         moving = {m.id for m in arm.tags.markers if m.s > 0}
         order = {i: j for j, i in enumerate(arm.tags.ids)}
@@ -41,23 +49,44 @@ class TagModel:
         P = np.array([st.pressures for st in usable])
         self.lengths = arm.free_lengths(P)  # (S, n) nominal free lengths [m]; k l(p) is linear in k
         self.loaded = None if gravity is None else LoadedTags(arm, self.lengths, tip_masses, gravity)
+        base = arm.tags.base
+        self.base_k = order[base] if base_aligned and base is not None else None
+        self._cached: tuple | None = None
+
+    def arm_at(self, values: Mapping[str, float]) -> ArmModel:
+        """The arm with the geometry of ``values`` (the last one kept: a fit asks repeatedly)."""
+        key = tuple(sorted((k, float(v)) for k, v in values.items()))
+        if self._cached is None or self._cached[0] != key:
+            self._cached = (key, arm_with_geometry(self.arm, values))
+        return self._cached[1]
 
     def twists(self, values: Mapping[str, float]) -> np.ndarray:
         """(S, 6) unloaded twists of the steps at ``values``."""
-        model = self.arm.with_stiffness(**{n: values[n] for n in STIFFNESS_PARAMETERS})
+        model = self.arm_at(values).with_stiffness(**{n: values[n] for n in STIFFNESS_PARAMETERS})
         return values["length_scale"] * (self.lengths @ model.twist_map.T)
 
     def tags(self, values: Mapping[str, float], which: np.ndarray | None = None) -> np.ndarray:
         """(S, K, 4, 4) model tag poses of the steps ``which`` (bool (S,), default all; the
         others NaN when loaded)."""
         if self.loaded is None:
-            return self.arm.tag_poses(self.twists(values))
-        return self.loaded(values, np.ones(self.n_steps, dtype=bool) if which is None else which)
+            return self.arm_at(values).tag_poses(self.twists(values))
+        which = np.ones(self.n_steps, dtype=bool) if which is None else which
+        return self.loaded(values, which, self.arm_at(values))
 
-    def tag_errors(self, G: np.ndarray, select: np.ndarray) -> np.ndarray:
+    def measured(self, values: Mapping[str, float] | None = None) -> np.ndarray:
+        """(m, 3) the measured positions [m] in the base frame of the values' geometry."""
+        if values is None or self.base_k is None:
+            return self.meas
+        arm = self.arm_at(values)
+        if arm is self.arm:
+            return self.meas
+        C = arm.tag_mounts[self.base_k] @ se3_inverse(self.arm.tag_mounts[self.base_k])
+        return self.meas @ C[:3, :3].T + C[:3, 3]
+
+    def tag_errors(self, G: np.ndarray, select: np.ndarray, values: Mapping[str, float] | None = None):
         """(m, 3) model (tag poses G (S, K, 4, 4)) minus measured positions of the sightings
-        ``select``."""
-        return G[self.rows[select], self.cols[select], :3, 3] - self.meas[select]
+        ``select`` (in the frame of the values' geometry)."""
+        return G[self.rows[select], self.cols[select], :3, 3] - self.measured(values)[select]
 
 
 class LoadedTags:
@@ -73,9 +102,11 @@ class LoadedTags:
         self.warm: list[np.ndarray | None] = [None] * len(lengths)
         self.failed: set[int] = set()
 
-    def __call__(self, values: Mapping[str, float], which: np.ndarray) -> np.ndarray:
+    def __call__(self, values: Mapping[str, float], which: np.ndarray, arm: ArmModel | None = None):
+        """(S, K, 4, 4) of the steps ``which`` on ``arm`` (default: the nominal geometry)."""
+        arm = self.arm if arm is None else arm
         stiffness = {n: values[n] for n in (*STIFFNESS_PARAMETERS, "axial_stiffness")}
-        base = self.arm.with_stiffness(**stiffness).with_masses(mass=values["mass"])
+        base = arm.with_stiffness(**stiffness).with_masses(mass=values["mass"])
         models = {m: base.with_masses(tip_mass=m) for m in set(self.tip_masses)}
         out = np.full((len(self.lengths), len(self.s), 4, 4), np.nan)
         self.failed = set()
@@ -93,7 +124,7 @@ class LoadedTags:
                     continue
             else:
                 self.warm[k] = sol.wrenches[0]
-            out[k] = interpolate_poses(sol.poses, self.s) @ self.mounts
+            out[k] = interpolate_poses(sol.poses, self.s) @ arm.tag_mounts
         return out
 
 

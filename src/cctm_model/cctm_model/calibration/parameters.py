@@ -1,6 +1,14 @@
 """What a calibration can fit: the parameter names, their search bounds, applying fitted
 values to an arm, and the identifiability rule of the loaded parameters (the rule itself is
-explained in :mod:`cctm_model.calibration.calibrate`'s docstring)."""
+explained in :mod:`cctm_model.calibration.calibrate`'s docstring).
+
+The rig's geometry (:data:`GEOMETRY_PARAMETERS`, corrections of the arm file's mounts, see
+:mod:`cctm_model.config.geometry`): ``base_mount_roll`` [rad] rotates the base tag's mount
+about the arm axis; ``base_mount`` is the whole correction of that mount, six scalars
+(:data:`BASE_MOUNT_COMPONENTS`: the rotation vector rx (= base_mount_roll) ry rz [rad], then
+x y z [m]); ``tag_mounts`` [rad] rolls every other tag's mount about its muscle;
+``actuator_phase`` [rad] turns every actuator, with the tags on it, about the arm axis. Their
+nominal values are 0 (the arm file as written)."""
 
 from __future__ import annotations
 
@@ -12,6 +20,14 @@ import numpy as np
 from ..arm.single_section import ArmModel
 from ..config import MUSCLE_PARAMETERS, MuscleSpec, muscle_with_parameters
 from ..errors import CalibrationError
+from .geometry import (
+    BASE_MOUNT_COMPONENTS,
+    GEOMETRY_PARAMETERS,
+    GEOMETRY_SCALARS,
+    arm_with_geometry,
+    geometry_of,
+    scalars_of,
+)
 
 if TYPE_CHECKING:
     from .result import TagStep
@@ -19,6 +35,12 @@ if TYPE_CHECKING:
 __all__ = [
     "PARAMETERS",
     "ARM_PARAMETERS",
+    "GEOMETRY_PARAMETERS",
+    "BASE_MOUNT_COMPONENTS",
+    "GEOMETRY_SCALARS",
+    "scalars_of",
+    "geometry_of",
+    "arm_with_geometry",
     "LOADED_PARAMETERS",
     "DEFAULT_FIT",
     "STIFFNESS_PARAMETERS",
@@ -34,8 +56,9 @@ __all__ = [
 #: The arm's parameters that can be fitted (they go to the arm file, not the muscle file).
 ARM_PARAMETERS = ("mass",)
 #: What can be fitted: the muscle's stiffness entries, the contraction length scale and the
-#: axial stiffness k_a [N/m] (config.MUSCLE_PARAMETERS), and the arm's mass [kg].
-PARAMETERS = MUSCLE_PARAMETERS + ARM_PARAMETERS
+#: axial stiffness k_a [N/m] (config.MUSCLE_PARAMETERS), the arm's mass [kg], and the rig's
+#: geometry.
+PARAMETERS = MUSCLE_PARAMETERS + ARM_PARAMETERS + GEOMETRY_PARAMETERS
 #: The parameters that only the loaded model sees (they need gravity; module doc).
 LOADED_PARAMETERS = ("axial_stiffness", "mass")
 DEFAULT_FIT = ("bending", "length_scale")
@@ -46,6 +69,10 @@ STIFFNESS_PARAMETERS = ("bending", "shear", "torsion")
 BOUNDS = {
     "bending": (1e-7, 1e-2), "shear": (1e-2, 1e3), "torsion": (0.0, 1e-2), "length_scale": (0.5, 2.0),
     "axial_stiffness": (10.0, 1e5), "mass": (0.0, 50.0),
+    # geometry: a quarter turn about the arm axis, a third of a radian otherwise, 5 cm
+    "base_mount_roll": (-1.6, 1.6), "base_mount_ry": (-0.35, 0.35), "base_mount_rz": (-0.35, 0.35),
+    "base_mount_x": (-0.05, 0.05), "base_mount_y": (-0.05, 0.05), "base_mount_z": (-0.05, 0.05),
+    "tag_mounts": (-1.6, 1.6), "actuator_phase": (-1.6, 1.6),
 }  # fmt: skip
 
 
@@ -63,6 +90,10 @@ def parse_fit(text: str | Sequence[str]) -> tuple[str, ...]:
         raise CalibrationError(f"no parameter to fit (choose from {', '.join(PARAMETERS)})")
     if len(set(names)) != len(names):
         raise CalibrationError(f"a parameter is named twice in {','.join(names)}")
+    if "base_mount" in names and "base_mount_roll" in names:
+        raise CalibrationError(
+            "base_mount includes base_mount_roll (its rotation about the arm axis): name one"
+        )
     return tuple(names)
 
 
@@ -75,10 +106,11 @@ def calibrated_muscle(muscle: MuscleSpec, values: Mapping[str, float], name: str
 
 
 def apply_parameters(arm: ArmModel, values: Mapping[str, float]) -> ArmModel:
-    """The same arm with its muscle changed by ``values`` (see :func:`calibrated_muscle`)
-    and its mass by ``values['mass']``, e.g. a truth arm for synthetic data:
-    ``apply_parameters(arm, {"bending": 1.4e-4, "length_scale": 1.03, "axial_stiffness": 300.0})``."""
-    unknown = [k for k in values if k not in PARAMETERS]
+    """The same arm with its muscle changed by ``values`` (see :func:`calibrated_muscle`),
+    its mass by ``values['mass']`` and its geometry by the geometry scalars (module doc),
+    e.g. a truth arm for synthetic data:
+    ``apply_parameters(arm, {"bending": 1.4e-4, "length_scale": 1.03, "base_mount_roll": 0.25})``."""
+    unknown = [k for k in values if k not in MUSCLE_PARAMETERS + ARM_PARAMETERS + GEOMETRY_SCALARS]
     if unknown:
         raise CalibrationError(
             f"unknown parameter(s) {', '.join(map(repr, unknown))} (choose from {', '.join(PARAMETERS)})"
@@ -91,7 +123,7 @@ def apply_parameters(arm: ArmModel, values: Mapping[str, float]) -> ArmModel:
             out = out.with_masses(mass=values["mass"])
         except ValueError as exc:
             raise CalibrationError(str(exc)) from None
-    return out
+    return arm_with_geometry(out, values)
 
 
 def checked_gravity(gravity) -> np.ndarray | None:

@@ -11,6 +11,7 @@ import numpy as np
 
 from ..arm.single_section import ArmModel
 from ..config import MuscleSpec
+from .geometry import arm_with_geometry
 
 __all__ = ["CalibratedStep", "Calibration", "TagStep"]
 
@@ -46,6 +47,7 @@ class CalibratedStep:
     arm_length: float
     nominal_tag_rms: float
     calibrated_tag_rms: float
+    floor_tag_rms: float = math.nan
 
 
 @dataclass
@@ -56,7 +58,9 @@ class Calibration:
     fitted mass is in values, :attr:`calibrated_arm` carries both); steps: per step (the
     steps whose twist could be fitted); rms [m]: tag RMS over the training steps after the
     fit; notes: what was left out and why; gravity: (3,) [m/s^2] in the arm base frame of
-    the loaded model, or None (unloaded); tip_masses: [kg] per step of ``steps``."""
+    the loaded model, or None (unloaded); tip_masses: [kg] per step of ``steps``; requested:
+    the parameters asked for (``fit`` holds those fitted, see :mod:`.selection`); selection:
+    the subsets compared and their cross-validated tag RMS."""
 
     arm: ArmModel
     fit: tuple[str, ...]
@@ -72,6 +76,8 @@ class Calibration:
     notes: list[str] = field(default_factory=list)
     gravity: np.ndarray | None = None
     tip_masses: tuple[float, ...] = ()
+    requested: tuple[str, ...] = ()
+    selection: tuple = ()
 
     @property
     def loaded(self) -> bool:
@@ -80,12 +86,31 @@ class Calibration:
 
     @property
     def calibrated_arm(self) -> ArmModel:
-        """The arm with the calibrated muscle and, when fitted, mass."""
-        return self.arm.with_muscle(self.muscle).with_masses(mass=self.values["mass"])
+        """The arm with the calibrated muscle, mass and geometry."""
+        arm = self.arm.with_muscle(self.muscle).with_masses(mass=self.values["mass"])
+        return arm_with_geometry(arm, self.values)
+
+    def judgement(self) -> tuple[float, float, float, str]:
+        """(nominal, calibrated, floor) tag RMS [m] the result is judged by, and on what: the
+        held-out steps', or without held-out steps the training steps' (a weak judge: the
+        fit saw them). The floor: each step's own best constant twist."""
+        held = self.errors(held_out=True)
+        if held["steps"]:
+            e, on = held, f"{held['steps']} held-out steps"
+        else:
+            e, on = self.errors(held_out=False), "the fitted steps (none held out)"
+        return e["nominal_tag_rms"], e["calibrated_tag_rms"], e["floor_tag_rms"], on
+
+    @property
+    def improved(self) -> bool:
+        """Something was fitted and the judged tag RMS is lower than the nominal's."""
+        nominal, calibrated, _, _ = self.judgement()
+        return bool(self.fit) and calibrated < nominal
 
     def errors(self, held_out: bool = True) -> dict[str, float]:
         """Over the held-out (or the training) steps: mean normalised tip error [-] and tag
-        RMS [m] before (nominal) and after (calibrated); NaN without such steps."""
+        RMS [m] before (nominal) and after (calibrated), and the floor's tag RMS (each step's
+        own best constant twist); NaN without such steps."""
         chosen = [r for r in self.steps if r.held_out == held_out]
         out = {}
         for which in ("nominal", "calibrated"):
@@ -94,5 +119,7 @@ class Calibration:
             out[f"{which}_tip_error"] = float(np.mean(tip)) if tip else math.nan
             # all tags of the steps alike: RMS of the per-step RMS weighted equally per step
             out[f"{which}_tag_rms"] = float(np.sqrt(np.mean(np.square(rms)))) if rms else math.nan
+        floor = [r.floor_tag_rms for r in chosen]
+        out["floor_tag_rms"] = float(np.sqrt(np.nanmean(np.square(floor)))) if floor else math.nan
         out["steps"] = len(chosen)
         return out

@@ -1,6 +1,8 @@
-"""`cctm-calibrate`: fit an arm's muscle parameters (and mass) to recorded tags and write a
-calibrated muscle YAML (offline, no ROS graph). What it computes is
-:func:`cctm_model.calibration.calibrate`; this module reads the bags' steps and prints.
+"""`cctm-calibrate`: fit an arm's muscle parameters (mass, rig geometry) to recorded tags and
+write a calibrated muscle YAML, and with ``--arm-output`` the calibrated arm file (offline, no
+ROS graph). What it computes is :func:`cctm_model.calibration.calibrate`; this module reads
+the bags' steps, prints, and refuses (exit 1, nothing written) a calibration that does not
+lower the held-out tag RMS, unless ``--force``.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from ..bag.evaluate import StepOptions, read_bag_steps
 from ..bag.plots import plot_calibration
 from ..calibration.calibrate import (
     DEFAULT_FIT,
+    GEOMETRY_PARAMETERS,
     PARAMETERS,
     TagStep,
     arm_yaml,
@@ -22,6 +25,8 @@ from ..calibration.calibrate import (
     muscle_yaml,
     parse_fit,
 )
+from ..calibration.parameters import scalars_of
+from ..calibration.selection import subset_table
 from ..errors import CalibrationError, ConfigError
 from ..lie.se3 import pose_from_xyz_rpy
 
@@ -75,14 +80,31 @@ def _steps_of_bags(bags, arm_config, args) -> tuple[ArmModel, list[TagStep], lis
     return arm, steps, notes
 
 
+#: Exit status of a calibration refused because it did not improve the held-out figure.
+REFUSED = 1
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
-        arm, cal, out, files = _calibrate(args, argv)
+        arm, cal = _calibrate(args)
+        refused = not cal.improved and not args.force
+        out, files = (None, []) if refused else _write(args, cal, argv)
     except (CalibrationError, BagError, ConfigError, ValueError) as exc:
         print(f"cctm-calibrate: error: {exc}", file=sys.stderr)
         return 2
     _report(args, arm, cal, out, files)
+    if refused:
+        nominal, calibrated, floor, on = cal.judgement()
+        what = "nothing was fitted" if not cal.fit else "the calibrated model is not better"
+        print(
+            f"cctm-calibrate: refused, nothing written: {what} on {on}: tag RMS {1e3 * nominal:.1f} mm "
+            f"nominal, {1e3 * calibrated:.1f} mm calibrated (floor {1e3 * floor:.1f} mm). Try: fewer "
+            "parameters (--fit bending,length_scale), the rig's geometry (--fit ...,base_mount_roll or "
+            "base_mount), more varied steps (every muscle, several levels), or --force to write it anyway",
+            file=sys.stderr,
+        )
+        return REFUSED
     return 0
 
 
@@ -111,7 +133,10 @@ def _parser() -> argparse.ArgumentParser:
         default=",".join(DEFAULT_FIT),
         help=(
             f"parameters to fit, comma-separated, of {','.join(PARAMETERS)} (default "
-            f"{','.join(DEFAULT_FIT)}; axial_stiffness and mass need --gravity)"
+            f"{','.join(DEFAULT_FIT)}; axial_stiffness and mass need --gravity; base_mount, "
+            "base_mount_roll, tag_mounts and actuator_phase are the rig's geometry, written with "
+            "--arm-output). The subsets are compared by cross-validation over the fitted steps and the "
+            "best kept"
         ),
     )
     ap.add_argument(
@@ -136,7 +161,14 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--arm-output",
         metavar="ARM_YAML",
-        help="also write a copy of the arm file with the calibrated mass and muscle: pointing at the output",
+        help="also write a copy of the arm file with the calibrated mass, geometry (actuators and tag "
+        "mounts) and muscle: pointing at the output",
+    )
+    ap.add_argument(
+        "--force",
+        action="store_true",
+        help="write the files even when the calibrated model does not lower the held-out tag RMS, fit every "
+        "parameter asked for and keep those at a search bound",
     )
     ap.add_argument(
         "--holdout",
@@ -160,9 +192,8 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _calibrate(args, argv):
-    """Read the bags, calibrate, write the YAML file(s) and plots: (arm, Calibration, the
-    muscle file written, the plot files)."""
+def _calibrate(args):
+    """Read the bags and calibrate: (arm, Calibration)."""
     names = parse_fit(args.fit)
     if args.tip_mass is not None and len(args.tip_mass) not in (1, len(args.bags)):
         raise CalibrationError(
@@ -178,8 +209,18 @@ def _calibrate(args, argv):
         seed=args.seed,
         gravity=args.gravity,
         progress=args.progress,
+        base_aligned=args.extrinsic is None,
+        select=not args.force,
+        force=args.force,
     )
     cal.notes[:0] = notes
+    if any(n in GEOMETRY_PARAMETERS for n in cal.fit) and not args.arm_output:
+        cal.notes.append("the fitted geometry goes into the arm file: give --arm-output ARM.yaml to write it")
+    return arm, cal
+
+
+def _write(args, cal, argv):
+    """Write the YAML file(s) and plots: (the muscle file written, the plot files)."""
     command = "cctm-calibrate " + " ".join(argv if argv is not None else sys.argv[1:])
     text = muscle_yaml(cal, args.bags, command)
     arm_text = None if args.arm_output is None else arm_yaml(cal, args.output, args.arm_output, command)
@@ -190,10 +231,10 @@ def _calibrate(args, argv):
         Path(args.arm_output).parent.mkdir(parents=True, exist_ok=True)
         Path(args.arm_output).write_text(arm_text)
     files = plot_calibration(cal, args.plots) if args.plots else []
-    return arm, cal, out, files
+    return out, files
 
 
-def _report(args, arm, cal, out: Path, files) -> None:
+def _report(args, arm, cal, out: Path | None, files) -> None:
     """What was fitted, the errors before and after, the notes and the files written."""
     model = (
         "unloaded model"
@@ -204,7 +245,7 @@ def _report(args, arm, cal, out: Path, files) -> None:
         f"arm {arm.name}: {len(cal.steps)} steps from {len(args.bags)} bag(s), "
         f"{cal.evaluations} model evaluations ({model})"
     )
-    for n in cal.fit:
+    for n in scalars_of(cal.fit):
         print(f"  {n:<15} {cal.nominal[n]:<12.6g} -> {cal.values[n]:.6g} +- {cal.standard_errors[n]:.2g}")
     if "mass" in cal.fit:
         where = (
@@ -213,21 +254,24 @@ def _report(args, arm, cal, out: Path, files) -> None:
             else "not in the muscle file: set it in the arm file, or use --arm-output"
         )
         print(f"  arm mass: mass: {cal.values['mass']:.6g}  # [kg], {where}")
+    if cal.selection:
+        print(f"  subsets compared (cross-validated tag RMS): {subset_table(cal.selection)}")
     for label, held in (("held out", True), ("fitted", False)):
         e = cal.errors(held)
         if e["steps"]:
             print(
-                f"  {label:<9} {e['steps']:>3} steps: tip error/L {100 * e['nominal_tip_error']:.2f} % -> "
-                f"{100 * e['calibrated_tip_error']:.2f} %,"
-                f" tag RMS {1e3 * e['nominal_tag_rms']:.1f} -> {1e3 * e['calibrated_tag_rms']:.1f} mm"
+                f"  {label:<9} {e['steps']:>3} steps: tag RMS {1e3 * e['nominal_tag_rms']:.1f} -> "
+                f"{1e3 * e['calibrated_tag_rms']:.1f} mm (floor {1e3 * e['floor_tag_rms']:.1f} mm), "
+                f"tip error/L {100 * e['nominal_tip_error']:.2f} % -> {100 * e['calibrated_tip_error']:.2f} %"
             )
     for n in cal.notes:
         print(f"note: {n}")
-    print(
-        f"wrote {out}"
-        + (f" and {args.arm_output}" if args.arm_output else "")
-        + (f"; plots: {', '.join(str(f) for f in files)}" if files else "")
-    )
+    if out is not None:
+        print(
+            f"wrote {out}"
+            + (f" and {args.arm_output}" if args.arm_output else "")
+            + (f"; plots: {', '.join(str(f) for f in files)}" if files else "")
+        )
 
 
 if __name__ == "__main__":

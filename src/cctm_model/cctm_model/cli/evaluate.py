@@ -1,7 +1,11 @@
 """`cctm-eval`: offline evaluation of a bag against the model (no ROS graph needed).
 
     cctm-eval BAG [--arm ARM_YAML] [--muscle MUSCLE_YAML] [-o REPORT_DIR] [--namespace NS]
-              [--extrinsic X Y Z ROLL PITCH YAW] [--base-frame FRAME]
+              [--extrinsic X Y Z ROLL PITCH YAW] [--base-frame FRAME] [--group-levels]
+
+A pressure level visited in several steps (separate trials, e.g. up and down sweeps) is
+kept apart by default, each visit its own step; --group-levels pools its visits into one
+step. The report says which, and gives the spread between the visits of a level.
 
 What it computes is :func:`cctm_model.bag.evaluate.evaluate_bag`.
 """
@@ -76,6 +80,13 @@ def _add_step_flags(ap: argparse.ArgumentParser) -> None:
         default=3,
         metavar="N",
         help="steps with fewer captures are transients (default 3)",
+    )
+    ap.add_argument(
+        "--group-levels",
+        action="store_true",
+        help="pool the steps at one pressure level (within --step-tolerance of each other: the "
+        "level's visits in separate trials) into one step over all their captures "
+        "(default: each visit its own step)",
     )
     ap.add_argument(
         "--min-step-duration",

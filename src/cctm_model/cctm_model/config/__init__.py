@@ -15,6 +15,7 @@ from .arm import (
     tags_from_dict,
 )
 from .files import CONFIG_DIRS, PACKAGE_PREFIX, installed_configs, package_share, resolve_config
+from .geometry import base_mount_correction, rotation_about_axis, spec_with_geometry
 from .muscle import (
     DEFAULT_AXIAL_STIFFNESS,
     MUSCLE_PARAMETERS,
@@ -42,6 +43,9 @@ __all__ = [
     "TagLayout",
     "TagSpec",
     "actuator_transform",
+    "base_mount_correction",
+    "rotation_about_axis",
+    "spec_with_geometry",
     "arm_from_dict",
     "installed_configs",
     "load_arm",

@@ -100,12 +100,15 @@ class TagLayout:
 class SectionSpec:
     """One section of a multi-section arm: its name, muscle, actuators (g_oi relative to the
     section's own base curve) and link (4, 4), the fixed transform [m] from the previous
-    section's tip frame (the arm base for the first section) to this section's base frame."""
+    section's tip frame (the arm base for the first section) to this section's base frame;
+    link_mass [kg], the link's mass (a spacer, a valve block), a point load at this section's
+    base in the loaded model (the first section's is carried by the arm base)."""
 
     name: str
     muscle: MuscleSpec
     actuators: tuple[ActuatorSpec, ...]
     link: np.ndarray
+    link_mass: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -342,7 +345,7 @@ def _sections(secs: Any, source: str, base_dir) -> tuple[SectionSpec, ...]:
         sd = mapping(sd, source, field)
         check_keys(
             sd,
-            {"name", "muscle", "actuators", "link", "description"},
+            {"name", "muscle", "actuators", "link", "link_mass", "description"},
             {"name", "muscle", "actuators"},
             source,
             field,
@@ -358,7 +361,8 @@ def _sections(secs: Any, source: str, base_dir) -> tuple[SectionSpec, ...]:
         muscle = _load_muscle_field(sd["muscle"], source, f"{field}.muscle", base_dir)
         actuators = _actuators(sd["actuators"], source, f"{field}.actuators", names)
         link = _offset(sd["link"], source, f"{field}.link") if "link" in sd else _IDENTITY
-        out.append(SectionSpec(nm, muscle, tuple(actuators), link))
+        link_mass = number(sd.get("link_mass", 0.0), source, f"{field}.link_mass", minimum=0.0)
+        out.append(SectionSpec(nm, muscle, tuple(actuators), link, link_mass))
     return tuple(out)
 
 

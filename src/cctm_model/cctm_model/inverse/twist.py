@@ -17,6 +17,7 @@ inverse built on both.)
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Mapping
@@ -30,8 +31,9 @@ from scipy.optimize import lsq_linear
 from ..arrays import real_array
 from ..errors import SolverError
 from ..kinematics.muscle import ContractionModel
-from ..lie.se3 import se3_log_near
+from ..lie.se3 import se3_log_near, se3_right_jacobian
 from ..statics.loaded import _vector as _load_vector  # the same checks as solve_loaded
+from ..statics.loaded import tip_length_jacobian
 
 
 class _Arm(Protocol):
@@ -81,7 +83,9 @@ class PressureSolution:
     twist: the equilibrium twist at those pressures; residual: 2-norm of W (twist - desired)
     with the weights W scaled so that the largest is 1, in the twist's units (m and rad per
     unit s), so it does not depend on a common scale of the weights; feasible: residual <=
-    tolerance."""
+    tolerance; base_wrench (6,) [N, N m]: with loads, the base wrench of the equilibrium whose
+    tip gave the twist (a heavily loaded arm can have several at one set of pressures, e.g.
+    buckled either way: a solve warm-started from it is that one), None unloaded."""
 
     pressures: np.ndarray
     lengths: np.ndarray
@@ -89,6 +93,7 @@ class PressureSolution:
     residual: float
     feasible: bool
     message: str
+    base_wrench: np.ndarray | None = None
 
 
 def check_weights(weights) -> np.ndarray:
@@ -197,7 +202,7 @@ def solve_pressures_loaded(
     sol = tip.solve(lengths, wrench)
     if not sol.converged:  # the clip moved the lengths by rounding only: this should not happen
         raise ValueError(f"the loaded equilibrium at the solved pressures did not converge: {sol.message}")
-    return _solution(
+    found = _solution(
         arm,
         xi_d,
         w,
@@ -208,6 +213,7 @@ def solve_pressures_loaded(
         se3_log_near(sol.tip_pose, xi_d),
         f" (loaded model, {iterations} Gauss-Newton iterations)",
     )
+    return dataclasses.replace(found, base_wrench=sol.wrenches[0].copy())
 
 
 class _LoadedTip:
@@ -218,15 +224,27 @@ class _LoadedTip:
     def __init__(self, arm: _Arm, xi_d, w, gravity, tip_wrench, num: int):
         self.arm, self.xi_d, self.w = arm, xi_d, w
         self.gravity, self.tip_wrench, self.num = gravity, tip_wrench, num
+        self._solved = {}  # base wrench bytes -> the solution it came from (a warm start's Jacobian)
 
     def solve(self, lengths, wrench):
-        return self.arm.solve_loaded(
+        # A warm-started trial that fails costs infinity and is shortened (cheaper than load
+        # stepping, and the shorter step is nearer the start); a cold solve may step the load.
+        # Warm from the solution the wrench came from: its Jacobian too (no exact one to form).
+        known = None if wrench is None else self._solved.get(np.asarray(wrench, dtype=float).tobytes())
+        sol = self.arm.solve_loaded(
             lengths=lengths,
             gravity=self.gravity,
             tip_wrench=self.tip_wrench,
             num=self.num,
-            initial_wrench=wrench,
+            initial_wrench=None if known is not None else wrench,
+            initial=known,
+            **({} if wrench is None else {"max_load_steps": 0}),
         )
+        if sol.converged:
+            if len(self._solved) > 64:
+                self._solved.clear()
+            self._solved[sol.wrenches[0].tobytes()] = sol
+        return sol
 
     def twist(self, lengths, wrench):
         """(tip twist (6,) nearest xi_d, base wrench (6,)), or (None, None) without convergence."""
@@ -239,24 +257,21 @@ class _LoadedTip:
         return math.inf if twist is None else float(np.sum((self.w * (twist - self.xi_d)) ** 2))
 
     def jacobian(self, lengths, wrench, delta: float) -> np.ndarray:
-        """(6, n) the tip twist's Jacobian in the lengths by central differences of step
-        ``delta`` [m] (solve_loaded takes lengths a step outside the box too). Forward
-        differences left an unreachable target with free lengths 33 Pa off the optimum: their
-        O(delta) error is amplified along the arm's weakly controlled direction (all muscles
-        together). SolverError when a perturbed solve does not converge."""
-        J = np.empty((6, lengths.size))
-        for i in range(lengths.size):
-            plus, minus = lengths.copy(), lengths.copy()
-            plus[i] += delta
-            minus[i] -= delta
-            t_plus, _ = self.twist(plus, wrench)
-            t_minus, _ = self.twist(minus, wrench)
-            if t_plus is None or t_minus is None:
-                raise SolverError(
-                    "the loaded equilibrium does not converge near the current pressures (load too large?)"
-                )
-            J[:, i] = (t_plus - t_minus) / (plus[i] - minus[i])
-        return J
+        """(6, n) the tip twist's Jacobian in the lengths: the loaded solver's exact derivative
+        of the tip pose (statics.loaded.tip_length_jacobian: one shot, the base wrench moving
+        with the lengths) mapped to the twist by the inverse right Jacobian of exp at the tip's
+        twist. (``delta`` [m] is not used: central differences of that step were used before,
+        6 solves per iteration.) SolverError when the equilibrium here does not converge."""
+        sol = self.solve(lengths, wrench)
+        if not sol.converged:
+            raise SolverError(
+                "the loaded equilibrium does not converge near the current pressures (load too large?)"
+            )
+        eta = tip_length_jacobian(
+            self.arm, sol, lengths, gravity=self.gravity, tip_wrench=self.tip_wrench
+        )  # body-frame tip change per length
+        xi = se3_log_near(sol.tip_pose, self.xi_d)
+        return np.linalg.solve(se3_right_jacobian(xi), eta)
 
 
 def _gauss_newton(tip: _LoadedTip, lengths, lo, hi, tolerance: float, max_iterations: int):

@@ -18,6 +18,7 @@ from .so3 import (
     _exp_coefficients,
     axis_angle_to_matrix,
     matrix_to_quaternion,
+    matrix_to_rpy,
     pose_from_xyz_rpy,
     quaternion_to_matrix,
     rpy_to_matrix,
@@ -46,6 +47,7 @@ __all__ = [
     "se3_right_jacobian",
     "adjoint",
     "adjoint_inverse",
+    "matrix_to_rpy",
     "rpy_to_matrix",
     "axis_angle_to_matrix",
     "matrix_to_quaternion",
@@ -124,6 +126,9 @@ def se3_log_near(g: np.ndarray, reference) -> np.ndarray:
     """
     g = np.asarray(g, dtype=float)
     ref_w = np.asarray(reference, dtype=float)[3:]
+    fast = _log_near_scalar(g, ref_w)
+    if fast is not None:
+        return fast
     w = so3_log(g[:3, :3])
     theta = float(np.linalg.norm(w))
     if theta >= _SMALL_ANGLE:
@@ -141,8 +146,34 @@ def se3_log_near(g: np.ndarray, reference) -> np.ndarray:
     W = skew(w)
     a, b, c = (float(x) for x in _exp_coefficients(np.array(abs(t))))
     V = np.eye(3) + b * W + c * (W @ W)
-    v = np.linalg.lstsq(V, g[:3, 3], rcond=None)[0]
+    if abs(math.sin(0.5 * t)) > 1e-6:  # V is invertible away from t = 2 pi k
+        v = np.linalg.solve(V, g[:3, 3])
+    else:
+        v = np.linalg.lstsq(V, g[:3, 3], rcond=None)[0]
     return np.concatenate([v, w])
+
+
+def _log_near_scalar(g, ref_w):
+    """se3_log_near for a rotation angle in [1e-3, pi - 1e-3] (where the plain formulas are
+    well conditioned), with Python floats: model_node calls it at 1 kHz, where numpy's
+    per-call overhead would dominate. None outside that range (the general code then)."""
+    (r00, r01, r02, px), (r10, r11, r12, py), (r20, r21, r22, pz) = g[:3].tolist()
+    sx, sy, sz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)  # sin(theta) axis
+    sn = math.sqrt(sx * sx + sy * sy + sz * sz)
+    theta = math.atan2(sn, 0.5 * (r00 + r11 + r22 - 1.0))
+    if not 1e-3 <= theta <= math.pi - 1e-3:
+        return None
+    ux, uy, uz = sx / sn, sy / sn, sz / sn
+    rx, ry, rz = (float(x) for x in ref_w)
+    k = round((ux * rx + uy * ry + uz * rz - theta) / (2.0 * math.pi))
+    t = theta + 2.0 * math.pi * k
+    wx, wy, wz = ux * t, uy * t, uz * t
+    # V^-1 = I - W / 2 + e W^2, e = (1 - h cot h) / t^2 with h = t / 2 (any branch: tan h = tan(theta / 2))
+    h = 0.5 * t
+    e = (1.0 - h / math.tan(h)) / (t * t)
+    cx, cy, cz = wy * pz - wz * py, wz * px - wx * pz, wx * py - wy * px  # w x p
+    dx, dy, dz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx  # w x (w x p)
+    return np.array([px - 0.5 * cx + e * dx, py - 0.5 * cy + e * dy, pz - 0.5 * cz + e * dz, wx, wy, wz])
 
 
 # Below this rotation angle [rad] the higher coefficients of the SE(3) Jacobian (t^4 and t^5

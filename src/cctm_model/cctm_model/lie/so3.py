@@ -17,6 +17,7 @@ __all__ = [
     "so3_exp",
     "so3_log",
     "rpy_to_matrix",
+    "matrix_to_rpy",
     "axis_angle_to_matrix",
     "matrix_to_quaternion",
     "quaternion_to_matrix",
@@ -125,57 +126,51 @@ def rpy_to_matrix(rpy) -> np.ndarray:
     )
 
 
+def _quaternion_candidates() -> tuple[np.ndarray, np.ndarray]:
+    """(9, 16) M and (16,) c: R.ravel() @ M + c are the four candidate quaternions (4 x 4,
+    row k proportional to the quaternion, well conditioned where component k is largest)."""
+    M = np.zeros((3, 3, 4, 4))
+    c = np.zeros((4, 4))
+    signs = {0: (1, -1, -1), 1: (-1, 1, -1), 2: (-1, -1, 1), 3: (1, 1, 1)}  # diagonals
+    for k, sg in signs.items():
+        for i in range(3):
+            M[i, i, k, k] = sg[i]
+        c[k, k] = 1.0
+    off = {(0, 1): ((0, 1), (1, 0)), (0, 2): ((0, 2), (2, 0)), (1, 2): ((1, 2), (2, 1))}
+    for (a, b), ((i, j), (p, q)) in off.items():  # symmetric parts: x y, x z, y z products
+        M[i, j, a, b] = M[p, q, a, b] = M[i, j, b, a] = M[p, q, b, a] = 1.0
+    for k, (i, j) in enumerate(((2, 1), (0, 2), (1, 0))):  # antisymmetric: w times x, y, z
+        M[i, j, k, 3] = M[i, j, 3, k] = 1.0
+        M[j, i, k, 3] = M[j, i, 3, k] = -1.0
+    return M.reshape(9, 16), c.reshape(16)
+
+
+_QUAT_MAP, _QUAT_CONST = _quaternion_candidates()
+
+
 def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions [x, y, z, w], w >= 0."""
     R = np.asarray(R, dtype=float)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    # Four candidate formulas; each is well conditioned where its component is largest.
-    q = np.stack(
-        [
-            np.stack(
-                [
-                    1 + m00 - m11 - m22,
-                    R[..., 0, 1] + R[..., 1, 0],
-                    R[..., 0, 2] + R[..., 2, 0],
-                    R[..., 2, 1] - R[..., 1, 2],
-                ],
-                -1,
-            ),
-            np.stack(
-                [
-                    R[..., 0, 1] + R[..., 1, 0],
-                    1 - m00 + m11 - m22,
-                    R[..., 1, 2] + R[..., 2, 1],
-                    R[..., 0, 2] - R[..., 2, 0],
-                ],
-                -1,
-            ),
-            np.stack(
-                [
-                    R[..., 0, 2] + R[..., 2, 0],
-                    R[..., 1, 2] + R[..., 2, 1],
-                    1 - m00 - m11 + m22,
-                    R[..., 1, 0] - R[..., 0, 1],
-                ],
-                -1,
-            ),
-            np.stack(
-                [
-                    R[..., 2, 1] - R[..., 1, 2],
-                    R[..., 0, 2] - R[..., 2, 0],
-                    R[..., 1, 0] - R[..., 0, 1],
-                    1 + m00 + m11 + m22,
-                ],
-                -1,
-            ),
-        ],
-        axis=-2,
-    )
-    diag = np.stack([m00, m11, m22, m00 + m11 + m22], -1)
-    best = np.argmax(diag, axis=-1)
-    quat = np.take_along_axis(q, best[..., None, None], axis=-2)[..., 0, :]
-    quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
-    return np.where(quat[..., 3:4] < 0, -quat, quat)
+    shape = R.shape[:-2]
+    flat = R.reshape(-1, 9)
+    # Four candidate formulas (one linear map of R's entries); each is well conditioned where
+    # its component is largest, which the diagonal of the 4 x 4 candidates tells.
+    q = (flat @ _QUAT_MAP + _QUAT_CONST).reshape(-1, 4, 4)
+    best = np.argmax(q[:, [0, 1, 2, 3], [0, 1, 2, 3]], axis=-1)
+    quat = q[np.arange(q.shape[0]), best]
+    quat /= np.sqrt(np.einsum("ij,ij->i", quat, quat))[:, None]
+    quat *= np.where(quat[:, 3:4] < 0, -1.0, 1.0)
+    return quat.reshape(*shape, 4)
+
+
+def matrix_to_rpy(R: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) -> URDF roll-pitch-yaw (3,) [rad], the inverse of
+    :func:`rpy_to_matrix` (pitch in [-pi/2, pi/2]; at the gimbal lock, roll = 0)."""
+    R = np.asarray(R, dtype=float)
+    pitch = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
+    if math.hypot(R[0, 0], R[1, 0]) < 1e-12:
+        return np.array([0.0, pitch, math.atan2(-R[0, 1], R[1, 1])])
+    return np.array([math.atan2(R[2, 1], R[2, 2]), pitch, math.atan2(R[1, 0], R[0, 0])])
 
 
 def pose_from_xyz_rpy(values) -> np.ndarray:

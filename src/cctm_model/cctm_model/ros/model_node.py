@@ -255,6 +255,11 @@ class ModelNode(Node):
         self._loaded_arm = self._arm.with_masses(tip_mass=tip_mass)
         self._solver_failures = 0
         self._solver_message = ""
+        self._last_solution = None  # the warm start of the next loaded solve
+        if self._is_loaded:
+            from ..statics import warm_up  # numba is imported only by a loaded model
+
+            warm_up()  # the compiled solver loaded from its cache now, not at the first set
 
     @property
     def _is_loaded(self) -> bool:
@@ -328,10 +333,16 @@ class ModelNode(Node):
     def _compute(self, pressure_set: PressureSet) -> None:
         # The core chooses the model (one section or several, loaded or not): arm.equilibrium.
         try:
+            # warm-started from the previous set's solution (a set ~1 ms later is nearby)
             eq = self._loaded_arm.equilibrium(
-                pressure_set.gauges, gravity=self._gravity if self._is_loaded else None, num=self._num_samples
+                pressure_set.gauges,
+                gravity=self._gravity if self._is_loaded else None,
+                num=self._num_samples,
+                initial=self._last_solution,
             )
+            self._last_solution = eq.solution
         except SolverError as exc:
+            self._last_solution = None
             self._solver_failures += 1
             self._solver_message = str(exc).removeprefix("loaded equilibrium not converged: ")
             raise

@@ -1,6 +1,8 @@
 """Loaded statics: the arm under gravity and a tip wrench, a Cosserat-rod balance solved by
-multiple shooting (loaded; the residual in _newton, the single shot in _shooting)."""
+single shooting of a fourth-order Lie-group scheme (loaded, sections; the compiled step in
+_rkmk4, its Newton in _shooting4; the older midpoint multiple shooting in _newton and _shooting)."""
 
+from ._shooting4 import warm_up
 from .loaded import (
     LoadedSolution,
     interpolate_poses,
@@ -11,4 +13,5 @@ __all__ = [
     "LoadedSolution",
     "interpolate_poses",
     "solve_loaded",
+    "warm_up",
 ]

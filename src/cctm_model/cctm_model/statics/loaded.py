@@ -37,110 +37,65 @@ free tip carries the tip wrench: W(1) = W_tip + [R(1)^T m_tip g, 0], W_tip in th
 
 Solver
 ------
-Newton multiple shooting over every step of a Lie-group midpoint scheme on ``num`` nodes
-(g_{k+1} = g_k exp(h xi_{k+1/2}), W_{k+1} = W_k + h W'_{k+1/2}; second order, exact for a
-constant strain, so the unloaded arm is reproduced to rounding). The unknowns are the pose
-and wrench at every node (g(0) = identity); the equations are the steps (the defect between
-node k + 1 and the step from node k) and the tip load. All steps are linearised at once,
-analytically, in one numpy batch (a pose change is carried by the step's adjoint exactly,
-its rotation also through gravity; the pose's dependence on the strain goes through the
-SE(3) right Jacobian, a series summed until its terms are below 1e-12 for the largest step,
-whose truncation would only slow Newton's convergence, never change the solution), and a
-forward sweep reduces the linear system to the 6 base-wrench unknowns. A step that does not
-reduce the largest residual is halved. At convergence the nodes are the single-shooting
-trajectory of the same scheme to the tolerance.
+The default scheme ("rkmk4") is single shooting on the base wrench with a fourth-order
+Runge-Kutta-Munthe-Kaas step on SE(3) x R^6 (:mod:`._rkmk4`: the classical RK4 tableau, the
+stages composed on the group, dexp^-1 to its second commutator), its Newton Jacobian the
+exact derivative of the discrete step, then kept by Broyden updates (:mod:`._shooting4`),
+all compiled with numba. Chosen by measurement against an independent DOP853 solution:
+its error falls 16x per halving of the step, 0.6 um at the default 50 nodes on the shipped
+arms where the midpoint scheme below was 0.7 mm off; one rod of 6 unknowns needs no more
+than single shooting, and compiled, a solve costs a few shots of ~0.1 ms (Gauss-Legendre
+or spectral collocation would solve a 6 x num system per iteration for the same order). A
+constant strain makes every commutator vanish, so the unloaded arm is exact to rounding.
 
-The residual is evaluated on its own and the linearisation formed only where a step is
-taken, so the converged iterate costs no Jacobian. When at the last step's rate of
-contraction two more steps would reach the tolerance, the next is a chord step: the previous
-linearisation (its sweep and the pseudo-inverted 6 x 6 base system kept) with the new
-residual, only the defects swept forward, about half the cost of a Newton step and
-exact at convergence because the residual is; a chord step that does not reduce the
-residual is replaced by a Newton step from the same iterate. On (num - 1) small matrices
-numpy's per-call overhead, not arithmetic, is the cost, so matrices linear in a vector are
-built by one product with a constant map and the exp/log coefficients are Taylor
-polynomials for small angles (exact to rounding there, the closed forms otherwise).
+The older scheme ("midpoint", kept to compare against) is Newton multiple shooting over
+every step of a Lie-group midpoint scheme on ``num`` nodes (g_{k+1} = g_k exp(h xi_{k+1/2}),
+W_{k+1} = W_k + h W'_{k+1/2}; second order, exact for a constant strain). The unknowns are
+the pose and wrench at every node (g(0) = identity); the equations are the steps and the tip
+load, linearised analytically in one numpy batch and reduced to the 6 base-wrench unknowns
+by a forward sweep (:mod:`._newton`, :mod:`._shooting`); a step that does not reduce the
+largest residual is halved, and chord steps reuse a linearisation near convergence.
 
-The first guess is the unloaded arm with the wrenches its loads need on it; a given
-``initial_wrench`` (warm start) is shot once from the base to make the first trajectory
-(with Python floats, about the cost of one Newton iteration), which takes no iteration
-when the wrench is already the solution. A warm start from a load 5 % away then needs one
-Newton and one chord step.
+Warm starts and load stepping: ``initial`` (an earlier solution: its base wrench and
+Jacobian) or ``initial_wrench`` start Newton near the answer; when Newton fails from its
+start the load fraction is stepped up from 0 (the unloaded arm, exact), doubled after each
+converged solve and halved after each failed one, each solve started from the last converged
+one extrapolated along the secant through the one before.
 
 A rank-deficient A has twist directions N with no stiffness; since N^T D = 0 too, every
 equilibrium has N^T W(s) = 0. Loads that would need a wrench there (checked on the unloaded
 arm) are a ValueError.
 
-(Over 400 lines: the solver's inputs, phases and its result type; the residual and the shot are
-in _newton and _shooting.)
+(Over 400 lines: the solver's inputs, both schemes' drivers, load stepping and the result
+type; the compiled step is in _rkmk4, the midpoint residual and shot in _newton and _shooting.)
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..arrays import real_array
-from ..lie.se3 import adjoint, adjoint_inverse, se3_exp, se3_inverse, se3_log
+from ..lie.se3 import adjoint, adjoint_inverse
+from . import _shooting4
 from ._newton import Residual, advance
 from ._shooting import integrate
+from .sections import solve_sections
+from .solution import (  # re-exported: the result type and its constants were here first
+    _MAX_ITERATIONS,
+    _NULL_TOLERANCE,
+    _TOLERANCE,
+    MAX_LOAD_STEPS,
+    LoadedSolution,
+    _null_directions,
+    _vector,
+    checked_inputs,
+    continuation,
+    interpolate_poses,
+)
 
 __all__ = ["LoadedSolution", "solve_loaded", "interpolate_poses"]
-
-_MAX_ITERATIONS = 30
-# Largest residual (tip load and step defects), relative to k_a L [N] and k_a L^2 [N m] for
-# wrenches, L [m] for translations and 1 rad for rotations.
-_TOLERANCE = 1e-10
-_NULL_TOLERANCE = 1e-9  # wrench in an unconstrained direction, relative to the load scale
-
-
-@dataclass(frozen=True)
-class LoadedSolution:
-    """A static equilibrium under loads, at ``num`` nodes s = linspace(0, 1, num).
-
-    poses: (num, 4, 4) g(s) in the base frame [m]. strains: (num, 6) xi(s) per unit s [m, rad].
-    wrenches: (num, 6) internal wrench W(s) [N, N m] in the body frame (wrenches[0] is what
-    the base holds, wrenches[-1] the tip load). converged: the tip residual is below
-    tolerance; message says why not, or how many iterations it took.
-    """
-
-    s: np.ndarray
-    poses: np.ndarray
-    strains: np.ndarray
-    wrenches: np.ndarray
-    converged: bool
-    message: str
-    iterations: int
-
-    @property
-    def tip_pose(self) -> np.ndarray:
-        """(4, 4) g(1) [m]."""
-        return self.poses[-1]
-
-    def poses_at(self, s) -> np.ndarray:
-        """Backbone poses (k, 4, 4) [m] at normalised arc positions s (k,) in [0, 1], between
-        the nodes by :func:`interpolate_poses`."""
-        return interpolate_poses(self.poses, s)
-
-
-def interpolate_poses(nodes, s) -> np.ndarray:
-    """Poses (k, 4, 4) at normalised arc positions s (k,) in [0, 1] from poses ``nodes``
-    (num, 4, 4) at s = linspace(0, 1, num): g_j exp(t log(g_j^-1 g_j+1)) between nodes j and
-    j+1, t in [0, 1) the fraction of the interval. This is the solver's own step (g_j+1 =
-    g_j exp(h xi_j+1/2), a constant strain over the step) taken part way, so it is as exact
-    as the nodes; it needs less than pi of rotation between nodes (log's range)."""
-    nodes = np.asarray(nodes, dtype=float)
-    s = np.asarray(s, dtype=float).reshape(-1)
-    if nodes.ndim != 3 or nodes.shape[1:] != (4, 4) or nodes.shape[0] < 2:
-        raise ValueError(f"nodes must have shape (num >= 2, 4, 4), got {nodes.shape}")
-    if not np.all(np.isfinite(s)) or np.any((s < 0) | (s > 1)):
-        raise ValueError(f"arc positions must be in [0, 1], got {s.tolist()}")
-    intervals = nodes.shape[0] - 1
-    j = np.minimum(np.floor(s * intervals).astype(int), intervals - 1)
-    t = s * intervals - j
-    step = se3_log(se3_inverse(nodes[j]) @ nodes[j + 1])  # (k, 6)
-    return nodes[j] @ se3_exp(t[:, None] * step)
 
 
 def static_wrenches(poses, tip_load, distributed):
@@ -157,6 +112,11 @@ def static_wrenches(poses, tip_load, distributed):
     return np.einsum("nji,nj->ni", adjoint(poses), total)
 
 
+#: The integration schemes: "rkmk4" (fourth order, the default) and "midpoint" (the second-order
+#: scheme of earlier versions, kept to compare against).
+SCHEMES = ("rkmk4", "midpoint")
+
+
 def solve_loaded(
     arm,
     pressures=None,
@@ -166,17 +126,73 @@ def solve_loaded(
     tip_wrench=None,
     num: int = 50,
     initial_wrench=None,
+    initial: LoadedSolution | None = None,
+    max_load_steps: int = MAX_LOAD_STEPS,
+    scheme: str = "rkmk4",
 ) -> LoadedSolution:
     """Static equilibrium of ``arm`` (an ArmModel) at gauge ``pressures`` (n,) [Pa] (or at
     free ``lengths`` (n,) [m] directly, e.g. a simulated arm's with scatter and hysteresis) under
     ``gravity`` (3,) [m/s^2] in the base frame (on the arm's mass and tip mass) and a
     ``tip_wrench`` (6,) [N, N m] (force then moment) in the tip frame; ``num`` >= 2 nodes.
-    ``initial_wrench``: (6,) base wrench to start from (a previous solution's wrenches[0]).
-    ValueError for invalid inputs or loads in an unconstrained direction; a Newton
-    iteration that does not converge returns converged=False with the reason."""
+
+    Warm starts: ``initial``, any earlier solution (its poses and wrenches when it has
+    ``num`` nodes, else its base wrench), or ``initial_wrench``, a (6,) base wrench (a previous
+    solution's wrenches[0]). Continuation: when Newton fails from its start, the load is
+    stepped up from the unloaded arm (the load fraction doubled after each converged solve,
+    halved after each failed one, each solve started from the last converged one), within
+    ``max_load_steps`` solves (0: none); converged=False only then, its message naming the
+    load fraction reached, its poses that fraction's solution. ValueError for invalid inputs
+    or loads in an unconstrained direction; it never raises for a load it cannot carry."""
+    if arm.n_sections > 1:
+        if scheme != "rkmk4":
+            raise ValueError(f"scheme {scheme!r} covers single-section arms; use 'rkmk4'")
+        return solve_sections(
+            arm,
+            pressures,
+            lengths=lengths,
+            gravity=gravity,
+            tip_wrench=tip_wrench,
+            num=num,
+            initial_wrench=initial_wrench,
+            initial=initial,
+            max_load_steps=max_load_steps,
+        )
     num, gravity, tip, xi0 = _inputs(arm, pressures, lengths, gravity, tip_wrench, num)
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {', '.join(SCHEMES)}, got {scheme!r}")
+    start = None
+    if initial is not None:
+        if not isinstance(initial, LoadedSolution):
+            raise ValueError(f"initial must be a LoadedSolution, got {type(initial).__name__}")
+        if initial.poses.shape[0] == num and np.all(np.isfinite(initial.wrenches)):
+            start = (initial.poses, initial.wrenches, initial.jacobian)
+        elif initial_wrench is None and np.all(np.isfinite(initial.wrenches[0])):
+            if scheme == "rkmk4":  # single shooting needs only the base wrench
+                start = (None, initial.wrenches[:1], initial.jacobian)
+            else:
+                initial_wrench = initial.wrenches[0]
+    first = _solve_at(arm, xi0, gravity, tip, num, initial_wrench, start, scheme)
+    if first.converged or int(max_load_steps) <= 0:
+        return first
+
+    def solve_at(fraction, start):
+        return _solve_at(arm, xi0, fraction * gravity, fraction * tip, num, None, start, scheme)
+
+    return continuation(solve_at, int(max_load_steps), first)
+
+
+def _solve_at(arm, xi0, gravity, tip, num, initial_wrench, start, scheme="rkmk4") -> LoadedSolution:
+    """One Newton solve at these loads from ``start`` ((G, W, J) or None: the first guess;
+    J the base-wrench Jacobian of an earlier rkmk4 solve, or None)."""
     problem = _Problem.of(arm, xi0, gravity, tip, num)
-    G, W = _first_guess(arm, problem, initial_wrench)
+    if scheme == "rkmk4":
+        return _solve_rkmk4(arm, problem, initial_wrench, start)
+    if start is None:
+        G, W = _first_guess(arm, problem, initial_wrench)
+    else:
+        if _null_directions(arm).shape[1]:
+            _first_guess(arm, problem, None)  # the check of loads in an unconstrained direction
+        G, W = (np.array(a, dtype=float) for a in start[:2])
     residual = Residual(
         problem.pinv, xi0, problem.gf, problem.h, tip, problem.tip_gravity, problem.scale, problem.L
     )
@@ -190,22 +206,68 @@ def solve_loaded(
         return LoadedSolution(problem.s, G, problem.xi_of(W), W, True, message, state.it)
 
 
+def _solve_rkmk4(arm, problem: _Problem, initial_wrench, start) -> LoadedSolution:
+    """Single shooting of the fourth-order scheme from the base wrench of ``start``, of
+    ``initial_wrench`` or of the first guess."""
+    J0 = None
+    if start is not None:
+        initial_wrench, J0 = start[1][0], start[2]
+    rank_deficient = bool(_null_directions(arm).shape[1])
+    if initial_wrench is None or rank_deficient:
+        rigid, guess = _first_guess(arm, problem, None)  # also checks unresisted loads
+        if initial_wrench is None:
+            initial_wrench = guess[0]
+    W0 = _vector(initial_wrench, 6, "initial_wrench")
+    chain = _chain_of(problem, rank_deficient)
+    try:
+        shot, it, J = _shooting4.newton(chain, W0, _TOLERANCE, _MAX_ITERATIONS, J0)
+    except _shooting4.Failure as stop:
+        if stop.best is None:
+            return _failed(problem, _Iteration(), str(stop))
+        W = stop.best.W
+        return LoadedSolution(problem.s, stop.best.G, problem.xi_of(W), W, False, str(stop), stop.iterations)
+    message = f"converged in {it} iterations"
+    return LoadedSolution(problem.s, shot.G, problem.xi_of(shot.W), shot.W, True, message, it, jacobian=J)
+
+
+def tip_length_jacobian(arm, solution: LoadedSolution, lengths, *, gravity=(0.0, 0.0, 0.0), tip_wrench=None):
+    """(6, n) the change of the loaded tip pose per free length [m/m, rad/m], as body-frame
+    twists (g(1) -> g(1) exp(J dl)), at ``solution`` (converged, solve_loaded at ``lengths``
+    (n,) [m] and these loads, single-section arm): the fourth-order scheme's exact derivative,
+    the base wrench moving with the lengths (implicit function), one compiled shot in all."""
+    if not solution.converged:
+        raise ValueError(f"the solution is not converged: {solution.message}")
+    num, gravity, tip, xi0 = _inputs(arm, None, lengths, gravity, tip_wrench, solution.s.size)
+    problem = _Problem.of(arm, xi0, gravity, tip, num)
+    chain = _chain_of(problem, bool(_null_directions(arm).shape[1]))
+    return _shooting4.tip_sensitivity(chain, solution.wrenches[0], np.ascontiguousarray(arm._twist_map)[None])
+
+
+def _chain_of(problem: _Problem, rank_deficient: bool) -> _shooting4.Chain:
+    """The single section of ``problem`` as a chain to shoot."""
+    base, h, steps, links, link_weight = _one_section(problem.num)
+    return _shooting4.Chain(
+        base=base,
+        P=problem.pinv[None],
+        xi0=problem.xi0[None],
+        fg=problem.g_force[None],
+        h=h,
+        steps=steps,
+        links=links,
+        link_weight=link_weight,
+        tip=problem.tip,
+        tip_gravity=problem.tip_gravity,
+        scale=problem.scale,
+        rank_deficient=rank_deficient,
+    )
+
+
 def _inputs(arm, pressures, lengths, gravity, tip_wrench, num):
     """The checked inputs of :func:`solve_loaded`: num, gravity (3,), tip wrench (6,) and the
     unloaded twist xi0 (6,) at the pressures or free lengths; ValueError when invalid."""
-    num = int(num)
-    if num < 2:
-        raise ValueError(f"num must be >= 2, got {num}")
-    gravity = _vector(gravity, 3, "gravity")
-    tip = np.zeros(6) if tip_wrench is None else _vector(tip_wrench, 6, "tip_wrench")
-    if (pressures is None) == (lengths is None):
-        raise ValueError("give either pressures or lengths")
-    what = "pressures" if lengths is None else "lengths"
-    given = real_array(pressures if lengths is None else lengths, what)
-    if given.shape != (arm.n_actuators,):
-        raise ValueError(f"{what} must have shape ({arm.n_actuators},), got {given.shape}")
+    num, gravity, tip, given, by_lengths = checked_inputs(arm, pressures, lengths, gravity, tip_wrench, num)
     # ValueError for NaN, or for pressures out of range
-    xi0 = arm.equilibrium_twist(given) if lengths is None else arm.twist_from_lengths(given)
+    xi0 = arm.twist_from_lengths(given) if by_lengths else arm.equilibrium_twist(given)
     return num, gravity, tip, xi0
 
 
@@ -230,22 +292,24 @@ class _Problem:
 
     @classmethod
     def of(cls, arm, xi0, gravity, tip, num) -> _Problem:
+        # Written for a warm solve at 1 kHz: every numpy call here is a sizeable part of it.
         spec = arm.spec
         k_a = spec.muscle.axial_stiffness
         g_force = spec.mass * gravity  # [N], per unit s
         # Wrench scales: forces by k_a L, moments by k_a L^2 (L the unloaded arc length).
-        L = max(float(np.linalg.norm(xi0[:3])), 1e-6)
+        v0, v1, v2 = float(xi0[0]), float(xi0[1]), float(xi0[2])
+        L = max(math.sqrt(v0 * v0 + v1 * v1 + v2 * v2), 1e-6)
         return cls(
-            s=np.linspace(0.0, 1.0, num),
+            s=_nodes(num),
             h=1.0 / (num - 1),
-            xi0=xi0,
-            pinv=arm._A_pinv / k_a,
+            xi0=np.array(xi0, dtype=float),
+            pinv=_pinv_of(arm),
             g_force=g_force,
-            gf=g_force if np.any(g_force) else None,
-            tip=tip,
+            gf=g_force if spec.mass > 0 and (gravity[0] or gravity[1] or gravity[2]) else None,
+            tip=np.array(tip, dtype=float),
             tip_gravity=spec.tip_mass * gravity,
             L=L,
-            scale=k_a * L * np.array([1.0, 1.0, 1.0, L, L, L]),
+            scale=np.array([k_a * L] * 3 + [k_a * L * L] * 3),
         )
 
     @property
@@ -255,6 +319,46 @@ class _Problem:
     def xi_of(self, W):
         """Strains (num, 6) of wrenches (num, 6): the constitutive law."""
         return W @ self.pinv + self.xi0
+
+
+def _nodes(num: int) -> np.ndarray:
+    """linspace(0, 1, num), read-only, made once per num."""
+    s = _NODES.get(num)
+    if s is None:
+        s = _NODES[num] = np.linspace(0.0, 1.0, num)
+        s.setflags(write=False)
+    return s
+
+
+def _pinv_of(arm) -> np.ndarray:
+    """A^+ / k_a (6, 6) [1/N] of a single-section arm, made once per arm (kept with it)."""
+    key = id(arm)
+    hit = _PINV.get(key)
+    if hit is None or hit[0] is not arm:
+        if len(_PINV) > 256:
+            _PINV.clear()
+        hit = _PINV[key] = (arm, arm._A_pinv / arm.spec.muscle.axial_stiffness)
+    return hit[1]
+
+
+def _one_section(num: int):
+    """The constant parts of a single section's chain (base, h, steps, links, link weight),
+    made once per num (the compiled code never writes them)."""
+    parts = _CHAIN_PARTS.get(num)
+    if parts is None:
+        parts = _CHAIN_PARTS[num] = (
+            np.eye(4),
+            np.array([1.0 / (num - 1)]),
+            np.array([num - 1], dtype=np.int64),
+            np.eye(4)[None].copy(),
+            np.zeros((1, 3)),
+        )
+    return parts
+
+
+_CHAIN_PARTS: dict[int, tuple] = {}
+_NODES: dict[int, np.ndarray] = {}
+_PINV: dict[int, tuple] = {}  # id(arm) -> (arm, its A^+ / k_a): the arm kept, so ids are not reused
 
 
 def _first_guess(arm, problem: _Problem, initial_wrench):
@@ -388,18 +492,3 @@ def _failed(problem: _Problem, state: _Iteration, message: str) -> LoadedSolutio
         return LoadedSolution(s, np.full((num, 4, 4), np.nan), nan, nan.copy(), False, message, it)
     _, G, W = state.best
     return LoadedSolution(s, G, problem.xi_of(W), W, False, message, it)
-
-
-def _null_directions(arm) -> np.ndarray:
-    """(6, k) orthonormal twist directions with no stiffness (k = 0 for a full-rank A)."""
-    eigval, eigvec = np.linalg.eigh(arm.A)
-    return eigvec[:, eigval <= 1e-10 * max(eigval.max(), 0.0)]
-
-
-def _vector(x, n: int, what: str) -> np.ndarray:
-    x = real_array(x, what)
-    if x.shape != (n,):
-        raise ValueError(f"{what} must have shape ({n},), got {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError(f"{what} must be finite, got {x}")
-    return x

@@ -414,6 +414,30 @@ def test_matrix_to_quaternion_is_batched_over_leading_axes(rng):
     np.testing.assert_allclose(q, scipy_quaternion(R.reshape(-1, 3, 3)).reshape(3, 5, 4), rtol=0, atol=1e-14)
 
 
+def test_matrix_to_quaternion_of_one_matrix_is_the_batched_one_bit_for_bit(rng):
+    """One (3, 3) matrix takes a scalar path (a tip per set at 1 kHz): the same operations as
+    the batched map, so the same bits, also at half turns and where two components tie."""
+    w = rng.normal(size=(400, 3)) * 2.0
+    half_turns = np.pi * w[:50] / np.linalg.norm(w[:50], axis=1)[:, None]
+    R = np.concatenate(
+        [
+            Rotation.from_rotvec(np.vstack([w, half_turns])).as_matrix(),
+            np.stack(
+                [
+                    np.eye(3),
+                    np.diag([1.0, -1.0, -1.0]),
+                    np.diag([-1.0, 1.0, -1.0]),
+                    np.diag([-1.0, -1.0, 1.0]),
+                ]
+            ),
+        ]
+    )
+    batched = lie.matrix_to_quaternion(R)
+    one_by_one = np.array([lie.matrix_to_quaternion(x) for x in R])
+    assert one_by_one.shape == batched.shape
+    assert np.array_equal(one_by_one.view(np.int64), batched.view(np.int64))
+
+
 def test_a_zero_quaternion_gives_nan_quietly():
     """NaN, as documented, and without a division-by-zero warning (the norm is replaced by
     NaN before the division)."""

@@ -4,7 +4,7 @@ equilibrium a node publishes (equilibrium.ArmEquilibrium) and pressure sweeps (s
 kinds come from ``ArmModel.from_yaml`` / ``from_dict`` / ``from_spec``."""
 
 from .base import Arm, Section
-from .equilibrium import ArmEquilibrium, Equilibrium, arm_equilibrium
+from .equilibrium import ArmEquilibrium, Equilibrium, EquilibriumTracker, arm_equilibrium
 from .multi_section import MultiSectionArmModel, NotForMultiSection
 from .single_section import TWIST_COMPONENTS, ArmModel
 
@@ -14,6 +14,7 @@ __all__ = [
     "ArmEquilibrium",
     "ArmModel",
     "Equilibrium",
+    "EquilibriumTracker",
     "MultiSectionArmModel",
     "NotForMultiSection",
     "Section",

@@ -1,6 +1,7 @@
 """The results of the forward model: :class:`Equilibrium` (the unloaded model, batched) and
 :class:`ArmEquilibrium` (one set of pressures, loaded or not, any number of sections: what
-model_node publishes), and :func:`arm_equilibrium`, the one place that chooses the model.
+model_node publishes), :func:`arm_equilibrium`, the one place that chooses the model, and
+:class:`EquilibriumTracker`, the same for one set after another under fixed loads.
 """
 
 from __future__ import annotations
@@ -17,8 +18,9 @@ from ..errors import MultiSectionError, SolverError
 from ..kinematics.backbone import BackboneShape, backbone_shape
 from ..lie.se3 import matrix_to_quaternion, se3_log_near, so3_exp_quaternion
 from ..statics.loaded import LoadedSolution
+from ..statics.tracker import LoadedTracker
 
-__all__ = ["ArmEquilibrium", "Equilibrium", "arm_equilibrium"]
+__all__ = ["ArmEquilibrium", "Equilibrium", "EquilibriumTracker", "arm_equilibrium"]
 
 
 @dataclass(frozen=True)
@@ -125,33 +127,98 @@ def arm_equilibrium(
     (zero or None), else the loaded statics (single-section arms only: MultiSectionError
     for several), solved on at least ``solver_nodes`` nodes of which ``num`` evenly spaced
     are the poses; ``initial``, an earlier ArmEquilibrium's ``solution`` (e.g. the previous
-    set's), warm-starts it. ValueError for bad pressures; SolverError when the loaded solve fails."""
-    num = int(num)
-    if num < 2:
-        raise ValueError(f"num must be >= 2, got {num}")
-    p = np.array(real_array(pressures, "pressures"), dtype=float)
-    if p.shape != (arm.n_actuators,):
-        raise ValueError(f"pressures must have shape ({arm.n_actuators},) (one set), got {p.shape}")
+    set's), warm-starts it. ValueError for bad pressures; SolverError when the loaded solve fails.
+    For one set after another under the same loads, :class:`EquilibriumTracker` is faster."""
+    num = _checked_num(num)
+    p = _one_set(arm, pressures)
     lengths = arm.free_lengths(p)
     X = arm.section_twists_from_lengths(lengths)
     solution = None
     if _acts(gravity) or _acts(tip_wrench):
-        if arm.n_sections > 1:
-            raise MultiSectionError(
-                f"arm {arm.name!r} has {arm.n_sections} sections: the loaded model covers "
-                "single-section arms only"
-            )
-        # The solver needs ~solver_nodes nodes for its accuracy (30: within ~5 um of the converged
-        # shape on the shipped arms, its scheme being fourth order); num of them, evenly spaced,
-        # are the poses.
-        every = max(1, math.ceil((solver_nodes - 1) / (num - 1)))
+        _refuse_sections(arm)
         solution = arm.solve_loaded(
             p,
             gravity=(0.0, 0.0, 0.0) if gravity is None else gravity,
             tip_wrench=tip_wrench,
-            num=(num - 1) * every + 1,
+            num=_solver_num(num, solver_nodes),
             initial=initial,
         )
+    return _assembled(arm, p, lengths, X, solution, num)
+
+
+class EquilibriumTracker:
+    """:func:`arm_equilibrium` of one set of pressures after another under fixed loads
+    (``gravity`` (3,) [m/s^2], ``tip_wrench`` (6,) [N, N m], None or zero for none), each
+    loaded solve started from the last converged one (a
+    :class:`~cctm_model.statics.tracker.LoadedTracker`, set up once): what model_node computes
+    per set. ``equilibrium(p)`` gives what ``arm_equilibrium(arm, p, ..., initial=last)`` gives;
+    ValueError for bad loads or num, MultiSectionError for loads on several sections."""
+
+    def __init__(self, arm, *, gravity=None, tip_wrench=None, num: int = 20, solver_nodes: int = 30):
+        self.arm = arm
+        self.num = _checked_num(num)
+        self.loaded = _acts(gravity) or _acts(tip_wrench)
+        self._loads = None
+        if self.loaded:
+            _refuse_sections(arm)
+            self._loads = LoadedTracker(
+                arm,
+                gravity=(0.0, 0.0, 0.0) if gravity is None else gravity,
+                tip_wrench=tip_wrench,
+                num=_solver_num(self.num, solver_nodes),
+            )
+
+    def reset(self) -> None:
+        """Forget the last solution (the next loaded solve starts cold)."""
+        if self._loads is not None:
+            self._loads.reset()
+
+    def equilibrium(self, pressures) -> ArmEquilibrium:
+        """The equilibrium at gauge pressures (n,) [Pa]; ValueError for bad pressures,
+        SolverError when the loaded solve fails (the next one then starts cold)."""
+        if self._loads is None:
+            return arm_equilibrium(self.arm, pressures, num=self.num)
+        arm = self.arm
+        p = _one_set(arm, pressures)
+        lengths = arm.free_lengths(p)
+        X = arm.section_twists_from_lengths(lengths)
+        return _assembled(arm, p, lengths, X, self._loads.solve(lengths=lengths), self.num)
+
+
+def _checked_num(num) -> int:
+    num = int(num)
+    if num < 2:
+        raise ValueError(f"num must be >= 2, got {num}")
+    return num
+
+
+def _one_set(arm, pressures) -> np.ndarray:
+    p = np.array(real_array(pressures, "pressures"), dtype=float)
+    if p.shape != (arm.n_actuators,):
+        raise ValueError(f"pressures must have shape ({arm.n_actuators},) (one set), got {p.shape}")
+    return p
+
+
+def _refuse_sections(arm) -> None:
+    if arm.n_sections > 1:
+        raise MultiSectionError(
+            f"arm {arm.name!r} has {arm.n_sections} sections: the loaded model covers "
+            "single-section arms only"
+        )
+
+
+def _solver_num(num: int, solver_nodes: int) -> int:
+    """The nodes of the loaded solve: ``num`` poses evenly among at least ``solver_nodes``
+    (30: within ~5 um of the converged shape on the shipped arms, the scheme being fourth
+    order)."""
+    every = max(1, math.ceil((solver_nodes - 1) / (num - 1)))
+    return (num - 1) * every + 1
+
+
+def _assembled(arm, p, lengths, X, solution, num: int) -> ArmEquilibrium:
+    """The ArmEquilibrium of pressures p with free lengths and section twists X, loaded when
+    ``solution`` (a LoadedSolution) is given; SolverError when it did not converge."""
+    if solution is not None:
         if not solution.converged:
             raise SolverError(f"loaded equilibrium not converged: {solution.message}")
         tip = solution.tip_pose

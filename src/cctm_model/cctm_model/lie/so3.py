@@ -146,11 +146,25 @@ def _quaternion_candidates() -> tuple[np.ndarray, np.ndarray]:
 
 
 _QUAT_MAP, _QUAT_CONST = _quaternion_candidates()
+# The same map as sums of R's entries, term by term in the order of R.ravel() (the order the
+# product above adds them in): (k, j) -> ((index, sign), ...) and its constant, for one matrix.
+_QUAT_TERMS = tuple(
+    tuple(
+        (
+            tuple((i, float(_QUAT_MAP[i, 4 * k + j])) for i in range(9) if _QUAT_MAP[i, 4 * k + j]),
+            float(_QUAT_CONST[4 * k + j]),
+        )
+        for j in range(4)
+    )
+    for k in range(4)
+)
 
 
 def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions [x, y, z, w], w >= 0."""
     R = np.asarray(R, dtype=float)
+    if R.shape == (3, 3):
+        return _one_matrix_to_quaternion(R.ravel().tolist())
     shape = R.shape[:-2]
     flat = R.reshape(-1, 9)
     # Four candidate formulas (one linear map of R's entries); each is well conditioned where
@@ -158,9 +172,32 @@ def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     q = (flat @ _QUAT_MAP + _QUAT_CONST).reshape(-1, 4, 4)
     best = np.argmax(q[:, [0, 1, 2, 3], [0, 1, 2, 3]], axis=-1)
     quat = q[np.arange(q.shape[0]), best]
-    quat /= np.sqrt(np.einsum("ij,ij->i", quat, quat))[:, None]
+    sq = quat * quat
+    # the norm summed in a fixed order, the one-matrix path's, so that both agree bit for bit
+    quat /= np.sqrt((sq[:, 0] + sq[:, 2]) + (sq[:, 1] + sq[:, 3]))[:, None]
     quat *= np.where(quat[:, 3:4] < 0, -1.0, 1.0)
     return quat.reshape(*shape, 4)
+
+
+def _one_matrix_to_quaternion(r: list) -> np.ndarray:
+    """matrix_to_quaternion of one matrix given as its 9 entries (row by row), in Python
+    floats (a tip orientation per set at 1 kHz): the same operations as the batched path."""
+
+    def candidate(k: int, j: int) -> float:
+        terms, const = _QUAT_TERMS[k][j]
+        acc = 0.0
+        for i, sign in terms:
+            acc = acc + r[i] * sign
+        return acc + const
+
+    diagonal = [candidate(k, k) for k in range(4)]
+    k = max(range(4), key=diagonal.__getitem__)  # the first largest, as argmax
+    x, y, z, w = (candidate(k, j) for j in range(4))
+    norm = math.sqrt((x * x + z * z) + (y * y + w * w))
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
+    return np.array([x, y, z, w])
 
 
 def matrix_to_rpy(R: np.ndarray) -> np.ndarray:

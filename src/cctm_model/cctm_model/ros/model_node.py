@@ -29,7 +29,7 @@ from visualization_msgs.msg import MarkerArray
 from cctm_msgs.msg import EquilibriumState
 
 from .. import topics
-from ..arm.equilibrium import ArmEquilibrium
+from ..arm.equilibrium import ArmEquilibrium, EquilibriumTracker
 from ..errors import SolverError
 from ..policy.pressure_set import Level, PressureSet, PressureSetAssembler
 from ..policy.rate_limit import RateLimiter
@@ -236,7 +236,7 @@ class ModelNode(Node):
             self._set_frame_id(changed["frame_id"])
         if "diagnostics_period" in changed:
             self._diag.set_period(changed["diagnostics_period"])
-        if "gravity" in changed or "tip_mass" in changed:
+        if changed.keys() & {"gravity", "tip_mass", "num_samples"}:  # the tracker is set up anew
             self._set_load(
                 changed.get("gravity", self._gravity), changed.get("tip_mass", self._loaded_arm.spec.tip_mass)
             )
@@ -255,7 +255,10 @@ class ModelNode(Node):
         self._loaded_arm = self._arm.with_masses(tip_mass=tip_mass)
         self._solver_failures = 0
         self._solver_message = ""
-        self._last_solution = None  # the warm start of the next loaded solve
+        # set up once per load: each set's loaded solve starts from the previous set's solution
+        self._equilibria = EquilibriumTracker(
+            self._loaded_arm, gravity=self._gravity if self._is_loaded else None, num=self._num_samples
+        )
         if self._is_loaded:
             from ..statics import warm_up  # numba is imported only by a loaded model
 
@@ -333,16 +336,9 @@ class ModelNode(Node):
     def _compute(self, pressure_set: PressureSet) -> None:
         # The core chooses the model (one section or several, loaded or not): arm.equilibrium.
         try:
-            # warm-started from the previous set's solution (a set ~1 ms later is nearby)
-            eq = self._loaded_arm.equilibrium(
-                pressure_set.gauges,
-                gravity=self._gravity if self._is_loaded else None,
-                num=self._num_samples,
-                initial=self._last_solution,
-            )
-            self._last_solution = eq.solution
-        except SolverError as exc:
-            self._last_solution = None
+            # loaded: warm-started from the previous set's solution (a set ~1 ms later is nearby)
+            eq = self._equilibria.equilibrium(pressure_set.gauges)
+        except SolverError as exc:  # the tracker starts the next set cold
             self._solver_failures += 1
             self._solver_message = str(exc).removeprefix("loaded equilibrium not converged: ")
             raise

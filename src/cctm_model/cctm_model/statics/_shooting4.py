@@ -70,7 +70,13 @@ class Shot:
 def kernel():
     """The compiled module :mod:`._rkmk4`, imported at the first loaded solve (importing numba
     takes about half a second, which no process that never solves a load should pay)."""
-    return importlib.import_module("._rkmk4", __package__)
+    global _KERNEL
+    if _KERNEL is None:
+        _KERNEL = importlib.import_module("._rkmk4", __package__)
+    return _KERNEL
+
+
+_KERNEL = None
 
 
 def warm_up() -> None:
@@ -162,12 +168,12 @@ def newton(chain: Chain, W0, tolerance: float, max_iterations: int, J0=None) -> 
     G = np.empty((N, 4, 4))
     W = np.empty((N, 6))
     J = np.empty((6, 6)) if J0 is None else np.array(J0, dtype=float)
-    with np.errstate(all="ignore"):
-        outcome, it, err, W0_best = k.newton(
-            _arg(W0), J, J0 is not None, chain.base, chain.P, chain.xi0, chain.fg, chain.h, chain.steps,
-            chain.links, chain.link_weight, chain.tip, chain.tip_gravity, chain.scale,
-            chain.rank_deficient, tolerance, max_iterations, G, W,
-        )  # fmt: skip
+    # (compiled with error_model="numpy": a division by zero gives inf, no warning to silence)
+    outcome, it, err, W0_best = k.newton(
+        _arg(W0), J, J0 is not None, chain.base, chain.P, chain.xi0, chain.fg, chain.h, chain.steps,
+        chain.links, chain.link_weight, chain.tip, chain.tip_gravity, chain.scale,
+        chain.rank_deficient, tolerance, max_iterations, G, W,
+    )  # fmt: skip
     best = Shot(W0_best, G, W, None, None, err)
     if outcome == k.CONVERGED:
         return best, it, J

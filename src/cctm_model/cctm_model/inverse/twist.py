@@ -277,10 +277,14 @@ class _LoadedTip:
 def _gauss_newton(tip: _LoadedTip, lengths, lo, hi, tolerance: float, max_iterations: int):
     """Bounded Gauss-Newton on the linearised loaded tip from the unloaded answer's
     ``lengths``, each step halved (down to 1/16) until it lowers the cost: the final lengths,
-    base wrench and the number of iterations. SolverError when the loaded equilibrium does
-    not converge at the start or near an iterate."""
+    base wrench and the number of iterations. It stops at a zero cost, when a step no longer
+    moves the lengths (below 1e-9 of their size) or lowers the cost by 1e-11 of it or less
+    (each loaded solve is exact to a 1e-10 relative residual: the cost's last digits are their
+    noise, in which the line search would only halve, a solve per halving; 1e-14 before).
+    SolverError when the loaded equilibrium does not converge at the start or near an iterate."""
     w, xi_d = tip.w, tip.xi_d
-    delta = 1e-6 * max(abs(hi), abs(lo))  # [m] finite-difference step of one length
+    size = max(abs(hi), abs(lo))  # [m]
+    delta = 1e-6 * size  # [m] finite-difference step of one length
     twist, wrench = tip.twist(lengths, None)
     if twist is None:
         raise SolverError(
@@ -294,6 +298,8 @@ def _gauss_newton(tip: _LoadedTip, lengths, lo, hi, tolerance: float, max_iterat
         J = tip.jacobian(lengths, wrench, delta)
         # Gauss-Newton on the linearised tip: the same bounded problem as the unloaded one.
         target = bounded_lstsq(w[:, None] * J, w * (J @ lengths - (twist - xi_d)), lo, hi)
+        if np.abs(target - lengths).max() <= 1e-9 * size:
+            break
         improved = False
         for t_step in (1.0, 0.5, 0.25, 0.125, 0.0625):
             trial = lengths + t_step * (target - lengths)  # inside the box: it is convex
@@ -306,7 +312,7 @@ def _gauss_newton(tip: _LoadedTip, lengths, lo, hi, tolerance: float, max_iterat
             break
         gain = c - c_trial
         lengths, twist, wrench, c = trial, trial_twist, trial_wrench, c_trial
-        if gain <= 1e-14 * (c + (0.01 * tolerance) ** 2):
+        if gain <= 1e-12 * (c + (0.01 * tolerance) ** 2):
             break
     return lengths, wrench, iterations
 

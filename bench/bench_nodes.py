@@ -136,17 +136,23 @@ def time_compute(arm, gauges: np.ndarray) -> list[int]:
     return out
 
 
-def time_loaded(arm, gauges: np.ndarray, gravity) -> list[int]:
-    """Per set [ns]: model_node's loaded computation, arm.equilibrium warm-started from the
-    previous set's solution."""
-    out, previous = [], None
+def time_loaded(arm, gauges: np.ndarray, gravity) -> tuple[list[int], list[int]]:
+    """Per set [ns]: model_node's loaded computation (an EquilibriumTracker, set up once), and
+    arm.equilibrium warm-started from the previous set's solution (what model_node ran before)."""
+    from cctm_model.arm import EquilibriumTracker
+
+    tracker = EquilibriumTracker(arm, gravity=gravity, num=NUM_SAMPLES)
+    tracked, general, previous = [], [], None
     arm.equilibrium(gauges[0], gravity=gravity)  # the compiled solver loaded
-    for p in gauges:
+    for p in gauges:  # interleaved: a busy moment of the machine hits both
         t0 = time.perf_counter_ns()
-        eq = arm.equilibrium(p, gravity=gravity, initial=previous)
-        out.append(time.perf_counter_ns() - t0)
+        tracker.equilibrium(p)
+        t1 = time.perf_counter_ns()
+        eq = arm.equilibrium(p, gravity=gravity, num=NUM_SAMPLES, initial=previous)
+        general.append(time.perf_counter_ns() - t1)
+        tracked.append(t1 - t0)
         previous = eq.solution
-    return out
+    return tracked, general
 
 
 @dataclass
@@ -347,16 +353,18 @@ def send_sets(
     return counted, achieved
 
 
-def print_figures(rate: float, relay: Figures, rows: list[Figures]) -> None:
+def print_figures(rate: float, relay: Figures, rows: list[Figures], target: float = 1.2) -> None:
+    """The table, and each subject against ``target`` x the relay's p50 (1.2 unloaded; 2 with
+    gravity, issue 20) with >= 99 % of the sets answered."""
     print(f"\n{rate:g} sets/s, {relay.sent} sets counted after the warm-up")
     print(f"{'':56s} {'answered':>9s} {'p50 [ms]':>9s} {'p99 [ms]':>9s}")
     for r in [relay, *rows]:
         print(f"{r.label:56s} {r.answered_pct:8.1f}% {r.p50:9.3f} {r.p99:9.3f}")
     for r in rows:
-        met = r.p50 <= 1.2 * relay.p50 and r.answered_pct >= 99
+        met = r.p50 <= target * relay.p50 and r.answered_pct >= 99
         print(
             f"  {r.label}: p50 / relay p50 = {r.p50 / relay.p50:5.2f}x "
-            f"(target <= 1.2x with >= 99 % answered: {'met' if met else 'NOT met'})"
+            f"(target <= {target:g}x with >= 99 % answered: {'met' if met else 'NOT met'})"
         )
 
 
@@ -380,12 +388,15 @@ def run(args) -> int:
         f"p50 {np.median(compute):.1f} us, p99 {np.quantile(compute, 0.99):.1f} us (target <= 50 us)"
     )
     if args.gravity is not None:
-        loaded = np.array(time_loaded(arm, gauges[:1000], args.gravity)) * 1e-3
+        tracked, general = (np.array(t) * 1e-3 for t in time_loaded(arm, gauges[:1000], args.gravity))
         print(
-            f"loaded core compute per set, in-process (arm.equilibrium under gravity {list(args.gravity)}, "
-            f"warm-started from the previous set as model_node does; pressure sets: "
-            f"{'independent draws' if args.walk is None else f'a walk of {args.walk:g} Pa'}): "
-            f"p50 {np.median(loaded):.1f} us, p99 {np.quantile(loaded, 0.99):.1f} us"
+            f"loaded core compute per set, in-process (gravity {list(args.gravity)}, each set warm-started "
+            f"from the previous one; pressure sets: "
+            f"{'independent draws' if args.walk is None else f'a walk of {args.walk:g} Pa'}):\n"
+            f"  EquilibriumTracker (model_node): p50 {np.median(tracked):.1f} us, "
+            f"p99 {np.quantile(tracked, 0.99):.1f} us\n"
+            f"  arm.equilibrium(initial=previous) (before): p50 {np.median(general):.1f} us, "
+            f"p99 {np.quantile(general, 0.99):.1f} us (ratio {np.median(tracked) / np.median(general):.2f})"
         )
     logs = Path(tempfile.mkdtemp(prefix="bench_nodes_"))
     print(f"logs of model_node and the relay: {logs}", file=sys.stderr)
@@ -399,7 +410,7 @@ def run(args) -> int:
             for subject in subjects
             for output in args.outputs
         ]
-        print_figures(rate, relay, rows)
+        print_figures(rate, relay, rows, 1.2 if args.gravity is None else 2.0)
     return 0
 
 

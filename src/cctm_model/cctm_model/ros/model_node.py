@@ -10,7 +10,10 @@ pose) follow at most at ``visualization_rate`` with the latest set, as viewers n
 latched (reliable, transient local, depth 1), so a viewer that joins late gets the last shape
 at once. Every output is stamped with the newest input stamp used and is in ``frame_id``
 (default ``<ns>/arm_base``, topics.arm_base_frame). Bad inputs are reported on
-/diagnostics and nothing computed from them is published.
+/diagnostics and nothing computed from them is published. With a non-zero ``gravity`` the
+equilibrium is the loaded one (cctm_model.arm.EquilibriumTracker: set up once per load, each
+set's solve started from the previous set's; it keeps up with 1 kHz, bench/RESULTS.md); a set
+whose loaded solve fails is not published, and the diagnostics count it.
 
 (Over 400 lines: one node's parameters, their checks on set, its outputs and its diagnostics;
 the model is the core's.)

@@ -1,13 +1,28 @@
 """Soak of the live suite (a benchmark, not a test): figures, no pass/fail.
 
     make soak [MINUTES=10]
-    source env.sh && python bench/soak.py [--minutes 10] [--arm config/arms/helical_50mm.yaml] [--no-record]
+    source env.sh && python bench/soak.py [--minutes 10] [--arm config/arms/helical_50mm.yaml]
+        [--no-record] [--record-busy]
 
-Brings the suite up with `bringup` (config/sim_realistic.yaml, with regulator_sim at 1 kHz: the
-three regulators publish 3 x 1000 pressures/s into model_node) on this shell's ROS_DOMAIN_ID
-(discovery on loopback) and keeps it busy for ``--minutes``: setpoints move slowly through the
-muscles' range (10 Hz, each muscle its own period), so model_node computes a new shape for
-every set and inverse_node, camera_sim and fit_node run as they would. Meanwhile it
+Before it starts anything it checks whether the machine is quiet: it reads the load average
+(os.getloadavg()) and, over a QUIET_PROBE s probe, the busy share of all CPUs from /proc/stat
+(user, nice, system, irq, softirq and steal time of every process but this one, which sleeps
+meanwhile, over all time). The rule (machine_was_quiet): quiet if the 1-minute load average is
+below LOAD_PER_CPU = 0.25 per CPU and the probe's busy share below BUSY_SHARE = 10 % of all
+CPUs; on this 2-core machine load1 < 0.5 and at most a fifth of one core busy. Why these: the
+suite at 1 kHz wants more than a core by itself (the CPU table below), so anything else that
+runs takes its time from the suite; an idle machine sits at a load of 0.0-0.2 and a few % busy,
+while one other single-threaded job (a pytest, a colcon build) alone brings load1 to about 1
+and the busy share to half a core (25 % of 2 CPUs). The thresholds lie between the two, so any
+other job makes the run "busy". The load average reacts slowly (a 1-minute exponential average)
+and the probe sees only 3 s, so the rule needs both.
+
+Then it brings the suite up with `bringup` (config/sim_realistic.yaml, with regulator_sim at
+1 kHz: the three regulators publish 3 x 1000 pressures/s into model_node) on this shell's
+ROS_DOMAIN_ID (discovery on loopback) and keeps it busy for ``--minutes``: setpoints move
+slowly through the muscles' range (10 Hz, each muscle its own period), so model_node computes a
+new shape for every set and inverse_node, camera_sim and fit_node run as they would. Meanwhile
+it
 
 - samples the resident memory (VmRSS, /proc/<pid>/status) of bringup and of every node
   process every 10 s;
@@ -15,11 +30,19 @@ every set and inverse_node, camera_sim and fit_node run as they would. Meanwhile
   stamp model_node used; regulator_sim stamps its ticks with the same clock), in the first
   and in the last minute, and counts the twists received there and regulator_sim's ticks
   (the pressures of the first muscle): on a busy machine regulator_sim does not reach
-  1 kHz, and twists / ticks is the share of sets model_node answered.
+  1 kHz, and twists / ticks is the share of sets model_node answered;
+- reads the CPU time (utime + stime, /proc/<pid>/stat, all threads) of bringup and of every
+  node process at the start and at the end of the last minute: the CPU table gives each
+  one's share of one core over that window (0.43 = 43 % of a core), the suite's total in
+  cores, this process's (it receives every twist and pressure of the first muscle) and the
+  rest of the machine's (from /proc/stat: how much other work competed with the suite).
 
-At the end it stops bringup as Ctrl-C would, prints a table and appends the figures to
-bench/RESULTS.md (``--no-record``: print only). What it shows is whether memory grows and
-latency drifts over a long run; the figures depend on what else the machine is doing.
+At the end it stops bringup as Ctrl-C would, prints the tables and appends them to
+bench/RESULTS.md, but only if the machine was quiet before the start: a busy machine's run is
+appended only with ``--record-busy``, its heading saying "(busy machine: load average X before
+the start)". ``--no-record``: print only. It always says on stdout whether and why it appended.
+What it shows is whether memory grows and latency drifts over a long run, and what the suite
+costs in CPU; the figures depend on what else the machine is doing.
 """
 
 from __future__ import annotations
@@ -49,6 +72,114 @@ RATE = 1000.0  # [Hz] regulator_sim, hence pressure sets into model_node
 RSS_PERIOD = 10.0  # [s]
 WINDOW = 60.0  # [s] the first and the last minute
 SETPOINT_RATE = 10.0  # [Hz]
+QUIET_PROBE = 3.0  # [s] the busy share of the CPUs is measured over this before the start
+LOAD_PER_CPU = 0.25  # quiet: the 1-minute load average below this per CPU ...
+BUSY_SHARE = 0.10  # ... and the probe's busy share below this of all CPUs (see the docstring)
+
+
+def machine_was_quiet(load1: float, busy_share: float, cpus: int) -> tuple[bool, str]:
+    """(quiet, why): the rule of the docstring. ``load1``: the 1-minute load average before the
+    start; ``busy_share``: the busy share of all ``cpus`` over the probe (0.25 = a quarter of
+    their time). ``why`` names the figures and, when busy, each threshold that was not met."""
+    max_load = LOAD_PER_CPU * cpus
+    figures = (
+        f"load average {load1:.2f} (quiet below {max_load:.2f}: {LOAD_PER_CPU:g} per CPU x {cpus}), "
+        f"CPUs {100 * busy_share:.0f} % busy over the probe (quiet below {100 * BUSY_SHARE:.0f} %)"
+    )
+    failed = []
+    if not load1 < max_load:
+        failed.append("the load average")
+    if not busy_share < BUSY_SHARE:
+        failed.append("the busy share")
+    if failed:
+        return False, f"busy: {' and '.join(failed)} too high; {figures}"
+    return True, f"quiet: {figures}"
+
+
+def parse_cpu_stat(text: str) -> tuple[int, int]:
+    """(busy, total) clock ticks of all CPUs from the text of /proc/stat (its "cpu" line). Busy:
+    user, nice, system, irq, softirq and steal (time the hypervisor gave to someone else is lost
+    to the suite too); total adds idle and iowait. guest and guest_nice are already in user."""
+    for line in text.splitlines():
+        fields = line.split()
+        if fields and fields[0] == "cpu":
+            user, nice, system, idle, iowait, irq, softirq, steal = (int(x) for x in fields[1:9])
+            busy = user + nice + system + irq + softirq + steal
+            return busy, busy + idle + iowait
+    raise ValueError('no "cpu" line in /proc/stat')
+
+
+def busy_share(before: tuple[int, int], after: tuple[int, int], own_ticks: int = 0) -> float:
+    """The busy share of all CPUs between two parse_cpu_stat snapshots, less ``own_ticks`` (this
+    process's CPU time over the same interval), in [0, 1]."""
+    total = after[1] - before[1]
+    if total <= 0:
+        return 0.0
+    return min(1.0, max(0.0, (after[0] - before[0] - own_ticks) / total))
+
+
+def parse_pid_ticks(text: str) -> int:
+    """utime + stime [clock ticks] from the text of /proc/<pid>/stat (all the process's threads;
+    the command name in parentheses may hold spaces, hence the split after the last ")")."""
+    rest = text.rpartition(")")[2].split()  # rest[0] is field 3, the state
+    return int(rest[11]) + int(rest[12])  # fields 14 and 15
+
+
+def cpu_ticks(pid: int | str) -> int | None:
+    try:
+        return parse_pid_ticks(Path(f"/proc/{pid}/stat").read_text())
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def cpu_snapshot(procs: dict[str, int]) -> tuple[float, dict[str, int | None], int | None, tuple[int, int]]:
+    """(monotonic time, {name: ticks} of ``procs``, this process's ticks, /proc/stat's (busy, total))."""
+    return (
+        time.monotonic(),
+        {name: cpu_ticks(pid) for name, pid in procs.items()},
+        cpu_ticks("self"),
+        parse_cpu_stat(Path("/proc/stat").read_text()),
+    )
+
+
+def cpu_shares(
+    start: dict[str, int | None], end: dict[str, int | None], seconds: float, clk_tck: int
+) -> dict[str, float | None]:
+    """{name: share of one core} over ``seconds`` between two {name: ticks} snapshots (None for a
+    process missing from either: it had ended)."""
+    out: dict[str, float | None] = {}
+    for name, t0 in start.items():
+        t1 = end.get(name)
+        out[name] = None if t0 is None or t1 is None or seconds <= 0 else (t1 - t0) / clk_tck / seconds
+    return out
+
+
+def cpu_table(shares: dict[str, float | None], own: float | None, rest: float | None) -> list[str]:
+    """Markdown rows: each process's share of one core, the suite's total in cores, this process's
+    and the rest of the machine's (None: not measured)."""
+    fmt = lambda x: "ended" if x is None else f"{x:.2f}"
+    rows = ["| process | CPU over the last minute [cores] |", "|---|---|"]
+    rows += [f"| {name} | {fmt(share)} |" for name, share in shares.items()]
+    rows.append(f"| **suite total** | **{sum(x for x in shares.values() if x is not None):.2f}** |")
+    rows.append(f"| soak (this process) | {fmt(own)} |")
+    rows.append(f"| rest of the machine | {fmt(rest)} |")
+    return rows
+
+
+def record_decision(record: bool, record_busy: bool, quiet: bool, why: str) -> tuple[bool, str]:
+    """(append to RESULTS.md, the sentence that says so and why)."""
+    if not record:
+        return False, f"not appended to bench/RESULTS.md: --no-record (the machine was {why})"
+    if quiet:
+        return True, f"appended to bench/RESULTS.md: the machine was {why}"
+    if record_busy:
+        return True, f"appended to bench/RESULTS.md as a busy machine's run (--record-busy): {why}"
+    return False, f"not appended to bench/RESULTS.md: the machine was {why}; --record-busy appends it anyway"
+
+
+def heading(when: str, arm_name: str, minutes: float, quiet: bool, load1: float) -> str:
+    busy = "" if quiet else f" (busy machine: load average {load1:.2f} before the start)"
+    return f"### {when}: {arm_name}, {minutes:g} min, regulator_sim at {RATE:g} Hz{busy}"
 
 
 def soak_params(tmp: Path, arm: Path) -> Path:
@@ -134,7 +265,37 @@ def figures(latencies: list[int]) -> tuple[float, float, float]:
     return len(lat) / WINDOW, float(np.median(lat)), float(np.quantile(lat, 0.99))
 
 
+class Quiet:
+    """The quiet check before the start: load average, the probe's busy share, the verdict."""
+
+    def __init__(self, load: tuple[float, float, float], busy: float, cpus: int):
+        self.load, self.busy, self.cpus = load, busy, cpus
+        self.quiet, self.why = machine_was_quiet(load[0], busy, cpus)
+
+    def line(self) -> str:
+        l1, l5, l15 = self.load
+        return (
+            f"Before the start: load average {l1:.2f} / {l5:.2f} / {l15:.2f} (1 / 5 / 15 min), "
+            f"the CPUs {100 * self.busy:.0f} % busy over a {QUIET_PROBE:g} s probe (other processes): "
+            f"{'quiet' if self.quiet else 'busy'} by the rule of bench/soak.py (load average below "
+            f"{LOAD_PER_CPU:g} per CPU, busy share below {100 * BUSY_SHARE:.0f} %)."
+        )
+
+
+def probe_quiet(seconds: float = QUIET_PROBE) -> Quiet:
+    """Measure, with nothing started yet, the load average and the busy share of all CPUs over
+    ``seconds`` (this process sleeps meanwhile; its own ticks are subtracted anyway)."""
+    load = os.getloadavg()
+    before, own0 = parse_cpu_stat(Path("/proc/stat").read_text()), cpu_ticks("self") or 0
+    time.sleep(seconds)
+    after, own1 = parse_cpu_stat(Path("/proc/stat").read_text()), cpu_ticks("self") or 0
+    return Quiet(load, busy_share(before, after, own1 - own0), os.cpu_count() or 1)
+
+
 def run(args) -> int:
+    quiet = probe_quiet()
+    print(f"soak: {quiet.why}", flush=True)
+
     import rclpy
     from rclpy.experimental import EventsExecutor
 
@@ -166,6 +327,7 @@ def run(args) -> int:
     context = rclpy.Context()
     node = None
     rss: dict[str, list[tuple[float, int]]] = {}
+    cpu: list = []  # the cpu_snapshot at the start and at the end of the last minute
     try:
         if not wait_until_up(proc, lines):
             return 1
@@ -177,7 +339,7 @@ def run(args) -> int:
         t0 = time.time_ns()
         twists = Twists(t0, t0 + int(seconds * 1e9))
         drive(node, arm, twists, t0_mono)
-        if not sample(executor, proc, lines, twists, rss, t0_mono, args.minutes):
+        if not sample(executor, proc, lines, twists, rss, cpu, t0_mono, args.minutes):
             return 1
     finally:
         if node is not None:
@@ -187,11 +349,12 @@ def run(args) -> int:
     stopped = next(
         (line.strip() for line in lines if "stopped (" in line), f"bringup exit code {proc.returncode}"
     )
-    report = format_report(arm.name, args.minutes, rss, twists, stopped)
+    report = format_report(arm.name, args.minutes, rss, twists, cpu, quiet, stopped)
     print(report)
-    if args.record:
+    append, why = record_decision(args.record, args.record_busy, quiet.quiet, quiet.why)
+    if append:
         record(report)
-        print(f"soak: appended to {ROOT / 'bench' / 'RESULTS.md'}")
+    print(f"soak: {why}", flush=True)
     return 0
 
 
@@ -236,14 +399,24 @@ def drive(node, arm, twists: Twists, t0_mono: float) -> None:
 
 
 def sample(
-    executor, proc: subprocess.Popen, lines: list[str], twists: Twists, rss, t0_mono: float, minutes: float
+    executor,
+    proc: subprocess.Popen,
+    lines: list[str],
+    twists: Twists,
+    rss,
+    cpu: list,
+    t0_mono: float,
+    minutes: float,
 ):
     """Spin until ``minutes`` have passed since t0_mono, sampling the processes' RSS into
-    ``rss`` every RSS_PERIOD; -> False if bringup ended early (it says what it printed)."""
+    ``rss`` every RSS_PERIOD and their CPU time into ``cpu`` at the start and the end of the
+    last minute; -> False if bringup ended early (it says what it printed)."""
     procs = node_processes(proc.pid)
     next_rss = time.monotonic()
     end = t0_mono + minutes * 60.0
     while (now := time.monotonic()) < end:
+        if not cpu and now >= end - WINDOW:
+            cpu.append(cpu_snapshot(procs))
         if proc.poll() is not None:
             print("soak: bringup ended early:\n" + "".join(lines), file=sys.stderr)
             return False
@@ -260,6 +433,7 @@ def sample(
                 flush=True,
             )
         executor.spin_once(timeout_sec=0.1)
+    cpu.append(cpu_snapshot(procs))
     print(file=sys.stderr)
     return True
 
@@ -280,11 +454,15 @@ def rss_at(samples: list[tuple[float, int]], t: float) -> int:
     return next((kib for ts, kib in samples if ts >= t), samples[-1][1])
 
 
-def format_report(arm_name: str, minutes: float, rss, twists: Twists, stopped: str) -> str:
+def format_report(
+    arm_name: str, minutes: float, rss, twists: Twists, cpu: list, quiet: Quiet, stopped: str
+) -> str:
     when = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
     load = os.getloadavg()
     out = [
-        f"### {when}: {arm_name}, {minutes:g} min, regulator_sim at {RATE:g} Hz",
+        heading(when, arm_name, minutes, quiet.quiet, quiet.load[0]),
+        "",
+        quiet.line(),
         "",
         f"{platform.node()}, {os.cpu_count()} CPUs, load average at the end "
         f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min); {stopped}.",
@@ -303,6 +481,15 @@ def format_report(arm_name: str, minutes: float, rss, twists: Twists, stopped: s
     ):
         rate, p50, p99 = figures(lat)
         out.append(f"| {label} | {ticks / WINDOW:.0f} | {rate:.0f} | {p50:.3f} | {p99:.3f} |")
+    if len(cpu) == 2:
+        (t0, procs0, own0, stat0), (t1, procs1, own1, stat1) = cpu
+        seconds, clk = t1 - t0, os.sysconf("SC_CLK_TCK")
+        shares = cpu_shares(procs0, procs1, seconds, clk)
+        own = cpu_shares({"": own0}, {"": own1}, seconds, clk)[""]
+        machine = (stat1[0] - stat0[0]) / clk / seconds  # [cores] busy, every process
+        rest = machine - sum(x for x in shares.values() if x is not None) - (own or 0.0)
+        out += ["", f"CPU time over the last {seconds:.0f} s (utime + stime; 1.00 = one core):", ""]
+        out += cpu_table(shares, own, max(0.0, rest))
     return "\n".join(out) + "\n"
 
 
@@ -330,6 +517,11 @@ def main() -> int:
         dest="record",
         action="store_false",
         help="print only; do not append to bench/RESULTS.md",
+    )
+    ap.add_argument(
+        "--record-busy",
+        action="store_true",
+        help="append to bench/RESULTS.md even if the machine was busy before the start (the heading says so)",
     )
     args = ap.parse_args()
     if not args.minutes * 60.0 >= 2 * WINDOW:

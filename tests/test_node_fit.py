@@ -20,7 +20,7 @@ from cctm_msgs.msg import EquilibriumState, TagObservations
 ARM_FILE = ARMS / "helical_50mm.yaml"
 STARTUP = 60.0
 WAIT = 30.0
-ERROR = 2
+OK, WARN, ERROR = 0, 1, 2
 
 # The camera 0.6 m in front of the arm, looking back at it (camera frame -> arm base frame).
 CAMERA_IN_BASE = np.eye(4)
@@ -138,6 +138,67 @@ def test_without_the_base_tag_nothing_is_published_and_diagnostics_say_why(ros, 
     np.testing.assert_allclose(twist_from_msg(tw.twist), xi_true, rtol=0, atol=1e-8)
     (res,) = probe.set_parameters("fit_node", {"camera_to_base": [1.0, 2.0, 3.0, 0.0, 0.0, 90.0]})
     assert not res.successful and "degrees" in res.reason
+    assert procs.stop(proc) == 0
+
+
+def test_a_camera_that_stops_turns_the_status_warn_then_error_and_ok_when_it_resumes(
+    ros, helical_arm, xi_true
+):
+    procs, probe = ros
+    proc = start_fit(procs, {"measurement_timeout": 0.3, "diagnostics_period": 0.2})
+    twists = probe.collect(TwistStamped, "measured/twist")
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    pub = probe.publisher(TagObservations, "camera/tags")
+
+    def fit_statuses(since=0):
+        return [s for arr in list(diags)[since:] for s in arr.status if s.name == "fit_node: fit"]
+
+    def seen(level, text, since=0):
+        """A fit status of ``level`` whose message holds ``text``, received after ``since``."""
+        return next((s for s in fit_statuses(since) if s.level[0] == level and text in s.message), None)
+
+    def latest(level, text=""):
+        got = fit_statuses()
+        return got[-1] if got and got[-1].level[0] == level and text in got[-1].message else None
+
+    # No capture yet: a WARN from the start, which names the timeout once it has passed.
+    text = "s since start, measurement_timeout 0.3 s)"
+    wait_until(lambda: seen(WARN, text), STARTUP, "WARN no capture yet past the timeout")
+    assert seen(WARN, text).message.startswith("no capture yet (")
+    wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "fit_node subscription")
+    send_until_answered(pub, twists, lambda st: capture(helical_arm, xi_true, stamp_ns=st))
+
+    def send_and_ok() -> bool:
+        pub.publish(capture(helical_arm, xi_true))
+        return latest(OK, "fitted") is not None
+
+    # A few captures 0.05 s apart (well inside the timeout): OK.
+    wait_until(send_and_ok, WAIT, "OK while captures come", interval=0.05)
+    # The camera stops: WARN after a timeout, ERROR after three, with the last fit's message too.
+    stopped = len(diags)
+    warn = wait_until(lambda: seen(WARN, "no capture for", stopped), WAIT, "WARN no capture for")
+    assert "(measurement_timeout 0.3 s)" in warn.message and "last capture: fitted" in warn.message
+    error = wait_until(lambda: seen(ERROR, "no capture for", stopped), WAIT, "ERROR no capture for")
+    assert "last capture: fitted" in error.message
+    values = {kv.key: kv.value for kv in error.values}
+    assert float(values["last capture age [s]"]) > 0.9 and values["measurement_timeout [s]"] == "0.3"
+
+    # At runtime: 0 turns the watch off (the last fit's OK), a timeout again judges the age reached.
+    (res,) = probe.set_parameters("fit_node", {"measurement_timeout": 0.0})
+    assert res.successful, res.reason
+    wait_until(lambda: latest(OK, "fitted"), WAIT, "OK with the watch off")
+    (res,) = probe.set_parameters("fit_node", {"measurement_timeout": -1.0})
+    assert not res.successful
+    (res,) = probe.set_parameters("fit_node", {"measurement_timeout": 0.3})
+    assert res.successful, res.reason
+    wait_until(lambda: latest(ERROR, "no capture for"), WAIT, "ERROR with the watch back on")
+
+    # The camera resumes: OK again.
+    wait_until(send_and_ok, WAIT, "OK once captures resume", interval=0.05)
+    log = procs.log_of(proc)
+    # Each change of level is logged once, not at every check: WARN, ERROR, and ERROR again.
+    assert 2 <= log.count("no capture for") <= 3, log
+    assert "captures again" in log and "Traceback" not in log, log
     assert procs.stop(proc) == 0
 
 

@@ -1,6 +1,12 @@
 """Node policy, pure classes beside the core: assembling pressure sets (pressure_set),
-setpoint ramps (setpoint_ramp), rate limits (rate_limit)."""
+setpoint ramps (setpoint_ramp), rate limits (rate_limit), whether captures still arrive
+(capture_watch)."""
 
+from .capture_watch import (
+    CaptureCheck,
+    CaptureWatch,
+    check_timeout,
+)
 from .pressure_set import (
     InputCheck,
     Level,
@@ -18,6 +24,8 @@ from .setpoint_ramp import (
 )
 
 __all__ = [
+    "CaptureCheck",
+    "CaptureWatch",
     "InputCheck",
     "Level",
     "PressureSet",
@@ -27,4 +35,5 @@ __all__ = [
     "Transition",
     "check_limits",
     "check_rate",
+    "check_timeout",
 ]

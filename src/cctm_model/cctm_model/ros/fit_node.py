@@ -11,6 +11,14 @@ and /diagnostics: tags seen, RMS residual, outliers.
 Poses in ``base_frame_id`` (default ``<ns>/arm_base``) are fitted as they are; any other frame
 is mapped to the arm base by ``camera_to_base`` when it is set (a calibrated extrinsic), else
 by the layout's base tag.
+
+``measurement_timeout`` [s] watches that captures keep coming (the rules are
+cctm_model.policy.capture_watch's): every capture received counts, fitted or not. When none
+has come for one timeout the status turns WARN ("no capture for X s"), after 3 timeouts
+ERROR, and OK again with the next capture; before the first capture it is a WARN "no capture
+yet" (from the start, and naming the timeout once it has passed). Each change of that level
+is logged once. The one status, ``fit``, carries the worse of the last capture's outcome and
+the watch, with both messages; 0 turns the watch off.
 """
 
 from __future__ import annotations
@@ -27,10 +35,12 @@ from .. import topics
 from ..arm.equilibrium import ArmEquilibrium
 from ..estimation.tag_fit import FitError
 from ..lie.se3 import pose_from_xyz_rpy
+from ..policy.capture_watch import CaptureWatch, check_timeout
+from ..policy.pressure_set import Level
 from . import diagnostics as diag
 from . import params
 from .convert import fill_equilibrium_state, matrix_from_pose, poses_from_matrices, twist_to_msg
-from .runtime import StartupError, run_node
+from .runtime import StartupError, run_node, set_timer_rate
 
 
 class FitNode(Node):
@@ -77,10 +87,19 @@ class FitNode(Node):
             "[m] RMS tag residual above which the fit is reported as a WARN.",
             range_=(0.0, 10.0),
         )
+        timeout = params.declare(
+            self,
+            "measurement_timeout",
+            1.0,
+            "[s] no capture for this long: WARN on /diagnostics, for 3 times as long: ERROR (a camera that "
+            "stopped); 0 = not watched.",
+            range_=(0.0, 3600.0),
+        )
         diag_period = params.declare_diagnostics_period(self)
         validators = {
             "camera_to_base": lambda v: params.reason(pose_from_xyz_rpy, v) if len(v) else None,
             "base_frame_id": topics.frame_id_problem,
+            "measurement_timeout": lambda v: params.reason(check_timeout, v),
         }
         params.check_values(self, validators)
         self._extrinsic = pose_from_xyz_rpy(extrinsic) if len(extrinsic) else None
@@ -89,13 +108,18 @@ class FitNode(Node):
         self._xi[0] = float(np.mean(arm.contraction.length_range))
         self._fits = self._failures = 0
         self._outcome = (diag.WARN, "no capture yet", {})
+        self._watch = CaptureWatch(timeout, self._now_ns())
+        self._watch_level = Level.OK  # the level last logged
         self._pub_twist = self.create_publisher(TwistStamped, topics.MEASURED_TWIST, 10)
         self._pub_state = self.create_publisher(EquilibriumState, topics.MEASURED_STATE, 10)
         self._pub_backbone = self.create_publisher(PoseArray, topics.MEASURED_BACKBONE, 10)
         self._sub = self.create_subscription(TagObservations, topics.CAMERA_TAGS, self._on_tags, 10)
         self._diag = diag.DiagnosticsPublisher(self, diag_period, self._statuses, arm.name)
+        self._watch_timer = self.create_timer(self._watch_period(timeout), self._report)
+        if timeout == 0:
+            self._watch_timer.cancel()
         params.install_validators(self, validators, self._on_params)
-        self._diag.update(self._outcome[0])
+        self._report()
         self.get_logger().info(
             f"fitting {len(arm.tags.ids)} tags of arm {arm.name!r} on {self._sub.topic_name}; "
             + (
@@ -122,10 +146,16 @@ class FitNode(Node):
                 setattr(self, attr, changed[name])
         if "diagnostics_period" in changed:
             self._diag.set_period(changed["diagnostics_period"])
+        if "measurement_timeout" in changed:
+            timeout = changed["measurement_timeout"]
+            self._watch.timeout = timeout
+            set_timer_rate(self._watch_timer, 1.0 / self._watch_period(timeout) if timeout > 0 else 0.0)
+            self._report()
 
     # --- fitting -------------------------------------------------------------------------
 
     def _on_tags(self, msg: TagObservations) -> None:
+        self._watch.captured(self._now_ns())  # the camera is alive, whatever the fit makes of it
         ids = [int(i) for i in msg.tag_ids]
         if len(ids) != len(msg.poses):
             self._fail(f"malformed capture: {len(ids)} tag ids but {len(msg.poses)} poses")
@@ -179,7 +209,35 @@ class FitNode(Node):
 
     def _record(self, level: int, message: str, values: dict) -> None:
         self._outcome = (level, message, values)
-        self._diag.update(level)
+        self._report()
+
+    # --- the capture watch -----------------------------------------------------------------
+
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    @staticmethod
+    def _watch_period(timeout: float) -> float:
+        return min(0.25, max(0.005, timeout / 4))
+
+    def _report(self) -> None:
+        """Log a change of the watch's level once; send /diagnostics when a level changed."""
+        check = self._watch.check(self._now_ns())
+        if check.level is not self._watch_level:
+            logger = self.get_logger()
+            # One call site per severity: rclpy refuses a call site whose severity changes.
+            if check.level is Level.OK:
+                if not (self._watch.enabled and self._watch.captures):
+                    logger.info(check.message)
+                else:
+                    again = "first capture" if self._watch.captures == 1 else "captures again"
+                    logger.info(f"{again}: {check.message}")
+            elif check.level is Level.WARN:
+                logger.warning(check.message)
+            else:
+                logger.error(check.message)
+            self._watch_level = check.level
+        self._diag.update((self._outcome[0], check.level))
 
     def _publish(self, stamp, fit) -> None:
         eq = ArmEquilibrium.of_twist(self._arm, self._xi, self._num_samples)
@@ -198,7 +256,17 @@ class FitNode(Node):
 
     def _statuses(self) -> list:
         level, message, values = self._outcome
-        return [self._diag.status("fit", level, message, dict(values))]
+        values = dict(values)
+        check = self._watch.check(self._now_ns())
+        if self._watch.enabled:
+            age = f"{check.age:.2f}" if self._watch.captures else f"none yet ({check.age:.2f} s since start)"
+            values["last capture age [s]"] = age
+        values["measurement_timeout [s]"] = f"{self._watch.timeout:g}" if self._watch.enabled else "off"
+        if check.level > Level.OK:
+            # The worse level wins; the watch's message first, the last capture's after it.
+            message = f"{check.message}; last capture: {message}" if self._watch.captures else check.message
+            level = max(level, int(check.level))
+        return [self._diag.status("fit", level, message, values)]
 
 
 def main(args=None) -> int:

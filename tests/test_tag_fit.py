@@ -1161,8 +1161,10 @@ def test_the_covariance_needs_residuals_beyond_the_rank():
     """dof = residuals - rank(J): two tags with s > 0 give 6 residuals for 6 unknowns, dof 0,
     and a covariance of NaN (6, 6) without dividing by zero; a straight backbone's wx is
     blind (rank 5), so the same two tags leave dof 1 and a finite covariance (0 here: the
-    capture is met exactly)."""
-    arm = arm_with_tags([0.5, 1.0])
+    capture is met exactly). (Tags at 0.5 and 1.0 would not do: this capture's fit there lands
+    where the positions are blind to one direction, rank 5, which the exact Jacobian shows
+    and central differences hid in their 1e-12 noise.)"""
+    arm = arm_with_tags([0.6, 1.0])
     bent = np.array([0.4, 0.0, 0.0, 0.2, -0.5, 0.9])
     rng = np.random.default_rng(50)
     ids, poses = noisy_capture(arm, bent, rng, position=0.001)

@@ -1,6 +1,6 @@
-"""Estimation from measurements: twists from tag poses (tag_fit) or backbone points
-(backbone_fit), the camera->base transform (extrinsic), a muscle's contraction from bench
-data (muscle)."""
+"""Estimation from measurements: twists from tag poses (tag_fit; capture after capture,
+tracking) or backbone points (backbone_fit), the camera->base transform (extrinsic), a
+muscle's contraction from bench data (muscle)."""
 
 from .backbone_fit import fit_twist_to_positions
 from .extrinsic import BaseTransformEstimate, estimate_base_transform
@@ -24,6 +24,7 @@ from .tag_fit import (
     tag_mounts,
     tag_poses,
 )
+from .tracking import TagTracker
 
 __all__ = [
     "BaseTransformEstimate",
@@ -36,6 +37,7 @@ __all__ = [
     "MUSCLE_TEMPLATE",
     "PRESSURE_UNITS",
     "TagFit",
+    "TagTracker",
     "UnknownTagWarning",
     "estimate_base_transform",
     "fit_free_contraction",

@@ -39,13 +39,23 @@ from scipy.optimize import least_squares
 from ..config import TagLayout
 from ..errors import FitError, UnknownTagWarning
 from ..kinematics.backbone import backbone_poses
-from ..lie.se3 import se3_inverse, se3_log_near, so3_log
+from ..lie.se3 import (
+    se3_inverse,
+    se3_log_near,
+    se3_right_jacobian,
+    skew,
+    so3_log,
+    so3_right_jacobian_inverse,
+)
 from .backbone_fit import fit_twist_to_positions
 
 __all__ = [
     "DEFAULT_ROTATION_WEIGHT",
     "DEFAULT_LOSS_SCALE",
     "DEFAULT_OUTLIER_THRESHOLD",
+    "DEFAULT_TRACK_JUMP",
+    "DEFAULT_TRACK_OUTLIERS",
+    "DEFAULT_TRACK_RMS",
     "FitError",
     "UnknownTagWarning",
     "TagFit",
@@ -65,6 +75,16 @@ DEFAULT_LOSS_SCALE = 0.01
 #: [m] a tag whose position residual exceeds this after the robust fit is an outlier
 #: (5 sigma of a 1 cm per-axis noise; a norm of 3 such axes exceeds it with p ~ 1e-5).
 DEFAULT_OUTLIER_THRESHOLD = 0.05
+#: [m] a tracking fit with a larger RMS hands the capture to the full search (three times the
+#: loss scale: the tag noise of a good capture stays well below it).
+DEFAULT_TRACK_RMS = 0.03
+#: tags a tracking fit may reject as outliers and still answer (more: an outlier burst,
+#: which the full search, with its several starts, handles).
+DEFAULT_TRACK_OUTLIERS = 1
+#: [m] the farthest a tracking fit may move a fitted tag from where the previous twist puts
+#: it (further: the arm jumped, or captures were lost; the twist itself is a poor measure,
+#: with 1 cm tag noise it scatters by tenths of a radian per unit s from capture to capture).
+DEFAULT_TRACK_JUMP = 0.1
 
 
 class _Arm(Protocol):
@@ -139,6 +159,8 @@ class TagFit:
     exact). outliers: ids rejected by
     the robust fit. used: ids of the tags that entered the final fit. blind_directions:
     (b, 6) unit twist directions the tags did not see, left at the start's values.
+    tracked: the tracking fit from the previous twist answered (``fit_tags(track=True)``);
+    note: why the full search ran instead ("" when it was not asked to track).
     """
 
     twist: np.ndarray
@@ -150,6 +172,8 @@ class TagFit:
     outliers: tuple[int, ...]
     used: tuple[int, ...]
     blind_directions: np.ndarray
+    tracked: bool = False
+    note: str = ""
 
 
 def _check_poses(poses, k: int, what: str) -> np.ndarray:
@@ -225,6 +249,11 @@ class _Problem:
             r = r[..., mask, :]
         return r.reshape(r.shape[:-2] + (-1,))
 
+    def tag_positions(self, xi, mask) -> np.ndarray:
+        """(..., n, 3) the tags of ``mask`` at twist xi (6,) or twists (B, 6) [m]."""
+        g = backbone_poses(xi, self.s[mask]) @ self.mounts[mask]
+        return g[..., :3, 3]
+
     def position_residuals(self, xi) -> np.ndarray:
         g = backbone_poses(xi, self.s) @ self.mounts
         return np.linalg.norm(g[:, :3, 3] - self.q, axis=1)
@@ -242,11 +271,25 @@ class _Problem:
         w_max = np.maximum(np.pi / gaps.max() * 0.999, 1.5 * np.max(np.abs(np.array(starts)[:, 3:]), axis=0))
         return np.concatenate([np.full(3, -np.inf), -w_max]), np.concatenate([np.full(3, np.inf), w_max])
 
-    def jacobian(self, xi, mask, h: float = 1e-6) -> np.ndarray:
-        """(m, 6) central differences, all 12 perturbed twists in one batched evaluation."""
-        steps = h * np.eye(6)
-        r = self.residual(np.concatenate([xi + steps, xi - steps]), mask)
-        return ((r[:6] - r[6:]) / (2 * h)).T
+    def jacobian(self, xi, mask) -> np.ndarray:
+        """(m, 6) the residual's exact Jacobian, by the product of exponentials: the tag
+        exp(s xi) g_m moves by the body twist Ad_{g_m}^-1 s Jr(s xi) dxi, so its position by
+        R(s) [I, -m^] s Jr(s xi) dxi (m the mount's translation) and its orientation residual
+        log(E), E = Q_R^T g_R, by Jr(log E)^-1 R_m^T [0, I] s Jr(s xi) dxi."""
+        s = self.s[mask]
+        mounts = self.mounts[mask]
+        Jr = se3_right_jacobian(s[:, None] * xi) * s[:, None, None]  # (n, 6, 6)
+        base = backbone_poses(xi, s)
+        P = np.zeros((s.size, 3, 6))
+        P[:, :, :3] = np.eye(3)
+        P[:, :, 3:] = -skew(mounts[:, :3, 3])
+        J = base[:, :3, :3] @ P @ Jr  # (n, 3, 6) positions
+        if self.orientations:
+            E = self.rt[mask] @ base[:, :3, :3] @ mounts[:, :3, :3]
+            Jinv = so3_right_jacobian_inverse(so3_log(E))
+            rot = self.weight * Jinv @ np.swapaxes(mounts[:, :3, :3], -1, -2) @ Jr[:, 3:, :]
+            J = np.concatenate([J, rot], axis=1)
+        return J.reshape(-1, 6)
 
 
 def _solve(
@@ -318,6 +361,10 @@ def fit_tags(
     blind_ratio: float = 1e-7,
     tolerance: float = 1e-12,
     max_evaluations: int = 600,
+    track: bool = False,
+    track_rms: float = DEFAULT_TRACK_RMS,
+    track_outliers: int = DEFAULT_TRACK_OUTLIERS,
+    track_jump: float = DEFAULT_TRACK_JUMP,
 ) -> TagFit:
     """The twist whose predicted tags exp(s xi) g_oi g_offset best match one capture.
 
@@ -337,6 +384,13 @@ def fit_tags(
     the plain least-squares optimum over the remaining tags. Starts: ``xi0``, the model at
     rest, the straight arm and the farthest tag's own pose; the best one is refined. The
     result is never worse (RMS position residual over the tags used) than any start.
+
+    ``track`` (with ``xi0``, the previous capture's twist): first one Levenberg-Marquardt run
+    from xi0 alone (exact Jacobians, the robust weights updated in the same loop, the same
+    outlier rule), kept when it converges, its RMS is at most ``track_rms`` [m], it rejected
+    at most ``track_outliers`` tags and it moved no fitted tag by more than ``track_jump`` [m]
+    from where xi0 puts it; else the multi-start search above runs, and the result's
+    ``note`` says why. ``tracked`` tells which answered.
     """
     layout = layout_of(arm, FitError)
     ids = _capture_ids(ids)
@@ -349,16 +403,29 @@ def fit_tags(
     problem = _Problem(arm, k, T @ poses[rows], orientations, rotation_weight)
     need = _enough_tags(problem, orientations, ids)
     mask = np.ones(len(k), dtype=bool)
-    starts = _starts(arm, xi0, problem, mask)
-
-    def solve(x, loss, bounds):
-        return _solve(problem, x, mask, bounds, loss, loss_scale, tolerance, max_evaluations)
-
-    if robust:
-        xi = _robust_fit(problem, starts, mask, solve, loss_scale, outlier_threshold, need)
+    tracked, note = False, ""
+    if track and xi0 is not None:
+        limits = _TrackLimits(float(track_rms), int(track_outliers), float(track_jump))
+        xi, note = _track(problem, xi0, mask, need, robust, loss_scale, outlier_threshold, limits)
+        tracked = xi is not None
+        if not tracked:
+            mask[:] = True
+            note = f"tracking failed ({note}): full search"
+    elif track:
+        note = "no previous twist to track from: full search"
+    if tracked:
+        starts = [xi0]
     else:
-        bounds = problem.bounds(mask, starts)
-        xi = min((solve(x, "linear", bounds) for x in starts), key=lambda x: problem.rms(x, mask))
+        starts = _starts(arm, xi0, problem, mask)
+
+        def solve(x, loss, bounds):
+            return _solve(problem, x, mask, bounds, loss, loss_scale, tolerance, max_evaluations)
+
+        if robust:
+            xi = _robust_fit(problem, starts, mask, solve, loss_scale, outlier_threshold, need)
+        else:
+            bounds = problem.bounds(mask, starts)
+            xi = min((solve(x, "linear", bounds) for x in starts), key=lambda x: problem.rms(x, mask))
     xi, jac, blind = _settle(problem, xi, starts, mask, blind_ratio)
     residuals = np.full(len(ids), np.nan)
     residuals[rows] = problem.position_residuals(xi)
@@ -376,6 +443,8 @@ def fit_tags(
         outliers=tuple(ids[rows[j]] for j in np.flatnonzero(~mask)),
         used=tuple(ids[rows[j]] for j in np.flatnonzero(mask)),
         blind_directions=blind,
+        tracked=tracked,
+        note=note,
     )
 
 
@@ -475,3 +544,98 @@ def _settle(problem: _Problem, xi, starts, mask, blind_ratio: float):
         xi = best_start
         jac = problem.jacobian(xi, mask)
     return xi, jac, blind
+
+
+@dataclass(frozen=True)
+class _TrackLimits:
+    rms: float  # [m]
+    outliers: int
+    jump: float  # [m]
+
+
+_TRACK_ITERATIONS = 50
+
+
+def _track(problem: _Problem, xi0, mask, need: int, robust: bool, loss_scale, outlier_threshold, limits):
+    """The tracking fit from xi0: robust Levenberg-Marquardt, the outlier rule of
+    :func:`_robust_fit` (``mask`` updated in place), then plain least squares on the tags
+    kept. -> (twist, "") when it passes the checks of ``limits``, else (None, why)."""
+    bounds = problem.bounds(mask, [xi0])
+    # the robust passes only pick the inliers and the start of the last, plain one: 1e-8 will do
+    x, ok = _levenberg_marquardt(
+        problem, xi0, mask, loss_scale if robust else None, bounds, 1e-8 if robust else 1e-13
+    )
+    if robust:
+        while ok:
+            res = np.where(mask, problem.position_residuals(x), -np.inf)
+            worst = int(np.argmax(res))
+            if res[worst] <= outlier_threshold or (
+                problem.s[worst] > 0 and np.count_nonzero(mask & (problem.s > 0)) <= need
+            ):
+                break
+            mask[worst] = False
+            if np.count_nonzero(~mask) > limits.outliers:
+                return None, f"more than {limits.outliers} outlier(s)"
+            x, ok = _levenberg_marquardt(problem, x, mask, loss_scale, bounds, 1e-8)
+        if ok:
+            x, ok = _levenberg_marquardt(problem, x, mask, None, bounds)
+    if not ok:
+        return None, "no convergence from the previous twist"
+    moved = problem.tag_positions(np.stack([x, xi0]), mask)
+    jump = float(np.linalg.norm(moved[0] - moved[1], axis=-1).max())
+    if jump > limits.jump:
+        return None, f"a jump from the previous twist (a tag moved {jump * 1e3:.0f} mm)"
+    rms = problem.rms(x, mask)
+    if rms > limits.rms:
+        return None, f"RMS {rms * 1e3:.1f} mm above {limits.rms * 1e3:.1f} mm"
+    return x, ""
+
+
+def _levenberg_marquardt(problem: _Problem, x, mask, scale, bounds, ftol: float = 1e-13):
+    """Levenberg-Marquardt from x on the residuals of the tags in ``mask``: the soft_l1 cost
+    of ``scale`` [m] (scipy's, by iteratively reweighted least squares: each iteration
+    weights the residuals by the loss's slope where they are) or, scale None, plain least
+    squares; steps clipped to ``bounds``; until a step gains ``ftol`` of the cost or less, or
+    no longer moves x. -> (x, converged); not converged when the iterations ran out or no
+    step inside the bounds lowers the cost away from a minimum."""
+    lo, hi = bounds
+
+    def cost_of(r):
+        return 0.5 * float(r @ r) if scale is None else _robust_cost(r, scale)
+
+    r = problem.residual(x, mask)
+    cost = cost_of(r)
+    lam = 1e-6  # from a nearby start (the previous capture's), Gauss-Newton steps are good
+    for _ in range(_TRACK_ITERATIONS):
+        J = problem.jacobian(x, mask)
+        if scale is None:
+            Jw, rw = J, r
+        else:
+            w = 1.0 / np.sqrt(np.sqrt(1.0 + (r / scale) ** 2))  # sqrt of the IRLS weight
+            Jw, rw = w[:, None] * J, w * r
+        A, g = Jw.T @ Jw, Jw.T @ rw
+        diag = np.maximum(np.diag(A), 1e-12 * max(float(np.diag(A).max()), 1e-300))
+        while True:
+            try:
+                dx = -np.linalg.solve(A + lam * np.diag(diag), g)
+            except np.linalg.LinAlgError:
+                return x, False
+            x1 = x + dx
+            if np.any(x1 < lo) or np.any(x1 > hi):
+                lam *= 10.0
+                if lam > 1e8:
+                    return x, False
+                continue
+            r1 = problem.residual(x1, mask)
+            cost1 = cost_of(r1)
+            if cost1 <= cost:
+                break
+            lam *= 10.0
+            if lam > 1e8:  # no decrease along any damped step: x is the minimum
+                return x, bool(np.abs(g).max() <= 1e-8 * (1.0 + cost))
+        small = np.abs(dx).max() <= 1e-12 * (1.0 + np.abs(x).max())
+        x, r, gain, cost = x1, r1, cost - cost1, cost1
+        lam = max(lam / 10.0, 1e-12)
+        if small or gain <= ftol * cost or cost == 0.0:
+            return x, True
+    return x, False

@@ -141,6 +141,43 @@ def test_without_the_base_tag_nothing_is_published_and_diagnostics_say_why(ros, 
     assert procs.stop(proc) == 0
 
 
+def test_captures_are_tracked_and_a_lost_base_tag_keeps_the_last_camera_frame(ros, helical_arm):
+    """A slow walk of captures: each is fitted (tracked from the last twist: the diagnostics
+    count them); then one without the base tag is fitted in the camera frame of the last
+    capture that saw it, and the diagnostics say so."""
+    procs, probe = ros
+    proc = start_fit(procs, {"diagnostics_period": 0.2})
+    twists = probe.collect(TwistStamped, "measured/twist")
+    diags = probe.collect(DiagnosticArray, "/diagnostics", qos=200)
+    pub = probe.publisher(TagObservations, "camera/tags")
+    wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "fit_node subscription")
+    walk = [helical_arm.equilibrium_twist([200e3 + 2e3 * k, 40e3, 10e3 * k]) for k in range(6)]
+    for xi in walk:
+        tw = send_until_answered(pub, twists, lambda st, xi=xi: capture(helical_arm, xi, stamp_ns=st))
+        np.testing.assert_allclose(twist_from_msg(tw.twist), xi, rtol=0, atol=1e-8)
+
+    def values_where(cond):
+        for arr in reversed(list(diags)):
+            for s in arr.status:
+                if s.name == "fit_node: fit":
+                    values = {kv.key: kv.value for kv in s.values}
+                    return values if cond(values) else None
+        return None
+
+    got = wait_until(lambda: values_where(lambda v: int(v.get("tracked fits", 0)) >= 4), WAIT, "tracked fits")
+    assert int(got["fits"]) == 6 and "last capture" not in got
+    no_base = [i for i in helical_arm.tags.ids if i != helical_arm.tags.base]
+    xi = helical_arm.equilibrium_twist([215e3, 40e3, 60e3])
+    tw = send_until_answered(pub, twists, lambda st: capture(helical_arm, xi, ids=no_base, stamp_ns=st))
+    np.testing.assert_allclose(twist_from_msg(tw.twist), xi, rtol=0, atol=1e-8)
+    got = wait_until(
+        lambda: values_where(lambda v: "base tag" in v.get("last capture", "")), WAIT, "the note"
+    )
+    assert "full search" in got["last capture"]
+    assert "Traceback" not in procs.log_of(proc)
+    assert procs.stop(proc) == 0
+
+
 def test_a_camera_that_stops_turns_the_status_warn_then_error_and_ok_when_it_resumes(
     ros, helical_arm, xi_true
 ):

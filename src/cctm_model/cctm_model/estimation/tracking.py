@@ -25,14 +25,16 @@ class TagTracker:
     """Twists of an arm's tags capture after capture (see the module docstring).
 
     ``base_transform`` (4, 4): a calibrated camera -> base transform to use for every capture
-    in the camera frame (else the base tag aligns each capture). Other keywords go to
+    in the camera frame (else the base tag aligns each capture). ``track`` False: every
+    capture by the full search (the last twist still one of its starts). Other keywords go to
     fit_tags as they are (orientations, robust, rotation_weight, loss_scale,
     outlier_threshold, track_rms, track_outliers, track_jump, ...)."""
 
-    def __init__(self, arm, *, base_transform=None, **fit_options):
+    def __init__(self, arm, *, base_transform=None, track: bool = True, **fit_options):
         self.arm = arm
         self.layout = layout_of(arm, FitError)
         self.base_transform = None if base_transform is None else np.array(base_transform, dtype=float)
+        self.track = bool(track)
         self.fit_options = fit_options
         self._last: TagFit | None = None
         self._seen_T: np.ndarray | None = None  # camera -> base of the last capture with the base tag
@@ -60,7 +62,9 @@ class TagTracker:
             and self.layout.base not in {int(i) for i in np.atleast_1d(np.asarray(ids)).tolist()}
         )
         if frame == "camera" and self.base_transform is not None:
-            fit = fit_tags(self.arm, ids, poses, base_transform=self.base_transform, track=True, **options)
+            fit = fit_tags(
+                self.arm, ids, poses, base_transform=self.base_transform, track=self.track, **options
+            )
         elif lost and self._seen_T is not None:
             fit = fit_tags(self.arm, ids, poses, base_transform=self._seen_T, track=False, **options)
             fit = dataclasses.replace(
@@ -69,7 +73,7 @@ class TagTracker:
                 "capture that saw it, full search",
             )
         else:
-            fit = fit_tags(self.arm, ids, poses, track=True, **options)
+            fit = fit_tags(self.arm, ids, poses, track=self.track, **options)
             if frame == "camera" and self.base_transform is None:
                 self._seen_T = fit.base_transform
         self._last = fit

@@ -3,14 +3,17 @@
 Subscribes ``camera/tags`` (cctm_msgs/TagObservations: tag ids and poses in header.frame_id,
 a camera's frame for a detector) and, for every capture, fits the constant twist whose
 tags (the arm YAML's tag layout) best match the detections (``ArmModel.fit_tags``, robust to
-outliers). Publishes ``measured/twist`` (TwistStamped), ``measured/state`` (EquilibriumState
-of the fitted twist; its pressures and free lengths are empty: a fit knows neither) and
+outliers; capture after capture by cctm_model.estimation.TagTracker: tracked from the last
+twist in a few ms, the full multi-start search when that fails a check, ``tracking``).
+Publishes ``measured/twist`` (TwistStamped), ``measured/state`` (EquilibriumState of the
+fitted twist; its pressures and free lengths are empty: a fit knows neither) and
 ``measured/backbone`` (PoseArray, ``num_samples`` poses), stamped with the capture's stamp,
-and /diagnostics: tags seen, RMS residual, outliers.
+and /diagnostics: tags seen, RMS residual, outliers, tracked fits.
 
 Poses in ``base_frame_id`` (default ``<ns>/arm_base``) are fitted as they are; any other frame
 is mapped to the arm base by ``camera_to_base`` when it is set (a calibrated extrinsic), else
-by the layout's base tag.
+by the layout's base tag; a capture that lost it, by the camera frame of the last capture that
+saw it (the diagnostics say so).
 
 ``measurement_timeout`` [s] watches that captures keep coming (the rules are
 cctm_model.policy.capture_watch's): every capture received counts, fitted or not. When none
@@ -34,6 +37,7 @@ from cctm_msgs.msg import EquilibriumState, TagObservations
 from .. import topics
 from ..arm.equilibrium import ArmEquilibrium
 from ..estimation.tag_fit import FitError
+from ..estimation.tracking import TagTracker
 from ..lie.se3 import pose_from_xyz_rpy
 from ..policy.capture_watch import CaptureWatch, check_timeout
 from ..policy.pressure_set import Level
@@ -77,6 +81,14 @@ class FitNode(Node):
         self._robust = params.declare(
             self, "robust", True, "Robust loss, and tags far off the fit rejected as outliers."
         )
+        self._tracking = params.declare(
+            self,
+            "tracking",
+            True,
+            "Fit each capture from the last one's twist (one Levenberg-Marquardt run, a few ms); the full "
+            "multi-start search only when that fails a check (outlier burst, jump, RMS). false: always the "
+            "full search.",
+        )
         self._num_samples = params.declare(
             self, "num_samples", 20, "Poses of measured/backbone from s=0 to s=1.", range_=(2, 1000)
         )
@@ -104,9 +116,10 @@ class FitNode(Node):
         params.check_values(self, validators)
         self._extrinsic = pose_from_xyz_rpy(extrinsic) if len(extrinsic) else None
 
-        self._xi = np.zeros(6)  # the last fitted twist: the next fit's start
+        self._xi = np.zeros(6)  # the last fitted twist (published)
         self._xi[0] = float(np.mean(arm.contraction.length_range))
-        self._fits = self._failures = 0
+        self._make_tracker()
+        self._fits = self._failures = self._tracked = 0
         self._outcome = (diag.WARN, "no capture yet", {})
         self._watch = CaptureWatch(timeout, self._now_ns())
         self._watch_level = Level.OK  # the level last logged
@@ -144,6 +157,10 @@ class FitNode(Node):
         ):
             if name in changed:
                 setattr(self, attr, changed[name])
+        if "tracking" in changed:
+            self._tracking = changed["tracking"]
+        if changed.keys() & {"camera_to_base", "use_orientations", "robust", "tracking"}:
+            self._make_tracker()  # the next capture starts afresh
         if "diagnostics_period" in changed:
             self._diag.set_period(changed["diagnostics_period"])
         if "measurement_timeout" in changed:
@@ -153,6 +170,16 @@ class FitNode(Node):
             self._report()
 
     # --- fitting -------------------------------------------------------------------------
+
+    def _make_tracker(self) -> None:
+        """The capture-to-capture fit (its last twist and camera frame), set up anew."""
+        self._tags = TagTracker(
+            self._arm,
+            base_transform=self._extrinsic,
+            track=self._tracking,
+            orientations=self._orientations,
+            robust=self._robust,
+        )
 
     def _on_tags(self, msg: TagObservations) -> None:
         self._watch.captured(self._now_ns())  # the camera is alive, whatever the fit makes of it
@@ -165,15 +192,7 @@ class FitNode(Node):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             try:
-                fit = self._arm.fit_tags(
-                    ids,
-                    poses,
-                    frame="base" if in_base else "camera",
-                    base_transform=None if in_base else self._extrinsic,
-                    xi0=self._xi,
-                    orientations=self._orientations,
-                    robust=self._robust,
-                )
+                fit = self._tags.fit(ids, poses, frame="base" if in_base else "camera")
             except (FitError, ValueError) as exc:
                 self._fail(f"no fit: {exc}")
                 return
@@ -181,6 +200,7 @@ class FitNode(Node):
             self.get_logger().warning(str(w.message), throttle_duration_sec=5.0)
         self._xi = np.asarray(fit.twist, dtype=float)
         self._fits += 1
+        self._tracked += fit.tracked
         self._publish(msg.header.stamp, fit)
         used = len(ids) - len(fit.outliers)
         values = {
@@ -189,8 +209,11 @@ class FitNode(Node):
             "rms residual [m]": f"{fit.rms:.4f}",
             "outliers": ", ".join(map(str, fit.outliers)) or "none",
             "fits": self._fits,
+            "tracked fits": self._tracked,
             "failed captures": self._failures,
         }
+        if fit.note:
+            values["last capture"] = fit.note
         if fit.rms > self._rms_warn:
             self._record(
                 diag.WARN,

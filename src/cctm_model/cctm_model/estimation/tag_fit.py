@@ -272,7 +272,11 @@ class _Problem:
         return np.concatenate([np.full(3, -np.inf), -w_max]), np.concatenate([np.full(3, np.inf), w_max])
 
     def jacobian(self, xi, mask) -> np.ndarray:
-        """(m, 6) the residual's exact Jacobian, by the product of exponentials: the tag
+        return self.residual_and_jacobian(xi, mask)[1]
+
+    def residual_and_jacobian(self, xi, mask) -> tuple[np.ndarray, np.ndarray]:
+        """(m,) the residuals of the tags of ``mask`` at xi (6,) and (m, 6) their exact Jacobian,
+        by the product of exponentials: the tag
         exp(s xi) g_m moves by the body twist Ad_{g_m}^-1 s Jr(s xi) dxi, so its position by
         R(s) [I, -m^] s Jr(s xi) dxi (m the mount's translation) and its orientation residual
         log(E), E = Q_R^T g_R, by Jr(log E)^-1 R_m^T [0, I] s Jr(s xi) dxi."""
@@ -280,16 +284,19 @@ class _Problem:
         mounts = self.mounts[mask]
         Jr = se3_right_jacobian(s[:, None] * xi) * s[:, None, None]  # (n, 6, 6)
         base = backbone_poses(xi, s)
+        g = base @ mounts
+        r = g[:, :3, 3] - self.q[mask]
         P = np.zeros((s.size, 3, 6))
         P[:, :, :3] = np.eye(3)
         P[:, :, 3:] = -skew(mounts[:, :3, 3])
         J = base[:, :3, :3] @ P @ Jr  # (n, 3, 6) positions
         if self.orientations:
-            E = self.rt[mask] @ base[:, :3, :3] @ mounts[:, :3, :3]
-            Jinv = so3_right_jacobian_inverse(so3_log(E))
+            log_e = so3_log(self.rt[mask] @ g[:, :3, :3])
+            r = np.concatenate([r, self.weight * log_e], axis=-1)
+            Jinv = so3_right_jacobian_inverse(log_e)
             rot = self.weight * Jinv @ np.swapaxes(mounts[:, :3, :3], -1, -2) @ Jr[:, 3:, :]
             J = np.concatenate([J, rot], axis=1)
-        return J.reshape(-1, 6)
+        return r.reshape(-1), J.reshape(-1, 6)
 
 
 def _solve(
@@ -557,15 +564,19 @@ _TRACK_ITERATIONS = 50
 
 
 def _track(problem: _Problem, xi0, mask, need: int, robust: bool, loss_scale, outlier_threshold, limits):
-    """The tracking fit from xi0: robust Levenberg-Marquardt, the outlier rule of
-    :func:`_robust_fit` (``mask`` updated in place), then plain least squares on the tags
-    kept. -> (twist, "") when it passes the checks of ``limits``, else (None, why)."""
+    """The tracking fit from xi0: plain Levenberg-Marquardt, and where a tag is far off,
+    robust Levenberg-Marquardt, the outlier rule of :func:`_robust_fit` (``mask`` updated in
+    place) and plain least squares on the tags kept. -> (twist, "") when it passes the checks
+    of ``limits``, else (None, why)."""
     bounds = problem.bounds(mask, [xi0])
-    # the robust passes only pick the inliers and the start of the last, plain one: 1e-8 will do
-    x, ok = _levenberg_marquardt(
-        problem, xi0, mask, loss_scale if robust else None, bounds, 1e-8 if robust else 1e-13
-    )
-    if robust:
+    x, ok = _levenberg_marquardt(problem, xi0, mask, None, bounds, 1e-10)
+    # A capture whose plain fit leaves every tag within half the outlier threshold has no tag
+    # the robust pass could reject (it moves residuals by far less): the plain fit is what
+    # the robust pass, the outlier rule and the final plain fit would give. Only the others
+    # pay for the robust pass, from the plain fit (from xi0 when that did not converge).
+    if robust and (not ok or problem.position_residuals(x)[mask].max() > 0.5 * outlier_threshold):
+        # the robust passes only pick the inliers and the start of the last, plain one: 1e-8 will do
+        x, ok = _levenberg_marquardt(problem, x if ok else xi0, mask, loss_scale, bounds, 1e-8)
         while ok:
             res = np.where(mask, problem.position_residuals(x), -np.inf)
             worst = int(np.argmax(res))
@@ -578,7 +589,7 @@ def _track(problem: _Problem, xi0, mask, need: int, robust: bool, loss_scale, ou
                 return None, f"more than {limits.outliers} outlier(s)"
             x, ok = _levenberg_marquardt(problem, x, mask, loss_scale, bounds, 1e-8)
         if ok:
-            x, ok = _levenberg_marquardt(problem, x, mask, None, bounds)
+            x, ok = _levenberg_marquardt(problem, x, mask, None, bounds, 1e-10)
     if not ok:
         return None, "no convergence from the previous twist"
     moved = problem.tag_positions(np.stack([x, xi0]), mask)
@@ -603,11 +614,10 @@ def _levenberg_marquardt(problem: _Problem, x, mask, scale, bounds, ftol: float 
     def cost_of(r):
         return 0.5 * float(r @ r) if scale is None else _robust_cost(r, scale)
 
-    r = problem.residual(x, mask)
+    r, J = problem.residual_and_jacobian(x, mask)
     cost = cost_of(r)
     lam = 1e-6  # from a nearby start (the previous capture's), Gauss-Newton steps are good
     for _ in range(_TRACK_ITERATIONS):
-        J = problem.jacobian(x, mask)
         if scale is None:
             Jw, rw = J, r
         else:
@@ -626,15 +636,16 @@ def _levenberg_marquardt(problem: _Problem, x, mask, scale, bounds, ftol: float 
                 if lam > 1e8:
                     return x, False
                 continue
-            r1 = problem.residual(x1, mask)
+            r1, J1 = problem.residual_and_jacobian(x1, mask)
             cost1 = cost_of(r1)
             if cost1 <= cost:
                 break
             lam *= 10.0
             if lam > 1e8:  # no decrease along any damped step: x is the minimum
                 return x, bool(np.abs(g).max() <= 1e-8 * (1.0 + cost))
-        small = np.abs(dx).max() <= 1e-12 * (1.0 + np.abs(x).max())
-        x, r, gain, cost = x1, r1, cost - cost1, cost1
+        # converged when the step moves no tag by more than 0.1 nm (J dx: the residuals' change)
+        small = np.abs(dx).max() <= 1e-12 * (1.0 + np.abs(x).max()) or np.abs(J @ dx).max() <= 1e-10
+        x, r, J, gain, cost = x1, r1, J1, cost - cost1, cost1
         lam = max(lam / 10.0, 1e-12)
         if small or gain <= ftol * cost or cost == 0.0:
             return x, True

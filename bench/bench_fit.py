@@ -1,0 +1,116 @@
+"""Benchmark of fit_tags on one camera's captures (not a test): cold, warm and tracked, with
+the central-difference Jacobian of before timed in the same run; figures and ratios, no pass/fail.
+
+    source env.sh && python bench/bench_fit.py [--arm config/arms/helical_50mm.yaml] [--count 40]
+        [--noise 0.01] [--repeat 3]
+
+Captures: the arm's whole tag layout (8 tags on the helical arm) in a camera frame, a slow
+pressure walk (5 kPa per capture and muscle, what a 30-60 Hz camera sees of a moving arm),
+positions with ``--noise`` [m] per axis. Per capture (the median over the captures of the best
+of ``--repeat``):
+
+- cold: fit_tags without a start (the full multi-start search, what one capture alone costs);
+- warm: fit_tags with xi0 the previous capture's twist (the full search; fit_node before);
+- tracked: fit_tags(track=True) from the previous twist (fit_node now), and how many captures
+  the tracking answered (the rest fell back to the search);
+- the same cold search with the residual's Jacobian by central differences (before).
+
+Targets (issue 21): tracked <= 2 ms, cold <= 10 ms for 8 tags.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from timing import best_of  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+CAMERA = np.array([[0.0, -1.0, 0.0, 0.1], [1.0, 0.0, 0.0, -0.2], [0.0, 0.0, 1.0, 0.6], [0.0, 0.0, 0.0, 1.0]])
+WARM_TARGET, COLD_TARGET = 2e-3, 10e-3  # [s]
+
+
+def captures(arm, count: int, noise: float, rng) -> list[tuple[list[int], np.ndarray]]:
+    from cctm_model.estimation.tag_fit import tag_poses
+
+    lo, hi = arm.pressure_limits
+    ids = list(arm.tags.ids)
+    p = rng.uniform(lo, 0.6 * hi, arm.n_actuators)
+    out = []
+    for _ in range(count):
+        p = np.clip(p + rng.normal(0.0, 5e3, p.size), lo, hi)
+        Q = np.linalg.inv(CAMERA) @ tag_poses(arm, arm.equilibrium_twist(p), ids)
+        Q[:, :3, 3] += rng.normal(0.0, noise, (len(ids), 3))
+        out.append((ids, Q))
+    return out
+
+
+def central_differences(self, xi, mask, h: float = 1e-6):
+    """The Jacobian of before: central differences, the 12 twists in one batched call."""
+    steps = h * np.eye(6)
+    r = self.residual(np.concatenate([xi + steps, xi - steps]), mask)
+    return ((r[:6] - r[6:]) / (2 * h)).T
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--arm", default=str(ROOT / "config" / "arms" / "helical_50mm.yaml"))
+    ap.add_argument("--count", type=int, default=40, help="captures")
+    ap.add_argument("--noise", type=float, default=0.01, help="[m] per axis")
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    from cctm_model import ArmModel
+    from cctm_model.estimation import tag_fit
+    from cctm_model.estimation.tag_fit import fit_tags
+
+    arm = ArmModel.from_yaml(args.arm)
+    caps = captures(arm, args.count, args.noise, np.random.default_rng(0))
+    previous = [None]
+    tracked = []
+    for ids, Q in caps:  # the previous twists, as a tracking fit_node has them
+        fit = fit_tags(arm, ids, Q, xi0=previous[-1], track=True)
+        tracked.append(fit.tracked)
+        previous.append(fit.twist)
+    rows = {"cold": [], "warm": [], "tracked": [], "cold, central differences (before)": []}
+    t0 = time.perf_counter()
+    for k, (ids, Q) in enumerate(caps[1:], start=1):
+        xi0 = previous[k]
+        rows["cold"].append(best_of(lambda: fit_tags(arm, ids, Q), args.repeat, 1))
+        rows["warm"].append(best_of(lambda: fit_tags(arm, ids, Q, xi0=xi0), args.repeat, 1))
+        rows["tracked"].append(best_of(lambda: fit_tags(arm, ids, Q, xi0=xi0, track=True), args.repeat, 1))
+        exact = tag_fit._Problem.jacobian
+        tag_fit._Problem.jacobian = central_differences
+        try:
+            rows["cold, central differences (before)"].append(
+                best_of(lambda: fit_tags(arm, ids, Q), args.repeat, 1)
+            )
+        finally:
+            tag_fit._Problem.jacobian = exact
+    print(
+        f"fit_tags, arm {arm.name}: {len(caps[0][0])} tags in a camera frame, {args.noise * 1e3:g} mm noise, "
+        f"{len(caps) - 1} captures of a pressure walk ({time.perf_counter() - t0:.0f} s)"
+    )
+    print(f"{'':40s} {'p50 [ms]':>9s} {'p90 [ms]':>9s}")
+    for label, t in rows.items():
+        t = np.array(t) * 1e3
+        print(f"  {label:38s} {np.median(t):9.2f} {np.quantile(t, 0.9):9.2f}")
+    med = {k: float(np.median(v)) for k, v in rows.items()}
+    before = med["cold, central differences (before)"]
+    print(
+        f"  tracked answered {sum(tracked[1:])} of {len(caps) - 1} captures; tracked / warm "
+        f"{med['tracked'] / med['warm']:.2f}, cold / before {med['cold'] / before:.2f}"
+    )
+    print(
+        f"  targets: tracked <= {WARM_TARGET * 1e3:g} ms (ratio {med['tracked'] / WARM_TARGET:.2f}), "
+        f"cold <= {COLD_TARGET * 1e3:g} ms (ratio {med['cold'] / COLD_TARGET:.2f})"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

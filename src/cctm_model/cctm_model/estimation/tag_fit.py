@@ -48,6 +48,7 @@ from ..lie.se3 import (
     so3_right_jacobian_inverse,
 )
 from .backbone_fit import fit_twist_to_positions
+from .linear_strain import LinearStrainProblem, constant_start, linear_strain_poses, mean_twist
 
 __all__ = [
     "DEFAULT_ROTATION_WEIGHT",
@@ -56,6 +57,7 @@ __all__ = [
     "DEFAULT_TRACK_JUMP",
     "DEFAULT_TRACK_OUTLIERS",
     "DEFAULT_TRACK_RMS",
+    "STRAIN_MODELS",
     "FitError",
     "UnknownTagWarning",
     "TagFit",
@@ -85,6 +87,8 @@ DEFAULT_TRACK_OUTLIERS = 1
 #: it (further: the arm jumped, or captures were lost; the twist itself is a poor measure,
 #: with 1 cm tag noise it scatters by tenths of a radian per unit s from capture to capture).
 DEFAULT_TRACK_JUMP = 0.1
+#: fit_tags' strain models: one constant twist (the paper's), or a strain linear in s.
+STRAIN_MODELS = ("constant", "linear")
 
 
 class _Arm(Protocol):
@@ -160,7 +164,10 @@ class TagFit:
     the robust fit. used: ids of the tags that entered the final fit. blind_directions:
     (b, 6) unit twist directions the tags did not see, left at the start's values.
     tracked: the tracking fit from the previous twist answered (``fit_tags(track=True)``);
-    note: why the full search ran instead ("" when it was not asked to track).
+    note: why the full search ran instead ("" when it was not asked to track). strain:
+    "constant" or "linear"; strain_coefficients: (12,) [xi_0, xi_1] of a linear strain (the
+    twist is then their mean strain; covariance is the twist's), else None.
+    ``poses(s)`` and ``tip_pose``: the fitted backbone, for either model.
     """
 
     twist: np.ndarray
@@ -174,6 +181,23 @@ class TagFit:
     blind_directions: np.ndarray
     tracked: bool = False
     note: str = ""
+    strain: str = "constant"
+    strain_coefficients: np.ndarray | None = None
+
+    def poses(self, s) -> np.ndarray:
+        """(k, 4, 4) the fitted backbone's poses [m] in the arm base frame at arc positions s
+        (k,) (s = 1 the tip): exp(s xi) for a constant strain, the Magnus integration of
+        xi_0 + s xi_1 for a linear one. Never extrapolate the twist by hand: for a linear
+        strain exp(twist) is not the tip."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        if self.strain_coefficients is not None:
+            return linear_strain_poses(self.strain_coefficients, s)
+        return backbone_poses(self.twist, s)
+
+    @property
+    def tip_pose(self) -> np.ndarray:
+        """(4, 4) the fitted backbone's pose at s = 1 [m], in the arm base frame."""
+        return self.poses([1.0])[0]
 
 
 def _check_poses(poses, k: int, what: str) -> np.ndarray:
@@ -230,6 +254,8 @@ def _minimum(orientations: bool) -> int:
 class _Problem:
     """Residuals of measured tag poses Q (K, 4, 4) in the arm base frame against the tags
     of layout positions ``k``: positions [m], then (orientations) rotation_weight * angle."""
+
+    n_params = 6
 
     def __init__(self, arm: _Arm, k: list[int], Q: np.ndarray, orientations: bool, rotation_weight: float):
         self.s = np.array([arm.tags.markers[j].s for j in k])
@@ -369,6 +395,7 @@ def fit_tags(
     tolerance: float = 1e-12,
     max_evaluations: int = 600,
     track: bool = False,
+    strain: str = "constant",
     track_rms: float = DEFAULT_TRACK_RMS,
     track_outliers: int = DEFAULT_TRACK_OUTLIERS,
     track_jump: float = DEFAULT_TRACK_JUMP,
@@ -398,16 +425,29 @@ def fit_tags(
     at most ``track_outliers`` tags and it moved no fitted tag by more than ``track_jump`` [m]
     from where xi0 puts it; else the multi-start search above runs, and the result's
     ``note`` says why. ``tracked`` tells which answered.
+
+    ``strain``: "constant" (the paper's model: one twist xi) or "linear" (xi(s) = xi_0 + s xi_1,
+    12 parameters, the poses by a Magnus integration, :mod:`.linear_strain`): the strain of a
+    loaded arm varies along s, and a constant twist fitted to tags at s < 1 extrapolates a
+    biased tip. The same starts (as constant strains), robust rules and outlier handling; the
+    result's ``twist`` is then the mean strain xi_0 + xi_1 / 2, ``strain_coefficients`` the 12.
+    ``xi0`` may be 6 numbers (a constant strain) or, for "linear", 12.
     """
     layout = layout_of(arm, FitError)
+    if strain not in STRAIN_MODELS:
+        raise FitError(f"strain must be one of {', '.join(STRAIN_MODELS)}, got {strain!r}")
     ids = _capture_ids(ids)
     poses = _check_poses(poses, len(ids), "poses")
-    xi0 = _check_start(xi0)
+    xi0 = _check_start(xi0, 12 if strain == "linear" else 6)
     rows, k = _known(layout, ids)
     T, align = _base_frame(arm, layout, ids, poses, frame, base_transform)
     fitted = [j for j, r in enumerate(rows) if r != align]
     rows, k = [rows[j] for j in fitted], [k[j] for j in fitted]
-    problem = _Problem(arm, k, T @ poses[rows], orientations, rotation_weight)
+    problem = (LinearStrainProblem if strain == "linear" else _Problem)(
+        arm, k, T @ poses[rows], orientations, rotation_weight
+    )
+    if strain == "linear" and xi0 is not None and xi0.size == 6:
+        xi0 = constant_start(xi0)
     need = _enough_tags(problem, orientations, ids)
     mask = np.ones(len(k), dtype=bool)
     tracked, note = False, ""
@@ -423,7 +463,15 @@ def fit_tags(
     if tracked:
         starts = [xi0]
     else:
-        starts = _starts(arm, xi0, problem, mask)
+        if strain == "linear":  # the constant-twist starts as constant strains, xi0 itself first
+            starts = [
+                constant_start(x)
+                for x in _starts(arm, None if xi0 is None else mean_twist(xi0), problem, mask)
+            ]
+            if xi0 is not None:
+                starts[0] = xi0
+        else:
+            starts = _starts(arm, xi0, problem, mask)
 
         def solve(x, loss, bounds):
             return _solve(problem, x, mask, bounds, loss, loss_scale, tolerance, max_evaluations)
@@ -438,31 +486,36 @@ def fit_tags(
     residuals[rows] = problem.position_residuals(xi)
     if align is not None:
         residuals[align] = np.linalg.norm(
-            (T @ poses[align])[:3, 3] - tag_poses(arm, xi, [layout.base])[0, :3, 3]
+            (T @ poses[align])[:3, 3] - tag_poses(arm, xi[:6], [layout.base])[0, :3, 3]  # s = 0: any strain
         )
+    x = xi
+    if strain == "linear":
+        xi = mean_twist(x)
     return TagFit(
         twist=xi,
         base_transform=T,
         ids=tuple(ids),
         residuals=residuals,
-        rms=problem.rms(xi, mask),
-        covariance=_covariance(problem, xi, mask, jac),
+        rms=problem.rms(x, mask),
+        covariance=_covariance(problem, x, mask, jac, strain),
         outliers=tuple(ids[rows[j]] for j in np.flatnonzero(~mask)),
         used=tuple(ids[rows[j]] for j in np.flatnonzero(mask)),
         blind_directions=blind,
         tracked=tracked,
         note=note,
+        strain=strain,
+        strain_coefficients=x if strain == "linear" else None,
     )
 
 
-def _check_start(xi0) -> np.ndarray | None:
-    """The caller's start twist (6,) as floats, or None; FitError when it is not 6 finite
-    numbers."""
+def _check_start(xi0, n: int = 6) -> np.ndarray | None:
+    """The caller's start twist (6,) (or, n = 12, linear-strain coefficients (12,)) as floats,
+    or None; FitError when it is not 6 (or n) finite numbers."""
     if xi0 is None:
         return None
     xi0 = np.asarray(xi0, dtype=float).reshape(-1)
-    if xi0.shape != (6,) or not np.all(np.isfinite(xi0)):
-        raise FitError(f"xi0 must be 6 finite numbers, got {xi0.tolist()}")
+    if xi0.shape not in {(6,), (n,)} or not np.all(np.isfinite(xi0)):
+        raise FitError(f"xi0 must be {'6 or 12' if n == 12 else 6} finite numbers, got {xi0.tolist()}")
     return xi0
 
 
@@ -480,12 +533,18 @@ def _enough_tags(problem: _Problem, orientations: bool, ids) -> int:
     return need
 
 
-def _covariance(problem: _Problem, xi, mask, jac) -> np.ndarray:
+def _covariance(problem: _Problem, xi, mask, jac, strain: str = "constant") -> np.ndarray:
     """(6, 6) Gauss-Newton covariance (J^T J)^+ times the residual variance at ``xi``; NaN
-    without redundant residuals."""
+    without redundant residuals. For a linear strain, that of the mean strain xi_0 + xi_1 / 2."""
     r = problem.residual(xi, mask)
     dof = r.size - np.linalg.matrix_rank(jac)
-    return (r @ r / dof) * np.linalg.pinv(jac.T @ jac) if dof > 0 else np.full((6, 6), np.nan)
+    if dof <= 0:
+        return np.full((6, 6), np.nan)
+    C = (r @ r / dof) * np.linalg.pinv(jac.T @ jac)
+    if strain == "linear":
+        M = np.hstack([np.eye(6), 0.5 * np.eye(6)])
+        C = M @ C @ M.T
+    return C
 
 
 def _base_frame(arm: _Arm, layout: TagLayout, ids: list[int], poses, frame: str, base_transform):
@@ -541,7 +600,7 @@ def _settle(problem: _Problem, xi, starts, mask, blind_ratio: float):
     the tags used better; with its Jacobian (m, 6) and the blind directions (b, 6)."""
     jac = problem.jacobian(xi, mask)
     _, sv, vt = np.linalg.svd(jac, full_matrices=True)
-    blind = vt[np.concatenate([sv, np.zeros(6 - sv.size)]) < blind_ratio * sv[0]]
+    blind = vt[np.concatenate([sv, np.zeros(problem.n_params - sv.size)]) < blind_ratio * sv[0]]
     if len(blind):
         reference = starts[0]
         xi = xi + blind.T @ (blind @ (reference - xi))

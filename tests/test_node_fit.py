@@ -178,6 +178,39 @@ def test_captures_are_tracked_and_a_lost_base_tag_keeps_the_last_camera_frame(ro
     assert procs.stop(proc) == 0
 
 
+def test_strain_model_linear_publishes_the_fitted_strains_own_tip_and_backbone(ros, helical_arm):
+    """Captures of a strain linear in s: with strain_model linear, measured/state's tip and
+    measured/backbone are that strain's (not exp of the mean twist), the twist its mean."""
+    from cctm_model.estimation.linear_strain import linear_strain_poses
+
+    procs, probe = ros
+    proc = start_fit(procs, {"strain_model": "linear", "use_orientations": True, "num_samples": 5})
+    states = probe.collect(EquilibriumState, "measured/state")
+    backbones = probe.collect(PoseArray, "measured/backbone")
+    pub = probe.publisher(TagObservations, "camera/tags")
+    wait_until(lambda: pub.get_subscription_count() > 0, STARTUP, "fit_node subscription")
+    xi0 = helical_arm.equilibrium_twist([150e3, 20e3, 60e3])
+    x = np.concatenate([xi0, [0.0, 0.01, -0.005, 0.4, -0.3, 0.6]])
+    s = np.array([m.s for m in helical_arm.tags.markers])
+    in_base = linear_strain_poses(x, s) @ helical_arm.tag_mounts
+
+    def make(stamp):
+        msg = TagObservations(tag_ids=list(helical_arm.tags.ids), poses=poses_from_matrices(in_base))
+        msg.header.frame_id, msg.header.stamp = "arm_base", ns_to_stamp(stamp)
+        return msg
+
+    st = send_until_answered(pub, states, make)
+    np.testing.assert_allclose(twist_from_msg(st.twist), xi0 + 0.5 * x[6:], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(matrix_from_pose(st.tip_pose), linear_strain_poses(x, [1.0])[0], atol=1e-6)
+    bb = wait_until(lambda: by_stamp(backbones, stamp_to_ns(st.header.stamp)), WAIT, "measured/backbone")
+    want = linear_strain_poses(x, np.linspace(0.0, 1.0, 5))
+    np.testing.assert_allclose([matrix_from_pose(p) for p in bb.poses], want, atol=1e-6)
+    (res,) = probe.set_parameters("fit_node", {"strain_model": "quadratic"})
+    assert not res.successful and "constant, linear" in res.reason
+    assert "Traceback" not in procs.log_of(proc)
+    assert procs.stop(proc) == 0
+
+
 def test_a_camera_that_stops_turns_the_status_warn_then_error_and_ok_when_it_resumes(
     ros, helical_arm, xi_true
 ):

@@ -74,6 +74,9 @@ class ArmEquilibrium:
     num: int
     solution: LoadedSolution | None = None
     arm: Any = field(default=None, repr=False)
+    #: (num, 4, 4) the backbone poses when they are given rather than computed (a fit whose
+    #: strain varies along s: :meth:`of_fit`), else None
+    given_poses: np.ndarray | None = field(default=None, repr=False)
 
     @classmethod
     def of_twist(cls, arm, twist, num: int = 20) -> "ArmEquilibrium":
@@ -82,11 +85,34 @@ class ArmEquilibrium:
         empty = np.zeros(0)
         return cls(empty, empty, xi, xi[None], backbone_shape(xi), arm.tip_pose(xi), False, num, arm=arm)
 
+    @classmethod
+    def of_fit(cls, arm, fit, num: int = 20) -> "ArmEquilibrium":
+        """The state of a single-section arm as a tag fit (a TagFit) measured it: its twist
+        (the mean strain for a linear one), its own tip and ``num`` poses (for a linear
+        strain not those of exp(s twist))."""
+        if fit.strain_coefficients is None:
+            return cls.of_twist(arm, fit.twist, num)
+        xi = np.array(fit.twist, dtype=float).reshape(6)
+        empty = np.zeros(0)
+        poses = fit.poses(np.linspace(0.0, 1.0, num))
+        return cls(
+            empty,
+            empty,
+            xi,
+            xi[None],
+            backbone_shape(xi),
+            fit.tip_pose,
+            False,
+            num,
+            arm=arm,
+            given_poses=poses,
+        )
+
     @property
     def tip_is_exp_of_twist(self) -> bool:
         """True when tip_pose is exp(twist) of one unloaded section (its rotation is then
         taken from the twist exactly)."""
-        return not self.loaded and len(self.section_twists) == 1
+        return not self.loaded and len(self.section_twists) == 1 and self.given_poses is None
 
     @property
     def tip_quaternion(self) -> np.ndarray:
@@ -99,6 +125,8 @@ class ArmEquilibrium:
     def poses(self) -> np.ndarray:
         """(num, 4, 4) backbone poses [m]: the loaded solve's nodes, else exp(s xi) at
         s = linspace(0, 1, num) (whole-arm s = linspace(0, S, num) through every section)."""
+        if self.given_poses is not None:
+            return self.given_poses
         if self.solution is not None:
             # the solve ran on (num - 1) * every + 1 nodes: every `every`-th is a pose
             every = (len(self.solution.poses) - 1) // (self.num - 1)

@@ -36,7 +36,7 @@ from cctm_msgs.msg import EquilibriumState, TagObservations
 
 from .. import topics
 from ..arm.equilibrium import ArmEquilibrium
-from ..estimation.tag_fit import FitError
+from ..estimation.tag_fit import STRAIN_MODELS, FitError
 from ..estimation.tracking import TagTracker
 from ..lie.se3 import pose_from_xyz_rpy
 from ..policy.capture_watch import CaptureWatch, check_timeout
@@ -81,6 +81,15 @@ class FitNode(Node):
         self._robust = params.declare(
             self, "robust", True, "Robust loss, and tags far off the fit rejected as outliers."
         )
+        self._strain = params.declare(
+            self,
+            "strain_model",
+            "constant",
+            "The fitted strain: 'constant' (one twist, the paper's) or 'linear' (xi_0 + s xi_1: a loaded "
+            "arm, whose strain varies along s; measured/* then carry its mean strain as the twist, and its "
+            "own backbone and tip).",
+            constraints="constant or linear",
+        )
         self._tracking = params.declare(
             self,
             "tracking",
@@ -112,6 +121,9 @@ class FitNode(Node):
             "camera_to_base": lambda v: params.reason(pose_from_xyz_rpy, v) if len(v) else None,
             "base_frame_id": topics.frame_id_problem,
             "measurement_timeout": lambda v: params.reason(check_timeout, v),
+            "strain_model": lambda v: (
+                None if v in STRAIN_MODELS else f"must be one of {', '.join(STRAIN_MODELS)}"
+            ),
         }
         params.check_values(self, validators)
         self._extrinsic = pose_from_xyz_rpy(extrinsic) if len(extrinsic) else None
@@ -159,7 +171,9 @@ class FitNode(Node):
                 setattr(self, attr, changed[name])
         if "tracking" in changed:
             self._tracking = changed["tracking"]
-        if changed.keys() & {"camera_to_base", "use_orientations", "robust", "tracking"}:
+        if "strain_model" in changed:
+            self._strain = changed["strain_model"]
+        if changed.keys() & {"camera_to_base", "use_orientations", "robust", "tracking", "strain_model"}:
             self._make_tracker()  # the next capture starts afresh
         if "diagnostics_period" in changed:
             self._diag.set_period(changed["diagnostics_period"])
@@ -179,6 +193,7 @@ class FitNode(Node):
             track=self._tracking,
             orientations=self._orientations,
             robust=self._robust,
+            strain=self._strain,
         )
 
     def _on_tags(self, msg: TagObservations) -> None:
@@ -263,7 +278,7 @@ class FitNode(Node):
         self._diag.update((self._outcome[0], check.level))
 
     def _publish(self, stamp, fit) -> None:
-        eq = ArmEquilibrium.of_twist(self._arm, self._xi, self._num_samples)
+        eq = ArmEquilibrium.of_fit(self._arm, fit, self._num_samples)
         twist = TwistStamped()
         twist.header.stamp, twist.header.frame_id = stamp, self._base_frame
         twist.twist = twist_to_msg(eq.twist)

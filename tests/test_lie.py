@@ -438,6 +438,21 @@ def test_matrix_to_quaternion_of_one_matrix_is_the_batched_one_bit_for_bit(rng):
     assert np.array_equal(one_by_one.view(np.int64), batched.view(np.int64))
 
 
+@pytest.mark.parametrize("scale", [0.0, 1e-9, 1e-4, 0.1, 1.0, 3.0, 6.0])
+def test_right_jacobians_along_a_twist_are_the_right_jacobians_of_its_multiples(rng, scale):
+    """Jr(s xi) for many s at one xi (a polynomial in ad_xi: closed form, and its series below
+    s |w| = 0.5) against se3_right_jacobian of each s xi, also at and across the switch."""
+    xi = rng.normal(size=6) * scale
+    t = np.linalg.norm(xi[3:])
+    s = np.concatenate([[0.0, 1e-9, 0.3, 1.0], rng.uniform(0.0, 1.2, 6)])
+    if t > 0:
+        s = np.concatenate([s, [0.4999999 / t, 0.5 / t, 0.5000001 / t]])
+    s = s[s < 10.0]
+    got = lie.se3_right_jacobians_along(xi, s)
+    want = lie.se3_right_jacobian(s[:, None] * xi)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * max(1.0, np.abs(want).max()))
+
+
 def test_a_zero_quaternion_gives_nan_quietly():
     """NaN, as documented, and without a division-by-zero warning (the norm is replaced by
     NaN before the division)."""

@@ -42,7 +42,7 @@ from ..kinematics.backbone import backbone_poses
 from ..lie.se3 import (
     se3_inverse,
     se3_log_near,
-    se3_right_jacobian,
+    se3_right_jacobians_along,
     skew,
     so3_log,
     so3_right_jacobian_inverse,
@@ -308,7 +308,7 @@ class _Problem:
         log(E), E = Q_R^T g_R, by Jr(log E)^-1 R_m^T [0, I] s Jr(s xi) dxi."""
         s = self.s[mask]
         mounts = self.mounts[mask]
-        Jr = se3_right_jacobian(s[:, None] * xi) * s[:, None, None]  # (n, 6, 6)
+        Jr = se3_right_jacobians_along(xi, s) * s[:, None, None]  # (n, 6, 6): Jr(s xi) s
         base = backbone_poses(xi, s)
         g = base @ mounts
         r = g[:, :3, 3] - self.q[mask]

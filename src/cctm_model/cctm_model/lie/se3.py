@@ -45,6 +45,7 @@ __all__ = [
     "so3_right_jacobian",
     "so3_right_jacobian_inverse",
     "se3_right_jacobian",
+    "se3_right_jacobians_along",
     "adjoint",
     "adjoint_inverse",
     "matrix_to_rpy",
@@ -276,6 +277,77 @@ def se3_right_jacobian(xi: np.ndarray) -> np.ndarray:
     out[..., 3:, 3:] = J
     out[..., :3, 3:] = Q
     return out
+
+
+def _jr_series_coefficients(degree: int = 12) -> tuple[tuple[float, ...], ...]:
+    """Taylor coefficients (in T, up to ``degree``) of the four functions of
+    :func:`se3_right_jacobians_along`, in exact rational arithmetic: where T is small the
+    closed forms cancel, their series does not."""
+    from fractions import Fraction
+
+    n = degree + 6
+    sin = [Fraction(0)] * n
+    cos = [Fraction(0)] * n
+    for k in range(n):
+        term = Fraction((-1) ** (k // 2), math.factorial(k))
+        (cos if k % 2 == 0 else sin)[k] = term
+
+    def poly(*terms):  # sum of coefficient * T^shift * f, f in (1, sin, cos)
+        out = [Fraction(0)] * n
+        for coef, shift, f in terms:
+            for k in range(n - shift):
+                out[k + shift] += coef * (f[k] if f is not None else (1 if k == 0 else 0))
+        return out
+
+    numerators = (
+        (poly((4, 0, None), (-1, 1, sin), (-4, 0, cos)), 2),
+        (poly((4, 1, None), (-5, 0, sin), (1, 1, cos)), 3),
+        (poly((2, 0, None), (-1, 1, sin), (-2, 0, cos)), 4),
+        (poly((2, 1, None), (-3, 0, sin), (1, 1, cos)), 5),
+    )
+    out = []
+    for num, p in numerators:
+        assert all(c == 0 for c in num[:p]), "the closed form's limit"
+        out.append(tuple(float(c / 2) for c in num[p : p + degree + 1]))
+    return tuple(out)
+
+
+_JR_SERIES = _jr_series_coefficients()
+_JR_SIGNS = (-1.0, 1.0, -1.0, 1.0)
+
+
+def se3_right_jacobians_along(xi, s) -> np.ndarray:
+    """Jr(s_j xi) (n, 6, 6) for one twist xi (6,) at arc positions s (n,): what
+    se3_right_jacobian(s[:, None] * xi) gives, at a fraction of its cost (a tag fit's Jacobian
+    needs one per tag, every iteration). ad = ad_xi obeys ad^5 = -2 t^2 ad^3 - t^4 ad (t = |w|),
+    so Jr(s xi) = sum_k (-s ad)^k / (k + 1)! = I + sum_{k=1..4} (-1)^k f_k(s t) s^k ad^k, with
+    (Barfoot, "State estimation for robotics", eq. 7.95, for Jr(x) = Jl(-x))
+    f_1 = (4 - T sin T - 4 cos T) / (2 T^2), f_2 = (4 T - 5 sin T + T cos T) / (2 T^3),
+    f_3 = (2 - T sin T - 2 cos T) / (2 T^4), f_4 = (2 T - 3 sin T + T cos T) / (2 T^5); below
+    T = 0.5, where they cancel, their Taylor series (to T^12: the remainder below 1e-17)."""
+    xi = np.asarray(xi, dtype=float).reshape(6)
+    A = np.zeros((6, 6))
+    A[:3, :3] = A[3:, 3:] = skew(xi[3:])
+    A[:3, 3:] = skew(xi[:3])
+    A2 = A @ A
+    powers = np.stack([A, A2, A2 @ A, A2 @ A2])
+    wx, wy, wz = (float(c) for c in xi[3:])
+    t = math.sqrt(wx * wx + wy * wy + wz * wz)
+    rows = []
+    for sj in np.asarray(s, dtype=float).reshape(-1).tolist():
+        T = sj * t
+        if T >= 0.5:
+            sn, cs = math.sin(T), math.cos(T)
+            f = (
+                (4.0 - T * sn - 4.0 * cs) / (2.0 * T * T),
+                (4.0 * T - 5.0 * sn + T * cs) / (2.0 * T**3),
+                (2.0 - T * sn - 2.0 * cs) / (2.0 * T**4),
+                (2.0 * T - 3.0 * sn + T * cs) / (2.0 * T**5),
+            )
+        else:
+            f = tuple(sum(c * T**k for k, c in enumerate(series)) for series in _JR_SERIES)
+        rows.append([sign * fk * sj ** (k + 1) for k, (sign, fk) in enumerate(zip(_JR_SIGNS, f))])
+    return np.eye(6) + np.einsum("nk,kij->nij", np.array(rows).reshape(-1, 4), powers)
 
 
 def _se3_right_jacobian_one(vx, vy, vz, wx, wy, wz) -> np.ndarray:

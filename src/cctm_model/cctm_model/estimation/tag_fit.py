@@ -264,6 +264,11 @@ class _Problem:
         self.rt = np.swapaxes(Q[:, :3, :3], -1, -2)
         self.orientations = orientations
         self.weight = rotation_weight
+        # the Jacobian's constant factors per tag: [I, -m^] and R_m^T (see residual_and_jacobian)
+        self._P = np.zeros((len(k), 3, 6))
+        self._P[:, :, :3] = np.eye(3)
+        self._P[:, :, 3:] = -skew(self.mounts[:, :3, 3])
+        self._mount_rt = np.swapaxes(self.mounts[:, :3, :3], -1, -2)
 
     def residual(self, xi, mask=None) -> np.ndarray:
         """(m,) residuals at twist xi (6,), or (B, m) for twists (B, 6); ``mask`` picks tags."""
@@ -312,15 +317,12 @@ class _Problem:
         base = backbone_poses(xi, s)
         g = base @ mounts
         r = g[:, :3, 3] - self.q[mask]
-        P = np.zeros((s.size, 3, 6))
-        P[:, :, :3] = np.eye(3)
-        P[:, :, 3:] = -skew(mounts[:, :3, 3])
-        J = base[:, :3, :3] @ P @ Jr  # (n, 3, 6) positions
+        J = base[:, :3, :3] @ (self._P[mask] @ Jr)  # (n, 3, 6) positions
         if self.orientations:
             log_e = so3_log(self.rt[mask] @ g[:, :3, :3])
             r = np.concatenate([r, self.weight * log_e], axis=-1)
             Jinv = so3_right_jacobian_inverse(log_e)
-            rot = self.weight * Jinv @ np.swapaxes(mounts[:, :3, :3], -1, -2) @ Jr[:, 3:, :]
+            rot = self.weight * Jinv @ (self._mount_rt[mask] @ Jr[:, 3:, :])
             J = np.concatenate([J, rot], axis=1)
         return r.reshape(-1), J.reshape(-1, 6)
 
@@ -481,7 +483,13 @@ def fit_tags(
         else:
             bounds = problem.bounds(mask, starts)
             xi = min((solve(x, "linear", bounds) for x in starts), key=lambda x: problem.rms(x, mask))
-    xi, jac, blind = _settle(problem, xi, starts, mask, blind_ratio)
+    last = getattr(problem, "last_jacobian", None) if tracked else None
+    jac = (
+        last[2]
+        if last is not None and np.array_equal(last[0], xi) and np.array_equal(last[3], mask)
+        else None
+    )
+    xi, jac, blind = _settle(problem, xi, starts, mask, blind_ratio, jac)
     residuals = np.full(len(ids), np.nan)
     residuals[rows] = problem.position_residuals(xi)
     if align is not None:
@@ -594,11 +602,13 @@ def _robust_fit(problem: _Problem, starts, mask, solve, loss_scale: float, outli
     return solve(xi, "linear", bounds)
 
 
-def _settle(problem: _Problem, xi, starts, mask, blind_ratio: float):
+def _settle(problem: _Problem, xi, starts, mask, blind_ratio: float, jac=None):
     """The fitted twist with its blind directions (singular values below ``blind_ratio``
     times the largest) put back to the first start's values, or the best start when it fits
-    the tags used better; with its Jacobian (m, 6) and the blind directions (b, 6)."""
-    jac = problem.jacobian(xi, mask)
+    the tags used better; with its Jacobian (m, 6) and the blind directions (b, 6). ``jac``:
+    the Jacobian at xi when the caller has it."""
+    if jac is None:
+        jac = problem.jacobian(xi, mask)
     _, sv, vt = np.linalg.svd(jac, full_matrices=True)
     blind = vt[np.concatenate([sv, np.zeros(problem.n_params - sv.size)]) < blind_ratio * sv[0]]
     if len(blind):
@@ -628,14 +638,15 @@ def _track(problem: _Problem, xi0, mask, need: int, robust: bool, loss_scale, ou
     place) and plain least squares on the tags kept. -> (twist, "") when it passes the checks
     of ``limits``, else (None, why)."""
     bounds = problem.bounds(mask, [xi0])
-    x, ok = _levenberg_marquardt(problem, xi0, mask, None, bounds, 1e-10)
+    # A rough plain fit first (1e-4: a few steps), enough to see whether a tag is far off.
+    x, ok = _levenberg_marquardt(problem, xi0, mask, None, bounds, 1e-4)
     # A capture whose plain fit leaves every tag within half the outlier threshold has no tag
-    # the robust pass could reject (it moves residuals by far less): the plain fit is what
-    # the robust pass, the outlier rule and the final plain fit would give. Only the others
-    # pay for the robust pass, from the plain fit (from xi0 when that did not converge).
+    # the robust pass could reject (it moves residuals by far less): the plain fit, finished,
+    # is what the robust pass, the outlier rule and the final plain fit would give. Only the
+    # others pay for the robust pass, from the rough fit (from xi0 when that did not converge).
     if robust and (not ok or problem.position_residuals(x)[mask].max() > 0.5 * outlier_threshold):
-        # the robust passes only pick the inliers and the start of the last, plain one: 1e-8 will do
-        x, ok = _levenberg_marquardt(problem, x if ok else xi0, mask, loss_scale, bounds, 1e-8)
+        # the robust passes only pick the inliers and the start of the last, plain one: 1e-6 will do
+        x, ok = _levenberg_marquardt(problem, x if ok else xi0, mask, loss_scale, bounds, 1e-6)
         while ok:
             res = np.where(mask, problem.position_residuals(x), -np.inf)
             worst = int(np.argmax(res))
@@ -646,9 +657,9 @@ def _track(problem: _Problem, xi0, mask, need: int, robust: bool, loss_scale, ou
             mask[worst] = False
             if np.count_nonzero(~mask) > limits.outliers:
                 return None, f"more than {limits.outliers} outlier(s)"
-            x, ok = _levenberg_marquardt(problem, x, mask, loss_scale, bounds, 1e-8)
-        if ok:
-            x, ok = _levenberg_marquardt(problem, x, mask, None, bounds, 1e-10)
+            x, ok = _levenberg_marquardt(problem, x, mask, loss_scale, bounds, 1e-6)
+    if ok:
+        x, ok = _levenberg_marquardt(problem, x, mask, None, bounds, 1e-10)
     if not ok:
         return None, "no convergence from the previous twist"
     moved = problem.tag_positions(np.stack([x, xi0]), mask)
@@ -667,14 +678,31 @@ def _levenberg_marquardt(problem: _Problem, x, mask, scale, bounds, ftol: float 
     weights the residuals by the loss's slope where they are) or, scale None, plain least
     squares; steps clipped to ``bounds``; until a step gains ``ftol`` of the cost or less, or
     no longer moves x. -> (x, converged); not converged when the iterations ran out or no
-    step inside the bounds lowers the cost away from a minimum."""
+    step inside the bounds lowers the cost away from a minimum. ``problem.last_jacobian``:
+    (x, the residuals and their Jacobian there, the mask), which neither the caller nor a
+    run started there computes again.
+
+    Plain least squares adds to J^T J a secant estimate S of the residuals' curvature term
+    sum r_i H_i (the structured update of Dennis, Gay and Welsch, NL2SOL's): Gauss-Newton
+    alone converges only linearly where the residuals stay large (tag noise against a twist
+    the tags barely see), S makes it superlinear; a step that fails drops S."""
     lo, hi = bounds
 
     def cost_of(r):
         return 0.5 * float(r @ r) if scale is None else _robust_cost(r, scale)
 
-    r, J = problem.residual_and_jacobian(x, mask)
+    def done(converged: bool):
+        problem.last_jacobian = (x, r, J, mask.copy())
+        return x, converged
+
+    n = np.size(x)
+    last = getattr(problem, "last_jacobian", None)
+    if last is not None and np.array_equal(last[0], x) and np.array_equal(last[3], mask):
+        r, J = last[1], last[2]  # where the previous run stopped: nothing to evaluate again
+    else:
+        r, J = problem.residual_and_jacobian(x, mask)
     cost = cost_of(r)
+    S = np.zeros((n, n))
     lam = 1e-6  # from a nearby start (the previous capture's), Gauss-Newton steps are good
     for _ in range(_TRACK_ITERATIONS):
         if scale is None:
@@ -686,26 +714,44 @@ def _levenberg_marquardt(problem: _Problem, x, mask, scale, bounds, ftol: float 
         diag = np.maximum(np.diag(A), 1e-12 * max(float(np.diag(A).max()), 1e-300))
         while True:
             try:
-                dx = -np.linalg.solve(A + lam * np.diag(diag), g)
+                dx = -np.linalg.solve(A + S + lam * np.diag(diag), g)
             except np.linalg.LinAlgError:
-                return x, False
+                return done(False)
             x1 = x + dx
             if np.any(x1 < lo) or np.any(x1 > hi):
+                S[:] = 0.0
                 lam *= 10.0
                 if lam > 1e8:
-                    return x, False
+                    return done(False)
                 continue
             r1, J1 = problem.residual_and_jacobian(x1, mask)
             cost1 = cost_of(r1)
             if cost1 <= cost:
                 break
+            S[:] = 0.0
             lam *= 10.0
             if lam > 1e8:  # no decrease along any damped step: x is the minimum
-                return x, bool(np.abs(g).max() <= 1e-8 * (1.0 + cost))
+                return done(bool(np.abs(g).max() <= 1e-8 * (1.0 + cost)))
         # converged when the step moves no tag by more than 0.1 nm (J dx: the residuals' change)
         small = np.abs(dx).max() <= 1e-12 * (1.0 + np.abs(x).max()) or np.abs(J @ dx).max() <= 1e-10
+        if scale is None:
+            S = _secant_update(S, dx, J1.T @ r1 - g, (J1 - J).T @ r1)
         x, r, J, gain, cost = x1, r1, J1, cost - cost1, cost1
         lam = max(lam / 10.0, 1e-12)
         if small or gain <= ftol * cost or cost == 0.0:
-            return x, True
-    return x, False
+            return done(True)
+    return done(False)
+
+
+def _secant_update(S, s, y, y_sharp):
+    """The Dennis-Gay-Welsch update of the curvature estimate S for the step s, the change
+    of the gradient y and the change of its Gauss-Newton-free part y_sharp = (J1 - J)^T r1,
+    S sized down first (NL2SOL's tau); S unchanged when y^T s <= 0 (no curvature to learn)."""
+    ys = float(y @ s)
+    if ys <= 0.0:
+        return S
+    sSs = float(s @ S @ s)
+    if sSs != 0.0:
+        S = min(1.0, abs(float(s @ y_sharp)) / abs(sSs)) * S
+    z = y_sharp - S @ s
+    return S + (np.outer(z, y) + np.outer(y, z)) / ys - float(z @ s) * np.outer(y, y) / (ys * ys)

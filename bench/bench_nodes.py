@@ -22,6 +22,8 @@ bench's callback minus the set's stamp (same clock, same machine).
 
 Also printed: the core compute per set in this process (what model_node computes per set,
 without messages). Ctrl-C stops a run early; the child processes are always stopped.
+
+(Over 400 lines: the relay, the subjects' runs and the figures of one bench belong together.)
 """
 
 from __future__ import annotations

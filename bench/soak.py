@@ -43,6 +43,9 @@ appended only with ``--record-busy``, its heading saying "(busy machine: load av
 the start)". ``--no-record``: print only. It always says on stdout whether and why it appended.
 What it shows is whether memory grows and latency drifts over a long run, and what the suite
 costs in CPU; the figures depend on what else the machine is doing.
+
+(Over 400 lines: the probe, the suite's start and stop, the samplers and the report of one
+soak run belong together.)
 """
 
 from __future__ import annotations

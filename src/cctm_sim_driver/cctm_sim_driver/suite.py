@@ -1,7 +1,10 @@
 """The simulated suite of one arm as bringup runs it: its child processes (regulator_sim,
 camera_sim, model_node, inverse_node, with a tag layout fit_node, and a recorder), the
 in-process rclpy node that commands them and hears their states, and a scenario's steps
-commanded and measured through it."""
+commanded and measured through it.
+
+(Over 400 lines: the processes, the monitor node and the scenario's steps are one run's
+parts, started and stopped together.)"""
 
 from __future__ import annotations
 

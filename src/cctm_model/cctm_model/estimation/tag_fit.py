@@ -1,4 +1,6 @@
-"""Fitting a constant twist to measured tags (the paper's camera-based measurement).
+"""Fitting a constant twist to measured tags (the paper's camera-based measurement), or a
+strain linear in s (``strain="linear"``), by a multi-start search or, capture after capture,
+by tracking from the previous twist (``track=True``).
 
 The paper locates tags on the arm with a camera and fits the base-curve twist to their
 positions (MATLAB ``fminsearch``). Here scipy least squares does it, in two forms:
@@ -24,7 +26,8 @@ are put back to the initial twist's values after the fit; and the measured orien
 when used, make every direction observable.
 
 (Over 450 lines: the capture checks and layout helpers that the extrinsic and section fits
-share stay beside the fit they were written for.)
+share stay beside the fit they were written for, and the tracking fit shares its problem and
+rules.)
 """
 
 from __future__ import annotations

@@ -3,7 +3,11 @@
 from here).
 
 Twists are ordered ``[vx, vy, vz, wx, wy, wz]`` (linear first), as in ``docs/model.md``.
-Every function accepts a single element or a batch (leading axes) and never loops in Python.
+Every function accepts a single element or a batch (leading axes) and never loops in Python
+over the batch (se3_right_jacobians_along loops over the few arc positions of one twist).
+
+(Over 400 lines: exp, log and the right Jacobians of SE(3), each with its single-twist float
+path for the solvers' inner loops, are one group's closed forms.)
 """
 
 from __future__ import annotations

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..lie.se3 import se3_exp, so3_log
+from ..lie.se3 import se3_exp
+from .tag_residuals import TagResiduals
 
 __all__ = ["STEPS_PER_UNIT", "linear_strain_poses", "LinearStrainProblem", "mean_twist", "constant_start"]
 
@@ -118,47 +119,18 @@ def constant_start(xi) -> np.ndarray:
     return np.concatenate([xi, np.zeros_like(xi)], axis=-1)
 
 
-class LinearStrainProblem:
+class LinearStrainProblem(TagResiduals):
     """Residuals of measured tag poses Q (K, 4, 4) in the arm base frame against the tags of
-    layout positions ``k`` on the backbone of x = [xi_0, xi_1] (12,): positions [m], then
-    (orientations) rotation_weight * angle [m]. ``tag_fit._Problem``'s interface, with 12
-    parameters; residual and tag_positions also take a batch x (B, 12)."""
+    layout positions ``k`` on the backbone of x = [xi_0, xi_1] (12,) (see TagResiduals):
+    ``tag_fit._Problem``'s interface, with 12 parameters; residual and tag_positions also take
+    a batch x (B, 12)."""
 
     n_params = 12
-
-    def __init__(self, arm, k: list[int], Q: np.ndarray, orientations: bool, rotation_weight: float):
-        self.s = np.array([arm.tags.markers[j].s for j in k])
-        self.mounts = arm.tag_mounts[k]
-        self.q = Q[:, :3, 3]
-        self.rt = np.swapaxes(Q[:, :3, :3], -1, -2)
-        self.orientations = orientations
-        self.weight = rotation_weight
 
     def _tags(self, x) -> np.ndarray:
         """(..., K, 4, 4) every tag's pose at x (..., 12); always all tags, so that a masked
         call sees the very same poses as an unmasked one."""
         return linear_strain_poses(x, self.s) @ self.mounts
-
-    def residual(self, x, mask=None) -> np.ndarray:
-        """(m,) residuals at x (12,), or (B, m) for x (B, 12); ``mask`` picks tags."""
-        g = self._tags(x)
-        r = g[..., :3, 3] - self.q
-        if self.orientations:
-            r = np.concatenate([r, self.weight * so3_log(self.rt @ g[..., :3, :3])], axis=-1)
-        if mask is not None:
-            r = r[..., mask, :]
-        return r.reshape(r.shape[:-2] + (-1,))
-
-    def tag_positions(self, x, mask) -> np.ndarray:
-        """(..., n, 3) the tags of ``mask`` at x (12,) or (B, 12) [m]."""
-        return self._tags(x)[..., :3, 3][..., mask, :]
-
-    def position_residuals(self, x) -> np.ndarray:
-        """(K,) |predicted - measured| tag position [m] at x (12,)."""
-        return np.linalg.norm(self._tags(x)[:, :3, 3] - self.q, axis=1)
-
-    def rms(self, x, mask) -> float:
-        return float(np.sqrt(np.mean(self.position_residuals(x)[mask] ** 2)))
 
     def bounds(self, mask, starts) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) (12,) box for x; ``starts`` (n, 12), or constant twists (n, 6).

@@ -52,6 +52,7 @@ from ..lie.se3 import (
 )
 from .backbone_fit import fit_twist_to_positions
 from .linear_strain import LinearStrainProblem, constant_start, linear_strain_poses, mean_twist
+from .tag_residuals import TagResiduals
 
 __all__ = [
     "DEFAULT_ROTATION_WEIGHT",
@@ -254,46 +255,22 @@ def _minimum(orientations: bool) -> int:
     return 1 if orientations else 2
 
 
-class _Problem:
+class _Problem(TagResiduals):
     """Residuals of measured tag poses Q (K, 4, 4) in the arm base frame against the tags
-    of layout positions ``k``: positions [m], then (orientations) rotation_weight * angle."""
+    of layout positions ``k`` on the backbone of one constant twist (see TagResiduals)."""
 
     n_params = 6
 
     def __init__(self, arm: _Arm, k: list[int], Q: np.ndarray, orientations: bool, rotation_weight: float):
-        self.s = np.array([arm.tags.markers[j].s for j in k])
-        self.mounts = arm.tag_mounts[k]
-        self.q = Q[:, :3, 3]
-        self.rt = np.swapaxes(Q[:, :3, :3], -1, -2)
-        self.orientations = orientations
-        self.weight = rotation_weight
+        super().__init__(arm, k, Q, orientations, rotation_weight)
         # the Jacobian's constant factors per tag: [I, -m^] and R_m^T (see residual_and_jacobian)
         self._P = np.zeros((len(k), 3, 6))
         self._P[:, :, :3] = np.eye(3)
         self._P[:, :, 3:] = -skew(self.mounts[:, :3, 3])
         self._mount_rt = np.swapaxes(self.mounts[:, :3, :3], -1, -2)
 
-    def residual(self, xi, mask=None) -> np.ndarray:
-        """(m,) residuals at twist xi (6,), or (B, m) for twists (B, 6); ``mask`` picks tags."""
-        g = backbone_poses(xi, self.s) @ self.mounts
-        r = g[..., :3, 3] - self.q
-        if self.orientations:
-            r = np.concatenate([r, self.weight * so3_log(self.rt @ g[..., :3, :3])], axis=-1)
-        if mask is not None:
-            r = r[..., mask, :]
-        return r.reshape(r.shape[:-2] + (-1,))
-
-    def tag_positions(self, xi, mask) -> np.ndarray:
-        """(..., n, 3) the tags of ``mask`` at twist xi (6,) or twists (B, 6) [m]."""
-        g = backbone_poses(xi, self.s[mask]) @ self.mounts[mask]
-        return g[..., :3, 3]
-
-    def position_residuals(self, xi) -> np.ndarray:
-        g = backbone_poses(xi, self.s) @ self.mounts
-        return np.linalg.norm(g[:, :3, 3] - self.q, axis=1)
-
-    def rms(self, xi, mask) -> float:
-        return float(np.sqrt(np.mean(self.position_residuals(xi)[mask] ** 2)))
+    def _tags(self, xi) -> np.ndarray:
+        return backbone_poses(xi, self.s) @ self.mounts
 
     def bounds(self, mask, starts) -> tuple[np.ndarray, np.ndarray]:
         # Tags sample the arm at discrete s: a rotation rate of 2 pi / (tag spacing) puts
@@ -592,17 +569,23 @@ def _robust_fit(problem: _Problem, starts, mask, solve, loss_scale: float, outli
         (solve(x, "soft_l1", bounds) for x in starts),
         key=lambda x: _robust_cost(problem.residual(x, mask), loss_scale),
     )
-    while True:
-        res = np.where(mask, problem.position_residuals(xi), -np.inf)
-        worst = int(np.argmax(res))
-        if res[worst] <= outlier_threshold or (
-            problem.s[worst] > 0 and np.count_nonzero(mask & (problem.s > 0)) <= need
-        ):
-            break
+    while (worst := _outlier(problem, xi, mask, outlier_threshold, need)) is not None:
         mask[worst] = False
         bounds = problem.bounds(mask, starts)
         xi = solve(xi, "soft_l1", bounds)
     return solve(xi, "linear", bounds)
+
+
+def _outlier(problem: _Problem, x, mask, outlier_threshold: float, need: int) -> int | None:
+    """The tag to drop at x: the worst of ``mask`` when its position residual exceeds
+    ``outlier_threshold`` [m] and dropping it leaves the ``need`` tags with s > 0; else None."""
+    res = np.where(mask, problem.position_residuals(x), -np.inf)
+    worst = int(np.argmax(res))
+    if res[worst] <= outlier_threshold or (
+        problem.s[worst] > 0 and np.count_nonzero(mask & (problem.s > 0)) <= need
+    ):
+        return None
+    return worst
 
 
 def _settle(problem: _Problem, xi, starts, mask, blind_ratio: float, jac=None):
@@ -650,13 +633,7 @@ def _track(problem: _Problem, xi0, mask, need: int, robust: bool, loss_scale, ou
     if robust and (not ok or problem.position_residuals(x)[mask].max() > 0.5 * outlier_threshold):
         # the robust passes only pick the inliers and the start of the last, plain one: 1e-6 will do
         x, ok = _levenberg_marquardt(problem, x if ok else xi0, mask, loss_scale, bounds, 1e-6)
-        while ok:
-            res = np.where(mask, problem.position_residuals(x), -np.inf)
-            worst = int(np.argmax(res))
-            if res[worst] <= outlier_threshold or (
-                problem.s[worst] > 0 and np.count_nonzero(mask & (problem.s > 0)) <= need
-            ):
-                break
+        while ok and (worst := _outlier(problem, x, mask, outlier_threshold, need)) is not None:
             mask[worst] = False
             if np.count_nonzero(~mask) > limits.outliers:
                 return None, f"more than {limits.outliers} outlier(s)"

@@ -297,8 +297,7 @@ class _Problem:
         k_a = spec.muscle.axial_stiffness
         g_force = spec.mass * gravity  # [N], per unit s
         # Wrench scales: forces by k_a L, moments by k_a L^2 (L the unloaded arc length).
-        v0, v1, v2 = float(xi0[0]), float(xi0[1]), float(xi0[2])
-        L = max(math.sqrt(v0 * v0 + v1 * v1 + v2 * v2), 1e-6)
+        L = unloaded_length(xi0)
         return cls(
             s=_nodes(num),
             h=1.0 / (num - 1),
@@ -319,6 +318,13 @@ class _Problem:
     def xi_of(self, W):
         """Strains (num, 6) of wrenches (num, 6): the constitutive law."""
         return W @ self.pinv + self.xi0
+
+
+def unloaded_length(xi0) -> float:
+    """[m] the unloaded arc length |v| of the strain xi0 (6,), at least 1e-6: the scale of the
+    wrenches (k_a L [N], k_a L^2 [N m]) every solve of it uses."""
+    v0, v1, v2 = float(xi0[0]), float(xi0[1]), float(xi0[2])
+    return max(math.sqrt(v0 * v0 + v1 * v1 + v2 * v2), 1e-6)
 
 
 def _nodes(num: int) -> np.ndarray:

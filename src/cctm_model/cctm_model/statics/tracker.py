@@ -13,14 +13,12 @@ solve is handed to ``solve_loaded`` from its own first guess, with its load step
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..arrays import real_array
 from ..errors import MultiSectionError
 from . import _shooting4
-from .loaded import _chain_of, _Problem, solve_loaded
+from .loaded import _chain_of, _Problem, solve_loaded, unloaded_length
 from .solution import (
     _MAX_ITERATIONS,
     _TOLERANCE,
@@ -69,7 +67,6 @@ class LoadedTracker:
         self._problem = problem
         self._chain = _chain_of(problem, False)
         self._k_a = float(arm.spec.muscle.axial_stiffness)
-        self._twist_map_t = np.ascontiguousarray(arm._twist_map.T)
 
     @property
     def last(self) -> LoadedSolution | None:
@@ -118,8 +115,7 @@ class LoadedTracker:
         chain = self._chain
         chain.xi0[0] = xi0
         # the wrench scales k_a L, k_a L^2 of _Problem.of, in the same float operations
-        v0, v1, v2 = float(xi0[0]), float(xi0[1]), float(xi0[2])
-        L = max(math.sqrt(v0 * v0 + v1 * v1 + v2 * v2), 1e-6)
+        L = unloaded_length(xi0)
         k_a = self._k_a
         chain.scale[:3] = k_a * L
         chain.scale[3:] = k_a * L * L

@@ -131,58 +131,6 @@ def test_a_scenario_waits_for_every_stream_a_step_is_measured_from(tmp_path):
     assert no_layout.measurements_missing() == []  # no fit_node to wait for
 
 
-def test_the_monitor_takes_the_newest_of_each_stream_only_when_it_looks(ros):
-    """bringup's monitor does not hear equilibrium/state per message (model_node sends one per
-    pressure set, ~1 kHz): its subscriptions keep the newest sample (depth 1) and are left out
-    of the executor, and latest() takes that sample when asked, for the tags and the fitted
-    state alike."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
-    from cctm_msgs.msg import EquilibriumState, TagObservations
-    from cctm_sim_driver.bringup import Suite
-
-    procs, probe = ros
-    suite = Suite(ARMS / "planar_50mm.yaml", "/arm1")
-    context = Context()
-    rclpy.init(context=context, domain_id=procs.domain_id)
-    node = suite.create_node(context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    try:
-        assert [sub.qos_profile.depth for sub, _ in suite._readers] == [1, 1, 1]
-        state = probe.publisher(EquilibriumState, "/arm1/equilibrium/state")
-        tags = probe.publisher(TagObservations, "/arm1/camera/tags")
-        measured = probe.publisher(EquilibriumState, "/arm1/measured/state")
-        for pub in (state, tags, measured):
-            wait_until(lambda pub=pub: pub.get_subscription_count() > 0, 20, f"bringup on {pub.topic_name}")
-        for k in range(1, 21):
-            state.publish(EquilibriumState(curvature=float(k)))
-        tags.publish(TagObservations(tag_ids=[3]))
-        measured.publish(EquilibriumState(torsion=0.5))
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:  # the executor has them but never runs their callbacks
-            executor.spin_once(timeout_sec=0.05)
-        assert suite._latest_state is None and suite._latest_tags is None
-
-        # The newest sample, whatever came before it (an older one may be taken first if the
-        # last had not arrived yet: they come in order).
-        def newest_is(curvature):
-            return lambda: (got := suite.latest()[0]) is not None and got.curvature == curvature
-
-        wait_until(newest_is(20.0), 20, "the newest state")
-        got, tags_seen, fitted = suite.latest()  # nothing new: the same again
-        assert got.curvature == 20.0 and list(tags_seen.tag_ids) == [3] and fitted.torsion == 0.5
-        assert suite.measurements_missing() == []
-        state.publish(EquilibriumState(curvature=21.0))
-        wait_until(newest_is(21.0), 20, "a state sent later")
-    finally:
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-
-
 def test_ctrl_c_stops_the_suite_cleanly(tmp_path):
     proc, domain = bringup(tmp_path, "--arm", str(ARMS / "helical_50mm.yaml"), "--namespace", "/arm1")
     lines = []

@@ -6,11 +6,9 @@ Publishes   camera/tags              cctm_msgs/TagObservations  at `rate`, once 
             /diagnostics             "<ns>/<node>: tags", hardware_id "<ns>/<arm>"
 The arm comes from the truth model (the nominal arm unless truth_* parameters say
 otherwise), evaluated at the measured pressures clipped into the muscle's range, once per
-frame, each regulator's newest reading taken at the frame (a non-finite one is no reading:
-the last finite one stays, and the diagnostics' ignored_pressures counts it): the pressures
-go through the muscles' hysteresis (`truth_hysteresis`, sampled at the frame rate), and with
-`truth_gravity` the shape is the loaded equilibrium, solved again only when the muscles'
-lengths changed (warm-started from the last solution). A loaded solve that
+frame: the pressures go through the muscles' hysteresis (`truth_hysteresis`, sampled at the
+frame rate), and with `truth_gravity` the shape is the loaded equilibrium, solved again only
+when the muscles' lengths changed (warm-started from the last solution). A loaded solve that
 does not converge publishes nothing for that frame (the shape is unknown) and turns the
 diagnostics to ERROR with the solver's reason until a solve converges again. A change of a
 truth_* parameter starts a new truth arm, without hysteresis history.
@@ -42,8 +40,6 @@ import sys
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.callback_groups import CallbackGroup
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import FluidPressure
 
 from cctm_model.lie.se3 import pose_from_xyz_rpy
@@ -167,17 +163,8 @@ class CameraSim(sim_params.ArmSimNode):
 
     def _start_io(self, rate: float) -> None:
         """The pressure subscriptions, the tags publisher, the frame timer, the diagnostics."""
-        # The camera reads the pressures only when it captures (at `rate`, 30 Hz by default)
-        # and when it reports, so it takes each regulator's newest reading then (_take_pressures)
-        # instead of hearing every one (up to 1 kHz per regulator, each an executor wake-up and
-        # a deserialisation): the subscriptions are out of the executor (a group it never runs)
-        # and keep the newest sample only (keep last 1; reliable, as regulator_sim is).
-        polled = _PolledGroup()
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
-        self._pressure_subs = [
-            (a, self.create_subscription(FluidPressure, topic, _never, qos, callback_group=polled))
-            for a, topic in zip(self.names, params.regulator_topics(self.arm, PRESSURE))
-        ]
+        for a, topic in zip(self.names, params.regulator_topics(self.arm, PRESSURE)):
+            self.create_subscription(FluidPressure, topic, lambda msg, a=a: self._on_pressure(a, msg), 10)
         self.tags_pub = self.create_publisher(TagObservations, CAMERA_TAGS, 10)
         self._timer = self.create_timer(1.0 / rate, self._tick)
         self._diag = diag.DiagnosticsPublisher(self, DIAGNOSTICS_PERIOD, self._statuses, self.arm.name)
@@ -316,19 +303,10 @@ class CameraSim(sim_params.ArmSimNode):
             return
         self.pressures[a] = gauge
 
-    def _take_pressures(self) -> None:
-        """Each regulator's newest reading since the last take, if any, into the pressures."""
-        for a, sub in self._pressure_subs:
-            with sub.handle:
-                taken = sub.handle.take_message(FluidPressure, False)
-            if taken is not None:
-                self._on_pressure(a, taken[0])
-
     def _missing(self) -> list[str]:
         return [a for a, p in self.pressures.items() if p is None]
 
     def _tick(self) -> None:
-        self._take_pressures()
         if self._missing():
             return
         self._update_shape(self.truth.clip_pressures([self.pressures[a] for a in self.names]))
@@ -408,7 +386,6 @@ class CameraSim(sim_params.ArmSimNode):
     # --- diagnostics ----------------------------------------------------------------------
 
     def _statuses(self) -> list[DiagnosticStatus]:
-        self._take_pressures()  # the report says what the pressures are now
         missing = self._missing()
         c = self.seen_counts
         if missing:
@@ -452,26 +429,6 @@ class CameraSim(sim_params.ArmSimNode):
                 }
             )
         return [self._diag.status("tags", level, message, values)]
-
-
-class _PolledGroup(CallbackGroup):
-    """A callback group no executor runs: an executor's wait set leaves out what a group
-    cannot execute, so its subscriptions are neither waited on nor taken but by their node.
-    (The wait-set executors do so, run_node's SingleThreadedExecutor included; the events
-    executor is not relied on here.)"""
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
-
-
-def _never(msg) -> None:
-    """The callback of a polled subscription (never run: _take_pressures takes its messages)."""
 
 
 def main(args=None) -> int:

@@ -13,16 +13,14 @@ import math
 import sys
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.experimental import EventsExecutor
 from sensor_msgs.msg import FluidPressure
 
 from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
 from cctm_model.ros.convert import fluid_pressure
 from cctm_model.ros.runtime import run_node, set_timer_rate
-from cctm_model.topics import PRESSURE, SETPOINT, absolute_from_gauge, gauge_from_absolute
+from cctm_model.topics import PRESSURE, SETPOINT, gauge_from_absolute
 
 from . import sim_params
 from .regulator import Regulator
@@ -122,14 +120,6 @@ class RegulatorSim(sim_params.ArmSimNode):
         self.pubs = {
             a: self.create_publisher(FluidPressure, t, 10) for a, t in zip(self.names, pressure_topics)
         }
-        # One reading message per regulator, filled and published again each tick: building a
-        # FluidPressure and its Header costs ~20 us, 3 x 1 kHz of them 6 % of a core
-        # (rclpy serialises the message in publish(), so reusing it is safe).
-        self._readings = [
-            (a, self.regulators[a], self.pubs[a], fluid_pressure(0.0, self.atmosphere, Time(), a))
-            for a in self.names
-        ]
-        self._clock = self.get_clock()
         for a, t in zip(self.names, setpoint_topics):
             self.create_subscription(FluidPressure, t, lambda msg, a=a: self._on_setpoint(a, msg), 10)
         self._last_tick = self.get_clock().now()
@@ -213,21 +203,15 @@ class RegulatorSim(sim_params.ArmSimNode):
             )
 
     def _tick(self) -> None:
-        """Advance every regulator to now and publish its reading (absolute Pa, variance of
-        its noise), all stamped alike; the 1 kHz path, so nothing is built per tick but the stamp."""
-        now = self._clock.now()
+        now = self.get_clock().now()
         dt = (now - self._last_tick).nanoseconds * 1e-9
         self._last_tick = now
         stamp = now.to_msg()
-        atmosphere, dropped = self.atmosphere, self.dropped
-        for a, reg, pub, msg in self._readings:
+        for a, reg in self.regulators.items():
             reg.step(dt)
-            if a in dropped:
+            if a in self.dropped:
                 continue
-            msg.header.stamp = stamp
-            msg.fluid_pressure = absolute_from_gauge(float(reg.read()), atmosphere)
-            msg.variance = float(reg.noise_stddev**2)
-            pub.publish(msg)
+            self.pubs[a].publish(fluid_pressure(reg.read(), self.atmosphere, stamp, a, reg.noise_stddev**2))
 
     # --- diagnostics ----------------------------------------------------------------------
 
@@ -262,10 +246,7 @@ def _finite(x) -> str | None:
 
 
 def main(args=None) -> int:
-    # The events executor (as model_node's): its 1 kHz timer costs a third of what the
-    # single-threaded executor's wait set rebuilt per tick does (0.19 against 0.45-0.53 cores
-    # alone at 1 kHz, measured on two busy cores), and it keeps the rate better.
-    return run_node(RegulatorSim, args, executor_class=EventsExecutor)
+    return run_node(RegulatorSim, args)
 
 
 if __name__ == "__main__":

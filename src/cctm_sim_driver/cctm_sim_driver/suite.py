@@ -116,8 +116,7 @@ class Suite:
         self._latest_state = None
         self._latest_tags = None
         self._latest_measured = None  # fit_node's twist fitted to the tags
-        self._lock = threading.RLock()  # latest() takes (and stores) under it
-        self._readers = []  # (subscription, store) of create_node's polled subscriptions
+        self._lock = threading.Lock()
 
     # --- processes ---------------------------------------------------------------------
 
@@ -182,24 +181,9 @@ class Suite:
             for t in regulator_topics(self.arm.actuator_names, SETPOINT)
         ]
         self.target_pub = node.create_publisher(PointStamped, self._topic(DESIRED_POSITION), 10)
-        # The monitor reads what it watches only when it looks (latest(): a step's end, the
-        # wait for the first measurements, a target's frame), never per message. model_node
-        # publishes equilibrium/state with every pressure set (3 x 1 kHz of regulators: ~1000
-        # messages/s), and no lower-rate topic carries what a step is measured from (pressures,
-        # curvature, torsion, twist, tip pose and frame; equilibrium/tip, at visualization_rate,
-        # has the tip pose alone). A rate-limited callback would still cost an executor wake-up
-        # and a deserialisation per message, so the subscriptions are kept out of the executor
-        # (_polled_group) with a depth of 1: DDS keeps the newest sample, and latest() takes it.
-        # Reliable, as the writers are: the last message sent is never missed.
-        polled, qos = _polled_group(), _latest_only_qos()
-        self._readers = [
-            (node.create_subscription(kind, self._topic(t), on, qos, callback_group=polled), on)
-            for kind, t, on in (
-                (EquilibriumState, EQUILIBRIUM_STATE, self._on_state),
-                (TagObservations, CAMERA_TAGS, self._on_tags),
-                (EquilibriumState, MEASURED_STATE, self._on_measured),
-            )
-        ]
+        node.create_subscription(EquilibriumState, self._topic(EQUILIBRIUM_STATE), self._on_state, 10)
+        node.create_subscription(TagObservations, self._topic(CAMERA_TAGS), self._on_tags, 10)
+        node.create_subscription(EquilibriumState, self._topic(MEASURED_STATE), self._on_measured, 10)
         return node
 
     def _on_state(self, msg):
@@ -214,24 +198,8 @@ class Suite:
         with self._lock:
             self._latest_measured = msg
 
-    def _take_newest(self) -> None:
-        """Take what each reader holds (its newest message, depth 1) into the latest ones."""
-        from rclpy.impl.implementation_singleton import rclpy_implementation
-
-        for sub, on in self._readers:
-            try:
-                with sub.handle:
-                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
-            except rclpy_implementation.InvalidHandle:  # the node destroyed: nothing new
-                continue
-            if taken is not None:
-                on(taken[0])
-
     def latest(self):
-        """The newest (model_node state, camera tags, fit_node state) heard, None for a stream
-        not heard yet."""
         with self._lock:
-            self._take_newest()  # the lock serialises takes from two threads
             return self._latest_state, self._latest_tags, self._latest_measured
 
     def graph_ready(self) -> list[str]:
@@ -342,32 +310,6 @@ class Suite:
         base_from_camera = g[0] @ np.linalg.inv(matrix_from_pose(tags.poses[ids.index(layout.base)]))
         tag_tip = (base_from_camera @ matrix_from_pose(tags.poses[ids.index(far)]))[:3, 3]
         return g[1, :3, 3], tag_tip, layout.marker(far).s
-
-
-def _polled_group():
-    """A callback group no executor runs: an executor's wait set leaves out what a group
-    cannot execute, so its subscriptions are neither waited on nor taken but by their owner
-    (bringup spins its node with a SingleThreadedExecutor, a wait-set executor)."""
-    from rclpy.callback_groups import CallbackGroup
-
-    class Polled(CallbackGroup):
-        def can_execute(self, entity) -> bool:
-            return False
-
-        def beginning_execution(self, entity) -> bool:
-            return False
-
-        def ending_execution(self, entity) -> None:
-            pass
-
-    return Polled()
-
-
-def _latest_only_qos():
-    """Reliable, volatile, keep last 1: the reader keeps the newest sample only."""
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def format_step(r: StepMeasurement) -> str:

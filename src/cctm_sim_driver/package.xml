@@ -10,7 +10,6 @@
   <exec_depend>cctm_model</exec_depend>
   <exec_depend>cctm_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -45,8 +45,9 @@ build: venv
 	@cd "$(ROOT)" && . "$(VENV)/bin/activate" && \
 	  env -u COLCON_PREFIX_PATH CMAKE_PREFIX_PATH="$(VENV)" AMENT_PREFIX_PATH="$(VENV)" \
 	  flock "$(ROOT)/.build.lock" colcon build --base-paths src --metas ./colcon.meta $(COLCON_EVENTS) $(COLCON_ARGS)
-	@# the loaded solver's compiled kernel, into numba's cache beside it (no compiler wait in a node)
-	@"$(RUN)" python -c "from cctm_model.statics import warm_up; warm_up()"
+	@# the compiled kernels of the loaded solver and of the tag fit, into numba's cache beside
+	@# them (no compiler wait in a node)
+	@"$(RUN)" python -c "from cctm_model import statics, estimation; statics.warm_up(); estimation.warm_up()"
 
 # ruff from the venv (pinned in requirements.lock.txt); a finding fails the target.
 lint: venv

@@ -23,6 +23,7 @@ from .tag_fit import (
     fit_tags,
     tag_mounts,
     tag_poses,
+    warm_up,
 )
 from .tracking import TagTracker
 
@@ -47,4 +48,5 @@ __all__ = [
     "read_calibration_csv",
     "tag_mounts",
     "tag_poses",
+    "warm_up",
 ]

@@ -32,6 +32,7 @@ rules.)
 
 from __future__ import annotations
 
+import importlib
 import warnings
 from dataclasses import dataclass
 from typing import Protocol
@@ -45,10 +46,6 @@ from ..kinematics.backbone import backbone_poses
 from ..lie.se3 import (
     se3_inverse,
     se3_log_near,
-    se3_right_jacobians_along,
-    skew,
-    so3_log,
-    so3_right_jacobian_inverse,
 )
 from .backbone_fit import fit_twist_to_positions
 from .linear_strain import LinearStrainProblem, constant_start, linear_strain_poses, mean_twist
@@ -257,20 +254,56 @@ def _minimum(orientations: bool) -> int:
 
 class _Problem(TagResiduals):
     """Residuals of measured tag poses Q (K, 4, 4) in the arm base frame against the tags
-    of layout positions ``k`` on the backbone of one constant twist (see TagResiduals)."""
+    of layout positions ``k`` on the backbone of one constant twist (see TagResiduals); one
+    twist's residuals and Jacobian by the compiled :mod:`._tag_kernel`."""
 
     n_params = 6
 
     def __init__(self, arm: _Arm, k: list[int], Q: np.ndarray, orientations: bool, rotation_weight: float):
         super().__init__(arm, k, Q, orientations, rotation_weight)
-        # the Jacobian's constant factors per tag: [I, -m^] and R_m^T (see residual_and_jacobian)
-        self._P = np.zeros((len(k), 3, 6))
-        self._P[:, :, :3] = np.eye(3)
-        self._P[:, :, 3:] = -skew(self.mounts[:, :3, 3])
-        self._mount_rt = np.swapaxes(self.mounts[:, :3, :3], -1, -2)
+        # the kernel's arrays: contiguous float64 (another layout would make numba compile again)
+        self.s = np.ascontiguousarray(self.s, dtype=float)
+        self.mounts = np.ascontiguousarray(self.mounts, dtype=float)
+        self.q = np.ascontiguousarray(self.q, dtype=float)
+        self.rt = np.ascontiguousarray(self.rt, dtype=float)
+        self._all = np.ones(len(k), dtype=bool)
+        self._kernel = _tag_kernel()
 
     def _tags(self, xi) -> np.ndarray:
         return backbone_poses(xi, self.s) @ self.mounts
+
+    def _evaluate(self, xi, mask, orientations: bool, jacobian: bool):
+        xi = np.ascontiguousarray(xi, dtype=float)
+        mask = self._all if mask is None else np.ascontiguousarray(mask, dtype=bool)
+        m = (6 if orientations else 3) * int(np.count_nonzero(mask))
+        r = np.empty(m)
+        J = np.empty((m if jacobian else 0, 6))
+        self._kernel.tag_residuals(
+            xi,
+            self.s,
+            self.mounts,
+            self.q,
+            self.rt,
+            mask,
+            self.weight,
+            bool(orientations),
+            bool(jacobian),
+            r,
+            J,
+        )
+        return r, J
+
+    def residual(self, x, mask=None) -> np.ndarray:
+        """(m,) residuals at x (6,), or (B, m) for x (B, 6); ``mask`` picks tags."""
+        x = np.asarray(x, dtype=float)
+        if x.ndim > 1:
+            return super().residual(x, mask)
+        return self._evaluate(x, mask, self.orientations, False)[0]
+
+    def position_residuals(self, x) -> np.ndarray:
+        """(K,) |predicted - measured| tag position [m] at x (6,)."""
+        r = self._evaluate(x, None, False, False)[0].reshape(-1, 3)
+        return np.sqrt((r * r).sum(axis=1))
 
     def bounds(self, mask, starts) -> tuple[np.ndarray, np.ndarray]:
         # Tags sample the arm at discrete s: a rotation rate of 2 pi / (tag spacing) puts
@@ -286,25 +319,37 @@ class _Problem(TagResiduals):
         return self.residual_and_jacobian(xi, mask)[1]
 
     def residual_and_jacobian(self, xi, mask) -> tuple[np.ndarray, np.ndarray]:
-        """(m,) the residuals of the tags of ``mask`` at xi (6,) and (m, 6) their exact Jacobian,
-        by the product of exponentials: the tag
-        exp(s xi) g_m moves by the body twist Ad_{g_m}^-1 s Jr(s xi) dxi, so its position by
-        R(s) [I, -m^] s Jr(s xi) dxi (m the mount's translation) and its orientation residual
-        log(E), E = Q_R^T g_R, by Jr(log E)^-1 R_m^T [0, I] s Jr(s xi) dxi."""
-        s = self.s[mask]
-        mounts = self.mounts[mask]
-        Jr = se3_right_jacobians_along(xi, s) * s[:, None, None]  # (n, 6, 6): Jr(s xi) s
-        base = backbone_poses(xi, s)
-        g = base @ mounts
-        r = g[:, :3, 3] - self.q[mask]
-        J = base[:, :3, :3] @ (self._P[mask] @ Jr)  # (n, 3, 6) positions
-        if self.orientations:
-            log_e = so3_log(self.rt[mask] @ g[:, :3, :3])
-            r = np.concatenate([r, self.weight * log_e], axis=-1)
-            Jinv = so3_right_jacobian_inverse(log_e)
-            rot = self.weight * Jinv @ (self._mount_rt[mask] @ Jr[:, 3:, :])
-            J = np.concatenate([J, rot], axis=1)
-        return r.reshape(-1), J.reshape(-1, 6)
+        """(m,) the residuals of the tags of ``mask`` at xi (6,) and (m, 6) their exact
+        Jacobian (the product of exponentials; :mod:`._tag_kernel` gives the formulas)."""
+        return self._evaluate(xi, mask, self.orientations, True)
+
+    def levenberg_marquardt(self, x, mask, scale, bounds, ftol: float, r, J):
+        """:func:`_levenberg_marquardt`'s loop, compiled, from x with its residuals r and
+        Jacobian J: -> (converged, x, r, J)."""
+        converged, x, r, J = self._kernel.levenberg_marquardt(
+            np.array(x, dtype=float), self.s, self.mounts, self.q, self.rt,
+            np.ascontiguousarray(mask, dtype=bool), self.weight, bool(self.orientations),
+            -1.0 if scale is None else float(scale), np.asarray(bounds[0], dtype=float),
+            np.asarray(bounds[1], dtype=float), float(ftol), _TRACK_ITERATIONS, r.copy(), J.copy(),
+        )  # fmt: skip
+        return bool(converged), x, r, J
+
+
+def _tag_kernel():
+    """The compiled module :mod:`._tag_kernel`, imported at the first fit (importing numba
+    takes about half a second, which no process that never fits tags should pay)."""
+    global _KERNEL
+    if _KERNEL is None:
+        _KERNEL = importlib.import_module("._tag_kernel", __package__)
+    return _KERNEL
+
+
+_KERNEL = None
+
+
+def warm_up() -> None:
+    """Load the compiled tag kernel now (from numba's cache that ``make build`` fills)."""
+    _tag_kernel().warm_up()
 
 
 def _solve(
@@ -681,6 +726,9 @@ def _levenberg_marquardt(problem: _Problem, x, mask, scale, bounds, ftol: float 
         r, J = last[1], last[2]  # where the previous run stopped: nothing to evaluate again
     else:
         r, J = problem.residual_and_jacobian(x, mask)
+    if getattr(problem, "levenberg_marquardt", None) is not None:  # the loop compiled (a constant twist)
+        converged, x, r, J = problem.levenberg_marquardt(x, mask, scale, bounds, ftol, r, J)
+        return done(converged)
     cost = cost_of(r)
     S = np.zeros((n, n))
     lam = 1e-6  # from a nearby start (the previous capture's), Gauss-Newton steps are good

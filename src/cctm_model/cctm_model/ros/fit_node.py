@@ -36,7 +36,7 @@ from cctm_msgs.msg import EquilibriumState, TagObservations
 
 from .. import topics
 from ..arm.equilibrium import ArmEquilibrium
-from ..estimation.tag_fit import STRAIN_MODELS, FitError
+from ..estimation.tag_fit import STRAIN_MODELS, FitError, warm_up
 from ..estimation.tracking import TagTracker
 from ..lie.se3 import pose_from_xyz_rpy
 from ..policy.capture_watch import CaptureWatch, check_timeout
@@ -187,6 +187,7 @@ class FitNode(Node):
 
     def _make_tracker(self) -> None:
         """The capture-to-capture fit (its last twist and camera frame), set up anew."""
+        warm_up()  # the compiled tag kernel loaded from its cache now, not at the first capture
         self._tags = TagTracker(
             self._arm,
             base_transform=self._extrinsic,

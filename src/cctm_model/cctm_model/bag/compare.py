@@ -12,6 +12,13 @@ model's tip (tip_pose_for_pressures) against the fitted chain's tip, normalised 
 arm's length (the sum of the fitted sections' arc lengths); per section, the curvature and
 torsion of both and the twist error (fitted - model) as the norms of its v [m] and w [rad]
 parts. The whole-arm curvature and torsion fields are NaN then (there is no one twist).
+
+With ``strain="linear"`` (single-section arms, layout tags) each step's tags are also fitted
+with a strain linear in s, xi_0 + s xi_1 (fit_tags(strain="linear")), next to the constant
+twist: the linear_* fields give that fit's tip (its backbone at s = 1, TagFit.tip_pose), the
+model's tip error against it and its RMS residual. A real arm under its own weight is no
+constant twist, so the constant fit's tip is biased; the linear one is the closer
+measurement of where the tip was. The constant-twist fields are the same either way.
 """
 
 from __future__ import annotations
@@ -24,11 +31,12 @@ from typing import NamedTuple
 import numpy as np
 
 from ..arm.single_section import ArmModel
+from ..estimation.tag_fit import STRAIN_MODELS, FitError, TagFit
 from .errors import ReadReport
 from .steps import PressureStep
 from .twist_fit import LayoutMedians, TagMedians, fit_layout_step, fit_step_twist
 
-__all__ = ["StepComparison", "Evaluation", "compare_step"]
+__all__ = ["StepComparison", "Evaluation", "check_strain", "compare_step"]
 
 
 @dataclass
@@ -80,10 +88,20 @@ class StepComparison:
     visit: int = 1
     visits: int = 1
     visit_spread: float = float("nan")
+    # compare_step(strain="linear"): the fit of a strain linear in s (NaN / None otherwise)
+    linear_strain: np.ndarray | None = None  # (12,) [xi_0, xi_1] of the fitted strain [m, rad per unit s]
+    linear_tip: np.ndarray | None = None  # (3,) [m] the linear fit's tip (its backbone at s = 1)
+    linear_tip_error: float = float("nan")  # [m] model tip against linear_tip
+    linear_fit_rms: float = float("nan")  # [m] RMS tag residual of the linear fit
 
     @property
     def normalized_tip_error(self) -> float:
         return self.tip_error / self.arm_length if self.arm_length > 0 else float("nan")
+
+    @property
+    def normalized_linear_tip_error(self) -> float:
+        """linear_tip_error / arm length (the constant fit's arc length, as the tip error's)."""
+        return self.linear_tip_error / self.arm_length if self.arm_length > 0 else float("nan")
 
 
 class _Column:
@@ -120,6 +138,7 @@ class Evaluation:
     notes: list[str] = field(default_factory=list)
     files: list[Path] = field(default_factory=list)  # the report's files, once written
     base_transform: np.ndarray | None = None  # (4, 4) camera -> base used for layout tags in a camera frame
+    strain: str = "constant"  # "linear": the steps also have the linear-strain fit (linear_* fields)
 
     @property
     def messages_skipped(self) -> int:
@@ -143,6 +162,9 @@ class Evaluation:
     fit_rms = _Column("(S,) [m] RMS tag residual of each step's fitted twist")
     tag_rms_error = _Column("(S,) [m] RMS of the model's tags against the measured ones")
     visit_spread = _Column("(S,) [m] spread between the visits of each step's pressure level")
+    linear_tip_error = _Column("(S,) [m] model tip against the linear-strain fit's tip (NaN: not fitted)")
+    normalized_linear_tip_error = _Column("(S,) linear tip error / arm length")
+    linear_fit_rms = _Column("(S,) [m] RMS tag residual of each step's linear-strain fit")
 
     @property
     def repeated_levels(self) -> bool:
@@ -162,6 +184,25 @@ def _inflated(arm: ArmModel, p: np.ndarray, tolerance: float) -> str:
     return "+".join(names) if names else "none"
 
 
+def check_strain(arm: ArmModel, strain: str, layout_tags: bool) -> None:
+    """ValueError unless ``strain`` is a strain model (estimation.tag_fit.STRAIN_MODELS) that
+    can be fitted to this arm's tags: a linear strain to the layout tags of a single-section
+    arm only (fit_tags; the backbone tags' and the section chain's fits have one twist)."""
+    if strain not in STRAIN_MODELS:
+        raise ValueError(f"strain must be one of {', '.join(STRAIN_MODELS)}, got {strain!r}")
+    if strain == "constant":
+        return
+    if arm.n_sections > 1:
+        raise ValueError(
+            f"a {strain} strain is fitted to the tags of a single-section arm only "
+            f"(arm {arm.name!r} has {arm.n_sections} sections)"
+        )
+    if not layout_tags:
+        raise ValueError(
+            f"a {strain} strain is fitted to layout tags (ids) only, not to tags with arc positions"
+        )
+
+
 def compare_step(
     arm: ArmModel,
     step: PressureStep,
@@ -170,12 +211,17 @@ def compare_step(
     *,
     use_orientations: bool,
     step_tolerance: float,
+    strain: str = "constant",
 ) -> StepComparison:
     """The model at the step's median pressures against the twist fitted to ``medians``,
     the median tags of the captures the step uses (twist_fit.median_tags, or
     median_layout_tags in the base frame; None for a model-only comparison, whose measured
     values are NaN). ``step_tolerance`` [Pa] decides which actuators count as inflated.
-    Raises estimation.tag_fit.FitError when the twist fit fails."""
+    ``strain="linear"``: also the linear-strain fit (module doc; layout tags of a
+    single-section arm, else ValueError). Raises estimation.tag_fit.FitError when the
+    constant twist fit fails; a failed linear fit leaves the linear fields NaN."""
+    if strain != "constant" and medians is not None:
+        check_strain(arm, strain, isinstance(medians, LayoutMedians))
     if arm.n_sections > 1:
         return _compare_sections(
             arm, step, index, medians, use_orientations=use_orientations, step_tolerance=step_tolerance
@@ -184,7 +230,7 @@ def compare_step(
     shape_m = arm.shape(xi_m)
     model_tip = arm.tip_pose(xi_m)[:3, 3]
     if isinstance(medians, LayoutMedians):
-        f = _fit_layout(arm, medians, xi_m, use_orientations)
+        f = _fit_layout(arm, medians, xi_m, use_orientations, strain)
     elif medians is not None:
         f = _fit_backbone(arm, medians, xi_m)
     else:
@@ -201,6 +247,7 @@ def compare_step(
         measured_torsion=float(f.torsion),
         tip_error=float(np.linalg.norm(model_tip - f.tip)) if medians is not None else float("nan"),
         **f.fields(),
+        **_linear_fields(f.linear, model_tip),
     )
 
 
@@ -220,6 +267,7 @@ class _Fit(NamedTuple):
     fit_rms: float = float("nan")  # [m] fitted tags against the measured ones
     outliers: tuple = ()
     outlier_observations: int = 0  # layout tags: single sightings far from their tag's median
+    linear: TagFit | None = None  # the linear-strain fit of the same tags (strain="linear")
 
     def fields(self) -> dict:
         """The StepComparison fields of the measurement (all but curvature and torsion)."""
@@ -259,16 +307,45 @@ def _layout_tags(arm: ArmModel, medians: LayoutMedians, model_twist, ids) -> tup
     return arm.tag_poses(model_twist, list(ids))[:, :3, 3], medians.poses[rows, :3, 3]
 
 
-def _fit_layout(arm: ArmModel, medians: LayoutMedians, xi_m: np.ndarray, use_orientations: bool) -> _Fit:
-    """One section's twist fitted (robustly) to the step's median layout tags."""
+def _fit_layout(
+    arm: ArmModel, medians: LayoutMedians, xi_m: np.ndarray, use_orientations: bool, strain: str = "constant"
+) -> _Fit:
+    """One section's twist fitted (robustly) to the step's median layout tags; with
+    ``strain="linear"`` also a linear strain (:func:`_fit_linear`)."""
     fit = fit_layout_step(arm, medians, xi_m, use_orientations)
     shape_f = arm.shape(fit.twist)
     model_tags, measured_tags = _layout_tags(arm, medians, xi_m, fit.used)
+    linear = _fit_linear(arm, medians, fit.twist, use_orientations) if strain == "linear" else None
     return _Fit(
         fit.twist, shape_f.curvature, shape_f.torsion, arm.tip_pose(fit.twist)[:3, 3], shape_f.arc_length,
         model_tags, measured_tags, fit.used, _rms(model_tags, measured_tags), fit.rms, fit.outliers,
-        medians.outlier_observations,
+        medians.outlier_observations, linear,
     )  # fmt: skip
+
+
+def _fit_linear(
+    arm: ArmModel, medians: LayoutMedians, xi_f: np.ndarray, use_orientations: bool
+) -> TagFit | None:
+    """The linear strain fitted to the same medians, started at the constant fit ``xi_f``
+    (fit_tags adds its other starts), or None when it fails: the constant fit's figures
+    stand without it, and the step stays in the report."""
+    try:
+        return fit_layout_step(arm, medians, xi_f, use_orientations, strain="linear")
+    except FitError:
+        return None
+
+
+def _linear_fields(fit: TagFit | None, model_tip: np.ndarray) -> dict:
+    """The StepComparison linear_* fields of a linear-strain fit (none without one)."""
+    if fit is None:
+        return {}
+    tip = fit.tip_pose[:3, 3]  # the Magnus-integrated backbone at s = 1, not exp(twist)
+    return dict(
+        linear_strain=np.asarray(fit.strain_coefficients, dtype=float),
+        linear_tip=tip,
+        linear_tip_error=float(np.linalg.norm(model_tip - tip)),
+        linear_fit_rms=float(fit.rms),
+    )
 
 
 def _fit_backbone(arm: ArmModel, medians: TagMedians, xi_m: np.ndarray) -> _Fit:

@@ -2,6 +2,7 @@
 
     cctm-eval BAG [--arm ARM_YAML] [--muscle MUSCLE_YAML] [-o REPORT_DIR] [--namespace NS]
               [--extrinsic X Y Z ROLL PITCH YAW] [--base-frame FRAME] [--group-levels]
+              [--strain {constant,linear}]
 
 Re-runs the model on the recorded pressures of one arm (optionally with another arm or
 muscle characterization) and compares it with the tag observations, as the paper does:
@@ -17,7 +18,9 @@ muscle characterization) and compares it with the tag observations, as the paper
   positions on the backbone; or tags of the arm's layout by id, in a camera frame aligned
   to the arm base once per bag); for a multi-section arm, all its section twists jointly
   to the step's layout tags (sections.fit_section_twists);
-- compare.py sets the model at the step's median pressures against that fit;
+- compare.py sets the model at the step's median pressures against that fit (with
+  ``strain="linear"``, cctm-eval --strain linear, also against a fit of a strain linear in
+  s to the same layout tags: the report gives both tips);
 - report.py writes REPORT_DIR (summary.csv, summary.txt, and the plots of plots.py).
 
 Without camera/tags the evaluation is of the model only, with a note saying so.
@@ -35,9 +38,9 @@ import numpy as np
 from ..arm.base import Arm
 from ..arm.single_section import ArmModel
 from ..config import ConfigError, package_share, resolve_config
-from ..estimation.tag_fit import FitError
+from ..estimation.tag_fit import STRAIN_MODELS, FitError
 from ..topics import STANDARD_ATMOSPHERE
-from .compare import Evaluation, StepComparison, compare_step
+from .compare import Evaluation, StepComparison, check_strain, compare_step
 from .errors import BagError, ReadReport
 from .options import resolve_options
 from .reader import BagReader
@@ -162,9 +165,18 @@ class StepOptions:
 @dataclass(frozen=True)
 class EvaluateOptions(StepOptions):
     """:class:`StepOptions` and what :func:`evaluate_bag` adds: ``plots``, the report's PNGs
-    (else its CSV and table only)."""
+    (else its CSV and table only); ``strain``: "constant" (the paper's one twist per step) or
+    "linear": each step's layout tags also fitted with a strain linear in s (fit_tags'
+    strain="linear"; single-section arms), whose tip and the model's tip error against it
+    the report gives next to the constant twist's (compare.py)."""
 
     plots: bool = True
+    strain: str = "constant"
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.strain not in STRAIN_MODELS:
+            raise ValueError(f"strain must be one of {', '.join(STRAIN_MODELS)}, got {self.strain!r}")
 
 
 def read_bag_steps(
@@ -347,11 +359,14 @@ def evaluate_bag(
     m = read_bag_steps(bag, arm_config, muscle, o)
     notes, skipped = list(m.notes), Counter(m.skipped)
     if m.recording.has_tags:
+        check_strain(m.arm, o.strain, m.recording.layout_tags)  # before any step is fitted
         notes.append(
             "twist fitted to the median tag "
             + ("positions and orientations" if o.use_orientations else "positions (as the paper)")
         )
     comparisons = _compare_steps(m, o, skipped, notes)
+    if o.strain == "linear" and m.recording.has_tags:
+        notes.append(_linear_note(comparisons))
     if not comparisons:
         notes.append("no steady pressure step found (every capture was skipped or in a transient)")
     if m.report.messages_skipped or m.report.bytes_skipped:
@@ -359,14 +374,16 @@ def evaluate_bag(
     r = m.recording
     ev = Evaluation(
         m.bag, m.arm, r.namespace, comparisons, r.has_tags, r.messages_used, m.report,
-        m.captures_total, skipped, notes, base_transform=m.base_transform,
+        m.captures_total, skipped, notes, base_transform=m.base_transform, strain=o.strain,
     )  # fmt: skip
     if report_dir is not None:
         write_report(ev, report_dir, plots=o.plots)
     return ev
 
 
-def _compare_steps(m: BagSteps, o: StepOptions, skipped: Counter, notes: list[str]) -> list[StepComparison]:
+def _compare_steps(
+    m: BagSteps, o: EvaluateOptions, skipped: Counter, notes: list[str]
+) -> list[StepComparison]:
     """The model against each step's fit; a step whose fit fails is counted in ``skipped``
     and said in ``notes``."""
     comparisons: list[StepComparison] = []
@@ -380,6 +397,7 @@ def _compare_steps(m: BagSteps, o: StepOptions, skipped: Counter, notes: list[st
                 medians,
                 use_orientations=o.use_orientations,
                 step_tolerance=o.step_tolerance,
+                strain=o.strain,
             )
             c.visit_spread = float(spread)
             comparisons.append(c)
@@ -387,3 +405,13 @@ def _compare_steps(m: BagSteps, o: StepOptions, skipped: Counter, notes: list[st
             skipped["in steps whose twist fit failed"] += len(step.used)
             notes.append(f"step at {', '.join(f'{x / 1e3:.0f}' for x in step.pressures)} kPa: {exc}")
     return comparisons
+
+
+def _linear_note(comparisons: list[StepComparison]) -> str:
+    """What --strain linear added, and in how many steps its fit failed."""
+    failed = sum(1 for c in comparisons if c.linear_tip is None)
+    return (
+        "strain linear: each step's tags also fitted with a strain xi_0 + s xi_1 (the same tags, "
+        "started at the constant twist); lin tip err: the model tip against that fit's tip"
+        + (f"; the linear fit failed in {failed} step{'s' if failed != 1 else ''} (NaN)" if failed else "")
+    )

@@ -4,7 +4,8 @@
 - curvature.png: length-scaled curvature over the inflated muscle's pressure, model dashed,
   measured solid with markers, one colour per inflated muscle (for a multi-section arm,
   the own curvature of the section(s) of the inflated muscle);
-- tip_error.png: tip error normalised by the arm length over pressure;
+- tip_error.png: tip error normalised by the arm length over pressure (with strain="linear"
+  also against the linear-strain fit's tip, dashed);
 - backbones.png: model (dashed) and measured (solid, tags as markers) backbones (through
   all sections) at a few pressures, in the two projections x-y and x-z of the arm's base frame.
 
@@ -119,6 +120,15 @@ def plot_tip_error(ev, path: str | Path) -> Path:
                 ms=4,
                 label=label,
             )
+            if ev.strain == "linear":  # the same steps against the linear-strain fit's tip
+                ax.plot(
+                    x,
+                    [100 * s.normalized_linear_tip_error for _, s in items],
+                    "--s",
+                    color=colors(j % 10),
+                    ms=3,
+                    label=f"{label} (linear strain)",
+                )
         ax.axhline(10.0, color="0.5", lw=0.8, ls=":", label="10 % (paper's bound)")
         ax.legend(fontsize=8)
     else:

@@ -1,7 +1,10 @@
 """The report of an evaluation: the printed table, summary.csv and the report folder.
 
 The folder holds summary.csv (one row per step, SI units), summary.txt (the table) and, with
-plots, curvature.png, tip_error.png and backbones.png (plots.py).
+plots, curvature.png, tip_error.png and backbones.png (plots.py). An evaluation with
+``strain="linear"`` (cctm-eval --strain linear) adds the linear-strain fit's tip figures:
+columns at the end of the table and of summary.csv, and a second summary line; without it
+the report is as it was.
 """
 
 from __future__ import annotations
@@ -13,10 +16,29 @@ import numpy as np
 
 from .compare import Evaluation
 
-__all__ = ["LEVEL_COLUMNS", "SUMMARY_HEADER", "format_table", "summary_line", "write_csv", "write_report"]
+__all__ = [
+    "LEVEL_COLUMNS",
+    "LINEAR_COLUMNS",
+    "SUMMARY_HEADER",
+    "format_table",
+    "summary_line",
+    "linear_summary_line",
+    "write_csv",
+    "write_report",
+]
 
 #: summary.csv's last columns, appended after the older ones (write_csv)
 LEVEL_COLUMNS = ["level", "visit", "visits", "visit_spread_m"]
+
+#: summary.csv's columns of the linear-strain fit, after LEVEL_COLUMNS (strain="linear" only)
+LINEAR_COLUMNS = [
+    "linear_tip_x_m",
+    "linear_tip_y_m",
+    "linear_tip_z_m",
+    "linear_tip_error_m",
+    "linear_normalized_tip_error",
+    "linear_fit_rms_m",
+]
 
 SUMMARY_HEADER = f"{'arm':<16} {'steps':>5} {'mean tip err/L':>15} {'max tip err/L':>14}"
 
@@ -29,6 +51,17 @@ def summary_line(ev: Evaluation) -> str:
     else:
         mean = worst = "n/a (model only)" if not ev.has_tags else "n/a"
     return f"{ev.arm.name:<16} {len(ev.steps):>5} {mean:>15} {worst:>14}"
+
+
+def linear_summary_line(ev: Evaluation) -> str:
+    """The row under summary_line of the linear-strain fit's tips (strain="linear"):
+    '(linear strain)', steps, mean and max normalised linear tip error."""
+    e = ev.normalized_linear_tip_error
+    if ev.has_tags and e.size and np.any(np.isfinite(e)):
+        mean, worst = f"{100 * np.nanmean(e):.2f} %", f"{100 * np.nanmax(e):.2f} %"
+    else:
+        mean = worst = "n/a"
+    return f"{'(linear strain)':<16} {len(ev.steps):>5} {mean:>15} {worst:>14}"
 
 
 def _outliers(s) -> str:
@@ -45,8 +78,9 @@ def format_table(ev: Evaluation) -> str:
     """Per-step table (kPa, rad, mm, %; fit rms: RMS tag residual of the fitted twist;
     outliers: tag ids its robust fit rejected; when a level was visited in several steps,
     also the step's level, its visit (2/3: the second of 3; all 3: 3 visits pooled) and the
-    spread between the level's visits), then what was skipped, the notes and the summary
-    line."""
+    spread between the level's visits; with strain="linear", last, the linear-strain fit's
+    tip error, over L and its fit rms), then what was skipped, the notes and the summary
+    line (with strain="linear" a second one, of the linear tips)."""
     names = ev.arm.actuator_names
     sections = [sec.name for sec in ev.arm.sections] if ev.arm.n_sections > 1 else []
     head = f"{'step':>4} {'inflated':>9} " + " ".join(f"{'p_' + a + ' kPa':>10}" for a in names)
@@ -62,6 +96,9 @@ def format_table(ev: Evaluation) -> str:
     repeated = ev.repeated_levels
     if repeated:
         head += f" {'level':>5} {'visit':>7} {'spread mm':>9}"
+    linear = ev.strain == "linear"
+    if linear:
+        head += f" {'lin tip err mm':>14} {'lin err/L %':>11} {'lin rms mm':>10}"
     lines = [
         f"arm {ev.arm.name} ({ev.arm.spec.source or 'inline'}), "
         f"namespace {ev.namespace or '/'}, bag {ev.bag}",
@@ -90,6 +127,12 @@ def format_table(ev: Evaluation) -> str:
             + f" {1e3 * s.tip_error:10.2f} {100 * s.normalized_tip_error:8.2f}"
             + f" {1e3 * s.fit_rms:10.2f} {_outliers(s):>8}"
             + (f" {s.level:>5} {_visit(s):>7} {1e3 * s.visit_spread:9.2f}" if repeated else "")
+            + (
+                f" {1e3 * s.linear_tip_error:14.2f} {100 * s.normalized_linear_tip_error:11.2f}"
+                f" {1e3 * s.linear_fit_rms:10.2f}"
+                if linear
+                else ""
+            )
         )
     lines.append(
         f"messages used {ev.messages_used}, skipped {ev.messages_skipped}"
@@ -102,7 +145,7 @@ def format_table(ev: Evaluation) -> str:
         )
     )
     lines += [f"note: {n}" for n in ev.notes]
-    lines += ["", SUMMARY_HEADER, summary_line(ev)]
+    lines += ["", SUMMARY_HEADER, summary_line(ev)] + ([linear_summary_line(ev)] if linear else [])
     return "\n".join(lines)
 
 
@@ -122,7 +165,12 @@ def write_csv(ev: Evaluation, path: str | Path) -> Path:
     separate trials); visit, which visit of it the step is (1, 2, ... in time order; 0: all
     visits pooled, cctm-eval --group-levels); visits, how many steps visited the level;
     visit_spread_m, the spread between those visits (evaluate.visit_spread: the RMS distance
-    between their median tags; NaN for a level visited once or without tags)."""
+    between their median tags; NaN for a level visited once or without tags).
+
+    With strain="linear" (cctm-eval --strain linear) LINEAR_COLUMNS come last: the
+    linear-strain fit's tip (its backbone at s = 1) linear_tip_x/y/z_m, the model tip's error
+    against it linear_tip_error_m, over the arm length linear_normalized_tip_error, and the
+    fit's RMS tag residual linear_fit_rms_m (NaN where it was not fitted or failed)."""
     path = Path(path)
     names = ev.arm.actuator_names
     sections = [sec.name for sec in ev.arm.sections] if ev.arm.n_sections > 1 else []
@@ -149,6 +197,7 @@ def write_csv(ev: Evaluation, path: str | Path) -> Path:
         + ["tip_error_m", "arm_length_m", "normalized_tip_error", "tag_rms_error_m"]
         + ["fit_rms_m", "outlier_ids", "outlier_observations"]
         + LEVEL_COLUMNS
+        + (LINEAR_COLUMNS if ev.strain == "linear" else [])
     )
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -167,8 +216,17 @@ def write_csv(ev: Evaluation, path: str | Path) -> Path:
                 ]
                 + [repr(float(s.fit_rms)), " ".join(str(i) for i in s.outliers), s.outlier_observations]
                 + [s.level, s.visit, s.visits, repr(float(s.visit_spread))]
+                + (_linear_row(s) if ev.strain == "linear" else [])
             )
     return path
+
+
+def _linear_row(s) -> list[str]:
+    """The LINEAR_COLUMNS of a step (NaN where it has no linear fit)."""
+    tip = np.full(3, np.nan) if s.linear_tip is None else s.linear_tip
+    return [
+        repr(float(x)) for x in (*tip, s.linear_tip_error, s.normalized_linear_tip_error, s.linear_fit_rms)
+    ]
 
 
 def _shape_row(s, sections) -> list[str]:

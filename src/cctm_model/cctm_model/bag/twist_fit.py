@@ -227,15 +227,23 @@ def _camera_to_base_by_base_tag(arm: ArmModel, camera: Sequence[LayoutMedians]) 
 
 
 def fit_layout_step(
-    arm: ArmModel, medians: LayoutMedians, initial_twist: np.ndarray, use_orientations: bool
+    arm: ArmModel,
+    medians: LayoutMedians,
+    initial_twist: np.ndarray,
+    use_orientations: bool,
+    strain: str = "constant",
 ) -> TagFit:
     """``arm.fit_tags`` to a step's medians in the base frame (robust: outlier tags left
     out); for a multi-section arm ``arm.fit_section_twists`` (all section twists jointly,
-    ``initial_twist`` (S, 6)); raises FitError."""
+    ``initial_twist`` (S, 6)); raises FitError. ``strain``: fit_tags' strain model,
+    "constant" (one twist) or "linear" (xi_0 + s xi_1; single-section arms only; read its
+    tip from the result's ``tip_pose``, not from exp(twist))."""
     if medians.frame != "base":
         raise FitError("fit_layout_step needs the medians in the base frame (LayoutMedians.to_base)")
     if use_orientations and not medians.rotations:
         raise FitError("the tags have no orientations to fit")
+    if arm.n_sections > 1 and strain != "constant":
+        raise FitError(f"a {strain} strain is fitted for single-section arms only")
     if arm.n_sections > 1:
         return arm.fit_section_twists(
             medians.ids,
@@ -251,4 +259,5 @@ def fit_layout_step(
         xi0=initial_twist,
         orientations=use_orientations,
         rotation_weight=medians.rotation_weight,
+        strain=strain,
     )

@@ -2,10 +2,16 @@
 
     cctm-eval BAG [--arm ARM_YAML] [--muscle MUSCLE_YAML] [-o REPORT_DIR] [--namespace NS]
               [--extrinsic X Y Z ROLL PITCH YAW] [--base-frame FRAME] [--group-levels]
+              [--strain {constant,linear}]
 
 A pressure level visited in several steps (separate trials, e.g. up and down sweeps) is
 kept apart by default, each visit its own step; --group-levels pools its visits into one
 step. The report says which, and gives the spread between the visits of a level.
+
+--strain linear also fits each step's layout tags with a strain linear in s (xi_0 + s xi_1)
+and reports that fit's tip and the model's tip error against it next to the constant
+twist's (a real arm under its own weight is no constant twist: its constant fit's tip is
+biased).
 
 What it computes is :func:`cctm_model.bag.evaluate.evaluate_bag`.
 """
@@ -23,6 +29,7 @@ from ..bag.options import options_from_args
 from ..bag.report import format_table
 from ..bag.steps import ARM_BASE_FRAME
 from ..config import ConfigError
+from ..estimation.tag_fit import STRAIN_MODELS
 from ..lie.se3 import pose_from_xyz_rpy
 from ..topics import STANDARD_ATMOSPHERE
 
@@ -112,6 +119,14 @@ def _add_fit_flags(ap: argparse.ArgumentParser) -> None:
         help="known camera pose in the arm base frame, x y z [m] and URDF roll pitch yaw [rad] "
         "(R = Rz(yaw) Ry(pitch) Rx(roll)), for layout tags in a camera frame "
         "(default: estimated from the base tag)",
+    )
+    ap.add_argument(
+        "--strain",
+        choices=STRAIN_MODELS,
+        default="constant",
+        help="constant: one twist per step (the paper's); linear: also fit a strain xi_0 + s xi_1 "
+        "to each step's layout tags and report its tip and the model's tip error against it "
+        "next to the constant twist's (single-section arms; default constant)",
     )
     ap.add_argument(
         "--base-frame",

@@ -159,10 +159,26 @@ def test_the_compiled_levenberg_marquardt_is_the_python_loop(orientations, scale
         problem = cls(arm, k, Q, orientations, 0.5)
         mask = np.ones(len(k), dtype=bool)
         bounds = problem.bounds(mask, [start])
-        x, ok = tag_fit._levenberg_marquardt(problem, start, mask, scale, bounds, 1e-10)
-        out.append((x, ok, problem.last_jacobian))
-    (x_c, ok_c, last_c), (x_p, ok_p, last_p) = out
-    assert ok_c and ok_p
+        x, ok, used = tag_fit._levenberg_marquardt(problem, start, mask, scale, bounds, 1e-10)
+        out.append((x, ok, problem.last_jacobian, used))
+    (x_c, ok_c, last_c, used_c), (x_p, ok_p, last_p, used_p) = out
+    assert ok_c and ok_p and used_c == used_p > 0
     np.testing.assert_allclose(x_c, x_p, rtol=0, atol=1e-11)
     np.testing.assert_allclose(last_c[1], last_p[1], rtol=0, atol=1e-11)
     np.testing.assert_allclose(last_c[2], last_p[2], rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("cls", [tag_fit._Problem, _PythonLoop])
+def test_the_levenberg_marquardt_loop_stops_at_its_evaluation_budget(cls):
+    arm = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
+    ids = list(arm.tags.ids)
+    xi = arm.equilibrium_twist([90e3, 40e3, 10e3])
+    problem = cls(arm, list(range(len(ids))), tag_fit.tag_poses(arm, xi, ids), False, 0.5)
+    mask = np.ones(len(ids), dtype=bool)
+    start = xi + 0.2
+    bounds = problem.bounds(mask, [start])
+    x, ok, used = tag_fit._levenberg_marquardt(problem, start, mask, None, bounds, 1e-12, evaluations=2)
+    assert not ok and used == 2
+    assert 0 < problem.rms(x, mask) < problem.rms(start, mask)
+    x, ok, used = tag_fit._levenberg_marquardt(problem, start, mask, None, bounds, 1e-12)
+    assert ok and 2 < used and problem.rms(x, mask) < 1e-9

@@ -269,13 +269,14 @@ def _cost(r, scale):
 
 @njit(cache=True, error_model="numpy")
 def levenberg_marquardt(
-    x, s, mounts, q, rt, mask, weight, orientations, scale, lo, hi, ftol, iterations, r, J
+    x, s, mounts, q, rt, mask, weight, orientations, scale, lo, hi, ftol, iterations, evaluations, r, J
 ):
     """Levenberg-Marquardt from the twist x (6,) on the tags of ``mask``: the algorithm of
     :func:`~.tag_fit._levenberg_marquardt` (which documents it), compiled for one constant
     twist. scale > 0: the soft_l1 cost of that scale [m] by reweighting; scale <= 0: plain
     least squares with the Dennis-Gay-Welsch secant term. r (m,), J (m, 6): the residuals and
-    Jacobian at x on entry (the caller evaluates them). -> (converged, x, r, J) at the end."""
+    Jacobian at x on entry (the caller evaluates them); at most ``evaluations`` more (a
+    budget spent is not converged). -> (converged, x, r, J, evaluations used) at the end."""
     n = 6
     m = r.size
     cost = _cost(r, scale)
@@ -285,6 +286,7 @@ def levenberg_marquardt(
     J1 = np.empty((m, n))
     Jw = np.empty((m, n))
     rw = np.empty(m)
+    used = 0
     for _ in range(iterations):
         if scale <= 0.0:
             Jw[:, :] = J
@@ -308,7 +310,7 @@ def levenberg_marquardt(
                 M[j, j] += lam * max(A[j, j], floor)
             dx = _solve_in_place(M, -g)
             if dx is None:
-                return False, x, r, J
+                return False, x, r, J, used
             x1 = x + dx
             outside = False
             for j in range(n):
@@ -318,8 +320,11 @@ def levenberg_marquardt(
                 S[:, :] = 0.0
                 lam *= 10.0
                 if lam > 1e8:
-                    return False, x, r, J
+                    return False, x, r, J, used
                 continue
+            if used >= evaluations:
+                return False, x, r, J, used
+            used += 1
             tag_residuals(x1, s, mounts, q, rt, mask, weight, orientations, True, r1, J1)
             cost1 = _cost(r1, scale)
             if cost1 <= cost:
@@ -327,7 +332,7 @@ def levenberg_marquardt(
             S[:, :] = 0.0
             lam *= 10.0
             if lam > 1e8:  # no decrease along any damped step: x is the minimum
-                return np.abs(g).max() <= 1e-8 * (1.0 + cost), x, r, J
+                return np.abs(g).max() <= 1e-8 * (1.0 + cost), x, r, J, used
         # converged when the step moves no tag by more than 0.1 nm (J dx: the residuals' change)
         small = np.abs(dx).max() <= 1e-12 * (1.0 + np.abs(x).max()) or np.abs(J @ dx).max() <= 1e-10
         if scale <= 0.0:
@@ -347,8 +352,8 @@ def levenberg_marquardt(
         cost = cost1
         lam = max(lam / 10.0, 1e-12)
         if small or gain <= ftol * cost or cost == 0.0:
-            return True, x, r, J
-    return False, x, r, J
+            return True, x, r, J, used
+    return False, x, r, J, used
 
 
 def warm_up() -> None:
@@ -368,5 +373,5 @@ def warm_up() -> None:
             levenberg_marquardt(
                 np.array([0.0, 0.0, 0.1, 0.0, 1.0, 0.0]), np.array([0.5, 1.0]), mounts, np.zeros((n, 3)),
                 np.tile(np.eye(3), (n, 1, 1)), np.ones(n, dtype=np.bool_), 0.5, orientations, scale,
-                np.full(6, -np.inf), np.full(6, np.inf), 1e-10, 5, np.ones(m), np.eye(m, 6),
+                np.full(6, -np.inf), np.full(6, np.inf), 1e-10, 5, 10, np.ones(m), np.eye(m, 6),
             )  # fmt: skip

@@ -323,16 +323,17 @@ class _Problem(TagResiduals):
         Jacobian (the product of exponentials; :mod:`._tag_kernel` gives the formulas)."""
         return self._evaluate(xi, mask, self.orientations, True)
 
-    def levenberg_marquardt(self, x, mask, scale, bounds, ftol: float, r, J):
+    def levenberg_marquardt(self, x, mask, scale, bounds, ftol: float, evaluations: int, r, J):
         """:func:`_levenberg_marquardt`'s loop, compiled, from x with its residuals r and
-        Jacobian J: -> (converged, x, r, J)."""
-        converged, x, r, J = self._kernel.levenberg_marquardt(
+        Jacobian J: -> (converged, x, r, J, evaluations used)."""
+        converged, x, r, J, used = self._kernel.levenberg_marquardt(
             np.array(x, dtype=float), self.s, self.mounts, self.q, self.rt,
             np.ascontiguousarray(mask, dtype=bool), self.weight, bool(self.orientations),
             -1.0 if scale is None else float(scale), np.asarray(bounds[0], dtype=float),
-            np.asarray(bounds[1], dtype=float), float(ftol), _TRACK_ITERATIONS, r.copy(), J.copy(),
+            np.asarray(bounds[1], dtype=float), float(ftol), _TRACK_ITERATIONS, int(evaluations),
+            r.copy(), J.copy(),
         )  # fmt: skip
-        return bool(converged), x, r, J
+        return bool(converged), x, r, J, int(used)
 
 
 def _tag_kernel():
@@ -356,6 +357,14 @@ def _solve(
     problem: _Problem, x0, mask, bounds, loss: str, scale: float, tolerance: float, max_evaluations: int
 ) -> np.ndarray:
     x0 = np.clip(x0, bounds[0], bounds[1])
+    if getattr(problem, "levenberg_marquardt", None) is not None:
+        # The compiled Levenberg-Marquardt loop first (tens of us a run): scipy's trust region
+        # then starts at (or next to) the minimum and only confirms it to ``tolerance``, in a
+        # few of its own iterations (each some hundred us of Python) instead of tens.
+        x0, _, used = _levenberg_marquardt(
+            problem, x0, mask, None if loss == "linear" else scale, bounds, tolerance, max_evaluations - 1
+        )
+        max_evaluations = max(1, max_evaluations - used)  # the caller's budget covers both
     result = least_squares(
         problem.residual,
         x0,
@@ -670,21 +679,21 @@ def _track(problem: _Problem, xi0, mask, need: int, robust: bool, loss_scale, ou
     of ``limits``, else (None, why)."""
     bounds = problem.bounds(mask, [xi0])
     # A rough plain fit first (1e-4: a few steps), enough to see whether a tag is far off.
-    x, ok = _levenberg_marquardt(problem, xi0, mask, None, bounds, 1e-4)
+    x, ok, _ = _levenberg_marquardt(problem, xi0, mask, None, bounds, 1e-4)
     # A capture whose plain fit leaves every tag within half the outlier threshold has no tag
     # the robust pass could reject (it moves residuals by far less): the plain fit, finished,
     # is what the robust pass, the outlier rule and the final plain fit would give. Only the
     # others pay for the robust pass, from the rough fit (from xi0 when that did not converge).
     if robust and (not ok or problem.position_residuals(x)[mask].max() > 0.5 * outlier_threshold):
         # the robust passes only pick the inliers and the start of the last, plain one: 1e-6 will do
-        x, ok = _levenberg_marquardt(problem, x if ok else xi0, mask, loss_scale, bounds, 1e-6)
+        x, ok, _ = _levenberg_marquardt(problem, x if ok else xi0, mask, loss_scale, bounds, 1e-6)
         while ok and (worst := _outlier(problem, x, mask, outlier_threshold, need)) is not None:
             mask[worst] = False
             if np.count_nonzero(~mask) > limits.outliers:
                 return None, f"more than {limits.outliers} outlier(s)"
-            x, ok = _levenberg_marquardt(problem, x, mask, loss_scale, bounds, 1e-6)
+            x, ok, _ = _levenberg_marquardt(problem, x, mask, loss_scale, bounds, 1e-6)
     if ok:
-        x, ok = _levenberg_marquardt(problem, x, mask, None, bounds, 1e-10)
+        x, ok, _ = _levenberg_marquardt(problem, x, mask, None, bounds, 1e-10)
     if not ok:
         return None, "no convergence from the previous twist"
     moved = problem.tag_positions(np.stack([x, xi0]), mask)
@@ -697,13 +706,16 @@ def _track(problem: _Problem, xi0, mask, need: int, robust: bool, loss_scale, ou
     return x, ""
 
 
-def _levenberg_marquardt(problem: _Problem, x, mask, scale, bounds, ftol: float = 1e-13):
+def _levenberg_marquardt(
+    problem: _Problem, x, mask, scale, bounds, ftol: float = 1e-13, evaluations: int = 10 * _TRACK_ITERATIONS
+):
     """Levenberg-Marquardt from x on the residuals of the tags in ``mask``: the soft_l1 cost
     of ``scale`` [m] (scipy's, by iteratively reweighted least squares: each iteration
     weights the residuals by the loss's slope where they are) or, scale None, plain least
     squares; steps clipped to ``bounds``; until a step gains ``ftol`` of the cost or less, or
-    no longer moves x. -> (x, converged); not converged when the iterations ran out or no
-    step inside the bounds lowers the cost away from a minimum. ``problem.last_jacobian``:
+    no longer moves x; at most ``evaluations`` of the residuals and Jacobian after x's.
+    -> (x, converged, evaluations used); not converged when the iterations or evaluations
+    ran out or no step inside the bounds lowers the cost away from a minimum. ``problem.last_jacobian``:
     (x, the residuals and their Jacobian there, the mask), which neither the caller nor a
     run started there computes again.
 
@@ -718,7 +730,7 @@ def _levenberg_marquardt(problem: _Problem, x, mask, scale, bounds, ftol: float 
 
     def done(converged: bool):
         problem.last_jacobian = (x, r, J, mask.copy())
-        return x, converged
+        return x, converged, used
 
     n = np.size(x)
     last = getattr(problem, "last_jacobian", None)
@@ -726,8 +738,11 @@ def _levenberg_marquardt(problem: _Problem, x, mask, scale, bounds, ftol: float 
         r, J = last[1], last[2]  # where the previous run stopped: nothing to evaluate again
     else:
         r, J = problem.residual_and_jacobian(x, mask)
+    used = 0
     if getattr(problem, "levenberg_marquardt", None) is not None:  # the loop compiled (a constant twist)
-        converged, x, r, J = problem.levenberg_marquardt(x, mask, scale, bounds, ftol, r, J)
+        converged, x, r, J, used = problem.levenberg_marquardt(
+            x, mask, scale, bounds, ftol, evaluations, r, J
+        )
         return done(converged)
     cost = cost_of(r)
     S = np.zeros((n, n))
@@ -752,6 +767,9 @@ def _levenberg_marquardt(problem: _Problem, x, mask, scale, bounds, ftol: float 
                 if lam > 1e8:
                     return done(False)
                 continue
+            if used >= evaluations:
+                return done(False)
+            used += 1
             r1, J1 = problem.residual_and_jacobian(x1, mask)
             cost1 = cost_of(r1)
             if cost1 <= cost:

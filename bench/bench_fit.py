@@ -1,5 +1,6 @@
 """Benchmark of fit_tags on one camera's captures (not a test): cold, warm and tracked, with
-the central-difference Jacobian of before timed in the same run; figures and ratios, no pass/fail.
+the numpy path of before (no compiled kernel) timed in the same run; figures and ratios, no
+pass/fail.
 
     source env.sh && python bench/bench_fit.py [--arm config/arms/helical_50mm.yaml] [--count 40]
         [--noise 0.01] [--repeat 3]
@@ -13,7 +14,9 @@ of ``--repeat``):
 - warm: fit_tags with xi0 the previous capture's twist (the full search; fit_node before);
 - tracked: fit_tags(track=True) from the previous twist (fit_node now), and how many captures
   the tracking answered (the rest fell back to the search);
-- the same cold search with the residual's Jacobian by central differences (before).
+- before: the same cold and tracked fits without the compiled kernel (the residuals by numpy's
+  backbone_poses, their Jacobian by central differences, the Levenberg-Marquardt loop and the
+  search's solves in Python and scipy alone), what fit_tags cost before the kernel.
 
 Targets (issue 21): tracked <= 2 ms, cold <= 10 ms for 8 tags.
 """
@@ -50,11 +53,23 @@ def captures(arm, count: int, noise: float, rng) -> list[tuple[list[int], np.nda
     return out
 
 
-def central_differences(self, xi, mask, h: float = 1e-6):
-    """The Jacobian of before: central differences, the 12 twists in one batched call."""
-    steps = h * np.eye(6)
-    r = self.residual(np.concatenate([xi + steps, xi - steps]), mask)
-    return ((r[:6] - r[6:]) / (2 * h)).T
+def numpy_problem():
+    """tag_fit's problem without the compiled kernel: numpy residuals (TagResiduals), central
+    differences for the Jacobian (the 12 twists in one batched call), no compiled loop."""
+    from cctm_model.estimation import tag_fit
+    from cctm_model.estimation.tag_residuals import TagResiduals
+
+    class NumpyProblem(tag_fit._Problem):
+        levenberg_marquardt = None
+        residual = TagResiduals.residual
+        position_residuals = TagResiduals.position_residuals
+
+        def residual_and_jacobian(self, xi, mask, h: float = 1e-6):
+            steps = h * np.eye(6)
+            r = self.residual(np.concatenate([xi + steps, xi - steps, xi[None]]), mask)
+            return r[12], ((r[:6] - r[6:12]) / (2 * h)).T
+
+    return NumpyProblem
 
 
 def main() -> int:
@@ -76,21 +91,22 @@ def main() -> int:
         fit = fit_tags(arm, ids, Q, xi0=previous[-1], track=True)
         tracked.append(fit.tracked)
         previous.append(fit.twist)
-    rows = {"cold": [], "warm": [], "tracked": [], "cold, central differences (before)": []}
+    rows = {"cold": [], "warm": [], "tracked": [], "cold, numpy (before)": [], "tracked, numpy (before)": []}
+    compiled, numpy = tag_fit._Problem, numpy_problem()
     t0 = time.perf_counter()
     for k, (ids, Q) in enumerate(caps[1:], start=1):
         xi0 = previous[k]
         rows["cold"].append(best_of(lambda: fit_tags(arm, ids, Q), args.repeat, 1))
         rows["warm"].append(best_of(lambda: fit_tags(arm, ids, Q, xi0=xi0), args.repeat, 1))
         rows["tracked"].append(best_of(lambda: fit_tags(arm, ids, Q, xi0=xi0, track=True), args.repeat, 1))
-        exact = tag_fit._Problem.jacobian
-        tag_fit._Problem.jacobian = central_differences
+        tag_fit._Problem = numpy
         try:
-            rows["cold, central differences (before)"].append(
-                best_of(lambda: fit_tags(arm, ids, Q), args.repeat, 1)
+            rows["cold, numpy (before)"].append(best_of(lambda: fit_tags(arm, ids, Q), args.repeat, 1))
+            rows["tracked, numpy (before)"].append(
+                best_of(lambda: fit_tags(arm, ids, Q, xi0=xi0, track=True), args.repeat, 1)
             )
         finally:
-            tag_fit._Problem.jacobian = exact
+            tag_fit._Problem = compiled
     print(
         f"fit_tags, arm {arm.name}: {len(caps[0][0])} tags in a camera frame, {args.noise * 1e3:g} mm noise, "
         f"{len(caps) - 1} captures of a pressure walk ({time.perf_counter() - t0:.0f} s)"
@@ -100,10 +116,11 @@ def main() -> int:
         t = np.array(t) * 1e3
         print(f"  {label:38s} {np.median(t):9.2f} {np.quantile(t, 0.9):9.2f}")
     med = {k: float(np.median(v)) for k, v in rows.items()}
-    before = med["cold, central differences (before)"]
     print(
         f"  tracked answered {sum(tracked[1:])} of {len(caps) - 1} captures; tracked / warm "
-        f"{med['tracked'] / med['warm']:.2f}, cold / before {med['cold'] / before:.2f}"
+        f"{med['tracked'] / med['warm']:.2f}; against numpy: "
+        f"cold {med['cold'] / med['cold, numpy (before)']:.2f}, "
+        f"tracked {med['tracked'] / med['tracked, numpy (before)']:.2f}"
     )
     print(
         f"  targets: tracked <= {WARM_TARGET * 1e3:g} ms (ratio {med['tracked'] / WARM_TARGET:.2f}), "

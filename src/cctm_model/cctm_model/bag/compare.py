@@ -19,6 +19,9 @@ twist: the linear_* fields give that fit's tip (its backbone at s = 1, TagFit.ti
 model's tip error against it and its RMS residual. A real arm under its own weight is no
 constant twist, so the constant fit's tip is biased; the linear one is the closer
 measurement of where the tip was. The constant-twist fields are the same either way.
+
+(Over 400 lines: one step's comparison for the three fits, single twist, sections and linear
+strain, shares its fields and normalisation, so they stay together.)
 """
 
 from __future__ import annotations

@@ -24,6 +24,8 @@ muscle characterization) and compares it with the tag observations, as the paper
 - report.py writes REPORT_DIR (summary.csv, summary.txt, and the plots of plots.py).
 
 Without camera/tags the evaluation is of the model only, with a note saying so.
+
+(Over 400 lines: the options, their checks and the one pass over a bag that uses them.)
 """
 
 from __future__ import annotations

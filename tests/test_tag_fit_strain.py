@@ -69,6 +69,29 @@ def test_on_the_arm_under_gravity_the_linear_fit_extrapolates_a_better_tip(arm):
         assert linear.rms < 0.25 * constant.rms
 
 
+def test_on_the_arm_under_gravity_the_linear_fit_is_near_the_best_linear_strain(arm):
+    """Why the linear tip stops short of issue 21's 0.5 mm: the loaded strain has a quadratic
+    part as large as its linear one, so even the linear strain fitted to the true backbone's
+    positions everywhere on the tags' span (s <= 0.855, 200 points, no noise) extrapolates a
+    tip over 0.4 mm off. The fit from the 8 tags comes within 1.5x of that bound."""
+    from scipy.optimize import least_squares
+
+    ids = list(arm.tags.ids)
+    span = np.linspace(0.0, layout_s(arm).max(), 200)
+    for p in ([100e3, 50e3, 0.0], [0.0, 150e3, 80e3]):
+        truth = arm.solve_loaded(p, gravity=(9.81, 0.0, 0.0))
+        Q = truth.poses_at(layout_s(arm)) @ arm.tag_mounts
+        fit = fit_tags(arm, ids, Q, frame="base", orientations=True, strain="linear")
+        dense = truth.poses_at(span)[:, :3, 3]
+        best = least_squares(
+            lambda x: (linear_strain_poses(x, span)[:, :3, 3] - dense).ravel(), fit.strain_coefficients
+        ).x
+        tip = truth.tip_pose[:3, 3]
+        bound = np.linalg.norm(linear_strain_poses(best, [1.0])[0, :3, 3] - tip)
+        off = np.linalg.norm(fit.tip_pose[:3, 3] - tip)
+        assert bound > 0.4e-3 and off < 1.5 * bound, (bound, off)
+
+
 def test_bad_strain_and_starts_are_refused(arm):
     ids = list(arm.tags.ids)
     Q = tag_poses(arm, arm.equilibrium_twist([0.0, 0.0, 0.0]), ids)

@@ -59,7 +59,7 @@ def numpy_problem():
     from cctm_model.estimation import tag_fit
     from cctm_model.estimation.tag_residuals import TagResiduals
 
-    class NumpyProblem(tag_fit._Problem):
+    class NumpyProblem(tag_fit.TwistProblem):
         levenberg_marquardt = None
         residual = TagResiduals.residual
         position_residuals = TagResiduals.position_residuals
@@ -92,21 +92,21 @@ def main() -> int:
         tracked.append(fit.tracked)
         previous.append(fit.twist)
     rows = {"cold": [], "warm": [], "tracked": [], "cold, numpy (before)": [], "tracked, numpy (before)": []}
-    compiled, numpy = tag_fit._Problem, numpy_problem()
+    compiled, numpy = tag_fit.TwistProblem, numpy_problem()
     t0 = time.perf_counter()
     for k, (ids, Q) in enumerate(caps[1:], start=1):
         xi0 = previous[k]
         rows["cold"].append(best_of(lambda: fit_tags(arm, ids, Q), args.repeat, 1))
         rows["warm"].append(best_of(lambda: fit_tags(arm, ids, Q, xi0=xi0), args.repeat, 1))
         rows["tracked"].append(best_of(lambda: fit_tags(arm, ids, Q, xi0=xi0, track=True), args.repeat, 1))
-        tag_fit._Problem = numpy
+        tag_fit.TwistProblem = numpy
         try:
             rows["cold, numpy (before)"].append(best_of(lambda: fit_tags(arm, ids, Q), args.repeat, 1))
             rows["tracked, numpy (before)"].append(
                 best_of(lambda: fit_tags(arm, ids, Q, xi0=xi0, track=True), args.repeat, 1)
             )
         finally:
-            tag_fit._Problem = compiled
+            tag_fit.TwistProblem = compiled
     print(
         f"fit_tags, arm {arm.name}: {len(caps[0][0])} tags in a camera frame, {args.noise * 1e3:g} mm noise, "
         f"{len(caps) - 1} captures of a pressure walk ({time.perf_counter() - t0:.0f} s)"

@@ -19,7 +19,7 @@ from cctm_model.estimation.linear_strain import (
     linear_strain_poses,
     mean_twist,
 )
-from cctm_model.estimation.tag_fit import _Problem
+from cctm_model.estimation.twist_problem import TwistProblem
 from cctm_model.kinematics.backbone import backbone_poses
 
 S = np.array([0.9, 0.0, 0.125, 0.5, 1.0, 0.2693, 0.5738, 0.855, 0.3])  # unsorted, with 0 and 1
@@ -122,11 +122,11 @@ def test_mean_twist_and_constant_start():
 
 
 def problems(arm, x, orientations: bool):
-    """(LinearStrainProblem, _Problem) of the whole layout measured at strain x (noiseless)."""
+    """(LinearStrainProblem, TwistProblem) of the whole layout measured at strain x (noiseless)."""
     k = list(range(len(arm.tags.ids)))
     s = np.array([m.s for m in arm.tags.markers])
     Q = linear_strain_poses(x, s) @ arm.tag_mounts
-    return LinearStrainProblem(arm, k, Q, orientations, 0.5), _Problem(arm, k, Q, orientations, 0.5)
+    return LinearStrainProblem(arm, k, Q, orientations, 0.5), TwistProblem(arm, k, Q, orientations, 0.5)
 
 
 def true_strain(arm) -> np.ndarray:

@@ -852,15 +852,15 @@ def test_fit_tags_budget_and_tolerance_change_the_answer():
 
 
 def test_the_robust_cost_is_scipys_soft_l1_cost():
-    """_robust_cost ranks the robust starts: the cost scipy's least_squares reports for loss
+    """robust_cost ranks the robust starts: the cost scipy's least_squares reports for loss
     soft_l1 with f_scale, for residuals that do not depend on x."""
-    from cctm_model.estimation.tag_fit import _robust_cost
+    from cctm_model.estimation.levenberg_marquardt import robust_cost
 
     rng = np.random.default_rng(45)
     for scale in (0.01, 0.3, 2.0):
         r = rng.normal(0, 1, 12) * scale * rng.uniform(0.1, 10)
         out = least_squares(lambda x, r=r: r + 0.0 * x[0], [0.0], loss="soft_l1", f_scale=scale, max_nfev=1)
-        assert _robust_cost(r, scale) == pytest.approx(out.cost, rel=1e-12)
+        assert robust_cost(r, scale) == pytest.approx(out.cost, rel=1e-12)
 
 
 def test_fit_tags_base_transform_is_read_as_a_rigid_transform(helical_arm):

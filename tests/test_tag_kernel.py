@@ -13,6 +13,8 @@ from helpers import ARMS
 
 from cctm_model import ArmModel
 from cctm_model.estimation import _tag_kernel, tag_fit
+from cctm_model.estimation.levenberg_marquardt import levenberg_marquardt
+from cctm_model.estimation.twist_problem import TwistProblem
 from cctm_model.kinematics.backbone import backbone_poses
 from cctm_model.lie.se3 import se3_exp, se3_right_jacobians_along, skew, so3_log, so3_right_jacobian_inverse
 
@@ -136,8 +138,8 @@ def test_without_a_jacobian_only_the_residuals_are_written_and_a_mask_picks_rows
     np.testing.assert_allclose(r, numpy_residual(xi, M, Q, mask, 0.5, False), rtol=0, atol=1e-12)
 
 
-class _PythonLoop(tag_fit._Problem):
-    """The same problem with the Levenberg-Marquardt loop of tag_fit in Python."""
+class _PythonLoop(TwistProblem):
+    """The same problem with the Levenberg-Marquardt loop in Python (levenberg_marquardt.py)."""
 
     levenberg_marquardt = None
 
@@ -155,11 +157,11 @@ def test_the_compiled_levenberg_marquardt_is_the_python_loop(orientations, scale
     k = list(range(len(ids)))
     start = xi + rng.normal(0.0, 0.05, 6)
     out = []
-    for cls in (tag_fit._Problem, _PythonLoop):
+    for cls in (TwistProblem, _PythonLoop):
         problem = cls(arm, k, Q, orientations, 0.5)
         mask = np.ones(len(k), dtype=bool)
         bounds = problem.bounds(mask, [start])
-        x, ok, used = tag_fit._levenberg_marquardt(problem, start, mask, scale, bounds, 1e-10)
+        x, ok, used = levenberg_marquardt(problem, start, mask, scale, bounds, 1e-10)
         out.append((x, ok, problem.last_jacobian, used))
     (x_c, ok_c, last_c, used_c), (x_p, ok_p, last_p, used_p) = out
     assert ok_c and ok_p and used_c == used_p > 0
@@ -168,7 +170,7 @@ def test_the_compiled_levenberg_marquardt_is_the_python_loop(orientations, scale
     np.testing.assert_allclose(last_c[2], last_p[2], rtol=0, atol=1e-10)
 
 
-@pytest.mark.parametrize("cls", [tag_fit._Problem, _PythonLoop])
+@pytest.mark.parametrize("cls", [TwistProblem, _PythonLoop])
 def test_the_levenberg_marquardt_loop_stops_at_its_evaluation_budget(cls):
     arm = ArmModel.from_yaml(ARMS / "helical_50mm.yaml")
     ids = list(arm.tags.ids)
@@ -177,8 +179,8 @@ def test_the_levenberg_marquardt_loop_stops_at_its_evaluation_budget(cls):
     mask = np.ones(len(ids), dtype=bool)
     start = xi + 0.2
     bounds = problem.bounds(mask, [start])
-    x, ok, used = tag_fit._levenberg_marquardt(problem, start, mask, None, bounds, 1e-12, evaluations=2)
+    x, ok, used = levenberg_marquardt(problem, start, mask, None, bounds, 1e-12, evaluations=2)
     assert not ok and used == 2
     assert 0 < problem.rms(x, mask) < problem.rms(start, mask)
-    x, ok, used = tag_fit._levenberg_marquardt(problem, start, mask, None, bounds, 1e-12)
+    x, ok, used = levenberg_marquardt(problem, start, mask, None, bounds, 1e-12)
     assert ok and 2 < used and problem.rms(x, mask) < 1e-9

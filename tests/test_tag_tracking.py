@@ -13,7 +13,8 @@ from helpers import ARMS
 from cctm_model import ArmModel
 from cctm_model.errors import FitError
 from cctm_model.estimation import TagTracker
-from cctm_model.estimation.tag_fit import _Problem, fit_tags, tag_poses
+from cctm_model.estimation.tag_fit import fit_tags, tag_poses
+from cctm_model.estimation.twist_problem import TwistProblem
 
 CAMERA = np.array([[0.0, -1.0, 0.0, 0.1], [1.0, 0.0, 0.0, -0.2], [0.0, 0.0, 1.0, 0.6], [0.0, 0.0, 0.0, 1.0]])
 
@@ -45,7 +46,7 @@ def test_the_exact_jacobian_is_the_residuals_derivative(arm, orientations):
     rng = np.random.default_rng(1)
     xi = arm.equilibrium_twist([150e3, 20e3, 60e3])
     Q = tag_poses(arm, xi + rng.normal(0.0, 0.05, 6))
-    problem = _Problem(arm, list(range(len(arm.tags.ids))), Q, orientations, 0.5)
+    problem = TwistProblem(arm, list(range(len(arm.tags.ids))), Q, orientations, 0.5)
     mask = np.ones(len(arm.tags.ids), dtype=bool)
     mask[[1, 5]] = False
     J = problem.jacobian(xi, mask)

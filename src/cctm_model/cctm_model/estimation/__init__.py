@@ -23,9 +23,9 @@ from .tag_fit import (
     fit_tags,
     tag_mounts,
     tag_poses,
-    warm_up,
 )
 from .tracking import TagTracker
+from .twist_problem import warm_up
 
 __all__ = [
     "BaseTransformEstimate",

@@ -1,5 +1,5 @@
 """The constant-twist tag residual and its exact Jacobian, compiled: what every iteration of a
-tag fit evaluates (:class:`~.tag_fit._Problem`).
+tag fit evaluates (:class:`~.twist_problem.TwistProblem`).
 
 For a tag at arc position s with mount g_m (its pose relative to the backbone frame there),
 measured at Q = (Q_R, q) in the arm base frame, the residual of one twist xi = [v, w] is
@@ -272,7 +272,7 @@ def levenberg_marquardt(
     x, s, mounts, q, rt, mask, weight, orientations, scale, lo, hi, ftol, iterations, evaluations, r, J
 ):
     """Levenberg-Marquardt from the twist x (6,) on the tags of ``mask``: the algorithm of
-    :func:`~.tag_fit._levenberg_marquardt` (which documents it), compiled for one constant
+    :func:`~.levenberg_marquardt.levenberg_marquardt` (which documents it), compiled for one constant
     twist. scale > 0: the soft_l1 cost of that scale [m] by reweighting; scale <= 0: plain
     least squares with the Dennis-Gay-Welsch secant term. r (m,), J (m, 6): the residuals and
     Jacobian at x on entry (the caller evaluates them); at most ``evaluations`` more (a
@@ -339,7 +339,7 @@ def levenberg_marquardt(
             y = J1.T @ r1 - g
             y_sharp = (J1 - J).T @ r1
             ys = y @ dx
-            if ys > 0.0:  # the secant update of tag_fit._secant_update
+            if ys > 0.0:  # levenberg_marquardt.secant_update
                 sSs = dx @ (S @ dx)
                 if sSs != 0.0:
                     S = min(1.0, abs(dx @ y_sharp) / abs(sSs)) * S

@@ -40,6 +40,7 @@ from ..lie.se3 import (
     so3_log,
     so3_right_jacobian_inverse,
 )
+from .levenberg_marquardt import robust_cost
 from .tag_fit import (
     DEFAULT_LOSS_SCALE,
     DEFAULT_OUTLIER_THRESHOLD,
@@ -50,7 +51,6 @@ from .tag_fit import (
     _check_transform,
     _known,
     _minimum,
-    _robust_cost,
     fit_tags,
     layout_of,
 )
@@ -359,7 +359,7 @@ class _JointFit:
     def robust_cost(self, run: _Run, captures=None) -> float:
         """The soft_l1 cost [m^2] of the active sightings (of ``captures``, default all)."""
         use = self.active if captures is None else self.active & np.isin(self.cap, captures)
-        return _robust_cost(self.residual_at(run.T, run.X, use), self.scale)
+        return robust_cost(self.residual_at(run.T, run.X, use), self.scale)
 
     # --- solving ---------------------------------------------------------------------------
 

@@ -5,7 +5,7 @@ xi(s) = xi_0 + s xi_1 (twists [v, w] per unit s, as in ``docs/model.md``), packe
 12-vector x = [xi_0, xi_1], and the backbone solves g' = g hat(xi(s)), g(0) = I. There is
 no closed form, so :func:`linear_strain_poses` integrates it with the Magnus expansion
 (6th order by default, the 4th-order two-point Gauss-Legendre step on request);
-:class:`LinearStrainProblem` is the tag residual of ``tag_fit._Problem`` on that
+:class:`LinearStrainProblem` is the tag residual of ``twist_problem.TwistProblem`` on that
 backbone (the same interface, with 12 parameters instead of 6).
 """
 
@@ -122,7 +122,7 @@ def constant_start(xi) -> np.ndarray:
 class LinearStrainProblem(TagResiduals):
     """Residuals of measured tag poses Q (K, 4, 4) in the arm base frame against the tags of
     layout positions ``k`` on the backbone of x = [xi_0, xi_1] (12,) (see TagResiduals):
-    ``tag_fit._Problem``'s interface, with 12 parameters; residual and tag_positions also take
+    ``twist_problem.TwistProblem``'s interface, with 12 parameters; residual and tag_positions also take
     a batch x (B, 12)."""
 
     n_params = 12

@@ -14,6 +14,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..lie.se3 import so3_log
+from .levenberg_marquardt import robust_cost
 from .tag_fit import (
     DEFAULT_LOSS_SCALE,
     DEFAULT_OUTLIER_THRESHOLD,
@@ -23,7 +24,6 @@ from .tag_fit import (
     _check_poses,
     _known,
     _minimum,
-    _robust_cost,
     layout_of,
 )
 
@@ -221,7 +221,7 @@ def _robust_search(problem: _SectionProblem, starts, mask, need: int, outlier_th
     scale = problem.settings.loss_scale
     x = min(
         (problem.solve(x0, mask, "soft_l1", starts) for x0 in starts),
-        key=lambda x: _robust_cost(problem.residual(x, mask), scale),
+        key=lambda x: robust_cost(problem.residual(x, mask), scale),
     )
     while True:
         res = np.where(mask, problem.position_residuals(x), -np.inf)

@@ -25,14 +25,15 @@ data are blind (singular values of the Jacobian below ``blind_ratio`` times the 
 are put back to the initial twist's values after the fit; and the measured orientations,
 when used, make every direction observable.
 
+The constant twist's problem is :class:`~.twist_problem.TwistProblem` (compiled residuals
+and Jacobian), the loop of the tracking fit :mod:`.levenberg_marquardt`.
+
 (Over 450 lines: the capture checks and layout helpers that the extrinsic and section fits
-share stay beside the fit they were written for, and the tracking fit shares its problem and
-rules.)
+share stay beside the fit they were written for, and the tracking fit shares its rules.)
 """
 
 from __future__ import annotations
 
-import importlib
 import warnings
 from dataclasses import dataclass
 from typing import Protocol
@@ -48,8 +49,9 @@ from ..lie.se3 import (
     se3_log_near,
 )
 from .backbone_fit import fit_twist_to_positions
+from .levenberg_marquardt import levenberg_marquardt, robust_cost
 from .linear_strain import LinearStrainProblem, constant_start, linear_strain_poses, mean_twist
-from .tag_residuals import TagResiduals
+from .twist_problem import TwistProblem
 
 __all__ = [
     "DEFAULT_ROTATION_WEIGHT",
@@ -252,116 +254,15 @@ def _minimum(orientations: bool) -> int:
     return 1 if orientations else 2
 
 
-class _Problem(TagResiduals):
-    """Residuals of measured tag poses Q (K, 4, 4) in the arm base frame against the tags
-    of layout positions ``k`` on the backbone of one constant twist (see TagResiduals); one
-    twist's residuals and Jacobian by the compiled :mod:`._tag_kernel`."""
-
-    n_params = 6
-
-    def __init__(self, arm: _Arm, k: list[int], Q: np.ndarray, orientations: bool, rotation_weight: float):
-        super().__init__(arm, k, Q, orientations, rotation_weight)
-        # the kernel's arrays: contiguous float64 (another layout would make numba compile again)
-        self.s = np.ascontiguousarray(self.s, dtype=float)
-        self.mounts = np.ascontiguousarray(self.mounts, dtype=float)
-        self.q = np.ascontiguousarray(self.q, dtype=float)
-        self.rt = np.ascontiguousarray(self.rt, dtype=float)
-        self._all = np.ones(len(k), dtype=bool)
-        self._kernel = _tag_kernel()
-
-    def _tags(self, xi) -> np.ndarray:
-        return backbone_poses(xi, self.s) @ self.mounts
-
-    def _evaluate(self, xi, mask, orientations: bool, jacobian: bool):
-        xi = np.ascontiguousarray(xi, dtype=float)
-        mask = self._all if mask is None else np.ascontiguousarray(mask, dtype=bool)
-        m = (6 if orientations else 3) * int(np.count_nonzero(mask))
-        r = np.empty(m)
-        J = np.empty((m if jacobian else 0, 6))
-        self._kernel.tag_residuals(
-            xi,
-            self.s,
-            self.mounts,
-            self.q,
-            self.rt,
-            mask,
-            self.weight,
-            bool(orientations),
-            bool(jacobian),
-            r,
-            J,
-        )
-        return r, J
-
-    def residual(self, x, mask=None) -> np.ndarray:
-        """(m,) residuals at x (6,), or (B, m) for x (B, 6); ``mask`` picks tags."""
-        x = np.asarray(x, dtype=float)
-        if x.ndim > 1:
-            return super().residual(x, mask)
-        return self._evaluate(x, mask, self.orientations, False)[0]
-
-    def position_residuals(self, x) -> np.ndarray:
-        """(K,) |predicted - measured| tag position [m] at x (6,)."""
-        r = self._evaluate(x, None, False, False)[0].reshape(-1, 3)
-        return np.sqrt((r * r).sum(axis=1))
-
-    def bounds(self, mask, starts) -> tuple[np.ndarray, np.ndarray]:
-        # Tags sample the arm at discrete s: a rotation rate of 2 pi / (tag spacing) puts
-        # every tag of a straight arm back where it was (aliasing), and on a nearly straight,
-        # noisy arm the solver drifts off towards such rates. So |w_i| stays below the
-        # Nyquist rate pi / (largest gap in s, from the base at s = 0), widened to contain
-        # the starts.
-        gaps = np.diff(np.concatenate([[0.0], np.unique(self.s[mask])]))
-        w_max = np.maximum(np.pi / gaps.max() * 0.999, 1.5 * np.max(np.abs(np.array(starts)[:, 3:]), axis=0))
-        return np.concatenate([np.full(3, -np.inf), -w_max]), np.concatenate([np.full(3, np.inf), w_max])
-
-    def jacobian(self, xi, mask) -> np.ndarray:
-        return self.residual_and_jacobian(xi, mask)[1]
-
-    def residual_and_jacobian(self, xi, mask) -> tuple[np.ndarray, np.ndarray]:
-        """(m,) the residuals of the tags of ``mask`` at xi (6,) and (m, 6) their exact
-        Jacobian (the product of exponentials; :mod:`._tag_kernel` gives the formulas)."""
-        return self._evaluate(xi, mask, self.orientations, True)
-
-    def levenberg_marquardt(self, x, mask, scale, bounds, ftol: float, evaluations: int, r, J):
-        """:func:`_levenberg_marquardt`'s loop, compiled, from x with its residuals r and
-        Jacobian J: -> (converged, x, r, J, evaluations used)."""
-        converged, x, r, J, used = self._kernel.levenberg_marquardt(
-            np.array(x, dtype=float), self.s, self.mounts, self.q, self.rt,
-            np.ascontiguousarray(mask, dtype=bool), self.weight, bool(self.orientations),
-            -1.0 if scale is None else float(scale), np.asarray(bounds[0], dtype=float),
-            np.asarray(bounds[1], dtype=float), float(ftol), _TRACK_ITERATIONS, int(evaluations),
-            r.copy(), J.copy(),
-        )  # fmt: skip
-        return bool(converged), x, r, J, int(used)
-
-
-def _tag_kernel():
-    """The compiled module :mod:`._tag_kernel`, imported at the first fit (importing numba
-    takes about half a second, which no process that never fits tags should pay)."""
-    global _KERNEL
-    if _KERNEL is None:
-        _KERNEL = importlib.import_module("._tag_kernel", __package__)
-    return _KERNEL
-
-
-_KERNEL = None
-
-
-def warm_up() -> None:
-    """Load the compiled tag kernel now (from numba's cache that ``make build`` fills)."""
-    _tag_kernel().warm_up()
-
-
 def _solve(
-    problem: _Problem, x0, mask, bounds, loss: str, scale: float, tolerance: float, max_evaluations: int
+    problem: TwistProblem, x0, mask, bounds, loss: str, scale: float, tolerance: float, max_evaluations: int
 ) -> np.ndarray:
     x0 = np.clip(x0, bounds[0], bounds[1])
     if getattr(problem, "levenberg_marquardt", None) is not None:
         # The compiled Levenberg-Marquardt loop first (tens of us a run): scipy's trust region
         # then starts at (or next to) the minimum and only confirms it to ``tolerance``, in a
         # few of its own iterations (each some hundred us of Python) instead of tens.
-        x0, _, used = _levenberg_marquardt(
+        x0, _, used = levenberg_marquardt(
             problem, x0, mask, None if loss == "linear" else scale, bounds, tolerance, max_evaluations - 1
         )
         max_evaluations = max(1, max_evaluations - used)  # the caller's budget covers both
@@ -386,12 +287,7 @@ def _solve(
     return result.x
 
 
-def _robust_cost(r: np.ndarray, scale: float) -> float:
-    """scipy's soft_l1 cost: sum of 2 scale^2 (sqrt(1 + (r / scale)^2) - 1) / 2."""
-    return float(np.sum(scale**2 * (np.sqrt(1.0 + (r / scale) ** 2) - 1.0)))
-
-
-def _starts(arm: _Arm, xi0, problem: _Problem, mask) -> list[np.ndarray]:
+def _starts(arm: _Arm, xi0, problem: TwistProblem, mask) -> list[np.ndarray]:
     """Initial twists: the caller's, the model at rest (lowest pressure), the straight,
     untwisted arm of the same length, and the twist of the measured pose of the farthest
     tag, log(Q g_mount^-1) / s on the branch nearest the rest twist's (exact for noiseless
@@ -479,7 +375,7 @@ def fit_tags(
     T, align = _base_frame(arm, layout, ids, poses, frame, base_transform)
     fitted = [j for j, r in enumerate(rows) if r != align]
     rows, k = [rows[j] for j in fitted], [k[j] for j in fitted]
-    problem = (LinearStrainProblem if strain == "linear" else _Problem)(
+    problem = (LinearStrainProblem if strain == "linear" else TwistProblem)(
         arm, k, T @ poses[rows], orientations, rotation_weight
     )
     if strain == "linear" and xi0 is not None and xi0.size == 6:
@@ -561,7 +457,7 @@ def _check_start(xi0, n: int = 6) -> np.ndarray | None:
     return xi0
 
 
-def _enough_tags(problem: _Problem, orientations: bool, ids) -> int:
+def _enough_tags(problem: TwistProblem, orientations: bool, ids) -> int:
     """The tags with s > 0 a twist needs (:func:`_minimum`); FitError when the capture has
     fewer."""
     need = _minimum(orientations)
@@ -575,7 +471,7 @@ def _enough_tags(problem: _Problem, orientations: bool, ids) -> int:
     return need
 
 
-def _covariance(problem: _Problem, xi, mask, jac, strain: str = "constant") -> np.ndarray:
+def _covariance(problem: TwistProblem, xi, mask, jac, strain: str = "constant") -> np.ndarray:
     """(6, 6) Gauss-Newton covariance (J^T J)^+ times the residual variance at ``xi``; NaN
     without redundant residuals. For a linear strain, that of the mean strain xi_0 + xi_1 / 2."""
     r = problem.residual(xi, mask)
@@ -613,7 +509,9 @@ def _base_frame(arm: _Arm, layout: TagLayout, ids: list[int], poses, frame: str,
     return tag_poses(arm, np.zeros(6), [layout.base])[0] @ se3_inverse(poses[align]), align
 
 
-def _robust_fit(problem: _Problem, starts, mask, solve, loss_scale: float, outlier_threshold: float, need):
+def _robust_fit(
+    problem: TwistProblem, starts, mask, solve, loss_scale: float, outlier_threshold: float, need
+):
     """Each start to the robust (soft_l1) optimum, the lowest robust cost kept; then the worst
     tag dropped from ``mask`` (in place) while its position residual exceeds
     ``outlier_threshold`` [m] and the minimum ``need`` of tags with s > 0 stays, refitting
@@ -621,7 +519,7 @@ def _robust_fit(problem: _Problem, starts, mask, solve, loss_scale: float, outli
     bounds = problem.bounds(mask, starts)
     xi = min(
         (solve(x, "soft_l1", bounds) for x in starts),
-        key=lambda x: _robust_cost(problem.residual(x, mask), loss_scale),
+        key=lambda x: robust_cost(problem.residual(x, mask), loss_scale),
     )
     while (worst := _outlier(problem, xi, mask, outlier_threshold, need)) is not None:
         mask[worst] = False
@@ -630,7 +528,7 @@ def _robust_fit(problem: _Problem, starts, mask, solve, loss_scale: float, outli
     return solve(xi, "linear", bounds)
 
 
-def _outlier(problem: _Problem, x, mask, outlier_threshold: float, need: int) -> int | None:
+def _outlier(problem: TwistProblem, x, mask, outlier_threshold: float, need: int) -> int | None:
     """The tag to drop at x: the worst of ``mask`` when its position residual exceeds
     ``outlier_threshold`` [m] and dropping it leaves the ``need`` tags with s > 0; else None."""
     res = np.where(mask, problem.position_residuals(x), -np.inf)
@@ -642,7 +540,7 @@ def _outlier(problem: _Problem, x, mask, outlier_threshold: float, need: int) ->
     return worst
 
 
-def _settle(problem: _Problem, xi, starts, mask, blind_ratio: float, jac=None):
+def _settle(problem: TwistProblem, xi, starts, mask, blind_ratio: float, jac=None):
     """The fitted twist with its blind directions (singular values below ``blind_ratio``
     times the largest) put back to the first start's values, or the best start when it fits
     the tags used better; with its Jacobian (m, 6) and the blind directions (b, 6). ``jac``:
@@ -669,31 +567,28 @@ class _TrackLimits:
     jump: float  # [m]
 
 
-_TRACK_ITERATIONS = 50
-
-
-def _track(problem: _Problem, xi0, mask, need: int, robust: bool, loss_scale, outlier_threshold, limits):
+def _track(problem: TwistProblem, xi0, mask, need: int, robust: bool, loss_scale, outlier_threshold, limits):
     """The tracking fit from xi0: plain Levenberg-Marquardt, and where a tag is far off,
     robust Levenberg-Marquardt, the outlier rule of :func:`_robust_fit` (``mask`` updated in
     place) and plain least squares on the tags kept. -> (twist, "") when it passes the checks
     of ``limits``, else (None, why)."""
     bounds = problem.bounds(mask, [xi0])
     # A rough plain fit first (1e-4: a few steps), enough to see whether a tag is far off.
-    x, ok, _ = _levenberg_marquardt(problem, xi0, mask, None, bounds, 1e-4)
+    x, ok, _ = levenberg_marquardt(problem, xi0, mask, None, bounds, 1e-4)
     # A capture whose plain fit leaves every tag within half the outlier threshold has no tag
     # the robust pass could reject (it moves residuals by far less): the plain fit, finished,
     # is what the robust pass, the outlier rule and the final plain fit would give. Only the
     # others pay for the robust pass, from the rough fit (from xi0 when that did not converge).
     if robust and (not ok or problem.position_residuals(x)[mask].max() > 0.5 * outlier_threshold):
         # the robust passes only pick the inliers and the start of the last, plain one: 1e-6 will do
-        x, ok, _ = _levenberg_marquardt(problem, x if ok else xi0, mask, loss_scale, bounds, 1e-6)
+        x, ok, _ = levenberg_marquardt(problem, x if ok else xi0, mask, loss_scale, bounds, 1e-6)
         while ok and (worst := _outlier(problem, x, mask, outlier_threshold, need)) is not None:
             mask[worst] = False
             if np.count_nonzero(~mask) > limits.outliers:
                 return None, f"more than {limits.outliers} outlier(s)"
-            x, ok, _ = _levenberg_marquardt(problem, x, mask, loss_scale, bounds, 1e-6)
+            x, ok, _ = levenberg_marquardt(problem, x, mask, loss_scale, bounds, 1e-6)
     if ok:
-        x, ok, _ = _levenberg_marquardt(problem, x, mask, None, bounds, 1e-10)
+        x, ok, _ = levenberg_marquardt(problem, x, mask, None, bounds, 1e-10)
     if not ok:
         return None, "no convergence from the previous twist"
     moved = problem.tag_positions(np.stack([x, xi0]), mask)
@@ -704,100 +599,3 @@ def _track(problem: _Problem, xi0, mask, need: int, robust: bool, loss_scale, ou
     if rms > limits.rms:
         return None, f"RMS {rms * 1e3:.1f} mm above {limits.rms * 1e3:.1f} mm"
     return x, ""
-
-
-def _levenberg_marquardt(
-    problem: _Problem, x, mask, scale, bounds, ftol: float = 1e-13, evaluations: int = 10 * _TRACK_ITERATIONS
-):
-    """Levenberg-Marquardt from x on the residuals of the tags in ``mask``: the soft_l1 cost
-    of ``scale`` [m] (scipy's, by iteratively reweighted least squares: each iteration
-    weights the residuals by the loss's slope where they are) or, scale None, plain least
-    squares; steps clipped to ``bounds``; until a step gains ``ftol`` of the cost or less, or
-    no longer moves x; at most ``evaluations`` of the residuals and Jacobian after x's.
-    -> (x, converged, evaluations used); not converged when the iterations or evaluations
-    ran out or no step inside the bounds lowers the cost away from a minimum. ``problem.last_jacobian``:
-    (x, the residuals and their Jacobian there, the mask), which neither the caller nor a
-    run started there computes again.
-
-    Plain least squares adds to J^T J a secant estimate S of the residuals' curvature term
-    sum r_i H_i (the structured update of Dennis, Gay and Welsch, NL2SOL's): Gauss-Newton
-    alone converges only linearly where the residuals stay large (tag noise against a twist
-    the tags barely see), S makes it superlinear; a step that fails drops S."""
-    lo, hi = bounds
-
-    def cost_of(r):
-        return 0.5 * float(r @ r) if scale is None else _robust_cost(r, scale)
-
-    def done(converged: bool):
-        problem.last_jacobian = (x, r, J, mask.copy())
-        return x, converged, used
-
-    n = np.size(x)
-    last = getattr(problem, "last_jacobian", None)
-    if last is not None and np.array_equal(last[0], x) and np.array_equal(last[3], mask):
-        r, J = last[1], last[2]  # where the previous run stopped: nothing to evaluate again
-    else:
-        r, J = problem.residual_and_jacobian(x, mask)
-    used = 0
-    if getattr(problem, "levenberg_marquardt", None) is not None:  # the loop compiled (a constant twist)
-        converged, x, r, J, used = problem.levenberg_marquardt(
-            x, mask, scale, bounds, ftol, evaluations, r, J
-        )
-        return done(converged)
-    cost = cost_of(r)
-    S = np.zeros((n, n))
-    lam = 1e-6  # from a nearby start (the previous capture's), Gauss-Newton steps are good
-    for _ in range(_TRACK_ITERATIONS):
-        if scale is None:
-            Jw, rw = J, r
-        else:
-            w = 1.0 / np.sqrt(np.sqrt(1.0 + (r / scale) ** 2))  # sqrt of the IRLS weight
-            Jw, rw = w[:, None] * J, w * r
-        A, g = Jw.T @ Jw, Jw.T @ rw
-        diag = np.maximum(np.diag(A), 1e-12 * max(float(np.diag(A).max()), 1e-300))
-        while True:
-            try:
-                dx = -np.linalg.solve(A + S + lam * np.diag(diag), g)
-            except np.linalg.LinAlgError:
-                return done(False)
-            x1 = x + dx
-            if np.any(x1 < lo) or np.any(x1 > hi):
-                S[:] = 0.0
-                lam *= 10.0
-                if lam > 1e8:
-                    return done(False)
-                continue
-            if used >= evaluations:
-                return done(False)
-            used += 1
-            r1, J1 = problem.residual_and_jacobian(x1, mask)
-            cost1 = cost_of(r1)
-            if cost1 <= cost:
-                break
-            S[:] = 0.0
-            lam *= 10.0
-            if lam > 1e8:  # no decrease along any damped step: x is the minimum
-                return done(bool(np.abs(g).max() <= 1e-8 * (1.0 + cost)))
-        # converged when the step moves no tag by more than 0.1 nm (J dx: the residuals' change)
-        small = np.abs(dx).max() <= 1e-12 * (1.0 + np.abs(x).max()) or np.abs(J @ dx).max() <= 1e-10
-        if scale is None:
-            S = _secant_update(S, dx, J1.T @ r1 - g, (J1 - J).T @ r1)
-        x, r, J, gain, cost = x1, r1, J1, cost - cost1, cost1
-        lam = max(lam / 10.0, 1e-12)
-        if small or gain <= ftol * cost or cost == 0.0:
-            return done(True)
-    return done(False)
-
-
-def _secant_update(S, s, y, y_sharp):
-    """The Dennis-Gay-Welsch update of the curvature estimate S for the step s, the change
-    of the gradient y and the change of its Gauss-Newton-free part y_sharp = (J1 - J)^T r1,
-    S sized down first (NL2SOL's tau); S unchanged when y^T s <= 0 (no curvature to learn)."""
-    ys = float(y @ s)
-    if ys <= 0.0:
-        return S
-    sSs = float(s @ S @ s)
-    if sSs != 0.0:
-        S = min(1.0, abs(float(s @ y_sharp)) / abs(sSs)) * S
-    z = y_sharp - S @ s
-    return S + (np.outer(z, y) + np.outer(y, z)) / ys - float(z @ s) * np.outer(y, y) / (ys * ys)

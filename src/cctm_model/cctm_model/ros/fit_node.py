@@ -36,8 +36,9 @@ from cctm_msgs.msg import EquilibriumState, TagObservations
 
 from .. import topics
 from ..arm.equilibrium import ArmEquilibrium
-from ..estimation.tag_fit import STRAIN_MODELS, FitError, warm_up
+from ..estimation.tag_fit import STRAIN_MODELS, FitError
 from ..estimation.tracking import TagTracker
+from ..estimation.twist_problem import warm_up
 from ..lie.se3 import pose_from_xyz_rpy
 from ..policy.capture_watch import CaptureWatch, check_timeout
 from ..policy.pressure_set import Level

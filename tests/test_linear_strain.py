@@ -220,3 +220,45 @@ def test_bounds_are_the_constant_twists_nyquist_box(arm):
     wide = np.concatenate([xi, [0, 0, 0, 100.0, 0, 0]])
     assert linear.bounds(mask, [wide])[1][9] == 150.0
     assert LinearStrainProblem.n_params == 12
+
+
+def _numpy_linear_strain_poses(x, s, n, order):
+    """The batched numpy form of the same Magnus steps (linear_strain.py before it was
+    compiled): every step's exponential in one se3_exp call, the grid by a running product."""
+    from cctm_model.lie.se3 import se3_exp
+
+    def bracket(a, b):
+        va, wa, vb, wb = a[..., :3], a[..., 3:], b[..., :3], b[..., 3:]
+        return np.concatenate([np.cross(wa, vb) + np.cross(va, wb), np.cross(wa, wb)], axis=-1)
+
+    xi0, xi1 = x[None, :6], x[None, 6:]
+    h = 1.0 / n
+    k = np.floor(s * n).astype(int)
+    rest = s - k * h
+    full = int(k.max())
+    lengths = np.concatenate([np.full(full, h), rest])[:, None]
+    mids = np.concatenate([(np.arange(full) + 0.5) * h, k * h + 0.5 * rest])[:, None]
+    m = xi0 + mids * xi1
+    c = bracket(xi0, xi1)
+    omega = lengths * m + (lengths**3 / 12.0) * c
+    if order == 6:
+        omega -= lengths**5 * (bracket(xi1, c) / 240.0 + bracket(m, bracket(m, c)) / 720.0)
+    E = se3_exp(omega)
+    grid = [np.eye(4)]
+    for j in range(full):
+        grid.append(grid[-1] @ E[j])
+    return np.stack([grid[kk] @ E[full + i] for i, kk in enumerate(k)])
+
+
+@pytest.mark.parametrize("order", [4, 6])
+def test_the_compiled_steps_are_the_numpy_steps(order):
+    rng = np.random.default_rng(order)
+    s = np.array([0.0, 0.2693, 0.5738, 0.855, 1.0, 0.5])
+    for _ in range(5):
+        x = np.concatenate([[0.0, 0.0, 0.4], rng.normal(0, 3, 3), rng.normal(0, 0.2, 3), rng.normal(0, 3, 3)])
+        np.testing.assert_allclose(
+            linear_strain_poses(x, s, 32, order),
+            _numpy_linear_strain_poses(x, s, 32, order),
+            rtol=0,
+            atol=1e-13,
+        )

@@ -42,7 +42,7 @@ except ImportError:  # pragma: no cover - numba is in the lock file; a notebook 
         return lambda fn: fn
 
 
-__all__ = ["COMPILED", "levenberg_marquardt", "tag_residuals", "warm_up"]
+__all__ = ["COMPILED", "levenberg_marquardt", "linear_strain_poses", "tag_residuals", "warm_up"]
 
 _SERIES = np.array(_JR_SERIES)  # (4, 13) Taylor coefficients in T of f_1 .. f_4
 _SERIES_BELOW = 0.5  # s t below which the f_k are their series (their closed forms cancel)
@@ -356,9 +356,113 @@ def levenberg_marquardt(
     return False, x, r, J, used
 
 
+@njit(cache=True, error_model="numpy")
+def _bracket_into(x, y, out):
+    """out = [x, y] = ad_x y of twists [v, w] (6,): [w_x cross v_y + v_x cross w_y, w_x cross w_y]."""
+    out[0] = x[4] * y[2] - x[5] * y[1] + x[1] * y[5] - x[2] * y[4]
+    out[1] = x[5] * y[0] - x[3] * y[2] + x[2] * y[3] - x[0] * y[5]
+    out[2] = x[3] * y[1] - x[4] * y[0] + x[0] * y[4] - x[1] * y[3]
+    out[3] = x[4] * y[5] - x[5] * y[4]
+    out[4] = x[5] * y[3] - x[3] * y[5]
+    out[5] = x[3] * y[4] - x[4] * y[3]
+
+
+@njit(cache=True, error_model="numpy")
+def _exp_into(o, E):
+    """E (4, 4) = exp(hat(o)) of the twist o (6,): R = I + a W + b W^2, p = v + b W v + c W^2 v."""
+    vx, vy, vz, wx, wy, wz = o[0], o[1], o[2], o[3], o[4], o[5]
+    a, b, c = _exp_coefficients(1.0, math.sqrt(wx * wx + wy * wy + wz * wz))
+    xx, yy, zz, xy, xz, yz = wx * wx, wy * wy, wz * wz, wx * wy, wx * wz, wy * wz
+    E[0, 0] = 1.0 - b * (yy + zz)
+    E[0, 1] = -a * wz + b * xy
+    E[0, 2] = a * wy + b * xz
+    E[1, 0] = a * wz + b * xy
+    E[1, 1] = 1.0 - b * (xx + zz)
+    E[1, 2] = -a * wx + b * yz
+    E[2, 0] = -a * wy + b * xz
+    E[2, 1] = a * wx + b * yz
+    E[2, 2] = 1.0 - b * (xx + yy)
+    cx, cy, cz = wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx  # W v
+    dx, dy, dz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx  # W^2 v
+    E[0, 3] = vx + b * cx + c * dx
+    E[1, 3] = vy + b * cy + c * dy
+    E[2, 3] = vz + b * cz + c * dz
+    E[3, 0], E[3, 1], E[3, 2], E[3, 3] = 0.0, 0.0, 0.0, 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def _compose_into(A, B, out):
+    """out = A B of two rigid transforms (4, 4) (the bottom rows [0, 0, 0, 1])."""
+    for u in range(3):
+        a0, a1, a2 = A[u, 0], A[u, 1], A[u, 2]
+        for w in range(4):
+            out[u, w] = a0 * B[0, w] + a1 * B[1, w] + a2 * B[2, w]
+        out[u, 3] += A[u, 3]
+    out[3, 0], out[3, 1], out[3, 2], out[3, 3] = 0.0, 0.0, 0.0, 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def _magnus_step(xi0, xi1, c, xi1c, mid, length, sixth, out, tmp1, tmp2, tmp3):
+    """Omega (6,) of one Magnus step of ``length`` centred at s = ``mid`` for the strain
+    xi0 + s xi1: length m + length^3 / 12 c (c = [xi0, xi1]), and with ``sixth`` the h^5 terms
+    - length^5 ([xi1, c] / 240 + [m, [m, c]] / 720) (see linear_strain.linear_strain_poses)."""
+    for j in range(6):
+        tmp1[j] = xi0[j] + mid * xi1[j]  # m
+    l3 = length * length * length / 12.0
+    for j in range(6):
+        out[j] = length * tmp1[j] + l3 * c[j]
+    if sixth:
+        _bracket_into(tmp1, c, tmp2)
+        _bracket_into(tmp1, tmp2, tmp3)  # [m, [m, c]]
+        l5 = length**5
+        for j in range(6):
+            out[j] -= l5 * (xi1c[j] / 240.0 + tmp3[j] / 720.0)
+
+
+@njit(cache=True, error_model="numpy")
+def linear_strain_poses(X, s, n, sixth, out):
+    """out (B, num, 4, 4): the backbone poses at s (num,) of the strains X (B, 12) =
+    [xi_0, xi_1], by Magnus steps of 1 / n on the grid and one partial step from the grid
+    point below each s (:func:`~.linear_strain.linear_strain_poses` documents the scheme)."""
+    h = 1.0 / n
+    num = s.size
+    k = np.empty(num, dtype=np.int64)
+    full = 0
+    for i in range(num):
+        k[i] = int(math.floor(s[i] * n))
+        full = max(full, k[i])
+    grid = np.empty((full + 1, 4, 4))
+    E = np.empty((4, 4))
+    omega = np.empty(6)
+    c = np.empty(6)
+    xi1c = np.empty(6)
+    tmp1 = np.empty(6)
+    tmp2 = np.empty(6)
+    tmp3 = np.empty(6)
+    for b in range(X.shape[0]):
+        xi0 = X[b, :6]
+        xi1 = X[b, 6:]
+        _bracket_into(xi0, xi1, c)
+        _bracket_into(xi1, c, xi1c)
+        grid[0, :, :] = 0.0
+        for j in range(4):
+            grid[0, j, j] = 1.0
+        for j in range(full):
+            _magnus_step(xi0, xi1, c, xi1c, (j + 0.5) * h, h, sixth, omega, tmp1, tmp2, tmp3)
+            _exp_into(omega, E)
+            _compose_into(grid[j], E, grid[j + 1])
+        for i in range(num):
+            rest = s[i] - k[i] * h
+            _magnus_step(xi0, xi1, c, xi1c, k[i] * h + 0.5 * rest, rest, sixth, omega, tmp1, tmp2, tmp3)
+            _exp_into(omega, E)
+            _compose_into(grid[k[i]], E, out[b, i])
+
+
 def warm_up() -> None:
-    """Compile (or load from numba's cache) :func:`tag_residuals`: ``make build`` calls it so
+    """Compile (or load from numba's cache) every function here: ``make build`` calls it so
     that no fit waits for the compiler."""
+    for sixth in (False, True):
+        linear_strain_poses(np.zeros((1, 12)), np.array([0.5, 1.0]), 8, sixth, np.empty((1, 2, 4, 4)))
     n = 2
     mounts = np.tile(np.eye(4), (n, 1, 1))
     for orientations in (False, True):

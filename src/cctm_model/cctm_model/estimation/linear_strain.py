@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..lie.se3 import se3_exp
 from .tag_residuals import TagResiduals
+from .twist_problem import kernel
 
 __all__ = ["STEPS_PER_UNIT", "linear_strain_poses", "LinearStrainProblem", "mean_twist", "constant_start"]
 
@@ -29,34 +29,6 @@ __all__ = ["STEPS_PER_UNIT", "linear_strain_poses", "LinearStrainProblem", "mean
 STEPS_PER_UNIT = {4: 320, 6: 64}
 
 _EPS_CUBE_ROOT = np.finfo(float).eps ** (1.0 / 3.0)  # central differences' best relative step
-
-
-_NEXT, _LAST = [1, 2, 0], [2, 0, 1]
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis (3,) (np.cross's axis handling costs more than the product)."""
-    return a[..., _NEXT] * b[..., _LAST] - a[..., _LAST] * b[..., _NEXT]
-
-
-def _bracket(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """The se(3) Lie bracket [x, y] = ad_x y of twists [v, w] (..., 6): the vee of
-    hat(x) hat(y) - hat(y) hat(x) = [w_x cross v_y + v_x cross w_y, w_x cross w_y]."""
-    vx, wx = x[..., :3], x[..., 3:]
-    vy, wy = y[..., :3], y[..., 3:]
-    return np.concatenate([_cross(wx, vy) + _cross(vx, wy), _cross(wx, wy)], axis=-1)
-
-
-def _scan(E: np.ndarray) -> np.ndarray:
-    """Inclusive running products E_0, E_0 E_1, ..., E_0 ... E_{n-1} along axis -3 (Hillis-Steele:
-    log2(n) batched matmuls instead of n Python-level ones)."""
-    P = E.copy()
-    shift = 1
-    n = P.shape[-3]
-    while shift < n:
-        P[..., shift:, :, :] = P[..., :-shift, :, :] @ P[..., shift:, :, :]
-        shift *= 2
-    return P
 
 
 def linear_strain_poses(x, s, steps_per_unit: int | None = None, order: int = 6) -> np.ndarray:
@@ -85,25 +57,13 @@ def linear_strain_poses(x, s, steps_per_unit: int | None = None, order: int = 6)
         raise ValueError(f"s must be a 1-d array of finite values >= 0, got {s!r}")
     if order not in STEPS_PER_UNIT:
         raise ValueError(f"order must be 4 or 6, got {order!r}")
-    xi0, xi1 = x[..., None, :6], x[..., None, 6:]
     n = int(STEPS_PER_UNIT[order] if steps_per_unit is None else steps_per_unit)
-    h = 1.0 / n
-    k = np.floor(s * n).astype(int)  # grid steps below each s
-    rest = s - k * h  # the partial step (>= 0 up to rounding; a tiny negative one is harmless)
-    full = int(k.max()) if s.size else 0
-    lengths = np.concatenate([np.full(full, h), rest])[:, None]  # (full + num, 1)
-    mids = np.concatenate([(np.arange(full) + 0.5) * h, k * h + 0.5 * rest])[:, None]
-    m = xi0 + mids * xi1  # (..., full + num, 6) the strain at each step's middle
-    c = _bracket(xi0, xi1)  # (..., 1, 6)
-    omega = lengths * m + (lengths**3 / 12.0) * c
-    if order == 6:
-        omega -= lengths**5 * (_bracket(xi1, c) / 240.0 + _bracket(m, _bracket(m, c)) / 720.0)
-    E = se3_exp(omega)  # (..., full + num, 4, 4): every step's exponential in one call
-    grid = np.empty(x.shape[:-1] + (full + 1, 4, 4))
-    grid[..., 0, :, :] = np.eye(4)
-    if full:
-        grid[..., 1:, :, :] = _scan(E[..., :full, :, :])
-    return grid[..., k, :, :] @ E[..., full:, :, :]
+    # compiled (:mod:`._tag_kernel`): one pass along the grid per x; numpy's batched form of
+    # the same steps spent ~3 ms on the 25 strains of one central-difference Jacobian
+    X = np.ascontiguousarray(x.reshape(-1, 12))
+    out = np.empty((X.shape[0], s.size, 4, 4))
+    kernel().linear_strain_poses(X, np.ascontiguousarray(s), n, order == 6, out)
+    return out.reshape(x.shape[:-1] + (s.size, 4, 4))
 
 
 def mean_twist(x) -> np.ndarray:

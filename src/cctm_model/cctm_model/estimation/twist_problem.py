@@ -14,7 +14,7 @@ from ..kinematics.backbone import backbone_poses
 from .levenberg_marquardt import ITERATIONS
 from .tag_residuals import TagResiduals
 
-__all__ = ["TwistProblem", "warm_up"]
+__all__ = ["TwistProblem", "kernel", "warm_up"]
 
 
 class TwistProblem(TagResiduals):
@@ -32,7 +32,7 @@ class TwistProblem(TagResiduals):
         self.q = np.ascontiguousarray(self.q, dtype=float)
         self.rt = np.ascontiguousarray(self.rt, dtype=float)
         self._all = np.ones(len(k), dtype=bool)
-        self._kernel = _tag_kernel()
+        self._kernel = kernel()
 
     def _tags(self, xi) -> np.ndarray:
         return backbone_poses(xi, self.s) @ self.mounts
@@ -101,9 +101,10 @@ class TwistProblem(TagResiduals):
         return bool(converged), x, r, J, int(used)
 
 
-def _tag_kernel():
-    """The compiled module :mod:`._tag_kernel`, imported at the first fit (importing numba
-    takes about half a second, which no process that never fits tags should pay)."""
+def kernel():
+    """The compiled module :mod:`._tag_kernel` (the tag fits' and the linear strain's), imported
+    at the first use (importing numba takes about half a second, which no process that never
+    fits tags should pay)."""
     global _KERNEL
     if _KERNEL is None:
         _KERNEL = importlib.import_module("._tag_kernel", __package__)
@@ -115,4 +116,4 @@ _KERNEL = None
 
 def warm_up() -> None:
     """Load the compiled tag kernel now (from numba's cache that ``make build`` fills)."""
-    _tag_kernel().warm_up()
+    kernel().warm_up()

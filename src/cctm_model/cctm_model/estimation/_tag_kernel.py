@@ -18,7 +18,12 @@ this to.
 Why compiled: a fit runs tens of evaluations of 5-8 tags, each some hundred small 3 x 3 and
 6 x 6 products; numpy spends ~200 us of call overhead on one, compiled it is ~5 us. numba
 caches the code beside this file (``make build`` compiles it); without numba the same
-functions run as plain Python, right but slow.
+functions run as plain Python, right but slow. The linear strain's Magnus steps
+(:func:`linear_strain_poses`, what :mod:`.linear_strain` integrates) are here for the same
+reason.
+
+(Over 400 lines: the residual, the loop and the Magnus steps written out in scalars, which is
+what makes them fast compiled; they share the exponential's coefficients.)
 """
 
 from __future__ import annotations

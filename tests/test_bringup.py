@@ -131,6 +131,54 @@ def test_a_scenario_waits_for_every_stream_a_step_is_measured_from(tmp_path):
     assert no_layout.measurements_missing() == []  # no fit_node to wait for
 
 
+def test_the_monitor_keeps_the_newest_of_each_stream_and_reads_it_when_it_looks(ros, monkeypatch):
+    """bringup's monitor hears model_node's state at every pressure set (~1 kHz) but reads it
+    only when it looks (a step's end, the wait for the first measurements, a target's frame):
+    each subscription keeps the newest sample (depth 1), its callback, run by bringup's
+    executor, keeps it serialised, and latest() gives the newest of each stream, deserialised
+    once. Spun and closed as bringup does."""
+    from cctm_msgs.msg import EquilibriumState, TagObservations
+    from cctm_sim_driver.bringup import Suite, _Driver
+
+    procs, probe = ros
+    suite = Suite(ARMS / "planar_50mm.yaml", "/arm1")
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(procs.domain_id))
+    driver = _Driver(suite)
+    try:
+        subs = {s.topic_name: s for s in driver.node.subscriptions}
+        watched = ["/arm1/equilibrium/state", "/arm1/camera/tags", "/arm1/measured/state"]
+        assert sorted(subs) == sorted(watched)
+        assert all(s.raw and s.qos_profile.depth == 1 for s in subs.values())
+        state, tags, measured = (
+            probe.publisher(kind, topic)
+            for kind, topic in zip((EquilibriumState, TagObservations, EquilibriumState), watched)
+        )
+        for pub in (state, tags, measured):
+            wait_until(lambda pub=pub: pub.get_subscription_count() > 0, 20, f"bringup on {pub.topic_name}")
+        assert suite.latest() == (None, None, None)
+        for k in range(1, 21):  # a burst, faster than anyone looks
+            state.publish(EquilibriumState(curvature=float(k)))
+        tags.publish(TagObservations(tag_ids=[3]))
+        measured.publish(EquilibriumState(torsion=0.5))
+
+        # The newest sample, whatever came before it (an older one may be read first if the
+        # last had not arrived yet: they come in order).
+        def newest_is(curvature):
+            return lambda: (got := suite.latest()[0]) is not None and got.curvature == curvature
+
+        wait_until(newest_is(20.0), 20, "the burst's last state")
+        wait_until(lambda: None not in suite.latest(), 20, "the tags and the fitted state")
+        got, tags_seen, fitted = suite.latest()
+        assert list(tags_seen.tag_ids) == [3] and fitted.torsion == 0.5
+        assert suite.latest()[0] is got  # nothing new heard: the same message, not read again
+        assert suite.measurements_missing() == []
+        state.publish(EquilibriumState(curvature=21.0))
+        wait_until(newest_is(21.0), 20, "a state sent later")
+        assert suite.latest()[1] is tags_seen
+    finally:
+        driver.close()
+
+
 def test_ctrl_c_stops_the_suite_cleanly(tmp_path):
     proc, domain = bringup(tmp_path, "--arm", str(ARMS / "helical_50mm.yaml"), "--namespace", "/arm1")
     lines = []

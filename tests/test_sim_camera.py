@@ -1190,6 +1190,88 @@ def test_no_tags_and_a_warning_until_every_pressure_is_known(ros, tmp_path):
     stop_cleanly(procs, proc)
 
 
+def test_a_capture_uses_the_newest_pressures_and_a_non_finite_newest_one_is_no_reading(ros, tmp_path):
+    """camera_sim reads each regulator's newest reading when it captures (it keeps what it
+    hears serialised and deserialises the newest only): after a burst of readings the tags are
+    the shape at the burst's last ones, and later captures stay there; a non-finite newest
+    reading is ignored (counted in ignored_pressures), the last finite one stays."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from cctm_msgs.msg import TagObservations
+
+    procs, probe = ros
+    arm = load(HELICAL)
+    lo, hi = arm.pressure_limits
+    arc = [0.5, 1.0]
+    proc = start_camera(
+        procs,
+        backbone_arm(tmp_path),
+        rate=10.0,
+        position_noise=0.0,
+        orientation_noise=0.0,
+        tag_arc_positions=arc,
+        tag_ids=[1, 2],
+    )
+    tags = probe.collect(TagObservations, "camera/tags")
+    diags = probe.collect(DiagnosticArray, "/diagnostics")
+    feed = PressureFeed(probe, arm.actuator_names)
+    feed.wait_subscribed()
+
+    def shows(p):
+        expected = arm.backbone_poses(arm.equilibrium_twist(p), s=arc)
+        return lambda: len(tags) and np.allclose(matrices(tags[-1]), expected, rtol=0, atol=1e-9)
+
+    first = {"m1": 0.2 * hi, "m2": lo, "m3": lo}
+    feed.keep_publishing(first, shows([0.2 * hi, lo, lo]), 60, "tags of the first pressures")
+    rng = np.random.default_rng(4)
+    for p in rng.uniform(lo, hi, size=(30, 3)):  # a burst, faster than the captures
+        feed.publish(dict(zip(arm.actuator_names, p)))
+    last = [0.7 * hi, 0.1 * hi, 0.4 * hi]
+    feed.publish(dict(zip(arm.actuator_names, last)))
+    wait_until(shows(last), 60, "tags of the burst's last pressures")
+    n = len(tags)
+    wait_until(lambda: len(tags) >= n + 3, 60, "three more captures")
+    assert shows(last)(), "a later capture went back to an older reading"
+    feed.publish({"m2": math.nan})
+
+    def ignored():
+        s = latest_status(diags, "camera_sim: tags")
+        return s is not None and status_values(s)["ignored_pressures"]
+
+    wait_until(lambda: ignored() == "1", 60, "the non-finite reading counted")
+    n = len(tags)
+    wait_until(lambda: len(tags) >= n + 2, 60, "two more captures")
+    assert shows(last)(), "the non-finite reading changed the shape"
+    stop_cleanly(procs, proc)
+    assert "not finite" in procs.log_of(proc)
+
+
+def test_a_ctrl_c_inside_the_deserialisation_of_a_reading_is_a_keyboard_interrupt(monkeypatch):
+    """A SIGINT landing while rclpy builds a taken reading comes out of rclpy as a TypeError
+    caused by the KeyboardInterrupt; camera_sim raises the KeyboardInterrupt (run_node's
+    normal stop, exit code 0), and any other TypeError as it is."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import FluidPressure
+
+    from cctm_sim_driver import camera_sim
+
+    raw = serialize_message(FluidPressure(fluid_pressure=2e5))
+    assert camera_sim._reading(raw).fluid_pressure == 2e5
+
+    def interrupted(*_):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as e:
+            raise TypeError("Unable to convert function return value to a Python type!") from e
+
+    monkeypatch.setattr(camera_sim, "deserialize_message", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        camera_sim._reading(raw)
+    monkeypatch.setattr(camera_sim, "deserialize_message", lambda *_: (_ for _ in ()).throw(TypeError("bad")))
+    with pytest.raises(TypeError, match="bad"):
+        camera_sim._reading(raw)
+
+
 def test_backbone_camera_bad_config_exits_2(ros, tmp_path):
     procs, _ = ros
     proc = start_camera(procs, backbone_arm(tmp_path), tag_arc_positions=[0.5, 1.5])

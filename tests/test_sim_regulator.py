@@ -151,6 +151,59 @@ def test_step_response_node(ros):
     stop_cleanly(procs, proc)
 
 
+def test_each_tick_sends_every_regulator_its_own_reading_and_follows_parameter_changes(ros):
+    """regulator_sim fills one message per regulator again each tick (none is built per
+    tick): each keeps its own frame, every reading of one tick has the tick's stamp, and a
+    change of noise_stddev or atmospheric_pressure shows in the next ticks' variance and
+    absolute pressure."""
+    from sensor_msgs.msg import FluidPressure
+
+    procs, probe = ros
+    names = ("m1", "m2", "m3")
+    proc = start_regulators(procs, rate=100.0, noise_stddev=300.0, seed=3)
+    topics = {a: probe.collect(FluidPressure, f"regulators/{a}/pressure", qos=200) for a in names}
+    wait_until(lambda: all(len(v) >= 20 for v in topics.values()), WAIT, "readings of every regulator")
+    for a in names:
+        assert all(m.header.frame_id == a and m.variance == 300.0**2 for m in list(topics[a]))
+    result = probe.set_parameters("regulator_sim", {"noise_stddev": 50.0, "atmospheric_pressure": 90000.0})[0]
+    assert result.successful, result.reason
+    since = time.time_ns()
+    wait_readings(topics, since, 30, names, "30 readings of every regulator after the change")
+    after = {a: stamped_after(topics[a], since) for a in names}
+    for a in names:
+        assert all(m.header.frame_id == a and m.variance == 50.0**2 for m in after[a]), a
+        assert all(abs(m.fluid_pressure - 90000.0) < 5 * 50.0 for m in after[a]), a
+        assert len({m.fluid_pressure for m in after[a]}) > 1, f"{a}: the same reading again"
+    # One stamp per tick for all regulators: the ticks heard by all three agree.
+    stamps = [{stamp_to_ns(m.header.stamp) for m in after[a]} for a in names]
+    common = stamps[0] & stamps[1] & stamps[2]
+    assert len(common) >= 20, f"only {len(common)} ticks stamped alike"
+    stop_cleanly(procs, proc)
+
+
+def test_a_rate_change_reaches_the_tick_timer(ros):
+    """rate set at runtime retimes the tick (regulator_sim runs on the events executor, whose
+    timers must see the new period): the median spacing of the stamps, which late ticks on a
+    loaded machine move little, is within a factor 2 of 1 / rate before and after."""
+    from sensor_msgs.msg import FluidPressure
+
+    procs, probe = ros
+    proc = start_regulators(procs, rate=20.0)
+    m1 = probe.collect(FluidPressure, "regulators/m1/pressure", qos=500)
+
+    def spacing(msgs) -> float:
+        return float(np.median(np.diff([stamp_to_ns(m.header.stamp) * 1e-9 for m in msgs])))
+
+    wait_until(lambda: len(m1) >= 20, WAIT, "20 readings at 20 Hz")
+    assert 0.5 / 20 < spacing(list(m1)) < 2.0 / 20
+    result = probe.set_parameters("regulator_sim", {"rate": 200.0})[0]
+    assert result.successful, result.reason
+    since = time.time_ns()
+    wait_until(lambda: len(stamped_after(m1, since)) >= 100, WAIT, "100 readings at 200 Hz")
+    assert 0.5 / 200 < spacing(stamped_after(m1, since)) < 2.0 / 200
+    stop_cleanly(procs, proc)
+
+
 def test_fault_drop_stops_one_regulator_and_clearing_resumes(ros):
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from sensor_msgs.msg import FluidPressure

@@ -6,12 +6,14 @@ Publishes   camera/tags              cctm_msgs/TagObservations  at `rate`, once 
             /diagnostics             "<ns>/<node>: tags", hardware_id "<ns>/<arm>"
 The arm comes from the truth model (the nominal arm unless truth_* parameters say
 otherwise), evaluated at the measured pressures clipped into the muscle's range, once per
-frame: the pressures go through the muscles' hysteresis (`truth_hysteresis`, sampled at the
-frame rate), and with `truth_gravity` the shape is the loaded equilibrium, solved again only
-when the muscles' lengths changed (warm-started from the last solution). A loaded solve that
-does not converge publishes nothing for that frame (the shape is unknown) and turns the
-diagnostics to ERROR with the solver's reason until a solve converges again. A change of a
-truth_* parameter starts a new truth arm, without hysteresis history.
+frame, each regulator's newest reading taken at the frame (a non-finite one is no reading:
+the last finite one stays, and the diagnostics' ignored_pressures counts it): the pressures
+go through the muscles' hysteresis (`truth_hysteresis`, sampled at the frame rate), and with
+`truth_gravity` the shape is the loaded equilibrium, solved again only when the muscles'
+lengths changed (warm-started from the last solution). A loaded solve that does not converge
+publishes nothing for that frame (the shape is unknown) and turns the diagnostics to ERROR
+with the solver's reason until a solve converges again. A change of a truth_* parameter
+starts a new truth arm, without hysteresis history.
 
 An arm with a tag layout (``tags:`` in its file) is seen as a real rig's detector sees it:
 the layout's tags, in the camera frame (`camera_frame_id`, camera at `camera_pose` in the
@@ -40,6 +42,9 @@ import sys
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import FluidPressure
 
 from cctm_model.lie.se3 import pose_from_xyz_rpy
@@ -158,13 +163,22 @@ class CameraSim(sim_params.ArmSimNode):
         self.solve_failures = 0
         self.skipped = 0
         self.pressures: dict[str, float | None] = {a: None for a in self.names}
+        self._heard: dict[str, bytes | None] = {a: None for a in self.names}  # newest, serialised
         self.invalid_count = 0
         self.published = 0
 
     def _start_io(self, rate: float) -> None:
         """The pressure subscriptions, the tags publisher, the frame timer, the diagnostics."""
+        # The camera reads the pressures only when it captures (at `rate`, 30 Hz by default) and
+        # when it reports, but they come at up to 1 kHz per regulator: each is kept as heard
+        # (raw, serialised bytes: no conversion to a Python message) over the last one, and
+        # only the newest is deserialised, when looked at (_take_pressures). Keep last 1: the
+        # reader keeps the newest sample only (reliable, as regulator_sim is).
+        newest = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
         for a, topic in zip(self.names, params.regulator_topics(self.arm, PRESSURE)):
-            self.create_subscription(FluidPressure, topic, lambda msg, a=a: self._on_pressure(a, msg), 10)
+            self.create_subscription(
+                FluidPressure, topic, lambda raw, a=a: self._heard.__setitem__(a, raw), newest, raw=True
+            )
         self.tags_pub = self.create_publisher(TagObservations, CAMERA_TAGS, 10)
         self._timer = self.create_timer(1.0 / rate, self._tick)
         self._diag = diag.DiagnosticsPublisher(self, DIAGNOSTICS_PERIOD, self._statuses, self.arm.name)
@@ -303,10 +317,19 @@ class CameraSim(sim_params.ArmSimNode):
             return
         self.pressures[a] = gauge
 
+    def _take_pressures(self) -> None:
+        """Each regulator's newest reading heard since the last take, if any, into the
+        pressures (the executor runs the subscriptions' callbacks and this in one thread)."""
+        for a, raw in self._heard.items():
+            if raw is not None:
+                self._heard[a] = None
+                self._on_pressure(a, _reading(raw))
+
     def _missing(self) -> list[str]:
         return [a for a, p in self.pressures.items() if p is None]
 
     def _tick(self) -> None:
+        self._take_pressures()
         if self._missing():
             return
         self._update_shape(self.truth.clip_pressures([self.pressures[a] for a in self.names]))
@@ -386,6 +409,7 @@ class CameraSim(sim_params.ArmSimNode):
     # --- diagnostics ----------------------------------------------------------------------
 
     def _statuses(self) -> list[DiagnosticStatus]:
+        self._take_pressures()
         missing = self._missing()
         c = self.seen_counts
         if missing:
@@ -431,8 +455,25 @@ class CameraSim(sim_params.ArmSimNode):
         return [self._diag.status("tags", level, message, values)]
 
 
+def _reading(raw: bytes) -> FluidPressure:
+    """The FluidPressure serialised in ``raw``. A Ctrl-C that lands while rclpy builds the
+    message comes out of it as a TypeError ("Unable to convert function return value ...")
+    caused by the KeyboardInterrupt: raised as that KeyboardInterrupt, which run_node takes
+    for the normal stop it is."""
+    try:
+        return deserialize_message(raw, FluidPressure)
+    except TypeError as e:
+        if isinstance(e.__cause__, KeyboardInterrupt):
+            raise e.__cause__ from None
+        raise
+
+
 def main(args=None) -> int:
-    return run_node(CameraSim, args)
+    # The events executor, as model_node's and regulator_sim's: the pressures' 3 x 1 kHz of
+    # callbacks (each only keeps the bytes heard) cost little there, while the single-threaded
+    # executor rebuilds its wait set in Python for each (0.43-0.66 against 0.16-0.21 cores with
+    # regulator_sim at 1 kHz and config/sim_realistic.yaml, measured on a busy machine).
+    return run_node(CameraSim, args, executor_class=EventsExecutor)
 
 
 if __name__ == "__main__":

@@ -14,13 +14,13 @@ import sys
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.experimental import EventsExecutor
 from sensor_msgs.msg import FluidPressure
 
 from cctm_model.ros import diagnostics as diag
 from cctm_model.ros import params
-from cctm_model.ros.convert import fluid_pressure
 from cctm_model.ros.runtime import run_node, set_timer_rate
-from cctm_model.topics import PRESSURE, SETPOINT, gauge_from_absolute
+from cctm_model.topics import PRESSURE, SETPOINT, absolute_from_gauge, gauge_from_absolute
 
 from . import sim_params
 from .regulator import Regulator
@@ -120,6 +120,15 @@ class RegulatorSim(sim_params.ArmSimNode):
         self.pubs = {
             a: self.create_publisher(FluidPressure, t, 10) for a, t in zip(self.names, pressure_topics)
         }
+        # One reading message per regulator, its frame set once, filled and published again
+        # each tick: building a FluidPressure and its Header costs ~6 us, filling one ~1 us
+        # (measured on a busy machine), at 3 x 1 kHz. publish() serialises the message before
+        # it returns, so the next tick's changes never reach a reading already sent.
+        self._readings = []
+        for a in self.names:
+            msg = FluidPressure()
+            msg.header.frame_id = a
+            self._readings.append((a, self.regulators[a], self.pubs[a], msg))
         for a, t in zip(self.names, setpoint_topics):
             self.create_subscription(FluidPressure, t, lambda msg, a=a: self._on_setpoint(a, msg), 10)
         self._last_tick = self.get_clock().now()
@@ -203,15 +212,21 @@ class RegulatorSim(sim_params.ArmSimNode):
             )
 
     def _tick(self) -> None:
+        """Advance every regulator to now and publish its reading (absolute Pa, the variance
+        of its noise), all stamped alike. The 1 kHz path: no message is built per tick."""
         now = self.get_clock().now()
         dt = (now - self._last_tick).nanoseconds * 1e-9
         self._last_tick = now
         stamp = now.to_msg()
-        for a, reg in self.regulators.items():
+        atmosphere, dropped = self.atmosphere, self.dropped
+        for a, reg, pub, msg in self._readings:
             reg.step(dt)
-            if a in self.dropped:
+            if a in dropped:
                 continue
-            self.pubs[a].publish(fluid_pressure(reg.read(), self.atmosphere, stamp, a, reg.noise_stddev**2))
+            msg.header.stamp = stamp
+            msg.fluid_pressure = absolute_from_gauge(float(reg.read()), atmosphere)
+            msg.variance = float(reg.noise_stddev**2)
+            pub.publish(msg)
 
     # --- diagnostics ----------------------------------------------------------------------
 
@@ -246,7 +261,10 @@ def _finite(x) -> str | None:
 
 
 def main(args=None) -> int:
-    return run_node(RegulatorSim, args)
+    # The events executor, as model_node's: its 1 kHz timer costs far less than the
+    # single-threaded executor's wait set, rebuilt in Python at every wake-up, and it keeps
+    # the rate better on a busy machine. Every entity stays executor-driven.
+    return run_node(RegulatorSim, args, executor_class=EventsExecutor)
 
 
 if __name__ == "__main__":

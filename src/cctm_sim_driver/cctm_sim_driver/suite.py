@@ -113,10 +113,9 @@ class Suite:
         self.env["PYTHONUNBUFFERED"] = "1"
         self.node = None
         self._up: set[str] = set()  # children seen up (graph_ready)
-        self._latest_state = None
-        self._latest_tags = None
-        self._latest_measured = None  # fit_node's twist fitted to the tags
-        self._lock = threading.Lock()
+        self._state = _Newest()  # model_node's
+        self._tags = _Newest()  # camera_sim's
+        self._measured = _Newest()  # fit_node's twist fitted to the tags
 
     # --- processes ---------------------------------------------------------------------
 
@@ -181,26 +180,36 @@ class Suite:
             for t in regulator_topics(self.arm.actuator_names, SETPOINT)
         ]
         self.target_pub = node.create_publisher(PointStamped, self._topic(DESIRED_POSITION), 10)
-        node.create_subscription(EquilibriumState, self._topic(EQUILIBRIUM_STATE), self._on_state, 10)
-        node.create_subscription(TagObservations, self._topic(CAMERA_TAGS), self._on_tags, 10)
-        node.create_subscription(EquilibriumState, self._topic(MEASURED_STATE), self._on_measured, 10)
+        # The monitor looks at what it hears only now and then (latest(): a step's end, the wait
+        # for the first measurements, a target's frame), but model_node publishes its state
+        # with every pressure set (~1000 messages/s at 3 x 1 kHz of regulators), and no
+        # lower-rate topic carries what a step is measured from. So each stream's newest
+        # message is kept as heard (raw, serialised bytes, over the last one) and deserialised
+        # only when looked at; keep last 1, reliable as the writers are. (What is left, most of
+        # the monitor's CPU, is bringup's single-threaded executor waking for each message:
+        # ~0.35 ms each in Python, against ~0.07 ms on the events executor.)
+        for slot, kind, topic in (
+            (self._state, EquilibriumState, EQUILIBRIUM_STATE),
+            (self._tags, TagObservations, CAMERA_TAGS),
+            (self._measured, EquilibriumState, MEASURED_STATE),
+        ):
+            slot.subscribe(node, kind, self._topic(topic))
         return node
 
     def _on_state(self, msg):
-        with self._lock:
-            self._latest_state = msg
+        """model_node's state heard (as a message)."""
+        self._state.set(msg)
 
     def _on_tags(self, msg):
-        with self._lock:
-            self._latest_tags = msg
+        self._tags.set(msg)
 
     def _on_measured(self, msg):
-        with self._lock:
-            self._latest_measured = msg
+        self._measured.set(msg)
 
     def latest(self):
-        with self._lock:
-            return self._latest_state, self._latest_tags, self._latest_measured
+        """The newest (model_node state, camera tags, fit_node state) heard, None for a stream
+        not heard yet."""
+        return self._state.get(), self._tags.get(), self._measured.get()
 
     def graph_ready(self) -> list[str]:
         """What is not up yet (empty when all is): suite nodes not on the graph, and with a
@@ -310,6 +319,44 @@ class Suite:
         base_from_camera = g[0] @ np.linalg.inv(matrix_from_pose(tags.poses[ids.index(layout.base)]))
         tag_tip = (base_from_camera @ matrix_from_pose(tags.poses[ids.index(far)]))[:3, 3]
         return g[1, :3, 3], tag_tip, layout.marker(far).s
+
+
+class _Newest:
+    """The newest message of one stream: the executor's callback keeps it serialised, as
+    heard (no conversion per message); get() deserialises it once, when someone looks.
+    Thread-safe (the executor's thread hears, the scenario's looks)."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._kind = None  # the message type, once subscribed
+        self._raw = None  # bytes heard and not looked at yet
+        self._msg = None
+
+    def subscribe(self, node, kind, topic: str):
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        self._kind = kind
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+        return node.create_subscription(kind, topic, self._heard, qos, raw=True)
+
+    def _heard(self, raw: bytes) -> None:
+        with self._lock:
+            self._raw = raw
+
+    def set(self, msg) -> None:
+        """A message heard as a message (no deserialisation needed)."""
+        with self._lock:
+            self._raw, self._msg = None, msg
+
+    def get(self):
+        """The newest message, None before any."""
+        with self._lock:
+            if self._raw is not None:
+                from rclpy.serialization import deserialize_message
+
+                self._msg = deserialize_message(self._raw, self._kind)
+                self._raw = None
+            return self._msg
 
 
 def format_step(r: StepMeasurement) -> str:

@@ -184,3 +184,46 @@ def test_the_finaliser_of_a_task_cut_short_by_ctrl_c_is_not_printed():
     finally:
         sys.unraisablehook = previous
     assert [type(u.exc_value) for u in passed_on] == [ValueError]
+
+
+COMPILED_CUT_SHORT = """
+import sys
+from rclpy.node import Node
+from cctm_model.ros.runtime import run_node
+
+# What a Ctrl-C landing inside a numba kernel looks like to Python: a SystemError whose
+# context is the KeyboardInterrupt (the signal handler ran inside the compiled call). Raised
+# here from a timer callback, without a real signal, so that only the exception decides.
+class CompiledCallback(Node):
+    def __init__(self):
+        super().__init__("compiled_callback")
+        self.create_timer(0.05, self.tick)
+
+    def tick(self):
+        if sys.argv[1] == "interrupt":
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                raise SystemError("<CPUDispatcher> returned a result with an exception set")
+        raise SystemError("a real error")
+
+sys.exit(run_node(CompiledCallback))
+"""
+
+
+@pytest.mark.parametrize("case", ["interrupt", "plain"])
+def test_a_ctrl_c_inside_compiled_code_is_a_normal_stop(tmp_path, case):
+    """A SystemError caused by a KeyboardInterrupt: exit 0, no traceback; a SystemError of
+    its own: a real error (exit 1)."""
+    proc = subprocess.run(
+        [sys.executable, "-c", COMPILED_CUT_SHORT, case],
+        env=ros_env(next_domain_id()),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    log = proc.stdout + proc.stderr
+    if case == "interrupt":
+        assert proc.returncode == 0 and "Traceback" not in log, log
+    else:
+        assert proc.returncode == 1 and "SystemError: a real error" in log, log

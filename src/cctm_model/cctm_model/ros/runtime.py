@@ -76,14 +76,16 @@ def run_node(node_class: Callable[[], Node], args=None, executor_class=SingleThr
         )
         logger.fatal(f"cannot start: {exc}")
         return 2
-    except RuntimeError:
+    except (RuntimeError, SystemError, TypeError) as exc:
         # A SIGINT that lands while rclpy converts a taken message comes out of spin as
-        # RuntimeError("Unable to convert call argument ..."), and one whose rclpy handler
-        # shut the context down first as RCLError (a RuntimeError) from the wait set: a
-        # normal stop after Ctrl-C. Our own handler's KeyboardInterrupt may then land inside
-        # this check: a normal stop too.
+        # RuntimeError("Unable to convert call argument ...") or a TypeError, one inside
+        # compiled code (numba's kernels) as SystemError("... returned a result with an
+        # exception set"), the KeyboardInterrupt as its cause or context; one whose rclpy
+        # handler shut the context down first as RCLError (a RuntimeError) from the wait set:
+        # each a normal stop after Ctrl-C. Our own handler's KeyboardInterrupt may then land
+        # inside this check: a normal stop too.
         try:
-            stopping = bool(interrupted) or not rclpy.ok()
+            stopping = bool(interrupted) or _cut_short_by_ctrl_c(exc) or not rclpy.ok()
         except KeyboardInterrupt:
             stopping = True
         if not stopping:
@@ -106,6 +108,17 @@ def run_node(node_class: Callable[[], Node], args=None, executor_class=SingleThr
         if threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGINT, previous_sigint)
     return 0
+
+
+def _cut_short_by_ctrl_c(exc: BaseException) -> bool:
+    """A KeyboardInterrupt among the causes and contexts of ``exc``."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def _install_stack_dumps() -> list:

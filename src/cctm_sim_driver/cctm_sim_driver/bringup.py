@@ -176,13 +176,17 @@ class _Driver:
     def __init__(self, suite: Suite):
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
         from rclpy.signals import SignalHandlerOptions
 
         self.context = Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = suite.create_node(self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        # The events executor, as the nodes': the monitor hears model_node's state with every
+        # pressure set (~1000 messages/s), and the single-threaded executor's wait set, rebuilt
+        # in Python at each wake-up, cost ~0.35 ms a message (bringup 0.38 cores in the soak);
+        # its spin_once releases the GIL while it waits, so the scenario's thread runs freely.
+        self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.spinning = threading.Event()
         self.spinning.set()

@@ -3,7 +3,7 @@ the numpy path of before (no compiled kernel) timed in the same run; figures and
 pass/fail.
 
     source env.sh && python bench/bench_fit.py [--arm config/arms/helical_50mm.yaml] [--count 40]
-        [--noise 0.01] [--repeat 3]
+        [--noise 0.01] [--repeat 3] [--strain constant|linear]
 
 Captures: the arm's whole tag layout (8 tags on the helical arm) in a camera frame, a slow
 pressure walk (5 kPa per capture and muscle, what a 30-60 Hz camera sees of a moving arm),
@@ -16,7 +16,11 @@ of ``--repeat``):
   the tracking answered (the rest fell back to the search);
 - before: the same cold and tracked fits without the compiled kernel (the residuals by numpy's
   backbone_poses, their Jacobian by central differences, the Levenberg-Marquardt loop and the
-  search's solves in Python and scipy alone), what fit_tags cost before the kernel.
+  search's solves in Python and scipy alone), what fit_tags cost before the kernel (the
+  constant strain only).
+
+``--strain linear``: the same rows for fit_tags(strain="linear") (12 coefficients, the Magnus
+steps compiled), tracked from the previous fit's coefficients; no numpy rows.
 
 Targets (issue 21): tracked <= 2 ms, cold <= 10 ms for 8 tags.
 """
@@ -78,7 +82,9 @@ def main() -> int:
     ap.add_argument("--count", type=int, default=40, help="captures")
     ap.add_argument("--noise", type=float, default=0.01, help="[m] per axis")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--strain", choices=("constant", "linear"), default="constant")
     args = ap.parse_args()
+    strain = args.strain
     from cctm_model import ArmModel
     from cctm_model.estimation import tag_fit
     from cctm_model.estimation.tag_fit import fit_tags
@@ -88,17 +94,23 @@ def main() -> int:
     previous = [None]
     tracked = []
     for ids, Q in caps:  # the previous twists, as a tracking fit_node has them
-        fit = fit_tags(arm, ids, Q, xi0=previous[-1], track=True)
+        fit = fit_tags(arm, ids, Q, xi0=previous[-1], track=True, strain=strain)
         tracked.append(fit.tracked)
-        previous.append(fit.twist)
-    rows = {"cold": [], "warm": [], "tracked": [], "cold, numpy (before)": [], "tracked, numpy (before)": []}
+        previous.append(fit.twist if strain == "constant" else fit.strain_coefficients)
+    rows = {"cold": [], "warm": [], "tracked": []}
+    if strain == "constant":
+        rows.update({"cold, numpy (before)": [], "tracked, numpy (before)": []})
     compiled, numpy = tag_fit.TwistProblem, numpy_problem()
     t0 = time.perf_counter()
     for k, (ids, Q) in enumerate(caps[1:], start=1):
         xi0 = previous[k]
-        rows["cold"].append(best_of(lambda: fit_tags(arm, ids, Q), args.repeat, 1))
-        rows["warm"].append(best_of(lambda: fit_tags(arm, ids, Q, xi0=xi0), args.repeat, 1))
-        rows["tracked"].append(best_of(lambda: fit_tags(arm, ids, Q, xi0=xi0, track=True), args.repeat, 1))
+        rows["cold"].append(best_of(lambda: fit_tags(arm, ids, Q, strain=strain), args.repeat, 1))
+        rows["warm"].append(best_of(lambda: fit_tags(arm, ids, Q, xi0=xi0, strain=strain), args.repeat, 1))
+        rows["tracked"].append(
+            best_of(lambda: fit_tags(arm, ids, Q, xi0=xi0, track=True, strain=strain), args.repeat, 1)
+        )
+        if strain == "linear":
+            continue
         tag_fit.TwistProblem = numpy
         try:
             rows["cold, numpy (before)"].append(best_of(lambda: fit_tags(arm, ids, Q), args.repeat, 1))
@@ -108,7 +120,8 @@ def main() -> int:
         finally:
             tag_fit.TwistProblem = compiled
     print(
-        f"fit_tags, arm {arm.name}: {len(caps[0][0])} tags in a camera frame, {args.noise * 1e3:g} mm noise, "
+        f"fit_tags (strain {strain}), arm {arm.name}: {len(caps[0][0])} tags in a camera frame, "
+        f"{args.noise * 1e3:g} mm noise, "
         f"{len(caps) - 1} captures of a pressure walk ({time.perf_counter() - t0:.0f} s)"
     )
     print(f"{'':40s} {'p50 [ms]':>9s} {'p90 [ms]':>9s}")
@@ -116,15 +129,20 @@ def main() -> int:
         t = np.array(t) * 1e3
         print(f"  {label:38s} {np.median(t):9.2f} {np.quantile(t, 0.9):9.2f}")
     med = {k: float(np.median(v)) for k, v in rows.items()}
-    print(
-        f"  tracked answered {sum(tracked[1:])} of {len(caps) - 1} captures; tracked / warm "
-        f"{med['tracked'] / med['warm']:.2f}; against numpy: "
-        f"cold {med['cold'] / med['cold, numpy (before)']:.2f}, "
+    against = (
+        f"; against numpy: cold {med['cold'] / med['cold, numpy (before)']:.2f}, "
         f"tracked {med['tracked'] / med['tracked, numpy (before)']:.2f}"
+        if strain == "constant"
+        else ""
     )
     print(
-        f"  targets: tracked <= {WARM_TARGET * 1e3:g} ms (ratio {med['tracked'] / WARM_TARGET:.2f}), "
-        f"cold <= {COLD_TARGET * 1e3:g} ms (ratio {med['cold'] / COLD_TARGET:.2f})"
+        f"  tracked answered {sum(tracked[1:])} of {len(caps) - 1} captures; tracked / warm "
+        f"{med['tracked'] / med['warm']:.2f}{against}"
+    )
+    print(
+        f"  targets (of the constant strain): tracked <= {WARM_TARGET * 1e3:g} ms "
+        f"(ratio {med['tracked'] / WARM_TARGET:.2f}), cold <= {COLD_TARGET * 1e3:g} ms "
+        f"(ratio {med['cold'] / COLD_TARGET:.2f})"
     )
     return 0
 

@@ -106,7 +106,7 @@ def test_the_check_lets_through(source):
 #: cctm_model's layers from the bottom: a module imports only from its own layer or one below.
 #: The package's own __init__ (the public API) and _moved (the old paths) stand above them all.
 LAYERS = (
-    ("arrays", "errors", "topics"),
+    ("arrays", "compiled", "errors", "topics"),
     ("lie",),
     ("kinematics",),
     ("config",),

@@ -32,20 +32,8 @@ import math
 
 import numpy as np
 
+from ..compiled import COMPILED, njit
 from ..lie.se3 import _JR_SERIES
-
-try:
-    from numba import njit
-
-    COMPILED = True
-except ImportError:  # pragma: no cover - numba is in the lock file; a notebook may lack it
-    COMPILED = False
-
-    def njit(*args, **kwargs):
-        if args and callable(args[0]):
-            return args[0]
-        return lambda fn: fn
-
 
 __all__ = ["COMPILED", "levenberg_marquardt", "linear_strain_poses", "tag_residuals", "warm_up"]
 

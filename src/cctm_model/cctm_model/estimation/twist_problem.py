@@ -6,10 +6,9 @@ fits tags should pay)."""
 
 from __future__ import annotations
 
-import importlib
-
 import numpy as np
 
+from ..compiled import kernel_module
 from ..kinematics.backbone import backbone_poses
 from .levenberg_marquardt import ITERATIONS
 from .tag_residuals import TagResiduals
@@ -105,13 +104,7 @@ def kernel():
     """The compiled module :mod:`._tag_kernel` (the tag fits' and the linear strain's), imported
     at the first use (importing numba takes about half a second, which no process that never
     fits tags should pay)."""
-    global _KERNEL
-    if _KERNEL is None:
-        _KERNEL = importlib.import_module("._tag_kernel", __package__)
-    return _KERNEL
-
-
-_KERNEL = None
+    return kernel_module("._tag_kernel", __package__)
 
 
 def warm_up() -> None:

@@ -39,18 +39,7 @@ import math
 
 import numpy as np
 
-try:
-    from numba import njit
-
-    COMPILED = True
-except ImportError:  # pragma: no cover - numba is in the lock file; a notebook may lack it
-    COMPILED = False
-
-    def njit(*args, **kwargs):
-        if args and callable(args[0]):
-            return args[0]
-        return lambda fn: fn
-
+from ..compiled import COMPILED, njit
 
 __all__ = ["COMPILED", "newton", "shoot", "tip_residual", "warm_up"]
 

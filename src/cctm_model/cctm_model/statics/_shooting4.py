@@ -12,10 +12,11 @@ is as exact as the residual (below the tolerance), whatever Jacobian led to it.
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 
 import numpy as np
+
+from ..compiled import kernel_module
 
 __all__ = ["Chain", "Shot", "newton"]
 
@@ -70,13 +71,7 @@ class Shot:
 def kernel():
     """The compiled module :mod:`._rkmk4`, imported at the first loaded solve (importing numba
     takes about half a second, which no process that never solves a load should pay)."""
-    global _KERNEL
-    if _KERNEL is None:
-        _KERNEL = importlib.import_module("._rkmk4", __package__)
-    return _KERNEL
-
-
-_KERNEL = None
+    return kernel_module("._rkmk4", __package__)
 
 
 def warm_up() -> None:

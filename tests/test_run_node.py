@@ -144,18 +144,23 @@ sys.exit(runtime.run_node(ContextGone))
 def test_a_runtime_error_with_a_ctrl_c_inside_its_check_is_a_normal_stop(tmp_path, case):
     """With the KeyboardInterrupt inside the check: exit 0, no traceback. Without a Ctrl-C
     (the context still valid): the RuntimeError is a real error and propagates (exit 1)."""
+    code, log = run_script(RACE, case)
+    if case == "interrupt":
+        assert code == 0 and "Traceback" not in log, log
+    else:
+        assert code == 1 and "RuntimeError: failed to initialize wait set" in log, log
+
+
+def run_script(script: str, *args: str) -> tuple[int, str]:
+    """Run a node script to its end: (exit code, its stdout and stderr)."""
     proc = subprocess.run(
-        [sys.executable, "-c", RACE, case],
+        [sys.executable, "-c", script, *args],
         env=ros_env(next_domain_id()),
         capture_output=True,
         text=True,
         timeout=60,
     )
-    log = proc.stdout + proc.stderr
-    if case == "interrupt":
-        assert proc.returncode == 0 and "Traceback" not in log, log
-    else:
-        assert proc.returncode == 1 and "RuntimeError: failed to initialize wait set" in log, log
+    return proc.returncode, proc.stdout + proc.stderr
 
 
 def test_the_finaliser_of_a_task_cut_short_by_ctrl_c_is_not_printed():
@@ -192,38 +197,34 @@ from rclpy.node import Node
 from cctm_model.ros.runtime import run_node
 
 # What a Ctrl-C landing inside a numba kernel looks like to Python: a SystemError whose
-# context is the KeyboardInterrupt (the signal handler ran inside the compiled call). Raised
-# here from a timer callback, without a real signal, so that only the exception decides.
+# context is the KeyboardInterrupt (the signal handler ran inside the compiled call); inside
+# rclpy's conversion of a message, a TypeError caused by it. Raised here from a timer
+# callback, without a real signal, so that only the exception decides.
 class CompiledCallback(Node):
     def __init__(self):
         super().__init__("compiled_callback")
         self.create_timer(0.05, self.tick)
 
     def tick(self):
+        error = {"SystemError": SystemError, "TypeError": TypeError}[sys.argv[2]]
         if sys.argv[1] == "interrupt":
             try:
                 raise KeyboardInterrupt
-            except KeyboardInterrupt:
-                raise SystemError("<CPUDispatcher> returned a result with an exception set")
-        raise SystemError("a real error")
+            except KeyboardInterrupt as e:
+                raise error("returned a result with an exception set") from e
+        raise error("a real error")
 
 sys.exit(run_node(CompiledCallback))
 """
 
 
+@pytest.mark.parametrize("error", ["SystemError", "TypeError"])
 @pytest.mark.parametrize("case", ["interrupt", "plain"])
-def test_a_ctrl_c_inside_compiled_code_is_a_normal_stop(tmp_path, case):
-    """A SystemError caused by a KeyboardInterrupt: exit 0, no traceback; a SystemError of
-    its own: a real error (exit 1)."""
-    proc = subprocess.run(
-        [sys.executable, "-c", COMPILED_CUT_SHORT, case],
-        env=ros_env(next_domain_id()),
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    log = proc.stdout + proc.stderr
+def test_a_ctrl_c_inside_compiled_code_or_a_conversion_is_a_normal_stop(tmp_path, case, error):
+    """A SystemError (compiled code) or TypeError (rclpy's message conversion) caused by a
+    KeyboardInterrupt: exit 0, no traceback; one of its own: a real error (exit 1)."""
+    code, log = run_script(COMPILED_CUT_SHORT, case, error)
     if case == "interrupt":
-        assert proc.returncode == 0 and "Traceback" not in log, log
+        assert code == 0 and "Traceback" not in log, log
     else:
-        assert proc.returncode == 1 and "SystemError: a real error" in log, log
+        assert code == 1 and f"{error}: a real error" in log, log

@@ -1246,32 +1246,6 @@ def test_a_capture_uses_the_newest_pressures_and_a_non_finite_newest_one_is_no_r
     assert "not finite" in procs.log_of(proc)
 
 
-def test_a_ctrl_c_inside_the_deserialisation_of_a_reading_is_a_keyboard_interrupt(monkeypatch):
-    """A SIGINT landing while rclpy builds a taken reading comes out of rclpy as a TypeError
-    caused by the KeyboardInterrupt; camera_sim raises the KeyboardInterrupt (run_node's
-    normal stop, exit code 0), and any other TypeError as it is."""
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import FluidPressure
-
-    from cctm_sim_driver import camera_sim
-
-    raw = serialize_message(FluidPressure(fluid_pressure=2e5))
-    assert camera_sim._reading(raw).fluid_pressure == 2e5
-
-    def interrupted(*_):
-        try:
-            raise KeyboardInterrupt
-        except KeyboardInterrupt as e:
-            raise TypeError("Unable to convert function return value to a Python type!") from e
-
-    monkeypatch.setattr(camera_sim, "deserialize_message", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        camera_sim._reading(raw)
-    monkeypatch.setattr(camera_sim, "deserialize_message", lambda *_: (_ for _ in ()).throw(TypeError("bad")))
-    with pytest.raises(TypeError, match="bad"):
-        camera_sim._reading(raw)
-
-
 def test_backbone_camera_bad_config_exits_2(ros, tmp_path):
     procs, _ = ros
     proc = start_camera(procs, backbone_arm(tmp_path), tag_arc_positions=[0.5, 1.5])

@@ -323,7 +323,7 @@ class CameraSim(sim_params.ArmSimNode):
         for a, raw in self._heard.items():
             if raw is not None:
                 self._heard[a] = None
-                self._on_pressure(a, _reading(raw))
+                self._on_pressure(a, deserialize_message(raw, FluidPressure))
 
     def _missing(self) -> list[str]:
         return [a for a, p in self.pressures.items() if p is None]
@@ -453,19 +453,6 @@ class CameraSim(sim_params.ArmSimNode):
                 }
             )
         return [self._diag.status("tags", level, message, values)]
-
-
-def _reading(raw: bytes) -> FluidPressure:
-    """The FluidPressure serialised in ``raw``. A Ctrl-C that lands while rclpy builds the
-    message comes out of it as a TypeError ("Unable to convert function return value ...")
-    caused by the KeyboardInterrupt: raised as that KeyboardInterrupt, which run_node takes
-    for the normal stop it is."""
-    try:
-        return deserialize_message(raw, FluidPressure)
-    except TypeError as e:
-        if isinstance(e.__cause__, KeyboardInterrupt):
-            raise e.__cause__ from None
-        raise
 
 
 def main(args=None) -> int:

@@ -131,6 +131,7 @@ class FitNode(Node):
 
         self._xi = np.zeros(6)  # the last fitted twist (published)
         self._xi[0] = float(np.mean(arm.contraction.length_range))
+        warm_up()  # the compiled tag kernel loaded from its cache now, not at the first capture
         self._make_tracker()
         self._fits = self._failures = self._tracked = 0
         self._outcome = (diag.WARN, "no capture yet", {})
@@ -188,7 +189,6 @@ class FitNode(Node):
 
     def _make_tracker(self) -> None:
         """The capture-to-capture fit (its last twist and camera frame), set up anew."""
-        warm_up()  # the compiled tag kernel loaded from its cache now, not at the first capture
         self._tags = TagTracker(
             self._arm,
             base_transform=self._extrinsic,
